@@ -32,3 +32,8 @@ def matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
     """(3, 3) rotation → (4,) unit quaternion w, x, y, z with w ≥ 0."""
     x, y, z, w = matrix_to_quat_xyzw(rotation)
     return np.array([w, x, y, z])
+
+
+def rpy_to_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """URDF roll-pitch-yaw → (3, 3) rotation R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes)."""
+    return Rotation.from_euler("xyz", [roll_rad, pitch_rad, yaw_rad]).as_matrix()

@@ -78,6 +78,10 @@ class SolverConfig:
         target would otherwise cycle between frames).
     max_step_rad: trust region of one Gauss-Newton step.
     repair_iterations: extra solves with doubled margin for a frame found in collision.
+    qp_solver: "osqp" (warm started, the default) or any QP solver qpsolvers has installed
+        (daqp, proxqp, clarabel, piqp, ...); an unavailable name lists the installed ones.
+    osqp_eps, osqp_max_iter: OSQP's tolerance and iteration limit; a step that hits the limit
+        counts as a failed QP and holds the frame.
     """
 
     max_iterations: int = 3
@@ -89,6 +93,8 @@ class SolverConfig:
     max_step_rad: float = 0.5
     repair_iterations: int = 6
     osqp_eps: float = 1e-3
+    osqp_max_iter: int = 400
+    qp_solver: str = "osqp"
 
 
 @dataclass(frozen=True)
@@ -236,7 +242,8 @@ def parse_config(data: dict[str, Any], source: str = "<dict>", base_dir: Path | 
     _positive(f"{source}: [solver]", max_iterations=solver.max_iterations,
               first_frame_iterations=solver.first_frame_iterations,
               tolerance_rad=solver.tolerance_rad, max_velocity_rad_s=solver.max_velocity_rad_s,
-              max_step_rad=solver.max_step_rad, osqp_eps=solver.osqp_eps)
+              max_step_rad=solver.max_step_rad, osqp_eps=solver.osqp_eps,
+              osqp_max_iter=solver.osqp_max_iter)
     if solver.previous_frame_weight < 0 or solver.step_damping < 0:
         raise DexemgError(f"{source}: [solver] weights must be ≥ 0")
     smoothing_t = data.get("smoothing", {})

@@ -1,18 +1,47 @@
-"""Constraints of the per-step QP on Δq.
+"""Constraints of the per-step QP on Δq, and the contract every constraint meets.
 
-Box constraints (joint limits, the per-frame velocity bound, the Gauss-Newton trust region) give
-`(lower, upper)` on Δq and are intersected. The collision constraint gives linear rows
-d + nᵀ(J_b − J_a)Δq + s ≥ d_min, one per close pair, with a slack s ≥ 0 that the solver
-penalises so the QP is never infeasible.
+A constraint returns, at the current configuration (the `Kinematics` snapshot and q, pinocchio
+order), one of:
+
+- `Box(lower, upper)`: lower ≤ Δq ≤ upper (joint limits, the per-frame velocity bound, the
+  Gauss-Newton trust region); the solver intersects every box;
+- `Rows(A, lower, upper)`: linear rows lower ≤ A Δq ≤ upper that must hold; the solver stacks
+  them (a set that cannot be met makes the step QP infeasible, and the frame is held);
+- None: nothing to constrain this step.
+
+The collision constraint gives soft rows d + nᵀ(J_b − J_a)Δq + s ≥ d_min, one per close pair,
+with a slack s ≥ 0 that the solver penalises so the QP is never infeasible; the solver adds them
+lazily (only when a step would end too close, see `solver`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.kinematics import Kinematics
+from dexemg_cli.retarget.qp import Rows
 from dexemg_cli.retarget.terms import MM_PER_M
+
+__all__ = ["Box", "CollisionConstraint", "Constraint", "JointLimits", "Rows", "TrustRegion",
+           "VelocityBound"]
+
+
+@dataclass(frozen=True)
+class Box:
+    """lower ≤ Δq ≤ upper, (nv,) each, radians; ±inf for no bound."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+class Constraint(Protocol):
+    """A constraint of the step QP."""
+
+    def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Box | Rows | None: ...
 
 
 class JointLimits:
@@ -24,6 +53,9 @@ class JointLimits:
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.lower - q, self.upper - q
+
+    def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Box:
+        return Box(*self.bounds(q))
 
 
 class VelocityBound:
@@ -40,6 +72,10 @@ class VelocityBound:
         reach = self.max_velocity_rad_s * self.dt_s
         return self.q_prev - reach - q, self.q_prev + reach - q
 
+    def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Box | None:
+        b = self.bounds(q)
+        return None if b is None else Box(*b)
+
 
 class TrustRegion:
     """|Δq| ≤ max_step: keeps each linearisation honest."""
@@ -50,6 +86,9 @@ class TrustRegion:
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = np.full_like(q, self.max_step_rad)
         return -s, s
+
+    def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Box:
+        return Box(*self.bounds(q))
 
 
 class CollisionConstraint:
@@ -62,6 +101,14 @@ class CollisionConstraint:
         self.activation_m = activation_m
         self.capacity = capacity
         self.last_count = 0
+
+    def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Rows | None:
+        """Soft rows A Δq ≥ lower (mm), one per pair within the activation distance of `kin`;
+        the solver gives each a penalised slack."""
+        A, lower, n = self.rows(kin)
+        if n == 0:
+            return None
+        return Rows(A[:n], lower[:n], np.full(n, np.inf))
 
     def rows(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, int]:
         """(A (capacity, nv) in mm/rad, lower (capacity,) in mm, number of rows in use)."""

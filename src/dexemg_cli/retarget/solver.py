@@ -1,4 +1,4 @@
-"""Keypoint retargeting as successive differential-IK QPs solved with OSQP.
+"""Keypoint retargeting as successive differential-IK QPs.
 
 Per frame, from the previous solution: a few Gauss-Newton steps, each one QP on x = [Δq, s]:
 
@@ -6,23 +6,28 @@ Per frame, from the previous solution: a few Gauss-Newton steps, each one QP on 
     s.t. joint limits, |q + Δq − q_prev| ≤ v_max·dt, |Δq| ≤ trust region,
          dₖ + nₖᵀ(J_b − J_a)Δq + sₖ ≥ d_min  for the close collision pairs,  s ≥ 0.
 
+The solver composes: each objective term (`terms.Term`) returns its (H, c), each constraint
+(`constraints.Constraint`) its box or rows, and the sums go to one QP back-end (`qp`): by default
+OSQP, assembled once per row capacity and updated warm per step; any other solver qpsolvers has
+installed on request. Extra terms and constraints written against those two contracts plug in
+through `Retargeter(terms=..., constraints=...)`.
+
 Each step is first solved without collision rows; when the exact coal check of its end pose
 finds shapes closer than the margin, it is re-solved with one row per pair near the start pose
-(the same optimum whenever no clearance binds, at a fraction of the cost). The sparse structures
-(dense Δq Hessian block, 0 / 4 / max_pairs collision rows) are built once; each step only
-updates their values and re-solves warm. After the steps, the exact check over every checked
-pair: a frame still in collision is repaired (more steps from the last collision-free pose,
-every pair within reach constrained, doubled margin) or held at that pose, and flagged. An
-emitted pose is never in collision.
+(the same optimum whenever no clearance binds, at a fraction of the cost). After the steps, the
+exact check over every checked pair: a frame still in collision is repaired (more steps from the
+last collision-free pose, every pair within reach constrained, doubled margin) or held at that
+pose, and flagged. A step QP the back-end cannot solve (infeasible, iteration limit, non-finite
+data) holds the frame at the last safe pose too, flagged `qp_failed` with the solver's status.
+An emitted pose is never in collision.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot, load_robot
@@ -30,17 +35,20 @@ from dexemg_cli.hands.skeletons import get_skeleton
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.config import RetargetConfig
 from dexemg_cli.retarget.constraints import (
+    Box,
     CollisionConstraint,
+    Constraint,
     JointLimits,
     TrustRegion,
     VelocityBound,
 )
 from dexemg_cli.retarget.kinematics import Kinematics
-from dexemg_cli.retarget.terms import KeypointTerm, PreviousFrameTerm, StepDampingTerm
+from dexemg_cli.retarget.qp import QPBackend, Rows, _OsqpStructure, make_backend
+from dexemg_cli.retarget.terms import KeypointTerm, PreviousFrameTerm, StepDampingTerm, Term
+from dexemg_cli.rotations import rpy_to_matrix
 
 _REPAIR_ACTIVATION_M = 0.015
 _RELEASE_M = 0.003  # leave the sticky working set once every pair clears margin + this
-_INF = 1e30  # OSQP's own infinity; bounds beyond it are "no bound"
 
 
 @dataclass(frozen=True)
@@ -50,7 +58,8 @@ class FrameResult:
     q_rad: (n,) in `Retargeter.joint_names` order. residual_m: mean keypoint distance.
     in_collision: the pose the QP steps reached was in collision (it was then repaired or held;
         the emitted `q_rad` never is).
-    held: the emitted pose is the last safe one (collision or missing keypoints).
+    held: the emitted pose is the last safe one (collision, missing keypoints or a failed QP).
+    qp_failed: a step QP had no solution (`qp_status` says why); the frame is held.
     """
 
     q_rad: np.ndarray
@@ -61,96 +70,25 @@ class FrameResult:
     missing: bool
     iterations: int
     min_distance_m: float
-
-
-def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr, cp, spi, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                               np.cos(yaw), np.sin(yaw))
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cp, 0.0, spi], [0.0, 1.0, 0.0], [-spi, 0.0, cp]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ ry @ rx
+    qp_failed: bool = False
+    qp_status: str = "solved"
 
 
 class _QP:
-    """OSQP problem with a fixed sparsity pattern: n joint steps and m collision slacks."""
+    """The OSQP step problem in its former calling convention (cost ΔqᵀHΔq + 2gᵀΔq, rows padded
+    to capacity, zeros when unsolved), for callers outside the solver not yet on `qp`."""
 
     def __init__(self, n: int, m: int, eps: float, scaling: int = 2) -> None:
-        self.n, self.m = n, m
-        nx = n + m
-        # P: full upper triangle of the Δq block, diagonal for the slacks (CSC, column order).
-        rows, cols = [], []
-        for j in range(n):
-            rows += list(range(j + 1))
-            cols += [j] * (j + 1)
-        for c in range(m):
-            rows.append(n + c)
-            cols.append(n + c)
-        self.p_rows = np.array(rows[: n * (n + 1) // 2])
-        self.p_cols = np.array(cols[: n * (n + 1) // 2])
-        P = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(nx, nx))
-        # A: identity on Δq (box), identity on slacks (s ≥ 0), then m rows [a_k, e_k].
-        a_rows, a_cols = [], []
-        for j in range(n):
-            a_rows += [j] + [n + m + c for c in range(m)]
-            a_cols += [j] * (1 + m)
-        for c in range(m):
-            a_rows += [n + c, n + m + c]
-            a_cols += [n + c, n + c]
-        A = sp.csc_matrix((np.ones(len(a_rows)), (a_rows, a_cols)), shape=(n + 2 * m, nx))
-        self.Ax = np.ones(A.nnz)
-        self._Ax_block = self.Ax[: n * (1 + m)].reshape(n, 1 + m)  # view: [1, a_0j … a_mj]
-        self.l = np.zeros(n + 2 * m)
-        self.u = np.zeros(n + 2 * m)
-        self.qv = np.zeros(nx)
-        self.solver = osqp.OSQP()
-        # Two Ruiz passes: the QP is already in balanced units (mm, rad), and each pass is paid
-        # again at every matrix update (10 passes cost ~3x the solve itself).
-        self.solver.setup(
-            P, self.qv, A, -np.ones(n + 2 * m), np.ones(n + 2 * m),
-            verbose=False, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
-            max_iter=400, check_termination=5, adaptive_rho=True, scaling=scaling,
-        )
-        self.Px = np.ones(P.nnz)
-        # The wrapper's update()/solve() re-validate and build a result namespace on every
-        # call (~25 µs of a ~60 µs solve); use the extension object directly when it exists.
-        self._raw = getattr(self.solver, "_solver", None)
+        self._problem = _OsqpStructure(n, 0, m, eps, 400, scaling)
         self.iterations = 0
+        self.status = "solved"
 
     def solve(self, H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
               A_c: np.ndarray, lb_c: np.ndarray, n_rows: int, slack_weight: float) -> np.ndarray:
-        n, m = self.n, self.m
-        self.Px[: len(self.p_rows)] = 2.0 * H[self.p_rows, self.p_cols]
-        self.Px[len(self.p_rows):] = 2.0 * slack_weight
-
-        self.qv[:n] = 2.0 * g
-        # Quadratic slack penalty only: a linear term makes ADMM converge ~10x slower here.
-        self.qv[n:] = 0.0
-        self.l[:n], self.u[:n] = lo, hi
-        if m:
-            self._Ax_block[:, 1:] = A_c.T
-            self.l[n : n + m] = 0.0
-            self.u[n : n + m] = _INF
-            # unused rows have no bound, so their slack sits at zero by its own cost
-            self.l[n + m :] = lb_c
-            self.u[n + m :] = _INF
-        np.clip(self.l, -_INF, _INF, out=self.l)
-        raw = self._raw
-        if raw is not None:
-            raw.update_data_vec(q=self.qv, l=self.l, u=self.u)
-            raw.update_data_mat(P_x=self.Px, P_i=None, A_x=self.Ax, A_i=None)
-            raw.solve()
-            x = raw.solution.x
-            self.iterations = raw.info.iter
-        else:
-            self.solver.update(q=self.qv, l=self.l, u=self.u, Px=self.Px, Ax=self.Ax)
-            res = self.solver.solve(raise_error=False)
-            x = res.x
-            self.iterations = res.info.iter
-        if x is None or not np.all(np.isfinite(x[:n])):
-            return np.zeros(n)
-        return np.array(x[:n])
+        soft = Rows(A_c[:n_rows], lb_c[:n_rows], np.full(n_rows, np.inf)) if n_rows else None
+        sol = self._problem.solve(2.0 * H, 2.0 * g, lo, hi, None, soft, slack_weight)
+        self.iterations, self.status = sol.iterations, sol.status
+        return sol.dq
 
 
 class Retargeter:
@@ -158,10 +96,13 @@ class Retargeter:
 
     `step(keypoints_m, valid, dt_s)` takes a whole skeleton frame (Nskel, 3) in the wrist frame;
     `solve_targets(targets_m, dt_s)` takes robot-frame targets (K, 3) already scaled.
+    `terms` and `constraints` are added to the configured ones (keypoints, damping; joint
+    limits, velocity, trust region, self-collision); `qp_solver` overrides the config's.
     """
 
     def __init__(self, config: RetargetConfig, side: str = "right", robot: Robot | None = None,
-                 use_cache: bool = True) -> None:
+                 use_cache: bool = True, terms: Sequence[Term] = (),
+                 constraints: Sequence[Constraint] = (), qp_solver: str | None = None) -> None:
         self.config = config
         self.side = side
         self.robot = robot or load_robot(
@@ -186,10 +127,13 @@ class Retargeter:
         sc = config.solver
         self.keypoints = KeypointTerm(self.kin, frames, np.array([p.weight for p in config.pairs]))
         self.previous = PreviousFrameTerm(sc.previous_frame_weight)
-        self.objective = [self.keypoints, self.previous, StepDampingTerm(sc.step_damping)]
+        self.terms: list[Term] = [self.keypoints, self.previous,
+                                  StepDampingTerm(sc.step_damping), *terms]
         self.limits = JointLimits(self.lower, self.upper)
         self.velocity = VelocityBound(sc.max_velocity_rad_s)
         self.trust = TrustRegion(sc.max_step_rad)
+        self.constraints: list[Constraint] = [self.limits, self.velocity, self.trust,
+                                              *constraints]
         cc = config.collision
         self.collision: CollisionModel | None = None
         self.collision_rows: CollisionConstraint | None = None
@@ -202,14 +146,13 @@ class Retargeter:
         n = model.nv
         # A few QP sizes, each built once: most frames need 0-4 collision rows, and the KKT
         # refactorisation cost grows with every row kept in the structure.
-        self._qps = {cap: _QP(n, cap, sc.osqp_eps) for cap in sorted({0, min(4, m), m})}
+        self.qp: QPBackend = make_backend(qp_solver or sc.qp_solver, n, (0, min(4, m), m),
+                                          sc.osqp_eps, sc.osqp_max_iter)
         self._H = np.zeros((n, n))
-        self._g = np.zeros(n)
-        self._A0 = np.zeros((0, n))
-        self._lb0 = np.zeros(0)
+        self._c = np.zeros(n)
+        self._no_bound = np.full(n, np.inf)
         self.scale = config.scale.value
-        r, p, y = config.wrist_in_base_rpy
-        self._base_R = _rpy_matrix(r, p, y)
+        self._base_R = rpy_to_matrix(*config.wrist_in_base_rpy)
         self._base_t = np.asarray(config.wrist_in_base_xyz_m, float)
         self._q0 = self.robot.to_pin(self.robot.neutral())
         if self.collision is not None and self._distance(self._q0) < 0:
@@ -291,23 +234,29 @@ class Retargeter:
         self.velocity.dt_s = dt_s if (dt_s is not None and dt_s > 0) else None
         q0 = self._q_start if first else self._q_prev
         iterations = sc.first_frame_iterations if first else sc.max_iterations
-        q, used = self._iterate(q0, iterations, self.config.collision.margin_m, 1.0)
+        q, used, status = self._iterate(q0, iterations, self.config.collision.margin_m, 1.0)
         collided = repaired = held = False
-        dmin = self._distance(q) if self.collision is not None else float("inf")
-        if dmin < 0:
-            collided = True
-            cc = self.config.collision
-            # Repair from the last collision-free pose with every pair within reach of the
-            # frame's motion constrained: a linearisation taken outside contact holds up.
-            q, extra = self._iterate(self._q_safe, sc.repair_iterations, 2 * cc.margin_m,
-                                     100.0, widen=True)
-            used += extra
+        if status is None and self.collision is not None:
             dmin = self._distance(q)
             if dmin < 0:
-                q, held = self._q_safe.copy(), True
-                dmin = self._distance(q)
-            else:
-                repaired = True
+                collided = True
+                cc = self.config.collision
+                # Repair from the last collision-free pose with every pair within reach of the
+                # frame's motion constrained: a linearisation taken outside contact holds up.
+                q, extra, status = self._iterate(self._q_safe, sc.repair_iterations,
+                                                 2 * cc.margin_m, 100.0, widen=True)
+                used += extra
+                if status is None:
+                    dmin = self._distance(q)
+                    repaired = dmin >= 0
+                    held = not repaired
+        else:
+            dmin = float("inf")
+        if status is not None or held:
+            # No trustworthy pose this frame (a failed QP, or a collision the repair could not
+            # clear): hold the last collision-free one.
+            q, held, repaired = self._q_safe.copy(), True, False
+            dmin = self._distance(q) if self.collision is not None else float("inf")
         self._q_prev = q
         if not held:
             self._q_safe = q
@@ -315,11 +264,12 @@ class Retargeter:
             self.kin.update(q)  # otherwise _distance(q) left kin at q
         residual = float(np.mean(self.keypoints.residuals_m(self.kin)))
         return FrameResult(self.robot.from_pin(q), residual, collided, held, repaired, False, used,
-                           float(dmin))
+                           float(dmin), status is not None, status or "solved")
 
     def _iterate(self, q: np.ndarray, iterations: int, margin_m: float, slack_scale: float,
-                 widen: bool = False) -> tuple[np.ndarray, int]:
-        """Gauss-Newton steps from q; returns the new q and the number of QP solves."""
+                 widen: bool = False) -> tuple[np.ndarray, int, str | None]:
+        """Gauss-Newton steps from q: the new q, the number of QP solves, and the back-end's
+        status if a step QP failed (the steps stop there), else None."""
         sc = self.config.solver
         rows = self.collision_rows
         if rows is not None:
@@ -327,56 +277,70 @@ class Retargeter:
             act = self.config.collision.activation_m
             rows.activation_m = max(2.0 * act, _REPAIR_ACTIVATION_M) if widen else act
         slack_w = self.config.collision.slack_weight * slack_scale
-        H, g = self._H, self._g
+        H, c = self._H, self._c
         q = q.copy()
         done = 0
         for _ in range(iterations):
             self.kin.update(q)
             H.fill(0.0)
-            g.fill(0.0)
-            for term in self.objective:
-                term.add(self.kin, q, H, g)
-            lo, hi = self.limits.bounds(q)
-            for c in (self.velocity, self.trust):
-                b = c.bounds(q)
-                if b is not None:
-                    lo, hi = np.maximum(lo, b[0]), np.minimum(hi, b[1])
-            hi = np.maximum(hi, lo)
+            c.fill(0.0)
+            for term in self.terms:
+                obj = term.qp_objective(self.kin, q)
+                if obj is not None:
+                    H += obj.H
+                    c += obj.c
+            lo, hi, hard = self._compose_constraints(q)
             if rows is not None and self._in_contact:
                 # Sticky working set: while shapes stay within reach of each other, a step
                 # without rows would only be thrown away.
                 if self.collision.exact_min_distance(self.kin)[0] > margin_m + _RELEASE_M:
                     self._in_contact = False
             if rows is not None and (widen or self._in_contact):
-                dq = self._solve_with_rows(H, g, lo, hi, slack_w)
+                sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q), slack_w)
             else:
                 # Lazy constraints: take the step without collision rows and keep it when its
                 # end pose clears the margin (exact check). Only a step that would bring shapes
                 # too close is re-solved with rows linearised at its start: the same optimum
                 # whenever no clearance constraint binds, at a fraction of the cost.
-                dq = np.clip(self._qps[0].solve(H, g, lo, hi, self._A0, self._lb0, 0, slack_w),
-                             lo, hi)
-                if rows is not None:
-                    self.kin.update(np.clip(q + dq, self.lower, self.upper))
+                sol = self.qp.solve(H, c, lo, hi, hard, None, slack_w)
+                if sol.ok and rows is not None:
+                    self.kin.update(np.clip(q + np.clip(sol.dq, lo, hi), self.lower, self.upper))
                     if self.collision.exact_min_distance(self.kin)[0] < margin_m:
                         self.kin.update(q)
-                        dq = self._solve_with_rows(H, g, lo, hi, slack_w)
+                        sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q),
+                                            slack_w)
                         self._in_contact = True
-            dq = np.clip(dq, lo, hi)
+            if not sol.ok:
+                return np.clip(q, self.lower, self.upper), done + 1, sol.status
+            dq = np.clip(sol.dq, lo, hi)
             q = q + dq
             done += 1
             if np.max(np.abs(dq)) < sc.tolerance_rad:
                 break
-        return np.clip(q, self.lower, self.upper), done
+        return np.clip(q, self.lower, self.upper), done, None
 
-    def _solve_with_rows(self, H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                         slack_w: float) -> np.ndarray:
-        """The step with clearance rows for every pair within the activation distance of the
-        current configuration (`self.kin`)."""
-        assert self.collision_rows is not None
-        A_c, lb_c, n_rows = self.collision_rows.rows(self.kin)
-        cap = next(c for c in self._qps if c >= n_rows)
-        return self._qps[cap].solve(H, g, lo, hi, A_c[:cap], lb_c[:cap], n_rows, slack_w)
+    def _compose_constraints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rows | None]:
+        """Every constraint at (self.kin, q): the intersected box (lower, upper) and the stacked
+        hard rows (None when there are none)."""
+        lo, hi = -self._no_bound, self._no_bound
+        rows: list[Rows] = []
+        for con in self.constraints:
+            out = con.qp_constraint(self.kin, q)
+            if isinstance(out, Box):
+                lo, hi = np.maximum(lo, out.lower), np.minimum(hi, out.upper)
+            elif isinstance(out, Rows):
+                rows.append(out)
+            elif out is not None:
+                raise TypeError(f"{type(con).__name__}.qp_constraint returned {type(out).__name__}"
+                                "; expected Box, Rows or None")
+        hi = np.maximum(hi, lo)
+        if not rows:
+            return lo, hi, None
+        if len(rows) == 1:
+            return lo, hi, rows[0]
+        return lo, hi, Rows(np.vstack([r.A for r in rows]),
+                            np.concatenate([r.lower for r in rows]),
+                            np.concatenate([r.upper for r in rows]))
 
     def _distance(self, q: np.ndarray) -> float:
         """Exact minimum distance over every checked pair (inf when all clear 0 by the bound)."""

@@ -1,10 +1,18 @@
-"""Objective terms of the per-step QP on Δq; each adds to (H, g) of cost ΔqᵀHΔq + 2gᵀΔq.
+"""Objective terms of the per-step QP on Δq, and the contract every term meets.
+
+A term returns its contribution `Objective(H, c)` to the cost ½ΔqᵀHΔq + cᵀΔq at the current
+configuration (the `Kinematics` snapshot and q, pinocchio order), or None when it has nothing
+to add this step; the solver sums the contributions of its terms. A new term is a new small
+class with that one method: the solver never changes.
 
 Units: positions in millimetres inside the QP, so weights read as "mm² of residual" and the
 problem stays well scaled for OSQP.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -13,13 +21,41 @@ from dexemg_cli.retarget.kinematics import Kinematics
 MM_PER_M = 1000.0
 
 
+@dataclass(frozen=True)
+class Objective:
+    """Cost ½ΔqᵀHΔq + cᵀΔq: H (nv, nv) symmetric positive semi-definite, c (nv,)."""
+
+    H: np.ndarray
+    c: np.ndarray
+
+
+class Term(Protocol):
+    """An objective term of the step QP."""
+
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective | None: ...
+
+
+class _Diagonal:
+    """Cached weight·I for the damping terms (no allocation per step)."""
+
+    def __init__(self) -> None:
+        self._H: np.ndarray | None = None
+        self._weight = 0.0
+
+    def eye(self, nv: int, weight: float) -> np.ndarray:
+        if self._H is None or self._H.shape[0] != nv or self._weight != weight:
+            self._H = weight * np.eye(nv)
+            self._weight = weight
+        return self._H
+
+
 class KeypointTerm:
     """Σᵢ wᵢ ‖pᵢ(q) + Jᵢ Δq − tᵢ‖²: robot frames pulled onto (scaled) human keypoints."""
 
     def __init__(self, kin: Kinematics, frame_names: tuple[str, ...], weights: np.ndarray) -> None:
         self.joints, self.offsets = kin.frame_anchors(frame_names)
         self.weights = np.asarray(weights, float)
-        self._w3 = np.repeat(self.weights, 3)
+        self._w3x2 = 2.0 * np.repeat(self.weights, 3)
         self.targets_m = np.zeros((len(frame_names), 3))
         self.positions_m = np.zeros((len(frame_names), 3))
 
@@ -27,14 +63,13 @@ class KeypointTerm:
         """Targets (K, 3) in the robot base frame, metres."""
         self.targets_m = targets_m
 
-    def add(self, kin: Kinematics, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> None:
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective:
         p = kin.points(self.joints, self.offsets)
         self.positions_m = p
         jac = kin.point_jacobians(self.joints, p).reshape(-1, kin.nv) * MM_PER_M
         err = (p - self.targets_m).reshape(-1) * MM_PER_M
-        wj = jac * self._w3[:, None]
-        H += jac.T @ wj
-        g += wj.T @ err
+        wj = jac * self._w3x2[:, None]
+        return Objective(jac.T @ wj, wj.T @ err)
 
     def residuals_m(self, kin: Kinematics) -> np.ndarray:
         """Per-keypoint distance (K,) at the last `kin.update`."""
@@ -49,12 +84,13 @@ class PreviousFrameTerm:
     def __init__(self, weight: float) -> None:
         self.weight = weight
         self.q_prev: np.ndarray | None = None
+        self._eye = _Diagonal()
 
-    def add(self, kin: Kinematics, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> None:
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective | None:
         if self.q_prev is None or self.weight == 0:
-            return
-        H.flat[:: H.shape[0] + 1] += self.weight
-        g += self.weight * (q - self.q_prev)
+            return None
+        return Objective(self._eye.eye(kin.nv, 2.0 * self.weight),
+                         2.0 * self.weight * (q - self.q_prev))
 
 
 class StepDampingTerm:
@@ -62,6 +98,12 @@ class StepDampingTerm:
 
     def __init__(self, weight: float) -> None:
         self.weight = weight
+        self._eye = _Diagonal()
+        self._zero = np.zeros(0)
 
-    def add(self, kin: Kinematics, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> None:
-        H.flat[:: H.shape[0] + 1] += self.weight
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective | None:
+        if self.weight == 0:
+            return None
+        if self._zero.shape[0] != kin.nv:
+            self._zero = np.zeros(kin.nv)
+        return Objective(self._eye.eye(kin.nv, 2.0 * self.weight), self._zero)

@@ -1,0 +1,281 @@
+"""The per-step QP on x = [Δq, s] and the back-ends that solve it.
+
+    min  ½ΔqᵀHΔq + cᵀΔq + w‖s‖²
+    s.t. lower ≤ Δq ≤ upper                      (the intersected boxes)
+         hard.lower ≤ A_h Δq ≤ hard.upper          (rows that must hold)
+         A_s Δq + s ≥ soft.lower,  s ≥ 0           (rows kept feasible by a penalised slack)
+
+Units are the QP's own (mm, rad): see `terms`. Two kinds of back-end, one interface:
+
+- `OsqpBackend` (the default): one OSQP problem per row capacity, built once with a fixed
+  sparsity pattern; each step only updates values and re-solves warm from the last solution.
+- `QpsolversBackend`: any other solver qpsolvers finds installed (daqp, proxqp, clarabel, piqp,
+  ...), given the same problem densely at every step (no warm start).
+
+A step whose solver does not report a solution (infeasible, iteration limit, non-finite data)
+comes back with `ok = False` and its status; it is never turned into a zero step here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from dexemg_cli.errors import DexemgError
+
+DEFAULT_QP_SOLVER = "osqp"
+OSQP_INF = 1e30  # OSQP's own infinity; bounds beyond it are "no bound"
+_OSQP_OK = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
+_OSQP_STATUS = {int(s): s.name.removeprefix("OSQP_").lower() for s in osqp.SolverStatus}
+
+
+@dataclass(frozen=True)
+class Rows:
+    """lower ≤ A Δq ≤ upper: A (k, nv), lower and upper (k,), ±inf for no bound."""
+
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.lower)
+
+
+@dataclass(frozen=True)
+class StepSolution:
+    """One QP solve: the step (nv,), whether the solver found it, its status and iterations."""
+
+    dq: np.ndarray
+    ok: bool
+    status: str
+    iterations: int
+
+
+class QPBackend(Protocol):
+    """Solves the step QP above; `name` is what the config and the CLI call it."""
+
+    name: str
+
+    def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution: ...
+
+
+def _failed(n: int, status: str, iterations: int = 0) -> StepSolution:
+    return StepSolution(np.zeros(n), False, status, iterations)
+
+
+def _finite_data(H: np.ndarray, c: np.ndarray) -> bool:
+    return bool(np.isfinite(H).all() and np.isfinite(c).all())
+
+
+class _OsqpStructure:
+    """OSQP problem with a fixed sparsity pattern: n joint steps, r hard rows, m soft rows.
+
+    Constraint rows of A: the identity on Δq (box), the identity on the slacks (s ≥ 0), the m
+    soft rows [A_s, I], then the r hard rows [A_h, 0].
+    """
+
+    def __init__(self, n: int, r: int, m: int, eps: float, max_iter: int,
+                 scaling: int = 2) -> None:
+        self.n, self.r, self.m = n, r, m
+        nx = n + m
+        # P: full upper triangle of the Δq block, diagonal for the slacks (CSC, column order).
+        rows, cols = [], []
+        for j in range(n):
+            rows += list(range(j + 1))
+            cols += [j] * (j + 1)
+        for k in range(m):
+            rows.append(n + k)
+            cols.append(n + k)
+        self.p_rows = np.array(rows[: n * (n + 1) // 2])
+        self.p_cols = np.array(cols[: n * (n + 1) // 2])
+        P = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(nx, nx))
+        n_con = n + 2 * m + r
+        a_rows, a_cols = [], []
+        for j in range(n):
+            a_rows += [j] + [n + m + k for k in range(m)] + [n + 2 * m + h for h in range(r)]
+            a_cols += [j] * (1 + m + r)
+        for k in range(m):
+            a_rows += [n + k, n + m + k]
+            a_cols += [n + k, n + k]
+        A = sp.csc_matrix((np.ones(len(a_rows)), (a_rows, a_cols)), shape=(n_con, nx))
+        assert A.has_sorted_indices and A.nnz == len(a_rows)
+        self.Ax = np.ones(A.nnz)
+        # view per Δq column: [1, soft a_0j … a_(m-1)j, hard a_0j … a_(r-1)j]
+        self._Ax_block = self.Ax[: n * (1 + m + r)].reshape(n, 1 + m + r)
+        self.l = np.zeros(n_con)
+        self.u = np.zeros(n_con)
+        self.qv = np.zeros(nx)
+        self.Px = np.ones(P.nnz)
+        self.solver = osqp.OSQP()
+        # Two Ruiz passes: the QP is already in balanced units (mm, rad), and each pass is paid
+        # again at every matrix update (10 passes cost ~3x the solve itself).
+        self.solver.setup(
+            P, self.qv, A, -np.ones(n_con), np.ones(n_con),
+            verbose=False, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
+            max_iter=max_iter, check_termination=5, adaptive_rho=True, scaling=scaling,
+        )
+        # The wrapper's update()/solve() re-validate and build a result namespace on every
+        # call (~25 µs of a ~60 µs solve); use the extension object directly when it exists.
+        self._raw = getattr(self.solver, "_solver", None)
+
+    def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
+        n, m, r = self.n, self.m, self.r
+        self.Px[: len(self.p_rows)] = H[self.p_rows, self.p_cols]
+        self.Px[len(self.p_rows):] = 2.0 * slack_weight
+        self.qv[:n] = c
+        # Quadratic slack penalty only: a linear term makes ADMM converge ~10x slower here.
+        self.qv[n:] = 0.0
+        self.l[:n], self.u[:n] = lower, upper
+        if m:
+            k = 0 if soft is None else soft.count
+            block = self._Ax_block[:, 1 : 1 + m]
+            self.l[n : n + m] = 0.0
+            self.u[n : n + m] = OSQP_INF
+            # unused rows have no bound, so their slack sits at zero by its own cost
+            lo_s, up_s = self.l[n + m : n + 2 * m], self.u[n + m : n + 2 * m]
+            lo_s[:] = -OSQP_INF
+            up_s[:] = OSQP_INF
+            block[:, k:] = 0.0
+            if k:
+                block[:, :k] = soft.A.T
+                lo_s[:k] = soft.lower
+        if r:
+            k = 0 if hard is None else hard.count
+            block = self._Ax_block[:, 1 + m :]
+            lo_h, up_h = self.l[n + 2 * m :], self.u[n + 2 * m :]
+            lo_h[:] = -OSQP_INF
+            up_h[:] = OSQP_INF
+            block[:, k:] = 0.0
+            if k:
+                block[:, :k] = hard.A.T
+                lo_h[:k], up_h[:k] = hard.lower, hard.upper
+        np.clip(self.l, -OSQP_INF, OSQP_INF, out=self.l)
+        np.clip(self.u, -OSQP_INF, OSQP_INF, out=self.u)
+        raw = self._raw
+        if raw is not None:
+            raw.update_data_vec(q=self.qv, l=self.l, u=self.u)
+            raw.update_data_mat(P_x=self.Px, P_i=None, A_x=self.Ax, A_i=None)
+            raw.solve()
+            x, info = raw.solution.x, raw.info
+        else:
+            self.solver.update(q=self.qv, l=self.l, u=self.u, Px=self.Px, Ax=self.Ax)
+            res = self.solver.solve(raise_error=False)
+            x, info = res.x, res.info
+        status = int(info.status_val)
+        if status not in _OSQP_OK:
+            return _failed(n, _OSQP_STATUS.get(status, f"status {status}"), int(info.iter))
+        if x is None or not np.all(np.isfinite(x[:n])):
+            return _failed(n, "non-finite solution", int(info.iter))
+        return StepSolution(np.array(x[:n]), True, "solved", int(info.iter))
+
+
+class OsqpBackend:
+    """Warm-started OSQP: one fixed-structure problem per (hard rows, soft rows) capacity.
+
+    Soft rows use the smallest prepared capacity that holds them (the KKT refactorisation cost
+    grows with every row kept in the structure); hard-row capacities are built on first use.
+    """
+
+    name = DEFAULT_QP_SOLVER
+
+    def __init__(self, nv: int, soft_capacities: tuple[int, ...] = (0,), eps: float = 1e-3,
+                 max_iter: int = 400) -> None:
+        self.nv, self.eps, self.max_iter = nv, eps, max_iter
+        self._soft_caps = tuple(sorted(set(soft_capacities) | {0}))
+        self._problems: dict[tuple[int, int], _OsqpStructure] = {}
+        for m in self._soft_caps:
+            self._problem(0, m)
+
+    def _problem(self, r: int, m: int) -> _OsqpStructure:
+        key = (r, m)
+        if key not in self._problems:
+            self._problems[key] = _OsqpStructure(self.nv, r, m, self.eps, self.max_iter)
+        return self._problems[key]
+
+    def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
+        if not _finite_data(H, c):
+            return _failed(self.nv, "non-finite problem data")
+        k = 0 if soft is None else soft.count
+        m = next((cap for cap in self._soft_caps if cap >= k), None)
+        if m is None:
+            m = k
+            self._soft_caps = tuple(sorted({*self._soft_caps, k}))
+        r = 0 if hard is None else hard.count
+        return self._problem(r, m).solve(H, c, lower, upper, hard, soft, slack_weight)
+
+
+class QpsolversBackend:
+    """Any QP solver qpsolvers has installed, given the whole problem densely at every step."""
+
+    def __init__(self, name: str, nv: int) -> None:
+        import qpsolvers
+
+        self.name = name
+        self.nv = nv
+        self._qpsolvers = qpsolvers
+
+    def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
+        n = self.nv
+        if not _finite_data(H, c):
+            return _failed(n, "non-finite problem data")
+        k = 0 if soft is None else soft.count
+        nx = n + k
+        P = np.zeros((nx, nx))
+        P[:n, :n] = 0.5 * (H + H.T)
+        P[n:, n:] = 2.0 * slack_weight * np.eye(k)
+        q = np.zeros(nx)
+        q[:n] = c
+        # Slacks are bounded above by a kilometre (in mm), far beyond any reachable violation,
+        # so every solver gets finite bounds.
+        lb = np.concatenate([lower, np.zeros(k)])
+        ub = np.concatenate([upper, np.full(k, 1e6)])
+        G_parts, h_parts = [], []
+        if hard is not None and hard.count:
+            up, lo = np.isfinite(hard.upper), np.isfinite(hard.lower)
+            G_parts += [np.hstack([hard.A[up], np.zeros((up.sum(), k))]),
+                        np.hstack([-hard.A[lo], np.zeros((lo.sum(), k))])]
+            h_parts += [hard.upper[up], -hard.lower[lo]]
+        if k:
+            G_parts.append(-np.hstack([soft.A, np.eye(k)]))  # A_s Δq + s ≥ lower
+            h_parts.append(-soft.lower)
+        G = np.vstack(G_parts) if G_parts else None
+        h = np.concatenate(h_parts) if h_parts else None
+        problem = self._qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
+        try:
+            sol = self._qpsolvers.solve_problem(problem, solver=self.name)
+        except ValueError as e:  # the solver rejected the data (e.g. not positive definite)
+            return _failed(n, f"{self.name}: {e}")
+        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x[:n])):
+            return _failed(n, f"{self.name}: no solution found")
+        return StepSolution(np.array(sol.x[:n]), True, "solved", 0)
+
+
+def qp_solver_names() -> tuple[str, ...]:
+    """`osqp` (warm started, the default) and every other solver qpsolvers finds installed."""
+    import qpsolvers
+
+    return (DEFAULT_QP_SOLVER, *sorted(s for s in qpsolvers.available_solvers
+                                       if s != DEFAULT_QP_SOLVER))
+
+
+def make_backend(name: str, nv: int, soft_capacities: tuple[int, ...] = (0,), eps: float = 1e-3,
+                 max_iter: int = 400) -> QPBackend:
+    """The back-end called `name`; an unknown or uninstalled one lists those available."""
+    if name == DEFAULT_QP_SOLVER:
+        return OsqpBackend(nv, soft_capacities, eps, max_iter)
+    names = qp_solver_names()
+    if name not in names:
+        raise DexemgError(
+            f"QP solver {name!r} is not available; installed: {', '.join(names)} "
+            "(others through qpsolvers, e.g. pip install daqp)"
+        )
+    return QpsolversBackend(name, nv)
