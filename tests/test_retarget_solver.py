@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,11 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import load_robot
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.config import load_config
 from dexemg_cli.retarget.kinematics import Kinematics
+from dexemg_cli.retarget.qp import Rows
 from dexemg_cli.retarget.solver import Retargeter
+from dexemg_cli.retarget.terms import Objective
 
 DATA = Path(__file__).parent / "data"
 DT_S = 1.0 / 90.0
@@ -115,8 +119,11 @@ def test_no_emitted_frame_collides_or_leaves_limits(name: str, request) -> None:
     colliding = _independent_collisions(rt)
     lo, hi = rt.robot.lower_rad, rt.robot.upper_rad
     vmax = rt.config.solver.max_velocity_rad_s
+    free = Retargeter(replace(rt.config, collision=replace(rt.config.collision, enabled=False)),
+                      rt.side, use_cache=False)
+    free.scale = rt.scale
     prev = None
-    flagged = 0
+    unconstrained_collisions = failed = 0
     for targets in _adversarial_targets(rt, 240, seed=7):
         r = rt.solve_targets(targets, DT_S)
         assert not colliding(r.q_rad)
@@ -124,10 +131,18 @@ def test_no_emitted_frame_collides_or_leaves_limits(name: str, request) -> None:
         if prev is not None:
             assert np.max(np.abs(r.q_rad - prev)) <= vmax * DT_S + 1e-9
         prev = r.q_rad
-        flagged += r.in_collision
         assert r.min_distance_m >= 0
-    # the stream really pushed fingers together: the constraint rows were in play
-    assert rt.collision_rows is not None
+        # a frame whose steps reached a colliding pose, or whose step QP found no solution, was
+        # repaired or held, never emitted as is
+        assert not r.in_collision or r.repaired or r.held
+        assert not r.qp_failed or (r.held and not r.repaired)
+        failed += r.qp_failed
+        unconstrained_collisions += colliding(free.solve_targets(targets, DT_S).q_rad)
+    # the stream really pushed fingers together: the same targets solved without the
+    # collision constraint collide on most frames
+    assert unconstrained_collisions >= 120
+    # ADMM in hard contact can run out of iterations; that is rare and each such frame is held
+    assert failed <= 3
 
 
 def test_collision_constraint_keeps_crossed_fingers_apart(wave: Retargeter) -> None:
@@ -255,3 +270,143 @@ def test_any_keypoints_give_a_safe_pose_or_a_hold(wave: Retargeter, frames, drop
         assert not colliding(r.q_rad)
         if not np.all(np.isfinite(kp[wave._needed])) or not valid[wave._needed].all():
             assert r.held and r.missing
+
+
+# ---- the term and constraint contracts -------------------------------------------------------
+
+def _pin_index(rt: Retargeter, joint: str) -> int:
+    """Index of a named joint in the solver's (pinocchio) order."""
+    one_hot = np.zeros(rt.robot.n_joints)
+    one_hot[rt.robot.joint_names.index(joint)] = 1.0
+    return int(np.argmax(rt.robot.to_pin(one_hot)))
+
+
+class _JointPull:
+    """A term written against the Term protocol alone: w (q_j + Δq_j − target)²."""
+
+    def __init__(self, index: int, target_rad: float, weight: float) -> None:
+        self.index, self.target_rad, self.weight = index, target_rad, weight
+
+    def qp_objective(self, kin, q):
+        H = np.zeros((kin.nv, kin.nv))
+        c = np.zeros(kin.nv)
+        H[self.index, self.index] = 2.0 * self.weight
+        c[self.index] = 2.0 * self.weight * (q[self.index] - self.target_rad)
+        return Objective(H, c)
+
+
+class _Coupled:
+    """A constraint written against the Constraint protocol alone: two joints move as one
+    (q_a + Δq_a = q_b + Δq_b, an equality row); `contradict` adds a row that cannot hold."""
+
+    def __init__(self, a: int, b: int) -> None:
+        self.a, self.b = a, b
+        self.contradict = False
+
+    def qp_constraint(self, kin, q):
+        A = np.zeros((1, kin.nv))
+        A[0, self.a], A[0, self.b] = 1.0, -1.0
+        gap = q[self.b] - q[self.a]
+        if not self.contradict:
+            return Rows(A, np.array([gap]), np.array([gap]))
+        # the same difference asked to be both ≥ 0.2 and ≤ −0.2 rad away from equal
+        return Rows(np.vstack([A, A]), np.array([gap + 0.2, -np.inf]),
+                    np.array([np.inf, gap - 0.2]))
+
+
+def _plain_config():
+    cfg = load_config("wave22-manus-25")
+    return replace(cfg, collision=replace(cfg.collision, enabled=False))
+
+
+def _glide_targets(rt: Retargeter, n: int, seed: int) -> np.ndarray:
+    """Targets (n, K, 3) of a smooth motion between random poses, from the robot's own FK."""
+    rng = np.random.default_rng(seed)
+    a, b = (rng.uniform(rt.robot.lower_rad, rt.robot.upper_rad) * 0.6 for _ in range(2))
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, n))
+    return np.array([rt.robot.frame_positions(a + si * (b - a), rt.frames) for si in s])
+
+
+def test_a_new_term_and_constraint_written_against_the_protocols_are_honoured() -> None:
+    plain = Retargeter(_plain_config(), use_cache=False)
+    mcp, pip, dip = (_pin_index(plain, f"right_index_{j}") for j in ("MCP_FE", "PIP", "DIP"))
+    coupled = _Coupled(pip, dip)
+    rt = Retargeter(_plain_config(), robot=plain.robot, use_cache=False,
+                    terms=[_JointPull(mcp, 1.2, 1e6)], constraints=[coupled])
+    names = plain.robot.joint_names
+    mcp_j, pip_j, dip_j = (names.index(f"right_index_{j}") for j in ("MCP_FE", "PIP", "DIP"))
+    for targets in _glide_targets(plain, 30, seed=5):
+        free, shaped = plain.solve_targets(targets, DT_S), rt.solve_targets(targets, DT_S)
+        assert not shaped.held and not shaped.qp_failed
+        # the equality row holds to the QP tolerance on every emitted frame
+        assert abs(shaped.q_rad[pip_j] - shaped.q_rad[dip_j]) < 2e-3
+    assert abs(free.q_rad[pip_j] - free.q_rad[dip_j]) > 0.05  # it would not hold by itself
+    # the pulled joint sits at the term's target, far from where the keypoints alone put it
+    assert shaped.q_rad[mcp_j] == pytest.approx(1.2, abs=0.02)
+    assert abs(free.q_rad[mcp_j] - 1.2) > 0.1
+
+
+def test_an_infeasible_step_qp_holds_the_frame_and_says_why() -> None:
+    plain = Retargeter(_plain_config(), use_cache=False)
+    coupled = _Coupled(_pin_index(plain, "right_index_PIP"), _pin_index(plain, "right_index_DIP"))
+    rt = Retargeter(_plain_config(), robot=plain.robot, use_cache=False, constraints=[coupled])
+    targets = _glide_targets(rt, 12, seed=6)
+    for t in targets[:4]:
+        good = rt.solve_targets(t, DT_S)
+        assert not good.qp_failed and good.qp_status == "solved"
+    coupled.contradict = True
+    for t in targets[4:8]:
+        r = rt.solve_targets(t, DT_S)
+        assert r.qp_failed and r.held and not r.missing
+        assert r.qp_status == "primal_infeasible"
+        np.testing.assert_array_equal(r.q_rad, good.q_rad)  # the last good pose, not a guess
+    coupled.contradict = False
+    after = rt.solve_targets(targets[8], DT_S)
+    assert not after.qp_failed and not after.held  # it recovers by itself
+
+
+def test_an_iteration_limit_counts_as_a_failed_qp() -> None:
+    cfg = _plain_config()
+    rt = Retargeter(replace(cfg, solver=replace(cfg.solver, osqp_max_iter=1)), use_cache=False)
+    r = rt.solve_targets(_glide_targets(rt, 1, seed=7)[0], DT_S)
+    assert r.qp_failed and r.held and r.qp_status == "max_iter_reached"
+    np.testing.assert_array_equal(r.q_rad, rt.robot.neutral())
+
+
+def test_non_finite_targets_fail_the_qp_instead_of_moving(wave: Retargeter) -> None:
+    wave.reset()
+    t = _glide_targets(wave, 1, seed=8)[0]
+    first = wave.solve_targets(t, DT_S)
+    t[0, 0] = np.inf
+    with np.errstate(invalid="ignore"):  # inf · 0 in the Jacobian products
+        r = wave.solve_targets(t, DT_S)
+    assert r.qp_failed and r.held and "non-finite" in r.qp_status
+    np.testing.assert_array_equal(r.q_rad, first.q_rad)
+
+
+def test_unknown_qp_solver_lists_the_installed_ones() -> None:
+    with pytest.raises(DexemgError, match=r"'nope' is not available; installed: osqp"):
+        Retargeter(_plain_config(), qp_solver="nope", use_cache=False)
+
+
+@pytest.mark.parametrize("name", ["daqp", "proxqp"])
+def test_a_qpsolvers_backend_gives_the_osqp_solution(wave: Retargeter, name: str) -> None:
+    """The same stream, collisions on, through qpsolvers: the same poses within OSQP's tolerance
+    (ADMM at eps 1e-3 against an active-set / interior-point solve)."""
+    pytest.importorskip(name if name != "proxqp" else "proxsuite")
+    other = Retargeter(wave.config, robot=wave.robot, use_cache=False, qp_solver=name)
+    assert other.qp.name == name
+    wave.reset()
+    names = wave.frames
+    i, m = names.index("right_index_fingertip"), names.index("right_middle_fingertip")
+    targets = list(_glide_targets(wave, 40, seed=9))
+    crossed = targets[-1].copy()  # then cross two fingertips: the clearance rows bind
+    crossed[i], crossed[m] = targets[-1][m], targets[-1][i]
+    targets += [crossed] * 20
+    worst = 0.0
+    for t in targets:
+        a, b = wave.solve_targets(t, DT_S), other.solve_targets(t, DT_S)
+        assert not b.qp_failed and b.min_distance_m >= 0
+        worst = max(worst, float(np.max(np.abs(a.q_rad - b.q_rad))))
+        assert b.residual_m == pytest.approx(a.residual_m, abs=2e-4)
+    assert worst < 0.02

@@ -26,6 +26,11 @@ def retarget_cmd(
         None, "--robot", "-r", help="Built-in hand name (wave22) or a URDF path."
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT if it exists."),
+    solver: str | None = typer.Option(
+        None, "--solver",
+        help="QP solver: osqp (warm started, the default) or any solver qpsolvers has "
+        "installed (daqp, proxqp, clarabel, piqp, ...). Default: the config's [solver] qp_solver.",
+    ),
 ) -> None:
     """Retarget glove keypoints to robot joint targets (/robot/joint_targets)."""
     with progress() as bar:
@@ -35,7 +40,7 @@ def retarget_cmd(
             bar.update(task, completed=done, total=total)
 
         s = retarget_session(session, output, config=config, robot=robot, force=force,
-                             progress=tick)
+                             progress=tick, qp_solver=solver)
     table = Table(box=box.SIMPLE, pad_edge=False, show_header=False,
                   title=f"retargeted → {s.output}")
     table.add_column(style="bold")
@@ -43,6 +48,7 @@ def retarget_cmd(
     rows = [
         ("robot / side", f"{s.robot} / {s.side}"),
         ("config", s.config),
+        ("QP solver", s.qp_solver),
         ("skeleton", s.skeleton),
         ("scale", f"{s.scale:.4f}"),
         ("frames", f"{s.frames:,}"),
@@ -50,8 +56,9 @@ def retarget_cmd(
         ("time per frame median / p99",
          f"{s.ms_per_frame_median:.3f} / {s.ms_per_frame_p99:.3f} ms"),
         ("frames repaired", f"{s.repaired:,}"),
-        ("frames held (collision)", f"{s.held - s.missing:,}"),
+        ("frames held (collision)", f"{s.held - s.missing - s.qp_failed:,}"),
         ("frames held (missing keypoints)", f"{s.missing:,}"),
+        ("frames held (QP failed)", f"{s.qp_failed:,}"),
     ]
     for k, v in rows:
         table.add_row(k, v)

@@ -81,7 +81,8 @@ class SolverConfig:
     qp_solver: "osqp" (warm started, the default) or any QP solver qpsolvers has installed
         (daqp, proxqp, clarabel, piqp, ...); an unavailable name lists the installed ones.
     osqp_eps, osqp_max_iter: OSQP's tolerance and iteration limit; a step that hits the limit
-        counts as a failed QP and holds the frame.
+        counts as a failed QP and holds the frame (1000 lets every step of the adversarial
+        contact streams in the tests converge; a typical step takes 10-60 iterations).
     """
 
     max_iterations: int = 3
@@ -93,7 +94,7 @@ class SolverConfig:
     max_step_rad: float = 0.5
     repair_iterations: int = 6
     osqp_eps: float = 1e-3
-    osqp_max_iter: int = 400
+    osqp_max_iter: int = 1000
     qp_solver: str = "osqp"
 
 

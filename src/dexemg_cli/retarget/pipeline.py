@@ -33,6 +33,7 @@ class RetargetedFrames:
     repaired: np.ndarray  # (n,) bool
     missing: np.ndarray  # (n,) bool: keypoints missing/NaN
     solve_s: np.ndarray  # (n,) wall time per frame
+    qp_failed: np.ndarray  # (n,) bool: a step QP had no solution; the frame was held
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,8 @@ class RetargetSummary:
     repaired: int
     missing: int
     collided: int  # frames whose raw solution touched (each then repaired or held)
+    qp_failed: int = 0  # frames held because a step QP had no solution
+    qp_solver: str = "osqp"
 
 
 def retarget_frames(retargeter: Retargeter, t_ns: np.ndarray, positions_m: np.ndarray,
@@ -63,7 +66,7 @@ def retarget_frames(retargeter: Retargeter, t_ns: np.ndarray, positions_m: np.nd
     n = len(t_ns)
     q = np.zeros((n, len(retargeter.joint_names)))
     residual = np.full(n, np.nan)
-    flags = np.zeros((4, n), dtype=bool)
+    flags = np.zeros((5, n), dtype=bool)
     solve_s = np.zeros(n)
     prev_t: int | None = None
     for i in range(n):
@@ -75,11 +78,11 @@ def retarget_frames(retargeter: Retargeter, t_ns: np.ndarray, positions_m: np.nd
             prev_t = int(t_ns[i])
         q[i] = r.q_rad
         residual[i] = r.residual_m
-        flags[:, i] = (r.in_collision, r.held, r.repaired, r.missing)
+        flags[:, i] = (r.in_collision, r.held, r.repaired, r.missing, r.qp_failed)
         if progress is not None and (i % 64 == 63 or i == n - 1):
             progress(i + 1)
     return RetargetedFrames(np.asarray(t_ns, np.int64), retargeter.joint_names, q, residual,
-                            flags[0], flags[1], flags[2], flags[3], solve_s)
+                            flags[0], flags[1], flags[2], flags[3], solve_s, flags[4])
 
 
 def default_output(input_path: Path) -> Path:
@@ -113,10 +116,12 @@ def retarget_session(
     robot: str | None = None,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    qp_solver: str | None = None,
 ) -> RetargetSummary:
     """Retarget SESSION's glove keypoints and write a copy of it with /robot/joint_targets.
 
     Every other topic is copied unchanged; an existing /robot/joint_targets is replaced.
+    `qp_solver` overrides the config's `[solver] qp_solver`.
     """
     input_path = Path(input_path)
     out = Path(output_path) if output_path is not None else default_output(input_path)
@@ -138,7 +143,7 @@ def retarget_session(
     side = str(session.metadata.get("hand_side", "right"))
     if side not in ("right", "left"):
         raise DexemgError(f"session metadata hand_side={side!r}; expected 'right' or 'left'")
-    retargeter = Retargeter(cfg, side=side)
+    retargeter = Retargeter(cfg, side=side, qp_solver=qp_solver)
     retargeter.calibrate_scale(kp.positions_m, kp.valid)
     n = len(kp.t_ns)
     frames = retarget_frames(
@@ -154,7 +159,17 @@ def retarget_session(
         "side": side,
         "scale": retargeter.scale,
         "collision_margin_m": cfg.collision.margin_m if cfg.collision.enabled else None,
+        "qp_solver": retargeter.qp.name,
         "software_version": __version__,
+        # what the CLI prints as frame counts, kept with the output so it can be audited later
+        "frames": {
+            "total": n,
+            "held": int(frames.held.sum()),
+            "repaired": int(frames.repaired.sum()),
+            "missing": int(frames.missing.sum()),
+            "collided": int(frames.in_collision.sum()),
+            "qp_failed": int(frames.qp_failed.sum()),
+        },
     }
     with SessionWriter(out, metadata=metadata, force=force) as w:
         w.copy_from(session, exclude_topics=(TOPIC,))
@@ -180,4 +195,6 @@ def retarget_session(
         repaired=int(frames.repaired.sum()),
         missing=int(frames.missing.sum()),
         collided=int(frames.in_collision.sum()),
+        qp_failed=int(frames.qp_failed.sum()),
+        qp_solver=retargeter.qp.name,
     )

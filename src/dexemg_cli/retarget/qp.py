@@ -158,14 +158,22 @@ class _OsqpStructure:
                 lo_h[:k], up_h[:k] = hard.lower, hard.upper
         np.clip(self.l, -OSQP_INF, OSQP_INF, out=self.l)
         np.clip(self.u, -OSQP_INF, OSQP_INF, out=self.u)
+        # OSQP refuses an update with lower > upper (or NaN) and would then re-solve the
+        # previous problem and report its status: catch it before, and check the return codes.
+        if not np.all(self.l <= self.u):
+            return _failed(n, "invalid bounds (lower > upper or NaN)")
         raw = self._raw
         if raw is not None:
-            raw.update_data_vec(q=self.qv, l=self.l, u=self.u)
-            raw.update_data_mat(P_x=self.Px, P_i=None, A_x=self.Ax, A_i=None)
+            if (raw.update_data_vec(q=self.qv, l=self.l, u=self.u)
+                    or raw.update_data_mat(P_x=self.Px, P_i=None, A_x=self.Ax, A_i=None)):
+                return _failed(n, "invalid problem data")
             raw.solve()
             x, info = raw.solution.x, raw.info
         else:
-            self.solver.update(q=self.qv, l=self.l, u=self.u, Px=self.Px, Ax=self.Ax)
+            try:
+                self.solver.update(q=self.qv, l=self.l, u=self.u, Px=self.Px, Ax=self.Ax)
+            except (ValueError, osqp.OSQPException):
+                return _failed(n, "invalid problem data")
             res = self.solver.solve(raise_error=False)
             x, info = res.x, res.info
         status = int(info.status_val)
@@ -186,7 +194,7 @@ class OsqpBackend:
     name = DEFAULT_QP_SOLVER
 
     def __init__(self, nv: int, soft_capacities: tuple[int, ...] = (0,), eps: float = 1e-3,
-                 max_iter: int = 400) -> None:
+                 max_iter: int = 1000) -> None:
         self.nv, self.eps, self.max_iter = nv, eps, max_iter
         self._soft_caps = tuple(sorted(set(soft_capacities) | {0}))
         self._problems: dict[tuple[int, int], _OsqpStructure] = {}
@@ -221,6 +229,8 @@ class QpsolversBackend:
         self.name = name
         self.nv = nv
         self._qpsolvers = qpsolvers
+        # dense solvers get numpy arrays; sparse-only ones (clarabel) scipy CSC matrices
+        self._dense = name in qpsolvers.dense_solvers
 
     def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
@@ -249,6 +259,9 @@ class QpsolversBackend:
             h_parts.append(-soft.lower)
         G = np.vstack(G_parts) if G_parts else None
         h = np.concatenate(h_parts) if h_parts else None
+        if not self._dense:
+            P = sp.csc_matrix(P)
+            G = None if G is None else sp.csc_matrix(G)
         problem = self._qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
         try:
             sol = self._qpsolvers.solve_problem(problem, solver=self.name)
@@ -268,7 +281,7 @@ def qp_solver_names() -> tuple[str, ...]:
 
 
 def make_backend(name: str, nv: int, soft_capacities: tuple[int, ...] = (0,), eps: float = 1e-3,
-                 max_iter: int = 400) -> QPBackend:
+                 max_iter: int = 1000) -> QPBackend:
     """The back-end called `name`; an unknown or uninstalled one lists those available."""
     if name == DEFAULT_QP_SOLVER:
         return OsqpBackend(nv, soft_capacities, eps, max_iter)

@@ -79,7 +79,7 @@ class _QP:
     to capacity, zeros when unsolved), for callers outside the solver not yet on `qp`."""
 
     def __init__(self, n: int, m: int, eps: float, scaling: int = 2) -> None:
-        self._problem = _OsqpStructure(n, 0, m, eps, 400, scaling)
+        self._problem = _OsqpStructure(n, 0, m, eps, 1000, scaling)
         self.iterations = 0
         self.status = "solved"
 
