@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +63,10 @@ def test_retarget_round_trip(tmp_path: Path) -> None:
     assert np.median(jt.residual_m[ok]) < 0.015  # human → robot shape mismatch, not failure
     assert len(s.segments()) == 1  # other topics are copied
     assert s.metadata["retarget"]["robot"] == "wave22"
+    assert s.metadata["retarget"]["qp_solver"] == "osqp"
+    assert s.metadata["retarget"]["frames"] == {
+        "total": 120, "held": int(jt.held.sum()), "repaired": 0, "missing": 4, "collided": 0,
+        "qp_failed": 0}
     assert s.metadata["session_id"] == "rt"
     # the pose really follows the grasp: flexed fingers at mid-stream
     pip = list(jt.names).index("right_index_PIP")
@@ -116,6 +121,7 @@ def test_foreign_hand_needs_only_a_config(tmp_path: Path) -> None:
         (["retarget", "{src}", "--config", "wave22-mediapipe-21"], "skeleton 'manus-25'"),
         (["retarget", "{src}", "--robot", str(DATA / "quad16.urdf")], "no shipped retarget"),
         (["retarget", "{bare}"], "no /glove/keypoints"),
+        (["retarget", "{src}", "--solver", "nope"], "'nope' is not available; installed: osqp"),
     ],
 )
 def test_bad_input_exits_2(tmp_path: Path, args: list[str], message: str) -> None:
@@ -138,3 +144,36 @@ def test_keypoint_count_must_match_the_skeleton(tmp_path: Path) -> None:
     result = runner.invoke(app, ["retarget", str(path), "-o", str(tmp_path / "o.mcap")])
     assert result.exit_code == 2
     assert "21 points per frame" in " ".join(result.output.split())
+
+
+def test_failed_qps_are_held_and_counted_in_output_and_metadata(tmp_path: Path) -> None:
+    """An iteration limit of 1 (a real OSQP run that stops early) fails every step QP."""
+    src = _glove_session(tmp_path / "f.mcap", n=30, gap=(10, 12))
+    cfg = tmp_path / "tight.toml"
+    shipped = resources.files("dexemg_cli.retarget.configs") / "wave22-manus-25.toml"
+    cfg.write_text(shipped.read_text().replace("[solver]\n", "[solver]\nosqp_max_iter = 1\n"))
+    out = tmp_path / "f_out.mcap"
+    result = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--config", str(cfg)])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "frames held (QP failed) 28" in text and "28 frames held because the osqp QP" in text
+    jt = Session(out).joint_targets()
+    assert jt.held.all()  # every frame at the last safe pose: the neutral one
+    np.testing.assert_array_equal(jt.positions_rad, np.zeros_like(jt.positions_rad))
+    counts = Session(out).metadata["retarget"]["frames"]
+    assert counts["qp_failed"] == 28 and counts["missing"] == 2 and counts["held"] == 30
+
+
+@pytest.mark.parametrize("solver", ["daqp", "proxqp"])
+def test_solver_option_picks_a_qpsolvers_backend(tmp_path: Path, solver: str) -> None:
+    pytest.importorskip(solver if solver != "proxqp" else "proxsuite")
+    src = _glove_session(tmp_path / "p.mcap", n=40, gap=(0, 0))
+    ref, out = tmp_path / "ref.mcap", tmp_path / "p_out.mcap"
+    assert runner.invoke(app, ["retarget", str(src), "-o", str(ref)]).exit_code == 0
+    result = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--solver", solver])
+    assert result.exit_code == 0, result.output
+    assert f"QP solver {solver}" in " ".join(result.output.split())
+    s = Session(out)
+    assert s.metadata["retarget"]["qp_solver"] == solver
+    np.testing.assert_allclose(s.joint_targets().positions_rad,
+                               Session(ref).joint_targets().positions_rad, atol=0.02)

@@ -63,6 +63,9 @@ def retarget_cmd(
     for k, v in rows:
         table.add_row(k, v)
     console.print(table)
+    if s.qp_failed:
+        console.print(f"[yellow]{s.qp_failed:,} frames held because the {s.qp_solver} QP found no "
+                      "solution; see [solver] in docs/retargeting.md[/]")
 
 
 def register(app: typer.Typer) -> None:
