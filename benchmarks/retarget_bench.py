@@ -6,6 +6,9 @@ the wave22-manus-25 config's 11 robot-frame targets (scale calibrated on the str
 solver gets the same targets, the same URDF and the same joint limits:
 
 - dexemg: this package's OSQP differential-IK with self-collision constraints (and without);
+- dexemg with every other QP solver qpsolvers finds installed (daqp, proxqp, clarabel, piqp,
+  ...) in place of the warm-started OSQP, collisions on: same terms, constraints and steps, so
+  the rows show what the default back-end buys;
 - pink: FrameTasks (position only) + a PostureTask, one `solve_ik` per frame (daqp), velocity
   limit set to the same 30 rad/s;
 - dex-retargeting: its PositionOptimizer (nlopt SLSQP, Huber loss, regularisation toward the
@@ -38,6 +41,7 @@ from dexemg_cli.hands import wave22
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES, HUMAN_REST_POSE_RAD, HumanHand
 from dexemg_cli.hands.skeletons import SKELETONS
 from dexemg_cli.retarget.config import load_config
+from dexemg_cli.retarget.qp import DEFAULT_QP_SOLVER, qp_solver_names
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.synth.motion import MotionProgram, sample_style
 
@@ -105,21 +109,26 @@ def contact_stream(n_frames: int) -> np.ndarray:
 
 
 class Dexemg:
-    def __init__(self, collisions: bool, targets_frames: tuple[str, ...]) -> None:
+    def __init__(self, collisions: bool, targets_frames: tuple[str, ...],
+                 qp_solver: str = DEFAULT_QP_SOLVER) -> None:
         import dataclasses
 
         cfg = load_config("wave22-manus-25")
         if not collisions:
             cfg = dataclasses.replace(cfg, collision=dataclasses.replace(cfg.collision,
                                                                          enabled=False))
-        self.rt = Retargeter(cfg)
-        self.name = "dexemg (OSQP + collisions)" if collisions else "dexemg (no collisions)"
-        self.flags = {"repaired": 0, "held": 0}
+        self.rt = Retargeter(cfg, qp_solver=qp_solver)
+        if qp_solver != DEFAULT_QP_SOLVER:
+            self.name = f"dexemg ({qp_solver} via qpsolvers + coll.)"
+        else:
+            self.name = "dexemg (OSQP + collisions)" if collisions else "dexemg (no collisions)"
+        self.flags = {"repaired": 0, "held": 0, "qp_failed": 0}
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         r = self.rt.solve_targets(targets, DT_S)
         self.flags["repaired"] += r.repaired
         self.flags["held"] += r.held
+        self.flags["qp_failed"] += r.qp_failed
         return r.q_rad
 
 
@@ -206,6 +215,11 @@ def _solvers(scale: float) -> tuple[list, list[str]]:
     plain = Dexemg(False, ())
     plain.rt.scale = scale
     solvers: list = [ours, plain]
+    for name in qp_solver_names():
+        if name != DEFAULT_QP_SOLVER:
+            other = Dexemg(True, (), qp_solver=name)
+            other.rt.scale = scale
+            solvers.append(other)
     missing = []
     weights = np.array([p.weight for p in rt.config.pairs])
     try:
@@ -263,7 +277,8 @@ def run_stream(keypoints: np.ndarray, scale: float) -> tuple[list[dict], list[st
             "residual_p95_mm": float(np.percentile(res, 95) * 1e3),
             "frames_in_collision": int(col.sum()),
             "frames_outside_limits": outside,
-            **({"frames_repaired": solver.flags["repaired"], "frames_held": solver.flags["held"]}
+            **({"frames_repaired": solver.flags["repaired"], "frames_held": solver.flags["held"],
+                "frames_qp_failed": solver.flags["qp_failed"]}
                if isinstance(solver, Dexemg) else {}),
         })
     return rows, missing, load
@@ -284,13 +299,14 @@ def run(n_frames: int, n_contact: int) -> dict:
         "scale": scale,
         "streams": streams,
         "peers_missing": missing,
+        "qp_solvers": list(qp_solver_names()),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                     "python": platform.python_version()},
     }
 
 
 def _table(result: dict) -> str:
-    head = (f"{'solver':34s} {'ms med':>6s} {'ms p99':>6s} {'cpu med':>7s} {'cpu p99':>7s} "
+    head = (f"{'solver':40s} {'ms med':>6s} {'ms p99':>6s} {'cpu med':>7s} {'cpu p99':>7s} "
             f"{'res med mm':>10s} {'res p95 mm':>10s} {'in collision':>12s} {'off limits':>10s}")
     lines = []
     for name, stream in result["streams"].items():
@@ -299,7 +315,7 @@ def _table(result: dict) -> str:
                   head, "-" * len(head)]
         for r in stream["solvers"]:
             lines.append(
-                f"{r['solver']:34s} {r['ms_median']:6.3f} {r['ms_p99']:6.3f} "
+                f"{r['solver']:40s} {r['ms_median']:6.3f} {r['ms_p99']:6.3f} "
                 f"{r['cpu_ms_median']:7.3f} {r['cpu_ms_p99']:7.3f} "
                 f"{r['residual_median_mm']:10.2f} {r['residual_p95_mm']:10.2f} "
                 f"{r['frames_in_collision']:12d} {r['frames_outside_limits']:10d}"
@@ -307,7 +323,8 @@ def _table(result: dict) -> str:
         for r in stream["solvers"]:
             if "frames_held" in r:
                 lines.append(f"  {r['solver']}: {r['frames_repaired']} frames repaired, "
-                             f"{r['frames_held']} held at the last safe pose")
+                             f"{r['frames_held']} held at the last safe pose "
+                             f"({r['frames_qp_failed']} for a failed QP)")
     lines.append(f"{result['machine']['cpus']} CPUs, {result['machine']['platform']}")
     if result["peers_missing"]:
         lines.append("peers not installed: " + ", ".join(result["peers_missing"])

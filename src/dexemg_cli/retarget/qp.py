@@ -244,10 +244,10 @@ class QpsolversBackend:
         P[n:, n:] = 2.0 * slack_weight * np.eye(k)
         q = np.zeros(nx)
         q[:n] = c
-        # Slacks are bounded above by a kilometre (in mm), far beyond any reachable violation,
-        # so every solver gets finite bounds.
+        # Slacks unbounded above: a finite cap (even a kilometre in mm) stalls the interior-point
+        # solvers (clarabel "AlmostSolved") on contact frames.
         lb = np.concatenate([lower, np.zeros(k)])
-        ub = np.concatenate([upper, np.full(k, 1e6)])
+        ub = np.concatenate([upper, np.full(k, np.inf)])
         G_parts, h_parts = [], []
         if hard is not None and hard.count:
             up, lo = np.isfinite(hard.upper), np.isfinite(hard.lower)
