@@ -82,13 +82,17 @@ class TrustRegion:
 
     def __init__(self, max_step_rad: float) -> None:
         self.max_step_rad = max_step_rad
+        self._box: Box | None = None  # the same every step: built once per size and radius
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = np.full_like(q, self.max_step_rad)
         return -s, s
 
     def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Box:
-        return Box(*self.bounds(q))
+        box = self._box
+        if box is None or len(box.upper) != len(q) or box.upper[0] != self.max_step_rad:
+            box = self._box = Box(*self.bounds(q))
+        return box
 
 
 class CollisionConstraint:

@@ -18,6 +18,7 @@ comes back with `ok = False` and its status; it is never turned into a zero step
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -70,7 +71,9 @@ def _failed(n: int, status: str, iterations: int = 0) -> StepSolution:
 
 
 def _finite_data(H: np.ndarray, c: np.ndarray) -> bool:
-    return bool(np.isfinite(H).all() and np.isfinite(c).all())
+    """Non-finite targets reach the QP as a non-finite c; one dot product says so (a NaN in H
+    alone, from a broken term, makes OSQP fail its factorisation, which is reported too)."""
+    return math.isfinite(float(c @ c))
 
 
 class _OsqpStructure:
@@ -132,7 +135,9 @@ class _OsqpStructure:
         self.qv[:n] = c
         # Quadratic slack penalty only: a linear term makes ADMM converge ~10x slower here.
         self.qv[n:] = 0.0
-        self.l[:n], self.u[:n] = lower, upper
+        # ±inf → OSQP's ±1e30 (the ufuncs: np.clip costs several times more at this size)
+        np.maximum(lower, -OSQP_INF, out=self.l[:n])
+        np.minimum(upper, OSQP_INF, out=self.u[:n])
         if m:
             k = 0 if soft is None else soft.count
             block = self._Ax_block[:, 1 : 1 + m]
@@ -145,7 +150,7 @@ class _OsqpStructure:
             block[:, k:] = 0.0
             if k:
                 block[:, :k] = soft.A.T
-                lo_s[:k] = soft.lower
+                np.maximum(soft.lower, -OSQP_INF, out=lo_s[:k])
         if r:
             k = 0 if hard is None else hard.count
             block = self._Ax_block[:, 1 + m :]
@@ -155,13 +160,13 @@ class _OsqpStructure:
             block[:, k:] = 0.0
             if k:
                 block[:, :k] = hard.A.T
-                lo_h[:k], up_h[:k] = hard.lower, hard.upper
-        np.clip(self.l, -OSQP_INF, OSQP_INF, out=self.l)
-        np.clip(self.u, -OSQP_INF, OSQP_INF, out=self.u)
-        # OSQP refuses an update with lower > upper (or NaN) and would then re-solve the
-        # previous problem and report its status: catch it before, and check the return codes.
-        if not np.all(self.l <= self.u):
-            return _failed(n, "invalid bounds (lower > upper or NaN)")
+                np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_h[:k])
+                np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_h[:k])
+                # OSQP refuses an update with lower > upper and would then re-solve the previous
+                # problem and report its status (the return codes below say so too; this check
+                # keeps its message off stderr). The solver keeps its own boxes consistent.
+                if not np.all(lo_h[:k] <= up_h[:k]):
+                    return _failed(n, "rows with lower > upper or NaN bounds")
         raw = self._raw
         if raw is not None:
             if (raw.update_data_vec(q=self.qv, l=self.l, u=self.u)
@@ -196,9 +201,11 @@ class OsqpBackend:
     def __init__(self, nv: int, soft_capacities: tuple[int, ...] = (0,), eps: float = 1e-3,
                  max_iter: int = 1000) -> None:
         self.nv, self.eps, self.max_iter = nv, eps, max_iter
-        self._soft_caps = tuple(sorted(set(soft_capacities) | {0}))
+        caps = sorted(set(soft_capacities) | {0})
+        # smallest prepared capacity for each row count, by index
+        self._cap_for = [next(c for c in caps if c >= k) for k in range(caps[-1] + 1)]
         self._problems: dict[tuple[int, int], _OsqpStructure] = {}
-        for m in self._soft_caps:
+        for m in caps:
             self._problem(0, m)
 
     def _problem(self, r: int, m: int) -> _OsqpStructure:
@@ -207,17 +214,22 @@ class OsqpBackend:
             self._problems[key] = _OsqpStructure(self.nv, r, m, self.eps, self.max_iter)
         return self._problems[key]
 
+    def _discard(self, r: int, m: int) -> None:
+        """Forget a structure after a failed solve: its warm start (and after invalid data, its
+        factorisation) would poison every later solve; it is rebuilt on next use."""
+        self._problems.pop((r, m), None)
+
     def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
         if not _finite_data(H, c):
             return _failed(self.nv, "non-finite problem data")
         k = 0 if soft is None else soft.count
-        m = next((cap for cap in self._soft_caps if cap >= k), None)
-        if m is None:
-            m = k
-            self._soft_caps = tuple(sorted({*self._soft_caps, k}))
+        m = self._cap_for[k] if k < len(self._cap_for) else k
         r = 0 if hard is None else hard.count
-        return self._problem(r, m).solve(H, c, lower, upper, hard, soft, slack_weight)
+        sol = self._problem(r, m).solve(H, c, lower, upper, hard, soft, slack_weight)
+        if not sol.ok:
+            self._discard(r, m)
+        return sol
 
 
 class QpsolversBackend:

@@ -74,6 +74,11 @@ class FrameResult:
     qp_status: str = "solved"
 
 
+def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """np.clip for finite arrays in the hot loop, at a third of its call overhead."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 class _QP:
     """The OSQP step problem in its former calling convention (cost ΔqᵀHΔq + 2gᵀΔq, rows padded
     to capacity, zeros when unsolved), for callers outside the solver not yet on `qp`."""
@@ -304,7 +309,7 @@ class Retargeter:
                 # whenever no clearance constraint binds, at a fraction of the cost.
                 sol = self.qp.solve(H, c, lo, hi, hard, None, slack_w)
                 if sol.ok and rows is not None:
-                    self.kin.update(np.clip(q + np.clip(sol.dq, lo, hi), self.lower, self.upper))
+                    self.kin.update(_clip(q + _clip(sol.dq, lo, hi), self.lower, self.upper))
                     if self.collision.exact_min_distance(self.kin)[0] < margin_m:
                         self.kin.update(q)
                         sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q),
@@ -312,7 +317,7 @@ class Retargeter:
                         self._in_contact = True
             if not sol.ok:
                 return np.clip(q, self.lower, self.upper), done + 1, sol.status
-            dq = np.clip(sol.dq, lo, hi)
+            dq = _clip(sol.dq, lo, hi)
             q = q + dq
             done += 1
             if np.max(np.abs(dq)) < sc.tolerance_rad:
@@ -322,17 +327,22 @@ class Retargeter:
     def _compose_constraints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rows | None]:
         """Every constraint at (self.kin, q): the intersected box (lower, upper) and the stacked
         hard rows (None when there are none)."""
-        lo, hi = -self._no_bound, self._no_bound
+        lo = hi = None
         rows: list[Rows] = []
         for con in self.constraints:
             out = con.qp_constraint(self.kin, q)
             if isinstance(out, Box):
-                lo, hi = np.maximum(lo, out.lower), np.minimum(hi, out.upper)
+                if lo is None:
+                    lo, hi = out.lower, out.upper
+                else:
+                    lo, hi = np.maximum(lo, out.lower), np.minimum(hi, out.upper)
             elif isinstance(out, Rows):
                 rows.append(out)
             elif out is not None:
                 raise TypeError(f"{type(con).__name__}.qp_constraint returned {type(out).__name__}"
                                 "; expected Box, Rows or None")
+        if lo is None:
+            lo, hi = -self._no_bound, self._no_bound
         hi = np.maximum(hi, lo)
         if not rows:
             return lo, hi, None

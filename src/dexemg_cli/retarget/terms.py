@@ -89,8 +89,10 @@ class PreviousFrameTerm:
     def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective | None:
         if self.q_prev is None or self.weight == 0:
             return None
-        return Objective(self._eye.eye(kin.nv, 2.0 * self.weight),
-                         2.0 * self.weight * (q - self.q_prev))
+        w2 = 2.0 * self.weight
+        d = q - self.q_prev
+        d *= w2
+        return Objective(self._eye.eye(kin.nv, w2), d)
 
 
 class StepDampingTerm:
