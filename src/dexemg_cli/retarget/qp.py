@@ -301,6 +301,6 @@ def make_backend(name: str, nv: int, soft_capacities: tuple[int, ...] = (0,), ep
     if name not in names:
         raise DexemgError(
             f"QP solver {name!r} is not available; installed: {', '.join(names)} "
-            "(others through qpsolvers, e.g. pip install daqp)"
+            "(any other solver qpsolvers supports works once pip-installed)"
         )
     return QpsolversBackend(name, nv)
