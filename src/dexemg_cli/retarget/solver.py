@@ -140,19 +140,21 @@ class Retargeter:
         self.constraints: list[Constraint] = [self.limits, self.velocity, self.trust,
                                               *constraints]
         cc = config.collision
-        self.collision: CollisionModel | None = None
-        self.collision_rows: CollisionConstraint | None = None
-        if cc.enabled and len(self.robot.collision_model.geometryObjects) > 1:
-            self.collision = CollisionModel(self.robot, cc.samples, cc.keep_within_m,
-                                            use_cache=use_cache)
-            self.collision_rows = CollisionConstraint(self.collision, cc.margin_m,
-                                                      cc.activation_m, cc.max_pairs)
-        m = cc.max_pairs if self.collision_rows is not None else 0
+        checks = cc.enabled and len(self.robot.collision_model.geometryObjects) > 1
+        m = cc.max_pairs if checks else 0
         n = model.nv
+        # Before the collision model (~0.5 s to sample uncached): a wrong solver name fails at once.
         # A few QP sizes, each built once: most frames need 0-4 collision rows, and the KKT
         # refactorisation cost grows with every row kept in the structure.
         self.qp: QPBackend = make_backend(qp_solver or sc.qp_solver, n, (0, min(4, m), m),
                                           sc.osqp_eps, sc.osqp_max_iter)
+        self.collision: CollisionModel | None = None
+        self.collision_rows: CollisionConstraint | None = None
+        if checks:
+            self.collision = CollisionModel(self.robot, cc.samples, cc.keep_within_m,
+                                            use_cache=use_cache)
+            self.collision_rows = CollisionConstraint(self.collision, cc.margin_m,
+                                                      cc.activation_m, cc.max_pairs)
         self._H = np.zeros((n, n))
         self._c = np.zeros(n)
         self._no_bound = np.full(n, np.inf)
