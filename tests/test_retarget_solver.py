@@ -15,6 +15,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import load_robot
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.config import load_config
+from dexemg_cli.retarget.constraints import Box
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.qp import Rows
 from dexemg_cli.retarget.solver import Retargeter
@@ -314,6 +315,20 @@ class _Coupled:
                     np.array([np.inf, gap - 0.2]))
 
 
+class _JointCap:
+    """A box constraint written against the Constraint protocol alone: one joint kept inside a
+    narrower range than the URDF's (a worn joint, say); every other joint unbounded (±inf)."""
+
+    def __init__(self, index: int, lower_rad: float, upper_rad: float) -> None:
+        self.index, self.lower_rad, self.upper_rad = index, lower_rad, upper_rad
+
+    def qp_constraint(self, kin, q):
+        lower, upper = np.full(kin.nv, -np.inf), np.full(kin.nv, np.inf)
+        lower[self.index] = self.lower_rad - q[self.index]
+        upper[self.index] = self.upper_rad - q[self.index]
+        return Box(lower, upper)
+
+
 def _plain_config():
     cfg = load_config("wave22-manus-25")
     return replace(cfg, collision=replace(cfg.collision, enabled=False))
@@ -344,6 +359,20 @@ def test_a_new_term_and_constraint_written_against_the_protocols_are_honoured() 
     # the pulled joint sits at the term's target, far from where the keypoints alone put it
     assert shaped.q_rad[mcp_j] == pytest.approx(1.2, abs=0.02)
     assert abs(free.q_rad[mcp_j] - 1.2) > 0.1
+
+
+def test_a_new_box_constraint_is_intersected_with_the_joint_limits() -> None:
+    plain = Retargeter(_plain_config(), use_cache=False)
+    j = plain.robot.joint_names.index("right_middle_PIP")
+    capped = Retargeter(_plain_config(), robot=plain.robot, use_cache=False,
+                        constraints=[_JointCap(_pin_index(plain, "right_middle_PIP"), 0.1, 0.4)])
+    reached = []
+    for targets in _glide_targets(plain, 30, seed=10):
+        free, r = plain.solve_targets(targets, DT_S), capped.solve_targets(targets, DT_S)
+        assert not r.qp_failed
+        assert 0.1 - 1e-9 <= r.q_rad[j] <= 0.4 + 1e-9
+        reached.append(free.q_rad[j])
+    assert max(reached) > 0.6 or min(reached) < 0.0  # the cap binds somewhere on the way
 
 
 def test_an_infeasible_step_qp_holds_the_frame_and_says_why() -> None:
