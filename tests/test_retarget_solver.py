@@ -115,8 +115,9 @@ def _adversarial_targets(rt: Retargeter, n: int, seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize("name", ["wave", "quad"])
 def test_no_emitted_frame_collides_or_leaves_limits(name: str, request) -> None:
-    rt: Retargeter = request.getfixturevalue(name)
-    rt.reset()
+    shared: Retargeter = request.getfixturevalue(name)
+    # a fresh solver (warm starts included), so the counts below do not depend on test order
+    rt = Retargeter(shared.config, shared.side, robot=shared.robot, use_cache=False)
     colliding = _independent_collisions(rt)
     lo, hi = rt.robot.lower_rad, rt.robot.upper_rad
     vmax = rt.config.solver.max_velocity_rad_s
