@@ -34,10 +34,13 @@ def test_load_cues(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("text", "message"),
-    [("", "no \\[\\[cue\\]\\] entries"), ("[[cue]]\nlabel = 'rest'\n", "non-empty prompt"),
-     ("[[cue]]\nprompt='x'\nlabel='dance'\n", "label 'dance'"),
-     ("[[cue]]\nprompt='x'\nlabel='grasp'\nobject_category='car'\n", "object_category 'car'"),
-     ("[[cue]]\nprompt='x'\nlabel='grasp'\ncolour=1\n", "unknown keys"),
+    [("", "no \\[\\[cue\\]\\] entries"),
+     ("[[cue]]\nlabel = 'rest'\n", r"cue\[0\].prompt is missing: expected a non-empty string$"),
+     ("[[cue]]\nprompt='x'\nlabel='dance'\n", r'cue\[0\].label = "dance": expected one of "grasp"'),
+     ("[[cue]]\nprompt='x'\nlabel='grasp'\nobject_category='car'\n",
+      r'cue\[0\].object_category = "car": expected one of'),
+     ("[[cue]]\nprompt='x'\nlabel='grasp'\ncolour=1\n",
+      r"unknown key cue\[0\].colour; valid keys here: prompt, label"),
      ("[[cue]\n", "not valid TOML")],
 )
 def test_bad_cue_files(tmp_path, text: str, message: str) -> None:

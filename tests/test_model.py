@@ -179,9 +179,9 @@ def test_config_validation() -> None:
         ModelConfig(emg_rate_hz=500.0, pose_rate_hz=33.0)
     with pytest.raises(DexemgError, match="multiple of the feature stride"):
         ModelConfig(window_samples=410)
-    with pytest.raises(DexemgError, match="unknown model config keys"):
+    with pytest.raises(DexemgError, match="model config: unknown key hidden; valid keys"):
         ModelConfig.from_dict({"hidden": 3})
-    with pytest.raises(DexemgError, match="unknown model preset"):
+    with pytest.raises(DexemgError, match='preset = .nope.: expected one of "default", "emg2pose"'):
         ModelConfig.from_dict({"preset": "nope"})
     assert ModelConfig.from_dict({"preset": "emg2pose"}) == PRESETS["emg2pose"]
 

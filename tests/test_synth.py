@@ -32,20 +32,21 @@ def _block(cfg: SynthConfig, seconds: float):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"protocol": ("grasp", "juggle")}, "unknown protocol block"),
-        ({"protocol": ()}, "at least one block"),
-        ({"duration_s": 0}, "duration_s"),
-        ({"user": -1}, "user"),
+        ({"protocol": ("grasp", "juggle")}, r'protocol\[1\] = "juggle": expected one of "grasp"'),
+        ({"protocol": ()}, r"protocol = \[\]: expected a list of at least 1"),
+        ({"duration_s": 0}, r"duration_s = 0: expected a number in \(0, 86400\]"),
+        ({"user": -1}, r"user = -1: expected an integer in \[0, "),
         ({"hand_side": "middle"}, "hand_side"),
-        ({"mains_hz": 55.0}, "mains_hz"),
-        ({"glove_rate_hz": 1000.0}, "glove_rate_hz"),
-        ({"electromechanical_delay_s": 0.5}, "electromechanical_delay_s"),
-        ({"seed": -3}, "seed"),
+        ({"mains_hz": 55.0}, "mains_hz must be 50 or 60"),
+        ({"glove_rate_hz": 1000.0}, "glove_rate_hz = 1000 must not exceed emg_rate_hz"),
+        ({"electromechanical_delay_s": 0.5}, r"electromechanical_delay_s = 0.5: .* \[0, 0.2\]"),
+        ({"seed": -3}, "seed = -3"),
+        ({"user": 1.5}, r"user = 1.5: expected an integer"),
     ],
 )
 def test_bad_config_is_rejected_with_a_clear_message(kwargs, message):
     with pytest.raises(DexemgError, match=message):
-        SynthConfig(**kwargs)
+        load_synth_config(None, **kwargs)
 
 
 def test_config_from_toml_with_overrides(tmp_path):
@@ -57,7 +58,7 @@ def test_config_from_toml_with_overrides(tmp_path):
     assert load_synth_config(None, protocol="grasp,free").protocol == ("grasp", "free")
     assert SynthConfig(protocol=["rest", "free"]).protocol == ("rest", "free")
     path.write_text("user = 1\ncolour = 'red'\n")
-    with pytest.raises(DexemgError, match="synthetic config: unknown key.*colour"):
+    with pytest.raises(DexemgError, match="s.toml: unknown key colour; valid keys here: user"):
         load_synth_config(path)
     path.write_text("user = [")
     with pytest.raises(DexemgError, match="not valid TOML"):

@@ -31,11 +31,12 @@ def test_toml_then_overrides(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("[loop]\nrate_hz = 0\n", "loop.rate_hz must be a positive"),
-    ("[loop]\nspeed = 1\n", "unknown key(s) speed"),
-    ("[robot]\nx = 1\n", "unknown section(s) robot"),
-    ("[watchdog]\nhold_after_s = 2.0\n", "rest_after_s must exceed"),
-    ("[wrist]\nhome_xyzw = [0, 0, 0, 2]\n", "unit quaternion"),
+    ("[loop]\nrate_hz = 0\n", r"loop.rate_hz = 0: expected a number in \[1, 1000\]"),
+    ("[loop]\nspeed = 1\n", "unknown key loop.speed; valid keys here: rate_hz"),
+    ("[robot]\nx = 1\n", "unknown key robot; valid keys here: loop, safety"),
+    ("[watchdog]\nhold_after_s = 2.0\n", "rest_after_s = 1 must exceed hold_after_s = 2"),
+    ("[wrist]\nhome_xyzw = [0, 0, 0, 0.5]\n", "unit quaternion"),
+    ("[wrist]\nhome_xyzw = [0, 0, 0, 2]\n", r"home_xyzw\[3\] = 2: expected a number in \[-1, 1\]"),
     ("[loop\n", "not valid TOML"),
 ])
 def test_bad_configs_are_clear_errors(tmp_path, text, message):

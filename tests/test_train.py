@@ -175,13 +175,13 @@ def test_config_toml_round_trip_and_errors(tmp_path) -> None:
     path.write_text(dump_train_config(cfg))
     assert load_train_config(path) == cfg
     path.write_text("[optim]\nepochz = 3\n")
-    with pytest.raises(DexemgError, match="unknown key\\(s\\) epochz"):
+    with pytest.raises(DexemgError, match="train.toml: unknown key optim.epochz; valid keys"):
         load_train_config(path)
     path.write_text("[optim\n")
     with pytest.raises(DexemgError, match="not valid TOML"):
         load_train_config(path)
     path.write_text('[model]\npreset = "emg2pose"\n[optim]\nlr = -1.0\n')
-    with pytest.raises(DexemgError, match="lr must be positive"):
+    with pytest.raises(DexemgError, match=r"toml: optim.lr = -1.0: expected a number in \(0, 10\]"):
         load_train_config(path)
 
 

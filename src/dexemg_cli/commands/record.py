@@ -41,12 +41,12 @@ def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                       protocol: tuple[str, ...], seed: int | None, hand: str,
                       force: bool) -> None:
     from dexemg_cli.session import Session, SessionWriter
-    from dexemg_cli.synth import SynthConfig, generate, session_metadata
+    from dexemg_cli.synth import generate, load_synth_config, session_metadata
 
     if out.suffix != ".mcap":
         raise DexemgError(f"the output of a recording is an .mcap file, got {out}")
-    config = SynthConfig(user=user, session=session, duration_s=duration_s, protocol=protocol,
-                         seed=seed, hand_side=hand)
+    config = load_synth_config(None, user=user, session=session, duration_s=duration_s,
+                               protocol=protocol, seed=seed, hand_side=hand)
     with progress() as bar:
         task = bar.add_task("synthesising", total=100)
         with SessionWriter(out, metadata=session_metadata(config), force=force) as writer:

@@ -13,22 +13,27 @@ import logging
 import queue
 import threading
 import time
-import tomllib
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal, get_args
 
 import numpy as np
+from annotated_types import Interval, MinLen
 
 from dexemg_cli.devices.base import Chunk, Source
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.toml_config import load, read_toml
 
 log = logging.getLogger(__name__)
 
-CUE_LABELS = ("grasp", "rotate", "free", "rest", "place")
-CUE_PHASES = ("", "reach", "grasp", "lift", "transport", "place", "release")
-OBJECT_CATEGORIES = ("", "tiny", "cylinder", "sphere", "irregular", "deformable")
+CueLabel = Literal["grasp", "rotate", "free", "rest", "place"]
+CuePhase = Literal["", "reach", "grasp", "lift", "transport", "place", "release"]
+ObjectCategory = Literal["", "tiny", "cylinder", "sphere", "irregular", "deformable"]
+CUE_LABELS: tuple[str, ...] = get_args(CueLabel)
+CUE_PHASES: tuple[str, ...] = get_args(CuePhase)
+OBJECT_CATEGORIES: tuple[str, ...] = get_args(ObjectCategory)
 MAINS_HZ = (50.0, 60.0)
 PENDING_S = 0.1  # longest an EMG tail waits for more samples before it is written
 EMG_GRID_TOLERANCE_S = 0.005  # stamp deviation from the nominal grid that starts a new message
@@ -39,53 +44,31 @@ EMG_GRID_TOLERANCE_S = 0.005  # stamp deviation from the nominal grid that start
 class Cue:
     """One prompt of a recording protocol and the /task/segment it becomes."""
 
-    prompt: str
-    label: str
-    object_category: str = ""
-    trial: int = 0
-    phase: str = ""
+    prompt: Annotated[str, MinLen(1)]  # shown to the subject (surrounding blanks dropped)
+    label: CueLabel
+    object_category: ObjectCategory = ""
+    trial: Annotated[int, Interval(ge=0, le=1_000_000)] = 0
+    phase: CuePhase = ""
+
+    def __post_init__(self) -> None:
+        if not self.prompt.strip():
+            raise DexemgError("cue prompt must not be blank")
+        object.__setattr__(self, "prompt", self.prompt.strip())
+
+
+@dataclass(frozen=True)
+class CueFile:
+    """A protocol file: `[[cue]]` tables, shown in order."""
+
+    cue: Annotated[tuple[Cue, ...], MinLen(1)]
 
 
 def load_cues(path: str | Path) -> list[Cue]:
     """Read `[[cue]]` tables (prompt, label, object_category, trial, phase) from a TOML file."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise DexemgError(f"cue file {path} does not exist") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise DexemgError(f"cue file {path} is not valid TOML: {exc}") from exc
-    entries = data.get("cue")
-    if not isinstance(entries, list) or not entries:
+    data = read_toml(path, "cue file")
+    if "cue" not in data:
         raise DexemgError(f"cue file {path} has no [[cue]] entries")
-    cues = []
-    allowed = {"prompt", "label", "object_category", "trial", "phase"}
-    for i, entry in enumerate(entries, start=1):
-        where = f"{path} cue {i}"
-        unknown = set(entry) - allowed
-        if unknown:
-            raise DexemgError(f"{where}: unknown keys {sorted(unknown)}; use {sorted(allowed)}")
-        prompt, label = entry.get("prompt"), entry.get("label")
-        if not isinstance(prompt, str) or not prompt.strip():
-            raise DexemgError(f"{where}: needs a non-empty prompt")
-        if label not in CUE_LABELS:
-            raise DexemgError(f"{where}: label {label!r} is not one of {', '.join(CUE_LABELS)}")
-        category = entry.get("object_category", "")
-        if category not in OBJECT_CATEGORIES:
-            raise DexemgError(
-                f"{where}: object_category {category!r} is not one of "
-                f"{', '.join(c for c in OBJECT_CATEGORIES if c)}"
-            )
-        phase = entry.get("phase", "")
-        if phase not in CUE_PHASES:
-            raise DexemgError(
-                f"{where}: phase {phase!r} is not one of {', '.join(p for p in CUE_PHASES if p)}"
-            )
-        trial = entry.get("trial", 0)
-        if not isinstance(trial, int) or trial < 0:
-            raise DexemgError(f"{where}: trial must be a non-negative integer")
-        cues.append(Cue(prompt.strip(), label, category, trial, phase))
-    return cues
+    return list(load(CueFile, data, f"cue file {path}").cue)
 
 
 @dataclass

@@ -136,13 +136,13 @@ class SyntheticSource:
 
 def open_synthetic(argument: str, kind: StreamKind, **options: object) -> SyntheticSource:
     """Registry entry for `synthetic[:user=U,session=S,seed=N]`; option clock (teleop)."""
-    from dexemg_cli.synth import SynthConfig
+    from dexemg_cli.synth import load_synth_config
 
     clock = options.pop("clock", None)
     unknown = set(options) - {"config"}
     if unknown:
         raise DexemgError(f"unknown synthetic source options {sorted(unknown)}")
-    config = options.get("config") or SynthConfig(
-        duration_s=3600.0, **parse_synthetic_argument(argument)
+    config = options.get("config") or load_synth_config(
+        None, duration_s=3600.0, **parse_synthetic_argument(argument)
     )
     return SyntheticSource(kind, config, clock=clock, name=f"synthetic:{argument}".rstrip(":"))

@@ -10,18 +10,25 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from annotated_types import Interval, Len
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.toml_config import Loc, load
+
+Width = Annotated[int, Interval(ge=1, le=8192)]  # channels or features of a layer
+Kernel = Annotated[int, Interval(ge=1, le=1024)]  # samples (or feature frames) of a kernel
+Stride = Annotated[int, Interval(ge=1, le=64)]
 
 
 @dataclass(frozen=True)
 class ConvSpec:
     """One causal Conv1d block of the featuriser: `out_channels`, `kernel`, `stride` (samples)."""
 
-    out_channels: int
-    kernel: int
-    stride: int
+    out_channels: Width
+    kernel: Kernel
+    stride: Stride
 
 
 @dataclass(frozen=True)
@@ -32,12 +39,12 @@ class TdsStageSpec:
     LayerNorm, a two-layer feed-forward block and a LayerNorm, each with a residual connection.
     """
 
-    features: int
-    channels: int
-    conv_kernel: int
-    conv_stride: int
-    blocks: int
-    block_kernel: int
+    features: Width
+    channels: Width
+    conv_kernel: Kernel
+    conv_stride: Stride
+    blocks: Annotated[int, Interval(ge=0, le=64)]
+    block_kernel: Kernel
 
 
 def _default_convs() -> tuple[ConvSpec, ...]:
@@ -73,30 +80,26 @@ class ModelConfig:
     output pose, the carried-state variant).
     """
 
-    channels: int = 8
-    joints: int = 22
-    emg_rate_hz: float = 500.0
-    pose_rate_hz: float = 50.0
-    window_samples: int = 400
-    convs: tuple[ConvSpec, ...] = field(default_factory=_default_convs)
-    tds: tuple[TdsStageSpec, ...] = field(default_factory=_default_tds)
-    lstm_hidden: int = 128
-    lstm_layers: int = 2
-    mlp_hidden: int = 128
-    velocity_scale: float = 0.01
-    stream_hop_frames: int = 0
-    stream_start: str = "rest"
+    channels: Annotated[int, Interval(ge=1, le=256)] = 8
+    joints: Annotated[int, Interval(ge=1, le=256)] = 22
+    emg_rate_hz: Annotated[float, Interval(ge=1.0, le=100_000.0)] = 500.0
+    pose_rate_hz: Annotated[float, Interval(ge=1.0, le=10_000.0)] = 50.0
+    window_samples: Annotated[int, Interval(ge=1, le=200_000)] = 400
+    convs: Annotated[tuple[ConvSpec, ...], Len(1, 16)] = field(default_factory=_default_convs)
+    tds: Annotated[tuple[TdsStageSpec, ...], Len(1, 16)] = field(default_factory=_default_tds)
+    lstm_hidden: Width = 128
+    lstm_layers: Annotated[int, Interval(ge=1, le=16)] = 2
+    mlp_hidden: Annotated[int, Interval(ge=0, le=8192)] = 128
+    velocity_scale: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.01
+    stream_hop_frames: Annotated[int, Interval(ge=0, le=100_000)] = 0
+    stream_start: Literal["rest", "estimate"] = "rest"
     stream_carry: bool = False
 
     def __post_init__(self) -> None:
+        """Rules between fields (each field's own type and range is checked on load)."""
         def bad(msg: str) -> DexemgError:
             return DexemgError(f"invalid model config: {msg}")
 
-        for name in ("channels", "joints", "window_samples", "lstm_hidden", "lstm_layers"):
-            if int(getattr(self, name)) < 1:
-                raise bad(f"{name} must be ≥ 1, got {getattr(self, name)}")
-        if self.emg_rate_hz <= 0 or self.pose_rate_hz <= 0:
-            raise bad("emg_rate_hz and pose_rate_hz must be positive")
         ratio = self.emg_rate_hz / self.pose_rate_hz
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise bad(
@@ -131,8 +134,6 @@ class ModelConfig:
                 f"stream_hop_frames {self.stream_hop_frames} must divide the {self.window_frames} "
                 f"window frames and be a multiple of {self.frames_per_feature} (or 0)"
             )
-        if self.stream_start not in ("rest", "estimate"):
-            raise bad(f"stream_start must be 'rest' or 'estimate', got {self.stream_start!r}")
 
     @property
     def samples_per_frame(self) -> int:
@@ -192,28 +193,20 @@ class ModelConfig:
         return dataclasses.asdict(self)
 
     @staticmethod
-    def from_dict(data: dict[str, Any]) -> ModelConfig:
-        """Build from a plain dict (TOML table or checkpoint); unknown keys are an error."""
+    def from_dict(data: dict[str, Any], source: str = "model config", where: Loc = ()
+                  ) -> ModelConfig:
+        """Build from a plain dict (a TOML table or a checkpoint's record), validated.
+
+        `preset` (optional) names the starting point; the other keys replace its values.
+        source / where: the file and the table's position in it, for error messages.
+        """
         data = dict(data)
-        preset = data.pop("preset", None)
-        if preset is not None and preset not in PRESETS:
-            raise DexemgError(f"unknown model preset {preset!r}; choose from {sorted(PRESETS)}")
-        base = PRESETS[preset].to_dict() if preset else ModelConfig().to_dict()
-        known = {f.name for f in dataclasses.fields(ModelConfig)}
-        unknown = set(data) - known
-        if unknown:
-            raise DexemgError(f"unknown model config keys: {', '.join(sorted(unknown))}")
-        base.update(data)
-        try:
-            base["convs"] = tuple(
-                c if isinstance(c, ConvSpec) else ConvSpec(**c) for c in base["convs"]
-            )
-            base["tds"] = tuple(
-                t if isinstance(t, TdsStageSpec) else TdsStageSpec(**t) for t in base["tds"]
-            )
-            return ModelConfig(**base)
-        except TypeError as exc:
-            raise DexemgError(f"invalid model config: {exc}") from None
+        preset = data.pop("preset", "default")
+        if not isinstance(preset, str) or preset not in PRESETS:
+            names = ", ".join(f'"{p}"' for p in PRESETS)
+            raise DexemgError(f"{source}: {'.'.join(map(str, (*where, 'preset')))} = "
+                              f"{preset!r}: expected one of {names}")
+        return load(ModelConfig, {**PRESETS[preset].to_dict(), **data}, source, where)
 
 
 EMG2POSE_PRESET = ModelConfig(

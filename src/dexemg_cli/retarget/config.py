@@ -1,24 +1,31 @@
 """Retarget configuration: which robot, which glove layout, which keypoint drives which frame.
 
-A config is a frozen dataclass loaded from TOML and validated on load; every field has a
-documented default. Robot frame names may contain `{side}` (filled with the session's hand side),
-so one config serves both hands. Names are checked against the robot and the skeleton when the
-retargeter is built (`resolve`), and a wrong name lists the valid ones.
+A config is a frozen dataclass loaded from TOML and validated on load (types and ranges by the
+typed loader, `toml_config.load`, over the dataclasses below that mirror the file's tables);
+every field has a documented default. Robot frame names may contain `{side}` (filled with the
+session's hand side), so one config serves both hands. Names are checked against the robot and
+the skeleton when the retargeter is built (`resolve`), and a wrong name lists the valid ones.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from annotated_types import Interval, MinLen
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.toml_config import read_toml
+from dexemg_cli.toml_config import load, read_toml
 
 CONFIG_PACKAGE = "dexemg_cli.retarget.configs"
+Angle_rad = Annotated[float, Interval(ge=-math.tau, le=math.tau)]
+Offset_m = Annotated[float, Interval(ge=-1.0, le=1.0)]
+Iterations = Annotated[int, Interval(ge=1, le=10_000)]
 
 
 @dataclass(frozen=True)
@@ -27,7 +34,7 @@ class Pair:
 
     human: tuple[str, ...]
     robot: str
-    weight: float = 1.0
+    weight: Annotated[float, Interval(gt=0.0, le=1e6)] = 1.0
 
 
 @dataclass(frozen=True)
@@ -36,10 +43,18 @@ class ScaleConfig:
     segment lengths of `robot_chain` (robot at q = 0) to those of `human_chain` (median over the
     session's frames; segment lengths of a rigid chain do not depend on pose)."""
 
-    mode: str = "fixed"
-    value: float = 1.0
+    mode: Literal["fixed", "calibrate"] = "fixed"
+    value: Annotated[float, Interval(gt=0.0, le=100.0)] = 1.0
     human_chain: tuple[str, ...] = ()
     robot_chain: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.mode == "calibrate" and (
+            len(self.human_chain) < 2 or len(self.human_chain) != len(self.robot_chain)
+        ):
+            raise DexemgError(
+                "[scale] calibrate needs human_chain and robot_chain of equal length ≥ 2"
+            )
 
 
 @dataclass(frozen=True)
@@ -56,12 +71,12 @@ class CollisionConfig:
     """
 
     enabled: bool = True
-    margin_m: float = 0.001
-    activation_m: float = 0.01
-    max_pairs: int = 12
-    slack_weight: float = 1.0e6
-    samples: int = 2000
-    keep_within_m: float = 0.02
+    margin_m: Annotated[float, Interval(ge=0.0, le=0.05)] = 0.001
+    activation_m: Annotated[float, Interval(gt=0.0, le=0.2)] = 0.01
+    max_pairs: Annotated[int, Interval(ge=1, le=1000)] = 12
+    slack_weight: Annotated[float, Interval(gt=0.0, le=1e12)] = 1.0e6
+    samples: Annotated[int, Interval(ge=1, le=1_000_000)] = 2000
+    keep_within_m: Annotated[float, Interval(gt=0.0, le=0.5)] = 0.02
 
 
 @dataclass(frozen=True)
@@ -80,15 +95,15 @@ class SolverConfig:
     repair_iterations: extra solves with doubled margin for a frame found in collision.
     """
 
-    max_iterations: int = 3
-    first_frame_iterations: int = 40
-    tolerance_rad: float = 0.03
-    max_velocity_rad_s: float = 30.0
-    previous_frame_weight: float = 0.5
-    step_damping: float = 200.0
-    max_step_rad: float = 0.5
-    repair_iterations: int = 6
-    osqp_eps: float = 1e-3
+    max_iterations: Iterations = 3
+    first_frame_iterations: Iterations = 40
+    tolerance_rad: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.03
+    max_velocity_rad_s: Annotated[float, Interval(gt=0.0, le=1000.0)] = 30.0
+    previous_frame_weight: Annotated[float, Interval(ge=0.0, le=1e9)] = 0.5
+    step_damping: Annotated[float, Interval(ge=0.0, le=1e9)] = 200.0
+    max_step_rad: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.5
+    repair_iterations: Annotated[int, Interval(ge=0, le=1000)] = 6
+    osqp_eps: Annotated[float, Interval(gt=0.0, le=1.0)] = 1e-3
 
 
 @dataclass(frozen=True)
@@ -100,14 +115,14 @@ class RetargetConfig:
     joint_order: tuple[str, ...] = ()
     # Pose of the human wrist frame in the robot base frame (URDF roll-pitch-yaw, metres): for
     # hands whose base is not the wrist frame (x radial, y dorsal, z distal).
-    wrist_in_base_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    wrist_in_base_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wrist_in_base_rpy: tuple[Angle_rad, Angle_rad, Angle_rad] = (0.0, 0.0, 0.0)
+    wrist_in_base_xyz_m: tuple[Offset_m, Offset_m, Offset_m] = (0.0, 0.0, 0.0)
     skeleton: str = "manus-25"
     pairs: tuple[Pair, ...] = ()
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
-    smoothing_alpha: float = 1.0
+    smoothing_alpha: Annotated[float, Interval(gt=0.0, le=1.0)] = 1.0  # 1 = no smoothing
     source: str = "<defaults>"
 
     def robot_frames(self, side: str) -> tuple[str, ...]:
@@ -115,146 +130,98 @@ class RetargetConfig:
 
     def with_robot(self, robot: str) -> RetargetConfig:
         """The same config driving another robot (CLI --robot)."""
-        from dataclasses import replace
-
         return replace(self, robot=robot, joint_order=())
 
 
-def _take(table: dict[str, Any], cls: type, where: str) -> dict[str, Any]:
-    """Check a TOML table against a dataclass: unknown keys and wrong types are errors."""
-    known = {f.name: f for f in fields(cls)}
-    out: dict[str, Any] = {}
-    for key, value in table.items():
-        if key not in known:
-            raise DexemgError(
-                f"{where}: unknown key {key!r}; valid keys: {', '.join(sorted(known))}"
-            )
-        default = known[key].default
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise DexemgError(f"{where}.{key} must be true or false, got {value!r}")
-        elif isinstance(default, int) and not isinstance(default, bool):
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise DexemgError(f"{where}.{key} must be an integer, got {value!r}")
-        elif isinstance(default, float):
-            if not isinstance(value, int | float) or isinstance(value, bool):
-                raise DexemgError(f"{where}.{key} must be a number, got {value!r}")
-            value = float(value)
-        elif isinstance(default, str) and not isinstance(value, str):
-            raise DexemgError(f"{where}.{key} must be a string, got {value!r}")
-        elif isinstance(default, tuple):
-            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                raise DexemgError(f"{where}.{key} must be a list of strings, got {value!r}")
-            value = tuple(value)
-        out[key] = value
-    return out
+# ------------------------------------------------------------------- the file's tables
+@dataclass(frozen=True)
+class RobotTable:
+    """[robot]: a built-in hand by `name`, or a `urdf` path (relative to the config file)."""
+
+    name: str | None = None
+    urdf: Annotated[str, MinLen(1)] | None = None
+    package_dirs: tuple[str, ...] = ()
+    joint_order: tuple[str, ...] = ()
+    wrist_in_base_rpy: tuple[Angle_rad, Angle_rad, Angle_rad] = (0.0, 0.0, 0.0)
+    wrist_in_base_xyz_m: tuple[Offset_m, Offset_m, Offset_m] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.name is not None and self.urdf is not None:
+            raise DexemgError("[robot] give either name or urdf, not both")
 
 
-def _positive(where: str, **values: float) -> None:
-    for k, v in values.items():
-        if not v > 0:
-            raise DexemgError(f"{where}.{k} must be > 0, got {v}")
+@dataclass(frozen=True)
+class HumanTable:
+    """[human]: the glove skeleton layout."""
+
+    skeleton: str = "manus-25"
+
+
+@dataclass(frozen=True)
+class PairTable:
+    """[[pairs]]: `human` is one keypoint name or a list of names (their mean)."""
+
+    human: Annotated[str, MinLen(1)] | Annotated[tuple[str, ...], MinLen(1)]
+    robot: Annotated[str, MinLen(1)]
+    weight: Annotated[float, Interval(gt=0.0, le=1e6)] = 1.0
+
+
+@dataclass(frozen=True)
+class SmoothingTable:
+    """[smoothing]: exponential smoothing of the keypoint targets."""
+
+    alpha: Annotated[float, Interval(gt=0.0, le=1.0)] = 1.0  # 1 = no smoothing
+
+
+@dataclass(frozen=True)
+class RetargetFile:
+    """A retarget TOML document, table by table."""
+
+    pairs: Annotated[tuple[PairTable, ...], MinLen(1)]
+    robot: RobotTable = field(default_factory=RobotTable)
+    human: HumanTable = field(default_factory=HumanTable)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    smoothing: SmoothingTable = field(default_factory=SmoothingTable)
+
+
+def _beside(path: str, base_dir: Path | None) -> str:
+    """A path from the config, relative to the config's folder."""
+    p = Path(path)
+    return str(base_dir / p) if base_dir is not None and not p.is_absolute() else path
+
+
+def _robot(table: RobotTable, base_dir: Path | None) -> str:
+    """The robot: a built-in name, or the URDF path resolved beside the config."""
+    if table.urdf is not None:
+        return _beside(table.urdf, base_dir)
+    return table.name if table.name is not None else "wave22"
+
+
+def _pair(table: PairTable) -> Pair:
+    human = (table.human,) if isinstance(table.human, str) else table.human
+    return Pair(human, table.robot, table.weight)
 
 
 def parse_config(data: dict[str, Any], source: str = "<dict>", base_dir: Path | None = None
                  ) -> RetargetConfig:
     """Validate a parsed TOML document into a RetargetConfig."""
-    top = {"robot", "human", "pairs", "scale", "collision", "solver", "smoothing"}
-    for key in data:
-        if key not in top:
-            raise DexemgError(f"{source}: unknown section {key!r}; valid: {', '.join(sorted(top))}")
-    robot_t = data.get("robot", {})
-    if not isinstance(robot_t, dict):
-        raise DexemgError(f"{source}: [robot] must be a table")
-    allowed = {"name", "urdf", "package_dirs", "joint_order", "wrist_in_base_rpy",
-               "wrist_in_base_xyz_m"}
-    for key in robot_t:
-        if key not in allowed:
-            raise DexemgError(f"{source}: [robot] unknown key {key!r}; valid: {sorted(allowed)}")
-    if "name" in robot_t and "urdf" in robot_t:
-        raise DexemgError(f"{source}: [robot] give either name or urdf, not both")
-    robot = robot_t.get("name", "wave22")
-    if "urdf" in robot_t:
-        urdf = Path(str(robot_t["urdf"]))
-        if not urdf.is_absolute() and base_dir is not None:
-            urdf = base_dir / urdf
-        robot = str(urdf)
-    package_dirs = tuple(
-        str(base_dir / d) if base_dir is not None and not Path(d).is_absolute() else str(d)
-        for d in robot_t.get("package_dirs", [])
-    )
-    joint_order = tuple(str(n) for n in robot_t.get("joint_order", []))
-    pose = {}
-    for key in ("wrist_in_base_rpy", "wrist_in_base_xyz_m"):
-        v = robot_t.get(key, [0.0, 0.0, 0.0])
-        if (not isinstance(v, list) or len(v) != 3
-                or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
-            raise DexemgError(f"{source}: [robot].{key} must be a list of 3 numbers, got {v!r}")
-        pose[key] = tuple(float(x) for x in v)
-    human_t = data.get("human", {})
-    skeleton = human_t.get("skeleton", "manus-25") if isinstance(human_t, dict) else None
-    if not isinstance(skeleton, str) or set(human_t) - {"skeleton"}:
-        raise DexemgError(f"{source}: [human] takes one key, skeleton = \"manus-25\"")
-    pairs_t = data.get("pairs", [])
-    if not isinstance(pairs_t, list) or not pairs_t:
+    if data.get("pairs", []) == []:
         raise DexemgError(f"{source}: needs at least one [[pairs]] entry (human, robot, weight)")
-    pairs = []
-    for i, p in enumerate(pairs_t):
-        where = f"{source}: pairs[{i}]"
-        if not isinstance(p, dict) or "human" not in p or "robot" not in p:
-            raise DexemgError(f"{where} needs human = \"keypoint\" and robot = \"frame\"")
-        extra = set(p) - {"human", "robot", "weight"}
-        if extra:
-            raise DexemgError(f"{where}: unknown key(s) {sorted(extra)}; use human, robot, weight")
-        human = p["human"]
-        human = (human,) if isinstance(human, str) else tuple(human)
-        if not human or not all(isinstance(h, str) for h in human):
-            raise DexemgError(f"{where}.human must be a keypoint name or a list of names")
-        weight = p.get("weight", 1.0)
-        if not isinstance(weight, int | float) or isinstance(weight, bool) or weight <= 0:
-            raise DexemgError(f"{where}.weight must be a positive number, got {weight!r}")
-        pairs.append(Pair(human, str(p["robot"]), float(weight)))
-    scale = ScaleConfig(**_take(data.get("scale", {}), ScaleConfig, f"{source}: [scale]"))
-    if scale.mode not in ("fixed", "calibrate"):
-        raise DexemgError(f"{source}: [scale].mode must be 'fixed' or 'calibrate'")
-    if scale.mode == "calibrate" and (
-        len(scale.human_chain) < 2 or len(scale.human_chain) != len(scale.robot_chain)
-    ):
-        raise DexemgError(
-            f"{source}: [scale] calibrate needs human_chain and robot_chain of equal length ≥ 2"
-        )
-    _positive(f"{source}: [scale]", value=scale.value)
-    collision = CollisionConfig(
-        **_take(data.get("collision", {}), CollisionConfig, f"{source}: [collision]")
-    )
-    _positive(f"{source}: [collision]", activation_m=collision.activation_m,
-              max_pairs=collision.max_pairs, slack_weight=collision.slack_weight,
-              samples=collision.samples, keep_within_m=collision.keep_within_m)
-    if collision.margin_m < 0:
-        raise DexemgError(f"{source}: [collision].margin_m must be ≥ 0")
-    solver = SolverConfig(**_take(data.get("solver", {}), SolverConfig, f"{source}: [solver]"))
-    _positive(f"{source}: [solver]", max_iterations=solver.max_iterations,
-              first_frame_iterations=solver.first_frame_iterations,
-              tolerance_rad=solver.tolerance_rad, max_velocity_rad_s=solver.max_velocity_rad_s,
-              max_step_rad=solver.max_step_rad, osqp_eps=solver.osqp_eps)
-    if solver.previous_frame_weight < 0 or solver.step_damping < 0:
-        raise DexemgError(f"{source}: [solver] weights must be ≥ 0")
-    smoothing_t = data.get("smoothing", {})
-    alpha = smoothing_t.get("alpha", 1.0) if isinstance(smoothing_t, dict) else None
-    if not isinstance(alpha, int | float) or not 0 < alpha <= 1:
-        raise DexemgError(f"{source}: [smoothing].alpha must be in (0, 1] (1 = no smoothing)")
+    doc = load(RetargetFile, data, source)
     return RetargetConfig(
-        robot=robot,
-        package_dirs=package_dirs,
-        joint_order=joint_order,
-        wrist_in_base_rpy=pose["wrist_in_base_rpy"],
-        wrist_in_base_xyz_m=pose["wrist_in_base_xyz_m"],
-        skeleton=skeleton,
-        pairs=tuple(pairs),
-        scale=scale,
-        collision=collision,
-        solver=solver,
-        smoothing_alpha=float(alpha),
+        robot=_robot(doc.robot, base_dir),
+        package_dirs=tuple(_beside(d, base_dir) for d in doc.robot.package_dirs),
+        joint_order=doc.robot.joint_order,
+        wrist_in_base_rpy=doc.robot.wrist_in_base_rpy,
+        wrist_in_base_xyz_m=doc.robot.wrist_in_base_xyz_m,
+        skeleton=doc.human.skeleton,
+        pairs=tuple(_pair(p) for p in doc.pairs),
+        scale=doc.scale,
+        collision=doc.collision,
+        solver=doc.solver,
+        smoothing_alpha=doc.smoothing.alpha,
         source=source,
     )
 

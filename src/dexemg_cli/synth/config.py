@@ -8,51 +8,60 @@ day every time. A TOML file may set any field (`[synthetic]` table or top level)
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
+
+from annotated_types import Interval, MinLen
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.toml_config import check_keys, read_toml
+from dexemg_cli.toml_config import load, read_toml
 
-BLOCKS: tuple[str, ...] = ("grasp", "rotate", "free", "rest")
+Block = Literal["grasp", "rotate", "free", "rest"]
+BLOCKS: tuple[str, ...] = get_args(Block)
 # Default session start: 2026-01-01T09:00:00Z plus one day per session, so files of the same
 # seed are identical to the byte and sessions of one user sort by date.
 DEFAULT_START_NS = 1_767_258_000 * 1_000_000_000
 DAY_NS = 86_400 * 1_000_000_000
+Rate_hz = Annotated[float, Interval(ge=1.0, le=10_000.0)]
+Seed = Annotated[int, Interval(ge=0, le=2**32 - 1)]
 
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """Parameters of one synthetic session; None means "drawn from user/session/seed"."""
+    """Parameters of one synthetic session; None means "drawn from user/session/seed".
 
-    user: int = 0
-    session: int = 0
-    duration_s: float = 60.0
-    protocol: tuple[str, ...] = ("grasp", "rotate", "free")
+    Each field's type and range is checked by `load_synth_config`; direct construction (code,
+    not a file) checks only the rules between fields.
+    """
+
+    user: Annotated[int, Interval(ge=0, le=1_000_000)] = 0
+    session: Annotated[int, Interval(ge=0, le=100_000)] = 0
+    duration_s: Annotated[float, Interval(gt=0.0, le=86_400.0)] = 60.0
+    protocol: Annotated[tuple[Block, ...], MinLen(1)] = ("grasp", "rotate", "free")
     # seed of everything random within the session; None → 1000 * user + session.
-    seed: int | None = None
+    seed: Seed | None = None
     # armband rotation from the reference placement (electrode 0 over the palmar midline);
     # None → drawn uniformly in 0–45° (one electrode pitch) per session.
-    armband_rotation_deg: float | None = None
-    hand_side: str = "right"
-    emg_rate_hz: float = 500.0
-    emg_channel_count: int = 8
+    armband_rotation_deg: Annotated[float, Interval(ge=-360.0, le=360.0)] | None = None
+    hand_side: Literal["right", "left"] = "right"
+    emg_rate_hz: Annotated[float, Interval(ge=200.0, le=10_000.0)] = 500.0
+    emg_channel_count: Annotated[int, Interval(ge=1, le=64)] = 8
     # samples per /emg/raw message (20 ms at 500 Hz, like a BLE armband packet train).
-    emg_chunk_samples: int = 10
-    glove_rate_hz: float = 90.0
-    wrist_rate_hz: float = 100.0
-    mains_hz: float = 50.0
+    emg_chunk_samples: Annotated[int, Interval(ge=1, le=1000)] = 10
+    glove_rate_hz: Rate_hz = 90.0  # at most the EMG rate
+    wrist_rate_hz: Rate_hz = 100.0  # at most the EMG rate
+    mains_hz: Annotated[float, Interval(ge=50.0, le=60.0)] = 50.0  # 50 or 60
     # electromechanical delay (EMG → force); None → drawn per user in 40–90 ms.
-    electromechanical_delay_s: float | None = None
+    electromechanical_delay_s: Annotated[float, Interval(ge=0.0, le=0.2)] | None = None
     # glove keypoint noise, RMS per point (m); None → drawn per session in 2–4 mm.
-    keypoint_noise_m: float | None = None
+    keypoint_noise_m: Annotated[float, Interval(ge=0.0, le=0.05)] | None = None
     # probability that a glove frame is lost (frames are lost in short bursts).
-    glove_drop_prob: float = 0.005
+    glove_drop_prob: Annotated[float, Interval(ge=0.0, lt=0.5)] = 0.005
     # session start on the host clock; None → DEFAULT_START_NS + session days.
-    start_ns: int | None = None
+    start_ns: Annotated[int, Interval(ge=0, le=2**63 - 1)] | None = None
     # seed of the synthetic population (anatomy of every user).
-    population_seed: int = 0
+    population_seed: Seed = 0
 
     def __post_init__(self) -> None:
         # accept "grasp,free" and lists as well as tuples
@@ -79,56 +88,41 @@ class SynthConfig:
 
 
 def _validate(c: SynthConfig) -> None:
+    """Rules between fields, and the choices code could get wrong without a file."""
     def bad(msg: str) -> None:
         raise DexemgError(f"invalid synthetic config: {msg}")
 
-    if not isinstance(c.user, int) or c.user < 0:
-        bad(f"user must be a non-negative integer, got {c.user!r}")
-    if not isinstance(c.session, int) or c.session < 0:
-        bad(f"session must be a non-negative integer, got {c.session!r}")
-    if not 0.0 < float(c.duration_s) <= 24 * 3600:
-        bad(f"duration_s must be in (0, 86400] s, got {c.duration_s}")
-    if not isinstance(c.protocol, tuple) or not c.protocol:
+    if not c.protocol:
         bad("protocol must name at least one block")
     unknown = [b for b in c.protocol if b not in BLOCKS]
     if unknown:
         names = ", ".join(map(repr, unknown))
         bad(f"unknown protocol block(s) {names}; valid: {', '.join(BLOCKS)}")
-    if c.seed is not None and (not isinstance(c.seed, int) or c.seed < 0):
-        bad(f"seed must be a non-negative integer, got {c.seed!r}")
-    if c.armband_rotation_deg is not None and not -360.0 <= c.armband_rotation_deg <= 360.0:
-        bad(f"armband_rotation_deg must be within ±360°, got {c.armband_rotation_deg}")
-    if c.hand_side not in ("right", "left"):
-        bad(f"hand_side must be 'right' or 'left', got {c.hand_side!r}")
-    if not 200.0 <= c.emg_rate_hz <= 10_000.0:
-        bad(f"emg_rate_hz must be in 200–10000 Hz, got {c.emg_rate_hz}")
-    if not 1 <= c.emg_channel_count <= 64:
-        bad(f"emg_channel_count must be 1–64, got {c.emg_channel_count}")
-    if not 1 <= c.emg_chunk_samples <= 1000:
-        bad(f"emg_chunk_samples must be 1–1000, got {c.emg_chunk_samples}")
     for name in ("glove_rate_hz", "wrist_rate_hz"):
         rate = getattr(c, name)
-        if not 1.0 <= rate <= c.emg_rate_hz:
-            bad(f"{name} must be between 1 Hz and the EMG rate, got {rate}")
+        if rate > c.emg_rate_hz:
+            bad(f"{name} = {rate:g} must not exceed emg_rate_hz = {c.emg_rate_hz:g}")
     if c.mains_hz not in (50.0, 60.0):
         bad(f"mains_hz must be 50 or 60, got {c.mains_hz}")
-    if c.electromechanical_delay_s is not None and not 0.0 <= c.electromechanical_delay_s <= 0.2:
-        bad(f"electromechanical_delay_s must be in 0–0.2 s, got {c.electromechanical_delay_s}")
-    if c.keypoint_noise_m is not None and not 0.0 <= c.keypoint_noise_m <= 0.05:
-        bad(f"keypoint_noise_m must be in 0–0.05 m, got {c.keypoint_noise_m}")
-    if not 0.0 <= c.glove_drop_prob < 0.5:
-        bad(f"glove_drop_prob must be in [0, 0.5), got {c.glove_drop_prob}")
 
 
 def load_synth_config(path: str | Path | None = None, **overrides: Any) -> SynthConfig:
-    """Read a TOML file (optional) and apply keyword overrides (None values are ignored)."""
+    """Read a TOML file (optional; a `[synthetic]` table or top-level keys) and apply keyword
+    overrides (None values are ignored); the file and the overrides are validated."""
     data: dict[str, Any] = {}
+    source = "command line"
     if path is not None:
         raw = read_toml(path, "synthetic config")
-        data = dict(raw.get("synthetic", raw))
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    check_keys(data, (f.name for f in fields(SynthConfig)), "synthetic config")
-    try:
-        return SynthConfig(**data)
-    except TypeError as exc:
-        raise DexemgError(f"invalid synthetic config: {exc}") from None
+        data, where = raw, ()
+        if "synthetic" in raw:
+            data, where = raw["synthetic"], ("synthetic",)
+            outside = sorted(set(raw) - {"synthetic"})
+            if outside or not isinstance(data, dict):
+                raise DexemgError(f"synthetic config {path}: with a [synthetic] table, every key "
+                                  f"goes inside it (outside: {', '.join(outside) or 'synthetic'})")
+        load(SynthConfig, data, f"synthetic config {path}", where)
+        source = f"synthetic config {path} with options"
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if isinstance(given.get("protocol"), str):
+        given["protocol"] = [p.strip() for p in given["protocol"].split(",") if p.strip()]
+    return load(SynthConfig, {**data, **given}, source)

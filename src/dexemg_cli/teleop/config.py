@@ -1,79 +1,110 @@
 """Teleoperation settings as frozen dataclasses, loaded from TOML and validated on load.
 
-Every field has a documented default; `load_config(path)` reads a TOML file with the sections
-`[loop]`, `[safety]`, `[watchdog]`, `[signal]` and `[wrist]` (all optional).
+Every field has a documented default and allowed range; `load_config(path)` reads a TOML file
+with the sections `[loop]`, `[safety]`, `[watchdog]`, `[signal]` and `[wrist]` (all optional).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+from annotated_types import Interval
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.toml_config import check_keys, read_toml
+from dexemg_cli.toml_config import load, read_toml
 
 Mode = Literal["stream", "window"]
+Position_m = Annotated[float, Interval(ge=-10.0, le=10.0)]
+QuatComponent = Annotated[float, Interval(ge=-1.0, le=1.0)]
+Velocity_rad_s = Annotated[float, Interval(gt=0.0, le=1e6)]
+Acceleration_rad_s2 = Annotated[float, Interval(gt=0.0, le=1e9)]
 
 
 @dataclass(frozen=True)
 class LoopConfig:
     """The fixed-rate control loop."""
 
-    rate_hz: float = 50.0  # control ticks per second (one command per tick)
+    rate_hz: Annotated[float, Interval(ge=1.0, le=1000.0)] = 50.0  # ticks (commands) per second
     # "stream": state carried, constant work per tick; "window": the published sliding window
     mode: Mode = "stream"
     # m in w_i = exp(-m·i) over past frames; 0 = off, larger m = less smoothing
-    smoothing: float = 0.0
-    threads: int = 0  # torch intra-op threads; 0 = chosen for the machine (see loop.choose_threads)
-    stats_flush_s: float = 1.0  # how often buffered log records are written to the MCAP log
+    smoothing: Annotated[float, Interval(ge=0.0, le=100.0)] = 0.0
+    # torch intra-op threads; 0 = chosen for the machine (see loop.choose_threads)
+    threads: Annotated[int, Interval(ge=0, le=256)] = 0
+    # how often buffered log records are written to the MCAP log
+    stats_flush_s: Annotated[float, Interval(gt=0.0, le=60.0)] = 1.0
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
     """Per-joint motion bounds applied to every command after the joint-limit clamp."""
 
-    max_velocity_rad_s: float = 6.0  # |q̇| bound, every joint
-    max_acceleration_rad_s2: float = 150.0  # |q̈| bound, every joint
-    velocity_overrides_rad_s: dict[str, float] = field(default_factory=dict)  # joint → bound
-    acceleration_overrides_rad_s2: dict[str, float] = field(default_factory=dict)
+    max_velocity_rad_s: Velocity_rad_s = 6.0  # |q̇| bound, every joint
+    max_acceleration_rad_s2: Acceleration_rad_s2 = 150.0  # |q̈| bound, every joint
+    # joint name → its own bound, replacing the one above for that joint
+    velocity_overrides_rad_s: dict[str, Velocity_rad_s] = field(default_factory=dict)
+    acceleration_overrides_rad_s2: dict[str, Acceleration_rad_s2] = field(default_factory=dict)
     collision_check: bool = True  # project each command through the self-collision QP
-    limit_margin_rad: float = 0.0  # keep this far inside the URDF limits
+    # keep this far inside the URDF limits
+    limit_margin_rad: Annotated[float, Interval(ge=0.0, le=0.5)] = 0.0
 
 
 @dataclass(frozen=True)
 class WatchdogConfig:
     """What happens when EMG stops arriving."""
 
-    hold_after_s: float = 0.1  # EMG stalled this long → hold the pose
-    rest_after_s: float = 1.0  # stalled this long → move slowly to the rest pose
-    rest_velocity_rad_s: float = 0.5  # joint speed while relaxing to rest
+    hold_after_s: Annotated[float, Interval(gt=0.0, le=60.0)] = 0.1  # stalled this long → hold
+    # stalled this long → move slowly to the rest pose (must exceed hold_after_s)
+    rest_after_s: Annotated[float, Interval(gt=0.0, le=600.0)] = 1.0
+    # joint speed while relaxing to rest
+    rest_velocity_rad_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.5
 
 
 @dataclass(frozen=True)
 class SignalConfig:
     """Per-channel signal checks shown in the panel (warnings, never stops)."""
 
-    window_samples: int = 256  # samples per channel the checks look at (~0.5 s at 500 Hz)
-    flat_std_uV: float = 0.5  # below this standard deviation a channel counts as flat (lead off)
-    full_scale_uV: float = 0.0  # ADC full scale; 0 = detect clipping as a plateau at the peak
-    saturation_fraction: float = 0.02  # this share of samples at full scale → saturated
-    mains_fraction: float = 0.5  # this share of power at 50/60 Hz and harmonics → mains overload
+    # samples per channel the checks look at (~0.5 s at 500 Hz)
+    window_samples: Annotated[int, Interval(ge=32, le=65_536)] = 256
+    # below this standard deviation a channel counts as flat (lead off)
+    flat_std_uV: Annotated[float, Interval(ge=0.0, le=1e4)] = 0.5
+    # ADC full scale; 0 = detect clipping as a plateau at the peak
+    full_scale_uV: Annotated[float, Interval(ge=0.0, le=1e7)] = 0.0
+    # this share of samples at full scale → saturated
+    saturation_fraction: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.02
+    # this share of power at 50/60 Hz and harmonics → mains overload
+    mains_fraction: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.5
 
 
 @dataclass(frozen=True)
 class WristConfig:
-    """Tracker pose → robot hand base pose."""
+    """Tracker pose → robot hand base pose (positions in metres, quaternions x, y, z, w)."""
 
-    tracker_to_hand_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # hand origin in tracker
-    tracker_to_hand_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
-    home_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.3)  # hand base at calibration, world
-    home_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    # hand origin in the tracker frame
+    tracker_to_hand_xyz_m: tuple[Position_m, Position_m, Position_m] = (0.0, 0.0, 0.0)
+    tracker_to_hand_xyzw: tuple[QuatComponent, QuatComponent, QuatComponent, QuatComponent] = (
+        0.0, 0.0, 0.0, 1.0)
+    # hand base at calibration, world frame
+    home_xyz_m: tuple[Position_m, Position_m, Position_m] = (0.0, 0.0, 0.3)
+    home_xyzw: tuple[QuatComponent, QuatComponent, QuatComponent, QuatComponent] = (
+        0.0, 0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for name in ("tracker_to_hand_xyzw", "home_xyzw"):
+            q = getattr(self, name)
+            if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-3:
+                raise DexemgError(f"wrist.{name} = {list(q)} must be a unit "
+                                  "quaternion x, y, z, w")
 
 
 @dataclass(frozen=True)
 class TeleopConfig:
+    """The whole teleop configuration, one field per TOML table."""
+
     loop: LoopConfig = field(default_factory=LoopConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
@@ -81,71 +112,23 @@ class TeleopConfig:
     wrist: WristConfig = field(default_factory=WristConfig)
 
     def __post_init__(self) -> None:
-        validate(self)
-
-
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise DexemgError(f"teleop config: {name} must be a positive number, got {value!r}")
-
-
-def validate(cfg: TeleopConfig) -> None:
-    """Reject settings that would make the loop unsafe or meaningless."""
-    _positive("loop.rate_hz", cfg.loop.rate_hz)
-    if cfg.loop.mode not in ("stream", "window"):
-        raise DexemgError(
-            f"teleop config: loop.mode must be stream or window, got {cfg.loop.mode!r}")
-    if cfg.loop.smoothing < 0:
-        raise DexemgError("teleop config: loop.smoothing must be ≥ 0")
-    if cfg.loop.threads < 0:
-        raise DexemgError("teleop config: loop.threads must be ≥ 0")
-    _positive("loop.stats_flush_s", cfg.loop.stats_flush_s)
-    _positive("safety.max_velocity_rad_s", cfg.safety.max_velocity_rad_s)
-    _positive("safety.max_acceleration_rad_s2", cfg.safety.max_acceleration_rad_s2)
-    for name, table in (("velocity", cfg.safety.velocity_overrides_rad_s),
-                        ("acceleration", cfg.safety.acceleration_overrides_rad_s2)):
-        for joint, value in table.items():
-            _positive(f"safety.{name}_overrides.{joint}", value)
-    if cfg.safety.limit_margin_rad < 0:
-        raise DexemgError("teleop config: safety.limit_margin_rad must be ≥ 0")
-    _positive("watchdog.hold_after_s", cfg.watchdog.hold_after_s)
-    _positive("watchdog.rest_after_s", cfg.watchdog.rest_after_s)
-    _positive("watchdog.rest_velocity_rad_s", cfg.watchdog.rest_velocity_rad_s)
-    if cfg.watchdog.rest_after_s <= cfg.watchdog.hold_after_s:
-        raise DexemgError("teleop config: watchdog.rest_after_s must exceed hold_after_s")
-    if cfg.signal.window_samples < 32:
-        raise DexemgError("teleop config: signal.window_samples must be ≥ 32")
-    if len(cfg.wrist.tracker_to_hand_xyz_m) != 3 or len(cfg.wrist.home_xyz_m) != 3:
-        raise DexemgError("teleop config: wrist positions need 3 values (x, y, z) in metres")
-    for name in ("tracker_to_hand_xyzw", "home_xyzw"):
-        q = getattr(cfg.wrist, name)
-        if len(q) != 4 or abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-3:
-            raise DexemgError(f"teleop config: wrist.{name} must be a unit quaternion x, y, z, w")
-
-
-_SECTIONS = {"loop": LoopConfig, "safety": SafetyConfig, "watchdog": WatchdogConfig,
-             "signal": SignalConfig, "wrist": WristConfig}
-
-
-def _section(cls: type, name: str, table: dict[str, Any]) -> Any:
-    check_keys(table, (f.name for f in fields(cls)), f"teleop config [{name}]")
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
-    return cls(**values)
+        if self.watchdog.rest_after_s <= self.watchdog.hold_after_s:
+            raise DexemgError(
+                f"watchdog.rest_after_s = {self.watchdog.rest_after_s:g} must exceed "
+                f"hold_after_s = {self.watchdog.hold_after_s:g}")
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> TeleopConfig:
-    """Defaults, then the TOML file (if any), then `overrides` given as section__field=value."""
-    sections: dict[str, Any] = {}
+    """Defaults, then the TOML file (if any), then `overrides` given as section__field=value
+    (None = not given); both the file and the overrides are validated."""
+    cfg = TeleopConfig()
     if path is not None:
-        data = read_toml(path, "teleop config")
-        unknown = sorted(set(data) - set(_SECTIONS))
-        if unknown:
-            raise DexemgError(f"teleop config {path}: unknown section(s) {', '.join(unknown)}")
-        sections = {name: _section(_SECTIONS[name], name, data[name]) for name in data}
-    cfg = TeleopConfig(**sections)
-    for key, value in overrides.items():
-        if value is None:
-            continue
+        cfg = load(TeleopConfig, read_toml(path, "teleop config"), f"teleop config {path}")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if not given:
+        return cfg
+    table = dataclasses.asdict(cfg)
+    for key, value in given.items():
         section, _, name = key.partition("__")
-        cfg = replace(cfg, **{section: replace(getattr(cfg, section), **{name: value})})
-    return cfg
+        table[section][name] = value
+    return load(TeleopConfig, table, "command line")

@@ -14,11 +14,16 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from annotated_types import Interval
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.config import ModelConfig
-from dexemg_cli.toml_config import check_keys, read_toml
+from dexemg_cli.toml_config import load, read_toml
+
+Epochs = Annotated[int, Interval(ge=0, le=100_000)]  # a count of epochs; 0 = never
+Weight = Annotated[float, Interval(ge=0.0, le=1e6)]
 
 
 @dataclass(frozen=True)
@@ -33,11 +38,11 @@ class DataConfig:
     with a single session). cache: keep decoded arrays under OUT/cache as .npy files.
     """
 
-    max_label_gap_s: float = 0.1
+    max_label_gap_s: Annotated[float, Interval(gt=0.0, le=60.0)] = 0.1
     mask_held: bool = True
     mask_in_collision: bool = True
-    val_fraction: float = 0.2
-    val_mode: str = "session"
+    val_fraction: Annotated[float, Interval(ge=0.0, lt=1.0)] = 0.2
+    val_mode: Literal["session", "time"] = "session"
     cache: bool = True
 
 
@@ -51,10 +56,10 @@ class AugmentConfig:
     EMG shifted against labels by up to ± this many samples.
     """
 
-    rotation_channels: float = 1.0
-    amplitude_log_std: float = 0.1
-    noise_std: float = 0.05
-    time_shift_samples: int = 5
+    rotation_channels: Annotated[float, Interval(ge=0.0, le=256.0)] = 1.0
+    amplitude_log_std: Annotated[float, Interval(ge=0.0, le=5.0)] = 0.1
+    noise_std: Annotated[float, Interval(ge=0.0, le=100.0)] = 0.05
+    time_shift_samples: Annotated[int, Interval(ge=0, le=100_000)] = 5
 
 
 @dataclass(frozen=True)
@@ -69,19 +74,19 @@ class OptimConfig:
     forward kinematics of the wave22 hand; 0 = angle L1 only; emg2pose's 0.01/mm is 10),
     seed, threads (torch CPU threads per process; 0 = one per core, at most 2)."""
 
-    epochs: int = 30
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    grad_clip: float = 1.0
-    patience: int = 20
-    lr_patience: int = 5
-    windows_per_epoch: int = 0
-    truth_start_prob: float = 0.3
-    start_noise_rad: float = 0.05
-    fingertip_weight: float = 0.0
-    seed: int = 0
-    threads: int = 0
+    epochs: Annotated[int, Interval(ge=1, le=100_000)] = 30
+    batch_size: Annotated[int, Interval(ge=1, le=65_536)] = 32
+    lr: Annotated[float, Interval(gt=0.0, le=10.0)] = 1e-3
+    weight_decay: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.0
+    grad_clip: Weight = 1.0  # 0 = no clipping
+    patience: Epochs = 20
+    lr_patience: Epochs = 5
+    windows_per_epoch: Annotated[int, Interval(ge=0, le=100_000_000)] = 0
+    truth_start_prob: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.3
+    start_noise_rad: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.05
+    fingertip_weight: Weight = 0.0
+    seed: Annotated[int, Interval(ge=0, le=2**32 - 1)] = 0
+    threads: Annotated[int, Interval(ge=0, le=256)] = 0
 
 
 @dataclass(frozen=True)
@@ -89,77 +94,51 @@ class RidgeConfig:
     """Ridge baseline: RMS + waveform length over window_s, stacked at `lags` lags lag_s apart,
     L2 penalty alpha on standardised features."""
 
-    window_s: float = 0.2
-    lags: int = 4
-    lag_s: float = 0.1
-    alpha: float = 1.0
+    window_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.2
+    lags: Annotated[int, Interval(ge=1, le=100)] = 4
+    lag_s: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.1
+    alpha: Annotated[float, Interval(ge=0.0, le=1e12)] = 1.0
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """A whole `train.toml`: one field per table (each field's type and range is checked on
+    load, see `load_train_config`)."""
+
     model: ModelConfig = field(default_factory=ModelConfig)
     data: DataConfig = field(default_factory=DataConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     ridge: RidgeConfig = field(default_factory=RidgeConfig)
 
-    def __post_init__(self) -> None:
-        o, d, a = self.optim, self.data, self.augment
-        checks = [
-            (o.epochs >= 1, "optim.epochs must be ≥ 1"),
-            (o.batch_size >= 1, "optim.batch_size must be ≥ 1"),
-            (o.lr > 0, "optim.lr must be positive"),
-            (o.grad_clip >= 0, "optim.grad_clip must be ≥ 0"),
-            (o.fingertip_weight >= 0, "optim.fingertip_weight must be ≥ 0"),
-            (0 <= o.truth_start_prob <= 1, "optim.truth_start_prob must be in [0, 1]"),
-            (0 <= d.val_fraction < 1, "data.val_fraction must be in [0, 1)"),
-            (d.max_label_gap_s > 0, "data.max_label_gap_s must be positive"),
-            (d.val_mode in ("session", "time"), "data.val_mode must be 'session' or 'time'"),
-            (a.rotation_channels >= 0 and a.amplitude_log_std >= 0 and a.noise_std >= 0
-             and a.time_shift_samples >= 0, "augment values must be ≥ 0"),
-            (self.ridge.alpha >= 0 and self.ridge.lags >= 1 and self.ridge.window_s > 0,
-             "ridge: need alpha ≥ 0, lags ≥ 1, window_s > 0"),
-        ]
-        for ok, msg in checks:
-            if not ok:
-                raise DexemgError(f"invalid training config: {msg}")
-
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     def with_overrides(self, **optim: Any) -> TrainConfig:
-        """A copy with some optim fields replaced (for --epochs, --seed)."""
+        """A copy with some optim fields replaced (for --epochs, --seed), validated."""
         given = {k: v for k, v in optim.items() if v is not None}
-        return dataclasses.replace(self, optim=dataclasses.replace(self.optim, **given))
+        if not given:
+            return self
+        table = self.to_dict()
+        table["optim"].update(given)
+        return config_from_dict(table, "command line")
 
 
-_SECTIONS = {"data": DataConfig, "augment": AugmentConfig, "optim": OptimConfig,
-             "ridge": RidgeConfig}
-
-
-def config_from_dict(raw: dict[str, Any]) -> TrainConfig:
+def config_from_dict(raw: dict[str, Any], source: str = "training config") -> TrainConfig:
     """Validate a parsed TOML document; unknown tables or keys are errors, not ignored."""
-    unknown = set(raw) - set(_SECTIONS) - {"model"}
-    if unknown:
-        raise DexemgError(f"unknown training config tables: {', '.join(sorted(unknown))}")
-    parts: dict[str, Any] = {"model": ModelConfig.from_dict(raw.get("model", {}))}
-    for name, cls in _SECTIONS.items():
-        table = raw.get(name, {})
-        if not isinstance(table, dict):
-            raise DexemgError(f"training config [{name}] must be a table")
-        check_keys(table, (f.name for f in dataclasses.fields(cls)), f"training config [{name}]")
-        try:
-            parts[name] = cls(**table)
-        except TypeError as exc:
-            raise DexemgError(f"invalid [{name}] table: {exc}") from None
-    return TrainConfig(**parts)
+    raw = dict(raw)
+    model = raw.pop("model", {})
+    if not isinstance(model, dict):
+        raise DexemgError(f"{source}: model = {model!r}: expected a table")
+    config = load(TrainConfig, raw, source)
+    return dataclasses.replace(config, model=ModelConfig.from_dict(model, source, ("model",)))
 
 
 def load_train_config(path: str | os.PathLike[str] | None) -> TrainConfig:
     """Read `train.toml` (None = all defaults)."""
     if path is None:
         return TrainConfig()
-    return config_from_dict(read_toml(path, "training config"))
+    return config_from_dict(read_toml(path, "training config"), f"training config {path}")
 
 
 def _toml_value(v: Any) -> str:
