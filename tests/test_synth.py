@@ -33,7 +33,7 @@ def _block(cfg: SynthConfig, seconds: float):
     ("kwargs", "message"),
     [
         ({"protocol": ("grasp", "juggle")}, r'protocol\[1\] = "juggle": expected one of "grasp"'),
-        ({"protocol": ()}, r"protocol = \[\]: expected a list of at least 1"),
+        ({"protocol": ()}, r"protocol = \[\]: expected a non-empty list of values from"),
         ({"duration_s": 0}, r"duration_s = 0: expected a number in \(0, 86400\]"),
         ({"user": -1}, r"user = -1: expected an integer in \[0, "),
         ({"hand_side": "middle"}, "hand_side"),

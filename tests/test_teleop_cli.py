@@ -81,7 +81,7 @@ def test_teleop_bad_checkpoint_and_config(files, tmp_path):
     cfg.write_text("[safety]\nmax_speed = 3\n")
     result = runner.invoke(app, ["teleop", "--model", str(files["ckpt"]), "--emg",
                                  f"replay:{files['session']}", "--config", str(cfg), "--no-panel"])
-    assert result.exit_code == 2 and "unknown key(s) max_speed" in result.output
+    assert result.exit_code == 2 and "unknown key safety.max_speed" in result.output
 
 
 def test_parse_duration():

@@ -191,11 +191,12 @@ def describe(annotation: Any, plural: bool = False) -> str:
         return noun + _range(metadata)
     origin = typing.get_origin(tp)
     if origin is typing.Literal:
-        return "one of " + ", ".join(_toml(v) for v in typing.get_args(tp))
+        choices = ", ".join(_toml(v) for v in typing.get_args(tp))
+        return f"values from {choices}" if plural else f"one of {choices}"
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list{_length(metadata)} of {describe(args[0], plural=True)}"
+            return _list_of(describe(args[0], plural=True), metadata)
         if len(set(args)) == 1:
             return f"a list of {len(args)} {describe(args[0], plural=True)}"
         return f"a list of {len(args)} values ({', '.join(describe(a) for a in args)})"
@@ -237,13 +238,16 @@ def _range(metadata: tuple[Any, ...]) -> str:
     return ""
 
 
-def _length(metadata: tuple[Any, ...]) -> str:
+def _list_of(items: str, metadata: tuple[Any, ...]) -> str:
+    """"a list of numbers", "a non-empty list of tables", "a list of 1 to 16 tables"."""
     lo = next((m.min_length for m in metadata if isinstance(m, at.MinLen | at.Len)), 0)
     hi = next((getattr(m, "max_length", None) for m in metadata
                if isinstance(m, at.MaxLen | at.Len)), None)
     if hi is not None:
-        return f" of {lo} to {hi}"
-    return f" of at least {lo}" if lo else ""
+        return f"a list of {lo} to {hi} {items}"
+    if lo == 1:
+        return f"a non-empty list of {items}"
+    return f"a list of at least {lo} {items}" if lo else f"a list of {items}"
 
 
 def numeric_fields(cls: type, prefix: Loc = ()) -> list[tuple[str, Any]]:
