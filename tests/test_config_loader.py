@@ -7,9 +7,12 @@ import dataclasses
 import os
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from dexemg_cli.cli import app
@@ -20,7 +23,7 @@ from dexemg_cli.retarget.config import load_config as load_retarget
 from dexemg_cli.synth.config import SynthConfig, load_synth_config
 from dexemg_cli.teleop.config import TeleopConfig
 from dexemg_cli.teleop.config import load_config as load_teleop
-from dexemg_cli.toml_config import describe, has_range, load, numeric_fields
+from dexemg_cli.toml_config import _split, describe, has_range, load, numeric_fields
 from dexemg_cli.train.config import TrainConfig, load_train_config
 from tests.conftest import write_small_session
 
@@ -257,3 +260,59 @@ def test_loading_a_config_imports_no_heavy_library():
                             env={**os.environ,
                                  "PYTHONPATH": str(Path(__file__).parents[1] / "src")})
     assert result.returncode == 0, result.stderr
+
+
+def test_the_configuration_reference_is_generated_from_the_code():
+    root = Path(__file__).parents[1]
+    result = subprocess.run([sys.executable, str(root / "scripts" / "config_reference.py"),
+                             "--check"], capture_output=True, text=True,
+                            env={**os.environ, "PYTHONPATH": str(root / "src")})
+    assert result.returncode == 0, result.stderr
+
+
+def _leaves(root: type) -> list[tuple[str, str, object]]:
+    """(table, key, annotation) of every scalar-ish key of a two-level config."""
+    out = []
+    for table in dataclasses.fields(root):
+        sub = typing.get_type_hints(root)[table.name]
+        for name, annotation in typing.get_type_hints(sub, include_extras=True).items():
+            if not dataclasses.is_dataclass(_split(annotation)[0]) and name not in ("convs",
+                                                                                    "tds"):
+                out.append((table.name, name, annotation))
+    return out
+
+
+def _within(value: object, annotation: object) -> bool:
+    """Whether an accepted value keeps to the bounds its annotation states."""
+    tp, metadata = _split(annotation)
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp in (int, float):
+        ok = isinstance(value, tp if tp is int else (int, float)) and not isinstance(value, bool)
+        for m in metadata:
+            for name, test in (("ge", lambda a, b: a >= b), ("gt", lambda a, b: a > b),
+                               ("le", lambda a, b: a <= b), ("lt", lambda a, b: a < b)):
+                bound = getattr(m, name, None)
+                ok = ok and (bound is None or test(value, bound))
+        return ok
+    return True
+
+
+VALUES = st.one_of(st.booleans(), st.integers(-2**63, 2**63 - 1),
+                   st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=6),
+                   st.lists(st.integers(-5, 5), max_size=4),
+                   st.dictionaries(st.text(max_size=4), st.floats(-10, 10), max_size=2))
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_any_value_anywhere_is_either_refused_in_one_line_or_within_range(data):
+    root = data.draw(st.sampled_from([TeleopConfig, TrainConfig]))
+    table, key, annotation = data.draw(st.sampled_from(_leaves(root)))
+    value = data.draw(VALUES)
+    try:
+        config = load(root, {table: {key: value}}, "fuzz.toml")
+    except DexemgError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("fuzz.toml: ")
+        return
+    assert _within(getattr(getattr(config, table), key), annotation)

@@ -138,8 +138,8 @@ class RetargetConfig:
 class RobotTable:
     """[robot]: a built-in hand by `name`, or a `urdf` path (relative to the config file)."""
 
-    name: str | None = None
-    urdf: Annotated[str, MinLen(1)] | None = None
+    name: str | None = field(default=None, metadata={"doc_default": '`"wave22"` (without urdf)'})
+    urdf: Annotated[str, MinLen(1)] | None = field(default=None, metadata={"doc_default": "none"})
     package_dirs: tuple[str, ...] = ()
     joint_order: tuple[str, ...] = ()
     wrist_in_base_rpy: tuple[Angle_rad, Angle_rad, Angle_rad] = (0.0, 0.0, 0.0)

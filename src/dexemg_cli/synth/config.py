@@ -8,7 +8,7 @@ day every time. A TOML file may set any field (`[synthetic]` table or top level)
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -51,7 +51,8 @@ class SynthConfig:
     emg_chunk_samples: Annotated[int, Interval(ge=1, le=1000)] = 10
     glove_rate_hz: Rate_hz = 90.0  # at most the EMG rate
     wrist_rate_hz: Rate_hz = 100.0  # at most the EMG rate
-    mains_hz: Annotated[float, Interval(ge=50.0, le=60.0)] = 50.0  # 50 or 60
+    mains_hz: Annotated[float, Interval(ge=50.0, le=60.0)] = field(
+        default=50.0, metadata={"doc_expected": "50 or 60"})
     # electromechanical delay (EMG → force); None → drawn per user in 40–90 ms.
     electromechanical_delay_s: Annotated[float, Interval(ge=0.0, le=0.2)] | None = None
     # glove keypoint noise, RMS per point (m); None → drawn per session in 2–4 mm.
