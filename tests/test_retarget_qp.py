@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.retarget.qp import OsqpBackend, Rows, make_backend, qp_solver_names
+from dexemg_cli.retarget.qp import OsqpBackend, Rows, StepSolution, make_backend, qp_solver_names
 
 N = 6
 
@@ -108,3 +108,43 @@ def test_unknown_backend_lists_the_installed_ones() -> None:
     assert "'gurobi-nope' is not available; installed: osqp" in str(e.value)
     for name in qp_solver_names():
         assert name in str(e.value)
+
+
+class _LeastSquaresBackend:
+    """A back-end written against the QPBackend protocol alone: box-constrained QPs through
+    scipy's bounded least squares (½xᵀHx + cᵀx = ½‖Lᵀx + L⁻¹c‖² + const with H = LLᵀ); it
+    declines rows, which the collision-free test config never asks for."""
+
+    name = "scipy-lsq"
+
+    def solve(self, H, c, lower, upper, hard, soft, slack_weight):
+        from scipy.optimize import lsq_linear
+
+        n = len(c)
+        if (hard is not None and hard.count) or (soft is not None and soft.count):
+            return StepSolution(np.zeros(n), False, "rows unsupported", 0)
+        L = np.linalg.cholesky(H)
+        res = lsq_linear(L.T, -np.linalg.solve(L, c), bounds=(lower, upper), tol=1e-12)
+        return StepSolution(res.x, bool(res.success), "solved" if res.success else "failed",
+                            int(res.nit))
+
+
+def test_a_backend_written_against_the_protocol_drives_the_retargeter() -> None:
+    from dataclasses import replace
+
+    from dexemg_cli.retarget.config import load_config
+    from dexemg_cli.retarget.solver import Retargeter
+
+    cfg = load_config("wave22-manus-25")
+    cfg = replace(cfg, collision=replace(cfg.collision, enabled=False),
+                  solver=replace(cfg.solver, osqp_eps=1e-7, osqp_max_iter=100_000))
+    ours = Retargeter(cfg, use_cache=False)
+    theirs = Retargeter(cfg, robot=ours.robot, use_cache=False, qp_solver=_LeastSquaresBackend())
+    assert theirs.qp.name == "scipy-lsq"
+    rng = np.random.default_rng(11)
+    q_to = rng.uniform(ours.robot.lower_rad, ours.robot.upper_rad) * 0.5
+    for s in np.linspace(0.0, 1.0, 20):
+        targets = ours.robot.frame_positions(s * q_to, ours.frames)
+        a, b = ours.solve_targets(targets, 1 / 90), theirs.solve_targets(targets, 1 / 90)
+        assert not b.qp_failed
+        np.testing.assert_allclose(b.q_rad, a.q_rad, atol=1e-4)

@@ -49,7 +49,8 @@ class Rows:
 
 @dataclass(frozen=True)
 class StepSolution:
-    """One QP solve: the step (nv,), whether the solver found it, its status and iterations."""
+    """One QP solve: the step (nv,), whether the solver found it, its status and iterations.
+    Without a solution (`ok` False) `dq` is zeros and means nothing: callers check `ok`."""
 
     dq: np.ndarray
     ok: bool

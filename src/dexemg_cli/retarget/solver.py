@@ -102,12 +102,14 @@ class Retargeter:
     `step(keypoints_m, valid, dt_s)` takes a whole skeleton frame (Nskel, 3) in the wrist frame;
     `solve_targets(targets_m, dt_s)` takes robot-frame targets (K, 3) already scaled.
     `terms` and `constraints` are added to the configured ones (keypoints, damping; joint
-    limits, velocity, trust region, self-collision); `qp_solver` overrides the config's.
+    limits, velocity, trust region, self-collision); `qp_solver` overrides the config's: a
+    back-end name, or any object meeting `qp.QPBackend`.
     """
 
     def __init__(self, config: RetargetConfig, side: str = "right", robot: Robot | None = None,
                  use_cache: bool = True, terms: Sequence[Term] = (),
-                 constraints: Sequence[Constraint] = (), qp_solver: str | None = None) -> None:
+                 constraints: Sequence[Constraint] = (),
+                 qp_solver: str | QPBackend | None = None) -> None:
         self.config = config
         self.side = side
         self.robot = robot or load_robot(
@@ -146,8 +148,11 @@ class Retargeter:
         # Before the collision model (~0.5 s to sample uncached): a wrong solver name fails at once.
         # A few QP sizes, each built once: most frames need 0-4 collision rows, and the KKT
         # refactorisation cost grows with every row kept in the structure.
-        self.qp: QPBackend = make_backend(qp_solver or sc.qp_solver, n, (0, min(4, m), m),
-                                          sc.osqp_eps, sc.osqp_max_iter)
+        self.qp: QPBackend = (
+            make_backend(qp_solver or sc.qp_solver, n, (0, min(4, m), m), sc.osqp_eps,
+                         sc.osqp_max_iter)
+            if qp_solver is None or isinstance(qp_solver, str) else qp_solver
+        )
         self.collision: CollisionModel | None = None
         self.collision_rows: CollisionConstraint | None = None
         if checks:
