@@ -66,16 +66,44 @@ def test_sigkill_then_recover(tmp_path: Path) -> None:
     assert samples[-1, 0] == chunks_saved - 1  # contiguous from the start, nothing reordered
 
 
-def test_sigint_finalises_cleanly(tmp_path: Path) -> None:
+def _stop_and_check(tmp_path: Path, sig: int, preexec=None) -> None:
+    """Run RECORDER, send `sig` after ~0.5 s of data; the file must be finished in place."""
     out = tmp_path / "int.mcap"
     proc = subprocess.Popen([sys.executable, "-c", RECORDER, str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        if int(line) >= 25:
-            break
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=preexec)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if int(line) >= 25:
+                break
+        proc.send_signal(sig)
+        proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:  # never leave the child behind, never hang the suite
+            proc.kill()
+            proc.communicate()
     assert out.exists() and not out.with_name("int.mcap.partial").exists()
     with Session(out) as s:
         assert s.topics["/emg/raw"].message_count >= 26
+
+
+def _reset_sigint() -> None:
+    """The child starts from Python's own Ctrl-C handler, whatever the test runner set."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _ignore_sigint() -> None:
+    """As a shell starts `cmd &` in a script, or as some supervisors start services."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_sigint_finalises_cleanly(tmp_path: Path) -> None:
+    _stop_and_check(tmp_path, signal.SIGINT, _reset_sigint)
+
+
+def test_sigint_finalises_when_inherited_as_ignored(tmp_path: Path) -> None:
+    _stop_and_check(tmp_path, signal.SIGINT, _ignore_sigint)
+
+
+def test_sigterm_finalises(tmp_path: Path) -> None:
+    _stop_and_check(tmp_path, signal.SIGTERM, _reset_sigint)

@@ -7,7 +7,6 @@ Used when a writer closes and when `doctor --recover` rebuilds a truncated file.
 
 from __future__ import annotations
 
-import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ from mcap.writer import CompressionType, Writer
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output
 
 COMPACT_CHUNK_BYTES = 4 * 1024 * 1024
 
@@ -43,7 +43,7 @@ def read_contents(path: Path) -> SessionContents:
     """Load an indexed file's records (the writer's own finished partial)."""
     contents = SessionContents()
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         if summary is None:
             raise DexemgError(f"{path} has no summary; run `dexemg doctor --recover {path}`")
@@ -57,12 +57,15 @@ def read_contents(path: Path) -> SessionContents:
     return contents
 
 
-def write_contents(contents: SessionContents, dst: Path) -> None:
-    """Write records topic by topic into big zstd chunks; atomic via a temporary file."""
-    tmp = dst.with_name(dst.name + ".compacting")
-    try:
+def write_contents(contents: SessionContents, dst: Path, force: bool = True) -> None:
+    """Write records topic by topic into big zstd chunks; atomic via a temporary file.
+
+    The temporary name is not `.partial`: a writer compacts its own partial onto `dst`.
+    """
+    with atomic_output(dst, force, suffix=".compacting") as tmp:
         with open(tmp, "wb") as f:
-            writer = Writer(f, chunk_size=COMPACT_CHUNK_BYTES, compression=CompressionType.ZSTD)
+            writer = Writer(f, chunk_size=COMPACT_CHUNK_BYTES, compression=CompressionType.ZSTD,
+                            enable_data_crcs=True)
             writer.start(profile="dexemg", library=f"dexemg {__version__}")
             for record in contents.metadata:
                 writer.add_metadata(record.name, record.metadata)
@@ -80,10 +83,6 @@ def write_contents(contents: SessionContents, dst: Path) -> None:
                     writer.add_message(new_channel, log_time, data, publish_time, sequence)
                 writer.flush()  # end the chunk: the next topic starts a fresh one
             writer.finish()
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def compact(src: Path, dst: Path) -> None:

@@ -6,6 +6,7 @@ import functools
 import json
 import os
 import struct
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -13,6 +14,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Schema
@@ -31,6 +33,10 @@ from dexemg_cli.session.writer import METADATA_NAME
 
 T = TypeVar("T")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
+_DATA_END_BYTES = 1 + 8 + 4  # opcode, length, data section crc
+_OP_DATA_END = 0x0F
+_CRC_BLOCK_BYTES = 8 * 1024 * 1024
 _CORRUPTION = (ValueError, IndexError, KeyError, OverflowError, struct.error, UnicodeDecodeError,
                McapError, EOFError)
 
@@ -153,6 +159,8 @@ class Session:
                 f"run `dexemg doctor --recover {self.path}`"
             )
         self._summary: Summary = summary
+        if validate_crcs:
+            self._check_summary_crc()
         self.metadata = self._read_metadata(metadata_records)
         self.format_version = int(self.metadata.get("format_version", 0))
         if self.format_version > FORMAT_VERSION:
@@ -162,6 +170,60 @@ class Session:
                 f"reads ({FORMAT_VERSION}); upgrade dexemg"
             )
         self._check_schemas()
+
+    # ------------------------------------------------------------------ CRCs
+    def _footer(self) -> tuple[int, int, int]:
+        """(file size, summary start, summary crc) from the footer record."""
+        size = self._file.seek(0, os.SEEK_END)
+        self._file.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)
+        footer = self._file.read(_FOOTER_BYTES)
+        summary_start, _, summary_crc = struct.unpack_from("<QQI", footer, 9)
+        return size, summary_start, summary_crc
+
+    def _crc_of(self, start: int, end: int) -> int:
+        """CRC-32 of the file's bytes [start, end), read in blocks."""
+        crc = 0
+        self._file.seek(start)
+        left = end - start
+        while left > 0:
+            block = self._file.read(min(left, _CRC_BLOCK_BYTES))
+            if not block:
+                break
+            crc = zlib.crc32(block, crc)
+            left -= len(block)
+        return crc
+
+    def _check_summary_crc(self) -> None:
+        """The summary (chunk and message indexes, schemas, statistics) is what every read
+        trusts first: check it at open. A stored CRC of 0 means none was written."""
+        size, summary_start, summary_crc = self._footer()
+        if summary_crc == 0 or summary_start == 0:
+            return
+        # Summary bytes, then the footer's opcode, length and both offsets.
+        end = size - len(MCAP_MAGIC) - 4
+        if self._crc_of(summary_start, end) != summary_crc:
+            self.close()
+            raise DexemgError(f"{self.path}: summary CRC mismatch, the file is corrupt; "
+                              f"`dexemg doctor --recover {self.path}` saves what is intact")
+
+    def check_data_crc(self) -> None:
+        """Check the CRC of the whole data section (every record before the summary).
+
+        Reads the file once; whole-file reads (copies) call it, bulk reads of one topic rely
+        on the summary CRC and the CRC of each chunk they decompress. Files written without a
+        data CRC (0) pass.
+        """
+        size, summary_start, _ = self._footer()
+        end = (summary_start or size - len(MCAP_MAGIC) - _FOOTER_BYTES) - _DATA_END_BYTES
+        self._file.seek(end)
+        record = self._file.read(_DATA_END_BYTES)
+        if len(record) != _DATA_END_BYTES or record[0] != _OP_DATA_END:
+            raise DexemgError(f"{self.path}: no data-end record where the footer points; the "
+                              f"file is corrupt: `dexemg doctor --recover {self.path}`")
+        (expected,) = struct.unpack_from("<I", record, 9)
+        if expected != 0 and self._crc_of(0, end) != expected:
+            raise DexemgError(f"{self.path}: data CRC mismatch, the file is corrupt; "
+                              f"`dexemg doctor --recover {self.path}` saves what is intact")
 
     # ------------------------------------------------------------------ basics
     def _read_metadata(self, records: list[Any]) -> dict[str, Any]:
@@ -420,15 +482,27 @@ class Session:
 
     def iter_raw(self, exclude_topics: Sequence[str] = ()) -> Iterator[tuple[TopicSchema, int, int,
                                                                               bytes]]:
-        """Every message as (topic schema, log_time, publish_time, payload), for copying."""
+        """Every message as (topic schema, log_time, publish_time, payload), for copying.
+
+        Checks the data CRC before the first message and each chunk's CRC as it is read, so
+        a copy never carries corrupt bytes into a file with fresh, valid CRCs.
+        """
+        if self.validate_crcs:
+            self.check_data_crc()
         self._file.seek(0)
-        reader = make_reader(self._file)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            if channel.topic in exclude_topics:
-                continue
-            encoding = "json" if channel.message_encoding == "json" else "protobuf"
-            topic_schema = TopicSchema(channel.topic, schema.name if schema else "", encoding)
-            yield topic_schema, message.log_time, message.publish_time, message.data
+        reader = make_reader(self._file, validate_crcs=self.validate_crcs)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=True):
+                if channel.topic in exclude_topics:
+                    continue
+                encoding = "json" if channel.message_encoding == "json" else "protobuf"
+                topic_schema = TopicSchema(channel.topic, schema.name if schema else "", encoding)
+                yield topic_schema, message.log_time, message.publish_time, message.data
+        except (*_CORRUPTION, zstandard.ZstdError) as exc:
+            raise DexemgError(
+                f"{self.path} is corrupt ({type(exc).__name__}: {exc}); "
+                f"`dexemg doctor --recover {self.path}` saves what is intact"
+            ) from exc
 
     # ------------------------------------------------------------------ statistics
     @cached_property

@@ -2,17 +2,22 @@
 
 Crash safety: data goes to `NAME.mcap.partial`, and a chunk is flushed to the OS at least every
 `flush_interval_s` (0.5 s by default), so `kill -9` loses at most that much; `dexemg doctor
---recover` rebuilds an indexed file from the partial. On a clean close (including Ctrl-C inside
-the `with` block) the partial is finished and compacted: messages are regrouped into large
-chunks, one topic per chunk, which makes bulk reads of `/emg/raw` run near memory speed.
+--recover` rebuilds an indexed file from the partial. On a clean close (including Ctrl-C or
+SIGTERM inside the `with` block) the partial is finished and compacted: messages are regrouped
+into large chunks, one topic per chunk, which makes bulk reads of `/emg/raw` run near memory
+speed.
+
+One writer per path: the partial is created exclusively (O_EXCL) and locked while written, so
+a second writer on the same output refuses. A partial left by a crash is never deleted: the
+writer refuses to start, naming `dexemg doctor NAME.mcap.partial --recover`; with `force` it
+sets the old partial aside under a new name (`NAME.1.mcap.partial`) and starts afresh.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
-import signal
-import threading
 import time
 from collections import defaultdict
 from collections.abc import Sequence
@@ -24,6 +29,15 @@ from mcap.writer import CompressionType, Writer
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.interrupts import finalise_on_signals
+from dexemg_cli.io_utils import (
+    PARTIAL_SUFFIX,
+    check_output_path,
+    create_exclusive,
+    is_locked,
+    lock_exclusive,
+    os_error,
+)
 from dexemg_cli.session import encode, schemas
 from dexemg_cli.session.encode import encode_emg_chunk
 from dexemg_cli.session.schemas import FORMAT_VERSION, TopicSchema
@@ -31,6 +45,7 @@ from dexemg_cli.session.schemas import FORMAT_VERSION, TopicSchema
 PROFILE = "dexemg"
 METADATA_NAME = "session"
 CHUNK_BYTES = 4 * 1024 * 1024  # target chunk size: big enough for fast bulk reads
+log = logging.getLogger(__name__)
 
 
 def encode_metadata(metadata: dict[str, Any]) -> dict[str, str]:
@@ -49,6 +64,10 @@ class SessionWriter:
     """Write one session file; use as a context manager.
 
     metadata: JSON-able dict stored as the MCAP metadata record "session" (see docs/format.md).
+    derived: False for a recording, where Ctrl-C ends the session normally and a failure keeps
+    the partial for `doctor --recover`; True for a file computed from others (a retargeted
+    copy, an import), which can be written again: a failure or Ctrl-C deletes its partial.
+    set_aside_path: where `force` moved a crash's partial, if it did.
     """
 
     def __init__(
@@ -59,22 +78,24 @@ class SessionWriter:
         force: bool = False,
         flush_interval_s: float = 0.5,
         compact: bool = True,
+        derived: bool = False,
     ) -> None:
         self.path = Path(path)
         if self.path.suffix != ".mcap":
             raise DexemgError(f"session files end in .mcap, got {self.path}")
-        if self.path.exists() and not force:
-            raise DexemgError(f"{self.path} already exists; pass --force to overwrite it")
-        if not self.path.parent.exists():
-            raise DexemgError(f"output folder {self.path.parent} does not exist")
-        self.partial_path = self.path.with_name(self.path.name + ".partial")
+        check_output_path(self.path, force)
+        self.partial_path = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
         self.metadata = dict(metadata or {})
         self._flush_interval_s = flush_interval_s
         self._compact = compact
-        self._file = open(self.partial_path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._derived = derived
+        self.set_aside_path: Path | None = None
+        encoded_metadata = encode_metadata(self.metadata)  # fail before creating any file
+        self._file = self._open_partial(force)
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"dexemg {__version__}")
-        self._writer.add_metadata(METADATA_NAME, encode_metadata(self.metadata))
+        self._writer.add_metadata(METADATA_NAME, encoded_metadata)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -89,24 +110,61 @@ class SessionWriter:
         self._chunk_bytes: dict[int, list[int]] = defaultdict(list)
         self._encoded_names: dict[tuple[str, ...], bytes] = {}
         self._closed = False
-        self._old_sigterm: Any = None
+        self._signals: Any = None
         self._writer.flush()
+
+    def _open_partial(self, force: bool) -> Any:
+        """Create the partial exclusively and lock it; deal with one that is already there."""
+        partial = self.partial_path
+        if partial.is_dir():
+            raise DexemgError(f"{partial} is a folder; remove it or choose another output")
+        try:
+            f = create_exclusive(partial)
+        except FileExistsError:
+            if is_locked(partial):
+                raise DexemgError(
+                    f"another process is writing {self.path} (its {partial.name} is locked); "
+                    "one writer per file: wait for it or choose another output") from None
+            if not force:
+                raise DexemgError(
+                    f"{partial} is left from an interrupted recording; save it with `dexemg "
+                    f"doctor {partial} --recover`, or pass --force to set it aside and start "
+                    "afresh") from None
+            self.set_aside_path = _set_aside(partial)
+            log.warning("moved the interrupted %s to %s", partial, self.set_aside_path)
+            try:
+                f = create_exclusive(partial)
+            except FileExistsError:
+                raise DexemgError(f"another process started writing {self.path}; "
+                                  "one writer per file") from None
+        if not lock_exclusive(f):  # someone locked the file between our create and now
+            f.close()
+            raise DexemgError(f"another process is writing {self.path}; one writer per file")
+        return f
 
     # ------------------------------------------------------------------ plumbing
     def __enter__(self) -> SessionWriter:
-        if threading.current_thread() is threading.main_thread():
-            # SIGTERM finalises like Ctrl-C: the with-block unwinds and close() runs.
-            self._old_sigterm = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+        # Ctrl-C and SIGTERM finalise: the with-block unwinds and close() runs, even when the
+        # process inherited SIGINT as ignored.
+        self._signals = finalise_on_signals()
+        self._signals.__enter__()
         return self
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        if self._old_sigterm is not None:
-            signal.signal(signal.SIGTERM, self._old_sigterm)
-        if exc_type is not None and not issubclass(exc_type, KeyboardInterrupt):
-            # A failure mid-write: keep the partial file (recoverable) but do not publish it.
+        try:
+            stopped = exc_type is not None and issubclass(exc_type, KeyboardInterrupt)
+            if exc_type is None or (stopped and not self._derived):
+                self.close()
+                return
+            # A failure mid-write: never publish the file. A recording keeps its partial
+            # (recoverable); a derived file removes it.
             self.abort()
-            return
-        self.close()
+            if self._derived:
+                self.partial_path.unlink(missing_ok=True)
+        finally:
+            if self._signals is not None:
+                self._signals.__exit__(None, None, None)
+                self._signals = None
 
     def _channel(self, schema: TopicSchema) -> int:
         channel_id = self._channels.get(schema.topic)
@@ -373,15 +431,22 @@ class SessionWriter:
             return self.path
         self.flush()
         self._closed = True
-        self._writer.finish()
-        self._file.close()
-        if self._compact and self._needs_compaction():
-            from dexemg_cli.session.compact import compact
+        try:
+            self._writer.finish()
+            self._file.flush()
+            # The lock is held until the file is in place, so no second writer takes over
+            # the partial while it is being published.
+            if self._compact and self._needs_compaction():
+                from dexemg_cli.session.compact import compact
 
-            compact(self.partial_path, self.path)
-            self.partial_path.unlink()
-        else:
-            os.replace(self.partial_path, self.path)
+                compact(self.partial_path, self.path)
+                self.partial_path.unlink()
+            else:
+                os.replace(self.partial_path, self.path)
+        except OSError as exc:
+            raise os_error(exc, self.path) from None
+        finally:
+            self._file.close()
         return self.path
 
     def _needs_compaction(self) -> bool:
@@ -408,5 +473,15 @@ class SessionWriter:
             self._file.close()
 
 
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+def _set_aside(partial: Path) -> Path:
+    """Rename a crash's `NAME.mcap.partial` to the first free `NAME.N.mcap.partial`."""
+    stem = partial.name.removesuffix(".mcap" + PARTIAL_SUFFIX)
+    for n in range(1, 10_000):
+        target = partial.with_name(f"{stem}.{n}.mcap{PARTIAL_SUFFIX}")
+        if not target.exists():
+            try:
+                os.rename(partial, target)
+            except OSError as exc:
+                raise os_error(exc, partial, "move aside") from None
+            return target
+    raise DexemgError(f"too many interrupted recordings beside {partial}; recover or remove them")
