@@ -20,11 +20,18 @@ from rich.markup import escape
 from dexemg_cli import __version__, commands
 from dexemg_cli.console import err_console, set_quiet
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import os_error
 
 # Help lists subcommands in pipeline order; modules not named here follow alphabetically.
 COMMAND_ORDER = (
     "record", "retarget", "train", "eval", "teleop", "sim", "info", "doctor", "hand", "importer",
 )
+
+# Typer ≥ 0.20 parses with its own copy of click; its usage errors are that copy's classes.
+_click = getattr(typer.core, "_click", None) or __import__("click")
+_USAGE_ERROR = _click.exceptions.UsageError
+_NO_ARGS_IS_HELP = _click.exceptions.NoArgsIsHelpError
+
 
 class _Group(typer.core.TyperGroup):
     """Turns a DexemgError from any subcommand into one red line and exit code 2."""
@@ -32,10 +39,22 @@ class _Group(typer.core.TyperGroup):
     def invoke(self, ctx: typer.Context):  # type: ignore[override]
         try:
             return super().invoke(ctx)
-        except DexemgError as exc:
+        except (DexemgError, OSError) as exc:
             if _state["verbose"]:
                 err_console.print(traceback.format_exc(), markup=False, highlight=False)
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}")
+            # An OSError that no check caught is still the environment's refusal (read-only
+            # disk, disk full, no permission): one line naming the path, like any bad input.
+            message = str(exc) if isinstance(exc, DexemgError) else str(os_error(exc,
+                                                                               action="use"))
+            err_console.print(f"[bold red]error:[/] {escape(message)}")
+            ctx.exit(2)
+        except _USAGE_ERROR as exc:
+            if isinstance(exc, _NO_ARGS_IS_HELP):
+                raise  # prints the help, as asked
+            # A bad option value is a bad input like any other: one line, exit 2.
+            where = exc.ctx.command_path if exc.ctx is not None else "dexemg"
+            err_console.print(f"[bold red]error:[/] {escape(exc.format_message())} "
+                              f"(see `{escape(where)} --help`)")
             ctx.exit(2)
 
 

@@ -12,7 +12,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-from collections.abc import Iterator
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -23,14 +25,29 @@ PARTIAL_SUFFIX = ".partial"
 
 def os_error(exc: OSError, path: str | os.PathLike[str] | None = None,
              action: str = "write") -> DexemgError:
-    """One line for an OSError: what could not be done, to which path, and why."""
-    where = exc.filename if exc.filename is not None else path
+    """One line for an OSError: what could not be done, to which path (`path`, else the
+    error's own file name), and why."""
+    where = path if path is not None else exc.filename
     reason = exc.strerror or type(exc).__name__
     if exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
         reason += "; choose a writable folder"
     elif exc.errno == errno.ENOSPC:
         reason += "; free some space or choose another disk"
     return DexemgError(f"cannot {action} {where}: {reason}")
+
+
+def check_writable(folder: str | os.PathLike[str]) -> None:
+    """Fail now, not after minutes of work, where files cannot be created in `folder` (or in
+    its nearest existing ancestor): a read-only disk, no permission, a pseudo-filesystem.
+    Probes with an anonymous temporary file, which leaves nothing behind."""
+    folder = Path(folder)
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise os_error(exc, folder, "write in") from None
 
 
 def check_output_path(path: str | os.PathLike[str], force: bool) -> None:
@@ -46,39 +63,45 @@ def check_output_path(path: str | os.PathLike[str], force: bool) -> None:
         raise DexemgError(f"output folder {parent} does not exist")
     if not parent.is_dir():
         raise DexemgError(f"{parent} is a file, not a folder; cannot write {path} inside it")
+    check_writable(parent)
 
 
-def check_output_dir(path: str | os.PathLike[str]) -> None:
-    """A folder to write into: it may exist (as a folder) or be created in an existing one."""
+def check_output_dir(path: str | os.PathLike[str], parents: bool = False) -> None:
+    """A folder to write into: it may exist (as a folder) or be created, in an existing
+    folder unless `parents`."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise DexemgError(f"{path} is a file; give a folder (or a new name) for the output")
-    if not path.exists() and not path.parent.is_dir():
+    if not path.exists() and not parents and not path.parent.is_dir():
         raise DexemgError(f"output folder {path.parent} does not exist")
+    check_writable(path)
 
 
-def make_output_dir(path: str | os.PathLike[str]) -> Path:
-    """Create the output folder `path` (its parent must exist); OSError as one line."""
+def make_output_dir(path: str | os.PathLike[str], parents: bool = False) -> Path:
+    """Create the output folder `path` (and missing parents if `parents`); OSError as one
+    line."""
     path = Path(path)
-    check_output_dir(path)
+    check_output_dir(path, parents)
     try:
-        path.mkdir(exist_ok=True)
+        path.mkdir(parents=parents, exist_ok=True)
     except OSError as exc:
         raise os_error(exc, path, "create the folder") from None
     return path
 
 
 @contextlib.contextmanager
-def removed_if_left_empty(path: str | os.PathLike[str]) -> Iterator[None]:
-    """On failure, remove the folder `path` if this block created it and left it empty."""
+def removed_on_failure(path: str | os.PathLike[str],
+                       keep: Callable[[Path], bool] = lambda p: False) -> Iterator[None]:
+    """On failure, remove the folder `path` if this block created it, unless `keep(path)`
+    (say, it already holds a checkpoint worth resuming from). A folder that existed before
+    is never touched."""
     path = Path(path)
     existed = path.exists()
     try:
         yield
     except BaseException:
-        if not existed:
-            with contextlib.suppress(OSError):
-                path.rmdir()  # only succeeds when empty: never removes anything written
+        if not existed and path.is_dir() and not keep(path):
+            shutil.rmtree(path, ignore_errors=True)
         raise
 
 

@@ -115,8 +115,12 @@ def eval_cmd(
         raise DexemgError(f"unknown --mode {mode!r}; use window or stream")
     from dexemg_cli.evaluate import report, runner
 
-    if output is not None and output.exists() and not force and (output / "metrics.json").exists():
-        raise DexemgError(f"{output} already holds a report; pass --force to overwrite it")
+    if output is not None:
+        from dexemg_cli.io_utils import check_output_dir
+
+        check_output_dir(output)  # a file, a missing parent or a read-only disk: fail now
+        if output.exists() and not force and (output / "metrics.json").exists():
+            raise DexemgError(f"{output} already holds a report; pass --force to overwrite it")
     if write_predictions is not None and len(sessions) == 1:
         from dexemg_cli.io_utils import check_output_path
 

@@ -21,6 +21,7 @@ from rich.text import Text
 from dexemg_cli.console import console, progress
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.interrupts import finalise_on_signals
 
 PROTOCOL_TASKS = ("grasp", "rotate", "free", "rest")
 
@@ -41,10 +42,12 @@ def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                       protocol: tuple[str, ...], seed: int | None, hand: str,
                       force: bool) -> None:
     from dexemg_cli.session import Session, SessionWriter
+    from dexemg_cli.session.writer import check_session_output
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
 
     if out.suffix != ".mcap":
         raise DexemgError(f"the output of a recording is an .mcap file, got {out}")
+    check_session_output(out, force)
     config = SynthConfig(user=user, session=session, duration_s=duration_s, protocol=protocol,
                          seed=seed, hand_side=hand)
     with progress() as bar:
@@ -167,11 +170,11 @@ def _record_devices(out: Path, emg: str | None, glove: str | None, wrist: str | 
         open_sources,
         record_session,
     )
-    from dexemg_cli.io_utils import check_output_path
+    from dexemg_cli.session.writer import check_session_output
 
     if out.suffix != ".mcap":
         raise DexemgError(f"the output of a recording is an .mcap file, got {out}")
-    check_output_path(out, force)  # fail before connecting to any device
+    check_session_output(out, force)  # fail before connecting to any device
     cues = load_cues(cues_path) if cues_path is not None else None
     specs = {"emg": emg, "glove": glove, "wrist": wrist}
     specs = {k: v for k, v in specs.items() if v}
@@ -234,6 +237,15 @@ def record_cmd(
     [bold]dexemg record --emg lsl:type=EMG --glove lsl:name=Manus --wrist openvr --cues
     protocol.toml -o live.mcap[/] (see docs/recording.md).
     """
+    # Ctrl-C and SIGTERM stop a recording cleanly even when started with SIGINT ignored.
+    with finalise_on_signals():
+        _record(output, source, user, session, duration, protocol, seed, preset, emg, glove,
+                wrist, cues, subject, hand, force)
+
+
+def _record(output: Path, source: str, user: int, session: int, duration: str, protocol: str,
+            seed: int | None, preset: str, emg: str | None, glove: str | None,
+            wrist: str | None, cues: Path | None, subject: str, hand: str, force: bool) -> None:
     has_devices = any((emg, glove, wrist))
     mode = source or ("devices" if has_devices else "synthetic")
     if hand not in ("right", "left"):

@@ -11,6 +11,8 @@ from rich.table import Table
 
 from dexemg_cli.console import console, progress
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output, check_output_dir, check_output_path, make_output_dir
+from dexemg_cli.options import check_range
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -35,7 +37,8 @@ def bench_cmd(
         help="Retargeted session whose EMG drives the model (default: a synthetic held-out "
         "grasp session generated and retargeted on the fly).",
     ),
-    trials: int = typer.Option(20, "--trials", "-n", help="Trials per category and condition."),
+    trials: int = typer.Option(20, "--trials", "-n", help="Trials per category and condition, "
+                               "1 to 1000."),
     conditions: str = typer.Option("trained,unseen,novel", "--conditions",
                                    help="Any of trained, unseen, novel."),
     categories: str = typer.Option("tiny,cylinder,sphere,irregular,deformable", "--categories",
@@ -56,6 +59,9 @@ def bench_cmd(
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
     from dexemg_cli.sim.report import write_reports
 
+    check_range("--trials", trials, 1, 1000)
+    if output is not None:
+        check_output_dir(output, parents=True)
     config = BenchConfig(
         trials=trials,
         conditions=_split(conditions, "conditions"),
@@ -63,8 +69,6 @@ def bench_cmd(
         seed=seed,
     )
     if output is not None and output.exists():
-        from dexemg_cli.io_utils import check_output_path
-
         for name in ("bench.json", "bench.md", "bench.png"):  # fail before minutes of work
             check_output_path(output / name, force)
     controllers: dict = {"oracle": None}
@@ -119,7 +123,6 @@ def bench_cmd(
 def _run_task(task: str, trials: int, seed: int, controllers: dict, extra: dict,
               output: Path | None, as_json: bool, force: bool) -> None:
     """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller."""
-    from dexemg_cli.io_utils import atomic_output
     from dexemg_cli.sim.tasks import TASKS, run_task
 
     if task not in TASKS:
@@ -131,9 +134,7 @@ def _run_task(task: str, trials: int, seed: int, controllers: dict, extra: dict,
         )
     path = None if output is None else output / f"{task}.json"
     if path is not None:
-        output.mkdir(parents=True, exist_ok=True)
-        from dexemg_cli.io_utils import check_output_path
-
+        make_output_dir(output, parents=True)
         check_output_path(path, force)
     with progress() as bar:
         bar_id = bar.add_task(task, total=None)
@@ -193,9 +194,9 @@ def render_cmd(
     trial: int = typer.Option(0, "--trial", help="Trial index (placement seed)."),
     seed: int = typer.Option(0, "--seed"),
     camera: str = typer.Option("overview", "--camera", help="overview or side."),
-    width: int = typer.Option(640, "--width"),
-    height: int = typer.Option(480, "--height"),
-    fps: float = typer.Option(25.0, "--fps", help="Video frame rate."),
+    width: int = typer.Option(640, "--width", help="Pixels, 16 to 4096."),
+    height: int = typer.Option(480, "--height", help="Pixels, 16 to 4096."),
+    fps: float = typer.Option(25.0, "--fps", help="Video frame rate, 1 to 240."),
     at_s: float | None = typer.Option(
         None, "--at", help="PNG: seconds into the trial (default: object lifted)."
     ),
@@ -208,6 +209,9 @@ def render_cmd(
     from dexemg_cli.sim.objects import get_object
     from dexemg_cli.sim.render import render_trial
 
+    check_range("--width", width, 16, 4096)
+    check_range("--height", height, 16, 4096)
+    check_range("--fps", fps, 1.0, 240.0)
     config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
     if obj is not None:
         chosen = get_object(obj)

@@ -10,6 +10,9 @@ from rich.table import Table
 from dexemg_cli.console import console
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.interrupts import finalise_on_signals
+from dexemg_cli.io_utils import check_output_path
+from dexemg_cli.options import check_range
 
 teleop_app = typer.Typer(
     help="Drive the robot hand from live EMG (or a replayed session) through the safety layer.",
@@ -48,22 +51,24 @@ def teleop_cmd(
     log: Path = typer.Option(None, "--log", help="Write everything received and sent to this "
                              ".mcap."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --log file."),
-    rate: float = typer.Option(None, "--rate", help="Control rate in Hz \\[default: 50]."),
+    rate: float = typer.Option(None, "--rate", help="Control rate in Hz, 1 to 1000 "
+                               "\\[default: 50]."),
     mode: str = typer.Option(None, "--mode", help="stream (state carried) | window (published "
                              "sliding window) \\[default: stream]."),
     smoothing: float = typer.Option(None, "--smoothing", help="Exponential smoothing m across "
-                                    "predictions, w_i = exp(-m·i); 0 = off \\[default: 0]."),
+                                    "predictions, w_i = exp(-m·i), 0 to 100; 0 = off "
+                                    "\\[default: 0]."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (10s, 5m); "
                                  "default: until the replay ends or q / Ctrl-C."),
     calibrate_wrist: bool = typer.Option(False, "--calibrate-wrist", help="Take the first "
                                          "tracker pose as the calibration pose (or press c)."),
     config: Path = typer.Option(None, "--config", help="TOML with \\[loop], \\[safety], "
                                 "\\[watchdog], \\[signal], \\[wrist] settings (docs/teleop.md)."),
-    threads: int = typer.Option(None, "--threads", help="Torch threads (0 = auto)."),
+    threads: int = typer.Option(None, "--threads", help="Torch threads, 0 to 256 (0 = auto)."),
     view: bool = typer.Option(False, "--view", help="Serve a live 3D hand + joint plots page "
                               "(viser, offline; needs the view extra)."),
-    view_port: int = typer.Option(8080, "--view-port", help="Port of the --view page (the next "
-                                  "free one if taken; 0 = any)."),
+    view_port: int = typer.Option(8080, "--view-port", help="Port of the --view page, 0 to "
+                                  "65535 (the next free one if taken; 0 = any)."),
     no_panel: bool = typer.Option(False, "--no-panel", help="No live panel; print a summary only."),
 ) -> None:
     """Run the control loop: [bold]dexemg teleop --sim --emg replay:SESSION.mcap --model CKPT[/]."""
@@ -81,8 +86,14 @@ def teleop_cmd(
         robot = "sim"
     if robot not in ("sim", "lsl", "none"):
         raise DexemgError(f"unknown --robot {robot!r}; choose sim, lsl or none")
-    if log is not None and log.exists() and not force:
-        raise DexemgError(f"{log} already exists; pass --force to overwrite it")
+    check_range("--rate", rate, 1.0, 1000.0, "Hz")
+    check_range("--smoothing", smoothing, 0.0, 100.0)
+    check_range("--threads", threads, 0, 256)
+    check_range("--view-port", view_port, 0, 65535)
+    if log is not None:
+        if log.suffix != ".mcap":
+            raise DexemgError(f"the teleop log must be an .mcap file, got {log}")
+        check_output_path(log, force)
     opts = options_from_cli(
         model, emg, wrist=wrist, robot=robot, log=log, force=force,
         duration_s=parse_duration_s(duration), calibrate_wrist=calibrate_wrist, view=view,
@@ -104,11 +115,14 @@ def teleop_cmd(
                 holder["loop"].request_calibration()
             return keys.quit.is_set()
 
-        if show_panel:
-            with Panel(console, opts.config.loop.rate_hz) as panel:
-                summary = run_teleop(opts, on_status=panel.update, stop=stop, on_loop=on_loop)
-        else:
-            summary = run_teleop(opts, stop=stop, on_loop=on_loop)
+        # SIGTERM ends the run like q / Ctrl-C (output closed, log finished), --log or not.
+        with finalise_on_signals():
+            if show_panel:
+                with Panel(console, opts.config.loop.rate_hz) as panel:
+                    summary = run_teleop(opts, on_status=panel.update, stop=stop,
+                                         on_loop=on_loop)
+            else:
+                summary = run_teleop(opts, stop=stop, on_loop=on_loop)
     if show_panel:
         console.print()
     console.print(_summary_table(summary))
@@ -121,12 +135,15 @@ def export_cmd(
     checkpoint: Path = typer.Argument(..., help="Checkpoint to export."),
     out: Path = typer.Option(None, "--out", "-o", help="Output file \\[default: CKPT.window.ts]."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
-    ticks: int = typer.Option(500, "--ticks", help="Ticks to time each variant over."),
+    ticks: int = typer.Option(500, "--ticks", help="Ticks to time each variant over, 20 to "
+                              "100000."),
     keep_slower: bool = typer.Option(False, "--keep-slower", help="Write the export even when it "
                                      "is not faster than eager PyTorch."),
 ) -> None:
     """TorchScript-compile window mode; kept only if measurably faster (used automatically)."""
     from dexemg_cli.teleop.export import export_checkpoint
+
+    check_range("--ticks", ticks, 20, 100_000)
 
     result = export_checkpoint(checkpoint, out, force=force, ticks=ticks, keep_slower=keep_slower)
     table = Table(title="per-tick streaming update (batch 1)")

@@ -11,6 +11,8 @@ from rich.table import Table
 from dexemg_cli.console import console, progress, set_quiet
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import removed_on_failure
+from dexemg_cli.options import check_range
 from dexemg_cli.train.config import load_train_config
 from dexemg_cli.train.loop import MODEL_KINDS, describe_model, fit_model_config, load_dataset, train
 
@@ -63,7 +65,7 @@ def train_cmd(
     out: Path = typer.Option(None, "--out", "-o", help="Run folder, e.g. runs/NAME."),
     config: Path = typer.Option(None, "--config", "-c", help="train.toml (see docs/model.md)."),
     model: str = typer.Option("emg2pose", "--model", help="emg2pose, ridge or mean."),
-    epochs: int = typer.Option(None, "--epochs", help="Override [optim] epochs."),
+    epochs: int = typer.Option(None, "--epochs", help="Override [optim] epochs, 1 to 100000."),
     seed: int = typer.Option(None, "--seed", help="Override [optim] seed."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out."),
     describe: bool = typer.Option(False, "--describe",
@@ -75,6 +77,7 @@ def train_cmd(
     """Train EMG2Pose (or the ridge / mean baseline) on sessions with /robot/joint_targets."""
     if model not in MODEL_KINDS:
         raise DexemgError(f"unknown --model {model!r}; choose from {', '.join(MODEL_KINDS)}")
+    check_range("--epochs", epochs, 1, 100_000)
     budget_s = parse_duration_s(time_budget)
     cfg = load_train_config(config).with_overrides(epochs=epochs, seed=seed)
     if describe:
@@ -101,8 +104,10 @@ def train_cmd(
         set_quiet(True)  # under torchrun only rank 0 reports
     reporter = _RichReporter()
     try:
-        result = train(data, out, cfg, model, resume=resume, force=force, device=device,
-                       time_budget_s=budget_s, reporter=reporter)
+        # A run that fails before its first checkpoint leaves no folder behind.
+        with removed_on_failure(out, keep=lambda p: any(p.glob("*.pt"))):
+            result = train(data, out, cfg, model, resume=resume, force=force, device=device,
+                           time_budget_s=budget_s, reporter=reporter)
     finally:
         reporter.close()
     best = result.best_val_mae_rad

@@ -20,6 +20,7 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
+from dexemg_cli.io_utils import make_output_dir
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
 MODES = ("window", "stream")
@@ -365,7 +366,7 @@ def write_predictions(
             meta = dict(src.metadata or {})
             meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
                                   "mode": evaluation.results["mode"]}
-            with SessionWriter(target, metadata=meta, force=force) as w:
+            with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
                 w.copy_from(src, exclude_topics=("/model/prediction",))
                 w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names, pred)
         finally:
@@ -380,16 +381,10 @@ def write_report(evaluation: Evaluation, out_dir: str | Path, force: bool = Fals
 
     out_dir = Path(out_dir)
     files = ("metrics.json", "report.md", "report.html")
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise DexemgError(f"{out_dir} exists and is not a folder")
-        clash = [f for f in files if (out_dir / f).exists()]
-        if clash and not force:
-            raise DexemgError(f"{out_dir} already holds a report; pass --force to overwrite it")
-    else:
-        if not out_dir.parent.exists():
-            raise DexemgError(f"output folder {out_dir.parent} does not exist")
-        out_dir.mkdir()
+    clash = [f for f in files if (out_dir / f).exists()] if out_dir.is_dir() else []
+    if clash and not force:
+        raise DexemgError(f"{out_dir} already holds a report; pass --force to overwrite it")
+    make_output_dir(out_dir)
     figures = draw_figures(evaluation, out_dir)
     results = dict(evaluation.results)
     results["figures"] = {k: v.name for k, v in figures.items()}

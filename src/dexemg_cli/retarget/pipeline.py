@@ -13,6 +13,7 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import BUILTIN_HANDS
 from dexemg_cli.hands.skeletons import get_skeleton
+from dexemg_cli.io_utils import check_output_path
 from dexemg_cli.retarget.config import RetargetConfig, default_config_name, load_config
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session, SessionWriter
@@ -122,9 +123,9 @@ def retarget_session(
     out = Path(output_path) if output_path is not None else default_output(input_path)
     if out.resolve() == input_path.resolve():
         raise DexemgError("the output must differ from the input session; pass -o OUT.mcap")
-    if out.exists() and not force:
-        raise DexemgError(f"{out} already exists; pass --force to overwrite it")
+    check_output_path(out, force)
     session = Session(input_path)
+    session.check_data_crc()  # the whole file is copied: refuse a corrupt one before solving
     kp = session.keypoints()
     if len(kp.t_ns) == 0:
         raise DexemgError(f"{input_path} has no /glove/keypoints to retarget")
@@ -156,7 +157,7 @@ def retarget_session(
         "collision_margin_m": cfg.collision.margin_m if cfg.collision.enabled else None,
         "software_version": __version__,
     }
-    with SessionWriter(out, metadata=metadata, force=force) as w:
+    with SessionWriter(out, metadata=metadata, force=force, derived=True) as w:
         w.copy_from(session, exclude_topics=(TOPIC,))
         # residual is NaN where keypoints were missing (the pose is held, nothing was fitted)
         w.write_joint_targets_batch(frames.t_ns, frames.names, frames.positions_rad,

@@ -16,6 +16,7 @@ from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import check_output_path
 from dexemg_cli.session.compact import SessionContents, write_contents
 from dexemg_cli.session.reader import MCAP_MAGIC, Session
 from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS
@@ -39,6 +40,8 @@ class ScanResult:
 def _check_magic(path: Path) -> None:
     if not path.exists():
         raise DexemgError(f"{path}: no such file")
+    if path.is_dir():
+        raise DexemgError(f"{path} is a folder, not a session file")
     with open(path, "rb") as f:
         if f.read(8) != MCAP_MAGIC:
             raise DexemgError(f"{path} is not an MCAP file")
@@ -163,15 +166,14 @@ def recover(path: Path, output: Path | None = None, force: bool = False) -> Reco
     output = output or default_recovered_path(path)
     if output.resolve() == path.resolve():
         raise DexemgError("the recovered file must not replace its source; choose another -o")
-    if output.exists() and not force:
-        raise DexemgError(f"{output} already exists; pass --force to overwrite it")
+    check_output_path(output, force)  # before reading: fail fast, write nothing
     result = scan(path)
     contents = result.contents
     if contents.message_count == 0:
         raise DexemgError(f"{path}: no intact messages to recover")
     if _format_version(contents) is None:
         raise DexemgError(f"{path}: no `session` metadata record, so not a dexemg session")
-    write_contents(contents, output)
+    write_contents(contents, output, force=force)
     times = [m[0] for msgs in contents.messages.values() for m in (msgs[0], msgs[-1]) if msgs]
     topics = {c.topic: len(contents.messages.get(cid, [])) for cid, c in contents.channels.items()}
     return Recovery(path, output, contents.message_count, topics,

@@ -116,20 +116,10 @@ class SessionWriter:
     def _open_partial(self, force: bool) -> Any:
         """Create the partial exclusively and lock it; deal with one that is already there."""
         partial = self.partial_path
-        if partial.is_dir():
-            raise DexemgError(f"{partial} is a folder; remove it or choose another output")
         try:
             f = create_exclusive(partial)
         except FileExistsError:
-            if is_locked(partial):
-                raise DexemgError(
-                    f"another process is writing {self.path} (its {partial.name} is locked); "
-                    "one writer per file: wait for it or choose another output") from None
-            if not force:
-                raise DexemgError(
-                    f"{partial} is left from an interrupted recording; save it with `dexemg "
-                    f"doctor {partial} --recover`, or pass --force to set it aside and start "
-                    "afresh") from None
+            check_session_output(self.path, force)
             self.set_aside_path = _set_aside(partial)
             log.warning("moved the interrupted %s to %s", partial, self.set_aside_path)
             try:
@@ -471,6 +461,26 @@ class SessionWriter:
             self._writer.finish()
         finally:
             self._file.close()
+
+
+def check_session_output(path: str | os.PathLike[str], force: bool) -> None:
+    """Whether a SessionWriter could start on `path` now: the output rules of
+    `check_output_path`, no live writer on it, and no crash's partial (unless `force`, which
+    sets the partial aside). Commands call it before connecting devices."""
+    path = Path(path)
+    check_output_path(path, force)
+    partial = path.with_name(path.name + PARTIAL_SUFFIX)
+    if partial.is_dir():
+        raise DexemgError(f"{partial} is a folder; remove it or choose another output")
+    if not partial.exists():
+        return
+    if is_locked(partial):
+        raise DexemgError(f"another process is writing {path} (its {partial.name} is locked); "
+                          "one writer per file: wait for it or choose another output")
+    if not force:
+        raise DexemgError(f"{partial} is left from an interrupted recording; save it with "
+                          f"`dexemg doctor {partial} --recover`, or pass --force to set it "
+                          "aside and start afresh")
 
 
 def _set_aside(partial: Path) -> Path:

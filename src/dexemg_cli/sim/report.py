@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from dexemg_cli.io_utils import atomic_output, check_output_path
+from dexemg_cli.io_utils import atomic_output, check_output_path, make_output_dir
 from dexemg_cli.sim.bench import BenchResult
 
 CONDITION_LABELS = {
@@ -98,7 +98,7 @@ def plot(result: BenchResult, path: Path) -> None:
 def write_reports(result: BenchResult, out_dir: Path, force: bool = False,
                   extra: dict | None = None) -> dict[str, Path]:
     """bench.json, bench.md and bench.png in `out_dir` (never overwritten without force)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_output_dir(out_dir, parents=True)
     paths = {"json": out_dir / "bench.json", "markdown": out_dir / "bench.md",
              "png": out_dir / "bench.png"}
     for path in paths.values():

@@ -17,6 +17,7 @@ import dataclasses
 import hashlib
 import time
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ import torch
 from torch import nn
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output
+from dexemg_cli.io_utils import atomic_output, check_output_path
 
 _TAG = "dexemg_checkpoint_sha256"
 
@@ -150,13 +151,12 @@ def export_checkpoint(checkpoint: Path, out: Path | None = None, force: bool = F
     from dexemg_cli.model import load_checkpoint
     from dexemg_cli.teleop.loop import choose_threads
 
+    out = Path(out) if out is not None else export_path(checkpoint)
+    check_output_path(out, force)  # before the minute of tracing and timing
     ckpt = load_checkpoint(checkpoint)
     if ckpt.kind != "emg2pose" or ckpt.module is None:
         raise DexemgError(f"{checkpoint} is a {ckpt.kind!r} baseline; only EMG2Pose networks "
                           "have anything to export")
-    out = Path(out) if out is not None else export_path(checkpoint)
-    if out.exists() and not force:
-        raise DexemgError(f"{out} already exists; pass --force to overwrite it")
     if ticks < 20:
         raise DexemgError("--ticks must be at least 20")
     choose_threads(0)
@@ -184,19 +184,33 @@ def export_checkpoint(checkpoint: Path, out: Path | None = None, force: bool = F
     return ExportResult(timings, out, f"wrote {out} ({speedup:.2f}× eager); {used}")
 
 
+def _read_tag(path: Path) -> str | None:
+    """The checkpoint hash an export was made from, read from its archive without loading
+    it, so a foreign or damaged file never reaches the TorchScript loader. None if absent."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            name = next((n for n in archive.namelist() if n.endswith(f"/extra/{_TAG}")), None)
+            return None if name is None else archive.read(name).decode()
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError):
+        return None
+
+
 def load_window_export(checkpoint: Path, ckpt):
     """`ckpt` with its network swapped for the traced export when one matches, else as is."""
     path = export_path(checkpoint)
     if not path.exists() or ckpt.module is None:
         return ckpt, False
+    redo = f"re-run `dexemg teleop export {checkpoint} --force` or delete it"
+    if _read_tag(path) != checkpoint_sha256(checkpoint):
+        raise DexemgError(f"{path} was exported from a different checkpoint; {redo}")
     extra = {_TAG: "", "phases": ""}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        scripted = torch.jit.load(str(path), _extra_files=extra)
-    extra = {k: v.decode() if isinstance(v, bytes) else v for k, v in extra.items()}
-    if extra[_TAG] != checkpoint_sha256(checkpoint):
-        raise DexemgError(f"{path} was exported from a different checkpoint; re-run "
-                          f"`dexemg teleop export {checkpoint} --force` or delete it")
-    phases = [tuple(int(v) for v in p.split(",")) for p in extra["phases"].split(";")]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            scripted = torch.jit.load(str(path), _extra_files=extra)
+        extra = {k: v.decode() if isinstance(v, bytes) else v for k, v in extra.items()}
+        phases = [tuple(int(v) for v in p.split(",")) for p in extra["phases"].split(";")]
+    except (RuntimeError, ValueError, UnicodeDecodeError) as exc:
+        raise DexemgError(f"{path} is a damaged export ({type(exc).__name__}); {redo}") from None
     wrapped = TracedWindowModule(ckpt.module, scripted, phases)  # type: ignore[arg-type]
     return dataclasses.replace(ckpt, module=wrapped), True

@@ -192,10 +192,7 @@ class TeleopLog:
         self.path = Path(path)
         if self.path.suffix != ".mcap":
             raise DexemgError(f"the teleop log must be an .mcap file, got {self.path}")
-        if self.path.exists() and not force:
-            raise DexemgError(f"{self.path} already exists; pass --force to overwrite it")
-        if not self.path.parent.exists():
-            raise DexemgError(f"output folder {self.path.parent} does not exist")
+        # The writer refuses an existing output without force, and a second writer.
         self._writer = SessionWriter(self.path, metadata=metadata, force=force)
         self._writer.__enter__()
         self.joint_names = list(joint_names)

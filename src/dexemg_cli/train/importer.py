@@ -14,6 +14,7 @@ them directly. Labels are decimated to `label_rate_hz` (the pose rate needs no m
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -71,6 +72,8 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
                     progress: Callable[[float], None] | None = None) -> Path:
     """Write `out_dir/<file stem>.mcap` from one emg2pose HDF5 file; returns its path."""
     path, out_dir = Path(path), Path(out_dir)
+    if not (math.isfinite(label_rate_hz) and label_rate_hz > 0):
+        raise DexemgError(f"the label rate must be a positive number of Hz, got {label_rate_hz}")
     if not path.is_file():
         raise DexemgError(f"{path}: no such file")
     attrs, t_s, emg, angles = read_emg2pose(path)
@@ -80,6 +83,9 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     if abs(measured / rate - 1) > 0.02:
         raise DexemgError(f"{path}: sample_rate attribute {rate:g} Hz disagrees with the "
                           f"timestamps ({measured:.1f} Hz)")
+    if label_rate_hz > rate:
+        raise DexemgError(f"the label rate ({label_rate_hz:g} Hz) cannot exceed the EMG rate "
+                          f"of {path} ({rate:g} Hz)")
     t_ns = np.round(t_s * 1e9).astype(np.int64)
     ik_fail = np.all(np.abs(angles) < IK_FAILURE_RAD, axis=1) | ~np.all(np.isfinite(angles), 1)
     session_id = "-".join(str(x) for x in (attrs.get("session", ""), attrs.get("stage", ""))
@@ -98,7 +104,7 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     out = out_dir / f"{path.stem}.mcap"
     chunk = max(1, int(round(0.02 * rate)))
     step = max(1, int(round(rate / label_rate_hz)))
-    with SessionWriter(out, metadata=meta, force=force) as w:
+    with SessionWriter(out, metadata=meta, force=force, derived=True) as w:
         for i in range(0, n, chunk):
             w.write_emg(int(t_ns[i]), emg[i: i + chunk], rate)
             if progress is not None and i % (chunk * 500) == 0:

@@ -27,6 +27,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output, make_output_dir, write_text_atomic
 from dexemg_cli.model.checkpoint import Checkpoint, build_module, save_checkpoint
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.inference import predict_session
@@ -157,9 +158,33 @@ def _prepare_out(out_dir: Path, resume: bool, force: bool) -> None:
     if out_dir.exists() and any((out_dir / f).exists() for f in RUN_FILES) and not force:
         raise DexemgError(f"{out_dir} already holds a training run; pass --resume to continue "
                           "it or --force to overwrite it")
-    if not out_dir.parent.exists():
-        raise DexemgError(f"output folder {out_dir.parent} does not exist")
-    out_dir.mkdir(exist_ok=True)
+    make_output_dir(out_dir)
+
+
+_TRAIN_STATE_KEYS = {"model": dict, "optimizer": dict, "epoch": int, "best_val": float,
+                     "best_epoch": int, "bad_epochs": int, "kind": str, "history_json": str,
+                     "config_json": str}
+
+
+def _load_train_state(path: Path) -> dict[str, Any]:
+    """Read `train_state.pt` for --resume: plain data only, every field present and typed."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for damaged or foreign files
+        raise DexemgError(f"{path} is not a readable training state ({type(exc).__name__}); "
+                          "start a new run with --force") from None
+    bad = ([k for k, t in _TRAIN_STATE_KEYS.items()
+            if not isinstance(state.get(k), t | int if t is float else t)]
+           if isinstance(state, dict) else ["(not a dictionary)"])
+    if bad:
+        raise DexemgError(f"{path} is not a dexemg training state (missing or wrong: "
+                          f"{', '.join(bad)}); start a new run with --force")
+    try:
+        json.loads(state["history_json"])
+        json.loads(state["config_json"])
+    except json.JSONDecodeError as exc:
+        raise DexemgError(f"{path} is a damaged training state ({exc})") from None
+    return state
 
 
 def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str, Any]:
@@ -175,9 +200,7 @@ def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str
 
 
 def _write_json_lines(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    tmp.replace(path)
+    write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in rows), force=True)
 
 
 def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
@@ -193,7 +216,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         state = None
         if resume:
             _prepare_out(out, True, force)
-            state = torch.load(out / "train_state.pt", map_location="cpu", weights_only=True)
+            state = _load_train_state(out / "train_state.pt")
             config = config_from_dict(json.loads(state["config_json"]))
             kind = state["kind"]
         elif info.main:
@@ -215,7 +238,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
         rest = fit_rest_pose(ds, ds.train)
         if info.main:
-            (out / "config.toml").write_text(dump_train_config(config))
+            write_text_atomic(out / "config.toml", dump_train_config(config), force=True)
         if kind != "emg2pose":
             return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info)
         return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
@@ -271,8 +294,13 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
     history: list[dict] = []
     best_val, best_epoch, bad_epochs, start_epoch = math.inf, 0, 0, 1
     if state is not None:
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
+        try:
+            net.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise DexemgError(f"{out / 'train_state.pt'} does not fit this run's network "
+                              f"({str(exc).splitlines()[0][:120]}); start anew with --force"
+                              ) from None
         history = list(json.loads(state["history_json"]))
         best_val, best_epoch, bad_epochs = state["best_val"], state["best_epoch"], \
             state["bad_epochs"]
@@ -360,14 +388,14 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             save_checkpoint(ckpt, out / "last.pt", force=True)
             if improved:
                 save_checkpoint(ckpt, out / "best.pt", force=True)
-            tmp = out / "train_state.pt.partial"
-            torch.save({
-                "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-                "optimizer": opt.state_dict(), "epoch": epoch, "best_val": best_val,
-                "best_epoch": best_epoch, "bad_epochs": bad_epochs, "kind": "emg2pose",
-                "history_json": json.dumps(history), "config_json": json.dumps(config.to_dict()),
-            }, tmp)
-            tmp.replace(out / "train_state.pt")
+            with atomic_output(out / "train_state.pt", force=True) as tmp:
+                torch.save({
+                    "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+                    "optimizer": opt.state_dict(), "epoch": epoch, "best_val": best_val,
+                    "best_epoch": best_epoch, "bad_epochs": bad_epochs, "kind": "emg2pose",
+                    "history_json": json.dumps(history),
+                    "config_json": json.dumps(config.to_dict()),
+                }, tmp)
             _write_json_lines(out / "metrics.jsonl", history)
             plot_loss_curve(history, out / "loss_curve.png")
             if reporter:

@@ -9,6 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from dexemg_cli.io_utils import atomic_output  # noqa: E402
+
 
 def plot_loss_curve(history: list[dict], path: Path) -> Path:
     """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file."""
@@ -23,8 +25,9 @@ def plot_loss_curve(history: list[dict], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".partial.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_output(path, force=True, suffix=".partial.png") as tmp:
+            fig.savefig(tmp)  # the suffix tells matplotlib the format
+    finally:
+        plt.close(fig)
     return path
