@@ -1,0 +1,305 @@
+"""The bad-input matrix: each class of bad input, per command, gives one line and exit code 2.
+
+Every case also checks that the inputs are byte-for-byte unchanged and that nothing was left
+behind in the folders involved (no `.partial`, no empty run folder, no half report).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from dexemg_cli.cli import app
+from dexemg_cli.session import Session
+from tests.conftest import write_small_session
+from tests.teleop_support import write_checkpoint
+from tests.test_importer import write_emg2pose_file
+
+runner = CliRunner()
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Real inputs shared by the matrix: a session, a checkpoint, an emg2pose file."""
+    root = tmp_path_factory.mktemp("inputs")
+    return {
+        "session": write_small_session(root / "s.mcap", seconds=1.0),
+        "ckpt": write_checkpoint(root / "model.pt"),
+        "hdf5": write_emg2pose_file(root / "rec.hdf5", seconds=0.5, fail=slice(0, 0)),
+        "root": root,
+    }
+
+
+@pytest.fixture
+def readonly_dir(tmp_path: Path) -> Iterator[Path]:
+    """A folder where files cannot be created. As root, chmod does not stop writes, so use
+    /sys, where even root gets EACCES."""
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        try:
+            yield ro
+        finally:
+            ro.chmod(0o755)
+        return
+    try:
+        with tempfile.TemporaryFile(dir="/sys"):
+            pytest.skip("/sys is writable here; no read-only folder to test with")
+    except OSError:
+        pass
+    yield Path("/sys")
+
+
+def _snapshot(*folders: Path) -> dict[str, str]:
+    """Every file under `folders` with its SHA-256 (folders themselves listed too)."""
+    out = {}
+    for folder in folders:
+        for p in sorted(folder.rglob("*")):
+            out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
+    return out
+
+
+def _one_line_error(args: list[str], watched: list[Path], needle: str = "") -> str:
+    """Run the CLI; assert exit 2, one `error:` line, no traceback, nothing changed."""
+    before = _snapshot(*watched)
+    result = runner.invoke(app, [str(a) for a in args])
+    lines = [ln for ln in result.output.strip().splitlines() if ln.strip()]
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
+    assert "Traceback" not in result.output
+    assert needle in lines[0], lines[0]
+    assert _snapshot(*watched) == before, "the command changed or left files behind"
+    return lines[0]
+
+
+# ------------------------------------------------------------------ read-only output folder
+READ_ONLY_CASES = {
+    "record": lambda i, ro: ["record", "--duration", "1s", "-o", ro / "x.mcap"],
+    "retarget": lambda i, ro: ["retarget", i["session"], "-o", ro / "x.mcap"],
+    "train": lambda i, ro: ["train", i["session"], "--model", "mean", "--out", ro / "run"],
+    "eval": lambda i, ro: ["eval", i["session"], "--model", i["ckpt"], "-o", ro / "report"],
+    "teleop --log": lambda i, ro: ["teleop", "--model", i["ckpt"], "--emg",
+                                   f"replay:{i['session']}", "--log", ro / "log.mcap"],
+    "teleop export": lambda i, ro: ["teleop", "export", i["ckpt"], "-o", ro / "m.ts"],
+    "sim bench": lambda i, ro: ["sim", "bench", "--trials", "1", "-o", ro / "bench"],
+    "doctor --recover": lambda i, ro: ["doctor", "--recover", i["session"], "-o",
+                                       ro / "r.mcap"],
+    "import": lambda i, ro: ["import", "emg2pose", i["hdf5"], "-o", ro],
+}
+
+
+@pytest.mark.parametrize("command", list(READ_ONLY_CASES))
+def test_read_only_output_folder(command: str, inputs: dict[str, Path],
+                                 readonly_dir: Path) -> None:
+    args = READ_ONLY_CASES[command](inputs, readonly_dir)
+    watched = [inputs["root"]] + ([readonly_dir] if readonly_dir != Path("/sys") else [])
+    line = _one_line_error(args, watched)
+    assert str(readonly_dir) in line and ("denied" in line or "read-only" in line.lower()
+                                          or "No such file" in line), line
+
+
+# ------------------------------------------------------------- a folder where a file goes
+def test_doctor_on_a_folder(tmp_path: Path) -> None:
+    folder = tmp_path / "d.mcap"
+    folder.mkdir()
+    _one_line_error(["doctor", folder], [tmp_path], "is a folder")
+    _one_line_error(["info", folder], [tmp_path], "is a folder")
+
+
+@pytest.mark.parametrize("command", ["record", "retarget", "doctor --recover", "teleop --log"])
+def test_folder_as_output_file_even_with_force(command: str, inputs: dict[str, Path],
+                                               tmp_path: Path) -> None:
+    target = tmp_path / "out.mcap"
+    (target / "keep").mkdir(parents=True)  # a folder with something in it
+    args = {
+        "record": ["record", "--force", "--duration", "1s", "-o", target],
+        "retarget": ["retarget", inputs["session"], "--force", "-o", target],
+        "doctor --recover": ["doctor", "--recover", inputs["session"], "--force", "-o", target],
+        "teleop --log": ["teleop", "--model", inputs["ckpt"], "--emg",
+                         f"replay:{inputs['session']}", "--log", target, "--force"],
+    }[command]
+    _one_line_error(args, [tmp_path, inputs["root"]], "is a folder")
+
+
+def test_train_out_is_an_existing_file(inputs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.write_text("notes\n")
+    _one_line_error(["train", inputs["session"], "--model", "mean", "--out", out],
+                    [tmp_path, inputs["root"]], "is a file")
+
+
+@pytest.mark.parametrize("command", ["doctor --recover", "record", "retarget"])
+def test_missing_output_folder(command: str, inputs: dict[str, Path], tmp_path: Path) -> None:
+    target = tmp_path / "nonexistent" / "r.mcap"
+    args = {
+        "doctor --recover": ["doctor", "--recover", inputs["session"], "-o", target],
+        "record": ["record", "--duration", "1s", "-o", target],
+        "retarget": ["retarget", inputs["session"], "-o", target],
+    }[command]
+    _one_line_error(args, [tmp_path, inputs["root"]], "does not exist")
+
+
+# -------------------------------------------------------------------- damaged inputs
+def _corrupt_emg_chunk(src: Path, dst: Path) -> Path:
+    """A copy of `src` with one byte flipped inside the compressed data of an /emg/raw chunk."""
+    data = bytearray(src.read_bytes())
+    with Session(src) as s:
+        emg_id = s._channel("/emg/raw").id
+        chunk = next(c for c in s._summary.chunk_indexes if emg_id in c.message_index_offsets)
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_retarget_refuses_a_corrupt_session(small_session: Path, tmp_path: Path) -> None:
+    bad = _corrupt_emg_chunk(small_session, tmp_path / "bad.mcap")
+    line = _one_line_error(["retarget", bad, "-o", tmp_path / "out.mcap"], [tmp_path])
+    assert "CRC" in line or "corrupt" in line, line
+
+
+def test_raw_copy_checks_chunk_crcs(small_session: Path, tmp_path: Path) -> None:
+    """The copy path itself (not only the up-front data CRC) rejects a bad chunk."""
+    from dexemg_cli.errors import DexemgError
+
+    bad = _corrupt_emg_chunk(small_session, tmp_path / "bad.mcap")
+    with Session(bad) as s, pytest.raises(DexemgError, match="corrupt"):
+        s._footer()  # the file opens: its summary is intact
+        for _ in s.iter_raw():
+            pass
+
+
+def test_data_crc_covers_records_outside_chunks(small_session: Path, tmp_path: Path) -> None:
+    """A flipped byte in the metadata record (not in any chunk) fails the data CRC."""
+    from dexemg_cli.errors import DexemgError
+
+    data = bytearray(small_session.read_bytes())
+    at = data.index(b"session_id")  # inside the `session` metadata record
+    data[at] ^= 0x01
+    bad = tmp_path / "meta.mcap"
+    bad.write_bytes(bytes(data))
+    with Session(bad) as s, pytest.raises(DexemgError, match="data CRC"):
+        s.check_data_crc()
+
+
+@pytest.mark.parametrize("content", ["random", "checkpoint", "dict"])
+def test_resume_from_a_foreign_train_state(content: str, inputs: dict[str, Path],
+                                           tmp_path: Path) -> None:
+    import torch
+
+    run = tmp_path / "run"
+    run.mkdir()
+    state = run / "train_state.pt"
+    if content == "random":
+        state.write_bytes(os.urandom(4096))
+    elif content == "checkpoint":
+        state.write_bytes(inputs["ckpt"].read_bytes())  # weights, but not a training state
+    else:
+        torch.save({"epoch": "three"}, state)
+    _one_line_error(["train", inputs["session"], "--resume", "--out", run],
+                    [tmp_path, inputs["root"]], "training state")
+
+
+def test_corrupt_window_export_beside_the_checkpoint(inputs: dict[str, Path],
+                                                     tmp_path: Path) -> None:
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(inputs["ckpt"].read_bytes())
+    (tmp_path / "model.pt.window.ts").write_bytes(os.urandom(2048))
+    _one_line_error(["teleop", "--model", ckpt, "--emg", f"replay:{inputs['session']}",
+                     "--mode", "window", "--duration", "0.2s", "--no-panel"],
+                    [tmp_path, inputs["root"]], "window.ts")
+
+
+# ------------------------------------------------------------------ option ranges
+RANGE_CASES = [
+    (["import", "emg2pose", "{hdf5}", "-o", "{tmp}", "--label-rate-hz", "0"], "--label-rate-hz"),
+    (["import", "emg2pose", "{hdf5}", "-o", "{tmp}", "--label-rate-hz", "-100"],
+     "--label-rate-hz"),
+    (["import", "emg2pose", "{hdf5}", "-o", "{tmp}", "--label-rate-hz", "nan"],
+     "--label-rate-hz"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--rate", "0.001"], "--rate"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--rate", "1e9"], "--rate"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--rate", "nan"], "--rate"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--smoothing", "nan"],
+     "--smoothing"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--smoothing", "-1"],
+     "--smoothing"),
+    (["teleop", "--model", "{ckpt}", "--emg", "replay:{session}", "--threads", "100000"],
+     "--threads"),
+    (["teleop", "export", "{ckpt}", "--ticks", "5"], "--ticks"),
+    (["sim", "bench", "--trials", "1e9"], "--trials"),
+    (["sim", "bench", "--trials", "1000000000"], "--trials"),
+    (["sim", "bench", "--trials", "0"], "--trials"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--width", "100000"], "--width"),
+    (["train", "{session}", "--out", "{tmp}/run", "--epochs", "0"], "--epochs"),
+    (["record", "--duration", "-5s", "-o", "{tmp}/x.mcap"], "duration"),
+]
+
+
+@pytest.mark.parametrize(("args", "option"), RANGE_CASES,
+                         ids=[" ".join(a[:2]) + " " + a[-2] + "=" + a[-1] for a, _ in RANGE_CASES])
+def test_option_out_of_range(args: list[str], option: str, inputs: dict[str, Path],
+                             tmp_path: Path) -> None:
+    values = {"hdf5": inputs["hdf5"], "ckpt": inputs["ckpt"], "session": inputs["session"],
+              "tmp": tmp_path}
+    filled = [a.format(**values) for a in args]
+    _one_line_error(filled, [tmp_path, inputs["root"]], option)
+
+
+def test_every_ranged_option_states_its_range_in_help() -> None:
+    for command, option, text in (
+        (["teleop"], "--rate", "1 to 1000"), (["teleop"], "--smoothing", "0 to 100"),
+        (["sim", "bench"], "--trials", "1 to 1000"), (["import", "emg2pose"],
+                                                      "--label-rate-hz", "at most 2000"),
+        (["train"], "--epochs", "1 to 100000"),
+    ):
+        result = runner.invoke(app, [*command, "--help"], terminal_width=200)
+        assert result.exit_code == 0
+        flat = " ".join(result.output.replace("│", " ").split())
+        assert option in flat and text in flat, (command, option)
+
+
+# ------------------------------------------------------------------ leftovers
+def test_failed_train_leaves_no_run_folder(tmp_path: Path) -> None:
+    unlabelled = write_small_session(tmp_path / "unlabelled.mcap", seconds=1.0)
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["train", str(unlabelled), "--model", "mean", "--out", str(run)])
+    assert result.exit_code == 2, result.output
+    assert not run.exists()
+
+
+def test_failed_import_leaves_no_partial(tmp_path: Path) -> None:
+    """A file that fails half way (after the session file was begun) leaves nothing."""
+    import h5py
+    import numpy as np
+
+    src = write_emg2pose_file(tmp_path / "rec.hdf5", seconds=0.5, fail=slice(0, 0))
+    with h5py.File(src, "r+") as f:  # a NaN EMG sample: the writer refuses it mid-file
+        ts = f["emg2pose"]["timeseries"]
+        row = ts[500]
+        row["emg"][3] = np.nan
+        ts[500] = row
+    out = tmp_path / "out"
+    out.mkdir()
+    result = runner.invoke(app, ["import", "emg2pose", str(src), "-o", str(out)])
+    assert result.exit_code == 2, result.output
+    assert list(out.iterdir()) == []
+
+
+def test_teleop_slow_rate_still_ends_at_duration(inputs: dict[str, Path]) -> None:
+    """At 1 Hz the loop must not sleep a whole period past a 0.2 s --duration."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.teleop.runner import options_from_cli, run_teleop
+
+    opts = options_from_cli(inputs["ckpt"], f"replay:{inputs['session']}", robot="none",
+                            duration_s=0.2, rate_hz=1.0)
+    clock = SimulatedClock()
+    summary = run_teleop(opts, clock=clock)
+    assert summary.duration_s == pytest.approx(0.2, abs=1e-6)
