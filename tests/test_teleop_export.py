@@ -56,4 +56,4 @@ def test_export_cli_reports_timings_and_bad_inputs(tmp_path):
     missing = runner.invoke(app, ["teleop", "export", str(tmp_path / "none.pt")])
     assert missing.exit_code == 2 and "does not exist" in missing.output
     few = runner.invoke(app, ["teleop", "export", str(ckpt), "--ticks", "3"])
-    assert few.exit_code == 2 and "at least 20" in few.output
+    assert few.exit_code == 2 and "--ticks must be in [20, 100000]" in few.output

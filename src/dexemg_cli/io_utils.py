@@ -129,6 +129,27 @@ def atomic_output(path: str | os.PathLike[str], force: bool = False,
         raise
 
 
+@contextlib.contextmanager
+def atomic_output_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Like `atomic_output`, for a folder of files (a cache entry): filled beside `path` under
+    a temporary name, then put in place of any older `path`; removed if the block fails."""
+    path = Path(path)
+    tmp = path.with_name(path.name + PARTIAL_SUFFIX)
+    shutil.rmtree(tmp, ignore_errors=True)  # a crashed earlier attempt
+    try:
+        tmp.mkdir(parents=True)
+        yield tmp
+        if path.exists():
+            shutil.rmtree(path)
+        os.replace(tmp, path)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise os_error(exc, path) from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def write_text_atomic(path: str | os.PathLike[str], text: str, force: bool = False) -> Path:
     """Write a whole text file through `atomic_output`."""
     with atomic_output(path, force) as tmp:

@@ -23,7 +23,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot
+from dexemg_cli.io_utils import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -207,13 +209,11 @@ class CollisionModel:
         if use_cache:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(".partial")
-                tmp.write_text(json.dumps({
+                write_text_atomic(path, json.dumps({
                     "checked": sets.checked.tolist(), "active": sets.active.tolist(),
                     "always": sets.always.tolist(), "adjacent": sets.adjacent,
-                }))
-                os.replace(tmp, path)
-            except OSError:
+                }), force=True)
+            except (OSError, DexemgError):  # a cache only: never fail the solve over it
                 log.debug("cannot write collision-pair cache %s", path)
         return sets
 

@@ -20,6 +20,7 @@ from typing import Any
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import check_output_dir, make_output_dir, write_text_atomic
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.engine import GENERATOR_VERSION
 from dexemg_cli.synth.generate import generate, session_metadata
@@ -86,10 +87,7 @@ def write_benchmark_preset(out_dir: str | os.PathLike[str], force: bool = False,
     Refuses to overwrite any existing file unless `force`. `progress` gets the fraction done.
     """
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise DexemgError(f"{out} exists and is not a folder; give a folder for the preset")
-    if not out.parent.exists():
-        raise DexemgError(f"parent folder {out.parent} does not exist")
+    check_output_dir(out)
     configs = preset_configs(preset)
     manifest_path = out / "manifest.json"
     targets = [manifest_path] + [out / _file_name(s) for s, _ in configs]
@@ -99,7 +97,7 @@ def write_benchmark_preset(out_dir: str | os.PathLike[str], force: bool = False,
             f"{out} already holds {', '.join(existing[:3])}{'…' if len(existing) > 3 else ''}; "
             "pass --force to overwrite"
         )
-    out.mkdir(exist_ok=True)
+    make_output_dir(out)
     total_s = sum(c.duration_s for _, c in configs)
     metas: list[dict[str, Any]] = []
     done_s = 0.0
@@ -139,10 +137,7 @@ def write_benchmark_preset(out_dir: str | os.PathLike[str], force: bool = False,
         "splits": {split: [e["path"] for e in entries if e["split"] == split] for split in SPLITS},
         "sessions": entries,
     }
-    tmp = manifest_path.with_name("manifest.json.partial")
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    os.replace(tmp, manifest_path)
-    return manifest_path
+    return write_text_atomic(manifest_path, json.dumps(manifest, indent=2) + "\n", force=True)
 
 
 def read_manifest(path: str | os.PathLike[str]) -> dict[str, Any]:

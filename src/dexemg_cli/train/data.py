@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output_dir
 from dexemg_cli.session import Session
 from dexemg_cli.train.config import DataConfig
 
@@ -229,16 +230,10 @@ def load_session_arrays(path: Path, samples_per_frame_of: Callable[[float], int]
     if not decoded:
         return None
     if entry is not None:
-        tmp = entry.with_name(entry.name + ".partial")
-        tmp.mkdir(parents=True, exist_ok=True)
-        for n in names:
-            np.save(tmp / f"{n}.npy", decoded[n])
-        (tmp / "meta.json").write_text(json.dumps(decoded["meta"]))
-        if entry.exists():
-            for f in entry.iterdir():
-                f.unlink()
-            entry.rmdir()
-        os.replace(tmp, entry)
+        with atomic_output_dir(entry) as tmp:
+            for n in names:
+                np.save(tmp / f"{n}.npy", decoded[n])
+            (tmp / "meta.json").write_text(json.dumps(decoded["meta"]))
         arrays = {n: np.load(entry / f"{n}.npy", mmap_mode="r") for n in names}
         return _arrays(path, decoded["meta"], arrays)
     return _arrays(path, decoded["meta"], decoded)
