@@ -132,3 +132,79 @@ def test_record_synthetic_one_minute(tmp_path) -> None:
     assert session.emg_channel_count == 8
     again = runner.invoke(app, ["record", "--duration", "1m", "-o", str(out)])
     assert again.exit_code == 2 and "already exists" in again.output
+
+
+def _lsl_outlet(tag: str):
+    """A live 8-channel EMG outlet at 500 Hz pushed from a thread; returns (stop, thread)."""
+    info = pylsl.StreamInfo("SigEMG", "EMG", 8, 500, "float32", f"sig-{tag}")
+    outlet = pylsl.StreamOutlet(info, chunk_size=10)
+    stop = threading.Event()
+
+    def push() -> None:
+        t0, sent = time.monotonic(), 0
+        while not stop.is_set():
+            due = int((time.monotonic() - t0) * 500)
+            if due > sent:
+                outlet.push_chunk(np.zeros((due - sent, 8), np.float32))
+                sent = due
+            time.sleep(0.004)
+
+    thread = threading.Thread(target=push)
+    thread.start()
+    return stop, thread
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_device_recording_stops_cleanly_with_sigint_ignored(tmp_path, sig: str) -> None:
+    """Started as a script's `dexemg record … &` would be (SIGINT ignored), Ctrl-C and SIGTERM
+    still finish the file; a second recorder on the same path meanwhile refuses."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    tag = uuid.uuid4().hex
+    stop, pusher = _lsl_outlet(tag)
+    out = tmp_path / "live.mcap"
+    partial = tmp_path / "live.mcap.partial"
+    cmd = [sys.executable, "-m", "dexemg_cli.cli", "-q", "record", "--emg",
+           f"lsl:source_id=sig-{tag}", "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and proc.poll() is None and (
+                not partial.exists() or partial.stat().st_size < 20_000):
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()
+        second = runner.invoke(app, ["record", "--emg", f"lsl:source_id=sig-{tag}",
+                                     "--force", "-o", str(out)])
+        assert second.exit_code == 2 and "another process is writing" in second.output
+        os.kill(proc.pid, getattr(signal, sig))
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:  # never leave the recorder running, never hang
+            proc.kill()
+            proc.communicate()
+        stop.set()
+        pusher.join()
+    assert proc.returncode == 0, err
+    assert out.exists() and not partial.exists()
+    with Session(out) as s:
+        assert s.topics["/emg/raw"].sample_count > 100
+
+
+def test_stale_partial_is_kept(tmp_path) -> None:
+    """A crash's partial is refused without --force and set aside (not deleted) with it."""
+    out = tmp_path / "s.mcap"
+    partial = tmp_path / "s.mcap.partial"
+    partial.write_bytes(b"\x89MCAP0\r\n crashed recording")
+    result = runner.invoke(app, ["record", "--duration", "1s", "-o", str(out)])
+    assert result.exit_code == 2
+    assert f"dexemg doctor {partial} --recover" in result.output.replace("\n", "")
+    assert partial.read_bytes() == b"\x89MCAP0\r\n crashed recording" and not out.exists()
+    result = runner.invoke(app, ["record", "--duration", "1s", "--force", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    aside = tmp_path / "s.1.mcap.partial"
+    assert aside.read_bytes() == b"\x89MCAP0\r\n crashed recording"
+    assert out.exists() and not partial.exists()

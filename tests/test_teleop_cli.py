@@ -57,7 +57,7 @@ def test_teleop_sim_output_from_the_cli(files):
     (["--sim", "--robot", "lsl"], "conflicts"),
     (["--duration", "soon"], "bad duration"),
     (["--mode", "batch"], "loop.mode"),
-    (["--rate", "-5"], "rate_hz"),
+    (["--rate", "-5"], "--rate must be in [1, 1000] Hz"),
 ])
 def test_teleop_bad_inputs_exit_2_with_one_line(files, args, message):
     base = ["teleop"]

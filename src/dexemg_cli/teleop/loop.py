@@ -399,7 +399,8 @@ class TeleopLoop:
         import torch
 
         choose_threads(self.cfg.loop.threads)
-        expected = int((duration_s or 60.0) * self.cfg.loop.rate_hz) + 16
+        # Series grow as needed; a long --duration must not preallocate gigabytes up front.
+        expected = min(int((duration_s or 60.0) * self.cfg.loop.rate_hz) + 16, 1 << 20)
         self._update_series = _Series(expected)
         self._update_cpu_series = _Series(expected)
         self._latency_series = _Series(expected)
