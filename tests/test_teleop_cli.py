@@ -92,3 +92,29 @@ def test_parse_duration():
     assert parse_duration(None) is None
     with pytest.raises(DexemgError):
         parse_duration("0s")
+
+
+def test_sigterm_ends_a_run_cleanly_without_log(tmp_path):
+    """SIGTERM stops teleop like q / Ctrl-C (summary printed, exit 0), with no --log given."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    session = write_session(tmp_path / "long.mcap", duration_s=30.0, wrist=False)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dexemg_cli.cli", "teleop", "--model", str(ckpt), "--emg",
+         f"replay:{session}", "--no-panel"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(6.0)  # start-up (torch, the model) and a few seconds of ticks
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "teleop summary" in out
