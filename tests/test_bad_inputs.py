@@ -165,13 +165,32 @@ def test_retarget_refuses_a_corrupt_session(small_session: Path, tmp_path: Path)
     assert "CRC" in line or "corrupt" in line, line
 
 
+@pytest.mark.parametrize("command", ["info", "doctor", "teleop replay"])
+def test_corrupt_chunk_is_one_line_naming_the_file(command: str, small_session: Path,
+                                                   inputs: dict[str, Path],
+                                                   tmp_path: Path) -> None:
+    bad = _corrupt_emg_chunk(small_session, tmp_path / "bad.mcap")
+    args = {"info": ["info", bad], "doctor": ["doctor", bad],
+            "teleop replay": ["teleop", "--model", inputs["ckpt"], "--emg", f"replay:{bad}",
+                              "--no-panel"]}[command]
+    line = _one_line_error(args, [tmp_path, inputs["root"]])
+    assert str(bad) in line and ("CRC" in line or "corrupt" in line), line
+
+
 def test_raw_copy_checks_chunk_crcs(small_session: Path, tmp_path: Path) -> None:
     """The copy path itself (not only the up-front data CRC) rejects a bad chunk."""
+    import struct
+
     from dexemg_cli.errors import DexemgError
 
     bad = _corrupt_emg_chunk(small_session, tmp_path / "bad.mcap")
-    with Session(bad) as s, pytest.raises(DexemgError, match="corrupt"):
-        s._footer()  # the file opens: its summary is intact
+    data = bytearray(bad.read_bytes())
+    with Session(bad) as s:  # the file opens: its summary is intact
+        _, summary_start, _ = s._footer()
+    data[summary_start - 4:summary_start] = struct.pack("<I", 0)  # as if no data CRC
+    bad.write_bytes(bytes(data))
+    with Session(bad) as s, pytest.raises(DexemgError, match="CRC"):
+        s.check_data_crc()  # passes: nothing to check against
         for _ in s.iter_raw():
             pass
 

@@ -101,14 +101,17 @@ def test_sigterm_ends_a_run_cleanly_without_log(tmp_path):
     import sys
     import time
 
-    session = write_session(tmp_path / "long.mcap", duration_s=30.0, wrist=False)
+    session = write_session(tmp_path / "long.mcap", duration_s=60.0, wrist=False)
     ckpt = write_checkpoint(tmp_path / "m.pt")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "dexemg_cli.cli", "teleop", "--model", str(ckpt), "--emg",
-         f"replay:{session}", "--no-panel"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The slow imports first, then a line to say so, then the command itself.
+    child = ("import sys, torch, dexemg_cli.cli as cli; print('ready', flush=True); "
+             f"sys.argv = ['dexemg', 'teleop', '--model', {str(ckpt)!r}, '--emg', "
+             f"{'replay:' + str(session)!r}, '--no-panel']; cli.main()")
+    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(6.0)  # start-up (torch, the model) and a few seconds of ticks
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        time.sleep(5.0)  # load the model, build the loop, run some ticks
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)

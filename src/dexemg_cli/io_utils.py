@@ -71,7 +71,8 @@ def check_output_dir(path: str | os.PathLike[str], parents: bool = False) -> Non
     folder unless `parents`."""
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise DexemgError(f"{path} is a file; give a folder (or a new name) for the output")
+        raise DexemgError(f"{path} is a file, not a folder; give a folder (or a new name) "
+                          "for the output")
     if not path.exists() and not parents and not path.parent.is_dir():
         raise DexemgError(f"output folder {path.parent} does not exist")
     check_writable(path)

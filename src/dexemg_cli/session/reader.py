@@ -48,6 +48,10 @@ def _guarded(method: Callable[..., T]) -> Callable[..., T]:
     def wrapper(self: Session, *args: Any, **kwargs: Any) -> T:
         try:
             return method(self, *args, **kwargs)
+        except DexemgError as exc:  # from the chunk layer, which knows no file names
+            if str(self.path) in exc.message:
+                raise
+            raise DexemgError(f"{self.path}: {exc.message}") from exc
         except _CORRUPTION as exc:
             raise DexemgError(
                 f"{self.path} is corrupt ({type(exc).__name__}: {exc}); "
