@@ -257,6 +257,9 @@ RANGE_CASES = [
     (["sim", "bench", "--trials", "1000000000"], "--trials"),
     (["sim", "bench", "--trials", "0"], "--trials"),
     (["sim", "render", "-o", "{tmp}/x.png", "--width", "100000"], "--width"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--trial", "-1"], "--trial"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--at", "nan"], "--at"),
+    (["sim", "view", "--port", "70000"], "--port"),
     (["train", "{session}", "--out", "{tmp}/run", "--epochs", "0"], "--epochs"),
     (["record", "--duration", "-5s", "-o", "{tmp}/x.mcap"], "duration"),
 ]

@@ -191,14 +191,14 @@ def render_cmd(
     obj: str | None = typer.Option(None, "--object", help="Object name (see `dexemg sim show`)."),
     category: str = typer.Option("cylinder", "--category", help="Category when no --object."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
-    trial: int = typer.Option(0, "--trial", help="Trial index (placement seed)."),
+    trial: int = typer.Option(0, "--trial", help="Trial index (placement seed), 0 to 10^6."),
     seed: int = typer.Option(0, "--seed"),
     camera: str = typer.Option("overview", "--camera", help="overview or side."),
     width: int = typer.Option(640, "--width", help="Pixels, 16 to 4096."),
     height: int = typer.Option(480, "--height", help="Pixels, 16 to 4096."),
     fps: float = typer.Option(25.0, "--fps", help="Video frame rate, 1 to 240."),
     at_s: float | None = typer.Option(
-        None, "--at", help="PNG: seconds into the trial (default: object lifted)."
+        None, "--at", help="PNG: seconds into the trial, 0 to 600 (default: object lifted)."
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT."),
 ) -> None:
@@ -212,6 +212,8 @@ def render_cmd(
     check_range("--width", width, 16, 4096)
     check_range("--height", height, 16, 4096)
     check_range("--fps", fps, 1.0, 240.0)
+    check_range("--trial", trial, 0, 10**6)
+    check_range("--at", at_s, 0.0, 600.0, "s")
     config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
     if obj is not None:
         chosen = get_object(obj)
@@ -231,10 +233,11 @@ def render_cmd(
 def view_cmd(
     category: str = typer.Option("cylinder", "--category", help="Object category."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
-    trial: int = typer.Option(0, "--trial", help="First trial index (placement seed)."),
+    trial: int = typer.Option(0, "--trial", help="First trial index (placement seed), 0 to "
+                              "10^6."),
     seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
-    port: int = typer.Option(8080, "--port", help="Page port (the next free one if taken; "
-                             "0 = any)."),
+    port: int = typer.Option(8080, "--port", help="Page port, 0 to 65535 (the next free one "
+                             "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
                                  "default: until Ctrl-C."),
 ) -> None:
@@ -243,6 +246,8 @@ def view_cmd(
     from dexemg_cli.sim.bench import BenchConfig
     from dexemg_cli.sim.view import serve_trials
 
+    check_range("--trial", trial, 0, 10**6)
+    check_range("--port", port, 0, 65535)
     config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
     duration_s = parse_duration_s(duration)
 
