@@ -162,7 +162,7 @@ def test_sim_view_cli_serves_and_ends():
     bad = runner.invoke(app, ["sim", "view", "--category", "blob", "--duration", "1s"])
     assert bad.exit_code == 2 and "blob" in bad.output
     port = runner.invoke(app, ["sim", "view", "--port", "70000", "--duration", "1s"])
-    assert port.exit_code == 2 and "--port must be between" in port.output
+    assert port.exit_code == 2 and "--port must be in [0, 65535]" in port.output
 
 
 @needs_viser
