@@ -36,6 +36,30 @@ def best_s(fn, repeats: int) -> float:
     return min(times)
 
 
+def write_s(path: Path, emg: np.ndarray, data_crcs: bool, repeats: int) -> float:
+    """Best time to write the EMG as 20 ms messages through the mcap writer the session
+    writer uses, with or without the data-section CRC."""
+    from mcap.writer import CompressionType, Writer
+
+    from dexemg_cli.session.encode import encode_emg_chunk
+
+    payloads = [encode_emg_chunk(i, EMG_RATE_HZ, emg[i:i + CHUNK_SAMPLES], i)
+                for i in range(0, len(emg), CHUNK_SAMPLES)]
+
+    def write() -> None:
+        with open(path, "wb") as f:
+            w = Writer(f, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD,
+                       enable_data_crcs=data_crcs)
+            w.start()
+            sid = w.register_schema("x", "protobuf", b"")
+            cid = w.register_channel("/emg/raw", "protobuf", sid)
+            for i, data in enumerate(payloads):
+                w.add_message(cid, i, data, i)
+            w.finish()
+
+    return best_s(write, repeats)
+
+
 def run(minutes: float, repeats: int) -> dict[str, float]:
     n = int(minutes * 60 * EMG_RATE_HZ)
     emg = make_emg(n, np.random.default_rng(0))
@@ -72,10 +96,13 @@ def run(minutes: float, repeats: int) -> dict[str, float]:
                 for _ in s.iter_raw():
                     pass
 
+        write_plain_s = write_s(Path(tmp) / "w.mcap", emg, False, repeats)
+        write_crc_s = write_s(Path(tmp) / "w.mcap", emg, True, repeats)
         read_s = best_s(read, repeats)
         out = {
             "minutes": minutes, "file_mb": path.stat().st_size / 1e6,
             "emg_read_s": read_s,
+            "write_without_data_crc_s": write_plain_s, "write_with_data_crc_s": write_crc_s,
             "open_checked_s": best_s(open_checked, repeats),
             "open_unchecked_s": best_s(open_unchecked, repeats),
             "data_crc_s": best_s(data_crc, repeats),
@@ -83,6 +110,7 @@ def run(minutes: float, repeats: int) -> dict[str, float]:
             "copy_unchecked_s": best_s(copy_unchecked, max(1, repeats // 2)),
         }
     out["data_crc_over_emg_read"] = out["data_crc_s"] / read_s
+    out["write_data_crc_over_plain"] = write_crc_s / write_plain_s
     out["copy_checked_over_unchecked"] = out["copy_checked_s"] / out["copy_unchecked_s"]
     out["summary_crc_open_overhead_s"] = out["open_checked_s"] - out["open_unchecked_s"]
     return out
