@@ -64,3 +64,35 @@ def test_random_bytes_after_magic(tmp_path: Path, junk: bytes) -> None:
     p = tmp_path / "junk.mcap"
     p.write_bytes(b"\x89MCAP0\r\n" + junk)
     _read_everything(p)
+
+
+def _contents(path: Path):
+    """Everything a full read returns, after every CRC check a whole-file copy makes."""
+    import numpy as np
+
+    with Session(path) as s:
+        s.check_data_crc()
+        t, emg = s.emg()
+        kp = s.keypoints()
+        wrist = s.wrist_poses()
+        return (s.metadata, np.asarray(t).tobytes(), emg.tobytes(), kp.positions_m.tobytes(),
+                kp.valid.tobytes(), wrist.position_m.tobytes(), s.segments(),
+                [(m[1], m[2], m[3]) for m in s.iter_raw()])
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=_FIXTURE_OK)
+@given(where=st.floats(0, 1), bit=st.integers(0, 7))
+def test_any_flipped_bit_is_caught_or_harmless(tmp_path: Path, where: float, bit: int) -> None:
+    """Chunk, data and summary CRCs together: one flipped bit anywhere in a session is refused
+    with DexemgError, or every value read is exactly the original — never silently wrong."""
+    data = bytearray(_valid_bytes(tmp_path))
+    good = tmp_path / "good.mcap"
+    good.write_bytes(bytes(data))
+    data[min(int(where * len(data)), len(data) - 1)] ^= 1 << bit
+    p = tmp_path / "bit.mcap"
+    p.write_bytes(bytes(data))
+    try:
+        got = _contents(p)
+    except DexemgError:
+        return
+    assert got == _contents(good)
