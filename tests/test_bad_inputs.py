@@ -195,6 +195,22 @@ def test_raw_copy_checks_chunk_crcs(small_session: Path, tmp_path: Path) -> None
             pass
 
 
+def test_retarget_failing_mid_copy_leaves_no_partial(small_session: Path,
+                                                     tmp_path: Path) -> None:
+    """With no data CRC to refuse it up front, the corrupt chunk is met half way through
+    writing the output; the half-written output is removed, not left as a .partial."""
+    import struct
+
+    bad = _corrupt_emg_chunk(small_session, tmp_path / "bad.mcap")
+    data = bytearray(bad.read_bytes())
+    with Session(bad) as s:
+        _, summary_start, _ = s._footer()
+    data[summary_start - 4:summary_start] = struct.pack("<I", 0)
+    bad.write_bytes(bytes(data))
+    line = _one_line_error(["retarget", bad, "-o", tmp_path / "out.mcap"], [tmp_path])
+    assert "CRC" in line and str(bad) in line, line
+
+
 def test_data_crc_covers_records_outside_chunks(small_session: Path, tmp_path: Path) -> None:
     """A flipped byte in the metadata record (not in any chunk) fails the data CRC."""
     from dexemg_cli.errors import DexemgError
