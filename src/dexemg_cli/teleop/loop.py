@@ -399,7 +399,8 @@ class TeleopLoop:
         import torch
 
         choose_threads(self.cfg.loop.threads)
-        expected = int((duration_s or 60.0) * self.cfg.loop.rate_hz) + 16
+        # Series grow as needed; a long --duration must not preallocate gigabytes up front.
+        expected = min(int((duration_s or 60.0) * self.cfg.loop.rate_hz) + 16, 1 << 20)
         self._update_series = _Series(expected)
         self._update_cpu_series = _Series(expected)
         self._latency_series = _Series(expected)
@@ -436,7 +437,8 @@ class TeleopLoop:
                         skipped = (now_ns - next_ns) // self.period_ns
                         self.missed_ticks += int(skipped)
                         next_ns += skipped * self.period_ns
-                    self.clock.sleep_until_ns(next_ns)
+                    # Never sleep past the end: at a slow rate a period outlasts --duration.
+                    self.clock.sleep_until_ns(next_ns if end_ns is None else min(next_ns, end_ns))
         except KeyboardInterrupt:
             pass  # Ctrl-C (or SIGTERM via the log writer) is the normal way to end a live run
         finally:
