@@ -105,6 +105,7 @@ class CollisionConstraint:
         self.activation_m = activation_m
         self.capacity = capacity
         self.last_count = 0
+        self._no_upper = np.full(capacity, np.inf)
 
     def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Rows | None:
         """Soft rows A Δq ≥ lower (mm), one per pair within the activation distance of `kin`;
@@ -112,7 +113,7 @@ class CollisionConstraint:
         A, lower, n = self.rows(kin)
         if n == 0:
             return None
-        return Rows(A[:n], lower[:n], np.full(n, np.inf))
+        return Rows(A[:n], lower[:n], self._no_upper[:n])
 
     def rows(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, int]:
         """(A (capacity, nv) in mm/rad, lower (capacity,) in mm, number of rows in use)."""

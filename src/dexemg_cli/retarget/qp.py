@@ -114,6 +114,9 @@ class _OsqpStructure:
         self._Ax_block = self.Ax[: n * (1 + m + r)].reshape(n, 1 + m + r)
         self.l = np.zeros(n_con)
         self.u = np.zeros(n_con)
+        # constant parts, written once: s ≥ 0, soft rows without an upper bound, and no linear
+        # cost on the slacks (a linear term makes ADMM converge ~10x slower here)
+        self.u[n : n + 2 * m] = OSQP_INF
         self.qv = np.zeros(nx)
         self.Px = np.ones(P.nnz)
         self.solver = osqp.OSQP()
@@ -134,21 +137,16 @@ class _OsqpStructure:
         self.Px[: len(self.p_rows)] = H[self.p_rows, self.p_cols]
         self.Px[len(self.p_rows):] = 2.0 * slack_weight
         self.qv[:n] = c
-        # Quadratic slack penalty only: a linear term makes ADMM converge ~10x slower here.
-        self.qv[n:] = 0.0
         # ±inf → OSQP's ±1e30 (the ufuncs: np.clip costs several times more at this size)
         np.maximum(lower, -OSQP_INF, out=self.l[:n])
         np.minimum(upper, OSQP_INF, out=self.u[:n])
         if m:
             k = 0 if soft is None else soft.count
             block = self._Ax_block[:, 1 : 1 + m]
-            self.l[n : n + m] = 0.0
-            self.u[n : n + m] = OSQP_INF
-            # unused rows have no bound, so their slack sits at zero by its own cost
-            lo_s, up_s = self.l[n + m : n + 2 * m], self.u[n + m : n + 2 * m]
-            lo_s[:] = -OSQP_INF
-            up_s[:] = OSQP_INF
-            block[:, k:] = 0.0
+            lo_s = self.l[n + m : n + 2 * m]
+            if k < m:  # unused rows have no bound, so their slack sits at zero by its own cost
+                lo_s[k:] = -OSQP_INF
+                block[:, k:] = 0.0
             if k:
                 block[:, :k] = soft.A.T
                 np.maximum(soft.lower, -OSQP_INF, out=lo_s[:k])
