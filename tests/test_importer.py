@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -12,14 +14,16 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
 from dexemg_cli.session import Session
 from dexemg_cli.train.config import config_from_dict
-from dexemg_cli.train.importer import import_emg2pose
+from dexemg_cli.train.data import discover
+from dexemg_cli.train.importer import import_emg2pose, resolve_timing
 from dexemg_cli.train.loop import load_dataset
 
 runner = CliRunner()
 RATE = 2000.0
 
 
-def write_emg2pose_file(path, seconds: float = 3.0, seed: int = 0, fail: slice = slice(2000, 2600)):
+def write_emg2pose_file(path, seconds: float = 3.0, seed: int = 0, fail: slice = slice(2000, 2600),
+                        side: str = "right"):
     """A small file in the emg2pose layout: 16 ch at 2 kHz, 20 angles, an IK-failure stretch."""
     rng = np.random.default_rng(seed)
     n = int(seconds * RATE)
@@ -34,7 +38,7 @@ def write_emg2pose_file(path, seconds: float = 3.0, seed: int = 0, fail: slice =
         g = f.create_group("emg2pose")
         g.create_dataset("timeseries", data=data)
         for key, value in {"session": "2022-04-07-abc", "stage": "FingerPinches1",
-                           "user": "user_07", "side": "right", "sample_rate": RATE,
+                           "user": "user_07", "side": side, "sample_rate": RATE,
                            "num_channels": 16, "start": data["time"][0],
                            "end": data["time"][-1]}.items():
             g.attrs[key] = value
@@ -43,7 +47,9 @@ def write_emg2pose_file(path, seconds: float = 3.0, seed: int = 0, fail: slice =
 
 def test_import_writes_a_session_with_masked_ik_failures(tmp_path) -> None:
     src = write_emg2pose_file(tmp_path / "rec.hdf5")
-    out = import_emg2pose(src, tmp_path)
+    result = import_emg2pose(src, tmp_path)
+    out = result.path
+    assert result.time_source == "column" and not result.notes  # the column agrees
     s = Session(out)
     assert s.metadata["source"] == "emg2pose" and s.metadata["subject_id"] == "user_07"
     assert s.metadata["emg2pose"]["stage"] == "FingerPinches1"
@@ -88,3 +94,131 @@ def test_import_cli_and_bad_files(tmp_path) -> None:
     assert res.exit_code == 2 and "emg2pose/timeseries" in res.output
     res = runner.invoke(app, ["import", "emg2pose", str(src), "-o", str(tmp_path / "none")])
     assert res.exit_code == 2 and "does not exist" in res.output
+    res = runner.invoke(app, ["import", "emg2pose", str(tmp_path / "gone.hdf5"), "-o",
+                              str(out_dir)])
+    assert res.exit_code == 2 and "no such file or folder" in res.output
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = runner.invoke(app, ["import", "emg2pose", str(empty), "-o", str(out_dir)])
+    assert res.exit_code == 2 and "is a folder with no .hdf5 files" in res.output
+    with pytest.raises(DexemgError, match="is a folder; pass it to"):
+        import_emg2pose(empty, out_dir)
+    res = runner.invoke(app, ["import", "emg2pose", str(src), "-o", str(out_dir),
+                              "--time-source", "guess"])
+    assert res.exit_code == 2 and "unknown --time-source 'guess'" in res.output
+
+
+def write_fixture_layout(path, seed: int = 0):
+    """The layout of emg2pose's own test fixture: 100 samples whose `time` column counts
+    seconds (0, 1, …, 99) while the `sample_rate` attribute says 2000 Hz."""
+    rng = np.random.default_rng(seed)
+    n = 100
+    dtype = np.dtype([("time", "f8"), ("emg", "f4", (16,)), ("joint_angles", "f8", (20,))])
+    data = np.zeros(n, dtype)
+    data["time"] = np.arange(n, dtype=np.float64)
+    data["emg"] = rng.normal(0, 1, (n, 16))
+    data["joint_angles"] = rng.uniform(-1, 1, (n, 20))
+    with h5py.File(path, "w") as f:
+        g = f.create_group("emg2pose")
+        g.create_dataset("timeseries", data=data)
+        g.attrs["sample_rate"] = 2000
+        g.attrs["num_channels"] = 16
+        g.attrs["session"] = "test_session"
+        g.attrs["side"] = "left"
+    return path
+
+
+def test_the_emg2pose_fixture_layout_imports_trusting_the_attribute(tmp_path) -> None:
+    src = write_fixture_layout(tmp_path / "fixture.hdf5")
+    result = import_emg2pose(src, tmp_path)
+    assert result.time_source == "attribute" and result.emg_rate_hz == 2000.0
+    assert len(result.notes) == 1 and "implies 1 Hz" in result.notes[0]
+    assert "--time-source column" in result.notes[0]
+    s = Session(result.path)
+    t, emg = s.emg()
+    assert emg.shape == (100, 16) and s.emg_rate_hz == 2000.0
+    np.testing.assert_array_equal(np.diff(t), np.full(99, 500_000))  # 0.5 ms apart
+    assert len(s.joint_targets().t_ns) == 5  # 50 ms at 100 Hz
+    assert s.metadata["hand_side"] == "left" and s.metadata["import"]["time_source"] == "attribute"
+
+    (tmp_path / "col").mkdir()
+    column = import_emg2pose(src, tmp_path / "col", time_source="column")
+    assert column.time_source == "column" and column.emg_rate_hz == pytest.approx(1.0)
+    t_col, _ = Session(column.path).emg()
+    np.testing.assert_array_equal(t_col, np.arange(100) * 1_000_000_000)
+
+    res = runner.invoke(app, ["import", "emg2pose", str(src), "-o", str(tmp_path), "--force"])
+    assert res.exit_code == 0, res.output
+    assert "warning" in res.output and "trusting the attribute" in res.output
+
+
+def test_time_source_choices_and_unusable_clocks() -> None:
+    t = np.array([0.0, 0.0005, 0.001, 0.0015])
+    assert resolve_timing({"sample_rate": 2000.0}, t).source == "column"
+    assert resolve_timing({}, t).rate_hz == pytest.approx(2000.0)
+    backwards = np.array([3.0, 2.0, 1.0, 0.0])
+    auto = resolve_timing({"sample_rate": 2000}, backwards)
+    assert auto.source == "attribute" and "does not increase" in auto.note
+    np.testing.assert_array_equal(auto.t_ns, 3_000_000_000 + np.arange(4) * 500_000)
+    with pytest.raises(DexemgError, match="no sample_rate attribute"):
+        resolve_timing({}, backwards)
+    with pytest.raises(DexemgError, match="--time-source attribute"):
+        resolve_timing({"sample_rate": 2000}, backwards, "column")
+    with pytest.raises(DexemgError, match="no usable sample_rate attribute"):
+        resolve_timing({"sample_rate": "n/a"}, t, "attribute")
+
+
+def test_left_and_right_files_of_one_recording_are_two_sessions(tmp_path) -> None:
+    """Same recording, same stage, two hands: two session ids, so a validation split exists."""
+    out = tmp_path / "out"
+    out.mkdir()
+    paths = [import_emg2pose(write_emg2pose_file(tmp_path / f"rec_{side}.hdf5", seed=k,
+                                                 side=side), out).path
+             for k, side in enumerate(("left", "right"))]
+    ids = {Session(p).metadata["session_id"] for p in paths}
+    assert ids == {"rec_left", "rec_right"}
+    cfg = config_from_dict({"model": {"preset": "emg2pose"}, "data": {"val_fraction": 0.5}})
+    ds = load_dataset(paths, cfg, None)
+    assert len(ds.train) == 1 and len(ds.val) == 1
+
+
+def test_metadata_csv_splits_become_a_manifest(tmp_path) -> None:
+    data = tmp_path / "emg2pose_dataset_mini"
+    data.mkdir()
+    splits = {"a_left": "train", "a_right": "train", "b_left": "val", "c_right": "test"}
+    for k, stem in enumerate(splits):
+        write_emg2pose_file(data / f"{stem}.hdf5", seconds=1.0, seed=k,
+                            side=stem.split("_")[1])
+    write_emg2pose_file(data / "extra_left.hdf5", seconds=1.0, seed=9, side="left")
+    header = "filename,user,session,stage,side,moving_hand,held_out_user,held_out_stage,split," \
+             "generalization\n"
+    lines = [f"{stem},user_07,rec,FingerPinches1,{stem.split('_')[1]},True,False,False,{split},"
+             f"{'user' if split == 'test' else ''}\n" for stem, split in splits.items()]
+    (data / "metadata.csv").write_text(header + "".join(lines))
+    out = tmp_path / "sessions"
+    out.mkdir()
+    res = runner.invoke(app, ["import", "emg2pose", str(data), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "train 2, val 1, test 1" in res.output and "extra_left" in res.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    by_path = {e["path"]: e for e in manifest["sessions"]}
+    assert by_path["b_left.mcap"]["split"] == "val" and "split" not in by_path["extra_left.mcap"]
+    assert by_path["c_right.mcap"]["generalization"] == "user"
+    sources = discover([out])
+    assert sorted(sources.splits.values()) == ["test", "train", "train", "val"]
+    assert len(sources.paths) == 5
+
+    # A second import (e.g. another folder) updates the manifest and keeps earlier entries.
+    (data / "metadata.csv").write_text(header + "extra_left,user_07,rec,X,left,True,False,"
+                                                "False,val,\n")
+    res = runner.invoke(app, ["import", "emg2pose", str(data / "extra_left.hdf5"), "-o",
+                              str(out), "--metadata", str(data / "metadata.csv"), "--force"])
+    assert res.exit_code == 0, res.output
+    by_path = {e["path"]: e for e in json.loads((out / "manifest.json").read_text())["sessions"]}
+    assert by_path["extra_left.mcap"]["split"] == "val" and len(by_path) == 5
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("name,split\nx,train\n")
+    res = runner.invoke(app, ["import", "emg2pose", str(data / "a_left.hdf5"), "-o", str(out),
+                              "--metadata", str(bad), "--force"])
+    assert res.exit_code == 2 and "no column filename" in res.output
