@@ -11,7 +11,9 @@ reads it as an ordinary message.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
@@ -117,28 +119,33 @@ def _dexemg_file() -> descriptor_pb2.FileDescriptorProto:
     return fd
 
 
-def _foxglove_file() -> descriptor_pb2.FileDescriptorProto:
-    """The subset of Foxglove's well-known schemas used here (foxglove.PoseInFrame and parts)."""
-    fd = descriptor_pb2.FileDescriptorProto(
-        name="foxglove/PoseInFrame.proto",
-        package="foxglove",
-        syntax="proto3",
-        dependency=["google/protobuf/timestamp.proto"],
-    )
-    fd.message_type.extend(
-        [
-            _message("Vector3", [("x", 1, "double", False), ("y", 2, "double", False),
-                                 ("z", 3, "double", False)]),
-            _message("Quaternion", [("x", 1, "double", False), ("y", 2, "double", False),
-                                    ("z", 3, "double", False), ("w", 4, "double", False)]),
-            _message("Pose", [("position", 1, ".foxglove.Vector3", False),
-                              ("orientation", 2, ".foxglove.Quaternion", False)]),
-            _message("PoseInFrame", [("timestamp", 1, ".google.protobuf.Timestamp", False),
-                                     ("frame_id", 2, "string", False),
-                                     ("pose", 3, ".foxglove.Pose", False)]),
-        ]
-    )
-    return fd
+def _foxglove_files() -> list[descriptor_pb2.FileDescriptorProto]:
+    """The Foxglove well-known messages used here, each in the file Foxglove puts it in.
+
+    Same file names, dependencies and fields as Foxglove's own `foxglove/*.proto`, so a
+    reader that already holds Foxglove's schemas (Foxglove, Lichtblick, the
+    `foxglove-schemas-protobuf` package) loads ours beside them without a name clash.
+    """
+
+    def file(name: str, deps: list[str], msg: descriptor_pb2.DescriptorProto
+             ) -> descriptor_pb2.FileDescriptorProto:
+        fd = descriptor_pb2.FileDescriptorProto(name=f"foxglove/{name}.proto", package="foxglove",
+                                                syntax="proto3", dependency=deps)
+        fd.message_type.append(msg)
+        return fd
+
+    xyz = [("x", 1, "double", False), ("y", 2, "double", False), ("z", 3, "double", False)]
+    return [
+        file("Vector3", [], _message("Vector3", xyz)),
+        file("Quaternion", [], _message("Quaternion", xyz + [("w", 4, "double", False)])),
+        file("Pose", ["foxglove/Quaternion.proto", "foxglove/Vector3.proto"],
+             _message("Pose", [("position", 1, ".foxglove.Vector3", False),
+                               ("orientation", 2, ".foxglove.Quaternion", False)])),
+        file("PoseInFrame", ["foxglove/Pose.proto", "google/protobuf/timestamp.proto"],
+             _message("PoseInFrame", [("timestamp", 1, ".google.protobuf.Timestamp", False),
+                                      ("frame_id", 2, "string", False),
+                                      ("pose", 3, ".foxglove.Pose", False)])),
+    ]
 
 
 def _timestamp_file() -> descriptor_pb2.FileDescriptorProto:
@@ -147,14 +154,81 @@ def _timestamp_file() -> descriptor_pb2.FileDescriptorProto:
     return fd
 
 
+_TIMESTAMP_FILE = _timestamp_file()
+_DEXEMG_FILE = _dexemg_file()
+FOXGLOVE_FILES = _foxglove_files()
 _POOL = descriptor_pool.DescriptorPool()
-_FILES = [_timestamp_file(), _dexemg_file(), _foxglove_file()]
-for _fd in _FILES:
+for _fd in [_TIMESTAMP_FILE, _DEXEMG_FILE, *FOXGLOVE_FILES]:
     _POOL.Add(_fd)
 
 
 def _descriptor_set(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
+    """Dependencies first, as MCAP readers (and protobuf pools) load them in order."""
     return descriptor_pb2.FileDescriptorSet(file=list(files)).SerializeToString()
+
+
+# -- JSON topics ---------------------------------------------------------------------------------
+def _object(title: str, description: str, properties: dict[str, dict],
+            required: bool = True) -> dict[str, Any]:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+        "description": description, "type": "object", "properties": properties,
+        **({"required": list(properties)} if required else {}),
+    }
+
+
+_MS = {"type": ["number", "null"], "minimum": 0, "description": "milliseconds; null = none"}
+_COUNT = {"type": "integer", "minimum": 0}
+TELEOP_STATES = ("waiting", "ok", "hold", "rest")
+
+JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
+    "/teleop/stats": ("dexemg.TeleopStats", _object(
+        "dexemg.TeleopStats", "One teleop control tick: timing, watchdog state, safety.", {
+            "tick": _COUNT,
+            "state": {"enum": list(TELEOP_STATES), "description": "watchdog state"},
+            "samples": {**_COUNT, "description": "EMG samples received this tick"},
+            "frames_total": {**_COUNT, "description": "model frames computed so far"},
+            "latency_ms": {**_MS, "description": "newest EMG sample to command sent (ms)"},
+            "update_ms": {**_MS, "description": "model update time this tick (ms)"},
+            "tick_ms": {**_MS, "description": "whole tick time (ms)"},
+            "stalled_ms": {**_MS, "description": "time since the last EMG sample (ms)"},
+            "collision_projected": {"type": "boolean",
+                                    "description": "the safety layer moved the command"},
+            "missed_ticks": {**_COUNT, "description": "control ticks missed so far"},
+        })),
+    "/devices/clock": ("dexemg.ClockOffset", _object(
+        "dexemg.ClockOffset", "A device clock's offset from the host clock (LSL).", {
+            "stream": {"type": "string"}, "offset_s": {"type": "number"}})),
+    "/recorder/events": ("dexemg.RecorderEvent", _object(
+        "dexemg.RecorderEvent", "Something the recorder noticed (a drop, a reconnect, ...).", {
+            "stream": {"type": "string"}, "event": {"type": "string"},
+            "message": {"type": "string"}})),
+    "/recorder/summary": ("dexemg.RecorderSummary", _object(
+        "dexemg.RecorderSummary", "Per-stream totals written when a recording ends.", {
+            "elapsed_s": {"type": "number", "minimum": 0},
+            "streams": {"type": "object", "additionalProperties": _object(
+                "stream", "One stream's totals.", {
+                    "device": {"type": "string"}, "kind": {"type": "string"},
+                    "samples": _COUNT, "chunks": _COUNT, "dropped_samples": _COUNT,
+                    "seq_gaps": _COUNT,
+                    "failed": {"type": "string", "description": "why it failed; empty if not"},
+                    "nonfinite_samples": _COUNT,
+                    "info": {"type": "object", "description": "the device's own description"},
+                })},
+        })),
+}
+"""topic → (schema name, JSON Schema) of every JSON topic this package writes."""
+
+GENERIC_JSON = ("json", {"type": "object"})
+"""Any other JSON topic (files from other writers, topics added later): an object, untyped."""
+
+
+def json_schema_of(schema_name: str) -> dict[str, Any]:
+    """The JSON Schema registered under `schema_name` (untyped object if unknown)."""
+    for name, schema in JSON_SCHEMAS.values():
+        if name == schema_name:
+            return schema
+    return GENERIC_JSON[1]
 
 
 @dataclass(frozen=True)
@@ -172,10 +246,10 @@ class TopicSchema:
     @property
     def schema_data(self) -> bytes:
         if self.encoding == "json":
-            return b'{"type": "object"}'
+            return json.dumps(json_schema_of(self.schema_name)).encode()
         if self.schema_name.startswith("foxglove."):
-            return _descriptor_set(_FILES[0], _FILES[2])
-        return _descriptor_set(_FILES[1])
+            return _descriptor_set(_TIMESTAMP_FILE, *FOXGLOVE_FILES)
+        return _descriptor_set(_DEXEMG_FILE)
 
 
 EMG = TopicSchema("/emg/raw", "dexemg.EmgChunk", "protobuf")
@@ -192,7 +266,8 @@ KNOWN_TOPICS: dict[str, TopicSchema] = {
     for s in (EMG, KEYPOINTS, JOINT_ANGLES, WRIST_POSE, SEGMENT, JOINT_TARGETS, PREDICTION,
               TELEOP_COMMAND)
 }
-KNOWN_SCHEMAS = {s.schema_name for s in KNOWN_TOPICS.values()} | {"json"}
+KNOWN_SCHEMAS = ({s.schema_name for s in KNOWN_TOPICS.values()} | {GENERIC_JSON[0]}
+                 | {name for name, _ in JSON_SCHEMAS.values()})
 
 
 def joint_positions_schema(topic: str) -> TopicSchema:
@@ -201,7 +276,9 @@ def joint_positions_schema(topic: str) -> TopicSchema:
 
 
 def json_schema(topic: str) -> TopicSchema:
-    return TopicSchema(topic, "json", "json")
+    """A JSON topic's schema: its own typed one if registered, else the untyped object."""
+    name = JSON_SCHEMAS.get(topic, GENERIC_JSON)[0]
+    return TopicSchema(topic, name, "json")
 
 
 def message_class(schema_name: str) -> type:
