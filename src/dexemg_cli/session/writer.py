@@ -3,8 +3,9 @@
 Crash safety: data goes to `NAME.mcap.partial`, and a chunk is flushed to the OS at least every
 `flush_interval_s` (0.5 s by default), so `kill -9` loses at most that much; `dexemg doctor
 --recover` rebuilds an indexed file from the partial. On a clean close (including Ctrl-C inside
-the `with` block) the partial is finished and compacted: messages are regrouped into large
-chunks, one topic per chunk, which makes bulk reads of `/emg/raw` run near memory speed.
+the `with` block) the partial is finished and, when it holds many small chunks (a live
+recording), compacted: messages are regrouped into large chunks, one topic per chunk, which
+makes bulk reads of `/emg/raw` run near memory speed.
 """
 
 from __future__ import annotations
