@@ -13,3 +13,18 @@ class DexemgError(Exception):
 
     def __str__(self) -> str:
         return self.message
+
+
+_PHRASES = {
+    "EndOfFile": "the file ends in the middle of a record",  # mcap's, raised with no text
+    "EOFError": "the file ends early",
+}
+
+
+def describe(exc: BaseException) -> str:
+    """An exception as a phrase for a message: never an empty `(Name: )`."""
+    text = str(exc).strip()
+    kind = type(exc).__name__
+    if kind in _PHRASES:
+        return _PHRASES[kind] + (f" ({text})" if text else "")
+    return f"{kind}: {text}" if text else kind

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Schema
 from mcap.summary import Summary
 
-from dexemg_cli.errors import DexemgError
+from dexemg_cli.errors import DexemgError, describe
 from dexemg_cli.session import schemas
 from dexemg_cli.session.chunks import (
     ChannelChunk,
@@ -44,7 +44,7 @@ def _guarded(method: Callable[..., T]) -> Callable[..., T]:
             return method(self, *args, **kwargs)
         except _CORRUPTION as exc:
             raise DexemgError(
-                f"{self.path} is corrupt ({type(exc).__name__}: {exc}); "
+                f"{self.path} is corrupt ({describe(exc)}); "
                 f"`dexemg doctor --recover {self.path}` saves what is intact"
             ) from exc
 
@@ -136,6 +136,14 @@ class Session:
         if self._file.read(8) != MCAP_MAGIC:
             self.close()
             raise DexemgError(f"{self.path} is not an MCAP file")
+        size = self.path.stat().st_size  # a finished MCAP file also ends with the magic
+        if size >= 16:
+            self._file.seek(size - 8)
+        if size < 16 or self._file.read(8) != MCAP_MAGIC:
+            self.close()
+            raise DexemgError(f"{self.path} ends before its footer (truncated, or still being "
+                              f"written); `dexemg doctor --recover {self.path}` saves what is "
+                              "intact")
         self._file.seek(0)
         try:
             reader = make_reader(self._file)
@@ -144,7 +152,7 @@ class Session:
         except (McapError, ValueError, KeyError, EOFError, UnicodeDecodeError, OSError) as exc:
             self.close()
             raise DexemgError(
-                f"{self.path} is damaged ({type(exc).__name__}); try `dexemg doctor --recover`"
+                f"{self.path} is damaged ({describe(exc)}); try `dexemg doctor --recover`"
             ) from exc
         if summary is None:
             self.close()

@@ -15,7 +15,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from dexemg_cli.errors import DexemgError
+from dexemg_cli.errors import DexemgError, describe
 from dexemg_cli.session.compact import SessionContents, write_contents
 from dexemg_cli.session.reader import MCAP_MAGIC, Session
 from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS
@@ -39,6 +39,8 @@ class ScanResult:
 def _check_magic(path: Path) -> None:
     if not path.exists():
         raise DexemgError(f"{path}: no such file")
+    if path.is_dir():
+        raise DexemgError(f"{path} is a folder, not a session file")
     with open(path, "rb") as f:
         if f.read(8) != MCAP_MAGIC:
             raise DexemgError(f"{path} is not an MCAP file")
@@ -77,10 +79,10 @@ def scan(path: Path) -> ScanResult:
                         result.complete = True
         except (McapError, ValueError, EOFError, KeyError, UnicodeDecodeError) as exc:
             result.problems.append(
-                f"stopped at a damaged or truncated record ({type(exc).__name__}: {exc})"
+                f"stopped at a damaged or truncated record ({describe(exc)})"
             )
         except Exception as exc:  # zstd errors and other decoder failures of corrupt bytes
-            result.problems.append(f"stopped at undecodable data ({type(exc).__name__}: {exc})")
+            result.problems.append(f"stopped at undecodable data ({describe(exc)})")
     if not result.complete and not result.problems:
         result.problems.append("file ends before its footer (truncated)")
     for channel_id, count in backwards.items():
