@@ -440,14 +440,60 @@ def error_over_time(frames: EvalFrames) -> np.ndarray:
 # ----------------------------------------------------------------------------- distances
 
 
+# emg2pose's landmark distance: the UmeTrack hand's 21 landmarks less the four finger MCP frames
+# (which never move with the finger angles), i.e. 17 points. Each entry: the landmark and the
+# point names that stand for it in the robot (wave22-style) and human (manus-25) naming.
+EMG2POSE_LANDMARKS: tuple[tuple[str, tuple[str, ...]], ...] = tuple(
+    [(f"{f}_tip", (f"{f}_fingertip", f"{f}_tip")) for f in FINGERS]
+    + [("thumb_MCP", ("thumb_MCP", "thumb_proximal")), ("thumb_IP", ("thumb_IP", "thumb_distal"))]
+    + [(f"{f}_{j}", (f"{f}_{j}", f"{f}_{human}")) for f in FINGERS[1:]
+       for j, human in (("PIP", "intermediate"), ("DIP", "distal"))]
+    + [("wrist", ("wrist",)), ("palm_center", ("palm_center",))]
+)
+STATIC_LANDMARKS = ("wrist", "palm_center")
+"""Fixed in the hand frame: zero error by construction, yet counted in the mean as emg2pose does."""
+PUBLISHED_WINDOW_S = 10.0
+
+
+def _landmark_columns(names: Sequence[str]) -> list[int | None] | None:
+    """FK point index per emg2pose landmark (None for a static one the model lacks), or None
+    when a moving landmark has no point (the metric is then undefined for this hand)."""
+    columns: list[int | None] = []
+    for landmark, aliases in EMG2POSE_LANDMARKS:
+        hit = next((i for i, n in enumerate(names)
+                    if any(n == a or n.endswith("_" + a) for a in aliases)), None)
+        if hit is None and landmark not in STATIC_LANDMARKS:
+            return None
+        columns.append(hit)
+    return columns
+
+
+def _window_means(per_frame: np.ndarray, t_ns: np.ndarray, session: np.ndarray,
+                  window_s: float) -> np.ndarray:
+    """Mean of `per_frame` within each consecutive `window_s` span of each session."""
+    means = []
+    for s in np.unique(session):
+        sel = session == s
+        elapsed_s = (t_ns[sel] - t_ns[sel].min()) / 1e9
+        bins = np.floor(elapsed_s / window_s).astype(np.int64)
+        values = per_frame[sel]
+        for b in np.unique(bins):
+            means.append(values[bins == b].mean())
+    return np.asarray(means)
+
+
 def keypoint_distances(
-    frames: EvalFrames, fk: ForwardKinematics, max_frames: int | None = None
+    frames: EvalFrames, fk: ForwardKinematics, max_frames: int | None = None,
+    window_s: float = PUBLISHED_WINDOW_S,
 ) -> dict:
     """Euclidean distance (mm) between FK points of the prediction and of the label.
 
     Only frames whose every joint sample is valid count (FK needs a whole pose). With
     max_frames, an evenly strided subset of those frames is used (documented in the result).
-    `fingertip_mm` pools the frames named `*fingertip*` / `*_tip`, `keypoint_mm` all frames.
+    `fingertip_mm` pools the frames named `*fingertip*` / `*_tip`, `keypoint_mm` all frames,
+    `landmark_mm` emg2pose's 17 landmarks (`EMG2POSE_LANDMARKS`). `per_window` gives fingertip
+    and landmark distance as the mean of per-window means over `window_s` windows, the way the
+    published emg2pose figures aggregate.
     """
     full = frames.sample_mask().all(axis=1)
     idx = np.flatnonzero(full)
@@ -459,7 +505,10 @@ def keypoint_distances(
     result = {
         "fingertip_mm": math.nan,
         "keypoint_mm": math.nan,
+        "landmark_mm": math.nan,
         "per_point_mm": {n: math.nan for n in names},
+        "per_window": {"fingertip_mm": math.nan, "landmark_mm": math.nan, "windows": 0,
+                       "window_s": window_s},
         "frames": int(idx.size),
         "stride": stride,
     }
@@ -472,8 +521,21 @@ def keypoint_distances(
     tips = [i for i, n in enumerate(names) if "fingertip" in n or n.endswith("_tip")]
     result["per_point_mm"] = {n: float(per_point[i]) for i, n in enumerate(names)}
     result["keypoint_mm"] = float(dist_mm.mean())
+    t_ns, session = frames.t_ns[idx], frames.session[idx]
+    windowed = result["per_window"]
     if tips:
-        result["fingertip_mm"] = float(dist_mm[:, tips].mean())
+        tip_frame = dist_mm[:, tips].mean(axis=1)
+        result["fingertip_mm"] = float(tip_frame.mean())
+        windows = _window_means(tip_frame, t_ns, session, window_s)
+        windowed["fingertip_mm"], windowed["windows"] = float(windows.mean()), len(windows)
+    columns = _landmark_columns(names)
+    if columns is not None:
+        # A static landmark the model has no point for adds a zero: it sits still in both poses.
+        moving = [c for c in columns if c is not None]
+        landmark_frame = dist_mm[:, moving].sum(axis=1) / len(EMG2POSE_LANDMARKS)
+        result["landmark_mm"] = float(landmark_frame.mean())
+        windows = _window_means(landmark_frame, t_ns, session, window_s)
+        windowed["landmark_mm"], windowed["windows"] = float(windows.mean()), len(windows)
     return result
 
 

@@ -29,6 +29,7 @@ HEADLINE = (
     ("rest MAE", ("metrics", "per_task", "rest", "mae_rad"), "rad", 4),
     ("fingertip distance", ("metrics", "distance", "fingertip_mm"), "mm", 1),
     ("keypoint distance", ("metrics", "distance", "keypoint_mm"), "mm", 1),
+    ("landmark distance (emg2pose)", ("metrics", "distance", "landmark_mm"), "mm", 1),
     ("lag", ("metrics", "lag", "lag_ms"), "ms", 0),
     ("velocity pred/label", ("metrics", "smoothness", "velocity_ratio"), "×", 2),
     ("jerk pred/label", ("metrics", "smoothness", "jerk_ratio"), "×", 2),
