@@ -191,3 +191,44 @@ def test_the_page_is_served_offline_from_the_bundled_client(server):
         body = response.read().decode("utf-8", errors="replace")
     assert response.status == 200 and "<html" in body.lower()
     assert 'src="http' not in body and 'href="http' not in body  # nothing fetched from outside
+
+
+def test_framing_fits_the_focus_in_the_view():
+    from dexemg_cli.viewer import CAMERA_FOV_RAD, framing_for
+
+    low, high = np.array([0.1, -0.2, 0.7]), np.array([0.3, 0.0, 0.9])
+    f = framing_for(low, high)
+    np.testing.assert_allclose(f.look_at_m, [0.2, -0.1, 0.8])
+    assert f.radius_m == pytest.approx(np.linalg.norm(high - low) / 2)
+    distance = np.linalg.norm(f.position_m - f.look_at_m)
+    assert f.radius_m < distance * np.sin(CAMERA_FOV_RAD / 2) < 1.2 * f.radius_m
+    assert f.position_m[2] > f.look_at_m[2] and f.position_m[1] < f.look_at_m[1]  # above, front
+
+
+@needs_viser
+def test_the_camera_opens_on_the_hand_and_follows_it(server):
+    from dexemg_cli.sim.robot import SimRobot
+    from dexemg_cli.sim.view import scene_focus
+    from dexemg_cli.viewer import SceneView, bodies_bounds
+
+    robot = SimRobot(scene="default", realtime=False)
+    scene = robot.scene
+    focus, points = scene_focus(scene)
+    hand = sorted(scene.hand_body_ids)
+    assert set(hand) < set(focus) and scene.model.body("target").id not in focus
+    view = SceneView(server, scene.model, scene.data, focus_bodies=hand, follow_bodies=hand,
+                     max_rate_hz=1000.0)
+    low, high = bodies_bounds(scene.model, scene.data, hand)
+    camera = server.initial_camera
+    np.testing.assert_allclose(camera.look_at, (low + high) / 2)
+    assert view.framing.radius_m < 0.2  # the hand, not the table and the floor
+    start_eye, start_target = camera.position.copy(), camera.look_at.copy()
+    before = scene.data.xpos[hand].mean(axis=0)
+    scene.set_wrist(scene.data.mocap_pos[scene.mocap_id] + [0.0, 0.1, 0.05],
+                    scene.data.mocap_quat[scene.mocap_id])
+    scene.step(300)
+    assert view.update(scene.data, force=True)
+    moved = scene.data.xpos[hand].mean(axis=0) - before
+    assert np.linalg.norm(moved) > 0.05
+    np.testing.assert_allclose(camera.position - start_eye, moved, atol=1e-9)
+    np.testing.assert_allclose(camera.look_at - start_target, moved, atol=1e-9)

@@ -8,6 +8,11 @@ Scene layout: one viser frame per MuJoCo body (world pose from `data.xpos` / `da
 that body's geoms as children at their fixed local poses; flex bodies (soft objects) are drawn
 as point clouds of their vertices. `SceneView.update` is throttled to `max_rate_hz` and only
 sends the bodies that moved, so a control loop can call it every tick.
+
+Camera: a page opens framed on what matters (`focus_bodies`: the hand and the object), not on
+the whole ground plane; `frame_camera` sets viser's initial camera (also what "Reset View"
+returns to) and moves the cameras of pages already open. With `follow=True` the cameras
+translate with the hand, so a hand driven around by a wrist tracker stays in view.
 """
 
 from __future__ import annotations
@@ -15,7 +20,9 @@ from __future__ import annotations
 import contextlib
 import io
 import time
+import weakref
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,6 +36,12 @@ PLANE_HALF_SIZE_M = 2.0  # drawn half size of an infinite plane (size 0)
 REPRESENTATIVE_JOINTS = ("thumb_CMC_FE", "thumb_MCP_FE", "index_MCP_FE", "index_PIP",
                          "middle_MCP_FE", "pinky_MCP_FE")
 PLOT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
+# Camera: from the focus toward the eye — in front of the hand (−y), to its side and above.
+VIEW_DIRECTION = (-0.45, -0.75, 0.55)
+CAMERA_FOV_RAD = float(np.deg2rad(45.0))
+FRAME_MARGIN = 1.1  # distance beyond the one that just fits the focus sphere in the view
+MIN_FOCUS_RADIUS_M = 0.05
+FOLLOW_TOLERANCE_M = 0.01  # the hand moves this far before the cameras follow
 
 
 def import_viser() -> Any:
@@ -51,6 +64,11 @@ def open_server(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Any:
     except OSError as exc:
         raise DexemgError(f"cannot start the viewer on {host}:{port} ({exc})") from exc
     server.scene.set_up_direction("+z")
+    # Dock the controls (joint plot, trial info) at the right edge so they do not cover the
+    # scene: the 3-D view's centre, where the camera aims, is then the centre of what is seen.
+    panel = getattr(server.gui, "main_panel", None)
+    if panel is not None and hasattr(panel, "dock_right"):
+        panel.dock_right()
     return server
 
 
@@ -120,6 +138,82 @@ def capsule_mesh(radius_m: float, half_length_m: float, segments: int = 16,
     return all_vertices, np.asarray(faces, np.uint32)
 
 
+@dataclass(frozen=True)
+class Framing:
+    """A camera pose that shows a sphere: eye `position_m` looking at `look_at_m` (world)."""
+
+    look_at_m: np.ndarray
+    position_m: np.ndarray
+    radius_m: float
+
+
+def bodies_bounds(model: Any, data: Any, body_ids: Sequence[int],
+                  points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned box (low, high) of the geoms of `body_ids` (bounding spheres) and of
+    any extra points (e.g. a soft body's vertices); needs current geom poses (mj_kinematics)."""
+    ids = set(int(b) for b in body_ids)
+    geoms = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in ids]
+    centres = np.asarray(data.geom_xpos)[geoms].reshape(-1, 3)
+    radii = np.asarray(model.geom_rbound)[geoms].reshape(-1, 1)
+    low, high = centres - radii, centres + radii
+    if points_m is not None and len(points_m):
+        low = np.vstack([low, points_m])
+        high = np.vstack([high, points_m])
+    if not len(low):
+        raise DexemgError("nothing to frame: the focus bodies have no geoms")
+    return low.min(axis=0), high.max(axis=0)
+
+
+def framing_for(low_m: np.ndarray, high_m: np.ndarray,
+                direction: Sequence[float] = VIEW_DIRECTION,
+                fov_rad: float = CAMERA_FOV_RAD) -> Framing:
+    """The eye that sees the whole box: its bounding sphere fills the vertical field of view."""
+    centre = (np.asarray(low_m, float) + np.asarray(high_m, float)) / 2
+    radius = max(float(np.linalg.norm(np.asarray(high_m) - np.asarray(low_m))) / 2,
+                 MIN_FOCUS_RADIUS_M)
+    unit = np.asarray(direction, float) / np.linalg.norm(direction)
+    distance = FRAME_MARGIN * radius / np.sin(fov_rad / 2)
+    return Framing(centre, centre + unit * distance, radius)
+
+
+_AIMED_ON_CONNECT: weakref.WeakSet = weakref.WeakSet()
+
+
+def _aim(client: Any, position_m: np.ndarray, look_at_m: np.ndarray, fov_rad: float) -> None:
+    with contextlib.suppress(AssertionError, ValueError):  # a page closing meanwhile
+        client.camera.fov = fov_rad
+        client.camera.position = position_m
+        client.camera.look_at = look_at_m
+
+
+def frame_camera(server: Any, framing: Framing, fov_rad: float = CAMERA_FOV_RAD) -> None:
+    """Open new pages (and "Reset View") on `framing`, and move the pages already open."""
+    camera = server.initial_camera
+    camera.fov = fov_rad
+    camera.up = (0.0, 0.0, 1.0)
+    camera.position = framing.position_m
+    camera.look_at = framing.look_at_m
+    for client in server.get_clients().values():
+        _aim(client, framing.position_m, framing.look_at_m, fov_rad)
+    if server not in _AIMED_ON_CONNECT:
+        # A page's first camera report can predate the initial camera it was sent; aiming it
+        # explicitly on connect makes its camera state ours, so following shifts from there.
+        _AIMED_ON_CONNECT.add(server)
+        server.on_client_connect(lambda client: _aim(
+            client, server.initial_camera.position, server.initial_camera.look_at,
+            server.initial_camera.fov))
+
+
+def _shift_cameras(server: Any, offset_m: np.ndarray) -> None:
+    """Translate every open page's camera (eye and target) by `offset_m`, keeping its angle."""
+    for client in server.get_clients().values():
+        with contextlib.suppress(AssertionError, ValueError):
+            client.camera.position = np.asarray(client.camera.position) + offset_m
+    camera = server.initial_camera
+    camera.position = camera.position + offset_m
+    camera.look_at = camera.look_at + offset_m
+
+
 def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
     return tuple(int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgba[:3])  # type: ignore[return-value]
 
@@ -132,7 +226,12 @@ class SceneView:
     """
 
     def __init__(self, server: Any, model: Any, data: Any, root: str = "/scene",
-                 max_rate_hz: float = 30.0, geom_groups: Sequence[int] = (0, 1, 2)) -> None:
+                 max_rate_hz: float = 30.0, geom_groups: Sequence[int] = (0, 1, 2),
+                 focus_bodies: Sequence[int] | None = None,
+                 focus_points_m: np.ndarray | None = None,
+                 follow_bodies: Sequence[int] | None = None) -> None:
+        """focus_bodies (+ focus_points_m): what the camera opens framed on (None: leave the
+        camera alone). follow_bodies: the cameras translate as the centre of these moves."""
         import mujoco
 
         if max_rate_hz <= 0:
@@ -174,7 +273,17 @@ class SceneView:
         self._bodies = np.array(sorted(self.body_nodes), dtype=np.int64)
         self._sent_pos = np.full((len(self._bodies), 3), np.nan)
         self._sent_quat = np.full((len(self._bodies), 4), np.nan)
+        self.framing: Framing | None = None
+        if focus_bodies is not None:
+            self.framing = framing_for(*bodies_bounds(model, data, focus_bodies, focus_points_m))
+            frame_camera(server, self.framing)
+        self._follow = None if follow_bodies is None else np.array(
+            sorted({int(b) for b in follow_bodies}), np.int64)
+        self._followed_m = None if self._follow is None else self._follow_centre(data)
         self.update(data, force=True)
+
+    def _follow_centre(self, data: Any) -> np.ndarray:
+        return np.asarray(data.xpos)[self._follow].mean(axis=0)
 
     def _add_geom(self, scene: Any, name: str, g: int, rgba: np.ndarray, mujoco: Any) -> Any:
         model = self.model
@@ -240,6 +349,12 @@ class SceneView:
             for f, start, count in self._flex_ranges:
                 self.flex_nodes[f].points = np.asarray(
                     data.flexvert_xpos[start:start + count], np.float32)
+            if self._follow is not None:
+                centre = self._follow_centre(data)
+                offset = centre - self._followed_m
+                if np.linalg.norm(offset) > FOLLOW_TOLERANCE_M:
+                    _shift_cameras(self.server, offset)
+                    self._followed_m = centre
         self._sent_pos[moved] = pos[moved]
         self._sent_quat[moved] = quat[moved]
         self.publishes += 1

@@ -11,8 +11,30 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.bench import CONTROL_PERIOD_S, BenchConfig, TrialResult, run_trial, trial_setup
+
+
+def scene_focus(scene) -> tuple[list[int], np.ndarray]:
+    """What a view of a sim scene frames: the hand's bodies and the objects (body ids), and
+    the vertices of soft objects (world points, m). The camera then follows the hand."""
+    model = scene.model
+    ids = set(scene.hand_body_ids)
+    for name in scene.object_body_names:
+        body = model.body(name).id if _has_body(model, name) else -1
+        if body > 0:
+            ids.add(body)
+    return sorted(ids), np.asarray(scene.data.flexvert_xpos, float).reshape(-1, 3)
+
+
+def _has_body(model, name: str) -> bool:
+    try:
+        model.body(name)
+    except KeyError:
+        return False
+    return True
 
 
 class _Finished(Exception):
@@ -61,8 +83,11 @@ def serve_trials(
         if state["model"] is not scene.model:  # a new trial's world
             if state["view"] is not None:
                 state["view"].remove()
+            bodies, points = scene_focus(scene)  # each trial's world opens framed on it
             state["view"] = SceneView(server, scene.model, scene.data,
-                                      root=f"/trial{len(results)}")
+                                      root=f"/trial{len(results)}", focus_bodies=bodies,
+                                      focus_points_m=points,
+                                      follow_bodies=sorted(scene.hand_body_ids))
             state["model"] = scene.model
             state["t0"] = now - t_s / speed
         target = state["t0"] + (t_s + CONTROL_PERIOD_S) / speed

@@ -60,12 +60,18 @@ class ViewedOutput:
             if scene is not None:
                 self.hand: KinematicHand | None = None
                 model, data = scene.model, scene.data
+                # Framed on the hand (the table and objects around it in view); the camera
+                # follows the hand as the wrist tracker moves it.
+                focus = follow = sorted(scene.hand_body_ids)
+                points = None
             else:
                 side = self.joint_names[0].split("_", 1)[0]
                 self.hand = KinematicHand(self.joint_names, side)
                 model, data = self.hand.model, self.hand.data
+                focus, points, follow = list(range(1, model.nbody)), None, None  # fixed base
             self._data = data
-            self.scene_view = SceneView(self.server, model, data)
+            self.scene_view = SceneView(self.server, model, data, focus_bodies=focus,
+                                        focus_points_m=points, follow_bodies=follow)
             self.plot = JointPlot(self.server, self.joint_names, sample_rate_hz=rate_hz)
         except Exception:
             stop_server(self.server)
