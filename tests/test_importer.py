@@ -222,3 +222,22 @@ def test_metadata_csv_splits_become_a_manifest(tmp_path) -> None:
     res = runner.invoke(app, ["import", "emg2pose", str(data / "a_left.hdf5"), "-o", str(out),
                               "--metadata", str(bad), "--force"])
     assert res.exit_code == 2 and "no column filename" in res.output
+
+
+def test_training_without_validation_data_says_so(tmp_path, caplog) -> None:
+    from dexemg_cli.train.loop import train
+
+    out = tmp_path / "out"
+    out.mkdir()
+    paths = [import_emg2pose(write_emg2pose_file(tmp_path / f"r_{side}.hdf5", seed=k, side=side),
+                             out).path for k, side in enumerate(("left", "right"))]
+    cfg = config_from_dict({"model": {"preset": "emg2pose"}, "data": {"val_fraction": 0.0}})
+    with caplog.at_level("WARNING"):
+        result = train(paths, tmp_path / "run", cfg, "mean")
+    assert result.best_val_mae_rad is None
+    assert "no validation data" in caplog.text
+    caplog.clear()
+    cfg = config_from_dict({"model": {"preset": "emg2pose"}, "data": {"val_fraction": 0.5}})
+    with caplog.at_level("WARNING"):
+        result = train(paths, tmp_path / "run2", cfg, "mean")
+    assert result.best_val_mae_rad is not None and "no validation data" not in caplog.text

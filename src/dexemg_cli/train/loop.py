@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import json
+import logging
 import math
 import os
 import subprocess
@@ -205,6 +206,11 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         cache = out / "cache" if config.data.cache else None
         if info.main:
             ds = load_dataset(inputs, config, cache, reporter)
+            if not ds.val:
+                logging.getLogger(__name__).warning(
+                    "no validation data: every session is in the training split (one session "
+                    "group, val_fraction 0 or a manifest without 'val'); checkpoints are chosen "
+                    "on the training loss. Add a 'val' split or set [data] val_mode = \"time\".")
             ddp.barrier(info)
         else:
             ddp.barrier(info)
