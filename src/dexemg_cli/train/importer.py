@@ -305,6 +305,10 @@ def write_split_manifest(out_dir: Path, imported: Iterable[ImportResult],
                           if row.get(k)})
         entries[entry["path"]] = entry
     doc["sessions"] = list(entries.values())
+    if "splits" in doc:  # a manifest that also lists paths per split: keep it in step
+        doc["splits"] = {split: [e["path"] for e in doc["sessions"]
+                                 if isinstance(e, dict) and e.get("split") == split]
+                         for split in ("train", "val", "test")}
     doc["source"] = {"emg2pose_metadata": source.name}
     tmp = manifest_path.with_name("manifest.json.partial")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
