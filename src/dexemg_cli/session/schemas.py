@@ -4,6 +4,10 @@ Every channel embeds a FileDescriptorSet, so any MCAP reader decodes the file wi
 package. Field numbers are the compatibility contract: new fields may be added, existing numbers
 never change meaning (a reader ignores fields it does not know and defaults missing ones).
 
+Foxglove's well-known messages (`/wrist/pose`) are emitted in Foxglove's own file layout, one
+message per `foxglove/<Name>.proto`, so they load beside Foxglove's schemas. JSON topics embed
+a JSON Schema with every field and its type (`JSON_SCHEMAS`), so viewers plot typed fields.
+
 `EmgChunk` keeps its fixed-width header fields first and the packed samples last, so the reader
 can locate the samples of many messages at once (see `reader.py`); any protobuf decoder still
 reads it as an ordinary message.
