@@ -232,3 +232,11 @@ def test_the_camera_opens_on_the_hand_and_follows_it(server):
     assert np.linalg.norm(moved) > 0.05
     np.testing.assert_allclose(camera.position - start_eye, moved, atol=1e-9)
     np.testing.assert_allclose(camera.look_at - start_target, moved, atol=1e-9)
+    view.follow_toggle.value = False  # the user turned following off: the camera stays
+    eye = camera.position.copy()
+    scene.set_wrist(scene.data.mocap_pos[scene.mocap_id] + [0.0, -0.1, 0.0],
+                    scene.data.mocap_quat[scene.mocap_id])
+    scene.step(300)
+    assert view.update(scene.data, force=True)
+    np.testing.assert_allclose(camera.position, eye)
+    view.remove()

@@ -280,6 +280,8 @@ class SceneView:
         self._follow = None if follow_bodies is None else np.array(
             sorted({int(b) for b in follow_bodies}), np.int64)
         self._followed_m = None if self._follow is None else self._follow_centre(data)
+        self.follow_toggle = None if self._follow is None else server.gui.add_checkbox(
+            "camera follows the hand", initial_value=True)
         self.update(data, force=True)
 
     def _follow_centre(self, data: Any) -> np.ndarray:
@@ -353,7 +355,8 @@ class SceneView:
                 centre = self._follow_centre(data)
                 offset = centre - self._followed_m
                 if np.linalg.norm(offset) > FOLLOW_TOLERANCE_M:
-                    _shift_cameras(self.server, offset)
+                    if self.follow_toggle.value:
+                        _shift_cameras(self.server, offset)
                     self._followed_m = centre
         self._sent_pos[moved] = pos[moved]
         self._sent_quat[moved] = quat[moved]
@@ -363,6 +366,8 @@ class SceneView:
     def remove(self) -> None:
         """Take this model's nodes off the page (e.g. before showing the next trial's world)."""
         self._root_node.remove()
+        if self.follow_toggle is not None:
+            self.follow_toggle.remove()
 
 
 class JointPlot:
