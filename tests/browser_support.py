@@ -76,6 +76,17 @@ class Browser:
     def open(self, url: str) -> None:
         self._call("Page.navigate", {"url": url})
 
+    def evaluate(self, expression: str) -> dict:
+        """Run JavaScript in the page; returns the DevTools result object."""
+        return self._call("Runtime.evaluate", {"expression": expression})
+
+    def hide_notifications(self) -> None:
+        """Hide toasts (e.g. viser's "software WebGL" notice, shown only without a GPU), so a
+        picture shows what a user with a GPU sees."""
+        self.evaluate("const s = document.createElement('style');"
+                      "s.textContent = '[class*=\"Notification\"] {display: none !important}';"
+                      "document.head.appendChild(s);")
+
     def screenshot(self) -> np.ndarray:
         from matplotlib.image import imread
 
@@ -102,7 +113,7 @@ class Browser:
         self.close()
 
 
-def changed_region(a: np.ndarray, b: np.ndarray, tolerance: int = 24) -> tuple[float, float]:
+def changed_region(a: np.ndarray, b: np.ndarray, tolerance: int = 8) -> tuple[float, float]:
     """Where two screenshots differ: (fraction of the pixels, height of their bounding box as
     a fraction of the image height)."""
     diff = np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=2) > tolerance

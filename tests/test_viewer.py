@@ -194,15 +194,26 @@ def test_the_page_is_served_offline_from_the_bundled_client(server):
 
 
 def test_framing_fits_the_focus_in_the_view():
-    from dexemg_cli.viewer import CAMERA_FOV_RAD, framing_for
+    from dexemg_cli.viewer import CAMERA_FOV_RAD, MIN_ASPECT, framing_for
 
-    low, high = np.array([0.1, -0.2, 0.7]), np.array([0.3, 0.0, 0.9])
-    f = framing_for(low, high)
-    np.testing.assert_allclose(f.look_at_m, [0.2, -0.1, 0.8])
-    assert f.radius_m == pytest.approx(np.linalg.norm(high - low) / 2)
-    distance = np.linalg.norm(f.position_m - f.look_at_m)
-    assert f.radius_m < distance * np.sin(CAMERA_FOV_RAD / 2) < 1.2 * f.radius_m
+    centres = np.array([[0.1, -0.2, 0.7], [0.3, 0.0, 0.9], [0.2, -0.1, 1.0]])
+    radii = np.array([0.02, 0.05, 0.03])
+    f = framing_for(centres, radii)
+    low, high = (centres - radii[:, None]).min(0), (centres + radii[:, None]).max(0)
+    np.testing.assert_allclose(f.look_at_m, (low + high) / 2)
     assert f.position_m[2] > f.look_at_m[2] and f.position_m[1] < f.look_at_m[1]  # above, front
+    # Every sphere projects inside the view (vertical fov, width ≥ MIN_ASPECT × height), and
+    # one reaches near the edge: the focus fills the view.
+    forward = (f.look_at_m - f.position_m) / np.linalg.norm(f.look_at_m - f.position_m)
+    right = np.cross(forward, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = centres - f.position_m
+    depth = rel @ forward
+    tan_v = np.tan(CAMERA_FOV_RAD / 2)
+    extent = np.maximum((np.abs(rel @ up) + radii) / (depth * tan_v),
+                        (np.abs(rel @ right) + radii) / (depth * MIN_ASPECT * tan_v))
+    assert extent.max() < 1.0 and extent.max() > 0.75
 
 
 @needs_viser

@@ -11,8 +11,9 @@ sends the bodies that moved, so a control loop can call it every tick.
 
 Camera: a page opens framed on what matters (`focus_bodies`: the hand and the object), not on
 the whole ground plane; `frame_camera` sets viser's initial camera (also what "Reset View"
-returns to) and moves the cameras of pages already open. With `follow=True` the cameras
-translate with the hand, so a hand driven around by a wrist tracker stays in view.
+returns to) and moves the cameras of pages already open. With `follow_bodies` the cameras
+translate with the hand, so a hand driven around by a wrist tracker stays in view (a checkbox
+on the page turns following off, to orbit freely).
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ PLOT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"
 # Camera: from the focus toward the eye — in front of the hand (−y), to its side and above.
 VIEW_DIRECTION = (-0.45, -0.75, 0.55)
 CAMERA_FOV_RAD = float(np.deg2rad(45.0))
-FRAME_MARGIN = 1.1  # distance beyond the one that just fits the focus sphere in the view
+FRAME_MARGIN = 1.15  # distance beyond the one that just fits the focus box in the view
+MIN_ASPECT = 0.75  # the 3-D view's width / height we plan for (a narrow window, controls docked)
 MIN_FOCUS_RADIUS_M = 0.05
 FOLLOW_TOLERANCE_M = 0.01  # the hand moves this far before the cameras follow
 
@@ -147,33 +149,53 @@ class Framing:
     radius_m: float
 
 
-def bodies_bounds(model: Any, data: Any, body_ids: Sequence[int],
+def focus_spheres(model: Any, data: Any, body_ids: Sequence[int],
                   points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """World axis-aligned box (low, high) of the geoms of `body_ids` (bounding spheres) and of
-    any extra points (e.g. a soft body's vertices); needs current geom poses (mj_kinematics)."""
+    """Bounding spheres (centres (n, 3) m, radii (n,) m) of the geoms of `body_ids`, plus any
+    extra points (e.g. a soft body's vertices, radius 0); needs current geom poses."""
     ids = set(int(b) for b in body_ids)
     geoms = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in ids]
-    centres = np.asarray(data.geom_xpos)[geoms].reshape(-1, 3)
-    radii = np.asarray(model.geom_rbound)[geoms].reshape(-1, 1)
-    low, high = centres - radii, centres + radii
+    centres = np.asarray(data.geom_xpos, float)[geoms].reshape(-1, 3)
+    radii = np.asarray(model.geom_rbound, float)[geoms].reshape(-1)
     if points_m is not None and len(points_m):
-        low = np.vstack([low, points_m])
-        high = np.vstack([high, points_m])
-    if not len(low):
+        centres = np.vstack([centres, np.asarray(points_m, float).reshape(-1, 3)])
+        radii = np.concatenate([radii, np.zeros(len(points_m))])
+    if not len(centres):
         raise DexemgError("nothing to frame: the focus bodies have no geoms")
-    return low.min(axis=0), high.max(axis=0)
+    return centres, radii
 
 
-def framing_for(low_m: np.ndarray, high_m: np.ndarray,
+def bodies_bounds(model: Any, data: Any, body_ids: Sequence[int],
+                  points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned box (low, high) around `focus_spheres`."""
+    centres, radii = focus_spheres(model, data, body_ids, points_m)
+    return (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+
+
+def framing_for(centres_m: np.ndarray, radii_m: np.ndarray,
                 direction: Sequence[float] = VIEW_DIRECTION,
-                fov_rad: float = CAMERA_FOV_RAD) -> Framing:
-    """The eye that sees the whole box: its bounding sphere fills the vertical field of view."""
-    centre = (np.asarray(low_m, float) + np.asarray(high_m, float)) / 2
-    radius = max(float(np.linalg.norm(np.asarray(high_m) - np.asarray(low_m))) / 2,
-                 MIN_FOCUS_RADIUS_M)
-    unit = np.asarray(direction, float) / np.linalg.norm(direction)
-    distance = FRAME_MARGIN * radius / np.sin(fov_rad / 2)
-    return Framing(centre, centre + unit * distance, radius)
+                fov_rad: float = CAMERA_FOV_RAD, aspect: float = MIN_ASPECT) -> Framing:
+    """Aim at the centre of the spheres' box from along `direction`, as near as sees every
+    sphere whole in a view `fov_rad` high and at least `aspect` × as wide (+ `FRAME_MARGIN`)."""
+    centres = np.asarray(centres_m, float).reshape(-1, 3)
+    radii = np.asarray(radii_m, float).reshape(-1)
+    low, high = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+    target = (low + high) / 2
+    radius = max(float(np.linalg.norm(high - low)) / 2, MIN_FOCUS_RADIUS_M)
+    back = np.asarray(direction, float) / np.linalg.norm(direction)  # target → eye
+    forward = -back
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = centres - target
+    depth = rel @ forward  # beyond the target, seen from the eye
+    tan_v = np.tan(fov_rad / 2)
+    # A sphere's silhouette half-width at depth d is ≤ r / cos(half fov): conservative.
+    pad = radii / np.cos(fov_rad / 2)
+    need = np.maximum((np.abs(rel @ up) + pad) / tan_v,
+                      (np.abs(rel @ right) + pad) / (aspect * tan_v)) - depth
+    distance = max(FRAME_MARGIN * float(need.max()), 2 * MIN_FOCUS_RADIUS_M)
+    return Framing(target, target + back * distance, radius)
 
 
 _AIMED_ON_CONNECT: weakref.WeakSet = weakref.WeakSet()
@@ -205,13 +227,17 @@ def frame_camera(server: Any, framing: Framing, fov_rad: float = CAMERA_FOV_RAD)
 
 
 def _shift_cameras(server: Any, offset_m: np.ndarray) -> None:
-    """Translate every open page's camera (eye and target) by `offset_m`, keeping its angle."""
-    for client in server.get_clients().values():
-        with contextlib.suppress(AssertionError, ValueError):
-            client.camera.position = np.asarray(client.camera.position) + offset_m
+    """Move the framing by `offset_m` and put every open page's camera on it.
+
+    Absolute, not relative to what a page last reported: reports lag the messages sent to
+    the page, and shifting from a stale one would drift away from the hand. So a page that
+    follows shows the framing's angle; unticking "camera follows the hand" frees the camera.
+    """
     camera = server.initial_camera
     camera.position = camera.position + offset_m
     camera.look_at = camera.look_at + offset_m
+    for client in server.get_clients().values():
+        _aim(client, camera.position, camera.look_at, camera.fov)
 
 
 def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
@@ -231,7 +257,7 @@ class SceneView:
                  focus_points_m: np.ndarray | None = None,
                  follow_bodies: Sequence[int] | None = None) -> None:
         """focus_bodies (+ focus_points_m): what the camera opens framed on (None: leave the
-        camera alone). follow_bodies: the cameras translate as the centre of these moves."""
+        camera alone). follow_bodies: the cameras translate as the centre of their box moves."""
         import mujoco
 
         if max_rate_hz <= 0:
@@ -275,7 +301,7 @@ class SceneView:
         self._sent_quat = np.full((len(self._bodies), 4), np.nan)
         self.framing: Framing | None = None
         if focus_bodies is not None:
-            self.framing = framing_for(*bodies_bounds(model, data, focus_bodies, focus_points_m))
+            self.framing = framing_for(*focus_spheres(model, data, focus_bodies, focus_points_m))
             frame_camera(server, self.framing)
         self._follow = None if follow_bodies is None else np.array(
             sorted({int(b) for b in follow_bodies}), np.int64)
@@ -285,7 +311,10 @@ class SceneView:
         self.update(data, force=True)
 
     def _follow_centre(self, data: Any) -> np.ndarray:
-        return np.asarray(data.xpos)[self._follow].mean(axis=0)
+        """Centre of the followed bodies' box: with the hand and the object both followed, the
+        camera keeps both in view as the hand reaches, lifts and carries."""
+        low, high = bodies_bounds(self.model, data, self._follow)
+        return (low + high) / 2
 
     def _add_geom(self, scene: Any, name: str, g: int, rgba: np.ndarray, mujoco: Any) -> Any:
         model = self.model

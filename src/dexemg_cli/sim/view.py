@@ -19,7 +19,7 @@ from dexemg_cli.sim.bench import CONTROL_PERIOD_S, BenchConfig, TrialResult, run
 
 def scene_focus(scene) -> tuple[list[int], np.ndarray]:
     """What a view of a sim scene frames: the hand's bodies and the objects (body ids), and
-    the vertices of soft objects (world points, m). The camera then follows the hand."""
+    the vertices of soft objects (world points, m). The camera then follows these bodies."""
     model = scene.model
     ids = set(scene.hand_body_ids)
     for name in scene.object_body_names:
@@ -86,8 +86,7 @@ def serve_trials(
             bodies, points = scene_focus(scene)  # each trial's world opens framed on it
             state["view"] = SceneView(server, scene.model, scene.data,
                                       root=f"/trial{len(results)}", focus_bodies=bodies,
-                                      focus_points_m=points,
-                                      follow_bodies=sorted(scene.hand_body_ids))
+                                      focus_points_m=points, follow_bodies=bodies)
             state["model"] = scene.model
             state["t0"] = now - t_s / speed
         target = state["t0"] + (t_s + CONTROL_PERIOD_S) / speed
