@@ -142,19 +142,24 @@ def capsule_mesh(radius_m: float, half_length_m: float, segments: int = 16,
 
 @dataclass(frozen=True)
 class Framing:
-    """A camera pose that shows a sphere: eye `position_m` looking at `look_at_m` (world)."""
+    """A camera pose that shows the focus: eye `position_m` looking at `look_at_m` (world, m);
+    `radius_m` is half the diagonal of the focus box."""
 
     look_at_m: np.ndarray
     position_m: np.ndarray
     radius_m: float
 
 
+def geoms_of(model: Any, body_ids: Sequence[int]) -> np.ndarray:
+    """Indices of the geoms attached to `body_ids`."""
+    return np.flatnonzero(np.isin(np.asarray(model.geom_bodyid), np.asarray(body_ids, int)))
+
+
 def focus_spheres(model: Any, data: Any, body_ids: Sequence[int],
                   points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Bounding spheres (centres (n, 3) m, radii (n,) m) of the geoms of `body_ids`, plus any
     extra points (e.g. a soft body's vertices, radius 0); needs current geom poses."""
-    ids = set(int(b) for b in body_ids)
-    geoms = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in ids]
+    geoms = geoms_of(model, body_ids)
     centres = np.asarray(data.geom_xpos, float)[geoms].reshape(-1, 3)
     radii = np.asarray(model.geom_rbound, float)[geoms].reshape(-1)
     if points_m is not None and len(points_m):
@@ -219,7 +224,7 @@ def frame_camera(server: Any, framing: Framing, fov_rad: float = CAMERA_FOV_RAD)
         _aim(client, framing.position_m, framing.look_at_m, fov_rad)
     if server not in _AIMED_ON_CONNECT:
         # A page's first camera report can predate the initial camera it was sent; aiming it
-        # explicitly on connect makes its camera state ours, so following shifts from there.
+        # explicitly on connect puts it on the current framing whatever it reported.
         _AIMED_ON_CONNECT.add(server)
         server.on_client_connect(lambda client: _aim(
             client, server.initial_camera.position, server.initial_camera.look_at,
@@ -303,8 +308,9 @@ class SceneView:
         if focus_bodies is not None:
             self.framing = framing_for(*focus_spheres(model, data, focus_bodies, focus_points_m))
             frame_camera(server, self.framing)
-        self._follow = None if follow_bodies is None else np.array(
-            sorted({int(b) for b in follow_bodies}), np.int64)
+        self._follow = None if follow_bodies is None else geoms_of(model, follow_bodies)
+        if self._follow is not None and not len(self._follow):
+            raise DexemgError("nothing to follow: the follow bodies have no geoms")
         self._followed_m = None if self._follow is None else self._follow_centre(data)
         self.follow_toggle = None if self._follow is None else server.gui.add_checkbox(
             "camera follows the hand", initial_value=True)
@@ -313,8 +319,9 @@ class SceneView:
     def _follow_centre(self, data: Any) -> np.ndarray:
         """Centre of the followed bodies' box: with the hand and the object both followed, the
         camera keeps both in view as the hand reaches, lifts and carries."""
-        low, high = bodies_bounds(self.model, data, self._follow)
-        return (low + high) / 2
+        centres = np.asarray(data.geom_xpos)[self._follow]
+        radii = np.asarray(self.model.geom_rbound)[self._follow][:, None]
+        return ((centres - radii).min(axis=0) + (centres + radii).max(axis=0)) / 2
 
     def _add_geom(self, scene: Any, name: str, g: int, rgba: np.ndarray, mujoco: Any) -> Any:
         model = self.model

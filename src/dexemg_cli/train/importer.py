@@ -165,7 +165,7 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
     return Timing(attr_rate, t_ns, "attribute", note)
 
 
-def session_id_of(path: Path, attrs: dict) -> str:
+def session_id_of(path: Path) -> str:
     """Unique per file: the left- and right-hand files of one recording are two sessions.
 
     emg2pose names each file after its recording, stage and hand, so the stem is unique in
@@ -192,7 +192,7 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     attrs, emg, angles, t_ns, rate = src.attrs, src.emg, src.angles_rad, timing.t_ns, timing.rate_hz
     n, channels = emg.shape
     ik_fail = np.all(np.abs(angles) < IK_FAILURE_RAD, axis=1) | ~np.all(np.isfinite(angles), 1)
-    session_id = session_id_of(path, attrs)
+    session_id = session_id_of(path)
     side = str(attrs.get("side", "right")).lower()
     meta = {
         "session_id": session_id, "subject_id": str(attrs.get("user", "")),
