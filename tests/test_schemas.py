@@ -75,6 +75,46 @@ def test_our_wrist_pose_schema_loads_beside_foxglove_schemas_protobuf(tmp_path) 
     assert cls.FromString(raw.data).pose.orientation.z == pytest.approx(0.6)
 
 
+SCALARS = {"boolean", "string", "number", "integer"}
+
+
+def foxglove_parse_problems(schema: dict, path: str = "") -> list[str]:
+    """What Foxglove's and Lichtblick's JSON-schema channel parser would reject: it needs an
+    object with `properties` whose every field has one type it knows (a scalar, an object
+    with `properties`, an array of typed items) or a `oneOf` of numeric constants."""
+    if schema.get("type") != "object" or not isinstance(schema.get("properties"), dict):
+        return [f"{path or 'root'}: not an object with properties"]
+    problems = []
+    for name, field in schema["properties"].items():
+        where = f"{path}.{name}" if path else name
+        if "oneOf" in field:
+            if not all(isinstance(a.get("const"), (int, float)) for a in field["oneOf"]):
+                problems.append(f"{where}: oneOf of non-numeric constants")
+            continue
+        kind = field.get("type")
+        if kind == "object":
+            problems += foxglove_parse_problems(field, where)
+        elif kind == "array":
+            items = field.get("items", {})
+            if items.get("type") == "object":
+                problems += foxglove_parse_problems(items, where + "[]")
+            elif not isinstance(items.get("type"), str) or items["type"] not in SCALARS:
+                problems.append(f"{where}: array items of type {items.get('type')!r}")
+        elif not isinstance(kind, str) or kind not in SCALARS:
+            problems.append(f"{where}: type {kind!r}")
+    return problems
+
+
+def test_every_json_schema_is_one_foxglove_can_parse() -> None:
+    assert foxglove_parse_problems({"type": "object"}) != []  # the checker has teeth
+    assert foxglove_parse_problems({"type": "object", "properties": {
+        "a": {"type": ["number", "null"]}, "b": {"enum": ["x"]}}}) == ["a: type ['number', "
+                                                                        "'null']", "b: type None"]
+    for name, schema in [*schemas.JSON_SCHEMAS.values(), schemas.GENERIC_JSON]:
+        assert foxglove_parse_problems(schema) == [], name
+        jsonschema.Draft202012Validator.check_schema(schema)
+
+
 def _validate_topics(path) -> dict[str, int]:
     """Validate every JSON message against the JSON Schema embedded in the file itself."""
     counts: dict[str, int] = {}
@@ -85,6 +125,7 @@ def _validate_topics(path) -> dict[str, int]:
             assert schema.encoding == "jsonschema"
             spec = json.loads(schema.data)
             assert spec.get("properties"), f"{channel.topic} has an untyped schema"
+            assert foxglove_parse_problems(spec) == [], channel.topic
             jsonschema.Draft202012Validator.check_schema(spec)
             jsonschema.validate(json.loads(message.data), spec,
                                 cls=jsonschema.Draft202012Validator)
@@ -108,7 +149,8 @@ def test_teleop_stats_messages_validate(tmp_path) -> None:
     spec = json.loads(schema.data)
     assert schema.name == "dexemg.TeleopStats"
     assert spec["properties"]["state"]["enum"] == list(STATE_NAMES)
-    assert spec["properties"]["latency_ms"]["type"] == ["number", "null"]
+    assert spec["properties"]["latency_ms"]["type"] == "number"
+    assert "latency_ms" not in spec["required"] and "tick" in spec["required"]
     stats = Session(log).json_messages("/teleop/stats")
     with pytest.raises(jsonschema.ValidationError):  # the schema has teeth
         jsonschema.validate({**stats[0][1], "state": "flying"}, spec)
@@ -163,5 +205,5 @@ def test_unregistered_json_topics_still_get_an_object_schema(tmp_path) -> None:
     stats, _ = _embedded(path, "/teleop/stats")
     notes, _ = _embedded(path, "/my/notes")
     assert stats.name == "dexemg.TeleopStats" and notes.name == "json"
-    assert json.loads(notes.data) == {"type": "object"}
+    assert json.loads(notes.data) == {"type": "object", "properties": {}}
     assert Session(path).json_messages("/my/notes") == [(2, {"text": "hello"})]

@@ -172,34 +172,51 @@ def _descriptor_set(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
 
 
 # -- JSON topics ---------------------------------------------------------------------------------
+# Written for the JSON Schema subset Foxglove's and Lichtblick's channel parser reads: every
+# field has one `type` (boolean, string, number, integer, object with `properties`, array with
+# typed `items`), so no type lists, no untyped enums and no bare maps. A value that may be
+# absent is left out of the message (not null) and out of `required`.
 def _object(title: str, description: str, properties: dict[str, dict],
-            required: bool = True) -> dict[str, Any]:
+            optional: tuple[str, ...] = ()) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
         "description": description, "type": "object", "properties": properties,
-        **({"required": list(properties)} if required else {}),
+        "required": [k for k in properties if k not in optional],
     }
 
 
-_MS = {"type": ["number", "null"], "minimum": 0, "description": "milliseconds; null = none"}
+def _ms(what: str) -> dict[str, Any]:
+    return {"type": "number", "minimum": 0, "description": f"{what} (ms); absent when none"}
+
+
 _COUNT = {"type": "integer", "minimum": 0}
 TELEOP_STATES = ("waiting", "ok", "hold", "rest")
+_STREAM = _object("stream", "One stream's totals.", {
+    "device": {"type": "string"}, "kind": {"type": "string"},
+    "samples": _COUNT, "chunks": _COUNT, "dropped_samples": _COUNT, "seq_gaps": _COUNT,
+    "failed": {"type": "string", "description": "why it failed; empty if it did not"},
+    "nonfinite_samples": _COUNT,
+    "info": {"type": "object", "properties": {},
+             "description": "the device's own description (free-form)"},
+})
+_STREAM.pop("$schema")
 
 JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/teleop/stats": ("dexemg.TeleopStats", _object(
         "dexemg.TeleopStats", "One teleop control tick: timing, watchdog state, safety.", {
             "tick": _COUNT,
-            "state": {"enum": list(TELEOP_STATES), "description": "watchdog state"},
+            "state": {"type": "string", "enum": list(TELEOP_STATES),
+                      "description": "watchdog state"},
             "samples": {**_COUNT, "description": "EMG samples received this tick"},
             "frames_total": {**_COUNT, "description": "model frames computed so far"},
-            "latency_ms": {**_MS, "description": "newest EMG sample to command sent (ms)"},
-            "update_ms": {**_MS, "description": "model update time this tick (ms)"},
-            "tick_ms": {**_MS, "description": "whole tick time (ms)"},
-            "stalled_ms": {**_MS, "description": "time since the last EMG sample (ms)"},
+            "latency_ms": _ms("newest EMG sample to command sent"),
+            "update_ms": _ms("model update this tick"),
+            "tick_ms": _ms("whole tick"),
+            "stalled_ms": _ms("time since the last EMG sample"),
             "collision_projected": {"type": "boolean",
                                     "description": "the safety layer moved the command"},
             "missed_ticks": {**_COUNT, "description": "control ticks missed so far"},
-        })),
+        }, optional=("latency_ms", "update_ms", "tick_ms", "stalled_ms"))),
     "/devices/clock": ("dexemg.ClockOffset", _object(
         "dexemg.ClockOffset", "A device clock's offset from the host clock (LSL).", {
             "stream": {"type": "string"}, "offset_s": {"type": "number"}})),
@@ -210,20 +227,15 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/recorder/summary": ("dexemg.RecorderSummary", _object(
         "dexemg.RecorderSummary", "Per-stream totals written when a recording ends.", {
             "elapsed_s": {"type": "number", "minimum": 0},
-            "streams": {"type": "object", "additionalProperties": _object(
-                "stream", "One stream's totals.", {
-                    "device": {"type": "string"}, "kind": {"type": "string"},
-                    "samples": _COUNT, "chunks": _COUNT, "dropped_samples": _COUNT,
-                    "seq_gaps": _COUNT,
-                    "failed": {"type": "string", "description": "why it failed; empty if not"},
-                    "nonfinite_samples": _COUNT,
-                    "info": {"type": "object", "description": "the device's own description"},
-                })},
+            # Streams are named by role; each role present in the recording appears.
+            "streams": {"type": "object", "properties": {k: _STREAM for k in
+                                                         ("emg", "glove", "wrist")},
+                        "additionalProperties": _STREAM},
         })),
 }
 """topic → (schema name, JSON Schema) of every JSON topic this package writes."""
 
-GENERIC_JSON = ("json", {"type": "object"})
+GENERIC_JSON = ("json", {"type": "object", "properties": {}})
 """Any other JSON topic (files from other writers, topics added later): an object, untyped."""
 
 

@@ -160,7 +160,9 @@ def _ms(value_ns: int) -> float | None:
 
 
 def _stats_payload(row: np.void) -> dict[str, Any]:
-    return {
+    """One tick's JSON; a time that does not exist yet is left out (its schema types it as a
+    number, which viewers such as Foxglove need)."""
+    payload = {
         "tick": int(row["tick"]), "state": STATE_NAMES[int(row["state"])],
         "samples": int(row["samples"]), "frames_total": int(row["frames_total"]),
         "latency_ms": _ms(int(row["latency_ns"])), "update_ms": _ms(int(row["update_ns"])),
@@ -168,6 +170,7 @@ def _stats_payload(row: np.void) -> dict[str, Any]:
         "collision_projected": bool(row["collision_projected"]),
         "missed_ticks": int(row["missed_ticks"]),
     }
+    return {k: v for k, v in payload.items() if v is not None}
 
 
 class TeleopLog:
