@@ -241,3 +241,17 @@ def test_training_without_validation_data_says_so(tmp_path, caplog) -> None:
     with caplog.at_level("WARNING"):
         result = train(paths, tmp_path / "run2", cfg, "mean")
     assert result.best_val_mae_rad is not None and "no validation data" not in caplog.text
+
+
+def test_non_finite_emg_is_zeroed_with_a_note(tmp_path) -> None:
+    src = write_emg2pose_file(tmp_path / "nan.hdf5", seconds=1.0)
+    with h5py.File(src, "r+") as f:
+        data = f["emg2pose/timeseries"][()]
+        data["emg"][10:13, 2] = np.nan
+        data["emg"][500, 0] = np.inf
+        f["emg2pose/timeseries"][...] = data
+    result = import_emg2pose(src, tmp_path)
+    assert any("4 EMG sample(s) were NaN or infinite" in n for n in result.notes)
+    _, emg = Session(result.path).emg()
+    assert np.isfinite(emg).all() and emg[10, 2] == 0.0 and emg[500, 0] == 0.0
+    np.testing.assert_allclose(emg[20], data["emg"][20], rtol=1e-6)

@@ -191,6 +191,9 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     timing = resolve_timing(src.attrs, src.time_s, time_source, path.name)
     attrs, emg, angles, t_ns, rate = src.attrs, src.emg, src.angles_rad, timing.t_ns, timing.rate_hz
     n, channels = emg.shape
+    bad = ~np.isfinite(emg)
+    if bad.any():  # emg2pose's reader passes them on; sessions hold finite samples only
+        emg = np.where(bad, np.float32(0.0), emg)
     ik_fail = np.all(np.abs(angles) < IK_FAILURE_RAD, axis=1) | ~np.all(np.isfinite(angles), 1)
     session_id = session_id_of(path)
     side = str(attrs.get("side", "right")).lower()
@@ -225,6 +228,9 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     if progress is not None:
         progress(1.0)
     notes = (timing.note,) if timing.note else ()
+    if bad.any():
+        notes += (f"{path.name}: {int(bad.any(axis=1).sum())} EMG sample(s) were NaN or "
+                  "infinite; written as 0 µV",)
     if ik_fail.all():
         notes += (f"{path.name}: every sample is an IK failure; the session has no labels",)
     return ImportResult(out, session_id, rate, timing.source, notes)
