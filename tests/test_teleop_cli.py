@@ -57,7 +57,7 @@ def test_teleop_sim_output_from_the_cli(files):
     (["--sim", "--robot", "lsl"], "conflicts"),
     (["--duration", "soon"], "bad duration"),
     (["--mode", "batch"], "loop.mode"),
-    (["--rate", "-5"], "rate_hz"),
+    (["--rate", "-5"], "--rate must be in [1, 1000] Hz"),
 ])
 def test_teleop_bad_inputs_exit_2_with_one_line(files, args, message):
     base = ["teleop"]
@@ -92,3 +92,32 @@ def test_parse_duration():
     assert parse_duration(None) is None
     with pytest.raises(DexemgError):
         parse_duration("0s")
+
+
+def test_sigterm_ends_a_run_cleanly_without_log(tmp_path):
+    """SIGTERM stops teleop like q / Ctrl-C (summary printed, exit 0), with no --log given."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    session = write_session(tmp_path / "long.mcap", duration_s=60.0, wrist=False)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    # The slow imports first, then a line to say so, then the command itself.
+    child = ("import sys, torch, dexemg_cli.cli as cli; print('ready', flush=True); "
+             f"sys.argv = ['dexemg', 'teleop', '--model', {str(ckpt)!r}, '--emg', "
+             f"{'replay:' + str(session)!r}, '--no-panel']; cli.main()")
+    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        time.sleep(5.0)  # load the model, build the loop, run some ticks
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "teleop summary" in out

@@ -8,6 +8,8 @@ import typer
 
 from dexemg_cli.console import console, err_console, progress
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import check_writable
+from dexemg_cli.options import check_range
 from dexemg_cli.train.importer import (
     DEFAULT_LABEL_RATE_HZ,
     TIME_SOURCES,
@@ -32,13 +34,17 @@ def emg2pose_cmd(
         "auto", "--time-source",
         help=f"Sample clock: {', '.join(TIME_SOURCES)} (auto: the time column if it agrees "
              "with the sample_rate attribute, else the attribute, with a warning)."),
-    label_rate_hz: float = typer.Option(DEFAULT_LABEL_RATE_HZ,
-                                        help="Rate of the written joint labels."),
+    label_rate_hz: float = typer.Option(
+        DEFAULT_LABEL_RATE_HZ,
+        help="Rate of the written joint labels in Hz, above 0 and at most 2000 (and the EMG "
+             "rate)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing sessions."),
 ) -> None:
     """Convert emg2pose recordings (16 ch, 2 kHz, 20 angles; IK failures masked)."""
+    check_range("--label-rate-hz", label_rate_hz, 0.0, 2000.0, "Hz", lo_open=True)
     if not out.is_dir():
         raise DexemgError(f"output folder {out} does not exist; create it first")
+    check_writable(out)
     if time_source not in TIME_SOURCES:
         raise DexemgError(f"unknown --time-source {time_source!r}; choose from "
                           f"{', '.join(TIME_SOURCES)}")

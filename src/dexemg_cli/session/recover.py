@@ -16,6 +16,7 @@ from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from dexemg_cli.errors import DexemgError, describe
+from dexemg_cli.io_utils import check_output_path
 from dexemg_cli.session.compact import SessionContents, write_contents
 from dexemg_cli.session.reader import MCAP_MAGIC, Session
 from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS
@@ -165,15 +166,14 @@ def recover(path: Path, output: Path | None = None, force: bool = False) -> Reco
     output = output or default_recovered_path(path)
     if output.resolve() == path.resolve():
         raise DexemgError("the recovered file must not replace its source; choose another -o")
-    if output.exists() and not force:
-        raise DexemgError(f"{output} already exists; pass --force to overwrite it")
+    check_output_path(output, force)  # before reading: fail fast, write nothing
     result = scan(path)
     contents = result.contents
     if contents.message_count == 0:
         raise DexemgError(f"{path}: no intact messages to recover")
     if _format_version(contents) is None:
         raise DexemgError(f"{path}: no `session` metadata record, so not a dexemg session")
-    write_contents(contents, output)
+    write_contents(contents, output, force=force)
     times = [m[0] for msgs in contents.messages.values() for m in (msgs[0], msgs[-1]) if msgs]
     topics = {c.topic: len(contents.messages.get(cid, [])) for cid, c in contents.channels.items()}
     return Recovery(path, output, contents.message_count, topics,

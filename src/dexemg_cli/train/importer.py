@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -185,15 +186,15 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
                           "every .hdf5 in it")
     if not path.is_file():
         raise DexemgError(f"{path}: no such file")
-    if not label_rate_hz > 0:
-        raise DexemgError(f"--label-rate-hz must be positive, got {label_rate_hz}")
+    if not (math.isfinite(label_rate_hz) and label_rate_hz > 0):
+        raise DexemgError(f"the label rate must be a positive number of Hz, got {label_rate_hz}")
     src = read_emg2pose(path)
     timing = resolve_timing(src.attrs, src.time_s, time_source, path.name)
     attrs, emg, angles, t_ns, rate = src.attrs, src.emg, src.angles_rad, timing.t_ns, timing.rate_hz
+    if label_rate_hz > rate:
+        raise DexemgError(f"the label rate ({label_rate_hz:g} Hz) cannot exceed the EMG rate "
+                          f"of {path} ({rate:g} Hz)")
     n, channels = emg.shape
-    bad = ~np.isfinite(emg)
-    if bad.any():  # emg2pose's reader passes them on; sessions hold finite samples only
-        emg = np.where(bad, np.float32(0.0), emg)
     ik_fail = np.all(np.abs(angles) < IK_FAILURE_RAD, axis=1) | ~np.all(np.isfinite(angles), 1)
     session_id = session_id_of(path)
     side = str(attrs.get("side", "right")).lower()
@@ -212,7 +213,7 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     out = out_dir / f"{path.stem}.mcap"
     chunk = max(1, int(round(0.02 * rate)))
     step = max(1, int(round(rate / label_rate_hz)))
-    with SessionWriter(out, metadata=meta, force=force) as w:
+    with SessionWriter(out, metadata=meta, force=force, derived=True) as w:
         for i in range(0, n, chunk):
             w.write_emg(int(t_ns[i]), emg[i: i + chunk], rate)
             if progress is not None and i % (chunk * 500) == 0:
@@ -228,9 +229,6 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
     if progress is not None:
         progress(1.0)
     notes = (timing.note,) if timing.note else ()
-    if bad.any():
-        notes += (f"{path.name}: {int(bad.any(axis=1).sum())} EMG sample(s) were NaN or "
-                  "infinite; written as 0 µV",)
     if ik_fail.all():
         notes += (f"{path.name}: every sample is an IK failure; the session has no labels",)
     return ImportResult(out, session_id, rate, timing.source, notes)
