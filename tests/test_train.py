@@ -20,7 +20,7 @@ from dexemg_cli.train.config import (
     dump_train_config,
     load_train_config,
 )
-from dexemg_cli.train.data import build_dataset, discover, frame_labels
+from dexemg_cli.train.data import build_dataset, discover
 from dexemg_cli.train.loop import evaluate_ranges, fit_model_config, load_dataset, train
 from dexemg_cli.train.windows import WindowSampler, augment, masked_l1
 from tests._emg_sessions import JOINTS, TINY_MODEL, make_session
@@ -40,20 +40,6 @@ def sessions(tmp_path_factory):
 def _cfg(**optim):
     return config_from_dict({"model": TINY_MODEL, "optim": {"batch_size": 8, "lr": 3e-3,
                                                            "windows_per_epoch": 32, **optim}})
-
-
-def test_frame_labels_interpolate_and_mask() -> None:
-    emg_t = np.arange(100, dtype=np.int64) * 2_000_000  # 500 Hz
-    lab_t = np.array([0, 40_000_000, 80_000_000, 120_000_000], np.int64)
-    lab = np.array([[0.0], [1.0], [2.0], [3.0]])
-    flagged = np.array([False, False, True, False])
-    t, y, mask = frame_labels(emg_t, 10, lab_t, lab, flagged, max_gap_s=0.1)
-    assert t[0] == 18_000_000 and y[0, 0] == pytest.approx(0.45)
-    assert mask[:2].all()  # 18, 38 ms lie between unflagged labels
-    assert not mask[2:6].any()  # 58–118 ms are bracketed by the flagged label at 80 ms
-    assert not mask[6:].any()  # 138 ms on lie after the last label
-    t, y, mask = frame_labels(emg_t, 10, lab_t, lab, np.zeros(4, bool), max_gap_s=0.03)
-    assert not mask.any()  # every label gap is 40 ms > 30 ms
 
 
 def test_dataset_splits_cache_and_masks(sessions, tmp_path) -> None:
@@ -243,3 +229,18 @@ def test_discover_rejects_other_files(tmp_path) -> None:
         make_session(tmp_path / "b.mcap", 2, duration_s=2.0,
                      joint_names=tuple(f"left_j{i:02d}" for i in range(22)))
         build_dataset(discover([tmp_path]), lambda r: 10, _cfg().data, None)
+
+
+def test_training_and_evaluation_score_the_same_frames(sessions, tmp_path) -> None:
+    from dexemg_cli.evaluate import runner as eval_runner
+
+    cfg = _cfg()
+    result = train([sessions / "s0.mcap"], tmp_path / "ridge", cfg, "ridge")
+    ds = load_dataset([sessions / "s0.mcap"], cfg, None)
+    run = eval_runner.run_model(result.best_path, [eval_runner.load_session_data(
+        sessions / "s0.mcap", JOINTS)])
+    f = run.frames[0]
+    n = f.valid.shape[0]
+    np.testing.assert_array_equal(f.valid, ds.sessions[0].mask[:n])
+    np.testing.assert_allclose(f.label_rad[f.valid], ds.sessions[0].labels_rad[:n][f.valid],
+                               atol=1e-6)

@@ -1,9 +1,8 @@
 """Run checkpoints over whole sessions, align predictions to labels, and build the results.
 
 Predictions are evaluated on the model's own pose-frame grid (evenly spaced, so velocity, jerk
-and lag are well defined); labels are linearly interpolated onto it from their bracketing
-frames, and a prediction frame counts only when both bracketing labels are usable and at most
-`max_label_gap_periods` label periods apart.
+and lag are well defined); labels are aligned to it by `dexemg_cli.session.labels`, the rule
+training uses, with the masking and gap settings recorded in the checkpoint.
 """
 
 from __future__ import annotations
@@ -20,6 +19,7 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
+from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_validity
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
 MODES = ("window", "stream")
@@ -89,11 +89,12 @@ def load_session_data(
     joint_names: Sequence[str] | None = None,
     require_segments: bool = True,
     mask_in_collision: bool = True,
+    mask_held: bool = True,
 ) -> SessionData:
     """Read EMG, labels and segments of one session (DexemgError for anything unusable).
 
     Label frames the retargeter held (missing keypoints) or flagged in collision are unusable,
-    the same frames training masks.
+    the same frames training masks (both flags as the checkpoint was trained).
     """
     from dexemg_cli.session import Session
 
@@ -106,17 +107,15 @@ def load_session_data(
         if topic == "/robot/joint_targets":
             tg = session.joint_targets()
             label_t, names, q = tg.t_ns, tg.names, tg.positions_rad
-            valid = ~np.asarray(tg.held, bool)
-            if mask_in_collision:
-                valid &= ~np.asarray(tg.in_collision, bool)
+            valid = label_validity(q, tg.held if mask_held else None,
+                                   tg.in_collision if mask_in_collision else None)
         else:
             jp = session.joint_positions(topic)
             label_t, names, q = jp.t_ns, jp.names, jp.positions_rad
             # emg2pose convention: a frame whose angles are all ≈ 0 is an IK failure.
-            valid = ~np.all(np.abs(q) < 1e-6, axis=1)
+            valid = label_validity(q) & ~np.all(np.abs(q) < 1e-6, axis=1)
         if len(label_t) == 0:
             raise DexemgError(f"{path}: {topic} is empty; no labels to evaluate against")
-        valid &= np.isfinite(q).all(axis=1)
         segments = tuple(session.segments())
         if require_segments and not segments:
             raise DexemgError(
@@ -147,28 +146,15 @@ def load_session_data(
         session.close()
 
 
-def align_labels(
-    t_ns: np.ndarray,
-    label_t_ns: np.ndarray,
-    label_rad: np.ndarray,
-    label_valid: np.ndarray,
-    max_gap_ns: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Labels linearly interpolated at times t_ns (m,) → ((m, J) angles, (m,) valid)."""
-    n = label_t_ns.shape[0]
-    hi = np.searchsorted(label_t_ns, t_ns, side="left")
-    exact = (hi < n) & (label_t_ns[np.minimum(hi, n - 1)] == t_ns)
-    lo = np.where(exact, hi, hi - 1)
-    inside = (lo >= 0) & (hi < n)
-    lo_c = np.clip(lo, 0, n - 1)
-    hi_c = np.clip(hi, 0, n - 1)
-    span = (label_t_ns[hi_c] - label_t_ns[lo_c]).astype(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(span > 0, (t_ns - label_t_ns[lo_c]) / span, 0.0)
-    w = np.clip(w, 0.0, 1.0)[:, None]
-    out = label_rad[lo_c] * (1.0 - w) + label_rad[hi_c] * w
-    valid = inside & label_valid[lo_c] & label_valid[hi_c] & (span <= max_gap_ns)
-    return out, valid
+def label_rules(ckpt) -> tuple[bool, bool, float]:
+    """(mask_held, mask_in_collision, max_label_gap_s) the checkpoint was trained with.
+
+    Evaluation scores exactly the frames training would have used; checkpoints without a
+    recorded training configuration get the training defaults.
+    """
+    data = ((getattr(ckpt, "info", None) or {}).get("train_config") or {}).get("data") or {}
+    return (bool(data.get("mask_held", True)), bool(data.get("mask_in_collision", True)),
+            float(data.get("max_label_gap_s", MAX_LABEL_GAP_S)))
 
 
 def _check_compatible(ckpt, data: SessionData) -> None:
@@ -190,7 +176,6 @@ def run_model(
     sessions: Sequence[SessionData],
     mode: str = "window",
     name: str | None = None,
-    max_label_gap_periods: float = 2.5,
 ) -> ModelRun:
     """Predict every session with one checkpoint and align the labels to its frames."""
     from dexemg_cli.model import load_checkpoint, predict_session
@@ -215,10 +200,9 @@ def run_model(
         t_idx = np.asarray(t_idx, np.int64)
         angles = np.asarray(angles, np.float64)
         t_ns = data.emg_t_ns[np.clip(t_idx, 0, len(data.emg_t_ns) - 1)]
-        period_ns = float(np.median(np.diff(data.label_t_ns))) if len(data.label_t_ns) > 1 \
-            else 1e9 / float(ckpt.config.pose_rate_hz)
-        label, valid = align_labels(t_ns, data.label_t_ns, data.label_rad[:, cols],
-                                    data.label_valid, max_label_gap_periods * period_ns)
+        aligned = align_labels(t_ns, data.label_t_ns, data.label_rad[:, cols],
+                               data.label_valid, label_rules(ckpt)[2])
+        label, valid = aligned.labels_rad, aligned.valid
         frames.append(M.EvalFrames(
             t_ns=t_ns, pred_rad=angles, label_rad=label, valid=valid,
             session=np.zeros(len(t_ns), np.int32), joint_names=joints,
@@ -275,11 +259,14 @@ def evaluate(
     first = load_checkpoint(ckpts[0])
     kinds = [str(first.kind)] + [str(load_checkpoint(c).kind) for c in ckpts[1:]]
     names = _model_names(ckpts, kinds)
+    mask_held, mask_in_collision, _ = label_rules(first)
     sessions = []
     for p in session_paths:
         if progress:
             progress(f"reading {Path(p).name}")
-        sessions.append(load_session_data(p, tuple(first.joint_names), require_segments))
+        sessions.append(load_session_data(p, tuple(first.joint_names), require_segments,
+                                          mask_in_collision=mask_in_collision,
+                                          mask_held=mask_held))
     load_s = time.perf_counter() - t_start
     total_s = sum(s.duration_s for s in sessions)
     runs, entries = [], []

@@ -105,8 +105,10 @@ def build_error_bank(
     `session` (by default the held-out session of training user 0, armband rotated as in the
     benchmark preset) and it is retargeted here, so no file is needed.
     """
+    from dexemg_cli.evaluate.runner import label_rules
     from dexemg_cli.model import load_checkpoint, predict_session
     from dexemg_cli.session import Session
+    from dexemg_cli.session.labels import align_labels, label_validity
 
     ckpt = load_checkpoint(checkpoint_path)
     missing = [n for n in joint_names if n not in ckpt.joint_names]
@@ -141,8 +143,15 @@ def build_error_bank(
     order = [ckpt.joint_names.index(n) for n in joint_names]
     pred = pred[:, order]
     label_order = [targets.names.index(n) for n in joint_names]
-    labels = _interpolate(targets.t_ns, targets.positions_rad[:, label_order], frame_t_ns)
-    error = pred - labels
+    held, in_collision, max_gap_s = label_rules(ckpt)
+    q = targets.positions_rad[:, label_order]
+    usable = label_validity(q, targets.held if held else None,
+                            targets.in_collision if in_collision else None)
+    aligned = align_labels(frame_t_ns, targets.t_ns, q, usable, max_gap_s)
+    if not aligned.valid.any():
+        raise DexemgError(f"{source} has no usable joint-target labels at the model's frames")
+    # Frames without a usable label have no defined error; the bank keeps only labelled ones.
+    frame_t_ns, error = frame_t_ns[aligned.valid], (pred - aligned.labels_rad)[aligned.valid]
     trials = _split_trials(segments, frame_t_ns, error)
     if not trials:
         raise DexemgError(f"{source} has no annotated grasp trials (/task/segment)")
@@ -178,13 +187,6 @@ def _synthetic_grasp_session(folder: Path, trials_per_category: int, user: int, 
     labelled = folder / "grasp_retargeted.mcap"
     retarget_session(raw, labelled)
     return labelled
-
-
-def _interpolate(t_ns: np.ndarray, values: np.ndarray, at_ns: np.ndarray) -> np.ndarray:
-    """Linear interpolation of each column of `values (n, J)` at times `at_ns (m,)`."""
-    t = (np.asarray(t_ns) - at_ns[0]).astype(np.float64)
-    x = (np.asarray(at_ns) - at_ns[0]).astype(np.float64)
-    return np.stack([np.interp(x, t, values[:, j]) for j in range(values.shape[1])], axis=1)
 
 
 def _split_trials(segments, frame_t_ns: np.ndarray, error: np.ndarray

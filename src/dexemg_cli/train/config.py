@@ -18,6 +18,7 @@ from typing import Any
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.config import ModelConfig
+from dexemg_cli.session.labels import MAX_LABEL_GAP_S
 from dexemg_cli.toml_config import check_keys, read_toml
 
 
@@ -33,7 +34,7 @@ class DataConfig:
     with a single session). cache: keep decoded arrays under OUT/cache as .npy files.
     """
 
-    max_label_gap_s: float = 0.1
+    max_label_gap_s: float = MAX_LABEL_GAP_S
     mask_held: bool = True
     mask_in_collision: bool = True
     val_fraction: float = 0.2

@@ -1,9 +1,9 @@
 """Sessions → labelled arrays at the pose rate, decoded once and cached as .npy files.
 
 Each session becomes EMG `(n, C)` µV plus, per pose frame j (emitted after sample (j+1)·p − 1,
-the grid every predictor uses), the joint targets linearly interpolated to that sample's time
-`(m, J)`, a validity mask `(m,)` and a task code `(m,)`. Frames are masked where no label
-brackets them within `max_label_gap_s` or where a bracketing label was held or in collision.
+the grid every predictor uses), the joint targets at that sample's time `(m, J)`, a validity
+mask `(m,)` and a task code `(m,)`, aligned by `dexemg_cli.session.labels` (the rule evaluation
+and the simulator use too).
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.session import Session
+from dexemg_cli.session.labels import align_labels, label_validity, pose_frame_times
 from dexemg_cli.train.config import DataConfig
 
 TASKS = ("", "grasp", "rotate", "free", "rest")
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: labels of masked frames are 0 (shared alignment)
 
 
 @dataclass
@@ -137,30 +138,6 @@ def discover(inputs: Sequence[str | os.PathLike[str]]) -> DataSources:
     return found
 
 
-def frame_labels(emg_t_ns: np.ndarray, samples_per_frame: int, label_t_ns: np.ndarray,
-                 label_rad: np.ndarray, flagged: np.ndarray, max_gap_s: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Labels at each pose frame's time: (frame_t_ns (m,), labels (m, J), mask (m,))."""
-    m = emg_t_ns.shape[0] // samples_per_frame
-    t = emg_t_ns[(np.arange(m) + 1) * samples_per_frame - 1]
-    n = label_t_ns.shape[0]
-    labels = np.zeros((m, label_rad.shape[1]), np.float32)
-    if n == 0 or m == 0:
-        return t, labels, np.zeros(m, bool)
-    hi = np.searchsorted(label_t_ns, t, side="left")
-    exact = (hi < n) & (label_t_ns[np.minimum(hi, n - 1)] == t)
-    lo = np.where(exact, hi, hi - 1)
-    inside = (lo >= 0) & (hi < n)
-    lo_c, hi_c = np.clip(lo, 0, n - 1), np.clip(hi, 0, n - 1)
-    span = (label_t_ns[hi_c] - label_t_ns[lo_c]).astype(np.float64)
-    w = np.where(span > 0, (t - label_t_ns[lo_c]) / np.where(span > 0, span, 1.0), 0.0)
-    labels[:] = (1 - w)[:, None] * label_rad[lo_c] + w[:, None] * label_rad[hi_c]
-    finite = np.all(np.isfinite(labels), axis=1)
-    mask = inside & (span <= max_gap_s * 1e9) & ~flagged[lo_c] & ~flagged[hi_c] & finite
-    labels[~finite] = 0.0
-    return t, labels, mask
-
-
 def _task_codes(frame_t_ns: np.ndarray, segments: Sequence) -> np.ndarray:
     codes = np.zeros(frame_t_ns.shape[0], np.int8)
     for seg in sorted(segments, key=lambda s: s.end_ns - s.start_ns, reverse=True):
@@ -181,16 +158,13 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
         segments = s.segments() if s.has_topic("/task/segment") else []
     if emg.shape[0] == 0:
         raise DexemgError(f"{path} has no EMG samples")
-    p = samples_per_frame_of(rate)
-    flagged = np.zeros(jt.t_ns.shape[0], bool)
-    if config.mask_held:
-        flagged |= jt.held
-    if config.mask_in_collision:
-        flagged |= jt.in_collision
-    t_frame, labels, mask = frame_labels(t_emg, p, jt.t_ns, jt.positions_rad, flagged,
-                                         config.max_label_gap_s)
+    t_frame = pose_frame_times(t_emg, samples_per_frame_of(rate))
+    usable = label_validity(jt.positions_rad, jt.held if config.mask_held else None,
+                            jt.in_collision if config.mask_in_collision else None)
+    aligned = align_labels(t_frame, jt.t_ns, jt.positions_rad, usable, config.max_label_gap_s)
     return {
-        "emg": np.ascontiguousarray(emg, np.float32), "labels": labels, "mask": mask,
+        "emg": np.ascontiguousarray(emg, np.float32),
+        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid,
         "task": _task_codes(t_frame, segments), "meta": {
             "session_id": str(meta.get("session_id", path.stem)),
             "subject_id": str(meta.get("subject_id", "")),
