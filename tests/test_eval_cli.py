@@ -120,6 +120,8 @@ def test_report_for_a_session_with_baseline(data):
                          "--baseline", str(data["mean"]), str(data["session"]), "-o", str(out)])
     assert r.exit_code == 0, r.output
     assert "grasp MAE" in r.output and "in-hand rotation MAE" in r.output
+    assert "active-frame MAE" in r.output and "all-frame MAE (incl. rest)" in r.output
+    assert "active-frame MAE ≥ 30 % below ridge" in r.output
     for name in ("report.md", "report.html", "metrics.json", "trajectories_grasp.png",
                  "trajectories_rotate.png", "emg_grasp.png", "emg_rotate.png",
                  "per_joint_error.png", "error_by_task.png", "error_over_time.png"):
@@ -128,6 +130,11 @@ def test_report_for_a_session_with_baseline(data):
     assert [m["name"] for m in metrics["models"]] == ["emg2pose", "ridge", "mean"]
     m = metrics["models"][0]["metrics"]
     assert set(m["per_task"]) == {"grasp", "rotate", "rest"}
+    # active frames: the grasp trial (1–5 s) and the rotation (6–10 s), 400 frames at 50 Hz
+    assert m["active"]["frames"] == 400
+    grasp, rotate = m["per_task"]["grasp"], m["per_task"]["rotate"]
+    assert m["active"]["mae_rad"] == pytest.approx(
+        (grasp["mae_rad"] * grasp["frames"] + rotate["mae_rad"] * rotate["frames"]) / 400)
     assert set(m["per_phase"]) == {"reach", "grasp", "release"}
     assert m["distance"]["fingertip_mm"] > 0  # wave22 forward kinematics ran
     assert len(m["per_joint_rad"]) == 22
@@ -261,7 +268,7 @@ def test_two_sessions_pool_and_write_predictions_into_a_folder(data, tmp_path):
     r = cli.invoke(app, ["-q", "eval", "-m", str(data["mean"]), str(data["session"]), str(second),
                          "--write-predictions", str(tmp_path)])
     assert r.exit_code == 0, r.output
-    assert r.output.startswith("mean: MAE ") and "grasp" in r.output  # --quiet: headline only
+    assert r.output.startswith("mean: active-frame MAE ") and "grasp" in r.output  # --quiet
     for stem in ("labelled", "second"):
         s = Session(tmp_path / f"{stem}.pred.mcap")
         assert len(s.joint_positions("/model/prediction").t_ns) == int(SECONDS * 50)

@@ -269,3 +269,21 @@ def test_human_labels_use_the_human_hand_model():
     assert moved == {"index_tip"}
     assert 5.0 < d["per_point_mm"]["index_tip"] < 15.0  # ~20 mm distal phalanx, 0.5 rad
     assert robot_forward_kinematics(("wrist_yaw",)) is None
+
+
+def test_active_frames_exclude_rest_and_unlabelled_time():
+    n = 10
+    t = np.arange(n, dtype=np.int64) * 10**9
+    label = np.zeros((n, 2))
+    pred = np.zeros((n, 2))
+    pred[:4] = 1.0  # wrong at rest only
+    pred[4:7] = 0.5
+    segs = (Seg(0, 4 * 10**9, "rest"), Seg(4 * 10**9, 6 * 10**9, "grasp"),
+            Seg(6 * 10**9, 7 * 10**9, "free"))
+    f = M.EvalFrames(t, pred, label, np.ones(n, bool), np.zeros(n, np.int32),
+                     ("right_index_MCP", "right_index_PIP"), 1.0, (segs,))
+    assert M.active_frame_mask(f).tolist() == [False] * 4 + [True] * 3 + [False] * 3
+    m = M.compute_metrics(f)
+    assert m["active"]["mae_rad"] == pytest.approx(0.5)
+    assert m["active"]["frames"] == 3
+    assert m["mae_rad"] == pytest.approx((4 * 1.0 + 3 * 0.5) / 10)  # all frames, incl. rest

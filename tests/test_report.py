@@ -153,15 +153,18 @@ def test_representative_joints_prefers_thumb_cmc_and_index_mcp():
 
 
 def test_target_rows_against_spec_and_ridge():
-    def model(kind, pooled, grasp, rotate):
+    def model(kind, active, grasp, rotate, all_frames):
         return {"name": kind, "kind": kind, "metrics": {
-            "mae_rad": pooled, "per_task": {"grasp": {"mae_rad": grasp},
-                                            "rotate": {"mae_rad": rotate}}}}
+            "mae_rad": all_frames, "active": {"mae_rad": active},
+            "per_task": {"grasp": {"mae_rad": grasp}, "rotate": {"mae_rad": rotate}}}}
 
-    results = {"models": [model("emg2pose", 0.10, 0.08, 0.16), model("ridge", 0.2, 0.1, 0.2)]}
+    results = {"models": [model("emg2pose", 0.10, 0.08, 0.16, 0.01),
+                          model("ridge", 0.2, 0.1, 0.2, 0.2)]}
     rows = {r[0]: r[1:] for r in report.target_rows(results)}
     assert rows["grasp MAE ≤ 0.09 rad"] == ("0.0800", "yes")
     assert rows["in-hand rotation MAE ≤ 0.15 rad"] == ("0.1600", "no")
-    assert rows["pooled MAE ≥ 30 % below ridge"] == ("50.0 %", "yes")
+    # every "below ridge" row is on active frames; the all-frame figure (95 % here) is not one
+    assert rows["active-frame MAE ≥ 30 % below ridge"] == ("50.0 %", "yes")
     assert rows["grasp MAE ≥ 30 % below ridge"] == ("20.0 %", "no")
+    assert not any("pooled" in k or "all-frame" in k for k in rows)
     assert len(report.target_rows({"models": results["models"][:1]})) == 2

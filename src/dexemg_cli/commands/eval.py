@@ -44,7 +44,7 @@ def _summary_tables(results: dict) -> list[Table]:
         tables.append(t)
     targets = report.target_rows(results)
     if targets:
-        t = Table(title=f"Targets (SPEC §9), {models[0]}", title_justify="left")
+        t = Table(title=f"Targets (active frames), {models[0]}", title_justify="left")
         for col in ("target", "value", "met"):
             t.add_column(col, justify="left" if col == "target" else "right")
         for target, value, met in targets:
@@ -146,7 +146,7 @@ def eval_cmd(
     if console.quiet:  # --quiet: the headline result only
         main = evaluation.results["models"][0]
         tasks = main["metrics"]["per_task"]
-        parts = [f"MAE {report.fmt(main['metrics']['mae_rad'])} rad"]
+        parts = [f"active-frame MAE {report.fmt(main['metrics']['active']['mae_rad'])} rad"]
         parts += [f"{k} {report.fmt(tasks[k]['mae_rad'])}" for k in ("grasp", "rotate")
                   if k in tasks]
         typer.echo(f"{main['name']}: " + ", ".join(parts))

@@ -235,6 +235,21 @@ def segment_frame_mask(
     return out
 
 
+ACTIVE_TASKS = ("grasp", "rotate", "free")
+
+
+def active_frame_mask(frames: EvalFrames) -> np.ndarray:
+    """(n,) bool: frames of a grasp, rotate or free segment and of no rest segment.
+
+    At rest a decoder that outputs the rest pose is trivially right, so figures that judge the
+    decoder (headline MAE, comparisons with the ridge baseline) pool the active frames only.
+    """
+    active = np.zeros(frames.n_frames, dtype=bool)
+    for task in ACTIVE_TASKS:
+        active |= segment_frame_mask(frames, label=task)
+    return active & ~segment_frame_mask(frames, label="rest")
+
+
 def _summary(frames: EvalFrames, mask: np.ndarray) -> dict:
     e = angle_errors(frames, mask)
     return {
@@ -494,6 +509,7 @@ def compute_metrics(
             "(dexemg retarget) or check its /robot/joint_targets"
         )
     out = angle_errors(frames)
+    out["active"] = _summary(frames, active_frame_mask(frames))
     out.update(task_errors(frames))
     out["smoothness"] = smoothness(frames)
     out["lag"] = lag(frames, max_lag_ms=max_lag_ms)

@@ -20,15 +20,19 @@ from dexemg_cli.errors import DexemgError
 REPORT_FORMAT = "dexemg-eval/1"
 
 # (label, path into a model's entry, unit, digits) for the headline tables.
+# Headline figures pool the active frames (grasp, rotate, free); all-frame figures include rest,
+# where decoding the rest pose is trivially right, and are labelled so.
 HEADLINE = (
-    ("angle MAE", ("metrics", "mae_rad"), "rad", 4),
-    ("angle MAE", ("metrics", "mae_deg"), "deg", 2),
+    ("active-frame MAE", ("metrics", "active", "mae_rad"), "rad", 4),
+    ("active-frame MAE", ("metrics", "active", "mae_deg"), "deg", 2),
     ("grasp MAE", ("metrics", "per_task", "grasp", "mae_rad"), "rad", 4),
     ("in-hand rotation MAE", ("metrics", "per_task", "rotate", "mae_rad"), "rad", 4),
     ("free motion MAE", ("metrics", "per_task", "free", "mae_rad"), "rad", 4),
     ("rest MAE", ("metrics", "per_task", "rest", "mae_rad"), "rad", 4),
-    ("fingertip distance", ("metrics", "distance", "fingertip_mm"), "mm", 1),
-    ("keypoint distance", ("metrics", "distance", "keypoint_mm"), "mm", 1),
+    ("all-frame MAE (incl. rest)", ("metrics", "mae_rad"), "rad", 4),
+    ("all-frame MAE (incl. rest)", ("metrics", "mae_deg"), "deg", 2),
+    ("fingertip distance (all frames)", ("metrics", "distance", "fingertip_mm"), "mm", 1),
+    ("keypoint distance (all frames)", ("metrics", "distance", "keypoint_mm"), "mm", 1),
     ("lag", ("metrics", "lag", "lag_ms"), "ms", 0),
     ("velocity pred/label", ("metrics", "smoothness", "velocity_ratio"), "×", 2),
     ("jerk pred/label", ("metrics", "smoothness", "jerk_ratio"), "×", 2),
@@ -80,29 +84,30 @@ def headline_rows(results: dict) -> list[tuple[str, str, list[str]]]:
     return rows
 
 
-SPEC_TARGETS = (("grasp MAE ≤ 0.09 rad", ("metrics", "per_task", "grasp", "mae_rad"), 0.09),
+TARGETS = (("grasp MAE ≤ 0.09 rad", ("metrics", "per_task", "grasp", "mae_rad"), 0.09),
                 ("in-hand rotation MAE ≤ 0.15 rad", ("metrics", "per_task", "rotate", "mae_rad"),
                  0.15))
 BELOW_RIDGE = 0.30
 
 
 def target_rows(results: dict) -> list[tuple[str, str, str]]:
-    """(target, value, met) of the SPEC §9 model row for the main model.
+    """(target, value, met) of the accuracy targets for the main model.
 
-    The "below ridge" rows need a ridge baseline among the models; they compare pooled,
-    grasp and rotation MAE: 1 − model / ridge ≥ 30 %.
+    The "below ridge" rows need a ridge baseline among the models; they compare active-frame,
+    grasp, rotation and free-motion MAE (all active frames): 1 − model / ridge ≥ 30 %.
     """
     main = results["models"][0]
     rows = []
-    for label, path, limit in SPEC_TARGETS:
+    for label, path, limit in TARGETS:
         v = lookup(main, path)
         if v is not None and math.isfinite(v):
             rows.append((label, fmt(v, 4), "yes" if v <= limit else "no"))
     ridge = next((m for m in results["models"][1:] if m.get("kind") == "ridge"), None)
     if ridge is not None:
-        for label, path in (("pooled", ("metrics", "mae_rad")),
+        for label, path in (("active-frame", ("metrics", "active", "mae_rad")),
                             ("grasp", ("metrics", "per_task", "grasp", "mae_rad")),
-                            ("rotation", ("metrics", "per_task", "rotate", "mae_rad"))):
+                            ("rotation", ("metrics", "per_task", "rotate", "mae_rad")),
+                            ("free motion", ("metrics", "per_task", "free", "mae_rad"))):
             a, b = lookup(main, path), lookup(ridge, path)
             if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or b <= 0:
                 continue
@@ -152,7 +157,7 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
             [[a, u, *c] for a, u, c in headline_rows(results)])]
     targets = target_rows(results)
     if targets:
-        out.append((f"Targets (SPEC §9), {models[0]}", ["target", "value", "met"],
+        out.append((f"Targets (active frames), {models[0]}", ["target", "value", "met"],
                     [list(t) for t in targets]))
     for key, title in (("per_task", "By task (MAE, rad)"),
                        ("per_category", "By object category (MAE, rad)"),
@@ -169,9 +174,9 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
                fmt(s.get("duration_s"), 1), str(s.get("valid_frames", ""))]
         for m in results["models"]:
             per = {p["path"]: p for p in m.get("per_session", [])}
-            row.append(fmt(lookup(per.get(s["path"], {}), ("mae_rad",)), 4))
+            row.append(fmt(lookup(per.get(s["path"], {}), ("active_mae_rad",)), 4))
         sess_rows.append(row)
-    out.append(("Sessions (MAE, rad)",
+    out.append(("Sessions (active-frame MAE, rad)",
                 ["session", "subject", "duration (s)", "valid frames", *models], sess_rows))
     return out
 

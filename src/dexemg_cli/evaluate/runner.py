@@ -281,9 +281,11 @@ def evaluate(
         per_session = []
         for data, f in zip(sessions, run.frames, strict=True):
             e = M.angle_errors(f)
+            active = M.angle_errors(f, M.active_frame_mask(f))
             tasks = M.task_errors(f)["per_task"]
             per_session.append({
                 "path": str(data.path), "session_id": data.session_id,
+                "active_mae_rad": active["mae_rad"], "active_frames": active["frames"],
                 "mae_rad": e["mae_rad"], "mae_deg": e["mae_deg"], "frames": e["frames"],
                 "per_task_mae_rad": {k: v["mae_rad"] for k, v in tasks.items()},
             })
