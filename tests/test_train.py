@@ -46,7 +46,15 @@ def test_dataset_splits_cache_and_masks(sessions, tmp_path) -> None:
     cfg = _cfg()
     ds = load_dataset([sessions], cfg, tmp_path / "cache")
     assert len(ds.sessions) == 3 and ds.joint_names == JOINTS and ds.channels == 8
-    assert len(ds.train) == 2 and len(ds.val) == 1  # val_fraction 0.2 of 3 sessions → 1
+    # three sessions are too few to hold one out (a third of the data): every session gives
+    # its last 20 % to validation instead
+    assert ds.split_mode == "time" and len(ds.train) == len(ds.val) == 3
+    assert all(t.stop == v.start == 960 and t.index == v.index
+               for t, v in zip(ds.train, ds.val, strict=True))
+    by_session = load_dataset([sessions], config_from_dict(
+        {"model": TINY_MODEL, "data": {"val_mode": "session"}}), None)
+    assert by_session.split_mode == "session"
+    assert len(by_session.train) == 2 and len(by_session.val) == 1
     s = ds.sessions[0]
     assert s.frames == 1200 and 0.6 < s.mask.mean() < 0.9  # every 7th label held
     again = load_dataset([sessions], cfg, tmp_path / "cache")
@@ -65,7 +73,7 @@ def test_dataset_splits_cache_and_masks(sessions, tmp_path) -> None:
         {"path": "s2.mcap", "split": "heldout_user"}]}))
     (sessions / "manifest.json").write_text(manifest.read_text())
     ds = load_dataset([sessions / "manifest.json"], cfg, None)
-    assert len(ds.train) == len(ds.val) == len(ds.test) == 1  # val carved from the train pool
+    assert len(ds.train) == len(ds.val) == 2 and len(ds.test) == 1  # val: slices of the pool
     assert ds.sessions[ds.test[0].index].session_id == "s2"
     (sessions / "manifest.json").unlink()
     one = load_dataset([sessions / "s0.mcap"], cfg, None)
@@ -244,3 +252,33 @@ def test_training_and_evaluation_score_the_same_frames(sessions, tmp_path) -> No
     np.testing.assert_array_equal(f.valid, ds.sessions[0].mask[:n])
     np.testing.assert_allclose(f.label_rad[f.valid], ds.sessions[0].labels_rad[:n][f.valid],
                                atol=1e-6)
+
+
+def test_val_mode_auto_holds_out_sessions_only_when_there_are_enough() -> None:
+    from dexemg_cli.train.config import DataConfig
+    from dexemg_cli.train.data import val_mode_for
+
+    auto = DataConfig()
+    assert [val_mode_for(n, auto) for n in (1, 3, 4, 5, 12)] == ["time"] * 3 + ["session"] * 2
+    assert val_mode_for(3, DataConfig(val_fraction=0.34)) == "session"
+    assert val_mode_for(1, DataConfig(val_mode="session")) == "time"
+    with pytest.raises(DexemgError, match="val_mode"):
+        config_from_dict({"data": {"val_mode": "random"}})
+
+
+def test_split_is_recorded_and_baselines_train_on_the_same_frames(sessions, tmp_path) -> None:
+    cfg = _cfg(epochs=1)
+    net = train([sessions], tmp_path / "net", cfg, "emg2pose", device="cpu")
+    ridge = train([sessions], tmp_path / "ridge", cfg, "ridge")
+    splits = [load_checkpoint(r.best_path).info["split"] for r in (net, ridge)]
+    assert splits[0] == splits[1]
+    assert splits[0]["mode"] == "time" and len(splits[0]["train"]) == 3
+    assert {r["session_id"] for r in splits[0]["val"]} == {"s0", "s1", "s2"}
+    from dexemg_cli.evaluate import runner as eval_runner
+    from dexemg_cli.evaluate.report import training_note
+
+    ev = eval_runner.evaluate([net.best_path, ridge.best_path], [sessions / "s0.mcap"],
+                              distances=False)
+    training = ev.results["models"][0]["training"]
+    assert training["split_mode"] == "time" and training["train_frames"] > 0
+    assert "last 20 % of every session" in training_note(training)

@@ -188,11 +188,31 @@ def _intro_lines(results: dict) -> list[str]:
         f"{fmt(results.get('frame_rate_hz'), 1)} Hz",
     ]
     for m in results["models"]:
-        lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`")
+        lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`"
+                     + training_note(m.get("training")))
     lines.append("")
     lines.append("Definitions: docs/metrics.md (pooled L1 over valid samples; distances via the "
                  "robot's forward kinematics).")
     return lines
+
+
+def training_note(training: dict | None) -> str:
+    """' — trained on …' from a model's recorded provenance ('' when it has none)."""
+    if not training or not training.get("split_mode"):
+        return ""
+    sessions = training.get("sessions") or {}
+    parts = [f"{len(sessions.get('train') or [])} training session(s)"]
+    if training.get("subjects"):
+        parts.append(f"{len(training['subjects'])} subject(s)")
+    mode = training["split_mode"]
+    parts.append({"time": f"validation: last {fmt(100 * (training.get('val_fraction') or 0), 0)}"
+                          " % of every session",
+                  "session": f"validation: whole session(s) {', '.join(sessions.get('val') or [])}",
+                  "manifest": "validation: manifest split",
+                  "none": "no validation split"}.get(mode, f"split {mode}"))
+    if training.get("train_frames"):
+        parts.append(f"{training['train_frames']} labelled training frames")
+    return " — " + ", ".join(parts)
 
 
 def write_markdown(results: dict, figures: dict[str, Path], path: Path) -> Path:
@@ -226,7 +246,8 @@ def write_html(results: dict, figures: dict[str, Path], path: Path) -> Path:
     body.append(f"<p>{esc(m0[0]).replace('**', '')}</p><ul>")
     for m in results["models"]:
         body.append(f"<li><b>{esc(m['name'])}</b> ({esc(m['kind'])}): "
-                    f"<code>{esc(str(m['checkpoint']))}</code></li>")
+                    f"<code>{esc(str(m['checkpoint']))}</code>"
+                    f"{esc(training_note(m.get('training')))}</li>")
     body.append("</ul><p>Definitions: docs/metrics.md.</p>")
     for title, header, rows in _sections(results):
         body.append(f"<h2>{esc(title)}</h2><table><tr>"

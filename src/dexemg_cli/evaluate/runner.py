@@ -157,6 +157,21 @@ def label_rules(ckpt) -> tuple[bool, bool, float]:
             float(data.get("max_label_gap_s", MAX_LABEL_GAP_S)))
 
 
+def training_provenance(ckpt) -> dict:
+    """What a checkpoint says it was trained on: split mode, sessions and subjects per split."""
+    info = getattr(ckpt, "info", None) or {}
+    split = info.get("split") or {}
+    return {
+        "split_mode": split.get("mode"),
+        "val_fraction": split.get("val_fraction"),
+        "sessions": info.get("sessions"),
+        "subjects": info.get("subjects"),
+        "train_frames": sum(r.get("labelled_frames", 0) for r in split.get("train", [])) or None,
+        "val_frames": sum(r.get("labelled_frames", 0) for r in split.get("val", [])) or None,
+        "epoch": info.get("epoch"),
+    }
+
+
 def _check_compatible(ckpt, data: SessionData) -> None:
     cfg = ckpt.config
     if int(cfg.channels) != data.emg_uV.shape[1]:
@@ -257,7 +272,8 @@ def evaluate(
     t_start = time.perf_counter()
     ckpts = [Path(c) for c in checkpoints]
     first = load_checkpoint(ckpts[0])
-    kinds = [str(first.kind)] + [str(load_checkpoint(c).kind) for c in ckpts[1:]]
+    loaded = [first] + [load_checkpoint(c) for c in ckpts[1:]]
+    kinds = [str(c.kind) for c in loaded]
     names = _model_names(ckpts, kinds)
     mask_held, mask_in_collision, _ = label_rules(first)
     sessions = []
@@ -270,7 +286,7 @@ def evaluate(
     load_s = time.perf_counter() - t_start
     total_s = sum(s.duration_s for s in sessions)
     runs, entries = [], []
-    for ckpt_path, name in zip(ckpts, names, strict=True):
+    for ckpt_path, name, ckpt in zip(ckpts, names, loaded, strict=True):
         if progress:
             progress(f"running {name}")
         t0 = time.perf_counter()
@@ -295,6 +311,7 @@ def evaluate(
             "name": name, "checkpoint": str(ckpt_path), "kind": run.kind,
             "joint_names": list(run.joint_names), "metrics": metrics,
             "per_session": per_session,
+            "training": training_provenance(ckpt),
             "speed": {
                 "inference_s": run.inference_s,
                 "eval_s": eval_s,

@@ -27,18 +27,19 @@ class DataConfig:
     """How sessions become labelled windows.
 
     max_label_gap_s: a pose frame whose bracketing label samples are further apart is masked.
-    mask_held / mask_in_collision: mask frames whose nearest label was held (retarget kept the
-    last solution) or flagged in collision. val_fraction: share of sessions (by session id)
-    held out for validation when no manifest names a val split. val_mode: "session" holds
-    out whole sessions, "time" the last val_fraction of every training session (always so
-    with a single session). cache: keep decoded arrays under OUT/cache as .npy files.
+    mask_held / mask_in_collision: mask frames whose bracketing label was held (retarget kept
+    the last solution) or flagged in collision. val_fraction: share of the training pool held
+    out for validation when no manifest names a val split. val_mode: "session" holds out whole
+    sessions, "time" the last val_fraction of every training session (always so with a single
+    session), "auto" whole sessions only when there are at least 1 / val_fraction of them,
+    else time slices. cache: keep decoded arrays under OUT/cache as .npy files.
     """
 
     max_label_gap_s: float = MAX_LABEL_GAP_S
     mask_held: bool = True
     mask_in_collision: bool = True
     val_fraction: float = 0.2
-    val_mode: str = "session"
+    val_mode: str = "auto"
     cache: bool = True
 
 
@@ -115,7 +116,8 @@ class TrainConfig:
             (0 <= o.truth_start_prob <= 1, "optim.truth_start_prob must be in [0, 1]"),
             (0 <= d.val_fraction < 1, "data.val_fraction must be in [0, 1)"),
             (d.max_label_gap_s > 0, "data.max_label_gap_s must be positive"),
-            (d.val_mode in ("session", "time"), "data.val_mode must be 'session' or 'time'"),
+            (d.val_mode in ("auto", "session", "time"),
+             "data.val_mode must be 'auto', 'session' or 'time'"),
             (a.rotation_channels >= 0 and a.amplitude_log_std >= 0 and a.noise_std >= 0
              and a.time_shift_samples >= 0, "augment values must be ≥ 0"),
             (self.ridge.alpha >= 0 and self.ridge.lags >= 1 and self.ridge.window_s > 0,

@@ -247,6 +247,7 @@ class Dataset:
     joint_names: tuple[str, ...]
     channels: int
     emg_rate_hz: float
+    split_mode: str = "manifest"  # how val was chosen: manifest, session, time or none
 
     def labelled_frames(self, ranges: Sequence[FrameRange]) -> int:
         return int(sum(self.sessions[r.index].mask[r.start: r.stop].sum() for r in ranges))
@@ -298,16 +299,30 @@ def build_dataset(sources: DataSources, samples_per_frame_of: Callable[[float], 
                 f"{s.path.name} {s.emg_rate_hz:g} Hz"
             )
         _reorder(s, first.joint_names)
-    train, val, test = _split(sessions, config, seed)
+    train, val, test, mode = _split(sessions, config, seed)
     return Dataset(sessions, train, val, test, skipped, first.joint_names, first.channels,
-                   first.emg_rate_hz)
+                   first.emg_rate_hz, mode)
+
+
+def val_mode_for(groups: int, config: DataConfig) -> str:
+    """"session" or "time": the validation scheme for a pool of `groups` (subject, session)s.
+
+    "auto" holds out whole sessions only when there are enough of them for val_fraction to
+    be met with whole sessions (≥ 1 / val_fraction, 5 at the default 0.2); with fewer, a whole
+    session would take a third or half of the data away from training (and from the
+    baselines, which see exactly the same training frames), so every session gives its last
+    val_fraction instead.
+    """
+    if config.val_mode != "auto":
+        return "time" if groups <= 1 else config.val_mode
+    return "session" if groups * config.val_fraction >= 1.0 - 1e-9 else "time"
 
 
 def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
-           ) -> tuple[list[FrameRange], list[FrameRange], list[FrameRange]]:
+           ) -> tuple[list[FrameRange], list[FrameRange], list[FrameRange], str]:
     """Manifest splits first; validation carved from the training pool when none was named:
-    whole sessions (val_mode "session", grouped by subject and session id) or the last
-    val_fraction of every session (val_mode "time", and always with a single session)."""
+    whole sessions ("session", grouped by subject and session id) or the last val_fraction of
+    every session ("time"), chosen by `val_mode_for`. Returns the ranges and the mode used."""
     out: dict[str, list[FrameRange]] = {k: [] for k in SPLITS}
     pool = []
     for i, s in enumerate(sessions):
@@ -316,15 +331,17 @@ def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
         else:
             pool.append(i)
     frac = config.val_fraction
-    if out["val"] or frac == 0 or not pool:
+    groups = sorted({(sessions[i].subject_id, sessions[i].session_id) for i in pool})
+    mode = "manifest" if out["val"] else ("none" if frac == 0 or not pool
+                                          else val_mode_for(len(groups), config))
+    if mode in ("manifest", "none"):
         out["train"] += [FrameRange(i, 0, sessions[i].frames) for i in pool]
-    elif config.val_mode == "time" or len(pool) == 1:
+    elif mode == "time":
         for i in pool:
             cut = int(round(sessions[i].frames * (1 - frac)))
             out["train"].append(FrameRange(i, 0, cut))
             out["val"].append(FrameRange(i, cut, sessions[i].frames))
     else:
-        groups = sorted({(sessions[i].subject_id, sessions[i].session_id) for i in pool})
         rng = np.random.default_rng(seed)
         n_val = min(max(1, int(round(frac * len(groups)))), len(groups) - 1)
         chosen = {groups[k] for k in rng.permutation(len(groups))[:n_val]}
@@ -333,4 +350,18 @@ def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
             out["val" if key in chosen else "train"].append(FrameRange(i, 0, sessions[i].frames))
     if not out["train"]:
         raise DexemgError("the split leaves no training sessions; check the manifest")
-    return out["train"], out["val"], out["test"]
+    return out["train"], out["val"], out["test"], mode
+
+
+def split_summary(ds: Dataset, config: DataConfig) -> dict:
+    """The split as recorded in checkpoints and eval reports: mode and frames per session."""
+    def ranges(rs: Sequence[FrameRange]) -> list[dict]:
+        return [{"session_id": ds.sessions[r.index].session_id,
+                 "subject_id": ds.sessions[r.index].subject_id,
+                 "path": ds.sessions[r.index].path.name, "start_frame": r.start,
+                 "stop_frame": r.stop,
+                 "labelled_frames": int(np.asarray(ds.sessions[r.index].mask[r.start:r.stop])
+                                        .sum())} for r in rs]
+
+    return {"mode": ds.split_mode, "val_fraction": config.val_fraction,
+            "train": ranges(ds.train), "val": ranges(ds.val), "test": ranges(ds.test)}

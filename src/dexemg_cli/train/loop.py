@@ -39,7 +39,7 @@ from dexemg_cli.train.baselines import (
     fit_ridge,
 )
 from dexemg_cli.train.config import TrainConfig, config_from_dict, dump_train_config
-from dexemg_cli.train.data import Dataset, FrameRange, build_dataset, discover
+from dexemg_cli.train.data import Dataset, FrameRange, build_dataset, discover, split_summary
 from dexemg_cli.train.fingertips import fingertip_distance, fingertip_fk
 from dexemg_cli.train.plots import plot_loss_curve
 from dexemg_cli.train.windows import WindowSampler, augment, masked_l1
@@ -170,6 +170,8 @@ def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str
         "sessions": {split: sorted({ds.sessions[r.index].session_id for r in ranges})
                      for split, ranges in (("train", ds.train), ("val", ds.val),
                                            ("test", ds.test))},
+        "subjects": sorted({ds.sessions[r.index].subject_id for r in ds.train}),
+        "split": split_summary(ds, config.data),
         **extra,
     }
 
