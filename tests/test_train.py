@@ -282,3 +282,43 @@ def test_split_is_recorded_and_baselines_train_on_the_same_frames(sessions, tmp_
     training = ev.results["models"][0]["training"]
     assert training["split_mode"] == "time" and training["train_frames"] > 0
     assert "last 20 % of every session" in training_note(training)
+
+
+def test_plateau_halves_the_rate_and_survives_a_resume(sessions, tmp_path) -> None:
+    cfg = _cfg(epochs=5, patience=0, lr_patience=1, lr=3e-2)
+    full = train([sessions], tmp_path / "full", cfg, device="cpu")
+    lrs = [h["lr"] for h in full.history]
+    best = float("inf")
+    expected, lr = [], 3e-2
+    for h in full.history:  # the rule: halve after each epoch that did not improve
+        if h["val_mae_rad"] < best - 1e-9:
+            best = h["val_mae_rad"]
+        else:
+            lr = max(lr * 0.5, 3e-4)
+        expected.append(lr)
+    np.testing.assert_allclose(lrs, expected)
+    train([sessions], tmp_path / "part", cfg, device="cpu", epochs=2)
+    resumed = train([sessions], tmp_path / "part", cfg, device="cpu", resume=True, epochs=5)
+    np.testing.assert_allclose([h["lr"] for h in resumed.history], lrs)
+    np.testing.assert_allclose([h["train_loss_rad"] for h in resumed.history],
+                               [h["train_loss_rad"] for h in full.history], rtol=1e-5)
+
+
+def test_mixed_precision_recipe_runs_on_cpu(sessions, tmp_path) -> None:
+    """The GPU recipe (amp) through the same code path on CPU: bfloat16 encoder, float32
+    decoder, finite losses and a checkpoint that predicts."""
+    from dexemg_cli.train.loop import _autocast
+
+    cfg = _cfg(epochs=2, amp=True, patience=0)
+    result = train([sessions], tmp_path / "amp", cfg, device="cpu")
+    assert all(np.isfinite(h["train_loss_rad"]) for h in result.history)
+    assert result.history[-1]["train_loss_rad"] < result.history[0]["train_loss_rad"] * 1.5
+    ckpt = load_checkpoint(result.best_path)
+    net = EMG2Pose(ckpt.config)
+    x = torch.randn(2, 8, ckpt.config.window_samples)
+    with _autocast(torch.device("cpu"), True):
+        assert net.encoder(x).dtype == torch.bfloat16
+        assert net(x).dtype == torch.float32
+    _, pred = predict_session(ckpt, np.random.default_rng(0).normal(0, 50, (2000, 8))
+                              .astype(np.float32), 500.0)
+    assert np.isfinite(pred).all()

@@ -284,7 +284,10 @@ class EMG2Pose(nn.Module):
         frames = self._frame_inputs(feats, 0, ends)
         if theta0 is None:
             theta0 = self.rest_pose_rad.expand(emg.shape[0], -1)
-        poses, _ = self.decoder(frames, self.decoder.init_state(theta0))
+        # Under mixed precision only the encoder runs in half precision: the hand-written
+        # recurrence integrates T* velocity steps and stays float32.
+        with torch.autocast(emg.device.type, enabled=False):
+            poses, _ = self.decoder(frames.float(), self.decoder.init_state(theta0.float()))
         return poses.transpose(1, 2)
 
     # -- streaming --------------------------------------------------------------------------

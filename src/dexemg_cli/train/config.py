@@ -69,7 +69,9 @@ class OptimConfig:
     windows whose decoder starts from the true pose, plus N(0, start_noise_rad) noise, instead
     of rest), fingertip_weight (adds weight × mean fingertip distance in metres through a torch
     forward kinematics of the wave22 hand; 0 = angle L1 only; emg2pose's 0.01/mm is 10),
-    seed, threads (torch CPU threads per process; 0 = one per core, at most 2)."""
+    seed, threads (torch CPU threads per process; 0 = one per core, at most 2), amp (mixed
+    precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on CPU; the
+    decoder recurrence stays float32)."""
 
     epochs: int = 30
     batch_size: int = 32
@@ -84,6 +86,7 @@ class OptimConfig:
     fingertip_weight: float = 0.0
     seed: int = 0
     threads: int = 0
+    amp: bool = False
 
 
 @dataclass(frozen=True)

@@ -254,10 +254,177 @@ def _checkpoint(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.nd
                       {}, _info(config, ds, "emg2pose", **extra))
 
 
+@dataclass
+class _Progress:
+    """What survives an epoch (and a resume): the history and the early-stopping state."""
+
+    history: list[dict] = field(default_factory=list)
+    best_val: float = math.inf
+    best_epoch: int = 0
+    bad_epochs: int = 0
+    next_epoch: int = 1
+
+
+@dataclass(frozen=True)
+class _EpochPlan:
+    """One epoch's random draws, from (seed, epoch, rank) alone so a resume redraws them."""
+
+    items: list[tuple[int, int]]
+    shifts: np.ndarray
+    truth: np.ndarray
+    mine: np.ndarray
+    gen: torch.Generator
+
+
+def _windows_per_epoch(o: Any, ds: Dataset, mcfg: ModelConfig, world: int) -> int:
+    """Windows per epoch (each labelled frame about once by default), whole batches per rank."""
+    per_epoch = o.windows_per_epoch or max(o.batch_size, ds.labelled_frames(ds.train)
+                                           // mcfg.window_frames)
+    return int(math.ceil(per_epoch / (world * o.batch_size))) * world * o.batch_size
+
+
+def _plan_epoch(config: TrainConfig, sampler: WindowSampler, per_epoch: int, epoch: int,
+                info: ddp.DistInfo) -> _EpochPlan:
+    o = config.optim
+    rng = np.random.default_rng([o.seed, epoch])
+    items = sampler.random_starts(per_epoch, rng)
+    ts = config.augment.time_shift_samples
+    shifts = rng.integers(-ts, ts + 1, per_epoch) if ts else np.zeros(per_epoch, np.int64)
+    truth = rng.random(per_epoch) < o.truth_start_prob
+    gen = torch.Generator().manual_seed(int(o.seed) * 1_000_003 + epoch * 1009 + info.rank)
+    return _EpochPlan(items, shifts, truth, np.arange(info.rank, per_epoch, info.world), gen)
+
+
+def _new_network(mcfg: ModelConfig, rest: np.ndarray, seed: int, dev: torch.device,
+                 init_state: dict[str, torch.Tensor] | None) -> EMG2Pose:
+    """A fresh network (seeded), or one starting from `init_state` (fine-tuning)."""
+    torch.manual_seed(seed)
+    net = EMG2Pose(mcfg)
+    if init_state is not None:
+        net.load_state_dict(init_state)
+    net.rest_pose_rad.copy_(torch.as_tensor(rest, dtype=torch.float32))
+    return net.to(dev)
+
+
+def _plateau(opt: torch.optim.Optimizer, o: Any):
+    """Halve the learning rate after `lr_patience` epochs without improvement, down to lr/100."""
+    if not o.lr_patience:
+        return None
+    return torch.optim.lr_scheduler.ReduceLROnPlateau(
+        opt, mode="min", factor=0.5, patience=o.lr_patience - 1, threshold=1e-9,
+        threshold_mode="abs", cooldown=0, min_lr=o.lr * 1e-2)
+
+
+def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plateau
+             ) -> _Progress:
+    if state is None:
+        return _Progress()
+    net.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    if plateau is not None and "plateau" in state:
+        plateau.load_state_dict(state["plateau"])
+    return _Progress(list(json.loads(state["history_json"])), state["best_val"],
+                     state["best_epoch"], state["bad_epochs"], int(state["epoch"]) + 1)
+
+
+def _autocast(dev: torch.device, enabled: bool):
+    """Mixed precision for the encoder: float16 on CUDA, bfloat16 on CPU (the same code path,
+    so a CPU test covers the GPU recipe); the decoder recurrence always runs in float32."""
+    dtype = torch.float16 if dev.type == "cuda" else torch.bfloat16
+    return torch.autocast(dev.type, dtype=dtype, enabled=enabled)
+
+
+def _loss(model: torch.nn.Module, batch: Any, plan: _EpochPlan, idx: np.ndarray,
+          config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device) -> torch.Tensor:
+    """Masked L1 (+ fingertip distance) of one augmented batch."""
+    o = config.optim
+    x = augment(batch.emg, config.augment, plan.gen).to(dev)
+    use_truth = torch.from_numpy(plan.truth[idx]) & batch.start_known
+    start = batch.start_pose + o.start_noise_rad * torch.randn(batch.start_pose.shape,
+                                                               generator=plan.gen)
+    theta0 = torch.where(use_truth[:, None], start, rest_t).to(dev)
+    with _autocast(dev, o.amp):
+        pred = model(x, theta0, config.model.context_samples).transpose(1, 2).float()
+    labels, mask = batch.labels.to(dev), batch.mask.to(dev)
+    loss = masked_l1(pred, labels, mask)
+    if fk is not None:
+        loss = loss + o.fingertip_weight * fingertip_distance(fk.to(dev), pred, labels, mask)
+    return loss
+
+
+def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimizer,
+                 scaler: torch.amp.GradScaler, sampler: WindowSampler, plan: _EpochPlan,
+                 config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device,
+                 info: ddp.DistInfo, deadline: float | None, reporter: Reporter | None
+                 ) -> tuple[float, int, bool]:
+    """One pass over the epoch's windows: (mean train loss, batches done, out of time)."""
+    o = config.optim
+    model.train()
+    loss_sum, n_done, out_of_time = 0.0, 0, False
+    for b in range(len(plan.mine) // o.batch_size):
+        idx = plan.mine[b * o.batch_size: (b + 1) * o.batch_size]
+        batch = sampler.batch([plan.items[i] for i in idx], plan.shifts[idx])
+        loss = _loss(model, batch, plan, idx, config, fk, rest_t, dev)
+        opt.zero_grad(set_to_none=True)
+        scaler.scale(loss).backward()
+        if o.grad_clip > 0:
+            scaler.unscale_(opt)
+            torch.nn.utils.clip_grad_norm_(net.parameters(), o.grad_clip)
+        scaler.step(opt)
+        scaler.update()
+        loss_sum += float(loss.detach())
+        n_done += 1
+        if reporter and info.main:
+            reporter.batch(float(loss.detach()))
+        out_of_time = deadline is not None and time.perf_counter() > deadline
+        if ddp.any_rank(info, out_of_time, dev):
+            out_of_time = True
+            break
+    train_loss = loss_sum / max(n_done, 1)
+    if info.active:
+        train_loss = ddp.broadcast_floats(info, [train_loss], dev)[0]
+    return train_loss, n_done, out_of_time
+
+
+def _validate(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.ndarray,
+              emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo, dev: torch.device,
+              epoch: int) -> tuple[Checkpoint | None, float | None]:
+    """The epoch's checkpoint (rank 0) and its validation MAE, agreed on by every rank."""
+    ckpt, val = None, None
+    if info.main:
+        ckpt = _checkpoint(net, config, ds, emg_mean, emg_std, rest, epoch=epoch)
+        val = evaluate_ranges(ckpt, ds, ds.val) if ds.val else None
+    flag = ddp.broadcast_floats(info, [math.nan if val is None else val], dev)[0]
+    return ckpt, (None if math.isnan(flag) else flag)
+
+
+def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, net: EMG2Pose,
+                opt: torch.optim.Optimizer, plateau, prog: _Progress, epoch: int,
+                config: TrainConfig) -> None:
+    """last.pt, best.pt when improved, train_state.pt (atomic), metrics.jsonl, the curve."""
+    ckpt = dataclasses.replace(ckpt, info={**ckpt.info, "val_mae_rad": val})
+    save_checkpoint(ckpt, out / "last.pt", force=True)
+    if improved:
+        save_checkpoint(ckpt, out / "best.pt", force=True)
+    tmp = out / "train_state.pt.partial"
+    torch.save({
+        "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+        "optimizer": opt.state_dict(), "epoch": epoch, "best_val": prog.best_val,
+        "best_epoch": prog.best_epoch, "bad_epochs": prog.bad_epochs, "kind": "emg2pose",
+        **({"plateau": plateau.state_dict()} if plateau is not None else {}),
+        "history_json": json.dumps(prog.history), "config_json": json.dumps(config.to_dict()),
+    }, tmp)
+    tmp.replace(out / "train_state.pt")
+    _write_json_lines(out / "metrics.jsonl", prog.history)
+    plot_loss_curve(prog.history, out / "loss_curve.png")
+
+
 def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.ndarray,
                    emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo,
                    dev: torch.device, state: dict | None, time_budget_s: float | None,
-                   reporter: Reporter | None) -> TrainResult:
+                   reporter: Reporter | None,
+                   init_state: dict[str, torch.Tensor] | None = None) -> TrainResult:
+    """Epochs of training, validation and checkpointing until epochs, time or patience end."""
     o, mcfg = config.optim, config.model
     sampler = WindowSampler(ds, ds.train, mcfg, emg_mean, emg_std, rest)
     if sampler.empty:
@@ -265,123 +432,55 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             f"no training session is at least one window long ({mcfg.window_frames} frames = "
             f"{mcfg.window_samples / mcfg.emg_rate_hz:g} s)"
         )
-    torch.manual_seed(o.seed)
-    net = EMG2Pose(mcfg)
-    net.rest_pose_rad.copy_(torch.as_tensor(rest, dtype=torch.float32))
-    net.to(dev)
+    net = _new_network(mcfg, rest, o.seed, dev, init_state)
     opt = torch.optim.Adam(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
-    history: list[dict] = []
-    best_val, best_epoch, bad_epochs, start_epoch = math.inf, 0, 0, 1
-    if state is not None:
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        history = list(json.loads(state["history_json"]))
-        best_val, best_epoch, bad_epochs = state["best_val"], state["best_epoch"], \
-            state["bad_epochs"]
-        start_epoch = int(state["epoch"]) + 1
+    plateau = _plateau(opt, o)
+    scaler = torch.amp.GradScaler(dev.type, enabled=o.amp and dev.type == "cuda")
+    prog = _restore(state, net, opt, plateau)
     model = DistributedDataParallel(net) if info.active else net
-    frames = ds.labelled_frames(ds.train)
-    per_epoch = o.windows_per_epoch or max(o.batch_size, frames // mcfg.window_frames)
-    per_epoch = int(math.ceil(per_epoch / (info.world * o.batch_size))) * info.world * \
-        o.batch_size
-    ctx = mcfg.context_samples
+    per_epoch = _windows_per_epoch(o, ds, mcfg, info.world)
     fk = fingertip_fk(ds.joint_names) if o.fingertip_weight > 0 else None
     rest_t = torch.as_tensor(rest, dtype=torch.float32)
     t_start = time.perf_counter()
-    stop_reason = "epochs"
     deadline = None if time_budget_s is None else t_start + time_budget_s
-    for epoch in range(start_epoch, o.epochs + 1):
-        rng = np.random.default_rng([o.seed, epoch])
-        items = sampler.random_starts(per_epoch, rng)
-        ts = config.augment.time_shift_samples
-        shifts = rng.integers(-ts, ts + 1, per_epoch) if ts else np.zeros(per_epoch, np.int64)
-        truth = rng.random(per_epoch) < o.truth_start_prob
-        mine = np.arange(info.rank, per_epoch, info.world)
-        gen = torch.Generator().manual_seed(int(o.seed) * 1_000_003 + epoch * 1009 + info.rank)
-        batches = len(mine) // o.batch_size
+    stop_reason = "epochs"
+    for epoch in range(prog.next_epoch, o.epochs + 1):
+        plan = _plan_epoch(config, sampler, per_epoch, epoch, info)
         if reporter and info.main:
-            reporter.epoch_start(epoch, o.epochs, batches)
-        model.train()
-        t_epoch, loss_sum, n_done, out_of_time = time.perf_counter(), 0.0, 0, False
-        for b in range(batches):
-            idx = mine[b * o.batch_size: (b + 1) * o.batch_size]
-            batch = sampler.batch([items[i] for i in idx], shifts[idx])
-            x = augment(batch.emg, config.augment, gen).to(dev)
-            use_truth = torch.from_numpy(truth[idx]) & batch.start_known
-            start = batch.start_pose + o.start_noise_rad * torch.randn(
-                batch.start_pose.shape, generator=gen)
-            theta0 = torch.where(use_truth[:, None], start, rest_t).to(dev)
-            pred = model(x, theta0, ctx).transpose(1, 2)
-            labels, mask = batch.labels.to(dev), batch.mask.to(dev)
-            loss = masked_l1(pred, labels, mask)
-            if fk is not None:
-                loss = loss + o.fingertip_weight * fingertip_distance(fk.to(dev), pred, labels,
-                                                                      mask)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if o.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(net.parameters(), o.grad_clip)
-            opt.step()
-            loss_sum += float(loss.detach())
-            n_done += 1
-            if reporter and info.main:
-                reporter.batch(float(loss.detach()))
-            out_of_time = deadline is not None and time.perf_counter() > deadline
-            if ddp.any_rank(info, out_of_time, dev):
-                out_of_time = True
-                break
+            reporter.epoch_start(epoch, o.epochs, len(plan.mine) // o.batch_size)
+        t_epoch = time.perf_counter()
+        train_loss, n_done, out_of_time = _train_epoch(
+            model, net, opt, scaler, sampler, plan, config, fk, rest_t, dev, info, deadline,
+            reporter)
         train_s = time.perf_counter() - t_epoch
-        train_loss = loss_sum / max(n_done, 1)
-        if info.active:
-            train_loss = ddp.broadcast_floats(info, [train_loss], dev)[0]
-        val = None
-        if info.main:
-            ckpt = _checkpoint(net, config, ds, emg_mean, emg_std, rest, epoch=epoch)
-            val = evaluate_ranges(ckpt, ds, ds.val) if ds.val else None
-        flag = ddp.broadcast_floats(info, [math.nan if val is None else val], dev)[0]
-        val = None if math.isnan(flag) else flag
+        ckpt, val = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev, epoch)
         score = val if val is not None else train_loss
-        improved = score < best_val - 1e-9
+        improved = score < prog.best_val - 1e-9
         if improved:
-            best_val, best_epoch, bad_epochs = score, epoch, 0
+            prog.best_val, prog.best_epoch, prog.bad_epochs = score, epoch, 0
         else:
-            bad_epochs += 1
-            if o.lr_patience and bad_epochs % o.lr_patience == 0:
-                for group in opt.param_groups:
-                    group["lr"] = max(group["lr"] * 0.5, o.lr * 1e-2)
-        record = {
+            prog.bad_epochs += 1
+        if plateau is not None:
+            plateau.step(score)
+        prog.history.append({
             "epoch": epoch, "train_loss_rad": train_loss, "val_mae_rad": val,
-            "best_epoch": best_epoch, "lr": opt.param_groups[0]["lr"], "batches": n_done,
+            "best_epoch": prog.best_epoch, "lr": opt.param_groups[0]["lr"], "batches": n_done,
             "windows_per_s": n_done * o.batch_size * info.world / max(train_s, 1e-9),
             "epoch_s": time.perf_counter() - t_epoch,
             "elapsed_s": time.perf_counter() - t_start,
-        }
-        history.append(record)
+        })
         if info.main:
-            ckpt = dataclasses.replace(ckpt, info={**ckpt.info, "val_mae_rad": val})
-            save_checkpoint(ckpt, out / "last.pt", force=True)
-            if improved:
-                save_checkpoint(ckpt, out / "best.pt", force=True)
-            tmp = out / "train_state.pt.partial"
-            torch.save({
-                "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-                "optimizer": opt.state_dict(), "epoch": epoch, "best_val": best_val,
-                "best_epoch": best_epoch, "bad_epochs": bad_epochs, "kind": "emg2pose",
-                "history_json": json.dumps(history), "config_json": json.dumps(config.to_dict()),
-            }, tmp)
-            tmp.replace(out / "train_state.pt")
-            _write_json_lines(out / "metrics.jsonl", history)
-            plot_loss_curve(history, out / "loss_curve.png")
+            _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config)
             if reporter:
-                reporter.epoch_end(record)
+                reporter.epoch_end(prog.history[-1])
         if out_of_time:
             stop_reason = "time budget"
             break
-        if o.patience and bad_epochs >= o.patience:
+        if o.patience and prog.bad_epochs >= o.patience:
             stop_reason = f"early stop (no improvement for {o.patience} epochs)"
             break
     ddp.barrier(info)
-    return TrainResult(out, "emg2pose", out / "best.pt", out / "last.pt", history,
-                       best_val if ds.val and math.isfinite(best_val) else None, stop_reason,
-                       describe_model(mcfg),
+    best = prog.best_val if ds.val and math.isfinite(prog.best_val) else None
+    return TrainResult(out, "emg2pose", out / "best.pt", out / "last.pt", prog.history, best,
+                       stop_reason, describe_model(mcfg),
                        {k: v.detach().cpu().clone() for k, v in net.state_dict().items()})
