@@ -1,8 +1,10 @@
-"""Accuracy of the whole chain on the standard synthetic benchmark set (SPEC §9, model row).
+"""Accuracy of the whole chain on the standard synthetic benchmark set (the model targets).
 
 synthesise the benchmark set → retarget every session (labels) → train EMG2Pose for a fixed
 wall-clock budget, and the ridge and mean baselines → `dexemg eval` on the held-out session of
 each training user and on the held-out user, EMG2Pose in window and streaming mode.
+Headline figures and every "below ridge" comparison are on active frames (grasp, rotate,
+free; rest excluded); the all-frame MAE is reported beside them, labelled as such.
 
     .venv/bin/python benchmarks/accuracy.py                 # the standard set, 20 min budget
     .venv/bin/python benchmarks/accuracy.py --budget 600    # another training budget (s)
@@ -151,7 +153,8 @@ def _row(split: str, entry: dict, mode: str) -> dict:
     dist = m.get("distance", {})
     return {
         "split": split, "model": entry["kind"], "mode": mode,
-        "mae_rad": m["mae_rad"], "mae_deg": m["mae_deg"],
+        "active_mae_rad": m.get("active", {}).get("mae_rad"),
+        "all_frames_mae_rad": m["mae_rad"], "mae_deg": m["mae_deg"],
         "grasp_mae_rad": task.get("grasp", {}).get("mae_rad"),
         "rotate_mae_rad": task.get("rotate", {}).get("mae_rad"),
         "free_mae_rad": task.get("free", {}).get("mae_rad"),
@@ -173,12 +176,13 @@ def _fmt(v, digits=3) -> str:
 
 
 def _table(rows: list[dict]) -> str:
-    head = ("split", "model", "mode", "MAE rad", "MAE deg", "grasp", "rotate", "free",
+    head = ("split", "model", "mode", "active", "all frm", "grasp", "rotate", "free",
             "tip mm", "lag ms", "jerk×", "eval ×RT")
     lines = [" | ".join(f"{h:>9}" for h in head)]
     lines.append("-" * len(lines[0]))
     for r in rows:
-        cells = (r["split"], r["model"], r["mode"], _fmt(r["mae_rad"]), _fmt(r["mae_deg"], 1),
+        cells = (r["split"], r["model"], r["mode"], _fmt(r["active_mae_rad"]),
+                 _fmt(r["all_frames_mae_rad"]),
                  _fmt(r["grasp_mae_rad"]), _fmt(r["rotate_mae_rad"]), _fmt(r["free_mae_rad"]),
                  _fmt(r["fingertip_mm"], 1), _fmt(r["lag_ms"], 0), _fmt(r["jerk_ratio"], 2),
                  _fmt(r["eval_x_realtime"], 0))
@@ -187,29 +191,30 @@ def _table(rows: list[dict]) -> str:
 
 
 def _targets(rows: list[dict]) -> list[dict]:
-    """SPEC §9 model row, on the held-out session, EMG2Pose window mode vs ridge."""
-    def find(model, mode="window"):
-        return next((r for r in rows if r["split"] == "heldout_session" and r["model"] == model
-                     and r["mode"] == mode), None)
-
-    net, ridge = find("emg2pose"), find("ridge")
+    """The model targets, EMG2Pose window mode vs ridge, on the held-out session and user;
+    active frames only."""
     out = []
-    if net is None:
-        return out
-    for key, label in (("grasp_mae_rad", "grasp MAE ≤ 0.09 rad"),
-                       ("rotate_mae_rad", "in-hand rotation MAE ≤ 0.15 rad")):
-        v = net[key]
-        out.append({"target": label, "value": v,
-                    "met": v is not None and v <= TARGETS[key]})
-    if ridge is not None and ridge["mae_rad"]:
-        below = 1.0 - net["mae_rad"] / ridge["mae_rad"]
-        out.append({"target": "≥ 30 % below ridge (pooled MAE)", "value": below,
-                    "met": below >= TARGETS["below_ridge_fraction"]})
-        for key, name in (("grasp_mae_rad", "grasp"), ("rotate_mae_rad", "rotation")):
+    for split in ("heldout_session", "heldout_user"):
+        def find(model, mode="window", split=split):
+            return next((r for r in rows if r["split"] == split and r["model"] == model
+                         and r["mode"] == mode), None)
+
+        net, ridge = find("emg2pose"), find("ridge")
+        if net is None:
+            continue
+        for key, label in (("grasp_mae_rad", "grasp MAE ≤ 0.09 rad"),
+                           ("rotate_mae_rad", "in-hand rotation MAE ≤ 0.15 rad")):
+            v = net[key]
+            out.append({"split": split, "target": label, "value": v,
+                        "met": v is not None and v <= TARGETS[key]})
+        if ridge is None:
+            continue
+        for key, name in (("active_mae_rad", "active frames"), ("grasp_mae_rad", "grasp"),
+                          ("rotate_mae_rad", "rotation")):
             if net[key] is not None and ridge[key]:
                 b = 1.0 - net[key] / ridge[key]
-                out.append({"target": f"≥ 30 % below ridge ({name})", "value": b,
-                            "met": b >= TARGETS["below_ridge_fraction"]})
+                out.append({"split": split, "target": f"≥ 30 % below ridge ({name})",
+                            "value": b, "met": b >= TARGETS["below_ridge_fraction"]})
     return out
 
 
@@ -263,7 +268,8 @@ def main() -> None:
     print(f"  eval ×RT = session time / (inference + metrics); the metrics alone run at "
           f"≥ {metric_speed:.0f}× real time in every row")
     for t in targets:
-        print(f"  {'PASS' if t['met'] else 'MISS'}  {t['target']}: {_fmt(t['value'])}")
+        print(f"  {'PASS' if t['met'] else 'MISS'}  {t['split']}: {t['target']}: "
+              f"{_fmt(t['value'])}")
     for name, path in reports.items():
         print(f"  report {name}: {path}")
     result = {

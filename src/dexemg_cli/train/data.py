@@ -8,6 +8,7 @@ and the simulator use too).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -365,3 +366,25 @@ def split_summary(ds: Dataset, config: DataConfig) -> dict:
 
     return {"mode": ds.split_mode, "val_fraction": config.val_fraction,
             "train": ranges(ds.train), "val": ranges(ds.val), "test": ranges(ds.test)}
+
+
+def limit_dataset(ds: Dataset, limit_s: float, val_fraction: float, pose_rate_hz: float
+                  ) -> Dataset:
+    """Only the first `limit_s` seconds of the training pool (sessions in order), re-split in
+    time: the last val_fraction of each used session validates. For calibration curves and
+    scaling studies, where the amount of labelled data is the variable."""
+    pool = sorted({r.index for r in ds.train} | {r.index for r in ds.val})
+    if limit_s <= 0:
+        raise DexemgError("the data limit must be positive")
+    left = int(round(limit_s * pose_rate_hz))
+    train, val = [], []
+    for i in pool:
+        if left <= 0:
+            break
+        take = min(ds.sessions[i].frames, left)
+        left -= take
+        cut = int(round(take * (1 - val_fraction))) if val_fraction > 0 else take
+        train.append(FrameRange(i, 0, cut))
+        if cut < take:
+            val.append(FrameRange(i, cut, take))
+    return dataclasses.replace(ds, train=train, val=val, split_mode="time")

@@ -39,7 +39,14 @@ from dexemg_cli.train.baselines import (
     fit_ridge,
 )
 from dexemg_cli.train.config import TrainConfig, config_from_dict, dump_train_config
-from dexemg_cli.train.data import Dataset, FrameRange, build_dataset, discover, split_summary
+from dexemg_cli.train.data import (
+    Dataset,
+    FrameRange,
+    build_dataset,
+    discover,
+    limit_dataset,
+    split_summary,
+)
 from dexemg_cli.train.fingertips import fingertip_distance, fingertip_fk
 from dexemg_cli.train.plots import plot_loss_curve
 from dexemg_cli.train.windows import WindowSampler, augment, masked_l1
@@ -185,8 +192,14 @@ def _write_json_lines(path: Path, rows: list[dict]) -> None:
 def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
           config: TrainConfig, kind: str = "emg2pose", *, resume: bool = False,
           force: bool = False, device: str = "auto", time_budget_s: float | None = None,
-          epochs: int | None = None, reporter: Reporter | None = None) -> TrainResult:
-    """Train and write the run folder; returns where everything went and the history."""
+          epochs: int | None = None, reporter: Reporter | None = None,
+          init: Checkpoint | None = None, limit_s: float | None = None) -> TrainResult:
+    """Train and write the run folder; returns where everything went and the history.
+
+    `init`: fine-tune this EMG2Pose checkpoint (its model configuration, rest pose and
+    weights; the normalisation is re-fitted on the new data) instead of starting from random
+    weights. `limit_s`: use only the first limit_s seconds of the training sessions.
+    """
     if kind not in MODEL_KINDS:
         raise DexemgError(f"unknown model {kind!r}; choose from {', '.join(MODEL_KINDS)}")
     out = Path(out_dir)
@@ -203,6 +216,11 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         ddp.barrier(info)
         if epochs is not None:
             config = config.with_overrides(epochs=epochs)
+        if init is not None:
+            if init.kind != "emg2pose" or kind != "emg2pose":
+                raise DexemgError("--init fine-tunes an emg2pose checkpoint into an emg2pose "
+                                  f"model (got {init.kind} → {kind})")
+            config = dataclasses.replace(config, model=init.config)
         torch.set_num_threads(_threads(config, info.world))
         cache = out / "cache" if config.data.cache else None
         if info.main:
@@ -211,25 +229,46 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         else:
             ddp.barrier(info)
             ds = load_dataset(inputs, config, cache, None)
+        if limit_s is not None:
+            ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
+        extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
+        if init is not None:
+            _check_init(init, ds)
+            extra["init"] = {"subjects": init.info.get("subjects"),
+                             "sessions": init.info.get("sessions"),
+                             "created_utc": init.info.get("created_utc")}
         model_cfg = fit_model_config(config, ds)
         config = dataclasses.replace(config, model=model_cfg)
         p = model_cfg.samples_per_frame
         emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
-        rest = fit_rest_pose(ds, ds.train)
+        rest = fit_rest_pose(ds, ds.train) if init is None else np.asarray(init.rest_pose_rad)
         if info.main:
             (out / "config.toml").write_text(dump_train_config(config))
         if kind != "emg2pose":
-            return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info)
+            return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info, extra)
+        init_state = None if init is None else init.module.state_dict()
         return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
-                              time_budget_s, reporter)
+                              time_budget_s, reporter, init_state, extra)
     finally:
         ddp.shutdown(info)
 
 
+def _check_init(init: Checkpoint, ds: Dataset) -> None:
+    if tuple(init.joint_names) != tuple(ds.joint_names):
+        raise DexemgError("the --init checkpoint predicts other joints than the sessions are "
+                          "labelled with; calibrate on sessions retargeted to the same hand")
+    if init.config.channels != ds.channels or abs(init.config.emg_rate_hz - ds.emg_rate_hz) \
+            > 1e-6 * ds.emg_rate_hz:
+        raise DexemgError(f"the --init checkpoint expects {init.config.channels} channels at "
+                          f"{init.config.emg_rate_hz:g} Hz, the sessions have {ds.channels} "
+                          f"at {ds.emg_rate_hz:g} Hz")
+
+
 def _train_baseline(kind: str, ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.ndarray,
-                    emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo) -> TrainResult:
+                    emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo,
+                    extra: dict[str, Any] | None = None) -> TrainResult:
     t0 = time.perf_counter()
-    meta = _info(config, ds, kind)
+    meta = _info(config, ds, kind, **(extra or {}))
     if kind == "ridge":
         ckpt = fit_ridge(ds, ds.train, config.model, config.ridge, emg_mean, emg_std, rest, meta)
     else:
@@ -388,11 +427,11 @@ def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimiz
 
 def _validate(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.ndarray,
               emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo, dev: torch.device,
-              epoch: int) -> tuple[Checkpoint | None, float | None]:
+              meta: dict[str, Any]) -> tuple[Checkpoint | None, float | None]:
     """The epoch's checkpoint (rank 0) and its validation MAE, agreed on by every rank."""
     ckpt, val = None, None
     if info.main:
-        ckpt = _checkpoint(net, config, ds, emg_mean, emg_std, rest, epoch=epoch)
+        ckpt = _checkpoint(net, config, ds, emg_mean, emg_std, rest, **meta)
         val = evaluate_ranges(ckpt, ds, ds.val) if ds.val else None
     flag = ddp.broadcast_floats(info, [math.nan if val is None else val], dev)[0]
     return ckpt, (None if math.isnan(flag) else flag)
@@ -423,7 +462,8 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
                    emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo,
                    dev: torch.device, state: dict | None, time_budget_s: float | None,
                    reporter: Reporter | None,
-                   init_state: dict[str, torch.Tensor] | None = None) -> TrainResult:
+                   init_state: dict[str, torch.Tensor] | None = None,
+                   extra: dict[str, Any] | None = None) -> TrainResult:
     """Epochs of training, validation and checkpointing until epochs, time or patience end."""
     o, mcfg = config.optim, config.model
     sampler = WindowSampler(ds, ds.train, mcfg, emg_mean, emg_std, rest)
@@ -453,7 +493,8 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             model, net, opt, scaler, sampler, plan, config, fk, rest_t, dev, info, deadline,
             reporter)
         train_s = time.perf_counter() - t_epoch
-        ckpt, val = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev, epoch)
+        ckpt, val = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev,
+                              {"epoch": epoch, **(extra or {})})
         score = val if val is not None else train_loss
         improved = score < prog.best_val - 1e-9
         if improved:

@@ -1,0 +1,88 @@
+"""`dexemg calibrate`: adapt a trained EMG2Pose checkpoint to a new user or a new donning."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.markup import escape
+
+from dexemg_cli.console import console
+from dexemg_cli.durations import parse_duration_s
+from dexemg_cli.errors import DexemgError
+
+
+def calibrate_cmd(
+    sessions: list[Path] = typer.Argument(None, help="The new user's / donning's session(s)."),
+    model: Path = typer.Option(None, "--model", "-m", help="Trained checkpoint to adapt."),
+    out: Path = typer.Option(None, "--out", "-o", help="Run folder for the adapted model."),
+    emg_only: bool = typer.Option(False, "--emg-only",
+                                  help="New donning, no labels: re-estimate the armband "
+                                       "rotation and the normalisation from EMG alone."),
+    no_rotation: bool = typer.Option(False, "--no-rotation",
+                                     help="With --emg-only: normalisation only."),
+    limit: str = typer.Option(None, "--limit",
+                              help="Use only the first e.g. 2m of the labelled recording."),
+    epochs: int = typer.Option(20, "--epochs", help="Fine-tuning epochs (labelled)."),
+    lr: float = typer.Option(3e-4, "--lr", help="Fine-tuning learning rate (labelled)."),
+    config: Path = typer.Option(None, "--config", "-c", help="train.toml for the fine-tuning."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing run folder."),
+) -> None:
+    """Fine-tune a checkpoint on a short labelled recording of a new user, or (--emg-only)
+    adapt it to a new donning from unlabelled EMG."""
+    if model is None:
+        raise DexemgError("pass --model CHECKPOINT to adapt")
+    if not sessions:
+        raise DexemgError("pass the new user's (or donning's) session file(s)")
+    if out is None:
+        raise DexemgError("--out is required, e.g. --out runs/user7")
+    from dexemg_cli.model import load_checkpoint
+
+    ckpt = load_checkpoint(model)
+    if ckpt.kind != "emg2pose":
+        raise DexemgError(f"{model} is a {ckpt.kind} checkpoint; calibrate adapts emg2pose "
+                          "checkpoints (train a baseline on the new data instead)")
+    if emg_only:
+        _donning(ckpt, sessions, out, not no_rotation, force)
+        return
+    from dexemg_cli.train.config import load_train_config
+    from dexemg_cli.train.loop import train
+
+    cfg = load_train_config(config)
+    if config is None:
+        cfg = cfg.with_overrides(lr=lr, patience=5)
+    cfg = cfg.with_overrides(epochs=epochs)
+    result = train(sessions, out, cfg, "emg2pose", force=force, device=device,
+                   init=ckpt, limit_s=parse_duration_s(limit))
+    best = result.best_val_mae_rad
+    console.print(f"[bold green]calibrated[/] ({result.stop_reason}): "
+                  f"{escape(str(result.best_path))}"
+                  + (f", best val MAE {best:.4f} rad" if best is not None else ""))
+
+
+def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool) -> None:
+    from dexemg_cli.io_utils import check_output_path
+    from dexemg_cli.model.checkpoint import save_checkpoint
+    from dexemg_cli.train.calibrate import adapt_donning, read_emg
+
+    target = out / "best.pt"
+    if not out.parent.exists():
+        raise DexemgError(f"output folder {out.parent} does not exist")
+    if out.exists():
+        check_output_path(target, force)
+    emg, rate = read_emg(sessions)
+    if abs(rate - ckpt.config.emg_rate_hz) > 1e-3 * ckpt.config.emg_rate_hz:
+        raise DexemgError(f"the model expects EMG at {ckpt.config.emg_rate_hz:g} Hz, the "
+                          f"sessions are at {rate:g} Hz")
+    adapted, fit = adapt_donning(ckpt, emg, rotation=rotation)
+    out.mkdir(exist_ok=True)
+    save_checkpoint(adapted, target, force=force)
+    rot = (f"armband rotation {fit.rotation_channels:+.1f} electrodes (profile correlation "
+           f"{fit.correlation:.2f}), " if rotation else "")
+    console.print(f"[bold green]adapted[/] to the new donning: {rot}normalisation re-fitted on "
+                  f"{emg.shape[0] / rate:.0f} s of EMG → {escape(str(target))}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("calibrate")(calibrate_cmd)
