@@ -1,0 +1,120 @@
+"""New-user calibration curve: held-out-user active-frame MAE against minutes of labelled
+calibration data, fine-tuned from a trained checkpoint, beside training from scratch and ridge
+on the same minutes; and the new-donning adaptation from EMG alone (0 labelled minutes).
+
+The new user is synthetic user 2 (never in the base model's training): a calibration
+recording (session 1) of up to the largest --minutes, and a test session (session 0, another
+donning) that no model trains on. The EMG-only adaptation reads the test session's own
+unlabelled EMG (what a wearer would record right after putting the armband on).
+
+    .venv/bin/python benchmarks/calibration.py --base runs/model_study/A_default_seed0/best.pt
+    .venv/bin/python benchmarks/calibration.py --base CKPT --minutes 0.5,1,2,5 --epochs 10
+
+Writes benchmarks/results/calibration.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def log(msg: str) -> None:
+    print(f"[calibration {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def _session(folder: Path, user: int, session: int, seconds: float) -> str:
+    from model_study import make_data
+
+    e = make_data(folder, seconds, 1, [("A", user, session, "calibration")])[0]
+    return e["labelled"]
+
+
+def _active(ckpt: Path, test: str) -> dict:
+    from model_study import active_row
+
+    return active_row({"m": ckpt}, [test])["m"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", type=Path, required=True, help="checkpoint trained on users 0, 1")
+    ap.add_argument("--minutes", default="0.5,1,2,5")
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--windows-per-epoch", type=int, default=256)
+    ap.add_argument("--user", type=int, default=2)
+    ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model.checkpoint import save_checkpoint
+    from dexemg_cli.train.calibrate import adapt_donning, read_emg
+    from dexemg_cli.train.config import config_from_dict
+    from dexemg_cli.train.loop import train
+
+    minutes = [float(m) for m in args.minutes.split(",")]
+    t_all = time.perf_counter()
+    test = _session(args.data, args.user, 0, 60.0)
+    calib = _session(args.data, args.user, 1, 60.0 * max(minutes) + 5.0)
+    base = load_checkpoint(args.base)
+    rows = [{"minutes": 0.0, "model": "base (no calibration)", **_active(args.base, test)}]
+    emg, _ = read_emg([test])
+    donned, fit = adapt_donning(base, emg)
+    don_path = save_checkpoint(donned, args.data / "cal_donning.pt", force=True)
+    rows.append({"minutes": 0.0, "model": "base + donning (EMG only)",
+                 "rotation_channels": fit.rotation_channels, **_active(don_path, test)})
+    log(f"0 min: base {rows[0]['active']:.3f}, donning {rows[1]['active']:.3f} "
+        f"(rotation {fit.rotation_channels:+.1f})")
+    optim = {"epochs": args.epochs, "patience": 0, "threads": 1,
+             "windows_per_epoch": args.windows_per_epoch}
+    for m in minutes:
+        limit = 60.0 * m
+        for name, kind, init, lr in (("fine-tuned", "emg2pose", base, 3e-4),
+                                     ("from scratch", "emg2pose", None, 1e-3),
+                                     ("ridge", "ridge", None, 1e-3)):
+            cfg = config_from_dict({"optim": {**optim, "lr": lr}})
+            t0 = time.perf_counter()
+            result = train([calib], args.data / f"cal_{name.replace(' ', '_')}_{m:g}min", cfg,
+                           kind, force=True, device="cpu", init=init, limit_s=limit)
+            row = {"minutes": m, "model": name, "train_s": time.perf_counter() - t0,
+                   **_active(result.best_path, test)}
+            rows.append(row)
+            log(f"{m:g} min {name}: active {row['active']:.3f} in {row['train_s']:.0f} s")
+            _write(rows, args, t_all)
+    print(_markdown(rows))
+
+
+def _markdown(rows: list[dict]) -> str:
+    lines = ["| labelled minutes | model | active | grasp | rotate | free |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['minutes']:g} | {r['model']} | " + " | ".join(
+            f"{r[k]:.3f}" if r.get(k) is not None else "–"
+            for k in ("active", "grasp", "rotate", "free")) + " |")
+    return "\n".join(lines)
+
+
+def _write(rows: list[dict], args, t_all: float) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "calibration.json").write_text(json.dumps({
+        "benchmark": "calibration", "base": str(args.base), "user": args.user,
+        "epochs": args.epochs, "windows_per_epoch": args.windows_per_epoch,
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                    "load_avg": os.getloadavg()},
+        "rows": rows, "table": _markdown(rows), "total_s": time.perf_counter() - t_all,
+    }, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
