@@ -6,9 +6,11 @@ sample_data/emg2pose-synthetic.pt (and the ridge baseline beside it, for compari
     .venv/bin/python scripts/make_sample_model.py                  # 3 sessions, 10 min budget
     .venv/bin/python scripts/make_sample_model.py --budget 2m --sessions 2 --duration 60
     .venv/bin/python scripts/make_sample_model.py --data DIR       # retargeted sessions / manifest
+    .venv/bin/python scripts/make_sample_model.py --users 6 --sessions 2   # a cross-user model
 
-The checkpoint records its training sessions and configuration; it is a demonstration model,
-trained on synthetic user 0 only.
+The checkpoint records its provenance (subjects, sessions, the validation split, epochs and
+configuration). The shipped one is a demonstration model, trained on synthetic user 0 only
+(the defaults here).
 """
 
 from __future__ import annotations
@@ -30,22 +32,23 @@ def _log(msg: str) -> None:
     print(f"[sample-model {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def make_sessions(folder: Path, sessions: int, duration_s: float) -> list[Path]:
+def make_sessions(folder: Path, sessions: int, duration_s: float, users: int = 1) -> list[Path]:
     from dexemg_cli.retarget.pipeline import retarget_session
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
 
     out = []
-    for s in range(sessions):
-        cfg = SynthConfig(user=0, session=s, duration_s=duration_s)
-        raw = folder / f"raw_u0_s{s}.mcap"
-        _log(f"synthesising user 0 session {s} ({duration_s:g} s)")
-        with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
-            generate(cfg, w)
-        labelled = folder / f"u0_s{s}.mcap"
-        _log(f"retargeting {raw.name}")
-        retarget_session(raw, labelled, force=True)
-        out.append(labelled)
+    for u in range(users):
+        for s in range(sessions):
+            cfg = SynthConfig(user=u, session=s, duration_s=duration_s)
+            raw = folder / f"raw_u{u}_s{s}.mcap"
+            _log(f"synthesising user {u} session {s} ({duration_s:g} s)")
+            with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
+                generate(cfg, w)
+            labelled = folder / f"u{u}_s{s}.mcap"
+            _log(f"retargeting {raw.name}")
+            retarget_session(raw, labelled, force=True)
+            out.append(labelled)
     return out
 
 
@@ -57,7 +60,8 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", default="10m", help="EMG2Pose training budget (default 10m)")
-    ap.add_argument("--sessions", type=int, default=3)
+    ap.add_argument("--sessions", type=int, default=3, help="sessions per user")
+    ap.add_argument("--users", type=int, default=1, help="synthetic users 0 … N−1")
     ap.add_argument("--duration", type=float, default=120.0, help="seconds per session")
     ap.add_argument("--data", type=Path, nargs="*", default=None,
                     help="retargeted sessions, folders or a manifest instead of synthesising")
@@ -68,7 +72,7 @@ def main() -> None:
         sys.exit(f"{args.out} exists; pass --force to replace it")
     with tempfile.TemporaryDirectory(prefix="dexemg-sample-") as tmp:
         work = Path(tmp)
-        data = args.data or make_sessions(work, args.sessions, args.duration)
+        data = args.data or make_sessions(work, args.sessions, args.duration, args.users)
         budget = parse_duration_s(args.budget)
         _log(f"training EMG2Pose for up to {budget:.0f} s")
         result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
