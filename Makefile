@@ -25,8 +25,10 @@ lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks scripts
 
 # The whole pipeline on the built-in synthetic operator: record a training and a held-out
-# session, retarget both, train EMG2Pose (2-minute budget) and the ridge baseline, evaluate on
-# the held-out session, drive the simulated hand from replayed EMG, run a small grasp benchmark.
+# session, retarget both, train EMG2Pose (2-minute budget) and the ridge and mean-pose baselines,
+# evaluate on the held-out session (active-frame figures; the mean pose shows what "below
+# ridge" is worth when ridge does not transfer to the new armband placement), drive the
+# simulated hand from replayed EMG, run a small grasp benchmark.
 demo: setup
 	mkdir -p $(DEMO)
 	$(DEXEMG) record --source synthetic --duration 3m --user 0 --session 0 -o $(DEMO)/train.mcap --force
@@ -36,8 +38,9 @@ demo: setup
 	$(DEXEMG) retarget $(DEMO)/heldout.mcap -o $(DEMO)/heldout.labelled.mcap --force
 	$(DEXEMG) train $(DEMO)/train.labelled.mcap --out $(DEMO)/emg2pose --time-budget 2m --force
 	$(DEXEMG) train $(DEMO)/train.labelled.mcap --model ridge --out $(DEMO)/ridge --force
+	$(DEXEMG) train $(DEMO)/train.labelled.mcap --model mean --out $(DEMO)/mean --force
 	$(DEXEMG) eval --model $(DEMO)/emg2pose/best.pt --baseline $(DEMO)/ridge/best.pt \
-	  $(DEMO)/heldout.labelled.mcap -o $(DEMO)/report --force
+	  --baseline $(DEMO)/mean/best.pt $(DEMO)/heldout.labelled.mcap -o $(DEMO)/report --force
 	$(DEXEMG) teleop --sim --model $(DEMO)/emg2pose/best.pt --emg replay:$(DEMO)/heldout.labelled.mcap \
 	  --duration 10s --no-panel --log $(DEMO)/teleop.mcap --force
 	$(DEXEMG) sim bench --trials 2 --conditions trained -o $(DEMO)/sim --force
