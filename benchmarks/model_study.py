@@ -55,6 +55,8 @@ VARIANTS: dict[str, dict] = {
                                    "noise_std": 0.1, "time_shift_samples": 10}},
     "fingertip_10": {"optim": {"fingertip_weight": 10.0}},
     "lr_3e-3": {"optim": {"lr": 3e-3}},
+    "no_plateau": {"optim": {"lr_patience": 0}},
+    "lr_patience_20": {"optim": {"lr_patience": 20}},
     "double_time": {"_budget_factor": 2.0},
 }
 

@@ -1,0 +1,127 @@
+"""What limits decoding accuracy on the synthetic operator: the same decoder (ridge over lagged
+features) given the simulated muscles' true activations, given the 8-channel EMG envelope,
+and nothing (the mean pose), on held-out sessions; human joint angles (the glove's 20),
+active frames (grasp, rotate, free).
+
+If the true activations decode far better than the EMG, the information lost between muscles
+and electrodes (8 channels over ~20 muscles, crosstalk, noise, armband shift) bounds every
+EMG decoder; if even activations decode poorly, the motion itself is not determined by the
+muscles the operator simulates (co-contraction, passive stiffness, tremor and drift).
+
+    .venv/bin/python benchmarks/accuracy_limits.py            # users 0-1, 4 × 60 s train
+    .venv/bin/python benchmarks/accuracy_limits.py --seconds 120
+
+Writes benchmarks/results/accuracy_limits.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+ACTIVE = ("grasp", "rotate", "free")
+LAGS_S = (-0.3, -0.2, -0.1, 0.0, 0.1)  # feature lags around the pose frame (non-causal bound)
+
+
+def session(user: int, sess: int, seconds: float, physiology: dict) -> dict:
+    """EMG, true activations, glove angles and active-frame mask of one synthetic session."""
+    from dexemg_cli.synth import SynthConfig
+    from dexemg_cli.synth.engine import SynthEngine
+
+    cfg = SynthConfig(user=user, session=sess, duration_s=seconds,
+                      protocol=("grasp", "rotate", "free"), **physiology)
+    eng = SynthEngine(cfg)
+    n = int(seconds * cfg.emg_rate_hz)
+    blocks = [eng.next_block(min(5000, n - i)) for i in range(0, n, 5000)]
+    cat = {k: np.concatenate([getattr(b, k) for b in blocks]) for k in
+           ("emg_t_ns", "emg_uV", "activation", "keypoints_t_ns", "joint_angles_rad")}
+    segs = eng.segments(int(cat["emg_t_ns"][-1]) + 1, int(cat["emg_t_ns"][-1]))
+    t = cat["keypoints_t_ns"]
+    active = np.zeros(t.shape[0], bool)
+    rest = np.zeros(t.shape[0], bool)
+    for start, end, s in segs:
+        sel = (t >= start) & (t < end)
+        if s.label in ACTIVE:
+            active |= sel
+        elif s.label == "rest":
+            rest |= sel
+    cat["active"] = active & ~rest
+    cat["rate"] = cfg.emg_rate_hz
+    return cat
+
+
+def features(signal: np.ndarray, signal_t_ns: np.ndarray, frame_t_ns: np.ndarray,
+             window_s: float, rate: float, rms: bool) -> np.ndarray:
+    """Per-channel mean (activations) or RMS (EMG) over window_s ending at each lag."""
+    x = signal.astype(np.float64) ** 2 if rms else signal.astype(np.float64)
+    c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    w = max(1, int(round(window_s * rate)))
+    out = []
+    for lag in LAGS_S:
+        end = np.searchsorted(signal_t_ns, frame_t_ns + int(lag * 1e9))
+        end = np.clip(end, w, x.shape[0])
+        v = (c[end] - c[end - w]) / w
+        out.append(np.log(np.sqrt(v) + 1e-3) if rms else v)
+    return np.concatenate(out, axis=1)
+
+
+def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float = 1.0):
+    mu, sd = x.mean(0), x.std(0) + 1e-9
+    xs = (x - mu) / sd
+    w = np.linalg.solve(xs.T @ xs + alpha * np.eye(xs.shape[1]), xs.T @ (y - y.mean(0)))
+    return lambda z: ((z - mu) / sd) @ w + y.mean(0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    configs = {"A": {}, "B": {"population_seed": 1, "electromechanical_delay_s": 0.12,
+                              "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}}
+    results = {}
+    for name, phys in configs.items():
+        train = [session(u, s, args.seconds, phys) for u in (0, 1) for s in (0, 1)]
+        tests = {"heldout_session": [session(u, 2, args.seconds, phys) for u in (0, 1)],
+                 "heldout_user": [session(2, 0, args.seconds, phys)]}
+
+        def design(sessions, kind):
+            xs, ys, act = [], [], []
+            for d in sessions:
+                sig = d["activation"] if kind == "activation" else d["emg_uV"]
+                xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
+                                   0.02 if kind == "activation" else 0.2, d["rate"],
+                                   rms=kind == "emg"))
+                ys.append(d["joint_angles_rad"])
+                act.append(d["active"])
+            return np.concatenate(xs), np.concatenate(ys), np.concatenate(act)
+
+        row = {}
+        for kind in ("activation", "emg"):
+            x, y, _ = design(train, kind)
+            model = ridge_fit(x, y)
+            for split, sessions in tests.items():
+                xt, yt, at = design(sessions, kind)
+                row.setdefault(split, {})[f"ridge_on_{kind}"] = float(
+                    np.abs(model(xt[at]) - yt[at]).mean())
+                row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
+        row["train_in_sample_activation"] = float(np.abs(
+            ridge_fit(*design(train, "activation")[:2])(design(train, "activation")[0])
+            - design(train, "activation")[1]).mean())
+        results[name] = row
+        print(name, json.dumps(row, indent=1), flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "accuracy_limits.json").write_text(json.dumps({
+        "benchmark": "accuracy_limits", "seconds_per_session": args.seconds,
+        "lags_s": LAGS_S, "results": results, "total_s": time.perf_counter() - t0},
+        indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
