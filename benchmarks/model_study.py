@@ -57,7 +57,7 @@ VARIANTS: dict[str, dict] = {
     "lr_3e-3": {"optim": {"lr": 3e-3}},
     "no_plateau": {"optim": {"lr_patience": 0}},
     "lr_patience_20": {"optim": {"lr_patience": 20}},
-    "double_time": {"_budget_factor": 2.0},
+    "double_time": {"_budget_factor": 2.0},  # twice the budget (or the epochs)
 }
 
 
@@ -94,11 +94,11 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
     return entries
 
 
-def train_config(overrides: dict, seed: int):
+def train_config(overrides: dict, seed: int, epochs: int = 10_000):
     from dexemg_cli.train.config import config_from_dict
 
     raw = {k: dict(v) for k, v in overrides.items() if not k.startswith("_")}
-    raw.setdefault("optim", {}).update({"seed": seed, "epochs": 10_000, "patience": 0,
+    raw.setdefault("optim", {}).update({"seed": seed, "epochs": epochs, "patience": 0,
                                         "threads": 1})
     return config_from_dict(raw)
 
@@ -122,16 +122,20 @@ def active_row(ckpts: dict[str, Path], sessions: list[str]) -> dict:
 
 
 def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget_s: float,
-                work: Path, ridge: Path) -> dict:
+                work: Path, ridge: Path, epochs: int = 0) -> dict:
+    """Train one variant: for `epochs` epochs when given (load-independent), else for the
+    wall-clock budget."""
     from dexemg_cli.train.loop import train
 
     over = VARIANTS[name]
-    budget = budget_s * float(over.get("_budget_factor", 1.0))
+    factor = float(over.get("_budget_factor", 1.0))
+    budget = None if epochs else budget_s * factor
     train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
                    and e["role"] == "train"]
     t0 = time.perf_counter()
-    result = train(train_paths, work / f"{cfg_name}_{name}_seed{seed}",
-                   train_config(over, seed), force=True, device="cpu", time_budget_s=budget)
+    folder = work / (f"{cfg_name}_{name}_seed{seed}" + (f"_e{epochs}" if epochs else ""))
+    result = train(train_paths, folder, train_config(over, seed, int(epochs * factor) or 10_000),
+                   force=True, device="cpu", time_budget_s=budget)
     train_s = time.perf_counter() - t0
     row = {"variant": name, "seed": seed, "config": cfg_name, "budget_s": budget,
            "train_s": train_s, "epochs": len(result.history),
@@ -191,12 +195,16 @@ def main() -> None:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--budget", type=float, default=120.0, help="training seconds per run")
+    ap.add_argument("--epochs", type=int, default=0,
+                    help="train every variant for this many epochs instead of --budget")
     ap.add_argument("--seconds", type=float, default=60.0, help="seconds per session")
     ap.add_argument("--configs", default="A,B", help="A (benchmark physiology), B (other)")
     ap.add_argument("--b-variants", default="default",
                     help="variants also run on configuration B (default: the defaults)")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--append", action="store_true",
+                    help="keep the rows already in the results file (resume a cut-short study)")
     args = ap.parse_args()
     import torch
 
@@ -207,8 +215,8 @@ def main() -> None:
     plans = (PLAN_A if "A" in configs else []) + (PLAN_B if "B" in configs else [])
     t_all = time.perf_counter()
     entries = make_data(args.data, args.seconds, args.workers, plans)
-    rows = []
-    out = RESULTS / "model_study.json"
+    out = RESULTS / ("model_study.json" if args.epochs else "model_study_budget.json")
+    rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for cfg_name in configs:
         train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
                        and e["role"] == "train"]
@@ -218,10 +226,11 @@ def main() -> None:
         for seed in range(args.seeds):
             for name in names:
                 rows.append(run_variant(name, seed, entries, cfg_name, args.budget,
-                                        args.data, ridge))
+                                        args.data, ridge, args.epochs))
                 RESULTS.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps({
-                    "benchmark": "model_study", "budget_s": args.budget, "seeds": args.seeds,
+                    "benchmark": "model_study", "budget_s": None if args.epochs else args.budget,
+                    "epochs": args.epochs or None, "seeds": args.seeds,
                     "session_s": args.seconds, "physiology_b": PHYSIOLOGY_B,
                     "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                                 "load_avg": os.getloadavg()},
