@@ -28,6 +28,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
+TEST: list[str] = []  # the test session, set by main
+
+
 def log(msg: str) -> None:
     print(f"[calibration {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -66,6 +69,7 @@ def main() -> None:
     minutes = [float(m) for m in args.minutes.split(",")]
     t_all = time.perf_counter()
     test = _session(args.data, args.user, 0, 60.0)
+    TEST[:] = [test]
     calib = _session(args.data, args.user, 1, 60.0 * max(minutes) + 5.0)
     base = load_checkpoint(args.base)
     rows = [{"minutes": 0.0, "model": "base (no calibration)", **_active(args.base, test)}]
@@ -91,8 +95,22 @@ def main() -> None:
                    **_active(result.best_path, test)}
             rows.append(row)
             log(f"{m:g} min {name}: active {row['active']:.3f} in {row['train_s']:.0f} s")
+            if name == "fine-tuned":  # and then the donning step on the test session's EMG
+                rows.append(donning_row(result.best_path, emg, args.data, m))
             _write(rows, args, t_all)
     print(_markdown(rows))
+
+
+def donning_row(ckpt_path: Path, emg, folder: Path, minutes: float) -> dict:
+    """A calibrated checkpoint adapted to the test donning from its unlabelled EMG."""
+    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model.checkpoint import save_checkpoint
+    from dexemg_cli.train.calibrate import adapt_donning
+
+    adapted, fit = adapt_donning(load_checkpoint(ckpt_path), emg)
+    path = save_checkpoint(adapted, folder / f"cal_ft_donning_{minutes:g}min.pt", force=True)
+    return {"minutes": minutes, "model": "fine-tuned + donning",
+            "rotation_channels": fit.rotation_channels, **_active(path, TEST[0])}
 
 
 def _markdown(rows: list[dict]) -> str:
