@@ -74,9 +74,9 @@ class OptimConfig:
     windows whose decoder starts from the true pose, plus N(0, start_noise_rad) noise, instead
     of rest), fingertip_weight (adds weight × mean fingertip distance in metres through a torch
     forward kinematics of the wave22 hand; 0 = angle L1 only; emg2pose's 0.01/mm is 10),
-    seed, threads (torch CPU threads per process; 0 = one per core, at most 2), amp (mixed
-    precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on CPU; the
-    decoder recurrence stays float32)."""
+    seed, threads (torch CPU threads per process; 0 = 1, the fastest on a shared machine),
+    amp (mixed precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on
+    CPU; the decoder recurrence stays float32)."""
 
     epochs: Annotated[int, Interval(ge=1, le=100_000)] = 30
     batch_size: Annotated[int, Interval(ge=1, le=65_536)] = 32

@@ -89,9 +89,10 @@ def git_commit() -> str:
 
 
 def _threads(config: TrainConfig, world: int) -> int:
-    if config.optim.threads > 0:
-        return config.optim.threads
-    return max(1, min(2, os.cpu_count() or 1) // world)
+    """torch CPU threads per process: optim.threads, else 1. The network's matmuls are small
+    (batch 32, 128 hidden), and on a shared two-core machine two intra-op threads trained 7-12x
+    slower than one (spin-waiting for a descheduled thread)."""
+    return config.optim.threads if config.optim.threads > 0 else 1
 
 
 def fit_model_config(config: TrainConfig, ds: Dataset) -> ModelConfig:
