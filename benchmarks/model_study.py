@@ -194,6 +194,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--budget", type=float, default=120.0, help="training seconds per run")
     ap.add_argument("--epochs", type=int, default=0,
                     help="train every variant for this many epochs instead of --budget")
@@ -223,7 +224,7 @@ def main() -> None:
         ridge = train(train_paths, args.data / f"{cfg_name}_ridge", train_config({}, 0),
                       "ridge", force=True).best_path
         names = args.variants.split(",") if cfg_name == "A" else args.b_variants.split(",")
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             for name in names:
                 rows.append(run_variant(name, seed, entries, cfg_name, args.budget,
                                         args.data, ridge, args.epochs))
