@@ -163,7 +163,7 @@ def markdown(rows: list[dict]) -> str:
     import numpy as np
 
     head = ("config", "variant", "seeds", "params", "epochs", "split", "active", "grasp",
-            "rotate", "free", "vs ridge (active / grasp / rotate)")
+            "rotate", "free", "below ridge, + = better (active / grasp / rotate)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = sorted({(r["config"], r["variant"]) for r in rows},
                   key=lambda k: (k[0], list(VARIANTS).index(k[1])))
