@@ -9,8 +9,10 @@ sample_data/emg2pose-synthetic.pt (and the ridge baseline beside it, for compari
     .venv/bin/python scripts/make_sample_model.py --users 6 --sessions 2   # a cross-user model
 
 The checkpoint records its provenance (subjects, sessions, the validation split, epochs and
-configuration). The shipped one is a demonstration model, trained on synthetic user 0 only
-(the defaults here).
+configuration). The shipped sample_data/emg2pose-synthetic.pt was made with `--data` on the
+benchmark preset: 7 training sessions of synthetic users 0, 1 and 2, validation on user 1's
+sessions 1 and 2, 70 epochs (its `info.sessions`, `info.epoch`); the defaults here (user 0,
+three sessions) make a smaller demonstration model.
 """
 
 from __future__ import annotations
