@@ -62,13 +62,12 @@ def calibrate_cmd(
 
 
 def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool) -> None:
-    from dexemg_cli.io_utils import check_output_path
+    from dexemg_cli.io_utils import check_output_dir, check_output_path, make_output_dir
     from dexemg_cli.model.checkpoint import save_checkpoint
     from dexemg_cli.train.calibrate import adapt_donning, read_emg
 
     target = out / "best.pt"
-    if not out.parent.exists():
-        raise DexemgError(f"output folder {out.parent} does not exist")
+    check_output_dir(out)
     if out.exists():
         check_output_path(target, force)
     emg, rate = read_emg(sessions)
@@ -76,7 +75,7 @@ def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool)
         raise DexemgError(f"the model expects EMG at {ckpt.config.emg_rate_hz:g} Hz, the "
                           f"sessions are at {rate:g} Hz")
     adapted, fit = adapt_donning(ckpt, emg, rotation=rotation)
-    out.mkdir(exist_ok=True)
+    make_output_dir(out)
     save_checkpoint(adapted, target, force=force)
     rot = (f"armband rotation {fit.rotation_channels:+.1f} electrodes (profile correlation "
            f"{fit.correlation:.2f}), " if rotation else "")

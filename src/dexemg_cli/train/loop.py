@@ -27,6 +27,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output, make_output_dir, write_text_atomic
 from dexemg_cli.model.checkpoint import Checkpoint, build_module, save_checkpoint
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.inference import predict_session
@@ -165,9 +166,33 @@ def _prepare_out(out_dir: Path, resume: bool, force: bool) -> None:
     if out_dir.exists() and any((out_dir / f).exists() for f in RUN_FILES) and not force:
         raise DexemgError(f"{out_dir} already holds a training run; pass --resume to continue "
                           "it or --force to overwrite it")
-    if not out_dir.parent.exists():
-        raise DexemgError(f"output folder {out_dir.parent} does not exist")
-    out_dir.mkdir(exist_ok=True)
+    make_output_dir(out_dir)
+
+
+_TRAIN_STATE_KEYS = {"model": dict, "optimizer": dict, "epoch": int, "best_val": float,
+                     "best_epoch": int, "bad_epochs": int, "kind": str, "history_json": str,
+                     "config_json": str}
+
+
+def _load_train_state(path: Path) -> dict[str, Any]:
+    """Read `train_state.pt` for --resume: plain data only, every field present and typed."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for damaged or foreign files
+        raise DexemgError(f"{path} is not a readable training state ({type(exc).__name__}); "
+                          "start a new run with --force") from None
+    bad = ([k for k, t in _TRAIN_STATE_KEYS.items()
+            if not isinstance(state.get(k), t | int if t is float else t)]
+           if isinstance(state, dict) else ["(not a dictionary)"])
+    if bad:
+        raise DexemgError(f"{path} is not a dexemg training state (missing or wrong: "
+                          f"{', '.join(bad)}); start a new run with --force")
+    try:
+        json.loads(state["history_json"])
+        json.loads(state["config_json"])
+    except json.JSONDecodeError as exc:
+        raise DexemgError(f"{path} is a damaged training state ({exc})") from None
+    return state
 
 
 def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str, Any]:
@@ -185,9 +210,7 @@ def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str
 
 
 def _write_json_lines(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    tmp.replace(path)
+    write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in rows), force=True)
 
 
 def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
@@ -209,7 +232,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         state = None
         if resume:
             _prepare_out(out, True, force)
-            state = torch.load(out / "train_state.pt", map_location="cpu", weights_only=True)
+            state = _load_train_state(out / "train_state.pt")
             config = config_from_dict(json.loads(state["config_json"]))
             kind = state["kind"]
         elif info.main:
@@ -244,7 +267,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
         rest = fit_rest_pose(ds, ds.train) if init is None else np.asarray(init.rest_pose_rad)
         if info.main:
-            (out / "config.toml").write_text(dump_train_config(config))
+            write_text_atomic(out / "config.toml", dump_train_config(config), force=True)
         if kind != "emg2pose":
             return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info, extra)
         init_state = None if init is None else init.module.state_dict()
@@ -355,14 +378,20 @@ def _plateau(opt: torch.optim.Optimizer, o: Any):
         threshold_mode="abs", cooldown=0, min_lr=o.lr * 1e-2)
 
 
-def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plateau
-             ) -> _Progress:
+def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plateau,
+             path: Path) -> _Progress:
+    """Weights, optimiser, plateau and progress from a train_state.pt read from `path`."""
     if state is None:
         return _Progress()
-    net.load_state_dict(state["model"])
-    opt.load_state_dict(state["optimizer"])
-    if plateau is not None and "plateau" in state:
-        plateau.load_state_dict(state["plateau"])
+    try:
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        if plateau is not None and isinstance(state.get("plateau"), dict):
+            plateau.load_state_dict(state["plateau"])
+    except (RuntimeError, ValueError, KeyError) as exc:
+        raise DexemgError(f"{path} does not fit this run's network "
+                          f"({str(exc).splitlines()[0][:120]}); start anew with --force"
+                          ) from None
     return _Progress(list(json.loads(state["history_json"])), state["best_val"],
                      state["best_epoch"], state["bad_epochs"], int(state["epoch"]) + 1)
 
@@ -446,15 +475,15 @@ def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, 
     save_checkpoint(ckpt, out / "last.pt", force=True)
     if improved:
         save_checkpoint(ckpt, out / "best.pt", force=True)
-    tmp = out / "train_state.pt.partial"
-    torch.save({
-        "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-        "optimizer": opt.state_dict(), "epoch": epoch, "best_val": prog.best_val,
-        "best_epoch": prog.best_epoch, "bad_epochs": prog.bad_epochs, "kind": "emg2pose",
-        **({"plateau": plateau.state_dict()} if plateau is not None else {}),
-        "history_json": json.dumps(prog.history), "config_json": json.dumps(config.to_dict()),
-    }, tmp)
-    tmp.replace(out / "train_state.pt")
+    with atomic_output(out / "train_state.pt", force=True) as tmp:
+        torch.save({
+            "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+            "optimizer": opt.state_dict(), "epoch": epoch, "best_val": prog.best_val,
+            "best_epoch": prog.best_epoch, "bad_epochs": prog.bad_epochs, "kind": "emg2pose",
+            **({"plateau": plateau.state_dict()} if plateau is not None else {}),
+            "history_json": json.dumps(prog.history),
+            "config_json": json.dumps(config.to_dict()),
+        }, tmp)
     _write_json_lines(out / "metrics.jsonl", prog.history)
     plot_loss_curve(prog.history, out / "loss_curve.png")
 
@@ -477,7 +506,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
     opt = torch.optim.Adam(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     plateau = _plateau(opt, o)
     scaler = torch.amp.GradScaler(dev.type, enabled=o.amp and dev.type == "cuda")
-    prog = _restore(state, net, opt, plateau)
+    prog = _restore(state, net, opt, plateau, out / "train_state.pt")
     model = DistributedDataParallel(net) if info.active else net
     per_epoch = _windows_per_epoch(o, ds, mcfg, info.world)
     fk = fingertip_fk(ds.joint_names) if o.fingertip_weight > 0 else None
