@@ -8,6 +8,12 @@ Scene layout: one viser frame per MuJoCo body (world pose from `data.xpos` / `da
 that body's geoms as children at their fixed local poses; flex bodies (soft objects) are drawn
 as point clouds of their vertices. `SceneView.update` is throttled to `max_rate_hz` and only
 sends the bodies that moved, so a control loop can call it every tick.
+
+Camera: a page opens framed on what matters (`focus_bodies`: the hand and the object), not on
+the whole ground plane; `frame_camera` sets viser's initial camera (also what "Reset View"
+returns to) and moves the cameras of pages already open. With `follow_bodies` the cameras
+translate with the hand, so a hand driven around by a wrist tracker stays in view (a checkbox
+on the page turns following off, to orbit freely).
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ from __future__ import annotations
 import contextlib
 import io
 import time
+import weakref
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,6 +37,13 @@ PLANE_HALF_SIZE_M = 2.0  # drawn half size of an infinite plane (size 0)
 REPRESENTATIVE_JOINTS = ("thumb_CMC_FE", "thumb_MCP_FE", "index_MCP_FE", "index_PIP",
                          "middle_MCP_FE", "pinky_MCP_FE")
 PLOT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
+# Camera: from the focus toward the eye — in front of the hand (−y), to its side and above.
+VIEW_DIRECTION = (-0.45, -0.75, 0.55)
+CAMERA_FOV_RAD = float(np.deg2rad(45.0))
+FRAME_MARGIN = 1.15  # distance beyond the one that just fits the focus box in the view
+MIN_ASPECT = 0.75  # the 3-D view's width / height we plan for (a narrow window, controls docked)
+MIN_FOCUS_RADIUS_M = 0.05
+FOLLOW_TOLERANCE_M = 0.01  # the hand moves this far before the cameras follow
 
 
 def import_viser() -> Any:
@@ -51,6 +66,11 @@ def open_server(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Any:
     except OSError as exc:
         raise DexemgError(f"cannot start the viewer on {host}:{port} ({exc})") from exc
     server.scene.set_up_direction("+z")
+    # Dock the controls (joint plot, trial info) at the right edge so they do not cover the
+    # scene: the 3-D view's centre, where the camera aims, is then the centre of what is seen.
+    panel = getattr(server.gui, "main_panel", None)
+    if panel is not None and hasattr(panel, "dock_right"):
+        panel.dock_right()
     return server
 
 
@@ -120,6 +140,111 @@ def capsule_mesh(radius_m: float, half_length_m: float, segments: int = 16,
     return all_vertices, np.asarray(faces, np.uint32)
 
 
+@dataclass(frozen=True)
+class Framing:
+    """A camera pose that shows the focus: eye `position_m` looking at `look_at_m` (world, m);
+    `radius_m` is half the diagonal of the focus box."""
+
+    look_at_m: np.ndarray
+    position_m: np.ndarray
+    radius_m: float
+
+
+def geoms_of(model: Any, body_ids: Sequence[int]) -> np.ndarray:
+    """Indices of the geoms attached to `body_ids`."""
+    return np.flatnonzero(np.isin(np.asarray(model.geom_bodyid), np.asarray(body_ids, int)))
+
+
+def focus_spheres(model: Any, data: Any, body_ids: Sequence[int],
+                  points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres (centres (n, 3) m, radii (n,) m) of the geoms of `body_ids`, plus any
+    extra points (e.g. a soft body's vertices, radius 0); needs current geom poses."""
+    geoms = geoms_of(model, body_ids)
+    centres = np.asarray(data.geom_xpos, float)[geoms].reshape(-1, 3)
+    radii = np.asarray(model.geom_rbound, float)[geoms].reshape(-1)
+    if points_m is not None and len(points_m):
+        centres = np.vstack([centres, np.asarray(points_m, float).reshape(-1, 3)])
+        radii = np.concatenate([radii, np.zeros(len(points_m))])
+    if not len(centres):
+        raise DexemgError("nothing to frame: the focus bodies have no geoms")
+    return centres, radii
+
+
+def bodies_bounds(model: Any, data: Any, body_ids: Sequence[int],
+                  points_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned box (low, high) around `focus_spheres`."""
+    centres, radii = focus_spheres(model, data, body_ids, points_m)
+    return (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+
+
+def framing_for(centres_m: np.ndarray, radii_m: np.ndarray,
+                direction: Sequence[float] = VIEW_DIRECTION,
+                fov_rad: float = CAMERA_FOV_RAD, aspect: float = MIN_ASPECT) -> Framing:
+    """Aim at the centre of the spheres' box from along `direction`, as near as sees every
+    sphere whole in a view `fov_rad` high and at least `aspect` × as wide (+ `FRAME_MARGIN`)."""
+    centres = np.asarray(centres_m, float).reshape(-1, 3)
+    radii = np.asarray(radii_m, float).reshape(-1)
+    low, high = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+    target = (low + high) / 2
+    radius = max(float(np.linalg.norm(high - low)) / 2, MIN_FOCUS_RADIUS_M)
+    back = np.asarray(direction, float) / np.linalg.norm(direction)  # target → eye
+    forward = -back
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = centres - target
+    depth = rel @ forward  # beyond the target, seen from the eye
+    tan_v = np.tan(fov_rad / 2)
+    # A sphere's silhouette half-width at depth d is ≤ r / cos(half fov): conservative.
+    pad = radii / np.cos(fov_rad / 2)
+    need = np.maximum((np.abs(rel @ up) + pad) / tan_v,
+                      (np.abs(rel @ right) + pad) / (aspect * tan_v)) - depth
+    distance = max(FRAME_MARGIN * float(need.max()), 2 * MIN_FOCUS_RADIUS_M)
+    return Framing(target, target + back * distance, radius)
+
+
+_AIMED_ON_CONNECT: weakref.WeakSet = weakref.WeakSet()
+
+
+def _aim(client: Any, position_m: np.ndarray, look_at_m: np.ndarray, fov_rad: float) -> None:
+    with contextlib.suppress(AssertionError, ValueError):  # a page closing meanwhile
+        client.camera.fov = fov_rad
+        client.camera.position = position_m
+        client.camera.look_at = look_at_m
+
+
+def frame_camera(server: Any, framing: Framing, fov_rad: float = CAMERA_FOV_RAD) -> None:
+    """Open new pages (and "Reset View") on `framing`, and move the pages already open."""
+    camera = server.initial_camera
+    camera.fov = fov_rad
+    camera.up = (0.0, 0.0, 1.0)
+    camera.position = framing.position_m
+    camera.look_at = framing.look_at_m
+    for client in server.get_clients().values():
+        _aim(client, framing.position_m, framing.look_at_m, fov_rad)
+    if server not in _AIMED_ON_CONNECT:
+        # A page's first camera report can predate the initial camera it was sent; aiming it
+        # explicitly on connect puts it on the current framing whatever it reported.
+        _AIMED_ON_CONNECT.add(server)
+        server.on_client_connect(lambda client: _aim(
+            client, server.initial_camera.position, server.initial_camera.look_at,
+            server.initial_camera.fov))
+
+
+def _shift_cameras(server: Any, offset_m: np.ndarray) -> None:
+    """Move the framing by `offset_m` and put every open page's camera on it.
+
+    Absolute, not relative to what a page last reported: reports lag the messages sent to
+    the page, and shifting from a stale one would drift away from the hand. So a page that
+    follows shows the framing's angle; unticking "camera follows the hand" frees the camera.
+    """
+    camera = server.initial_camera
+    camera.position = camera.position + offset_m
+    camera.look_at = camera.look_at + offset_m
+    for client in server.get_clients().values():
+        _aim(client, camera.position, camera.look_at, camera.fov)
+
+
 def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:
     return tuple(int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgba[:3])  # type: ignore[return-value]
 
@@ -132,7 +257,12 @@ class SceneView:
     """
 
     def __init__(self, server: Any, model: Any, data: Any, root: str = "/scene",
-                 max_rate_hz: float = 30.0, geom_groups: Sequence[int] = (0, 1, 2)) -> None:
+                 max_rate_hz: float = 30.0, geom_groups: Sequence[int] = (0, 1, 2),
+                 focus_bodies: Sequence[int] | None = None,
+                 focus_points_m: np.ndarray | None = None,
+                 follow_bodies: Sequence[int] | None = None) -> None:
+        """focus_bodies (+ focus_points_m): what the camera opens framed on (None: leave the
+        camera alone). follow_bodies: the cameras translate as the centre of their box moves."""
         import mujoco
 
         if max_rate_hz <= 0:
@@ -174,7 +304,24 @@ class SceneView:
         self._bodies = np.array(sorted(self.body_nodes), dtype=np.int64)
         self._sent_pos = np.full((len(self._bodies), 3), np.nan)
         self._sent_quat = np.full((len(self._bodies), 4), np.nan)
+        self.framing: Framing | None = None
+        if focus_bodies is not None:
+            self.framing = framing_for(*focus_spheres(model, data, focus_bodies, focus_points_m))
+            frame_camera(server, self.framing)
+        self._follow = None if follow_bodies is None else geoms_of(model, follow_bodies)
+        if self._follow is not None and not len(self._follow):
+            raise DexemgError("nothing to follow: the follow bodies have no geoms")
+        self._followed_m = None if self._follow is None else self._follow_centre(data)
+        self.follow_toggle = None if self._follow is None else server.gui.add_checkbox(
+            "camera follows the hand", initial_value=True)
         self.update(data, force=True)
+
+    def _follow_centre(self, data: Any) -> np.ndarray:
+        """Centre of the followed bodies' box: with the hand and the object both followed, the
+        camera keeps both in view as the hand reaches, lifts and carries."""
+        centres = np.asarray(data.geom_xpos)[self._follow]
+        radii = np.asarray(self.model.geom_rbound)[self._follow][:, None]
+        return ((centres - radii).min(axis=0) + (centres + radii).max(axis=0)) / 2
 
     def _add_geom(self, scene: Any, name: str, g: int, rgba: np.ndarray, mujoco: Any) -> Any:
         model = self.model
@@ -240,6 +387,13 @@ class SceneView:
             for f, start, count in self._flex_ranges:
                 self.flex_nodes[f].points = np.asarray(
                     data.flexvert_xpos[start:start + count], np.float32)
+            if self._follow is not None:
+                centre = self._follow_centre(data)
+                offset = centre - self._followed_m
+                if np.linalg.norm(offset) > FOLLOW_TOLERANCE_M:
+                    if self.follow_toggle.value:
+                        _shift_cameras(self.server, offset)
+                    self._followed_m = centre
         self._sent_pos[moved] = pos[moved]
         self._sent_quat[moved] = quat[moved]
         self.publishes += 1
@@ -248,6 +402,8 @@ class SceneView:
     def remove(self) -> None:
         """Take this model's nodes off the page (e.g. before showing the next trial's world)."""
         self._root_node.remove()
+        if self.follow_toggle is not None:
+            self.follow_toggle.remove()
 
 
 class JointPlot:

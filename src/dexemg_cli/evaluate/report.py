@@ -20,15 +20,20 @@ from dexemg_cli.errors import DexemgError
 REPORT_FORMAT = "dexemg-eval/1"
 
 # (label, path into a model's entry, unit, digits) for the headline tables.
+# Headline figures pool the active frames (grasp, rotate, free); all-frame figures include rest,
+# where decoding the rest pose is trivially right, and are labelled so.
 HEADLINE = (
-    ("angle MAE", ("metrics", "mae_rad"), "rad", 4),
-    ("angle MAE", ("metrics", "mae_deg"), "deg", 2),
+    ("active-frame MAE", ("metrics", "active", "mae_rad"), "rad", 4),
+    ("active-frame MAE", ("metrics", "active", "mae_deg"), "deg", 2),
     ("grasp MAE", ("metrics", "per_task", "grasp", "mae_rad"), "rad", 4),
     ("in-hand rotation MAE", ("metrics", "per_task", "rotate", "mae_rad"), "rad", 4),
     ("free motion MAE", ("metrics", "per_task", "free", "mae_rad"), "rad", 4),
     ("rest MAE", ("metrics", "per_task", "rest", "mae_rad"), "rad", 4),
-    ("fingertip distance", ("metrics", "distance", "fingertip_mm"), "mm", 1),
-    ("keypoint distance", ("metrics", "distance", "keypoint_mm"), "mm", 1),
+    ("all-frame MAE (incl. rest)", ("metrics", "mae_rad"), "rad", 4),
+    ("all-frame MAE (incl. rest)", ("metrics", "mae_deg"), "deg", 2),
+    ("fingertip distance (all frames)", ("metrics", "distance", "fingertip_mm"), "mm", 1),
+    ("keypoint distance (all frames)", ("metrics", "distance", "keypoint_mm"), "mm", 1),
+    ("landmark distance (emg2pose, all frames)", ("metrics", "distance", "landmark_mm"), "mm", 1),
     ("lag", ("metrics", "lag", "lag_ms"), "ms", 0),
     ("velocity pred/label", ("metrics", "smoothness", "velocity_ratio"), "×", 2),
     ("jerk pred/label", ("metrics", "smoothness", "jerk_ratio"), "×", 2),
@@ -80,29 +85,30 @@ def headline_rows(results: dict) -> list[tuple[str, str, list[str]]]:
     return rows
 
 
-SPEC_TARGETS = (("grasp MAE ≤ 0.09 rad", ("metrics", "per_task", "grasp", "mae_rad"), 0.09),
+TARGETS = (("grasp MAE ≤ 0.09 rad", ("metrics", "per_task", "grasp", "mae_rad"), 0.09),
                 ("in-hand rotation MAE ≤ 0.15 rad", ("metrics", "per_task", "rotate", "mae_rad"),
                  0.15))
 BELOW_RIDGE = 0.30
 
 
 def target_rows(results: dict) -> list[tuple[str, str, str]]:
-    """(target, value, met) of the SPEC §9 model row for the main model.
+    """(target, value, met) of the accuracy targets for the main model.
 
-    The "below ridge" rows need a ridge baseline among the models; they compare pooled,
-    grasp and rotation MAE: 1 − model / ridge ≥ 30 %.
+    The "below ridge" rows need a ridge baseline among the models; they compare active-frame,
+    grasp, rotation and free-motion MAE (all active frames): 1 − model / ridge ≥ 30 %.
     """
     main = results["models"][0]
     rows = []
-    for label, path, limit in SPEC_TARGETS:
+    for label, path, limit in TARGETS:
         v = lookup(main, path)
         if v is not None and math.isfinite(v):
             rows.append((label, fmt(v, 4), "yes" if v <= limit else "no"))
     ridge = next((m for m in results["models"][1:] if m.get("kind") == "ridge"), None)
     if ridge is not None:
-        for label, path in (("pooled", ("metrics", "mae_rad")),
+        for label, path in (("active-frame", ("metrics", "active", "mae_rad")),
                             ("grasp", ("metrics", "per_task", "grasp", "mae_rad")),
-                            ("rotation", ("metrics", "per_task", "rotate", "mae_rad"))):
+                            ("rotation", ("metrics", "per_task", "rotate", "mae_rad")),
+                            ("free motion", ("metrics", "per_task", "free", "mae_rad"))):
             a, b = lookup(main, path), lookup(ridge, path)
             if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or b <= 0:
                 continue
@@ -152,7 +158,7 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
             [[a, u, *c] for a, u, c in headline_rows(results)])]
     targets = target_rows(results)
     if targets:
-        out.append((f"Targets (SPEC §9), {models[0]}", ["target", "value", "met"],
+        out.append((f"Targets (active frames), {models[0]}", ["target", "value", "met"],
                     [list(t) for t in targets]))
     for key, title in (("per_task", "By task (MAE, rad)"),
                        ("per_category", "By object category (MAE, rad)"),
@@ -169,9 +175,9 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
                fmt(s.get("duration_s"), 1), str(s.get("valid_frames", ""))]
         for m in results["models"]:
             per = {p["path"]: p for p in m.get("per_session", [])}
-            row.append(fmt(lookup(per.get(s["path"], {}), ("mae_rad",)), 4))
+            row.append(fmt(lookup(per.get(s["path"], {}), ("active_mae_rad",)), 4))
         sess_rows.append(row)
-    out.append(("Sessions (MAE, rad)",
+    out.append(("Sessions (active-frame MAE, rad)",
                 ["session", "subject", "duration (s)", "valid frames", *models], sess_rows))
     return out
 
@@ -183,11 +189,31 @@ def _intro_lines(results: dict) -> list[str]:
         f"{fmt(results.get('frame_rate_hz'), 1)} Hz",
     ]
     for m in results["models"]:
-        lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`")
+        lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`"
+                     + training_note(m.get("training")))
     lines.append("")
     lines.append("Definitions: docs/metrics.md (pooled L1 over valid samples; distances via the "
                  "robot's forward kinematics).")
     return lines
+
+
+def training_note(training: dict | None) -> str:
+    """' — trained on …' from a model's recorded provenance ('' when it has none)."""
+    if not training or not training.get("split_mode"):
+        return ""
+    sessions = training.get("sessions") or {}
+    parts = [f"{len(sessions.get('train') or [])} training session(s)"]
+    if training.get("subjects"):
+        parts.append(f"{len(training['subjects'])} subject(s)")
+    mode = training["split_mode"]
+    parts.append({"time": f"validation: last {fmt(100 * (training.get('val_fraction') or 0), 0)}"
+                          " % of every session",
+                  "session": f"validation: whole session(s) {', '.join(sessions.get('val') or [])}",
+                  "manifest": "validation: manifest split",
+                  "none": "no validation split"}.get(mode, f"split {mode}"))
+    if training.get("train_frames"):
+        parts.append(f"{training['train_frames']} labelled training frames")
+    return " — " + ", ".join(parts)
 
 
 def write_markdown(results: dict, figures: dict[str, Path], path: Path) -> Path:
@@ -221,7 +247,8 @@ def write_html(results: dict, figures: dict[str, Path], path: Path) -> Path:
     body.append(f"<p>{esc(m0[0]).replace('**', '')}</p><ul>")
     for m in results["models"]:
         body.append(f"<li><b>{esc(m['name'])}</b> ({esc(m['kind'])}): "
-                    f"<code>{esc(str(m['checkpoint']))}</code></li>")
+                    f"<code>{esc(str(m['checkpoint']))}</code>"
+                    f"{esc(training_note(m.get('training')))}</li>")
     body.append("</ul><p>Definitions: docs/metrics.md.</p>")
     for title, header, rows in _sections(results):
         body.append(f"<h2>{esc(title)}</h2><table><tr>"

@@ -1,13 +1,14 @@
 """Sessions → labelled arrays at the pose rate, decoded once and cached as .npy files.
 
 Each session becomes EMG `(n, C)` µV plus, per pose frame j (emitted after sample (j+1)·p − 1,
-the grid every predictor uses), the joint targets linearly interpolated to that sample's time
-`(m, J)`, a validity mask `(m,)` and a task code `(m,)`. Frames are masked where no label
-brackets them within `max_label_gap_s` or where a bracketing label was held or in collision.
+the grid every predictor uses), the joint targets at that sample's time `(m, J)`, a validity
+mask `(m,)` and a task code `(m,)`, aligned by `dexemg_cli.session.labels` (the rule evaluation
+and the simulator use too).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -20,11 +21,12 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import atomic_output_dir
 from dexemg_cli.session import Session
+from dexemg_cli.session.labels import align_labels, label_validity, pose_frame_times
 from dexemg_cli.train.config import DataConfig
 
 TASKS = ("", "grasp", "rotate", "free", "rest")
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: labels of masked frames are 0 (shared alignment)
 
 
 @dataclass
@@ -138,30 +140,6 @@ def discover(inputs: Sequence[str | os.PathLike[str]]) -> DataSources:
     return found
 
 
-def frame_labels(emg_t_ns: np.ndarray, samples_per_frame: int, label_t_ns: np.ndarray,
-                 label_rad: np.ndarray, flagged: np.ndarray, max_gap_s: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Labels at each pose frame's time: (frame_t_ns (m,), labels (m, J), mask (m,))."""
-    m = emg_t_ns.shape[0] // samples_per_frame
-    t = emg_t_ns[(np.arange(m) + 1) * samples_per_frame - 1]
-    n = label_t_ns.shape[0]
-    labels = np.zeros((m, label_rad.shape[1]), np.float32)
-    if n == 0 or m == 0:
-        return t, labels, np.zeros(m, bool)
-    hi = np.searchsorted(label_t_ns, t, side="left")
-    exact = (hi < n) & (label_t_ns[np.minimum(hi, n - 1)] == t)
-    lo = np.where(exact, hi, hi - 1)
-    inside = (lo >= 0) & (hi < n)
-    lo_c, hi_c = np.clip(lo, 0, n - 1), np.clip(hi, 0, n - 1)
-    span = (label_t_ns[hi_c] - label_t_ns[lo_c]).astype(np.float64)
-    w = np.where(span > 0, (t - label_t_ns[lo_c]) / np.where(span > 0, span, 1.0), 0.0)
-    labels[:] = (1 - w)[:, None] * label_rad[lo_c] + w[:, None] * label_rad[hi_c]
-    finite = np.all(np.isfinite(labels), axis=1)
-    mask = inside & (span <= max_gap_s * 1e9) & ~flagged[lo_c] & ~flagged[hi_c] & finite
-    labels[~finite] = 0.0
-    return t, labels, mask
-
-
 def _task_codes(frame_t_ns: np.ndarray, segments: Sequence) -> np.ndarray:
     codes = np.zeros(frame_t_ns.shape[0], np.int8)
     for seg in sorted(segments, key=lambda s: s.end_ns - s.start_ns, reverse=True):
@@ -182,16 +160,13 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
         segments = s.segments() if s.has_topic("/task/segment") else []
     if emg.shape[0] == 0:
         raise DexemgError(f"{path} has no EMG samples")
-    p = samples_per_frame_of(rate)
-    flagged = np.zeros(jt.t_ns.shape[0], bool)
-    if config.mask_held:
-        flagged |= jt.held
-    if config.mask_in_collision:
-        flagged |= jt.in_collision
-    t_frame, labels, mask = frame_labels(t_emg, p, jt.t_ns, jt.positions_rad, flagged,
-                                         config.max_label_gap_s)
+    t_frame = pose_frame_times(t_emg, samples_per_frame_of(rate))
+    usable = label_validity(jt.positions_rad, jt.held if config.mask_held else None,
+                            jt.in_collision if config.mask_in_collision else None)
+    aligned = align_labels(t_frame, jt.t_ns, jt.positions_rad, usable, config.max_label_gap_s)
     return {
-        "emg": np.ascontiguousarray(emg, np.float32), "labels": labels, "mask": mask,
+        "emg": np.ascontiguousarray(emg, np.float32),
+        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid,
         "task": _task_codes(t_frame, segments), "meta": {
             "session_id": str(meta.get("session_id", path.stem)),
             "subject_id": str(meta.get("subject_id", "")),
@@ -268,6 +243,7 @@ class Dataset:
     joint_names: tuple[str, ...]
     channels: int
     emg_rate_hz: float
+    split_mode: str = "manifest"  # how val was chosen: manifest, session, time or none
 
     def labelled_frames(self, ranges: Sequence[FrameRange]) -> int:
         return int(sum(self.sessions[r.index].mask[r.start: r.stop].sum() for r in ranges))
@@ -319,16 +295,30 @@ def build_dataset(sources: DataSources, samples_per_frame_of: Callable[[float], 
                 f"{s.path.name} {s.emg_rate_hz:g} Hz"
             )
         _reorder(s, first.joint_names)
-    train, val, test = _split(sessions, config, seed)
+    train, val, test, mode = _split(sessions, config, seed)
     return Dataset(sessions, train, val, test, skipped, first.joint_names, first.channels,
-                   first.emg_rate_hz)
+                   first.emg_rate_hz, mode)
+
+
+def val_mode_for(groups: int, config: DataConfig) -> str:
+    """"session" or "time": the validation scheme for a pool of `groups` (subject, session)s.
+
+    "auto" holds out whole sessions only when there are enough of them for val_fraction to
+    be met with whole sessions (≥ 1 / val_fraction, 5 at the default 0.2); with fewer, a whole
+    session would take a third or half of the data away from training (and from the
+    baselines, which see exactly the same training frames), so every session gives its last
+    val_fraction instead.
+    """
+    if config.val_mode != "auto":
+        return "time" if groups <= 1 else config.val_mode
+    return "session" if groups * config.val_fraction >= 1.0 - 1e-9 else "time"
 
 
 def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
-           ) -> tuple[list[FrameRange], list[FrameRange], list[FrameRange]]:
+           ) -> tuple[list[FrameRange], list[FrameRange], list[FrameRange], str]:
     """Manifest splits first; validation carved from the training pool when none was named:
-    whole sessions (val_mode "session", grouped by subject and session id) or the last
-    val_fraction of every session (val_mode "time", and always with a single session)."""
+    whole sessions ("session", grouped by subject and session id) or the last val_fraction of
+    every session ("time"), chosen by `val_mode_for`. Returns the ranges and the mode used."""
     out: dict[str, list[FrameRange]] = {k: [] for k in SPLITS}
     pool = []
     for i, s in enumerate(sessions):
@@ -337,15 +327,17 @@ def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
         else:
             pool.append(i)
     frac = config.val_fraction
-    if out["val"] or frac == 0 or not pool:
+    groups = sorted({(sessions[i].subject_id, sessions[i].session_id) for i in pool})
+    mode = "manifest" if out["val"] else ("none" if frac == 0 or not pool
+                                          else val_mode_for(len(groups), config))
+    if mode in ("manifest", "none"):
         out["train"] += [FrameRange(i, 0, sessions[i].frames) for i in pool]
-    elif config.val_mode == "time" or len(pool) == 1:
+    elif mode == "time":
         for i in pool:
             cut = int(round(sessions[i].frames * (1 - frac)))
             out["train"].append(FrameRange(i, 0, cut))
             out["val"].append(FrameRange(i, cut, sessions[i].frames))
     else:
-        groups = sorted({(sessions[i].subject_id, sessions[i].session_id) for i in pool})
         rng = np.random.default_rng(seed)
         n_val = min(max(1, int(round(frac * len(groups)))), len(groups) - 1)
         chosen = {groups[k] for k in rng.permutation(len(groups))[:n_val]}
@@ -354,4 +346,40 @@ def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
             out["val" if key in chosen else "train"].append(FrameRange(i, 0, sessions[i].frames))
     if not out["train"]:
         raise DexemgError("the split leaves no training sessions; check the manifest")
-    return out["train"], out["val"], out["test"]
+    return out["train"], out["val"], out["test"], mode
+
+
+def split_summary(ds: Dataset, config: DataConfig) -> dict:
+    """The split as recorded in checkpoints and eval reports: mode and frames per session."""
+    def ranges(rs: Sequence[FrameRange]) -> list[dict]:
+        return [{"session_id": ds.sessions[r.index].session_id,
+                 "subject_id": ds.sessions[r.index].subject_id,
+                 "path": ds.sessions[r.index].path.name, "start_frame": r.start,
+                 "stop_frame": r.stop,
+                 "labelled_frames": int(np.asarray(ds.sessions[r.index].mask[r.start:r.stop])
+                                        .sum())} for r in rs]
+
+    return {"mode": ds.split_mode, "val_fraction": config.val_fraction,
+            "train": ranges(ds.train), "val": ranges(ds.val), "test": ranges(ds.test)}
+
+
+def limit_dataset(ds: Dataset, limit_s: float, val_fraction: float, pose_rate_hz: float
+                  ) -> Dataset:
+    """Only the first `limit_s` seconds of the training pool (sessions in order), re-split in
+    time: the last val_fraction of each used session validates. For calibration curves and
+    scaling studies, where the amount of labelled data is the variable."""
+    pool = sorted({r.index for r in ds.train} | {r.index for r in ds.val})
+    if limit_s <= 0:
+        raise DexemgError("the data limit must be positive")
+    left = int(round(limit_s * pose_rate_hz))
+    train, val = [], []
+    for i in pool:
+        if left <= 0:
+            break
+        take = min(ds.sessions[i].frames, left)
+        left -= take
+        cut = int(round(take * (1 - val_fraction))) if val_fraction > 0 else take
+        train.append(FrameRange(i, 0, cut))
+        if cut < take:
+            val.append(FrameRange(i, cut, take))
+    return dataclasses.replace(ds, train=train, val=val, split_mode="time")
