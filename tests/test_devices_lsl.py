@@ -47,7 +47,7 @@ def test_layout_units_and_shapes() -> None:
     with pytest.raises(DexemgError, match="expected 75"):
         plan_layout("keypoints", _ch(10))
     wrist = plan_layout("wrist", _ch(8))
-    assert list(wrist.columns) == [0, 1, 2, 4, 5, 6, 3] and wrist.confidence is not None
+    assert list(wrist.columns) == list(range(7)) and wrist.confidence is not None
     with pytest.raises(DexemgError, match="wrist stream has 5 channels"):
         plan_layout("wrist", _ch(5))
 

@@ -258,7 +258,7 @@ def test_live_synthetic_operator_drives_the_loop(files):
 
 @pytest.fixture(scope="module")
 def projector():
-    from dexemg_cli.retarget.safety import SafetyProjector
+    from dexemg_cli.teleop.projector import SafetyProjector
 
     return SafetyProjector(robot="wave22", side="right")
 

@@ -60,7 +60,7 @@ def test_lsl_outlet_is_received_by_a_real_inlet_with_joint_labels():
     np.testing.assert_allclose(np.diff(stamps), 0.02, atol=1e-4)
     poses, _ = pose_inlet.pull_chunk(timeout=2.0, max_samples=20)
     assert len(poses) >= 1
-    np.testing.assert_allclose(poses[0], [0.1, 0.2, 0.3, 0, 0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(poses[0], [0.1, 0.2, 0.3, 1, 0, 0, 0], atol=1e-6)  # A = w
     out.close()
 
 
@@ -98,7 +98,9 @@ def test_log_records_commands_stats_and_inputs(tmp_path):
 def test_sim_output_tracks_the_commands_in_mujoco(tmp_path):
     session = write_session(tmp_path / "s.mcap", duration_s=2.0)
     ckpt = write_checkpoint(tmp_path / "m.pt")
-    out = open_output("sim", NAMES, 50.0, realtime=True)
+    from dexemg_cli.sim.robot import SimRobot
+
+    out = SimRobot(scene="default", realtime=True)
     opts = TeleopOptions(model=ckpt, emg=f"replay:{session}", wrist=f"replay:{session}",
                          calibrate_wrist=True, config=load_config(safety__collision_check=False))
     loop = build_loop(opts, clock=SimulatedClock(), output=out)

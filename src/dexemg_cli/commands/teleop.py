@@ -17,6 +17,35 @@ teleop_app = typer.Typer(
     no_args_is_help=False,
 )
 
+def _robot_factory(robot: str, view: bool, view_port: int, opened: list):
+    """How this command opens its robot output: the simulator provides `sim`, teleop the rest.
+
+    Each output opened is appended to `opened` (the caller prints a --view page's address).
+    """
+    def open_robot(joint_names, rate_hz):
+        if robot != "sim":
+            from dexemg_cli.teleop.outputs import open_output
+
+            out = open_output(robot, joint_names, rate_hz, view=view, view_port=view_port)
+        else:
+            from dexemg_cli.sim.robot import SimRobot
+
+            side = joint_names[0].split("_", 1)[0]
+            out = SimRobot(scene="default", realtime=True, side=side)
+            if view:
+                from dexemg_cli.teleop.view import ViewedOutput
+
+                try:
+                    out = ViewedOutput(out, joint_names, rate_hz, port=view_port,
+                                       mirror=(out.scene.model, out.scene.data))
+                except Exception:
+                    out.close()
+                    raise
+        opened.append(out)
+        return out
+    return open_robot
+
+
 def _summary_table(summary) -> Table:
     table = Table(title="teleop summary", show_header=False)
     table.add_column(style="bold")
@@ -31,6 +60,10 @@ def _summary_table(summary) -> Table:
                   f"{d['latency_ms_p50']:.2f} / {d['latency_ms_p99']:.2f} ms")
     table.add_row("clamped / rate-limited / collisions rejected",
                   f"{d['clamped']} / {d['rate_limited']} / {d['collisions_rejected']}")
+    table.add_row("EMG NaN/inf zeroed / clipped",
+                  f"{d['emg_nonfinite']} / {d['emg_clipped']}")
+    table.add_row("predictions rejected (pose held, model restarted)",
+                  f"{d['predictions_rejected']}")
     table.add_row("watchdog ticks", ", ".join(f"{k} {v}" for k, v in d["states"].items()))
     return table
 
@@ -91,12 +124,16 @@ def teleop_cmd(
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}
+    opened: list = []
+    open_robot = _robot_factory(robot, view, view_port, opened)
 
     def on_loop(lp) -> None:
+        from dexemg_cli.teleop.view import ViewedOutput
+
         holder["loop"] = lp
-        url = getattr(lp.output, "url", None)
-        if url:
-            console.print(f"viewer at [bold]{url}[/]")
+        for out in opened:
+            if isinstance(out, ViewedOutput):
+                console.print(f"viewer at [bold]{out.url}[/]")
     with KeyReader() as keys:
         def stop() -> bool:
             if keys.calibrate.is_set():
@@ -106,9 +143,10 @@ def teleop_cmd(
 
         if show_panel:
             with Panel(console, opts.config.loop.rate_hz) as panel:
-                summary = run_teleop(opts, on_status=panel.update, stop=stop, on_loop=on_loop)
+                summary = run_teleop(opts, on_status=panel.update, stop=stop, on_loop=on_loop,
+                                     open_robot=open_robot)
         else:
-            summary = run_teleop(opts, stop=stop, on_loop=on_loop)
+            summary = run_teleop(opts, stop=stop, on_loop=on_loop, open_robot=open_robot)
     if show_panel:
         console.print()
     console.print(_summary_table(summary))

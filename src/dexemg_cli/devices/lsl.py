@@ -39,6 +39,9 @@ _LENGTH_FACTORS_TO_M = {
     "cm": 1e-2, "centimeters": 1e-2, "mm": 1e-3, "millimeters": 1e-3, "millimetres": 1e-3,
 }
 _SKELETON_BY_NODES = {25: "manus-25", 21: "mediapipe-21"}
+# The MoCap channel order this package writes and, for unlabelled 7/8-channel streams, reads.
+MOCAP_CHANNELS = ("PositionX", "PositionY", "PositionZ",
+                  "OrientationA", "OrientationB", "OrientationC", "OrientationD")
 _FORMATS = {1: "float32", 2: "double64", 3: "string", 4: "int32", 5: "int16", 6: "int8",
             7: "int64"}
 GAP_S = 0.2  # a stamp gap longer than this is lost data, not sender jitter
@@ -73,6 +76,23 @@ def parse_query(query: str) -> str:
     return " and ".join(clauses)
 
 
+def pose_to_mocap(position_m: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    """Position (..., 3) m and quaternion (..., 4) x, y, z, w → MoCap channels (..., 7).
+
+    The one place the LSL quaternion convention is written: OrientationA–D hold the
+    quaternion a + bi + cj + dk, so A is the scalar part w and B, C, D are x, y, z.
+    """
+    q = np.asarray(quat_xyzw, np.float64)
+    return np.concatenate([np.asarray(position_m, np.float64), q[..., 3:4], q[..., :3]], axis=-1)
+
+
+def mocap_to_pose(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MoCap channels (..., 7) in `MOCAP_CHANNELS` order → (position (..., 3) m, quaternion
+    (..., 4) x, y, z, w, as this package stores it); the inverse of `pose_to_mocap`."""
+    v = np.asarray(values, np.float64)
+    return v[..., :3].copy(), np.concatenate([v[..., 4:7], v[..., 3:4]], axis=-1)
+
+
 @dataclass(frozen=True)
 class ChannelInfo:
     """Per-channel description read from the stream's `desc/channels` metadata (may be empty)."""
@@ -95,7 +115,7 @@ class _Layout:
     """How the stream's channels map onto the chunk values of one kind."""
 
     scale: float  # unit factor applied to every selected channel
-    columns: np.ndarray  # (n_values,) channel index per output value
+    columns: np.ndarray  # (n_values,) channel index per output value (wrist: MOCAP_CHANNELS order)
     confidence: np.ndarray | None = None  # keypoints/wrist: channel index of per-node confidence
     skeleton: str = ""
     nodes: int = 0
@@ -141,14 +161,12 @@ def plan_layout(kind: StreamKind, channels: list[ChannelInfo], skeleton: str = "
         factor = _unit_factor([c.unit for c in channels], _VOLT_FACTORS_TO_UV, 1.0, "EMG")
         return _Layout(scale=factor, columns=np.arange(n))
     if kind == "wrist":
-        names = ["positionx", "positiony", "positionz",
-                 "orientationb", "orientationc", "orientationd", "orientationa"]
+        names = [c.lower() for c in MOCAP_CHANNELS]
         keys = [t or lab for t, lab in zip(types, labels, strict=True)]
         if all(name in keys for name in names):
             cols = np.array([keys.index(name) for name in names])
-        elif n in (7, 8):
-            # Positional convention: X Y Z A B C D [Confidence]; A is the scalar part.
-            cols = np.array([0, 1, 2, 4, 5, 6, 3])
+        elif n in (7, 8):  # unlabelled: X Y Z A B C D [Confidence]
+            cols = np.arange(7)
         else:
             raise DexemgError(
                 f"LSL wrist stream has {n} channels without PositionX/Y/Z and OrientationA–D "
@@ -347,8 +365,8 @@ class LslSource:
             values = (raw[:, layout.columns] * layout.scale).astype(np.float32)
             return Chunk("emg", t_ns, values, self._rate_hz, seq)
         if self.kind == "wrist":
-            values = raw[:, layout.columns].copy()
-            values[:, :3] *= layout.scale
+            position_m, quat_xyzw = mocap_to_pose(raw[:, layout.columns])
+            values = np.concatenate([position_m * layout.scale, quat_xyzw], axis=1)
             norm = np.linalg.norm(values[:, 3:], axis=1, keepdims=True)
             ok = np.isfinite(values).all(axis=1) & (norm[:, 0] > 1e-9)
             if layout.confidence is not None:

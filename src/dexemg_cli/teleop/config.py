@@ -40,6 +40,8 @@ class SafetyConfig:
     acceleration_overrides_rad_s2: dict[str, float] = field(default_factory=dict)
     collision_check: bool = True  # project each command through the self-collision QP
     limit_margin_rad: float = 0.0  # keep this far inside the URDF limits
+    # A model frame this far outside any joint limit (or non-finite) is rejected: pose held.
+    prediction_tolerance_rad: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,9 @@ class SignalConfig:
     window_samples: int = 256  # samples per channel the checks look at (~0.5 s at 500 Hz)
     flat_std_uV: float = 0.5  # below this standard deviation a channel counts as flat (lead off)
     full_scale_uV: float = 0.0  # ADC full scale; 0 = detect clipping as a plateau at the peak
+    # EMG beyond ±full_scale_uV (or ±this when full scale is 0) is clipped before the model;
+    # 0.2 V is beyond the input range of any EMG front end.
+    max_input_uV: float = 200_000.0
     saturation_fraction: float = 0.02  # this share of samples at full scale → saturated
     mains_fraction: float = 0.5  # this share of power at 50/60 Hz and harmonics → mains overload
 
@@ -108,6 +113,10 @@ def validate(cfg: TeleopConfig) -> None:
             _positive(f"safety.{name}_overrides.{joint}", value)
     if cfg.safety.limit_margin_rad < 0:
         raise DexemgError("teleop config: safety.limit_margin_rad must be ≥ 0")
+    _positive("safety.prediction_tolerance_rad", cfg.safety.prediction_tolerance_rad)
+    _positive("signal.max_input_uV", cfg.signal.max_input_uV)
+    if not (math.isfinite(cfg.signal.full_scale_uV) and cfg.signal.full_scale_uV >= 0):
+        raise DexemgError("teleop config: signal.full_scale_uV must be ≥ 0 (0 = unknown)")
     _positive("watchdog.hold_after_s", cfg.watchdog.hold_after_s)
     _positive("watchdog.rest_after_s", cfg.watchdog.rest_after_s)
     _positive("watchdog.rest_velocity_rad_s", cfg.watchdog.rest_velocity_rad_s)

@@ -1,9 +1,12 @@
 """The fixed-rate control loop: read EMG, update the model, make it safe, send, log.
 
 One tick (default every 20 ms):
-  1. read whatever EMG (and wrist) chunks arrived, without waiting;
+  1. read whatever EMG (and wrist) chunks arrived, without waiting; NaN/inf values become 0
+     and values beyond the input limit are clipped (`teleop.guards`), counted and logged;
   2. push the new samples through the model (streaming: constant work per tick; window: the
      published sliding window, newest frames executed) under `torch.inference_mode`;
+     frames that are non-finite or far outside the joint limits are rejected: the pose is held
+     (the watchdog's hold path) and the model restarts from the commanded pose;
   3. optional exponential smoothing across consecutive predictions;
   4. the safety layer (watchdog, joint limits, velocity/acceleration bounds, collisions);
   5. send the command with the hand base pose, then log it and update the panel.
@@ -13,9 +16,10 @@ Buffers are allocated once; the per-tick path only fills them.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -24,7 +28,9 @@ from dexemg_cli.clock import Clock, SystemClock
 from dexemg_cli.devices.base import Chunk, Source
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig
-from dexemg_cli.teleop.outputs import STATE_NAMES, RobotOutput, TeleopLog
+from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
+from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
+from dexemg_cli.teleop.robot_output import RobotOutput
 from dexemg_cli.teleop.safety import (
     ChannelQuality,
     SafetyCounters,
@@ -35,6 +41,7 @@ from dexemg_cli.teleop.safety import (
 from dexemg_cli.teleop.wrist import WristMapper
 
 _STATE_CODE = {WatchdogState(name): i for i, name in enumerate(STATE_NAMES)}
+log = logging.getLogger(__name__)
 
 
 class Predictor(Protocol):
@@ -152,7 +159,13 @@ class TeleopSummary:
             "tick_ms_p50": self.tick_ms_p50, "tick_ms_p99": self.tick_ms_p99,
             "latency_ms_p50": self.latency_ms_p50, "latency_ms_p99": self.latency_ms_p99,
             "clamped": self.counters.clamped, "rate_limited": self.counters.rate_limited,
-            "collisions_rejected": self.counters.collisions_rejected, "states": self.states,
+            "collisions_rejected": self.counters.collisions_rejected,
+            "emg_nonfinite": self.counters.emg_nonfinite,
+            "emg_clipped": self.counters.emg_clipped,
+            "predictions_rejected": self.counters.predictions_rejected,
+            "predictor_resets": self.counters.predictor_resets,
+            "nonfinite_blocked": self.counters.nonfinite_blocked,
+            "states": self.states,
         }
 
 
@@ -201,6 +214,14 @@ class TeleopLoop:
                 f"{' …' if len(unknown) > 4 else ''}; train on this robot's joint targets"
             )
         self._robot_idx = np.array([index[n] for n in model_joint_names], np.intp)
+        full_scale = cfg.signal.full_scale_uV
+        self.emg_guard = EmgGuard(full_scale if full_scale > 0 else cfg.signal.max_input_uV)
+        self.pose_guard = PoseGuard(safety.limiter.lower_rad[self._robot_idx],
+                                    safety.limiter.upper_rad[self._robot_idx],
+                                    cfg.safety.prediction_tolerance_rad)
+        self._warned: set[str] = set()
+        self._tick_nonfinite = 0
+        self._tick_clipped = 0
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
         self._dt_s = self.period_ns / 1e9
         self._status_ns = int(status_interval_s * 1e9)
@@ -257,6 +278,8 @@ class TeleopLoop:
         chunks = self.emg_source.read(0.0)
         n = 0
         newest_ns = -1
+        nonfinite = 0
+        usable = False
         for chunk in chunks:
             if chunk.kind != "emg":
                 continue
@@ -269,18 +292,40 @@ class TeleopLoop:
                 grown = np.zeros((2 * (n + k), self.emg_channels), np.float32)
                 grown[:n] = self._emg_buf[:n]
                 self._emg_buf = grown
-            self._emg_buf[n:n + k] = chunk.values
+            block = self._emg_buf[n:n + k]
+            block[:] = chunk.values
+            bad, ok = self.emg_guard.zero_nonfinite(block)
+            nonfinite += bad
+            usable |= ok
             n += k
             newest_ns = int(chunk.t_ns[-1])
             if self._last_seq is not None and chunk.seq > self._last_seq + 1:
                 self.dropped_chunks += chunk.seq - self._last_seq - 1
             self._last_seq = chunk.seq
-            if self.log is not None:
-                self.log.emg(chunk)
+            if self.log is not None:  # as received, NaN/inf stored as 0 (as `record` does)
+                self.log.emg(replace(chunk, values=block.copy()) if bad else chunk)
+        self._tick_nonfinite = nonfinite
+        self._tick_clipped = 0
+        if nonfinite:
+            self.safety.counters.emg_nonfinite += nonfinite
+            self._warn_once("nonfinite", "EMG contains NaN/inf values: given to the model as 0 "
+                            "and counted (emg_nonfinite in /teleop/stats)")
         if n:
-            self.safety.watchdog.feed(now_ns)
+            clipped = self.emg_guard.clip(self._emg_buf[:n])
+            if clipped:
+                self._tick_clipped = clipped
+                self.safety.counters.emg_clipped += clipped
+                self._warn_once("clipped", f"EMG beyond ±{self.emg_guard.limit_uV:g} µV: "
+                                "clipped and counted (emg_clipped in /teleop/stats)")
+            if not usable:  # nothing but NaN/inf: no data arrived, as for a stall
+                n = 0
             self.monitor.push(self._emg_buf[:n])
         return n, newest_ns
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:  # once per run: the counters carry the rest
+            self._warned.add(key)
+            log.warning(message)
 
     def _read_wrist(self) -> None:
         if self.wrist_source is None:
@@ -308,6 +353,7 @@ class TeleopLoop:
             if self._smoother is not None:
                 self._smoother.reset()
         new_frame = False
+        rejected = False
         update_ns = -1
         if n:
             c0 = time.thread_time_ns()
@@ -318,7 +364,10 @@ class TeleopLoop:
             self._update_series.append(update_ns)
             self.samples += n
             m = len(frames)
-            if m:
+            if m and not self.pose_guard.accepts(frames):
+                rejected = True
+                self._reject_prediction()
+            elif m:
                 self.frames += m
                 new_frame = True
                 if self._smoother is not None:
@@ -328,7 +377,10 @@ class TeleopLoop:
                 else:
                     self._target[self._robot_idx] = frames[m - 1]
                 self._have_target = True
-        state = self.safety.step(self._target if self._have_target else None, now_ns, self._dt_s)
+            if not rejected:
+                self.safety.watchdog.feed(now_ns)
+        state = self.safety.step(self._target if self._have_target else None, now_ns, self._dt_s,
+                                 rejected=rejected)
         self._last_state = state
         self._states[state.value] += 1
         self._read_wrist()
@@ -352,11 +404,25 @@ class TeleopLoop:
                 latency_ns=latency_ns, update_ns=update_ns, tick_ns=tick_ns,
                 stalled_ns=self.safety.watchdog.stalled_ns(now_ns),
                 collision_projected=self.safety.last_collision_changed,
-                missed_ticks=self.missed_ticks,
+                missed_ticks=self.missed_ticks, emg_nonfinite=self._tick_nonfinite,
+                emg_clipped=self._tick_clipped, prediction_rejected=rejected,
             )
         self._recent_tick_t[self.ticks % self._recent] = now_ns
         self.ticks += 1
         return state
+
+    def _reject_prediction(self) -> None:
+        """Refuse this tick's frames: hold (via the safety layer) and restart the model's state
+        from the commanded pose, so a poisoned recurrence cannot keep emitting garbage."""
+        c = self.safety.counters
+        c.predictions_rejected += 1
+        c.predictor_resets += 1
+        self._warn_once("rejected", "the model produced a non-finite or out-of-range pose: "
+                        "holding the pose and restarting the model (predictions_rejected)")
+        self.predictor.reset(self._current_in_model_order())
+        if self._smoother is not None:
+            self._smoother.reset()
+        self._have_target = False  # until a new frame: stay where the command is
 
     def _current_in_model_order(self) -> np.ndarray:
         self._model_order[:] = self.safety.command_rad[self._robot_idx]

@@ -1,45 +1,30 @@
-"""Where commands go: the `RobotOutput` protocol, its LSL / none / sim implementations, and the
-MCAP log of everything sent.
+"""Where commands go: the LSL and none outputs, `open_output` for them, and the MCAP log of
+everything sent. The contract they follow is `teleop.robot_output.RobotOutput`.
 
 A robot driver only needs the LSL outlet: one float32 sample per tick, one channel per joint,
 channel labels = joint names (radians), plus a second `MoCap` outlet with the hand base pose
-when a wrist tracker is used.
+when a wrist tracker is used (channels `PositionX/Y/Z` m, `OrientationA–D` = w, x, y, z, the
+convention the LSL wrist source reads).
 """
 
 from __future__ import annotations
 
-import importlib
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from dexemg_cli.devices.base import Chunk
+from dexemg_cli.devices.lsl import MOCAP_CHANNELS, pose_to_mocap
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import matrix_to_quat_xyzw
+from dexemg_cli.teleop.robot_output import RobotOutput, check_command
 
 LSL_JOINT_STREAM_TYPE = "JointTargets"
 LSL_POSE_STREAM_TYPE = "MoCap"
-POSE_CHANNELS = ("PositionX", "PositionY", "PositionZ",
-                 "OrientationA", "OrientationB", "OrientationC", "OrientationD")
-
-
-class RobotOutput(Protocol):
-    """Anything that accepts one command per control tick."""
-
-    def send(
-        self,
-        t_ns: int,
-        joint_names: Sequence[str],
-        positions_rad: np.ndarray,
-        T_world_hand: np.ndarray | None,
-    ) -> None:
-        """positions_rad (J,) in the order of joint_names; T_world_hand (4, 4) or None."""
-        ...
-
-    def close(self) -> None: ...
+POSE_CHANNELS = MOCAP_CHANNELS
 
 
 class NoneOutput:
@@ -47,7 +32,7 @@ class NoneOutput:
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
-        return None
+        check_command(joint_names, positions_rad, T_world_hand)
 
     def close(self) -> None:
         return None
@@ -98,12 +83,15 @@ class LslOutput:
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
+        check_command(joint_names, positions_rad, T_world_hand)
+        if tuple(joint_names) != self.joint_names:
+            raise DexemgError("LSL output: the command's joint names differ from the outlet's")
         stamp = t_ns / 1e9 + self._offset_s
         self._sample[:] = positions_rad
         self._joints.push_sample(self._sample, stamp)
         if T_world_hand is not None:
-            self._pose_sample[:3] = T_world_hand[:3, 3]
-            self._pose_sample[3:] = matrix_to_quat_xyzw(T_world_hand[:3, :3])
+            self._pose_sample[:] = pose_to_mocap(T_world_hand[:3, 3],
+                                                 matrix_to_quat_xyzw(T_world_hand[:3, :3]))
             self._pose.push_sample(self._pose_sample, stamp)
 
     def close(self) -> None:
@@ -112,28 +100,21 @@ class LslOutput:
         self._pose = None  # type: ignore[assignment]
 
 
-def open_sim_output(view: bool = False, realtime: bool = True) -> RobotOutput:
-    """The MuJoCo scene of `dexemg sim` as a robot output."""
-    try:
-        module = importlib.import_module("dexemg_cli.sim.robot")
-    except ModuleNotFoundError as exc:
-        raise DexemgError(
-            f"the sim output needs the MuJoCo scene (dexemg_cli.sim.robot: {exc}); "
-            "use --robot lsl or --robot none"
-        ) from exc
-    return module.SimRobot(scene="default", realtime=realtime, view=view)
-
-
 def open_output(kind: str, joint_names: Sequence[str], rate_hz: float, view: bool = False,
-                realtime: bool = True, view_port: int = 8080) -> RobotOutput:
-    """`sim`, `lsl` or `none` → an output; view=True also mirrors it on a viser page."""
+                view_port: int = 8080) -> RobotOutput:
+    """`lsl` or `none` → an output; view=True also mirrors it on a viser page.
+
+    The simulator's output is not opened here: `dexemg_cli.sim.robot.SimRobot` provides it and
+    the command layer passes it in (teleop does not depend on the simulator).
+    """
     output: RobotOutput
     if kind == "none":
         output = NoneOutput()
     elif kind == "lsl":
         output = LslOutput(joint_names, rate_hz)
     elif kind == "sim":
-        output = open_sim_output(view=False, realtime=realtime)
+        raise DexemgError("the sim output is provided by the simulator; open it with "
+                          "dexemg_cli.sim.robot.SimRobot and pass it to the loop")
     else:
         raise DexemgError(f"unknown robot output {kind!r}; choose sim, lsl or none")
     if not view:
@@ -152,6 +133,7 @@ STATS_DTYPE = np.dtype([
     ("tick", np.int64), ("state", np.int8), ("samples", np.int32), ("frames_total", np.int64),
     ("latency_ns", np.int64), ("update_ns", np.int64), ("tick_ns", np.int64),
     ("stalled_ns", np.int64), ("collision_projected", np.bool_), ("missed_ticks", np.int64),
+    ("emg_nonfinite", np.int32), ("emg_clipped", np.int32), ("prediction_rejected", np.bool_),
 ])
 
 
@@ -167,6 +149,8 @@ def _stats_payload(row: np.void) -> dict[str, Any]:
         "tick_ms": _ms(int(row["tick_ns"])), "stalled_ms": _ms(int(row["stalled_ns"])),
         "collision_projected": bool(row["collision_projected"]),
         "missed_ticks": int(row["missed_ticks"]),
+        "emg_nonfinite": int(row["emg_nonfinite"]), "emg_clipped": int(row["emg_clipped"]),
+        "prediction_rejected": bool(row["prediction_rejected"]),
     }
 
 

@@ -2,11 +2,12 @@
 
 The CLI calls `build_loop` / `run_teleop`; the simulator's benchmark and tests call the same
 functions with a simulated clock, so there is exactly one way the pieces are put together.
+Outputs other than `lsl` and `none` (the simulator's) come in as an `OutputFactory` from the
+caller: teleop does not depend on the packages that provide them.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,8 @@ from dexemg_cli.devices.registry import open_source
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig, load_config
 from dexemg_cli.teleop.loop import TeleopLoop, TeleopStatus, TeleopSummary
-from dexemg_cli.teleop.outputs import RobotOutput, TeleopLog, open_output
+from dexemg_cli.teleop.outputs import TeleopLog, open_output
+from dexemg_cli.teleop.robot_output import OutputFactory, RobotOutput
 from dexemg_cli.teleop.safety import Projector, SafetyLayer
 
 
@@ -31,7 +33,8 @@ class TeleopOptions:
     model: Path
     emg: str
     wrist: str | None = None
-    robot: str = "none"  # sim | lsl | none
+    robot: str = "none"  # sim | lsl | none (sim: the caller passes the simulator's output)
+    hand: str = "wave22"  # the robot hand model (joint order, limits, collision geometry)
     log: Path | None = None
     force: bool = False
     duration_s: float | None = None
@@ -41,33 +44,32 @@ class TeleopOptions:
     config: TeleopConfig = field(default_factory=TeleopConfig)
 
 
-def robot_side(joint_names: tuple[str, ...]) -> str:
+def robot_side(joint_names: tuple[str, ...], hand: str = "wave22") -> str:
     """The hand side a checkpoint's joint names belong to (`right_…` / `left_…`)."""
     sides = {n.split("_", 1)[0] for n in joint_names}
     if sides == {"right"} or sides == {"left"}:
         return sides.pop()
     raise DexemgError(
-        "the checkpoint's joints are not wave22 robot joints (e.g. "
+        f"the checkpoint's joints are not {hand} robot joints (e.g. "
         f"{joint_names[0]!r}); teleop needs a model trained on robot joint targets"
     )
 
 
-def open_projector(side: str) -> Projector | None:
-    """The retarget QP's self-collision projection, or None if this install lacks it."""
-    try:
-        module = importlib.import_module("dexemg_cli.retarget.safety")
-    except ModuleNotFoundError:
-        return None
-    return module.SafetyProjector(robot="wave22", side=side)
+def open_projector(side: str, hand: str = "wave22") -> Projector:
+    """The self-collision projection of `hand` (the safety layer's last stage)."""
+    from dexemg_cli.teleop.projector import SafetyProjector
+
+    return SafetyProjector(robot=hand, side=side)
 
 
-def build_safety(ckpt: Any, cfg: TeleopConfig, side: str,
-                 projector: Projector | None) -> SafetyLayer:
-    """The safety layer in wave22 controller order, resting at the checkpoint's rest pose."""
-    from dexemg_cli.hands import wave22
+def build_safety(ckpt: Any, cfg: TeleopConfig, side: str, projector: Projector | None,
+                 hand: str = "wave22") -> SafetyLayer:
+    """The safety layer in the hand's controller order, resting at the checkpoint's rest pose."""
+    from dexemg_cli.hands.robot import load_robot
 
-    names = wave22.joint_names(side)
-    lower, upper = wave22.joint_limits(side)
+    robot = load_robot(hand, side)
+    names = robot.joint_names
+    lower, upper = robot.lower_rad, robot.upper_rad
     rest = np.clip(np.zeros(len(names)), lower, upper)
     index = {n: i for i, n in enumerate(names)}
     for name, value in zip(ckpt.joint_names, np.asarray(ckpt.rest_pose_rad), strict=True):
@@ -88,8 +90,13 @@ def build_loop(
     output: RobotOutput | None = None,
     on_status: Callable[[TeleopStatus], None] | None = None,
     source_options: dict[str, Any] | None = None,
+    open_robot: OutputFactory | None = None,
 ) -> TeleopLoop:
-    """Open everything a run needs; errors are DexemgErrors naming the bad option."""
+    """Open everything a run needs; errors are DexemgErrors naming the bad option.
+
+    output: an open output to use; else `open_robot(joint_names, rate_hz)` opens one; else
+    `opts.robot` (lsl or none) does.
+    """
     from dexemg_cli.model import load_checkpoint
 
     cfg = opts.config
@@ -100,15 +107,17 @@ def build_loop(
         from dexemg_cli.teleop.export import load_window_export
 
         ckpt, exported = load_window_export(Path(opts.model), ckpt)
-    side = robot_side(ckpt.joint_names)
-    projector = open_projector(side) if cfg.safety.collision_check else None
-    safety = build_safety(ckpt, cfg, side, projector)
+    side = robot_side(ckpt.joint_names, opts.hand)
+    projector = open_projector(side, opts.hand) if cfg.safety.collision_check else None
+    safety = build_safety(ckpt, cfg, side, projector, opts.hand)
     src_opts = {"clock": clock, **(source_options or {})}
     emg_source = open_source(opts.emg, "emg", **src_opts)
     wrist_source = open_source(opts.wrist, "wrist", **src_opts) if opts.wrist else None
-    if output is None:
+    if output is None and open_robot is not None:
+        output = open_robot(safety.joint_names, cfg.loop.rate_hz)
+    elif output is None:
         output = open_output(opts.robot, safety.joint_names, cfg.loop.rate_hz, view=opts.view,
-                             realtime=isinstance(clock, SystemClock), view_port=opts.view_port)
+                             view_port=opts.view_port)
     log = None
     if opts.log is not None:
         metadata = {
@@ -153,9 +162,10 @@ def run_teleop(
     on_status: Callable[[TeleopStatus], None] | None = None,
     stop: Callable[[], bool] | None = None,
     on_loop: Callable[[TeleopLoop], None] | None = None,
+    open_robot: OutputFactory | None = None,
 ) -> TeleopSummary:
     """Build, run for `opts.duration_s` (or until a replay ends / `stop()`), close the output."""
-    loop = build_loop(opts, clock=clock, on_status=on_status)
+    loop = build_loop(opts, clock=clock, on_status=on_status, open_robot=open_robot)
     if on_loop is not None:
         on_loop(loop)
     try:

@@ -3,8 +3,10 @@
 Order per tick: the watchdog picks the target (model, held pose, or rest); the target is
 clamped to the joint limits; the motion limiter moves toward it within per-joint velocity and
 acceleration bounds (braking early enough to stop at the target); the result is projected out
-of self-collision by the retarget QP. A command that leaves this layer is always within limits
-and never in collision. Signal checks run beside it and only warn.
+of self-collision (`teleop.projector`). A command that leaves this layer is always finite,
+within limits and never in collision: a rejected or non-finite model target takes the hold
+path the watchdog uses for a stall, and a stage whose output is not finite is undone (the
+previous command is kept). Signal checks run beside it and only warn.
 """
 
 from __future__ import annotations
@@ -158,7 +160,7 @@ class MotionLimiter:
 
 
 class Projector(Protocol):
-    """`dexemg_cli.retarget.safety.SafetyProjector`'s interface."""
+    """`dexemg_cli.teleop.projector.SafetyProjector`'s interface."""
 
     def project(self, q_target_rad: np.ndarray,
                 q_prev_rad: np.ndarray) -> tuple[np.ndarray, bool]: ...
@@ -171,6 +173,11 @@ class SafetyCounters:
     clamped: int = 0  # ticks where the target lay outside the joint limits
     rate_limited: int = 0  # ticks where the velocity/acceleration bound changed the command
     collisions_rejected: int = 0  # ticks where the collision projection moved the command
+    emg_nonfinite: int = 0  # EMG values that arrived NaN/inf (given to the model as 0)
+    emg_clipped: int = 0  # EMG values beyond the input limit (clipped to it)
+    predictions_rejected: int = 0  # ticks whose model frames were non-finite / out of range
+    predictor_resets: int = 0  # model state restarts after a rejection
+    nonfinite_blocked: int = 0  # safety stages whose non-finite output was undone (expect 0)
 
 
 class SafetyLayer:
@@ -218,13 +225,23 @@ class SafetyLayer:
     def command_rad(self) -> np.ndarray:
         return self.limiter.q_rad
 
-    def step(self, model_target_rad: np.ndarray | None, now_ns: int, dt_s: float) -> WatchdogState:
+    def step(self, model_target_rad: np.ndarray | None, now_ns: int, dt_s: float,
+             rejected: bool = False) -> WatchdogState:
         """One tick: choose the target from the watchdog state, bound it, project it.
 
         model_target_rad: (J,) the model's newest pose in robot order, or None if none yet.
-        Returns the watchdog state used; the command is `command_rad`.
+        rejected: the model's output this tick was refused; hold the pose as for a stall
+        (a non-finite target counts as rejected too). Returns the watchdog state used; the
+        command is `command_rad`.
         """
+        if not (np.isfinite(dt_s) and dt_s > 0):
+            raise DexemgError(f"safety layer: the tick period must be positive, got {dt_s}")
         state = self.watchdog.state(now_ns)
+        if model_target_rad is not None and not np.all(np.isfinite(model_target_rad)):
+            self.counters.nonfinite_blocked += 1
+            model_target_rad, rejected = None, True
+        if rejected and state == WatchdogState.OK:
+            state = WatchdogState.HOLD
         if state == WatchdogState.HOLD and self._state != WatchdogState.HOLD:
             self._hold_rad[:] = self.limiter.q_rad  # freeze the pose at stall onset
         self._state = state
@@ -247,6 +264,10 @@ class SafetyLayer:
             self.counters.clamped += 1
         self._prev_rad[:] = lim.q_rad
         q = lim.step(self._target, dt_s, scale)
+        if not np.all(np.isfinite(q)):  # unreachable with finite targets; never send it
+            self.counters.nonfinite_blocked += 1
+            lim.reset(self._prev_rad)
+            q = lim.q_rad
         np.subtract(q, clipped, out=scratch)
         np.abs(scratch, out=scratch)
         if scratch.max() > 1e-12:
@@ -255,6 +276,9 @@ class SafetyLayer:
         if self._projector is not None:
             self._proposed[:] = q
             q_safe, changed = self._projector.project(self._proposed, self._prev_rad)
+            if changed and not np.all(np.isfinite(q_safe)):
+                self.counters.nonfinite_blocked += 1
+                q_safe = self._prev_rad  # collision-free: it was the last command
             if changed:
                 np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
                 lim.override(self._proposed, dt_s)

@@ -1,9 +1,10 @@
 """`dexemg teleop --view`: the robot output wrapped so every command also reaches a viser page.
 
 With `--robot sim` the page mirrors the simulated scene (the physics the SimRobot already
-steps); with `--robot lsl|none` it shows the kinematic wave22 hand from its MJCF, posed by the
-commanded joints (mj_kinematics, run only when the page is due for a frame). Both add a plot of
-a few commanded joints. Per tick the hot loop pays one ring-buffer write; poses are computed and
+steps; the command layer passes its MuJoCo model and data as `mirror`); with
+`--robot lsl|none` it shows the kinematic wave22 hand from its MJCF, posed by the commanded
+joints (mj_kinematics, run only when the page is due for a frame). Both add a plot of a few
+commanded joints. Per tick the hot loop pays one ring-buffer write; poses are computed and
 sent at most 30 times a second.
 """
 
@@ -15,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.teleop.outputs import RobotOutput
+from dexemg_cli.teleop.robot_output import RobotOutput, check_command
 
 
 class KinematicHand:
@@ -45,10 +46,14 @@ class KinematicHand:
 
 
 class ViewedOutput:
-    """A RobotOutput that forwards to `inner` and mirrors each command on a viser page."""
+    """A RobotOutput that forwards to `inner` and mirrors each command on a viser page.
+
+    mirror: (MjModel, MjData) of a scene `inner` already steps (the simulator's); without it
+    the page poses the kinematic hand from the commanded joints.
+    """
 
     def __init__(self, inner: RobotOutput, joint_names: Sequence[str], rate_hz: float,
-                 port: int = 8080) -> None:
+                 port: int = 8080, mirror: tuple[Any, Any] | None = None) -> None:
         from dexemg_cli.viewer import JointPlot, SceneView, open_server, server_url, stop_server
 
         self.inner = inner
@@ -56,10 +61,9 @@ class ViewedOutput:
         self._stop_server = stop_server
         self.server = open_server(port)
         try:
-            scene = getattr(inner, "scene", None)  # a SimRobot: show its physics
-            if scene is not None:
+            if mirror is not None:
                 self.hand: KinematicHand | None = None
-                model, data = scene.model, scene.data
+                model, data = mirror
             else:
                 side = self.joint_names[0].split("_", 1)[0]
                 self.hand = KinematicHand(self.joint_names, side)
@@ -75,6 +79,7 @@ class ViewedOutput:
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
+        check_command(joint_names, positions_rad, T_world_hand)
         self.inner.send(t_ns, joint_names, positions_rad, T_world_hand)
         if self._t0_ns is None:
             self._t0_ns = int(t_ns)
@@ -89,7 +94,3 @@ class ViewedOutput:
             self.inner.close()
         finally:
             self._stop_server(self.server)
-
-    def __getattr__(self, name: str) -> Any:
-        # Attributes of the wrapped output (a SimRobot's scene, joint_positions, ...).
-        return getattr(self.__dict__["inner"], name)

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from dexemg_cli.hands import wave22
-from dexemg_cli.retarget.safety import SafetyProjector
+from dexemg_cli.teleop.projector import SafetyProjector
 
 
 @pytest.fixture(scope="module")

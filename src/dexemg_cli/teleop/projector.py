@@ -1,0 +1,113 @@
+"""Collision-free projection of a joint command: the teleop safety layer's last stage.
+
+The teleop loop gets joint angles from a model, not keypoints, so its question is "is this
+pose in self-collision, and if so, what is the nearest pose that is not?". The answer uses the
+retarget kinematics and collision model: the exact coal check, then a few QPs on Δq that
+minimise the distance to the commanded pose under joint limits, a trust region and
+linearised clearance rows (each with a heavily weighted slack, so the QP is always feasible).
+A QP that fails or a pose still in collision falls back to the previous, collision-free pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import qpsolvers
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.robot import load_robot
+from dexemg_cli.retarget.collision import CollisionModel
+from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, TrustRegion
+from dexemg_cli.retarget.kinematics import Kinematics
+
+_SLACK_WEIGHT = 1e6  # per mm² of clearance given up; the QP stays feasible when rows conflict
+
+
+def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
+             lb_c: np.ndarray) -> np.ndarray | None:
+    """argmin ‖Δq + g‖² + w‖s‖²  s.t. lo ≤ Δq ≤ hi, A_c Δq + s ≥ lb_c, s ≥ 0; None on failure.
+
+    g = q − q_target; A_c (k, n) in mm/rad and lb_c (k,) in mm are the active clearance rows.
+    DAQP (dual active set, dense) solves this 22 + k variable problem exactly in ~0.1 ms; OSQP
+    needed a fresh setup per call here and sometimes stopped at its iteration limit.
+    """
+    n, k = len(g), len(lb_c)
+    P = np.diag(np.concatenate([np.full(n, 2.0), np.full(k, 2.0 * _SLACK_WEIGHT)]))
+    q = np.concatenate([2.0 * g, np.zeros(k)])
+    G = np.hstack([-A_c, -np.eye(k)]) if k else None
+    h = -lb_c if k else None
+    problem = qpsolvers.Problem(P, q, G, h, lb=np.concatenate([lo, np.zeros(k)]),
+                                ub=np.concatenate([hi, np.full(k, np.inf)]))
+    solution = qpsolvers.solve_problem(problem, solver="daqp")
+    if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x[:n])):
+        return None
+    return np.asarray(solution.x[:n])
+
+
+class SafetyProjector:
+    """`project(q_target, q_prev) -> (q_safe, changed)`; joints in the robot's joint order.
+
+    robot: a hand name `load_robot` knows (the teleop CLI passes the checkpoint's hand).
+    """
+
+    def __init__(self, robot: str = "wave22", side: str = "right", margin_m: float = 0.001,
+                 iterations: int = 8, activation_m: float = 0.012, max_pairs: int = 16) -> None:
+        self.robot = load_robot(robot, side)
+        self.kin = Kinematics(self.robot)
+        self.collision = CollisionModel(self.robot)
+        self.rows = CollisionConstraint(self.collision, margin_m, activation_m, max_pairs)
+        model = self.robot.model
+        self.limits = JointLimits(model.lowerPositionLimit.copy(), model.upperPositionLimit.copy())
+        self.trust = TrustRegion(0.3)
+        self.iterations = iterations
+        self.projections = 0  # commands that needed the QP
+        self.fallbacks = 0  # ... of which the QP could not clear: the previous pose was kept
+        self.qp_failures = 0  # QP solves that reported no solution
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.robot.joint_names
+
+    def distance_m(self, q_rad: np.ndarray) -> float:
+        """Exact minimum distance over the checked pairs (inf when every pair clears 0 m)."""
+        return self._distance(self.robot.to_pin(np.asarray(q_rad, float)))
+
+    def _distance(self, q_pin: np.ndarray) -> float:
+        self.kin.update(q_pin)
+        d, _ = self.collision.exact_min_distance(self.kin)
+        return d
+
+    def project(self, q_target_rad: np.ndarray, q_prev_rad: np.ndarray) -> tuple[np.ndarray, bool]:
+        """A collision-free, within-limits pose near `q_target_rad`, and whether it differs.
+
+        Falls back to `q_prev_rad` (clipped) when the projection cannot clear the collision;
+        a non-finite input is a caller bug the safety layer never makes, so it raises.
+        """
+        target = np.asarray(q_target_rad, float)
+        if not np.all(np.isfinite(target)):
+            raise DexemgError("collision projection got a non-finite joint command")
+        lo, hi = self.robot.lower_rad, self.robot.upper_rad
+        clipped = np.clip(target, lo, hi)
+        changed = bool(np.any(clipped != target))
+        q_t = self.robot.to_pin(clipped)
+        if self._distance(q_t) >= 0:
+            return clipped, changed
+        self.projections += 1
+        q = q_t.copy()
+        for _ in range(self.iterations):
+            self.kin.update(q)
+            lo_b, hi_b = self.limits.bounds(q)
+            tr = self.trust.bounds(q)
+            lo_b, hi_b = np.maximum(lo_b, tr[0]), np.minimum(hi_b, tr[1])
+            A_c, lb_c, n = self.rows.rows(self.kin)
+            dq = _step_qp(q - q_t, lo_b, hi_b, A_c[:n], lb_c[:n])
+            if dq is None:
+                self.qp_failures += 1
+                break
+            q = np.clip(q + np.clip(dq, lo_b, hi_b), self.limits.lower, self.limits.upper)
+            if n == 0 or np.max(np.abs(dq)) < 1e-4:
+                break
+        if self._distance(q) >= 0:
+            return self.robot.from_pin(q), True
+        self.fallbacks += 1
+        prev = np.clip(np.asarray(q_prev_rad, float), lo, hi)
+        return prev, True
