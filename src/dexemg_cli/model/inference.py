@@ -76,7 +76,7 @@ def _window_batch(module: EMG2Pose, x: np.ndarray, frame_starts: list[int], n_fr
     return out.transpose(1, 2).numpy()
 
 
-def _context_for(module: EMG2Pose, frame_start: int) -> int:
+def context_samples_for(module: EMG2Pose, frame_start: int) -> int:
     """History to feed before `frame_start`: the configured context rounded out to the feature
     grid, or, near the array start, everything since sample 0 plus one feature stride of zero
     samples, which is exactly what a stream from reset has seen (its priming)."""
@@ -127,12 +127,12 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
         raise DexemgError(f"hop_frames must be a multiple of {r} between {r} and {tw}")
     result = np.empty((m, cfg.joints))
     if m <= tw:
-        result[:] = _window_batch(module, x, [0], m, _context_for(module, 0))[0]
+        result[:] = _window_batch(module, x, [0], m, context_samples_for(module, 0))[0]
         return t_idx, result
     ends = list(range(tw, m + 1, hop))
     by_context: dict[int, list[int]] = {}
     for e in ends:
-        by_context.setdefault(_context_for(module, e - tw), []).append(e)
+        by_context.setdefault(context_samples_for(module, e - tw), []).append(e)
     for ctx, group in by_context.items():
         for i in range(0, len(group), batch_size):
             chunk_ends = group[i: i + batch_size]
@@ -142,7 +142,7 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
                 result[e - keep: e] = o[tw - keep:]
     if ends[-1] < m:  # the window that would end at ends[-1] + hop, cut at the array end
         f0 = ends[-1] + hop - tw
-        o = _window_batch(module, x, [f0], m - f0, _context_for(module, f0))[0]
+        o = _window_batch(module, x, [f0], m - f0, context_samples_for(module, f0))[0]
         result[ends[-1]: m] = o[ends[-1] - f0:]
     return t_idx, result
 
@@ -238,7 +238,7 @@ class WindowPredictor:
         while self._frames < last:
             e = min(last, self._frames + tw)
             f0 = max(0, e - tw)
-            ctx = _context_for(module, f0)
+            ctx = context_samples_for(module, f0)
             a = f0 * self._p - ctx
             length = ctx + (e - f0) * self._p
             lo = a - buf_start

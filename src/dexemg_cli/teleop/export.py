@@ -40,14 +40,14 @@ def export_path(checkpoint: Path) -> Path:
 
 def _phases(module: nn.Module) -> list[tuple[int, int]]:
     """(context_samples, input length) of every steady-state window WindowPredictor runs."""
-    from dexemg_cli.model.inference import _context_for
+    from dexemg_cli.model.inference import context_samples_for
 
     cfg = module.config
     tw, p = cfg.window_frames, cfg.samples_per_frame
     start = tw + 4 * cfg.frames_per_feature  # far enough that history is never padded
     out = []
     for f0 in range(start, start + cfg.frames_per_feature):
-        ctx = _context_for(module, f0)
+        ctx = context_samples_for(module, f0)
         out.append((ctx, ctx + tw * p))
     return out
 

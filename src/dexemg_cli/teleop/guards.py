@@ -26,9 +26,9 @@ class EmgGuard:
         """samples_uV (n, C) in place: NaN/inf → 0. Returns (values replaced, usable), usable
         meaning at least one sample row arrived entirely finite (data, not a dead link)."""
         x = samples_uV
-        if len(x) == 0 or np.isfinite(np.sum(x, dtype=np.float64)):  # fast path: all finite
-            return 0, True
         bad = ~np.isfinite(x)
+        if not bad.any():
+            return 0, True
         count = int(bad.sum())
         usable = bool((~bad.any(axis=1)).any())
         x[bad] = 0.0

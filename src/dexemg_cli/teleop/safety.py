@@ -180,8 +180,20 @@ class SafetyCounters:
     nonfinite_blocked: int = 0  # safety stages whose non-finite output was undone (expect 0)
 
 
+# The collision projection may move a joint at most this many velocity bounds' worth of travel
+# from the previous command in one tick; a projection that needs more keeps the previous pose.
+PROJECTION_STEP_FACTOR = 2.0
+
+
 class SafetyLayer:
-    """Watchdog + limits + motion bounds + collision projection, in the robot's joint order."""
+    """Watchdog + limits + motion bounds + collision projection, in the robot's joint order.
+
+    The velocity/acceleration bounds hold on every tick the projection leaves alone and the
+    tick after it. On a tick the projection moves the command (`last_collision_changed`) the
+    step from the previous command is at most PROJECTION_STEP_FACTOR·v_max·dt per joint, so
+    |q̇| ≤ 2·v_max; with the limiter capping the velocity again on the next tick, |Δq̇| per tick
+    stays within 4·v_max on those two ticks.
+    """
 
     def __init__(
         self,
@@ -203,6 +215,8 @@ class SafetyLayer:
         if projector is not None:  # the hand must be able to rest without touching itself
             self.rest_rad, _ = projector.project(self.rest_rad.copy(), self.rest_rad.copy())
             self.rest_rad = np.clip(np.asarray(self.rest_rad, np.float64), lower, upper)
+        if not np.all(np.isfinite(self.rest_rad)):
+            raise DexemgError("the rest pose is not finite; check the checkpoint's rest pose")
         v_max = _per_joint(self.joint_names, safety.max_velocity_rad_s,
                            safety.velocity_overrides_rad_s)
         a_max = _per_joint(self.joint_names, safety.max_acceleration_rad_s2,
@@ -217,6 +231,7 @@ class SafetyLayer:
         self._clipped = np.empty_like(self.rest_rad)
         self._scratch = np.empty_like(self.rest_rad)
         self._proposed = np.empty_like(self.rest_rad)
+        self._step_cap = np.empty_like(self.rest_rad)
         self._state = WatchdogState.WAITING
         self.counters = SafetyCounters()
         self.last_collision_changed = False
@@ -281,6 +296,10 @@ class SafetyLayer:
                 q_safe = self._prev_rad  # collision-free: it was the last command
             if changed:
                 np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
+                np.multiply(lim.v_max, PROJECTION_STEP_FACTOR * dt_s, out=self._step_cap)
+                np.subtract(self._proposed, self._prev_rad, out=scratch)
+                if np.any(np.abs(scratch) > self._step_cap):
+                    self._proposed[:] = self._prev_rad  # too far in one tick: keep the pose
                 lim.override(self._proposed, dt_s)
                 self.counters.collisions_rejected += 1
                 self.last_collision_changed = True
