@@ -111,3 +111,43 @@ def test_sim_output_tracks_the_commands_in_mujoco(tmp_path):
     err = max(abs(measured[n] - q) for n, q in zip(NAMES, loop.safety.command_rad, strict=True))
     assert err < 0.02  # the position servos hold the commanded pose
     out.close()
+
+
+def test_hand_pose_round_trips_through_a_real_lsl_outlet_and_the_lsl_wrist_source():
+    """The teleop pose outlet and the LSL wrist source share one quaternion convention: a pose
+    sent is the pose read back (through liblsl on loopback), not one rotated by a swapped w."""
+    from scipy.spatial.transform import Rotation
+
+    from dexemg_cli.devices.lsl import LslSource, mocap_to_pose, pose_to_mocap
+
+    rng = np.random.default_rng(1)
+    quats = Rotation.random(5, random_state=2).as_quat()  # x, y, z, w
+    quats[quats[:, 3] < 0] *= -1
+    positions = rng.uniform(-0.5, 0.5, (5, 3))
+    p, q = mocap_to_pose(pose_to_mocap(positions, quats))  # the pair are inverses
+    np.testing.assert_array_equal(p, positions)
+    np.testing.assert_array_equal(q, quats)
+    np.testing.assert_array_equal(pose_to_mocap(positions, quats)[:, 3], quats[:, 3])  # A = w
+
+    out = LslOutput(NAMES, rate_hz=50.0, source_id=f"dexemg-pose-{time.time_ns()}")
+    src = LslSource("wrist", f"source_id={out.source_id}-pose", resolve_timeout_s=5.0)
+    src.start()
+    try:
+        time.sleep(0.2)  # let the inlet's data connection settle before pushing
+        t0 = time.time_ns()
+        for i, (pos, quat) in enumerate(zip(positions, quats, strict=True)):
+            T = np.eye(4)
+            T[:3, :3] = Rotation.from_quat(quat).as_matrix()
+            T[:3, 3] = pos
+            out.send(t0 + i * 20_000_000, NAMES, np.zeros(22), T)
+        values = []
+        deadline = time.time() + 5.0
+        while len(values) < 5 and time.time() < deadline:
+            values += [c.values for c in src.read(0.5)]
+        got = np.concatenate(values)
+    finally:
+        src.stop()
+        out.close()
+    assert got.shape == (5, 7)
+    np.testing.assert_allclose(got[:, :3], positions, atol=1e-6)  # float32 on the wire
+    np.testing.assert_allclose(got[:, 3:], quats, atol=1e-6)
