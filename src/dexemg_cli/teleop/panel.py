@@ -48,6 +48,10 @@ def render_status(status: TeleopStatus, rate_hz: float, title: str = "dexemg tel
     c = status.counters
     loop.add_row("safety", f"clamped {c.clamped}  rate-limited {c.rate_limited}  "
                            f"collisions rejected {c.collisions_rejected}")
+    if c.emg_nonfinite or c.emg_clipped or c.predictions_rejected:
+        loop.add_row("bad input", Text(
+            f"EMG NaN/inf zeroed {c.emg_nonfinite}  clipped {c.emg_clipped}  "
+            f"poses rejected {c.predictions_rejected}", style="yellow"))
     if status.wrist_seen:
         loop.add_row("wrist", "calibrated" if status.wrist_calibrated else
                      "absolute (press c to calibrate)")
