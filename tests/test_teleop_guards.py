@@ -126,3 +126,59 @@ def test_outputs_refuse_nonfinite_commands_whoever_calls(bad):
         check_command(NAMES, np.zeros(len(NAMES)), pose)
     with pytest.raises(DexemgError, match="shape"):
         check_command(NAMES, np.zeros(3), None)
+
+
+class _LostTracking:
+    """Wraps the wrist replay: from 0.5 s on, every pose arrives as NaN / a zero quaternion."""
+
+    def __init__(self, inner, clock) -> None:
+        self.inner, self.clock = inner, clock
+        self.kind, self.name = inner.kind, "lost-tracking"
+
+    def start(self):
+        self.inner.start()
+        self.t0 = self.clock.now_ns()
+
+    def read(self, timeout_s):
+        from dataclasses import replace
+
+        chunks = self.inner.read(timeout_s)
+        if self.clock.now_ns() - self.t0 < 500_000_000:
+            return chunks
+        out = []
+        for i, c in enumerate(chunks):
+            v = np.array(c.values)
+            v[:, :3] = np.nan if i % 2 else 0.0
+            v[:, 3:] = 0.0
+            out.append(replace(c, values=v))
+        return out
+
+    def stop(self):
+        self.inner.stop()
+
+
+def test_invalid_wrist_poses_keep_the_last_base_pose(tmp_path):
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.teleop.config import load_config
+    from dexemg_cli.teleop.runner import TeleopOptions, build_loop
+    from tests.teleop_support import write_checkpoint, write_session
+
+    session = write_session(tmp_path / "s.mcap", duration_s=1.5)
+    opts = TeleopOptions(model=write_checkpoint(tmp_path / "m.pt"), emg=f"replay:{session}",
+                         wrist=f"replay:{session}",
+                         config=load_config(safety__collision_check=False))
+    clock = SimulatedClock()
+    poses = []
+
+    class Out(NoneOutput):
+        def send(self, t_ns, joint_names, positions_rad, T_world_hand):
+            super().send(t_ns, joint_names, positions_rad, T_world_hand)
+            poses.append(None if T_world_hand is None else np.array(T_world_hand))
+
+    loop = build_loop(opts, clock=clock, output=Out())
+    loop.wrist_source = _LostTracking(loop.wrist_source, clock)
+    summary = loop.run()
+    assert summary.ticks > 60 and summary.counters.wrist_rejected > 20
+    late = [p for p in poses[40:] if p is not None]
+    assert late and all(np.array_equal(p, late[0]) for p in late)  # held, finite
+    assert np.all(np.isfinite(late[0]))

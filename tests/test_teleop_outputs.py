@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pylsl
@@ -151,3 +152,57 @@ def test_hand_pose_round_trips_through_a_real_lsl_outlet_and_the_lsl_wrist_sourc
     assert got.shape == (5, 7)
     np.testing.assert_allclose(got[:, :3], positions, atol=1e-6)  # float32 on the wire
     np.testing.assert_allclose(got[:, 3:], quats, atol=1e-6)
+
+
+def test_hostile_lsl_emg_never_puts_a_nan_on_the_lsl_joint_stream():
+    """Real LSL both ways on loopback, real time: EMG from an outlet carrying 1e30 µV noise and
+    a NaN burst drives the loop (shipped model), and a subscriber of the joint-target outlet
+    receives only finite commands, one per tick; the run ends normally."""
+    import threading
+    import uuid
+
+    from dexemg_cli.clock import SystemClock
+    from dexemg_cli.session import Session as _Session
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    _, emg = _Session(sample / "sample_session.mcap").emg()
+    emg = emg[:2000].astype(np.float32).copy()  # 4 s
+    emg[500:1000] = np.random.default_rng(0).uniform(-1e30, 1e30, (500, 8))  # 1 s of noise
+    emg[1200:1300, ::2] = np.nan  # 0.2 s with half the channels NaN
+    tag = uuid.uuid4().hex
+    info = pylsl.StreamInfo("HostileEMG", "EMG", 8, 500, "float32", f"emg-{tag}")
+    outlet = pylsl.StreamOutlet(info, chunk_size=10)
+    out = LslOutput(NAMES, rate_hz=50.0, source_id=f"joints-{tag}")
+    inlet = _resolve(out.source_id)
+    opts = TeleopOptions(model=sample / "emg2pose-synthetic.pt", emg=f"lsl:source_id=emg-{tag}")
+    loop = build_loop(opts, clock=SystemClock(), output=out)
+    stop = threading.Event()
+
+    def push() -> None:
+        t0, n = time.monotonic(), 0
+        while not stop.is_set() and n < len(emg):
+            due = min(len(emg), int((time.monotonic() - t0) * 500))
+            if due > n:
+                outlet.push_chunk(emg[n:due])
+                n = due
+            time.sleep(0.004)
+
+    pusher = threading.Thread(target=push)
+    pusher.start()
+    try:
+        summary = loop.run(duration_s=4.5)
+    finally:
+        stop.set()
+        pusher.join()
+    received = []
+    while True:
+        chunk, _ = inlet.pull_chunk(timeout=0.5)
+        if not chunk:
+            break
+        received.extend(chunk)
+    out.close()
+    received = np.array(received)
+    assert len(received) >= summary.ticks - 5 and summary.ticks > 150
+    assert np.all(np.isfinite(received))
+    c = summary.counters
+    assert c.emg_clipped > 0 and c.emg_nonfinite > 0 and c.nonfinite_blocked == 0

@@ -165,6 +165,7 @@ class TeleopSummary:
             "predictions_rejected": self.counters.predictions_rejected,
             "predictor_resets": self.counters.predictor_resets,
             "nonfinite_blocked": self.counters.nonfinite_blocked,
+            "wrist_rejected": self.counters.wrist_rejected,
             "states": self.states,
         }
 
@@ -335,6 +336,13 @@ class TeleopLoop:
             return
         last = chunks[-1]
         value = np.asarray(last.values[-1], np.float64)
+        norm = float(np.linalg.norm(value[3:7])) if value.shape == (7,) else 0.0
+        if not (np.all(np.isfinite(value)) and norm > 1e-6):
+            # A lost-tracking sample (NaN, zero quaternion): keep the last base pose.
+            self.safety.counters.wrist_rejected += 1
+            self._warn_once("wrist", "wrist tracker sent an invalid pose: the hand base pose "
+                            "is kept (wrist_rejected)")
+            return
         T_tracker = self.wrist_mapper.tracker_matrix(value)
         if self._calibrate_pending:
             self.wrist_mapper.calibrate(T_tracker)

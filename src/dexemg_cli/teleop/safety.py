@@ -178,6 +178,7 @@ class SafetyCounters:
     predictions_rejected: int = 0  # ticks whose model frames were non-finite / out of range
     predictor_resets: int = 0  # model state restarts after a rejection
     nonfinite_blocked: int = 0  # safety stages whose non-finite output was undone (expect 0)
+    wrist_rejected: int = 0  # wrist samples with NaN/inf or a zero quaternion (pose kept)
 
 
 # The collision projection may move a joint at most this many velocity bounds' worth of travel
