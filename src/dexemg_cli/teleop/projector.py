@@ -23,12 +23,13 @@ _SLACK_WEIGHT = 1e6  # per mm² of clearance given up; the QP stays feasible whe
 
 
 def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
-             lb_c: np.ndarray) -> np.ndarray | None:
+             lb_c: np.ndarray, solver: str = "daqp") -> np.ndarray | None:
     """argmin ‖Δq + g‖² + w‖s‖²  s.t. lo ≤ Δq ≤ hi, A_c Δq + s ≥ lb_c, s ≥ 0; None on failure.
 
     g = q − q_target; A_c (k, n) in mm/rad and lb_c (k,) in mm are the active clearance rows.
-    DAQP (dual active set, dense) solves this 22 + k variable problem exactly in ~0.1 ms; OSQP
-    needed a fresh setup per call here and sometimes stopped at its iteration limit.
+    DAQP (dual active set, dense) solves this 22 + k variable problem exactly; OSQP through the
+    same interface needs a fresh setup per call and sometimes stops at its iteration limit
+    (benchmarks/teleop_projector.py compares them).
     """
     n, k = len(g), len(lb_c)
     P = np.diag(np.concatenate([np.full(n, 2.0), np.full(k, 2.0 * _SLACK_WEIGHT)]))
@@ -37,7 +38,7 @@ def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
     h = -lb_c if k else None
     problem = qpsolvers.Problem(P, q, G, h, lb=np.concatenate([lo, np.zeros(k)]),
                                 ub=np.concatenate([hi, np.full(k, np.inf)]))
-    solution = qpsolvers.solve_problem(problem, solver="daqp")
+    solution = qpsolvers.solve_problem(problem, solver=solver)
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x[:n])):
         return None
     return np.asarray(solution.x[:n])
@@ -47,10 +48,12 @@ class SafetyProjector:
     """`project(q_target, q_prev) -> (q_safe, changed)`; joints in the robot's joint order.
 
     robot: a hand name `load_robot` knows (the teleop CLI passes the checkpoint's hand).
+    solver: the qpsolvers backend of each step (DAQP by default).
     """
 
     def __init__(self, robot: str = "wave22", side: str = "right", margin_m: float = 0.001,
-                 iterations: int = 8, activation_m: float = 0.012, max_pairs: int = 16) -> None:
+                 iterations: int = 8, activation_m: float = 0.012, max_pairs: int = 16,
+                 solver: str = "daqp") -> None:
         self.robot = load_robot(robot, side)
         self.kin = Kinematics(self.robot)
         self.collision = CollisionModel(self.robot)
@@ -59,6 +62,7 @@ class SafetyProjector:
         self.limits = JointLimits(model.lowerPositionLimit.copy(), model.upperPositionLimit.copy())
         self.trust = TrustRegion(0.3)
         self.iterations = iterations
+        self.solver = solver
         self.projections = 0  # commands that needed the QP
         self.fallbacks = 0  # ... of which the QP could not clear: the previous pose was kept
         self.qp_failures = 0  # QP solves that reported no solution
@@ -99,7 +103,7 @@ class SafetyProjector:
             tr = self.trust.bounds(q)
             lo_b, hi_b = np.maximum(lo_b, tr[0]), np.minimum(hi_b, tr[1])
             A_c, lb_c, n = self.rows.rows(self.kin)
-            dq = _step_qp(q - q_t, lo_b, hi_b, A_c[:n], lb_c[:n])
+            dq = _step_qp(q - q_t, lo_b, hi_b, A_c[:n], lb_c[:n], self.solver)
             if dq is None:
                 self.qp_failures += 1
                 break
