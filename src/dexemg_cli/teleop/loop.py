@@ -319,7 +319,7 @@ class TeleopLoop:
                 self._warn_once("clipped", f"EMG beyond ±{self.emg_guard.limit_uV:g} µV: "
                                 "clipped and counted (emg_clipped in /teleop/stats)")
             if not usable:  # nothing but NaN/inf: no data arrived, as for a stall
-                n = 0
+                n, newest_ns = 0, -1
             self.monitor.push(self._emg_buf[:n])
         return n, newest_ns
 

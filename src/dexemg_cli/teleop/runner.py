@@ -130,7 +130,8 @@ def build_loop(
             "software_version": __version__,
             "teleop": {
                 "model": str(opts.model), "emg": opts.emg, "wrist": opts.wrist,
-                "robot": opts.robot, "rate_hz": cfg.loop.rate_hz, "mode": cfg.loop.mode,
+                "robot": opts.robot, "hand": opts.hand, "rate_hz": cfg.loop.rate_hz,
+                "mode": cfg.loop.mode,
                 "smoothing": cfg.loop.smoothing,
                 "collision_check": projector is not None,
                 "torchscript_window": exported,
