@@ -333,3 +333,13 @@ def test_sample_session_with_the_shipped_model_is_safe_and_matches_offline_strea
     frames = [p["frames_total"] for _, p in s.json_messages("/teleop/stats") if p["samples"]]
     np.testing.assert_allclose(pred.positions_rad, offline[np.array(frames) - 1][:, order],
                                atol=1e-5)
+
+
+def test_a_slow_rate_does_not_sleep_past_the_duration(files):
+    clock = SimulatedClock()
+    cfg = load_config(safety__collision_check=False, loop__rate_hz=0.01)  # one tick per 100 s
+    loop = build_loop(_opts(files, config=cfg), clock=clock, output=_Recorder())
+    start = clock.now_ns()
+    summary = loop.run(duration_s=0.5)
+    assert summary.ticks == 1
+    assert clock.now_ns() - start == 500_000_000

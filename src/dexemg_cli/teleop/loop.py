@@ -510,7 +510,8 @@ class TeleopLoop:
                         skipped = (now_ns - next_ns) // self.period_ns
                         self.missed_ticks += int(skipped)
                         next_ns += skipped * self.period_ns
-                    self.clock.sleep_until_ns(next_ns)
+                    # Never sleep past the end (a slow rate must not overrun --duration).
+                    self.clock.sleep_until_ns(next_ns if end_ns is None else min(next_ns, end_ns))
         except KeyboardInterrupt:
             pass  # Ctrl-C (or SIGTERM via the log writer) is the normal way to end a live run
         finally:
