@@ -34,7 +34,7 @@ from dexemg_cli.session import SessionWriter
 from dexemg_cli.teleop.config import load_config
 from dexemg_cli.teleop.export import export_checkpoint
 from dexemg_cli.teleop.outputs import NoneOutput
-from dexemg_cli.teleop.runner import TeleopOptions, build_loop, open_projector
+from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
 RESULTS = Path(__file__).parent / "results" / "teleop_latency.json"
 RATE_HZ = 500.0
@@ -109,7 +109,7 @@ def realtime_run(model: Path, session: Path, mode: str, seconds: float, tmp: Pat
             "update_ms_p50": float(np.median(upd)),
             "update_ms_p99": float(np.percentile(upd, 99)),
             "tick_ms_p50": summary.tick_ms_p50, "tick_ms_p99": summary.tick_ms_p99,
-            "collision_check": loop.safety._projector is not None,
+            "collision_check": loop.safety.checks_collisions,
             "collisions_rejected": summary.counters.collisions_rejected}
 
 
@@ -178,7 +178,6 @@ def main() -> None:
         platform.machine(), "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "torch": torch.__version__, "update": rows, "realtime": rt,
         "load_average_1min_at_end": os.getloadavg()[0],
-        "collision_projector_available": open_projector("right") is not None,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }, indent=2))
     print(f"\nwrote {RESULTS}")

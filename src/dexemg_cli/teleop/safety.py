@@ -241,6 +241,11 @@ class SafetyLayer:
     def command_rad(self) -> np.ndarray:
         return self.limiter.q_rad
 
+    @property
+    def checks_collisions(self) -> bool:
+        """Whether commands are projected out of self-collision (a projector is attached)."""
+        return self._projector is not None
+
     def step(self, model_target_rad: np.ndarray | None, now_ns: int, dt_s: float,
              rejected: bool = False) -> WatchdogState:
         """One tick: choose the target from the watchdog state, bound it, project it.
