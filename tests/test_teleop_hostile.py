@@ -134,3 +134,41 @@ def test_nan_poses_from_the_network_are_rejected_held_and_recovered(files, proje
     rejected = [i for i, p in enumerate(stats) if p["prediction_rejected"]]
     assert all(stats[i]["state"] == "hold" for i in rejected)
     assert all(p["state"] == "ok" for p in stats[int(2.0 / DT):])  # sane input: driving again
+
+
+class _Adversary:
+    """A predictor asking for a random pose within the limits every frame (most of them put
+    fingers through each other) and, now and then, a NaN or a pose far out of range."""
+
+    def __init__(self, seed=0):
+        self.rng = np.random.default_rng(seed)
+
+    def push(self, emg_uV):
+        frames = self.rng.uniform(LOWER, UPPER, (len(emg_uV) // 10, len(LOWER)))
+        if len(frames) and self.rng.random() < 0.1:
+            frames[-1, self.rng.integers(len(LOWER))] = self.rng.choice([np.nan, 1e3])
+        return frames
+
+    def reset(self, theta0_rad=None):
+        return None
+
+
+def test_projection_excess_stays_within_its_bound_under_colliding_targets(files, projector):
+    """Where the projection does work (an adversarial predictor), its documented excess bound
+    holds and everything else stays within the normal bounds."""
+    clock = SimulatedClock()
+    cfg = load_config(safety__max_velocity_rad_s=V_MAX, safety__max_acceleration_rad_s2=A_MAX)
+    with tempfile.TemporaryDirectory() as d:
+        log = Path(d) / "log.mcap"
+        opts = TeleopOptions(model=files["ckpt"], emg=f"replay:{files['session']}", log=log,
+                             config=cfg)
+        loop = build_loop(opts, clock=clock, output=NoneOutput())
+        loop.predictor = _Adversary()
+        loop.emg_source = HostileSource(loop.emg_source, clock, [Segment("nan", 0.5, 0.3)])
+        summary = loop.run(duration_s=2.0)
+        s = Session(log)
+        q = s.joint_positions("/teleop/command").positions_rad
+        stats = [p for _, p in s.json_messages("/teleop/stats")]
+    projected = sum(p["collision_projected"] for p in stats)
+    assert projected > 20 and summary.counters.predictions_rejected > 0
+    check_commands(q, stats, projector)
