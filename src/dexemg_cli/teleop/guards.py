@@ -4,8 +4,8 @@ EMG: a NaN/inf value is replaced by 0 (what `record` stores for it) and a value 
 device's full scale is clipped to it, so the network only ever sees what a real front end can
 deliver. Poses: a frame that is non-finite or further outside the joint limits than any
 trained model would predict is rejected whole; the loop then holds the last safe pose and
-restarts the model's carried state. Both run in place on the tick's buffers (no allocation
-while the input is clean).
+restarts the model's carried state. Both work in place on the tick's buffers, a few
+vectorised passes over (samples × channels) per tick.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
 class SafetyProjector:
     """`project(q_target, q_prev) -> (q_safe, changed)`; joints in the robot's joint order.
 
-    robot: a hand name `load_robot` knows (the teleop CLI passes the checkpoint's hand).
+    robot: a hand name or URDF `load_robot` knows (teleop passes `TeleopOptions.hand`).
     solver: the qpsolvers backend of each step (DAQP by default).
     """
 
