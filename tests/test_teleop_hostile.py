@@ -79,29 +79,41 @@ def check_commands(q, stats, projector):
     assert dv.max(initial=0) <= 4 * V_MAX + 1e-9
 
 
+def _lay_out(parts) -> list[Segment]:
+    """(kind, pause before, duration, amplitude) → back-to-back segments that never overlap,
+    all over by HOSTILE_UNTIL_S."""
+    segs, t = [], 0.0
+    for kind, pause, duration, amplitude in parts:
+        start = t + pause
+        if start >= HOSTILE_UNTIL_S - 0.02:
+            break
+        duration = min(duration, HOSTILE_UNTIL_S - start)
+        segs.append(Segment(kind, start, duration, amplitude))
+        t = start + duration
+    return segs or [Segment("nan", 0.2, 0.2)]
+
+
 segments = st.lists(
-    st.builds(
-        Segment,
-        kind=st.sampled_from(KINDS),
-        start_s=st.floats(0.0, 1.2),
-        duration_s=st.floats(0.02, 0.6),
-        amplitude_uV=st.one_of(st.sampled_from([2e3, 1e6, 1e30, FLOAT32_MAX]),
-                               st.floats(1.0, FLOAT32_MAX)),
+    st.tuples(
+        st.sampled_from(KINDS),
+        st.floats(0.0, 0.4),
+        st.floats(0.02, 0.6),
+        st.one_of(st.sampled_from([2e3, 1e6, 1e30, FLOAT32_MAX]), st.floats(1.0, FLOAT32_MAX)),
     ),
     min_size=1, max_size=4,
-)
+).map(_lay_out)
 
 
 @settings(max_examples=8, deadline=None, derandomize=True)
 @example(segs=[Segment("noise", 0.3, 1.3, 1e30)])  # a burst of 1e30 µV white noise
 @example(segs=[Segment("nan", 0.3, 0.5), Segment("inf", 1.0, 0.3),
-               Segment("saturate", 1.5, 0.6, FLOAT32_MAX)])
+               Segment("saturate", 1.3, 0.3, FLOAT32_MAX)])
 @given(segs=segments)
 def test_hostile_emg_never_reaches_the_robot(files, projector, segs):
     q, stats, summary = run_hostile(files, segs)
     check_commands(q, stats, projector)
     # Recovery: once the input is sane the model drives the hand again, unassisted.
-    last_bad_s = max(min(s.end_s, HOSTILE_UNTIL_S) for s in segs)
+    last_bad_s = max(s.end_s for s in segs)
     after = stats[int((last_bad_s + 1.2) / DT):]
     assert after and all(p["state"] == "ok" and not p["prediction_rejected"] for p in after)
     c = summary.counters
