@@ -13,7 +13,8 @@ state ok with an accepted pose) and until the commands rejoin a clean run of the
 measured in the same process (every joint within 0.05 rad). Runs twice: with the default
 input limit, and with the input limit opened to float32 max so that the network itself sees
 the garbage and the pose guard must reject what it answers. Writes
-benchmarks/results/teleop_hostile.json.
+benchmarks/results/teleop_hostile.json (`--quick`: teleop_hostile_quick.json); exits 1 if any
+command was unsafe.
 """
 
 from __future__ import annotations
@@ -180,8 +181,9 @@ def main() -> None:
         print(f"\nrecovery after each segment kind, worst case ({tag}): driving / rejoined (s)")
         for kind, rec in results[tag]["recovery_s"].items():
             print(f"  {kind:<30}{rec['driving_s']!s:>8} / {rec['rejoined_s']!s:>8}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
+    out = RESULTS.with_name("teleop_hostile_quick.json") if args.quick else RESULTS
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
         "quick": args.quick, "duration_s": duration_s, "model": MODEL.name,
         "session": f"{SESSION.name} (looped)", "rate_hz": 1 / DT,
         "bounds": {"max_velocity_rad_s": V_MAX, "max_acceleration_rad_s2": A_MAX,
@@ -191,7 +193,7 @@ def main() -> None:
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "results": results,
     }, indent=1))
-    print(f"\nwrote {RESULTS}")
+    print(f"\nwrote {out}")
     bad = [t for t, r in results.items()
            if any(r["violations"][k] for k in ("non_finite", "out_of_limits", "in_collision",
                                                 "over_velocity_bound", "over_acceleration_bound",
