@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import pytest
 from typer.testing import CliRunner
 
@@ -47,6 +49,17 @@ def test_teleop_sim_output_from_the_cli(files):
     ])
     assert result.exit_code == 0, result.output
     assert "ok" in result.output
+
+
+@pytest.mark.skipif(importlib.util.find_spec("viser") is None, reason="needs the view extra")
+def test_teleop_sim_with_view_is_wired_by_the_command_layer(files):
+    """The simulator's output, opened by the command layer, mirrored on a viser page."""
+    result = runner.invoke(app, [
+        "teleop", "--sim", "--view", "--view-port", "0", "--model", str(files["ckpt"]),
+        "--emg", f"replay:{files['session']}", "--duration", "0.3s", "--no-panel",
+    ])
+    assert result.exit_code == 0, result.output
+    assert "viewer at http://localhost:" in result.output
 
 
 @pytest.mark.parametrize("args, message", [

@@ -17,32 +17,32 @@ teleop_app = typer.Typer(
     no_args_is_help=False,
 )
 
-def _robot_factory(robot: str, view: bool, view_port: int, opened: list):
-    """How this command opens its robot output: the simulator provides `sim`, teleop the rest.
-
-    Each output opened is appended to `opened` (the caller prints a --view page's address).
-    """
+def _robot_factory(robot: str, view: bool, view_port: int, urls: list[str]):
+    """How this command opens its robot output: the simulator provides `sim`, teleop the rest;
+    `--view` wraps either. The address of each page served is appended to `urls`."""
     def open_robot(joint_names, rate_hz):
-        if robot != "sim":
-            from dexemg_cli.teleop.outputs import open_output
-
-            out = open_output(robot, joint_names, rate_hz, view=view, view_port=view_port)
-        else:
+        mirror = None
+        if robot == "sim":
             from dexemg_cli.sim.robot import SimRobot
 
             side = joint_names[0].split("_", 1)[0]
             out = SimRobot(scene="default", realtime=True, side=side)
-            if view:
-                from dexemg_cli.teleop.view import ViewedOutput
+            mirror = (out.scene.model, out.scene.data)  # the page shows the physics
+        else:
+            from dexemg_cli.teleop.outputs import open_output
 
-                try:
-                    out = ViewedOutput(out, joint_names, rate_hz, port=view_port,
-                                       mirror=(out.scene.model, out.scene.data))
-                except Exception:
-                    out.close()
-                    raise
-        opened.append(out)
-        return out
+            out = open_output(robot, joint_names, rate_hz)
+        if not view:
+            return out
+        from dexemg_cli.teleop.view import ViewedOutput
+
+        try:
+            viewed = ViewedOutput(out, joint_names, rate_hz, port=view_port, mirror=mirror)
+        except Exception:
+            out.close()
+            raise
+        urls.append(viewed.url)
+        return viewed
     return open_robot
 
 
@@ -124,16 +124,13 @@ def teleop_cmd(
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}
-    opened: list = []
-    open_robot = _robot_factory(robot, view, view_port, opened)
+    urls: list[str] = []
+    open_robot = _robot_factory(robot, view, view_port, urls)
 
     def on_loop(lp) -> None:
-        from dexemg_cli.teleop.view import ViewedOutput
-
         holder["loop"] = lp
-        for out in opened:
-            if isinstance(out, ViewedOutput):
-                console.print(f"viewer at [bold]{out.url}[/]")
+        for url in urls:
+            console.print(f"viewer at [bold]{url}[/]")
     with KeyReader() as keys:
         def stop() -> bool:
             if keys.calibrate.is_set():
