@@ -83,6 +83,9 @@ def test_rejected_or_nonfinite_targets_take_the_hold_path():
 class _NanProjector:
     """A projection that breaks after its first answer (the rest pose): it answers NaN."""
 
+    fallbacks = 0
+    qp_failures = 0
+
     def __init__(self) -> None:
         self.calls = 0
 
@@ -106,6 +109,8 @@ def test_a_nonfinite_projection_is_undone():
 
 def test_a_nonfinite_rest_pose_is_refused():
     class Broken:
+        fallbacks = qp_failures = 0
+
         def project(self, q_target_rad, q_prev_rad):
             return np.full_like(q_target_rad, np.nan), True
 

@@ -183,4 +183,5 @@ def test_projection_excess_stays_within_its_bound_under_colliding_targets(files,
         stats = [p for _, p in s.json_messages("/teleop/stats")]
     projected = sum(p["collision_projected"] for p in stats)
     assert projected > 20 and summary.counters.predictions_rejected > 0
+    assert summary.as_dict()["collision_fallbacks"] <= projected
     check_commands(q, stats, projector)

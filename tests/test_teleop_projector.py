@@ -70,3 +70,28 @@ def test_random_commands_never_leave_in_collision(projector: SafetyProjector) ->
         out, _ = projector.project(rng.uniform(lo, hi), prev)
         assert not _colliding(projector, out)
         prev = out
+
+
+def test_a_failed_qp_is_counted_and_never_a_zero_step(monkeypatch) -> None:
+    """When the QP reports no solution the projection does not pretend it took a zero step:
+    the failure is counted, and a pose still in collision falls back to the previous one."""
+    import dexemg_cli.teleop.projector as module
+    from dexemg_cli.teleop.config import SafetyConfig, WatchdogConfig
+    from dexemg_cli.teleop.safety import SafetyLayer
+
+    p = SafetyProjector("wave22", "right")
+    monkeypatch.setattr(module, "_step_qp", lambda *args, **kw: None)
+    prev = np.zeros(22)
+    out, changed = p.project(_crossed(), prev)
+    assert changed and p.qp_failures == 1 and p.fallbacks == 1
+    np.testing.assert_array_equal(out, prev)
+    lo, hi = wave22.joint_limits()
+    layer = SafetyLayer(wave22.joint_names(), lo, hi, np.clip(np.zeros(22), lo, hi),
+                        SafetyConfig(max_velocity_rad_s=100.0, max_acceleration_rad_s2=1e5),
+                        WatchdogConfig(), p)
+    for k in range(5):
+        layer.watchdog.feed(k * 20_000_000)
+        layer.step(_crossed(), k * 20_000_000, 0.02)
+        assert not _colliding(p, layer.command_rad)
+    assert layer.counters.collision_qp_failures == p.qp_failures > 1
+    assert layer.counters.collision_fallbacks >= p.fallbacks > 1

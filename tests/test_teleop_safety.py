@@ -76,6 +76,9 @@ def test_watchdog_states_follow_the_stall_time():
 class _PushApart:
     """A stand-in for the collision QP: forbids index and middle MCP_AA closer than 0.1 rad."""
 
+    fallbacks = 0
+    qp_failures = 0
+
     def __init__(self) -> None:
         self.i = NAMES.index("right_index_MCP_AA")
         self.m = NAMES.index("right_middle_MCP_AA")

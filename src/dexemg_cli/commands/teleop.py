@@ -60,6 +60,8 @@ def _summary_table(summary) -> Table:
                   f"{d['latency_ms_p50']:.2f} / {d['latency_ms_p99']:.2f} ms")
     table.add_row("clamped / rate-limited / collisions rejected",
                   f"{d['clamped']} / {d['rate_limited']} / {d['collisions_rejected']}")
+    table.add_row("collision fallbacks (pose kept) / projection QP failures",
+                  f"{d['collision_fallbacks']} / {d['collision_qp_failures']}")
     table.add_row("EMG NaN/inf zeroed / clipped",
                   f"{d['emg_nonfinite']} / {d['emg_clipped']}")
     table.add_row("predictions rejected (pose held, model restarted)",

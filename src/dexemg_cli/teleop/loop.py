@@ -160,6 +160,8 @@ class TeleopSummary:
             "latency_ms_p50": self.latency_ms_p50, "latency_ms_p99": self.latency_ms_p99,
             "clamped": self.counters.clamped, "rate_limited": self.counters.rate_limited,
             "collisions_rejected": self.counters.collisions_rejected,
+            "collision_fallbacks": self.counters.collision_fallbacks,
+            "collision_qp_failures": self.counters.collision_qp_failures,
             "emg_nonfinite": self.counters.emg_nonfinite,
             "emg_clipped": self.counters.emg_clipped,
             "predictions_rejected": self.counters.predictions_rejected,

@@ -160,7 +160,14 @@ class MotionLimiter:
 
 
 class Projector(Protocol):
-    """`dexemg_cli.teleop.projector.SafetyProjector`'s interface."""
+    """`dexemg_cli.teleop.projector.SafetyProjector`'s interface.
+
+    `project` returns a collision-free pose near the target and whether it differs; the
+    counters say how often it had to keep the previous pose, and how often a QP failed.
+    """
+
+    fallbacks: int  # projections that could not clear the collision: q_prev returned
+    qp_failures: int  # QP solves that reported no solution (never taken as a zero step)
 
     def project(self, q_target_rad: np.ndarray,
                 q_prev_rad: np.ndarray) -> tuple[np.ndarray, bool]: ...
@@ -173,6 +180,9 @@ class SafetyCounters:
     clamped: int = 0  # ticks where the target lay outside the joint limits
     rate_limited: int = 0  # ticks where the velocity/acceleration bound changed the command
     collisions_rejected: int = 0  # ticks where the collision projection moved the command
+    # ... of which the previous command was kept (not clearable, or too far in one tick)
+    collision_fallbacks: int = 0
+    collision_qp_failures: int = 0  # QP solves of the projection that found no solution
     emg_nonfinite: int = 0  # EMG values that arrived NaN/inf (given to the model as 0)
     emg_clipped: int = 0  # EMG values beyond the input limit (clipped to it)
     predictions_rejected: int = 0  # ticks whose model frames were non-finite / out of range
@@ -233,6 +243,7 @@ class SafetyLayer:
         self._scratch = np.empty_like(self.rest_rad)
         self._proposed = np.empty_like(self.rest_rad)
         self._step_cap = np.empty_like(self.rest_rad)
+        self._step_fallbacks = 0
         self._state = WatchdogState.WAITING
         self.counters = SafetyCounters()
         self.last_collision_changed = False
@@ -306,7 +317,11 @@ class SafetyLayer:
                 np.subtract(self._proposed, self._prev_rad, out=scratch)
                 if np.any(np.abs(scratch) > self._step_cap):
                     self._proposed[:] = self._prev_rad  # too far in one tick: keep the pose
+                    self._step_fallbacks += 1
                 lim.override(self._proposed, dt_s)
+                c = self.counters
+                c.collision_fallbacks = self._projector.fallbacks + self._step_fallbacks
+                c.collision_qp_failures = self._projector.qp_failures
                 self.counters.collisions_rejected += 1
                 self.last_collision_changed = True
         return state
