@@ -185,3 +185,16 @@ def test_projection_excess_stays_within_its_bound_under_colliding_targets(files,
     assert projected > 20 and summary.counters.predictions_rejected > 0
     assert summary.as_dict()["collision_fallbacks"] <= projected
     check_commands(q, stats, projector)
+
+
+@pytest.mark.parametrize("max_input_uV", [200_000.0, FLOAT32_MAX])
+def test_window_mode_survives_the_same_input(files, projector, max_input_uV):
+    """The published sliding window (re-decoded each tick) behind the same guards."""
+    segs = [Segment("noise", 0.4, 0.6, 1e30), Segment("nan", 1.1, 0.3)]
+    q, stats, summary = run_hostile(files, segs, loop__mode="window",
+                                    signal__max_input_uV=max_input_uV)
+    check_commands(q, stats, projector)
+    assert summary.counters.emg_nonfinite > 0
+    if max_input_uV == FLOAT32_MAX:  # the garbage reached the network: its NaN poses refused
+        assert summary.counters.predictions_rejected > 0
+    assert all(p["state"] == "ok" for p in stats[int(2.4 / DT):])
