@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.table import Table
@@ -11,17 +13,22 @@ from dexemg_cli.console import console
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
 
+if TYPE_CHECKING:  # typing only: importing this command module opens nothing
+    from dexemg_cli.teleop.robot_output import RobotOutput
+
 teleop_app = typer.Typer(
     help="Drive the robot hand from live EMG (or a replayed session) through the safety layer.",
     invoke_without_command=True,
     no_args_is_help=False,
 )
 
-def _robot_factory(robot: str, view: bool, view_port: int, urls: list[str]):
+def _robot_factory(robot: str, view: bool, view_port: int,
+                   urls: list[str]) -> Callable[[Sequence[str], float], RobotOutput]:
     """How this command opens its robot output: the simulator provides `sim`, teleop the rest;
     `--view` wraps either. The address of each page served is appended to `urls`."""
-    def open_robot(joint_names, rate_hz):
+    def open_robot(joint_names: Sequence[str], rate_hz: float) -> RobotOutput:
         mirror = None
+        out: RobotOutput
         if robot == "sim":
             from dexemg_cli.sim.robot import SimRobot
 
