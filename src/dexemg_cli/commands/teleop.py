@@ -37,7 +37,7 @@ def _robot_factory(robot: str, view: bool, view_port: int,
 
             side = joint_names[0].split("_", 1)[0]
             out = SimRobot(scene="default", realtime=True, side=side)
-            mirror = (out.scene.model, out.scene.data)  # the page shows the physics
+            mirror = out.scene  # the page shows the physics
         else:
             from dexemg_cli.teleop.outputs import open_output
 

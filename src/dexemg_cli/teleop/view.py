@@ -1,7 +1,7 @@
 """`dexemg teleop --view`: the robot output wrapped so every command also reaches a viser page.
 
 With `--robot sim` the page mirrors the simulated scene (the physics the SimRobot already
-steps; the command layer passes its MuJoCo model and data as `mirror`); with
+steps; the command layer passes its scene as `mirror`); with
 `--robot lsl|none` it shows the kinematic wave22 hand from its MJCF, posed by the commanded
 joints (mj_kinematics, run only when the page is due for a frame). Both add a plot of a few
 commanded joints. Per tick the hot loop pays one ring-buffer write; poses are computed and
@@ -11,7 +11,7 @@ sent at most 30 times a second.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,15 +45,24 @@ class KinematicHand:
         self._mujoco.mj_kinematics(self.model, self.data)
 
 
+class MirroredScene(Protocol):
+    """What the page needs of a simulated scene: its MuJoCo model and data, and the bodies of
+    the hand (to frame and follow)."""
+
+    model: Any
+    data: Any
+    hand_body_ids: Sequence[int]
+
+
 class ViewedOutput:
     """A RobotOutput that forwards to `inner` and mirrors each command on a viser page.
 
-    mirror: (MjModel, MjData) of a scene `inner` already steps (the simulator's); without it
-    the page poses the kinematic hand from the commanded joints.
+    mirror: a scene `inner` already steps (the simulator's), shown as it is; without it the
+    page poses the kinematic hand from the commanded joints.
     """
 
     def __init__(self, inner: RobotOutput, joint_names: Sequence[str], rate_hz: float,
-                 port: int = 8080, mirror: tuple[Any, Any] | None = None) -> None:
+                 port: int = 8080, mirror: MirroredScene | None = None) -> None:
         from dexemg_cli.viewer import JointPlot, SceneView, open_server, server_url, stop_server
 
         self.inner = inner
@@ -63,13 +72,19 @@ class ViewedOutput:
         try:
             if mirror is not None:
                 self.hand: KinematicHand | None = None
-                model, data = mirror
+                model, data = mirror.model, mirror.data
+                # Framed on the hand (the table and objects around it in view); the camera
+                # follows the hand as the wrist tracker moves it.
+                focus = follow = sorted(mirror.hand_body_ids)
+                points = None
             else:
                 side = self.joint_names[0].split("_", 1)[0]
                 self.hand = KinematicHand(self.joint_names, side)
                 model, data = self.hand.model, self.hand.data
+                focus, points, follow = list(range(1, model.nbody)), None, None  # fixed base
             self._data = data
-            self.scene_view = SceneView(self.server, model, data)
+            self.scene_view = SceneView(self.server, model, data, focus_bodies=focus,
+                                        focus_points_m=points, follow_bodies=follow)
             self.plot = JointPlot(self.server, self.joint_names, sample_rate_hz=rate_hz)
         except Exception:
             stop_server(self.server)
