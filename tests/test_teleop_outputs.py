@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pylsl
@@ -60,7 +61,7 @@ def test_lsl_outlet_is_received_by_a_real_inlet_with_joint_labels():
     np.testing.assert_allclose(np.diff(stamps), 0.02, atol=1e-4)
     poses, _ = pose_inlet.pull_chunk(timeout=2.0, max_samples=20)
     assert len(poses) >= 1
-    np.testing.assert_allclose(poses[0], [0.1, 0.2, 0.3, 0, 0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(poses[0], [0.1, 0.2, 0.3, 1, 0, 0, 0], atol=1e-6)  # A = w
     out.close()
 
 
@@ -98,7 +99,9 @@ def test_log_records_commands_stats_and_inputs(tmp_path):
 def test_sim_output_tracks_the_commands_in_mujoco(tmp_path):
     session = write_session(tmp_path / "s.mcap", duration_s=2.0)
     ckpt = write_checkpoint(tmp_path / "m.pt")
-    out = open_output("sim", NAMES, 50.0, realtime=True)
+    from dexemg_cli.sim.robot import SimRobot
+
+    out = SimRobot(scene="default", realtime=True)
     opts = TeleopOptions(model=ckpt, emg=f"replay:{session}", wrist=f"replay:{session}",
                          calibrate_wrist=True, config=load_config(safety__collision_check=False))
     loop = build_loop(opts, clock=SimulatedClock(), output=out)
@@ -109,3 +112,97 @@ def test_sim_output_tracks_the_commands_in_mujoco(tmp_path):
     err = max(abs(measured[n] - q) for n, q in zip(NAMES, loop.safety.command_rad, strict=True))
     assert err < 0.02  # the position servos hold the commanded pose
     out.close()
+
+
+def test_hand_pose_round_trips_through_a_real_lsl_outlet_and_the_lsl_wrist_source():
+    """The teleop pose outlet and the LSL wrist source share one quaternion convention: a pose
+    sent is the pose read back (through liblsl on loopback), not one rotated by a swapped w."""
+    from scipy.spatial.transform import Rotation
+
+    from dexemg_cli.devices.lsl import LslSource, mocap_to_pose, pose_to_mocap
+
+    rng = np.random.default_rng(1)
+    quats = Rotation.random(5, random_state=2).as_quat()  # x, y, z, w
+    quats[quats[:, 3] < 0] *= -1
+    positions = rng.uniform(-0.5, 0.5, (5, 3))
+    p, q = mocap_to_pose(pose_to_mocap(positions, quats))  # the pair are inverses
+    np.testing.assert_array_equal(p, positions)
+    np.testing.assert_array_equal(q, quats)
+    np.testing.assert_array_equal(pose_to_mocap(positions, quats)[:, 3], quats[:, 3])  # A = w
+
+    out = LslOutput(NAMES, rate_hz=50.0, source_id=f"dexemg-pose-{time.time_ns()}")
+    src = LslSource("wrist", f"source_id={out.source_id}-pose", resolve_timeout_s=5.0)
+    src.start()
+    try:
+        time.sleep(0.2)  # let the inlet's data connection settle before pushing
+        t0 = time.time_ns()
+        for i, (pos, quat) in enumerate(zip(positions, quats, strict=True)):
+            T = np.eye(4)
+            T[:3, :3] = Rotation.from_quat(quat).as_matrix()
+            T[:3, 3] = pos
+            out.send(t0 + i * 20_000_000, NAMES, np.zeros(22), T)
+        values = []
+        deadline = time.time() + 5.0
+        while len(values) < 5 and time.time() < deadline:
+            values += [c.values for c in src.read(0.5)]
+        got = np.concatenate(values)
+    finally:
+        src.stop()
+        out.close()
+    assert got.shape == (5, 7)
+    np.testing.assert_allclose(got[:, :3], positions, atol=1e-6)  # float32 on the wire
+    np.testing.assert_allclose(got[:, 3:], quats, atol=1e-6)
+
+
+def test_hostile_lsl_emg_never_puts_a_nan_on_the_lsl_joint_stream():
+    """Real LSL both ways on loopback, real time: EMG from an outlet carrying 1e30 µV noise and
+    a NaN burst drives the loop (shipped model), and a subscriber of the joint-target outlet
+    receives only finite commands, one per tick; the run ends normally."""
+    import threading
+    import uuid
+
+    from dexemg_cli.clock import SystemClock
+    from dexemg_cli.session import Session as _Session
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    _, emg = _Session(sample / "sample_session.mcap").emg()
+    emg = emg[:2000].astype(np.float32).copy()  # 4 s
+    emg[500:1000] = np.random.default_rng(0).uniform(-1e30, 1e30, (500, 8))  # 1 s of noise
+    emg[1200:1300, ::2] = np.nan  # 0.2 s with half the channels NaN
+    tag = uuid.uuid4().hex
+    info = pylsl.StreamInfo("HostileEMG", "EMG", 8, 500, "float32", f"emg-{tag}")
+    outlet = pylsl.StreamOutlet(info, chunk_size=10)
+    out = LslOutput(NAMES, rate_hz=50.0, source_id=f"joints-{tag}")
+    inlet = _resolve(out.source_id)
+    opts = TeleopOptions(model=sample / "emg2pose-synthetic.pt", emg=f"lsl:source_id=emg-{tag}")
+    loop = build_loop(opts, clock=SystemClock(), output=out)
+    stop = threading.Event()
+
+    def push() -> None:
+        t0, n = time.monotonic(), 0
+        while not stop.is_set() and n < len(emg):
+            due = min(len(emg), int((time.monotonic() - t0) * 500))
+            if due > n:
+                outlet.push_chunk(emg[n:due])
+                n = due
+            time.sleep(0.004)
+
+    pusher = threading.Thread(target=push)
+    pusher.start()
+    try:
+        summary = loop.run(duration_s=4.5)
+    finally:
+        stop.set()
+        pusher.join()
+    received = []
+    while True:
+        chunk, _ = inlet.pull_chunk(timeout=0.5)
+        if not chunk:
+            break
+        received.extend(chunk)
+    out.close()
+    received = np.array(received)
+    assert len(received) >= summary.ticks - 5 and summary.ticks > 150
+    assert np.all(np.isfinite(received))
+    c = summary.counters
+    assert c.emg_clipped > 0 and c.emg_nonfinite > 0 and c.nonfinite_blocked == 0

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.table import Table
@@ -14,11 +16,45 @@ from dexemg_cli.interrupts import finalise_on_signals
 from dexemg_cli.io_utils import check_output_path
 from dexemg_cli.options import check_range
 
+if TYPE_CHECKING:  # typing only: importing this command module opens nothing
+    from dexemg_cli.teleop.robot_output import RobotOutput
+
 teleop_app = typer.Typer(
     help="Drive the robot hand from live EMG (or a replayed session) through the safety layer.",
     invoke_without_command=True,
     no_args_is_help=False,
 )
+
+def _robot_factory(robot: str, view: bool, view_port: int,
+                   urls: list[str]) -> Callable[[Sequence[str], float], RobotOutput]:
+    """How this command opens its robot output: the simulator provides `sim`, teleop the rest;
+    `--view` wraps either. The address of each page served is appended to `urls`."""
+    def open_robot(joint_names: Sequence[str], rate_hz: float) -> RobotOutput:
+        mirror = None
+        out: RobotOutput
+        if robot == "sim":
+            from dexemg_cli.sim.robot import SimRobot
+
+            side = joint_names[0].split("_", 1)[0]
+            out = SimRobot(scene="default", realtime=True, side=side)
+            mirror = out.scene  # the page shows the physics
+        else:
+            from dexemg_cli.teleop.outputs import open_output
+
+            out = open_output(robot, joint_names, rate_hz)
+        if not view:
+            return out
+        from dexemg_cli.teleop.view import ViewedOutput
+
+        try:
+            viewed = ViewedOutput(out, joint_names, rate_hz, port=view_port, mirror=mirror)
+        except Exception:
+            out.close()
+            raise
+        urls.append(viewed.url)
+        return viewed
+    return open_robot
+
 
 def _summary_table(summary) -> Table:
     table = Table(title="teleop summary", show_header=False)
@@ -34,6 +70,12 @@ def _summary_table(summary) -> Table:
                   f"{d['latency_ms_p50']:.2f} / {d['latency_ms_p99']:.2f} ms")
     table.add_row("clamped / rate-limited / collisions rejected",
                   f"{d['clamped']} / {d['rate_limited']} / {d['collisions_rejected']}")
+    table.add_row("collision fallbacks (pose kept) / projection QP failures",
+                  f"{d['collision_fallbacks']} / {d['collision_qp_failures']}")
+    table.add_row("EMG NaN/inf zeroed / clipped",
+                  f"{d['emg_nonfinite']} / {d['emg_clipped']}")
+    table.add_row("predictions rejected (pose held, model restarted)",
+                  f"{d['predictions_rejected']}")
     table.add_row("watchdog ticks", ", ".join(f"{k} {v}" for k, v in d["states"].items()))
     return table
 
@@ -102,11 +144,12 @@ def teleop_cmd(
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}
+    urls: list[str] = []
+    open_robot = _robot_factory(robot, view, view_port, urls)
 
     def on_loop(lp) -> None:
         holder["loop"] = lp
-        url = getattr(lp.output, "url", None)
-        if url:
+        for url in urls:
             console.print(f"viewer at [bold]{url}[/]")
     with KeyReader() as keys:
         def stop() -> bool:
@@ -120,9 +163,9 @@ def teleop_cmd(
             if show_panel:
                 with Panel(console, opts.config.loop.rate_hz) as panel:
                     summary = run_teleop(opts, on_status=panel.update, stop=stop,
-                                         on_loop=on_loop)
+                                         on_loop=on_loop, open_robot=open_robot)
             else:
-                summary = run_teleop(opts, stop=stop, on_loop=on_loop)
+                summary = run_teleop(opts, stop=stop, on_loop=on_loop, open_robot=open_robot)
     if show_panel:
         console.print()
     console.print(_summary_table(summary))

@@ -43,7 +43,7 @@ from dexemg_cli.retarget.constraints import (
     VelocityBound,
 )
 from dexemg_cli.retarget.kinematics import Kinematics
-from dexemg_cli.retarget.qp import QPBackend, Rows, _OsqpStructure, make_backend
+from dexemg_cli.retarget.qp import QPBackend, Rows, make_backend
 from dexemg_cli.retarget.terms import KeypointTerm, PreviousFrameTerm, StepDampingTerm, Term
 from dexemg_cli.rotations import rpy_to_matrix
 
@@ -77,23 +77,6 @@ class FrameResult:
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """np.clip for finite arrays in the hot loop, at a third of its call overhead."""
     return np.minimum(np.maximum(x, lo), hi)
-
-
-class _QP:
-    """The OSQP step problem in its former calling convention (cost ΔqᵀHΔq + 2gᵀΔq, rows padded
-    to capacity, zeros when unsolved), for callers outside the solver not yet on `qp`."""
-
-    def __init__(self, n: int, m: int, eps: float, scaling: int = 2) -> None:
-        self._problem = _OsqpStructure(n, 0, m, eps, 1000, scaling)
-        self.iterations = 0
-        self.status = "solved"
-
-    def solve(self, H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-              A_c: np.ndarray, lb_c: np.ndarray, n_rows: int, slack_weight: float) -> np.ndarray:
-        soft = Rows(A_c[:n_rows], lb_c[:n_rows], np.full(n_rows, np.inf)) if n_rows else None
-        sol = self._problem.solve(2.0 * H, 2.0 * g, lo, hi, None, soft, slack_weight)
-        self.iterations, self.status = sol.iterations, sol.status
-        return sol.dq
 
 
 class Retargeter:

@@ -216,6 +216,10 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "collision_projected": {"type": "boolean",
                                     "description": "the safety layer moved the command"},
             "missed_ticks": {**_COUNT, "description": "control ticks missed so far"},
+            "emg_nonfinite": {**_COUNT, "description": "EMG values NaN/inf this tick (as 0)"},
+            "emg_clipped": {**_COUNT, "description": "EMG values clipped to the input limit"},
+            "prediction_rejected": {"type": "boolean",
+                                    "description": "model pose refused: pose held, model reset"},
         }, optional=("latency_ms", "update_ms", "tick_ms", "stalled_ms"))),
     "/devices/clock": ("dexemg.ClockOffset", _object(
         "dexemg.ClockOffset", "A device clock's offset from the host clock (LSL).", {

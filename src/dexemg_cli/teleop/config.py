@@ -51,6 +51,8 @@ class SafetyConfig:
     collision_check: bool = True  # project each command through the self-collision QP
     # keep this far inside the URDF limits
     limit_margin_rad: Annotated[float, Interval(ge=0.0, le=0.5)] = 0.0
+    # a model frame this far outside any joint limit (or non-finite) is rejected: pose held
+    prediction_tolerance_rad: Annotated[float, Interval(gt=0.0, le=3.2)] = 0.5
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,9 @@ class SignalConfig:
     flat_std_uV: Annotated[float, Interval(ge=0.0, le=1e4)] = 0.5
     # ADC full scale; 0 = detect clipping as a plateau at the peak
     full_scale_uV: Annotated[float, Interval(ge=0.0, le=1e7)] = 0.0
+    # EMG beyond ±full_scale_uV (±this when the full scale is 0) is clipped before the model;
+    # 0.2 V is beyond the input range of any EMG front end
+    max_input_uV: Annotated[float, Interval(gt=0.0, le=3.4028234663852886e38)] = 200_000.0
     # this share of samples at full scale → saturated
     saturation_fraction: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.02
     # this share of power at 50/60 Hz and harmonics → mains overload

@@ -3,8 +3,10 @@
 Order per tick: the watchdog picks the target (model, held pose, or rest); the target is
 clamped to the joint limits; the motion limiter moves toward it within per-joint velocity and
 acceleration bounds (braking early enough to stop at the target); the result is projected out
-of self-collision by the retarget QP. A command that leaves this layer is always within limits
-and never in collision. Signal checks run beside it and only warn.
+of self-collision (`teleop.projector`). A command that leaves this layer is always finite,
+within limits and never in collision: a rejected or non-finite model target takes the hold
+path the watchdog uses for a stall, and a stage whose output is not finite is undone (the
+previous command is kept). Signal checks run beside it and only warn.
 """
 
 from __future__ import annotations
@@ -158,7 +160,14 @@ class MotionLimiter:
 
 
 class Projector(Protocol):
-    """`dexemg_cli.retarget.safety.SafetyProjector`'s interface."""
+    """`dexemg_cli.teleop.projector.SafetyProjector`'s interface.
+
+    `project` returns a collision-free pose near the target and whether it differs; the
+    counters say how often it had to keep the previous pose, and how often a QP failed.
+    """
+
+    fallbacks: int  # projections that could not clear the collision: q_prev returned
+    qp_failures: int  # QP solves that reported no solution (never taken as a zero step)
 
     def project(self, q_target_rad: np.ndarray,
                 q_prev_rad: np.ndarray) -> tuple[np.ndarray, bool]: ...
@@ -171,10 +180,31 @@ class SafetyCounters:
     clamped: int = 0  # ticks where the target lay outside the joint limits
     rate_limited: int = 0  # ticks where the velocity/acceleration bound changed the command
     collisions_rejected: int = 0  # ticks where the collision projection moved the command
+    # ... of which the previous command was kept (not clearable, or too far in one tick)
+    collision_fallbacks: int = 0
+    collision_qp_failures: int = 0  # QP solves of the projection that found no solution
+    emg_nonfinite: int = 0  # EMG values that arrived NaN/inf (given to the model as 0)
+    emg_clipped: int = 0  # EMG values beyond the input limit (clipped to it)
+    predictions_rejected: int = 0  # ticks whose model frames were non-finite / out of range
+    predictor_resets: int = 0  # model state restarts after a rejection
+    nonfinite_blocked: int = 0  # safety stages whose non-finite output was undone (expect 0)
+    wrist_rejected: int = 0  # wrist samples with NaN/inf or a zero quaternion (pose kept)
+
+
+# The collision projection may move a joint at most this many velocity bounds' worth of travel
+# from the previous command in one tick; a projection that needs more keeps the previous pose.
+PROJECTION_STEP_FACTOR = 2.0
 
 
 class SafetyLayer:
-    """Watchdog + limits + motion bounds + collision projection, in the robot's joint order."""
+    """Watchdog + limits + motion bounds + collision projection, in the robot's joint order.
+
+    The velocity/acceleration bounds hold on every tick the projection leaves alone and the
+    tick after it. On a tick the projection moves the command (`last_collision_changed`) the
+    step from the previous command is at most PROJECTION_STEP_FACTOR·v_max·dt per joint, so
+    |q̇| ≤ 2·v_max; with the limiter capping the velocity again on the next tick, |Δq̇| per tick
+    stays within 4·v_max on those two ticks.
+    """
 
     def __init__(
         self,
@@ -196,6 +226,8 @@ class SafetyLayer:
         if projector is not None:  # the hand must be able to rest without touching itself
             self.rest_rad, _ = projector.project(self.rest_rad.copy(), self.rest_rad.copy())
             self.rest_rad = np.clip(np.asarray(self.rest_rad, np.float64), lower, upper)
+        if not np.all(np.isfinite(self.rest_rad)):
+            raise DexemgError("the rest pose is not finite; check the checkpoint's rest pose")
         v_max = _per_joint(self.joint_names, safety.max_velocity_rad_s,
                            safety.velocity_overrides_rad_s)
         a_max = _per_joint(self.joint_names, safety.max_acceleration_rad_s2,
@@ -210,6 +242,8 @@ class SafetyLayer:
         self._clipped = np.empty_like(self.rest_rad)
         self._scratch = np.empty_like(self.rest_rad)
         self._proposed = np.empty_like(self.rest_rad)
+        self._step_cap = np.empty_like(self.rest_rad)
+        self._step_fallbacks = 0
         self._state = WatchdogState.WAITING
         self.counters = SafetyCounters()
         self.last_collision_changed = False
@@ -218,13 +252,28 @@ class SafetyLayer:
     def command_rad(self) -> np.ndarray:
         return self.limiter.q_rad
 
-    def step(self, model_target_rad: np.ndarray | None, now_ns: int, dt_s: float) -> WatchdogState:
+    @property
+    def checks_collisions(self) -> bool:
+        """Whether commands are projected out of self-collision (a projector is attached)."""
+        return self._projector is not None
+
+    def step(self, model_target_rad: np.ndarray | None, now_ns: int, dt_s: float,
+             rejected: bool = False) -> WatchdogState:
         """One tick: choose the target from the watchdog state, bound it, project it.
 
         model_target_rad: (J,) the model's newest pose in robot order, or None if none yet.
-        Returns the watchdog state used; the command is `command_rad`.
+        rejected: the model's output this tick was refused; hold the pose as for a stall
+        (a non-finite target counts as rejected too). Returns the watchdog state used; the
+        command is `command_rad`.
         """
+        if not (np.isfinite(dt_s) and dt_s > 0):
+            raise DexemgError(f"safety layer: the tick period must be positive, got {dt_s}")
         state = self.watchdog.state(now_ns)
+        if model_target_rad is not None and not np.all(np.isfinite(model_target_rad)):
+            self.counters.nonfinite_blocked += 1
+            model_target_rad, rejected = None, True
+        if rejected and state == WatchdogState.OK:
+            state = WatchdogState.HOLD
         if state == WatchdogState.HOLD and self._state != WatchdogState.HOLD:
             self._hold_rad[:] = self.limiter.q_rad  # freeze the pose at stall onset
         self._state = state
@@ -247,6 +296,10 @@ class SafetyLayer:
             self.counters.clamped += 1
         self._prev_rad[:] = lim.q_rad
         q = lim.step(self._target, dt_s, scale)
+        if not np.all(np.isfinite(q)):  # unreachable with finite targets; never send it
+            self.counters.nonfinite_blocked += 1
+            lim.reset(self._prev_rad)
+            q = lim.q_rad
         np.subtract(q, clipped, out=scratch)
         np.abs(scratch, out=scratch)
         if scratch.max() > 1e-12:
@@ -255,9 +308,20 @@ class SafetyLayer:
         if self._projector is not None:
             self._proposed[:] = q
             q_safe, changed = self._projector.project(self._proposed, self._prev_rad)
+            if changed and not np.all(np.isfinite(q_safe)):
+                self.counters.nonfinite_blocked += 1
+                q_safe = self._prev_rad  # collision-free: it was the last command
             if changed:
                 np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
+                np.multiply(lim.v_max, PROJECTION_STEP_FACTOR * dt_s, out=self._step_cap)
+                np.subtract(self._proposed, self._prev_rad, out=scratch)
+                if np.any(np.abs(scratch) > self._step_cap):
+                    self._proposed[:] = self._prev_rad  # too far in one tick: keep the pose
+                    self._step_fallbacks += 1
                 lim.override(self._proposed, dt_s)
+                c = self.counters
+                c.collision_fallbacks = self._projector.fallbacks + self._step_fallbacks
+                c.collision_qp_failures = self._projector.qp_failures
                 self.counters.collisions_rejected += 1
                 self.last_collision_changed = True
         return state

@@ -1,21 +1,22 @@
 """`dexemg teleop --view`: the robot output wrapped so every command also reaches a viser page.
 
 With `--robot sim` the page mirrors the simulated scene (the physics the SimRobot already
-steps); with `--robot lsl|none` it shows the kinematic wave22 hand from its MJCF, posed by the
-commanded joints (mj_kinematics, run only when the page is due for a frame). Both add a plot of
-a few commanded joints. Per tick the hot loop pays one ring-buffer write; poses are computed and
+steps; the command layer passes its scene as `mirror`); with
+`--robot lsl|none` it shows the kinematic wave22 hand from its MJCF, posed by the commanded
+joints (mj_kinematics, run only when the page is due for a frame). Both add a plot of a few
+commanded joints. Per tick the hot loop pays one ring-buffer write; poses are computed and
 sent at most 30 times a second.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.teleop.outputs import RobotOutput
+from dexemg_cli.teleop.robot_output import RobotOutput, check_command
 
 
 class KinematicHand:
@@ -44,11 +45,24 @@ class KinematicHand:
         self._mujoco.mj_kinematics(self.model, self.data)
 
 
+class MirroredScene(Protocol):
+    """What the page needs of a simulated scene: its MuJoCo model and data, and the bodies of
+    the hand (to frame and follow)."""
+
+    model: Any
+    data: Any
+    hand_body_ids: Sequence[int]
+
+
 class ViewedOutput:
-    """A RobotOutput that forwards to `inner` and mirrors each command on a viser page."""
+    """A RobotOutput that forwards to `inner` and mirrors each command on a viser page.
+
+    mirror: a scene `inner` already steps (the simulator's), shown as it is; without it the
+    page poses the kinematic hand from the commanded joints.
+    """
 
     def __init__(self, inner: RobotOutput, joint_names: Sequence[str], rate_hz: float,
-                 port: int = 8080) -> None:
+                 port: int = 8080, mirror: MirroredScene | None = None) -> None:
         from dexemg_cli.viewer import JointPlot, SceneView, open_server, server_url, stop_server
 
         self.inner = inner
@@ -56,13 +70,12 @@ class ViewedOutput:
         self._stop_server = stop_server
         self.server = open_server(port)
         try:
-            scene = getattr(inner, "scene", None)  # a SimRobot: show its physics
-            if scene is not None:
+            if mirror is not None:
                 self.hand: KinematicHand | None = None
-                model, data = scene.model, scene.data
+                model, data = mirror.model, mirror.data
                 # Framed on the hand (the table and objects around it in view); the camera
                 # follows the hand as the wrist tracker moves it.
-                focus = follow = sorted(scene.hand_body_ids)
+                focus = follow = sorted(mirror.hand_body_ids)
                 points = None
             else:
                 side = self.joint_names[0].split("_", 1)[0]
@@ -81,6 +94,7 @@ class ViewedOutput:
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
+        check_command(joint_names, positions_rad, T_world_hand)
         self.inner.send(t_ns, joint_names, positions_rad, T_world_hand)
         if self._t0_ns is None:
             self._t0_ns = int(t_ns)
@@ -95,7 +109,3 @@ class ViewedOutput:
             self.inner.close()
         finally:
             self._stop_server(self.server)
-
-    def __getattr__(self, name: str) -> Any:
-        # Attributes of the wrapped output (a SimRobot's scene, joint_positions, ...).
-        return getattr(self.__dict__["inner"], name)
