@@ -61,7 +61,11 @@ def _rng(*key: int) -> np.random.Generator:
 class SynthEngine:
     """Stateful generator of one synthetic session (finite or endless)."""
 
-    def __init__(self, config: SynthConfig, start_ns: int | None = None) -> None:
+    def __init__(self, config: SynthConfig, start_ns: int | None = None,
+                 motion: object | None = None) -> None:
+        """`motion`: an intent to follow instead of the protocol's program (anything with
+        `evaluate(t_s)` and `segments`, like MotionProgram), e.g. the simulator's operator who
+        reacts to the scene; the person (hand, physiology, donning, noise) is unchanged."""
         self.config = config
         self.start_ns = config.effective_start_ns if start_ns is None else int(start_ns)
         seed = config.effective_seed
@@ -72,7 +76,8 @@ class SynthEngine:
         self.style = sample_style(user_rng, HUMAN_REST_POSE_RAD)
         self.setup = sample_session(_rng(seed, 1), config.emg_channel_count,
                                     config.armband_rotation_deg, config.keypoint_noise_m)
-        self.motion = MotionProgram(config.protocol, self.hand, self.style, _rng(seed, 2))
+        program = MotionProgram(config.protocol, self.hand, self.style, _rng(seed, 2))
+        self.motion = program if motion is None else motion
         self.emg = EmgSynthesizer(self.physiology, self.setup, config.emg_channel_count,
                                   config.emg_rate_hz, config.mains_hz, _rng(seed, 3))
         self._kp_rng, self._angle_rng, self._drop_rng = _rng(seed, 4).spawn(3)

@@ -17,6 +17,7 @@ import numpy as np
 
 from dexemg_cli import __version__
 from dexemg_cli.clock import Clock, SystemClock
+from dexemg_cli.devices.base import Source
 from dexemg_cli.devices.registry import open_source
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig, load_config
@@ -91,11 +92,14 @@ def build_loop(
     on_status: Callable[[TeleopStatus], None] | None = None,
     source_options: dict[str, Any] | None = None,
     open_robot: OutputFactory | None = None,
+    emg_source: Source | None = None,
+    wrist_source: Source | None = None,
 ) -> TeleopLoop:
     """Open everything a run needs; errors are DexemgErrors naming the bad option.
 
     output: an open output to use; else `open_robot(joint_names, rate_hz)` opens one; else
-    `opts.robot` (lsl or none) does.
+    `opts.robot` (lsl or none) does. emg_source / wrist_source: open sources to use instead
+    of the ones `opts.emg` / `opts.wrist` name (the simulator's reacting operator).
     """
     from dexemg_cli.model import load_checkpoint
 
@@ -111,8 +115,10 @@ def build_loop(
     projector = open_projector(side, opts.hand) if cfg.safety.collision_check else None
     safety = build_safety(ckpt, cfg, side, projector, opts.hand)
     src_opts = {"clock": clock, **(source_options or {})}
-    emg_source = open_source(opts.emg, "emg", **src_opts)
-    wrist_source = open_source(opts.wrist, "wrist", **src_opts) if opts.wrist else None
+    if emg_source is None:
+        emg_source = open_source(opts.emg, "emg", **src_opts)
+    if wrist_source is None and opts.wrist:
+        wrist_source = open_source(opts.wrist, "wrist", **src_opts)
     if output is None and open_robot is not None:
         output = open_robot(safety.joint_names, cfg.loop.rate_hz)
     elif output is None:

@@ -1,0 +1,391 @@
+"""EMG in the loop: one grasp-and-place trial driven through the real teleop engine.
+
+The chain per trial, all on one simulated clock:
+
+  operator intent (human finger posture, grip force, wrist path; `sim.reaction`)
+    → the synthetic physiology of a given user and armband donning (`synth.SynthEngine`, the
+      code behind `dexemg record --source synthetic`) → 8-channel EMG at 500 Hz, streamed in
+      20 ms packets as simulated time passes
+    → the teleop loop `dexemg teleop` builds (`teleop.runner.build_loop`: streaming predictor,
+      input guards, safety layer with limits, velocity/acceleration bounds, self-collision
+      projection and watchdog, wrist calibration) at 50 Hz
+    → `TrialOutput`, the trial's MuJoCo scene as the robot output, which the operator watches.
+
+The operator's wrist reaches the loop as tracker samples in a tracker world of its own; the
+loop calibrates on the first sample (the hand's start pose is its home), so the wrist mapping
+is exercised too. The hand lags the EMG by the user's electromechanical delay, so the wrist
+the tracker reports is the intended one delayed by it, as for a real arm.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from dexemg_cli.clock import SimulatedClock
+from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.human import HumanHand
+from dexemg_cli.sim import bench
+from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
+from dexemg_cli.sim.operator import hand_kinematics, plan_trial
+from dexemg_cli.sim.reaction import (
+    Observation,
+    ReactionConfig,
+    ReactiveOperator,
+    yaw_of,
+)
+from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M, Scene
+from dexemg_cli.teleop.robot_output import check_command
+
+CHUNK_S = 0.02  # armband packets (as the live synthetic source)
+AHEAD_S = 0.2  # physiology generated this far ahead of the clock
+WRIST_RATE_HZ = 100.0
+LEAD_IN_S = 1.0  # decoder warm-up with the hand open above the table before the trial starts
+SETTLE_S = 0.3  # after the operator is done, before the final state is judged
+# The tracker world: a rigid transform away from the robot world (the loop calibrates it out).
+_T_TRACKER_WORLD = np.array([[0.0, -1.0, 0.0, 1.2], [1.0, 0.0, 0.0, -0.4],
+                             [0.0, 0.0, 1.0, 0.1], [0.0, 0.0, 0.0, 1.0]])
+_Q_TRACKER_WORLD = np.array([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # wxyz of its rotation
+
+
+@dataclass(frozen=True)
+class EmgUser:
+    """Whose arm the EMG comes from: default the benchmark preset's held-out user 3, session 0
+    (a person and a donning the model was never trained on)."""
+
+    user: int = 3
+    session: int = 0
+    seed: int | None = None
+
+    def synth_config(self, duration_s: float):
+        from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
+
+        rotation = next((s.armband_rotation_deg for s in BENCHMARK_PRESET.sessions
+                         if s.user == self.user and s.session == self.session), None)
+        return SynthConfig(user=self.user, session=self.session, duration_s=duration_s,
+                           armband_rotation_deg=rotation, seed=self.seed)
+
+
+class IntentEmgSource:
+    """EMG of the operator's current intent, as a teleop `Source` paced by the clock."""
+
+    kind: StreamKind = "emg"
+
+    def __init__(self, config, operator: ReactiveOperator, clock) -> None:
+        self.config = config
+        self.operator = operator
+        self.clock = clock
+        self.name = f"synthetic:user={config.user},session={config.session}"
+        self.engine = None
+        self._seq = 0
+        self._generated_ns = 0
+        self.delay_s = 0.0
+
+    def start(self) -> None:
+        from dexemg_cli.synth.engine import SynthEngine
+
+        start_ns = int(self.clock.now_ns())
+        self.engine = SynthEngine(self.config, start_ns=start_ns, motion=self.operator)
+        self.delay_s = self.engine.delay_s
+        self._generated_ns = start_ns
+        self._t_ns = np.zeros(0, np.int64)
+        self._uV = np.zeros((0, self.config.emg_channel_count), np.float32)
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        """Every 20 ms packet the clock has passed.
+
+        The physiology runs `AHEAD_S` at a time (its per-call cost dominates at 20 ms), so an
+        intent changed now reaches the EMG at most that much later; the operator decides
+        that much earlier (`ReactiveOperator.emg_lookahead_s`), keeping seen → EMG within the
+        visuomotor delay."""
+        if self.engine is None:
+            raise DexemgError("IntentEmgSource.read() before start()")
+        chunk_ns = int(CHUNK_S * 1e9)
+        packets = (int(self.clock.now_ns()) - self._generated_ns) // chunk_ns
+        if packets <= 0:
+            return []
+        n = round(packets * CHUNK_S * self.config.emg_rate_hz)
+        while len(self._t_ns) < n:
+            block = self.engine.next_block(round(AHEAD_S * self.config.emg_rate_hz))
+            self._t_ns = np.concatenate([self._t_ns, block.emg_t_ns])
+            self._uV = np.concatenate([self._uV, block.emg_uV])
+        t_ns, uV = self._t_ns[:n], self._uV[:n]
+        self._t_ns, self._uV = self._t_ns[n:], self._uV[n:]
+        self._generated_ns += packets * chunk_ns
+        chunk = Chunk("emg", t_ns, uV, self.config.emg_rate_hz, self._seq)
+        self._seq += 1
+        return [chunk]
+
+    def stop(self) -> None:
+        self.engine = None
+
+
+class OperatorWristSource:
+    """The operator's wrist as a tracker (position, quaternion xyzw) in its own world."""
+
+    kind: StreamKind = "wrist"
+    name = "operator-wrist"
+
+    def __init__(self, operator: ReactiveOperator, clock, delay_s: Any) -> None:
+        self.operator = operator
+        self.clock = clock
+        self.delay_s = delay_s  # callable: the EMG source's electromechanical delay
+        self._start_ns = 0
+        self._next = 0
+        self._seq = 0
+
+    def start(self) -> None:
+        self._start_ns = int(self.clock.now_ns())
+        self._next = 0
+
+    def pose_at(self, t_s: float) -> np.ndarray:
+        """Tracker sample (7,): position, quaternion xyzw, for loop time t_s (s since start)."""
+        trial_t = t_s - self.operator.lead_in_s - self.delay_s()
+        position, quat_wxyz = self.operator.wrist(max(0.0, trial_t))
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, _Q_TRACKER_WORLD, np.asarray(quat_wxyz, float))
+        tracker_m = _T_TRACKER_WORLD[:3, :3] @ position + _T_TRACKER_WORLD[:3, 3]
+        return np.concatenate([tracker_m, quat[1:], quat[:1]])
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        """The newest tracker sample the clock has passed (the loop uses only the newest)."""
+        now_s = (int(self.clock.now_ns()) - self._start_ns) / 1e9
+        last = int(np.floor(now_s * WRIST_RATE_HZ + 1e-9))
+        if last < self._next:
+            return []
+        self._next = last + 1
+        t_s = last / WRIST_RATE_HZ
+        t_ns = np.array([self._start_ns + round(t_s * 1e9)], np.int64)
+        chunk = Chunk("wrist", t_ns, self.pose_at(t_s)[None], WRIST_RATE_HZ, self._seq)
+        self._seq += 1
+        return [chunk]
+
+    def stop(self) -> None:
+        pass
+
+
+@dataclass
+class CommandCheck:
+    """Every command the simulator received, checked against the robot's limits."""
+
+    commands: int = 0
+    nonfinite: int = 0
+    max_limit_excess_rad: float = 0.0  # largest excursion beyond a joint limit (0 = none)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class TrialOutput:
+    """The trial's scene as a teleop `RobotOutput`; shows the operator every state it reaches.
+
+    Each command sets the servos by name and the wrist mocap from T_world_hand (already in the
+    scene's world), then advances the physics to the command's time. The benchmark's grasped /
+    dropped tests run here on ground truth, per attempt.
+    """
+
+    def __init__(self, scene: Scene, operator: ReactiveOperator, lower_rad: np.ndarray,
+                 upper_rad: np.ndarray) -> None:
+        self.scene = scene
+        self.operator = operator
+        self.lower = np.asarray(lower_rad)
+        self.upper = np.asarray(upper_rad)
+        self.check = CommandCheck()
+        self.start_ns: int | None = None
+        self._last_ns: int | None = None
+        self.t_s = -LEAD_IN_S
+        self.max_lift_m = 0.0
+        self.attempt_log: list[dict] = []
+        self.reactions: list[tuple[float, str]] = []
+        self._rest_z = float(scene.object_position()[2])
+        self._state: dict[int, dict] = {}
+        self._quat = np.zeros(4)
+
+    def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
+             T_world_hand: np.ndarray | None) -> None:
+        q = np.asarray(positions_rad, float)
+        self.check.commands += 1
+        if not np.all(np.isfinite(q)):
+            self.check.nonfinite += 1
+        check_command(joint_names, q, T_world_hand)
+        excess = np.maximum(self.lower - q, q - self.upper).max()
+        self.check.max_limit_excess_rad = max(self.check.max_limit_excess_rad, float(excess))
+        scene = self.scene
+        scene.set_joint_targets(tuple(joint_names), q)
+        if T_world_hand is not None:
+            T = np.asarray(T_world_hand)
+            mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(T[:3, :3]).ravel())
+            scene.set_wrist(T[:3, 3], self._quat)
+        if self.start_ns is None:
+            self.start_ns = int(t_ns)
+        if self._last_ns is not None:
+            dt = max(0, int(t_ns) - self._last_ns) / 1e9
+            steps = int(round(dt / scene.model.opt.timestep))
+            if steps:
+                scene.step(steps)
+        self._last_ns = int(t_ns)
+        self.t_s = (int(t_ns) - self.start_ns) / 1e9 - LEAD_IN_S
+        self._observe()
+
+    def _observe(self) -> None:
+        scene, op = self.scene, self.operator
+        obj = scene.object_position()
+        wrist = scene.data.body("wrist")
+        rotation = np.asarray(wrist.xmat).reshape(3, 3)
+        in_wrist = rotation.T @ (obj - wrist.xpos)
+        if self.t_s >= 0:
+            self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self._rest_z)
+        body = scene.object_body_names[0]
+        yaw = yaw_of(scene.data.body(body).xquat)
+        op.see(Observation(self.t_s, scene.hand_touches_object(), obj, in_wrist, yaw))
+        self._judge(obj, in_wrist)
+        kind = op.watch(self.t_s)
+        if kind is not None:
+            self.reactions.append((round(self.t_s, 3), kind))
+
+    def _judge(self, obj: np.ndarray, in_wrist: np.ndarray) -> None:
+        """The benchmark's grasped / dropped tests, per attempt, on ground truth."""
+        t = self.t_s
+        for k, a in enumerate(self.operator.attempts):
+            st = self._state.setdefault(k, {"grasped": False, "dropped": False, "offset": None,
+                                            "rest_z": None})
+            if t < a.t0_s:
+                continue
+            if st["rest_z"] is None:
+                st["rest_z"] = float(obj[2])
+            lift_end, release = a.start_of("transport"), a.start_of("release")
+            if st["offset"] is None and t >= lift_end:
+                st["grasped"] = float(obj[2]) - st["rest_z"] >= GRASPED_HEIGHT_M
+                st["offset"] = in_wrist.copy()
+            elif (st["offset"] is not None and st["grasped"] and not st["dropped"]
+                  and t < release and not a.failed):
+                if np.linalg.norm(in_wrist - st["offset"]) >= SLIP_DISTANCE_M:
+                    st["dropped"] = True
+
+    def attempts(self) -> list[dict]:
+        return [dict(self._state.get(k, {"grasped": False, "dropped": False}))
+                for k in range(len(self.operator.attempts))]
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class LoopTrialResult:
+    """One closed- or open-loop EMG trial: the benchmark's result plus what the loop did."""
+
+    result: bench.TrialResult
+    attempts_used: int
+    one_shot_success: bool
+    one_shot_grasped: bool
+    one_shot_dropped: bool
+    reactions: tuple[tuple[float, str], ...]
+    teleop: dict
+    commands: dict
+    emg_user: dict
+
+    def as_dict(self) -> dict:
+        return {**asdict(self.result), "attempts_used": self.attempts_used,
+                "one_shot_success": self.one_shot_success,
+                "one_shot_grasped": self.one_shot_grasped,
+                "one_shot_dropped": self.one_shot_dropped,
+                "reactions": [list(r) for r in self.reactions], "teleop": self.teleop,
+                "commands": self.commands, "emg_user": self.emg_user}
+
+
+@dataclass
+class LoopBench:
+    """What stays the same across trials: the checkpoint, the EMG user, the reaction model."""
+
+    model: Path
+    user: EmgUser = field(default_factory=EmgUser)
+    reaction: ReactionConfig = field(default_factory=ReactionConfig)
+    teleop_config: Any = None  # TeleopConfig; default the shipped defaults
+    side: str = "right"
+
+
+def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
+                   hand_mjcf=None) -> LoopTrialResult:
+    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop."""
+    from dexemg_cli.teleop.config import TeleopConfig, WristConfig
+    from dexemg_cli.teleop.runner import TeleopOptions, build_loop
+
+    wall0 = time.perf_counter()
+    scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
+    script = bench.script_for(setup, scene)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+
+    def replan(object_xy, yaw, start_m):
+        return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
+                          spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
+
+    operator = ReactiveOperator(script, setup.obj, scene.joint_names, hand, replan,
+                                spec.reaction, lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    position, quat_wxyz = script.wrist(0.0)
+    cfg = spec.teleop_config or TeleopConfig()
+    home = WristConfig(home_xyz_m=tuple(float(v) for v in position),
+                       home_xyzw=(float(quat_wxyz[1]), float(quat_wxyz[2]),
+                                  float(quat_wxyz[3]), float(quat_wxyz[0])))
+    cfg = replace(cfg, wrist=home)
+    clock = SimulatedClock()
+    emg = IntentEmgSource(synth, operator, clock)
+    wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
+    opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", calibrate_wrist=True,
+                         config=cfg)
+    output_box: list[TrialOutput] = []
+
+    def open_robot(joint_names, rate_hz):
+        from dexemg_cli.hands.robot import load_robot
+
+        robot = load_robot("wave22", spec.side)
+        index = {n: i for i, n in enumerate(robot.joint_names)}
+        order = [index[n] for n in joint_names]
+        out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order])
+        output_box.append(out)
+        return out
+
+    loop = build_loop(opts, clock=clock, open_robot=open_robot, emg_source=emg,
+                      wrist_source=wrist)
+    out = output_box[0]
+    summary = loop.run(stop=lambda: out.t_s >= operator.end_s + SETTLE_S)
+    attempts = out.attempts()
+    final = scene.object_position()
+    last = attempts[-1]
+    rest_z = out._rest_z
+    distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
+    resting = (scene.object_speed() < bench.REST_SPEED_M_S
+               and float(final[2]) - rest_z < bench.ON_TABLE_TOLERANCE_M
+               and float(final[2]) > TABLE_TOP_Z_M and not scene.hand_touches_object())
+    success = last["grasped"] and not last["dropped"] and resting and distance <= TARGET_RADIUS_M
+    outcome = ("success" if success else "drop" if last["dropped"]
+               else "miss" if not last["grasped"] else "misplaced")
+    result = bench.TrialResult(
+        controller=controller, condition=setup.condition, category=setup.category,
+        object_name=setup.obj.name, trial=setup.trial, grasped=bool(last["grasped"]),
+        dropped=bool(last["dropped"]), success=bool(success), outcome=outcome,
+        final_distance_m=distance, max_lift_m=out.max_lift_m, sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    first = attempts[0]
+    return LoopTrialResult(
+        result=result,
+        attempts_used=len(attempts),
+        one_shot_success=bool(success and len(attempts) == 1),
+        one_shot_grasped=bool(first["grasped"]),
+        one_shot_dropped=bool(first["dropped"]),
+        reactions=tuple(out.reactions),
+        teleop=summary.as_dict(),
+        commands=out.check.as_dict(),
+        emg_user={"user": synth.user, "session": synth.session,
+                  "armband_rotation_deg": synth.armband_rotation_deg},
+    )

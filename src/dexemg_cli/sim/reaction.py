@@ -1,0 +1,327 @@
+"""The operator in the loop: plans a grasp-and-place, watches the scene late, corrects by intent.
+
+The operator's output is a *human* intent, never robot joints: finger postures of the human hand
+(`sim.intent`), fingertip forces and the wrist path, evaluated at any times by the synthetic
+physiology that turns them into EMG. What the operator sees is the scene as it was one
+visuomotor delay ago, and a correction is a change of that intent from now on:
+
+- squeeze: the grasp phase is over and the hand still does not touch the object, or the object
+  does not rise with the hand → more flexion intent and more grip force (closure gain up);
+- tighten: the object slips in the hand during lift or transport (it moved `slip_m` from where
+  it sat at the start of the lift) → closure gain up;
+- retry: the object was dropped (it moved `SLIP_DISTANCE_M`) or did not come up with the hand →
+  open, back off, re-plan the approach to where the object now lies and grasp again, within a
+  retry budget, keeping the tighter grip.
+
+Corrections are discrete (one per `correction_interval_s`, the time a person needs to see the
+effect of the last one) and ramp in over `ramp_s` with a minimum-jerk profile.
+
+Visuomotor delay: 0.25 s by default. Visually guided corrections of an ongoing hand movement
+start 150–300 ms after the visual change in reaching and grasping experiments (Paulignan et al.
+1991, Exp. Brain Res. 83:502; Saunders & Knill 2004, Exp. Brain Res. 154:344); reacting to an
+object slipping seen on a screen, without touch, sits at the slow end of that range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD, HumanHand
+from dexemg_cli.rotations import quat_xyzw_to_matrix
+from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
+from dexemg_cli.sim.intent import human_posture
+from dexemg_cli.sim.operator import TrialScript, grasp_plan
+from dexemg_cli.synth.numeric import min_jerk
+
+GRAVITY_M_S2 = 9.81
+FRICTION = 0.8  # assumed finger–object friction for the intended grip force
+
+
+@dataclass(frozen=True)
+class ReactionConfig:
+    """How the operator reacts; `enabled=False` is the open-loop operator (plan only)."""
+
+    enabled: bool = True
+    visuomotor_delay_s: float = 0.25
+    squeeze_gain: float = 0.15  # closure gain added when the fingers have not closed on it
+    tighten_gain: float = 0.2  # closure gain added on a slip
+    max_gain: float = 1.6  # more flexion than this is beyond the human joint range anyway
+    correction_interval_s: float = 0.4
+    ramp_s: float = 0.3
+    slip_m: float = 0.012
+    retries: int = 2  # attempts after the first
+    open_s: float = 0.5  # opening and backing off before a re-approach
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.visuomotor_delay_s <= 2.0:
+            raise DexemgError("visuomotor delay must be within 0-2 s")
+        if self.retries < 0:
+            raise DexemgError("the retry budget cannot be negative")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the scene looked like at `t_s` (trial time), as the operator can see it."""
+
+    t_s: float
+    touching: bool
+    object_m: np.ndarray  # (3,) world
+    object_in_wrist_m: np.ndarray  # (3,) the object's centre in the wrist frame
+    object_yaw_rad: float
+
+
+@dataclass(eq=False)
+class Attempt:
+    """One reach-grasp-lift-place; `t0_s` is trial time at script time 0."""
+
+    script: TrialScript
+    t0_s: float
+    open_h: np.ndarray  # (20,) human open posture
+    closed_h: np.ndarray  # (20,) human grasp posture
+    force_n: np.ndarray  # (5,) intended fingertip forces at closure 1
+    opening_from_s: float | None = None  # retries: open the previous grasp from this time
+    rest_z_m: float | None = None
+    lift_offset_m: np.ndarray | None = None  # object in wrist frame at the start of the lift
+    failed: bool = False
+
+    def phase(self, t_s: float) -> str:
+        i, _ = self.script.phase_at(t_s - self.t0_s)
+        return self.script.phase_names[i]
+
+    def start_of(self, phase: str) -> float:
+        return self.t0_s + self.script.phase_starts_s[self.script.phase_names.index(phase)]
+
+    @property
+    def end_s(self) -> float:
+        return self.t0_s + self.script.duration_s
+
+
+@dataclass(eq=False)
+class ReactiveOperator:
+    """Intent over trial time for `dexemg_cli.synth` (`evaluate`), corrections from `watch`.
+
+    `replan(object_xy_m, yaw_rad, start_m)` gives the TrialScript of a new attempt (the
+    benchmark's planner); `joint_names` is the scene's order.
+    """
+
+    first: TrialScript
+    obj: object  # SimObject
+    joint_names: tuple[str, ...]
+    hand: HumanHand
+    replan: object  # Callable[[tuple, float, np.ndarray], TrialScript]
+    config: ReactionConfig = field(default_factory=ReactionConfig)
+    lead_in_s: float = 1.0
+    emg_lookahead_s: float = 0.0  # how far ahead of the clock the EMG is already generated
+    attempts: list[Attempt] = field(default_factory=list)
+    corrections: list[tuple[float, str, float]] = field(default_factory=list)  # (t_s, kind, Δ)
+    segments: list = field(default_factory=list)  # no /task/segment annotations
+    _history: list[Observation] = field(default_factory=list)
+    _last_correction_s: float = -1e9
+
+    def __post_init__(self) -> None:
+        self.attempts.append(self._attempt(self.first, 0.0))
+        self._wrist_rotvec = np.zeros(3)
+
+    # -- planning ---------------------------------------------------------------------------
+    def _attempt(self, script: TrialScript, t0_s: float) -> Attempt:
+        plan = grasp_plan(self.obj.category)
+        open_h = human_posture(script.open_rad, self.joint_names, self.hand)
+        closed_h = human_posture(script.closed_rad, self.joint_names, self.hand, seed_rad=open_h)
+        fingers = ("thumb", "index", "middle", "ring", "pinky")
+        n = len(plan.fingers)
+        # Hold the weight with friction on n fingertips, with a safety margin of 2 (people
+        # grip about twice the slip force) and at least 1.5 N per finger.
+        per_finger = max(1.5, 2.0 * self.obj.mass_kg * GRAVITY_M_S2 / (FRICTION * n))
+        force = np.array([per_finger if f in plan.fingers else 0.3 for f in fingers])
+        return Attempt(script, t0_s, open_h, closed_h, force)
+
+    @property
+    def end_s(self) -> float:
+        """Trial time at which the operator is done (the last attempt's end)."""
+        return self.attempts[-1].end_s
+
+    # -- intent -----------------------------------------------------------------------------
+    def gain(self, t_s: np.ndarray) -> np.ndarray:
+        """Closure gain (n,) at trial times t_s: 1 plus every correction ramped in."""
+        g = np.ones_like(t_s)
+        for t_k, _, delta in self.corrections:
+            g += delta * min_jerk((t_s - t_k) / self.config.ramp_s)
+        return np.minimum(g, self.config.max_gain)
+
+    def wrist(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Wrist position (3,) and quaternion wxyz (4,) the operator intends at trial time t_s.
+
+        While opening before a retry the wrist backs off from where the grasp failed to the
+        new plan's start (minimum jerk)."""
+        a = self._attempt_at(t_s)
+        if a.opening_from_s is not None and t_s < a.t0_s:
+            prev = self.attempts[self.attempts.index(a) - 1]
+            p0, q0 = prev.script.wrist(a.opening_from_s - prev.t0_s)
+            p1, q1 = a.script.wrist(0.0)
+            s = float(min_jerk((t_s - a.opening_from_s) / max(a.t0_s - a.opening_from_s, 1e-9)))
+            q1 = q1 if np.dot(q0, q1) >= 0 else -q1
+            quat = (1 - s) * q0 + s * q1
+            return (1 - s) * p0 + s * p1, quat / np.linalg.norm(quat)
+        return a.script.wrist(max(0.0, t_s - a.t0_s))
+
+    def _attempt_at(self, t_s: float) -> Attempt:
+        for a in reversed(self.attempts):
+            start = a.opening_from_s if a.opening_from_s is not None else a.t0_s
+            if t_s >= start:
+                return a
+        return self.attempts[0]
+
+    def evaluate(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
+        """Intent at times since the stream start (s): q (n, 20), force_n (n, 5), wrist_pos_m
+        (n, 3), wrist_rotvec (n, 3) — the keys the synthetic physiology reads. Vectorised per
+        attempt (the physiology asks for a few hundred samples at a time)."""
+        t = np.asarray(t_s, np.float64) - self.lead_in_s  # trial time
+        n = len(t)
+        closure = np.zeros(n)
+        open_h = np.zeros((n, 20))
+        span = np.zeros((n, 20))
+        force = np.zeros((n, 5))
+        pos = np.zeros((n, 3))
+        starts = [-np.inf] + [a.opening_from_s if a.opening_from_s is not None else a.t0_s
+                              for a in self.attempts[1:]] + [np.inf]
+        for k, a in enumerate(self.attempts):
+            m = (t >= starts[k]) & (t < starts[k + 1])
+            if not m.any():
+                continue
+            tk = np.maximum(t[m] - a.t0_s, 0.0)
+            c = script_closure(a.script, tk)
+            p = script_wrist_m(a.script, tk)
+            o_h = np.tile(a.open_h, (len(tk), 1))
+            sp = np.tile(a.closed_h - a.open_h, (len(tk), 1))
+            f = np.tile(a.force_n, (len(tk), 1))
+            if a.opening_from_s is not None:  # opening the failed grasp, backing off
+                opening = t[m] < a.t0_s
+                if opening.any():
+                    prev = self.attempts[k - 1]
+                    frac = (t[m][opening] - a.opening_from_s) / max(a.t0_s - a.opening_from_s,
+                                                                    1e-9)
+                    c0 = prev.script.closure(a.opening_from_s - prev.t0_s)
+                    c[opening] = c0 * (1.0 - min_jerk(frac))
+                    p[opening] = [self.wrist(float(x))[0] for x in t[m][opening]]
+                    o_h[opening] = prev.open_h
+                    sp[opening] = prev.closed_h - prev.open_h
+                    f[opening] = prev.force_n
+            closure[m], pos[m], open_h[m], span[m], force[m] = c, p, o_h, sp, f
+        level = closure * self.gain(t)
+        q = np.clip(open_h + level[:, None] * span, HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD)
+        return {"q": q, "force_n": force * level[:, None], "wrist_pos_m": pos,
+                "wrist_rotvec": np.tile(self._wrist_rotvec, (n, 1))}
+
+    # -- watching ---------------------------------------------------------------------------
+    def see(self, obs: Observation) -> None:
+        """Record what the scene shows now (the operator acts on it one delay later)."""
+        self._history.append(obs)
+        a = self._attempt_at(obs.t_s)
+        if a.rest_z_m is None and obs.t_s >= a.t0_s:
+            a.rest_z_m = float(obs.object_m[2])
+
+    def _seen(self, t_s: float) -> Observation | None:
+        """The newest observation at least one visuomotor delay old."""
+        cutoff = t_s - max(0.0, self.config.visuomotor_delay_s - self.emg_lookahead_s)
+        for obs in reversed(self._history):
+            if obs.t_s <= cutoff + 1e-9:
+                return obs
+        return None
+
+    def watch(self, t_s: float) -> str | None:
+        """Decide on a correction at trial time t_s from the delayed view; returns its kind."""
+        cfg = self.config
+        if not cfg.enabled:
+            return None
+        obs = self._seen(t_s)
+        if obs is None or obs.t_s < 0:
+            return None
+        a = self._attempt_at(obs.t_s)
+        if a is not self.attempts[-1] or a.failed or obs.t_s < a.t0_s or a.rest_z_m is None:
+            return None
+        phase = a.phase(obs.t_s)
+        lift_s = a.start_of("lift")
+        if phase == "lift" and a.lift_offset_m is None:
+            a.lift_offset_m = obs.object_in_wrist_m.copy()
+        if phase not in ("lift", "transport", "place"):
+            return None
+        risen = float(obs.object_m[2]) - a.rest_z_m
+        wrist_risen = float(a.script.wrist(obs.t_s - a.t0_s)[0][2]
+                            - a.script.wrist(lift_s - a.t0_s)[0][2])
+        moved = (0.0 if a.lift_offset_m is None
+                 else float(np.linalg.norm(obs.object_in_wrist_m - a.lift_offset_m)))
+        lifted_by = a.start_of("transport")
+        failed = (moved >= SLIP_DISTANCE_M and phase != "place") or (
+            obs.t_s >= lifted_by and risen < GRASPED_HEIGHT_M and phase != "place")
+        if failed:
+            return self._retry(t_s, obs, a)
+        if t_s - self._last_correction_s < cfg.correction_interval_s:
+            return None
+        if phase == "lift" and (not obs.touching or risen < 0.5 * wrist_risen - 0.005):
+            return self._correct(t_s, "squeeze", cfg.squeeze_gain)
+        if phase in ("lift", "transport") and moved >= cfg.slip_m:
+            a.lift_offset_m = obs.object_in_wrist_m.copy()  # judge the next slip from here
+            return self._correct(t_s, "tighten", cfg.tighten_gain)
+        return None
+
+    def _correct(self, t_s: float, kind: str, delta: float) -> str | None:
+        if float(self.gain(np.array([t_s + self.config.ramp_s]))[0]) >= self.config.max_gain:
+            return None
+        self.corrections.append((t_s, kind, delta))
+        self._last_correction_s = t_s
+        return kind
+
+    def _retry(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        a.failed = True
+        if len(self.attempts) > self.config.retries:
+            return "give-up"
+        if not np.isfinite(obs.object_m).all() or obs.object_m[2] < 0.0:
+            return "give-up"  # off the table: nothing to re-approach
+        start, _ = a.script.wrist(t_s - a.t0_s)
+        lifted = np.asarray(start) + np.array([0.0, 0.0, 0.03])  # back off upward while opening
+        script = self.replan((float(obs.object_m[0]), float(obs.object_m[1])),
+                             obs.object_yaw_rad, lifted)
+        retry = self._attempt(script, t_s + self.config.open_s)
+        retry.opening_from_s = t_s
+        self.attempts.append(retry)
+        self._last_correction_s = t_s
+        return "retry"
+
+
+def _phase_index(script: TrialScript, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised `TrialScript.phase_at`: (phase index, fraction) per time."""
+    starts = np.asarray(script.phase_starts_s)
+    ends = np.append(starts[1:], script.duration_s)
+    i = np.clip(np.searchsorted(starts, t_s, side="right") - 1, 0, len(starts) - 1)
+    frac = np.clip((t_s - starts[i]) / np.maximum(ends[i] - starts[i], 1e-9), 0.0, 1.0)
+    return i, frac
+
+
+def script_closure(script: TrialScript, t_s: np.ndarray) -> np.ndarray:
+    """Vectorised `TrialScript.closure` (n,)."""
+    i, frac = _phase_index(script, t_s)
+    names = np.asarray(script.phase_names)[i]
+    out = np.ones(len(t_s))
+    out[np.isin(names, ("reach", "approach", "retreat", "settle"))] = 0.0
+    g = names == "grasp"
+    out[g] = min_jerk(frac[g])
+    r = names == "release"
+    out[r] = 1.0 - min_jerk(frac[r])
+    return out
+
+
+def script_wrist_m(script: TrialScript, t_s: np.ndarray) -> np.ndarray:
+    """Vectorised wrist position of `TrialScript.wrist` (n, 3)."""
+    i, frac = _phase_index(script, t_s)
+    a = min_jerk(frac)[:, None]
+    return (1 - a) * script.waypoints_m[i] + a * script.waypoints_m[i + 1]
+
+
+def yaw_of(quat_wxyz: np.ndarray) -> float:
+    """Heading (rad) of a body's x axis in the world xy plane."""
+    w, x, y, z = np.asarray(quat_wxyz, float)
+    r = quat_xyzw_to_matrix(np.array([x, y, z, w]))
+    return float(np.arctan2(r[1, 0], r[0, 0]))
