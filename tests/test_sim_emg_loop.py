@@ -1,0 +1,145 @@
+"""EMG in the loop: intent mapping, the reacting operator, one trial through the teleop loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dexemg_cli.hands.human import HumanHand
+from dexemg_cli.sim import bench
+from dexemg_cli.sim.emg_loop import IntentEmgSource, LoopBench, run_loop_trial
+from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_for
+from dexemg_cli.sim.operator import hand_kinematics, plan_trial
+from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
+
+
+def _trial(category: str = "cylinder", trial: int = 0):
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", category, trial)
+    scene = bench.build_trial_scene(setup)
+    return setup, scene, bench.script_for(setup, scene)
+
+
+def _operator(config: ReactionConfig, category: str = "cylinder") -> ReactiveOperator:
+    setup, scene, script = _trial(category)
+    kin = hand_kinematics(str(scene.hand_mjcf), "right")
+
+    def replan(xy, yaw, start):
+        return plan_trial(setup.obj, xy, yaw, setup.target_xy_m, scene.joint_names, "right",
+                          tuple(start), kin)
+
+    return ReactiveOperator(script, setup.obj, scene.joint_names, HumanHand.for_user(3),
+                            replan, config, lead_in_s=1.0)
+
+
+@pytest.mark.parametrize("category", ["tiny", "sphere"])
+def test_retargeted_intent_is_near_the_planned_grasp(category):
+    """The human posture of the intent, run through the real retargeter, lands near the plan:
+    fingertips within 5 mm (mean) open and 16 mm (mean) closed, joints within 0.15 rad mean.
+    (The plan aims every fingertip at one point inside the object; the retargeter keeps the
+    fingers collision-free, so the closed grasp cannot be matched exactly.)"""
+    _, scene, script = _trial(category)
+    hand = HumanHand.for_user(3)
+    rt = retargeter_for(hand)
+    tips = [f for f in rt.frames if f.endswith("fingertip")]
+    index = {n: i for i, n in enumerate(scene.joint_names)}
+    order = [index[n] for n in rt.robot.joint_names]
+    for q_plan, tip_mm in ((script.open_rad, 5.0), (script.closed_rad, 16.0)):
+        q_human = human_posture(q_plan, scene.joint_names, hand)
+        assert q_human.shape == (20,)
+        q_back = retarget_posture(q_human, scene.joint_names, hand)
+        d = np.linalg.norm(rt.robot.frame_positions(q_back[order], tips)
+                           - rt.robot.frame_positions(q_plan[order], tips), axis=1)
+        assert d.mean() * 1e3 < tip_mm
+        assert np.abs(q_back - q_plan).mean() < 0.15
+
+
+def test_intent_closes_and_squeezes_through_the_human_posture():
+    op = _operator(ReactionConfig())
+    a = op.attempts[0]
+    t_hold = op.lead_in_s + a.start_of("transport") + 0.2
+    before = op.evaluate(np.array([op.lead_in_s, t_hold]))
+    assert np.allclose(before["q"][0], np.clip(a.open_h, -10, 10), atol=1e-9)
+    assert before["force_n"][1].sum() > before["force_n"][0].sum()
+    op.corrections.append((t_hold - op.lead_in_s - 1.0, "squeeze", 0.3))
+    after = op.evaluate(np.array([t_hold]))
+    flexion = (a.closed_h - a.open_h) > 0.05
+    assert np.all(after["q"][0][flexion] >= before["q"][1][flexion] - 1e-12)
+    assert after["force_n"][0].sum() > before["force_n"][1].sum()
+
+
+def _see_lift(op: ReactiveOperator, touching: bool, object_z: float, in_wrist) -> list:
+    a = op.attempts[0]
+    kinds = []
+    for t in np.arange(0.0, a.start_of("transport") + 0.6, 0.02):
+        op.see(Observation(float(t), touching, np.array([0.0, -0.1, object_z]),
+                           np.asarray(in_wrist(t), float), 0.0))
+        kinds.append(op.watch(float(t)))
+    return [k for k in kinds if k]
+
+
+def test_operator_squeezes_when_the_fingers_have_not_closed_and_retries_a_miss():
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25))
+    lift = op.attempts[0].start_of("lift")
+    kinds = _see_lift(op, touching=False, object_z=0.78,
+                      in_wrist=lambda t: [0, -0.05 - max(0.0, t - lift) * 0.1, 0])
+    assert kinds[0] == "squeeze"
+    assert "retry" in kinds
+    first_squeeze = op.corrections[0][0]
+    assert first_squeeze >= lift + 0.25 - 1e-9  # seen only after the visuomotor delay
+    assert len(op.attempts) == 2 and op.attempts[0].failed
+    retry = op.attempts[1]
+    assert retry.opening_from_s is not None and retry.t0_s > retry.opening_from_s
+    assert op.end_s > op.attempts[0].end_s
+
+
+def test_open_loop_operator_never_reacts():
+    op = _operator(ReactionConfig(enabled=False))
+    lift = op.attempts[0].start_of("lift")
+    kinds = _see_lift(op, touching=False, object_z=0.78,
+                      in_wrist=lambda t: [0, -0.05 - max(0.0, t - lift) * 0.1, 0])
+    assert kinds == [] and op.corrections == [] and len(op.attempts) == 1
+
+
+def test_intent_emg_source_uses_the_record_physiology():
+    """Same engine as `record --source synthetic`: the user's donning and delay, 500 Hz."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.sim.emg_loop import EmgUser
+
+    clock = SimulatedClock()
+    op = _operator(ReactionConfig())
+    src = IntentEmgSource(EmgUser(3, 0).synth_config(60.0), op, clock)
+    src.start()
+    assert src.read(0.0) == []
+    clock.advance_ns(100_000_000)
+    chunks = src.read(0.0)
+    assert sum(len(c.values) for c in chunks) == 50 and chunks[0].values.shape[1] == 8
+    assert src.engine.setup.armband_rotation_deg == 5.0  # the held-out user's donning
+    assert np.all(np.isfinite(chunks[0].values))
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_closed_loop_trial_runs_through_the_teleop_loop():
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "sphere", 1)
+    r = run_loop_trial(setup, LoopBench(model=SAMPLE_MODEL))
+    d = r.as_dict()
+    teleop = d["teleop"]
+    # the loop ran at 50 Hz on EMG for the whole trial (lead-in included)
+    assert teleop["ticks"] >= 50 * (d["sim_time_s"] - 0.05) * 0.98
+    assert teleop["samples"] >= 500 * (d["sim_time_s"] - 0.1) * 0.98
+    assert teleop["frames"] > 0 and teleop["update_ms_p99"] > 0
+    assert teleop["states"].get("ok", 0) >= teleop["ticks"] - 2
+    for key in ("clamped", "rate_limited", "collisions_rejected", "missed_ticks",
+                "emg_nonfinite", "predictions_rejected"):
+        assert key in teleop
+    # every command that reached the simulator was finite and within the joint limits
+    assert d["commands"]["commands"] == teleop["ticks"]
+    assert d["commands"]["nonfinite"] == 0
+    assert d["commands"]["max_limit_excess_rad"] <= 1e-9
+    assert d["emg_user"] == {"user": 3, "session": 0, "armband_rotation_deg": 5.0}
+    assert d["outcome"] in ("success", "drop", "miss", "misplaced")
+    assert d["attempts_used"] >= 1
