@@ -127,6 +127,56 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     log(f"wrote {RESULTS / (stem + '.json')}")
 
 
+def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
+                  retries: int) -> dict:
+    """EMG in the loop (emg-open, emg-closed) on the same trial setups as the other rows:
+    their final-attempt results join `result`; returns the one-shot / with-retry table and
+    every trial's teleop statistics."""
+    from dataclasses import asdict, replace
+
+    from dexemg_cli.sim.emg_loop import LoopBench, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.reaction import ReactionConfig
+
+    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
+                                                          retries=retries))
+    log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
+        f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
+    t0 = time.perf_counter()
+    rows = run_loop_benchmark(
+        replace(config, trials=trials), spec,
+        progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None)
+    wall_s = time.perf_counter() - t0
+    result.trials.extend(r.result for r in rows)
+    table = loop_table(rows)
+    print()
+    print("| condition | control | one-shot SR | with-retry SR | one-shot DR | DR | attempts "
+          "| corrections |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for control, conds in table.items():
+        for cond, cells in conds.items():
+            c = cells["overall"]
+            print(f"| {cond} | {control} | {c['one_shot_sr']:.0%} | {c['sr']:.0%} | "
+                  f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
+                  f"{c['corrections'] / c['trials']:.2f} |")
+    sim_s = sum(r.result.sim_time_s for r in rows)
+    ticks = [r.teleop for r in rows]
+    summary = (f"{len(rows)} loop trials, {sum(t['ticks'] for t in ticks)} ticks, "
+               f"{sum(t['missed_ticks'] for t in ticks)} missed, model update p99 max "
+               f"{max(t['update_ms_p99'] for t in ticks):.1f} ms, clamped "
+               f"{sum(t['clamped'] for t in ticks)}, collision-projected "
+               f"{sum(t['collisions_rejected'] for t in ticks)}, non-finite rejected "
+               f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, "
+               f"commands out of limits "
+               f"{sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}, "
+               f"{sim_s / wall_s:.1f}x real time")
+    print()
+    log(summary)
+    return {"model": str(model), "emg_user": asdict(spec.user),
+            "reaction": asdict(spec.reaction), "trials_per_cell": trials, "wall_s": wall_s,
+            "x_realtime": sim_s / wall_s, "summary": summary, "table": table,
+            "trials": [r.as_dict() for r in rows]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="4 trials per cell")
@@ -137,6 +187,13 @@ def main() -> None:
     parser.add_argument("--train-kind", default="emg2pose", choices=("emg2pose", "ridge"),
                         help="what --train fits (ridge: the RMS-feature baseline, seconds)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-loop", action="store_true",
+                        help="skip the EMG-in-the-loop rows (emg-open, emg-closed)")
+    parser.add_argument("--loop-trials", type=int, default=None,
+                        help="trials per cell for the EMG-in-the-loop rows (default --trials)")
+    parser.add_argument("--delay", type=float, default=0.25,
+                        help="the closed-loop operator's visuomotor delay (s)")
+    parser.add_argument("--retries", type=int, default=2, help="closed-loop retry budget")
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
@@ -172,7 +229,7 @@ def main() -> None:
                 return _bank.source_for(setup.category, setup.trial)
 
             emg.per_trial = True  # type: ignore[attr-defined]
-            controllers["emg"] = emg
+            controllers["error-replay"] = emg
             emg_info = {"checkpoint": str(model), "kind": bank.model_kind,
                         "source": bank.emg_source, "mae_rad": bank.mae_rad}
             log(f"  joint MAE on the EMG session {bank.mae_rad:.3f} rad")
@@ -188,6 +245,11 @@ def main() -> None:
             progress=lambda d, n: log(f"  trial {d}/{n}") if d % 25 == 0 or d == n else None,
         )
         wall_s = time.perf_counter() - t0
+        loop = None
+        if not args.no_loop:
+            loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
+            loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
+                                 args.delay, args.retries)
     table = result.table()
     md = markdown(result)
     print()
@@ -203,10 +265,15 @@ def main() -> None:
         "benchmark_wall_s": wall_s,
         "benchmark_x_realtime": result.speed_x_realtime(),
     }
-    if "emg" in table:
-        summary["emg_trained_sr"] = table["emg"]["trained"]["overall"].success_rate
+    if "error-replay" in table:
+        replay = table["error-replay"]["trained"]["overall"]
+        summary["error_replay_trained_sr"] = replay.success_rate
         summary["emg_target_sr"] = EMG_TARGET_SR
         summary["emg"] = emg_info
+    if loop is not None:
+        summary["loop_x_realtime"] = loop["x_realtime"]
+        summary["loop_wall_s"] = loop["wall_s"]
+        summary["loop_model"] = loop["model"]
     for k, v in summary.items():
         if not isinstance(v, dict):
             print(f"{k:26s} {v:.3f}" if isinstance(v, float) else f"{k:26s} {v}")
@@ -216,6 +283,8 @@ def main() -> None:
         "summary": summary,
         **result.to_json(),
     }
+    if loop is not None:
+        payload["loop"] = loop
     RESULTS.mkdir(parents=True, exist_ok=True)
     stem = "sim_bench_quick" if args.quick else "sim_bench"
     (RESULTS / f"{stem}.json").write_text(json.dumps(payload, indent=2) + "\n")

@@ -389,3 +389,64 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         emg_user={"user": synth.user, "session": synth.session,
                   "armband_rotation_deg": synth.armband_rotation_deg},
     )
+
+
+CONTROLS = ("emg-open", "emg-closed")
+
+
+def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
+                       controls: Sequence[str] = CONTROLS,
+                       progress: Any = None) -> list[LoopTrialResult]:
+    """Every (control, condition, category, trial) of `config` through the teleop loop.
+
+    emg-open: the operator executes the plan and never reacts (and so never retries);
+    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's.
+    """
+    unknown = [c for c in controls if c not in CONTROLS]
+    if unknown:
+        raise DexemgError(f"unknown EMG control {unknown[0]!r}; use {', '.join(CONTROLS)}")
+    jobs = [(c, cond, cat, k) for c in controls for cond in config.conditions
+            for cat in config.categories for k in range(config.trials)]
+    out = []
+    for done, (control, cond, cat, k) in enumerate(jobs):
+        reaction = replace(spec.reaction, enabled=control == "emg-closed")
+        setup = bench.trial_setup(config, cond, cat, k)
+        out.append(run_loop_trial(setup, replace(spec, reaction=reaction), control))
+        if progress is not None:
+            progress(done + 1, len(jobs))
+    return out
+
+
+def loop_table(results: Sequence[LoopTrialResult]) -> dict:
+    """control → condition → (category | "overall") → one-shot and with-retry SR, DR, attempts.
+
+    One-shot: the first attempt alone (success needs it to succeed without a retry); with
+    retry: the trial's final attempt. DR = drops / grasps of the same attempt.
+    """
+    table: dict = {}
+    for r in results:
+        t = r.result
+        for cat in (t.category, "overall"):
+            cell = table.setdefault(t.controller, {}).setdefault(t.condition, {}).setdefault(
+                cat, {"trials": 0, "one_shot_successes": 0, "successes": 0, "one_shot_grasps": 0,
+                      "one_shot_drops": 0, "grasps": 0, "drops": 0, "attempts": 0,
+                      "corrections": 0})
+            cell["trials"] += 1
+            cell["one_shot_successes"] += r.one_shot_success
+            cell["successes"] += t.success
+            cell["one_shot_grasps"] += r.one_shot_grasped
+            cell["one_shot_drops"] += r.one_shot_dropped
+            cell["grasps"] += t.grasped
+            cell["drops"] += t.dropped
+            cell["attempts"] += r.attempts_used
+            cell["corrections"] += sum(k in ("squeeze", "tighten") for _, k in r.reactions)
+    for conds in table.values():
+        for cells in conds.values():
+            for c in cells.values():
+                n = c["trials"]
+                c["one_shot_sr"] = c["one_shot_successes"] / n
+                c["sr"] = c["successes"] / n
+                c["one_shot_dr"] = c["one_shot_drops"] / max(c["one_shot_grasps"], 1)
+                c["dr"] = c["drops"] / max(c["grasps"], 1)
+                c["attempts_mean"] = c["attempts"] / n
+    return table
