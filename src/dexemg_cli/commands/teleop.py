@@ -73,7 +73,8 @@ def teleop_cmd(
     ctx: typer.Context,
     model: Path = typer.Option(None, "--model", help="Checkpoint (.pt) from `dexemg train`."),
     emg: str = typer.Option(None, "--emg", help="EMG source: replay:SESSION.mcap, lsl:type=EMG, "
-                            "gforce[:ADDRESS], synthetic."),
+                            "gforce[:ADDRESS], synthetic[:user=U,session=S] (the synthetic "
+                            "operator, live)."),
     wrist: str = typer.Option(None, "--wrist", help="Wrist tracker source (replay:…, openvr, "
                               "lsl:type=MoCap); omit for a fixed hand base."),
     robot: str = typer.Option("none", "--robot", help="Output: sim | lsl | none."),

@@ -192,8 +192,9 @@ class TrialOutput:
     """
 
     def __init__(self, scene: Scene, operator: ReactiveOperator, lower_rad: np.ndarray,
-                 upper_rad: np.ndarray) -> None:
+                 upper_rad: np.ndarray, on_tick: Any = None) -> None:
         self.scene = scene
+        self.on_tick = on_tick  # (scene, trial time s) after each command's physics
         self.operator = operator
         self.lower = np.asarray(lower_rad)
         self.upper = np.asarray(upper_rad)
@@ -207,6 +208,8 @@ class TrialOutput:
         self._rest_z = float(scene.object_position()[2])
         self._state: dict[int, dict] = {}
         self._quat = np.zeros(4)
+        self.hold_abs_rad: list[float] = []
+        self.hold_closing_rad: list[float] = []
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
@@ -233,6 +236,23 @@ class TrialOutput:
         self._last_ns = int(t_ns)
         self.t_s = (int(t_ns) - self.start_ns) / 1e9 - LEAD_IN_S
         self._observe()
+        self._hold_error(q)
+        if self.on_tick is not None:
+            self.on_tick(scene, self.t_s)
+
+    def _hold_error(self, q: np.ndarray) -> None:
+        """Decoded command vs the plan while the first attempt holds the object (lift,
+        transport): mean |error| over the hand, and the signed error along the closing
+        direction of the grasping joints (negative: the hand is commanded less closed)."""
+        a = self.operator.attempts[0]
+        if a.failed or a.phase(self.t_s) not in ("lift", "transport"):
+            return
+        script = a.script
+        plan = script.oracle_fingers(self.t_s - a.t0_s)
+        closing = script.closed_rad - script.open_rad
+        moving = np.abs(closing) > 0.1
+        self.hold_abs_rad.append(float(np.mean(np.abs(q - plan))))
+        self.hold_closing_rad.append(float(np.mean(((q - plan) * np.sign(closing))[moving])))
 
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
@@ -290,6 +310,9 @@ class LoopTrialResult:
     teleop: dict
     commands: dict
     emg_user: dict
+    hold_error_rad: float  # mean |command − plan| while the first attempt holds (nan: never)
+    hold_closing_error_rad: float  # signed, along the grasp's closing direction
+
 
     def as_dict(self) -> dict:
         return {**asdict(self.result), "attempts_used": self.attempts_used,
@@ -297,7 +320,9 @@ class LoopTrialResult:
                 "one_shot_grasped": self.one_shot_grasped,
                 "one_shot_dropped": self.one_shot_dropped,
                 "reactions": [list(r) for r in self.reactions], "teleop": self.teleop,
-                "commands": self.commands, "emg_user": self.emg_user}
+                "commands": self.commands, "emg_user": self.emg_user,
+                "hold_error_rad": self.hold_error_rad,
+                "hold_closing_error_rad": self.hold_closing_error_rad}
 
 
 @dataclass
@@ -312,8 +337,10 @@ class LoopBench:
 
 
 def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
-                   hand_mjcf=None) -> LoopTrialResult:
-    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop."""
+                   hand_mjcf=None, on_tick: Any = None) -> LoopTrialResult:
+    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
+
+    on_tick(scene, t_s): called after every command's physics (renders, live views)."""
     from dexemg_cli.teleop.config import TeleopConfig, WristConfig
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
@@ -350,7 +377,8 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         robot = load_robot("wave22", spec.side)
         index = {n: i for i, n in enumerate(robot.joint_names)}
         order = [index[n] for n in joint_names]
-        out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order])
+        out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order],
+                          on_tick)
         output_box.append(out)
         return out
 
@@ -388,6 +416,9 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         commands=out.check.as_dict(),
         emg_user={"user": synth.user, "session": synth.session,
                   "armband_rotation_deg": synth.armband_rotation_deg},
+        hold_error_rad=float(np.mean(out.hold_abs_rad)) if out.hold_abs_rad else float("nan"),
+        hold_closing_error_rad=(float(np.mean(out.hold_closing_rad)) if out.hold_closing_rad
+                                else float("nan")),
     )
 
 
@@ -440,6 +471,9 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
             cell["drops"] += t.dropped
             cell["attempts"] += r.attempts_used
             cell["corrections"] += sum(k in ("squeeze", "tighten") for _, k in r.reactions)
+            if np.isfinite(r.hold_error_rad):
+                cell.setdefault("hold_error_rad", []).append(r.hold_error_rad)
+                cell.setdefault("hold_closing_error_rad", []).append(r.hold_closing_error_rad)
     for conds in table.values():
         for cells in conds.values():
             for c in cells.values():
@@ -449,4 +483,7 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
                 c["one_shot_dr"] = c["one_shot_drops"] / max(c["one_shot_grasps"], 1)
                 c["dr"] = c["drops"] / max(c["grasps"], 1)
                 c["attempts_mean"] = c["attempts"] / n
+                for key in ("hold_error_rad", "hold_closing_error_rad"):
+                    values = c.pop(key, [])
+                    c[key] = float(np.mean(values)) if values else None
     return table
