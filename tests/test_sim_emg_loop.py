@@ -143,3 +143,23 @@ def test_closed_loop_trial_runs_through_the_teleop_loop():
     assert d["emg_user"] == {"user": 3, "session": 0, "armband_rotation_deg": 5.0}
     assert d["outcome"] in ("success", "drop", "miss", "misplaced")
     assert d["attempts_used"] >= 1
+
+
+def test_loop_table_counts_one_shot_and_with_retry():
+    from dexemg_cli.sim.emg_loop import LoopTrialResult, loop_table
+
+    def row(success, attempts, first_grasped, first_dropped):
+        result = bench.TrialResult("emg-closed", "trained", "tiny", "cube", 0, True, False,
+                                   success, "success" if success else "misplaced", 0.0, 0.05,
+                                   7.0, 1.0)
+        return LoopTrialResult(result, attempts, success and attempts == 1, first_grasped,
+                               first_dropped, (), {}, {}, {}, 0.1, -0.05)
+
+    table = loop_table([row(True, 1, True, False), row(True, 2, True, True),
+                        row(False, 3, False, False)])
+    cell = table["emg-closed"]["trained"]["overall"]
+    assert cell["trials"] == 3
+    assert cell["one_shot_sr"] == 1 / 3 and cell["sr"] == 2 / 3
+    assert cell["one_shot_dr"] == 1 / 2  # one drop among the two first-attempt grasps
+    assert cell["attempts_mean"] == 2.0
+    assert cell["hold_error_rad"] == pytest.approx(0.1)
