@@ -168,12 +168,15 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, "
                f"commands out of limits "
                f"{sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}, "
-               f"{sim_s / wall_s:.1f}x real time")
+               f"{sim_s / wall_s:.1f}x real time (wall), "
+               f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
     print()
     log(summary)
     return {"model": str(model), "emg_user": asdict(spec.user),
             "reaction": asdict(spec.reaction), "trials_per_cell": trials, "wall_s": wall_s,
-            "x_realtime": sim_s / wall_s, "summary": summary, "table": table,
+            "x_realtime": sim_s / wall_s,
+            "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
+            "summary": summary, "table": table,
             "trials": [r.as_dict() for r in rows]}
 
 

@@ -312,6 +312,7 @@ class LoopTrialResult:
     emg_user: dict
     hold_error_rad: float  # mean |command − plan| while the first attempt holds (nan: never)
     hold_closing_error_rad: float  # signed, along the grasp's closing direction
+    cpu_time_s: float = float("nan")  # this process's CPU time for the trial (all threads)
 
 
     def as_dict(self) -> dict:
@@ -322,7 +323,8 @@ class LoopTrialResult:
                 "reactions": [list(r) for r in self.reactions], "teleop": self.teleop,
                 "commands": self.commands, "emg_user": self.emg_user,
                 "hold_error_rad": self.hold_error_rad,
-                "hold_closing_error_rad": self.hold_closing_error_rad}
+                "hold_closing_error_rad": self.hold_closing_error_rad,
+                "cpu_time_s": self.cpu_time_s}
 
 
 @dataclass
@@ -345,6 +347,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
     script = bench.script_for(setup, scene)
     bench._place_hand(scene, script)
@@ -419,6 +422,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         hold_error_rad=float(np.mean(out.hold_abs_rad)) if out.hold_abs_rad else float("nan"),
         hold_closing_error_rad=(float(np.mean(out.hold_closing_rad)) if out.hold_closing_rad
                                 else float("nan")),
+        cpu_time_s=time.process_time() - cpu0,
     )
 
 
