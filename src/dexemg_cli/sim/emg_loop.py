@@ -20,7 +20,7 @@ the tracker reports is the intended one delayed by it, as for a real arm.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -133,7 +133,8 @@ class OperatorWristSource:
     kind: StreamKind = "wrist"
     name = "operator-wrist"
 
-    def __init__(self, operator: ReactiveOperator, clock, delay_s: Any) -> None:
+    def __init__(self, operator: ReactiveOperator, clock,
+                 delay_s: Callable[[], float]) -> None:
         self.operator = operator
         self.clock = clock
         self.delay_s = delay_s  # callable: the EMG source's electromechanical delay
@@ -205,7 +206,7 @@ class TrialOutput:
         self.max_lift_m = 0.0
         self.attempt_log: list[dict] = []
         self.reactions: list[tuple[float, str]] = []
-        self._rest_z = float(scene.object_position()[2])
+        self.rest_z_m = float(scene.object_position()[2])
         self._state: dict[int, dict] = {}
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
@@ -261,7 +262,7 @@ class TrialOutput:
         rotation = np.asarray(wrist.xmat).reshape(3, 3)
         in_wrist = rotation.T @ (obj - wrist.xpos)
         if self.t_s >= 0:
-            self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self._rest_z)
+            self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self.rest_z_m)
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
         op.see(Observation(self.t_s, scene.hand_touches_object(), obj, in_wrist, yaw))
@@ -392,7 +393,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
-    rest_z = out._rest_z
+    rest_z = out.rest_z_m
     distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
     resting = (scene.object_speed() < bench.REST_SPEED_M_S
                and float(final[2]) - rest_z < bench.ON_TABLE_TOLERANCE_M

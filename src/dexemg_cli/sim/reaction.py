@@ -24,6 +24,7 @@ object slipping seen on a screen, without touch, sits at the slow end of that ra
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD,
 from dexemg_cli.rotations import quat_xyzw_to_matrix
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.intent import human_posture
+from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.operator import TrialScript, grasp_plan
 from dexemg_cli.synth.numeric import min_jerk
 
@@ -108,10 +110,10 @@ class ReactiveOperator:
     """
 
     first: TrialScript
-    obj: object  # SimObject
+    obj: SimObject
     joint_names: tuple[str, ...]
     hand: HumanHand
-    replan: object  # Callable[[tuple, float, np.ndarray], TrialScript]
+    replan: Callable[[tuple[float, float], float, np.ndarray], TrialScript]
     config: ReactionConfig = field(default_factory=ReactionConfig)
     lead_in_s: float = 1.0
     emg_lookahead_s: float = 0.0  # how far ahead of the clock the EMG is already generated
@@ -130,12 +132,12 @@ class ReactiveOperator:
         plan = grasp_plan(self.obj.category)
         open_h = human_posture(script.open_rad, self.joint_names, self.hand)
         closed_h = human_posture(script.closed_rad, self.joint_names, self.hand, seed_rad=open_h)
-        fingers = ("thumb", "index", "middle", "ring", "pinky")
         n = len(plan.fingers)
         # Hold the weight with friction on n fingertips, with a safety margin of 2 (people
         # grip about twice the slip force) and at least 1.5 N per finger.
         per_finger = max(1.5, 2.0 * self.obj.mass_kg * GRAVITY_M_S2 / (FRICTION * n))
-        force = np.array([per_finger if f in plan.fingers else 0.3 for f in fingers])
+        force = np.array([per_finger if f in plan.fingers else 0.3
+                          for f in ("thumb", "index", "middle", "ring", "pinky")])
         return Attempt(script, t0_s, open_h, closed_h, force)
 
     @property
