@@ -128,7 +128,7 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int) -> dict:
+                  retries: int, jobs: int = 1) -> dict:
     """EMG in the loop (emg-open, emg-closed) on the same trial setups as the other rows:
     their final-attempt results join `result`; returns the one-shot / with-retry table and
     every trial's teleop statistics."""
@@ -144,7 +144,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     t0 = time.perf_counter()
     rows = run_loop_benchmark(
         replace(config, trials=trials), spec,
-        progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None)
+        progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
+        jobs=jobs)
     wall_s = time.perf_counter() - t0
     result.trials.extend(r.result for r in rows)
     table = loop_table(rows)
@@ -173,7 +174,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     print()
     log(summary)
     return {"model": str(model), "emg_user": asdict(spec.user),
-            "reaction": asdict(spec.reaction), "trials_per_cell": trials, "wall_s": wall_s,
+            "reaction": asdict(spec.reaction), "trials_per_cell": trials, "jobs": jobs,
+            "wall_s": wall_s,
             "x_realtime": sim_s / wall_s,
             "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
             "summary": summary, "table": table,
@@ -197,6 +199,8 @@ def main() -> None:
     parser.add_argument("--delay", type=float, default=0.25,
                         help="the closed-loop operator's visuomotor delay (s)")
     parser.add_argument("--retries", type=int, default=2, help="closed-loop retry budget")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="worker processes for the EMG-in-the-loop trials")
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
@@ -252,7 +256,7 @@ def main() -> None:
         if not args.no_loop:
             loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
-                                 args.delay, args.retries)
+                                 args.delay, args.retries, args.jobs)
     table = result.table()
     md = markdown(result)
     print()

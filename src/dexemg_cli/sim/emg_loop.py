@@ -432,25 +432,49 @@ CONTROLS = ("emg-open", "emg-closed")
 
 def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
                        controls: Sequence[str] = CONTROLS,
-                       progress: Any = None) -> list[LoopTrialResult]:
+                       progress: Any = None, jobs: int = 1) -> list[LoopTrialResult]:
     """Every (control, condition, category, trial) of `config` through the teleop loop.
 
     emg-open: the operator executes the plan and never reacts (and so never retries);
-    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's.
+    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's. `jobs`
+    worker processes run trials side by side (each trial is deterministic on its own simulated
+    clock, so the results do not depend on it; the loop uses one torch thread per process).
     """
     unknown = [c for c in controls if c not in CONTROLS]
     if unknown:
         raise DexemgError(f"unknown EMG control {unknown[0]!r}; use {', '.join(CONTROLS)}")
-    jobs = [(c, cond, cat, k) for c in controls for cond in config.conditions
-            for cat in config.categories for k in range(config.trials)]
-    out = []
-    for done, (control, cond, cat, k) in enumerate(jobs):
-        reaction = replace(spec.reaction, enabled=control == "emg-closed")
-        setup = bench.trial_setup(config, cond, cat, k)
-        out.append(run_loop_trial(setup, replace(spec, reaction=reaction), control))
-        if progress is not None:
-            progress(done + 1, len(jobs))
-    return out
+    if jobs < 1:
+        raise DexemgError("jobs must be at least 1")
+    tasks = [(config, spec, c, cond, cat, k) for c in controls for cond in config.conditions
+             for cat in config.categories for k in range(config.trials)]
+    if jobs == 1:
+        out = []
+        for done, task in enumerate(tasks):
+            out.append(_loop_job(task))
+            if progress is not None:
+                progress(done + 1, len(tasks))
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    results: list[LoopTrialResult | None] = [None] * len(tasks)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        futures = {pool.submit(_loop_job, task): i for i, task in enumerate(tasks)}
+        from concurrent.futures import as_completed
+
+        for done, future in enumerate(as_completed(futures)):
+            results[futures[future]] = future.result()
+            if progress is not None:
+                progress(done + 1, len(tasks))
+    return [r for r in results if r is not None]
+
+
+def _loop_job(task: tuple) -> LoopTrialResult:
+    config, spec, control, cond, cat, k = task
+    reaction = replace(spec.reaction, enabled=control == "emg-closed")
+    setup = bench.trial_setup(config, cond, cat, k)
+    return run_loop_trial(setup, replace(spec, reaction=reaction), control)
 
 
 def loop_table(results: Sequence[LoopTrialResult]) -> dict:
