@@ -275,6 +275,8 @@ class TrialOutput:
         """The benchmark's grasped / dropped tests, per attempt, on ground truth."""
         t = self.t_s
         for k, a in enumerate(self.operator.attempts):
+            if "transport" not in a.script.phase_names:
+                continue  # not a grasp (the packaging push)
             st = self._state.setdefault(k, {"grasped": False, "dropped": False, "offset": None,
                                             "rest_z": None})
             if t < a.t0_s:
@@ -292,7 +294,8 @@ class TrialOutput:
 
     def attempts(self) -> list[dict]:
         return [dict(self._state.get(k, {"grasped": False, "dropped": False}))
-                for k in range(len(self.operator.attempts))]
+                for k, a in enumerate(self.operator.attempts)
+                if "transport" in a.script.phase_names]
 
     def close(self) -> None:
         pass
@@ -339,30 +342,15 @@ class LoopBench:
     side: str = "right"
 
 
-def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
-                   hand_mjcf=None, on_tick: Any = None) -> LoopTrialResult:
-    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
-
-    on_tick(scene, t_s): called after every command's physics (renders, live views)."""
+def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
+          done: Callable[[TrialOutput], bool] | None = None):
+    """Run the teleop loop `dexemg teleop` builds on `scene` until the operator is done (or
+    `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
+    attempt's start pose, which is also the wrist calibration's home."""
     from dexemg_cli.teleop.config import TeleopConfig, WristConfig
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
-    wall0 = time.perf_counter()
-    cpu0 = time.process_time()
-    scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
-    script = bench.script_for(setup, scene)
-    bench._place_hand(scene, script)
-    synth = spec.user.synth_config(duration_s=3600.0)
-    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
-    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
-
-    def replan(object_xy, yaw, start_m):
-        return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
-                          spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
-
-    operator = ReactiveOperator(script, setup.obj, scene.joint_names, hand, replan,
-                                spec.reaction, lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
-    position, quat_wxyz = script.wrist(0.0)
+    position, quat_wxyz = operator.attempts[0].script.wrist(0.0)
     cfg = spec.teleop_config or TeleopConfig()
     home = WristConfig(home_xyz_m=tuple(float(v) for v in position),
                        home_xyzw=(float(quat_wxyz[1]), float(quat_wxyz[2]),
@@ -389,7 +377,36 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     loop = build_loop(opts, clock=clock, open_robot=open_robot, emg_source=emg,
                       wrist_source=wrist)
     out = output_box[0]
-    summary = loop.run(stop=lambda: out.t_s >= operator.end_s + SETTLE_S)
+
+    def stop() -> bool:
+        if done is not None and done(out):
+            return True
+        return out.t_s >= operator.end_s + SETTLE_S
+
+    return loop.run(stop=stop), out
+
+
+def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
+                   hand_mjcf=None, on_tick: Any = None) -> LoopTrialResult:
+    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
+
+    on_tick(scene, t_s): called after every command's physics (renders, live views)."""
+    wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
+    script = bench.script_for(setup, scene)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+
+    def replan(object_xy, yaw, start_m):
+        return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
+                          spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
+
+    operator = ReactiveOperator(script, setup.obj, scene.joint_names, hand, replan,
+                                spec.reaction, lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    summary, out = drive(scene, operator, spec, synth, on_tick)
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
@@ -516,3 +533,58 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
                     values = c.pop(key, [])
                     c[key] = float(np.mean(values)) if values else None
     return table
+
+
+def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
+                       seed: int = 0) -> tuple[Any, dict]:
+    """One packaging trial through the teleop loop: pick the object, put it in the box (one
+    re-grasp allowed, as for the oracle's task), then push the box with the open hand.
+
+    The scene, object, placement and approach error are those of `tasks.run_packaging` for the
+    same trial and seed. Returns (TaskResult, teleop statistics)."""
+    from dexemg_cli.sim import tasks
+
+    wall0 = time.perf_counter()
+    category = tasks.PACKAGING_CATEGORIES[trial % len(tasks.PACKAGING_CATEGORIES)]
+    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, category, spec.side,
+                                                 tasks.box_mjcf(tasks.BOX_XY_M))
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    error = rng.normal(0.0, 0.002, 3)
+
+    def plan(centre_xy, obj_yaw, start_m):
+        return plan_trial(obj, centre_xy, obj_yaw, tasks.BOX_XY_M, scene.joint_names, spec.side,
+                          tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
+
+    script = plan(xy, yaw, scene.config.wrist_start_m)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
+    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    state: dict = {"push": None, "box_x0": 0.0, "over": False}
+
+    def on_tick(sc, t_s: float) -> None:
+        last = operator.attempts[-1]
+        if state["push"] is not None or t_s < last.end_s or state["over"]:
+            return
+        if tasks._in_box(sc):
+            box = np.array(sc.data.body("box").xpos[:2])
+            state["box_x0"] = float(box[0])
+            state["push"] = operator.append(tasks._push_script(sc, last.script, box), t_s)
+        else:
+            state["over"] = True  # placed outside the box (or never lifted): task failed
+
+    summary, out = drive(scene, operator, spec, synth, on_tick,
+                         done=lambda o: state["over"] and o.t_s >= operator.end_s + SETTLE_S)
+    picks = out.attempts()
+    placed = state["push"] is not None
+    pushed = placed and float(scene.data.body("box").xpos[0]) - state["box_x0"] >= tasks.PUSH_GOAL_M
+    done = bool(placed and pushed and tasks._in_box(scene))
+    result = tasks.TaskResult(
+        task="packaging", controller=controller, trial=trial, object_name=obj.name,
+        grasp=bool(picks[0]["grasped"]), execution=done, one_shot=done and len(picks) == 1,
+        with_retry=done, attempts=len(picks), sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    return result, summary.as_dict()

@@ -140,6 +140,14 @@ class ReactiveOperator:
                           for f in ("thumb", "index", "middle", "ring", "pinky")])
         return Attempt(script, t0_s, open_h, closed_h, force)
 
+    def append(self, script: TrialScript, t0_s: float) -> Attempt:
+        """Follow `script` from trial time `t0_s` on (the next step of a long-horizon task)."""
+        attempt = self._attempt(script, t0_s)
+        if "transport" not in script.phase_names:
+            attempt.force_n = np.zeros(5)  # an open-hand push: no grip
+        self.attempts.append(attempt)
+        return attempt
+
     @property
     def end_s(self) -> float:
         """Trial time at which the operator is done (the last attempt's end)."""
@@ -244,6 +252,8 @@ class ReactiveOperator:
         a = self._attempt_at(obs.t_s)
         if a is not self.attempts[-1] or a.failed or obs.t_s < a.t0_s or a.rest_z_m is None:
             return None
+        if "transport" not in a.script.phase_names:
+            return None  # a push: nothing held to watch
         phase = a.phase(obs.t_s)
         lift_s = a.start_of("lift")
         if phase == "lift" and a.lift_offset_m is None:
