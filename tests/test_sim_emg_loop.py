@@ -163,3 +163,15 @@ def test_loop_table_counts_one_shot_and_with_retry():
     assert cell["one_shot_dr"] == 1 / 2  # one drop among the two first-attempt grasps
     assert cell["attempts_mean"] == 2.0
     assert cell["hold_error_rad"] == pytest.approx(0.1)
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_packaging_runs_through_the_teleop_loop():
+    from dexemg_cli.sim.emg_loop import run_loop_packaging
+
+    result, teleop = run_loop_packaging(1, LoopBench(model=SAMPLE_MODEL))
+    assert result.task == "packaging" and result.object_name == "can_66mm"
+    assert 1 <= result.attempts <= 2
+    assert result.one_shot <= result.with_retry == result.execution
+    assert teleop["ticks"] >= 50 * (result.sim_time_s - 0.05) * 0.98
+    assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0
