@@ -127,23 +127,24 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     log(f"wrote {RESULTS / (stem + '.json')}")
 
 
-def run_loop_packaging_table(trials: int, model: Path, delay_s: float, seed: int,
-                             quick: bool) -> None:
-    """Packaging with EMG in the loop (emg-open, emg-closed): Grasp / Execution / One-shot /
-    With-retry, the trials (objects, placements) of the oracle's packaging table."""
+def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
+                        quick: bool) -> None:
+    """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
+    One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dataclasses import asdict
 
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_packaging
+    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_packaging, run_loop_wiping
     from dexemg_cli.sim.reaction import ReactionConfig
 
-    log(f"packaging through the teleop loop, {trials} trials per control, model {model}")
+    run = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}[task]
+    log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     rows, table = [], {}
     for control in ("emg-open", "emg-closed"):
         spec = LoopBench(model=model, reaction=ReactionConfig(
             enabled=control == "emg-closed", visuomotor_delay_s=delay_s))
         counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
         for k in range(trials):
-            result, teleop = run_loop_packaging(k, spec, control, seed)
+            result, teleop = run(k, spec, control, seed)
             rows.append({**asdict(result), "teleop": teleop})
             for key in ("grasp", "execution", "one_shot", "with_retry"):
                 counts[key] += bool(getattr(result, key))
@@ -153,12 +154,12 @@ def run_loop_packaging_table(trials: int, model: Path, delay_s: float, seed: int
     print("|---|---|---:|---:|---:|---:|")
     for name, row in table.items():
         n = row["trials"]
-        print(f"| packaging | {name} | " + " | ".join(
+        print(f"| {task} | {name} | " + " | ".join(
             f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
     print()
     sim = sum(r["sim_time_s"] for r in rows)
     wall = sum(r["wall_time_s"] for r in rows)
-    stem = "sim_packaging_loop_quick" if quick else "sim_packaging_loop"
+    stem = f"sim_{task}_loop_quick" if quick else f"sim_{task}_loop"
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{stem}.json").write_text(json.dumps(
         {"model": str(model), "table": table, "x_realtime": sim / wall, "trials": rows},
@@ -282,10 +283,11 @@ def main() -> None:
         for task in ("packaging", "wiping"):
             if args.only in ("all", task):
                 run_task_table(task, controllers, trials, args.seed, args.quick, emg_info)
-        if args.only in ("all", "packaging") and not args.no_loop:
-            run_loop_packaging_table(args.loop_trials or trials,
-                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
-                                     args.delay, args.seed, args.quick)
+        for task in ("packaging", "wiping"):
+            if args.only in ("all", task) and not args.no_loop:
+                run_loop_task_table(task, args.loop_trials or trials,
+                                    model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
+                                    args.delay, args.seed, args.quick)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed)

@@ -283,7 +283,8 @@ class TrialOutput:
                 continue
             if st["rest_z"] is None:
                 st["rest_z"] = float(obj[2])
-            lift_end, release = a.start_of("transport"), a.start_of("release")
+            lift_end = a.start_of("transport")
+            release = a.start_of("release") if "release" in a.script.phase_names else a.end_s
             if st["offset"] is None and t >= lift_end:
                 st["grasped"] = float(obj[2]) - st["rest_z"] >= GRASPED_HEIGHT_M
                 st["offset"] = in_wrist.copy()
@@ -559,7 +560,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
     bench._place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
-    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
     operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
                                 lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
     state: dict = {"push": None, "box_x0": 0.0, "over": False}
@@ -586,5 +587,109 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
         grasp=bool(picks[0]["grasped"]), execution=done, one_shot=done and len(picks) == 1,
         with_retry=done, attempts=len(picks), sim_time_s=float(scene.data.time),
         wall_time_s=time.perf_counter() - wall0,
+    )
+    return result, summary.as_dict()
+
+
+def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
+                    seed: int = 0) -> tuple[Any, dict]:
+    """One wiping trial through the teleop loop: grasp the sponge, press it down on the region
+    and sweep the rows (each stroke planned from the sponge's pose when its turn comes, as in
+    `tasks.run_wiping`); one re-grasp after a failed grasp or a lost sponge (closed loop).
+
+    Coverage and "let go" are judged as in `tasks.run_wiping`. Returns (TaskResult, teleop
+    statistics)."""
+    from dexemg_cli.sim import tasks
+    from dexemg_cli.sim.operator import PLACE_CLEARANCE_M
+
+    wall0 = time.perf_counter()
+    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
+                                                 tasks.region_mjcf())
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    error = rng.normal(0.0, 0.002, 3)
+    cells = tasks.region_cells()
+    floor = tasks.WIPE_REGION_THICK_M - PLACE_CLEARANCE_M - tasks.WIPE_PRESS_M
+
+    def plan(centre_xy, obj_yaw, start_m):
+        pick = plan_trial(obj, centre_xy, obj_yaw, tasks.sweep_start_xy(), scene.joint_names,
+                          spec.side, tuple(start_m), kin, error, floor, tasks.WIPE_GRASP)
+        return tasks.pick_for_wiping(pick)
+
+    script = plan(xy, yaw, scene.config.wrist_start_m)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
+    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
+                "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
+                "out": None}
+
+    def wrist_frame(sc) -> np.ndarray:
+        wrist = sc.data.body("wrist")
+        return np.asarray(wrist.xmat).reshape(3, 3).T @ (sc.object_position() - wrist.xpos)
+
+    def next_segment(sc, t_s: float) -> None:
+        plan_segment = next(st["segments"], None)
+        if plan_segment is None:  # every stroke done with the sponge held
+            coverage = float(st["covered"].mean())
+            st["best"] = max(st["best"], coverage)
+            st["done"] = coverage >= tasks.WIPE_COVERAGE_THRESHOLD
+            st["stage"] = "over"
+        else:
+            operator.append(plan_segment(), t_s, grip=True)
+
+    def lost(sc, t_s: float) -> None:
+        st["best"] = max(st["best"], float(st["covered"].mean()))
+        obs = operator._history[-1]
+        kind = operator.retry(t_s, obs) if reaction.enabled else "give-up"
+        st["stage"] = "pick" if kind == "retry" else "over"
+
+    def on_tick(sc, t_s: float) -> None:
+        dt = 0.0 if st["prev_t"] is None else t_s - st["prev_t"]
+        st["prev_t"] = t_s
+        last = operator.attempts[-1]
+        if st["stage"] == "pick":
+            if t_s < last.end_s or last.failed:
+                return
+            grasped = st["out"].attempts()[-1]["grasped"]
+            if not grasped:
+                st["stage"] = "over"
+                return
+            st["pick"] = last.script
+            st["offset"] = wrist_frame(sc)
+            st["covered"] = np.zeros(len(cells), dtype=bool)
+            st["free_s"] = 0.0
+            st["segments"] = iter(tasks.sweep_segments(sc, last.script,
+                                                       float(sc.object_position()[2])))
+            st["stage"] = "sweep"
+            next_segment(sc, t_s)
+        elif st["stage"] == "sweep":
+            touching = (sc.hand_touches_object()
+                        and tasks.hand_closure(sc, st["pick"]) >= tasks.WIPE_MIN_CLOSURE)
+            st["free_s"] = 0.0 if touching else st["free_s"] + dt
+            if (np.linalg.norm(wrist_frame(sc) - st["offset"]) >= SLIP_DISTANCE_M
+                    or st["free_s"] >= tasks.WIPE_LET_GO_S):
+                lost(sc, t_s)
+                return
+            if touching:
+                st["covered"][tasks.footprint_cells(sc, cells)] = True
+            if t_s >= last.end_s:
+                next_segment(sc, t_s)
+
+    def done(out: TrialOutput) -> bool:
+        st["out"] = out
+        return st["stage"] == "over"
+
+    # the output exists once the loop is built; `done` runs before the first tick
+    summary, out = drive(scene, operator, spec, synth, on_tick, done=done)
+    picks = out.attempts()
+    ok = bool(st["done"])
+    result = tasks.TaskResult(
+        task="wiping", controller=controller, trial=trial, object_name=obj.name,
+        grasp=bool(picks[0]["grasped"]), execution=ok, one_shot=ok and operator.grasps() == 1,
+        with_retry=ok, attempts=operator.grasps(), sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0, coverage=st["best"],
     )
     return result, summary.as_dict()

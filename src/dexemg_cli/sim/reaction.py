@@ -140,11 +140,12 @@ class ReactiveOperator:
                           for f in ("thumb", "index", "middle", "ring", "pinky")])
         return Attempt(script, t0_s, open_h, closed_h, force)
 
-    def append(self, script: TrialScript, t0_s: float) -> Attempt:
-        """Follow `script` from trial time `t0_s` on (the next step of a long-horizon task)."""
+    def append(self, script: TrialScript, t0_s: float, grip: bool = False) -> Attempt:
+        """Follow `script` from trial time `t0_s` on (the next step of a long-horizon task);
+        `grip`: keep the grasp's force (wiping strokes), else none (an open-hand push)."""
         attempt = self._attempt(script, t0_s)
-        if "transport" not in script.phase_names:
-            attempt.force_n = np.zeros(5)  # an open-hand push: no grip
+        if not grip:
+            attempt.force_n = np.zeros(5)
         self.attempts.append(attempt)
         return attempt
 
@@ -269,7 +270,7 @@ class ReactiveOperator:
         failed = (moved >= SLIP_DISTANCE_M and phase != "place") or (
             obs.t_s >= lifted_by and risen < GRASPED_HEIGHT_M and phase != "place")
         if failed:
-            return self._retry(t_s, obs, a)
+            return self.retry(t_s, obs)
         if t_s - self._last_correction_s < cfg.correction_interval_s:
             return None
         if phase == "lift" and (not obs.touching or risen < 0.5 * wrist_risen - 0.005):
@@ -286,9 +287,16 @@ class ReactiveOperator:
         self._last_correction_s = t_s
         return kind
 
-    def _retry(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+    def grasps(self) -> int:
+        """Grasp attempts so far (task steps such as pushes and strokes are not attempts)."""
+        return sum("transport" in a.script.phase_names for a in self.attempts)
+
+    def retry(self, t_s: float, obs: Observation) -> str | None:
+        """Give up the current attempt: open, back off and re-grasp where the object lies, if
+        the retry budget allows (returns "retry") — else "give-up"."""
+        a = self.attempts[-1]
         a.failed = True
-        if len(self.attempts) > self.config.retries:
+        if not self.config.enabled or self.grasps() > self.config.retries:
             return "give-up"
         if not np.isfinite(obs.object_m).all() or obs.object_m[2] < 0.0:
             return "give-up"  # off the table: nothing to re-approach
