@@ -7,9 +7,10 @@ visuomotor delay ago, and a correction is a change of that intent from now on:
 
 - squeeze: the grasp phase is over and the hand still does not touch the object, or the object
   does not rise with the hand → more flexion intent and more grip force (closure gain up);
-- tighten: the object slips in the hand during lift or transport (it moved `slip_m` from where
-  it sat at the start of the lift) → closure gain up;
-- retry: the object was dropped (it moved `SLIP_DISTANCE_M`) or did not come up with the hand →
+- tighten: the object slips in the hand during transport (it moved `slip_m` from where it sat
+  when the lift ended, or since the last tighten) → closure gain up;
+- retry: the object was dropped during transport (it moved `SLIP_DISTANCE_M` from where it sat
+  when the lift ended) or was not up by the end of the lift (as the benchmark judges) →
   open, back off, re-plan the approach to where the object now lies and grasp again, within a
   retry budget, keeping the tighter grip.
 
@@ -86,7 +87,8 @@ class Attempt:
     force_n: np.ndarray  # (5,) intended fingertip forces at closure 1
     opening_from_s: float | None = None  # retries: open the previous grasp from this time
     rest_z_m: float | None = None
-    lift_offset_m: np.ndarray | None = None  # object in wrist frame at the start of the lift
+    held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
+    lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
     failed: bool = False
 
     def phase(self, t_s: float) -> str:
@@ -257,25 +259,29 @@ class ReactiveOperator:
             return None  # a push: nothing held to watch
         phase = a.phase(obs.t_s)
         lift_s = a.start_of("lift")
-        if phase == "lift" and a.lift_offset_m is None:
-            a.lift_offset_m = obs.object_in_wrist_m.copy()
         if phase not in ("lift", "transport", "place"):
             return None
+        if phase == "transport" and a.held_offset_m is None:
+            a.held_offset_m = obs.object_in_wrist_m.copy()  # where it sits in the hand, lifted
+            a.lift_offset_m = a.held_offset_m.copy()
         risen = float(obs.object_m[2]) - a.rest_z_m
         wrist_risen = float(a.script.wrist(obs.t_s - a.t0_s)[0][2]
                             - a.script.wrist(lift_s - a.t0_s)[0][2])
+        lost = (0.0 if a.held_offset_m is None
+                else float(np.linalg.norm(obs.object_in_wrist_m - a.held_offset_m)))
         moved = (0.0 if a.lift_offset_m is None
                  else float(np.linalg.norm(obs.object_in_wrist_m - a.lift_offset_m)))
-        lifted_by = a.start_of("transport")
-        failed = (moved >= SLIP_DISTANCE_M and phase != "place") or (
-            obs.t_s >= lifted_by and risen < GRASPED_HEIGHT_M and phase != "place")
+        # Failure is judged as the benchmark does: not up when the lift is over (a miss), or
+        # lost from the hand afterwards (a drop). During the lift an object that lags the
+        # hand is not yet lost (soft ones come up late): that calls for a squeeze.
+        failed = phase == "transport" and (lost >= SLIP_DISTANCE_M or risen < GRASPED_HEIGHT_M)
         if failed:
             return self.retry(t_s, obs)
         if t_s - self._last_correction_s < cfg.correction_interval_s:
             return None
         if phase == "lift" and (not obs.touching or risen < 0.5 * wrist_risen - 0.005):
             return self._correct(t_s, "squeeze", cfg.squeeze_gain)
-        if phase in ("lift", "transport") and moved >= cfg.slip_m:
+        if phase == "transport" and moved >= cfg.slip_m:
             a.lift_offset_m = obs.object_in_wrist_m.copy()  # judge the next slip from here
             return self._correct(t_s, "tighten", cfg.tighten_gain)
         return None
