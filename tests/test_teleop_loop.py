@@ -337,7 +337,7 @@ def test_sample_session_with_the_shipped_model_is_safe_and_matches_offline_strea
 
 def test_a_slow_rate_does_not_sleep_past_the_duration(files):
     clock = SimulatedClock()
-    cfg = load_config(safety__collision_check=False, loop__rate_hz=0.01)  # one tick per 100 s
+    cfg = load_config(safety__collision_check=False, loop__rate_hz=1.0)  # a period of 1 s
     loop = build_loop(_opts(files, config=cfg), clock=clock, output=_Recorder())
     start = clock.now_ns()
     summary = loop.run(duration_s=0.5)
