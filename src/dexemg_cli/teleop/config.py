@@ -77,8 +77,9 @@ class SignalConfig:
     # ADC full scale; 0 = detect clipping as a plateau at the peak
     full_scale_uV: Annotated[float, Interval(ge=0.0, le=1e7)] = 0.0
     # EMG beyond ±full_scale_uV (or ±this when full scale is 0) is clipped before the model;
-    # 0.2 V is beyond the input range of any EMG front end.
-    max_input_uV: Annotated[float, Interval(gt=0.0, le=1e9)] = 200_000.0
+    # 0.2 V is beyond the input range of any EMG front end; up to the float32 maximum (no
+    # clipping at all).
+    max_input_uV: Annotated[float, Interval(gt=0.0, le=3.5e38)] = 200_000.0
     # this share of samples at full scale → saturated
     saturation_fraction: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.02
     # this share of power at 50/60 Hz and harmonics → mains overload
