@@ -191,3 +191,63 @@ def test_the_page_is_served_offline_from_the_bundled_client(server):
         body = response.read().decode("utf-8", errors="replace")
     assert response.status == 200 and "<html" in body.lower()
     assert 'src="http' not in body and 'href="http' not in body  # nothing fetched from outside
+
+
+def test_framing_fits_the_focus_in_the_view():
+    from dexemg_cli.viewer import CAMERA_FOV_RAD, MIN_ASPECT, framing_for
+
+    centres = np.array([[0.1, -0.2, 0.7], [0.3, 0.0, 0.9], [0.2, -0.1, 1.0]])
+    radii = np.array([0.02, 0.05, 0.03])
+    f = framing_for(centres, radii)
+    low, high = (centres - radii[:, None]).min(0), (centres + radii[:, None]).max(0)
+    np.testing.assert_allclose(f.look_at_m, (low + high) / 2)
+    assert f.position_m[2] > f.look_at_m[2] and f.position_m[1] < f.look_at_m[1]  # above, front
+    # Every sphere projects inside the view (vertical fov, width ≥ MIN_ASPECT × height), and
+    # one reaches near the edge: the focus fills the view.
+    forward = (f.look_at_m - f.position_m) / np.linalg.norm(f.look_at_m - f.position_m)
+    right = np.cross(forward, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = centres - f.position_m
+    depth = rel @ forward
+    tan_v = np.tan(CAMERA_FOV_RAD / 2)
+    extent = np.maximum((np.abs(rel @ up) + radii) / (depth * tan_v),
+                        (np.abs(rel @ right) + radii) / (depth * MIN_ASPECT * tan_v))
+    assert extent.max() < 1.0 and extent.max() > 0.75
+
+
+@needs_viser
+def test_the_camera_opens_on_the_hand_and_follows_it(server):
+    from dexemg_cli.sim.robot import SimRobot
+    from dexemg_cli.sim.view import scene_focus
+    from dexemg_cli.viewer import SceneView, bodies_bounds
+
+    robot = SimRobot(scene="default", realtime=False)
+    scene = robot.scene
+    focus, points = scene_focus(scene)
+    hand = sorted(scene.hand_body_ids)
+    assert set(hand) < set(focus) and scene.model.body("target").id not in focus
+    view = SceneView(server, scene.model, scene.data, focus_bodies=hand, follow_bodies=hand,
+                     max_rate_hz=1000.0)
+    low, high = bodies_bounds(scene.model, scene.data, hand)
+    camera = server.initial_camera
+    np.testing.assert_allclose(camera.look_at, (low + high) / 2)
+    assert view.framing.radius_m < 0.2  # the hand, not the table and the floor
+    start_eye, start_target = camera.position.copy(), camera.look_at.copy()
+    before = scene.data.xpos[hand].mean(axis=0)
+    scene.set_wrist(scene.data.mocap_pos[scene.mocap_id] + [0.0, 0.1, 0.05],
+                    scene.data.mocap_quat[scene.mocap_id])
+    scene.step(300)
+    assert view.update(scene.data, force=True)
+    moved = scene.data.xpos[hand].mean(axis=0) - before
+    assert np.linalg.norm(moved) > 0.05
+    np.testing.assert_allclose(camera.position - start_eye, moved, atol=1e-9)
+    np.testing.assert_allclose(camera.look_at - start_target, moved, atol=1e-9)
+    view.follow_toggle.value = False  # the user turned following off: the camera stays
+    eye = camera.position.copy()
+    scene.set_wrist(scene.data.mocap_pos[scene.mocap_id] + [0.0, -0.1, 0.0],
+                    scene.data.mocap_quat[scene.mocap_id])
+    scene.step(300)
+    assert view.update(scene.data, force=True)
+    np.testing.assert_allclose(camera.position, eye)
+    view.remove()

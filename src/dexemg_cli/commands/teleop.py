@@ -40,7 +40,8 @@ def _robot_factory(robot: str, view: bool, view_port: int, opened: list):
 
                 try:
                     out = ViewedOutput(out, joint_names, rate_hz, port=view_port,
-                                       mirror=(out.scene.model, out.scene.data))
+                                       mirror=(out.scene.model, out.scene.data),
+                                       focus_bodies=out.scene.hand_body_ids)
                 except Exception:
                     out.close()
                     raise

@@ -3,9 +3,9 @@
 Crash safety: data goes to `NAME.mcap.partial`, and a chunk is flushed to the OS at least every
 `flush_interval_s` (0.5 s by default), so `kill -9` loses at most that much; `dexemg doctor
 --recover` rebuilds an indexed file from the partial. On a clean close (including Ctrl-C or
-SIGTERM inside the `with` block) the partial is finished and compacted: messages are regrouped
-into large chunks, one topic per chunk, which makes bulk reads of `/emg/raw` run near memory
-speed.
+SIGTERM inside the `with` block) the partial is finished and, when it holds many small chunks
+(a live recording), compacted: messages are regrouped into large chunks, one topic per chunk,
+which makes bulk reads of `/emg/raw` run near memory speed.
 
 One writer per path: the partial is created exclusively (O_EXCL) and locked while written, so
 a second writer on the same output refuses. A partial left by a crash is never deleted: the

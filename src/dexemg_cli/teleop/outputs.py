@@ -142,7 +142,9 @@ def _ms(value_ns: int) -> float | None:
 
 
 def _stats_payload(row: np.void) -> dict[str, Any]:
-    return {
+    """One tick's JSON; a time that does not exist yet is left out (its schema types it as a
+    number, which viewers such as Foxglove need)."""
+    payload = {
         "tick": int(row["tick"]), "state": STATE_NAMES[int(row["state"])],
         "samples": int(row["samples"]), "frames_total": int(row["frames_total"]),
         "latency_ms": _ms(int(row["latency_ns"])), "update_ms": _ms(int(row["update_ns"])),
@@ -152,6 +154,7 @@ def _stats_payload(row: np.void) -> dict[str, Any]:
         "emg_nonfinite": int(row["emg_nonfinite"]), "emg_clipped": int(row["emg_clipped"]),
         "prediction_rejected": bool(row["prediction_rejected"]),
     }
+    return {k: v for k, v in payload.items() if v is not None}
 
 
 class TeleopLog:

@@ -49,11 +49,13 @@ class ViewedOutput:
     """A RobotOutput that forwards to `inner` and mirrors each command on a viser page.
 
     mirror: (MjModel, MjData) of a scene `inner` already steps (the simulator's); without it
-    the page poses the kinematic hand from the commanded joints.
+    the page poses the kinematic hand from the commanded joints. focus_bodies: the mirrored
+    scene's hand bodies, which the camera frames and follows.
     """
 
     def __init__(self, inner: RobotOutput, joint_names: Sequence[str], rate_hz: float,
-                 port: int = 8080, mirror: tuple[Any, Any] | None = None) -> None:
+                 port: int = 8080, mirror: tuple[Any, Any] | None = None,
+                 focus_bodies: Sequence[int] | None = None) -> None:
         from dexemg_cli.viewer import JointPlot, SceneView, open_server, server_url, stop_server
 
         self.inner = inner
@@ -64,12 +66,19 @@ class ViewedOutput:
             if mirror is not None:
                 self.hand: KinematicHand | None = None
                 model, data = mirror
+                # Framed on the hand (the table and objects around it in view); the camera
+                # follows the hand as the wrist tracker moves it.
+                hand_bodies = sorted(focus_bodies) if focus_bodies else None
+                focus = follow = hand_bodies or list(range(1, model.nbody))
+                points = None
             else:
                 side = self.joint_names[0].split("_", 1)[0]
                 self.hand = KinematicHand(self.joint_names, side)
                 model, data = self.hand.model, self.hand.data
+                focus, points, follow = list(range(1, model.nbody)), None, None  # fixed base
             self._data = data
-            self.scene_view = SceneView(self.server, model, data)
+            self.scene_view = SceneView(self.server, model, data, focus_bodies=focus,
+                                        focus_points_m=points, follow_bodies=follow)
             self.plot = JointPlot(self.server, self.joint_names, sample_rate_hz=rate_hz)
         except Exception:
             stop_server(self.server)
