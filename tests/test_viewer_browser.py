@@ -109,7 +109,12 @@ def test_teleop_view_opens_on_the_hand(browser, robot) -> None:
     from dexemg_cli.teleop.outputs import open_output
 
     names = wave22.joint_names("right")
-    out = open_output(robot, names, 50.0, view=True, view_port=0)
+    if robot == "sim":  # the simulator provides its output; the command layer wires it in
+        from dexemg_cli.commands.teleop import _robot_factory
+
+        out = _robot_factory("sim", True, 0, [])(names, 50.0)
+    else:
+        out = open_output(robot, names, 50.0, view=True, view_port=0)
     try:
         lower, upper = wave22.joint_limits("right")
         out.send(0, names, (lower + upper) / 2, None)
