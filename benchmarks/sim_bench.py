@@ -127,6 +127,101 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     log(f"wrote {RESULTS / (stem + '.json')}")
 
 
+def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
+                        quick: bool) -> None:
+    """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
+    One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
+    from dataclasses import asdict
+
+    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_packaging, run_loop_wiping
+    from dexemg_cli.sim.reaction import ReactionConfig
+
+    run = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}[task]
+    log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
+    rows, table = [], {}
+    for control in ("emg-open", "emg-closed"):
+        spec = LoopBench(model=model, reaction=ReactionConfig(
+            enabled=control == "emg-closed", visuomotor_delay_s=delay_s))
+        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
+        for k in range(trials):
+            result, teleop = run(k, spec, control, seed)
+            rows.append({**asdict(result), "teleop": teleop})
+            for key in ("grasp", "execution", "one_shot", "with_retry"):
+                counts[key] += bool(getattr(result, key))
+        table[control] = counts
+    print()
+    print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
+    print("|---|---|---:|---:|---:|---:|")
+    for name, row in table.items():
+        n = row["trials"]
+        print(f"| {task} | {name} | " + " | ".join(
+            f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
+    print()
+    sim = sum(r["sim_time_s"] for r in rows)
+    wall = sum(r["wall_time_s"] for r in rows)
+    stem = f"sim_{task}_loop_quick" if quick else f"sim_{task}_loop"
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"{stem}.json").write_text(json.dumps(
+        {"model": str(model), "table": table, "x_realtime": sim / wall, "trials": rows},
+        indent=2) + "\n")
+    log(f"wrote {RESULTS / (stem + '.json')} ({sim / wall:.1f}x real time)")
+
+
+def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
+                  retries: int, jobs: int = 1) -> dict:
+    """EMG in the loop (emg-open, emg-closed) on the same trial setups as the other rows:
+    their final-attempt results join `result`; returns the one-shot / with-retry table and
+    every trial's teleop statistics."""
+    from dataclasses import asdict, replace
+
+    from dexemg_cli.sim.emg_loop import LoopBench, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.reaction import ReactionConfig
+
+    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
+                                                          retries=retries))
+    log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
+        f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
+    t0 = time.perf_counter()
+    rows = run_loop_benchmark(
+        replace(config, trials=trials), spec,
+        progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
+        jobs=jobs)
+    wall_s = time.perf_counter() - t0
+    result.trials.extend(r.result for r in rows)
+    table = loop_table(rows)
+    print()
+    print("| condition | control | one-shot SR | with-retry SR | one-shot DR | DR | attempts "
+          "| corrections |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for control, conds in table.items():
+        for cond, cells in conds.items():
+            c = cells["overall"]
+            print(f"| {cond} | {control} | {c['one_shot_sr']:.0%} | {c['sr']:.0%} | "
+                  f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
+                  f"{c['corrections'] / c['trials']:.2f} |")
+    sim_s = sum(r.result.sim_time_s for r in rows)
+    ticks = [r.teleop for r in rows]
+    summary = (f"{len(rows)} loop trials, {sum(t['ticks'] for t in ticks)} ticks, "
+               f"{sum(t['missed_ticks'] for t in ticks)} missed, model update p99 max "
+               f"{max(t['update_ms_p99'] for t in ticks):.1f} ms, clamped "
+               f"{sum(t['clamped'] for t in ticks)}, collision-projected "
+               f"{sum(t['collisions_rejected'] for t in ticks)}, non-finite rejected "
+               f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, "
+               f"commands out of limits "
+               f"{sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}, "
+               f"{sim_s / wall_s:.1f}x real time (wall), "
+               f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
+    print()
+    log(summary)
+    return {"model": str(model), "emg_user": asdict(spec.user),
+            "reaction": asdict(spec.reaction), "trials_per_cell": trials, "jobs": jobs,
+            "wall_s": wall_s,
+            "x_realtime": sim_s / wall_s,
+            "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
+            "summary": summary, "table": table,
+            "trials": [r.as_dict() for r in rows]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="4 trials per cell")
@@ -137,6 +232,15 @@ def main() -> None:
     parser.add_argument("--train-kind", default="emg2pose", choices=("emg2pose", "ridge"),
                         help="what --train fits (ridge: the RMS-feature baseline, seconds)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-loop", action="store_true",
+                        help="skip the EMG-in-the-loop rows (emg-open, emg-closed)")
+    parser.add_argument("--loop-trials", type=int, default=None,
+                        help="trials per cell for the EMG-in-the-loop rows (default --trials)")
+    parser.add_argument("--delay", type=float, default=0.25,
+                        help="the closed-loop operator's visuomotor delay (s)")
+    parser.add_argument("--retries", type=int, default=2, help="closed-loop retry budget")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="worker processes for the EMG-in-the-loop trials")
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
@@ -172,13 +276,18 @@ def main() -> None:
                 return _bank.source_for(setup.category, setup.trial)
 
             emg.per_trial = True  # type: ignore[attr-defined]
-            controllers["emg"] = emg
+            controllers["error-replay"] = emg
             emg_info = {"checkpoint": str(model), "kind": bank.model_kind,
                         "source": bank.emg_source, "mae_rad": bank.mae_rad}
             log(f"  joint MAE on the EMG session {bank.mae_rad:.3f} rad")
         for task in ("packaging", "wiping"):
             if args.only in ("all", task):
                 run_task_table(task, controllers, trials, args.seed, args.quick, emg_info)
+        for task in ("packaging", "wiping"):
+            if args.only in ("all", task) and not args.no_loop:
+                run_loop_task_table(task, args.loop_trials or trials,
+                                    model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
+                                    args.delay, args.seed, args.quick)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed)
@@ -188,6 +297,11 @@ def main() -> None:
             progress=lambda d, n: log(f"  trial {d}/{n}") if d % 25 == 0 or d == n else None,
         )
         wall_s = time.perf_counter() - t0
+        loop = None
+        if not args.no_loop:
+            loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
+            loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
+                                 args.delay, args.retries, args.jobs)
     table = result.table()
     md = markdown(result)
     print()
@@ -203,10 +317,15 @@ def main() -> None:
         "benchmark_wall_s": wall_s,
         "benchmark_x_realtime": result.speed_x_realtime(),
     }
-    if "emg" in table:
-        summary["emg_trained_sr"] = table["emg"]["trained"]["overall"].success_rate
+    if "error-replay" in table:
+        replay = table["error-replay"]["trained"]["overall"]
+        summary["error_replay_trained_sr"] = replay.success_rate
         summary["emg_target_sr"] = EMG_TARGET_SR
         summary["emg"] = emg_info
+    if loop is not None:
+        summary["loop_x_realtime"] = loop["x_realtime"]
+        summary["loop_wall_s"] = loop["wall_s"]
+        summary["loop_model"] = loop["model"]
     for k, v in summary.items():
         if not isinstance(v, dict):
             print(f"{k:26s} {v:.3f}" if isinstance(v, float) else f"{k:26s} {v}")
@@ -216,6 +335,8 @@ def main() -> None:
         "summary": summary,
         **result.to_json(),
     }
+    if loop is not None:
+        payload["loop"] = loop
     RESULTS.mkdir(parents=True, exist_ok=True)
     stem = "sim_bench_quick" if args.quick else "sim_bench"
     (RESULTS / f"{stem}.json").write_text(json.dumps(payload, indent=2) + "\n")

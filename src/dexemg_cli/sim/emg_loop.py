@@ -1,0 +1,695 @@
+"""EMG in the loop: one grasp-and-place trial driven through the real teleop engine.
+
+The chain per trial, all on one simulated clock:
+
+  operator intent (human finger posture, grip force, wrist path; `sim.reaction`)
+    → the synthetic physiology of a given user and armband donning (`synth.SynthEngine`, the
+      code behind `dexemg record --source synthetic`) → 8-channel EMG at 500 Hz, streamed in
+      20 ms packets as simulated time passes
+    → the teleop loop `dexemg teleop` builds (`teleop.runner.build_loop`: streaming predictor,
+      input guards, safety layer with limits, velocity/acceleration bounds, self-collision
+      projection and watchdog, wrist calibration) at 50 Hz
+    → `TrialOutput`, the trial's MuJoCo scene as the robot output, which the operator watches.
+
+The operator's wrist reaches the loop as tracker samples in a tracker world of its own; the
+loop calibrates on the first sample (the hand's start pose is its home), so the wrist mapping
+is exercised too. The hand lags the EMG by the user's electromechanical delay, so the wrist
+the tracker reports is the intended one delayed by it, as for a real arm.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from dexemg_cli.clock import SimulatedClock
+from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.human import HumanHand
+from dexemg_cli.sim import bench
+from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
+from dexemg_cli.sim.operator import hand_kinematics, plan_trial
+from dexemg_cli.sim.reaction import (
+    Observation,
+    ReactionConfig,
+    ReactiveOperator,
+    yaw_of,
+)
+from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M, Scene
+from dexemg_cli.teleop.robot_output import check_command
+
+CHUNK_S = 0.02  # armband packets (as the live synthetic source)
+AHEAD_S = 0.2  # physiology generated this far ahead of the clock
+WRIST_RATE_HZ = 100.0
+LEAD_IN_S = 1.0  # decoder warm-up with the hand open above the table before the trial starts
+SETTLE_S = 0.3  # after the operator is done, before the final state is judged
+# The tracker world: a rigid transform away from the robot world (the loop calibrates it out).
+_T_TRACKER_WORLD = np.array([[0.0, -1.0, 0.0, 1.2], [1.0, 0.0, 0.0, -0.4],
+                             [0.0, 0.0, 1.0, 0.1], [0.0, 0.0, 0.0, 1.0]])
+_Q_TRACKER_WORLD = np.array([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # wxyz of its rotation
+
+
+@dataclass(frozen=True)
+class EmgUser:
+    """Whose arm the EMG comes from: default the benchmark preset's held-out user 3, session 0
+    (a person and a donning the model was never trained on)."""
+
+    user: int = 3
+    session: int = 0
+    seed: int | None = None
+
+    def synth_config(self, duration_s: float):
+        from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
+
+        rotation = next((s.armband_rotation_deg for s in BENCHMARK_PRESET.sessions
+                         if s.user == self.user and s.session == self.session), None)
+        return SynthConfig(user=self.user, session=self.session, duration_s=duration_s,
+                           armband_rotation_deg=rotation, seed=self.seed)
+
+
+class IntentEmgSource:
+    """EMG of the operator's current intent, as a teleop `Source` paced by the clock."""
+
+    kind: StreamKind = "emg"
+
+    def __init__(self, config, operator: ReactiveOperator, clock) -> None:
+        self.config = config
+        self.operator = operator
+        self.clock = clock
+        self.name = f"synthetic:user={config.user},session={config.session}"
+        self.engine = None
+        self._seq = 0
+        self._generated_ns = 0
+        self.delay_s = 0.0
+
+    def start(self) -> None:
+        from dexemg_cli.synth.engine import SynthEngine
+
+        start_ns = int(self.clock.now_ns())
+        self.engine = SynthEngine(self.config, start_ns=start_ns, motion=self.operator)
+        self.delay_s = self.engine.delay_s
+        self._generated_ns = start_ns
+        self._t_ns = np.zeros(0, np.int64)
+        self._uV = np.zeros((0, self.config.emg_channel_count), np.float32)
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        """Every 20 ms packet the clock has passed.
+
+        The physiology runs `AHEAD_S` at a time (its per-call cost dominates at 20 ms), so an
+        intent changed now reaches the EMG at most that much later; the operator decides
+        that much earlier (`ReactiveOperator.emg_lookahead_s`), keeping seen → EMG within the
+        visuomotor delay."""
+        if self.engine is None:
+            raise DexemgError("IntentEmgSource.read() before start()")
+        chunk_ns = int(CHUNK_S * 1e9)
+        packets = (int(self.clock.now_ns()) - self._generated_ns) // chunk_ns
+        if packets <= 0:
+            return []
+        n = round(packets * CHUNK_S * self.config.emg_rate_hz)
+        while len(self._t_ns) < n:
+            block = self.engine.next_block(round(AHEAD_S * self.config.emg_rate_hz))
+            self._t_ns = np.concatenate([self._t_ns, block.emg_t_ns])
+            self._uV = np.concatenate([self._uV, block.emg_uV])
+        t_ns, uV = self._t_ns[:n], self._uV[:n]
+        self._t_ns, self._uV = self._t_ns[n:], self._uV[n:]
+        self._generated_ns += packets * chunk_ns
+        chunk = Chunk("emg", t_ns, uV, self.config.emg_rate_hz, self._seq)
+        self._seq += 1
+        return [chunk]
+
+    def stop(self) -> None:
+        self.engine = None
+
+
+class OperatorWristSource:
+    """The operator's wrist as a tracker (position, quaternion xyzw) in its own world."""
+
+    kind: StreamKind = "wrist"
+    name = "operator-wrist"
+
+    def __init__(self, operator: ReactiveOperator, clock,
+                 delay_s: Callable[[], float]) -> None:
+        self.operator = operator
+        self.clock = clock
+        self.delay_s = delay_s  # callable: the EMG source's electromechanical delay
+        self._start_ns = 0
+        self._next = 0
+        self._seq = 0
+
+    def start(self) -> None:
+        self._start_ns = int(self.clock.now_ns())
+        self._next = 0
+
+    def pose_at(self, t_s: float) -> np.ndarray:
+        """Tracker sample (7,): position, quaternion xyzw, for loop time t_s (s since start)."""
+        trial_t = t_s - self.operator.lead_in_s - self.delay_s()
+        position, quat_wxyz = self.operator.wrist(max(0.0, trial_t))
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, _Q_TRACKER_WORLD, np.asarray(quat_wxyz, float))
+        tracker_m = _T_TRACKER_WORLD[:3, :3] @ position + _T_TRACKER_WORLD[:3, 3]
+        return np.concatenate([tracker_m, quat[1:], quat[:1]])
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        """The newest tracker sample the clock has passed (the loop uses only the newest)."""
+        now_s = (int(self.clock.now_ns()) - self._start_ns) / 1e9
+        last = int(np.floor(now_s * WRIST_RATE_HZ + 1e-9))
+        if last < self._next:
+            return []
+        self._next = last + 1
+        t_s = last / WRIST_RATE_HZ
+        t_ns = np.array([self._start_ns + round(t_s * 1e9)], np.int64)
+        chunk = Chunk("wrist", t_ns, self.pose_at(t_s)[None], WRIST_RATE_HZ, self._seq)
+        self._seq += 1
+        return [chunk]
+
+    def stop(self) -> None:
+        pass
+
+
+@dataclass
+class CommandCheck:
+    """Every command the simulator received, checked against the robot's limits."""
+
+    commands: int = 0
+    nonfinite: int = 0
+    max_limit_excess_rad: float = 0.0  # largest excursion beyond a joint limit (0 = none)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class TrialOutput:
+    """The trial's scene as a teleop `RobotOutput`; shows the operator every state it reaches.
+
+    Each command sets the servos by name and the wrist mocap from T_world_hand (already in the
+    scene's world), then advances the physics to the command's time. The benchmark's grasped /
+    dropped tests run here on ground truth, per attempt.
+    """
+
+    def __init__(self, scene: Scene, operator: ReactiveOperator, lower_rad: np.ndarray,
+                 upper_rad: np.ndarray, on_tick: Any = None) -> None:
+        self.scene = scene
+        self.on_tick = on_tick  # (scene, trial time s) after each command's physics
+        self.operator = operator
+        self.lower = np.asarray(lower_rad)
+        self.upper = np.asarray(upper_rad)
+        self.check = CommandCheck()
+        self.start_ns: int | None = None
+        self._last_ns: int | None = None
+        self.t_s = -LEAD_IN_S
+        self.max_lift_m = 0.0
+        self.attempt_log: list[dict] = []
+        self.reactions: list[tuple[float, str]] = []
+        self.rest_z_m = float(scene.object_position()[2])
+        self._state: dict[int, dict] = {}
+        self._quat = np.zeros(4)
+        self.hold_abs_rad: list[float] = []
+        self.hold_closing_rad: list[float] = []
+
+    def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
+             T_world_hand: np.ndarray | None) -> None:
+        q = np.asarray(positions_rad, float)
+        self.check.commands += 1
+        if not np.all(np.isfinite(q)):
+            self.check.nonfinite += 1
+        check_command(joint_names, q, T_world_hand)
+        excess = np.maximum(self.lower - q, q - self.upper).max()
+        self.check.max_limit_excess_rad = max(self.check.max_limit_excess_rad, float(excess))
+        scene = self.scene
+        scene.set_joint_targets(tuple(joint_names), q)
+        if T_world_hand is not None:
+            T = np.asarray(T_world_hand)
+            mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(T[:3, :3]).ravel())
+            scene.set_wrist(T[:3, 3], self._quat)
+        if self.start_ns is None:
+            self.start_ns = int(t_ns)
+        if self._last_ns is not None:
+            dt = max(0, int(t_ns) - self._last_ns) / 1e9
+            steps = int(round(dt / scene.model.opt.timestep))
+            if steps:
+                scene.step(steps)
+        self._last_ns = int(t_ns)
+        self.t_s = (int(t_ns) - self.start_ns) / 1e9 - LEAD_IN_S
+        self._observe()
+        self._hold_error(q)
+        if self.on_tick is not None:
+            self.on_tick(scene, self.t_s)
+
+    def _hold_error(self, q: np.ndarray) -> None:
+        """Decoded command vs the plan while the first attempt holds the object (lift,
+        transport): mean |error| over the hand, and the signed error along the closing
+        direction of the grasping joints (negative: the hand is commanded less closed)."""
+        a = self.operator.attempts[0]
+        if a.failed or a.phase(self.t_s) not in ("lift", "transport"):
+            return
+        script = a.script
+        plan = script.oracle_fingers(self.t_s - a.t0_s)
+        closing = script.closed_rad - script.open_rad
+        moving = np.abs(closing) > 0.1
+        self.hold_abs_rad.append(float(np.mean(np.abs(q - plan))))
+        self.hold_closing_rad.append(float(np.mean(((q - plan) * np.sign(closing))[moving])))
+
+    def _observe(self) -> None:
+        scene, op = self.scene, self.operator
+        obj = scene.object_position()
+        wrist = scene.data.body("wrist")
+        rotation = np.asarray(wrist.xmat).reshape(3, 3)
+        in_wrist = rotation.T @ (obj - wrist.xpos)
+        if self.t_s >= 0:
+            self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self.rest_z_m)
+        body = scene.object_body_names[0]
+        yaw = yaw_of(scene.data.body(body).xquat)
+        op.see(Observation(self.t_s, scene.hand_touches_object(), obj, in_wrist, yaw))
+        self._judge(obj, in_wrist)
+        kind = op.watch(self.t_s)
+        if kind is not None:
+            self.reactions.append((round(self.t_s, 3), kind))
+
+    def _judge(self, obj: np.ndarray, in_wrist: np.ndarray) -> None:
+        """The benchmark's grasped / dropped tests, per attempt, on ground truth."""
+        t = self.t_s
+        for k, a in enumerate(self.operator.attempts):
+            if "transport" not in a.script.phase_names:
+                continue  # not a grasp (the packaging push)
+            st = self._state.setdefault(k, {"grasped": False, "dropped": False, "offset": None,
+                                            "rest_z": None})
+            if t < a.t0_s:
+                continue
+            if st["rest_z"] is None:
+                st["rest_z"] = float(obj[2])
+            lift_end = a.start_of("transport")
+            release = a.start_of("release") if "release" in a.script.phase_names else a.end_s
+            if st["offset"] is None and t >= lift_end:
+                st["grasped"] = float(obj[2]) - st["rest_z"] >= GRASPED_HEIGHT_M
+                st["offset"] = in_wrist.copy()
+            elif (st["offset"] is not None and st["grasped"] and not st["dropped"]
+                  and t < release and not a.failed):
+                if np.linalg.norm(in_wrist - st["offset"]) >= SLIP_DISTANCE_M:
+                    st["dropped"] = True
+
+    def attempts(self) -> list[dict]:
+        return [dict(self._state.get(k, {"grasped": False, "dropped": False}))
+                for k, a in enumerate(self.operator.attempts)
+                if "transport" in a.script.phase_names]
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class LoopTrialResult:
+    """One closed- or open-loop EMG trial: the benchmark's result plus what the loop did."""
+
+    result: bench.TrialResult
+    attempts_used: int
+    one_shot_success: bool
+    one_shot_grasped: bool
+    one_shot_dropped: bool
+    reactions: tuple[tuple[float, str], ...]
+    teleop: dict
+    commands: dict
+    emg_user: dict
+    hold_error_rad: float  # mean |command − plan| while the first attempt holds (nan: never)
+    hold_closing_error_rad: float  # signed, along the grasp's closing direction
+    cpu_time_s: float = float("nan")  # this process's CPU time for the trial (all threads)
+
+
+    def as_dict(self) -> dict:
+        return {**asdict(self.result), "attempts_used": self.attempts_used,
+                "one_shot_success": self.one_shot_success,
+                "one_shot_grasped": self.one_shot_grasped,
+                "one_shot_dropped": self.one_shot_dropped,
+                "reactions": [list(r) for r in self.reactions], "teleop": self.teleop,
+                "commands": self.commands, "emg_user": self.emg_user,
+                "hold_error_rad": self.hold_error_rad,
+                "hold_closing_error_rad": self.hold_closing_error_rad,
+                "cpu_time_s": self.cpu_time_s}
+
+
+@dataclass
+class LoopBench:
+    """What stays the same across trials: the checkpoint, the EMG user, the reaction model."""
+
+    model: Path
+    user: EmgUser = field(default_factory=EmgUser)
+    reaction: ReactionConfig = field(default_factory=ReactionConfig)
+    teleop_config: Any = None  # TeleopConfig; default the shipped defaults
+    side: str = "right"
+
+
+def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
+          done: Callable[[TrialOutput], bool] | None = None):
+    """Run the teleop loop `dexemg teleop` builds on `scene` until the operator is done (or
+    `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
+    attempt's start pose, which is also the wrist calibration's home."""
+    from dexemg_cli.teleop.config import TeleopConfig, WristConfig
+    from dexemg_cli.teleop.runner import TeleopOptions, build_loop
+
+    position, quat_wxyz = operator.attempts[0].script.wrist(0.0)
+    cfg = spec.teleop_config or TeleopConfig()
+    home = WristConfig(home_xyz_m=tuple(float(v) for v in position),
+                       home_xyzw=(float(quat_wxyz[1]), float(quat_wxyz[2]),
+                                  float(quat_wxyz[3]), float(quat_wxyz[0])))
+    cfg = replace(cfg, wrist=home)
+    clock = SimulatedClock()
+    emg = IntentEmgSource(synth, operator, clock)
+    wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
+    opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", calibrate_wrist=True,
+                         config=cfg)
+    output_box: list[TrialOutput] = []
+
+    def open_robot(joint_names, rate_hz):
+        from dexemg_cli.hands.robot import load_robot
+
+        robot = load_robot("wave22", spec.side)
+        index = {n: i for i, n in enumerate(robot.joint_names)}
+        order = [index[n] for n in joint_names]
+        out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order],
+                          on_tick)
+        output_box.append(out)
+        return out
+
+    loop = build_loop(opts, clock=clock, open_robot=open_robot, emg_source=emg,
+                      wrist_source=wrist)
+    out = output_box[0]
+
+    def stop() -> bool:
+        if done is not None and done(out):
+            return True
+        return out.t_s >= operator.end_s + SETTLE_S
+
+    return loop.run(stop=stop), out
+
+
+def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
+                   hand_mjcf=None, on_tick: Any = None) -> LoopTrialResult:
+    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
+
+    on_tick(scene, t_s): called after every command's physics (renders, live views)."""
+    wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
+    script = bench.script_for(setup, scene)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+
+    def replan(object_xy, yaw, start_m):
+        return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
+                          spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
+
+    operator = ReactiveOperator(script, setup.obj, scene.joint_names, hand, replan,
+                                spec.reaction, lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    summary, out = drive(scene, operator, spec, synth, on_tick)
+    attempts = out.attempts()
+    final = scene.object_position()
+    last = attempts[-1]
+    rest_z = out.rest_z_m
+    distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
+    resting = (scene.object_speed() < bench.REST_SPEED_M_S
+               and float(final[2]) - rest_z < bench.ON_TABLE_TOLERANCE_M
+               and float(final[2]) > TABLE_TOP_Z_M and not scene.hand_touches_object())
+    success = last["grasped"] and not last["dropped"] and resting and distance <= TARGET_RADIUS_M
+    outcome = ("success" if success else "drop" if last["dropped"]
+               else "miss" if not last["grasped"] else "misplaced")
+    result = bench.TrialResult(
+        controller=controller, condition=setup.condition, category=setup.category,
+        object_name=setup.obj.name, trial=setup.trial, grasped=bool(last["grasped"]),
+        dropped=bool(last["dropped"]), success=bool(success), outcome=outcome,
+        final_distance_m=distance, max_lift_m=out.max_lift_m, sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    first = attempts[0]
+    return LoopTrialResult(
+        result=result,
+        attempts_used=len(attempts),
+        one_shot_success=bool(success and len(attempts) == 1),
+        one_shot_grasped=bool(first["grasped"]),
+        one_shot_dropped=bool(first["dropped"]),
+        reactions=tuple(out.reactions),
+        teleop=summary.as_dict(),
+        commands=out.check.as_dict(),
+        emg_user={"user": synth.user, "session": synth.session,
+                  "armband_rotation_deg": synth.armband_rotation_deg},
+        hold_error_rad=float(np.mean(out.hold_abs_rad)) if out.hold_abs_rad else float("nan"),
+        hold_closing_error_rad=(float(np.mean(out.hold_closing_rad)) if out.hold_closing_rad
+                                else float("nan")),
+        cpu_time_s=time.process_time() - cpu0,
+    )
+
+
+CONTROLS = ("emg-open", "emg-closed")
+
+
+def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
+                       controls: Sequence[str] = CONTROLS,
+                       progress: Any = None, jobs: int = 1) -> list[LoopTrialResult]:
+    """Every (control, condition, category, trial) of `config` through the teleop loop.
+
+    emg-open: the operator executes the plan and never reacts (and so never retries);
+    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's. `jobs`
+    worker processes run trials side by side (each trial is deterministic on its own simulated
+    clock, so the results do not depend on it; the loop uses one torch thread per process).
+    """
+    unknown = [c for c in controls if c not in CONTROLS]
+    if unknown:
+        raise DexemgError(f"unknown EMG control {unknown[0]!r}; use {', '.join(CONTROLS)}")
+    if jobs < 1:
+        raise DexemgError("jobs must be at least 1")
+    tasks = [(config, spec, c, cond, cat, k) for c in controls for cond in config.conditions
+             for cat in config.categories for k in range(config.trials)]
+    if jobs == 1:
+        out = []
+        for done, task in enumerate(tasks):
+            out.append(_loop_job(task))
+            if progress is not None:
+                progress(done + 1, len(tasks))
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    results: list[LoopTrialResult | None] = [None] * len(tasks)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        futures = {pool.submit(_loop_job, task): i for i, task in enumerate(tasks)}
+        from concurrent.futures import as_completed
+
+        for done, future in enumerate(as_completed(futures)):
+            results[futures[future]] = future.result()
+            if progress is not None:
+                progress(done + 1, len(tasks))
+    return [r for r in results if r is not None]
+
+
+def _loop_job(task: tuple) -> LoopTrialResult:
+    config, spec, control, cond, cat, k = task
+    reaction = replace(spec.reaction, enabled=control == "emg-closed")
+    setup = bench.trial_setup(config, cond, cat, k)
+    return run_loop_trial(setup, replace(spec, reaction=reaction), control)
+
+
+def loop_table(results: Sequence[LoopTrialResult]) -> dict:
+    """control → condition → (category | "overall") → one-shot and with-retry SR, DR, attempts.
+
+    One-shot: the first attempt alone (success needs it to succeed without a retry); with
+    retry: the trial's final attempt. DR = drops / grasps of the same attempt.
+    """
+    table: dict = {}
+    for r in results:
+        t = r.result
+        for cat in (t.category, "overall"):
+            cell = table.setdefault(t.controller, {}).setdefault(t.condition, {}).setdefault(
+                cat, {"trials": 0, "one_shot_successes": 0, "successes": 0, "one_shot_grasps": 0,
+                      "one_shot_drops": 0, "grasps": 0, "drops": 0, "attempts": 0,
+                      "corrections": 0})
+            cell["trials"] += 1
+            cell["one_shot_successes"] += r.one_shot_success
+            cell["successes"] += t.success
+            cell["one_shot_grasps"] += r.one_shot_grasped
+            cell["one_shot_drops"] += r.one_shot_dropped
+            cell["grasps"] += t.grasped
+            cell["drops"] += t.dropped
+            cell["attempts"] += r.attempts_used
+            cell["corrections"] += sum(k in ("squeeze", "tighten") for _, k in r.reactions)
+            if np.isfinite(r.hold_error_rad):
+                cell.setdefault("hold_error_rad", []).append(r.hold_error_rad)
+                cell.setdefault("hold_closing_error_rad", []).append(r.hold_closing_error_rad)
+    for conds in table.values():
+        for cells in conds.values():
+            for c in cells.values():
+                n = c["trials"]
+                c["one_shot_sr"] = c["one_shot_successes"] / n
+                c["sr"] = c["successes"] / n
+                c["one_shot_dr"] = c["one_shot_drops"] / max(c["one_shot_grasps"], 1)
+                c["dr"] = c["drops"] / max(c["grasps"], 1)
+                c["attempts_mean"] = c["attempts"] / n
+                for key in ("hold_error_rad", "hold_closing_error_rad"):
+                    values = c.pop(key, [])
+                    c[key] = float(np.mean(values)) if values else None
+    return table
+
+
+def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
+                       seed: int = 0) -> tuple[Any, dict]:
+    """One packaging trial through the teleop loop: pick the object, put it in the box (one
+    re-grasp allowed, as for the oracle's task), then push the box with the open hand.
+
+    The scene, object, placement and approach error are those of `tasks.run_packaging` for the
+    same trial and seed. Returns (TaskResult, teleop statistics)."""
+    from dexemg_cli.sim import tasks
+
+    wall0 = time.perf_counter()
+    category = tasks.PACKAGING_CATEGORIES[trial % len(tasks.PACKAGING_CATEGORIES)]
+    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, category, spec.side,
+                                                 tasks.box_mjcf(tasks.BOX_XY_M))
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    error = rng.normal(0.0, 0.002, 3)
+
+    def plan(centre_xy, obj_yaw, start_m):
+        return plan_trial(obj, centre_xy, obj_yaw, tasks.BOX_XY_M, scene.joint_names, spec.side,
+                          tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
+
+    script = plan(xy, yaw, scene.config.wrist_start_m)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
+    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    state: dict = {"push": None, "box_x0": 0.0, "over": False}
+
+    def on_tick(sc, t_s: float) -> None:
+        last = operator.attempts[-1]
+        if state["push"] is not None or t_s < last.end_s or state["over"]:
+            return
+        if tasks._in_box(sc):
+            box = np.array(sc.data.body("box").xpos[:2])
+            state["box_x0"] = float(box[0])
+            state["push"] = operator.append(tasks._push_script(sc, last.script, box), t_s)
+        else:
+            state["over"] = True  # placed outside the box (or never lifted): task failed
+
+    summary, out = drive(scene, operator, spec, synth, on_tick,
+                         done=lambda o: state["over"] and o.t_s >= operator.end_s + SETTLE_S)
+    picks = out.attempts()
+    placed = state["push"] is not None
+    pushed = placed and float(scene.data.body("box").xpos[0]) - state["box_x0"] >= tasks.PUSH_GOAL_M
+    done = bool(placed and pushed and tasks._in_box(scene))
+    result = tasks.TaskResult(
+        task="packaging", controller=controller, trial=trial, object_name=obj.name,
+        grasp=bool(picks[0]["grasped"]), execution=done, one_shot=done and len(picks) == 1,
+        with_retry=done, attempts=len(picks), sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    return result, summary.as_dict()
+
+
+def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
+                    seed: int = 0) -> tuple[Any, dict]:
+    """One wiping trial through the teleop loop: grasp the sponge, press it down on the region
+    and sweep the rows (each stroke planned from the sponge's pose when its turn comes, as in
+    `tasks.run_wiping`); one re-grasp after a failed grasp or a lost sponge (closed loop).
+
+    Coverage and "let go" are judged as in `tasks.run_wiping`. Returns (TaskResult, teleop
+    statistics)."""
+    from dexemg_cli.sim import tasks
+    from dexemg_cli.sim.operator import PLACE_CLEARANCE_M
+
+    wall0 = time.perf_counter()
+    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
+                                                 tasks.region_mjcf())
+    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    error = rng.normal(0.0, 0.002, 3)
+    cells = tasks.region_cells()
+    floor = tasks.WIPE_REGION_THICK_M - PLACE_CLEARANCE_M - tasks.WIPE_PRESS_M
+
+    def plan(centre_xy, obj_yaw, start_m):
+        pick = plan_trial(obj, centre_xy, obj_yaw, tasks.sweep_start_xy(), scene.joint_names,
+                          spec.side, tuple(start_m), kin, error, floor, tasks.WIPE_GRASP)
+        return tasks.pick_for_wiping(pick)
+
+    script = plan(xy, yaw, scene.config.wrist_start_m)
+    bench._place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
+    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
+                "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
+                "out": None}
+
+    def wrist_frame(sc) -> np.ndarray:
+        wrist = sc.data.body("wrist")
+        return np.asarray(wrist.xmat).reshape(3, 3).T @ (sc.object_position() - wrist.xpos)
+
+    def next_segment(sc, t_s: float) -> None:
+        plan_segment = next(st["segments"], None)
+        if plan_segment is None:  # every stroke done with the sponge held
+            coverage = float(st["covered"].mean())
+            st["best"] = max(st["best"], coverage)
+            st["done"] = coverage >= tasks.WIPE_COVERAGE_THRESHOLD
+            st["stage"] = "over"
+        else:
+            operator.append(plan_segment(), t_s, grip=True)
+
+    def lost(sc, t_s: float) -> None:
+        st["best"] = max(st["best"], float(st["covered"].mean()))
+        obs = operator._history[-1]
+        kind = operator.retry(t_s, obs) if reaction.enabled else "give-up"
+        st["stage"] = "pick" if kind == "retry" else "over"
+
+    def on_tick(sc, t_s: float) -> None:
+        dt = 0.0 if st["prev_t"] is None else t_s - st["prev_t"]
+        st["prev_t"] = t_s
+        last = operator.attempts[-1]
+        if st["stage"] == "pick":
+            if t_s < last.end_s or last.failed:
+                return
+            grasped = st["out"].attempts()[-1]["grasped"]
+            if not grasped:
+                st["stage"] = "over"
+                return
+            st["pick"] = last.script
+            st["offset"] = wrist_frame(sc)
+            st["covered"] = np.zeros(len(cells), dtype=bool)
+            st["free_s"] = 0.0
+            st["segments"] = iter(tasks.sweep_segments(sc, last.script,
+                                                       float(sc.object_position()[2])))
+            st["stage"] = "sweep"
+            next_segment(sc, t_s)
+        elif st["stage"] == "sweep":
+            touching = (sc.hand_touches_object()
+                        and tasks.hand_closure(sc, st["pick"]) >= tasks.WIPE_MIN_CLOSURE)
+            st["free_s"] = 0.0 if touching else st["free_s"] + dt
+            if (np.linalg.norm(wrist_frame(sc) - st["offset"]) >= SLIP_DISTANCE_M
+                    or st["free_s"] >= tasks.WIPE_LET_GO_S):
+                lost(sc, t_s)
+                return
+            if touching:
+                st["covered"][tasks.footprint_cells(sc, cells)] = True
+            if t_s >= last.end_s:
+                next_segment(sc, t_s)
+
+    def done(out: TrialOutput) -> bool:
+        st["out"] = out
+        return st["stage"] == "over"
+
+    # the output exists once the loop is built; `done` runs before the first tick
+    summary, out = drive(scene, operator, spec, synth, on_tick, done=done)
+    picks = out.attempts()
+    ok = bool(st["done"])
+    result = tasks.TaskResult(
+        task="wiping", controller=controller, trial=trial, object_name=obj.name,
+        grasp=bool(picks[0]["grasped"]), execution=ok, one_shot=ok and operator.grasps() == 1,
+        with_retry=ok, attempts=operator.grasps(), sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0, coverage=st["best"],
+    )
+    return result, summary.as_dict()
