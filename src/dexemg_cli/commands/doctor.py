@@ -8,7 +8,6 @@ import typer
 
 from dexemg_cli.console import console
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.session.recover import recover, validate
 
 
 def doctor(
@@ -24,6 +23,8 @@ def doctor(
     """Check CRCs, index, timestamps and schema versions; with --recover, save what is intact.
 
     The input file is never modified."""
+    from dexemg_cli.session.recover import recover, validate
+
     if do_recover:
         r = recover(file, output, force=force)
         console.print(f"[green]recovered[/] {r.messages:,} messages spanning {r.span_s:.2f} s "

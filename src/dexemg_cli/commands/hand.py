@@ -11,20 +11,20 @@ from rich.table import Table
 
 from dexemg_cli.console import console
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.hands import wave22
 from dexemg_cli.io_utils import atomic_output
 
 hand_app = typer.Typer(help="Built-in robot hands: joint tables and model files.",
                        no_args_is_help=True)
 
-_HANDS = {"wave22": wave22}
+_HANDS = ("wave22",)
 
 
 def _hand(name: str):
-    try:
-        return _HANDS[name]
-    except KeyError:
-        raise DexemgError(f"unknown hand {name!r}; built-in hands: {', '.join(_HANDS)}") from None
+    if name not in _HANDS:
+        raise DexemgError(f"unknown hand {name!r}; built-in hands: {', '.join(_HANDS)}")
+    from dexemg_cli.hands import wave22  # scipy and the generated model files: only when asked
+
+    return wave22
 
 
 @hand_app.command("show")

@@ -8,7 +8,6 @@ import typer
 
 from dexemg_cli.console import console, progress
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.train.importer import import_emg2pose
 
 import_app = typer.Typer(help="Convert public datasets into session files.", no_args_is_help=True)
 
@@ -21,6 +20,8 @@ def emg2pose_cmd(
     force: bool = typer.Option(False, "--force", help="Overwrite existing sessions."),
 ) -> None:
     """Convert emg2pose recordings (16 ch, 2 kHz, 20 angles; IK failures masked)."""
+    from dexemg_cli.train.importer import import_emg2pose
+
     if not out.is_dir():
         raise DexemgError(f"output folder {out} does not exist; create it first")
     with progress() as bar:

@@ -11,7 +11,6 @@ from rich import box
 from rich.table import Table
 
 from dexemg_cli.console import console
-from dexemg_cli.session import Session
 
 _META_KEYS = (
     "session_id", "subject_id", "hand_side", "source", "emg_sample_rate_hz",
@@ -22,6 +21,8 @@ _META_KEYS = (
 
 def session_summary(path: Path) -> dict:
     """Metadata and per-topic statistics as plain data (what --json prints)."""
+    from dexemg_cli.session import Session
+
     with Session(path) as session:
         return {
             "path": str(path),

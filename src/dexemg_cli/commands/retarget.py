@@ -9,7 +9,6 @@ from rich import box
 from rich.table import Table
 
 from dexemg_cli.console import console, progress
-from dexemg_cli.retarget.pipeline import retarget_session
 
 
 def retarget_cmd(
@@ -28,6 +27,8 @@ def retarget_cmd(
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT if it exists."),
 ) -> None:
     """Retarget glove keypoints to robot joint targets (/robot/joint_targets)."""
+    from dexemg_cli.retarget.pipeline import retarget_session
+
     with progress() as bar:
         task = bar.add_task("retargeting", total=None)
 

@@ -11,8 +11,6 @@ from rich.table import Table
 from dexemg_cli.console import console, progress, set_quiet
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.train.config import load_train_config
-from dexemg_cli.train.loop import MODEL_KINDS, describe_model, fit_model_config, load_dataset, train
 
 
 class _RichReporter:
@@ -73,6 +71,15 @@ def train_cmd(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing run folder."),
 ) -> None:
     """Train EMG2Pose (or the ridge / mean baseline) on sessions with /robot/joint_targets."""
+    from dexemg_cli.train.config import load_train_config
+    from dexemg_cli.train.loop import (
+        MODEL_KINDS,
+        describe_model,
+        fit_model_config,
+        load_dataset,
+        train,
+    )
+
     if model not in MODEL_KINDS:
         raise DexemgError(f"unknown --model {model!r}; choose from {', '.join(MODEL_KINDS)}")
     budget_s = parse_duration_s(time_budget)

@@ -1,9 +1,27 @@
-"""EMG2Pose: the network, its configuration, checkpoints and inference (no training code)."""
+"""EMG2Pose: the network, its configuration, checkpoints and inference (no training code).
 
-from dexemg_cli.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from dexemg_cli.model.config import PRESETS, ConvSpec, ModelConfig, TdsStageSpec
-from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor, predict_session
-from dexemg_cli.model.network import EMG2Pose
+The re-exports resolve on first use, so importing `dexemg_cli.model.config` (plain dataclasses)
+does not pull in torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "Checkpoint": "checkpoint",
+    "load_checkpoint": "checkpoint",
+    "save_checkpoint": "checkpoint",
+    "PRESETS": "config",
+    "ConvSpec": "config",
+    "ModelConfig": "config",
+    "TdsStageSpec": "config",
+    "StreamingPredictor": "inference",
+    "WindowPredictor": "inference",
+    "predict_session": "inference",
+    "EMG2Pose": "network",
+}
 
 __all__ = [
     "PRESETS",
@@ -18,3 +36,21 @@ __all__ = [
     "predict_session",
     "save_checkpoint",
 ]
+
+if TYPE_CHECKING:
+    from dexemg_cli.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+    from dexemg_cli.model.config import PRESETS, ConvSpec, ModelConfig, TdsStageSpec
+    from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor, predict_session
+    from dexemg_cli.model.network import EMG2Pose
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

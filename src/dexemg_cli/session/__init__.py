@@ -1,7 +1,12 @@
-"""The session file contract (SPEC §2): one self-describing, indexed MCAP file per recording.
+"""The session file contract: one self-describing, indexed MCAP file per recording.
 
-This package knows topics, schemas and units only; no kinematics, no devices.
+This package knows topics, schemas and units only; no kinematics, no devices. `SessionWriter`
+loads on first use, so commands that only read (`info`, `doctor`) skip the MCAP writer.
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 from dexemg_cli.session.reader import (
     EmgHeaders,
@@ -14,7 +19,9 @@ from dexemg_cli.session.reader import (
     WristPoses,
 )
 from dexemg_cli.session.schemas import FORMAT_VERSION
-from dexemg_cli.session.writer import SessionWriter
+
+if TYPE_CHECKING:
+    from dexemg_cli.session.writer import SessionWriter
 
 __all__ = [
     "FORMAT_VERSION",
@@ -28,3 +35,12 @@ __all__ = [
     "TopicStats",
     "WristPoses",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SessionWriter":
+        from dexemg_cli.session.writer import SessionWriter
+
+        globals()[name] = SessionWriter
+        return SessionWriter
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,8 +26,13 @@ from dexemg_cli.session.chunks import (
     iter_channel_chunks,
     message_payloads,
 )
-from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS, TopicSchema
-from dexemg_cli.session.writer import METADATA_NAME
+from dexemg_cli.session.schemas import (
+    FORMAT_VERSION,
+    KNOWN_SCHEMAS,
+    KNOWN_TOPICS,
+    METADATA_NAME,
+    TopicSchema,
+)
 
 T = TypeVar("T")
 MCAP_MAGIC = b"\x89MCAP0\r\n"

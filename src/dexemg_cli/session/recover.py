@@ -18,8 +18,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.session.compact import SessionContents, write_contents
 from dexemg_cli.session.reader import MCAP_MAGIC, Session
-from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS
-from dexemg_cli.session.writer import METADATA_NAME
+from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS, METADATA_NAME
 
 
 @dataclass

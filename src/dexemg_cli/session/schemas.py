@@ -18,6 +18,9 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, ti
 FORMAT_VERSION = 1
 """Version of the session contract; bump on any change a version-N reader could misread."""
 
+METADATA_NAME = "session"
+"""Name of the MCAP metadata record that holds the session metadata (values JSON-encoded)."""
+
 PACKAGE = "dexemg"
 FDP = descriptor_pb2.FieldDescriptorProto
 

@@ -26,10 +26,9 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.session import encode, schemas
 from dexemg_cli.session.encode import encode_emg_chunk
-from dexemg_cli.session.schemas import FORMAT_VERSION, TopicSchema
+from dexemg_cli.session.schemas import FORMAT_VERSION, METADATA_NAME, TopicSchema
 
 PROFILE = "dexemg"
-METADATA_NAME = "session"
 CHUNK_BYTES = 4 * 1024 * 1024  # target chunk size: big enough for fast bulk reads
 
 

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
 
 def plot_loss_curve(history: list[dict], path: Path) -> Path:
-    """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file."""
+    """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file.
+
+    A bare `Figure` on the Agg canvas: no pyplot, so no global backend switch and no figure
+    registry to leak into, and matplotlib loads only when a run draws its first curve."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     epochs = [h["epoch"] for h in history]
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    fig = Figure(figsize=(6, 3.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
     ax.plot(epochs, [h["train_loss_rad"] for h in history], marker="o", label="train L1")
     val = [(h["epoch"], h["val_mae_rad"]) for h in history if h.get("val_mae_rad") is not None]
     if val:
@@ -25,6 +28,5 @@ def plot_loss_curve(history: list[dict], path: Path) -> Path:
     fig.tight_layout()
     tmp = path.with_name(path.name + ".partial.png")
     fig.savefig(tmp)
-    plt.close(fig)
     tmp.replace(path)
     return path

@@ -1,0 +1,135 @@
+"""CLI start-up benchmark: `dexemg --help`, `dexemg info FILE` and `dexemg doctor FILE` against the
+bare cost of `python -c "import typer, rich"`, all measured in this run on this machine.
+
+Each command runs N times as a fresh process; the table shows the best and median wall time,
+the CPU time (user + system) and the peak resident memory of the best run, and the ratio of the
+best wall time to the best baseline. Two extra references bound what a typer CLI can reach:
+a one-command typer app printing `--help` (typer's rich help formatter) and the same app
+parsing one `Path` argument (typer coerces parameters through pydantic). The target is each
+`dexemg` command within 2x the `import typer, rich` baseline.
+
+    .venv/bin/python benchmarks/cli_startup.py               # 15 runs each
+    .venv/bin/python benchmarks/cli_startup.py --runs 5 --src OLD_CHECKOUT/src --tag before
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "cli_startup.json"
+TARGET_RATIO = 2.0
+
+_TYPER_APP = """
+import sys
+from pathlib import Path
+import typer
+app = typer.Typer(rich_markup_mode="rich")
+@app.command()
+def show(file: Path = typer.Argument(..., help="A file.")) -> None:
+    "Print the file's size."
+    print(file.stat().st_size)
+@app.command()
+def other() -> None:
+    "A second command, so typer builds a group."
+app()
+"""
+
+
+def _run_once(argv: list[str], env: dict[str, str]) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak RSS MiB) of one fresh process, from its own rusage."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall_s = time.perf_counter() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    if proc.stderr:
+        proc.stderr.close()
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}: {err.strip()}")
+    return wall_s, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024
+
+
+def measure(argv: list[str], env: dict[str, str], runs: int) -> dict[str, float]:
+    """Best and median of `runs` fresh processes (one unmeasured warm-up for the file cache)."""
+    _run_once(argv, env)
+    samples = [_run_once(argv, env) for _ in range(runs)]
+    best = min(samples)
+    return {
+        "wall_best_s": best[0],
+        "wall_median_s": statistics.median(s[0] for s in samples),
+        "cpu_s": best[1],
+        "max_rss_mib": best[2],
+    }
+
+
+def _session_file(tmp: Path, env: dict[str, str]) -> Path:
+    """A small synthetic session recorded by the CLI itself (the file `info`/`doctor` read)."""
+    path = tmp / "s.mcap"
+    subprocess.run([sys.executable, "-m", "dexemg_cli.cli", "-q", "record", "--source", "synthetic",
+                    "--duration", "10s", "-o", str(path)],
+                   env=env, check=True, capture_output=True)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=15)
+    ap.add_argument("--src", type=Path, default=ROOT / "src",
+                    help="Source tree to measure (e.g. an older checkout's src/).")
+    ap.add_argument("--tag", default="", help="Suffix for the JSON name, e.g. 'before'.")
+    args = ap.parse_args()
+    out = RESULTS.with_name(f"cli_startup_{args.tag}.json") if args.tag else RESULTS
+    env = dict(os.environ, PYTHONPATH=str(args.src.resolve()))
+    py = sys.executable
+    with tempfile.TemporaryDirectory() as tmp_dir:
+        tmp = Path(tmp_dir)
+        session = _session_file(tmp, env)
+        app = tmp / "typer_app.py"
+        app.write_text(_TYPER_APP)
+        cases = {
+            "baseline: import typer, rich": [py, "-c", "import typer, rich"],
+            "reference: typer app --help": [py, str(app), "--help"],
+            "reference: typer app show FILE": [py, str(app), "show", str(session)],
+            "dexemg --help": [py, "-m", "dexemg_cli.cli", "--help"],
+            "dexemg info FILE": [py, "-m", "dexemg_cli.cli", "info", str(session)],
+            "dexemg doctor FILE": [py, "-m", "dexemg_cli.cli", "doctor", str(session)],
+        }
+        results = {name: measure(argv, env, args.runs) for name, argv in cases.items()}
+    base = results["baseline: import typer, rich"]["wall_best_s"]
+    print(f"{'command':34s} {'best s':>8s} {'median s':>9s} {'CPU s':>7s} {'RSS MiB':>8s} "
+          f"{'x base':>7s}")
+    for name, r in results.items():
+        r["ratio_to_baseline"] = r["wall_best_s"] / base
+        print(f"{name:34s} {r['wall_best_s']:8.3f} {r['wall_median_s']:9.3f} {r['cpu_s']:7.3f} "
+              f"{r['max_rss_mib']:8.1f} {r['ratio_to_baseline']:7.2f}")
+    met = {name: r["ratio_to_baseline"] <= TARGET_RATIO
+           for name, r in results.items() if name.startswith("dexemg")}
+    print("within 2x baseline: " + ", ".join(f"{k}: {'yes' if v else 'no'}"
+                                             for k, v in met.items()))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_out = out.with_suffix(".json.partial")
+    tmp_out.write_text(json.dumps({
+        "runs": args.runs,
+        "src": str(args.src),
+        "python": sys.version.split()[0],
+        "cpu_count": os.cpu_count(),
+        "target_ratio": TARGET_RATIO,
+        "results": results,
+        "within_target": met,
+    }, indent=2) + "\n")
+    tmp_out.replace(out)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
