@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 test: setup
 	$(PY) -m pytest
 
+# ruff for style; lint-imports for the layer contract in pyproject.toml (which way imports point).
 lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks scripts
+	$(VENV)/bin/lint-imports
 
 # The whole pipeline on the built-in synthetic operator: record a training and a held-out
 # session, retarget both, train EMG2Pose (2-minute budget) and the ridge baseline, evaluate on

@@ -217,7 +217,7 @@ def run_trial(
     scene = build_trial_scene(setup, side, hand_mjcf)
     script = script_for(setup, scene)
     source = fingers or (lambda s, t: s.oracle_fingers(t))
-    _place_hand(scene, script)
+    place_hand(scene, script)
     model, data = scene.model, scene.data
     steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / model.opt.timestep)))
     rest_z = float(scene.object_position()[2])
@@ -239,7 +239,7 @@ def run_trial(
         obj_pos = scene.object_position()
         max_lift = max(max_lift, float(obj_pos[2]) - rest_z)
         t_after = (tick + 1) * CONTROL_PERIOD_S
-        in_wrist = _in_wrist_frame(data.body("wrist"), obj_pos)
+        in_wrist = in_wrist_frame(data.body("wrist"), obj_pos)
         if held_offset is None and t_after >= lift_end_s:
             grasped = float(obj_pos[2]) - rest_z >= GRASPED_HEIGHT_M
             held_offset = in_wrist
@@ -280,12 +280,13 @@ def run_trial(
     )
 
 
-def _in_wrist_frame(wrist_body, point_m: np.ndarray) -> np.ndarray:
+def in_wrist_frame(wrist_body, point_m: np.ndarray) -> np.ndarray:
+    """A world point (m) in the wrist body's frame: a held object stays put there."""
     rotation = np.asarray(wrist_body.xmat).reshape(3, 3)
     return rotation.T @ (point_m - wrist_body.xpos)
 
 
-def _place_hand(scene: Scene, script: TrialScript) -> None:
+def place_hand(scene: Scene, script: TrialScript) -> None:
     """Start the hand at the script's first pose (no swing-in) with the fingers open."""
     model, data = scene.model, scene.data
     position, quat = script.wrist(0.0)

@@ -23,8 +23,8 @@ from dexemg_cli.sim.bench import (
     GRASPED_HEIGHT_M,
     SLIP_DISTANCE_M,
     FingerSource,
-    _in_wrist_frame,
-    _place_hand,
+    in_wrist_frame,
+    place_hand,
 )
 from dexemg_cli.sim.objects import objects_for
 from dexemg_cli.sim.operator import (
@@ -197,7 +197,7 @@ def _attempts(scene: Scene, obj, xy: tuple[float, float], yaw: float,
         error = rng.normal(0.0, 0.002, 3)
         script = plan((float(centre[0]), float(centre[1])), obj_yaw, error, start)
         if attempts == 1:
-            _place_hand(scene, script)
+            place_hand(scene, script)
             rest_z = float(scene.object_position()[2])
         grasped, done = attempt(script, rest_z)
         if attempts == 1:
@@ -435,14 +435,14 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
         _execute(scene, script, source, _lift_monitor(scene, script, rest_z, state))
         if not state["grasped"]:
             return False, False
-        held_offset = _in_wrist_frame(scene.data.body("wrist"), scene.object_position())
+        held_offset = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
         covered = np.zeros(len(cells), dtype=bool)
         lost = {"held": False, "free_s": 0.0}
 
         def monitor(t_after: float) -> None:
             if lost["held"]:
                 return
-            in_wrist = _in_wrist_frame(scene.data.body("wrist"), scene.object_position())
+            in_wrist = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
             touching = (scene.hand_touches_object()
                         and hand_closure(scene, script) >= WIPE_MIN_CLOSURE)
             lost["free_s"] = 0.0 if touching else lost["free_s"] + CONTROL_PERIOD_S

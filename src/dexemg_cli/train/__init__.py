@@ -1,0 +1,1 @@
+"""Training: datasets from labelled sessions, the training loop, baselines, DDP, dataset import."""
