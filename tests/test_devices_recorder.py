@@ -75,7 +75,20 @@ def test_emg_quality_rms_mains_and_saturation() -> None:
     assert q_fs.saturation[2] > 0.2 and q_fs.saturation[1] == 0.0
 
 
-class PacedEmg:
+class NeutralMembers:
+    """The `Source` members these test sources have nothing to say for."""
+
+    dropped_samples = 0
+    skeleton_name = ""
+    full_scale_uV = None
+    offsets = ()
+    exhausted = False
+
+    def info(self) -> dict:
+        return {}
+
+
+class PacedEmg(NeutralMembers):
     """A source that produces 500 Hz × 4 EMG in real time, optionally pausing or failing."""
 
     kind = "emg"
@@ -188,7 +201,7 @@ def test_cues_become_segments_and_end_the_recording(tmp_path) -> None:
     assert 0.2e9 < segments[0].end_ns - segments[0].start_ns < 0.6e9
 
 
-class ListSource:
+class ListSource(NeutralMembers):
     """Hands out prepared chunks, one per read."""
 
     kind = "emg"

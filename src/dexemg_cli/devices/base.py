@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,11 +27,59 @@ class Chunk:
     valid: np.ndarray | None = None  # keypoints only: (n, K) bool
 
 
+@dataclass(frozen=True)
+class ClockOffset:
+    """One clock measurement: add `offset_s` to a sender stamp for local time."""
+
+    t_ns: int  # host UNIX time of the measurement
+    offset_s: float
+
+
+@runtime_checkable
 class Source(Protocol):
-    """A stream of timestamped chunks: start, read repeatedly, stop."""
+    """A stream of timestamped chunks: start, read repeatedly, stop.
+
+    Everything the recorder and the teleop loop use is declared here; a source that has nothing
+    to say for a member returns the neutral value noted on it. Consumers read the members
+    directly, so a new device implements this class's members and nothing else.
+    """
 
     kind: StreamKind
-    name: str
+    name: str  # what the panel and the session's `devices` metadata call the device
+
+    @property
+    def dropped_samples(self) -> int:
+        """Samples the device or its transport reports lost so far; 0 when it cannot tell
+        (the recorder then counts the gaps in `Chunk.seq`)."""
+        ...
+
+    @property
+    def skeleton_name(self) -> str:
+        """Keypoint layout of a keypoints source (`manus-25`, `mediapipe-21`); "" if unknown or
+        for other kinds."""
+        ...
+
+    @property
+    def full_scale_uV(self) -> float | None:
+        """EMG amplitude at which the ADC clips (µV); None if unknown or for other kinds."""
+        ...
+
+    @property
+    def offsets(self) -> Sequence[ClockOffset]:
+        """Sender-to-host clock offsets measured so far; empty when stamps are host time."""
+        ...
+
+    @property
+    def exhausted(self) -> bool:
+        """True once a finite source (a replay) has delivered everything; live sources: False."""
+        ...
+
+    def info(self) -> dict[str, Any]:
+        """The device's description for the session's `devices` metadata (JSON-able).
+
+        An EMG source states `sample_rate_hz` and `channel_count` here: the session metadata
+        is built from them."""
+        ...
 
     def start(self) -> None: ...
 

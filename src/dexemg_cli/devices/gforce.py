@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
 
 log = logging.getLogger(__name__)
@@ -280,6 +280,18 @@ class GForceSource:
     @property
     def full_scale_uV(self) -> float:
         return full_scale_uV(self.config.resolution_bits)
+
+    @property
+    def skeleton_name(self) -> str:
+        return ""
+
+    @property
+    def offsets(self) -> tuple[ClockOffset, ...]:
+        return ()  # samples are stamped on the host clock at arrival
+
+    @property
+    def exhausted(self) -> bool:
+        return False
 
     def start(self) -> None:
         """Connect, configure and subscribe; raises DexemgError if any step fails."""

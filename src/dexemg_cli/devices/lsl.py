@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
 
 log = logging.getLogger(__name__)
@@ -80,14 +80,6 @@ class ChannelInfo:
     label: str
     type: str
     unit: str
-
-
-@dataclass
-class ClockOffset:
-    """One `time_correction()` measurement: add `offset_s` to a sender stamp for local time."""
-
-    t_ns: int  # host UNIX time of the measurement
-    offset_s: float
 
 
 @dataclass
@@ -366,6 +358,14 @@ class LslSource:
     def skeleton_name(self) -> str:
         """Skeleton of a keypoints stream (`manus-25`, `mediapipe-21`); empty for other kinds."""
         return self._layout.skeleton if self._layout else self.skeleton
+
+    @property
+    def full_scale_uV(self) -> float | None:
+        return None  # an LSL stream does not state its amplifier's range
+
+    @property
+    def exhausted(self) -> bool:
+        return False
 
     def stop(self) -> None:
         """Close the inlet; safe to call twice."""

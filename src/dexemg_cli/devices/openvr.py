@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
 
 log = logging.getLogger(__name__)
@@ -117,6 +117,26 @@ class OpenVRSource:
 
     def info(self) -> dict:
         return dict(self._info)
+
+    @property
+    def dropped_samples(self) -> int:
+        return 0  # SteamVR reports no losses; a missed poll shows as a longer gap
+
+    @property
+    def skeleton_name(self) -> str:
+        return ""
+
+    @property
+    def full_scale_uV(self) -> float | None:
+        return None
+
+    @property
+    def offsets(self) -> tuple[ClockOffset, ...]:
+        return ()  # poses are stamped on the host clock when polled
+
+    @property
+    def exhausted(self) -> bool:
+        return False
 
     def read(self, timeout_s: float) -> list[Chunk]:
         out: list[Chunk] = []

@@ -246,7 +246,7 @@ class Recorder:
         self.events: list[str] = []
         self._streams: dict[str, _Stream] = {}
         for name, src in sources.items():
-            device = getattr(src, "name", name)
+            device = src.name or name
             self._streams[name] = _Stream(name, src, StreamStatus(name, src.kind, device))
         self._queue: queue.Queue = queue.Queue()
         self._stop = threading.Event()
@@ -360,7 +360,7 @@ class Recorder:
         if stream.last_seq is not None and chunk.seq > stream.last_seq + 1:
             st.seq_gaps += chunk.seq - stream.last_seq - 1
         stream.last_seq = chunk.seq
-        st.dropped_samples = int(getattr(stream.source, "dropped_samples", 0)) or st.seq_gaps
+        st.dropped_samples = int(stream.source.dropped_samples) or st.seq_gaps
         if n == 0:
             return
         now = time.monotonic()
@@ -390,7 +390,7 @@ class Recorder:
             valid = chunk.valid
             if valid is None:
                 valid = np.ones(chunk.values.shape[:2], bool)
-            skeleton = getattr(stream.source, "skeleton_name", "") or "manus-25"
+            skeleton = stream.source.skeleton_name or "manus-25"
             self.writer.write_keypoints_batch(t_ns, chunk.values, valid, skeleton)
         elif chunk.kind == "wrist":
             self.writer.write_wrist_pose_batch(t_ns, chunk.values[:, :3], chunk.values[:, 3:7])
@@ -503,7 +503,7 @@ class Recorder:
 
     def _write_clock_offsets(self) -> None:
         for stream in self._streams.values():
-            offsets = getattr(stream.source, "offsets", None)
+            offsets = stream.source.offsets
             if not offsets:
                 continue
             done = self._offsets_written.get(stream.name, 0)
@@ -538,7 +538,7 @@ class Recorder:
                 "seq_gaps": s.status.seq_gaps, "failed": s.status.failed,
                 "nonfinite_samples": s.status.nonfinite_samples,
                 # the device's own description at the end (e.g. final LSL clock offsets)
-                "info": s.source.info() if hasattr(s.source, "info") else {},
+                "info": s.source.info(),
             }
             for s in self._streams.values()
         }
@@ -563,7 +563,7 @@ class Recorder:
             if stream.window is not None and stream.window_fill >= 64:
                 window = np.roll(stream.window, -stream.window_pos, axis=0)[-stream.window_fill:]
                 st.quality = emg_quality(
-                    window, st.nominal_rate_hz, getattr(stream.source, "full_scale_uV", None)
+                    window, st.nominal_rate_hz, stream.source.full_scale_uV
                 )
             out.append(st)
         return RecorderStatus(
@@ -618,7 +618,7 @@ def device_metadata(
     """The `session` metadata record of a device recording (see the session contract)."""
     devices = {}
     for name, source in sources.items():
-        info = source.info() if hasattr(source, "info") else {}
+        info = source.info()
         devices[name] = dict(info, spec=specs[name], kind=source.kind)
     meta: dict = {
         "session_id": session_id, "subject_id": subject_id, "hand_side": hand_side,

@@ -24,9 +24,7 @@ def open_source(spec: str, kind: StreamKind, **options: object) -> Source:
     if target is None:
         valid = ", ".join(sorted(_SCHEMES))
         raise DexemgError(f"unknown source {spec!r}; valid sources start with: {valid}")
+    # Device modules import their optional drivers (pylsl, bleak, openvr) when a source
+    # starts, and say then what is missing; loading the module itself cannot fail.
     module_name, _, function_name = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        raise DexemgError(f"source {scheme!r} is not available in this install ({exc})") from exc
-    return getattr(module, function_name)(argument, kind, **options)
+    return getattr(importlib.import_module(module_name), function_name)(argument, kind, **options)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.clock import Clock, SystemClock
-from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
 
 # Live devices deliver EMG in packets of ~20 ms; replay re-chunks on the same grid.
@@ -35,6 +35,7 @@ class Recording:
     values: np.ndarray
     rate_hz: float
     valid: np.ndarray | None = None
+    skeleton: str = ""  # keypoints: the session's skeleton name
 
 
 def load_recording(path: str | Path, kind: StreamKind) -> Recording:
@@ -62,7 +63,7 @@ def load_recording(path: str | Path, kind: StreamKind) -> Recording:
                          float(stats.rate_hz or 0.0))
     frames = session.keypoints()
     return Recording(kind, np.asarray(frames.t_ns, np.int64), frames.positions_m,
-                     float(stats.rate_hz or 0.0), valid=frames.valid)
+                     float(stats.rate_hz or 0.0), valid=frames.valid, skeleton=frames.skeleton)
 
 
 class ReplaySource:
@@ -109,6 +110,28 @@ class ReplaySource:
     @property
     def exhausted(self) -> bool:
         return not self._loop and self._next >= len(self._starts)
+
+    @property
+    def skeleton_name(self) -> str:
+        return self._rec.skeleton
+
+    @property
+    def dropped_samples(self) -> int:
+        return 0  # what the recording lost shows as gaps in its stamps
+
+    @property
+    def full_scale_uV(self) -> float | None:
+        return None
+
+    @property
+    def offsets(self) -> tuple[ClockOffset, ...]:
+        return ()  # replayed on this host's clock
+
+    def info(self) -> dict:
+        out: dict = {"driver": "replay", "speed": self._speed, "loop": self._loop}
+        if self.kind == "emg":
+            out.update(sample_rate_hz=self.rate_hz, channel_count=int(self._rec.values.shape[1]))
+        return out
 
     def start(self) -> None:
         self._t0_ns = self._clock.now_ns()

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
 
 CHUNK_S = 0.02
@@ -78,6 +78,25 @@ class SyntheticSource:
     @property
     def skeleton_name(self) -> str:
         return "manus-25" if self.kind == "keypoints" else ""
+
+    @property
+    def full_scale_uV(self) -> float | None:
+        """The simulated ADC's clipping level (µV) for EMG."""
+        from dexemg_cli.synth.emg import ADC_FULL_SCALE_UV
+
+        return ADC_FULL_SCALE_UV if self.kind == "emg" else None
+
+    @property
+    def dropped_samples(self) -> int:
+        return 0  # packets skipped after a long pause show as a jump in `Chunk.seq`
+
+    @property
+    def offsets(self) -> tuple[ClockOffset, ...]:
+        return ()  # generated on the host clock
+
+    @property
+    def exhausted(self) -> bool:
+        return False
 
     def info(self) -> dict:
         return dict(self._info)

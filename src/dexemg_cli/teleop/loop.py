@@ -419,7 +419,7 @@ class TeleopLoop:
                         break
                     if max_ticks is not None and self.ticks >= max_ticks:
                         break
-                    if getattr(self.emg_source, "exhausted", False) and self.ticks > 0:
+                    if self.emg_source.exhausted and self.ticks > 0:
                         break
                     if stop is not None and stop():
                         break
