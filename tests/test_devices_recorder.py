@@ -1,4 +1,4 @@
-"""Recorder: cues, EMG quality, stalls and failures that do not stop the other streams."""
+"""Recorder: cues, stalls and failures that do not stop the other streams."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from dexemg_cli.devices.recorder import (
     Cue,
     CueRunner,
     Recorder,
-    emg_quality,
     load_cues,
     record_session,
 )
@@ -56,23 +55,6 @@ def test_cue_runner_turns_advances_into_segments() -> None:
     assert runner.advance(250) == (100, 250, Cue("a", "rest"))
     assert runner.advance(400)[:2] == (250, 400)
     assert runner.current is None and runner.advance(500) is None
-
-
-def test_emg_quality_rms_mains_and_saturation() -> None:
-    rate = 500.0
-    t = np.arange(500) / rate
-    rng = np.random.default_rng(0)
-    noise = rng.normal(0, 20.0, (500, 3))
-    x = noise.copy()
-    x[:, 1] += 40.0 * np.sin(2 * np.pi * 50.0 * t)  # strong 50 Hz pickup on channel 1
-    x[:, 2] = np.clip(x[:, 2] * 10, -150, 150)  # channel 2 clips
-    q = emg_quality(x, rate)
-    assert q.rms_uV[0] == pytest.approx(20.0, rel=0.1)
-    assert q.mains_hz == 50.0
-    assert q.mains_fraction[1] > 0.7 and q.mains_fraction[0] < 0.2
-    assert q.saturation[2] > 0.2 and q.saturation[0] == 0.0
-    q_fs = emg_quality(x, rate, full_scale_uV=150.0)
-    assert q_fs.saturation[2] > 0.2 and q_fs.saturation[1] == 0.0
 
 
 class NeutralMembers:

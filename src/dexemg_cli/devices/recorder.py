@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.devices.base import Chunk, Source
+from dexemg_cli.devices.quality import EmgQuality, emg_quality
 from dexemg_cli.errors import DexemgError
 
 log = logging.getLogger(__name__)
@@ -29,7 +30,6 @@ log = logging.getLogger(__name__)
 CUE_LABELS = ("grasp", "rotate", "free", "rest", "place")
 CUE_PHASES = ("", "reach", "grasp", "lift", "transport", "place", "release")
 OBJECT_CATEGORIES = ("", "tiny", "cylinder", "sphere", "irregular", "deformable")
-MAINS_HZ = (50.0, 60.0)
 PENDING_S = 0.1  # longest an EMG tail waits for more samples before it is written
 EMG_GRID_TOLERANCE_S = 0.005  # stamp deviation from the nominal grid that starts a new message
 
@@ -118,55 +118,6 @@ class CueRunner:
         self.index += 1
         self.started_ns = t_ns
         return segment
-
-
-# ------------------------------------------------------------------------------- quality
-@dataclass(frozen=True)
-class EmgQuality:
-    """Per-channel signal health over the last window.
-
-    rms_uV: RMS after removing the mean; saturation: fraction of samples at the ADC limits;
-    mains_fraction: RMS in a ±1 Hz band around the mains frequency relative to the total RMS.
-    """
-
-    rms_uV: np.ndarray  # (C,)
-    saturation: np.ndarray  # (C,)
-    mains_hz: float
-    mains_fraction: np.ndarray  # (C,)
-
-
-def emg_quality(
-    samples_uV: np.ndarray, rate_hz: float, full_scale_uV: float | None = None
-) -> EmgQuality:
-    """Health of a window (n, C) of EMG; see `EmgQuality`.
-
-    Without a known full scale, a channel counts as saturated where it sits on its own extreme
-    value: clipping shows as many samples at exactly the window max or min.
-    """
-    x = np.asarray(samples_uV, dtype=np.float64)
-    n, c = x.shape
-    centred = x - x.mean(axis=0)
-    rms = np.sqrt(np.mean(centred**2, axis=0))
-    if full_scale_uV:
-        saturation = np.mean(np.abs(x) >= 0.98 * full_scale_uV, axis=0)
-    else:
-        hi = x == x.max(axis=0)
-        lo = x == x.min(axis=0)
-        at_hi, at_lo = hi.mean(axis=0), lo.mean(axis=0)
-        # A real signal touches its extreme once or twice; a clipped one sits there.
-        saturation = np.where(at_hi > 0.01, at_hi, 0.0) + np.where(at_lo > 0.01, at_lo, 0.0)
-        saturation[rms == 0] = 0.0
-    mains_hz, mains = float("nan"), np.full(c, np.nan)
-    if n >= 64 and rate_hz > 2 * 62:
-        spectrum = np.abs(np.fft.rfft(centred * np.hanning(n)[:, None], axis=0)) ** 2
-        freqs = np.fft.rfftfreq(n, 1.0 / rate_hz)
-        total = spectrum[1:].sum(axis=0)
-        bands = [spectrum[np.abs(freqs - f) <= 1.0].sum(axis=0) for f in MAINS_HZ]
-        pick = int(np.argmax([b.sum() for b in bands]))
-        mains_hz = MAINS_HZ[pick]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mains = np.where(total > 0, np.sqrt(bands[pick] / total), 0.0)
-    return EmgQuality(rms, saturation, mains_hz, mains)
 
 
 # ------------------------------------------------------------------------------- status

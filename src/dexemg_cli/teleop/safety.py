@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from dexemg_cli.devices.quality import emg_quality
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import SafetyConfig, SignalConfig, WatchdogConfig
 
@@ -291,15 +292,6 @@ class SignalMonitor:
         self._buf = np.zeros((self._n, channels), np.float32)
         self._pos = 0
         self._filled = 0
-        freqs = np.fft.rfftfreq(self._n, 1.0 / rate_hz)
-        self._mains_masks = []
-        for base in (50.0, 60.0):
-            mask = np.zeros(len(freqs), bool)
-            for k in (1, 2, 3):
-                if base * k < rate_hz / 2:
-                    mask |= np.abs(freqs - base * k) <= 1.5 * rate_hz / self._n
-            self._mains_masks.append(mask)
-        self._window = np.hanning(self._n).astype(np.float32)[:, None]
 
     def push(self, samples_uV: np.ndarray) -> None:
         """Append (k, C) samples."""
@@ -323,27 +315,17 @@ class SignalMonitor:
         if not self.ready:
             return []
         cfg = self._cfg
-        x = self._buf.astype(np.float64)
-        centred = x - x.mean(axis=0)
-        std = centred.std(axis=0)
-        rms = np.sqrt(np.mean(x * x, axis=0))
-        peak = np.abs(x).max(axis=0)
-        if cfg.full_scale_uV > 0:
-            at_scale = np.mean(np.abs(x) >= 0.99 * cfg.full_scale_uV, axis=0)
-        else:  # clipping shows as a plateau: many samples sitting exactly at the peak
-            at_scale = np.mean(np.abs(x) >= np.maximum(peak, 1e-9) * 0.999, axis=0)
-            at_scale = np.where(peak > 0, at_scale, 0.0)
-        power = np.abs(np.fft.rfft(centred * self._window, axis=0)) ** 2
-        total = power[1:].sum(axis=0) + 1e-12
-        mains = np.max([power[m].sum(axis=0) for m in self._mains_masks], axis=0) / total
-        live = std >= cfg.flat_std_uV
+        window = np.roll(self._buf, -self._pos, axis=0)  # oldest sample first
+        q = emg_quality(window, self._rate_hz, cfg.full_scale_uV or None)
+        rms, mains = q.rms_uV, q.mains_fraction
+        live = rms >= cfg.flat_std_uV
         return [
             ChannelQuality(
                 rms_uV=float(rms[c]),
-                flat=bool(std[c] < cfg.flat_std_uV),
-                saturated=bool(at_scale[c] >= cfg.saturation_fraction and live[c]),
+                flat=not bool(live[c]),
+                saturated=bool(q.saturation[c] >= cfg.saturation_fraction and live[c]),
                 mains_fraction=float(mains[c]),
                 mains_overload=bool(mains[c] >= cfg.mains_fraction and live[c]),
             )
-            for c in range(x.shape[1])
+            for c in range(len(rms))
         ]
