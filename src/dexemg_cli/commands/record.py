@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import select
-import sys
-import threading
-from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -72,36 +67,11 @@ def _record_preset(name: str, out: Path, force: bool) -> None:
 
 
 # -------------------------------------------------------------------------- devices
-@contextlib.contextmanager
-def _keys(on_advance) -> Iterator[None]:
+def _keys(on_advance) -> contextlib.AbstractContextManager[bool]:
     """Space/Enter on a terminal call `on_advance`; no-op without a terminal."""
-    if not sys.stdin.isatty():
-        yield
-        return
-    import termios
-    import tty
+    from dexemg_cli.terminal import key_presses
 
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    done = threading.Event()
-
-    def loop() -> None:
-        while not done.is_set():
-            ready, _, _ = select.select([fd], [], [], 0.1)
-            if ready:
-                ch = os.read(fd, 1)
-                if ch in (b" ", b"\n", b"\r"):
-                    on_advance()
-
-    tty.setcbreak(fd)
-    thread = threading.Thread(target=loop, name="cue-keys", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        done.set()
-        thread.join(timeout=0.5)
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+    return key_presses(lambda key: key in (" ", "\n", "\r") and on_advance())
 
 
 def _panel(status) -> Group:

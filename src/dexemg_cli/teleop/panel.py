@@ -7,9 +7,6 @@ turns single key presses (`c` calibrate the wrist, `q` quit) into flags the loop
 from __future__ import annotations
 
 import contextlib
-import os
-import select
-import sys
 import threading
 
 from rich.console import Console, Group
@@ -19,6 +16,7 @@ from rich.text import Text
 
 from dexemg_cli.teleop.loop import TeleopStatus
 from dexemg_cli.teleop.safety import WatchdogState
+from dexemg_cli.terminal import key_presses
 
 _STATE_STYLE = {
     WatchdogState.WAITING: "yellow", WatchdogState.OK: "green",
@@ -84,45 +82,23 @@ class Panel:
 
 
 class KeyReader:
-    """Reads single keys from an interactive stdin on a background thread (no-op otherwise)."""
+    """`c` (calibrate) and `q` (quit) from an interactive stdin, as events (no-op otherwise)."""
 
     def __init__(self) -> None:
         self.calibrate = threading.Event()
         self.quit = threading.Event()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._saved: list | None = None
+        self._keys = contextlib.ExitStack()
 
     def __enter__(self) -> KeyReader:
-        if not sys.stdin.isatty():
-            return self
-        import termios
-        import tty
-
-        fd = sys.stdin.fileno()
-        self._saved = termios.tcgetattr(fd)
-        tty.setcbreak(fd)
-        self._thread = threading.Thread(target=self._run, args=(fd,), daemon=True)
-        self._thread.start()
+        self._keys.enter_context(key_presses(self._on_key))
         return self
 
-    def _run(self, fd: int) -> None:
-        while not self._stop.is_set():
-            ready, _, _ = select.select([fd], [], [], 0.1)
-            if not ready:
-                continue
-            key = os.read(fd, 1).decode(errors="ignore").lower()
-            if key == "c":
-                self.calibrate.set()
-            elif key == "q":
-                self.quit.set()
+    def _on_key(self, key: str) -> None:
+        key = key.lower()
+        if key == "c":
+            self.calibrate.set()
+        elif key == "q":
+            self.quit.set()
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=0.5)
-        if self._saved is not None:
-            import termios
-
-            with contextlib.suppress(termios.error):
-                termios.tcsetattr(sys.stdin.fileno(), termios.TCSADRAIN, self._saved)
+        self._keys.close()
