@@ -1,7 +1,7 @@
 """Write a `HandSpec` as MJCF (MuJoCo), the same hand as the URDF, ready for grasping.
 
-Per joint: a hinge with its limits and a position actuator named after the joint whose force is
-capped at the joint's effort. Collision: the spec's capsules and boxes with high tangential
+Per joint: a hinge with its limits and a position servo named after the joint whose force is
+capped at the joint's effort (the one definition of the servos; the simulator keeps them). Collision: the spec's capsules and boxes with high tangential
 friction (rubber-like pads). Named frames become sites. The hand root is a plain body with no
 joint; a scene attaches it to a mocap body or an arm.
 """
@@ -15,8 +15,11 @@ import numpy as np
 from dexemg_cli.hands.spec import BodySpec, HandSpec
 from dexemg_cli.rotations import matrix_to_quat_wxyz
 
-# Position-servo stiffness: full effort at this joint error (rad); damping from the joint.
+# Position-servo stiffness: full effort at this joint error (rad). Why this form: a finger
+# pressing on an object saturates at the published joint effort, so grip forces are the hand's
+# own, not an artefact of a chosen gain. Critically damped (MuJoCo's dampratio).
 SERVO_FULL_EFFORT_ERROR_RAD = 0.15
+SERVO_DAMPRATIO = 1.0
 JOINT_DAMPING_NMS = 0.02
 JOINT_ARMATURE_KG_M2 = 5e-4
 GEOM_FRICTION = (1.2, 0.01, 0.0005)  # sliding, torsional, rolling
@@ -107,7 +110,8 @@ def to_mjcf(spec: HandSpec) -> str:
         kp = j.effort_Nm / SERVO_FULL_EFFORT_ERROR_RAD
         lines.append(
             f"    <position name={quoteattr(name)} joint={quoteattr(name)} "
-            f'kp="{kp:.9g}" ctrlrange="{j.lower_rad:.9g} {j.upper_rad:.9g}" '
+            f'kp="{kp:.9g}" dampratio="{SERVO_DAMPRATIO:.9g}" '
+            f'ctrlrange="{j.lower_rad:.9g} {j.upper_rad:.9g}" '
             f'forcerange="{-j.effort_Nm:.9g} {j.effort_Nm:.9g}"/>'
         )
     lines += ["  </actuator>", "</mujoco>"]

@@ -32,11 +32,6 @@ DEFAULT_OBJECT_XY_M = (0.0, -0.10)
 DEFAULT_TARGET_XY_M = (0.0, 0.16)
 HAND_PREFIX = "hand/"
 TIMESTEP_S = 0.002
-# Position servo gain: the commanded error at which a joint reaches its effort limit. Why this
-# form: a finger pressing on an object saturates at the published joint effort, so grip
-# forces are the hand's own, not an artefact of a chosen gain.
-SERVO_SATURATION_ERROR_RAD = 0.15
-SERVO_DAMPRATIO = 1.0
 # Collision bits (a pair collides if contype_a & conaffinity_b or contype_b & conaffinity_a):
 # world geoms keep the MJCF default 1/1; hand geoms are 2/1, so hand-world pairs collide
 # (1 & 1) and hand-hand pairs do not (2 & 1 = 0 both ways).
@@ -271,7 +266,7 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
 
 
 def build_scene(config: SceneConfig) -> Scene:
-    """Compile the world with the hand attached; every hand joint gets a position servo."""
+    """Compile the world with the hand attached (with its per-joint position servos)."""
     from dexemg_cli.hands import wave22
 
     hand_path = Path(config.hand_mjcf) if config.hand_mjcf else Path(wave22.mjcf_path(config.side))
@@ -284,29 +279,20 @@ def build_scene(config: SceneConfig) -> Scene:
     for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
                  "ls_iterations"):
         setattr(hand.option, attr, getattr(spec.option, attr))
-    for actuator in list(hand.actuators):  # the scene owns the servos (gains from efforts)
-        hand.delete(actuator)
     root = hand.worldbody.first_body()
     if root is None:
         raise DexemgError(f"hand model {hand_path} has no bodies")
     frame = spec.body("wrist").add_frame()
     frame.attach_body(root, HAND_PREFIX, "")
 
+    # The hand model brings its servos (hands/mjcf.py: gains from the joint efforts); the
+    # scene only checks that every joint has one.
     names = tuple(wave22.joint_names(config.side))
-    lower, upper = wave22.joint_limits(config.side)
-    efforts = wave22.efforts(config.side)
-    for name, lo, hi, effort in zip(names, lower, upper, efforts, strict=True):
-        joint = spec.joint(HAND_PREFIX + name)
-        if joint is None:
+    for name in names:
+        if spec.joint(HAND_PREFIX + name) is None:
             raise DexemgError(f"hand model {hand_path} lacks joint {name}")
-        actuator = spec.add_actuator(name=name, target=HAND_PREFIX + name)
-        actuator.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        actuator.set_to_position(kp=float(effort) / SERVO_SATURATION_ERROR_RAD,
-                                 dampratio=SERVO_DAMPRATIO)
-        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        actuator.ctrlrange = [float(lo), float(hi)]
-        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        actuator.forcerange = [-float(effort), float(effort)]
+        if spec.actuator(HAND_PREFIX + name) is None:
+            raise DexemgError(f"hand model {hand_path} has no servo for joint {name}")
     for body in spec.bodies:
         if body.name.startswith(HAND_PREFIX):
             body.gravcomp = 1.0  # the arm carries the hand's weight, as a real arm would
@@ -333,7 +319,7 @@ def build_scene(config: SceneConfig) -> Scene:
         data=data,
         config=config,
         joint_names=names,
-        actuator_ids={n: model.actuator(n).id for n in names},
+        actuator_ids={n: model.actuator(HAND_PREFIX + n).id for n in names},
         qpos_adr={n: int(model.jnt_qposadr[model.joint(HAND_PREFIX + n).id]) for n in names},
         mocap_id=int(model.body_mocapid[model.body("wrist_target").id]),
         hand_body_ids=hand_bodies,

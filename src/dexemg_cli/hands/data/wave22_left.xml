@@ -143,27 +143,27 @@
     <exclude body1="left_pinky_intermediate" body2="left_pinky_distal"/>
   </contact>
   <actuator>
-    <position name="left_thumb_CMC_FE" joint="left_thumb_CMC_FE" kp="22" ctrlrange="-0.1745 1.9199" forcerange="-3.3 3.3"/>
-    <position name="left_thumb_CMC_AA" joint="left_thumb_CMC_AA" kp="22" ctrlrange="-0.3491 0.3491" forcerange="-3.3 3.3"/>
-    <position name="left_thumb_MCP_FE" joint="left_thumb_MCP_FE" kp="12.4266667" ctrlrange="-0.5236 1.3963" forcerange="-1.864 1.864"/>
-    <position name="left_thumb_MCP_AA" joint="left_thumb_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="left_thumb_IP" joint="left_thumb_IP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="left_index_MCP_FE" joint="left_index_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="left_index_MCP_AA" joint="left_index_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="left_index_PIP" joint="left_index_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="left_index_DIP" joint="left_index_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="left_middle_MCP_FE" joint="left_middle_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="left_middle_MCP_AA" joint="left_middle_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="left_middle_PIP" joint="left_middle_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="left_middle_DIP" joint="left_middle_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="left_ring_MCP_FE" joint="left_ring_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="left_ring_MCP_AA" joint="left_ring_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="left_ring_PIP" joint="left_ring_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="left_ring_DIP" joint="left_ring_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="left_pinky_CMC" joint="left_pinky_CMC" kp="3.53333333" ctrlrange="0 0.2618" forcerange="-0.53 0.53"/>
-    <position name="left_pinky_MCP_FE" joint="left_pinky_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="left_pinky_MCP_AA" joint="left_pinky_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="left_pinky_PIP" joint="left_pinky_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="left_pinky_DIP" joint="left_pinky_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="left_thumb_CMC_FE" joint="left_thumb_CMC_FE" kp="22" dampratio="1" ctrlrange="-0.1745 1.9199" forcerange="-3.3 3.3"/>
+    <position name="left_thumb_CMC_AA" joint="left_thumb_CMC_AA" kp="22" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-3.3 3.3"/>
+    <position name="left_thumb_MCP_FE" joint="left_thumb_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.5236 1.3963" forcerange="-1.864 1.864"/>
+    <position name="left_thumb_MCP_AA" joint="left_thumb_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="left_thumb_IP" joint="left_thumb_IP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="left_index_MCP_FE" joint="left_index_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="left_index_MCP_AA" joint="left_index_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="left_index_PIP" joint="left_index_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="left_index_DIP" joint="left_index_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="left_middle_MCP_FE" joint="left_middle_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="left_middle_MCP_AA" joint="left_middle_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="left_middle_PIP" joint="left_middle_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="left_middle_DIP" joint="left_middle_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="left_ring_MCP_FE" joint="left_ring_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="left_ring_MCP_AA" joint="left_ring_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="left_ring_PIP" joint="left_ring_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="left_ring_DIP" joint="left_ring_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="left_pinky_CMC" joint="left_pinky_CMC" kp="3.53333333" dampratio="1" ctrlrange="0 0.2618" forcerange="-0.53 0.53"/>
+    <position name="left_pinky_MCP_FE" joint="left_pinky_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="left_pinky_MCP_AA" joint="left_pinky_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="left_pinky_PIP" joint="left_pinky_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="left_pinky_DIP" joint="left_pinky_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
   </actuator>
 </mujoco>

@@ -143,27 +143,27 @@
     <exclude body1="right_pinky_intermediate" body2="right_pinky_distal"/>
   </contact>
   <actuator>
-    <position name="right_thumb_CMC_FE" joint="right_thumb_CMC_FE" kp="22" ctrlrange="-0.1745 1.9199" forcerange="-3.3 3.3"/>
-    <position name="right_thumb_CMC_AA" joint="right_thumb_CMC_AA" kp="22" ctrlrange="-0.3491 0.3491" forcerange="-3.3 3.3"/>
-    <position name="right_thumb_MCP_FE" joint="right_thumb_MCP_FE" kp="12.4266667" ctrlrange="-0.5236 1.3963" forcerange="-1.864 1.864"/>
-    <position name="right_thumb_MCP_AA" joint="right_thumb_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="right_thumb_IP" joint="right_thumb_IP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="right_index_MCP_FE" joint="right_index_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="right_index_MCP_AA" joint="right_index_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="right_index_PIP" joint="right_index_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="right_index_DIP" joint="right_index_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="right_middle_MCP_FE" joint="right_middle_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="right_middle_MCP_AA" joint="right_middle_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="right_middle_PIP" joint="right_middle_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="right_middle_DIP" joint="right_middle_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="right_ring_MCP_FE" joint="right_ring_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="right_ring_MCP_AA" joint="right_ring_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="right_ring_PIP" joint="right_ring_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="right_ring_DIP" joint="right_ring_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
-    <position name="right_pinky_CMC" joint="right_pinky_CMC" kp="3.53333333" ctrlrange="0 0.2618" forcerange="-0.53 0.53"/>
-    <position name="right_pinky_MCP_FE" joint="right_pinky_MCP_FE" kp="12.4266667" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
-    <position name="right_pinky_MCP_AA" joint="right_pinky_MCP_AA" kp="12.4266667" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
-    <position name="right_pinky_PIP" joint="right_pinky_PIP" kp="4.25333333" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
-    <position name="right_pinky_DIP" joint="right_pinky_DIP" kp="1.26" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="right_thumb_CMC_FE" joint="right_thumb_CMC_FE" kp="22" dampratio="1" ctrlrange="-0.1745 1.9199" forcerange="-3.3 3.3"/>
+    <position name="right_thumb_CMC_AA" joint="right_thumb_CMC_AA" kp="22" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-3.3 3.3"/>
+    <position name="right_thumb_MCP_FE" joint="right_thumb_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.5236 1.3963" forcerange="-1.864 1.864"/>
+    <position name="right_thumb_MCP_AA" joint="right_thumb_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="right_thumb_IP" joint="right_thumb_IP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="right_index_MCP_FE" joint="right_index_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="right_index_MCP_AA" joint="right_index_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="right_index_PIP" joint="right_index_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="right_index_DIP" joint="right_index_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="right_middle_MCP_FE" joint="right_middle_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="right_middle_MCP_AA" joint="right_middle_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="right_middle_PIP" joint="right_middle_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="right_middle_DIP" joint="right_middle_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="right_ring_MCP_FE" joint="right_ring_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="right_ring_MCP_AA" joint="right_ring_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="right_ring_PIP" joint="right_ring_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="right_ring_DIP" joint="right_ring_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
+    <position name="right_pinky_CMC" joint="right_pinky_CMC" kp="3.53333333" dampratio="1" ctrlrange="0 0.2618" forcerange="-0.53 0.53"/>
+    <position name="right_pinky_MCP_FE" joint="right_pinky_MCP_FE" kp="12.4266667" dampratio="1" ctrlrange="-0.1745 1.5708" forcerange="-1.864 1.864"/>
+    <position name="right_pinky_MCP_AA" joint="right_pinky_MCP_AA" kp="12.4266667" dampratio="1" ctrlrange="-0.3491 0.3491" forcerange="-1.864 1.864"/>
+    <position name="right_pinky_PIP" joint="right_pinky_PIP" kp="4.25333333" dampratio="1" ctrlrange="0 1.7453" forcerange="-0.638 0.638"/>
+    <position name="right_pinky_DIP" joint="right_pinky_DIP" kp="1.26" dampratio="1" ctrlrange="0 1.3963" forcerange="-0.189 0.189"/>
   </actuator>
 </mujoco>
