@@ -102,14 +102,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     """A long-horizon task (packaging or wiping): Grasp / Execution / One-shot / With-retry."""
     from dexemg_cli.sim.tasks import run_task
 
-    sources = {
-        name: None if ctrl is None else (
-            lambda category, k, _c=ctrl: _c(type("T", (), {"category": category, "trial": k}))
-        )
-        for name, ctrl in controllers.items()
-    }
     log(f"{task}, {trials} trials per controller")
-    result = run_task(task, trials, sources, seed)
+    result = run_task(task, trials, controllers, seed)
     print()
     print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
     print("|---|---|---:|---:|---:|---:|")
@@ -154,7 +148,9 @@ def main() -> None:
         log(f"  {cat:11s} physics {row['physics_x_realtime']:6.1f}x  whole trial "
             f"{row['trial_x_realtime']:6.1f}x  ({row['outcome']})")
 
-    controllers: dict = {"oracle": None}
+    from dexemg_cli.sim.controllers import Controller, EmgControl, Oracle
+
+    controllers: dict[str, Controller] = {"oracle": Oracle()}
     emg_info: dict | None = None
     with tempfile.TemporaryDirectory(prefix="dexemg-simbench-") as tmp:
         model = args.model
@@ -167,12 +163,7 @@ def main() -> None:
             log(f"EMG control from {model}")
             bank = build_error_bank(model, tuple(wave22.joint_names("right")),
                                     progress=lambda m: log("  " + m))
-
-            def emg(setup, _bank=bank):
-                return _bank.source_for(setup.category, setup.trial)
-
-            emg.per_trial = True  # type: ignore[attr-defined]
-            controllers["emg"] = emg
+            controllers["emg"] = EmgControl(bank, str(model))
             emg_info = {"checkpoint": str(model), "kind": bank.model_kind,
                         "source": bank.emg_source, "mae_rad": bank.mae_rad}
             log(f"  joint MAE on the EMG session {bank.mae_rad:.3f} rad")

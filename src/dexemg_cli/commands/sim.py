@@ -53,8 +53,9 @@ def bench_cmd(
     ),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
-    from dexemg_cli.sim.bench import BenchConfig, run_benchmark
-    from dexemg_cli.sim.report import write_reports
+    from dexemg_cli.sim.bench import BenchConfig
+    from dexemg_cli.sim.bench_run import check_bench, run_bench
+    from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
 
     config = BenchConfig(
         trials=trials,
@@ -62,108 +63,45 @@ def bench_cmd(
         categories=_split(categories, "categories"),
         seed=seed,
     )
-    if output is not None and output.exists():
-        from dexemg_cli.io_utils import check_output_path
-
-        for name in ("bench.json", "bench.md", "bench.png"):  # fail before minutes of work
-            check_output_path(output / name, force)
-    controllers: dict = {"oracle": None}
-    extra: dict = {}
+    check_bench(task, output, force)  # fail before minutes of work
     if emg_session is not None and model is None:
         raise DexemgError("--emg-session needs --model")
+    controllers: dict[str, Controller] = {"oracle": Oracle()}
     if model is not None:
-        from dexemg_cli.hands import wave22
-        from dexemg_cli.sim.emg import build_error_bank
-
         with console.status("preparing EMG control") as status:
-            bank = build_error_bank(
-                model, tuple(wave22.joint_names("right")), emg_session,
-                progress=lambda msg: status.update(msg),
-            )
-
-        def emg_factory(setup):
-            return bank.source_for(setup.category, setup.trial)
-
-        emg_factory.per_trial = True  # type: ignore[attr-defined]
-        controllers["emg"] = emg_factory
-        extra["emg"] = {"checkpoint": str(model), "kind": bank.model_kind,
-                        "source": bank.emg_source, "mae_rad": bank.mae_rad,
-                        "trials_per_category": {k: len(v) for k, v in bank.trials.items()}}
-    if task != "grasp":
-        _run_task(task, trials, seed, controllers, extra, output, as_json, force)
-        return
+            controllers["emg"] = emg_control(model, emg_session,
+                                             progress=lambda msg: status.update(msg))
     with progress() as bar:
-        bar_id = bar.add_task("trials", total=None)
-        result = run_benchmark(
-            config, controllers,
-            progress=lambda done, total: bar.update(bar_id, completed=done, total=total),
-        )
-    if output is not None:
-        paths = write_reports(result, output, force, extra)
+        bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
+        run = run_bench(task, config, controllers, output, force,
+                        progress=lambda done, total: bar.update(bar_id, completed=done,
+                                                                total=total))
     if as_json:
-        payload = result.to_json()
-        payload.update(extra)
-        console.print_json(json.dumps({k: v for k, v in payload.items() if k != "trials"}))
+        console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return
-    console.print(_table(result))
-    if model is not None:
-        console.print(
-            f"EMG: {extra['emg']['kind']} on {extra['emg']['source']}; "
-            f"joint MAE {extra['emg']['mae_rad']:.3f} rad"
-        )
-    console.print(f"simulation speed {result.speed_x_realtime():.1f}x real time")
-    if output is not None:
-        console.print("wrote " + ", ".join(str(p) for p in paths.values()))
+    if run.grasp is not None:
+        console.print(_table(run.grasp))
+        if "emg" in run.payload:
+            emg = run.payload["emg"]
+            console.print(f"EMG: {emg['kind']} on {emg['source']}; "
+                          f"joint MAE {emg['mae_rad']:.3f} rad")
+        console.print(f"simulation speed {run.grasp.speed_x_realtime():.1f}x real time")
+    else:
+        console.print(_task_table(task, trials, run.payload))
+    if run.written:
+        console.print("wrote " + ", ".join(str(p) for p in run.written))
 
 
-def _run_task(task: str, trials: int, seed: int, controllers: dict, extra: dict,
-              output: Path | None, as_json: bool, force: bool) -> None:
+def _task_table(task: str, trials: int, payload: dict) -> Table:
     """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller."""
-    from dexemg_cli.io_utils import atomic_output
-    from dexemg_cli.sim.tasks import TASKS, run_task
-
-    if task not in TASKS:
-        raise DexemgError(f"unknown task {task!r}; choose grasp or one of {', '.join(TASKS)}")
-    sources = {}
-    for name, ctrl in controllers.items():
-        sources[name] = None if ctrl is None else (
-            lambda category, k, _c=ctrl: _c(_TaskTrial(category, k))
-        )
-    path = None if output is None else output / f"{task}.json"
-    if path is not None:
-        output.mkdir(parents=True, exist_ok=True)
-        from dexemg_cli.io_utils import check_output_path
-
-        check_output_path(path, force)
-    with progress() as bar:
-        bar_id = bar.add_task(task, total=None)
-        result = run_task(task, trials, sources, seed,
-                          lambda d, n: bar.update(bar_id, completed=d, total=n))
-    result.update(extra)
-    if path is not None:
-        with atomic_output(path, force) as tmp:
-            tmp.write_text(json.dumps(result, indent=2) + "\n")
-    if as_json:
-        console.print_json(json.dumps({k: v for k, v in result.items() if k != "trials"}))
-        return
     table = Table(box=box.SIMPLE_HEAD, title=f"{task}: sub-phase success, {trials} trials")
     for col in ("control", "Grasp", "Execution", "One-shot SR", "With-retry SR"):
         table.add_column(col, justify="right" if col != "control" else "left")
-    for name, row in result["table"].items():
+    for name, row in payload["table"].items():
         n = row["trials"]
         table.add_row(name, *(f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot",
                                                            "with_retry")))
-    console.print(table)
-    if path is not None:
-        console.print(f"wrote {path}")
-
-
-class _TaskTrial:
-    """The two fields an EMG source factory reads from a trial."""
-
-    def __init__(self, category: str, trial: int):
-        self.category = category
-        self.trial = trial
+    return table
 
 
 def _table(result) -> Table:

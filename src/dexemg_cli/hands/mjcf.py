@@ -1,9 +1,10 @@
 """Write a `HandSpec` as MJCF (MuJoCo), the same hand as the URDF, ready for grasping.
 
 Per joint: a hinge with its limits and a position servo named after the joint whose force is
-capped at the joint's effort (the one definition of the servos; the simulator keeps them). Collision: the spec's capsules and boxes with high tangential
-friction (rubber-like pads). Named frames become sites. The hand root is a plain body with no
-joint; a scene attaches it to a mocap body or an arm.
+capped at the joint's effort (the one definition of the servos; the simulator keeps them).
+Collision: the spec's capsules and boxes with high tangential friction (rubber-like pads).
+Named frames become sites. The hand root is a plain body with no joint; a scene attaches it
+to a mocap body or an arm.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 Protocol (after the published evaluation): per condition (trained objects, unseen objects,
 novel scenes = trained objects at random placements among clutter) and per category, N trials
 of reach → grasp → lift → transport → place. The scripted operator's wrist trajectory drives the
-mocap body; the finger commands come from a `FingerSource` — the oracle (the operator's own
-grasp posture) or a model's predictions from EMG (`dexemg_cli.sim.emg`).
+mocap body; the finger commands come from a `Controller` (`dexemg_cli.sim.controllers`) — the
+oracle (the operator's own grasp posture) or a model's predictions from EMG.
 
 Metrics per trial:
 - grasped: at the end of the lift the object's centre is ≥ `GRASPED_HEIGHT_M` above its rest.
@@ -19,13 +19,14 @@ drop), as in the published table.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.sim.controllers import Controller, FingerSource, Oracle, oracle_fingers
 from dexemg_cli.sim.objects import CATEGORIES, SimObject, check_category, objects_for
 from dexemg_cli.sim.operator import TrialScript, hand_kinematics, plan_trial
 from dexemg_cli.sim.scene import (
@@ -57,10 +58,6 @@ _CLUTTER = (
     SimObject("clutter_ball", "sphere", "clutter", "sphere", (0.03,), 0.1,
               (0.7, 0.2, 0.6, 1), "ball distractor"),
 )
-
-FingerSource = Callable[[TrialScript, float], np.ndarray]
-"""Finger command (22,) in the scene's joint order at time t_s of a trial."""
-
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -216,7 +213,7 @@ def run_trial(
     wall_start = time.perf_counter()
     scene = build_trial_scene(setup, side, hand_mjcf)
     script = script_for(setup, scene)
-    source = fingers or (lambda s, t: s.oracle_fingers(t))
+    source = fingers or oracle_fingers
     place_hand(scene, script)
     model, data = scene.model, scene.data
     steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / model.opt.timestep)))
@@ -382,16 +379,12 @@ class BenchResult:
 
 def run_benchmark(
     config: BenchConfig,
-    controllers: dict[str, FingerSource | Callable[[TrialSetup], FingerSource]] | None = None,
+    controllers: Mapping[str, Controller] | None = None,
     progress: Callable[[int, int], None] | None = None,
     hand_mjcf=None,
 ) -> BenchResult:
-    """Run every (controller, condition, category, trial); the oracle when none are given.
-
-    A controller is either a FingerSource or a factory taking the TrialSetup (for sources
-    that prepare per-trial data, like EMG predictions of a synthetic trial).
-    """
-    controllers = controllers or {"oracle": None}  # type: ignore[dict-item]
+    """Run every (controller, condition, category, trial); the oracle when none are given."""
+    controllers = controllers or {"oracle": Oracle()}
     result = BenchResult(config)
     jobs = [
         (name, cond, cat, k)
@@ -402,12 +395,8 @@ def run_benchmark(
     ]
     for done, (name, cond, cat, k) in enumerate(jobs):
         setup = trial_setup(config, cond, cat, k)
-        source = controllers[name]
-        if source is not None and getattr(source, "per_trial", False):
-            source = source(setup)  # type: ignore[call-arg]
-        result.trials.append(
-            run_trial(setup, source, name, config.side, hand_mjcf)  # type: ignore[arg-type]
-        )
+        fingers = controllers[name].fingers_for(cat, k)
+        result.trials.append(run_trial(setup, fingers, name, config.side, hand_mjcf))
         if progress is not None:
             progress(done + 1, len(jobs))
     return result

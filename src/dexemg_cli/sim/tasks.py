@@ -11,6 +11,7 @@ a drop, while the object still lies on the table). Both tasks share the attempt 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 
 import mujoco
@@ -22,10 +23,10 @@ from dexemg_cli.sim.bench import (
     CONTROL_PERIOD_S,
     GRASPED_HEIGHT_M,
     SLIP_DISTANCE_M,
-    FingerSource,
     in_wrist_frame,
     place_hand,
 )
+from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
 from dexemg_cli.sim.objects import objects_for
 from dexemg_cli.sim.operator import (
     GRASPS,
@@ -234,7 +235,7 @@ def _task_scene(trial: int, seed: int, category: str, side: str, extra_mjcf: str
 
 
 def _source(source_for, category: str, trial: int):
-    return source_for(category, trial) if source_for else (lambda s, t: s.oracle_fingers(t))
+    return source_for(category, trial) if source_for else oracle_fingers
 
 
 def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed: int = 0,
@@ -474,14 +475,15 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
 _RUNNERS = {"packaging": run_packaging, "wiping": run_wiping}
 
 
-def run_task(task: str, trials: int, controllers: dict, seed: int = 0, progress=None) -> dict:
+def run_task(task: str, trials: int, controllers: Mapping[str, Controller], seed: int = 0,
+             progress=None) -> dict:
     """All trials of `task` per controller; returns counts in the published layout."""
     if task not in TASKS:
         raise DexemgError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
     results = []
     jobs = [(name, k) for name in controllers for k in range(trials)]
     for done, (name, k) in enumerate(jobs):
-        results.append(_RUNNERS[task](k, controllers[name], name, seed))
+        results.append(_RUNNERS[task](k, controllers[name].fingers_for, name, seed))
         if progress:
             progress(done + 1, len(jobs))
     table = {}

@@ -1,0 +1,80 @@
+"""One `dexemg sim bench` run: the grasp-and-place table or a long-horizon task, every controller,
+reports written.
+
+Outputs are checked before any trial runs (a benchmark takes minutes), written through a
+temporary file, and never overwritten without `force`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output, check_output_path
+from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
+from dexemg_cli.sim.controllers import Controller
+from dexemg_cli.sim.tasks import TASKS, run_task
+
+GRASP_TASK = "grasp"
+GRASP_REPORTS = ("bench.json", "bench.md", "bench.png")
+
+
+@dataclass(frozen=True)
+class BenchRun:
+    """What one run produced: `payload` is what the JSON report holds (trials included)."""
+
+    task: str
+    payload: dict[str, Any]
+    grasp: BenchResult | None  # the grasp-and-place table; None for a long-horizon task
+    written: tuple[Path, ...]
+
+
+def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
+    """The report files a run of `task` writes into `output`."""
+    if output is None:
+        return ()
+    names = GRASP_REPORTS if task == GRASP_TASK else (f"{task}.json",)
+    return tuple(output / name for name in names)
+
+
+def check_bench(task: str, output: Path | None, force: bool) -> None:
+    """Refuse an unknown task or existing reports before minutes of work."""
+    if task != GRASP_TASK and task not in TASKS:
+        raise DexemgError(f"unknown task {task!r}; choose grasp or one of {', '.join(TASKS)}")
+    if output is not None and output.exists():
+        for path in output_paths(task, output):
+            check_output_path(path, force)
+
+
+def run_bench(
+    task: str,
+    config: BenchConfig,
+    controllers: Mapping[str, Controller],
+    output: Path | None = None,
+    force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> BenchRun:
+    """Run `task` for every controller; write the reports into `output` when given."""
+    from dexemg_cli.sim.report import write_reports
+
+    check_bench(task, output, force)
+    described = {name: c.describe() for name, c in controllers.items() if c.describe()}
+    if task == GRASP_TASK:
+        result = run_benchmark(config, controllers, progress=progress)
+        payload = result.to_json()
+        payload.update(described)
+        written = () if output is None else tuple(
+            write_reports(result, output, force, described).values())
+        return BenchRun(task, payload, result, written)
+    payload = run_task(task, config.trials, controllers, config.seed, progress)
+    payload.update(described)
+    written = output_paths(task, output)
+    if written:
+        output.mkdir(parents=True, exist_ok=True)  # type: ignore[union-attr]
+        with atomic_output(written[0], force) as tmp:
+            tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    return BenchRun(task, payload, None, written)
