@@ -15,10 +15,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from dexemg_cli.devices.base import Chunk, ClockOffset, StreamKind
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.rotations import matrix_to_quat_xyzw
 
 log = logging.getLogger(__name__)
 
@@ -26,8 +26,7 @@ log = logging.getLogger(__name__)
 def matrix34_to_pose(m: np.ndarray) -> np.ndarray:
     """OpenVR 3×4 [R|t] matrices (n, 3, 4) → (n, 7): position xyz (m), quaternion xyzw."""
     m = np.asarray(m, dtype=np.float64).reshape(-1, 3, 4)
-    quat = Rotation.from_matrix(m[:, :, :3]).as_quat()  # scalar-last (x, y, z, w)
-    quat *= np.where(quat[:, 3:4] < 0, -1.0, 1.0)  # one hemisphere, so poses do not flip sign
+    quat = matrix_to_quat_xyzw(m[:, :, :3])  # one hemisphere, so poses do not flip sign
     return np.concatenate([m[:, :, 3], quat], axis=1)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.skeletons import FINGERS
+from dexemg_cli.rotations import axis_rotation
 
 HUMAN_JOINT_NAMES: tuple[str, ...] = (
     "THUMB_CMC_FE",
@@ -81,33 +82,12 @@ def clip_to_limits(angles_rad: np.ndarray) -> np.ndarray:
     return np.clip(angles_rad, HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD)
 
 
-def _rot_x(theta: np.ndarray) -> np.ndarray:
-    """(n,) → (n, 3, 3) rotations about x; positive flexes +z toward −y."""
-    c, s = np.cos(theta), np.sin(theta)
-    r = np.zeros((*theta.shape, 3, 3))
-    r[..., 0, 0] = 1.0
-    r[..., 1, 1] = c
-    r[..., 1, 2] = -s
-    r[..., 2, 1] = s
-    r[..., 2, 2] = c
-    return r
-
-
-def _rot_y(theta: np.ndarray) -> np.ndarray:
-    """(n,) → (n, 3, 3) rotations about y; positive turns +z toward +x."""
-    c, s = np.cos(theta), np.sin(theta)
-    r = np.zeros((*theta.shape, 3, 3))
-    r[..., 1, 1] = 1.0
-    r[..., 0, 0] = c
-    r[..., 0, 2] = s
-    r[..., 2, 0] = -s
-    r[..., 2, 2] = c
-    return r
-
-
-def _rot_z(theta: float) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+# Angles that turn about the bone's local y (thumb CMC_AA, each finger's MCP_AA) and about x
+# (the rest). Abduction spreads away from the middle finger: +y for index and middle, −y for
+# ring and pinky.
+_Y_JOINTS = np.array([1, 4, 8, 12, 16])
+_Y_SIGN = np.array([1.0, 1.0, 1.0, -1.0, -1.0])
+_X_JOINTS = np.setdiff1d(np.arange(20), _Y_JOINTS)
 
 
 @dataclass(frozen=True)
@@ -243,30 +223,38 @@ class HumanHand:
         out = np.zeros((n, 25, 3))
         bases = np.asarray(self.metacarpal_base_m)
 
+        # Every joint's rotation in two scipy calls (hot: the synthetic operator runs this per
+        # planning step): rx[:, j] about local x by angle j, ry[:, j] about local y.
+        rx = np.empty((n, 20, 3, 3))
+        ry = np.empty((n, 20, 3, 3))
+        rx[:, _X_JOINTS] = axis_rotation("x", q[:, _X_JOINTS])
+        ry[:, _Y_JOINTS] = axis_rotation("y", q[:, _Y_JOINTS] * _Y_SIGN)
+
         # thumb: CMC (FE about local x, then AA about the flexed local y), MCP, IP.
         r0 = self._thumb_frame()
         out[:, 1] = bases[0]
-        r = r0 @ _rot_x(q[:, 0]) @ _rot_y(q[:, 1])
+        r = r0 @ rx[:, 0] @ ry[:, 1]
         out[:, 2] = out[:, 1] + r[:, :, 2] * self.metacarpal_m[0]
-        r = r @ _rot_x(q[:, 2])
+        r = r @ rx[:, 2]
         out[:, 3] = out[:, 2] + r[:, :, 2] * self.proximal_m[0]
-        r = r @ _rot_x(q[:, 3])
+        r = r @ rx[:, 3]
         out[:, 4] = out[:, 3] + r[:, :, 2] * self.distal_m[0]
 
         # fingers: fixed metacarpal, MCP (AA then FE), PIP, DIP.
+        metacarpals = (axis_rotation("y", np.asarray(self.splay_rad))
+                       @ axis_rotation("z", np.asarray(self.flexion_roll_rad)))
         for i in range(4):
             col = 4 + 4 * i
             node = 5 + 5 * i
             d = i + 1
-            rf = _rot_y(np.array(self.splay_rad[i])) @ _rot_z(self.flexion_roll_rad[i])
+            rf = metacarpals[i]
             out[:, node] = bases[d]
             out[:, node + 1] = bases[d] + rf[:, 2] * self.metacarpal_m[d]
-            aa_sign = 1.0 if i <= 1 else -1.0  # abduction = away from the middle finger
-            r = rf @ _rot_y(aa_sign * q[:, col]) @ _rot_x(q[:, col + 1])
+            r = rf @ ry[:, col] @ rx[:, col + 1]
             out[:, node + 2] = out[:, node + 1] + r[:, :, 2] * self.proximal_m[d]
-            r = r @ _rot_x(q[:, col + 2])
+            r = r @ rx[:, col + 2]
             out[:, node + 3] = out[:, node + 2] + r[:, :, 2] * self.intermediate_m[i]
-            r = r @ _rot_x(q[:, col + 3])
+            r = r @ rx[:, col + 3]
             out[:, node + 4] = out[:, node + 3] + r[:, :, 2] * self.distal_m[d]
 
         if self.side == "left":

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dexemg_cli.rotations import axis_angle_to_matrix
+
 # Reflection across the y-z plane: turns a right hand into a left hand (x is radial).
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
 
@@ -100,14 +102,6 @@ def rotation_from_z(direction: np.ndarray, toward_minus_y: np.ndarray) -> np.nda
     return np.column_stack([x, y, z])
 
 
-def axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rodrigues rotation matrix."""
-    a = np.asarray(axis, float)
-    a = a / np.linalg.norm(a)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle_rad) * k + (1 - np.cos(angle_rad)) * (k @ k)
-
-
 def mirror(spec: HandSpec, side: str, rename: dict[str, str] | None = None) -> HandSpec:
     """The other hand: reflect every body across x = 0 and rename `right_` → `left_`.
 
@@ -166,7 +160,7 @@ def forward_kinematics(spec: HandSpec, angles_rad: dict[str, float]) -> dict[str
         r = r_parent @ np.asarray(b.rotation)
         p = p_parent + r_parent @ np.asarray(b.position_m)
         for j in b.joints:
-            r = r @ axis_angle(np.asarray(j.axis), angles_rad.get(j.name, 0.0))
+            r = r @ axis_angle_to_matrix(np.asarray(j.axis), angles_rad.get(j.name, 0.0))
         poses[b.name] = (r, p)
         out[b.name] = p
         for f in b.frames:

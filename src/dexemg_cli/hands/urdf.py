@@ -12,22 +12,10 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from dexemg_cli.hands.spec import BodySpec, GeomSpec, HandSpec
+from dexemg_cli.rotations import matrix_to_rpy
 
 VIRTUAL_MASS_KG = 0.004
 VIRTUAL_INERTIA_KG_M2 = 1e-7
-
-
-def matrix_to_rpy(rotation: np.ndarray) -> tuple[float, float, float]:
-    """Roll-pitch-yaw (URDF fixed-axis X-Y-Z) of a rotation matrix: R = Rz(y) Ry(p) Rx(r)."""
-    r = np.asarray(rotation, float)
-    pitch = float(np.arcsin(np.clip(-r[2, 0], -1.0, 1.0)))
-    if abs(np.cos(pitch)) > 1e-9:
-        roll = float(np.arctan2(r[2, 1], r[2, 2]))
-        yaw = float(np.arctan2(r[1, 0], r[0, 0]))
-    else:  # gimbal lock: put everything in yaw
-        roll = 0.0
-        yaw = float(np.arctan2(-r[0, 1], r[1, 1]))
-    return roll, pitch, yaw
 
 
 def _f(values) -> str:

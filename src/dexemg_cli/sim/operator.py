@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.rotations import matrix_to_quat_wxyz
+from dexemg_cli.rotations import axis_rotation, matrix_to_quat_wxyz
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TRAY_FLOOR_M
 from dexemg_cli.synth.numeric import min_jerk
@@ -224,16 +224,6 @@ def posture_vector(
     return np.array([posture.get(n[len(prefix):], 0.0) for n in joint_names])
 
 
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rot_x(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
 def hand_rotation(plan: GraspPlan, yaw_rad: float) -> np.ndarray:
     """World ← wrist rotation at the grasp (columns: the hand's x, y, z in the world).
 
@@ -241,7 +231,7 @@ def hand_rotation(plan: GraspPlan, yaw_rad: float) -> np.ndarray:
     fingers tilt down by `pitch_rad` (about the hand's x) and the hand turns by `yaw_rad`.
     """
     base = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    return _rot_z(yaw_rad) @ base @ _rot_x(-plan.pitch_rad)
+    return axis_rotation("z", yaw_rad) @ base @ axis_rotation("x", -plan.pitch_rad)
 
 
 @dataclass(frozen=True)
@@ -321,7 +311,7 @@ def plan_trial(
     yaw = _grasp_yaw(obj, object_yaw_rad, plan)
     rotation = hand_rotation(plan, yaw)
     quat = matrix_to_quat_wxyz(rotation)
-    com = _rot_z(object_yaw_rad)[:2, :2] @ np.asarray(obj.com_offset_m)
+    com = axis_rotation("z", object_yaw_rad)[:2, :2] @ np.asarray(obj.com_offset_m)
     centre = np.array([object_xy_m[0] + com[0], object_xy_m[1] + com[1],
                        TABLE_TOP_Z_M + obj.half_height_m])
     centre_in_hand = object_in_hand(plan, obj, kinematics)

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from dexemg_cli.hands.human import (
     HUMAN_JOINT_LOWER_RAD,
@@ -24,6 +23,7 @@ from dexemg_cli.hands.human import (
     HumanHand,
 )
 from dexemg_cli.hands.skeletons import SKELETONS
+from dexemg_cli.rotations import matrix_to_quat_xyzw, quat_multiply_xyzw, rotvec_to_quat_xyzw
 from dexemg_cli.synth.numeric import min_jerk, mix
 
 OBJECT_CATEGORIES: tuple[str, ...] = ("tiny", "cylinder", "sphere", "irregular", "deformable")
@@ -36,7 +36,7 @@ _FINGERS = ("INDEX", "MIDDLE", "RING", "PINKY")
 _K = SKELETONS["manus-25"]
 
 # Wrist-frame → world at "palm down, fingers forward": hand z → world x, hand y (dorsal) → up.
-R_PALM_DOWN = Rotation.from_matrix(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+R_PALM_DOWN = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 HOME_M = np.array([0.30, -0.12, 0.82])  # resting on the table edge, table top at 0.75 m
 OBJECT_M = np.array([0.48, -0.10, 0.83])
 PLACE_M = np.array([0.46, 0.16, 0.83])
@@ -530,25 +530,10 @@ class MotionProgram:
         }
 
 
-_Q_PALM_DOWN = R_PALM_DOWN.as_quat()
+_Q_PALM_DOWN = matrix_to_quat_xyzw(R_PALM_DOWN)
 
 
 def wrist_quaternions(rotvec: np.ndarray) -> np.ndarray:
-    """World orientation (n, 4) xyzw of the wrist frame for rotation vectors (n, 3).
-
-    The Hamilton product q(rotvec) ⊗ q_palm_down, written out so it stays vectorised.
-    """
-    angle = np.linalg.norm(rotvec, axis=1, keepdims=True)
-    half = 0.5 * angle
-    # sin(x/2)/x with its limit 1/2 at 0
-    k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    x1, y1, z1 = (rotvec * k).T
-    w1 = np.cos(half)[:, 0]
-    x2, y2, z2, w2 = _Q_PALM_DOWN
-    q = np.stack([
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-    ], axis=1)
-    return q
+    """World orientation (n, 4) xyzw of the wrist frame for rotation vectors (n, 3):
+    q(rotvec) ⊗ q_palm_down."""
+    return quat_multiply_xyzw(rotvec_to_quat_xyzw(rotvec), _Q_PALM_DOWN)

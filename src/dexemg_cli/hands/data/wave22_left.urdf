@@ -17,7 +17,7 @@
   </joint>
   <link name="left_thumb_metacarpal">
     <inertial><origin xyz="0 0 0.025" rpy="0 0 0"/><mass value="0.06"/><inertia ixx="1.4e-05" ixy="0" ixz="0" iyy="1.4e-05" iyz="0" izz="3e-06"/></inertial>
-    <collision name="left_thumb_metacarpal_capsule0"><origin xyz="0 0 0.025" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.01" length="0.05"/></geometry></collision>
+    <collision name="left_thumb_metacarpal_capsule0"><origin xyz="0 0 0.025" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.01" length="0.05"/></geometry></collision>
     <collision name="left_thumb_metacarpal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.01"/></geometry></collision>
     <collision name="left_thumb_metacarpal_capsule0_cap1"><origin xyz="0 0 0.05" rpy="0 0 0"/><geometry><sphere radius="0.01"/></geometry></collision>
   </link>
@@ -43,12 +43,12 @@
   </joint>
   <link name="left_thumb_proximal">
     <inertial><origin xyz="0 0 0.017" rpy="0 0 0"/><mass value="0.04"/><inertia ixx="4.66333333e-06" ixy="0" ixz="0" iyy="4.66333333e-06" iyz="0" izz="1.62e-06"/></inertial>
-    <collision name="left_thumb_proximal_capsule0"><origin xyz="0 0 0.017" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.009" length="0.034"/></geometry></collision>
+    <collision name="left_thumb_proximal_capsule0"><origin xyz="0 0 0.017" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.009" length="0.034"/></geometry></collision>
     <collision name="left_thumb_proximal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.009"/></geometry></collision>
     <collision name="left_thumb_proximal_capsule0_cap1"><origin xyz="0 0 0.034" rpy="0 0 0"/><geometry><sphere radius="0.009"/></geometry></collision>
   </link>
   <joint name="left_thumb_MCP_FE" type="revolute">
-    <origin xyz="0 0 0.05" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.05" rpy="0 0 0"/>
     <parent link="left_thumb_metacarpal"/><child link="left_thumb_proximal_left_thumb_MCP_FE_link"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.5236" upper="1.3963" effort="1.864" velocity="6"/>
@@ -69,12 +69,12 @@
   </joint>
   <link name="left_thumb_distal">
     <inertial><origin xyz="0 0 0.0145" rpy="0 0 0"/><mass value="0.025"/><inertia ixx="2.20364583e-06" ixy="0" ixz="0" iyy="2.20364583e-06" iyz="0" izz="9.03125e-07"/></inertial>
-    <collision name="left_thumb_distal_capsule0"><origin xyz="0 0 0.01025" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.0205"/></geometry></collision>
+    <collision name="left_thumb_distal_capsule0"><origin xyz="0 0 0.01025" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.0205"/></geometry></collision>
     <collision name="left_thumb_distal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
     <collision name="left_thumb_distal_capsule0_cap1"><origin xyz="0 0 0.0205" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
   </link>
   <joint name="left_thumb_IP" type="revolute">
-    <origin xyz="0 0 0.034" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.034" rpy="0 0 0"/>
     <parent link="left_thumb_proximal"/><child link="left_thumb_distal"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.7453" effort="0.638" velocity="6"/>
@@ -91,12 +91,12 @@
   </joint>
   <link name="left_index_proximal">
     <inertial><origin xyz="0 0 0.0225" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="9.340625e-06" ixy="0" ixz="0" iyy="9.340625e-06" iyz="0" izz="1.80625e-06"/></inertial>
-    <collision name="left_index_proximal_capsule0"><origin xyz="0 0 0.0225" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.045"/></geometry></collision>
+    <collision name="left_index_proximal_capsule0"><origin xyz="0 0 0.0225" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.045"/></geometry></collision>
     <collision name="left_index_proximal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
     <collision name="left_index_proximal_capsule0_cap1"><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
   </link>
   <joint name="left_index_MCP_AA" type="revolute">
-    <origin xyz="-0.0205 0 0.1" rpy="0 -0 0"/>
+    <origin xyz="-0.0205 0 0.1" rpy="0 0 0"/>
     <parent link="left_palm"/><child link="left_index_proximal_left_index_MCP_AA_link"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
@@ -117,12 +117,12 @@
   </joint>
   <link name="left_index_intermediate">
     <inertial><origin xyz="0 0 0.0135" rpy="0 0 0"/><mass value="0.03"/><inertia ixx="2.3025e-06" ixy="0" ixz="0" iyy="2.3025e-06" iyz="0" izz="9.6e-07"/></inertial>
-    <collision name="left_index_intermediate_capsule0"><origin xyz="0 0 0.0135" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.027"/></geometry></collision>
+    <collision name="left_index_intermediate_capsule0"><origin xyz="0 0 0.0135" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.027"/></geometry></collision>
     <collision name="left_index_intermediate_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
     <collision name="left_index_intermediate_capsule0_cap1"><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
   </link>
   <joint name="left_index_PIP" type="revolute">
-    <origin xyz="0 0 0.045" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.045" rpy="0 0 0"/>
     <parent link="left_index_proximal"/><child link="left_index_intermediate"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.7453" effort="0.638" velocity="6"/>
@@ -134,12 +134,12 @@
   </joint>
   <link name="left_index_distal">
     <inertial><origin xyz="0 0 0.0105" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="1.01625e-06" ixy="0" ixz="0" iyy="1.01625e-06" iyz="0" izz="5.625e-07"/></inertial>
-    <collision name="left_index_distal_capsule0"><origin xyz="0 0 0.00675" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0135"/></geometry></collision>
+    <collision name="left_index_distal_capsule0"><origin xyz="0 0 0.00675" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0135"/></geometry></collision>
     <collision name="left_index_distal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
     <collision name="left_index_distal_capsule0_cap1"><origin xyz="0 0 0.0135" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
   </link>
   <joint name="left_index_DIP" type="revolute">
-    <origin xyz="0 0 0.027" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.027" rpy="0 0 0"/>
     <parent link="left_index_intermediate"/><child link="left_index_distal"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3963" effort="0.189" velocity="6"/>
@@ -156,12 +156,12 @@
   </joint>
   <link name="left_middle_proximal">
     <inertial><origin xyz="0 0 0.024" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="1.0503125e-05" ixy="0" ixz="0" iyy="1.0503125e-05" iyz="0" izz="1.80625e-06"/></inertial>
-    <collision name="left_middle_proximal_capsule0"><origin xyz="0 0 0.024" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.048"/></geometry></collision>
+    <collision name="left_middle_proximal_capsule0"><origin xyz="0 0 0.024" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.048"/></geometry></collision>
     <collision name="left_middle_proximal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
     <collision name="left_middle_proximal_capsule0_cap1"><origin xyz="0 0 0.048" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
   </link>
   <joint name="left_middle_MCP_AA" type="revolute">
-    <origin xyz="0 0 0.102" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.102" rpy="0 0 0"/>
     <parent link="left_palm"/><child link="left_middle_proximal_left_middle_MCP_AA_link"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
@@ -182,12 +182,12 @@
   </joint>
   <link name="left_middle_intermediate">
     <inertial><origin xyz="0 0 0.015" rpy="0 0 0"/><mass value="0.03"/><inertia ixx="2.73e-06" ixy="0" ixz="0" iyy="2.73e-06" iyz="0" izz="9.6e-07"/></inertial>
-    <collision name="left_middle_intermediate_capsule0"><origin xyz="0 0 0.015" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.03"/></geometry></collision>
+    <collision name="left_middle_intermediate_capsule0"><origin xyz="0 0 0.015" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.03"/></geometry></collision>
     <collision name="left_middle_intermediate_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
     <collision name="left_middle_intermediate_capsule0_cap1"><origin xyz="0 0 0.03" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
   </link>
   <joint name="left_middle_PIP" type="revolute">
-    <origin xyz="0 0 0.048" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.048" rpy="0 0 0"/>
     <parent link="left_middle_proximal"/><child link="left_middle_intermediate"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.7453" effort="0.638" velocity="6"/>
@@ -199,12 +199,12 @@
   </joint>
   <link name="left_middle_distal">
     <inertial><origin xyz="0 0 0.0115" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="1.16291667e-06" ixy="0" ixz="0" iyy="1.16291667e-06" iyz="0" izz="5.625e-07"/></inertial>
-    <collision name="left_middle_distal_capsule0"><origin xyz="0 0 0.00775" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0155"/></geometry></collision>
+    <collision name="left_middle_distal_capsule0"><origin xyz="0 0 0.00775" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0155"/></geometry></collision>
     <collision name="left_middle_distal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
     <collision name="left_middle_distal_capsule0_cap1"><origin xyz="0 0 0.0155" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
   </link>
   <joint name="left_middle_DIP" type="revolute">
-    <origin xyz="0 0 0.03" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.03" rpy="0 0 0"/>
     <parent link="left_middle_intermediate"/><child link="left_middle_distal"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3963" effort="0.189" velocity="6"/>
@@ -221,12 +221,12 @@
   </joint>
   <link name="left_ring_proximal">
     <inertial><origin xyz="0 0 0.0225" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="9.340625e-06" ixy="0" ixz="0" iyy="9.340625e-06" iyz="0" izz="1.80625e-06"/></inertial>
-    <collision name="left_ring_proximal_capsule0"><origin xyz="0 0 0.0225" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.045"/></geometry></collision>
+    <collision name="left_ring_proximal_capsule0"><origin xyz="0 0 0.0225" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0085" length="0.045"/></geometry></collision>
     <collision name="left_ring_proximal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
     <collision name="left_ring_proximal_capsule0_cap1"><origin xyz="0 0 0.045" rpy="0 0 0"/><geometry><sphere radius="0.0085"/></geometry></collision>
   </link>
   <joint name="left_ring_MCP_AA" type="revolute">
-    <origin xyz="0.0205 0 0.095" rpy="0 -0 0"/>
+    <origin xyz="0.0205 0 0.095" rpy="0 0 0"/>
     <parent link="left_palm"/><child link="left_ring_proximal_left_ring_MCP_AA_link"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
@@ -247,12 +247,12 @@
   </joint>
   <link name="left_ring_intermediate">
     <inertial><origin xyz="0 0 0.0145" rpy="0 0 0"/><mass value="0.03"/><inertia ixx="2.5825e-06" ixy="0" ixz="0" iyy="2.5825e-06" iyz="0" izz="9.6e-07"/></inertial>
-    <collision name="left_ring_intermediate_capsule0"><origin xyz="0 0 0.0145" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.029"/></geometry></collision>
+    <collision name="left_ring_intermediate_capsule0"><origin xyz="0 0 0.0145" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.008" length="0.029"/></geometry></collision>
     <collision name="left_ring_intermediate_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
     <collision name="left_ring_intermediate_capsule0_cap1"><origin xyz="0 0 0.029" rpy="0 0 0"/><geometry><sphere radius="0.008"/></geometry></collision>
   </link>
   <joint name="left_ring_PIP" type="revolute">
-    <origin xyz="0 0 0.045" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.045" rpy="0 0 0"/>
     <parent link="left_ring_proximal"/><child link="left_ring_intermediate"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.7453" effort="0.638" velocity="6"/>
@@ -264,12 +264,12 @@
   </joint>
   <link name="left_ring_distal">
     <inertial><origin xyz="0 0 0.011" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="1.08791667e-06" ixy="0" ixz="0" iyy="1.08791667e-06" iyz="0" izz="5.625e-07"/></inertial>
-    <collision name="left_ring_distal_capsule0"><origin xyz="0 0 0.00725" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0145"/></geometry></collision>
+    <collision name="left_ring_distal_capsule0"><origin xyz="0 0 0.00725" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.0145"/></geometry></collision>
     <collision name="left_ring_distal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
     <collision name="left_ring_distal_capsule0_cap1"><origin xyz="0 0 0.0145" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
   </link>
   <joint name="left_ring_DIP" type="revolute">
-    <origin xyz="0 0 0.029" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.029" rpy="0 0 0"/>
     <parent link="left_ring_intermediate"/><child link="left_ring_distal"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3963" effort="0.189" velocity="6"/>
@@ -289,7 +289,7 @@
     <collision name="left_pinky_metacarpal_box0"><origin xyz="0.0105 0 0.033" rpy="0 0 0"/><geometry><box size="0.019 0.022 0.07"/></geometry></collision>
   </link>
   <joint name="left_pinky_CMC" type="revolute">
-    <origin xyz="0.0305 0 0.02" rpy="0 -0 0"/>
+    <origin xyz="0.0305 0 0.02" rpy="0 0 0"/>
     <parent link="left_palm"/><child link="left_pinky_metacarpal"/>
     <axis xyz="0 0 -1"/>
     <limit lower="0" upper="0.2618" effort="0.53" velocity="6"/>
@@ -301,12 +301,12 @@
   </joint>
   <link name="left_pinky_proximal">
     <inertial><origin xyz="0 0 0.018" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="6.103125e-06" ixy="0" ixz="0" iyy="6.103125e-06" iyz="0" izz="1.40625e-06"/></inertial>
-    <collision name="left_pinky_proximal_capsule0"><origin xyz="0 0 0.018" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.036"/></geometry></collision>
+    <collision name="left_pinky_proximal_capsule0"><origin xyz="0 0 0.018" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0075" length="0.036"/></geometry></collision>
     <collision name="left_pinky_proximal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
     <collision name="left_pinky_proximal_capsule0_cap1"><origin xyz="0 0 0.036" rpy="0 0 0"/><geometry><sphere radius="0.0075"/></geometry></collision>
   </link>
   <joint name="left_pinky_MCP_AA" type="revolute">
-    <origin xyz="0.01 0 0.066" rpy="0 -0 0"/>
+    <origin xyz="0.01 0 0.066" rpy="0 0 0"/>
     <parent link="left_pinky_metacarpal"/><child link="left_pinky_proximal_left_pinky_MCP_AA_link"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
@@ -327,12 +327,12 @@
   </joint>
   <link name="left_pinky_intermediate">
     <inertial><origin xyz="0 0 0.011" rpy="0 0 0"/><mass value="0.03"/><inertia ixx="1.5775e-06" ixy="0" ixz="0" iyy="1.5775e-06" iyz="0" izz="7.35e-07"/></inertial>
-    <collision name="left_pinky_intermediate_capsule0"><origin xyz="0 0 0.011" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.007" length="0.022"/></geometry></collision>
+    <collision name="left_pinky_intermediate_capsule0"><origin xyz="0 0 0.011" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.007" length="0.022"/></geometry></collision>
     <collision name="left_pinky_intermediate_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.007"/></geometry></collision>
     <collision name="left_pinky_intermediate_capsule0_cap1"><origin xyz="0 0 0.022" rpy="0 0 0"/><geometry><sphere radius="0.007"/></geometry></collision>
   </link>
   <joint name="left_pinky_PIP" type="revolute">
-    <origin xyz="0 0 0.036" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.036" rpy="0 0 0"/>
     <parent link="left_pinky_proximal"/><child link="left_pinky_intermediate"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.7453" effort="0.638" velocity="6"/>
@@ -344,12 +344,12 @@
   </joint>
   <link name="left_pinky_distal">
     <inertial><origin xyz="0 0 0.0095" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="8.12916667e-07" ixy="0" ixz="0" iyy="8.12916667e-07" iyz="0" izz="4.225e-07"/></inertial>
-    <collision name="left_pinky_distal_capsule0"><origin xyz="0 0 0.00625" rpy="-0 -0 -1.57079633"/><geometry><cylinder radius="0.0065" length="0.0125"/></geometry></collision>
+    <collision name="left_pinky_distal_capsule0"><origin xyz="0 0 0.00625" rpy="0 0 -1.57079633"/><geometry><cylinder radius="0.0065" length="0.0125"/></geometry></collision>
     <collision name="left_pinky_distal_capsule0_cap0"><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.0065"/></geometry></collision>
     <collision name="left_pinky_distal_capsule0_cap1"><origin xyz="0 0 0.0125" rpy="0 0 0"/><geometry><sphere radius="0.0065"/></geometry></collision>
   </link>
   <joint name="left_pinky_DIP" type="revolute">
-    <origin xyz="0 0 0.022" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.022" rpy="0 0 0"/>
     <parent link="left_pinky_intermediate"/><child link="left_pinky_distal"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3963" effort="0.189" velocity="6"/>
