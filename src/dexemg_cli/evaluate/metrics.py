@@ -149,18 +149,6 @@ def joint_group(name: str) -> str | None:
 # ----------------------------------------------------------------------------- angle errors
 
 
-def pooled_l1(pred: np.ndarray, label: np.ndarray, mask: np.ndarray) -> tuple[float, int]:
-    """Mean |pred − label| over the samples where mask is true, and how many there were.
-
-    pred, label (n, J); mask (n, J) bool. The mean is NaN when no sample counts.
-    """
-    count = int(mask.sum())
-    if count == 0:
-        return math.nan, 0
-    err = np.abs(np.where(mask, pred - label, 0.0))
-    return float(err.sum() / count), count
-
-
 def angle_errors(frames: EvalFrames, frame_mask: np.ndarray | None = None) -> dict:
     """Pooled angle MAE (rad and deg) with per-joint, per-finger and per-group breakdowns.
 

@@ -8,7 +8,6 @@ EMG normalisation, the rest pose, the weights and provenance (package version, g
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -156,8 +155,3 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as exc:
         raise DexemgError(f"{path} is a damaged checkpoint ({exc.__class__.__name__}: "
                           f"{str(exc).splitlines()[0][:120]})") from None
-
-
-def replace_info(ckpt: Checkpoint, **info: Any) -> Checkpoint:
-    """A copy of `ckpt` with extra provenance entries."""
-    return dataclasses.replace(ckpt, info={**ckpt.info, **info})

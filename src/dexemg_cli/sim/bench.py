@@ -19,7 +19,7 @@ drop), as in the published table.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import mujoco
@@ -215,8 +215,7 @@ def run_trial(
     script = script_for(setup, scene)
     source = fingers or oracle_fingers
     place_hand(scene, script)
-    model, data = scene.model, scene.data
-    steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / model.opt.timestep)))
+    data = scene.data
     rest_z = float(scene.object_position()[2])
     phase_start = dict(zip(script.phase_names, script.phase_starts_s, strict=True))
     lift_end_s = phase_start["transport"]
@@ -224,18 +223,12 @@ def run_trial(
     grasped = dropped = False
     held_offset: np.ndarray | None = None
     max_lift = 0.0
-    n_ticks = int(np.ceil(script.duration_s / CONTROL_PERIOD_S))
-    for tick in range(n_ticks):
-        t_s = tick * CONTROL_PERIOD_S
-        position, quat = script.wrist(t_s)
-        scene.set_wrist(position, quat)
-        scene.set_joint_targets(scene.joint_names, source(script, t_s))
-        scene.step(steps_per_tick)
+    for t_s in play(scene, script, source):
         if on_tick is not None:
             on_tick(scene, t_s)
         obj_pos = scene.object_position()
         max_lift = max(max_lift, float(obj_pos[2]) - rest_z)
-        t_after = (tick + 1) * CONTROL_PERIOD_S
+        t_after = t_s + CONTROL_PERIOD_S
         in_wrist = in_wrist_frame(data.body("wrist"), obj_pos)
         if held_offset is None and t_after >= lift_end_s:
             grasped = float(obj_pos[2]) - rest_z >= GRASPED_HEIGHT_M
@@ -275,6 +268,19 @@ def run_trial(
         sim_time_s=float(data.time),
         wall_time_s=time.perf_counter() - wall_start,
     )
+
+
+def play(scene: Scene, script: TrialScript, fingers: FingerSource) -> Iterator[float]:
+    """Play a script at the control rate: each tick sets the wrist (mocap) and the fingers,
+    advances the physics one control period, then yields the tick's start time (s)."""
+    steps = max(1, int(round(CONTROL_PERIOD_S / scene.model.opt.timestep)))
+    for tick in range(int(np.ceil(script.duration_s / CONTROL_PERIOD_S))):
+        t_s = tick * CONTROL_PERIOD_S
+        position, quat = script.wrist(t_s)
+        scene.set_wrist(position, quat)
+        scene.set_joint_targets(scene.joint_names, fingers(script, t_s))
+        scene.step(steps)
+        yield t_s
 
 
 def in_wrist_frame(wrist_body, point_m: np.ndarray) -> np.ndarray:

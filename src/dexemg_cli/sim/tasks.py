@@ -25,6 +25,7 @@ from dexemg_cli.sim.bench import (
     SLIP_DISTANCE_M,
     in_wrist_frame,
     place_hand,
+    play,
 )
 from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
 from dexemg_cli.sim.objects import objects_for
@@ -118,13 +119,7 @@ def box_mjcf(xy_m: tuple[float, float]) -> str:
 
 def _execute(scene: Scene, script: TrialScript, source: FingerSource, monitor=None) -> None:
     """Play one script on the scene: wrist via mocap, fingers from the source."""
-    steps = max(1, int(round(CONTROL_PERIOD_S / scene.model.opt.timestep)))
-    for tick in range(int(np.ceil(script.duration_s / CONTROL_PERIOD_S))):
-        t_s = tick * CONTROL_PERIOD_S
-        position, quat = script.wrist(t_s)
-        scene.set_wrist(position, quat)
-        scene.set_joint_targets(scene.joint_names, source(script, t_s))
-        scene.step(steps)
+    for t_s in play(scene, script, source):
         if monitor is not None:
             monitor(t_s + CONTROL_PERIOD_S)
 
