@@ -138,8 +138,8 @@ def main() -> None:
 
     from dexemg_cli.hands import wave22
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
+    from dexemg_cli.sim.bench_report import markdown, plot
     from dexemg_cli.sim.objects import CATEGORIES
-    from dexemg_cli.sim.report import markdown, plot
 
     trials = args.trials or (4 if args.quick else 20)
     log("speed")

@@ -105,7 +105,7 @@ def test_seeds_make_trials_repeatable() -> None:
 
 
 def test_benchmark_table_counts(tmp_path: Path) -> None:
-    from dexemg_cli.sim.report import markdown, write_reports
+    from dexemg_cli.sim.bench_report import markdown, write_reports
 
     config = BenchConfig(trials=2, conditions=("trained",), categories=("sphere",))
     result = run_benchmark(config)

@@ -5,9 +5,9 @@ import pytest
 from scipy import signal
 
 from dexemg_cli.synth import SynthConfig
-from dexemg_cli.synth.emg import ADC_FULL_SCALE_UV, ADC_LSB_UV, shaping_sos
 from dexemg_cli.synth.engine import SynthEngine
 from dexemg_cli.synth.physiology import electrode_gains
+from dexemg_cli.synth.surface_emg import ADC_FULL_SCALE_UV, ADC_LSB_UV, shaping_sos
 
 FS = 500.0
 

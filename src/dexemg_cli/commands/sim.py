@@ -105,7 +105,7 @@ def _task_table(task: str, trials: int, payload: dict) -> Table:
 
 
 def _table(result) -> Table:
-    from dexemg_cli.sim.report import CONDITION_LABELS, rows
+    from dexemg_cli.sim.bench_report import CONDITION_LABELS, rows
 
     cats = list(result.config.categories) + ["overall"]
     table = Table(box=box.SIMPLE_HEAD, title=f"grasp-and-place, {result.config.trials} trials "
@@ -175,7 +175,7 @@ def view_cmd(
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
     from dexemg_cli.sim.bench import BenchConfig
-    from dexemg_cli.sim.view import serve_trials
+    from dexemg_cli.sim.trial_view import serve_trials
 
     config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
     duration_s = parse_duration_s(duration)

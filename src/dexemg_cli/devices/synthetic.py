@@ -82,7 +82,7 @@ class SyntheticSource:
     @property
     def full_scale_uV(self) -> float | None:
         """The simulated ADC's clipping level (µV) for EMG."""
-        from dexemg_cli.synth.emg import ADC_FULL_SCALE_UV
+        from dexemg_cli.synth.surface_emg import ADC_FULL_SCALE_UV
 
         return ADC_FULL_SCALE_UV if self.kind == "emg" else None
 

@@ -59,7 +59,7 @@ def run_bench(
     progress: Callable[[int, int], None] | None = None,
 ) -> BenchRun:
     """Run `task` for every controller; write the reports into `output` when given."""
-    from dexemg_cli.sim.report import write_reports
+    from dexemg_cli.sim.bench_report import write_reports
 
     check_bench(task, output, force)
     described = {name: c.describe() for name, c in controllers.items() if c.describe()}

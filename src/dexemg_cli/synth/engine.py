@@ -19,9 +19,9 @@ from dexemg_cli.hands.human import HUMAN_JOINT_NAMES, HUMAN_REST_POSE_RAD, Human
 from dexemg_cli.hands.skeletons import SKELETONS
 from dexemg_cli.synth import muscles as mus
 from dexemg_cli.synth.config import SynthConfig
-from dexemg_cli.synth.emg import ADC_BITS, ADC_FULL_SCALE_UV, HIGHPASS_HZ, EmgSynthesizer
 from dexemg_cli.synth.motion import MotionProgram, MotionSegment, sample_style, wrist_quaternions
 from dexemg_cli.synth.physiology import sample_session, sample_user
+from dexemg_cli.synth.surface_emg import ADC_BITS, ADC_FULL_SCALE_UV, HIGHPASS_HZ, EmgSynthesizer
 
 GENERATOR_VERSION = 2
 _K = SKELETONS["manus-25"]
