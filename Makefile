@@ -54,6 +54,7 @@ bench: setup
 	$(PY) benchmarks/accuracy.py
 	$(PY) benchmarks/teleop_latency.py
 	$(PY) benchmarks/sim_bench.py
+	$(PY) benchmarks/cli_startup.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .ruff_cache

@@ -156,15 +156,11 @@ def robot_forward_kinematics(
     side = next((s for s in ("right", "left") if all(n.startswith(s + "_") for n in joint_names)),
                 None)
     if side is None:
-        try:
-            from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
-        except ImportError:
-            return None
+        from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
+
         return HumanForwardKinematics() if set(joint_names) <= set(HUMAN_JOINT_NAMES) else None
-    try:
-        from dexemg_cli.hands import wave22
-    except ImportError:
-        return None
+    from dexemg_cli.hands import wave22
+
     if not set(joint_names) <= set(wave22.joint_names(side)):
         return None
     return UrdfForwardKinematics(wave22.urdf_path(side), frame_names, side=side)
