@@ -2,8 +2,9 @@
 bare cost of `python -c "import typer, rich"`, all measured in this run on this machine.
 
 Each command runs N times as a fresh process; the table shows the best and median wall time,
-the CPU time (user + system) and the peak resident memory of the best run, and the ratio of the
-best wall time to the best baseline. Two extra references bound what a typer CLI can reach:
+the CPU time (user + system) and the peak resident memory of the best run, and the ratios of
+the best wall time and of the CPU time to the baseline's (CPU time is the steadier figure on a
+shared machine). Two extra references bound what a typer CLI can reach:
 a one-command typer app printing `--help` (typer's rich help formatter) and the same app
 parsing one `Path` argument (typer coerces parameters through pydantic). The target is each
 `dexemg` command within 2x the `import typer, rich` baseline.
@@ -106,12 +107,15 @@ def main() -> None:
         }
         results = {name: measure(argv, env, args.runs) for name, argv in cases.items()}
     base = results["baseline: import typer, rich"]["wall_best_s"]
+    base_cpu = results["baseline: import typer, rich"]["cpu_s"]
     print(f"{'command':34s} {'best s':>8s} {'median s':>9s} {'CPU s':>7s} {'RSS MiB':>8s} "
-          f"{'x base':>7s}")
+          f"{'x base':>7s} {'x CPU':>6s}")
     for name, r in results.items():
         r["ratio_to_baseline"] = r["wall_best_s"] / base
+        r["cpu_ratio_to_baseline"] = r["cpu_s"] / base_cpu
         print(f"{name:34s} {r['wall_best_s']:8.3f} {r['wall_median_s']:9.3f} {r['cpu_s']:7.3f} "
-              f"{r['max_rss_mib']:8.1f} {r['ratio_to_baseline']:7.2f}")
+              f"{r['max_rss_mib']:8.1f} {r['ratio_to_baseline']:7.2f} "
+              f"{r['cpu_ratio_to_baseline']:6.2f}")
     met = {name: r["ratio_to_baseline"] <= TARGET_RATIO
            for name, r in results.items() if name.startswith("dexemg")}
     print("within 2x baseline: " + ", ".join(f"{k}: {'yes' if v else 'no'}"

@@ -8,10 +8,8 @@ traceback.
 from __future__ import annotations
 
 import importlib
-import logging
 import pkgutil
 import sys
-import traceback
 
 import typer
 import typer.core
@@ -34,6 +32,8 @@ class _Group(typer.core.TyperGroup):
             return super().invoke(ctx)
         except DexemgError as exc:
             if _state["verbose"]:
+                import traceback
+
                 err_console.print(traceback.format_exc(), markup=False, highlight=False)
             err_console.print(f"[bold red]error:[/] {escape(str(exc))}")
             ctx.exit(2)
@@ -67,6 +67,8 @@ def _root(
         False, "--version", callback=_version_callback, is_eager=True, help="Print the version."
     ),
 ) -> None:
+    import logging  # here, not at import: `dexemg --help` never reaches this callback
+
     _state["verbose"] = verbose
     set_quiet(quiet)
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING)

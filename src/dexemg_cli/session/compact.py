@@ -14,7 +14,6 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Metadata, Schema
-from mcap.writer import CompressionType, Writer
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
@@ -59,6 +58,8 @@ def read_contents(path: Path) -> SessionContents:
 
 def write_contents(contents: SessionContents, dst: Path) -> None:
     """Write records topic by topic into big zstd chunks; atomic via a temporary file."""
+    from mcap.writer import CompressionType, Writer  # only here: plain `doctor` never writes
+
     tmp = dst.with_name(dst.name + ".compacting")
     try:
         with open(tmp, "wb") as f:
