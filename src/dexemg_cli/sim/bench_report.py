@@ -57,19 +57,20 @@ def markdown(result: BenchResult) -> str:
 
 
 def plot(result: BenchResult, path: Path) -> None:
-    """Grouped bars per category, one column per condition: SR on top, DR below."""
-    import matplotlib
+    """Grouped bars per category, one column per condition: SR on top, DR below.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    A bare `Figure` on the Agg canvas, as the other report figures: no pyplot state."""
     import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     table = result.table()
     conds = list(result.config.conditions)
     cats = list(result.config.categories) + ["overall"]
     ctrls = result.controllers()
-    fig, axes = plt.subplots(2, len(conds), figsize=(4.2 * len(conds), 5.2), sharey=True,
-                             sharex=True, squeeze=False)
+    fig = Figure(figsize=(4.2 * len(conds), 5.2))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, len(conds), sharey=True, sharex=True, squeeze=False)
     width = 0.8 / max(1, len(ctrls))
     colours = ["#3b6ea5", "#d9822b", "#5a9e4b", "#9d4edd"]
     x = np.arange(len(cats))
@@ -92,7 +93,6 @@ def plot(result: BenchResult, path: Path) -> None:
     fig.suptitle(f"Grasp-and-place, {result.config.trials} trials per cell", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120, format="png")
-    plt.close(fig)
 
 
 def write_reports(result: BenchResult, out_dir: Path, force: bool = False,
