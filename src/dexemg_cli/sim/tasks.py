@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.rotations import matrix_to_quat_wxyz
+from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
 from dexemg_cli.sim.bench import (
     CONTROL_PERIOD_S,
     GRASPED_HEIGHT_M,
@@ -158,8 +158,7 @@ def _object_pose(scene: Scene) -> tuple[np.ndarray, float]:
     """Centre and yaw of the task object now."""
     centre = scene.object_position()
     body = scene.data.body(scene.object_body_names[0])
-    w, x, y, z = body.xquat
-    yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    _, _, yaw = matrix_to_rpy(np.asarray(body.xmat).reshape(3, 3))
     return centre, yaw
 
 
