@@ -134,3 +134,52 @@ def test_every_shipped_source_implements_the_whole_protocol(index: int) -> None:
     assert isinstance(source, Source), type(source).__name__
     assert isinstance(source.dropped_samples, int) and isinstance(source.skeleton_name, str)
     assert source.exhausted is False and len(source.offsets) == 0
+
+
+class ClockedEmg(PlannedSource):
+    """EMG stamped on a clock: 20 ms packets of noise for `duration_s`, then exhausted."""
+
+    def __init__(self, clock, duration_s: float, channels: int = 8) -> None:
+        super().__init__("emg", [], "clocked-emg")
+        self._clock, self._channels = clock, channels
+        self._rng = np.random.default_rng(5)
+        self._packets = int(duration_s / 0.02)
+        self._sent = 0
+
+    @property
+    def exhausted(self) -> bool:
+        return self._sent >= self._packets
+
+    def start(self) -> None:
+        super().start()
+        self._t0_ns = self._clock.now_ns()
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        due = min(self._packets, (self._clock.now_ns() - self._t0_ns) // 20_000_000)
+        out = []
+        while self._sent < due:
+            k = self._sent
+            t_ns = self._t0_ns + (k * 10 + np.arange(10)) * 2_000_000
+            values = self._rng.normal(0.0, 40.0, (10, self._channels)).astype(np.float32)
+            out.append(Chunk("emg", t_ns, values, 500.0, k))
+            self._sent += 1
+        return out
+
+
+def test_the_teleop_loop_runs_a_protocol_only_source_until_it_is_exhausted(tmp_path) -> None:
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.teleop.config import load_config
+    from dexemg_cli.teleop.outputs import NoneOutput
+    from dexemg_cli.teleop.runner import TeleopOptions, build_loop
+    from tests.teleop_support import write_checkpoint, write_session
+
+    clock = SimulatedClock()
+    opts = TeleopOptions(model=write_checkpoint(tmp_path / "m.pt"),
+                         emg=f"replay:{write_session(tmp_path / 's.mcap', duration_s=1.0)}",
+                         config=load_config(safety__collision_check=False))
+    loop = build_loop(opts, clock=clock, output=NoneOutput())
+    source = ClockedEmg(clock, duration_s=1.5)
+    loop.emg_source = source
+    loop.run()  # no duration: the source's `exhausted` ends the run
+    assert source.exhausted and not source.running
+    assert 70 <= loop.ticks <= 80  # 1.5 s at 50 Hz
