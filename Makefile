@@ -57,4 +57,4 @@ bench: setup
 	$(PY) benchmarks/cli_startup.py
 
 clean:
-	rm -rf $(DEMO) .pytest_cache .ruff_cache
+	rm -rf $(DEMO) .pytest_cache .ruff_cache .import_linter_cache .grimp_cache
