@@ -73,8 +73,8 @@ def run_bench(
     payload = run_task(task, config.trials, controllers, config.seed, progress)
     payload.update(described)
     written = output_paths(task, output)
-    if written:
-        output.mkdir(parents=True, exist_ok=True)  # type: ignore[union-attr]
+    if output is not None:
+        output.mkdir(parents=True, exist_ok=True)
         with atomic_output(written[0], force) as tmp:
             tmp.write_text(json.dumps(payload, indent=2) + "\n")
     return BenchRun(task, payload, None, written)
