@@ -120,7 +120,6 @@ class StreamStatus:
     stalled: bool = False
     failed: str = ""
     nonfinite_samples: int = 0  # EMG samples that arrived as NaN/inf (stored as 0)
-    last_ns: int | None = None
     quality: EmgQuality | None = None
 
 
@@ -307,7 +306,6 @@ class Recorder:
         st.chunks += 1
         st.nominal_rate_hz = chunk.rate_hz
         t_ns = self._monotonic_times(stream, chunk.t_ns)
-        st.last_ns = int(t_ns[-1])
         if chunk.kind == "emg":
             bad = ~np.isfinite(chunk.values).all(axis=1)
             if bad.any():  # some amplifiers send NaN while an electrode is off

@@ -89,7 +89,6 @@ class SynthEngine:
         self._kp_offset = _rng(seed, 6).normal(0.0, 0.6 * noise, (25, 3))
         self._kp_offset[0] = 0.0  # the glove reports relative to its wrist node
         self._kp_white = 0.8 * noise
-        self._excitation_prev = None
 
     # ---- time bases ---------------------------------------------------------------------
     def _times_ns(self, idx: np.ndarray, rate_hz: float) -> np.ndarray:
