@@ -8,6 +8,7 @@ dependency from the graph. Both are checked here on the source tree, statement b
 from __future__ import annotations
 
 import ast
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,17 @@ STRING_IMPORTS_PENDING = {
     ("teleop/outputs.py", "dexemg_cli.sim.robot"),  # teleop must not depend on sim
     ("teleop/runner.py", "dexemg_cli.retarget.safety"),
 }
+
+
+def test_every_top_level_module_has_a_layer() -> None:
+    """A new package or module outside the layer list would escape the contract."""
+    config = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())["tool"]["importlinter"]
+    layers = next(c for c in config["contracts"] if c["type"] == "layers")["layers"]
+    listed = {name.strip().removeprefix("dexemg_cli.") for layer in layers
+              for name in layer.replace(":", "|").split("|")}
+    present = {p.stem for p in SRC.glob("*.py") if p.stem != "__init__"}
+    present |= {p.name for p in SRC.iterdir() if (p / "__init__.py").exists()}
+    assert present - listed == set()
 
 
 def _modules() -> list[tuple[str, ast.Module]]:
