@@ -139,6 +139,19 @@ def test_loss_detector_counts_missing_packets(lost: set[int]) -> None:
     assert abs(t_all[-1] - (1_000_000_000_000 + 625 * 16_000_000)) < 20_000_000
 
 
+def test_sample_times_stay_increasing_when_the_latency_estimate_drops() -> None:
+    """A loaded host delivers the first second late; once it catches up the latency estimate
+    drops, and the stamps slew back instead of jumping into the past."""
+    det = LossDetector(rate_hz=500.0, samples_per_packet=8)
+    arrivals = _arrivals(250, set(), seed=4)
+    late = np.array([a + (40_000_000 if i < 62 else 0) for i, a in enumerate(arrivals)])
+    arrivals = np.maximum.accumulate(late).tolist()  # BLE delivers in order: a burst catches up
+    t_all = np.concatenate([det.sample_times_ns(a, 8)[0] for a in arrivals])
+    assert det.lost_packets == 0
+    assert (np.diff(t_all) > 0).all()
+    assert abs(t_all[-1] - (1_000_000_000_000 + 250 * 16_000_000)) < 20_000_000
+
+
 def test_open_gforce_only_for_emg() -> None:
     with pytest.raises(DexemgError, match="EMG only"):
         open_gforce("", "wrist")

@@ -199,7 +199,9 @@ class LossDetector:
     Jitter only raises the lag briefly, so the minimum lag per window is the true latency; a
     lost packet raises it by one packet duration permanently. When a window's minimum exceeds
     the previous one by more than half a packet, the rounded step is counted as lost packets
-    and the sample clock is advanced past them.
+    and the sample clock is advanced past them. When the latency estimate drops instead (the
+    host was slow at the start and caught up), the stamps slew back by at most half a sample
+    per packet rather than jumping into the past, so they always increase.
     """
 
     rate_hz: float
@@ -211,6 +213,7 @@ class LossDetector:
     _window_start_ns: int = 0
     _window_min_s: float = float("inf")
     _ref_min_s: float | None = None
+    _last_ns: int | None = None  # stamp of the last sample handed out
 
     @property
     def packet_s(self) -> float:
@@ -240,7 +243,13 @@ class LossDetector:
         self._window_min_s = min(self._window_min_s, lag_s)
         base_ns = self._t0_ns + int(round((self._ref_min_s or 0.0) * 1e9))
         idx = np.arange(start, start + n, dtype=np.float64)
-        return (base_ns + np.round(idx / self.rate_hz * 1e9)).astype(np.int64), lost
+        t_ns = (base_ns + np.round(idx / self.rate_hz * 1e9)).astype(np.int64)
+        if self._last_ns is not None:
+            earliest = self._last_ns + int(0.5e9 / self.rate_hz)
+            if t_ns[0] < earliest:
+                t_ns += earliest - int(t_ns[0])
+        self._last_ns = int(t_ns[-1])
+        return t_ns, lost
 
 
 def _bluetooth_error(exc: BaseException) -> DexemgError:
