@@ -11,6 +11,8 @@ from rich.table import Table
 
 from dexemg_cli.console import console, progress
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import check_output_dir
+from dexemg_cli.options import check_range
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -35,7 +37,8 @@ def bench_cmd(
         help="Retargeted session whose EMG drives the model (default: a synthetic held-out "
         "grasp session generated and retargeted on the fly).",
     ),
-    trials: int = typer.Option(20, "--trials", "-n", help="Trials per category and condition."),
+    trials: int = typer.Option(20, "--trials", "-n", help="Trials per category and condition, "
+                               "1 to 1000."),
     conditions: str = typer.Option("trained,unseen,novel", "--conditions",
                                    help="Any of trained, unseen, novel."),
     categories: str = typer.Option("tiny,cylinder,sphere,irregular,deformable", "--categories",
@@ -57,6 +60,9 @@ def bench_cmd(
     from dexemg_cli.sim.bench_run import check_bench, run_bench
     from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
 
+    check_range("--trials", trials, 1, 1000)
+    if output is not None:
+        check_output_dir(output, parents=True)
     config = BenchConfig(
         trials=trials,
         conditions=_split(conditions, "conditions"),
@@ -128,14 +134,14 @@ def render_cmd(
     obj: str | None = typer.Option(None, "--object", help="Object name (see `dexemg sim show`)."),
     category: str = typer.Option("cylinder", "--category", help="Category when no --object."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
-    trial: int = typer.Option(0, "--trial", help="Trial index (placement seed)."),
+    trial: int = typer.Option(0, "--trial", help="Trial index (placement seed), 0 to 10^6."),
     seed: int = typer.Option(0, "--seed"),
     camera: str = typer.Option("overview", "--camera", help="overview or side."),
-    width: int = typer.Option(640, "--width"),
-    height: int = typer.Option(480, "--height"),
-    fps: float = typer.Option(25.0, "--fps", help="Video frame rate."),
+    width: int = typer.Option(640, "--width", help="Pixels, 16 to 4096."),
+    height: int = typer.Option(480, "--height", help="Pixels, 16 to 4096."),
+    fps: float = typer.Option(25.0, "--fps", help="Video frame rate, 1 to 240."),
     at_s: float | None = typer.Option(
-        None, "--at", help="PNG: seconds into the trial (default: object lifted)."
+        None, "--at", help="PNG: seconds into the trial, 0 to 600 (default: object lifted)."
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT."),
 ) -> None:
@@ -146,6 +152,11 @@ def render_cmd(
     from dexemg_cli.sim.objects import get_object
     from dexemg_cli.sim.render import render_trial
 
+    check_range("--width", width, 16, 4096)
+    check_range("--height", height, 16, 4096)
+    check_range("--fps", fps, 1.0, 240.0)
+    check_range("--trial", trial, 0, 10**6)
+    check_range("--at", at_s, 0.0, 600.0, "s")
     config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
     if obj is not None:
         chosen = get_object(obj)
@@ -165,10 +176,11 @@ def render_cmd(
 def view_cmd(
     category: str = typer.Option("cylinder", "--category", help="Object category."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
-    trial: int = typer.Option(0, "--trial", help="First trial index (placement seed)."),
+    trial: int = typer.Option(0, "--trial", help="First trial index (placement seed), 0 to "
+                              "10^6."),
     seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
-    port: int = typer.Option(8080, "--port", help="Page port (the next free one if taken; "
-                             "0 = any)."),
+    port: int = typer.Option(8080, "--port", help="Page port, 0 to 65535 (the next free one "
+                             "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
                                  "default: until Ctrl-C."),
 ) -> None:
@@ -177,6 +189,8 @@ def view_cmd(
     from dexemg_cli.sim.bench import BenchConfig
     from dexemg_cli.sim.trial_view import serve_trials
 
+    check_range("--trial", trial, 0, 10**6)
+    check_range("--port", port, 0, 65535)
     config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
     duration_s = parse_duration_s(duration)
 

@@ -7,7 +7,6 @@ Used when a writer closes and when `doctor --recover` rebuilds a truncated file.
 
 from __future__ import annotations
 
-import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from mcap.records import Channel, Metadata, Schema
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.io_utils import atomic_output
 
 COMPACT_CHUNK_BYTES = 4 * 1024 * 1024
 
@@ -42,7 +42,7 @@ def read_contents(path: Path) -> SessionContents:
     """Load an indexed file's records (the writer's own finished partial)."""
     contents = SessionContents()
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         if summary is None:
             raise DexemgError(f"{path} has no summary; run `dexemg doctor --recover {path}`")
@@ -56,14 +56,17 @@ def read_contents(path: Path) -> SessionContents:
     return contents
 
 
-def write_contents(contents: SessionContents, dst: Path) -> None:
-    """Write records topic by topic into big zstd chunks; atomic via a temporary file."""
+def write_contents(contents: SessionContents, dst: Path, force: bool = True) -> None:
+    """Write records topic by topic into big zstd chunks; atomic via a temporary file.
+
+    The temporary name is not `.partial`: a writer compacts its own partial onto `dst`.
+    """
     from mcap.writer import CompressionType, Writer  # only here: plain `doctor` never writes
 
-    tmp = dst.with_name(dst.name + ".compacting")
-    try:
+    with atomic_output(dst, force, suffix=".compacting") as tmp:
         with open(tmp, "wb") as f:
-            writer = Writer(f, chunk_size=COMPACT_CHUNK_BYTES, compression=CompressionType.ZSTD)
+            writer = Writer(f, chunk_size=COMPACT_CHUNK_BYTES, compression=CompressionType.ZSTD,
+                            enable_data_crcs=True)
             writer.start(profile="dexemg", library=f"dexemg {__version__}")
             for record in contents.metadata:
                 writer.add_metadata(record.name, record.metadata)
@@ -81,10 +84,6 @@ def write_contents(contents: SessionContents, dst: Path) -> None:
                     writer.add_message(new_channel, log_time, data, publish_time, sequence)
                 writer.flush()  # end the chunk: the next topic starts a fresh one
             writer.finish()
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def compact(src: Path, dst: Path) -> None:

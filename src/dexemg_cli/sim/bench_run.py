@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output, check_output_path
+from dexemg_cli.io_utils import atomic_output, check_output_path, make_output_dir
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
 from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task
@@ -74,7 +74,7 @@ def run_bench(
     payload.update(described)
     written = output_paths(task, output)
     if output is not None:
-        output.mkdir(parents=True, exist_ok=True)
+        make_output_dir(output, parents=True)
         with atomic_output(written[0], force) as tmp:
             tmp.write_text(json.dumps(payload, indent=2) + "\n")
     return BenchRun(task, payload, None, written)

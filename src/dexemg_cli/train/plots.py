@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from dexemg_cli.io_utils import atomic_output
+
 
 def plot_loss_curve(history: list[dict], path: Path) -> Path:
     """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file.
@@ -26,7 +28,6 @@ def plot_loss_curve(history: list[dict], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".partial.png")
-    fig.savefig(tmp)
-    tmp.replace(path)
+    with atomic_output(path, force=True, suffix=".partial.png") as tmp:
+        fig.savefig(tmp)  # the suffix tells matplotlib the format
     return path
