@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 test: setup
 	$(PY) -m pytest
 
+# ruff for style; lint-imports for the layer contract in pyproject.toml (which way imports point).
 lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks scripts
+	$(VENV)/bin/lint-imports
 
 # The whole pipeline on the built-in synthetic operator: record a training and a held-out
 # session, retarget both, train EMG2Pose (2-minute budget) and the ridge and mean-pose baselines,
@@ -55,6 +57,7 @@ bench: setup
 	$(PY) benchmarks/accuracy.py
 	$(PY) benchmarks/teleop_latency.py
 	$(PY) benchmarks/sim_bench.py
+	$(PY) benchmarks/cli_startup.py
 
 clean:
-	rm -rf $(DEMO) .pytest_cache .ruff_cache
+	rm -rf $(DEMO) .pytest_cache .ruff_cache .import_linter_cache .grimp_cache

@@ -1,4 +1,4 @@
-"""Recorder: cues, EMG quality, stalls and failures that do not stop the other streams."""
+"""Recorder: cues, stalls and failures that do not stop the other streams."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from dexemg_cli.devices.recorder import (
     Cue,
     CueRunner,
     Recorder,
-    emg_quality,
     load_cues,
     record_session,
 )
@@ -61,24 +60,20 @@ def test_cue_runner_turns_advances_into_segments() -> None:
     assert runner.current is None and runner.advance(500) is None
 
 
-def test_emg_quality_rms_mains_and_saturation() -> None:
-    rate = 500.0
-    t = np.arange(500) / rate
-    rng = np.random.default_rng(0)
-    noise = rng.normal(0, 20.0, (500, 3))
-    x = noise.copy()
-    x[:, 1] += 40.0 * np.sin(2 * np.pi * 50.0 * t)  # strong 50 Hz pickup on channel 1
-    x[:, 2] = np.clip(x[:, 2] * 10, -150, 150)  # channel 2 clips
-    q = emg_quality(x, rate)
-    assert q.rms_uV[0] == pytest.approx(20.0, rel=0.1)
-    assert q.mains_hz == 50.0
-    assert q.mains_fraction[1] > 0.7 and q.mains_fraction[0] < 0.2
-    assert q.saturation[2] > 0.2 and q.saturation[0] == 0.0
-    q_fs = emg_quality(x, rate, full_scale_uV=150.0)
-    assert q_fs.saturation[2] > 0.2 and q_fs.saturation[1] == 0.0
+class NeutralMembers:
+    """The `Source` members these test sources have nothing to say for."""
+
+    dropped_samples = 0
+    skeleton_name = ""
+    full_scale_uV = None
+    offsets = ()
+    exhausted = False
+
+    def info(self) -> dict:
+        return {}
 
 
-class PacedEmg:
+class PacedEmg(NeutralMembers):
     """A source that produces 500 Hz × 4 EMG in real time, optionally pausing or failing."""
 
     kind = "emg"
@@ -191,7 +186,7 @@ def test_cues_become_segments_and_end_the_recording(tmp_path) -> None:
     assert 0.2e9 < segments[0].end_ns - segments[0].start_ns < 0.6e9
 
 
-class ListSource:
+class ListSource(NeutralMembers):
     """Hands out prepared chunks, one per read."""
 
     kind = "emg"

@@ -219,7 +219,7 @@ def test_framing_fits_the_focus_in_the_view():
 @needs_viser
 def test_the_camera_opens_on_the_hand_and_follows_it(server):
     from dexemg_cli.sim.robot import SimRobot
-    from dexemg_cli.sim.view import scene_focus
+    from dexemg_cli.sim.trial_view import scene_focus
     from dexemg_cli.viewer import SceneView, bodies_bounds
 
     robot = SimRobot(scene="default", realtime=False)

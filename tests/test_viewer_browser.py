@@ -60,7 +60,7 @@ def browser():
 
 def test_sim_view_opens_on_the_hand_and_the_object(browser, monkeypatch) -> None:
     from dexemg_cli import viewer
-    from dexemg_cli.sim import view as sim_view
+    from dexemg_cli.sim import trial_view as sim_view
     from dexemg_cli.sim.bench import BenchConfig
 
     views: list = []

@@ -10,14 +10,7 @@ from dexemg_cli.console import console, err_console, progress
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import check_writable
 from dexemg_cli.options import check_range
-from dexemg_cli.train.importer import (
-    DEFAULT_LABEL_RATE_HZ,
-    TIME_SOURCES,
-    expand_inputs,
-    import_emg2pose,
-    read_metadata_splits,
-    write_split_manifest,
-)
+from dexemg_cli.train.import_options import DEFAULT_LABEL_RATE_HZ, TIME_SOURCES
 
 import_app = typer.Typer(help="Convert public datasets into session files.", no_args_is_help=True)
 
@@ -41,6 +34,13 @@ def emg2pose_cmd(
     force: bool = typer.Option(False, "--force", help="Overwrite existing sessions."),
 ) -> None:
     """Convert emg2pose recordings (16 ch, 2 kHz, 20 angles; IK failures masked)."""
+    from dexemg_cli.train.importer import (
+        expand_inputs,
+        import_emg2pose,
+        read_metadata_splits,
+        write_split_manifest,
+    )
+
     check_range("--label-rate-hz", label_rate_hz, 0.0, 2000.0, "Hz", lo_open=True)
     if not out.is_dir():
         raise DexemgError(f"output folder {out} does not exist; create it first")

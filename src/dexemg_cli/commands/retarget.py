@@ -9,7 +9,6 @@ from rich import box
 from rich.table import Table
 
 from dexemg_cli.console import console, progress
-from dexemg_cli.retarget.pipeline import retarget_session
 
 
 def retarget_cmd(
@@ -33,6 +32,8 @@ def retarget_cmd(
     ),
 ) -> None:
     """Retarget glove keypoints to robot joint targets (/robot/joint_targets)."""
+    from dexemg_cli.retarget.pipeline import retarget_session
+
     with progress() as bar:
         task = bar.add_task("retargeting", total=None)
 

@@ -23,6 +23,7 @@ import numpy as np
 from annotated_types import Interval, MinLen
 
 from dexemg_cli.devices.base import Chunk, Source
+from dexemg_cli.devices.quality import EmgQuality, emg_quality
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.toml_config import load, read_toml
 
@@ -34,7 +35,6 @@ ObjectCategory = Literal["", "tiny", "cylinder", "sphere", "irregular", "deforma
 CUE_LABELS: tuple[str, ...] = get_args(CueLabel)
 CUE_PHASES: tuple[str, ...] = get_args(CuePhase)
 OBJECT_CATEGORIES: tuple[str, ...] = get_args(ObjectCategory)
-MAINS_HZ = (50.0, 60.0)
 PENDING_S = 0.1  # longest an EMG tail waits for more samples before it is written
 EMG_GRID_TOLERANCE_S = 0.005  # stamp deviation from the nominal grid that starts a new message
 
@@ -103,55 +103,6 @@ class CueRunner:
         return segment
 
 
-# ------------------------------------------------------------------------------- quality
-@dataclass(frozen=True)
-class EmgQuality:
-    """Per-channel signal health over the last window.
-
-    rms_uV: RMS after removing the mean; saturation: fraction of samples at the ADC limits;
-    mains_fraction: RMS in a ±1 Hz band around the mains frequency relative to the total RMS.
-    """
-
-    rms_uV: np.ndarray  # (C,)
-    saturation: np.ndarray  # (C,)
-    mains_hz: float
-    mains_fraction: np.ndarray  # (C,)
-
-
-def emg_quality(
-    samples_uV: np.ndarray, rate_hz: float, full_scale_uV: float | None = None
-) -> EmgQuality:
-    """Health of a window (n, C) of EMG; see `EmgQuality`.
-
-    Without a known full scale, a channel counts as saturated where it sits on its own extreme
-    value: clipping shows as many samples at exactly the window max or min.
-    """
-    x = np.asarray(samples_uV, dtype=np.float64)
-    n, c = x.shape
-    centred = x - x.mean(axis=0)
-    rms = np.sqrt(np.mean(centred**2, axis=0))
-    if full_scale_uV:
-        saturation = np.mean(np.abs(x) >= 0.98 * full_scale_uV, axis=0)
-    else:
-        hi = x == x.max(axis=0)
-        lo = x == x.min(axis=0)
-        at_hi, at_lo = hi.mean(axis=0), lo.mean(axis=0)
-        # A real signal touches its extreme once or twice; a clipped one sits there.
-        saturation = np.where(at_hi > 0.01, at_hi, 0.0) + np.where(at_lo > 0.01, at_lo, 0.0)
-        saturation[rms == 0] = 0.0
-    mains_hz, mains = float("nan"), np.full(c, np.nan)
-    if n >= 64 and rate_hz > 2 * 62:
-        spectrum = np.abs(np.fft.rfft(centred * np.hanning(n)[:, None], axis=0)) ** 2
-        freqs = np.fft.rfftfreq(n, 1.0 / rate_hz)
-        total = spectrum[1:].sum(axis=0)
-        bands = [spectrum[np.abs(freqs - f) <= 1.0].sum(axis=0) for f in MAINS_HZ]
-        pick = int(np.argmax([b.sum() for b in bands]))
-        mains_hz = MAINS_HZ[pick]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mains = np.where(total > 0, np.sqrt(bands[pick] / total), 0.0)
-    return EmgQuality(rms, saturation, mains_hz, mains)
-
-
 # ------------------------------------------------------------------------------- status
 @dataclass
 class StreamStatus:
@@ -169,7 +120,6 @@ class StreamStatus:
     stalled: bool = False
     failed: str = ""
     nonfinite_samples: int = 0  # EMG samples that arrived as NaN/inf (stored as 0)
-    last_ns: int | None = None
     quality: EmgQuality | None = None
 
 
@@ -229,7 +179,7 @@ class Recorder:
         self.events: list[str] = []
         self._streams: dict[str, _Stream] = {}
         for name, src in sources.items():
-            device = getattr(src, "name", name)
+            device = src.name or name
             self._streams[name] = _Stream(name, src, StreamStatus(name, src.kind, device))
         self._queue: queue.Queue = queue.Queue()
         self._stop = threading.Event()
@@ -343,7 +293,7 @@ class Recorder:
         if stream.last_seq is not None and chunk.seq > stream.last_seq + 1:
             st.seq_gaps += chunk.seq - stream.last_seq - 1
         stream.last_seq = chunk.seq
-        st.dropped_samples = int(getattr(stream.source, "dropped_samples", 0)) or st.seq_gaps
+        st.dropped_samples = int(stream.source.dropped_samples) or st.seq_gaps
         if n == 0:
             return
         now = time.monotonic()
@@ -356,7 +306,6 @@ class Recorder:
         st.chunks += 1
         st.nominal_rate_hz = chunk.rate_hz
         t_ns = self._monotonic_times(stream, chunk.t_ns)
-        st.last_ns = int(t_ns[-1])
         if chunk.kind == "emg":
             bad = ~np.isfinite(chunk.values).all(axis=1)
             if bad.any():  # some amplifiers send NaN while an electrode is off
@@ -373,7 +322,7 @@ class Recorder:
             valid = chunk.valid
             if valid is None:
                 valid = np.ones(chunk.values.shape[:2], bool)
-            skeleton = getattr(stream.source, "skeleton_name", "") or "manus-25"
+            skeleton = stream.source.skeleton_name or "manus-25"
             self.writer.write_keypoints_batch(t_ns, chunk.values, valid, skeleton)
         elif chunk.kind == "wrist":
             self.writer.write_wrist_pose_batch(t_ns, chunk.values[:, :3], chunk.values[:, 3:7])
@@ -486,7 +435,7 @@ class Recorder:
 
     def _write_clock_offsets(self) -> None:
         for stream in self._streams.values():
-            offsets = getattr(stream.source, "offsets", None)
+            offsets = stream.source.offsets
             if not offsets:
                 continue
             done = self._offsets_written.get(stream.name, 0)
@@ -521,7 +470,7 @@ class Recorder:
                 "seq_gaps": s.status.seq_gaps, "failed": s.status.failed,
                 "nonfinite_samples": s.status.nonfinite_samples,
                 # the device's own description at the end (e.g. final LSL clock offsets)
-                "info": s.source.info() if hasattr(s.source, "info") else {},
+                "info": s.source.info(),
             }
             for s in self._streams.values()
         }
@@ -546,7 +495,7 @@ class Recorder:
             if stream.window is not None and stream.window_fill >= 64:
                 window = np.roll(stream.window, -stream.window_pos, axis=0)[-stream.window_fill:]
                 st.quality = emg_quality(
-                    window, st.nominal_rate_hz, getattr(stream.source, "full_scale_uV", None)
+                    window, st.nominal_rate_hz, stream.source.full_scale_uV
                 )
             out.append(st)
         return RecorderStatus(
@@ -601,7 +550,7 @@ def device_metadata(
     """The `session` metadata record of a device recording (see the session contract)."""
     devices = {}
     for name, source in sources.items():
-        info = source.info() if hasattr(source, "info") else {}
+        info = source.info()
         devices[name] = dict(info, spec=specs[name], kind=source.kind)
     meta: dict = {
         "session_id": session_id, "subject_id": subject_id, "hand_side": hand_side,

@@ -13,7 +13,6 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Metadata, Schema
-from mcap.writer import CompressionType, Writer
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
@@ -62,6 +61,8 @@ def write_contents(contents: SessionContents, dst: Path, force: bool = True) -> 
 
     The temporary name is not `.partial`: a writer compacts its own partial onto `dst`.
     """
+    from mcap.writer import CompressionType, Writer  # only here: plain `doctor` never writes
+
     with atomic_output(dst, force, suffix=".compacting") as tmp:
         with open(tmp, "wb") as f:
             writer = Writer(f, chunk_size=COMPACT_CHUNK_BYTES, compression=CompressionType.ZSTD,

@@ -19,8 +19,7 @@ from dexemg_cli.errors import DexemgError, describe
 from dexemg_cli.io_utils import check_output_path
 from dexemg_cli.session.compact import SessionContents, write_contents
 from dexemg_cli.session.reader import MCAP_MAGIC, Session
-from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS
-from dexemg_cli.session.writer import METADATA_NAME
+from dexemg_cli.session.schemas import FORMAT_VERSION, KNOWN_SCHEMAS, KNOWN_TOPICS, METADATA_NAME
 
 
 @dataclass

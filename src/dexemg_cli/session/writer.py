@@ -40,10 +40,9 @@ from dexemg_cli.io_utils import (
 )
 from dexemg_cli.session import encode, schemas
 from dexemg_cli.session.encode import encode_emg_chunk
-from dexemg_cli.session.schemas import FORMAT_VERSION, TopicSchema
+from dexemg_cli.session.schemas import FORMAT_VERSION, METADATA_NAME, TopicSchema
 
 PROFILE = "dexemg"
-METADATA_NAME = "session"
 CHUNK_BYTES = 4 * 1024 * 1024  # target chunk size: big enough for fast bulk reads
 log = logging.getLogger(__name__)
 

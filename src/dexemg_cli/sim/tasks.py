@@ -11,21 +11,23 @@ a drop, while the object still lies on the table). Both tasks share the attempt 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 
 import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.rotations import matrix_to_quat_wxyz
+from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
 from dexemg_cli.sim.bench import (
     CONTROL_PERIOD_S,
     GRASPED_HEIGHT_M,
     SLIP_DISTANCE_M,
-    FingerSource,
-    _in_wrist_frame,
-    _place_hand,
+    in_wrist_frame,
+    place_hand,
+    play,
 )
+from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
 from dexemg_cli.sim.objects import objects_for
 from dexemg_cli.sim.operator import (
     GRASPS,
@@ -117,13 +119,7 @@ def box_mjcf(xy_m: tuple[float, float]) -> str:
 
 def _execute(scene: Scene, script: TrialScript, source: FingerSource, monitor=None) -> None:
     """Play one script on the scene: wrist via mocap, fingers from the source."""
-    steps = max(1, int(round(CONTROL_PERIOD_S / scene.model.opt.timestep)))
-    for tick in range(int(np.ceil(script.duration_s / CONTROL_PERIOD_S))):
-        t_s = tick * CONTROL_PERIOD_S
-        position, quat = script.wrist(t_s)
-        scene.set_wrist(position, quat)
-        scene.set_joint_targets(scene.joint_names, source(script, t_s))
-        scene.step(steps)
+    for t_s in play(scene, script, source):
         if monitor is not None:
             monitor(t_s + CONTROL_PERIOD_S)
 
@@ -162,8 +158,7 @@ def _object_pose(scene: Scene) -> tuple[np.ndarray, float]:
     """Centre and yaw of the task object now."""
     centre = scene.object_position()
     body = scene.data.body(scene.object_body_names[0])
-    w, x, y, z = body.xquat
-    yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    _, _, yaw = matrix_to_rpy(np.asarray(body.xmat).reshape(3, 3))
     return centre, yaw
 
 
@@ -197,7 +192,7 @@ def _attempts(scene: Scene, obj, xy: tuple[float, float], yaw: float,
         error = rng.normal(0.0, 0.002, 3)
         script = plan((float(centre[0]), float(centre[1])), obj_yaw, error, start)
         if attempts == 1:
-            _place_hand(scene, script)
+            place_hand(scene, script)
             rest_z = float(scene.object_position()[2])
         grasped, done = attempt(script, rest_z)
         if attempts == 1:
@@ -234,7 +229,7 @@ def _task_scene(trial: int, seed: int, category: str, side: str, extra_mjcf: str
 
 
 def _source(source_for, category: str, trial: int):
-    return source_for(category, trial) if source_for else (lambda s, t: s.oracle_fingers(t))
+    return source_for(category, trial) if source_for else oracle_fingers
 
 
 def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed: int = 0,
@@ -435,14 +430,14 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
         _execute(scene, script, source, _lift_monitor(scene, script, rest_z, state))
         if not state["grasped"]:
             return False, False
-        held_offset = _in_wrist_frame(scene.data.body("wrist"), scene.object_position())
+        held_offset = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
         covered = np.zeros(len(cells), dtype=bool)
         lost = {"held": False, "free_s": 0.0}
 
         def monitor(t_after: float) -> None:
             if lost["held"]:
                 return
-            in_wrist = _in_wrist_frame(scene.data.body("wrist"), scene.object_position())
+            in_wrist = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
             touching = (scene.hand_touches_object()
                         and hand_closure(scene, script) >= WIPE_MIN_CLOSURE)
             lost["free_s"] = 0.0 if touching else lost["free_s"] + CONTROL_PERIOD_S
@@ -474,14 +469,15 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
 _RUNNERS = {"packaging": run_packaging, "wiping": run_wiping}
 
 
-def run_task(task: str, trials: int, controllers: dict, seed: int = 0, progress=None) -> dict:
+def run_task(task: str, trials: int, controllers: Mapping[str, Controller], seed: int = 0,
+             progress=None) -> dict:
     """All trials of `task` per controller; returns counts in the published layout."""
     if task not in TASKS:
         raise DexemgError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
     results = []
     jobs = [(name, k) for name in controllers for k in range(trials)]
     for done, (name, k) in enumerate(jobs):
-        results.append(_RUNNERS[task](k, controllers[name], name, seed))
+        results.append(_RUNNERS[task](k, controllers[name].fingers_for, name, seed))
         if progress:
             progress(done + 1, len(jobs))
     table = {}

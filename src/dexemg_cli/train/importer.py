@@ -37,11 +37,10 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
 from dexemg_cli.session import SessionWriter
+from dexemg_cli.train.import_options import DEFAULT_LABEL_RATE_HZ, TIME_SOURCES
 
 IK_FAILURE_RAD = 1e-6
 RATE_TOLERANCE = 0.02  # relative disagreement between attribute and column still called "agree"
-TIME_SOURCES = ("auto", "attribute", "column")
-DEFAULT_LABEL_RATE_HZ = 100.0
 METADATA_NAMES = ("metadata.csv", "emg2pose_metadata.csv")
 
 

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from dexemg_cli.io_utils import atomic_output  # noqa: E402
+from dexemg_cli.io_utils import atomic_output
 
 
 def plot_loss_curve(history: list[dict], path: Path) -> Path:
-    """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file."""
+    """Train L1 and validation MAE (rad) per epoch, written as PNG via a temporary file.
+
+    A bare `Figure` on the Agg canvas: no pyplot, so no global backend switch and no figure
+    registry to leak into, and matplotlib loads only when a run draws its first curve."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     epochs = [h["epoch"] for h in history]
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    fig = Figure(figsize=(6, 3.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
     ax.plot(epochs, [h["train_loss_rad"] for h in history], marker="o", label="train L1")
     val = [(h["epoch"], h["val_mae_rad"]) for h in history if h.get("val_mae_rad") is not None]
     if val:
@@ -25,9 +28,6 @@ def plot_loss_curve(history: list[dict], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    try:
-        with atomic_output(path, force=True, suffix=".partial.png") as tmp:
-            fig.savefig(tmp)  # the suffix tells matplotlib the format
-    finally:
-        plt.close(fig)
+    with atomic_output(path, force=True, suffix=".partial.png") as tmp:
+        fig.savefig(tmp)  # the suffix tells matplotlib the format
     return path
