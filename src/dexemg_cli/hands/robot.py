@@ -22,9 +22,12 @@ from dexemg_cli.errors import DexemgError
 log = logging.getLogger(__name__)
 
 BUILTIN_HANDS = ("wave22",)
+HAND_FILE = "hand.toml"
 
-# A cylinder with a same-radius sphere at each end is a capsule written in plain URDF.
-_FUSE_TOLERANCE_M = 1e-6
+# A cylinder with a same-radius sphere at each end is a capsule written in plain URDF. Exporters
+# round to 6 decimals or fewer, so the match is relative to the shape's size (with a floor).
+_FUSE_RELATIVE = 1e-3
+_FUSE_FLOOR_M = 1e-6
 
 
 @dataclass
@@ -45,6 +48,13 @@ class Robot:
     upper_rad: np.ndarray
     pin_index: np.ndarray  # (n,) pinocchio q index of each joint in `joint_names` order
     frames: dict[str, int]
+    package_dirs: tuple[str, ...] = ()
+    # link-name pairs whose contact is allowed (an imported hand's SRDF), sorted within a pair
+    allowed_pairs: frozenset[tuple[str, str]] = frozenset()
+    fused: tuple[str, ...] = ()  # cylinder+sphere triples read back as capsules
+    proxied: tuple[str, ...] = ()  # mesh objects replaced by convex/capsule proxies
+    geometry_digest: str = ""  # what the collision shapes came from, beyond the URDF bytes
+    hand_dir: Path | None = None  # an imported hand's folder (`dexemg hand import`)
 
     @property
     def n_joints(self) -> int:
@@ -73,6 +83,10 @@ class Robot:
         """Zero pose clipped into the limits (controller order)."""
         return np.clip(np.zeros(self.n_joints), self.lower_rad, self.upper_rad)
 
+    def geom_link(self, index: int) -> str:
+        """Link name of collision object `index` (what allowed pairs are written in)."""
+        return self.model.frames[self.collision_model.geometryObjects[index].parentFrame].name
+
     def frame_positions(self, q_rad: np.ndarray, names: Sequence[str]) -> np.ndarray:
         """Positions (len(names), 3) in the hand base frame at configuration `q_rad`."""
         data = self.model.createData()
@@ -94,15 +108,20 @@ def _frame_table(model: pin.Model) -> dict[str, int]:
     return {name: i for name, (_, i) in best.items()}
 
 
-def _fuse_capsules(geom: pin.GeometryModel) -> pin.GeometryModel:
-    """Replace each cylinder+two-end-spheres triple on one frame by a single exact capsule."""
+def _fuse_capsules(geom: pin.GeometryModel) -> tuple[pin.GeometryModel, list[str]]:
+    """Replace each cylinder+two-end-spheres triple on one frame by a single exact capsule.
+
+    Returns the new model and the names of the cylinders that were fused.
+    """
     objects = list(geom.geometryObjects)
     used: set[int] = set()
     fused = pin.GeometryModel()
+    names = []
     for i, obj in enumerate(objects):
         if i in used or not isinstance(obj.geometry, coal.Cylinder):
             continue
         r, h = obj.geometry.radius, obj.geometry.halfLength
+        tol = max(_FUSE_FLOOR_M, _FUSE_RELATIVE * (r + h))
         ends = [obj.placement.act(np.array([0.0, 0.0, s * h])) for s in (-1.0, 1.0)]
         caps = []
         for k, other in enumerate(objects):
@@ -110,12 +129,12 @@ def _fuse_capsules(geom: pin.GeometryModel) -> pin.GeometryModel:
                 continue
             if other.parentFrame != obj.parentFrame or not isinstance(other.geometry, coal.Sphere):
                 continue
-            if abs(other.geometry.radius - r) > _FUSE_TOLERANCE_M:
+            if abs(other.geometry.radius - r) > tol:
                 continue
             c = other.placement.translation
             taken = [x[1] for x in caps]
             for e in range(2):
-                if np.linalg.norm(c - ends[e]) < _FUSE_TOLERANCE_M and e not in taken:
+                if np.linalg.norm(c - ends[e]) < tol and e not in taken:
                     caps.append((k, e))
         if len(caps) == 2:
             used.update([i, caps[0][0], caps[1][0]])
@@ -123,10 +142,36 @@ def _fuse_capsules(geom: pin.GeometryModel) -> pin.GeometryModel:
                 obj.name, obj.parentJoint, obj.parentFrame, obj.placement, coal.Capsule(r, 2 * h)
             )
             fused.addGeometryObject(capsule)
+            names.append(obj.name)
     for i, obj in enumerate(objects):
         if i not in used:
             fused.addGeometryObject(obj)
-    return fused
+    return fused, names
+
+
+def package_search_dirs(urdf: Path, package_dirs: Sequence[str | os.PathLike[str]] = ()
+                        ) -> list[str]:
+    """Where `package://PKG/…` resolves: the given folders, then every folder above the URDF.
+
+    A ROS package path is the folder *above* the package (`…/src` for `…/src/PKG/urdf/x.urdf`);
+    searching the URDF's ancestors finds it without configuration.
+    """
+    dirs = [str(Path(d)) for d in package_dirs]
+    for parent in Path(urdf).resolve().parents:
+        if str(parent) not in dirs:
+            dirs.append(str(parent))
+    return dirs
+
+
+def _load_error(path: Path, exc: Exception, dirs: list[str]) -> DexemgError:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if "could not be found" in first or "package://" in first:
+        return DexemgError(
+            f"cannot load URDF {path}: {first} Searched (package_dirs, then the URDF's parent "
+            f"folders): {', '.join(dirs)}. For package://PKG/… pass the folder that contains "
+            "PKG (--package-dir / [robot].package_dirs)"
+        )
+    return DexemgError(f"cannot load URDF {path}: {first}")
 
 
 def _builtin(name: str, side: str) -> tuple[Path, tuple[str, ...] | None]:
@@ -137,18 +182,43 @@ def _builtin(name: str, side: str) -> tuple[Path, tuple[str, ...] | None]:
     raise DexemgError(f"unknown robot {name!r}; built-in hands: {', '.join(BUILTIN_HANDS)}")
 
 
+def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = ()
+              ) -> tuple[pin.Model, pin.GeometryModel]:
+    """pinocchio model and raw collision geometry (meshes as BVH, nothing fused)."""
+    dirs = package_search_dirs(path, package_dirs)
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+        geom = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION,
+                                     package_dirs=dirs)
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise _load_error(path, exc, dirs) from None
+    return model, geom
+
+
+def load_mesh_geometry(robot: Robot) -> pin.GeometryModel:
+    """The URDF's own collision geometry (meshes as BVH, unfused) — for judging, not the loop."""
+    return read_urdf(robot.urdf_path, robot.package_dirs)[1]
+
+
 def load_robot(
     name_or_urdf: str | os.PathLike[str],
     side: str = "right",
     package_dirs: Sequence[str | os.PathLike[str]] = (),
     joint_names: Sequence[str] | None = None,
 ) -> Robot:
-    """A built-in hand by name (`wave22`) or any URDF file with revolute/prismatic joints.
+    """A built-in hand by name (`wave22`), an imported hand's folder, or any URDF file with
+    revolute/prismatic joints.
 
     `joint_names` fixes the joint order for a URDF (default: every movable joint, URDF tree
-    order); built-in hands always use their controller order.
+    order); built-in hands always use their controller order. Mesh collision geometry never
+    reaches the collision checks as meshes: an imported hand brings its fitted proxies and
+    allowed pairs; a bare mesh URDF gets convex proxies fitted on load.
     """
     text = str(name_or_urdf)
+    if Path(text).is_dir():
+        from dexemg_cli.hands.imported import load_imported
+
+        return load_imported(Path(text), side, joint_names)
     if text in BUILTIN_HANDS:
         path, order = _builtin(text, side)
         label = text
@@ -158,17 +228,28 @@ def load_robot(
         label = path.stem
         if not path.is_file():
             raise DexemgError(
-                f"robot {text!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}) "
-                "nor an existing URDF file"
+                f"robot {text!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}), "
+                f"an imported hand folder (with {HAND_FILE}) nor an existing URDF file"
             )
-    dirs = [str(d) for d in package_dirs] + [str(path.parent)]
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-        geom = pin.buildGeomFromUrdf(
-            model, str(path), pin.GeometryType.COLLISION, package_dirs=dirs
-        )
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise DexemgError(f"cannot load URDF {path}: {str(exc).strip().splitlines()[0]}") from None
+    return load_urdf_robot(path, label, side, package_dirs, order)
+
+
+def load_urdf_robot(
+    path: Path,
+    label: str,
+    side: str = "right",
+    package_dirs: Sequence[str | os.PathLike[str]] = (),
+    order: Sequence[str] | None = None,
+    proxies: dict | None = None,
+    allowed_pairs: frozenset[tuple[str, str]] = frozenset(),
+    geometry_digest: str = "",
+    hand_dir: Path | None = None,
+) -> Robot:
+    """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects."""
+    from dexemg_cli.hands import proxies as px
+
+    model, geom = read_urdf(path, package_dirs)
+    order = tuple(order) if order else None
     movable = []
     for j in range(1, model.njoints):
         jm = model.joints[j]
@@ -195,7 +276,18 @@ def load_robot(
     upper = model.upperPositionLimit[pin_index].astype(float)
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper)):
         raise DexemgError(f"URDF {path}: every joint needs finite <limit lower/upper>")
-    geom = _fuse_capsules(geom)
+    geom, fused = _fuse_capsules(geom)
+    if fused:
+        log.info("URDF %s: fused %d cylinder+sphere triples into capsules: %s", path.name,
+                 len(fused), ", ".join(fused))
+    meshes = [o.name for o in geom.geometryObjects if px.is_mesh(o.geometry)]
+    if meshes:
+        if proxies is None:
+            log.info("URDF %s: fitting convex proxies to %d collision meshes (save them with "
+                     "`dexemg hand import`)", path.name, len(meshes))
+            proxies = px.fit_proxies(geom, "convex")
+            geometry_digest = geometry_digest or f"fitted-convex-{px.DEFAULT_MAX_VERTICES}"
+        geom = px.apply_proxies(geom, proxies)
     for obj in geom.geometryObjects:
         obj.geometry.computeLocalAABB()
     return Robot(
@@ -209,4 +301,10 @@ def load_robot(
         upper_rad=upper,
         pin_index=pin_index,
         frames=_frame_table(model),
+        package_dirs=tuple(str(d) for d in package_dirs),
+        allowed_pairs=allowed_pairs,
+        fused=tuple(fused),
+        proxied=tuple(meshes),
+        geometry_digest=geometry_digest,
+        hand_dir=hand_dir,
     )

@@ -23,13 +23,18 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.proxies import fit_capsule, is_mesh
 from dexemg_cli.hands.robot import Robot
 
 log = logging.getLogger(__name__)
 
-_PRUNE_VERSION = 1
+_PRUNE_VERSION = 2
 _CANDIDATE_STEPS = 8
 _CANDIDATE_BUFFER_M = 0.005
+# With convex proxies the exact check asks coal only for pairs whose bounding capsules come
+# this close; beyond it the returned minimum is the (smaller) bound itself.
+EXACT_WITHIN_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -57,6 +62,9 @@ def _bounding_capsules(geom: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray,
         elif isinstance(g, coal.Sphere):
             local = np.zeros((2, 3))
             r = g.radius
+        elif isinstance(g, coal.ConvexBase):  # a bounding capsule of its vertices (tight)
+            a, b, r = fit_capsule(np.asarray(g.points(), float))
+            local = np.stack([a, b])
         elif isinstance(g, coal.Box):
             half = np.asarray(g.halfSide, float)
             k = int(np.argmax(half))
@@ -129,6 +137,15 @@ class CollisionModel:
                  seed: int = 0, use_cache: bool = True) -> None:
         self.robot = robot
         geom = robot.collision_model
+        meshes = [o.name for o in geom.geometryObjects if is_mesh(o.geometry)]
+        if meshes:
+            # coal's mesh-mesh distance is unsigned (0 inside contact, > 0 when one mesh lies
+            # inside the other): a check on it could pass interpenetrating poses.
+            raise DexemgError(
+                f"robot {robot.name!r}: collision meshes ({', '.join(meshes[:3])}…) have no "
+                "signed distance; load the hand with convex/capsule proxies "
+                "(`dexemg hand import`)"
+            )
         self.n_geoms = len(geom.geometryObjects)
         self.ends_local, self.radius, self.joint = _bounding_capsules(geom)
         self.shapes = [obj.geometry for obj in geom.geometryObjects]
@@ -151,11 +168,16 @@ class CollisionModel:
                     np.zeros((robot.model.njoints, 3)))
         self.pairs = self._pairs(samples, keep_within_m, seed, use_cache)
         active = {tuple(p) for p in self.pairs.active.tolist()}
-        self.set_pairs(self.pairs.checked,
-                       np.array([tuple(p) in active for p in self.pairs.checked.tolist()], bool))
+        self._active_checked = np.array(
+            [tuple(p) in active for p in self.pairs.checked.tolist()], bool)
+        self.set_pairs(self.pairs.checked, self._active_checked)
         self.version = -1  # Kinematics.version of the placements in use
         # The exact check runs in pinocchio's C++ loop over every checked pair (coal distance
         # per pair, ~10 µs for the whole hand); only its minimum crosses into Python.
+        # Convex proxies cost ~1 µs per separated pair in GJK and tens in EPA: check only the
+        # pairs the vectorised bound cannot clear (primitives keep the full C++ pass).
+        self.narrow = any(isinstance(o.geometry, coal.ConvexBase) for o in geom.geometryObjects)
+        self._near: dict[int, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._geom = geom.copy()
         self._geom.removeAllCollisionPairs()
         for a, b in self.pairs.checked:
@@ -173,11 +195,16 @@ class CollisionModel:
     # ---- pair pruning ----------------------------------------------------------------------
     def _candidate_pairs(self) -> tuple[np.ndarray, int]:
         has_geom = set(int(j) for j in self.joint)
+        allowed = self.robot.allowed_pairs
+        links = [self.robot.geom_link(i) for i in range(self.n_geoms)] if allowed else []
         pairs, adjacent = [], 0
         for i in range(self.n_geoms):
             for k in range(i + 1, self.n_geoms):
                 if _adjacent(self.robot.model, has_geom, int(self.joint[i]), int(self.joint[k])):
                     adjacent += 1
+                    continue
+                if allowed and tuple(sorted((links[i], links[k]))) in allowed:
+                    adjacent += 1  # allowed by the hand's SRDF
                     continue
                 pairs.append((i, k))
         return np.array(pairs, dtype=np.int64).reshape(-1, 2), adjacent
@@ -185,7 +212,9 @@ class CollisionModel:
     def _cache_key(self, samples: int, keep_within_m: float, seed: int) -> str:
         h = hashlib.sha256()
         h.update(self.robot.urdf_path.read_bytes())
-        h.update(json.dumps([_PRUNE_VERSION, samples, keep_within_m, seed, self.names]).encode())
+        h.update(json.dumps([_PRUNE_VERSION, samples, keep_within_m, seed, self.names,
+                             sorted(self.robot.allowed_pairs),
+                             self.robot.geometry_digest]).encode())
         return h.hexdigest()[:24]
 
     def _pairs(self, samples: int, keep_within_m: float, seed: int, use_cache: bool) -> PairSets:
@@ -364,7 +393,8 @@ class CollisionModel:
         the current contact candidates when they are still valid."""
         d_min, _ = self.exact_min_distance(kin)
         cand = self._cand
-        fresh = (cand is None or self._cand_age >= _CANDIDATE_STEPS
+        # with convex proxies the exact pass only looked at a few pairs: always the bound
+        fresh = (self.narrow or cand is None or self._cand_age >= _CANDIDATE_STEPS
                  or self._exact_k not in self._cand_set)
         if fresh:
             self.sync(kin)
@@ -376,8 +406,8 @@ class CollisionModel:
             self._cand_age = 0
             return out
         self._cand_age += 1
-        results = self._gdata.distanceResults
         keep, dist, wa, wb, normal = [], [], [], [], []
+        results = self._gdata.distanceResults
         for p in cand:
             r = results[int(p)]
             d = r.min_distance
@@ -401,6 +431,8 @@ class CollisionModel:
             return self._exact
         if len(self.pairs.checked) == 0:
             self._exact = (np.inf, None)
+        elif self.narrow:
+            self._exact = self._narrow_min_distance(kin)
         else:
             pin.updateGeometryPlacements(kin.model, kin.data, self._geom, self._gdata)
             k = pin.computeDistances(self._geom, self._gdata)
@@ -410,3 +442,32 @@ class CollisionModel:
             self._exact_k = int(k)
         self._exact_version = kin.version
         return self._exact
+
+    def _narrow_min_distance(self, kin) -> tuple[float, tuple[str, str] | None]:
+        """Exact signed minimum by branch and bound: pairs in increasing order of their lower
+        bound, coal (or the closed form for capsule pairs) until the next bound cannot beat
+        the best distance found. Leaves the exact results it computed in `self._near`."""
+        self.sync(kin)  # queries run over every checked pair once pruning is done
+        lb = self.lower_bounds()
+        self._near = {}
+        best, k_best = np.inf, -1
+        for p in np.argsort(lb):
+            p = int(p)
+            if lb[p] >= best:
+                break
+            d = self._exact_distance(p)
+            if d < best:
+                best, k_best = d, p
+        self._exact_k = k_best
+        a, b = self.pairs.checked[k_best]
+        return float(best), (self.names[a], self.names[b])
+
+    def _exact_distance(self, p: int) -> float:
+        """Signed distance of current pair p (closed form for capsule pairs), cached in _near."""
+        if self._exact_pair[p] and self._axis_d[p] > 1e-9:
+            return float(self._lb[p])
+        r = self._near.get(p)
+        if r is None:
+            d, pa, pb, n = self.distance(p)
+            r = self._near[p] = (d, np.array(pa), np.array(pb), np.array(n))
+        return r[0]

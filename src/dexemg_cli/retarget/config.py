@@ -166,16 +166,18 @@ def parse_config(data: dict[str, Any], source: str = "<dict>", base_dir: Path | 
     robot_t = data.get("robot", {})
     if not isinstance(robot_t, dict):
         raise DexemgError(f"{source}: [robot] must be a table")
-    allowed = {"name", "urdf", "package_dirs", "joint_order", "wrist_in_base_rpy",
+    allowed = {"name", "urdf", "hand", "package_dirs", "joint_order", "wrist_in_base_rpy",
                "wrist_in_base_xyz_m"}
     for key in robot_t:
         if key not in allowed:
             raise DexemgError(f"{source}: [robot] unknown key {key!r}; valid: {sorted(allowed)}")
-    if "name" in robot_t and "urdf" in robot_t:
-        raise DexemgError(f"{source}: [robot] give either name or urdf, not both")
+    if sum(k in robot_t for k in ("name", "urdf", "hand")) > 1:
+        raise DexemgError(f"{source}: [robot] give either name or urdf (or hand), not several")
     robot = robot_t.get("name", "wave22")
-    if "urdf" in robot_t:
-        urdf = Path(str(robot_t["urdf"]))
+    for key in ("urdf", "hand"):  # hand: an imported hand's folder (`dexemg hand import`)
+        if key not in robot_t:
+            continue
+        urdf = Path(str(robot_t[key]))
         if not urdf.is_absolute() and base_dir is not None:
             urdf = base_dir / urdf
         robot = str(urdf)

@@ -87,13 +87,18 @@ def default_output(input_path: Path) -> Path:
 
 
 def _pick_config(config: str | None, robot: str | None, skeleton: str) -> RetargetConfig:
-    if robot is not None and robot not in BUILTIN_HANDS and not Path(robot).is_file():
+    if robot is not None and robot not in BUILTIN_HANDS and not Path(robot).exists():
         raise DexemgError(
-            f"--robot {robot!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}) "
-            "nor an existing URDF file"
+            f"--robot {robot!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}), "
+            "an imported hand folder nor an existing URDF file"
         )
     if config is not None:
         cfg = load_config(config)
+    elif robot is not None and Path(robot).is_dir():  # an imported hand brings its configs
+        own = Path(robot) / f"retarget-{skeleton}.toml"
+        if not own.is_file():
+            raise DexemgError(f"hand folder {robot} has no {own.name}; pass --config")
+        cfg = load_config(own)
     else:
         cfg = load_config(default_config_name(robot or "wave22", skeleton))
     if robot is not None and config is not None:

@@ -1,0 +1,209 @@
+"""Read a hand's anatomy off its kinematics: which chain is which finger, and the wrist frame.
+
+Why: a vendor URDF names links its own way (`ffdistal`, `link_3.0_tip`, `f1_l3`) and puts its
+base frame anywhere. Retargeting needs the fingertips and distal joints per finger and the
+rotation from the glove's wrist frame (x radial on a right hand, y dorsal, z distal) into the
+robot's base frame. Names are tried first (common vendor tokens); the geometry decides when the
+names say nothing: the thumb is the chain pointing furthest from the others, the remaining
+fingers are ordered from the thumb's side, and flexion (the larger side of a joint's range)
+points palmar.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.robot import Robot
+from dexemg_cli.hands.urdf import matrix_to_rpy
+
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+_TOKENS = {
+    "thumb": ("thumb", "th", "pollex"),
+    "index": ("index", "ff", "first", "forefinger", "pointer"),
+    "middle": ("middle", "mf", "mid"),
+    "ring": ("ring", "rf"),
+    "pinky": ("pinky", "little", "lf", "small", "pinkie"),
+}
+
+
+@dataclass(frozen=True)
+class Finger:
+    """One finger chain: `links` root-side first (child links of its movable joints, deduped
+    by position), the `tip` frame, and the `distal` link (origin at the last joint)."""
+
+    name: str
+    links: tuple[str, ...]
+    tip: str
+    distal: str
+    by_name: bool
+
+
+@dataclass(frozen=True)
+class Anatomy:
+    """Fingers found, the root link, and the detected wrist orientation."""
+
+    root: str
+    fingers: tuple[Finger, ...]
+    wrist_in_base_rpy: tuple[float, float, float]
+    side: str  # chirality read from the kinematics: "right" or "left"
+
+    def finger(self, name: str) -> Finger | None:
+        return next((f for f in self.fingers if f.name == name), None)
+
+
+def _link_tree(urdf: Path) -> tuple[str, dict[str, str], dict[str, list[str]], dict[str, str]]:
+    """(root, child → parent link, parent → children, child link → joint type)."""
+    try:
+        root_el = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise DexemgError(f"cannot read URDF {urdf}: {exc}") from None
+    parent: dict[str, str] = {}
+    children: dict[str, list[str]] = {}
+    jtype: dict[str, str] = {}
+    for j in root_el.iter("joint"):
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None:
+            continue
+        parent[c.get("link", "")] = p.get("link", "")
+        children.setdefault(p.get("link", ""), []).append(c.get("link", ""))
+        jtype[c.get("link", "")] = j.get("type", "")
+    links = [el.get("name", "") for el in root_el.iter("link")]
+    roots = [n for n in links if n not in parent]
+    if len(roots) != 1:
+        raise DexemgError(f"URDF {urdf} must have one root link, found {roots}")
+    return roots[0], parent, children, jtype
+
+
+def _tokens(name: str) -> set[str]:
+    return {t for t in re.split(r"[^a-z]+", name.lower()) if t}
+
+
+def _name_of(chain: list[str]) -> str | None:
+    hits = {f for f, toks in _TOKENS.items() for link in chain if _tokens(link) & set(toks)}
+    return hits.pop() if len(hits) == 1 else None
+
+
+def detect(robot: Robot) -> Anatomy:
+    """Fingers and wrist orientation of a hand (see the module docstring for the rules)."""
+    root, parent, children, jtype = _link_tree(robot.urdf_path)
+    q0 = robot.neutral()
+    leaves = [n for n in parent if n not in children and n in robot.frames]
+    # a chain per branch below the palm: the deepest link every leaf descends from
+    paths = {}
+    for leaf in leaves:
+        path = [leaf]
+        while path[-1] in parent:
+            path.append(parent[path[-1]])
+        paths[leaf] = path[::-1]  # root first
+    if not paths:
+        raise DexemgError(f"URDF {robot.urdf_path} has no leaf links to use as fingertips")
+    common = 0
+    while all(len(p) > common + 1 for p in paths.values()) and len(
+            {p[common] for p in paths.values()}) == 1:
+        common += 1
+    palm = next(iter(paths.values()))[common - 1]
+    chains: dict[str, list[str]] = {}
+    for leaf, path in paths.items():
+        chains.setdefault(path[common], []).append(leaf)
+    fingers_raw = []
+    for branch, tips in chains.items():
+        positions = robot.frame_positions(q0, tips)
+        base = robot.frame_positions(q0, [branch])[0]
+        named_tip = [t for t in tips if "tip" in _tokens(t)]
+        tip = named_tip[0] if named_tip else tips[int(np.argmax(
+            np.linalg.norm(positions - base, axis=1)))]
+        chain = paths[tip][common:]
+        moving = [lk for lk in chain if jtype.get(lk) in ("revolute", "prismatic")]
+        if not moving:
+            continue
+        pts = robot.frame_positions(q0, moving)
+        links = [moving[0]]
+        for k in range(1, len(moving)):
+            if np.linalg.norm(pts[k] - pts[k - 1]) > 1e-4:
+                links.append(moving[k])
+            else:
+                links[-1] = moving[k]  # two joints at one point: keep the outer link
+        fingers_raw.append((chain, tuple(links), tip))
+    if len(fingers_raw) < 2:
+        raise DexemgError(f"URDF {robot.urdf_path}: found {len(fingers_raw)} finger chain(s); "
+                          "a hand needs at least two")
+    names = [_name_of(c) for c, _, _ in fingers_raw]
+    if len(set(n for n in names if n)) != len([n for n in names if n]):
+        names = [None] * len(names)  # ambiguous names: let the geometry decide
+    base_pts = np.array([robot.frame_positions(q0, [lk[0]])[0] for _, lk, _ in fingers_raw])
+    tip_pts = np.array([robot.frame_positions(q0, [t])[0] for _, _, t in fingers_raw])
+    dirs = tip_pts - base_pts
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    if "thumb" not in names:
+        # the thumb points furthest from the mean direction of the others
+        score = [float(dirs[i] @ np.delete(dirs, i, axis=0).mean(axis=0))
+                 for i in range(len(dirs))]
+        names[int(np.argmin(score))] = "thumb"
+    thumb = names.index("thumb")
+    others = [i for i in range(len(names)) if i != thumb]
+    distal = dirs[others].mean(axis=0)
+    distal /= np.linalg.norm(distal)
+    # lateral order from the thumb's side: index first
+    lateral = base_pts[thumb] - base_pts[others].mean(axis=0)
+    lateral -= distal * (lateral @ distal)
+    order = sorted(others, key=lambda i: -float(base_pts[i] @ lateral))
+    if any(names[i] is None for i in others):
+        for k, i in enumerate(order):
+            names[i] = ("index", "middle", "ring", "pinky")[min(k, 3)]
+    by_name = [_name_of(c) is not None for c, _, _ in fingers_raw]
+    fingers = tuple(
+        Finger(names[i], lk, tip, lk[-1], by_name[i])
+        for i, (_, lk, tip) in sorted(enumerate(fingers_raw),
+                                      key=lambda x: FINGERS.index(names[x[0]]))
+    )
+    middle = next((i for i in others if names[i] == "middle"), others[0])
+    rpy, side = _wrist(robot, fingers, dirs[middle])
+    return Anatomy(palm if palm else root, fingers, rpy, side)
+
+
+def _wrist(robot: Robot, fingers: tuple[Finger, ...], distal: np.ndarray
+           ) -> tuple[tuple[float, float, float], str]:
+    """Glove wrist axes in the base frame: z distal, y dorsal (against flexion), x = y × z.
+    Chirality: x points radial (toward the thumb side) on a right hand, ulnar on a left one.
+    `distal`: the middle finger's direction at the neutral pose."""
+    q0 = robot.neutral()
+    long_fingers = [f for f in fingers if f.name != "thumb"]
+    f = next((x for x in long_fingers if x.name == "middle"), long_fingers[0])
+    q = q0.copy()
+    chain_joints = set()
+    model = robot.model
+    for link in f.links:
+        j = model.frames[robot.frame_id(link)].parentJoint
+        chain_joints.add(model.names[j])
+    for k, name in enumerate(robot.joint_names):
+        if name in chain_joints:
+            lo, hi = robot.lower_rad[k], robot.upper_rad[k]
+            q[k] = hi * 0.5 if abs(hi) >= abs(lo) else lo * 0.5  # flex: the larger side
+    before = robot.frame_positions(q0, [f.tip])[0]
+    after = robot.frame_positions(q, [f.tip])[0]
+    palmar = after - before
+    palmar -= distal * (palmar @ distal)
+    if np.linalg.norm(palmar) < 1e-6:
+        raise DexemgError("cannot tell the palm side: the middle finger does not flex")
+    y = -palmar / np.linalg.norm(palmar)
+    z = distal
+    x = np.cross(y, z)
+    thumb = next((x_ for x_ in fingers if x_.name == "thumb"), None)
+    radial = np.zeros(3)
+    if thumb is not None:
+        tb = robot.frame_positions(q0, [thumb.links[0]])[0]
+        mb = robot.frame_positions(q0, [f.links[0]])[0]
+        radial = tb - mb
+    side = "right" if float(x @ radial) >= 0 else "left"
+    u, _, vt = np.linalg.svd(np.column_stack([x, y, z]))
+    rpy = np.array(matrix_to_rpy(u @ vt))
+    # snap to quarter turns within 1 mrad: vendor bases are usually axis-aligned
+    quarter = np.round(rpy / (np.pi / 2)) * (np.pi / 2)
+    rpy = np.where(np.abs(rpy - quarter) < 1e-3, quarter, rpy) + 0.0
+    return tuple(float(a) for a in rpy), side  # type: ignore[return-value]

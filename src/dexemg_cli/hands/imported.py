@@ -1,0 +1,290 @@
+"""Import a vendor URDF as a ready hand folder, and load such a folder back.
+
+`import_hand` writes HAND_DIR/ with:
+- `hand.toml`: the URDF (path relative to the folder), package dirs, side, joint order, the
+  proxy and SRDF files, the wrist orientation detected from the kinematics;
+- `proxies.json`: one convex polytope or capsule per collision mesh (editable);
+- `hand.srdf`: the allowed-collision matrix (pinocchio reads it);
+- `retarget-<skeleton>.toml`: a retarget config per shipped glove layout, keypoint pairs
+  proposed from the detected fingers (fingertip and distal joint per finger; edit freely).
+Everything is written to a temporary folder first and renamed into place.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import time
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands import proxies as px
+from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
+from dexemg_cli.hands.anatomy import Anatomy, detect
+from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
+from dexemg_cli.toml_config import check_keys, read_toml
+
+log = logging.getLogger(__name__)
+
+PROXIES_FILE = "proxies.json"
+SRDF_FILE = "hand.srdf"
+PROXY_CHOICES = ("auto", "convex", "capsule")
+# auto: a capsule wins when it is at most this much looser than the convex proxy (it is ~100x
+# cheaper to query and has closed-form witness points)
+AUTO_CAPSULE_SLACK_M = 0.0005
+_KEYS = ("urdf", "package_dirs", "side", "joint_order", "proxies", "srdf",
+         "detected_wrist_in_base_rpy")
+
+
+@dataclass(frozen=True)
+class ImportReport:
+    """What `dexemg hand import` prints."""
+
+    hand_dir: Path
+    urdf: Path
+    side: str
+    joints: int
+    anatomy: Anatomy
+    wrist_in_base_rpy: tuple[float, float, float]
+    wrist_overridden: bool
+    proxy_kinds: dict[str, int]
+    proxy_gap_max_mm: float
+    proxy_gap_median_mm: float
+    allowed: dict[str, int]  # reason → pairs
+    never_pairs: int
+    fused: tuple[str, ...]
+    configs: tuple[str, ...]
+    seconds: float
+    warnings: tuple[str, ...]
+
+
+def _choose(mesh_geom, kind: str, max_vertices: int) -> dict[str, px.Proxy]:
+    if kind != "auto":
+        return px.fit_proxies(mesh_geom, kind, max_vertices)
+    convex = px.fit_proxies(mesh_geom, "convex", max_vertices)
+    capsule = px.fit_proxies(mesh_geom, "capsule")
+    return {n: capsule[n] if capsule[n].gap_m <= convex[n].gap_m + AUTO_CAPSULE_SLACK_M
+            else convex[n] for n in convex}
+
+
+def _roles_from_shipped(skeleton_config: dict) -> tuple[list[tuple[str, str, str, float]],
+                                                          list[str]]:
+    """(finger, role, human keypoint(s), weight) per shipped pair, and the scale's human chain."""
+    out = []
+    for p in skeleton_config["pairs"]:
+        robot = str(p["robot"]).replace("{side}_", "")
+        finger, _, rest = robot.partition("_")
+        role = "tip" if rest == "fingertip" else "distal" if rest in ("DIP", "IP") else None
+        if role is None:
+            continue  # palm centre: vendor hands have no such frame
+        out.append((finger, role, p["human"], float(p.get("weight", 1.0))))
+    return out, list(skeleton_config["scale"]["human_chain"])
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def retarget_config_text(anatomy: Anatomy, skeleton: str, shipped: dict,
+                         wrist_rpy: tuple[float, float, float]) -> str:
+    """A retarget config for the imported hand, pairs proposed from the detected fingers."""
+    roles, human_chain = _roles_from_shipped(shipped)
+    lines = [
+        f"# Retarget config for an imported hand, glove layout {skeleton}.",
+        "# Pairs were proposed from the hand's kinematics (fingertip and distal joint per "
+        "finger); edit freely.",
+        "[robot]",
+        'hand = "."',
+        f"wrist_in_base_rpy = {_toml_value(list(wrist_rpy))}",
+        "",
+        "[human]",
+        f'skeleton = "{skeleton}"',
+        "",
+    ]
+    for finger, role, human, weight in roles:
+        f = anatomy.finger(finger)
+        if f is None:
+            continue
+        frame = f.tip if role == "tip" else f.distal
+        lines += ["[[pairs]]", f"human = {_toml_value(human)}", f'robot = "{frame}"',
+                  f"weight = {weight!r}"]
+    middle = anatomy.finger("middle") or next(f for f in anatomy.fingers if f.name != "thumb")
+    chain = [anatomy.root, *middle.links, middle.tip]
+    lines.append("")
+    if len(chain) == len(human_chain):
+        lines += ["[scale]", 'mode = "calibrate"', f"human_chain = {_toml_value(human_chain)}",
+                  f"robot_chain = {_toml_value(chain)}"]
+    else:
+        lines += [f"# the {middle.name} chain has {len(chain)} frames, the glove's "
+                  f"{len(human_chain)}:",
+                  "# no calibrated scale; set value to robot/human hand length", "[scale]",
+                  'mode = "fixed"', "value = 1.0"]
+    lines += ["", "[collision]", "enabled = true", "margin_m = 0.001", ""]
+    return "\n".join(lines)
+
+
+def _shipped_configs() -> dict[str, dict]:
+    """wave22's shipped configs by skeleton: their human keypoint names per role."""
+    out = {}
+    for res in resources.files("dexemg_cli.retarget.configs").iterdir():
+        if res.name.startswith("wave22-") and res.name.endswith(".toml"):
+            data = tomllib.loads(res.read_text())
+            out[data["human"]["skeleton"]] = data
+    return out
+
+
+def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
+                srdf: str | os.PathLike[str] | None = None,
+                package_dirs: tuple[str, ...] = (), side: str | None = None,
+                proxy: str = "auto", max_vertices: int = px.DEFAULT_MAX_VERTICES,
+                wrist_rpy: tuple[float, float, float] | None = None, samples: int = 2000,
+                force: bool = False) -> ImportReport:
+    """Turn a URDF into a hand folder (see the module docstring)."""
+    t0 = time.perf_counter()
+    urdf = Path(urdf).resolve()
+    out = Path(out_dir)
+    if not urdf.is_file():
+        raise DexemgError(f"URDF {urdf} does not exist")
+    if proxy not in PROXY_CHOICES:
+        raise DexemgError(f"--proxy must be one of {', '.join(PROXY_CHOICES)}, got {proxy!r}")
+    if max_vertices < 8:
+        raise DexemgError(f"--max-vertices must be ≥ 8, got {max_vertices}")
+    if out.exists() and not force:
+        raise DexemgError(f"{out} already exists; pass --force to replace it")
+    if not out.absolute().parent.is_dir():
+        raise DexemgError(f"output folder {out.absolute().parent} does not exist")
+    pkg = tuple(str(Path(d).resolve()) for d in package_dirs)
+    _, mesh_geom = read_urdf(urdf, pkg)
+    proxies = _choose(mesh_geom, proxy, max_vertices)
+    robot = load_urdf_robot(urdf, urdf.stem, side or "right", pkg, None, proxies)
+    if srdf is not None:
+        allowed = read_srdf(srdf)
+        acm = None
+    else:
+        acm = compute_acm(robot, samples)
+        allowed = acm.disabled()
+    anatomy = detect(robot)
+    warnings = []
+    named_side = next((s for s in ("right", "left") if s in urdf.stem.lower()), None)
+    hand_side = side or named_side or anatomy.side
+    if hand_side != anatomy.side:
+        warnings.append(f"the kinematics read as a {anatomy.side} hand but the side is "
+                        f"{hand_side}; check --side and the wrist orientation")
+    rpy = tuple(float(x) for x in wrist_rpy) if wrist_rpy is not None else anatomy.wrist_in_base_rpy
+    missing = [f for f in ("thumb", "index", "middle") if anatomy.finger(f) is None]
+    if missing:
+        warnings.append(f"no chain found for {', '.join(missing)}; edit the configs' pairs")
+    guessed = [f.name for f in anatomy.fingers if not f.by_name]
+    if guessed:
+        warnings.append("fingers told apart by geometry, not names: " + ", ".join(guessed))
+    tmp = out.absolute().parent / f".{out.name}.partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        px.save_proxies(proxies, tmp / PROXIES_FILE, max_vertices)
+        if acm is not None:
+            write_srdf(acm, urdf.stem, tmp / SRDF_FILE)
+        else:
+            shutil.copyfile(srdf, tmp / SRDF_FILE)  # type: ignore[arg-type]
+        rel = os.path.relpath(urdf, out.absolute())
+        hand = [
+            f"# An imported hand (`dexemg hand import {urdf.name}`); paths relative to this "
+            "folder.",
+            "[hand]",
+            f"urdf = {_toml_value(rel)}",
+            f"package_dirs = {_toml_value([os.path.relpath(d, out.absolute()) for d in pkg])}",
+            f'side = "{hand_side}"',
+            f"joint_order = {_toml_value(list(robot.joint_names))}",
+            f'proxies = "{PROXIES_FILE}"',
+            f'srdf = "{SRDF_FILE}"',
+            "# the glove's wrist frame in the base frame, read from the kinematics",
+            f"detected_wrist_in_base_rpy = {_toml_value(list(anatomy.wrist_in_base_rpy))}",
+            "",
+        ]
+        (tmp / HAND_FILE).write_text("\n".join(hand))
+        configs = []
+        for skeleton, shipped in sorted(_shipped_configs().items()):
+            name = f"retarget-{skeleton}.toml"
+            (tmp / name).write_text(retarget_config_text(anatomy, skeleton, shipped, rpy))
+            configs.append(name)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    kinds: dict[str, int] = {}
+    for p in proxies.values():
+        kinds[p.kind] = kinds.get(p.kind, 0) + 1
+    gaps = np.array([p.gap_m for p in proxies.values()]) * 1e3
+    counts = ({"Adjacent": len(acm.adjacent), "Default": len(acm.default),
+               "Always": len(acm.always)} if acm is not None else {"from SRDF": len(allowed)})
+    return ImportReport(
+        hand_dir=out, urdf=urdf, side=hand_side, joints=robot.n_joints, anatomy=anatomy,
+        wrist_in_base_rpy=rpy, wrist_overridden=wrist_rpy is not None, proxy_kinds=kinds,
+        proxy_gap_max_mm=float(gaps.max()) if gaps.size else 0.0,
+        proxy_gap_median_mm=float(np.median(gaps)) if gaps.size else 0.0,
+        allowed=counts, never_pairs=len(acm.never) if acm is not None else 0,
+        fused=robot.fused, configs=tuple(configs), seconds=time.perf_counter() - t0,
+        warnings=tuple(warnings),
+    )
+
+
+def read_hand_file(hand_dir: Path) -> dict:
+    """The [hand] table of HAND_DIR/hand.toml, checked."""
+    path = hand_dir / HAND_FILE
+    if not path.is_file():
+        raise DexemgError(f"{hand_dir} is not an imported hand: no {HAND_FILE} "
+                          "(create one with `dexemg hand import URDF -o DIR`)")
+    table = read_toml(path, "hand file").get("hand")
+    if not isinstance(table, dict) or "urdf" not in table:
+        raise DexemgError(f"{path}: needs a [hand] table with urdf = \"…\"")
+    check_keys(table, _KEYS, f"{path}: [hand]")
+    return table
+
+
+def load_imported(hand_dir: Path, side: str | None = None,
+                  joint_names=None) -> Robot:
+    """A hand folder written by `import_hand` as a Robot with its proxies and allowed pairs."""
+    table = read_hand_file(hand_dir)
+    urdf = (hand_dir / str(table["urdf"])).resolve()
+    if not urdf.is_file():
+        raise DexemgError(f"{hand_dir / HAND_FILE}: URDF {urdf} does not exist")
+    pkg = tuple(str((hand_dir / d).resolve()) for d in table.get("package_dirs", []))
+    proxies_path = hand_dir / str(table.get("proxies", PROXIES_FILE))
+    srdf_path = hand_dir / str(table.get("srdf", SRDF_FILE))
+    proxies = px.load_proxies(proxies_path) if proxies_path.is_file() else None
+    allowed = read_srdf(srdf_path) if srdf_path.is_file() else frozenset()
+    h = hashlib.sha256()
+    for p in (proxies_path, srdf_path):
+        if p.is_file():
+            h.update(p.read_bytes())
+    order = tuple(joint_names) if joint_names else tuple(table.get("joint_order", ())) or None
+    hand_side = str(table.get("side", side or "right"))
+    return load_urdf_robot(urdf, hand_dir.resolve().name, hand_side, pkg, order, proxies,
+                           allowed, h.hexdigest()[:16], hand_dir.resolve())
+
+
+def detected_wrist_rpy(robot: Robot) -> tuple[float, float, float] | None:
+    """The wrist orientation read from the kinematics (an imported hand's stored value)."""
+    if robot.hand_dir is not None:
+        v = read_hand_file(robot.hand_dir).get("detected_wrist_in_base_rpy")
+        if isinstance(v, list) and len(v) == 3:
+            return tuple(float(x) for x in v)  # type: ignore[return-value]
+    try:
+        return detect(robot).wrist_in_base_rpy
+    except DexemgError:
+        return None
