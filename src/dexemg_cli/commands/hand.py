@@ -1,4 +1,5 @@
-"""`dexemg hand show|export`: the built-in robot hands (joint table, URDF/MJCF export)."""
+"""`dexemg hand show|export|import`: built-in hands (joint table, URDF/MJCF export) and
+vendor URDFs turned into ready hand folders."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from dexemg_cli.console import console
@@ -14,7 +16,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import wave22
 from dexemg_cli.io_utils import atomic_output
 
-hand_app = typer.Typer(help="Built-in robot hands: joint tables and model files.",
+hand_app = typer.Typer(help="Robot hands: joint tables, model files, importing a vendor URDF.",
                        no_args_is_help=True)
 
 _HANDS = {"wave22": wave22}
@@ -69,6 +71,64 @@ def export_cmd(
         with atomic_output(dst, force) as tmp:
             shutil.copyfile(src, tmp)
         console.print(f"wrote {dst}")
+
+
+@hand_app.command("import")
+def import_cmd(
+    urdf: Path = typer.Argument(..., help="The vendor's URDF (mesh or primitive collisions)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Hand folder to write."),
+    srdf: Path | None = typer.Option(
+        None, "--srdf", help="Use this SRDF's disabled pairs instead of sampling them."),
+    package_dir: list[Path] = typer.Option(
+        [], "--package-dir", help="Folder that contains PKG for package://PKG/… (repeatable; "
+        "the URDF's parent folders are searched anyway)."),
+    side: str | None = typer.Option(None, "--side", help="right or left (default: the URDF "
+                                    "name, else the kinematics)."),
+    proxy: str = typer.Option("auto", "--proxy", help="Collision proxies per mesh: auto "
+                              "(capsule where it fits as well, else convex), convex, capsule."),
+    max_vertices: int = typer.Option(32, "--max-vertices", help="Vertex bound of a convex "
+                                     "proxy."),
+    wrist_rpy: tuple[float, float, float] | None = typer.Option(
+        None, "--wrist-rpy", help="Override the detected wrist orientation (roll pitch yaw, "
+        "rad): the glove's wrist frame in the robot base frame."),
+    samples: int = typer.Option(2000, "--samples", help="Random poses for the "
+                                "allowed-collision matrix."),
+    force: bool = typer.Option(False, "--force", "-f", help="Replace OUTPUT if it exists."),
+) -> None:
+    """Turn a URDF into a hand folder: retarget configs, collision proxies, SRDF."""
+    from dexemg_cli.hands.imported import import_hand
+
+    if side is not None and side not in ("right", "left"):
+        raise DexemgError(f"--side must be right or left, got {side!r}")
+    with console.status("importing (fitting proxies, sampling collisions)"):
+        r = import_hand(urdf, output, srdf=srdf, package_dirs=tuple(str(d) for d in package_dir),
+                        side=side, proxy=proxy, max_vertices=max_vertices,
+                        wrist_rpy=wrist_rpy, samples=samples, force=force)
+    table = Table(box=box.SIMPLE, pad_edge=False, show_header=False,
+                  title=f"imported {r.urdf.name} → {r.hand_dir}")
+    table.add_column(style="bold")
+    table.add_column()
+    rows = [
+        ("joints / side", f"{r.joints} / {r.side}"),
+        ("fingers", ", ".join(f"{f.name}: {f.tip}" + ("" if f.by_name else " (by geometry)")
+                              for f in r.anatomy.fingers)),
+        ("wrist_in_base_rpy", " ".join(f"{x:.4f}" for x in r.wrist_in_base_rpy)
+         + (" (given)" if r.wrist_overridden else " (detected)")),
+        ("proxies", ", ".join(f"{n} {k}" for k, n in sorted(r.proxy_kinds.items())) or "none"),
+        ("proxy gap to mesh", f"max {r.proxy_gap_max_mm:.2f} mm, median "
+                              f"{r.proxy_gap_median_mm:.2f} mm"),
+        ("allowed pairs", ", ".join(f"{n} {k}" for k, n in r.allowed.items())
+         + f"; {r.never_pairs} never in contact (still checked)"),
+        ("fused capsules", ", ".join(r.fused) or "none"),
+        ("configs", ", ".join(r.configs)),
+        ("time", f"{r.seconds:.1f} s"),
+    ]
+    for k, v in rows:
+        table.add_row(k, v)
+    console.print(table)
+    for w in r.warnings:
+        console.print(f"[yellow]warning:[/] {escape(w)}")
+    console.print(f"retarget with: dexemg retarget SESSION.mcap --robot {r.hand_dir}")
 
 
 def register(app: typer.Typer) -> None:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
-from dexemg_cli.console import console, progress
+from dexemg_cli.console import console, err_console, progress
 from dexemg_cli.retarget.pipeline import retarget_session
 
 
@@ -31,8 +33,21 @@ def retarget_cmd(
     with progress() as bar:
         task = bar.add_task("retargeting", total=None)
 
+        logged = {"t": time.monotonic(), "frac": 0.0}
+        start = logged["t"]
+
         def tick(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
+            if console.is_terminal or console.quiet:
+                return
+            # no TTY, no bar: a progress line every 10 % or 30 s, for logs of long runs
+            now, frac = time.monotonic(), done / max(total, 1)
+            if frac - logged["frac"] >= 0.1 or now - logged["t"] >= 30 or done == total:
+                logged.update(t=now, frac=frac)
+                elapsed = now - start
+                left = elapsed / frac - elapsed if frac > 0 else float("nan")
+                err_console.print(f"retarget: {done}/{total} frames ({100 * frac:.0f} %), "
+                                  f"{elapsed:.0f} s elapsed, ~{left:.0f} s left")
 
         s = retarget_session(session, output, config=config, robot=robot, force=force,
                              progress=tick)
@@ -56,6 +71,8 @@ def retarget_cmd(
     for k, v in rows:
         table.add_row(k, v)
     console.print(table)
+    for w in s.warnings:
+        err_console.print(f"[yellow]warning:[/] {escape(w)}")
 
 
 def register(app: typer.Typer) -> None:

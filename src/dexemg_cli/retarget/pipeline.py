@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,6 +19,11 @@ from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session, SessionWriter
 
 TOPIC = "/robot/joint_targets"
+# A median keypoint residual this large after scale calibration means the targets sit in the
+# wrong place as a whole: nearly always the wrist orientation (a right fit is a few mm).
+IMPLAUSIBLE_RESIDUAL_M = 0.02
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,7 @@ class RetargetSummary:
     repaired: int
     missing: int
     collided: int  # frames whose raw solution touched (each then repaired or held)
+    warnings: tuple[str, ...] = ()
 
 
 def retarget_frames(retargeter: Retargeter, t_ns: np.ndarray, positions_m: np.ndarray,
@@ -169,6 +176,10 @@ def retarget_session(
     ok = np.isfinite(frames.residual_m)
     res_mm = frames.residual_m[ok] * 1e3
     ms = frames.solve_s * 1e3
+    warnings = []
+    if ok.any() and np.median(res_mm) > IMPLAUSIBLE_RESIDUAL_M * 1e3:
+        warnings.append(_residual_warning(float(np.median(res_mm)), cfg, retargeter))
+        log.warning(warnings[-1])
     return RetargetSummary(
         output=out,
         robot=retargeter.robot.name,
@@ -185,4 +196,21 @@ def retarget_session(
         repaired=int(frames.repaired.sum()),
         missing=int(frames.missing.sum()),
         collided=int(frames.in_collision.sum()),
+        warnings=tuple(warnings),
     )
+
+
+def _residual_warning(median_mm: float, cfg: RetargetConfig, retargeter: Retargeter) -> str:
+    """Say the residual is implausible and, when the kinematics disagree with the configured
+    wrist orientation, which one they suggest."""
+    from dexemg_cli.hands.imported import detected_wrist_rpy
+
+    text = (f"median keypoint residual {median_mm:.1f} mm is implausible for a calibrated "
+            "scale; check [robot].wrist_in_base_rpy and the pairs")
+    detected = detected_wrist_rpy(retargeter.robot)
+    if detected is not None and np.max(np.abs(np.subtract(detected,
+                                                          cfg.wrist_in_base_rpy))) > 0.05:
+        text += (f" (configured {[round(float(x), 4) for x in cfg.wrist_in_base_rpy]}; the "
+                 "hand's kinematics suggest wrist_in_base_rpy = "
+                 f"{[round(float(x), 4) for x in detected]})")
+    return text

@@ -1,0 +1,201 @@
+"""`dexemg hand import`: a vendor URDF becomes a hand folder that retargets, projects and
+simulates like wave22; the friction a new user hits is fixed (package paths, wrist orientation,
+capsule fusion at exporter precision, progress in logs)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import tomllib
+from pathlib import Path
+
+from dataclasses import replace
+
+import coal
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dexemg_cli.cli import app
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands import robot as robot_module
+from dexemg_cli.hands import wave22
+from dexemg_cli.hands.anatomy import detect
+from dexemg_cli.hands.robot import load_robot
+from dexemg_cli.hands.urdf import to_urdf
+from dexemg_cli.retarget.config import load_config
+from dexemg_cli.retarget.safety import SafetyProjector
+from dexemg_cli.retarget.solver import Retargeter
+from dexemg_cli.session import Session
+from tests.mesh_support import MeshJudge, mesh_hand, mesh_urdf  # noqa: F401
+from tests.test_retarget_cli import _glove_session
+
+runner = CliRunner()
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+
+def test_import_writes_a_ready_hand_folder(mesh_urdf: Path, tmp_path: Path) -> None:  # noqa: F811
+    out = tmp_path / "hand"
+    r = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out), "--samples", "300"])
+    assert r.exit_code == 0, r.output
+    assert "22 / right" in r.output and "2 Default" in r.output
+    for name in ("hand.toml", "hand.srdf", "proxies.json", "retarget-manus-25.toml",
+                 "retarget-mediapipe-21.toml"):
+        assert (out / name).is_file(), name
+    assert not list(tmp_path.glob(".*partial"))
+    cfg = tomllib.loads((out / "retarget-manus-25.toml").read_text())
+    pairs = {p["human"]: p["robot"] for p in cfg["pairs"]}
+    assert pairs["index_tip"] == "right_index_fingertip"
+    assert pairs["thumb_distal"] == "right_thumb_distal"
+    assert cfg["robot"]["wrist_in_base_rpy"] == [0.0, 0.0, 0.0]
+    assert cfg["scale"]["robot_chain"][0] == "right_palm"
+    again = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out)])
+    assert again.exit_code == 2 and "--force" in again.output
+    assert (out / "hand.toml").is_file()  # untouched
+
+
+def test_wrist_orientation_is_detected_and_can_be_overridden(tmp_path: Path) -> None:
+    """quad16 (base x distal, z dorsal) reads as its documented rotation; a flag overrides."""
+    a = detect(load_robot(DATA / "quad16.urdf"))
+    np.testing.assert_allclose(a.wrist_in_base_rpy, [np.pi / 2, 0.0, np.pi / 2], atol=1e-9)
+    assert [f.name for f in a.fingers] == ["thumb", "index", "middle", "ring"]
+    assert [f.tip for f in a.fingers] == ["f0_tip", "f1_tip", "f2_tip", "f3_tip"]
+    assert detect(load_robot("wave22", "left")).side == "left"
+    out = tmp_path / "q"
+    r = runner.invoke(app, ["hand", "import", str(DATA / "quad16.urdf"), "-o", str(out),
+                            "--samples", "100", "--wrist-rpy", "0.1", "0.2", "0.3"])
+    assert r.exit_code == 0, r.output
+    assert "by geometry" in r.output and "(given)" in r.output
+    cfg = tomllib.loads((out / "retarget-manus-25.toml").read_text())
+    assert cfg["robot"]["wrist_in_base_rpy"] == [0.1, 0.2, 0.3]
+    hand = tomllib.loads((out / "hand.toml").read_text())["hand"]
+    np.testing.assert_allclose(hand["detected_wrist_in_base_rpy"], [np.pi / 2, 0, np.pi / 2])
+
+
+def test_retarget_an_imported_mesh_hand_without_collisions(mesh_hand: Path,  # noqa: F811
+                                                           tmp_path: Path) -> None:
+    src = _glove_session(tmp_path / "s.mcap", n=90)
+    out = tmp_path / "out.mcap"
+    r = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--robot", str(mesh_hand)])
+    assert r.exit_code == 0, r.output
+    assert re.search(r"retarget: 90/90 frames \(100 %\)", r.output)  # progress without a TTY
+    jt = Session(out).joint_targets()
+    robot = load_robot(mesh_hand)
+    assert jt.names == robot.joint_names
+    judge = MeshJudge(robot)
+    assert not any(judge(q) for q in jt.positions_rad)
+    assert np.nanmedian(jt.residual_m) < 0.01
+
+
+def test_emitted_frames_never_collide_on_the_original_meshes(mesh_hand: Path) -> None:  # noqa: F811
+    """Targets that push fingertips through each other: the proxies keep every emitted pose
+    free on the original meshes (minus allowed pairs), judged by pinocchio's own loop."""
+    rt = Retargeter(load_config(mesh_hand / "retarget-manus-25.toml"), use_cache=False)
+    robot = rt.robot
+    judge = MeshJudge(robot)
+    rng = np.random.default_rng(0)
+    names = rt.frames
+    base = robot.frame_positions(robot.neutral(), names)
+    thumb, index = names.index("right_thumb_fingertip"), names.index("right_index_fingertip")
+    middle = names.index("right_middle_fingertip")
+    collided = 0
+    for i in range(120):
+        q = rng.uniform(robot.lower_rad, robot.upper_rad)
+        targets = robot.frame_positions(q, names) if i % 3 else base.copy()
+        if i % 3 == 0:  # thumb pushed 10 mm through the index tip, index into middle
+            targets[thumb] = base[index] + 0.01 * (base[index] - base[thumb]) / np.linalg.norm(
+                base[index] - base[thumb])
+            targets[index] = base[middle]
+        res = rt.solve_targets(targets, 1 / 90)
+        collided += res.in_collision
+        assert not judge(res.q_rad), judge.colliding_pairs(res.q_rad)
+    assert collided > 0  # the stream did reach contact
+
+
+def test_safety_projector_accepts_the_hand_folder(mesh_hand: Path) -> None:  # noqa: F811
+    proj = SafetyProjector(robot=str(mesh_hand))
+    robot = proj.robot
+    q = robot.neutral()
+    q[robot.joint_names.index("right_index_MCP_AA")] = -0.3491
+    q[robot.joint_names.index("right_middle_MCP_AA")] = 0.3491
+    assert proj.distance_m(q) < 0
+    safe, changed = proj.project(q, robot.neutral())
+    assert changed and proj.distance_m(safe) >= 0 and not MeshJudge(robot)(safe)
+
+
+def test_package_paths_resolve_from_parent_folders_or_say_where_they_looked(
+        mesh_urdf: Path, tmp_path: Path) -> None:  # noqa: F811
+    # the URDF moved away from its package: the error lists every folder searched
+    lone = tmp_path / "elsewhere" / "hand.urdf"
+    lone.parent.mkdir()
+    shutil.copy(mesh_urdf, lone)
+    with pytest.raises(DexemgError) as e:
+        load_robot(lone)
+    msg = str(e.value)
+    assert "Searched" in msg and str(lone.parent) in msg and "contains PKG" in msg
+    r = runner.invoke(app, ["hand", "import", str(lone), "-o", str(tmp_path / "h")])
+    assert r.exit_code == 2 and "Searched" in r.output and "Traceback" not in r.output
+    # --package-dir: the folder above the package
+    root = mesh_urdf.parents[2]
+    r = runner.invoke(app, ["hand", "import", str(lone), "-o", str(tmp_path / "h"),
+                            "--package-dir", str(root), "--samples", "100"])
+    assert r.exit_code == 0, r.output
+    assert load_robot(tmp_path / "h").n_joints == 22
+
+
+def test_capsules_written_at_six_decimals_still_fuse(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Oblique capsules (irrational cylinder poses) exported at 6 decimals fuse back."""
+    spec = wave22.spec("right")
+    rng = np.random.default_rng(0)
+    bodies = []
+    for b in spec.bodies:
+        geoms = tuple(
+            replace(g, from_m=tuple(np.add(g.from_m, rng.uniform(-2e-3, 2e-3, 3))),
+                    to_m=tuple(np.add(g.to_m, rng.uniform(-2e-3, 2e-3, 3))))
+            if g.kind == "capsule" else g for g in b.geoms)
+        bodies.append(replace(b, geoms=geoms))
+    text = to_urdf(replace(spec, bodies=tuple(bodies)))
+    rounded = re.sub(r"-?\d+\.\d+(?:e-?\d+)?", lambda m: f"{float(m.group()):.6f}", text)
+    path = tmp_path / "oblique_6dp.urdf"
+    path.write_text(rounded)
+    robot = load_robot(path)
+    assert len(robot.fused) == text.count("_cap0") == 15
+    assert not any(isinstance(o.geometry, coal.Sphere)
+                   for o in robot.collision_model.geometryObjects)
+    # an absolute micrometre, the old rule, misses some of them
+    monkeypatch.setattr(robot_module, "_FUSE_RELATIVE", 0.0)
+    assert len(load_robot(path).fused) < 15
+
+
+def test_wrong_wrist_orientation_warns_with_the_detected_one(mesh_hand: Path,  # noqa: F811
+                                                             tmp_path: Path) -> None:
+    cfg = (mesh_hand / "retarget-manus-25.toml").read_text().replace(
+        "wrist_in_base_rpy = [0.0, 0.0, 0.0]", "wrist_in_base_rpy = [1.5708, 0.0, 0.0]")
+    bad = mesh_hand.parent / "wrong-wrist.toml"
+    bad.write_text(cfg.replace('hand = "."', f'hand = "{mesh_hand.name}"'))
+    src = _glove_session(tmp_path / "s.mcap", n=60)
+    r = runner.invoke(app, ["retarget", str(src), "-o", str(tmp_path / "o.mcap"),
+                            "--config", str(bad)])
+    assert r.exit_code == 0, r.output
+    assert "implausible" in r.output and "suggest wrist_in_base_rpy = [0.0, 0.0, 0.0]" in r.output
+
+
+def test_bad_imports_exit_2_with_one_line(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["hand", "import", str(tmp_path / "none.urdf"), "-o",
+                            str(tmp_path / "h")])
+    assert r.exit_code == 2 and "does not exist" in r.output
+    r = runner.invoke(app, ["hand", "import", str(DATA / "quad16.urdf"), "-o",
+                            str(tmp_path / "h"), "--proxy", "sphere"])
+    assert r.exit_code == 2 and "--proxy" in r.output
+    r = runner.invoke(app, ["hand", "import", str(DATA / "quad16.urdf"), "-o",
+                            str(tmp_path / "h"), "--side", "middle"])
+    assert r.exit_code == 2 and "right or left" in r.output
+    with pytest.raises(DexemgError, match="not an imported hand"):
+        load_robot(tmp_path)
+    assert not (tmp_path / "h").exists()
