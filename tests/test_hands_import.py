@@ -7,9 +7,8 @@ from __future__ import annotations
 import re
 import shutil
 import tomllib
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 import coal
 import numpy as np
