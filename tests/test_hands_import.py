@@ -198,3 +198,41 @@ def test_bad_imports_exit_2_with_one_line(tmp_path: Path) -> None:
     with pytest.raises(DexemgError, match="not an imported hand"):
         load_robot(tmp_path)
     assert not (tmp_path / "h").exists()
+
+
+def test_simulator_builds_the_imported_hand_from_its_urdf(mesh_hand: Path) -> None:  # noqa: F811
+    """MuJoCo's URDF compiler + our servos (efforts from the URDF) + proxies for contact."""
+    import mujoco
+
+    from dexemg_cli.sim.scene import HAND_PREFIX, SceneConfig, build_scene
+
+    robot = load_robot(mesh_hand)
+    scene = build_scene(SceneConfig(hand_mjcf=mesh_hand / "hand.xml"))
+    assert set(scene.joint_names) == set(robot.joint_names)
+    m = scene.model
+    effort = {n: robot.model.effortLimit[robot.model.joints[robot.model.getJointId(n)].idx_v]
+              for n in robot.joint_names}
+    for n in robot.joint_names:
+        assert m.actuator_forcerange[m.actuator(n).id][1] == pytest.approx(effort[n])
+    hand_geoms = [g for g in range(m.ngeom) if m.geom(g).name.startswith(HAND_PREFIX)]
+    assert len(hand_geoms) == len(robot.collision_model.geometryObjects)
+    assert {int(m.geom_type[g]) for g in hand_geoms} <= {int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+                                                          int(mujoco.mjtGeom.mjGEOM_MESH)}
+    # the servos drive the hand to a collision-free grasp-like pose
+    q = robot.neutral()
+    for k, n in enumerate(robot.joint_names):
+        if n.endswith(("_PIP", "_DIP")):
+            q[k] = 0.8
+    scene.set_joint_targets(robot.joint_names, q)
+    scene.step(500)
+    measured = dict(zip(scene.joint_names, scene.joint_positions(), strict=True))
+    err = [abs(measured[n] - q[k]) for k, n in enumerate(robot.joint_names)]
+    assert max(err) < 0.05
+    # kinematics agree with pinocchio at that pose
+    mj = mujoco.MjModel.from_xml_path(str(mesh_hand / "hand.xml"))
+    d = mujoco.MjData(mj)
+    for k, n in enumerate(robot.joint_names):
+        d.qpos[mj.jnt_qposadr[mj.joint(n).id]] = q[k]
+    mujoco.mj_kinematics(mj, d)
+    np.testing.assert_allclose(d.site("right_middle_fingertip").xpos,
+                               robot.frame_positions(q, ["right_middle_fingertip"])[0], atol=1e-9)

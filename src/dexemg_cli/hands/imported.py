@@ -5,6 +5,7 @@
   proxy and SRDF files, the wrist orientation detected from the kinematics;
 - `proxies.json`: one convex polytope or capsule per collision mesh (editable);
 - `hand.srdf`: the allowed-collision matrix (pinocchio reads it);
+- `hand.xml`: the MJCF for the simulator (MuJoCo's URDF compiler + servos + proxies);
 - `retarget-<skeleton>.toml`: a retarget config per shipped glove layout, keypoint pairs
   proposed from the detected fingers (fingertip and distal joint per finger; edit freely).
 Everything is written to a temporary folder first and renamed into place.
@@ -12,6 +13,7 @@ Everything is written to a temporary folder first and renamed into place.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import os
@@ -28,6 +30,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import proxies as px
 from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
 from dexemg_cli.hands.anatomy import Anatomy, detect
+from dexemg_cli.hands.mjcf_import import mjcf_from_urdf
 from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
 from dexemg_cli.toml_config import check_keys, read_toml
 
@@ -35,11 +38,12 @@ log = logging.getLogger(__name__)
 
 PROXIES_FILE = "proxies.json"
 SRDF_FILE = "hand.srdf"
+MJCF_FILE = "hand.xml"
 PROXY_CHOICES = ("auto", "convex", "capsule")
 # auto: a capsule wins when it is at most this much looser than the convex proxy (it is ~100x
 # cheaper to query and has closed-form witness points)
 AUTO_CAPSULE_SLACK_M = 0.0005
-_KEYS = ("urdf", "package_dirs", "side", "joint_order", "proxies", "srdf",
+_KEYS = ("urdf", "package_dirs", "side", "joint_order", "proxies", "srdf", "mjcf",
          "detected_wrist_in_base_rpy")
 
 
@@ -199,6 +203,8 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             write_srdf(acm, urdf.stem, tmp / SRDF_FILE)
         else:
             shutil.copyfile(srdf, tmp / SRDF_FILE)  # type: ignore[arg-type]
+        sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
+        (tmp / MJCF_FILE).write_text(mjcf_from_urdf(sim_robot, rpy))
         rel = os.path.relpath(urdf, out.absolute())
         hand = [
             f"# An imported hand (`dexemg hand import {urdf.name}`); paths relative to this "
@@ -210,6 +216,7 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             f"joint_order = {_toml_value(list(robot.joint_names))}",
             f'proxies = "{PROXIES_FILE}"',
             f'srdf = "{SRDF_FILE}"',
+            f'mjcf = "{MJCF_FILE}"',
             "# the glove's wrist frame in the base frame, read from the kinematics",
             f"detected_wrist_in_base_rpy = {_toml_value(list(anatomy.wrist_in_base_rpy))}",
             "",

@@ -284,6 +284,10 @@ def build_scene(config: SceneConfig) -> Scene:
     for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
                  "ls_iterations"):
         setattr(hand.option, attr, getattr(spec.option, attr))
+    # joint names, limits and efforts: wave22's tables, or any other hand's own servos
+    # (an imported hand's MJCF has one position actuator per joint, force capped at its effort)
+    own = [(a.name, float(a.ctrlrange[0]), float(a.ctrlrange[1]), float(a.forcerange[1]))
+           for a in hand.actuators]
     for actuator in list(hand.actuators):  # the scene owns the servos (gains from efforts)
         hand.delete(actuator)
     root = hand.worldbody.first_body()
@@ -295,6 +299,9 @@ def build_scene(config: SceneConfig) -> Scene:
     names = tuple(wave22.joint_names(config.side))
     lower, upper = wave22.joint_limits(config.side)
     efforts = wave22.efforts(config.side)
+    if config.hand_mjcf and own and set(n for n, *_ in own) != set(names):
+        names = tuple(n for n, *_ in own)
+        lower, upper, efforts = (np.array([o[k] for o in own]) for k in (1, 2, 3))
     for name, lo, hi, effort in zip(names, lower, upper, efforts, strict=True):
         joint = spec.joint(HAND_PREFIX + name)
         if joint is None:

@@ -1,0 +1,117 @@
+"""MJCF for the simulator from any URDF: MuJoCo's own URDF compiler, plus our actuators and the
+collision proxies as contact geometry.
+
+Why MuJoCo's compiler: it already turns URDF links, joints, limits and inertials into bodies
+and hinges the way MuJoCo users expect. What it lacks for us: actuators (a position servo per
+joint, force capped at the URDF effort, named after the joint), contact shapes that are cheap
+and conservative (the proxies that the retargeter and the safety layer use, not raw meshes),
+contact exclusions for the allowed pairs, sites for the keypoint frames, and a root placed so
+that the model's frame is the glove's wrist frame (as wave22's is).
+"""
+
+from __future__ import annotations
+
+import re
+
+import coal
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from dexemg_cli.hands.mjcf import (
+    GEOM_FRICTION,
+    JOINT_ARMATURE_KG_M2,
+    JOINT_DAMPING_NMS,
+    SERVO_FULL_EFFORT_ERROR_RAD,
+)
+from dexemg_cli.hands.robot import Robot
+from dexemg_cli.rotations import matrix_to_quat_wxyz
+
+
+def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    r, p, y = rpy
+    return pin.rpy.rpyToMatrix(float(r), float(p), float(y))
+
+
+def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
+                   wrist_in_base_xyz_m=(0.0, 0.0, 0.0)) -> str:
+    """The MJCF text of `robot` (its URDF + proxies + allowed pairs), rooted in the wrist frame.
+
+    Joint limits, efforts and the kinematic tree come from the URDF through MuJoCo's compiler;
+    every other choice matches the shipped wave22 MJCF.
+    """
+    text = robot.urdf_path.read_text()
+    # geometry comes from the proxies; links stay bodies so every frame keeps its name
+    text = re.sub(r"<visual\b.*?</visual>|<collision\b.*?</collision>|<visual\b[^>]*/>"
+                  r"|<collision\b[^>]*/>", "", text, flags=re.S)
+    text = re.sub(r"(<robot\b[^>]*>)", r'\1<mujoco><compiler fusestatic="false" '
+                  r'discardvisual="true" angle="radian"/></mujoco>', text, count=1)
+    spec = mujoco.MjSpec.from_string(text)
+    spec.compiler.degree = False
+    spec.option.timestep = 0.002
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10
+    model = robot.model
+    for j in spec.joints:
+        j.damping = [JOINT_DAMPING_NMS, 0.0, 0.0]
+        j.armature = JOINT_ARMATURE_KG_M2
+    for i, obj in enumerate(robot.collision_model.geometryObjects):
+        link = robot.geom_link(i)
+        body = spec.body(link)
+        frame = model.frames[obj.parentFrame]
+        local = frame.placement.inverse() * obj.placement  # shape pose in its link frame
+        g = obj.geometry
+        geom = body.add_geom(name=obj.name)
+        if isinstance(g, coal.Capsule | coal.Cylinder):
+            z = local.rotation[:, 2] * g.halfLength
+            geom.type = (mujoco.mjtGeom.mjGEOM_CAPSULE if isinstance(g, coal.Capsule)
+                         else mujoco.mjtGeom.mjGEOM_CYLINDER)
+            geom.fromto = np.concatenate([local.translation - z, local.translation + z])
+            geom.size = [g.radius, 0.0, 0.0]
+        elif isinstance(g, coal.Sphere):
+            geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+            geom.pos = local.translation
+            geom.size = [g.radius, 0.0, 0.0]
+        elif isinstance(g, coal.Box):
+            geom.type = mujoco.mjtGeom.mjGEOM_BOX
+            geom.pos = local.translation
+            geom.quat = matrix_to_quat_wxyz(local.rotation)
+            geom.size = np.asarray(g.halfSide, float)
+        elif isinstance(g, coal.ConvexBase):
+            pts = np.asarray(g.points(), float) @ local.rotation.T + local.translation
+            mesh = spec.add_mesh(name=f"{obj.name}_proxy")
+            mesh.uservert = pts.ravel().tolist()
+            geom.type = mujoco.mjtGeom.mjGEOM_MESH
+            geom.meshname = mesh.name
+        else:  # pragma: no cover - load_robot never leaves other shapes
+            raise TypeError(f"unsupported collision shape {type(g).__name__} for {obj.name}")
+        geom.condim = 4
+        geom.friction = list(GEOM_FRICTION)
+        geom.solref = [0.004, 1.0]
+        geom.solimp = [0.95, 0.99, 0.001, 0.5, 2.0]
+        geom.margin = 0.0005
+        geom.rgba = [0.75, 0.75, 0.8, 1.0]
+    for name in robot.frames:  # frames as sites, named like the URDF links they came from
+        body = spec.body(name)
+        if body is not None:
+            body.add_site(name=name, size=[0.002, 0, 0], rgba=[1, 0.3, 0.3, 0.6], group=4)
+    for a, b in sorted(robot.allowed_pairs):
+        if spec.body(a) is not None and spec.body(b) is not None:
+            spec.add_exclude(bodyname1=a, bodyname2=b)
+    for k, name in enumerate(robot.joint_names):
+        effort = float(model.effortLimit[model.joints[model.getJointId(name)].idx_v])
+        act = spec.add_actuator(name=name, target=name)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_position(kp=effort / SERVO_FULL_EFFORT_ERROR_RAD)
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [float(robot.lower_rad[k]), float(robot.upper_rad[k])]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-effort, effort]
+    # root: base pose in the wrist frame, the inverse of the wrist's pose in the base frame
+    R = _rpy_matrix(wrist_in_base_rpy)
+    root = spec.worldbody.first_body()
+    root.quat = matrix_to_quat_wxyz(R.T)
+    root.pos = -R.T @ np.asarray(wrist_in_base_xyz_m, float)
+    spec.compile()  # fail here, with MuJoCo's message, rather than in the simulator
+    return spec.to_xml()
