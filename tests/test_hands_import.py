@@ -236,3 +236,14 @@ def test_simulator_builds_the_imported_hand_from_its_urdf(mesh_hand: Path) -> No
     mujoco.mj_kinematics(mj, d)
     np.testing.assert_allclose(d.site("right_middle_fingertip").xpos,
                                robot.frame_positions(q, ["right_middle_fingertip"])[0], atol=1e-9)
+
+
+def test_a_model_for_one_hand_refuses_to_drive_another(mesh_hand: Path) -> None:  # noqa: F811
+    from dexemg_cli.hands.robot import require_same_joints
+
+    imported = load_robot(mesh_hand)
+    require_same_joints(wave22.joint_names("right"), imported)  # same joints: fine
+    quad = load_robot(DATA / "quad16.urdf")
+    with pytest.raises(DexemgError, match="trained on another hand's labels") as e:
+        require_same_joints(wave22.joint_names("right"), quad, "checkpoint m.pt")
+    assert "\n" not in str(e.value) and "'quad16'" in str(e.value)

@@ -308,3 +308,24 @@ def load_urdf_robot(
         geometry_digest=geometry_digest,
         hand_dir=hand_dir,
     )
+
+
+def require_same_joints(trained_joint_names: Sequence[str], robot: Robot,
+                        what: str = "the model") -> None:
+    """Refuse to drive `robot` with outputs labelled for another hand (one clear line).
+
+    A model's outputs are joint angles of the hand its labels were retargeted to; the same
+    numbers on another hand mean another pose, so the joint sets must match exactly.
+    """
+    trained = set(trained_joint_names)
+    own = set(robot.joint_names)
+    if trained == own:
+        return
+    missing = sorted(own - trained)
+    extra = sorted(trained - own)
+    raise DexemgError(
+        f"{what} was trained on another hand's labels ({len(trained)} joints, e.g. "
+        f"{sorted(trained)[0]!r}) and cannot drive {robot.name!r} ({len(own)} joints; "
+        f"{len(missing)} missing, {len(extra)} unknown); retarget this hand's sessions and "
+        "train on those labels"
+    )
