@@ -20,6 +20,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import robot as robot_module
 from dexemg_cli.hands import wave22
 from dexemg_cli.hands.anatomy import detect
+from dexemg_cli.hands.imported import import_hand
 from dexemg_cli.hands.robot import load_robot
 from dexemg_cli.hands.urdf import to_urdf
 from dexemg_cli.retarget.config import load_config
@@ -91,10 +92,18 @@ def test_retarget_an_imported_mesh_hand_without_collisions(mesh_hand: Path,  # n
     assert np.nanmedian(jt.residual_m) < 0.01
 
 
-def test_emitted_frames_never_collide_on_the_original_meshes(mesh_hand: Path) -> None:  # noqa: F811
+@pytest.mark.parametrize("proxy", ["auto", "convex"])
+def test_emitted_frames_never_collide_on_the_original_meshes(
+        mesh_hand: Path, mesh_urdf: Path, tmp_path: Path, proxy: str) -> None:  # noqa: F811
     """Targets that push fingertips through each other: the proxies keep every emitted pose
-    free on the original meshes (minus allowed pairs), judged by pinocchio's own loop."""
-    rt = Retargeter(load_config(mesh_hand / "retarget-manus-25.toml"), use_cache=False)
+    free on the original meshes (minus allowed pairs), judged by pinocchio's own loop. Convex
+    proxies take the branch-and-bound exact check, auto ones (mostly capsules) the C++ pass."""
+    hand = mesh_hand
+    if proxy != "auto":
+        hand = tmp_path / "h"
+        import_hand(mesh_urdf, hand, proxy=proxy, samples=300)
+    rt = Retargeter(load_config(hand / "retarget-manus-25.toml"), use_cache=False)
+    assert rt.collision.narrow == (proxy == "convex")
     robot = rt.robot
     judge = MeshJudge(robot)
     rng = np.random.default_rng(0)

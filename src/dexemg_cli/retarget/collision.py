@@ -174,9 +174,14 @@ class CollisionModel:
         self.version = -1  # Kinematics.version of the placements in use
         # The exact check runs in pinocchio's C++ loop over every checked pair (coal distance
         # per pair, ~10 µs for the whole hand); only its minimum crosses into Python.
-        # Convex proxies cost ~1 µs per separated pair in GJK and tens in EPA: check only the
-        # pairs the vectorised bound cannot clear (primitives keep the full C++ pass).
-        self.narrow = any(isinstance(o.geometry, coal.ConvexBase) for o in geom.geometryObjects)
+        # Convex pairs cost ~1 µs each in GJK and tens in EPA: when they are most of the
+        # checked pairs, check only those the vectorised bound cannot clear (branch and
+        # bound); otherwise pinocchio's C++ pass over every pair is cheaper (measured on the
+        # mesh benchmark: auto proxies 0.20 vs 0.28 ms/frame, convex-only a tie or better).
+        convex = np.array([isinstance(o.geometry, coal.ConvexBase)
+                           for o in geom.geometryObjects])
+        checked = self.pairs.checked
+        self.narrow = bool(len(checked) and np.mean(convex[checked].any(axis=1)) > 0.5)
         self._near: dict[int, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._geom = geom.copy()
         self._geom.removeAllCollisionPairs()
