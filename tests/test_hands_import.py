@@ -57,6 +57,10 @@ def test_import_writes_a_ready_hand_folder(mesh_urdf: Path, tmp_path: Path) -> N
     again = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out)])
     assert again.exit_code == 2 and "--force" in again.output
     assert (out / "hand.toml").is_file()  # untouched
+    show = runner.invoke(app, ["hand", "show", str(out)])
+    assert show.exit_code == 0, show.output
+    assert "right_thumb_CMC_FE" in show.output and "3.300" in show.output
+    assert "17 mesh proxies" in show.output
 
 
 def test_wrist_orientation_is_detected_and_can_be_overridden(tmp_path: Path) -> None:

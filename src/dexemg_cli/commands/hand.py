@@ -31,16 +31,38 @@ def _hand(name: str):
 
 @hand_app.command("show")
 def show_cmd(
-    name: str = typer.Argument("wave22", help="Built-in hand name."),
+    name: str = typer.Argument("wave22", help="Built-in hand name or an imported hand folder."),
     side: str = typer.Option("right", "--side", help="right or left."),
 ) -> None:
     """Print the joint table (controller order, limits, efforts) and the keypoint frames."""
     # rows are in controller order, the order of every joint vector in session files
+    if Path(name).is_dir():
+        _show_imported(Path(name))
+        return
     hand = _hand(name)
     names = hand.joint_names(side)
     lower, upper = hand.joint_limits(side)
     eff = hand.efforts(side)
-    title = f"{name} ({side}): {len(names)} joints"
+    _joint_table(f"{name} ({side}): {len(names)} joints", names, lower, upper, eff)
+    console.print("frames: " + ", ".join(hand.frame_names(side)))
+    console.print(f"URDF: {hand.urdf_path(side)}\nMJCF: {hand.mjcf_path(side)}")
+
+
+def _show_imported(hand_dir: Path) -> None:
+    from dexemg_cli.hands.imported import MJCF_FILE
+    from dexemg_cli.hands.robot import load_robot
+
+    robot = load_robot(hand_dir)
+    model = robot.model
+    eff = [model.effortLimit[model.joints[model.getJointId(n)].idx_v] for n in robot.joint_names]
+    _joint_table(f"{robot.name} ({robot.side}): {robot.n_joints} joints", robot.joint_names,
+                 robot.lower_rad, robot.upper_rad, eff)
+    console.print(f"collision shapes: {len(robot.collision_model.geometryObjects)} "
+                  f"({len(robot.proxied)} mesh proxies), {len(robot.allowed_pairs)} allowed pairs")
+    console.print(f"URDF: {robot.urdf_path}\nMJCF: {hand_dir / MJCF_FILE}")
+
+
+def _joint_table(title: str, names, lower, upper, eff) -> None:
     table = Table(box=box.SIMPLE_HEAD, pad_edge=False, title=title)
     table.add_column("joint", no_wrap=True, min_width=max(len(n) for n in names))
     for col in ("lower rad", "upper rad", "lower °", "upper °", "effort N·m"):
@@ -49,8 +71,6 @@ def show_cmd(
         table.add_row(n, f"{lower[i]:.4f}", f"{upper[i]:.4f}",
                       f"{lower[i] * 57.29578:.1f}", f"{upper[i] * 57.29578:.1f}", f"{eff[i]:.3f}")
     console.print(table)
-    console.print("frames: " + ", ".join(hand.frame_names(side)))
-    console.print(f"URDF: {hand.urdf_path(side)}\nMJCF: {hand.mjcf_path(side)}")
 
 
 @hand_app.command("export")

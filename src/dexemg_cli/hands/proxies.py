@@ -22,7 +22,7 @@ from pathlib import Path
 import coal
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import ConvexHull, HalfspaceIntersection
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from dexemg_cli.errors import DexemgError
 
@@ -36,7 +36,8 @@ class Proxy:
     """One proxy, in the frame of the geometry object it replaces.
 
     convex: `vertices_m` (V, 3). capsule: segment `a_m` → `b_m`, `radius_m`.
-    gap_m: the largest distance from the proxy's surface to the mesh (fidelity).
+    gap_m: fidelity, the largest distance to the mesh surface from the proxy's vertices
+        (convex) or from points sampled over its surface (capsule).
     """
 
     name: str
@@ -176,8 +177,14 @@ def fit_proxy(name: str, geometry: coal.CollisionGeometry, kind: str = "convex",
     if len(pts) < 4:
         raise DexemgError(f"collision mesh {name!r} has {len(pts)} vertices; a proxy needs ≥ 4")
     z = np.zeros(3)
+    if np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6) < 3:
+        raise DexemgError(f"collision mesh {name!r} is flat (no volume); a proxy needs a solid")
     if kind == "convex":
-        verts = fit_convex(pts, max_vertices)
+        try:
+            verts = fit_convex(pts, max_vertices)
+        except QhullError as exc:
+            raise DexemgError(f"cannot fit a convex proxy to mesh {name!r}: "
+                              f"{str(exc).splitlines()[0]}") from None
         return Proxy(name, kind, verts, z, z, 0.0, surface_gap_m(verts, geometry))
     a, b, r = fit_capsule(pts)
     gap = surface_gap_m(capsule_points(a, b, r), geometry)
