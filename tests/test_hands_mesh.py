@@ -14,8 +14,10 @@ from scipy.spatial import ConvexHull
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import proxies as px
+from dexemg_cli.hands import wave22
 from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
 from dexemg_cli.hands.robot import load_robot, load_urdf_robot, read_urdf
+from dexemg_cli.hands.tessellate import write_mesh_package
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.kinematics import Kinematics
 from tests.mesh_support import MeshJudge, mesh_hand, mesh_urdf  # noqa: F401
@@ -79,6 +81,18 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray):
     t = np.clip(((p - a) @ d) / max(d @ d, 1e-18), 0.0, 1.0)
     c = a + t[:, None] * d
     return np.linalg.norm(p - c, axis=1), t, c
+
+
+def test_millimetre_meshes_with_a_scale_give_metre_proxies(tmp_path: Path,
+                                                           mesh_urdf: Path) -> None:  # noqa: F811
+    mm = write_mesh_package(wave22.spec("right"), tmp_path, units_per_m=1000.0)
+    assert 'scale="0.001 0.001 0.001"' in mm.read_text()
+    a = px.fit_proxies(read_urdf(mm)[1], "capsule")
+    b = px.fit_proxies(read_urdf(mesh_urdf)[1], "capsule")
+    for name in a:
+        assert a[name].radius_m == pytest.approx(b[name].radius_m, abs=1e-6)
+        ends_a, ends_b = np.stack([a[name].a_m, a[name].b_m]), np.stack([b[name].a_m, b[name].b_m])
+        assert min(np.abs(ends_a - ends_b).max(), np.abs(ends_a[::-1] - ends_b).max()) < 1e-6
 
 
 def test_proxy_files_round_trip(mesh_urdf: Path, tmp_path: Path) -> None:  # noqa: F811

@@ -86,11 +86,13 @@ def body_mesh(body: BodySpec, pads: tuple[Pad, ...] = (), sections: int = 36) ->
 
 
 def write_mesh_package(spec: HandSpec, root: str | Path, package: str = PACKAGE,
-                       pads: tuple[Pad, ...] | None = None, sections: int = 36) -> Path:
+                       pads: tuple[Pad, ...] | None = None, sections: int = 36,
+                       units_per_m: float = 1.0) -> Path:
     """Write `root/package/{urdf,meshes}` and return the URDF path.
 
     Every link with collision primitives gets one STL (binary) used for both its <visual> and
-    its <collision>, referenced as `package://package/meshes/LINK.stl`.
+    its <collision>, referenced as `package://package/meshes/LINK.stl`. `units_per_m=1000`
+    writes the STL in millimetres with `scale="0.001 …"`, as many CAD exports do.
     """
     root = Path(root)
     pads = overlap_pads(spec.side) if pads is None else pads
@@ -107,13 +109,16 @@ def write_mesh_package(spec: HandSpec, root: str | Path, package: str = PACKAGE,
         body = bodies.get(name)
         if body is None or not body.geoms:
             continue
-        body_mesh(body, pads, sections).export(meshes / f"{name}.stl")
+        mesh = body_mesh(body, pads, sections)
+        mesh.apply_scale(units_per_m)
+        mesh.export(meshes / f"{name}.stl")
         uri = f"package://{package}/meshes/{name}.stl"
         for tag in ("visual", "collision"):
             el = ET.SubElement(link, tag, name=f"{name}_{tag}")
             ET.SubElement(el, "origin", xyz="0 0 0", rpy="0 0 0")
             geometry = ET.SubElement(el, "geometry")
-            ET.SubElement(geometry, "mesh", filename=uri, scale="1 1 1")
+            k = f"{1.0 / units_per_m:.9g}"
+            ET.SubElement(geometry, "mesh", filename=uri, scale=f"{k} {k} {k}")
     ET.indent(tree, "  ")
     path = urdf_dir / f"{spec.name}_{spec.side}.urdf"
     path.write_text('<?xml version="1.0"?>\n' + ET.tostring(tree, encoding="unicode") + "\n")
