@@ -211,6 +211,10 @@ def test_bad_imports_exit_2_with_one_line(tmp_path: Path) -> None:
     with pytest.raises(DexemgError, match="not an imported hand"):
         load_robot(tmp_path)
     assert not (tmp_path / "h").exists()
+    (tmp_path / "hand.toml").write_text('[hand]\nurdf = "x.urdf"\nside = "middle"\n')
+    with pytest.raises(DexemgError, match="hand.side") as e:
+        load_robot(tmp_path)
+    assert "\n" not in str(e.value)
 
 
 def test_simulator_builds_the_imported_hand_from_its_urdf(mesh_hand: Path) -> None:  # noqa: F811

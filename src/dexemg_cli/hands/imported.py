@@ -23,8 +23,10 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+from annotated_types import MinLen
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import proxies as px
@@ -32,7 +34,7 @@ from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
 from dexemg_cli.hands.anatomy import Anatomy, detect
 from dexemg_cli.hands.mjcf_import import mjcf_from_urdf
 from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
-from dexemg_cli.toml_config import check_keys, read_toml
+from dexemg_cli.toml_config import load, read_toml
 
 log = logging.getLogger(__name__)
 
@@ -43,8 +45,27 @@ PROXY_CHOICES = ("auto", "convex", "capsule")
 # auto: a capsule wins when it is at most this much looser than the convex proxy (it is ~100x
 # cheaper to query and has closed-form witness points)
 AUTO_CAPSULE_SLACK_M = 0.0005
-_KEYS = ("urdf", "package_dirs", "side", "joint_order", "proxies", "srdf", "mjcf",
-         "detected_wrist_in_base_rpy")
+
+
+@dataclass(frozen=True)
+class HandTable:
+    """[hand] of HAND_DIR/hand.toml; paths relative to the folder."""
+
+    urdf: Annotated[str, MinLen(1)]
+    package_dirs: tuple[str, ...] = ()
+    side: Literal["right", "left"] = "right"
+    joint_order: tuple[str, ...] = ()
+    proxies: str = PROXIES_FILE
+    srdf: str = SRDF_FILE
+    mjcf: str = MJCF_FILE
+    detected_wrist_in_base_rpy: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class HandFile:
+    """HAND_DIR/hand.toml, written by `dexemg hand import`."""
+
+    hand: HandTable
 
 
 @dataclass(frozen=True)
@@ -250,47 +271,42 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     )
 
 
-def read_hand_file(hand_dir: Path) -> dict:
+def read_hand_file(hand_dir: Path) -> HandTable:
     """The [hand] table of HAND_DIR/hand.toml, checked."""
     path = hand_dir / HAND_FILE
     if not path.is_file():
         raise DexemgError(f"{hand_dir} is not an imported hand: no {HAND_FILE} "
                           "(create one with `dexemg hand import URDF -o DIR`)")
-    table = read_toml(path, "hand file").get("hand")
-    if not isinstance(table, dict) or "urdf" not in table:
-        raise DexemgError(f"{path}: needs a [hand] table with urdf = \"…\"")
-    check_keys(table, _KEYS, f"{path}: [hand]")
-    return table
+    return load(HandFile, read_toml(path, "hand file"), str(path)).hand
 
 
 def load_imported(hand_dir: Path, side: str | None = None,
                   joint_names=None) -> Robot:
     """A hand folder written by `import_hand` as a Robot with its proxies and allowed pairs."""
     table = read_hand_file(hand_dir)
-    urdf = (hand_dir / str(table["urdf"])).resolve()
+    urdf = (hand_dir / table.urdf).resolve()
     if not urdf.is_file():
         raise DexemgError(f"{hand_dir / HAND_FILE}: URDF {urdf} does not exist")
-    pkg = tuple(str((hand_dir / d).resolve()) for d in table.get("package_dirs", []))
-    proxies_path = hand_dir / str(table.get("proxies", PROXIES_FILE))
-    srdf_path = hand_dir / str(table.get("srdf", SRDF_FILE))
+    pkg = tuple(str((hand_dir / d).resolve()) for d in table.package_dirs)
+    proxies_path = hand_dir / table.proxies
+    srdf_path = hand_dir / table.srdf
     proxies = px.load_proxies(proxies_path) if proxies_path.is_file() else None
     allowed = read_srdf(srdf_path) if srdf_path.is_file() else frozenset()
     h = hashlib.sha256()
     for p in (proxies_path, srdf_path):
         if p.is_file():
             h.update(p.read_bytes())
-    order = tuple(joint_names) if joint_names else tuple(table.get("joint_order", ())) or None
-    hand_side = str(table.get("side", side or "right"))
-    return load_urdf_robot(urdf, hand_dir.resolve().name, hand_side, pkg, order, proxies,
+    order = tuple(joint_names) if joint_names else table.joint_order or None
+    return load_urdf_robot(urdf, hand_dir.resolve().name, table.side, pkg, order, proxies,
                            allowed, h.hexdigest()[:16], hand_dir.resolve())
 
 
 def detected_wrist_rpy(robot: Robot) -> tuple[float, float, float] | None:
     """The wrist orientation read from the kinematics (an imported hand's stored value)."""
     if robot.hand_dir is not None:
-        v = read_hand_file(robot.hand_dir).get("detected_wrist_in_base_rpy")
-        if isinstance(v, list) and len(v) == 3:
-            return tuple(float(x) for x in v)  # type: ignore[return-value]
+        v = read_hand_file(robot.hand_dir).detected_wrist_in_base_rpy
+        if v is not None:
+            return v
     try:
         return detect(robot).wrist_in_base_rpy
     except DexemgError:
