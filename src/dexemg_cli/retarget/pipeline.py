@@ -200,6 +200,15 @@ def retarget_session(
     )
 
 
+def _rotation_angle_rad(rpy_a, rpy_b) -> float:
+    """Angle of the rotation between two roll-pitch-yaw orientations (wrap-safe)."""
+    from scipy.spatial.transform import Rotation
+
+    a = Rotation.from_euler("xyz", rpy_a)  # extrinsic x-y-z = URDF rpy
+    b = Rotation.from_euler("xyz", rpy_b)
+    return float((a.inv() * b).magnitude())
+
+
 def _residual_warning(median_mm: float, cfg: RetargetConfig, retargeter: Retargeter) -> str:
     """Say the residual is implausible and, when the kinematics disagree with the configured
     wrist orientation, which one they suggest."""
@@ -208,8 +217,7 @@ def _residual_warning(median_mm: float, cfg: RetargetConfig, retargeter: Retarge
     text = (f"median keypoint residual {median_mm:.1f} mm is implausible for a calibrated "
             "scale; check [robot].wrist_in_base_rpy and the pairs")
     detected = detected_wrist_rpy(retargeter.robot)
-    if detected is not None and np.max(np.abs(np.subtract(detected,
-                                                          cfg.wrist_in_base_rpy))) > 0.05:
+    if detected is not None and _rotation_angle_rad(detected, cfg.wrist_in_base_rpy) > 0.05:
         text += (f" (configured {[round(float(x), 4) for x in cfg.wrist_in_base_rpy]}; the "
                  "hand's kinematics suggest wrist_in_base_rpy = "
                  f"{[round(float(x), 4) for x in detected]})")
