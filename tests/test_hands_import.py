@@ -264,3 +264,16 @@ def test_a_model_for_one_hand_refuses_to_drive_another(mesh_hand: Path) -> None:
     with pytest.raises(DexemgError, match="trained on another hand's labels") as e:
         require_same_joints(wave22.joint_names("right"), quad, "checkpoint m.pt")
     assert "\n" not in str(e.value) and "'quad16'" in str(e.value)
+
+
+def test_a_bare_mesh_urdf_with_designed_overlaps_points_to_hand_import(
+        mesh_urdf: Path, tmp_path: Path) -> None:  # noqa: F811
+    src = _glove_session(tmp_path / "s.mcap", n=20)
+    cfg = tmp_path / "bare.toml"
+    shipped = (DATA.parent.parent / "src/dexemg_cli/retarget/configs/wave22-manus-25.toml")
+    cfg.write_text(shipped.read_text().replace('name = "wave22"', f'urdf = "{mesh_urdf}"')
+                   .replace("{side}_palm_center", "{side}_palm"))
+    r = runner.invoke(app, ["retarget", str(src), "-o", str(tmp_path / "o.mcap"),
+                            "--config", str(cfg)])
+    assert r.exit_code == 2 and "neutral pose" in r.output and "hand import" in r.output
+    assert "right_palm_0" in r.output and "Traceback" not in r.output

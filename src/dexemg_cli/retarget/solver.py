@@ -213,9 +213,11 @@ class Retargeter:
         self._base_t = np.asarray(config.wrist_in_base_xyz_m, float)
         self._q0 = self.robot.to_pin(self.robot.neutral())
         if self.collision is not None and self._distance(self._q0) < 0:
+            pair = self.collision.exact_min_distance(self.kin)[1]
             raise DexemgError(
-                f"robot {self.robot.name!r} is in self-collision at its neutral pose; fix the "
-                "collision shapes or disable [collision]"
+                f"robot {self.robot.name!r} is in self-collision at its neutral pose "
+                f"({' / '.join(pair or ())}); fix the collision shapes, disable [collision], "
+                "or import the hand (`dexemg hand import`) to allow pairs that touch by design"
             )
         self.reset()
 
