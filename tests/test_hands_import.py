@@ -63,6 +63,20 @@ def test_import_writes_a_ready_hand_folder(mesh_urdf: Path, tmp_path: Path) -> N
     assert "17 mesh proxies" in show.output
 
 
+def test_a_vendor_srdf_replaces_the_sampled_matrix(mesh_hand: Path, mesh_urdf: Path,  # noqa: F811
+                                                   tmp_path: Path) -> None:
+    from dexemg_cli.hands.acm import read_srdf
+
+    srdf = tmp_path / "vendor.srdf"
+    srdf.write_text((mesh_hand / "hand.srdf").read_text())
+    out = tmp_path / "h"
+    r = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out), "--srdf", str(srdf)])
+    assert r.exit_code == 0, r.output
+    assert "18 from SRDF" in r.output
+    assert read_srdf(out / "hand.srdf") == read_srdf(srdf)
+    assert load_robot(out).allowed_pairs == read_srdf(srdf)
+
+
 def test_wrist_orientation_is_detected_and_can_be_overridden(tmp_path: Path) -> None:
     """quad16 (base x distal, z dorsal) reads as its documented rotation; a flag overrides."""
     a = detect(load_robot(DATA / "quad16.urdf"))
