@@ -4,6 +4,7 @@ capsule fusion at exporter precision, progress in logs)."""
 
 from __future__ import annotations
 
+import importlib
 import re
 import shutil
 import tomllib
@@ -24,7 +25,6 @@ from dexemg_cli.hands.imported import import_hand
 from dexemg_cli.hands.robot import load_robot
 from dexemg_cli.hands.urdf import to_urdf
 from dexemg_cli.retarget.config import load_config
-from dexemg_cli.retarget.safety import SafetyProjector
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session
 from tests.mesh_support import MeshJudge, mesh_hand, mesh_urdf  # noqa: F401
@@ -143,8 +143,18 @@ def test_emitted_frames_never_collide_on_the_original_meshes(
     assert collided > 0  # the stream did reach contact
 
 
+def _projector_class():
+    """The teleop collision projector; its module is moving from retarget/ to teleop/."""
+    for module in ("dexemg_cli.teleop.projector", "dexemg_cli.retarget.safety"):
+        try:
+            return importlib.import_module(module).SafetyProjector
+        except ModuleNotFoundError:
+            continue
+    raise AssertionError("no SafetyProjector module")
+
+
 def test_safety_projector_accepts_the_hand_folder(mesh_hand: Path) -> None:  # noqa: F811
-    proj = SafetyProjector(robot=str(mesh_hand))
+    proj = _projector_class()(robot=str(mesh_hand))
     robot = proj.robot
     q = robot.neutral()
     q[robot.joint_names.index("right_index_MCP_AA")] = -0.3491

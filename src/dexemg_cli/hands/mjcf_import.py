@@ -27,6 +27,8 @@ from dexemg_cli.hands.mjcf import (
 from dexemg_cli.hands.robot import Robot
 from dexemg_cli.rotations import matrix_to_quat_wxyz
 
+SERVO_DAMPRATIO = 1.0  # critically damped position servos, as the simulator gives wave22's
+
 
 def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
     r, p, y = rpy
@@ -103,7 +105,7 @@ def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
         effort = float(model.effortLimit[model.joints[model.getJointId(name)].idx_v])
         act = spec.add_actuator(name=name, target=name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=effort / SERVO_FULL_EFFORT_ERROR_RAD)
+        act.set_to_position(kp=effort / SERVO_FULL_EFFORT_ERROR_RAD, dampratio=SERVO_DAMPRATIO)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = [float(robot.lower_rad[k]), float(robot.upper_rad[k])]
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
