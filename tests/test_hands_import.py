@@ -57,6 +57,15 @@ def test_import_writes_a_ready_hand_folder(mesh_urdf: Path, tmp_path: Path) -> N
     again = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out)])
     assert again.exit_code == 2 and "--force" in again.output
     assert (out / "hand.toml").is_file()  # untouched
+    forced = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out), "--force",
+                                 "--samples", "100"])
+    assert forced.exit_code == 0, forced.output
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("years of work")
+    r = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(precious), "--force"])
+    assert r.exit_code == 2 and "not an imported hand folder" in r.output
+    assert (precious / "thesis.tex").read_text() == "years of work"
     show = runner.invoke(app, ["hand", "show", str(out)])
     assert show.exit_code == 0, show.output
     assert "right_thumb_CMC_FE" in show.output and "3.300" in show.output

@@ -189,6 +189,11 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         raise DexemgError(f"--max-vertices must be ≥ 8, got {max_vertices}")
     if out.exists() and not force:
         raise DexemgError(f"{out} already exists; pass --force to replace it")
+    if out.exists() and not (out.is_dir() and ((out / HAND_FILE).is_file()
+                                               or not any(out.iterdir()))):
+        # --force replaces a hand folder, never an arbitrary folder or file
+        raise DexemgError(f"{out} exists and is not an imported hand folder (no {HAND_FILE}); "
+                          "refusing to replace it, choose another -o")
     if not out.absolute().parent.is_dir():
         raise DexemgError(f"output folder {out.absolute().parent} does not exist")
     pkg = tuple(str(Path(d).resolve()) for d in package_dirs)
@@ -248,9 +253,14 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             name = f"retarget-{skeleton}.toml"
             (tmp / name).write_text(retarget_config_text(anatomy, skeleton, shipped, rpy))
             configs.append(name)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        if out.exists():  # swap: the old folder is removed only once the new one is in place
+            old = out.absolute().parent / f".{out.name}.old"
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
