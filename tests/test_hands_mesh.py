@@ -10,6 +10,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 
 from dexemg_cli.errors import DexemgError
@@ -205,3 +207,22 @@ def test_bad_srdf_is_one_clear_error(tmp_path: Path) -> None:
     (tmp_path / "b.srdf").write_text("<robot>")
     with pytest.raises(DexemgError, match="cannot read SRDF"):
         read_srdf(tmp_path / "b.srdf")
+
+
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(12, 400),
+       stretch=st.floats(0.2, 5.0), max_vertices=st.integers(8, 40))
+@settings(max_examples=30, deadline=None)
+def test_fitted_proxies_always_contain_the_points(seed: int, n: int, stretch: float,
+                                                  max_vertices: int) -> None:
+    """Any point cloud (elongated or flat-ish, any size): the convex proxy keeps its vertex
+    bound and contains every point, and so does the capsule."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(n, 3)) * np.array([0.01 * stretch, 0.01, 0.01 / stretch])
+    pts = pts @ np.linalg.qr(rng.normal(size=(3, 3)))[0] + rng.uniform(-0.1, 0.1, 3)
+    verts = px.fit_convex(pts, max_vertices)
+    assert 4 <= len(verts) <= max_vertices
+    eq = ConvexHull(verts).equations
+    assert (pts @ eq[:, :3].T + eq[:, 3]).max() < 1e-9
+    a, b, r = px.fit_capsule(pts)
+    d, _, _ = _segment_distance(pts, a, b)
+    assert d.max() <= r + 1e-12
