@@ -53,6 +53,7 @@ def test_import_writes_a_ready_hand_folder(mesh_urdf: Path, tmp_path: Path) -> N
     assert pairs["index_tip"] == "right_index_fingertip"
     assert pairs["thumb_distal"] == "right_thumb_distal"
     assert cfg["robot"]["wrist_in_base_rpy"] == [0.0, 0.0, 0.0]
+    assert cfg["robot"]["wrist_in_base_xyz_m"] == [0.0, 0.0, 0.0]
     assert cfg["scale"]["robot_chain"][0] == "right_palm"
     again = runner.invoke(app, ["hand", "import", str(mesh_urdf), "-o", str(out)])
     assert again.exit_code == 2 and "--force" in again.output
@@ -310,3 +311,20 @@ def test_a_bare_mesh_urdf_with_designed_overlaps_points_to_hand_import(
                             "--config", str(cfg)])
     assert r.exit_code == 2 and "neutral pose" in r.output and "hand import" in r.output
     assert "right_palm_0" in r.output and "Traceback" not in r.output
+
+
+def test_wrist_detection_recovers_an_arbitrary_mounting(tmp_path: Path) -> None:
+    """wave22 under a base link turned by an arbitrary rotation: the detected wrist orientation
+    is that rotation (the glove's wrist frame is wave22's palm frame)."""
+    rpy = (0.3, -0.2, 0.5)
+    text = wave22.urdf_path().read_text().replace(
+        '<link name="right_palm">',
+        '<link name="mount"/>\n  <joint name="mount_fixed" type="fixed">'
+        f'<origin xyz="0.01 0.02 0.03" rpy="{rpy[0]} {rpy[1]} {rpy[2]}"/>'
+        '<parent link="mount"/><child link="right_palm"/></joint>\n  <link name="right_palm">', 1)
+    path = tmp_path / "mounted_right.urdf"
+    path.write_text(text)
+    a = detect(load_robot(path))
+    np.testing.assert_allclose(a.wrist_in_base_rpy, rpy, atol=1e-6)
+    np.testing.assert_allclose(a.wrist_in_base_xyz_m, (0.01, 0.02, 0.03), atol=1e-9)
+    assert a.side == "right" and a.root == "right_palm"

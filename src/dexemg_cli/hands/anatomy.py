@@ -6,7 +6,7 @@ rotation from the glove's wrist frame (x radial on a right hand, y dorsal, z dis
 robot's base frame. Names are tried first (common vendor tokens); the geometry decides when the
 names say nothing: the thumb is the chain pointing furthest from the others, the remaining
 fingers are ordered from the thumb's side, and flexion (the larger side of a joint's range)
-points palmar.
+points palmar (ad/abduction joints, with symmetric ranges, are left out of it).
 """
 
 from __future__ import annotations
@@ -48,10 +48,12 @@ class Finger:
 class Anatomy:
     """Fingers found, the root link, and the detected wrist orientation."""
 
-    root: str
+    root: str  # the palm link: the last link every finger chain shares
     fingers: tuple[Finger, ...]
     wrist_in_base_rpy: tuple[float, float, float]
     side: str  # chirality read from the kinematics: "right" or "left"
+    # the palm link's origin in the base frame, taken as the wrist centre
+    wrist_in_base_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def finger(self, name: str) -> Finger | None:
         return next((f for f in self.fingers if f.name == name), None)
@@ -164,7 +166,9 @@ def detect(robot: Robot) -> Anatomy:
     )
     middle = next((i for i in others if names[i] == "middle"), others[0])
     rpy, side = _wrist(robot, fingers, dirs[middle])
-    return Anatomy(palm if palm else root, fingers, rpy, side)
+    palm = palm if palm else root
+    xyz = np.round(robot.frame_positions(q0, [palm])[0], 9) + 0.0
+    return Anatomy(palm, fingers, rpy, side, tuple(float(x) for x in xyz))
 
 
 def _wrist(robot: Robot, fingers: tuple[Finger, ...], distal: np.ndarray
@@ -181,10 +185,15 @@ def _wrist(robot: Robot, fingers: tuple[Finger, ...], distal: np.ndarray
     for link in f.links:
         j = model.frames[robot.frame_id(link)].parentJoint
         chain_joints.add(model.names[j])
-    for k, name in enumerate(robot.joint_names):
-        if name in chain_joints:
-            lo, hi = robot.lower_rad[k], robot.upper_rad[k]
-            q[k] = hi * 0.5 if abs(hi) >= abs(lo) else lo * 0.5  # flex: the larger side
+    ks = [k for k, name in enumerate(robot.joint_names) if name in chain_joints]
+    lo, hi = robot.lower_rad[ks], robot.upper_rad[ks]
+    # flexion joints have lopsided ranges (flex far, extend little); ad/abduction is symmetric
+    lopsided = np.abs(np.abs(hi) - np.abs(lo)) > 0.1 * np.maximum(np.abs(hi), np.abs(lo))
+    if not lopsided.any():
+        lopsided[:] = True
+    for k, l_, h_, flex in zip(ks, lo, hi, lopsided, strict=True):
+        if flex:
+            q[k] = h_ * 0.5 if abs(h_) >= abs(l_) else l_ * 0.5  # flex: the larger side
     before = robot.frame_positions(q0, [f.tip])[0]
     after = robot.frame_positions(q, [f.tip])[0]
     palmar = after - before

@@ -134,6 +134,7 @@ def retarget_config_text(anatomy: Anatomy, skeleton: str, shipped: dict,
         "[robot]",
         'hand = "."',
         f"wrist_in_base_rpy = {_toml_value(list(wrist_rpy))}",
+        f"wrist_in_base_xyz_m = {_toml_value(list(anatomy.wrist_in_base_xyz_m))}",
         "",
         "[human]",
         f'skeleton = "{skeleton}"',
@@ -230,7 +231,8 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         else:
             shutil.copyfile(srdf, tmp / SRDF_FILE)  # type: ignore[arg-type]
         sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
-        (tmp / MJCF_FILE).write_text(mjcf_from_urdf(sim_robot, rpy))
+        (tmp / MJCF_FILE).write_text(mjcf_from_urdf(sim_robot, rpy,
+                                                     anatomy.wrist_in_base_xyz_m))
         rel = os.path.relpath(urdf, out.absolute())
         hand = [
             f"# An imported hand (`dexemg hand import {urdf.name}`); paths relative to this "
