@@ -328,3 +328,22 @@ def test_wrist_detection_recovers_an_arbitrary_mounting(tmp_path: Path) -> None:
     np.testing.assert_allclose(a.wrist_in_base_rpy, rpy, atol=1e-6)
     np.testing.assert_allclose(a.wrist_in_base_xyz_m, (0.01, 0.02, 0.03), atol=1e-9)
     assert a.side == "right" and a.root == "right_palm"
+
+
+def test_import_retarget_simulate_chain(mesh_hand: Path, tmp_path: Path) -> None:  # noqa: F811
+    """The labels retargeted onto the imported hand drive its simulated twin."""
+    from dexemg_cli.sim.scene import SceneConfig, build_scene
+
+    src = _glove_session(tmp_path / "s.mcap", n=90)
+    out = tmp_path / "labels.mcap"
+    r = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--robot", str(mesh_hand)])
+    assert r.exit_code == 0, r.output
+    jt = Session(out).joint_targets()
+    scene = build_scene(SceneConfig(hand_mjcf=mesh_hand / "hand.xml"))
+    for q in jt.positions_rad:  # 90 Hz labels, 2 ms physics steps
+        scene.set_joint_targets(jt.names, q)
+        scene.step(6)
+    scene.step(250)  # settle on the last label
+    measured = dict(zip(scene.joint_names, scene.joint_positions(), strict=True))
+    err = np.array([measured[n] - jt.positions_rad[-1][k] for k, n in enumerate(jt.names)])
+    assert np.abs(err).max() < 0.05
