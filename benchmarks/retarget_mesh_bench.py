@@ -36,12 +36,18 @@ import numpy as np
 import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).parent))
-from retarget_bench import DT_S, RATE_HZ, Pink, contact_stream, human_stream  # noqa: E402
+from retarget_bench import (  # noqa: E402
+    RATE_HZ,
+    Dexemg,
+    Pink,
+    contact_stream,
+    human_stream,
+)
 
 from dexemg_cli.hands import wave22  # noqa: E402
-from dexemg_cli.hands.acm import checked_geometry  # noqa: E402
+from dexemg_cli.hands.acm import MeshJudge  # noqa: E402
 from dexemg_cli.hands.imported import import_hand  # noqa: E402
-from dexemg_cli.hands.robot import Robot, load_mesh_geometry, load_robot, read_urdf  # noqa: E402
+from dexemg_cli.hands.robot import Robot, load_robot, read_urdf  # noqa: E402
 from dexemg_cli.hands.tessellate import write_mesh_package  # noqa: E402
 from dexemg_cli.retarget.config import load_config  # noqa: E402
 from dexemg_cli.retarget.solver import Retargeter  # noqa: E402
@@ -50,17 +56,13 @@ RESULTS = Path(__file__).parent / "results"
 KINDS = ("auto", "convex", "capsule")
 
 
-class Ours:
+class Ours(Dexemg):
+    """retarget_bench's dexemg solver, on a given config (an imported hand's)."""
+
     def __init__(self, config, name: str) -> None:
         self.rt = Retargeter(config)
         self.name = name
         self.flags = {"repaired": 0, "held": 0}
-
-    def solve(self, targets: np.ndarray) -> np.ndarray:
-        r = self.rt.solve_targets(targets, DT_S)
-        self.flags["repaired"] += r.repaired
-        self.flags["held"] += r.held
-        return r.q_rad
 
 
 class DexRetargeting:
@@ -84,20 +86,6 @@ class DexRetargeting:
         q = self.opt.retarget(targets.astype(np.float32), np.array([]), self.last)
         self.last = np.clip(q, self.lo, self.hi)
         return np.asarray(q, float)[self.order]
-
-
-class MeshJudge:
-    """pinocchio computeCollisions on the original meshes, minus allowed pairs."""
-
-    def __init__(self, robot: Robot) -> None:
-        self.robot = robot
-        self.geom = checked_geometry(load_mesh_geometry(robot), robot.model, robot.allowed_pairs)
-        self.gdata = pin.GeometryData(self.geom)
-        self.data = robot.model.createData()
-
-    def __call__(self, q_rad: np.ndarray) -> bool:
-        return bool(pin.computeCollisions(self.robot.model, self.data, self.geom, self.gdata,
-                                          self.robot.to_pin(q_rad), True))
 
 
 def _naive_vs_allowed(robot: Robot, n: int = 300) -> dict:

@@ -144,3 +144,35 @@ def checked_geometry(geom: pin.GeometryModel, model: pin.Model,
             if a != b and _pair(a, b) not in allowed:
                 out.addCollisionPair(pin.CollisionPair(i, k))
     return out
+
+
+class MeshJudge:
+    """Is a pose in collision on the URDF's *original* meshes, minus the allowed pairs?
+
+    pinocchio's own `computeCollisions` over the raw BVH meshes: slow (milliseconds) and
+    blind to containment, so never in the hot path, but independent of the proxies — the
+    referee for tests and benchmarks of what the retargeter emits.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        from dexemg_cli.hands.robot import load_mesh_geometry
+
+        self.robot = robot
+        self.geom = checked_geometry(load_mesh_geometry(robot), robot.model, robot.allowed_pairs)
+        self.gdata = pin.GeometryData(self.geom)
+        self.data = robot.model.createData()
+
+    def colliding_pairs(self, q_rad: np.ndarray) -> list[tuple[str, str]]:
+        """Link pairs in contact at `q_rad` (the robot's joint order)."""
+        model = self.robot.model
+        pin.computeCollisions(model, self.data, self.geom, self.gdata,
+                              self.robot.to_pin(np.asarray(q_rad, float)), False)
+        objs = self.geom.geometryObjects
+        return [(model.frames[objs[cp.first].parentFrame].name,
+                 model.frames[objs[cp.second].parentFrame].name)
+                for cp, res in zip(self.geom.collisionPairs, self.gdata.collisionResults,
+                                   strict=True) if res.isCollision()]
+
+    def __call__(self, q_rad: np.ndarray) -> bool:
+        return bool(pin.computeCollisions(self.robot.model, self.data, self.geom, self.gdata,
+                                          self.robot.to_pin(np.asarray(q_rad, float)), True))
