@@ -347,3 +347,24 @@ def test_import_retarget_simulate_chain(mesh_hand: Path, tmp_path: Path) -> None
     measured = dict(zip(scene.joint_names, scene.joint_positions(), strict=True))
     err = np.array([measured[n] - jt.positions_rad[-1][k] for k, n in enumerate(jt.names)])
     assert np.abs(err).max() < 0.05
+
+
+def test_fingers_are_found_below_a_wrist_joint_and_past_a_sensor(tmp_path: Path) -> None:
+    """forearm → (wrist joint) → palm, with a camera link on the forearm: the palm is still
+    the palm, and the wrist joint is no finger."""
+    text = wave22.urdf_path().read_text().replace(
+        '<link name="right_palm">',
+        '<link name="forearm"/>\n  <link name="camera"/>\n'
+        '  <joint name="camera_fixed" type="fixed"><origin xyz="0 0.05 -0.1" rpy="0 0 0"/>'
+        '<parent link="forearm"/><child link="camera"/></joint>\n'
+        '  <joint name="wrist_FE" type="revolute"><origin xyz="0 0 0.02" rpy="0 0 0"/>'
+        '<parent link="forearm"/><child link="right_palm"/><axis xyz="1 0 0"/>'
+        '<limit lower="-0.5" upper="0.5" effort="5" velocity="3"/></joint>\n'
+        '  <link name="right_palm">', 1)
+    path = tmp_path / "armed_right.urdf"
+    path.write_text(text)
+    a = detect(load_robot(path))
+    assert a.root == "right_palm" and len(a.fingers) == 5
+    assert a.fingers[0].tip == "right_thumb_fingertip"
+    np.testing.assert_allclose(a.wrist_in_base_xyz_m, (0.0, 0.0, 0.02), atol=1e-9)
+    np.testing.assert_allclose(a.wrist_in_base_rpy, (0.0, 0.0, 0.0), atol=1e-6)

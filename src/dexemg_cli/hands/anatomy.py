@@ -93,7 +93,7 @@ def _name_of(chain: list[str]) -> str | None:
 
 def detect(robot: Robot) -> Anatomy:
     """Fingers and wrist orientation of a hand (see the module docstring for the rules)."""
-    root, parent, children, jtype = _link_tree(robot.urdf_path)
+    _, parent, children, jtype = _link_tree(robot.urdf_path)
     q0 = robot.neutral()
     leaves = [n for n in parent if n not in children and n in robot.frames]
     # a chain per branch below the palm: the deepest link every leaf descends from
@@ -105,14 +105,24 @@ def detect(robot: Robot) -> Anatomy:
         paths[leaf] = path[::-1]  # root first
     if not paths:
         raise DexemgError(f"URDF {robot.urdf_path} has no leaf links to use as fingertips")
-    common = 0
-    while all(len(p) > common + 1 for p in paths.values()) and len(
-            {p[common] for p in paths.values()}) == 1:
-        common += 1
-    palm = next(iter(paths.values()))[common - 1]
+    # descend from the root while every leaf with a moving joint below lies under one child:
+    # through a forearm or wrist joints to the palm, past sensors hanging off the way
+    movable = ("revolute", "prismatic")
+    depth = 0
+    while True:
+        live = [p for p in paths.values() if len(p) > depth + 1
+                and any(jtype.get(lk) in movable for lk in p[depth + 1:])]
+        if len(live) > 1 and len({p[depth + 1] for p in live}) == 1:
+            depth += 1
+        else:
+            break
+    if not live:
+        raise DexemgError(f"URDF {robot.urdf_path} has no finger chains (no movable joints)")
+    palm = live[0][depth]
+    common = depth + 1
     chains: dict[str, list[str]] = {}
-    for leaf, path in paths.items():
-        chains.setdefault(path[common], []).append(leaf)
+    for p in live:
+        chains.setdefault(p[common], []).append(p[-1])
     fingers_raw = []
     for branch, tips in chains.items():
         positions = robot.frame_positions(q0, tips)
@@ -121,7 +131,7 @@ def detect(robot: Robot) -> Anatomy:
         tip = named_tip[0] if named_tip else tips[int(np.argmax(
             np.linalg.norm(positions - base, axis=1)))]
         chain = paths[tip][common:]
-        moving = [lk for lk in chain if jtype.get(lk) in ("revolute", "prismatic")]
+        moving = [lk for lk in chain if jtype.get(lk) in movable]
         if not moving:
             continue
         pts = robot.frame_positions(q0, moving)
@@ -166,7 +176,6 @@ def detect(robot: Robot) -> Anatomy:
     )
     middle = next((i for i in others if names[i] == "middle"), others[0])
     rpy, side = _wrist(robot, fingers, dirs[middle])
-    palm = palm if palm else root
     xyz = np.round(robot.frame_positions(q0, [palm])[0], 9) + 0.0
     return Anatomy(palm, fingers, rpy, side, tuple(float(x) for x in xyz))
 
