@@ -118,6 +118,11 @@ def test_retarget_an_imported_mesh_hand_without_collisions(mesh_hand: Path,  # n
     judge = MeshJudge(robot)
     assert not any(judge(q) for q in jt.positions_rad)
     assert np.nanmedian(jt.residual_m) < 0.01
+    left = _glove_session(tmp_path / "left.mcap", n=20, side="left")
+    r = runner.invoke(app, ["retarget", str(left), "-o", str(tmp_path / "l.mcap"), "--robot",
+                            str(mesh_hand)])
+    assert r.exit_code == 2 and "left hand's session" in r.output
+    assert not (tmp_path / "l.mcap").exists()
 
 
 @pytest.mark.parametrize("proxy", ["auto", "convex"])

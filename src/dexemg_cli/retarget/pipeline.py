@@ -151,6 +151,12 @@ def retarget_session(
     if side not in ("right", "left"):
         raise DexemgError(f"session metadata hand_side={side!r}; expected 'right' or 'left'")
     retargeter = Retargeter(cfg, side=side)
+    if retargeter.robot.hand_dir is not None and retargeter.robot.side != side:
+        # an imported hand is one side; mirrored keypoints on it would fit nothing
+        raise DexemgError(
+            f"{input_path} is a {side} hand's session but {retargeter.robot.hand_dir} is a "
+            f"{retargeter.robot.side} hand; import the {side} hand's URDF"
+        )
     retargeter.calibrate_scale(kp.positions_m, kp.valid)
     n = len(kp.t_ns)
     frames = retarget_frames(
