@@ -22,7 +22,6 @@ from pathlib import Path
 import coal
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from dexemg_cli.errors import DexemgError
 
@@ -71,6 +70,8 @@ def _fibonacci(n: int) -> np.ndarray:
 
 def fit_convex(vertices_m: np.ndarray, max_vertices: int = DEFAULT_MAX_VERTICES) -> np.ndarray:
     """Vertices (≤ max_vertices, 3) of a convex polytope that contains every input vertex."""
+    from scipy.spatial import ConvexHull, HalfspaceIntersection  # slow import: when fitting
+
     pts = np.asarray(vertices_m, float)
     hull = ConvexHull(pts)
     hv = pts[hull.vertices]
@@ -180,6 +181,8 @@ def fit_proxy(name: str, geometry: coal.CollisionGeometry, kind: str = "convex",
     if np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-6) < 3:
         raise DexemgError(f"collision mesh {name!r} is flat (no volume); a proxy needs a solid")
     if kind == "convex":
+        from scipy.spatial import QhullError
+
         try:
             verts = fit_convex(pts, max_vertices)
         except QhullError as exc:

@@ -246,7 +246,7 @@ def load_urdf_robot(
     hand_dir: Path | None = None,
 ) -> Robot:
     """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects."""
-    from dexemg_cli.hands import proxies as px
+    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
 
     model, geom = read_urdf(path, package_dirs)
     order = tuple(order) if order else None
