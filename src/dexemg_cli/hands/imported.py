@@ -32,7 +32,6 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import proxies as px
 from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
 from dexemg_cli.hands.anatomy import Anatomy, detect
-from dexemg_cli.hands.mjcf_import import mjcf_from_urdf
 from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
 from dexemg_cli.toml_config import load, read_toml
 
@@ -230,6 +229,8 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             write_srdf(acm, urdf.stem, tmp / SRDF_FILE)
         else:
             shutil.copyfile(srdf, tmp / SRDF_FILE)  # type: ignore[arg-type]
+        from dexemg_cli.hands.mjcf_import import mjcf_from_urdf  # mujoco: only to import
+
         sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
         (tmp / MJCF_FILE).write_text(mjcf_from_urdf(sim_robot, rpy,
                                                      anatomy.wrist_in_base_xyz_m))
