@@ -1,13 +1,16 @@
 """Self-collision of a robot hand: pair pruning, the exact check, constraint pair selection.
 
 Three layers, each where it is cheapest:
-- pruning (once per model, cached on disk): drop neighbours in the tree, pairs that overlap in
-  every sampled pose (structural) and pairs that never come near;
-- the exact check: coal distances of every checked pair in pinocchio's C++ loop (~10 µs for the
-  whole hand); only the minimum crosses into Python;
+- pruning (once per model, cached on disk): drop neighbours in the tree, the hand's allowed
+  pairs (an imported hand's SRDF), pairs that overlap in every sampled pose (structural) and
+  pairs that never come near;
+- the exact check, signed for every shape (triangle meshes are refused: coal's mesh-mesh
+  distance is unsigned): coal distances of every checked pair in pinocchio's C++ loop (~10 µs
+  for the whole hand), or, when convex proxies make most pairs, branch and bound over the
+  pairs' bounding capsules; only the minimum crosses into Python;
 - constraint rows: one vectorised numpy pass bounds every pair's distance from below (exact for
   capsules, whose witness points then follow in closed form; conservative for boxes, cylinders
-  and meshes), and coal is asked for the witness points of the close non-capsule pairs only.
+  and convex shapes), and coal is asked for the witness points of the close non-capsule pairs.
 """
 
 from __future__ import annotations
