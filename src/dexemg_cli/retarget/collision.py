@@ -434,7 +434,8 @@ class CollisionModel:
 
     def exact_min_distance(self, kin) -> tuple[float, tuple[str, str] | None]:
         """Exact minimum distance over every checked pair at `kin`'s configuration (coal, via
-        pinocchio's C++ loop) and the names of the closest pair (None without pairs)."""
+        pinocchio's C++ loop, or branch and bound for convex proxies) and the names of the
+        closest pair (None without pairs)."""
         if kin.version == self._exact_version:
             return self._exact
         if len(self.pairs.checked) == 0:
