@@ -105,8 +105,11 @@ def test_wrist_orientation_is_detected_and_can_be_overridden(tmp_path: Path) -> 
     np.testing.assert_allclose(hand["detected_wrist_in_base_rpy"], [np.pi / 2, 0, np.pi / 2])
 
 
-def test_retarget_an_imported_mesh_hand_without_collisions(mesh_hand: Path,  # noqa: F811
-                                                           tmp_path: Path) -> None:
+def test_retarget_an_imported_mesh_hand_without_collisions(
+        mesh_hand: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: F811
+    from dexemg_cli.commands import retarget as retarget_command
+
+    monkeypatch.setattr(retarget_command, "PROGRESS_AFTER_S", 0.0)  # as if the run were long
     src = _glove_session(tmp_path / "s.mcap", n=90)
     out = tmp_path / "out.mcap"
     r = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--robot", str(mesh_hand)])

@@ -13,6 +13,8 @@ from rich.table import Table
 from dexemg_cli.console import console, err_console, progress
 from dexemg_cli.retarget.pipeline import retarget_session
 
+PROGRESS_AFTER_S = 10.0
+
 
 def retarget_cmd(
     session: Path = typer.Argument(..., help="Session with /glove/keypoints."),
@@ -40,8 +42,11 @@ def retarget_cmd(
             bar.update(task, completed=done, total=total)
             if console.is_terminal or console.quiet:
                 return
-            # no TTY, no bar: a progress line every 10 % or 30 s, for logs of long runs
+            # no TTY, no bar: for the logs of long runs, a progress line every 10 % or 30 s
+            # once the run has taken PROGRESS_AFTER_S (short runs stay quiet)
             now, frac = time.monotonic(), done / max(total, 1)
+            if now - start < PROGRESS_AFTER_S:
+                return
             if frac - logged["frac"] >= 0.1 or now - logged["t"] >= 30 or done == total:
                 logged.update(t=now, frac=frac)
                 elapsed = now - start
