@@ -20,7 +20,7 @@ from dexemg_cli.train.config import (
     dump_train_config,
     load_train_config,
 )
-from dexemg_cli.train.data import build_dataset, discover, frame_labels
+from dexemg_cli.train.data import build_dataset, discover
 from dexemg_cli.train.loop import evaluate_ranges, fit_model_config, load_dataset, train
 from dexemg_cli.train.windows import WindowSampler, augment, masked_l1
 from tests._emg_sessions import JOINTS, TINY_MODEL, make_session
@@ -42,25 +42,19 @@ def _cfg(**optim):
                                                            "windows_per_epoch": 32, **optim}})
 
 
-def test_frame_labels_interpolate_and_mask() -> None:
-    emg_t = np.arange(100, dtype=np.int64) * 2_000_000  # 500 Hz
-    lab_t = np.array([0, 40_000_000, 80_000_000, 120_000_000], np.int64)
-    lab = np.array([[0.0], [1.0], [2.0], [3.0]])
-    flagged = np.array([False, False, True, False])
-    t, y, mask = frame_labels(emg_t, 10, lab_t, lab, flagged, max_gap_s=0.1)
-    assert t[0] == 18_000_000 and y[0, 0] == pytest.approx(0.45)
-    assert mask[:2].all()  # 18, 38 ms lie between unflagged labels
-    assert not mask[2:6].any()  # 58–118 ms are bracketed by the flagged label at 80 ms
-    assert not mask[6:].any()  # 138 ms on lie after the last label
-    t, y, mask = frame_labels(emg_t, 10, lab_t, lab, np.zeros(4, bool), max_gap_s=0.03)
-    assert not mask.any()  # every label gap is 40 ms > 30 ms
-
-
 def test_dataset_splits_cache_and_masks(sessions, tmp_path) -> None:
     cfg = _cfg()
     ds = load_dataset([sessions], cfg, tmp_path / "cache")
     assert len(ds.sessions) == 3 and ds.joint_names == JOINTS and ds.channels == 8
-    assert len(ds.train) == 2 and len(ds.val) == 1  # val_fraction 0.2 of 3 sessions → 1
+    # three sessions are too few to hold one out (a third of the data): every session gives
+    # its last 20 % to validation instead
+    assert ds.split_mode == "time" and len(ds.train) == len(ds.val) == 3
+    assert all(t.stop == v.start == 960 and t.index == v.index
+               for t, v in zip(ds.train, ds.val, strict=True))
+    by_session = load_dataset([sessions], config_from_dict(
+        {"model": TINY_MODEL, "data": {"val_mode": "session"}}), None)
+    assert by_session.split_mode == "session"
+    assert len(by_session.train) == 2 and len(by_session.val) == 1
     s = ds.sessions[0]
     assert s.frames == 1200 and 0.6 < s.mask.mean() < 0.9  # every 7th label held
     again = load_dataset([sessions], cfg, tmp_path / "cache")
@@ -79,7 +73,7 @@ def test_dataset_splits_cache_and_masks(sessions, tmp_path) -> None:
         {"path": "s2.mcap", "split": "heldout_user"}]}))
     (sessions / "manifest.json").write_text(manifest.read_text())
     ds = load_dataset([sessions / "manifest.json"], cfg, None)
-    assert len(ds.train) == len(ds.val) == len(ds.test) == 1  # val carved from the train pool
+    assert len(ds.train) == len(ds.val) == 2 and len(ds.test) == 1  # val: slices of the pool
     assert ds.sessions[ds.test[0].index].session_id == "s2"
     (sessions / "manifest.json").unlink()
     one = load_dataset([sessions / "s0.mcap"], cfg, None)
@@ -243,3 +237,88 @@ def test_discover_rejects_other_files(tmp_path) -> None:
         make_session(tmp_path / "b.mcap", 2, duration_s=2.0,
                      joint_names=tuple(f"left_j{i:02d}" for i in range(22)))
         build_dataset(discover([tmp_path]), lambda r: 10, _cfg().data, None)
+
+
+def test_training_and_evaluation_score_the_same_frames(sessions, tmp_path) -> None:
+    from dexemg_cli.evaluate import runner as eval_runner
+
+    cfg = _cfg()
+    result = train([sessions / "s0.mcap"], tmp_path / "ridge", cfg, "ridge")
+    ds = load_dataset([sessions / "s0.mcap"], cfg, None)
+    run = eval_runner.run_model(result.best_path, [eval_runner.load_session_data(
+        sessions / "s0.mcap", JOINTS)])
+    f = run.frames[0]
+    n = f.valid.shape[0]
+    np.testing.assert_array_equal(f.valid, ds.sessions[0].mask[:n])
+    np.testing.assert_allclose(f.label_rad[f.valid], ds.sessions[0].labels_rad[:n][f.valid],
+                               atol=1e-6)
+
+
+def test_val_mode_auto_holds_out_sessions_only_when_there_are_enough() -> None:
+    from dexemg_cli.train.config import DataConfig
+    from dexemg_cli.train.data import val_mode_for
+
+    auto = DataConfig()
+    assert [val_mode_for(n, auto) for n in (1, 3, 4, 5, 12)] == ["time"] * 3 + ["session"] * 2
+    assert val_mode_for(3, DataConfig(val_fraction=0.34)) == "session"
+    assert val_mode_for(1, DataConfig(val_mode="session")) == "time"
+    with pytest.raises(DexemgError, match="val_mode"):
+        config_from_dict({"data": {"val_mode": "random"}})
+
+
+def test_split_is_recorded_and_baselines_train_on_the_same_frames(sessions, tmp_path) -> None:
+    cfg = _cfg(epochs=1)
+    net = train([sessions], tmp_path / "net", cfg, "emg2pose", device="cpu")
+    ridge = train([sessions], tmp_path / "ridge", cfg, "ridge")
+    splits = [load_checkpoint(r.best_path).info["split"] for r in (net, ridge)]
+    assert splits[0] == splits[1]
+    assert splits[0]["mode"] == "time" and len(splits[0]["train"]) == 3
+    assert {r["session_id"] for r in splits[0]["val"]} == {"s0", "s1", "s2"}
+    from dexemg_cli.evaluate import runner as eval_runner
+    from dexemg_cli.evaluate.report import training_note
+
+    ev = eval_runner.evaluate([net.best_path, ridge.best_path], [sessions / "s0.mcap"],
+                              distances=False)
+    training = ev.results["models"][0]["training"]
+    assert training["split_mode"] == "time" and training["train_frames"] > 0
+    assert "last 20 % of every session" in training_note(training)
+
+
+def test_plateau_halves_the_rate_and_survives_a_resume(sessions, tmp_path) -> None:
+    cfg = _cfg(epochs=5, patience=0, lr_patience=1, lr=3e-2)
+    full = train([sessions], tmp_path / "full", cfg, device="cpu")
+    lrs = [h["lr"] for h in full.history]
+    best = float("inf")
+    expected, lr = [], 3e-2
+    for h in full.history:  # the rule: halve after each epoch that did not improve
+        if h["val_mae_rad"] < best - 1e-9:
+            best = h["val_mae_rad"]
+        else:
+            lr = max(lr * 0.5, 3e-4)
+        expected.append(lr)
+    np.testing.assert_allclose(lrs, expected)
+    train([sessions], tmp_path / "part", cfg, device="cpu", epochs=2)
+    resumed = train([sessions], tmp_path / "part", cfg, device="cpu", resume=True, epochs=5)
+    np.testing.assert_allclose([h["lr"] for h in resumed.history], lrs)
+    np.testing.assert_allclose([h["train_loss_rad"] for h in resumed.history],
+                               [h["train_loss_rad"] for h in full.history], rtol=1e-5)
+
+
+def test_mixed_precision_recipe_runs_on_cpu(sessions, tmp_path) -> None:
+    """The GPU recipe (amp) through the same code path on CPU: bfloat16 encoder, float32
+    decoder, finite losses and a checkpoint that predicts."""
+    from dexemg_cli.train.loop import _autocast
+
+    cfg = _cfg(epochs=2, amp=True, patience=0)
+    result = train([sessions], tmp_path / "amp", cfg, device="cpu")
+    assert all(np.isfinite(h["train_loss_rad"]) for h in result.history)
+    assert result.history[-1]["train_loss_rad"] < result.history[0]["train_loss_rad"] * 1.5
+    ckpt = load_checkpoint(result.best_path)
+    net = EMG2Pose(ckpt.config)
+    x = torch.randn(2, 8, ckpt.config.window_samples)
+    with _autocast(torch.device("cpu"), True):
+        assert net.encoder(x).dtype == torch.bfloat16
+        assert net(x).dtype == torch.float32
+    _, pred = predict_session(ckpt, np.random.default_rng(0).normal(0, 50, (2000, 8))
+                              .astype(np.float32), 500.0)
+    assert np.isfinite(pred).all()

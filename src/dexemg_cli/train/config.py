@@ -20,6 +20,7 @@ from annotated_types import Interval
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.config import ModelConfig
+from dexemg_cli.session.labels import MAX_LABEL_GAP_S
 from dexemg_cli.toml_config import load, read_toml
 
 Epochs = Annotated[int, Interval(ge=0, le=100_000)]  # a count of epochs; 0 = never
@@ -31,18 +32,19 @@ class DataConfig:
     """How sessions become labelled windows.
 
     max_label_gap_s: a pose frame whose bracketing label samples are further apart is masked.
-    mask_held / mask_in_collision: mask frames whose nearest label was held (retarget kept the
-    last solution) or flagged in collision. val_fraction: share of sessions (by session id)
-    held out for validation when no manifest names a val split. val_mode: "session" holds
-    out whole sessions, "time" the last val_fraction of every training session (always so
-    with a single session). cache: keep decoded arrays under OUT/cache as .npy files.
+    mask_held / mask_in_collision: mask frames whose bracketing label was held (retarget kept
+    the last solution) or flagged in collision. val_fraction: share of the training pool held
+    out for validation when no manifest names a val split. val_mode: "session" holds out whole
+    sessions, "time" the last val_fraction of every training session (always so with a single
+    session), "auto" whole sessions only when there are at least 1 / val_fraction of them,
+    else time slices. cache: keep decoded arrays under OUT/cache as .npy files.
     """
 
-    max_label_gap_s: Annotated[float, Interval(gt=0.0, le=60.0)] = 0.1
+    max_label_gap_s: Annotated[float, Interval(gt=0.0, le=60.0)] = MAX_LABEL_GAP_S
     mask_held: bool = True
     mask_in_collision: bool = True
     val_fraction: Annotated[float, Interval(ge=0.0, lt=1.0)] = 0.2
-    val_mode: Literal["session", "time"] = "session"
+    val_mode: Literal["auto", "session", "time"] = "auto"
     cache: bool = True
 
 
@@ -72,7 +74,9 @@ class OptimConfig:
     windows whose decoder starts from the true pose, plus N(0, start_noise_rad) noise, instead
     of rest), fingertip_weight (adds weight × mean fingertip distance in metres through a torch
     forward kinematics of the wave22 hand; 0 = angle L1 only; emg2pose's 0.01/mm is 10),
-    seed, threads (torch CPU threads per process; 0 = one per core, at most 2)."""
+    seed, threads (torch CPU threads per process; 0 = 1, the fastest on a shared machine),
+    amp (mixed precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on
+    CPU; the decoder recurrence stays float32)."""
 
     epochs: Annotated[int, Interval(ge=1, le=100_000)] = 30
     batch_size: Annotated[int, Interval(ge=1, le=65_536)] = 32
@@ -87,6 +91,7 @@ class OptimConfig:
     fingertip_weight: Weight = 0.0
     seed: Annotated[int, Interval(ge=0, le=2**32 - 1)] = 0
     threads: Annotated[int, Interval(ge=0, le=256)] = 0
+    amp: bool = False
 
 
 @dataclass(frozen=True)
