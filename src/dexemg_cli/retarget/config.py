@@ -144,18 +144,20 @@ class RetargetConfig:
 # ------------------------------------------------------------------- the file's tables
 @dataclass(frozen=True)
 class RobotTable:
-    """[robot]: a built-in hand by `name`, or a `urdf` path (relative to the config file)."""
+    """[robot]: a built-in hand by `name`, a `urdf` path, or an imported `hand` folder
+    (`dexemg hand import`); paths relative to the config file."""
 
     name: str | None = field(default=None, metadata={"doc_default": '`"wave22"` (without urdf)'})
     urdf: Annotated[str, MinLen(1)] | None = field(default=None, metadata={"doc_default": "none"})
+    hand: Annotated[str, MinLen(1)] | None = field(default=None, metadata={"doc_default": "none"})
     package_dirs: tuple[str, ...] = ()
     joint_order: tuple[str, ...] = ()
     wrist_in_base_rpy: tuple[Angle_rad, Angle_rad, Angle_rad] = (0.0, 0.0, 0.0)
     wrist_in_base_xyz_m: tuple[Offset_m, Offset_m, Offset_m] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if self.name is not None and self.urdf is not None:
-            raise DexemgError("[robot] give either name or urdf, not both")
+        if sum(v is not None for v in (self.name, self.urdf, self.hand)) > 1:
+            raise DexemgError("[robot] give either name or urdf (or hand), not several")
 
 
 @dataclass(frozen=True)
@@ -204,6 +206,8 @@ def _robot(table: RobotTable, base_dir: Path | None) -> str:
     """The robot: a built-in name, or the URDF path resolved beside the config."""
     if table.urdf is not None:
         return _beside(table.urdf, base_dir)
+    if table.hand is not None:
+        return _beside(table.hand, base_dir)
     return table.name if table.name is not None else "wave22"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +20,11 @@ from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session, SessionWriter
 
 TOPIC = "/robot/joint_targets"
+# A median keypoint residual this large after scale calibration means the targets sit in the
+# wrong place as a whole: nearly always the wrist orientation (a right fit is a few mm).
+IMPLAUSIBLE_RESIDUAL_M = 0.02
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,7 @@ class RetargetSummary:
     collided: int  # frames whose raw solution touched (each then repaired or held)
     qp_failed: int = 0  # frames held because a step QP had no solution
     qp_solver: str = "osqp"
+    warnings: tuple[str, ...] = ()
 
 
 def retarget_frames(retargeter: Retargeter, t_ns: np.ndarray, positions_m: np.ndarray,
@@ -91,13 +98,18 @@ def default_output(input_path: Path) -> Path:
 
 
 def _pick_config(config: str | None, robot: str | None, skeleton: str) -> RetargetConfig:
-    if robot is not None and robot not in BUILTIN_HANDS and not Path(robot).is_file():
+    if robot is not None and robot not in BUILTIN_HANDS and not Path(robot).exists():
         raise DexemgError(
-            f"--robot {robot!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}) "
-            "nor an existing URDF file"
+            f"--robot {robot!r} is neither a built-in hand ({', '.join(BUILTIN_HANDS)}), "
+            "an imported hand folder nor an existing URDF file"
         )
     if config is not None:
         cfg = load_config(config)
+    elif robot is not None and Path(robot).is_dir():  # an imported hand brings its configs
+        own = Path(robot) / f"retarget-{skeleton}.toml"
+        if not own.is_file():
+            raise DexemgError(f"hand folder {robot} has no {own.name}; pass --config")
+        cfg = load_config(own)
     else:
         cfg = load_config(default_config_name(robot or "wave22", skeleton))
     if robot is not None and config is not None:
@@ -145,6 +157,12 @@ def retarget_session(
     if side not in ("right", "left"):
         raise DexemgError(f"session metadata hand_side={side!r}; expected 'right' or 'left'")
     retargeter = Retargeter(cfg, side=side, qp_solver=qp_solver)
+    if retargeter.robot.hand_dir is not None and retargeter.robot.side != side:
+        # an imported hand is one side; mirrored keypoints on it would fit nothing
+        raise DexemgError(
+            f"{input_path} is a {side} hand's session but {retargeter.robot.hand_dir} is a "
+            f"{retargeter.robot.side} hand; import the {side} hand's URDF"
+        )
     retargeter.calibrate_scale(kp.positions_m, kp.valid)
     n = len(kp.t_ns)
     frames = retarget_frames(
@@ -180,6 +198,10 @@ def retarget_session(
     ok = np.isfinite(frames.residual_m)
     res_mm = frames.residual_m[ok] * 1e3
     ms = frames.solve_s * 1e3
+    warnings = []
+    if ok.any() and np.median(res_mm) > IMPLAUSIBLE_RESIDUAL_M * 1e3:
+        warnings.append(_residual_warning(float(np.median(res_mm)), cfg, retargeter))
+        log.warning(warnings[-1])
     return RetargetSummary(
         output=out,
         robot=retargeter.robot.name,
@@ -198,4 +220,29 @@ def retarget_session(
         collided=int(frames.in_collision.sum()),
         qp_failed=int(frames.qp_failed.sum()),
         qp_solver=retargeter.qp.name,
+        warnings=tuple(warnings),
     )
+
+
+def _rotation_angle_rad(rpy_a, rpy_b) -> float:
+    """Angle of the rotation between two roll-pitch-yaw orientations (wrap-safe)."""
+    from scipy.spatial.transform import Rotation
+
+    a = Rotation.from_euler("xyz", rpy_a)  # extrinsic x-y-z = URDF rpy
+    b = Rotation.from_euler("xyz", rpy_b)
+    return float((a.inv() * b).magnitude())
+
+
+def _residual_warning(median_mm: float, cfg: RetargetConfig, retargeter: Retargeter) -> str:
+    """Say the residual is implausible and, when the kinematics disagree with the configured
+    wrist orientation, which one they suggest."""
+    from dexemg_cli.hands.imported import detected_wrist_rpy
+
+    text = (f"median keypoint residual {median_mm:.1f} mm is implausible for a calibrated "
+            "scale; check [robot].wrist_in_base_rpy and the pairs")
+    detected = detected_wrist_rpy(retargeter.robot)
+    if detected is not None and _rotation_angle_rad(detected, cfg.wrist_in_base_rpy) > 0.05:
+        text += (f" (configured {[round(float(x), 4) for x in cfg.wrist_in_base_rpy]}; the "
+                 "hand's kinematics suggest wrist_in_base_rpy = "
+                 f"{[round(float(x), 4) for x in detected]})")
+    return text

@@ -279,6 +279,8 @@ def build_scene(config: SceneConfig) -> Scene:
     for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
                  "ls_iterations"):
         setattr(hand.option, attr, getattr(spec.option, attr))
+    # an imported hand's MJCF brings its own joints and servos (hands/mjcf_import.py)
+    own_servos = tuple(a.name for a in hand.actuators)
     root = hand.worldbody.first_body()
     if root is None:
         raise DexemgError(f"hand model {hand_path} has no bodies")
@@ -288,6 +290,8 @@ def build_scene(config: SceneConfig) -> Scene:
     # The hand model brings its servos (hands/mjcf.py: gains from the joint efforts); the
     # scene only checks that every joint has one.
     names = tuple(wave22.joint_names(config.side))
+    if config.hand_mjcf and own_servos and set(own_servos) != set(names):
+        names = own_servos
     for name in names:
         if spec.joint(HAND_PREFIX + name) is None:
             raise DexemgError(f"hand model {hand_path} lacks joint {name}")
