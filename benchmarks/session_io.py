@@ -2,7 +2,7 @@
 
 Prints write/read throughput, the ratio of `Session.emg()` to `np.load` of the same array from
 `.npy` (measured in the same run, best of N), and the file size against the raw float32 bytes.
-Targets (SPEC §9 / issue): read ≥ 0.5× `.npy` speed, file ≤ 1.1× raw float32 bytes.
+Targets: read ≥ 0.5× `.npy` speed, file ≤ 1.1× raw float32 bytes.
 
     .venv/bin/python benchmarks/session_io.py            # 1 hour
     .venv/bin/python benchmarks/session_io.py --minutes 5

@@ -1,4 +1,4 @@
-"""Simulation speed and the grasp-and-place table (SPEC §9, sim rows).
+"""Simulation speed and the grasp-and-place table.
 
 1. speed: one oracle trial per category; physics-only speed (simulated seconds per wall second
    spent in mj_step) and whole-trial speed (including building the scene and planning).

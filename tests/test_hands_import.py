@@ -272,7 +272,7 @@ def test_simulator_builds_the_imported_hand_from_its_urdf(mesh_hand: Path) -> No
     effort = {n: robot.model.effortLimit[robot.model.joints[robot.model.getJointId(n)].idx_v]
               for n in robot.joint_names}
     for n in robot.joint_names:
-        assert m.actuator_forcerange[m.actuator(n).id][1] == pytest.approx(effort[n])
+        assert m.actuator_forcerange[m.actuator(HAND_PREFIX + n).id][1] == pytest.approx(effort[n])
     hand_geoms = [g for g in range(m.ngeom) if m.geom(g).name.startswith(HAND_PREFIX)]
     assert len(hand_geoms) == len(robot.collision_model.geometryObjects)
     assert {int(m.geom_type[g]) for g in hand_geoms} <= {int(mujoco.mjtGeom.mjGEOM_CAPSULE),

@@ -1,4 +1,4 @@
-"""The simulated world (SPEC §8): MuJoCo scene, object sets, grasp-and-place benchmark.
+"""The simulated world: MuJoCo scene, object sets, grasp-and-place benchmark.
 
 `scene.build_scene` assembles the world, `bench.run_benchmark` runs the published protocol,
 `robot.SimRobot` is the teleop output, `render` writes offscreen images and videos.

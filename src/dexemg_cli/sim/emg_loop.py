@@ -88,6 +88,34 @@ class IntentEmgSource:
         self._generated_ns = 0
         self.delay_s = 0.0
 
+    @property
+    def full_scale_uV(self) -> float | None:
+        """The simulated ADC's clipping level (µV), as for `record --source synthetic`."""
+        from dexemg_cli.synth.surface_emg import ADC_FULL_SCALE_UV
+
+        return ADC_FULL_SCALE_UV
+
+    @property
+    def dropped_samples(self) -> int:
+        return 0  # generated on the loop's own clock: nothing is lost
+
+    @property
+    def skeleton_name(self) -> str:
+        return ""
+
+    @property
+    def offsets(self) -> tuple:
+        return ()  # stamped on the loop's clock
+
+    @property
+    def exhausted(self) -> bool:
+        return False  # the operator's intent never runs out; the trial decides when to stop
+
+    def info(self) -> dict:
+        return {"source": "synthetic-intent", "user": self.config.user,
+                "session": self.config.session, "sample_rate_hz": self.config.emg_rate_hz,
+                "channel_count": self.config.emg_channel_count}
+
     def start(self) -> None:
         from dexemg_cli.synth.engine import SynthEngine
 
@@ -141,6 +169,15 @@ class OperatorWristSource:
         self._start_ns = 0
         self._next = 0
         self._seq = 0
+
+    full_scale_uV = None
+    dropped_samples = 0
+    skeleton_name = ""
+    offsets = ()
+    exhausted = False
+
+    def info(self) -> dict:
+        return {"source": "synthetic-operator-wrist"}
 
     def start(self) -> None:
         self._start_ns = int(self.clock.now_ns())
@@ -396,7 +433,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     cpu0 = time.process_time()
     scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
     script = bench.script_for(setup, scene)
-    bench._place_hand(scene, script)
+    bench.place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
@@ -547,7 +584,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
 
     wall0 = time.perf_counter()
     category = tasks.PACKAGING_CATEGORIES[trial % len(tasks.PACKAGING_CATEGORIES)]
-    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, category, spec.side,
+    obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, category, spec.side,
                                                  tasks.box_mjcf(tasks.BOX_XY_M))
     kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
     error = rng.normal(0.0, 0.002, 3)
@@ -557,7 +594,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
                           tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    bench._place_hand(scene, script)
+    bench.place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
@@ -569,10 +606,10 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
         last = operator.attempts[-1]
         if state["push"] is not None or t_s < last.end_s or state["over"]:
             return
-        if tasks._in_box(sc):
+        if tasks.in_box(sc):
             box = np.array(sc.data.body("box").xpos[:2])
             state["box_x0"] = float(box[0])
-            state["push"] = operator.append(tasks._push_script(sc, last.script, box), t_s)
+            state["push"] = operator.append(tasks.push_script(sc, last.script, box), t_s)
         else:
             state["over"] = True  # placed outside the box (or never lifted): task failed
 
@@ -581,7 +618,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
     picks = out.attempts()
     placed = state["push"] is not None
     pushed = placed and float(scene.data.body("box").xpos[0]) - state["box_x0"] >= tasks.PUSH_GOAL_M
-    done = bool(placed and pushed and tasks._in_box(scene))
+    done = bool(placed and pushed and tasks.in_box(scene))
     result = tasks.TaskResult(
         task="packaging", controller=controller, trial=trial, object_name=obj.name,
         grasp=bool(picks[0]["grasped"]), execution=done, one_shot=done and len(picks) == 1,
@@ -603,7 +640,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     from dexemg_cli.sim.operator import PLACE_CLEARANCE_M
 
     wall0 = time.perf_counter()
-    obj, rng, xy, yaw, scene = tasks._task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
+    obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
                                                  tasks.region_mjcf())
     kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
     error = rng.normal(0.0, 0.002, 3)
@@ -616,7 +653,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
         return tasks.pick_for_wiping(pick)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    bench._place_hand(scene, script)
+    bench.place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle

@@ -124,7 +124,7 @@ def _execute(scene: Scene, script: TrialScript, source: FingerSource, monitor=No
             monitor(t_s + CONTROL_PERIOD_S)
 
 
-def _push_script(scene: Scene, pick: TrialScript, box_xy: np.ndarray) -> TrialScript:
+def push_script(scene: Scene, pick: TrialScript, box_xy: np.ndarray) -> TrialScript:
     """From wherever the hand is: the flat hand, fingers down and palm toward +x, goes behind
     the box and pushes it along +x (the hand stays open: `closed_rad` is the open posture)."""
     # columns: hand x (thumb) → −y, hand y (dorsal) → −x, hand z (fingers) → −z
@@ -162,7 +162,7 @@ def _object_pose(scene: Scene) -> tuple[np.ndarray, float]:
     return centre, yaw
 
 
-def _in_box(scene: Scene) -> bool:
+def in_box(scene: Scene) -> bool:
     box = scene.data.body("box")
     rotation = np.asarray(box.xmat).reshape(3, 3)
     local = rotation.T @ (scene.object_position() - box.xpos)
@@ -216,7 +216,7 @@ def _lift_monitor(scene: Scene, script: TrialScript, rest_z: float, state: dict)
     return monitor
 
 
-def _task_scene(trial: int, seed: int, category: str, side: str, extra_mjcf: str):
+def task_scene(trial: int, seed: int, category: str, side: str, extra_mjcf: str):
     """The trial's object (trained set of `category`) at a random spot in front, and its rng."""
     obj = objects_for(category, "trained")[0]
     rng = np.random.default_rng([seed, 7, trial])
@@ -237,7 +237,7 @@ def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed:
     """One packaging trial: up to two pick-and-place attempts, then the push."""
     wall0 = time.perf_counter()
     category = PACKAGING_CATEGORIES[trial % len(PACKAGING_CATEGORIES)]
-    obj, rng, xy, yaw, scene = _task_scene(trial, seed, category, side, box_mjcf(BOX_XY_M))
+    obj, rng, xy, yaw, scene = task_scene(trial, seed, category, side, box_mjcf(BOX_XY_M))
     kin = hand_kinematics(str(scene.hand_mjcf), side)
     source = _source(source_for, category, trial)
 
@@ -248,16 +248,16 @@ def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed:
     def attempt(script: TrialScript, rest_z: float) -> tuple[bool, bool]:
         state: dict = {}
         _execute(scene, script, source, _lift_monitor(scene, script, rest_z, state))
-        return state["grasped"], state["grasped"] and _in_box(scene)
+        return state["grasped"], state["grasped"] and in_box(scene)
 
     first_grasp, placed, attempts, script = _attempts(scene, obj, xy, yaw, rng, plan, attempt)
     pushed = False
     if placed:
         box_x0 = float(scene.data.body("box").xpos[0])
-        _execute(scene, _push_script(scene, script, np.array(scene.data.body("box").xpos[:2])),
+        _execute(scene, push_script(scene, script, np.array(scene.data.body("box").xpos[:2])),
                  source)
         pushed = float(scene.data.body("box").xpos[0]) - box_x0 >= PUSH_GOAL_M
-    done = placed and pushed and _in_box(scene)
+    done = placed and pushed and in_box(scene)
     return TaskResult(
         task="packaging", controller=controller, trial=trial, object_name=obj.name,
         grasp=bool(first_grasp), execution=bool(done), one_shot=bool(done and attempts == 1),
@@ -413,7 +413,7 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
                side: str = "right") -> TaskResult:
     """One wiping trial: grasp the sponge, sweep the region; one re-grasp after a failure."""
     wall0 = time.perf_counter()
-    obj, rng, xy, yaw, scene = _task_scene(trial, seed, WIPING_CATEGORY, side, region_mjcf())
+    obj, rng, xy, yaw, scene = task_scene(trial, seed, WIPING_CATEGORY, side, region_mjcf())
     kin = hand_kinematics(str(scene.hand_mjcf), side)
     source = _source(source_for, WIPING_CATEGORY, trial)
     cells = region_cells()

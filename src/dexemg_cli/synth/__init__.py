@@ -1,4 +1,4 @@
-"""The synthetic operator (SPEC §5): full sessions with no hardware, deterministic per seed.
+"""The synthetic operator: full sessions with no hardware, deterministic per seed.
 
 `generate(config, writer)` writes a session; `SyntheticStream(config).read(s)` streams one live;
 `write_benchmark_preset(dir)` writes the standard train / held-out benchmark set.

@@ -2,7 +2,7 @@
 
 A program is a list of keyframes (20 joint angles, five fingertip forces, wrist position and
 rotation) joined by minimum-jerk transitions, plus `/task/segment` annotations that tile the
-timeline. Blocks follow SPEC §5: grasp trials per object category (tiny → pinch, cylinder →
+timeline. Blocks: grasp trials per object category (tiny → pinch, cylinder →
 power wrap, sphere → spherical, irregular → tripod or lateral, deformable → squeeze with varying
 force) in six phases, in-hand rotation by thumb–index–middle gaiting, free motion (synergy
 postures, individuated fingers, gestures) and rest. The program is built lazily, ahead of the
