@@ -4,7 +4,6 @@ capsule fusion at exporter precision, progress in logs)."""
 
 from __future__ import annotations
 
-import importlib
 import re
 import shutil
 import tomllib
@@ -27,6 +26,7 @@ from dexemg_cli.hands.urdf import to_urdf
 from dexemg_cli.retarget.config import load_config
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session
+from dexemg_cli.teleop.projector import SafetyProjector
 from tests.mesh_support import MeshJudge, mesh_hand, mesh_urdf  # noqa: F401
 from tests.test_retarget_cli import _glove_session
 
@@ -161,18 +161,8 @@ def test_emitted_frames_never_collide_on_the_original_meshes(
     assert collided > 0  # the stream did reach contact
 
 
-def _projector_class():
-    """The teleop collision projector; its module is moving from retarget/ to teleop/."""
-    for module in ("dexemg_cli.teleop.projector", "dexemg_cli.retarget.safety"):
-        try:
-            return importlib.import_module(module).SafetyProjector
-        except ModuleNotFoundError:
-            continue
-    raise AssertionError("no SafetyProjector module")
-
-
 def test_safety_projector_accepts_the_hand_folder(mesh_hand: Path) -> None:  # noqa: F811
-    proj = _projector_class()(robot=str(mesh_hand))
+    proj = SafetyProjector(robot=str(mesh_hand))
     robot = proj.robot
     q = robot.neutral()
     q[robot.joint_names.index("right_index_MCP_AA")] = -0.3491
@@ -376,3 +366,43 @@ def test_fingers_are_found_below_a_wrist_joint_and_past_a_sensor(tmp_path: Path)
     assert a.fingers[0].tip == "right_thumb_fingertip"
     np.testing.assert_allclose(a.wrist_in_base_xyz_m, (0.0, 0.0, 0.02), atol=1e-9)
     np.testing.assert_allclose(a.wrist_in_base_rpy, (0.0, 0.0, 0.0), atol=1e-6)
+
+
+def test_teleop_drives_the_imported_hand_in_the_simulator(mesh_hand: Path,  # noqa: F811
+                                                         tmp_path: Path) -> None:
+    """import → teleop --hand HAND_DIR --sim: the imported hand's limits, projector and MJCF;
+    every command finite, within its limits and free on the original meshes."""
+    from tests.teleop_support import write_checkpoint, write_session
+
+    session = write_session(tmp_path / "s.mcap", duration_s=1.0)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    log = tmp_path / "run.mcap"
+    r = runner.invoke(app, ["teleop", "--sim", "--hand", str(mesh_hand), "--model", str(ckpt),
+                            "--emg", f"replay:{session}", "--duration", "0.6s", "--no-panel",
+                            "--log", str(log)])
+    assert r.exit_code == 0, r.output
+    meta = Session(log).metadata["teleop"]
+    assert meta["hand"] == str(mesh_hand)
+    cmd = Session(log).joint_positions("/teleop/command")
+    robot = load_robot(mesh_hand)
+    order = [cmd.names.index(n) for n in robot.joint_names]
+    q = np.asarray(cmd.positions_rad)[:, order]
+    assert len(q) > 10 and np.isfinite(q).all()
+    assert (q >= robot.lower_rad - 1e-9).all() and (q <= robot.upper_rad + 1e-9).all()
+    judge = MeshJudge(robot)
+    assert not any(judge(row) for row in q)
+
+
+def test_teleop_refuses_a_hand_the_model_was_not_trained_for(tmp_path: Path) -> None:
+    from tests.teleop_support import write_checkpoint, write_session
+
+    session = write_session(tmp_path / "s.mcap", duration_s=0.5)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    for hand, message in ((DATA / "quad16.urdf", "trained on another hand's labels"),
+                          (tmp_path, "is not an imported hand"),
+                          (tmp_path / "nope", "neither a built-in hand")):
+        r = runner.invoke(app, ["teleop", "--hand", str(hand), "--model", str(ckpt),
+                                "--emg", f"replay:{session}", "--duration", "0.2s",
+                                "--no-panel"])
+        assert r.exit_code == 2, r.output
+        assert message in r.output and "Traceback" not in r.output

@@ -25,10 +25,11 @@ teleop_app = typer.Typer(
     no_args_is_help=False,
 )
 
-def _robot_factory(robot: str, view: bool, view_port: int,
-                   urls: list[str]) -> Callable[[Sequence[str], float], RobotOutput]:
-    """How this command opens its robot output: the simulator provides `sim`, teleop the rest;
-    `--view` wraps either. The address of each page served is appended to `urls`."""
+def _robot_factory(robot: str, view: bool, view_port: int, urls: list[str],
+                   hand: str = "wave22") -> Callable[[Sequence[str], float], RobotOutput]:
+    """How this command opens its robot output: the simulator provides `sim` (of `hand`: an
+    imported hand folder brings its own MJCF), teleop the rest; `--view` wraps either. The
+    address of each page served is appended to `urls`."""
     def open_robot(joint_names: Sequence[str], rate_hz: float) -> RobotOutput:
         mirror = None
         out: RobotOutput
@@ -36,7 +37,7 @@ def _robot_factory(robot: str, view: bool, view_port: int,
             from dexemg_cli.sim.robot import SimRobot
 
             side = joint_names[0].split("_", 1)[0]
-            out = SimRobot(scene="default", realtime=True, side=side)
+            out = SimRobot(scene="default", realtime=True, side=side, hand=hand)
             mirror = out.scene  # the page shows the physics
         else:
             from dexemg_cli.teleop.outputs import open_output
@@ -90,6 +91,10 @@ def teleop_cmd(
     wrist: str = typer.Option(None, "--wrist", help="Wrist tracker source (replay:…, openvr, "
                               "lsl:type=MoCap); omit for a fixed hand base."),
     robot: str = typer.Option("none", "--robot", help="Output: sim | lsl | none."),
+    hand: str = typer.Option("wave22", "--hand", help="The robot hand: a built-in name "
+                             "(wave22), a folder from `dexemg hand import`, or a URDF. Its "
+                             "joints must be the ones the model was trained on; --sim "
+                             "simulates it."),
     sim: bool = typer.Option(False, "--sim", help="Shorthand for --robot sim."),
     log: Path = typer.Option(None, "--log", help="Write everything received and sent to this "
                              ".mcap."),
@@ -138,7 +143,7 @@ def teleop_cmd(
             raise DexemgError(f"the teleop log must be an .mcap file, got {log}")
         check_output_path(log, force)
     opts = options_from_cli(
-        model, emg, wrist=wrist, robot=robot, log=log, force=force,
+        model, emg, wrist=wrist, robot=robot, hand=hand, log=log, force=force,
         duration_s=parse_duration_s(duration), calibrate_wrist=calibrate_wrist, view=view,
         view_port=view_port, config_path=config, rate_hz=rate, mode=mode, smoothing=smoothing,
         threads=threads,
@@ -146,7 +151,7 @@ def teleop_cmd(
     show_panel = not no_panel and not console.quiet
     holder: dict = {}
     urls: list[str] = []
-    open_robot = _robot_factory(robot, view, view_port, urls)
+    open_robot = _robot_factory(robot, view, view_port, urls, hand)
 
     def on_loop(lp) -> None:
         holder["loop"] = lp

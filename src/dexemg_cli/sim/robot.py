@@ -9,6 +9,7 @@ over the table).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -25,8 +26,9 @@ SCENES: dict[str, tuple[tuple[str, tuple[float, float]], ...]] = {
 MAX_STEP_S = 0.1  # a command after a longer pause advances the physics this much at most
 
 
-def scene_config(name: str, side: str = "right") -> SceneConfig:
-    """The SceneConfig of a named teleop scene (`default`: one object per shape, `empty`)."""
+def scene_config(name: str, side: str = "right", hand: str = "wave22") -> SceneConfig:
+    """The SceneConfig of a named teleop scene (`default`: one object per shape, `empty`) with
+    `hand`: wave22, or a folder from `dexemg hand import` (its `hand.xml`)."""
     try:
         layout = SCENES[name]
     except KeyError:
@@ -34,11 +36,26 @@ def scene_config(name: str, side: str = "right") -> SceneConfig:
             f"unknown scene {name!r}; choose one of {', '.join(SCENES)}"
         ) from None
     objects = tuple(Placement(get_object(o), xy) for o, xy in layout)
-    return SceneConfig(objects=objects, side=side)
+    return SceneConfig(objects=objects, side=side, hand_mjcf=hand_mjcf_for(hand))
+
+
+def hand_mjcf_for(hand: str) -> Path | None:
+    """The MJCF the simulator builds `hand` from (None: the shipped wave22)."""
+    from dexemg_cli.hands.imported import MJCF_FILE
+
+    if hand == "wave22":
+        return None
+    path = Path(hand)
+    if path.is_dir() and (path / MJCF_FILE).is_file():
+        return path / MJCF_FILE
+    raise DexemgError(
+        f"the simulator needs wave22 or an imported hand folder (with {MJCF_FILE}); {hand!r} "
+        "is neither: run `dexemg hand import URDF -o HAND_DIR` first"
+    )
 
 
 class SimRobot:
-    """A simulated wave22 hand on a mocap wrist, fed one command per control tick.
+    """A simulated hand (wave22 or an imported one) on a mocap wrist, one command per tick.
 
     realtime=True: the physics advances by the time between commands (their t_ns), so the
     simulated hand moves at the speed the operator did. realtime=False: every command advances
@@ -48,8 +65,8 @@ class SimRobot:
     """
 
     def __init__(self, scene: str = "default", realtime: bool = True, view: bool = False,
-                 side: str = "right", step_s: float = 0.01):
-        self.scene: Scene = build_scene(scene_config(scene, side))
+                 side: str = "right", step_s: float = 0.01, hand: str = "wave22"):
+        self.scene: Scene = build_scene(scene_config(scene, side, hand))
         self.realtime = realtime
         self.step_s = step_s
         self._last_t_ns: int | None = None

@@ -64,11 +64,14 @@ def open_projector(side: str, hand: str = "wave22") -> Projector:
 
 
 def build_safety(ckpt: Any, cfg: TeleopConfig, side: str, projector: Projector | None,
-                 hand: str = "wave22") -> SafetyLayer:
-    """The safety layer in the hand's controller order, resting at the checkpoint's rest pose."""
-    from dexemg_cli.hands.robot import load_robot
+                 hand: str = "wave22", what: str = "the model") -> SafetyLayer:
+    """The safety layer in the hand's controller order, resting at the checkpoint's rest pose.
+
+    A checkpoint labelled for another hand is refused (same numbers, another pose)."""
+    from dexemg_cli.hands.robot import load_robot, require_same_joints
 
     robot = load_robot(hand, side)
+    require_same_joints(ckpt.joint_names, robot, what)
     names = robot.joint_names
     lower, upper = robot.lower_rad, robot.upper_rad
     rest = np.clip(np.zeros(len(names)), lower, upper)
@@ -113,7 +116,7 @@ def build_loop(
         ckpt, exported = load_window_export(Path(opts.model), ckpt)
     side = robot_side(ckpt.joint_names, opts.hand)
     projector = open_projector(side, opts.hand) if cfg.safety.collision_check else None
-    safety = build_safety(ckpt, cfg, side, projector, opts.hand)
+    safety = build_safety(ckpt, cfg, side, projector, opts.hand, f"checkpoint {opts.model}")
     src_opts = {"clock": clock, **(source_options or {})}
     if emg_source is None:
         emg_source = open_source(opts.emg, "emg", **src_opts)
