@@ -175,3 +175,15 @@ def test_packaging_runs_through_the_teleop_loop():
     assert result.one_shot <= result.with_retry == result.execution
     assert teleop["ticks"] >= 50 * (result.sim_time_s - 0.05) * 0.98
     assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_wiping_runs_through_the_teleop_loop():
+    from dexemg_cli.sim.emg_loop import run_loop_wiping
+
+    result, teleop = run_loop_wiping(0, LoopBench(model=SAMPLE_MODEL))
+    assert result.task == "wiping" and result.object_name == "sponge"
+    assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0
+    assert result.one_shot <= result.with_retry == result.execution
+    assert teleop["ticks"] >= 50 * (result.sim_time_s - 0.05) * 0.98
+    assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0

@@ -573,6 +573,18 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
     return table
 
 
+def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench):
+    """The hand placed at the script's start and the operator of a long-horizon task: the
+    user's physiology and hand, one retry at most (as the oracle's tasks allow)."""
+    bench.place_hand(scene, script)
+    synth = spec.user.synth_config(duration_s=3600.0)
+    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
+    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    return synth, operator
+
+
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
                        seed: int = 0) -> tuple[Any, dict]:
     """One packaging trial through the teleop loop: pick the object, put it in the box (one
@@ -594,12 +606,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
                           tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    bench.place_hand(scene, script)
-    synth = spec.user.synth_config(duration_s=3600.0)
-    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
-    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
-    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
-                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec)
     state: dict = {"push": None, "box_x0": 0.0, "over": False}
 
     def on_tick(sc, t_s: float) -> None:
@@ -653,12 +660,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
         return tasks.pick_for_wiping(pick)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    bench.place_hand(scene, script)
-    synth = spec.user.synth_config(duration_s=3600.0)
-    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
-    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))  # as the oracle
-    operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
-                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec)
     st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
                 "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
                 "out": None}
@@ -680,7 +682,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     def lost(sc, t_s: float) -> None:
         st["best"] = max(st["best"], float(st["covered"].mean()))
         obs = operator._history[-1]
-        kind = operator.retry(t_s, obs) if reaction.enabled else "give-up"
+        kind = operator.retry(t_s, obs) if spec.reaction.enabled else "give-up"
         st["stage"] = "pick" if kind == "retry" else "over"
 
     def on_tick(sc, t_s: float) -> None:
