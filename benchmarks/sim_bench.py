@@ -125,24 +125,13 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
                         quick: bool) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
-    from dataclasses import asdict
-
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_packaging, run_loop_wiping
+    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
     from dexemg_cli.sim.reaction import ReactionConfig
 
-    run = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}[task]
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
-    rows, table = [], {}
-    for control in ("emg-open", "emg-closed"):
-        spec = LoopBench(model=model, reaction=ReactionConfig(
-            enabled=control == "emg-closed", visuomotor_delay_s=delay_s))
-        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
-        for k in range(trials):
-            result, teleop = run(k, spec, control, seed)
-            rows.append({**asdict(result), "teleop": teleop})
-            for key in ("grasp", "execution", "one_shot", "with_retry"):
-                counts[key] += bool(getattr(result, key))
-        table[control] = counts
+    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s))
+    out = run_loop_task(task, trials, spec, seed)
+    table = out["table"]
     print()
     print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
     print("|---|---|---:|---:|---:|---:|")
@@ -151,14 +140,10 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
         print(f"| {task} | {name} | " + " | ".join(
             f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
     print()
-    sim = sum(r["sim_time_s"] for r in rows)
-    wall = sum(r["wall_time_s"] for r in rows)
     stem = f"sim_{task}_loop_quick" if quick else f"sim_{task}_loop"
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"{stem}.json").write_text(json.dumps(
-        {"model": str(model), "table": table, "x_realtime": sim / wall, "trials": rows},
-        indent=2) + "\n")
-    log(f"wrote {RESULTS / (stem + '.json')} ({sim / wall:.1f}x real time)")
+    (RESULTS / f"{stem}.json").write_text(json.dumps(out, indent=2) + "\n")
+    log(f"wrote {RESULTS / (stem + '.json')} ({out['x_realtime']:.1f}x real time)")
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
@@ -168,7 +153,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     every trial's teleop statistics."""
     from dataclasses import asdict, replace
 
-    from dexemg_cli.sim.emg_loop import LoopBench, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.emg_loop import LoopBench, loop_summary, loop_table, run_loop_benchmark
     from dexemg_cli.sim.reaction import ReactionConfig
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
@@ -194,16 +179,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
                   f"{c['corrections'] / c['trials']:.2f} |")
     sim_s = sum(r.result.sim_time_s for r in rows)
-    ticks = [r.teleop for r in rows]
-    summary = (f"{len(rows)} loop trials, {sum(t['ticks'] for t in ticks)} ticks, "
-               f"{sum(t['missed_ticks'] for t in ticks)} missed, model update p99 max "
-               f"{max(t['update_ms_p99'] for t in ticks):.1f} ms, clamped "
-               f"{sum(t['clamped'] for t in ticks)}, collision-projected "
-               f"{sum(t['collisions_rejected'] for t in ticks)}, non-finite rejected "
-               f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, "
-               f"commands out of limits "
-               f"{sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}, "
-               f"{sim_s / wall_s:.1f}x real time (wall), "
+    summary = (f"{loop_summary(rows)}, {sim_s / wall_s:.1f}x real time (wall), "
                f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
     print()
     log(summary)

@@ -272,6 +272,7 @@ RANGE_CASES = [
     (["sim", "bench", "--trials", "1e9"], "--trials"),
     (["sim", "bench", "--trials", "1000000000"], "--trials"),
     (["sim", "bench", "--trials", "0"], "--trials"),
+    (["sim", "bench", "--jobs", "0"], "--jobs"),
     (["sim", "render", "-o", "{tmp}/x.png", "--width", "100000"], "--width"),
     (["sim", "render", "-o", "{tmp}/x.png", "--trial", "-1"], "--trial"),
     (["sim", "render", "-o", "{tmp}/x.png", "--at", "nan"], "--at"),

@@ -187,3 +187,30 @@ def test_wiping_runs_through_the_teleop_loop():
     assert result.one_shot <= result.with_retry == result.execution
     assert teleop["ticks"] >= 50 * (result.sim_time_s - 0.05) * 0.98
     assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path):
+    """`dexemg sim bench --model CKPT --loop`: the loop rows join the oracle's table and the
+    JSON report keeps every loop trial's teleop statistics."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dexemg_cli.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "bench"
+    r = runner.invoke(app, ["sim", "bench", "--model", str(SAMPLE_MODEL), "--loop",
+                            "--trials", "1", "--conditions", "trained", "--categories",
+                            "sphere", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "EMG in the loop" in r.output and "emg-closed" in r.output
+    report = json.loads((out / "bench.json").read_text())
+    controls = {t["controller"] for t in report["trials"]}
+    assert {"oracle", "emg", "emg-open", "emg-closed"} <= controls
+    assert len(report["loop"]["trials"]) == 2
+    assert all(t["teleop"]["ticks"] > 0 for t in report["loop"]["trials"])
+    assert report["loop"]["table"]["emg-closed"]["trained"]["overall"]["trials"] == 1
+    no_model = runner.invoke(app, ["sim", "bench", "--loop", "--trials", "1"])
+    assert no_model.exit_code == 2 and "--loop needs --model" in no_model.output

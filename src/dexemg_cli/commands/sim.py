@@ -54,6 +54,14 @@ def bench_cmd(
         help="grasp (the grasp-and-place table), or long-horizon packaging (box, push) or "
         "wiping (sponge sweeps a region).",
     ),
+    loop: bool = typer.Option(
+        False, "--loop",
+        help="With --model: add EMG in the loop (emg-open, emg-closed): synthetic EMG of a "
+        "held-out user decoded by the real teleop loop, with an operator who reacts "
+        "(slow: about 1.5 CPU s per trial).",
+    ),
+    jobs: int = typer.Option(1, "--jobs", help="Worker processes for the --loop trials, 1 to "
+                             "64."),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -61,6 +69,9 @@ def bench_cmd(
     from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
 
     check_range("--trials", trials, 1, 1000)
+    check_range("--jobs", jobs, 1, 64)
+    if loop and model is None:
+        raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
     if output is not None:
         check_output_dir(output, parents=True)
     config = BenchConfig(
@@ -79,9 +90,15 @@ def bench_cmd(
                                              progress=lambda msg: status.update(msg))
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
+        loop_spec = None
+        if loop:
+            from dexemg_cli.sim.emg_loop import LoopBench
+
+            loop_spec = LoopBench(model=model)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
-                                                                total=total))
+                                                                total=total),
+                        loop=loop_spec, jobs=jobs)
     if as_json:
         console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return
@@ -91,11 +108,28 @@ def bench_cmd(
             emg = run.payload["emg"]
             console.print(f"EMG: {emg['kind']} on {emg['source']}; "
                           f"joint MAE {emg['mae_rad']:.3f} rad")
+        if "loop" in run.payload:
+            console.print(_loop_table(run.payload["loop"]["table"]))
+            console.print(run.payload["loop"]["summary"])
         console.print(f"simulation speed {run.grasp.speed_x_realtime():.1f}x real time")
     else:
         console.print(_task_table(task, trials, run.payload))
     if run.written:
         console.print("wrote " + ", ".join(str(p) for p in run.written))
+
+
+def _loop_table(table: dict) -> Table:
+    """EMG in the loop: one-shot and with-retry SR and DR per control and condition."""
+    out = Table(box=box.SIMPLE_HEAD, title="EMG in the loop (teleop loop, held-out user)")
+    for col in ("control", "condition", "one-shot SR", "with-retry SR", "one-shot DR", "DR",
+                "attempts"):
+        out.add_column(col, justify="left" if col in ("control", "condition") else "right")
+    for control, conds in table.items():
+        for cond, cells in conds.items():
+            c = cells["overall"]
+            out.add_row(control, cond, f"{c['one_shot_sr']:.0%}", f"{c['sr']:.0%}",
+                        f"{c['one_shot_dr']:.0%}", f"{c['dr']:.0%}", f"{c['attempts_mean']:.2f}")
+    return out
 
 
 def _task_table(task: str, trials: int, payload: dict) -> Table:

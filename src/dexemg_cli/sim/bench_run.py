@@ -57,21 +57,44 @@ def run_bench(
     output: Path | None = None,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    loop: Any = None,
+    jobs: int = 1,
 ) -> BenchRun:
-    """Run `task` for every controller; write the reports into `output` when given."""
+    """Run `task` for every controller; write the reports into `output` when given.
+
+    loop: an `emg_loop.LoopBench` adds the EMG-in-the-loop rows (emg-open, emg-closed: the
+    real teleop loop on synthetic EMG of a held-out user) on the same trials; `jobs` worker
+    processes run those trials side by side."""
     from dexemg_cli.sim.bench_report import write_reports
 
     check_bench(task, output, force)
     described = {name: c.describe() for name, c in controllers.items() if c.describe()}
     if task == GRASP_TASK:
         result = run_benchmark(config, controllers, progress=progress)
+        loop_payload = None
+        if loop is not None:
+            from dexemg_cli.sim.emg_loop import loop_summary, loop_table, run_loop_benchmark
+
+            rows = run_loop_benchmark(config, loop, progress=progress, jobs=jobs)
+            result.trials.extend(r.result for r in rows)
+            loop_payload = {"model": str(loop.model), "summary": loop_summary(rows),
+                            "table": loop_table(rows), "trials": [r.as_dict() for r in rows]}
         payload = result.to_json()
         payload.update(described)
+        if loop_payload is not None:
+            payload["loop"] = loop_payload
+            described = {**described, "loop": loop_payload}
         written = () if output is None else tuple(
             write_reports(result, output, force, described).values())
         return BenchRun(task, payload, result, written)
     payload = run_task(task, config.trials, controllers, config.seed, progress)
     payload.update(described)
+    if loop is not None:
+        from dexemg_cli.sim.emg_loop import run_loop_task
+
+        loop_run = run_loop_task(task, config.trials, loop, config.seed, progress)
+        payload["table"].update(loop_run["table"])
+        payload["loop"] = loop_run
     written = output_paths(task, output)
     if output is not None:
         make_output_dir(output, parents=True)

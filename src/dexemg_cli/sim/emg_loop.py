@@ -732,3 +732,48 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
         wall_time_s=time.perf_counter() - wall0, coverage=st["best"],
     )
     return result, summary.as_dict()
+
+
+LONG_HORIZON = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}
+
+
+def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
+                  progress: Any = None) -> dict:
+    """A long-horizon task through the teleop loop for both EMG controls (emg-open: no
+    reaction; emg-closed: `spec.reaction`), on the oracle's trials: Grasp / Execution /
+    One-shot / With-retry counts per control, every trial with its teleop statistics."""
+    if task not in LONG_HORIZON:
+        raise DexemgError(f"no EMG loop for task {task!r}; choose {', '.join(LONG_HORIZON)}")
+    run = LONG_HORIZON[task]
+    rows: list[dict] = []
+    table: dict = {}
+    done = 0
+    for control in CONTROLS:
+        control_spec = replace(spec, reaction=replace(spec.reaction,
+                                                      enabled=control == "emg-closed"))
+        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
+        for k in range(trials):
+            result, teleop = run(k, control_spec, control, seed)
+            rows.append({**asdict(result), "teleop": teleop})
+            for key in ("grasp", "execution", "one_shot", "with_retry"):
+                counts[key] += bool(getattr(result, key))
+            done += 1
+            if progress is not None:
+                progress(done, trials * len(CONTROLS))
+        table[control] = counts
+    sim_s = sum(r["sim_time_s"] for r in rows)
+    wall_s = sum(r["wall_time_s"] for r in rows)
+    return {"model": str(spec.model), "table": table,
+            "x_realtime": sim_s / wall_s if wall_s else 0.0, "trials": rows}
+
+
+def loop_summary(rows: Sequence[LoopTrialResult]) -> str:
+    """One line over the loop trials of a grasp table: ticks, safety counters, limits."""
+    ticks = [r.teleop for r in rows]
+    return (f"{len(rows)} loop trials, {sum(t['ticks'] for t in ticks)} ticks, "
+            f"{sum(t['missed_ticks'] for t in ticks)} missed, model update p99 max "
+            f"{max(t['update_ms_p99'] for t in ticks):.1f} ms, clamped "
+            f"{sum(t['clamped'] for t in ticks)}, collision-projected "
+            f"{sum(t['collisions_rejected'] for t in ticks)}, non-finite rejected "
+            f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, commands "
+            f"out of limits {sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}")
