@@ -62,7 +62,7 @@ class Ours(Dexemg):
     def __init__(self, config, name: str) -> None:
         self.rt = Retargeter(config)
         self.name = name
-        self.flags = {"repaired": 0, "held": 0}
+        self.flags = {"repaired": 0, "held": 0, "qp_failed": 0}
 
 
 class DexRetargeting:
@@ -177,7 +177,8 @@ def run_stream(keypoints: np.ndarray, scale: float, urdf: Path, hands: dict) -> 
                        residual_p95_mm=float(np.percentile(res, 95) * 1e3),
                        frames_in_collision_on_meshes=int(sum(judge(q) for q in qs[s])))
         if isinstance(solver, Ours):
-            row.update(frames_repaired=solver.flags["repaired"], frames_held=solver.flags["held"])
+            row.update(frames_repaired=solver.flags["repaired"], frames_held=solver.flags["held"],
+                       frames_qp_failed=solver.flags["qp_failed"])
         rows.append(row)
     off_res = rows[3]["residual_median_mm"]
     for r in rows[:3]:
