@@ -78,7 +78,7 @@ def test_parse_8bit_packet_and_vendor_conversion() -> None:
     assert len(packet) == 129
     parsed = parse_emg_packet(packet, 8, 8)
     np.testing.assert_array_equal(parsed, codes)
-    # FACTS: volts = 1.25 (x − 128) / (128 · 800).
+    # The armband's 8-bit ADC: volts = 1.25 (x − 128) / (128 · 800).
     expected_uV = 1.25 * (codes.astype(float) - 128) / (128 * 800) * 1e6
     np.testing.assert_allclose(codes_to_uV(parsed, 8), expected_uV, rtol=1e-6)
 

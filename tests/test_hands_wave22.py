@@ -12,7 +12,7 @@ from dexemg_cli.hands import wave22
 from dexemg_cli.hands.robot import load_robot
 from dexemg_cli.hands.spec import forward_kinematics
 
-# The published table (FACTS.md): lower, upper, effort.
+# The hand's published joint table: lower, upper, effort.
 _TABLE = {
     "thumb_CMC_FE": (-0.1745, 1.9199, 3.3),
     "thumb_CMC_AA": (-0.3491, 0.3491, 3.3),
