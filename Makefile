@@ -48,7 +48,7 @@ demo: setup
 	$(DEXEMG) sim bench --trials 2 --conditions trained -o $(DEMO)/sim --force
 	@echo "demo done: report in $(DEMO)/report/report.html, teleop log $(DEMO)/teleop.mcap"
 
-# Every SPEC §9 figure; results land in benchmarks/results/. Roughly an hour on 2 cores.
+# Every target figure of the product; results land in benchmarks/results/. Roughly an hour on 2 cores.
 bench: setup
 	$(PY) benchmarks/session_io.py
 	$(PY) benchmarks/synth_bench.py

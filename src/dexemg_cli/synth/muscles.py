@@ -27,9 +27,10 @@ class Muscle:
     """One muscle (or compartment) of the forearm.
 
     circumference: angular extent around the proximal forearm as fractions of the circumference
-    (0 = palmar midline, increasing toward the radial then dorsal side, from a standard anatomical
-    cross-section of the proximal forearm); depth_mm: centre depth under the skin; distal: lies mainly in the
-    distal forearm (weaker under a proximal armband); flexes/extends: joint → moment arm share.
+    (0 = palmar midline, increasing toward the radial then dorsal side, from a standard
+    anatomical cross-section of the proximal forearm); depth_mm: centre depth under the skin;
+    distal: lies mainly in the distal forearm (weaker under a proximal armband);
+    flexes/extends: joint → moment arm share.
     """
 
     name: str
