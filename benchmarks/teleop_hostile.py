@@ -143,7 +143,7 @@ def recovery(hostile: dict, clean: dict, segments: list[Segment]) -> dict:
 
 def counters(summary) -> dict:
     d = summary.as_dict()
-    keys = ("emg_nonfinite", "emg_clipped", "predictions_rejected", "predictor_resets",
+    keys = ("emg_nonfinite", "emg_clipped", "predictions_rejected",
             "nonfinite_blocked", "clamped", "rate_limited", "collisions_rejected",
             "collision_fallbacks", "collision_qp_failures")
     return {k: d[k] for k in keys} | {"states": d["states"]}

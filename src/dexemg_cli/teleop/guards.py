@@ -37,10 +37,11 @@ class EmgGuard:
     def clip(self, samples_uV: np.ndarray) -> int:
         """samples_uV (n, C), finite, in place: clip to ±limit. Returns values clipped."""
         x = samples_uV
-        if len(x) == 0 or float(np.max(np.abs(x))) <= self.limit_uV:
+        if len(x) == 0:
             return 0
         count = int(np.count_nonzero(np.abs(x) > self.limit_uV))
-        np.clip(x, -self.limit_uV, self.limit_uV, out=x)
+        if count:
+            np.clip(x, -self.limit_uV, self.limit_uV, out=x)
         return count
 
 

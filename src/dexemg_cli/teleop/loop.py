@@ -165,7 +165,6 @@ class TeleopSummary:
             "emg_nonfinite": self.counters.emg_nonfinite,
             "emg_clipped": self.counters.emg_clipped,
             "predictions_rejected": self.counters.predictions_rejected,
-            "predictor_resets": self.counters.predictor_resets,
             "nonfinite_blocked": self.counters.nonfinite_blocked,
             "wrist_rejected": self.counters.wrist_rejected,
             "states": self.states,
@@ -425,8 +424,7 @@ class TeleopLoop:
         """Refuse this tick's frames: hold (via the safety layer) and restart the model's state
         from the commanded pose, so a poisoned recurrence cannot keep emitting garbage."""
         c = self.safety.counters
-        c.predictions_rejected += 1
-        c.predictor_resets += 1
+        c.predictions_rejected += 1  # each one also restarts the model
         self._warn_once("rejected", "the model produced a non-finite or out-of-range pose: "
                         "holding the pose and restarting the model (predictions_rejected)")
         self.predictor.reset(self._current_in_model_order())

@@ -14,7 +14,7 @@ import numpy as np
 import qpsolvers
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.hands.robot import load_robot
+from dexemg_cli.hands.robot import Robot, load_robot
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, TrustRegion
 from dexemg_cli.retarget.kinematics import Kinematics
@@ -47,14 +47,14 @@ def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
 class SafetyProjector:
     """`project(q_target, q_prev) -> (q_safe, changed)`; joints in the robot's joint order.
 
-    robot: a hand name or URDF `load_robot` knows (teleop passes `TeleopOptions.hand`).
-    solver: the qpsolvers backend of each step (DAQP by default).
+    robot: a hand name or URDF `load_robot` knows, or a loaded `Robot` (teleop passes the one
+    its safety layer uses). solver: the qpsolvers backend of each step (DAQP by default).
     """
 
-    def __init__(self, robot: str = "wave22", side: str = "right", margin_m: float = 0.001,
-                 iterations: int = 8, activation_m: float = 0.012, max_pairs: int = 16,
-                 solver: str = "daqp") -> None:
-        self.robot = load_robot(robot, side)
+    def __init__(self, robot: str | Robot = "wave22", side: str = "right",
+                 margin_m: float = 0.001, iterations: int = 8, activation_m: float = 0.012,
+                 max_pairs: int = 16, solver: str = "daqp") -> None:
+        self.robot = robot if isinstance(robot, Robot) else load_robot(robot, side)
         self.kin = Kinematics(self.robot)
         self.collision = CollisionModel(self.robot)
         self.rows = CollisionConstraint(self.collision, margin_m, activation_m, max_pairs)

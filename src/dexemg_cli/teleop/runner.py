@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from dexemg_cli.teleop.loop import TeleopLoop, TeleopStatus, TeleopSummary
 from dexemg_cli.teleop.outputs import TeleopLog, open_output
 from dexemg_cli.teleop.robot_output import OutputFactory, RobotOutput
 from dexemg_cli.teleop.safety import Projector, SafetyLayer
+
+if TYPE_CHECKING:
+    from dexemg_cli.hands.robot import Robot
 
 
 @dataclass(frozen=True)
@@ -56,22 +59,16 @@ def robot_side(joint_names: tuple[str, ...], hand: str = "wave22") -> str:
     )
 
 
-def open_projector(side: str, hand: str = "wave22") -> Projector:
-    """The self-collision projection of `hand` (the safety layer's last stage)."""
+def open_projector(robot: Robot) -> Projector:
+    """The self-collision projection of `robot` (the safety layer's last stage)."""
     from dexemg_cli.teleop.projector import SafetyProjector
 
-    return SafetyProjector(robot=hand, side=side)
+    return SafetyProjector(robot=robot)
 
 
-def build_safety(ckpt: Any, cfg: TeleopConfig, side: str, projector: Projector | None,
-                 hand: str = "wave22", what: str = "the model") -> SafetyLayer:
-    """The safety layer in the hand's controller order, resting at the checkpoint's rest pose.
-
-    A checkpoint labelled for another hand is refused (same numbers, another pose)."""
-    from dexemg_cli.hands.robot import load_robot, require_same_joints
-
-    robot = load_robot(hand, side)
-    require_same_joints(ckpt.joint_names, robot, what)
+def build_safety(ckpt: Any, cfg: TeleopConfig, robot: Robot,
+                 projector: Projector | None) -> SafetyLayer:
+    """The safety layer in the hand's controller order, resting at the checkpoint's rest pose."""
     names = robot.joint_names
     lower, upper = robot.lower_rad, robot.upper_rad
     rest = np.clip(np.zeros(len(names)), lower, upper)
@@ -114,9 +111,14 @@ def build_loop(
         from dexemg_cli.teleop.export import load_window_export
 
         ckpt, exported = load_window_export(Path(opts.model), ckpt)
+    from dexemg_cli.hands.robot import load_robot, require_same_joints
+
     side = robot_side(ckpt.joint_names, opts.hand)
-    projector = open_projector(side, opts.hand) if cfg.safety.collision_check else None
-    safety = build_safety(ckpt, cfg, side, projector, opts.hand, f"checkpoint {opts.model}")
+    robot = load_robot(opts.hand, side)  # loaded once: limits, joint order and collision model
+    # a model labelled for another hand is refused (same numbers, another pose)
+    require_same_joints(ckpt.joint_names, robot, f"checkpoint {opts.model}")
+    projector = open_projector(robot) if cfg.safety.collision_check else None
+    safety = build_safety(ckpt, cfg, robot, projector)
     src_opts = {"clock": clock, **(source_options or {})}
     if emg_source is None:
         emg_source = open_source(opts.emg, "emg", **src_opts)

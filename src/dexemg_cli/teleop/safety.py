@@ -187,7 +187,6 @@ class SafetyCounters:
     emg_nonfinite: int = 0  # EMG values that arrived NaN/inf (given to the model as 0)
     emg_clipped: int = 0  # EMG values beyond the input limit (clipped to it)
     predictions_rejected: int = 0  # ticks whose model frames were non-finite / out of range
-    predictor_resets: int = 0  # model state restarts after a rejection
     nonfinite_blocked: int = 0  # safety stages whose non-finite output was undone (expect 0)
     wrist_rejected: int = 0  # wrist samples with NaN/inf or a zero quaternion (pose kept)
 
