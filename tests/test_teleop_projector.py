@@ -75,12 +75,13 @@ def test_random_commands_never_leave_in_collision(projector: SafetyProjector) ->
 def test_a_failed_qp_is_counted_and_never_a_zero_step(monkeypatch) -> None:
     """When the QP reports no solution the projection does not pretend it took a zero step:
     the failure is counted, and a pose still in collision falls back to the previous one."""
-    import dexemg_cli.teleop.projector as module
+    from dexemg_cli.retarget.qp import StepSolution
     from dexemg_cli.teleop.config import SafetyConfig, WatchdogConfig
     from dexemg_cli.teleop.safety import SafetyLayer
 
     p = SafetyProjector("wave22", "right")
-    monkeypatch.setattr(module, "_step_qp", lambda *args, **kw: None)
+    monkeypatch.setattr(p._qp, "solve",
+                        lambda *args, **kw: StepSolution(np.zeros(22), False, "failed", 0))
     prev = np.zeros(22)
     out, changed = p.project(_crossed(), prev)
     assert changed and p.qp_failures == 1 and p.fallbacks == 1

@@ -20,7 +20,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot
-from dexemg_cli.hands.urdf import matrix_to_rpy
+from dexemg_cli.rotations import matrix_to_rpy
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 _TOKENS = {

@@ -16,6 +16,7 @@ Angle conventions (radians, 0 = straight fingers in the palm plane, thumb radial
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -194,6 +195,13 @@ class HumanHand:
         return float(np.linalg.norm(tip))
 
     # ---- kinematics ---------------------------------------------------------------------
+    @cached_property
+    def _metacarpal_rotations(self) -> np.ndarray:
+        """(4, 3, 3) fixed metacarpal rotations of the fingers: built once per hand, not per
+        forward-kinematics call (fields are frozen)."""
+        return (axis_rotation("y", np.asarray(self.splay_rad))
+                @ axis_rotation("z", np.asarray(self.flexion_roll_rad)))
+
     def _thumb_frame(self) -> np.ndarray:
         """Rotation whose z is the zero-angle thumb metacarpal and whose −y is its flexion side."""
         a, p = self.thumb_radial_rad, self.thumb_palmar_rad
@@ -241,8 +249,7 @@ class HumanHand:
         out[:, 4] = out[:, 3] + r[:, :, 2] * self.distal_m[0]
 
         # fingers: fixed metacarpal, MCP (AA then FE), PIP, DIP.
-        metacarpals = (axis_rotation("y", np.asarray(self.splay_rad))
-                       @ axis_rotation("z", np.asarray(self.flexion_roll_rad)))
+        metacarpals = self._metacarpal_rotations
         for i in range(4):
             col = 4 + 4 * i
             node = 5 + 5 * i

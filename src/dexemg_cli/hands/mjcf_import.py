@@ -28,10 +28,6 @@ from dexemg_cli.hands.robot import Robot
 from dexemg_cli.rotations import matrix_to_quat_wxyz, rpy_to_matrix
 
 
-def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
-    return rpy_to_matrix(*(float(a) for a in rpy))
-
-
 def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
                    wrist_in_base_xyz_m=(0.0, 0.0, 0.0)) -> str:
     """The MJCF text of `robot` (its URDF + proxies + allowed pairs), rooted in the wrist frame.
@@ -108,7 +104,7 @@ def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-effort, effort]
     # root: base pose in the wrist frame, the inverse of the wrist's pose in the base frame
-    R = _rpy_matrix(wrist_in_base_rpy)
+    R = rpy_to_matrix(*wrist_in_base_rpy)
     root = spec.worldbody.first_body()
     root.quat = matrix_to_quat_wxyz(R.T)
     root.pos = -R.T @ np.asarray(wrist_in_base_xyz_m, float)

@@ -104,7 +104,6 @@ class CollisionConstraint:
         self.margin_m = margin_m
         self.activation_m = activation_m
         self.capacity = capacity
-        self.last_count = 0
         self._no_upper = np.full(capacity, np.inf)
 
     def qp_constraint(self, kin: Kinematics, q: np.ndarray) -> Rows | None:
@@ -122,12 +121,10 @@ class CollisionConstraint:
         # Nothing within reach of the activation distance (one C++ pass says so): no rows, and
         # the vectorised broad phase is skipped altogether.
         if self.collision.exact_min_distance(kin)[0] >= self.activation_m:
-            self.last_count = 0
             return A, lower, 0
         pairs, dist, pa, pb, normal = self.collision.close_pairs(kin, self.activation_m,
                                                                  self.capacity)
         n = len(pairs)
-        self.last_count = n
         if n == 0:
             return A, lower, 0
         ja, jb = self.collision.pair_joints(pairs)

@@ -57,7 +57,6 @@ class KeypointTerm:
         self.weights = np.asarray(weights, float)
         self._w3x2 = 2.0 * np.repeat(self.weights, 3)
         self.targets_m = np.zeros((len(frame_names), 3))
-        self.positions_m = np.zeros((len(frame_names), 3))
 
     def set_targets(self, targets_m: np.ndarray) -> None:
         """Targets (K, 3) in the robot base frame, metres."""
@@ -65,7 +64,6 @@ class KeypointTerm:
 
     def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective:
         p = kin.points(self.joints, self.offsets)
-        self.positions_m = p
         jac = kin.point_jacobians(self.joints, p).reshape(-1, kin.nv) * MM_PER_M
         err = (p - self.targets_m).reshape(-1) * MM_PER_M
         wj = jac * self._w3x2[:, None]
@@ -74,7 +72,6 @@ class KeypointTerm:
     def residuals_m(self, kin: Kinematics) -> np.ndarray:
         """Per-keypoint distance (K,) at the last `kin.update`."""
         p = kin.points(self.joints, self.offsets)
-        self.positions_m = p
         return np.linalg.norm(p - self.targets_m, axis=1)
 
 

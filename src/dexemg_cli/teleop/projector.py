@@ -11,37 +11,15 @@ A QP that fails or a pose still in collision falls back to the previous, collisi
 from __future__ import annotations
 
 import numpy as np
-import qpsolvers
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot, load_robot
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, TrustRegion
 from dexemg_cli.retarget.kinematics import Kinematics
+from dexemg_cli.retarget.qp import QpsolversBackend
 
 _SLACK_WEIGHT = 1e6  # per mm² of clearance given up; the QP stays feasible when rows conflict
-
-
-def _step_qp(g: np.ndarray, lo: np.ndarray, hi: np.ndarray, A_c: np.ndarray,
-             lb_c: np.ndarray, solver: str = "daqp") -> np.ndarray | None:
-    """argmin ‖Δq + g‖² + w‖s‖²  s.t. lo ≤ Δq ≤ hi, A_c Δq + s ≥ lb_c, s ≥ 0; None on failure.
-
-    g = q − q_target; A_c (k, n) in mm/rad and lb_c (k,) in mm are the active clearance rows.
-    DAQP (dual active set, dense) solves this 22 + k variable problem exactly; OSQP through the
-    same interface needs a fresh setup per call and sometimes stops at its iteration limit
-    (benchmarks/teleop_projector.py compares them).
-    """
-    n, k = len(g), len(lb_c)
-    P = np.diag(np.concatenate([np.full(n, 2.0), np.full(k, 2.0 * _SLACK_WEIGHT)]))
-    q = np.concatenate([2.0 * g, np.zeros(k)])
-    G = np.hstack([-A_c, -np.eye(k)]) if k else None
-    h = -lb_c if k else None
-    problem = qpsolvers.Problem(P, q, G, h, lb=np.concatenate([lo, np.zeros(k)]),
-                                ub=np.concatenate([hi, np.full(k, np.inf)]))
-    solution = qpsolvers.solve_problem(problem, solver=solver)
-    if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x[:n])):
-        return None
-    return np.asarray(solution.x[:n])
 
 
 class SafetyProjector:
@@ -63,6 +41,12 @@ class SafetyProjector:
         self.trust = TrustRegion(0.3)
         self.iterations = iterations
         self.solver = solver
+        # argmin ‖Δq + (q − q_target)‖² + w‖s‖² under the box and the clearance rows with
+        # slack. DAQP (dual active set, dense) solves this 22 + k variable problem exactly;
+        # OSQP through qpsolvers needs a fresh setup per call and sometimes stops at its
+        # iteration limit (benchmarks/teleop_projector.py compares them).
+        self._qp = QpsolversBackend(solver, self.kin.nv)
+        self._H = 2.0 * np.eye(self.kin.nv)
         self.projections = 0  # commands that needed the QP
         self.fallbacks = 0  # ... of which the QP could not clear: the previous pose was kept
         self.qp_failures = 0  # QP solves that reported no solution
@@ -102,13 +86,14 @@ class SafetyProjector:
             lo_b, hi_b = self.limits.bounds(q)
             tr = self.trust.bounds(q)
             lo_b, hi_b = np.maximum(lo_b, tr[0]), np.minimum(hi_b, tr[1])
-            A_c, lb_c, n = self.rows.rows(self.kin)
-            dq = _step_qp(q - q_t, lo_b, hi_b, A_c[:n], lb_c[:n], self.solver)
-            if dq is None:
+            soft = self.rows.qp_constraint(self.kin, q)
+            sol = self._qp.solve(self._H, 2.0 * (q - q_t), lo_b, hi_b, None, soft, _SLACK_WEIGHT)
+            if not sol.ok:
                 self.qp_failures += 1
                 break
+            dq = sol.dq
             q = np.clip(q + np.clip(dq, lo_b, hi_b), self.limits.lower, self.limits.upper)
-            if n == 0 or np.max(np.abs(dq)) < 1e-4:
+            if soft is None or np.max(np.abs(dq)) < 1e-4:
                 break
         if self._distance(q) >= 0:
             return self.robot.from_pin(q), True
