@@ -9,7 +9,7 @@ import pytest
 
 from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.emg_loop import IntentEmgSource, LoopBench, run_loop_trial
+from dexemg_cli.sim.emg_loop import LoopBench, intent_emg_source, run_loop_trial
 from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_for
 from dexemg_cli.sim.operator import hand_kinematics, plan_trial
 from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
@@ -112,7 +112,7 @@ def test_intent_emg_source_uses_the_record_physiology():
 
     clock = SimulatedClock()
     op = _operator(ReactionConfig())
-    src = IntentEmgSource(EmgUser(3, 0).synth_config(60.0), op, clock)
+    src = intent_emg_source(EmgUser(3, 0).synth_config(60.0), op, clock)
     src.start()
     assert src.read(0.0) == []
     clock.advance_ns(100_000_000)

@@ -50,6 +50,7 @@ class SyntheticSource:
     config: Any  # SynthConfig
     clock: Any = None  # teleop Clock; default the system clock
     name: str = "synthetic"
+    motion: Any = None  # an intent to follow instead of the protocol (the sim's operator)
     _stream: Any = None
     _generated_ns: int = 0
     _seq: int = 0
@@ -64,11 +65,21 @@ class SyntheticSource:
 
             self.clock = SystemClock()
         start_ns = int(self.clock.now_ns())
-        self._stream = SyntheticStream(self.config, start_ns=start_ns)
+        self._stream = SyntheticStream(self.config, start_ns=start_ns, motion=self.motion)
         self._generated_ns = start_ns
         self._info = {"driver": "synthetic", "synthetic": self._stream.metadata.get("synthetic"),
                       "sample_rate_hz": self.config.emg_rate_hz,
                       "channel_count": self.config.emg_channel_count}
+
+    @property
+    def engine(self) -> Any:
+        """The running `SynthEngine` (its user, donning and physiology); None before start."""
+        return None if self._stream is None else self._stream.engine
+
+    @property
+    def delay_s(self) -> float:
+        """The operator's electromechanical delay: EMG leads the motion it causes by this."""
+        return 0.0 if self._stream is None else self._stream.engine.delay_s
 
     @property
     def rate_hz(self) -> float:

@@ -30,6 +30,7 @@ import numpy as np
 
 from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.devices.base import Chunk, StreamKind
+from dexemg_cli.devices.synthetic import SyntheticSource
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.sim import bench
@@ -42,10 +43,10 @@ from dexemg_cli.sim.reaction import (
     yaw_of,
 )
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M, Scene
+from dexemg_cli.synth.generate import SyntheticStream
 from dexemg_cli.teleop.robot_output import check_command
 
-CHUNK_S = 0.02  # armband packets (as the live synthetic source)
-AHEAD_S = 0.2  # physiology generated this far ahead of the clock
+AHEAD_S = SyntheticStream.AHEAD_S  # physiology generated this far ahead of the clock
 WRIST_RATE_HZ = 100.0
 LEAD_IN_S = 1.0  # decoder warm-up with the hand open above the table before the trial starts
 SETTLE_S = 0.3  # after the operator is done, before the final state is judged
@@ -73,86 +74,16 @@ class EmgUser:
                            armband_rotation_deg=rotation, seed=self.seed)
 
 
-class IntentEmgSource:
-    """EMG of the operator's current intent, as a teleop `Source` paced by the clock."""
+def intent_emg_source(config, operator: ReactiveOperator, clock) -> SyntheticSource:
+    """EMG of the operator's current intent: `record --source synthetic`'s source, paced by the
+    loop's clock, following the operator instead of the recording protocol.
 
-    kind: StreamKind = "emg"
-
-    def __init__(self, config, operator: ReactiveOperator, clock) -> None:
-        self.config = config
-        self.operator = operator
-        self.clock = clock
-        self.name = f"synthetic:user={config.user},session={config.session}"
-        self.engine = None
-        self._seq = 0
-        self._generated_ns = 0
-        self.delay_s = 0.0
-
-    @property
-    def full_scale_uV(self) -> float | None:
-        """The simulated ADC's clipping level (µV), as for `record --source synthetic`."""
-        from dexemg_cli.synth.surface_emg import ADC_FULL_SCALE_UV
-
-        return ADC_FULL_SCALE_UV
-
-    @property
-    def dropped_samples(self) -> int:
-        return 0  # generated on the loop's own clock: nothing is lost
-
-    @property
-    def skeleton_name(self) -> str:
-        return ""
-
-    @property
-    def offsets(self) -> tuple:
-        return ()  # stamped on the loop's clock
-
-    @property
-    def exhausted(self) -> bool:
-        return False  # the operator's intent never runs out; the trial decides when to stop
-
-    def info(self) -> dict:
-        return {"source": "synthetic-intent", "user": self.config.user,
-                "session": self.config.session, "sample_rate_hz": self.config.emg_rate_hz,
-                "channel_count": self.config.emg_channel_count}
-
-    def start(self) -> None:
-        from dexemg_cli.synth.engine import SynthEngine
-
-        start_ns = int(self.clock.now_ns())
-        self.engine = SynthEngine(self.config, start_ns=start_ns, motion=self.operator)
-        self.delay_s = self.engine.delay_s
-        self._generated_ns = start_ns
-        self._t_ns = np.zeros(0, np.int64)
-        self._uV = np.zeros((0, self.config.emg_channel_count), np.float32)
-
-    def read(self, timeout_s: float) -> list[Chunk]:
-        """Every 20 ms packet the clock has passed.
-
-        The physiology runs `AHEAD_S` at a time (its per-call cost dominates at 20 ms), so an
-        intent changed now reaches the EMG at most that much later; the operator decides
-        that much earlier (`ReactiveOperator.emg_lookahead_s`), keeping seen → EMG within the
-        visuomotor delay."""
-        if self.engine is None:
-            raise DexemgError("IntentEmgSource.read() before start()")
-        chunk_ns = int(CHUNK_S * 1e9)
-        packets = (int(self.clock.now_ns()) - self._generated_ns) // chunk_ns
-        if packets <= 0:
-            return []
-        n = round(packets * CHUNK_S * self.config.emg_rate_hz)
-        while len(self._t_ns) < n:
-            block = self.engine.next_block(round(AHEAD_S * self.config.emg_rate_hz))
-            self._t_ns = np.concatenate([self._t_ns, block.emg_t_ns])
-            self._uV = np.concatenate([self._uV, block.emg_uV])
-        t_ns, uV = self._t_ns[:n], self._uV[:n]
-        self._t_ns, self._uV = self._t_ns[n:], self._uV[n:]
-        self._generated_ns += packets * chunk_ns
-        chunk = Chunk("emg", t_ns, uV, self.config.emg_rate_hz, self._seq)
-        self._seq += 1
-        return [chunk]
-
-    def stop(self) -> None:
-        self.engine = None
+    The physiology runs `AHEAD_S` at a time (its per-call cost dominates at
+    20 ms), so an intent changed now reaches the EMG at most that much later; the operator
+    decides that much earlier (`ReactiveOperator.emg_lookahead_s`), keeping seen → EMG within
+    the visuomotor delay."""
+    return SyntheticSource("emg", config, clock, name=f"synthetic:user={config.user},"
+                           f"session={config.session}", motion=operator)
 
 
 class OperatorWristSource:
@@ -395,7 +326,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
                                   float(quat_wxyz[3]), float(quat_wxyz[0])))
     cfg = replace(cfg, wrist=home)
     clock = SimulatedClock()
-    emg = IntentEmgSource(synth, operator, clock)
+    emg = intent_emg_source(synth, operator, clock)
     wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
     opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", calibrate_wrist=True,
                          config=cfg)

@@ -74,10 +74,13 @@ class SyntheticStream:
         "wrist": ("wrist_t_ns", "wrist_position_m", "wrist_orientation_xyzw"),
     }
 
-    def __init__(self, config: SynthConfig | None = None, start_ns: int | None = None) -> None:
+    def __init__(self, config: SynthConfig | None = None, start_ns: int | None = None,
+                 motion: object | None = None) -> None:
+        """`motion`: an intent to follow instead of the protocol's program (`SynthEngine`)."""
         self.config = config or SynthConfig()
         self.engine = SynthEngine(self.config,
-                                  time.time_ns() if start_ns is None else int(start_ns))
+                                  time.time_ns() if start_ns is None else int(start_ns),
+                                  motion=motion)
         self._carry = 0.0
         self._buf: dict[str, np.ndarray] = {
             k: v for k, v in _empty(self.config.emg_channel_count).items() if k != "segments"
