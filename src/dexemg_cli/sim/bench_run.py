@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output, check_output_path, make_output_dir
+from dexemg_cli.io_utils import check_output_path, make_output_dir, write_text_atomic
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
 from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task
@@ -68,22 +68,19 @@ def run_bench(
     from dexemg_cli.sim.bench_report import write_reports
 
     check_bench(task, output, force)
-    described = {name: c.describe() for name, c in controllers.items() if c.describe()}
+    descriptions = {name: c.describe() for name, c in controllers.items()}
+    described = {name: d for name, d in descriptions.items() if d}
     if task == GRASP_TASK:
         result = run_benchmark(config, controllers, progress=progress)
-        loop_payload = None
         if loop is not None:
             from dexemg_cli.sim.emg_loop import loop_summary, loop_table, run_loop_benchmark
 
             rows = run_loop_benchmark(config, loop, progress=progress, jobs=jobs)
             result.trials.extend(r.result for r in rows)
-            loop_payload = {"model": str(loop.model), "summary": loop_summary(rows),
-                            "table": loop_table(rows), "trials": [r.as_dict() for r in rows]}
+            described["loop"] = {"model": str(loop.model), "summary": loop_summary(rows),
+                                 "table": loop_table(rows), "trials": [r.as_dict() for r in rows]}
         payload = result.to_json()
         payload.update(described)
-        if loop_payload is not None:
-            payload["loop"] = loop_payload
-            described = {**described, "loop": loop_payload}
         written = () if output is None else tuple(
             write_reports(result, output, force, described).values())
         return BenchRun(task, payload, result, written)
@@ -98,6 +95,5 @@ def run_bench(
     written = output_paths(task, output)
     if output is not None:
         make_output_dir(output, parents=True)
-        with atomic_output(written[0], force) as tmp:
-            tmp.write_text(json.dumps(payload, indent=2) + "\n")
+        write_text_atomic(written[0], json.dumps(payload, indent=2) + "\n", force)
     return BenchRun(task, payload, None, written)

@@ -226,9 +226,7 @@ class TrialOutput:
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
         obj = scene.object_position()
-        wrist = scene.data.body("wrist")
-        rotation = np.asarray(wrist.xmat).reshape(3, 3)
-        in_wrist = rotation.T @ (obj - wrist.xpos)
+        in_wrist = bench.in_wrist_frame(scene.data.body("wrist"), obj)
         if self.t_s >= 0:
             self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self.rest_z_m)
         body = scene.object_body_names[0]
@@ -364,17 +362,13 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     cpu0 = time.process_time()
     scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
     script = bench.script_for(setup, scene)
-    bench.place_hand(scene, script)
-    synth = spec.user.synth_config(duration_s=3600.0)
-    hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
 
     def replan(object_xy, yaw, start_m):
         return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
                           spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
 
-    operator = ReactiveOperator(script, setup.obj, scene.joint_names, hand, replan,
-                                spec.reaction, lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+    synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction)
     summary, out = drive(scene, operator, spec, synth, on_tick)
     attempts = out.attempts()
     final = scene.object_position()
@@ -458,9 +452,13 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
 
 def _loop_job(task: tuple) -> LoopTrialResult:
     config, spec, control, cond, cat, k = task
-    reaction = replace(spec.reaction, enabled=control == "emg-closed")
     setup = bench.trial_setup(config, cond, cat, k)
-    return run_loop_trial(setup, replace(spec, reaction=reaction), control)
+    return run_loop_trial(setup, control_spec(spec, control), control)
+
+
+def control_spec(spec: LoopBench, control: str) -> LoopBench:
+    """`spec` for one EMG control: emg-closed reacts (`spec.reaction`), emg-open never does."""
+    return replace(spec, reaction=replace(spec.reaction, enabled=control == "emg-closed"))
 
 
 def loop_table(results: Sequence[LoopTrialResult]) -> dict:
@@ -504,16 +502,21 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
     return table
 
 
-def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench):
-    """The hand placed at the script's start and the operator of a long-horizon task: the
-    user's physiology and hand, one retry at most (as the oracle's tasks allow)."""
+def _operator(scene, script, obj, plan, spec: LoopBench, reaction: ReactionConfig):
+    """The hand placed at the script's start and the trial's operator: the EMG user's
+    physiology and human hand, reacting as `reaction` says."""
     bench.place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
-    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
     operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
                                 lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
     return synth, operator
+
+
+def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench):
+    """A long-horizon task's operator: one retry at most (as the oracle's tasks allow)."""
+    reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
+    return _operator(scene, script, obj, plan, spec, reaction)
 
 
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
@@ -597,8 +600,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
                 "out": None}
 
     def wrist_frame(sc) -> np.ndarray:
-        wrist = sc.data.body("wrist")
-        return np.asarray(wrist.xmat).reshape(3, 3).T @ (sc.object_position() - wrist.xpos)
+        return bench.in_wrist_frame(sc.data.body("wrist"), sc.object_position())
 
     def next_segment(sc, t_s: float) -> None:
         plan_segment = next(st["segments"], None)
@@ -680,11 +682,10 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
     table: dict = {}
     done = 0
     for control in CONTROLS:
-        control_spec = replace(spec, reaction=replace(spec.reaction,
-                                                      enabled=control == "emg-closed"))
+        spec_c = control_spec(spec, control)
         counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
         for k in range(trials):
-            result, teleop = run(k, control_spec, control, seed)
+            result, teleop = run(k, spec_c, control, seed)
             rows.append({**asdict(result), "teleop": teleop})
             for key in ("grasp", "execution", "one_shot", "with_retry"):
                 counts[key] += bool(getattr(result, key))

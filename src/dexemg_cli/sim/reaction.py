@@ -258,15 +258,12 @@ class ReactiveOperator:
         if "transport" not in a.script.phase_names:
             return None  # a push: nothing held to watch
         phase = a.phase(obs.t_s)
-        lift_s = a.start_of("lift")
         if phase not in ("lift", "transport", "place"):
             return None
         if phase == "transport" and a.held_offset_m is None:
             a.held_offset_m = obs.object_in_wrist_m.copy()  # where it sits in the hand, lifted
             a.lift_offset_m = a.held_offset_m.copy()
         risen = float(obs.object_m[2]) - a.rest_z_m
-        wrist_risen = float(a.script.wrist(obs.t_s - a.t0_s)[0][2]
-                            - a.script.wrist(lift_s - a.t0_s)[0][2])
         lost = (0.0 if a.held_offset_m is None
                 else float(np.linalg.norm(obs.object_in_wrist_m - a.held_offset_m)))
         moved = (0.0 if a.lift_offset_m is None
@@ -279,12 +276,19 @@ class ReactiveOperator:
             return self.retry(t_s, obs)
         if t_s - self._last_correction_s < cfg.correction_interval_s:
             return None
-        if phase == "lift" and (not obs.touching or risen < 0.5 * wrist_risen - 0.005):
+        if phase == "lift" and (not obs.touching
+                                or risen < 0.5 * self._wrist_risen_m(a, obs.t_s) - 0.005):
             return self._correct(t_s, "squeeze", cfg.squeeze_gain)
         if phase == "transport" and moved >= cfg.slip_m:
             a.lift_offset_m = obs.object_in_wrist_m.copy()  # judge the next slip from here
             return self._correct(t_s, "tighten", cfg.tighten_gain)
         return None
+
+    @staticmethod
+    def _wrist_risen_m(a: Attempt, t_s: float) -> float:
+        """How far the planned wrist has risen since the lift began (only asked mid-lift)."""
+        lift_s = a.start_of("lift")
+        return float(a.script.wrist(t_s - a.t0_s)[0][2] - a.script.wrist(lift_s - a.t0_s)[0][2])
 
     def _correct(self, t_s: float, kind: str, delta: float) -> str | None:
         if float(self.gain(np.array([t_s + self.config.ramp_s]))[0]) >= self.config.max_gain:
