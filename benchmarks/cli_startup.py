@@ -1,13 +1,16 @@
 """CLI start-up benchmark: `dexemg --help`, `dexemg info FILE` and `dexemg doctor FILE` against the
 bare cost of `python -c "import typer, rich"`, all measured in this run on this machine.
 
-Each command runs N times as a fresh process; the table shows the best and median wall time,
-the CPU time (user + system) and the peak resident memory of the best run, and the ratios of
-the best wall time and of the CPU time to the baseline's (CPU time is the steadier figure on a
-shared machine). Two extra references bound what a typer CLI can reach:
-a one-command typer app printing `--help` (typer's rich help formatter) and the same app
-parsing one `Path` argument (typer coerces parameters through pydantic). The target is each
-`dexemg` command within 2x the `import typer, rich` baseline.
+Each command runs N times as a fresh process, all commands round-robin; the table shows the
+best and median wall time, the least CPU time (user + system), the peak resident memory of the
+best run, and the ratios of the best wall time and of the CPU time to the baseline's (CPU time
+is the steadier figure on a shared machine). The `dexemg` rows run the console script's module
+(`python -m dexemg_cli`). References bound what a typer CLI can reach: a one-command typer app
+printing `--help` (typer's rich help formatter), the same app parsing one `Path` argument
+(typer coerces every non-flag parameter through pydantic), and `info FILE` forced through
+typer instead of the launcher's fast path, and importing only the libraries any session read
+needs (the floor of `info` and `doctor` on this machine). The target is each `dexemg` command
+within 2x the `import typer, rich` baseline.
 
     .venv/bin/python benchmarks/cli_startup.py               # 15 runs each
     .venv/bin/python benchmarks/cli_startup.py --runs 5 --src OLD_CHECKOUT/src --tag before
@@ -45,6 +48,13 @@ app()
 """
 
 
+# What reading any session needs before the first byte: numpy (arrays), protobuf (the topics'
+# schemas), the MCAP reader with zstd, and rich's console (the output); OpenBLAS held to one
+# thread, as the launcher does for info and doctor.
+_READ_LIBRARIES = ("import os; os.environ['OPENBLAS_NUM_THREADS'] = '1'; import numpy, zstandard, "
+                   "mcap.reader, google.protobuf.descriptor_pb2, rich.console, rich.table")
+
+
 def _run_once(argv: list[str], env: dict[str, str]) -> tuple[float, float, float]:
     """(wall s, CPU s, peak RSS MiB) of one fresh process, from its own rusage."""
     start = time.perf_counter()
@@ -60,17 +70,26 @@ def _run_once(argv: list[str], env: dict[str, str]) -> tuple[float, float, float
     return wall_s, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024
 
 
-def measure(argv: list[str], env: dict[str, str], runs: int) -> dict[str, float]:
-    """Best and median of `runs` fresh processes (one unmeasured warm-up for the file cache)."""
-    _run_once(argv, env)
-    samples = [_run_once(argv, env) for _ in range(runs)]
-    best = min(samples)
-    return {
-        "wall_best_s": best[0],
-        "wall_median_s": statistics.median(s[0] for s in samples),
-        "cpu_s": best[1],
-        "max_rss_mib": best[2],
-    }
+def measure(cases: dict[str, list[str]], env: dict[str, str], runs: int) -> dict[str, dict]:
+    """Best and median of `runs` fresh processes per case, taken round-robin so that a burst of
+    load on a shared machine hits every case alike (one unmeasured warm-up each for the file
+    cache)."""
+    for argv in cases.values():
+        _run_once(argv, env)
+    samples: dict[str, list[tuple[float, float, float]]] = {name: [] for name in cases}
+    for _ in range(runs):
+        for name, argv in cases.items():
+            samples[name].append(_run_once(argv, env))
+    out = {}
+    for name, runs_of in samples.items():
+        best = min(runs_of)
+        out[name] = {
+            "wall_best_s": best[0],
+            "wall_median_s": statistics.median(s[0] for s in runs_of),
+            "cpu_s": min(s[1] for s in runs_of),
+            "max_rss_mib": best[2],
+        }
+    return out
 
 
 def _session_file(tmp: Path, env: dict[str, str]) -> Path:
@@ -97,23 +116,28 @@ def main() -> None:
         session = _session_file(tmp, env)
         app = tmp / "typer_app.py"
         app.write_text(_TYPER_APP)
+        # The `dexemg` console script's module (`python -m dexemg_cli`); older trees had none.
+        entry = "dexemg_cli" if (args.src / "dexemg_cli" / "__main__.py").exists() else \
+            "dexemg_cli.cli"
         cases = {
             "baseline: import typer, rich": [py, "-c", "import typer, rich"],
             "reference: typer app --help": [py, str(app), "--help"],
             "reference: typer app show FILE": [py, str(app), "show", str(session)],
-            "dexemg --help": [py, "-m", "dexemg_cli.cli", "--help"],
-            "dexemg info FILE": [py, "-m", "dexemg_cli.cli", "info", str(session)],
-            "dexemg doctor FILE": [py, "-m", "dexemg_cli.cli", "doctor", str(session)],
+            "reference: info FILE via typer": [py, "-m", "dexemg_cli.cli", "info", str(session)],
+            "reference: import session-read libraries": [py, "-c", _READ_LIBRARIES],
+            "dexemg --help": [py, "-m", entry, "--help"],
+            "dexemg info FILE": [py, "-m", entry, "info", str(session)],
+            "dexemg doctor FILE": [py, "-m", entry, "doctor", str(session)],
         }
-        results = {name: measure(argv, env, args.runs) for name, argv in cases.items()}
+        results = measure(cases, env, args.runs)
     base = results["baseline: import typer, rich"]["wall_best_s"]
     base_cpu = results["baseline: import typer, rich"]["cpu_s"]
-    print(f"{'command':34s} {'best s':>8s} {'median s':>9s} {'CPU s':>7s} {'RSS MiB':>8s} "
+    print(f"{'command':42s} {'best s':>8s} {'median s':>9s} {'CPU s':>7s} {'RSS MiB':>8s} "
           f"{'x base':>7s} {'x CPU':>6s}")
     for name, r in results.items():
         r["ratio_to_baseline"] = r["wall_best_s"] / base
         r["cpu_ratio_to_baseline"] = r["cpu_s"] / base_cpu
-        print(f"{name:34s} {r['wall_best_s']:8.3f} {r['wall_median_s']:9.3f} {r['cpu_s']:7.3f} "
+        print(f"{name:42s} {r['wall_best_s']:8.3f} {r['wall_median_s']:9.3f} {r['cpu_s']:7.3f} "
               f"{r['max_rss_mib']:8.1f} {r['ratio_to_baseline']:7.2f} "
               f"{r['cpu_ratio_to_baseline']:6.2f}")
     met = {name: r["ratio_to_baseline"] <= TARGET_RATIO

@@ -16,9 +16,8 @@ import typer.core
 from rich.markup import escape
 
 from dexemg_cli import __version__, commands
-from dexemg_cli.console import err_console, set_quiet
+from dexemg_cli.console import err_console, print_error, set_quiet
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import os_error
 
 # Help lists subcommands in pipeline order; modules not named here follow alphabetically.
 COMMAND_ORDER = (
@@ -38,15 +37,7 @@ class _Group(typer.core.TyperGroup):
         try:
             return super().invoke(ctx)
         except (DexemgError, OSError) as exc:
-            if _state["verbose"]:
-                import traceback
-
-                err_console.print(traceback.format_exc(), markup=False, highlight=False)
-            # An OSError that no check caught is still the environment's refusal (read-only
-            # disk, disk full, no permission): one line naming the path, like any bad input.
-            message = str(exc) if isinstance(exc, DexemgError) else str(os_error(exc,
-                                                                               action="use"))
-            err_console.print(f"[bold red]error:[/] {escape(message)}")
+            print_error(exc, _state["verbose"])
             ctx.exit(2)
         except _USAGE_ERROR as exc:
             if isinstance(exc, _NO_ARGS_IS_HELP):

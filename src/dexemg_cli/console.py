@@ -18,6 +18,24 @@ def set_quiet(quiet: bool) -> None:
     console.quiet = quiet
 
 
+def print_error(exc: BaseException, verbose: bool) -> None:
+    """One red line for a DexemgError, or an OSError no check caught; the traceback under -v.
+
+    An uncaught OSError is still the environment's refusal (read-only disk, disk full, no
+    permission): one line naming the path, like any bad input."""
+    from rich.markup import escape
+
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.io_utils import os_error
+
+    if verbose:
+        import traceback
+
+        err_console.print(traceback.format_exc(), markup=False, highlight=False)
+    message = str(exc) if isinstance(exc, DexemgError) else str(os_error(exc, action="use"))
+    err_console.print(f"[bold red]error:[/] {escape(message)}")
+
+
 def progress(transient: bool = True) -> Progress:
     """A progress bar for long work; prints nothing under --quiet."""
     from rich.progress import (

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import typer
 
-from dexemg_cli.console import console
-from dexemg_cli.errors import DexemgError
+from dexemg_cli.inspection import check_session, recover_session
 
 
 def doctor(
@@ -23,24 +22,10 @@ def doctor(
     """Check CRCs, index, timestamps and schema versions; with --recover, save what is intact.
 
     The input file is never modified."""
-    from dexemg_cli.session.recover import recover, validate
-
     if do_recover:
-        r = recover(file, output, force=force)
-        console.print(f"[green]recovered[/] {r.messages:,} messages spanning {r.span_s:.2f} s "
-                      f"→ {r.output}")
-        for topic, count in sorted(r.topics.items()):
-            console.print(f"  {topic:24s} {count:>9,} messages")
-        return
-    v = validate(file)
-    if v.ok:
-        console.print(f"[green]ok[/] {file}: {v.message_count:,} messages, "
-                      f"{len(v.topics)} topics, CRCs and index valid")
-        return
-    for problem in v.problems[1:]:
-        console.print(f"  [yellow]-[/] {problem}")
-    raise DexemgError(f"{file}: {v.problems[0]}; `dexemg doctor --recover {file}` "
-                      "saves what is intact")
+        recover_session(file, output, force)
+    else:
+        check_session(file)
 
 
 def register(app: typer.Typer) -> None:
