@@ -169,41 +169,109 @@ def render_cmd(
     category: str = typer.Option("cylinder", "--category", help="Category when no --object."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
     trial: int = typer.Option(0, "--trial", help="Trial index (placement seed), 0 to 10^6."),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
     camera: str = typer.Option("overview", "--camera", help="overview or side."),
-    width: int = typer.Option(640, "--width", help="Pixels, 16 to 4096."),
-    height: int = typer.Option(480, "--height", help="Pixels, 16 to 4096."),
-    fps: float = typer.Option(25.0, "--fps", help="Video frame rate, 1 to 240."),
+    width: int = typer.Option(640, "--width", help="Pixels, even, 16 to 4096."),
+    height: int = typer.Option(480, "--height", help="Pixels, even, 16 to 4096."),
+    fps: float = typer.Option(25.0, "--fps", help="Video frame rate, 1 to 240 (with --loop "
+                              "at most 50, the teleop loop's rate)."),
     at_s: float | None = typer.Option(
         None, "--at", help="PNG: seconds into the trial, 0 to 600 (default: object lifted)."
     ),
-    force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT."),
+    until_s: float | None = typer.Option(
+        None, "--until", help="Video: end at this many seconds into the trial, 0.1 to 600 "
+        "(with --loop the EMG trial stops there and is not judged; for short previews)."
+    ),
+    model: Path | None = typer.Option(
+        None, "--model", "-m", help="Checkpoint the teleop loop runs (with --loop)."
+    ),
+    loop: bool = typer.Option(
+        False, "--loop",
+        help="Render EMG in the loop instead of the oracle: synthetic EMG of a held-out user "
+        "decoded by the real teleop loop (safety layer included), with an operator who "
+        "reacts and retries (closed loop). Needs --model; about 5 CPU s per trial.",
+    ),
+    open_loop: bool = typer.Option(
+        False, "--open-loop", help="With --loop: the operator never reacts or retries "
+        "(the emg-open control of `sim bench --loop`).",
+    ),
+    still: Path | None = typer.Option(
+        None, "--still",
+        help="With --loop and a video: also write this PNG, the oracle's trial (left) and the "
+        "EMG trial (right) side by side at the grasp instant (object lifted), same object, "
+        "placement and seed, each labelled.",
+    ),
+    force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT (and --still)."),
 ) -> None:
-    """Render one oracle grasp-and-place trial offscreen (PNG frame or MP4/GIF video)."""
+    """Render one grasp-and-place trial offscreen (PNG frame or MP4/GIF video): the scripted
+    oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
     from dataclasses import replace
 
     from dexemg_cli.sim.bench import BenchConfig, trial_setup
     from dexemg_cli.sim.objects import get_object
-    from dexemg_cli.sim.render import render_trial
 
     check_range("--width", width, 16, 4096)
     check_range("--height", height, 16, 4096)
-    check_range("--fps", fps, 1.0, 240.0)
+    check_range("--fps", fps, 1.0, 50.0 if loop else 240.0)
     check_range("--trial", trial, 0, 10**6)
     check_range("--at", at_s, 0.0, 600.0, "s")
+    check_range("--until", until_s, 0.1, 600.0, "s")
+    if loop and model is None:
+        raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
+    for flag, given in (("--model", model is not None), ("--open-loop", open_loop),
+                        ("--still", still is not None)):
+        if given and not loop:
+            raise DexemgError(f"{flag} needs --loop (without it, sim render shows the oracle)")
     config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
     if obj is not None:
         chosen = get_object(obj)
         setup = replace(trial_setup(config, condition, chosen.category, trial), obj=chosen)
     else:
         setup = trial_setup(config, condition, category, trial)
+    what = f"{setup.obj.name} ({setup.category}, {setup.condition}, trial {setup.trial})"
+    if loop:
+        assert model is not None
+        _render_loop(setup, model, "emg-open" if open_loop else "emg-closed", output, force,
+                     width, height, camera, fps, at_s, until_s, still, what)
+        return
+    from dexemg_cli.sim.render import render_trial
+
     with console.status("rendering"):
-        info = render_trial(setup, output, force, width, height, camera, fps, at_s)
+        info = render_trial(setup, output, force, width, height, camera, fps, at_s,
+                            until_s=until_s)
     r = info["result"]
-    console.print(
-        f"{setup.obj.name} ({setup.category}, {setup.condition}): {r.outcome}; "
-        f"{info['frames']} frame(s) → {info['path']}"
-    )
+    console.print(f"{what}: oracle {r.outcome}; {info['frames']} frame(s) → {info['path']}")
+
+
+def _render_loop(setup, model: Path, control: str, output: Path, force: bool, width: int,
+                 height: int, camera: str, fps: float, at_s: float | None,
+                 until_s: float | None, still: Path | None, what: str) -> None:
+    """`sim render --loop`: the EMG trial (and the oracle's, for --still) with a progress bar
+    in trial seconds, then one line per trial."""
+    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.render import render_loop_trial
+
+    with progress() as bar:
+        tasks: dict[str, int] = {}
+
+        def on_progress(stage: str, done_s: float, total_s: float) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(f"{stage} (trial s)", total=total_s)
+            bar.update(tasks[stage], completed=done_s, total=total_s)
+
+        done = render_loop_trial(setup, LoopBench(model=model), output, force, width, height,
+                                 camera, fps, at_s, until_s, still, control, on_progress)
+    r = done.loop
+    if done.stopped_at_s is not None:
+        verdict = f"stopped at {done.stopped_at_s:g} s (--until), not judged"
+    else:
+        reactions = ", ".join(f"{kind} at {t_s:.1f} s" for t_s, kind in r.reactions) or "none"
+        verdict = (f"{r.result.outcome} in {r.attempts_used} attempt(s); reactions: "
+                   f"{reactions}")
+    console.print(f"{what}: {control} {verdict}; {done.frames} frame(s) → {done.path}")
+    if done.still is not None:
+        console.print(f"oracle {done.oracle.outcome}; oracle vs {control} at the grasp instant "
+                      f"→ {done.still}")
 
 
 @sim_app.command("view")

@@ -354,10 +354,13 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
 
 
 def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
-                   hand_mjcf=None, on_tick: Any = None) -> LoopTrialResult:
+                   hand_mjcf=None, on_tick: Any = None,
+                   until_s: float | None = None) -> LoopTrialResult:
     """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
 
-    on_tick(scene, t_s): called after every command's physics (renders, live views)."""
+    on_tick(scene, t_s): called after every command's physics (renders, live views).
+    until_s: stop at this trial time (a short render); the result then judges an unfinished
+    trial, so only the teleop statistics and the commands mean anything."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
@@ -369,7 +372,8 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
                           spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
 
     synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction)
-    summary, out = drive(scene, operator, spec, synth, on_tick)
+    done = None if until_s is None else (lambda o: o.t_s >= until_s)
+    summary, out = drive(scene, operator, spec, synth, on_tick, done)
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
@@ -408,6 +412,21 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
 
 
 CONTROLS = ("emg-open", "emg-closed")
+
+
+def check_model(spec: LoopBench) -> None:
+    """Refuse, before any trial is simulated, a checkpoint the loop cannot run: missing,
+    damaged, trained on another hand's joints, or for the other side than `spec.side`."""
+    from dexemg_cli.hands.robot import load_robot, require_same_joints
+    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.teleop.runner import robot_side
+
+    ckpt = load_checkpoint(spec.model)
+    side = robot_side(ckpt.joint_names)
+    if side != spec.side:
+        raise DexemgError(f"checkpoint {spec.model} drives the {side} hand; the simulated "
+                          f"trials use the {spec.side} hand")
+    require_same_joints(ckpt.joint_names, load_robot("wave22", side), f"checkpoint {spec.model}")
 
 
 def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,

@@ -3,14 +3,19 @@
 MuJoCo picks its GL backend when it is first imported, so `MUJOCO_GL` must be set before that;
 the package `__init__` sets `osmesa` when no display is available and nothing was chosen. Videos:
 `.mp4` through the ffmpeg binary of `imageio-ffmpeg` (the `sim` extra), `.gif` through Pillow.
+An oracle trial (`render_trial`) or a trial with EMG in the loop (`render_loop_trial`, with the
+oracle beside it at the grasp instant) is rendered as it runs, from the trial's tick hook.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -105,6 +110,113 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: float, suffix: st
         raise DexemgError(f"ffmpeg failed writing {path}: {stderr.strip()[:200]}")
 
 
+def grasp_instant_s() -> float:
+    """Trial time when the object is in hand: the end of the lift (reach + grasp + lift), where
+    the benchmark judges "grasped"; the default PNG moment and the side-by-side still's."""
+    from dexemg_cli.sim.operator import PHASES_S
+
+    return float(sum(d for _, d in PHASES_S[:3]))
+
+
+def _font(size_px: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size_px)
+    except TypeError:  # Pillow < 10.1: one small bitmap font
+        return ImageFont.load_default()
+
+
+def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
+    """`frame` with `text` in its top-left corner, white on a dark band (so it reads on the
+    table and on the sky alike)."""
+    from PIL import Image, ImageDraw
+
+    height = frame.shape[0]
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image, "RGBA")
+    font = _font(max(8, height // 20))
+    pad = max(2, height // 80)
+    left, top, right, bottom = draw.textbbox((pad, pad), text, font=font)
+    draw.rectangle((0, 0, right + pad, bottom + pad), fill=(0, 0, 0, 150))
+    draw.text((pad, pad), text, font=font, fill=(255, 255, 255, 255))
+    return np.asarray(image)
+
+
+def side_by_side(panels: Sequence[tuple[str, np.ndarray]]) -> np.ndarray:
+    """Labelled frames of equal size in one row (same total width), a thin white line between."""
+    row = np.concatenate([label_frame(frame, text) for text, frame in panels], axis=1)
+    width = panels[0][1].shape[1]
+    line = max(1, width // 320)
+    for k in range(1, len(panels)):
+        row[:, k * width - line:k * width + line] = 255
+    return row
+
+
+@dataclass
+class TrialFrames:
+    """What one trial contributes to a render as it runs (fed from its tick hook): a video's
+    frames every 1/fps s of trial time from 0 to `until_s`, and the frame at `still_s`.
+
+    One GL context and one render per tick that needs a frame, shared by the video and the
+    still. `label`: text drawn on the video frames, with the trial time."""
+
+    width: int
+    height: int
+    camera: str
+    fps: float | None = None  # None: no video
+    still_s: float | None = None  # None: no still
+    until_s: float | None = None
+    label: str = ""
+    video: list[np.ndarray] = field(default_factory=list)
+    still: np.ndarray | None = None
+    _renderer: Any = field(default=None, init=False, repr=False)
+    _next_s: float = field(default=0.0, init=False, repr=False)
+
+    def on_tick(self, scene, t_s: float) -> None:
+        if self._renderer is None:
+            self._renderer = FrameRenderer(scene.model, self.width, self.height, self.camera)
+        need_still = self.still is None and self.still_s is not None and t_s >= self.still_s
+        need_video = (self.fps is not None and t_s >= self._next_s
+                      and (self.until_s is None or t_s <= self.until_s + 1e-9))
+        if not (need_still or need_video):
+            return
+        frame = self._renderer.render(scene.data)
+        if need_still:
+            self.still = frame
+        if need_video:
+            self.video.append(label_frame(frame, f"{self.label}  {t_s:4.1f} s")
+                              if self.label else frame)
+            self._next_s += 1.0 / self.fps
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _check_output(output: Path, suffixes: tuple[str, ...] = IMAGE_SUFFIXES + VIDEO_SUFFIXES,
+                  what: str = "a .png image or a .mp4 / .gif video") -> str:
+    suffix = output.suffix.lower()
+    if suffix not in suffixes:
+        raise DexemgError(f"{output}: write {what}")
+    return suffix
+
+
+def _check_size(width: int, height: int) -> None:
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise DexemgError("--width and --height must be even and at least 16 pixels")
+
+
+def _write(tmp: Path, suffix: str, frames: TrialFrames, fps: float, at_s: float | None) -> None:
+    if suffix == ".png":
+        if frames.still is None:
+            raise DexemgError(f"--at {at_s} s is past the end of the trial")
+        write_png(tmp, frames.still)
+    else:
+        write_video(tmp, frames.video, fps, suffix)
+
+
 def render_trial(
     setup,
     output: Path,
@@ -115,50 +227,152 @@ def render_trial(
     fps: float = 25.0,
     at_s: float | None = None,
     side: str = "right",
+    until_s: float | None = None,
 ) -> dict:
-    """Run one oracle trial and save a PNG (one moment) or a video (the whole trial).
+    """Run one oracle trial and save a PNG (one moment) or a video (the whole trial, or up to
+    `until_s`).
 
     PNG: the frame at `at_s` seconds into the trial (default: the start of the transport,
     object in hand). Returns the trial result and what was written.
     """
     from dexemg_cli.io_utils import atomic_output
-    from dexemg_cli.sim.bench import run_trial
+    from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial
 
-    suffix = output.suffix.lower()
-    if suffix not in IMAGE_SUFFIXES + VIDEO_SUFFIXES:
-        raise DexemgError(f"{output}: write a .png image or a .mp4 / .gif video")
-    if width < 16 or height < 16 or width % 2 or height % 2:
-        raise DexemgError("--width and --height must be even and at least 16 pixels")
+    suffix = _check_output(output)
+    _check_size(width, height)
+    if until_s is not None and suffix == ".png":
+        raise DexemgError("--until is for videos; a .png is the one frame at --at")
     reason = rendering_unavailable_reason()
     if reason:
         raise DexemgError(reason)
-    state: dict = {"renderer": None, "frames": [], "next_s": 0.0}
-
-    def on_tick(scene, t_s: float) -> None:
-        if state["renderer"] is None:
-            state["renderer"] = FrameRenderer(scene.model, width, height, camera)
-        t_after = t_s + 0.01
-        if suffix == ".png":
-            target = at_s if at_s is not None else state["default_at"]
-            if not state["frames"] and t_after >= target:
-                state["frames"].append(state["renderer"].render(scene.data))
-        elif t_after >= state["next_s"]:
-            state["frames"].append(state["renderer"].render(scene.data))
-            state["next_s"] += 1.0 / fps
-
-    from dexemg_cli.sim.operator import PHASES_S
-
-    state["default_at"] = sum(d for name, d in PHASES_S[:3])  # reach + grasp + lift
+    png = suffix == ".png"
+    frames = TrialFrames(width, height, camera, fps=None if png else fps,
+                         still_s=(at_s if at_s is not None else grasp_instant_s()) if png else None,
+                         until_s=until_s)
     try:
         with atomic_output(output, force) as tmp:
-            result = run_trial(setup, side=side, on_tick=on_tick)
-            if not state["frames"]:
-                raise DexemgError(f"--at {at_s} s is past the end of the trial")
-            if suffix == ".png":
-                write_png(tmp, state["frames"][0])
-            else:
-                write_video(tmp, state["frames"], fps, suffix)
+            # the oracle's hook gets a tick's start time, after its physics: the state is
+            # the tick's end
+            result = run_trial(setup, side=side,
+                               on_tick=lambda scene, t_s: frames.on_tick(scene,
+                                                                         t_s + CONTROL_PERIOD_S))
+            _write(tmp, suffix, frames, fps, at_s)
     finally:
-        if state["renderer"] is not None:
-            state["renderer"].close()
-    return {"result": result, "frames": len(state["frames"]), "path": output}
+        frames.close()
+    return {"result": result, "frames": 1 if png else len(frames.video), "path": output}
+
+
+@dataclass(frozen=True)
+class LoopRender:
+    """A rendered EMG-in-the-loop trial: its result, the oracle's (with a still), the files."""
+
+    loop: Any  # emg_loop.LoopTrialResult
+    oracle: Any  # bench.TrialResult, or None without a still
+    frames: int
+    path: Path
+    still: Path | None
+    stopped_at_s: float | None  # --until cut the EMG trial here (unjudged); None: it ran out
+
+
+LOOP_LABELS = {"emg-closed": "EMG closed loop", "emg-open": "EMG open loop"}
+
+
+def render_loop_trial(
+    setup,
+    spec,
+    output: Path,
+    force: bool = False,
+    width: int = 640,
+    height: int = 480,
+    camera: str = "overview",
+    fps: float = 25.0,
+    at_s: float | None = None,
+    until_s: float | None = None,
+    still: Path | None = None,
+    control: str = "emg-closed",
+    progress: Callable[[str, float, float], None] | None = None,
+) -> LoopRender:
+    """Run one trial with EMG in the loop (`emg_loop.run_loop_trial`, `spec` a LoopBench) and
+    save a PNG (the frame at `at_s`, default the grasp instant) or a video of it.
+
+    still: also run the oracle's trial of the same setup and save a PNG of both at the grasp
+    instant, oracle left and EMG right, each labelled: what the decoded hand does differently
+    at the moment the benchmark judges the grasp. progress(stage, done_s, total_s): trial
+    seconds simulated so far, per trial.
+    """
+    from dexemg_cli.io_utils import atomic_output
+    from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial
+    from dexemg_cli.sim.emg_loop import (
+        CONTROLS,
+        SETTLE_S,
+        check_model,
+        control_spec,
+        run_loop_trial,
+    )
+    from dexemg_cli.sim.operator import PHASES_S
+
+    if control not in CONTROLS:
+        raise DexemgError(f"unknown EMG control {control!r}; use {', '.join(CONTROLS)}")
+    suffix = _check_output(output)
+    _check_size(width, height)
+    png = suffix == ".png"
+    grasp_s = grasp_instant_s()
+    if until_s is not None and png:
+        raise DexemgError("--until is for videos; a .png is the one frame at --at")
+    if still is not None:
+        _check_output(still, IMAGE_SUFFIXES, "the --still as a .png image")
+        if png:
+            raise DexemgError("--still goes with a video --output (.mp4 or .gif); for one EMG "
+                              "frame alone, -o x.png is it")
+        if still.resolve() == output.resolve():
+            raise DexemgError(f"--still {still} is the --output file; give another name")
+        if until_s is not None and until_s < grasp_s:
+            raise DexemgError(f"--still shows the grasp instant ({grasp_s:g} s into the trial); "
+                              f"--until {until_s:g} s stops before it")
+    label = LOOP_LABELS[control]
+    spec = control_spec(spec, control)
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_output(output, force))
+        tmp_still = None if still is None else stack.enter_context(atomic_output(still, force))
+        check_model(spec)
+        reason = rendering_unavailable_reason()
+        if reason:
+            raise DexemgError(reason)
+        still_s = grasp_s if at_s is None or not png else at_s
+        frames = TrialFrames(width, height, camera, fps=None if png else fps,
+                             still_s=still_s if png or still is not None else None,
+                             until_s=until_s, label=label)
+        stack.callback(frames.close)
+        total_s = until_s if until_s is not None else sum(d for _, d in PHASES_S) + SETTLE_S
+
+        last_s = [0.0]
+
+        def on_loop_tick(scene, t_s: float) -> None:
+            last_s[0] = t_s
+            frames.on_tick(scene, t_s)
+            if progress is not None and t_s >= 0:
+                progress(label, min(t_s, total_s), max(total_s, t_s))
+
+        loop = run_loop_trial(setup, spec, control, on_tick=on_loop_tick, until_s=until_s)
+        stopped = until_s if until_s is not None and last_s[0] >= until_s else None
+        _write(tmp, suffix, frames, fps, at_s)
+        oracle = None
+        if tmp_still is not None:
+            if frames.still is None:
+                raise DexemgError("the EMG trial ended before the grasp instant")
+            oracle_frames = TrialFrames(width, height, camera, still_s=grasp_s)
+            stack.callback(oracle_frames.close)
+            oracle_total_s = sum(d for _, d in PHASES_S)
+
+            def on_oracle_tick(scene, t_s: float) -> None:
+                oracle_frames.on_tick(scene, t_s + CONTROL_PERIOD_S)
+                if progress is not None:
+                    progress("oracle", min(t_s, oracle_total_s), oracle_total_s)
+
+            oracle = run_trial(setup, side=spec.side, on_tick=on_oracle_tick)
+            write_png(tmp_still, side_by_side([
+                (f"oracle  {grasp_s:g} s", oracle_frames.still),
+                (f"{label}  {grasp_s:g} s", frames.still),
+            ]))
+    return LoopRender(loop=loop, oracle=oracle, frames=1 if png else len(frames.video),
+                      path=output, still=still, stopped_at_s=stopped)
