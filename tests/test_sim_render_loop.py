@@ -133,6 +133,17 @@ def test_render_loop_bad_input_is_one_line(case: str, inputs: dict[str, Path],
     assert (_snapshot(tmp_path), _snapshot(inputs["root"])) == before
 
 
+@pytest.mark.parametrize("loop", [False, True], ids=["oracle", "loop"])
+def test_mp4_without_its_encoder_is_refused_before_the_trial(loop: bool, tmp_path: Path,
+                                                             monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # `import` raises ImportError
+    args = ["--model", str(SAMPLE_MODEL), "--loop"] if loop else []
+    result = runner.invoke(app, ["sim", "render", *args, "-o", str(tmp_path / "x.mp4")])
+    lines = [ln for ln in result.output.strip().splitlines() if ln.strip()]
+    assert result.exit_code == 2 and len(lines) == 1 and "sim extra" in lines[0], result.output
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_render_help_explains_the_loop_options() -> None:
     result = runner.invoke(app, ["sim", "render", "--help"], terminal_width=200)
     assert result.exit_code == 0

@@ -23,6 +23,8 @@ from dexemg_cli.errors import DexemgError
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 IMAGE_SUFFIXES = (".png",)
+_MP4_NEEDS_EXTRA = ("writing .mp4 needs the sim extra (pip install 'dexemg-cli[sim]'); or "
+                    "write a .gif")
 
 
 def rendering_unavailable_reason() -> str | None:
@@ -91,9 +93,7 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: float, suffix: st
     try:
         import imageio_ffmpeg
     except ImportError:
-        raise DexemgError(
-            "writing .mp4 needs the sim extra (pip install 'dexemg-cli[sim]'); or write a .gif"
-        ) from None
+        raise DexemgError(_MP4_NEEDS_EXTRA) from None
     height, width, _ = frames[0].shape
     command = [
         imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo",
@@ -197,9 +197,16 @@ class TrialFrames:
 
 def _check_output(output: Path, suffixes: tuple[str, ...] = IMAGE_SUFFIXES + VIDEO_SUFFIXES,
                   what: str = "a .png image or a .mp4 / .gif video") -> str:
+    """The output's suffix, if it is one of `suffixes` and its encoder is installed: checked
+    before a trial is simulated, not after."""
     suffix = output.suffix.lower()
     if suffix not in suffixes:
         raise DexemgError(f"{output}: write {what}")
+    if suffix == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise DexemgError(_MP4_NEEDS_EXTRA) from None
     return suffix
 
 
