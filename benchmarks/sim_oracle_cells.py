@@ -1,0 +1,64 @@
+"""The oracle's outcome on every trial of chosen grasp-benchmark cells, with the MuJoCo in use.
+
+The oracle rows are the benchmark's physics check, so any change in them needs a cause. Run this
+under two MuJoCo builds (or two checkouts) and compare the per-trial outcome strings: identical
+strings mean the physics and the trial plans agree trial by trial.
+
+    .venv/bin/python benchmarks/sim_oracle_cells.py                       # the default cells
+    .venv/bin/python benchmarks/sim_oracle_cells.py --cell unseen:irregular --cell novel:tiny
+    # another MuJoCo beside the project's, without touching the venv:
+    .venv/bin/pip install --no-deps --target /tmp/mj3 mujoco==3.17.0
+    PYTHONPATH=/tmp/mj3:src .venv/bin/python benchmarks/sim_oracle_cells.py --tag mujoco3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT / "src") not in sys.path:
+    sys.path.append(str(ROOT / "src"))
+
+RESULTS = ROOT / "benchmarks" / "results"
+DEFAULT_CELLS = ("unseen:irregular", "novel:tiny")
+
+
+def run_cell(condition: str, category: str, trials: int, seed: int) -> str:
+    """'1' for each placed trial, '0' for each other outcome, in trial order."""
+    from dexemg_cli.sim.bench import BenchConfig, run_trial, trial_setup
+
+    config = BenchConfig(seed=seed)
+    return "".join("1" if run_trial(trial_setup(config, condition, category, k)).outcome
+                   == "success" else "0" for k in range(trials))
+
+
+def main() -> None:
+    import mujoco
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cell", action="append", help="CONDITION:CATEGORY (repeatable)")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tag", default="", help="suffix of the JSON name, e.g. the MuJoCo build")
+    args = ap.parse_args()
+    cells = {}
+    for cell in args.cell or DEFAULT_CELLS:
+        condition, _, category = cell.partition(":")
+        outcomes = run_cell(condition, category, args.trials, args.seed)
+        cells[cell] = {"successes": outcomes.count("1"), "outcomes": outcomes}
+        print(f"mujoco {mujoco.__version__}  {cell:20s} {outcomes.count('1'):3d}/{args.trials}  "
+              f"{outcomes}", flush=True)
+    name = f"sim_oracle_cells_{args.tag}.json" if args.tag else "sim_oracle_cells.json"
+    out = RESULTS / name
+    tmp = out.with_suffix(".json.partial")
+    tmp.write_text(json.dumps({"mujoco": mujoco.__version__, "trials": args.trials,
+                               "seed": args.seed, "cells": cells}, indent=2) + "\n")
+    tmp.replace(out)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
