@@ -169,7 +169,8 @@ def test_loop_table_counts_one_shot_and_with_retry():
 def test_packaging_runs_through_the_teleop_loop():
     from dexemg_cli.sim.emg_loop import run_loop_packaging
 
-    result, teleop = run_loop_packaging(1, LoopBench(model=SAMPLE_MODEL))
+    trial = run_loop_packaging(1, LoopBench(model=SAMPLE_MODEL))
+    result, teleop = trial.result, trial.teleop
     assert result.task == "packaging" and result.object_name == "can_66mm"
     assert 1 <= result.attempts <= 2
     assert result.one_shot <= result.with_retry == result.execution
@@ -181,7 +182,8 @@ def test_packaging_runs_through_the_teleop_loop():
 def test_wiping_runs_through_the_teleop_loop():
     from dexemg_cli.sim.emg_loop import run_loop_wiping
 
-    result, teleop = run_loop_wiping(0, LoopBench(model=SAMPLE_MODEL))
+    trial = run_loop_wiping(0, LoopBench(model=SAMPLE_MODEL))
+    result, teleop = trial.result, trial.teleop
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0
     assert result.one_shot <= result.with_retry == result.execution

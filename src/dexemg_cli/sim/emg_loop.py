@@ -179,6 +179,7 @@ class TrialOutput:
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
         self.hold_closing_rad: list[float] = []
+        self.phase_error: dict[str, list[float]] = {}  # phase → [ticks, Σ|err|, Σ closing err]
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
@@ -206,6 +207,7 @@ class TrialOutput:
         self.t_s = (int(t_ns) - self.start_ns) / 1e9 - LEAD_IN_S
         self._observe()
         self._hold_error(q)
+        self._phase_error(q)
         if self.on_tick is not None:
             self.on_tick(scene, self.t_s)
 
@@ -222,6 +224,26 @@ class TrialOutput:
         moving = np.abs(closing) > 0.1
         self.hold_abs_rad.append(float(np.mean(np.abs(q - plan))))
         self.hold_closing_rad.append(float(np.mean(((q - plan) * np.sign(closing))[moving])))
+
+    def _phase_error(self, q: np.ndarray) -> None:
+        """Decoded command vs the current step's plan, per phase of every step (long-horizon
+        tasks: where along the task the decoding error lies), as `_hold_error` measures it."""
+        a = self.operator._attempt_at(self.t_s)
+        if self.t_s < a.t0_s:
+            return  # opening before a retry: no plan to compare with
+        script = a.script
+        plan = script.oracle_fingers(self.t_s - a.t0_s)
+        closing = script.closed_rad - script.open_rad
+        moving = np.abs(closing) > 0.1
+        cell = self.phase_error.setdefault(a.phase(self.t_s), [0, 0.0, 0.0])
+        cell[0] += 1
+        cell[1] += float(np.mean(np.abs(q - plan)))
+        cell[2] += float(np.mean(((q - plan) * np.sign(closing))[moving]))
+
+    def phase_errors(self) -> dict[str, dict[str, float]]:
+        """phase → mean |command − plan| and mean signed closing error (rad), ticks."""
+        return {ph: {"ticks": n, "abs_rad": a / n, "closing_rad": c / n}
+                for ph, (n, a, c) in self.phase_error.items()}
 
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
@@ -296,6 +318,25 @@ class LoopTrialResult:
                 "hold_error_rad": self.hold_error_rad,
                 "hold_closing_error_rad": self.hold_closing_error_rad,
                 "cpu_time_s": self.cpu_time_s}
+
+
+@dataclass(frozen=True)
+class LoopTaskResult:
+    """One long-horizon trial through the loop: the task's result (judged as the oracle's) and
+    what happened on the way: the operator's reactions, each pick's fate, decoding error per
+    phase, the teleop statistics and the check of every command the simulator received."""
+
+    result: Any  # tasks.TaskResult
+    teleop: dict
+    commands: dict
+    reactions: tuple[tuple[float, str, str], ...]  # (trial time s, kind, phase it was seen in)
+    picks: tuple[dict, ...]  # per grasp attempt: grasped, how and where it was lost, coverage
+    phase_error: dict  # phase → {ticks, abs_rad, closing_rad} (decoded command vs plan)
+
+    def as_dict(self) -> dict:
+        return {**asdict(self.result), "teleop": self.teleop, "commands": self.commands,
+                "reactions": [list(r) for r in self.reactions], "picks": list(self.picks),
+                "phase_error": self.phase_error}
 
 
 @dataclass
@@ -520,12 +561,13 @@ def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench):
 
 
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
-                       seed: int = 0) -> tuple[Any, dict]:
+                       seed: int = 0) -> LoopTaskResult:
     """One packaging trial through the teleop loop: pick the object, put it in the box (one
     re-grasp allowed, as for the oracle's task), then push the box with the open hand.
 
     The scene, object, placement and approach error are those of `tasks.run_packaging` for the
-    same trial and seed. Returns (TaskResult, teleop statistics)."""
+    same trial and seed. Tightening and re-grasps come from the operator's watch
+    (`ReactiveOperator.watch`), as in the grasp benchmark."""
     from dexemg_cli.sim import tasks
 
     wall0 = time.perf_counter()
@@ -566,17 +608,22 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
         with_retry=done, attempts=len(picks), sim_time_s=float(scene.data.time),
         wall_time_s=time.perf_counter() - wall0,
     )
-    return result, summary.as_dict()
+    return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
+                          tuple({"grasped": bool(p["grasped"]), "dropped": bool(p["dropped"])}
+                                for p in picks), out.phase_errors())
 
 
 def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
-                    seed: int = 0) -> tuple[Any, dict]:
+                    seed: int = 0) -> LoopTaskResult:
     """One wiping trial through the teleop loop: grasp the sponge, press it down on the region
     and sweep the rows (each stroke planned from the sponge's pose when its turn comes, as in
     `tasks.run_wiping`); one re-grasp after a failed grasp or a lost sponge (closed loop).
 
-    Coverage and "let go" are judged as in `tasks.run_wiping`. Returns (TaskResult, teleop
-    statistics)."""
+    Coverage and "let go" are judged as in `tasks.run_wiping` (the judge ends a held attempt's
+    coverage). The strokes are steps taken with the sponge held, so the operator watches them
+    as a transport (`ReactiveOperator.watch`): it tightens on a creeping sponge and, once it
+    sees the sponge lost (one visuomotor delay after it happened), opens, re-grasps it where
+    it lies and sweeps the rows again; the open-loop operator stops at the loss."""
     from dexemg_cli.sim import tasks
     from dexemg_cli.sim.operator import PLACE_CLEARANCE_M
 
@@ -597,7 +644,8 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     synth, operator = _long_horizon_operator(scene, script, obj, plan, spec)
     st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
                 "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
-                "out": None}
+                "out": None, "picked": None, "stroke": 0, "creep_s": None}
+    sweeps: dict[int, dict] = {}  # grasp attempt (1-based) → how its sweep went
 
     def wrist_frame(sc) -> np.ndarray:
         return bench.in_wrist_frame(sc.data.body("wrist"), sc.object_position())
@@ -608,20 +656,43 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
             coverage = float(st["covered"].mean())
             st["best"] = max(st["best"], coverage)
             st["done"] = coverage >= tasks.WIPE_COVERAGE_THRESHOLD
+            sweeps[operator.grasps()]["coverage"] = coverage
             st["stage"] = "over"
         else:
             operator.append(plan_segment(), t_s, grip=True)
+            st["stroke"] += 1
 
-    def lost(sc, t_s: float) -> None:
-        st["best"] = max(st["best"], float(st["covered"].mean()))
-        obs = operator._history[-1]
-        kind = operator.retry(t_s, obs) if spec.reaction.enabled else "give-up"
-        st["stage"] = "pick" if kind == "retry" else "over"
+    def lost(t_s: float, how: str, drift_m: float, pick: int, stroke) -> None:
+        """The judge ends grasp `pick`'s coverage while `stroke` (an attempt) is under way;
+        the closed-loop operator reacts when it sees it (its watch), the open-loop one never
+        does."""
+        coverage = float(st["covered"].mean())
+        st["best"] = max(st["best"], coverage)
+        sweeps[pick].update(coverage=coverage, lost_s=round(t_s, 3), lost_how=how,
+                            lost_in=f"stroke {st['stroke']} {stroke.phase(t_s)}",
+                            drift_mm=round(1e3 * drift_m, 1),
+                            creep_s=(None if st["creep_s"] is None
+                                     else round(t_s - st["creep_s"], 3)))
+        st["stage"] = "lost" if spec.reaction.enabled else "over"
+
+    def regrasped() -> bool:
+        """The operator has given up the held sponge and begun a new grasp."""
+        return operator.attempts[-1] is not st["picked"] and not operator.attempts[-1].holds
 
     def on_tick(sc, t_s: float) -> None:
         dt = 0.0 if st["prev_t"] is None else t_s - st["prev_t"]
         st["prev_t"] = t_s
         last = operator.attempts[-1]
+        if st["stage"] in ("sweep", "lost"):
+            if regrasped():
+                if st["stage"] == "sweep":  # the operator let go before the judge saw a loss
+                    lost(t_s, "released", float(np.linalg.norm(wrist_frame(sc) - st["offset"])),
+                         operator.grasps() - 1, operator.attempts[-2])
+                st["stage"] = "pick"
+            elif last.failed:  # seen lost, no retry left
+                st["stage"] = "over"
+            if st["stage"] != "sweep":
+                return
         if st["stage"] == "pick":
             if t_s < last.end_s or last.failed:
                 return
@@ -629,10 +700,13 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
             if not grasped:
                 st["stage"] = "over"
                 return
-            st["pick"] = last.script
+            st["pick"], st["picked"] = last.script, last
             st["offset"] = wrist_frame(sc)
             st["covered"] = np.zeros(len(cells), dtype=bool)
             st["free_s"] = 0.0
+            st["stroke"] = 0
+            st["creep_s"] = None
+            sweeps[operator.grasps()] = {}
             st["segments"] = iter(tasks.sweep_segments(sc, last.script,
                                                        float(sc.object_position()[2])))
             st["stage"] = "sweep"
@@ -641,9 +715,12 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
             touching = (sc.hand_touches_object()
                         and tasks.hand_closure(sc, st["pick"]) >= tasks.WIPE_MIN_CLOSURE)
             st["free_s"] = 0.0 if touching else st["free_s"] + dt
-            if (np.linalg.norm(wrist_frame(sc) - st["offset"]) >= SLIP_DISTANCE_M
-                    or st["free_s"] >= tasks.WIPE_LET_GO_S):
-                lost(sc, t_s)
+            drift = float(np.linalg.norm(wrist_frame(sc) - st["offset"]))
+            if st["creep_s"] is None and drift >= spec.reaction.slip_m:
+                st["creep_s"] = t_s  # when it had crept a tighten's worth (how fast it went)
+            if drift >= SLIP_DISTANCE_M or st["free_s"] >= tasks.WIPE_LET_GO_S:
+                lost(t_s, "slip" if drift >= SLIP_DISTANCE_M else "let go", drift,
+                     operator.grasps(), last)
                 return
             if touching:
                 st["covered"][tasks.footprint_cells(sc, cells)] = True
@@ -656,15 +733,19 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
 
     # the output exists once the loop is built; `done` runs before the first tick
     summary, out = drive(scene, operator, spec, synth, on_tick, done=done)
-    picks = out.attempts()
+    judged = out.attempts()
+    picks = tuple({"grasped": bool(p["grasped"]), **sweeps.get(k + 1, {})}
+                  for k, p in enumerate(judged))
+    first = judged[0]
     ok = bool(st["done"])
     result = tasks.TaskResult(
         task="wiping", controller=controller, trial=trial, object_name=obj.name,
-        grasp=bool(picks[0]["grasped"]), execution=ok, one_shot=ok and operator.grasps() == 1,
+        grasp=bool(first["grasped"]), execution=ok, one_shot=ok and operator.grasps() == 1,
         with_retry=ok, attempts=operator.grasps(), sim_time_s=float(scene.data.time),
         wall_time_s=time.perf_counter() - wall0, coverage=st["best"],
     )
-    return result, summary.as_dict()
+    return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
+                          picks, out.phase_errors())
 
 
 LONG_HORIZON = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}
@@ -683,12 +764,16 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
     done = 0
     for control in CONTROLS:
         spec_c = control_spec(spec, control)
-        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0}
+        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0,
+                  "attempts": 0, "corrections": 0}
         for k in range(trials):
-            result, teleop = run(k, spec_c, control, seed)
-            rows.append({**asdict(result), "teleop": teleop})
+            trial = run(k, spec_c, control, seed)
+            rows.append(trial.as_dict())
             for key in ("grasp", "execution", "one_shot", "with_retry"):
-                counts[key] += bool(getattr(result, key))
+                counts[key] += bool(getattr(trial.result, key))
+            counts["attempts"] += trial.result.attempts
+            counts["corrections"] += sum(kind in ("squeeze", "tighten")
+                                         for _, kind, _ in trial.reactions)
             done += 1
             if progress is not None:
                 progress(done, trials * len(CONTROLS))

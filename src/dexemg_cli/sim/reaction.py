@@ -7,12 +7,18 @@ visuomotor delay ago, and a correction is a change of that intent from now on:
 
 - squeeze: the grasp phase is over and the hand still does not touch the object, or the object
   does not rise with the hand → more flexion intent and more grip force (closure gain up);
-- tighten: the object slips in the hand during transport (it moved `slip_m` from where it sat
-  when the lift ended, or since the last tighten) → closure gain up;
-- retry: the object was dropped during transport (it moved `SLIP_DISTANCE_M` from where it sat
-  when the lift ended) or was not up by the end of the lift (as the benchmark judges) →
+- tighten: the object slips in the hand while it is carried (it moved `slip_m` from where it
+  sat when the carrying began, or since the last tighten) → closure gain up;
+- retry: the object was dropped while carried (it moved `SLIP_DISTANCE_M` from where it sat
+  when the carrying began) or was not up by the end of the lift (as the benchmark judges) →
   open, back off, re-plan the approach to where the object now lies and grasp again, within a
   retry budget, keeping the tighter grip.
+
+Carried means a grasp's transport, and every step of a long-horizon task taken with the object
+in the hand (`Attempt.holds`: the wiping strokes). Such a step takes the slip reference where
+the previous held step left it, or where the object sits when the first held step begins (the
+sponge sits elsewhere in the hand once pressed onto the region than during the transport). One
+watcher serves the grasp benchmark and the long-horizon tasks.
 
 Corrections are discrete (one per `correction_interval_s`, the time a person needs to see the
 effect of the last one) and ramp in over `ramp_s` with a minimum-jerk profile.
@@ -90,6 +96,7 @@ class Attempt:
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
     failed: bool = False
+    holds: bool = False  # a task step taken with the object in the hand (wiping strokes)
 
     def phase(self, t_s: float) -> str:
         i, _ = self.script.phase_at(t_s - self.t0_s)
@@ -121,6 +128,7 @@ class ReactiveOperator:
     emg_lookahead_s: float = 0.0  # how far ahead of the clock the EMG is already generated
     attempts: list[Attempt] = field(default_factory=list)
     corrections: list[tuple[float, str, float]] = field(default_factory=list)  # (t_s, kind, Δ)
+    events: list[tuple[float, str, str]] = field(default_factory=list)  # (t_s, kind, phase seen)
     segments: list = field(default_factory=list)  # no /task/segment annotations
     _history: list[Observation] = field(default_factory=list)
     _last_correction_s: float = -1e9
@@ -144,8 +152,10 @@ class ReactiveOperator:
 
     def append(self, script: TrialScript, t0_s: float, grip: bool = False) -> Attempt:
         """Follow `script` from trial time `t0_s` on (the next step of a long-horizon task);
-        `grip`: keep the grasp's force (wiping strokes), else none (an open-hand push)."""
+        `grip`: the object stays in the hand (wiping strokes: the grasp's force kept, slips and
+        drops watched as in a transport), else none (an open-hand push)."""
         attempt = self._attempt(script, t0_s)
+        attempt.holds = grip
         if not grip:
             attempt.force_n = np.zeros(5)
         self.attempts.append(attempt)
@@ -245,9 +255,9 @@ class ReactiveOperator:
         return None
 
     def watch(self, t_s: float) -> str | None:
-        """Decide on a correction at trial time t_s from the delayed view; returns its kind."""
-        cfg = self.config
-        if not cfg.enabled:
+        """Decide on a correction at trial time t_s from the delayed view; returns its kind
+        (also logged in `events` with the phase it was seen in)."""
+        if not self.config.enabled:
             return None
         obs = self._seen(t_s)
         if obs is None or obs.t_s < 0:
@@ -255,33 +265,60 @@ class ReactiveOperator:
         a = self._attempt_at(obs.t_s)
         if a is not self.attempts[-1] or a.failed or obs.t_s < a.t0_s or a.rest_z_m is None:
             return None
-        if "transport" not in a.script.phase_names:
+        if a.holds:
+            kind = self._watch_held(t_s, obs, a)
+        elif "transport" in a.script.phase_names:
+            kind = self._watch_grasp(t_s, obs, a)
+        else:
             return None  # a push: nothing held to watch
+        if kind is not None:
+            self.events.append((round(t_s, 3), kind, a.phase(obs.t_s)))
+        return kind
+
+    def _watch_grasp(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """Lift: squeeze when the fingers have not closed on it; transport: carried."""
         phase = a.phase(obs.t_s)
-        if phase not in ("lift", "transport", "place"):
+        risen = float(obs.object_m[2]) - a.rest_z_m
+        if phase == "lift":
+            # During the lift an object that lags the hand is not yet lost (soft ones come up
+            # late): that calls for a squeeze.
+            if t_s - self._last_correction_s < self.config.correction_interval_s:
+                return None
+            if not obs.touching or risen < 0.5 * self._wrist_risen_m(a, obs.t_s) - 0.005:
+                return self._correct(t_s, "squeeze", self.config.squeeze_gain)
             return None
-        if phase == "transport" and a.held_offset_m is None:
+        if phase != "transport":
+            return None
+        if a.held_offset_m is None:
             a.held_offset_m = obs.object_in_wrist_m.copy()  # where it sits in the hand, lifted
             a.lift_offset_m = a.held_offset_m.copy()
-        risen = float(obs.object_m[2]) - a.rest_z_m
-        lost = (0.0 if a.held_offset_m is None
-                else float(np.linalg.norm(obs.object_in_wrist_m - a.held_offset_m)))
-        moved = (0.0 if a.lift_offset_m is None
-                 else float(np.linalg.norm(obs.object_in_wrist_m - a.lift_offset_m)))
-        # Failure is judged as the benchmark does: not up when the lift is over (a miss), or
-        # lost from the hand afterwards (a drop). During the lift an object that lags the
-        # hand is not yet lost (soft ones come up late): that calls for a squeeze.
-        failed = phase == "transport" and (lost >= SLIP_DISTANCE_M or risen < GRASPED_HEIGHT_M)
-        if failed:
+        if risen < GRASPED_HEIGHT_M:  # not up when the lift is over: a miss, as judged
             return self.retry(t_s, obs)
-        if t_s - self._last_correction_s < cfg.correction_interval_s:
+        return self._watch_carried(t_s, obs, a)
+
+    def _watch_held(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """A task step with the object in the hand: carried from the previous held step's
+        references, or from where it sits when the first held step begins."""
+        if a.held_offset_m is None:
+            prev = self.attempts[self.attempts.index(a) - 1]
+            if prev.holds and prev.held_offset_m is not None:
+                a.held_offset_m, a.lift_offset_m = prev.held_offset_m, prev.lift_offset_m
+            else:
+                a.held_offset_m = obs.object_in_wrist_m.copy()
+                a.lift_offset_m = a.held_offset_m.copy()
+        return self._watch_carried(t_s, obs, a)
+
+    def _watch_carried(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """Dropped (moved the benchmark's drop distance in the hand) → retry; slipping (moved
+        `slip_m` since the last reference) → tighten."""
+        lost = float(np.linalg.norm(obs.object_in_wrist_m - a.held_offset_m))
+        if lost >= SLIP_DISTANCE_M:
+            return self.retry(t_s, obs)
+        if t_s - self._last_correction_s < self.config.correction_interval_s:
             return None
-        if phase == "lift" and (not obs.touching
-                                or risen < 0.5 * self._wrist_risen_m(a, obs.t_s) - 0.005):
-            return self._correct(t_s, "squeeze", cfg.squeeze_gain)
-        if phase == "transport" and moved >= cfg.slip_m:
+        if float(np.linalg.norm(obs.object_in_wrist_m - a.lift_offset_m)) >= self.config.slip_m:
             a.lift_offset_m = obs.object_in_wrist_m.copy()  # judge the next slip from here
-            return self._correct(t_s, "tighten", cfg.tighten_gain)
+            return self._correct(t_s, "tighten", self.config.tighten_gain)
         return None
 
     @staticmethod
