@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dexemg_cli.hands.human import HumanHand
+from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD, HumanHand
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.emg_loop import LoopBench, intent_emg_source, run_loop_trial
 from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_for
@@ -105,6 +105,46 @@ def test_open_loop_operator_never_reacts():
     assert kinds == [] and op.corrections == [] and len(op.attempts) == 1
 
 
+def test_operator_tightens_and_regrasps_when_a_held_step_loses_the_object():
+    """A step taken with the object in the hand (a wiping stroke) is watched like a transport:
+    a creeping object gets a tighten, a lost one (the drop distance) a re-grasp, both seen one
+    visuomotor delay late; the re-grasp is a new pick, counted against the retry budget."""
+    from dexemg_cli.sim.operator import TrialScript
+
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25, retries=1))
+    pick = op.attempts[0]
+    wrist, quat = pick.script.wrist(pick.script.duration_s)
+    stroke = TrialScript(np.stack([wrist, wrist + [0.14, 0.0, 0.0]]), np.stack([quat, quat]),
+                         ("sweep",), (0.0,), 1.0, pick.script.open_rad, pick.script.closed_rad)
+    t0 = pick.end_s
+    op.append(stroke, t0, grip=True)
+    kinds = []
+    for t in np.arange(t0, t0 + 1.0, 0.02):
+        creep_m = max(0.0, t - t0 - 0.2) * 0.1  # creeps at 0.1 m/s from 0.2 s into the stroke
+        op.see(Observation(float(t), True, np.array([0.0, 0.1, 0.78]),
+                           np.array([0.0, -0.05 - creep_m, 0.08]), 0.0))
+        kind = op.watch(float(t))
+        if kind:
+            kinds.append(kind)
+    assert kinds == ["tighten", "retry"]
+    (t_tight, _, phase_tight), (t_retry, _, phase_retry) = op.events
+    assert phase_tight == phase_retry == "sweep"
+    assert t_tight >= t0 + 0.2 + 0.12 + 0.25 - 1e-9  # 12 mm of creep, seen a delay later
+    assert t_retry >= t0 + 0.2 + 0.4 + 0.25 - 1e-9  # 40 mm: lost, seen a delay later
+    assert op.corrections[0][1] == "tighten"
+    assert op.attempts[1].failed and op.grasps() == 2
+    regrasp = op.attempts[-1]
+    assert "transport" in regrasp.script.phase_names
+    assert regrasp.opening_from_s == pytest.approx(t_retry, abs=1e-3)
+    intent = op.evaluate(np.linspace(0.0, op.lead_in_s + op.end_s, 400))
+    assert all(np.all(np.isfinite(v)) for v in intent.values())
+    assert np.all(intent["q"] <= HUMAN_JOINT_UPPER_RAD + 1e-12)
+    assert np.all(intent["q"] >= HUMAN_JOINT_LOWER_RAD - 1e-12)
+    # the budget is spent: losing the re-grasped object as well is given up
+    op.retry(t_retry + 0.5, op._history[-1])
+    assert op.attempts[-1] is regrasp and regrasp.failed
+
+
 def test_intent_emg_source_uses_the_record_physiology():
     """Same engine as `record --source synthetic`: the user's donning and delay, 500 Hz."""
     from dexemg_cli.clock import SimulatedClock
@@ -189,6 +229,20 @@ def test_wiping_runs_through_the_teleop_loop():
     assert result.one_shot <= result.with_retry == result.execution
     assert teleop["ticks"] >= 50 * (result.sim_time_s - 0.05) * 0.98
     assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0
+    # the decoded grip loses the sponge on the first stroke: the operator tightens on the
+    # creep and re-grasps once it sees it lost, both in the sweep, through EMG only
+    assert trial.picks[0]["grasped"] and trial.picks[0]["lost_how"] == "slip"
+    kinds = [(kind, phase) for _, kind, phase in trial.reactions]
+    assert ("tighten", "sweep") in kinds and ("retry", "sweep") in kinds
+    assert kinds.index(("tighten", "sweep")) < kinds.index(("retry", "sweep"))
+    retry_s = next(t for t, kind, _ in trial.reactions if kind == "retry")
+    assert retry_s >= trial.picks[0]["lost_s"]  # seen after it happened, not before
+    assert result.attempts == 2 and len(trial.picks) == 2
+    # every command the simulator received was finite and within the joint limits
+    assert trial.commands["commands"] == teleop["ticks"]
+    assert trial.commands["nonfinite"] == 0
+    assert trial.commands["max_limit_excess_rad"] <= 1e-9
+    assert set(trial.phase_error) >= {"grasp", "lift", "sweep"}
 
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")

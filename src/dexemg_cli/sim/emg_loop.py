@@ -238,10 +238,12 @@ class TrialOutput:
         cell = self.phase_error.setdefault(a.phase(self.t_s), [0, 0.0, 0.0])
         cell[0] += 1
         cell[1] += float(np.mean(np.abs(q - plan)))
-        cell[2] += float(np.mean(((q - plan) * np.sign(closing))[moving]))
+        if moving.any():  # an open-hand step (the push) has no closing direction
+            cell[2] += float(np.mean(((q - plan) * np.sign(closing))[moving]))
 
     def phase_errors(self) -> dict[str, dict[str, float]]:
-        """phase → mean |command − plan| and mean signed closing error (rad), ticks."""
+        """phase → mean |command − plan| and mean signed closing error (rad), ticks (the
+        closing error is 0 for open-hand steps)."""
         return {ph: {"ticks": n, "abs_rad": a / n, "closing_rad": c / n}
                 for ph, (n, a, c) in self.phase_error.items()}
 
