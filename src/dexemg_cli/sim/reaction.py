@@ -56,12 +56,12 @@ class ReactionConfig:
     enabled: bool = True
     visuomotor_delay_s: float = 0.25
     squeeze_gain: float = 0.15  # closure gain added when the fingers have not closed on it
-    tighten_gain: float = 0.2  # closure gain added on a slip
+    tighten_gain: float = 0.2  # closure gain added on a slip (grasp transport, wiping strokes)
     max_gain: float = 1.6  # more flexion than this is beyond the human joint range anyway
-    correction_interval_s: float = 0.4
-    ramp_s: float = 0.3
-    slip_m: float = 0.012
-    retries: int = 2  # attempts after the first
+    correction_interval_s: float = 0.4  # about the time to see the last correction's effect
+    ramp_s: float = 0.3  # a deliberate change of grip force builds up over a few 100 ms
+    slip_m: float = 0.012  # a third of the drop distance: creep visible well before a loss
+    retries: int = 2  # attempts after the first (the long-horizon tasks cap it at 1)
     open_s: float = 0.5  # opening and backing off before a re-approach
 
     def __post_init__(self) -> None:
