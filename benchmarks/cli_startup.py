@@ -5,11 +5,12 @@ Each command runs N times as a fresh process, all commands round-robin; the tabl
 best and median wall time, the least CPU time (user + system), the peak resident memory of the
 best run, and the ratios of the best wall time and of the CPU time to the baseline's (CPU time
 is the steadier figure on a shared machine). The `dexemg` rows run the console script's module
-(`python -m dexemg_cli`). References bound what a typer CLI can reach: a one-command typer app
-printing `--help` (typer's rich help formatter), the same app parsing one `Path` argument
-(typer coerces every non-flag parameter through pydantic), and `info FILE` forced through
-typer instead of the launcher's fast path, and importing only the libraries any session read
-needs (the floor of `info` and `doctor` on this machine). The target is each `dexemg` command
+(`python -m dexemg_cli`) with the package's bytecode compiled, as an installed package has it.
+References bound what a typer CLI can reach: a one-command typer app printing `--help`
+(typer's rich help formatter), the same app parsing one `Path` argument (typer coerces every
+non-flag parameter through pydantic), `info FILE` forced through typer instead of the
+launcher's fast path, and importing only the libraries any session read needs (the floor of
+`info` and `doctor` on this machine). The target is each `dexemg` command
 within 2x the `import typer, rich` baseline.
 
     .venv/bin/python benchmarks/cli_startup.py               # 15 runs each
@@ -110,6 +111,11 @@ def main() -> None:
     args = ap.parse_args()
     out = RESULTS.with_name(f"cli_startup_{args.tag}.json") if args.tag else RESULTS
     env = dict(os.environ, PYTHONPATH=str(args.src.resolve()))
+    # Measure what an installed package costs: pip compiles a wheel's bytecode at install time
+    # and an editable install writes __pycache__ on first import, so the warm-up run may write
+    # it here too (a shell that sets PYTHONDONTWRITEBYTECODE would otherwise recompile every
+    # module of the package on every start).
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp_dir:
         tmp = Path(tmp_dir)
