@@ -13,6 +13,8 @@ Every figure is active-frame MAE (grasp, rotate, free; rest excluded), window mo
     .venv/bin/python benchmarks/model_study.py                       # all variants, 1 seed
     .venv/bin/python benchmarks/model_study.py --seeds 3 --budget 600
     .venv/bin/python benchmarks/model_study.py --variants default,wide --data /tmp/study
+    .venv/bin/python benchmarks/model_study.py --epochs 40 --append --configs B \
+        --b-variants default --seeds 2 --first-seed 1      # add seeds 1-2 of B's default
 
 Writes benchmarks/results/model_study.json and prints one table (a Markdown table, as pasted
 into docs/model.md).
@@ -37,7 +39,8 @@ PLAN_A = [("A", u, s, "train") for u in (0, 1) for s in (0, 1)] + [
     ("A", 0, 2, "heldout_session"), ("A", 1, 2, "heldout_session"), ("A", 2, 0, "heldout_user"),
     ("A", 7, 0, "fresh_user"), ("A", 8, 0, "fresh_user")]
 PLAN_B = [("B", u, s, "train") for u in (0, 1) for s in (0, 1)] + [
-    ("B", 0, 2, "heldout_session"), ("B", 1, 2, "heldout_session"), ("B", 2, 0, "heldout_user")]
+    ("B", 0, 2, "heldout_session"), ("B", 1, 2, "heldout_session"), ("B", 2, 0, "heldout_user"),
+    ("B", 7, 0, "fresh_user"), ("B", 8, 0, "fresh_user")]
 PHYSIOLOGY_B = {"population_seed": 1, "electromechanical_delay_s": 0.12,
                 "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}
 
@@ -152,6 +155,16 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     return row
 
 
+def merge_rows(rows: list[dict], new: list[dict]) -> list[dict]:
+    """Rows with `new` added; a new row replaces an old one of the same configuration, variant
+    and seed (so a study can be rerun or extended a few runs at a time)."""
+    def key(r: dict) -> tuple:
+        return r["config"], r["variant"], r["seed"]
+
+    replaced = {key(r) for r in new}
+    return [r for r in rows if key(r) not in replaced] + new
+
+
 def _below(net: float | None, ridge: float | None) -> str:
     if net is None or not ridge:
         return "–"
@@ -205,7 +218,8 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--append", action="store_true",
-                    help="keep the rows already in the results file (resume a cut-short study)")
+                    help="merge into the rows already in the results file (a rerun replaces the "
+                         "row of the same config, variant and seed)")
     args = ap.parse_args()
     import torch
 
@@ -226,12 +240,13 @@ def main() -> None:
         names = args.variants.split(",") if cfg_name == "A" else args.b_variants.split(",")
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             for name in names:
-                rows.append(run_variant(name, seed, entries, cfg_name, args.budget,
-                                        args.data, ridge, args.epochs))
+                rows = merge_rows(rows, [run_variant(name, seed, entries, cfg_name,
+                                                     args.budget, args.data, ridge,
+                                                     args.epochs)])
                 RESULTS.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps({
                     "benchmark": "model_study", "budget_s": None if args.epochs else args.budget,
-                    "epochs": args.epochs or None, "seeds": args.seeds,
+                    "epochs": args.epochs or None, "seeds": sorted({r["seed"] for r in rows}),
                     "session_s": args.seconds, "physiology_b": PHYSIOLOGY_B,
                     "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                                 "load_avg": os.getloadavg()},

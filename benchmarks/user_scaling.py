@@ -1,10 +1,11 @@
 """Cross-user scaling: held-out-user active-frame MAE against the number of training users,
 with the training time, EMG2Pose (fixed epochs) and ridge on the same sessions.
 
-Training users are drawn from synthetic users 0, 1, 3, 4, 5, 6 (one 60 s session each);
+Training users are drawn, in this order, from synthetic users 0, 1, 3, 4, 5, 6, 9-14 (one 60 s
+session each);
 users 2, 7 and 8 are never trained on and are the test set.
 
-    .venv/bin/python benchmarks/user_scaling.py                  # 1, 3, 6 users, 40 epochs
+    .venv/bin/python benchmarks/user_scaling.py                  # 1, 3, 6, 12 users, 40 epochs
     .venv/bin/python benchmarks/user_scaling.py --users 1,2,4,6 --epochs 60
 
 Writes benchmarks/results/user_scaling.json and prints a Markdown table.
@@ -23,13 +24,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 sys.path.insert(0, str(ROOT / "benchmarks"))
-POOL = (0, 1, 3, 4, 5, 6)
+POOL = (0, 1, 3, 4, 5, 6, 9, 10, 11, 12, 13, 14)
 TEST_USERS = (2, 7, 8)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--users", default="1,3,6")
+    ap.add_argument("--users", default="1,3,6,12")
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     args = ap.parse_args()

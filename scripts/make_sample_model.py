@@ -1,18 +1,22 @@
-"""Train the small EMG2Pose checkpoint shipped in sample_data/ (so teleop and sim run untrained).
+"""Train the EMG2Pose checkpoint shipped in sample_data/ (so teleop and sim run untrained).
 
 synthetic operator → retarget → `dexemg train` (default model, fixed wall-clock budget) →
-sample_data/emg2pose-synthetic.pt (and the ridge baseline beside it, for comparison).
+sample_data/emg2pose-synthetic.pt (and the ridge baseline on the same data beside it).
 
-    .venv/bin/python scripts/make_sample_model.py                  # 3 sessions, 10 min budget
-    .venv/bin/python scripts/make_sample_model.py --budget 2m --sessions 2 --duration 60
+    .venv/bin/python scripts/make_sample_model.py --force          # the shipped model
+    .venv/bin/python scripts/make_sample_model.py --budget 2m --users 0,1 --sessions 1
     .venv/bin/python scripts/make_sample_model.py --data DIR       # retargeted sessions / manifest
-    .venv/bin/python scripts/make_sample_model.py --users 6 --sessions 2   # a cross-user model
 
-The checkpoint records its provenance (subjects, sessions, the validation split, epochs and
-configuration). The shipped sample_data/emg2pose-synthetic.pt was made with `--data` on the
-benchmark preset: 7 training sessions of synthetic users 0, 1 and 2, validation on user 1's
-sessions 1 and 2, 70 epochs (its `info.sessions`, `info.epoch`); the defaults here (user 0,
-three sessions) make a smaller demonstration model.
+The default training users leave out every user a benchmark holds out: user 2 (held-out
+user of the model study, the calibration curve and the cross-user scaling), user 3 (the
+benchmark preset's held-out user, whose EMG the simulator's EMG-in-the-loop rows decode),
+users 7 and 8 (fresh users of the study and the scaling); and it uses sessions 0 and 1 only,
+never session 3 (the preset's held-out session, which `dexemg sim --emg` decodes). Sessions
+are the study's: 60 s of grasp, rotate and free each, so `--work runs/model_study` reuses the
+sessions `benchmarks/model_study.py` wrote. The shipped sample_data/emg2pose-synthetic.pt is
+the default run: users 0, 1, 4, 5, 6, 9, 10, 11, 12, 13, 14, sessions 0-1, a 13 min budget on
+one CPU thread; its checkpoint records the subjects, sessions, the validation split and the
+epochs (`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
@@ -34,23 +38,31 @@ def _log(msg: str) -> None:
     print(f"[sample-model {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def make_sessions(folder: Path, sessions: int, duration_s: float, users: int = 1) -> list[Path]:
+DEFAULT_USERS = "0,1,4,5,6,9,10,11,12,13,14"
+PROTOCOL = ("grasp", "rotate", "free")
+
+
+def make_sessions(folder: Path, users: list[int], sessions: int, duration_s: float) -> list[Path]:
+    """Synthesise and retarget sessions 0 … sessions−1 of each user (keeping ones already in
+    `folder` under the model study's names)."""
     from dexemg_cli.retarget.pipeline import retarget_session
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
 
     out = []
-    for u in range(users):
+    for u in users:
         for s in range(sessions):
-            cfg = SynthConfig(user=u, session=s, duration_s=duration_s)
-            raw = folder / f"raw_u{u}_s{s}.mcap"
+            raw = folder / f"A_u{u}_s{s}.mcap"
+            labelled = folder / f"A_u{u}_s{s}.labelled.mcap"
+            out.append(labelled)
+            if labelled.is_file():
+                continue
+            cfg = SynthConfig(user=u, session=s, duration_s=duration_s, protocol=PROTOCOL)
             _log(f"synthesising user {u} session {s} ({duration_s:g} s)")
             with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
                 generate(cfg, w)
-            labelled = folder / f"u{u}_s{s}.mcap"
             _log(f"retargeting {raw.name}")
             retarget_session(raw, labelled, force=True)
-            out.append(labelled)
     return out
 
 
@@ -61,10 +73,12 @@ def main() -> None:
     from dexemg_cli.train.loop import train
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", default="10m", help="EMG2Pose training budget (default 10m)")
-    ap.add_argument("--sessions", type=int, default=3, help="sessions per user")
-    ap.add_argument("--users", type=int, default=1, help="synthetic users 0 … N−1")
-    ap.add_argument("--duration", type=float, default=120.0, help="seconds per session")
+    ap.add_argument("--budget", default="13m", help="EMG2Pose training budget (default 13m)")
+    ap.add_argument("--sessions", type=int, default=2, help="sessions 0 … N−1 of each user")
+    ap.add_argument("--users", default=DEFAULT_USERS, help="synthetic user ids (comma list)")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds per session")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="keep the synthesised sessions here (reused when present)")
     ap.add_argument("--data", type=Path, nargs="*", default=None,
                     help="retargeted sessions, folders or a manifest instead of synthesising")
     ap.add_argument("--out", type=Path, default=ROOT / "sample_data" / "emg2pose-synthetic.pt")
@@ -72,9 +86,13 @@ def main() -> None:
     args = ap.parse_args()
     if args.out.exists() and not args.force:
         sys.exit(f"{args.out} exists; pass --force to replace it")
+    users = [int(u) for u in args.users.split(",")]
     with tempfile.TemporaryDirectory(prefix="dexemg-sample-") as tmp:
         work = Path(tmp)
-        data = args.data or make_sessions(work, args.sessions, args.duration, args.users)
+        if args.work:
+            args.work.mkdir(parents=True, exist_ok=True)
+        data = args.data or make_sessions(args.work or work, users, args.sessions,
+                                          args.duration)
         budget = parse_duration_s(args.budget)
         _log(f"training EMG2Pose for up to {budget:.0f} s")
         result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
@@ -92,6 +110,9 @@ def main() -> None:
          f"{len(result.history)} epochs, {result.stop_reason}); best val MAE "
          f"{result.best_val_mae_rad:.4f} rad vs ridge {ridge.best_val_mae_rad:.4f} rad")
     _log(f"wrote {ridge_out}")
+    sessions = ckpt.info.get("sessions") or {}
+    _log(f"subjects {ckpt.info.get('subjects')}; sessions "
+         f"{ {k: len(v) for k, v in sessions.items()} }; split {ckpt.info.get('split')}")
 
 
 if __name__ == "__main__":

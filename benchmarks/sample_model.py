@@ -1,0 +1,100 @@
+"""How well the shipped sample models decode people and sessions they were not trained on:
+sample_data/emg2pose-synthetic.pt against ridge-synthetic.pt (and, when given, an older pair).
+
+Test sessions, none trained on by the shipped models: the benchmark preset's held-out user 3
+(sessions 0-1, 120 s; the user whose EMG the simulator's EMG-in-the-loop rows decode), the
+preset's held-out session 3 of users 0 and 1 (120 s, a donning between the training ones),
+and fresh users 7 and 8 (the model study's 60 s sessions). Active-frame MAE, window mode.
+
+    .venv/bin/python benchmarks/sample_model.py
+    .venv/bin/python benchmarks/sample_model.py --old runs/old   # also an older pair (same names)
+
+Writes benchmarks/results/sample_model.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+SAMPLE = ROOT / "sample_data"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+PRESET_TESTS = ((3, 0, "heldout_user"), (3, 1, "heldout_user"),
+                (0, 3, "heldout_session"), (1, 3, "heldout_session"))
+FRESH = ((7, 0, "fresh_user"), (8, 0, "fresh_user"))
+
+
+def preset_sessions(folder: Path) -> list[dict]:
+    """The preset's test sessions listed above, synthesised and retargeted once."""
+    from accuracy import _retarget
+
+    from dexemg_cli.session import SessionWriter
+    from dexemg_cli.synth import generate, session_metadata
+    from dexemg_cli.synth.preset import preset_configs
+
+    folder.mkdir(parents=True, exist_ok=True)
+    configs = {(s.user, s.session): cfg for s, cfg in preset_configs()}
+    entries, todo = [], []
+    for user, session, role in PRESET_TESTS:
+        raw = folder / f"preset_u{user}_s{session}.mcap"
+        e = {"path": str(raw), "labelled": str(folder / f"{raw.stem}.labelled.mcap"),
+             "role": role, "user": user, "session": session}
+        entries.append(e)
+        if not Path(e["labelled"]).is_file():
+            with SessionWriter(raw, metadata=session_metadata(configs[user, session]),
+                               force=True) as w:
+                generate(configs[user, session], w)
+            todo.append(e)
+    if todo:
+        _retarget(todo, folder, 1)
+    return entries
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--old", type=Path, default=None,
+                    help="folder with an older emg2pose-synthetic.pt and ridge-synthetic.pt")
+    ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    from model_study import active_row, make_data
+
+    from dexemg_cli.model import load_checkpoint
+
+    entries = preset_sessions(args.data) + make_data(
+        args.data, 60.0, 1, [("A", u, s, role) for u, s, role in FRESH])
+    pairs = {"new": SAMPLE} | ({"old": args.old} if args.old else {})
+    out: dict = {"benchmark": "sample_model", "models": {}, "splits": {}}
+    for tag, folder in pairs.items():
+        info = load_checkpoint(folder / "emg2pose-synthetic.pt").info
+        out["models"][tag] = {"subjects": info.get("subjects"), "sessions": info.get("sessions"),
+                              "epoch": info.get("epoch"), "val_mae_rad": info.get("val_mae_rad")}
+    for split in ("heldout_user", "heldout_session", "fresh_user"):
+        sessions = [e["labelled"] for e in entries if e["role"] == split]
+        ckpts = {f"{tag}_{kind}": folder / f"{kind}-synthetic.pt"
+                 for tag, folder in pairs.items() for kind in ("emg2pose", "ridge")}
+        out["splits"][split] = {"sessions": [Path(s).name for s in sessions],
+                                **active_row(ckpts, sessions)}
+    out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count()}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "sample_model.json").write_text(json.dumps(out, indent=2) + "\n")
+    print("| model | split | EMG2Pose active | grasp | rotate | ridge active | below ridge |")
+    print("|---|---|---|---|---|---|---|")
+    for tag in pairs:
+        for split, r in out["splits"].items():
+            e, rd = r[f"{tag}_emg2pose"], r[f"{tag}_ridge"]
+            print(f"| {tag} | {split} | {e['active']:.3f} | {e['grasp']:.3f} | "
+                  f"{e['rotate']:.3f} | {rd['active']:.3f} | "
+                  f"{100 * (1 - e['active'] / rd['active']):+.0f} % |")
+
+
+if __name__ == "__main__":
+    main()
