@@ -14,9 +14,11 @@ users 7 and 8 (fresh users of the study and the scaling); and it uses sessions 0
 never session 3 (the preset's held-out session, which `dexemg sim --emg` decodes). Sessions
 are the study's: 60 s of grasp, rotate and free each, so `--work runs/model_study` reuses the
 sessions `benchmarks/model_study.py` wrote. The shipped sample_data/emg2pose-synthetic.pt is
-the default run: users 0, 1, 4, 5, 6, 9, 10, 11, 12, 13, 14, sessions 0-1, a 13 min budget on
-one CPU thread; its checkpoint records the subjects, sessions, the validation split and the
-epochs (`load_checkpoint(path).info`).
+the default run (`--work runs/model_study --force`): users 0, 1, 4, 5, 6, 9-14, sessions 0-1
+(22 × 60 s); validation on four whole sessions (users 4, 9, 12 session 0 and user 13
+session 1), the other 18 train; early stopping ended it at epoch 62 after 5 min on one CPU
+thread (13 min budget), best epoch 42. The checkpoint records the subjects, sessions, the
+validation split and the epochs (`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
@@ -112,7 +114,8 @@ def main() -> None:
     _log(f"wrote {ridge_out}")
     sessions = ckpt.info.get("sessions") or {}
     _log(f"subjects {ckpt.info.get('subjects')}; sessions "
-         f"{ {k: len(v) for k, v in sessions.items()} }; split {ckpt.info.get('split')}")
+         f"{ {k: len(v) for k, v in sessions.items()} }, validation on {sessions.get('val')} "
+         f"({(ckpt.info.get('split') or {}).get('mode')} split)")
 
 
 if __name__ == "__main__":
