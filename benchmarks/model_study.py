@@ -175,8 +175,9 @@ def markdown(rows: list[dict]) -> str:
     """One table: per variant and configuration, mean over seeds, with the ridge reduction."""
     import numpy as np
 
-    head = ("config", "variant", "seeds", "params", "epochs", "split", "active", "grasp",
-            "rotate", "free", "below ridge, + = better (active / grasp / rotate)")
+    head = ("config", "variant", "seeds", "params", "epochs", "split", "active",
+            "active, seeds' range", "grasp", "rotate", "free",
+            "below ridge, + = better (active / grasp / rotate)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = sorted({(r["config"], r["variant"]) for r in rows},
                   key=lambda k: (k[0], list(VARIANTS).index(k[1])))
@@ -193,11 +194,13 @@ def markdown(rows: list[dict]) -> str:
 
             net = {k: mean("emg2pose", k) for k in ("active", "grasp", "rotate", "free")}
             rid = {k: mean("ridge", k) for k in ("active", "grasp", "rotate")}
+            act = [c["emg2pose"]["active"] for c in cells]
             lines.append("| " + " | ".join([
                 cfg_name, variant, str(len(group)), f"{group[0]['parameters'] or 0:,}",
                 f"{np.mean([r['epochs'] for r in group]):.0f}", split,
+                f"{net['active']:.3f}", f"{min(act):.3f}-{max(act):.3f}",
                 *(f"{net[k]:.3f}" if net[k] is not None else "–"
-                  for k in ("active", "grasp", "rotate", "free")),
+                  for k in ("grasp", "rotate", "free")),
                 " / ".join(_below(net[k], rid[k]) for k in ("active", "grasp", "rotate")),
             ]) + " |")
     return "\n".join(lines)
