@@ -140,8 +140,11 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     result = train(train_paths, folder, train_config(over, seed, int(epochs * factor) or 10_000),
                    force=True, device="cpu", time_budget_s=budget)
     train_s = time.perf_counter() - t0
+    from dexemg_cli.model import load_checkpoint
+
     row = {"variant": name, "seed": seed, "config": cfg_name, "budget_s": budget,
            "train_s": train_s, "epochs": len(result.history),
+           "best_epoch": load_checkpoint(result.best_path).info.get("epoch"),
            "parameters": result.describe.get("parameters"), "splits": {}}
     for split in ("heldout_session", "heldout_user", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["config"] == cfg_name
