@@ -44,6 +44,10 @@ PLAN_B = [("B", u, s, "train") for u in (0, 1) for s in (0, 1)] + [
 PHYSIOLOGY_B = {"population_seed": 1, "electromechanical_delay_s": 0.12,
                 "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}
 
+# The study varies one factor at a time around the defaults it started from (a 400-sample
+# window, before the study made 200 the default), pinned so a rerun measures the same runs.
+STUDY_BASE_MODEL = {"window_samples": 400}
+
 VARIANTS: dict[str, dict] = {
     "default": {},
     "window_200": {"model": {"window_samples": 200}},
@@ -100,7 +104,10 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
 def train_config(overrides: dict, seed: int, epochs: int = 10_000):
     from dexemg_cli.train.config import config_from_dict
 
-    raw = {k: dict(v) for k, v in overrides.items() if not k.startswith("_")}
+    raw = {"model": dict(STUDY_BASE_MODEL)}
+    for k, v in overrides.items():
+        if not k.startswith("_"):
+            raw.setdefault(k, {}).update(v)
     raw.setdefault("optim", {}).update({"seed": seed, "epochs": epochs, "patience": 0,
                                         "threads": 1})
     return config_from_dict(raw)

@@ -1,5 +1,5 @@
 """How well the shipped sample models decode people and sessions they were not trained on:
-sample_data/emg2pose-synthetic.pt against ridge-synthetic.pt (and, when given, an older pair).
+sample_data/emg2pose-synthetic.pt against ridge-synthetic.pt (and, when given, other pairs).
 
 Test sessions, none trained on by the shipped models: the benchmark preset's held-out user 3
 (sessions 0-1, 120 s; the user whose EMG the simulator's EMG-in-the-loop rows decode), the
@@ -7,7 +7,7 @@ preset's held-out session 3 of users 0 and 1 (120 s, a donning between the train
 and fresh users 7 and 8 (the model study's 60 s sessions). Active-frame MAE, window mode.
 
     .venv/bin/python benchmarks/sample_model.py
-    .venv/bin/python benchmarks/sample_model.py --old runs/old   # also an older pair (same names)
+    .venv/bin/python benchmarks/sample_model.py --also old=runs/old  # and an older pair
 
 Writes benchmarks/results/sample_model.json and prints a Markdown table.
 """
@@ -58,8 +58,9 @@ def preset_sessions(folder: Path) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--old", type=Path, default=None,
-                    help="folder with an older emg2pose-synthetic.pt and ridge-synthetic.pt")
+    ap.add_argument("--also", nargs="*", default=[], metavar="TAG=DIR",
+                    help="other pairs to compare: a folder with emg2pose-synthetic.pt and "
+                         "ridge-synthetic.pt, under a tag")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     args = ap.parse_args()
     import torch
@@ -71,7 +72,7 @@ def main() -> None:
 
     entries = preset_sessions(args.data) + make_data(
         args.data, 60.0, 1, [("A", u, s, role) for u, s, role in FRESH])
-    pairs = {"new": SAMPLE} | ({"old": args.old} if args.old else {})
+    pairs = {"shipped": SAMPLE} | {t: Path(d) for t, d in (a.split("=", 1) for a in args.also)}
     out: dict = {"benchmark": "sample_model", "models": {}, "splits": {}}
     for tag, folder in pairs.items():
         info = load_checkpoint(folder / "emg2pose-synthetic.pt").info

@@ -2,7 +2,9 @@
 with the training time, EMG2Pose (fixed epochs) and ridge on the same sessions.
 
 Training users are drawn, in this order, from synthetic users 0, 1, 3, 4, 5, 6, 9-14 (one 60 s
-session each); users 2, 7 and 8 are never trained on and are the test set.
+session each); users 2, 7 and 8 are never trained on and are the test set. The network is the
+model study's base (`model_study.train_config`: 400-sample window), so the rows stay
+comparable with the study's.
 
     .venv/bin/python benchmarks/user_scaling.py                  # 1, 3, 6, 12 users, 40 epochs
     .venv/bin/python benchmarks/user_scaling.py --users 1,2,4,6 --epochs 60
