@@ -17,8 +17,9 @@ sessions `benchmarks/model_study.py` wrote. The shipped sample_data/emg2pose-syn
 the default run (`--work runs/model_study --force`): users 0, 1, 4, 5, 6, 9-14, sessions 0-1
 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session 0 and user 13
 session 1), the other 18 train; default model (200-sample window); early stopping ended it
-at epoch 66 after 10 min on one CPU thread (13 min budget), best epoch 46. The checkpoint records the subjects, sessions, the
-validation split and the epochs (`load_checkpoint(path).info`).
+at epoch 66 after 10 min on one CPU thread (13 min budget), best epoch 46. The checkpoint
+records the subjects, sessions, the validation split and the epochs
+(`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
