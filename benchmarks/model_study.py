@@ -44,6 +44,10 @@ PLAN_B = [("B", u, s, "train") for u in (0, 1) for s in (0, 1)] + [
 PHYSIOLOGY_B = {"population_seed": 1, "electromechanical_delay_s": 0.12,
                 "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}
 
+# The study varies one factor at a time around the defaults it started from (a 400-sample
+# window, before the study made 200 the default), pinned so a rerun measures the same runs.
+STUDY_BASE_MODEL = {"window_samples": 400}
+
 VARIANTS: dict[str, dict] = {
     "default": {},
     "window_200": {"model": {"window_samples": 200}},
@@ -100,7 +104,10 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
 def train_config(overrides: dict, seed: int, epochs: int = 10_000):
     from dexemg_cli.train.config import config_from_dict
 
-    raw = {k: dict(v) for k, v in overrides.items() if not k.startswith("_")}
+    raw = {"model": dict(STUDY_BASE_MODEL)}
+    for k, v in overrides.items():
+        if not k.startswith("_"):
+            raw.setdefault(k, {}).update(v)
     raw.setdefault("optim", {}).update({"seed": seed, "epochs": epochs, "patience": 0,
                                         "threads": 1})
     return config_from_dict(raw)
@@ -140,8 +147,11 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     result = train(train_paths, folder, train_config(over, seed, int(epochs * factor) or 10_000),
                    force=True, device="cpu", time_budget_s=budget)
     train_s = time.perf_counter() - t0
+    from dexemg_cli.model import load_checkpoint
+
     row = {"variant": name, "seed": seed, "config": cfg_name, "budget_s": budget,
            "train_s": train_s, "epochs": len(result.history),
+           "best_epoch": load_checkpoint(result.best_path).info.get("epoch"),
            "parameters": result.describe.get("parameters"), "splits": {}}
     for split in ("heldout_session", "heldout_user", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["config"] == cfg_name
@@ -175,8 +185,9 @@ def markdown(rows: list[dict]) -> str:
     """One table: per variant and configuration, mean over seeds, with the ridge reduction."""
     import numpy as np
 
-    head = ("config", "variant", "seeds", "params", "epochs", "split", "active", "grasp",
-            "rotate", "free", "below ridge, + = better (active / grasp / rotate)")
+    head = ("config", "variant", "seeds", "params", "epochs", "split", "active",
+            "active, seeds' range", "grasp", "rotate", "free",
+            "below ridge, + = better (active / grasp / rotate)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = sorted({(r["config"], r["variant"]) for r in rows},
                   key=lambda k: (k[0], list(VARIANTS).index(k[1])))
@@ -193,11 +204,13 @@ def markdown(rows: list[dict]) -> str:
 
             net = {k: mean("emg2pose", k) for k in ("active", "grasp", "rotate", "free")}
             rid = {k: mean("ridge", k) for k in ("active", "grasp", "rotate")}
+            act = [c["emg2pose"]["active"] for c in cells]
             lines.append("| " + " | ".join([
                 cfg_name, variant, str(len(group)), f"{group[0]['parameters'] or 0:,}",
                 f"{np.mean([r['epochs'] for r in group]):.0f}", split,
+                f"{net['active']:.3f}", f"{min(act):.3f}-{max(act):.3f}",
                 *(f"{net[k]:.3f}" if net[k] is not None else "–"
-                  for k in ("active", "grasp", "rotate", "free")),
+                  for k in ("grasp", "rotate", "free")),
                 " / ".join(_below(net[k], rid[k]) for k in ("active", "grasp", "rotate")),
             ]) + " |")
     return "\n".join(lines)

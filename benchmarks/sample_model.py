@@ -1,5 +1,6 @@
 """How well the shipped sample models decode people and sessions they were not trained on:
-sample_data/emg2pose-synthetic.pt against ridge-synthetic.pt (and, when given, an older pair).
+the default pair (sample_data/emg2pose-synthetic.pt, ridge-synthetic.pt) and the cross-user
+pair (emg2pose-synthetic-cross-user.pt, ridge-synthetic-cross-user.pt), and, when given, others.
 
 Test sessions, none trained on by the shipped models: the benchmark preset's held-out user 3
 (sessions 0-1, 120 s; the user whose EMG the simulator's EMG-in-the-loop rows decode), the
@@ -7,7 +8,7 @@ preset's held-out session 3 of users 0 and 1 (120 s, a donning between the train
 and fresh users 7 and 8 (the model study's 60 s sessions). Active-frame MAE, window mode.
 
     .venv/bin/python benchmarks/sample_model.py
-    .venv/bin/python benchmarks/sample_model.py --old runs/old   # also an older pair (same names)
+    .venv/bin/python benchmarks/sample_model.py --also w400=runs/sample400  # and another pair
 
 Writes benchmarks/results/sample_model.json and prints a Markdown table.
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 SAMPLE = ROOT / "sample_data"
+SHIPPED = {"default": "-synthetic.pt", "cross_user": "-synthetic-cross-user.pt"}
 sys.path.insert(0, str(ROOT / "benchmarks"))
 PRESET_TESTS = ((3, 0, "heldout_user"), (3, 1, "heldout_user"),
                 (0, 3, "heldout_session"), (1, 3, "heldout_session"))
@@ -58,8 +60,9 @@ def preset_sessions(folder: Path) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--old", type=Path, default=None,
-                    help="folder with an older emg2pose-synthetic.pt and ridge-synthetic.pt")
+    ap.add_argument("--also", nargs="*", default=[], metavar="TAG=DIR",
+                    help="other pairs to compare: a folder with emg2pose-synthetic.pt and "
+                         "ridge-synthetic.pt, under a tag")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     args = ap.parse_args()
     import torch
@@ -71,16 +74,20 @@ def main() -> None:
 
     entries = preset_sessions(args.data) + make_data(
         args.data, 60.0, 1, [("A", u, s, role) for u, s, role in FRESH])
-    pairs = {"new": SAMPLE} | ({"old": args.old} if args.old else {})
+    # tag → (EMG2Pose, ridge) checkpoint paths
+    pairs = {tag: (SAMPLE / f"emg2pose{end}", SAMPLE / f"ridge{end}")
+             for tag, end in SHIPPED.items()}
+    pairs |= {t: (Path(d) / "emg2pose-synthetic.pt", Path(d) / "ridge-synthetic.pt")
+              for t, d in (a.split("=", 1) for a in args.also)}
     out: dict = {"benchmark": "sample_model", "models": {}, "splits": {}}
-    for tag, folder in pairs.items():
-        info = load_checkpoint(folder / "emg2pose-synthetic.pt").info
+    for tag, (emg2pose, _) in pairs.items():
+        info = load_checkpoint(emg2pose).info
         out["models"][tag] = {"subjects": info.get("subjects"), "sessions": info.get("sessions"),
                               "epoch": info.get("epoch"), "val_mae_rad": info.get("val_mae_rad")}
     for split in ("heldout_user", "heldout_session", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["role"] == split]
-        ckpts = {f"{tag}_{kind}": folder / f"{kind}-synthetic.pt"
-                 for tag, folder in pairs.items() for kind in ("emg2pose", "ridge")}
+        ckpts = {f"{tag}_{kind}": path for tag, pair in pairs.items()
+                 for kind, path in zip(("emg2pose", "ridge"), pair, strict=True)}
         out["splits"][split] = {"sessions": [Path(s).name for s in sessions],
                                 **active_row(ckpts, sessions)}
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count()}

@@ -1,24 +1,30 @@
-"""Train the EMG2Pose checkpoint shipped in sample_data/ (so teleop and sim run untrained).
+"""Train the EMG2Pose checkpoints shipped in sample_data/ (so teleop and sim run untrained).
 
 synthetic operator → retarget → `dexemg train` (default model, fixed wall-clock budget) →
-sample_data/emg2pose-synthetic.pt (and the ridge baseline on the same data beside it).
+sample_data/emg2pose-synthetic-cross-user.pt (and the ridge baseline on the same data beside
+it, ridge-synthetic-cross-user.pt).
 
-    .venv/bin/python scripts/make_sample_model.py --force          # the shipped model
+    .venv/bin/python scripts/make_sample_model.py --work runs/model_study --force  # cross-user
     .venv/bin/python scripts/make_sample_model.py --budget 2m --users 0,1 --sessions 1
-    .venv/bin/python scripts/make_sample_model.py --data DIR       # retargeted sessions / manifest
+    .venv/bin/python scripts/make_sample_model.py --data bench/ --out runs/mine.pt  # a preset
 
-The default training users leave out every user a benchmark holds out: user 2 (held-out
-user of the model study, the calibration curve and the cross-user scaling), user 3 (the
-benchmark preset's held-out user, whose EMG the simulator's EMG-in-the-loop rows decode),
-users 7 and 8 (fresh users of the study and the scaling); and it uses sessions 0 and 1 only,
-never session 3 (the preset's held-out session, which `dexemg sim --emg` decodes). Sessions
-are the study's: 60 s of grasp, rotate and free each, so `--work runs/model_study` reuses the
-sessions `benchmarks/model_study.py` wrote. The shipped sample_data/emg2pose-synthetic.pt is
-the default run (`--work runs/model_study --force`): users 0, 1, 4, 5, 6, 9-14, sessions 0-1
-(22 × 60 s); validation on four whole sessions (users 4, 9, 12 session 0 and user 13
-session 1), the other 18 train; early stopping ended it at epoch 62 after 5 min on one CPU
-thread (13 min budget), best epoch 42. The checkpoint records the subjects, sessions, the
-validation split and the epochs (`load_checkpoint(path).info`).
+Two sample models ship. The cross-user one is this script's default run: users 0, 1, 4, 5,
+6, 9-14, sessions 0-1 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session
+0 and user 13 session 1), the other 18 train; default model (200-sample window); early
+stopping ended it at epoch 66 after 10 min on one CPU thread (13 min budget), best epoch 46.
+Its training users leave out every user a benchmark holds out: user 2 (held-out user of the
+model study, the calibration curve and the cross-user scaling), user 3 (the benchmark preset's
+held-out user, whose EMG the simulator's EMG-in-the-loop rows decode), users 7 and 8 (fresh
+users of the study and the scaling); and it uses sessions 0 and 1 only, never session 3 (the
+preset's held-out session). Sessions are the study's: 60 s of grasp, rotate and free each, so
+`--work runs/model_study` reuses the sessions `benchmarks/model_study.py` wrote.
+
+The default sample_data/emg2pose-synthetic.pt (the one `teleop` and `sim` examples use, since
+it grasps best in the simulator's EMG loop) was made with `--data` on the benchmark preset
+(`dexemg record --preset benchmark`, retargeted): its train split, users 0, 1 and 2 (7
+sessions of 120 s), validation on user 1's sessions 1 and 2, 70 epochs, the 400-sample window
+of the time. Each checkpoint records its subjects, sessions, validation split and epochs
+(`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
@@ -83,7 +89,8 @@ def main() -> None:
                     help="keep the synthesised sessions here (reused when present)")
     ap.add_argument("--data", type=Path, nargs="*", default=None,
                     help="retargeted sessions, folders or a manifest instead of synthesising")
-    ap.add_argument("--out", type=Path, default=ROOT / "sample_data" / "emg2pose-synthetic.pt")
+    ap.add_argument("--out", type=Path,
+                    default=ROOT / "sample_data" / "emg2pose-synthetic-cross-user.pt")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     if args.out.exists() and not args.force:
