@@ -10,8 +10,8 @@ it, ridge-synthetic-cross-user.pt).
 
 Two sample models ship. The cross-user one is this script's default run: users 0, 1, 4, 5,
 6, 9-14, sessions 0-1 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session
-0 and user 13 session 1), the other 18 train; default model (200-sample window); early
-stopping ended it at epoch 66 after 10 min on one CPU thread (13 min budget), best epoch 46.
+0 and user 13 session 1), the other 18 train; default model (400-sample window); best
+epoch 42 of 62.
 Its training users leave out every user a benchmark holds out: user 2 (held-out user of the
 model study, the calibration curve and the cross-user scaling), user 3 (the benchmark preset's
 held-out user, whose EMG the simulator's EMG-in-the-loop rows decode), users 7 and 8 (fresh

@@ -52,8 +52,8 @@ def _emg(n: int, channels: int = 8, seed: int = 1) -> np.ndarray:
 
 def test_default_config_matches_the_published_model() -> None:
     cfg = ModelConfig()
-    assert (cfg.channels, cfg.joints, cfg.window_samples) == (8, 22, 200)
-    assert cfg.feature_dim == 32 and cfg.window_frames == 20
+    assert (cfg.channels, cfg.joints, cfg.window_samples) == (8, 22, 400)
+    assert cfg.feature_dim == 32 and cfg.window_frames == 40
     assert cfg.window_samples // cfg.feature_stride == cfg.window_frames // 4
     e = PRESETS["emg2pose"]
     assert (e.channels, e.joints, e.emg_rate_hz) == (16, 20, 2000.0)

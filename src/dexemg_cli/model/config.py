@@ -1,10 +1,8 @@
 """EMG2Pose configuration: every size of the network is data, validated on construction.
 
-The default is the DexEMG model (8 channels at 500 Hz, 22 robot joints, 200-sample windows —
-the window the model study picked over 400 on held-out sessions, users and a second
-physiology, docs/model.md — 32 features at a quarter of the pose rate).
-`PRESETS["emg2pose"]` matches the public emg2pose setting (16 channels at 2 kHz, 20 human
-joint angles, the vemg2pose layer sizes).
+The default is the DexEMG model (8 channels at 500 Hz, 22 robot joints, 400-sample windows,
+32 features at a quarter of the pose rate). `PRESETS["emg2pose"]` matches the public emg2pose
+setting (16 channels at 2 kHz, 20 human joint angles, the vemg2pose layer sizes).
 """
 
 from __future__ import annotations
@@ -86,7 +84,7 @@ class ModelConfig:
     joints: Annotated[int, Interval(ge=1, le=256)] = 22
     emg_rate_hz: Annotated[float, Interval(ge=1.0, le=100_000.0)] = 500.0
     pose_rate_hz: Annotated[float, Interval(ge=1.0, le=10_000.0)] = 50.0
-    window_samples: Annotated[int, Interval(ge=1, le=200_000)] = 200
+    window_samples: Annotated[int, Interval(ge=1, le=200_000)] = 400
     convs: Annotated[tuple[ConvSpec, ...], Len(1, 16)] = field(default_factory=_default_convs)
     tds: Annotated[tuple[TdsStageSpec, ...], Len(1, 16)] = field(default_factory=_default_tds)
     lstm_hidden: Width = 128
