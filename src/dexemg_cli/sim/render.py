@@ -215,6 +215,15 @@ def _check_size(width: int, height: int) -> None:
         raise DexemgError("--width and --height must be even and at least 16 pixels")
 
 
+def _check_request(output: Path, width: int, height: int, until_s: float | None) -> str:
+    """What every render refuses before a trial is simulated; returns the output's suffix."""
+    suffix = _check_output(output)
+    _check_size(width, height)
+    if until_s is not None and suffix == ".png":
+        raise DexemgError("--until is for videos; a .png is the one frame at --at")
+    return suffix
+
+
 def _write(tmp: Path, suffix: str, frames: TrialFrames, fps: float, at_s: float | None) -> None:
     if suffix == ".png":
         if frames.still is None:
@@ -245,10 +254,7 @@ def render_trial(
     from dexemg_cli.io_utils import atomic_output
     from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial
 
-    suffix = _check_output(output)
-    _check_size(width, height)
-    if until_s is not None and suffix == ".png":
-        raise DexemgError("--until is for videos; a .png is the one frame at --at")
+    suffix = _check_request(output, width, height, until_s)
     reason = rendering_unavailable_reason()
     if reason:
         raise DexemgError(reason)
@@ -320,12 +326,9 @@ def render_loop_trial(
 
     if control not in CONTROLS:
         raise DexemgError(f"unknown EMG control {control!r}; use {', '.join(CONTROLS)}")
-    suffix = _check_output(output)
-    _check_size(width, height)
+    suffix = _check_request(output, width, height, until_s)
     png = suffix == ".png"
     grasp_s = grasp_instant_s()
-    if until_s is not None and png:
-        raise DexemgError("--until is for videos; a .png is the one frame at --at")
     if still is not None:
         _check_output(still, IMAGE_SUFFIXES, "the --still as a .png image")
         if png:
