@@ -163,6 +163,56 @@ def test_ridge_beats_mean_on_held_out_session(sessions, tmp_path) -> None:
     assert pred.shape == (1200, 22)
 
 
+def _brute_force_cv(xs, y, folds, alpha):
+    err = 0.0
+    for f in np.unique(folds):
+        fit, held = folds != f, folds == f
+        fx, fy = xs[fit].mean(0), y[fit].mean(0)
+        w = np.linalg.solve((xs[fit] - fx).T @ (xs[fit] - fx) + alpha * np.eye(xs.shape[1]),
+                            (xs[fit] - fx).T @ (y[fit] - fy))
+        err += np.abs((xs[held] - fx) @ w + fy - y[held]).sum()
+    return err / y.size
+
+
+def test_ridge_alpha_selection_is_cross_validation() -> None:
+    from dexemg_cli.train.baselines import RIDGE_ALPHAS, cv_folds, select_alpha
+
+    rng = np.random.default_rng(3)
+    groups = np.repeat([0, 2, 5], [40, 70, 50])
+    how, folds = cv_folds(groups)
+    assert how == "leave one session out" and folds.tolist() == [0] * 40 + [1] * 70 + [2] * 50
+    how, one = cv_folds(np.zeros(103, int))
+    assert how == "5 time blocks" and np.all(np.diff(one) >= 0) and np.bincount(one).min() >= 20
+    x = rng.normal(size=(160, 6))
+    y = x @ rng.normal(size=(6, 3)) + rng.normal(size=(160, 3))
+    alpha, mae = select_alpha(x, y, folds)
+    assert len(mae) == len(RIDGE_ALPHAS) and alpha == RIDGE_ALPHAS[int(np.argmin(mae))]
+    for a, m in zip(RIDGE_ALPHAS[:6], mae[:6], strict=False):
+        assert m == pytest.approx(_brute_force_cv(x, y, folds, a), rel=1e-9)
+    # features that encode the pose in one session and only that one's offset in the others
+    # (a donning that moved): the penalty that transfers is the large one
+    shift = np.where(folds[:, None] == 0, 0.0, 3.0) * rng.normal(size=(1, 6))
+    noisy = x + shift + rng.normal(size=x.shape) * 2.0
+    alpha_noisy, _ = select_alpha(noisy, y, folds)
+    assert alpha_noisy > alpha
+
+
+def test_ridge_penalty_auto_or_fixed(sessions, tmp_path) -> None:
+    auto = load_checkpoint(train([sessions], tmp_path / "auto", _cfg(), kind="ridge").best_path)
+    sel = auto.baseline["alpha_selection"]
+    assert sel["folds"] == "leave one session out" and len(sel["cv_mae_rad"]) == 15
+    assert auto.baseline["alpha"] == sel["alphas"][int(np.argmin(sel["cv_mae_rad"]))]
+    fixed_cfg = config_from_dict({"model": TINY_MODEL, "ridge": {"alpha": 7.5}})
+    fixed = load_checkpoint(train([sessions], tmp_path / "fixed", fixed_cfg,
+                                  kind="ridge").best_path)
+    assert fixed.baseline["alpha"] == 7.5 and "alpha_selection" not in fixed.baseline
+    path = tmp_path / "train.toml"
+    path.write_text('[ridge]\nalpha = "high"\n')
+    with pytest.raises(DexemgError, match='ridge.alpha = "high": expected a number in '
+                                          r'\[0, 1e12\] or one of "auto"'):
+        load_train_config(path)
+
+
 def test_config_toml_round_trip_and_errors(tmp_path) -> None:
     cfg = _cfg()
     path = tmp_path / "train.toml"

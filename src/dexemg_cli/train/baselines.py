@@ -4,7 +4,9 @@
 - rest pose: the mean label over `rest` segments (all frames when a session has none);
 - mean baseline: the mean training pose, whatever the EMG;
 - ridge baseline: ridge regression from windowed RMS and waveform length at a few lags, the
-  classic myoelectric regression.
+  classic myoelectric regression, its penalty chosen by cross-validation on the training
+  frames: an unregularised ridge fits one armband placement and transfers to the next donning
+  worse than the mean pose, which makes "below ridge" meaningless.
 """
 
 from __future__ import annotations
@@ -75,10 +77,16 @@ def ridge_spec(config: RidgeConfig, emg_rate_hz: float) -> RidgeFeatureSpec:
                             lag_samples=max(1, int(round(config.lag_s * emg_rate_hz))))
 
 
+# The penalties `alpha = "auto"` chooses from (standardised features, summed squared error).
+RIDGE_ALPHAS = tuple(float(10.0 ** (k / 2)) for k in range(0, 15))
+RIDGE_TIME_FOLDS = 5
+
+
 def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSpec, p: int,
-                 emg_mean: np.ndarray, emg_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Features `(N, D)` and labels `(N, J)` of the valid frames in `ranges`."""
-    xs, ys = [], []
+                 emg_mean: np.ndarray, emg_std: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features `(N, D)`, labels `(N, J)` and session index `(N,)` of the valid frames."""
+    xs, ys, groups = [], [], []
     h = spec.history_samples
     for r in ranges:
         s = ds.sessions[r.index]
@@ -91,7 +99,48 @@ def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSp
         ends = h + (frames[keep] + 1) * p - r.start * p
         xs.append(rms_wl_features(x, ends, spec))
         ys.append(np.asarray(s.labels_rad[r.start: r.stop], np.float64)[keep])
-    return np.concatenate(xs), np.concatenate(ys)
+        groups.append(np.full(int(keep.sum()), r.index))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(groups)
+
+
+def cv_folds(groups: np.ndarray) -> tuple[str, np.ndarray]:
+    """Fold id per row: one fold per session when there are several (a held-out donning is
+    what the penalty must survive), else contiguous time blocks of the one session."""
+    sessions = np.unique(groups)
+    if sessions.size >= 2:
+        return "leave one session out", np.searchsorted(sessions, groups)
+    n = groups.size
+    return (f"{RIDGE_TIME_FOLDS} time blocks",
+            np.minimum(np.arange(n) * RIDGE_TIME_FOLDS // max(n, 1), RIDGE_TIME_FOLDS - 1))
+
+
+def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
+                 alphas: Sequence[float] = RIDGE_ALPHAS) -> tuple[float, list[float]]:
+    """The penalty with the lowest cross-validated MAE (rad) over `folds`, and every alpha's MAE.
+
+    Each fold's fit comes from the totals minus that fold's sums, so the cost is one pass over
+    the rows plus a D×D solve per fold and penalty."""
+    k = int(folds.max()) + 1
+    d = xs.shape[1]
+    n = np.bincount(folds, minlength=k).astype(np.float64)
+    sx = np.stack([xs[folds == f].sum(axis=0) for f in range(k)])
+    sy = np.stack([y[folds == f].sum(axis=0) for f in range(k)])
+    gram = np.stack([xs[folds == f].T @ xs[folds == f] for f in range(k)])
+    cross = np.stack([xs[folds == f].T @ y[folds == f] for f in range(k)])
+    err = np.zeros(len(alphas))
+    for f in range(k):
+        m = n.sum() - n[f]
+        if m < 2 or n[f] == 0:
+            continue
+        fx, fy = (sx.sum(0) - sx[f]) / m, (sy.sum(0) - sy[f]) / m
+        g = gram.sum(0) - gram[f] - m * np.outer(fx, fx)
+        c = cross.sum(0) - cross[f] - m * np.outer(fx, fy)
+        held = folds == f
+        for i, alpha in enumerate(alphas):
+            w = np.linalg.solve(g + alpha * np.eye(d), c)
+            err[i] += np.abs((xs[held] - fx) @ w + fy - y[held]).sum()
+    mae = (err / (n.sum() * y.shape[1])).tolist()
+    return float(alphas[int(np.argmin(mae))]), mae
 
 
 def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, config: RidgeConfig,
@@ -99,20 +148,27 @@ def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, con
               info: dict) -> Checkpoint:
     """Closed-form ridge on standardised features; returns a `ridge` checkpoint."""
     spec = ridge_spec(config, model.emg_rate_hz)
-    x, y = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std)
+    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std)
     if x.shape[0] < 2:
         raise DexemgError("too few valid label frames to fit the ridge baseline")
     f_mean, f_std = x.mean(axis=0), x.std(axis=0)
     f_std = np.where(f_std > 1e-9, f_std, 1.0)
     xs = (x - f_mean) / f_std
+    selection: dict = {}
+    alpha = config.alpha
+    if alpha == "auto":
+        how, folds = cv_folds(groups)
+        alpha, mae = select_alpha(xs, y, folds)
+        selection = {"alpha_selection": {"folds": how, "alphas": list(RIDGE_ALPHAS),
+                                         "cv_mae_rad": mae}}
     y_mean = y.mean(axis=0)
-    gram = xs.T @ xs + config.alpha * np.eye(xs.shape[1])
+    gram = xs.T @ xs + float(alpha) * np.eye(xs.shape[1])
     weights = np.linalg.solve(gram, xs.T @ (y - y_mean))
     baseline = {"weights": weights, "bias": y_mean, "feature_mean": f_mean,
                 "feature_std": f_std, "spec": {"window_samples": spec.window_samples,
                                                "lags": spec.lags,
                                                "lag_samples": spec.lag_samples},
-                "alpha": float(config.alpha)}
+                "alpha": float(alpha), **selection}
     return Checkpoint("ridge", model, ds.joint_names, emg_mean, emg_std, rest_pose_rad, None,
                       baseline, info)
 

@@ -97,12 +97,13 @@ class OptimConfig:
 @dataclass(frozen=True)
 class RidgeConfig:
     """Ridge baseline: RMS + waveform length over window_s, stacked at `lags` lags lag_s apart,
-    L2 penalty alpha on standardised features."""
+    L2 penalty alpha on standardised features: "auto" picks it by cross-validation on the
+    training frames (leave one session out, or five time blocks of a single session)."""
 
     window_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.2
     lags: Annotated[int, Interval(ge=1, le=100)] = 4
     lag_s: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.1
-    alpha: Annotated[float, Interval(ge=0.0, le=1e12)] = 1.0
+    alpha: Annotated[float, Interval(ge=0.0, le=1e12)] | Literal["auto"] = "auto"
 
 
 @dataclass(frozen=True)
