@@ -1,7 +1,7 @@
-"""What limits decoding accuracy on the synthetic operator: the same decoder (ridge over lagged
-features) given the simulated muscles' true activations, given the 8-channel EMG envelope,
-and nothing (the mean pose), on held-out sessions; human joint angles (the glove's 20),
-active frames (grasp, rotate, free).
+"""What limits decoding accuracy on the synthetic operator: the same decoders (ridge, and a
+non-linear one: a two-layer perceptron, over the same lagged features) given the simulated
+muscles' true activations, given the 8-channel EMG envelope, and nothing (the mean pose), on
+held-out sessions; human joint angles (the glove's 20), active frames (grasp, rotate, free).
 
 If the true activations decode far better than the EMG, the information lost between muscles
 and electrodes (8 channels over ~20 muscles, crosstalk, noise, armband shift) bounds every
@@ -78,7 +78,50 @@ def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float = 1.0):
     return lambda z: ((z - mu) / sd) @ w + y.mean(0)
 
 
+def mlp_fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden: int = 256,
+            epochs: int = 60, val_fraction: float = 0.2):
+    """A non-linear decoder of the same features: 2 × `hidden` ReLU layers, L1 loss, Adam,
+    the epoch with the lowest error on the last `val_fraction` of the frames kept."""
+    import torch
+
+    torch.manual_seed(seed)
+    mu, sd = x.mean(0), x.std(0) + 1e-9
+    ym, ys = y.mean(0), y.std(0) + 1e-9
+    xt = torch.as_tensor((x - mu) / sd, dtype=torch.float32)
+    yt = torch.as_tensor((y - ym) / ys, dtype=torch.float32)
+    n_fit = int(len(xt) * (1 - val_fraction))
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], hidden), torch.nn.ReLU(),
+                              torch.nn.Linear(hidden, hidden), torch.nn.ReLU(),
+                              torch.nn.Linear(hidden, y.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-5)
+    gen = torch.Generator().manual_seed(seed)
+    best, best_state = float("inf"), None
+    for _ in range(epochs):
+        net.train()
+        for idx in torch.randperm(n_fit, generator=gen).split(256):
+            opt.zero_grad()
+            torch.nn.functional.l1_loss(net(xt[idx]), yt[idx]).backward()
+            opt.step()
+        net.eval()
+        with torch.no_grad():
+            err = float((net(xt[n_fit:]) - yt[n_fit:]).abs().mul(
+                torch.as_tensor(ys, dtype=torch.float32)).mean())
+        if err < best:
+            best, best_state = err, {k: v.clone() for k, v in net.state_dict().items()}
+    net.load_state_dict(best_state)
+
+    def predict(z: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = net(torch.as_tensor((z - mu) / sd, dtype=torch.float32)).numpy()
+        return out * ys + ym
+
+    return predict
+
+
 def main() -> None:
+    import torch
+
+    torch.set_num_threads(1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args()
@@ -105,12 +148,12 @@ def main() -> None:
         row = {}
         for kind in ("activation", "emg"):
             x, y, _ = design(train, kind)
-            model = ridge_fit(x, y)
-            for split, sessions in tests.items():
-                xt, yt, at = design(sessions, kind)
-                row.setdefault(split, {})[f"ridge_on_{kind}"] = float(
-                    np.abs(model(xt[at]) - yt[at]).mean())
-                row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
+            for decoder, model in (("ridge", ridge_fit(x, y)), ("mlp", mlp_fit(x, y))):
+                for split, sessions in tests.items():
+                    xt, yt, at = design(sessions, kind)
+                    row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(
+                        np.abs(model(xt[at]) - yt[at]).mean())
+                    row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
         row["train_in_sample_activation"] = float(np.abs(
             ridge_fit(*design(train, "activation")[:2])(design(train, "activation")[0])
             - design(train, "activation")[1]).mean())

@@ -15,6 +15,8 @@ Every figure is active-frame MAE (grasp, rotate, free; rest excluded), window mo
     .venv/bin/python benchmarks/model_study.py --variants default,wide --data /tmp/study
     .venv/bin/python benchmarks/model_study.py --epochs 40 --append --configs B \
         --b-variants default --seeds 2 --first-seed 1      # add seeds 1-2 of B's default
+    .venv/bin/python benchmarks/model_study.py --epochs 40 --refit-ridge
+        # the ridge alone, refitted with today's defaults, in every stored row
 
 Writes benchmarks/results/model_study.json and prints one table (a Markdown table, as pasted
 into docs/model.md).
@@ -165,6 +167,39 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     return row
 
 
+def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path) -> None:
+    """Ridge on each configuration's training sessions with today's defaults, evaluated on
+    every split and written into the stored rows (the networks' figures are untouched)."""
+    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.train.loop import train
+
+    doc = json.loads(out.read_text())
+    fits = doc.setdefault("ridge_fits", {})
+    for cfg_name in configs:
+        train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
+                       and e["role"] == "train"]
+        ridge = train(train_paths, work / f"{cfg_name}_ridge", train_config({}, 0), "ridge",
+                      force=True).best_path
+        baseline = load_checkpoint(ridge).baseline
+        fits[cfg_name] = {"alpha": baseline["alpha"],
+                          "folds": baseline.get("alpha_selection", {}).get("folds")}
+        for split in ("heldout_session", "heldout_user", "fresh_user"):
+            sessions = [e["labelled"] for e in entries if e["config"] == cfg_name
+                        and e["role"] == split]
+            figures = active_row({"ridge": ridge}, sessions)["ridge"]
+            log(f"{cfg_name} ridge (alpha {baseline['alpha']:g}) {split}: "
+                f"{figures['active']:.3f}")
+            for row in doc["rows"]:
+                if row["config"] == cfg_name and split in row["splits"]:
+                    cell = row["splits"][split]
+                    cell.setdefault("ridge_before", cell["ridge"])
+                    cell["ridge"] = figures
+    doc["table"] = markdown(doc["rows"])
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(doc["table"])
+    print(f"\nwrote {out}")
+
+
 def merge_rows(rows: list[dict], new: list[dict]) -> list[dict]:
     """Rows with `new` added; a new row replaces an old one of the same configuration, variant
     and seed (so a study can be rerun or extended a few runs at a time)."""
@@ -230,6 +265,10 @@ def main() -> None:
                     help="variants also run on configuration B (default: the defaults)")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--refit-ridge", action="store_true",
+                    help="fit only the ridge baseline again (current defaults) and put its "
+                         "figures in every stored row; the earlier ridge figures are kept "
+                         "under ridge_before")
     ap.add_argument("--append", action="store_true",
                     help="merge into the rows already in the results file (a rerun replaces the "
                          "row of the same config, variant and seed)")
@@ -244,6 +283,9 @@ def main() -> None:
     t_all = time.perf_counter()
     entries = make_data(args.data, args.seconds, args.workers, plans)
     out = RESULTS / ("model_study.json" if args.epochs else "model_study_budget.json")
+    if args.refit_ridge:
+        refit_ridge(out, entries, configs, args.data)
+        return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for cfg_name in configs:
         train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name

@@ -9,6 +9,7 @@ comparable with the study's.
     .venv/bin/python benchmarks/user_scaling.py                  # 1, 3, 6, 12 users, 40 epochs
     .venv/bin/python benchmarks/user_scaling.py --users 1,2,4,6 --epochs 60
     .venv/bin/python benchmarks/user_scaling.py --append --first-seed 1 --seeds 2  # 2 more seeds
+    .venv/bin/python benchmarks/user_scaling.py --refit-ridge   # the ridge alone, today's defaults
 
 Writes benchmarks/results/user_scaling.json and prints a Markdown table.
 """
@@ -40,6 +41,9 @@ def main() -> None:
     ap.add_argument("--append", action="store_true",
                     help="merge into the rows already in the results file (same users and "
                          "seed replaced)")
+    ap.add_argument("--refit-ridge", action="store_true",
+                    help="fit only the ridge again (current defaults) and put its figures in "
+                         "the stored rows; the earlier ones are kept under ridge_before")
     args = ap.parse_args()
     import torch
 
@@ -55,6 +59,21 @@ def main() -> None:
     test = [e["labelled"] for e in entries if e["role"] == "test"]
     pool = [e["labelled"] for e in entries if e["role"] == "train"]
     out = RESULTS / "user_scaling.json"
+    if args.refit_ridge:
+        doc = json.loads(out.read_text())
+        for n in counts:
+            ridge = train(pool[:n], args.data / f"scale_{n}users_ridge", train_config({}, 0),
+                          "ridge", force=True)
+            figures = active_row({"ridge": ridge.best_path}, test)["ridge"]
+            print(f"{n} user(s): ridge {figures['active']:.3f}", flush=True)
+            for row in doc["rows"]:
+                if row["users"] == n:
+                    row.setdefault("ridge_before", row["ridge"])
+                    row["ridge"] = figures
+        doc["table"] = markdown(doc["rows"])
+        out.write_text(json.dumps(doc, indent=2) + "\n")
+        print(doc["table"])
+        return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         for n in counts:

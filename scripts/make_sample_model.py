@@ -7,6 +7,8 @@ it, ridge-synthetic-cross-user.pt).
     .venv/bin/python scripts/make_sample_model.py --work runs/model_study --force  # cross-user
     .venv/bin/python scripts/make_sample_model.py --budget 2m --users 0,1 --sessions 1
     .venv/bin/python scripts/make_sample_model.py --data bench/ --out runs/mine.pt  # a preset
+    .venv/bin/python scripts/make_sample_model.py --work runs/model_study --ridge-only --force
+        # refit only the ridge beside the checkpoint (today's ridge defaults)
 
 Two sample models ship. The cross-user one is this script's default run: users 0, 1, 4, 5,
 6, 9-14, sessions 0-1 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session
@@ -91,9 +93,12 @@ def main() -> None:
                     help="retargeted sessions, folders or a manifest instead of synthesising")
     ap.add_argument("--out", type=Path,
                     default=ROOT / "sample_data" / "emg2pose-synthetic-cross-user.pt")
+    ap.add_argument("--ridge-only", action="store_true",
+                    help="fit only the ridge baseline on the same data (beside --out)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
-    if args.out.exists() and not args.force:
+    ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
+    if (ridge_out if args.ridge_only else args.out).exists() and not args.force:
         sys.exit(f"{args.out} exists; pass --force to replace it")
     users = [int(u) for u in args.users.split(",")]
     with tempfile.TemporaryDirectory(prefix="dexemg-sample-") as tmp:
@@ -102,6 +107,12 @@ def main() -> None:
             args.work.mkdir(parents=True, exist_ok=True)
         data = args.data or make_sessions(args.work or work, users, args.sessions,
                                           args.duration)
+        if args.ridge_only:
+            ridge = train(data, work / "ridge", TrainConfig(), kind="ridge", force=True)
+            shutil.copyfile(ridge.best_path, ridge_out)
+            alpha = load_checkpoint(ridge.best_path).baseline["alpha"]
+            _log(f"wrote {ridge_out}: penalty {alpha:g}, val MAE {ridge.best_val_mae_rad:.4f} rad")
+            return
         budget = parse_duration_s(args.budget)
         _log(f"training EMG2Pose for up to {budget:.0f} s")
         result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
@@ -113,7 +124,6 @@ def main() -> None:
             sys.exit(f"checkpoint is {size / 1e6:.1f} MB, over the 5 MB limit")
         args.out.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(result.best_path, args.out)
-        ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
         shutil.copyfile(ridge.best_path, ridge_out)
     _log(f"wrote {args.out} ({size / 1e6:.2f} MB, {ckpt.describe()['parameters']:,} parameters, "
          f"{len(result.history)} epochs, {result.stop_reason}); best val MAE "

@@ -332,6 +332,12 @@ def test_split_is_recorded_and_baselines_train_on_the_same_frames(sessions, tmp_
     training = ev.results["models"][0]["training"]
     assert training["split_mode"] == "time" and training["train_frames"] > 0
     assert "last 20 % of every session" in training_note(training)
+    assert "penalty" not in training_note(training)
+    ridge_training = ev.results["models"][1]["training"]
+    alpha = load_checkpoint(ridge.best_path).baseline["alpha"]
+    assert ridge_training["ridge_alpha"] == alpha
+    assert f"penalty {alpha:g} (cross-validated: leave one session out)" in training_note(
+        ridge_training)
 
 
 def test_plateau_halves_the_rate_and_survives_a_resume(sessions, tmp_path) -> None:

@@ -213,6 +213,10 @@ def training_note(training: dict | None) -> str:
                   "none": "no validation split"}.get(mode, f"split {mode}"))
     if training.get("train_frames"):
         parts.append(f"{training['train_frames']} labelled training frames")
+    if training.get("ridge_alpha") is not None:
+        folds = training.get("ridge_alpha_folds")
+        parts.append(f"penalty {training['ridge_alpha']:g}"
+                     + (f" (cross-validated: {folds})" if folds else " (fixed)"))
     return " — " + ", ".join(parts)
 
 

@@ -162,6 +162,10 @@ def training_provenance(ckpt) -> dict:
     """What a checkpoint says it was trained on: split mode, sessions and subjects per split."""
     info = getattr(ckpt, "info", None) or {}
     split = info.get("split") or {}
+    baseline = getattr(ckpt, "baseline", None) or {}
+    penalty = {} if getattr(ckpt, "kind", None) != "ridge" else {
+        "ridge_alpha": baseline.get("alpha"),
+        "ridge_alpha_folds": (baseline.get("alpha_selection") or {}).get("folds")}
     return {
         "split_mode": split.get("mode"),
         "val_fraction": split.get("val_fraction"),
@@ -170,6 +174,7 @@ def training_provenance(ckpt) -> dict:
         "train_frames": sum(r.get("labelled_frames", 0) for r in split.get("train", [])) or None,
         "val_frames": sum(r.get("labelled_frames", 0) for r in split.get("val", [])) or None,
         "epoch": info.get("epoch"),
+        **penalty,
     }
 
 
