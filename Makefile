@@ -27,10 +27,10 @@ lint: setup
 	$(VENV)/bin/lint-imports
 
 # The whole pipeline on the built-in synthetic operator: record a training and a held-out
-# session, retarget both, train EMG2Pose (2-minute budget) and the ridge and mean-pose baselines,
-# evaluate on the held-out session (active-frame figures; the mean pose shows what "below
-# ridge" is worth when ridge does not transfer to the new armband placement), drive the
-# simulated hand from replayed EMG, run a small grasp benchmark.
+# session, retarget both, train EMG2Pose (2-minute budget) and the ridge (penalty chosen by
+# cross-validation) and mean-pose baselines, evaluate on the held-out session (a new armband
+# placement; active-frame figures, each model beside both baselines), drive the simulated hand
+# from replayed EMG, run a small grasp benchmark.
 demo: setup
 	mkdir -p $(DEMO)
 	$(DEXEMG) record --source synthetic --duration 3m --user 0 --session 0 -o $(DEMO)/train.mcap --force

@@ -71,9 +71,13 @@ def features(signal: np.ndarray, signal_t_ns: np.ndarray, frame_t_ns: np.ndarray
     return np.concatenate(out, axis=1)
 
 
-def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float = 1.0):
+def ridge_fit(x: np.ndarray, y: np.ndarray, groups: np.ndarray):
+    """Ridge with the baseline's penalty choice: cross-validated, one training session out."""
+    from dexemg_cli.train.baselines import cv_folds, select_alpha
+
     mu, sd = x.mean(0), x.std(0) + 1e-9
     xs = (x - mu) / sd
+    alpha, _ = select_alpha(xs, y, cv_folds(groups)[1])
     w = np.linalg.solve(xs.T @ xs + alpha * np.eye(xs.shape[1]), xs.T @ (y - y.mean(0)))
     return lambda z: ((z - mu) / sd) @ w + y.mean(0)
 
@@ -135,28 +139,29 @@ def main() -> None:
                  "heldout_user": [session(2, 0, args.seconds, phys)]}
 
         def design(sessions, kind):
-            xs, ys, act = [], [], []
-            for d in sessions:
+            xs, ys, act, groups = [], [], [], []
+            for i, d in enumerate(sessions):
                 sig = d["activation"] if kind == "activation" else d["emg_uV"]
                 xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
                                    0.02 if kind == "activation" else 0.2, d["rate"],
                                    rms=kind == "emg"))
                 ys.append(d["joint_angles_rad"])
                 act.append(d["active"])
-            return np.concatenate(xs), np.concatenate(ys), np.concatenate(act)
+                groups.append(np.full(len(d["active"]), i))
+            return (np.concatenate(xs), np.concatenate(ys), np.concatenate(act),
+                    np.concatenate(groups))
 
         row = {}
         for kind in ("activation", "emg"):
-            x, y, _ = design(train, kind)
-            for decoder, model in (("ridge", ridge_fit(x, y)), ("mlp", mlp_fit(x, y))):
+            x, y, _, groups = design(train, kind)
+            for decoder, model in (("ridge", ridge_fit(x, y, groups)), ("mlp", mlp_fit(x, y))):
                 for split, sessions in tests.items():
-                    xt, yt, at = design(sessions, kind)
+                    xt, yt, at, _ = design(sessions, kind)
                     row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(
                         np.abs(model(xt[at]) - yt[at]).mean())
                     row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
-        row["train_in_sample_activation"] = float(np.abs(
-            ridge_fit(*design(train, "activation")[:2])(design(train, "activation")[0])
-            - design(train, "activation")[1]).mean())
+        xa, ya, _, ga = design(train, "activation")
+        row["train_in_sample_activation"] = float(np.abs(ridge_fit(xa, ya, ga)(xa) - ya).mean())
         results[name] = row
         print(name, json.dumps(row, indent=1), flush=True)
     RESULTS.mkdir(parents=True, exist_ok=True)
