@@ -45,13 +45,16 @@ def session(user: int, sess: int, seconds: float, physiology: dict) -> dict:
     t = cat["keypoints_t_ns"]
     active = np.zeros(t.shape[0], bool)
     rest = np.zeros(t.shape[0], bool)
+    task = np.full(t.shape[0], "", dtype=object)
     for start, end, s in segs:
         sel = (t >= start) & (t < end)
         if s.label in ACTIVE:
             active |= sel
+            task[sel] = s.label
         elif s.label == "rest":
             rest |= sel
     cat["active"] = active & ~rest
+    cat["task"] = np.where(cat["active"], task, "")
     cat["rate"] = cfg.emg_rate_hz
     return cat
 
@@ -139,7 +142,7 @@ def main() -> None:
                  "heldout_user": [session(2, 0, args.seconds, phys)]}
 
         def design(sessions, kind):
-            xs, ys, act, groups = [], [], [], []
+            xs, ys, act, groups, tasks = [], [], [], [], []
             for i, d in enumerate(sessions):
                 sig = d["activation"] if kind == "activation" else d["emg_uV"]
                 xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
@@ -148,19 +151,23 @@ def main() -> None:
                 ys.append(d["joint_angles_rad"])
                 act.append(d["active"])
                 groups.append(np.full(len(d["active"]), i))
+                tasks.append(d["task"])
             return (np.concatenate(xs), np.concatenate(ys), np.concatenate(act),
-                    np.concatenate(groups))
+                    np.concatenate(groups), np.concatenate(tasks))
 
         row = {}
         for kind in ("activation", "emg"):
-            x, y, _, groups = design(train, kind)
+            x, y, _, groups, _ = design(train, kind)
             for decoder, model in (("ridge", ridge_fit(x, y, groups)), ("mlp", mlp_fit(x, y))):
                 for split, sessions in tests.items():
-                    xt, yt, at, _ = design(sessions, kind)
-                    row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(
-                        np.abs(model(xt[at]) - yt[at]).mean())
+                    xt, yt, at, _, tt = design(sessions, kind)
+                    err = np.abs(model(xt) - yt).mean(axis=1)
+                    row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(err[at].mean())
+                    for task in ("grasp", "rotate"):
+                        row[split][f"{decoder}_on_{kind}_{task}"] = float(
+                            err[tt == task].mean())
                     row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
-        xa, ya, _, ga = design(train, "activation")
+        xa, ya, _, ga, _ = design(train, "activation")
         row["train_in_sample_activation"] = float(np.abs(ridge_fit(xa, ya, ga)(xa) - ya).mean())
         results[name] = row
         print(name, json.dumps(row, indent=1), flush=True)
