@@ -1,7 +1,10 @@
 """What limits decoding accuracy on the synthetic operator: the same decoders (ridge, and a
 non-linear one: a two-layer perceptron, over the same lagged features) given the simulated
 muscles' true activations, given the 8-channel EMG envelope, and nothing (the mean pose), on
-held-out sessions; human joint angles (the glove's 20), active frames (grasp, rotate, free).
+held-out sessions, active frames (grasp, rotate, free). Targets: the operator's own joint
+angles (the glove's 20; no glove noise, no retargeting), or with `--labels robot` the
+retargeted robot joint targets every other benchmark scores (so its figures stand beside the
+model study's, same sessions).
 
 If the true activations decode far better than the EMG, the information lost between muscles
 and electrodes (8 channels over ~20 muscles, crosstalk, noise, armband shift) bounds every
@@ -10,14 +13,16 @@ muscles the operator simulates (co-contraction, passive stiffness, tremor and dr
 
     .venv/bin/python benchmarks/accuracy_limits.py            # users 0-1, 4 × 60 s train
     .venv/bin/python benchmarks/accuracy_limits.py --seconds 120
+    .venv/bin/python benchmarks/accuracy_limits.py --labels robot   # the study's sessions
 
-Writes benchmarks/results/accuracy_limits.json.
+Writes benchmarks/results/accuracy_limits.json (accuracy_limits_robot.json with --labels robot).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -55,8 +60,29 @@ def session(user: int, sess: int, seconds: float, physiology: dict) -> dict:
             rest |= sel
     cat["active"] = active & ~rest
     cat["task"] = np.where(cat["active"], task, "")
+    cat["valid"] = np.ones(t.shape[0], bool)
     cat["rate"] = cfg.emg_rate_hz
     return cat
+
+
+def with_robot_labels(d: dict, labelled: Path) -> dict:
+    """The same session's targets replaced by what the benchmarks score: the retargeted robot
+    joint angles at the pose frames (50 Hz), with the training code's label mask and tasks."""
+    from dexemg_cli.train.config import DataConfig
+    from dexemg_cli.train.data import TASKS, load_session_arrays
+
+    p = int(round(d["rate"] / 50.0))
+    arrays = load_session_arrays(labelled, lambda rate: p, DataConfig(), None)
+    emg = np.asarray(arrays.emg_uV)
+    if emg.shape != d["emg_uV"].shape or not np.allclose(emg, d["emg_uV"], atol=1e-3):
+        raise SystemExit(f"{labelled} does not hold this synthetic session's EMG")
+    frames = arrays.frames
+    task = np.array([TASKS[i] for i in np.asarray(arrays.task)], dtype=object)
+    active = np.isin(task, ACTIVE)
+    return {**d, "keypoints_t_ns": d["emg_t_ns"][(np.arange(frames) + 1) * p - 1],
+            "joint_angles_rad": np.asarray(arrays.labels_rad, np.float64),
+            "valid": np.asarray(arrays.mask, bool), "active": active,
+            "task": np.where(active, task, "")}
 
 
 def features(signal: np.ndarray, signal_t_ns: np.ndarray, frame_t_ns: np.ndarray,
@@ -83,6 +109,36 @@ def ridge_fit(x: np.ndarray, y: np.ndarray, groups: np.ndarray):
     alpha, _ = select_alpha(xs, y, cv_folds(groups)[1])
     w = np.linalg.solve(xs.T @ xs + alpha * np.eye(xs.shape[1]), xs.T @ (y - y.mean(0)))
     return lambda z: ((z - mu) / sd) @ w + y.mean(0)
+
+
+def label_noise(tag: str, user: int, sess: int, seconds: float, physiology: dict,
+                labelled: Path, folder: Path) -> dict:
+    """How far the scored labels are from what a noise-free glove would have given: the same
+    session synthesised with keypoint noise 0 (everything else identical, checked on the EMG),
+    retargeted, against the benchmark's labels, on active valid frames (rad)."""
+    from dexemg_cli.retarget.pipeline import retarget_session
+    from dexemg_cli.session import SessionWriter
+    from dexemg_cli.synth import SynthConfig, generate, session_metadata
+    from dexemg_cli.train.config import DataConfig
+    from dexemg_cli.train.data import TASKS, load_session_arrays
+
+    cfg = SynthConfig(user=user, session=sess, duration_s=seconds,
+                      protocol=("grasp", "rotate", "free"), **{**physiology,
+                                                                 "keypoint_noise_m": 0.0})
+    raw = folder / f"{tag}_noisefree_u{user}_s{sess}.mcap"
+    out = raw.with_suffix(".labelled.mcap")
+    if not out.is_file():
+        with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
+            generate(cfg, w)
+        retarget_session(raw, out, force=True)
+    a, b = (load_session_arrays(f, lambda rate: 10, DataConfig(), None) for f in (labelled, out))
+    if not np.array_equal(np.asarray(a.emg_uV), np.asarray(b.emg_uV)):
+        raise SystemExit("the noise-free copy's EMG differs: not the same session")
+    ok = np.asarray(a.mask, bool) & np.asarray(b.mask, bool)
+    task = np.array([TASKS[i] for i in np.asarray(a.task)], dtype=object)
+    err = np.abs(np.asarray(a.labels_rad) - np.asarray(b.labels_rad)).mean(axis=1)
+    return {"active": float(err[ok & np.isin(task, ACTIVE)].mean()),
+            **{t: float(err[ok & (task == t)].mean()) for t in ("grasp", "rotate")}}
 
 
 def mlp_fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden: int = 256,
@@ -131,27 +187,44 @@ def main() -> None:
     torch.set_num_threads(1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--labels", choices=("human", "robot"), default="human",
+                    help="decode the operator's own joint angles (human) or the retargeted "
+                         "robot joint targets the benchmarks score (robot: sessions of "
+                         "benchmarks/model_study.py, made in --data when missing)")
+    ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
     args = ap.parse_args()
     t0 = time.perf_counter()
     configs = {"A": {}, "B": {"population_seed": 1, "electromechanical_delay_s": 0.12,
                               "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}}
     results = {}
+    labelled: dict = {}
+    if args.labels == "robot":
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from model_study import PLAN_A, PLAN_B, make_data
+
+        for e in make_data(args.data, args.seconds, 2, PLAN_A + PLAN_B):
+            labelled[e["config"], e["user"], e["session"]] = Path(e["labelled"])
     for name, phys in configs.items():
-        train = [session(u, s, args.seconds, phys) for u in (0, 1) for s in (0, 1)]
-        tests = {"heldout_session": [session(u, 2, args.seconds, phys) for u in (0, 1)],
-                 "heldout_user": [session(2, 0, args.seconds, phys)]}
+        def get(u: int, s: int, name=name, phys=phys) -> dict:
+            d = session(u, s, args.seconds, phys)
+            return with_robot_labels(d, labelled[name, u, s]) if labelled else d
+
+        train = [get(u, s) for u in (0, 1) for s in (0, 1)]
+        tests = {"heldout_session": [get(u, 2) for u in (0, 1)],
+                 "heldout_user": [get(2, 0)]}
 
         def design(sessions, kind):
             xs, ys, act, groups, tasks = [], [], [], [], []
             for i, d in enumerate(sessions):
                 sig = d["activation"] if kind == "activation" else d["emg_uV"]
+                ok = d["valid"]
                 xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
                                    0.02 if kind == "activation" else 0.2, d["rate"],
-                                   rms=kind == "emg"))
-                ys.append(d["joint_angles_rad"])
-                act.append(d["active"])
-                groups.append(np.full(len(d["active"]), i))
-                tasks.append(d["task"])
+                                   rms=kind == "emg")[ok])
+                ys.append(d["joint_angles_rad"][ok])
+                act.append(d["active"][ok])
+                groups.append(np.full(int(ok.sum()), i))
+                tasks.append(d["task"][ok])
             return (np.concatenate(xs), np.concatenate(ys), np.concatenate(act),
                     np.concatenate(groups), np.concatenate(tasks))
 
@@ -167,13 +240,22 @@ def main() -> None:
                         row[split][f"{decoder}_on_{kind}_{task}"] = float(
                             err[tt == task].mean())
                     row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
+        if labelled:
+            for split, us in (("heldout_session", [(0, 2), (1, 2)]),
+                              ("heldout_user", [(2, 0)])):
+                parts = [label_noise(name, u, se, args.seconds, phys, labelled[name, u, se],
+                                     args.data) for u, se in us]
+                row[split]["label_noise"] = {k: float(np.mean([q[k] for q in parts]))
+                                             for k in parts[0]}
         xa, ya, _, ga, _ = design(train, "activation")
         row["train_in_sample_activation"] = float(np.abs(ridge_fit(xa, ya, ga)(xa) - ya).mean())
         results[name] = row
         print(name, json.dumps(row, indent=1), flush=True)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "accuracy_limits.json").write_text(json.dumps({
-        "benchmark": "accuracy_limits", "seconds_per_session": args.seconds,
+    name = "accuracy_limits.json" if args.labels == "human" else "accuracy_limits_robot.json"
+    (RESULTS / name).write_text(json.dumps({
+        "benchmark": "accuracy_limits", "labels": args.labels,
+        "seconds_per_session": args.seconds,
         "lags_s": LAGS_S, "results": results, "total_s": time.perf_counter() - t0},
         indent=2) + "\n")
 

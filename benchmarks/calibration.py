@@ -9,6 +9,7 @@ unlabelled EMG (what a wearer would record right after putting the armband on).
 
     .venv/bin/python benchmarks/calibration.py --base runs/model_study/A_default_seed0/best.pt
     .venv/bin/python benchmarks/calibration.py --base CKPT --minutes 0.5,1,2,5 --epochs 10
+    .venv/bin/python benchmarks/calibration.py --ridge-only   # refit the ridge rows alone
 
 Writes benchmarks/results/calibration.json and prints a Markdown table.
 """
@@ -50,13 +51,19 @@ def _active(ckpt: Path, test: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", type=Path, required=True, help="checkpoint trained on users 0, 1")
+    ap.add_argument("--base", type=Path, help="checkpoint trained on users 0, 1 (required "
+                                              "unless --ridge-only)")
     ap.add_argument("--minutes", default="0.5,1,2,5")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--windows-per-epoch", type=int, default=256)
     ap.add_argument("--user", type=int, default=2)
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
+    ap.add_argument("--ridge-only", action="store_true",
+                    help="fit only the ridge rows again (current defaults) into the stored "
+                         "results; the earlier figures are kept under ridge_before")
     args = ap.parse_args()
+    if args.base is None and not args.ridge_only:
+        ap.error("--base is required (or --ridge-only)")
     import torch
 
     torch.set_num_threads(1)
@@ -71,6 +78,9 @@ def main() -> None:
     test = _session(args.data, args.user, 0, 60.0)
     TEST[:] = [test]
     calib = _session(args.data, args.user, 1, 60.0 * max(minutes) + 5.0)
+    if args.ridge_only:
+        refit_ridge_rows(calib, test, minutes, args.data)
+        return
     base = load_checkpoint(args.base)
     rows = [{"minutes": 0.0, "model": "base (no calibration)", **_active(args.base, test)}]
     emg, _ = read_emg([test])
@@ -99,6 +109,26 @@ def main() -> None:
                 rows.append(donning_row(result.best_path, emg, args.data, m))
             _write(rows, args, t_all)
     print(_markdown(rows))
+
+
+def refit_ridge_rows(calib: str, test: str, minutes: list[float], folder: Path) -> None:
+    from dexemg_cli.train.config import config_from_dict
+    from dexemg_cli.train.loop import train
+
+    out = RESULTS / "calibration.json"
+    doc = json.loads(out.read_text())
+    for m in minutes:
+        result = train([calib], folder / f"cal_ridge_{m:g}min", config_from_dict({}), "ridge",
+                       force=True, limit_s=60.0 * m)
+        figures = _active(result.best_path, test)
+        log(f"{m:g} min ridge: active {figures['active']:.3f}")
+        for row in doc["rows"]:
+            if row["model"] == "ridge" and row["minutes"] == m:
+                row.setdefault("ridge_before", {k: row[k] for k in figures})
+                row.update(figures)
+    doc["table"] = _markdown(doc["rows"])
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(doc["table"])
 
 
 def donning_row(ckpt_path: Path, emg, folder: Path, minutes: float) -> dict:
