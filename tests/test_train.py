@@ -213,6 +213,15 @@ def test_ridge_penalty_auto_or_fixed(sessions, tmp_path) -> None:
         load_train_config(path)
 
 
+def test_cli_ridge_reports_its_penalty(sessions, tmp_path) -> None:
+    res = runner.invoke(app, ["train", str(sessions), "--model", "ridge", "--out",
+                              str(tmp_path / "ridge")])
+    assert res.exit_code == 0, res.output
+    alpha = load_checkpoint(tmp_path / "ridge" / "best.pt").baseline["alpha"]
+    assert f"penalty {alpha:g} (cross-validated: leave one session out)" in " ".join(
+        res.output.split())
+
+
 def test_config_toml_round_trip_and_errors(tmp_path) -> None:
     cfg = _cfg()
     path = tmp_path / "train.toml"

@@ -120,7 +120,19 @@ def train_cmd(
     best = result.best_val_mae_rad
     console.print(f"[bold green]done[/] ({result.stop_reason}): {result.kind} checkpoint "
                   f"{result.best_path}" + (f", best val MAE {best:.4f} rad" if best is not None
-                                           else ""))
+                                           else "") + _penalty_note(result))
+
+
+def _penalty_note(result) -> str:
+    """The ridge's L2 penalty and how it was chosen ('' for other models)."""
+    if result.kind != "ridge":
+        return ""
+    from dexemg_cli.model import load_checkpoint
+
+    baseline = load_checkpoint(result.best_path).baseline
+    folds = (baseline.get("alpha_selection") or {}).get("folds")
+    return f", penalty {baseline['alpha']:g}" + (f" (cross-validated: {folds})" if folds
+                                                 else " (fixed)")
 
 
 def register(app: typer.Typer) -> None:
