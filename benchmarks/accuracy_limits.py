@@ -14,8 +14,11 @@ muscles the operator simulates (co-contraction, passive stiffness, tremor and dr
     .venv/bin/python benchmarks/accuracy_limits.py            # users 0-1, 4 × 60 s train
     .venv/bin/python benchmarks/accuracy_limits.py --seconds 120
     .venv/bin/python benchmarks/accuracy_limits.py --labels robot   # the study's sessions
+    .venv/bin/python benchmarks/accuracy_limits.py --preset runs/accuracy
+        # the accuracy benchmark's own sessions (9 × 120 s train), with their label floor
 
-Writes benchmarks/results/accuracy_limits.json (accuracy_limits_robot.json with --labels robot).
+Writes benchmarks/results/accuracy_limits.json (accuracy_limits_robot.json with --labels robot,
+accuracy_limits_preset.json with --preset).
 """
 
 from __future__ import annotations
@@ -34,15 +37,20 @@ ACTIVE = ("grasp", "rotate", "free")
 LAGS_S = (-0.3, -0.2, -0.1, 0.0, 0.1)  # feature lags around the pose frame (non-causal bound)
 
 
-def session(user: int, sess: int, seconds: float, physiology: dict) -> dict:
-    """EMG, true activations, glove angles and active-frame mask of one synthetic session."""
+def study_config(user: int, sess: int, seconds: float, physiology: dict):
+    """The model study's session: grasp, rotate and free motion."""
     from dexemg_cli.synth import SynthConfig
+
+    return SynthConfig(user=user, session=sess, duration_s=seconds,
+                       protocol=("grasp", "rotate", "free"), **physiology)
+
+
+def session(cfg) -> dict:
+    """EMG, true activations, glove angles and active-frame mask of one synthetic session."""
     from dexemg_cli.synth.engine import SynthEngine
 
-    cfg = SynthConfig(user=user, session=sess, duration_s=seconds,
-                      protocol=("grasp", "rotate", "free"), **physiology)
     eng = SynthEngine(cfg)
-    n = int(seconds * cfg.emg_rate_hz)
+    n = int(cfg.duration_s * cfg.emg_rate_hz)
     blocks = [eng.next_block(min(5000, n - i)) for i in range(0, n, 5000)]
     cat = {k: np.concatenate([getattr(b, k) for b in blocks]) for k in
            ("emg_t_ns", "emg_uV", "activation", "keypoints_t_ns", "joint_angles_rad")}
@@ -111,25 +119,23 @@ def ridge_fit(x: np.ndarray, y: np.ndarray, groups: np.ndarray):
     return lambda z: ((z - mu) / sd) @ w + y.mean(0)
 
 
-def label_noise(tag: str, user: int, sess: int, seconds: float, physiology: dict,
-                labelled: Path, folder: Path) -> dict:
-    """How far the scored labels are from what a noise-free glove would have given: the same
-    session synthesised with keypoint noise 0 (everything else identical, checked on the EMG),
-    retargeted, against the benchmark's labels, on active valid frames (rad)."""
+def label_noise(cfg, labelled: Path, raw: Path) -> dict:
+    """How far the scored labels are from what a noise-free glove would have given: session
+    `cfg` synthesised again with keypoint noise 0 (everything else identical, checked on the
+    EMG) into `raw`, retargeted, against the benchmark's labels, on active valid frames (rad)."""
+    import dataclasses
+
     from dexemg_cli.retarget.pipeline import retarget_session
     from dexemg_cli.session import SessionWriter
-    from dexemg_cli.synth import SynthConfig, generate, session_metadata
+    from dexemg_cli.synth import generate, session_metadata
     from dexemg_cli.train.config import DataConfig
     from dexemg_cli.train.data import TASKS, load_session_arrays
 
-    cfg = SynthConfig(user=user, session=sess, duration_s=seconds,
-                      protocol=("grasp", "rotate", "free"), **{**physiology,
-                                                                 "keypoint_noise_m": 0.0})
-    raw = folder / f"{tag}_noisefree_u{user}_s{sess}.mcap"
+    clean = dataclasses.replace(cfg, keypoint_noise_m=0.0)
     out = raw.with_suffix(".labelled.mcap")
     if not out.is_file():
-        with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
-            generate(cfg, w)
+        with SessionWriter(raw, metadata=session_metadata(clean), force=True) as w:
+            generate(clean, w)
         retarget_session(raw, out, force=True)
     a, b = (load_session_arrays(f, lambda rate: 10, DataConfig(), None) for f in (labelled, out))
     if not np.array_equal(np.asarray(a.emg_uV), np.asarray(b.emg_uV)):
@@ -181,6 +187,100 @@ def mlp_fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden: int = 256,
     return predict
 
 
+def design(sessions: list[dict], kind: str) -> tuple[np.ndarray, ...]:
+    """Lagged features, targets, active mask, session index and task of the valid frames."""
+    xs, ys, act, groups, tasks = [], [], [], [], []
+    for i, d in enumerate(sessions):
+        sig = d["activation"] if kind == "activation" else d["emg_uV"]
+        ok = d["valid"]
+        xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
+                           0.02 if kind == "activation" else 0.2, d["rate"],
+                           rms=kind == "emg")[ok])
+        ys.append(d["joint_angles_rad"][ok])
+        act.append(d["active"][ok])
+        groups.append(np.full(int(ok.sum()), i))
+        tasks.append(d["task"][ok])
+    return (np.concatenate(xs), np.concatenate(ys), np.concatenate(act),
+            np.concatenate(groups), np.concatenate(tasks))
+
+
+def decoder_row(train: list[dict], tests: dict[str, list[dict]]) -> dict:
+    """Every decoder on every input, fitted on `train`, scored on each test split."""
+    row: dict = {}
+    for kind in ("activation", "emg"):
+        x, y, _, groups, _ = design(train, kind)
+        for decoder, model in (("ridge", ridge_fit(x, y, groups)), ("mlp", mlp_fit(x, y))):
+            for split, sessions in tests.items():
+                xt, yt, at, _, tt = design(sessions, kind)
+                err = np.abs(model(xt) - yt).mean(axis=1)
+                row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(err[at].mean())
+                for task in ("grasp", "rotate"):
+                    row[split][f"{decoder}_on_{kind}_{task}"] = float(err[tt == task].mean())
+                row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
+    xa, ya, _, ga, _ = design(train, "activation")
+    row["train_in_sample_activation"] = float(np.abs(ridge_fit(xa, ya, ga)(xa) - ya).mean())
+    return row
+
+
+def mean_floor(parts: list[dict]) -> dict:
+    return {k: float(np.mean([q[k] for q in parts])) for k in parts[0]}
+
+
+def study_rows(args) -> dict:
+    """Configurations A and B of the model study: users 0-1 sessions 0-1 train."""
+    configs = {"A": {}, "B": {"population_seed": 1, "electromechanical_delay_s": 0.12,
+                              "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}}
+    labelled: dict = {}
+    if args.labels == "robot":
+        from model_study import PLAN_A, PLAN_B, make_data
+
+        for e in make_data(args.data, args.seconds, 2, PLAN_A + PLAN_B):
+            labelled[e["config"], e["user"], e["session"]] = Path(e["labelled"])
+    results = {}
+    test_plan = {"heldout_session": [(0, 2), (1, 2)], "heldout_user": [(2, 0)]}
+    for name, phys in configs.items():
+        def get(u: int, s: int, name=name, phys=phys) -> dict:
+            d = session(study_config(u, s, args.seconds, phys))
+            return with_robot_labels(d, labelled[name, u, s]) if labelled else d
+
+        row = decoder_row([get(u, s) for u in (0, 1) for s in (0, 1)],
+                          {split: [get(u, s) for u, s in us] for split, us in test_plan.items()})
+        if labelled:
+            for split, us in test_plan.items():
+                row[split]["label_noise"] = mean_floor([label_noise(
+                    study_config(u, s, args.seconds, phys), labelled[name, u, s],
+                    args.data / f"{name}_noisefree_u{u}_s{s}.mcap") for u, s in us])
+        results[name] = row
+        print(name, json.dumps(row, indent=1), flush=True)
+    return results
+
+
+def preset_rows(work: Path) -> dict:
+    """The accuracy benchmark's own sessions (an `accuracy.py --work` folder): every training
+    session trains, the held-out sessions and user test, robot targets, with their label floor."""
+    from dexemg_cli.synth.preset import preset_configs
+
+    manifest = json.loads((work / "data" / "manifest.json").read_text())
+    split_of = {e["path"]: e["split"] for e in manifest["sessions"]}
+    train, tests, floors = [], {}, {}
+    for s, cfg in preset_configs():
+        name = f"u{s.user}_s{s.session}"
+        split = split_of.get(f"{name}.mcap")
+        labelled = work / "data" / f"{name}.labelled.mcap"
+        d = with_robot_labels(session(cfg), labelled)
+        if split in ("train", "val"):
+            train.append(d)
+        elif split in ("heldout_session", "heldout_user"):
+            tests.setdefault(split, []).append(d)
+            floors.setdefault(split, []).append(
+                label_noise(cfg, labelled, work / f"noisefree_{name}.mcap"))
+    row = decoder_row(train, tests)
+    for split, parts in floors.items():
+        row[split]["label_noise"] = mean_floor(parts)
+    print("benchmark", json.dumps(row, indent=1), flush=True)
+    return {"benchmark": row}
+
+
 def main() -> None:
     import torch
 
@@ -192,70 +292,21 @@ def main() -> None:
                          "robot joint targets the benchmarks score (robot: sessions of "
                          "benchmarks/model_study.py, made in --data when missing)")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
+    ap.add_argument("--preset", type=Path, metavar="WORK",
+                    help="the accuracy benchmark's sessions instead, from an "
+                         "`accuracy.py --work WORK` folder (robot targets)")
     args = ap.parse_args()
+    sys.path.insert(0, str(ROOT / "benchmarks"))
     t0 = time.perf_counter()
-    configs = {"A": {}, "B": {"population_seed": 1, "electromechanical_delay_s": 0.12,
-                              "keypoint_noise_m": 0.006, "armband_rotation_deg": 60.0}}
-    results = {}
-    labelled: dict = {}
-    if args.labels == "robot":
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        from model_study import PLAN_A, PLAN_B, make_data
-
-        for e in make_data(args.data, args.seconds, 2, PLAN_A + PLAN_B):
-            labelled[e["config"], e["user"], e["session"]] = Path(e["labelled"])
-    for name, phys in configs.items():
-        def get(u: int, s: int, name=name, phys=phys) -> dict:
-            d = session(u, s, args.seconds, phys)
-            return with_robot_labels(d, labelled[name, u, s]) if labelled else d
-
-        train = [get(u, s) for u in (0, 1) for s in (0, 1)]
-        tests = {"heldout_session": [get(u, 2) for u in (0, 1)],
-                 "heldout_user": [get(2, 0)]}
-
-        def design(sessions, kind):
-            xs, ys, act, groups, tasks = [], [], [], [], []
-            for i, d in enumerate(sessions):
-                sig = d["activation"] if kind == "activation" else d["emg_uV"]
-                ok = d["valid"]
-                xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
-                                   0.02 if kind == "activation" else 0.2, d["rate"],
-                                   rms=kind == "emg")[ok])
-                ys.append(d["joint_angles_rad"][ok])
-                act.append(d["active"][ok])
-                groups.append(np.full(int(ok.sum()), i))
-                tasks.append(d["task"][ok])
-            return (np.concatenate(xs), np.concatenate(ys), np.concatenate(act),
-                    np.concatenate(groups), np.concatenate(tasks))
-
-        row = {}
-        for kind in ("activation", "emg"):
-            x, y, _, groups, _ = design(train, kind)
-            for decoder, model in (("ridge", ridge_fit(x, y, groups)), ("mlp", mlp_fit(x, y))):
-                for split, sessions in tests.items():
-                    xt, yt, at, _, tt = design(sessions, kind)
-                    err = np.abs(model(xt) - yt).mean(axis=1)
-                    row.setdefault(split, {})[f"{decoder}_on_{kind}"] = float(err[at].mean())
-                    for task in ("grasp", "rotate"):
-                        row[split][f"{decoder}_on_{kind}_{task}"] = float(
-                            err[tt == task].mean())
-                    row[split]["mean_pose"] = float(np.abs(y.mean(0) - yt[at]).mean())
-        if labelled:
-            for split, us in (("heldout_session", [(0, 2), (1, 2)]),
-                              ("heldout_user", [(2, 0)])):
-                parts = [label_noise(name, u, se, args.seconds, phys, labelled[name, u, se],
-                                     args.data) for u, se in us]
-                row[split]["label_noise"] = {k: float(np.mean([q[k] for q in parts]))
-                                             for k in parts[0]}
-        xa, ya, _, ga, _ = design(train, "activation")
-        row["train_in_sample_activation"] = float(np.abs(ridge_fit(xa, ya, ga)(xa) - ya).mean())
-        results[name] = row
-        print(name, json.dumps(row, indent=1), flush=True)
+    if args.preset:
+        results, labels, name = preset_rows(args.preset), "robot", "accuracy_limits_preset.json"
+    else:
+        results, labels = study_rows(args), args.labels
+        name = "accuracy_limits.json" if labels == "human" else "accuracy_limits_robot.json"
     RESULTS.mkdir(parents=True, exist_ok=True)
-    name = "accuracy_limits.json" if args.labels == "human" else "accuracy_limits_robot.json"
     (RESULTS / name).write_text(json.dumps({
-        "benchmark": "accuracy_limits", "labels": args.labels,
-        "seconds_per_session": args.seconds,
+        "benchmark": "accuracy_limits", "labels": labels,
+        "seconds_per_session": None if args.preset else args.seconds,
         "lags_s": LAGS_S, "results": results, "total_s": time.perf_counter() - t0},
         indent=2) + "\n")
 
