@@ -70,6 +70,8 @@ CASES = [
      "model.channels = 100000000.0: expected an integer in [1, 256]", True),
     ("train", "list of scalars", "model.convs = [1, 2]",
      "model.convs[0] = 1: expected a table", True),
+    ("train", "union member out of range", "ridge.alpha = -1",
+     'ridge.alpha = -1: expected a number in [0, 1e12] or one of "auto"', True),
     ("teleop", "truthy string", 'safety.collision_check = "no"',
      'safety.collision_check = "no": expected true or false', True),
     ("teleop", "float as int", "loop.threads = 2.5",
@@ -126,6 +128,18 @@ def test_loader_rejects_each_bad_value_with_one_line(tmp_path, kind, what, text,
     assert "\n" not in message
     assert str(path) in message
     assert expected in message
+
+
+def test_a_value_every_union_member_refuses_is_one_mistake(tmp_path):
+    path = tmp_path / "train.toml"
+    path.write_text('[ridge]\nalpha = "often"\n')
+    with pytest.raises(DexemgError) as info:
+        load_train_config(path)
+    assert str(info.value).endswith('ridge.alpha = "often": expected a number in [0, 1e12] '
+                                    'or one of "auto"')
+    path.write_text('[ridge]\nalpha = "often"\nlags = 0\n')
+    with pytest.raises(DexemgError, match=r"\(and 1 more error\)$"):
+        load_train_config(path)
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))

@@ -67,8 +67,11 @@ def load(cls: type[T], table: Mapping[str, Any], source: str, where: Loc = ()) -
         return _adapter(cls).validate_json(text, strict=True, extra="forbid")
     except ValidationError as exc:
         first, *rest = exc.errors()
-        # a failed item also fails the length of its list: that is not another mistake
-        more = sum(1 for e in rest if tuple(e["loc"]) != tuple(first["loc"])[:len(e["loc"])])
+        # a failed item also fails the length of its list, and a value a union field refuses
+        # fails each of its members: neither is another mistake
+        first_loc = _walk(cls, tuple(first["loc"]))[0]
+        others = {_walk(cls, tuple(e["loc"]))[0] for e in rest}
+        more = sum(1 for loc in others if loc != first_loc[:len(loc)])
         raise DexemgError(_message(cls, first, source, where, more)) from None
     except DexemgError as exc:  # a cross-field rule in a __post_init__
         raise DexemgError(f"{source}: {exc}") from None
