@@ -195,6 +195,9 @@ def test_ridge_alpha_selection_is_cross_validation() -> None:
     noisy = x + shift + rng.normal(size=x.shape) * 2.0
     alpha_noisy, _ = select_alpha(noisy, y, folds)
     assert alpha_noisy > alpha
+    # too few rows to hold any out: no measurement, the smallest penalty
+    tiny, tiny_mae = select_alpha(x[:2], y[:2], cv_folds(np.zeros(2, int))[1])
+    assert tiny == RIDGE_ALPHAS[0] and all(np.isnan(tiny_mae))
 
 
 def test_ridge_penalty_auto_or_fixed(sessions, tmp_path) -> None:

@@ -128,10 +128,12 @@ def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
     gram = np.stack([xs[folds == f].T @ xs[folds == f] for f in range(k)])
     cross = np.stack([xs[folds == f].T @ y[folds == f] for f in range(k)])
     err = np.zeros(len(alphas))
+    scored = 0.0
     for f in range(k):
         m = n.sum() - n[f]
         if m < 2 or n[f] == 0:
             continue
+        scored += n[f]
         fx, fy = (sx.sum(0) - sx[f]) / m, (sy.sum(0) - sy[f]) / m
         g = gram.sum(0) - gram[f] - m * np.outer(fx, fx)
         c = cross.sum(0) - cross[f] - m * np.outer(fx, fy)
@@ -139,7 +141,9 @@ def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
         for i, alpha in enumerate(alphas):
             w = np.linalg.solve(g + alpha * np.eye(d), c)
             err[i] += np.abs((xs[held] - fx) @ w + fy - y[held]).sum()
-    mae = (err / (n.sum() * y.shape[1])).tolist()
+    if scored == 0:  # too few rows to hold any out: the smallest penalty, nothing measured
+        return float(alphas[0]), [float("nan")] * len(alphas)
+    mae = (err / (scored * y.shape[1])).tolist()
     return float(alphas[int(np.argmin(mae))]), mae
 
 
