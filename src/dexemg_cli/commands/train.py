@@ -128,11 +128,11 @@ def _penalty_note(result) -> str:
     if result.kind != "ridge":
         return ""
     from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model.features import ridge_penalty_note
 
     baseline = load_checkpoint(result.best_path).baseline
-    folds = (baseline.get("alpha_selection") or {}).get("folds")
-    return f", penalty {baseline['alpha']:g}" + (f" (cross-validated: {folds})" if folds
-                                                 else " (fixed)")
+    return ", " + ridge_penalty_note(baseline["alpha"],
+                                     (baseline.get("alpha_selection") or {}).get("folds"))
 
 
 def register(app: typer.Typer) -> None:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.model.features import ridge_penalty_note
 
 REPORT_FORMAT = "dexemg-eval/1"
 
@@ -214,9 +215,7 @@ def training_note(training: dict | None) -> str:
     if training.get("train_frames"):
         parts.append(f"{training['train_frames']} labelled training frames")
     if training.get("ridge_alpha") is not None:
-        folds = training.get("ridge_alpha_folds")
-        parts.append(f"penalty {training['ridge_alpha']:g}"
-                     + (f" (cross-validated: {folds})" if folds else " (fixed)"))
+        parts.append(ridge_penalty_note(training["ridge_alpha"], training.get("ridge_alpha_folds")))
     return " — " + ", ".join(parts)
 
 

@@ -28,6 +28,11 @@ class RidgeFeatureSpec:
         return 2 * channels * self.lags
 
 
+def ridge_penalty_note(alpha: float, folds: str | None) -> str:
+    """How a ridge baseline's L2 penalty came about, for reports and the train summary."""
+    return f"penalty {alpha:g}" + (f" (cross-validated: {folds})" if folds else " (fixed)")
+
+
 def rms_wl_features(x: np.ndarray, ends: np.ndarray, spec: RidgeFeatureSpec) -> np.ndarray:
     """Features `(m, 2·C·lags)` for frames ending (exclusive) at sample indices `ends (m,)` of
     `x (n, C)`; requires ends ≥ spec.history_samples (prepend zeros for missing history)."""
