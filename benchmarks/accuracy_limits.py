@@ -109,14 +109,11 @@ def features(signal: np.ndarray, signal_t_ns: np.ndarray, frame_t_ns: np.ndarray
 
 
 def ridge_fit(x: np.ndarray, y: np.ndarray, groups: np.ndarray):
-    """Ridge with the baseline's penalty choice: cross-validated, one training session out."""
-    from dexemg_cli.train.baselines import cv_folds, select_alpha
+    """The ridge baseline's regression (penalty cross-validated, one training session out)."""
+    from dexemg_cli.train.baselines import ridge_regression
 
-    mu, sd = x.mean(0), x.std(0) + 1e-9
-    xs = (x - mu) / sd
-    alpha, _ = select_alpha(xs, y, cv_folds(groups)[1])
-    w = np.linalg.solve(xs.T @ xs + alpha * np.eye(xs.shape[1]), xs.T @ (y - y.mean(0)))
-    return lambda z: ((z - mu) / sd) @ w + y.mean(0)
+    r = ridge_regression(x, y, groups)
+    return lambda z: ((z - r["feature_mean"]) / r["feature_std"]) @ r["weights"] + r["bias"]
 
 
 def label_noise(cfg, labelled: Path, raw: Path) -> dict:

@@ -120,16 +120,16 @@ def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
 
     Each fold's fit comes from the totals minus that fold's sums, so the cost is one pass over
     the rows plus a D×D solve per fold and penalty."""
-    k = int(folds.max()) + 1
-    d = xs.shape[1]
-    n = np.bincount(folds, minlength=k).astype(np.float64)
-    sx = np.stack([xs[folds == f].sum(axis=0) for f in range(k)])
-    sy = np.stack([y[folds == f].sum(axis=0) for f in range(k)])
-    gram = np.stack([xs[folds == f].T @ xs[folds == f] for f in range(k)])
-    cross = np.stack([xs[folds == f].T @ y[folds == f] for f in range(k)])
+    rows = [np.flatnonzero(folds == f) for f in range(int(folds.max()) + 1)]
+    n = np.array([r.size for r in rows], np.float64)
+    sx = np.stack([xs[r].sum(axis=0) for r in rows])
+    sy = np.stack([y[r].sum(axis=0) for r in rows])
+    gram = np.stack([xs[r].T @ xs[r] for r in rows])
+    cross = np.stack([xs[r].T @ y[r] for r in rows])
+    eye = np.eye(xs.shape[1])
     err = np.zeros(len(alphas))
     scored = 0.0
-    for f in range(k):
+    for f, held in enumerate(rows):
         m = n.sum() - n[f]
         if m < 2 or n[f] == 0:
             continue
@@ -137,9 +137,8 @@ def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
         fx, fy = (sx.sum(0) - sx[f]) / m, (sy.sum(0) - sy[f]) / m
         g = gram.sum(0) - gram[f] - m * np.outer(fx, fx)
         c = cross.sum(0) - cross[f] - m * np.outer(fx, fy)
-        held = folds == f
         for i, alpha in enumerate(alphas):
-            w = np.linalg.solve(g + alpha * np.eye(d), c)
+            w = np.linalg.solve(g + alpha * eye, c)
             err[i] += np.abs((xs[held] - fx) @ w + fy - y[held]).sum()
     if scored == 0:  # too few rows to hold any out: the smallest penalty, nothing measured
         return float(alphas[0]), [float("nan")] * len(alphas)
@@ -147,32 +146,37 @@ def select_alpha(xs: np.ndarray, y: np.ndarray, folds: np.ndarray,
     return float(alphas[int(np.argmin(mae))]), mae
 
 
-def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, config: RidgeConfig,
-              emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
-              info: dict) -> Checkpoint:
-    """Closed-form ridge on standardised features; returns a `ridge` checkpoint."""
-    spec = ridge_spec(config, model.emg_rate_hz)
-    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std)
-    if x.shape[0] < 2:
-        raise DexemgError("too few valid label frames to fit the ridge baseline")
+def ridge_regression(x: np.ndarray, y: np.ndarray, groups: np.ndarray,
+                     alpha: float | str = "auto") -> dict:
+    """Closed-form ridge on standardised features `x (N, D)` → `y (N, J)`: the baseline's
+    arrays (weights, bias, feature mean and std, the penalty and how it was chosen)."""
     f_mean, f_std = x.mean(axis=0), x.std(axis=0)
     f_std = np.where(f_std > 1e-9, f_std, 1.0)
     xs = (x - f_mean) / f_std
     selection: dict = {}
-    alpha = config.alpha
     if alpha == "auto":
         how, folds = cv_folds(groups)
         alpha, mae = select_alpha(xs, y, folds)
         selection = {"alpha_selection": {"folds": how, "alphas": list(RIDGE_ALPHAS),
                                          "cv_mae_rad": mae}}
     y_mean = y.mean(axis=0)
-    gram = xs.T @ xs + float(alpha) * np.eye(xs.shape[1])
-    weights = np.linalg.solve(gram, xs.T @ (y - y_mean))
-    baseline = {"weights": weights, "bias": y_mean, "feature_mean": f_mean,
-                "feature_std": f_std, "spec": {"window_samples": spec.window_samples,
-                                               "lags": spec.lags,
-                                               "lag_samples": spec.lag_samples},
-                "alpha": float(alpha), **selection}
+    weights = np.linalg.solve(xs.T @ xs + float(alpha) * np.eye(xs.shape[1]),
+                              xs.T @ (y - y_mean))
+    return {"weights": weights, "bias": y_mean, "feature_mean": f_mean, "feature_std": f_std,
+            "alpha": float(alpha), **selection}
+
+
+def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, config: RidgeConfig,
+              emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
+              info: dict) -> Checkpoint:
+    """The ridge baseline on the valid frames of `ranges`; returns a `ridge` checkpoint."""
+    spec = ridge_spec(config, model.emg_rate_hz)
+    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std)
+    if x.shape[0] < 2:
+        raise DexemgError("too few valid label frames to fit the ridge baseline")
+    baseline = {**ridge_regression(x, y, groups, config.alpha),
+                "spec": {"window_samples": spec.window_samples, "lags": spec.lags,
+                         "lag_samples": spec.lag_samples}}
     return Checkpoint("ridge", model, ds.joint_names, emg_mean, emg_std, rest_pose_rad, None,
                       baseline, info)
 
