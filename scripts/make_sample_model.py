@@ -98,8 +98,9 @@ def main() -> None:
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
-    if (ridge_out if args.ridge_only else args.out).exists() and not args.force:
-        sys.exit(f"{args.out} exists; pass --force to replace it")
+    target = ridge_out if args.ridge_only else args.out
+    if target.exists() and not args.force:
+        sys.exit(f"{target} exists; pass --force to replace it")
     users = [int(u) for u in args.users.split(",")]
     with tempfile.TemporaryDirectory(prefix="dexemg-sample-") as tmp:
         work = Path(tmp)
@@ -107,24 +108,24 @@ def main() -> None:
             args.work.mkdir(parents=True, exist_ok=True)
         data = args.data or make_sessions(args.work or work, users, args.sessions,
                                           args.duration)
-        if args.ridge_only:
-            ridge = train(data, work / "ridge", TrainConfig(), kind="ridge", force=True)
-            shutil.copyfile(ridge.best_path, ridge_out)
-            alpha = load_checkpoint(ridge.best_path).baseline["alpha"]
-            _log(f"wrote {ridge_out}: penalty {alpha:g}, val MAE {ridge.best_val_mae_rad:.4f} rad")
-            return
-        budget = parse_duration_s(args.budget)
-        _log(f"training EMG2Pose for up to {budget:.0f} s")
-        result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
-                       time_budget_s=budget, epochs=10_000)
         ridge = train(data, work / "ridge", TrainConfig(), kind="ridge", force=True)
-        ckpt = load_checkpoint(result.best_path)
-        size = result.best_path.stat().st_size
-        if size > MAX_BYTES:
-            sys.exit(f"checkpoint is {size / 1e6:.1f} MB, over the 5 MB limit")
+        if not args.ridge_only:
+            budget = parse_duration_s(args.budget)
+            _log(f"training EMG2Pose for up to {budget:.0f} s")
+            result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
+                           time_budget_s=budget, epochs=10_000)
+            ckpt = load_checkpoint(result.best_path)
+            size = result.best_path.stat().st_size
+            if size > MAX_BYTES:
+                sys.exit(f"checkpoint is {size / 1e6:.1f} MB, over the 5 MB limit")
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(result.best_path, args.out)
+        if not args.ridge_only:
+            shutil.copyfile(result.best_path, args.out)
         shutil.copyfile(ridge.best_path, ridge_out)
+        alpha = load_checkpoint(ridge_out).baseline["alpha"]
+    if args.ridge_only:
+        _log(f"wrote {ridge_out}: penalty {alpha:g}, val MAE {ridge.best_val_mae_rad:.4f} rad")
+        return
     _log(f"wrote {args.out} ({size / 1e6:.2f} MB, {ckpt.describe()['parameters']:,} parameters, "
          f"{len(result.history)} epochs, {result.stop_reason}); best val MAE "
          f"{result.best_val_mae_rad:.4f} rad vs ridge {ridge.best_val_mae_rad:.4f} rad")
