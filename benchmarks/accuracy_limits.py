@@ -73,21 +73,30 @@ def session(cfg) -> dict:
     return cat
 
 
-def with_robot_labels(d: dict, labelled: Path) -> dict:
-    """The same session's targets replaced by what the benchmarks score: the retargeted robot
-    joint angles at the pose frames (50 Hz), with the training code's label mask and tasks."""
+POSE_RATE_HZ = 50.0  # the pose frames every benchmark scores
+
+
+def robot_arrays(labelled: Path, emg_rate_hz: float) -> tuple:
+    """A labelled session's arrays as training and evaluation read them (pose frames, label
+    mask), and each frame's task name."""
     from dexemg_cli.train.config import DataConfig
     from dexemg_cli.train.data import TASKS, load_session_arrays
 
-    p = int(round(d["rate"] / 50.0))
+    p = int(round(emg_rate_hz / POSE_RATE_HZ))
     arrays = load_session_arrays(labelled, lambda rate: p, DataConfig(), None)
+    return arrays, np.array([TASKS[i] for i in np.asarray(arrays.task)], dtype=object)
+
+
+def with_robot_labels(d: dict, labelled: Path) -> dict:
+    """The same session's targets replaced by what the benchmarks score: the retargeted robot
+    joint angles at the pose frames, with the training code's label mask and tasks."""
+    arrays, task = robot_arrays(labelled, d["rate"])
     emg = np.asarray(arrays.emg_uV)
     if emg.shape != d["emg_uV"].shape or not np.allclose(emg, d["emg_uV"], atol=1e-3):
         raise SystemExit(f"{labelled} does not hold this synthetic session's EMG")
-    frames = arrays.frames
-    task = np.array([TASKS[i] for i in np.asarray(arrays.task)], dtype=object)
+    p = int(round(d["rate"] / POSE_RATE_HZ))
     active = np.isin(task, ACTIVE)
-    return {**d, "keypoints_t_ns": d["emg_t_ns"][(np.arange(frames) + 1) * p - 1],
+    return {**d, "keypoints_t_ns": d["emg_t_ns"][(np.arange(arrays.frames) + 1) * p - 1],
             "joint_angles_rad": np.asarray(arrays.labels_rad, np.float64),
             "valid": np.asarray(arrays.mask, bool), "active": active,
             "task": np.where(active, task, "")}
@@ -125,8 +134,6 @@ def label_noise(cfg, labelled: Path, raw: Path) -> dict:
     from dexemg_cli.retarget.pipeline import retarget_session
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import generate, session_metadata
-    from dexemg_cli.train.config import DataConfig
-    from dexemg_cli.train.data import TASKS, load_session_arrays
 
     clean = dataclasses.replace(cfg, keypoint_noise_m=0.0)
     out = raw.with_suffix(".labelled.mcap")
@@ -134,11 +141,10 @@ def label_noise(cfg, labelled: Path, raw: Path) -> dict:
         with SessionWriter(raw, metadata=session_metadata(clean), force=True) as w:
             generate(clean, w)
         retarget_session(raw, out, force=True)
-    a, b = (load_session_arrays(f, lambda rate: 10, DataConfig(), None) for f in (labelled, out))
+    (a, task), (b, _) = (robot_arrays(f, cfg.emg_rate_hz) for f in (labelled, out))
     if not np.array_equal(np.asarray(a.emg_uV), np.asarray(b.emg_uV)):
         raise SystemExit("the noise-free copy's EMG differs: not the same session")
     ok = np.asarray(a.mask, bool) & np.asarray(b.mask, bool)
-    task = np.array([TASKS[i] for i in np.asarray(a.task)], dtype=object)
     err = np.abs(np.asarray(a.labels_rad) - np.asarray(b.labels_rad)).mean(axis=1)
     return {"active": float(err[ok & np.isin(task, ACTIVE)].mean()),
             **{t: float(err[ok & (task == t)].mean()) for t in ("grasp", "rotate")}}
