@@ -79,6 +79,52 @@ class CollisionConfig:
     keep_within_m: Annotated[float, Interval(gt=0.0, le=0.5)] = 0.02
 
 
+Distance_m = Annotated[float, Interval(gt=0.0, le=0.2)]
+PairWeight = Annotated[float, Interval(ge=0.0, le=1e6)]
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """[grasp]: fingertip-pair terms, so a human pinch becomes a robot pinch that squeezes.
+
+    Distances are between scaled human keypoints (the robot's size), in metres.
+    enabled: on by default; a config whose [[pairs]] have no `thumb` keypoint (or no finger
+        tips) gets no pair terms unless the [grasp] table is written out, which then must match.
+    thumb: the human keypoint of the thumb tip, as written in [[pairs]].
+    fingers: the human keypoints of the finger tips; empty = every other single-keypoint
+        [[pairs]] entry whose name ends in "_tip", in file order.
+    project_dist_m: a thumb–finger pair closer than this enters contact: its robot target
+        distance becomes contact_m (closure through whatever lies between the fingertips).
+    escape_dist_m: a pair in contact leaves it above this (hysteresis; > project_dist_m).
+    contact_m: the robot target distance of a pair in contact (self-collision still stops it
+        at the collision margin).
+    weight: of a pair in contact (mm² per mm², like the keypoint weights).
+    finger_pairs: also finger–finger pairs; two fingers both in contact with the thumb keep at
+        least spacing_m apart (their human spacing when wider), with spacing_weight.
+    track_weight: weight of the human pair vectors outside contact (0: the keypoints alone).
+    """
+
+    enabled: bool = True
+    thumb: Annotated[str, MinLen(1)] = "thumb_tip"
+    fingers: tuple[Annotated[str, MinLen(1)], ...] = ()
+    project_dist_m: Distance_m = 0.03
+    escape_dist_m: Distance_m = 0.05
+    contact_m: Annotated[float, Interval(ge=0.0, le=0.1)] = 1e-4
+    weight: Annotated[float, Interval(gt=0.0, le=1e6)] = 5.0
+    finger_pairs: bool = True
+    spacing_m: Annotated[float, Interval(ge=0.0, le=0.2)] = 0.02
+    spacing_weight: PairWeight = 1.0
+    track_weight: PairWeight = 0.0
+
+    def __post_init__(self) -> None:
+        if self.escape_dist_m <= self.project_dist_m:
+            raise DexemgError(
+                f"[grasp] escape_dist_m ({self.escape_dist_m}) must be larger than "
+                f"project_dist_m ({self.project_dist_m}): a pair enters contact below "
+                "project_dist_m and leaves it above escape_dist_m"
+            )
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """Gauss-Newton / QP settings.
@@ -130,11 +176,34 @@ class RetargetConfig:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    grasp_given: bool = False  # the file has a [grasp] table (then its keypoints must exist)
     smoothing_alpha: Annotated[float, Interval(gt=0.0, le=1.0)] = 1.0  # 1 = no smoothing
     source: str = "<defaults>"
 
     def robot_frames(self, side: str) -> tuple[str, ...]:
         return tuple(p.robot.format(side=side) for p in self.pairs)
+
+    def grasp_rows(self) -> tuple[int, tuple[int, ...]] | None:
+        """[[pairs]] rows of the thumb tip and the finger tips for the pair terms, or None
+        when they are off (disabled, or defaults that this config's pairs do not match)."""
+        g = self.grasp
+        if not g.enabled:
+            return None
+        single = {p.human[0]: i for i, p in enumerate(self.pairs) if len(p.human) == 1}
+        names = g.fingers or tuple(k for k in single if k.endswith("_tip") and k != g.thumb)
+        missing = [k for k in (g.thumb, *names) if k not in single]
+        if missing or not names:
+            if not self.grasp_given:
+                return None
+            what = (f"keypoint(s) {', '.join(missing)} are not" if missing
+                    else "no finger tip keypoint is")
+            raise DexemgError(
+                f"{self.source}: [grasp] {what} the human side of a single-keypoint [[pairs]] "
+                f"entry (those are: {', '.join(single) or 'none'}); fix thumb/fingers or set "
+                "enabled = false"
+            )
+        return single[g.thumb], tuple(single[k] for k in names)
 
     def with_robot(self, robot: str) -> RetargetConfig:
         """The same config driving another robot (CLI --robot)."""
@@ -193,6 +262,7 @@ class RetargetFile:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
     smoothing: SmoothingTable = field(default_factory=SmoothingTable)
 
 
@@ -233,6 +303,8 @@ def parse_config(data: dict[str, Any], source: str = "<dict>", base_dir: Path | 
         scale=doc.scale,
         collision=doc.collision,
         solver=doc.solver,
+        grasp=doc.grasp,
+        grasp_given="grasp" in data,
         smoothing_alpha=doc.smoothing.alpha,
         source=source,
     )

@@ -44,7 +44,13 @@ from dexemg_cli.retarget.constraints import (
 )
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.qp import QPBackend, Rows, make_backend
-from dexemg_cli.retarget.terms import KeypointTerm, PreviousFrameTerm, StepDampingTerm, Term
+from dexemg_cli.retarget.terms import (
+    FingertipPairTerm,
+    KeypointTerm,
+    PreviousFrameTerm,
+    StepDampingTerm,
+    Term,
+)
 from dexemg_cli.rotations import rpy_to_matrix
 
 _REPAIR_ACTIVATION_M = 0.015
@@ -77,6 +83,19 @@ class FrameResult:
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """np.clip for finite arrays in the hot loop, at a third of its call overhead."""
     return np.minimum(np.maximum(x, lo), hi)
+
+
+def _pair_term(config: RetargetConfig, kin: Kinematics, frames: tuple[str, ...]
+               ) -> FingertipPairTerm | None:
+    """The fingertip-pair term of `[grasp]`, on the keypoint rows it names (None when off)."""
+    rows = config.grasp_rows()
+    if rows is None:
+        return None
+    g = config.grasp
+    return FingertipPairTerm(kin, frames, rows[0], rows[1], project_m=g.project_dist_m,
+                             escape_m=g.escape_dist_m, contact_m=g.contact_m, weight=g.weight,
+                             spacing_m=g.spacing_m, spacing_weight=g.spacing_weight,
+                             finger_pairs=g.finger_pairs, track_weight=g.track_weight)
 
 
 class Retargeter:
@@ -119,6 +138,9 @@ class Retargeter:
         self.previous = PreviousFrameTerm(sc.previous_frame_weight)
         self.terms: list[Term] = [self.keypoints, self.previous,
                                   StepDampingTerm(sc.step_damping), *terms]
+        self.grasp = _pair_term(config, self.kin, frames)
+        if self.grasp is not None:
+            self.terms.append(self.grasp)
         self.limits = JointLimits(self.lower, self.upper)
         self.velocity = VelocityBound(sc.max_velocity_rad_s)
         self.trust = TrustRegion(sc.max_step_rad)
@@ -170,6 +192,8 @@ class Retargeter:
             self._q_safe = self._q_start.copy()
         self._smoothed: np.ndarray | None = None
         self._in_contact = False
+        if self.grasp is not None:
+            self.grasp.reset()
 
     # ---- scale -----------------------------------------------------------------------------
     def calibrate_scale(self, keypoints_m: np.ndarray, valid: np.ndarray | None = None) -> float:
@@ -226,6 +250,8 @@ class Retargeter:
         sc = self.config.solver
         first = self._q_prev is None
         self.keypoints.set_targets(np.asarray(targets_m, float))
+        if self.grasp is not None:
+            self.grasp.set_targets(self.keypoints.targets_m)
         self.previous.q_prev = self._q_prev
         self.velocity.q_prev = self._q_prev
         self.velocity.dt_s = dt_s if (dt_s is not None and dt_s > 0) else None

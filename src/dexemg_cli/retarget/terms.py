@@ -106,3 +106,96 @@ class StepDampingTerm:
         if self._zero.shape[0] != kin.nv:
             self._zero = np.zeros(kin.nv)
         return Objective(self._eye.eye(kin.nv, 2.0 * self.weight), self._zero)
+
+
+class FingertipPairTerm:
+    """Σₖ wₖ ‖(p_bₖ − p_aₖ) + (J_bₖ − J_aₖ)Δq − v*ₖ‖²: fingertip-pair vectors (DexPilot style).
+
+    Why: keypoints alone reproduce the human fingertip positions, so a human pinch around an
+    object becomes a robot pinch whose fingertips stop where the human's were, which on a robot
+    with other proportions touches the object and never squeezes it. On a position-controlled
+    hand grip force *is* closure beyond contact, so while a human thumb–finger pair is closer
+    than `project_m` (hysteresis: released above `escape_m`), the robot pair's target vector
+    keeps the human direction but shrinks to `contact_m`: the pair closes through whatever lies
+    between the fingertips, and self-collision (the constraint's margin) is what stops it when
+    nothing does. Two fingers that are both in contact with the thumb keep at least `spacing_m`
+    apart (their human spacing when wider), so a tripod does not fold the fingers onto each
+    other. Outside contact the pair vectors equal the keypoints' differences, which the keypoint
+    term already fits; `track_weight` > 0 adds them anyway.
+
+    Pairs are rows of the keypoint targets (the same scaled human keypoints), given as
+    (thumb row, finger rows); the state is per stream: `reset()` releases every pair.
+    """
+
+    def __init__(self, kin: Kinematics, frame_names: tuple[str, ...], thumb: int,
+                 fingers: tuple[int, ...], *, project_m: float, escape_m: float,
+                 contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
+                 finger_pairs: bool, track_weight: float = 0.0) -> None:
+        rows = (thumb, *fingers)
+        self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
+        self.rows = np.array(rows)
+        self.project_m, self.escape_m, self.contact_m = project_m, escape_m, contact_m
+        self.weight, self.track_weight = weight, track_weight
+        self.spacing_m, self.spacing_weight = spacing_m, spacing_weight
+        nf = len(fingers)
+        # pair k joins point a[k] to point b[k] (0 = thumb, 1.. = fingers)
+        thumb_pairs = [(0, 1 + i) for i in range(nf)]
+        finger_pairs_ab = ([(1 + i, 1 + j) for i in range(nf) for j in range(i + 1, nf)]
+                           if finger_pairs else [])
+        ab = np.array(thumb_pairs + finger_pairs_ab, dtype=np.int64).reshape(-1, 2)
+        self.a, self.b = ab[:, 0], ab[:, 1]
+        self.n_thumb = nf
+        self.in_contact = np.zeros(nf, bool)  # per thumb–finger pair, carried between frames
+        self._target_v = np.zeros((len(ab), 3))
+        self._w = np.zeros(len(ab))
+        self._active = np.zeros(0, np.int64)
+
+    def reset(self) -> None:
+        """A new stream: every pair released."""
+        self.in_contact[:] = False
+        self._active = np.zeros(0, np.int64)
+
+    @property
+    def pair_count(self) -> int:
+        return len(self.a)
+
+    def set_targets(self, targets_m: np.ndarray) -> None:
+        """The frame's keypoint targets (K, 3), robot frame, metres: updates the contact state
+        (once per frame) and each pair's target vector."""
+        pts = targets_m[self.rows]
+        v = pts[self.b] - pts[self.a]  # human pair vectors, scaled like the keypoints
+        d = np.linalg.norm(v, axis=1)
+        nt = self.n_thumb
+        dt = d[:nt]
+        ok = np.isfinite(dt)
+        self.in_contact = ok & np.where(self.in_contact, dt <= self.escape_m, dt < self.project_m)
+        unit = v / np.maximum(d, 1e-9)[:, None]
+        w = np.full(len(d), self.track_weight)
+        target = v.copy()
+        w[:nt][self.in_contact] = self.weight
+        target[:nt][self.in_contact] = self.contact_m * unit[:nt][self.in_contact]
+        if len(d) > nt:
+            both = self.in_contact[self.a[nt:] - 1] & self.in_contact[self.b[nt:] - 1]
+            ff = np.flatnonzero(both) + nt
+            w[ff] = self.spacing_weight
+            target[ff] = np.maximum(d[ff], self.spacing_m)[:, None] * unit[ff]
+        self._w = w
+        self._target_v = target
+        self._active = np.flatnonzero((w > 0) & np.isfinite(d))
+
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective | None:
+        act = self._active
+        if len(act) == 0:
+            return None
+        p = kin.points(self.joints, self.offsets)
+        jac = kin.point_jacobians(self.joints, p)
+        a, b = self.a[act], self.b[act]
+        jv = (jac[b] - jac[a]).reshape(-1, kin.nv) * MM_PER_M
+        err = ((p[b] - p[a]) - self._target_v[act]).reshape(-1) * MM_PER_M
+        wj = jv * (2.0 * np.repeat(self._w[act], 3))[:, None]
+        return Objective(jv.T @ wj, wj.T @ err)
+
+    def distances_m(self, kin: Kinematics) -> np.ndarray:
+        """Robot thumb–finger distances (F,) at the last `kin.update`."""
+        p = kin.points(self.joints, self.offsets)
+        return np.linalg.norm(p[1:] - p[0], axis=1)

@@ -1,0 +1,217 @@
+"""Fingertip-pair (grasp) terms and temporal smoothness of the retarget solver."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from typer.testing import CliRunner
+
+from dexemg_cli.cli import app
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.human import HUMAN_JOINT_NAMES, HUMAN_REST_POSE_RAD, HumanHand
+from dexemg_cli.hands.skeletons import get_skeleton
+from dexemg_cli.retarget.config import RetargetConfig, load_config
+from dexemg_cli.retarget.solver import Retargeter
+from dexemg_cli.session import Session, SessionWriter
+
+DATA = Path(__file__).parent / "data"
+DT_S = 1.0 / 90.0
+SKELETON = get_skeleton("manus-25")
+OBJECT_M = 0.020  # the object held between thumb and index
+
+
+def _pose(**deg: float) -> np.ndarray:
+    q = HUMAN_REST_POSE_RAD.copy()
+    for name, value in deg.items():
+        q[HUMAN_JOINT_NAMES.index(name)] = np.deg2rad(value)
+    return q
+
+
+def _pinch_stream(gap_m: float = OBJECT_M) -> np.ndarray:
+    """Keypoints (120, 25, 3): rest → a thumb–index pinch whose fingertips are `gap_m` apart
+    (an object of that size between them) over 40 frames, held 80."""
+    hand = HumanHand.for_user(0)
+    rest = HUMAN_REST_POSE_RAD
+    pinch = _pose(THUMB_CMC_FE=35, THUMB_CMC_AA=45, THUMB_MCP_FE=25, THUMB_IP_FE=20,
+                  INDEX_MCP_FE=45, INDEX_PIP_FE=55, INDEX_DIP_FE=25)
+    thumb = SKELETON.indices(["thumb_distal", "thumb_tip"])
+    index = SKELETON.index("index_tip")
+    out = []
+    for k in range(120):
+        s = min(k / 40.0, 1.0)
+        s = s * s * (3 - 2 * s)
+        kp = hand.forward_kinematics(rest + s * (pinch - rest))
+        d = kp[index] - kp[thumb[1]]
+        gap = np.linalg.norm(d)
+        # slide the thumb's last bone along the thumb → index line to the object's size
+        kp[thumb] += s * (gap - gap_m) * d / gap
+        out.append(kp)
+    return np.array(out)
+
+
+def _collides(rt: Retargeter):
+    """pinocchio's own C++ collision loop over every pair the solver keeps apart."""
+    robot = rt.robot
+    geom = robot.collision_model.copy()
+    geom.removeAllCollisionPairs()
+    assert rt.collision is not None
+    for a, b in rt.collision.pairs.checked:
+        geom.addCollisionPair(pin.CollisionPair(int(a), int(b)))
+    gdata = pin.GeometryData(geom)
+    data = robot.model.createData()
+    return lambda q: bool(pin.computeCollisions(robot.model, data, geom, gdata,
+                                                robot.to_pin(q), False))
+
+
+def _tip_gap_m(rt: Retargeter, q_rad: np.ndarray, finger: str = "index") -> float:
+    p = rt.robot.frame_positions(q_rad, ["right_thumb_fingertip", f"right_{finger}_fingertip"])
+    return float(np.linalg.norm(p[1] - p[0]))
+
+
+def _without_grasp(cfg: RetargetConfig) -> RetargetConfig:
+    return replace(cfg, grasp=replace(cfg.grasp, enabled=False))
+
+
+@pytest.fixture(scope="module")
+def config() -> RetargetConfig:
+    return load_config("wave22-manus-25")
+
+
+def test_a_human_pinch_closes_the_robot_pinch_on_the_object(config: RetargetConfig) -> None:
+    stream = _pinch_stream()
+    human = np.linalg.norm(stream[-1, SKELETON.index("index_tip")]
+                           - stream[-1, SKELETON.index("thumb_tip")])
+    assert human == pytest.approx(OBJECT_M, abs=1e-6)
+    gaps = {}
+    for name, cfg in (("grasp", config), ("keypoints only", _without_grasp(config))):
+        rt = Retargeter(cfg)
+        rt.calibrate_scale(stream)
+        colliding = _collides(rt)
+        frames = [rt.step(kp, None, DT_S) for kp in stream]
+        assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
+        assert not any(f.held or f.qp_failed for f in frames[-40:])
+        gaps[name] = _tip_gap_m(rt, frames[-1].q_rad)
+    # keypoints alone reproduce the (scaled) human gap: the object is touched, not squeezed
+    assert gaps["keypoints only"] > OBJECT_M
+    # the pair term closes the robot pinch through the object, down to self-contact
+    assert gaps["grasp"] < OBJECT_M - 0.005
+    assert gaps["grasp"] < gaps["keypoints only"] - 0.01
+
+
+def test_pairs_enter_contact_below_project_and_leave_above_escape(config: RetargetConfig
+                                                                  ) -> None:
+    rt = Retargeter(config)
+    term = rt.grasp
+    assert term is not None
+    g = config.grasp
+    thumb, index = term.rows[0], term.rows[1]
+    targets = rt.robot.frame_positions(rt.robot.neutral(), rt.frames)
+
+    def frame(distance_m: float) -> np.ndarray:
+        t = targets.copy()
+        t[index] = t[thumb] + np.array([0.0, 0.0, distance_m])
+        others = term.rows[2:]
+        t[others] = t[thumb] + np.array([0.0, 0.1, 0.0])  # the other fingers far away
+        return t
+
+    p, e = g.project_dist_m, g.escape_dist_m
+    sequence = [(e + 0.01, False), (p + 0.001, False), (p - 0.001, True), ((p + e) / 2, True),
+                (e - 0.001, True), (e + 0.001, False), ((p + e) / 2, False), (p - 0.001, True)]
+    for distance, expected in sequence:
+        rt.solve_targets(frame(distance), DT_S)
+        assert bool(term.in_contact[0]) is expected, distance
+        assert not term.in_contact[1:].any()
+    rt.reset()  # a new stream starts released
+    assert not term.in_contact.any()
+
+
+def test_fingers_both_in_contact_keep_their_spacing(config: RetargetConfig) -> None:
+    rt = Retargeter(config)
+    term = rt.grasp
+    assert term is not None and config.grasp.finger_pairs
+    thumb, index, middle = term.rows[0], term.rows[1], term.rows[2]
+    t = rt.robot.frame_positions(rt.robot.neutral(), rt.frames)
+    t[index] = t[thumb] + np.array([0.0, 0.0, 0.01])
+    t[middle] = t[thumb] + np.array([0.002, 0.0, 0.012])  # 2.8 mm from the index target
+    term.set_targets(t)
+    assert term.in_contact[:2].all()
+    k = next(k for k in range(term.pair_count) if (term.a[k], term.b[k]) == (1, 2))
+    assert k in term._active
+    assert np.linalg.norm(term._target_v[k]) == pytest.approx(config.grasp.spacing_m)
+
+
+def test_grasp_terms_are_on_for_wave22_and_imported_hands(config: RetargetConfig) -> None:
+    for name in ("wave22-manus-25", "wave22-mediapipe-21"):
+        rt = Retargeter(load_config(name))
+        assert rt.grasp is not None and len(rt.grasp.rows) == 5
+    # a hand-written or imported config without a [grasp] table inherits the defaults
+    quad = Retargeter(load_config(DATA / "quad16-manus-25.toml"))
+    assert quad.grasp is not None
+    assert [quad.frames[r] for r in quad.grasp.rows] == ["f0_tip", "f1_tip", "f2_tip", "f3_tip"]
+    assert Retargeter(_without_grasp(config)).grasp is None
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "r.toml"
+    path.write_text('[[pairs]]\nhuman = "thumb_tip"\nrobot = "{side}_thumb_fingertip"\n'
+                    '[[pairs]]\nhuman = "index_tip"\nrobot = "{side}_index_fingertip"\n' + text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[grasp]\nproject_dist_m = 0.05\nescape_dist_m = 0.04\n",
+         r"escape_dist_m \(0.04\) must be larger than project_dist_m \(0.05\)"),
+        ("[grasp]\nproject_dist_m = 0\n", r"project_dist_m = 0: expected a number in \(0, 0.2\]"),
+        ("[grasp]\nweight = -1\n", r"grasp.weight = -1: expected a number in \(0, 1e\+?6\]"),
+        ("[grasp]\nenabled = \"yes\"\n", "grasp.enabled"),
+        ("[grasp]\nproject = 0.03\n", "unknown key grasp.project"),
+    ],
+)
+def test_bad_grasp_tables_are_one_line_errors(tmp_path: Path, text: str, message: str) -> None:
+    with pytest.raises(DexemgError, match=message) as err:
+        load_config(_write(tmp_path, text))
+    assert "\n" not in str(err.value)
+
+
+def test_a_grasp_table_naming_keypoints_without_pairs_is_refused(tmp_path: Path) -> None:
+    cfg = load_config(_write(tmp_path, '[grasp]\nfingers = ["middle_tip"]\n'))
+    with pytest.raises(DexemgError, match=r"\[grasp\] keypoint\(s\) middle_tip are not") as err:
+        Retargeter(cfg)
+    assert "\n" not in str(err.value)
+    # without a [grasp] table, a config whose pairs have no thumb simply gets no pair terms
+    path = tmp_path / "nothumb.toml"
+    path.write_text('[[pairs]]\nhuman = "index_tip"\nrobot = "{side}_index_fingertip"\n')
+    assert Retargeter(load_config(path)).grasp is None
+
+
+def test_the_cli_retargets_a_pinch_session_and_refuses_a_bad_grasp_table(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    stream = _pinch_stream().astype(np.float32)
+    t = 1_700_000_000_000_000_000 + np.arange(len(stream), dtype=np.int64) * 11_111_111
+    src = tmp_path / "pinch.mcap"
+    with SessionWriter(src, {"session_id": "pinch", "hand_side": "right", "source": "test"}) as w:
+        w.write_keypoints_batch(t, stream, np.ones(stream.shape[:2], bool), "manus-25")
+    runner = CliRunner()
+    bad = _write(tmp_path, "[grasp]\nproject_dist_m = 0.06\n")
+    result = runner.invoke(app, ["retarget", str(src), "--config", str(bad)])
+    assert result.exit_code == 2
+    lines = [ln for ln in result.output.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "escape_dist_m" in result.output, result.output
+    out = tmp_path / "pinch.retargeted.mcap"
+    result = runner.invoke(app, ["retarget", str(src), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    with Session(out) as s:
+        jt = s.joint_targets()
+    rt = Retargeter(load_config("wave22-manus-25"))
+    order = [jt.names.index(n) for n in rt.joint_names]
+    q = jt.positions_rad[:, order]
+    assert _tip_gap_m(rt, q[-1]) < OBJECT_M
+    colliding = _collides(rt)
+    assert not any(colliding(qi) for qi in q)
