@@ -65,12 +65,13 @@ def _collision_free_poses(rt: Retargeter, n: int, seed: int) -> list[np.ndarray]
 
 
 def _own_fk_recovery(rt: Retargeter, seed: int) -> list[float]:
-    """Glide through reachable collision-free poses; residual once settled at each."""
+    """Glide through reachable collision-free poses; residual once settled at each (a second
+    per pose: the smoothness term makes weakly determined directions settle over ~0.5 s)."""
     rt.reset()
     settled = []
     q_from = rt.robot.neutral()
     for q_to in _collision_free_poses(rt, 4, seed):
-        for k in range(40):
+        for k in range(90):
             s = min(1.0, k / 25)
             q = q_from + (0.5 - 0.5 * np.cos(np.pi * s)) * (q_to - q_from)
             r = rt.solve_targets(rt.robot.frame_positions(q, rt.frames), DT_S)
@@ -330,9 +331,11 @@ class _JointCap:
         return Box(lower, upper)
 
 
-def _plain_config():
+def _plain_config(previous_frame_weight: float | None = None):
     cfg = load_config("wave22-manus-25")
-    return replace(cfg, collision=replace(cfg.collision, enabled=False))
+    solver = cfg.solver if previous_frame_weight is None else replace(
+        cfg.solver, previous_frame_weight=previous_frame_weight)
+    return replace(cfg, collision=replace(cfg.collision, enabled=False), solver=solver)
 
 
 def _glide_targets(rt: Retargeter, n: int, seed: int) -> np.ndarray:
@@ -363,9 +366,10 @@ def test_a_new_term_and_constraint_written_against_the_protocols_are_honoured() 
 
 
 def test_a_new_box_constraint_is_intersected_with_the_joint_limits() -> None:
-    plain = Retargeter(_plain_config(), use_cache=False)
+    # Little smoothness, so the free solver follows the glide closely and the cap binds.
+    plain = Retargeter(_plain_config(0.5), use_cache=False)
     j = plain.robot.joint_names.index("right_middle_PIP")
-    capped = Retargeter(_plain_config(), robot=plain.robot, use_cache=False,
+    capped = Retargeter(_plain_config(0.5), robot=plain.robot, use_cache=False,
                         constraints=[_JointCap(_pin_index(plain, "right_middle_PIP"), 0.1, 0.4)])
     reached = []
     for targets in _glide_targets(plain, 30, seed=10):

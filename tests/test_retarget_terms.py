@@ -155,6 +155,42 @@ def test_grasp_terms_are_on_for_wave22_and_imported_hands(config: RetargetConfig
     assert Retargeter(_without_grasp(config)).grasp is None
 
 
+def _noisy_glide(rt: Retargeter, n: int, noise_m: float, seed: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(noisy targets (n, K, 3), clean targets, joint path (n, J)): a slow motion between two
+    collision-free poses of the robot's own FK, with glove-like noise on every target."""
+    rng = np.random.default_rng(seed)
+    lo, hi = rt.robot.lower_rad, rt.robot.upper_rad
+    a, b = (lo + (hi - lo) * rng.uniform(0.3, 0.5, len(lo)) for _ in range(2))
+    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, n))
+    q = a + s[:, None] * (b - a)
+    clean = np.array([rt.robot.frame_positions(qi, rt.frames) for qi in q])
+    return clean + rng.normal(0.0, noise_m / np.sqrt(3), clean.shape), clean, q
+
+
+def test_smoothness_bounds_the_per_frame_steps_of_a_noisy_stream(config: RetargetConfig
+                                                                 ) -> None:
+    cfg = replace(config, collision=replace(config.collision, enabled=False))
+    rough = replace(cfg, solver=replace(cfg.solver, previous_frame_weight=0.5))
+    steps, residual = {}, {}
+    for name, c in (("smooth", cfg), ("rough", rough)):
+        rt = Retargeter(c)
+        noisy, clean, path = _noisy_glide(rt, 180, 0.003, seed=2)
+        qs, res = [], []
+        for t, tc in zip(noisy, clean, strict=True):
+            r = rt.solve_targets(t, DT_S)
+            qs.append(r.q_rad)
+            p = rt.robot.frame_positions(r.q_rad, rt.frames)
+            res.append(np.linalg.norm(p - tc, axis=1).mean())
+        steps[name] = float(np.median(np.abs(np.diff(np.array(qs), axis=0)).max(axis=1)))
+        residual[name] = float(np.median(res[20:]))
+    own = float(np.median(np.abs(np.diff(path, axis=0)).max(axis=1)))
+    assert steps["rough"] > 4 * own  # fitted exactly, the noise makes the joints chatter
+    assert steps["smooth"] < steps["rough"] / 3
+    # against the noise-free targets the smoothed solution is no worse
+    assert residual["smooth"] < residual["rough"] + 5e-4
+
+
 def _write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "r.toml"
     path.write_text('[[pairs]]\nhuman = "thumb_tip"\nrobot = "{side}_thumb_fingertip"\n'

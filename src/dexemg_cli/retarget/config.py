@@ -133,7 +133,12 @@ class SolverConfig:
         next frame continues from there, so this is a tracking tolerance, not convergence).
     first_frame_iterations: solves for the first frame (cold start from the neutral pose).
     max_velocity_rad_s: per-joint speed bound between consecutive frames.
-    previous_frame_weight: damping toward the previous frame (mm² of residual per rad²).
+    previous_frame_weight: temporal smoothness, the penalty on each joint's change from the
+        previous frame's solution (mm² of residual per rad²). Glove keypoints carry a few mm of
+        noise per frame; fitted exactly, it makes the short phalanges chatter (largest joint
+        step per frame 0.15 rad against the glove's 0.03). 1000 keeps it within 1.5x the
+        glove's, and weakly determined directions then settle over ~0.5 s (0.5 = the old,
+        unsmoothed behaviour).
     step_damping: Levenberg damping on each step (mm² per rad²); keeps steps short along
         directions the keypoints barely determine (an outstretched thumb chasing an unreachable
         target would otherwise cycle between frames).
@@ -151,7 +156,7 @@ class SolverConfig:
     first_frame_iterations: Iterations = 40
     tolerance_rad: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.03
     max_velocity_rad_s: Annotated[float, Interval(gt=0.0, le=1000.0)] = 30.0
-    previous_frame_weight: Annotated[float, Interval(ge=0.0, le=1e9)] = 0.5
+    previous_frame_weight: Annotated[float, Interval(ge=0.0, le=1e9)] = 1000.0
     step_damping: Annotated[float, Interval(ge=0.0, le=1e9)] = 200.0
     max_step_rad: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.5
     repair_iterations: Annotated[int, Interval(ge=0, le=1000)] = 6

@@ -76,7 +76,14 @@ class KeypointTerm:
 
 
 class PreviousFrameTerm:
-    """λ ‖q + Δq − q_prev‖²: small damping toward the previous frame (smooth, unique)."""
+    """λ ‖q + Δq − q_prev‖²: temporal smoothness, each frame's change from the previous
+    solution penalised (and a unique solution along directions the keypoints leave free).
+
+    Why: glove keypoints carry millimetres of noise per frame, a tenth of a radian over a short
+    phalanx; fitted exactly, the joints chatter from frame to frame. With λ each frame is a
+    weighted compromise between the new fit and the last solution (`[solver]
+    previous_frame_weight`; see docs/retargeting.md for the measured trade-off).
+    """
 
     def __init__(self, weight: float) -> None:
         self.weight = weight
