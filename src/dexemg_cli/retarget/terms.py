@@ -142,6 +142,11 @@ class FingertipPairTerm:
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
         self.project_m, self.escape_m, self.contact_m = project_m, escape_m, contact_m
+        self._project2, self._escape2 = project_m**2, escape_m**2
+        # finger rows as a slice when contiguous (the usual layout): a view, not a gather
+        f = np.asarray(fingers)
+        contiguous = len(f) > 0 and np.array_equal(f, np.arange(f[0], f[0] + len(f)))
+        self._fingers = slice(int(f[0]), int(f[0]) + len(f)) if contiguous else f
         self.weight, self.track_weight = weight, track_weight
         self.spacing_m, self.spacing_weight = spacing_m, spacing_weight
         nf = len(fingers)
@@ -155,12 +160,13 @@ class FingertipPairTerm:
         self.in_contact = np.zeros(nf, bool)  # per thumb–finger pair, carried between frames
         self._target_v = np.zeros((len(ab), 3))
         self._w = np.zeros(len(ab))
-        self._active = np.zeros(0, np.int64)
+        self._none = np.zeros(0, np.int64)
+        self._active = self._none
 
     def reset(self) -> None:
         """A new stream: every pair released."""
-        self.in_contact[:] = False
-        self._active = np.zeros(0, np.int64)
+        self.in_contact = np.zeros(self.n_thumb, bool)
+        self._active = self._none
 
     @property
     def pair_count(self) -> int:
@@ -169,18 +175,26 @@ class FingertipPairTerm:
     def set_targets(self, targets_m: np.ndarray) -> None:
         """The frame's keypoint targets (K, 3), robot frame, metres: updates the contact state
         (once per frame) and each pair's target vector."""
+        nt = self.n_thumb
+        vt = targets_m[self._fingers] - targets_m[self.rows[0]]
+        d2 = np.einsum("ij,ij->i", vt, vt)
+        # enter below project, stay up to escape; NaN compares False: a missing keypoint
+        # releases its pair
+        contact = d2 < self._project2
+        contact |= self.in_contact & (d2 <= self._escape2)
+        self.in_contact = contact
+        if self.track_weight == 0 and not contact.any():
+            self._active = self._none  # the common frame: nothing to add, nothing more to do
+            return
         pts = targets_m[self.rows]
         v = pts[self.b] - pts[self.a]  # human pair vectors, scaled like the keypoints
-        d = np.linalg.norm(v, axis=1)
-        nt = self.n_thumb
-        dt = d[:nt]
-        ok = np.isfinite(dt)
-        self.in_contact = ok & np.where(self.in_contact, dt <= self.escape_m, dt < self.project_m)
+        d = np.sqrt(np.einsum("ij,ij->i", v, v))
         unit = v / np.maximum(d, 1e-9)[:, None]
         w = np.full(len(d), self.track_weight)
-        target = v.copy()
-        w[:nt][self.in_contact] = self.weight
-        target[:nt][self.in_contact] = self.contact_m * unit[:nt][self.in_contact]
+        target = v
+        c = np.flatnonzero(self.in_contact)
+        w[c] = self.weight
+        target[c] = self.contact_m * unit[c]
         if len(d) > nt:
             both = self.in_contact[self.a[nt:] - 1] & self.in_contact[self.b[nt:] - 1]
             ff = np.flatnonzero(both) + nt
