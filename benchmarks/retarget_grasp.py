@@ -1,13 +1,14 @@
 """Grasp-aware retargeting and temporal smoothness, against the retargeter without them.
 
 A synthetic operator's session (`dexemg record --source synthetic`, protocol `grasp`: pinches of
-tiny objects, power, tripod and lateral grasps) is retargeted twice, frame-interleaved in one
-process so CPU contention hits both alike:
+tiny objects, power, tripod and lateral grasps) is retargeted several ways, frame-interleaved in
+one process so CPU contention hits all alike:
 
 - **before**: the shipped wave22-manus-25 config as it was, without fingertip-pair terms
   (`[grasp] enabled = false`) and with the old smoothness weight (`previous_frame_weight` 0.5);
+- **pairs only**: pair terms on, the old smoothness weight (what the pair terms alone cost);
 - **after**: the shipped config as it is (pair terms on, smoothness weight at its default);
-- **pairs only**: pair terms on, the old smoothness weight (what the pair terms alone cost).
+- **weight W**: the shipped config with smoothness weight W (`--weights`).
 
 Per variant: the robot thumb–index fingertip distance at human pinches (frames whose scaled
 human thumb–index distance is below the pair terms' contact threshold, and the tiny-object
@@ -15,7 +16,10 @@ pinches of the protocol's grasp, lift and transport phases), the keypoint residu
 noisy glove keypoints the solver sees and against the noise-free human keypoints the synthetic
 operator made them from, the largest per-frame joint step (median over frames) beside the
 glove's own (`/glove/joint_angles`), frames in collision (exact check on the emitted pose), and
-ms per frame (median, p99; wall clock and thread CPU time).
+ms per frame (median, p99; wall clock and thread CPU time). Then before and after on
+retarget_bench's two noise-free streams (`--bench-frames`): the operator's motion program and
+the contact poses that push fingertips through each other (residual, held or repaired frames,
+CPU time).
 
     nice -n 10 .venv/bin/python benchmarks/retarget_grasp.py [--duration 40] [--user 0]
 """
@@ -42,6 +46,9 @@ from dexemg_cli.session import Session
 from dexemg_cli.synth import load_synth_config
 from dexemg_cli.synth.engine import SynthEngine
 
+sys.path.insert(0, str(Path(__file__).parent))
+from retarget_bench import DT_S, contact_stream, human_stream  # noqa: E402
+
 RESULTS = Path(__file__).parent / "results" / "retarget_grasp.json"
 CONFIG = "wave22-manus-25"
 OLD_PREVIOUS_FRAME_WEIGHT = 0.5  # the smoothness weight before this change
@@ -66,17 +73,55 @@ def clean_keypoints(user: int, duration_s: float, t_ns: np.ndarray) -> np.ndarra
     return kp
 
 
-def variants() -> dict[str, RetargetConfig]:
+def _weight(cfg: RetargetConfig, weight: float) -> RetargetConfig:
+    return dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver,
+                                                               previous_frame_weight=weight))
+
+
+def variants(weights: tuple[float, ...] = ()) -> dict[str, RetargetConfig]:
     after = load_config(CONFIG)
     before = dataclasses.replace(
         after, grasp=dataclasses.replace(after.grasp, enabled=False),
         solver=dataclasses.replace(after.solver,
                                    previous_frame_weight=OLD_PREVIOUS_FRAME_WEIGHT))
     pairs_only = dataclasses.replace(after, solver=before.solver)
-    return {"before": before, "pairs only": pairs_only, "after": after}
+    sweep = {f"weight {w:g}": _weight(after, w) for w in weights
+             if w != after.solver.previous_frame_weight}
+    return {"before": before, "pairs only": pairs_only, "after": after, **sweep}
 
 
-def run(user: int, duration_s: float) -> dict:
+def bench_streams(n_motion: int, n_contact: int) -> dict:
+    """Before and after on retarget_bench's noise-free streams, frame-interleaved."""
+    motion = human_stream(n_motion)
+    cfgs = {k: v for k, v in variants().items() if k in ("before", "after")}
+    rts = {k: Retargeter(c) for k, c in cfgs.items()}
+    scale = rts["after"].calibrate_scale(motion)
+    out = {}
+    for stream, keypoints in (("motion", motion), ("contact", contact_stream(n_contact))):
+        for rt in rts.values():
+            rt.scale = scale
+            rt.reset()
+        targets = [rts["after"].targets_from_keypoints(k) for k in keypoints]
+        res = {k: [] for k in rts}
+        cpu = {k: [] for k in rts}
+        flagged = dict.fromkeys(rts, 0)
+        for t in targets:
+            for k, rt in rts.items():
+                c0 = time.thread_time()
+                r = rt.solve_targets(t, DT_S)
+                cpu[k].append((time.thread_time() - c0) * 1e3)
+                res[k].append(r.residual_m * 1e3)
+                flagged[k] += int(r.held or r.repaired)
+        out[stream] = {"frames": len(targets), **{k: {
+            "residual_median_mm": float(np.median(res[k])),
+            "residual_p95_mm": float(np.percentile(res[k], 95)),
+            "cpu_ms_median": float(np.median(cpu[k][1:])),
+            "cpu_ms_p99": float(np.percentile(cpu[k][1:], 99)),
+            "frames_held_or_repaired": flagged[k]} for k in rts}}
+    return out
+
+
+def run(user: int, duration_s: float, weights: tuple[float, ...] = ()) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "operator.mcap"
         record(path, user, duration_s)
@@ -93,7 +138,7 @@ def run(user: int, duration_s: float) -> dict:
         if seg.object_category == "tiny" and seg.phase in ("grasp", "lift", "transport"):
             tiny |= (kp.t_ns >= seg.start_ns) & (kp.t_ns < seg.end_ns)
 
-    cfgs = variants()
+    cfgs = variants(weights)
     rts = {name: Retargeter(cfg) for name, cfg in cfgs.items()}
     for rt in rts.values():
         rt.calibrate_scale(keypoints, kp.valid)
@@ -175,8 +220,7 @@ def run(user: int, duration_s: float) -> dict:
         "human_pinch_gap_median_mm": float(np.median(human_gap[pinch]) * 1e3),
         "glove_max_step_median_rad": float(np.median(glove_step)),
         "grasp": dataclasses.asdict(ref.config.grasp),
-        "previous_frame_weight": {"before": OLD_PREVIOUS_FRAME_WEIGHT,
-                                  "after": ref.config.solver.previous_frame_weight},
+        "previous_frame_weight": {k: c.solver.previous_frame_weight for k, c in cfgs.items()},
         "variants": rows,
         "time_over_before": {name: {k: r[k] / b[k] for k in
                                     ("ms_median", "ms_p99", "cpu_ms_median", "cpu_ms_p99")}
@@ -196,7 +240,7 @@ def _table(result: dict) -> str:
             "fingertip_residual_clean_outside_pinch_median_mm",
             "max_step_median_rad", "frames_in_collision", "ms_median", "ms_p99",
             "cpu_ms_median", "cpu_ms_p99")
-    v = result["variants"]
+    v = {k: r for k, r in result["variants"].items() if not k.startswith("weight ")}
     lines = [f"{result['frames']} frames, {result['pinch_frames']} at human pinches "
              f"(human gap median {result['human_pinch_gap_median_mm']:.1f} mm, scaled), glove "
              f"max step median {result['glove_max_step_median_rad']:.4f} rad",
@@ -205,6 +249,16 @@ def _table(result: dict) -> str:
         lines.append(f"{k:48s}" + "".join(f"{r[k]:12.4g}" for r in v.values()))
     for name, r in result["time_over_before"].items():
         lines.append(f"{name} / before: " + ", ".join(f"{k} {x:.2f}" for k, x in r.items()))
+    for name, r in result["variants"].items():
+        if name.startswith("weight ") or name == "after":
+            lines.append(f"smoothness {name}: max step median {r['max_step_median_rad']:.4f} rad, "
+                         f"clean residual outside pinches "
+                         f"{r['residual_clean_outside_pinch_median_mm']:.2f} mm")
+    for stream, r in result.get("bench_streams", {}).items():
+        lines.append(f"{stream} stream ({r['frames']} frames): " + "; ".join(
+            f"{k} residual {r[k]['residual_median_mm']:.2f}/{r[k]['residual_p95_mm']:.2f} mm, "
+            f"CPU {r[k]['cpu_ms_median']:.3f}/{r[k]['cpu_ms_p99']:.3f} ms, "
+            f"{r[k]['frames_held_or_repaired']} held or repaired" for k in ("before", "after")))
     return "\n".join(lines)
 
 
@@ -212,9 +266,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=40.0, help="session length, seconds")
     ap.add_argument("--user", type=int, default=0)
+    ap.add_argument("--weights", default="500,700",
+                    help="smoothness weights to sweep beside the default (comma-separated)")
+    ap.add_argument("--bench-frames", default="600,480",
+                    help="frames of retarget_bench's motion and contact streams (0,0: skip)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args()
-    result = run(args.user, args.duration)
+    weights = tuple(float(w) for w in args.weights.split(",") if w.strip())
+    result = run(args.user, args.duration, weights)
+    n_motion, n_contact = (int(x) for x in args.bench_frames.split(","))
+    if n_motion and n_contact:
+        result["bench_streams"] = bench_streams(n_motion, n_contact)
     print(_table(result))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".json.tmp")
