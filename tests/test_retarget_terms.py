@@ -155,6 +155,22 @@ def test_grasp_terms_are_on_for_wave22_and_imported_hands(config: RetargetConfig
     assert Retargeter(_without_grasp(config)).grasp is None
 
 
+def test_an_imported_hand_gets_the_pair_terms_from_the_loader(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    from dexemg_cli.hands.imported import import_hand
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    hand = tmp_path / "quad"
+    import_hand(DATA / "quad16.urdf", hand, samples=200)
+    for skeleton in ("manus-25", "mediapipe-21"):
+        cfg = load_config(hand / f"retarget-{skeleton}.toml")
+        assert not cfg.grasp_given  # the generated file has no [grasp] table
+        rt = Retargeter(cfg)
+        assert rt.grasp is not None and len(rt.grasp.rows) == 4  # thumb + three fingers
+        assert all(rt.frames[r].endswith("_tip") for r in rt.grasp.rows)
+
+
 def _noisy_glide(rt: Retargeter, n: int, noise_m: float, seed: int
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(noisy targets (n, K, 3), clean targets, joint path (n, J)): a slow motion between two
@@ -207,6 +223,8 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("[grasp]\nweight = -1\n", r"grasp.weight = -1: expected a number in \(0, 1e\+?6\]"),
         ("[grasp]\nenabled = \"yes\"\n", "grasp.enabled"),
         ("[grasp]\nproject = 0.03\n", "unknown key grasp.project"),
+        ('[grasp]\nfingers = ["index_tip", "thumb_tip"]\n', "not the thumb"),
+        ('[grasp]\nfingers = ["index_tip", "index_tip"]\n', "each finger tip once"),
     ],
 )
 def test_bad_grasp_tables_are_one_line_errors(tmp_path: Path, text: str, message: str) -> None:

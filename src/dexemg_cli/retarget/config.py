@@ -117,6 +117,11 @@ class GraspConfig:
     track_weight: PairWeight = 0.0
 
     def __post_init__(self) -> None:
+        if self.thumb in self.fingers or len(set(self.fingers)) != len(self.fingers):
+            raise DexemgError(
+                f"[grasp] fingers {list(self.fingers)} must name each finger tip once and not "
+                f"the thumb ({self.thumb!r})"
+            )
         if self.escape_dist_m <= self.project_dist_m:
             raise DexemgError(
                 f"[grasp] escape_dist_m ({self.escape_dist_m}) must be larger than "

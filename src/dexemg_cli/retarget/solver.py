@@ -2,9 +2,13 @@
 
 Per frame, from the previous solution: a few Gauss-Newton steps, each one QP on x = [Δq, s]:
 
-    min  Σᵢ wᵢ‖pᵢ + JᵢΔq − s·hᵢ‖² + λ‖q + Δq − q_prev‖² + μ‖Δq‖² + ρ‖s‖²
+    min  Σᵢ wᵢ‖pᵢ + JᵢΔq − s·hᵢ‖² + Σₖ ωₖ‖vₖ + J_vₖΔq − v*ₖ‖² + λ‖q + Δq − q_prev‖²
+         + μ‖Δq‖² + ρ‖s‖²
     s.t. joint limits, |q + Δq − q_prev| ≤ v_max·dt, |Δq| ≤ trust region,
          dₖ + nₖᵀ(J_b − J_a)Δq + sₖ ≥ d_min  for the close collision pairs,  s ≥ 0.
+
+(vₖ: the fingertip-pair vectors of `[grasp]`, whose targets close a human pinch into a robot
+pinch that squeezes; λ: temporal smoothness.)
 
 The solver composes: each objective term (`terms.Term`) returns its (H, c), each constraint
 (`constraints.Constraint`) its box or rows, and the sums go to one QP back-end (`qp`): by default
