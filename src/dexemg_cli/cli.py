@@ -21,7 +21,8 @@ from dexemg_cli.errors import DexemgError
 
 # Help lists subcommands in pipeline order; modules not named here follow alphabetically.
 COMMAND_ORDER = (
-    "record", "retarget", "train", "eval", "teleop", "sim", "info", "doctor", "hand", "importer",
+    "record", "retarget", "train", "eval", "teleop", "sim", "export", "info", "doctor", "hand",
+    "importer",
 )
 
 # Typer ≥ 0.20 parses with its own copy of click; its usage errors are that copy's classes.

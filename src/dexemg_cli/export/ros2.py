@@ -1,0 +1,187 @@
+"""`dexemg export ros2`: one session file as a ROS 2 bag in MCAP (ros2msg schemas, CDR).
+
+Message definitions and the CDR encoding come from `rosbags`' type store for ROS 2 Jazzy, so
+the schemas embedded in the file are the standard ones, not our transcription of them. The
+file is a single `.mcap` with the `ros2` profile: `ros2 bag play OUT.mcap`, Foxglove and
+`rosbags` open it without a metadata.yaml.
+
+Frames follow REP 103/105: SI units, the tracker's fixed frame is `world`, the hand's base
+link (`right_palm` / `left_palm`, the URDF root) is the child of the wrist transform on /tf.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.export.source import ExportSource, load_source
+from dexemg_cli.io_utils import atomic_output
+
+WORLD_FRAME = "world"
+TYPESTORE = "ros2_jazzy"
+# topic → ROS 2 type; only topics with data are written.
+TOPICS = {
+    "/joint_states": "sensor_msgs/msg/JointState",  # measured (simulated episodes)
+    "/joint_commands": "sensor_msgs/msg/JointState",  # commanded, after the safety layer
+    "/model/joint_prediction": "sensor_msgs/msg/JointState",  # the model, before safety
+    "/wrist/pose": "geometry_msgs/msg/PoseStamped",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/emg/raw": "std_msgs/msg/Float32MultiArray",
+}
+_CHUNK_BYTES = 1 << 20
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Ros2Result:
+    path: Path
+    messages: dict[str, int]  # topic → message count
+    duration_s: float  # of the data exported
+
+
+def _typestore():
+    try:
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise DexemgError("the ROS 2 export needs the `export` extra: "
+                          "pip install 'dexemg-cli[export]'") from None
+    return get_typestore(Stores(TYPESTORE))
+
+
+def _stamp(ts, t_ns: int):
+    return ts.types["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000,
+                                                     nanosec=t_ns % 1_000_000_000)
+
+
+class _Encoder:
+    """Builds and CDR-encodes the few message types the bag uses."""
+
+    def __init__(self, ts) -> None:
+        self.ts = ts
+        t = ts.types
+        self.Header, self.JointState = t["std_msgs/msg/Header"], t["sensor_msgs/msg/JointState"]
+        self.PoseStamped = t["geometry_msgs/msg/PoseStamped"]
+        self.Pose, self.Point = t["geometry_msgs/msg/Pose"], t["geometry_msgs/msg/Point"]
+        self.Quaternion = t["geometry_msgs/msg/Quaternion"]
+        self.Vector3 = t["geometry_msgs/msg/Vector3"]
+        self.Transform = t["geometry_msgs/msg/Transform"]
+        self.TransformStamped = t["geometry_msgs/msg/TransformStamped"]
+        self.TFMessage = t["tf2_msgs/msg/TFMessage"]
+        self.F32Array = t["std_msgs/msg/Float32MultiArray"]
+        self.Layout = t["std_msgs/msg/MultiArrayLayout"]
+        self.Dim = t["std_msgs/msg/MultiArrayDimension"]
+        self._empty = np.zeros(0, np.float64)
+
+    def header(self, t_ns: int, frame_id: str):
+        return self.Header(stamp=_stamp(self.ts, t_ns), frame_id=frame_id)
+
+    def joint_state(self, t_ns: int, names: list[str], q_rad: np.ndarray) -> bytes:
+        msg = self.JointState(header=self.header(t_ns, ""), name=names,
+                              position=np.ascontiguousarray(q_rad, np.float64),
+                              velocity=self._empty, effort=self._empty)
+        return bytes(self.ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+    def pose(self, t_ns: int, p: np.ndarray, q_xyzw: np.ndarray) -> bytes:
+        pose = self.Pose(position=self.Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                         orientation=self.Quaternion(x=float(q_xyzw[0]), y=float(q_xyzw[1]),
+                                                     z=float(q_xyzw[2]), w=float(q_xyzw[3])))
+        msg = self.PoseStamped(header=self.header(t_ns, WORLD_FRAME), pose=pose)
+        return bytes(self.ts.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
+
+    def tf(self, t_ns: int, child: str, p: np.ndarray, q_xyzw: np.ndarray) -> bytes:
+        tr = self.Transform(
+            translation=self.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            rotation=self.Quaternion(x=float(q_xyzw[0]), y=float(q_xyzw[1]),
+                                     z=float(q_xyzw[2]), w=float(q_xyzw[3])))
+        msg = self.TFMessage(transforms=[self.TransformStamped(
+            header=self.header(t_ns, WORLD_FRAME), child_frame_id=child, transform=tr)])
+        return bytes(self.ts.serialize_cdr(msg, "tf2_msgs/msg/TFMessage"))
+
+    def emg(self, samples_uV: np.ndarray) -> bytes:
+        n, c = samples_uV.shape
+        layout = self.Layout(dim=[self.Dim(label="samples", size=n, stride=n * c),
+                                  self.Dim(label="channels", size=c, stride=c)], data_offset=0)
+        msg = self.F32Array(layout=layout, data=np.ascontiguousarray(samples_uV,
+                                                                     np.float32).ravel())
+        return bytes(self.ts.serialize_cdr(msg, "std_msgs/msg/Float32MultiArray"))
+
+
+def _messages(src: ExportSource, enc: _Encoder) -> dict[str, tuple[np.ndarray, list[bytes]]]:
+    """topic → (log times in ns, CDR payloads), for every topic with data."""
+    out: dict[str, tuple[np.ndarray, list[bytes]]] = {}
+    for topic, joints in (("/joint_states", src.measured), ("/joint_commands", src.command),
+                          ("/model/joint_prediction", src.prediction)):
+        if joints is None or not len(joints.t_ns):
+            continue
+        names = list(joints.names)
+        out[topic] = (joints.t_ns, [enc.joint_state(int(t), names, q) for t, q in
+                                    zip(joints.t_ns.tolist(), joints.positions_rad, strict=True)])
+    w = src.wrist
+    if len(w.t_ns):
+        times = w.t_ns.tolist()
+        out["/wrist/pose"] = (w.t_ns, [enc.pose(t, p, q) for t, p, q in
+                                       zip(times, w.position_m, w.orientation_xyzw, strict=True)])
+        out["/tf"] = (w.t_ns, [enc.tf(t, src.base_frame, p, q) for t, p, q in
+                               zip(times, w.position_m, w.orientation_xyzw, strict=True)])
+    h = src.emg_headers
+    if len(h.t0_ns):
+        ends = np.cumsum(h.n_samples)
+        starts = ends - h.n_samples
+        out["/emg/raw"] = (h.t0_ns, [enc.emg(src.emg_uV[a:b]) for a, b in
+                                     zip(starts.tolist(), ends.tolist(), strict=True)])
+    return out
+
+
+def export_ros2(source: str | os.PathLike[str], out: str | os.PathLike[str],
+                force: bool = False, progress: Progress | None = None) -> Ros2Result:
+    """Write `source` (a teleop log, simulated episode or retargeted recording) as a ROS 2
+    bag at `out` (.mcap); written beside it and renamed, so nothing is left on failure."""
+    from mcap.writer import CompressionType, Writer
+
+    out = Path(out)
+    if out.suffix != ".mcap":
+        raise DexemgError(f"a ROS 2 bag from dexemg is one .mcap file; got {out}")
+    ts = _typestore()
+    if Path(source).resolve() == out.resolve():
+        raise DexemgError(f"{out} is the input; choose another output file")
+    src = load_source(source)
+    enc = _Encoder(ts)
+    topics = _messages(src, enc)
+    total = sum(len(p) for _, p in topics.values())
+    # One time-ordered stream across topics (players replay in file order).
+    all_t = np.concatenate([t for t, _ in topics.values()]) if topics else np.zeros(0, np.int64)
+    which = np.concatenate([np.full(len(t), i) for i, (t, _) in enumerate(topics.values())]) \
+        if topics else np.zeros(0, int)
+    index = np.concatenate([np.arange(len(t)) for t, _ in topics.values()]) \
+        if topics else np.zeros(0, int)
+    order = np.argsort(all_t, kind="stable")
+    names = list(topics)
+    with atomic_output(out, force) as tmp, open(tmp, "wb") as f:
+        writer = Writer(f, chunk_size=_CHUNK_BYTES, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="dexemg export ros2")
+        channel_of: list[int] = []
+        for topic in names:
+            typename = TOPICS[topic]
+            msgdef, _ = ts.generate_msgdef(typename, ros_version=2)
+            schema_id = writer.register_schema(typename, "ros2msg", msgdef.encode())
+            channel_of.append(writer.register_channel(topic, "cdr", schema_id))
+        payloads = [p for _, p in topics.values()]
+        step = max(1, total // 100)
+        for done, k in enumerate(order.tolist()):
+            i, j = int(which[k]), int(index[k])
+            t = int(all_t[k])
+            writer.add_message(channel_of[i], log_time=t, data=payloads[i][j], publish_time=t,
+                               sequence=j)
+            if progress is not None and done % step == 0:
+                progress(done, total)
+        writer.finish()
+    if progress is not None:
+        progress(total, total)
+    return Ros2Result(out, {n: len(p) for n, p in zip(names, payloads, strict=True)},
+                      src.duration_s)
