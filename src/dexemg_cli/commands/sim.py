@@ -62,6 +62,10 @@ def bench_cmd(
     ),
     jobs: int = typer.Option(1, "--jobs", help="Worker processes for the --loop trials, 1 to "
                              "64."),
+    episodes: Path | None = typer.Option(
+        None, "--episodes", help="With --loop: save every EMG trial in this folder as an "
+        "episode file (EMG, commands, measured joints, judged outcome) for `dexemg export`.",
+    ),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -74,6 +78,8 @@ def bench_cmd(
         raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
     if output is not None:
         check_output_dir(output, parents=True)
+    if episodes is not None:
+        _check_episodes(episodes, loop, task, force)
     config = BenchConfig(
         trials=trials,
         conditions=_split(conditions, "conditions"),
@@ -94,7 +100,7 @@ def bench_cmd(
         if loop:
             from dexemg_cli.sim.emg_loop import LoopBench
 
-            loop_spec = LoopBench(model=model)
+            loop_spec = LoopBench(model=model, episodes=episodes)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
@@ -116,6 +122,24 @@ def bench_cmd(
         console.print(_task_table(task, trials, run.payload))
     if run.written:
         console.print("wrote " + ", ".join(str(p) for p in run.written))
+    if episodes is not None:
+        console.print(f"episodes in {episodes} (`dexemg export lerobot {episodes} -o DIR`)")
+
+
+def _check_episodes(folder: Path, loop: bool, task: str, force: bool) -> None:
+    """--episodes: only with --loop on the grasp task, into a new folder or one without
+    episodes (unless --force), created now so a long run cannot fail at its first save."""
+    from dexemg_cli.io_utils import make_output_dir
+
+    if not loop:
+        raise DexemgError("--episodes needs --loop (only EMG trials run the teleop loop whose "
+                          "data an episode holds)")
+    if task != "grasp":
+        raise DexemgError("--episodes saves grasp-and-place trials; use it with --task grasp")
+    if folder.is_dir() and any(folder.glob("*.mcap")) and not force:
+        raise DexemgError(f"{folder} already holds episodes; pass --force to overwrite those "
+                          "with the same names, or choose a new folder")
+    make_output_dir(folder, parents=True)
 
 
 def _loop_table(table: dict) -> Table:

@@ -350,10 +350,11 @@ class LoopBench:
     reaction: ReactionConfig = field(default_factory=ReactionConfig)
     teleop_config: Any = None  # TeleopConfig; default the shipped defaults
     side: str = "right"
+    episodes: Path | None = None  # save every trial here as an episode file (sim.episode)
 
 
 def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
-          done: Callable[[TrialOutput], bool] | None = None):
+          done: Callable[[TrialOutput], bool] | None = None, log: Path | None = None):
     """Run the teleop loop `dexemg teleop` builds on `scene` until the operator is done (or
     `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
     attempt's start pose, which is also the wrist calibration's home."""
@@ -370,7 +371,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
     emg = intent_emg_source(synth, operator, clock)
     wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
     opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", calibrate_wrist=True,
-                         config=cfg)
+                         config=cfg, log=log)
     output_box: list[TrialOutput] = []
 
     def open_robot(joint_names, rate_hz):
@@ -398,12 +399,13 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
 
 def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
                    hand_mjcf=None, on_tick: Any = None,
-                   until_s: float | None = None) -> LoopTrialResult:
+                   until_s: float | None = None, log: Path | None = None) -> LoopTrialResult:
     """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
 
     on_tick(scene, t_s): called after every command's physics (renders, live views).
     until_s: stop at this trial time (a short render); the result then judges an unfinished
-    trial, so only the teleop statistics and the commands mean anything."""
+    trial, so only the teleop statistics and the commands mean anything.
+    log: also write the teleop loop's log of the trial there (`teleop --log`)."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
@@ -416,7 +418,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
 
     synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction)
     done = None if until_s is None else (lambda o: o.t_s >= until_s)
-    summary, out = drive(scene, operator, spec, synth, on_tick, done)
+    summary, out = drive(scene, operator, spec, synth, on_tick, done, log)
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
@@ -515,6 +517,10 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
 def _loop_job(task: tuple) -> LoopTrialResult:
     config, spec, control, cond, cat, k = task
     setup = bench.trial_setup(config, cond, cat, k)
+    if spec.episodes is not None:
+        from dexemg_cli.sim.episode import record_trial
+
+        return record_trial(setup, control_spec(spec, control), control, spec.episodes)
     return run_loop_trial(setup, control_spec(spec, control), control)
 
 
