@@ -159,3 +159,31 @@ def test_cli_output_must_be_mcap(tmp_path: Path) -> None:
     result = runner.invoke(app, ["export", "ros2", str(tmp_path / "log.mcap"),
                                  "-o", str(tmp_path / "bag.db3")])
     assert result.exit_code == 2 and ".mcap" in result.output
+
+
+def test_batch_encoding_equals_rosbags_message_by_message(tmp_path: Path) -> None:
+    """The fast path (rosbags encodes two messages, numpy the rest) is byte-identical to
+    rosbags encoding every message, and is the path taken."""
+    from dexemg_cli.export.ros2 import _batch, _Encoder, _typestore
+    from dexemg_cli.export.source import load_source
+
+    write_sim_episode(tmp_path / "ep.mcap")
+    src = load_source(tmp_path / "ep.mcap")
+    enc = _Encoder(_typestore())
+    names = list(src.joint_names)
+    calls = []
+
+    def one(t: int, row: np.ndarray) -> bytes:
+        calls.append(t)
+        return enc.joint_state(t, names, row)
+
+    q = src.measured.positions_rad
+    fast = _batch(one, src.measured.t_ns, q, stamp_at=4, after=8)
+    assert len(calls) == 2  # the template and the check of the second message, no more
+    slow = [enc.joint_state(int(t), names, row) for t, row in zip(src.measured.t_ns, q,
+                                                                  strict=True)]
+    assert fast == slow
+    pose = np.concatenate([src.wrist.position_m, src.wrist.orientation_xyzw], 1)
+    assert _batch(lambda t, v: enc.tf(t, "right_palm", v[:3], v[3:]), src.wrist.t_ns, pose,
+                  stamp_at=8) == [enc.tf(int(t), "right_palm", v[:3], v[3:])
+                                  for t, v in zip(src.wrist.t_ns, pose, strict=True)]

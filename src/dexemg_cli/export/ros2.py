@@ -112,6 +112,37 @@ class _Encoder:
         return bytes(self.ts.serialize_cdr(msg, "std_msgs/msg/Float32MultiArray"))
 
 
+def _batch(encode_one: Callable[[int, np.ndarray], bytes], t_ns: np.ndarray,
+           values: np.ndarray, stamp_at: int | None, after: int = 0) -> list[bytes]:
+    """Every message of one topic whose messages differ only in the stamp and in the values
+    that end them, but for `after` constant bytes (the same names, frames and sizes
+    throughout).
+
+    Why: rosbags encodes ~15 k messages/s one by one; here it encodes the first message, which
+    becomes the template, and the rest is numpy: stamps and values written in place. The
+    second message is also encoded by rosbags and must come out byte-identical, or every
+    message is encoded one by one after all.
+    """
+    n = len(t_ns)
+    first = encode_one(int(t_ns[0]), values[0])
+    raw = np.ascontiguousarray(values).reshape(n, -1).view(np.uint8)
+    width = raw.shape[1]
+    end = len(first) - after
+    if n < 2 or width > end:
+        return [first] + [encode_one(int(t), v) for t, v in zip(t_ns[1:].tolist(), values[1:],
+                                                                 strict=True)]
+    buf = np.tile(np.frombuffer(first, np.uint8), (n, 1))
+    buf[:, end - width:end] = raw
+    if stamp_at is not None:
+        t = np.asarray(t_ns, np.int64)
+        buf[:, stamp_at:stamp_at + 4] = (t // 1_000_000_000).astype("<i4")[:, None].view(np.uint8)
+        buf[:, stamp_at + 4:stamp_at + 8] = (t % 1_000_000_000).astype("<u4")[:, None].view(
+            np.uint8)
+    if buf[1].tobytes() != encode_one(int(t_ns[1]), values[1]):
+        return [encode_one(int(t), v) for t, v in zip(t_ns.tolist(), values, strict=True)]
+    return [row.tobytes() for row in buf]
+
+
 def _messages(src: ExportSource, enc: _Encoder) -> dict[str, tuple[np.ndarray, list[bytes]]]:
     """topic → (log times in ns, CDR payloads), for every topic with data."""
     out: dict[str, tuple[np.ndarray, list[bytes]]] = {}
@@ -120,21 +151,31 @@ def _messages(src: ExportSource, enc: _Encoder) -> dict[str, tuple[np.ndarray, l
         if joints is None or not len(joints.t_ns):
             continue
         names = list(joints.names)
-        out[topic] = (joints.t_ns, [enc.joint_state(int(t), names, q) for t, q in
-                                    zip(joints.t_ns.tolist(), joints.positions_rad, strict=True)])
+        q = np.ascontiguousarray(joints.positions_rad, "<f8")
+        # velocity and effort follow the positions: two empty sequences, a 4-byte count each
+        out[topic] = (joints.t_ns, _batch(lambda t, row, names=names: enc.joint_state(
+            t, names, row), joints.t_ns, q, stamp_at=4, after=8))
     w = src.wrist
     if len(w.t_ns):
-        times = w.t_ns.tolist()
-        out["/wrist/pose"] = (w.t_ns, [enc.pose(t, p, q) for t, p, q in
-                                       zip(times, w.position_m, w.orientation_xyzw, strict=True)])
-        out["/tf"] = (w.t_ns, [enc.tf(t, src.base_frame, p, q) for t, p, q in
-                               zip(times, w.position_m, w.orientation_xyzw, strict=True)])
+        pose = np.ascontiguousarray(np.concatenate([w.position_m, w.orientation_xyzw], 1), "<f8")
+        out["/wrist/pose"] = (w.t_ns, _batch(lambda t, v: enc.pose(t, v[:3], v[3:]), w.t_ns,
+                                             pose, stamp_at=4))
+        child = src.base_frame
+        out["/tf"] = (w.t_ns, _batch(lambda t, v: enc.tf(t, child, v[:3], v[3:]), w.t_ns, pose,
+                                     stamp_at=8))
     h = src.emg_headers
     if len(h.t0_ns):
         ends = np.cumsum(h.n_samples)
         starts = ends - h.n_samples
-        out["/emg/raw"] = (h.t0_ns, [enc.emg(src.emg_uV[a:b]) for a, b in
-                                     zip(starts.tolist(), ends.tolist(), strict=True)])
+        c = src.emg_uV.shape[1]
+        if np.all(h.n_samples == h.n_samples[0]) and len(src.emg_uV) == int(ends[-1]):
+            packets = np.ascontiguousarray(src.emg_uV, "<f4").reshape(len(h.t0_ns), -1)
+            k = int(h.n_samples[0])
+            payloads = _batch(lambda t, v: enc.emg(v.reshape(k, c)), h.t0_ns, packets, None)
+        else:
+            payloads = [enc.emg(src.emg_uV[a:b]) for a, b in
+                        zip(starts.tolist(), ends.tolist(), strict=True)]
+        out["/emg/raw"] = (h.t0_ns, payloads)
     return out
 
 
