@@ -178,3 +178,31 @@ def test_bad_fps_is_refused(tmp_path: Path) -> None:
     write_teleop_log(tmp_path / "log.mcap")
     assert "--fps" in _fails([str(tmp_path / "log.mcap"), "-o", str(tmp_path / "ds"),
                               "--fps", "0"])
+
+
+def test_a_missing_extra_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    import sys
+
+    write_teleop_log(tmp_path / "log.mcap")
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if not installed
+    out = _fails([str(tmp_path / "log.mcap"), "-o", str(tmp_path / "ds")])
+    assert "export` extra" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.mcap"]
+
+
+def test_episodes_with_and_without_a_wrist_pose_are_refused(tmp_path: Path) -> None:
+    from dexemg_cli.hands.wave22 import joint_names
+    from dexemg_cli.session import SessionWriter
+
+    write_teleop_log(tmp_path / "a.mcap")
+    names = joint_names("right")
+    with SessionWriter(tmp_path / "b.mcap", {"hand_side": "right", "emg_sample_rate_hz": 500.0,
+                                             "emg_channel_count": 8}) as w:
+        for i in range(20):
+            w.write_emg(10**18 + i * 20_000_000, np.zeros((10, 8), np.float32), 500.0)
+            w.write_joint_positions("/teleop/command", 10**18 + i * 20_000_000, names,
+                                    np.zeros(len(names)))
+    out = _fails([str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap"), "-o",
+                  str(tmp_path / "ds")])
+    assert "b.mcap has no wrist pose" in out
+    assert not (tmp_path / "ds").exists()

@@ -187,3 +187,15 @@ def test_batch_encoding_equals_rosbags_message_by_message(tmp_path: Path) -> Non
     assert _batch(lambda t, v: enc.tf(t, "right_palm", v[:3], v[3:]), src.wrist.t_ns, pose,
                   stamp_at=8) == [enc.tf(int(t), "right_palm", v[:3], v[3:])
                                   for t, v in zip(src.wrist.t_ns, pose, strict=True)]
+
+
+def test_a_missing_extra_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    import sys
+
+    write_teleop_log(tmp_path / "log.mcap")
+    monkeypatch.setitem(sys.modules, "rosbags.typesys", None)  # as if not installed
+    result = runner.invoke(app, ["export", "ros2", str(tmp_path / "log.mcap"),
+                                 "-o", str(tmp_path / "bag.mcap")])
+    assert result.exit_code == 2
+    assert "export` extra" in result.output and "pip install" in result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.mcap"]
