@@ -199,3 +199,23 @@ def test_a_missing_extra_is_one_line(tmp_path: Path, monkeypatch) -> None:
     assert result.exit_code == 2
     assert "export` extra" in result.output and "pip install" in result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.mcap"]
+
+
+def test_a_retargeted_recording_exports_its_labels_as_commands(tmp_path: Path) -> None:
+    from dexemg_cli.hands.wave22 import joint_names
+    from dexemg_cli.session import Session, SessionWriter
+
+    write_small_session(tmp_path / "rec.mcap")
+    names = joint_names("right")
+    q = np.linspace(0, 0.5, 5)[:, None] * np.ones(len(names))[None]
+    t = 1_700_000_000_000_000_000 + np.arange(5, dtype=np.int64) * 10_000_000
+    with Session(tmp_path / "rec.mcap") as s, \
+            SessionWriter(tmp_path / "lab.mcap", s.metadata, derived=True) as w:
+        w.copy_from(s)
+        w.write_joint_targets_batch(t, names, q, np.zeros(5), np.zeros(5, bool))
+    export_ros2(tmp_path / "lab.mcap", tmp_path / "bag.mcap")
+    for read in (_rosbags_messages, _mcap_ros2_messages):
+        messages = read(tmp_path / "bag.mcap")
+        assert "/joint_states" not in messages and "/model/joint_prediction" not in messages
+        _check_joints(messages["/joint_commands"], t, names, q)
+        assert len(messages["/wrist/pose"]) == 200 and len(messages["/emg/raw"]) == 100
