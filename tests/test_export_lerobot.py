@@ -153,6 +153,7 @@ def test_existing_output_needs_force(tmp_path: Path) -> None:
     result = runner.invoke(app, ["export", "lerobot", *args, "--fps", "10", "--force"])
     assert result.exit_code == 0, result.output
     assert _open(tmp_path / "ds").fps == 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "log.mcap"]
 
 
 def test_force_never_replaces_a_folder_that_is_not_a_dataset(tmp_path: Path) -> None:

@@ -220,9 +220,7 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
     try:
         frames, duration_s = _write(pa, pq, pd, tmp, sources, features, fps, window, task,
                                     repo_id, progress, total)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        _put_in_place(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise os_error(exc, out) from None
@@ -232,6 +230,22 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
     if progress is not None:
         progress(2 * total, 2 * total)
     return LeRobotResult(out, len(sources), frames, fps, duration_s, features)
+
+
+def _put_in_place(tmp: Path, out: Path) -> None:
+    """Rename the finished dataset onto `out`; an older one there (--force) is moved aside
+    first and deleted only once the new one is in place."""
+    old = out.with_name(out.name + ".replaced")
+    if out.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+    try:
+        os.replace(tmp, out)
+    except OSError:
+        if old.exists() and not out.exists():
+            os.replace(old, out)  # put the older dataset back
+        raise
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: dict, fps: int,
