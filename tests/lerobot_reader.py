@@ -12,8 +12,10 @@ does. A torchvision whose operators load is used untouched.
 
 from __future__ import annotations
 
+import atexit
 import importlib.util
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -47,6 +49,7 @@ def lerobot_dataset_class():
     pytest.importorskip("ledataset", reason="the export extra (lerobot-dataset) is missing")
     if "datasets" not in __import__("sys").modules:
         cache = tempfile.mkdtemp(prefix="dexemg-hf-")
+        atexit.register(shutil.rmtree, cache, True)
         os.environ.setdefault("HF_HOME", cache)
         os.environ.setdefault("HF_DATASETS_CACHE", os.path.join(cache, "datasets"))
     os.environ["HF_HUB_OFFLINE"] = "1"
