@@ -26,7 +26,7 @@ def _trial(category: str = "cylinder", trial: int = 0):
 
 def _operator(config: ReactionConfig, category: str = "cylinder") -> ReactiveOperator:
     setup, scene, script = _trial(category)
-    kin = hand_kinematics(str(scene.hand_mjcf), "right")
+    kin = hand_kinematics(scene.hand)
 
     def replan(xy, yaw, start):
         return plan_trial(setup.obj, xy, yaw, setup.target_xy_m, scene.joint_names, "right",

@@ -62,6 +62,10 @@ def bench_cmd(
     ),
     jobs: int = typer.Option(1, "--jobs", help="Worker processes for the --loop trials, 1 to "
                              "64."),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -79,7 +83,14 @@ def bench_cmd(
         conditions=_split(conditions, "conditions"),
         categories=_split(categories, "categories"),
         seed=seed,
+        hand=hand,
     )
+    if hand != "wave22" and task != "grasp":
+        raise DexemgError(f"--task {task} runs on wave22 only; on an imported hand run the "
+                          "grasp table (--task grasp)")
+    if hand != "wave22" and model is not None and not loop:
+        raise DexemgError("--model without --loop replays decoding errors measured on wave22 "
+                          "labels; on an imported hand add --loop (the teleop loop on it)")
     check_bench(task, output, force)  # fail before minutes of work
     if emg_session is not None and model is None:
         raise DexemgError("--emg-session needs --model")
@@ -94,7 +105,7 @@ def bench_cmd(
         if loop:
             from dexemg_cli.sim.emg_loop import LoopBench
 
-            loop_spec = LoopBench(model=model)
+            loop_spec = LoopBench(model=model, hand=hand)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
@@ -202,6 +213,10 @@ def render_cmd(
         "placement and seed, each labelled.",
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT (and --still)."),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Render one grasp-and-place trial offscreen (PNG frame or MP4/GIF video): the scripted
     oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
@@ -222,7 +237,7 @@ def render_cmd(
                         ("--still", still is not None)):
         if given and not loop:
             raise DexemgError(f"{flag} needs --loop (without it, sim render shows the oracle)")
-    config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
+    config = BenchConfig(trials=1, conditions=(condition,), seed=seed, hand=hand)
     if obj is not None:
         chosen = get_object(obj)
         setup = replace(trial_setup(config, condition, chosen.category, trial), obj=chosen)
@@ -232,20 +247,21 @@ def render_cmd(
     if loop:
         assert model is not None
         _render_loop(setup, model, "emg-open" if open_loop else "emg-closed", output, force,
-                     width, height, camera, fps, at_s, until_s, still, what)
+                     width, height, camera, fps, at_s, until_s, still, what, hand)
         return
     from dexemg_cli.sim.render import render_trial
 
     with console.status("rendering"):
         info = render_trial(setup, output, force, width, height, camera, fps, at_s,
-                            until_s=until_s)
+                            until_s=until_s, hand=hand)
     r = info["result"]
     console.print(f"{what}: oracle {r.outcome}; {info['frames']} frame(s) → {info['path']}")
 
 
 def _render_loop(setup, model: Path, control: str, output: Path, force: bool, width: int,
                  height: int, camera: str, fps: float, at_s: float | None,
-                 until_s: float | None, still: Path | None, what: str) -> None:
+                 until_s: float | None, still: Path | None, what: str,
+                 hand: str = "wave22") -> None:
     """`sim render --loop`: the EMG trial (and the oracle's, for --still) with a progress bar
     in trial seconds, then one line per trial."""
     from dexemg_cli.sim.emg_loop import LoopBench
@@ -259,8 +275,9 @@ def _render_loop(setup, model: Path, control: str, output: Path, force: bool, wi
                 tasks[stage] = bar.add_task(f"{stage} (trial s)", total=total_s)
             bar.update(tasks[stage], completed=done_s, total=total_s)
 
-        done = render_loop_trial(setup, LoopBench(model=model), output, force, width, height,
-                                 camera, fps, at_s, until_s, still, control, on_progress)
+        done = render_loop_trial(setup, LoopBench(model=model, hand=hand), output, force, width,
+                                 height, camera, fps, at_s, until_s, still, control,
+                                 on_progress)
     r = done.loop
     if done.stopped_at_s is not None:
         verdict = f"stopped at {done.stopped_at_s:g} s (--until), not judged"
@@ -285,6 +302,10 @@ def view_cmd(
                              "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
                                  "default: until Ctrl-C."),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
@@ -293,7 +314,8 @@ def view_cmd(
 
     check_range("--trial", trial, 0, 10**6)
     check_range("--port", port, 0, 65535)
-    config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
+    config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed,
+                         hand=hand)
     duration_s = parse_duration_s(duration)
 
     def on_trial(result) -> None:

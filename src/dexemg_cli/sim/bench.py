@@ -68,6 +68,7 @@ class BenchConfig:
     categories: tuple[str, ...] = CATEGORIES
     seed: int = 0
     side: str = "right"
+    hand: str = "wave22"  # wave22 or an imported hand folder (`dexemg hand import`)
     # Arm-level placement error of the operator (std per axis, m): small in the familiar
     # layout, larger in novel scenes where placement is randomised and the view is cluttered.
     approach_error_std_m: float = 0.002
@@ -84,6 +85,9 @@ class BenchConfig:
             check_category(c)
         if not self.conditions or not self.categories:
             raise DexemgError("choose at least one condition and one category")
+        from dexemg_cli.sim.hand import sim_hand
+
+        sim_hand(self.hand, self.side)  # a bad --hand fails before any trial
 
 
 @dataclass(frozen=True)
@@ -173,15 +177,15 @@ def _clutter(
     return tuple(placed)
 
 
-def build_trial_scene(setup: TrialSetup, side: str = "right", hand_mjcf=None) -> Scene:
-    """The world for one trial."""
+def build_trial_scene(setup: TrialSetup, side: str = "right", hand: str = "wave22") -> Scene:
+    """The world for one trial; `hand`: wave22 or an imported hand folder."""
     return build_scene(
         SceneConfig(
             objects=(Placement(setup.obj, setup.object_xy_m, setup.object_yaw_rad),),
             clutter=setup.clutter,
             target_xy_m=setup.target_xy_m,
             side=side,
-            hand_mjcf=hand_mjcf,
+            hand=str(hand),
         )
     )
 
@@ -196,7 +200,7 @@ def script_for(setup: TrialSetup, scene: Scene) -> TrialScript:
         scene.joint_names,
         scene.config.side,
         scene.config.wrist_start_m,
-        hand_kinematics(str(scene.hand_mjcf), scene.config.side),
+        hand_kinematics(scene.hand),
         np.asarray(setup.approach_error_m),
     )
 
@@ -206,12 +210,12 @@ def run_trial(
     fingers: FingerSource | None = None,
     controller: str = "oracle",
     side: str = "right",
-    hand_mjcf=None,
+    hand: str = "wave22",
     on_tick: Callable[[Scene, float], None] | None = None,
 ) -> TrialResult:
     """Simulate one grasp-and-place; `fingers` defaults to the oracle."""
     wall_start = time.perf_counter()
-    scene = build_trial_scene(setup, side, hand_mjcf)
+    scene = build_trial_scene(setup, side, hand)
     script = script_for(setup, scene)
     source = fingers or oracle_fingers
     place_hand(scene, script)
@@ -387,7 +391,6 @@ def run_benchmark(
     config: BenchConfig,
     controllers: Mapping[str, Controller] | None = None,
     progress: Callable[[int, int], None] | None = None,
-    hand_mjcf=None,
 ) -> BenchResult:
     """Run every (controller, condition, category, trial); the oracle when none are given."""
     controllers = controllers or {"oracle": Oracle()}
@@ -402,7 +405,7 @@ def run_benchmark(
     for done, (name, cond, cat, k) in enumerate(jobs):
         setup = trial_setup(config, cond, cat, k)
         fingers = controllers[name].fingers_for(cat, k)
-        result.trials.append(run_trial(setup, fingers, name, config.side, hand_mjcf))
+        result.trials.append(run_trial(setup, fingers, name, config.side, config.hand))
         if progress is not None:
             progress(done + 1, len(jobs))
     return result

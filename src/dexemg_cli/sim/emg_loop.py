@@ -345,18 +345,20 @@ class LoopTaskResult:
 class LoopBench:
     """What stays the same across trials: the checkpoint, the EMG user, the reaction model."""
 
-    model: Path
+    model: Path | None = None  # the checkpoint of the EMG rows (None: the glove row only)
     user: EmgUser = field(default_factory=EmgUser)
     reaction: ReactionConfig = field(default_factory=ReactionConfig)
     teleop_config: Any = None  # TeleopConfig; default the shipped defaults
     side: str = "right"
+    hand: str = "wave22"  # the simulated hand: wave22 or an imported hand folder
 
 
 def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
-          done: Callable[[TrialOutput], bool] | None = None):
+          done: Callable[[TrialOutput], bool] | None = None, glove: bool = False):
     """Run the teleop loop `dexemg teleop` builds on `scene` until the operator is done (or
     `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
-    attempt's start pose, which is also the wrist calibration's home."""
+    attempt's start pose, which is also the wrist calibration's home. glove: the operator's
+    glove and the retargeter feed the loop instead of EMG and the checkpoint (`sim.glove`)."""
     from dexemg_cli.teleop.config import TeleopConfig, WristConfig
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
@@ -367,16 +369,12 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
                                   float(quat_wxyz[3]), float(quat_wxyz[0])))
     cfg = replace(cfg, wrist=home)
     clock = SimulatedClock()
-    emg = intent_emg_source(synth, operator, clock)
-    wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
-    opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", calibrate_wrist=True,
-                         config=cfg)
     output_box: list[TrialOutput] = []
 
     def open_robot(joint_names, rate_hz):
         from dexemg_cli.hands.robot import load_robot
 
-        robot = load_robot("wave22", spec.side)
+        robot = load_robot(spec.hand, spec.side)
         index = {n: i for i, n in enumerate(robot.joint_names)}
         order = [index[n] for n in joint_names]
         out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order],
@@ -384,9 +382,26 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
         output_box.append(out)
         return out
 
+    if glove:
+        from dexemg_cli.sim.glove import build_glove_loop
+
+        loop = build_glove_loop(spec.hand, spec.side, operator, operator.hand, clock,
+                                lambda names: open_robot(names, cfg.loop.rate_hz),
+                                OperatorWristSource(operator, clock, lambda: 0.0), cfg,
+                                scene.hand.retarget_config)
+        return _run(loop, output_box[0], operator, done)
+    emg = intent_emg_source(synth, operator, clock)
+    wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
+    opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", hand=spec.hand,
+                         calibrate_wrist=True, config=cfg)
     loop = build_loop(opts, clock=clock, open_robot=open_robot, emg_source=emg,
                       wrist_source=wrist)
-    out = output_box[0]
+    return _run(loop, output_box[0], operator, done)
+
+
+def _run(loop, out: TrialOutput, operator: ReactiveOperator,
+         done: Callable[[TrialOutput], bool] | None):
+    """Run `loop` until `done(out)` or the operator is done and the scene settled."""
 
     def stop() -> bool:
         if done is not None and done(out):
@@ -397,7 +412,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
 
 
 def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
-                   hand_mjcf=None, on_tick: Any = None,
+                   on_tick: Any = None,
                    until_s: float | None = None) -> LoopTrialResult:
     """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
 
@@ -406,17 +421,19 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     trial, so only the teleop statistics and the commands mean anything."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
-    scene = bench.build_trial_scene(setup, spec.side, hand_mjcf)
+    scene = bench.build_trial_scene(setup, spec.side, spec.hand)
     script = bench.script_for(setup, scene)
-    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    kin = hand_kinematics(scene.hand)
 
     def replan(object_xy, yaw, start_m):
         return plan_trial(setup.obj, object_xy, yaw, setup.target_xy_m, scene.joint_names,
                           spec.side, tuple(start_m), kin, np.asarray(setup.approach_error_m))
 
-    synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction)
+    glove = controller == GLOVE
+    synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction,
+                                0.0 if glove else AHEAD_S)
     done = None if until_s is None else (lambda o: o.t_s >= until_s)
-    summary, out = drive(scene, operator, spec, synth, on_tick, done)
+    summary, out = drive(scene, operator, spec, synth, on_tick, done, glove=glove)
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
@@ -455,6 +472,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
 
 
 CONTROLS = ("emg-open", "emg-closed")
+GLOVE = "glove"  # the operator's glove through the loop (`sim.glove`): the EMG rows' ceiling
 
 
 def check_model(spec: LoopBench) -> None:
@@ -469,7 +487,8 @@ def check_model(spec: LoopBench) -> None:
     if side != spec.side:
         raise DexemgError(f"checkpoint {spec.model} drives the {side} hand; the simulated "
                           f"trials use the {spec.side} hand")
-    require_same_joints(ckpt.joint_names, load_robot("wave22", side), f"checkpoint {spec.model}")
+    require_same_joints(ckpt.joint_names, load_robot(spec.hand, side),
+                        f"checkpoint {spec.model}")
 
 
 def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
@@ -482,9 +501,13 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
     worker processes run trials side by side (each trial is deterministic on its own simulated
     clock, so the results do not depend on it; the loop uses one torch thread per process).
     """
-    unknown = [c for c in controls if c not in CONTROLS]
+    unknown = [c for c in controls if c not in (GLOVE, *CONTROLS)]
     if unknown:
-        raise DexemgError(f"unknown EMG control {unknown[0]!r}; use {', '.join(CONTROLS)}")
+        raise DexemgError(f"unknown loop control {unknown[0]!r}; use {GLOVE}, "
+                          f"{', '.join(CONTROLS)}")
+    if spec.model is None and any(c != GLOVE for c in controls):
+        raise DexemgError("the EMG controls need a checkpoint (--model); without one only the "
+                          "glove row runs")
     if jobs < 1:
         raise DexemgError("jobs must be at least 1")
     tasks = [(config, spec, c, cond, cat, k) for c in controls for cond in config.conditions
@@ -519,8 +542,10 @@ def _loop_job(task: tuple) -> LoopTrialResult:
 
 
 def control_spec(spec: LoopBench, control: str) -> LoopBench:
-    """`spec` for one EMG control: emg-closed reacts (`spec.reaction`), emg-open never does."""
-    return replace(spec, reaction=replace(spec.reaction, enabled=control == "emg-closed"))
+    """`spec` for one loop control: emg-closed and the glove react (`spec.reaction`), emg-open
+    never does."""
+    return replace(spec, reaction=replace(spec.reaction,
+                                          enabled=control in ("emg-closed", GLOVE)))
 
 
 def loop_table(results: Sequence[LoopTrialResult]) -> dict:
@@ -564,14 +589,16 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
     return table
 
 
-def _operator(scene, script, obj, plan, spec: LoopBench, reaction: ReactionConfig):
+def _operator(scene, script, obj, plan, spec: LoopBench, reaction: ReactionConfig,
+              lookahead_s: float = AHEAD_S):
     """The hand placed at the script's start and the trial's operator: the EMG user's
-    physiology and human hand, reacting as `reaction` says."""
+    physiology and human hand, reacting as `reaction` says. lookahead_s: how far ahead of
+    the clock the input is generated (the EMG's `AHEAD_S`; 0 for the glove)."""
     bench.place_hand(scene, script)
     synth = spec.user.synth_config(duration_s=3600.0)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
-                                lead_in_s=LEAD_IN_S, emg_lookahead_s=AHEAD_S)
+                                lead_in_s=LEAD_IN_S, emg_lookahead_s=lookahead_s)
     return synth, operator
 
 
@@ -595,7 +622,7 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
     category = tasks.PACKAGING_CATEGORIES[trial % len(tasks.PACKAGING_CATEGORIES)]
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, category, spec.side,
                                                  tasks.box_mjcf(tasks.BOX_XY_M))
-    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    kin = hand_kinematics(scene.hand)
     error = rng.normal(0.0, 0.002, 3)
 
     def plan(centre_xy, obj_yaw, start_m):
@@ -651,7 +678,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     wall0 = time.perf_counter()
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
                                                  tasks.region_mjcf())
-    kin = hand_kinematics(str(scene.hand_mjcf), spec.side)
+    kin = hand_kinematics(scene.hand)
     error = rng.normal(0.0, 0.002, 3)
     cells = tasks.region_cells()
     floor = tasks.WIPE_REGION_THICK_M - PLACE_CLEARANCE_M - tasks.WIPE_PRESS_M

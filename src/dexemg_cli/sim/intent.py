@@ -25,16 +25,36 @@ from dexemg_cli.hands.human import (
 )
 
 RETARGET_CONFIG = "wave22-manus-25"
+# The simulated operator: the benchmark's held-out user (`sim.emg_loop.EmgUser`), whose human
+# hand the oracle's plans on other hands, the glove row and the EMG rows share.
+OPERATOR_USER = 3
+
+
+def operator_hand(side: str = "right", user: int = OPERATOR_USER,
+                  population_seed: int = 0) -> HumanHand:
+    """The simulated operator's human hand (the synthetic user's own hand)."""
+    return HumanHand.for_user(user, side, population_seed)
+
+
+def make_retargeter(side: str, hand: HumanHand, config: str = RETARGET_CONFIG):
+    """A new retargeter of `config` (a shipped name or a TOML path) with its scale calibrated
+    on `hand`, as `dexemg retarget` calibrates on a session's glove."""
+    from dexemg_cli.retarget.config import load_config
+    from dexemg_cli.retarget.solver import Retargeter
+
+    retargeter = Retargeter(load_config(config), side=side)
+    retargeter.calibrate_scale(hand.forward_kinematics(np.zeros((1, 20))))
+    return retargeter
 
 
 @functools.lru_cache(maxsize=8)
-def _retargeter(side: str, hand_key: tuple):
+def _retargeter(side: str, hand_key: tuple, config: str = RETARGET_CONFIG):
     """A retargeter for this hand side with its scale calibrated on this person's hand."""
     from dexemg_cli.retarget.config import load_config
     from dexemg_cli.retarget.solver import Retargeter
 
     hand = HumanHand.from_dict(dict(hand_key))
-    retargeter = Retargeter(load_config(RETARGET_CONFIG), side=side)
+    retargeter = Retargeter(load_config(config), side=side)
     rest = hand.forward_kinematics(np.zeros((1, 20)))
     retargeter.calibrate_scale(rest)
     return retargeter
@@ -50,9 +70,10 @@ def _freeze(value):
     return value
 
 
-def retargeter_for(hand: HumanHand):
-    """The (cached) retargeter the intent mapping inverts, calibrated on `hand`."""
-    return _retargeter(hand.side, _key(hand))
+def retargeter_for(hand: HumanHand, config: str = RETARGET_CONFIG):
+    """The (cached) retargeter of `config` calibrated on `hand` (default: the one the intent
+    mapping inverts)."""
+    return _retargeter(hand.side, _key(hand), config)
 
 
 def human_posture(
@@ -101,13 +122,14 @@ def _robot_order(q: np.ndarray, names: Sequence[str], robot_names: Sequence[str]
 
 
 def retarget_posture(human_q_rad: np.ndarray, joint_names: Sequence[str], hand: HumanHand,
-                     frames: int = 30) -> np.ndarray:
+                     frames: int = 30, config: str = RETARGET_CONFIG) -> np.ndarray:
     """The real retargeter's output (J,) in `joint_names` order for a held human posture.
 
     The retargeter is warm-started frame to frame (a few QP iterations each, as in a
     session), so the posture is held for `frames` glove frames and the last one returned.
+    `config`: the retargeter (default wave22's; another hand's `SimHand.retarget_config`).
     """
-    retargeter = retargeter_for(hand)
+    retargeter = retargeter_for(hand, config)
     keypoints = hand.forward_kinematics(np.asarray(human_q_rad, float))
     retargeter.reset()
     result = None
@@ -116,3 +138,17 @@ def retarget_posture(human_q_rad: np.ndarray, joint_names: Sequence[str], hand: 
     assert result is not None
     out = dict(zip(retargeter.joint_names, result.q_rad, strict=True))
     return np.array([out[n] for n in joint_names])
+
+
+def retarget_plan(plan_open_rad: np.ndarray, plan_closed_rad: np.ndarray,
+                  plan_joint_names: Sequence[str], target, hand: HumanHand,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """A grasp plan written in wave22's joints, on another hand: the operator's human intent
+    for the open and closed postures (`human_posture`, the closed one seeded from the open
+    one as the reacting operator does), each retargeted onto `target` (a `SimHand`) by its
+    retargeter. Returns (open, closed), each (J,) in `target.joint_names` order."""
+    open_h = human_posture(plan_open_rad, plan_joint_names, hand)
+    closed_h = human_posture(plan_closed_rad, plan_joint_names, hand, seed_rad=open_h)
+    names = target.joint_names
+    return (retarget_posture(open_h, names, hand, config=target.retarget_config),
+            retarget_posture(closed_h, names, hand, config=target.retarget_config))

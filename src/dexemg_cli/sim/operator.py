@@ -9,6 +9,7 @@ Postures are given by joint name (without the side prefix), never by index.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import axis_rotation, matrix_to_quat_wxyz
+from dexemg_cli.sim.hand import SimHand, sim_hand
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TRAY_FLOOR_M
 from dexemg_cli.synth.numeric import min_jerk
@@ -119,31 +121,35 @@ GRASPS: dict[str, GraspPlan] = {
 
 
 @functools.lru_cache(maxsize=4)
-def hand_kinematics(hand_mjcf: str, side: str) -> HandKinematics:
-    """One cached kinematic model per hand file."""
-    return HandKinematics(hand_mjcf, side)
+def hand_kinematics(hand: SimHand) -> HandKinematics:
+    """One cached kinematic model per simulated hand."""
+    return HandKinematics(hand)
 
 
 class HandKinematics:
-    """Forward and inverse kinematics of the hand alone (MuJoCo), for planning grasps."""
+    """Forward and inverse kinematics of the hand alone (MuJoCo), for planning grasps.
 
-    def __init__(self, hand_mjcf, side: str):
+    Joint names drop the side prefix where the hand has one (wave22: `index_PIP`), so the
+    grasp plans read the same for both sides; the palm and fingertips are the hand's own
+    (`SimHand.palm_body`, `SimHand.fingertips`)."""
+
+    def __init__(self, hand: SimHand):
         import mujoco
 
-        self.side = side
-        self.model = mujoco.MjSpec.from_file(str(hand_mjcf)).compile()
+        self.hand = hand
+        self.side = hand.side
+        self.model = mujoco.MjSpec.from_file(str(hand.mjcf)).compile()
         self.data = mujoco.MjData(self.model)
         self._mujoco = mujoco
-        self.qpos_adr = {
-            self.model.joint(j).name[len(side) + 1:]: int(self.model.jnt_qposadr[j])
-            for j in range(self.model.njnt)
-        }
-        self.lower = {n: float(self.model.jnt_range[self.model.joint(f"{side}_{n}").id][0])
-                      for n in self.qpos_adr}
-        self.upper = {n: float(self.model.jnt_range[self.model.joint(f"{side}_{n}").id][1])
-                      for n in self.qpos_adr}
-        palm = self.model.geom(f"{side}_palm_box0")
-        self.palm_surface_y_m = float(palm.pos[1] - palm.size[1])
+        prefix = f"{hand.side}_"
+        self.joint_id = {}
+        for j in range(self.model.njnt):
+            name = self.model.joint(j).name
+            self.joint_id[name[len(prefix):] if name.startswith(prefix) else name] = j
+        self.qpos_adr = {n: int(self.model.jnt_qposadr[j]) for n, j in self.joint_id.items()}
+        self.lower = {n: float(self.model.jnt_range[j][0]) for n, j in self.joint_id.items()}
+        self.upper = {n: float(self.model.jnt_range[j][1]) for n, j in self.joint_id.items()}
+        self.palm_surface_y_m = palm_surface_y_m(self.model, self.data, hand.palm_body)
 
     def tip(self, finger: str, posture: dict[str, float]) -> np.ndarray:
         """Fingertip position (3,) in the wrist frame for a posture (unprefixed names)."""
@@ -151,7 +157,7 @@ class HandKinematics:
         for name, value in posture.items():
             self.data.qpos[self.qpos_adr[name]] = value
         self._mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site(f"{self.side}_{finger}_fingertip").xpos.copy()
+        return self.data.site(self.hand.fingertip(finger)).xpos.copy()
 
     def reach(self, finger: str, target_m: np.ndarray, seed: dict[str, float]) -> dict[str, float]:
         """Joint angles of `finger` that bring its tip closest to `target_m` (wrist frame).
@@ -175,6 +181,34 @@ class HandKinematics:
 
         solution = least_squares(residual, x0, bounds=(lo, hi), xtol=1e-6, max_nfev=200)
         return dict(zip(joints, (float(v) for v in solution.x), strict=True))
+
+
+def palm_surface_y_m(model, data, palm_body: str) -> float:
+    """The palmar surface of the palm: the lowest y (wrist frame, y dorsal) over the palm
+    body's geometry with the hand straight (mesh vertices, or the corners of each shape's
+    bounding box; wave22's palm box gives its lower face exactly)."""
+    import mujoco
+
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, palm_body)
+    if body < 0:
+        raise DexemgError(f"the hand model has no palm body {palm_body!r}")
+    data.qpos[:] = 0.0
+    mujoco.mj_kinematics(model, data)
+    lowest = np.inf
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    for g in np.flatnonzero(model.geom_bodyid == body):
+        R = data.geom_xmat[g].reshape(3, 3)
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            m = model.geom_dataid[g]
+            local = model.mesh_vert[model.mesh_vertadr[m]:model.mesh_vertadr[m]
+                                    + model.mesh_vertnum[m]]
+        else:
+            centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+            local = centre + corners * half
+        lowest = min(lowest, float((local @ R.T + data.geom_xpos[g])[:, 1].min()))
+    if not np.isfinite(lowest):
+        raise DexemgError(f"the hand model's palm body {palm_body!r} has no geometry")
+    return lowest
 
 
 _SEED = {"thumb_CMC_FE": 1.0, "thumb_MCP_FE": 0.4, "thumb_IP": 0.4,
@@ -246,8 +280,21 @@ class TrialScript:
     phase_names: tuple[str, ...]
     phase_starts_s: tuple[float, ...]
     duration_s: float
-    open_rad: np.ndarray  # (22,)
-    closed_rad: np.ndarray  # (22,)
+    open_rad: np.ndarray  # (J,) the scene hand's joints
+    closed_rad: np.ndarray  # (J,)
+    # The operator's plan in the planning hand's joints (wave22), when the scene hand is
+    # another: the operator's human intent is read from it (`sim.reaction`). Empty: the plan
+    # is `open_rad` / `closed_rad` itself.
+    plan_joint_names: tuple[str, ...] = ()
+    plan_open_rad: np.ndarray | None = None
+    plan_closed_rad: np.ndarray | None = None
+
+    def plan(self, joint_names: tuple[str, ...]) -> tuple[tuple[str, ...], np.ndarray,
+                                                          np.ndarray]:
+        """(joint names, open, closed) of the operator's plan; `joint_names` are the scene's."""
+        if self.plan_open_rad is None or self.plan_closed_rad is None:
+            return tuple(joint_names), self.open_rad, self.closed_rad
+        return self.plan_joint_names, self.plan_open_rad, self.plan_closed_rad
 
     def phase_at(self, t_s: float) -> tuple[int, float]:
         """(phase index, fraction of that phase elapsed) at time `t_s`."""
@@ -334,16 +381,15 @@ def plan_trial(
     waypoints = np.stack([start, grasp, grasp, lift, carry, place, place, retreat, retreat])
     names = tuple(n for n, _ in PHASES_S)
     starts = np.concatenate([[0.0], np.cumsum([d for _, d in PHASES_S])[:-1]])
+    postures = plan_postures(plan, grasp_point(plan, obj, kinematics), kinematics, joint_names,
+                             side)
     script = TrialScript(
         waypoints_m=waypoints,
         quats_wxyz=np.tile(quat, (len(waypoints), 1)),
         phase_names=names,
         phase_starts_s=tuple(float(s) for s in starts),
         duration_s=float(sum(d for _, d in PHASES_S)),
-        open_rad=posture_vector(plan.open_rad, joint_names, side),
-        closed_rad=posture_vector(
-            closed_posture(plan, grasp_point(plan, obj, kinematics), kinematics), joint_names, side
-        ),
+        **postures,
     )
     return _with_pregrasp(script, pre)
 
@@ -357,15 +403,36 @@ def _with_pregrasp(script: TrialScript, pre_m: np.ndarray) -> TrialScript:
     starts.insert(1, 0.6 * reach_end)
     waypoints = np.insert(script.waypoints_m, 1, pre_m, axis=0)
     quats = np.insert(script.quats_wxyz, 1, script.quats_wxyz[0], axis=0)
-    return TrialScript(
-        waypoints_m=waypoints,
-        quats_wxyz=quats,
-        phase_names=tuple(names),
-        phase_starts_s=tuple(starts),
-        duration_s=script.duration_s,
-        open_rad=script.open_rad,
-        closed_rad=script.closed_rad,
-    )
+    return dataclasses.replace(script, waypoints_m=waypoints, quats_wxyz=quats,
+                               phase_names=tuple(names), phase_starts_s=tuple(starts))
+
+
+def plan_postures(plan: GraspPlan, point_m: np.ndarray, kinematics: HandKinematics,
+                  joint_names: tuple[str, ...], side: str) -> dict[str, object]:
+    """The open and closed finger postures of a trial (TrialScript fields) for the scene hand.
+
+    The grasp plans are written in wave22's joints. On wave22 they are the postures. On any
+    other hand the operator plans the same grasp (wave22's fingertips aimed at the same point
+    of the wrist frame, where the object sits against this hand's palm), and the hand gets
+    that plan's human intent retargeted onto it by its own retargeter, as a glove would
+    deliver it (`sim.intent.retarget_plan`)."""
+    if kinematics.hand.native_plans:
+        return {"open_rad": posture_vector(plan.open_rad, joint_names, side),
+                "closed_rad": posture_vector(closed_posture(plan, point_m, kinematics),
+                                             joint_names, side)}
+    from dexemg_cli.sim.intent import operator_hand, retarget_plan
+
+    planner = hand_kinematics(sim_hand("wave22", side))
+    names = planner.hand.joint_names
+    plan_open = posture_vector(plan.open_rad, names, side)
+    plan_closed = posture_vector(closed_posture(plan, point_m, planner), names, side)
+    open_q, closed_q = retarget_plan(plan_open, plan_closed, names, kinematics.hand,
+                                     operator_hand(side))
+    index = {n: i for i, n in enumerate(kinematics.hand.joint_names)}
+    order = [index[n] for n in joint_names]
+    return {"open_rad": open_q[order], "closed_rad": closed_q[order],
+            "plan_joint_names": names, "plan_open_rad": plan_open,
+            "plan_closed_rad": plan_closed}
 
 
 def _grasp_yaw(obj: SimObject, object_yaw_rad: float, plan: GraspPlan) -> float:

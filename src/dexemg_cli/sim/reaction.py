@@ -140,8 +140,10 @@ class ReactiveOperator:
     # -- planning ---------------------------------------------------------------------------
     def _attempt(self, script: TrialScript, t0_s: float) -> Attempt:
         plan = grasp_plan(self.obj.category)
-        open_h = human_posture(script.open_rad, self.joint_names, self.hand)
-        closed_h = human_posture(script.closed_rad, self.joint_names, self.hand, seed_rad=open_h)
+        # the intent comes from the plan (on a hand other than wave22: its wave22 plan)
+        names, plan_open, plan_closed = script.plan(self.joint_names)
+        open_h = human_posture(plan_open, names, self.hand)
+        closed_h = human_posture(plan_closed, names, self.hand, seed_rad=open_h)
         n = len(plan.fingers)
         # Hold the weight with friction on n fingertips, with a safety margin of 2 (people
         # grip about twice the slip force) and at least 1.5 N per finger.

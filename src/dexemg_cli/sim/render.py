@@ -244,6 +244,7 @@ def render_trial(
     at_s: float | None = None,
     side: str = "right",
     until_s: float | None = None,
+    hand: str = "wave22",
 ) -> dict:
     """Run one oracle trial and save a PNG (one moment) or a video (the whole trial, or up to
     `until_s`).
@@ -266,7 +267,7 @@ def render_trial(
         with atomic_output(output, force) as tmp:
             # the oracle's hook gets a tick's start time, after its physics: the state is
             # the tick's end
-            result = run_trial(setup, side=side,
+            result = run_trial(setup, side=side, hand=hand,
                                on_tick=lambda scene, t_s: frames.on_tick(scene,
                                                                          t_s + CONTROL_PERIOD_S))
             _write(tmp, suffix, frames, fps, at_s)
@@ -379,7 +380,7 @@ def render_loop_trial(
                 if progress is not None:
                     progress("oracle", min(t_s, oracle_total_s), oracle_total_s)
 
-            oracle = run_trial(setup, side=spec.side, on_tick=on_oracle_tick)
+            oracle = run_trial(setup, side=spec.side, hand=spec.hand, on_tick=on_oracle_tick)
             write_png(tmp_still, side_by_side([
                 (f"oracle  {grasp_s:g} s", oracle_frames.still),
                 (f"{label}  {grasp_s:g} s", frames.still),

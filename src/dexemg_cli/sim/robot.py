@@ -9,7 +9,6 @@ over the table).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +27,7 @@ MAX_STEP_S = 0.1  # a command after a longer pause advances the physics this muc
 
 def scene_config(name: str, side: str = "right", hand: str = "wave22") -> SceneConfig:
     """The SceneConfig of a named teleop scene (`default`: one object per shape, `empty`) with
-    `hand`: wave22, or a folder from `dexemg hand import` (its `hand.xml`)."""
+    `hand`: wave22, or a folder from `dexemg hand import` (`sim.hand.sim_hand`)."""
     try:
         layout = SCENES[name]
     except KeyError:
@@ -36,22 +35,7 @@ def scene_config(name: str, side: str = "right", hand: str = "wave22") -> SceneC
             f"unknown scene {name!r}; choose one of {', '.join(SCENES)}"
         ) from None
     objects = tuple(Placement(get_object(o), xy) for o, xy in layout)
-    return SceneConfig(objects=objects, side=side, hand_mjcf=hand_mjcf_for(hand))
-
-
-def hand_mjcf_for(hand: str) -> Path | None:
-    """The MJCF the simulator builds `hand` from (None: the shipped wave22)."""
-    from dexemg_cli.hands.imported import MJCF_FILE
-
-    if hand == "wave22":
-        return None
-    path = Path(hand)
-    if path.is_dir() and (path / MJCF_FILE).is_file():
-        return path / MJCF_FILE
-    raise DexemgError(
-        f"the simulator needs wave22 or an imported hand folder (with {MJCF_FILE}); {hand!r} "
-        "is neither: run `dexemg hand import URDF -o HAND_DIR` first"
-    )
+    return SceneConfig(objects=objects, side=side, hand=hand)
 
 
 class SimRobot:

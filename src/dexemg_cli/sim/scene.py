@@ -1,8 +1,9 @@
-"""The MuJoCo world: the wave22 hand on a mocap-driven wrist, a table, a place target, objects.
+"""The MuJoCo world: a hand (wave22 or an imported one) on a mocap-driven wrist, a table, a
+place target, objects.
 
 The world (table, target, lights, cameras, objects, clutter) is written as an MJCF string so it
-reads like a scene file; the hand is attached in code from the shipped wave22 MJCF through
-`mujoco.MjSpec`, on a free-floating wrist body that a weld constraint ties to a mocap body.
+reads like a scene file; the hand is attached in code from its MJCF (`sim.hand.SimHand.mjcf`)
+through `mujoco.MjSpec`, on a free-floating wrist body that a weld constraint ties to a mocap body.
 Moving the mocap body is how the operator's (or tracker's) wrist pose drives the hand: the
 weld is soft, so collisions push back instead of teleporting the hand through the table.
 
@@ -20,6 +21,8 @@ import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.mjcf import SERVO_DAMPRATIO, SERVO_FULL_EFFORT_ERROR_RAD
+from dexemg_cli.sim.hand import SimHand, sim_hand
 from dexemg_cli.sim.objects import OBJECT_FRICTION, SimObject
 
 TABLE_TOP_Z_M = 0.75
@@ -59,7 +62,8 @@ class SceneConfig:
     target_xy_m: tuple[float, float] = DEFAULT_TARGET_XY_M
     side: str = "right"
     timestep_s: float = TIMESTEP_S
-    hand_mjcf: Path | None = None
+    hand: str = "wave22"  # wave22 or an imported hand folder (`sim.hand.sim_hand`)
+    hand_mjcf: Path | None = None  # older form: an imported folder's hand.xml (its folder wins)
     wrist_start_m: tuple[float, float, float] = (-0.25, 0.0, TABLE_TOP_Z_M + 0.30)
     extra_bodies_mjcf: str = ""  # worldbody XML for task props (the packaging box)
 
@@ -80,7 +84,7 @@ class Scene:
     mocap_id: int
     hand_body_ids: frozenset[int]
     object_body_names: tuple[str, ...] = field(default_factory=tuple)
-    hand_mjcf: Path | None = None
+    hand: SimHand | None = None
     _ctrl_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
 
     # -- driving -------------------------------------------------------------------------------
@@ -104,7 +108,7 @@ class Scene:
             if unknown:
                 raise DexemgError(
                     f"joint {unknown[0]!r} is not a joint of the simulated hand "
-                    f"({self.config.side} wave22)"
+                    f"({self.config.side} {self.config.hand})"
                 )
             index = self._ctrl_index[key] = np.array([self.actuator_ids[n] for n in key], int)
         values = np.asarray(positions_rad, dtype=float)
@@ -173,7 +177,14 @@ class Scene:
 
     def palm_position(self) -> np.ndarray:
         """World position of the hand's palm-centre frame (3,)."""
-        return self.data.site(HAND_PREFIX + f"{self.config.side}_palm_center").xpos.copy()
+        assert self.hand is not None
+        return self.data.site(HAND_PREFIX + self.hand.palm_site).xpos.copy()
+
+    @property
+    def hand_mjcf(self) -> Path:
+        """The MJCF the hand was built from."""
+        assert self.hand is not None
+        return self.hand.mjcf
 
     # -- helpers -------------------------------------------------------------------------------
     def _object_bodies(self, index: int) -> frozenset[int]:
@@ -267,20 +278,24 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
 
 def build_scene(config: SceneConfig) -> Scene:
     """Compile the world with the hand attached (with its per-joint position servos)."""
-    from dexemg_cli.hands import wave22
-
-    hand_path = Path(config.hand_mjcf) if config.hand_mjcf else Path(wave22.mjcf_path(config.side))
+    hand_info = sim_hand(config.hand if config.hand_mjcf is None
+                         else Path(config.hand_mjcf).parent, config.side)
+    hand_path = hand_info.mjcf
     if not hand_path.exists():
         raise DexemgError(f"hand model {hand_path} not found; reinstall the package")
     xml, object_names = _world_mjcf(config)
     spec = mujoco.MjSpec.from_string(xml)
-    hand = mujoco.MjSpec.from_file(str(hand_path))
+    try:
+        hand = mujoco.MjSpec.from_file(str(hand_path))
+    except ValueError as exc:
+        raise DexemgError(f"could not read the hand model {hand_path}: {exc}") from None
     # The world's solver options win; copy them so attaching does not warn about conflicts.
     for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
                  "ls_iterations"):
         setattr(hand.option, attr, getattr(spec.option, attr))
-    # an imported hand's MJCF brings its own joints and servos (hands/mjcf_import.py)
-    own_servos = tuple(a.name for a in hand.actuators)
+    names = hand_info.joint_names
+    if not len(hand.actuators):
+        add_position_servos(hand, names, hand_path)  # a vendor MJCF without actuators
     root = hand.worldbody.first_body()
     if root is None:
         raise DexemgError(f"hand model {hand_path} has no bodies")
@@ -289,9 +304,6 @@ def build_scene(config: SceneConfig) -> Scene:
 
     # The hand model brings its servos (hands/mjcf.py: gains from the joint efforts); the
     # scene only checks that every joint has one.
-    names = tuple(wave22.joint_names(config.side))
-    if config.hand_mjcf and own_servos and set(own_servos) != set(names):
-        names = own_servos
     for name in names:
         if spec.joint(HAND_PREFIX + name) is None:
             raise DexemgError(f"hand model {hand_path} lacks joint {name}")
@@ -328,7 +340,30 @@ def build_scene(config: SceneConfig) -> Scene:
         mocap_id=int(model.body_mocapid[model.body("wrist_target").id]),
         hand_body_ids=hand_bodies,
         object_body_names=object_names,
-        hand_mjcf=hand_path,
+        hand=hand_info,
     )
     mujoco.mj_forward(model, data)
     return scene
+
+
+def add_position_servos(hand: mujoco.MjSpec, joint_names: tuple[str, ...], path: Path) -> None:
+    """The project's position servo on every joint of a hand model that has none (a vendor
+    MJCF): full force at `SERVO_FULL_EFFORT_ERROR_RAD` of error, critically damped, force
+    capped at the joint's `actuatorfrcrange`, command range = the joint range (as the servos
+    `hands.mjcf` writes for wave22 and `hands.mjcf_import` for imported URDFs)."""
+    for name in joint_names:
+        joint = hand.joint(name)
+        if joint is None:
+            raise DexemgError(f"hand model {path} lacks joint {name} (the hand's joint order)")
+        effort = float(max(abs(v) for v in joint.actuatorfrcrange))
+        if effort <= 0.0:
+            raise DexemgError(f"hand model {path}: joint {name} has no actuatorfrcrange and the "
+                              "model no actuators; give either so the servos know the force")
+        lo, hi = (float(v) for v in joint.range)
+        act = hand.add_actuator(name=name, target=name)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_position(kp=effort / SERVO_FULL_EFFORT_ERROR_RAD, dampratio=SERVO_DAMPRATIO)
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [lo, hi]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-effort, effort]

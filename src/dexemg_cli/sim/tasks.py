@@ -130,7 +130,7 @@ def push_script(scene: Scene, pick: TrialScript, box_xy: np.ndarray) -> TrialScr
     # columns: hand x (thumb) → −y, hand y (dorsal) → −x, hand z (fingers) → −z
     rotation = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
     quat = matrix_to_quat_wxyz(rotation)
-    kin = hand_kinematics(str(scene.hand_mjcf), scene.config.side)
+    kin = hand_kinematics(scene.hand)
     reach_m = float(kin.tip("middle", {})[2])  # wrist to the straight middle fingertip
     ho = BOX_INNER_HALF_M + BOX_WALL_M
     z = TABLE_TOP_Z_M + 0.015 + reach_m
@@ -238,7 +238,7 @@ def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed:
     wall0 = time.perf_counter()
     category = PACKAGING_CATEGORIES[trial % len(PACKAGING_CATEGORIES)]
     obj, rng, xy, yaw, scene = task_scene(trial, seed, category, side, box_mjcf(BOX_XY_M))
-    kin = hand_kinematics(str(scene.hand_mjcf), side)
+    kin = hand_kinematics(scene.hand)
     source = _source(source_for, category, trial)
 
     def plan(centre_xy, obj_yaw, error, start) -> TrialScript:
@@ -414,7 +414,7 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
     """One wiping trial: grasp the sponge, sweep the region; one re-grasp after a failure."""
     wall0 = time.perf_counter()
     obj, rng, xy, yaw, scene = task_scene(trial, seed, WIPING_CATEGORY, side, region_mjcf())
-    kin = hand_kinematics(str(scene.hand_mjcf), side)
+    kin = hand_kinematics(scene.hand)
     source = _source(source_for, WIPING_CATEGORY, trial)
     cells = region_cells()
     best = {"coverage": 0.0}

@@ -105,7 +105,7 @@ def serve_trials(
             info.content = (f"**trial {trial}**: {setup.obj.name} ({setup.category}, "
                             f"{setup.condition})")
             try:
-                result = run_trial(setup, side=config.side, on_tick=on_tick)
+                result = run_trial(setup, side=config.side, hand=config.hand, on_tick=on_tick)
             except _Finished:
                 break
             results.append(result)
