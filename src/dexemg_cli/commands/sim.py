@@ -62,6 +62,12 @@ def bench_cmd(
     ),
     jobs: int = typer.Option(1, "--jobs", help="Worker processes for the --loop trials, 1 to "
                              "64."),
+    glove: bool = typer.Option(
+        True, "--glove/--no-glove",
+        help="Grasp table: add the glove row (the operator's glove retargeted and streamed "
+        "through the real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per "
+        "trial).",
+    ),
     hand: str = typer.Option(
         "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
         "import` (its plans come from the operator's glove intent, retargeted onto it)."
@@ -102,14 +108,14 @@ def bench_cmd(
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
         loop_spec = None
-        if loop:
+        if loop or (glove and task == "grasp"):
             from dexemg_cli.sim.emg_loop import LoopBench
 
-            loop_spec = LoopBench(model=model, hand=hand)
+            loop_spec = LoopBench(model=model if loop else None, hand=hand)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
-                        loop=loop_spec, jobs=jobs)
+                        loop=loop_spec, jobs=jobs, glove=glove)
     if as_json:
         console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return
@@ -130,15 +136,20 @@ def bench_cmd(
 
 
 def _loop_table(table: dict) -> Table:
-    """EMG in the loop: one-shot and with-retry SR and DR per control and condition."""
-    out = Table(box=box.SIMPLE_HEAD, title="EMG in the loop (teleop loop, held-out user)")
+    """The teleop-loop rows (glove, EMG): one-shot and with-retry SR (95 % Wilson interval)
+    and DR per control and condition."""
+    from dexemg_cli.sim.stats import interval_text
+
+    out = Table(box=box.SIMPLE_HEAD, title="through the teleop loop (glove; EMG of a held-out "
+                "user), SR [95 % interval]")
     for col in ("control", "condition", "one-shot SR", "with-retry SR", "one-shot DR", "DR",
                 "attempts"):
         out.add_column(col, justify="left" if col in ("control", "condition") else "right")
     for control, conds in table.items():
         for cond, cells in conds.items():
             c = cells["overall"]
-            out.add_row(control, cond, f"{c['one_shot_sr']:.0%}", f"{c['sr']:.0%}",
+            out.add_row(control, cond, interval_text(c["one_shot_successes"], c["trials"]),
+                        interval_text(c["successes"], c["trials"]),
                         f"{c['one_shot_dr']:.0%}", f"{c['dr']:.0%}", f"{c['attempts_mean']:.2f}")
     return out
 
@@ -157,10 +168,17 @@ def _task_table(task: str, trials: int, payload: dict) -> Table:
 
 def _table(result) -> Table:
     from dexemg_cli.sim.bench_report import CONDITION_LABELS, rows
+    from dexemg_cli.sim.stats import interval_text
 
     cats = list(result.config.categories) + ["overall"]
     table = Table(box=box.SIMPLE_HEAD, title=f"grasp-and-place, {result.config.trials} trials "
-                  "per cell (SR / DR)")
+                  "per cell: SR [95 % interval] / DR; † differs from the oracle, ‡ from the "
+                  "glove (Fisher's exact test, p < 0.05)")
+    marks: dict = {}
+    for c in result.comparisons():
+        if c.differs:
+            key = (c.a, c.condition, c.category)
+            marks[key] = marks.get(key, "") + ("†" if c.b == "oracle" else "‡")
     table.add_column("condition", style="bold")
     table.add_column("control")
     for c in cats:
@@ -168,7 +186,9 @@ def _table(result) -> Table:
     for row in rows(result):
         table.add_row(
             CONDITION_LABELS[row["condition"]], row["controller"],
-            *(f"{row['cells'][c][0]:.0%} / {row['cells'][c][1]:.0%}" for c in cats),
+            *(f"{interval_text(row['cells'][c][3], row['cells'][c][2])}"
+              f"{marks.get((row['controller'], row['condition'], c), '')} / "
+              f"{row['cells'][c][1]:.0%}" for c in cats),
         )
     return table
 

@@ -39,8 +39,11 @@ from dexemg_cli.sim.scene import (
     SceneConfig,
     build_scene,
 )
+from dexemg_cli.sim.stats import Comparison, compare, reference_pairs, wilson_interval
 
 CONDITIONS = ("trained", "unseen", "novel")
+STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fisher's exact test "
+                   "(two-sided) on their successes gives p < 0.05")
 CONTROL_PERIOD_S = 0.01  # finger and wrist commands at 100 Hz, physics at 500 Hz
 GRASPED_HEIGHT_M = 0.04
 SLIP_DISTANCE_M = 0.04
@@ -328,6 +331,11 @@ class CellStats:
     def drop_rate(self) -> float:
         return self.drops / self.grasps if self.grasps else 0.0
 
+    @property
+    def sr_ci95(self) -> tuple[float, float]:
+        """95 % Wilson interval of the success rate (`sim.stats`)."""
+        return wilson_interval(self.successes, self.trials)
+
 
 def cell_stats(results: Sequence[TrialResult]) -> CellStats:
     return CellStats(
@@ -363,6 +371,19 @@ class BenchResult:
                 out[ctrl][cond] = cells
         return out
 
+    def comparisons(self) -> list[Comparison]:
+        """Every row against the oracle and every EMG row against the glove, per condition
+        and category (and overall): Fisher's exact test on SR (`sim.stats`)."""
+        table = self.table()
+        out = []
+        for a, b in reference_pairs(self.controllers()):
+            for cond in self.config.conditions:
+                for cat in (*self.config.categories, "overall"):
+                    ca, cb = table[a][cond][cat], table[b][cond][cat]
+                    out.append(compare(a, b, cond, cat, ca.successes, ca.trials, cb.successes,
+                                       cb.trials))
+        return out
+
     def speed_x_realtime(self) -> float:
         sim = sum(r.sim_time_s for r in self.trials)
         wall = sum(r.wall_time_s for r in self.trials)
@@ -372,7 +393,8 @@ class BenchResult:
         table = {
             ctrl: {
                 cond: {
-                    cat: {**asdict(c), "success_rate": c.success_rate, "drop_rate": c.drop_rate}
+                    cat: {**asdict(c), "success_rate": c.success_rate,
+                          "sr_ci95": list(c.sr_ci95), "drop_rate": c.drop_rate}
                     for cat, c in cells.items()
                 }
                 for cond, cells in conds.items()
@@ -382,6 +404,8 @@ class BenchResult:
         return {
             "config": asdict(self.config),
             "table": table,
+            "statistics": STATISTICS_NOTE,
+            "comparisons": [c.as_dict() for c in self.comparisons()],
             "speed_x_realtime": self.speed_x_realtime(),
             "trials": [asdict(t) for t in self.trials],
         }

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from dexemg_cli.io_utils import atomic_output, check_output_path, make_output_dir
 from dexemg_cli.sim.bench import BenchResult
+from dexemg_cli.sim.stats import interval_text
 
 CONDITION_LABELS = {
     "trained": "Trained objects",
@@ -29,30 +30,51 @@ def rows(result: BenchResult) -> list[dict]:
             out.append({
                 "condition": cond,
                 "controller": ctrl,
-                "cells": {k: (c.success_rate, c.drop_rate, c.trials) for k, c in cells.items()},
+                "cells": {k: (c.success_rate, c.drop_rate, c.trials, c.successes)
+                          for k, c in cells.items()},
             })
     return out
 
 
 def markdown(result: BenchResult) -> str:
-    """The table as GitHub Markdown."""
+    """The table as GitHub Markdown: SR with its 95 % interval and DR per cell; a cell marked
+    † differs from the oracle's, ‡ from the glove's (Fisher's exact test, p < 0.05); then the
+    overall comparisons with their p-values."""
+    table = result.table()
     cats = list(result.config.categories) + ["overall"]
+    marks = {}
+    for c in result.comparisons():
+        if c.differs:
+            marks.setdefault((c.a, c.condition, c.category), "")
+            marks[(c.a, c.condition, c.category)] += "†" if c.b == "oracle" else "‡"
     head = "| condition | control | " + " | ".join(f"{c} SR | {c} DR" for c in cats) + " |"
     rule = "|---|---|" + "---:|---:|" * len(cats)
     lines = [head, rule]
-    for row in rows(result):
-        cells = " | ".join(
-            f"{row['cells'][c][0]:.0%} | {row['cells'][c][1]:.0%}" for c in cats
-        )
-        lines.append(
-            f"| {CONDITION_LABELS[row['condition']]} | {row['controller']} | {cells} |"
-        )
+    for cond in result.config.conditions:
+        for ctrl in result.controllers():
+            cells = []
+            for cat in cats:
+                cell = table[ctrl][cond][cat]
+                mark = marks.get((ctrl, cond, cat), "")
+                cells.append(f"{interval_text(cell.successes, cell.trials)}{mark} | "
+                             f"{cell.drop_rate:.0%}")
+            lines.append(f"| {CONDITION_LABELS[cond]} | {ctrl} | {' | '.join(cells)} |")
     lines.append("")
     lines.append(
         f"{result.config.trials} trials per category and condition; SR = placed in the "
-        "target / trials, DR = dropped after a grasp / grasped trials. "
+        "target / trials, with its 95 % Wilson interval in brackets; DR = dropped after a "
+        "grasp / grasped trials. † differs from the oracle, ‡ from the glove (Fisher's exact "
+        "test, two-sided, p < 0.05). "
         f"Simulation speed {result.speed_x_realtime():.1f}x real time."
     )
+    overall = [c for c in result.comparisons() if c.category == "overall"]
+    if overall:
+        lines += ["", "| condition | row | against | SR | SR | p (Fisher) | differ |",
+                  "|---|---|---|---:|---:|---:|---|"]
+        for c in overall:
+            lines.append(f"| {CONDITION_LABELS[c.condition]} | {c.a} | {c.b} | "
+                         f"{c.successes_a}/{c.trials_a} | {c.successes_b}/{c.trials_b} | "
+                         f"{c.p_value:.3g} | {'yes' if c.differs else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -79,9 +101,15 @@ def plot(result: BenchResult, path: Path) -> None:
                                                ("drop_rate", "DR (%)"))):
             ax = axes[row][col]
             for i, ctrl in enumerate(ctrls):
-                values = [getattr(table[ctrl][cond][c], metric) * 100 for c in cats]
+                cells = [table[ctrl][cond][c] for c in cats]
+                values = np.array([getattr(c, metric) * 100 for c in cells])
                 offset = (i - (len(ctrls) - 1) / 2) * width
-                ax.bar(x + offset, values, width, color=colours[i % len(colours)], label=ctrl)
+                err = None
+                if metric == "success_rate":  # the 95 % Wilson interval as the error bar
+                    ci = np.array([c.sr_ci95 for c in cells]).T * 100
+                    err = np.clip([values - ci[0], ci[1] - values], 0, None)
+                ax.bar(x + offset, values, width, color=colours[i % len(colours)], label=ctrl,
+                       yerr=err, error_kw={"elinewidth": 0.7, "capsize": 1.5})
             ax.set_ylim(0, 105)
             ax.grid(axis="y", alpha=0.3)
             if row == 0:
@@ -90,7 +118,8 @@ def plot(result: BenchResult, path: Path) -> None:
                 ax.set_ylabel(label)
             ax.set_xticks(x, cats, rotation=30, ha="right")
     axes[0][0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"Grasp-and-place, {result.config.trials} trials per cell", fontsize=10)
+    fig.suptitle(f"Grasp-and-place, {result.config.trials} trials per cell (SR bars: 95 % "
+                 "Wilson interval)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120, format="png")
 

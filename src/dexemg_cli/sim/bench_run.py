@@ -41,6 +41,16 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
     return tuple(output / name for name in names)
 
 
+def loop_controls(loop: Any, glove: bool = True) -> tuple[str, ...]:
+    """The teleop-loop rows a grasp table gets from `loop` (an `emg_loop.LoopBench`): the glove
+    row when `glove`, the two EMG rows when it names a checkpoint."""
+    from dexemg_cli.sim.emg_loop import CONTROLS, GLOVE
+
+    if loop is None:
+        return ()
+    return ((GLOVE,) if glove else ()) + (CONTROLS if loop.model is not None else ())
+
+
 def check_bench(task: str, output: Path | None, force: bool) -> None:
     """Refuse an unknown task or existing reports before minutes of work."""
     if task != GRASP_TASK and task not in TASKS:
@@ -59,12 +69,15 @@ def run_bench(
     progress: Callable[[int, int], None] | None = None,
     loop: Any = None,
     jobs: int = 1,
+    glove: bool = True,
 ) -> BenchRun:
     """Run `task` for every controller; write the reports into `output` when given.
 
-    loop: an `emg_loop.LoopBench` adds the EMG-in-the-loop rows (emg-open, emg-closed: the
-    real teleop loop on synthetic EMG of a held-out user) on the same trials; `jobs` worker
-    processes run those trials side by side."""
+    loop: an `emg_loop.LoopBench` adds the rows that run through the real teleop loop on the
+    same trials: `glove` (the operator's glove retargeted, no EMG; when `glove`) and, when it
+    names a checkpoint, emg-open and emg-closed (synthetic EMG of a held-out user); `jobs`
+    worker processes run those trials side by side. The glove row runs on the grasp table
+    only."""
     from dexemg_cli.sim.bench_report import write_reports
 
     check_bench(task, output, force)
@@ -72,13 +85,22 @@ def run_bench(
     described = {name: d for name, d in descriptions.items() if d}
     if task == GRASP_TASK:
         result = run_benchmark(config, controllers, progress=progress)
-        if loop is not None:
-            from dexemg_cli.sim.emg_loop import loop_summary, loop_table, run_loop_benchmark
+        controls = loop_controls(loop, glove)
+        if controls:
+            from dexemg_cli.sim.emg_loop import (
+                loop_comparisons,
+                loop_summary,
+                loop_table,
+                run_loop_benchmark,
+            )
 
-            rows = run_loop_benchmark(config, loop, progress=progress, jobs=jobs)
+            rows = run_loop_benchmark(config, loop, controls, progress=progress, jobs=jobs)
             result.trials.extend(r.result for r in rows)
-            described["loop"] = {"model": str(loop.model), "summary": loop_summary(rows),
-                                 "table": loop_table(rows), "trials": [r.as_dict() for r in rows]}
+            table = loop_table(rows)
+            described["loop"] = {"model": None if loop.model is None else str(loop.model),
+                                 "controls": list(controls), "summary": loop_summary(rows),
+                                 "table": table, "comparisons": loop_comparisons(table),
+                                 "trials": [r.as_dict() for r in rows]}
         payload = result.to_json()
         payload.update(described)
         written = () if output is None else tuple(
@@ -86,7 +108,7 @@ def run_bench(
         return BenchRun(task, payload, result, written)
     payload = run_task(task, config.trials, controllers, config.seed, progress)
     payload.update(described)
-    if loop is not None:
+    if loop is not None and loop.model is not None:
         from dexemg_cli.sim.emg_loop import run_loop_task
 
         loop_run = run_loop_task(task, config.trials, loop, config.seed, progress)

@@ -72,9 +72,11 @@ def emg_control(checkpoint: str | Path, emg_session: str | Path | None = None,
                 side: str = "right",
                 progress: Callable[[str], None] | None = None) -> EmgControl:
     """EMG control from a checkpoint, on `emg_session` or a synthetic held-out session."""
-    from dexemg_cli.hands import wave22
     from dexemg_cli.sim.emg import build_error_bank
+    from dexemg_cli.sim.hand import sim_hand
 
-    bank = build_error_bank(checkpoint, tuple(wave22.joint_names(side)), emg_session,
+    # the error bank is measured on the built-in hand's labels (the table on another hand
+    # runs EMG through the teleop loop instead: `sim bench --loop --hand`)
+    bank = build_error_bank(checkpoint, sim_hand("wave22", side).joint_names, emg_session,
                             progress=progress)
     return EmgControl(bank, str(checkpoint))

@@ -43,6 +43,7 @@ from dexemg_cli.sim.reaction import (
     yaw_of,
 )
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M, Scene
+from dexemg_cli.sim.stats import compare, reference_pairs, wilson_interval
 from dexemg_cli.synth.generate import SyntheticStream
 from dexemg_cli.teleop.robot_output import check_command
 
@@ -583,6 +584,8 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
                 c["one_shot_dr"] = c["one_shot_drops"] / max(c["one_shot_grasps"], 1)
                 c["dr"] = c["drops"] / max(c["grasps"], 1)
                 c["attempts_mean"] = c["attempts"] / n
+                c["one_shot_sr_ci95"] = list(wilson_interval(c["one_shot_successes"], n))
+                c["sr_ci95"] = list(wilson_interval(c["successes"], n))
                 for key in ("hold_error_rad", "hold_closing_error_rad"):
                     values = c.pop(key, [])
                     c[key] = float(np.mean(values)) if values else None
@@ -830,6 +833,23 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
     wall_s = sum(r["wall_time_s"] for r in rows)
     return {"model": str(spec.model), "table": table,
             "x_realtime": sim_s / wall_s if wall_s else 0.0, "trials": rows}
+
+
+def loop_comparisons(table: dict) -> list[dict]:
+    """Each EMG row against the glove (its ceiling), per condition and category, one-shot and
+    with retry: Fisher's exact test on SR (`sim.stats`)."""
+    out = []
+    for a, b in reference_pairs(list(table)):
+        for cond, cells in table[a].items():
+            for cat, ca in cells.items():
+                cb = table[b].get(cond, {}).get(cat)
+                if cb is None:
+                    continue
+                for key, label in (("one_shot_successes", "one-shot"),
+                                   ("successes", "with retry")):
+                    c = compare(a, b, cond, cat, ca[key], ca["trials"], cb[key], cb["trials"])
+                    out.append({**c.as_dict(), "attempt": label})
+    return out
 
 
 def loop_summary(rows: Sequence[LoopTrialResult]) -> str:
