@@ -17,7 +17,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import axis_rotation, matrix_to_quat_wxyz
-from dexemg_cli.sim.hand import SimHand, sim_hand
+from dexemg_cli.sim.hand import SimHand, hand_model_spec, sim_hand
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TRAY_FLOOR_M
 from dexemg_cli.synth.numeric import min_jerk
@@ -138,7 +138,7 @@ class HandKinematics:
 
         self.hand = hand
         self.side = hand.side
-        self.model = mujoco.MjSpec.from_file(str(hand.mjcf)).compile()
+        self.model = hand_model_spec(hand).compile()
         self.data = mujoco.MjData(self.model)
         self._mujoco = mujoco
         prefix = f"{hand.side}_"

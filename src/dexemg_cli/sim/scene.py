@@ -21,8 +21,7 @@ import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.hands.mjcf import SERVO_DAMPRATIO, SERVO_FULL_EFFORT_ERROR_RAD
-from dexemg_cli.sim.hand import SimHand, sim_hand
+from dexemg_cli.sim.hand import SimHand, hand_model_spec, sim_hand
 from dexemg_cli.sim.objects import OBJECT_FRICTION, SimObject
 
 TABLE_TOP_Z_M = 0.75
@@ -285,17 +284,12 @@ def build_scene(config: SceneConfig) -> Scene:
         raise DexemgError(f"hand model {hand_path} not found; reinstall the package")
     xml, object_names = _world_mjcf(config)
     spec = mujoco.MjSpec.from_string(xml)
-    try:
-        hand = mujoco.MjSpec.from_file(str(hand_path))
-    except ValueError as exc:
-        raise DexemgError(f"could not read the hand model {hand_path}: {exc}") from None
+    hand = hand_model_spec(hand_info)
     # The world's solver options win; copy them so attaching does not warn about conflicts.
     for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
                  "ls_iterations"):
         setattr(hand.option, attr, getattr(spec.option, attr))
     names = hand_info.joint_names
-    if not len(hand.actuators):
-        add_position_servos(hand, names, hand_path)  # a vendor MJCF without actuators
     root = hand.worldbody.first_body()
     if root is None:
         raise DexemgError(f"hand model {hand_path} has no bodies")
@@ -312,15 +306,21 @@ def build_scene(config: SceneConfig) -> Scene:
     for body in spec.bodies:
         if body.name.startswith(HAND_PREFIX):
             body.gravcomp = 1.0  # the arm carries the hand's weight, as a real arm would
-    for geom in spec.geoms:
-        if geom.name.startswith(HAND_PREFIX):
+    own_contacts = hand_info.reference_mjcf is not None  # a vendor MJCF's calibrated contacts
+    for body in spec.bodies:
+        if not body.name.startswith(HAND_PREFIX):
+            continue
+        for geom in body.geoms:
+            if not (geom.contype or geom.conaffinity):
+                continue  # a visual-only geom stays out of contact
             # Hand geoms touch the world but not each other: the teleop safety layer already
             # keeps commands collision-free, and finger-finger contacts only add stiff
             # constraints (and cost) to every step.
             geom.contype = HAND_CONTYPE
             geom.conaffinity = HAND_CONAFFINITY
-            geom.solref = HAND_SOLREF
-            geom.solimp = HAND_SOLIMP
+            if not own_contacts:
+                geom.solref = HAND_SOLREF
+                geom.solimp = HAND_SOLIMP
     try:
         model = spec.compile()
     except ValueError as exc:
@@ -344,26 +344,3 @@ def build_scene(config: SceneConfig) -> Scene:
     )
     mujoco.mj_forward(model, data)
     return scene
-
-
-def add_position_servos(hand: mujoco.MjSpec, joint_names: tuple[str, ...], path: Path) -> None:
-    """The project's position servo on every joint of a hand model that has none (a vendor
-    MJCF): full force at `SERVO_FULL_EFFORT_ERROR_RAD` of error, critically damped, force
-    capped at the joint's `actuatorfrcrange`, command range = the joint range (as the servos
-    `hands.mjcf` writes for wave22 and `hands.mjcf_import` for imported URDFs)."""
-    for name in joint_names:
-        joint = hand.joint(name)
-        if joint is None:
-            raise DexemgError(f"hand model {path} lacks joint {name} (the hand's joint order)")
-        effort = float(max(abs(v) for v in joint.actuatorfrcrange))
-        if effort <= 0.0:
-            raise DexemgError(f"hand model {path}: joint {name} has no actuatorfrcrange and the "
-                              "model no actuators; give either so the servos know the force")
-        lo, hi = (float(v) for v in joint.range)
-        act = hand.add_actuator(name=name, target=name)
-        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=effort / SERVO_FULL_EFFORT_ERROR_RAD, dampratio=SERVO_DAMPRATIO)
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.ctrlrange = [lo, hi]
-        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.forcerange = [-effort, effort]
