@@ -149,7 +149,8 @@ class HandKinematics:
         self.qpos_adr = {n: int(self.model.jnt_qposadr[j]) for n, j in self.joint_id.items()}
         self.lower = {n: float(self.model.jnt_range[j][0]) for n, j in self.joint_id.items()}
         self.upper = {n: float(self.model.jnt_range[j][1]) for n, j in self.joint_id.items()}
-        self.palm_surface_y_m = palm_surface_y_m(self.model, self.data, hand.palm_body)
+        self.palm_surface_y_m, self.palm_centre_m = palm_surface_y_m(self.model, self.data,
+                                                                     hand)
 
     def tip(self, finger: str, posture: dict[str, float]) -> np.ndarray:
         """Fingertip position (3,) in the wrist frame for a posture (unprefixed names)."""
@@ -183,32 +184,57 @@ class HandKinematics:
         return dict(zip(joints, (float(v) for v in solution.x), strict=True))
 
 
-def palm_surface_y_m(model, data, palm_body: str) -> float:
-    """The palmar surface of the palm: the lowest y (wrist frame, y dorsal) over the palm
-    body's geometry with the hand straight (mesh vertices, or the corners of each shape's
-    bounding box; wave22's palm box gives its lower face exactly)."""
+def palm_surface_y_m(model, data, hand: SimHand) -> tuple[float, np.ndarray]:
+    """The palmar surface of the palm (y in the wrist frame, y dorsal) with the hand straight:
+    where a line along y through the palm's centre leaves the palm body's geometry on the
+    palmar side. The centre is the mean of the palm origin and the fingers' bases (index to
+    pinky), as wave22's palm-centre frame is defined, so a thenar pad or a knuckle ridge does
+    not count as the palm; each shape is taken as the convex hull of its mesh vertices or of
+    its bounding box (wave22's palm box gives its lower face exactly). Returns (surface y,
+    the centre (3,))."""
     import mujoco
+    from scipy.spatial import ConvexHull
 
-    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, palm_body)
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, hand.palm_body)
     if body < 0:
-        raise DexemgError(f"the hand model has no palm body {palm_body!r}")
+        raise DexemgError(f"the hand model has no palm body {hand.palm_body!r}")
     data.qpos[:] = 0.0
     mujoco.mj_kinematics(model, data)
-    lowest = np.inf
+    points = [data.xpos[body]]
+    for finger, frame in hand.fingertips:
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, frame)
+        if finger == "thumb" or site < 0:
+            continue
+        child = int(model.site_bodyid[site])  # walk up to the palm: the finger's first body
+        while child > 0 and int(model.body_parentid[child]) != body:
+            child = int(model.body_parentid[child])
+        if child > 0:
+            points.append(data.xpos[child])
+    cx, _, cz = np.mean(points, axis=0)
     corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    lowest = np.inf
     for g in np.flatnonzero(model.geom_bodyid == body):
-        R = data.geom_xmat[g].reshape(3, 3)
         if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
             m = model.geom_dataid[g]
             local = model.mesh_vert[model.mesh_vertadr[m]:model.mesh_vertadr[m]
                                     + model.mesh_vertnum[m]]
         else:
-            centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-            local = centre + corners * half
-        lowest = min(lowest, float((local @ R.T + data.geom_xpos[g])[:, 1].min()))
+            local = model.geom_aabb[g, :3] + corners * model.geom_aabb[g, 3:]
+        pts = local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        # the line (cx, y, cz) inside the hull: n·p + offset ≤ 0 for every facet
+        eq = ConvexHull(pts).equations
+        rhs = -(eq[:, 3] + eq[:, 0] * cx + eq[:, 2] * cz)
+        ny = eq[:, 1]
+        if np.any((np.abs(ny) < 1e-12) & (rhs < -1e-12)):
+            continue  # the line misses this shape
+        low = rhs[ny < -1e-12] / ny[ny < -1e-12]
+        high = rhs[ny > 1e-12] / ny[ny > 1e-12]
+        if low.size and high.size and low.max() <= high.min():
+            lowest = min(lowest, float(low.max()))
     if not np.isfinite(lowest):
-        raise DexemgError(f"the hand model's palm body {palm_body!r} has no geometry")
-    return lowest
+        raise DexemgError(f"no geometry of the palm body {hand.palm_body!r} lies under the "
+                          "palm's centre; the grasp plans need the palm's palmar surface")
+    return lowest, np.array([cx, 0.0, cz])
 
 
 _SEED = {"thumb_CMC_FE": 1.0, "thumb_MCP_FE": 0.4, "thumb_IP": 0.4,
