@@ -261,11 +261,14 @@ def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path):
                             "--trials", "1", "--conditions", "trained", "--categories",
                             "sphere", "-o", str(out)])
     assert r.exit_code == 0, r.output
-    assert "EMG in the loop" in r.output and "emg-closed" in r.output
+    assert "through the teleop loop" in r.output and "emg-closed" in r.output
     report = json.loads((out / "bench.json").read_text())
     controls = {t["controller"] for t in report["trials"]}
-    assert {"oracle", "emg", "emg-open", "emg-closed"} <= controls
-    assert len(report["loop"]["trials"]) == 2
+    assert {"oracle", "emg", "glove", "emg-open", "emg-closed"} <= controls
+    assert len(report["loop"]["trials"]) == 3  # glove, emg-open, emg-closed
+    # each EMG row is compared with the glove, its ceiling
+    assert {(c["a"], c["b"]) for c in report["loop"]["comparisons"]} == {
+        ("emg-open", "glove"), ("emg-closed", "glove")}
     assert all(t["teleop"]["ticks"] > 0 for t in report["loop"]["trials"])
     assert report["loop"]["table"]["emg-closed"]["trained"]["overall"]["trials"] == 1
     no_model = runner.invoke(app, ["sim", "bench", "--loop", "--trials", "1"])
