@@ -2,8 +2,10 @@
 
 1. speed: one oracle trial per category; physics-only speed (simulated seconds per wall second
    spent in mj_step) and whole-trial speed (including building the scene and planning).
-2. the benchmark table (trained / unseen / novel × five categories, SR and DR) for the oracle
-   and, given a checkpoint, for EMG control beside it.
+2. the benchmark table (trained / unseen / novel × five categories, SR with its 95 % Wilson
+   interval and DR) for the oracle, the glove (the operator's glove retargeted through the
+   teleop loop, no EMG) and EMG control beside them; rows that differ from the oracle (†) or
+   the glove (‡) by Fisher's exact test are marked.
 3. the long-horizon packaging and wiping tables (Grasp / Execution / One-shot / With-retry),
    written to sim_packaging.json and sim_wiping.json.
 
@@ -147,14 +149,25 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int, jobs: int = 1) -> dict:
-    """EMG in the loop (emg-open, emg-closed) on the same trial setups as the other rows:
-    their final-attempt results join `result`; returns the one-shot / with-retry table and
-    every trial's teleop statistics."""
+                  retries: int, jobs: int = 1, glove: bool = True) -> dict:
+    """The teleop-loop rows on the same trial setups as the other rows: the glove (the
+    operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
+    emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
+    table (SR with 95 % Wilson intervals, EMG rows tested against the glove) and every trial's
+    teleop statistics."""
     from dataclasses import asdict, replace
 
-    from dexemg_cli.sim.emg_loop import LoopBench, loop_summary, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.emg_loop import (
+        CONTROLS,
+        GLOVE,
+        LoopBench,
+        loop_comparisons,
+        loop_summary,
+        loop_table,
+        run_loop_benchmark,
+    )
     from dexemg_cli.sim.reaction import ReactionConfig
+    from dexemg_cli.sim.stats import interval_text
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
                                                           retries=retries))
@@ -162,7 +175,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
     rows = run_loop_benchmark(
-        replace(config, trials=trials), spec,
+        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + CONTROLS,
         progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
         jobs=jobs)
     wall_s = time.perf_counter() - t0
@@ -175,7 +188,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     for control, conds in table.items():
         for cond, cells in conds.items():
             c = cells["overall"]
-            print(f"| {cond} | {control} | {c['one_shot_sr']:.0%} | {c['sr']:.0%} | "
+            print(f"| {cond} | {control} | "
+                  f"{interval_text(c['one_shot_successes'], c['trials'])} | "
+                  f"{interval_text(c['successes'], c['trials'])} | "
                   f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
                   f"{c['corrections'] / c['trials']:.2f} |")
     sim_s = sum(r.result.sim_time_s for r in rows)
@@ -188,7 +203,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
             "wall_s": wall_s,
             "x_realtime": sim_s / wall_s,
             "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
-            "summary": summary, "table": table,
+            "summary": summary, "table": table, "comparisons": loop_comparisons(table),
             "trials": [r.as_dict() for r in rows]}
 
 
@@ -204,6 +219,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-loop", action="store_true",
                         help="skip the EMG-in-the-loop rows (emg-open, emg-closed)")
+    parser.add_argument("--no-glove", action="store_true",
+                        help="skip the glove row (the operator's glove through the loop)")
     parser.add_argument("--loop-trials", type=int, default=None,
                         help="trials per cell for the EMG-in-the-loop rows (default --trials)")
     parser.add_argument("--delay", type=float, default=0.25,
@@ -268,7 +285,7 @@ def main() -> None:
         if not args.no_loop:
             loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
-                                 args.delay, args.retries, args.jobs)
+                                 args.delay, args.retries, args.jobs, not args.no_glove)
     table = result.table()
     md = markdown(result)
     print()
