@@ -198,3 +198,12 @@ def test_a_vendor_mjcf_of_another_hand_is_refused(mesh_urdf: Path,  # noqa: F811
     with pytest.raises(DexemgError, match=r"does not match the URDF: joint right_index_\w+ sits "
                                           r"4\.0 mm"):
         build_scene(SceneConfig(hand=str(folder)))
+
+
+def test_what_runs_on_wave22_only_says_so(mesh_hand: Path, tmp_path: Path) -> None:  # noqa: F811
+    r = runner.invoke(app, ["sim", "bench", "-n", "1", "--task", "packaging", "--hand",
+                            str(mesh_hand)])
+    assert r.exit_code == 2 and "wave22 only" in r.output
+    r = runner.invoke(app, ["sim", "bench", "-n", "1", "--model", str(tmp_path / "m.pt"),
+                            "--hand", str(mesh_hand)])
+    assert r.exit_code == 2 and "add --loop" in r.output
