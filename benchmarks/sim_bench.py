@@ -102,6 +102,7 @@ def train_model(folder: Path, budget_s: float, kind: str = "emg2pose") -> Path:
 def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: bool,
                    emg_info: dict | None) -> None:
     """A long-horizon task (packaging or wiping): Grasp / Execution / One-shot / With-retry."""
+    from dexemg_cli.sim.stats import interval_text
     from dexemg_cli.sim.tasks import run_task
 
     log(f"{task}, {trials} trials per controller")
@@ -112,7 +113,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     for name, row in result["table"].items():
         n = row["trials"]
         print(f"| {task} | {name} | " + " | ".join(
-            f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
+            f"{row[k]}/{n} {interval_text(row[k], n)}"
+            for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
     print()
     log(f"  {task} speed {result['speed_x_realtime']:.1f}x real time (whole trials)")
     if emg_info:
@@ -129,6 +131,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
     from dexemg_cli.sim.reaction import ReactionConfig
+    from dexemg_cli.sim.stats import interval_text
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s))
@@ -140,7 +143,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     for name, row in table.items():
         n = row["trials"]
         print(f"| {task} | {name} | " + " | ".join(
-            f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
+            f"{row[k]}/{n} {interval_text(row[k], n)}"
+            for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
     print()
     stem = f"sim_{task}_loop_quick" if quick else f"sim_{task}_loop"
     RESULTS.mkdir(parents=True, exist_ok=True)

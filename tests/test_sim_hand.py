@@ -207,3 +207,19 @@ def test_what_runs_on_wave22_only_says_so(mesh_hand: Path, tmp_path: Path) -> No
     r = runner.invoke(app, ["sim", "bench", "-n", "1", "--model", str(tmp_path / "m.pt"),
                             "--hand", str(mesh_hand)])
     assert r.exit_code == 2 and "add --loop" in r.output
+
+
+SAMPLE_MODEL = Path(__file__).resolve().parents[1] / "sample_data" / "emg2pose-synthetic.pt"
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_the_emg_loop_runs_on_an_imported_hand(mesh_hand: Path) -> None:  # noqa: F811
+    """The EMG loop on the imported hand: the teleop loop loads that hand (limits, proxies)
+    and drives its scene; the operator's intent is the one it has on wave22."""
+    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_trial
+
+    config = BenchConfig(trials=1, hand=str(mesh_hand))
+    setup = trial_setup(config, "trained", "cylinder", 0)
+    r = run_loop_trial(setup, LoopBench(model=SAMPLE_MODEL, hand=str(mesh_hand)), until_s=2.0)
+    assert r.teleop["ticks"] > 100 and r.teleop["frames"] > 0
+    assert r.commands["nonfinite"] == 0 and r.commands["max_limit_excess_rad"] <= 1e-9

@@ -155,14 +155,18 @@ def _loop_table(table: dict) -> Table:
 
 
 def _task_table(task: str, trials: int, payload: dict) -> Table:
-    """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller."""
-    table = Table(box=box.SIMPLE_HEAD, title=f"{task}: sub-phase success, {trials} trials")
+    """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller, each
+    with its 95 % Wilson interval."""
+    from dexemg_cli.sim.stats import interval_text
+
+    table = Table(box=box.SIMPLE_HEAD, title=f"{task}: sub-phase success, {trials} trials "
+                  "(count, rate [95 % interval])")
     for col in ("control", "Grasp", "Execution", "One-shot SR", "With-retry SR"):
         table.add_column(col, justify="right" if col != "control" else "left")
     for name, row in payload["table"].items():
         n = row["trials"]
-        table.add_row(name, *(f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot",
-                                                           "with_retry")))
+        table.add_row(name, *(f"{row[k]}/{n} {interval_text(row[k], n)}"
+                              for k in ("grasp", "execution", "one_shot", "with_retry")))
     return table
 
 
