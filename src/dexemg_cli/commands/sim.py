@@ -66,6 +66,16 @@ def bench_cmd(
         None, "--episodes", help="With --loop: save every EMG trial in this folder as an "
         "episode file (EMG, commands, measured joints, judged outcome) for `dexemg export`.",
     ),
+    glove: bool = typer.Option(
+        True, "--glove/--no-glove",
+        help="Grasp table: add the glove row (the operator's glove retargeted and streamed "
+        "through the real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per "
+        "trial).",
+    ),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -85,7 +95,14 @@ def bench_cmd(
         conditions=_split(conditions, "conditions"),
         categories=_split(categories, "categories"),
         seed=seed,
+        hand=hand,
     )
+    if hand != "wave22" and task != "grasp":
+        raise DexemgError(f"--task {task} runs on wave22 only; on an imported hand run the "
+                          "grasp table (--task grasp)")
+    if hand != "wave22" and model is not None and not loop:
+        raise DexemgError("--model without --loop replays decoding errors measured on wave22 "
+                          "labels; on an imported hand add --loop (the teleop loop on it)")
     check_bench(task, output, force)  # fail before minutes of work
     if emg_session is not None and model is None:
         raise DexemgError("--emg-session needs --model")
@@ -97,14 +114,15 @@ def bench_cmd(
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
         loop_spec = None
-        if loop:
+        if loop or (glove and task == "grasp"):
             from dexemg_cli.sim.emg_loop import LoopBench
 
-            loop_spec = LoopBench(model=model, episodes=episodes)
+            loop_spec = LoopBench(model=model if loop else None, hand=hand,
+                                  episodes=episodes)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
-                        loop=loop_spec, jobs=jobs)
+                        loop=loop_spec, jobs=jobs, glove=glove)
     if as_json:
         console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return
@@ -143,37 +161,53 @@ def _check_episodes(folder: Path, loop: bool, task: str, force: bool) -> None:
 
 
 def _loop_table(table: dict) -> Table:
-    """EMG in the loop: one-shot and with-retry SR and DR per control and condition."""
-    out = Table(box=box.SIMPLE_HEAD, title="EMG in the loop (teleop loop, held-out user)")
+    """The teleop-loop rows (glove, EMG): one-shot and with-retry SR (95 % Wilson interval)
+    and DR per control and condition."""
+    from dexemg_cli.sim.stats import interval_text
+
+    out = Table(box=box.SIMPLE_HEAD, title="through the teleop loop (glove; EMG of a held-out "
+                "user), SR [95 % interval]")
     for col in ("control", "condition", "one-shot SR", "with-retry SR", "one-shot DR", "DR",
                 "attempts"):
         out.add_column(col, justify="left" if col in ("control", "condition") else "right")
     for control, conds in table.items():
         for cond, cells in conds.items():
             c = cells["overall"]
-            out.add_row(control, cond, f"{c['one_shot_sr']:.0%}", f"{c['sr']:.0%}",
+            out.add_row(control, cond, interval_text(c["one_shot_successes"], c["trials"]),
+                        interval_text(c["successes"], c["trials"]),
                         f"{c['one_shot_dr']:.0%}", f"{c['dr']:.0%}", f"{c['attempts_mean']:.2f}")
     return out
 
 
 def _task_table(task: str, trials: int, payload: dict) -> Table:
-    """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller."""
-    table = Table(box=box.SIMPLE_HEAD, title=f"{task}: sub-phase success, {trials} trials")
+    """Long-horizon task: Grasp / Execution / One-shot / With-retry counts per controller, each
+    with its 95 % Wilson interval."""
+    from dexemg_cli.sim.stats import interval_text
+
+    table = Table(box=box.SIMPLE_HEAD, title=f"{task}: sub-phase success, {trials} trials "
+                  "(count, rate [95 % interval])")
     for col in ("control", "Grasp", "Execution", "One-shot SR", "With-retry SR"):
         table.add_column(col, justify="right" if col != "control" else "left")
     for name, row in payload["table"].items():
         n = row["trials"]
-        table.add_row(name, *(f"{row[k]}/{n}" for k in ("grasp", "execution", "one_shot",
-                                                           "with_retry")))
+        table.add_row(name, *(f"{row[k]}/{n} {interval_text(row[k], n)}"
+                              for k in ("grasp", "execution", "one_shot", "with_retry")))
     return table
 
 
 def _table(result) -> Table:
     from dexemg_cli.sim.bench_report import CONDITION_LABELS, rows
+    from dexemg_cli.sim.stats import interval_text
 
     cats = list(result.config.categories) + ["overall"]
     table = Table(box=box.SIMPLE_HEAD, title=f"grasp-and-place, {result.config.trials} trials "
-                  "per cell (SR / DR)")
+                  "per cell: SR [95 % interval] / DR; † differs from the oracle, ‡ from the "
+                  "glove (Fisher's exact test, p < 0.05)")
+    marks: dict = {}
+    for c in result.comparisons():
+        if c.differs:
+            key = (c.a, c.condition, c.category)
+            marks[key] = marks.get(key, "") + ("†" if c.b == "oracle" else "‡")
     table.add_column("condition", style="bold")
     table.add_column("control")
     for c in cats:
@@ -181,7 +215,9 @@ def _table(result) -> Table:
     for row in rows(result):
         table.add_row(
             CONDITION_LABELS[row["condition"]], row["controller"],
-            *(f"{row['cells'][c][0]:.0%} / {row['cells'][c][1]:.0%}" for c in cats),
+            *(f"{interval_text(row['cells'][c][3], row['cells'][c][2])}"
+              f"{marks.get((row['controller'], row['condition'], c), '')} / "
+              f"{row['cells'][c][1]:.0%}" for c in cats),
         )
     return table
 
@@ -226,6 +262,10 @@ def render_cmd(
         "placement and seed, each labelled.",
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT (and --still)."),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Render one grasp-and-place trial offscreen (PNG frame or MP4/GIF video): the scripted
     oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
@@ -246,7 +286,7 @@ def render_cmd(
                         ("--still", still is not None)):
         if given and not loop:
             raise DexemgError(f"{flag} needs --loop (without it, sim render shows the oracle)")
-    config = BenchConfig(trials=1, conditions=(condition,), seed=seed)
+    config = BenchConfig(trials=1, conditions=(condition,), seed=seed, hand=hand)
     if obj is not None:
         chosen = get_object(obj)
         setup = replace(trial_setup(config, condition, chosen.category, trial), obj=chosen)
@@ -256,20 +296,21 @@ def render_cmd(
     if loop:
         assert model is not None
         _render_loop(setup, model, "emg-open" if open_loop else "emg-closed", output, force,
-                     width, height, camera, fps, at_s, until_s, still, what)
+                     width, height, camera, fps, at_s, until_s, still, what, hand)
         return
     from dexemg_cli.sim.render import render_trial
 
     with console.status("rendering"):
         info = render_trial(setup, output, force, width, height, camera, fps, at_s,
-                            until_s=until_s)
+                            until_s=until_s, hand=hand)
     r = info["result"]
     console.print(f"{what}: oracle {r.outcome}; {info['frames']} frame(s) → {info['path']}")
 
 
 def _render_loop(setup, model: Path, control: str, output: Path, force: bool, width: int,
                  height: int, camera: str, fps: float, at_s: float | None,
-                 until_s: float | None, still: Path | None, what: str) -> None:
+                 until_s: float | None, still: Path | None, what: str,
+                 hand: str = "wave22") -> None:
     """`sim render --loop`: the EMG trial (and the oracle's, for --still) with a progress bar
     in trial seconds, then one line per trial."""
     from dexemg_cli.sim.emg_loop import LoopBench
@@ -283,8 +324,9 @@ def _render_loop(setup, model: Path, control: str, output: Path, force: bool, wi
                 tasks[stage] = bar.add_task(f"{stage} (trial s)", total=total_s)
             bar.update(tasks[stage], completed=done_s, total=total_s)
 
-        done = render_loop_trial(setup, LoopBench(model=model), output, force, width, height,
-                                 camera, fps, at_s, until_s, still, control, on_progress)
+        done = render_loop_trial(setup, LoopBench(model=model, hand=hand), output, force, width,
+                                 height, camera, fps, at_s, until_s, still, control,
+                                 on_progress)
     r = done.loop
     if done.stopped_at_s is not None:
         verdict = f"stopped at {done.stopped_at_s:g} s (--until), not judged"
@@ -309,6 +351,10 @@ def view_cmd(
                              "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
                                  "default: until Ctrl-C."),
+    hand: str = typer.Option(
+        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
+        "import` (its plans come from the operator's glove intent, retargeted onto it)."
+    ),
 ) -> None:
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
@@ -317,7 +363,8 @@ def view_cmd(
 
     check_range("--trial", trial, 0, 10**6)
     check_range("--port", port, 0, 65535)
-    config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
+    config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed,
+                         hand=hand)
     duration_s = parse_duration_s(duration)
 
     def on_trial(result) -> None:

@@ -39,8 +39,11 @@ from dexemg_cli.sim.scene import (
     SceneConfig,
     build_scene,
 )
+from dexemg_cli.sim.stats import Comparison, compare, reference_pairs, wilson_interval
 
 CONDITIONS = ("trained", "unseen", "novel")
+STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fisher's exact test "
+                   "(two-sided) on their successes gives p < 0.05")
 CONTROL_PERIOD_S = 0.01  # finger and wrist commands at 100 Hz, physics at 500 Hz
 GRASPED_HEIGHT_M = 0.04
 SLIP_DISTANCE_M = 0.04
@@ -68,6 +71,7 @@ class BenchConfig:
     categories: tuple[str, ...] = CATEGORIES
     seed: int = 0
     side: str = "right"
+    hand: str = "wave22"  # wave22 or an imported hand folder (`dexemg hand import`)
     # Arm-level placement error of the operator (std per axis, m): small in the familiar
     # layout, larger in novel scenes where placement is randomised and the view is cluttered.
     approach_error_std_m: float = 0.002
@@ -84,6 +88,9 @@ class BenchConfig:
             check_category(c)
         if not self.conditions or not self.categories:
             raise DexemgError("choose at least one condition and one category")
+        from dexemg_cli.sim.hand import sim_hand
+
+        sim_hand(self.hand, self.side)  # a bad --hand fails before any trial
 
 
 @dataclass(frozen=True)
@@ -173,15 +180,15 @@ def _clutter(
     return tuple(placed)
 
 
-def build_trial_scene(setup: TrialSetup, side: str = "right", hand_mjcf=None) -> Scene:
-    """The world for one trial."""
+def build_trial_scene(setup: TrialSetup, side: str = "right", hand: str = "wave22") -> Scene:
+    """The world for one trial; `hand`: wave22 or an imported hand folder."""
     return build_scene(
         SceneConfig(
             objects=(Placement(setup.obj, setup.object_xy_m, setup.object_yaw_rad),),
             clutter=setup.clutter,
             target_xy_m=setup.target_xy_m,
             side=side,
-            hand_mjcf=hand_mjcf,
+            hand=str(hand),
         )
     )
 
@@ -196,7 +203,7 @@ def script_for(setup: TrialSetup, scene: Scene) -> TrialScript:
         scene.joint_names,
         scene.config.side,
         scene.config.wrist_start_m,
-        hand_kinematics(str(scene.hand_mjcf), scene.config.side),
+        hand_kinematics(scene.hand),
         np.asarray(setup.approach_error_m),
     )
 
@@ -206,12 +213,12 @@ def run_trial(
     fingers: FingerSource | None = None,
     controller: str = "oracle",
     side: str = "right",
-    hand_mjcf=None,
+    hand: str = "wave22",
     on_tick: Callable[[Scene, float], None] | None = None,
 ) -> TrialResult:
     """Simulate one grasp-and-place; `fingers` defaults to the oracle."""
     wall_start = time.perf_counter()
-    scene = build_trial_scene(setup, side, hand_mjcf)
+    scene = build_trial_scene(setup, side, hand)
     script = script_for(setup, scene)
     source = fingers or oracle_fingers
     place_hand(scene, script)
@@ -324,6 +331,11 @@ class CellStats:
     def drop_rate(self) -> float:
         return self.drops / self.grasps if self.grasps else 0.0
 
+    @property
+    def sr_ci95(self) -> tuple[float, float]:
+        """95 % Wilson interval of the success rate (`sim.stats`)."""
+        return wilson_interval(self.successes, self.trials)
+
 
 def cell_stats(results: Sequence[TrialResult]) -> CellStats:
     return CellStats(
@@ -359,6 +371,19 @@ class BenchResult:
                 out[ctrl][cond] = cells
         return out
 
+    def comparisons(self) -> list[Comparison]:
+        """Every row against the oracle and every EMG row against the glove, per condition
+        and category (and overall): Fisher's exact test on SR (`sim.stats`)."""
+        table = self.table()
+        out = []
+        for a, b in reference_pairs(self.controllers()):
+            for cond in self.config.conditions:
+                for cat in (*self.config.categories, "overall"):
+                    ca, cb = table[a][cond][cat], table[b][cond][cat]
+                    out.append(compare(a, b, cond, cat, ca.successes, ca.trials, cb.successes,
+                                       cb.trials))
+        return out
+
     def speed_x_realtime(self) -> float:
         sim = sum(r.sim_time_s for r in self.trials)
         wall = sum(r.wall_time_s for r in self.trials)
@@ -368,7 +393,8 @@ class BenchResult:
         table = {
             ctrl: {
                 cond: {
-                    cat: {**asdict(c), "success_rate": c.success_rate, "drop_rate": c.drop_rate}
+                    cat: {**asdict(c), "success_rate": c.success_rate,
+                          "sr_ci95": list(c.sr_ci95), "drop_rate": c.drop_rate}
                     for cat, c in cells.items()
                 }
                 for cond, cells in conds.items()
@@ -378,6 +404,8 @@ class BenchResult:
         return {
             "config": asdict(self.config),
             "table": table,
+            "statistics": STATISTICS_NOTE,
+            "comparisons": [c.as_dict() for c in self.comparisons()],
             "speed_x_realtime": self.speed_x_realtime(),
             "trials": [asdict(t) for t in self.trials],
         }
@@ -387,7 +415,6 @@ def run_benchmark(
     config: BenchConfig,
     controllers: Mapping[str, Controller] | None = None,
     progress: Callable[[int, int], None] | None = None,
-    hand_mjcf=None,
 ) -> BenchResult:
     """Run every (controller, condition, category, trial); the oracle when none are given."""
     controllers = controllers or {"oracle": Oracle()}
@@ -402,7 +429,7 @@ def run_benchmark(
     for done, (name, cond, cat, k) in enumerate(jobs):
         setup = trial_setup(config, cond, cat, k)
         fingers = controllers[name].fingers_for(cat, k)
-        result.trials.append(run_trial(setup, fingers, name, config.side, hand_mjcf))
+        result.trials.append(run_trial(setup, fingers, name, config.side, config.hand))
         if progress is not None:
             progress(done + 1, len(jobs))
     return result
