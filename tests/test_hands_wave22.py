@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -118,3 +121,55 @@ def test_rest_pose_is_collision_free_in_mujoco() -> None:
 def test_unknown_side_is_rejected() -> None:
     with pytest.raises(DexemgError, match="right.*left"):
         wave22.urdf_path("middle")
+
+
+# --- positive joint directions agree with the vendor's hand ------------------------------------
+_VENDOR_DIRECTIONS = Path(__file__).parent / "data" / "vendor_joint_directions.toml"
+
+
+def _anatomical_axes(robot, side: str) -> dict[str, np.ndarray]:
+    """Unit anatomical axes of a hand at q = 0, from its own frames (not its model axes).
+
+    distal: wrist → middle MCP; ulnar: index MCP → pinky MCP, made orthogonal to distal;
+    palmar: the palm normal, distal × ulnar on a right hand and ulnar × distal on a left one
+    (a left hand is a right hand mirrored in space).
+    """
+    wrist, middle, index, pinky, thumb_cmc = robot.frame_positions(
+        robot.neutral(),
+        [f"{side}_{n}" for n in ("wrist", "middle_MCP", "index_MCP", "pinky_MCP", "thumb_CMC")],
+    )
+    distal = (middle - wrist) / np.linalg.norm(middle - wrist)
+    ulnar = pinky - index
+    ulnar = ulnar - distal * (ulnar @ distal)
+    ulnar /= np.linalg.norm(ulnar)
+    palmar = np.cross(distal, ulnar) if side == "right" else np.cross(ulnar, distal)
+    # the frame is the anatomical one: the thumb's base lies on the palmar side of the palm
+    assert (thumb_cmc - wrist) @ palmar > 0.005
+    return {"distal": distal, "proximal": -distal, "ulnar": ulnar, "radial": -ulnar,
+            "palmar": palmar, "dorsal": -palmar}
+
+
+def _fingertip_of(joint: str) -> str:
+    return joint.split("_", 1)[0] + "_fingertip"
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_positive_directions_match_the_vendor_hand(side: str) -> None:
+    """Each joint at +0.3 rad moves its fingertip the vendor's way, on both hands (pinocchio)."""
+    table = tomllib.loads(_VENDOR_DIRECTIONS.read_text())
+    angle, floor_m = table["test_angle_rad"], table["min_displacement_m"]
+    robot = load_robot("wave22", side)
+    axes = _anatomical_axes(robot, side)
+    assert {n.removeprefix(f"{side}_") for n in robot.joint_names} == set(table["joints"])
+    wrong = []
+    for joint, directions in table["joints"].items():
+        tip = [f"{side}_{_fingertip_of(joint)}"]
+        q = robot.neutral()
+        before = robot.frame_positions(q, tip)[0]
+        q[robot.joint_names.index(f"{side}_{joint}")] = angle
+        moved_m = robot.frame_positions(q, tip)[0] - before
+        for d in directions:
+            along_m = float(moved_m @ axes[d])
+            if along_m < floor_m:
+                wrong.append(f"{joint}: {along_m * 1000:+.1f} mm {d}")
+    assert not wrong, "joints moving against the vendor's convention: " + "; ".join(wrong)
