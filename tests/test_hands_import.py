@@ -165,8 +165,8 @@ def test_safety_projector_accepts_the_hand_folder(mesh_hand: Path) -> None:  # n
     proj = SafetyProjector(robot=str(mesh_hand))
     robot = proj.robot
     q = robot.neutral()
-    q[robot.joint_names.index("right_index_MCP_AA")] = -0.3491
-    q[robot.joint_names.index("right_middle_MCP_AA")] = 0.3491
+    q[robot.joint_names.index("right_index_MCP_AA")] = 0.3491
+    q[robot.joint_names.index("right_middle_MCP_AA")] = -0.3491
     assert proj.distance_m(q) < 0
     safe, changed = proj.project(q, robot.neutral())
     assert changed and proj.distance_m(safe) >= 0 and not MeshJudge(robot)(safe)

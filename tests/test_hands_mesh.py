@@ -31,8 +31,8 @@ PINKY_RING = ("right_pinky_metacarpal", "right_ring_proximal")
 def _crossed(robot) -> np.ndarray:
     """Index and middle abducted into each other: their proximal phalanges interpenetrate."""
     q = robot.neutral()
-    q[robot.joint_names.index("right_index_MCP_AA")] = -0.3491
-    q[robot.joint_names.index("right_middle_MCP_AA")] = 0.3491
+    q[robot.joint_names.index("right_index_MCP_AA")] = 0.3491
+    q[robot.joint_names.index("right_middle_MCP_AA")] = -0.3491
     return q
 
 

@@ -30,8 +30,8 @@ def _crossed() -> np.ndarray:
     """Index spread toward the middle finger, middle toward the index: they overlap."""
     names = wave22.joint_names("right")
     q = np.zeros(22)
-    q[names.index("right_index_MCP_AA")] = -0.3491
-    q[names.index("right_middle_MCP_AA")] = 0.3491
+    q[names.index("right_index_MCP_AA")] = 0.3491
+    q[names.index("right_middle_MCP_AA")] = -0.3491
     return q
 
 

@@ -28,7 +28,10 @@ _PIP = (0.0, 1.7453, 0.638)
 _DIP = (0.0, 1.3963, 0.189)
 
 _X = (1.0, 0.0, 0.0)  # flexion axis: +angle turns +z toward −y (palmar)
-_Y = (0.0, 1.0, 0.0)  # ad/abduction axis: +angle turns +z toward +x (radial on the right hand)
+# Ad/abduction axis: +angle turns +z toward −x, ulnar on the right hand, for every finger and
+# both thumb AA joints, as on the vendor's hand under the same joint names (a command sent by
+# name must move the real finger the same way).
+_AA = (0.0, -1.0, 0.0)
 _I3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # MCP centres in the wrist frame (x radial, z distal) and phalanx lengths (proximal,
@@ -120,7 +123,7 @@ def _finger(finger: str, parent: str, mcp_m: tuple[float, float, float]) -> list
             parent,
             mcp_m,
             (
-                JointSpec(f"{s}_{finger}_MCP_AA", _Y, aa[0], aa[1], aa[2]),
+                JointSpec(f"{s}_{finger}_MCP_AA", _AA, aa[0], aa[1], aa[2]),
                 JointSpec(f"{s}_{finger}_MCP_FE", _X, fe[0], fe[1], fe[2]),
             ),
             lp, rp, mp,
@@ -165,7 +168,7 @@ def _thumb() -> list[BodySpec]:
             _THUMB_CMC_M,
             (
                 JointSpec(f"{s}_thumb_CMC_FE", _X, -0.1745, 1.9199, 3.3),
-                JointSpec(f"{s}_thumb_CMC_AA", _Y, -0.3491, 0.3491, 3.3),
+                JointSpec(f"{s}_thumb_CMC_AA", _AA, -0.3491, 0.3491, 3.3),
             ),
             lm, rm, mm,
             (FrameSpec(f"{s}_thumb_CMC", (0.0, 0.0, 0.0)),),
@@ -178,7 +181,7 @@ def _thumb() -> list[BodySpec]:
             (0.0, 0.0, lm),
             (
                 JointSpec(f"{s}_thumb_MCP_FE", _X, -0.5236, 1.3963, 1.864),
-                JointSpec(f"{s}_thumb_MCP_AA", _Y, -0.3491, 0.3491, 1.864),
+                JointSpec(f"{s}_thumb_MCP_AA", _AA, -0.3491, 0.3491, 1.864),
             ),
             lp, rp, mp,
             (FrameSpec(f"{s}_thumb_MCP", (0.0, 0.0, 0.0)),),

@@ -88,7 +88,7 @@ def _fingers(mcp: float, pip: float, dip: float, fingers=_FINGERS4, **extra: flo
 
 # Open hand: fingers nearly straight, thumb extended and abducted out of the palm's way (its
 # tip dorsal of the palm), so a palm-first approach does not push the object over.
-_OPEN = {"thumb_CMC_FE": -0.17, "thumb_CMC_AA": -0.34, "thumb_MCP_FE": -0.5,
+_OPEN = {"thumb_CMC_FE": -0.17, "thumb_CMC_AA": 0.34, "thumb_MCP_FE": -0.5,
          "thumb_MCP_AA": 0.0, **_fingers(0.05, 0.05, 0.0)}
 
 _ALL = ("thumb", "index", "middle", "ring", "pinky")
@@ -178,7 +178,9 @@ class HandKinematics:
 
 
 _SEED = {"thumb_CMC_FE": 1.0, "thumb_MCP_FE": 0.4, "thumb_IP": 0.4,
-         **_fingers(0.8, 0.8, 0.5, ("index", "middle", "ring", "pinky"))}
+         **_fingers(0.8, 0.8, 0.5, ("index", "middle", "ring", "pinky")),
+         **{j: -0.3 for j in ("thumb_CMC_AA", "thumb_MCP_AA", "index_MCP_AA", "middle_MCP_AA",
+                              "ring_MCP_AA", "pinky_MCP_AA")}}
 
 
 def object_in_hand(plan: GraspPlan, obj: SimObject, kin: HandKinematics) -> np.ndarray:

@@ -33,7 +33,7 @@
   <joint name="right_thumb_CMC_AA" type="revolute">
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <parent link="right_thumb_metacarpal_right_thumb_CMC_FE_link"/><child link="right_thumb_metacarpal"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="3.3" velocity="6"/>
   </joint>
   <link name="right_thumb_CMC"/>
@@ -59,7 +59,7 @@
   <joint name="right_thumb_MCP_AA" type="revolute">
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <parent link="right_thumb_proximal_right_thumb_MCP_FE_link"/><child link="right_thumb_proximal"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
   </joint>
   <link name="right_thumb_MCP"/>
@@ -98,7 +98,7 @@
   <joint name="right_index_MCP_AA" type="revolute">
     <origin xyz="0.0205 0 0.1" rpy="0 0 0"/>
     <parent link="right_palm"/><child link="right_index_proximal_right_index_MCP_AA_link"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
   </joint>
   <link name="right_index_proximal_right_index_MCP_AA_link">
@@ -163,7 +163,7 @@
   <joint name="right_middle_MCP_AA" type="revolute">
     <origin xyz="0 0 0.102" rpy="0 0 0"/>
     <parent link="right_palm"/><child link="right_middle_proximal_right_middle_MCP_AA_link"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
   </joint>
   <link name="right_middle_proximal_right_middle_MCP_AA_link">
@@ -228,7 +228,7 @@
   <joint name="right_ring_MCP_AA" type="revolute">
     <origin xyz="-0.0205 0 0.095" rpy="0 0 0"/>
     <parent link="right_palm"/><child link="right_ring_proximal_right_ring_MCP_AA_link"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
   </joint>
   <link name="right_ring_proximal_right_ring_MCP_AA_link">
@@ -308,7 +308,7 @@
   <joint name="right_pinky_MCP_AA" type="revolute">
     <origin xyz="-0.01 0 0.066" rpy="0 0 0"/>
     <parent link="right_pinky_metacarpal"/><child link="right_pinky_proximal_right_pinky_MCP_AA_link"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="-0.3491" upper="0.3491" effort="1.864" velocity="6"/>
   </joint>
   <link name="right_pinky_proximal_right_pinky_MCP_AA_link">

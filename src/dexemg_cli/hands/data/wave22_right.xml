@@ -18,13 +18,13 @@
       <body name="right_thumb_metacarpal" pos="0.03 -0.017 0.031" quat="0.852741688 0.080616143 0.330239423 -0.396578587">
         <inertial pos="0 0 0.025" mass="0.06" diaginertia="1.4e-05 1.4e-05 3e-06"/>
         <joint name="right_thumb_CMC_FE" axis="1 0 0" range="-0.1745 1.9199" actuatorfrcrange="-3.3 3.3"/>
-        <joint name="right_thumb_CMC_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-3.3 3.3"/>
+        <joint name="right_thumb_CMC_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-3.3 3.3"/>
         <geom name="right_thumb_metacarpal_capsule0" type="capsule" fromto="0 0 0 0 0 0.05" size="0.01"/>
         <site name="right_thumb_CMC" pos="0 0 0"/>
         <body name="right_thumb_proximal" pos="0 0 0.05" quat="1 0 0 0">
           <inertial pos="0 0 0.017" mass="0.04" diaginertia="4.66333333e-06 4.66333333e-06 1.62e-06"/>
           <joint name="right_thumb_MCP_FE" axis="1 0 0" range="-0.5236 1.3963" actuatorfrcrange="-1.864 1.864"/>
-          <joint name="right_thumb_MCP_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
+          <joint name="right_thumb_MCP_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
           <geom name="right_thumb_proximal_capsule0" type="capsule" fromto="0 0 0 0 0 0.034" size="0.009"/>
           <site name="right_thumb_MCP" pos="0 0 0"/>
           <body name="right_thumb_distal" pos="0 0 0.034" quat="1 0 0 0">
@@ -38,7 +38,7 @@
       </body>
       <body name="right_index_proximal" pos="0.0205 0 0.1" quat="1 0 0 0">
         <inertial pos="0 0 0.0225" mass="0.05" diaginertia="9.340625e-06 9.340625e-06 1.80625e-06"/>
-        <joint name="right_index_MCP_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
+        <joint name="right_index_MCP_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
         <joint name="right_index_MCP_FE" axis="1 0 0" range="-0.1745 1.5708" actuatorfrcrange="-1.864 1.864"/>
         <geom name="right_index_proximal_capsule0" type="capsule" fromto="0 0 0 0 0 0.045" size="0.0085"/>
         <site name="right_index_MCP" pos="0 0 0"/>
@@ -58,7 +58,7 @@
       </body>
       <body name="right_middle_proximal" pos="0 0 0.102" quat="1 0 0 0">
         <inertial pos="0 0 0.024" mass="0.05" diaginertia="1.0503125e-05 1.0503125e-05 1.80625e-06"/>
-        <joint name="right_middle_MCP_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
+        <joint name="right_middle_MCP_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
         <joint name="right_middle_MCP_FE" axis="1 0 0" range="-0.1745 1.5708" actuatorfrcrange="-1.864 1.864"/>
         <geom name="right_middle_proximal_capsule0" type="capsule" fromto="0 0 0 0 0 0.048" size="0.0085"/>
         <site name="right_middle_MCP" pos="0 0 0"/>
@@ -78,7 +78,7 @@
       </body>
       <body name="right_ring_proximal" pos="-0.0205 0 0.095" quat="1 0 0 0">
         <inertial pos="0 0 0.0225" mass="0.05" diaginertia="9.340625e-06 9.340625e-06 1.80625e-06"/>
-        <joint name="right_ring_MCP_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
+        <joint name="right_ring_MCP_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
         <joint name="right_ring_MCP_FE" axis="1 0 0" range="-0.1745 1.5708" actuatorfrcrange="-1.864 1.864"/>
         <geom name="right_ring_proximal_capsule0" type="capsule" fromto="0 0 0 0 0 0.045" size="0.0085"/>
         <site name="right_ring_MCP" pos="0 0 0"/>
@@ -103,7 +103,7 @@
         <site name="right_pinky_CMC" pos="0 0 0"/>
         <body name="right_pinky_proximal" pos="-0.01 0 0.066" quat="1 0 0 0">
           <inertial pos="0 0 0.018" mass="0.05" diaginertia="6.103125e-06 6.103125e-06 1.40625e-06"/>
-          <joint name="right_pinky_MCP_AA" axis="0 1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
+          <joint name="right_pinky_MCP_AA" axis="0 -1 0" range="-0.3491 0.3491" actuatorfrcrange="-1.864 1.864"/>
           <joint name="right_pinky_MCP_FE" axis="1 0 0" range="-0.1745 1.5708" actuatorfrcrange="-1.864 1.864"/>
           <geom name="right_pinky_proximal_capsule0" type="capsule" fromto="0 0 0 0 0 0.036" size="0.0075"/>
           <site name="right_pinky_MCP" pos="0 0 0"/>
