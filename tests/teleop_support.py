@@ -10,6 +10,7 @@ import torch
 from dexemg_cli.hands import wave22
 from dexemg_cli.model import Checkpoint, ModelConfig, save_checkpoint
 from dexemg_cli.model.checkpoint import build_module
+from dexemg_cli.model.hand import wave22_fingerprint
 from dexemg_cli.session import SessionWriter
 
 EMG_RATE_HZ = 500.0
@@ -64,5 +65,6 @@ def write_checkpoint(path: Path, seed: int = 0, config: ModelConfig | None = Non
     module = build_module(cfg, rest)
     ckpt = Checkpoint(kind="emg2pose", config=cfg, joint_names=names,
                       emg_mean=np.zeros(cfg.channels), emg_std=np.full(cfg.channels, 40.0),
-                      rest_pose_rad=rest, module=module)
+                      rest_pose_rad=rest, module=module,
+                      info={"hand": wave22_fingerprint("right")})  # as `train` records it
     return save_checkpoint(ckpt, path)

@@ -16,6 +16,7 @@ from dexemg_cli.evaluate import runner
 from dexemg_cli.hands import wave22
 from dexemg_cli.model import Checkpoint, ModelConfig, save_checkpoint
 from dexemg_cli.model.checkpoint import build_module
+from dexemg_cli.model.hand import wave22_fingerprint
 from dexemg_cli.session import Session, SessionWriter
 
 T0_NS = 1_700_000_000_000_000_000
@@ -73,12 +74,13 @@ def write_checkpoints(folder: Path) -> tuple[Path, Path, np.ndarray]:
     cfg = ModelConfig()
     rest = (LOWER + UPPER) / 2
     mean_pose = rest + 0.05
+    hand = {"hand": wave22_fingerprint("right")}  # as `train` records it
     net = save_checkpoint(
         Checkpoint("emg2pose", cfg, NAMES, np.zeros(8), np.full(8, 40.0), rest,
-                   module=build_module(cfg, rest)), folder / "net.pt")
+                   module=build_module(cfg, rest), info=hand), folder / "net.pt")
     mean = save_checkpoint(
         Checkpoint("mean", cfg, NAMES, np.zeros(8), np.full(8, 40.0), rest,
-                   baseline={"mean_pose_rad": mean_pose}), folder / "mean.pt")
+                   baseline={"mean_pose_rad": mean_pose}, info=hand), folder / "mean.pt")
     return net, mean, mean_pose
 
 

@@ -27,6 +27,10 @@ def calibrate_cmd(
     lr: float = typer.Option(3e-4, "--lr", help="Fine-tuning learning rate (labelled)."),
     config: Path = typer.Option(None, "--config", "-c", help="train.toml for the fine-tuning."),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    convert: bool = typer.Option(False, "--convert",
+                                 help="Adapt a model made for this hand in another joint "
+                                      "convention (a checkpoint from before hand "
+                                      "fingerprints), converting it exactly first."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing run folder."),
 ) -> None:
     """Fine-tune a checkpoint on a short labelled recording of a new user, or (--emg-only)
@@ -44,7 +48,7 @@ def calibrate_cmd(
         raise DexemgError(f"{model} is a {ckpt.kind} checkpoint; calibrate adapts emg2pose "
                           "checkpoints (train a baseline on the new data instead)")
     if emg_only:
-        _donning(ckpt, sessions, out, not no_rotation, force)
+        _donning(_own_hand(ckpt, model, convert), sessions, out, not no_rotation, force)
         return
     from dexemg_cli.train.config import load_train_config
     from dexemg_cli.train.loop import train
@@ -53,12 +57,27 @@ def calibrate_cmd(
     if config is None:
         cfg = cfg.with_overrides(lr=lr, patience=5)
     cfg = cfg.with_overrides(epochs=epochs)
+    # the labels' hand is read from the sessions; the model must be for it (or --convert)
     result = train(sessions, out, cfg, "emg2pose", force=force, device=device,
-                   init=ckpt, limit_s=parse_duration_s(limit))
+                   init=ckpt, limit_s=parse_duration_s(limit), convert_init=convert)
     best = result.best_val_mae_rad
     console.print(f"[bold green]calibrated[/] ({result.stop_reason}): "
                   f"{escape(str(result.best_path))}"
                   + (f", best val MAE {best:.4f} rad" if best is not None else ""))
+
+
+def _own_hand(ckpt, model: Path, convert: bool):
+    """With no labels to compare with, a checkpoint is checked against its own hand: one in
+    wave22's legacy convention is refused (or converted with --convert)."""
+    from dexemg_cli.model.hand import match_hand, trained_hand, wave22_fingerprint
+
+    hand = trained_hand(ckpt)
+    if hand is None or ckpt.hand is not None:
+        return ckpt
+    target = wave22_fingerprint(hand["side"])
+    match = match_hand(ckpt, target, f"checkpoint {model}", convert)
+    console.print(f"[dim]{escape(match.note)}[/]")
+    return match.ckpt
 
 
 def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool) -> None:

@@ -98,6 +98,10 @@ def eval_cmd(
     compare: bool = typer.Option(False, "--compare",
                                  help="Compare two report folders per metric: "
                                       "`dexemg eval --compare REPORT_A REPORT_B`."),
+    convert: bool = typer.Option(False, "--convert",
+                                 help="Evaluate a model made for the labels' hand in another "
+                                      "joint convention (a checkpoint from before hand "
+                                      "fingerprints) by converting it exactly on load."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
 ) -> None:
     """Measure a model's accuracy per joint, finger, group, task and object category."""
@@ -134,7 +138,7 @@ def eval_cmd(
 
     evaluation = runner.evaluate(
         [model, *(baseline or [])], sessions, mode=mode, urdf=urdf,
-        require_segments=not allow_unsegmented, progress=note,
+        require_segments=not allow_unsegmented, progress=note, convert=convert,
     )
     if output is not None:
         note(f"writing the report to {output}")

@@ -92,9 +92,13 @@ def teleop_cmd(
                               "lsl:type=MoCap); omit for a fixed hand base."),
     robot: str = typer.Option("none", "--robot", help="Output: sim | lsl | none."),
     hand: str = typer.Option("wave22", "--hand", help="The robot hand: a built-in name "
-                             "(wave22), a folder from `dexemg hand import`, or a URDF. Its "
-                             "joints must be the ones the model was trained on; --sim "
+                             "(wave22), a folder from `dexemg hand import`, or a URDF. It "
+                             "must be the hand the model was trained for (joint names, axes, "
+                             "limits); --sim "
                              "simulates it."),
+    convert: bool = typer.Option(False, "--convert", help="Run a model made for this hand "
+                                 "in another joint convention (a checkpoint from before hand "
+                                 "fingerprints) by converting it exactly on load."),
     sim: bool = typer.Option(False, "--sim", help="Shorthand for --robot sim."),
     log: Path = typer.Option(None, "--log", help="Write everything received and sent to this "
                              ".mcap."),
@@ -146,7 +150,7 @@ def teleop_cmd(
         model, emg, wrist=wrist, robot=robot, hand=hand, log=log, force=force,
         duration_s=parse_duration_s(duration), calibrate_wrist=calibrate_wrist, view=view,
         view_port=view_port, config_path=config, rate_hz=rate, mode=mode, smoothing=smoothing,
-        threads=threads,
+        threads=threads, convert=convert,
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}

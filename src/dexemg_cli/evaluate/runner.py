@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -197,13 +198,18 @@ def run_model(
     sessions: Sequence[SessionData],
     mode: str = "window",
     name: str | None = None,
+    ckpt: Any = None,
 ) -> ModelRun:
-    """Predict every session with one checkpoint and align the labels to its frames."""
+    """Predict every session with one checkpoint and align the labels to its frames.
+
+    `ckpt`: the checkpoint already loaded (and checked against the labels' hand), else the
+    file `checkpoint` is read."""
     from dexemg_cli.model import load_checkpoint, predict_session
 
     if mode not in MODES:
         raise DexemgError(f"unknown mode {mode!r}; use one of {', '.join(MODES)}")
-    ckpt = load_checkpoint(checkpoint)
+    if ckpt is None:
+        ckpt = load_checkpoint(checkpoint)
     joints = tuple(ckpt.joint_names)
     frames, pred_ts, preds = [], [], []
     inference_s = 0.0
@@ -249,6 +255,25 @@ def _model_names(checkpoints: Sequence[Path], kinds: Sequence[str]) -> list[str]
     return names
 
 
+def _match_labels_hand(paths: Sequence[Path], ckpts: list, sessions: Sequence[SessionData],
+                       convert: bool, progress: Callable[[str], None] | None) -> list:
+    """The checkpoints, each checked against (or converted to) the labels' hand."""
+    from dexemg_cli.model.hand import check_labels_hand, labels_hand, match_hand
+
+    robot_labels = [s for s in sessions if s.label_topic == "/robot/joint_targets"]
+    hand = check_labels_hand({s.path.name: labels_hand(s.metadata, s.label_names)
+                              for s in robot_labels})
+    if hand is None:
+        return ckpts
+    out = []
+    for path, ckpt in zip(paths, ckpts, strict=True):
+        match = match_hand(ckpt, hand, f"checkpoint {path}", convert)
+        if match.negated and progress:
+            progress(f"{path.name}: {match.note}")
+        out.append(match.ckpt)
+    return out
+
+
 @dataclass
 class Evaluation:
     """Results (JSON-able) plus the arrays the plots and prediction files need."""
@@ -266,8 +291,12 @@ def evaluate(
     require_segments: bool = True,
     distances: bool = True,
     progress: Callable[[str], None] | None = None,
+    convert: bool = False,
 ) -> Evaluation:
-    """Evaluate the first checkpoint (and any baselines after it) on the sessions."""
+    """Evaluate the first checkpoint (and any baselines after it) on the sessions.
+
+    Every checkpoint must be for the hand the sessions are labelled for (fingerprints);
+    `convert` converts one that differs by a known mapping (exact)."""
     from dexemg_cli.evaluate.kinematics import robot_forward_kinematics
     from dexemg_cli.model import load_checkpoint
 
@@ -289,6 +318,7 @@ def evaluate(
         sessions.append(load_session_data(p, tuple(first.joint_names), require_segments,
                                           mask_in_collision=mask_in_collision,
                                           mask_held=mask_held))
+    loaded = _match_labels_hand(ckpts, loaded, sessions, convert, progress)
     load_s = time.perf_counter() - t_start
     total_s = sum(s.duration_s for s in sessions)
     runs, entries = [], []
@@ -296,7 +326,7 @@ def evaluate(
         if progress:
             progress(f"running {name}")
         t0 = time.perf_counter()
-        run = run_model(ckpt_path, sessions, mode=mode, name=name)
+        run = run_model(ckpt_path, sessions, mode=mode, name=name, ckpt=ckpt)
         frames = M.concat(run.frames)
         fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
         metrics = M.compute_metrics(frames, fk=fk)

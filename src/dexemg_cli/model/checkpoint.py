@@ -3,7 +3,10 @@
 A checkpoint is a `torch.save` of plain data (tensors, numbers, strings, lists, dicts), read
 back with `weights_only=True`, so loading never executes code from the file. It holds the
 kind (`emg2pose`, `ridge`, `mean`), the model configuration, the joint names, the per-channel
-EMG normalisation, the rest pose, the weights and provenance (package version, git commit).
+EMG normalisation, the rest pose, the weights and provenance (package version, git commit),
+and the identity of the hand its labels belong to (`info["hand"]`, a fingerprint from
+`dexemg_cli.hands.fingerprint`: joint names, axes, limits and their hash), so a model is never
+run on another hand by name alone. Checkpoints written before fingerprints have none.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ class Checkpoint:
     rest_pose_rad `(J,)`: θ₀ of window mode and of a stream reset. module: the EMG2Pose
     network (eval mode) for kind "emg2pose", else None. baseline: arrays of the ridge / mean
     baselines (ridge: `weights (D, J)`, `bias (J,)`, `feature_mean (D,)`, `feature_std (D,)`,
-    `spec`; mean: `mean_pose_rad (J,)`). info: provenance and training summary.
+    `spec`; mean: `mean_pose_rad (J,)`). info: provenance and training summary, and the
+    hand's fingerprint under "hand" (absent in checkpoints older than fingerprints).
     """
 
     kind: str
@@ -62,6 +66,12 @@ class Checkpoint:
                              ("rest_pose_rad", self.rest_pose_rad, self.config.joints)):
             if np.asarray(arr).shape != (n,):
                 raise DexemgError(f"checkpoint {name} has shape {np.shape(arr)}, expected ({n},)")
+
+    @property
+    def hand(self) -> dict[str, Any] | None:
+        """The fingerprint of the hand the model's labels belong to, or None (older files)."""
+        hand = self.info.get("hand")
+        return hand if isinstance(hand, dict) else None
 
     @property
     def ridge_spec(self) -> RidgeFeatureSpec:

@@ -12,6 +12,7 @@ import numpy as np
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.fingerprint import hand_fingerprint
 from dexemg_cli.hands.robot import BUILTIN_HANDS
 from dexemg_cli.hands.skeletons import get_skeleton
 from dexemg_cli.io_utils import check_output_path
@@ -173,6 +174,8 @@ def retarget_session(
     metadata["retarget"] = {
         "robot": retargeter.robot.name,
         "urdf": str(retargeter.robot.urdf_path.name),
+        # the labels' hand (joints, axes, limits): what a model trained on them is for
+        "hand": hand_fingerprint(retargeter.robot),
         "config": cfg.source,
         "skeleton": cfg.skeleton,
         "side": side,

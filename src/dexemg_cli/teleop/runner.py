@@ -8,6 +8,7 @@ caller: teleop does not depend on the packages that provide them.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,7 @@ class TeleopOptions:
     calibrate_wrist: bool = False
     view: bool = False
     view_port: int = 8080
+    convert: bool = False  # convert a model whose hand differs by a known mapping (exact)
     config: TeleopConfig = field(default_factory=TeleopConfig)
 
 
@@ -106,17 +108,23 @@ def build_loop(
     cfg = opts.config
     clock = clock or SystemClock()
     ckpt = load_checkpoint(opts.model)
-    exported = False
-    if cfg.loop.mode == "window":
-        from dexemg_cli.teleop.export import load_window_export
-
-        ckpt, exported = load_window_export(Path(opts.model), ckpt)
-    from dexemg_cli.hands.robot import load_robot, require_same_joints
+    from dexemg_cli.hands.fingerprint import hand_fingerprint
+    from dexemg_cli.hands.robot import load_robot
+    from dexemg_cli.model.hand import match_hand
 
     side = robot_side(ckpt.joint_names, opts.hand)
     robot = load_robot(opts.hand, side)  # loaded once: limits, joint order and collision model
-    # a model labelled for another hand is refused (same numbers, another pose)
-    require_same_joints(ckpt.joint_names, robot, f"checkpoint {opts.model}")
+    # a model for another hand is refused (same numbers, another pose), or converted exactly
+    # with --convert where the hands differ only in joints that turn the other way
+    match = match_hand(ckpt, hand_fingerprint(robot), f"checkpoint {opts.model}", opts.convert)
+    ckpt = match.ckpt
+    if match.negated:
+        logging.getLogger(__name__).warning("%s", match.note)
+    exported = False
+    if cfg.loop.mode == "window" and not match.negated:  # an export is of the file's weights
+        from dexemg_cli.teleop.export import load_window_export
+
+        ckpt, exported = load_window_export(Path(opts.model), ckpt)
     projector = open_projector(robot) if cfg.safety.collision_check else None
     safety = build_safety(ckpt, cfg, robot, projector)
     src_opts = {"clock": clock, **(source_options or {})}
@@ -145,6 +153,7 @@ def build_loop(
                 "mode": cfg.loop.mode,
                 "smoothing": cfg.loop.smoothing,
                 "collision_check": projector is not None,
+                "converted_joints": list(match.negated),
                 "torchscript_window": exported,
             },
         }

@@ -218,12 +218,15 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
           config: TrainConfig, kind: str = "emg2pose", *, resume: bool = False,
           force: bool = False, device: str = "auto", time_budget_s: float | None = None,
           epochs: int | None = None, reporter: Reporter | None = None,
-          init: Checkpoint | None = None, limit_s: float | None = None) -> TrainResult:
+          init: Checkpoint | None = None, limit_s: float | None = None,
+          convert_init: bool = False) -> TrainResult:
     """Train and write the run folder; returns where everything went and the history.
 
     `init`: fine-tune this EMG2Pose checkpoint (its model configuration, rest pose and
     weights; the normalisation is re-fitted on the new data) instead of starting from random
-    weights. `limit_s`: use only the first limit_s seconds of the training sessions.
+    weights; it must be for the hand the sessions are labelled for (`convert_init`: convert
+    it where a known mapping exists). `limit_s`: use only the first limit_s seconds of the
+    training sessions. Every checkpoint records the labels' hand (`info["hand"]`).
     """
     if kind not in MODEL_KINDS:
         raise DexemgError(f"unknown model {kind!r}; choose from {', '.join(MODEL_KINDS)}")
@@ -262,7 +265,14 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
         if limit_s is not None:
             ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
         extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
+        hand = _labels_hand(ds)
+        if hand is not None:
+            extra["hand"] = hand
         if init is not None:
+            if hand is not None:
+                from dexemg_cli.model.hand import match_hand
+
+                init = match_hand(init, hand, "the --init checkpoint", convert_init).ckpt
             _check_init(init, ds)
             extra["init"] = {"subjects": init.info.get("subjects"),
                              "sessions": init.info.get("sessions"),
@@ -281,6 +291,18 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
                               time_budget_s, reporter, init_state, extra)
     finally:
         ddp.shutdown(info)
+
+
+def _labels_hand(ds: Dataset) -> dict[str, Any] | None:
+    """The one hand every session's labels belong to (its fingerprint), or None (no robot)."""
+    from dexemg_cli.model.hand import check_labels_hand, labels_hand
+    from dexemg_cli.session import Session
+
+    hands = {}
+    for s in ds.sessions:
+        with Session(s.path) as session:
+            hands[s.path.name] = labels_hand(session.metadata, tuple(s.joint_names))
+    return check_labels_hand(hands)
 
 
 def _check_init(init: Checkpoint, ds: Dataset) -> None:
