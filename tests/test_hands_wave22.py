@@ -173,3 +173,54 @@ def test_positive_directions_match_the_vendor_hand(side: str) -> None:
             if along_m < floor_m:
                 wrong.append(f"{joint}: {along_m * 1000:+.1f} mm {d}")
     assert not wrong, "joints moving against the vendor's convention: " + "; ".join(wrong)
+
+
+def _legacy_spec(side: str):
+    """wave22 as it was before the convention change: the six abduction axes reversed."""
+    from dataclasses import replace
+
+    sp = wave22.spec(side)
+    bodies = tuple(
+        replace(b, joints=tuple(replace(j, axis=tuple(-a for a in j.axis)) if "_AA" in j.name
+                                else j for j in b.joints))
+        for b in sp.bodies)
+    return replace(sp, bodies=bodies)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_retargeting_gives_the_old_labels_with_the_abduction_joints_negated(
+        side: str, tmp_path: Path) -> None:
+    """The same glove stream on today's wave22 and on the legacy one: same fingertips, the
+    labels equal up to the sign of the six AA joints (the change is a relabelling)."""
+    from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD, HumanHand
+    from dexemg_cli.hands.urdf import to_urdf
+    from dexemg_cli.retarget.config import load_config
+    from dexemg_cli.retarget.pipeline import retarget_frames
+    from dexemg_cli.retarget.solver import Retargeter
+
+    urdf = tmp_path / f"legacy_{side}.urdf"
+    urdf.write_text(to_urdf(_legacy_spec(side)))
+    human = HumanHand(side=side)
+    t = np.linspace(0.0, 1.0, 40)[:, None]
+    lo, hi = HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD
+    angles = lo + (hi - lo) * (0.5 + 0.3 * np.sin(2 * np.pi * t + np.arange(20)))
+    keypoints = human.forward_kinematics(angles)
+    t_ns = (t[:, 0] * 1e9).astype(np.int64)
+    labels = {}
+    for name, robot in (("today", load_robot("wave22", side)),
+                        ("legacy", load_robot(str(urdf), side))):
+        rt = Retargeter(load_config("wave22-manus-25"), side=side, robot=robot)
+        rt.calibrate_scale(keypoints)
+        frames = retarget_frames(rt, t_ns, keypoints, None)
+        labels[name] = (frames.names, frames.positions_rad, robot)
+    names, today, robot = labels["today"]
+    legacy_names, legacy_q, legacy_robot = labels["legacy"]
+    assert set(legacy_names) == set(names)  # a URDF hand keeps URDF order: compare by name
+    old = legacy_q[:, [legacy_names.index(n) for n in names]]
+    sign = np.array([-1.0 if "_AA" in n else 1.0 for n in names])
+    np.testing.assert_allclose(today, old * sign, atol=1e-6)
+    tips = [f"{side}_{f}_fingertip" for f in ("thumb", "index", "pinky")]
+    for q_today, q_old in zip(today[::8], legacy_q[::8], strict=True):
+        np.testing.assert_allclose(robot.frame_positions(q_today, tips),
+                                   legacy_robot.frame_positions(q_old, tips), atol=1e-9)
+    assert np.abs(today[:, sign < 0]).max() > 0.05  # the abduction joints did move
