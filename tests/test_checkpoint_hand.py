@@ -238,3 +238,16 @@ def test_eval_refuses_a_legacy_model_and_converts_it(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "legacy joint convention" in r.output, r.output
     r = runner.invoke(app, [*base, "--convert"])
     assert r.exit_code == 0, r.output
+
+
+def test_calibrate_on_labels_refuses_a_legacy_model_and_converts_it(tmp_path: Path) -> None:
+    session = _labelled(tmp_path / "s.mcap", None, seconds=12.0)
+    legacy = save_checkpoint(_legacy("emg2pose", seed=3), tmp_path / "legacy.pt")
+    base = ["calibrate", "-m", str(legacy), str(session), "-o", str(tmp_path / "cal"),
+            "--epochs", "1"]
+    r = runner.invoke(app, base)
+    assert r.exit_code == 2 and "legacy joint convention" in r.output, r.output
+    r = runner.invoke(app, [*base, "--convert"])
+    assert r.exit_code == 0, r.output
+    tuned = load_checkpoint(tmp_path / "cal" / "best.pt")
+    assert tuned.hand["digest"] == wave22_fingerprint("right")["digest"]

@@ -272,7 +272,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
             if hand is not None:
                 from dexemg_cli.model.hand import match_hand
 
-                init = match_hand(init, hand, "the --init checkpoint", convert_init).ckpt
+                init = match_hand(init, hand, "the checkpoint to fine-tune", convert_init).ckpt
             _check_init(init, ds)
             extra["init"] = {"subjects": init.info.get("subjects"),
                              "sessions": init.info.get("sessions"),
