@@ -122,19 +122,28 @@ def _robot_order(q: np.ndarray, names: Sequence[str], robot_names: Sequence[str]
 
 
 def retarget_posture(human_q_rad: np.ndarray, joint_names: Sequence[str], hand: HumanHand,
-                     frames: int = 30, config: str = RETARGET_CONFIG) -> np.ndarray:
+                     frames: int = 30, config: str = RETARGET_CONFIG,
+                     settle_rad: float = 1e-5, max_frames: int = 600) -> np.ndarray:
     """The real retargeter's output (J,) in `joint_names` order for a held human posture.
 
     The retargeter is warm-started frame to frame (a few QP iterations each, as in a
-    session), so the posture is held for `frames` glove frames and the last one returned.
+    session) and its temporal smoothing term spreads a jump over several frames, so the
+    posture is held for at least `frames` glove frames and until no joint moves more than
+    `settle_rad` in a frame (at most `max_frames`): the steady state a held posture reaches.
     `config`: the retargeter (default wave22's; another hand's `SimHand.retarget_config`).
     """
     retargeter = retargeter_for(hand, config)
     keypoints = hand.forward_kinematics(np.asarray(human_q_rad, float))
     retargeter.reset()
     result = None
-    for _ in range(frames):
+    previous = None
+    for k in range(max_frames):
         result = retargeter.step(keypoints, dt_s=1 / 120)
+        q = np.asarray(result.q_rad, float)
+        if (k + 1 >= frames and previous is not None
+                and float(np.max(np.abs(q - previous))) < settle_rad):
+            break
+        previous = q
     assert result is not None
     out = dict(zip(retargeter.joint_names, result.q_rad, strict=True))
     return np.array([out[n] for n in joint_names])
