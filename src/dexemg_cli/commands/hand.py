@@ -113,9 +113,17 @@ def import_cmd(
         "rad): the glove's wrist frame in the robot base frame."),
     samples: int = typer.Option(2000, "--samples", help="Random poses for the "
                                 "allowed-collision matrix."),
+    mesh_scale: float | None = typer.Option(
+        None, "--mesh-scale", help="Multiply every mesh's scale by this (> 0), e.g. 0.001 for "
+        "meshes in millimetres written without a scale (default: as written, checked against "
+        "the joints' size)."),
     force: bool = typer.Option(False, "--force", "-f", help="Replace OUTPUT if it exists."),
 ) -> None:
-    """Turn a URDF into a hand folder: retarget configs, collision proxies, SRDF."""
+    """Turn a URDF into a hand folder: retarget configs, collision proxies, SRDF.
+
+    Vendor packages import as shipped: their own <mujoco> block, package:// paths (the
+    package.xml above the URDF names the package), mimic joints kept as couplings, and the
+    package's own MJCF checked against the URDF when it ships one."""
     from dexemg_cli.hands.imported import import_hand
 
     if side is not None and side not in ("right", "left"):
@@ -123,7 +131,8 @@ def import_cmd(
     with console.status("importing (fitting proxies, sampling collisions)"):
         r = import_hand(urdf, output, srdf=srdf, package_dirs=tuple(str(d) for d in package_dir),
                         side=side, proxy=proxy, max_vertices=max_vertices,
-                        wrist_rpy=wrist_rpy, samples=samples, force=force)
+                        wrist_rpy=wrist_rpy, samples=samples, force=force,
+                        mesh_scale=mesh_scale)
     table = Table(box=box.SIMPLE, pad_edge=False, show_header=False,
                   title=f"imported {r.urdf.name} → {r.hand_dir}")
     table.add_column(style="bold")
@@ -139,12 +148,17 @@ def import_cmd(
                               f"{r.proxy_gap_median_mm:.2f} mm"),
         ("allowed pairs", ", ".join(f"{n} {k}" for k, n in r.allowed.items())
          + f"; {r.never_pairs} never in contact (still checked)"),
+        ("mesh scale", r.mesh_scale),
+        ("mimic couplings", ", ".join(f"{c.joint} = {c.multiplier:g}·{c.parent} "
+                                      f"{'+' if c.offset >= 0 else '-'} {abs(c.offset):g}"
+                                      for c in r.couplings) or "none"),
+        ("vendor MJCF", r.vendor_mjcf),
         ("fused capsules", ", ".join(r.fused) or "none"),
         ("configs", ", ".join(r.configs)),
         ("time", f"{r.seconds:.1f} s"),
     ]
     for k, v in rows:
-        table.add_row(k, v)
+        table.add_row(k, escape(v))
     console.print(table)
     for w in r.warnings:
         console.print(f"[yellow]warning:[/] {escape(w)}")

@@ -80,6 +80,7 @@ def compute_acm(robot: Robot, samples: int = 2000, seed: int = 0) -> AllowedColl
         index[pairs[key]] = n
     rng = np.random.default_rng(seed)
     qs = rng.uniform(robot.lower_rad, robot.upper_rad, size=(samples, robot.n_joints))
+    qs = robot.couple(qs)  # a hand with mimic joints only takes coupled poses
     hits = np.zeros(len(keys), dtype=np.int64)
     default = np.zeros(len(keys), dtype=bool)
     for s in range(samples + 1):

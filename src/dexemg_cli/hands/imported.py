@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import math
 import os
 import shutil
 import time
@@ -26,12 +27,15 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from annotated_types import MinLen
+from annotated_types import Gt, MinLen
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import proxies as px
 from dexemg_cli.hands.acm import compute_acm, read_srdf, write_srdf
 from dexemg_cli.hands.anatomy import Anatomy, detect
+from dexemg_cli.hands.checks import check_inertials, check_scale, hand_size_warning
+from dexemg_cli.hands.coupling import Coupling
+from dexemg_cli.hands.package import mesh_scales, parse_urdf_xml
 from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
 from dexemg_cli.toml_config import load, read_toml
 
@@ -46,6 +50,22 @@ PROXY_CHOICES = ("auto", "convex", "capsule")
 AUTO_CAPSULE_SLACK_M = 0.0005
 
 
+MIN_SAMPLES = 20
+
+
+@dataclass(frozen=True)
+class VendorMjcfTable:
+    """[hand.vendor_mjcf]: the package's own MJCF and how well it matches the URDF."""
+
+    path: Annotated[str, MinLen(1)]  # relative to the hand folder
+    kinematics_match: bool = False
+    joints_compared: int = 0
+    poses_compared: int = 0
+    max_frame_error_m: float = 0.0
+    max_axis_error_rad: float = 0.0
+    note: str = ""
+
+
 @dataclass(frozen=True)
 class HandTable:
     """[hand] of HAND_DIR/hand.toml; paths relative to the folder."""
@@ -58,6 +78,12 @@ class HandTable:
     srdf: str = SRDF_FILE
     mjcf: str = MJCF_FILE
     detected_wrist_in_base_rpy: tuple[float, float, float] | None = None
+    # factor on every mesh scale of the URDF (`--mesh-scale`; 1.0: as written)
+    mesh_scale: Annotated[float, Gt(0.0)] = 1.0
+    # the URDF's mimic joints, kept: q[joint] = multiplier · q[parent] + offset
+    couplings: tuple[Coupling, ...] = ()
+    # the package's own MJCF for this URDF and the kinematics check against it (if shipped)
+    vendor_mjcf: VendorMjcfTable | None = None
 
 
 @dataclass(frozen=True)
@@ -87,6 +113,9 @@ class ImportReport:
     configs: tuple[str, ...]
     seconds: float
     warnings: tuple[str, ...]
+    mesh_scale: str = ""  # the scale used and the spans it was checked on
+    couplings: tuple[Coupling, ...] = ()
+    vendor_mjcf: str = ""  # what was found and checked
 
 
 def _choose(mesh_geom, kind: str, max_vertices: int) -> dict[str, px.Proxy]:
@@ -113,6 +142,8 @@ def _roles_from_shipped(skeleton_config: dict) -> tuple[list[tuple[str, str, str
 
 
 def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, list | tuple):
@@ -176,17 +207,44 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                 package_dirs: tuple[str, ...] = (), side: str | None = None,
                 proxy: str = "auto", max_vertices: int = px.DEFAULT_MAX_VERTICES,
                 wrist_rpy: tuple[float, float, float] | None = None, samples: int = 2000,
-                force: bool = False) -> ImportReport:
-    """Turn a URDF into a hand folder (see the module docstring)."""
-    t0 = time.perf_counter()
-    urdf = Path(urdf).resolve()
-    out = Path(out_dir)
+                force: bool = False, mesh_scale: float | None = None) -> ImportReport:
+    """Turn a URDF into a hand folder (see the module docstring).
+
+    Any failure is one DexemgError line and leaves nothing behind (the temporary folder is
+    removed; an existing hand folder is replaced only once the new one is complete).
+    """
+    try:
+        return _import_hand(urdf, out_dir, srdf, package_dirs, side, proxy, max_vertices,
+                            wrist_rpy, samples, force, mesh_scale)
+    except DexemgError:
+        raise
+    except MemoryError:
+        raise DexemgError(f"importing {Path(urdf).name} ran out of memory") from None
+    except OSError as exc:
+        raise DexemgError(f"importing {Path(urdf).name} failed: "
+                          f"{exc.strerror or exc} ({exc.filename or 'output'})") from None
+    except (ValueError, RuntimeError, TypeError, KeyError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise DexemgError(f"importing {Path(urdf).name} failed: {first}") from None
+
+
+def _check_options(urdf: Path, out: Path, proxy: str, max_vertices: int,
+                   wrist_rpy: tuple[float, float, float] | None, samples: int, force: bool,
+                   mesh_scale: float) -> None:
     if not urdf.is_file():
         raise DexemgError(f"URDF {urdf} does not exist")
     if proxy not in PROXY_CHOICES:
         raise DexemgError(f"--proxy must be one of {', '.join(PROXY_CHOICES)}, got {proxy!r}")
     if max_vertices < 8:
         raise DexemgError(f"--max-vertices must be ≥ 8, got {max_vertices}")
+    if samples < MIN_SAMPLES:
+        raise DexemgError(f"--samples must be ≥ {MIN_SAMPLES} (random poses for the "
+                          f"allowed-collision matrix), got {samples}")
+    if wrist_rpy is not None and (len(wrist_rpy) != 3
+                                  or not all(math.isfinite(float(x)) for x in wrist_rpy)):
+        raise DexemgError(f"--wrist-rpy needs three finite angles (rad), got {wrist_rpy}")
+    if not (math.isfinite(mesh_scale) and mesh_scale > 0):
+        raise DexemgError(f"--mesh-scale must be a positive number, got {mesh_scale}")
     if out.exists() and not force:
         raise DexemgError(f"{out} already exists; pass --force to replace it")
     if out.exists() and not (out.is_dir() and ((out / HAND_FILE).is_file()
@@ -196,10 +254,65 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                           "refusing to replace it, choose another -o")
     if not out.absolute().parent.is_dir():
         raise DexemgError(f"output folder {out.absolute().parent} does not exist")
+
+
+def _hand_toml(urdf: Path, out: Path, pkg: tuple[str, ...], hand_side: str, robot: Robot,
+               anatomy: Anatomy, scale: float, vendor: VendorMjcfTable | None) -> str:
+    rel = os.path.relpath(urdf, out.absolute())
+    lines = [
+        f"# An imported hand (`dexemg hand import {urdf.name}`); paths relative to this "
+        "folder.",
+        "[hand]",
+        f"urdf = {_toml_value(rel)}",
+        f"package_dirs = {_toml_value([os.path.relpath(d, out.absolute()) for d in pkg])}",
+        f'side = "{hand_side}"',
+        f"joint_order = {_toml_value(list(robot.joint_names))}",
+        f'proxies = "{PROXIES_FILE}"',
+        f'srdf = "{SRDF_FILE}"',
+        f'mjcf = "{MJCF_FILE}"',
+        "# the glove's wrist frame in the base frame, read from the kinematics",
+        f"detected_wrist_in_base_rpy = {_toml_value(list(anatomy.wrist_in_base_rpy))}",
+        "# factor on every mesh scale written in the URDF (1.0: as written)",
+        f"mesh_scale = {float(scale)!r}",
+    ]
+    if robot.couplings:
+        lines.append("# mimic joints kept as couplings: q[joint] = multiplier · q[parent] + "
+                     "offset (rad)")
+        lines.append("couplings = [")
+        lines += [f'  {{joint = "{c.joint}", parent = "{c.parent}", multiplier = '
+                  f"{float(c.multiplier)!r}, offset = {float(c.offset)!r}}}," for c in
+                  robot.couplings]
+        lines.append("]")
+    if vendor is not None:
+        lines += ["", "# the package's own MJCF (calibrated dynamics) and its check against "
+                  "the URDF", "[hand.vendor_mjcf]"]
+        for f in dataclasses.fields(vendor):
+            lines.append(f"{f.name} = {_toml_value(getattr(vendor, f.name))}")
+    return "\n".join(lines) + "\n"
+
+
+def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
+                 srdf: str | os.PathLike[str] | None, package_dirs: tuple[str, ...],
+                 side: str | None, proxy: str, max_vertices: int,
+                 wrist_rpy: tuple[float, float, float] | None, samples: int, force: bool,
+                 mesh_scale: float | None) -> ImportReport:
+    t0 = time.perf_counter()
+    urdf = Path(urdf).resolve()
+    out = Path(out_dir)
+    scale = 1.0 if mesh_scale is None else float(mesh_scale)
+    _check_options(urdf, out, proxy, max_vertices, wrist_rpy, samples, force, scale)
     pkg = tuple(str(Path(d).resolve()) for d in package_dirs)
-    _, mesh_geom = read_urdf(urdf, pkg)
+    xml = parse_urdf_xml(urdf)
+    scales = mesh_scales(urdf)
+    model, mesh_geom = read_urdf(urdf, pkg, scale)
+    warnings = check_inertials(xml, model, urdf)
+    scale_check = check_scale(model, mesh_geom, scales, scale, urdf)
+    if (w := hand_size_warning(scale_check)) is not None:
+        warnings.append(w)
     proxies = _choose(mesh_geom, proxy, max_vertices)
-    robot = load_urdf_robot(urdf, urdf.stem, side or "right", pkg, None, proxies)
+    del mesh_geom  # the meshes' BVHs are not needed past the proxies
+    robot = load_urdf_robot(urdf, urdf.stem, side or "right", pkg, None, proxies,
+                            mesh_scale=scale)
     if srdf is not None:
         allowed = read_srdf(srdf)
         acm = None
@@ -207,7 +320,6 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         acm = compute_acm(robot, samples)
         allowed = acm.disabled()
     anatomy = detect(robot)
-    warnings = []
     named_side = next((s for s in ("right", "left") if s in urdf.stem.lower()), None)
     hand_side = side or named_side or anatomy.side
     if hand_side != anatomy.side:
@@ -220,6 +332,21 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     guessed = [f.name for f in anatomy.fingers if not f.by_name]
     if guessed:
         warnings.append("fingers told apart by geometry, not names: " + ", ".join(guessed))
+    from dexemg_cli.hands.mjcf_import import mjcf_from_urdf  # mujoco: only to import
+    from dexemg_cli.hands.vendor_mjcf import check_vendor_mjcf, find_vendor_mjcf
+
+    sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
+    mjcf_text = mjcf_from_urdf(sim_robot, rpy, anatomy.wrist_in_base_xyz_m)
+    vendor = None
+    vendor_note = "none shipped"
+    found = find_vendor_mjcf(urdf)
+    if found is not None:
+        vendor = check_vendor_mjcf(found, robot, out.absolute())
+        vendor_note = (f"{found.name}: " + ("kinematics match the URDF" if vendor.kinematics_match
+                                            else f"NOT used: {vendor.note}"))
+        if not vendor.kinematics_match:
+            warnings.append(f"the package's MJCF {found.name} does not match the URDF "
+                            f"({vendor.note}); the simulator uses the project's MJCF")
     tmp = out.absolute().parent / f".{out.name}.partial"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
@@ -229,28 +356,9 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             write_srdf(acm, urdf.stem, tmp / SRDF_FILE)
         else:
             shutil.copyfile(srdf, tmp / SRDF_FILE)  # type: ignore[arg-type]
-        from dexemg_cli.hands.mjcf_import import mjcf_from_urdf  # mujoco: only to import
-
-        sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
-        (tmp / MJCF_FILE).write_text(mjcf_from_urdf(sim_robot, rpy,
-                                                     anatomy.wrist_in_base_xyz_m))
-        rel = os.path.relpath(urdf, out.absolute())
-        hand = [
-            f"# An imported hand (`dexemg hand import {urdf.name}`); paths relative to this "
-            "folder.",
-            "[hand]",
-            f"urdf = {_toml_value(rel)}",
-            f"package_dirs = {_toml_value([os.path.relpath(d, out.absolute()) for d in pkg])}",
-            f'side = "{hand_side}"',
-            f"joint_order = {_toml_value(list(robot.joint_names))}",
-            f'proxies = "{PROXIES_FILE}"',
-            f'srdf = "{SRDF_FILE}"',
-            f'mjcf = "{MJCF_FILE}"',
-            "# the glove's wrist frame in the base frame, read from the kinematics",
-            f"detected_wrist_in_base_rpy = {_toml_value(list(anatomy.wrist_in_base_rpy))}",
-            "",
-        ]
-        (tmp / HAND_FILE).write_text("\n".join(hand))
+        (tmp / MJCF_FILE).write_text(mjcf_text)
+        (tmp / HAND_FILE).write_text(_hand_toml(urdf, out, pkg, hand_side, robot, anatomy,
+                                                scale, vendor))
         configs = []
         for skeleton, shipped in sorted(_shipped_configs().items()):
             name = f"retarget-{skeleton}.toml"
@@ -280,7 +388,8 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         proxy_gap_median_mm=float(np.median(gaps)) if gaps.size else 0.0,
         allowed=counts, never_pairs=len(acm.never) if acm is not None else 0,
         fused=robot.fused, configs=tuple(configs), seconds=time.perf_counter() - t0,
-        warnings=tuple(warnings),
+        warnings=tuple(warnings), mesh_scale=scale_check.describe(scale),
+        couplings=robot.couplings, vendor_mjcf=vendor_note,
     )
 
 
@@ -311,7 +420,8 @@ def load_imported(hand_dir: Path, side: str | None = None,
             h.update(p.read_bytes())
     order = tuple(joint_names) if joint_names else table.joint_order or None
     return load_urdf_robot(urdf, hand_dir.resolve().name, table.side, pkg, order, proxies,
-                           allowed, h.hexdigest()[:16], hand_dir.resolve())
+                           allowed, h.hexdigest()[:16], hand_dir.resolve(), table.mesh_scale,
+                           table.couplings)
 
 
 def detected_wrist_rpy(robot: Robot) -> tuple[float, float, float] | None:

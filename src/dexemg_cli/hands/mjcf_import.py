@@ -11,12 +11,13 @@ that the model's frame is the glove's wrist frame (as wave22's is).
 
 from __future__ import annotations
 
-import re
+import xml.etree.ElementTree as ET
 
 import coal
 import mujoco
 import numpy as np
 
+from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.mjcf import (
     GEOM_FRICTION,
     JOINT_ARMATURE_KG_M2,
@@ -24,6 +25,7 @@ from dexemg_cli.hands.mjcf import (
     SERVO_DAMPRATIO,
     SERVO_FULL_EFFORT_ERROR_RAD,
 )
+from dexemg_cli.hands.package import parse_urdf_xml
 from dexemg_cli.hands.robot import Robot
 from dexemg_cli.rotations import matrix_to_quat_wxyz, rpy_to_matrix
 
@@ -35,13 +37,22 @@ def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
     Joint limits, efforts and the kinematic tree come from the URDF through MuJoCo's compiler;
     every other choice matches the shipped wave22 MJCF.
     """
-    text = robot.urdf_path.read_text()
-    # geometry comes from the proxies; links stay bodies so every frame keeps its name
-    text = re.sub(r"<visual\b.*?</visual>|<collision\b.*?</collision>|<visual\b[^>]*/>"
-                  r"|<collision\b[^>]*/>", "", text, flags=re.S)
-    text = re.sub(r"(<robot\b[^>]*>)", r'\1<mujoco><compiler fusestatic="false" '
-                  r'discardvisual="true" angle="radian"/></mujoco>', text, count=1)
-    spec = mujoco.MjSpec.from_string(text)
+    root = parse_urdf_xml(robot.urdf_path)
+    # geometry comes from the proxies; links stay bodies so every frame keeps its name. The
+    # URDF's own <mujoco> block (vendors ship one, with their meshdir) gives way to ours: no
+    # mesh is loaded, and one <mujoco> element is all MuJoCo accepts.
+    for parent in list(root.iter()):
+        for child in list(parent):
+            if child.tag in ("visual", "collision") or (parent is root and child.tag == "mujoco"):
+                parent.remove(child)
+    block = ET.Element("mujoco")
+    ET.SubElement(block, "compiler", fusestatic="false", discardvisual="true", angle="radian")
+    root.insert(0, block)
+    try:
+        spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    except ValueError as exc:
+        raise DexemgError(f"MuJoCo cannot read URDF {robot.urdf_path.name}: "
+                          f"{_first_line(exc)}") from None
     spec.compiler.degree = False
     spec.option.timestep = 0.002
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -108,5 +119,22 @@ def mjcf_from_urdf(robot: Robot, wrist_in_base_rpy=(0.0, 0.0, 0.0),
     root = spec.worldbody.first_body()
     root.quat = matrix_to_quat_wxyz(R.T)
     root.pos = -R.T @ np.asarray(wrist_in_base_xyz_m, float)
-    spec.compile()  # fail here, with MuJoCo's message, rather than in the simulator
-    return spec.to_xml()
+    # mimic joints: MuJoCo's joint equality q1 = c0 + c1·q2 (its URDF compiler writes one per
+    # <mimic>; an imported hand's couplings may have been edited, so they are the truth)
+    for eq in list(spec.equalities):
+        if eq.type == mujoco.mjtEq.mjEQ_JOINT:
+            spec.delete(eq)
+    for c in robot.couplings:
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name=f"{c.joint}_mimic", name1=c.joint,
+                          name2=c.parent, data=[c.offset, c.multiplier] + [0.0] * 10)
+    try:
+        spec.compile()  # fail here, with MuJoCo's message, rather than in the simulator
+        return spec.to_xml()
+    except ValueError as exc:
+        raise DexemgError(f"MuJoCo cannot build the simulator model of "
+                          f"{robot.urdf_path.name}: {_first_line(exc)}") from None
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return " ".join(lines[:2]) if lines else type(exc).__name__

@@ -55,6 +55,9 @@ class Robot:
     proxied: tuple[str, ...] = ()  # mesh objects replaced by convex/capsule proxies
     geometry_digest: str = ""  # what the collision shapes came from, beyond the URDF bytes
     hand_dir: Path | None = None  # an imported hand's folder (`dexemg hand import`)
+    mesh_scale: float = 1.0  # factor on every URDF mesh scale (an imported hand's correction)
+    # mimic joints kept as couplings (`hands.coupling.Coupling`); q vectors satisfy them
+    couplings: tuple = ()
 
     @property
     def n_joints(self) -> int:
@@ -80,8 +83,23 @@ class Robot:
         return np.asarray(q_pin)[self.pin_index].copy()
 
     def neutral(self) -> np.ndarray:
-        """Zero pose clipped into the limits (controller order)."""
-        return np.clip(np.zeros(self.n_joints), self.lower_rad, self.upper_rad)
+        """Zero pose clipped into the limits (controller order), mimic joints coupled."""
+        q = np.clip(np.zeros(self.n_joints), self.lower_rad, self.upper_rad)
+        if self.couplings:
+            from dexemg_cli.hands.coupling import coupler
+
+            coupler(self).project(q)
+        return q
+
+    def couple(self, q_rad: np.ndarray) -> np.ndarray:
+        """A copy of `q_rad` (controller order) with every mimic joint set from its parent
+        (the parent clipped so both stay in their limits); the same values without couplings."""
+        q = np.array(q_rad, float)
+        if self.couplings:
+            from dexemg_cli.hands.coupling import coupler
+
+            coupler(self).project(q)
+        return q
 
     def geom_link(self, index: int) -> str:
         """Link name of collision object `index` (what allowed pairs are written in)."""
@@ -182,22 +200,32 @@ def _builtin(name: str, side: str) -> tuple[Path, tuple[str, ...] | None]:
     raise DexemgError(f"unknown robot {name!r}; built-in hands: {', '.join(BUILTIN_HANDS)}")
 
 
-def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = ()
-              ) -> tuple[pin.Model, pin.GeometryModel]:
-    """pinocchio model and raw collision geometry (meshes as BVH, nothing fused)."""
+def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = (),
+              mesh_scale: float = 1.0) -> tuple[pin.Model, pin.GeometryModel]:
+    """pinocchio model and raw collision geometry (meshes as BVH, nothing fused).
+
+    The URDF is read as shipped: its own `<mujoco>` block is ignored, `package://` paths of a
+    `package.xml` found upward resolve to that folder (`hands.package`), and every mesh scale
+    is multiplied by `mesh_scale`.
+    """
+    from dexemg_cli.hands.package import resolved_urdf_text
+
     dirs = package_search_dirs(path, package_dirs)
+    text = resolved_urdf_text(Path(path), package_dirs, mesh_scale)
     try:
-        model = pin.buildModelFromUrdf(str(path))
-        geom = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION,
-                                     package_dirs=dirs)
+        model = pin.buildModelFromXML(text)
+        geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION,
+                                           package_dirs=dirs)
     except (ValueError, RuntimeError, OSError) as exc:
         raise _load_error(path, exc, dirs) from None
+    except MemoryError:
+        raise DexemgError(f"cannot load URDF {path}: out of memory reading its meshes") from None
     return model, geom
 
 
 def load_mesh_geometry(robot: Robot) -> pin.GeometryModel:
     """The URDF's own collision geometry (meshes as BVH, unfused) — for judging, not the loop."""
-    return read_urdf(robot.urdf_path, robot.package_dirs)[1]
+    return read_urdf(robot.urdf_path, robot.package_dirs, robot.mesh_scale)[1]
 
 
 def load_robot(
@@ -244,11 +272,18 @@ def load_urdf_robot(
     allowed_pairs: frozenset[tuple[str, str]] = frozenset(),
     geometry_digest: str = "",
     hand_dir: Path | None = None,
+    mesh_scale: float = 1.0,
+    couplings: Sequence | None = None,
 ) -> Robot:
-    """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects."""
-    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
+    """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects.
 
-    model, geom = read_urdf(path, package_dirs)
+    `couplings` (default: the URDF's `<mimic>` joints) are checked against the joints and
+    their limits.
+    """
+    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
+    from dexemg_cli.hands.package import read_couplings
+
+    model, geom = read_urdf(path, package_dirs, mesh_scale)
     order = tuple(order) if order else None
     movable = []
     for j in range(1, model.njoints):
@@ -290,6 +325,11 @@ def load_urdf_robot(
         geom = px.apply_proxies(geom, proxies)
     for obj in geom.geometryObjects:
         obj.geometry.computeLocalAABB()
+    couplings = tuple(read_couplings(path) if couplings is None else couplings)
+    if couplings:
+        from dexemg_cli.hands.coupling import check_couplings
+
+        check_couplings(couplings, tuple(order), lower, upper, str(path))
     return Robot(
         name=label,
         side=side,
@@ -307,6 +347,8 @@ def load_urdf_robot(
         proxied=tuple(meshes),
         geometry_digest=geometry_digest,
         hand_dir=hand_dir,
+        mesh_scale=mesh_scale,
+        couplings=couplings,
     )
 
 

@@ -42,6 +42,7 @@ from dexemg_cli.retarget.constraints import (
     TrustRegion,
     VelocityBound,
 )
+from dexemg_cli.retarget.coupling import CoupledBackend, free_size
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.qp import QPBackend, Rows, make_backend
 from dexemg_cli.retarget.terms import KeypointTerm, PreviousFrameTerm, StepDampingTerm, Term
@@ -132,10 +133,12 @@ class Retargeter:
         # A few QP sizes, each built once: most frames need 0-4 collision rows, and the KKT
         # refactorisation cost grows with every row kept in the structure.
         self.qp: QPBackend = (
-            make_backend(qp_solver or sc.qp_solver, n, (0, min(4, m), m), sc.osqp_eps,
-                         sc.osqp_max_iter)
+            make_backend(qp_solver or sc.qp_solver, free_size(self.robot), (0, min(4, m), m),
+                         sc.osqp_eps, sc.osqp_max_iter)
             if qp_solver is None or isinstance(qp_solver, str) else qp_solver
         )
+        if self.robot.couplings:  # mimic joints: the QP solves in the free joints only
+            self.qp = CoupledBackend(self.qp, self.robot)
         self.collision: CollisionModel | None = None
         self.collision_rows: CollisionConstraint | None = None
         if checks:
@@ -162,7 +165,7 @@ class Retargeter:
     # ---- state -----------------------------------------------------------------------------
     def reset(self, q0_rad: np.ndarray | None = None) -> None:
         """Forget the previous frame; start the next solve from `q0_rad` (default neutral)."""
-        q = self._q0.copy() if q0_rad is None else self.robot.to_pin(np.asarray(q0_rad, float))
+        q = self._q0.copy() if q0_rad is None else self.robot.to_pin(self.robot.couple(q0_rad))
         self._q_prev: np.ndarray | None = None
         self._q_start = np.clip(q, self.lower, self.upper)
         self._q_safe = self._q0.copy()

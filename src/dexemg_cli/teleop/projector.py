@@ -16,6 +16,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot, load_robot
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, TrustRegion
+from dexemg_cli.retarget.coupling import CoupledBackend, free_size
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.qp import QpsolversBackend
 
@@ -45,7 +46,9 @@ class SafetyProjector:
         # slack. DAQP (dual active set, dense) solves this 22 + k variable problem exactly;
         # OSQP through qpsolvers needs a fresh setup per call and sometimes stops at its
         # iteration limit (benchmarks/teleop_projector.py compares them).
-        self._qp = QpsolversBackend(solver, self.kin.nv)
+        self._qp = QpsolversBackend(solver, free_size(self.robot))
+        if self.robot.couplings:  # mimic joints: solve in the free joints, keep them coupled
+            self._qp = CoupledBackend(self._qp, self.robot)
         self._H = 2.0 * np.eye(self.kin.nv)
         self.projections = 0  # commands that needed the QP
         self.fallbacks = 0  # ... of which the QP could not clear: the previous pose was kept
@@ -74,7 +77,7 @@ class SafetyProjector:
         if not np.all(np.isfinite(target)):
             raise DexemgError("collision projection got a non-finite joint command")
         lo, hi = self.robot.lower_rad, self.robot.upper_rad
-        clipped = np.clip(target, lo, hi)
+        clipped = self.robot.couple(np.clip(target, lo, hi))
         changed = bool(np.any(clipped != target))
         q_t = self.robot.to_pin(clipped)
         if self._distance(q_t) >= 0:

@@ -76,7 +76,8 @@ def build_safety(ckpt: Any, cfg: TeleopConfig, robot: Robot,
     for name, value in zip(ckpt.joint_names, np.asarray(ckpt.rest_pose_rad), strict=True):
         if name in index:
             rest[index[name]] = value
-    return SafetyLayer(names, lower, upper, rest, cfg.safety, cfg.watchdog, projector)
+    return SafetyLayer(names, lower, upper, rest, cfg.safety, cfg.watchdog, projector,
+                       robot.couplings)
 
 
 def make_predictor(ckpt: Any, mode: str) -> Any:

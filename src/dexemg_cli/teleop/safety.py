@@ -20,6 +20,7 @@ import numpy as np
 
 from dexemg_cli.devices.quality import emg_quality
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.coupling import Coupler, Coupling
 from dexemg_cli.teleop.config import SafetyConfig, SignalConfig, WatchdogConfig
 
 
@@ -215,6 +216,7 @@ class SafetyLayer:
         safety: SafetyConfig,
         watchdog: WatchdogConfig,
         projector: Projector | None,
+        couplings: Sequence[Coupling] = (),
     ) -> None:
         self.joint_names = tuple(joint_names)
         margin = safety.limit_margin_rad
@@ -222,10 +224,15 @@ class SafetyLayer:
         upper = np.asarray(upper_rad, np.float64) - margin
         if np.any(lower > upper):
             raise DexemgError(f"safety.limit_margin_rad={margin} leaves no range on some joint")
-        self.rest_rad = np.clip(np.asarray(rest_rad, np.float64), lower, upper)
+        # mimic joints: every target is coupled before the motion bounds, and every command
+        # after them (a mimic joint moves with its parent, never on its own)
+        self._coupler = (Coupler(couplings, self.joint_names, lower, upper, "safety layer")
+                         if couplings else None)
+        self.rest_rad = self._couple(np.clip(np.asarray(rest_rad, np.float64), lower, upper))
         if projector is not None:  # the hand must be able to rest without touching itself
             self.rest_rad, _ = projector.project(self.rest_rad.copy(), self.rest_rad.copy())
-            self.rest_rad = np.clip(np.asarray(self.rest_rad, np.float64), lower, upper)
+            self.rest_rad = self._couple(np.clip(np.asarray(self.rest_rad, np.float64), lower,
+                                                 upper))
         if not np.all(np.isfinite(self.rest_rad)):
             raise DexemgError("the rest pose is not finite; check the checkpoint's rest pose")
         v_max = _per_joint(self.joint_names, safety.max_velocity_rad_s,
@@ -247,6 +254,9 @@ class SafetyLayer:
         self._state = WatchdogState.WAITING
         self.counters = SafetyCounters()
         self.last_collision_changed = False
+
+    def _couple(self, q: np.ndarray) -> np.ndarray:
+        return q if self._coupler is None else self._coupler.project(q)
 
     @property
     def command_rad(self) -> np.ndarray:
@@ -287,6 +297,7 @@ class SafetyLayer:
         else:  # WAITING or REST
             self._target[:] = self.rest_rad
             scale = self._rest_scale
+        self._couple(self._target)
         lim = self.limiter
         clipped, scratch = self._clipped, self._scratch
         np.clip(self._target, lim.lower_rad, lim.upper_rad, out=clipped)
@@ -296,6 +307,10 @@ class SafetyLayer:
             self.counters.clamped += 1
         self._prev_rad[:] = lim.q_rad
         q = lim.step(self._target, dt_s, scale)
+        if self._coupler is not None:  # per-joint bounds moved a mimic joint on its own
+            self._coupler.project(q)
+            np.subtract(q, self._prev_rad, out=lim.v_rad_s)
+            lim.v_rad_s /= dt_s
         if not np.all(np.isfinite(q)):  # unreachable with finite targets; never send it
             self.counters.nonfinite_blocked += 1
             lim.reset(self._prev_rad)
@@ -313,6 +328,7 @@ class SafetyLayer:
                 q_safe = self._prev_rad  # collision-free: it was the last command
             if changed:
                 np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
+                self._couple(self._proposed)
                 np.multiply(lim.v_max, PROJECTION_STEP_FACTOR * dt_s, out=self._step_cap)
                 np.subtract(self._proposed, self._prev_rad, out=scratch)
                 if np.any(np.abs(scratch) > self._step_cap):
