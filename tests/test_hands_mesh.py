@@ -226,3 +226,34 @@ def test_fitted_proxies_always_contain_the_points(seed: int, n: int, stretch: fl
     a, b, r = px.fit_capsule(pts)
     d, _, _ = _segment_distance(pts, a, b)
     assert d.max() <= r + 1e-12
+
+
+def _sphere_points(triangles: int) -> np.ndarray:
+    """Vertices of a UV sphere with about `triangles` triangles: every vertex on the hull."""
+    import trimesh
+
+    n = int(round(np.sqrt(triangles / 4)))
+    return np.asarray(trimesh.creation.uv_sphere(radius=0.01, count=[n, n]).vertices)
+
+
+def test_convex_fitting_memory_grows_linearly_with_the_mesh() -> None:
+    """A sphere-like mesh (every vertex on its hull) is the worst case: the planes are streamed
+    against the proxy's corners in chunks, so peak memory grows with the triangles, not with
+    their square (4x the triangles: 20x the memory before, about 4x now)."""
+    import tracemalloc
+
+    from scipy.spatial import ConvexHull
+
+    peaks = {}
+    for tris in (2000, 8000):
+        pts = _sphere_points(tris)
+        assert len(ConvexHull(pts).simplices) > 1000  # more planes than one chunk holds rows
+        tracemalloc.start()
+        verts = px.fit_convex(pts, 32)
+        peaks[tris] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert len(verts) <= 32
+        # contains every point: each point is inside the proxy's hull
+        hull = ConvexHull(verts)
+        assert np.all(pts @ hull.equations[:, :3].T + hull.equations[:, 3] <= 1e-9)
+    assert peaks[8000] < 8 * peaks[2000], peaks

@@ -142,7 +142,7 @@ def dense_sphere_stl(path: Path, triangles: int, radius_m: float = 0.01,
     """A UV sphere with about `triangles` triangles (the sphere-like worst case for proxies)."""
     import trimesh
 
-    n = max(4, int(np.sqrt(triangles / 2)))
+    n = max(4, int(round(np.sqrt(triangles / 4))))  # a UV sphere has ~4n² triangles
     mesh = trimesh.creation.uv_sphere(radius=radius_m * units_per_m, count=[n, n])
     mesh.export(path)
     return len(mesh.faces)

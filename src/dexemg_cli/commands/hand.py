@@ -59,6 +59,8 @@ def _show_imported(hand_dir: Path) -> None:
                  robot.lower_rad, robot.upper_rad, eff)
     console.print(f"collision shapes: {len(robot.collision_model.geometryObjects)} "
                   f"({len(robot.proxied)} mesh proxies), {len(robot.allowed_pairs)} allowed pairs")
+    for c in robot.couplings:
+        console.print(f"coupling: {c.joint} = {c.multiplier:g}·{c.parent} + {c.offset:g} rad")
     console.print(f"URDF: {robot.urdf_path}\nMJCF: {hand_dir / MJCF_FILE}")
 
 

@@ -310,9 +310,9 @@ def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     if (w := hand_size_warning(scale_check)) is not None:
         warnings.append(w)
     proxies = _choose(mesh_geom, proxy, max_vertices)
-    del mesh_geom  # the meshes' BVHs are not needed past the proxies
     robot = load_urdf_robot(urdf, urdf.stem, side or "right", pkg, None, proxies,
-                            mesh_scale=scale)
+                            mesh_scale=scale, loaded=(model, mesh_geom))
+    del mesh_geom  # the meshes' BVHs are not needed past the proxies
     if srdf is not None:
         allowed = read_srdf(srdf)
         acm = None

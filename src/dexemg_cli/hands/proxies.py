@@ -68,8 +68,37 @@ def _fibonacci(n: int) -> np.ndarray:
     return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
 
 
+# Planes are tested against the proxy's corners this many at a time: memory stays linear in
+# the mesh (the hull's vertices × facets matrix this once needed took 1.8 GB at 20 k triangles).
+_CHUNK = 16384
+
+
+def support(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """max over points of points · d, per direction (D,); memory O(chunk × D), not O(N × D)."""
+    out = np.full(len(directions), -np.inf)
+    for k in range(0, len(points), _CHUNK):
+        np.maximum(out, (points[k:k + _CHUNK] @ directions.T).max(axis=0), out=out)
+    return out
+
+
+def _worst_corner(poly: np.ndarray, normals: np.ndarray, offsets: np.ndarray
+                  ) -> tuple[int, float]:
+    """(index of the corner furthest outside the hull, by how much), streaming over planes."""
+    best = np.full(len(poly), -np.inf)
+    for k in range(0, len(normals), _CHUNK):
+        ex = poly @ normals[k:k + _CHUNK].T - offsets[k:k + _CHUNK]
+        np.maximum(best, ex.max(axis=1), out=best)
+    worst = int(np.argmax(best))
+    return worst, float(best[worst])
+
+
 def fit_convex(vertices_m: np.ndarray, max_vertices: int = DEFAULT_MAX_VERTICES) -> np.ndarray:
-    """Vertices (≤ max_vertices, 3) of a convex polytope that contains every input vertex."""
+    """Vertices (≤ max_vertices, 3) of a convex polytope that contains every input vertex.
+
+    Every plane is a supporting plane of the points (offset = their support along it), so the
+    polytope contains them. A hull facet's support is its own offset (qhull's equation), so
+    only the few spread directions need a pass over the points; memory is linear in the mesh.
+    """
     from scipy.spatial import ConvexHull, HalfspaceIntersection  # slow import: when fitting
 
     pts = np.asarray(vertices_m, float)
@@ -80,29 +109,29 @@ def fit_convex(vertices_m: np.ndarray, max_vertices: int = DEFAULT_MAX_VERTICES)
     centre = hv.mean(axis=0)
     normals = hull.equations[:, :3]
     offsets = -hull.equations[:, 3]
+    spread = _fibonacci(64)
+    candidates = np.vstack([normals, spread])
+    cand_support = np.concatenate([offsets, support(hv, spread)])
     # start from an axis-aligned box in the principal frame (8 vertices), then cut greedily
     _, _, vt = np.linalg.svd(hv - centre, full_matrices=False)
     dirs = [s * v for v in vt for s in (1.0, -1.0)]
+    offs = list(support(hv, np.array(dirs)))
     best = None
-    candidates = np.vstack([normals, _fibonacci(64)])
-    support = (hv @ candidates.T).max(axis=0)
     for _ in range(4 * max_vertices):
-        d = np.array(dirs)
-        off = (hv @ d.T).max(axis=0)
-        hs = HalfspaceIntersection(np.column_stack([d, -off]), centre)
+        hs = HalfspaceIntersection(np.column_stack([np.array(dirs), -np.array(offs)]), centre)
         poly = hs.intersections
         poly = poly[ConvexHull(poly).vertices]
         if len(poly) > max_vertices:
             break
         best = poly
-        # the proxy corner furthest outside the hull, and the hull plane it violates most
-        excess = poly @ normals.T - offsets
-        worst = int(np.argmax(excess.max(axis=1)))
-        if excess[worst].max() < 1e-5:
+        # the proxy corner furthest outside the hull
+        worst, excess = _worst_corner(poly, normals, offsets)
+        if excess < 1e-5:
             break
         # cut along the candidate direction that removes most of that corner
-        k = int(np.argmax(candidates @ poly[worst] - support))
+        k = int(np.argmax(candidates @ poly[worst] - cand_support))
         dirs.append(candidates[k])
+        offs.append(cand_support[k])
     if best is None:  # cannot happen for max_vertices ≥ 8; keep the box
         raise DexemgError(f"cannot fit a convex proxy with at most {max_vertices} vertices")
     return best

@@ -274,16 +274,18 @@ def load_urdf_robot(
     hand_dir: Path | None = None,
     mesh_scale: float = 1.0,
     couplings: Sequence | None = None,
+    loaded: tuple[pin.Model, pin.GeometryModel] | None = None,
 ) -> Robot:
     """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects.
 
     `couplings` (default: the URDF's `<mimic>` joints) are checked against the joints and
-    their limits.
+    their limits. `loaded`: this URDF's `read_urdf` result, when the caller already has it
+    (the meshes of a vendor hand take seconds to read).
     """
     from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
     from dexemg_cli.hands.package import read_couplings
 
-    model, geom = read_urdf(path, package_dirs, mesh_scale)
+    model, geom = loaded if loaded is not None else read_urdf(path, package_dirs, mesh_scale)
     order = tuple(order) if order else None
     movable = []
     for j in range(1, model.njoints):
