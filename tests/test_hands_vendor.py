@@ -274,3 +274,42 @@ def test_the_package_mjcf_is_recorded_after_a_kinematics_check(mimic_hand,
     assert r.exit_code == 0, r.output
     assert "does not match the URDF" in " ".join(r.output.split())
     assert read_hand_file(tmp_path / "h").vendor_mjcf.kinematics_match is False
+
+
+def test_teleop_in_the_simulator_keeps_the_couplings(mimic_hand, tmp_path: Path) -> None:
+    """import → teleop --sim --hand: a model whose predictions ignore the couplings (trained
+    with free DIPs) still only ever commands coupled poses, in the simulator with the hand's
+    joint equalities."""
+    from tests.teleop_support import write_checkpoint, write_session
+
+    _, out = mimic_hand
+    session = write_session(tmp_path / "s.mcap", duration_s=1.0)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    log = tmp_path / "run.mcap"
+    r = runner.invoke(app, ["teleop", "--sim", "--hand", str(out), "--model", str(ckpt),
+                            "--emg", f"replay:{session}", "--duration", "0.6s", "--no-panel",
+                            "--log", str(log)])
+    assert r.exit_code == 0, r.output
+    cmd = Session(log).joint_positions("/teleop/command")
+    robot = load_robot(out)
+    q = np.asarray(cmd.positions_rad)[:, [cmd.names.index(n) for n in robot.joint_names]]
+    assert len(q) > 10 and np.isfinite(q).all()
+    assert coupler(robot).violation_rad(q).max() < COUPLING_TOL_RAD
+
+
+def test_a_failure_while_writing_leaves_nothing(vendor: VendorPackage, tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from dexemg_cli.hands import proxies as px
+
+    def full(*_a, **_k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(px, "save_proxies", full)
+    out = tmp_path / "hand"
+    r = runner.invoke(app, ["hand", "import", str(vendor.urdf), "-o", str(out),
+                            "--samples", "50"])
+    _one_line_exit_2(r)
+    assert "No space left on device" in r.output
+    assert not out.exists() and not list(tmp_path.glob(".*"))

@@ -55,6 +55,24 @@ def _mujoco_block(robot: ET.Element) -> None:
     robot.insert(0, block)
 
 
+def _add_tip_frames(robot: ET.Element, side: str) -> None:
+    """The vendor's three frames per fingertip: `_DP` (distal phalanx, modified DH) and
+    `_elastomer` (the tactile pad, palmar of the tip) beside `_fingertip` (the IK target)."""
+    for finger in ("thumb", "index", "middle", "ring", "pinky"):
+        frame = f"{side}_{finger}_fingertip_frame"
+        tip = next(j for j in robot.iter("joint") if j.get("name") == frame)
+        distal = tip.find("parent").get("link")
+        xyz = np.array([float(v) for v in tip.find("origin").get("xyz").split()])
+        for kind, offset in (("DP", -xyz), ("elastomer", np.array([0.0, -0.006, -0.004]))):
+            name = f"{side}_{finger}_{kind}"
+            ET.SubElement(robot, "link", name=name)
+            j = ET.SubElement(robot, "joint", name=f"{name}_frame", type="fixed")
+            ET.SubElement(j, "origin", xyz=" ".join(f"{v:.6g}" for v in xyz + offset),
+                          rpy="0 0 0")
+            ET.SubElement(j, "parent", link=distal)
+            ET.SubElement(j, "child", link=name)
+
+
 def _add_mimics(robot: ET.Element, side: str) -> dict[str, tuple[str, float, float]]:
     out = {}
     for finger, (mult, off) in MIMIC.items():
@@ -125,6 +143,7 @@ def write_vendor_package(root: str | Path, side: str = "right", *, unscaled: boo
         if unscaled:
             del m.attrib["scale"]
     _mujoco_block(robot)
+    _add_tip_frames(robot, side)
     mimics = _add_mimics(robot, side) if mimic else {}
     ET.indent(robot, "  ")
     urdf = pkg_dir / "urdf" / f"{name}.urdf"

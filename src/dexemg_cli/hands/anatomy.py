@@ -127,7 +127,9 @@ def detect(robot: Robot) -> Anatomy:
     for branch, tips in chains.items():
         positions = robot.frame_positions(q0, tips)
         base = robot.frame_positions(q0, [branch])[0]
-        named_tip = [t for t in tips if "tip" in _tokens(t)]
+        # `tip`, `fingertip`, `thtip`: named as the IK target, beside vendor frames such as
+        # `_DP` (the distal phalanx) or `_elastomer` (the tactile pad) on the same link
+        named_tip = [t for t in tips if any(k.endswith("tip") for k in _tokens(t))]
         tip = named_tip[0] if named_tip else tips[int(np.argmax(
             np.linalg.norm(positions - base, axis=1)))]
         chain = paths[tip][common:]
