@@ -102,19 +102,20 @@ def import_cmd(
     srdf: Path | None = typer.Option(
         None, "--srdf", help="Use this SRDF's disabled pairs instead of sampling them."),
     package_dir: list[Path] = typer.Option(
-        [], "--package-dir", help="Folder that contains PKG for package://PKG/… (repeatable; "
-        "the URDF's parent folders are searched anyway)."),
+        [], "--package-dir", help="Folder that contains PKG (or PKG's package.xml) for "
+        "package://PKG/… (repeatable; the URDF's parent folders and the package.xml above it "
+        "are searched anyway)."),
     side: str | None = typer.Option(None, "--side", help="right or left (default: the URDF "
                                     "name, else the kinematics)."),
     proxy: str = typer.Option("auto", "--proxy", help="Collision proxies per mesh: auto "
                               "(capsule where it fits as well, else convex), convex, capsule."),
     max_vertices: int = typer.Option(32, "--max-vertices", help="Vertex bound of a convex "
-                                     "proxy."),
+                                     "proxy (≥ 8)."),
     wrist_rpy: tuple[float, float, float] | None = typer.Option(
         None, "--wrist-rpy", help="Override the detected wrist orientation (roll pitch yaw, "
-        "rad): the glove's wrist frame in the robot base frame."),
+        "rad, finite): the glove's wrist frame in the robot base frame."),
     samples: int = typer.Option(2000, "--samples", help="Random poses for the "
-                                "allowed-collision matrix."),
+                                "allowed-collision matrix (≥ 20)."),
     mesh_scale: float | None = typer.Option(
         None, "--mesh-scale", help="Multiply every mesh's scale by this (> 0), e.g. 0.001 for "
         "meshes in millimetres written without a scale (default: as written, checked against "

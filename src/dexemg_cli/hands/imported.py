@@ -218,14 +218,15 @@ def import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                             wrist_rpy, samples, force, mesh_scale)
     except DexemgError:
         raise
-    except MemoryError:
-        raise DexemgError(f"importing {Path(urdf).name} ran out of memory") from None
+    # the cause stays chained: `dexemg --verbose` shows its traceback
+    except MemoryError as exc:
+        raise DexemgError(f"importing {Path(urdf).name} ran out of memory") from exc
     except OSError as exc:
         raise DexemgError(f"importing {Path(urdf).name} failed: "
-                          f"{exc.strerror or exc} ({exc.filename or 'output'})") from None
+                          f"{exc.strerror or exc} ({exc.filename or 'output'})") from exc
     except (ValueError, RuntimeError, TypeError, KeyError) as exc:
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise DexemgError(f"importing {Path(urdf).name} failed: {first}") from None
+        raise DexemgError(f"importing {Path(urdf).name} failed: {first}") from exc
 
 
 def _check_options(urdf: Path, out: Path, proxy: str, max_vertices: int,
