@@ -6,6 +6,7 @@ safety layer respect, and the package's own MJCF checked against the URDF."""
 from __future__ import annotations
 
 import re
+import struct
 import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -135,6 +136,29 @@ def _not_pd(root):
     _link(root, "right_index_distal").find("inertial/inertia").set("ixx", "-1e-6")
 
 
+def _mimic(parent: str, offset: str = "0"):
+    def edit(root):
+        j = next(e for e in root.iter("joint") if e.get("name") == "right_index_DIP")
+        ET.SubElement(j, "mimic", joint=parent, multiplier="1", offset=offset)
+    return edit
+
+
+def _bad_origin(root):
+    j = next(e for e in root.iter("joint") if e.get("name") == "right_index_DIP")
+    j.find("origin").set("xyz", "a b c")
+
+
+def _distal_mesh(file: str, content: bytes | None = None):
+    def edit(root):
+        m = _link(root, "right_index_distal").find("collision/geometry/mesh")
+        m.set("filename", f"package://vendorwave_description/meshes/{file}")
+    edit.stl = (file, content)
+    return edit
+
+
+_NAN_STL = b"\0" * 80 + struct.pack("<I", 4) + struct.pack("<12fH", *[float("nan")] * 12, 0) * 4
+
+
 def _sphere_mesh(root):
     """One link's mesh replaced by a dense sphere (every vertex on the hull)."""
     m = _link(root, "right_index_distal").find("collision/geometry/mesh")
@@ -146,6 +170,12 @@ def _sphere_mesh(root):
     (_set_mass("-0.01"), [], "mass -0.01 kg"),
     (_set_mass("nan"), [], "must be finite"),
     (_not_pd, [], "not positive definite"),
+    (_mimic("nope"), [], "not a movable joint"),
+    (_mimic("right_index_PIP", "2"), [], "cannot stay inside both joints' limits"),
+    (_bad_origin, [], "Unable to parse"),
+    (_distal_mesh("missing.STL"), [], "not found: package vendorwave_description is"),
+    (_distal_mesh("empty.STL", b""), [], "Could not load resource"),
+    (_distal_mesh("nan.STL", _NAN_STL), [], "non-finite"),
     (None, ["--wrist-rpy", "nan", "0", "0"], "--wrist-rpy needs three finite"),
     (None, ["--samples", "-1"], "--samples must be"),
     (None, ["--mesh-scale", "0"], "--mesh-scale must be a positive"),
@@ -153,6 +183,9 @@ def _sphere_mesh(root):
 ])
 def test_bad_vendor_inputs_are_one_line_exit_2_and_leave_nothing(
         vendor: VendorPackage, tmp_path: Path, edit, args, message) -> None:
+    file, content = getattr(edit, "stl", (None, None))
+    if content is not None:
+        (vendor.package_dir / "meshes" / file).write_bytes(content)
     urdf = _edit_urdf(vendor, edit) if edit else vendor.urdf
     before = urdf.read_bytes()
     out = tmp_path / "hand"

@@ -71,10 +71,19 @@ def check_scale(model: pin.Model, geom: pin.GeometryModel, scales: list[tuple[fl
         obj.geometry.computeLocalAABB()
         box = obj.geometry.aabb_local
         lo, hi = np.asarray(box.min_, float), np.asarray(box.max_, float)
+        if obj.geometry.num_vertices < 4 or not (np.all(np.isfinite(lo))
+                                                 and np.all(np.isfinite(hi))):
+            raise DexemgError(f"URDF {urdf.name}: collision mesh {obj.name!r} has "
+                              f"{obj.geometry.num_vertices} vertices or non-finite ones; "
+                              "re-export it as a closed solid")
         c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                       for z in (lo[2], hi[2])])
         M = gdata.oMg[k]
         corners.append(c @ M.rotation.T + M.translation)
+    if meshes != len(scales):
+        raise DexemgError(
+            f"URDF {urdf.name} names {len(scales)} collision meshes but {meshes} could be read "
+            "(an empty or unreadable mesh file is skipped by the loader); check the files")
     joint_span = _diagonal(frames)
     mesh_span = _diagonal(np.vstack(corners)) if corners else 0.0
     distinct = tuple(sorted({round(x * mesh_scale, 12) for s in scales for x in s}))

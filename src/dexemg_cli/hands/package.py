@@ -75,7 +75,12 @@ def resolved_urdf_text(path: Path, package_dirs: Sequence[str | os.PathLike[str]
         if uri.startswith("package://"):
             pkg, _, rest = uri.removeprefix("package://").partition("/")
             if pkg in packages:
-                m.set("filename", str(packages[pkg] / rest))
+                target = packages[pkg] / rest
+                if not target.is_file():
+                    raise DexemgError(
+                        f"URDF {Path(path).name}: mesh {uri} not found: package {pkg} is "
+                        f"{packages[pkg]} (its package.xml), which has no {rest}")
+                m.set("filename", str(target))
         elif uri.startswith("file://"):
             m.set("filename", uri.removeprefix("file://"))
         elif uri and not os.path.isabs(uri) and (base / uri).is_file():

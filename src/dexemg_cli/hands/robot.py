@@ -7,6 +7,7 @@ owns both mappings so nothing else in the package touches pinocchio indices.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from collections.abc import Sequence
@@ -181,8 +182,16 @@ def package_search_dirs(urdf: Path, package_dirs: Sequence[str | os.PathLike[str
     return dirs
 
 
-def _load_error(path: Path, exc: Exception, dirs: list[str]) -> DexemgError:
-    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+def _load_error(path: Path, exc: Exception, dirs: list[str], printed: str = ""
+                ) -> DexemgError:
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    # assimp starts with "From file: …cpp"; the reason is further down
+    useful = [ln for ln in lines if not ln.startswith(("From file", "in ", "at line"))]
+    first = (useful or lines or [type(exc).__name__])[0]
+    said = [ln.removeprefix("Error:").strip() for ln in printed.splitlines()
+            if ln.strip().startswith("Error:")]
+    if said:
+        first = f"{first} ({said[0]})"
     if "could not be found" in first or "package://" in first:
         return DexemgError(
             f"cannot load URDF {path}: {first} Searched (package_dirs, then the URDF's parent "
@@ -212,15 +221,45 @@ def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = (),
 
     dirs = package_search_dirs(path, package_dirs)
     text = resolved_urdf_text(Path(path), package_dirs, mesh_scale)
-    try:
-        model = pin.buildModelFromXML(text)
-        geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION,
-                                           package_dirs=dirs)
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise _load_error(path, exc, dirs) from None
-    except MemoryError:
-        raise DexemgError(f"cannot load URDF {path}: out of memory reading its meshes") from None
+    with _parser_messages() as messages:
+        try:
+            model = pin.buildModelFromXML(text)
+            geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION,
+                                               package_dirs=dirs)
+        except (ValueError, RuntimeError, OSError) as exc:
+            raise _load_error(path, exc, dirs, messages()) from None
+        except MemoryError:
+            raise DexemgError(f"cannot load URDF {path}: out of memory reading its "
+                              "meshes") from None
     return model, geom
+
+
+@contextlib.contextmanager
+def _parser_messages():
+    """Catch what the C++ URDF parser prints on stderr (several lines per problem) so a failure
+    is one line that quotes its first message; yields a function returning the text so far."""
+    import tempfile
+
+    try:
+        saved = os.dup(2)
+    except OSError:  # no usable fd 2 (embedded interpreters): leave stderr alone
+        yield lambda: ""
+        return
+    with tempfile.TemporaryFile(mode="w+b") as buf:
+        os.dup2(buf.fileno(), 2)
+
+        def read() -> str:
+            buf.seek(0)
+            return buf.read().decode("utf-8", "replace")
+
+        try:
+            yield read
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            text = read().strip()
+            if text:
+                log.debug("URDF parser: %s", text)
 
 
 def load_mesh_geometry(robot: Robot) -> pin.GeometryModel:
