@@ -56,7 +56,7 @@ def parse_urdf_xml(path: Path) -> ET.Element:
     try:
         root = ET.parse(path).getroot()
     except (OSError, ET.ParseError) as exc:
-        raise DexemgError(f"cannot read URDF {path}: {exc}") from None
+        raise DexemgError(f"cannot load URDF {path}: {exc}") from None
     if root.tag != "robot":
         raise DexemgError(f"{path} is not a URDF: its root element is <{root.tag}>, not <robot>")
     return root
