@@ -59,6 +59,8 @@ def _show_imported(hand_dir: Path) -> None:
                  robot.lower_rad, robot.upper_rad, eff)
     console.print(f"collision shapes: {len(robot.collision_model.geometryObjects)} "
                   f"({len(robot.proxied)} mesh proxies), {len(robot.allowed_pairs)} allowed pairs")
+    for c in robot.couplings:
+        console.print(f"coupling: {c.joint} = {c.multiplier:g}·{c.parent} + {c.offset:g} rad")
     console.print(f"URDF: {robot.urdf_path}\nMJCF: {hand_dir / MJCF_FILE}")
 
 
@@ -100,22 +102,31 @@ def import_cmd(
     srdf: Path | None = typer.Option(
         None, "--srdf", help="Use this SRDF's disabled pairs instead of sampling them."),
     package_dir: list[Path] = typer.Option(
-        [], "--package-dir", help="Folder that contains PKG for package://PKG/… (repeatable; "
-        "the URDF's parent folders are searched anyway)."),
+        [], "--package-dir", help="Folder that contains PKG (or PKG's package.xml) for "
+        "package://PKG/… (repeatable; the URDF's parent folders and the package.xml above it "
+        "are searched anyway)."),
     side: str | None = typer.Option(None, "--side", help="right or left (default: the URDF "
                                     "name, else the kinematics)."),
     proxy: str = typer.Option("auto", "--proxy", help="Collision proxies per mesh: auto "
                               "(capsule where it fits as well, else convex), convex, capsule."),
     max_vertices: int = typer.Option(32, "--max-vertices", help="Vertex bound of a convex "
-                                     "proxy."),
+                                     "proxy (≥ 8)."),
     wrist_rpy: tuple[float, float, float] | None = typer.Option(
         None, "--wrist-rpy", help="Override the detected wrist orientation (roll pitch yaw, "
-        "rad): the glove's wrist frame in the robot base frame."),
+        "rad, finite): the glove's wrist frame in the robot base frame."),
     samples: int = typer.Option(2000, "--samples", help="Random poses for the "
-                                "allowed-collision matrix."),
+                                "allowed-collision matrix (≥ 20)."),
+    mesh_scale: float | None = typer.Option(
+        None, "--mesh-scale", help="Multiply every mesh's scale by this (> 0), e.g. 0.001 for "
+        "meshes in millimetres written without a scale (default: as written, checked against "
+        "the joints' size)."),
     force: bool = typer.Option(False, "--force", "-f", help="Replace OUTPUT if it exists."),
 ) -> None:
-    """Turn a URDF into a hand folder: retarget configs, collision proxies, SRDF."""
+    """Turn a URDF into a hand folder: retarget configs, collision proxies, SRDF.
+
+    Vendor packages import as shipped: their own <mujoco> block, package:// paths (the
+    package.xml above the URDF names the package), mimic joints kept as couplings, and the
+    package's own MJCF checked against the URDF when it ships one."""
     from dexemg_cli.hands.imported import import_hand
 
     if side is not None and side not in ("right", "left"):
@@ -123,7 +134,8 @@ def import_cmd(
     with console.status("importing (fitting proxies, sampling collisions)"):
         r = import_hand(urdf, output, srdf=srdf, package_dirs=tuple(str(d) for d in package_dir),
                         side=side, proxy=proxy, max_vertices=max_vertices,
-                        wrist_rpy=wrist_rpy, samples=samples, force=force)
+                        wrist_rpy=wrist_rpy, samples=samples, force=force,
+                        mesh_scale=mesh_scale)
     table = Table(box=box.SIMPLE, pad_edge=False, show_header=False,
                   title=f"imported {r.urdf.name} → {r.hand_dir}")
     table.add_column(style="bold")
@@ -139,12 +151,17 @@ def import_cmd(
                               f"{r.proxy_gap_median_mm:.2f} mm"),
         ("allowed pairs", ", ".join(f"{n} {k}" for k, n in r.allowed.items())
          + f"; {r.never_pairs} never in contact (still checked)"),
+        ("mesh scale", r.mesh_scale),
+        ("mimic couplings", ", ".join(f"{c.joint} = {c.multiplier:g}·{c.parent} "
+                                      f"{'+' if c.offset >= 0 else '-'} {abs(c.offset):g}"
+                                      for c in r.couplings) or "none"),
+        ("vendor MJCF", r.vendor_mjcf),
         ("fused capsules", ", ".join(r.fused) or "none"),
         ("configs", ", ".join(r.configs)),
         ("time", f"{r.seconds:.1f} s"),
     ]
     for k, v in rows:
-        table.add_row(k, v)
+        table.add_row(k, escape(v))
     console.print(table)
     for w in r.warnings:
         console.print(f"[yellow]warning:[/] {escape(w)}")

@@ -7,6 +7,7 @@ owns both mappings so nothing else in the package touches pinocchio indices.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from collections.abc import Sequence
@@ -55,6 +56,9 @@ class Robot:
     proxied: tuple[str, ...] = ()  # mesh objects replaced by convex/capsule proxies
     geometry_digest: str = ""  # what the collision shapes came from, beyond the URDF bytes
     hand_dir: Path | None = None  # an imported hand's folder (`dexemg hand import`)
+    mesh_scale: float = 1.0  # factor on every URDF mesh scale (an imported hand's correction)
+    # mimic joints kept as couplings (`hands.coupling.Coupling`); q vectors satisfy them
+    couplings: tuple = ()
 
     @property
     def n_joints(self) -> int:
@@ -80,8 +84,23 @@ class Robot:
         return np.asarray(q_pin)[self.pin_index].copy()
 
     def neutral(self) -> np.ndarray:
-        """Zero pose clipped into the limits (controller order)."""
-        return np.clip(np.zeros(self.n_joints), self.lower_rad, self.upper_rad)
+        """Zero pose clipped into the limits (controller order), mimic joints coupled."""
+        q = np.clip(np.zeros(self.n_joints), self.lower_rad, self.upper_rad)
+        if self.couplings:
+            from dexemg_cli.hands.coupling import coupler
+
+            coupler(self).project(q)
+        return q
+
+    def couple(self, q_rad: np.ndarray) -> np.ndarray:
+        """A copy of `q_rad` (controller order) with every mimic joint set from its parent
+        (the parent clipped so both stay in their limits); the same values without couplings."""
+        q = np.array(q_rad, float)
+        if self.couplings:
+            from dexemg_cli.hands.coupling import coupler
+
+            coupler(self).project(q)
+        return q
 
     def geom_link(self, index: int) -> str:
         """Link name of collision object `index` (what allowed pairs are written in)."""
@@ -163,8 +182,16 @@ def package_search_dirs(urdf: Path, package_dirs: Sequence[str | os.PathLike[str
     return dirs
 
 
-def _load_error(path: Path, exc: Exception, dirs: list[str]) -> DexemgError:
-    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+def _load_error(path: Path, exc: Exception, dirs: list[str], printed: str = ""
+                ) -> DexemgError:
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    # assimp starts with "From file: …cpp"; the reason is further down
+    useful = [ln for ln in lines if not ln.startswith(("From file", "in ", "at line"))]
+    first = (useful or lines or [type(exc).__name__])[0]
+    said = [ln.removeprefix("Error:").strip() for ln in printed.splitlines()
+            if ln.strip().startswith("Error:")]
+    if said:
+        first = f"{first} ({said[0]})"
     if "could not be found" in first or "package://" in first:
         return DexemgError(
             f"cannot load URDF {path}: {first} Searched (package_dirs, then the URDF's parent "
@@ -182,22 +209,62 @@ def _builtin(name: str, side: str) -> tuple[Path, tuple[str, ...] | None]:
     raise DexemgError(f"unknown robot {name!r}; built-in hands: {', '.join(BUILTIN_HANDS)}")
 
 
-def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = ()
-              ) -> tuple[pin.Model, pin.GeometryModel]:
-    """pinocchio model and raw collision geometry (meshes as BVH, nothing fused)."""
+def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = (),
+              mesh_scale: float = 1.0) -> tuple[pin.Model, pin.GeometryModel]:
+    """pinocchio model and raw collision geometry (meshes as BVH, nothing fused).
+
+    The URDF is read as shipped: its own `<mujoco>` block is ignored, `package://` paths of a
+    `package.xml` found upward resolve to that folder (`hands.package`), and every mesh scale
+    is multiplied by `mesh_scale`.
+    """
+    from dexemg_cli.hands.package import resolved_urdf_text
+
     dirs = package_search_dirs(path, package_dirs)
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-        geom = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION,
-                                     package_dirs=dirs)
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise _load_error(path, exc, dirs) from None
+    text = resolved_urdf_text(Path(path), package_dirs, mesh_scale)
+    with _parser_messages() as messages:
+        try:
+            model = pin.buildModelFromXML(text)
+            geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION,
+                                               package_dirs=dirs)
+        except (ValueError, RuntimeError, OSError) as exc:
+            raise _load_error(path, exc, dirs, messages()) from None
+        except MemoryError:
+            raise DexemgError(f"cannot load URDF {path}: out of memory reading its "
+                              "meshes") from None
     return model, geom
+
+
+@contextlib.contextmanager
+def _parser_messages():
+    """Catch what the C++ URDF parser prints on stderr (several lines per problem) so a failure
+    is one line that quotes its first message; yields a function returning the text so far."""
+    import tempfile
+
+    try:
+        saved = os.dup(2)
+    except OSError:  # no usable fd 2 (embedded interpreters): leave stderr alone
+        yield lambda: ""
+        return
+    with tempfile.TemporaryFile(mode="w+b") as buf:
+        os.dup2(buf.fileno(), 2)
+
+        def read() -> str:
+            buf.seek(0)
+            return buf.read().decode("utf-8", "replace")
+
+        try:
+            yield read
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            text = read().strip()
+            if text:
+                log.debug("URDF parser: %s", text)
 
 
 def load_mesh_geometry(robot: Robot) -> pin.GeometryModel:
     """The URDF's own collision geometry (meshes as BVH, unfused) — for judging, not the loop."""
-    return read_urdf(robot.urdf_path, robot.package_dirs)[1]
+    return read_urdf(robot.urdf_path, robot.package_dirs, robot.mesh_scale)[1]
 
 
 def load_robot(
@@ -244,11 +311,20 @@ def load_urdf_robot(
     allowed_pairs: frozenset[tuple[str, str]] = frozenset(),
     geometry_digest: str = "",
     hand_dir: Path | None = None,
+    mesh_scale: float = 1.0,
+    couplings: Sequence | None = None,
+    loaded: tuple[pin.Model, pin.GeometryModel] | None = None,
 ) -> Robot:
-    """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects."""
-    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
+    """Load a URDF; `proxies` (name → `hands.proxies.Proxy`) replace its mesh objects.
 
-    model, geom = read_urdf(path, package_dirs)
+    `couplings` (default: the URDF's `<mimic>` joints) are checked against the joints and
+    their limits. `loaded`: this URDF's `read_urdf` result, when the caller already has it
+    (the meshes of a vendor hand take seconds to read).
+    """
+    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
+    from dexemg_cli.hands.package import read_couplings
+
+    model, geom = loaded if loaded is not None else read_urdf(path, package_dirs, mesh_scale)
     order = tuple(order) if order else None
     movable = []
     for j in range(1, model.njoints):
@@ -290,6 +366,11 @@ def load_urdf_robot(
         geom = px.apply_proxies(geom, proxies)
     for obj in geom.geometryObjects:
         obj.geometry.computeLocalAABB()
+    couplings = tuple(read_couplings(path) if couplings is None else couplings)
+    if couplings:
+        from dexemg_cli.hands.coupling import check_couplings
+
+        check_couplings(couplings, tuple(order), lower, upper, str(path))
     return Robot(
         name=label,
         side=side,
@@ -307,6 +388,8 @@ def load_urdf_robot(
         proxied=tuple(meshes),
         geometry_digest=geometry_digest,
         hand_dir=hand_dir,
+        mesh_scale=mesh_scale,
+        couplings=couplings,
     )
 
 
