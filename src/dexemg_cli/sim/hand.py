@@ -108,6 +108,11 @@ def _imported(hand_dir: str, side: str) -> SimHand:
                           f"hand (pass --side {table.side} or import the {side} hand)")
     mjcf = (path / table.mjcf).resolve()
     reference = (path / MJCF_FILE).resolve()
+    vendor = table.vendor_mjcf
+    if table.mjcf == MJCF_FILE and vendor is not None and vendor.kinematics_match:
+        # the package's own MJCF, checked against the URDF at import: its calibrated
+        # dynamics and contacts are the better model of the real hand
+        mjcf = (path / vendor.path).resolve()
     if not mjcf.is_file():
         raise DexemgError(f"{path}: the MJCF {table.mjcf} named in hand.toml does not exist; "
                           "re-import the hand (`dexemg hand import ... --force`)")
@@ -144,8 +149,7 @@ def hand_model_spec(hand: SimHand) -> mujoco.MjSpec:
         raise DexemgError(f"hand model {hand.mjcf} has no bodies")
     if hand.reference_mjcf is not None:
         _root_like(spec, mujoco.MjSpec.from_file(str(hand.reference_mjcf)))
-    if not len(spec.actuators):
-        add_position_servos(spec, hand.joint_names, hand.mjcf)
+    _adopt_servos(spec, hand.joint_names, hand.mjcf)
     for name in {hand.palm_site, *(frame for _, frame in hand.fingertips)}:
         body = spec.body(name)
         if body is not None and spec.site(name) is None:
@@ -201,6 +205,28 @@ def check_kinematics(spec: mujoco.MjSpec, hand: SimHand) -> None:
             f"{worst * 1e3:.1f} mm from the URDF's (tolerance {KINEMATIC_TOLERANCE_M * 1e3:g} "
             "mm); point [hand] mjcf in hand.toml at the MJCF of the same hand"
         )
+
+
+def _adopt_servos(spec: mujoco.MjSpec, joint_names: tuple[str, ...], path: Path) -> None:
+    """One servo per joint, named after it (the scene commands servos by joint name): a
+    model's own actuator on a joint is kept with its gains and renamed to the joint; joints
+    without one (a vendor MJCF without actuators, or its mimic joints) get the project's."""
+    targets: dict[str, list] = {}
+    for act in spec.actuators:
+        if act.trntype == mujoco.mjtTrn.mjTRN_JOINT:
+            targets.setdefault(act.target, []).append(act)
+    missing = []
+    for name in joint_names:
+        own = targets.get(name, [])
+        if len(own) > 1:
+            raise DexemgError(f"hand model {path}: joint {name} has {len(own)} actuators; the "
+                              "simulator commands one position servo per joint")
+        if own:
+            own[0].name = name
+        else:
+            missing.append(name)
+    if missing:
+        add_position_servos(spec, tuple(missing), path)
 
 
 def add_position_servos(hand: mujoco.MjSpec, joint_names: tuple[str, ...], path: Path) -> None:
