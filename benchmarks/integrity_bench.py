@@ -8,12 +8,20 @@ benchmarks/results/integrity_bench.json.
 
     .venv/bin/python benchmarks/integrity_bench.py              # a 10-minute session
     .venv/bin/python benchmarks/integrity_bench.py --minutes 60
+
+`--salvage` measures `doctor --recover` instead: a real synthetic session, retargeted (so it
+holds labels), gets one flipped bit in the middle of each chunk in turn, as a finished file and
+as a crash's partial (no summary); the recovery scan must keep every message outside the
+damaged chunk and name exactly what it dropped. Writes benchmarks/results/integrity_salvage.json.
+
+    .venv/bin/python benchmarks/integrity_bench.py --salvage --seconds 120
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import struct
 import sys
 import tempfile
 import time
@@ -116,11 +124,88 @@ def run(minutes: float, repeats: int) -> dict[str, float]:
     return out
 
 
+def _real_session(folder: Path, seconds: float) -> Path:
+    """`dexemg record` (synthetic operator) then `dexemg retarget`: every topic, with labels."""
+    import subprocess
+
+    raw, labelled = folder / "raw.mcap", folder / "labelled.mcap"
+    for argv in (["record", "--duration", f"{seconds:g}s", "-o", str(raw)],
+                 ["retarget", str(raw), "-o", str(labelled)]):
+        subprocess.run([sys.executable, "-m", "dexemg_cli", *argv], check=True,
+                       capture_output=True)
+    return labelled
+
+
+def _chunk_table(path: Path) -> list[tuple[int, int, dict[str, int]]]:
+    """(start byte, length, topic → message count) per chunk, from the intact file's index."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        data = path.read_bytes()
+    table = []
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        held = {}
+        for cid, offset in ci.message_index_offsets.items():
+            (length,) = struct.unpack_from("<I", data, offset + 11)
+            held[summary.channels[cid].topic] = length // 16
+        table.append((ci.chunk_start_offset, ci.chunk_length, held))
+    return table
+
+
+def salvage(seconds: float) -> dict:
+    """Kept share of intact messages and exactness of the drop report, per damaged chunk."""
+    from dexemg_cli.session.recover import scan
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = _real_session(Path(tmp), seconds)
+        data = path.read_bytes()
+        summary_start = struct.unpack_from("<Q", data, len(data) - 28)[0]
+        table = _chunk_table(path)
+        total = sum(sum(held.values()) for _, _, held in table)
+        out: dict = {"seconds": seconds, "file_mb": len(data) / 1e6, "chunks": len(table),
+                     "messages": total}
+        for kind, cut in (("finished", len(data)), ("partial", summary_start)):
+            shares, exact, times = [], 0, []
+            for start, length, held in table:
+                damaged = bytearray(data[:cut])
+                damaged[start + length // 2] ^= 0x10
+                bad = Path(tmp) / "bad.mcap"
+                bad.write_bytes(bytes(damaged))
+                t = time.perf_counter()
+                result = scan(bad)
+                times.append(time.perf_counter() - t)
+                intact = total - sum(held.values())
+                shares.append(result.contents.message_count / intact)
+                reported = {}
+                for d in result.dropped:
+                    for cid, n in d.messages.items():
+                        reported[result.contents.channels[cid].topic] = n
+                exact += reported == held
+            out[kind] = {"kept_share_of_intact_min": min(shares),
+                         "kept_share_of_intact_mean": sum(shares) / len(shares),
+                         "drop_report_exact": f"{exact}/{len(table)}",
+                         "scan_s_median": sorted(times)[len(times) // 2]}
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--salvage", action="store_true",
+                        help="measure doctor --recover around one damaged chunk instead")
+    parser.add_argument("--seconds", type=float, default=120.0,
+                        help="length of the real session --salvage damages")
     args = parser.parse_args()
+    if args.salvage:
+        result = salvage(args.seconds)
+        print(json.dumps(result, indent=2))
+        out = Path(__file__).parent / "results" / "integrity_salvage.json"
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {out}")
+        return
     result = run(args.minutes, args.repeats)
     for key, value in result.items():
         print(f"{key:32s} {value:.4f}")

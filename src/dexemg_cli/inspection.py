@@ -98,4 +98,8 @@ def recover_session(file: Path, output: Path | None, force: bool) -> None:
     console.print(f"[green]recovered[/] {r.messages:,} messages spanning {r.span_s:.2f} s "
                   f"→ {r.output}")
     for topic, count in sorted(r.topics.items()):
-        console.print(f"  {topic:24s} {count:>9,} messages")
+        lost = r.lost_counts.get(topic)
+        note = f"  ({lost:,} not kept)" if lost else ""
+        console.print(f"  {topic:24s} {count:>9,} messages{note}")
+    for line in r.dropped:
+        console.print(f"  [yellow]skipped[/] {line}")
