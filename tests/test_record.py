@@ -208,3 +208,44 @@ def test_stale_partial_is_kept(tmp_path) -> None:
     aside = tmp_path / "s.1.mcap.partial"
     assert aside.read_bytes() == b"\x89MCAP0\r\n crashed recording"
     assert out.exists() and not partial.exists()
+
+
+def test_record_warns_when_emg_arrives_slower_than_declared(tmp_path) -> None:
+    """A real outlet declaring 500 Hz that sends 250 samples a second, one channel flat:
+    a one-line warning each, in /recorder/events and the recorder summary; the file is kept."""
+    tag = uuid.uuid4().hex
+    info = pylsl.StreamInfo("SlowEMG", "EMG", 8, 500, "float32", f"slow-{tag}")
+    outlet = pylsl.StreamOutlet(info, chunk_size=5)
+    stop = threading.Event()
+    rng = np.random.default_rng(0)
+
+    def push() -> None:
+        t0, sent = time.monotonic(), 0
+        while not stop.is_set():
+            due = int((time.monotonic() - t0) * 250)  # the device really runs at 250 Hz
+            if due > sent:
+                x = rng.normal(0, 30, (due - sent, 8)).astype(np.float32)
+                x[:, 2] = 0.0  # ch3: electrode off
+                outlet.push_chunk(x)
+                sent = due
+            time.sleep(0.004)
+
+    pusher = threading.Thread(target=push)
+    pusher.start()
+    out = tmp_path / "slow.mcap"
+    try:
+        result = runner.invoke(app, ["record", "--emg", f"lsl:source_id=slow-{tag}",
+                                     "--duration", "2s", "-o", str(out)])
+    finally:
+        stop.set()
+        pusher.join()
+    assert result.exit_code == 0, result.output
+    with Session(out) as s:
+        events = [p["message"] for _, p in s.json_messages("/recorder/events")
+                  if p["event"] == "signal"]
+        (_, summary), = s.json_messages("/recorder/summary")
+    assert any("by its timestamps but declares 500 Hz" in e for e in events), events
+    assert any("EMG stuck: ch3 at 0 µV" in e for e in events), events
+    signal = summary["streams"]["emg"]["signal"]
+    assert 200 < signal["measured_rate_hz"] < 300 and not signal["rate_ok"]
+    assert signal["stuck_channels"] == [3]

@@ -343,3 +343,35 @@ def test_a_slow_rate_does_not_sleep_past_the_duration(files):
     summary = loop.run(duration_s=0.5)
     assert summary.ticks == 1
     assert clock.now_ns() - start == 500_000_000
+
+
+def test_emg_slower_than_declared_and_a_flat_channel_are_warned_and_logged(files, caplog):
+    """A session whose samples come at 250 Hz under 500 Hz metadata (a device left at the
+    wrong setting), with channel 5 dead: the loop warns once each, in every mode (no panel),
+    and the teleop log and summary carry the findings."""
+    from dexemg_cli.session import SessionWriter
+    from tests.teleop_support import T0_NS, emg_signal
+
+    slow = files["dir"] / "slow.mcap"
+    x = emg_signal(3.0)
+    x[:, 4] = 0.01 * np.sin(np.arange(len(x)))  # below the flat threshold
+    with SessionWriter(slow, {"session_id": "slow", "emg_sample_rate_hz": 500.0,
+                              "emg_channel_count": 8}) as w:
+        for k, i in enumerate(range(0, len(x) // 2, 5)):  # 5 samples every 20 ms: 250 Hz
+            w.write_emg(T0_NS + k * 20_000_000, x[i:i + 5], 500.0)
+    log = files["dir"] / "slow_log.mcap"
+    opts = TeleopOptions(model=files["ckpt"], emg=f"replay:{slow}", log=log,
+                         config=load_config(safety__collision_check=False))
+    with caplog.at_level("WARNING"):
+        summary = run_teleop(opts, clock=SimulatedClock())
+    lines = [r.getMessage() for r in caplog.records]
+    assert sum("by its timestamps but declares 500 Hz" in m for m in lines) == 1, lines
+    assert sum("EMG flat: ch5" in m for m in lines) == 1, lines
+    assert summary.signal is not None and not summary.signal.rate_ok
+    assert summary.signal.measured_rate_hz == pytest.approx(250.0, rel=0.03)
+    assert summary.as_dict()["emg_signal"]["flat_channels"] == [5]
+    events = [p["message"] for _, p in Session(log).json_messages("/teleop/events")]
+    assert any("declares 500 Hz" in e for e in events) and any("ch5" in e for e in events)
+    (_, last), = [m for m in Session(log).json_messages("/teleop/events")
+                  if m[1]["event"] == "signal_summary"]
+    assert last["stuck_channels"] == [] and last["flat_channels"] == [5] and not last["rate_ok"]

@@ -78,6 +78,16 @@ def _summary_table(summary) -> Table:
     table.add_row("predictions rejected (pose held, model restarted)",
                   f"{d['predictions_rejected']}")
     table.add_row("watchdog ticks", ", ".join(f"{k} {v}" for k, v in d["states"].items()))
+    signal = d.get("emg_signal")
+    if signal:
+        measured = signal["measured_rate_hz"]
+        table.add_row("EMG rate measured / declared",
+                      f"{'–' if measured is None else f'{measured:.1f}'} / "
+                      f"{signal['declared_rate_hz']:g} Hz")
+        bad = [f"{kind} {', '.join(f'ch{c}' for c in signal[key])}"
+               for kind, key in (("flat", "flat_channels"), ("stuck", "stuck_channels"))
+               if signal[key]]
+        table.add_row("EMG channels", "; ".join(bad) or "no flat or stuck channel")
     return table
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from annotated_types import Interval, MinLen
 
 from dexemg_cli.devices.base import Chunk, Source
-from dexemg_cli.devices.quality import EmgQuality, emg_quality
+from dexemg_cli.devices.quality import EmgQuality, StreamChecker, emg_quality
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.toml_config import load, read_toml
 
@@ -151,6 +151,7 @@ class _Stream:
     pending_v: np.ndarray | None = None
     pending_since: float = 0.0
     pending_rate: float = 0.0
+    checker: StreamChecker | None = None  # EMG: measured vs declared rate, flat/stuck channels
 
 
 class Recorder:
@@ -317,7 +318,8 @@ class Recorder:
                               np.where(np.isfinite(chunk.values), chunk.values,
                                        0.0).astype(np.float32),
                               chunk.rate_hz, chunk.seq)
-            self._write_emg(stream, t_ns, chunk)
+            self._write_emg(stream, t_ns, chunk)  # refuses a chunk of the wrong shape
+            self._check_signal(stream, chunk)
         elif chunk.kind == "keypoints":
             valid = chunk.valid
             if valid is None:
@@ -328,6 +330,14 @@ class Recorder:
             self.writer.write_wrist_pose_batch(t_ns, chunk.values[:, :3], chunk.values[:, 3:7])
         else:
             raise DexemgError(f"source {name} produced unknown chunk kind {chunk.kind!r}")
+
+    def _check_signal(self, stream: _Stream, chunk: Chunk) -> None:
+        """Rate and flat/stuck checks on the stamps and values as received; one line each."""
+        if stream.checker is None and chunk.rate_hz > 0 and chunk.values.ndim == 2:
+            stream.checker = StreamChecker(chunk.rate_hz, chunk.values.shape[1])
+        if stream.checker is not None:
+            for message in stream.checker.push(chunk.t_ns, chunk.values):
+                self._note(f"{stream.name}: {message}", stream=stream.name, event="signal")
 
     @staticmethod
     def _monotonic_times(stream: _Stream, t_ns: np.ndarray) -> np.ndarray:
@@ -471,6 +481,7 @@ class Recorder:
                 "nonfinite_samples": s.status.nonfinite_samples,
                 # the device's own description at the end (e.g. final LSL clock offsets)
                 "info": s.source.info(),
+                **({"signal": s.checker.findings().as_dict()} if s.checker else {}),
             }
             for s in self._streams.values()
         }

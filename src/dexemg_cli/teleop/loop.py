@@ -26,6 +26,7 @@ import numpy as np
 
 from dexemg_cli.clock import Clock, SystemClock
 from dexemg_cli.devices.base import Chunk, Source
+from dexemg_cli.devices.quality import StreamChecker, StreamFindings
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
@@ -145,6 +146,7 @@ class TeleopSummary:
     latency_ms_p99: float
     counters: SafetyCounters
     states: dict[str, int] = field(default_factory=dict)  # ticks per watchdog state
+    signal: StreamFindings | None = None  # measured EMG rate, flat/stuck channels
     update_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     # CPU time of the same updates (this thread only): separates compute from preemption.
     update_cpu_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
@@ -168,6 +170,7 @@ class TeleopSummary:
             "nonfinite_blocked": self.counters.nonfinite_blocked,
             "wrist_rejected": self.counters.wrist_rejected,
             "states": self.states,
+            **({"emg_signal": self.signal.as_dict()} if self.signal else {}),
         }
 
 
@@ -235,6 +238,7 @@ class TeleopLoop:
         self._have_target = False
         self._smoother = ExpSmoother(cfg.loop.smoothing, joints) if cfg.loop.smoothing > 0 else None
         self.monitor = SignalMonitor(self.emg_channels, self.emg_rate_hz, cfg.signal)
+        self.checker = StreamChecker(self.emg_rate_hz, self.emg_channels, cfg.signal.flat_std_uV)
         self.wrist_mapper = wrist_mapper or WristMapper(cfg.wrist)
         self._calibrate_pending = calibrate_wrist
         self._T_world_hand: np.ndarray | None = None
@@ -297,6 +301,8 @@ class TeleopLoop:
             block = self._emg_buf[n:n + k]
             block[:] = chunk.values
             bad, ok = self.emg_guard.zero_nonfinite(block)
+            for message in self.checker.push(chunk.t_ns, block):
+                self._signal_warning(int(chunk.t_ns[-1]), message)
             nonfinite += bad
             usable |= ok
             n += k
@@ -323,6 +329,13 @@ class TeleopLoop:
                 n, newest_ns = 0, -1
             self.monitor.push(self._emg_buf[:n])
         return n, newest_ns
+
+    def _signal_warning(self, t_ns: int, message: str) -> None:
+        """A rate or flat/stuck finding (each said once by the checker): logged, and kept in
+        the teleop log's /teleop/events."""
+        log.warning(message)
+        if self.log is not None:
+            self.log.event(t_ns, "signal", message)
 
     def _warn_once(self, key: str, message: str) -> None:
         if key not in self._warned:  # once per run: the counters carry the rest
@@ -520,6 +533,10 @@ class TeleopLoop:
             if self.wrist_source is not None:
                 self.wrist_source.stop()
             if self.log is not None:
+                findings = self.checker.findings()
+                self.log.event(self.clock.now_ns(), "signal_summary",
+                               "EMG rate and channel checks over the run",
+                               **findings.as_dict())
                 self.log.close()
         return self._summary((self.clock.now_ns() - start_ns) / 1e9)
 
@@ -538,6 +555,7 @@ class TeleopLoop:
             latency_ms_p50=_pct_ms(lat, 50), latency_ms_p99=_pct_ms(lat, 99),
             counters=self.safety.counters,
             states={k: v for k, v in self._states.items() if v},
+            signal=self.checker.findings(),
             update_ns=upd.copy(),
             update_cpu_ns=self._update_cpu_series.view().copy(),
             latency_ns=lat.copy(),

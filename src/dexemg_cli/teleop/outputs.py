@@ -162,7 +162,8 @@ class TeleopLog:
 
     Topics: /emg/raw (input, as received), /wrist/pose (tracker input), /model/prediction (the
     model's pose before safety), /teleop/command (what was sent), /teleop/stats (one JSON per
-    tick: latency, update time, watchdog state, safety interventions). Commands and stats are
+    tick: latency, update time, watchdog state, safety interventions), /teleop/events (one-off
+    findings: EMG rate against the declared one, flat or stuck channels). Commands and stats are
     buffered in preallocated arrays and written every `flush_ticks` ticks, off the command path.
     """
 
@@ -194,10 +195,19 @@ class TeleopLog:
         # Per-tick statistics, one column per field (JSON is built at flush time).
         self._stats = np.zeros(self._cap, dtype=STATS_DTYPE)
         self._closed = False
+        self._event_last_ns = -1
 
     def emg(self, chunk: Chunk) -> None:
         self._writer.write_emg(int(chunk.t_ns[0]), np.asarray(chunk.values, np.float32),
                                float(chunk.rate_hz))
+
+    def event(self, t_ns: int, event: str, message: str, **extra: Any) -> None:
+        """A one-off finding (e.g. the EMG rate differs from the declared one) in
+        /teleop/events; times never go backwards on the topic."""
+        t_ns = max(int(t_ns), self._event_last_ns + 1)
+        self._event_last_ns = t_ns
+        self._writer.write_json("/teleop/events", t_ns,
+                                {"event": event, "message": message, **extra})
 
     def wrist(self, t_ns: int, value_xyz_xyzw: np.ndarray) -> None:
         self._writer.write_wrist_pose(int(t_ns), value_xyz_xyzw[:3], value_xyz_xyzw[3:7])
