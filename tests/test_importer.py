@@ -49,6 +49,7 @@ def test_import_writes_a_session_with_masked_ik_failures(tmp_path) -> None:
     src = write_emg2pose_file(tmp_path / "rec.hdf5")
     result = import_emg2pose(src, tmp_path)
     out = result.path
+    mtime = out.stat().st_mtime_ns
     assert result.time_source == "column" and not result.notes  # the column agrees
     s = Session(out)
     assert s.metadata["source"] == "emg2pose" and s.metadata["subject_id"] == "user_07"
@@ -64,8 +65,10 @@ def test_import_writes_a_session_with_masked_ik_failures(tmp_path) -> None:
     in_fail = (fail_t >= 1.0) & (fail_t < 1.3)
     assert jt.held[in_fail].all() and not jt.held[~in_fail].any()
     assert s.joint_angles().positions_rad.shape == (270, 20)  # failures left out
-    with pytest.raises(DexemgError, match="already exists"):
-        import_emg2pose(src, tmp_path)
+    again = import_emg2pose(src, tmp_path)  # the same bytes and options: kept, not redone
+    assert again.resumed and again.path == out and out.stat().st_mtime_ns == mtime
+    with pytest.raises(DexemgError, match="already exists"):  # other options: refused
+        import_emg2pose(src, tmp_path, label_rate_hz=50.0)
 
     cfg = config_from_dict({"model": {"preset": "emg2pose"}})
     ds = load_dataset([out], cfg, None)
@@ -242,3 +245,136 @@ def test_training_without_validation_data_says_so(tmp_path, caplog) -> None:
         result = train(paths, tmp_path / "run2", cfg, "mean")
     assert result.best_val_mae_rad is not None and "no validation data" not in caplog.text
 
+
+
+# ------------------------------------------------------------------ hostile files and runs
+def _dtype():
+    return np.dtype([("time", "f8"), ("emg", "f4", (16,)), ("joint_angles", "f8", (20,))])
+
+
+def _import(*args) -> tuple[int, str]:
+    res = runner.invoke(app, ["import", "emg2pose", *map(str, args)])
+    return res.exit_code, " ".join(res.output.split())
+
+
+def _write_layout(path, build) -> None:
+    with h5py.File(path, "w") as f:
+        build(f.create_group("emg2pose"))
+
+
+@pytest.mark.parametrize(("build", "message"), [
+    (lambda g: g.create_group("timeseries"), "emg2pose/timeseries is a group, not a dataset"),
+    (lambda g: g.__setitem__("timeseries", h5py.ExternalLink("elsewhere.h5", "/ts")),
+     "emg2pose/timeseries is an external link to elsewhere.h5"),
+    (lambda g: g.__setitem__("timeseries", h5py.SoftLink("/nowhere")),
+     "emg2pose/timeseries is a link to /nowhere, which is not in the file"),
+    (lambda g: g.create_dataset("timeseries", shape=(10**10,), dtype=_dtype(), chunks=(64,)),
+     "timeseries declares 10,000,000,000 samples"),
+    (lambda g: g.create_dataset("timeseries", data=np.zeros((4, 3), _dtype())),
+     "timeseries has shape (4, 3)"),
+])
+def test_hostile_layouts_are_one_line_errors(tmp_path, build, message) -> None:
+    src = tmp_path / "bad.hdf5"
+    _write_layout(src, build)
+    out = tmp_path / "out"
+    out.mkdir()
+    code, text = _import(src, "-o", out)
+    assert code == 2 and message in text, text
+    assert "Traceback" not in text and list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize(("times", "message"), [
+    (lambda n: 1e300 + np.arange(n), "outside what session timestamps hold"),
+    (lambda n: 1e12 + np.arange(n) / RATE, "outside what session timestamps hold"),
+    (lambda n: -5.0 + np.arange(n) / RATE, "sample times run from -5 to"),
+])
+def test_timestamps_that_overflow_are_refused(tmp_path, times, message) -> None:
+    src = write_emg2pose_file(tmp_path / "t.hdf5", seconds=0.5)
+    with h5py.File(src, "r+") as f:
+        ts = f["emg2pose/timeseries"]
+        data = ts[()]
+        data["time"] = times(len(data))
+        ts[...] = data
+    code, text = _import(src, "-o", tmp_path)
+    assert code == 2 and message in text, text
+    assert not (tmp_path / "t.mcap").exists()
+
+
+def test_a_wild_sample_rate_attribute_does_not_override_a_sound_time_column(tmp_path) -> None:
+    src = write_emg2pose_file(tmp_path / "fast.hdf5", seconds=1.0)
+    with h5py.File(src, "r+") as f:
+        f["emg2pose"].attrs["sample_rate"] = 1e12
+    result = import_emg2pose(src, tmp_path)
+    assert result.time_source == "column" and result.emg_rate_hz == pytest.approx(RATE)
+    (note,) = result.notes
+    assert "1e+12 Hz, not a plausible sEMG rate," in note and "trusting the column" in note
+    t, emg = Session(result.path).emg()
+    assert emg.shape == (2000, 16) and np.median(np.diff(t)) == pytest.approx(5e5, abs=1)
+    with pytest.raises(DexemgError, match="closer than 1 ns"):
+        resolve_timing({"sample_rate": 1e12}, np.arange(4) / RATE, "attribute")
+    with pytest.raises(DexemgError, match="neither the sample_rate attribute"):
+        resolve_timing({"sample_rate": 1e12}, np.arange(4.0), "auto")
+
+
+def test_one_file_name_in_two_folders_is_refused_before_writing(tmp_path) -> None:
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        write_emg2pose_file(tmp_path / folder / "rec.hdf5", seconds=0.5, seed=len(folder))
+    out = tmp_path / "out"
+    out.mkdir()
+    code, text = _import(tmp_path / "a", tmp_path / "b", "-o", out, "--force")
+    assert code == 2 and "would both become session rec.mcap" in text, text
+    assert list(out.iterdir()) == []
+    # one file reached twice (its folder and itself) is one input, not a clash
+    code, text = _import(tmp_path / "a", tmp_path / "a" / "rec.hdf5", "-o", out)
+    assert code == 0 and "imported 1 file(s)" in text, text
+
+
+def _folder_with_metadata(folder, splits: dict[str, str]) -> None:
+    folder.mkdir()
+    for k, stem in enumerate(splits):
+        write_emg2pose_file(folder / f"{stem}.hdf5", seconds=0.5, seed=k)
+    (folder / "metadata.csv").write_text(
+        "filename,split\n" + "".join(f"{stem},{split}\n" for stem, split in splits.items()))
+
+
+def test_each_folders_metadata_applies_to_its_own_files(tmp_path) -> None:
+    _folder_with_metadata(tmp_path / "first", {"u1_left": "train", "u1_right": "val"})
+    _folder_with_metadata(tmp_path / "second", {"u2_left": "train", "u2_right": "test"})
+    out = tmp_path / "out"
+    out.mkdir()
+    code, text = _import(tmp_path / "first", tmp_path / "second", "-o", out)
+    assert code == 0 and "train 2, val 1, test 1" in text, text
+    manifest = json.loads((out / "manifest.json").read_text())
+    split = {e["path"]: e["split"] for e in manifest["sessions"]}
+    assert split == {"u1_left.mcap": "train", "u1_right.mcap": "val",
+                     "u2_left.mcap": "train", "u2_right.mcap": "test"}
+    assert manifest["source"]["emg2pose_metadata"] == ["first/metadata.csv",
+                                                       "second/metadata.csv"]
+    assert sorted(discover([out]).splits.values()) == ["test", "train", "train", "val"]
+
+
+def test_a_run_that_fails_part_way_keeps_its_manifest_and_the_rerun_resumes(tmp_path) -> None:
+    data = tmp_path / "data"
+    _folder_with_metadata(data, {"a": "train", "b": "val", "c": "test"})
+    with h5py.File(data / "c.hdf5", "r+") as f:  # sound layout; its clock fails on reading
+        ts = f["emg2pose/timeseries"]
+        rows = ts[()]
+        rows["time"] = 1e300
+        ts[...] = rows
+    out = tmp_path / "out"
+    out.mkdir()
+    code, text = _import(data, "-o", out)
+    assert code == 2 and "c.hdf5" in text, text
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {e["path"]: e["split"] for e in manifest["sessions"]} == {"a.mcap": "train",
+                                                                    "b.mcap": "val"}
+    write_emg2pose_file(data / "c.hdf5", seconds=0.5, seed=2)  # fixed
+    before = {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")}
+    code, text = _import(data, "-o", out)
+    assert code == 0 and "imported 1 file(s)" in text and "2 already there" in text, text
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap") if p.name in before} \
+        == before  # finished sessions were kept, not rewritten
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {e["path"]: e["split"] for e in manifest["sessions"]} == {
+        "a.mcap": "train", "b.mcap": "val", "c.mcap": "test"}

@@ -35,6 +35,7 @@ def emg2pose_cmd(
 ) -> None:
     """Convert emg2pose recordings (16 ch, 2 kHz, 20 angles; IK failures masked)."""
     from dexemg_cli.train.importer import (
+        check_emg2pose,
         expand_inputs,
         import_emg2pose,
         read_metadata_splits,
@@ -48,32 +49,43 @@ def emg2pose_cmd(
     if time_source not in TIME_SOURCES:
         raise DexemgError(f"unknown --time-source {time_source!r}; choose from "
                           f"{', '.join(TIME_SOURCES)}")
-    files, found_metadata = expand_inputs(inputs)
-    metadata = metadata or found_metadata
-    rows = read_metadata_splits(metadata) if metadata is not None else None
-    results = []
+    items = expand_inputs(inputs, metadata)
+    tables = {m: read_metadata_splits(m) for m in dict.fromkeys(i.metadata for i in items) if m}
+    for item in items:  # every layout check before the first write
+        check_emg2pose(item.path)
+    results, splits = [], {"train": 0, "val": 0, "test": 0}
+    unlisted: list[str] = []
     with progress() as bar:
-        task = bar.add_task("importing", total=len(files))
-        for i, f in enumerate(files):
+        task = bar.add_task("importing", total=len(items))
+        for i, item in enumerate(items):
             result = import_emg2pose(
-                f, out, force=force, label_rate_hz=label_rate_hz, time_source=time_source,
+                item.path, out, force=force, label_rate_hz=label_rate_hz,
+                time_source=time_source,
                 progress=lambda x, i=i: bar.update(task, completed=i + x))
             results.append(result)
             for note in result.notes:
                 err_console.print(f"[yellow]warning:[/] {note}")
-            console.print(f"{f} → {result.path}")
-    console.print(f"[bold green]imported[/] {len(files)} file(s) into {out}")
-    if rows is not None:
-        manifest, unlisted = write_split_manifest(out, results, rows, metadata)
+            kept = "  (already imported from the same file: kept)" if result.resumed else ""
+            console.print(f"{item.path} → {result.path}{kept}")
+            if item.metadata is not None:  # after each file: a failure later loses no split
+                rows = tables[item.metadata]
+                _, missing = write_split_manifest(out, [result], rows, item.metadata)
+                unlisted += missing
+                split = rows.get(result.path.stem, {}).get("split", "").strip().lower()
+                if split in splits:
+                    splits[split] += 1
+    resumed = sum(r.resumed for r in results)
+    console.print(f"[bold green]imported[/] {len(results) - resumed} file(s) into {out}"
+                  + (f", {resumed} already there" if resumed else ""))
+    if tables:
         if unlisted:
-            err_console.print(f"[yellow]warning:[/] {len(unlisted)} file(s) not in {metadata} "
-                              f"have no split: {', '.join(unlisted[:5])}"
+            err_console.print(f"[yellow]warning:[/] {len(unlisted)} file(s) not in their "
+                              f"metadata.csv have no split: {', '.join(unlisted[:5])}"
                               + (" …" if len(unlisted) > 5 else ""))
-        counts = {s: sum(1 for r in results if rows.get(r.path.stem, {}).get("split", "")
-                         .strip().lower() == s) for s in ("train", "val", "test")}
-        console.print(f"splits from {metadata} → {manifest} (train {counts['train']}, "
-                      f"val {counts['val']}, test {counts['test']}); `dexemg train {out}` "
-                      "uses them")
+        names = ", ".join(str(m) for m in tables)
+        console.print(f"splits from {names} → {out / 'manifest.json'} (train "
+                      f"{splits['train']}, val {splits['val']}, test {splits['test']}); "
+                      f"`dexemg train {out}` uses them")
 
 
 def register(app: typer.Typer) -> None:

@@ -14,7 +14,8 @@ them directly. Labels are subsampled to `label_rate_hz` (hand poses hold nothing
 Time: emg2pose's own reader and models count samples (a window is N samples at the
 `sample_rate` attribute) and never read the `time` column, so any file it accepts must import
 here too, even one whose column disagrees with the attribute (its test fixture has `time` =
-0, 1, … s at `sample_rate` 2000). `time_source` says which to trust; see `resolve_timing`.
+0, 1, … s at `sample_rate` 2000), and a wild attribute (1e12 Hz) must not override a sound
+column. `time_source` says which to trust; see `resolve_timing`.
 
 EMG units: the files do not state them; values are stored unchanged and labelled µV, the
 unit emg2pose's own tools assume (a 16-channel wristband's raw sEMG, typically tens of µV).
@@ -42,6 +43,9 @@ from dexemg_cli.train.import_options import DEFAULT_LABEL_RATE_HZ, TIME_SOURCES
 IK_FAILURE_RAD = 1e-6
 RATE_TOLERANCE = 0.02  # relative disagreement between attribute and column still called "agree"
 METADATA_NAMES = ("metadata.csv", "emg2pose_metadata.csv")
+MAX_TIMESERIES_BYTES = 4 * 10**9  # ~2.5 h at 2 kHz × 16 ch; far above any emg2pose file
+PLAUSIBLE_RATE_HZ = (50.0, 100_000.0)  # sEMG is sampled somewhere in here
+MAX_T_NS = 2**63 - 1  # MCAP times are unsigned; dexemg keeps them in int64
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,7 @@ class ImportResult:
     emg_rate_hz: float
     time_source: str
     notes: tuple[str, ...] = ()
+    resumed: bool = False  # the session was already there from an identical import; kept
 
 
 def _attr(attrs: h5py.AttributeManager, name: str, default: object = "") -> object:
@@ -84,22 +89,70 @@ def _attr(attrs: h5py.AttributeManager, name: str, default: object = "") -> obje
     return value
 
 
+def _no_external(parent: h5py.Group, name: str, where: str, path: Path) -> None:
+    link = parent.get(name, getlink=True)
+    if isinstance(link, h5py.ExternalLink):
+        raise DexemgError(f"{path}: {where} is an external link to {link.filename}; emg2pose "
+                          "files hold their data inline (copy the data into the file)")
+
+
+def _timeseries(f: h5py.File, path: Path) -> h5py.Dataset:
+    """The `emg2pose/timeseries` dataset, refusing what emg2pose's reader would trip on."""
+    if "emg2pose" not in f:
+        raise DexemgError(f"{path}: no emg2pose/timeseries dataset; is this an emg2pose file?")
+    _no_external(f, "emg2pose", "emg2pose", path)
+    group = f["emg2pose"]
+    if not isinstance(group, h5py.Group):
+        raise DexemgError(f"{path}: emg2pose is a dataset, not a group; is this an emg2pose "
+                          "file?")
+    if "timeseries" not in group:
+        raise DexemgError(f"{path}: no emg2pose/timeseries dataset; is this an emg2pose file?")
+    _no_external(group, "timeseries", "emg2pose/timeseries", path)
+    try:
+        ts = group["timeseries"]
+    except KeyError:
+        link = group.get("timeseries", getlink=True)
+        target = getattr(link, "path", "?")
+        raise DexemgError(f"{path}: emg2pose/timeseries is a link to {target}, which is not "
+                          "in the file; is this an emg2pose file?") from None
+    if not isinstance(ts, h5py.Dataset):
+        raise DexemgError(f"{path}: emg2pose/timeseries is a group, not a dataset of samples; "
+                          "is this an emg2pose file?")
+    fields = ts.dtype.names or ()
+    missing = {"time", "emg", "joint_angles"} - set(fields)
+    if missing:
+        raise DexemgError(f"{path}: timeseries lacks field(s) {', '.join(sorted(missing))}")
+    if ts.ndim != 1:
+        raise DexemgError(f"{path}: timeseries has shape {ts.shape}; expected one row per "
+                          "sample")
+    declared = int(ts.shape[0]) * ts.dtype.itemsize
+    if declared > MAX_TIMESERIES_BYTES:
+        raise DexemgError(
+            f"{path}: timeseries declares {ts.shape[0]:,} samples ({declared / 1e9:.3g} GB), "
+            f"over the {MAX_TIMESERIES_BYTES / 1e9:g} GB one import reads (an emg2pose file "
+            "is ~1 minute, ~30 MB); split the recording")
+    return ts
+
+
+def check_emg2pose(path: Path) -> None:
+    """The layout checks of `read_emg2pose` without reading the samples: run over every input
+    before anything is written, so a bad file fails the run before it starts."""
+    try:
+        with h5py.File(path, "r") as f:
+            _timeseries(f, path)
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise DexemgError(f"{path}: not a readable HDF5 file ({exc})") from None
+
+
 def read_emg2pose(path: Path) -> Emg2PoseFile:
     """Read one file with the checks emg2pose's reader makes (group, dataset, three fields)."""
     try:
         with h5py.File(path, "r") as f:
-            if "emg2pose" not in f or "timeseries" not in f["emg2pose"]:
-                raise DexemgError(f"{path}: no emg2pose/timeseries dataset; is this an "
-                                  "emg2pose file?")
-            group = f["emg2pose"]
-            ts = group["timeseries"]
-            fields = ts.dtype.names or ()
-            missing = {"time", "emg", "joint_angles"} - set(fields)
-            if missing:
-                raise DexemgError(f"{path}: timeseries lacks field(s) {', '.join(sorted(missing))}")
+            ts = _timeseries(f, path)
             data = ts[()]
+            group = f["emg2pose"]
             attrs = {k: _attr(group.attrs, k) for k in group.attrs}
-    except OSError as exc:
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise DexemgError(f"{path}: not a readable HDF5 file ({exc})") from None
     emg = np.asarray(data["emg"], np.float32)
     angles = np.asarray(data["joint_angles"], np.float64)
@@ -117,7 +170,40 @@ def _column_rate_hz(time_s: np.ndarray) -> float | None:
     steps = np.diff(time_s)
     if not np.all(np.isfinite(time_s)) or np.any(steps <= 0):
         return None
-    return 1.0 / float(np.median(steps))
+    median_hz = 1.0 / float(np.median(steps))
+    # Over the whole span the rounding of epoch-scale float times (~0.2 µs) averages out;
+    # the median step guards against gaps.
+    span_hz = (len(time_s) - 1) / float(time_s[-1] - time_s[0])
+    return span_hz if abs(span_hz / median_hz - 1) < 0.01 else median_hz
+
+
+def _plausible(rate_hz: float | None) -> bool:
+    return rate_hz is not None and PLAUSIBLE_RATE_HZ[0] <= rate_hz <= PLAUSIBLE_RATE_HZ[1]
+
+
+def _check_span(first_s: float, last_s: float, label: str) -> None:
+    """Sample times must fit nanosecond timestamps (0 to ~292 years after 1970)."""
+    if not (math.isfinite(first_s) and math.isfinite(last_s)) or first_s < 0 \
+            or last_s * 1e9 >= MAX_T_NS:
+        raise DexemgError(f"{label}sample times run from {first_s:g} to {last_s:g} s, outside "
+                          f"what session timestamps hold (0 to {MAX_T_NS / 1e9:.3g} s after "
+                          "1970); check the file's time column and start attribute")
+
+
+def _column_timing(time_s: np.ndarray, rate_hz: float, label: str, note: str = "") -> Timing:
+    _check_span(float(time_s.min()), float(time_s.max()), label)
+    return Timing(rate_hz, np.round(time_s * 1e9).astype(np.int64), "column", note)
+
+
+def _attribute_timing(time_s: np.ndarray, rate_hz: float, label: str, note: str = "") -> Timing:
+    if rate_hz > 1e9:
+        raise DexemgError(f"{label}the sample_rate attribute says {rate_hz:g} Hz: samples "
+                          "closer than 1 ns cannot be timestamped; use --time-source column")
+    t0_s = float(time_s[0]) if np.isfinite(time_s[0]) else 0.0
+    _check_span(t0_s, t0_s + (len(time_s) - 1) / rate_hz, label)
+    t_ns = int(round(t0_s * 1e9)) + np.round(np.arange(len(time_s)) * (1e9 / rate_hz)
+                                             ).astype(np.int64)
+    return Timing(rate_hz, t_ns, "attribute", note)
 
 
 def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
@@ -126,9 +212,11 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
 
     "attribute": samples are uniform at the `sample_rate` attribute from `time[0]` (what
     emg2pose's reader and models assume). "column": the `time` column as written, its median
-    step as the rate. "auto": the column when the two agree within 2 %, else the attribute with
-    a note saying so (the column alone when there is no attribute). When both agree the times
-    come from the column and the nominal rate from the attribute.
+    step as the rate. "auto": the column when the two agree within 2 % (times from the column,
+    the nominal rate from the attribute). When they disagree, the one that gives a plausible
+    sEMG rate (50 Hz–100 kHz) wins, the column when both do, with a note saying so: a 1e12 Hz
+    attribute never overrides a sound column, and emg2pose's own fixture (a column counting
+    whole seconds at a 2 kHz attribute) still imports at 2 kHz. Neither plausible: refused.
     """
     if time_source not in TIME_SOURCES:
         raise DexemgError(f"unknown time source {time_source!r}; choose from "
@@ -146,23 +234,30 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
                               "the sample times" + ("; pass --time-source attribute to use the "
                                                     "sample_rate attribute" if attr_rate else
                                                     ", and there is no sample_rate attribute"))
-        t_ns = np.round(time_s * 1e9).astype(np.int64)
-        return Timing(col_rate, t_ns, "column")
+        return _column_timing(time_s, col_rate, label)
     if not attr_rate:
         raise DexemgError(f"{label}no usable sample_rate attribute; use --time-source column")
-    t0_s = float(time_s[0]) if np.isfinite(time_s[0]) else 0.0
-    t_ns = int(round(t0_s * 1e9)) + np.round(np.arange(len(time_s)) * (1e9 / attr_rate)
-                                             ).astype(np.int64)
     if time_source == "attribute":
-        return Timing(attr_rate, t_ns, "attribute")
+        return _attribute_timing(time_s, attr_rate, label)
     if col_rate is not None and abs(col_rate / attr_rate - 1) <= RATE_TOLERANCE:
         # The column's times (device jitter kept), the attribute's nominal rate.
-        return Timing(attr_rate, np.round(time_s * 1e9).astype(np.int64), "column")
+        return _column_timing(time_s, attr_rate, label)
     seen = "does not increase" if col_rate is None else f"implies {col_rate:.4g} Hz"
+    if _plausible(col_rate):
+        odd = "" if _plausible(attr_rate) else ", not a plausible sEMG rate,"
+        return _column_timing(time_s, col_rate, label, (
+            f"{label}the sample_rate attribute says {attr_rate:g} Hz{odd} but the time column "
+            f"{seen} with consistent steps; trusting the column. Pass --time-source attribute "
+            "to count samples at the attribute's rate instead."))
+    if not _plausible(attr_rate):
+        raise DexemgError(f"{label}neither the sample_rate attribute ({attr_rate:g} Hz) nor the "
+                          f"time column (it {seen}) gives a plausible sEMG rate "
+                          f"({PLAUSIBLE_RATE_HZ[0]:g} Hz–{PLAUSIBLE_RATE_HZ[1]:g} Hz); pass "
+                          "--time-source attribute or column to choose")
     note = (f"{label}the time column {seen} but the sample_rate attribute says "
             f"{attr_rate:g} Hz; trusting the attribute (emg2pose's reader counts samples at "
             "that rate). Pass --time-source column to use the column instead.")
-    return Timing(attr_rate, t_ns, "attribute", note)
+    return _attribute_timing(time_s, attr_rate, label, note)
 
 
 def session_id_of(path: Path) -> str:
@@ -172,6 +267,40 @@ def session_id_of(path: Path) -> str:
     the dataset; the recording itself stays in the metadata (`emg2pose.session`).
     """
     return path.stem
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise DexemgError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return digest.hexdigest()
+
+
+def _finished_import(out: Path, settings: dict) -> ImportResult | None:
+    """The result of an earlier import that wrote `out` from the same bytes with the same
+    options (a rerun after a failure part-way resumes instead of refusing); else None, and
+    the writer refuses an existing file as usual."""
+    if not out.is_file():
+        return None
+    from dexemg_cli.session import Session
+
+    try:
+        with Session(out) as s:
+            meta = s.metadata
+    except DexemgError:
+        return None
+    done = meta.get("import") or {}
+    if any(done.get(k) != v for k, v in settings.items()):
+        return None
+    return ImportResult(out, str(meta.get("session_id", out.stem)),
+                        float(meta.get("emg_sample_rate_hz", 0.0)), str(done.get("time_source")),
+                        tuple(done.get("notes") or ()), resumed=True)
 
 
 def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str],
@@ -187,6 +316,13 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
         raise DexemgError(f"{path}: no such file")
     if not (math.isfinite(label_rate_hz) and label_rate_hz > 0):
         raise DexemgError(f"the label rate must be a positive number of Hz, got {label_rate_hz}")
+    out = out_dir / f"{path.stem}.mcap"
+    settings = {"time_source_option": time_source, "label_rate_hz": label_rate_hz,
+                "source_sha256": _sha256(path)}
+    if not force:
+        done = _finished_import(out, settings)
+        if done is not None:
+            return done
     src = read_emg2pose(path)
     timing = resolve_timing(src.attrs, src.time_s, time_source, path.name)
     attrs, emg, angles, t_ns, rate = src.attrs, src.emg, src.angles_rad, timing.t_ns, timing.rate_hz
@@ -205,11 +341,10 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
                     "glove": "motion capture (emg2pose)"},
         "emg2pose": {k: (v if isinstance(v, (str, int, float, bool)) else str(v))
                      for k, v in attrs.items()},
-        "import": {"time_source": timing.source, "label_rate_hz": label_rate_hz,
-                   "emg_units": "assumed µV (the file does not say)"},
+        "import": {"time_source": timing.source, "emg_units": "assumed µV (the file does not say)",
+                   "notes": [timing.note] if timing.note else [], **settings},
         "software_version": __version__, "imported_from": path.name,
     }
-    out = out_dir / f"{path.stem}.mcap"
     chunk = max(1, int(round(0.02 * rate)))
     step = max(1, int(round(rate / label_rate_hz)))
     with SessionWriter(out, metadata=meta, force=force, derived=True) as w:
@@ -234,25 +369,44 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
 
 
 # -- dataset splits ------------------------------------------------------------------------------
-def expand_inputs(items: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], Path | None]:
-    """Files and folders → the .hdf5 files to import, and a folder's metadata.csv if it has one."""
-    files: list[Path] = []
-    metadata: Path | None = None
+@dataclass(frozen=True)
+class ImportInput:
+    """One file to import and the metadata.csv whose split applies to it (its own folder's,
+    or the one given with --metadata), if any."""
+
+    path: Path
+    metadata: Path | None
+
+
+def expand_inputs(items: Iterable[str | os.PathLike[str]],
+                  metadata: Path | None = None) -> list[ImportInput]:
+    """Files and folders → the .hdf5 files to import, each with its metadata.csv.
+
+    A folder's own metadata.csv applies to that folder's files only; `metadata` (the
+    --metadata option) applies to every file. One file reached twice is imported once; two
+    different files with one name would become one session, so they are refused.
+    """
+    found: dict[Path, ImportInput] = {}
     for item in items:
         p = Path(item)
         if p.is_dir():
-            found = sorted(p.glob("*.hdf5")) + sorted(p.glob("*.h5"))
-            if not found:
+            files = sorted(p.glob("*.hdf5")) + sorted(p.glob("*.h5"))
+            if not files:
                 raise DexemgError(f"{p} is a folder with no .hdf5 files")
-            files += found
-            for name in METADATA_NAMES:
-                if metadata is None and (p / name).is_file():
-                    metadata = p / name
+            own = next((p / n for n in METADATA_NAMES if (p / n).is_file()), None)
+            for f in files:
+                found.setdefault(f.resolve(), ImportInput(f, metadata or own))
         elif p.is_file():
-            files.append(p)
+            found.setdefault(p.resolve(), ImportInput(p, metadata))
         else:
             raise DexemgError(f"{p}: no such file or folder")
-    return list(dict.fromkeys(files)), metadata
+    by_stem: dict[str, Path] = {}
+    for item in found.values():
+        other = by_stem.setdefault(item.path.stem, item.path)
+        if other != item.path:
+            raise DexemgError(f"{other} and {item.path} would both become session "
+                              f"{item.path.stem}.mcap; import them into separate output folders")
+    return list(found.values())
 
 
 def read_metadata_splits(path: Path) -> dict[str, dict[str, str]]:
@@ -273,6 +427,10 @@ def read_metadata_splits(path: Path) -> dict[str, dict[str, str]]:
             raise DexemgError(f"{path}: file {stem} has split {row['split']!r}; expected "
                               "train, val or test")
     return rows
+
+
+def _source_name(source: Path) -> str:
+    return f"{source.parent.name}/{source.name}" if source.parent.name else source.name
 
 
 def write_split_manifest(out_dir: Path, imported: Iterable[ImportResult],
@@ -304,6 +462,7 @@ def write_split_manifest(out_dir: Path, imported: Iterable[ImportResult],
             unlisted.append(stem)
         else:
             entry["split"] = row["split"].strip().lower()
+            entry["metadata"] = _source_name(source)
             entry.update({k: row[k] for k in ("user", "stage", "side", "generalization")
                           if row.get(k)})
         entries[entry["path"]] = entry
@@ -312,7 +471,9 @@ def write_split_manifest(out_dir: Path, imported: Iterable[ImportResult],
         doc["splits"] = {split: [e["path"] for e in doc["sessions"]
                                  if isinstance(e, dict) and e.get("split") == split]
                          for split in ("train", "val", "test")}
-    doc["source"] = {"emg2pose_metadata": source.name}
+    names = (doc.get("source") or {}).get("emg2pose_metadata", [])
+    names = [names] if isinstance(names, str) else list(names)
+    doc["source"] = {"emg2pose_metadata": sorted(set(names) | {_source_name(source)})}
     tmp = manifest_path.with_name("manifest.json.partial")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     os.replace(tmp, manifest_path)
