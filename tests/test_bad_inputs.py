@@ -282,6 +282,22 @@ RANGE_CASES = [
     (["sim", "view", "--port", "70000"], "--port"),
     (["train", "{session}", "--out", "{tmp}/run", "--epochs", "0"], "--epochs"),
     (["record", "--duration", "-5s", "-o", "{tmp}/x.mcap"], "duration"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--seed", "-1"], "--seed must be in [0, 4294967295]"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--seed", "4294967296"], "--seed"),
+    (["sim", "bench", "--trials", "1", "--seed", "-1"], "--seed must be in [0, 4294967295]"),
+    (["sim", "view", "--seed", "-1"], "--seed must be in [0, 4294967295]"),
+    (["record", "--duration", "1s", "-o", "{tmp}/x.mcap", "--seed", "-1"],
+     "--seed must be in [0, 4294967295]"),
+    (["train", "{session}", "--out", "{tmp}/run", "--seed", "-1"],
+     "--seed must be in [0, 4294967295]"),
+    (["calibrate", "{session}", "--model", "{ckpt}", "--out", "{tmp}/cal", "--epochs", "0"],
+     "--epochs must be in [1, 100000]"),
+    (["calibrate", "{session}", "--model", "{ckpt}", "--out", "{tmp}/cal", "--lr", "0"],
+     "--lr must be in (0, 10]"),
+    (["calibrate", "{session}", "--model", "{ckpt}", "--out", "{tmp}/cal", "--lr", "nan"],
+     "--lr"),
+    (["sim", "render", "-o", "{tmp}/x.png", "--category", "blob"],
+     "unknown object category 'blob'"),
 ]
 
 
@@ -300,7 +316,13 @@ def test_every_ranged_option_states_its_range_in_help() -> None:
         (["teleop"], "--rate", "1 to 1000"), (["teleop"], "--smoothing", "0 to 100"),
         (["sim", "bench"], "--trials", "1 to 1000"), (["import", "emg2pose"],
                                                       "--label-rate-hz", "at most 2000"),
-        (["train"], "--epochs", "1 to 100000"),
+        (["train"], "--epochs", "1 to 100000"), (["train"], "--seed", "0 to 4294967295"),
+        (["sim", "bench"], "--seed", "0 to 4294967295"),
+        (["sim", "render"], "--seed", "0 to 4294967295"),
+        (["sim", "view"], "--seed", "0 to 4294967295"),
+        (["record"], "--seed", "0 to 4294967295"),
+        (["calibrate"], "--epochs", "1 to 100000"),
+        (["calibrate"], "--lr", "above 0 and at most 10"),
     ):
         result = runner.invoke(app, [*command, "--help"], terminal_width=200)
         assert result.exit_code == 0
@@ -345,3 +367,24 @@ def test_teleop_slow_rate_still_ends_at_duration(inputs: dict[str, Path]) -> Non
     clock = SimulatedClock()
     summary = run_teleop(opts, clock=clock)
     assert summary.duration_s == pytest.approx(0.2, abs=1e-6)
+
+
+def test_render_width_above_the_scene_buffer_renders(tmp_path: Path) -> None:
+    """Help says up to 4096: a frame wider and taller than the scene's 1280 × 960 offscreen
+    buffer renders at the size asked for (in a fresh process, on whichever GL backend works)."""
+    import subprocess
+    import sys
+
+    import numpy as np
+    from PIL import Image
+
+    from tests.render_support import render_env_or_skip
+
+    env = render_env_or_skip()
+    out = tmp_path / "wide.png"
+    command = [sys.executable, "-c", "from dexemg_cli.cli import main; main()", "sim", "render",
+               "--category", "sphere", "--width", "1296", "--height", "976", "-o", str(out)]
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=180)
+    assert done.returncode == 0, done.stdout + done.stderr
+    image = np.asarray(Image.open(out))
+    assert image.shape == (976, 1296, 3) and image.std() > 5.0

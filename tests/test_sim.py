@@ -160,18 +160,15 @@ def test_sim_robot_follows_commands_by_name() -> None:
 def test_render_png_is_not_empty(tmp_path: Path) -> None:
     """Rendered in a fresh process: MuJoCo fixes its GL backend at first import, and another
     test module may already have imported it with the default (windowed) backend."""
-    import ctypes.util
-    import os
     import subprocess
     import sys
 
-    if not os.environ.get("DISPLAY") and not ctypes.util.find_library("OSMesa") \
-            and os.environ.get("MUJOCO_GL") != "egl":
-        pytest.skip("no display and no OSMesa: install Debian's libosmesa6 to test rendering")
+    from tests.render_support import render_env_or_skip
+
+    env = render_env_or_skip()  # the backend that renders here (EGL, OSMesa or a display)
     out = tmp_path / "frame.png"
     command = [sys.executable, "-c", "from dexemg_cli.cli import main; main()", "sim", "render",
                "--category", "sphere", "--width", "96", "--height", "72", "-o", str(out)]
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     from PIL import Image

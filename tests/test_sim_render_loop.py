@@ -3,9 +3,7 @@ at the grasp instant, and bad inputs refused in one line before anything is simu
 
 from __future__ import annotations
 
-import ctypes.util
 import hashlib
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,20 +13,14 @@ import pytest
 from typer.testing import CliRunner
 
 from dexemg_cli.cli import app
+from tests.render_support import render_env_or_skip
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
 runner = CliRunner()
 
 
-def _can_render_offscreen() -> bool:
-    return bool(os.environ.get("DISPLAY") or ctypes.util.find_library("OSMesa")
-                or os.environ.get("MUJOCO_GL") == "egl")
-
-
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
-@pytest.mark.skipif(not _can_render_offscreen(), reason="no display and no OSMesa: install "
-                    "Debian's libosmesa6 to test rendering")
 def test_render_loop_writes_an_animated_gif_and_the_side_by_side_still(tmp_path: Path) -> None:
     """A fresh process (MuJoCo fixes its GL backend at first import); tiny frames, 4 fps, and
     the EMG trial cut just after the grasp instant (--until), so it stays a few CPU seconds."""
@@ -39,7 +31,7 @@ def test_render_loop_writes_an_animated_gif_and_the_side_by_side_still(tmp_path:
                "--model", str(SAMPLE_MODEL), "--loop", "--object", "ball_65mm", "--trial", "1",
                "--width", "48", "--height", "32", "--fps", "4", "--until", "2.5",
                "-o", str(gif), "--still", str(still)]
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    env = render_env_or_skip()  # the backend that renders here (EGL, OSMesa or a display)
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=180)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "stopped at 2.5 s" in done.stdout and "oracle success" in done.stdout

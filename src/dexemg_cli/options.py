@@ -10,8 +10,13 @@ import math
 
 from dexemg_cli.errors import DexemgError
 
+SEED_MAX = 2**32 - 1  # numpy and torch seeds: one range for every --seed
+
 
 def _fmt(x: float) -> str:
+    """Whole numbers in full (a seed's 4294967295, not 4.29497e+09), others compactly."""
+    if isinstance(x, int) or (math.isfinite(x) and float(x).is_integer() and abs(x) < 2**53):
+        return str(int(x))
     return f"{x:g}"
 
 

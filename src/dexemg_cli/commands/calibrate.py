@@ -10,6 +10,7 @@ from rich.markup import escape
 from dexemg_cli.console import console
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.options import check_range
 
 
 def calibrate_cmd(
@@ -23,14 +24,18 @@ def calibrate_cmd(
                                      help="With --emg-only: normalisation only."),
     limit: str = typer.Option(None, "--limit",
                               help="Use only the first e.g. 2m of the labelled recording."),
-    epochs: int = typer.Option(20, "--epochs", help="Fine-tuning epochs (labelled)."),
-    lr: float = typer.Option(3e-4, "--lr", help="Fine-tuning learning rate (labelled)."),
+    epochs: int = typer.Option(20, "--epochs",
+                               help="Fine-tuning epochs (labelled), 1 to 100000."),
+    lr: float = typer.Option(3e-4, "--lr", help="Fine-tuning learning rate (labelled), "
+                             "above 0 and at most 10."),
     config: Path = typer.Option(None, "--config", "-c", help="train.toml for the fine-tuning."),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing run folder."),
 ) -> None:
     """Fine-tune a checkpoint on a short labelled recording of a new user, or (--emg-only)
     adapt it to a new donning from unlabelled EMG."""
+    check_range("--epochs", epochs, 1, 100_000)
+    check_range("--lr", lr, 0.0, 10.0, lo_open=True)
     if model is None:
         raise DexemgError("pass --model CHECKPOINT to adapt")
     if not sessions:

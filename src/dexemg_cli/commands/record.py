@@ -17,6 +17,7 @@ from dexemg_cli.console import console, progress
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.interrupts import finalise_on_signals
+from dexemg_cli.options import SEED_MAX, check_range
 
 PROTOCOL_TASKS = ("grasp", "rotate", "free", "rest")
 
@@ -186,8 +187,8 @@ def record_cmd(
                                  "default 60s; devices record until Ctrl-C)."),
     protocol: str = typer.Option("grasp,rotate,free", "--protocol",
                                  help="Synthetic tasks in order, comma-separated."),
-    seed: int | None = typer.Option(None, "--seed", help="Synthetic seed (default: from user "
-                                    "and session)."),
+    seed: int | None = typer.Option(None, "--seed", help="Synthetic seed, 0 to 4294967295 "
+                                    "(default: from user and session)."),
     preset: str = typer.Option("", "--preset", help="'benchmark': the standard multi-user set."),
     emg: str | None = typer.Option(None, "--emg", help="lsl:QUERY (e.g. lsl:type=EMG) or "
                                    "gforce[:ADDRESS]."),
@@ -220,6 +221,7 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
     mode = source or ("devices" if has_devices else "synthetic")
     if hand not in ("right", "left"):
         raise DexemgError(f"--hand must be right or left, not {hand!r}")
+    check_range("--seed", seed, 0, SEED_MAX)
     if preset:
         _record_preset(preset, output, force)
         return

@@ -12,7 +12,7 @@ from rich.table import Table
 from dexemg_cli.console import console, progress
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import check_output_dir
-from dexemg_cli.options import check_range
+from dexemg_cli.options import SEED_MAX, check_range
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -43,7 +43,8 @@ def bench_cmd(
                                    help="Any of trained, unseen, novel."),
     categories: str = typer.Option("tiny,cylinder,sphere,irregular,deformable", "--categories",
                                    help="Object categories."),
-    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
+    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed, 0 to "
+                         "4294967295."),
     output: Path | None = typer.Option(
         None, "--output", "-o", help="Folder for bench.json, bench.md and bench.png."
     ),
@@ -70,6 +71,7 @@ def bench_cmd(
 
     check_range("--trials", trials, 1, 1000)
     check_range("--jobs", jobs, 1, 64)
+    check_range("--seed", seed, 0, SEED_MAX)
     if loop and model is None:
         raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
     if output is not None:
@@ -169,7 +171,8 @@ def render_cmd(
     category: str = typer.Option("cylinder", "--category", help="Category when no --object."),
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
     trial: int = typer.Option(0, "--trial", help="Trial index (placement seed), 0 to 10^6."),
-    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
+    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed, 0 to "
+                         "4294967295."),
     camera: str = typer.Option("overview", "--camera", help="overview or side."),
     width: int = typer.Option(640, "--width", help="Pixels, even, 16 to 4096."),
     height: int = typer.Option(480, "--height", help="Pixels, even, 16 to 4096."),
@@ -208,12 +211,13 @@ def render_cmd(
     from dataclasses import replace
 
     from dexemg_cli.sim.bench import BenchConfig, trial_setup
-    from dexemg_cli.sim.objects import get_object
+    from dexemg_cli.sim.objects import check_category, get_object
 
     check_range("--width", width, 16, 4096)
     check_range("--height", height, 16, 4096)
     check_range("--fps", fps, 1.0, 50.0 if loop else 240.0)
     check_range("--trial", trial, 0, 10**6)
+    check_range("--seed", seed, 0, SEED_MAX)
     check_range("--at", at_s, 0.0, 600.0, "s")
     check_range("--until", until_s, 0.1, 600.0, "s")
     if loop and model is None:
@@ -227,6 +231,7 @@ def render_cmd(
         chosen = get_object(obj)
         setup = replace(trial_setup(config, condition, chosen.category, trial), obj=chosen)
     else:
+        check_category(category)
         setup = trial_setup(config, condition, category, trial)
     what = f"{setup.obj.name} ({setup.category}, {setup.condition}, trial {setup.trial})"
     if loop:
@@ -280,7 +285,8 @@ def view_cmd(
     condition: str = typer.Option("trained", "--condition", help="trained, unseen or novel."),
     trial: int = typer.Option(0, "--trial", help="First trial index (placement seed), 0 to "
                               "10^6."),
-    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed."),
+    seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed, 0 to "
+                         "4294967295."),
     port: int = typer.Option(8080, "--port", help="Page port, 0 to 65535 (the next free one "
                              "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
@@ -292,6 +298,7 @@ def view_cmd(
     from dexemg_cli.sim.trial_view import serve_trials
 
     check_range("--trial", trial, 0, 10**6)
+    check_range("--seed", seed, 0, SEED_MAX)
     check_range("--port", port, 0, 65535)
     config = BenchConfig(trials=1, conditions=(condition,), categories=(category,), seed=seed)
     duration_s = parse_duration_s(duration)

@@ -12,7 +12,7 @@ from dexemg_cli.console import console, progress, set_quiet
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import removed_on_failure
-from dexemg_cli.options import check_range
+from dexemg_cli.options import SEED_MAX, check_range
 
 
 class _RichReporter:
@@ -64,7 +64,7 @@ def train_cmd(
     config: Path = typer.Option(None, "--config", "-c", help="train.toml (see docs/model.md)."),
     model: str = typer.Option("emg2pose", "--model", help="emg2pose, ridge or mean."),
     epochs: int = typer.Option(None, "--epochs", help="Override [optim] epochs, 1 to 100000."),
-    seed: int = typer.Option(None, "--seed", help="Override [optim] seed."),
+    seed: int = typer.Option(None, "--seed", help="Override [optim] seed, 0 to 4294967295."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out."),
     describe: bool = typer.Option(False, "--describe",
                                   help="Print the model's sizes (and the data's) and exit."),
@@ -85,6 +85,7 @@ def train_cmd(
     if model not in MODEL_KINDS:
         raise DexemgError(f"unknown --model {model!r}; choose from {', '.join(MODEL_KINDS)}")
     check_range("--epochs", epochs, 1, 100_000)
+    check_range("--seed", seed, 0, SEED_MAX)
     budget_s = parse_duration_s(time_budget)
     cfg = load_train_config(config).with_overrides(epochs=epochs, seed=seed)
     if describe:

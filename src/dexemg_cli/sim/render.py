@@ -53,6 +53,10 @@ class FrameRenderer:
 
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise DexemgError(f"unknown camera {camera!r}; the scene has 'overview' and 'side'")
+        # The offscreen buffer is sized by the model (1280 × 960 in the scene); grow it to the
+        # frame asked for, so every size the options allow renders.
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))
         try:
             self._renderer = mujoco.Renderer(model, height, width)
         except Exception as exc:
