@@ -1,17 +1,26 @@
 """Regenerate sample_data/sample_session.mcap: a short synthetic session with every task label.
 
-    .venv/bin/python scripts/make_sample_data.py [--force] [--out sample_data/sample_session.mcap]
+    .venv/bin/python scripts/make_sample_data.py --force    # the shipped file, rerunnable
+    .venv/bin/python scripts/make_sample_data.py [--out OUT.mcap] [--labels]
 
 The session must show rest, in-hand rotation, free motion and at least one complete grasp trial
 (all six phases) while staying under 2 MB, so the script searches a fixed, small set of synthetic
 users and seeds for the program that covers all of that soonest, and records until one second
-after the first grasp trial ends. Deterministic: the same package version writes the same file.
+after the first grasp trial ends. The shipped file is a raw recording: it carries no
+`/robot/joint_targets`, which `dexemg retarget` makes from its keypoints with the current hand
+model, so a change to the hand (joint directions, limits) needs no new sample. `--labels` also
+retargets it onto the built-in `wave22` hand (about 0.5 MB more, over the budget for the shipped
+file). Written through a temporary file in the same folder and renamed, so an interrupted run
+leaves the old file in place.
+Deterministic: the same package version writes the same file.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from dexemg_cli.errors import DexemgError
@@ -44,11 +53,25 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--force", action="store_true", help="overwrite an existing file")
+    parser.add_argument("--labels", action="store_true",
+                        help="also retarget onto wave22 (/robot/joint_targets)")
     args = parser.parse_args()
+    if args.out.exists() and not args.force:
+        print(f"error: {args.out} already exists; pass --force to regenerate it", file=sys.stderr)
+        return 2
     cfg = shortest_covering_config()
     try:
-        with SessionWriter(args.out, metadata=session_metadata(cfg), force=args.force) as writer:
-            generate(cfg, writer)
+        with tempfile.TemporaryDirectory(dir=args.out.parent, prefix=".sample-") as tmp:
+            raw = Path(tmp) / "raw.mcap"
+            with SessionWriter(raw, metadata=session_metadata(cfg)) as writer:
+                generate(cfg, writer)
+            done = raw
+            if args.labels:
+                from dexemg_cli.retarget.pipeline import retarget_session
+
+                done = Path(tmp) / "labelled.mcap"
+                retarget_session(raw, done)
+            os.replace(done, args.out)
     except DexemgError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -61,7 +84,9 @@ def main() -> int:
         problems.append(f"labels {sorted(labels)} do not cover {sorted(BLOCKS)}")
     if not set(GRASP_PHASES) <= phases:
         problems.append(f"grasp phases {sorted(phases)} incomplete")
-    if size > MAX_BYTES:
+    if args.labels and not session.has_topic("/robot/joint_targets"):
+        problems.append("no /robot/joint_targets labels")
+    if size > MAX_BYTES and not args.labels:
         problems.append(f"{size / 1e6:.2f} MB is over the 2 MB budget")
     print(f"wrote {args.out}: user {cfg.user}, seed {cfg.effective_seed}, "
           f"{session.duration_s:.1f} s, {size / 1e6:.2f} MB, labels {sorted(labels)}")

@@ -83,6 +83,7 @@ def test_a_stream_slower_than_declared_is_flagged_once() -> None:
     found = checker.findings()
     assert found.measured_rate_hz == pytest.approx(250.0, rel=0.01) and not found.rate_ok
     assert found.as_dict()["measured_rate_hz"] == pytest.approx(250.0, rel=0.01)
+    assert "measured_rate_hz" not in StreamChecker(500.0, 4).findings().as_dict()  # not null
 
 
 def test_a_stream_at_its_declared_rate_is_not_flagged() -> None:

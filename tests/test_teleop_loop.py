@@ -374,4 +374,6 @@ def test_emg_slower_than_declared_and_a_flat_channel_are_warned_and_logged(files
     assert any("declares 500 Hz" in e for e in events) and any("ch5" in e for e in events)
     (_, last), = [m for m in Session(log).json_messages("/teleop/events")
                   if m[1]["event"] == "signal_summary"]
-    assert last["stuck_channels"] == [] and last["flat_channels"] == [5] and not last["rate_ok"]
+    signal = last["signal"]
+    assert signal["stuck_channels"] == [] and signal["flat_channels"] == [5]
+    assert not signal["rate_ok"] and signal["measured_rate_hz"] == pytest.approx(250, rel=0.03)

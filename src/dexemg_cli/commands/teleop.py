@@ -80,7 +80,7 @@ def _summary_table(summary) -> Table:
     table.add_row("watchdog ticks", ", ".join(f"{k} {v}" for k, v in d["states"].items()))
     signal = d.get("emg_signal")
     if signal:
-        measured = signal["measured_rate_hz"]
+        measured = signal.get("measured_rate_hz")
         table.add_row("EMG rate measured / declared",
                       f"{'–' if measured is None else f'{measured:.1f}'} / "
                       f"{signal['declared_rate_hz']:g} Hz")

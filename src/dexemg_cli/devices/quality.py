@@ -95,11 +95,13 @@ class StreamFindings:
     windows: int
 
     def as_dict(self) -> dict:
-        return {"declared_rate_hz": self.declared_rate_hz,
-                "measured_rate_hz": (None if np.isnan(self.measured_rate_hz)
-                                     else round(self.measured_rate_hz, 3)),
-                "rate_ok": self.rate_ok, "flat_channels": list(self.flat_channels),
-                "stuck_channels": list(self.stuck_channels), "windows": self.windows}
+        """JSON-ready; `measured_rate_hz` is left out until it is known (never null)."""
+        out: dict = {"declared_rate_hz": self.declared_rate_hz, "rate_ok": self.rate_ok,
+                     "flat_channels": list(self.flat_channels),
+                     "stuck_channels": list(self.stuck_channels), "windows": self.windows}
+        if not np.isnan(self.measured_rate_hz):
+            out["measured_rate_hz"] = round(self.measured_rate_hz, 3)
+        return out
 
 
 class StreamChecker:

@@ -194,6 +194,17 @@ def _ms(what: str) -> dict[str, Any]:
 
 _COUNT = {"type": "integer", "minimum": 0}
 TELEOP_STATES = ("waiting", "ok", "hold", "rest")
+_SIGNAL = _object("signal", "EMG checks over the run: measured against declared rate, flat "
+                  "or stuck channels (1-based).", {
+    "declared_rate_hz": {"type": "number"},
+    "measured_rate_hz": {"type": "number", "description": "from the samples' timestamps; "
+                         "absent before 1 s of them"},
+    "rate_ok": {"type": "boolean", "description": "measured within 5 % of declared"},
+    "flat_channels": {"type": "array", "items": {"type": "integer"}},
+    "stuck_channels": {"type": "array", "items": {"type": "integer"}},
+    "windows": {**_COUNT, "description": "0.5 s windows checked"},
+}, optional=("measured_rate_hz",))
+_SIGNAL.pop("$schema")
 _STREAM = _object("stream", "One stream's totals.", {
     "device": {"type": "string"}, "kind": {"type": "string"},
     "samples": _COUNT, "chunks": _COUNT, "dropped_samples": _COUNT, "seq_gaps": _COUNT,
@@ -201,7 +212,8 @@ _STREAM = _object("stream", "One stream's totals.", {
     "nonfinite_samples": _COUNT,
     "info": {"type": "object", "properties": {},
              "description": "the device's own description (free-form)"},
-})
+    "signal": {**_SIGNAL, "description": "EMG streams: rate and channel checks"},
+}, optional=("signal",))
 _STREAM.pop("$schema")
 
 JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -224,6 +236,12 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "prediction_rejected": {"type": "boolean",
                                     "description": "model pose refused: pose held, model reset"},
         }, optional=("latency_ms", "update_ms", "tick_ms", "stalled_ms"))),
+    "/teleop/events": ("dexemg.TeleopEvent", _object(
+        "dexemg.TeleopEvent", "A one-off teleop finding (EMG rate, a flat or stuck channel), "
+        "and the checks' summary at the end of a run.", {
+            "event": {"type": "string"}, "message": {"type": "string"},
+            "signal": {**_SIGNAL, "description": "with event signal_summary"},
+        }, optional=("signal",))),
     "/devices/clock": ("dexemg.ClockOffset", _object(
         "dexemg.ClockOffset", "A device clock's offset from the host clock (LSL).", {
             "stream": {"type": "string"}, "offset_s": {"type": "number"}})),

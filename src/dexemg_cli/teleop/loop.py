@@ -536,7 +536,7 @@ class TeleopLoop:
                 findings = self.checker.findings()
                 self.log.event(self.clock.now_ns(), "signal_summary",
                                "EMG rate and channel checks over the run",
-                               **findings.as_dict())
+                               signal=findings.as_dict())
                 self.log.close()
         return self._summary((self.clock.now_ns() - start_ns) / 1e9)
 
