@@ -136,3 +136,16 @@ def test_an_intact_file_reports_nothing_dropped(chunked: Path, tmp_path: Path) -
     out = recover(chunked, tmp_path / "out.mcap")
     assert out.dropped == () and out.lost_counts == {}
     assert scan(chunked).ok
+
+
+def test_a_damaged_file_header_keeps_the_session_metadata(chunked: Path, tmp_path: Path) -> None:
+    """The header record's length hit: the walk resynchronises on the `session` metadata record
+    right after it, so the file is still recognised and everything is kept."""
+    bad = _flip(chunked, tmp_path / "bad.mcap", 8 + 1 + 5)  # a high byte of the header length
+    out = recover(bad, tmp_path / "out.mcap")
+    with Session(chunked) as good:
+        assert out.messages == sum(s.message_count for s in good.topics.values())
+    with Session(out.output) as s:
+        assert s.metadata["session_id"] == "salvage"
+    (line,) = out.dropped
+    assert line.startswith("bytes 8–") and "damaged record" in line

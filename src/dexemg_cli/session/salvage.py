@@ -25,6 +25,7 @@ from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema, 
 from mcap.stream_reader import breakup_chunk
 
 from dexemg_cli.session.compact import SessionContents
+from dexemg_cli.session.schemas import METADATA_NAME
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
 _OP_CHUNK, _OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_STATISTICS = 0x06, 0x07, 0x08, 0x0B
@@ -36,6 +37,7 @@ _MAGIC_BYTES = 8
 _MAX_EXPANSION = 64  # zstd of session data never expands more; a larger claim is damage
 _COMPRESSIONS = {b"\x04\x00\x00\x00zstd": "zstd", b"\x03\x00\x00\x00lz4": "lz4"}
 _COMPRESSION_AT = _HEAD + 28  # start, end, uncompressed size, crc
+_SESSION_NAME = struct.pack("<I", len(METADATA_NAME)) + METADATA_NAME.encode()
 
 
 @dataclass
@@ -113,12 +115,27 @@ def _decode_chunk(buf, pos: int, stop: int, dctx: zstandard.ZstdDecompressor) ->
         return None
 
 
+def _session_metadata(buf, pos: int, end: int) -> tuple[int, list] | None:
+    """(end, [record]) if a `session` metadata record parses at `pos`."""
+    framed = _frame(buf, pos, end) if buf[pos] == _OP_METADATA else None
+    if framed is None:
+        return None
+    try:
+        record = Metadata.read(_stream(buf, pos + _HEAD, framed[1]))
+    except Exception:
+        return None
+    return (framed[1], [record]) if record.name == METADATA_NAME else None
+
+
 def _next_chunk(buf, after: int, end: int, hints: list[int],
                 dctx: zstandard.ZstdDecompressor) -> tuple[int, int, list] | None:
-    """The first chunk after byte `after` whose framing and CRC hold, as (pos, end, records).
+    """The first sound record after byte `after`, as (pos, end, records): a chunk whose
+    framing and CRC hold, or the `session` metadata record (which sits before the first chunk,
+    so a damaged file header must not cost it).
 
     Candidates are the summary's chunk offsets and every place the fixed chunk header layout
-    (opcode, then the compression name at a fixed offset) appears, nearest first.
+    (opcode, then the compression name at a fixed offset) or the metadata record's name
+    appears, nearest first.
     """
     at = after + 1
     while at < end:
@@ -127,9 +144,16 @@ def _next_chunk(buf, after: int, end: int, hints: list[int],
             hit = buf.find(signature, at + _COMPRESSION_AT, end)
             if hit >= 0:
                 found.append(hit - _COMPRESSION_AT)
+        hit = buf.find(_SESSION_NAME, at + _HEAD, end)
+        if hit >= 0:
+            found.append(hit - _HEAD)
         if not found:
             return None
         pos = min(found)
+        if buf[pos] == _OP_METADATA:
+            meta = _session_metadata(buf, pos, end)
+            if meta is not None:
+                return pos, meta[0], meta[1]
         framed = _frame(buf, pos, end) if buf[pos] == _OP_CHUNK else None
         if framed is not None:
             records = _decode_chunk(buf, pos, framed[1], dctx)
