@@ -12,7 +12,6 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from google.protobuf import unknown_fields
 from mcap.records import Channel, Schema
 
@@ -154,8 +153,7 @@ def scan(path: Path) -> ScanResult:
     if not w.complete and not w.dropped:
         result.problems.append("file ends before its footer (truncated)")
     for channel_id, messages in contents.messages.items():
-        times = np.fromiter((m[0] for m in messages), np.int64, len(messages))
-        backwards = int(np.count_nonzero(np.diff(times) < 0))
+        backwards = sum(b[0] < a[0] for a, b in zip(messages, messages[1:], strict=False))
         if backwards:
             topic = contents.channels[channel_id].topic
             result.problems.append(f"{topic}: {backwards} messages with log times going "
