@@ -149,7 +149,11 @@ def read_emg2pose(path: Path) -> Emg2PoseFile:
     try:
         with h5py.File(path, "r") as f:
             ts = _timeseries(f, path)
-            data = ts[()]
+            try:
+                data = ts[()]
+            except MemoryError:
+                raise DexemgError(f"{path}: its {ts.shape[0]:,} samples do not fit in memory "
+                                  "here; split the recording") from None
             group = f["emg2pose"]
             attrs = {k: _attr(group.attrs, k) for k in group.attrs}
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
