@@ -63,6 +63,10 @@ class SynthConfig:
     start_ns: Annotated[int, Interval(ge=0, le=2**63 - 1)] | None = None
     # seed of the synthetic population (anatomy of every user).
     population_seed: Seed = 0
+    # EMG physiology: "v1" band-limited noise scaled by excitation (the default); "v2" motor-unit
+    # pools, posture-dependent crosstalk, grasp-specific co-activation, object-driven grip
+    # force, drifts, artefacts before the high-pass (docs/synthetic.md).
+    physiology: Literal["v1", "v2"] = "v1"
 
     def __post_init__(self) -> None:
         # accept "grasp,free" and lists as well as tuples

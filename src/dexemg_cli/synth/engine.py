@@ -21,7 +21,9 @@ from dexemg_cli.synth import muscles as mus
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.motion import MotionProgram, MotionSegment, sample_style, wrist_quaternions
 from dexemg_cli.synth.physiology import sample_session, sample_user
+from dexemg_cli.synth.physiology_v2 import sample_motor_traits, sample_session_drift
 from dexemg_cli.synth.surface_emg import ADC_BITS, ADC_FULL_SCALE_UV, HIGHPASS_HZ, EmgSynthesizer
+from dexemg_cli.synth.surface_emg_v2 import EmgSynthesizerV2
 
 GENERATOR_VERSION = 2
 _K = SKELETONS["manus-25"]
@@ -76,10 +78,21 @@ class SynthEngine:
         self.style = sample_style(user_rng, HUMAN_REST_POSE_RAD)
         self.setup = sample_session(_rng(seed, 1), config.emg_channel_count,
                                     config.armband_rotation_deg, config.keypoint_noise_m)
-        program = MotionProgram(config.protocol, self.hand, self.style, _rng(seed, 2))
+        self.v2 = config.physiology == "v2"
+        # v2 draws its extra traits from streams of their own: the person, donning and motion
+        # program are those of the v1 session with the same seed
+        objects = _rng(seed, 7) if self.v2 else None
+        program = MotionProgram(config.protocol, self.hand, self.style, _rng(seed, 2), objects)
         self.motion = program if motion is None else motion
-        self.emg = EmgSynthesizer(self.physiology, self.setup, config.emg_channel_count,
-                                  config.emg_rate_hz, config.mains_hz, _rng(seed, 3))
+        if self.v2:
+            self.motor = sample_motor_traits(_rng(pop, 0x5EED, config.user, 2))
+            self.drift = sample_session_drift(_rng(seed, 8), config.emg_channel_count)
+            self.emg: EmgSynthesizer = EmgSynthesizerV2(
+                self.physiology, self.setup, self.motor, self.drift, config.emg_channel_count,
+                config.emg_rate_hz, config.mains_hz, _rng(seed, 3), seed)
+        else:
+            self.emg = EmgSynthesizer(self.physiology, self.setup, config.emg_channel_count,
+                                      config.emg_rate_hz, config.mains_hz, _rng(seed, 3))
         self._kp_rng, self._angle_rng, self._drop_rng = _rng(seed, 4).spawn(3)
         self._wrist_pos_rng, self._wrist_rot_rng = _rng(seed, 5).spawn(2)
         rate = config.emg_rate_hz
@@ -118,15 +131,28 @@ class SynthEngine:
         torque = mus.joint_torques(q, qd, qdd, self.style.rest_pose_rad, force,
                                    self.physiology.stiffness_scale)
         rot_speed = np.linalg.norm(np.gradient(m["wrist_rotvec"], 1.0 / rate, axis=0), axis=1)
-        act = mus.activations(torque, force.sum(axis=1), rot_speed, self.physiology.cocontraction,
-                              self.physiology.tone, self.physiology.strength)
+        phys = self.physiology
+        if self.v2:
+            act = mus.activations_v2(torque, force.sum(axis=1), rot_speed,
+                                     m.get("grasp_weights"), phys.cocontraction, phys.tone,
+                                     phys.strength)
+        else:
+            act = mus.activations(torque, force.sum(axis=1), rot_speed, phys.cocontraction,
+                                  phys.tone, phys.strength)
         drive = slice(d + 2, d + 2 + n)  # motion time t + EMD for EMG sample t
         here = slice(2, 2 + n)  # motion time t: what the hand does at EMG sample t
         a = act[drive]
         u = mus.excitation(a, act[d + 1], 1.0 / rate, self.physiology.tau_act_s,
                            self.physiology.tau_deact_s)
         acc = np.gradient(np.gradient(m["wrist_pos_m"], 1.0 / rate, axis=0), 1.0 / rate, axis=0)
-        emg = self.emg.block(i0, u, acc[here])
+        if self.v2:
+            # the muscles sit where the hand is at the EMG sample's time (recorded motion),
+            # updated on the synthesiser's 10 ms grid
+            g = self.motion.evaluate((self.emg.gain_grid(i0, n) - d) / rate)
+            emg = self.emg.block_v2(i0, u, acc[here], g["wrist_rotvec"][:, 0],
+                                    mus.mean_flexion_rad(g["q"]))
+        else:
+            emg = self.emg.block(i0, u, acc[here])
 
         # glove frames and tracker poses in [i0, i1)
         k0, k1 = self._k, math.ceil(i1 * cfg.glove_rate_hz / rate - 1e-9)
@@ -256,6 +282,8 @@ class SynthEngine:
                 "physiology": self.physiology.to_dict(),
                 "session_setup": self.setup.to_dict(),
                 "crosstalk_gains": self.emg.gains.tolist(),
+                **({"motor_units": self.motor.to_dict(), "session_drift": self.drift.to_dict()}
+                   if self.v2 else {}),
             },
             "software_version": __version__,
         }

@@ -24,13 +24,18 @@ from dexemg_cli.hands.human import (
 )
 from dexemg_cli.hands.skeletons import SKELETONS
 from dexemg_cli.rotations import matrix_to_quat_xyzw, quat_multiply_xyzw, rotvec_to_quat_xyzw
+from dexemg_cli.synth.grasps import GRASP_TYPES, N_GRASP, grip_forces_n, sample_object
 from dexemg_cli.synth.numeric import min_jerk, mix
 
 OBJECT_CATEGORIES: tuple[str, ...] = ("tiny", "cylinder", "sphere", "irregular", "deformable")
 GRASP_PHASES: tuple[str, ...] = ("reach", "grasp", "lift", "transport", "place", "release")
 N_Q, N_F = 20, 5
 SLICE_Q, SLICE_F, SLICE_P, SLICE_R = slice(0, 20), slice(20, 25), slice(25, 28), slice(28, 31)
-DIM = 31
+SLICE_G = slice(31, 31 + N_GRASP)  # grasp-type weights (GRASP_TYPES order), 0 when not holding
+DIM = 31 + N_GRASP
+# grasp type of each object category (irregular: tripod → precision or key pinch → lateral)
+CATEGORY_GRASP = {"tiny": "pinch", "cylinder": "power", "sphere": "spherical",
+                  "irregular": "precision", "deformable": "power"}
 _J = {n: i for i, n in enumerate(HUMAN_JOINT_NAMES)}
 _FINGERS = ("INDEX", "MIDDLE", "RING", "PINKY")
 _K = SKELETONS["manus-25"]
@@ -105,6 +110,7 @@ class MotionSegment:
     object_category: str = ""
     trial: int = 0
     phase: str = ""
+    grasp: str = ""  # grasp type (GRASP_TYPES) of a grasp trial or rotation
 
 
 class _ThumbSolver:
@@ -152,8 +158,12 @@ class MotionProgram:
     """Keyframes + annotations for a protocol, extended on demand, evaluated at any times."""
 
     def __init__(self, protocol: tuple[str, ...], hand: HumanHand, style: MotionStyle,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, objects: np.random.Generator | None = None) -> None:
+        """`objects`: when given, each grasp draws an object (mass, friction, fragility) from
+        this generator and grips it with the force it needs (`grasps.grip_forces_n`) instead
+        of the per-category force ranges; every other draw is unchanged."""
         self.protocol = protocol
+        self._objects = objects
         self.hand = hand
         self.style = style
         self.rng = rng
@@ -204,14 +214,17 @@ class MotionProgram:
         self._key(dt_s, self._v[-1])
 
     def _segment(self, start_s: float, label: str, category: str = "", phase: str = "",
-                 trial: int | None = None) -> None:
+                 trial: int | None = None, grasp: str = "") -> None:
         self.segments.append(MotionSegment(
             start_s, self._t[-1], label, category,
-            self._trial[label] if trial is None else trial, phase))
+            self._trial[label] if trial is None else trial, phase, grasp))
 
     def _with(self, q: np.ndarray | None = None, force: np.ndarray | None = None,
-              pos: np.ndarray | None = None, rot: np.ndarray | None = None) -> np.ndarray:
+              pos: np.ndarray | None = None, rot: np.ndarray | None = None,
+              grasp: str | None = None) -> np.ndarray:
         v = self._v[-1].copy()
+        if grasp is not None:
+            v[SLICE_G] = [float(g == grasp) for g in GRASP_TYPES]
         if q is not None:
             v[SLICE_Q] = q
         if force is not None:
@@ -254,10 +267,12 @@ class MotionProgram:
             self._grasp_trial(str(category))
             self._rest(self.rng.uniform(0.6, 1.2))
 
-    def _grasp_posture(self, category: str, size: float) -> tuple[np.ndarray, np.ndarray,
-                                                                  np.ndarray, np.ndarray]:
-        """(grasp posture, preshape, fingertip forces N (5,), wrist rotation vector)."""
+    def _grasp_posture(self, category: str, size: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
+        """(grasp posture, preshape, fingertip forces N (5,), wrist rotation vector, grasp
+        type)."""
         rng, base = self.rng, self.style.rest_pose_rad
+        grasp = CATEGORY_GRASP[category]
         c = 1.0 - size  # closure: small objects → more flexion
         hand = self.hand
         if category == "cylinder":
@@ -294,6 +309,7 @@ class MotionProgram:
             force = np.array([rng.uniform(3, 6), rng.uniform(2, 3.5), rng.uniform(2, 3.5), 0, 0])
             rot = np.array([rng.uniform(0.3, 1.0), 0.3, 0.0])
         elif category == "irregular":  # lateral (key) pinch
+            grasp = "lateral"
             q = pose_deg(base, FINGERS_MCP_FE=60, FINGERS_PIP_FE=85, FINGERS_DIP_FE=40,
                          THUMB_CMC_FE=30, THUMB_CMC_AA=5, THUMB_MCP_FE=20, THUMB_IP_FE=25)
             force = np.array([rng.uniform(4, 8), rng.uniform(4, 8), 1.0, 0.5, 0.5])
@@ -313,7 +329,10 @@ class MotionProgram:
         if category == "sphere":
             pre[[_J[f"{f}_MCP_AA"] for f in _FINGERS]] = q[[_J[f"{f}_MCP_AA"] for f in _FINGERS]]
         pre = pre + self._higher_order(0.03)
-        return q, pre, force, rot + self.rng.normal(0.0, 0.08, 3)
+        rot = rot + self.rng.normal(0.0, 0.08, 3)
+        if self._objects is not None:  # the grip the drawn object needs
+            force = grip_forces_n(sample_object(category, self._objects), grasp, self._objects)
+        return q, pre, force, rot, grasp
 
     def _higher_order(self, sd_rad: float) -> np.ndarray:
         """Small posture components beyond the first synergies."""
@@ -323,7 +342,7 @@ class MotionProgram:
         rng = self.rng
         trial = self._trial["grasp"]
         size = float(rng.uniform())
-        q, pre, force, rot = self._grasp_posture(category, size)
+        q, pre, force, rot, grasp = self._grasp_posture(category, size)
         obj = OBJECT_M + np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.0])
         place = PLACE_M + np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.04, 0.04), 0.0])
         lift = rng.uniform(0.08, 0.15)
@@ -333,7 +352,7 @@ class MotionProgram:
             extra_flex[4:] = np.tile(np.deg2rad([0.0, 12.0, 15.0, 8.0]), 4)
 
         def phase(name: str, t0: float) -> None:
-            self._segment(t0, "grasp", category, name, trial)
+            self._segment(t0, "grasp", category, name, trial, grasp)
 
         t0 = self._t[-1]
         start_pos = self._v[-1][SLICE_P]
@@ -344,7 +363,8 @@ class MotionProgram:
         phase("reach", t0)
 
         t0 = self._t[-1]
-        self._key(rng.uniform(0.3, 0.55), self._with(q=q, force=0.8 * force, pos=obj))
+        self._key(rng.uniform(0.3, 0.55), self._with(q=q, force=0.8 * force, pos=obj,
+                                                     grasp=grasp))
         self._key(0.12, self._with(force=force))
         phase("grasp", t0)
 
@@ -374,7 +394,7 @@ class MotionProgram:
 
         t0 = self._t[-1]
         self._key(rng.uniform(0.3, 0.5), self._with(q=pre, force=np.zeros(N_F),
-                                                    pos=place + [0, 0, 0.03]))
+                                                    pos=place + [0, 0, 0.03], grasp=""))
         phase("release", t0)
         self._trial["grasp"] += 1
 
@@ -393,8 +413,12 @@ class MotionProgram:
         hold_pos = np.array([0.36, -0.02, 0.95]) + rng.normal(0, 0.02, 3)
         hold_rot = np.array([0.9, -0.3, 0.0]) + rng.normal(0, 0.1, 3)
         f0 = np.array([3.0, 2.0, 2.0, 0.3, 0.2])
+        if self._objects is not None:  # a small object of the category, held by three digits
+            obj = sample_object(category, self._objects)
+            f0 = grip_forces_n(obj, "precision", self._objects)
+            f0[3:] = np.maximum(f0[3:], [0.3, 0.2])  # ring and little rest on it lightly
         self._key(rng.uniform(0.6, 0.9), self._with(q=base, force=0.6 * f0, pos=hold_pos,
-                                                    rot=hold_rot))
+                                                    rot=hold_rot, grasp="precision"))
         # gaiting: alternately lift the index and the middle while the thumb rolls the object.
         gait_a = _vec_deg(INDEX_MCP_FE=-15, INDEX_PIP_FE=-20, MIDDLE_MCP_FE=10, MIDDLE_PIP_FE=15,
                           THUMB_CMC_AA=10, THUMB_CMC_FE=-8, THUMB_IP_FE=10)
@@ -417,8 +441,8 @@ class MotionProgram:
                                                          force=f0 * rng.uniform(0.9, 1.2)))
             self._hold(rng.uniform(0.05, 0.2))
             k += 1
-        self._key(0.4, self._with(force=np.zeros(N_F)))
-        self._segment(t0, "rotate", category)
+        self._key(0.4, self._with(force=np.zeros(N_F), grasp=""))
+        self._segment(t0, "rotate", category, grasp="precision")
         self._trial["rotate"] += 1
 
     def _free_posture(self) -> tuple[np.ndarray, np.ndarray]:
@@ -527,6 +551,7 @@ class MotionProgram:
             "force_n": force,
             "wrist_pos_m": v[:, SLICE_P] + sway[:, :3],
             "wrist_rotvec": v[:, SLICE_R] + sway[:, 3:],
+            "grasp_weights": v[:, SLICE_G],
         }
 
 

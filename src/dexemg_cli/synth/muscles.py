@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
+from dexemg_cli.synth.grasps import INTRINSIC_SCALE, coactivation_matrix
 from dexemg_cli.synth.numeric import mix
 
 J = {name: i for i, name in enumerate(HUMAN_JOINT_NAMES)}
@@ -142,19 +143,20 @@ INTRINSIC_SHARE: dict[str, float] = {
 }
 
 
-def _share_matrices() -> tuple[np.ndarray, np.ndarray]:
+def _share_matrices(intrinsic_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Flexor / extensor maps (M, 20): activation per N·m of positive / negative joint torque.
 
     Each joint's torque is split among the muscles acting on it in proportion to their share,
-    then divided by the muscle's capacity.
+    then divided by the muscle's capacity. `intrinsic_scale` scales the hidden intrinsic share.
     """
     m, n = len(MUSCLES), len(HUMAN_JOINT_NAMES)
     pos, neg = np.zeros((m, n)), np.zeros((m, n))
     for i, mus in enumerate(MUSCLES):
         for joint, share in mus.action:
             (pos if share > 0 else neg)[i, J[joint]] = abs(share)
-    hidden = np.array([INTRINSIC_SHARE.get(j, INTRINSIC_SHARE.get(j.split("_", 1)[-1], 0.0))
-                       for j in HUMAN_JOINT_NAMES])
+    hidden = intrinsic_scale * np.array([
+        INTRINSIC_SHARE.get(j, INTRINSIC_SHARE.get(j.split("_", 1)[-1], 0.0))
+        for j in HUMAN_JOINT_NAMES])
     for mat in (pos, neg):
         col = mat.sum(axis=0) + hidden
         col[col == 0] = 1.0
@@ -166,6 +168,10 @@ def _share_matrices() -> tuple[np.ndarray, np.ndarray]:
 
 
 FLEX_MAP, EXT_MAP = _share_matrices()
+# physiology v2: the same maps when intrinsic hand muscles carry less (power grasps) or more
+# (pinches) of the finger and thumb torque than on average
+_V2_SCALES = (0.7, 1.0, 1.6)
+_V2_MAPS = [_share_matrices(s) for s in _V2_SCALES]
 
 
 def _antagonist_matrix() -> np.ndarray:
@@ -236,3 +242,53 @@ def excitation(a: np.ndarray, a_prev: np.ndarray, dt_s: float, tau_act_s: float,
     da = np.diff(a, axis=0, prepend=a_prev[None]) / dt_s
     tau = np.where(da > 0.0, tau_act_s, tau_deact_s)
     return np.clip(a + tau * da, 0.0, 1.0)
+
+
+def activations_v2(torque_nm: np.ndarray, grip_total_n: np.ndarray, wrist_speed: np.ndarray,
+                   grasp_weights: np.ndarray | None, cocontraction: float, tone: np.ndarray,
+                   gain: np.ndarray) -> np.ndarray:
+    """Physiology v2 activations (n, M): v1's torque split with a grasp-dependent intrinsic
+    share, plus grasp-specific co-activation (`grasps.coactivation_matrix`).
+
+    grasp_weights: (n, N_GRASP) grasp-type weights of the intent (None: no grasp known, e.g. an
+    external motion without them). Co-activation per grasp grows with grip effort
+    F / (F + 10 N) from a postural 4 % (holding the grasp shape) to ~50 % of the table value.
+    """
+    n = len(torque_nm)
+    w = np.zeros((n, len(INTRINSIC_SCALE))) if grasp_weights is None else grasp_weights
+    held = np.clip(w.sum(axis=1), 0.0, 1.0)
+    scale = mix(w, INTRINSIC_SCALE[:, None])[:, 0] + (1.0 - held)
+    pos_t, neg_t = np.maximum(torque_nm, 0.0), np.maximum(-torque_nm, 0.0)
+    each = [mix(pos_t, f.T) + mix(neg_t, e.T) for f, e in _V2_MAPS]
+    lo, mid, hi = _V2_SCALES
+    below = np.clip((scale - lo) / (mid - lo), 0.0, 1.0)[:, None]
+    above = np.clip((scale - mid) / (hi - mid), 0.0, 1.0)[:, None]
+    a = np.where(scale[:, None] < mid, each[0] + (each[1] - each[0]) * below,
+                 each[1] + (each[2] - each[1]) * above)
+    a = a + cocontraction * mix(a, ANTAGONISTS.T)
+    effort = grip_total_n / (grip_total_n + 10.0)
+    a = a + mix(w, GRASP_COACTIVATION) * (0.04 + 0.5 * effort)[:, None]
+    wrist = (WRIST_GRIP_WEIGHT * (grip_total_n[:, None] / 40.0)
+             + 0.04 * WRIST_MASK * np.minimum(wrist_speed[:, None], 3.0))
+    a = (a + wrist) / gain + tone
+    return np.clip(a, 0.0, 1.0)
+
+
+GRASP_COACTIVATION = coactivation_matrix(MUSCLE_NAMES)  # (N_GRASP, M)
+
+
+def mean_flexion_rad(q: np.ndarray) -> np.ndarray:
+    """(n, M): mean signed flexion of the joints each muscle crosses (0 for wrist muscles)."""
+    return mix(q, _FLEXION_MAP)
+
+
+def _flexion_map() -> np.ndarray:
+    out = np.zeros((len(HUMAN_JOINT_NAMES), len(MUSCLES)))
+    for i, mus in enumerate(MUSCLES):
+        fe = [J[j] for j, _ in mus.action if j.endswith("_FE")]
+        for j in fe:
+            out[j, i] = 1.0 / len(fe)
+    return out
+
+
+_FLEXION_MAP = _flexion_map()

@@ -117,7 +117,15 @@ class EmgSynthesizer:
             2 * np.pi * t_s[:, None] / setup.drift_period_s + setup.drift_phase_rad)
         x *= drift
         x, self._zi_hp = signal.sosfilt(self._hp, x, axis=0, zi=self._zi_hp)
-        # mains interference with harmonics, slowly modulated (posture, distance to cables)
+        self._add_mains(t_s, x)
+        x += mix(wrist_acc_mps2, setup.artefact_uV_per_mps2.T)
+        self._add_pops(i0, x)
+        code = np.clip(np.round(x / ADC_LSB_UV), -(2 ** (ADC_BITS - 1)), 2 ** (ADC_BITS - 1) - 1)
+        return (code * ADC_LSB_UV).astype(np.float32)
+
+    def _add_mains(self, t_s: np.ndarray, x: np.ndarray) -> None:
+        """Mains interference with harmonics, slowly modulated (posture, distance to cables)."""
+        setup = self.setup
         mod = 1.0 + 0.3 * np.sin(2 * np.pi * setup.mains_modulation_hz * t_s)
         for h, rel in enumerate(setup.mains_harmonics, start=1):
             f = h * self.mains_hz
@@ -125,10 +133,6 @@ class EmgSynthesizer:
                 continue
             x += (rel * setup.mains_uV * mod[:, None]
                   * np.sin(2 * np.pi * f * t_s[:, None] + setup.mains_phase_rad[:, h - 1]))
-        x += mix(wrist_acc_mps2, setup.artefact_uV_per_mps2.T)
-        self._add_pops(i0, x)
-        code = np.clip(np.round(x / ADC_LSB_UV), -(2 ** (ADC_BITS - 1)), 2 ** (ADC_BITS - 1) - 1)
-        return (code * ADC_LSB_UV).astype(np.float32)
 
     def _add_pops(self, i0: int, x: np.ndarray) -> None:
         n = len(x)
