@@ -2,7 +2,8 @@
 
 Figures (issue: `dexemg record`):
 - generation speed: seconds of session synthesised per second of wall time on one core
-  (target ≥ 100×), `measure_generation_speed()`; and the synthetic EMG's physiological
+  (target ≥ 100×), `measure_generation_speed()`; physiology v1 against v2 in one run,
+  `measure_version_speed()` (`--only versions`); and the synthetic EMG's physiological
   statistics (median frequency, measured EMG lead over torque, neighbour crosstalk),
   `measure_physiology()`;
 - LSL end-to-end sample loss: a separate process pushes 500 Hz × 8-channel EMG (a sample
@@ -133,6 +134,47 @@ def _spawn_one_core(target, args):
     return proc
 
 
+def _speed_v2_worker(seconds: float, queue) -> None:
+    """Physiology v1 and v2 synthesis speed in one process, interleaved, so both see the same
+    machine load (this shared machine's load varies by minutes)."""
+    _one_core()
+    import os
+
+    from dexemg_cli.synth import SynthConfig
+    from dexemg_cli.synth.engine import SynthEngine
+    from dexemg_cli.synth.generate import BLOCK_S
+
+    out: dict[str, float] = {}
+    for version in ("v1", "v2"):  # warm imports and caches
+        SynthEngine(SynthConfig(duration_s=2.0, physiology=version)).next_block(1000)
+    for _ in range(2):
+        for version in ("v1", "v2"):
+            cfg = SynthConfig(duration_s=seconds, protocol=("grasp", "rotate", "free", "rest"),
+                              physiology=version)
+            t0, c0 = time.perf_counter(), time.process_time()
+            engine = SynthEngine(cfg)
+            block = round(BLOCK_S * cfg.emg_rate_hz)
+            total = round(seconds * cfg.emg_rate_hz)
+            while engine.samples_done < total:
+                engine.next_block(min(block, total - engine.samples_done))
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            for key, value in ((f"synth_{version}_speed_x_realtime", seconds / wall),
+                               (f"synth_{version}_speed_x_realtime_cpu_time", seconds / cpu)):
+                out[key] = max(out.get(key, 0.0), value)  # the less disturbed of two runs
+    out["synth_versions_seconds_generated"] = seconds
+    out["synth_versions_load_average_1min"] = os.getloadavg()[0]
+    queue.put(out)
+
+
+def measure_version_speed(quick: bool = False) -> dict[str, float]:
+    """Seconds of session per second on one core for physiology v1 and v2 (synthesis only)."""
+    queue = mp.get_context("spawn").Queue()
+    proc = _spawn_one_core(_speed_v2_worker, (60.0 if quick else 180.0, queue))
+    result = queue.get(timeout=900)
+    proc.join()
+    return result
+
+
 def _speed_worker(seconds: float, queue) -> None:
     _one_core()
     from dexemg_cli.session import SessionWriter
@@ -244,6 +286,7 @@ def _measurements(quick: bool) -> dict[str, object]:
     speed = globals().get("measure_generation_speed")
     if callable(speed):
         out["speed"] = lambda: speed(quick=quick)
+    out["versions"] = lambda: measure_version_speed(quick=quick)
     physiology = globals().get("measure_physiology")
     if callable(physiology):
         out["physiology"] = physiology
@@ -253,7 +296,7 @@ def _measurements(quick: bool) -> dict[str, object]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (LSL: 10 s)")
-    parser.add_argument("--only", choices=("lsl", "speed", "physiology"),
+    parser.add_argument("--only", choices=("lsl", "speed", "versions", "physiology"),
                         help="run one measurement")
     args = parser.parse_args()
     results: dict = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

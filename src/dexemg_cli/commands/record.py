@@ -35,7 +35,7 @@ def parse_protocol(text: str) -> tuple[str, ...]:
 # ------------------------------------------------------------------------ synthetic
 def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                       protocol: tuple[str, ...], seed: int | None, hand: str,
-                      force: bool) -> None:
+                      force: bool, physiology: str = "v1") -> None:
     from dexemg_cli.session import Session, SessionWriter
     from dexemg_cli.session.writer import check_session_output
     from dexemg_cli.synth import generate, load_synth_config, session_metadata
@@ -44,7 +44,8 @@ def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
         raise DexemgError(f"the output of a recording is an .mcap file, got {out}")
     check_session_output(out, force)
     config = load_synth_config(None, user=user, session=session, duration_s=duration_s,
-                               protocol=protocol, seed=seed, hand_side=hand)
+                               protocol=protocol, seed=seed, hand_side=hand,
+                               physiology=physiology)
     with progress() as bar:
         task = bar.add_task("synthesising", total=100)
         with SessionWriter(out, metadata=session_metadata(config), force=force) as writer:
@@ -199,6 +200,8 @@ def record_cmd(
                                 "(default: userNN from --user)."),
     hand: str = typer.Option("right", "--hand", help="right or left."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
+    physiology: str = typer.Option("v1", "--physiology", help="Synthetic EMG physiology: v1 "
+                                   "or v2 (motor units; docs/synthetic.md)."),
 ) -> None:
     """Record a session: synthetic (no hardware), the benchmark preset, or live devices.
 
@@ -210,16 +213,20 @@ def record_cmd(
     # Ctrl-C and SIGTERM stop a recording cleanly even when started with SIGINT ignored.
     with finalise_on_signals():
         _record(output, source, user, session, duration, protocol, seed, preset, emg, glove,
-                wrist, cues, subject, hand, force)
+                wrist, cues, subject, hand, force, physiology)
 
 
 def _record(output: Path, source: str, user: int, session: int, duration: str, protocol: str,
             seed: int | None, preset: str, emg: str | None, glove: str | None,
-            wrist: str | None, cues: Path | None, subject: str, hand: str, force: bool) -> None:
+            wrist: str | None, cues: Path | None, subject: str, hand: str, force: bool,
+            physiology: str = "v1") -> None:
     has_devices = any((emg, glove, wrist))
     mode = source or ("devices" if has_devices else "synthetic")
     if hand not in ("right", "left"):
         raise DexemgError(f"--hand must be right or left, not {hand!r}")
+    if physiology != "v1" and (preset or mode != "synthetic"):
+        raise DexemgError("--physiology chooses the synthetic EMG of one session; the benchmark "
+                          "preset and device recordings do not take it")
     if preset:
         _record_preset(preset, output, force)
         return
@@ -231,7 +238,7 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
                               "--protocol")
         duration_s = parse_duration_s(duration or "60s")
         _record_synthetic(output, user, session, duration_s, parse_protocol(protocol), seed,
-                          hand, force)
+                          hand, force, physiology)
     elif mode == "devices":
         if not has_devices:
             raise DexemgError("--source devices needs at least one of --emg, --glove, --wrist")
