@@ -147,7 +147,7 @@ class SynthEngine:
         acc = np.gradient(np.gradient(m["wrist_pos_m"], 1.0 / rate, axis=0), 1.0 / rate, axis=0)
         if self.v2:
             # the muscles sit where the hand is at the EMG sample's time (recorded motion),
-            # updated on the synthesiser's 10 ms grid
+            # updated on the synthesiser's 20 ms grid
             g = self.motion.evaluate((self.emg.gain_grid(i0, n) - d) / rate)
             emg = self.emg.block_v2(i0, u, acc[here], g["wrist_rotvec"][:, 0],
                                     mus.mean_flexion_rad(g["q"]))

@@ -12,7 +12,7 @@ that produces it. MUAPs are Hermite–Rodriguez waveforms (first and second orde
 unit; Lo Conte et al. 1994) whose amplitude grows with unit size and whose width grows with
 depth (the tissue acts as a low-pass filter) and with fatigue (conduction velocity falls).
 
-Cheap, vectorised formulation: the drive is held over 10 ms control steps on a global grid;
+Cheap, vectorised formulation: the drive is held over 20 ms control steps on a global grid;
 each unit integrates its rate into a phase and fires when the phase crosses its next jittered
 threshold, found for all units at once with one `searchsorted`; the jitter of the k-th spike of
 unit u is a counter-based hash of (seed, u, k), so spike trains do not depend on how the
@@ -33,7 +33,8 @@ TWITCH_RANGE = 100.0
 MIN_RATE_HZ = 8.0
 PEAK_RATE_FIRST_HZ, PEAK_RATE_LAST_HZ = 35.0, 25.0
 CONTRACTION_TIME_S = (0.090, 0.030)  # first (small, slow) → last (large, fast) unit
-CONTROL_STEP_S = 0.010
+CONTROL_STEP_S = 0.020  # drive held per step: shorter than any inter-spike interval (≥ 28 ms)
+MUAP_HALF_SPAN = 2.5  # MUAP waveform kept within ±2.5 widths of its centre (tail < 0.2 %)
 MUAP_SIZE_EXPONENT = (1.0, 1.4)  # MUAP amplitude ∝ twitch force^γ: small, large muscles
 _QUANTUM_INV = float(2**20)
 _QUANTUM = 1.0 / _QUANTUM_INV
@@ -107,8 +108,9 @@ def build_layout(large: np.ndarray, depth_mm: np.ndarray, rng: np.random.Generat
         # curvature). Per-unit spread: territories lie at different depths in the muscle.
         gamma = MUAP_SIZE_EXPONENT[1] if is_large else MUAP_SIZE_EXPONENT[0]
         amp.append(p**gamma * np.exp(rng.normal(0.0, 0.3, n)))
-        # tissue low-pass: λ ≈ 1.5 ms near the skin, +4 % per mm of depth beyond 10 mm
-        lam = 1.5e-3 * (1.0 + 0.04 * max(depth - 10.0, 0.0)) * rng.uniform(0.85, 1.2, n)
+        # tissue low-pass: λ ≈ 2 ms near the skin (MUAP phases of a few ms, total duration
+        # ~10–15 ms), +4 % per mm of depth beyond 10 mm
+        lam = 2.0e-3 * (1.0 + 0.04 * max(depth - 10.0, 0.0)) * rng.uniform(0.85, 1.2, n)
         width.append(lam)
         mix2.append(rng.uniform(0.0, 0.6, n))
         pol.append(rng.choice((-1.0, 1.0), n))
@@ -129,7 +131,7 @@ def build_layout(large: np.ndarray, depth_mm: np.ndarray, rng: np.random.Generat
     # normalise each pool: RMS of the summed train at full drive ∝ 1 (scaled by the muscle's
     # MVC amplitude later). Incoherent sum: RMS² ≈ Σ rate · energy of one MUAP.
     width_a, mix2_a = np.concatenate(width), np.concatenate(mix2)
-    z = np.linspace(0.0, 8.0, 801)
+    z = np.linspace(0.0, 2 * MUAP_HALF_SPAN, 801)
     shape = hermite_muap(z[None, :], np.ones((1, 1)), mix2_a[:, None])
     energy = amp_a**2 * width_a * (shape**2).sum(axis=1) * (z[1] - z[0])  # ∫ MUAP² dt
     full = np.zeros(m_count)
@@ -162,7 +164,7 @@ def _hash_normal(seed: int, unit: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def hermite_muap(t_s: np.ndarray, width_s: np.ndarray, mix2: np.ndarray) -> np.ndarray:
     """Causal MUAP waveform (unit peak scale) at times t_s after the spike (onset at 0)."""
-    z = (t_s - 3.0 * width_s) / width_s
+    z = (t_s - MUAP_HALF_SPAN * width_s) / width_s
     g = np.exp(-z * z)
     hr1 = 2.33 * z * g  # peak ≈ 1
     hr2 = (1.0 - 2.0 * z * z) * g
@@ -189,9 +191,9 @@ class MotorUnitSpikes:
         bounds = np.flatnonzero(np.diff(layout.muscle)) + 1
         edges = np.concatenate([[0], bounds, [layout.n_units]])
         self._pool_ranges = list(zip(edges[:-1], edges[1:], strict=True))
-        # samples each unit's MUAP spans (onset to 3λ after its centre, at the widest fatigue
-        # widening of 1/(1 − 0.25) it still ends ≥ 3 widths out), in a few length classes
-        need = np.ceil(8.0 * layout.width_s * rate_hz).astype(np.int64) + 2
+        # samples each unit's MUAP spans (± MUAP_HALF_SPAN widths about its centre, at the
+        # widest fatigue widening 1/(1 − 0.25)), in a few length classes
+        need = np.ceil(2 * MUAP_HALF_SPAN / 0.75 * layout.width_s * rate_hz).astype(np.int64) + 2
         self._muap_len = int(need.max())
         classes = np.unique(np.minimum(-(-need // 4) * 4, self._muap_len))
         self._unit_len = classes[np.searchsorted(classes, need)]
@@ -280,14 +282,13 @@ class MotorUnitSpikes:
         # searchsorted over all units' (increasing) phase sequences laid end to end
         s_count = len(starts)
         col = np.searchsorted(live, active)  # active units' columns in cum / inc
-        sub = cum[col]
-        rel = sub[:, 1:] - sub[:, :1]  # (A, S) phase gained since the block start
+        rel = cum[:, 1:] - cum[:, :1]  # (L, S) phase gained since the block start
         big = float(rel[:, -1].max()) + 2.0
-        rel += big * np.arange(len(active))[:, None]
+        rel += big * np.arange(len(live))[:, None]
         c_f = col[a_idx]
-        key = (thr_f - cum[c_f, 0]) + big * a_idx
+        key = (thr_f - cum[c_f, 0]) + big * c_f
         pos = np.searchsorted(rel.ravel(), key, side="left")
-        step_idx = np.minimum(pos - a_idx * s_count, s_count - 1)
+        step_idx = np.minimum(pos - c_f * s_count, s_count - 1)
         prev = cum[c_f, step_idx]
         gain = inc[c_f, step_idx].astype(np.float64)
         frac = np.clip((thr_f - prev) / np.maximum(gain, 1e-12), 0.0, 1.0)
@@ -313,9 +314,9 @@ class MotorUnitSpikes:
         lay = self.layout
         base = np.floor(t).astype(np.int64) + 1  # first sample after the spike
         j = np.arange(length, dtype=np.float32)
-        # the waveform in its own time unit z = (lag − 3λ)/λ, one row per spike
+        # the waveform in its own time unit z = (lag − 2.5λ)/λ, one row per spike
         inv = (1.0 / (self.rate_hz * lay.width_s[u] * widen)).astype(np.float32)
-        z = ((base - t) * inv - 3.0).astype(np.float32)[:, None] + j * inv[:, None]
+        z = ((base - t) * inv - MUAP_HALF_SPAN).astype(np.float32)[:, None] + j * inv[:, None]
         scale = lay.polarity[u] * lay.muap_uV[u] * _QUANTUM_INV
         a1 = (2.33 * (1.0 - lay.mix2[u]) * scale).astype(np.float32)[:, None]
         a2 = (lay.mix2[u] * scale).astype(np.float32)[:, None]

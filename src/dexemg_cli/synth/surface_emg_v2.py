@@ -93,7 +93,7 @@ class EmgSynthesizerV2(EmgSynthesizer):
 
     @property
     def gain_step(self) -> int:
-        """Samples per crosstalk update: the gains are held over the motor units' 10 ms
+        """Samples per crosstalk update: the gains are held over the motor units' 20 ms
         control steps (posture changes over hundreds of ms)."""
         return self.pools.step
 
