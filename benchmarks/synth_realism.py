@@ -10,7 +10,9 @@ Rows (measurements in `dexemg_cli.synth.realism`):
   same user (trained on one donning, tested on the other, both ways); users 0–2, sessions 0–1,
   4 min of grasp trials each; and the accuracy lost between sessions;
 - neighbour crosstalk: RMS on the electrodes 45° from the one over a muscle contracting alone,
-  relative to that electrode; users 0–2.
+  relative to that electrode; users 0–2;
+- hold-pattern difference: pairwise relative distance between the mean hold MAV patterns of the
+  cylinder, sphere, irregular and deformable categories (the non-pinch grasps).
 
     .venv/bin/python benchmarks/synth_realism.py          # → benchmarks/results/synth_realism.json
     .venv/bin/python benchmarks/synth_realism.py --quick    # fewer users, shorter sessions
@@ -40,6 +42,7 @@ PUBLISHED = {
     "grasp_accuracy_across_sessions_pct": "tens of points below within-session",
     "grasp_accuracy_lost_between_sessions_pts": "tens of points",
     "neighbour_crosstalk_ratio": "substantial at ~3 cm on the forearm (tens of %)",
+    "hold_pattern_difference_pct": "large enough for the accuracies above",
 }
 
 
@@ -56,12 +59,13 @@ def _version_rows(version: str, users: tuple[int, ...], grasp_s: float) -> dict[
         mdf.append(f["mdf_start_hz"])
         drop.append(f["mdf_drop_pct"])
         xt.append(R.neighbour_crosstalk(cfg))
-    within, across = [], []
+    within, across, patterns = [], [], []
     for user in users:
         w = [R.hold_windows(SynthConfig(user=user, session=s, duration_s=grasp_s,
                                         protocol=("grasp",), physiology=version))
              for s in (0, 1)]
         within += [R.within_session_accuracy(x) for x in w]
+        patterns += [d for x in w for d in R.hold_pattern_differences(x)]
         across += [R.across_session_accuracy(w[0], w[1]), R.across_session_accuracy(w[1], w[0])]
 
     def stats(values: list[float], scale: float = 1.0) -> dict[str, float]:
@@ -78,6 +82,7 @@ def _version_rows(version: str, users: tuple[int, ...], grasp_s: float) -> dict[
         "grasp_accuracy_lost_between_sessions_pts": {
             "mean": float(100.0 * (np.mean(within) - np.mean(across)))},
         "neighbour_crosstalk_ratio": stats(xt),
+        "hold_pattern_difference_pct": stats(patterns, 100.0),
     }
 
 

@@ -71,11 +71,12 @@ class Lda:
 # ---------------------------------------------------------------- sessions → hold windows
 @dataclasses.dataclass(frozen=True)
 class HoldWindows:
-    """Feature windows of the hold phases of one session: features (w, F), grasp type and
-    trial number per window."""
+    """Feature windows of the hold phases of one session: features (w, F) (MAV of the 8
+    channels first), grasp type, object category and trial number per window."""
 
     features: np.ndarray
     grasp: np.ndarray
+    category: np.ndarray
     trial: np.ndarray
 
 
@@ -88,7 +89,7 @@ def hold_windows(config: SynthConfig) -> HoldWindows:
                           for i in range(0, n, 2000)]).astype(np.float64)
     t0 = engine.start_ns
     win, step = round(WINDOW_S * rate), round(STEP_S * rate)
-    feats, grasp, trial = [], [], []
+    feats, grasp, category, trial = [], [], [], []
     for start_ns, end_ns, seg in engine.segments(t0 + round(n * 1e9 / rate) + 1):
         if seg.label != "grasp" or seg.phase not in HOLD_PHASES:
             continue
@@ -100,8 +101,22 @@ def hold_windows(config: SynthConfig) -> HoldWindows:
         x = np.stack([emg[s:s + win] for s in starts])
         feats.append(td_features(x))
         grasp += [seg.grasp] * len(starts)
+        category += [seg.object_category] * len(starts)
         trial += [seg.trial] * len(starts)
-    return HoldWindows(np.concatenate(feats), np.array(grasp), np.array(trial))
+    return HoldWindows(np.concatenate(feats), np.array(grasp), np.array(category),
+                       np.array(trial))
+
+
+def hold_pattern_differences(w: HoldWindows,
+                             categories: tuple[str, ...] = ("cylinder", "sphere", "irregular",
+                                                            "deformable")) -> list[float]:
+    """Pairwise relative differences ‖a − b‖ / ‖(a + b)/2‖ between the mean hold MAV patterns
+    (8 channels) of the object categories that are not pinched."""
+    c = w.features.shape[1] // 4
+    means = [w.features[w.category == k, :c].mean(axis=0) for k in categories
+             if np.any(w.category == k)]
+    return [float(np.linalg.norm(a - b) / np.linalg.norm((a + b) / 2))
+            for i, a in enumerate(means) for b in means[i + 1:]]
 
 
 def within_session_accuracy(w: HoldWindows, folds: int = 4) -> float:
