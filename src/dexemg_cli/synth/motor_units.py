@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtri
 
 UNITS_SMALL, UNITS_LARGE = 100, 120
 RECRUITMENT_RANGE = 30.0
@@ -150,7 +149,8 @@ def drive_for_force(force_frac: np.ndarray, layout: PoolLayout) -> np.ndarray:
 
 
 def _hash_normal(seed: int, unit: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Standard-normal draws, a pure function of (seed, unit, spike number): splitmix64."""
+    """Near-Gaussian draws (mean 0, SD 1, within ±3.5), a pure function of (seed, unit, spike
+    number): a splitmix64 hash split into four 16-bit uniforms, summed (Irwin–Hall)."""
     with np.errstate(over="ignore"):
         x = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
              + (unit.astype(np.uint64) << np.uint64(40)) + k.astype(np.uint64)) & _MASK64
@@ -158,8 +158,10 @@ def _hash_normal(seed: int, unit: np.ndarray, k: np.ndarray) -> np.ndarray:
         x = ((x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)) & _MASK64
         x = ((x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & _MASK64
         x = x ^ (x >> np.uint64(31))
-    u = ((x >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / 2**53)
-    return ndtri(u)
+    low = np.uint64(0xFFFF)
+    total = ((x & low) + ((x >> np.uint64(16)) & low) + ((x >> np.uint64(32)) & low)
+             + (x >> np.uint64(48))).astype(np.float64)
+    return ((total + 2.0) * (1.0 / 65536.0) - 2.0) * np.sqrt(3.0)
 
 
 def hermite_muap(t_s: np.ndarray, width_s: np.ndarray, mix2: np.ndarray) -> np.ndarray:
@@ -257,35 +259,38 @@ class MotorUnitSpikes:
                         dtype=np.float64)  # (L, S+1), summed in order from the carried phase
         self._phase[live] = cum[:, -1]
         end = self._phase
-        # candidates per unit: every threshold up to the end phase; thresholds step by
-        # 1 + cv·z with z clipped to ±2.5, so at most Δphase / (1 − 2.5 cv) + 1 of them.
-        room = end - self._next
-        count = np.where(room >= 0.0,
-                         np.floor(room / (1.0 - 2.5 * lay.isi_cv)).astype(np.int64) + 1, 0)
-        active = np.flatnonzero(count)
-        if len(active) == 0:
+        # every threshold up to the end phase fires. Candidates per unit: about Δphase/(1 − cv)
+        # + 1 (intervals average 1); a unit that fires all of its candidates may have more,
+        # so it gets another round
+        fired_u, fired_thr = [], []
+        todo = np.flatnonzero(end >= self._next)
+        while len(todo):
+            room = end[todo] - self._next[todo]
+            count = np.floor(room / (1.0 - lay.isi_cv)).astype(np.int64) + 1
+            width = int(count.max())
+            k = self._k[todo][:, None] + np.arange(width)  # spike numbers (A, W)
+            z = np.clip(_hash_normal(self.seed, np.repeat(todo[:, None], width, 1), k + 1),
+                        -2.5, 2.5)
+            thr = np.cumsum(np.hstack([self._next[todo][:, None], 1.0 + lay.isi_cv * z]),
+                            axis=1)  # (A, W+1): thresholds of spikes k, k+1, …
+            fired = thr[:, :width] <= end[todo][:, None]
+            n_fired = fired.sum(axis=1)  # thresholds increase, so fired ones come first
+            self._next[todo] = thr[np.arange(len(todo)), n_fired]
+            self._k[todo] += n_fired
+            rows, _ = np.nonzero(fired)
+            fired_u.append(todo[rows])
+            fired_thr.append(thr[:, :width][fired])
+            todo = todo[(n_fired == width) & (end[todo] >= self._next[todo])]
+        if not fired_u:
             return empty
-        width = int(count.max())
-        k = self._k[active][:, None] + np.arange(width)  # spike numbers (A, W)
-        z = np.clip(_hash_normal(self.seed, np.repeat(active[:, None], width, 1), k + 1),
-                    -2.5, 2.5)
-        thr = np.cumsum(np.hstack([self._next[active][:, None], 1.0 + lay.isi_cv * z]),
-                        axis=1)  # (A, W+1): thresholds of spikes k, k+1, …
-        fired = thr[:, :width] <= end[active][:, None]
-        n_fired = fired.sum(axis=1)  # thresholds increase, so fired ones come first
-        self._next[active] = thr[np.arange(len(active)), n_fired]
-        self._k[active] += n_fired
-        a_idx, _ = np.nonzero(fired)
-        u_f = active[a_idx]
-        thr_f = thr[:, :width][fired]
+        u_f, thr_f = np.concatenate(fired_u), np.concatenate(fired_thr)
         # the control step in which each unit's phase crosses each threshold: one
         # searchsorted over all units' (increasing) phase sequences laid end to end
         s_count = len(starts)
-        col = np.searchsorted(live, active)  # active units' columns in cum / inc
+        c_f = np.searchsorted(live, u_f)  # the firing units' rows in cum / inc
         rel = cum[:, 1:] - cum[:, :1]  # (L, S) phase gained since the block start
         big = float(rel[:, -1].max()) + 2.0
         rel += big * np.arange(len(live))[:, None]
-        c_f = col[a_idx]
         key = (thr_f - cum[c_f, 0]) + big * c_f
         pos = np.searchsorted(rel.ravel(), key, side="left")
         step_idx = np.minimum(pos - c_f * s_count, s_count - 1)
