@@ -4,7 +4,7 @@ Each muscle is a pool of ~100–120 motor units (Fuglevand et al. 1993): recruit
 spread exponentially over a range of 30, the last unit recruited at ~50 % of maximal drive in
 small muscles and ~80 % in large ones (Kukulka & Clamann 1981; De Luca & Hostage 2010);
 firing rates from 8 Hz at recruitment to a peak of 35 Hz (early units) down to 25 Hz (late
-units, the "onion skin" order); inter-spike intervals with Gaussian jitter of CV 0.1–0.2.
+units, the "onion skin" order); inter-spike intervals with near-Gaussian jitter of CV 0.1–0.2.
 Twitch forces span a range of 100 and contraction times a range of 3 (small units slow), with a
 sigmoidal force–frequency relation, so the pool's force is a non-linear function of its drive;
 the generator inverts that relation, so a muscle asked for a force fraction receives the drive
