@@ -226,7 +226,7 @@ def measure_generation_speed(quick: bool = False) -> dict[str, float]:
     return result
 
 
-def _physiology_worker(queue) -> None:
+def _physiology_worker(queue, version: str = "v1") -> None:
     _one_core()
     from scipy import signal
 
@@ -236,7 +236,8 @@ def _physiology_worker(queue) -> None:
     fs = 500.0
     mdf, leads, delays, neighbours, opposite = [], [], [], [], []
     for user in range(4):
-        engine = SynthEngine(SynthConfig(user=user, session=1, protocol=("grasp",)))
+        engine = SynthEngine(SynthConfig(user=user, session=1, protocol=("grasp",),
+                                         physiology=version))
         b = engine.next_block(int(40 * fs))
         held = np.zeros(len(b.emg_t_ns), bool)
         for start, end, seg in engine.segments(int(b.emg_t_ns[-1]) + 1):
@@ -257,7 +258,8 @@ def _physiology_worker(queue) -> None:
         cc = [np.dot(env[100 - k:100 - k + m], torque[100:100 + m]) for k in range(100)]
         leads.append(int(np.argmax(cc)) / fs)
         delays.append(engine.delay_s)
-    queue.put({
+    tag = "" if version == "v1" else f"_{version}"
+    queue.put({f"{k}{tag}": v for k, v in {
         "emg_median_frequency_hz_min": float(np.min(mdf)),
         "emg_median_frequency_hz_median": float(np.median(mdf)),
         "emg_median_frequency_hz_max": float(np.max(mdf)),
@@ -265,16 +267,19 @@ def _physiology_worker(queue) -> None:
         "emd_measured_emg_lead_ms_mean": 1e3 * float(np.mean(leads)),
         "crosstalk_corr_neighbours": float(np.mean(neighbours)),
         "crosstalk_corr_opposite": float(np.mean(opposite)),
-    })
+    }.items()})
 
 
 def measure_physiology() -> dict[str, float]:
-    """Spectrum, delay and crosstalk statistics of synthetic EMG (4 users, grasp blocks)."""
-    queue = mp.get_context("spawn").Queue()
-    proc = _spawn_one_core(_physiology_worker, (queue,))
-    result = queue.get(timeout=600)
-    proc.join()
-    return result
+    """Spectrum, delay and crosstalk statistics of synthetic EMG (4 users, grasp blocks), for
+    physiology v1 (keys as before) and v2 (keys ending in _v2)."""
+    out: dict[str, float] = {}
+    for version in ("v1", "v2"):
+        queue = mp.get_context("spawn").Queue()
+        proc = _spawn_one_core(_physiology_worker, (queue, version))
+        out.update(queue.get(timeout=600))
+        proc.join()
+    return out
 
 
 # ---------------------------------------------------------------------------- main
