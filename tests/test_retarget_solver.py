@@ -444,3 +444,22 @@ def test_a_qpsolvers_backend_gives_the_osqp_solution(wave: Retargeter, name: str
         worst = max(worst, float(np.max(np.abs(a.q_rad - b.q_rad))))
         assert b.residual_m == pytest.approx(a.residual_m, abs=2e-4)
     assert worst < 0.02
+
+
+def test_a_reset_retargeter_solves_as_a_fresh_one() -> None:
+    """reset() forgets the QP's warm start as well as the previous frame and the grasp
+    contacts: a retargeter reused across trials (the simulator caches one per hand) gives each
+    trial exactly what a new one would, whatever it solved before."""
+    used = Retargeter(load_config("wave22-manus-25"), use_cache=False)
+    rng = np.random.default_rng(7)
+    for q in _collision_free_poses(used, 3, seed=11):  # an unrelated history
+        for _ in range(20):
+            used.solve_targets(used.robot.frame_positions(q, used.frames), DT_S)
+    used.reset()
+    fresh = Retargeter(load_config("wave22-manus-25"), use_cache=False)
+    q_goal = rng.uniform(fresh.robot.lower_rad, fresh.robot.upper_rad) * 0.5
+    targets = fresh.robot.frame_positions(q_goal, fresh.frames)
+    for _ in range(30):
+        a = used.solve_targets(targets, DT_S)
+        b = fresh.solve_targets(targets, DT_S)
+        np.testing.assert_array_equal(a.q_rad, b.q_rad)

@@ -201,6 +201,13 @@ class CollisionModel:
         self._cand: np.ndarray | None = None
         self._cand_age = 0
 
+    def reset(self) -> None:
+        """Forget the frame-to-frame caches (contact candidates, the last exact pass): a
+        retargeter reset between trials then solves each trial as a new one would."""
+        self._cand, self._cand_age = None, 0
+        self._exact_version, self._exact, self._exact_k = -2, (np.inf, None), -1
+        self.version = -1
+
     # ---- pair pruning ----------------------------------------------------------------------
     def _candidate_pairs(self) -> tuple[np.ndarray, int]:
         has_geom = set(int(j) for j in self.joint)

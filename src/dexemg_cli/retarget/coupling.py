@@ -47,6 +47,12 @@ class CoupledBackend:
         self._lo = np.empty(nz)
         self._hi = np.empty(nz)
 
+    def reset(self) -> None:
+        """Forget the inner backend's warm start (see `OsqpBackend.reset`)."""
+        reset = getattr(self.inner, "reset", None)
+        if reset is not None:
+            reset()
+
     def _rows(self, rows: Rows | None) -> Rows | None:
         if rows is None:
             return None

@@ -204,6 +204,7 @@ class OsqpBackend:
         # smallest prepared capacity for each row count, by index
         self._cap_for = [next(c for c in caps if c >= k) for k in range(caps[-1] + 1)]
         self._problems: dict[tuple[int, int], _OsqpStructure] = {}
+        self._used = False  # solved since construction or the last reset
         for m in caps:
             self._problem(0, m)
 
@@ -212,6 +213,14 @@ class OsqpBackend:
         if key not in self._problems:
             self._problems[key] = _OsqpStructure(self.nv, r, m, self.eps, self.max_iter)
         return self._problems[key]
+
+    def reset(self) -> None:
+        """Forget every warm start (iterates, duals and adapted rho): after a reset the next
+        solves are those of a new backend, so a retargeter reused across trials gives each
+        trial the result a fresh one would (structures are rebuilt on first use)."""
+        if self._used:
+            self._problems.clear()
+            self._used = False
 
     def _discard(self, r: int, m: int) -> None:
         """Forget a structure after a failed solve: its warm start (and after invalid data, its
@@ -225,6 +234,7 @@ class OsqpBackend:
         k = 0 if soft is None else soft.count
         m = self._cap_for[k] if k < len(self._cap_for) else k
         r = 0 if hard is None else hard.count
+        self._used = True
         sol = self._problem(r, m).solve(H, c, lower, upper, hard, soft, slack_weight)
         if not sol.ok:
             self._discard(r, m)

@@ -201,6 +201,11 @@ class Retargeter:
         self._in_contact = False
         if self.grasp is not None:
             self.grasp.reset()
+        if self.collision is not None:
+            self.collision.reset()
+        reset_qp = getattr(self.qp, "reset", None)  # a warm-started back-end forgets its start
+        if reset_qp is not None:
+            reset_qp()
 
     # ---- scale -----------------------------------------------------------------------------
     def calibrate_scale(self, keypoints_m: np.ndarray, valid: np.ndarray | None = None) -> float:
