@@ -10,8 +10,8 @@ Metrics per trial:
 - grasped: at the end of the lift the object's centre is ≥ `GRASPED_HEIGHT_M` above its rest.
 - dropped: grasped, then before the release began the object moved ≥ `SLIP_DISTANCE_M` away
   from where it sat in the hand at the end of the lift (it slipped out or fell).
-- success: grasped, not dropped, and at the end the object rests (speed < `REST_SPEED_M_S`, on
-  the table, not touching the hand) with its centre inside the target disc.
+- success: grasped, not dropped, and placed: settled inside the target disc, on the table and
+  free of the hand for the trial's last `PLACED_WINDOW_S` (`sim.placement`).
 SR = successes / trials; DR = drops / grasped trials (the share of grasps that ended in a
 drop), as in the published table.
 """
@@ -29,11 +29,10 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.controllers import Controller, FingerSource, Oracle, oracle_fingers
 from dexemg_cli.sim.objects import CATEGORIES, SimObject, check_category, objects_for
 from dexemg_cli.sim.operator import TrialScript, hand_kinematics, plan_trial
+from dexemg_cli.sim.placement import PlacementJudge
 from dexemg_cli.sim.scene import (
     DEFAULT_OBJECT_XY_M,
     DEFAULT_TARGET_XY_M,
-    TABLE_TOP_Z_M,
-    TARGET_RADIUS_M,
     Placement,
     Scene,
     SceneConfig,
@@ -47,8 +46,6 @@ STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fishe
 CONTROL_PERIOD_S = 0.01  # finger and wrist commands at 100 Hz, physics at 500 Hz
 GRASPED_HEIGHT_M = 0.04
 SLIP_DISTANCE_M = 0.04
-REST_SPEED_M_S = 0.05
-ON_TABLE_TOLERANCE_M = 0.012
 
 # Clutter for novel scenes: distractors that are not benchmark objects.
 _CLUTTER = (
@@ -230,6 +227,7 @@ def run_trial(
     grasped = dropped = False
     held_offset: np.ndarray | None = None
     max_lift = 0.0
+    judge = PlacementJudge(setup.target_xy_m, rest_z)
     for t_s in play(scene, script, source):
         if on_tick is not None:
             on_tick(scene, t_s)
@@ -243,15 +241,11 @@ def run_trial(
         elif held_offset is not None and grasped and not dropped and t_after < release_s:
             if np.linalg.norm(in_wrist - held_offset) >= SLIP_DISTANCE_M:
                 dropped = True
+        if t_after >= release_s:
+            judge.observe(t_after, obj_pos, scene.hand_touches_object())
     final = scene.object_position()
     distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    resting = (
-        scene.object_speed() < REST_SPEED_M_S
-        and float(final[2]) - rest_z < ON_TABLE_TOLERANCE_M
-        and float(final[2]) > TABLE_TOP_Z_M
-        and not scene.hand_touches_object()
-    )
-    success = grasped and not dropped and resting and distance <= TARGET_RADIUS_M
+    success = grasped and not dropped and judge.placed()
     if success:
         outcome = "success"
     elif dropped:

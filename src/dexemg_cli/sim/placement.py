@@ -1,0 +1,57 @@
+"""Was the object placed? One rule for every grasp-and-place judge (oracle bench, EMG loop).
+
+Placed means *settled inside the target*: for the last `PLACED_WINDOW_S` of the trial, at every
+tick, the object's centre lies inside the target disc, within `ON_TABLE_TOLERANCE_M` of its rest
+height (on the table or in the shallow tray, not still held above it) and above the table top,
+and no part of the hand touches it. Why a window rather than a speed threshold: a sphere set
+down in the tray keeps rolling at a few cm/s for seconds, which a threshold on the final speed
+(5 cm/s before) judges by chance; an object that rolls or is flung out of the target, or is
+still in the hand, fails the window instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M
+
+PLACED_WINDOW_S = 0.4  # the settle phase at the end of every trial
+ON_TABLE_TOLERANCE_M = 0.012
+
+
+@dataclass
+class PlacementJudge:
+    """Feed it every tick after the release has begun (`observe`); ask `placed` at the end.
+
+    target_xy_m: the target disc's centre (world, m); rest_z_m: the object's centre height
+    (world, m) where it lay before the grasp."""
+
+    target_xy_m: tuple[float, float]
+    rest_z_m: float
+    window_s: float = PLACED_WINDOW_S
+    _inside_since_s: float | None = None
+    _last_s: float | None = None
+
+    def inside(self, object_m: np.ndarray, touching: bool) -> bool:
+        """Whether the object lies in the target, on the table, free of the hand, now."""
+        z = float(object_m[2])
+        distance = float(np.linalg.norm(np.asarray(object_m[:2]) - np.asarray(self.target_xy_m)))
+        return (distance <= TARGET_RADIUS_M and z - self.rest_z_m < ON_TABLE_TOLERANCE_M
+                and z > TABLE_TOP_Z_M and not touching)
+
+    def observe(self, t_s: float, object_m: np.ndarray, touching: bool) -> None:
+        """One tick at time t_s (s, any clock that increases) of the object's centre (3,)."""
+        if self.inside(object_m, touching):
+            if self._inside_since_s is None:
+                self._inside_since_s = t_s
+        else:
+            self._inside_since_s = None
+        self._last_s = t_s
+
+    def placed(self) -> bool:
+        """Inside the target at every observed tick of the last `window_s` (1 µs slack)."""
+        if self._inside_since_s is None or self._last_s is None:
+            return False
+        return self._last_s - self._inside_since_s >= self.window_s - 1e-6
