@@ -181,7 +181,9 @@ def test_closed_loop_trial_runs_through_the_teleop_loop():
     assert d["commands"]["commands"] == teleop["ticks"]
     assert d["commands"]["nonfinite"] == 0
     assert d["commands"]["max_limit_excess_rad"] <= 1e-9
-    assert d["emg_user"] == {"user": 3, "session": 0, "armband_rotation_deg": 5.0}
+    assert {k: d["emg_user"][k] for k in ("user", "session", "armband_rotation_deg")} == {
+        "user": 3, "session": 0, "armband_rotation_deg": 5.0}
+    assert d["emg_user"]["seed"] != 3000  # its own draw, not the session's
     assert d["outcome"] in ("success", "drop", "miss", "misplaced")
     assert d["attempts_used"] >= 1
 
@@ -274,3 +276,99 @@ def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path):
     assert report["loop"]["table"]["emg-closed"]["trained"]["overall"]["trials"] == 1
     no_model = runner.invoke(app, ["sim", "bench", "--loop", "--trials", "1"])
     assert no_model.exit_code == 2 and "--loop needs --model" in no_model.output
+
+
+def _emg_of(config, seconds: float = 1.0) -> np.ndarray:
+    from dexemg_cli.synth.generate import SyntheticStream
+
+    return SyntheticStream(config, start_ns=0).read(seconds)["emg_uV"]
+
+
+def test_each_trial_of_a_cell_draws_its_own_emg_and_the_same_trial_the_same():
+    """Trials 0 and 1 of one cell: different donning and noise (the hold error can vary across
+    trials); trial 0 twice: the same EMG to the bit. The person and armband rotation stay."""
+    from dexemg_cli.sim.emg_loop import EmgUser, grasp_trial_key
+    from dexemg_cli.synth.engine import SynthEngine
+
+    config = bench.BenchConfig()
+    keys = [grasp_trial_key(bench.trial_setup(config, "trained", "sphere", k)) for k in (0, 1)]
+    user = EmgUser(3, 0)
+    first, second = (user.synth_config(2.0, trial=k) for k in keys)
+    assert first.seed != second.seed
+    assert user.synth_config(2.0, trial=keys[0]) == first
+    a, b, again = _emg_of(first), _emg_of(second), _emg_of(user.synth_config(2.0, keys[0]))
+    assert np.array_equal(a, again)
+    assert not np.allclose(a, b)
+    e1, e2 = SynthEngine(first), SynthEngine(second)
+    assert e1.setup.armband_rotation_deg == e2.setup.armband_rotation_deg == 5.0
+    assert e1.setup.longitudinal_shift_mm != e2.setup.longitudinal_shift_mm
+    assert np.array_equal(e1.physiology.mvc_amplitude_uV, e2.physiology.mvc_amplitude_uV)
+
+
+def _loop_emg(config: ReactionConfig, ticks: int):
+    """Drive the loop's EMG source on a simulated clock for `ticks` 20 ms ticks while the
+    operator sees a hand that never touches the object (a squeeze in the lift); returns the
+    EMG sample times (trial time, s), the EMG and the trial times of every observation."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.sim.emg_loop import EMG_LEAD_S, EmgUser
+
+    setup, scene, script = _trial("cylinder")
+    kin = hand_kinematics(scene.hand)
+
+    def replan(xy, yaw, start):
+        return plan_trial(setup.obj, xy, yaw, setup.target_xy_m, scene.joint_names, "right",
+                          tuple(start), kin)
+
+    op = ReactiveOperator(script, setup.obj, scene.joint_names, HumanHand.for_user(3), replan,
+                          config, lead_in_s=1.0, emg_lookahead_s=EMG_LEAD_S)
+    clock = SimulatedClock()
+    src = intent_emg_source(EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0)), op, clock)
+    src.start()
+    t0 = clock.now_ns()
+    times, values, seen = [], [], []
+    rest = np.array([setup.object_xy_m[0], setup.object_xy_m[1], 0.02])
+    for _ in range(ticks):
+        clock.advance_ns(20_000_000)
+        for chunk in src.read(0.0):
+            times.append((chunk.t_ns - t0) / 1e9 - 1.0)
+            values.append(chunk.values)
+        t_s = (clock.now_ns() - t0) / 1e9 - 1.0
+        op.see(Observation(t_s, False, rest, np.zeros(3), 0.0))
+        seen.append(t_s)
+        op.watch(t_s)
+    return np.concatenate(times), np.concatenate(values), op, seen
+
+
+def test_seen_to_emg_delay_is_exactly_the_visuomotor_delay():
+    """A squeeze decided on what the operator saw at the lift's first tick reaches the EMG
+    exactly one visuomotor delay later: the closed-loop EMG equals the open-loop EMG (same
+    draw) until then, and differs from then on (to within 2 samples, the derivatives)."""
+    reaction = ReactionConfig(ramp_s=0.02)
+    _, _, script = _trial("cylinder")
+    lift_s = script.phase_starts_s[script.phase_names.index("lift")]
+    ticks = int((1.0 + lift_s + 0.6) / 0.02)
+    t_s, closed, op, seen = _loop_emg(reaction, ticks)
+    _, open_loop, _, _ = _loop_emg(ReactionConfig(enabled=False), ticks)
+    assert op.events and op.events[0][1] == "squeeze"
+    seen_s = next(t for t in seen if op.attempts[0].phase(t) == "lift")  # first lift view
+    onset_s = t_s[np.argmax(np.any(closed != open_loop, axis=1))]
+    assert abs(onset_s - (seen_s + reaction.visuomotor_delay_s)) <= 2 / 500 + 1e-9
+    assert abs(op.events[0][0] - (seen_s + reaction.visuomotor_delay_s)) < 1e-6
+
+
+def test_loop_discrimination_compares_commanded_holds_with_the_plans():
+    """Per control and condition: the commanded hold postures of two categories half as far
+    apart as their plans give a share of 0.5; trials that never held do not count."""
+    from dexemg_cli.sim.emg_loop import LoopTrialResult, loop_discrimination
+
+    def row(category, posture, plan):
+        result = bench.TrialResult("emg-closed", "trained", category, "x", 0, True, False,
+                                   True, "success", 0.0, 0.05, 7.0, 1.0)
+        return LoopTrialResult(result, 1, True, True, False, (), {}, {}, {}, 0.1, -0.05,
+                               hold_posture_rad=posture, hold_plan_rad=plan)
+
+    rows = [row("cylinder", (0.1, 0.0), (0.2, 0.0)), row("cylinder", (0.1, 0.0), (0.2, 0.0)),
+            row("sphere", (0.0, 0.0), (0.0, 0.0)), row("tiny", (), ())]
+    d = loop_discrimination(rows)["emg-closed"]["trained"]
+    assert d["categories"] == ["cylinder", "sphere"]
+    assert d["pairs"]["cylinder/sphere"]["share"] == pytest.approx(0.5)

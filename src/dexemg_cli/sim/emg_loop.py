@@ -36,18 +36,22 @@ from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.operator import hand_kinematics, plan_trial
+from dexemg_cli.sim.placement import PlacementJudge
 from dexemg_cli.sim.reaction import (
     Observation,
     ReactionConfig,
     ReactiveOperator,
     yaw_of,
 )
-from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M, Scene
+from dexemg_cli.sim.scene import Scene
 from dexemg_cli.sim.stats import compare, reference_pairs, wilson_interval
 from dexemg_cli.synth.generate import SyntheticStream
 from dexemg_cli.teleop.robot_output import check_command
 
 AHEAD_S = SyntheticStream.AHEAD_S  # physiology generated this far ahead of the clock
+# How far past the clock the physiology may already have used the intent: a block of AHEAD_S
+# begins at most at the clock, and its derivatives look two samples (4 ms at 500 Hz) further.
+EMG_LEAD_S = AHEAD_S + 0.01
 WRIST_RATE_HZ = 100.0
 LEAD_IN_S = 1.0  # decoder warm-up with the hand open above the table before the trial starts
 SETTLE_S = 0.3  # after the operator is done, before the final state is judged
@@ -60,29 +64,58 @@ _Q_TRACKER_WORLD = np.array([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # wxyz of i
 @dataclass(frozen=True)
 class EmgUser:
     """Whose arm the EMG comes from: default the benchmark preset's held-out user 3, session 0
-    (a person and a donning the model was never trained on)."""
+    (a person and a donning the model was never trained on).
+
+    Each trial draws its own donning (longitudinal shift, electrode gains) and noise (floor,
+    mains, motion artefacts, pops, drift) from a seed of the session's seed and the trial's
+    identity (`trial_seed`), so trials of one cell are independent draws while the same trial
+    gets the same EMG every time, whichever control drives it. The person (anatomy,
+    physiology) and the session's armband rotation stay those of `user` / `session`."""
 
     user: int = 3
     session: int = 0
     seed: int | None = None
 
-    def synth_config(self, duration_s: float):
+    def base_seed(self) -> int:
+        return 1000 * self.user + self.session if self.seed is None else self.seed
+
+    def synth_config(self, duration_s: float, trial: tuple[int, ...] | None = None):
+        """The synthetic config of one trial (`trial`: its identity, see `trial_seed`); None:
+        the session's own draw, the same for every trial."""
         from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
 
         rotation = next((s.armband_rotation_deg for s in BENCHMARK_PRESET.sessions
                          if s.user == self.user and s.session == self.session), None)
+        seed = self.seed if trial is None else trial_seed(self.base_seed(), trial)
         return SynthConfig(user=self.user, session=self.session, duration_s=duration_s,
-                           armband_rotation_deg=rotation, seed=self.seed)
+                           armband_rotation_deg=rotation, seed=seed)
+
+
+def trial_seed(base_seed: int, trial: tuple[int, ...]) -> int:
+    """A 32-bit seed of the session's seed and a trial's identity (integers, e.g. condition,
+    category and trial index): deterministic, and unrelated between neighbouring trials."""
+    state = np.random.SeedSequence([int(base_seed), 0x7E1A1, *map(int, trial)])
+    return int(state.generate_state(1, np.uint32)[0])
+
+
+def grasp_trial_key(setup: bench.TrialSetup) -> tuple[int, int, int]:
+    """A grasp-benchmark trial's identity for its EMG draw: condition, category, index (the
+    control is not part of it, so every control sees the same EMG on the same trial)."""
+    from dexemg_cli.sim.objects import CATEGORIES
+
+    return (bench.CONDITIONS.index(setup.condition), CATEGORIES.index(setup.category),
+            setup.trial)
 
 
 def intent_emg_source(config, operator: ReactiveOperator, clock) -> SyntheticSource:
     """EMG of the operator's current intent: `record --source synthetic`'s source, paced by the
     loop's clock, following the operator instead of the recording protocol.
 
-    The physiology runs `AHEAD_S` at a time (its per-call cost dominates at
-    20 ms), so an intent changed now reaches the EMG at most that much later; the operator
-    decides that much earlier (`ReactiveOperator.emg_lookahead_s`), keeping seen → EMG within
-    the visuomotor delay."""
+    The physiology runs `AHEAD_S` at a time (its per-call cost dominates at 20 ms), so the
+    intent up to `EMG_LEAD_S` past the clock may already be EMG. The operator therefore decides
+    as soon as it sees the scene and schedules the change one visuomotor delay after what it
+    saw (`ReactiveOperator.action_time`); with the delay longer than `EMG_LEAD_S`, seen → EMG
+    is exactly the delay."""
     return SyntheticSource("emg", config, clock, name=f"synthetic:user={config.user},"
                            f"session={config.session}", motion=operator)
 
@@ -162,7 +195,8 @@ class TrialOutput:
     """
 
     def __init__(self, scene: Scene, operator: ReactiveOperator, lower_rad: np.ndarray,
-                 upper_rad: np.ndarray, on_tick: Any = None) -> None:
+                 upper_rad: np.ndarray, on_tick: Any = None,
+                 target_xy_m: tuple[float, float] | None = None) -> None:
         self.scene = scene
         self.on_tick = on_tick  # (scene, trial time s) after each command's physics
         self.operator = operator
@@ -176,10 +210,16 @@ class TrialOutput:
         self.attempt_log: list[dict] = []
         self.reactions: list[tuple[float, str]] = []
         self.rest_z_m = float(scene.object_position()[2])
+        # the grasp benchmark's placement judge (`sim.placement`), fed every tick; None: a
+        # long-horizon task, which judges its own goal
+        self.placement = (None if target_xy_m is None
+                          else PlacementJudge(tuple(target_xy_m), self.rest_z_m))
         self._state: dict[int, dict] = {}
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
         self.hold_closing_rad: list[float] = []
+        self.hold_sum_rad: np.ndarray | None = None  # Σ command, Σ plan over the hold ticks
+        self.hold_plan_sum_rad: np.ndarray | None = None
         self.phase_error: dict[str, list[float]] = {}  # phase → [ticks, Σ|err|, Σ closing err]
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
@@ -224,6 +264,10 @@ class TrialOutput:
         closing = script.closed_rad - script.open_rad
         moving = np.abs(closing) > 0.1
         self.hold_abs_rad.append(float(np.mean(np.abs(q - plan))))
+        if self.hold_sum_rad is None:
+            self.hold_sum_rad, self.hold_plan_sum_rad = np.zeros_like(q), np.zeros_like(q)
+        self.hold_sum_rad += q
+        self.hold_plan_sum_rad += plan
         self.hold_closing_rad.append(float(np.mean(((q - plan) * np.sign(closing))[moving])))
 
     def _phase_error(self, q: np.ndarray) -> None:
@@ -256,11 +300,14 @@ class TrialOutput:
             self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self.rest_z_m)
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
-        op.see(Observation(self.t_s, scene.hand_touches_object(), obj, in_wrist, yaw))
+        touching = scene.hand_touches_object()
+        op.see(Observation(self.t_s, touching, obj, in_wrist, yaw))
+        if self.placement is not None and self.t_s >= 0:
+            self.placement.observe(self.t_s, obj, touching)
         self._judge(obj, in_wrist)
         kind = op.watch(self.t_s)
-        if kind is not None:
-            self.reactions.append((round(self.t_s, 3), kind))
+        if kind is not None:  # logged at the time it acts (one visuomotor delay after seen)
+            self.reactions.append((op.events[-1][0], kind))
 
     def _judge(self, obj: np.ndarray, in_wrist: np.ndarray) -> None:
         """The benchmark's grasped / dropped tests, per attempt, on ground truth."""
@@ -309,7 +356,9 @@ class LoopTrialResult:
     hold_error_rad: float  # mean |command − plan| while the first attempt holds (nan: never)
     hold_closing_error_rad: float  # signed, along the grasp's closing direction
     cpu_time_s: float = float("nan")  # this process's CPU time for the trial (all threads)
-
+    # mean command and plan (joint order of the scene) over the first attempt's hold (() never)
+    hold_posture_rad: tuple[float, ...] = ()
+    hold_plan_rad: tuple[float, ...] = ()
 
     def as_dict(self) -> dict:
         return {**asdict(self.result), "attempts_used": self.attempts_used,
@@ -320,6 +369,8 @@ class LoopTrialResult:
                 "commands": self.commands, "emg_user": self.emg_user,
                 "hold_error_rad": self.hold_error_rad,
                 "hold_closing_error_rad": self.hold_closing_error_rad,
+                "hold_posture_rad": list(self.hold_posture_rad),
+                "hold_plan_rad": list(self.hold_plan_rad),
                 "cpu_time_s": self.cpu_time_s}
 
 
@@ -357,11 +408,12 @@ class LoopBench:
 
 def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
           done: Callable[[TrialOutput], bool] | None = None, glove: bool = False,
-          log: Path | None = None):
+          log: Path | None = None, target_xy_m: tuple[float, float] | None = None):
     """Run the teleop loop `dexemg teleop` builds on `scene` until the operator is done (or
     `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
     attempt's start pose, which is also the wrist calibration's home. glove: the operator's
-    glove and the retargeter feed the loop instead of EMG and the checkpoint (`sim.glove`)."""
+    glove and the retargeter feed the loop instead of EMG and the checkpoint (`sim.glove`).
+    target_xy_m: a grasp-and-place trial's target, judged by `TrialOutput.placement`."""
     from dexemg_cli.teleop.config import TeleopConfig, WristConfig
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
@@ -381,7 +433,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
         index = {n: i for i, n in enumerate(robot.joint_names)}
         order = [index[n] for n in joint_names]
         out = TrialOutput(scene, operator, robot.lower_rad[order], robot.upper_rad[order],
-                          on_tick)
+                          on_tick, target_xy_m)
         output_box.append(out)
         return out
 
@@ -435,18 +487,15 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
 
     glove = controller == GLOVE
     synth, operator = _operator(scene, script, setup.obj, replan, spec, spec.reaction,
-                                0.0 if glove else AHEAD_S)
+                                0.0 if glove else EMG_LEAD_S, grasp_trial_key(setup))
     done = None if until_s is None else (lambda o: o.t_s >= until_s)
-    summary, out = drive(scene, operator, spec, synth, on_tick, done, glove=glove, log=log)
+    summary, out = drive(scene, operator, spec, synth, on_tick, done, glove=glove, log=log,
+                         target_xy_m=setup.target_xy_m)
     attempts = out.attempts()
     final = scene.object_position()
     last = attempts[-1]
-    rest_z = out.rest_z_m
     distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    resting = (scene.object_speed() < bench.REST_SPEED_M_S
-               and float(final[2]) - rest_z < bench.ON_TABLE_TOLERANCE_M
-               and float(final[2]) > TABLE_TOP_Z_M and not scene.hand_touches_object())
-    success = last["grasped"] and not last["dropped"] and resting and distance <= TARGET_RADIUS_M
+    success = last["grasped"] and not last["dropped"] and out.placement.placed()
     outcome = ("success" if success else "drop" if last["dropped"]
                else "miss" if not last["grasped"] else "misplaced")
     result = bench.TrialResult(
@@ -466,13 +515,45 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         reactions=tuple(out.reactions),
         teleop=summary.as_dict(),
         commands=out.check.as_dict(),
-        emg_user={"user": synth.user, "session": synth.session,
+        emg_user={"user": synth.user, "session": synth.session, "seed": synth.effective_seed,
                   "armband_rotation_deg": synth.armband_rotation_deg},
         hold_error_rad=float(np.mean(out.hold_abs_rad)) if out.hold_abs_rad else float("nan"),
         hold_closing_error_rad=(float(np.mean(out.hold_closing_rad)) if out.hold_closing_rad
                                 else float("nan")),
         cpu_time_s=time.process_time() - cpu0,
+        **_hold_postures(out),
     )
+
+
+def _hold_postures(out: TrialOutput) -> dict:
+    ticks = len(out.hold_abs_rad)
+    if not ticks or out.hold_sum_rad is None or out.hold_plan_sum_rad is None:
+        return {}
+    return {"hold_posture_rad": tuple(float(v) for v in out.hold_sum_rad / ticks),
+            "hold_plan_rad": tuple(float(v) for v in out.hold_plan_sum_rad / ticks)}
+
+
+def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
+    """control → condition → grasp discrimination (`evaluate.metrics.posture_discrimination`)
+    of the commanded hold postures per category (mean over its trials' first-attempt holds)
+    against the planned ones: how much of the plans' difference between two grasps the
+    decoded commands keep."""
+    from dexemg_cli.evaluate.metrics import posture_discrimination
+
+    groups: dict = {}
+    for r in results:
+        if not r.hold_posture_rad:
+            continue
+        t = r.result
+        cell = groups.setdefault(t.controller, {}).setdefault(t.condition, {}).setdefault(
+            t.category, ([], []))
+        cell[0].append(r.hold_posture_rad)
+        cell[1].append(r.hold_plan_rad)
+    return {control: {cond: posture_discrimination(
+                {c: np.mean(d, axis=0) for c, (d, _) in cats.items()},
+                {c: np.mean(pl, axis=0) for c, (_, pl) in cats.items()})
+                for cond, cats in conds.items()}
+            for control, conds in groups.items()}
 
 
 CONTROLS = ("emg-open", "emg-closed")
@@ -600,22 +681,29 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
 
 
 def _operator(scene, script, obj, plan, spec: LoopBench, reaction: ReactionConfig,
-              lookahead_s: float = AHEAD_S):
+              lookahead_s: float = EMG_LEAD_S, trial: tuple[int, ...] | None = None):
     """The hand placed at the script's start and the trial's operator: the EMG user's
     physiology and human hand, reacting as `reaction` says. lookahead_s: how far ahead of
-    the clock the input is generated (the EMG's `AHEAD_S`; 0 for the glove)."""
+    the clock the input is used (the EMG's `EMG_LEAD_S`; 0 for the glove). trial: the
+    trial's identity, which seeds its EMG draw (`EmgUser`)."""
     bench.place_hand(scene, script)
-    synth = spec.user.synth_config(duration_s=3600.0)
+    synth = spec.user.synth_config(duration_s=3600.0, trial=trial)
     hand = HumanHand.for_user(synth.user, spec.side, synth.population_seed)
     operator = ReactiveOperator(script, obj, scene.joint_names, hand, plan, reaction,
                                 lead_in_s=LEAD_IN_S, emg_lookahead_s=lookahead_s)
     return synth, operator
 
 
-def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench):
-    """A long-horizon task's operator: one retry at most (as the oracle's tasks allow)."""
+_TASK_KEYS = {"packaging": 101, "wiping": 102}  # trial identities apart from the grasp cells
+
+
+def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench, task: str, trial: int,
+                           seed: int):
+    """A long-horizon task's operator: one retry at most (as the oracle's tasks allow), with
+    the EMG draw of (`task`, `seed`, `trial`)."""
     reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
-    return _operator(scene, script, obj, plan, spec, reaction)
+    return _operator(scene, script, obj, plan, spec, reaction,
+                     trial=(_TASK_KEYS[task], seed, trial))
 
 
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
@@ -640,7 +728,8 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
                           tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec)
+    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "packaging",
+                                              trial, seed)
     state: dict = {"push": None, "box_x0": 0.0, "over": False}
 
     def on_tick(sc, t_s: float) -> None:
@@ -699,7 +788,8 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
         return tasks.pick_for_wiping(pick)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
-    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec)
+    synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "wiping",
+                                              trial, seed)
     st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
                 "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
                 "out": None, "picked": None, "stroke": 0, "creep_s": None}
@@ -714,7 +804,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
             coverage = float(st["covered"].mean())
             st["best"] = max(st["best"], coverage)
             st["done"] = coverage >= tasks.WIPE_COVERAGE_THRESHOLD
-            sweeps[operator.grasps()]["coverage"] = coverage
+            sweeps[st["pick_no"]]["coverage"] = coverage
             st["stage"] = "over"
         else:
             operator.append(plan_segment(), t_s, grip=True)
@@ -733,16 +823,19 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
                                      else round(t_s - st["creep_s"], 3)))
         st["stage"] = "lost" if spec.reaction.enabled else "over"
 
-    def regrasped() -> bool:
-        """The operator has given up the held sponge and begun a new grasp."""
-        return operator.attempts[-1] is not st["picked"] and not operator.attempts[-1].holds
+    def regrasped(t_s: float) -> bool:
+        """The operator has given up the held sponge and begun a new grasp (a retry is decided
+        when the operator sees the loss and begins one visuomotor delay later)."""
+        last = operator.attempts[-1]
+        begun = last.t0_s if last.opening_from_s is None else last.opening_from_s
+        return last is not st["picked"] and not last.holds and t_s >= begun
 
     def on_tick(sc, t_s: float) -> None:
         dt = 0.0 if st["prev_t"] is None else t_s - st["prev_t"]
         st["prev_t"] = t_s
         last = operator.attempts[-1]
         if st["stage"] in ("sweep", "lost"):
-            if regrasped():
+            if regrasped(t_s):
                 if st["stage"] == "sweep":  # the operator let go before the judge saw a loss
                     lost(t_s, "released", float(np.linalg.norm(wrist_frame(sc) - st["offset"])),
                          operator.grasps() - 1, operator.attempts[-2])
@@ -764,7 +857,8 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
             st["free_s"] = 0.0
             st["stroke"] = 0
             st["creep_s"] = None
-            sweeps[operator.grasps()] = {}
+            st["pick_no"] = operator.grasps()
+            sweeps[st["pick_no"]] = {}
             st["segments"] = iter(tasks.sweep_segments(sc, last.script,
                                                        float(sc.object_position()[2])))
             st["stage"] = "sweep"
@@ -778,7 +872,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
                 st["creep_s"] = t_s  # when it had crept a tighten's worth (how fast it went)
             if drift >= SLIP_DISTANCE_M or st["free_s"] >= tasks.WIPE_LET_GO_S:
                 lost(t_s, "slip" if drift >= SLIP_DISTANCE_M else "let go", drift,
-                     operator.grasps(), last)
+                     st["pick_no"], operator._attempt_at(t_s))
                 return
             if touching:
                 st["covered"][tasks.footprint_cells(sc, cells)] = True

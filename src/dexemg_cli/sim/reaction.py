@@ -2,8 +2,8 @@
 
 The operator's output is a *human* intent, never robot joints: finger postures of the human hand
 (`sim.intent`), fingertip forces and the wrist path, evaluated at any times by the synthetic
-physiology that turns them into EMG. What the operator sees is the scene as it was one
-visuomotor delay ago, and a correction is a change of that intent from now on:
+physiology that turns them into EMG. The operator acts on the scene one visuomotor delay
+after seeing it: a correction is a change of that intent from then on (`action_time`):
 
 - squeeze: the grasp phase is over and the hand still does not touch the object, or the object
   does not rise with the hand → more flexion intent and more grip force (closure gain up);
@@ -125,7 +125,7 @@ class ReactiveOperator:
     replan: Callable[[tuple[float, float], float, np.ndarray], TrialScript]
     config: ReactionConfig = field(default_factory=ReactionConfig)
     lead_in_s: float = 1.0
-    emg_lookahead_s: float = 0.0  # how far ahead of the clock the EMG is already generated
+    emg_lookahead_s: float = 0.0  # how far ahead of the clock the intent is already used
     attempts: list[Attempt] = field(default_factory=list)
     corrections: list[tuple[float, str, float]] = field(default_factory=list)  # (t_s, kind, Δ)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t_s, kind, phase seen)
@@ -248,33 +248,35 @@ class ReactiveOperator:
         if a.rest_z_m is None and obs.t_s >= a.t0_s:
             a.rest_z_m = float(obs.object_m[2])
 
-    def _seen(self, t_s: float) -> Observation | None:
-        """The newest observation at least one visuomotor delay old."""
-        cutoff = t_s - max(0.0, self.config.visuomotor_delay_s - self.emg_lookahead_s)
-        for obs in reversed(self._history):
-            if obs.t_s <= cutoff + 1e-9:
-                return obs
-        return None
+    def action_time(self, seen_s: float, now_s: float) -> float:
+        """When a reaction to what was seen at `seen_s` changes the intent: one visuomotor
+        delay later, and never before the intent not yet generated (`emg_lookahead_s` past
+        `now_s`; only a delay shorter than the lookahead makes this later)."""
+        return max(seen_s + self.config.visuomotor_delay_s, now_s + self.emg_lookahead_s)
 
     def watch(self, t_s: float) -> str | None:
-        """Decide on a correction at trial time t_s from the delayed view; returns its kind
-        (also logged in `events` with the phase it was seen in)."""
-        if not self.config.enabled:
+        """Look at the newest observation at trial time t_s and decide on a correction; it
+        changes the intent from `action_time` on (the physiology generates EMG ahead of the
+        clock, so the decision is taken as soon as the scene is seen and scheduled exactly one
+        visuomotor delay after it). Returns its kind (also logged in `events` at the time it
+        acts, with the phase it was seen in)."""
+        if not self.config.enabled or not self._history:
             return None
-        obs = self._seen(t_s)
-        if obs is None or obs.t_s < 0:
+        obs = self._history[-1]
+        if obs.t_s < 0:
             return None
         a = self._attempt_at(obs.t_s)
         if a is not self.attempts[-1] or a.failed or obs.t_s < a.t0_s or a.rest_z_m is None:
             return None
+        act_s = self.action_time(obs.t_s, t_s)
         if a.holds:
-            kind = self._watch_held(t_s, obs, a)
+            kind = self._watch_held(act_s, obs, a)
         elif "transport" in a.script.phase_names:
-            kind = self._watch_grasp(t_s, obs, a)
+            kind = self._watch_grasp(act_s, obs, a)
         else:
             return None  # a push: nothing held to watch
         if kind is not None:
-            self.events.append((round(t_s, 3), kind, a.phase(obs.t_s)))
+            self.events.append((round(act_s, 3), kind, a.phase(obs.t_s)))
         return kind
 
     def _watch_grasp(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
