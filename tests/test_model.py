@@ -248,3 +248,32 @@ def test_hand_written_backward_matches_autograd() -> None:
     torch.testing.assert_close(t1, t2)
     for k in g2:
         torch.testing.assert_close(g1[k], g2[k], rtol=1e-7, atol=1e-9)
+
+
+def test_ridge_high_pass_streams_as_it_filters_a_whole_session(tmp_path) -> None:
+    """A ridge with the causal high-pass: window mode (the whole session at once) equals the
+    streaming predictor fed in odd chunks, the filter is stored in the checkpoint, and it
+    changes the prediction (a drift below 20 Hz no longer moves the pose); an older ridge
+    without one still decodes, unfiltered."""
+    from dexemg_cli.model.features import highpass_config
+
+    old = _ridge_ckpt()
+    ckpt = Checkpoint("ridge", TINY, NAMES, old.emg_mean, old.emg_std, old.rest_pose_rad, None,
+                      {**old.baseline, "highpass": highpass_config(20.0, 500.0)})
+    ckpt = load_checkpoint(save_checkpoint(ckpt, tmp_path / "ridge_hp.pt"))
+    assert ckpt.baseline["highpass"]["cutoff_hz"] == 20.0
+    emg = _emg(1500)
+    _, ref = predict_session(ckpt, emg, 500.0, mode="window")
+    for predictor in (StreamingPredictor(ckpt), WindowPredictor(ckpt)):
+        out = [predictor.push(emg[i: i + 37]) for i in range(0, 1500, 37)]
+        np.testing.assert_allclose(np.concatenate(out), ref, atol=1e-6)
+    t_s = np.arange(1500)[:, None] / 500.0
+    drift = (200.0 * np.sin(2 * np.pi * 0.5 * t_s)).astype(np.float32)  # electrode drift
+    _, drifted = predict_session(ckpt, emg + drift, 500.0)
+    _, unfiltered = predict_session(load_checkpoint(save_checkpoint(old, tmp_path / "o.pt")),
+                                    emg + drift, 500.0)
+    _, unfiltered_clean = predict_session(old, emg, 500.0)
+    late = slice(20, None)  # after the filter's start-up
+    moved_hp = np.abs(drifted[late] - ref[late]).mean()
+    moved_raw = np.abs(unfiltered[late] - unfiltered_clean[late]).mean()
+    assert moved_hp < 0.2 * moved_raw

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexemg_cli.errors import DexemgError
+
 
 @dataclass(frozen=True)
 class RidgeFeatureSpec:
@@ -53,3 +55,45 @@ def rms_wl_features(x: np.ndarray, ends: np.ndarray, spec: RidgeFeatureSpec) -> 
         wl = (dl[e] - dl[e - w]) / w
         parts += [np.log(rms + 1e-3), np.log(wl + 1e-3)]
     return np.concatenate(parts, axis=1)
+
+
+# The causal pre-processing a practitioner applies before the envelope: a high-pass that takes
+# out motion artefacts, electrode drift and baseline wander (surface EMG has little power
+# below 20 Hz). Stored in a ridge checkpoint as second-order sections, so training, `eval` and
+# `teleop` filter with the same numbers; checkpoints without it are decoded unfiltered.
+HIGHPASS_ORDER = 2
+
+
+def highpass_config(cutoff_hz: float, rate_hz: float, order: int = HIGHPASS_ORDER) -> dict:
+    """A Butterworth high-pass as checkpoint data: order, cutoff and its `sos (S, 6)` list."""
+    from scipy.signal import butter
+
+    if not 0.0 < cutoff_hz < rate_hz / 2:
+        raise DexemgError(f"ridge high-pass cutoff {cutoff_hz} Hz must lie between 0 and "
+                          f"{rate_hz / 2:g} Hz (half the EMG rate); set [ridge] highpass_hz")
+    sos = butter(order, cutoff_hz, btype="highpass", fs=rate_hz, output="sos")
+    return {"kind": "butterworth", "order": int(order), "cutoff_hz": float(cutoff_hz),
+            "sos": sos.tolist()}
+
+
+class CausalHighPass:
+    """The stored high-pass, run causally with carried state: filtering a session at once and
+    in any chunks of it gives the same samples (each starts from rest, zero state)."""
+
+    def __init__(self, config: dict, channels: int) -> None:
+        self.sos = np.asarray(config["sos"], np.float64).reshape(-1, 6)
+        self.channels = channels
+        self.reset()
+
+    def reset(self) -> None:
+        self._zi = np.zeros((self.sos.shape[0], 2, self.channels))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Filter the next samples `x (n, C)` → `(n, C)` float64."""
+        from scipy.signal import sosfilt
+
+        x = np.asarray(x, np.float64)
+        if x.shape[0] == 0:
+            return x
+        y, self._zi = sosfilt(self.sos, x, axis=0, zi=self._zi)
+        return y

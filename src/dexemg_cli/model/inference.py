@@ -12,7 +12,7 @@ import torch
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.checkpoint import Checkpoint
-from dexemg_cli.model.features import rms_wl_features
+from dexemg_cli.model.features import CausalHighPass, rms_wl_features
 from dexemg_cli.model.network import EMG2Pose
 
 _RATE_TOLERANCE = 0.005
@@ -42,6 +42,12 @@ def normalise(ckpt: Checkpoint, emg_uV: np.ndarray) -> np.ndarray:
     """Per-channel standardisation with the training split's statistics, float32."""
     return ((np.asarray(emg_uV, dtype=np.float64) - ckpt.emg_mean) / ckpt.emg_std).astype(
         np.float32)
+
+
+def ridge_highpass(ckpt: Checkpoint) -> CausalHighPass | None:
+    """The ridge checkpoint's causal high-pass from rest (None: an unfiltered, older ridge)."""
+    config = ckpt.baseline.get("highpass")
+    return None if not config else CausalHighPass(config, ckpt.config.channels)
 
 
 def _ridge_predict(ckpt: Checkpoint, x_hist: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -111,6 +117,9 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
         return t_idx, np.tile(np.asarray(ckpt.baseline["mean_pose_rad"]), (m, 1))
     if ckpt.kind == "ridge":
         h = ckpt.ridge_spec.history_samples
+        highpass = ridge_highpass(ckpt)
+        if highpass is not None:
+            x = highpass(x).astype(np.float32)
         xh = np.concatenate([np.zeros((h, x.shape[1]), np.float32), x])
         return t_idx, _ridge_predict(ckpt, xh, h + (np.arange(m) + 1) * p)
     module = _module(ckpt)
@@ -174,6 +183,7 @@ class StreamingPredictor:
         elif ckpt.kind == "ridge":
             self._hist = np.zeros((ckpt.ridge_spec.history_samples, ckpt.config.channels),
                                   np.float32)
+            self._highpass = ridge_highpass(ckpt)
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray:
         ckpt = self.ckpt
@@ -187,6 +197,8 @@ class StreamingPredictor:
             return np.tile(np.asarray(ckpt.baseline["mean_pose_rad"]), (last - first, 1))
         if ckpt.kind == "ridge":
             h = self._hist.shape[0]
+            if self._highpass is not None:
+                x = self._highpass(x).astype(np.float32)
             buf = np.concatenate([self._hist, x])
             ends = h + (np.arange(first, last) + 1) * self._p - (total - k)
             out = _ridge_predict(ckpt, buf, ends) if last > first else np.zeros(

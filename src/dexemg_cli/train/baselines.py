@@ -4,7 +4,9 @@
 - rest pose: the mean label over `rest` segments (all frames when a session has none);
 - mean baseline: the mean training pose, whatever the EMG;
 - ridge baseline: ridge regression from windowed RMS and waveform length at a few lags, the
-  classic myoelectric regression, its penalty chosen by cross-validation on the training
+  classic myoelectric regression, after the causal high-pass a practitioner applies first
+  (2nd-order Butterworth, 20 Hz by default; stored in the checkpoint, so train, `eval` and
+  `teleop` filter alike), its penalty chosen by cross-validation on the training
   frames: an unregularised ridge fits one armband placement and transfers to the next donning
   worse than the mean pose, which makes "below ridge" meaningless.
 """
@@ -18,7 +20,12 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.checkpoint import Checkpoint
 from dexemg_cli.model.config import ModelConfig
-from dexemg_cli.model.features import RidgeFeatureSpec, rms_wl_features
+from dexemg_cli.model.features import (
+    CausalHighPass,
+    RidgeFeatureSpec,
+    highpass_config,
+    rms_wl_features,
+)
 from dexemg_cli.train.config import RidgeConfig
 from dexemg_cli.train.data import TASKS, Dataset, FrameRange
 
@@ -83,15 +90,20 @@ RIDGE_TIME_FOLDS = 5
 
 
 def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSpec, p: int,
-                 emg_mean: np.ndarray, emg_std: np.ndarray
+                 emg_mean: np.ndarray, emg_std: np.ndarray, highpass: dict | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features `(N, D)`, labels `(N, J)` and session index `(N,)` of the valid frames."""
+    """Features `(N, D)`, labels `(N, J)` and session index `(N,)` of the valid frames.
+
+    highpass: the checkpoint's causal high-pass (`highpass_config`), run before the envelope
+    features as inference runs it."""
     xs, ys, groups = [], [], []
     h = spec.history_samples
     for r in ranges:
         s = ds.sessions[r.index]
         a = max(0, r.start * p - h)
-        x = ((np.asarray(s.emg_uV[a: r.stop * p], np.float64) - emg_mean) / emg_std)
+        x = (np.asarray(s.emg_uV[a: r.stop * p], np.float64) - emg_mean) / emg_std
+        if highpass is not None:  # from rest where the range's history begins, as a decoder
+            x = CausalHighPass(highpass, ds.channels)(x)  # started there filters it
         lead = h - (r.start * p - a)
         x = np.concatenate([np.zeros((lead, x.shape[1])), x])
         frames = np.arange(r.start, r.stop)
@@ -171,12 +183,16 @@ def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, con
               info: dict) -> Checkpoint:
     """The ridge baseline on the valid frames of `ranges`; returns a `ridge` checkpoint."""
     spec = ridge_spec(config, model.emg_rate_hz)
-    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std)
+    highpass = (highpass_config(config.highpass_hz, model.emg_rate_hz)
+                if config.highpass_hz > 0 else None)
+    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std,
+                                highpass)
     if x.shape[0] < 2:
         raise DexemgError("too few valid label frames to fit the ridge baseline")
     baseline = {**ridge_regression(x, y, groups, config.alpha),
                 "spec": {"window_samples": spec.window_samples, "lags": spec.lags,
-                         "lag_samples": spec.lag_samples}}
+                         "lag_samples": spec.lag_samples},
+                **({"highpass": highpass} if highpass else {})}
     return Checkpoint("ridge", model, ds.joint_names, emg_mean, emg_std, rest_pose_rad, None,
                       baseline, info)
 

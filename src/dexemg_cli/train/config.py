@@ -104,6 +104,8 @@ class RidgeConfig:
     lags: Annotated[int, Interval(ge=1, le=100)] = 4
     lag_s: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.1
     alpha: Annotated[float, Interval(ge=0.0, le=1e12)] | Literal["auto"] = "auto"
+    # causal 2nd-order Butterworth high-pass before the features (Hz); 0 → none (older ridges)
+    highpass_hz: Annotated[float, Interval(ge=0.0, le=1000.0)] = 20.0
 
 
 @dataclass(frozen=True)
