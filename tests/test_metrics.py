@@ -287,3 +287,35 @@ def test_active_frames_exclude_rest_and_unlabelled_time():
     assert m["active"]["mae_rad"] == pytest.approx(0.5)
     assert m["active"]["frames"] == 3
     assert m["mae_rad"] == pytest.approx((4 * 1.0 + 3 * 0.5) / 10)  # all frames, incl. rest
+
+
+def test_grasp_discrimination_of_hold_postures_against_their_targets():
+    """Two categories held 0.2 rad apart (targets): a decoder that holds both alike scores 0,
+    one that keeps half the separation 0.5, the reverse separation aligned −1; reach frames
+    and other tasks do not count."""
+    n = 150  # 3 s at 50 Hz
+    label = np.zeros((n, 2))
+    label[50:100] = [0.2, 0.0]  # cylinder hold
+    label[100:150] = [0.0, 0.0]  # sphere hold
+    segs = [
+        Seg(0, 1_000_000_000, "grasp", "cylinder", 0, "reach"),  # frames 0..49: not a hold
+        Seg(1_000_000_000, 2_000_000_000, "grasp", "cylinder", 0, "lift"),  # 50..99
+        Seg(2_000_000_000, 3_000_000_000, "grasp", "sphere", 1, "transport"),  # 100..149
+    ]
+    same = np.full((n, 2), 0.05)
+    half = label * 0.5 + 0.3
+    half[:50] = 5.0  # reach: ignored
+    reverse = label[::-1].copy()
+    reverse[50:100] = 0.0
+    reverse[100:150] = [0.2, 0.0]
+    got = [M.grasp_discrimination(frames(p, label, segments=segs))
+           for p in (same, half, reverse)]
+    assert got[0]["categories"] == ["cylinder", "sphere"]
+    assert got[0]["hold_frames"] == {"cylinder": 50, "sphere": 50}
+    assert got[0]["pairs"]["cylinder/sphere"]["share"] == pytest.approx(0.0)
+    assert got[1]["pairs"]["cylinder/sphere"]["target_distance_rad"] == pytest.approx(0.2)
+    assert got[1]["mean_share"] == pytest.approx(0.5)
+    assert got[1]["pairs"]["cylinder/sphere"]["aligned_share"] == pytest.approx(0.5)
+    assert got[2]["pairs"]["cylinder/sphere"]["share"] == pytest.approx(1.0)
+    assert got[2]["pairs"]["cylinder/sphere"]["aligned_share"] == pytest.approx(-1.0)
+    assert M.grasp_discrimination(frames(same, label))["mean_share"] is None  # no segments

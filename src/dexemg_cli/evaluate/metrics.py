@@ -269,6 +269,59 @@ def task_errors(frames: EvalFrames) -> dict:
     }
 
 
+# ----------------------------------------------------------------------------- grasp types
+
+HOLD_PHASES = ("lift", "transport")  # the hand closed on the object, carrying it
+
+
+def posture_discrimination(decoded_rad: dict[str, np.ndarray], target_rad: dict[str, np.ndarray]
+                           ) -> dict:
+    """How far apart a decoder holds two grasps, as a share of how far apart they are meant.
+
+    decoded_rad / target_rad: category → mean hold posture (J,) decoded / intended. Per pair
+    of categories: `share` = ‖decoded_a − decoded_b‖ / ‖target_a − target_b‖ (Euclidean over
+    the joints, rad) and `aligned_share`, the decoded difference projected on the intended one
+    (same denominator squared): a decoder that holds every object alike scores 0, one that
+    reproduces the plans 1; a separation in the wrong direction shows as aligned < share.
+    Pairs whose targets lie within 1 mrad of each other have no defined share (left out)."""
+    cats = sorted(c for c in decoded_rad if c in target_rad)
+    pairs: dict[str, dict] = {}
+    for i, a in enumerate(cats):
+        for b in cats[i + 1:]:
+            dt = np.asarray(target_rad[a], float) - np.asarray(target_rad[b], float)
+            dd = np.asarray(decoded_rad[a], float) - np.asarray(decoded_rad[b], float)
+            norm = float(np.linalg.norm(dt))
+            if not norm > 1e-3 or not np.all(np.isfinite(dd)):
+                continue
+            pairs[f"{a}/{b}"] = {"target_distance_rad": norm,
+                                 "decoded_distance_rad": float(np.linalg.norm(dd)),
+                                 "share": float(np.linalg.norm(dd)) / norm,
+                                 "aligned_share": float(dd @ dt) / (norm * norm)}
+    shares = [v["share"] for v in pairs.values()]
+    return {"categories": cats, "pairs": pairs,
+            "mean_share": float(np.mean(shares)) if shares else None,
+            "min_share": float(np.min(shares)) if shares else None}
+
+
+def grasp_discrimination(frames: EvalFrames) -> dict:
+    """`posture_discrimination` of the mean decoded vs labelled posture over each category's
+    hold frames (grasp trials, phases `HOLD_PHASES`), for every category that has some."""
+    ok = frames.valid & np.isfinite(frames.pred_rad).all(1) & np.isfinite(frames.label_rad).all(1)
+    categories = sorted({seg.object_category for segs in frames.segments for seg in segs
+                         if seg.label == "grasp" and seg.object_category})
+    decoded, target, counts = {}, {}, {}
+    for c in categories:
+        hold = np.zeros(frames.n_frames, dtype=bool)
+        for phase in HOLD_PHASES:
+            hold |= segment_frame_mask(frames, label="grasp", category=c, phase=phase)
+        hold &= ok
+        if hold.any():
+            decoded[c] = frames.pred_rad[hold].mean(axis=0)
+            target[c] = frames.label_rad[hold].mean(axis=0)
+            counts[c] = int(hold.sum())
+    return {**posture_discrimination(decoded, target), "hold_frames": counts}
+
+
 # ----------------------------------------------------------------------------- time structure
 
 
@@ -561,6 +614,7 @@ def compute_metrics(
     out = angle_errors(frames)
     out["active"] = _summary(frames, active_frame_mask(frames))
     out.update(task_errors(frames))
+    out["grasp_discrimination"] = grasp_discrimination(frames)
     out["smoothness"] = smoothness(frames)
     out["lag"] = lag(frames, max_lag_ms=max_lag_ms)
     out["drift"] = drift(frames, bin_s=drift_bin_s)

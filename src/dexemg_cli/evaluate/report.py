@@ -35,6 +35,8 @@ HEADLINE = (
     ("fingertip distance (all frames)", ("metrics", "distance", "fingertip_mm"), "mm", 1),
     ("keypoint distance (all frames)", ("metrics", "distance", "keypoint_mm"), "mm", 1),
     ("landmark distance (emg2pose, all frames)", ("metrics", "distance", "landmark_mm"), "mm", 1),
+    ("grasp discrimination (mean over category pairs)",
+     ("metrics", "grasp_discrimination", "mean_share"), "× target separation", 2),
     ("lag", ("metrics", "lag", "lag_ms"), "ms", 0),
     ("velocity pred/label", ("metrics", "smoothness", "velocity_ratio"), "×", 2),
     ("jerk pred/label", ("metrics", "smoothness", "jerk_ratio"), "×", 2),

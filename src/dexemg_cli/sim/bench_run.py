@@ -89,6 +89,7 @@ def run_bench(
         if controls:
             from dexemg_cli.sim.emg_loop import (
                 loop_comparisons,
+                loop_discrimination,
                 loop_summary,
                 loop_table,
                 run_loop_benchmark,
@@ -100,6 +101,7 @@ def run_bench(
             described["loop"] = {"model": None if loop.model is None else str(loop.model),
                                  "controls": list(controls), "summary": loop_summary(rows),
                                  "table": table, "comparisons": loop_comparisons(table),
+                                 "grasp_discrimination": loop_discrimination(rows),
                                  "trials": [r.as_dict() for r in rows]}
         payload = result.to_json()
         payload.update(described)
