@@ -1,6 +1,7 @@
 """What limits decoding accuracy on the synthetic operator: the same decoders (ridge, and a
 non-linear one: a two-layer perceptron, over the same lagged features) given the simulated
-muscles' true activations, given the 8-channel EMG envelope, and nothing (the mean pose), on
+muscles' true activations, given the 8-channel EMG envelope (raw, and after the causal 20 Hz
+high-pass the ridge baseline applies: `emg_hp`), and nothing (the mean pose), on
 held-out sessions, active frames (grasp, rotate, free). Targets: the operator's own joint
 angles (the glove's 20; no glove noise, no retargeting), or with `--labels robot` the
 retargeted robot joint targets every other benchmark scores (so its figures stand beside the
@@ -13,6 +14,7 @@ muscles the operator simulates (co-contraction, passive stiffness, tremor and dr
 
     .venv/bin/python benchmarks/accuracy_limits.py            # users 0-1, 4 × 60 s train
     .venv/bin/python benchmarks/accuracy_limits.py --seconds 120
+    .venv/bin/python benchmarks/accuracy_limits.py --decoders ridge   # ridge rows only, short
     .venv/bin/python benchmarks/accuracy_limits.py --labels robot   # the study's sessions
     .venv/bin/python benchmarks/accuracy_limits.py --preset runs/accuracy
         # the accuracy benchmark's own sessions (9 × 120 s train), with their label floor
@@ -190,15 +192,31 @@ def mlp_fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden: int = 256,
     return predict
 
 
+def highpassed(emg_uV: np.ndarray, rate_hz: float) -> np.ndarray:
+    """The EMG through the ridge baseline's causal high-pass (2nd-order Butterworth, 20 Hz,
+    from rest at the session's start), as a practitioner filters before the envelope."""
+    from dexemg_cli.model.features import CausalHighPass, highpass_config
+
+    return CausalHighPass(highpass_config(20.0, rate_hz), emg_uV.shape[1])(emg_uV)
+
+
+INPUTS = ("activation", "emg", "emg_hp")  # emg_hp: the EMG high-passed before the envelope
+
+
 def design(sessions: list[dict], kind: str) -> tuple[np.ndarray, ...]:
     """Lagged features, targets, active mask, session index and task of the valid frames."""
     xs, ys, act, groups, tasks = [], [], [], [], []
     for i, d in enumerate(sessions):
-        sig = d["activation"] if kind == "activation" else d["emg_uV"]
+        if kind == "activation":
+            sig = d["activation"]
+        elif kind == "emg_hp":
+            sig = highpassed(d["emg_uV"], d["rate"])
+        else:
+            sig = d["emg_uV"]
         ok = d["valid"]
         xs.append(features(sig, d["emg_t_ns"], d["keypoints_t_ns"],
                            0.02 if kind == "activation" else 0.2, d["rate"],
-                           rms=kind == "emg")[ok])
+                           rms=kind != "activation")[ok])
         ys.append(d["joint_angles_rad"][ok])
         act.append(d["active"][ok])
         groups.append(np.full(int(ok.sum()), i))
@@ -207,12 +225,18 @@ def design(sessions: list[dict], kind: str) -> tuple[np.ndarray, ...]:
             np.concatenate(groups), np.concatenate(tasks))
 
 
-def decoder_row(train: list[dict], tests: dict[str, list[dict]]) -> dict:
+DECODERS = ("ridge", "mlp")
+
+
+def decoder_row(train: list[dict], tests: dict[str, list[dict]],
+                decoders: tuple[str, ...] = DECODERS) -> dict:
     """Every decoder on every input, fitted on `train`, scored on each test split."""
     row: dict = {}
-    for kind in ("activation", "emg"):
+    fits = {"ridge": ridge_fit, "mlp": lambda x, y, groups: mlp_fit(x, y)}
+    for kind in INPUTS:
         x, y, _, groups, _ = design(train, kind)
-        for decoder, model in (("ridge", ridge_fit(x, y, groups)), ("mlp", mlp_fit(x, y))):
+        for decoder in decoders:
+            model = fits[decoder](x, y, groups)
             for split, sessions in tests.items():
                 xt, yt, at, _, tt = design(sessions, kind)
                 err = np.abs(model(xt) - yt).mean(axis=1)
@@ -247,7 +271,8 @@ def study_rows(args) -> dict:
             return with_robot_labels(d, labelled[name, u, s]) if labelled else d
 
         row = decoder_row([get(u, s) for u in (0, 1) for s in (0, 1)],
-                          {split: [get(u, s) for u, s in us] for split, us in test_plan.items()})
+                          {split: [get(u, s) for u, s in us] for split, us in test_plan.items()},
+                          args.decoders)
         if labelled:
             for split, us in test_plan.items():
                 row[split]["label_noise"] = mean_floor([label_noise(
@@ -258,7 +283,7 @@ def study_rows(args) -> dict:
     return results
 
 
-def preset_rows(work: Path) -> dict:
+def preset_rows(work: Path, decoders: tuple[str, ...] = DECODERS) -> dict:
     """The accuracy benchmark's own sessions (an `accuracy.py --work` folder): every training
     session trains, the held-out sessions and user test, robot targets, with their label floor."""
     from dexemg_cli.synth.preset import preset_configs
@@ -277,7 +302,7 @@ def preset_rows(work: Path) -> dict:
             tests.setdefault(split, []).append(d)
             floors.setdefault(split, []).append(
                 label_noise(cfg, labelled, work / f"noisefree_{name}.mcap"))
-    row = decoder_row(train, tests)
+    row = decoder_row(train, tests, decoders)
     for split, parts in floors.items():
         row[split]["label_noise"] = mean_floor(parts)
     print("benchmark", json.dumps(row, indent=1), flush=True)
@@ -298,19 +323,30 @@ def main() -> None:
     ap.add_argument("--preset", type=Path, metavar="WORK",
                     help="the accuracy benchmark's sessions instead, from an "
                          "`accuracy.py --work WORK` folder (robot targets)")
+    ap.add_argument("--decoders", default=",".join(DECODERS),
+                    help="comma-separated subset of ridge,mlp (ridge alone: a short run, "
+                         "written with a _ridge suffix)")
     args = ap.parse_args()
+    args.decoders = tuple(d.strip() for d in args.decoders.split(",") if d.strip())
+    if not args.decoders or any(d not in DECODERS for d in args.decoders):
+        ap.error(f"--decoders takes a comma-separated subset of {','.join(DECODERS)}")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     t0 = time.perf_counter()
     if args.preset:
-        results, labels, name = preset_rows(args.preset), "robot", "accuracy_limits_preset.json"
+        results, labels, name = (preset_rows(args.preset, args.decoders), "robot",
+                                 "accuracy_limits_preset.json")
     else:
         results, labels = study_rows(args), args.labels
         name = "accuracy_limits.json" if labels == "human" else "accuracy_limits_robot.json"
+    if args.decoders != DECODERS:
+        name = name.replace(".json", "_" + "_".join(args.decoders) + ".json")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / name).write_text(json.dumps({
         "benchmark": "accuracy_limits", "labels": labels,
         "seconds_per_session": None if args.preset else args.seconds,
-        "lags_s": LAGS_S, "results": results, "total_s": time.perf_counter() - t0},
+        "lags_s": LAGS_S, "decoders": list(args.decoders), "inputs": list(INPUTS),
+        "highpass": "emg_hp: causal 2nd-order Butterworth 20 Hz before the RMS envelope",
+        "results": results, "total_s": time.perf_counter() - t0},
         indent=2) + "\n")
 
 
