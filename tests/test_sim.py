@@ -277,3 +277,27 @@ def test_config_validation() -> None:
         BenchConfig(trials=0)
     with pytest.raises(DexemgError):
         dataclasses.replace(BenchConfig(), categories=())
+
+
+def test_error_bank_draws_each_round_with_its_own_donning_and_noise() -> None:
+    """The bank's synthetic rounds: each its own seed (same draw → same seed), the preset's
+    rotation kept, and one round holds a complete grasp trial of every category."""
+    from dexemg_cli.sim.emg import grasp_config
+    from dexemg_cli.sim.objects import CATEGORIES
+    from dexemg_cli.synth.engine import SynthEngine
+
+    configs = [grasp_config(1, 0, 3, draw) for draw in (0, 1)]
+    assert configs[0].seed != configs[1].seed
+    assert grasp_config(1, 0, 3, 0) == configs[0]
+    assert grasp_config(1, 0, 3).seed is None  # the session's own draw
+    engines = [SynthEngine(c) for c in configs]
+    assert {e.setup.armband_rotation_deg for e in engines} == {17.5}
+    assert engines[0].setup.longitudinal_shift_mm != engines[1].setup.longitudinal_shift_mm
+    engines[0].motion.extend_until(configs[0].duration_s)  # the protocol's timeline
+    end_ns = engines[0].start_ns + int(configs[0].duration_s * 1e9)
+    complete = {}
+    for _start, stop, seg in engines[0].segments(end_ns, end_ns):
+        if seg.label == "grasp" and stop <= end_ns:
+            complete.setdefault(seg.object_category, set()).add(seg.phase)
+    phases = {"reach", "grasp", "lift", "transport", "place", "release"}
+    assert {c for c, got in complete.items() if got >= phases} == set(CATEGORIES)

@@ -101,14 +101,14 @@ def build_error_bank(
 ) -> EmgErrorBank:
     """Predict a retargeted grasp session with the checkpoint and collect per-trial errors.
 
-    Without `session_path`, the synthetic operator records a grasp-only session of `user` /
-    `session` (by default the held-out session of training user 0, armband rotated as in the
-    benchmark preset) and it is retargeted here, so no file is needed.
+    Without `session_path`, the synthetic operator records grasp trials of `user` / `session`
+    (by default the held-out session of training user 0, armband rotated as in the benchmark
+    preset) and they are retargeted here, so no file is needed. Each of the
+    `trials_per_category` rounds (one grasp trial of every category) is its own EMG draw:
+    donning and noise seeded by the round (`emg_loop.trial_seed`), so simulated trial k of a
+    category replays round k mod `trials_per_category`; the person and the rotation stay.
     """
-    from dexemg_cli.evaluate.runner import label_rules
-    from dexemg_cli.model import load_checkpoint, predict_session
-    from dexemg_cli.session import Session
-    from dexemg_cli.session.labels import align_labels, label_validity
+    from dexemg_cli.model import load_checkpoint
 
     ckpt = load_checkpoint(checkpoint_path)
     missing = [n for n in joint_names if n not in ckpt.joint_names]
@@ -117,26 +117,57 @@ def build_error_bank(
             f"checkpoint {checkpoint_path} does not predict joints {', '.join(missing[:3])}"
             " …; it was not trained for this hand"
         )
+    trials: dict[str, list[EmgTrial]] = {}
+    errors = []
     with tempfile.TemporaryDirectory(prefix="dexemg-sim-") as tmp:
         if session_path is None:
-            path = _synthetic_grasp_session(Path(tmp), trials_per_category, user, session,
-                                            progress)
-            source = f"synthetic user {user} session {session}, grasp protocol"
+            source = (f"synthetic user {user} session {session}, grasp protocol, "
+                      f"{trials_per_category} draws (donning and noise per round)")
+            for draw in range(trials_per_category):
+                folder = Path(tmp) / f"draw{draw}"
+                folder.mkdir()
+                path = _synthetic_grasp_session(folder, 1, user, session, progress, draw)
+                part, error = _session_errors(ckpt, path, joint_names, mode, source, progress)
+                for category, found in part.items():  # the round's own trial (the margin
+                    trials.setdefault(category, []).extend(found[:1])  # may hold one more)
+                errors.append(error)
         else:
-            path = Path(session_path)
-            source = str(path)
-        recording = Session(path)
-        try:
-            targets = recording.joint_targets()
-        except DexemgError as exc:
-            raise DexemgError(
-                f"{path} has no /robot/joint_targets; run `dexemg retarget` on it first"
-            ) from exc
-        emg_t_ns, emg_uV = recording.emg()
-        segments = recording.segments()
-        if progress:
-            progress("predicting joints from EMG")
-        t_idx, pred = predict_session(ckpt, emg_uV, recording.emg_rate_hz, mode=mode)
+            source = str(session_path)
+            part, error = _session_errors(ckpt, Path(session_path), joint_names, mode, source,
+                                          progress)
+            trials = {c: list(v) for c, v in part.items()}
+            errors.append(error)
+    if not trials:
+        raise DexemgError(f"{source} has no annotated grasp trials (/task/segment)")
+    return EmgErrorBank(
+        trials={c: tuple(v) for c, v in trials.items()},
+        model_kind=ckpt.kind,
+        emg_source=source,
+        mae_rad=float(np.mean(np.abs(np.concatenate(errors)))),
+    )
+
+
+def _session_errors(ckpt, path: Path, joint_names: tuple[str, ...], mode: str, source: str,
+                    progress: Callable[[str], None] | None
+                    ) -> tuple[dict[str, tuple[EmgTrial, ...]], np.ndarray]:
+    """The checkpoint's per-trial errors on one retargeted session, and all its errors."""
+    from dexemg_cli.evaluate.runner import label_rules
+    from dexemg_cli.model import predict_session
+    from dexemg_cli.session import Session
+    from dexemg_cli.session.labels import align_labels, label_validity
+
+    recording = Session(path)
+    try:
+        targets = recording.joint_targets()
+    except DexemgError as exc:
+        raise DexemgError(
+            f"{path} has no /robot/joint_targets; run `dexemg retarget` on it first"
+        ) from exc
+    emg_t_ns, emg_uV = recording.emg()
+    segments = recording.segments()
+    if progress:
+        progress("predicting joints from EMG")
+    t_idx, pred = predict_session(ckpt, emg_uV, recording.emg_rate_hz, mode=mode)
     if len(t_idx) == 0:
         raise DexemgError(f"{source} is too short for the checkpoint's window")
     frame_t_ns = emg_t_ns[t_idx]
@@ -152,31 +183,20 @@ def build_error_bank(
         raise DexemgError(f"{source} has no usable joint-target labels at the model's frames")
     # Frames without a usable label have no defined error; the bank keeps only labelled ones.
     frame_t_ns, error = frame_t_ns[aligned.valid], (pred - aligned.labels_rad)[aligned.valid]
-    trials = _split_trials(segments, frame_t_ns, error)
-    if not trials:
-        raise DexemgError(f"{source} has no annotated grasp trials (/task/segment)")
-    return EmgErrorBank(
-        trials=trials,
-        model_kind=ckpt.kind,
-        emg_source=source,
-        mae_rad=float(np.mean(np.abs(error))),
-    )
+    return _split_trials(segments, frame_t_ns, error), error
 
 
-def _synthetic_grasp_session(folder: Path, trials_per_category: int, user: int, session: int,
-                             progress: Callable[[str], None] | None) -> Path:
+def _synthetic_grasp_session(folder: Path, rounds: int, user: int, session: int,
+                             progress: Callable[[str], None] | None,
+                             draw: int | None = None) -> Path:
+    """`rounds` grasp trials of every category of `user` / `session`; `draw`: the round's own
+    donning and noise (seed of the session seed and the draw), None: the session's."""
     from dexemg_cli.retarget.pipeline import retarget_session
     from dexemg_cli.session import SessionWriter
-    from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig, generate, session_metadata
+    from dexemg_cli.synth import generate, session_metadata
 
-    rotation = next(
-        (s.armband_rotation_deg for s in BENCHMARK_PRESET.sessions
-         if s.user == user and s.session == session),
-        None,
-    )
-    duration_s = SECONDS_PER_SYNTH_TRIAL * 5 * trials_per_category + 3.0
-    config = SynthConfig(user=user, session=session, duration_s=duration_s, protocol=("grasp",),
-                         armband_rotation_deg=rotation)
+    config = grasp_config(rounds, user, session, draw)
+    duration_s = config.duration_s
     raw = folder / "grasp.mcap"
     if progress:
         progress(f"synthesising {duration_s:.0f} s of grasp trials")
@@ -187,6 +207,28 @@ def _synthetic_grasp_session(folder: Path, trials_per_category: int, user: int, 
     labelled = folder / "grasp_retargeted.mcap"
     retarget_session(raw, labelled)
     return labelled
+
+
+_BANK_KEY = 201  # the error bank's draws, apart from the loop's trial identities
+
+
+def grasp_config(rounds: int, user: int, session: int, draw: int | None = None):
+    """The SynthConfig of `_synthetic_grasp_session`: grasp protocol, the preset's rotation for
+    `user` / `session`, and for `draw` its own seed (`emg_loop.trial_seed`)."""
+    from dexemg_cli.sim.emg_loop import trial_seed
+    from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
+
+    rotation = next(
+        (s.armband_rotation_deg for s in BENCHMARK_PRESET.sessions
+         if s.user == user and s.session == session),
+        None,
+    )
+    # one round is five trials (each category once, in a random order), plus a margin so the
+    # round's last trial ends inside the session
+    duration_s = SECONDS_PER_SYNTH_TRIAL * 5 * rounds + 6.0
+    seed = None if draw is None else trial_seed(1000 * user + session, (_BANK_KEY, draw))
+    return SynthConfig(user=user, session=session, duration_s=duration_s, protocol=("grasp",),
+                       armband_rotation_deg=rotation, seed=seed)
 
 
 def _split_trials(segments, frame_t_ns: np.ndarray, error: np.ndarray
