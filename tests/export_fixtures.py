@@ -76,3 +76,62 @@ def write_sim_episode(path: Path, seconds: float = 2.0, side: str = "right", see
                                           measured)
     log.unlink()
     return {**data, "measured": measured, "task": task, "success": success}
+
+
+def write_replayable_episode(path: Path, seconds: float = 1.0, seed: int = 2,
+                             category: str = "cylinder") -> dict:
+    """A simulated episode with its scene state, from real MuJoCo physics: the oracle's reach
+    of a benchmark trial played at the teleop rate, each command's qpos, measured joints and
+    hand base pose recorded after its physics (what `sim bench --loop --episodes` saves), with
+    synthetic EMG. Returns the times, the scene record and the recorded qpos."""
+    from dexemg_cli.session import Session
+    from dexemg_cli.sim import bench
+    from dexemg_cli.sim.episode import SCENE_STATE_TOPIC, qpos_names, scene_record
+
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", category, 0)
+    scene = bench.build_trial_scene(setup)
+    script = bench.script_for(setup, scene)
+    bench.place_hand(scene, script)
+    steps = max(1, int(round(1 / RATE_HZ / scene.model.opt.timestep)))
+    n = int(seconds * RATE_HZ)
+    t_ns = T0_NS + np.arange(n, dtype=np.int64) * int(1e9 / RATE_HZ)
+    command, measured, qpos, pose = [], [], [], []
+    for i in range(n):
+        position, quat_wxyz = script.wrist(i / RATE_HZ)
+        scene.set_wrist(position, quat_wxyz)
+        targets = script.oracle_fingers(i / RATE_HZ)
+        scene.set_joint_targets(scene.joint_names, targets)
+        scene.step(steps)
+        command.append(targets)
+        measured.append(scene.joint_positions())
+        qpos.append(scene.data.qpos.copy())
+        body = scene.data.body("wrist")
+        w, x, y, z = body.xquat
+        pose.append([*body.xpos, x, y, z, w])
+    names = list(scene.joint_names)
+    rng = np.random.default_rng(seed)
+    emg = rng.normal(0, 30, (int(seconds * EMG_HZ), CHANNELS)).astype(np.float32)
+    log = path.with_name(path.stem + ".log.mcap")
+    meta = {"session_id": path.stem, "hand_side": "right", "source": "synthetic",
+            "emg_sample_rate_hz": EMG_HZ, "emg_channel_count": CHANNELS, "emg_units": "uV",
+            "teleop": {"rate_hz": RATE_HZ, "robot": "sim", "hand": "wave22"}}
+    teleop = TeleopLog(log, meta, names, flush_ticks=25)
+    for k in range(0, len(emg), 10):
+        times = T0_NS + ((k + np.arange(10)) * 1e9 / EMG_HZ).astype(np.int64)
+        teleop.emg(Chunk("emg", times, emg[k:k + 10], EMG_HZ, k // 10))
+    for i, t in enumerate(t_ns.tolist()):
+        teleop.tick(t, command[i], command[i], tick=i, state=1)
+    teleop.close()
+    record = scene_record(setup, "right", "wave22")
+    episode = {"task": "reach for the mug", "success": False, "outcome": "miss",
+               "scene": record}
+    pose_a = np.asarray(pose)
+    with Session(log) as s, SessionWriter(path, metadata={**s.metadata, "episode": episode},
+                                          derived=True) as w:
+        w.copy_from(s)
+        w.write_joint_positions_batch("/robot/joint_state", t_ns, names, np.asarray(measured))
+        w.write_wrist_pose_batch(t_ns, pose_a[:, :3], pose_a[:, 3:], "world")
+        w.write_joint_positions_batch(SCENE_STATE_TOPIC, t_ns, qpos_names(scene.model),
+                                      np.asarray(qpos))
+    log.unlink()
+    return {"t_ns": t_ns, "scene": record, "qpos": np.asarray(qpos), "n": n}

@@ -46,21 +46,33 @@ def lerobot_cmd(
     repo_id: str = typer.Option("dexemg/teleop", "--repo-id", help="Dataset name stored in "
                                 "its metadata (LeRobot's repo_id)."),
     force: bool = typer.Option(False, "--force", "-f", help="Replace OUTPUT."),
+    video: bool | None = typer.Option(None, "--video/--no-video", help="Camera video of "
+                                      "simulated episodes, rendered offscreen (default: when "
+                                      "every episode is one)."),
+    camera: str = typer.Option("overview", "--camera", help="Scene camera of the video: "
+                               "overview or side."),
+    camera_size: str = typer.Option("128", "--camera-size", help="Video frame size: N (square) "
+                                    "or WIDTHxHEIGHT, even, 16 to 1920 pixels."),
 ) -> None:
-    """Write a LeRobot dataset (format v3.0): state, action, EMG, wrist pose, tasks, episode
-    boundaries and success flags, as parquet files and LeRobot metadata."""
+    """Write a LeRobot dataset (format v3.0): state, action, EMG, wrist pose, camera video of
+    simulated episodes, tasks, episode boundaries and success flags, as parquet files, MP4
+    files and LeRobot metadata."""
     from dexemg_cli.export.lerobot import export_lerobot
+    from dexemg_cli.export.video import VideoOptions, parse_size
     from dexemg_cli.options import check_range
 
     check_range("--fps", fps, 1, 1000)
+    width, height = parse_size(camera_size)
+    options = VideoOptions(camera=camera, width=width, height=height)
     with progress() as bar:
         bar_id = bar.add_task("episodes", total=None)
         result = export_lerobot(episodes, output, fps=fps, task=task, repo_id=repo_id,
-                                force=force,
+                                force=force, video=video, video_options=options,
                                 progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                         total=total))
     console.print(f"wrote {result.path}: {result.episodes} episode(s), {result.frames} frames "
-                  f"at {result.fps} fps ({result.duration_s:.1f} s)")
+                  f"at {result.fps} fps ({result.duration_s:.1f} s)"
+                  + (f", video {result.video}" if result.video else ""))
 
 
 def register(app: typer.Typer) -> None:

@@ -9,6 +9,8 @@ is plain files (LeRobot's v3.0 dataset format), so the export writes them direct
                                            data file, success (where judged), source file
     meta/stats.json                        min, max, mean, std, count per numeric feature
     data/chunk-000/file-000.parquet        one row per frame, all episodes
+    videos/observation.images.CAMERA/chunk-000/file-000.mp4
+                                           simulated episodes' camera video (export.video)
 
 A new data file starts when one passes ~100 MB (LeRobot's default), 1000 files per chunk.
 The dataset is built in a sibling folder and renamed into place, so a failed export leaves
@@ -30,6 +32,18 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.export.frames import EpisodeFrames, emg_window, episode_frames
 from dexemg_cli.export.source import ExportSource, check_same_hand, expand_inputs, load_source
+from dexemg_cli.export.video import (
+    VIDEO_FILE_MB,
+    VIDEO_PATH,
+    VideoFiles,
+    VideoOptions,
+    check_options,
+    check_rendering,
+    choose_video,
+    pick_encoder,
+    render_episode,
+    video_feature,
+)
 from dexemg_cli.io_utils import PARTIAL_SUFFIX, check_output_dir, os_error
 
 CODEBASE_VERSION = "v3.0"
@@ -51,6 +65,7 @@ class LeRobotResult:
     fps: int
     duration_s: float  # of all episodes together
     features: dict[str, dict]
+    video: str | None = None  # the video feature's key, where camera video was written
 
 
 def _arrow():
@@ -64,7 +79,9 @@ def _arrow():
     return pa, pq, pd
 
 
-def _features(src: ExportSource, window: int, wrist: bool, judged: bool) -> dict[str, dict]:
+def _features(src: ExportSource, window: int, wrist: bool, judged: bool,
+              video: dict[str, Any] | None = None,
+              video_key: str = "") -> dict[str, dict]:
     j = len(src.joint_names)
     names = list(src.joint_names)
     features: dict[str, dict[str, Any]] = {
@@ -76,6 +93,8 @@ def _features(src: ExportSource, window: int, wrist: bool, judged: bool) -> dict
     if wrist:
         features["observation.wrist_pose"] = {"dtype": "float32", "shape": [7],
                                               "names": WRIST_NAMES}
+    if video is not None:
+        features[video_key] = video
     features["next.done"] = {"dtype": "bool", "shape": [1], "names": None}
     if judged:
         features["next.success"] = {"dtype": "bool", "shape": [1], "names": None}
@@ -198,11 +217,15 @@ def _check_output(out: Path, force: bool) -> None:
 def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str],
                    fps: int | None = None, task: str | None = None,
                    repo_id: str = "dexemg/teleop", force: bool = False,
-                   progress: Progress | None = None) -> LeRobotResult:
+                   progress: Progress | None = None, video: bool | None = None,
+                   video_options: VideoOptions | None = None) -> LeRobotResult:
     """Write the episodes in `inputs` (files or folders of .mcap) as one LeRobot dataset at
-    `out`; task text: `task`, else each episode's own, else a generic one."""
+    `out`; task text: `task`, else each episode's own, else a generic one. video: camera
+    video rendered from the episodes' scene state (None: where every episode has one)."""
     pa, pq, pd = _arrow()
     out = Path(out)
+    video_options = video_options or VideoOptions()
+    check_options(video_options)
     _check_output(out, force)
     paths = expand_inputs(inputs)
     total = len(paths)
@@ -214,12 +237,20 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
     fps = _choose_fps(sources, fps)
     window = emg_window(sources[0].emg_rate_hz, fps) if len(sources[0].emg_t_ns) else 1
     wrist, judged = _check_consistent(sources, window)
-    features = _features(sources[0], window, wrist, judged)
+    encoder = None
+    if choose_video(sources, video):
+        check_rendering()
+        encoder = pick_encoder()
+    features = _features(sources[0], window, wrist, judged,
+                         None if encoder is None else video_feature(video_options, fps, encoder),
+                         video_options.key)
     tmp = out.with_name(out.name + PARTIAL_SUFFIX)
     shutil.rmtree(tmp, ignore_errors=True)  # left by a crashed export
     try:
+        videos = None if encoder is None else VideoFiles(tmp, video_options, fps, encoder,
+                                                         CHUNKS_SIZE)
         frames, duration_s = _write(pa, pq, pd, tmp, sources, features, fps, window, task,
-                                    repo_id, progress, total)
+                                    repo_id, progress, total, videos)
         _put_in_place(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -229,7 +260,8 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
         raise
     if progress is not None:
         progress(2 * total, 2 * total)
-    return LeRobotResult(out, len(sources), frames, fps, duration_s, features)
+    return LeRobotResult(out, len(sources), frames, fps, duration_s, features,
+                         None if encoder is None else video_options.key)
 
 
 def _put_in_place(tmp: Path, out: Path) -> None:
@@ -250,7 +282,7 @@ def _put_in_place(tmp: Path, out: Path) -> None:
 
 def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: dict, fps: int,
            window: int, task: str | None, repo_id: str, progress: Progress | None,
-           total: int) -> tuple[int, float]:
+           total: int, videos: VideoFiles | None = None) -> tuple[int, float]:
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     tasks: dict[str, int] = {}
     stats = _Stats()
@@ -260,7 +292,7 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
     file_bytes = 0
     index = 0
     duration_s = 0.0
-    numeric = [k for k, v in features.items() if v["dtype"] != "bool"]
+    numeric = [k for k, v in features.items() if v["dtype"] not in ("bool", "video")]
     try:
         for e, src in enumerate(sources):
             text = task or src.task or DEFAULT_TASK
@@ -285,6 +317,9 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
                    "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
                    "success": src.success, "source": src.path.name, "source_kind": src.kind,
                    "start_time_ns": int(frames.t_ns[0])}
+            if videos is not None:
+                row.update(videos.add_episode(render_episode(src, frames.t_ns,
+                                                             videos.options)))
             episodes.append(row)
             index += frames.n
             duration_s += frames.n / fps
@@ -293,10 +328,15 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
     finally:
         if writer is not None:
             writer.close()
+        if videos is not None:
+            videos.close()
     _write_episodes(pa, pq, root, episodes)
     task_frame = pd.DataFrame({"task_index": list(tasks.values())}, index=list(tasks))
     task_frame.to_parquet(root / "meta" / "tasks.parquet")
-    (root / "meta" / "stats.json").write_text(json.dumps(stats.as_json(index), indent=2))
+    stats_json = stats.as_json(index)
+    if videos is not None:
+        stats_json[videos.options.key] = videos.stats.as_json(index)
+    (root / "meta" / "stats.json").write_text(json.dumps(stats_json, indent=2))
     hand = sources[0]
     info = {
         "codebase_version": CODEBASE_VERSION,
@@ -304,13 +344,16 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
         else f"{hand.hand_side}_hand",
         "total_episodes": len(sources), "total_frames": index, "total_tasks": len(tasks),
         "chunks_size": CHUNKS_SIZE, "data_files_size_in_mb": DATA_FILE_MB,
-        "video_files_size_in_mb": 200, "fps": fps,
-        "splits": {"train": f"0:{len(sources)}"}, "data_path": DATA_PATH, "video_path": None,
+        "video_files_size_in_mb": VIDEO_FILE_MB, "fps": fps,
+        "splits": {"train": f"0:{len(sources)}"}, "data_path": DATA_PATH,
+        "video_path": None if videos is None else VIDEO_PATH,
         "features": features,
         "dexemg": {"repo_id": repo_id, "emg_rate_hz": hand.emg_rate_hz,
                    "emg_units": "uV", "wrist_frame": "world",
                    "state_source": "measured" if hand.measured is not None
-                   else "previous command"},
+                   else "previous command",
+                   **({} if videos is None else {"video_source": "rendered offscreen from "
+                                                 "the recorded scene state (/sim/qpos)"})},
     }
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     return index, duration_s

@@ -23,6 +23,7 @@ COMMAND_TOPIC = "/teleop/command"  # what teleop sent, after the safety layer
 TARGETS_TOPIC = "/robot/joint_targets"  # a retargeted recording's labels
 MEASURED_TOPIC = "/robot/joint_state"  # a simulated episode's joint angles, from MuJoCo
 PREDICTION_TOPIC = "/model/prediction"  # the model's pose before safety
+SCENE_STATE_TOPIC = "/sim/qpos"  # a simulated episode's whole scene state (MuJoCo qpos)
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,8 @@ class ExportSource:
     command: joint commands (teleop logs and episodes: /teleop/command; a retargeted recording:
     /robot/joint_targets), measured: joint angles the robot reached (simulated episodes), both
     (n, J) in `joint_names` order. emg_uV: (samples, channels), emg_t_ns per sample;
-    emg_headers: one row per EMG packet as recorded.
+    emg_headers: one row per EMG packet as recorded. scene_state: a simulated episode's MuJoCo
+    qpos after each command, one name per coordinate (what its camera video is rendered from).
     """
 
     path: Path
@@ -51,6 +53,7 @@ class ExportSource:
     task: str
     success: bool | None  # the benchmark judge's verdict, where there is one
     episode: dict[str, Any]
+    scene_state: JointPositions | None = None
 
     @property
     def base_frame(self) -> str:
@@ -125,6 +128,7 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         if measured is not None:
             _same_names(command, measured, path)
         prediction = _joints(session, PREDICTION_TOPIC)
+        scene_state = _joints(session, SCENE_STATE_TOPIC) if measured is not None else None
         wrist = session.wrist_poses()
         headers = session.emg_headers()
         emg_t_ns, emg_uV = session.emg()
@@ -140,6 +144,7 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         rate_hz=float(teleop["rate_hz"]) if teleop.get("rate_hz") else None,
         task=str(episode.get("task") or ""),
         success=None if success is None else bool(success), episode=dict(episode),
+        scene_state=scene_state,
     )
 
 

@@ -6,8 +6,16 @@ simulator knows, sampled after each command's physics:
   /robot/joint_state  the hand's measured joint angles (MuJoCo qpos), at the command times;
   /wrist/pose         the hand base (the scene's `wrist` body) in the scene's world frame,
                       replacing the tracker's pose in its own world that the loop logged;
+  /sim/qpos           the whole scene's MuJoCo qpos (wrist, hand, object, clutter, a soft
+                      object's nodes), one name per coordinate (`qpos_names`);
 and a metadata key `episode`: task text, the benchmark judge's verdict (success, outcome,
-grasped, dropped), object, category, condition, trial, control.
+grasped, dropped), object, category, condition, trial, control, and `scene`: the trial's
+world (object, placements, target, clutter, hand, side).
+
+Why the whole qpos and the world: with them `replay_scene` rebuilds the trial's scene and
+`mj_forward` puts every body where it was after each command, so camera video can be rendered
+afterwards (at any size, by `dexemg export lerobot`) instead of slowing every trial by
+rendering it as it runs.
 """
 
 from __future__ import annotations
@@ -19,6 +27,12 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.session import Session, SessionWriter
 from dexemg_cli.sim import bench
+from dexemg_cli.sim.objects import OBJECTS, SimObject
+from dexemg_cli.sim.scene import Placement, Scene
+
+SCENE_STATE_TOPIC = "/sim/qpos"
+_FREE = ("px", "py", "pz", "qw", "qx", "qy", "qz")
+_BALL = ("qw", "qx", "qy", "qz")
 
 
 def episode_name(control: str, setup: bench.TrialSetup) -> str:
@@ -30,17 +44,86 @@ def task_text(setup: bench.TrialSetup) -> str:
             "the target")
 
 
+def qpos_names(model) -> tuple[str, ...]:
+    """One name per qpos coordinate: `joint` (hinge, slide), `joint/px … qz` (free),
+    `joint/qw … qz` (ball); an unnamed joint (a soft object's node) is `body/jK`, its K-th."""
+    import mujoco
+
+    names: list[str] = []
+    for j in range(model.njnt):
+        body = int(model.jnt_bodyid[j])
+        name = model.joint(j).name
+        if not name:
+            first = int(model.body_jntadr[body])
+            name = f"{model.body(body).name or f'body{body}'}/j{j - first}"
+        kind = int(model.jnt_type[j])
+        if kind == mujoco.mjtJoint.mjJNT_FREE:
+            names += [f"{name}/{c}" for c in _FREE]
+        elif kind == mujoco.mjtJoint.mjJNT_BALL:
+            names += [f"{name}/{c}" for c in _BALL]
+        else:
+            names.append(name)
+    return tuple(names)
+
+
+def scene_record(setup: bench.TrialSetup, side: str, hand: str) -> dict:
+    """The trial's world as metadata: enough for `replay_scene` to build the same scene."""
+    return {
+        "object": setup.obj.name, "object_xy_m": list(setup.object_xy_m),
+        "object_yaw_rad": setup.object_yaw_rad, "target_xy_m": list(setup.target_xy_m),
+        "clutter": [{"object": c.obj.name, "xy_m": list(c.xy_m), "yaw_rad": c.yaw_rad}
+                    for c in setup.clutter],
+        "condition": setup.condition, "category": setup.category, "trial": setup.trial,
+        "approach_error_m": list(setup.approach_error_m), "side": side, "hand": str(hand),
+    }
+
+
+def _object(name: str) -> SimObject:
+    known = {o.name: o for o in (*OBJECTS, *bench._CLUTTER)}
+    if name not in known:
+        raise DexemgError(f"the episode's scene has object {name!r}, which this version of "
+                          "dexemg does not know; export it with --no-video")
+    return known[name]
+
+
+def replay_scene(record: dict) -> Scene:
+    """The scene `scene_record` describes, built afresh (its qpos at the start state)."""
+    try:
+        setup = bench.TrialSetup(
+            condition=str(record["condition"]), category=str(record["category"]),
+            trial=int(record["trial"]), obj=_object(str(record["object"])),
+            object_xy_m=(float(record["object_xy_m"][0]), float(record["object_xy_m"][1])),
+            object_yaw_rad=float(record["object_yaw_rad"]),
+            target_xy_m=(float(record["target_xy_m"][0]), float(record["target_xy_m"][1])),
+            clutter=tuple(Placement(_object(str(c["object"])),
+                                    (float(c["xy_m"][0]), float(c["xy_m"][1])),
+                                    float(c["yaw_rad"])) for c in record["clutter"]),
+            approach_error_m=tuple(float(v) for v in record["approach_error_m"]),
+        )
+        side, hand = str(record["side"]), str(record["hand"])
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise DexemgError(f"the episode's scene record is incomplete ({exc!r}); export it "
+                          "with --no-video") from None
+    return bench.build_trial_scene(setup, side, hand)
+
+
 class _Recorder:
-    """Measured joints and hand base pose after every command (the trial's on_tick)."""
+    """Measured joints, hand base pose and the scene's qpos after every command (the trial's
+    on_tick)."""
 
     def __init__(self) -> None:
         self.q: list[np.ndarray] = []
         self.pose: list[np.ndarray] = []
+        self.qpos: list[np.ndarray] = []
         self.names: tuple[str, ...] = ()
+        self.qpos_names: tuple[str, ...] = ()
 
     def __call__(self, scene, t_s: float) -> None:
-        self.names = scene.joint_names
+        if not self.names:
+            self.names = scene.joint_names
+            self.qpos_names = qpos_names(scene.model)
         self.q.append(scene.joint_positions())
+        self.qpos.append(scene.data.qpos.copy())
         body = scene.data.body("wrist")
         w, x, y, z = body.xquat
         self.pose.append(np.array([*body.xpos, x, y, z, w]))
@@ -70,6 +153,7 @@ def record_trial(setup: bench.TrialSetup, spec, control: str, folder: Path):
                 "attempts": int(result.attempts_used), "object": setup.obj.name,
                 "category": setup.category, "condition": setup.condition,
                 "trial": int(setup.trial), "control": control,
+                "scene": scene_record(setup, spec.side, spec.hand),
             }
             meta = {**session.metadata, "session_id": path.stem, "episode": episode}
             pose = np.asarray(recorder.pose)
@@ -80,6 +164,8 @@ def record_trial(setup: bench.TrialSetup, spec, control: str, folder: Path):
                 w.write_joint_positions_batch("/robot/joint_state", command.t_ns,
                                               command.names, q)
                 w.write_wrist_pose_batch(command.t_ns, pose[:, :3], pose[:, 3:], "world")
+                w.write_joint_positions_batch(SCENE_STATE_TOPIC, command.t_ns,
+                                              recorder.qpos_names, np.asarray(recorder.qpos))
     finally:
         log.unlink(missing_ok=True)
     return result
