@@ -48,13 +48,26 @@ def test_episode_holds_the_trial(episode) -> None:
     np.testing.assert_allclose(np.linalg.norm(wrist.orientation_xyzw, axis=1), 1.0, atol=1e-9)
     assert 0.5 < wrist.position_m[:, 2].mean() < 1.5  # above the table, in the scene's world
     assert emg.shape[1] == 8 and len(t_emg) > 400 * (len(command.t_ns) / 50) * 0.9
+    # The whole scene state, for rendering its video later (export.video): it fits the scene
+    # rebuilt from the episode's record, and its wrist coordinates are the hand base's.
+    from dexemg_cli.sim.episode import SCENE_STATE_TOPIC, qpos_names, replay_scene
+
+    with Session(path) as s:
+        state = s.joint_positions(SCENE_STATE_TOPIC)
+        record = s.metadata["episode"]["scene"]
+    np.testing.assert_array_equal(state.t_ns, command.t_ns)
+    assert state.names == qpos_names(replay_scene(record).model)
+    xyz = [state.names.index(f"wrist_free/p{c}") for c in "xyz"]
+    # (the body pose MuJoCo computed at the start of the last physics step, 2 ms before qpos)
+    np.testing.assert_allclose(state.positions_rad[:, xyz], wrist.position_m, atol=1e-3)
 
 
 def test_episode_exports_to_both_formats(episode, tmp_path: Path) -> None:
     from tests.lerobot_reader import lerobot_dataset_class
 
     path, result, _ = episode
-    out = runner.invoke(app, ["export", "lerobot", str(path.parent), "-o", str(tmp_path / "ds")])
+    out = runner.invoke(app, ["export", "lerobot", str(path.parent), "-o", str(tmp_path / "ds"),
+                              "--no-video"])  # video: tests/test_export_video.py
     assert out.exit_code == 0, out.output
     ds = lerobot_dataset_class()("dexemg/teleop", root=tmp_path / "ds")
     assert ds.num_episodes == 1 and ds.fps == 50

@@ -101,7 +101,8 @@ def check_rendering() -> None:
 
     reason = rendering_unavailable_reason()
     if reason:
-        raise DexemgError(f"{reason}; or export without camera video (--no-video)")
+        raise DexemgError(f"{reason} (or, with a GPU or Mesa's EGL, MUJOCO_GL=egl); or "
+                          "export without camera video (--no-video)")
 
 
 def _av():
