@@ -5,16 +5,24 @@ at 500 Hz in 20 ms packets, 50 Hz commands, predictions, stats and wrist poses),
 `export_ros2` and `export_lerobot` on it (best of `--repeats`, each into a fresh output).
 Speed = the log's duration / wall time of the export, reading the log included (the first
 run, which also pays the imports, is reported beside the best). Target: at
-least 50x real time for each, without video (the LeRobot export writes no video).
+least 50x real time for each, without video (a teleop log has no scene to render).
 
-    .venv/bin/python benchmarks/export_bench.py                # 5 minutes of teleop
-    .venv/bin/python benchmarks/export_bench.py --minutes 1 --repeats 1
+With video: one EMG-in-the-loop trial of the benchmark saved as a simulated episode
+(`sim.episode.record_trial`, the shipped sample model), exported as a LeRobot dataset without
+video and with camera video at 128x128 and 224x224 (rendered offscreen by replaying the
+episode's scene state, H.264 through PyAV). Needs an offscreen GL backend, chosen before
+MuJoCo is imported (MUJOCO_GL=egl or osmesa); without one the video rows say why they are
+missing.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/export_bench.py     # 5 minutes of teleop
+    .venv/bin/python benchmarks/export_bench.py --minutes 1 --repeats 1 --no-video
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import tempfile
@@ -27,6 +35,7 @@ from dexemg_cli.devices.base import Chunk
 from dexemg_cli.export.lerobot import export_lerobot
 from dexemg_cli.export.ros2 import export_ros2
 from dexemg_cli.export.source import load_source
+from dexemg_cli.export.video import VideoOptions
 from dexemg_cli.hands.wave22 import joint_limits, joint_names
 from dexemg_cli.teleop.outputs import TeleopLog
 
@@ -35,6 +44,8 @@ EMG_HZ = 500.0
 PACKET = 10
 T0_NS = 1_700_000_000_000_000_000
 TARGET_X = 50.0
+SAMPLE_MODEL = Path(__file__).resolve().parents[1] / "sample_data" / "emg2pose-synthetic.pt"
+VIDEO_SIZES = (128, 224)
 
 
 def write_log(path: Path, minutes: float) -> float:
@@ -107,10 +118,54 @@ def run(minutes: float, repeats: int) -> dict:
     }
 
 
+def run_video(repeats: int) -> dict:
+    """A simulated episode exported without and with camera video: seconds and x real time."""
+    from dexemg_cli.sim import bench
+    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.episode import episode_name, record_trial
+    from dexemg_cli.sim.render import rendering_unavailable_reason
+
+    reason = rendering_unavailable_reason()
+    if reason:
+        return {"skipped": reason}
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "cylinder", 0)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        record_trial(setup, LoopBench(model=SAMPLE_MODEL), "emg-closed", root)
+        episode = root / episode_name("emg-closed", setup)
+        rows: dict[str, dict] = {}
+        duration_s = 0.0
+        for size in (None, *VIDEO_SIZES):
+            name = "no_video" if size is None else f"video_{size}"
+            out = root / name
+
+            def export(size: int | None = size, out: Path = out) -> None:
+                nonlocal duration_s
+                shutil.rmtree(out, ignore_errors=True)
+                result = export_lerobot([episode], out, video=size is not None,
+                                        video_options=VideoOptions(width=size or 128,
+                                                                   height=size or 128))
+                duration_s = result.duration_s
+
+            cpu0 = time.process_time()
+            best_s, first_s = _timed(export, repeats)
+            cpu_s = (time.process_time() - cpu0) / repeats  # all threads (llvmpipe's too)
+            mb = sum(p.stat().st_size for p in out.rglob("*.mp4")) / 2**20
+            rows[name] = {"s": best_s, "x_realtime": duration_s / best_s,
+                          "first_s": first_s, "first_x_realtime": duration_s / first_s,
+                          "cpu_s": cpu_s, "cpu_x_realtime": duration_s / cpu_s,
+                          "video_mb": round(mb, 3)}
+    return {"episode": episode.name, "episode_duration_s": duration_s, "codec": "h264",
+            "camera": "overview", "gl": os.environ.get("MUJOCO_GL", "default"),
+            "load_average_1min_at_end": os.getloadavg()[0], **rows}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-video", action="store_true",
+                        help="skip the simulated episode with and without video")
     parser.add_argument("--out", type=Path,
                         default=Path(__file__).parent / "results" / "export_bench.json")
     args = parser.parse_args()
@@ -122,6 +177,17 @@ def main() -> None:
               f"teleop = {x:.0f}x real time ({verdict} the {TARGET_X:.0f}x target); first "
               f"run, imports included: {result[f'{fmt}_first_x_realtime']:.0f}x")
     print(f"reading the log alone: {result['read_x_realtime']:.0f}x real time")
+    if not args.no_video:
+        video = result["simulated_episode"] = run_video(args.repeats)
+        if "skipped" in video:
+            print(f"simulated episode: skipped ({video['skipped']})")
+        for name in ("no_video", *(f"video_{s}" for s in VIDEO_SIZES)):
+            if name in video:
+                row = video[name]
+                print(f"simulated episode ({video['episode_duration_s']:.1f} s), {name}: "
+                      f"{row['s']:.2f} s = {row['x_realtime']:.2f}x real time (first run "
+                      f"{row['first_x_realtime']:.2f}x; CPU time {row['cpu_s']:.2f} s = "
+                      f"{row['cpu_x_realtime']:.2f}x)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out.name}")

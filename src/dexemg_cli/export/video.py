@@ -157,6 +157,13 @@ def render_episode(src: ExportSource, t_ns: np.ndarray,
                           f"its record ({len(state.names)} coordinates, the scene has "
                           f"{len(names)}); export it with --no-video")
     idx = np.clip(np.searchsorted(state.t_ns, t_ns, side="right") - 1, 0, len(state.t_ns) - 1)
+    # The shadow map dominates a software (llvmpipe) frame: 2048² for the scene's 640 × 480
+    # views; ~4 texels per frame pixel suffice for dataset-sized frames (1024² at 128 × 128
+    # halves the time, 0.05 grey levels mean difference). The buffer: the frame's size.
+    vis = scene.model.vis
+    vis.quality.shadowsize = min(int(vis.quality.shadowsize),
+                                 max(1024, 4 * max(options.width, options.height)))
+    vis.global_.offwidth, vis.global_.offheight = options.width, options.height
     renderer = FrameRenderer(scene.model, options.width, options.height, options.camera)
     data = scene.data
     try:
