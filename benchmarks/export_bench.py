@@ -122,7 +122,7 @@ def run_video(repeats: int) -> dict:
     """A simulated episode exported without and with camera video: seconds and x real time."""
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.emg_loop import LoopBench
-    from dexemg_cli.sim.episode import episode_name, record_trial
+    from dexemg_cli.sim.episode import SCENE_FRAMES, episode_name, record_trial
     from dexemg_cli.sim.render import rendering_unavailable_reason
 
     reason = rendering_unavailable_reason()
@@ -144,7 +144,8 @@ def run_video(repeats: int) -> dict:
                 shutil.rmtree(out, ignore_errors=True)
                 result = export_lerobot([episode], out, video=size is not None,
                                         video_options=VideoOptions(width=size or 128,
-                                                                   height=size or 128))
+                                                                   height=size or 128),
+                                        frame_source=SCENE_FRAMES)
                 duration_s = result.duration_s
 
             cpu0 = time.process_time()

@@ -42,7 +42,8 @@ from typer.testing import CliRunner
 from dexemg_cli.cli import app
 from dexemg_cli.export.frames import episode_frames
 from dexemg_cli.export.source import load_source
-from dexemg_cli.export.video import VideoOptions, render_episode
+from dexemg_cli.export.video import VideoOptions
+from dexemg_cli.sim.episode import render_frames
 episodes, out, refs = sys.argv[1:4]
 done = CliRunner().invoke(app, ["export", "lerobot", episodes, "-o", out, "--camera", "side",
                                 "--camera-size", "96x64"])
@@ -53,8 +54,8 @@ arrays = {}
 for name in ("a", "b"):
     src = load_source(f"{episodes}/{name}.mcap")
     frames = episode_frames(src, 50, 10)
-    arrays[name] = np.stack(list(render_episode(src, frames.t_ns,
-                                                VideoOptions("side", 96, 64))))
+    arrays[name] = np.stack(list(render_frames(src, frames.t_ns,
+                                               VideoOptions("side", 96, 64))))
 np.savez(refs, **arrays)
 """
 

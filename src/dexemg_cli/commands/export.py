@@ -60,6 +60,7 @@ def lerobot_cmd(
     from dexemg_cli.export.lerobot import export_lerobot
     from dexemg_cli.export.video import VideoOptions, parse_size
     from dexemg_cli.options import check_range
+    from dexemg_cli.sim.episode import SCENE_FRAMES
 
     check_range("--fps", fps, 1, 1000)
     width, height = parse_size(camera_size)
@@ -68,6 +69,7 @@ def lerobot_cmd(
         bar_id = bar.add_task("episodes", total=None)
         result = export_lerobot(episodes, output, fps=fps, task=task, repo_id=repo_id,
                                 force=force, video=video, video_options=options,
+                                frame_source=SCENE_FRAMES,
                                 progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                         total=total))
     console.print(f"wrote {result.path}: {result.episodes} episode(s), {result.frames} frames "

@@ -35,13 +35,12 @@ from dexemg_cli.export.source import ExportSource, check_same_hand, expand_input
 from dexemg_cli.export.video import (
     VIDEO_FILE_MB,
     VIDEO_PATH,
+    FrameSource,
     VideoFiles,
     VideoOptions,
     check_options,
-    check_rendering,
     choose_video,
     pick_encoder,
-    render_episode,
     video_feature,
 )
 from dexemg_cli.io_utils import PARTIAL_SUFFIX, check_output_dir, os_error
@@ -218,10 +217,12 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
                    fps: int | None = None, task: str | None = None,
                    repo_id: str = "dexemg/teleop", force: bool = False,
                    progress: Progress | None = None, video: bool | None = None,
-                   video_options: VideoOptions | None = None) -> LeRobotResult:
+                   video_options: VideoOptions | None = None,
+                   frame_source: FrameSource | None = None) -> LeRobotResult:
     """Write the episodes in `inputs` (files or folders of .mcap) as one LeRobot dataset at
-    `out`; task text: `task`, else each episode's own, else a generic one. video: camera
-    video rendered from the episodes' scene state (None: where every episode has one)."""
+    `out`; task text: `task`, else each episode's own, else a generic one. Camera video of
+    simulated episodes, made by `frame_source` (the CLI's: sim.episode.SCENE_FRAMES): with
+    video None, where every episode can be replayed and a frame source is given."""
     pa, pq, pd = _arrow()
     out = Path(out)
     video_options = video_options or VideoOptions()
@@ -238,8 +239,13 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
     window = emg_window(sources[0].emg_rate_hz, fps) if len(sources[0].emg_t_ns) else 1
     wrist, judged = _check_consistent(sources, window)
     encoder = None
+    if video is None and frame_source is None:
+        video = False
     if choose_video(sources, video):
-        check_rendering()
+        if frame_source is None:
+            raise DexemgError("camera video needs a frame source (the CLI passes the "
+                              "simulator's, sim.episode.SCENE_FRAMES); or pass video=False")
+        frame_source.check()
         encoder = pick_encoder()
     features = _features(sources[0], window, wrist, judged,
                          None if encoder is None else video_feature(video_options, fps, encoder),
@@ -247,8 +253,8 @@ def export_lerobot(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathL
     tmp = out.with_name(out.name + PARTIAL_SUFFIX)
     shutil.rmtree(tmp, ignore_errors=True)  # left by a crashed export
     try:
-        videos = None if encoder is None else VideoFiles(tmp, video_options, fps, encoder,
-                                                         CHUNKS_SIZE)
+        videos = None if encoder is None or frame_source is None \
+            else VideoFiles(tmp, video_options, fps, encoder, CHUNKS_SIZE, frame_source)
         frames, duration_s = _write(pa, pq, pd, tmp, sources, features, fps, window, task,
                                     repo_id, progress, total, videos)
         _put_in_place(tmp, out)
@@ -318,8 +324,8 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
                    "success": src.success, "source": src.path.name, "source_kind": src.kind,
                    "start_time_ns": int(frames.t_ns[0])}
             if videos is not None:
-                row.update(videos.add_episode(render_episode(src, frames.t_ns,
-                                                             videos.options)))
+                row.update(videos.add_episode(videos.source.frames(src, frames.t_ns,
+                                                                   videos.options)))
             episodes.append(row)
             index += frames.n
             duration_s += frames.n / fps

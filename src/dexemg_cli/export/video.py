@@ -1,6 +1,9 @@
 """Camera video of simulated episodes for the LeRobot export, rendered offscreen by replaying
 each episode's recorded scene state, and written as LeRobot v3.0 video files with PyAV.
 
+The rendering itself lives with the simulator (`sim.episode.SCENE_FRAMES`, a FrameSource the
+command passes in): the export sits below the simulator and imports nothing of it.
+
 Why replay rather than record frames during the trial: a simulated episode holds the whole
 scene's qpos after every command and the world it was built from (`sim.episode`), which fixes
 every body's pose, so the frames can be rendered afterwards at the size and camera the dataset
@@ -16,7 +19,7 @@ built in.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -36,6 +39,16 @@ _ENCODERS: dict[str, dict[str, str]] = {
     "libx264": {"crf": "18", "g": "2", "preset": "veryfast"},
     "mpeg4": {"qscale": "2", "g": "2"},
 }
+
+
+@dataclass(frozen=True)
+class FrameSource:
+    """How camera frames are made: check() raises DexemgError where they cannot be (before
+    anything is written); frames(src, t_ns, options) yields (height, width, 3) uint8 frames
+    of one episode at the times t_ns (n,)."""
+
+    check: Callable[[], None]
+    frames: Callable[[ExportSource, np.ndarray, VideoOptions], Iterator[np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -95,16 +108,6 @@ def choose_video(sources: Sequence[ExportSource], video: bool | None) -> bool:
     return video
 
 
-def check_rendering() -> None:
-    """Refuse, before anything is written, where no offscreen GL context can be made."""
-    from dexemg_cli.sim.render import rendering_unavailable_reason
-
-    reason = rendering_unavailable_reason()
-    if reason:
-        raise DexemgError(f"{reason} (or, with a GPU or Mesa's EGL, MUJOCO_GL=egl); or "
-                          "export without camera video (--no-video)")
-
-
 def _av():
     try:
         import av
@@ -137,42 +140,6 @@ def video_feature(options: VideoOptions, fps: int, encoder: str) -> dict[str, An
                  "video.codec": codec, "video.pix_fmt": PIX_FMT, "video.is_depth_map": False,
                  "video.fps": fps, "video.channels": 3, "has_audio": False},
     }
-
-
-def render_episode(src: ExportSource, t_ns: np.ndarray,
-                   options: VideoOptions) -> Iterator[np.ndarray]:
-    """Frames (height, width, 3) uint8 of `src` at the times `t_ns` (n,), each the scene
-    state held at that time; one scene and one GL context for the episode."""
-    import mujoco
-
-    from dexemg_cli.sim.episode import qpos_names, replay_scene
-    from dexemg_cli.sim.render import FrameRenderer
-
-    state = src.scene_state
-    assert state is not None
-    scene = replay_scene(src.episode["scene"])
-    names = qpos_names(scene.model)
-    if tuple(state.names) != names:
-        raise DexemgError(f"{src.path}: its scene state does not fit the scene rebuilt from "
-                          f"its record ({len(state.names)} coordinates, the scene has "
-                          f"{len(names)}); export it with --no-video")
-    idx = np.clip(np.searchsorted(state.t_ns, t_ns, side="right") - 1, 0, len(state.t_ns) - 1)
-    # The shadow map dominates a software (llvmpipe) frame: 2048² for the scene's 640 × 480
-    # views; ~4 texels per frame pixel suffice for dataset-sized frames (1024² at 128 × 128
-    # halves the time, 0.05 grey levels mean difference). The buffer: the frame's size.
-    vis = scene.model.vis
-    vis.quality.shadowsize = min(int(vis.quality.shadowsize),
-                                 max(1024, 4 * max(options.width, options.height)))
-    vis.global_.offwidth, vis.global_.offheight = options.width, options.height
-    renderer = FrameRenderer(scene.model, options.width, options.height, options.camera)
-    data = scene.data
-    try:
-        for i in idx.tolist():
-            data.qpos[:] = state.positions_rad[i]
-            mujoco.mj_forward(scene.model, data)
-            yield renderer.render(data)
-    finally:
-        renderer.close()
 
 
 class PixelStats:
@@ -210,8 +177,9 @@ class VideoFiles:
     once one passes VIDEO_FILE_MB."""
 
     def __init__(self, root: Path, options: VideoOptions, fps: int, encoder: str,
-                 chunks_size: int) -> None:
+                 chunks_size: int, source: FrameSource) -> None:
         self.root, self.options, self.fps, self.encoder = root, options, fps, encoder
+        self.source = source
         self.chunks_size = chunks_size
         self.file_index = 0
         self.container: Any = None

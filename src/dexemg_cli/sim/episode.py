@@ -20,14 +20,18 @@ rendering it as it runs.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.export.video import FrameSource, VideoOptions
 from dexemg_cli.session import Session, SessionWriter
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.objects import OBJECTS, SimObject
+from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import Placement, Scene
 
 SCENE_STATE_TOPIC = "/sim/qpos"
@@ -69,21 +73,19 @@ def qpos_names(model) -> tuple[str, ...]:
 def scene_record(setup: bench.TrialSetup, side: str, hand: str) -> dict:
     """The trial's world as metadata: enough for `replay_scene` to build the same scene."""
     return {
-        "object": setup.obj.name, "object_xy_m": list(setup.object_xy_m),
+        "object": dataclasses.asdict(setup.obj), "object_xy_m": list(setup.object_xy_m),
         "object_yaw_rad": setup.object_yaw_rad, "target_xy_m": list(setup.target_xy_m),
-        "clutter": [{"object": c.obj.name, "xy_m": list(c.xy_m), "yaw_rad": c.yaw_rad}
-                    for c in setup.clutter],
+        "clutter": [{"object": dataclasses.asdict(c.obj), "xy_m": list(c.xy_m),
+                     "yaw_rad": c.yaw_rad} for c in setup.clutter],
         "condition": setup.condition, "category": setup.category, "trial": setup.trial,
         "approach_error_m": list(setup.approach_error_m), "side": side, "hand": str(hand),
     }
 
 
-def _object(name: str) -> SimObject:
-    known = {o.name: o for o in (*OBJECTS, *bench._CLUTTER)}
-    if name not in known:
-        raise DexemgError(f"the episode's scene has object {name!r}, which this version of "
-                          "dexemg does not know; export it with --no-video")
-    return known[name]
+def _object(record: dict[str, Any]) -> SimObject:
+    """An object as recorded (by value, so a later change to the object tables does not change
+    an old episode's scene)."""
+    return SimObject(**{k: tuple(v) if isinstance(v, list) else v for k, v in record.items()})
 
 
 def replay_scene(record: dict) -> Scene:
@@ -91,11 +93,11 @@ def replay_scene(record: dict) -> Scene:
     try:
         setup = bench.TrialSetup(
             condition=str(record["condition"]), category=str(record["category"]),
-            trial=int(record["trial"]), obj=_object(str(record["object"])),
+            trial=int(record["trial"]), obj=_object(record["object"]),
             object_xy_m=(float(record["object_xy_m"][0]), float(record["object_xy_m"][1])),
             object_yaw_rad=float(record["object_yaw_rad"]),
             target_xy_m=(float(record["target_xy_m"][0]), float(record["target_xy_m"][1])),
-            clutter=tuple(Placement(_object(str(c["object"])),
+            clutter=tuple(Placement(_object(c["object"]),
                                     (float(c["xy_m"][0]), float(c["xy_m"][1])),
                                     float(c["yaw_rad"])) for c in record["clutter"]),
             approach_error_m=tuple(float(v) for v in record["approach_error_m"]),
@@ -105,6 +107,55 @@ def replay_scene(record: dict) -> Scene:
         raise DexemgError(f"the episode's scene record is incomplete ({exc!r}); export it "
                           "with --no-video") from None
     return bench.build_trial_scene(setup, side, hand)
+
+
+def _check_rendering() -> None:
+    """Refuse, before anything is written, where no offscreen GL context can be made."""
+    from dexemg_cli.sim.render import rendering_unavailable_reason
+
+    reason = rendering_unavailable_reason()
+    if reason:
+        raise DexemgError(f"{reason} (or, with a GPU or Mesa's EGL, MUJOCO_GL=egl); or "
+                          "export without camera video (--no-video)")
+
+
+def render_frames(src, t_ns: np.ndarray, options: VideoOptions) -> Iterator[np.ndarray]:
+    """Frames (height, width, 3) uint8 of a simulated episode (an export.source.ExportSource)
+    at the times `t_ns` (n,), each the scene state (/sim/qpos) held at that time, rendered
+    from the scene rebuilt from its record; one scene and one GL context for the episode."""
+    import mujoco
+
+    from dexemg_cli.sim.render import FrameRenderer
+
+    state = src.scene_state
+    assert state is not None
+    scene = replay_scene(src.episode["scene"])
+    names = qpos_names(scene.model)
+    if tuple(state.names) != names:
+        raise DexemgError(f"{src.path}: its scene state does not fit the scene rebuilt from "
+                          f"its record ({len(state.names)} coordinates, the scene has "
+                          f"{len(names)}); export it with --no-video")
+    idx = np.clip(np.searchsorted(state.t_ns, t_ns, side="right") - 1, 0, len(state.t_ns) - 1)
+    # The shadow map dominates a software (llvmpipe) frame: 2048² for the scene's 640 × 480
+    # views; ~4 texels per frame pixel suffice for dataset-sized frames (1024² at 128 × 128
+    # halves the time, 0.05 grey levels mean difference). The buffer: the frame's size.
+    vis = scene.model.vis
+    vis.quality.shadowsize = min(int(vis.quality.shadowsize),
+                                 max(1024, 4 * max(options.width, options.height)))
+    vis.global_.offwidth, vis.global_.offheight = options.width, options.height
+    renderer = FrameRenderer(scene.model, options.width, options.height, options.camera)
+    data = scene.data
+    try:
+        for i in idx.tolist():
+            data.qpos[:] = state.positions_rad[i]
+            mujoco.mj_forward(scene.model, data)
+            yield renderer.render(data)
+    finally:
+        renderer.close()
+
+
+# What `dexemg export lerobot` renders camera video with.
+SCENE_FRAMES = FrameSource(check=_check_rendering, frames=render_frames)
 
 
 class _Recorder:
