@@ -34,7 +34,7 @@ CAMERAS = ("overview", "side")
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 VIDEO_FILE_MB = 200  # LeRobot's default: a new file once one passes this
 PIX_FMT = "yuv420p"
-# Encoder name → (its options, the codec name LeRobot's metadata gives: the stream's).
+# Encoder → its options (CRF 18: near-lossless at these sizes; g 2: LeRobot's keyframe spacing).
 _ENCODERS: dict[str, dict[str, str]] = {
     "libx264": {"crf": "18", "g": "2", "preset": "veryfast"},
     "mpeg4": {"qscale": "2", "g": "2"},
