@@ -251,3 +251,14 @@ def test_calibrate_on_labels_refuses_a_legacy_model_and_converts_it(tmp_path: Pa
     assert r.exit_code == 0, r.output
     tuned = load_checkpoint(tmp_path / "cal" / "best.pt")
     assert tuned.hand["digest"] == wave22_fingerprint("right")["digest"]
+
+
+def test_the_simulators_emg_row_refuses_a_legacy_model(files) -> None:
+    """The EMG row without --loop decodes through `sim.emg.build_error_bank`, not teleop: it
+    refuses a model in wave22's legacy convention as teleop does, before any recording."""
+    from dexemg_cli.hands.robot import load_robot
+    from dexemg_cli.sim.emg import build_error_bank
+
+    names = load_robot("wave22", "right").joint_names
+    with pytest.raises(DexemgError, match="legacy joint convention"):
+        build_error_bank(files["legacy"], names, trials_per_category=1)

@@ -109,8 +109,13 @@ def build_error_bank(
     category replays round k mod `trials_per_category`; the person and the rotation stay.
     """
     from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model.hand import match_hand, robot_side, wave22_fingerprint
 
     ckpt = load_checkpoint(checkpoint_path)
+    # this row runs on wave22: a model for another hand, or one in wave22's legacy joint
+    # convention, is refused as teleop refuses it (the loop rows go through teleop itself)
+    side = robot_side(tuple(joint_names)) or "right"
+    ckpt = match_hand(ckpt, wave22_fingerprint(side), f"checkpoint {checkpoint_path}").ckpt
     missing = [n for n in joint_names if n not in ckpt.joint_names]
     if missing:
         raise DexemgError(
