@@ -16,6 +16,8 @@ oracle by Fisher's exact test (two-sided, p < 0.05).
     nice -n 10 .venv/bin/python benchmarks/sim_glove.py               # 4 trials per cell
     nice -n 10 .venv/bin/python benchmarks/sim_glove.py --trials 2 --conditions trained \
         --imported-trials 1
+    nice -n 10 .venv/bin/python benchmarks/sim_glove.py --model \
+        sample_data/emg2pose-synthetic.pt   # + the EMG row on both hands
 
 Writes benchmarks/results/sim_glove.json and sim_glove.md. The imported hand is wave22
 tessellated into a mesh package (`hands.tessellate`) and imported (`dexemg hand import`) in a
@@ -74,7 +76,8 @@ class IntentReplay:
         return {"kind": "human intent retargeted, oracle timing"}
 
 
-def run_table(hand: str, trials: int, conditions: tuple[str, ...], jobs: int) -> dict:
+def run_table(hand: str, trials: int, conditions: tuple[str, ...], jobs: int,
+              model: str | None = None) -> dict:
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
     from dexemg_cli.sim.bench_report import markdown
     from dexemg_cli.sim.controllers import Oracle
@@ -89,7 +92,8 @@ def run_table(hand: str, trials: int, conditions: tuple[str, ...], jobs: int) ->
     oracle_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     c0 = time.process_time()
-    rows = run_loop_benchmark(config, LoopBench(hand=hand), (GLOVE,), jobs=jobs)
+    controls = (GLOVE,) if model is None else (GLOVE, "emg-closed")
+    rows = run_loop_benchmark(config, LoopBench(hand=hand, model=model), controls, jobs=jobs)
     glove_s = time.perf_counter() - t0
     result.trials.extend(r.result for r in rows)
     md = markdown(result)
@@ -111,6 +115,10 @@ def main() -> None:
     parser.add_argument("--imported-trials", type=int, default=2,
                         help="trials per cell on the imported hand (0: skip it)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes for the glove")
+    parser.add_argument("--model", default=None,
+                        help="also the EMG row (emg-closed: EMG decoded by this checkpoint "
+                        "through the teleop loop) on both hands; the tessellated wave22 package "
+                        "has wave22's fingerprint, so a wave22 model runs on it")
     args = parser.parse_args()
     conditions = tuple(c for c in args.conditions.split(",") if c)
     out = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
@@ -118,7 +126,7 @@ def main() -> None:
            "command": "benchmarks/sim_glove.py " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items())}
     log(f"wave22, {args.trials} trials per cell, {', '.join(conditions)}")
-    out["wave22"] = run_table("wave22", args.trials, conditions, args.jobs)
+    out["wave22"] = run_table("wave22", args.trials, conditions, args.jobs, args.model)
     if args.imported_trials:
         from dexemg_cli.hands import wave22
         from dexemg_cli.hands.imported import import_hand
@@ -130,7 +138,7 @@ def main() -> None:
             import_hand(urdf, hand_dir, samples=500)
             log(f"imported tessellated wave22, {args.imported_trials} trials per cell")
             out["imported"] = run_table(str(hand_dir), args.imported_trials, conditions,
-                                        args.jobs)
+                                        args.jobs, args.model)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "sim_glove.json").write_text(json.dumps(out, indent=2) + "\n")
     md = "\n".join(f"## {name}\n\n{out[name]['markdown']}" for name in ("wave22", "imported")

@@ -256,12 +256,14 @@ def test_emg_control_replays_the_model_error(tmp_path: Path) -> None:
 
 def _mean_checkpoint(path: Path) -> Path:
     from dexemg_cli.model import Checkpoint, ModelConfig, save_checkpoint
+    from dexemg_cli.model.hand import wave22_fingerprint
 
     lower, upper = wave22.joint_limits("right")
     mean_pose = (lower + upper) / 2
     return save_checkpoint(
         Checkpoint("mean", ModelConfig(), NAMES, np.zeros(8), np.full(8, 40.0), mean_pose,
-                   baseline={"mean_pose_rad": mean_pose}), path)
+                   baseline={"mean_pose_rad": mean_pose},
+                   info={"hand": wave22_fingerprint("right")}), path)  # as `train` records it
 
 
 def test_emg_session_without_labels_is_a_clear_error(tmp_path: Path, small_session: Path) -> None:
