@@ -62,21 +62,20 @@ def calibrate_cmd(
 
 
 def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool) -> None:
-    from dexemg_cli.io_utils import check_output_dir, check_output_path, make_output_dir
+    from dexemg_cli.io_utils import atomic_output_folder, check_output_folder
     from dexemg_cli.model.checkpoint import save_checkpoint
     from dexemg_cli.train.calibrate import adapt_donning, read_emg
+    from dexemg_cli.train.loop import holds_run
 
     target = out / "best.pt"
-    check_output_dir(out)
-    if out.exists():
-        check_output_path(target, force)
+    check_output_folder(out, force, owned=holds_run, what="run folder")  # fail before work
     emg, rate = read_emg(sessions)
     if abs(rate - ckpt.config.emg_rate_hz) > 1e-3 * ckpt.config.emg_rate_hz:
         raise DexemgError(f"the model expects EMG at {ckpt.config.emg_rate_hz:g} Hz, the "
                           f"sessions are at {rate:g} Hz")
     adapted, fit = adapt_donning(ckpt, emg, rotation=rotation)
-    make_output_dir(out)
-    save_checkpoint(adapted, target, force=force)
+    with atomic_output_folder(out, force, owned=holds_run, what="run folder") as tmp:
+        save_checkpoint(adapted, tmp / target.name)
     rot = (f"armband rotation {fit.rotation_channels:+.1f} electrodes (profile correlation "
            f"{fit.correlation:.2f}), " if rotation else "")
     console.print(f"[bold green]adapted[/] to the new donning: {rot}normalisation re-fitted on "

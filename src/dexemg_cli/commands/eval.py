@@ -116,11 +116,11 @@ def eval_cmd(
     from dexemg_cli.evaluate import report, runner
 
     if output is not None:
-        from dexemg_cli.io_utils import check_output_dir
+        from dexemg_cli.evaluate.runner import is_report
+        from dexemg_cli.io_utils import check_output_folder
 
-        check_output_dir(output)  # a file, a missing parent or a read-only disk: fail now
-        if output.exists() and not force and (output / "metrics.json").exists():
-            raise DexemgError(f"{output} already holds a report; pass --force to overwrite it")
+        # a file, a missing parent, an earlier report or a read-only disk: fail now
+        check_output_folder(output, force, owned=is_report, what="report")
     if write_predictions is not None and len(sessions) == 1:
         from dexemg_cli.io_utils import check_output_path
 

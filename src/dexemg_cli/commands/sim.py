@@ -73,7 +73,7 @@ def bench_cmd(
     if loop and model is None:
         raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
     if output is not None:
-        check_output_dir(output, parents=True)
+        check_output_dir(output)
     config = BenchConfig(
         trials=trials,
         conditions=_split(conditions, "conditions"),

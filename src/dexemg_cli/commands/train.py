@@ -11,7 +11,6 @@ from rich.table import Table
 from dexemg_cli.console import console, progress, set_quiet
 from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import removed_on_failure
 from dexemg_cli.options import check_range
 
 
@@ -111,10 +110,10 @@ def train_cmd(
         set_quiet(True)  # under torchrun only rank 0 reports
     reporter = _RichReporter()
     try:
-        # A run that fails before its first checkpoint leaves no folder behind.
-        with removed_on_failure(out, keep=lambda p: any(p.glob("*.pt"))):
-            result = train(data, out, cfg, model, resume=resume, force=force, device=device,
-                           time_budget_s=budget_s, reporter=reporter)
+        # A run is staged beside `out` and renamed into place when it ends: a failure
+        # leaves nothing, Ctrl-C after a checkpoint keeps the run for --resume.
+        result = train(data, out, cfg, model, resume=resume, force=force, device=device,
+                       time_budget_s=budget_s, reporter=reporter)
     finally:
         reporter.close()
     best = result.best_val_mae_rad

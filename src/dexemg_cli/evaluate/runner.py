@@ -19,7 +19,7 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
-from dexemg_cli.io_utils import make_output_dir
+from dexemg_cli.io_utils import atomic_output_folder
 from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_validity
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
@@ -386,24 +386,26 @@ def write_predictions(
     return written
 
 
+def is_report(folder: Path) -> bool:
+    """Whether `folder` holds an earlier report (which --force may replace)."""
+    return (folder / "metrics.json").is_file()
+
+
 def write_report(evaluation: Evaluation, out_dir: str | Path, force: bool = False) -> dict:
-    """metrics.json, report.md, report.html and the PNG figures into out_dir."""
+    """metrics.json, report.md, report.html and the PNG figures into out_dir, all or nothing:
+    written into a temporary folder beside it, renamed into place once complete."""
     from dexemg_cli.evaluate import report
 
     out_dir = Path(out_dir)
-    files = ("metrics.json", "report.md", "report.html")
-    clash = [f for f in files if (out_dir / f).exists()] if out_dir.is_dir() else []
-    if clash and not force:
-        raise DexemgError(f"{out_dir} already holds a report; pass --force to overwrite it")
-    make_output_dir(out_dir)
-    figures = draw_figures(evaluation, out_dir)
-    results = dict(evaluation.results)
-    results["figures"] = {k: v.name for k, v in figures.items()}
-    evaluation.results = results
-    report.write_metrics_json(results, out_dir / "metrics.json")
-    report.write_markdown(results, figures, out_dir / "report.md")
-    report.write_html(results, figures, out_dir / "report.html")
-    return {"dir": out_dir, "figures": figures}
+    with atomic_output_folder(out_dir, force, owned=is_report, what="report") as tmp:
+        figures = draw_figures(evaluation, tmp)
+        results = dict(evaluation.results)
+        results["figures"] = {k: v.name for k, v in figures.items()}
+        evaluation.results = results
+        report.write_metrics_json(results, tmp / "metrics.json")
+        report.write_markdown(results, figures, tmp / "report.md")
+        report.write_html(results, figures, tmp / "report.html")
+    return {"dir": out_dir, "figures": {k: out_dir / v.name for k, v in figures.items()}}
 
 
 def _plot_session(evaluation: Evaluation, label: str):

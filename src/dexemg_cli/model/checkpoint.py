@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output
+from dexemg_cli.io_utils import write_buffered
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.features import RidgeFeatureSpec
 from dexemg_cli.model.network import EMG2Pose
@@ -107,9 +107,8 @@ def checkpoint_payload(ckpt: Checkpoint) -> dict[str, Any]:
 def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike[str], force: bool = False) -> Path:
     """Write `ckpt` atomically; refuses to overwrite without `force`."""
     path = Path(path)
-    with atomic_output(path, force) as tmp:
-        torch.save(checkpoint_payload(ckpt), tmp)
-    return path
+    payload = checkpoint_payload(ckpt)
+    return write_buffered(path, lambda f: torch.save(payload, f), force)
 
 
 def build_module(config: ModelConfig, rest_pose_rad: np.ndarray,

@@ -86,5 +86,5 @@ def write_contents(contents: SessionContents, dst: Path, force: bool = True) -> 
             writer.finish()
 
 
-def compact(src: Path, dst: Path) -> None:
-    write_contents(read_contents(src), dst)
+def compact(src: Path, dst: Path, force: bool = True) -> None:
+    write_contents(read_contents(src), dst, force)

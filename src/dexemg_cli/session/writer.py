@@ -15,6 +15,7 @@ sets the old partial aside under a new name (`NAME.1.mcap.partial`) and starts a
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -37,6 +38,7 @@ from dexemg_cli.io_utils import (
     is_locked,
     lock_exclusive,
     os_error,
+    publish_file,
 )
 from dexemg_cli.session import encode, schemas
 from dexemg_cli.session.encode import encode_emg_chunk
@@ -88,6 +90,7 @@ class SessionWriter:
         self._flush_interval_s = flush_interval_s
         self._compact = compact
         self._derived = derived
+        self._force = force
         self.set_aside_path: Path | None = None
         encoded_metadata = encode_metadata(self.metadata)  # fail before creating any file
         self._file = self._open_partial(force)
@@ -147,13 +150,34 @@ class SessionWriter:
                 return
             # A failure mid-write: never publish the file. A recording keeps its partial
             # (recoverable); a derived file removes it.
-            self.abort()
-            if self._derived:
-                self.partial_path.unlink(missing_ok=True)
+            self._abort_quietly()
+            if isinstance(exc, OSError) and (exc.filename is None
+                                             or str(exc.filename) == str(self.partial_path)):
+                raise self.write_failed(exc) from None
         finally:
             if self._signals is not None:
                 self._signals.__exit__(None, None, None)
                 self._signals = None
+
+    def write_failed(self, exc: OSError) -> DexemgError:
+        """One line for a write that the operating system refused (disk full, say): the
+        reason, and where a recording's data so far is kept."""
+        err = os_error(exc, self.path)
+        if self._derived or not self.partial_path.exists():
+            return err
+        return DexemgError(f"{err}; the recording so far is in {self.partial_path} "
+                           f"(save it with `dexemg doctor {self.partial_path} --recover`)")
+
+    def _abort_quietly(self) -> None:
+        """`abort`, where the disk that just failed may fail again: a recording's partial
+        keeps what reached it; a derived file's partial is removed."""
+        try:
+            self.abort()
+        except OSError:
+            with contextlib.suppress(OSError):
+                self._file.close()
+        if self._derived:
+            self.partial_path.unlink(missing_ok=True)
 
     def _channel(self, schema: TopicSchema) -> int:
         channel_id = self._channels.get(schema.topic)
@@ -415,27 +439,37 @@ class SessionWriter:
 
     # ------------------------------------------------------------------ finishing
     def close(self) -> Path:
-        """Finish the file, compact it, and move it into place. Idempotent."""
+        """Finish the file, compact it, and move it into place. Idempotent.
+
+        The lock on the partial is held until the file is in place, so no second writer takes
+        over the partial while it is being published; without `force` the publishing rename
+        never replaces a file that appeared meanwhile."""
         if self._closed:
             return self.path
-        self.flush()
-        self._closed = True
         try:
+            self.flush()
+            self._closed = True
             self._writer.finish()
             self._file.flush()
-            # The lock is held until the file is in place, so no second writer takes over
-            # the partial while it is being published.
             if self._compact and self._needs_compaction():
                 from dexemg_cli.session.compact import compact
 
-                compact(self.partial_path, self.path)
+                compact(self.partial_path, self.path, self._force)
                 self.partial_path.unlink()
             else:
-                os.replace(self.partial_path, self.path)
-        except OSError as exc:
-            raise os_error(exc, self.path) from None
+                publish_file(self.partial_path, self.path, self._force)
+        except BaseException as exc:
+            self._closed = True  # never finish the file twice: that would append a second end
+            with contextlib.suppress(OSError):
+                self._file.close()
+            if self._derived:
+                self.partial_path.unlink(missing_ok=True)
+            if isinstance(exc, OSError):
+                raise self.write_failed(exc) from None
+            raise
         finally:
-            self._file.close()
+            with contextlib.suppress(OSError):
+                self._file.close()
         return self.path
 
     def _needs_compaction(self) -> bool:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from dexemg_cli.io_utils import atomic_output, check_output_path, make_output_dir
+from dexemg_cli.io_utils import atomic_outputs, make_output_dir, removed_on_failure
 from dexemg_cli.sim.bench import BenchResult
 
 CONDITION_LABELS = {
@@ -98,18 +98,15 @@ def plot(result: BenchResult, path: Path) -> None:
 def write_reports(result: BenchResult, out_dir: Path, force: bool = False,
                   extra: dict | None = None) -> dict[str, Path]:
     """bench.json, bench.md and bench.png in `out_dir` (never overwritten without force)."""
-    make_output_dir(out_dir, parents=True)
     paths = {"json": out_dir / "bench.json", "markdown": out_dir / "bench.md",
              "png": out_dir / "bench.png"}
-    for path in paths.values():
-        check_output_path(path, force)  # all or nothing: refuse before writing any
     payload = result.to_json()
     if extra:
         payload.update(extra)
-    with atomic_output(paths["json"], force) as tmp:
-        tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    with atomic_output(paths["markdown"], force) as tmp:
-        tmp.write_text(markdown(result))
-    with atomic_output(paths["png"], force) as tmp:
-        plot(result, tmp)
+    with removed_on_failure(out_dir):
+        make_output_dir(out_dir)
+        with atomic_outputs(list(paths.values()), force) as (json_tmp, md_tmp, png_tmp):
+            json_tmp.write_text(json.dumps(payload, indent=2) + "\n")
+            md_tmp.write_text(markdown(result))
+            plot(result, png_tmp)
     return paths

@@ -14,7 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import check_output_path, make_output_dir, write_text_atomic
+from dexemg_cli.io_utils import (
+    check_output_path,
+    make_output_dir,
+    removed_on_failure,
+    write_text_atomic,
+)
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
 from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task
@@ -94,6 +99,7 @@ def run_bench(
         payload["loop"] = loop_run
     written = output_paths(task, output)
     if output is not None:
-        make_output_dir(output, parents=True)
-        write_text_atomic(written[0], json.dumps(payload, indent=2) + "\n", force)
+        with removed_on_failure(output):
+            make_output_dir(output)
+            write_text_atomic(written[0], json.dumps(payload, indent=2) + "\n", force)
     return BenchRun(task, payload, None, written)

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output, check_output_path
+from dexemg_cli.io_utils import check_output_path, write_buffered
 
 _TAG = "dexemg_checkpoint_sha256"
 
@@ -173,12 +173,16 @@ def export_checkpoint(checkpoint: Path, out: Path | None = None, force: bool = F
         return ExportResult(timings, None, f"TorchScript is {speedup:.2f}× eager here (below "
                             f"{min_speedup:.2f}×); nothing written (--keep-slower to write "
                             "it anyway)")
-    with atomic_output(out, force) as tmp, warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.save(scripted, str(tmp), _extra_files={
-            _TAG: checkpoint_sha256(checkpoint),
-            "phases": ";".join(f"{c},{n}" for c, n in phases),
-        })
+    extra = {_TAG: checkpoint_sha256(checkpoint),
+             "phases": ";".join(f"{c},{n}" for c, n in phases)}
+
+    def fill(buffer) -> None:
+        # Into memory, then to disk: torch.jit.save aborts the process on a full disk.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.save(scripted, buffer, _extra_files=extra)
+
+    write_buffered(out, fill, force)
     used = ("teleop --mode window uses it automatically" if out == export_path(checkpoint)
             else f"teleop uses it only as {export_path(checkpoint).name} beside the checkpoint")
     return ExportResult(timings, out, f"wrote {out} ({speedup:.2f}× eager); {used}")

@@ -9,8 +9,9 @@ convention the LSL wrist source reads).
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -196,11 +197,24 @@ class TeleopLog:
         self._closed = False
 
     def emg(self, chunk: Chunk) -> None:
-        self._writer.write_emg(int(chunk.t_ns[0]), np.asarray(chunk.values, np.float32),
-                               float(chunk.rate_hz))
+        with self._refused_write():
+            self._writer.write_emg(int(chunk.t_ns[0]), np.asarray(chunk.values, np.float32),
+                                   float(chunk.rate_hz))
 
     def wrist(self, t_ns: int, value_xyz_xyzw: np.ndarray) -> None:
-        self._writer.write_wrist_pose(int(t_ns), value_xyz_xyzw[:3], value_xyz_xyzw[3:7])
+        with self._refused_write():
+            self._writer.write_wrist_pose(int(t_ns), value_xyz_xyzw[:3], value_xyz_xyzw[3:7])
+
+    @contextlib.contextmanager
+    def _refused_write(self) -> Iterator[None]:
+        """A write the operating system refuses (disk full) ends the log: the writer keeps the
+        partial for `doctor --recover` and the run stops with one line saying so."""
+        try:
+            yield
+        except OSError as exc:
+            self._closed = True
+            self._writer.__exit__(type(exc), exc, None)  # raises the one-line error
+            raise
 
     def tick(self, t_ns: int, command_rad: np.ndarray, prediction_rad: np.ndarray | None,
              **stats: float | int | bool) -> None:
@@ -225,6 +239,10 @@ class TeleopLog:
         return self._n
 
     def flush(self) -> None:
+        with self._refused_write():
+            self._flush()
+
+    def _flush(self) -> None:
         w = self._writer
         if self._n:
             w.write_joint_positions_batch("/teleop/command", self._t_ns[:self._n].copy(),

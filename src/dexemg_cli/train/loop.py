@@ -9,6 +9,7 @@ configuration) and `cache/` (decoded session arrays). Randomness is drawn per ep
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import json
@@ -17,7 +18,7 @@ import math
 import os
 import subprocess
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -28,7 +29,17 @@ from torch.nn.parallel import DistributedDataParallel
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import atomic_output, make_output_dir, write_text_atomic
+from dexemg_cli.io_utils import (
+    check_output_folder,
+    in_final_folder,
+    os_error,
+    output_lock,
+    publish_folder,
+    remove_path,
+    temp_path,
+    write_buffered,
+    write_text_atomic,
+)
 from dexemg_cli.model.checkpoint import Checkpoint, build_module, save_checkpoint
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.inference import predict_session
@@ -159,15 +170,71 @@ def evaluate_ranges(ckpt: Checkpoint, ds: Dataset, ranges: Sequence[FrameRange],
     return err / count if count else None
 
 
-def _prepare_out(out_dir: Path, resume: bool, force: bool) -> None:
-    if resume:
-        if not (out_dir / "train_state.pt").is_file():
-            raise DexemgError(f"{out_dir} has no train_state.pt to resume from")
-        return
-    if out_dir.exists() and any((out_dir / f).exists() for f in RUN_FILES) and not force:
+def holds_run(folder: Path) -> bool:
+    """Whether `folder` holds a training run's files (which --force may replace)."""
+    return any((folder / f).exists() for f in RUN_FILES)
+
+
+def _check_new_run(out_dir: Path, force: bool) -> None:
+    """Refuse, before any work, an output a new run may not take."""
+    if out_dir.is_dir() and holds_run(out_dir) and not force:
         raise DexemgError(f"{out_dir} already holds a training run; pass --resume to continue "
                           "it or --force to overwrite it")
-    make_output_dir(out_dir)
+    check_output_folder(out_dir, force, owned=holds_run, what="training run")
+
+
+def _resume_dir(out_dir: Path) -> Path:
+    """Where the run to resume lives: `out_dir`, or the staging folder of a fresh run that was
+    killed before it finished (nothing else knows of that folder)."""
+    for folder in (out_dir, temp_path(out_dir)):
+        if (folder / "train_state.pt").is_file():
+            return folder
+    raise DexemgError(f"{out_dir} has no train_state.pt to resume from")
+
+
+@contextlib.contextmanager
+def run_folder(out_dir: Path, resume: bool, force: bool, main: bool) -> Iterator[Path]:
+    """The folder a run writes into, published as `out_dir` once the run ends.
+
+    A new run fills a hidden staging folder beside `out_dir` (`.NAME.tmp`) and renames it into
+    place when training ends, so a failure leaves nothing and a second writer (another
+    `train --force` into the same folder) is refused by the output lock instead of mixing
+    files. Ctrl-C after the first checkpoint publishes the run so far (for --resume). --resume
+    continues in place. Only rank 0 holds the lock and publishes; other ranks write nothing.
+    """
+    if not main:
+        yield _resume_dir(out_dir) if resume else temp_path(out_dir)
+        return
+    if not resume:
+        _check_new_run(out_dir, force)
+    with output_lock(out_dir):
+        if resume:
+            work = _resume_dir(out_dir)
+            yield work
+            if work != out_dir:
+                publish_folder(work, out_dir, force=False)
+            return
+        _check_new_run(out_dir, force)
+        work = temp_path(out_dir)
+        remove_path(work)
+        try:
+            work.mkdir()
+            yield work
+            publish_folder(work, out_dir, force)
+        except KeyboardInterrupt:
+            if any(work.glob("*.pt")) and not (out_dir.exists() and any(out_dir.iterdir())):
+                publish_folder(work, out_dir, force=False)  # keep it for --resume
+            remove_path(work)
+            raise
+        except OSError as exc:
+            remove_path(work)
+            raise os_error(exc, out_dir) from None
+        except DexemgError as exc:
+            remove_path(work)
+            raise in_final_folder(exc, work, out_dir) from None
+        except BaseException:
+            remove_path(work)
+            raise
 
 
 _TRAIN_STATE_KEYS = {"model": dict, "optimizer": dict, "epoch": int, "best_val": float,
@@ -230,57 +297,67 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
     out = Path(out_dir)
     info, dev = ddp.init_distributed(device)
     try:
-        state = None
-        if resume:
-            _prepare_out(out, True, force)
-            state = _load_train_state(out / "train_state.pt")
-            config = config_from_dict(json.loads(state["config_json"]))
-            kind = state["kind"]
-        elif info.main:
-            _prepare_out(out, False, force)
-        ddp.barrier(info)
-        if epochs is not None:
-            config = config.with_overrides(epochs=epochs)
-        if init is not None:
-            if init.kind != "emg2pose" or kind != "emg2pose":
-                raise DexemgError("--init fine-tunes an emg2pose checkpoint into an emg2pose "
-                                  f"model (got {init.kind} → {kind})")
-            config = dataclasses.replace(config, model=init.config)
-        torch.set_num_threads(_threads(config, info.world))
-        cache = out / "cache" if config.data.cache else None
-        if info.main:
-            ds = load_dataset(inputs, config, cache, reporter)
-            if not ds.val:
-                logging.getLogger(__name__).warning(
-                    "no validation data: every session is in the training split (one session "
-                    "group, val_fraction 0 or a manifest without 'val'); checkpoints are chosen "
-                    "on the training loss. Add a 'val' split or set [data] val_mode = \"time\".")
-            ddp.barrier(info)
-        else:
-            ddp.barrier(info)
-            ds = load_dataset(inputs, config, cache, None)
-        if limit_s is not None:
-            ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
-        extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
-        if init is not None:
-            _check_init(init, ds)
-            extra["init"] = {"subjects": init.info.get("subjects"),
-                             "sessions": init.info.get("sessions"),
-                             "created_utc": init.info.get("created_utc")}
-        model_cfg = fit_model_config(config, ds)
-        config = dataclasses.replace(config, model=model_cfg)
-        p = model_cfg.samples_per_frame
-        emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
-        rest = fit_rest_pose(ds, ds.train) if init is None else np.asarray(init.rest_pose_rad)
-        if info.main:
-            write_text_atomic(out / "config.toml", dump_train_config(config), force=True)
-        if kind != "emg2pose":
-            return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info, extra)
-        init_state = None if init is None else init.module.state_dict()
-        return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
-                              time_budget_s, reporter, init_state, extra)
+        with run_folder(out, resume, force, info.main) as work:
+            result = _train_into(work, inputs, config, kind, info, dev, resume=resume,
+                                 time_budget_s=time_budget_s, epochs=epochs, reporter=reporter,
+                                 init=init, limit_s=limit_s)
+        return dataclasses.replace(result, out_dir=out, best_path=out / result.best_path.name,
+                                   last_path=out / result.last_path.name)
     finally:
         ddp.shutdown(info)
+
+
+def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: TrainConfig,
+                kind: str, info: Any, dev: Any, *, resume: bool, time_budget_s: float | None,
+                epochs: int | None, reporter: Reporter | None, init: Checkpoint | None,
+                limit_s: float | None) -> TrainResult:
+    """`train`, writing into the folder `out` (the staging folder of a new run)."""
+    state = None
+    if resume:
+        state = _load_train_state(out / "train_state.pt")
+        config = config_from_dict(json.loads(state["config_json"]))
+        kind = state["kind"]
+    ddp.barrier(info)
+    if epochs is not None:
+        config = config.with_overrides(epochs=epochs)
+    if init is not None:
+        if init.kind != "emg2pose" or kind != "emg2pose":
+            raise DexemgError("--init fine-tunes an emg2pose checkpoint into an emg2pose "
+                              f"model (got {init.kind} → {kind})")
+        config = dataclasses.replace(config, model=init.config)
+    torch.set_num_threads(_threads(config, info.world))
+    cache = out / "cache" if config.data.cache else None
+    if info.main:
+        ds = load_dataset(inputs, config, cache, reporter)
+        if not ds.val:
+            logging.getLogger(__name__).warning(
+                "no validation data: every session is in the training split (one session "
+                "group, val_fraction 0 or a manifest without 'val'); checkpoints are chosen "
+                "on the training loss. Add a 'val' split or set [data] val_mode = \"time\".")
+        ddp.barrier(info)
+    else:
+        ddp.barrier(info)
+        ds = load_dataset(inputs, config, cache, None)
+    if limit_s is not None:
+        ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
+    extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
+    if init is not None:
+        _check_init(init, ds)
+        extra["init"] = {"subjects": init.info.get("subjects"),
+                         "sessions": init.info.get("sessions"),
+                         "created_utc": init.info.get("created_utc")}
+    model_cfg = fit_model_config(config, ds)
+    config = dataclasses.replace(config, model=model_cfg)
+    p = model_cfg.samples_per_frame
+    emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
+    rest = fit_rest_pose(ds, ds.train) if init is None else np.asarray(init.rest_pose_rad)
+    if info.main:
+        write_text_atomic(out / "config.toml", dump_train_config(config), force=True)
+    if kind != "emg2pose":
+        return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info, extra)
+    init_state = None if init is None else init.module.state_dict()
+    return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
+                          time_budget_s, reporter, init_state, extra)
 
 
 def _check_init(init: Checkpoint, ds: Dataset) -> None:
@@ -481,15 +558,14 @@ def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, 
     save_checkpoint(ckpt, out / "last.pt", force=True)
     if improved:
         save_checkpoint(ckpt, out / "best.pt", force=True)
-    with atomic_output(out / "train_state.pt", force=True) as tmp:
-        torch.save({
+    write_buffered(out / "train_state.pt", lambda f: torch.save({
             "model": {k: v.detach().cpu() for k, v in net.state_dict().items()},
             "optimizer": opt.state_dict(), "epoch": epoch, "best_val": prog.best_val,
             "best_epoch": prog.best_epoch, "bad_epochs": prog.bad_epochs, "kind": "emg2pose",
             **({"plateau": plateau.state_dict()} if plateau is not None else {}),
             "history_json": json.dumps(prog.history),
             "config_json": json.dumps(config.to_dict()),
-        }, tmp)
+        }, f), force=True)
     _write_json_lines(out / "metrics.jsonl", prog.history)
     plot_loss_curve(prog.history, out / "loss_curve.png")
 
