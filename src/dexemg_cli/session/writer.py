@@ -94,10 +94,15 @@ class SessionWriter:
         self.set_aside_path: Path | None = None
         encoded_metadata = encode_metadata(self.metadata)  # fail before creating any file
         self._file = self._open_partial(force)
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD,
-                              enable_data_crcs=True)
-        self._writer.start(profile=PROFILE, library=f"dexemg {__version__}")
-        self._writer.add_metadata(METADATA_NAME, encoded_metadata)
+        try:
+            self._writer = Writer(self._file, chunk_size=CHUNK_BYTES,
+                                  compression=CompressionType.ZSTD, enable_data_crcs=True)
+            self._writer.start(profile=PROFILE, library=f"dexemg {__version__}")
+            self._writer.add_metadata(METADATA_NAME, encoded_metadata)
+        except OSError as exc:  # not even the header fits: nothing recorded, nothing kept
+            self._file.close()
+            self.partial_path.unlink(missing_ok=True)
+            raise os_error(exc, self.path) from None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}

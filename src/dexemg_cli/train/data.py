@@ -207,11 +207,24 @@ def load_session_arrays(path: Path, samples_per_frame_of: Callable[[float], int]
     if entry is not None:
         with atomic_output_dir(entry) as tmp:
             for n in names:
-                np.save(tmp / f"{n}.npy", decoded[n])
+                _save_npy(tmp / f"{n}.npy", decoded[n])
             (tmp / "meta.json").write_text(json.dumps(decoded["meta"]))
         arrays = {n: np.load(entry / f"{n}.npy", mmap_mode="r") for n in names}
         return _arrays(path, decoded["meta"], arrays)
     return _arrays(path, decoded["meta"], decoded)
+
+
+class _Writes:
+    """Only a file's `write`: numpy then writes in plain chunks, whose OSError carries the
+    reason (disk full), instead of `tofile`, whose error says only how much was written."""
+
+    def __init__(self, f) -> None:
+        self.write = f.write
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as f:
+        np.lib.format.write_array(_Writes(f), np.asanyarray(array), allow_pickle=False)
 
 
 def _arrays(path: Path, meta: dict, a: dict) -> SessionArrays:
