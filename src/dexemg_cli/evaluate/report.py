@@ -191,11 +191,22 @@ def _intro_lines(results: dict) -> list[str]:
     ]
     for m in results["models"]:
         lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`"
-                     + training_note(m.get("training")))
+                     + training_note(m.get("training")) + scored_note(m.get("frames")))
     lines.append("")
     lines.append("Definitions: docs/metrics.md (pooled L1 over valid samples; distances via the "
                  "robot's forward kinematics).")
     return lines
+
+
+def scored_note(frames: dict | None) -> str:
+    """'; scored N of M labelled frames (…)': what the metrics are computed on."""
+    if not frames:
+        return ""
+    left = [f"{frames[k]} with {what}" for k, what in
+            (("nonfinite_prediction", "NaN/inf predictions"), ("nonfinite_emg", "NaN/inf EMG"))
+            if frames.get(k)]
+    return (f"; scored {frames['scored']} of {frames['labelled']} labelled frames"
+            + (f" (left out: {', '.join(left)})" if left else ""))
 
 
 def training_note(training: dict | None) -> str:
@@ -251,7 +262,8 @@ def write_html(results: dict, figures: dict[str, Path], path: Path) -> Path:
     for m in results["models"]:
         body.append(f"<li><b>{esc(m['name'])}</b> ({esc(m['kind'])}): "
                     f"<code>{esc(str(m['checkpoint']))}</code>"
-                    f"{esc(training_note(m.get('training')))}</li>")
+                    f"{esc(training_note(m.get('training')))}"
+                    f"{esc(scored_note(m.get('frames')))}</li>")
     body.append("</ul><p>Definitions: docs/metrics.md.</p>")
     for title, header, rows in _sections(results):
         body.append(f"<h2>{esc(title)}</h2><table><tr>"

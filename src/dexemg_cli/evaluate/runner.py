@@ -20,6 +20,11 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
 from dexemg_cli.io_utils import atomic_output_folder
+from dexemg_cli.model.finite import (
+    check_prediction_share,
+    nonfinite_rows,
+    zero_nonfinite_emg,
+)
 from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_validity
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
@@ -62,6 +67,7 @@ class ModelRun:
     pred_t_ns: tuple[np.ndarray, ...]
     pred_rad: tuple[np.ndarray, ...]
     inference_s: float
+    frame_counts: tuple[dict, ...] = ()  # per session, from `scored_frames`
 
 
 def _label_topic_for(session, wanted: Sequence[str] | None) -> str:
@@ -205,7 +211,7 @@ def run_model(
         raise DexemgError(f"unknown mode {mode!r}; use one of {', '.join(MODES)}")
     ckpt = load_checkpoint(checkpoint)
     joints = tuple(ckpt.joint_names)
-    frames, pred_ts, preds = [], [], []
+    frames, pred_ts, preds, counts_all = [], [], [], []
     inference_s = 0.0
     for data in sessions:
         _check_compatible(ckpt, data)
@@ -215,15 +221,20 @@ def run_model(
                 f"{data.path.name}: labels lack the model's joint(s) {', '.join(missing[:3])}"
             )
         cols = [data.label_names.index(j) for j in joints]
+        emg_uV, emg_ok = zero_nonfinite_emg(data.emg_uV, ckpt.config.samples_per_frame,
+                                            str(data.path))
         t0 = time.perf_counter()
-        t_idx, angles = predict_session(ckpt, data.emg_uV, data.emg_rate_hz, mode=mode)
+        t_idx, angles = predict_session(ckpt, emg_uV, data.emg_rate_hz, mode=mode)
         inference_s += time.perf_counter() - t0
         t_idx = np.asarray(t_idx, np.int64)
         angles = np.asarray(angles, np.float64)
         t_ns = data.emg_t_ns[np.clip(t_idx, 0, len(data.emg_t_ns) - 1)]
         aligned = align_labels(t_ns, data.label_t_ns, data.label_rad[:, cols],
                                data.label_valid, label_rules(ckpt)[2])
-        label, valid = aligned.labels_rad, aligned.valid
+        label = aligned.labels_rad
+        valid, counts = scored_frames(aligned.valid, angles, emg_ok,
+                                      f"{Path(checkpoint).name} on {data.path.name}")
+        counts_all.append(counts)
         frames.append(M.EvalFrames(
             t_ns=t_ns, pred_rad=angles, label_rad=label, valid=valid,
             session=np.zeros(len(t_ns), np.int32), joint_names=joints,
@@ -234,8 +245,25 @@ def run_model(
     return ModelRun(
         name=name or str(ckpt.kind), checkpoint=Path(checkpoint), kind=str(ckpt.kind),
         joint_names=joints, frames=tuple(frames), pred_t_ns=tuple(pred_ts),
-        pred_rad=tuple(preds), inference_s=inference_s,
+        pred_rad=tuple(preds), inference_s=inference_s, frame_counts=tuple(counts_all),
     )
+
+
+def scored_frames(label_ok: np.ndarray, pred_rad: np.ndarray, emg_ok: np.ndarray,
+                  where: str) -> tuple[np.ndarray, dict]:
+    """(valid (m,), counts): the frames a report scores, labelled frames whose EMG and
+    prediction are finite, and how many of each there were. Refuses where more than a small
+    share of labelled frames have a non-finite prediction (a broken model, not bad luck)."""
+    m = len(label_ok)
+    emg_ok = np.concatenate([emg_ok[:m], np.ones(max(m - len(emg_ok), 0), bool)])
+    pred_ok = ~nonfinite_rows(pred_rad) if len(pred_rad) else np.ones(m, bool)
+    labelled = int(label_ok.sum())
+    bad_pred = int((label_ok & ~pred_ok).sum())
+    check_prediction_share(bad_pred, labelled, where)
+    valid = label_ok & pred_ok & emg_ok
+    return valid, {"labelled": labelled, "scored": int(valid.sum()),
+                   "nonfinite_prediction": bad_pred,
+                   "nonfinite_emg": int((label_ok & pred_ok & ~emg_ok).sum())}
 
 
 def _model_names(checkpoints: Sequence[Path], kinds: Sequence[str]) -> list[str]:
@@ -315,6 +343,7 @@ def evaluate(
         runs.append(run)
         entries.append({
             "name": name, "checkpoint": str(ckpt_path), "kind": run.kind,
+            "frames": {k: sum(c[k] for c in run.frame_counts) for k in run.frame_counts[0]},
             "joint_names": list(run.joint_names), "metrics": metrics,
             "per_session": per_session,
             "training": training_provenance(ckpt),

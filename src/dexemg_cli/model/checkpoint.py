@@ -107,8 +107,25 @@ def checkpoint_payload(ckpt: Checkpoint) -> dict[str, Any]:
 def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike[str], force: bool = False) -> Path:
     """Write `ckpt` atomically; refuses to overwrite without `force`."""
     path = Path(path)
+    check_finite(ckpt, f"refusing to write {path}")
     payload = checkpoint_payload(ckpt)
     return write_buffered(path, lambda f: torch.save(payload, f), force)
+
+
+def check_finite(ckpt: Checkpoint, where: str) -> None:
+    """Refuse a checkpoint with a NaN or inf parameter (normalisation, rest pose, weights):
+    it would predict NaN for every input. Checked on save and on load."""
+    from dexemg_cli.model.finite import nonfinite_parameters
+
+    named = [("emg_mean", ckpt.emg_mean), ("emg_std", ckpt.emg_std),
+             ("rest_pose_rad", ckpt.rest_pose_rad), *ckpt.baseline.items()]
+    if ckpt.module is not None:
+        named += list(ckpt.module.state_dict().items())
+    bad = nonfinite_parameters(named)
+    if bad:
+        raise DexemgError(f"{where}: the checkpoint's {', '.join(bad[:3])}"
+                          f"{f' (and {len(bad) - 3} more)' if len(bad) > 3 else ''} "
+                          "hold NaN or inf values; retrain it on finite data")
 
 
 def build_module(config: ModelConfig, rest_pose_rad: np.ndarray,
@@ -144,11 +161,13 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             module = build_module(config, rest, data["state_dict"])
         baseline = {k: (v.numpy() if isinstance(v, torch.Tensor) else v)
                     for k, v in (data.get("baseline") or {}).items()}
-        return Checkpoint(
+        ckpt = Checkpoint(
             kind=data["kind"], config=config, joint_names=tuple(data["joint_names"]),
             emg_mean=data["emg_mean"].numpy(), emg_std=data["emg_std"].numpy(),
             rest_pose_rad=rest, module=module, baseline=baseline, info=dict(data.get("info", {})),
         )
+        check_finite(ckpt, f"{path} cannot be used")
+        return ckpt
     except DexemgError:
         raise
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as exc:

@@ -27,6 +27,7 @@ import torch
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.checkpoint import Checkpoint, build_module
+from dexemg_cli.model.finite import finite_emg_rows
 
 ROTATION_STEP = 0.1  # electrodes
 
@@ -111,6 +112,7 @@ def adapt_donning(ckpt: Checkpoint, emg_uV: np.ndarray, rotation: bool = True,
                           f"{ckpt.config.channels}")
     if emg_uV.shape[0] < 10 * ckpt.config.samples_per_frame:
         raise DexemgError("the recording is too short to re-estimate the normalisation")
+    emg_uV = finite_emg_rows(emg_uV, "the calibration EMG")  # a NaN row would make mean NaN
     mean, std = channel_stats_uV(emg_uV)
     shift, corr = (estimate_rotation(np.asarray(ckpt.emg_std), std, max_shift)
                    if rotation and ckpt.kind == "emg2pose" else (0.0, float("nan")))

@@ -20,13 +20,14 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import atomic_output_dir
+from dexemg_cli.model.finite import zero_nonfinite_emg
 from dexemg_cli.session import Session
 from dexemg_cli.session.labels import align_labels, label_validity, pose_frame_times
 from dexemg_cli.train.config import DataConfig
 
 TASKS = ("", "grasp", "rotate", "free", "rest")
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 2  # 2: labels of masked frames are 0 (shared alignment)
+CACHE_VERSION = 3  # 2: labels of masked frames are 0 (shared alignment); 3: NaN EMG masked
 
 
 @dataclass
@@ -160,13 +161,17 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
         segments = s.segments() if s.has_topic("/task/segment") else []
     if emg.shape[0] == 0:
         raise DexemgError(f"{path} has no EMG samples")
-    t_frame = pose_frame_times(t_emg, samples_per_frame_of(rate))
+    p = samples_per_frame_of(rate)
+    # NaN/inf EMG rows become 0 µV and the frames holding them leave the loss (refused
+    # where there are too many to mask).
+    emg, emg_ok = zero_nonfinite_emg(emg, p, str(path))
+    t_frame = pose_frame_times(t_emg, p)
     usable = label_validity(jt.positions_rad, jt.held if config.mask_held else None,
                             jt.in_collision if config.mask_in_collision else None)
     aligned = align_labels(t_frame, jt.t_ns, jt.positions_rad, usable, config.max_label_gap_s)
     return {
         "emg": np.ascontiguousarray(emg, np.float32),
-        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid,
+        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid & emg_ok,
         "task": _task_codes(t_frame, segments), "meta": {
             "session_id": str(meta.get("session_id", path.stem)),
             "subject_id": str(meta.get("subject_id", "")),
