@@ -8,7 +8,7 @@ import typer
 
 from dexemg_cli.console import console, err_console, progress
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.io_utils import check_writable
+from dexemg_cli.io_utils import check_output_dir, make_output_dir, removed_on_failure
 from dexemg_cli.options import check_range
 from dexemg_cli.train.import_options import DEFAULT_LABEL_RATE_HZ, TIME_SOURCES
 
@@ -42,9 +42,7 @@ def emg2pose_cmd(
     )
 
     check_range("--label-rate-hz", label_rate_hz, 0.0, 2000.0, "Hz", lo_open=True)
-    if not out.is_dir():
-        raise DexemgError(f"output folder {out} does not exist; create it first")
-    check_writable(out)
+    check_output_dir(out)  # new or existing; its parent must exist (the output rule)
     if time_source not in TIME_SOURCES:
         raise DexemgError(f"unknown --time-source {time_source!r}; choose from "
                           f"{', '.join(TIME_SOURCES)}")
@@ -52,7 +50,8 @@ def emg2pose_cmd(
     metadata = metadata or found_metadata
     rows = read_metadata_splits(metadata) if metadata is not None else None
     results = []
-    with progress() as bar:
+    with removed_on_failure(out), progress() as bar:
+        make_output_dir(out)
         task = bar.add_task("importing", total=len(files))
         for i, f in enumerate(files):
             result = import_emg2pose(
