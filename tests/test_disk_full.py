@@ -52,7 +52,8 @@ def _limit_file_size() -> None:
 
 def run_limited(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     """`dexemg ARGS` in a child process that cannot write a file past LIMIT_BYTES."""
-    env = {**os.environ, "PYTHONPATH": str(SRC), "NO_COLOR": "1", "COLUMNS": "400"}
+    env = {"MUJOCO_GL": "egl", **os.environ, "PYTHONPATH": str(SRC), "NO_COLOR": "1",
+           "COLUMNS": "400"}
     return subprocess.run([sys.executable, "-m", "dexemg_cli", *map(str, args)], cwd=cwd,
                           env=env, capture_output=True, text=True, timeout=240,
                           preexec_fn=_limit_file_size)
@@ -97,6 +98,8 @@ CASES = {
     "sim bench": (["sim", "bench", "--trials", "1", "--categories", "cylinder",
                    "-o", "{out}/bench"], set()),
     "doctor --recover": (["doctor", "--recover", "{raw}", "-o", "{out}/rec.mcap"], set()),
+    "sim render png": (["sim", "render", "-o", "{out}/r.png"], set()),
+    "sim render gif": (["sim", "render", "-o", "{out}/r.gif"], set()),
 }
 
 
@@ -108,7 +111,10 @@ def test_disk_full(command: str, inputs: dict[str, Path], tmp_path: Path) -> Non
     names = {k: str(v) for k, v in inputs.items()} | {"out": str(out)}
     args = [a.format(**names) for a in template]
     before = snapshot(inputs["root"])
-    line = error_line(run_limited(args, tmp_path))
+    result = run_limited(args, tmp_path)
+    if "rendering unavailable" in result.stderr:
+        pytest.skip("no offscreen OpenGL here (set MUJOCO_GL to egl or osmesa)")
+    line = error_line(result)
     assert TOO_LARGE in line, line
     assert set(snapshot(out)) <= may_leave, f"left behind: {sorted(snapshot(out))}"
     assert snapshot(inputs["root"]) == before, "an input changed"

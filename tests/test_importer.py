@@ -92,7 +92,8 @@ def test_import_cli_and_bad_files(tmp_path) -> None:
         f.create_dataset("x", data=np.zeros(3))
     res = runner.invoke(app, ["import", "emg2pose", str(other), "-o", str(out_dir)])
     assert res.exit_code == 2 and "emg2pose/timeseries" in res.output
-    res = runner.invoke(app, ["import", "emg2pose", str(src), "-o", str(tmp_path / "none")])
+    res = runner.invoke(app, ["import", "emg2pose", str(src), "-o",
+                              str(tmp_path / "none" / "out")])  # no missing parents created
     assert res.exit_code == 2 and "does not exist" in res.output
     res = runner.invoke(app, ["import", "emg2pose", str(tmp_path / "gone.hdf5"), "-o",
                               str(out_dir)])
