@@ -151,3 +151,55 @@ def test_import_creates_its_own_output_folder(inputs: dict[str, Path],
     r = runner.invoke(app, ["import", "emg2pose", str(h5), "-o", str(tmp_path / "imp")])
     assert r.exit_code == 0, r.output
     assert [p.suffix for p in (tmp_path / "imp").iterdir()] == [".mcap"]
+
+
+# ------------------------------------------------------- the staged training-run folder
+@pytest.fixture(scope="module")
+def train_sessions(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from tests._emg_sessions import make_session
+
+    root = tmp_path_factory.mktemp("train")
+    for seed in range(2):
+        make_session(root / f"s{seed}.mcap", seed, duration_s=8.0)
+    return root
+
+
+class _StopAfterFirstEpoch:
+    """A reporter that presses Ctrl-C once the first epoch is saved."""
+
+    def loading(self, fraction: float) -> None: ...
+    def epoch_start(self, epoch: int, epochs: int, batches: int) -> None: ...
+    def batch(self, loss: float) -> None: ...
+
+    def epoch_end(self, record: dict) -> None:
+        raise KeyboardInterrupt
+
+
+def test_ctrl_c_after_a_checkpoint_keeps_the_run_for_resume(train_sessions: Path,
+                                                            tmp_path: Path) -> None:
+    from dexemg_cli.train.loop import train
+    from tests.test_train import _cfg
+
+    cfg = _cfg(epochs=2, patience=0)
+    with pytest.raises(KeyboardInterrupt):
+        train([train_sessions], tmp_path / "run", cfg, device="cpu",
+              reporter=_StopAfterFirstEpoch())
+    assert (tmp_path / "run" / "train_state.pt").is_file()
+    assert sorted(os.listdir(tmp_path)) == ["run"]  # no staging folder, no lock
+    resumed = train([train_sessions], tmp_path / "run", cfg, device="cpu", resume=True)
+    assert [h["epoch"] for h in resumed.history] == [1, 2]
+
+
+def test_resume_finds_a_run_killed_before_it_was_published(train_sessions: Path,
+                                                           tmp_path: Path) -> None:
+    from dexemg_cli.train.loop import train
+    from tests.test_train import _cfg
+
+    cfg = _cfg(epochs=2, patience=0)
+    train([train_sessions], tmp_path / "done", cfg, device="cpu", epochs=1)
+    (tmp_path / "done").rename(temp_path(tmp_path / "run"))  # what kill -9 mid-run leaves
+    resumed = train([train_sessions], tmp_path / "run", cfg, device="cpu", resume=True,
+                    epochs=2)
+    assert [h["epoch"] for h in resumed.history] == [1, 2]
+    assert resumed.best_path == tmp_path / "run" / "best.pt" and resumed.best_path.is_file()
+    assert sorted(os.listdir(tmp_path)) == ["run"]
