@@ -203,3 +203,20 @@ def test_resume_finds_a_run_killed_before_it_was_published(train_sessions: Path,
     assert [h["epoch"] for h in resumed.history] == [1, 2]
     assert resumed.best_path == tmp_path / "run" / "best.pt" and resumed.best_path.is_file()
     assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+def test_predictions_for_several_sessions_are_all_or_nothing(tmp_path: Path) -> None:
+    from dexemg_cli.hands import wave22
+    from tests._emg_sessions import make_session
+
+    names = tuple(wave22.joint_names("right"))
+    a = make_session(tmp_path / "a.mcap", 0, duration_s=3.0, joint_names=names)
+    b = make_session(tmp_path / "b.mcap", 1, duration_s=3.0, joint_names=names)
+    ckpt = write_checkpoint(tmp_path / "model.pt")
+    out = tmp_path / "pred"
+    out.mkdir()
+    (out / "b.pred.mcap").mkdir()  # the second copy cannot be written
+    r = runner.invoke(app, ["eval", str(a), str(b), "--model", str(ckpt),
+                            "--allow-unsegmented", "--write-predictions", str(out)])
+    assert r.exit_code == 2 and "is a folder" in r.output, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["b.pred.mcap"]  # a's copy went too

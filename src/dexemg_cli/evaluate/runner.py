@@ -396,22 +396,30 @@ def write_predictions(
                 f"{out}: with several sessions, --write-predictions takes an existing folder"
             )
         targets = [out / f"{s.path.stem}.pred.mcap" for s in evaluation.sessions]
-    written = []
-    for data, target, t_ns, pred in zip(evaluation.sessions, targets, run.pred_t_ns,
-                                        run.pred_rad, strict=True):
+    for data, target in zip(evaluation.sessions, targets, strict=True):
         if target.resolve() == data.path.resolve():
             raise DexemgError(f"{target} is the input session; write predictions to a new file")
-        src = Session(data.path)
-        try:
-            meta = dict(src.metadata or {})
-            meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
-                                  "mode": evaluation.results["mode"]}
-            with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
-                w.copy_from(src, exclude_topics=("/model/prediction",))
-                w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names, pred)
-        finally:
-            src.close()
-        written.append(target)
+    written: list[Path] = []
+    try:
+        for data, target, t_ns, pred in zip(evaluation.sessions, targets, run.pred_t_ns,
+                                            run.pred_rad, strict=True):
+            src = Session(data.path)
+            try:
+                meta = dict(src.metadata or {})
+                meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
+                                      "mode": evaluation.results["mode"]}
+                with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
+                    w.copy_from(src, exclude_topics=("/model/prediction",))
+                    w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names,
+                                                  pred)
+            finally:
+                src.close()
+            written.append(target)
+    except BaseException:
+        if not force:  # all or nothing: the copies this run made go too (never older files)
+            for path in written:
+                path.unlink(missing_ok=True)
+        raise
     return written
 
 
