@@ -8,7 +8,10 @@ one `error:` line giving the reason, left nothing behind (a recording: only its 
 `.partial`) and changed no input. Writes benchmarks/results/output_faults.json.
 
     .venv/bin/python benchmarks/output_faults.py                   # this checkout
-    .venv/bin/python benchmarks/output_faults.py --src OTHER/src   # another checkout's code
+    .venv/bin/python benchmarks/output_faults.py --src OTHER/src --label COMMIT  # other code
+
+The figures before this rule: `git archive 28431ca src | tar -x -C /tmp/base`, then
+`--src /tmp/base/src --label 28431ca --out benchmarks/results/output_faults_before.json`.
 """
 
 from __future__ import annotations
@@ -116,6 +119,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--src", default=str(ROOT / "src"),
                     help="the package source the commands run from (default: this checkout)")
+    ap.add_argument("--label", default="this checkout",
+                    help="what --src is, for the results (e.g. a commit)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/output_faults.json"))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -146,8 +151,7 @@ def main() -> None:
         "races": len(race_rows),
         "races_clean": sum(r["outcome"] == "clean" for r in race_rows),
     }
-    src = Path(args.src).resolve()
-    payload = {"source": "this checkout" if src == (ROOT / "src").resolve() else src.parent.name,
+    payload = {"source": args.label,
                "limits_bytes": list(LIMITS_BYTES), "summary": summary,
                "disk_full": disk_rows, "races": race_rows}
     Path(args.out).write_text(json.dumps(payload, indent=2) + "\n")

@@ -1,8 +1,9 @@
 """Two processes writing one output: exactly one succeeds, the other says so in one line.
 
 One test per kind of output: a file, a folder (report, run folder, with and without --force)
-and an MCAP session/log. The helper tests hold the output open for a while, so the two
-writers overlap every time; the command tests start two real `dexemg` processes at once.
+and an MCAP session/log. In the helper tests the first writer holds the output until the
+second has tried, so they overlap every time; the command tests start two real `dexemg`
+processes at once.
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
 
 from dexemg_cli.hands import wave22
+from dexemg_cli.io_utils import lock_path
 from dexemg_cli.session import Session
 from tests._emg_sessions import make_session
 from tests.conftest import write_small_session
@@ -25,23 +28,31 @@ from tests.teleop_support import write_checkpoint
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC), "NO_COLOR": "1", "COLUMNS": "400"}
 
-# A writer that holds its output for 1.5 s while the other one starts.
+# A writer that holds its output open until the test creates the file `release`.
 _HELPER_WRITER = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     from dexemg_cli.errors import DexemgError
     from dexemg_cli import io_utils
     kind, path, tag, force = sys.argv[1], Path(sys.argv[2]), sys.argv[3], sys.argv[4] == "1"
+    release = path.parent / "release"
+
+    def hold():
+        deadline = time.monotonic() + 60
+        while not release.exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+
     try:
         if kind == "file":
             with io_utils.atomic_output(path, force) as tmp:
                 tmp.write_text(tag)
-                time.sleep(1.5)
+                hold()
         else:
             with io_utils.atomic_output_folder(path, force) as tmp:
                 for i in range(3):
                     (tmp / f"part{i}.txt").write_text(tag)
-                    time.sleep(0.5)
+                    if i == 1:
+                        hold()
     except DexemgError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -79,26 +90,43 @@ def _no_leftovers(folder: Path, *keep: str) -> None:
     assert names == sorted(keep), names
 
 
+def _overlapping_writers(kind: str, target: Path, force: bool) -> list[tuple[int, str]]:
+    """A starts and takes the output; B starts while A still writes; then A may finish."""
+    def writer(tag: str) -> subprocess.Popen:
+        return _start([sys.executable, "-c", _HELPER_WRITER, kind, str(target), tag,
+                       "1" if force else "0"], target.parent)
+
+    first = writer("A")
+    deadline = time.monotonic() + 60
+    while not lock_path(target).exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = writer("B")
+    second_result = _finish([second])
+    (target.parent / "release").write_text("")
+    results = _finish([first]) + second_result
+    (target.parent / "release").unlink()
+    return results
+
+
 @pytest.mark.parametrize("kind", ["file", "folder"])
 def test_two_writers_of_one_output_without_force(kind: str, tmp_path: Path) -> None:
     target = tmp_path / ("out.txt" if kind == "file" else "report")
-    procs = [_start([sys.executable, "-c", _HELPER_WRITER, kind, str(target), tag, "0"],
-                    tmp_path) for tag in ("A", "B")]
-    winner = "AB"[_one_winner(_finish(procs))]
+    results = _overlapping_writers(kind, target, force=False)
+    assert _one_winner(results) == 0  # the first holds it; the second is refused
+    assert "another process is writing" in results[1][1]
     texts = ([target.read_text()] if kind == "file"
              else [p.read_text() for p in sorted(target.iterdir())])
-    assert set(texts) == {winner} and len(texts) == (1 if kind == "file" else 3)
+    assert texts == ["A"] * (1 if kind == "file" else 3)
     _no_leftovers(tmp_path, target.name)
 
 
 def test_two_forced_folder_writers_never_mix(tmp_path: Path) -> None:
     target = tmp_path / "run"
-    procs = [_start([sys.executable, "-c", _HELPER_WRITER, "folder", str(target), tag, "1"],
-                    tmp_path) for tag in ("A", "B")]
-    results = _finish(procs)
-    _one_winner(results)  # they overlap: the second is refused, not merged
-    texts = {p.read_text() for p in target.iterdir()}
-    assert len(texts) == 1 and len(list(target.iterdir())) == 3
+    target.mkdir()
+    (target / "part0.txt").write_text("old")  # an earlier output, replaced only at the end
+    results = _overlapping_writers("folder", target, force=True)
+    assert _one_winner(results) == 0  # overlapping: the second is refused, not merged
+    assert [p.read_text() for p in sorted(target.iterdir())] == ["A"] * 3
     _no_leftovers(tmp_path, "run")
 
 
