@@ -198,6 +198,8 @@ def test_resume_finds_a_run_killed_before_it_was_published(train_sessions: Path,
     cfg = _cfg(epochs=2, patience=0)
     train([train_sessions], tmp_path / "done", cfg, device="cpu", epochs=1)
     (tmp_path / "done").rename(temp_path(tmp_path / "run"))  # what kill -9 mid-run leaves
+    with pytest.raises(DexemgError, match="killed before it finished.*--resume"):
+        train([train_sessions], tmp_path / "run", cfg, device="cpu")  # never deleted unasked
     resumed = train([train_sessions], tmp_path / "run", cfg, device="cpu", resume=True,
                     epochs=2)
     assert [h["epoch"] for h in resumed.history] == [1, 2]

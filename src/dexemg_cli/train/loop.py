@@ -32,6 +32,8 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import (
     check_output_folder,
     in_final_folder,
+    is_locked,
+    lock_path,
     os_error,
     output_lock,
     publish_folder,
@@ -180,6 +182,11 @@ def _check_new_run(out_dir: Path, force: bool) -> None:
     if out_dir.is_dir() and holds_run(out_dir) and not force:
         raise DexemgError(f"{out_dir} already holds a training run; pass --resume to continue "
                           "it or --force to overwrite it")
+    staged = temp_path(out_dir)
+    if (staged / "train_state.pt").is_file() and not force and not is_locked(lock_path(out_dir)):
+        raise DexemgError(f"a run into {out_dir} was killed before it finished (its checkpoints "
+                          f"are in {staged}); pass --resume to continue it or --force to start "
+                          "afresh")
     check_output_folder(out_dir, force, owned=holds_run, what="training run")
 
 
