@@ -20,7 +20,12 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
-from dexemg_cli.io_utils import make_output_dir
+from dexemg_cli.io_utils import atomic_output_folder
+from dexemg_cli.model.finite import (
+    check_prediction_share,
+    nonfinite_rows,
+    zero_nonfinite_emg,
+)
 from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_validity
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
@@ -63,6 +68,7 @@ class ModelRun:
     pred_t_ns: tuple[np.ndarray, ...]
     pred_rad: tuple[np.ndarray, ...]
     inference_s: float
+    frame_counts: tuple[dict, ...] = ()  # per session, from `scored_frames`
 
 
 def _label_topic_for(session, wanted: Sequence[str] | None) -> str:
@@ -211,7 +217,7 @@ def run_model(
     if ckpt is None:
         ckpt = load_checkpoint(checkpoint)
     joints = tuple(ckpt.joint_names)
-    frames, pred_ts, preds = [], [], []
+    frames, pred_ts, preds, counts_all = [], [], [], []
     inference_s = 0.0
     for data in sessions:
         _check_compatible(ckpt, data)
@@ -221,15 +227,20 @@ def run_model(
                 f"{data.path.name}: labels lack the model's joint(s) {', '.join(missing[:3])}"
             )
         cols = [data.label_names.index(j) for j in joints]
+        emg_uV, emg_ok = zero_nonfinite_emg(data.emg_uV, ckpt.config.samples_per_frame,
+                                            str(data.path))
         t0 = time.perf_counter()
-        t_idx, angles = predict_session(ckpt, data.emg_uV, data.emg_rate_hz, mode=mode)
+        t_idx, angles = predict_session(ckpt, emg_uV, data.emg_rate_hz, mode=mode)
         inference_s += time.perf_counter() - t0
         t_idx = np.asarray(t_idx, np.int64)
         angles = np.asarray(angles, np.float64)
         t_ns = data.emg_t_ns[np.clip(t_idx, 0, len(data.emg_t_ns) - 1)]
         aligned = align_labels(t_ns, data.label_t_ns, data.label_rad[:, cols],
                                data.label_valid, label_rules(ckpt)[2])
-        label, valid = aligned.labels_rad, aligned.valid
+        label = aligned.labels_rad
+        valid, counts = scored_frames(aligned.valid, angles, emg_ok,
+                                      f"{Path(checkpoint).name} on {data.path.name}")
+        counts_all.append(counts)
         frames.append(M.EvalFrames(
             t_ns=t_ns, pred_rad=angles, label_rad=label, valid=valid,
             session=np.zeros(len(t_ns), np.int32), joint_names=joints,
@@ -240,8 +251,25 @@ def run_model(
     return ModelRun(
         name=name or str(ckpt.kind), checkpoint=Path(checkpoint), kind=str(ckpt.kind),
         joint_names=joints, frames=tuple(frames), pred_t_ns=tuple(pred_ts),
-        pred_rad=tuple(preds), inference_s=inference_s,
+        pred_rad=tuple(preds), inference_s=inference_s, frame_counts=tuple(counts_all),
     )
+
+
+def scored_frames(label_ok: np.ndarray, pred_rad: np.ndarray, emg_ok: np.ndarray,
+                  where: str) -> tuple[np.ndarray, dict]:
+    """(valid (m,), counts): the frames a report scores, labelled frames whose EMG and
+    prediction are finite, and how many of each there were. Refuses where more than a small
+    share of labelled frames have a non-finite prediction (a broken model, not bad luck)."""
+    m = len(label_ok)
+    emg_ok = np.concatenate([emg_ok[:m], np.ones(max(m - len(emg_ok), 0), bool)])
+    pred_ok = ~nonfinite_rows(pred_rad) if len(pred_rad) else np.ones(m, bool)
+    labelled = int(label_ok.sum())
+    bad_pred = int((label_ok & ~pred_ok).sum())
+    check_prediction_share(bad_pred, labelled, where)
+    valid = label_ok & pred_ok & emg_ok
+    return valid, {"labelled": labelled, "scored": int(valid.sum()),
+                   "nonfinite_prediction": bad_pred,
+                   "nonfinite_emg": int((label_ok & pred_ok & ~emg_ok).sum())}
 
 
 def _model_names(checkpoints: Sequence[Path], kinds: Sequence[str]) -> list[str]:
@@ -345,6 +373,7 @@ def evaluate(
         runs.append(run)
         entries.append({
             "name": name, "checkpoint": str(ckpt_path), "kind": run.kind,
+            "frames": {k: sum(c[k] for c in run.frame_counts) for k in run.frame_counts[0]},
             "joint_names": list(run.joint_names), "metrics": metrics,
             "per_session": per_session,
             "training": training_provenance(ckpt),
@@ -397,43 +426,53 @@ def write_predictions(
                 f"{out}: with several sessions, --write-predictions takes an existing folder"
             )
         targets = [out / f"{s.path.stem}.pred.mcap" for s in evaluation.sessions]
-    written = []
-    for data, target, t_ns, pred in zip(evaluation.sessions, targets, run.pred_t_ns,
-                                        run.pred_rad, strict=True):
+    for data, target in zip(evaluation.sessions, targets, strict=True):
         if target.resolve() == data.path.resolve():
             raise DexemgError(f"{target} is the input session; write predictions to a new file")
-        src = Session(data.path)
-        try:
-            meta = dict(src.metadata or {})
-            meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
-                                  "mode": evaluation.results["mode"]}
-            with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
-                w.copy_from(src, exclude_topics=("/model/prediction",))
-                w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names, pred)
-        finally:
-            src.close()
-        written.append(target)
+    written: list[Path] = []
+    try:
+        for data, target, t_ns, pred in zip(evaluation.sessions, targets, run.pred_t_ns,
+                                            run.pred_rad, strict=True):
+            src = Session(data.path)
+            try:
+                meta = dict(src.metadata or {})
+                meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
+                                      "mode": evaluation.results["mode"]}
+                with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
+                    w.copy_from(src, exclude_topics=("/model/prediction",))
+                    w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names,
+                                                  pred)
+            finally:
+                src.close()
+            written.append(target)
+    except BaseException:
+        if not force:  # all or nothing: the copies this run made go too (never older files)
+            for path in written:
+                path.unlink(missing_ok=True)
+        raise
     return written
 
 
+def is_report(folder: Path) -> bool:
+    """Whether `folder` holds an earlier report (which --force may replace)."""
+    return (folder / "metrics.json").is_file()
+
+
 def write_report(evaluation: Evaluation, out_dir: str | Path, force: bool = False) -> dict:
-    """metrics.json, report.md, report.html and the PNG figures into out_dir."""
+    """metrics.json, report.md, report.html and the PNG figures into out_dir, all or nothing:
+    written into a temporary folder beside it, renamed into place once complete."""
     from dexemg_cli.evaluate import report
 
     out_dir = Path(out_dir)
-    files = ("metrics.json", "report.md", "report.html")
-    clash = [f for f in files if (out_dir / f).exists()] if out_dir.is_dir() else []
-    if clash and not force:
-        raise DexemgError(f"{out_dir} already holds a report; pass --force to overwrite it")
-    make_output_dir(out_dir)
-    figures = draw_figures(evaluation, out_dir)
-    results = dict(evaluation.results)
-    results["figures"] = {k: v.name for k, v in figures.items()}
-    evaluation.results = results
-    report.write_metrics_json(results, out_dir / "metrics.json")
-    report.write_markdown(results, figures, out_dir / "report.md")
-    report.write_html(results, figures, out_dir / "report.html")
-    return {"dir": out_dir, "figures": figures}
+    with atomic_output_folder(out_dir, force, owned=is_report, what="report") as tmp:
+        figures = draw_figures(evaluation, tmp)
+        results = dict(evaluation.results)
+        results["figures"] = {k: v.name for k, v in figures.items()}
+        evaluation.results = results
+        report.write_metrics_json(results, tmp / "metrics.json")
+        report.write_markdown(results, figures, tmp / "report.md")
+        report.write_html(results, figures, tmp / "report.html")
+    return {"dir": out_dir, "figures": {k: out_dir / v.name for k, v in figures.items()}}
 
 
 def _plot_session(evaluation: Evaluation, label: str):

@@ -20,13 +20,14 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import atomic_output_dir
+from dexemg_cli.model.finite import zero_nonfinite_emg
 from dexemg_cli.session import Session
 from dexemg_cli.session.labels import align_labels, label_validity, pose_frame_times
 from dexemg_cli.train.config import DataConfig
 
 TASKS = ("", "grasp", "rotate", "free", "rest")
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 2  # 2: labels of masked frames are 0 (shared alignment)
+CACHE_VERSION = 3  # 2: labels of masked frames are 0 (shared alignment); 3: NaN EMG masked
 
 
 @dataclass
@@ -160,13 +161,17 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
         segments = s.segments() if s.has_topic("/task/segment") else []
     if emg.shape[0] == 0:
         raise DexemgError(f"{path} has no EMG samples")
-    t_frame = pose_frame_times(t_emg, samples_per_frame_of(rate))
+    p = samples_per_frame_of(rate)
+    # NaN/inf EMG rows become 0 µV and the frames holding them leave the loss (refused
+    # where there are too many to mask).
+    emg, emg_ok = zero_nonfinite_emg(emg, p, str(path))
+    t_frame = pose_frame_times(t_emg, p)
     usable = label_validity(jt.positions_rad, jt.held if config.mask_held else None,
                             jt.in_collision if config.mask_in_collision else None)
     aligned = align_labels(t_frame, jt.t_ns, jt.positions_rad, usable, config.max_label_gap_s)
     return {
         "emg": np.ascontiguousarray(emg, np.float32),
-        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid,
+        "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid & emg_ok,
         "task": _task_codes(t_frame, segments), "meta": {
             "session_id": str(meta.get("session_id", path.stem)),
             "subject_id": str(meta.get("subject_id", "")),
@@ -207,11 +212,24 @@ def load_session_arrays(path: Path, samples_per_frame_of: Callable[[float], int]
     if entry is not None:
         with atomic_output_dir(entry) as tmp:
             for n in names:
-                np.save(tmp / f"{n}.npy", decoded[n])
+                _save_npy(tmp / f"{n}.npy", decoded[n])
             (tmp / "meta.json").write_text(json.dumps(decoded["meta"]))
         arrays = {n: np.load(entry / f"{n}.npy", mmap_mode="r") for n in names}
         return _arrays(path, decoded["meta"], arrays)
     return _arrays(path, decoded["meta"], decoded)
+
+
+class _Writes:
+    """Only a file's `write`: numpy then writes in plain chunks, whose OSError carries the
+    reason (disk full), instead of `tofile`, whose error says only how much was written."""
+
+    def __init__(self, f) -> None:
+        self.write = f.write
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as f:
+        np.lib.format.write_array(_Writes(f), np.asanyarray(array), allow_pickle=False)
 
 
 def _arrays(path: Path, meta: dict, a: dict) -> SessionArrays:
