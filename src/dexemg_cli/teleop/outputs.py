@@ -205,11 +205,15 @@ class TeleopLog:
 
     def event(self, t_ns: int, event: str, message: str, **extra: Any) -> None:
         """A one-off finding (e.g. the EMG rate differs from the declared one) in
-        /teleop/events; times never go backwards on the topic."""
+        /teleop/events; times never go backwards on the topic. After a refused write has
+        ended the log, findings are no longer recorded (the run is stopping with that error)."""
+        if self._closed:
+            return
         t_ns = max(int(t_ns), self._event_last_ns + 1)
         self._event_last_ns = t_ns
-        self._writer.write_json("/teleop/events", t_ns,
-                                {"event": event, "message": message, **extra})
+        with self._refused_write():
+            self._writer.write_json("/teleop/events", t_ns,
+                                    {"event": event, "message": message, **extra})
 
     def wrist(self, t_ns: int, value_xyz_xyzw: np.ndarray) -> None:
         with self._refused_write():
