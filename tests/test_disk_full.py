@@ -34,12 +34,35 @@ TOO_LARGE = os.strerror(errno.EFBIG)  # "File too large"
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    import dataclasses
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from dexemg_cli.cli import app
+    from dexemg_cli.model import load_checkpoint, save_checkpoint
+
     root = tmp_path_factory.mktemp("inputs")
+    raw = write_small_session(root / "raw.mcap", seconds=1.0)
+    ckpt = write_checkpoint(root / "model.pt")
+    current = load_checkpoint(ckpt)  # a checkpoint from before hand fingerprints
+    legacy = save_checkpoint(dataclasses.replace(
+        current, info={k: v for k, v in current.info.items() if k != "hand"}),
+        root / "legacy.pt")
+    log = root / "log.mcap"  # a teleop log, what the exports take
+    r = CliRunner().invoke(app, ["teleop", "--model", str(ckpt), "--emg", f"replay:{raw}",
+                                 "--duration", "0.5s", "--no-panel", "--log", str(log)])
+    assert r.exit_code == 0, r.output
+    urdf = root / "quad16.urdf"
+    shutil.copy(Path(__file__).parent / "data" / "quad16.urdf", urdf)
     return {
-        "raw": write_small_session(root / "raw.mcap", seconds=1.0),
+        "raw": raw,
         "labelled": make_session(root / "lab.mcap", seed=0, duration_s=6.0,
                                  joint_names=tuple(wave22.joint_names("right"))),
-        "ckpt": write_checkpoint(root / "model.pt"),
+        "ckpt": ckpt,
+        "legacy": legacy,
+        "log": log,
+        "urdf": urdf,
         "hdf5": write_emg2pose_file(root / "rec.hdf5", seconds=0.5, fail=slice(0, 0)),
         "root": root,
     }
@@ -100,6 +123,10 @@ CASES = {
     "doctor --recover": (["doctor", "--recover", "{raw}", "-o", "{out}/rec.mcap"], set()),
     "sim render png": (["sim", "render", "-o", "{out}/r.png"], set()),
     "sim render gif": (["sim", "render", "-o", "{out}/r.gif"], set()),
+    "export ros2": (["export", "ros2", "{log}", "-o", "{out}/bag.mcap"], set()),
+    "export lerobot": (["export", "lerobot", "{log}", "-o", "{out}/dataset"], set()),
+    "model convert": (["model", "convert", "{legacy}", "-o", "{out}/new.pt"], set()),
+    "hand import": (["hand", "import", "{urdf}", "-o", "{out}/hand"], set()),
 }
 
 
