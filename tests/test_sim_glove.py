@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from dexemg_cli.cli import app
@@ -71,6 +73,15 @@ def test_a_glove_trial_runs_through_the_teleop_loop() -> None:
     assert r.commands["nonfinite"] == 0 and r.commands["max_limit_excess_rad"] <= 1e-9
     # the retargeted glove is not the plan: the hold error is the glove-level gap
     assert r.hold_error_rad > 0.01
+
+
+def test_the_glove_row_raises_no_emg_signal_warnings(caplog: pytest.LogCaptureFixture) -> None:
+    """The loop's input stream carries keypoints there, not EMG: the EMG rate and flat/stuck
+    channel checks stay off (they warned about 75 'stuck' keypoint channels per trial)."""
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "sphere", 0)
+    with caplog.at_level(logging.WARNING):
+        run_loop_trial(setup, control_spec(LoopBench(), GLOVE), GLOVE)
+    assert not [r for r in caplog.records if "EMG" in r.getMessage()]
 
 
 def test_cli_glove_row_is_on_by_default(tmp_path: Path) -> None:

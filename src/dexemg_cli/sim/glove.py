@@ -127,5 +127,5 @@ def build_glove_loop(hand_name: str, side: str, operator, human: HumanHand, cloc
         predictor=predictor, model_joint_names=predictor.joint_names, emg_channels=CHANNELS,
         emg_rate_hz=glove.rate_hz, safety=safety, emg_source=glove,
         output=output_for(safety.joint_names), cfg=cfg, clock=clock, wrist_source=wrist_source,
-        calibrate_wrist=True,
+        calibrate_wrist=True, signal_checks=False,  # keypoints, not EMG: no EMG signal checks
     )

@@ -198,6 +198,7 @@ class TeleopLoop:
         on_status: Callable[[TeleopStatus], None] | None = None,
         status_interval_s: float = 0.25,
         calibrate_wrist: bool = False,
+        signal_checks: bool = True,
     ) -> None:
         self.predictor = predictor
         self.safety = safety
@@ -239,6 +240,9 @@ class TeleopLoop:
         self._smoother = ExpSmoother(cfg.loop.smoothing, joints) if cfg.loop.smoothing > 0 else None
         self.monitor = SignalMonitor(self.emg_channels, self.emg_rate_hz, cfg.signal)
         self.checker = StreamChecker(self.emg_rate_hz, self.emg_channels, cfg.signal.flat_std_uV)
+        # the EMG rate and flat/stuck channel checks; off where the input stream is not EMG
+        # (the simulator's glove row streams keypoints through the same loop)
+        self.signal_checks = signal_checks
         self.wrist_mapper = wrist_mapper or WristMapper(cfg.wrist)
         self._calibrate_pending = calibrate_wrist
         self._T_world_hand: np.ndarray | None = None
@@ -301,8 +305,9 @@ class TeleopLoop:
             block = self._emg_buf[n:n + k]
             block[:] = chunk.values
             bad, ok = self.emg_guard.zero_nonfinite(block)
-            for message in self.checker.push(chunk.t_ns, block):
-                self._signal_warning(int(chunk.t_ns[-1]), message)
+            if self.signal_checks:
+                for message in self.checker.push(chunk.t_ns, block):
+                    self._signal_warning(int(chunk.t_ns[-1]), message)
             nonfinite += bad
             usable |= ok
             n += k
