@@ -152,6 +152,9 @@ class CollisionModel:
             )
         self.n_geoms = len(geom.geometryObjects)
         self.ends_local, self.radius, self.joint = _bounding_capsules(geom)
+        # bounding-sphere radius about each capsule's midpoint (motion bounds)
+        self._rho = (np.linalg.norm(self.ends_local[:, 1] - self.ends_local[:, 0], axis=1) / 2
+                     + self.radius)
         self.shapes = [obj.geometry for obj in geom.geometryObjects]
         self._place_R = np.array([obj.placement.rotation for obj in geom.geometryObjects])
         self._place_t = np.array([obj.placement.translation for obj in geom.geometryObjects])
@@ -295,6 +298,16 @@ class CollisionModel:
         self._bp = np.flatnonzero(box_a | box_b)
         self._bbox = np.where(box_a, self._ga, self._gb)[self._bp]
         self._bother = np.where(box_a, self._gb, self._ga)[self._bp]
+        self._reset_coherence()
+
+    def _reset_coherence(self) -> None:
+        """Forget every pair's last exact distance (see `lower_bounds`)."""
+        n = len(self.current)
+        self._tc_d = np.full(n, -np.inf)  # last exact distance; -inf: none yet
+        self._tc_ca = np.zeros((n, 3))  # shape a's reference point then, world
+        self._tc_cb = np.zeros((n, 3))
+        self._tc_Ra = np.tile(np.eye(3), (n, 1, 1))  # shape a's rotation then, world
+        self._tc_Rb = np.tile(np.eye(3), (n, 1, 1))
 
     def pair_joints(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Parent joints (pinocchio ids) of both shapes of current pairs."""
@@ -313,8 +326,9 @@ class CollisionModel:
         R = rotations[self.joint]
         t = translations[self.joint]
         self._ends_world = self.ends_local @ R.transpose(0, 2, 1) + t[:, None, :]
-        self._geom_R = None
-        self._geom_t = None
+        self._geom_R = R @ self._place_R  # (G, 3, 3) shape rotations, world
+        self._geom_t = (R @ self._place_t[:, :, None])[:, :, 0] + t
+        self._centre = self._ends_world.mean(axis=1)  # (G, 3) bounding-sphere centres
         self._tf_fresh = np.zeros(self.n_geoms, dtype=bool)
         self._lb = None
         self.version = -1
@@ -345,16 +359,40 @@ class CollisionModel:
             gap = np.maximum(np.maximum(local.min(axis=1) - half, -half - local.max(axis=1)), 0.0)
             box_lb = np.sqrt((gap * gap).sum(axis=1)) - self.radius[self._bother]
             lb[self._bp] = np.maximum(lb[self._bp], box_lb)
+        self._lb_shape = lb.copy()  # from the shapes' bounding volumes alone
+        seen = np.flatnonzero(self._tc_d > -np.inf)
+        if seen.size:
+            lb[seen] = np.maximum(lb[seen], self._coherence_bound(seen))
         self._lb = lb
         return lb
+
+    def _coherence_bound(self, pairs: np.ndarray) -> np.ndarray:
+        """Lower bounds from each pair's last exact distance, less how far its shapes can have
+        moved since: a point of a shape moves at most |Δc| + ‖ΔR‖·ρ (c its bounding sphere's
+        centre, ρ the radius), and a signed distance changes at most by the two shapes' motion.
+        Between the Gauss-Newton steps of a frame, and between frames at the glove's rate,
+        that is far tighter than the bounding capsules of convex proxies."""
+        ga, gb = self._ga[pairs], self._gb[pairs]
+        move_a = (np.linalg.norm(self._centre[ga] - self._tc_ca[pairs], axis=1)
+                  + np.linalg.norm(self._geom_R[ga] - self._tc_Ra[pairs], axis=(1, 2))
+                  * self._rho[ga])
+        move_b = (np.linalg.norm(self._centre[gb] - self._tc_cb[pairs], axis=1)
+                  + np.linalg.norm(self._geom_R[gb] - self._tc_Rb[pairs], axis=(1, 2))
+                  * self._rho[gb])
+        return self._tc_d[pairs] - move_a - move_b
+
+    def _remember(self, p: int, d: float) -> None:
+        """Keep pair p's exact distance at the current placements for `_coherence_bound`."""
+        ga, gb = self._ga[p], self._gb[p]
+        self._tc_d[p] = d
+        self._tc_ca[p] = self._centre[ga]
+        self._tc_cb[p] = self._centre[gb]
+        self._tc_Ra[p] = self._geom_R[ga]
+        self._tc_Rb[p] = self._geom_R[gb]
 
     def _transform(self, g: int) -> coal.Transform3s:
         tf = self._tf[g]
         if not self._tf_fresh[g]:
-            if self._geom_R is None:  # all shapes at once: one batched matmul
-                R = self._R[self.joint]
-                self._geom_R = R @ self._place_R
-                self._geom_t = (R @ self._place_t[:, :, None])[:, :, 0] + self._t[self.joint]
             tf.setRotation(self._geom_R[g])
             tf.setTranslation(self._geom_t[g])
             self._tf_fresh[g] = True
@@ -367,6 +405,7 @@ class CollisionModel:
         res.clear()
         coal.distance(self.shapes[ga], self._transform(ga), self.shapes[gb], self._transform(gb),
                       self._req, res)
+        self._remember(p, res.min_distance)
         return res.min_distance, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def closest(self, activation_m: float, capacity: int) -> tuple[np.ndarray, np.ndarray,
@@ -387,7 +426,7 @@ class CollisionModel:
         normal = (self._wb[idx] - self._wa[idx]) / np.maximum(axis_d, 1e-9)[:, None]
         wa = self._wa[idx] + normal * self.radius[self._ga[idx]][:, None]
         wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
-        dist = lb[idx]
+        dist = self._lb_shape[idx]  # exact for the closed-form pairs, replaced for the others
         for k in np.flatnonzero(~closed):
             d, pa, pb, n = self.distance(int(idx[k]))
             dist[k], wa[k], wb[k], normal[k] = d, pa, pb, n
@@ -473,7 +512,7 @@ class CollisionModel:
     def _exact_distance(self, p: int) -> float:
         """Signed distance of current pair p (closed form for capsule pairs), cached in _near."""
         if self._exact_pair[p] and self._axis_d[p] > 1e-9:
-            return float(self._lb[p])
+            return float(self._lb_shape[p])
         r = self._near.get(p)
         if r is None:
             d, pa, pb, n = self.distance(p)
