@@ -112,6 +112,8 @@ class CollisionConstraint:
         A, lower, n = self.rows(kin)
         if n == 0:
             return None
+        if len(self._no_upper) < n:  # the capacity was raised (a repair's wider working set)
+            self._no_upper = np.full(n, np.inf)
         return Rows(A[:n], lower[:n], self._no_upper[:n])
 
     def rows(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray, int]:

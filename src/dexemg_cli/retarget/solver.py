@@ -60,6 +60,13 @@ from dexemg_cli.rotations import rpy_to_matrix
 
 _REPAIR_ACTIVATION_M = 0.015
 _RELEASE_M = 0.003  # leave the sticky working set once every pair clears margin + this
+# A repair constrains this many times the configured pairs: in a fist or with crossed fingers
+# more pairs than max_pairs lie within reach, and one left out is the one that collides.
+_REPAIR_PAIRS = 3
+# A repair that still ends in collision falls back to the furthest of these fractions of its
+# step from the last collision-free pose that clears the exact check (a partial step, not a hold).
+_BACKTRACK = (0.5, 0.25, 0.125)
+_PUSH_OUT_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -159,8 +166,8 @@ class Retargeter:
         # A few QP sizes, each built once: most frames need 0-4 collision rows, and the KKT
         # refactorisation cost grows with every row kept in the structure.
         self.qp: QPBackend = (
-            make_backend(qp_solver or sc.qp_solver, free_size(self.robot), (0, min(4, m), m),
-                         sc.osqp_eps, sc.osqp_max_iter)
+            make_backend(qp_solver or sc.qp_solver, free_size(self.robot),
+                         (0, min(4, m), m, _REPAIR_PAIRS * m), sc.osqp_eps, sc.osqp_max_iter)
             if qp_solver is None or isinstance(qp_solver, str) else qp_solver
         )
         if self.robot.couplings:  # mimic joints: the QP solves in the free joints only
@@ -278,6 +285,10 @@ class Retargeter:
                 used += extra
                 if status is None:
                     dmin = self._distance(q)
+                    if dmin < 0:
+                        q, dmin = self._push_out(q, 2 * cc.margin_m)
+                    if dmin < 0:
+                        q, dmin = self._backtrack(self._q_safe, q)
                     repaired = dmin >= 0
                     held = not repaired
         else:
@@ -296,6 +307,45 @@ class Retargeter:
         return FrameResult(self.robot.from_pin(q), residual, collided, held, repaired, False, used,
                            float(dmin), status is not None, status or "solved")
 
+    def _push_out(self, q: np.ndarray, margin_m: float) -> tuple[np.ndarray, float]:
+        """Up to `_PUSH_OUT_STEPS` QPs that move q the least (‖Δq‖²) to clear the margin on
+        every pair within reach, linearised at the penetrating pose itself (coal's EPA
+        witnesses), under the same joint, velocity and trust bounds; the pose and its exact
+        distance."""
+        rows = self.collision_rows
+        assert rows is not None
+        cc = self.config.collision
+        rows.margin_m = margin_m
+        rows.activation_m = max(2.0 * cc.activation_m, _REPAIR_ACTIVATION_M)
+        rows.capacity = cc.max_pairs * _REPAIR_PAIRS
+        slack_w = cc.slack_weight * 100.0
+        n = len(q)
+        H, c = np.eye(n), np.zeros(n)
+        d = self._distance(q)
+        for _ in range(_PUSH_OUT_STEPS):
+            lo, hi, hard = self._compose_constraints(q)
+            soft = rows.qp_constraint(self.kin, q)
+            if soft is None:
+                break
+            sol = self.qp.solve(H, c, lo, hi, hard, soft, slack_w)
+            if not sol.ok:
+                break
+            q = _clip(q + _clip(sol.dq, lo, hi), self.lower, self.upper)
+            d = self._distance(q)
+            if d >= 0:
+                break
+        return q, d
+
+    def _backtrack(self, q_safe: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float]:
+        """The furthest `_BACKTRACK` fraction of the way from q_safe to q that is collision-free
+        (exact check), with its distance; (q, its negative distance) when none is."""
+        for alpha in _BACKTRACK:
+            qa = q_safe + alpha * (q - q_safe)
+            d = self._distance(qa)
+            if d >= 0:
+                return qa, d
+        return q, self._distance(q)
+
     def _iterate(self, q: np.ndarray, iterations: int, margin_m: float, slack_scale: float,
                  widen: bool = False) -> tuple[np.ndarray, int, str | None]:
         """Gauss-Newton steps from q: the new q, the number of QP solves, and the back-end's
@@ -306,6 +356,7 @@ class Retargeter:
             rows.margin_m = margin_m
             act = self.config.collision.activation_m
             rows.activation_m = max(2.0 * act, _REPAIR_ACTIVATION_M) if widen else act
+            rows.capacity = self.config.collision.max_pairs * (_REPAIR_PAIRS if widen else 1)
         slack_w = self.config.collision.slack_weight * slack_scale
         H, c = self._H, self._c
         q = q.copy()
