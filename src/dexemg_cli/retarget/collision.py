@@ -329,6 +329,7 @@ class CollisionModel:
         self._geom_R = R @ self._place_R  # (G, 3, 3) shape rotations, world
         self._geom_t = (R @ self._place_t[:, :, None])[:, :, 0] + t
         self._centre = self._ends_world.mean(axis=1)  # (G, 3) bounding-sphere centres
+        self._near = {}  # exact results at these placements only
         self._tf_fresh = np.zeros(self.n_geoms, dtype=bool)
         self._lb = None
         self.version = -1
@@ -428,8 +429,12 @@ class CollisionModel:
         wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
         dist = self._lb_shape[idx]  # exact for the closed-form pairs, replaced for the others
         for k in np.flatnonzero(~closed):
-            d, pa, pb, n = self.distance(int(idx[k]))
-            dist[k], wa[k], wb[k], normal[k] = d, pa, pb, n
+            p = int(idx[k])
+            r = self._near.get(p)  # the exact pass may have asked coal already
+            if r is None:
+                d, pa, pb, n = self.distance(p)
+                r = self._near[p] = (d, np.array(pa), np.array(pb), np.array(n))
+            dist[k], wa[k], wb[k], normal[k] = r
         keep = dist < activation_m
         return idx[keep], dist[keep], wa[keep], wb[keep], normal[keep]
 
@@ -496,7 +501,6 @@ class CollisionModel:
         the best distance found. Leaves the exact results it computed in `self._near`."""
         self.sync(kin)  # queries run over every checked pair once pruning is done
         lb = self.lower_bounds()
-        self._near = {}
         best, k_best = np.inf, -1
         for p in np.argsort(lb):
             p = int(p)

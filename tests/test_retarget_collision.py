@@ -1,0 +1,86 @@
+"""Collision layer on a vendor-like hand (convex proxies, fingers ~2 mm apart, fingertip pads):
+the temporal-coherence bounds stay lower bounds, and a contact-rich stream is retargeted with
+no frame emitted in collision and few held."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dexemg_cli.hands.acm import MeshJudge
+from dexemg_cli.hands.imported import import_hand
+from dexemg_cli.hands.robot import load_robot
+from dexemg_cli.retarget.collision import CollisionModel
+from dexemg_cli.retarget.config import load_config
+from dexemg_cli.retarget.kinematics import Kinematics
+from dexemg_cli.retarget.solver import Retargeter
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+from retarget_bench import DT_S, contact_stream, human_stream  # noqa: E402
+from vendor_like import geometry_statistics, write_vendor_like_package  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def vendor_like(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(URDF, imported hand folder) of a coarse vendor-like package (fast to judge)."""
+    root = tmp_path_factory.mktemp("vendorlike")
+    urdf = write_vendor_like_package(root, sections=20)
+    import_hand(urdf, root / "hand", samples=300)
+    return urdf, root / "hand"
+
+
+def test_vendor_like_geometry(vendor_like: tuple[Path, Path]) -> None:
+    urdf, hand = vendor_like
+    stats = geometry_statistics(urdf, hand)
+    assert stats["proxy_types"].get("Convex", 0) >= 12  # not capsules: the hard case
+    gaps = stats["neutral_gap_on_meshes_mm"]
+    assert 1.0 < gaps["index_proximal/middle_proximal"] < 3.0
+    assert 1.0 < gaps["palm/thumb_proximal"] < 4.0
+
+
+def test_coherence_bounds_stay_below_exact_distance(vendor_like: tuple[Path, Path]) -> None:
+    """A random walk (small steps, as between Gauss-Newton iterates, and some jumps): every
+    pair's bound after the previous poses' exact queries never exceeds its exact distance."""
+    robot = load_robot(vendor_like[1])
+    cm = CollisionModel(robot, use_cache=False, samples=200)
+    kin = Kinematics(robot)
+    rng = np.random.default_rng(3)
+    q = robot.neutral()
+    checked = 0
+    for k in range(120):
+        step = 0.3 if k % 10 == 0 else 0.03
+        q = np.clip(q + rng.normal(0.0, step, q.shape), robot.lower_rad, robot.upper_rad)
+        kin.update(robot.to_pin(q))
+        cm.sync(kin)
+        lb = cm.lower_bounds().copy()
+        cm.exact_min_distance(kin)  # the branch and bound feeds the bounds of the next pose
+        for p in range(len(cm.current)):
+            d = cm.distance(p)[0]
+            assert lb[p] <= d + 1e-9, (k, cm.names[cm._ga[p]], cm.names[cm._gb[p]], lb[p], d)
+            checked += 1
+        # only some pairs keep a fresh exact result, so the next bounds mix both kinds
+        cm._reset_coherence() if k % 7 == 0 else None
+    assert checked > 1000
+
+
+def test_contact_stream_never_collides_and_rarely_holds(vendor_like: tuple[Path, Path]) -> None:
+    """Pinches pushed through the fingertips, crossed fingers and a fist into the palm: every
+    emitted frame is clear on the original meshes (minus allowed pairs) and on the proxies,
+    and fewer than 5 % are held (the repair pushes out instead)."""
+    hand = vendor_like[1]
+    rt = Retargeter(load_config(hand / "retarget-manus-25.toml"), use_cache=False)
+    rt.calibrate_scale(human_stream(300))
+    judge = MeshJudge(rt.robot)
+    frames = contact_stream(480)[::2]  # every contact kind, at twice the speed
+    held = collided = 0
+    for kp in frames:
+        r = rt.solve_targets(rt.targets_from_keypoints(kp), 2 * DT_S)
+        held += r.held
+        collided += r.in_collision
+        assert r.min_distance_m >= 0.0
+        assert not judge(r.q_rad)
+    assert collided > 10  # the stream does press shapes together
+    assert held < 0.05 * len(frames)
