@@ -171,6 +171,7 @@ class CollisionModel:
         self._tf = [coal.Transform3s() for _ in range(self.n_geoms)]
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
+        self._tc_new: dict[int, float] = {}
         self.update(np.tile(np.eye(3), (robot.model.njoints, 1, 1)),
                     np.zeros((robot.model.njoints, 3)))
         self.pairs = self._pairs(samples, keep_within_m, seed, use_cache)
@@ -303,6 +304,7 @@ class CollisionModel:
     def _reset_coherence(self) -> None:
         """Forget every pair's last exact distance (see `lower_bounds`)."""
         n = len(self.current)
+        self._tc_new: dict[int, float] = {}  # taken at the current placements, not yet stored
         self._tc_d = np.full(n, -np.inf)  # last exact distance; -inf: none yet
         self._tc_ca = np.zeros((n, 3))  # shape a's reference point then, world
         self._tc_cb = np.zeros((n, 3))
@@ -321,6 +323,7 @@ class CollisionModel:
 
     def update(self, rotations: np.ndarray, translations: np.ndarray) -> None:
         """Set joint placements (njoints, 3, 3), (njoints, 3) of the configuration to query."""
+        self._flush_coherence()
         self._R = rotations
         self._t = translations
         R = rotations[self.joint]
@@ -382,14 +385,18 @@ class CollisionModel:
                   * self._rho[gb])
         return self._tc_d[pairs] - move_a - move_b
 
-    def _remember(self, p: int, d: float) -> None:
-        """Keep pair p's exact distance at the current placements for `_coherence_bound`."""
-        ga, gb = self._ga[p], self._gb[p]
-        self._tc_d[p] = d
-        self._tc_ca[p] = self._centre[ga]
-        self._tc_cb[p] = self._centre[gb]
-        self._tc_Ra[p] = self._geom_R[ga]
-        self._tc_Rb[p] = self._geom_R[gb]
+    def _flush_coherence(self) -> None:
+        """Store the exact distances taken at the current placements (batched: one numpy pass
+        per configuration instead of five per coal call)."""
+        if not self._tc_new:
+            return
+        p = np.fromiter(self._tc_new.keys(), np.int64, len(self._tc_new))
+        self._tc_d[p] = np.fromiter(self._tc_new.values(), float, len(p))
+        self._tc_ca[p] = self._centre[self._ga[p]]
+        self._tc_cb[p] = self._centre[self._gb[p]]
+        self._tc_Ra[p] = self._geom_R[self._ga[p]]
+        self._tc_Rb[p] = self._geom_R[self._gb[p]]
+        self._tc_new = {}
 
     def _transform(self, g: int) -> coal.Transform3s:
         tf = self._tf[g]
@@ -406,7 +413,7 @@ class CollisionModel:
         res.clear()
         coal.distance(self.shapes[ga], self._transform(ga), self.shapes[gb], self._transform(gb),
                       self._req, res)
-        self._remember(p, res.min_distance)
+        self._tc_new[p] = res.min_distance  # for `_coherence_bound`, stored on the next update
         return res.min_distance, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def closest(self, activation_m: float, capacity: int) -> tuple[np.ndarray, np.ndarray,
