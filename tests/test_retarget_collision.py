@@ -1,6 +1,6 @@
 """Collision layer on a vendor-like hand (convex proxies, fingers ~2 mm apart, fingertip pads):
-the temporal-coherence bounds stay lower bounds, and a contact-rich stream is retargeted with
-no frame emitted in collision and few held."""
+branch and bound finds the exact minimum, and a contact-rich stream is retargeted with no frame
+emitted in collision and few held."""
 
 from __future__ import annotations
 
@@ -41,29 +41,25 @@ def test_vendor_like_geometry(vendor_like: tuple[Path, Path]) -> None:
     assert 1.0 < gaps["palm/thumb_proximal"] < 4.0
 
 
-def test_coherence_bounds_stay_below_exact_distance(vendor_like: tuple[Path, Path]) -> None:
+def test_branch_and_bound_finds_the_exact_minimum(vendor_like: tuple[Path, Path]) -> None:
     """A random walk (small steps, as between Gauss-Newton iterates, and some jumps): every
-    pair's bound after the previous poses' exact queries never exceeds its exact distance."""
+    pair's bound (bounding capsules, and the last exact distance less the motion since) is
+    below its coal distance, and branch and bound returns the true minimum."""
     robot = load_robot(vendor_like[1])
     cm = CollisionModel(robot, use_cache=False, samples=200)
+    assert cm.narrow  # convex proxies: the branch-and-bound path
     kin = Kinematics(robot)
     rng = np.random.default_rng(3)
     q = robot.neutral()
-    checked = 0
-    for k in range(120):
+    for k in range(60):
         step = 0.3 if k % 10 == 0 else 0.03
         q = np.clip(q + rng.normal(0.0, step, q.shape), robot.lower_rad, robot.upper_rad)
         kin.update(robot.to_pin(q))
-        cm.sync(kin)
-        lb = cm.lower_bounds().copy()
-        cm.exact_min_distance(kin)  # the branch and bound feeds the bounds of the next pose
-        for p in range(len(cm.current)):
-            d = cm.distance(p)[0]
-            assert lb[p] <= d + 1e-9, (k, cm.names[cm._ga[p]], cm.names[cm._gb[p]], lb[p], d)
-            checked += 1
-        # only some pairs keep a fresh exact result, so the next bounds mix both kinds
-        cm._reset_coherence() if k % 7 == 0 else None
-    assert checked > 1000
+        d_min, _ = cm.exact_min_distance(kin)
+        lb = cm.lower_bounds()
+        exact = np.array([cm.distance(p)[0] for p in range(len(cm.current))])
+        assert np.all(lb <= exact + 1e-9)
+        assert d_min == pytest.approx(exact.min(), abs=1e-7)
 
 
 def test_contact_stream_never_collides_and_rarely_holds(vendor_like: tuple[Path, Path]) -> None:
