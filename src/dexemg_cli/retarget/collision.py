@@ -305,11 +305,10 @@ class CollisionModel:
         """Forget every pair's last exact distance (see `lower_bounds`)."""
         n = len(self.current)
         self._tc_new: dict[int, float] = {}  # taken at the current placements, not yet stored
-        self._tc_d = np.full(n, -np.inf)  # last exact distance; -inf: none yet
-        self._tc_ca = np.zeros((n, 3))  # shape a's reference point then, world
-        self._tc_cb = np.zeros((n, 3))
-        self._tc_Ra = np.tile(np.eye(3), (n, 1, 1))  # shape a's rotation then, world
-        self._tc_Rb = np.tile(np.eye(3), (n, 1, 1))
+        self._tc_any = False  # any exact distance stored yet
+        self._tc_d = np.full(n, -np.inf)  # last exact distance; -inf: none yet (no bound)
+        self._tc_c = np.zeros((n, 2, 3))  # both shapes' reference points then, world
+        self._tc_R = np.zeros((n, 2, 9))  # both shapes' rotations then, world, row-major
 
     def pair_joints(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Parent joints (pinocchio ids) of both shapes of current pairs."""
@@ -364,26 +363,22 @@ class CollisionModel:
             box_lb = np.sqrt((gap * gap).sum(axis=1)) - self.radius[self._bother]
             lb[self._bp] = np.maximum(lb[self._bp], box_lb)
         self._lb_shape = lb.copy()  # from the shapes' bounding volumes alone
-        seen = np.flatnonzero(self._tc_d > -np.inf)
-        if seen.size:
-            lb[seen] = np.maximum(lb[seen], self._coherence_bound(seen))
+        if self._tc_any:
+            np.maximum(lb, self._coherence_bound(), out=lb)
         self._lb = lb
         return lb
 
-    def _coherence_bound(self, pairs: np.ndarray) -> np.ndarray:
+    def _coherence_bound(self) -> np.ndarray:
         """Lower bounds from each pair's last exact distance, less how far its shapes can have
         moved since: a point of a shape moves at most |Δc| + ‖ΔR‖·ρ (c its bounding sphere's
         centre, ρ the radius), and a signed distance changes at most by the two shapes' motion.
         Between the Gauss-Newton steps of a frame, and between frames at the glove's rate,
         that is far tighter than the bounding capsules of convex proxies."""
-        ga, gb = self._ga[pairs], self._gb[pairs]
-        move_a = (np.linalg.norm(self._centre[ga] - self._tc_ca[pairs], axis=1)
-                  + np.linalg.norm(self._geom_R[ga] - self._tc_Ra[pairs], axis=(1, 2))
-                  * self._rho[ga])
-        move_b = (np.linalg.norm(self._centre[gb] - self._tc_cb[pairs], axis=1)
-                  + np.linalg.norm(self._geom_R[gb] - self._tc_Rb[pairs], axis=(1, 2))
-                  * self._rho[gb])
-        return self._tc_d[pairs] - move_a - move_b
+        g = self.current  # (P, 2) both shapes of every pair; a pair never asked stays -inf
+        dc = self._centre[g] - self._tc_c
+        dR = self._geom_R.reshape(-1, 9)[g] - self._tc_R
+        move = np.sqrt((dc * dc).sum(axis=2)) + np.sqrt((dR * dR).sum(axis=2)) * self._rho[g]
+        return self._tc_d - move.sum(axis=1)
 
     def _flush_coherence(self) -> None:
         """Store the exact distances taken at the current placements (batched: one numpy pass
@@ -392,11 +387,11 @@ class CollisionModel:
             return
         p = np.fromiter(self._tc_new.keys(), np.int64, len(self._tc_new))
         self._tc_d[p] = np.fromiter(self._tc_new.values(), float, len(p))
-        self._tc_ca[p] = self._centre[self._ga[p]]
-        self._tc_cb[p] = self._centre[self._gb[p]]
-        self._tc_Ra[p] = self._geom_R[self._ga[p]]
-        self._tc_Rb[p] = self._geom_R[self._gb[p]]
+        g = self.current[p]
+        self._tc_c[p] = self._centre[g]
+        self._tc_R[p] = self._geom_R.reshape(-1, 9)[g]
         self._tc_new = {}
+        self._tc_any = True
 
     def _transform(self, g: int) -> coal.Transform3s:
         tf = self._tf[g]
