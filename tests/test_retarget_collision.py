@@ -43,8 +43,7 @@ def test_vendor_like_geometry(vendor_like: tuple[Path, Path]) -> None:
 
 def test_branch_and_bound_finds_the_exact_minimum(vendor_like: tuple[Path, Path]) -> None:
     """A random walk (small steps, as between Gauss-Newton iterates, and some jumps): every
-    pair's bound (bounding capsules, and the last exact distance less the motion since) is
-    below its coal distance, and branch and bound returns the true minimum."""
+    pair's bound is below its coal distance, and branch and bound returns the true minimum."""
     robot = load_robot(vendor_like[1])
     cm = CollisionModel(robot, use_cache=False, samples=200)
     assert cm.narrow  # convex proxies: the branch-and-bound path

@@ -152,9 +152,6 @@ class CollisionModel:
             )
         self.n_geoms = len(geom.geometryObjects)
         self.ends_local, self.radius, self.joint = _bounding_capsules(geom)
-        # bounding-sphere radius about each capsule's midpoint (motion bounds)
-        self._rho = (np.linalg.norm(self.ends_local[:, 1] - self.ends_local[:, 0], axis=1) / 2
-                     + self.radius)
         self.shapes = [obj.geometry for obj in geom.geometryObjects]
         self._place_R = np.array([obj.placement.rotation for obj in geom.geometryObjects])
         self._place_t = np.array([obj.placement.translation for obj in geom.geometryObjects])
@@ -171,7 +168,6 @@ class CollisionModel:
         self._tf = [coal.Transform3s() for _ in range(self.n_geoms)]
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
-        self._tc_new: dict[int, float] = {}
         self.update(np.tile(np.eye(3), (robot.model.njoints, 1, 1)),
                     np.zeros((robot.model.njoints, 3)))
         self.pairs = self._pairs(samples, keep_within_m, seed, use_cache)
@@ -299,16 +295,6 @@ class CollisionModel:
         self._bp = np.flatnonzero(box_a | box_b)
         self._bbox = np.where(box_a, self._ga, self._gb)[self._bp]
         self._bother = np.where(box_a, self._gb, self._ga)[self._bp]
-        self._reset_coherence()
-
-    def _reset_coherence(self) -> None:
-        """Forget every pair's last exact distance (see `lower_bounds`)."""
-        n = len(self.current)
-        self._tc_new: dict[int, float] = {}  # taken at the current placements, not yet stored
-        self._tc_any = False  # any exact distance stored yet
-        self._tc_d = np.full(n, -np.inf)  # last exact distance; -inf: none yet (no bound)
-        self._tc_c = np.zeros((n, 2, 3))  # both shapes' reference points then, world
-        self._tc_R = np.zeros((n, 2, 9))  # both shapes' rotations then, world, row-major
 
     def pair_joints(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Parent joints (pinocchio ids) of both shapes of current pairs."""
@@ -322,15 +308,13 @@ class CollisionModel:
 
     def update(self, rotations: np.ndarray, translations: np.ndarray) -> None:
         """Set joint placements (njoints, 3, 3), (njoints, 3) of the configuration to query."""
-        self._flush_coherence()
         self._R = rotations
         self._t = translations
         R = rotations[self.joint]
         t = translations[self.joint]
         self._ends_world = self.ends_local @ R.transpose(0, 2, 1) + t[:, None, :]
-        self._geom_R = R @ self._place_R  # (G, 3, 3) shape rotations, world
-        self._geom_t = (R @ self._place_t[:, :, None])[:, :, 0] + t
-        self._centre = self._ends_world.mean(axis=1)  # (G, 3) bounding-sphere centres
+        self._geom_R = None
+        self._geom_t = None
         self._near = {}  # exact results at these placements only
         self._tf_fresh = np.zeros(self.n_geoms, dtype=bool)
         self._lb = None
@@ -362,40 +346,16 @@ class CollisionModel:
             gap = np.maximum(np.maximum(local.min(axis=1) - half, -half - local.max(axis=1)), 0.0)
             box_lb = np.sqrt((gap * gap).sum(axis=1)) - self.radius[self._bother]
             lb[self._bp] = np.maximum(lb[self._bp], box_lb)
-        self._lb_shape = lb.copy()  # from the shapes' bounding volumes alone
-        if self._tc_any:
-            np.maximum(lb, self._coherence_bound(), out=lb)
         self._lb = lb
         return lb
-
-    def _coherence_bound(self) -> np.ndarray:
-        """Lower bounds from each pair's last exact distance, less how far its shapes can have
-        moved since: a point of a shape moves at most |Δc| + ‖ΔR‖·ρ (c its bounding sphere's
-        centre, ρ the radius), and a signed distance changes at most by the two shapes' motion.
-        Between the Gauss-Newton steps of a frame, and between frames at the glove's rate,
-        that is far tighter than the bounding capsules of convex proxies."""
-        g = self.current  # (P, 2) both shapes of every pair; a pair never asked stays -inf
-        dc = self._centre[g] - self._tc_c
-        dR = self._geom_R.reshape(-1, 9)[g] - self._tc_R
-        move = np.sqrt((dc * dc).sum(axis=2)) + np.sqrt((dR * dR).sum(axis=2)) * self._rho[g]
-        return self._tc_d - move.sum(axis=1)
-
-    def _flush_coherence(self) -> None:
-        """Store the exact distances taken at the current placements (batched: one numpy pass
-        per configuration instead of five per coal call)."""
-        if not self._tc_new:
-            return
-        p = np.fromiter(self._tc_new.keys(), np.int64, len(self._tc_new))
-        self._tc_d[p] = np.fromiter(self._tc_new.values(), float, len(p))
-        g = self.current[p]
-        self._tc_c[p] = self._centre[g]
-        self._tc_R[p] = self._geom_R.reshape(-1, 9)[g]
-        self._tc_new = {}
-        self._tc_any = True
 
     def _transform(self, g: int) -> coal.Transform3s:
         tf = self._tf[g]
         if not self._tf_fresh[g]:
+            if self._geom_R is None:  # all shapes at once: one batched matmul
+                R = self._R[self.joint]
+                self._geom_R = R @ self._place_R
+                self._geom_t = (R @ self._place_t[:, :, None])[:, :, 0] + self._t[self.joint]
             tf.setRotation(self._geom_R[g])
             tf.setTranslation(self._geom_t[g])
             self._tf_fresh[g] = True
@@ -408,7 +368,6 @@ class CollisionModel:
         res.clear()
         coal.distance(self.shapes[ga], self._transform(ga), self.shapes[gb], self._transform(gb),
                       self._req, res)
-        self._tc_new[p] = res.min_distance  # for `_coherence_bound`, stored on the next update
         return res.min_distance, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def closest(self, activation_m: float, capacity: int) -> tuple[np.ndarray, np.ndarray,
@@ -429,7 +388,7 @@ class CollisionModel:
         normal = (self._wb[idx] - self._wa[idx]) / np.maximum(axis_d, 1e-9)[:, None]
         wa = self._wa[idx] + normal * self.radius[self._ga[idx]][:, None]
         wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
-        dist = self._lb_shape[idx]  # exact for the closed-form pairs, replaced for the others
+        dist = lb[idx]
         for k in np.flatnonzero(~closed):
             p = int(idx[k])
             r = self._near.get(p)  # the exact pass may have asked coal already
@@ -518,7 +477,7 @@ class CollisionModel:
     def _exact_distance(self, p: int) -> float:
         """Signed distance of current pair p (closed form for capsule pairs), cached in _near."""
         if self._exact_pair[p] and self._axis_d[p] > 1e-9:
-            return float(self._lb_shape[p])
+            return float(self._lb[p])
         r = self._near.get(p)
         if r is None:
             d, pa, pb, n = self.distance(p)

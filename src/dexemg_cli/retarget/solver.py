@@ -280,10 +280,19 @@ class Retargeter:
                 cc = self.config.collision
                 # Repair from the last collision-free pose with every pair within reach of the
                 # frame's motion constrained: a linearisation taken outside contact holds up.
+                q_hit = q
                 q, extra, status = self._iterate(self._q_safe, sc.repair_iterations,
                                                  2 * cc.margin_m, 100.0, widen=True)
                 used += extra
-                if status is None:
+                if status is not None:
+                    # The repair's QP failed (many rows at once can exhaust OSQP's iterations):
+                    # a partial step toward the frame's pose that clears the exact check
+                    # still beats a hold.
+                    q, dmin = self._backtrack(self._q_safe, q_hit)
+                    if dmin >= 0:
+                        status = None
+                        repaired = True
+                else:
                     dmin = self._distance(q)
                     if dmin < 0:
                         q, dmin = self._push_out(q, 2 * cc.margin_m)
