@@ -20,9 +20,12 @@ Each step is first solved without collision rows; when the exact coal check of i
 finds shapes closer than the margin, it is re-solved with one row per pair near the start pose
 (the same optimum whenever no clearance binds, at a fraction of the cost). After the steps, the
 exact check over every checked pair: a frame still in collision is repaired (more steps from the
-last collision-free pose, every pair within reach constrained, doubled margin) or held at that
-pose, and flagged. A step QP the back-end cannot solve (infeasible, iteration limit, non-finite
-data) holds the frame at the last safe pose too, flagged `qp_failed` with the solver's status.
+last collision-free pose, every pair within reach constrained, doubled margin; then, if needed,
+a least-motion push-out linearised at the penetrating pose, or the furthest collision-free
+fraction of the way from the last safe pose) or held at that pose, and flagged. A step QP the
+back-end cannot solve (infeasible, iteration limit, non-finite data) holds the frame at the
+last safe pose too, flagged `qp_failed` with the solver's status (a repair's failed QP first
+tries that partial step).
 An emitted pose is never in collision.
 """
 
