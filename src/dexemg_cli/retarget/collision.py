@@ -322,6 +322,7 @@ class CollisionModel:
         self._ends_world = self.ends_local @ R.transpose(0, 2, 1) + t[:, None, :]
         self._geom_R = None
         self._geom_t = None
+        self._near = {}  # exact results at these placements only
         self._tf_fresh = np.zeros(self.n_geoms, dtype=bool)
         self._lb = None
         self.version = -1
@@ -396,8 +397,12 @@ class CollisionModel:
         wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
         dist = lb[idx]
         for k in np.flatnonzero(~closed):
-            d, pa, pb, n = self.distance(int(idx[k]))
-            dist[k], wa[k], wb[k], normal[k] = d, pa, pb, n
+            p = int(idx[k])
+            r = self._near.get(p)  # the exact pass may have asked coal already
+            if r is None:
+                d, pa, pb, n = self.distance(p)
+                r = self._near[p] = (d, np.array(pa), np.array(pb), np.array(n))
+            dist[k], wa[k], wb[k], normal[k] = r
         keep = dist < activation_m
         return idx[keep], dist[keep], wa[keep], wb[keep], normal[keep]
 
@@ -464,7 +469,6 @@ class CollisionModel:
         the best distance found. Leaves the exact results it computed in `self._near`."""
         self.sync(kin)  # queries run over every checked pair once pruning is done
         lb = self.lower_bounds()
-        self._near = {}
         best, k_best = np.inf, -1
         for p in np.argsort(lb):
             p = int(p)
