@@ -206,6 +206,7 @@ class CollisionModel:
         retargeter reset between trials then solves each trial as a new one would."""
         self._cand, self._cand_age = None, 0
         self._exact_version, self._exact, self._exact_k = -2, (np.inf, None), -1
+        self._near = {}
         self.version = -1
 
     # ---- pair pruning ----------------------------------------------------------------------
