@@ -388,3 +388,34 @@ def test_render_width_above_the_scene_buffer_renders(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stdout + done.stderr
     image = np.asarray(Image.open(out))
     assert image.shape == (976, 1296, 3) and image.std() > 5.0
+
+
+# ------------------------------------------------------------------ found by the bad-input matrix
+@pytest.mark.parametrize("content", [b"", b"\x82\x00 not xml \xff" * 20])
+def test_eval_urdf_that_is_not_a_urdf_prints_nothing_but_the_error(
+        content: bytes, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    """The C++ URDF parser wrote its own lines on stderr beside the error (three lines in
+    all); they are caught, so the one line is all a user sees."""
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.evaluate.kinematics import UrdfForwardKinematics
+
+    bad = tmp_path / "hand.urdf"
+    bad.write_bytes(content)
+    capfd.readouterr()
+    with pytest.raises(DexemgError, match="cannot load URDF"):
+        UrdfForwardKinematics(bad)
+    captured = capfd.readouterr()
+    assert captured.err == "" and captured.out == "", captured
+
+
+@pytest.mark.parametrize(("extra", "needle"), [
+    (["--no-rotation"], "--no-rotation belongs to --emg-only"),
+    (["--emg-only", "--limit", "1s"], "--limit cuts the labelled recording"),
+])
+def test_calibrate_refuses_options_of_the_other_mode(extra: list[str], needle: str,
+                                                     inputs: dict[str, Path],
+                                                     tmp_path: Path) -> None:
+    """`--no-rotation` without `--emg-only` fine-tuned anyway (exit 0, the option ignored);
+    `--limit` with `--emg-only` was ignored too."""
+    _one_line_error(["calibrate", inputs["session"], "--model", inputs["ckpt"],
+                     "--out", tmp_path / "cal", *extra], [tmp_path, inputs["root"]], needle)

@@ -40,6 +40,12 @@ def calibrate_cmd(
     adapt it to a new donning from unlabelled EMG."""
     check_range("--epochs", epochs, 1, 100_000)
     check_range("--lr", lr, 0.0, 10.0, lo_open=True)
+    if no_rotation and not emg_only:
+        raise DexemgError("--no-rotation belongs to --emg-only (the donning adaptation); add "
+                          "--emg-only or drop --no-rotation")
+    if limit is not None and emg_only:
+        raise DexemgError("--limit cuts the labelled recording; --emg-only uses all the EMG "
+                          "given (drop --limit, or trim the session)")
     if model is None:
         raise DexemgError("pass --model CHECKPOINT to adapt")
     if not sessions:
