@@ -62,6 +62,9 @@ CASES: tuple[Case, ...] = (
     C("record", "record --duration 1s --cues missing.toml -o x.mcap", "--cues on a synthetic run"),
     C("record", "record --emg lsl:type=EMG --cues missing.toml -o x.mcap", "missing cues file"),
     C("record", "record --duration 1s --seed 99999999999999999999 -o x.mcap", "huge seed"),
+    C("record", "record --preset benchmark --duration 1s -o bench", "--duration with --preset"),
+    C("record", "record --preset benchmark --seed 3 --user 2 -o bench",
+      "--seed and --user with --preset"),
     # retarget
     C("retarget", "retarget missing.mcap -o x.mcap", "missing session"),
     C("retarget", "retarget {ckpt} -o x.mcap", "checkpoint given as a session"),
@@ -109,6 +112,8 @@ CASES: tuple[Case, ...] = (
     C("eval", "eval --compare {adir} {adir}", "compare folders without metrics"),
     C("eval", "eval {retargeted} --model {ckpt} --urdf {empty} -o rep", "URDF is empty"),
     C("eval", "eval {retargeted} --model {ckpt} -o missing/rep", "missing output parent"),
+    C("eval", "eval {retargeted} --model {ckpt} --write-predictions missing/p.mcap -o rep",
+      "missing predictions parent"),
     # info
     C("info", "info missing.mcap", "missing file"),
     C("info", "info {random}", "random bytes"),
@@ -172,6 +177,8 @@ CASES: tuple[Case, ...] = (
       "session as model"),
     C("teleop", "teleop --model {ckpt} --emg replay:{session} --hand {random} --no-panel",
       "hand URDF is random bytes"),
+    C("teleop", "teleop --model {ckpt} --emg replay:{session} --threads -1 --no-panel",
+      "negative threads"),
     # teleop export
     C("teleop export", "teleop export missing.pt", "missing checkpoint"),
     C("teleop export", "teleop export {random}", "random bytes"),
@@ -187,6 +194,9 @@ CASES: tuple[Case, ...] = (
     C("sim bench", "sim bench --trials 1 --jobs 1000", "too many jobs"),
     C("sim bench", "sim bench --trials 1 -o missing/bench", "missing output parent"),
     C("sim bench", "sim bench --trials 1 --loop", "--loop without --model"),
+    C("sim bench", "sim bench --trials 1 --episodes eps", "--episodes without --loop"),
+    C("sim bench", "sim bench --trials 1 --model {ckpt} --emg-session {random}",
+      "EMG session is random bytes"),
     C("sim bench", "sim bench --trials 1 --model {other_ckpt}", "model for another hand"),
     # sim render
     C("sim render", "sim render -o x.png --category plasma", "unknown category"),
@@ -199,6 +209,7 @@ CASES: tuple[Case, ...] = (
     C("sim render", "sim render -o missing/x.png", "missing output parent"),
     C("sim render", "sim render -o {png}", "existing output without --force"),
     C("sim render", "sim render -o x.gif --loop", "--loop without --model"),
+    C("sim render", "sim render -o x.png --still s.png", "--still without --loop"),
     # sim view (argument errors only: a valid call serves a page)
     C("sim view", "sim view --port -1 --duration 1s", "negative port"),
     C("sim view", "sim view --category plasma --duration 1s", "unknown category"),

@@ -419,3 +419,13 @@ def test_calibrate_refuses_options_of_the_other_mode(extra: list[str], needle: s
     `--limit` with `--emg-only` was ignored too."""
     _one_line_error(["calibrate", inputs["session"], "--model", inputs["ckpt"],
                      "--out", tmp_path / "cal", *extra], [tmp_path, inputs["root"]], needle)
+
+
+@pytest.mark.parametrize("extra", [["--duration", "1s"], ["--seed", "3", "--user", "2"],
+                                   ["--hand", "left"], ["--source", "devices"]])
+def test_record_preset_refuses_one_session_options(extra: list[str], tmp_path: Path) -> None:
+    """`--preset benchmark --duration 1s --seed 3` wrote the whole fixed set (97 MB), the
+    options silently ignored; `--source synthetic` stays accepted (the set is synthetic)."""
+    line = _one_line_error(["record", "--preset", "benchmark", *extra, "-o", tmp_path / "bench"],
+                           [tmp_path], "--preset writes its fixed set")
+    assert extra[0] in line

@@ -176,6 +176,9 @@ def _record_devices(out: Path, emg: str | None, glove: str | None, wrist: str | 
 
 
 # -------------------------------------------------------------------------- command
+DEFAULT_PROTOCOL = "grasp,rotate,free"
+
+
 def record_cmd(
     output: Path = typer.Option(..., "--output", "-o", help="Session file (.mcap), or a folder "
                                 "with --preset."),
@@ -186,7 +189,7 @@ def record_cmd(
     session: int = typer.Option(0, "--session", min=0, help="Session number of that user."),
     duration: str = typer.Option("", "--duration", help="Length: 90s, 5m, 1h (synthetic "
                                  "default 60s; devices record until Ctrl-C)."),
-    protocol: str = typer.Option("grasp,rotate,free", "--protocol",
+    protocol: str = typer.Option(DEFAULT_PROTOCOL, "--protocol",
                                  help="Synthetic tasks in order, comma-separated."),
     seed: int | None = typer.Option(None, "--seed", help="Synthetic seed, 0 to 4294967295 "
                                     "(default: from user and session)."),
@@ -230,6 +233,16 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
         raise DexemgError("--physiology chooses the synthetic EMG of one session; the benchmark "
                           "preset and device recordings do not take it")
     if preset:
+        one_session = [name for name, given in (
+            ("--source", source not in ("", "synthetic")),
+            ("--emg/--glove/--wrist", has_devices),
+            ("--user", user != 0), ("--session", session != 0), ("--duration", bool(duration)),
+            ("--protocol", protocol != DEFAULT_PROTOCOL), ("--seed", seed is not None),
+            ("--cues", cues is not None), ("--subject", bool(subject)),
+            ("--hand", hand != "right")) if given]
+        if one_session:  # they were ignored: the preset's set is fixed
+            raise DexemgError(f"--preset writes its fixed set of users and sessions; "
+                              f"{', '.join(one_session)} describe one recording (drop them)")
         _record_preset(preset, output, force)
         return
     if mode == "synthetic":
