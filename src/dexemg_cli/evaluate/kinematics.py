@@ -51,14 +51,14 @@ class UrdfForwardKinematics:
         path = Path(urdf_path)
         if not path.is_file():
             raise DexemgError(f"robot model {path} not found; pass an existing URDF file")
-        from dexemg_cli.hands.robot import _load_error, _parser_messages
+        from dexemg_cli.hands.robot import parser_messages, urdf_load_error
 
         # the C++ parser prints its own lines on stderr: caught, so a failure is one line
-        with _parser_messages() as messages:
+        with parser_messages() as messages:
             try:
                 self._model = pin.buildModelFromUrdf(str(path))
             except Exception as exc:  # pinocchio raises plain ValueError/RuntimeError
-                raise _load_error(path, exc, [], messages()) from None
+                raise urdf_load_error(path, exc, [], messages()) from None
         self._data = self._model.createData()
         self._pin = pin
         all_frames = [f.name for f in self._model.frames]

@@ -182,8 +182,10 @@ def package_search_dirs(urdf: Path, package_dirs: Sequence[str | os.PathLike[str
     return dirs
 
 
-def _load_error(path: Path, exc: Exception, dirs: list[str], printed: str = ""
-                ) -> DexemgError:
+def urdf_load_error(path: Path, exc: Exception, dirs: list[str], printed: str = ""
+                    ) -> DexemgError:
+    """One line for a URDF the parsers refuse: the first useful line of the error (or of what
+    the C++ parser printed), with the mesh folders searched."""
     lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
     # assimp starts with "From file: …cpp"; the reason is further down
     useful = [ln for ln in lines if not ln.startswith(("From file", "in ", "at line"))]
@@ -221,13 +223,13 @@ def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = (),
 
     dirs = package_search_dirs(path, package_dirs)
     text = resolved_urdf_text(Path(path), package_dirs, mesh_scale)
-    with _parser_messages() as messages:
+    with parser_messages() as messages:
         try:
             model = pin.buildModelFromXML(text)
             geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION,
                                                package_dirs=dirs)
         except (ValueError, RuntimeError, OSError) as exc:
-            raise _load_error(path, exc, dirs, messages()) from None
+            raise urdf_load_error(path, exc, dirs, messages()) from None
         except MemoryError:
             raise DexemgError(f"cannot load URDF {path}: out of memory reading its "
                               "meshes") from None
@@ -235,7 +237,7 @@ def read_urdf(path: Path, package_dirs: Sequence[str | os.PathLike[str]] = (),
 
 
 @contextlib.contextmanager
-def _parser_messages():
+def parser_messages():
     """Catch what the C++ URDF parser prints on stderr (several lines per problem) so a failure
     is one line that quotes its first message; yields a function returning the text so far."""
     import tempfile
