@@ -127,6 +127,8 @@ CASES = {
     "export lerobot": (["export", "lerobot", "{log}", "-o", "{out}/dataset"], set()),
     "model convert": (["model", "convert", "{legacy}", "-o", "{out}/new.pt"], set()),
     "hand import": (["hand", "import", "{urdf}", "-o", "{out}/hand"], set()),
+    "hand export": (["hand", "export", "wave22", "--urdf", "{out}/w.urdf", "--mjcf",
+                     "{out}/w.xml"], set()),
 }
 
 
