@@ -21,6 +21,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import project_path  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results"
 TARGETS = {"grasp_mae_rad": 0.09, "rotate_mae_rad": 0.15, "below_ridge_fraction": 0.30}
 QUICK_SECONDS = 60.0
@@ -276,12 +280,13 @@ def main() -> None:
         "benchmark": "accuracy", "quick": args.quick, "budget_s": budget,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "python": platform.python_version()},
-        "sessions": [{k: v for k, v in e.items() if k in ("path", "role", "subject", "split")}
-                     for e in entries],
+        "sessions": [{k: project_path(v) if k == "path" else v for k, v in e.items()
+                      if k in ("path", "role", "subject", "split")} for e in entries],
         "timings_s": {"synthesise": synth_s, "retarget": retarget_s,
                       **{f"train_{k}": v for k, v in timings.items()},
                       "total": time.perf_counter() - t_all},
-        "rows": rows, "targets": targets, "table": table, "reports": reports,
+        "rows": rows, "targets": targets, "table": table,
+        "reports": {k: project_path(v) for k, v in reports.items()},
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / ("accuracy_quick.json" if args.quick else "accuracy.json")

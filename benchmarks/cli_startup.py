@@ -30,6 +30,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import project_path  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results" / "cli_startup.json"
 TARGET_RATIO = 2.0
 
@@ -154,7 +157,7 @@ def main() -> None:
     tmp_out = out.with_suffix(".json.partial")
     tmp_out.write_text(json.dumps({
         "runs": args.runs,
-        "src": str(args.src),
+        "src": project_path(args.src),
         "python": sys.version.split()[0],
         "cpu_count": os.cpu_count(),
         "target_ratio": TARGET_RATIO,

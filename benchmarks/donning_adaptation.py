@@ -24,8 +24,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import project_path  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(ROOT / "benchmarks"))
 KEYS = ("active", "grasp", "rotate", "free")
 
 
@@ -90,7 +92,7 @@ def main() -> None:
                          f"{100 * (1 - net['active'] / rid['active']):+.0f} % |")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "donning_adaptation.json").write_text(json.dumps({
-        "benchmark": "donning_adaptation", "work": str(args.work), "minutes": args.minutes,
+        "benchmark": "donning_adaptation", "work": project_path(args.work), "minutes": args.minutes,
         "rows": rows, "table": "\n".join(table)}, indent=2) + "\n")
     print("\n".join(table))
 

@@ -16,10 +16,14 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import project_path  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results"
 TARGET_X = 5.0
 
@@ -72,7 +76,8 @@ def main() -> None:
     out = RESULTS / "sim_emg_loop_speed.json"
     out.write_text(json.dumps({"machine": {"platform": platform.platform(),
                                            "cpus": os.cpu_count()},
-                               "model": str(args.model), "summary": summary, "trials": rows},
+                               "model": project_path(args.model), "summary": summary,
+                               "trials": rows},
                               indent=2) + "\n")
     print(f"wrote {out}")
 
