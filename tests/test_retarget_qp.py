@@ -128,6 +128,9 @@ class _LeastSquaresBackend:
         return StepSolution(res.x, bool(res.success), "solved" if res.success else "failed",
                             int(res.nit))
 
+    def reset(self) -> None:
+        """Solved cold every step: nothing carried over."""
+
 
 def test_a_backend_written_against_the_protocol_drives_the_retargeter() -> None:
     from dataclasses import replace

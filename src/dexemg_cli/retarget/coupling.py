@@ -49,9 +49,7 @@ class CoupledBackend:
 
     def reset(self) -> None:
         """Forget the inner backend's warm start (see `OsqpBackend.reset`)."""
-        reset = getattr(self.inner, "reset", None)
-        if reset is not None:
-            reset()
+        self.inner.reset()
 
     def _rows(self, rows: Rows | None) -> Rows | None:
         if rows is None:

@@ -66,6 +66,11 @@ class QPBackend(Protocol):
     def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution: ...
 
+    def reset(self) -> None:
+        """Forget any state carried from solve to solve (a warm start), so that after a
+        retargeter's reset the next solves are those of a new back-end."""
+        ...
+
 
 def _failed(n: int, status: str, iterations: int = 0) -> StepSolution:
     return StepSolution(np.zeros(n), False, status, iterations)
@@ -252,6 +257,9 @@ class QpsolversBackend:
         self._qpsolvers = qpsolvers
         # dense solvers get numpy arrays; sparse-only ones (clarabel) scipy CSC matrices
         self._dense = name in qpsolvers.dense_solvers
+
+    def reset(self) -> None:
+        """Nothing to forget: each step is a new dense problem, solved cold."""
 
     def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:

@@ -213,9 +213,7 @@ class Retargeter:
             self.grasp.reset()
         if self.collision is not None:
             self.collision.reset()
-        reset_qp = getattr(self.qp, "reset", None)  # a warm-started back-end forgets its start
-        if reset_qp is not None:
-            reset_qp()
+        self.qp.reset()  # a warm-started back-end forgets its start
 
     # ---- scale -----------------------------------------------------------------------------
     def calibrate_scale(self, keypoints_m: np.ndarray, valid: np.ndarray | None = None) -> float:
