@@ -150,7 +150,7 @@ def _clean_engine(config: SynthConfig, fatigue: bool) -> SynthEngine:
     emg.setup = dataclasses.replace(
         emg.setup, mains_uV=np.zeros_like(emg.setup.mains_uV), pops_per_min=0.0,
         artefact_uV_per_mps2=np.zeros_like(emg.setup.artefact_uV_per_mps2))
-    if hasattr(emg, "drift"):
+    if config.physiology == "v2":  # v2's synthesiser also carries low-frequency motion drift
         emg.drift = dataclasses.replace(
             emg.drift, motion_lowfreq_uV_per_mps2=np.zeros_like(
                 emg.drift.motion_lowfreq_uV_per_mps2))
