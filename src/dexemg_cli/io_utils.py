@@ -323,24 +323,42 @@ def atomic_output_folder(path: str | os.PathLike[str], force: bool = False,
     check_output_folder(path, force, owned, what)
     with output_lock(path):
         check_output_folder(path, force, owned, what)
-        tmp = temp_path(path)
-        remove_path(tmp)
-        try:
-            tmp.mkdir()
+        with staged_folder(path, force) as tmp:
             yield tmp
-            publish_folder(tmp, path, force)
-        except OSError as exc:
-            remove_path(tmp)
-            if exc.filename is not None and not str(exc.filename).startswith(str(tmp)) \
-                    and str(exc.filename) != str(path):
-                raise
-            raise os_error(exc, path) from None
-        except DexemgError as exc:
-            remove_path(tmp)
-            raise in_final_folder(exc, tmp, path) from None
-        except BaseException:
-            remove_path(tmp)
+
+
+@contextlib.contextmanager
+def staged_folder(path: Path, force: bool,
+                  on_interrupt: Callable[[Path], None] | None = None) -> Iterator[Path]:
+    """The staging half of `atomic_output_folder`, for a caller already holding the output
+    lock: a fresh `.NAME.tmp` beside `path`, published onto `path` when the block succeeds and
+    removed when it fails. An OS error on a file of the staging folder (or on `path`) is one
+    line naming `path`; a `DexemgError` names the final path instead of the temporary one.
+    `on_interrupt(tmp)` runs on Ctrl-C before the folder is removed (e.g. to publish a run
+    worth resuming)."""
+    tmp = temp_path(path)
+    remove_path(tmp)
+    try:
+        tmp.mkdir()
+        yield tmp
+        publish_folder(tmp, path, force)
+    except KeyboardInterrupt:
+        if on_interrupt is not None:
+            on_interrupt(tmp)
+        remove_path(tmp)
+        raise
+    except OSError as exc:
+        remove_path(tmp)
+        if exc.filename is not None and not str(exc.filename).startswith(str(tmp)) \
+                and str(exc.filename) != str(path):
             raise
+        raise os_error(exc, path) from None
+    except DexemgError as exc:
+        remove_path(tmp)
+        raise in_final_folder(exc, tmp, path) from None
+    except BaseException:
+        remove_path(tmp)
+        raise
 
 
 def in_final_folder(exc: DexemgError, tmp: Path, path: Path) -> DexemgError:

@@ -31,13 +31,11 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import (
     check_output_folder,
-    in_final_folder,
     is_locked,
     lock_path,
-    os_error,
     output_lock,
     publish_folder,
-    remove_path,
+    staged_folder,
     temp_path,
     write_buffered,
     write_text_atomic,
@@ -222,26 +220,13 @@ def run_folder(out_dir: Path, resume: bool, force: bool, main: bool) -> Iterator
                 publish_folder(work, out_dir, force=False)
             return
         _check_new_run(out_dir, force)
-        work = temp_path(out_dir)
-        remove_path(work)
-        try:
-            work.mkdir()
-            yield work
-            publish_folder(work, out_dir, force)
-        except KeyboardInterrupt:
+
+        def keep_for_resume(work: Path) -> None:
             if any(work.glob("*.pt")) and not (out_dir.exists() and any(out_dir.iterdir())):
-                publish_folder(work, out_dir, force=False)  # keep it for --resume
-            remove_path(work)
-            raise
-        except OSError as exc:
-            remove_path(work)
-            raise os_error(exc, out_dir) from None
-        except DexemgError as exc:
-            remove_path(work)
-            raise in_final_folder(exc, work, out_dir) from None
-        except BaseException:
-            remove_path(work)
-            raise
+                publish_folder(work, out_dir, force=False)
+
+        with staged_folder(out_dir, force, on_interrupt=keep_for_resume) as work:
+            yield work
 
 
 _TRAIN_STATE_KEYS = {"model": dict, "optimizer": dict, "epoch": int, "best_val": float,
