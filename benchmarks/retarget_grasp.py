@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.hands.skeletons import get_skeleton
+from dexemg_cli.io_utils import write_text_atomic  # noqa: E402
 from dexemg_cli.retarget.config import RetargetConfig, load_config
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session
@@ -279,9 +280,7 @@ def main() -> None:
         result["bench_streams"] = bench_streams(n_motion, n_contact)
     print(_table(result))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_text_atomic(args.out, json.dumps(result, indent=2) + "\n", force=True)
     print(f"wrote {args.out}")
 
 

@@ -42,6 +42,7 @@ from vendor_like import geometry_statistics, write_vendor_like_package  # noqa: 
 
 from dexemg_cli.hands.acm import MeshJudge  # noqa: E402
 from dexemg_cli.hands.imported import import_hand  # noqa: E402
+from dexemg_cli.io_utils import write_text_atomic  # noqa: E402
 from dexemg_cli.retarget.config import load_config  # noqa: E402
 from dexemg_cli.retarget.solver import Retargeter  # noqa: E402
 from dexemg_cli.session import Session  # noqa: E402
@@ -215,9 +216,7 @@ def main() -> None:
     result = run(args.duration, args.contact_frames, args.samples, args.judge_every)
     print(_table(result))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_text_atomic(args.out, json.dumps(result, indent=2) + "\n", force=True)
     print(f"wrote {args.out}")
 
 

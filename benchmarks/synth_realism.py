@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dexemg_cli.io_utils import write_text_atomic
 from dexemg_cli.synth import realism as R
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.physiology_v2 import LARGE_MUSCLES
@@ -104,9 +105,7 @@ def main() -> None:
         "run_s": time.perf_counter() - t0,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2, ensure_ascii=False) + "\n")
-    tmp.replace(RESULTS)
+    write_text_atomic(RESULTS, json.dumps(out, indent=2, ensure_ascii=False) + "\n", force=True)
     for key, published in PUBLISHED.items():
         shown = []
         for v in VERSIONS:
