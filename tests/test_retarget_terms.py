@@ -6,7 +6,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from typer.testing import CliRunner
 
@@ -17,6 +16,7 @@ from dexemg_cli.hands.skeletons import get_skeleton
 from dexemg_cli.retarget.config import RetargetConfig, load_config
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session, SessionWriter
+from tests.test_retarget_solver import _independent_collisions
 
 DATA = Path(__file__).parent / "data"
 DT_S = 1.0 / 90.0
@@ -53,20 +53,6 @@ def _pinch_stream(gap_m: float = OBJECT_M) -> np.ndarray:
     return np.array(out)
 
 
-def _collides(rt: Retargeter):
-    """pinocchio's own C++ collision loop over every pair the solver keeps apart."""
-    robot = rt.robot
-    geom = robot.collision_model.copy()
-    geom.removeAllCollisionPairs()
-    assert rt.collision is not None
-    for a, b in rt.collision.pairs.checked:
-        geom.addCollisionPair(pin.CollisionPair(int(a), int(b)))
-    gdata = pin.GeometryData(geom)
-    data = robot.model.createData()
-    return lambda q: bool(pin.computeCollisions(robot.model, data, geom, gdata,
-                                                robot.to_pin(q), False))
-
-
 def _tip_gap_m(rt: Retargeter, q_rad: np.ndarray, finger: str = "index") -> float:
     p = rt.robot.frame_positions(q_rad, ["right_thumb_fingertip", f"right_{finger}_fingertip"])
     return float(np.linalg.norm(p[1] - p[0]))
@@ -90,7 +76,7 @@ def test_a_human_pinch_closes_the_robot_pinch_on_the_object(config: RetargetConf
     for name, cfg in (("grasp", config), ("keypoints only", _without_grasp(config))):
         rt = Retargeter(cfg)
         rt.calibrate_scale(stream)
-        colliding = _collides(rt)
+        colliding = _independent_collisions(rt)
         frames = [rt.step(kp, None, DT_S) for kp in stream]
         assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
         assert not any(f.held or f.qp_failed for f in frames[-40:])
@@ -267,5 +253,5 @@ def test_the_cli_retargets_a_pinch_session_and_refuses_a_bad_grasp_table(
     order = [jt.names.index(n) for n in rt.joint_names]
     q = jt.positions_rad[:, order]
     assert _tip_gap_m(rt, q[-1]) < OBJECT_M
-    colliding = _collides(rt)
+    colliding = _independent_collisions(rt)
     assert not any(colliding(qi) for qi in q)
