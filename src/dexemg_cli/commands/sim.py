@@ -27,6 +27,10 @@ def _split(value: str, what: str) -> tuple[str, ...]:
     return items
 
 
+# `--hand` of every sim command (bench, render, view)
+HAND_HELP = ("The simulated hand: wave22, or a folder from `dexemg hand import` (its plans come "
+             "from the operator's glove intent, retargeted onto it).")
+
 @sim_app.command("bench")
 def bench_cmd(
     model: Path | None = typer.Option(
@@ -73,10 +77,7 @@ def bench_cmd(
         "through the real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per "
         "trial).",
     ),
-    hand: str = typer.Option(
-        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
-        "import` (its plans come from the operator's glove intent, retargeted onto it)."
-    ),
+    hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -265,10 +266,7 @@ def render_cmd(
         "placement and seed, each labelled.",
     ),
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT (and --still)."),
-    hand: str = typer.Option(
-        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
-        "import` (its plans come from the operator's glove intent, retargeted onto it)."
-    ),
+    hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
 ) -> None:
     """Render one grasp-and-place trial offscreen (PNG frame or MP4/GIF video): the scripted
     oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
@@ -357,10 +355,7 @@ def view_cmd(
                              "if taken; 0 = any)."),
     duration: str = typer.Option(None, "--duration", help="Stop after this long (30s, 5m); "
                                  "default: until Ctrl-C."),
-    hand: str = typer.Option(
-        "wave22", "--hand", help="The simulated hand: wave22, or a folder from `dexemg hand "
-        "import` (its plans come from the operator's glove intent, retargeted onto it)."
-    ),
+    hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
 ) -> None:
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
