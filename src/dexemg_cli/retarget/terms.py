@@ -215,8 +215,3 @@ class FingertipPairTerm:
         err = ((p[b] - p[a]) - self._target_v[act]).reshape(-1) * MM_PER_M
         wj = jv * (2.0 * np.repeat(self._w[act], 3))[:, None]
         return Objective(jv.T @ wj, wj.T @ err)
-
-    def distances_m(self, kin: Kinematics) -> np.ndarray:
-        """Robot thumb–finger distances (F,) at the last `kin.update`."""
-        p = kin.points(self.joints, self.offsets)
-        return np.linalg.norm(p[1:] - p[0], axis=1)

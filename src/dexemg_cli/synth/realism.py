@@ -19,7 +19,6 @@ from scipy import signal
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.engine import SynthEngine
 from dexemg_cli.synth.muscles import MUSCLE_NAMES
-from dexemg_cli.synth.physiology_v2 import LARGE_MUSCLES
 
 HOLD_PHASES = ("lift", "transport")
 WINDOW_S, STEP_S = 0.2, 0.1
@@ -207,15 +206,6 @@ def amplitude_force_exponents(config: SynthConfig,
         best = int(np.argmax(rms_arr[-1]))
         out[name] = float(np.polyfit(np.log(levels), np.log(rms_arr[:, best]), 1)[0])
     return out
-
-
-def exponent_summary(exponents: dict[str, float]) -> dict[str, float]:
-    """Median and range of the exponent per muscle size class."""
-    large = [v for k, v in exponents.items() if k in LARGE_MUSCLES]
-    small = [v for k, v in exponents.items() if k not in LARGE_MUSCLES]
-    return {"large_median": float(np.median(large)), "large_min": float(np.min(large)),
-            "large_max": float(np.max(large)), "small_median": float(np.median(small)),
-            "small_min": float(np.min(small)), "small_max": float(np.max(small))}
 
 
 def median_frequency_hz(x: np.ndarray, rate_hz: float) -> np.ndarray:
