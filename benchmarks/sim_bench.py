@@ -126,7 +126,7 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
 
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
-                        quick: bool) -> None:
+                        quick: bool, effort: bool = False) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
@@ -134,7 +134,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     from dexemg_cli.sim.stats import interval_text
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
-    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s))
+    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
+                     effort=effort)
     out = run_loop_task(task, trials, spec, seed)
     table = out["table"]
     print()
@@ -153,7 +154,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int, jobs: int = 1, glove: bool = True) -> dict:
+                  retries: int, jobs: int = 1, glove: bool = True, effort: bool = False) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -162,9 +163,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     from dataclasses import asdict, replace
 
     from dexemg_cli.sim.emg_loop import (
-        CONTROLS,
         GLOVE,
         LoopBench,
+        emg_controls,
         loop_comparisons,
         loop_summary,
         loop_table,
@@ -174,12 +175,12 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     from dexemg_cli.sim.stats import interval_text
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
-                                                          retries=retries))
+                                                          retries=retries), effort=effort)
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
     rows = run_loop_benchmark(
-        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + CONTROLS,
+        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + emg_controls(spec),
         progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
         jobs=jobs)
     wall_s = time.perf_counter() - t0
@@ -232,6 +233,9 @@ def main() -> None:
     parser.add_argument("--retries", type=int, default=2, help="closed-loop retry budget")
     parser.add_argument("--jobs", type=int, default=1,
                         help="worker processes for the EMG-in-the-loop trials")
+    parser.add_argument("--effort", action=argparse.BooleanOptionalAction, default=False,
+                        help="also run emg-closed+effort (the decoded grip effort mapped onto "
+                        "the command) beside emg-closed, which runs without it")
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
@@ -275,7 +279,7 @@ def main() -> None:
             if args.only in ("all", task) and not args.no_loop:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
-                                    args.delay, args.seed, args.quick)
+                                    args.delay, args.seed, args.quick, args.effort)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed)
@@ -289,7 +293,8 @@ def main() -> None:
         if not args.no_loop:
             loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
-                                 args.delay, args.retries, args.jobs, not args.no_glove)
+                                 args.delay, args.retries, args.jobs, not args.no_glove,
+                                 args.effort)
     table = result.table()
     md = markdown(result)
     print()

@@ -78,6 +78,12 @@ def bench_cmd(
         "trial).",
     ),
     hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
+    effort: bool = typer.Option(
+        False, "--effort/--no-effort",
+        help="With --loop: also run emg-closed+effort, the closed loop with the model's "
+        "decoded grip effort mapped onto the command (emg-open and emg-closed run without it; "
+        "a model without an effort output gives the same commands as emg-closed).",
+    ),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -121,7 +127,7 @@ def bench_cmd(
             from dexemg_cli.sim.emg_loop import LoopBench
 
             loop_spec = LoopBench(model=model if loop else None, hand=hand,
-                                  episodes=episodes)
+                                  episodes=episodes, effort=effort)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),

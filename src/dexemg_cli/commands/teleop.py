@@ -88,6 +88,14 @@ def _summary_table(summary) -> Table:
                for kind, key in (("flat", "flat_channels"), ("stuck", "stuck_channels"))
                if signal[key]]
         table.add_row("EMG channels", "; ".join(bad) or "no flat or stuck channel")
+    effort = d.get("effort")
+    if effort:
+        table.add_row("grip effort mean / max (≥ 0.5)",
+                      f"{effort['mean']:.2f} / {effort['max']:.2f} "
+                      f"({effort['share_above_0_5']:.0%} of frames)")
+        table.add_row("effort closure: ticks closing / max",
+                      f"{effort['closing_ticks']} / {effort['closure_max_rad']:.3f} rad"
+                      if effort["mapped"] else "off ([effort] enabled = false)")
     return table
 
 

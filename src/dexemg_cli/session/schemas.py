@@ -236,6 +236,20 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "prediction_rejected": {"type": "boolean",
                                     "description": "model pose refused: pose held, model reset"},
         }, optional=("latency_ms", "update_ms", "tick_ms", "stalled_ms"))),
+    "/model/effort": ("dexemg.ModelEffort", _object(
+        "dexemg.ModelEffort", "Decoded grip effort (0 relaxed, 1 the user's maximal squeeze) "
+        "on a teleop tick with new model frames, and the closure it added to the command.", {
+            "effort": {"type": "number", "minimum": 0, "maximum": 1,
+                       "description": "the model's newest effort (mean of the tick's frames)"},
+            "smoothed": {"type": "number", "minimum": 0, "maximum": 1,
+                         "description": "after the exponential smoothing"},
+            "closure_rad": {"type": "number", "minimum": 0,
+                            "description": "closure added per flexion joint of each finger in "
+                            "contact (0: none; before the safety layer)"},
+            "fingers": {"type": "array", "items": {"type": "string"},
+                        "description": "the fingers the decoded pose puts in contact; absent "
+                        "when the mapping is off"},
+        }, optional=("fingers",))),
     "/teleop/events": ("dexemg.TeleopEvent", _object(
         "dexemg.TeleopEvent", "A one-off teleop finding (EMG rate, a flat or stuck channel), "
         "and the checks' summary at the end of a run.", {

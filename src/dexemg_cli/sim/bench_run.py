@@ -48,12 +48,13 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
 
 def loop_controls(loop: Any, glove: bool = True) -> tuple[str, ...]:
     """The teleop-loop rows a grasp table gets from `loop` (an `emg_loop.LoopBench`): the glove
-    row when `glove`, the two EMG rows when it names a checkpoint."""
-    from dexemg_cli.sim.emg_loop import CONTROLS, GLOVE
+    row when `glove`, the EMG rows when it names a checkpoint (`emg_loop.emg_controls`: with
+    `loop.effort` also emg-closed+effort)."""
+    from dexemg_cli.sim.emg_loop import GLOVE, emg_controls
 
     if loop is None:
         return ()
-    return ((GLOVE,) if glove else ()) + (CONTROLS if loop.model is not None else ())
+    return ((GLOVE,) if glove else ()) + (emg_controls(loop) if loop.model is not None else ())
 
 
 def check_bench(task: str, output: Path | None, force: bool) -> None:

@@ -221,6 +221,12 @@ class TrialOutput:
         self.hold_sum_rad: np.ndarray | None = None  # Σ command, Σ plan over the hold ticks
         self.hold_plan_sum_rad: np.ndarray | None = None
         self.phase_error: dict[str, list[float]] = {}  # phase → [ticks, Σ|err|, Σ closing err]
+        # (trial time s, decoded effort, closure added rad) per tick, with an effort model
+        self.efforts: list[tuple[float, float, float]] = []
+
+    def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
+        """The decoded grip effort of the tick just sent (its closure is in the command)."""
+        self.efforts.append((self.t_s, float(effort), float(closure_rad)))
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
@@ -404,6 +410,9 @@ class LoopBench:
     side: str = "right"
     episodes: Path | None = None  # save every trial here as an episode file (sim.episode)
     hand: str = "wave22"  # the simulated hand: wave22 or an imported hand folder
+    # also run emg-closed+effort: the closed loop with the decoded grip effort mapped onto the
+    # command (`teleop.effort`); emg-open and emg-closed always run with the mapping off
+    effort: bool = False
 
 
 def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
@@ -557,6 +566,7 @@ def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
 
 
 CONTROLS = ("emg-open", "emg-closed")
+EFFORT_CONTROL = "emg-closed+effort"  # emg-closed with the decoded effort mapped (`--effort`)
 GLOVE = "glove"  # the operator's glove through the loop (`sim.glove`): the EMG rows' ceiling
 
 
@@ -586,10 +596,10 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
     worker processes run trials side by side (each trial is deterministic on its own simulated
     clock, so the results do not depend on it; the loop uses one torch thread per process).
     """
-    unknown = [c for c in controls if c not in (GLOVE, *CONTROLS)]
+    unknown = [c for c in controls if c not in (GLOVE, *CONTROLS, EFFORT_CONTROL)]
     if unknown:
         raise DexemgError(f"unknown loop control {unknown[0]!r}; use {GLOVE}, "
-                          f"{', '.join(CONTROLS)}")
+                          f"{', '.join(CONTROLS)}, {EFFORT_CONTROL}")
     if spec.model is None and any(c != GLOVE for c in controls):
         raise DexemgError("the EMG controls need a checkpoint (--model); without one only the "
                           "glove row runs")
@@ -630,11 +640,20 @@ def _loop_job(task: tuple) -> LoopTrialResult:
     return run_loop_trial(setup, control_spec(spec, control), control)
 
 
+def emg_controls(spec: LoopBench) -> tuple[str, ...]:
+    """The EMG rows `spec` runs: emg-open, emg-closed, and emg-closed+effort with `effort`."""
+    return CONTROLS + ((EFFORT_CONTROL,) if spec.effort else ())
+
+
 def control_spec(spec: LoopBench, control: str) -> LoopBench:
-    """`spec` for one loop control: emg-closed and the glove react (`spec.reaction`), emg-open
-    never does."""
-    return replace(spec, reaction=replace(spec.reaction,
-                                          enabled=control in ("emg-closed", GLOVE)))
+    """`spec` for one loop control: emg-closed(+effort) and the glove react (`spec.reaction`),
+    emg-open never does; only emg-closed+effort maps the decoded effort onto the command."""
+    from dexemg_cli.teleop.config import TeleopConfig
+
+    cfg = spec.teleop_config or TeleopConfig()
+    cfg = replace(cfg, effort=replace(cfg.effort, enabled=control == EFFORT_CONTROL))
+    reacts = control in ("emg-closed", EFFORT_CONTROL, GLOVE)
+    return replace(spec, reaction=replace(spec.reaction, enabled=reacts), teleop_config=cfg)
 
 
 def loop_table(results: Sequence[LoopTrialResult]) -> dict:
@@ -914,7 +933,8 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
     rows: list[dict] = []
     table: dict = {}
     done = 0
-    for control in CONTROLS:
+    controls = emg_controls(spec)
+    for control in controls:
         spec_c = control_spec(spec, control)
         counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0,
                   "attempts": 0, "corrections": 0}
@@ -928,7 +948,7 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
                                          for _, kind, _ in trial.reactions)
             done += 1
             if progress is not None:
-                progress(done, trials * len(CONTROLS))
+                progress(done, trials * len(controls))
         table[control] = counts
     sim_s = sum(r["sim_time_s"] for r in rows)
     wall_s = sum(r["wall_time_s"] for r in rows)

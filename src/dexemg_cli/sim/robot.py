@@ -58,6 +58,8 @@ class SimRobot:
         self._server = None
         self.url: str | None = None
         self.commands = 0
+        # (t_ns, effort, closure_rad) per tick of a model with an effort output
+        self.efforts: list[tuple[int, float, float]] = []
         if view:
             from dexemg_cli.viewer import SceneView, open_server, server_url
 
@@ -96,6 +98,10 @@ class SimRobot:
         self.commands += 1
         if self._viewer is not None:
             self._viewer.update(self.scene.data)
+
+    def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
+        """Record the decoded grip effort (the servos already got its closure in `send`)."""
+        self.efforts.append((int(t_ns), float(effort), float(closure_rad)))
 
     @staticmethod
     def _wrist_pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

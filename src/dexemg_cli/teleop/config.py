@@ -1,7 +1,8 @@
 """Teleoperation settings as frozen dataclasses, loaded from TOML and validated on load.
 
 Every field has a documented default and allowed range; `load_config(path)` reads a TOML file
-with the sections `[loop]`, `[safety]`, `[watchdog]`, `[signal]` and `[wrist]` (all optional).
+with the sections `[loop]`, `[safety]`, `[watchdog]`, `[signal]`, `[wrist]` and `[effort]` (all
+optional).
 """
 
 from __future__ import annotations
@@ -107,6 +108,27 @@ class WristConfig:
 
 
 @dataclass(frozen=True)
+class EffortConfig:
+    """Decoded grip effort → closure beyond the decoded pose (`teleop.effort`), before the
+    safety layer. Only a model with an effort output has anything to map."""
+
+    # on when the model has an effort output; false: the effort is logged and sent, never
+    # mapped onto the command
+    enabled: bool = True
+    # closure added per flexion joint of a finger in contact at effort 1 above the baseline:
+    # with baseline 0.2, a maximal squeeze adds 0.15 rad, the over-command at which the
+    # simulated hand's servos reach full torque (`hands.mjcf.SERVO_FULL_EFFORT_ERROR_RAD`)
+    gain_rad: Annotated[float, Interval(ge=0.0, le=0.5)] = 0.1875
+    # effort below this adds nothing: holding a grasp's shape takes some effort already
+    baseline: Annotated[float, Interval(ge=0.0, lt=1.0)] = 0.2
+    # a finger whose flexion joints sit this far from straight toward their limits (mean,
+    # 0 straight … 1 at the limits) is in contact; the thumb when any other finger is
+    contact_closure: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.2
+    # time constant of the exponential smoothing of the decoded effort; 0 = none
+    smoothing_s: Annotated[float, Interval(ge=0.0, le=5.0)] = 0.1
+
+
+@dataclass(frozen=True)
 class TeleopConfig:
     """The whole teleop configuration, one field per TOML table."""
 
@@ -115,6 +137,7 @@ class TeleopConfig:
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     signal: SignalConfig = field(default_factory=SignalConfig)
     wrist: WristConfig = field(default_factory=WristConfig)
+    effort: EffortConfig = field(default_factory=EffortConfig)
 
     def __post_init__(self) -> None:
         if self.watchdog.rest_after_s <= self.watchdog.hold_after_s:

@@ -8,6 +8,8 @@ One tick (default every 20 ms):
      frames that are non-finite or far outside the joint limits are rejected: the pose is held
      (the watchdog's hold path) and the model restarts from the commanded pose;
   3. optional exponential smoothing across consecutive predictions;
+  3b. with a model that decodes grip effort: closure beyond the decoded pose for the fingers
+     in contact (`teleop.effort`), so everything after it bounds it like any pose;
   4. the safety layer (watchdog, joint limits, velocity/acceleration bounds, collisions);
   5. send the command with the hand base pose, then log it and update the panel.
 Time comes from an injectable `Clock`, so tests run the loop on simulated time, deterministically.
@@ -29,6 +31,7 @@ from dexemg_cli.devices.base import Chunk, Source
 from dexemg_cli.devices.quality import StreamChecker, StreamFindings
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig
+from dexemg_cli.teleop.effort import EffortMapper
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
 from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
 from dexemg_cli.teleop.robot_output import RobotOutput
@@ -46,7 +49,13 @@ log = logging.getLogger(__name__)
 
 
 class Predictor(Protocol):
-    """`dexemg_cli.model.StreamingPredictor` / `WindowPredictor`."""
+    """`dexemg_cli.model.StreamingPredictor` / `WindowPredictor`.
+
+    effort: after each `push`, the (m,) grip effort in [0, 1] (1 = the user's maximal
+    squeeze) of the m frames it returned, or None for a model without an effort output.
+    """
+
+    effort: np.ndarray | None
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray: ...
 
@@ -111,6 +120,34 @@ def _pct_ms(values_ns: np.ndarray, q: float) -> float:
     return float(np.percentile(values_ns, q) / 1e6) if len(values_ns) else float("nan")
 
 
+class EffortStats:
+    """Running totals of the decoded effort and the closure it added (one entry per tick with
+    new frames): mean, peak, and the share of ticks above thresholds, without storing it."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.sum = 0.0
+        self.peak = 0.0
+        self.above_half = 0
+        self.closing = 0  # ticks whose command got closure beyond the decoded pose
+        self.closure_peak_rad = 0.0
+
+    def add(self, effort: float, closure_rad: float) -> None:
+        self.frames += 1
+        self.sum += effort
+        self.peak = max(self.peak, effort)
+        self.above_half += effort >= 0.5
+        self.closing += closure_rad > 0.0
+        self.closure_peak_rad = max(self.closure_peak_rad, closure_rad)
+
+    def as_dict(self, rejected: int, mapped: bool) -> dict[str, Any]:
+        n = max(self.frames, 1)
+        return {"ticks": self.frames, "mean": round(self.sum / n, 4), "max": round(self.peak, 4),
+                "share_above_0_5": round(self.above_half / n, 4), "mapped": mapped,
+                "closing_ticks": self.closing,
+                "closure_max_rad": round(self.closure_peak_rad, 4), "rejected": rejected}
+
+
 @dataclass(frozen=True)
 class TeleopStatus:
     """A snapshot for the live panel."""
@@ -151,6 +188,8 @@ class TeleopSummary:
     # CPU time of the same updates (this thread only): separates compute from preemption.
     update_cpu_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     latency_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    # decoded grip effort over the run (`EffortStats.as_dict`); None: the model has none
+    effort: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -171,6 +210,7 @@ class TeleopSummary:
             "wrist_rejected": self.counters.wrist_rejected,
             "states": self.states,
             **({"emg_signal": self.signal.as_dict()} if self.signal else {}),
+            **({"effort": self.effort} if self.effort is not None else {}),
         }
 
 
@@ -262,6 +302,14 @@ class TeleopLoop:
         self._update_cpu_series = _Series(1024)
         self._latency_series = _Series(1024)
         self._tick_series = _Series(1024)
+        # Decoded grip effort (a model with an effort output): mapped onto the command before
+        # the safety layer when cfg.effort.enabled, and sent to outputs that take it.
+        lim = safety.limiter
+        self.effort = EffortMapper(cfg.effort, self.joint_names, lim.lower_rad, lim.upper_rad,
+                                   self._dt_s)
+        self.effort_stats = EffortStats()
+        self._has_effort = False
+        self._send_effort = getattr(output, "send_effort", None)
 
     # -- controls -------------------------------------------------------------------------
     def request_calibration(self) -> None:
@@ -379,9 +427,11 @@ class TeleopLoop:
             self.predictor.reset(self._current_in_model_order())
             if self._smoother is not None:
                 self._smoother.reset()
+            self.effort.reset()
         new_frame = False
         rejected = False
         update_ns = -1
+        effort = None
         if n:
             c0 = time.thread_time_ns()
             u0 = time.perf_counter_ns()
@@ -391,6 +441,7 @@ class TeleopLoop:
             self._update_series.append(update_ns)
             self.samples += n
             m = len(frames)
+            effort = getattr(self.predictor, "effort", None)
             if m and not self.pose_guard.accepts(frames):
                 rejected = True
                 self._reject_prediction()
@@ -404,16 +455,25 @@ class TeleopLoop:
                 else:
                     self._target[self._robot_idx] = frames[m - 1]
                 self._have_target = True
+                if effort is not None:
+                    self.effort.update(effort)
+                    self._has_effort = True
             if not rejected:
                 self.safety.watchdog.feed(now_ns)
-        state = self.safety.step(self._target if self._have_target else None, now_ns, self._dt_s,
-                                 rejected=rejected)
+        target = self._target if self._have_target else None
+        mapped = target is not None and self._has_effort and self.cfg.effort.enabled
+        if mapped:
+            target = self.effort.apply(self._target)
+        state = self.safety.step(target, now_ns, self._dt_s, rejected=rejected)
         self._last_state = state
         self._states[state.value] += 1
         self._read_wrist()
         command = self.safety.command_rad
         t_cmd_ns = self.clock.now_ns()
         self.output.send(t_cmd_ns, self.joint_names, command, self._T_world_hand)
+        closure_rad = self.effort.extra_rad if mapped else 0.0
+        if self._has_effort and self._send_effort is not None:
+            self._send_effort(t_cmd_ns, self.effort.effort, closure_rad)
         tick_ns = time.perf_counter_ns() - p0
         latency_ns = -1
         if newest_ns >= 0:
@@ -434,6 +494,11 @@ class TeleopLoop:
                 missed_ticks=self.missed_ticks, emg_nonfinite=self._tick_nonfinite,
                 emg_clipped=self._tick_clipped, prediction_rejected=rejected,
             )
+            if new_frame and effort is not None:
+                self.log.effort(t_cmd_ns, self.effort.effort, self.effort.smoothed, closure_rad,
+                                self.effort.contact if mapped else None)
+        if new_frame and effort is not None:
+            self.effort_stats.add(self.effort.effort, closure_rad)
         self._recent_tick_t[self.ticks % self._recent] = now_ns
         self.ticks += 1
         return state
@@ -448,6 +513,7 @@ class TeleopLoop:
         self.predictor.reset(self._current_in_model_order())
         if self._smoother is not None:
             self._smoother.reset()
+        self.effort.reset()
         self._have_target = False  # until a new frame: stay where the command is
 
     def _current_in_model_order(self) -> np.ndarray:
@@ -564,4 +630,6 @@ class TeleopLoop:
             update_ns=upd.copy(),
             update_cpu_ns=self._update_cpu_series.view().copy(),
             latency_ns=lat.copy(),
+            effort=(self.effort_stats.as_dict(self.effort.rejected, self.cfg.effort.enabled)
+                    if self._has_effort else None),
         )

@@ -4,7 +4,8 @@ everything sent. The contract they follow is `teleop.robot_output.RobotOutput`.
 A robot driver only needs the LSL outlet: one float32 sample per tick, one channel per joint,
 channel labels = joint names (radians), plus a second `MoCap` outlet with the hand base pose
 when a wrist tracker is used (channels `PositionX/Y/Z` m, `OrientationA–D` = w, x, y, z, the
-convention the LSL wrist source reads).
+convention the LSL wrist source reads), and an `Effort` outlet once a model with an effort output
+sends one (channels `effort`, 0–1, and `closure_rad`, the closure it added).
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ from dexemg_cli.devices.base import Chunk
 from dexemg_cli.devices.lsl import MOCAP_CHANNELS, pose_to_mocap
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import matrix_to_quat_xyzw
+from dexemg_cli.teleop.effort import DIGITS
 from dexemg_cli.teleop.robot_output import RobotOutput, check_command
 
 LSL_JOINT_STREAM_TYPE = "JointTargets"
 LSL_POSE_STREAM_TYPE = "MoCap"
+LSL_EFFORT_STREAM_TYPE = "Effort"
 POSE_CHANNELS = MOCAP_CHANNELS
+EFFORT_CHANNELS = (("effort", "normalized"), ("closure_rad", "radians"))
 
 
 class NoneOutput:
@@ -81,6 +85,28 @@ class LslOutput:
         self._offset_s = pylsl.local_clock() - time.time()
         self._sample = np.zeros(len(self.joint_names), np.float32)
         self._pose_sample = np.zeros(len(POSE_CHANNELS), np.float32)
+        self._name = name
+        self._rate_hz = rate_hz
+        self._effort = None  # opened on the first effort: a model without one adds no stream
+        self._effort_sample = np.zeros(len(EFFORT_CHANNELS), np.float32)
+
+    def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
+        """The decoded grip effort (0–1) and the closure it added this tick (rad), on the
+        `Effort` outlet, stamped like the joint targets."""
+        if self._effort is None:
+            pylsl = self._pylsl
+            info = pylsl.StreamInfo(self._name + "-effort", LSL_EFFORT_STREAM_TYPE,
+                                    len(EFFORT_CHANNELS), self._rate_hz, "float32",
+                                    self.source_id + "-effort")
+            channels = info.desc().append_child("channels")
+            for label, unit in EFFORT_CHANNELS:
+                ch = channels.append_child("channel")
+                ch.append_child_value("label", label)
+                ch.append_child_value("unit", unit)
+            self._effort = pylsl.StreamOutlet(info)
+        self._effort_sample[0] = effort
+        self._effort_sample[1] = closure_rad
+        self._effort.push_sample(self._effort_sample, t_ns / 1e9 + self._offset_s)
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
@@ -99,6 +125,7 @@ class LslOutput:
         # Outlets unregister when released.
         self._joints = None  # type: ignore[assignment]
         self._pose = None  # type: ignore[assignment]
+        self._effort = None
 
 
 def open_output(kind: str, joint_names: Sequence[str], rate_hz: float, view: bool = False,
@@ -164,7 +191,9 @@ class TeleopLog:
     Topics: /emg/raw (input, as received), /wrist/pose (tracker input), /model/prediction (the
     model's pose before safety), /teleop/command (what was sent), /teleop/stats (one JSON per
     tick: latency, update time, watchdog state, safety interventions), /teleop/events (one-off
-    findings: EMG rate against the declared one, flat or stuck channels). Commands and stats are
+    findings: EMG rate against the declared one, flat or stuck channels), /model/effort (the
+    decoded grip effort and the closure it added, with a model that has an effort output;
+    one JSON per tick with new frames). Commands, stats and effort are
     buffered in preallocated arrays and written every `flush_ticks` ticks, off the command path.
     """
 
@@ -197,6 +226,11 @@ class TeleopLog:
         self._stats = np.zeros(self._cap, dtype=STATS_DTYPE)
         self._closed = False
         self._event_last_ns = -1
+        self._effort_t_ns = np.zeros(self._cap, np.int64)
+        self._effort = np.zeros((self._cap, 3), np.float64)  # effort, smoothed, closure_rad
+        self._effort_contact = np.zeros((self._cap, len(DIGITS)), np.bool_)
+        self._effort_mapped = np.zeros(self._cap, np.bool_)
+        self._n_effort = 0
 
     def emg(self, chunk: Chunk) -> None:
         with self._refused_write():
@@ -248,6 +282,21 @@ class TeleopLog:
         if self._n == self._cap:
             self.flush()
 
+    def effort(self, t_ns: int, effort: float, smoothed: float, closure_rad: float,
+               contact: np.ndarray | None) -> None:
+        """Record one tick's decoded effort (written with the tick's stats); contact: (5,) the
+        digits in contact, or None when the mapping is off."""
+        i = self._n_effort
+        if i == self._cap:  # more effort rows than ticks cannot happen; never drop one
+            self.flush()
+            i = 0
+        self._effort_t_ns[i] = t_ns
+        self._effort[i] = (effort, smoothed, closure_rad)
+        self._effort_mapped[i] = contact is not None
+        if contact is not None:
+            self._effort_contact[i] = contact
+        self._n_effort += 1
+
     @property
     def pending(self) -> int:
         return self._n
@@ -267,8 +316,16 @@ class TeleopLog:
                                           self.joint_names, self._pred[:k].copy())
         for i in range(self._n):
             w.write_json("/teleop/stats", int(self._t_ns[i]), _stats_payload(self._stats[i]))
+        for i in range(self._n_effort):
+            e, smoothed, closure = (round(float(v), 6) for v in self._effort[i])
+            payload: dict[str, Any] = {"effort": e, "smoothed": smoothed, "closure_rad": closure}
+            if self._effort_mapped[i]:
+                payload["fingers"] = [d for d, c in zip(DIGITS, self._effort_contact[i],
+                                                        strict=True) if c]
+            w.write_json("/model/effort", int(self._effort_t_ns[i]), payload)
         self._n = 0
         self._n_pred = 0
+        self._n_effort = 0
 
     def close(self, ok: bool = True) -> None:
         """Write what is buffered and finish the file (also after an error, so data survives)."""

@@ -5,6 +5,9 @@ else. The LSL and none outputs live in `teleop.outputs`, the simulator provides 
 (`dexemg_cli.sim.robot.SimRobot`) and the command layer wires it in. Every output refuses a
 non-finite command with `check_command`, whoever calls it: the safety layer never produces one,
 so this is the last line, not the mechanism.
+
+An output may also take the decoded grip effort of a model with an effort output
+(`EffortOutput.send_effort`, once per tick after `send`); the loop calls it where it exists.
 """
 
 from __future__ import annotations
@@ -35,6 +38,16 @@ class RobotOutput(Protocol):
 
     def close(self) -> None:
         """Release the output (outlets, viewers); called once after the last send."""
+        ...
+
+
+class EffortOutput(Protocol):
+    """An output that also takes the decoded grip effort (LSL, the simulator)."""
+
+    def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
+        """effort: the model's newest grip effort, 0 (relaxed) … 1 (the user's maximal
+        squeeze); closure_rad: the closure the loop added for it this tick (0: none), already
+        inside the command just sent."""
         ...
 
 

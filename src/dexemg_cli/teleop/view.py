@@ -104,6 +104,12 @@ class ViewedOutput:
                 self.hand.pose(positions_rad)
             self.scene_view.update(self._data)
 
+    def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
+        """Passed on to the wrapped output when it takes the decoded effort."""
+        inner = getattr(self.inner, "send_effort", None)
+        if inner is not None:
+            inner(t_ns, effort, closure_rad)
+
     def close(self) -> None:
         try:
             self.inner.close()
