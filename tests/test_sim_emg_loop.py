@@ -372,3 +372,46 @@ def test_loop_discrimination_compares_commanded_holds_with_the_plans():
     d = loop_discrimination(rows)["emg-closed"]["trained"]
     assert d["categories"] == ["cylinder", "sphere"]
     assert d["pairs"]["cylinder/sphere"]["share"] == pytest.approx(0.5)
+
+
+def _hold_emg_rms(op: ReactiveOperator, from_s: float, to_s: float) -> np.ndarray:
+    """Per-channel EMG RMS (8,) over trial times [from_s, to_s) of `op`'s intent (user 3,
+    session 0, one fixed draw)."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.sim.emg_loop import EmgUser
+
+    clock = SimulatedClock()
+    src = intent_emg_source(EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0)), op, clock)
+    src.start()
+    t0 = clock.now_ns()
+    clock.advance_ns(int((op.lead_in_s + to_s + 0.05) * 1e9))
+    chunks = src.read(0.0)
+    t = np.concatenate([(c.t_ns - t0) / 1e9 - op.lead_in_s for c in chunks])
+    emg = np.concatenate([c.values for c in chunks])
+    window = (t >= from_s) & (t < to_s)
+    return np.sqrt(np.mean(emg[window] ** 2, axis=0))
+
+
+def test_a_squeeze_raises_the_grip_force_intent_and_the_emg_not_only_the_posture():
+    """A squeeze adds half the holding force (its own gain, beside the posture's): with the
+    posture left as it was, the fingertip forces fed to the physiology rise 1.5× and so does
+    the EMG of the hold (same draw); the force gain stops at its cap."""
+    op = _operator(ReactionConfig())
+    a = op.attempts[0]
+    hold_s = a.start_of("transport") + 0.2
+    t = np.array([op.lead_in_s + hold_s])
+    before = op.evaluate(t)
+    op.corrections.append((hold_s - 1.0, "squeeze", 0.0))  # grip force only, no more flexion
+    after = op.evaluate(t)
+    assert np.array_equal(after["q"], before["q"])
+    assert after["force_n"].sum() == pytest.approx(1.5 * before["force_n"].sum())
+    for k in range(8):
+        op.corrections.append((hold_s - 0.9 + 0.01 * k, "tighten", 0.0))
+    assert float(op.force_gain(np.array([hold_s]))[0]) == pytest.approx(3.0)
+    plain = _operator(ReactionConfig())
+    squeezed = _operator(ReactionConfig())
+    squeezed.corrections.append((hold_s - 1.0, "squeeze", 0.0))
+    window = (hold_s - 0.6, hold_s)
+    rms_plain = _hold_emg_rms(plain, *window)
+    rms_squeezed = _hold_emg_rms(squeezed, *window)
+    assert rms_squeezed.mean() > 1.1 * rms_plain.mean()

@@ -6,9 +6,10 @@ physiology that turns them into EMG. The operator acts on the scene one visuomot
 after seeing it: a correction is a change of that intent from then on (`action_time`):
 
 - squeeze: the grasp phase is over and the hand still does not touch the object, or the object
-  does not rise with the hand → more flexion intent and more grip force (closure gain up);
+  does not rise with the hand → more flexion intent (closure gain up) and more grip force
+  (grip-force gain up);
 - tighten: the object slips in the hand while it is carried (it moved `slip_m` from where it
-  sat when the carrying began, or since the last tighten) → closure gain up;
+  sat when the carrying began, or since the last tighten) → closure and grip-force gain up;
 - retry: the object was dropped while carried (it moved `SLIP_DISTANCE_M` from where it sat
   when the carrying began) or was not up by the end of the lift (as the benchmark judges) →
   open, back off, re-plan the approach to where the object now lies and grasp again, within a
@@ -22,6 +23,14 @@ watcher serves the grasp benchmark and the long-horizon tasks.
 
 Corrections are discrete (one per `correction_interval_s`, the time a person needs to see the
 effect of the last one) and ramp in over `ramp_s` with a minimum-jerk profile.
+
+Grip force has its own gain. A person who sees the object slip squeezes mostly by force: the
+fingers already rest on the object, so the posture barely changes while the fingertip forces
+rise. Each squeeze or tighten adds half the holding force (`squeeze_force_gain`,
+`tighten_force_gain`), up to 3× it (`max_force_gain`; people hold objects at about twice the
+slip force, Johansson & Westling 1984, Exp. Brain Res. 56:550, and raise the margin after a
+slip). The forces only feed the synthetic physiology: the EMG is the one way they reach the
+robot (EMG → model's effort output → teleop's effort mapping).
 
 Visuomotor delay: 0.25 s by default. Visually guided corrections of an ongoing hand movement
 start 150–300 ms after the visual change in reaching and grasping experiments (Paulignan et al.
@@ -58,6 +67,9 @@ class ReactionConfig:
     squeeze_gain: float = 0.15  # closure gain added when the fingers have not closed on it
     tighten_gain: float = 0.2  # closure gain added on a slip (grasp transport, wiping strokes)
     max_gain: float = 1.6  # more flexion than this is beyond the human joint range anyway
+    squeeze_force_gain: float = 0.5  # grip force added by a squeeze, × the holding force
+    tighten_force_gain: float = 0.5  # grip force added by a tighten, × the holding force
+    max_force_gain: float = 3.0  # at most this × the holding force
     correction_interval_s: float = 0.4  # about the time to see the last correction's effect
     ramp_s: float = 0.3  # a deliberate change of grip force builds up over a few 100 ms
     slip_m: float = 0.012  # a third of the drop distance: creep visible well before a loss
@@ -69,6 +81,8 @@ class ReactionConfig:
             raise DexemgError("visuomotor delay must be within 0-2 s")
         if self.retries < 0:
             raise DexemgError("the retry budget cannot be negative")
+        if min(self.squeeze_force_gain, self.tighten_force_gain) < 0 or self.max_force_gain < 1:
+            raise DexemgError("grip-force gains must be ≥ 0 and max_force_gain ≥ 1")
 
 
 @dataclass(frozen=True)
@@ -176,6 +190,16 @@ class ReactiveOperator:
             g += delta * min_jerk((t_s - t_k) / self.config.ramp_s)
         return np.minimum(g, self.config.max_gain)
 
+    def force_gain(self, t_s: np.ndarray) -> np.ndarray:
+        """Grip-force gain (n,) at trial times t_s: 1 plus every squeeze and tighten's force
+        step ramped in (the same ramp as the posture), capped at `max_force_gain`."""
+        cfg = self.config
+        step = {"squeeze": cfg.squeeze_force_gain, "tighten": cfg.tighten_force_gain}
+        g = np.ones_like(t_s)
+        for t_k, kind, _ in self.corrections:
+            g += step.get(kind, 0.0) * min_jerk((t_s - t_k) / cfg.ramp_s)
+        return np.minimum(g, cfg.max_force_gain)
+
     def wrist(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Wrist position (3,) and quaternion wxyz (4,) the operator intends at trial time t_s.
 
@@ -237,7 +261,8 @@ class ReactiveOperator:
             closure[m], pos[m], open_h[m], span[m], force[m] = c, p, o_h, sp, f
         level = closure * self.gain(t)
         q = np.clip(open_h + level[:, None] * span, HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD)
-        return {"q": q, "force_n": force * level[:, None], "wrist_pos_m": pos,
+        grip = closure * self.force_gain(t)
+        return {"q": q, "force_n": force * grip[:, None], "wrist_pos_m": pos,
                 "wrist_rotvec": np.tile(self._wrist_rotvec, (n, 1))}
 
     # -- watching ---------------------------------------------------------------------------
@@ -332,8 +357,10 @@ class ReactiveOperator:
         return float(a.script.wrist(t_s - a.t0_s)[0][2] - a.script.wrist(lift_s - a.t0_s)[0][2])
 
     def _correct(self, t_s: float, kind: str, delta: float) -> str | None:
-        if float(self.gain(np.array([t_s + self.config.ramp_s]))[0]) >= self.config.max_gain:
-            return None
+        later = np.array([t_s + self.config.ramp_s])
+        if (float(self.gain(later)[0]) >= self.config.max_gain
+                and float(self.force_gain(later)[0]) >= self.config.max_force_gain):
+            return None  # nothing left to add: posture and grip force both at their caps
         self.corrections.append((t_s, kind, delta))
         self._last_correction_s = t_s
         return kind
