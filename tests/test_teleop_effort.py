@@ -103,6 +103,24 @@ def test_fingers_in_contact_close_along_flexion_by_gain_above_baseline():
         assert out[i] - PINCH[i] == pytest.approx(extra if closes else 0.0), name
 
 
+def test_a_wrapped_thumb_closes_only_its_distal_joint():
+    """More fingers in contact than a pinch has: a power grasp; the thumb's base stays."""
+    power = pose(thumb_CMC_FE=0.5, thumb_MCP_FE=0.3, thumb_IP=0.3,
+                 **closed_fingers(("index", "middle", "ring")))
+    m = mapper(gain_rad=0.2, baseline=0.0)
+    m.update(np.array([1.0]))
+    out = m.apply(power)
+    assert m.contact_names() == ["thumb", "index", "middle", "ring"]
+    for joint, closes in (("thumb_CMC_FE", False), ("thumb_MCP_FE", False), ("thumb_IP", True),
+                          ("ring_PIP", True), ("pinky_PIP", False)):
+        i = INDEX[f"right_{joint}"]
+        assert out[i] - power[i] == pytest.approx(0.2 if closes else 0.0), joint
+    m3 = mapper(gain_rad=0.2, baseline=0.0, pinch_fingers=3)  # a tripod counted as a pinch
+    m3.update(np.array([1.0]))
+    i = INDEX["right_thumb_CMC_FE"]
+    assert m3.apply(power)[i] - power[i] == pytest.approx(0.2)
+
+
 def test_effort_at_or_below_baseline_adds_nothing():
     m = mapper(baseline=0.3)
     for e in (0.0, 0.1, 0.3):

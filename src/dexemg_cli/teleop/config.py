@@ -124,6 +124,9 @@ class EffortConfig:
     # a finger whose flexion joints sit this far from straight toward their limits (mean,
     # 0 straight … 1 at the limits) is in contact; the thumb when any other finger is
     contact_closure: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.2
+    # with at most this many fingers in contact the grasp is a pinch and the thumb closes at
+    # every flexion joint; with more (power, spherical) only at its distal joint
+    pinch_fingers: Annotated[int, Interval(ge=0, le=4)] = 2
     # time constant of the exponential smoothing of the decoded effort; 0 = none
     smoothing_s: Annotated[float, Interval(ge=0.0, le=5.0)] = 0.1
 

@@ -20,6 +20,13 @@ mean over its flexion joints of how far the joint sits from straight toward its 
 0.02; every grasping finger of the simulated benchmark's planned grasps sits at 0.22–0.50 and
 the idle ring and little fingers of a pinch at 0.15, so 0.2 separates a closed grasp from an
 approach. The thumb opposes every grasp: it counts as in contact when any other finger does.
+How the thumb closes depends on the grasp: opposing a pinch (at most `pinch_fingers` fingers in
+contact, default 2) it closes at every flexion joint, its base bringing the tip onto the
+fingertips; in a grasp of more fingers (a power or spherical grasp, the thumb wrapped around
+the object) only its distal joint closes — sweeping the thumb's base across the palm pushes a
+wrapped object out of the hand (benchmarks/teleop_effort.py: a 66 mm can, held at every effort
+this way, slipped out at a maximal squeeze with the whole thumb closing, and a 20 mm cube
+pinched without the thumb's base was never held).
 Flexion joints are a finger's joints with lopsided ranges (flex far, extend little: the
 `*_FE`, `*_PIP`, `*_DIP`, `*_IP` and CMC joints of wave22); ad/abduction joints, with
 symmetric ranges, never move. The flexion direction is the side of the larger range.
@@ -133,6 +140,10 @@ class EffortMapper:
         self.rejected = 0  # effort values that were not finite (ignored)
         self._target = np.zeros(len(joint_names))
         self._mask = np.zeros(len(self.joints.index), bool)
+        thumb = self.joints.digit == 0
+        # the thumb's distal flexion joint: its last one in chain (robot) order
+        distal = self.joints.index == (self.joints.index[thumb].max() if thumb.any() else -1)
+        self._thumb_base = thumb & ~distal
         self._seen = False
 
     @property
@@ -173,6 +184,8 @@ class EffortMapper:
         if self.extra_rad <= 0.0 or not self.contact.any():
             return out
         np.take(self.contact, self.joints.digit, out=self._mask)
+        if int(self.contact[1:].sum()) > self.cfg.pinch_fingers:  # thumb wrapped: tip only
+            self._mask &= ~self._thumb_base
         idx = self.joints.index[self._mask]
         out[idx] += self.extra_rad * self.joints.sign[self._mask]
         return out
