@@ -415,3 +415,39 @@ def test_a_squeeze_raises_the_grip_force_intent_and_the_emg_not_only_the_posture
     rms_plain = _hold_emg_rms(plain, *window)
     rms_squeezed = _hold_emg_rms(squeezed, *window)
     assert rms_squeezed.mean() > 1.1 * rms_plain.mean()
+
+
+def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
+    from dexemg_cli.sim.bench_run import loop_controls
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec, emg_controls
+
+    spec = LoopBench(model=SAMPLE_MODEL)
+    assert emg_controls(spec) == ("emg-open", "emg-closed")
+    with_effort = LoopBench(model=SAMPLE_MODEL, effort=True)
+    assert loop_controls(with_effort) == ("glove", "emg-open", "emg-closed", EFFORT_CONTROL)
+    for control, reacts, maps in (("emg-open", False, False), ("emg-closed", True, False),
+                                  (EFFORT_CONTROL, True, True), ("glove", True, False)):
+        s = control_spec(with_effort, control)
+        assert (s.reaction.enabled, s.teleop_config.effort.enabled) == (reacts, maps), control
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does():
+    """The shipped checkpoint has no effort output: emg-closed+effort's trial is emg-closed's
+    to the bit (same EMG draw, same commands, no effort statistics)."""
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "sphere", 0)
+    spec = LoopBench(model=SAMPLE_MODEL, effort=True)
+    servo: dict[str, list] = {"emg-closed": [], EFFORT_CONTROL: []}
+    runs = {}
+    for control in servo:
+        runs[control] = run_loop_trial(
+            setup, control_spec(spec, control), control, until_s=1.0,
+            on_tick=lambda scene, t, c=control: servo[c].append(scene.data.ctrl.copy()))
+    a, b = runs["emg-closed"], runs[EFFORT_CONTROL]
+    assert b.result.controller == EFFORT_CONTROL
+    assert len(servo["emg-closed"]) == len(servo[EFFORT_CONTROL]) > 50
+    assert np.array_equal(np.array(servo["emg-closed"]), np.array(servo[EFFORT_CONTROL]))
+    assert a.reactions == b.reactions and "effort" not in b.teleop
+    assert a.teleop["frames"] == b.teleop["frames"] > 0
