@@ -329,3 +329,20 @@ def test_the_none_output_needs_no_effort_method(files):
     _, summary, _ = run_loop(files, EffortPredictor(PINCH), output=NoneOutput(), ticks=30)
     assert summary.effort is not None and summary.ticks == 30
     assert len(DIGITS) == 5
+
+
+def test_the_run_summary_prints_effort_stats_only_when_present(files):
+    from rich.console import Console
+
+    from dexemg_cli.commands.teleop import _summary_table
+
+    def rendered(summary) -> str:
+        console = Console(record=True, width=140)
+        console.print(_summary_table(summary))
+        return console.export_text()
+
+    _, with_effort, _ = run_loop(files, EffortPredictor(PINCH), ticks=40)
+    text = rendered(with_effort)
+    assert "grip effort mean / max" in text and "effort closure" in text
+    _, plain, _ = run_loop(files, ticks=20)
+    assert "grip effort" not in rendered(plain)

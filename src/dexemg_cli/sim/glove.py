@@ -91,6 +91,7 @@ class RetargetPredictor:
         self.dt_s = 1.0 / rate_hz
         self.joint_names = tuple(retargeter.joint_names)
         self._out = np.zeros((0, len(self.joint_names)))
+        self.effort: np.ndarray | None = None  # a glove measures posture, not grip effort
 
     def push(self, frames: np.ndarray) -> np.ndarray:
         n = len(frames)

@@ -100,8 +100,9 @@ def flexion_joints(joint_names: Sequence[str], lower_rad: np.ndarray,
     if not rows:
         z = np.zeros(0)
         return FlexionJoints(np.zeros(0, np.intp), np.zeros(0, np.intp), z, z, z)
-    i, d, s, st, tr = (np.array(c) for c in zip(*rows, strict=True))
-    return FlexionJoints(i.astype(np.intp), d.astype(np.intp), s, st, tr)
+    table = np.array(rows, np.float64)  # (K, 5): index, digit, sign, straight, travel
+    return FlexionJoints(table[:, 0].astype(np.intp), table[:, 1].astype(np.intp),
+                         table[:, 2], table[:, 3], table[:, 4])
 
 
 def finger_closure(q_rad: np.ndarray, joints: FlexionJoints) -> np.ndarray:

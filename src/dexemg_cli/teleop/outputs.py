@@ -87,7 +87,8 @@ class LslOutput:
         self._pose_sample = np.zeros(len(POSE_CHANNELS), np.float32)
         self._name = name
         self._rate_hz = rate_hz
-        self._effort = None  # opened on the first effort: a model without one adds no stream
+        # opened on the first effort: a model without one adds no stream
+        self._effort: Any = None
         self._effort_sample = np.zeros(len(EFFORT_CHANNELS), np.float32)
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
@@ -125,7 +126,7 @@ class LslOutput:
         # Outlets unregister when released.
         self._joints = None  # type: ignore[assignment]
         self._pose = None  # type: ignore[assignment]
-        self._effort = None
+        self._effort = None  # released: the outlet unregisters
 
 
 def open_output(kind: str, joint_names: Sequence[str], rate_hz: float, view: bool = False,
