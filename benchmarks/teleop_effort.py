@@ -6,7 +6,8 @@
    fast as it goes, model update timed with perf_counter and thread_time): the shipped model
    streaming, wrapped so that it also reports an effort (a fake signal from the EMG amplitude:
    the effort head itself is the model's cost, measured with the model), with the mapping on
-   and off, collision projection on. The model update must stay within 2 ms p99 of CPU.
+   and off (alternating, three rounds: the median of each is reported), collision projection
+   on. The model update must stay within 2 ms p99 of CPU.
 2. Grip in the sim: the perfect decoder's grasp (the operator's human intent retargeted by the
    real retargeter, as the glove row streams it) of a trained object per category, closed and
    lifted by the oracle's wrist path, with the effort mapping's closure for a constant effort
@@ -198,17 +199,26 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     ticks = 500 if args.quick else 3000
+    rounds = 1 if args.quick else 3
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from teleop_latency import write_emg_session
 
     with tempfile.TemporaryDirectory() as d:
         session = write_emg_session(Path(d) / "emg.mcap", ticks / 50 + 4)
         log(f"session written; load average {os.getloadavg()[0]:.2f}")
-        cost = [tick_cost(args.model, session, ticks, mapped) for mapped in (False, True)]
+        # off and on alternate, so a load change on the shared machine hits both alike
+        cost = [tick_cost(args.model, session, ticks, mapped)
+                for _ in range(rounds) for mapped in (False, True)]
     for r in cost:
         log(f"mapping {'on ' if r['effort_mapping'] else 'off'}: update p99 "
             f"{r['update_ms_p99']:.3f} ms (cpu {r['update_cpu_ms_p99']:.3f}), tick p50/p99 "
             f"{r['tick_ms_p50']:.3f}/{r['tick_ms_p99']:.3f} ms")
+    summary = {}
+    for mapped in (False, True):
+        rows = [r for r in cost if r["effort_mapping"] == mapped]
+        summary["on" if mapped else "off"] = {
+            k: float(np.median([r[k] for r in rows]))
+            for k in ("update_ms_p50", "update_cpu_ms_p99", "tick_ms_p50", "tick_ms_p99")}
     alone = mapping_cost(20000)
     log(f"mapping alone: {alone['us_p50']:.1f} / {alone['us_p99']:.1f} µs p50 / p99")
     categories = ("tiny", "cylinder") if args.quick else ("tiny", "cylinder", "sphere",
@@ -225,7 +235,8 @@ def main() -> None:
            "cores": len(os.sched_getaffinity(0)), "torch": torch.__version__,
            "config": {k: getattr(EffortConfig(), k) for k in
                       ("gain_rad", "baseline", "contact_closure", "smoothing_s")},
-           "tick_cost": cost, "mapping_alone": alone, "grip": grip,
+           "tick_cost": cost, "tick_cost_median_of_rounds": summary,
+           "mapping_alone": alone, "grip": grip,
            "load_average_1min_at_end": os.getloadavg()[0],
            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -451,3 +451,39 @@ def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does()
     assert np.array_equal(np.array(servo["emg-closed"]), np.array(servo[EFFORT_CONTROL]))
     assert a.reactions == b.reactions and "effort" not in b.teleop
     assert a.teleop["frames"] == b.teleop["frames"] > 0
+
+
+class _ConstantEffort:
+    """The real predictor of the checkpoint plus a constant decoded effort (an outside
+    implementation of teleop's Predictor protocol): what a checkpoint with an effort output
+    gives the loop."""
+
+    def __init__(self, inner, effort: float) -> None:
+        self.inner, self.value = inner, effort
+        self.effort: np.ndarray | None = None
+
+    def push(self, emg_uV):
+        frames = self.inner.push(emg_uV)
+        self.effort = np.full(len(frames), self.value)
+        return frames
+
+    def reset(self, theta0_rad=None):
+        self.inner.reset(theta0_rad)
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limits(monkeypatch):
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+    from dexemg_cli.teleop import runner
+
+    real = runner.make_predictor
+    monkeypatch.setattr(runner, "make_predictor",
+                        lambda ckpt, mode: _ConstantEffort(real(ckpt, mode), 0.9))
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "cylinder", 0)
+    spec = LoopBench(model=SAMPLE_MODEL, effort=True)
+    r = run_loop_trial(setup, control_spec(spec, EFFORT_CONTROL), EFFORT_CONTROL).as_dict()
+    effort = r["teleop"]["effort"]
+    assert effort["mapped"] and effort["closing_ticks"] > 0
+    assert effort["closure_max_rad"] == pytest.approx(0.1875 * (0.9 - 0.2), abs=1e-3)
+    assert r["hold_effort"] == pytest.approx(0.9)
+    assert r["commands"]["nonfinite"] == 0 and r["commands"]["max_limit_excess_rad"] <= 1e-9

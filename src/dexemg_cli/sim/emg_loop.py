@@ -223,10 +223,23 @@ class TrialOutput:
         self.phase_error: dict[str, list[float]] = {}  # phase → [ticks, Σ|err|, Σ closing err]
         # (trial time s, decoded effort, closure added rad) per tick, with an effort model
         self.efforts: list[tuple[float, float, float]] = []
+        self._hold_effort: list[tuple[float, float]] = []
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
-        """The decoded grip effort of the tick just sent (its closure is in the command)."""
+        """The decoded grip effort of the tick just sent (its closure is in the command);
+        also kept while the first attempt holds the object, as for the hold error."""
         self.efforts.append((self.t_s, float(effort), float(closure_rad)))
+        a = self.operator.attempts[0]
+        if not a.failed and a.phase(self.t_s) in ("lift", "transport"):
+            self._hold_effort.append((float(effort), float(closure_rad)))
+
+    def hold_effort(self) -> tuple[float, float]:
+        """Mean decoded effort and closure added (rad) while the first attempt held the object
+        (lift, transport); NaN without an effort model or a hold."""
+        if not self._hold_effort:
+            return float("nan"), float("nan")
+        e, c = np.mean(self._hold_effort, axis=0)
+        return float(e), float(c)
 
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
@@ -365,6 +378,10 @@ class LoopTrialResult:
     # mean command and plan (joint order of the scene) over the first attempt's hold (() never)
     hold_posture_rad: tuple[float, ...] = ()
     hold_plan_rad: tuple[float, ...] = ()
+    # mean decoded grip effort and closure it added over the first attempt's lift and
+    # transport (nan: no effort output, or no hold)
+    hold_effort: float = float("nan")
+    hold_effort_closure_rad: float = float("nan")
 
     def as_dict(self) -> dict:
         return {**asdict(self.result), "attempts_used": self.attempts_used,
@@ -377,6 +394,8 @@ class LoopTrialResult:
                 "hold_closing_error_rad": self.hold_closing_error_rad,
                 "hold_posture_rad": list(self.hold_posture_rad),
                 "hold_plan_rad": list(self.hold_plan_rad),
+                "hold_effort": self.hold_effort,
+                "hold_effort_closure_rad": self.hold_effort_closure_rad,
                 "cpu_time_s": self.cpu_time_s}
 
 
@@ -531,6 +550,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
                                 else float("nan")),
         cpu_time_s=time.process_time() - cpu0,
         **_hold_postures(out),
+        **dict(zip(("hold_effort", "hold_effort_closure_rad"), out.hold_effort(), strict=True)),
     )
 
 
