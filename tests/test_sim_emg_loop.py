@@ -489,3 +489,14 @@ def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limit
     assert effort["closure_max_rad"] == pytest.approx(0.1875 * (0.9 - 0.2), abs=1e-3)
     assert r["hold_effort"] == pytest.approx(0.9)
     assert r["commands"]["nonfinite"] == 0 and r["commands"]["max_limit_excess_rad"] <= 1e-9
+
+
+def test_the_effort_row_is_compared_with_emg_closed_and_the_glove():
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, loop_comparisons
+
+    cell = {"trials": 4, "one_shot_successes": 1, "successes": 2}
+    table = {c: {"trained": {"overall": dict(cell)}}
+             for c in ("glove", "emg-closed", EFFORT_CONTROL)}
+    pairs = {(c["a"], c["b"]) for c in loop_comparisons(table)}
+    assert pairs == {("emg-closed", "glove"), (EFFORT_CONTROL, "glove"),
+                     (EFFORT_CONTROL, "emg-closed")}

@@ -977,10 +977,14 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
 
 
 def loop_comparisons(table: dict) -> list[dict]:
-    """Each EMG row against the glove (its ceiling), per condition and category, one-shot and
-    with retry: Fisher's exact test on SR (`sim.stats`)."""
+    """Each EMG row against the glove (its ceiling), and emg-closed+effort against emg-closed
+    (what the effort mapping changed), per condition and category, one-shot and with retry:
+    Fisher's exact test on SR (`sim.stats`)."""
     out = []
-    for a, b in reference_pairs(list(table)):
+    pairs = reference_pairs(list(table))
+    if EFFORT_CONTROL in table and "emg-closed" in table:
+        pairs.append((EFFORT_CONTROL, "emg-closed"))
+    for a, b in pairs:
         for cond, cells in table[a].items():
             for cat, ca in cells.items():
                 cb = table[b].get(cond, {}).get(cat)
