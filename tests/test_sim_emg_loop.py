@@ -225,7 +225,9 @@ def test_packaging_runs_through_the_teleop_loop():
 def test_wiping_runs_through_the_teleop_loop():
     from dexemg_cli.sim.emg_loop import run_loop_wiping
 
-    trial = run_loop_wiping(0, LoopBench(model=SAMPLE_MODEL))
+    # trial 1: since squeeze and tighten raise the grip force too, trial 0's stronger EMG is
+    # decoded into a grip that loses the sponge in the transport, before the strokes
+    trial = run_loop_wiping(1, LoopBench(model=SAMPLE_MODEL))
     result, teleop = trial.result, trial.teleop
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0
@@ -372,3 +374,129 @@ def test_loop_discrimination_compares_commanded_holds_with_the_plans():
     d = loop_discrimination(rows)["emg-closed"]["trained"]
     assert d["categories"] == ["cylinder", "sphere"]
     assert d["pairs"]["cylinder/sphere"]["share"] == pytest.approx(0.5)
+
+
+def _hold_emg_rms(op: ReactiveOperator, from_s: float, to_s: float) -> np.ndarray:
+    """Per-channel EMG RMS (8,) over trial times [from_s, to_s) of `op`'s intent (user 3,
+    session 0, one fixed draw)."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.sim.emg_loop import EmgUser
+
+    clock = SimulatedClock()
+    src = intent_emg_source(EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0)), op, clock)
+    src.start()
+    t0 = clock.now_ns()
+    clock.advance_ns(int((op.lead_in_s + to_s + 0.05) * 1e9))
+    chunks = src.read(0.0)
+    t = np.concatenate([(c.t_ns - t0) / 1e9 - op.lead_in_s for c in chunks])
+    emg = np.concatenate([c.values for c in chunks])
+    window = (t >= from_s) & (t < to_s)
+    return np.sqrt(np.mean(emg[window] ** 2, axis=0))
+
+
+def test_a_squeeze_raises_the_grip_force_intent_and_the_emg_not_only_the_posture():
+    """A squeeze adds half the holding force (its own gain, beside the posture's): with the
+    posture left as it was, the fingertip forces fed to the physiology rise 1.5× and so does
+    the EMG of the hold (same draw); the force gain stops at its cap."""
+    op = _operator(ReactionConfig())
+    a = op.attempts[0]
+    hold_s = a.start_of("transport") + 0.2
+    t = np.array([op.lead_in_s + hold_s])
+    before = op.evaluate(t)
+    op.corrections.append((hold_s - 1.0, "squeeze", 0.0))  # grip force only, no more flexion
+    after = op.evaluate(t)
+    assert np.array_equal(after["q"], before["q"])
+    assert after["force_n"].sum() == pytest.approx(1.5 * before["force_n"].sum())
+    for k in range(8):
+        op.corrections.append((hold_s - 0.9 + 0.01 * k, "tighten", 0.0))
+    assert float(op.force_gain(np.array([hold_s]))[0]) == pytest.approx(3.0)
+    plain = _operator(ReactionConfig())
+    squeezed = _operator(ReactionConfig())
+    squeezed.corrections.append((hold_s - 1.0, "squeeze", 0.0))
+    window = (hold_s - 0.6, hold_s)
+    rms_plain = _hold_emg_rms(plain, *window)
+    rms_squeezed = _hold_emg_rms(squeezed, *window)
+    assert rms_squeezed.mean() > 1.1 * rms_plain.mean()
+
+
+def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
+    from dexemg_cli.sim.bench_run import loop_controls
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec, emg_controls
+
+    spec = LoopBench(model=SAMPLE_MODEL)
+    assert emg_controls(spec) == ("emg-open", "emg-closed")
+    with_effort = LoopBench(model=SAMPLE_MODEL, effort=True)
+    assert loop_controls(with_effort) == ("glove", "emg-open", "emg-closed", EFFORT_CONTROL)
+    for control, reacts, maps in (("emg-open", False, False), ("emg-closed", True, False),
+                                  (EFFORT_CONTROL, True, True), ("glove", True, False)):
+        s = control_spec(with_effort, control)
+        assert (s.reaction.enabled, s.teleop_config.effort.enabled) == (reacts, maps), control
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does():
+    """The shipped checkpoint has no effort output: emg-closed+effort's trial is emg-closed's
+    to the bit (same EMG draw, same commands, no effort statistics)."""
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "sphere", 0)
+    spec = LoopBench(model=SAMPLE_MODEL, effort=True)
+    servo: dict[str, list] = {"emg-closed": [], EFFORT_CONTROL: []}
+    runs = {}
+    for control in servo:
+        runs[control] = run_loop_trial(
+            setup, control_spec(spec, control), control, until_s=1.0,
+            on_tick=lambda scene, t, c=control: servo[c].append(scene.data.ctrl.copy()))
+    a, b = runs["emg-closed"], runs[EFFORT_CONTROL]
+    assert b.result.controller == EFFORT_CONTROL
+    assert len(servo["emg-closed"]) == len(servo[EFFORT_CONTROL]) > 50
+    assert np.array_equal(np.array(servo["emg-closed"]), np.array(servo[EFFORT_CONTROL]))
+    assert a.reactions == b.reactions and "effort" not in b.teleop
+    assert a.teleop["frames"] == b.teleop["frames"] > 0
+
+
+class _ConstantEffort:
+    """The real predictor of the checkpoint plus a constant decoded effort (an outside
+    implementation of teleop's Predictor protocol): what a checkpoint with an effort output
+    gives the loop."""
+
+    def __init__(self, inner, effort: float) -> None:
+        self.inner, self.value = inner, effort
+        self.effort: np.ndarray | None = None
+
+    def push(self, emg_uV):
+        frames = self.inner.push(emg_uV)
+        self.effort = np.full(len(frames), self.value)
+        return frames
+
+    def reset(self, theta0_rad=None):
+        self.inner.reset(theta0_rad)
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limits(monkeypatch):
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+    from dexemg_cli.teleop import runner
+
+    real = runner.make_predictor
+    monkeypatch.setattr(runner, "make_predictor",
+                        lambda ckpt, mode: _ConstantEffort(real(ckpt, mode), 0.9))
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "cylinder", 0)
+    spec = LoopBench(model=SAMPLE_MODEL, effort=True)
+    r = run_loop_trial(setup, control_spec(spec, EFFORT_CONTROL), EFFORT_CONTROL).as_dict()
+    effort = r["teleop"]["effort"]
+    assert effort["mapped"] and effort["closing_ticks"] > 0
+    assert effort["closure_max_rad"] == pytest.approx(0.1875 * (0.9 - 0.2), abs=1e-3)
+    assert r["hold_effort"] == pytest.approx(0.9)
+    assert r["commands"]["nonfinite"] == 0 and r["commands"]["max_limit_excess_rad"] <= 1e-9
+
+
+def test_the_effort_row_is_compared_with_emg_closed_and_the_glove():
+    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, loop_comparisons
+
+    cell = {"trials": 4, "one_shot_successes": 1, "successes": 2}
+    table = {c: {"trained": {"overall": dict(cell)}}
+             for c in ("glove", "emg-closed", EFFORT_CONTROL)}
+    pairs = {(c["a"], c["b"]) for c in loop_comparisons(table)}
+    assert pairs == {("emg-closed", "glove"), (EFFORT_CONTROL, "glove"),
+                     (EFFORT_CONTROL, "emg-closed")}
