@@ -140,8 +140,21 @@ def test_motion_respects_joint_limits_and_lifts_objects(long_program):
             z1 = long_program.motion.evaluate(np.array([seg.end_s]))["wrist_pos_m"][0, 2]
             assert z1 - z0 > 0.06
         if seg.phase in ("lift", "transport"):
+            # the default (v2) grip follows the drawn object, so a 2 g bead may need < 1 N:
+            # the thumb opposes at least one finger
             mid = long_program.motion.evaluate(np.array([(seg.start_s + seg.end_s) / 2]))
-            assert mid["force_n"].sum() > 1.0
+            force = mid["force_n"][0]
+            assert force[0] > 0.05 and force[1:].max() > 0.05, (seg, force)
+
+
+def test_v1_grip_holds_every_object_with_at_least_one_newton():
+    engine = SynthEngine(SynthConfig(duration_s=60, protocol=("grasp",), physiology="v1"))
+    engine.motion.extend_until(60.0)
+    held = [s for s in engine.motion.segments if s.phase in ("lift", "transport")]
+    assert held
+    for seg in held:
+        mid = engine.motion.evaluate(np.array([(seg.start_s + seg.end_s) / 2]))
+        assert mid["force_n"].sum() > 1.0
 
 
 def test_pinch_brings_thumb_and_index_tips_together():

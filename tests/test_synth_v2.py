@@ -37,10 +37,15 @@ def _fingerprint(cfg: SynthConfig, n: int = 3000) -> str:
 
 def test_v1_is_bit_identical_to_the_generator_before_v2():
     # fingerprints taken from the generator before physiology v2 existed
-    assert _fingerprint(SynthConfig(user=1, session=2)) == "40551aed3f315455"
-    assert _fingerprint(SynthConfig(user=3, session=0, protocol=("grasp", "rotate"))) \
-        == "b86952d31e45971b"
-    assert SynthConfig().physiology == "v1"
+    assert _fingerprint(SynthConfig(user=1, session=2, physiology="v1")) == "40551aed3f315455"
+    assert _fingerprint(SynthConfig(user=3, session=0, protocol=("grasp", "rotate"),
+                                    physiology="v1")) == "b86952d31e45971b"
+
+
+def test_v2_is_the_default_physiology():
+    assert SynthConfig().physiology == "v2"
+    assert _fingerprint(SynthConfig(user=1, session=2)) \
+        == _fingerprint(SynthConfig(user=1, session=2, physiology="v2"))
 
 
 def test_v2_repeats_per_seed_and_ignores_block_boundaries():
@@ -65,7 +70,7 @@ def test_amplitude_grows_faster_than_force_in_large_muscles_only():
     assert large >= 1.2, v2  # curvilinear (Lawrence & De Luca: large muscles)
     assert 0.85 <= min(v2["EDC_middle"], v2["EPL"]) and small <= 1.25, v2  # near linear
     assert large > small + 0.1, v2
-    v1 = R.amplitude_force_exponents(SynthConfig(user=0), **kw)
+    v1 = R.amplitude_force_exponents(SynthConfig(user=0, physiology="v1"), **kw)
     assert all(abs(b - 1.0) < 0.08 for b in v1.values()), v1  # v1 is linear by construction
 
 
@@ -177,7 +182,7 @@ def test_grip_force_follows_the_object():
 
 
 def test_object_forces_change_only_the_forces_of_the_program():
-    v1 = SynthEngine(SynthConfig(user=0, protocol=("grasp",))).motion
+    v1 = SynthEngine(SynthConfig(user=0, protocol=("grasp",), physiology="v1")).motion
     v2 = SynthEngine(SynthConfig(user=0, protocol=("grasp",), physiology="v2")).motion
     t = np.linspace(0.0, 40.0, 2000)
     a, b = v1.evaluate(t), v2.evaluate(t)
@@ -196,6 +201,17 @@ def test_record_chooses_the_physiology(tmp_path):
     with Session(out) as s:
         assert s.metadata["synthetic"]["config"]["physiology"] == "v2"
         assert "motor_units" in s.metadata["synthetic"]
+    default = tmp_path / "d.mcap"
+    res = runner.invoke(app, ["record", "--duration", "2s", "-o", str(default)])
+    assert res.exit_code == 0, res.output
+    with Session(default) as s:
+        assert s.metadata["synthetic"]["config"]["physiology"] == "v2"
+    old = tmp_path / "v1.mcap"
+    res = runner.invoke(app, ["record", "--duration", "2s", "--physiology", "v1", "-o", str(old)])
+    assert res.exit_code == 0, res.output
+    with Session(old) as s:
+        assert s.metadata["synthetic"]["config"]["physiology"] == "v1"
+        assert "motor_units" not in s.metadata["synthetic"]
     res = runner.invoke(app, ["record", "--duration", "2s", "--physiology", "v9", "-o",
                               str(tmp_path / "t.mcap")])
     assert res.exit_code == 2 and "physiology" in res.output

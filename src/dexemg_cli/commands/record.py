@@ -19,7 +19,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.interrupts import finalise_on_signals
 from dexemg_cli.options import SEED_MAX, check_range
 
-PROTOCOL_TASKS = ("grasp", "rotate", "free", "rest")
+PROTOCOL_TASKS = ("grasp", "objects", "rotate", "free", "rest")
 
 
 def parse_protocol(text: str) -> tuple[str, ...]:
@@ -36,7 +36,7 @@ def parse_protocol(text: str) -> tuple[str, ...]:
 # ------------------------------------------------------------------------ synthetic
 def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                       protocol: tuple[str, ...], seed: int | None, hand: str,
-                      force: bool, physiology: str = "v1") -> None:
+                      force: bool, physiology: str | None = None) -> None:
     from dexemg_cli.session import Session, SessionWriter
     from dexemg_cli.session.writer import check_session_output
     from dexemg_cli.synth import generate, load_synth_config, session_metadata
@@ -204,8 +204,9 @@ def record_cmd(
                                 "(default: userNN from --user)."),
     hand: str = typer.Option("right", "--hand", help="right or left."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
-    physiology: str = typer.Option("v1", "--physiology", help="Synthetic EMG physiology: v1 "
-                                   "or v2 (motor units; docs/synthetic.md)."),
+    physiology: str | None = typer.Option(None, "--physiology", help="Synthetic EMG "
+                                   "physiology: v2 (motor units, the default) or v1 (the "
+                                   "earlier generator; docs/synthetic.md)."),
 ) -> None:
     """Record a session: synthetic (no hardware), the benchmark preset, or live devices.
 
@@ -223,13 +224,13 @@ def record_cmd(
 def _record(output: Path, source: str, user: int, session: int, duration: str, protocol: str,
             seed: int | None, preset: str, emg: str | None, glove: str | None,
             wrist: str | None, cues: Path | None, subject: str, hand: str, force: bool,
-            physiology: str = "v1") -> None:
+            physiology: str | None = None) -> None:
     has_devices = any((emg, glove, wrist))
     mode = source or ("devices" if has_devices else "synthetic")
     if hand not in ("right", "left"):
         raise DexemgError(f"--hand must be right or left, not {hand!r}")
     check_range("--seed", seed, 0, SEED_MAX)
-    if physiology != "v1" and (preset or mode != "synthetic"):
+    if physiology is not None and (preset or mode != "synthetic"):
         raise DexemgError("--physiology chooses the synthetic EMG of one session; the benchmark "
                           "preset and device recordings do not take it")
     if preset:

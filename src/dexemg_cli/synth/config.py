@@ -17,7 +17,7 @@ from annotated_types import Interval, MinLen
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.toml_config import load, read_toml
 
-Block = Literal["grasp", "rotate", "free", "rest"]
+Block = Literal["grasp", "objects", "rotate", "free", "rest"]
 BLOCKS: tuple[str, ...] = get_args(Block)
 # Default session start: 2026-01-01T09:00:00Z plus one day per session, so files of the same
 # seed are identical to the byte and sessions of one user sort by date.
@@ -25,6 +25,7 @@ DEFAULT_START_NS = 1_767_258_000 * 1_000_000_000
 DAY_NS = 86_400 * 1_000_000_000
 Rate_hz = Annotated[float, Interval(ge=1.0, le=10_000.0)]
 Seed = Annotated[int, Interval(ge=0, le=2**32 - 1)]
+DEFAULT_PHYSIOLOGY = "v2"
 
 
 @dataclass(frozen=True)
@@ -63,10 +64,11 @@ class SynthConfig:
     start_ns: Annotated[int, Interval(ge=0, le=2**63 - 1)] | None = None
     # seed of the synthetic population (anatomy of every user).
     population_seed: Seed = 0
-    # EMG physiology: "v1" band-limited noise scaled by excitation (the default); "v2" motor-unit
-    # pools, posture-dependent crosstalk, grasp-specific co-activation, object-driven grip
-    # force, drifts, artefacts before the high-pass (docs/synthetic.md).
-    physiology: Literal["v1", "v2"] = "v1"
+    # EMG physiology: "v2" (the default) motor-unit pools, posture-dependent crosstalk,
+    # grasp-specific co-activation, object-driven grip force, drifts, artefacts before the
+    # high-pass; "v1" the earlier band-limited noise scaled by excitation, kept bit-identical
+    # so every figure can be compared (docs/synthetic.md).
+    physiology: Literal["v1", "v2"] = DEFAULT_PHYSIOLOGY
 
     def __post_init__(self) -> None:
         # accept "grasp,free" and lists as well as tuples

@@ -4,8 +4,10 @@ A program is a list of keyframes (20 joint angles, five fingertip forces, wrist 
 rotation) joined by minimum-jerk transitions, plus `/task/segment` annotations that tile the
 timeline. Blocks: grasp trials per object category (tiny → pinch, cylinder →
 power wrap, sphere → spherical, irregular → tripod or lateral, deformable → squeeze with varying
-force) in six phases, in-hand rotation by thumb–index–middle gaiting, free motion (synergy
-postures, individuated fingers, gestures) and rest. The program is built lazily, ahead of the
+force) in six phases, the same trials on the benchmark's trained objects with the postures the
+simulator's operator intends for them (`objects`, `synth.benchmark_objects`), in-hand
+rotation by thumb–index–middle gaiting, free motion (synergy postures, individuated fingers,
+gestures) and rest. The program is built lazily, ahead of the
 time asked for, so a live stream can run forever; evaluation is a pure function of time, so any
 block of samples can be computed independently and identically.
 """
@@ -24,7 +26,14 @@ from dexemg_cli.hands.human import (
 )
 from dexemg_cli.hands.skeletons import SKELETONS
 from dexemg_cli.rotations import matrix_to_quat_xyzw, quat_multiply_xyzw, rotvec_to_quat_xyzw
-from dexemg_cli.synth.grasps import GRASP_TYPES, N_GRASP, grip_forces_n, sample_object
+from dexemg_cli.synth.benchmark_objects import ProtocolObject, trained_objects
+from dexemg_cli.synth.grasps import (
+    GRASP_TYPES,
+    N_GRASP,
+    GraspObject,
+    grip_forces_n,
+    sample_object,
+)
 from dexemg_cli.synth.numeric import min_jerk, mix
 
 OBJECT_CATEGORIES: tuple[str, ...] = ("tiny", "cylinder", "sphere", "irregular", "deformable")
@@ -111,6 +120,7 @@ class MotionSegment:
     trial: int = 0
     phase: str = ""
     grasp: str = ""  # grasp type (GRASP_TYPES) of a grasp trial or rotation
+    benchmark_object: str = ""  # the trained benchmark object grasped (`objects` block), or ""
 
 
 class _ThumbSolver:
@@ -214,10 +224,10 @@ class MotionProgram:
         self._key(dt_s, self._v[-1])
 
     def _segment(self, start_s: float, label: str, category: str = "", phase: str = "",
-                 trial: int | None = None, grasp: str = "") -> None:
+                 trial: int | None = None, grasp: str = "", benchmark_object: str = "") -> None:
         self.segments.append(MotionSegment(
             start_s, self._t[-1], label, category,
-            self._trial[label] if trial is None else trial, phase, grasp))
+            self._trial[label] if trial is None else trial, phase, grasp, benchmark_object))
 
     def _with(self, q: np.ndarray | None = None, force: np.ndarray | None = None,
               pos: np.ndarray | None = None, rot: np.ndarray | None = None,
@@ -241,8 +251,9 @@ class MotionProgram:
         while self._t[-1] < t_s + 1.0:
             block = self.protocol[self._block_index % len(self.protocol)]
             self._block_index += 1
-            {"grasp": self._grasp_block, "rotate": self._rotate_block,
-             "free": self._free_block, "rest": self._rest_block}[block]()
+            {"grasp": self._grasp_block, "objects": self._objects_block,
+             "rotate": self._rotate_block, "free": self._free_block,
+             "rest": self._rest_block}[block]()
             if block != "rest":
                 self._rest(self.rng.uniform(1.5, 2.5))
 
@@ -266,6 +277,26 @@ class MotionProgram:
         for category in self.rng.permutation(OBJECT_CATEGORIES):
             self._grasp_trial(str(category))
             self._rest(self.rng.uniform(0.6, 1.2))
+
+    def _objects_block(self) -> None:
+        """One grasp-and-place of every trained benchmark object, in random order."""
+        objects = trained_objects()
+        for k in self.rng.permutation(len(objects)):
+            self._grasp_trial(objects[int(k)].category, objects[int(k)])
+            self._rest(self.rng.uniform(0.6, 1.2))
+
+    def _object_posture(self, obj: ProtocolObject
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
+        """`_grasp_posture` for a benchmark object: the simulator operator's intent (open as
+        the preshape, closed as the grasp) with this person's habitual offset and the same
+        trial-to-trial variation as every grasp; the hand comes from above, palm down, as in
+        the simulator; the grip its mass needs (friction drawn per trial)."""
+        rng = self._objects if self._objects is not None else self.rng
+        q = obj.closed_rad + self.style.posture_bias_rad + self._higher_order(0.04)
+        pre = obj.open_rad + self.style.posture_bias_rad + self._higher_order(0.03)
+        rot = self.rng.normal(0.0, 0.08, 3)
+        target = GraspObject(obj.category, obj.mass_kg, float(rng.uniform(0.3, 1.2)), 0.0)
+        return q, pre, grip_forces_n(target, obj.grasp, rng), rot, obj.grasp
 
     def _grasp_posture(self, category: str, size: float
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
@@ -338,11 +369,16 @@ class MotionProgram:
         """Small posture components beyond the first synergies."""
         return self.rng.normal(0.0, sd_rad, N_Q)
 
-    def _grasp_trial(self, category: str) -> None:
+    def _grasp_trial(self, category: str, benchmark: ProtocolObject | None = None) -> None:
+        """One grasp-and-place of an object of `category`, or of the benchmark object
+        `benchmark`."""
         rng = self.rng
         trial = self._trial["grasp"]
-        size = float(rng.uniform())
-        q, pre, force, rot, grasp = self._grasp_posture(category, size)
+        if benchmark is None:
+            size = float(rng.uniform())
+            q, pre, force, rot, grasp = self._grasp_posture(category, size)
+        else:
+            q, pre, force, rot, grasp = self._object_posture(benchmark)
         obj = OBJECT_M + np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.0])
         place = PLACE_M + np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.04, 0.04), 0.0])
         lift = rng.uniform(0.08, 0.15)
@@ -352,7 +388,8 @@ class MotionProgram:
             extra_flex[4:] = np.tile(np.deg2rad([0.0, 12.0, 15.0, 8.0]), 4)
 
         def phase(name: str, t0: float) -> None:
-            self._segment(t0, "grasp", category, name, trial, grasp)
+            self._segment(t0, "grasp", category, name, trial, grasp,
+                          "" if benchmark is None else benchmark.name)
 
         t0 = self._t[-1]
         start_pos = self._v[-1][SLICE_P]

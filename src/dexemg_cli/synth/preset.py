@@ -7,6 +7,11 @@ Split (documented in docs/synthetic.md):
   shift and interference like every session;
 - heldout_user: user 3, sessions 0–1, never seen in training.
 Seeds are the default 1000·user + session, so the set is identical on every machine.
+
+Protocol: grasp trials per object category, then the `objects` block (one grasp-and-place of
+each of the simulator benchmark's trained objects, with the posture its operator intends:
+`synth.benchmark_objects`), in-hand rotation and free motion, repeated. The benchmark's unseen
+objects never appear, so the simulator's unseen condition stays unseen.
 """
 
 from __future__ import annotations
@@ -56,7 +61,8 @@ def _benchmark_sessions() -> tuple[PresetSession, ...]:
     return tuple(out)
 
 
-BENCHMARK_PRESET = Preset("benchmark", 120.0, ("grasp", "rotate", "free"), _benchmark_sessions())
+BENCHMARK_PROTOCOL: tuple[str, ...] = ("grasp", "objects", "rotate", "free")
+BENCHMARK_PRESET = Preset("benchmark", 120.0, BENCHMARK_PROTOCOL, _benchmark_sessions())
 
 
 def preset_configs(preset: Preset = BENCHMARK_PRESET) -> list[tuple[PresetSession, SynthConfig]]:
