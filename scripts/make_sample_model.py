@@ -4,7 +4,7 @@ synthetic operator → retarget → `dexemg train` (default model, fixed wall-cl
 sample_data/emg2pose-synthetic-cross-user.pt (and the ridge baseline on the same data beside
 it, ridge-synthetic-cross-user.pt).
 
-    .venv/bin/python scripts/make_sample_model.py --work runs/model_study --force  # cross-user
+    .venv/bin/python scripts/make_sample_model.py --work runs/sample_xuser --force  # cross-user
     .venv/bin/python scripts/make_sample_model.py --budget 2m --users 0,1 --sessions 1
     .venv/bin/python scripts/make_sample_model.py --data bench/ --out runs/mine.pt  # a preset
     .venv/bin/python scripts/make_sample_model.py --work runs/model_study --ridge-only --force
@@ -18,12 +18,23 @@ Its training users leave out every user a benchmark holds out: user 2 (held-out 
 model study, the calibration curve and the cross-user scaling), user 3 (the benchmark preset's
 held-out user, whose EMG the simulator's EMG-in-the-loop rows decode), users 7 and 8 (fresh
 users of the study and the scaling); and it uses sessions 0 and 1 only, never session 3 (the
-preset's held-out session). Sessions are the study's: 60 s of grasp, rotate and free each, so
-`--work runs/model_study` reuses the sessions `benchmarks/model_study.py` wrote.
+preset's held-out session). Sessions are 60 s of the benchmark preset's protocol (grasp,
+objects, rotate, free: the objects block grasps the simulator's trained objects) with the
+default physiology (v2); `--protocol grasp,rotate,free` gives the study's protocol, so
+`--work runs/model_study --protocol grasp,rotate,free` reuses the sessions
+`benchmarks/model_study.py` wrote (a work folder keeps whatever sessions it holds: use a
+fresh one after changing the protocol or the physiology).
 
 The default sample_data/emg2pose-synthetic.pt (the one `teleop` and `sim` examples use, since
-it grasps best in the simulator's EMG loop) was made with `--data` on the benchmark preset
-(`dexemg record --preset benchmark`, retargeted): its train split, users 0, 1 and 2 (7
+it grasps best in the simulator's EMG loop) is made with `--data` on the benchmark preset:
+
+    dexemg record --preset benchmark -o bench/
+    for f in bench/u*_s?.mcap; do dexemg retarget "$f"; done
+    .venv/bin/python scripts/make_sample_model.py --data bench/ \
+        --out sample_data/emg2pose-synthetic.pt --force
+
+The shipped one was made that way on the preset of its time (physiology v1, protocol grasp,
+rotate, free): its train split, users 0, 1 and 2 (7
 sessions of 120 s), validation on user 1's sessions 1 and 2, 70 epochs, the 400-sample window
 of the time. Each checkpoint records its subjects, sessions, validation split and epochs
 (`load_checkpoint(path).info`).
@@ -49,10 +60,10 @@ def _log(msg: str) -> None:
 
 
 DEFAULT_USERS = "0,1,4,5,6,9,10,11,12,13,14"
-PROTOCOL = ("grasp", "rotate", "free")
 
 
-def make_sessions(folder: Path, users: list[int], sessions: int, duration_s: float) -> list[Path]:
+def make_sessions(folder: Path, users: list[int], sessions: int, duration_s: float,
+                  protocol: tuple[str, ...]) -> list[Path]:
     """Synthesise and retarget sessions 0 … sessions−1 of each user (keeping ones already in
     `folder` under the model study's names)."""
     from dexemg_cli.retarget.pipeline import retarget_session
@@ -67,7 +78,7 @@ def make_sessions(folder: Path, users: list[int], sessions: int, duration_s: flo
             out.append(labelled)
             if labelled.is_file():
                 continue
-            cfg = SynthConfig(user=u, session=s, duration_s=duration_s, protocol=PROTOCOL)
+            cfg = SynthConfig(user=u, session=s, duration_s=duration_s, protocol=protocol)
             _log(f"synthesising user {u} session {s} ({duration_s:g} s)")
             with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
                 generate(cfg, w)
@@ -79,6 +90,7 @@ def make_sessions(folder: Path, users: list[int], sessions: int, duration_s: flo
 def main() -> None:
     from dexemg_cli.commands.train import parse_duration_s
     from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.synth import BENCHMARK_PRESET
     from dexemg_cli.train.config import TrainConfig
     from dexemg_cli.train.loop import train
 
@@ -87,6 +99,9 @@ def main() -> None:
     ap.add_argument("--sessions", type=int, default=2, help="sessions 0 … N−1 of each user")
     ap.add_argument("--users", default=DEFAULT_USERS, help="synthetic user ids (comma list)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per session")
+    ap.add_argument("--protocol", default=",".join(BENCHMARK_PRESET.protocol),
+                    help="protocol of the synthesised sessions (default: the benchmark "
+                    "preset's)")
     ap.add_argument("--work", type=Path, default=None,
                     help="keep the synthesised sessions here (reused when present)")
     ap.add_argument("--data", type=Path, nargs="*", default=None,
@@ -107,7 +122,7 @@ def main() -> None:
         if args.work:
             args.work.mkdir(parents=True, exist_ok=True)
         data = args.data or make_sessions(args.work or work, users, args.sessions,
-                                          args.duration)
+                                          args.duration, tuple(args.protocol.split(",")))
         ridge = train(data, work / "ridge", TrainConfig(), kind="ridge", force=True)
         if not args.ridge_only:
             budget = parse_duration_s(args.budget)

@@ -68,11 +68,12 @@ def test_rms_rises_with_grip_force(grasp_session):
     assert rho > 0.6
 
 
-def _emg_lead_s(block) -> float:
-    """Lag maximising the cross-correlation of EMG envelope and flexor torque (EMG first > 0)."""
+def _emg_lead_s(block, reference: np.ndarray | None = None) -> float:
+    """Lag maximising the cross-correlation of EMG envelope and flexor torque (or
+    `reference` (n,)) (EMG first > 0)."""
     b, a = signal.butter(2, 4.0, fs=FS)
     env = signal.filtfilt(b, a, np.abs(block.emg_uV.astype(float)), axis=0).sum(axis=1)
-    torque = np.maximum(block.torque_nm, 0.0).sum(axis=1)
+    torque = np.maximum(block.torque_nm, 0.0).sum(axis=1) if reference is None else reference
     env, torque = env - env.mean(), torque - torque.mean()
     lags = np.arange(0, 100)  # samples, EMG earlier than torque
     m = len(env) - 200
@@ -81,13 +82,29 @@ def _emg_lead_s(block) -> float:
 
 
 def test_emg_leads_torque_by_the_electromechanical_delay():
-    """EMG precedes force by the EMD (30–100 ms; Cavanagh & Komi 1979); torque lags the EMG."""
+    """EMG precedes force by the EMD (30–100 ms; Cavanagh & Komi 1979); torque lags the EMG.
+
+    v1: its EMG is the excitation itself, so activation dynamics add a further 10–30 ms of
+    lead on top of the pure delay."""
+    leads = {}
+    for delay in (0.04, 0.09):
+        _, b, _ = _run(30.0, protocol=("grasp",), electromechanical_delay_s=delay, user=2,
+                       physiology="v1")
+        leads[delay] = _emg_lead_s(b)
+        assert delay - 0.005 <= leads[delay] <= delay + 0.04, (delay, leads[delay])
+    assert leads[0.09] - leads[0.04] == pytest.approx(0.05, abs=0.012)
+
+
+def test_v2_emg_leads_grip_force_by_the_electromechanical_delay():
+    """v2 (the default): motor units fire on 20 ms control steps and each MUAP peaks a few ms
+    after its spike, so the envelope follows the excitation 10–15 ms late and the lead over
+    force is the EMD less that, still inside the published 30–100 ms; the lead moves with the
+    EMD one for one."""
     leads = {}
     for delay in (0.04, 0.09):
         _, b, _ = _run(30.0, protocol=("grasp",), electromechanical_delay_s=delay, user=2)
-        leads[delay] = _emg_lead_s(b)
-        # activation dynamics add a further 10–30 ms of lead on top of the pure delay
-        assert delay - 0.005 <= leads[delay] <= delay + 0.04, (delay, leads[delay])
+        leads[delay] = _emg_lead_s(b, b.force_n.sum(axis=1))
+        assert 0.03 <= leads[delay] <= delay + 0.04, (delay, leads[delay])
     assert leads[0.09] - leads[0.04] == pytest.approx(0.05, abs=0.012)
 
 

@@ -67,7 +67,8 @@ def test_amplitude_grows_faster_than_force_in_large_muscles_only():
     v2 = R.amplitude_force_exponents(SynthConfig(user=0, physiology="v2"), **kw)
     large = min(v2["FDS_middle"], v2["ECRB"])
     small = max(v2["EDC_middle"], v2["EPL"])
-    assert large >= 1.2, v2  # curvilinear (Lawrence & De Luca: large muscles)
+    assert 1.2 <= large and max(v2["FDS_middle"], v2["ECRB"]) <= 2.0, v2  # curvilinear, up
+    # to ~2 (Lawrence & De Luca: large muscles)
     assert 0.85 <= min(v2["EDC_middle"], v2["EPL"]) and small <= 1.25, v2  # near linear
     assert large > small + 0.1, v2
     v1 = R.amplitude_force_exponents(SynthConfig(user=0, physiology="v1"), **kw)
@@ -149,6 +150,34 @@ def test_motion_artefacts_enter_before_the_highpass():
     v1_out, v1_in = low_band_power("v1")
     assert v1_out > 0.5 * v1_in  # v1 adds them after the filter
     assert v2_out < 0.02 * v2_in  # the 4th-order 20 Hz high-pass removes ≥ 17 dB below 10 Hz
+
+
+def test_a_dc_step_at_the_electrode_does_not_survive_the_highpass():
+    """A sustained artefact that starts at once (the band pressed by a new load, a cable
+    pulled: 100 µV of electrode offset) is a step; the amplifier's high-pass passes only its
+    edge, so a few hundred ms later the output is back at its baseline (v1 keeps the step)."""
+    n = 5000
+    acc = np.zeros((n, 3))
+    acc[n // 2:, 0] = 5.0  # from 5 s on, 5 m/s² × 20 µV/(m/s²) = 100 µV at the electrodes
+    quiet = np.zeros((n, len(MUSCLE_NAMES)))
+
+    def step_uV(physiology: str) -> float:
+        engine = _clean(physiology)
+        emg = engine.emg
+        emg.setup = dataclasses.replace(emg.setup, artefact_uV_per_mps2=np.full((8, 3), 20.0))
+        if physiology == "v2":
+            grid = emg.gain_grid(0, n)
+            flex = mean_flexion_rad(np.repeat(engine.style.rest_pose_rad[None], len(grid), 0))
+            x = emg.block_v2(0, quiet, acc, np.full(len(grid), 0.15), flex)
+        else:
+            x = emg.block(0, quiet, acc)
+        x = x.astype(float)
+        before = x[n // 2 - 1000:n // 2].mean(axis=0)
+        after = x[n // 2 + 250:].mean(axis=0)  # from 0.5 s after the step
+        return float(np.abs(after - before).max())
+
+    assert step_uV("v1") > 80.0
+    assert step_uV("v2") < 2.0
 
 
 def test_crosstalk_follows_forearm_rotation_finger_posture_and_band_slip():
