@@ -107,8 +107,11 @@ def main() -> None:
         "objects": rows,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+    from dexemg_cli.io_utils import write_text_atomic
+
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "protocol_coverage.json").write_text(json.dumps(out, indent=2) + "\n")
+    write_text_atomic(RESULTS / "protocol_coverage.json", json.dumps(out, indent=2) + "\n",
+                      force=True)
     print(json.dumps(out["summary"], indent=2))
     print(json.dumps(out["trial_to_trial_spread_rad"], indent=2))
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.session import Session, SessionWriter
-from dexemg_cli.synth import BLOCKS, GRASP_PHASES, SynthConfig, generate, session_metadata
+from dexemg_cli.synth import GRASP_PHASES, SynthConfig, generate, session_metadata
 from dexemg_cli.synth.engine import SynthEngine
 
 PROTOCOL = ("rotate", "free", "grasp")
@@ -80,8 +80,9 @@ def main() -> int:
     phases = {s.phase for s in session.segments() if s.label == "grasp"}
     size = args.out.stat().st_size
     problems = []
-    if labels != set(BLOCKS):
-        problems.append(f"labels {sorted(labels)} do not cover {sorted(BLOCKS)}")
+    wanted = set(PROTOCOL) | {"rest"}  # segment labels (an `objects` trial is a `grasp` one)
+    if labels != wanted:
+        problems.append(f"labels {sorted(labels)} do not cover {sorted(wanted)}")
     if not set(GRASP_PHASES) <= phases:
         problems.append(f"grasp phases {sorted(phases)} incomplete")
     if args.labels and not session.has_topic("/robot/joint_targets"):
