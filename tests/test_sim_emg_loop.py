@@ -305,10 +305,13 @@ def test_each_trial_of_a_cell_draws_its_own_emg_and_the_same_trial_the_same():
     assert np.array_equal(e1.physiology.mvc_amplitude_uV, e2.physiology.mvc_amplitude_uV)
 
 
-def _loop_emg(config: ReactionConfig, ticks: int):
+def _loop_emg(config: ReactionConfig, ticks: int, physiology: str | None = None):
     """Drive the loop's EMG source on a simulated clock for `ticks` 20 ms ticks while the
     operator sees a hand that never touches the object (a squeeze in the lift); returns the
-    EMG sample times (trial time, s), the EMG and the trial times of every observation."""
+    EMG sample times (trial time, s), the EMG and the trial times of every observation.
+    `physiology`: the synthetic EMG's (default: the configuration's default)."""
+    import dataclasses
+
     from dexemg_cli.clock import SimulatedClock
     from dexemg_cli.sim.emg_loop import EMG_LEAD_S, EmgUser
 
@@ -322,7 +325,10 @@ def _loop_emg(config: ReactionConfig, ticks: int):
     op = ReactiveOperator(script, setup.obj, scene.joint_names, HumanHand.for_user(3), replan,
                           config, lead_in_s=1.0, emg_lookahead_s=EMG_LEAD_S)
     clock = SimulatedClock()
-    src = intent_emg_source(EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0)), op, clock)
+    synth = EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0))
+    if physiology is not None:
+        synth = dataclasses.replace(synth, physiology=physiology)
+    src = intent_emg_source(synth, op, clock)
     src.start()
     t0 = clock.now_ns()
     times, values, seen = [], [], []
@@ -339,20 +345,28 @@ def _loop_emg(config: ReactionConfig, ticks: int):
     return np.concatenate(times), np.concatenate(values), op, seen
 
 
-def test_seen_to_emg_delay_is_exactly_the_visuomotor_delay():
+@pytest.mark.parametrize("physiology", ["v1", "v2"])
+def test_seen_to_emg_delay_is_exactly_the_visuomotor_delay(physiology):
     """A squeeze decided on what the operator saw at the lift's first tick reaches the EMG
     exactly one visuomotor delay later: the closed-loop EMG equals the open-loop EMG (same
-    draw) until then, and differs from then on (to within 2 samples, the derivatives)."""
+    draw) until then, and differs from then on. v1's EMG follows its excitation sample by
+    sample (to within 2 samples, the derivatives); v2's motor units take their drive at the
+    start of each 20 ms control step, so its EMG changes at the first step after that (and
+    never before)."""
     reaction = ReactionConfig(ramp_s=0.02)
     _, _, script = _trial("cylinder")
     lift_s = script.phase_starts_s[script.phase_names.index("lift")]
     ticks = int((1.0 + lift_s + 0.6) / 0.02)
-    t_s, closed, op, seen = _loop_emg(reaction, ticks)
-    _, open_loop, _, _ = _loop_emg(ReactionConfig(enabled=False), ticks)
+    t_s, closed, op, seen = _loop_emg(reaction, ticks, physiology)
+    _, open_loop, _, _ = _loop_emg(ReactionConfig(enabled=False), ticks, physiology)
     assert op.events and op.events[0][1] == "squeeze"
     seen_s = next(t for t in seen if op.attempts[0].phase(t) == "lift")  # first lift view
     onset_s = t_s[np.argmax(np.any(closed != open_loop, axis=1))]
-    assert abs(onset_s - (seen_s + reaction.visuomotor_delay_s)) <= 2 / 500 + 1e-9
+    late_s = onset_s - (seen_s + reaction.visuomotor_delay_s)
+    if physiology == "v1":
+        assert abs(late_s) <= 2 / 500 + 1e-9
+    else:
+        assert -2 / 500 - 1e-9 <= late_s <= 0.020 + 2 / 500 + 1e-9, late_s
     assert abs(op.events[0][0] - (seen_s + reaction.visuomotor_delay_s)) < 1e-6
 
 
