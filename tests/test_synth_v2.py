@@ -37,10 +37,15 @@ def _fingerprint(cfg: SynthConfig, n: int = 3000) -> str:
 
 def test_v1_is_bit_identical_to_the_generator_before_v2():
     # fingerprints taken from the generator before physiology v2 existed
-    assert _fingerprint(SynthConfig(user=1, session=2)) == "40551aed3f315455"
-    assert _fingerprint(SynthConfig(user=3, session=0, protocol=("grasp", "rotate"))) \
-        == "b86952d31e45971b"
-    assert SynthConfig().physiology == "v1"
+    assert _fingerprint(SynthConfig(user=1, session=2, physiology="v1")) == "40551aed3f315455"
+    assert _fingerprint(SynthConfig(user=3, session=0, protocol=("grasp", "rotate"),
+                                    physiology="v1")) == "b86952d31e45971b"
+
+
+def test_v2_is_the_default_physiology():
+    assert SynthConfig().physiology == "v2"
+    assert _fingerprint(SynthConfig(user=1, session=2)) \
+        == _fingerprint(SynthConfig(user=1, session=2, physiology="v2"))
 
 
 def test_v2_repeats_per_seed_and_ignores_block_boundaries():
@@ -62,10 +67,11 @@ def test_amplitude_grows_faster_than_force_in_large_muscles_only():
     v2 = R.amplitude_force_exponents(SynthConfig(user=0, physiology="v2"), **kw)
     large = min(v2["FDS_middle"], v2["ECRB"])
     small = max(v2["EDC_middle"], v2["EPL"])
-    assert large >= 1.2, v2  # curvilinear (Lawrence & De Luca: large muscles)
+    assert 1.2 <= large and max(v2["FDS_middle"], v2["ECRB"]) <= 2.0, v2  # curvilinear, up
+    # to ~2 (Lawrence & De Luca: large muscles)
     assert 0.85 <= min(v2["EDC_middle"], v2["EPL"]) and small <= 1.25, v2  # near linear
     assert large > small + 0.1, v2
-    v1 = R.amplitude_force_exponents(SynthConfig(user=0), **kw)
+    v1 = R.amplitude_force_exponents(SynthConfig(user=0, physiology="v1"), **kw)
     assert all(abs(b - 1.0) < 0.08 for b in v1.values()), v1  # v1 is linear by construction
 
 
@@ -146,6 +152,34 @@ def test_motion_artefacts_enter_before_the_highpass():
     assert v2_out < 0.02 * v2_in  # the 4th-order 20 Hz high-pass removes ≥ 17 dB below 10 Hz
 
 
+def test_a_dc_step_at_the_electrode_does_not_survive_the_highpass():
+    """A sustained artefact that starts at once (the band pressed by a new load, a cable
+    pulled: 100 µV of electrode offset) is a step; the amplifier's high-pass passes only its
+    edge, so a few hundred ms later the output is back at its baseline (v1 keeps the step)."""
+    n = 5000
+    acc = np.zeros((n, 3))
+    acc[n // 2:, 0] = 5.0  # from 5 s on, 5 m/s² × 20 µV/(m/s²) = 100 µV at the electrodes
+    quiet = np.zeros((n, len(MUSCLE_NAMES)))
+
+    def step_uV(physiology: str) -> float:
+        engine = _clean(physiology)
+        emg = engine.emg
+        emg.setup = dataclasses.replace(emg.setup, artefact_uV_per_mps2=np.full((8, 3), 20.0))
+        if physiology == "v2":
+            grid = emg.gain_grid(0, n)
+            flex = mean_flexion_rad(np.repeat(engine.style.rest_pose_rad[None], len(grid), 0))
+            x = emg.block_v2(0, quiet, acc, np.full(len(grid), 0.15), flex)
+        else:
+            x = emg.block(0, quiet, acc)
+        x = x.astype(float)
+        before = x[n // 2 - 1000:n // 2].mean(axis=0)
+        after = x[n // 2 + 250:].mean(axis=0)  # from 0.5 s after the step
+        return float(np.abs(after - before).max())
+
+    assert step_uV("v1") > 80.0
+    assert step_uV("v2") < 2.0
+
+
 def test_crosstalk_follows_forearm_rotation_finger_posture_and_band_slip():
     emg = _clean("v2").emg
     m = len(MUSCLE_NAMES)
@@ -177,7 +211,7 @@ def test_grip_force_follows_the_object():
 
 
 def test_object_forces_change_only_the_forces_of_the_program():
-    v1 = SynthEngine(SynthConfig(user=0, protocol=("grasp",))).motion
+    v1 = SynthEngine(SynthConfig(user=0, protocol=("grasp",), physiology="v1")).motion
     v2 = SynthEngine(SynthConfig(user=0, protocol=("grasp",), physiology="v2")).motion
     t = np.linspace(0.0, 40.0, 2000)
     a, b = v1.evaluate(t), v2.evaluate(t)
@@ -196,6 +230,17 @@ def test_record_chooses_the_physiology(tmp_path):
     with Session(out) as s:
         assert s.metadata["synthetic"]["config"]["physiology"] == "v2"
         assert "motor_units" in s.metadata["synthetic"]
+    default = tmp_path / "d.mcap"
+    res = runner.invoke(app, ["record", "--duration", "2s", "-o", str(default)])
+    assert res.exit_code == 0, res.output
+    with Session(default) as s:
+        assert s.metadata["synthetic"]["config"]["physiology"] == "v2"
+    old = tmp_path / "v1.mcap"
+    res = runner.invoke(app, ["record", "--duration", "2s", "--physiology", "v1", "-o", str(old)])
+    assert res.exit_code == 0, res.output
+    with Session(old) as s:
+        assert s.metadata["synthetic"]["config"]["physiology"] == "v1"
+        assert "motor_units" not in s.metadata["synthetic"]
     res = runner.invoke(app, ["record", "--duration", "2s", "--physiology", "v9", "-o",
                               str(tmp_path / "t.mcap")])
     assert res.exit_code == 2 and "physiology" in res.output
