@@ -21,10 +21,12 @@ $(STAMP): pyproject.toml
 test: setup
 	$(PY) -m pytest
 
-# ruff for style; lint-imports for the layer contract in pyproject.toml (which way imports point).
+# ruff for style; lint-imports for the layer contract in pyproject.toml (which way imports point);
+# mypy for the types and Protocols of src/ ([tool.mypy] in pyproject.toml).
 lint: setup
 	$(VENV)/bin/ruff check src tests benchmarks scripts
 	$(VENV)/bin/lint-imports
+	$(VENV)/bin/mypy src
 
 # The whole pipeline on the built-in synthetic operator: record a training and a held-out
 # session, retarget both, train EMG2Pose (2-minute budget) and the ridge (penalty chosen by
