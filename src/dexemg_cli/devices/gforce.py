@@ -403,12 +403,12 @@ class GForceSource:
                         raise DexemgError(f"gForce rejected the {what} command ({resp.reason})")
                     return resp
 
-        self._stop = asyncio.Event()
+        self._stop = stop = asyncio.Event()
         loop = asyncio.get_running_loop()
 
         def on_disconnect(_client: object) -> None:
             self._disconnected = True
-            loop.call_soon_threadsafe(self._stop.set)
+            loop.call_soon_threadsafe(stop.set)
 
         try:
             client = client_class(device, disconnected_callback=on_disconnect,

@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Any, Literal, Protocol, get_args
 
 import numpy as np
 from annotated_types import Interval, MinLen
@@ -135,6 +135,24 @@ class RecorderStatus:
     events: list[str]
 
 
+class RecordingWriter(Protocol):
+    """What the recorder writes into: the calls it makes on the open session (SessionWriter
+    is the one in the package). The recorder neither opens nor closes it."""
+
+    def write_emg(self, t0_ns: int, samples_uV: np.ndarray, sample_rate_hz: float) -> None: ...
+
+    def write_keypoints_batch(self, t_ns: np.ndarray, positions_m: np.ndarray,
+                              valid: np.ndarray | None, skeleton: str = ...) -> None: ...
+
+    def write_wrist_pose_batch(self, t_ns: np.ndarray, position_m: np.ndarray,
+                               orientation_xyzw: np.ndarray) -> None: ...
+
+    def write_segment(self, start_ns: int, end_ns: int, label: str, object_category: str = ...,
+                      trial: int = ..., phase: str = ...) -> None: ...
+
+    def write_json(self, topic: str, t_ns: int, payload: dict[str, Any]) -> None: ...
+
+
 @dataclass
 class _Stream:
     name: str
@@ -164,7 +182,7 @@ class Recorder:
     def __init__(
         self,
         sources: Mapping[str, Source],
-        writer: object,
+        writer: RecordingWriter,
         duration_s: float | None = None,
         cues: list[Cue] | None = None,
         stall_s: float = 1.0,
@@ -397,7 +415,7 @@ class Recorder:
         """Write EMG tails that waited too long (or all of them at the end)."""
         now = time.monotonic()
         for stream in self._streams.values():
-            if stream.pending_t is None:
+            if stream.pending_t is None or stream.pending_v is None:
                 continue
             if force or now - stream.pending_since > PENDING_S:
                 self._emit_emg(stream, stream.pending_t, stream.pending_v,

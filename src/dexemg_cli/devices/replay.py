@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
@@ -138,6 +139,11 @@ class ReplaySource:
 
     def stop(self) -> None:
         self._t0_ns = None
+
+    @overload
+    def _host_ns(self, rel_ns: np.ndarray, pass_index: int) -> np.ndarray: ...
+    @overload
+    def _host_ns(self, rel_ns: int, pass_index: int) -> int: ...
 
     def _host_ns(self, rel_ns: np.ndarray | int, pass_index: int) -> np.ndarray | int:
         """Session-relative times → clock times (integer ns; exact at speed 1)."""
