@@ -61,7 +61,7 @@ def zero_nonfinite_emg(emg_uV: np.ndarray, samples_per_frame: int, where: str
     check_input_share(n_bad, len(bad), where)
     p = int(samples_per_frame)
     m = len(bad) // p
-    frame_ok = ~bad[: m * p].reshape(m, p).any(axis=1) if m else np.ones(0, bool)
+    frame_ok = np.asarray(~bad[: m * p].reshape(m, p).any(axis=1)) if m else np.ones(0, bool)
     if n_bad == 0:
         return emg_uV, frame_ok
     clean = np.array(emg_uV, copy=True)

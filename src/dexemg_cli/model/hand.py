@@ -81,7 +81,9 @@ class HandMatch:
     def note(self) -> str:
         if not self.negated:
             return ""
-        return (f"converted the model to the joint convention of {self.ckpt.hand['name']!r} "
+        hand = self.ckpt.hand
+        assert hand is not None  # a converted checkpoint records the hand it was converted to
+        return (f"converted the model to the joint convention of {hand['name']!r} "
                 f"(negated {len(self.negated)} joints: {', '.join(self.negated)})")
 
 
@@ -146,13 +148,15 @@ def negate_joints(ckpt: Checkpoint, joints: tuple[str, ...], hand: dict[str, Any
             raise DexemgError("checkpoint of kind 'emg2pose' has no network weights")
         module = copy.deepcopy(ckpt.module)
         idx = torch.as_tensor(cols, dtype=torch.long)
-        dec = module.decoder
+        # An EMG2Pose; torch types its submodules and parameters as `Tensor | Module`.
+        net: Any = module
+        dec = net.decoder
         with torch.no_grad():
             out_layer = dec.head[-1]
             out_layer.weight[idx] *= -1.0
             out_layer.bias[idx] *= -1.0
             dec.lstm.weight_ih_l0[:, dec.in_frame + idx] *= -1.0
-            module.rest_pose_rad[idx] *= -1.0
+            net.rest_pose_rad[idx] *= -1.0
     elif ckpt.kind == "ridge":
         baseline["weights"] = _negate_columns(baseline["weights"], cols)
         baseline["bias"] = _negate_columns(baseline["bias"], cols)

@@ -128,8 +128,8 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
     if mode == "stream":
         sp = StreamingPredictor(ckpt)
         chunk = cfg.feature_stride * 250
-        out = [sp.push(emg[i: i + chunk]) for i in range(0, m * p, chunk)]
-        return t_idx, np.concatenate(out)[:m]
+        pushed = [sp.push(emg[i: i + chunk]) for i in range(0, m * p, chunk)]
+        return t_idx, np.concatenate(pushed)[:m]
     tw, r = cfg.window_frames, cfg.frames_per_feature
     hop = hop_frames or cfg.stream_hop
     if hop % r or hop < 1 or hop > tw:

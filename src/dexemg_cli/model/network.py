@@ -9,7 +9,9 @@ where each layer keeps just the input frames its kernel still needs. Pointwise l
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -111,9 +113,10 @@ class TdsStage(nn.Module):
     def __init__(self, in_features: int, spec) -> None:
         super().__init__()
         self.down = ConvBlock(in_features, spec.features, spec.conv_kernel, spec.conv_stride)
-        self.blocks = nn.ModuleList(
+        # A ModuleList (so the blocks are registered), typed as what it holds.
+        self.blocks = cast("Sequence[TdsBlock]", nn.ModuleList(
             TdsBlock(spec.features, spec.channels, spec.block_kernel) for _ in range(spec.blocks)
-        )
+        ))
 
     def forward(self, x: Tensor) -> Tensor:
         x = self.down(x)
@@ -142,7 +145,7 @@ class Encoder(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
+        layers: list[ConvBlock | TdsStage] = []
         width = config.channels
         for c in config.convs:
             layers.append(ConvBlock(width, c.out_channels, c.kernel, c.stride))
@@ -150,7 +153,7 @@ class Encoder(nn.Module):
         for t in config.tds:
             layers.append(TdsStage(width, t))
             width = t.features
-        self.layers = nn.ModuleList(layers)
+        self.layers = cast("Sequence[ConvBlock | TdsStage]", nn.ModuleList(layers))
 
     def forward(self, x: Tensor) -> Tensor:
         for layer in self.layers:
@@ -205,20 +208,23 @@ class Decoder(nn.Module):
                 ) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor]]:
         """frames `(B, T*, F + r)`, state (h, c `(L, B, H)`, θ `(B, J)`) → poses `(B, T*, J)`."""
         h0, c0, theta = state
-        lstm = self.lstm
-        w0 = lstm.weight_ih_l0
+        # torch types parameters registered by name (LSTM weights, Sequential items) as
+        # `Tensor | Module`; these are Parameters and nn.Linear layers.
+        lstm: Any = self.lstm
+        w0: Tensor = lstm.weight_ih_l0
         pre = torch.matmul(frames, w0[:, : self.in_frame].t()) + (lstm.bias_ih_l0 + lstm.bias_hh_l0)
         w_rec = [torch.cat([w0[:, self.in_frame:], lstm.weight_hh_l0], dim=1).t()]
-        biases = [None]
+        biases: list[Tensor | None] = [None]
         for layer in range(1, self.layers):
             w_rec.append(torch.cat([getattr(lstm, f"weight_ih_l{layer}"),
                                     getattr(lstm, f"weight_hh_l{layer}")], dim=1).t())
             biases.append(getattr(lstm, f"bias_ih_l{layer}") + getattr(lstm, f"bias_hh_l{layer}"))
-        if len(self.head) == 3:
-            head = [self.head[0].weight.t(), self.head[0].bias, self.head[2].weight.t(),
-                    self.head[2].bias]
+        mlp: Any = self.head
+        if len(mlp) == 3:
+            head = [mlp[0].weight.t(), mlp[0].bias, mlp[2].weight.t(),
+                    mlp[2].bias]
         else:
-            head = [self.head[1].weight.t(), self.head[1].bias]
+            head = [mlp[1].weight.t(), mlp[1].bias]
         poses, h, c, theta = run_recurrence(pre, theta, h0, c0, w_rec, biases, head,
                                             self.velocity_scale)
         return poses, (h, c, theta)
@@ -245,6 +251,7 @@ class EMG2Pose(nn.Module):
         self.config = config
         self.encoder = Encoder(config)
         self.decoder = Decoder(config)
+        self.rest_pose_rad: Tensor  # a buffer: saved in the state dict, moved with .to()
         self.register_buffer("rest_pose_rad", torch.zeros(config.joints))
 
     # -- frame bookkeeping ------------------------------------------------------------------

@@ -11,6 +11,8 @@ Gate layout follows nn.LSTM: rows [input, forget, cell, output] of each layer's 
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -19,7 +21,7 @@ LEAKY_SLOPE = 0.01
 
 
 def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Tensor],
-             biases: list[Tensor], head: list[Tensor], scale: float, save: bool):
+             biases: list[Tensor | None], head: list[Tensor], scale: float, save: bool):
     """pre `(B, T, 4H)` layer-0 input projection of the frames; theta `(B, J)`; h0, c0
     `(L, B, H)`; w_rec[l] `(in_l + H, 4H)` with in_0 = J, in_l = H; biases[l] `(4H,)` for
     l ≥ 1; head = [A1 (H, M), b1, A2 (M, J), b2] or [A2 (H, J), b2] (linear head after a
@@ -28,6 +30,7 @@ def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Ten
     steps = pre.shape[1]
     hs, cs = list(h0.unbind(0)), list(c0.unbind(0))
     poses = []
+    saved: dict[str, Any]  # per-layer lists of step tensors, and the head's
     saved = {"inp": [[] for _ in range(n_layers)], "act": [[] for _ in range(n_layers)],
              "c_prev": [[] for _ in range(n_layers)], "tanh_c": [[] for _ in range(n_layers)],
              "head_in": [], "z1": []}
@@ -36,6 +39,7 @@ def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Ten
         for layer in range(n_layers):
             inp = torch.cat([x, hs[layer]], dim=1)
             bias = pre[:, t] if layer == 0 else biases[layer]
+            assert bias is not None  # only biases[0] is None, and layer 0 takes pre
             gates = torch.addmm(bias, inp, w_rec[layer])
             act = torch.sigmoid(gates)
             act[:, 2 * hd: 3 * hd] = torch.tanh(gates[:, 2 * hd: 3 * hd])
@@ -96,8 +100,10 @@ class _Recurrence(torch.autograd.Function):
             d_poses.new_zeros(b, d_poses.shape[2])
         dh = [d_poses.new_zeros(b, hd) for _ in range(n_layers)]
         dc = [d_poses.new_zeros(b, hd) for _ in range(n_layers)]
-        d_gates = [[None] * steps for _ in range(n_layers)]
-        d_v_all, d_z1_all = [None] * steps, [None] * steps
+        # Filled from the last step back; every slot holds a Tensor before it is read.
+        d_gates: list[list[Any]] = [[None] * steps for _ in range(n_layers)]
+        d_v_all: list[Any] = [None] * steps
+        d_z1_all: list[Any] = [None] * steps
         w_x = [w[: w.shape[0] - hd] for w in w_rec]
         w_h = [w[w.shape[0] - hd:] for w in w_rec]
         for t in range(steps - 1, -1, -1):
