@@ -20,6 +20,7 @@ import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -27,6 +28,9 @@ from torch import nn
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import check_output_path, write_buffered
+
+if TYPE_CHECKING:
+    from dexemg_cli.model.network import EMG2Pose
 
 _TAG = "dexemg_checkpoint_sha256"
 
@@ -39,7 +43,7 @@ def export_path(checkpoint: Path) -> Path:
     return Path(str(checkpoint) + ".window.ts")
 
 
-def _phases(module: nn.Module) -> list[tuple[int, int]]:
+def _phases(module: EMG2Pose) -> list[tuple[int, int]]:
     """(context_samples, input length) of every steady-state window WindowPredictor runs."""
     from dexemg_cli.model.inference import context_samples_for
 
@@ -99,7 +103,7 @@ class TracedWindowModule(nn.Module):
         return self.eager(emg, theta0=theta0, context_samples=context_samples)
 
 
-def trace_window(module: nn.Module) -> tuple[torch.jit.ScriptModule, list[tuple[int, int]]]:
+def trace_window(module: EMG2Pose) -> tuple[torch.jit.ScriptModule, list[tuple[int, int]]]:
     """Trace every steady-state phase; checks each trace against eager on random input."""
     phases = _phases(module)
     cfg = module.config
@@ -148,7 +152,7 @@ def export_checkpoint(checkpoint: Path, out: Path | None = None, force: bool = F
                       ticks: int = 500, keep_slower: bool = False,
                       min_speedup: float = 1.1) -> ExportResult:
     """Trace, verify, time eager vs traced on this machine; write only if ≥ `min_speedup`."""
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import EMG2Pose, load_checkpoint
     from dexemg_cli.teleop.loop import choose_threads
 
     out = Path(out) if out is not None else export_path(checkpoint)
@@ -161,6 +165,7 @@ def export_checkpoint(checkpoint: Path, out: Path | None = None, force: bool = F
         raise DexemgError("--ticks must be at least 20")
     choose_threads(0)
     module = ckpt.module
+    assert isinstance(module, EMG2Pose)  # what load_checkpoint builds for kind "emg2pose"
     scripted, phases = trace_window(module)
     gen = torch.Generator().manual_seed(1)
     inputs = [torch.randn(1, ckpt.config.channels, length, generator=gen) for _, length in phases]

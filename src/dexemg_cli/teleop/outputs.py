@@ -97,8 +97,8 @@ class LslOutput:
 
     def close(self) -> None:
         # Outlets unregister when released.
-        self._joints = None  # type: ignore[assignment]
-        self._pose = None  # type: ignore[assignment]
+        self._joints = None
+        self._pose = None
 
 
 def open_output(kind: str, joint_names: Sequence[str], rate_hz: float, view: bool = False,

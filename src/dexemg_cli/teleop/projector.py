@@ -18,7 +18,7 @@ from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, TrustRegion
 from dexemg_cli.retarget.coupling import CoupledBackend, free_size
 from dexemg_cli.retarget.kinematics import Kinematics
-from dexemg_cli.retarget.qp import QpsolversBackend
+from dexemg_cli.retarget.qp import QPBackend, QpsolversBackend
 
 _SLACK_WEIGHT = 1e6  # per mm² of clearance given up; the QP stays feasible when rows conflict
 
@@ -46,7 +46,7 @@ class SafetyProjector:
         # slack. DAQP (dual active set, dense) solves this 22 + k variable problem exactly;
         # OSQP through qpsolvers needs a fresh setup per call and sometimes stops at its
         # iteration limit (benchmarks/teleop_projector.py compares them).
-        self._qp = QpsolversBackend(solver, free_size(self.robot))
+        self._qp: QPBackend = QpsolversBackend(solver, free_size(self.robot))
         if self.robot.couplings:  # mimic joints: solve in the free joints, keep them coupled
             self._qp = CoupledBackend(self._qp, self.robot)
         self._H = 2.0 * np.eye(self.kin.nv)

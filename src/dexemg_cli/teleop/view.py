@@ -10,7 +10,7 @@ sent at most 30 times a second.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,11 +47,17 @@ class KinematicHand:
 
 class MirroredScene(Protocol):
     """What the page needs of a simulated scene: its MuJoCo model and data, and the bodies of
-    the hand (to frame and follow)."""
+    the hand (to frame and follow). Read only; the ids are a set (the scene's own test for
+    "is this a hand body"), not an ordered list."""
 
-    model: Any
-    data: Any
-    hand_body_ids: Sequence[int]
+    @property
+    def model(self) -> Any: ...
+
+    @property
+    def data(self) -> Any: ...
+
+    @property
+    def hand_body_ids(self) -> Collection[int]: ...
 
 
 class ViewedOutput:
