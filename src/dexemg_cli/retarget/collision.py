@@ -193,12 +193,13 @@ class CollisionModel:
             self._geom.addCollisionPair(pin.CollisionPair(int(a), int(b)))
         self._gdata = pin.GeometryData(self._geom)
         self._exact_version = -2
-        self._exact = (np.inf, None)
+        self._exact: tuple[float, tuple[str, str] | None] = (np.inf, None)
         self._exact_k = -1
         # Contact candidates: pairs near at the last vectorised pass. While fingers stay in
         # contact, their coal results are read straight from the exact pass (a few µs) and the
         # vectorised pass only runs every _CANDIDATE_STEPS steps or when a new pair comes close.
         self._cand: np.ndarray | None = None
+        self._cand_set: set[int] = set()
         self._cand_age = 0
 
     def reset(self) -> None:
@@ -280,11 +281,11 @@ class CollisionModel:
             always &= lb < 0.0
             if n < 200 and always.any():  # exact test on the few structural candidates
                 for p in np.flatnonzero(always):
-                    if self.distance(p)[0] >= 0.0:
+                    if self.distance(int(p))[0] >= 0.0:
                         always[p] = False
         checked = candidates[~always]
         active = candidates[near & ~always]
-        self._lb = None
+        self._lb: np.ndarray | None = None
         return PairSets(checked, active, candidates[always], adjacent)
 
     # ---- per-configuration queries ---------------------------------------------------------
@@ -426,6 +427,7 @@ class CollisionModel:
             self._cand_age = 0
             return out
         self._cand_age += 1
+        assert cand is not None  # else `fresh`
         keep, dist, wa, wb, normal = [], [], [], [], []
         results = self._gdata.distanceResults
         for p in cand:
@@ -485,7 +487,7 @@ class CollisionModel:
     def _exact_distance(self, p: int) -> float:
         """Signed distance of current pair p (closed form for capsule pairs), cached in _near."""
         if self._exact_pair[p] and self._axis_d[p] > 1e-9:
-            return float(self._lb[p])
+            return float(self.lower_bounds()[p])  # this configuration's, already computed
         r = self._near.get(p)
         if r is None:
             d, pa, pb, n = self.distance(p)

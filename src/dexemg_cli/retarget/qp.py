@@ -152,7 +152,7 @@ class _OsqpStructure:
             if k < m:  # unused rows have no bound, so their slack sits at zero by its own cost
                 lo_s[k:] = -OSQP_INF
                 block[:, k:] = 0.0
-            if k:
+            if soft is not None and k:
                 block[:, :k] = soft.A.T
                 np.maximum(soft.lower, -OSQP_INF, out=lo_s[:k])
         if r:
@@ -162,7 +162,7 @@ class _OsqpStructure:
             lo_h[:] = -OSQP_INF
             up_h[:] = OSQP_INF
             block[:, k:] = 0.0
-            if k:
+            if hard is not None and k:
                 block[:, :k] = hard.A.T
                 np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_h[:k])
                 np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_h[:k])
@@ -283,7 +283,7 @@ class QpsolversBackend:
             G_parts += [np.hstack([hard.A[up], np.zeros((up.sum(), k))]),
                         np.hstack([-hard.A[lo], np.zeros((lo.sum(), k))])]
             h_parts += [hard.upper[up], -hard.lower[lo]]
-        if k:
+        if soft is not None and k:
             G_parts.append(-np.hstack([soft.A, np.eye(k)]))  # A_s Δq + s ≥ lower
             h_parts.append(-soft.lower)
         G = np.vstack(G_parts) if G_parts else None

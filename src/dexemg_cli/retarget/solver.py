@@ -190,10 +190,10 @@ class Retargeter:
         self._base_t = np.asarray(config.wrist_in_base_xyz_m, float)
         self._q0 = self.robot.to_pin(self.robot.neutral())
         if self.collision is not None and self._distance(self._q0) < 0:
-            pair = self.collision.exact_min_distance(self.kin)[1]
+            closest = self.collision.exact_min_distance(self.kin)[1]
             raise DexemgError(
                 f"robot {self.robot.name!r} is in self-collision at its neutral pose "
-                f"({' / '.join(pair or ())}); fix the collision shapes, disable [collision], "
+                f"({' / '.join(closest or ())}); fix the collision shapes, disable [collision], "
                 "or import the hand (`dexemg hand import`) to allow pairs that touch by design"
             )
         self.reset()
@@ -275,7 +275,7 @@ class Retargeter:
         self.previous.q_prev = self._q_prev
         self.velocity.q_prev = self._q_prev
         self.velocity.dt_s = dt_s if (dt_s is not None and dt_s > 0) else None
-        q0 = self._q_start if first else self._q_prev
+        q0 = self._q_start if self._q_prev is None else self._q_prev  # None: the first frame
         iterations = sc.first_frame_iterations if first else sc.max_iterations
         q, used, status = self._iterate(q0, iterations, self.config.collision.margin_m, 1.0)
         collided = repaired = held = False
@@ -389,7 +389,7 @@ class Retargeter:
             if rows is not None and self._in_contact:
                 # Sticky working set: while shapes stay within reach of each other, a step
                 # without rows would only be thrown away.
-                if self.collision.exact_min_distance(self.kin)[0] > margin_m + _RELEASE_M:
+                if rows.collision.exact_min_distance(self.kin)[0] > margin_m + _RELEASE_M:
                     self._in_contact = False
             if rows is not None and (widen or self._in_contact):
                 sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q), slack_w)
@@ -401,7 +401,7 @@ class Retargeter:
                 sol = self.qp.solve(H, c, lo, hi, hard, None, slack_w)
                 if sol.ok and rows is not None:
                     self.kin.update(_clip(q + _clip(sol.dq, lo, hi), self.lower, self.upper))
-                    if self.collision.exact_min_distance(self.kin)[0] < margin_m:
+                    if rows.collision.exact_min_distance(self.kin)[0] < margin_m:
                         self.kin.update(q)
                         sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q),
                                             slack_w)
@@ -423,7 +423,7 @@ class Retargeter:
         for con in self.constraints:
             out = con.qp_constraint(self.kin, q)
             if isinstance(out, Box):
-                if lo is None:
+                if lo is None or hi is None:  # set together
                     lo, hi = out.lower, out.upper
                 else:
                     lo, hi = np.maximum(lo, out.lower), np.minimum(hi, out.upper)
@@ -432,7 +432,7 @@ class Retargeter:
             elif out is not None:
                 raise TypeError(f"{type(con).__name__}.qp_constraint returned {type(out).__name__}"
                                 "; expected Box, Rows or None")
-        if lo is None:
+        if lo is None or hi is None:
             lo, hi = -self._no_bound, self._no_bound
         hi = np.maximum(hi, lo)
         if not rows:
