@@ -10,6 +10,7 @@ pinocchio reads the file with `pinocchio.removeCollisionPairs(model, geom_model,
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,7 +118,7 @@ def write_srdf(acm: AllowedCollisions, robot_name: str, path: str | Path) -> Non
                           + "\n")
 
 
-def read_srdf(path: str | Path) -> frozenset[tuple[str, str]]:
+def read_srdf(path: str | os.PathLike[str]) -> frozenset[tuple[str, str]]:
     """Link pairs of every <disable_collisions> in an SRDF (any reason)."""
     try:
         root = ET.parse(path).getroot()

@@ -15,11 +15,13 @@ import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import matrix_to_rpy
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
@@ -172,14 +174,14 @@ def detect(robot: Robot) -> Anatomy:
             names[i] = ("index", "middle", "ring", "pinky")[min(k, 3)]
     by_name = [_name_of(c) is not None for c, _, _ in fingers_raw]
     fingers = tuple(
-        Finger(names[i], lk, tip, lk[-1], by_name[i])
+        Finger(cast(str, names[i]), lk, tip, lk[-1], by_name[i])  # every chain is named now
         for i, (_, lk, tip) in sorted(enumerate(fingers_raw),
                                       key=lambda x: FINGERS.index(names[x[0]]))
     )
     middle = next((i for i in others if names[i] == "middle"), others[0])
     rpy, side = _wrist(robot, fingers, dirs[middle])
     xyz = np.round(robot.frame_positions(q0, [palm])[0], 9) + 0.0
-    return Anatomy(palm, fingers, rpy, side, tuple(float(x) for x in xyz))
+    return Anatomy(palm, fingers, rpy, side, vec3(xyz))
 
 
 def _wrist(robot: Robot, fingers: tuple[Finger, ...], distal: np.ndarray

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,7 +49,7 @@ def _diagonal(points: np.ndarray) -> float:
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if len(points) else 0.0
 
 
-def check_scale(model: pin.Model, geom: pin.GeometryModel, scales: list[tuple[float, ...]],
+def check_scale(model: pin.Model, geom: pin.GeometryModel, scales: Sequence[tuple[float, ...]],
                 mesh_scale: float, urdf: Path) -> ScaleCheck:
     """Compare the meshes' extent with the joints' at the neutral pose; refuse a mismatch.
 

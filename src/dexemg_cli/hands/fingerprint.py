@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from dexemg_cli.hands.robot import Robot
 
@@ -32,7 +33,7 @@ LEGACY_WAVE22_REVERSED = ("thumb_CMC_AA", "thumb_MCP_AA", "index_MCP_AA", "middl
                           "ring_MCP_AA", "pinky_MCP_AA")
 
 
-def _clean(values: np.ndarray, decimals: int) -> list[float]:
+def _clean(values: ArrayLike, decimals: int) -> list[float]:
     return [float(v) + 0.0 for v in np.round(np.asarray(values, float), decimals)]
 
 

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.skeletons import FINGERS
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import axis_rotation
 
 HUMAN_JOINT_NAMES: tuple[str, ...] = (
@@ -155,7 +157,7 @@ class HumanHand:
         bases = bases + rng.normal(0.0, 0.001, bases.shape)
         return replace(
             base,
-            metacarpal_base_m=tuple(tuple(float(x) for x in row) for row in bases),
+            metacarpal_base_m=tuple(vec3(row) for row in bases),
             metacarpal_m=jitter(base.metacarpal_m),
             proximal_m=jitter(base.proximal_m),
             intermediate_m=jitter(base.intermediate_m),
@@ -179,7 +181,7 @@ class HumanHand:
     def from_dict(cls, data: dict) -> HumanHand:
         """Inverse of `to_dict`; bad fields raise DexemgError."""
         try:
-            fields = {
+            fields: dict[str, Any] = {
                 k: (tuple(tuple(r) if isinstance(r, list) else r for r in v)
                     if isinstance(v, list) else v)
                 for k, v in data.items()

@@ -37,6 +37,7 @@ from dexemg_cli.hands.checks import check_inertials, check_scale, hand_size_warn
 from dexemg_cli.hands.coupling import Coupling
 from dexemg_cli.hands.package import mesh_scales, parse_urdf_xml
 from dexemg_cli.hands.robot import HAND_FILE, Robot, load_urdf_robot, read_urdf
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.toml_config import load, read_toml
 
 log = logging.getLogger(__name__)
@@ -326,7 +327,7 @@ def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     if hand_side != anatomy.side:
         warnings.append(f"the kinematics read as a {anatomy.side} hand but the side is "
                         f"{hand_side}; check --side and the wrist orientation")
-    rpy = tuple(float(x) for x in wrist_rpy) if wrist_rpy is not None else anatomy.wrist_in_base_rpy
+    rpy = vec3(wrist_rpy) if wrist_rpy is not None else anatomy.wrist_in_base_rpy
     missing = [f for f in ("thumb", "index", "middle") if anatomy.finger(f) is None]
     if missing:
         warnings.append(f"no chain found for {', '.join(missing)}; edit the configs' pairs")

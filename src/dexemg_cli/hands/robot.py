@@ -142,7 +142,7 @@ def _fuse_capsules(geom: pin.GeometryModel) -> tuple[pin.GeometryModel, list[str
         r, h = obj.geometry.radius, obj.geometry.halfLength
         tol = max(_FUSE_FLOOR_M, _FUSE_RELATIVE * (r + h))
         ends = [obj.placement.act(np.array([0.0, 0.0, s * h])) for s in (-1.0, 1.0)]
-        caps = []
+        caps: list[tuple[int, int]] = []  # (sphere geometry, end of the cylinder it caps)
         for k, other in enumerate(objects):
             if k == i or k in used or other.parentJoint != obj.parentJoint:
                 continue

@@ -11,7 +11,9 @@ frame after the first rotation, which is both URDF-chain and MuJoCo multi-joint 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
+from typing import overload
 
 import numpy as np
 
@@ -19,6 +21,12 @@ from dexemg_cli.rotations import axis_angle_to_matrix
 
 # Reflection across the y-z plane: turns a right hand into a left hand (x is radial).
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
+
+
+def vec3(values: Iterable[float]) -> tuple[float, float, float]:
+    """Three numbers (a position, an axis) as the 3-tuple of floats the specs store."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
 
 
 @dataclass(frozen=True)
@@ -110,6 +118,11 @@ def mirror(spec: HandSpec, side: str, rename: dict[str, str] | None = None) -> H
     """
     old, new = f"{spec.side}_", f"{side}_"
 
+    @overload
+    def nm(name: str) -> str: ...
+    @overload
+    def nm(name: None) -> None: ...
+
     def nm(name: str | None) -> str | None:
         if name is None:
             return None
@@ -118,13 +131,13 @@ def mirror(spec: HandSpec, side: str, rename: dict[str, str] | None = None) -> H
         return new + name[len(old):] if name.startswith(old) else name
 
     def mp(v: tuple[float, float, float]) -> tuple[float, float, float]:
-        return tuple(float(x) for x in _MIRROR @ np.asarray(v))  # type: ignore[return-value]
+        return vec3(_MIRROR @ np.asarray(v))
 
     bodies = []
     for b in spec.bodies:
         rot = _MIRROR @ np.asarray(b.rotation) @ _MIRROR
         joints = tuple(
-            replace(j, name=nm(j.name), axis=tuple(float(x) for x in -_MIRROR @ np.asarray(j.axis)))
+            replace(j, name=nm(j.name), axis=vec3(-_MIRROR @ np.asarray(j.axis)))
             for j in b.joints
         )
         geoms = tuple(replace(g, from_m=mp(g.from_m), to_m=mp(g.to_m)) for g in b.geoms)
@@ -135,7 +148,7 @@ def mirror(spec: HandSpec, side: str, rename: dict[str, str] | None = None) -> H
                 name=nm(b.name),
                 parent=nm(b.parent),
                 position_m=mp(b.position_m),
-                rotation=tuple(tuple(float(x) for x in row) for row in rot),
+                rotation=(vec3(rot[0]), vec3(rot[1]), vec3(rot[2])),
                 joints=joints,
                 geoms=geoms,
                 frames=frames,

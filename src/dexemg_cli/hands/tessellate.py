@@ -82,7 +82,8 @@ def body_mesh(body: BodySpec, pads: tuple[Pad, ...] = (), sections: int = 36) ->
             s = trimesh.creation.icosphere(subdivisions=3, radius=p.radius_m)
             s.apply_translation(p.centre_m)
             parts.append(s)
-    return trimesh.util.concatenate(parts)
+    # Trimesh parts concatenate to a Trimesh; trimesh annotates the result as its base class.
+    return trimesh.util.concatenate(parts)  # type: ignore[return-value]
 
 
 def write_mesh_package(spec: HandSpec, root: str | Path, package: str = PACKAGE,

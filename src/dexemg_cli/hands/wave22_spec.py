@@ -17,6 +17,7 @@ from dexemg_cli.hands.spec import (
     HandSpec,
     JointSpec,
     rotation_from_z,
+    vec3,
 )
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
@@ -206,7 +207,7 @@ def right_hand_spec() -> HandSpec:
     """The right `wave22` hand; the root body `right_palm` sits at the wrist joint centre."""
     s = "right"
     mcps = np.array([_MCP_M[f] for f in ("index", "middle", "ring", "pinky")])
-    palm_center = tuple(float(x) for x in np.vstack([np.zeros(3), mcps]).mean(axis=0))
+    palm_center = vec3(np.vstack([np.zeros(3), mcps]).mean(axis=0))
     palm = BodySpec(
         name=f"{s}_palm",
         parent=None,
