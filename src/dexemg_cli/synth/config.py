@@ -118,7 +118,8 @@ def load_synth_config(path: str | Path | None = None, **overrides: Any) -> Synth
     source = "command line"
     if path is not None:
         raw = read_toml(path, "synthetic config")
-        data, where = raw, ()
+        where: tuple[str, ...] = ()
+        data = raw
         if "synthetic" in raw:
             data, where = raw["synthetic"], ("synthetic",)
             outside = sorted(set(raw) - {"synthetic"})

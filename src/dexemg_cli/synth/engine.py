@@ -10,7 +10,9 @@ generator, so the output is identical for any way of cutting the session into bl
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -56,6 +58,16 @@ class SynthBlock:
     excitation: np.ndarray
 
 
+class Motion(Protocol):
+    """What the engine follows (MotionProgram, or the simulator's reacting operator): the
+    motion at EMG-grid times, keyed like MotionProgram.evaluate, and its annotations."""
+
+    @property
+    def segments(self) -> Sequence[MotionSegment]: ...
+
+    def evaluate(self, t_s: np.ndarray) -> dict[str, np.ndarray]: ...
+
+
 def _rng(*key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(k) for k in key]))
 
@@ -64,7 +76,7 @@ class SynthEngine:
     """Stateful generator of one synthetic session (finite or endless)."""
 
     def __init__(self, config: SynthConfig, start_ns: int | None = None,
-                 motion: object | None = None) -> None:
+                 motion: Motion | None = None) -> None:
         """`motion`: an intent to follow instead of the protocol's program (anything with
         `evaluate(t_s)` and `segments`, like MotionProgram), e.g. the simulator's operator who
         reacts to the scene; the person (hand, physiology, donning, noise) is unchanged."""
@@ -83,7 +95,7 @@ class SynthEngine:
         # program are those of the v1 session with the same seed
         objects = _rng(seed, 7) if self.v2 else None
         program = MotionProgram(config.protocol, self.hand, self.style, _rng(seed, 2), objects)
-        self.motion = program if motion is None else motion
+        self.motion: Motion = program if motion is None else motion
         if self.v2:
             self.motor = sample_motor_traits(_rng(pop, 0x5EED, config.user, 2))
             self.drift = sample_session_drift(_rng(seed, 8), config.emg_channel_count)
@@ -145,7 +157,7 @@ class SynthEngine:
         u = mus.excitation(a, act[d + 1], 1.0 / rate, self.physiology.tau_act_s,
                            self.physiology.tau_deact_s)
         acc = np.gradient(np.gradient(m["wrist_pos_m"], 1.0 / rate, axis=0), 1.0 / rate, axis=0)
-        if self.v2:
+        if isinstance(self.emg, EmgSynthesizerV2):  # self.v2
             # the muscles sit where the hand is at the EMG sample's time (recorded motion),
             # updated on the synthesiser's 20 ms grid
             g = self.motion.evaluate((self.emg.gain_grid(i0, n) - d) / rate)
@@ -216,10 +228,10 @@ class SynthEngine:
             j = end
         valid = np.ones((n, 25), bool)
         lost = np.nonzero(draws[:, 2] < 0.001)[0]
-        for j in lost:
-            nodes = _FINGER_NODES[int(draws[j, 2] * 4e3) % 4]
-            valid[j, nodes] = False
-            p[j, nodes] = np.nan
+        for f in lost:
+            nodes = _FINGER_NODES[int(draws[f, 2] * 4e3) % 4]
+            valid[f, nodes] = False
+            p[f, nodes] = np.nan
         return p.astype(np.float32), valid, angles, keep
 
     # ---- annotations --------------------------------------------------------------------

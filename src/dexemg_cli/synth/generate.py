@@ -11,7 +11,7 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
 from dexemg_cli.synth.config import SynthConfig
-from dexemg_cli.synth.engine import SynthEngine
+from dexemg_cli.synth.engine import Motion, SynthEngine
 
 BLOCK_S = 4.0  # generation block: amortises per-call overhead, bounds memory
 
@@ -75,7 +75,7 @@ class SyntheticStream:
     }
 
     def __init__(self, config: SynthConfig | None = None, start_ns: int | None = None,
-                 motion: object | None = None) -> None:
+                 motion: Motion | None = None) -> None:
         """`motion`: an intent to follow instead of the protocol's program (`SynthEngine`)."""
         self.config = config or SynthConfig()
         self.engine = SynthEngine(self.config,

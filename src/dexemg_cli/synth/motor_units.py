@@ -222,7 +222,7 @@ class MotorUnitSpikes:
             t_spk.append(t)
             u_spk.append(u)
             f_spk.append(wid[step_idx, self.layout.muscle[u]])
-        t_all, u_all, f_all = map(np.concatenate, (t_spk, u_spk, f_spk))
+        t_all, u_all, f_all = (np.concatenate(parts) for parts in (t_spk, u_spk, f_spk))
         now = t_all < i1
         self._pending_t, self._pending_u, self._pending_fat = (
             t_all[~now], u_all[~now], f_all[~now])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 
@@ -12,6 +14,12 @@ def mix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     busy machine (thread start-up and contention) than through einsum's single-threaded loop.
     """
     return np.einsum("nk,km->nm", a, b)
+
+
+@overload
+def min_jerk(s: np.ndarray) -> np.ndarray: ...
+@overload
+def min_jerk(s: float) -> float: ...
 
 
 def min_jerk(s: np.ndarray | float) -> np.ndarray | float:

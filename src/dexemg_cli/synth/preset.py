@@ -21,7 +21,7 @@ from typing import Any
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import check_output_dir, make_output_dir, write_text_atomic
-from dexemg_cli.synth.config import SynthConfig
+from dexemg_cli.synth.config import Block, SynthConfig
 from dexemg_cli.synth.engine import GENERATOR_VERSION
 from dexemg_cli.synth.generate import generate, session_metadata
 
@@ -40,7 +40,7 @@ class PresetSession:
 class Preset:
     name: str
     duration_s: float
-    protocol: tuple[str, ...]
+    protocol: tuple[Block, ...]
     sessions: tuple[PresetSession, ...]
 
 

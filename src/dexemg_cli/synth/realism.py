@@ -19,6 +19,7 @@ from scipy import signal
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.engine import SynthEngine
 from dexemg_cli.synth.muscles import MUSCLE_NAMES
+from dexemg_cli.synth.surface_emg_v2 import EmgSynthesizerV2
 
 HOLD_PHASES = ("lift", "transport")
 WINDOW_S, STEP_S = 0.2, 0.1
@@ -149,7 +150,7 @@ def _clean_engine(config: SynthConfig, fatigue: bool) -> SynthEngine:
     emg.setup = dataclasses.replace(
         emg.setup, mains_uV=np.zeros_like(emg.setup.mains_uV), pops_per_min=0.0,
         artefact_uV_per_mps2=np.zeros_like(emg.setup.artefact_uV_per_mps2))
-    if config.physiology == "v2":  # v2's synthesiser also carries low-frequency motion drift
+    if isinstance(emg, EmgSynthesizerV2):  # v2's synthesiser also carries low-frequency drift
         emg.drift = dataclasses.replace(
             emg.drift, motion_lowfreq_uV_per_mps2=np.zeros_like(
                 emg.drift.motion_lowfreq_uV_per_mps2))
@@ -171,7 +172,7 @@ def contraction(engine: SynthEngine, excitation: np.ndarray, seconds: float) -> 
         n = min(round(2 * rate), n_total - i0)
         u = np.repeat(excitation[None], n, axis=0)
         acc = np.zeros((n, 3))
-        if engine.v2:
+        if isinstance(emg, EmgSynthesizerV2):  # engine.v2
             from dexemg_cli.synth.muscles import mean_flexion_rad
 
             k = len(emg.gain_grid(i0, n))
