@@ -334,7 +334,8 @@ class Session:
         for chunk in self._chunks(topic, start_ns, end_ns):
             starts, lengths = message_payloads(chunk)
             raw = chunk.records.tobytes() if not chunk.records.flags.c_contiguous else chunk.records
-            view = memoryview(raw)
+            # numpy declares ndarray.__buffer__ only for Python >= 3.12; it is a buffer on 3.11 too.
+            view = memoryview(raw)  # type: ignore[arg-type]
             for t, s, n in zip(chunk.log_times_ns.tolist(), starts.tolist(), lengths.tolist(),
                                strict=True):
                 yield t, bytes(view[s : s + n])

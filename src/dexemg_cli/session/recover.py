@@ -161,12 +161,12 @@ def scan(path: Path) -> ScanResult:
     for channel in contents.channels.values():
         schema = contents.schemas.get(channel.schema_id)
         name = schema.name if schema else ""
-        expected = KNOWN_TOPICS.get(channel.topic)
+        known = KNOWN_TOPICS.get(channel.topic)
         if channel.message_encoding != "json" and name not in KNOWN_SCHEMAS:
             result.problems.append(f"{channel.topic}: unknown schema {name!r}")
-        elif expected is not None and expected.schema_name != name:
+        elif known is not None and known.schema_name != name:
             result.problems.append(f"{channel.topic}: schema {name!r}, expected "
-                                   f"{expected.schema_name!r}")
+                                   f"{known.schema_name!r}")
     version = _format_version(contents)
     if version is None:
         result.problems.append("no `session` metadata record")
