@@ -9,6 +9,8 @@ from rich.console import Console
 if TYPE_CHECKING:
     from rich.progress import Progress
 
+    from dexemg_cli.errors import DexemgError
+
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -18,7 +20,7 @@ def set_quiet(quiet: bool) -> None:
     console.quiet = quiet
 
 
-def print_error(exc: BaseException, verbose: bool) -> None:
+def print_error(exc: DexemgError | OSError, verbose: bool) -> None:
     """One red line for a DexemgError, or an OSError no check caught; the traceback under -v.
 
     An uncaught OSError is still the environment's refusal (read-only disk, disk full, no

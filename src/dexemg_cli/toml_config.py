@@ -64,7 +64,9 @@ def load(cls: type[T], table: Mapping[str, Any], source: str, where: Loc = ()) -
     # TOML's typing: arrays fill tuples, tables fill dataclasses, integers fill floats.
     text = json.dumps(table, allow_nan=True)
     try:
-        return _adapter(cls).validate_json(text, strict=True, extra="forbid")
+        # A class is hashable; typeshed's functools.cache wrapper does not accept type[T] as one.
+        return _adapter(cls).validate_json(text,  # type: ignore[arg-type]
+                                           strict=True, extra="forbid")
     except ValidationError as exc:
         first, *rest = exc.errors()
         # a failed item also fails the length of its list, and a value a union field refuses
@@ -274,7 +276,7 @@ def _numeric(annotation: Any, loc: Loc) -> list[tuple[str, Any]]:
                 for x in _numeric(a, (*loc, i))]
     if origin is dict:
         return _numeric(typing.get_args(tp)[1], (*loc, "NAME"))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return numeric_fields(tp, loc)
     return []
 

@@ -391,7 +391,7 @@ class SceneView:
                 centre = self._follow_centre(data)
                 offset = centre - self._followed_m
                 if np.linalg.norm(offset) > FOLLOW_TOLERANCE_M:
-                    if self.follow_toggle.value:
+                    if self.follow_toggle is not None and self.follow_toggle.value:
                         _shift_cameras(self.server, offset)
                     self._followed_m = centre
         self._sent_pos[moved] = pos[moved]
