@@ -142,6 +142,6 @@ def read_emg(paths: Sequence[str | os.PathLike[str]]) -> tuple[np.ndarray, float
             raise DexemgError(f"{p}: EMG at {r:g} Hz, the other sessions at {rate:g} Hz")
         rate = r
         parts.append(np.asarray(emg, np.float32))
-    if not parts:
+    if not parts or rate is None:
         raise DexemgError("no session given to calibrate on")
     return np.concatenate(parts), float(rate)

@@ -83,6 +83,7 @@ def _read_manifest(path: Path) -> DataSources:
         raise DexemgError(f"{path}: not a readable manifest ({exc})") from None
     base = path.parent
     entries: list[tuple[str, str | None]] = []
+    split: str | None  # a split's name, or None where the manifest gives none
     if isinstance(doc, dict) and isinstance(doc.get("sessions"), list):
         for item in doc["sessions"]:
             if isinstance(item, str):

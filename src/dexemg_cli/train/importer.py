@@ -247,7 +247,7 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
         # The column's times (device jitter kept), the attribute's nominal rate.
         return _column_timing(time_s, attr_rate, label)
     seen = "does not increase" if col_rate is None else f"implies {col_rate:.4g} Hz"
-    if _plausible(col_rate):
+    if col_rate is not None and _plausible(col_rate):
         odd = "" if _plausible(attr_rate) else ", not a plausible sEMG rate,"
         return _column_timing(time_s, col_rate, label, (
             f"{label}the sample_rate attribute says {attr_rate:g} Hz{odd} but the time column "
@@ -366,7 +366,7 @@ def import_emg2pose(path: str | os.PathLike[str], out_dir: str | os.PathLike[str
                         phase=str(attrs.get("stage", "")))
     if progress is not None:
         progress(1.0)
-    notes = (timing.note,) if timing.note else ()
+    notes: tuple[str, ...] = (timing.note,) if timing.note else ()
     if ik_fail.all():
         notes += (f"{path.name}: every sample is an IK failure; the session has no labels",)
     return ImportResult(out, session_id, rate, timing.source, notes)
@@ -391,8 +391,8 @@ def expand_inputs(items: Iterable[str | os.PathLike[str]],
     different files with one name would become one session, so they are refused.
     """
     found: dict[Path, ImportInput] = {}
-    for item in items:
-        p = Path(item)
+    for given in items:
+        p = Path(given)
         if p.is_dir():
             files = sorted(p.glob("*.hdf5")) + sorted(p.glob("*.h5"))
             if not files:

@@ -370,7 +370,9 @@ def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: Tra
         write_text_atomic(out / "config.toml", dump_train_config(config), force=True)
     if kind != "emg2pose":
         return _train_baseline(kind, ds, config, out, emg_mean, emg_std, rest, info, extra)
-    init_state = None if init is None else init.module.state_dict()
+    init_module = None if init is None else init.module
+    assert init is None or init_module is not None  # an emg2pose checkpoint has its network
+    init_state = None if init_module is None else init_module.state_dict()
     return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
                           time_budget_s, reporter, init_state, extra)
 
@@ -638,6 +640,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             "elapsed_s": time.perf_counter() - t_start,
         })
         if info.main:
+            assert ckpt is not None  # rank 0 made one
             _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config)
             if reporter:
                 reporter.epoch_end(prog.history[-1])
