@@ -154,6 +154,7 @@ def robot_forward_kinematics(
     Returns None when no model applies, so the distance metric is skipped rather than computed
     on the wrong hand.
     """
+    side: str | None
     if urdf is not None:
         side = "left" if any(n.startswith("left_") for n in joint_names) else "right"
         return UrdfForwardKinematics(urdf, frame_names, side=side)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -410,7 +410,7 @@ def lag(frames: EvalFrames, max_lag_ms: float = 500.0, flat_tolerance: float = 0
     n = frames.n_frames
     shifts = np.arange(-k_max, k_max + 1)
     curve = np.full(shifts.size, np.nan)
-    for j, k in enumerate(shifts):
+    for j, k in enumerate(shifts.tolist()):
         if abs(k) >= n:
             continue
         if k >= 0:
@@ -558,7 +558,7 @@ def keypoint_distances(
         stride = int(math.ceil(idx.size / max_frames))
         idx = idx[::stride]
     names = tuple(fk.frame_names)
-    result = {
+    result: dict[str, Any] = {
         "fingertip_mm": math.nan,
         "keypoint_mm": math.nan,
         "landmark_mm": math.nan,

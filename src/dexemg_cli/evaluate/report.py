@@ -102,6 +102,7 @@ def target_rows(results: dict) -> list[tuple[str, str, str]]:
     """
     main = results["models"][0]
     rows = []
+    path: tuple[str, ...]
     for label, path, limit in TARGETS:
         v = lookup(main, path)
         if v is not None and math.isfinite(v):
