@@ -370,7 +370,9 @@ def _column_values(frames: EpisodeFrames, name: str, table) -> np.ndarray:
     arrays = {"observation.state": frames.state_rad, "action": frames.action_rad,
               "observation.emg": frames.emg_uV, "observation.wrist_pose": frames.wrist}
     if name in arrays:
-        return arrays[name]
+        values = arrays[name]
+        assert values is not None  # the wrist pose is a feature only where the episode has one
+        return values
     return table.column(name).to_numpy()
 
 

@@ -153,8 +153,10 @@ def _messages(src: ExportSource, enc: _Encoder) -> dict[str, tuple[np.ndarray, l
         names = list(joints.names)
         q = np.ascontiguousarray(joints.positions_rad, "<f8")
         # velocity and effort follow the positions: two empty sequences, a 4-byte count each
-        out[topic] = (joints.t_ns, _batch(lambda t, row, names=names: enc.joint_state(
-            t, names, row), joints.t_ns, q, stamp_at=4, after=8))
+        def joint_state(t: int, row: np.ndarray, names: list[str] = names) -> bytes:
+            return enc.joint_state(t, names, row)
+
+        out[topic] = (joints.t_ns, _batch(joint_state, joints.t_ns, q, stamp_at=4, after=8))
     w = src.wrist
     if len(w.t_ns):
         pose = np.ascontiguousarray(np.concatenate([w.position_m, w.orientation_xyzw], 1), "<f8")

@@ -133,8 +133,8 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         headers = session.emg_headers()
         emg_t_ns, emg_uV = session.emg()
         rate = float(session.emg_rate_hz) if len(emg_t_ns) else 0.0
-    episode = meta.get("episode") if isinstance(meta.get("episode"), dict) else {}
-    teleop = meta.get("teleop") if isinstance(meta.get("teleop"), dict) else {}
+    episode: dict[str, Any] = e if isinstance(e := meta.get("episode"), dict) else {}
+    teleop: dict[str, Any] = t if isinstance(t := meta.get("teleop"), dict) else {}
     success = episode.get("success")
     return ExportSource(
         path=path, kind=kind, hand_side=_side(command.names, meta, path),
