@@ -42,7 +42,7 @@ def markdown(result: BenchResult) -> str:
     overall comparisons with their p-values."""
     table = result.table()
     cats = list(result.config.categories) + ["overall"]
-    marks = {}
+    marks: dict[tuple[str, str, str], str] = {}  # (control, condition, category) → marks
     for c in result.comparisons():
         if c.differs:
             marks.setdefault((c.a, c.condition, c.category), "")

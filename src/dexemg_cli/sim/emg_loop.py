@@ -33,6 +33,7 @@ from dexemg_cli.devices.base import Chunk, StreamKind
 from dexemg_cli.devices.synthetic import SyntheticSource
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HumanHand
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.operator import hand_kinematics, plan_trial
@@ -213,7 +214,7 @@ class TrialOutput:
         # the grasp benchmark's placement judge (`sim.placement`), fed every tick; None: a
         # long-horizon task, which judges its own goal
         self.placement = (None if target_xy_m is None
-                          else PlacementJudge(tuple(target_xy_m), self.rest_z_m))
+                          else PlacementJudge((target_xy_m[0], target_xy_m[1]), self.rest_z_m))
         self._state: dict[int, dict] = {}
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
@@ -419,7 +420,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
 
     position, quat_wxyz = operator.attempts[0].script.wrist(0.0)
     cfg = spec.teleop_config or TeleopConfig()
-    home = WristConfig(home_xyz_m=tuple(float(v) for v in position),
+    home = WristConfig(home_xyz_m=vec3(position),
                        home_xyzw=(float(quat_wxyz[1]), float(quat_wxyz[2]),
                                   float(quat_wxyz[3]), float(quat_wxyz[0])))
     cfg = replace(cfg, wrist=home)
@@ -440,11 +441,14 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
     if glove:
         from dexemg_cli.sim.glove import build_glove_loop
 
+        assert scene.hand is not None  # a built trial scene carries its hand
+
         loop = build_glove_loop(spec.hand, spec.side, operator, operator.hand, clock,
                                 lambda names: open_robot(names, cfg.loop.rate_hz),
                                 OperatorWristSource(operator, clock, lambda: 0.0), cfg,
                                 scene.hand.retarget_config)
         return _run(loop, output_box[0], operator, done)
+    assert spec.model is not None  # the EMG rows run a checkpoint
     emg = intent_emg_source(synth, operator, clock)
     wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
     opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", hand=spec.hand,
@@ -567,6 +571,7 @@ def check_model(spec: LoopBench) -> None:
     from dexemg_cli.model import load_checkpoint
     from dexemg_cli.teleop.runner import robot_side
 
+    assert spec.model is not None  # the EMG rows run a checkpoint
     ckpt = load_checkpoint(spec.model)
     side = robot_side(ckpt.joint_names)
     if side != spec.side:

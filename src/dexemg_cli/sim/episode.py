@@ -29,6 +29,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.export.video import FrameSource, VideoOptions
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.session import Session, SessionWriter
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.objects import SimObject
@@ -85,7 +86,8 @@ def scene_record(setup: bench.TrialSetup, side: str, hand: str) -> dict:
 def _object(record: dict[str, Any]) -> SimObject:
     """An object as recorded (by value, so a later change to the object tables does not change
     an old episode's scene)."""
-    return SimObject(**{k: tuple(v) if isinstance(v, list) else v for k, v in record.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in record.items()}
+    return SimObject(**fields)
 
 
 def replay_scene(record: dict) -> Scene:
@@ -100,7 +102,7 @@ def replay_scene(record: dict) -> Scene:
             clutter=tuple(Placement(_object(c["object"]),
                                     (float(c["xy_m"][0]), float(c["xy_m"][1])),
                                     float(c["yaw_rad"])) for c in record["clutter"]),
-            approach_error_m=tuple(float(v) for v in record["approach_error_m"]),
+            approach_error_m=vec3(record["approach_error_m"]),
         )
         side, hand = str(record["side"]), str(record["hand"])
     except (KeyError, TypeError, ValueError, IndexError) as exc:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -436,7 +437,7 @@ def _with_pregrasp(script: TrialScript, pre_m: np.ndarray) -> TrialScript:
 
 
 def plan_postures(plan: GraspPlan, point_m: np.ndarray, kinematics: HandKinematics,
-                  joint_names: tuple[str, ...], side: str) -> dict[str, object]:
+                  joint_names: tuple[str, ...], side: str) -> dict[str, Any]:
     """The open and closed finger postures of a trial (TrialScript fields) for the scene hand.
 
     The grasp plans are written in wave22's joints. On wave22 they are the postures. On any

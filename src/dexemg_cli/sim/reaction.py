@@ -282,6 +282,7 @@ class ReactiveOperator:
     def _watch_grasp(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
         """Lift: squeeze when the fingers have not closed on it; transport: carried."""
         phase = a.phase(obs.t_s)
+        assert a.rest_z_m is not None  # the caller watches only attempts with a rest height
         risen = float(obs.object_m[2]) - a.rest_z_m
         if phase == "lift":
             # During the lift an object that lags the hand is not yet lost (soft ones come up

@@ -188,7 +188,7 @@ class TrialFrames:
         frame = self._renderer.render(scene.data)
         if need_still:
             self.still = frame
-        if need_video:
+        if need_video and self.fps is not None:  # need_video implies a frame rate
             self.video.append(label_frame(frame, f"{self.label}  {t_s:4.1f} s")
                               if self.label else frame)
             self._next_s += 1.0 / self.fps
@@ -385,6 +385,9 @@ def render_loop_trial(
                     progress("oracle", min(t_s, oracle_total_s), oracle_total_s)
 
             oracle = run_trial(setup, side=spec.side, hand=spec.hand, on_tick=on_oracle_tick)
+            # the oracle's scripted trial always reaches the grasp instant; the EMG trial's
+            # still was checked above
+            assert oracle_frames.still is not None and frames.still is not None
             write_png(tmp_still, side_by_side([
                 (f"oracle  {grasp_s:g} s", oracle_frames.still),
                 (f"{label}  {grasp_s:g} s", frames.still),

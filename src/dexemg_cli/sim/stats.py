@@ -74,7 +74,7 @@ def compare(a: str, b: str, condition: str, category: str, successes_a: int, tri
 def reference_pairs(rows: list[str]) -> list[tuple[str, str]]:
     """Which rows a table compares: every row against the oracle, and every EMG row against
     the glove (its ceiling)."""
-    pairs = []
+    pairs: list[tuple[str, str]] = []
     for ref in ("oracle", "glove"):
         if ref not in rows:
             continue

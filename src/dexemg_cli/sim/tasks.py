@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
 from dexemg_cli.sim.bench import (
     CONTROL_PERIOD_S,
@@ -197,7 +198,7 @@ def _attempts(scene: Scene, obj, xy: tuple[float, float], yaw: float,
         grasped, done = attempt(script, rest_z)
         if attempts == 1:
             first_grasp = grasped
-        start = tuple(float(v) for v in scene.data.mocap_pos[scene.mocap_id])
+        start = vec3(scene.data.mocap_pos[scene.mocap_id])
     assert script is not None
     return first_grasp, done, attempts, script
 
