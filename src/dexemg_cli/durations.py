@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import re
+from typing import overload
 
 from dexemg_cli.errors import DexemgError
 
 _UNITS_S = {"ms": 1e-3, "s": 1.0, "m": 60.0, "min": 60.0, "h": 3600.0}
 _PART = re.compile(r"(\d+(?:\.\d*)?|\.\d+)\s*(ms|min|s|m|h)?")
+
+
+@overload
+def parse_duration_s(text: str) -> float: ...
+@overload
+def parse_duration_s(text: None) -> None: ...
+@overload
+def parse_duration_s(text: str | None) -> float | None: ...
 
 
 def parse_duration_s(text: str | None) -> float | None:

@@ -60,10 +60,12 @@ def emg2pose_cmd(
         make_output_dir(out)
         task = bar.add_task("importing", total=len(items))
         for i, item in enumerate(items):
+            def report(x: float, i: int = i) -> None:
+                bar.update(task, completed=i + x)
+
             result = import_emg2pose(
                 item.path, out, force=force, label_rate_hz=label_rate_hz,
-                time_source=time_source,
-                progress=lambda x, i=i: bar.update(task, completed=i + x))
+                time_source=time_source, progress=report)
             results.append(result)
             for note in result.notes:
                 err_console.print(f"[yellow]warning:[/] {note}")

@@ -245,6 +245,7 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
                               f"{', '.join(one_session)} describe one recording (drop them)")
         _record_preset(preset, output, force)
         return
+    duration_s: float | None  # a live recording may run until stopped
     if mode == "synthetic":
         if has_devices:
             raise DexemgError("--emg/--glove/--wrist record live devices; drop --source synthetic")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich import box
@@ -13,6 +14,9 @@ from dexemg_cli.console import console, progress
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import check_output_dir
 from dexemg_cli.options import SEED_MAX, check_range
+
+if TYPE_CHECKING:
+    from rich.progress import TaskID
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -320,7 +324,7 @@ def _render_loop(setup, model: Path, control: str, output: Path, force: bool, wi
     from dexemg_cli.sim.render import render_loop_trial
 
     with progress() as bar:
-        tasks: dict[str, int] = {}
+        tasks: dict[str, TaskID] = {}
 
         def on_progress(stage: str, done_s: float, total_s: float) -> None:
             if stage not in tasks:

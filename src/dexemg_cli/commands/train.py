@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.table import Table
@@ -13,16 +14,19 @@ from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.options import SEED_MAX, check_range
 
+if TYPE_CHECKING:
+    from rich.progress import TaskID
+
 
 class _RichReporter:
     """Renders training progress: a bar per epoch with the running loss, then a summary row."""
 
     def __init__(self) -> None:
         self._progress = progress(transient=True)
-        self._task = None
+        self._task: TaskID | None = None
         self._loss_sum = 0.0
         self._n = 0
-        self._loading = None
+        self._loading: TaskID | None = None
 
     def loading(self, fraction: float) -> None:
         if self._loading is None:
@@ -41,6 +45,7 @@ class _RichReporter:
     def batch(self, loss: float) -> None:
         self._loss_sum += loss
         self._n += 1
+        assert self._task is not None  # epoch_start comes first
         self._progress.update(self._task, advance=1,
                               description=f"loss {self._loss_sum / self._n:.4f}")
 
