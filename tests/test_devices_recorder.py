@@ -252,3 +252,43 @@ def test_nan_samples_are_zeroed_and_a_rejected_chunk_fails_only_its_stream(tmp_p
     assert len(session.wrist_poses().t_ns) > 200  # the wrist stream kept recording
     events = [m["event"] for _, m in session.json_messages("/recorder/events")]
     assert events == ["nonfinite", "failed"]
+
+
+class MemoryWriter:
+    """A RecordingWriter that is not a SessionWriter: the recorder needs only these calls."""
+
+    def __init__(self) -> None:
+        self.emg: list[tuple[int, np.ndarray, float]] = []
+        self.json: list[tuple[str, int, dict]] = []
+
+    def write_emg(self, t0_ns: int, samples_uV: np.ndarray, sample_rate_hz: float) -> None:
+        self.emg.append((t0_ns, np.array(samples_uV), sample_rate_hz))
+
+    def write_keypoints_batch(self, t_ns: np.ndarray, positions_m: np.ndarray,
+                              valid: np.ndarray | None, skeleton: str = "manus-25") -> None:
+        raise AssertionError("no glove in this recording")
+
+    def write_wrist_pose_batch(self, t_ns: np.ndarray, position_m: np.ndarray,
+                               orientation_xyzw: np.ndarray) -> None:
+        raise AssertionError("no wrist tracker in this recording")
+
+    def write_segment(self, start_ns: int, end_ns: int, label: str, object_category: str = "",
+                      trial: int = 0, phase: str = "") -> None:
+        raise AssertionError("no cues in this recording")
+
+    def write_json(self, topic: str, t_ns: int, payload: dict) -> None:
+        self.json.append((topic, t_ns, payload))
+
+
+def test_an_outside_writer_receives_every_sample() -> None:
+    t0 = 1_700_000_000_000_000_000
+    idx = np.arange(300)
+    t = t0 + idx * 2_000_000
+    values = np.repeat(idx[:, None].astype(np.float32), 4, axis=1)
+    chunks = [Chunk("emg", t[s:s + 30], values[s:s + 30], 500.0, k)
+              for k, s in enumerate(range(0, len(idx), 30))]
+    writer = MemoryWriter()
+    Recorder({"emg": ListSource(chunks)}, writer, duration_s=1.0).run()  # ~10 reads of 2 ms
+    samples = np.concatenate([s for _, s, _ in writer.emg])
+    np.testing.assert_array_equal(samples[:, 0], idx)  # every sample, in order
+    assert writer.emg[0][0] == t0 and {rate for *_, rate in writer.emg} == {500.0}

@@ -265,3 +265,33 @@ def test_same_config_writes_byte_identical_files(tmp_path):
         with SessionWriter(path, metadata=session_metadata(cfg)) as writer:
             generate(cfg, writer)
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+class _Recorded:
+    """A Motion of its own (not a MotionProgram): asks a program and records the times."""
+
+    def __init__(self, program) -> None:
+        self._program = program
+        self.asked_s: list[np.ndarray] = []
+
+    @property
+    def segments(self):
+        return self._program.segments
+
+    def evaluate(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
+        self.asked_s.append(np.array(t_s))
+        return self._program.evaluate(t_s)
+
+
+@pytest.mark.parametrize("physiology", ["v1", "v2"])
+def test_an_outside_motion_drives_the_engine(physiology):
+    """The engine needs only `evaluate` and `segments` of what it follows."""
+    cfg = SynthConfig(duration_s=3, physiology=physiology)
+    own = SynthEngine(cfg, start_ns=0)
+    motion = _Recorded(SynthEngine(cfg, start_ns=0).motion)
+    outside = SynthEngine(cfg, start_ns=0, motion=motion)
+    a, b = own.next_block(1500), outside.next_block(1500)
+    for field in ("emg_uV", "keypoints_m", "joint_angles_rad", "wrist_position_m"):
+        assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True)
+    assert max(float(t.max()) for t in motion.asked_s) >= 1499 / FS  # the whole block
+    assert own.segments(10**12) == outside.segments(10**12)
