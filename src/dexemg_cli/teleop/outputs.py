@@ -124,8 +124,8 @@ class LslOutput:
 
     def close(self) -> None:
         # Outlets unregister when released.
-        self._joints = None  # type: ignore[assignment]
-        self._pose = None  # type: ignore[assignment]
+        self._joints = None
+        self._pose = None
         self._effort = None  # released: the outlet unregisters
 
 
