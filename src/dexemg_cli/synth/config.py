@@ -25,7 +25,8 @@ DEFAULT_START_NS = 1_767_258_000 * 1_000_000_000
 DAY_NS = 86_400 * 1_000_000_000
 Rate_hz = Annotated[float, Interval(ge=1.0, le=10_000.0)]
 Seed = Annotated[int, Interval(ge=0, le=2**32 - 1)]
-DEFAULT_PHYSIOLOGY = "v2"
+Physiology = Literal["v1", "v2"]
+DEFAULT_PHYSIOLOGY: Physiology = "v2"
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class SynthConfig:
     # grasp-specific co-activation, object-driven grip force, drifts, artefacts before the
     # high-pass; "v1" the earlier band-limited noise scaled by excitation, kept bit-identical
     # so every figure can be compared (docs/synthetic.md).
-    physiology: Literal["v1", "v2"] = DEFAULT_PHYSIOLOGY
+    physiology: Physiology = DEFAULT_PHYSIOLOGY
 
     def __post_init__(self) -> None:
         # accept "grasp,free" and lists as well as tuples

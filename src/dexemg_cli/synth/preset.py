@@ -61,7 +61,7 @@ def _benchmark_sessions() -> tuple[PresetSession, ...]:
     return tuple(out)
 
 
-BENCHMARK_PROTOCOL: tuple[str, ...] = ("grasp", "objects", "rotate", "free")
+BENCHMARK_PROTOCOL: tuple[Block, ...] = ("grasp", "objects", "rotate", "free")
 BENCHMARK_PRESET = Preset("benchmark", 120.0, BENCHMARK_PROTOCOL, _benchmark_sessions())
 
 
