@@ -313,3 +313,64 @@ def test_report_for_the_sample_session(tmp_path):
     parser = _Html()
     parser.feed((out / "report.html").read_text())
     assert len(parser.srcs) == len(metrics["figures"])
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_failing_last_plot_leaves_no_report(data, tmp_path, monkeypatch):
+    """The report folder is all or nothing: a plot that raises after metrics, PNGs and the
+    others were drawn leaves no folder, no temporary and no lock; with --force over an earlier
+    report, that report stays whole."""
+    from dexemg_cli.evaluate import plots
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("plot failed")
+
+    monkeypatch.setattr(plots, "plot_error_over_time", broken)  # the last figure drawn
+    out = tmp_path / "report"
+    r = cli.invoke(app, ["eval", "-m", str(data["mean"]), str(data["session"]), "-o", str(out)])
+    assert r.exit_code != 0 and isinstance(r.exception, RuntimeError), r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    r = cli.invoke(app, ["eval", "-m", str(data["mean"]), str(data["session"]), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    before = _tree(out)
+    monkeypatch.setattr(plots, "plot_error_over_time", broken)
+    r = cli.invoke(app, ["eval", "-m", str(data["net"]), str(data["session"]), "-o", str(out),
+                         "--force"])
+    assert isinstance(r.exception, RuntimeError), r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+    assert _tree(out) == before
+
+
+def test_force_under_a_file_size_limit_keeps_the_old_report(data, tmp_path):
+    """A full disk (a real RLIMIT_FSIZE) while --force writes a new report: one error line,
+    exit 2, and the earlier report is left exactly as it was."""
+    import os
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "report"
+    r = cli.invoke(app, ["eval", "-m", str(data["mean"]), str(data["session"]), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    before = _tree(out)
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    result = subprocess.run(
+        [sys.executable, "-m", "dexemg_cli", "eval", "-m", str(data["net"]), str(data["session"]),
+         "-o", str(out), "--force"], env={**os.environ, "PYTHONPATH": str(src), "NO_COLOR": "1",
+                                          "COLUMNS": "400"},
+        capture_output=True, text=True, timeout=240, preexec_fn=limit)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and "File too large" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+    assert _tree(out) == before
