@@ -76,3 +76,27 @@ def test_unknown_names_list_valid_ones():
         get_skeleton("leap-22")
     with pytest.raises(DexemgError, match="valid keypoints: wrist"):
         SKELETONS["manus-25"].index("index_knuckle")
+
+
+def test_finger_names_have_one_home():
+    """FINGERS (thumb first) and NON_THUMB_FINGERS live in skeletons.py alone; every other
+    module imports them, so two lists can never disagree on order or on the thumb."""
+    import ast
+    from pathlib import Path
+
+    from dexemg_cli.hands.skeletons import FINGERS, NON_THUMB_FINGERS
+
+    assert FINGERS == ("thumb", "index", "middle", "ring", "pinky")
+    assert NON_THUMB_FINGERS == FINGERS[1:]
+    src = Path(__file__).resolve().parents[1] / "src" / "dexemg_cli"
+    homes = set()
+    for path in src.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = [node.target] if isinstance(node, ast.AnnAssign) else (
+                node.targets if isinstance(node, ast.Assign) else [])
+            for target in targets:
+                if isinstance(target, ast.Name) and target.id.lstrip("_") in (
+                        "FINGERS", "NON_THUMB_FINGERS", "DIGITS"):
+                    homes.add((path.relative_to(src).as_posix(), target.id))
+    assert homes == {("hands/skeletons.py", "FINGERS"), ("hands/skeletons.py", "NON_THUMB_FINGERS"),
+                     ("synth/motion.py", "_FINGERS")}

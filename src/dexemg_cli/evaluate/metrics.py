@@ -20,8 +20,8 @@ from typing import Protocol
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.skeletons import FINGERS
 
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 GROUPS = ("proximal", "mid", "distal")
 RAD_TO_DEG = 180.0 / math.pi
 

@@ -20,9 +20,9 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.rotations import matrix_to_rpy
 
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 _TOKENS = {
     "thumb": ("thumb", "th", "pollex"),
     "index": ("index", "ff", "first", "forefinger", "pointer"),

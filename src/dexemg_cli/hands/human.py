@@ -21,7 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.hands.skeletons import FINGERS
+from dexemg_cli.hands.skeletons import NON_THUMB_FINGERS
 from dexemg_cli.rotations import axis_rotation
 
 HUMAN_JOINT_NAMES: tuple[str, ...] = (
@@ -29,7 +29,8 @@ HUMAN_JOINT_NAMES: tuple[str, ...] = (
     "THUMB_CMC_AA",
     "THUMB_MCP_FE",
     "THUMB_IP_FE",
-    *(f"{f.upper()}_{j}" for f in FINGERS for j in ("MCP_AA", "MCP_FE", "PIP_FE", "DIP_FE")),
+    *(f"{f.upper()}_{j}" for f in NON_THUMB_FINGERS
+      for j in ("MCP_AA", "MCP_FE", "PIP_FE", "DIP_FE")),
 )
 
 # Active range of motion of an adult hand (rad), used to keep synthetic motion physiological:
@@ -40,10 +41,10 @@ _LIMITS_DEG: dict[str, tuple[float, float]] = {
     "THUMB_CMC_AA": (-10.0, 60.0),
     "THUMB_MCP_FE": (-10.0, 60.0),
     "THUMB_IP_FE": (-15.0, 80.0),
-    **{f"{f.upper()}_MCP_AA": (-20.0, 20.0) for f in FINGERS},
-    **{f"{f.upper()}_MCP_FE": (-20.0, 90.0) for f in FINGERS},
-    **{f"{f.upper()}_PIP_FE": (0.0, 110.0) for f in FINGERS},
-    **{f"{f.upper()}_DIP_FE": (0.0, 80.0) for f in FINGERS},
+    **{f"{f.upper()}_MCP_AA": (-20.0, 20.0) for f in NON_THUMB_FINGERS},
+    **{f"{f.upper()}_MCP_FE": (-20.0, 90.0) for f in NON_THUMB_FINGERS},
+    **{f"{f.upper()}_PIP_FE": (0.0, 110.0) for f in NON_THUMB_FINGERS},
+    **{f"{f.upper()}_DIP_FE": (0.0, 80.0) for f in NON_THUMB_FINGERS},
 }
 HUMAN_JOINT_LOWER_RAD = np.deg2rad([_LIMITS_DEG[n][0] for n in HUMAN_JOINT_NAMES])
 HUMAN_JOINT_UPPER_RAD = np.deg2rad([_LIMITS_DEG[n][1] for n in HUMAN_JOINT_NAMES])
@@ -54,7 +55,7 @@ _REST_DEG: dict[str, float] = {
     "THUMB_CMC_AA": 15.0,
     "THUMB_MCP_FE": 10.0,
     "THUMB_IP_FE": 10.0,
-    **{f"{f.upper()}_MCP_AA": 3.0 for f in FINGERS},
+    **{f"{f.upper()}_MCP_AA": 3.0 for f in NON_THUMB_FINGERS},
     "INDEX_MCP_FE": 20.0,
     "MIDDLE_MCP_FE": 25.0,
     "RING_MCP_FE": 28.0,
@@ -63,7 +64,7 @@ _REST_DEG: dict[str, float] = {
     "MIDDLE_PIP_FE": 35.0,
     "RING_PIP_FE": 38.0,
     "PINKY_PIP_FE": 40.0,
-    **{f"{f.upper()}_DIP_FE": 15.0 for f in FINGERS},
+    **{f"{f.upper()}_DIP_FE": 15.0 for f in NON_THUMB_FINGERS},
 }
 HUMAN_REST_POSE_RAD = np.deg2rad([_REST_DEG[n] for n in HUMAN_JOINT_NAMES])
 

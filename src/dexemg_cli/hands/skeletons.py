@@ -16,8 +16,9 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 
-FINGERS: tuple[str, ...] = ("index", "middle", "ring", "pinky")
-DIGITS: tuple[str, ...] = ("thumb", *FINGERS)
+# The one home of the finger names, in the order every layout, report and table uses.
+NON_THUMB_FINGERS: tuple[str, ...] = ("index", "middle", "ring", "pinky")
+FINGERS: tuple[str, ...] = ("thumb", *NON_THUMB_FINGERS)
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ def _manus25() -> Skeleton:
     thumb = ["thumb_metacarpal", "thumb_proximal", "thumb_distal", "thumb_tip"]
     names += thumb
     parents += ["wrist", *thumb[:-1]]
-    for f in FINGERS:
+    for f in NON_THUMB_FINGERS:
         chain = [f"{f}_{b}" for b in ("metacarpal", "proximal", "intermediate", "distal", "tip")]
         names += chain
         parents += ["wrist", *chain[:-1]]
@@ -71,7 +72,7 @@ def _mediapipe21() -> Skeleton:
     thumb = ["thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip"]
     names += thumb
     parents += ["wrist", *thumb[:-1]]
-    for f in FINGERS:
+    for f in NON_THUMB_FINGERS:
         base = "pinky" if f == "pinky" else f"{f}_finger"
         chain = [f"{base}_{j}" for j in ("mcp", "pip", "dip", "tip")]
         names += chain
@@ -95,7 +96,7 @@ MANUS25_TO_MEDIAPIPE21: dict[str, str] = {
     "thumb_tip": "thumb_tip",
     **{
         f"{f}_{m}": f"{'pinky' if f == 'pinky' else f + '_finger'}_{p}"
-        for f in FINGERS
+        for f in NON_THUMB_FINGERS
         for m, p in _MANUS_TO_MP_JOINT
     },
 }
@@ -124,7 +125,7 @@ def palm_center(positions_m: np.ndarray) -> np.ndarray:
     return positions_m[..., idx, :].mean(axis=-2)
 
 
-_PALM_IDX = SKELETONS["manus-25"].indices(["wrist", *(f"{f}_proximal" for f in FINGERS)])
+_PALM_IDX = SKELETONS["manus-25"].indices(["wrist", *(f"{f}_proximal" for f in NON_THUMB_FINGERS)])
 _M2MP_SRC = SKELETONS["manus-25"].indices(
     [k for k in SKELETONS["manus-25"].keypoint_names if k in MANUS25_TO_MEDIAPIPE21]
 )

@@ -19,8 +19,6 @@ from dexemg_cli.hands.spec import (
     rotation_from_z,
 )
 
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
-
 # Limits (rad) and efforts (N·m) of the published layout.
 _FE_MCP = (-0.1745, 1.5708, 1.864)
 _AA_MCP = (-0.3491, 0.3491, 1.864)

@@ -30,12 +30,12 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.mjcf import SERVO_DAMPRATIO, SERVO_FULL_EFFORT_ERROR_RAD
+from dexemg_cli.hands.skeletons import FINGERS
 
 BUILTIN = "wave22"
 KINEMATIC_TOLERANCE_M = 0.001  # a vendor MJCF's joint anchors against the URDF's
 KINEMATIC_CHECK_POSTURES = 8
 GLOVE_SKELETON = "manus-25"  # the operator's human hand streams this layout
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 
 
 @dataclass(frozen=True)

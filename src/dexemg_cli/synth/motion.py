@@ -22,7 +22,7 @@ from dexemg_cli.hands.human import (
     HUMAN_JOINT_UPPER_RAD,
     HumanHand,
 )
-from dexemg_cli.hands.skeletons import SKELETONS
+from dexemg_cli.hands.skeletons import NON_THUMB_FINGERS, SKELETONS
 from dexemg_cli.rotations import matrix_to_quat_xyzw, quat_multiply_xyzw, rotvec_to_quat_xyzw
 from dexemg_cli.synth.grasps import GRASP_TYPES, N_GRASP, grip_forces_n, sample_object
 from dexemg_cli.synth.numeric import min_jerk, mix
@@ -37,7 +37,7 @@ DIM = 31 + N_GRASP
 CATEGORY_GRASP = {"tiny": "pinch", "cylinder": "power", "sphere": "spherical",
                   "irregular": "precision", "deformable": "power"}
 _J = {n: i for i, n in enumerate(HUMAN_JOINT_NAMES)}
-_FINGERS = ("INDEX", "MIDDLE", "RING", "PINKY")
+_FINGERS = tuple(f.upper() for f in NON_THUMB_FINGERS)  # as in HUMAN_JOINT_NAMES
 _K = SKELETONS["manus-25"]
 
 # Wrist-frame → world at "palm down, fingers forward": hand z → world x, hand y (dorsal) → up.

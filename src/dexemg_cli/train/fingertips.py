@@ -13,9 +13,8 @@ import torch
 from torch import Tensor, nn
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.hands.spec import HandSpec
-
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 
 
 def _rodrigues(axis: Tensor, angle: Tensor) -> Tensor:
