@@ -37,13 +37,13 @@ class Controller(Protocol):
 
 
 def oracle_fingers(script: TrialScript, t_s: float) -> np.ndarray:
-    """The scripted operator's own grasp posture: the glove-level ground truth."""
+    """The trial script's own grasp posture: the glove-level ground truth."""
     return script.oracle_fingers(t_s)
 
 
 @dataclass(frozen=True)
 class Oracle:
-    """The operator's own fingers, the reference every other controller is compared with."""
+    """The script's own fingers, the reference every other controller is compared with."""
 
     def fingers_for(self, category: str, trial: int) -> FingerSource:
         return oracle_fingers

@@ -1,4 +1,8 @@
-"""The scripted operator: where the wrist goes and how the fingers close in one grasp-and-place.
+"""The trial script: where the wrist goes and how the fingers close in one grasp-and-place.
+
+A `TrialScript` is the plan, not the one who follows it: the scripted drivers (the oracle,
+error replay) play it as is, and the operator in the EMG loop (`sim.reaction.ReactiveOperator`)
+starts from it and re-plans.
 
 A trial is reach → grasp → lift → transport → place → release → retreat (the phase names of
 the recording protocol). The wrist follows minimum-jerk segments between waypoints planned from
@@ -267,7 +271,7 @@ def closed_posture(plan: GraspPlan, point_m: np.ndarray, kin: HandKinematics) ->
 
 
 def grasp_plan(category: str) -> GraspPlan:
-    """The grasp the operator uses for `category`."""
+    """The grasp every trial script (and so every driver) uses for `category`."""
     try:
         return GRASPS[category]
     except KeyError:
@@ -298,7 +302,7 @@ def hand_rotation(plan: GraspPlan, yaw_rad: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TrialScript:
-    """Everything the operator does in one trial, sampled by time.
+    """The plan of one trial, sampled by time: wrist path, phases, open and closed postures.
 
     `phase_starts_s` maps a phase name to its start time; `duration_s` ends the trial.
     """
@@ -310,7 +314,7 @@ class TrialScript:
     duration_s: float
     open_rad: np.ndarray  # (J,) the scene hand's joints
     closed_rad: np.ndarray  # (J,)
-    # The operator's plan in the planning hand's joints (wave22), when the scene hand is
+    # The plan in the planning hand's joints (wave22), when the scene hand is
     # another: the operator's human intent is read from it (`sim.reaction`). Empty: the plan
     # is `open_rad` / `closed_rad` itself.
     plan_joint_names: tuple[str, ...] = ()
@@ -319,7 +323,7 @@ class TrialScript:
 
     def plan(self, joint_names: tuple[str, ...]) -> tuple[tuple[str, ...], np.ndarray,
                                                           np.ndarray]:
-        """(joint names, open, closed) of the operator's plan; `joint_names` are the scene's."""
+        """(joint names, open, closed) of the plan; `joint_names` are the scene's."""
         if self.plan_open_rad is None or self.plan_closed_rad is None:
             return tuple(joint_names), self.open_rad, self.closed_rad
         return self.plan_joint_names, self.plan_open_rad, self.plan_closed_rad
