@@ -6,22 +6,9 @@ does not pull in torch.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-_EXPORTS = {
-    "Checkpoint": "checkpoint",
-    "load_checkpoint": "checkpoint",
-    "save_checkpoint": "checkpoint",
-    "PRESETS": "config",
-    "ConvSpec": "config",
-    "ModelConfig": "config",
-    "TdsStageSpec": "config",
-    "StreamingPredictor": "inference",
-    "WindowPredictor": "inference",
-    "predict_session": "inference",
-    "EMG2Pose": "network",
-}
+from dexemg_cli.lazy import lazy_exports
 
 __all__ = [
     "PRESETS",
@@ -43,14 +30,16 @@ if TYPE_CHECKING:
     from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor, predict_session
     from dexemg_cli.model.network import EMG2Pose
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_exports(__name__, {
+    "Checkpoint": "checkpoint",
+    "load_checkpoint": "checkpoint",
+    "save_checkpoint": "checkpoint",
+    "PRESETS": "config",
+    "ConvSpec": "config",
+    "ModelConfig": "config",
+    "TdsStageSpec": "config",
+    "StreamingPredictor": "inference",
+    "WindowPredictor": "inference",
+    "predict_session": "inference",
+    "EMG2Pose": "network",
+})

@@ -6,8 +6,9 @@ loads on first use, so commands that only read (`info`, `doctor`) skip the MCAP 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from dexemg_cli.lazy import lazy_exports
 from dexemg_cli.session.reader import (
     EmgHeaders,
     JointPositions,
@@ -36,11 +37,4 @@ __all__ = [
     "WristPoses",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    if name == "SessionWriter":
-        from dexemg_cli.session.writer import SessionWriter
-
-        globals()[name] = SessionWriter
-        return SessionWriter
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, {"SessionWriter": "writer"})
