@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -144,46 +143,133 @@ def test_stall_is_reported_and_other_streams_continue(tmp_path) -> None:
     assert next(s for s in final.streams if s.name == "wrist").stalled is False
 
 
+class CountedEmg(NeutralMembers):
+    """500 Hz × 4 EMG, 10 samples a read, driven by counts rather than the clock: after
+    `stop_after` samples it asks the recorder to stop (a backstop for a test whose recording
+    should have ended otherwise), and `on_read(self)` runs before every read."""
+
+    kind = "emg"
+    name = "counted"
+
+    def __init__(self, stop_after: int = 100_000, on_read=None) -> None:
+        self.recorder: Recorder | None = None
+        self.stop_after, self.on_read = stop_after, on_read
+        self.sent = self.seq = 0
+        self.producing = True
+        self.backstop_used = False
+
+    def start(self) -> None:
+        self.t0_ns = time.time_ns()
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        time.sleep(0.002)  # yield to the recorder; the counts, not this, drive the test
+        if self.on_read is not None:
+            self.on_read(self)
+        if self.sent >= self.stop_after and self.recorder is not None:
+            self.backstop_used = True
+            self.recorder.request_stop()
+        if not self.producing:
+            return []
+        idx = np.arange(self.sent, self.sent + 10)
+        self.sent += 10
+        self.seq += 1
+        return [Chunk("emg", self.t0_ns + idx * 2_000_000,
+                      np.repeat(idx[:, None].astype(np.float32), 4, axis=1), 500.0, self.seq)]
+
+    def stop(self) -> None: ...
+
+
+class CountedWrist(NeutralMembers):
+    """A wrist tracker that fails on its `fail_on`-th read, noting how much EMG had been read
+    by then."""
+
+    kind = "wrist"
+    name = "wrist-dev"
+
+    def __init__(self, emg: CountedEmg, fail_on: int) -> None:
+        self.emg, self.fail_on = emg, fail_on
+        self.reads = 0
+        self.emg_sent_at_failure: int | None = None
+
+    def start(self) -> None: ...
+
+    def read(self, timeout_s: float) -> list[Chunk]:
+        time.sleep(0.002)
+        self.reads += 1
+        if self.reads >= self.fail_on:
+            if self.emg_sent_at_failure is None:
+                self.emg_sent_at_failure = self.emg.sent
+            raise DexemgError(f"{self.name} lost")
+        t_ns = np.array([time.time_ns()], np.int64)
+        return [Chunk("wrist", t_ns, np.array([[0.0, 0.0, 0.0, 0, 0, 0, 1.0]]), 500.0,
+                      self.reads)]
+
+    def stop(self) -> None: ...
+
+
 def test_failed_stream_does_not_stop_the_recording(tmp_path) -> None:
-    emg = PacedEmg("emg-dev")
-    wrist = PacedWrist("wrist-dev", fail_after_s=0.3)
-    for s in (emg, wrist):
-        s.start()
-    meta = {"emg_sample_rate_hz": 500.0, "emg_channel_count": 4}
-    final = record_session(tmp_path / "fail.mcap", {"emg": emg, "wrist": wrist}, meta,
-                           duration_s=0.8)
-    session = Session(tmp_path / "fail.mcap")
-    assert len(session.emg()[1]) == emg.sent and emg.sent > 300
+    """The wrist fails after 5 reads; the EMG goes on (counted: 200 more samples after the
+    failure, then the test stops the recording) and every EMG sample reaches the file."""
+    def stop_200_after_failure(emg: CountedEmg) -> None:
+        if wrist.emg_sent_at_failure is not None:
+            emg.stop_after = min(emg.stop_after, wrist.emg_sent_at_failure + 200)
+
+    emg = CountedEmg(on_read=stop_200_after_failure)
+    wrist = CountedWrist(emg, fail_on=5)
+    emg.start()
+    path = tmp_path / "fail.mcap"
+    with SessionWriter(path, metadata={"emg_sample_rate_hz": 500.0,
+                                       "emg_channel_count": 4}) as writer:
+        recorder = Recorder({"emg": emg, "wrist": wrist}, writer)
+        emg.recorder = recorder
+        final = recorder.run()
+    session = Session(path)
+    assert wrist.emg_sent_at_failure is not None
+    assert len(session.emg()[1]) == emg.sent >= wrist.emg_sent_at_failure + 200
     summary = session.json_messages("/recorder/summary")[0][1]["streams"]
     assert summary["wrist"]["failed"] == "wrist-dev lost"
+    assert summary["emg"]["samples"] == emg.sent
     assert next(s for s in final.streams if s.name == "wrist").failed
 
 
 def test_cues_become_segments_and_end_the_recording(tmp_path) -> None:
-    emg = PacedEmg("emg-dev")
+    """The cue key is pressed after 100 samples and again after 200 (once the first press is
+    applied); closing the last cue ends the recording. No duration and no clock windows: the
+    order of the presses and the segment bounds, and the sample counts, are what is checked."""
+    pressed_ns: list[int] = []
+
+    def press_on_counts(emg: CountedEmg) -> None:
+        recorder = emg.recorder
+        if recorder is None or not emg.producing:
+            return
+        if not pressed_ns and emg.sent >= 100:
+            pressed_ns.append(time.time_ns())
+            recorder.advance_cue()
+        elif len(pressed_ns) == 1 and emg.sent >= 200 and recorder.cues.current is not None \
+                and recorder.cues.current.label == "grasp":  # the first press was applied
+            pressed_ns.append(time.time_ns())
+            emg.producing = False  # nothing more after the last cue: the count is exact
+            recorder.advance_cue()  # last cue closed: the protocol is done
+
+    emg = CountedEmg(stop_after=50_000, on_read=press_on_counts)
     emg.start()
     cues = [Cue("rest", "rest"), Cue("grasp", "grasp", "sphere", 1)]
     path = tmp_path / "cues.mcap"
     with SessionWriter(path, metadata={"emg_channel_count": 4}) as writer:
-        recorder = Recorder({"emg": emg}, writer, duration_s=5.0, cues=cues)
-
-        def press() -> None:
-            time.sleep(0.3)
-            recorder.advance_cue()
-            time.sleep(0.3)
-            recorder.advance_cue()  # last cue closed: the protocol is done
-
-        presser = threading.Thread(target=press)
-        presser.start()
-        started = time.monotonic()
+        recorder = Recorder({"emg": emg}, writer, cues=cues)
+        emg.recorder = recorder
         recorder.run()
-        presser.join()
-        assert time.monotonic() - started < 2.0
-    segments = Session(path).segments()
+    assert not emg.backstop_used  # the protocol ended the recording
+    assert len(pressed_ns) == 2
+    session = Session(path)
+    assert len(session.emg()[1]) == emg.sent
+    segments = session.segments()
     assert [(s.label, s.object_category, s.trial) for s in segments] == [
         ("rest", "", 0), ("grasp", "sphere", 1)]
     assert segments[0].end_ns == segments[1].start_ns
-    assert 0.2e9 < segments[0].end_ns - segments[0].start_ns < 0.6e9
+    # each segment closes at the press that ended it, once the recorder applied it
+    assert segments[0].start_ns <= pressed_ns[0] <= segments[0].end_ns <= pressed_ns[1]
+    assert pressed_ns[1] <= segments[1].end_ns
 
 
 class ListSource(NeutralMembers):
