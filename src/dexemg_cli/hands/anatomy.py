@@ -20,7 +20,7 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.robot import Robot
-from dexemg_cli.hands.skeletons import FINGERS
+from dexemg_cli.hands.skeletons import FINGERS, NON_THUMB_FINGERS
 from dexemg_cli.rotations import matrix_to_rpy
 
 _TOKENS = {
@@ -91,62 +91,107 @@ def _name_of(chain: list[str]) -> str | None:
     return hits.pop() if len(hits) == 1 else None
 
 
+_MOVABLE = ("revolute", "prismatic")
+# (chain from the palm's child to the tip, the finger's distinct moving links, its tip frame)
+_RawFinger = tuple[list[str], tuple[str, ...], str]
+
+
 def detect(robot: Robot) -> Anatomy:
     """Fingers and wrist orientation of a hand (see the module docstring for the rules)."""
     _, parent, children, jtype = _link_tree(robot.urdf_path)
     q0 = robot.neutral()
+    paths = _leaf_paths(robot, parent, children)
+    palm, live, common = _palm(robot, paths, jtype)
+    chains: dict[str, list[str]] = {}
+    for p in live:
+        chains.setdefault(p[common], []).append(p[-1])
+    fingers_raw = []
+    for branch, tips in chains.items():
+        finger = _finger_chain(robot, q0, branch, tips, paths, common, jtype)
+        if finger is not None:
+            fingers_raw.append(finger)
+    if len(fingers_raw) < 2:
+        raise DexemgError(f"URDF {robot.urdf_path}: found {len(fingers_raw)} finger chain(s); "
+                          "a hand needs at least two")
+    names, dirs, others = _finger_names(robot, q0, fingers_raw)
+    by_name = [_name_of(c) is not None for c, _, _ in fingers_raw]
+    fingers = tuple(
+        Finger(names[i], lk, tip, lk[-1], by_name[i])
+        for i, (_, lk, tip) in sorted(enumerate(fingers_raw),
+                                      key=lambda x: FINGERS.index(names[x[0]]))
+    )
+    middle = next((i for i in others if names[i] == "middle"), others[0])
+    rpy, side = _wrist(robot, fingers, dirs[middle])
+    xyz = np.round(robot.frame_positions(q0, [palm])[0], 9) + 0.0
+    return Anatomy(palm, fingers, rpy, side, tuple(float(x) for x in xyz))
+
+
+def _leaf_paths(robot: Robot, parent: dict[str, str], children: dict[str, list[str]]
+                ) -> dict[str, list[str]]:
+    """Leaf link → its links from the root (root first): one candidate fingertip each."""
     leaves = [n for n in parent if n not in children and n in robot.frames]
-    # a chain per branch below the palm: the deepest link every leaf descends from
     paths = {}
     for leaf in leaves:
         path = [leaf]
         while path[-1] in parent:
             path.append(parent[path[-1]])
-        paths[leaf] = path[::-1]  # root first
+        paths[leaf] = path[::-1]
     if not paths:
         raise DexemgError(f"URDF {robot.urdf_path} has no leaf links to use as fingertips")
-    # descend from the root while every leaf with a moving joint below lies under one child:
-    # through a forearm or wrist joints to the palm, past sensors hanging off the way
-    movable = ("revolute", "prismatic")
+    return paths
+
+
+def _palm(robot: Robot, paths: dict[str, list[str]], jtype: dict[str, str]
+          ) -> tuple[str, list[list[str]], int]:
+    """(palm link, the leaf paths with a moving joint below it, the depth of the palm's
+    children). Descends from the root while every leaf with a moving joint below lies under
+    one child: through a forearm or wrist joints to the palm, past sensors hanging off the way."""
     depth = 0
     while True:
         live = [p for p in paths.values() if len(p) > depth + 1
-                and any(jtype.get(lk) in movable for lk in p[depth + 1:])]
+                and any(jtype.get(lk) in _MOVABLE for lk in p[depth + 1:])]
         if len(live) > 1 and len({p[depth + 1] for p in live}) == 1:
             depth += 1
         else:
             break
     if not live:
         raise DexemgError(f"URDF {robot.urdf_path} has no finger chains (no movable joints)")
-    palm = live[0][depth]
-    common = depth + 1
-    chains: dict[str, list[str]] = {}
-    for p in live:
-        chains.setdefault(p[common], []).append(p[-1])
-    fingers_raw = []
-    for branch, tips in chains.items():
-        positions = robot.frame_positions(q0, tips)
-        base = robot.frame_positions(q0, [branch])[0]
-        # `tip`, `fingertip`, `thtip`: named as the IK target, beside vendor frames such as
-        # `_DP` (the distal phalanx) or `_elastomer` (the tactile pad) on the same link
-        named_tip = [t for t in tips if any(k.endswith("tip") for k in _tokens(t))]
-        tip = named_tip[0] if named_tip else tips[int(np.argmax(
-            np.linalg.norm(positions - base, axis=1)))]
-        chain = paths[tip][common:]
-        moving = [lk for lk in chain if jtype.get(lk) in movable]
-        if not moving:
-            continue
-        pts = robot.frame_positions(q0, moving)
-        links = [moving[0]]
-        for k in range(1, len(moving)):
-            if np.linalg.norm(pts[k] - pts[k - 1]) > 1e-4:
-                links.append(moving[k])
-            else:
-                links[-1] = moving[k]  # two joints at one point: keep the outer link
-        fingers_raw.append((chain, tuple(links), tip))
-    if len(fingers_raw) < 2:
-        raise DexemgError(f"URDF {robot.urdf_path}: found {len(fingers_raw)} finger chain(s); "
-                          "a hand needs at least two")
+    return live[0][depth], live, depth + 1
+
+
+def _finger_chain(robot: Robot, q0: np.ndarray, branch: str, tips: list[str],
+                  paths: dict[str, list[str]], common: int, jtype: dict[str, str]
+                  ) -> _RawFinger | None:
+    """One branch below the palm as a finger: its tip (a frame named as an IK target, else
+    the leaf furthest from the branch) and its moving links, two joints at one point counted
+    once; None for a branch that does not move."""
+    positions = robot.frame_positions(q0, tips)
+    base = robot.frame_positions(q0, [branch])[0]
+    # `tip`, `fingertip`, `thtip`: named as the IK target, beside vendor frames such as
+    # `_DP` (the distal phalanx) or `_elastomer` (the tactile pad) on the same link
+    named_tip = [t for t in tips if any(k.endswith("tip") for k in _tokens(t))]
+    tip = named_tip[0] if named_tip else tips[int(np.argmax(
+        np.linalg.norm(positions - base, axis=1)))]
+    chain = paths[tip][common:]
+    moving = [lk for lk in chain if jtype.get(lk) in _MOVABLE]
+    if not moving:
+        return None
+    pts = robot.frame_positions(q0, moving)
+    links = [moving[0]]
+    for k in range(1, len(moving)):
+        if np.linalg.norm(pts[k] - pts[k - 1]) > 1e-4:
+            links.append(moving[k])
+        else:
+            links[-1] = moving[k]  # two joints at one point: keep the outer link
+    return chain, tuple(links), tip
+
+
+def _finger_names(robot: Robot, q0: np.ndarray, fingers_raw: list[_RawFinger]
+                  ) -> tuple[list[str], np.ndarray, list[int]]:
+    """(each finger's name, each finger's unit direction base → tip at the neutral pose, the
+    indices of the non-thumb fingers). Names come from the links where they are unambiguous;
+    otherwise the thumb is the finger pointing furthest from the others, and the rest are
+    index to pinky in lateral order from the thumb's side."""
     names = [_name_of(c) for c, _, _ in fingers_raw]
     if len(set(n for n in names if n)) != len([n for n in names if n]):
         names = [None] * len(names)  # ambiguous names: let the geometry decide
@@ -169,17 +214,8 @@ def detect(robot: Robot) -> Anatomy:
     order = sorted(others, key=lambda i: -float(base_pts[i] @ lateral))
     if any(names[i] is None for i in others):
         for k, i in enumerate(order):
-            names[i] = ("index", "middle", "ring", "pinky")[min(k, 3)]
-    by_name = [_name_of(c) is not None for c, _, _ in fingers_raw]
-    fingers = tuple(
-        Finger(names[i], lk, tip, lk[-1], by_name[i])
-        for i, (_, lk, tip) in sorted(enumerate(fingers_raw),
-                                      key=lambda x: FINGERS.index(names[x[0]]))
-    )
-    middle = next((i for i in others if names[i] == "middle"), others[0])
-    rpy, side = _wrist(robot, fingers, dirs[middle])
-    xyz = np.round(robot.frame_positions(q0, [palm])[0], 9) + 0.0
-    return Anatomy(palm, fingers, rpy, side, tuple(float(x) for x in xyz))
+            names[i] = NON_THUMB_FINGERS[min(k, 3)]
+    return names, dirs, others  # type: ignore[return-value]
 
 
 def _wrist(robot: Robot, fingers: tuple[Finger, ...], distal: np.ndarray
