@@ -146,31 +146,44 @@ def _unit_factor(units: list[str], table: dict[str, float], default: float, what
 
 def plan_layout(kind: StreamKind, channels: list[ChannelInfo], skeleton: str = "") -> _Layout:
     """Decide how to read the stream's channels for `kind`, or say why the stream does not fit."""
+    if kind == "emg":
+        factor = _unit_factor([c.unit for c in channels], _VOLT_FACTORS_TO_UV, 1.0, "EMG")
+        return _Layout(scale=factor, columns=np.arange(len(channels)))
+    if kind == "wrist":
+        return _wrist_layout(channels)
+    return _keypoint_layout(channels, skeleton)
+
+
+def _wrist_layout(channels: list[ChannelInfo]) -> _Layout:
+    """Position and orientation columns by their labels (PositionX… OrientationD), else the
+    first 7 of 7 or 8 unlabelled channels; an optional confidence column."""
     n = len(channels)
     types = [c.type.strip().lower() for c in channels]
     labels = [c.label.strip().lower() for c in channels]
-    if kind == "emg":
-        factor = _unit_factor([c.unit for c in channels], _VOLT_FACTORS_TO_UV, 1.0, "EMG")
-        return _Layout(scale=factor, columns=np.arange(n))
-    if kind == "wrist":
-        names = [c.lower() for c in MOCAP_CHANNELS]
-        keys = [t or lab for t, lab in zip(types, labels, strict=True)]
-        if all(name in keys for name in names):
-            cols = np.array([keys.index(name) for name in names])
-        elif n in (7, 8):  # unlabelled: X Y Z A B C D [Confidence]
-            cols = np.arange(7)
-        else:
-            raise DexemgError(
-                f"LSL wrist stream has {n} channels without PositionX/Y/Z and OrientationA–D "
-                "labels; send 7 channels (x, y, z, qw, qx, qy, qz) or label them"
-            )
-        conf = [i for i, k in enumerate(keys) if k == "confidence"]
-        if not conf and n == 8:
-            conf = [7]
-        pos_units = [channels[i].unit for i in cols[:3]]
-        factor = _unit_factor(pos_units, _LENGTH_FACTORS_TO_M, 1.0, "wrist")
-        return _Layout(factor, cols, np.array(conf[:1]) if conf else None)
-    # keypoints
+    names = [c.lower() for c in MOCAP_CHANNELS]
+    keys = [t or lab for t, lab in zip(types, labels, strict=True)]
+    if all(name in keys for name in names):
+        cols = np.array([keys.index(name) for name in names])
+    elif n in (7, 8):  # unlabelled: X Y Z A B C D [Confidence]
+        cols = np.arange(7)
+    else:
+        raise DexemgError(
+            f"LSL wrist stream has {n} channels without PositionX/Y/Z and OrientationA–D "
+            "labels; send 7 channels (x, y, z, qw, qx, qy, qz) or label them"
+        )
+    conf = [i for i, k in enumerate(keys) if k == "confidence"]
+    if not conf and n == 8:
+        conf = [7]
+    pos_units = [channels[i].unit for i in cols[:3]]
+    factor = _unit_factor(pos_units, _LENGTH_FACTORS_TO_M, 1.0, "wrist")
+    return _Layout(factor, cols, np.array(conf[:1]) if conf else None)
+
+
+def _keypoint_layout(channels: list[ChannelInfo], skeleton: str) -> _Layout:
+    """Glove keypoints: x, y, z per node, with a Confidence channel per node where the stream
+    types one (or every fourth channel); the skeleton is named, or known by its node count."""
+    n = len(channels)
+    types = [c.type.strip().lower() for c in channels]
     conf_idx = [i for i, t in enumerate(types) if t == "confidence"]
     if conf_idx:
         nodes = len(conf_idx)
