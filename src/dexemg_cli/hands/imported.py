@@ -321,33 +321,12 @@ def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         acm = compute_acm(robot, samples)
         allowed = acm.disabled()
     anatomy = detect(robot)
-    named_side = next((s for s in ("right", "left") if s in urdf.stem.lower()), None)
-    hand_side = side or named_side or anatomy.side
-    if hand_side != anatomy.side:
-        warnings.append(f"the kinematics read as a {anatomy.side} hand but the side is "
-                        f"{hand_side}; check --side and the wrist orientation")
-    rpy = tuple(float(x) for x in wrist_rpy) if wrist_rpy is not None else anatomy.wrist_in_base_rpy
-    missing = [f for f in ("thumb", "index", "middle") if anatomy.finger(f) is None]
-    if missing:
-        warnings.append(f"no chain found for {', '.join(missing)}; edit the configs' pairs")
-    guessed = [f.name for f in anatomy.fingers if not f.by_name]
-    if guessed:
-        warnings.append("fingers told apart by geometry, not names: " + ", ".join(guessed))
+    hand_side, rpy = _side_and_wrist(urdf, side, wrist_rpy, anatomy, warnings)
     from dexemg_cli.hands.mjcf_import import mjcf_from_urdf  # mujoco: only to import
-    from dexemg_cli.hands.vendor_mjcf import check_vendor_mjcf, find_vendor_mjcf
 
     sim_robot = dataclasses.replace(robot, allowed_pairs=allowed)
     mjcf_text = mjcf_from_urdf(sim_robot, rpy, anatomy.wrist_in_base_xyz_m)
-    vendor = None
-    vendor_note = "none shipped"
-    found = find_vendor_mjcf(urdf)
-    if found is not None:
-        vendor = check_vendor_mjcf(found, robot, out.absolute())
-        vendor_note = (f"{found.name}: " + ("kinematics match the URDF" if vendor.kinematics_match
-                                            else f"NOT used: {vendor.note}"))
-        if not vendor.kinematics_match:
-            warnings.append(f"the package's MJCF {found.name} does not match the URDF "
-                            f"({vendor.note}); the simulator uses the project's MJCF")
+    vendor, vendor_note = _vendor_mjcf(urdf, robot, out, warnings)
     tmp = out.absolute().parent / f".{out.name}.partial"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
@@ -365,14 +344,7 @@ def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             name = f"retarget-{skeleton}.toml"
             (tmp / name).write_text(retarget_config_text(anatomy, skeleton, shipped, rpy))
             configs.append(name)
-        if out.exists():  # swap: the old folder is removed only once the new one is in place
-            old = out.absolute().parent / f".{out.name}.old"
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        _swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -392,6 +364,56 @@ def _import_hand(urdf: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         warnings=tuple(warnings), mesh_scale=scale_check.describe(scale),
         couplings=robot.couplings, vendor_mjcf=vendor_note,
     )
+
+
+def _side_and_wrist(urdf: Path, side: str | None,
+                    wrist_rpy: tuple[float, float, float] | None, anatomy: Anatomy,
+                    warnings: list[str]) -> tuple[str, tuple[float, float, float]]:
+    """The hand's side (given, else named in the file name, else read from the kinematics)
+    and the wrist orientation (given, else detected); appends what the user should check."""
+    named_side = next((s for s in ("right", "left") if s in urdf.stem.lower()), None)
+    hand_side = side or named_side or anatomy.side
+    if hand_side != anatomy.side:
+        warnings.append(f"the kinematics read as a {anatomy.side} hand but the side is "
+                        f"{hand_side}; check --side and the wrist orientation")
+    rpy = tuple(float(x) for x in wrist_rpy) if wrist_rpy is not None else anatomy.wrist_in_base_rpy
+    missing = [f for f in ("thumb", "index", "middle") if anatomy.finger(f) is None]
+    if missing:
+        warnings.append(f"no chain found for {', '.join(missing)}; edit the configs' pairs")
+    guessed = [f.name for f in anatomy.fingers if not f.by_name]
+    if guessed:
+        warnings.append("fingers told apart by geometry, not names: " + ", ".join(guessed))
+    return hand_side, rpy  # type: ignore[return-value]
+
+
+def _vendor_mjcf(urdf: Path, robot: Robot, out: Path,
+                 warnings: list[str]) -> tuple[VendorMjcfTable | None, str]:
+    """(the check of the package's own MJCF, or None; its one-line note for the report)."""
+    from dexemg_cli.hands.vendor_mjcf import check_vendor_mjcf, find_vendor_mjcf
+
+    found = find_vendor_mjcf(urdf)
+    if found is None:
+        return None, "none shipped"
+    vendor = check_vendor_mjcf(found, robot, out.absolute())
+    note = (f"{found.name}: " + ("kinematics match the URDF" if vendor.kinematics_match
+                                 else f"NOT used: {vendor.note}"))
+    if not vendor.kinematics_match:
+        warnings.append(f"the package's MJCF {found.name} does not match the URDF "
+                        f"({vendor.note}); the simulator uses the project's MJCF")
+    return vendor, note
+
+
+def _swap_into_place(tmp: Path, out: Path) -> None:
+    """Rename the finished folder onto `out`; an old folder is removed only once the new one
+    is in place."""
+    if out.exists():
+        old = out.absolute().parent / f".{out.name}.old"
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
 
 
 def read_hand_file(hand_dir: Path) -> HandTable:
