@@ -323,51 +323,16 @@ def load_urdf_robot(
     their limits. `loaded`: this URDF's `read_urdf` result, when the caller already has it
     (the meshes of a vendor hand take seconds to read).
     """
-    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
     from dexemg_cli.hands.package import read_couplings
 
     model, geom = loaded if loaded is not None else read_urdf(path, package_dirs, mesh_scale)
-    order = tuple(order) if order else None
-    movable = []
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq != 1 or jm.nv != 1:
-            raise DexemgError(
-                f"URDF {path}: joint {model.names[j]!r} has {jm.nq} coordinates; only revolute "
-                "and prismatic joints are supported (continuous/floating joints are not)"
-            )
-        movable.append(model.names[j])
-    if not movable:
-        raise DexemgError(f"URDF {path} has no movable joints")
-    if order is None:
-        order = tuple(movable)
-    unknown = [n for n in order if n not in movable]
-    if unknown:
-        raise DexemgError(
-            f"URDF {path} has no joint(s) {', '.join(unknown)}; its joints: {', '.join(movable)}"
-        )
-    if sorted(order) != sorted(movable):
-        missing = [n for n in movable if n not in order]
-        raise DexemgError(f"joint order for {path} must list every joint; missing: {missing}")
-    pin_index = np.array([model.joints[model.getJointId(n)].idx_q for n in order])
+    order, pin_index = _joint_order(model, path, order)
     lower = model.lowerPositionLimit[pin_index].astype(float)
     upper = model.upperPositionLimit[pin_index].astype(float)
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper)):
         raise DexemgError(f"URDF {path}: every joint needs finite <limit lower/upper>")
-    geom, fused = _fuse_capsules(geom)
-    if fused:
-        log.info("URDF %s: fused %d cylinder+sphere triples into capsules: %s", path.name,
-                 len(fused), ", ".join(fused))
-    meshes = [o.name for o in geom.geometryObjects if px.is_mesh(o.geometry)]
-    if meshes:
-        if proxies is None:
-            log.info("URDF %s: fitting convex proxies to %d collision meshes (save them with "
-                     "`dexemg hand import`)", path.name, len(meshes))
-            proxies = px.fit_proxies(geom, "convex")
-            geometry_digest = geometry_digest or f"fitted-convex-{px.DEFAULT_MAX_VERTICES}"
-        geom = px.apply_proxies(geom, proxies)
-    for obj in geom.geometryObjects:
-        obj.geometry.computeLocalAABB()
+    geom, fused, meshes, geometry_digest = _collision_geometry(geom, path, proxies,
+                                                               geometry_digest)
     couplings = tuple(read_couplings(path) if couplings is None else couplings)
     if couplings:
         from dexemg_cli.hands.coupling import check_couplings
@@ -393,6 +358,58 @@ def load_urdf_robot(
         mesh_scale=mesh_scale,
         couplings=couplings,
     )
+
+
+def _joint_order(model: pin.Model, path: Path, order: Sequence[str] | None
+                 ) -> tuple[tuple[str, ...], np.ndarray]:
+    """(the joint order: `order` checked to list every movable joint, else the URDF's, and
+    each joint's index into pinocchio's q). Only one-coordinate joints are supported."""
+    movable = []
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != 1 or jm.nv != 1:
+            raise DexemgError(
+                f"URDF {path}: joint {model.names[j]!r} has {jm.nq} coordinates; only revolute "
+                "and prismatic joints are supported (continuous/floating joints are not)"
+            )
+        movable.append(model.names[j])
+    if not movable:
+        raise DexemgError(f"URDF {path} has no movable joints")
+    names = tuple(order) if order else tuple(movable)
+    unknown = [n for n in names if n not in movable]
+    if unknown:
+        raise DexemgError(
+            f"URDF {path} has no joint(s) {', '.join(unknown)}; its joints: {', '.join(movable)}"
+        )
+    if sorted(names) != sorted(movable):
+        missing = [n for n in movable if n not in names]
+        raise DexemgError(f"joint order for {path} must list every joint; missing: {missing}")
+    return names, np.array([model.joints[model.getJointId(n)].idx_q for n in names])
+
+
+def _collision_geometry(geom: pin.GeometryModel, path: Path, proxies: dict | None,
+                        geometry_digest: str
+                        ) -> tuple[pin.GeometryModel, list[str], list[str], str]:
+    """(the collision model with cylinder+sphere triples fused into capsules and meshes
+    replaced by convex proxies, the fused names, the proxied mesh names, the geometry digest).
+    Proxies are fitted here when none are given."""
+    from dexemg_cli.hands import proxies as px  # scipy.spatial: only when a URDF is loaded
+
+    geom, fused = _fuse_capsules(geom)
+    if fused:
+        log.info("URDF %s: fused %d cylinder+sphere triples into capsules: %s", path.name,
+                 len(fused), ", ".join(fused))
+    meshes = [o.name for o in geom.geometryObjects if px.is_mesh(o.geometry)]
+    if meshes:
+        if proxies is None:
+            log.info("URDF %s: fitting convex proxies to %d collision meshes (save them with "
+                     "`dexemg hand import`)", path.name, len(meshes))
+            proxies = px.fit_proxies(geom, "convex")
+            geometry_digest = geometry_digest or f"fitted-convex-{px.DEFAULT_MAX_VERTICES}"
+        geom = px.apply_proxies(geom, proxies)
+    for obj in geom.geometryObjects:
+        obj.geometry.computeLocalAABB()
+    return geom, fused, meshes, geometry_digest
 
 
 def require_same_joints(trained_joint_names: Sequence[str], robot: Robot,
