@@ -152,28 +152,35 @@ def scan(path: Path) -> ScanResult:
             result.lost_counts[contents.channels[channel_id].topic] = expected - kept
     if not w.complete and not w.dropped:
         result.problems.append("file ends before its footer (truncated)")
+    result.problems += _content_problems(contents)
+    return result
+
+
+def _content_problems(contents: SessionContents) -> list[str]:
+    """What is wrong with the records that were kept: log times going backwards, unknown or
+    unexpected schemas, a missing or too new format version."""
+    problems = []
     for channel_id, messages in contents.messages.items():
         backwards = sum(b[0] < a[0] for a, b in zip(messages, messages[1:], strict=False))
         if backwards:
             topic = contents.channels[channel_id].topic
-            result.problems.append(f"{topic}: {backwards} messages with log times going "
-                                   "backwards")
+            problems.append(f"{topic}: {backwards} messages with log times going backwards")
     for channel in contents.channels.values():
         schema = contents.schemas.get(channel.schema_id)
         name = schema.name if schema else ""
         expected = KNOWN_TOPICS.get(channel.topic)
         if channel.message_encoding != "json" and name not in KNOWN_SCHEMAS:
-            result.problems.append(f"{channel.topic}: unknown schema {name!r}")
+            problems.append(f"{channel.topic}: unknown schema {name!r}")
         elif expected is not None and expected.schema_name != name:
-            result.problems.append(f"{channel.topic}: schema {name!r}, expected "
-                                   f"{expected.schema_name!r}")
+            problems.append(f"{channel.topic}: schema {name!r}, expected "
+                            f"{expected.schema_name!r}")
     version = _format_version(contents)
     if version is None:
-        result.problems.append("no `session` metadata record")
+        problems.append("no `session` metadata record")
     elif version > FORMAT_VERSION:
-        result.problems.append(f"format version {version} is newer than this reader "
-                               f"({FORMAT_VERSION})")
-    return result
+        problems.append(f"format version {version} is newer than this reader "
+                        f"({FORMAT_VERSION})")
+    return problems
 
 
 def _format_version(contents: SessionContents) -> int | None:
