@@ -80,23 +80,8 @@ def check_vendor_mjcf(mjcf: Path, robot: Robot, hand_dir: Path, seed: int = 0):
     rng = np.random.default_rng(seed)
     qs = [robot.neutral()] + list(robot.couple(rng.uniform(robot.lower_rad, robot.upper_rad,
                                                            size=(POSES - 1, robot.n_joints))))
-    d = mujoco.MjData(m)
-    pos_err = axis_err = 0.0
-    rb = bodies[root_link]
-    for q in qs:
-        d.qpos[:] = m.qpos0
-        for k, name in enumerate(robot.joint_names):
-            d.qpos[m.jnt_qposadr[names[name]]] = q[k]
-        mujoco.mj_kinematics(m, d)
-        R0, t0 = d.xmat[rb].reshape(3, 3), d.xpos[rb]
-        q_pin = robot.to_pin(q)
-        ours = robot.frame_positions(q, common)
-        theirs = (np.array([d.xpos[bodies[n]] for n in common]) - t0) @ R0
-        pos_err = max(pos_err, float(np.abs(ours - theirs).max()))
-        for name, (axis, _) in _pin_axes(robot, q_pin).items():
-            a = d.xaxis[names[name]] @ R0
-            c = float(np.clip(axis @ a / (np.linalg.norm(axis) * np.linalg.norm(a)), -1, 1))
-            axis_err = max(axis_err, float(np.arccos(c)))
+    pos_err, axis_err = _kinematic_errors(m, robot, names, bodies, bodies[root_link], common,
+                                          qs)
     ok = pos_err <= POSITION_TOLERANCE_M and axis_err <= AXIS_TOLERANCE_RAD
     note = (f"{len(common)} links at {len(qs)} poses within {pos_err * 1e6:.1f} µm, axes "
             f"within {axis_err:.1e} rad")
@@ -105,3 +90,29 @@ def check_vendor_mjcf(mjcf: Path, robot: Robot, hand_dir: Path, seed: int = 0):
                 f"at {len(qs)} poses")
     return VendorMjcfTable(rel, ok, len(own), len(qs), round(pos_err, 9), round(axis_err, 9),
                            note)
+
+
+def _kinematic_errors(m, robot: Robot, joints: dict[str, int], bodies: dict[str, int],
+                      root_body: int, common: list[str], qs: list[np.ndarray]
+                      ) -> tuple[float, float]:
+    """(largest link position error (m), largest joint axis error (rad)) between the MJCF
+    and the URDF over the poses `qs`, both in the root link's frame."""
+    import mujoco
+
+    d = mujoco.MjData(m)
+    pos_err = axis_err = 0.0
+    for q in qs:
+        d.qpos[:] = m.qpos0
+        for k, name in enumerate(robot.joint_names):
+            d.qpos[m.jnt_qposadr[joints[name]]] = q[k]
+        mujoco.mj_kinematics(m, d)
+        R0, t0 = d.xmat[root_body].reshape(3, 3), d.xpos[root_body]
+        q_pin = robot.to_pin(q)
+        ours = robot.frame_positions(q, common)
+        theirs = (np.array([d.xpos[bodies[n]] for n in common]) - t0) @ R0
+        pos_err = max(pos_err, float(np.abs(ours - theirs).max()))
+        for name, (axis, _) in _pin_axes(robot, q_pin).items():
+            a = d.xaxis[joints[name]] @ R0
+            c = float(np.clip(axis @ a / (np.linalg.norm(axis) * np.linalg.norm(a)), -1, 1))
+            axis_err = max(axis_err, float(np.arccos(c)))
+    return pos_err, axis_err
