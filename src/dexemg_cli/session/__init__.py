@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from dexemg_cli.session.reader import (
+    EffortLabels,
     EmgHeaders,
     JointPositions,
     JointTargets,
@@ -25,6 +26,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMAT_VERSION",
+    "EffortLabels",
     "EmgHeaders",
     "JointPositions",
     "JointTargets",

@@ -104,6 +104,16 @@ class JointTargets:
 
 
 @dataclass(frozen=True)
+class EffortLabels:
+    """/label/grip_effort: `t_ns (n,)`, `effort (n,)` in [0, 1] of the user's maximal grip,
+    `force_n (n,)` summed fingertip force (NaN where not given, e.g. cued labels)."""
+
+    t_ns: np.ndarray
+    effort: np.ndarray
+    force_n: np.ndarray
+
+
+@dataclass(frozen=True)
 class WristPoses:
     t_ns: np.ndarray  # (n,)
     position_m: np.ndarray  # (n, 3), tracker world frame
@@ -135,6 +145,9 @@ class EmgHeaders:
     channel_count: np.ndarray
     seq: np.ndarray
     n_samples: np.ndarray
+
+
+EFFORT_TOPIC = "/label/grip_effort"
 
 
 class Session:
@@ -467,6 +480,17 @@ class Session:
             )
         return JointTargets(np.asarray(t, np.int64), names, np.stack(q), np.asarray(res),
                             np.asarray(col, bool), np.asarray(held, bool))
+
+    @_guarded
+    def grip_effort(self) -> EffortLabels | None:
+        """The grip-effort label, or None when the session has none (older recordings)."""
+        if not self.has_topic(EFFORT_TOPIC):
+            return None
+        rows = self.json_messages(EFFORT_TOPIC)
+        t = np.asarray([r[0] for r in rows], np.int64)
+        effort = np.asarray([float(r[1].get("effort", np.nan)) for r in rows], np.float64)
+        force = np.asarray([float(r[1].get("force_n", np.nan)) for r in rows], np.float64)
+        return EffortLabels(t, effort, force)
 
     @_guarded
     def wrist_poses(self, start_ns: int | None = None, end_ns: int | None = None) -> WristPoses:

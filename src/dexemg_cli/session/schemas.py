@@ -257,6 +257,17 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                                                          ("emg", "glove", "wrist")},
                         "additionalProperties": _STREAM},
         })),
+    "/label/grip_effort": ("dexemg.GripEffort", _object(
+        "dexemg.GripEffort", "Grip effort label at the pose label rate, logged at the time the "
+        "hand exerts it (the force, not the EMG that leads it): 0 = no grip force, 1 = the "
+        "user's maximal voluntary squeeze.", {
+            "effort": {"type": "number", "minimum": 0, "maximum": 1,
+                       "description": "total grip force as a share of the user's maximum"},
+            "force_n": {"type": "number", "minimum": 0, "description": "summed fingertip "
+                        "normal force (N); synthetic operator only, absent for cued labels"},
+            "cue": {"type": "string", "description": "the cue shown (rest, light, firm, "
+                    "maximal); cued recordings only"},
+        }, optional=("force_n", "cue"))),
 }
 """topic → (schema name, JSON Schema) of every JSON topic this package writes."""
 

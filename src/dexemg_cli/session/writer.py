@@ -429,6 +429,30 @@ class SessionWriter:
                 t, names_bytes, raw[i * width:(i + 1) * width], float(residual[i]),
                 bool(collision[i]), bool(held_arr[i])))
 
+    def write_grip_effort_batch(self, t_ns: np.ndarray, effort: np.ndarray,
+                                force_n: np.ndarray | None = None,
+                                cue: Sequence[str] | None = None) -> None:
+        """(n,) times, (n,) grip effort in [0, 1] of the user's maximal grip, optionally the
+        summed fingertip force (N) and the cue shown, on /label/grip_effort."""
+        topic = "/label/grip_effort"
+        times = np.asarray(t_ns, np.int64).reshape(-1)
+        e = np.asarray(effort, np.float64).reshape(-1)
+        f = None if force_n is None else np.asarray(force_n, np.float64).reshape(-1)
+        if len(e) != len(times) or (f is not None and len(f) != len(times)) or (
+                cue is not None and len(cue) != len(times)):
+            raise DexemgError(f"{topic}: need one effort (and force, cue) per time")
+        if not np.all(np.isfinite(e)) or e.size and (e.min() < 0.0 or e.max() > 1.0):
+            raise DexemgError(f"{topic}: effort must be finite and within [0, 1]")
+        self._check_times(topic, times)
+        schema = schemas.json_schema(topic)
+        for i, t in enumerate(times.tolist()):
+            row: dict[str, Any] = {"effort": round(float(e[i]), 6)}
+            if f is not None:
+                row["force_n"] = round(float(f[i]), 4)
+            if cue is not None:
+                row["cue"] = str(cue[i])
+            self._add(schema, t, json.dumps(row).encode())
+
     def write_json(self, topic: str, t_ns: int, payload: dict[str, Any]) -> None:
         """Small structured records (e.g. /teleop/stats) as JSON messages."""
         t_ns = self._check_time(topic, t_ns)

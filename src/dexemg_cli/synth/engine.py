@@ -19,6 +19,7 @@ from dexemg_cli.hands.human import HUMAN_JOINT_NAMES, HUMAN_REST_POSE_RAD, Human
 from dexemg_cli.hands.skeletons import SKELETONS
 from dexemg_cli.synth import muscles as mus
 from dexemg_cli.synth.config import SynthConfig
+from dexemg_cli.synth.effort import grip_effort, max_grip_force_n
 from dexemg_cli.synth.motion import MotionProgram, MotionSegment, sample_style, wrist_quaternions
 from dexemg_cli.synth.physiology import sample_session, sample_user
 from dexemg_cli.synth.physiology_v2 import sample_motor_traits, sample_session_drift
@@ -39,6 +40,9 @@ class SynthBlock:
     wrist_position_m (w, 3), wrist_orientation_xyzw (w, 4) world frame. Ground truth on the
     EMG grid, for tests and analysis: torque_nm (n, 20) and force_n (n, 5) of the recorded
     motion; activation and excitation (n, M) of the muscles that this EMG sample reflects.
+    Grip-effort label at every glove tick (dropped glove frames included: the label is not a
+    glove measurement): effort_t_ns (k',), effort (k',) in [0, 1] of the user's maximal grip
+    and grip_force_n (k',) the summed fingertip force, at the recorded (delayed) motion time.
     """
 
     emg_t_ns: np.ndarray
@@ -54,6 +58,9 @@ class SynthBlock:
     force_n: np.ndarray
     activation: np.ndarray
     excitation: np.ndarray
+    effort_t_ns: np.ndarray
+    effort: np.ndarray
+    grip_force_n: np.ndarray
 
 
 def _rng(*key: int) -> np.random.Generator:
@@ -75,6 +82,7 @@ class SynthEngine:
         user_rng = _rng(pop, 0x5EED, config.user)
         self.hand = HumanHand.for_user(config.user, config.hand_side, pop)
         self.physiology = sample_user(user_rng, config.electromechanical_delay_s)
+        self.max_grip_n = max_grip_force_n(self.physiology)
         self.style = sample_style(user_rng, HUMAN_REST_POSE_RAD)
         self.setup = sample_session(_rng(seed, 1), config.emg_channel_count,
                                     config.armband_rotation_deg, config.keypoint_noise_m)
@@ -162,6 +170,7 @@ class SynthEngine:
                                                    w_idx / cfg.wrist_rate_hz]) - self.delay_s)
         nk = len(k_idx)
         keypoints, valid, angles, keep = self._glove(kin["q"][:nk])
+        grip_n = kin["force_n"][:nk]
         nw = len(w_idx)
         wrist_pos = kin["wrist_pos_m"][nk:] + self._wrist_pos_rng.normal(0.0, 3e-4, (nw, 3))
         wrist_rot = kin["wrist_rotvec"][nk:] + self._wrist_rot_rng.normal(0.0, 0.0035, (nw, 3))
@@ -186,6 +195,9 @@ class SynthEngine:
             force_n=force[here],
             activation=a,
             excitation=u,
+            effort_t_ns=self._times_ns(k_idx, cfg.glove_rate_hz),
+            effort=grip_effort(grip_n, self.max_grip_n),
+            grip_force_n=grip_n.sum(axis=1),
         )
 
     def _glove(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -276,6 +288,7 @@ class SynthEngine:
                 "seed": cfg.effective_seed,
                 "config": cfg.to_dict(),
                 "electromechanical_delay_s": self.delay_s,
+                "max_grip_force_n": self.max_grip_n,
                 "muscles": list(mus.MUSCLE_NAMES),
                 "hand": self.hand.to_dict(),
                 "style": self.style.to_dict(),

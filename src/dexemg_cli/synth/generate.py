@@ -26,7 +26,8 @@ def generate(config: SynthConfig, writer: Any,
     """Write every topic of one synthetic session into `writer`; returns its metadata.
 
     Topics: /emg/raw (chunks of `emg_chunk_samples`), /glove/keypoints (manus-25),
-    /glove/joint_angles (20 human angles), /wrist/pose and /task/segment. Open the writer with
+    /glove/joint_angles (20 human angles), /wrist/pose, /task/segment and /label/grip_effort
+    (the grip force as a share of the user's maximum, `synth.effort`). Open the writer with
     `metadata=session_metadata(config)` so the file documents its generator. `progress`
     receives the fraction done (0–1) after each block.
     """
@@ -50,6 +51,8 @@ def generate(config: SynthConfig, writer: Any,
         if len(b.wrist_t_ns):
             writer.write_wrist_pose_batch(b.wrist_t_ns, b.wrist_position_m,
                                           b.wrist_orientation_xyzw)
+        if len(b.effort_t_ns):
+            writer.write_grip_effort_batch(b.effort_t_ns, b.effort, b.grip_force_n)
         last_ns = int(b.emg_t_ns[-1]) + 1
         for start, stop, s in engine.segments(last_ns, end_ns):
             writer.write_segment(start, stop, s.label, s.object_category, s.trial, s.phase)
