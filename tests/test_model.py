@@ -277,3 +277,96 @@ def test_ridge_high_pass_streams_as_it_filters_a_whole_session(tmp_path) -> None
     moved_hp = np.abs(drifted[late] - ref[late]).mean()
     moved_raw = np.abs(unfiltered[late] - unfiltered_clean[late]).mean()
     assert moved_hp < 0.2 * moved_raw
+
+
+# ------------------------------------------------------------------------------ grip effort
+EFFORT = dataclasses.replace(TINY, effort_head=True, effort_hidden=8)
+
+
+def _collect(predictor, emg: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    poses, effort, i = [], [], 0
+    for k in sizes:
+        poses.append(predictor.push(emg[i: i + k]))
+        assert predictor.effort is not None and predictor.effort.shape == (len(poses[-1]),)
+        effort.append(predictor.effort)
+        i += k
+    return np.concatenate(poses), np.concatenate(effort)
+
+
+def test_effort_streams_exactly_like_window_mode() -> None:
+    from dexemg_cli.model import predict_session_effort
+
+    for cfg in (EFFORT, dataclasses.replace(EFFORT, stream_hop_frames=10, effort_hidden=0)):
+        ckpt = _ckpt(cfg)
+        assert ckpt.has_effort
+        emg = _emg(1237)
+        _, poses_w, eff_w = predict_session_effort(ckpt, emg, 500.0, mode="window")
+        _, poses_s, eff_s = predict_session_effort(ckpt, emg, 500.0, mode="stream")
+        assert eff_w.shape == (123,) and eff_w.dtype == np.float64
+        assert eff_w.min() >= 0.0 and eff_w.max() <= 1.0 and eff_w.std() > 1e-4
+        np.testing.assert_allclose(eff_s, eff_w, atol=1e-6)
+        np.testing.assert_allclose(poses_s, poses_w, atol=1e-5)
+        # the poses are exactly those of predict_session
+        np.testing.assert_array_equal(predict_session(ckpt, emg, 500.0)[1], poses_w)
+        sizes = np.random.default_rng(3).integers(1, 47, 200)
+        sizes = sizes[np.cumsum(sizes) <= len(emg)]
+        p_live, e_live = _collect(StreamingPredictor(ckpt), emg, sizes)
+        n = len(p_live)
+        np.testing.assert_allclose(e_live, eff_s[:n], atol=1e-6)
+        wp_sizes = np.array([200] + [40] * 25)
+        _, e_win = _collect(WindowPredictor(ckpt), emg, wp_sizes)
+        np.testing.assert_allclose(e_win, eff_w[:len(e_win)], atol=1e-6)
+
+
+def test_effort_checkpoint_round_trip_and_no_effort_is_none(tmp_path) -> None:
+    ckpt = load_checkpoint(save_checkpoint(_ckpt(EFFORT), tmp_path / "e.pt"))
+    assert ckpt.has_effort and ckpt.describe()["has_effort"]
+    plain = load_checkpoint(save_checkpoint(_ckpt(), tmp_path / "p.pt"))
+    assert not plain.has_effort
+    for predictor in (StreamingPredictor(plain), WindowPredictor(plain)):
+        assert predictor.push(_emg(300)).shape[0] == 30 and predictor.effort is None
+
+
+def test_old_sample_checkpoints_load_and_predict_without_effort() -> None:
+    from pathlib import Path
+
+    from dexemg_cli.model import predict_session_effort
+
+    paths = sorted((Path(__file__).parents[1] / "sample_data").glob("*.pt"))
+    assert paths
+    for path in paths:
+        ckpt = load_checkpoint(path)
+        assert not ckpt.has_effort
+        emg = _emg(600, ckpt.config.channels)
+        _, poses, effort = predict_session_effort(ckpt, emg, ckpt.config.emg_rate_hz)
+        assert effort is None and poses.shape[0] == 600 // ckpt.config.samples_per_frame
+        sp = StreamingPredictor(ckpt)
+        sp.push(emg)
+        assert sp.effort is None
+
+
+@pytest.mark.parametrize("kind", ["ridge", "mean"])
+def test_baseline_effort_outputs(tmp_path, kind) -> None:
+    from dexemg_cli.model import predict_session_effort
+
+    if kind == "ridge":
+        base = _ridge_ckpt()
+        d = base.baseline["weights"].shape[0]
+        baseline = {**base.baseline, "effort_weights": np.linspace(-0.05, 0.05, d),
+                    "effort_bias": 0.4}
+        ckpt = dataclasses.replace(base, baseline=baseline)
+    else:
+        ckpt = Checkpoint("mean", TINY, NAMES, np.zeros(8), np.ones(8), np.zeros(22), None,
+                          {"mean_pose_rad": np.full(22, 0.3), "mean_effort": 0.25})
+    ckpt = load_checkpoint(save_checkpoint(ckpt, tmp_path / f"{kind}.pt"))
+    assert ckpt.has_effort
+    emg = _emg(1000)
+    _, _, ref = predict_session_effort(ckpt, emg, 500.0)
+    assert ref.shape == (100,) and ref.min() >= 0.0 and ref.max() <= 1.0
+    for predictor in (StreamingPredictor(ckpt), WindowPredictor(ckpt)):
+        _, eff = _collect(predictor, emg, np.full(30, 33))
+        np.testing.assert_allclose(eff, ref[:len(eff)], atol=1e-9)
+    if kind == "mean":
+        assert np.all(ref == 0.25)
+    else:
+        assert ref.std() > 0

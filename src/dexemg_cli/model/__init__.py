@@ -20,6 +20,7 @@ _EXPORTS = {
     "StreamingPredictor": "inference",
     "WindowPredictor": "inference",
     "predict_session": "inference",
+    "predict_session_effort": "inference",
     "EMG2Pose": "network",
 }
 
@@ -34,13 +35,19 @@ __all__ = [
     "WindowPredictor",
     "load_checkpoint",
     "predict_session",
+    "predict_session_effort",
     "save_checkpoint",
 ]
 
 if TYPE_CHECKING:
     from dexemg_cli.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
     from dexemg_cli.model.config import PRESETS, ConvSpec, ModelConfig, TdsStageSpec
-    from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor, predict_session
+    from dexemg_cli.model.inference import (
+        StreamingPredictor,
+        WindowPredictor,
+        predict_session,
+        predict_session_effort,
+    )
     from dexemg_cli.model.network import EMG2Pose
 
 

@@ -39,8 +39,10 @@ class Checkpoint:
     rest_pose_rad `(J,)`: θ₀ of window mode and of a stream reset. module: the EMG2Pose
     network (eval mode) for kind "emg2pose", else None. baseline: arrays of the ridge / mean
     baselines (ridge: `weights (D, J)`, `bias (J,)`, `feature_mean (D,)`, `feature_std (D,)`,
-    `spec`; mean: `mean_pose_rad (J,)`). info: provenance and training summary, and the
-    hand's fingerprint under "hand" (absent in checkpoints older than fingerprints).
+    `spec`; mean: `mean_pose_rad (J,)`; with a grip-effort output, ridge adds
+    `effort_weights (D,)` and `effort_bias`, mean `mean_effort`). info: provenance and training
+    summary, and the hand's fingerprint under "hand" (absent in checkpoints older than
+    fingerprints).
     """
 
     kind: str
@@ -74,6 +76,14 @@ class Checkpoint:
         return hand if isinstance(hand, dict) else None
 
     @property
+    def has_effort(self) -> bool:
+        """Whether the model also decodes grip effort (older checkpoints do not)."""
+        if self.kind == "emg2pose":
+            return bool(self.config.effort_head)
+        key = "effort_weights" if self.kind == "ridge" else "mean_effort"
+        return key in self.baseline
+
+    @property
     def ridge_spec(self) -> RidgeFeatureSpec:
         return RidgeFeatureSpec(**self.baseline["spec"])
 
@@ -87,6 +97,7 @@ class Checkpoint:
             "emg_rate_hz": cfg.emg_rate_hz, "pose_rate_hz": cfg.pose_rate_hz,
             "window_samples": cfg.window_samples, "parameters": params,
             "receptive_field_samples": cfg.receptive_field_samples,
+            "has_effort": self.has_effort,
         }
 
 

@@ -78,6 +78,12 @@ class ModelConfig:
     stream_carry: instead, one recurrence carried forever (a stream equals one long window).
     stream_start: θ₀ of each new recurrence, "rest" (as windows) or "estimate" (the newest
     output pose, the carried-state variant).
+    effort_head: a second output, grip effort in [0, 1] per pose frame: a small MLP with
+    `effort_hidden` hidden units (0 = linear) and a sigmoid on each frame's decoder input (the
+    encoder feature held for that frame and its age one-hot), so it is causal and pointwise
+    and streams exactly like window mode. `dexemg train` switches it on when the training
+    sessions carry a grip-effort label and `[optim] effort_weight` > 0; checkpoints written
+    before it have none.
     """
 
     channels: Annotated[int, Interval(ge=1, le=256)] = 8
@@ -94,6 +100,8 @@ class ModelConfig:
     stream_hop_frames: Annotated[int, Interval(ge=0, le=100_000)] = 0
     stream_start: Literal["rest", "estimate"] = "rest"
     stream_carry: bool = False
+    effort_head: bool = False
+    effort_hidden: Annotated[int, Interval(ge=0, le=8192)] = 32
 
     def __post_init__(self) -> None:
         """Rules between fields (each field's own type and range is checked on load)."""

@@ -3,6 +3,12 @@
 All three share one time grid: pose frame j is emitted once sample (j+1)·p − 1 has arrived
 (p = EMG samples per pose frame), counting from the first sample given. Missing history is
 zeros, so a stream from reset and a window from the start of an array agree exactly.
+
+Grip effort: a checkpoint with an effort output (`Checkpoint.has_effort`) also gives the
+effort of every pose frame, float64 in [0, 1] of the user's maximal grip. Predictors expose it
+as `effort` after each `push()` (the `(m,)` values of the frames that push returned, None
+without an effort output); `predict_session_effort` returns it for a whole array beside the
+poses, and `predict_session` keeps returning poses only.
 """
 
 from __future__ import annotations
@@ -50,11 +56,25 @@ def ridge_highpass(ckpt: Checkpoint) -> CausalHighPass | None:
     return None if not config else CausalHighPass(config, ckpt.config.channels)
 
 
-def _ridge_predict(ckpt: Checkpoint, x_hist: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def _ridge_predict(ckpt: Checkpoint, x_hist: np.ndarray, ends: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Poses `(m, J)` and effort `(m,)` (None without an effort column) at sample `ends`."""
     b = ckpt.baseline
     feats = rms_wl_features(x_hist, ends, ckpt.ridge_spec)
     feats = (feats - b["feature_mean"]) / b["feature_std"]
-    return feats @ b["weights"] + b["bias"]
+    effort = None
+    if "effort_weights" in b:
+        effort = np.clip(feats @ b["effort_weights"] + float(b["effort_bias"]), 0.0, 1.0)
+    return feats @ b["weights"] + b["bias"], effort
+
+
+def _mean_effort(ckpt: Checkpoint, m: int) -> np.ndarray | None:
+    value = ckpt.baseline.get("mean_effort")
+    return None if value is None else np.full(m, float(value))
+
+
+def _effort_np(effort: torch.Tensor | None) -> np.ndarray | None:
+    return None if effort is None else effort.numpy().astype(np.float64)
 
 
 def _module(ckpt: Checkpoint) -> EMG2Pose:
@@ -64,12 +84,12 @@ def _module(ckpt: Checkpoint) -> EMG2Pose:
 
 
 def _window_batch(module: EMG2Pose, x: np.ndarray, frame_starts: list[int], n_frames: int,
-                  context: int) -> np.ndarray:
+                  context: int) -> tuple[np.ndarray, np.ndarray | None]:
     """Decode windows of `n_frames` frames starting at `frame_starts`, each from rest.
 
     Each gets `context` samples of history before its start (zeros before the array start);
     every window start minus context lies on the feature grid. Returns `(len(frame_starts),
-    n_frames, J)`.
+    n_frames, J)` and the effort `(len(frame_starts), n_frames)` (None without a head).
     """
     p = module.config.samples_per_frame
     length = context + n_frames * p
@@ -78,8 +98,9 @@ def _window_batch(module: EMG2Pose, x: np.ndarray, frame_starts: list[int], n_fr
     batch = np.stack([xp[f * p - context + pad: f * p - context + pad + length]
                       for f in frame_starts])
     with torch.inference_mode():
-        out = module(torch.from_numpy(batch).transpose(1, 2), context_samples=context)
-    return out.transpose(1, 2).numpy()
+        out, effort = module(torch.from_numpy(batch).transpose(1, 2), context_samples=context,
+                             with_effort=True)
+    return out.transpose(1, 2).numpy(), _effort_np(effort)
 
 
 def context_samples_for(module: EMG2Pose, frame_start: int) -> int:
@@ -105,6 +126,17 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
     window's newest frames, what `WindowPredictor` emits live when called every hop frames.
     With stream_start "rest" the two modes give the same poses.
     """
+    t_idx, angles, _ = predict_session_effort(ckpt, emg_uV, emg_rate_hz, mode, hop_frames,
+                                              batch_size)
+    return t_idx, angles
+
+
+def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | None,
+                           mode: str = "window", hop_frames: int | None = None,
+                           batch_size: int = 128
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """`predict_session` plus the grip effort `(m,)` of every frame (None when the checkpoint
+    has no effort output); the poses are exactly `predict_session`'s."""
     if mode not in ("window", "stream"):
         raise DexemgError(f"unknown inference mode {mode!r}; use 'window' or 'stream'")
     emg = _check_input(ckpt, emg_uV, emg_rate_hz)
@@ -114,64 +146,81 @@ def predict_session(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | N
     t_idx = (np.arange(m, dtype=np.int64) + 1) * p - 1
     x = normalise(ckpt, emg)
     if ckpt.kind == "mean":
-        return t_idx, np.tile(np.asarray(ckpt.baseline["mean_pose_rad"]), (m, 1))
+        return (t_idx, np.tile(np.asarray(ckpt.baseline["mean_pose_rad"]), (m, 1)),
+                _mean_effort(ckpt, m))
     if ckpt.kind == "ridge":
         h = ckpt.ridge_spec.history_samples
         highpass = ridge_highpass(ckpt)
         if highpass is not None:
             x = highpass(x).astype(np.float32)
         xh = np.concatenate([np.zeros((h, x.shape[1]), np.float32), x])
-        return t_idx, _ridge_predict(ckpt, xh, h + (np.arange(m) + 1) * p)
+        return (t_idx, *_ridge_predict(ckpt, xh, h + (np.arange(m) + 1) * p))
     module = _module(ckpt)
+    has_effort = module.effort_head is not None
     if m == 0:
-        return t_idx, np.zeros((0, cfg.joints))
+        return t_idx, np.zeros((0, cfg.joints)), (np.zeros(0) if has_effort else None)
     if mode == "stream":
         sp = StreamingPredictor(ckpt)
         chunk = cfg.feature_stride * 250
-        out = [sp.push(emg[i: i + chunk]) for i in range(0, m * p, chunk)]
-        return t_idx, np.concatenate(out)[:m]
+        out, eff = [], []
+        for i in range(0, m * p, chunk):
+            out.append(sp.push(emg[i: i + chunk]))
+            if sp.effort is not None:
+                eff.append(sp.effort)
+        return t_idx, np.concatenate(out)[:m], (np.concatenate(eff)[:m] if has_effort else None)
     tw, r = cfg.window_frames, cfg.frames_per_feature
     hop = hop_frames or cfg.stream_hop
     if hop % r or hop < 1 or hop > tw:
         raise DexemgError(f"hop_frames must be a multiple of {r} between {r} and {tw}")
     result = np.empty((m, cfg.joints))
+    effort = np.empty(m) if has_effort else None
+
+    def put(lo: int, hi: int, o: np.ndarray, e: np.ndarray | None, first: int) -> None:
+        result[lo: hi] = o[first:]
+        if effort is not None and e is not None:
+            effort[lo: hi] = e[first:]
+
     if m <= tw:
-        result[:] = _window_batch(module, x, [0], m, context_samples_for(module, 0))[0]
-        return t_idx, result
+        o, e = _window_batch(module, x, [0], m, context_samples_for(module, 0))
+        put(0, m, o[0], None if e is None else e[0], 0)
+        return t_idx, result, effort
     ends = list(range(tw, m + 1, hop))
     by_context: dict[int, list[int]] = {}
-    for e in ends:
-        by_context.setdefault(context_samples_for(module, e - tw), []).append(e)
+    for end in ends:
+        by_context.setdefault(context_samples_for(module, end - tw), []).append(end)
     for ctx, group in by_context.items():
         for i in range(0, len(group), batch_size):
             chunk_ends = group[i: i + batch_size]
-            out = _window_batch(module, x, [e - tw for e in chunk_ends], tw, ctx)
-            for e, o in zip(chunk_ends, out, strict=True):
-                keep = tw if e == tw else hop
-                result[e - keep: e] = o[tw - keep:]
+            out, eff = _window_batch(module, x, [end - tw for end in chunk_ends], tw, ctx)
+            for k, end in enumerate(chunk_ends):
+                keep = tw if end == tw else hop
+                put(end - keep, end, out[k], None if eff is None else eff[k], tw - keep)
     if ends[-1] < m:  # the window that would end at ends[-1] + hop, cut at the array end
         f0 = ends[-1] + hop - tw
-        o = _window_batch(module, x, [f0], m - f0, context_samples_for(module, f0))[0]
-        result[ends[-1]: m] = o[ends[-1] - f0:]
-    return t_idx, result
+        o, e = _window_batch(module, x, [f0], m - f0, context_samples_for(module, f0))
+        put(ends[-1], m, o[0], None if e is None else e[0], ends[-1] - f0)
+    return t_idx, result, effort
 
 
 class StreamingPredictor:
     """Live inference with carried state: constant work per call, one pose per p samples.
 
     `push(emg_uV (k, C))` returns the `(m, J)` pose frames completed by these samples
-    (m = 0 when none completed). `reset(theta0_rad)` starts over from zero EMG history with the
-    decoder at θ₀ (default: the rest pose).
+    (m = 0 when none completed) and sets `effort` to their `(m,)` grip effort (float64 in
+    [0, 1]; None when the checkpoint has no effort output). `reset(theta0_rad)` starts over
+    from zero EMG history with the decoder at θ₀ (default: the rest pose).
     """
 
     def __init__(self, ckpt: Checkpoint) -> None:
         self.ckpt = ckpt
         self.pose_rate_hz = ckpt.config.pose_rate_hz
         self._p = ckpt.config.samples_per_frame
+        self.effort: np.ndarray | None = None
         self.reset()
 
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         ckpt = self.ckpt
+        self.effort = np.zeros(0) if ckpt.has_effort else None
         self._samples = 0
         self._frames = 0
         if ckpt.kind == "emg2pose":
@@ -194,6 +243,7 @@ class StreamingPredictor:
         first, last = self._frames, total // self._p
         self._samples, self._frames = total, last
         if ckpt.kind == "mean":
+            self.effort = _mean_effort(ckpt, last - first)
             return np.tile(np.asarray(ckpt.baseline["mean_pose_rad"]), (last - first, 1))
         if ckpt.kind == "ridge":
             h = self._hist.shape[0]
@@ -201,32 +251,40 @@ class StreamingPredictor:
                 x = self._highpass(x).astype(np.float32)
             buf = np.concatenate([self._hist, x])
             ends = h + (np.arange(first, last) + 1) * self._p - (total - k)
-            out = _ridge_predict(ckpt, buf, ends) if last > first else np.zeros(
-                (0, ckpt.config.joints))
+            if last > first:
+                out, self.effort = _ridge_predict(ckpt, buf, ends)
+            else:
+                out = np.zeros((0, ckpt.config.joints))
+                self.effort = np.zeros(0) if ckpt.has_effort else None
             self._hist = buf[-h:]
             return out
         with torch.inference_mode():
             poses, self._state = _module(ckpt).stream(
                 torch.from_numpy(x.T.copy()).unsqueeze(0), self._state)
+        effort = self._state.effort
+        self.effort = None if effort is None else effort[0].numpy().astype(np.float64)
         return poses[0].numpy().astype(np.float64)
 
 
 class WindowPredictor:
     """Sliding-window live inference as published: each call decodes the newest T* frames
     from the rest pose (with the EMG history the encoder needs) and returns the frames that
-    are new since the previous call, `(m, J)`. Ridge and mean baselines have no windows and
-    behave as `StreamingPredictor`.
+    are new since the previous call, `(m, J)`, and sets `effort` to their `(m,)` grip effort
+    (None without an effort output). Ridge and mean baselines have no windows and behave as
+    `StreamingPredictor`.
     """
 
     def __init__(self, ckpt: Checkpoint) -> None:
         self.ckpt = ckpt
         self.pose_rate_hz = ckpt.config.pose_rate_hz
         self._p = ckpt.config.samples_per_frame
+        self.effort: np.ndarray | None = None
         self.reset()
 
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         """Start over; windows always begin at the rest pose, so `theta0_rad` is ignored."""
         del theta0_rad
+        self.effort = np.zeros(0) if self.ckpt.has_effort else None
         cfg = self.ckpt.config
         self._fallback = StreamingPredictor(self.ckpt) if self.ckpt.kind != "emg2pose" else None
         self._keep = cfg.context_samples + cfg.window_samples + 2 * cfg.feature_stride
@@ -236,7 +294,9 @@ class WindowPredictor:
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray:
         if self._fallback is not None:
-            return self._fallback.push(emg_uV)
+            out = self._fallback.push(emg_uV)
+            self.effort = self._fallback.effort
+            return out
         ckpt = self.ckpt
         module = _module(ckpt)
         cfg = ckpt.config
@@ -245,7 +305,7 @@ class WindowPredictor:
         self._buf = np.concatenate([self._buf, x])
         buf_start = self._samples - self._buf.shape[0]
         last = self._samples // self._p
-        out = []
+        out, eff = [], []
         tw = cfg.window_frames
         while self._frames < last:
             e = min(last, self._frames + tw)
@@ -258,11 +318,16 @@ class WindowPredictor:
             if lo < 0:
                 seg = np.concatenate([np.zeros((-lo, cfg.channels), np.float32), seg])
             with torch.inference_mode():
-                o = module(torch.from_numpy(seg.T.copy()).unsqueeze(0), context_samples=ctx)
+                o, oe = module(torch.from_numpy(seg.T.copy()).unsqueeze(0), context_samples=ctx,
+                               with_effort=True)
             out.append(o[0].T.numpy()[(self._frames - f0):])
+            if oe is not None:
+                eff.append(oe[0].numpy()[(self._frames - f0):])
             self._frames = e
         if self._buf.shape[0] > self._keep:
             self._buf = self._buf[-self._keep:]
+        if self.effort is not None:
+            self.effort = np.concatenate(eff).astype(np.float64) if eff else np.zeros(0)
         if not out:
             return np.zeros((0, cfg.joints))
         return np.concatenate(out).astype(np.float64)

@@ -4,7 +4,8 @@ Every temporal layer is causal (left padding only), so the network has two exact
 ways to run: over a whole window (`EMG2Pose.forward`) and incrementally (`EMG2Pose.stream`),
 where each layer keeps just the input frames its kernel still needs. Pointwise layers
 (LayerNorm, feed-forward) need no state. Shapes: EMG `(B, C, T)` normalised samples, features
-`(B, F, T/S)`, poses `(B, J, T*)` radians with T* = T / samples-per-frame.
+`(B, F, T/S)`, poses `(B, J, T*)` radians with T* = T / samples-per-frame, grip effort (when
+the configuration has an effort head) `(B, T*)` in [0, 1].
 """
 
 from __future__ import annotations
@@ -224,6 +225,27 @@ class Decoder(nn.Module):
         return poses, (h, c, theta)
 
 
+class EffortHead(nn.Module):
+    """Grip effort in [0, 1] from each pose frame's decoder input `(B, T*, F + r)` → `(B, T*)`.
+
+    Pointwise over frames on the causal encoder features, so window and stream agree exactly;
+    it reads the EMG amplitude the features carry rather than the pose recurrence, which the
+    training labels teach to ignore amplitude (a grip holds the posture while its force varies).
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        width = config.feature_dim + config.frames_per_feature
+        if config.effort_hidden > 0:
+            self.net = nn.Sequential(nn.Linear(width, config.effort_hidden), nn.LeakyReLU(),
+                                     nn.Linear(config.effort_hidden, 1))
+        else:
+            self.net = nn.Sequential(nn.Linear(width, 1))
+
+    def forward(self, frames: Tensor) -> Tensor:
+        return torch.sigmoid(self.net(frames.float()))[..., 0]
+
+
 @dataclass
 class StreamState:
     """Everything `EMG2Pose.stream` carries between calls (batch-first tensors)."""
@@ -235,6 +257,7 @@ class StreamState:
     samples_seen: int
     frames_emitted: int
     last_pose: Tensor  # (B, J): the newest pose returned
+    effort: Tensor | None = None  # (B, m): effort of the frames the last call returned
 
 
 class EMG2Pose(nn.Module):
@@ -245,6 +268,7 @@ class EMG2Pose(nn.Module):
         self.config = config
         self.encoder = Encoder(config)
         self.decoder = Decoder(config)
+        self.effort_head = EffortHead(config) if config.effort_head else None
         self.register_buffer("rest_pose_rad", torch.zeros(config.joints))
 
     # -- frame bookkeeping ------------------------------------------------------------------
@@ -262,9 +286,11 @@ class EMG2Pose(nn.Module):
         onehot = F.one_hot(age, r).to(feats.dtype).expand(feats.shape[0], -1, -1)
         return torch.cat([held, onehot], dim=2)
 
-    def forward(self, emg: Tensor, theta0: Tensor | None = None, context_samples: int = 0
-                ) -> Tensor:
+    def forward(self, emg: Tensor, theta0: Tensor | None = None, context_samples: int = 0,
+                with_effort: bool = False) -> Tensor | tuple[Tensor, Tensor | None]:
         """Window mode: poses `(B, J, T*)` for the last `T − context_samples` samples of `emg`.
+
+        `with_effort`: return (poses, effort `(B, T*)` or None without an effort head).
 
         `emg (B, C, T)` is normalised EMG whose first sample lies on the feature grid (global
         sample index a multiple of S); the first `context_samples` (a multiple of the samples
@@ -288,7 +314,9 @@ class EMG2Pose(nn.Module):
         # recurrence integrates T* velocity steps and stays float32.
         with torch.autocast(emg.device.type, enabled=False):
             poses, _ = self.decoder(frames.float(), self.decoder.init_state(theta0.float()))
-        return poses.transpose(1, 2)
+            effort = None if self.effort_head is None or not with_effort else \
+                self.effort_head(frames)
+        return (poses.transpose(1, 2), effort) if with_effort else poses.transpose(1, 2)
 
     # -- streaming --------------------------------------------------------------------------
     def _slots(self) -> int:
@@ -307,7 +335,8 @@ class EMG2Pose(nn.Module):
         return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone())
 
     def stream(self, emg: Tensor, state: StreamState) -> tuple[Tensor, StreamState]:
-        """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`."""
+        """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`
+        (and, with an effort head, their effort `(B, m)` in the new state's `effort`)."""
         cfg = self.config
         p = cfg.samples_per_frame
         feats, enc = self.encoder.stream(emg, state.encoder)
@@ -340,8 +369,10 @@ class EMG2Pose(nn.Module):
             last_pose = out[:, -1]
             j = k
         poses = torch.cat(parts, dim=1) if parts else frames.new_zeros(b, 0, cfg.joints)
+        effort = None if self.effort_head is None else self.effort_head(frames)
         return poses, StreamState(enc, (h, c, theta), table[..., -1:],
-                                  state.features_seen + feats.shape[-1], samples, last, last_pose)
+                                  state.features_seen + feats.shape[-1], samples, last, last_pose,
+                                  effort)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())

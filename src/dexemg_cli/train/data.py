@@ -3,7 +3,9 @@
 Each session becomes EMG `(n, C)` µV plus, per pose frame j (emitted after sample (j+1)·p − 1,
 the grid every predictor uses), the joint targets at that sample's time `(m, J)`, a validity
 mask `(m,)` and a task code `(m,)`, aligned by `dexemg_cli.session.labels` (the rule evaluation
-and the simulator use too).
+and the simulator use too). Sessions with a grip-effort label (/label/grip_effort) also give
+the effort at each frame `(m,)` and its own mask (frames outside the label, or whole sessions
+without one, are masked, so the effort loss trains only where the label exists).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from dexemg_cli.train.config import DataConfig
 
 TASKS = ("", "grasp", "rotate", "free", "rest")
 SPLITS = ("train", "val", "test")
-CACHE_VERSION = 3  # 2: labels of masked frames are 0 (shared alignment); 3: NaN EMG masked
+CACHE_VERSION = 4  # 2: labels of masked frames are 0 (shared alignment); 3: NaN EMG masked;
+# 4: grip effort
 
 
 @dataclass
@@ -44,6 +47,12 @@ class SessionArrays:
     mask: np.ndarray  # (m,) bool
     task: np.ndarray  # (m,) int8 index into TASKS
     split: str | None = None  # from a manifest, else decided later
+    effort: np.ndarray | None = None  # (m,) float32 grip effort in [0, 1] (0 where masked)
+    effort_mask: np.ndarray | None = None  # (m,) bool; None: the session has no effort label
+
+    @property
+    def has_effort(self) -> bool:
+        return self.effort_mask is not None and bool(np.asarray(self.effort_mask).any())
 
     @property
     def frames(self) -> int:
@@ -159,6 +168,7 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
         rate = float(s.emg_rate_hz) if emg.shape[0] else 0.0
         meta = s.metadata
         segments = s.segments() if s.has_topic("/task/segment") else []
+        effort = s.grip_effort()
     if emg.shape[0] == 0:
         raise DexemgError(f"{path} has no EMG samples")
     p = samples_per_frame_of(rate)
@@ -169,13 +179,23 @@ def _decode(path: Path, samples_per_frame_of: Callable[[float], int], config: Da
     usable = label_validity(jt.positions_rad, jt.held if config.mask_held else None,
                             jt.in_collision if config.mask_in_collision else None)
     aligned = align_labels(t_frame, jt.t_ns, jt.positions_rad, usable, config.max_label_gap_s)
+    m = t_frame.shape[0]
+    if effort is not None and effort.t_ns.size:
+        eff = align_labels(t_frame, effort.t_ns, effort.effort[:, None], None,
+                           config.max_label_gap_s)
+        effort_values, effort_ok = eff.labels_rad[:, 0], eff.valid & emg_ok
+    else:
+        effort_values, effort_ok = np.zeros(m), np.zeros(m, bool)
     return {
         "emg": np.ascontiguousarray(emg, np.float32),
         "labels": aligned.labels_rad.astype(np.float32), "mask": aligned.valid & emg_ok,
-        "task": _task_codes(t_frame, segments), "meta": {
+        "task": _task_codes(t_frame, segments),
+        "effort": np.clip(effort_values, 0.0, 1.0).astype(np.float32), "effort_mask": effort_ok,
+        "meta": {
             "session_id": str(meta.get("session_id", path.stem)),
             "subject_id": str(meta.get("subject_id", "")),
             "emg_rate_hz": rate, "joint_names": list(jt.names),
+            "has_effort": effort is not None,
         },
     }
 
@@ -193,7 +213,7 @@ def load_session_arrays(path: Path, samples_per_frame_of: Callable[[float], int]
 
     `samples_per_frame_of(emg_rate_hz) -> int` comes from the model configuration.
     """
-    names = ("emg", "labels", "mask", "task")
+    names = ("emg", "labels", "mask", "task", "effort", "effort_mask")
     entry = None
     if cache_dir is not None:
         # The rate is needed for the key; read it cheaply from the session header.
@@ -237,6 +257,8 @@ def _arrays(path: Path, meta: dict, a: dict) -> SessionArrays:
         path=path, session_id=meta["session_id"], subject_id=meta["subject_id"],
         emg_rate_hz=float(meta["emg_rate_hz"]), joint_names=tuple(meta["joint_names"]),
         emg_uV=a["emg"], labels_rad=a["labels"], mask=a["mask"], task=a["task"],
+        effort=a["effort"] if meta.get("has_effort") else None,
+        effort_mask=a["effort_mask"] if meta.get("has_effort") else None,
     )
 
 
@@ -265,6 +287,12 @@ class Dataset:
 
     def labelled_frames(self, ranges: Sequence[FrameRange]) -> int:
         return int(sum(self.sessions[r.index].mask[r.start: r.stop].sum() for r in ranges))
+
+    def has_effort(self, ranges: Sequence[FrameRange]) -> bool:
+        """Whether any frame of `ranges` carries a grip-effort label."""
+        return any(self.sessions[r.index].effort_mask is not None
+                   and bool(np.asarray(self.sessions[r.index].effort_mask[r.start: r.stop]).any())
+                   for r in ranges)
 
 
 def _reorder(s: SessionArrays, names: tuple[str, ...]) -> SessionArrays:
