@@ -20,7 +20,9 @@ JOINTS = tuple(f"right_j{i:02d}" for i in range(22))
 def make_session(path: Path, seed: int, duration_s: float = 30.0, rate_hz: float = 500.0,
                  channels: int = 8, label_rate_hz: float = 100.0, held_every: int = 0,
                  joint_names: tuple[str, ...] = JOINTS, with_labels: bool = True,
-                 subject: str = "u0") -> Path:
+                 subject: str = "u0", with_effort: bool = False) -> Path:
+    """`with_effort`: also a grip-effort label, the delayed summed activation over 4 (clipped
+    to [0, 1]), on the label grid."""
     rng = np.random.default_rng(seed)
     mix_rng = np.random.default_rng(1234)  # the same physiology in every session
     n = int(duration_s * rate_hz)
@@ -57,6 +59,9 @@ def make_session(path: Path, seed: int, duration_s: float = 30.0, rate_hz: float
             w.write_joint_targets_batch(t_emg_ns[lab_idx], joint_names, labels,
                                         np.zeros(len(lab_idx)), np.zeros(len(lab_idx), bool),
                                         held)
+        if with_effort:
+            effort = np.clip(a_del.sum(axis=1) / 4.0, 0.0, 1.0)[lab_idx]
+            w.write_grip_effort_batch(t_emg_ns[lab_idx], effort)
         half = int(t_emg_ns[n // 2])
         w.write_segment(int(t_emg_ns[0]), half, "rest")
         w.write_segment(half, int(t_emg_ns[-1]), "grasp", object_category="sphere")

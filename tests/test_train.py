@@ -390,3 +390,56 @@ def test_mixed_precision_recipe_runs_on_cpu(sessions, tmp_path) -> None:
     _, pred = predict_session(ckpt, np.random.default_rng(0).normal(0, 50, (2000, 8))
                               .astype(np.float32), 500.0)
     assert np.isfinite(pred).all()
+
+
+# ------------------------------------------------------------------------------ grip effort
+@pytest.fixture(scope="module")
+def effort_session(tmp_path_factory):
+    root = tmp_path_factory.mktemp("effort")
+    return make_session(root / "e0.mcap", 5, duration_s=40.0, with_effort=True)
+
+
+def test_effort_head_trains_where_the_label_exists(effort_session, sessions, tmp_path) -> None:
+    from dexemg_cli.model import predict_session_effort
+
+    cfg = _cfg(epochs=8, patience=0, windows_per_epoch=64, lr=5e-3)
+    result = train([effort_session], tmp_path / "e", cfg, device="cpu")
+    losses = [h["train_effort_l1"] for h in result.history]
+    assert losses[-1] < 0.7 * losses[0]
+    assert result.history[-1]["val_effort_mae"] is not None
+    ckpt = load_checkpoint(result.last_path)
+    assert ckpt.has_effort and ckpt.info["has_effort"]
+    ds = load_dataset([effort_session], cfg, None)
+    s = ds.sessions[0]
+    _, _, effort = predict_session_effort(ckpt, np.asarray(s.emg_uV), 500.0)
+    m = np.asarray(s.effort_mask)
+    assert m.mean() > 0.9
+    assert np.corrcoef(effort[m], np.asarray(s.effort)[m])[0, 1] > 0.5
+    # sessions without the label: no head, and old callers see poses only
+    plain = train([sessions], tmp_path / "p", _cfg(epochs=1), device="cpu")
+    ckpt = load_checkpoint(plain.last_path)
+    assert not ckpt.has_effort and plain.history[0]["train_effort_l1"] is None
+    # a mix: the unlabelled session's frames are masked out of the effort loss
+    ds = load_dataset([sessions, effort_session], cfg, None)
+    assert ds.has_effort(ds.train)
+    assert sum(not x.has_effort for x in ds.sessions) == 3
+
+
+def test_baselines_predict_effort(effort_session, tmp_path) -> None:
+    from dexemg_cli.model import predict_session_effort
+
+    cfg = _cfg()
+    ridge = load_checkpoint(train([effort_session], tmp_path / "r", cfg, kind="ridge").best_path)
+    mean = load_checkpoint(train([effort_session], tmp_path / "m", cfg, kind="mean").best_path)
+    assert ridge.has_effort and mean.has_effort
+    ds = load_dataset([effort_session], cfg, None)
+    s = ds.sessions[0]
+    m = np.asarray(s.effort_mask)
+    truth = np.asarray(s.effort)[m]
+    _, _, e_ridge = predict_session_effort(ridge, np.asarray(s.emg_uV), 500.0)
+    _, _, e_mean = predict_session_effort(mean, np.asarray(s.emg_uV), 500.0)
+    assert np.corrcoef(e_ridge[m], truth)[0, 1] > 0.7
+    r = ds.train[0]  # the mean of the training frames' effort
+    train_effort = np.asarray(s.effort[r.start: r.stop])[m[r.start: r.stop]]
+    assert np.all(e_mean == pytest.approx(train_effort.mean(), abs=1e-6))
+    assert np.abs(e_ridge[m] - truth).mean() < 0.7 * np.abs(e_mean[m] - truth).mean()

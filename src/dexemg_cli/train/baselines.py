@@ -9,6 +9,10 @@
   `teleop` filter alike), its penalty chosen by cross-validation on the training
   frames: an unregularised ridge fits one armband placement and transfers to the next donning
   worse than the mean pose, which makes "below ridge" meaningless.
+
+Both baselines also predict grip effort when the training frames carry its label: the mean
+baseline the mean effort, the ridge one more target column (its own cross-validated penalty,
+fitted on the frames with both labels, clipped to [0, 1] at inference).
 """
 
 from __future__ import annotations
@@ -90,13 +94,14 @@ RIDGE_TIME_FOLDS = 5
 
 
 def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSpec, p: int,
-                 emg_mean: np.ndarray, emg_std: np.ndarray, highpass: dict | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features `(N, D)`, labels `(N, J)` and session index `(N,)` of the valid frames.
+                 emg_mean: np.ndarray, emg_std: np.ndarray, highpass: dict | None = None,
+                 with_effort: bool = False):
+    """Features `(N, D)`, labels `(N, J)` and session index `(N,)` of the valid frames (with
+    `with_effort`, also their effort `(N,)` and its mask `(N,)`).
 
     highpass: the checkpoint's causal high-pass (`highpass_config`), run before the envelope
     features as inference runs it."""
-    xs, ys, groups = [], [], []
+    xs, ys, groups, es, ems = [], [], [], [], []
     h = spec.history_samples
     for r in ranges:
         s = ds.sessions[r.index]
@@ -112,7 +117,25 @@ def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSp
         xs.append(rms_wl_features(x, ends, spec))
         ys.append(np.asarray(s.labels_rad[r.start: r.stop], np.float64)[keep])
         groups.append(np.full(int(keep.sum()), r.index))
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(groups)
+        if s.effort_mask is not None:
+            es.append(np.asarray(s.effort[r.start: r.stop], np.float64)[keep])
+            ems.append(np.asarray(s.effort_mask[r.start: r.stop], bool)[keep])
+        else:
+            es.append(np.zeros(int(keep.sum())))
+            ems.append(np.zeros(int(keep.sum()), bool))
+    out = np.concatenate(xs), np.concatenate(ys), np.concatenate(groups)
+    return (*out, np.concatenate(es), np.concatenate(ems)) if with_effort else out
+
+
+def _effort_column(x: np.ndarray, effort: np.ndarray, groups: np.ndarray, alpha: float | str,
+                   pose: dict) -> dict:
+    """The ridge's effort output, in terms of the pose fit's feature standardisation."""
+    fit = ridge_regression(x, effort[:, None], groups, alpha)
+    scale = pose["feature_std"] / fit["feature_std"]
+    w = fit["weights"][:, 0]
+    bias = float(fit["bias"][0] + ((pose["feature_mean"] - fit["feature_mean"])
+                                   / fit["feature_std"]) @ w)
+    return {"effort_weights": w * scale, "effort_bias": bias, "effort_alpha": fit["alpha"]}
 
 
 def cv_folds(groups: np.ndarray) -> tuple[str, np.ndarray]:
@@ -185,11 +208,14 @@ def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, con
     spec = ridge_spec(config, model.emg_rate_hz)
     highpass = (highpass_config(config.highpass_hz, model.emg_rate_hz)
                 if config.highpass_hz > 0 else None)
-    x, y, groups = ridge_design(ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std,
-                                highpass)
+    x, y, groups, effort, effort_ok = ridge_design(
+        ds, ranges, spec, model.samples_per_frame, emg_mean, emg_std, highpass, with_effort=True)
     if x.shape[0] < 2:
         raise DexemgError("too few valid label frames to fit the ridge baseline")
-    baseline = {**ridge_regression(x, y, groups, config.alpha),
+    pose = ridge_regression(x, y, groups, config.alpha)
+    extra = (_effort_column(x[effort_ok], effort[effort_ok], groups[effort_ok], config.alpha,
+                            pose) if effort_ok.sum() >= 2 else {})
+    baseline = {**pose, **extra,
                 "spec": {"window_samples": spec.window_samples, "lags": spec.lags,
                          "lag_samples": spec.lag_samples},
                 **({"highpass": highpass} if highpass else {})}
@@ -200,6 +226,10 @@ def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, con
 def fit_mean(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig,
              emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
              info: dict) -> Checkpoint:
-    baseline = {"mean_pose_rad": fit_mean_pose(ds, ranges)}
+    baseline: dict = {"mean_pose_rad": fit_mean_pose(ds, ranges)}
+    efforts = [np.asarray(s.effort[r.start: r.stop])[np.asarray(s.effort_mask[r.start: r.stop])]
+               for r in ranges if (s := ds.sessions[r.index]).effort_mask is not None]
+    if efforts and sum(e.size for e in efforts):
+        baseline["mean_effort"] = float(np.concatenate(efforts).mean())
     return Checkpoint("mean", model, ds.joint_names, emg_mean, emg_std, rest_pose_rad, None,
                       baseline, info)

@@ -74,6 +74,8 @@ class OptimConfig:
     windows whose decoder starts from the true pose, plus N(0, start_noise_rad) noise, instead
     of rest), fingertip_weight (adds weight × mean fingertip distance in metres through a torch
     forward kinematics of the wave22 hand; 0 = angle L1 only; emg2pose's 0.01/mm is 10),
+    effort_weight (adds weight × mean |effort error| over the frames with a grip-effort label;
+    with > 0 and any training session labelled, the network gets an effort head; 0 = none),
     seed, threads (torch CPU threads per process; 0 = 1, the fastest on a shared machine),
     amp (mixed precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on
     CPU; the decoder recurrence stays float32)."""
@@ -89,6 +91,7 @@ class OptimConfig:
     truth_start_prob: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.3
     start_noise_rad: Annotated[float, Interval(ge=0.0, le=10.0)] = 0.05
     fingertip_weight: Weight = 0.0
+    effort_weight: Weight = 1.0
     seed: Annotated[int, Interval(ge=0, le=2**32 - 1)] = 0
     threads: Annotated[int, Interval(ge=0, le=256)] = 0
     amp: bool = False

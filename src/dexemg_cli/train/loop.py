@@ -42,7 +42,7 @@ from dexemg_cli.io_utils import (
 )
 from dexemg_cli.model.checkpoint import Checkpoint, build_module, save_checkpoint
 from dexemg_cli.model.config import ModelConfig
-from dexemg_cli.model.inference import predict_session
+from dexemg_cli.model.inference import predict_session_effort
 from dexemg_cli.model.network import EMG2Pose
 from dexemg_cli.train import distributed as ddp
 from dexemg_cli.train.baselines import (
@@ -62,7 +62,7 @@ from dexemg_cli.train.data import (
 )
 from dexemg_cli.train.fingertips import fingertip_distance, fingertip_fk
 from dexemg_cli.train.plots import plot_loss_curve
-from dexemg_cli.train.windows import WindowSampler, augment, masked_l1
+from dexemg_cli.train.windows import WindowSampler, augment, masked_effort_l1, masked_l1
 
 MODEL_KINDS = ("emg2pose", "ridge", "mean")
 RUN_FILES = ("best.pt", "last.pt", "train_state.pt", "metrics.jsonl", "loss_curve.png",
@@ -156,18 +156,30 @@ def load_dataset(inputs: Sequence[str | os.PathLike[str]], config: TrainConfig,
 def evaluate_ranges(ckpt: Checkpoint, ds: Dataset, ranges: Sequence[FrameRange],
                     mode: str = "window") -> float | None:
     """Pooled masked MAE (rad) of `ckpt` over frame ranges (each predicted from its start)."""
+    return evaluate_ranges_effort(ckpt, ds, ranges, mode)[0]
+
+
+def evaluate_ranges_effort(ckpt: Checkpoint, ds: Dataset, ranges: Sequence[FrameRange],
+                           mode: str = "window") -> tuple[float | None, float | None]:
+    """Pooled masked pose MAE (rad) and grip-effort MAE (share of the maximal grip; None
+    without an effort output or labelled frames) over frame ranges."""
     p = ckpt.config.samples_per_frame
-    err, count = 0.0, 0
+    err, count, e_err, e_count = 0.0, 0, 0.0, 0
     for r in ranges:
         s = ds.sessions[r.index]
         emg = np.asarray(s.emg_uV[r.start * p: r.stop * p])
-        _, pred = predict_session(ckpt, emg, s.emg_rate_hz, mode=mode)
+        _, pred, effort = predict_session_effort(ckpt, emg, s.emg_rate_hz, mode=mode)
         n = pred.shape[0]
         mask = np.asarray(s.mask[r.start: r.start + n], bool)
         lab = np.asarray(s.labels_rad[r.start: r.start + n])
         err += float(np.abs(pred[mask] - lab[mask]).sum())
         count += int(mask.sum()) * lab.shape[1]
-    return err / count if count else None
+        if effort is not None and s.effort_mask is not None:
+            em = np.asarray(s.effort_mask[r.start: r.start + n], bool)
+            e_err += float(np.abs(effort[em] - np.asarray(s.effort[r.start: r.start + n])[em])
+                           .sum())
+            e_count += int(em.sum())
+    return (err / count if count else None), (e_err / e_count if e_count else None)
 
 
 def holds_run(folder: Path) -> bool:
@@ -265,6 +277,8 @@ def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str
                                            ("test", ds.test))},
         "subjects": sorted({ds.sessions[r.index].subject_id for r in ds.train}),
         "split": split_summary(ds, config.data),
+        "has_effort": (bool(config.model.effort_head) if kind == "emg2pose"
+                       else ds.has_effort(ds.train)),
         **extra,
     }
 
@@ -362,6 +376,10 @@ def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: Tra
                          "sessions": init.info.get("sessions"),
                          "created_utc": init.info.get("created_utc")}
     model_cfg = fit_model_config(config, ds)
+    if kind == "emg2pose":
+        # the effort head is trained only where a label exists; no label, no head
+        effort = config.optim.effort_weight > 0 and ds.has_effort(ds.train)
+        model_cfg = dataclasses.replace(model_cfg, effort_head=effort)
     config = dataclasses.replace(config, model=model_cfg)
     p = model_cfg.samples_per_frame
     emg_mean, emg_std = fit_normalisation(ds, ds.train, p)
@@ -395,9 +413,10 @@ def _train_baseline(kind: str, ds: Dataset, config: TrainConfig, out: Path, emg_
         ckpt = fit_ridge(ds, ds.train, config.model, config.ridge, emg_mean, emg_std, rest, meta)
     else:
         ckpt = fit_mean(ds, ds.train, config.model, emg_mean, emg_std, rest, meta)
-    val = evaluate_ranges(ckpt, ds, ds.val) if ds.val else None
-    train_mae = evaluate_ranges(ckpt, ds, ds.train)
+    val, val_effort = evaluate_ranges_effort(ckpt, ds, ds.val) if ds.val else (None, None)
+    train_mae, train_effort = evaluate_ranges_effort(ckpt, ds, ds.train)
     record = {"epoch": 1, "train_loss_rad": train_mae, "val_mae_rad": val,
+              "train_effort_mae": train_effort, "val_effort_mae": val_effort,
               "time_s": time.perf_counter() - t0}
     ckpt = dataclasses.replace(ckpt, info={**ckpt.info, "epoch": 1, "val_mae_rad": val})
     if info.main:
@@ -462,7 +481,10 @@ def _new_network(mcfg: ModelConfig, rest: np.ndarray, seed: int, dev: torch.devi
     torch.manual_seed(seed)
     net = EMG2Pose(mcfg)
     if init_state is not None:
-        net.load_state_dict(init_state)
+        # a checkpoint without an effort head fine-tunes into one with a fresh head
+        missing, unexpected = net.load_state_dict(init_state, strict=False)
+        if unexpected or any(not k.startswith("effort_head.") for k in missing):
+            net.load_state_dict(init_state)  # raises with torch's own description
     net.rest_pose_rad.copy_(torch.as_tensor(rest, dtype=torch.float32))
     return net.to(dev)
 
@@ -502,8 +524,10 @@ def _autocast(dev: torch.device, enabled: bool):
 
 
 def _loss(model: torch.nn.Module, batch: Any, plan: _EpochPlan, idx: np.ndarray,
-          config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device) -> torch.Tensor:
-    """Masked L1 (+ fingertip distance) of one augmented batch."""
+          config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device
+          ) -> tuple[torch.Tensor, float | None]:
+    """Masked L1 (+ fingertip distance, + weighted effort L1) of one augmented batch, and the
+    effort L1 alone (None without an effort head)."""
     o = config.optim
     x = augment(batch.emg, config.augment, plan.gen).to(dev)
     use_truth = torch.from_numpy(plan.truth[idx]) & batch.start_known
@@ -511,27 +535,37 @@ def _loss(model: torch.nn.Module, batch: Any, plan: _EpochPlan, idx: np.ndarray,
                                                                generator=plan.gen)
     theta0 = torch.where(use_truth[:, None], start, rest_t).to(dev)
     with _autocast(dev, o.amp):
-        pred = model(x, theta0, config.model.context_samples).transpose(1, 2).float()
+        pred, effort = model(x, theta0, config.model.context_samples, with_effort=True)
+        pred = pred.transpose(1, 2).float()
     labels, mask = batch.labels.to(dev), batch.mask.to(dev)
     loss = masked_l1(pred, labels, mask)
     if fk is not None:
         loss = loss + o.fingertip_weight * fingertip_distance(fk.to(dev), pred, labels, mask)
-    return loss
+    effort_l1 = None
+    if effort is not None:
+        e_loss = masked_effort_l1(effort.float(), batch.effort.to(dev), batch.effort_mask.to(dev))
+        loss = loss + o.effort_weight * e_loss
+        effort_l1 = float(e_loss.detach())
+    return loss, effort_l1
 
 
 def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimizer,
                  scaler: torch.amp.GradScaler, sampler: WindowSampler, plan: _EpochPlan,
                  config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device,
                  info: ddp.DistInfo, deadline: float | None, reporter: Reporter | None
-                 ) -> tuple[float, int, bool]:
-    """One pass over the epoch's windows: (mean train loss, batches done, out of time)."""
+                 ) -> tuple[float, int, bool, float | None]:
+    """One pass over the epoch's windows: (mean train loss, batches done, out of time, mean
+    effort L1 of this rank or None without an effort head)."""
     o = config.optim
     model.train()
     loss_sum, n_done, out_of_time = 0.0, 0, False
+    effort_sum, effort_n = 0.0, 0
     for b in range(len(plan.mine) // o.batch_size):
         idx = plan.mine[b * o.batch_size: (b + 1) * o.batch_size]
         batch = sampler.batch([plan.items[i] for i in idx], plan.shifts[idx])
-        loss = _loss(model, batch, plan, idx, config, fk, rest_t, dev)
+        loss, effort_l1 = _loss(model, batch, plan, idx, config, fk, rest_t, dev)
+        if effort_l1 is not None:
+            effort_sum, effort_n = effort_sum + effort_l1, effort_n + 1
         opt.zero_grad(set_to_none=True)
         scaler.scale(loss).backward()
         if o.grad_clip > 0:
@@ -550,19 +584,20 @@ def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimiz
     train_loss = loss_sum / max(n_done, 1)
     if info.active:
         train_loss = ddp.broadcast_floats(info, [train_loss], dev)[0]
-    return train_loss, n_done, out_of_time
+    return train_loss, n_done, out_of_time, (effort_sum / effort_n if effort_n else None)
 
 
 def _validate(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.ndarray,
               emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo, dev: torch.device,
-              meta: dict[str, Any]) -> tuple[Checkpoint | None, float | None]:
-    """The epoch's checkpoint (rank 0) and its validation MAE, agreed on by every rank."""
-    ckpt, val = None, None
+              meta: dict[str, Any]) -> tuple[Checkpoint | None, float | None, float | None]:
+    """The epoch's checkpoint (rank 0), its validation MAE, agreed on by every rank, and its
+    validation effort MAE (rank 0; None without an effort head or labelled val frames)."""
+    ckpt, val, val_effort = None, None, None
     if info.main:
         ckpt = _checkpoint(net, config, ds, emg_mean, emg_std, rest, **meta)
-        val = evaluate_ranges(ckpt, ds, ds.val) if ds.val else None
+        val, val_effort = evaluate_ranges_effort(ckpt, ds, ds.val) if ds.val else (None, None)
     flag = ddp.broadcast_floats(info, [math.nan if val is None else val], dev)[0]
-    return ckpt, (None if math.isnan(flag) else flag)
+    return ckpt, (None if math.isnan(flag) else flag), val_effort
 
 
 def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, net: EMG2Pose,
@@ -616,12 +651,12 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
         if reporter and info.main:
             reporter.epoch_start(epoch, o.epochs, len(plan.mine) // o.batch_size)
         t_epoch = time.perf_counter()
-        train_loss, n_done, out_of_time = _train_epoch(
+        train_loss, n_done, out_of_time, train_effort = _train_epoch(
             model, net, opt, scaler, sampler, plan, config, fk, rest_t, dev, info, deadline,
             reporter)
         train_s = time.perf_counter() - t_epoch
-        ckpt, val = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev,
-                              {"epoch": epoch, **(extra or {})})
+        ckpt, val, val_effort = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev,
+                                          {"epoch": epoch, **(extra or {})})
         score = val if val is not None else train_loss
         improved = score < prog.best_val - 1e-9
         if improved:
@@ -632,6 +667,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             plateau.step(score)
         prog.history.append({
             "epoch": epoch, "train_loss_rad": train_loss, "val_mae_rad": val,
+            "train_effort_l1": train_effort, "val_effort_mae": val_effort,
             "best_epoch": prog.best_epoch, "lr": opt.param_groups[0]["lr"], "batches": n_done,
             "windows_per_s": n_done * o.batch_size * info.world / max(train_s, 1e-9),
             "epoch_s": time.perf_counter() - t_epoch,

@@ -27,6 +27,8 @@ class Batch:
     mask: Tensor  # (B, T*) bool
     start_pose: Tensor  # (B, J) true pose before the window (rest where unknown)
     start_known: Tensor  # (B,) bool
+    effort: Tensor | None = None  # (B, T*) grip-effort labels
+    effort_mask: Tensor | None = None  # (B, T*) bool: frames with an effort label
 
 
 class WindowSampler:
@@ -69,6 +71,8 @@ class WindowSampler:
         mask = np.zeros((b, self.tw), bool)
         start = np.tile(self.rest, (b, 1))
         known = np.zeros(b, bool)
+        effort = np.zeros((b, self.tw), np.float32)
+        effort_mask = np.zeros((b, self.tw), bool)
         for i, (w, f0) in enumerate(items):
             s = self.ds.sessions[self.ranges[w].index]
             a = f0 * p - ctx + (int(shifts[i]) if shifts is not None else 0)
@@ -77,13 +81,17 @@ class WindowSampler:
                 emg[i, lo - a: hi - a] = (s.emg_uV[lo:hi] - self.mean) * self.inv_std
             labels[i] = s.labels_rad[f0: f0 + self.tw]
             mask[i] = s.mask[f0: f0 + self.tw]
+            if s.effort_mask is not None:
+                effort[i] = s.effort[f0: f0 + self.tw]
+                effort_mask[i] = s.effort_mask[f0: f0 + self.tw]
             if f0 > 0 and s.mask[f0 - 1]:
                 start[i] = s.labels_rad[f0 - 1]
                 known[i] = True
         # Missing history stays zero after normalisation, as in every predictor.
         return Batch(torch.from_numpy(emg).transpose(1, 2).contiguous(),
                      torch.from_numpy(labels), torch.from_numpy(mask),
-                     torch.from_numpy(start), torch.from_numpy(known))
+                     torch.from_numpy(start), torch.from_numpy(known),
+                     torch.from_numpy(effort), torch.from_numpy(effort_mask))
 
 
 def augment(emg: Tensor, config: AugmentConfig, gen: torch.Generator) -> Tensor:
@@ -109,6 +117,12 @@ def augment(emg: Tensor, config: AugmentConfig, gen: torch.Generator) -> Tensor:
     if config.noise_std > 0:
         x = x + torch.randn(x.shape, generator=gen) * config.noise_std
     return x
+
+
+def masked_effort_l1(effort: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
+    """Mean |effort error| over the frames with an effort label; all `(B, T*)`."""
+    m = mask.to(effort.dtype)
+    return ((effort - labels).abs() * m).sum() / m.sum().clamp(min=1.0)
 
 
 def masked_l1(pred: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
