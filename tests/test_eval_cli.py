@@ -35,7 +35,7 @@ def label_trajectory(t_s: np.ndarray) -> np.ndarray:
 
 def write_session(path: Path, channels: int = 8, labels: bool = True, segments: bool = True,
                   held_from_s: float | None = None,
-                  collision_s: tuple[float, float] | None = None) -> Path:
+                  collision_s: tuple[float, float] | None = None, effort: bool = False) -> Path:
     rng = np.random.default_rng(1)
     with SessionWriter(path, {"session_id": path.stem, "subject_id": "u7", "hand_side": "right",
                               "source": "test", "emg_sample_rate_hz": 500.0,
@@ -60,6 +60,10 @@ def write_session(path: Path, channels: int = 8, labels: bool = True, segments: 
             w.write_joint_targets_batch(T0_NS + (t_s * 1e9).astype(np.int64), NAMES,
                                         label_trajectory(t_s), np.zeros(t_s.size),
                                         collide, held)
+        if effort:  # the mean flexion under the electrodes: what the EMG amplitude carries
+            lab = (label_trajectory(t_s) - LOWER) / (UPPER - LOWER)
+            w.write_grip_effort_batch(T0_NS + (t_s * 1e9).astype(np.int64),
+                                      np.clip(lab[:, cols].mean(axis=1), 0.0, 1.0))
         if segments:
             s = 10**9
             w.write_segment(T0_NS + 1 * s, T0_NS + 2 * s, "grasp", "sphere", 0, "reach")
@@ -313,3 +317,31 @@ def test_report_for_the_sample_session(tmp_path):
     parser = _Html()
     parser.feed((out / "report.html").read_text())
     assert len(parser.srcs) == len(metrics["figures"])
+
+
+def test_eval_reports_effort_or_says_why_not(data, tmp_path):
+    session = write_session(tmp_path / "effort.mcap", effort=True)
+    net, ridge = train_tiny(session, tmp_path)
+    out = tmp_path / "report"
+    r = cli.invoke(app, ["eval", "--model", str(net), "--baseline", str(ridge), "--baseline",
+                         str(data["mean"]), str(session), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    net_e, ridge_e, mean_e = (m["effort"] for m in metrics["models"])
+    for e in (net_e, ridge_e):
+        assert e["available"] and 0 <= e["mae"] < 0.5 and e["frames"] > 500
+        assert set(e["per_task"]) == {"grasp", "rotate", "free"}
+        assert e["per_task"]["grasp"]["frames"] == 200 and e["per_task"]["free"]["frames"] == 0
+    assert ridge_e["pearson_r"] > 0.8  # the label is a function of the EMG amplitude
+    assert not mean_e["available"] and "no effort output" in mean_e["reason"]
+    assert "effort" in metrics["figures"] and (out / "effort.png").is_file()
+    md = (out / "report.md").read_text()
+    assert "## Grip effort" in md and "grasp: Pearson r" in md and "no effort output" in md
+    assert "Grip effort" in (out / "report.html").read_text()
+    # a session without the label: the report says so instead of failing
+    out2 = tmp_path / "report2"
+    r = cli.invoke(app, ["eval", "--model", str(net), str(data["session"]), "-o", str(out2)])
+    assert r.exit_code == 0, r.output
+    e = json.loads((out2 / "metrics.json").read_text())["models"][0]["effort"]
+    assert not e["available"] and "no grip-effort label" in e["reason"]
+    assert "effort" not in json.loads((out2 / "metrics.json").read_text())["figures"]

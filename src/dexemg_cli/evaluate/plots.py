@@ -238,3 +238,22 @@ def plot_error_over_time(
     ax.set_title("Error over time")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_effort(path: Path, t_s: np.ndarray, label: np.ndarray,
+                decoded: Mapping[str, np.ndarray], title: str) -> Path:
+    """Decoded against labelled grip effort over time: t_s (n,) elapsed seconds, label (n,)
+    (NaN = no label), decoded: model name → (n,) effort, all in [0, 1] of the maximal grip."""
+    fig = Figure(figsize=(10, 3.4))
+    ax = fig.subplots()
+    ax.plot(t_s, label, color="#222222", lw=1.4, label="label")
+    for k, (name, values) in enumerate(decoded.items()):
+        ax.plot(t_s, values, color=MODEL_COLOURS[k % len(MODEL_COLOURS)], lw=1.0, label=name)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("grip effort (share of max)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path)

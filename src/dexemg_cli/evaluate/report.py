@@ -172,6 +172,8 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
         rows = breakdown_rows(results, key)
         if rows:
             out.append((title, ["subset", *models], [[n, *c] for n, c in rows]))
+    out.append(("Grip effort (share of the maximal grip)", ["metric", *models],
+                effort_rows(results)))
     sess_rows = []
     for s in results["sessions"]:
         row = [s.get("session_id") or Path(s["path"]).name, str(s.get("subject_id", "")),
@@ -183,6 +185,28 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     out.append(("Sessions (active-frame MAE, rad)",
                 ["session", "subject", "duration (s)", "valid frames", *models], sess_rows))
     return out
+
+
+def effort_rows(results: dict) -> list[list[str]]:
+    """The effort table: MAE and Pearson r overall and per active task for each model, and
+    for a model or data without effort, a note saying why instead of numbers."""
+    entries = [m.get("effort") or {"available": False,
+                                   "reason": "report written before effort metrics"}
+               for m in results["models"]]
+    rows = []
+    for title, path in (("MAE", ("mae",)), ("Pearson r", ("pearson_r",)),
+                        ("frames", ("frames",))):
+        rows.append([f"all: {title}", *[fmt(lookup(e, path)) if e.get("available") else "n/a"
+                                        for e in entries]])
+    for task in ("grasp", "rotate", "free"):
+        for title, key in (("MAE", "mae"), ("Pearson r", "pearson_r")):
+            rows.append([f"{task}: {title}", *[
+                fmt(lookup(e, ("per_task", task, key))) if e.get("available") else "n/a"
+                for e in entries]])
+    if not all(e.get("available") for e in entries):
+        rows.append(["note", *[("" if e.get("available") else str(e.get("reason", "")))
+                               for e in entries]])
+    return rows
 
 
 def _intro_lines(results: dict) -> list[str]:

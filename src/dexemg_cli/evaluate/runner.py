@@ -54,6 +54,8 @@ class SessionData:
     label_valid: np.ndarray
     segments: tuple
     metadata: dict = field(default_factory=dict)
+    effort_t_ns: np.ndarray | None = None  # /label/grip_effort times, None without the label
+    effort: np.ndarray | None = None  # (k,) effort in [0, 1] of the user's maximal grip
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,10 @@ class ModelRun:
     pred_rad: tuple[np.ndarray, ...]
     inference_s: float
     frame_counts: tuple[dict, ...] = ()  # per session, from `scored_frames`
+    has_effort: bool = False  # the checkpoint decodes grip effort
+    effort_pred: tuple[np.ndarray | None, ...] = ()  # per session (m,), None without a head
+    effort_label: tuple[np.ndarray | None, ...] = ()  # per session (m,), None without a label
+    effort_valid: tuple[np.ndarray | None, ...] = ()  # per session (m,) bool
 
 
 def _label_topic_for(session, wanted: Sequence[str] | None) -> str:
@@ -133,6 +139,7 @@ def load_session_data(
         emg_t, emg = session.emg()
         if len(emg_t) == 0:
             raise DexemgError(f"{path}: /emg/raw holds no samples")
+        effort = session.grip_effort()
         meta = session.metadata or {}
         return SessionData(
             path=path,
@@ -149,6 +156,8 @@ def load_session_data(
             label_valid=np.asarray(valid, bool),
             segments=segments,
             metadata=dict(meta),
+            effort_t_ns=None if effort is None else effort.t_ns,
+            effort=None if effort is None else effort.effort,
         )
     finally:
         session.close()
@@ -210,7 +219,7 @@ def run_model(
 
     `ckpt`: the checkpoint already loaded (and checked against the labels' hand), else the
     file `checkpoint` is read."""
-    from dexemg_cli.model import load_checkpoint, predict_session
+    from dexemg_cli.model import load_checkpoint, predict_session_effort
 
     if mode not in MODES:
         raise DexemgError(f"unknown mode {mode!r}; use one of {', '.join(MODES)}")
@@ -218,6 +227,7 @@ def run_model(
         ckpt = load_checkpoint(checkpoint)
     joints = tuple(ckpt.joint_names)
     frames, pred_ts, preds, counts_all = [], [], [], []
+    e_pred, e_label, e_valid = [], [], []
     inference_s = 0.0
     for data in sessions:
         _check_compatible(ckpt, data)
@@ -230,7 +240,8 @@ def run_model(
         emg_uV, emg_ok = zero_nonfinite_emg(data.emg_uV, ckpt.config.samples_per_frame,
                                             str(data.path))
         t0 = time.perf_counter()
-        t_idx, angles = predict_session(ckpt, emg_uV, data.emg_rate_hz, mode=mode)
+        t_idx, angles, effort = predict_session_effort(ckpt, emg_uV, data.emg_rate_hz,
+                                                       mode=mode)
         inference_s += time.perf_counter() - t0
         t_idx = np.asarray(t_idx, np.int64)
         angles = np.asarray(angles, np.float64)
@@ -248,11 +259,40 @@ def run_model(
         ))
         pred_ts.append(t_ns)
         preds.append(angles)
+        e_pred.append(effort)
+        if data.effort is not None and len(data.effort):
+            e = align_labels(t_ns, data.effort_t_ns, data.effort[:, None], None,
+                             label_rules(ckpt)[2])
+            e_label.append(e.labels_rad[:, 0])
+            e_valid.append(e.valid & emg_ok)
+        else:
+            e_label.append(None)
+            e_valid.append(None)
     return ModelRun(
         name=name or str(ckpt.kind), checkpoint=Path(checkpoint), kind=str(ckpt.kind),
         joint_names=joints, frames=tuple(frames), pred_t_ns=tuple(pred_ts),
         pred_rad=tuple(preds), inference_s=inference_s, frame_counts=tuple(counts_all),
+        has_effort=bool(ckpt.has_effort), effort_pred=tuple(e_pred),
+        effort_label=tuple(e_label), effort_valid=tuple(e_valid),
     )
+
+
+def run_effort_metrics(run: ModelRun, frames: M.EvalFrames) -> dict:
+    """Effort MAE / correlation of one run over all its sessions (concatenated as `frames`),
+    or why there are none."""
+    from dexemg_cli.evaluate.effort import effort_metrics, unavailable
+
+    if not run.has_effort:
+        return unavailable("the model has no effort output (trained before effort, or on "
+                           "sessions without a grip-effort label)")
+    if all(lab is None for lab in run.effort_label):
+        return unavailable("the sessions carry no grip-effort label (/label/grip_effort)")
+    pred = np.concatenate([p for p in run.effort_pred])
+    label = np.concatenate([np.zeros(len(p)) if lab is None else lab
+                            for p, lab in zip(run.effort_pred, run.effort_label, strict=True)])
+    valid = np.concatenate([np.zeros(len(p), bool) if v is None else v
+                            for p, v in zip(run.effort_pred, run.effort_valid, strict=True)])
+    return effort_metrics(frames, pred, label, valid)
 
 
 def scored_frames(label_ok: np.ndarray, pred_rad: np.ndarray, emg_ok: np.ndarray,
@@ -358,6 +398,7 @@ def evaluate(
         frames = M.concat(run.frames)
         fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
         metrics = M.compute_metrics(frames, fk=fk)
+        effort = run_effort_metrics(run, frames)
         per_session = []
         for data, f in zip(sessions, run.frames, strict=True):
             e = M.angle_errors(f)
@@ -375,6 +416,7 @@ def evaluate(
             "name": name, "checkpoint": str(ckpt_path), "kind": run.kind,
             "frames": {k: sum(c[k] for c in run.frame_counts) for k in run.frame_counts[0]},
             "joint_names": list(run.joint_names), "metrics": metrics,
+            "effort": effort,
             "per_session": per_session,
             "training": training_provenance(ckpt),
             "speed": {
@@ -535,6 +577,9 @@ def draw_figures(evaluation: Evaluation, out_dir: Path, max_span_s: float = 12.0
          for e in entries},
         {e["name"]: {k: v["mae_rad"] for k, v in e["metrics"]["per_category"].items()}
          for e in entries})
+    effort = _effort_figure(evaluation, out_dir)
+    if effort is not None:
+        figs["effort"] = effort
     f0 = main.frames[0]
     errors = {}
     for r in runs:
@@ -544,3 +589,30 @@ def draw_figures(evaluation: Evaluation, out_dir: Path, max_span_s: float = 12.0
         out_dir / "error_over_time.png", (f0.t_ns - f0.t_ns[0]) / 1e9 if len(f0.t_ns) else
         np.zeros(0), errors)
     return figs
+
+
+def _effort_figure(evaluation: Evaluation, out_dir: Path, span_s: float = 30.0) -> Path | None:
+    """Decoded vs labelled effort over `span_s` of the first session with a label, from its
+    first grasp (or its start), for every model with an effort output; None when none can."""
+    from dexemg_cli.evaluate import plots
+
+    runs = [r for r in evaluation.runs if r.has_effort]
+    if not runs:
+        return None
+    for i, data in enumerate(evaluation.sessions):
+        label = runs[0].effort_label[i]
+        if label is None:
+            continue
+        t = runs[0].frames[i].t_ns
+        grasps = [s.start_ns for s in data.segments if s.label == "grasp"]
+        start = min(grasps) if grasps else int(t[0]) if len(t) else 0
+        lo, hi = np.searchsorted(t, [start, start + int(span_s * 1e9)])
+        if hi - lo < 2:
+            continue
+        valid = runs[0].effort_valid[i][lo:hi]
+        truth = np.where(valid, label[lo:hi], np.nan)
+        decoded = {r.name: r.effort_pred[i][lo:hi] for r in runs
+                   if len(r.effort_pred[i]) == len(t)}
+        return plots.plot_effort(out_dir / "effort.png", (t[lo:hi] - t[lo]) / 1e9, truth,
+                                 decoded, f"Grip effort: decoded vs labelled, {data.session_id}")
+    return None
