@@ -36,7 +36,7 @@ def parse_protocol(text: str) -> tuple[str, ...]:
 # ------------------------------------------------------------------------ synthetic
 def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                       protocol: tuple[str, ...], seed: int | None, hand: str,
-                      force: bool, physiology: str = "v1") -> None:
+                      force: bool, physiology: str = "v1", cues: list | None = None) -> None:
     from dexemg_cli.session import Session, SessionWriter
     from dexemg_cli.session.writer import check_session_output
     from dexemg_cli.synth import generate, load_synth_config, session_metadata
@@ -51,10 +51,39 @@ def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
         task = bar.add_task("synthesising", total=100)
         with SessionWriter(out, metadata=session_metadata(config), force=force) as writer:
             generate(config, writer,
-                     progress=lambda frac: bar.update(task, completed=100.0 * frac))
+                     progress=lambda frac: bar.update(task, completed=100.0 * frac),
+                     cues=_synthetic_cues(cues) if cues else None)
     with Session(out) as s:
         console.print(f"[green]wrote[/] {out}  ({s.duration_s:.1f} s, "
                       f"{len(s.topics)} topics, {out.stat().st_size / 1e6:.2f} MB)")
+
+
+def _load_cue_option(text: str) -> list:
+    """`--cues effort` (the built-in timed grip-effort protocol) or a protocol.toml path."""
+    from dexemg_cli.devices.recorder import load_cues
+
+    if text == "effort":
+        from dexemg_cli.devices.effort_cues import effort_protocol
+
+        return effort_protocol()
+    return load_cues(Path(text))
+
+
+def _synthetic_cues(cues: list) -> list:
+    """Timed effort cues as the synthetic operator's schedule (each needs a duration and an
+    effort level: the operator can only follow squeeze cues)."""
+    from dexemg_cli.devices.effort_cues import effort_cue_name
+    from dexemg_cli.synth.cue_motion import EffortCue
+
+    out, t = [], 0.0
+    for cue in cues:
+        if cue.duration_s <= 0 or cue.effort is None:
+            raise DexemgError("the synthetic operator follows timed grip-effort cues only "
+                              "(every cue with duration_s and effort); use --cues effort, or "
+                              "record devices for other protocols")
+        out.append(EffortCue(t, t + cue.duration_s, cue.effort, effort_cue_name(cue.effort)))
+        t += cue.duration_s
+    return out
 
 
 def _record_preset(name: str, out: Path, force: bool) -> None:
@@ -134,11 +163,10 @@ def _panel(status) -> Group:
 
 
 def _record_devices(out: Path, emg: str | None, glove: str | None, wrist: str | None,
-                    duration_s: float | None, cues_path: Path | None, subject: str,
+                    duration_s: float | None, cues_path: str | None, subject: str,
                     session: int, hand: str, force: bool) -> None:
     from dexemg_cli.devices.recorder import (
         device_metadata,
-        load_cues,
         open_sources,
         record_session,
     )
@@ -147,7 +175,7 @@ def _record_devices(out: Path, emg: str | None, glove: str | None, wrist: str | 
     if out.suffix != ".mcap":
         raise DexemgError(f"the output of a recording is an .mcap file, got {out}")
     check_session_output(out, force)  # fail before connecting to any device
-    cues = load_cues(cues_path) if cues_path is not None else None
+    cues = _load_cue_option(cues_path) if cues_path is not None else None
     specs = {"emg": emg, "glove": glove, "wrist": wrist}
     specs = {k: v for k, v in specs.items() if v}
     sources = open_sources(specs)
@@ -198,8 +226,10 @@ def record_cmd(
                                    "gforce[:ADDRESS]."),
     glove: str | None = typer.Option(None, "--glove", help="lsl:QUERY (e.g. lsl:name=Manus)."),
     wrist: str | None = typer.Option(None, "--wrist", help="lsl:QUERY (MoCap) or openvr."),
-    cues: Path | None = typer.Option(None, "--cues", help="protocol.toml: prompts advanced "
-                                     "with Space/Enter, written as /task/segment."),
+    cues: str | None = typer.Option(None, "--cues", help="'effort': the timed grip-effort "
+                                    "protocol (rest, light, firm, maximal holds; also with the "
+                                    "synthetic source), or protocol.toml: prompts advanced with "
+                                    "Space/Enter (or timed), written as /task/segment."),
     subject: str = typer.Option("", "--subject", help="Subject id of a device recording "
                                 "(default: userNN from --user)."),
     hand: str = typer.Option("right", "--hand", help="right or left."),
@@ -222,7 +252,7 @@ def record_cmd(
 
 def _record(output: Path, source: str, user: int, session: int, duration: str, protocol: str,
             seed: int | None, preset: str, emg: str | None, glove: str | None,
-            wrist: str | None, cues: Path | None, subject: str, hand: str, force: bool,
+            wrist: str | None, cues: str | None, subject: str, hand: str, force: bool,
             physiology: str = "v1") -> None:
     has_devices = any((emg, glove, wrist))
     mode = source or ("devices" if has_devices else "synthetic")
@@ -248,12 +278,21 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
     if mode == "synthetic":
         if has_devices:
             raise DexemgError("--emg/--glove/--wrist record live devices; drop --source synthetic")
+        cue_list = None
         if cues is not None:
-            raise DexemgError("--cues drives a live recording; synthetic sessions follow "
-                              "--protocol")
-        duration_s = parse_duration_s(duration or "60s")
+            if protocol != DEFAULT_PROTOCOL:
+                raise DexemgError("--cues and --protocol both choose what the synthetic "
+                                  "operator does; give one")
+            from dexemg_cli.devices.effort_cues import protocol_duration_s
+
+            cue_list = _load_cue_option(cues)
+            _synthetic_cues(cue_list)  # refuse untimed cues before any work
+            duration_s = parse_duration_s(duration) if duration else \
+                protocol_duration_s(cue_list)
+        else:
+            duration_s = parse_duration_s(duration or "60s")
         _record_synthetic(output, user, session, duration_s, parse_protocol(protocol), seed,
-                          hand, force, physiology)
+                          hand, force, physiology, cue_list)
     elif mode == "devices":
         if not has_devices:
             raise DexemgError("--source devices needs at least one of --emg, --glove, --wrist")

@@ -49,6 +49,11 @@ class Cue:
     object_category: ObjectCategory = ""
     trial: Annotated[int, Interval(ge=0, le=1_000_000)] = 0
     phase: CuePhase = ""
+    # > 0: the cue ends by itself after this long (a timed protocol); 0: Space/Enter ends it
+    duration_s: Annotated[float, Interval(ge=0.0, le=3600.0)] = 0.0
+    # a grip-effort cue: the share of the subject's maximal grip asked for (0 = rest),
+    # written as /label/grip_effort over the cue's steady part
+    effort: Annotated[float, Interval(ge=0.0, le=1.0)] | None = None
 
     def __post_init__(self) -> None:
         if not self.prompt.strip():
@@ -438,10 +443,29 @@ class Recorder:
             segment = self.cues.advance(time.time_ns())
             if segment is not None:
                 self._write_segment(segment)
+        cue, started = self.cues.current, self.cues.started_ns
+        if cue is not None and cue.duration_s > 0 and started is not None:
+            end = started + int(cue.duration_s * 1e9)
+            if time.time_ns() >= end:  # a timed cue ends exactly on time
+                self._write_segment(self.cues.advance(end))  # type: ignore[arg-type]
 
     def _write_segment(self, segment: tuple[int, int, Cue]) -> None:
         start, end, cue = segment
         self.writer.write_segment(start, end, cue.label, cue.object_category, cue.trial, cue.phase)
+        if cue.effort is not None:
+            from dexemg_cli.devices.effort_cues import effort_cue_name, label_grid_ns
+            from dexemg_cli.session.labels import cue_label_times
+
+            t = cue_label_times(start, end, label_grid_ns(start, end, self._label_rate_hz()))
+            if len(t):
+                self.writer.write_grip_effort_batch(t, np.full(len(t), cue.effort),
+                                                    cue=[effort_cue_name(cue.effort)] * len(t))
+
+    def _label_rate_hz(self) -> float:
+        """Cued effort labels tick at the glove's rate (the pose labels'), else 100 Hz."""
+        glove = self._streams.get("glove")
+        rate = getattr(glove.source, "rate_hz", 0.0) if glove is not None else 0.0
+        return float(rate) if rate and rate > 0 else 100.0
 
     def _write_clock_offsets(self) -> None:
         for stream in self._streams.values():

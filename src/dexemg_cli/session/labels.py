@@ -21,6 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 MAX_LABEL_GAP_S = 0.1  # default: longer gaps between bracketing labels are not interpolated
+# A cued grip-effort hold is labelled from this long after its cue on: the subject's reaction
+# (0.2–0.5 s), the force ramp and the electromechanical delay fall in the unlabelled start.
+CUE_SETTLE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -88,3 +91,12 @@ def align_labels(frame_t_ns: np.ndarray, label_t_ns: np.ndarray, label_rad: np.n
              & finite)
     out[~valid] = 0.0
     return AlignedLabels(out, valid)
+
+
+def cue_label_times(start_ns: int, end_ns: int, candidates_ns: np.ndarray,
+                    settle_s: float = CUE_SETTLE_S) -> np.ndarray:
+    """The `candidates_ns` (label-rate ticks) a cue [start_ns, end_ns) labels: its steady
+    part, from `settle_s` after the cue on to its end. The unlabelled gap between cues is longer
+    than the alignment's maximal gap, so transitions are masked, not interpolated."""
+    t = np.asarray(candidates_ns, np.int64)
+    return t[(t >= start_ns + int(settle_s * 1e9)) & (t < end_ns)]

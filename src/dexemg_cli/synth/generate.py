@@ -11,6 +11,7 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
 from dexemg_cli.synth.config import SynthConfig
+from dexemg_cli.synth.cue_motion import CueMotion, EffortCue
 from dexemg_cli.synth.engine import SynthEngine
 
 BLOCK_S = 4.0  # generation block: amortises per-call overhead, bounds memory
@@ -22,7 +23,8 @@ def session_metadata(config: SynthConfig) -> dict[str, Any]:
 
 
 def generate(config: SynthConfig, writer: Any,
-             progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+             progress: Callable[[float], None] | None = None,
+             cues: list[EffortCue] | None = None) -> dict[str, Any]:
     """Write every topic of one synthetic session into `writer`; returns its metadata.
 
     Topics: /emg/raw (chunks of `emg_chunk_samples`), /glove/keypoints (manus-25),
@@ -30,16 +32,25 @@ def generate(config: SynthConfig, writer: Any,
     (the grip force as a share of the user's maximum, `synth.effort`). Open the writer with
     `metadata=session_metadata(config)` so the file documents its generator. `progress`
     receives the fraction done (0–1) after each block.
+
+    `cues`: timed grip-effort cues the operator follows (`CueMotion`) instead of the
+    protocol; the segments are then the cues and /label/grip_effort is the cued level over each
+    cue's steady part (with the operator's actual force as force_n), as in a cued recording.
     """
     if not isinstance(config, SynthConfig):
         raise DexemgError(f"generate needs a SynthConfig, got {type(config).__name__}")
     engine = SynthEngine(config)
+    if cues:
+        engine.motion = CueMotion(cues, engine.hand, engine.style,
+                                  np.random.default_rng([config.effective_seed, 9]),
+                                  engine.max_grip_n)
     rate = config.emg_rate_hz
     total = round(config.duration_s * rate)
     end_ns = engine.start_ns + round(total * 1e9 / rate)
     block = round(BLOCK_S * rate)
     chunk = config.emg_chunk_samples
     names = list(HUMAN_JOINT_NAMES)
+    cue_segments = 0  # cue segments written so far
     while engine.samples_done < total:
         b = engine.next_block(min(block, total - engine.samples_done))
         for j in range(0, len(b.emg_t_ns), chunk):
@@ -51,14 +62,43 @@ def generate(config: SynthConfig, writer: Any,
         if len(b.wrist_t_ns):
             writer.write_wrist_pose_batch(b.wrist_t_ns, b.wrist_position_m,
                                           b.wrist_orientation_xyzw)
-        if len(b.effort_t_ns):
-            writer.write_grip_effort_batch(b.effort_t_ns, b.effort, b.grip_force_n)
         last_ns = int(b.emg_t_ns[-1]) + 1
-        for start, stop, s in engine.segments(last_ns, end_ns):
-            writer.write_segment(start, stop, s.label, s.object_category, s.trial, s.phase)
+        if cues:
+            cue_segments = _write_cued(writer, engine, b, cues, last_ns, end_ns, cue_segments)
+        else:
+            if len(b.effort_t_ns):
+                writer.write_grip_effort_batch(b.effort_t_ns, b.effort, b.grip_force_n)
+            for start, stop, s in engine.segments(last_ns, end_ns):
+                writer.write_segment(start, stop, s.label, s.object_category, s.trial, s.phase)
         if progress is not None:
             progress(engine.samples_done / total)
     return engine.metadata()
+
+
+def _write_cued(writer: Any, engine: SynthEngine, b: Any, cues: list[EffortCue],
+                until_ns: int, end_ns: int, done: int) -> int:
+    """A block's cue segments (at cue times; `done` written before, returns the new count)
+    and cued effort labels."""
+    from dexemg_cli.session.labels import cue_label_times
+
+    segs = engine.motion.segments
+    while done < len(segs):
+        s = segs[done]
+        start = engine.start_ns + round(s.start_s * 1e9)
+        if start >= min(until_ns, end_ns):
+            break
+        stop = min(engine.start_ns + round(s.end_s * 1e9), end_ns)
+        writer.write_segment(start, stop, s.label, s.object_category, s.trial, s.phase)
+        done += 1
+    for cue in cues:
+        t0 = engine.start_ns + round(cue.start_s * 1e9)
+        t1 = engine.start_ns + round(cue.end_s * 1e9)
+        t = cue_label_times(t0, t1, b.effort_t_ns)
+        if len(t):
+            pick = np.searchsorted(b.effort_t_ns, t)
+            writer.write_grip_effort_batch(t, np.full(len(t), cue.level), b.grip_force_n[pick],
+                                           [cue.name] * len(t))
+    return done
 
 
 class SyntheticStream:
