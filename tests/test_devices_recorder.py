@@ -252,3 +252,30 @@ def test_nan_samples_are_zeroed_and_a_rejected_chunk_fails_only_its_stream(tmp_p
     assert len(session.wrist_poses().t_ns) > 200  # the wrist stream kept recording
     events = [m["event"] for _, m in session.json_messages("/recorder/events")]
     assert events == ["nonfinite", "failed"]
+
+
+def test_timed_effort_cues_end_by_themselves_and_label_their_steady_part(tmp_path) -> None:
+    from dexemg_cli.devices.effort_cues import effort_cue_name, effort_protocol
+
+    emg = PacedEmg("emg-dev")
+    emg.start()
+    cues = [Cue("relax", "rest", duration_s=1.2, effort=0.0),
+            Cue("squeeze", "grasp", phase="grasp", duration_s=1.5, effort=0.6)]
+    path = tmp_path / "effort.mcap"
+    with SessionWriter(path, metadata={"emg_channel_count": 4}) as writer:
+        Recorder({"emg": emg}, writer, duration_s=10.0, cues=cues).run()
+    with Session(path) as s:
+        segments = s.segments()
+        effort = s.grip_effort()
+        rows = s.json_messages("/label/grip_effort")
+    assert [(g.label, g.end_ns - g.start_ns) for g in segments] == [
+        ("rest", 1_200_000_000), ("grasp", 1_500_000_000)]
+    # 100 Hz ticks from 1 s after each cue to its end: 20 at rest, 50 squeezing
+    assert np.sum(effort.effort == 0.0) == 20 and np.sum(effort.effort == 0.6) == 50
+    assert effort.t_ns[0] == segments[0].start_ns + 1_000_000_000
+    assert {row["cue"] for _, row in rows} == {"rest", "firm"}
+    assert np.all(np.isnan(effort.force_n))  # a cued label has no measured force
+    protocol = effort_protocol()
+    assert [effort_cue_name(c.effort) for c in protocol[:6]] == [
+        "rest", "light", "rest", "firm", "rest", "maximal"]
+    assert sum(c.duration_s for c in protocol) == 95.0

@@ -249,3 +249,81 @@ def test_record_warns_when_emg_arrives_slower_than_declared(tmp_path) -> None:
     signal = summary["streams"]["emg"]["signal"]
     assert 200 < signal["measured_rate_hz"] < 300 and not signal["rate_ok"]
     assert signal["stuck_channels"] == [3]
+
+
+# ------------------------------------------------------------------------------ grip effort
+@pytest.mark.parametrize("physiology", ["v1", "v2"])
+def test_synthetic_recording_carries_the_effort_label_through_retarget(tmp_path,
+                                                                       physiology) -> None:
+    from dexemg_cli.retarget.pipeline import retarget_session
+
+    out = tmp_path / "s.mcap"
+    r = runner.invoke(app, ["record", "--source", "synthetic", "--duration", "8s", "--protocol",
+                            "grasp", "--physiology", physiology, "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    with Session(out) as s:
+        effort = s.grip_effort()
+        kp_t = s.keypoints().t_ns
+        meta = s.metadata["synthetic"]
+    max_grip = meta["max_grip_force_n"]
+    assert 50.0 < max_grip < 150.0
+    # one label per glove tick (dropped glove frames included), on the glove's grid
+    assert len(effort.t_ns) == 8 * 90 and set(kp_t) <= set(effort.t_ns)
+    assert effort.effort.min() == 0.0 and 0.02 < effort.effort.max() <= 1.0  # rest and grasp
+    np.testing.assert_allclose(effort.effort, np.clip(effort.force_n / max_grip, 0, 1),
+                               atol=1e-5)
+    labelled = tmp_path / "s.retargeted.mcap"
+    retarget_session(out, labelled)
+    with Session(labelled) as s:
+        again = s.grip_effort()
+        assert s.has_topic("/robot/joint_targets")
+    np.testing.assert_array_equal(again.t_ns, effort.t_ns)
+    np.testing.assert_array_equal(again.effort, effort.effort)
+
+
+def test_old_sessions_without_effort_stay_valid(tmp_path) -> None:
+    from tests._emg_sessions import make_session
+
+    path = make_session(tmp_path / "old.mcap", 0, duration_s=2.0)
+    with Session(path) as s:
+        assert s.grip_effort() is None
+
+
+def test_record_cues_effort_with_the_synthetic_operator(tmp_path) -> None:
+    from dexemg_cli.devices.effort_cues import effort_protocol
+
+    out = tmp_path / "cued.mcap"
+    r = runner.invoke(app, ["record", "--cues", "effort", "--physiology", "v2", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    cues = effort_protocol()
+    with Session(out) as s:
+        effort = s.grip_effort()
+        segments = s.segments()
+        rows = s.json_messages("/label/grip_effort")
+        t_emg, emg = s.emg()
+    assert s.duration_s == pytest.approx(95.0, abs=0.05)
+    assert [(g.label, g.phase) for g in segments[:2]] == [("rest", "rest"), ("grasp", "light")]
+    assert len(segments) == len(cues) == 19
+    assert {row["cue"] for _, row in rows} == {"rest", "light", "firm", "maximal"}
+    # only each cue's steady part is labelled (from 1 s after the cue), so transitions mask
+    first_hold = segments[1]
+    held = effort.t_ns[(effort.t_ns >= first_hold.start_ns) & (effort.t_ns < first_hold.end_ns)]
+    assert held[0] >= first_hold.start_ns + 10**9 and len(held) == 4 * 90
+    # the operator follows the cues: force rises with the cued level, EMG with it
+    force = {lv: effort.force_n[effort.effort == lv].mean() for lv in (0.0, 0.3, 0.6, 1.0)}
+    assert force[0.0] < 0.1 < force[0.3] < force[0.6] < force[1.0]
+    rms = []
+    for g in segments[1:7:2]:
+        sel = (t_emg >= g.start_ns + 10**9) & (t_emg < g.end_ns)
+        rms.append(float(np.sqrt((emg[sel] ** 2).mean())))
+    assert rms[0] < rms[1] < rms[2]
+
+
+def test_record_cues_for_synthetic_need_timed_effort_cues(tmp_path) -> None:
+    cues = tmp_path / "protocol.toml"
+    cues.write_text('[[cue]]\nprompt = "Relax"\nlabel = "rest"\n')
+    r = runner.invoke(app, ["record", "--cues", str(cues), "-o", str(tmp_path / "x.mcap")])
+    assert r.exit_code == 2 and "timed grip-effort cues only" in r.output
+    r = runner.invoke(app, ["record", "--cues", "effort", "--protocol", "grasp",
+                            "-o", str(tmp_path / "x.mcap")])
+    assert r.exit_code == 2 and "give one" in r.output

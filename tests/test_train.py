@@ -408,7 +408,7 @@ def test_effort_head_trains_where_the_label_exists(effort_session, sessions, tmp
     assert losses[-1] < 0.7 * losses[0]
     assert result.history[-1]["val_effort_mae"] is not None
     ckpt = load_checkpoint(result.last_path)
-    assert ckpt.has_effort and ckpt.info["has_effort"]
+    assert ckpt.has_effort and ckpt.info["train_config"]["model"]["effort_head"]
     ds = load_dataset([effort_session], cfg, None)
     s = ds.sessions[0]
     _, _, effort = predict_session_effort(ckpt, np.asarray(s.emg_uV), 500.0)

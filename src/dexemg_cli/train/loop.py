@@ -277,8 +277,6 @@ def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str
                                            ("test", ds.test))},
         "subjects": sorted({ds.sessions[r.index].subject_id for r in ds.train}),
         "split": split_summary(ds, config.data),
-        "has_effort": (bool(config.model.effort_head) if kind == "emg2pose"
-                       else ds.has_effort(ds.train)),
         **extra,
     }
 
