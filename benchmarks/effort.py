@@ -90,7 +90,7 @@ def accuracy(tmp: Path, args: argparse.Namespace, physiology: str) -> dict:
     rows = effort_rows(ev.results)
     for name, r in rows.items():
         if r.get("mae") is not None:
-            log(f"{physiology} {name}: effort MAE {r['mae']:.4f}, r {r['pearson_r']:.3f}")
+            log(f"{physiology} {name}: effort MAE {r['mae']:.4f}, r {r['pearson_r']}")
     return {"physiology": physiology, "train_s": train_s, "test_s": test_s,
             "budget_s": budget, "train_wall_s": round(net_s, 1),
             "epochs": len(net.history), "models": rows}

@@ -37,6 +37,8 @@ HEADLINE = (
     ("landmark distance (emg2pose, all frames)", ("metrics", "distance", "landmark_mm"), "mm", 1),
     ("grasp discrimination (mean over category pairs)",
      ("metrics", "grasp_discrimination", "mean_share"), "× target separation", 2),
+    ("grip effort MAE", ("effort", "mae"), "share of max grip", 3),
+    ("grip effort correlation", ("effort", "pearson_r"), "Pearson r", 2),
     ("lag", ("metrics", "lag", "lag_ms"), "ms", 0),
     ("velocity pred/label", ("metrics", "smoothness", "velocity_ratio"), "×", 2),
     ("jerk pred/label", ("metrics", "smoothness", "jerk_ratio"), "×", 2),

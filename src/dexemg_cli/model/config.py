@@ -80,10 +80,11 @@ class ModelConfig:
     output pose, the carried-state variant).
     effort_head: a second output, grip effort in [0, 1] per pose frame: a small MLP with
     `effort_hidden` hidden units (0 = linear) and a sigmoid on each frame's decoder input (the
-    encoder feature held for that frame and its age one-hot), so it is causal and pointwise
-    and streams exactly like window mode. `dexemg train` switches it on when the training
-    sessions carry a grip-effort label and `[optim] effort_weight` > 0; checkpoints written
-    before it have none.
+    encoder feature held for that frame and its age one-hot) and the per-channel log mean
+    square of the last `effort_window_samples` EMG samples (the amplitude the encoder's
+    LayerNorms divide out), so it is causal and pointwise and streams exactly like window
+    mode. `dexemg train` switches it on when the training sessions carry a grip-effort label
+    and `[optim] effort_weight` > 0; checkpoints written before it have none.
     """
 
     channels: Annotated[int, Interval(ge=1, le=256)] = 8
@@ -102,6 +103,7 @@ class ModelConfig:
     stream_carry: bool = False
     effort_head: bool = False
     effort_hidden: Annotated[int, Interval(ge=0, le=8192)] = 32
+    effort_window_samples: Annotated[int, Interval(ge=1, le=100_000)] = 100
 
     def __post_init__(self) -> None:
         """Rules between fields (each field's own type and range is checked on load)."""
@@ -135,6 +137,14 @@ class ModelConfig:
             )
         if self.window_frames % self.frames_per_feature:
             raise bad("window frames must be a multiple of the frames per feature")
+        if self.effort_window_samples < self.samples_per_frame or \
+                self.effort_window_samples > self.context_samples + self.samples_per_frame:
+            raise bad(
+                f"effort_window_samples {self.effort_window_samples} must be at least the "
+                f"{self.samples_per_frame} samples per pose frame and at most the "
+                f"{self.context_samples + self.samples_per_frame} samples a window's context "
+                "leaves before its first frame"
+            )
         if self.stream_hop_frames < 0 or (self.stream_hop_frames and (
                 self.window_frames % self.stream_hop_frames
                 or self.stream_hop_frames % self.frames_per_feature)):

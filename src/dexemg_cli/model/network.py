@@ -225,25 +225,60 @@ class Decoder(nn.Module):
         return poses, (h, c, theta)
 
 
-class EffortHead(nn.Module):
-    """Grip effort in [0, 1] from each pose frame's decoder input `(B, T*, F + r)` → `(B, T*)`.
+class CausalEnvelope(nn.Module):
+    """Per channel, the log mean square of the last `window` samples, one value per `stride`
+    samples: `(B, C, T)` → `(B, C, T / stride)`, output k ending at sample (k+1)·stride − 1.
 
-    Pointwise over frames on the causal encoder features, so window and stream agree exactly;
-    it reads the EMG amplitude the features carry rather than the pose recurrence, which the
-    training labels teach to ignore amplitude (a grip holds the posture while its force varies).
+    Grip force lives in the EMG amplitude, which the encoder's LayerNorms divide out; this
+    keeps it, for the effort head. No weights; streams with a buffer like CausalConv1d.
+    """
+
+    def __init__(self, window: int, stride: int) -> None:
+        super().__init__()
+        self.window, self.stride, self.pad = window, stride, window - stride
+
+    def _envelope(self, padded: Tensor) -> Tensor:
+        power = F.avg_pool1d(padded.float() ** 2, self.window, self.stride)
+        return torch.log(power + 1e-3)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self._envelope(F.pad(x, (self.pad, 0)))
+
+    def init_state(self, x_like: Tensor, channels: int) -> Tensor:
+        return x_like.new_zeros(x_like.shape[0], channels, self.pad)
+
+    def stream(self, x: Tensor, buf: Tensor) -> tuple[Tensor, Tensor]:
+        """Consume new samples `x (B, C, n)`; returns the outputs that became complete."""
+        buf = torch.cat([buf, x], dim=-1)
+        n_out = (buf.shape[-1] - self.window) // self.stride + 1 \
+            if buf.shape[-1] >= self.window else 0
+        if n_out <= 0:
+            return buf.new_zeros(buf.shape[0], buf.shape[1], 0), buf
+        used = (n_out - 1) * self.stride + self.window
+        return self._envelope(buf[..., :used]), buf[..., n_out * self.stride:]
+
+
+class EffortHead(nn.Module):
+    """Grip effort in [0, 1] per pose frame from its decoder input `(B, T*, F + r)` and the
+    EMG envelope at that frame `(B, T*, C)` → `(B, T*)`.
+
+    Pointwise over frames on causal inputs, so window and stream agree exactly; it reads the
+    EMG amplitude rather than the pose recurrence, which the training labels teach to ignore
+    amplitude (a grip holds the posture while its force varies).
     """
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        width = config.feature_dim + config.frames_per_feature
+        width = config.feature_dim + config.frames_per_feature + config.channels
         if config.effort_hidden > 0:
             self.net = nn.Sequential(nn.Linear(width, config.effort_hidden), nn.LeakyReLU(),
                                      nn.Linear(config.effort_hidden, 1))
         else:
             self.net = nn.Sequential(nn.Linear(width, 1))
 
-    def forward(self, frames: Tensor) -> Tensor:
-        return torch.sigmoid(self.net(frames.float()))[..., 0]
+    def forward(self, frames: Tensor, envelope: Tensor) -> Tensor:
+        x = torch.cat([frames.float(), envelope.float()], dim=-1)
+        return torch.sigmoid(self.net(x))[..., 0]
 
 
 @dataclass
@@ -258,6 +293,7 @@ class StreamState:
     frames_emitted: int
     last_pose: Tensor  # (B, J): the newest pose returned
     effort: Tensor | None = None  # (B, m): effort of the frames the last call returned
+    envelope: Tensor | None = None  # the effort head's envelope buffer
 
 
 class EMG2Pose(nn.Module):
@@ -269,6 +305,8 @@ class EMG2Pose(nn.Module):
         self.encoder = Encoder(config)
         self.decoder = Decoder(config)
         self.effort_head = EffortHead(config) if config.effort_head else None
+        self.envelope = (CausalEnvelope(config.effort_window_samples, config.samples_per_frame)
+                         if config.effort_head else None)
         self.register_buffer("rest_pose_rad", torch.zeros(config.joints))
 
     # -- frame bookkeeping ------------------------------------------------------------------
@@ -314,8 +352,11 @@ class EMG2Pose(nn.Module):
         # recurrence integrates T* velocity steps and stays float32.
         with torch.autocast(emg.device.type, enabled=False):
             poses, _ = self.decoder(frames.float(), self.decoder.init_state(theta0.float()))
-            effort = None if self.effort_head is None or not with_effort else \
-                self.effort_head(frames)
+            effort = None
+            if self.effort_head is not None and self.envelope is not None and with_effort:
+                first = context_samples // p  # the envelope frame of the first pose frame
+                env = self.envelope(emg)[..., first: first + n_frames].transpose(1, 2)
+                effort = self.effort_head(frames, env)
         return (poses.transpose(1, 2), effort) if with_effort else poses.transpose(1, 2)
 
     # -- streaming --------------------------------------------------------------------------
@@ -332,7 +373,11 @@ class EMG2Pose(nn.Module):
         prime = ref.new_zeros(batch, self.config.channels, self.config.feature_stride)
         feat, enc = self.encoder.stream(prime, enc)
         dec = self.decoder.init_state(theta0.repeat(self._slots(), 1))
-        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone())
+        env = None
+        if self.envelope is not None:  # primed with the same zeros, its outputs dropped
+            _, env = self.envelope.stream(prime, self.envelope.init_state(ref.expand(batch, -1),
+                                                                          self.config.channels))
+        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone(), None, env)
 
     def stream(self, emg: Tensor, state: StreamState) -> tuple[Tensor, StreamState]:
         """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`
@@ -369,10 +414,13 @@ class EMG2Pose(nn.Module):
             last_pose = out[:, -1]
             j = k
         poses = torch.cat(parts, dim=1) if parts else frames.new_zeros(b, 0, cfg.joints)
-        effort = None if self.effort_head is None else self.effort_head(frames)
+        effort, env_buf = None, state.envelope
+        if self.effort_head is not None and self.envelope is not None and env_buf is not None:
+            env, env_buf = self.envelope.stream(emg, env_buf)
+            effort = self.effort_head(frames, env.transpose(1, 2))
         return poses, StreamState(enc, (h, c, theta), table[..., -1:],
                                   state.features_seen + feats.shape[-1], samples, last, last_pose,
-                                  effort)
+                                  effort, env_buf)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())
