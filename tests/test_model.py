@@ -370,3 +370,11 @@ def test_baseline_effort_outputs(tmp_path, kind) -> None:
         assert np.all(ref == 0.25)
     else:
         assert ref.std() > 0
+
+
+def test_effort_window_must_fit_the_context() -> None:
+    with pytest.raises(DexemgError, match="effort_window_samples 5 must be at least"):
+        dataclasses.replace(EFFORT, effort_window_samples=5)
+    with pytest.raises(DexemgError, match="at most"):
+        dataclasses.replace(EFFORT, effort_window_samples=100_000)
+    assert dataclasses.replace(TINY, effort_window_samples=5).effort_window_samples == 5

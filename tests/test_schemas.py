@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from dexemg_cli.cli import app
+from dexemg_cli.errors import DexemgError
 from dexemg_cli.session import Session, SessionWriter, schemas
 from dexemg_cli.teleop.outputs import STATE_NAMES
 
@@ -207,3 +208,23 @@ def test_unregistered_json_topics_still_get_an_object_schema(tmp_path) -> None:
     assert stats.name == "dexemg.TeleopStats" and notes.name == "json"
     assert json.loads(notes.data) == {"type": "object", "properties": {}}
     assert Session(path).json_messages("/my/notes") == [(2, {"text": "hello"})]
+
+
+def test_grip_effort_messages_validate(tmp_path) -> None:
+    """Both kinds of effort label: the synthetic operator's force and a cued level."""
+    from dexemg_cli.synth import SynthConfig, generate
+
+    path = tmp_path / "effort.mcap"
+    with SessionWriter(path) as w:
+        generate(SynthConfig(duration_s=2.0), w)
+        w.write_grip_effort_batch(np.array([3_000_000_000_000_000_000]), np.array([0.6]),
+                                  cue=["firm"])
+    counts = _validate_topics(path)
+    assert counts["/label/grip_effort"] == 2 * 90 + 1
+    schema, _ = _embedded(path, "/label/grip_effort")
+    spec = json.loads(schema.data)
+    assert schema.name == "dexemg.GripEffort" and spec["required"] == ["effort"]
+    with pytest.raises(jsonschema.ValidationError):  # the schema has teeth
+        jsonschema.validate({"effort": 1.5}, spec)
+    with SessionWriter(tmp_path / "bad.mcap") as w, pytest.raises(DexemgError, match="within"):
+        w.write_grip_effort_batch(np.array([1]), np.array([1.2]))

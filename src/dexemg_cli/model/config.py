@@ -137,8 +137,9 @@ class ModelConfig:
             )
         if self.window_frames % self.frames_per_feature:
             raise bad("window frames must be a multiple of the frames per feature")
-        if self.effort_window_samples < self.samples_per_frame or \
-                self.effort_window_samples > self.context_samples + self.samples_per_frame:
+        if self.effort_head and (
+                self.effort_window_samples < self.samples_per_frame
+                or self.effort_window_samples > self.context_samples + self.samples_per_frame):
             raise bad(
                 f"effort_window_samples {self.effort_window_samples} must be at least the "
                 f"{self.samples_per_frame} samples per pose frame and at most the "
