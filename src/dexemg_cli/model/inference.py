@@ -317,9 +317,12 @@ class WindowPredictor:
             seg = self._buf[max(0, lo): lo + length]
             if lo < 0:
                 seg = np.concatenate([np.zeros((-lo, cfg.channels), np.float32), seg])
+            x_seg = torch.from_numpy(seg.T.copy()).unsqueeze(0)
             with torch.inference_mode():
-                o, oe = module(torch.from_numpy(seg.T.copy()).unsqueeze(0), context_samples=ctx,
-                               with_effort=True)
+                # without a head, the call a traced window export (teleop) also takes
+                o, oe = (module(x_seg, context_samples=ctx, with_effort=True)
+                         if self.effort is not None
+                         else (module(x_seg, context_samples=ctx), None))
             out.append(o[0].T.numpy()[(self._frames - f0):])
             if oe is not None:
                 eff.append(oe[0].numpy()[(self._frames - f0):])

@@ -93,7 +93,10 @@ class TracedWindowModule(nn.Module):
         self._phases = set(phases)
 
     def forward(self, emg: torch.Tensor, theta0: torch.Tensor | None = None,
-                context_samples: int = 0) -> torch.Tensor:
+                context_samples: int = 0, with_effort: bool = False):
+        if with_effort:  # the traces hold the poses only; effort models run eager
+            return self.eager(emg, theta0=theta0, context_samples=context_samples,
+                              with_effort=True)
         if theta0 is None and (context_samples, emg.shape[-1]) in self._phases:
             return self.scripted(emg)
         return self.eager(emg, theta0=theta0, context_samples=context_samples)
