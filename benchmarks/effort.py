@@ -31,11 +31,13 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
-from teleop_latency import default_checkpoint, update_times, write_emg_session  # noqa: E402
+from teleop_latency import update_times, write_emg_session  # noqa: E402
 
 from dexemg_cli.evaluate.runner import evaluate  # noqa: E402
-from dexemg_cli.model import load_checkpoint, save_checkpoint  # noqa: E402
+from dexemg_cli.hands import wave22  # noqa: E402
+from dexemg_cli.model import Checkpoint, ModelConfig, save_checkpoint  # noqa: E402
 from dexemg_cli.model.checkpoint import build_module  # noqa: E402
+from dexemg_cli.model.hand import wave22_fingerprint  # noqa: E402
 from dexemg_cli.retarget.pipeline import retarget_session  # noqa: E402
 from dexemg_cli.session import SessionWriter  # noqa: E402
 from dexemg_cli.synth import generate, load_synth_config, session_metadata  # noqa: E402
@@ -96,18 +98,50 @@ def accuracy(tmp: Path, args: argparse.Namespace, physiology: str) -> dict:
             "epochs": len(net.history), "models": rows}
 
 
-def with_effort_head(src: Path, dst: Path) -> Path:
-    ckpt = load_checkpoint(src)
-    cfg = dataclasses.replace(ckpt.config, effort_head=True)
-    torch.manual_seed(1)
-    module = build_module(cfg, ckpt.rest_pose_rad)
-    module.load_state_dict({**module.state_dict(), **ckpt.module.state_dict()})
-    return save_checkpoint(dataclasses.replace(ckpt, config=cfg, module=module), dst)
+def default_checkpoint(path: Path, effort: bool) -> Path:
+    """The default-size model (seeded weights: the compute of a trained one) for wave22, with
+    or without the effort head; the shared weights are identical."""
+    cfg = dataclasses.replace(ModelConfig(), effort_head=effort)
+    names = wave22.joint_names("right")
+    lower, upper = wave22.joint_limits("right")
+    rest = np.clip(np.full(22, 0.2), lower, upper)
+    torch.manual_seed(0)
+    module = build_module(cfg, rest)
+    return save_checkpoint(Checkpoint(
+        "emg2pose", cfg, names, np.zeros(8), np.full(8, 40.0), rest, module=module,
+        info={"note": "untrained, for timing", "hand": wave22_fingerprint("right")}), path)
+
+
+def push_cost(plain: Path, effort: Path, pushes: int) -> list[dict]:
+    """CPU time (thread_time) of one StreamingPredictor / WindowPredictor push of a 20 ms
+    packet, the two models interleaved push by push, so machine load hits both alike."""
+    from dexemg_cli.model import StreamingPredictor, WindowPredictor, load_checkpoint
+
+    emg = np.random.default_rng(0).normal(0, 40, (pushes * 10 + 10, 8)).astype(np.float32)
+    rows = []
+    for cls in (StreamingPredictor, WindowPredictor):
+        preds = {name: cls(load_checkpoint(path)) for name, path in
+                 (("without head", plain), ("with effort head", effort))}
+        times = {name: [] for name in preds}
+        for i in range(pushes):
+            chunk = emg[i * 10:(i + 1) * 10]
+            for name, pred in preds.items():
+                t0 = time.thread_time_ns()
+                pred.push(chunk)
+                times[name].append((time.thread_time_ns() - t0) / 1e6)
+        for name, t in times.items():
+            t = np.asarray(t[50:])
+            rows.append({"predictor": cls.__name__, "model": name, "pushes": int(t.size),
+                         "cpu_ms_p50": float(np.median(t)),
+                         "cpu_ms_p99": float(np.percentile(t, 99))})
+            log(f"push {cls.__name__} {name}: cpu p50 {rows[-1]['cpu_ms_p50']:.3f} ms, p99 "
+                f"{rows[-1]['cpu_ms_p99']:.3f} ms")
+    return rows
 
 
 def update_cost(tmp: Path, ticks: int) -> list[dict]:
-    plain = default_checkpoint(tmp / "plain.pt")
-    effort = with_effort_head(plain, tmp / "effort.pt")
+    plain = default_checkpoint(tmp / "plain.pt", effort=False)
+    effort = default_checkpoint(tmp / "effort.pt", effort=True)
     session = write_emg_session(tmp / "emg.mcap", ticks / 50 + 4)
     rows = []
     for mode in ("stream", "window"):
@@ -117,19 +151,26 @@ def update_cost(tmp: Path, ticks: int) -> list[dict]:
             rows.append(row)
             log(f"update {mode} {name}: p50 {row['update_ms_p50']:.3f} ms, p99 "
                 f"{row['update_ms_p99']:.3f} ms (cpu p99 {row['update_cpu_ms_p99']:.3f})")
-    return rows
+    return rows, push_cost(plain, effort, ticks)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short sessions and budget")
     ap.add_argument("--physiology", default="v1,v2", help="comma-separated: v1, v2")
+    ap.add_argument("--only", choices=("accuracy", "update"),
+                    help="one part; the other is kept from the existing results file")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    out = RESULTS / ("effort_quick.json" if args.quick else "effort.json")
+    old = json.loads(out.read_text()) if args.only and out.is_file() else {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        runs = [accuracy(tmp, args, p.strip()) for p in args.physiology.split(",") if p.strip()]
-        cost = update_cost(tmp, 1000 if args.quick else 3000)
+        runs = old.get("accuracy", []) if args.only == "update" else [
+            accuracy(tmp, args, p.strip()) for p in args.physiology.split(",") if p.strip()]
+        cost, push = ((old.get("teleop_update", []), old.get("predictor_push", []))
+                      if args.only == "accuracy" else update_cost(tmp, 1000 if args.quick
+                                                                  else 3000))
     print(f"{'physiology':10} {'model':9} {'effort MAE':>10} {'r':>6} {'grasp MAE':>9} "
           f"{'grasp r':>7} {'rotate r':>8} {'free r':>7}")
 
@@ -148,12 +189,15 @@ def main() -> None:
     for r in cost:
         print(f"{r['mode']:7} {r['model']:17} {r['update_ms_p50']:>13.3f} "
               f"{r['update_ms_p99']:>7.3f} {r['update_cpu_ms_p99']:>10.3f}")
-    out = RESULTS / ("effort_quick.json" if args.quick else "effort.json")
+    print(f"\n{'predictor':18} {'model':17} {'push cpu p50 ms':>15} {'p99 ms':>7}")
+    for r in push:
+        print(f"{r['predictor']:18} {r['model']:17} {r['cpu_ms_p50']:>15.3f} "
+              f"{r['cpu_ms_p99']:>7.3f}")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
         "quick": args.quick, "command": "benchmarks/effort.py" + (" --quick" if args.quick
                                                                   else ""),
-        "accuracy": runs, "teleop_update": cost,
+        "accuracy": runs, "teleop_update": cost, "predictor_push": push,
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "torch": torch.__version__, "load_average_1min_at_end": os.getloadavg()[0],
