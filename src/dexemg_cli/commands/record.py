@@ -287,11 +287,10 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
 
             cue_list = _load_cue_option(cues)
             _synthetic_cues(cue_list)  # refuse untimed cues before any work
-            duration_s = parse_duration_s(duration) if duration else \
-                protocol_duration_s(cue_list)
+            synth_s = parse_duration_s(duration) if duration else protocol_duration_s(cue_list)
         else:
-            duration_s = parse_duration_s(duration or "60s")
-        _record_synthetic(output, user, session, duration_s, parse_protocol(protocol), seed,
+            synth_s = parse_duration_s(duration or "60s")
+        _record_synthetic(output, user, session, synth_s, parse_protocol(protocol), seed,
                           hand, force, physiology, cue_list)
     elif mode == "devices":
         if not has_devices:

@@ -227,7 +227,9 @@ def run_model(
         ckpt = load_checkpoint(checkpoint)
     joints = tuple(ckpt.joint_names)
     frames, pred_ts, preds, counts_all = [], [], [], []
-    e_pred, e_label, e_valid = [], [], []
+    e_pred: list[np.ndarray | None] = []
+    e_label: list[np.ndarray | None] = []
+    e_valid: list[np.ndarray | None] = []
     inference_s = 0.0
     for data in sessions:
         _check_compatible(ckpt, data)
@@ -260,7 +262,7 @@ def run_model(
         pred_ts.append(t_ns)
         preds.append(angles)
         e_pred.append(effort)
-        if data.effort is not None and len(data.effort):
+        if data.effort is not None and data.effort_t_ns is not None and len(data.effort):
             e = align_labels(t_ns, data.effort_t_ns, data.effort[:, None], None,
                              label_rules(ckpt)[2])
             e_label.append(e.labels_rad[:, 0])
@@ -287,11 +289,12 @@ def run_effort_metrics(run: ModelRun, frames: M.EvalFrames) -> dict:
                            "sessions without a grip-effort label)")
     if all(lab is None for lab in run.effort_label):
         return unavailable("the sessions carry no grip-effort label (/label/grip_effort)")
-    pred = np.concatenate([p for p in run.effort_pred])
+    preds = [p if p is not None else np.zeros(0) for p in run.effort_pred]
+    pred = np.concatenate(preds)
     label = np.concatenate([np.zeros(len(p)) if lab is None else lab
-                            for p, lab in zip(run.effort_pred, run.effort_label, strict=True)])
-    valid = np.concatenate([np.zeros(len(p), bool) if v is None else v
-                            for p, v in zip(run.effort_pred, run.effort_valid, strict=True)])
+                            for p, lab in zip(preds, run.effort_label, strict=True)])
+    valid = np.concatenate([np.zeros(len(p), dtype=np.bool_) if v is None else v
+                            for p, v in zip(preds, run.effort_valid, strict=True)])
     return effort_metrics(frames, pred, label, valid)
 
 
@@ -600,8 +603,8 @@ def _effort_figure(evaluation: Evaluation, out_dir: Path, span_s: float = 30.0) 
     if not runs:
         return None
     for i, data in enumerate(evaluation.sessions):
-        label = runs[0].effort_label[i]
-        if label is None:
+        label, valid_all = runs[0].effort_label[i], runs[0].effort_valid[i]
+        if label is None or valid_all is None:
             continue
         t = runs[0].frames[i].t_ns
         grasps = [s.start_ns for s in data.segments if s.label == "grasp"]
@@ -609,10 +612,9 @@ def _effort_figure(evaluation: Evaluation, out_dir: Path, span_s: float = 30.0) 
         lo, hi = np.searchsorted(t, [start, start + int(span_s * 1e9)])
         if hi - lo < 2:
             continue
-        valid = runs[0].effort_valid[i][lo:hi]
-        truth = np.where(valid, label[lo:hi], np.nan)
-        decoded = {r.name: r.effort_pred[i][lo:hi] for r in runs
-                   if len(r.effort_pred[i]) == len(t)}
+        truth = np.where(valid_all[lo:hi], label[lo:hi], np.nan)
+        decoded = {r.name: pred[lo:hi] for r in runs
+                   if (pred := r.effort_pred[i]) is not None and len(pred) == len(t)}
         return plots.plot_effort(out_dir / "effort.png", (t[lo:hi] - t[lo]) / 1e9, truth,
                                  decoded, f"Grip effort: decoded vs labelled, {data.session_id}")
     return None

@@ -162,12 +162,14 @@ def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: fl
     if mode == "stream":
         sp = StreamingPredictor(ckpt)
         chunk = cfg.feature_stride * 250
-        out, eff = [], []
+        parts: list[np.ndarray] = []
+        efforts: list[np.ndarray] = []
         for i in range(0, m * p, chunk):
-            out.append(sp.push(emg[i: i + chunk]))
+            parts.append(sp.push(emg[i: i + chunk]))
             if sp.effort is not None:
-                eff.append(sp.effort)
-        return t_idx, np.concatenate(out)[:m], (np.concatenate(eff)[:m] if has_effort else None)
+                efforts.append(sp.effort)
+        return (t_idx, np.concatenate(parts)[:m],
+                np.concatenate(efforts)[:m] if has_effort else None)
     tw, r = cfg.window_frames, cfg.frames_per_feature
     hop = hop_frames or cfg.stream_hop
     if hop % r or hop < 1 or hop > tw:
@@ -191,10 +193,12 @@ def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: fl
     for ctx, group in by_context.items():
         for i in range(0, len(group), batch_size):
             chunk_ends = group[i: i + batch_size]
-            out, eff = _window_batch(module, x, [end - tw for end in chunk_ends], tw, ctx)
+            poses_b, effort_b = _window_batch(module, x, [end - tw for end in chunk_ends], tw,
+                                              ctx)
             for k, end in enumerate(chunk_ends):
                 keep = tw if end == tw else hop
-                put(end - keep, end, out[k], None if eff is None else eff[k], tw - keep)
+                put(end - keep, end, poses_b[k], None if effort_b is None else effort_b[k],
+                    tw - keep)
     if ends[-1] < m:  # the window that would end at ends[-1] + hop, cut at the array end
         f0 = ends[-1] + hop - tw
         o, e = _window_batch(module, x, [f0], m - f0, context_samples_for(module, f0))
@@ -294,9 +298,9 @@ class WindowPredictor:
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray:
         if self._fallback is not None:
-            out = self._fallback.push(emg_uV)
+            poses = self._fallback.push(emg_uV)
             self.effort = self._fallback.effort
-            return out
+            return poses
         ckpt = self.ckpt
         module = _module(ckpt)
         cfg = ckpt.config
@@ -305,7 +309,8 @@ class WindowPredictor:
         self._buf = np.concatenate([self._buf, x])
         buf_start = self._samples - self._buf.shape[0]
         last = self._samples // self._p
-        out, eff = [], []
+        out: list[np.ndarray] = []
+        eff: list[np.ndarray] = []
         tw = cfg.window_frames
         while self._frames < last:
             e = min(last, self._frames + tw)

@@ -6,7 +6,7 @@ by the user's maximal voluntary grip, so 1.0 is a maximal squeeze and 0 is no co
 
 The maximal grip is a per-user constant derived from the user's anatomy rather than drawn
 separately: the total fingertip force of a power grip (the thumb opposing the four fingers,
-`grasps._FINGER_SHARE["power"]`), held in the rest posture, at which the first long finger
+`grasps.finger_share("power")`), held in the rest posture, at which the first long finger
 flexor (FDS, FDP) reaches full activation in this user's muscle model (their strength and
 co-contraction). A stronger forearm therefore has a larger maximum (78–97 N for users 0–2),
 and everyday grasps of the protocol land at 5–50 % of it, as the muscle model's capacities are
@@ -20,7 +20,7 @@ import numpy as np
 
 from dexemg_cli.hands.human import HUMAN_REST_POSE_RAD
 from dexemg_cli.synth import muscles as mus
-from dexemg_cli.synth.grasps import _FINGER_SHARE
+from dexemg_cli.synth.grasps import finger_share
 from dexemg_cli.synth.physiology import UserPhysiology
 
 _FLEXORS = np.array([m.group == "finger_flexor" for m in mus.MUSCLES])
@@ -28,7 +28,7 @@ _FLEXORS = np.array([m.group == "finger_flexor" for m in mus.MUSCLES])
 
 def power_grip_pattern() -> np.ndarray:
     """(5,) fingertip forces (thumb … little) of a power grip per newton of total force."""
-    share = np.asarray(_FINGER_SHARE["power"])
+    share = np.asarray(finger_share("power"))
     digits = np.concatenate([[share.sum()], share])  # the thumb opposes the fingers' sum
     return digits / digits.sum()
 

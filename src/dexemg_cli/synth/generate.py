@@ -40,10 +40,12 @@ def generate(config: SynthConfig, writer: Any,
     if not isinstance(config, SynthConfig):
         raise DexemgError(f"generate needs a SynthConfig, got {type(config).__name__}")
     engine = SynthEngine(config)
+    cue_motion = None
     if cues:
-        engine.motion = CueMotion(cues, engine.hand, engine.style,
-                                  np.random.default_rng([config.effective_seed, 9]),
-                                  engine.max_grip_n)
+        cue_motion = CueMotion(cues, engine.hand, engine.style,
+                               np.random.default_rng([config.effective_seed, 9]),
+                               engine.max_grip_n)
+        engine.motion = cue_motion
     rate = config.emg_rate_hz
     total = round(config.duration_s * rate)
     end_ns = engine.start_ns + round(total * 1e9 / rate)
@@ -63,8 +65,9 @@ def generate(config: SynthConfig, writer: Any,
             writer.write_wrist_pose_batch(b.wrist_t_ns, b.wrist_position_m,
                                           b.wrist_orientation_xyzw)
         last_ns = int(b.emg_t_ns[-1]) + 1
-        if cues:
-            cue_segments = _write_cued(writer, engine, b, cues, last_ns, end_ns, cue_segments)
+        if cue_motion is not None and cues:
+            cue_segments = _write_cued(writer, engine, cue_motion, b, cues, last_ns, end_ns,
+                                       cue_segments)
         else:
             if len(b.effort_t_ns):
                 writer.write_grip_effort_batch(b.effort_t_ns, b.effort, b.grip_force_n)
@@ -75,13 +78,13 @@ def generate(config: SynthConfig, writer: Any,
     return engine.metadata()
 
 
-def _write_cued(writer: Any, engine: SynthEngine, b: Any, cues: list[EffortCue],
-                until_ns: int, end_ns: int, done: int) -> int:
+def _write_cued(writer: Any, engine: SynthEngine, motion: CueMotion, b: Any,
+                cues: list[EffortCue], until_ns: int, end_ns: int, done: int) -> int:
     """A block's cue segments (at cue times; `done` written before, returns the new count)
     and cued effort labels."""
     from dexemg_cli.session.labels import cue_label_times
 
-    segs = engine.motion.segments
+    segs = motion.segments
     while done < len(segs):
         s = segs[done]
         start = engine.start_ns + round(s.start_s * 1e9)

@@ -116,3 +116,9 @@ def coactivation_matrix(muscle_names: tuple[str, ...]) -> np.ndarray:
 # how much more (>1) or less of the finger and thumb torque the intrinsic hand muscles carry in
 # each grasp type than on average: pinches are intrinsic-heavy, power grasps extrinsic-heavy
 INTRINSIC_SCALE = np.array([1.6, 1.4, 0.7, 0.9, 1.4])
+
+
+def finger_share(grasp: str) -> tuple[float, ...]:
+    """The share of the thumb's opposing force each finger (index … little) carries in a
+    grasp type (the grip-effort label's power-grip pattern uses it)."""
+    return _FINGER_SHARE[grasp]

@@ -117,7 +117,7 @@ def ridge_design(ds: Dataset, ranges: Sequence[FrameRange], spec: RidgeFeatureSp
         xs.append(rms_wl_features(x, ends, spec))
         ys.append(np.asarray(s.labels_rad[r.start: r.stop], np.float64)[keep])
         groups.append(np.full(int(keep.sum()), r.index))
-        if s.effort_mask is not None:
+        if s.effort is not None and s.effort_mask is not None:
             es.append(np.asarray(s.effort[r.start: r.stop], np.float64)[keep])
             ems.append(np.asarray(s.effort_mask[r.start: r.stop], bool)[keep])
         else:
@@ -227,8 +227,9 @@ def fit_mean(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig,
              emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
              info: dict) -> Checkpoint:
     baseline: dict = {"mean_pose_rad": fit_mean_pose(ds, ranges)}
-    efforts = [np.asarray(s.effort[r.start: r.stop])[np.asarray(s.effort_mask[r.start: r.stop])]
-               for r in ranges if (s := ds.sessions[r.index]).effort_mask is not None]
+    efforts = [np.asarray(e[r.start: r.stop])[np.asarray(em[r.start: r.stop])]
+               for r in ranges if (e := ds.sessions[r.index].effort) is not None
+               and (em := ds.sessions[r.index].effort_mask) is not None]
     if efforts and sum(e.size for e in efforts):
         baseline["mean_effort"] = float(np.concatenate(efforts).mean())
     return Checkpoint("mean", model, ds.joint_names, emg_mean, emg_std, rest_pose_rad, None,

@@ -290,9 +290,8 @@ class Dataset:
 
     def has_effort(self, ranges: Sequence[FrameRange]) -> bool:
         """Whether any frame of `ranges` carries a grip-effort label."""
-        return any(self.sessions[r.index].effort_mask is not None
-                   and bool(np.asarray(self.sessions[r.index].effort_mask[r.start: r.stop]).any())
-                   for r in ranges)
+        return any((em := self.sessions[r.index].effort_mask) is not None
+                   and bool(np.asarray(em[r.start: r.stop]).any()) for r in ranges)
 
 
 def _reorder(s: SessionArrays, names: tuple[str, ...]) -> SessionArrays:

@@ -174,7 +174,7 @@ def evaluate_ranges_effort(ckpt: Checkpoint, ds: Dataset, ranges: Sequence[Frame
         lab = np.asarray(s.labels_rad[r.start: r.start + n])
         err += float(np.abs(pred[mask] - lab[mask]).sum())
         count += int(mask.sum()) * lab.shape[1]
-        if effort is not None and s.effort_mask is not None:
+        if effort is not None and s.effort is not None and s.effort_mask is not None:
             em = np.asarray(s.effort_mask[r.start: r.start + n], bool)
             e_err += float(np.abs(effort[em] - np.asarray(s.effort[r.start: r.start + n])[em])
                            .sum())

@@ -81,7 +81,7 @@ class WindowSampler:
                 emg[i, lo - a: hi - a] = (s.emg_uV[lo:hi] - self.mean) * self.inv_std
             labels[i] = s.labels_rad[f0: f0 + self.tw]
             mask[i] = s.mask[f0: f0 + self.tw]
-            if s.effort_mask is not None:
+            if s.effort is not None and s.effort_mask is not None:
                 effort[i] = s.effort[f0: f0 + self.tw]
                 effort_mask[i] = s.effort_mask[f0: f0 + self.tw]
             if f0 > 0 and s.mask[f0 - 1]:
