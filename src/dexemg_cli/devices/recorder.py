@@ -462,10 +462,10 @@ class Recorder:
                                                     cue=[effort_cue_name(cue.effort)] * len(t))
 
     def _label_rate_hz(self) -> float:
-        """Cued effort labels tick at the glove's rate (the pose labels'), else 100 Hz."""
+        """Cued effort labels tick at the glove's nominal rate (the pose labels'), else 100 Hz."""
         glove = self._streams.get("glove")
-        rate = getattr(glove.source, "rate_hz", 0.0) if glove is not None else 0.0
-        return float(rate) if rate and rate > 0 else 100.0
+        rate = glove.status.nominal_rate_hz if glove is not None else 0.0
+        return float(rate) if rate > 0 else 100.0
 
     def _write_clock_offsets(self) -> None:
         for stream in self._streams.values():
