@@ -10,6 +10,7 @@ model with and without the effort head, stream and window mode, one thread.
 
     nice -n 10 .venv/bin/python benchmarks/effort.py --quick     # 90 s + 60 s, 60 s budget
     nice -n 10 .venv/bin/python benchmarks/effort.py             # 240 s + 120 s, 240 s budget
+    nice -n 10 .venv/bin/python benchmarks/effort.py --quick --budget 180 --physiology v1
 
 Writes benchmarks/results/effort.json (effort_quick.json with --quick).
 """
@@ -76,6 +77,7 @@ def effort_rows(results: dict) -> dict:
 
 def accuracy(tmp: Path, args: argparse.Namespace, physiology: str) -> dict:
     train_s, test_s, budget = ((90.0, 60.0, 60.0) if args.quick else (240.0, 120.0, 240.0))
+    budget = args.budget or budget
     folder = tmp / physiology
     folder.mkdir()
     log(f"{physiology}: recording and retargeting {train_s:g} s + {test_s:g} s")
@@ -158,11 +160,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short sessions and budget")
     ap.add_argument("--physiology", default="v1,v2", help="comma-separated: v1, v2")
+    ap.add_argument("--budget", type=float, help="EMG2Pose training budget in s (default 60 "
+                    "quick, 240 full); results go to effort[_quick]_budgetS.json")
     ap.add_argument("--only", choices=("accuracy", "update"),
                     help="one part; the other is kept from the existing results file")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    out = RESULTS / ("effort_quick.json" if args.quick else "effort.json")
+    out = RESULTS / (("effort_quick" if args.quick else "effort")
+                     + (f"_budget{args.budget:g}" if args.budget else "") + ".json")
     old = json.loads(out.read_text()) if args.only and out.is_file() else {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -195,8 +200,7 @@ def main() -> None:
               f"{r['cpu_ms_p99']:>7.3f}")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "quick": args.quick, "command": "benchmarks/effort.py" + (" --quick" if args.quick
-                                                                  else ""),
+        "quick": args.quick, "command": " ".join(["benchmarks/effort.py", *sys.argv[1:]]),
         "accuracy": runs, "teleop_update": cost, "predictor_push": push,
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],

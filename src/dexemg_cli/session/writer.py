@@ -443,15 +443,22 @@ class SessionWriter:
             raise DexemgError(f"{topic}: need one effort (and force, cue) per time")
         if not np.all(np.isfinite(e)) or e.size and (e.min() < 0.0 or e.max() > 1.0):
             raise DexemgError(f"{topic}: effort must be finite and within [0, 1]")
+        if f is not None and not np.all(np.isfinite(f) & (f >= 0.0)):
+            raise DexemgError(f"{topic}: grip force must be finite and ≥ 0 N")
         self._check_times(topic, times)
         schema = schemas.json_schema(topic)
+        # formatted directly (finite floats print as JSON numbers): json.dumps per row costs
+        # as much as the rest of the synthetic session's glove messages
+        efforts = np.round(e, 6).tolist()
+        forces = np.round(f, 4).tolist() if f is not None else None
+        cues = [json.dumps(str(c)) for c in cue] if cue is not None else None
         for i, t in enumerate(times.tolist()):
-            row: dict[str, Any] = {"effort": round(float(e[i]), 6)}
-            if f is not None:
-                row["force_n"] = round(float(f[i]), 4)
-            if cue is not None:
-                row["cue"] = str(cue[i])
-            self._add(schema, t, json.dumps(row).encode())
+            row = f'{{"effort": {efforts[i]!r}'
+            if forces is not None:
+                row += f', "force_n": {forces[i]!r}'
+            if cues is not None:
+                row += f', "cue": {cues[i]}'
+            self._add(schema, t, (row + "}").encode())
 
     def write_json(self, topic: str, t_ns: int, payload: dict[str, Any]) -> None:
         """Small structured records (e.g. /teleop/stats) as JSON messages."""
