@@ -296,6 +296,8 @@ def _collect(predictor, emg: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray,
 def test_effort_streams_exactly_like_window_mode() -> None:
     from dexemg_cli.model import predict_session_effort
 
+    assert EFFORT.effort_lag_count == 2  # as many envelope lags as TINY's context holds
+    assert ModelConfig(effort_head=True).effort_lag_count == 4
     for cfg in (EFFORT, dataclasses.replace(EFFORT, stream_hop_frames=10, effort_hidden=0)):
         ckpt = _ckpt(cfg)
         assert ckpt.has_effort

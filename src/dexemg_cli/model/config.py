@@ -82,9 +82,11 @@ class ModelConfig:
     `effort_hidden` hidden units (0 = linear) and a sigmoid on each frame's decoder input (the
     encoder feature held for that frame and its age one-hot) and the per-channel log mean
     square of the last `effort_window_samples` EMG samples (the amplitude the encoder's
-    LayerNorms divide out), so it is causal and pointwise and streams exactly like window
-    mode. `dexemg train` switches it on when the training sessions carry a grip-effort label
-    and `[optim] effort_weight` > 0; checkpoints written before it have none.
+    LayerNorms divide out) at the frame and up to `effort_lags − 1` times
+    `effort_lag_frames` frames earlier (as many as the context holds, `effort_lag_count`), so
+    it is causal and pointwise and streams exactly like window mode.
+    `dexemg train` switches it on when the training sessions carry a grip-effort label and
+    `[optim] effort_weight` > 0; checkpoints written before it have none.
     """
 
     channels: Annotated[int, Interval(ge=1, le=256)] = 8
@@ -104,6 +106,8 @@ class ModelConfig:
     effort_head: bool = False
     effort_hidden: Annotated[int, Interval(ge=0, le=8192)] = 32
     effort_window_samples: Annotated[int, Interval(ge=1, le=100_000)] = 100
+    effort_lags: Annotated[int, Interval(ge=1, le=16)] = 4
+    effort_lag_frames: Annotated[int, Interval(ge=1, le=1000)] = 5
 
     def __post_init__(self) -> None:
         """Rules between fields (each field's own type and range is checked on load)."""
@@ -153,6 +157,14 @@ class ModelConfig:
                 f"stream_hop_frames {self.stream_hop_frames} must divide the {self.window_frames} "
                 f"window frames and be a multiple of {self.frames_per_feature} (or 0)"
             )
+
+    @property
+    def effort_lag_count(self) -> int:
+        """Envelope lags the effort head reads: `effort_lags`, or as many as fit in the
+        history a window's context leaves (at least the current frame's)."""
+        room = self.context_samples + self.samples_per_frame - self.effort_window_samples
+        fit = 1 + max(room, 0) // (self.effort_lag_frames * self.samples_per_frame)
+        return max(1, min(self.effort_lags, fit))
 
     @property
     def samples_per_frame(self) -> int:

@@ -244,6 +244,11 @@ class CausalEnvelope(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         return self._envelope(F.pad(x, (self.pad, 0)))
 
+    def silence(self, x_like: Tensor, channels: int, frames: int) -> Tensor:
+        """`(B, C, frames)`: the envelope of zero history (computed as the envelope is)."""
+        one = self._envelope(x_like.new_zeros(x_like.shape[0], channels, self.window))
+        return one.expand(-1, -1, frames).contiguous()
+
     def init_state(self, x_like: Tensor, channels: int) -> Tensor:
         return x_like.new_zeros(x_like.shape[0], channels, self.pad)
 
@@ -258,9 +263,17 @@ class CausalEnvelope(nn.Module):
         return self._envelope(buf[..., :used]), buf[..., n_out * self.stride:]
 
 
+def stack_lags(env: Tensor, start: int, frames: int, lags: int, lag: int) -> Tensor:
+    """`(B, C·lags, frames)`: envelope frames start … start+frames−1 of `env (B, C, K)` and the
+    same `lag`, 2·lag, … frames earlier (`start` ≥ (lags − 1)·lag)."""
+    return torch.cat([env[..., start - k * lag: start - k * lag + frames] for k in range(lags)],
+                     dim=1)
+
+
 class EffortHead(nn.Module):
     """Grip effort in [0, 1] per pose frame from its decoder input `(B, T*, F + r)` and the
-    EMG envelope at that frame `(B, T*, C)` → `(B, T*)`.
+    EMG envelope at that frame and `effort_lag_count − 1` earlier ones `(B, T*, C·lags)` →
+    `(B, T*)`.
 
     Pointwise over frames on causal inputs, so window and stream agree exactly; it reads the
     EMG amplitude rather than the pose recurrence, which the training labels teach to ignore
@@ -269,7 +282,8 @@ class EffortHead(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        width = config.feature_dim + config.frames_per_feature + config.channels
+        width = config.feature_dim + config.frames_per_feature + \
+            config.channels * config.effort_lag_count
         if config.effort_hidden > 0:
             self.net = nn.Sequential(nn.Linear(width, config.effort_hidden), nn.LeakyReLU(),
                                      nn.Linear(config.effort_hidden, 1))
@@ -294,6 +308,7 @@ class StreamState:
     last_pose: Tensor  # (B, J): the newest pose returned
     effort: Tensor | None = None  # (B, m): effort of the frames the last call returned
     envelope: Tensor | None = None  # the effort head's envelope buffer
+    envelope_lags: Tensor | None = None  # (B, C, (lags − 1)·lag): the latest envelope frames
 
 
 class EMG2Pose(nn.Module):
@@ -354,9 +369,14 @@ class EMG2Pose(nn.Module):
             poses, _ = self.decoder(frames.float(), self.decoder.init_state(theta0.float()))
             effort = None
             if self.effort_head is not None and self.envelope is not None and with_effort:
-                first = context_samples // p  # the envelope frame of the first pose frame
-                env = self.envelope(emg)[..., first: first + n_frames].transpose(1, 2)
-                effort = self.effort_head(frames, env)
+                span = (cfg.effort_lag_count - 1) * cfg.effort_lag_frames
+                env = self.envelope(emg)
+                # before the array start the history is zeros, as a stream from reset has seen
+                env = torch.cat([self.envelope.silence(emg, cfg.channels, span), env], dim=2)
+                first = context_samples // p + span  # the envelope frame of the first pose frame
+                env = stack_lags(env, first, n_frames, cfg.effort_lag_count,
+                                 cfg.effort_lag_frames)
+                effort = self.effort_head(frames, env.transpose(1, 2))
         return (poses.transpose(1, 2), effort) if with_effort else poses.transpose(1, 2)
 
     # -- streaming --------------------------------------------------------------------------
@@ -373,11 +393,14 @@ class EMG2Pose(nn.Module):
         prime = ref.new_zeros(batch, self.config.channels, self.config.feature_stride)
         feat, enc = self.encoder.stream(prime, enc)
         dec = self.decoder.init_state(theta0.repeat(self._slots(), 1))
-        env = None
+        env, lags = None, None
         if self.envelope is not None:  # primed with the same zeros, its outputs dropped
-            _, env = self.envelope.stream(prime, self.envelope.init_state(ref.expand(batch, -1),
-                                                                          self.config.channels))
-        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone(), None, env)
+            cfg = self.config
+            like = ref.expand(batch, -1)
+            _, env = self.envelope.stream(prime, self.envelope.init_state(like, cfg.channels))
+            lags = self.envelope.silence(like, cfg.channels,
+                                         (cfg.effort_lag_count - 1) * cfg.effort_lag_frames)
+        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone(), None, env, lags)
 
     def stream(self, emg: Tensor, state: StreamState) -> tuple[Tensor, StreamState]:
         """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`
@@ -414,13 +437,19 @@ class EMG2Pose(nn.Module):
             last_pose = out[:, -1]
             j = k
         poses = torch.cat(parts, dim=1) if parts else frames.new_zeros(b, 0, cfg.joints)
-        effort, env_buf = None, state.envelope
-        if self.effort_head is not None and self.envelope is not None and env_buf is not None:
+        effort, env_buf, lag_buf = None, state.envelope, state.envelope_lags
+        if self.effort_head is not None and self.envelope is not None and env_buf is not None \
+                and lag_buf is not None:
             env, env_buf = self.envelope.stream(emg, env_buf)
-            effort = self.effort_head(frames, env.transpose(1, 2))
+            span = lag_buf.shape[-1]
+            seq = torch.cat([lag_buf, env], dim=2)
+            stacked = stack_lags(seq, span, env.shape[-1], cfg.effort_lag_count,
+                                 cfg.effort_lag_frames)
+            effort = self.effort_head(frames, stacked.transpose(1, 2))
+            lag_buf = seq[..., seq.shape[-1] - span:]
         return poses, StreamState(enc, (h, c, theta), table[..., -1:],
                                   state.features_seen + feats.shape[-1], samples, last, last_pose,
-                                  effort, env_buf)
+                                  effort, env_buf, lag_buf)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())
