@@ -8,9 +8,9 @@ The maximal grip is a per-user constant derived from the user's anatomy rather t
 separately: the total fingertip force of a power grip (the thumb opposing the four fingers,
 `grasps.finger_share("power")`), held in the rest posture, at which the first long finger
 flexor (FDS, FDP) reaches full activation in this user's muscle model (their strength and
-co-contraction). A stronger forearm therefore has a larger maximum (78–97 N for users 0–2),
-and everyday grasps of the protocol land at 5–50 % of it, as the muscle model's capacities are
-calibrated. The thumb's one flexor is excluded: the model makes it saturate at a fifth of that
+co-contraction). A stronger forearm therefore has a larger maximum (77.5, 81.5 and 96.9 N for
+users 0–2), and the protocol's grasps land mostly well below it, as the muscle model's
+capacities are calibrated (everyday grasps at 5–50 % of maximal activation). The thumb's one flexor is excluded: the model makes it saturate at a fifth of that
 force, which would put most power grasps at 1. Forces above the maximum are clipped to 1.
 """
 
