@@ -21,13 +21,19 @@ __all__ = [
     "WindowPredictor",
     "load_checkpoint",
     "predict_session",
+    "predict_session_effort",
     "save_checkpoint",
 ]
 
 if TYPE_CHECKING:
     from dexemg_cli.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
     from dexemg_cli.model.config import PRESETS, ConvSpec, ModelConfig, TdsStageSpec
-    from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor, predict_session
+    from dexemg_cli.model.inference import (
+        StreamingPredictor,
+        WindowPredictor,
+        predict_session,
+        predict_session_effort,
+    )
     from dexemg_cli.model.network import EMG2Pose
 
 __getattr__, __dir__ = lazy_exports(__name__, {
@@ -41,5 +47,6 @@ __getattr__, __dir__ = lazy_exports(__name__, {
     "StreamingPredictor": "inference",
     "WindowPredictor": "inference",
     "predict_session": "inference",
+    "predict_session_effort": "inference",
     "EMG2Pose": "network",
 })

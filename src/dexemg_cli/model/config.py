@@ -78,6 +78,15 @@ class ModelConfig:
     stream_carry: instead, one recurrence carried forever (a stream equals one long window).
     stream_start: θ₀ of each new recurrence, "rest" (as windows) or "estimate" (the newest
     output pose, the carried-state variant).
+    effort_head: a second output, grip effort in [0, 1] per pose frame: a small MLP with
+    `effort_hidden` hidden units (0 = linear) and a sigmoid on each frame's decoder input (the
+    encoder feature held for that frame and its age one-hot) and the per-channel log mean
+    square of the last `effort_window_samples` EMG samples (the amplitude the encoder's
+    LayerNorms divide out) at the frame and up to `effort_lags − 1` times
+    `effort_lag_frames` frames earlier (as many as the context holds, `effort_lag_count`), so
+    it is causal and pointwise and streams exactly like window mode.
+    `dexemg train` switches it on when the training sessions carry a grip-effort label and
+    `[optim] effort_weight` > 0; checkpoints written before it have none.
     """
 
     channels: Annotated[int, Interval(ge=1, le=256)] = 8
@@ -94,6 +103,11 @@ class ModelConfig:
     stream_hop_frames: Annotated[int, Interval(ge=0, le=100_000)] = 0
     stream_start: Literal["rest", "estimate"] = "rest"
     stream_carry: bool = False
+    effort_head: bool = False
+    effort_hidden: Annotated[int, Interval(ge=0, le=8192)] = 32
+    effort_window_samples: Annotated[int, Interval(ge=1, le=100_000)] = 100
+    effort_lags: Annotated[int, Interval(ge=1, le=16)] = 4
+    effort_lag_frames: Annotated[int, Interval(ge=1, le=1000)] = 5
 
     def __post_init__(self) -> None:
         """Rules between fields (each field's own type and range is checked on load)."""
@@ -127,6 +141,15 @@ class ModelConfig:
             )
         if self.window_frames % self.frames_per_feature:
             raise bad("window frames must be a multiple of the frames per feature")
+        if self.effort_head and (
+                self.effort_window_samples < self.samples_per_frame
+                or self.effort_window_samples > self.context_samples + self.samples_per_frame):
+            raise bad(
+                f"effort_window_samples {self.effort_window_samples} must be at least the "
+                f"{self.samples_per_frame} samples per pose frame and at most the "
+                f"{self.context_samples + self.samples_per_frame} samples a window's context "
+                "leaves before its first frame"
+            )
         if self.stream_hop_frames < 0 or (self.stream_hop_frames and (
                 self.window_frames % self.stream_hop_frames
                 or self.stream_hop_frames % self.frames_per_feature)):
@@ -134,6 +157,14 @@ class ModelConfig:
                 f"stream_hop_frames {self.stream_hop_frames} must divide the {self.window_frames} "
                 f"window frames and be a multiple of {self.frames_per_feature} (or 0)"
             )
+
+    @property
+    def effort_lag_count(self) -> int:
+        """Envelope lags the effort head reads: `effort_lags`, or as many as fit in the
+        history a window's context leaves (at least the current frame's)."""
+        room = self.context_samples + self.samples_per_frame - self.effort_window_samples
+        fit = 1 + max(room, 0) // (self.effort_lag_frames * self.samples_per_frame)
+        return max(1, min(self.effort_lags, fit))
 
     @property
     def samples_per_frame(self) -> int:

@@ -4,7 +4,8 @@ Every temporal layer is causal (left padding only), so the network has two exact
 ways to run: over a whole window (`EMG2Pose.forward`) and incrementally (`EMG2Pose.stream`),
 where each layer keeps just the input frames its kernel still needs. Pointwise layers
 (LayerNorm, feed-forward) need no state. Shapes: EMG `(B, C, T)` normalised samples, features
-`(B, F, T/S)`, poses `(B, J, T*)` radians with T* = T / samples-per-frame.
+`(B, F, T/S)`, poses `(B, J, T*)` radians with T* = T / samples-per-frame, grip effort (when
+the configuration has an effort head) `(B, T*)` in [0, 1].
 """
 
 from __future__ import annotations
@@ -230,6 +231,76 @@ class Decoder(nn.Module):
         return poses, (h, c, theta)
 
 
+class CausalEnvelope(nn.Module):
+    """Per channel, the log mean square of the last `window` samples, one value per `stride`
+    samples: `(B, C, T)` → `(B, C, T / stride)`, output k ending at sample (k+1)·stride − 1.
+
+    Grip force lives in the EMG amplitude, which the encoder's LayerNorms divide out; this
+    keeps it, for the effort head. No weights; streams with a buffer like CausalConv1d.
+    """
+
+    def __init__(self, window: int, stride: int) -> None:
+        super().__init__()
+        self.window, self.stride, self.pad = window, stride, window - stride
+
+    def _envelope(self, padded: Tensor) -> Tensor:
+        power = F.avg_pool1d(padded.float() ** 2, self.window, self.stride)
+        return torch.log(power + 1e-3)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self._envelope(F.pad(x, (self.pad, 0)))
+
+    def silence(self, x_like: Tensor, channels: int, frames: int) -> Tensor:
+        """`(B, C, frames)`: the envelope of zero history (computed as the envelope is)."""
+        one = self._envelope(x_like.new_zeros(x_like.shape[0], channels, self.window))
+        return one.expand(-1, -1, frames).contiguous()
+
+    def init_state(self, x_like: Tensor, channels: int) -> Tensor:
+        return x_like.new_zeros(x_like.shape[0], channels, self.pad)
+
+    def stream(self, x: Tensor, buf: Tensor) -> tuple[Tensor, Tensor]:
+        """Consume new samples `x (B, C, n)`; returns the outputs that became complete."""
+        buf = torch.cat([buf, x], dim=-1)
+        n_out = (buf.shape[-1] - self.window) // self.stride + 1 \
+            if buf.shape[-1] >= self.window else 0
+        if n_out <= 0:
+            return buf.new_zeros(buf.shape[0], buf.shape[1], 0), buf
+        used = (n_out - 1) * self.stride + self.window
+        return self._envelope(buf[..., :used]), buf[..., n_out * self.stride:]
+
+
+def stack_lags(env: Tensor, start: int, frames: int, lags: int, lag: int) -> Tensor:
+    """`(B, C·lags, frames)`: envelope frames start … start+frames−1 of `env (B, C, K)` and the
+    same `lag`, 2·lag, … frames earlier (`start` ≥ (lags − 1)·lag)."""
+    return torch.cat([env[..., start - k * lag: start - k * lag + frames] for k in range(lags)],
+                     dim=1)
+
+
+class EffortHead(nn.Module):
+    """Grip effort in [0, 1] per pose frame from its decoder input `(B, T*, F + r)` and the
+    EMG envelope at that frame and `effort_lag_count − 1` earlier ones `(B, T*, C·lags)` →
+    `(B, T*)`.
+
+    Pointwise over frames on causal inputs, so window and stream agree exactly; it reads the
+    EMG amplitude rather than the pose recurrence, which the training labels teach to ignore
+    amplitude (a grip holds the posture while its force varies).
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        width = config.feature_dim + config.frames_per_feature + \
+            config.channels * config.effort_lag_count
+        if config.effort_hidden > 0:
+            self.net = nn.Sequential(nn.Linear(width, config.effort_hidden), nn.LeakyReLU(),
+                                     nn.Linear(config.effort_hidden, 1))
+        else:
+            self.net = nn.Sequential(nn.Linear(width, 1))
+
+    def forward(self, frames: Tensor, envelope: Tensor) -> Tensor:
+        x = torch.cat([frames.float(), envelope.float()], dim=-1)
+        return torch.sigmoid(self.net(x))[..., 0]
+
+
 @dataclass
 class StreamState:
     """Everything `EMG2Pose.stream` carries between calls (batch-first tensors)."""
@@ -241,6 +312,9 @@ class StreamState:
     samples_seen: int
     frames_emitted: int
     last_pose: Tensor  # (B, J): the newest pose returned
+    effort: Tensor | None = None  # (B, m): effort of the frames the last call returned
+    envelope: Tensor | None = None  # the effort head's envelope buffer
+    envelope_lags: Tensor | None = None  # (B, C, (lags − 1)·lag): the latest envelope frames
 
 
 class EMG2Pose(nn.Module):
@@ -251,6 +325,9 @@ class EMG2Pose(nn.Module):
         self.config = config
         self.encoder = Encoder(config)
         self.decoder = Decoder(config)
+        self.effort_head = EffortHead(config) if config.effort_head else None
+        self.envelope = (CausalEnvelope(config.effort_window_samples, config.samples_per_frame)
+                         if config.effort_head else None)
         self.rest_pose_rad: Tensor  # a buffer: saved in the state dict, moved with .to()
         self.register_buffer("rest_pose_rad", torch.zeros(config.joints))
 
@@ -269,9 +346,11 @@ class EMG2Pose(nn.Module):
         onehot = F.one_hot(age, r).to(feats.dtype).expand(feats.shape[0], -1, -1)
         return torch.cat([held, onehot], dim=2)
 
-    def forward(self, emg: Tensor, theta0: Tensor | None = None, context_samples: int = 0
-                ) -> Tensor:
+    def forward(self, emg: Tensor, theta0: Tensor | None = None, context_samples: int = 0,
+                with_effort: bool = False) -> Tensor | tuple[Tensor, Tensor | None]:
         """Window mode: poses `(B, J, T*)` for the last `T − context_samples` samples of `emg`.
+
+        `with_effort`: return (poses, effort `(B, T*)` or None without an effort head).
 
         `emg (B, C, T)` is normalised EMG whose first sample lies on the feature grid (global
         sample index a multiple of S); the first `context_samples` (a multiple of the samples
@@ -295,7 +374,17 @@ class EMG2Pose(nn.Module):
         # recurrence integrates T* velocity steps and stays float32.
         with torch.autocast(emg.device.type, enabled=False):
             poses, _ = self.decoder(frames.float(), self.decoder.init_state(theta0.float()))
-        return poses.transpose(1, 2)
+            effort = None
+            if self.effort_head is not None and self.envelope is not None and with_effort:
+                span = (cfg.effort_lag_count - 1) * cfg.effort_lag_frames
+                env = self.envelope(emg)
+                # before the array start the history is zeros, as a stream from reset has seen
+                env = torch.cat([self.envelope.silence(emg, cfg.channels, span), env], dim=2)
+                first = context_samples // p + span  # the envelope frame of the first pose frame
+                env = stack_lags(env, first, n_frames, cfg.effort_lag_count,
+                                 cfg.effort_lag_frames)
+                effort = self.effort_head(frames, env.transpose(1, 2))
+        return (poses.transpose(1, 2), effort) if with_effort else poses.transpose(1, 2)
 
     # -- streaming --------------------------------------------------------------------------
     def _slots(self) -> int:
@@ -311,10 +400,18 @@ class EMG2Pose(nn.Module):
         prime = ref.new_zeros(batch, self.config.channels, self.config.feature_stride)
         feat, enc = self.encoder.stream(prime, enc)
         dec = self.decoder.init_state(theta0.repeat(self._slots(), 1))
-        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone())
+        env, lags = None, None
+        if self.envelope is not None:  # primed with the same zeros, its outputs dropped
+            cfg = self.config
+            like = ref.expand(batch, -1)
+            _, env = self.envelope.stream(prime, self.envelope.init_state(like, cfg.channels))
+            lags = self.envelope.silence(like, cfg.channels,
+                                         (cfg.effort_lag_count - 1) * cfg.effort_lag_frames)
+        return StreamState(enc, dec, feat[..., -1:], 0, 0, 0, theta0.clone(), None, env, lags)
 
     def stream(self, emg: Tensor, state: StreamState) -> tuple[Tensor, StreamState]:
-        """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`."""
+        """Consume new normalised samples `(B, C, k)`; returns the new poses `(B, m, J)`
+        (and, with an effort head, their effort `(B, m)` in the new state's `effort`)."""
         cfg = self.config
         p = cfg.samples_per_frame
         feats, enc = self.encoder.stream(emg, state.encoder)
@@ -347,8 +444,19 @@ class EMG2Pose(nn.Module):
             last_pose = out[:, -1]
             j = k
         poses = torch.cat(parts, dim=1) if parts else frames.new_zeros(b, 0, cfg.joints)
+        effort, env_buf, lag_buf = None, state.envelope, state.envelope_lags
+        if self.effort_head is not None and self.envelope is not None and env_buf is not None \
+                and lag_buf is not None:
+            env, env_buf = self.envelope.stream(emg, env_buf)
+            span = lag_buf.shape[-1]
+            seq = torch.cat([lag_buf, env], dim=2)
+            stacked = stack_lags(seq, span, env.shape[-1], cfg.effort_lag_count,
+                                 cfg.effort_lag_frames)
+            effort = self.effort_head(frames, stacked.transpose(1, 2))
+            lag_buf = seq[..., seq.shape[-1] - span:]
         return poses, StreamState(enc, (h, c, theta), table[..., -1:],
-                                  state.features_seen + feats.shape[-1], samples, last, last_pose)
+                                  state.features_seen + feats.shape[-1], samples, last, last_pose,
+                                  effort, env_buf, lag_buf)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())

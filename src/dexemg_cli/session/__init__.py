@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 from dexemg_cli.lazy import lazy_exports
 from dexemg_cli.session.reader import (
+    EffortLabels,
     EmgHeaders,
     JointPositions,
     JointTargets,
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMAT_VERSION",
+    "EffortLabels",
     "EmgHeaders",
     "JointPositions",
     "JointTargets",

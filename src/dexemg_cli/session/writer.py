@@ -429,6 +429,37 @@ class SessionWriter:
                 t, names_bytes, raw[i * width:(i + 1) * width], float(residual[i]),
                 bool(collision[i]), bool(held_arr[i])))
 
+    def write_grip_effort_batch(self, t_ns: np.ndarray, effort: np.ndarray,
+                                force_n: np.ndarray | None = None,
+                                cue: Sequence[str] | None = None) -> None:
+        """(n,) times, (n,) grip effort in [0, 1] of the user's maximal grip, optionally the
+        summed fingertip force (N) and the cue shown, on /label/grip_effort."""
+        topic = "/label/grip_effort"
+        times = np.asarray(t_ns, np.int64).reshape(-1)
+        e = np.asarray(effort, np.float64).reshape(-1)
+        f = None if force_n is None else np.asarray(force_n, np.float64).reshape(-1)
+        if len(e) != len(times) or (f is not None and len(f) != len(times)) or (
+                cue is not None and len(cue) != len(times)):
+            raise DexemgError(f"{topic}: need one effort (and force, cue) per time")
+        if not np.all(np.isfinite(e)) or e.size and (e.min() < 0.0 or e.max() > 1.0):
+            raise DexemgError(f"{topic}: effort must be finite and within [0, 1]")
+        if f is not None and not np.all(np.isfinite(f) & (f >= 0.0)):
+            raise DexemgError(f"{topic}: grip force must be finite and ≥ 0 N")
+        self._check_times(topic, times)
+        schema = schemas.json_schema(topic)
+        # formatted directly (finite floats print as JSON numbers): json.dumps per row costs
+        # as much as the rest of the synthetic session's glove messages
+        efforts = np.round(e, 6).tolist()
+        forces = np.round(f, 4).tolist() if f is not None else None
+        cues = [json.dumps(str(c)) for c in cue] if cue is not None else None
+        for i, t in enumerate(times.tolist()):
+            row = f'{{"effort": {efforts[i]!r}'
+            if forces is not None:
+                row += f', "force_n": {forces[i]!r}'
+            if cues is not None:
+                row += f', "cue": {cues[i]}'
+            self._add(schema, t, (row + "}").encode())
+
     def write_json(self, topic: str, t_ns: int, payload: dict[str, Any]) -> None:
         """Small structured records (e.g. /teleop/stats) as JSON messages."""
         t_ns = self._check_time(topic, t_ns)
