@@ -11,7 +11,8 @@ flexor (FDS, FDP) reaches full activation in this user's muscle model (their str
 co-contraction). A stronger forearm therefore has a larger maximum (77.5, 81.5 and 96.9 N for
 users 0–2), and the protocol's grasps land mostly well below it, as the muscle model's
 capacities are calibrated (everyday grasps at 5–50 % of maximal activation). The thumb's one
-flexor is excluded: the model makes it saturate at a fifth of that force, which would put most power grasps at 1. Forces above the maximum are clipped to 1.
+flexor is excluded: the model makes it saturate at a fifth of that force, which would put
+most power grasps at 1. Forces above the maximum are clipped to 1.
 """
 
 from __future__ import annotations
