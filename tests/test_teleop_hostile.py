@@ -152,6 +152,8 @@ class _Adversary:
     """A predictor asking for a random pose within the limits every frame (most of them put
     fingers through each other) and, now and then, a NaN or a pose far out of range."""
 
+    effort = None  # no grip-effort output
+
     def __init__(self, seed=0):
         self.rng = np.random.default_rng(seed)
 

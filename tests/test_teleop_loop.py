@@ -278,6 +278,8 @@ class _Adversary:
     """A predictor that asks for a random pose within the limits every frame (≈60 % of such
     poses put fingers through each other)."""
 
+    effort = None  # no grip-effort output
+
     def __init__(self, names, seed=0):
         self.rng = np.random.default_rng(seed)
         self.names = names

@@ -34,7 +34,7 @@ from dexemg_cli.teleop.config import TeleopConfig
 from dexemg_cli.teleop.effort import EffortMapper
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
 from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
-from dexemg_cli.teleop.robot_output import RobotOutput
+from dexemg_cli.teleop.robot_output import EffortOutput, RobotOutput
 from dexemg_cli.teleop.safety import (
     ChannelQuality,
     SafetyCounters,
@@ -309,7 +309,7 @@ class TeleopLoop:
                                    self._dt_s)
         self.effort_stats = EffortStats()
         self._has_effort = False
-        self._send_effort = getattr(output, "send_effort", None)
+        self._send_effort = output.send_effort if isinstance(output, EffortOutput) else None
 
     # -- controls -------------------------------------------------------------------------
     def request_calibration(self) -> None:
@@ -441,7 +441,7 @@ class TeleopLoop:
             self._update_series.append(update_ns)
             self.samples += n
             m = len(frames)
-            effort = getattr(self.predictor, "effort", None)
+            effort = self.predictor.effort
             if m and not self.pose_guard.accepts(frames):
                 rejected = True
                 self._reject_prediction()

@@ -13,7 +13,7 @@ An output may also take the decoded grip effort of a model with an effort output
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -41,6 +41,7 @@ class RobotOutput(Protocol):
         ...
 
 
+@runtime_checkable
 class EffortOutput(Protocol):
     """An output that also takes the decoded grip effort (LSL, the simulator)."""
 

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.teleop.robot_output import RobotOutput, check_command
+from dexemg_cli.teleop.robot_output import EffortOutput, RobotOutput, check_command
 
 
 class KinematicHand:
@@ -112,9 +112,8 @@ class ViewedOutput:
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
         """Passed on to the wrapped output when it takes the decoded effort."""
-        inner = getattr(self.inner, "send_effort", None)
-        if inner is not None:
-            inner(t_ns, effort, closure_rad)
+        if isinstance(self.inner, EffortOutput):
+            self.inner.send_effort(t_ns, effort, closure_rad)
 
     def close(self) -> None:
         try:
