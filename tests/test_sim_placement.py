@@ -56,3 +56,30 @@ def test_held_above_or_touched_by_the_hand_is_not_placed():
     _feed(touched, np.zeros((100, 2)), touching=True)
     assert not held.placed() and not touched.placed()
     assert not PlacementJudge((0.0, 0.0), REST_Z_M).placed()  # never observed
+
+
+def test_crush_needs_the_force_held_above_the_threshold_for_the_window():
+    from dexemg_cli.sim.placement import CRUSH_WINDOW_S, CrushJudge
+
+    judge = CrushJudge(100.0)
+    # a 40 ms spike at 100 Hz (5 ticks, 0.04 s above): not crushed
+    for k in range(5):
+        judge.observe(0.01 * k, 150.0)
+    judge.observe(0.05, 90.0)
+    assert not judge.crushed and judge.peak_n == 150.0
+    # held above for the window: crushed, and it stays crushed
+    ticks = int(round(CRUSH_WINDOW_S / 0.01)) + 1
+    for k in range(ticks):
+        judge.observe(0.1 + 0.01 * k, 120.0)
+    assert judge.crushed
+    judge.observe(0.5, 0.0)
+    assert judge.crushed
+
+
+def test_an_object_without_a_threshold_is_never_crushed():
+    from dexemg_cli.sim.placement import CrushJudge
+
+    judge = CrushJudge(None)
+    for k in range(100):
+        judge.observe(0.01 * k, 1e6)
+    assert not judge.active and not judge.crushed and judge.peak_n == 0.0

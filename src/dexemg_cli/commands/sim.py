@@ -46,7 +46,9 @@ def bench_cmd(
     conditions: str = typer.Option("trained,unseen,novel", "--conditions",
                                    help="Any of trained, unseen, novel."),
     categories: str = typer.Option("tiny,cylinder,sphere,irregular,deformable", "--categories",
-                                   help="Object categories."),
+                                   help="Object categories: tiny, cylinder, sphere, irregular, "
+                                   "deformable, and the force categories fragile, heavy "
+                                   "(crush rate; docs/sim.md)."),
     seed: int = typer.Option(0, "--seed", help="Placement and operator-error seed, 0 to "
                          "4294967295."),
     output: Path | None = typer.Option(
@@ -78,6 +80,9 @@ def bench_cmd(
         "trial).",
     ),
     hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
+    latch: bool = typer.Option(
+        False, "--latch", help="With --loop: the EMG rows with the teleop grasp latch on "
+        "(emg-open+latch, emg-closed+latch; grasp table only)."),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
@@ -89,6 +94,9 @@ def bench_cmd(
     check_range("--seed", seed, 0, SEED_MAX)
     if loop and model is None:
         raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
+    if latch and (not loop or task != "grasp"):
+        raise DexemgError("--latch needs --loop on the grasp table (the latch acts on decoded "
+                          "EMG; the long-horizon tasks run without it)")
     if output is not None:
         check_output_dir(output)
     if episodes is not None:
@@ -121,7 +129,7 @@ def bench_cmd(
             from dexemg_cli.sim.emg_loop import LoopBench
 
             loop_spec = LoopBench(model=model if loop else None, hand=hand,
-                                  episodes=episodes)
+                                  episodes=episodes, latch=latch)
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
@@ -389,7 +397,7 @@ def view_cmd(
 def show_cmd() -> None:
     """List the object sets, the grasps the operator uses, and the teleop scenes."""
     from dexemg_cli.sim.objects import OBJECTS
-    from dexemg_cli.sim.operator import GRASPS
+    from dexemg_cli.sim.operator import grasp_plan
     from dexemg_cli.sim.robot import SCENES
 
     table = Table(box=box.SIMPLE_HEAD, title="objects")
@@ -397,7 +405,7 @@ def show_cmd() -> None:
         table.add_column(col)
     for o in OBJECTS:
         table.add_row(o.name, o.category, o.object_set, o.shape, f"{o.mass_kg * 1000:.0f} g",
-                      GRASPS[o.category].name, o.description)
+                      grasp_plan(o.category).name, o.description)
     console.print(table)
     scenes = Table(box=box.SIMPLE_HEAD, title="teleop scenes (dexemg teleop --robot sim)")
     scenes.add_column("scene")

@@ -127,6 +127,9 @@ def teleop_cmd(
     config: Path = typer.Option(None, "--config", help="TOML with \\[loop], \\[safety], "
                                 "\\[watchdog], \\[signal], \\[wrist] settings (docs/teleop.md)."),
     threads: int = typer.Option(None, "--threads", help="Torch threads, 0 to 256 (0 = auto)."),
+    latch: bool = typer.Option(False, "--latch", help="Grasp latch: hold the closed fingers "
+                               "after a sustained decoded closure, release on a sustained "
+                               "decoded opening (\\[latch] in --config; off by default)."),
     view: bool = typer.Option(False, "--view", help="Serve a live 3D hand + joint plots page "
                               "(viser, offline; needs the view extra)."),
     view_port: int = typer.Option(8080, "--view-port", help="Port of the --view page, 0 to "
@@ -160,7 +163,7 @@ def teleop_cmd(
         model, emg, wrist=wrist, robot=robot, hand=hand, log=log, force=force,
         duration_s=parse_duration_s(duration), calibrate_wrist=calibrate_wrist, view=view,
         view_port=view_port, config_path=config, rate_hz=rate, mode=mode, smoothing=smoothing,
-        threads=threads, convert=convert,
+        threads=threads, convert=convert, latch=latch,
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}

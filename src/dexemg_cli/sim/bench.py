@@ -10,8 +10,10 @@ Metrics per trial:
 - grasped: at the end of the lift the object's centre is ≥ `GRASPED_HEIGHT_M` above its rest.
 - dropped: grasped, then before the release began the object moved ≥ `SLIP_DISTANCE_M` away
   from where it sat in the hand at the end of the lift (it slipped out or fell).
-- success: grasped, not dropped, and placed: settled inside the target disc, on the table and
-  free of the hand for the trial's last `PLACED_WINDOW_S` (`sim.placement`).
+- crushed: a fragile object's grip force stayed above its `crush_force_n` for
+  `CRUSH_WINDOW_S` at any time of the trial (`sim.placement.CrushJudge`).
+- success: grasped, not dropped, not crushed, and placed: settled inside the target disc, on
+  the table and free of the hand for the trial's last `PLACED_WINDOW_S` (`sim.placement`).
 SR = successes / trials; DR = drops / grasped trials (the share of grasps that ended in a
 drop), as in the published table.
 """
@@ -27,9 +29,15 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.controllers import Controller, FingerSource, Oracle, oracle_fingers
-from dexemg_cli.sim.objects import CATEGORIES, SimObject, check_category, objects_for
+from dexemg_cli.sim.objects import (
+    CATEGORIES,
+    PUBLISHED_CATEGORIES,
+    SimObject,
+    check_category,
+    objects_for,
+)
 from dexemg_cli.sim.operator import TrialScript, hand_kinematics, plan_trial
-from dexemg_cli.sim.placement import PlacementJudge
+from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
 from dexemg_cli.sim.scene import (
     DEFAULT_OBJECT_XY_M,
     DEFAULT_TARGET_XY_M,
@@ -65,7 +73,9 @@ class BenchConfig:
 
     trials: int = 20
     conditions: tuple[str, ...] = CONDITIONS
-    categories: tuple[str, ...] = CATEGORIES
+    # the published five by default (their table stays comparable with the published one);
+    # the force categories (fragile, heavy) run when named
+    categories: tuple[str, ...] = PUBLISHED_CATEGORIES
     seed: int = 0
     side: str = "right"
     hand: str = "wave22"  # wave22 or an imported hand folder (`dexemg hand import`)
@@ -117,11 +127,13 @@ class TrialResult:
     grasped: bool
     dropped: bool
     success: bool
-    outcome: str  # success | drop | miss | misplaced
+    outcome: str  # success | drop | miss | misplaced | crushed
     final_distance_m: float
     max_lift_m: float
     sim_time_s: float
     wall_time_s: float
+    crushed: bool = False
+    peak_grip_n: float = 0.0  # largest grip force on a fragile object (N); 0 for the others
 
 
 def trial_setup(config: BenchConfig, condition: str, category: str, trial: int) -> TrialSetup:
@@ -228,9 +240,11 @@ def run_trial(
     held_offset: np.ndarray | None = None
     max_lift = 0.0
     judge = PlacementJudge(setup.target_xy_m, rest_z)
+    crush = CrushJudge(setup.obj.crush_force_n)
     for t_s in play(scene, script, source):
         if on_tick is not None:
             on_tick(scene, t_s)
+        crush.observe_scene(t_s + CONTROL_PERIOD_S, scene)
         obj_pos = scene.object_position()
         max_lift = max(max_lift, float(obj_pos[2]) - rest_z)
         t_after = t_s + CONTROL_PERIOD_S
@@ -245,15 +259,7 @@ def run_trial(
             judge.observe(t_after, obj_pos, scene.hand_touches_object())
     final = scene.object_position()
     distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    success = grasped and not dropped and judge.placed()
-    if success:
-        outcome = "success"
-    elif dropped:
-        outcome = "drop"
-    elif not grasped:
-        outcome = "miss"
-    else:
-        outcome = "misplaced"
+    success = grasped and not dropped and not crush.crushed and judge.placed()
     return TrialResult(
         controller=controller,
         condition=setup.condition,
@@ -263,12 +269,55 @@ def run_trial(
         grasped=grasped,
         dropped=dropped,
         success=success,
-        outcome=outcome,
+        outcome=trial_outcome(success, grasped, dropped, crush.crushed),
         final_distance_m=distance,
         max_lift_m=max_lift,
         sim_time_s=float(data.time),
         wall_time_s=time.perf_counter() - wall_start,
+        crushed=crush.crushed,
+        peak_grip_n=crush.peak_n,
     )
+
+
+def trial_outcome(success: bool, grasped: bool, dropped: bool, crushed: bool = False) -> str:
+    """success | crushed | drop | miss | misplaced: one naming for every driver's trials."""
+    if success:
+        return "success"
+    if crushed:
+        return "crushed"
+    if dropped:
+        return "drop"
+    if not grasped:
+        return "miss"
+    return "misplaced"
+
+
+def over_closed_fingers(delta_rad: float, retarget_onto=None) -> FingerSource:
+    """The plan's grasp closed `delta_rad` further along its closing direction (every joint the
+    grasp moves by more than 0.1 rad), ramped in with the grasp's own closure: how the grip
+    force of the servos (full effort at 0.15 rad of over-command) was probed for the fragile
+    and heavy objects. retarget_onto: a wave22 `SimHand`; start from the plan's human intent
+    retargeted onto it by the real retargeter (`intent.retarget_plan`, the grip a glove would
+    give) instead of from the plan."""
+    cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def fingers(script: TrialScript, t_s: float) -> np.ndarray:
+        key = id(script)
+        if key not in cache:
+            open_rad, closed_rad = script.open_rad, script.closed_rad
+            if retarget_onto is not None:
+                from dexemg_cli.sim.intent import operator_hand, retarget_plan
+
+                open_rad, closed_rad = retarget_plan(
+                    script.open_rad, script.closed_rad, retarget_onto.joint_names,
+                    retarget_onto, operator_hand(retarget_onto.side))
+            closing = script.closed_rad - script.open_rad
+            cache[key] = (open_rad, closed_rad, np.sign(closing) * (np.abs(closing) > 0.1))
+        open_rad, closed_rad, direction = cache[key]
+        c = script.closure(t_s)
+        return (1 - c) * open_rad + c * (closed_rad + delta_rad * direction)
+
+    return fingers
 
 
 def play(scene: Scene, script: TrialScript, fingers: FingerSource) -> Iterator[float]:
@@ -316,6 +365,7 @@ class CellStats:
     successes: int
     grasps: int
     drops: int
+    crushes: int = 0
 
     @property
     def success_rate(self) -> float:
@@ -326,9 +376,24 @@ class CellStats:
         return self.drops / self.grasps if self.grasps else 0.0
 
     @property
+    def crush_rate(self) -> float:
+        """Crushed trials / trials (0 for objects that cannot be crushed)."""
+        return self.crushes / self.trials if self.trials else 0.0
+
+    @property
     def sr_ci95(self) -> tuple[float, float]:
         """95 % Wilson interval of the success rate (`sim.stats`)."""
         return wilson_interval(self.successes, self.trials)
+
+    @property
+    def dr_ci95(self) -> tuple[float, float]:
+        """95 % Wilson interval of the drop rate (drops of the grasped trials)."""
+        return wilson_interval(self.drops, self.grasps)
+
+    @property
+    def crush_ci95(self) -> tuple[float, float]:
+        """95 % Wilson interval of the crush rate."""
+        return wilson_interval(self.crushes, self.trials)
 
 
 def cell_stats(results: Sequence[TrialResult]) -> CellStats:
@@ -337,6 +402,7 @@ def cell_stats(results: Sequence[TrialResult]) -> CellStats:
         successes=sum(r.success for r in results),
         grasps=sum(r.grasped for r in results),
         drops=sum(r.dropped for r in results),
+        crushes=sum(r.crushed for r in results),
     )
 
 
@@ -388,7 +454,9 @@ class BenchResult:
             ctrl: {
                 cond: {
                     cat: {**asdict(c), "success_rate": c.success_rate,
-                          "sr_ci95": list(c.sr_ci95), "drop_rate": c.drop_rate}
+                          "sr_ci95": list(c.sr_ci95), "drop_rate": c.drop_rate,
+                          "dr_ci95": list(c.dr_ci95), "crush_rate": c.crush_rate,
+                          "crush_ci95": list(c.crush_ci95)}
                     for cat, c in cells.items()
                 }
                 for cond, cells in conds.items()
@@ -422,7 +490,7 @@ def run_benchmark(
     ]
     for done, (name, cond, cat, k) in enumerate(jobs):
         setup = trial_setup(config, cond, cat, k)
-        fingers = controllers[name].fingers_for(cat, k)
+        fingers = controllers[name].fingers_for(setup.obj.grasp_category, k)
         result.trials.append(run_trial(setup, fingers, name, config.side, config.hand))
         if progress is not None:
             progress(done + 1, len(jobs))

@@ -1,7 +1,8 @@
 """The benchmark table in the published layout: JSON, Markdown and a PNG figure.
 
 Rows: condition (trained objects, unseen objects, novel scenes), one row per controller so
-oracle and EMG sit side by side; columns: SR and DR per category, then overall.
+oracle and EMG sit side by side; columns: SR and DR per category (and the crush rate of a
+category with fragile objects), then overall.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 
 from dexemg_cli.io_utils import atomic_outputs, make_output_dir, removed_on_failure
 from dexemg_cli.sim.bench import BenchResult
+from dexemg_cli.sim.objects import OBJECTS
 from dexemg_cli.sim.stats import interval_text
 
 CONDITION_LABELS = {
@@ -42,13 +44,16 @@ def markdown(result: BenchResult) -> str:
     overall comparisons with their p-values."""
     table = result.table()
     cats = list(result.config.categories) + ["overall"]
+    crushable = {o.category for o in OBJECTS if o.crush_force_n is not None}
     marks = {}
     for c in result.comparisons():
         if c.differs:
             marks.setdefault((c.a, c.condition, c.category), "")
             marks[(c.a, c.condition, c.category)] += "†" if c.b == "oracle" else "‡"
-    head = "| condition | control | " + " | ".join(f"{c} SR | {c} DR" for c in cats) + " |"
-    rule = "|---|---|" + "---:|---:|" * len(cats)
+    head = "| condition | control | " + " | ".join(
+        f"{c} SR | {c} DR" + (f" | {c} crush" if c in crushable else "") for c in cats) + " |"
+    rule = "|---|---|" + "".join("---:|---:|" + ("---:|" if c in crushable else "")
+                                 for c in cats)
     lines = [head, rule]
     for cond in result.config.conditions:
         for ctrl in result.controllers():
@@ -57,13 +62,17 @@ def markdown(result: BenchResult) -> str:
                 cell = table[ctrl][cond][cat]
                 mark = marks.get((ctrl, cond, cat), "")
                 cells.append(f"{interval_text(cell.successes, cell.trials)}{mark} | "
-                             f"{cell.drop_rate:.0%}")
+                             f"{cell.drop_rate:.0%}" + (
+                                 f" | {interval_text(cell.crushes, cell.trials)}"
+                                 if cat in crushable else ""))
             lines.append(f"| {CONDITION_LABELS[cond]} | {ctrl} | {' | '.join(cells)} |")
     lines.append("")
     lines.append(
         f"{result.config.trials} trials per category and condition; SR = placed in the "
         "target / trials, with its 95 % Wilson interval in brackets; DR = dropped after a "
-        "grasp / grasped trials. † differs from the oracle, ‡ from the glove (Fisher's exact "
+        "grasp / grasped trials"
+        + ("; crush = crushed / trials" if crushable & set(cats) else "")
+        + ". † differs from the oracle, ‡ from the glove (Fisher's exact "
         "test, two-sided, p < 0.05). "
         f"Simulation speed {result.speed_x_realtime():.1f}x real time."
     )

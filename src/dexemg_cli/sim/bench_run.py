@@ -48,12 +48,14 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
 
 def loop_controls(loop: Any, glove: bool = True) -> tuple[str, ...]:
     """The teleop-loop rows a grasp table gets from `loop` (an `emg_loop.LoopBench`): the glove
-    row when `glove`, the two EMG rows when it names a checkpoint."""
-    from dexemg_cli.sim.emg_loop import CONTROLS, GLOVE
+    row when `glove`, the two EMG rows when it names a checkpoint (latched, `emg-open+latch`
+    and `emg-closed+latch`, when `loop.latch`)."""
+    from dexemg_cli.sim.emg_loop import CONTROLS, GLOVE, LATCH
 
     if loop is None:
         return ()
-    return ((GLOVE,) if glove else ()) + (CONTROLS if loop.model is not None else ())
+    emg = tuple(c + LATCH for c in CONTROLS) if loop.latch else CONTROLS
+    return ((GLOVE,) if glove else ()) + (emg if loop.model is not None else ())
 
 
 def check_bench(task: str, output: Path | None, force: bool) -> None:

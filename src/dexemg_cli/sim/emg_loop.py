@@ -36,7 +36,7 @@ from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.operator import hand_kinematics, plan_trial
-from dexemg_cli.sim.placement import PlacementJudge
+from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
 from dexemg_cli.sim.reaction import (
     Observation,
     ReactionConfig,
@@ -214,6 +214,7 @@ class TrialOutput:
         # long-horizon task, which judges its own goal
         self.placement = (None if target_xy_m is None
                           else PlacementJudge(tuple(target_xy_m), self.rest_z_m))
+        self.crush = CrushJudge(operator.obj.crush_force_n)  # the same judge as the oracle's
         self._state: dict[int, dict] = {}
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
@@ -305,6 +306,7 @@ class TrialOutput:
         if self.placement is not None and self.t_s >= 0:
             self.placement.observe(self.t_s, obj, touching)
         self._judge(obj, in_wrist)
+        self.crush.observe_scene(self.t_s, scene)
         kind = op.watch(self.t_s)
         if kind is not None:  # logged at the time it acts (one visuomotor delay after seen)
             self.reactions.append((op.events[-1][0], kind))
@@ -404,6 +406,7 @@ class LoopBench:
     side: str = "right"
     episodes: Path | None = None  # save every trial here as an episode file (sim.episode)
     hand: str = "wave22"  # the simulated hand: wave22 or an imported hand folder
+    latch: bool = False  # the grasp table's EMG rows with the grasp latch (`emg-closed+latch`)
 
 
 def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_tick: Any = None,
@@ -495,15 +498,17 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     final = scene.object_position()
     last = attempts[-1]
     distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    success = last["grasped"] and not last["dropped"] and out.placement.placed()
-    outcome = ("success" if success else "drop" if last["dropped"]
-               else "miss" if not last["grasped"] else "misplaced")
+    crushed = out.crush.crushed
+    success = (last["grasped"] and not last["dropped"] and not crushed
+               and out.placement.placed())
     result = bench.TrialResult(
         controller=controller, condition=setup.condition, category=setup.category,
         object_name=setup.obj.name, trial=setup.trial, grasped=bool(last["grasped"]),
-        dropped=bool(last["dropped"]), success=bool(success), outcome=outcome,
+        dropped=bool(last["dropped"]), success=bool(success),
+        outcome=bench.trial_outcome(bool(success), bool(last["grasped"]),
+                                    bool(last["dropped"]), crushed),
         final_distance_m=distance, max_lift_m=out.max_lift_m, sim_time_s=float(scene.data.time),
-        wall_time_s=time.perf_counter() - wall0,
+        wall_time_s=time.perf_counter() - wall0, crushed=crushed, peak_grip_n=out.crush.peak_n,
     )
     first = attempts[0]
     return LoopTrialResult(
@@ -557,6 +562,7 @@ def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
 
 
 CONTROLS = ("emg-open", "emg-closed")
+LATCH = "+latch"  # an EMG control named with this suffix runs with the teleop grasp latch on
 GLOVE = "glove"  # the operator's glove through the loop (`sim.glove`): the EMG rows' ceiling
 
 
@@ -586,10 +592,11 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
     worker processes run trials side by side (each trial is deterministic on its own simulated
     clock, so the results do not depend on it; the loop uses one torch thread per process).
     """
-    unknown = [c for c in controls if c not in (GLOVE, *CONTROLS)]
+    unknown = [c for c in controls if c not in (GLOVE, *CONTROLS)
+               and c.removesuffix(LATCH) not in CONTROLS]
     if unknown:
         raise DexemgError(f"unknown loop control {unknown[0]!r}; use {GLOVE}, "
-                          f"{', '.join(CONTROLS)}")
+                          f"{', '.join(CONTROLS)} (each optionally with {LATCH})")
     if spec.model is None and any(c != GLOVE for c in controls):
         raise DexemgError("the EMG controls need a checkpoint (--model); without one only the "
                           "glove row runs")
@@ -632,9 +639,15 @@ def _loop_job(task: tuple) -> LoopTrialResult:
 
 def control_spec(spec: LoopBench, control: str) -> LoopBench:
     """`spec` for one loop control: emg-closed and the glove react (`spec.reaction`), emg-open
-    never does."""
-    return replace(spec, reaction=replace(spec.reaction,
-                                          enabled=control in ("emg-closed", GLOVE)))
+    never does; a control named with `LATCH` runs with the grasp latch on (`teleop.latch`)."""
+    base = control.removesuffix(LATCH)
+    spec = replace(spec, reaction=replace(spec.reaction, enabled=base in ("emg-closed", GLOVE)))
+    if control.endswith(LATCH):
+        from dexemg_cli.teleop.config import TeleopConfig
+
+        cfg = spec.teleop_config or TeleopConfig()
+        spec = replace(spec, teleop_config=replace(cfg, latch=replace(cfg.latch, enabled=True)))
+    return spec
 
 
 def loop_table(results: Sequence[LoopTrialResult]) -> dict:
@@ -650,7 +663,7 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
             cell = table.setdefault(t.controller, {}).setdefault(t.condition, {}).setdefault(
                 cat, {"trials": 0, "one_shot_successes": 0, "successes": 0, "one_shot_grasps": 0,
                       "one_shot_drops": 0, "grasps": 0, "drops": 0, "attempts": 0,
-                      "corrections": 0})
+                      "corrections": 0, "crushes": 0})
             cell["trials"] += 1
             cell["one_shot_successes"] += r.one_shot_success
             cell["successes"] += t.success
@@ -658,6 +671,7 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
             cell["one_shot_drops"] += r.one_shot_dropped
             cell["grasps"] += t.grasped
             cell["drops"] += t.dropped
+            cell["crushes"] += t.crushed
             cell["attempts"] += r.attempts_used
             cell["corrections"] += sum(k in ("squeeze", "tighten") for _, k in r.reactions)
             if np.isfinite(r.hold_error_rad):
@@ -674,6 +688,9 @@ def loop_table(results: Sequence[LoopTrialResult]) -> dict:
                 c["attempts_mean"] = c["attempts"] / n
                 c["one_shot_sr_ci95"] = list(wilson_interval(c["one_shot_successes"], n))
                 c["sr_ci95"] = list(wilson_interval(c["successes"], n))
+                c["dr_ci95"] = list(wilson_interval(c["drops"], c["grasps"]))
+                c["crush_rate"] = c["crushes"] / n
+                c["crush_ci95"] = list(wilson_interval(c["crushes"], n))
                 for key in ("hold_error_rad", "hold_closing_error_rad"):
                     values = c.pop(key, [])
                     c[key] = float(np.mean(values)) if values else None

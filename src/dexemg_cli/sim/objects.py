@@ -1,7 +1,12 @@
-"""The benchmark's object sets: five categories, a trained and an unseen set each.
+"""The benchmark's object sets: seven categories, a trained and an unseen set each.
 
 The published evaluation uses everyday objects of five geometric categories; the unseen set
-differs from the trained one in size, mass and aspect ratio. Here every object is a small frozen
+differs from the trained one in size, mass and aspect ratio. Two force categories join them:
+`fragile` (light objects counted as crushed when the contact force on them stays above their
+`crush_force_n`) and `heavy` (more mass than the default retargeted grip holds); they test grip
+force, which the five geometric categories do not, and are run by naming them
+(`--categories fragile,heavy`) so the five-category table stays comparable with the published
+one. Here every object is a small frozen
 record that knows how to write itself as MJCF, so the scene, the scripted operator (which reads
 the grasp height and the horizontal radius) and the docs all draw from one table.
 """
@@ -14,7 +19,13 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 
-CATEGORIES = ("tiny", "cylinder", "sphere", "irregular", "deformable")
+PUBLISHED_CATEGORIES = ("tiny", "cylinder", "sphere", "irregular", "deformable")
+FORCE_CATEGORIES = ("fragile", "heavy")
+# Appended, so the trial seeds of the published five (their index here) do not change.
+CATEGORIES = PUBLISHED_CATEGORIES + FORCE_CATEGORIES
+# The grasp the operator uses, and the recorded grasp trials the EMG error replay draws from,
+# for a force category: its objects have the shape of that geometric category.
+GRASP_CATEGORY = {"fragile": "sphere", "heavy": "sphere"}
 OBJECT_SETS = ("trained", "unseen")
 
 # Contact parameters shared by every rigid object (documented in docs/sim.md). Objects and the
@@ -26,6 +37,14 @@ OBJECT_CONDIM = 3
 OBJECT_SOLREF = (0.004, 1.0)
 OBJECT_SOLIMP = (0.95, 0.99, 0.001)
 FLEX_COUNT = (3, 2, 2)
+# Fragile objects: crushed above this grip force (N, summed normal force of the hand's
+# contacts, held for `placement.CRUSH_WINDOW_S`). Measured on the eggs over 20 trials each:
+# the retargeted grip (fingers closing onto the egg) holds them at 85-97 N (medians), the
+# plan's full-effort squeeze at 136-180 N, over-closed by 0.15-0.3 rad at 183-205 N.
+FRAGILE_CRUSH_N = 115.0
+# Heavy objects: the grip of the default retargeted spherical grasp lets a 65 mm ball of this
+# mass slip out during the lift; 0.1 rad more closure holds it (docs/sim.md, measured).
+HEAVY_MASS_KG = 2.3
 
 
 @dataclass(frozen=True)
@@ -35,7 +54,9 @@ class SimObject:
     `shape` picks the MJCF generator: "box" (size_m = half extents x, y, z), "sphere" (radius),
     "cylinder" (radius, half height), "compound" (an L of two boxes: long half-length, half
     width, half height), "hull" (a seeded random convex polytope: radius, half height),
-    "flex" (a soft box from a flexcomp grid: half extents x, y, z).
+    "flex" (a soft box from a flexcomp grid: half extents x, y, z), "ellipsoid" (radii x, y,
+    z). `crush_force_n`: a fragile object is crushed when the summed normal force of its
+    contacts stays above it for `sim.placement.CRUSH_WINDOW_S`; None: it cannot be crushed.
     """
 
     name: str
@@ -48,6 +69,12 @@ class SimObject:
     description: str
     seed: int = 0
     edge_timeconst_s: float = 0.0
+    crush_force_n: float | None = None
+
+    @property
+    def grasp_category(self) -> str:
+        """The geometric category whose grasp (and recorded EMG trials) this object uses."""
+        return GRASP_CATEGORY.get(self.category, self.category)
 
     @property
     def half_height_m(self) -> float:
@@ -56,7 +83,7 @@ class SimObject:
             return self.size_m[0]
         if self.shape in ("cylinder", "hull"):
             return self.size_m[1]
-        return self.size_m[2]
+        return self.size_m[2]  # box, compound, flex, ellipsoid
 
     @property
     def radius_m(self) -> float:
@@ -91,6 +118,11 @@ class SimObject:
         elif self.shape == "sphere":
             geoms = (
                 f'<geom type="sphere" size="{self.size_m[0]}" mass="{self.mass_kg}" {contact}/>'
+            )
+        elif self.shape == "ellipsoid":
+            geoms = (
+                f'<geom type="ellipsoid" size="{_fmt(self.size_m)}" mass="{self.mass_kg}" '
+                f"{contact}/>"
             )
         elif self.shape == "cylinder":
             geoms = (
@@ -213,6 +245,24 @@ OBJECTS: tuple[SimObject, ...] = (
               (0.3, 0.8, 0.9, 1), "soft foam block, 48 x 48 x 40 mm", edge_timeconst_s=0.04),
     SimObject("soft_pouch", "deformable", "unseen", "flex", (0.032, 0.018, 0.012), 0.04,
               (0.9, 0.4, 0.7, 1), "filled pouch, 64 x 36 x 24 mm", edge_timeconst_s=0.01),
+    # fragile: light, crushed when the grip's summed normal force stays above `crush_force_n`
+    # (`FRAGILE_CRUSH_N`: between a grip that closes onto it and a full-effort squeeze;
+    # docs/sim.md "Fragile and heavy objects" has the measured forces).
+    SimObject("egg", "fragile", "trained", "ellipsoid", (0.025, 0.025, 0.028), 0.06,
+              (0.96, 0.92, 0.82, 1), "hen's egg, 50 x 56 mm", crush_force_n=FRAGILE_CRUSH_N),
+    SimObject("egg_large", "fragile", "unseen", "ellipsoid", (0.028, 0.028, 0.030), 0.07,
+              (0.85, 0.7, 0.55, 1), "large brown egg, 56 x 60 mm",
+              crush_force_n=FRAGILE_CRUSH_N),
+    SimObject("egg_small", "fragile", "unseen", "ellipsoid", (0.0225, 0.0225, 0.0265), 0.045,
+              (0.95, 0.95, 0.9, 1), "small white egg, 45 x 53 mm",
+              crush_force_n=FRAGILE_CRUSH_N),
+    # heavy: the trained can's shape at several times its mass; more than the default grip.
+    SimObject("boule_65mm", "heavy", "trained", "sphere", (0.0325,), HEAVY_MASS_KG,
+              (0.6, 0.6, 0.65, 1), "steel boule, 65 mm"),
+    SimObject("boule_72mm", "heavy", "unseen", "sphere", (0.036,), HEAVY_MASS_KG,
+              (0.5, 0.5, 0.55, 1), "steel boule, 72 mm"),
+    SimObject("paperweight_58mm", "heavy", "unseen", "sphere", (0.029,), HEAVY_MASS_KG,
+              (0.3, 0.5, 0.7, 1), "glass paperweight, 58 mm"),
 )
 
 _BY_NAME = {o.name: o for o in OBJECTS}
@@ -238,7 +288,7 @@ def objects_for(category: str, object_set: str) -> tuple[SimObject, ...]:
 
 
 def check_category(category: str) -> None:
-    """Raise a clear error for a category name that is not one of the five."""
+    """Raise a clear error for a category name that is not one of the seven."""
     if category not in CATEGORIES:
         raise DexemgError(
             f"unknown object category {category!r}; use one of {', '.join(CATEGORIES)}"

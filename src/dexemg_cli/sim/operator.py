@@ -18,7 +18,7 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import axis_rotation, matrix_to_quat_wxyz
 from dexemg_cli.sim.hand import SimHand, hand_model_spec, sim_hand
-from dexemg_cli.sim.objects import SimObject
+from dexemg_cli.sim.objects import GRASP_CATEGORY, SimObject
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TRAY_FLOOR_M
 from dexemg_cli.synth.numeric import min_jerk
 
@@ -267,9 +267,9 @@ def closed_posture(plan: GraspPlan, point_m: np.ndarray, kin: HandKinematics) ->
 
 
 def grasp_plan(category: str) -> GraspPlan:
-    """The grasp the operator uses for `category`."""
+    """The grasp the operator uses for `category` (a force category: its shape's grasp)."""
     try:
-        return GRASPS[category]
+        return GRASPS[GRASP_CATEGORY.get(category, category)]
     except KeyError:
         raise DexemgError(f"no grasp defined for category {category!r}") from None
 

@@ -1,4 +1,5 @@
-"""Was the object placed? One rule for every grasp-and-place judge (oracle bench, EMG loop).
+"""Was the object placed, was it crushed? One rule each for every grasp-and-place judge (the
+oracle bench, the glove and EMG loop rows).
 
 Placed means *settled inside the target*: for the last `PLACED_WINDOW_S` of the trial, at every
 tick, the object's centre lies inside the target disc, within `ON_TABLE_TOLERANCE_M` of its rest
@@ -7,6 +8,11 @@ and no part of the hand touches it. Why a window rather than a speed threshold: 
 down in the tray keeps rolling at a few cm/s for seconds, which a threshold on the final speed
 (5 cm/s before) judges by chance; an object that rolls or is flung out of the target, or is
 still in the hand, fails the window instead.
+
+Crushed means the grip's summed contact normal force on a fragile object (`SimObject.
+crush_force_n`, `Scene.grip_force_n`) stayed above its threshold for longer than
+`CRUSH_WINDOW_S`: a short window, so a single stiff-contact spike as a finger lands does not
+count, while a held over-squeeze (hundreds of ms) does.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, TARGET_RADIUS_M
 
 PLACED_WINDOW_S = 0.4  # the settle phase at the end of every trial
+CRUSH_WINDOW_S = 0.05  # five 100 Hz oracle ticks; 2.5 50 Hz loop ticks
 ON_TABLE_TOLERANCE_M = 0.012
 
 
@@ -55,3 +62,38 @@ class PlacementJudge:
         if self._inside_since_s is None or self._last_s is None:
             return False
         return self._last_s - self._inside_since_s >= self.window_s - 1e-6
+
+
+@dataclass
+class CrushJudge:
+    """Feed it every tick of the trial (`observe`); `crushed` once the grip force stayed above
+    `threshold_n` for longer than `window_s`. threshold_n None: the object cannot be crushed
+    (nothing is measured, `observe` costs nothing)."""
+
+    threshold_n: float | None
+    window_s: float = CRUSH_WINDOW_S
+    crushed: bool = False
+    peak_n: float = 0.0  # largest grip force seen (N), for the report's margins
+    _above_since_s: float | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.threshold_n is not None
+
+    def observe(self, t_s: float, grip_force_n: float) -> None:
+        """One tick at time t_s (s) with the grip's summed normal force on the object (N)."""
+        if self.threshold_n is None:
+            return
+        self.peak_n = max(self.peak_n, grip_force_n)
+        if grip_force_n > self.threshold_n:
+            if self._above_since_s is None:
+                self._above_since_s = t_s
+            elif t_s - self._above_since_s >= self.window_s - 1e-6:
+                self.crushed = True
+        else:
+            self._above_since_s = None
+
+    def observe_scene(self, t_s: float, scene) -> None:
+        """`observe` with the scene's grip force on its object (only for a fragile one)."""
+        if self.threshold_n is not None:
+            self.observe(t_s, scene.grip_force_n())

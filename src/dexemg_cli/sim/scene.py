@@ -85,6 +85,7 @@ class Scene:
     object_body_names: tuple[str, ...] = field(default_factory=tuple)
     hand: SimHand | None = None
     _ctrl_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
+    _force6: np.ndarray = field(default_factory=lambda: np.zeros(6), repr=False)
 
     # -- driving -------------------------------------------------------------------------------
     def set_wrist(self, position_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
@@ -173,6 +174,26 @@ class Scene:
             if (is_hand(g0) and is_object(g1, f1)) or (is_hand(g1) and is_object(g0, f0)):
                 return True
         return False
+
+    def grip_force_n(self, index: int = 0) -> float:
+        """Summed normal force (N) of the hand's contacts on object `index`: the load the grip
+        puts on it (`mj_contactForce` per contact). The table's support is left out: it is the
+        object's weight, or the arm pressing down, not the grip the operator controls."""
+        name = self.object_body_names[index]
+        flex_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
+        object_bodies = self._object_bodies(index)
+        force = self._force6
+        total_n = 0.0
+        for i in range(self.data.ncon):
+            contact = self.data.contact[i]
+            bodies = [int(self.model.geom_bodyid[g]) if g >= 0 else -1 for g in contact.geom]
+            on_object = [b in object_bodies or (flex_id >= 0 and f == flex_id)
+                         for b, f in zip(bodies, contact.flex, strict=True)]
+            on_hand = [b in self.hand_body_ids for b in bodies]
+            if (on_object[0] and on_hand[1]) or (on_object[1] and on_hand[0]):
+                mujoco.mj_contactForce(self.model, self.data, i, force)
+                total_n += float(force[0])
+        return total_n
 
     def palm_position(self) -> np.ndarray:
         """World position of the hand's palm-centre frame (3,)."""

@@ -1,7 +1,8 @@
 """Teleoperation settings as frozen dataclasses, loaded from TOML and validated on load.
 
 Every field has a documented default and allowed range; `load_config(path)` reads a TOML file
-with the sections `[loop]`, `[safety]`, `[watchdog]`, `[signal]` and `[wrist]` (all optional).
+with the sections `[loop]`, `[safety]`, `[watchdog]`, `[signal]`, `[wrist]` and `[latch]` (all
+optional).
 """
 
 from __future__ import annotations
@@ -107,6 +108,24 @@ class WristConfig:
 
 
 @dataclass(frozen=True)
+class LatchConfig:
+    """The grasp latch (`teleop.latch`): after a sustained decoded closure, hold the closed
+    fingers' flexion joints where they are until a sustained decoded opening. Decoded signal
+    only; before the safety layer. The thresholds are measured on the sample model's decoded
+    holds against its free motion (docs/teleop.md "Grasp latch")."""
+
+    enabled: bool = False  # off by default (`teleop --latch`, `sim bench --loop --latch`)
+    # a finger is closed when the mean decoded angle of its flexion joints exceeds this
+    engage_flexion_rad: Annotated[float, Interval(ge=0.0, le=3.2)] = 0.8
+    # ... for this long without a break (a brief spike never engages)
+    engage_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.3
+    # released when the decoded flexion falls this far below the latched value ...
+    release_margin_rad: Annotated[float, Interval(gt=0.0, le=3.2)] = 0.3
+    # ... for this long without a break
+    release_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.3
+
+
+@dataclass(frozen=True)
 class TeleopConfig:
     """The whole teleop configuration, one field per TOML table."""
 
@@ -115,6 +134,7 @@ class TeleopConfig:
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     signal: SignalConfig = field(default_factory=SignalConfig)
     wrist: WristConfig = field(default_factory=WristConfig)
+    latch: LatchConfig = field(default_factory=LatchConfig)
 
     def __post_init__(self) -> None:
         if self.watchdog.rest_after_s <= self.watchdog.hold_after_s:

@@ -30,6 +30,7 @@ from dexemg_cli.devices.quality import StreamChecker, StreamFindings
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
+from dexemg_cli.teleop.latch import GraspLatch
 from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
 from dexemg_cli.teleop.robot_output import RobotOutput
 from dexemg_cli.teleop.safety import (
@@ -238,6 +239,8 @@ class TeleopLoop:
         self._model_order = np.zeros(len(self._robot_idx))
         self._have_target = False
         self._smoother = ExpSmoother(cfg.loop.smoothing, joints) if cfg.loop.smoothing > 0 else None
+        # the grasp latch (`teleop.latch`, off by default): on the decoded target, before safety
+        self.latch = GraspLatch(cfg.latch, self.joint_names) if cfg.latch.enabled else None
         self.monitor = SignalMonitor(self.emg_channels, self.emg_rate_hz, cfg.signal)
         self.checker = StreamChecker(self.emg_rate_hz, self.emg_channels, cfg.signal.flat_std_uV)
         # the EMG rate and flat/stuck channel checks; off where the input stream is not EMG
@@ -379,6 +382,8 @@ class TeleopLoop:
             self.predictor.reset(self._current_in_model_order())
             if self._smoother is not None:
                 self._smoother.reset()
+            if self.latch is not None:  # a grasp latched before the stall is not held after it
+                self.latch.reset()
         new_frame = False
         rejected = False
         update_ns = -1
@@ -406,8 +411,10 @@ class TeleopLoop:
                 self._have_target = True
             if not rejected:
                 self.safety.watchdog.feed(now_ns)
-        state = self.safety.step(self._target if self._have_target else None, now_ns, self._dt_s,
-                                 rejected=rejected)
+        target = self._target if self._have_target else None
+        if target is not None and self.latch is not None:
+            target = self.latch.apply(target, now_ns / 1e9)
+        state = self.safety.step(target, now_ns, self._dt_s, rejected=rejected)
         self._last_state = state
         self._states[state.value] += 1
         self._read_wrist()

@@ -205,5 +205,6 @@ def options_from_cli(model: Path, emg: str, **kwargs: Any) -> TeleopOptions:
         loop__mode=kwargs.pop("mode", None),
         loop__smoothing=kwargs.pop("smoothing", None),
         loop__threads=kwargs.pop("threads", None),
+        latch__enabled=True if kwargs.pop("latch", False) else None,  # --latch; else the file's
     )
     return TeleopOptions(model=Path(model), emg=emg, config=cfg, **kwargs)

@@ -1,0 +1,192 @@
+"""The fragile and heavy object categories: grip-force margins and their benchmark rows.
+
+1. margins: on the fragile objects, the grip force (summed normal force of the hand's contacts,
+   `Scene.grip_force_n`) held for the crush window, per trial, for the oracle's grip (the plan),
+   the plan over-closed by 0.15 and 0.3 rad, the plan's retargeted grip (a glove's) and that
+   over-closed by 0.1 rad; how many of each the crush judge counts as crushed. On the heavy
+   objects, the outcome of the retargeted grip, it over-closed by 0.1 rad, and the plan.
+2. rows: SR, DR and crush rate per category with 95 % Wilson intervals for the oracle and the
+   glove (and, with --model, the EMG loop rows emg-open and emg-closed, with --latch their
+   latched variants) on the fragile and heavy categories.
+
+    nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4
+    nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4 \
+        --model sample_data/emg2pose-synthetic.pt
+
+Writes benchmarks/results/sim_force_objects.json. Every number is measured in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+FRAGILE_VARIANTS = (("oracle (plan)", 0.0, False), ("plan +0.15 rad", 0.15, False),
+                    ("plan +0.3 rad", 0.3, False), ("retargeted", 0.0, True),
+                    ("retargeted +0.1 rad", 0.1, True))
+HEAVY_VARIANTS = (("retargeted", 0.0, True), ("retargeted +0.1 rad", 0.1, True),
+                  ("oracle (plan)", 0.0, False))
+
+
+def log(msg: str) -> None:
+    print(f"[sim_force_objects {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def held_force_n(forces_n: list[float], ticks: int) -> float:
+    """The largest force held for `ticks` consecutive control ticks (max of the rolling min)."""
+    f = np.asarray(forces_n)
+    if len(f) < ticks:
+        return 0.0
+    return float(np.lib.stride_tricks.sliding_window_view(f, ticks).min(axis=1).max())
+
+
+def probe(category: str, variants, trials: int) -> dict:
+    """Every variant on `trials` trials of each condition of `category`."""
+    from dexemg_cli.sim import bench
+    from dexemg_cli.sim.hand import sim_hand
+    from dexemg_cli.sim.placement import CRUSH_WINDOW_S
+
+    config = bench.BenchConfig(trials=trials, categories=(category,))
+    hand = sim_hand("wave22", "right")
+    window_ticks = int(round(CRUSH_WINDOW_S / bench.CONTROL_PERIOD_S)) + 1
+    out = {}
+    for name, delta, retargeted in variants:
+        rows = []
+        for cond in config.conditions:
+            for k in range(trials):
+                setup = bench.trial_setup(config, cond, category, k)
+                forces: list[float] = []
+                fingers = bench.over_closed_fingers(delta, hand if retargeted else None)
+                r = bench.run_trial(setup, fingers, name,
+                                    on_tick=lambda sc, t, f=forces: f.append(sc.grip_force_n()))
+                rows.append({"condition": cond, "trial": k, "object": r.object_name,
+                             "outcome": r.outcome, "crushed": r.crushed,
+                             "held_force_n": held_force_n(forces, window_ticks),
+                             "peak_force_n": max(forces)})
+        held = [r["held_force_n"] for r in rows]
+        out[name] = {
+            "over_closure_rad": delta, "retargeted": retargeted, "trials": len(rows),
+            "outcomes": {o: sum(r["outcome"] == o for r in rows)
+                         for o in sorted({r["outcome"] for r in rows})},
+            "crushed": sum(r["crushed"] for r in rows),
+            "held_force_n": {"min": min(held), "median": float(np.median(held)),
+                             "max": max(held)},
+            "held_force_n_per_object": {
+                o: {"median": float(np.median(v)), "max": max(v), "min": min(v)}
+                for o in sorted({r["object"] for r in rows})
+                for v in [[r["held_force_n"] for r in rows if r["object"] == o]]},
+            "rows": rows,
+        }
+        log(f"  {category} {name}: {out[name]['outcomes']}, held force "
+            f"{min(held):.0f} / {np.median(held):.0f} / {max(held):.0f} N (min/median/max)")
+    return out
+
+
+def rows_table(trials: int, model: Path | None, latch: bool, jobs: int) -> dict:
+    """Oracle, glove (and EMG loop, optionally latched) rows on the force categories."""
+    from dataclasses import asdict
+
+    from dexemg_cli.sim import bench
+    from dexemg_cli.sim.emg_loop import (
+        CONTROLS,
+        GLOVE,
+        LATCH,
+        LoopBench,
+        loop_comparisons,
+        loop_table,
+        run_loop_benchmark,
+    )
+    from dexemg_cli.sim.objects import FORCE_CATEGORIES
+
+    config = bench.BenchConfig(trials=trials, categories=FORCE_CATEGORIES)
+    t0 = time.perf_counter()
+    oracle = bench.run_benchmark(config)
+    log(f"  oracle rows in {time.perf_counter() - t0:.0f} s")
+    controls: tuple[str, ...] = (GLOVE,)
+    if model is not None:
+        controls += CONTROLS + (tuple(c + LATCH for c in CONTROLS) if latch else ())
+    t0 = time.perf_counter()
+    loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
+                              progress=lambda d, n: log(f"  loop trial {d}/{n}")
+                              if d % 10 == 0 or d == n else None)
+    log(f"  loop rows in {time.perf_counter() - t0:.0f} s")
+    table = loop_table(loop)
+    return {"config": {**asdict(config), "model": None if model is None else str(model)},
+            "oracle": oracle.to_json()["table"], "loop": table,
+            "comparisons": loop_comparisons(table),
+            "oracle_trials": [asdict(t) for t in oracle.trials],
+            "loop_trials": [r.as_dict() for r in loop]}
+
+
+def print_rows(table: dict) -> None:
+    from dexemg_cli.sim.stats import interval_text
+
+    print("\n| condition | control | category | SR [95 %] | DR [95 %] | crush rate [95 %] |")
+    print("|---|---|---|---:|---:|---:|")
+    for cond, cells in table["oracle"]["oracle"].items():
+        for cat, c in cells.items():
+            if cat == "overall":
+                continue
+            print(f"| {cond} | oracle | {cat} | {interval_text(c['successes'], c['trials'])} | "
+                  f"{interval_text(c['drops'], c['grasps'])} | "
+                  f"{interval_text(c['crushes'], c['trials'])} |")
+    for control, conds in table["loop"].items():
+        for cond, cells in conds.items():
+            for cat, c in cells.items():
+                if cat == "overall":
+                    continue
+                print(f"| {cond} | {control} | {cat} | "
+                      f"{interval_text(c['successes'], c['trials'])} | "
+                      f"{interval_text(c['drops'], c['grasps'])} | "
+                      f"{interval_text(c['crushes'], c['trials'])} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=4, help="trials per cell (default 4)")
+    parser.add_argument("--margin-trials", type=int, default=8,
+                        help="trials per condition of each margin probe (default 8)")
+    parser.add_argument("--model", type=Path, default=None,
+                        help="checkpoint: add the EMG loop rows")
+    parser.add_argument("--latch", action="store_true", help="also the latched EMG rows")
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--no-margins", action="store_true")
+    parser.add_argument("--no-rows", action="store_true")
+    parser.add_argument("--out", type=Path, default=RESULTS / "sim_force_objects.json")
+    args = parser.parse_args()
+    from dexemg_cli.sim.objects import FORCE_CATEGORIES, OBJECTS
+
+    t0 = time.perf_counter()
+    out: dict = {
+        "command": " ".join(["benchmarks/sim_force_objects.py", *sys.argv[1:]]),
+        "machine": {"platform": platform.platform(), "python": platform.python_version()},
+        "objects": {o.name: {"category": o.category, "set": o.object_set,
+                             "mass_kg": o.mass_kg, "crush_force_n": o.crush_force_n}
+                    for o in OBJECTS if o.category in FORCE_CATEGORIES},
+    }
+    if not args.no_margins:
+        log(f"margins, {args.margin_trials} trials per condition and variant")
+        out["margins"] = {"fragile": probe("fragile", FRAGILE_VARIANTS, args.margin_trials),
+                          "heavy": probe("heavy", HEAVY_VARIANTS, args.margin_trials)}
+    if not args.no_rows:
+        log(f"rows, {args.trials} trials per cell")
+        out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs)
+        print_rows(out["rows"])
+    out["wall_s"] = time.perf_counter() - t0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=2, default=str) + "\n")
+    tmp.replace(args.out)
+    log(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
