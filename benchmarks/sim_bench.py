@@ -13,9 +13,12 @@
     .venv/bin/python benchmarks/sim_bench.py --model run/best.pt  # oracle and EMG
     .venv/bin/python benchmarks/sim_bench.py --train 300          # train EMG2Pose for 300 s first
     .venv/bin/python benchmarks/sim_bench.py --quick              # 4 trials per cell (smoke)
+    .venv/bin/python benchmarks/sim_bench.py --only grasp --latch  # + emg-*+latch rows
+    .venv/bin/python benchmarks/sim_bench.py --only grasp --categories all  # + fragile, heavy
 
 Prints the tables and writes benchmarks/results/sim_bench.json (sim_bench_quick.json with
---quick) plus sim_bench.md / sim_bench.png beside it. Every number is measured in this run.
+--quick; `_latch` / `_categories` added to the name with --latch / --categories) plus
+sim_bench.md / sim_bench.png beside it. Every number is measured in this run.
 """
 
 from __future__ import annotations
@@ -153,17 +156,19 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int, jobs: int = 1, glove: bool = True) -> dict:
+                  retries: int, jobs: int = 1, glove: bool = True, latch: bool = False) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
     table (SR with 95 % Wilson intervals, EMG rows tested against the glove) and every trial's
-    teleop statistics."""
+    teleop statistics. latch: the EMG rows also with the teleop grasp latch on
+    (`emg-open+latch`, `emg-closed+latch`)."""
     from dataclasses import asdict, replace
 
     from dexemg_cli.sim.emg_loop import (
         CONTROLS,
         GLOVE,
+        LATCH,
         LoopBench,
         loop_comparisons,
         loop_summary,
@@ -179,7 +184,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
     rows = run_loop_benchmark(
-        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + CONTROLS,
+        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + CONTROLS
+        + (tuple(c + LATCH for c in CONTROLS) if latch else ()),
         progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
         jobs=jobs)
     wall_s = time.perf_counter() - t0
@@ -235,16 +241,24 @@ def main() -> None:
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
+    parser.add_argument("--latch", action="store_true",
+                        help="grasp table: the EMG loop rows also with the teleop grasp latch "
+                        "(emg-open+latch, emg-closed+latch)")
+    parser.add_argument("--categories", default="published",
+                        help="grasp table categories: published (the five), all (with the "
+                        "force categories fragile, heavy: crush rate), or a comma list")
     args = parser.parse_args()
 
     from dexemg_cli.hands import wave22
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
     from dexemg_cli.sim.bench_report import markdown, plot
-    from dexemg_cli.sim.objects import CATEGORIES
+    from dexemg_cli.sim.objects import CATEGORIES, PUBLISHED_CATEGORIES
 
+    categories = {"published": PUBLISHED_CATEGORIES, "all": CATEGORIES}.get(
+        args.categories, tuple(c.strip() for c in args.categories.split(",") if c.strip()))
     trials = args.trials or (4 if args.quick else 20)
     log("speed")
-    speed = measure_speed(CATEGORIES)
+    speed = measure_speed(PUBLISHED_CATEGORIES)
     for cat, row in speed.items():
         log(f"  {cat:11s} physics {row['physics_x_realtime']:6.1f}x  whole trial "
             f"{row['trial_x_realtime']:6.1f}x  ({row['outcome']})")
@@ -278,7 +292,7 @@ def main() -> None:
                                     args.delay, args.seed, args.quick)
         if args.only in ("packaging", "wiping"):
             return
-        config = BenchConfig(trials=trials, seed=args.seed)
+        config = BenchConfig(trials=trials, seed=args.seed, categories=categories)
         t0 = time.perf_counter()
         result = run_benchmark(
             config, controllers,
@@ -289,7 +303,8 @@ def main() -> None:
         if not args.no_loop:
             loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
-                                 args.delay, args.retries, args.jobs, not args.no_glove)
+                                 args.delay, args.retries, args.jobs, not args.no_glove,
+                                 args.latch)
     table = result.table()
     md = markdown(result)
     print()
@@ -327,6 +342,8 @@ def main() -> None:
         payload["loop"] = loop
     RESULTS.mkdir(parents=True, exist_ok=True)
     stem = "sim_bench_quick" if args.quick else "sim_bench"
+    stem += ("_latch" if args.latch else "") + (
+        "" if args.categories == "published" else "_categories")  # never over the main table
     (RESULTS / f"{stem}.json").write_text(json.dumps(payload, indent=2) + "\n")
     (RESULTS / f"{stem}.md").write_text(md)
     plot(result, RESULTS / f"{stem}.png")

@@ -285,7 +285,7 @@ def test_error_bank_draws_each_round_with_its_own_donning_and_noise() -> None:
     """The bank's synthetic rounds: each its own seed (same draw → same seed), the preset's
     rotation kept, and one round holds a complete grasp trial of every category."""
     from dexemg_cli.sim.emg import grasp_config
-    from dexemg_cli.sim.objects import CATEGORIES
+    from dexemg_cli.sim.objects import PUBLISHED_CATEGORIES
     from dexemg_cli.synth.engine import SynthEngine
 
     configs = [grasp_config(1, 0, 3, draw) for draw in (0, 1)]
@@ -302,4 +302,4 @@ def test_error_bank_draws_each_round_with_its_own_donning_and_noise() -> None:
         if seg.label == "grasp" and stop <= end_ns:
             complete.setdefault(seg.object_category, set()).add(seg.phase)
     phases = {"reach", "grasp", "lift", "transport", "place", "release"}
-    assert {c for c, got in complete.items() if got >= phases} == set(CATEGORIES)
+    assert {c for c, got in complete.items() if got >= phases} == set(PUBLISHED_CATEGORIES)

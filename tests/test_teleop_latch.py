@@ -17,7 +17,7 @@ from tests.teleop_support import write_checkpoint, write_session
 NAMES = wave22.joint_names("right")
 LOWER, UPPER = wave22.joint_limits("right")
 CFG = LatchConfig(enabled=True, engage_flexion_rad=0.8, engage_s=0.3, release_margin_rad=0.3,
-                  release_s=0.3)
+                  release_s=0.3, engage_overrides_rad={})
 DT_S = 0.02
 
 
@@ -50,12 +50,16 @@ def test_engages_after_a_sustained_closure_holds_and_releases_on_a_sustained_ope
     assert latch.engagements == 1 and latch.latched[latch.fingers.index("index")]
     # the decoder wanders and dips: the finger stays at its latched value
     t = 17 * DT_S
-    out = _run(latch, [0.9, 0.75, 1.1, 0.8, 0.6, 0.9] * 4, t0_s=t)
+    out = _run(latch, [0.9, 0.75, 0.95, 0.8, 0.6, 0.9] * 4, t0_s=t)
     assert all(np.allclose(o[idx], 1.0) for o in out)
-    # a brief opening (0.1 s below 1.0 - 0.3) does not release
+    # closing further is followed (a ratchet), opening again is not
     t += 24 * DT_S
-    out = _run(latch, [0.5] * 5 + [0.9] * 5, t0_s=t)
-    assert latch.releases == 0 and all(np.allclose(o[idx], 1.0) for o in out)
+    out = _run(latch, [1.2, 1.0, 0.95], t0_s=t)
+    assert all(np.allclose(o[idx], 1.2) for o in out)
+    # a brief opening (0.1 s below 1.2 - 0.3) does not release
+    t += 3 * DT_S
+    out = _run(latch, [0.5] * 5 + [0.95] * 5, t0_s=t)
+    assert latch.releases == 0 and all(np.allclose(o[idx], 1.2) for o in out)
     # a sustained opening does: the decoded value comes through again
     t += 10 * DT_S
     out = _run(latch, [0.3] * 20, t0_s=t)
@@ -86,9 +90,18 @@ def test_other_joints_and_open_fingers_follow_the_decoder():
     assert np.allclose(out[middle], 0.0)  # an open finger is not latched
 
 
+def test_a_finger_engages_at_its_own_threshold():
+    cfg = LatchConfig(enabled=True, engage_flexion_rad=0.8, engage_overrides_rad={"index": 0.2})
+    latch = GraspLatch(cfg, NAMES)
+    _run(latch, [0.3] * 20)
+    assert latch.latched[latch.fingers.index("index")] and latch.engagements == 1
+
+
 def test_a_hand_without_flexion_joint_names_is_a_clear_error():
     with pytest.raises(DexemgError, match="no finger flexion joints"):
         GraspLatch(CFG, ("joint_a", "joint_b"))
+    with pytest.raises(DexemgError, match="not a finger"):
+        GraspLatch(LatchConfig(engage_overrides_rad={"toe": 0.1}), NAMES)
 
 
 def test_latch_config_is_off_by_default_and_cli_flag_turns_it_on(tmp_path):

@@ -109,14 +109,19 @@ class WristConfig:
 
 @dataclass(frozen=True)
 class LatchConfig:
-    """The grasp latch (`teleop.latch`): after a sustained decoded closure, hold the closed
-    fingers' flexion joints where they are until a sustained decoded opening. Decoded signal
-    only; before the safety layer. The thresholds are measured on the sample model's decoded
-    holds against its free motion (docs/teleop.md "Grasp latch")."""
+    """The grasp latch (`teleop.latch`): after a sustained decoded closure, the closed fingers'
+    flexion joints do not open until a sustained decoded opening. Decoded signal only; before
+    the safety layer. The defaults are measured on the sample model's decoded holds against its
+    free motion (docs/teleop.md "Grasp latch")."""
 
     enabled: bool = False  # off by default (`teleop --latch`, `sim bench --loop --latch`)
     # a finger is closed when the mean decoded angle of its flexion joints exceeds this
-    engage_flexion_rad: Annotated[float, Interval(ge=0.0, le=3.2)] = 0.8
+    # (free motion stays below 0.22 rad in 99 % of ticks; holds above 0.43 in 95 %)
+    engage_flexion_rad: Annotated[float, Interval(ge=0.0, le=3.2)] = 0.4
+    # finger → its own engage threshold (the thumb's flexion joints move less: free motion
+    # below 0.11 rad in 99 % of ticks, holds above 0.24 rad in 95 %)
+    engage_overrides_rad: dict[str, Annotated[float, Interval(ge=0.0, le=3.2)]] = field(
+        default_factory=lambda: {"thumb": 0.2})
     # ... for this long without a break (a brief spike never engages)
     engage_s: Annotated[float, Interval(gt=0.0, le=10.0)] = 0.3
     # released when the decoded flexion falls this far below the latched value ...

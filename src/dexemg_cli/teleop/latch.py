@@ -2,10 +2,13 @@
 
 A decoder's hold wanders (its hold error is 0.25-0.3 rad on the sample model) and a grasp
 that loosens for a moment drops the object. The latch watches the decoded signal only: when a
-finger's decoded flexion (the mean of its flexion joints) stays above `engage_flexion_rad` for
-`engage_s`, that finger's flexion joints are frozen at their values of that moment; when the
-decoded flexion stays `release_margin_rad` below the latched value for `release_s`, the finger
-follows the decoder again. A brief spike never engages (it must last `engage_s`), and a brief
+finger's decoded flexion (the mean of its flexion joints) stays above its engage threshold
+(`engage_flexion_rad`, or the finger's entry in `engage_overrides_rad`) for `engage_s`, that
+finger's flexion joints are frozen at their values of that moment, never to open from there
+while latched (a joint decoded further closed is followed: the latch is a ratchet, so a latch
+that engages while the hand is still closing does not freeze a half-closed grasp); when the
+decoded flexion stays `release_margin_rad` below the latched flexion for `release_s`, the
+finger follows the decoder again. A brief spike never engages (it must last `engage_s`), and a brief
 dip never releases. It runs on the decoded target, before the safety layer, which still
 bounds every command (limits, rates, self-collision). Thresholds and their measurement:
 docs/teleop.md "Grasp latch".
@@ -51,6 +54,12 @@ class GraspLatch:
         self.config = config
         self.fingers = tuple(groups)
         self._index = tuple(groups.values())
+        unknown = sorted(set(config.engage_overrides_rad) - set(FINGERS))
+        if unknown:
+            raise DexemgError(f"latch.engage_overrides_rad names {unknown[0]!r}, not a finger; "
+                              f"use any of {', '.join(FINGERS)}")
+        self._engage_rad = np.array([config.engage_overrides_rad.get(f, config.engage_flexion_rad)
+                                     for f in self.fingers])
         n = len(self.fingers)
         self.latched = np.zeros(n, bool)
         self._closed_since_s = np.full(n, np.nan)
@@ -78,7 +87,7 @@ class GraspLatch:
         for i, idx in enumerate(self._index):
             flexion = float(target_rad[idx].mean())
             if not self.latched[i]:
-                if flexion > cfg.engage_flexion_rad:
+                if flexion > self._engage_rad[i]:
                     if np.isnan(self._closed_since_s[i]):
                         self._closed_since_s[i] = t_s
                     if t_s - self._closed_since_s[i] >= cfg.engage_s - 1e-9:
@@ -90,6 +99,9 @@ class GraspLatch:
                 else:
                     self._closed_since_s[i] = np.nan
             else:
+                hold = self._hold_rad[i]
+                np.maximum(hold, target_rad[idx], out=hold)  # follows closing, never opens
+                self._hold_flexion_rad[i] = float(hold.mean())
                 if flexion < self._hold_flexion_rad[i] - cfg.release_margin_rad:
                     if np.isnan(self._opening_since_s[i]):
                         self._opening_since_s[i] = t_s

@@ -148,6 +148,7 @@ class TeleopSummary:
     counters: SafetyCounters
     states: dict[str, int] = field(default_factory=dict)  # ticks per watchdog state
     signal: StreamFindings | None = None  # measured EMG rate, flat/stuck channels
+    latch: dict[str, int] | None = None  # the grasp latch's counts (`GraspLatch.stats`); None: off
     update_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     # CPU time of the same updates (this thread only): separates compute from preemption.
     update_cpu_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
@@ -172,6 +173,7 @@ class TeleopSummary:
             "wrist_rejected": self.counters.wrist_rejected,
             "states": self.states,
             **({"emg_signal": self.signal.as_dict()} if self.signal else {}),
+            **({"latch": self.latch} if self.latch is not None else {}),
         }
 
 
@@ -571,4 +573,5 @@ class TeleopLoop:
             update_ns=upd.copy(),
             update_cpu_ns=self._update_cpu_series.view().copy(),
             latency_ns=lat.copy(),
+            latch=None if self.latch is None else self.latch.stats(),
         )
