@@ -6,8 +6,8 @@
    over-closed by 0.1 rad; how many of each the crush judge counts as crushed. On the heavy
    objects, the outcome of the retargeted grip, it over-closed by 0.1 rad, and the plan.
 2. rows: SR, DR and crush rate per category with 95 % Wilson intervals for the oracle and the
-   glove (and, with --model, the EMG loop rows emg-open and emg-closed, with --latch their
-   latched variants) on the fragile and heavy categories.
+   glove (and, with --model, the error replay and the EMG loop rows emg-open and emg-closed,
+   with --latch also emg-closed+latch) on the fragile and heavy categories.
 
     nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4
     nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4 \
@@ -95,6 +95,7 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int) -> dict:
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
+    from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
     from dexemg_cli.sim.emg_loop import (
         CONTROLS,
         GLOVE,
@@ -107,12 +108,15 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int) -> dict:
     from dexemg_cli.sim.objects import FORCE_CATEGORIES
 
     config = bench.BenchConfig(trials=trials, categories=FORCE_CATEGORIES)
+    controllers: dict[str, Controller] = {"oracle": Oracle()}
+    if model is not None:
+        controllers["error-replay"] = emg_control(model, progress=lambda m: log("  " + m))
     t0 = time.perf_counter()
-    oracle = bench.run_benchmark(config)
-    log(f"  oracle rows in {time.perf_counter() - t0:.0f} s")
+    oracle = bench.run_benchmark(config, controllers)
+    log(f"  oracle (and error replay) rows in {time.perf_counter() - t0:.0f} s")
     controls: tuple[str, ...] = (GLOVE,)
     if model is not None:
-        controls += CONTROLS + (tuple(c + LATCH for c in CONTROLS) if latch else ())
+        controls += CONTROLS + (("emg-closed" + LATCH,) if latch else ())
     t0 = time.perf_counter()
     loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
                               progress=lambda d, n: log(f"  loop trial {d}/{n}")
@@ -131,13 +135,15 @@ def print_rows(table: dict) -> None:
 
     print("\n| condition | control | category | SR [95 %] | DR [95 %] | crush rate [95 %] |")
     print("|---|---|---|---:|---:|---:|")
-    for cond, cells in table["oracle"]["oracle"].items():
-        for cat, c in cells.items():
-            if cat == "overall":
-                continue
-            print(f"| {cond} | oracle | {cat} | {interval_text(c['successes'], c['trials'])} | "
-                  f"{interval_text(c['drops'], c['grasps'])} | "
-                  f"{interval_text(c['crushes'], c['trials'])} |")
+    for name, conds in table["oracle"].items():
+        for cond, cells in conds.items():
+            for cat, c in cells.items():
+                if cat == "overall":
+                    continue
+                print(f"| {cond} | {name} | {cat} | "
+                      f"{interval_text(c['successes'], c['trials'])} | "
+                      f"{interval_text(c['drops'], c['grasps'])} | "
+                      f"{interval_text(c['crushes'], c['trials'])} |")
     for control, conds in table["loop"].items():
         for cond, cells in conds.items():
             for cat, c in cells.items():
@@ -156,7 +162,7 @@ def main() -> None:
                         help="trials per condition of each margin probe (default 8)")
     parser.add_argument("--model", type=Path, default=None,
                         help="checkpoint: add the EMG loop rows")
-    parser.add_argument("--latch", action="store_true", help="also the latched EMG rows")
+    parser.add_argument("--latch", action="store_true", help="also the emg-closed+latch row")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-margins", action="store_true")
     parser.add_argument("--no-rows", action="store_true")

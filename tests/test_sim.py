@@ -189,6 +189,8 @@ def test_cli_rejects_unknown_object_and_names(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "unknown condition 'moon'" in r.output
     r = runner.invoke(app, ["sim", "render", "-o", str(tmp_path / "x.jpg")])
     assert r.exit_code == 2 and ".png" in r.output
+    r = runner.invoke(app, ["sim", "bench", "--latch", "--trials", "1"])
+    assert r.exit_code == 2 and "--latch needs --loop" in r.output
 
 
 def test_cli_rejects_bad_checkpoints(tmp_path: Path) -> None:
@@ -206,6 +208,24 @@ def test_cli_bench_prints_the_table() -> None:
                             "--categories", "sphere"])
     assert r.exit_code == 0, r.output
     assert "Trained objects" in r.output and "oracle" in r.output
+
+
+def test_bench_report_has_a_crush_column_for_fragile_objects() -> None:
+    from dexemg_cli.sim.bench import BenchResult, TrialResult
+    from dexemg_cli.sim.bench_report import markdown
+
+    config = BenchConfig(trials=2, conditions=("trained",), categories=("fragile", "sphere"))
+    result = BenchResult(config)
+    for cat, crushed in (("fragile", True), ("fragile", False), ("sphere", False),
+                         ("sphere", False)):
+        result.trials.append(TrialResult("oracle", "trained", cat, "x", 0, True, False,
+                                         not crushed, "crushed" if crushed else "success",
+                                         0.0, 0.1, 5.6, 1.0, crushed=crushed))
+    md = markdown(result)
+    assert "fragile crush" in md and "sphere crush" not in md
+    assert "50% [9–91]" in md  # 1 of 2 crushed, with its Wilson interval
+    cell = result.to_json()["table"]["oracle"]["trained"]["fragile"]
+    assert cell["crushes"] == 1 and cell["crush_rate"] == 0.5
 
 
 def _labelled_grasp_session(path: Path, category: str = "sphere") -> tuple[Path, np.ndarray]:
