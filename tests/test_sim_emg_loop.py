@@ -372,3 +372,20 @@ def test_loop_discrimination_compares_commanded_holds_with_the_plans():
     d = loop_discrimination(rows)["emg-closed"]["trained"]
     assert d["categories"] == ["cylinder", "sphere"]
     assert d["pairs"]["cylinder/sphere"]["share"] == pytest.approx(0.5)
+
+
+def test_a_latch_control_runs_its_emg_row_with_the_grasp_latch_on():
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.sim.bench_run import loop_controls
+    from dexemg_cli.sim.emg_loop import LATCH, control_spec, run_loop_benchmark
+
+    spec = LoopBench(model=SAMPLE_MODEL)
+    latched = control_spec(spec, "emg-closed" + LATCH)
+    assert latched.teleop_config.latch.enabled and latched.reaction.enabled
+    assert not control_spec(spec, "emg-open" + LATCH).reaction.enabled
+    plain = control_spec(spec, "emg-closed")
+    assert plain.teleop_config is None or not plain.teleop_config.latch.enabled
+    assert loop_controls(LoopBench(model=SAMPLE_MODEL, latch=True)) == (
+        "glove", "emg-open+latch", "emg-closed+latch")
+    with pytest.raises(DexemgError, match="unknown loop control 'glove\\+latch'"):
+        run_loop_benchmark(bench.BenchConfig(trials=1), spec, ("glove" + LATCH,))

@@ -258,11 +258,11 @@ OBJECTS: tuple[SimObject, ...] = (
               crush_force_n=FRAGILE_CRUSH_N),
     # heavy: the trained can's shape at several times its mass; more than the default grip.
     SimObject("boule_65mm", "heavy", "trained", "sphere", (0.0325,), HEAVY_MASS_KG,
-              (0.6, 0.6, 0.65, 1), "steel boule, 65 mm"),
+              (0.6, 0.6, 0.65, 1), "weighted ball, 65 mm"),
     SimObject("boule_72mm", "heavy", "unseen", "sphere", (0.036,), HEAVY_MASS_KG,
-              (0.5, 0.5, 0.55, 1), "steel boule, 72 mm"),
+              (0.5, 0.5, 0.55, 1), "weighted ball, 72 mm"),
     SimObject("paperweight_58mm", "heavy", "unseen", "sphere", (0.029,), HEAVY_MASS_KG,
-              (0.3, 0.5, 0.7, 1), "glass paperweight, 58 mm"),
+              (0.3, 0.5, 0.7, 1), "weighted paperweight ball, 58 mm"),
 )
 
 _BY_NAME = {o.name: o for o in OBJECTS}
