@@ -11,7 +11,9 @@
 
     nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4
     nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --trials 4 \
-        --model sample_data/emg2pose-synthetic.pt
+        --model sample_data/emg2pose-synthetic.pt --latch          # + EMG rows, latched too
+    nice -n 10 .venv/bin/python benchmarks/sim_force_objects.py --margin-trials 6 --trials 4 \
+        --model sample_data/emg2pose-synthetic.pt --no-emg-loop    # the run measured here
 
 Writes benchmarks/results/sim_force_objects.json. Every number is measured in this run.
 """
@@ -90,7 +92,8 @@ def probe(category: str, variants, trials: int) -> dict:
     return out
 
 
-def rows_table(trials: int, model: Path | None, latch: bool, jobs: int) -> dict:
+def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
+               emg_loop: bool = True) -> dict:
     """Oracle, glove (and EMG loop, optionally latched) rows on the force categories."""
     from dataclasses import asdict
 
@@ -115,7 +118,7 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int) -> dict:
     oracle = bench.run_benchmark(config, controllers)
     log(f"  oracle (and error replay) rows in {time.perf_counter() - t0:.0f} s")
     controls: tuple[str, ...] = (GLOVE,)
-    if model is not None:
+    if model is not None and emg_loop:
         controls += CONTROLS + (("emg-closed" + LATCH,) if latch else ())
     t0 = time.perf_counter()
     loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
@@ -163,6 +166,8 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None,
                         help="checkpoint: add the EMG loop rows")
     parser.add_argument("--latch", action="store_true", help="also the emg-closed+latch row")
+    parser.add_argument("--no-emg-loop", action="store_true",
+                        help="with --model: the error replay only, no EMG loop rows (quick)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-margins", action="store_true")
     parser.add_argument("--no-rows", action="store_true")
@@ -184,7 +189,8 @@ def main() -> None:
                           "heavy": probe("heavy", HEAVY_VARIANTS, args.margin_trials)}
     if not args.no_rows:
         log(f"rows, {args.trials} trials per cell")
-        out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs)
+        out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs,
+                                 not args.no_emg_loop)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
     args.out.parent.mkdir(parents=True, exist_ok=True)
