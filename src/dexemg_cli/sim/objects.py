@@ -38,10 +38,10 @@ OBJECT_SOLREF = (0.004, 1.0)
 OBJECT_SOLIMP = (0.95, 0.99, 0.001)
 FLEX_COUNT = (3, 2, 2)
 # Fragile objects: crushed above this grip force (N, summed normal force of the hand's
-# contacts, held for `placement.CRUSH_WINDOW_S`). Measured on the eggs over 20 trials each:
-# the retargeted grip (fingers closing onto the egg) holds them at 85-97 N (medians), the
-# plan's full-effort squeeze at 136-180 N, over-closed by 0.15-0.3 rad at 183-205 N.
-FRAGILE_CRUSH_N = 115.0
+# contacts, held for `placement.CRUSH_WINDOW_S`): above every normal grip measured on the eggs
+# (the plan's, the retargeted one) and below every grip over-closed by 0.3 rad beyond the
+# plan (`benchmarks/sim_force_objects.py`; docs/sim.md "Fragile and heavy objects").
+FRAGILE_CRUSH_N = 160.0
 # Heavy objects: the grip of the default retargeted spherical grasp lets a 65 mm ball of this
 # mass slip out during the lift; 0.1 rad more closure holds it (docs/sim.md, measured).
 HEAVY_MASS_KG = 2.3
@@ -246,15 +246,17 @@ OBJECTS: tuple[SimObject, ...] = (
     SimObject("soft_pouch", "deformable", "unseen", "flex", (0.032, 0.018, 0.012), 0.04,
               (0.9, 0.4, 0.7, 1), "filled pouch, 64 x 36 x 24 mm", edge_timeconst_s=0.01),
     # fragile: light, crushed when the grip's summed normal force stays above `crush_force_n`
-    # (`FRAGILE_CRUSH_N`: between a grip that closes onto it and a full-effort squeeze;
-    # docs/sim.md "Fragile and heavy objects" has the measured forces).
-    SimObject("egg", "fragile", "trained", "ellipsoid", (0.025, 0.025, 0.028), 0.06,
-              (0.96, 0.92, 0.82, 1), "hen's egg, 50 x 56 mm", crush_force_n=FRAGILE_CRUSH_N),
-    SimObject("egg_large", "fragile", "unseen", "ellipsoid", (0.028, 0.028, 0.030), 0.07,
-              (0.85, 0.7, 0.55, 1), "large brown egg, 56 x 60 mm",
+    # (`FRAGILE_CRUSH_N`: between the normal grips and an over-closure far beyond contact).
+    # Eggs lie on their side and are a little flatter than round across (a free egg standing
+    # on end, or one with a round cross-section, topples or rolls away before the grasp).
+    SimObject("egg", "fragile", "trained", "ellipsoid", (0.028, 0.025, 0.023), 0.06,
+              (0.96, 0.92, 0.82, 1), "hen's egg, 56 x 50 x 46 mm",
               crush_force_n=FRAGILE_CRUSH_N),
-    SimObject("egg_small", "fragile", "unseen", "ellipsoid", (0.0225, 0.0225, 0.0265), 0.045,
-              (0.95, 0.95, 0.9, 1), "small white egg, 45 x 53 mm",
+    SimObject("egg_large", "fragile", "unseen", "ellipsoid", (0.030, 0.028, 0.026), 0.07,
+              (0.85, 0.7, 0.55, 1), "large brown egg, 60 x 56 x 52 mm",
+              crush_force_n=FRAGILE_CRUSH_N),
+    SimObject("egg_small", "fragile", "unseen", "ellipsoid", (0.026, 0.0225, 0.021), 0.045,
+              (0.95, 0.95, 0.9, 1), "small white egg, 52 x 45 x 42 mm",
               crush_force_n=FRAGILE_CRUSH_N),
     # heavy: the trained can's shape at several times its mass; more than the default grip.
     SimObject("boule_65mm", "heavy", "trained", "sphere", (0.0325,), HEAVY_MASS_KG,
