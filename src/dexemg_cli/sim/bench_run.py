@@ -49,7 +49,7 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
 def loop_controls(loop: Any, glove: bool = True) -> tuple[str, ...]:
     """The teleop-loop rows a grasp table gets from `loop` (an `emg_loop.LoopBench`): the glove
     row when `glove`, the EMG rows when it names a checkpoint (`emg_loop.emg_controls`: with
-    `loop.effort` also emg-closed+effort)."""
+    `loop.effort` also emg-closed+effort; each latched, `+latch`, when `loop.latch`)."""
     from dexemg_cli.sim.emg_loop import GLOVE, emg_controls
 
     if loop is None:

@@ -33,6 +33,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.teleop.config import TeleopConfig
 from dexemg_cli.teleop.effort import EffortMapper
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
+from dexemg_cli.teleop.latch import GraspLatch
 from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
 from dexemg_cli.teleop.robot_output import EffortOutput, RobotOutput
 from dexemg_cli.teleop.safety import (
@@ -184,6 +185,7 @@ class TeleopSummary:
     counters: SafetyCounters
     states: dict[str, int] = field(default_factory=dict)  # ticks per watchdog state
     signal: StreamFindings | None = None  # measured EMG rate, flat/stuck channels
+    latch: dict[str, int] | None = None  # the grasp latch's counts (`GraspLatch.stats`); None: off
     update_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     # CPU time of the same updates (this thread only): separates compute from preemption.
     update_cpu_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
@@ -211,6 +213,7 @@ class TeleopSummary:
             "states": self.states,
             **({"emg_signal": self.signal.as_dict()} if self.signal else {}),
             **({"effort": self.effort} if self.effort is not None else {}),
+            **({"latch": self.latch} if self.latch is not None else {}),
         }
 
 
@@ -278,6 +281,8 @@ class TeleopLoop:
         self._model_order = np.zeros(len(self._robot_idx))
         self._have_target = False
         self._smoother = ExpSmoother(cfg.loop.smoothing, joints) if cfg.loop.smoothing > 0 else None
+        # the grasp latch (`teleop.latch`, off by default): on the decoded target, before safety
+        self.latch = GraspLatch(cfg.latch, self.joint_names) if cfg.latch.enabled else None
         self.monitor = SignalMonitor(self.emg_channels, self.emg_rate_hz, cfg.signal)
         self.checker = StreamChecker(self.emg_rate_hz, self.emg_channels, cfg.signal.flat_std_uV)
         # the EMG rate and flat/stuck channel checks; off where the input stream is not EMG
@@ -428,6 +433,8 @@ class TeleopLoop:
             if self._smoother is not None:
                 self._smoother.reset()
             self.effort.reset()
+            if self.latch is not None:  # a grasp latched before the stall is not held after it
+                self.latch.reset()
         new_frame = False
         rejected = False
         update_ns = -1
@@ -461,9 +468,11 @@ class TeleopLoop:
             if not rejected:
                 self.safety.watchdog.feed(now_ns)
         target = self._target if self._have_target else None
+        if target is not None and self.latch is not None:
+            target = self.latch.apply(target, now_ns / 1e9)
         mapped = target is not None and self._has_effort and self.cfg.effort.enabled
-        if mapped:
-            target = self.effort.apply(self._target)
+        if mapped and target is not None:
+            target = self.effort.apply(target)  # beyond the (latched) decoded pose
         state = self.safety.step(target, now_ns, self._dt_s, rejected=rejected)
         self._last_state = state
         self._states[state.value] += 1
@@ -632,4 +641,5 @@ class TeleopLoop:
             latency_ns=lat.copy(),
             effort=(self.effort_stats.as_dict(self.effort.rejected, self.cfg.effort.enabled)
                     if self._has_effort else None),
+            latch=None if self.latch is None else self.latch.stats(),
         )
