@@ -19,6 +19,7 @@ import hashlib
 import json
 import logging
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -192,6 +193,19 @@ class CollisionModel:
         for a, b in self.pairs.checked:
             self._geom.addCollisionPair(pin.CollisionPair(int(a), int(b)))
         self._gdata = pin.GeometryData(self._geom)
+        # Per-pair exact queries (branch and bound, witness points) run in pinocchio's C++ on
+        # their own data, placed once per configuration: ~0.7 µs a pair against ~6 µs through
+        # Python-built coal transforms. Its requests start GJK from coal's default guess, as
+        # `coal.distance` does, so the answers are bitwise those of `distance()` (a guess
+        # cached from the last query converges to other, equally valid, witness points).
+        self._pair_gdata = pin.GeometryData(self._geom)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for req in self._pair_gdata.distanceRequests:
+                req.enable_cached_gjk_guess = False
+                req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+        self._kin = None  # the Kinematics snapshot the current placements came from
+        self._placed_version = -1  # its version last written into _pair_gdata
         self._exact_version = -2
         self._exact = (np.inf, None)
         self._exact_k = -1
@@ -297,6 +311,10 @@ class CollisionModel:
         self._rsum = self.radius[self._ga] + self.radius[self._gb]
         self._exact_pair = self.exact[self._ga] & self.exact[self._gb]
         self._active = np.ones(len(self.current), bool) if active is None else active
+        checked = getattr(self, "pairs", None)
+        # pair p of the queries is pair p of _geom (built from the checked pairs) only then
+        self._current_is_checked = (checked is not None
+                                    and np.array_equal(self.current, checked.checked))
         self._lb = None
         box_a = self.is_box[self._ga]
         box_b = self.is_box[self._gb] & ~box_a
@@ -313,6 +331,7 @@ class CollisionModel:
         if kin.version != self.version:
             self.update(kin.rotations, kin.translations)
             self.version = kin.version
+            self._kin = kin
 
     def update(self, rotations: np.ndarray, translations: np.ndarray) -> None:
         """Set joint placements (njoints, 3, 3), (njoints, 3) of the configuration to query."""
@@ -327,6 +346,8 @@ class CollisionModel:
         self._tf_fresh = np.zeros(self.n_geoms, dtype=bool)
         self._lb = None
         self.version = -1
+        self._kin = None
+        self._placed_version = -1
 
     def update_from_data(self, data: pin.Data) -> None:
         """Read joint placements from pinocchio data after forwardKinematics."""
@@ -378,6 +399,26 @@ class CollisionModel:
                       self._req, res)
         return res.min_distance, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
+    def _near_result(self, p: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """`distance(p)` at the current placements, computed once per configuration (cached in
+        `_near`); after pruning, from a `Kinematics` snapshot, through pinocchio's C++."""
+        r = self._near.get(p)
+        if r is not None:
+            return r
+        kin = self._kin
+        if kin is not None and kin.version == self.version and self._current_is_checked:
+            if self._placed_version != self.version:
+                pin.updateGeometryPlacements(kin.model, kin.data, self._geom, self._pair_gdata)
+                self._placed_version = self.version
+            res = pin.computeDistance(self._geom, self._pair_gdata, p)
+            r = (res.min_distance, np.array(res.getNearestPoint1()),
+                 np.array(res.getNearestPoint2()), np.array(res.normal))
+        else:
+            d, pa, pb, n = self.distance(p)
+            r = (d, np.array(pa), np.array(pb), np.array(n))
+        self._near[p] = r
+        return r
+
     def closest(self, activation_m: float, capacity: int) -> tuple[np.ndarray, np.ndarray,
                                                                   np.ndarray, np.ndarray,
                                                                   np.ndarray]:
@@ -398,12 +439,8 @@ class CollisionModel:
         wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
         dist = lb[idx]
         for k in np.flatnonzero(~closed):
-            p = int(idx[k])
-            r = self._near.get(p)  # the exact pass may have asked coal already
-            if r is None:
-                d, pa, pb, n = self.distance(p)
-                r = self._near[p] = (d, np.array(pa), np.array(pb), np.array(n))
-            dist[k], wa[k], wb[k], normal[k] = r
+            # the exact pass may have asked coal already
+            dist[k], wa[k], wb[k], normal[k] = self._near_result(int(idx[k]))
         keep = dist < activation_m
         return idx[keep], dist[keep], wa[keep], wb[keep], normal[keep]
 
@@ -486,8 +523,4 @@ class CollisionModel:
         """Signed distance of current pair p (closed form for capsule pairs), cached in _near."""
         if self._exact_pair[p] and self._axis_d[p] > 1e-9:
             return float(self._lb[p])
-        r = self._near.get(p)
-        if r is None:
-            d, pa, pb, n = self.distance(p)
-            r = self._near[p] = (d, np.array(pa), np.array(pb), np.array(n))
-        return r[0]
+        return self._near_result(p)[0]
