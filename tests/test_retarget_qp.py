@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.retarget.qp import OsqpBackend, Rows, StepSolution, make_backend, qp_solver_names
+from dexemg_cli.retarget.qp import (
+    DaqpBackend,
+    OsqpBackend,
+    Rows,
+    StepSolution,
+    make_backend,
+    qp_solver_names,
+)
 
 N = 6
 
@@ -48,6 +55,35 @@ def test_the_bench_needs_at_least_one_qpsolvers_backend_here() -> None:
     """The equivalence above must not pass by being empty where the dev extra is installed."""
     pytest.importorskip("daqp")
     assert "daqp" in qp_solver_names()
+
+
+def test_daqp_is_called_directly_and_its_buffers_carry_nothing_between_row_counts() -> None:
+    """The default back-end reuses one set of arrays per row count: a solve with other rows in
+    between gives bitwise the answer of a fresh back-end."""
+    H, c, lower, upper, hard, soft = _problem(4)
+    assert isinstance(make_backend("daqp", N), DaqpBackend)
+    fresh = DaqpBackend(N).solve(H, c, lower, upper, hard, soft, 10.0)
+    backend = DaqpBackend(N)
+    one = Rows(soft.A[:1], soft.lower[:1], soft.upper[:1])
+    for h, s in ((None, None), (hard, one), (None, soft), (hard, soft)):
+        assert backend.solve(H, c, lower, upper, h, s, 10.0).ok
+    again = backend.solve(H, c, lower, upper, hard, soft, 10.0)
+    np.testing.assert_array_equal(again.dq, fresh.dq)
+    flipped = Rows(np.eye(N)[:1], np.array([0.5]), np.array([-0.5]))
+    r = backend.solve(H, c, lower, upper, flipped, None, 1.0)
+    assert not r.ok and "lower > upper" in r.status
+
+
+def test_daqp_reports_contradictory_rows_as_infeasible_and_recovers() -> None:
+    H, c, lower, upper, _, soft = _problem(1)
+    backend = DaqpBackend(N)
+    row = np.zeros((2, N))
+    row[:, 0] = 1.0
+    contradiction = Rows(row, np.array([0.1, -np.inf]), np.array([np.inf, -0.1]))
+    bad = backend.solve(H, c, lower, upper, contradiction, soft, 10.0)
+    assert not bad.ok and bad.status == "primal_infeasible"
+    good = backend.solve(H, c, lower, upper, None, soft, 10.0)
+    assert good.ok and good.status == "solved"
 
 
 def test_contradictory_rows_are_primal_infeasible_and_the_next_solve_recovers() -> None:

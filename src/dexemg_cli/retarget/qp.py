@@ -32,6 +32,9 @@ DEFAULT_QP_SOLVER = "osqp"
 OSQP_INF = 1e30  # OSQP's own infinity; bounds beyond it are "no bound"
 _OSQP_OK = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
 _OSQP_STATUS = {int(s): s.name.removeprefix("OSQP_").lower() for s in osqp.SolverStatus}
+_DAQP_OK = {1, 2}  # optimal; optimal with soft constraints relaxed (none are declared here)
+_DAQP_STATUS = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded",
+                -4: "maximum_iterations_reached", -5: "nonconvex", -6: "overdetermined_start"}
 
 
 @dataclass(frozen=True)
@@ -246,6 +249,77 @@ class OsqpBackend:
         return sol
 
 
+class DaqpBackend:
+    """DAQP (dual active set, dense) called directly on preallocated arrays, one set per
+    (soft rows, hard rows) count.
+
+    Why: the step QP has 22 joints and at most a few dozen rows; an active-set solve finds its
+    exact optimum in ~10 µs, where warm ADMM needs tens of iterations to reach its tolerance
+    and qpsolvers' generic path rebuilds the problem around the call. The slacks are explicit
+    variables, as for OSQP, so both back-ends solve the same problem.
+    """
+
+    name = "daqp"
+
+    def __init__(self, nv: int) -> None:
+        import daqp
+
+        self.nv = nv
+        self._solve = daqp.solve
+        self._buffers: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+
+    def reset(self) -> None:
+        """Nothing to forget: every step is solved cold (the buffers carry no state)."""
+
+    def _arrays(self, k: int, r: int) -> tuple[np.ndarray, ...]:
+        key = (k, r)
+        if key not in self._buffers:
+            n = self.nv
+            nx = n + k
+            P = np.zeros((nx, nx))
+            f = np.zeros(nx)
+            A = np.zeros((k + r, nx))
+            A[:k, n:] = np.eye(k)  # soft row i: A_s Δq + s_i ≥ lower_i
+            bu = np.full(nx + k + r, OSQP_INF)
+            bl = np.full(nx + k + r, -OSQP_INF)
+            bl[n:nx] = 0.0  # s ≥ 0
+            self._buffers[key] = (P, f, A, bu, bl)
+        return self._buffers[key]
+
+    def solve(self, H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+              hard: Rows | None, soft: Rows | None, slack_weight: float) -> StepSolution:
+        n = self.nv
+        if not _finite_data(H, c):
+            return _failed(n, "non-finite problem data")
+        k = 0 if soft is None else soft.count
+        r = 0 if hard is None else hard.count
+        P, f, A, bu, bl = self._arrays(k, r)
+        nx = n + k
+        P[:n, :n] = H
+        if k:
+            P[range(n, nx), range(n, nx)] = 2.0 * slack_weight
+            A[:k, :n] = soft.A
+            np.maximum(soft.lower, -OSQP_INF, out=bl[nx : nx + k])
+        f[:n] = c
+        np.maximum(lower, -OSQP_INF, out=bl[:n])
+        np.minimum(upper, OSQP_INF, out=bu[:n])
+        if r:
+            A[k:, :n] = hard.A
+            lo_h, up_h = bl[nx + k :], bu[nx + k :]
+            np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_h)
+            np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_h)
+            if not np.all(lo_h <= up_h):
+                return _failed(n, "rows with lower > upper or NaN bounds")
+        x, _, flag, info = self._solve(P, f, A, bu, bl)
+        iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        if flag not in _DAQP_OK:
+            return _failed(n, _DAQP_STATUS.get(flag, f"daqp exit flag {flag}"), iterations)
+        dq = np.array(x[:n])
+        if not np.all(np.isfinite(dq)):
+            return _failed(n, "non-finite solution", iterations)
+        return StepSolution(dq, True, "solved", iterations)
+
+
 class QpsolversBackend:
     """Any QP solver qpsolvers has installed, given the whole problem densely at every step."""
 
@@ -301,6 +375,12 @@ class QpsolversBackend:
         return StepSolution(np.array(sol.x[:n]), True, "solved", 0)
 
 
+def _has(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
 def qp_solver_names() -> tuple[str, ...]:
     """`osqp` (warm started, the default) and every other solver qpsolvers finds installed."""
     import qpsolvers
@@ -314,6 +394,8 @@ def make_backend(name: str, nv: int, soft_capacities: tuple[int, ...] = (0,), ep
     """The back-end called `name`; an unknown or uninstalled one lists those available."""
     if name == DEFAULT_QP_SOLVER:
         return OsqpBackend(nv, soft_capacities, eps, max_iter)
+    if name == DaqpBackend.name and _has("daqp"):
+        return DaqpBackend(nv)
     names = qp_solver_names()
     if name not in names:
         raise DexemgError(
