@@ -187,7 +187,7 @@ class CollisionModel:
                            for o in geom.geometryObjects])
         checked = self.pairs.checked
         self.narrow = bool(len(checked) and np.mean(convex[checked].any(axis=1)) > 0.5)
-        self._near: dict[int, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._near: dict[int, tuple[float, coal.DistanceResult]] = {}
         self._geom = geom.copy()
         self._geom.removeAllCollisionPairs()
         for a, b in self.pairs.checked:
@@ -399,9 +399,11 @@ class CollisionModel:
                       self._req, res)
         return res.min_distance, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
-    def _near_result(self, p: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """`distance(p)` at the current placements, computed once per configuration (cached in
-        `_near`); after pruning, from a `Kinematics` snapshot, through pinocchio's C++."""
+    def _near_result(self, p: int) -> tuple[float, coal.DistanceResult]:
+        """`distance(p)` at the current placements as (distance, coal result), computed once per
+        configuration (cached in `_near`); after pruning, from a `Kinematics` snapshot, through
+        pinocchio's C++. Witness points stay in the result until a caller needs them (branch
+        and bound reads only the distance)."""
         r = self._near.get(p)
         if r is not None:
             return r
@@ -410,13 +412,15 @@ class CollisionModel:
             if self._placed_version != self.version:
                 pin.updateGeometryPlacements(kin.model, kin.data, self._geom, self._pair_gdata)
                 self._placed_version = self.version
+            # pair p's own result in _pair_gdata: rewritten only by the next query of pair p,
+            # which comes after the next update() has emptied _near
             res = pin.computeDistance(self._geom, self._pair_gdata, p)
-            r = (res.min_distance, np.array(res.getNearestPoint1()),
-                 np.array(res.getNearestPoint2()), np.array(res.normal))
         else:
-            d, pa, pb, n = self.distance(p)
-            r = (d, np.array(pa), np.array(pb), np.array(n))
-        self._near[p] = r
+            ga, gb = int(self._ga[p]), int(self._gb[p])
+            res = coal.DistanceResult()
+            coal.distance(self.shapes[ga], self._transform(ga), self.shapes[gb],
+                          self._transform(gb), self._req, res)
+        r = self._near[p] = (res.min_distance, res)
         return r
 
     def closest(self, activation_m: float, capacity: int) -> tuple[np.ndarray, np.ndarray,
@@ -434,13 +438,18 @@ class CollisionModel:
             idx = idx[np.argsort(lb[idx])[:capacity]]
         axis_d = self._axis_d[idx]
         closed = self._exact_pair[idx] & (axis_d > 1e-9)
-        normal = (self._wb[idx] - self._wa[idx]) / np.maximum(axis_d, 1e-9)[:, None]
-        wa = self._wa[idx] + normal * self.radius[self._ga[idx]][:, None]
-        wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
         dist = lb[idx]
+        if closed.any():
+            normal = (self._wb[idx] - self._wa[idx]) / np.maximum(axis_d, 1e-9)[:, None]
+            wa = self._wa[idx] + normal * self.radius[self._ga[idx]][:, None]
+            wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
+        else:  # convex proxies: every pair below asks coal (no closed form to start from)
+            normal, wa, wb = np.empty((3, len(idx), 3))
         for k in np.flatnonzero(~closed):
             # the exact pass may have asked coal already
-            dist[k], wa[k], wb[k], normal[k] = self._near_result(int(idx[k]))
+            d, res = self._near_result(int(idx[k]))
+            dist[k], wa[k], wb[k], normal[k] = (d, res.getNearestPoint1(), res.getNearestPoint2(),
+                                                res.normal)
         keep = dist < activation_m
         return idx[keep], dist[keep], wa[keep], wb[keep], normal[keep]
 

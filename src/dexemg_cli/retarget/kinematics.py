@@ -13,6 +13,10 @@ import pinocchio as pin
 
 from dexemg_cli.hands.robot import Robot
 
+# ω × p row by row: (ω_y p_z − ω_z p_y, ω_z p_x − ω_x p_z, ω_x p_y − ω_y p_x); ω is J[3:6]
+_ANG_A, _PT_A = np.array([4, 5, 3]), np.array([2, 0, 1])
+_ANG_B, _PT_B = np.array([5, 3, 4]), np.array([1, 2, 0])
+
 
 class Kinematics:
     """Snapshot of placements and Jacobians at one configuration (pinocchio order)."""
@@ -65,13 +69,12 @@ class Kinematics:
 
     def point_jacobians(self, joints: np.ndarray, points_m: np.ndarray) -> np.ndarray:
         """Linear-velocity Jacobians (K, 3, nv) of world points fixed to `joints`."""
-        lin = self.J[:3]  # (3, nv)
-        ang = self.J[3:]  # (3, nv)
-        px, py, pz = (points_m[:, i : i + 1] for i in range(3))
-        mask = self.support[joints]  # (K, nv)
-        # v_p = v_O + ω × p for the world-frame spatial axes stored in data.J.
-        jac = np.empty((len(joints), 3, self.nv))
-        jac[:, 0] = (lin[0] + ang[1] * pz - ang[2] * py) * mask
-        jac[:, 1] = (lin[1] + ang[2] * px - ang[0] * pz) * mask
-        jac[:, 2] = (lin[2] + ang[0] * py - ang[1] * px) * mask
+        J = self.J
+        # v_p = v_O + ω × p for the world-frame spatial axes stored in data.J, all three rows
+        # in one broadcast: row i is lin_i + ang_(i+1) p_(i+2) − ang_(i+2) p_(i+1) (indices
+        # mod 3), the same operations in the same order as written out per row.
+        jac = J[_ANG_A][None] * points_m[:, _PT_A, None]
+        jac += J[:3][None]  # lin + a·p == a·p + lin exactly (addition commutes in IEEE)
+        jac -= J[_ANG_B][None] * points_m[:, _PT_B, None]
+        jac *= self.support[joints][:, None, :]
         return jac
