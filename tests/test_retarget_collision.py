@@ -61,6 +61,43 @@ def test_branch_and_bound_finds_the_exact_minimum(vendor_like: tuple[Path, Path]
         assert d_min == pytest.approx(exact.min(), abs=1e-7)
 
 
+def test_pair_queries_through_pinocchio_equal_coal_on_the_same_poses(
+        vendor_like: tuple[Path, Path]) -> None:
+    """The per-configuration pair cache (pinocchio's C++ queries on placements written once)
+    gives bitwise coal.distance's answers on Python-built transforms: the minimum, its pair and
+    every close pair's distance, witness points and normal, on random poses (many in contact,
+    some interpenetrating) and on the poses a contact stream's retargeting passes through."""
+    robot = load_robot(vendor_like[1])
+    cm = CollisionModel(robot, use_cache=False, samples=200)
+    kin = Kinematics(robot)
+    rng = np.random.default_rng(11)
+    poses = [robot.to_pin(q) for q in rng.uniform(robot.lower_rad, robot.upper_rad, (40, 22))]
+    rt = Retargeter(load_config(vendor_like[1] / "retarget-manus-25.toml"), use_cache=False)
+    for t in [rt.targets_from_keypoints(k) for k in contact_stream(60)]:
+        poses.append(robot.to_pin(rt.solve_targets(t, DT_S).q_rad))
+    touching = 0
+    for q in poses:
+        kin.update(q)
+        d_min, names = cm.exact_min_distance(kin)
+        pairs, dist, wa, wb, normal = cm.close_pairs(kin, 0.01, 24)
+        # coal, uncached; copied at once (its result object is reused by the next query)
+        reference = [(d, np.array(pa), np.array(pb), np.array(n))
+                     for d, pa, pb, n in map(cm.distance, range(len(cm.current)))]
+        d_ref = np.array([r[0] for r in reference])
+        assert d_min == d_ref.min()
+        a, b = cm.current[int(np.argmin(d_ref))]
+        assert names == (cm.names[a], cm.names[b])
+        for k, p in enumerate(pairs):
+            d, pa, pb, n = reference[p]
+            assert dist[k] == d
+            np.testing.assert_array_equal(wa[k], pa)
+            np.testing.assert_array_equal(wb[k], pb)
+            np.testing.assert_array_equal(normal[k], n)
+        assert set(pairs.tolist()) <= set(np.flatnonzero(d_ref < 0.01).tolist())
+        touching += d_min < 0.002
+    assert touching >= 20  # the comparison covered poses in contact, not only clear ones
+
+
 def test_contact_stream_never_collides_and_rarely_holds(vendor_like: tuple[Path, Path]) -> None:
     """Pinches pushed through the fingertips, crossed fingers and a fist into the palm: every
     emitted frame is clear on the original meshes (minus allowed pairs) and on the proxies,

@@ -445,11 +445,13 @@ class CollisionModel:
             wb = self._wb[idx] - normal * self.radius[self._gb[idx]][:, None]
         else:  # convex proxies: every pair below asks coal (no closed form to start from)
             normal, wa, wb = np.empty((3, len(idx), 3))
-        for k in np.flatnonzero(~closed):
-            # the exact pass may have asked coal already
-            d, res = self._near_result(int(idx[k]))
-            dist[k], wa[k], wb[k], normal[k] = (d, res.getNearestPoint1(), res.getNearestPoint2(),
-                                                res.normal)
+        ask = np.flatnonzero(~closed)
+        if ask.size:  # the exact pass may have asked coal already; one array write per field
+            found = [self._near_result(p) for p in idx[ask].tolist()]
+            dist[ask] = [d for d, _ in found]
+            wa[ask] = [res.getNearestPoint1() for _, res in found]
+            wb[ask] = [res.getNearestPoint2() for _, res in found]
+            normal[ask] = [res.normal for _, res in found]
         keep = dist < activation_m
         return idx[keep], dist[keep], wa[keep], wb[keep], normal[keep]
 
