@@ -18,6 +18,10 @@ meshes minus the hand's allowed pairs.
 
     nice -n 10 .venv/bin/python benchmarks/retarget_vendor_mesh.py [--duration 120]
         [--contact-frames 960] [--out benchmarks/results/retarget_vendor_mesh.json]
+        [--before benchmarks/results/retarget_vendor_mesh.json]
+
+`--before FILE` copies an earlier run's per-solver figures (and its machine load) into the new
+results as `before`, so that a change's results file carries the figures it replaced.
 """
 
 from __future__ import annotations
@@ -136,7 +140,7 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
             judge(q) for q in qs[s][::1 if s == 0 else judge_every]))
         if isinstance(solver, Ours):
             row.update(frames_held=solver.held, frames_repaired=solver.repaired,
-                       held_share=solver.held / n)
+                       held_share=solver.held / n, qp_solver=solver.rt.qp.name)
         rows.append(row)
     out = {"frames": n, "solvers": rows, "peers_missing": missing,
            "loadavg": (load0, os.getloadavg()[0])}
@@ -178,6 +182,21 @@ def run(duration_s: float, contact_frames: int, samples: int, judge_every: int =
                         "python": platform.python_version()}}
 
 
+_BEFORE_FIELDS = ("cpu_ms_median", "cpu_ms_p99", "cpu_ms_max", "residual_median_mm",
+                  "max_step_median_rad", "frames_in_collision_on_meshes", "frames_judged",
+                  "frames_held", "held_share")
+
+
+def before_block(path: Path) -> dict:
+    """An earlier results file's per-solver figures and the machine load, by stream."""
+    old = json.loads(path.read_text())
+    return {"file": path.name, "streams": {
+        name: {"frames": st["frames"], "loadavg": st.get("loadavg"),
+               "solvers": [{k: s[k] for k in ("solver", *_BEFORE_FIELDS) if k in s}
+                           for s in st["solvers"]]}
+        for name, st in old["streams"].items()}}
+
+
 def _table(r: dict) -> str:
     h = r["hand"]
     lines = [f"vendor-like hand: {h['links_with_meshes']} link meshes, {h['triangles_total']} "
@@ -212,8 +231,13 @@ def main() -> None:
     ap.add_argument("--judge-every", type=int, default=1,
                     help="judge every N-th frame of the rows other than dexemg's on the meshes")
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--before", type=Path, default=None,
+                    help="an earlier results file whose figures to keep beside the new ones")
     args = ap.parse_args()
+    before = before_block(args.before) if args.before is not None else None
     result = run(args.duration, args.contact_frames, args.samples, args.judge_every)
+    if before is not None:
+        result["before"] = before
     print(_table(result))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out, json.dumps(result, indent=2) + "\n", force=True)
