@@ -42,7 +42,6 @@ from dexemg_cli.hands.skeletons import get_skeleton
 from dexemg_cli.retarget.collision import CollisionModel
 from dexemg_cli.retarget.config import RetargetConfig
 from dexemg_cli.retarget.constraints import (
-    Box,
     CollisionConstraint,
     Constraint,
     JointLimits,
@@ -51,10 +50,12 @@ from dexemg_cli.retarget.constraints import (
 )
 from dexemg_cli.retarget.coupling import CoupledBackend, free_size
 from dexemg_cli.retarget.kinematics import Kinematics
-from dexemg_cli.retarget.qp import QPBackend, Rows, make_backend
+from dexemg_cli.retarget.qp import QPBackend, make_backend
+from dexemg_cli.retarget.step import StepProblem, assemble, solve_step
 from dexemg_cli.retarget.terms import (
     FingertipPairTerm,
     KeypointTerm,
+    Objective,
     PreviousFrameTerm,
     StepDampingTerm,
     Term,
@@ -93,6 +94,16 @@ class FrameResult:
     min_distance_m: float
     qp_failed: bool = False
     qp_status: str = "solved"
+
+
+class _LeastMotion:
+    """‖Δq‖² (H = I, c = 0): the push-out's objective, the smallest step that clears."""
+
+    def __init__(self, nv: int) -> None:
+        self._objective = Objective(np.eye(nv), np.zeros(nv))
+
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective:
+        return self._objective
 
 
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -184,7 +195,6 @@ class Retargeter:
                                                       cc.activation_m, cc.max_pairs)
         self._H = np.zeros((n, n))
         self._c = np.zeros(n)
-        self._no_bound = np.full(n, np.inf)
         self.scale = config.scale.value
         self._base_R = rpy_to_matrix(*config.wrist_in_base_rpy)
         self._base_t = np.asarray(config.wrist_in_base_xyz_m, float)
@@ -334,18 +344,17 @@ class Retargeter:
         rows.activation_m = max(2.0 * cc.activation_m, _REPAIR_ACTIVATION_M)
         rows.capacity = cc.max_pairs * _REPAIR_PAIRS
         slack_w = cc.slack_weight * 100.0
-        n = len(q)
-        H, c = np.eye(n), np.zeros(n)
+        least_motion = StepProblem((_LeastMotion(len(q)),), self.constraints)
         d = self._distance(q)
         for _ in range(_PUSH_OUT_STEPS):
-            lo, hi, hard = self._compose_constraints(q)
+            step = assemble(least_motion, self.kin, q)
             soft = rows.qp_constraint(self.kin, q)
             if soft is None:
                 break
-            sol = self.qp.solve(H, c, lo, hi, hard, soft, slack_w)
+            sol, dq = solve_step(step, self.qp, soft, slack_w)
             if not sol.ok:
                 break
-            q = _clip(q + _clip(sol.dq, lo, hi), self.lower, self.upper)
+            q = _clip(q + dq, self.lower, self.upper)
             d = self._distance(q)
             if d >= 0:
                 break
@@ -373,75 +382,39 @@ class Retargeter:
             rows.activation_m = max(2.0 * act, _REPAIR_ACTIVATION_M) if widen else act
             rows.capacity = self.config.collision.max_pairs * (_REPAIR_PAIRS if widen else 1)
         slack_w = self.config.collision.slack_weight * slack_scale
-        H, c = self._H, self._c
+        problem = StepProblem(self.terms, self.constraints)
         q = q.copy()
         done = 0
         for _ in range(iterations):
             self.kin.update(q)
-            H.fill(0.0)
-            c.fill(0.0)
-            for term in self.terms:
-                obj = term.qp_objective(self.kin, q)
-                if obj is not None:
-                    H += obj.H
-                    c += obj.c
-            lo, hi, hard = self._compose_constraints(q)
+            step = assemble(problem, self.kin, q, self._H, self._c)
             if rows is not None and self._in_contact:
                 # Sticky working set: while shapes stay within reach of each other, a step
                 # without rows would only be thrown away.
                 if self.collision.exact_min_distance(self.kin)[0] > margin_m + _RELEASE_M:
                     self._in_contact = False
             if rows is not None and (widen or self._in_contact):
-                sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q), slack_w)
+                sol, dq = solve_step(step, self.qp, rows.qp_constraint(self.kin, q), slack_w)
             else:
                 # Lazy constraints: take the step without collision rows and keep it when its
                 # end pose clears the margin (exact check). Only a step that would bring shapes
                 # too close is re-solved with rows linearised at its start: the same optimum
                 # whenever no clearance constraint binds, at a fraction of the cost.
-                sol = self.qp.solve(H, c, lo, hi, hard, None, slack_w)
+                sol, dq = solve_step(step, self.qp, None, slack_w)
                 if sol.ok and rows is not None:
-                    self.kin.update(_clip(q + _clip(sol.dq, lo, hi), self.lower, self.upper))
+                    self.kin.update(_clip(q + dq, self.lower, self.upper))
                     if self.collision.exact_min_distance(self.kin)[0] < margin_m:
                         self.kin.update(q)
-                        sol = self.qp.solve(H, c, lo, hi, hard, rows.qp_constraint(self.kin, q),
-                                            slack_w)
+                        sol, dq = solve_step(step, self.qp, rows.qp_constraint(self.kin, q),
+                                             slack_w)
                         self._in_contact = True
             if not sol.ok:
                 return np.clip(q, self.lower, self.upper), done + 1, sol.status
-            dq = _clip(sol.dq, lo, hi)
             q = q + dq
             done += 1
             if np.max(np.abs(dq)) < sc.tolerance_rad:
                 break
         return np.clip(q, self.lower, self.upper), done, None
-
-    def _compose_constraints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rows | None]:
-        """Every constraint at (self.kin, q): the intersected box (lower, upper) and the stacked
-        hard rows (None when there are none)."""
-        lo = hi = None
-        rows: list[Rows] = []
-        for con in self.constraints:
-            out = con.qp_constraint(self.kin, q)
-            if isinstance(out, Box):
-                if lo is None:
-                    lo, hi = out.lower, out.upper
-                else:
-                    lo, hi = np.maximum(lo, out.lower), np.minimum(hi, out.upper)
-            elif isinstance(out, Rows):
-                rows.append(out)
-            elif out is not None:
-                raise TypeError(f"{type(con).__name__}.qp_constraint returned {type(out).__name__}"
-                                "; expected Box, Rows or None")
-        if lo is None:
-            lo, hi = -self._no_bound, self._no_bound
-        hi = np.maximum(hi, lo)
-        if not rows:
-            return lo, hi, None
-        if len(rows) == 1:
-            return lo, hi, rows[0]
-        return lo, hi, Rows(np.vstack([r.A for r in rows]),
-                            np.concatenate([r.lower for r in rows]),
-                            np.concatenate([r.upper for r in rows]))
 
     def _distance(self, q: np.ndarray) -> float:
         """Exact minimum distance over every checked pair (inf when all clear 0 by the bound)."""

@@ -19,8 +19,21 @@ from dexemg_cli.retarget.constraints import CollisionConstraint, JointLimits, Tr
 from dexemg_cli.retarget.coupling import CoupledBackend, free_size
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.qp import QpsolversBackend
+from dexemg_cli.retarget.step import StepProblem, assemble, solve_step
+from dexemg_cli.retarget.terms import Objective
 
 _SLACK_WEIGHT = 1e6  # per mm² of clearance given up; the QP stays feasible when rows conflict
+
+
+class _PoseTerm:
+    """‖q + Δq − q_target‖² (H = 2I, c = 2(q − q_target)): stay nearest the commanded pose."""
+
+    def __init__(self, nv: int) -> None:
+        self._H = 2.0 * np.eye(nv)
+        self.q_target: np.ndarray = np.zeros(nv)
+
+    def qp_objective(self, kin: Kinematics, q: np.ndarray) -> Objective:
+        return Objective(self._H, 2.0 * (q - self.q_target))
 
 
 class SafetyProjector:
@@ -49,7 +62,8 @@ class SafetyProjector:
         self._qp = QpsolversBackend(solver, free_size(self.robot))
         if self.robot.couplings:  # mimic joints: solve in the free joints, keep them coupled
             self._qp = CoupledBackend(self._qp, self.robot)
-        self._H = 2.0 * np.eye(self.kin.nv)
+        self._pose = _PoseTerm(self.kin.nv)
+        self._problem = StepProblem((self._pose,), (self.limits, self.trust))
         self.projections = 0  # commands that needed the QP
         self.fallbacks = 0  # ... of which the QP could not clear: the previous pose was kept
         self.qp_failures = 0  # QP solves that reported no solution
@@ -84,19 +98,17 @@ class SafetyProjector:
             return clipped, changed
         self.projections += 1
         q = q_t.copy()
+        self._pose.q_target = q_t
         for _ in range(self.iterations):
             self.kin.update(q)
-            lo_b, hi_b = self.limits.bounds(q)
-            tr = self.trust.bounds(q)
-            lo_b, hi_b = np.maximum(lo_b, tr[0]), np.minimum(hi_b, tr[1])
+            step = assemble(self._problem, self.kin, q)
             soft = self.rows.qp_constraint(self.kin, q)
-            sol = self._qp.solve(self._H, 2.0 * (q - q_t), lo_b, hi_b, None, soft, _SLACK_WEIGHT)
+            sol, dq = solve_step(step, self._qp, soft, _SLACK_WEIGHT)
             if not sol.ok:
                 self.qp_failures += 1
                 break
-            dq = sol.dq
-            q = np.clip(q + np.clip(dq, lo_b, hi_b), self.limits.lower, self.limits.upper)
-            if soft is None or np.max(np.abs(dq)) < 1e-4:
+            q = np.clip(q + dq, self.limits.lower, self.limits.upper)
+            if soft is None or np.max(np.abs(sol.dq)) < 1e-4:
                 break
         if self._distance(q) >= 0:
             return self.robot.from_pin(q), True
