@@ -9,7 +9,8 @@ pads, a thenar bulge by the thumb), imported with `dexemg hand import` defaults.
   crossed fingers, a fist into the palm), where every target is reachable only through contact.
 
 On each, frame-interleaved on the same robot-frame targets: dexemg with collisions (the hand's
-own config), dexemg with collisions off (the residual reference), pink (daqp) and
+own config, OSQP), the same with `--solver daqp`, dexemg with collisions off (the residual
+reference), pink (daqp) and
 dex-retargeting (nlopt SLSQP) when installed. Per solver: CPU ms per frame
 (`time.process_time`, median and p99, the cold first frame excluded), held and repaired frames,
 the largest per-frame joint step (median over frames; on the glove stream beside the glove's
@@ -70,8 +71,8 @@ def glove_session(duration_s: float, user: int = 0) -> tuple[np.ndarray, np.ndar
 class Ours:
     """dexemg on a config; counts held and repaired frames."""
 
-    def __init__(self, config, name: str) -> None:
-        self.rt = Retargeter(config)
+    def __init__(self, config, name: str, qp_solver: str | None = None) -> None:
+        self.rt = Retargeter(config, qp_solver=qp_solver)
         self.name = name
         self.held = self.repaired = 0
 
@@ -85,7 +86,8 @@ class Ours:
 def _solvers(hand_dir: Path, scale: float) -> tuple[list, list[str]]:
     cfg = load_config(hand_dir / "retarget-manus-25.toml")
     off = dataclasses.replace(cfg, collision=dataclasses.replace(cfg.collision, enabled=False))
-    solvers: list = [Ours(cfg, "dexemg (collisions)"), Ours(off, "dexemg (no collisions)")]
+    solvers: list = [Ours(cfg, "dexemg (collisions)"), Ours(off, "dexemg (no collisions)"),
+                     Ours(cfg, "dexemg (collisions, --solver daqp)", qp_solver="daqp")]
     for s in solvers:
         s.rt.scale = scale
     rt = solvers[0].rt
@@ -107,7 +109,7 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
     """Every solver on the stream's targets, frame-interleaved; one row per solver.
 
     The mesh judge (milliseconds a frame on dense meshes) sees every frame dexemg emits with
-    collisions on, and every `judge_every`-th frame of the other rows."""
+    collisions on (either back-end), and every `judge_every`-th frame of the other rows."""
     solvers, missing = _solvers(hand_dir, scale)
     rt = solvers[0].rt
     targets = np.array([rt.targets_from_keypoints(k) for k in keypoints])
@@ -122,6 +124,8 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
             cpu[s, i] = time.process_time() - c0
     robot = rt.robot
     rows = []
+    every = [1 if isinstance(sv, Ours) and sv.rt.collision is not None else judge_every
+             for sv in solvers]
     for s, solver in enumerate(solvers):
         res = np.zeros(n)
         for i in range(n):
@@ -135,9 +139,8 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
                "residual_p95_mm": float(np.percentile(res, 95) * 1e3),
                "max_step_median_rad": float(np.median(step)),
                "max_step_p95_rad": float(np.percentile(step, 95)),
-               "frames_judged": len(qs[s][::1 if s == 0 else judge_every])}
-        row["frames_in_collision_on_meshes"] = int(sum(
-            judge(q) for q in qs[s][::1 if s == 0 else judge_every]))
+               "frames_judged": len(qs[s][:: every[s]])}
+        row["frames_in_collision_on_meshes"] = int(sum(judge(q) for q in qs[s][:: every[s]]))
         if isinstance(solver, Ours):
             row.update(frames_held=solver.held, frames_repaired=solver.repaired,
                        held_share=solver.held / n, qp_solver=solver.rt.qp.name)

@@ -63,7 +63,7 @@ def test_retarget_round_trip(tmp_path: Path) -> None:
     assert np.median(jt.residual_m[ok]) < 0.015  # human → robot shape mismatch, not failure
     assert len(s.segments()) == 1  # other topics are copied
     assert s.metadata["retarget"]["robot"] == "wave22"
-    assert s.metadata["retarget"]["qp_solver"] == "daqp"
+    assert s.metadata["retarget"]["qp_solver"] == "osqp"
     assert s.metadata["retarget"]["frames"] == {
         "total": 120, "held": int(jt.held.sum()), "repaired": 0, "missing": 4, "collided": 0,
         "qp_failed": 0}
@@ -151,8 +151,7 @@ def test_failed_qps_are_held_and_counted_in_output_and_metadata(tmp_path: Path) 
     src = _glove_session(tmp_path / "f.mcap", n=30, gap=(10, 12))
     cfg = tmp_path / "tight.toml"
     shipped = resources.files("dexemg_cli.retarget.configs") / "wave22-manus-25.toml"
-    cfg.write_text(shipped.read_text().replace(
-        "[solver]\n", "[solver]\nqp_solver = \"osqp\"\nosqp_max_iter = 1\n"))
+    cfg.write_text(shipped.read_text().replace("[solver]\n", "[solver]\nosqp_max_iter = 1\n"))
     out = tmp_path / "f_out.mcap"
     result = runner.invoke(app, ["retarget", str(src), "-o", str(out), "--config", str(cfg)])
     assert result.exit_code == 0, result.output
@@ -165,8 +164,8 @@ def test_failed_qps_are_held_and_counted_in_output_and_metadata(tmp_path: Path) 
     assert counts["qp_failed"] == 28 and counts["missing"] == 2 and counts["held"] == 30
 
 
-@pytest.mark.parametrize("solver", ["osqp", "proxqp"])
-def test_solver_option_picks_another_backend(tmp_path: Path, solver: str) -> None:
+@pytest.mark.parametrize("solver", ["daqp", "proxqp"])
+def test_solver_option_picks_a_qpsolvers_backend(tmp_path: Path, solver: str) -> None:
     pytest.importorskip(solver if solver != "proxqp" else "proxsuite")
     src = _glove_session(tmp_path / "p.mcap", n=40, gap=(0, 0))
     ref, out = tmp_path / "ref.mcap", tmp_path / "p_out.mcap"

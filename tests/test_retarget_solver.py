@@ -401,8 +401,7 @@ def test_an_infeasible_step_qp_holds_the_frame_and_says_why() -> None:
 
 def test_an_iteration_limit_counts_as_a_failed_qp() -> None:
     cfg = _plain_config()
-    rt = Retargeter(replace(cfg, solver=replace(cfg.solver, osqp_max_iter=1, qp_solver="osqp")),
-                    use_cache=False)
+    rt = Retargeter(replace(cfg, solver=replace(cfg.solver, osqp_max_iter=1)), use_cache=False)
     r = rt.solve_targets(_glide_targets(rt, 1, seed=7)[0], DT_S)
     assert r.qp_failed and r.held and r.qp_status == "max_iter_reached"
     np.testing.assert_array_equal(r.q_rad, rt.robot.neutral())
@@ -424,13 +423,11 @@ def test_unknown_qp_solver_lists_the_installed_ones() -> None:
         Retargeter(_plain_config(), qp_solver="nope", use_cache=False)
 
 
-@pytest.mark.parametrize("name", ["osqp", "proxqp"])
-def test_another_backend_gives_the_default_daqp_solution(wave: Retargeter, name: str) -> None:
-    """The same stream, collisions on, through OSQP or qpsolvers' proxqp: the same poses as the
-    default active-set solve within OSQP's tolerance (ADMM at eps 1e-3)."""
-    if name == "proxqp":
-        pytest.importorskip("proxsuite")
-    assert wave.qp.name == "daqp"
+@pytest.mark.parametrize("name", ["daqp", "proxqp"])
+def test_a_qpsolvers_backend_gives_the_osqp_solution(wave: Retargeter, name: str) -> None:
+    """The same stream, collisions on, through qpsolvers: the same poses within OSQP's tolerance
+    (ADMM at eps 1e-3 against an active-set / interior-point solve)."""
+    pytest.importorskip(name if name != "proxqp" else "proxsuite")
     other = Retargeter(wave.config, robot=wave.robot, use_cache=False, qp_solver=name)
     assert other.qp.name == name
     wave.reset()

@@ -31,9 +31,8 @@ def retarget_cmd(
     force: bool = typer.Option(False, "--force", "-f", help="Overwrite OUTPUT if it exists."),
     solver: str | None = typer.Option(
         None, "--solver",
-        help="QP solver: daqp (active set, the default), osqp (warm-started ADMM) or any solver "
-        "qpsolvers has installed (proxqp, clarabel, piqp, ...). Default: the config's [solver] "
-        "qp_solver.",
+        help="QP solver: osqp (warm started, the default) or any solver qpsolvers has "
+        "installed (daqp, proxqp, clarabel, piqp, ...). Default: the config's [solver] qp_solver.",
     ),
 ) -> None:
     """Retarget glove keypoints to robot joint targets (/robot/joint_targets)."""

@@ -149,9 +149,10 @@ class SolverConfig:
         target would otherwise cycle between frames).
     max_step_rad: trust region of one Gauss-Newton step.
     repair_iterations: extra solves with doubled margin for a frame found in collision.
-    qp_solver: "daqp" (dense active set, called directly: the exact optimum of each step, the
-        default), "osqp" (warm-started ADMM to osqp_eps) or any QP solver qpsolvers has
-        installed (proxqp, clarabel, piqp, ...); an unavailable name lists the installed ones.
+    qp_solver: "osqp" (warm-started ADMM to osqp_eps, the default), "daqp" (dense active set,
+        called directly: each step's exact optimum, faster on this problem size) or any QP
+        solver qpsolvers has installed (proxqp, clarabel, piqp, ...); an unavailable name lists
+        the installed ones.
     osqp_eps, osqp_max_iter: OSQP's tolerance and iteration limit; a step that hits the limit
         counts as a failed QP and holds the frame (most steps take under 100 iterations; on
         the tests' adversarial contact streams 400 left up to 10 % of frames unsolved, 1000 up
@@ -168,7 +169,7 @@ class SolverConfig:
     repair_iterations: Annotated[int, Interval(ge=0, le=1000)] = 6
     osqp_eps: Annotated[float, Interval(gt=0.0, le=1.0)] = 1e-3
     osqp_max_iter: Annotated[int, Interval(ge=1, le=1_000_000)] = 1000
-    qp_solver: Annotated[str, MinLen(1)] = "daqp"
+    qp_solver: Annotated[str, MinLen(1)] = "osqp"
 
 
 @dataclass(frozen=True)

@@ -64,7 +64,7 @@ class RetargetSummary:
     missing: int
     collided: int  # frames whose raw solution touched (each then repaired or held)
     qp_failed: int = 0  # frames held because a step QP had no solution
-    qp_solver: str = "daqp"
+    qp_solver: str = "osqp"
     warnings: tuple[str, ...] = ()
 
 
