@@ -23,17 +23,23 @@ meshes minus the hand's allowed pairs.
 
 `--before FILE` copies an earlier run's per-solver figures (and its machine load) into the new
 results as `before`, so that a change's results file carries the figures it replaced.
+`--baseline REV` also runs the retargeter of an older commit of this repository (its package
+extracted with `git archive` and imported under another name), interleaved in the same loop as
+the row "dexemg REV (collisions)": a before/after on the same load.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
+import io
 import json
 import os
 import platform
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -71,8 +77,9 @@ def glove_session(duration_s: float, user: int = 0) -> tuple[np.ndarray, np.ndar
 class Ours:
     """dexemg on a config; counts held and repaired frames."""
 
-    def __init__(self, config, name: str, qp_solver: str | None = None) -> None:
-        self.rt = Retargeter(config, qp_solver=qp_solver)
+    def __init__(self, config, name: str, qp_solver: str | None = None,
+                 retargeter=Retargeter) -> None:
+        self.rt = retargeter(config, qp_solver=qp_solver)
         self.name = name
         self.held = self.repaired = 0
 
@@ -83,11 +90,39 @@ class Ours:
         return r.q_rad
 
 
-def _solvers(hand_dir: Path, scale: float) -> tuple[list, list[str]]:
+_BASELINE_PACKAGE = "dexemg_baseline"
+
+
+def baseline_package(rev: str, dest: Path) -> str:
+    """The package `dexemg_cli` of commit `rev`, extracted into dest and renamed (imports
+    included) so that it imports beside this checkout's; returns the resolved commit."""
+    root = Path(__file__).resolve().parents[1]
+    commit = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=root,
+                            check=True, capture_output=True, text=True).stdout.strip()
+    tar = subprocess.run(["git", "archive", commit, "src/dexemg_cli"], cwd=root, check=True,
+                         capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+        t.extractall(dest, filter="data")
+    pkg = dest / _BASELINE_PACKAGE
+    (dest / "src" / "dexemg_cli").rename(pkg)
+    for f in pkg.rglob("*.py"):
+        f.write_text(f.read_text().replace("dexemg_cli", _BASELINE_PACKAGE))
+    sys.path.insert(0, str(dest))
+    return commit
+
+
+def _solvers(hand_dir: Path, scale: float, baseline: str | None = None
+             ) -> tuple[list, list[str]]:
     cfg = load_config(hand_dir / "retarget-manus-25.toml")
     off = dataclasses.replace(cfg, collision=dataclasses.replace(cfg.collision, enabled=False))
     solvers: list = [Ours(cfg, "dexemg (collisions)"), Ours(off, "dexemg (no collisions)"),
                      Ours(cfg, "dexemg (collisions, --solver daqp)", qp_solver="daqp")]
+    if baseline is not None:
+        old_cfg = importlib.import_module(f"{_BASELINE_PACKAGE}.retarget.config")
+        old_solver = importlib.import_module(f"{_BASELINE_PACKAGE}.retarget.solver")
+        solvers.append(Ours(old_cfg.load_config(hand_dir / "retarget-manus-25.toml"),
+                            f"dexemg {baseline[:10]} (collisions)",
+                            retargeter=old_solver.Retargeter))
     for s in solvers:
         s.rt.scale = scale
     rt = solvers[0].rt
@@ -105,12 +140,13 @@ def _solvers(hand_dir: Path, scale: float) -> tuple[list, list[str]]:
 
 
 def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJudge,
-               glove_q: np.ndarray | None = None, judge_every: int = 1) -> dict:
+               glove_q: np.ndarray | None = None, judge_every: int = 1,
+               baseline: str | None = None) -> dict:
     """Every solver on the stream's targets, frame-interleaved; one row per solver.
 
     The mesh judge (milliseconds a frame on dense meshes) sees every frame dexemg emits with
     collisions on (either back-end), and every `judge_every`-th frame of the other rows."""
-    solvers, missing = _solvers(hand_dir, scale)
+    solvers, missing = _solvers(hand_dir, scale, baseline)
     rt = solvers[0].rt
     targets = np.array([rt.targets_from_keypoints(k) for k in keypoints])
     n = len(targets)
@@ -158,9 +194,12 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
     return out
 
 
-def run(duration_s: float, contact_frames: int, samples: int, judge_every: int = 1) -> dict:
+def run(duration_s: float, contact_frames: int, samples: int, judge_every: int = 1,
+        baseline_rev: str | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        baseline = (baseline_package(baseline_rev, root / "baseline")
+                    if baseline_rev is not None else None)
         urdf = write_vendor_like_package(root)
         t0 = time.perf_counter()
         rep = import_hand(urdf, root / "hand", samples=samples)
@@ -175,11 +214,12 @@ def run(duration_s: float, contact_frames: int, samples: int, judge_every: int =
         judge = MeshJudge(Retargeter(load_config(hand / "retarget-manus-25.toml")).robot)
         streams = {
             "glove": {"duration_s": duration_s, "frames_dropped_invalid": int((~ok).sum()),
-                      **run_stream(hand, scale, keypoints[ok], judge, glove_q[ok], judge_every)},
+                      **run_stream(hand, scale, keypoints[ok], judge, glove_q[ok], judge_every,
+                                   baseline)},
             "contact": run_stream(hand, scale, contact_stream(contact_frames), judge,
-                                  judge_every=judge_every),
+                                  judge_every=judge_every, baseline=baseline),
         }
-    return {"hand": stats, "scale": scale, "streams": streams,
+    return {"hand": stats, "scale": scale, "streams": streams, "baseline_commit": baseline,
             "timer": "time.process_time per frame",
             "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                         "python": platform.python_version()}}
@@ -234,11 +274,14 @@ def main() -> None:
     ap.add_argument("--judge-every", type=int, default=1,
                     help="judge every N-th frame of the rows other than dexemg's on the meshes")
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also run this commit's retargeter, interleaved (a before/after row)")
     ap.add_argument("--before", type=Path, default=None,
                     help="an earlier results file whose figures to keep beside the new ones")
     args = ap.parse_args()
     before = before_block(args.before) if args.before is not None else None
-    result = run(args.duration, args.contact_frames, args.samples, args.judge_every)
+    result = run(args.duration, args.contact_frames, args.samples, args.judge_every,
+                 args.baseline)
     if before is not None:
         result["before"] = before
     print(_table(result))
