@@ -154,7 +154,12 @@ def run_stream(hand_dir: Path, scale: float, keypoints: np.ndarray, judge: MeshJ
     qs = np.zeros((len(solvers), n, rt.robot.n_joints))
     load0 = os.getloadavg()[0]
     for i in range(n):
-        for s, solver in enumerate(solvers):
+        # the order rotates every frame: a solver that runs right after another one's working
+        # set (dex-retargeting's nlopt, say) finds the caches cold, and measured ~15 % slower
+        # in the first slot than in the fourth on the same code
+        for k in range(len(solvers)):
+            s = (i + k) % len(solvers)
+            solver = solvers[s]
             c0 = time.process_time()
             qs[s, i] = solver.solve(targets[i])
             cpu[s, i] = time.process_time() - c0
