@@ -149,8 +149,10 @@ class SolverConfig:
         target would otherwise cycle between frames).
     max_step_rad: trust region of one Gauss-Newton step.
     repair_iterations: extra solves with doubled margin for a frame found in collision.
-    qp_solver: "osqp" (warm started, the default) or any QP solver qpsolvers has installed
-        (daqp, proxqp, clarabel, piqp, ...); an unavailable name lists the installed ones.
+    qp_solver: "osqp" (warm-started ADMM to osqp_eps, the default), "daqp" (dense active set,
+        called directly: each step's exact optimum, faster on this problem size) or any QP
+        solver qpsolvers has installed (proxqp, clarabel, piqp, ...); an unavailable name lists
+        the installed ones.
     osqp_eps, osqp_max_iter: OSQP's tolerance and iteration limit; a step that hits the limit
         counts as a failed QP and holds the frame (most steps take under 100 iterations; on
         the tests' adversarial contact streams 400 left up to 10 % of frames unsolved, 1000 up
