@@ -16,7 +16,6 @@ eval reports (report.html …) stay in the work folder. Every number is measured
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -28,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
-from provenance import project_path  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.common import project_path  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results"
+ROOT = common.ROOT
 TARGETS = {"grasp_mae_rad": 0.09, "rotate_mae_rad": 0.15, "below_ridge_fraction": 0.30}
 QUICK_SECONDS = 60.0
 # quick set: (user, session, role); users 0 and 1 train on sessions 0-1 and are tested on
@@ -95,25 +94,6 @@ def _preset_set(folder: Path) -> list[dict]:
         else:  # an unnamed test split: held-out user when the subject was never trained on
             e["role"] = "heldout_session" if e["subject"] in trained else "heldout_user"
     return entries
-
-
-def _retarget_one(paths: tuple[str, str]) -> str:
-    from dexemg_cli.retarget.pipeline import retarget_session
-
-    retarget_session(paths[0], paths[1], force=True)
-    return paths[1]
-
-
-def _retarget(entries: list[dict], folder: Path, workers: int) -> float:
-    """Add /robot/joint_targets to every session (the `dexemg retarget` library); seconds."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    t0 = time.perf_counter()
-    jobs = [(e["path"], str(folder / f"{Path(e['path']).stem}.labelled.mcap")) for e in entries]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for e, out in zip(entries, pool.map(_retarget_one, jobs), strict=True):
-            e["labelled"] = out
-    return time.perf_counter() - t0
 
 
 # ----------------------------------------------------------------------------- train + eval
@@ -223,15 +203,15 @@ def _targets(rows: list[dict]) -> list[dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true",
-                    help=f"small set ({len(QUICK_PLAN)} × {QUICK_SECONDS:.0f} s), 2 min budget")
+    started = common.start()
+    ap = common.parser(__doc__, f"small set ({len(QUICK_PLAN)} × {QUICK_SECONDS:.0f} s), "
+                                "2 min budget")
     ap.add_argument("--budget", type=float, default=None,
                     help="EMG2Pose training budget in seconds (default 1200, quick 120)")
     ap.add_argument("--workers", type=int, default=2, help="retargeting processes (default 2)")
     ap.add_argument("--work", type=Path, default=None,
                     help="work folder (default: a temporary folder, kept and printed)")
-    args = ap.parse_args()
+    args = common.parse(ap)
     budget = args.budget if args.budget is not None else (120.0 if args.quick else 1200.0)
     work = args.work or Path(tempfile.mkdtemp(prefix="dexemg_accuracy_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -246,7 +226,7 @@ def main() -> None:
     entries = _quick_set(data_dir) if args.quick else _preset_set(data_dir)
     synth_s = time.perf_counter() - t0
     log(f"{len(entries)} sessions in {synth_s:.0f} s; retargeting")
-    retarget_s = _retarget(entries, data_dir, workers=args.workers)
+    retarget_s = common.label_sessions(entries, data_dir, workers=args.workers)
     log(f"retargeted in {retarget_s:.0f} s; training (EMG2Pose budget {budget:.0f} s)")
     ckpts = _train(entries, work, budget)
     timings = ckpts.pop("_timings")
@@ -288,12 +268,11 @@ def main() -> None:
         "rows": rows, "targets": targets, "table": table,
         "reports": {k: project_path(v) for k, v in reports.items()},
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / ("accuracy_quick.json" if args.quick else "accuracy.json")
     from dexemg_cli.evaluate.report import json_safe
 
-    out.write_text(json.dumps(json_safe(result), indent=2, allow_nan=False) + "\n")
-    print(f"\nwrote {out}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         json_safe(result), started)
+
 
 
 if __name__ == "__main__":

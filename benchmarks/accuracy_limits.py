@@ -25,7 +25,6 @@ accuracy_limits_preset.json with --preset).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -33,8 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 ACTIVE = ("grasp", "rotate", "free")
 LAGS_S = (-0.3, -0.2, -0.1, 0.0, 0.1)  # feature lags around the pose frame (non-causal bound)
 
@@ -313,7 +314,8 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "15 s sessions, the ridge decoder alone")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--labels", choices=("human", "robot"), default="human",
                     help="decode the operator's own joint angles (human) or the retargeted "
@@ -325,29 +327,30 @@ def main() -> None:
                          "`accuracy.py --work WORK` folder (robot targets)")
     ap.add_argument("--decoders", default=",".join(DECODERS),
                     help="comma-separated subset of ridge,mlp (ridge alone: a short run, "
-                         "written with a _ridge suffix)")
-    args = ap.parse_args()
+                         "written as the .ridge variant)")
+    args = common.parse(ap, {"seconds": 15.0, "decoders": "ridge"})
     args.decoders = tuple(d.strip() for d in args.decoders.split(",") if d.strip())
     if not args.decoders or any(d not in DECODERS for d in args.decoders):
         ap.error(f"--decoders takes a comma-separated subset of {','.join(DECODERS)}")
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     t0 = time.perf_counter()
+    # variants: .preset (--preset), .robot (--labels robot), .ridge (a decoder subset), .quick
+    parts = []
     if args.preset:
-        results, labels, name = (preset_rows(args.preset, args.decoders), "robot",
-                                 "accuracy_limits_preset.json")
+        results, labels = preset_rows(args.preset, args.decoders), "robot"
+        parts.append("preset")
     else:
         results, labels = study_rows(args), args.labels
-        name = "accuracy_limits.json" if labels == "human" else "accuracy_limits_robot.json"
+        parts += [] if labels == "human" else ["robot"]
     if args.decoders != DECODERS:
-        name = name.replace(".json", "_" + "_".join(args.decoders) + ".json")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / name).write_text(json.dumps({
+        parts += list(args.decoders)
+    variant = args.variant or ("quick" if args.quick else ".".join(parts) or None)
+    common.write_results(common.results_path(__file__, variant=variant), {
         "benchmark": "accuracy_limits", "labels": labels,
         "seconds_per_session": None if args.preset else args.seconds,
         "lags_s": LAGS_S, "decoders": list(args.decoders), "inputs": list(INPUTS),
         "highpass": "emg_hp: causal 2nd-order Butterworth 20 Hz before the RMS envelope",
-        "results": results, "total_s": time.perf_counter() - t0},
-        indent=2) + "\n")
+        "results": results, "total_s": time.perf_counter() - t0}, started)
+
 
 
 if __name__ == "__main__":

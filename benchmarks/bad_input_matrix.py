@@ -14,9 +14,7 @@ Writes benchmarks/results/bad_input_matrix.json and prints a summary by command.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
-import json
 import os
 import shutil
 import subprocess
@@ -27,8 +25,10 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 sys.path.insert(0, str(ROOT / "src"))
 
 TIMEOUT_S = 90.0
@@ -405,12 +405,16 @@ def summary(rows: list[dict]) -> dict[str, dict[str, int]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--only", help="run only the cases of this command (e.g. 'sim render')")
-    parser.add_argument("--out", type=Path,
-                        default=ROOT / "benchmarks" / "results" / "bad_input_matrix.json")
-    args = parser.parse_args()
-    cases = [c for c in CASES if args.only in (None, c.command)]
+    started = common.start()
+    parser = common.parser(__doc__, "the cases of two commands (info, hand show)")
+    parser.add_argument("--only", help="run only the cases of this command (e.g. 'sim render'); "
+                                       "writes nothing unless --variant names a file")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results file (default benchmarks/results/.../bad_input_matrix.json)")
+    args = common.parse(parser)
+    quick = ("info", "hand show") if args.quick else None
+    cases = [c for c in CASES if args.only in (None, c.command)
+             and (quick is None or c.command in quick)]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="badinputs-") as tmp:
         inputs = Path(tmp) / "inputs"
@@ -429,9 +433,11 @@ def main() -> None:
               "commands": len(by_command), "by_command": by_command,
               "setup_s": round(setup_s, 1), "wall_s": round(time.perf_counter() - t0, 1),
               "python": sys.version.split()[0], "cpu_count": os.cpu_count(), "rows": rows}
-    if args.only is None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1) + "\n")
+    variant = common.default_variant(args)
+    if args.only is None or variant:
+        common.write_results(args.out or common.results_path(__file__, variant=variant), result,
+                             started, indent=1)
+
     print(f"\n{'command':18s} {'cases':>5s} {'pass':>5s}")
     for command, c in by_command.items():
         print(f"{command:18s} {c['cases']:5d} {c['pass']:5d}")

@@ -16,7 +16,6 @@ Writes benchmarks/results/calibration.json and prints a Markdown table.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -24,9 +23,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 
 
 TEST: list[str] = []  # the test session, set by main
@@ -50,9 +50,11 @@ def _active(ckpt: Path, test: str) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "0.5 and 1 labelled minutes, 1 epoch of 64 windows")
     ap.add_argument("--base", type=Path, help="checkpoint trained on users 0, 1 (required "
-                                              "unless --ridge-only)")
+                                              "unless --ridge-only; --quick: the shipped "
+                                              "sample model)")
     ap.add_argument("--minutes", default="0.5,1,2,5")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--windows-per-epoch", type=int, default=256)
@@ -61,9 +63,14 @@ def main() -> None:
     ap.add_argument("--ridge-only", action="store_true",
                     help="fit only the ridge rows again (current defaults) into the stored "
                          "results; the earlier figures are kept under ridge_before")
-    args = ap.parse_args()
+    args = common.parse(ap, {"minutes": "0.5,1", "epochs": 1, "windows_per_epoch": 64})
+    args.started = started
+    args.out = common.results_path(__file__, variant=common.default_variant(args))
+    if args.base is None and args.quick:
+        args.base = ROOT / "sample_data" / "emg2pose-synthetic.pt"
     if args.base is None and not args.ridge_only:
         ap.error("--base is required (or --ridge-only)")
+
     import torch
 
     torch.set_num_threads(1)
@@ -79,7 +86,7 @@ def main() -> None:
     TEST[:] = [test]
     calib = _session(args.data, args.user, 1, 60.0 * max(minutes) + 5.0)
     if args.ridge_only:
-        refit_ridge_rows(calib, test, minutes, args.data)
+        refit_ridge_rows(calib, test, minutes, args.data, args)
         return
     base = load_checkpoint(args.base)
     rows = [{"minutes": 0.0, "model": "base (no calibration)", **_active(args.base, test)}]
@@ -111,11 +118,11 @@ def main() -> None:
     print(_markdown(rows))
 
 
-def refit_ridge_rows(calib: str, test: str, minutes: list[float], folder: Path) -> None:
+def refit_ridge_rows(calib: str, test: str, minutes: list[float], folder: Path, args) -> None:
     from dexemg_cli.train.config import config_from_dict
     from dexemg_cli.train.loop import train
 
-    out = RESULTS / "calibration.json"
+    out = args.out
     doc = json.loads(out.read_text())
     for m in minutes:
         result = train([calib], folder / f"cal_ridge_{m:g}min", config_from_dict({}), "ridge",
@@ -127,7 +134,7 @@ def refit_ridge_rows(calib: str, test: str, minutes: list[float], folder: Path) 
                 row.setdefault("ridge_before", {k: row[k] for k in figures})
                 row.update(figures)
     doc["table"] = _markdown(doc["rows"])
-    out.write_text(json.dumps(doc, indent=2) + "\n")
+    common.write_results(out, doc, args.started)
     print(doc["table"])
 
 
@@ -154,14 +161,14 @@ def _markdown(rows: list[dict]) -> str:
 
 
 def _write(rows: list[dict], args, t_all: float) -> None:
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "calibration.json").write_text(json.dumps({
-        "benchmark": "calibration", "base": str(args.base), "user": args.user,
+    common.write_results(args.out, {
+        "benchmark": "calibration", "base": common.project_path(args.base), "user": args.user,
         "epochs": args.epochs, "windows_per_epoch": args.windows_per_epoch,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "load_avg": os.getloadavg()},
         "rows": rows, "table": _markdown(rows), "total_s": time.perf_counter() - t_all,
-    }, indent=2) + "\n")
+    }, args.started)
+
 
 
 if __name__ == "__main__":

@@ -19,8 +19,6 @@ within 2x the `import typer, rich` baseline.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -29,11 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
-from provenance import project_path  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.common import project_path  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results" / "cli_startup.json"
+ROOT = common.ROOT
 TARGET_RATIO = 2.0
 
 _TYPER_APP = """
@@ -106,13 +104,14 @@ def _session_file(tmp: Path, env: dict[str, str]) -> Path:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "3 runs per command")
     ap.add_argument("--runs", type=int, default=15)
     ap.add_argument("--src", type=Path, default=ROOT / "src",
-                    help="Source tree to measure (e.g. an older checkout's src/).")
-    ap.add_argument("--tag", default="", help="Suffix for the JSON name, e.g. 'before'.")
-    args = ap.parse_args()
-    out = RESULTS.with_name(f"cli_startup_{args.tag}.json") if args.tag else RESULTS
+                    help="Source tree to measure (e.g. an older checkout's src/ with "
+                         "--variant before).")
+    args = common.parse(ap, {"runs": 3})
+    out = common.results_path(__file__, variant=common.default_variant(args))
     env = dict(os.environ, PYTHONPATH=str(args.src.resolve()))
     # Measure what an installed package costs: pip compiles a wheel's bytecode at install time
     # and an editable install writes __pycache__ on first import, so the warm-up run may write
@@ -153,9 +152,7 @@ def main() -> None:
            for name, r in results.items() if name.startswith("dexemg")}
     print("within 2x baseline: " + ", ".join(f"{k}: {'yes' if v else 'no'}"
                                              for k, v in met.items()))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = out.with_suffix(".json.partial")
-    tmp_out.write_text(json.dumps({
+    common.write_results(out, {
         "runs": args.runs,
         "src": project_path(args.src),
         "python": sys.version.split()[0],
@@ -163,9 +160,8 @@ def main() -> None:
         "target_ratio": TARGET_RATIO,
         "results": results,
         "within_target": met,
-    }, indent=2) + "\n")
-    tmp_out.replace(out)
-    print(f"wrote {out}")
+    }, started)
+
 
 
 if __name__ == "__main__":

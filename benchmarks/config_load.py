@@ -13,19 +13,18 @@ Prints a table and writes benchmarks/results/config_load.json.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 
 STARTUP = {
     "python -c pass": "pass",
@@ -64,12 +63,8 @@ noise_std = 0.1
 def _fresh_s(code: str, runs: int) -> float:
     """Median wall time of a fresh interpreter running `code` (s)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True, env=env)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return common.median_s(
+        lambda: subprocess.run([sys.executable, "-c", code], check=True, env=env), runs)
 
 
 def _per_load_us(fn, repeats: int = 200) -> float:
@@ -81,9 +76,10 @@ def _per_load_us(fn, repeats: int = 200) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "3 fresh interpreters per figure")
     ap.add_argument("--runs", type=int, default=15)
-    args = ap.parse_args()
+    args = common.parse(ap, {"runs": 3})
 
     startup = {name: _fresh_s(code, args.runs) for name, code in STARTUP.items()}
     base = startup["baseline: import typer, rich"]
@@ -118,16 +114,14 @@ def main() -> None:
     print(f"\n{'validate again (in process)':40s} {'µs':>8s}")
     for name, us in per_load.items():
         print(f"{name:40s} {us:8.0f}")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "config_load.json"
-    out.write_text(json.dumps({
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), {
         "python": platform.python_version(), "machine": platform.machine(),
         "runs": args.runs,
         "startup_s": startup,
         "startup_ratio_to_baseline": {k: v / base for k, v in startup.items()},
         "per_load_us": per_load,
-    }, indent=2) + "\n")
-    print(f"\nwrote {out.relative_to(ROOT)}")
+    }, started)
+
 
 
 if __name__ == "__main__":

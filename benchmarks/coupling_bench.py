@@ -12,7 +12,6 @@ coupling violation and frames in collision. Writes benchmarks/results/coupling_b
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -24,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # the vendor-style package writer lives with the tests
-
+sys.path.insert(0, str(ROOT))  # the vendor-style package writer lives with the tests; common
+from benchmarks import common  # noqa: E402
 from dexemg_cli.hands import human  # noqa: E402
 from dexemg_cli.hands.coupling import coupler  # noqa: E402
 from dexemg_cli.hands.human import HumanHand  # noqa: E402
@@ -35,7 +34,6 @@ from dexemg_cli.retarget.config import load_config  # noqa: E402
 from dexemg_cli.retarget.solver import Retargeter  # noqa: E402
 from tests.vendor_hand_support import write_vendor_package  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results" / "coupling_bench.json"
 RATE_HZ = 90.0
 
 
@@ -74,10 +72,12 @@ def run(robot, config, keypoints: np.ndarray, judge) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "300 frames")
     ap.add_argument("--frames", type=int, default=1200)
-    ap.add_argument("--out", type=Path, default=RESULTS)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../coupling_bench.json)")
+    args = common.parse(ap, {"frames": 300})
     with tempfile.TemporaryDirectory() as tmp:
         pkg = write_vendor_package(tmp, mimic=True)
         hand = Path(tmp) / "hand"
@@ -92,8 +92,9 @@ def main() -> None:
            "couplings": len(robot.couplings), "joints": robot.n_joints,
            "cpu_count": os.cpu_count(), **rows}
     print(json.dumps(doc, indent=1))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=1) + "\n")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), doc, started, indent=1)
+
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ MAE in rad, pooled over each split's sessions; window mode).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -23,26 +22,28 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
-from provenance import project_path  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.common import project_path  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results"
+ROOT = common.ROOT
 KEYS = ("active", "grasp", "rotate", "free")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "the first 20 s of EMG per session")
     ap.add_argument("--work", type=Path, default=ROOT / "runs" / "accuracy")
     ap.add_argument("--minutes", type=float, default=1.0, help="unlabelled EMG per session")
-    args = ap.parse_args()
+    args = common.parse(ap, {"minutes": 1 / 3})
     from model_study import active_row
 
     from dexemg_cli.model import load_checkpoint
     from dexemg_cli.model.checkpoint import save_checkpoint
     from dexemg_cli.train.calibrate import adapt_donning, read_emg
 
-    run = json.loads((RESULTS / "accuracy.json").read_text())
+    # the sessions of the accuracy benchmark's run in --work (same area, same results folder)
+    run = json.loads(common.results_path(__file__, "accuracy").read_text())
     splits: dict[str, list[str]] = {}
     for s in run["sessions"]:
         if s["role"] != "train":
@@ -90,10 +91,10 @@ def main() -> None:
             table.append(f"| {split} | {step} | {net['active']:.3f} | {net['grasp']:.3f} | "
                          f"{net['rotate']:.3f} | {rid['active']:.3f} | "
                          f"{100 * (1 - net['active'] / rid['active']):+.0f} % |")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "donning_adaptation.json").write_text(json.dumps({
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), {
         "benchmark": "donning_adaptation", "work": project_path(args.work), "minutes": args.minutes,
-        "rows": rows, "table": "\n".join(table)}, indent=2) + "\n")
+        "rows": rows, "table": "\n".join(table)}, started)
+
     print("\n".join(table))
 
 

@@ -20,11 +20,10 @@ missing.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,12 +38,15 @@ from dexemg_cli.export.video import VideoOptions
 from dexemg_cli.hands.wave22 import joint_limits, joint_names
 from dexemg_cli.teleop.outputs import TeleopLog
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
 RATE_HZ = 50
 EMG_HZ = 500.0
 PACKET = 10
 T0_NS = 1_700_000_000_000_000_000
 TARGET_X = 50.0
-SAMPLE_MODEL = Path(__file__).resolve().parents[1] / "sample_data" / "emg2pose-synthetic.pt"
+SAMPLE_MODEL = common.ROOT / "sample_data" / "emg2pose-synthetic.pt"
 VIDEO_SIZES = (128, 224)
 
 
@@ -76,12 +78,9 @@ def write_log(path: Path, minutes: float) -> float:
 def _timed(fn, repeats: int) -> tuple[float, float]:
     """(best, first) wall time of `repeats` calls; the first pays the imports (pyarrow,
     rosbags' type store) once, as a `dexemg export` process does."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
+    times = common.times_s(fn, repeats)
     return min(times), times[0]
+
 
 
 def run(minutes: float, repeats: int) -> dict:
@@ -162,14 +161,15 @@ def run_video(repeats: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "a 1-minute log, 2 repeats")
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-video", action="store_true",
                         help="skip the simulated episode with and without video")
-    parser.add_argument("--out", type=Path,
-                        default=Path(__file__).parent / "results" / "export_bench.json")
-    args = parser.parse_args()
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results file (default benchmarks/results/.../export_bench.json)")
+    args = common.parse(parser, {"minutes": 1.0, "repeats": 2})
     result = run(args.minutes, args.repeats)
     for fmt in ("ros2", "lerobot"):
         x = result[f"{fmt}_x_realtime"]
@@ -189,9 +189,9 @@ def main() -> None:
                       f"{row['s']:.2f} s = {row['x_realtime']:.2f}x real time (first run "
                       f"{row['first_x_realtime']:.2f}x; CPU time {row['cpu_s']:.2f} s = "
                       f"{row['cpu_x_realtime']:.2f}x)")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out.name}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

@@ -14,14 +14,16 @@ trained categories.
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 MODELS = ("emg2pose-synthetic.pt", "ridge-synthetic.pt")
 
 
@@ -50,12 +52,13 @@ def _short(d: dict) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "a 30 s held-out session, no closed loop")
     parser.add_argument("--duration", type=float, default=120.0,
                         help="held-out session length (s); the preset's is 120")
     parser.add_argument("--loop-trials", type=int, default=2,
                         help="closed-loop trials per category (0: skip the loop)")
-    args = parser.parse_args()
+    args = common.parse(parser, {"duration": 30.0, "loop_trials": 0})
 
     from dexemg_cli.evaluate import runner
     from dexemg_cli.sim import bench
@@ -81,9 +84,9 @@ def main() -> None:
                        "successes": sum(r.result.success for r in rows), "trials": len(rows),
                        **_short(d)}
     out["wall_s"] = round(time.perf_counter() - t0, 1)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    dest = RESULTS / "grasp_discrimination.json"
-    dest.write_text(json.dumps(out, indent=2) + "\n")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
+
     print(json.dumps({k: v for k, v in out.items()}, indent=2))
 
 

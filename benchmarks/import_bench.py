@@ -11,10 +11,8 @@ their ratio, and the import speed in × real time. The emg2pose dataset is ~25 0
 
 from __future__ import annotations
 
-import argparse
-import json
+import sys
 import tempfile
-import time
 from pathlib import Path
 
 import h5py
@@ -22,6 +20,9 @@ import numpy as np
 
 from dexemg_cli.session import Session
 from dexemg_cli.train.importer import import_emg2pose
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 RATE_HZ = 2000.0
 
@@ -45,12 +46,8 @@ def write_file(path: Path, seconds: float, seed: int = 0) -> Path:
 
 
 def best_of(repeats: int, fn) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+    return common.best_s(fn, repeats)
+
 
 
 def run(seconds: float, repeats: int) -> dict[str, float]:
@@ -82,17 +79,19 @@ def run(seconds: float, repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "10-second files, 2 repeats")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path,
-                        default=Path(__file__).parent / "results" / "import_emg2pose.json")
-    args = parser.parse_args()
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results file (default benchmarks/results/.../import_emg2pose.json)")
+    args = common.parse(parser, {"seconds": 10.0, "repeats": 2})
     result = run(args.seconds, args.repeats)
     for key, value in result.items():
         print(f"{key:>26}: {value:.4g}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    common.write_results(args.out or common.results_path(
+        __file__, "import_emg2pose", common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ benchmarks/results/import_mesh_memory.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -26,8 +25,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "import_mesh_memory.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 LIMIT_MB = 2048.0
 
 _CHILD = r"""
@@ -110,7 +111,8 @@ def measure(triangles: int, samples: int, src: Path, layout: str) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "20 000 triangles, the spread layout")
     ap.add_argument("--triangles", type=int, nargs="+", default=[20_000, 100_000, 500_000])
     ap.add_argument("--samples", type=int, default=200, help="allowed-collision samples "
                     "(independent of mesh size; kept small)")
@@ -118,8 +120,9 @@ def main() -> None:
                     "with (another checkout's src/ measures a baseline)")
     ap.add_argument("--layouts", nargs="+", default=["spread", "one_dense_link"],
                     choices=["spread", "one_dense_link"])
-    ap.add_argument("--out", type=Path, default=RESULTS)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../import_mesh_memory.json)")
+    args = common.parse(ap, {"triangles": [20_000], "layouts": ["spread"]})
     rows = []
     for layout in args.layouts:
         for n in args.triangles:
@@ -128,9 +131,9 @@ def main() -> None:
             rows.append(row)
     doc = {"benchmark": "import_mesh_memory", "limit_mb": LIMIT_MB, "samples": args.samples,
            "cpu_count": os.cpu_count(), "rows": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), doc, started, indent=1)
+
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ damaged chunk and name exactly what it dropped. Writes benchmarks/results/integr
 
 from __future__ import annotations
 
-import argparse
 import json
 import struct
 import sys
@@ -34,14 +33,11 @@ from session_io import CHANNELS, CHUNK_SAMPLES, EMG_RATE_HZ, make_emg  # noqa: E
 
 from dexemg_cli.session import Session, SessionWriter  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
-def best_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+best_s = common.best_s
+
 
 
 def write_s(path: Path, emg: np.ndarray, data_crcs: bool, repeats: int) -> float:
@@ -191,27 +187,27 @@ def salvage(seconds: float) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "a 2-minute session, 3 repeats (--salvage: 30 s)")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--salvage", action="store_true",
                         help="measure doctor --recover around one damaged chunk instead")
     parser.add_argument("--seconds", type=float, default=120.0,
                         help="length of the real session --salvage damages")
-    args = parser.parse_args()
+    args = common.parse(parser, {"minutes": 2.0, "repeats": 3, "seconds": 30.0})
+    variant = common.default_variant(args)
     if args.salvage:
         result = salvage(args.seconds)
         print(json.dumps(result, indent=2))
-        out = Path(__file__).parent / "results" / "integrity_salvage.json"
-        out.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {out}")
+        common.write_results(common.results_path(__file__, "integrity_salvage", variant),
+                             result, started)
         return
     result = run(args.minutes, args.repeats)
     for key, value in result.items():
         print(f"{key:32s} {value:.4f}")
-    out = Path(__file__).parent / "results" / "integrity_bench.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    common.write_results(common.results_path(__file__, variant=variant), result, started)
+
 
 
 if __name__ == "__main__":

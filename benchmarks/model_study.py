@@ -24,7 +24,6 @@ into docs/model.md).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -32,9 +31,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 
 # (config, user, session, role)
 PLAN_A = [("A", u, s, "train") for u in (0, 1) for s in (0, 1)] + [
@@ -76,7 +76,6 @@ def log(msg: str) -> None:
 
 def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[dict]:
     """Synthesise and retarget every planned session (skipping those already there)."""
-    from accuracy import _retarget
 
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
@@ -99,7 +98,7 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
         todo.append(e)
     if todo:
         log(f"retargeting {len(todo)} session(s)")
-        _retarget(todo, folder, workers)
+        common.label_sessions(todo, folder, workers)
     return entries
 
 
@@ -167,7 +166,8 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     return row
 
 
-def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path) -> None:
+def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path,
+                started: common.Run) -> None:
     """Ridge on each configuration's training sessions with today's defaults, evaluated on
     every split and written into the stored rows (the networks' figures are untouched)."""
     from dexemg_cli.model import load_checkpoint
@@ -195,7 +195,8 @@ def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path) 
                     cell.setdefault("ridge_before", cell["ridge"])
                     cell["ridge"] = figures
     doc["table"] = markdown(doc["rows"])
-    out.write_text(json.dumps(doc, indent=2) + "\n")
+    common.write_results(out, doc, started)
+
     print(doc["table"])
     print(f"\nwrote {out}")
 
@@ -252,7 +253,9 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "configuration A, the default variant, 20 s sessions, 20 s "
+                                "training")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--first-seed", type=int, default=0)
@@ -272,7 +275,8 @@ def main() -> None:
     ap.add_argument("--append", action="store_true",
                     help="merge into the rows already in the results file (a rerun replaces the "
                          "row of the same config, variant and seed)")
-    args = ap.parse_args()
+    args = common.parse(ap, {"variants": "default", "configs": "A", "seconds": 20.0,
+                             "budget": 20.0})
     import torch
 
     torch.set_num_threads(1)
@@ -282,9 +286,10 @@ def main() -> None:
     plans = (PLAN_A if "A" in configs else []) + (PLAN_B if "B" in configs else [])
     t_all = time.perf_counter()
     entries = make_data(args.data, args.seconds, args.workers, plans)
-    out = RESULTS / ("model_study.json" if args.epochs else "model_study_budget.json")
+    out = common.results_path(__file__, variant=args.variant or (
+        "quick" if args.quick else None if args.epochs else "budget"))
     if args.refit_ridge:
-        refit_ridge(out, entries, configs, args.data)
+        refit_ridge(out, entries, configs, args.data, started)
         return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for cfg_name in configs:
@@ -298,17 +303,16 @@ def main() -> None:
                 rows = merge_rows(rows, [run_variant(name, seed, entries, cfg_name,
                                                      args.budget, args.data, ridge,
                                                      args.epochs)])
-                RESULTS.mkdir(parents=True, exist_ok=True)
-                out.write_text(json.dumps({
+                common.write_results(out, {
                     "benchmark": "model_study", "budget_s": None if args.epochs else args.budget,
                     "epochs": args.epochs or None, "seeds": sorted({r["seed"] for r in rows}),
                     "session_s": args.seconds, "physiology_b": PHYSIOLOGY_B,
                     "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                                 "load_avg": os.getloadavg()},
                     "rows": rows, "table": markdown(rows),
-                    "total_s": time.perf_counter() - t_all}, indent=2) + "\n")
+                    "total_s": time.perf_counter() - t_all}, started)
     print(markdown(rows))
-    print(f"\nwrote {out}")
+
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ The figures before this rule: `git archive 28431ca src | tar -x -C /tmp/base`, t
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -25,8 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 sys.path.insert(0, str(ROOT / "src"))
 
 from tests import test_disk_full as disk  # noqa: E402  (the cases and the limited runner)
@@ -68,11 +69,13 @@ def classify(result: subprocess.CompletedProcess, out: Path, may_leave: set[str]
     return "clean error"
 
 
-def disk_full_matrix(inputs: dict[str, Path], work: Path, env_src: str) -> list[dict]:
+def disk_full_matrix(inputs: dict[str, Path], work: Path, env_src: str,
+                     limits: tuple[int, ...] = LIMITS_BYTES, cases: int | None = None
+                     ) -> list[dict]:
     rows = []
-    for limit in LIMITS_BYTES:
+    for limit in limits:
         disk.LIMIT_BYTES = limit
-        for command, (template, may_leave) in disk.CASES.items():
+        for command, (template, may_leave) in list(disk.CASES.items())[:cases]:
             out = Path(tempfile.mkdtemp(dir=work))
             names = {k: str(v) for k, v in inputs.items()} | {"out": str(out)}
             before = disk.snapshot(inputs["root"])
@@ -88,10 +91,11 @@ def disk_full_matrix(inputs: dict[str, Path], work: Path, env_src: str) -> list[
     return rows
 
 
-def race_matrix(inputs: dict[str, Path], work: Path, env_src: str) -> list[dict]:
+def race_matrix(inputs: dict[str, Path], work: Path, env_src: str,
+                races: int | None = None) -> list[dict]:
     env = {**os.environ, "PYTHONPATH": env_src, "NO_COLOR": "1", "COLUMNS": "400"}
     rows = []
-    for kind, template in RACES.items():
+    for kind, template in list(RACES.items())[:races]:
         out = Path(tempfile.mkdtemp(dir=work))
         names = {k: str(v) for k, v in inputs.items()} | {"out": str(out)}
         args = [sys.executable, "-m", "dexemg_cli", *(a.format(**names) for a in template)]
@@ -116,13 +120,17 @@ def race_matrix(inputs: dict[str, Path], work: Path, env_src: str) -> list[dict]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "the first 4 commands at one limit (4096 B), the first race")
     ap.add_argument("--src", default=str(ROOT / "src"),
                     help="the package source the commands run from (default: this checkout)")
     ap.add_argument("--label", default="this checkout",
                     help="what --src is, for the results (e.g. a commit)")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/output_faults.json"))
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../output_faults.json)")
+    args = common.parse(ap)
+    limits, cases, races = ((LIMITS_BYTES[0],), 4, 1) if args.quick else (LIMITS_BYTES, None,
+                                                                           None)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         root = work / "inputs"
@@ -141,8 +149,8 @@ def main() -> None:
             "hdf5": write_emg2pose_file(root / "rec.hdf5", seconds=0.5, fail=slice(0, 0)),
             "root": root,
         }
-        disk_rows = disk_full_matrix(inputs, work, args.src)
-        race_rows = race_matrix(inputs, work, args.src)
+        disk_rows = disk_full_matrix(inputs, work, args.src, limits, cases)
+        race_rows = race_matrix(inputs, work, args.src, races)
     ran = [r for r in disk_rows if not r["outcome"].startswith("skipped")]
     summary = {
         "disk_full_runs": len(ran),
@@ -152,9 +160,11 @@ def main() -> None:
         "races_clean": sum(r["outcome"] == "clean" for r in race_rows),
     }
     payload = {"source": args.label,
-               "limits_bytes": list(LIMITS_BYTES), "summary": summary,
+               "limits_bytes": list(limits), "summary": summary,
                "disk_full": disk_rows, "races": race_rows}
-    Path(args.out).write_text(json.dumps(payload, indent=2) + "\n")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), payload, started)
+
     print(json.dumps(summary))
 
 

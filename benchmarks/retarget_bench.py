@@ -27,10 +27,9 @@ with the `bench` extra: `pip install -e .[bench]`.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -47,7 +46,8 @@ from dexemg_cli.synth.motion import MotionProgram, sample_style
 
 RATE_HZ = 90.0
 DT_S = 1.0 / RATE_HZ
-RESULTS = Path(__file__).parent / "results" / "retarget_bench.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 
 def human_stream(n_frames: int, seed: int = 0) -> np.ndarray:
@@ -333,17 +333,18 @@ def _table(result: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="600 + 480 frames instead of 3000 + 960")
+    started = common.start()
+    ap = common.parser(__doc__, "600 + 480 frames instead of 3000 + 960")
     ap.add_argument("--frames", type=int, default=None, help="frames of the motion stream")
-    ap.add_argument("--out", type=Path, default=RESULTS)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../retarget_bench.json)")
+    args = common.parse(ap)
     n = args.frames or (600 if args.quick else 3000)
     result = run(n, 480 if args.quick else 960)
     print(_table(result))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

@@ -26,9 +26,7 @@ CPU time).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import platform
 import subprocess
@@ -40,7 +38,6 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.hands.skeletons import get_skeleton
-from dexemg_cli.io_utils import write_text_atomic  # noqa: E402
 from dexemg_cli.retarget.config import RetargetConfig, load_config
 from dexemg_cli.retarget.solver import Retargeter
 from dexemg_cli.session import Session
@@ -50,7 +47,9 @@ from dexemg_cli.synth.engine import SynthEngine
 sys.path.insert(0, str(Path(__file__).parent))
 from retarget_bench import DT_S, contact_stream, human_stream  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results" / "retarget_grasp.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
 CONFIG = "wave22-manus-25"
 OLD_PREVIOUS_FRAME_WEIGHT = 0.5  # the smoothness weight before this change
 
@@ -264,24 +263,26 @@ def _table(result: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "a 10 s session, one swept weight, no bench streams")
     ap.add_argument("--duration", type=float, default=40.0, help="session length, seconds")
     ap.add_argument("--user", type=int, default=0)
     ap.add_argument("--weights", default="500,700",
                     help="smoothness weights to sweep beside the default (comma-separated)")
     ap.add_argument("--bench-frames", default="600,480",
                     help="frames of retarget_bench's motion and contact streams (0,0: skip)")
-    ap.add_argument("--out", type=Path, default=RESULTS)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../retarget_grasp.json)")
+    args = common.parse(ap, {"duration": 10.0, "weights": "500", "bench_frames": "0,0"})
     weights = tuple(float(w) for w in args.weights.split(",") if w.strip())
     result = run(args.user, args.duration, weights)
     n_motion, n_contact = (int(x) for x in args.bench_frames.split(","))
     if n_motion and n_contact:
         result["bench_streams"] = bench_streams(n_motion, n_contact)
     print(_table(result))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(args.out, json.dumps(result, indent=2) + "\n", force=True)
-    print(f"wrote {args.out}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

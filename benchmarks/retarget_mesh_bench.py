@@ -22,7 +22,6 @@ measures preemption, the CPU p99 the solver.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -52,7 +51,9 @@ from dexemg_cli.hands.tessellate import write_mesh_package  # noqa: E402
 from dexemg_cli.retarget.config import load_config  # noqa: E402
 from dexemg_cli.retarget.solver import Retargeter  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
 KINDS = ("auto", "convex", "capsule")
 
 
@@ -239,20 +240,19 @@ def _table(r: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="600 + 480 frames, 500 ACM samples")
-    ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
+    started = common.start()
+    ap = common.parser(__doc__, "600 + 480 frames, 500 ACM samples")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../retarget_mesh_bench.json)")
+    args = common.parse(ap)
     if args.quick:
         result = run(600, 480, 500)
     else:
         result = run(3000, 960, 2000)
     print(_table(result))
-    out = args.out or RESULTS / ("retarget_mesh_bench_quick.json" if args.quick
-                                 else "retarget_mesh_bench.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

@@ -22,9 +22,7 @@ meshes minus the hand's allowed pairs.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import platform
 import subprocess
@@ -42,12 +40,12 @@ from vendor_like import geometry_statistics, write_vendor_like_package  # noqa: 
 
 from dexemg_cli.hands.acm import MeshJudge  # noqa: E402
 from dexemg_cli.hands.imported import import_hand  # noqa: E402
-from dexemg_cli.io_utils import write_text_atomic  # noqa: E402
 from dexemg_cli.retarget.config import load_config  # noqa: E402
 from dexemg_cli.retarget.solver import Retargeter  # noqa: E402
 from dexemg_cli.session import Session  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results" / "retarget_vendor_mesh.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 
 def glove_session(duration_s: float, user: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,19 +203,23 @@ def _table(r: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "a 20 s session, 240 contact frames, 500 ACM samples, every "
+                                "6th frame judged")
     ap.add_argument("--duration", type=float, default=120.0, help="glove session, seconds")
     ap.add_argument("--contact-frames", type=int, default=960)
     ap.add_argument("--samples", type=int, default=2000, help="import's ACM samples")
     ap.add_argument("--judge-every", type=int, default=1,
                     help="judge every N-th frame of the rows other than dexemg's on the meshes")
-    ap.add_argument("--out", type=Path, default=RESULTS)
-    args = ap.parse_args()
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results file (default benchmarks/results/.../retarget_vendor_mesh.json)")
+    args = common.parse(ap, {"duration": 20.0, "contact_frames": 240, "samples": 500,
+                             "judge_every": 6})
     result = run(args.duration, args.contact_frames, args.samples, args.judge_every)
     print(_table(result))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(args.out, json.dumps(result, indent=2) + "\n", force=True)
-    print(f"wrote {args.out}")
+    common.write_results(args.out or common.results_path(
+        __file__, variant=common.default_variant(args)), result, started)
+
 
 
 if __name__ == "__main__":

@@ -15,18 +15,17 @@ Writes benchmarks/results/sample_model.json and prints a Markdown table.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 SAMPLE = ROOT / "sample_data"
 SHIPPED = {"default": "-synthetic.pt", "cross_user": "-synthetic-cross-user.pt"}
-sys.path.insert(0, str(ROOT / "benchmarks"))
 PRESET_TESTS = ((3, 0, "heldout_user"), (3, 1, "heldout_user"),
                 (0, 3, "heldout_session"), (1, 3, "heldout_session"))
 FRESH = ((7, 0, "fresh_user"), (8, 0, "fresh_user"))
@@ -34,7 +33,6 @@ FRESH = ((7, 0, "fresh_user"), (8, 0, "fresh_user"))
 
 def preset_sessions(folder: Path) -> list[dict]:
     """The preset's test sessions listed above, synthesised and retargeted once."""
-    from accuracy import _retarget
 
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import generate, session_metadata
@@ -54,17 +52,18 @@ def preset_sessions(folder: Path) -> list[dict]:
                 generate(configs[user, session], w)
             todo.append(e)
     if todo:
-        _retarget(todo, folder, 1)
+        common.label_sessions(todo, folder, 1)
     return entries
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "the same sessions (scoring alone; they are made once)")
     ap.add_argument("--also", nargs="*", default=[], metavar="TAG=DIR",
                     help="other pairs to compare: a folder with emg2pose-synthetic.pt and "
                          "ridge-synthetic.pt, under a tag")
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
-    args = ap.parse_args()
+    args = common.parse(ap)
     import torch
 
     torch.set_num_threads(1)
@@ -91,8 +90,9 @@ def main() -> None:
         out["splits"][split] = {"sessions": [Path(s).name for s in sessions],
                                 **active_row(ckpts, sessions)}
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count()}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "sample_model.json").write_text(json.dumps(out, indent=2) + "\n")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
+
     print("| model | split | EMG2Pose active | grasp | rotate | ridge active | below ridge |")
     print("|---|---|---|---|---|---|---|")
     for tag in pairs:

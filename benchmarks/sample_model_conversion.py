@@ -11,8 +11,6 @@ benchmarks/results/sample_model_conversion.json and prints one line per model an
 
 from __future__ import annotations
 
-import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -20,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 MODELS = ("emg2pose-synthetic", "emg2pose-synthetic-cross-user", "ridge-synthetic",
           "ridge-synthetic-cross-user")
 
@@ -50,9 +50,10 @@ def _at(rev: str, name: str, folder: Path) -> Path:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "the same comparison (two models on the sample session)")
     parser.add_argument("--before", help="git revision of the unconverted sample models")
-    args = parser.parse_args()
+    args = common.parse(parser)
     from dexemg_cli.model import load_checkpoint, predict_session
     from dexemg_cli.session import Session
 
@@ -79,11 +80,10 @@ def main() -> int:
                              "max_abs_flipped_rad": float(np.abs(p_old[:, sign < 0]).max())})
                 print(f"{name:32s} {mode:6s} {len(p_new)} frames: max |new − D·old| = "
                       f"{diff:.2e} rad")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "sample_model_conversion.json"
-    out.write_text(json.dumps({"before_revision": before, "session": "sample_session.mcap",
-                               "rows": rows}, indent=2) + "\n")
-    print(f"wrote {out.relative_to(ROOT)}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         {"before_revision": before, "session": "sample_session.mcap",
+                          "rows": rows}, started)
+
     return 0 if all(r["max_abs_diff_rad"] < 1e-5 for r in rows) else 1
 
 

@@ -10,8 +10,7 @@ Targets: read ≥ 0.5× `.npy` speed, file ≤ 1.1× raw float32 bytes.
 
 from __future__ import annotations
 
-import argparse
-import json
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,6 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.session import Session, SessionWriter
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 EMG_RATE_HZ = 500.0
 CHANNELS = 8
@@ -104,10 +106,11 @@ def run(minutes: float, repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "5 minutes, 2 repeats")
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+    args = common.parse(parser, {"minutes": 5.0, "repeats": 2})
     r = run(args.minutes, args.repeats)
     print(f"session I/O, {r['minutes']:.0f} min of 8 ch × 500 Hz EMG + 25-point glove at 100 Hz")
     print(f"  write              {r['write_s']:8.2f} s   ({r['write_x_realtime']:.0f}× real time)")
@@ -119,9 +122,9 @@ def main() -> None:
     print(f"  … without CRC check{r['emg_read_nocrc_s'] * 1e3:8.1f} ms  "
           f"({r['speed_vs_npy_nocrc']:.2f}× .npy speed)")
     print(f"  Session.keypoints(){r['glove_read_s']:8.2f} s")
-    out = Path(__file__).parent / "results" / "session_io.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(r, indent=2) + "\n")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), r,
+                         started)
+
 
 
 if __name__ == "__main__":

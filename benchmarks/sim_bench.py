@@ -20,16 +20,17 @@ Prints the tables and writes benchmarks/results/sim_bench.json (sim_bench_quick.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 SPEED_TARGET_X = 10.0
 ORACLE_TARGET_SR = 0.90
 EMG_TARGET_SR = 0.76
@@ -99,7 +100,8 @@ def train_model(folder: Path, budget_s: float, kind: str = "emg2pose") -> Path:
     return Path(result.best_path)
 
 
-def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: bool,
+def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: common.Run,
+                   variant: str | None,
                    emg_info: dict | None) -> None:
     """A long-horizon task (packaging or wiping): Grasp / Execution / One-shot / With-retry."""
     from dexemg_cli.sim.stats import interval_text
@@ -119,14 +121,11 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, quick: 
     log(f"  {task} speed {result['speed_x_realtime']:.1f}x real time (whole trials)")
     if emg_info:
         result["emg"] = emg_info
-    stem = f"sim_{task}_quick" if quick else f"sim_{task}"
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"{stem}.json").write_text(json.dumps(result, indent=2) + "\n")
-    log(f"wrote {RESULTS / (stem + '.json')}")
+    common.write_results(common.results_path(__file__, f"sim_{task}", variant), result, run)
 
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
-                        quick: bool) -> None:
+                        run: common.Run, variant: str | None) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
@@ -146,10 +145,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
             f"{row[k]}/{n} {interval_text(row[k], n)}"
             for k in ("grasp", "execution", "one_shot", "with_retry")) + " |")
     print()
-    stem = f"sim_{task}_loop_quick" if quick else f"sim_{task}_loop"
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"{stem}.json").write_text(json.dumps(out, indent=2) + "\n")
-    log(f"wrote {RESULTS / (stem + '.json')} ({out['x_realtime']:.1f}x real time)")
+    common.write_results(common.results_path(__file__, f"sim_{task}_loop", variant), out, run)
+    log(f"{task} loop {out['x_realtime']:.1f}x real time")
 
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
@@ -212,8 +209,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="4 trials per cell")
+    started = common.start()
+    parser = common.parser(__doc__, "4 trials per cell")
     parser.add_argument("--trials", type=int, default=None, help="trials per cell (default 20)")
     parser.add_argument("--model", type=Path, default=None, help="checkpoint for EMG control")
     parser.add_argument("--train", type=float, default=None, metavar="SECONDS",
@@ -235,7 +232,8 @@ def main() -> None:
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
-    args = parser.parse_args()
+    args = common.parse(parser)
+    variant = common.default_variant(args)
 
     from dexemg_cli.hands import wave22
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
@@ -270,12 +268,13 @@ def main() -> None:
             log(f"  joint MAE on the EMG session {bank.mae_rad:.3f} rad")
         for task in ("packaging", "wiping"):
             if args.only in ("all", task):
-                run_task_table(task, controllers, trials, args.seed, args.quick, emg_info)
+                run_task_table(task, controllers, trials, args.seed, started, variant,
+                               emg_info)
         for task in ("packaging", "wiping"):
             if args.only in ("all", task) and not args.no_loop:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
-                                    args.delay, args.seed, args.quick)
+                                    args.delay, args.seed, started, variant)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed)
@@ -325,12 +324,10 @@ def main() -> None:
     }
     if loop is not None:
         payload["loop"] = loop
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    stem = "sim_bench_quick" if args.quick else "sim_bench"
-    (RESULTS / f"{stem}.json").write_text(json.dumps(payload, indent=2) + "\n")
-    (RESULTS / f"{stem}.md").write_text(md)
-    plot(result, RESULTS / f"{stem}.png")
-    log(f"wrote {RESULTS / (stem + '.json')}")
+    common.write_results(common.results_path(__file__, variant=variant), payload, started)
+    common.write_text(common.results_path(__file__, variant=variant, suffix=".md"), md)
+    plot(result, common.results_path(__file__, variant=variant, suffix=".png"))
+
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ Writes benchmarks/results/sim_emg_loop_speed.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -20,19 +19,20 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
-from provenance import project_path  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.common import project_path  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results"
+ROOT = common.ROOT
 TARGET_X = 5.0
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "two categories (cylinder, sphere)")
     parser.add_argument("--model", type=Path,
                         default=ROOT / "sample_data" / "emg2pose-synthetic.pt")
-    args = parser.parse_args()
+    args = common.parse(parser)
 
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.emg_loop import LoopBench, run_loop_trial
@@ -42,7 +42,7 @@ def main() -> None:
     warm = bench.trial_setup(bench.BenchConfig(), "trained", "cylinder", 0)
     run_loop_trial(warm, spec)  # imports, caches (retargeter, intent fits) out of the timing
     rows = {}
-    for category in CATEGORIES:
+    for category in ("cylinder", "sphere") if args.quick else CATEGORIES:
         setup = bench.trial_setup(bench.BenchConfig(), "trained", category, 1)
         w0, c0 = time.perf_counter(), time.process_time()
         oracle = bench.run_trial(setup)
@@ -72,14 +72,11 @@ def main() -> None:
         "load_average_1min": os.getloadavg()[0],
     }
     print(json.dumps(summary))
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "sim_emg_loop_speed.json"
-    out.write_text(json.dumps({"machine": {"platform": platform.platform(),
-                                           "cpus": os.cpu_count()},
-                               "model": project_path(args.model), "summary": summary,
-                               "trials": rows},
-                              indent=2) + "\n")
-    print(f"wrote {out}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+                          "model": project_path(args.model), "summary": summary,
+                          "trials": rows}, started)
+
 
 
 if __name__ == "__main__":

@@ -26,18 +26,19 @@ temporary folder; its paths are not recorded.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 
 
 def log(msg: str) -> None:
@@ -109,7 +110,8 @@ def run_table(hand: str, trials: int, conditions: tuple[str, ...], jobs: int,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "1 trial per cell on wave22, no imported hand")
     parser.add_argument("--trials", type=int, default=4, help="trials per cell on wave22")
     parser.add_argument("--conditions", default="trained")
     parser.add_argument("--imported-trials", type=int, default=2,
@@ -119,7 +121,7 @@ def main() -> None:
                         help="also the EMG row (emg-closed: EMG decoded by this checkpoint "
                         "through the teleop loop) on both hands; the tessellated wave22 package "
                         "has wave22's fingerprint, so a wave22 model runs on it")
-    args = parser.parse_args()
+    args = common.parse(parser, {"trials": 1, "imported_trials": 0})
     conditions = tuple(c for c in args.conditions.split(",") if c)
     out = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                        "cpus": os.cpu_count()},
@@ -139,12 +141,12 @@ def main() -> None:
             log(f"imported tessellated wave22, {args.imported_trials} trials per cell")
             out["imported"] = run_table(str(hand_dir), args.imported_trials, conditions,
                                         args.jobs, args.model)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "sim_glove.json").write_text(json.dumps(out, indent=2) + "\n")
+    variant = common.default_variant(args)
+    common.write_results(common.results_path(__file__, variant=variant), out, started)
     md = "\n".join(f"## {name}\n\n{out[name]['markdown']}" for name in ("wave22", "imported")
                    if name in out)
-    (RESULTS / "sim_glove.md").write_text(md)
-    log(f"wrote {RESULTS / 'sim_glove.json'}")
+    common.write_text(common.results_path(__file__, variant=variant, suffix=".md"), md)
+
 
 
 if __name__ == "__main__":

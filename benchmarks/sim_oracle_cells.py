@@ -13,16 +13,16 @@ strings mean the physics and the trial plans agree trial by trial.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 if str(ROOT / "src") not in sys.path:
     sys.path.append(str(ROOT / "src"))
 
-RESULTS = ROOT / "benchmarks" / "results"
 DEFAULT_CELLS = ("unseen:irregular", "novel:tiny")
 
 
@@ -38,12 +38,12 @@ def run_cell(condition: str, category: str, trials: int, seed: int) -> str:
 def main() -> None:
     import mujoco
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "2 trials per cell")
     ap.add_argument("--cell", action="append", help="CONDITION:CATEGORY (repeatable)")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--tag", default="", help="suffix of the JSON name, e.g. the MuJoCo build")
-    args = ap.parse_args()
+    args = common.parse(ap, {"trials": 2})
     cells = {}
     for cell in args.cell or DEFAULT_CELLS:
         condition, _, category = cell.partition(":")
@@ -51,13 +51,11 @@ def main() -> None:
         cells[cell] = {"successes": outcomes.count("1"), "outcomes": outcomes}
         print(f"mujoco {mujoco.__version__}  {cell:20s} {outcomes.count('1'):3d}/{args.trials}  "
               f"{outcomes}", flush=True)
-    name = f"sim_oracle_cells_{args.tag}.json" if args.tag else "sim_oracle_cells.json"
-    out = RESULTS / name
-    tmp = out.with_suffix(".json.partial")
-    tmp.write_text(json.dumps({"mujoco": mujoco.__version__, "trials": args.trials,
-                               "seed": args.seed, "cells": cells}, indent=2) + "\n")
-    tmp.replace(out)
-    print(f"wrote {out}")
+    # --variant names another MuJoCo build's run (e.g. mujoco3.17)
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         {"mujoco": mujoco.__version__, "trials": args.trials,
+                          "seed": args.seed, "cells": cells}, started)
+
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ Figures (issue: `dexemg record`):
 
 from __future__ import annotations
 
-import argparse
 import json
 import multiprocessing as mp
+import sys
 import tempfile
 import time
 import uuid
@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results" / "synth_bench.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 LSL_RATE_HZ = 500
 LSL_CHANNELS = 8
@@ -299,25 +300,27 @@ def _measurements(quick: bool) -> dict[str, object]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="short runs (LSL: 10 s)")
+    started = common.start()
+    parser = common.parser(__doc__, "short runs (LSL: 10 s)")
     parser.add_argument("--only", choices=("lsl", "speed", "versions", "physiology"),
                         help="run one measurement")
-    args = parser.parse_args()
-    results: dict = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    args = common.parse(parser)
+    out = common.results_path(__file__, variant=common.default_variant(args))
+    # --only updates one measurement in the stored file; the others stay as they were
+    results: dict = json.loads(out.read_text()) if out.exists() else {}
     for name, run in _measurements(args.quick).items():
         if args.only and name != args.only:
             continue
         results.update(run())  # type: ignore[operator]
     results["quick"] = args.quick
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    results.pop("provenance", None)
+    common.write_results(out, results, started)
     width = max(len(k) for k in results)
     print(f"{'measure':<{width}}  value")
     for key, value in results.items():
         shown = f"{value:.3f}" if isinstance(value, float) else str(value)
         print(f"{key:<{width}}  {shown}")
-    print(f"→ {RESULTS}")
+
 
 
 if __name__ == "__main__":

@@ -20,19 +20,19 @@ Rows (measurements in `dexemg_cli.synth.realism`):
 
 from __future__ import annotations
 
-import argparse
-import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from dexemg_cli.io_utils import write_text_atomic
 from dexemg_cli.synth import realism as R
 from dexemg_cli.synth.config import SynthConfig
 from dexemg_cli.synth.physiology_v2 import LARGE_MUSCLES
 
-RESULTS = Path(__file__).resolve().parent / "results" / "synth_realism.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
 VERSIONS = ("v1", "v2")
 PUBLISHED = {
     "amplitude_force_exponent_small": "≈ 1 (quasi-linear; small hand muscles)",
@@ -88,9 +88,9 @@ def _version_rows(version: str, users: tuple[int, ...], grasp_s: float) -> dict[
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 users, 2-minute sessions")
-    args = parser.parse_args()
+    started = common.start()
+    parser = common.parser(__doc__, "2 users, 2-minute sessions")
+    args = common.parse(parser)
     users = (0, 1) if args.quick else (0, 1, 2)
     grasp_s = 120.0 if args.quick else 240.0
     t0 = time.perf_counter()
@@ -104,8 +104,8 @@ def main() -> None:
         "v2": rows["v2"],
         "run_s": time.perf_counter() - t0,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(RESULTS, json.dumps(out, indent=2, ensure_ascii=False) + "\n", force=True)
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
     for key, published in PUBLISHED.items():
         shown = []
         for v in VERSIONS:
@@ -113,7 +113,8 @@ def main() -> None:
             shown.append(f"{r['mean']:.1f}" if "mean" in r else
                          f"{r['median']:.2f} ({r['min']:.2f}–{r['max']:.2f})")
         print(f"{key:<44} {published:<46} v1 {shown[0]:<22} v2 {shown[1]}")
-    print(f"→ {RESULTS}  ({out['run_s']:.0f} s)")
+    print(f"({out['run_s']:.0f} s)")
+
 
 
 if __name__ == "__main__":

@@ -19,8 +19,6 @@ command was unsafe.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import sys
@@ -32,7 +30,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the hostile source wrapper shared with the property test
-
+from benchmarks import common  # noqa: E402
 from dexemg_cli.clock import SimulatedClock  # noqa: E402
 from dexemg_cli.hands import wave22  # noqa: E402
 from dexemg_cli.session import Session  # noqa: E402
@@ -42,7 +40,6 @@ from dexemg_cli.teleop.projector import SafetyProjector  # noqa: E402
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop  # noqa: E402
 from tests.hostile_emg import FLOAT32_MAX, HostileSource, Segment  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results" / "teleop_hostile.json"
 MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
 SESSION = ROOT / "sample_data" / "sample_session.mcap"
 V_MAX, A_MAX, DT = 6.0, 150.0, 0.02
@@ -150,11 +147,11 @@ def counters(summary) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "one minute instead of five")
     ap.add_argument("--minutes", type=float, default=5.0)
-    ap.add_argument("--quick", action="store_true", help="one minute instead of five")
-    args = ap.parse_args()
-    duration_s = 60.0 if args.quick else args.minutes * 60.0
+    args = common.parse(ap, {"minutes": 1.0})
+    duration_s = args.minutes * 60.0
     segments = schedule(duration_s)
     projector = SafetyProjector("wave22", "right")
     results: dict = {}
@@ -182,9 +179,7 @@ def main() -> None:
         print(f"\nrecovery after each segment kind, worst case ({tag}): driving / rejoined (s)")
         for kind, rec in results[tag]["recovery_s"].items():
             print(f"  {kind:<30}{rec['driving_s']!s:>8} / {rec['rejoined_s']!s:>8}")
-    out = RESULTS.with_name("teleop_hostile_quick.json") if args.quick else RESULTS
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), {
         "quick": args.quick, "duration_s": duration_s, "model": MODEL.name,
         "session": f"{SESSION.name} (looped)", "rate_hz": 1 / DT,
         "bounds": {"max_velocity_rad_s": V_MAX, "max_acceleration_rad_s2": A_MAX,
@@ -193,8 +188,8 @@ def main() -> None:
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "results": results,
-    }, indent=1))
-    print(f"\nwrote {out}")
+    }, started, indent=1)
+
     bad = [t for t, r in results.items()
            if any(r["violations"][k] for k in ("non_finite", "out_of_limits", "in_collision",
                                                 "over_velocity_bound", "over_acceleration_bound",

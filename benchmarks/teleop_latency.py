@@ -13,8 +13,6 @@ benchmarks/results/teleop_latency.json.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import shutil
@@ -36,7 +34,9 @@ from dexemg_cli.teleop.export import export_checkpoint
 from dexemg_cli.teleop.outputs import NoneOutput
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
-RESULTS = Path(__file__).parent / "results" / "teleop_latency.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
 RATE_HZ = 500.0
 
 
@@ -114,13 +114,13 @@ def realtime_run(model: Path, session: Path, mode: str, seconds: float, tmp: Pat
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short runs while developing")
+    started = common.start()
+    ap = common.parser(__doc__, "500 ticks, a 10 s replay")
     ap.add_argument("--model", type=Path, help="checkpoint (default: sample_data model, else an "
                     "untrained default-size model)")
     ap.add_argument("--replay-s", type=float,
                     help="real-time replay length in s (default 300, quick 10)")
-    args = ap.parse_args()
+    args = common.parse(ap)
     ticks = 500 if args.quick else 5000
     replay_s = args.replay_s or (10.0 if args.quick else 300.0)
     with tempfile.TemporaryDirectory() as d:
@@ -172,15 +172,14 @@ def main() -> None:
         print(f"{r['mode']:16} {r['seconds']:>6.0f} {r['ticks']:>6} {r['missed_ticks']:>6} "
               f"{upd:>18} {r['latency_ms_p50']:>15.2f} {r['latency_ms_p99']:>8.2f} "
               f"{r['latency_ms_max']:>8.2f} {str(r['collision_check']):>12}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), {
         "quick": args.quick, "model": model_desc, "machine": platform.processor() or
         platform.machine(), "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "torch": torch.__version__, "update": rows, "realtime": rt,
         "load_average_1min_at_end": os.getloadavg()[0],
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }, indent=2))
-    print(f"\nwrote {RESULTS}")
+    }, started)
+
 
 
 if __name__ == "__main__":

@@ -12,8 +12,6 @@ benchmarks/results/teleop_projector.json.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import sys
@@ -26,7 +24,8 @@ import numpy as np
 from dexemg_cli.hands import wave22
 from dexemg_cli.teleop.projector import SafetyProjector
 
-RESULTS = Path(__file__).resolve().parent / "results" / "teleop_projector.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
 
 
 def measure(solver: str, poses: np.ndarray) -> dict:
@@ -51,9 +50,10 @@ def measure(solver: str, poses: np.ndarray) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "100 poses")
     ap.add_argument("--poses", type=int, default=300)
-    args = ap.parse_args()
+    args = common.parse(ap, {"poses": 100})
     lower, upper = wave22.joint_limits("right")
     poses = np.random.default_rng(0).uniform(lower, upper, (args.poses, len(lower)))
     warnings.simplefilter("ignore")  # OSQP warns at its iteration limit; counted instead
@@ -64,14 +64,13 @@ def main() -> None:
         print(f"{s:<8}{r['projections']:>6}{r['fallbacks']:>10}{r['qp_failures']:>9}"
               f"{r['ms_p50']:>9.3f}{r['ms_p99']:>9.3f}")
     print(f"osqp / daqp median time: {ratio:.2f}x")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)), {
         "poses": args.poses, "results": results, "osqp_over_daqp_p50": round(ratio, 2),
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "load_avg": os.getloadavg()[0],
-    }, indent=1))
-    print(f"wrote {RESULTS}")
+    }, started, indent=1)
+
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ Prints a table and writes benchmarks/results/train_bench.json. Nothing is hard-c
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -37,11 +36,11 @@ from torch import nn
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
-
+sys.path.insert(0, str(ROOT))  # the project root
+from benchmarks import common  # noqa: E402
 from dexemg_cli.model import EMG2Pose, ModelConfig, StreamingPredictor  # noqa: E402
 from dexemg_cli.model.checkpoint import Checkpoint  # noqa: E402
 
-RESULTS = ROOT / "benchmarks" / "results"
 TASKS = ("grasp", "rotate", "free")
 
 
@@ -242,16 +241,16 @@ def _fmt(v) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short speed run; accuracy only with "
-                    "--data, at a 60 s budget unless --budget is given")
+    started = common.start()
+    ap = common.parser(__doc__, "short speed run; accuracy only with --data, at a 60 s budget "
+                                "unless --budget is given")
     ap.add_argument("--budget", default=None, help="EMG2Pose training budget (e.g. 20m, 300s)")
     ap.add_argument("--data", type=Path, default=None,
                     help="a retargeted benchmark preset (its manifest.json or folder)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/dexemg-train-bench"),
                     help="scratch folder for the generated data and runs")
     ap.add_argument("--no-accuracy", action="store_true")
-    args = ap.parse_args()
+    args = common.parse(ap)
     from dexemg_cli.durations import parse_duration_s
 
     torch.set_num_threads(min(2, os.cpu_count() or 1))
@@ -293,10 +292,9 @@ def main() -> None:
                 res["emg2pose_below_ridge_fraction"] = below
                 print(f"{split:16s} EMG2Pose vs ridge: {100 * below:+.1f} % "
                       f"(target ≥ +30 %; grasp ≤ 0.09, rotate ≤ 0.15 rad)")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    name = "train_bench_quick.json" if args.quick else "train_bench.json"
-    (RESULTS / name).write_text(json.dumps(result, indent=2) + "\n")
-    print(f"\nwrote {RESULTS / name}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         result, started)
+
 
 
 if __name__ == "__main__":

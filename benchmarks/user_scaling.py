@@ -16,7 +16,6 @@ Writes benchmarks/results/user_scaling.json and prints a Markdown table.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -24,15 +23,17 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+ROOT = common.ROOT
 POOL = (0, 1, 3, 4, 5, 6, 9, 10, 11, 12, 13, 14)
 TEST_USERS = (2, 7, 8)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    ap = common.parser(__doc__, "1 and 3 training users, 2 epochs")
     ap.add_argument("--users", default="1,3,6,12")
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--data", type=Path, default=ROOT / "runs" / "model_study")
@@ -44,7 +45,7 @@ def main() -> None:
     ap.add_argument("--refit-ridge", action="store_true",
                     help="fit only the ridge again (current defaults) and put its figures in "
                          "the stored rows; the earlier ones are kept under ridge_before")
-    args = ap.parse_args()
+    args = common.parse(ap, {"users": "1,3", "epochs": 2})
     import torch
 
     torch.set_num_threads(1)
@@ -58,7 +59,7 @@ def main() -> None:
     entries = make_data(args.data, 60.0, 1, plan)
     test = [e["labelled"] for e in entries if e["role"] == "test"]
     pool = [e["labelled"] for e in entries if e["role"] == "train"]
-    out = RESULTS / "user_scaling.json"
+    out = common.results_path(__file__, variant=common.default_variant(args))
     if args.refit_ridge:
         doc = json.loads(out.read_text())
         for n in counts:
@@ -71,7 +72,7 @@ def main() -> None:
                     row.setdefault("ridge_before", row["ridge"])
                     row["ridge"] = figures
         doc["table"] = markdown(doc["rows"])
-        out.write_text(json.dumps(doc, indent=2) + "\n")
+        common.write_results(out, doc, started)
         print(doc["table"])
         return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
@@ -89,12 +90,12 @@ def main() -> None:
                          "epochs": len(net.history), **r})
             print(f"{n} user(s), seed {seed}: EMG2Pose {r['emg2pose']['active']:.3f} rad in "
                   f"{train_s:.0f} s, ridge {r['ridge']['active']:.3f}", flush=True)
-            RESULTS.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps({
+            common.write_results(out, {
                 "benchmark": "user_scaling", "epochs": args.epochs, "test_users": TEST_USERS,
                 "pool": POOL, "machine": {"platform": platform.platform(),
                                           "cpus": os.cpu_count(), "load_avg": os.getloadavg()},
-                "rows": rows, "table": markdown(rows)}, indent=2) + "\n")
+                "rows": rows, "table": markdown(rows)}, started)
+
     print(markdown(rows))
 
 
