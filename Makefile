@@ -6,7 +6,7 @@ DEXEMG := $(VENV)/bin/dexemg
 STAMP := $(VENV)/.installed
 DEMO := demo_out
 
-.PHONY: setup test demo bench lint clean
+.PHONY: setup test demo bench bench-full lint clean
 
 setup: $(STAMP)
 
@@ -48,16 +48,14 @@ demo: setup
 	$(DEXEMG) sim bench --trials 2 --conditions trained -o $(DEMO)/sim --force
 	@echo "demo done: report in $(DEMO)/report/report.html, teleop log $(DEMO)/teleop.mcap"
 
-# Every target figure of the product; results land in benchmarks/results/. Roughly an hour on 2 cores.
+# Every benchmark in benchmarks/registry.py, with --quick (the quick variant of each results
+# file); bench-full runs the full set (hours on 2 cores). docs/benchmarks.md lists them.
 bench: setup
-	$(PY) benchmarks/session_io.py
-	$(PY) benchmarks/synth_bench.py
-	$(PY) benchmarks/retarget_bench.py
-	$(PY) benchmarks/train_bench.py
-	$(PY) benchmarks/accuracy.py
-	$(PY) benchmarks/teleop_latency.py
-	$(PY) benchmarks/sim_bench.py
-	$(PY) benchmarks/cli_startup.py
+	$(PY) benchmarks/registry.py --run quick
+
+bench-full: setup
+	$(PY) benchmarks/registry.py --run full
+
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .ruff_cache .import_linter_cache .grimp_cache

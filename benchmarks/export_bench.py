@@ -162,14 +162,14 @@ def run_video(repeats: int) -> dict:
 
 def main() -> None:
     started = common.start()
-    parser = common.parser(__doc__, "a 1-minute log, 2 repeats")
+    parser = common.parser(__doc__, "a 1-minute log, 2 repeats, no simulated episode")
     parser.add_argument("--minutes", type=float, default=5.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-video", action="store_true",
                         help="skip the simulated episode with and without video")
     parser.add_argument("--out", type=Path, default=None,
                         help="results file (default benchmarks/results/.../export_bench.json)")
-    args = common.parse(parser, {"minutes": 1.0, "repeats": 2})
+    args = common.parse(parser, {"minutes": 1.0, "repeats": 2, "no_video": True})
     result = run(args.minutes, args.repeats)
     for fmt in ("ros2", "lerobot"):
         x = result[f"{fmt}_x_realtime"]

@@ -1,0 +1,362 @@
+"""Every benchmark in one list: what it measures, what a quick and a full run cost, which results
+files it writes and under which variants. `make bench` runs them all with --quick, `make
+bench-full` the full set, and the table in docs/benchmarks.md is generated from this list (a
+test keeps the two equal and checks that every script in benchmarks/ is listed).
+
+    .venv/bin/python benchmarks/registry.py --markdown          # the docs table
+    .venv/bin/python benchmarks/registry.py --run quick         # make bench
+    .venv/bin/python benchmarks/registry.py --run full --only sim_bench
+
+Costs are wall time on the project's 2-core machine; each says whether it was measured (from a
+run's own record or a timed run) or estimated (from the work the run does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
+from benchmarks import common  # noqa: E402
+
+# Modules in benchmarks/ that are not benchmarks: shared helpers.
+HELPERS = ("common.py", "registry.py", "vendor_like.py")
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Wall time of a run in seconds, and whether it was measured or estimated."""
+
+    seconds: float
+    measured: bool
+
+    def text(self) -> str:
+        s = self.seconds
+        shown = f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min" if s < 5400 else f"{s / 3600:.1f} h"
+        return f"{shown} ({'measured' if self.measured else 'estimated'})"
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    """One benchmark script. `results` are the names (no suffix) it writes in its results
+    folder; a variant NAME writes `<name>.NAME.<suffix>` instead. `runs` are the argument sets
+    of a full run (one command each); a quick run adds --quick to each. `requires` are
+    project-relative paths a run needs (made by another benchmark); without them it is skipped."""
+
+    script: str
+    area: str
+    measures: str
+    quick: Cost
+    full: Cost
+    results: tuple[str, ...]
+    variants: tuple[tuple[str, str], ...] = ()
+    runs: tuple[tuple[str, ...], ...] = ((),)
+    requires: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        return Path(self.script).stem
+
+    @property
+    def path(self) -> Path:
+        return common.BENCHMARKS / self.script
+
+    @property
+    def results_dir(self) -> Path:
+        return common.RESULTS / Path(self.script).parent
+
+
+def _m(minutes: float, measured: bool) -> Cost:
+    return Cost(minutes * 60.0, measured)
+
+
+def _s(seconds: float, measured: bool) -> Cost:
+    return Cost(seconds, measured)
+
+
+BENCHMARKS: tuple[Benchmark, ...] = (
+    # record: the synthetic operator
+    Benchmark("synth_bench.py", "record",
+              "synthetic generation speed (× real time, one core), EMG physiology "
+              "statistics, LSL loopback sample loss at 500 Hz × 8 ch for 60 s",
+              _m(1, False), _m(5, False), ("synth_bench",)),
+    Benchmark("synth_realism.py", "record",
+              "the synthetic operator against published physiology, physiology v1 "
+              "beside v2: amplitude–force exponent, median frequency and its "
+              "fatigue drift, grasp-type LDA within and across sessions, "
+              "crosstalk",
+              _s(60, False), _s(126, True), ("synth_realism",)),
+    # session: the MCAP session file
+    Benchmark("session_io.py", "session",
+              "write/read throughput of a 1-hour session, `Session.emg()` vs "
+              "`np.load`, file size vs raw float32",
+              _s(2, True), _m(2, False), ("session_io",)),
+    Benchmark("integrity_bench.py", "session",
+              "`kill -9` loss, and `doctor --recover` around one flipped bit per "
+              "chunk (`--salvage`): share of intact messages kept",
+              _s(2, True), _m(3, False),
+              ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",))),
+    Benchmark("import_bench.py", "session",
+              "emg2pose import speed against reading the HDF5 alone", _s(1, True),
+              _s(30, False), ("import_emg2pose",)),
+    # retarget: glove keypoints to robot joints
+    Benchmark("retarget_bench.py", "retarget",
+              "ms per frame, residual and frames in collision against pink and "
+              "dex-retargeting on the same targets, and for each installed "
+              "qpsolvers back-end against the default OSQP",
+              _m(2, False), _m(8, False), ("retarget_bench",),
+              (("quick", "600 + 480 frames"),)),
+    Benchmark("retarget_grasp.py", "retarget",
+              "grasp pair terms and smoothness against the retargeter without "
+              "them on a synthetic grasp session: thumb–index gap at pinches, "
+              "residuals, per-frame joint steps vs the glove's, ms per frame",
+              _s(60, False), _m(5, False), ("retarget_grasp",)),
+    Benchmark("retarget_mesh_bench.py", "retarget",
+              "the same on a mesh-collision URDF after `hand import` (convex / "
+              "capsule / auto proxies): import time, proxy fidelity, collisions "
+              "judged on the original meshes",
+              _m(2, False), _m(10, False), ("retarget_mesh_bench",),
+              (("quick", "600 + 480 frames, 500 ACM samples"),)),
+    Benchmark("retarget_vendor_mesh.py", "retarget",
+              "retargeting on a vendor-like mesh hand "
+              "(`benchmarks/vendor_like.py`: 542 k triangles, fingers ~2 mm "
+              "apart): CPU ms per frame, held frames on a contact-rich stream, "
+              "largest per-frame step vs the glove's, beside pink and "
+              "dex-retargeting",
+              _m(2, False), _m(15, False), ("retarget_vendor_mesh",),
+              (("before", "the code before the mesh-speed work (--judge-every 6)"),)),
+    Benchmark("coupling_bench.py", "retarget",
+              "retargeting a hand with mimic joints with its couplings kept vs "
+              "freed: ms per frame, residual, largest coupling violation",
+              _s(30, False), _m(2, False), ("coupling_bench",)),
+    Benchmark("import_mesh_memory.py", "retarget",
+              "`hand import` peak RSS and time against the triangle count (20 k / "
+              "100 k / 500 k; spread over the links or in one sphere-like mesh)",
+              _s(60, False), _m(10, False), ("import_mesh_memory",),
+              (("before", "another checkout's src/ (--src OLD/src)"),)),
+    # train: decoders and their accuracy
+    Benchmark("train_bench.py", "train",
+              "training throughput and batch-1 inference against a plain eager "
+              "reference implementation; accuracy after a fixed budget",
+              _m(2, False), _m(25, False), ("train_bench",), (("quick", "short speed run"),)),
+    Benchmark("accuracy.py", "train",
+              "synth → retarget → train → eval on the held-out session and "
+              "held-out user: EMG2Pose window/stream, ridge, mean; the model "
+              "targets on active frames; eval speed",
+              _m(5, True), _m(8, True), ("accuracy",),
+              (("quick", "7 sessions of 60 s, 120 s budget"),)),
+    Benchmark("accuracy_limits.py", "train",
+              "what bounds accuracy: ridge and a two-layer perceptron on the "
+              "simulated muscles' true activations and on the EMG envelope, the "
+              "mean pose, and (`--labels robot`) the label floor a noisy glove "
+              "leaves in the retargeted targets",
+              _m(1, False), _s(97, True), ("accuracy_limits",),
+              (("robot", "--labels robot: the retargeted joint targets"),
+               ("preset", "--preset WORK: the accuracy benchmark's sessions"),
+               ("ridge", "--decoders ridge")),
+              runs=((), ("--labels", "robot"))),
+    Benchmark("model_study.py", "train",
+              "window, width, depth, augmentations, fingertip loss, learning "
+              "rate, training time: active-frame MAE vs ridge on held-out session "
+              "/ user, fresh users and a second physiology",
+              _m(5, False), _m(32, True), ("model_study",),
+              (("budget", "a training-time budget instead of --epochs (the default)"),),
+              runs=(("--epochs", "40", "--seeds", "3"), ())),
+    Benchmark("user_scaling.py", "train",
+              "held-out-user MAE against the number of training users, with "
+              "training time",
+              _m(5, False), _m(60, False), ("user_scaling",)),
+    Benchmark("calibration.py", "train",
+              "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
+              "scratch, ridge) and the EMG-only donning adaptation",
+              _m(3, False), _m(23, True), ("calibration",),
+              runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
+              requires=("runs/model_study/A_default_seed0/best.pt",)),
+    Benchmark("donning_adaptation.py", "train",
+              "the EMG-only donning step on the accuracy benchmark's held-out "
+              "sessions and user, EMG2Pose and ridge (reads an `accuracy.py "
+              "--work` folder)",
+              _m(2, False), _m(5, False), ("donning_adaptation",),
+              requires=("runs/accuracy/run_emg2pose/best.pt", "runs/accuracy/run_ridge/best.pt")),
+    Benchmark("sample_model.py", "train",
+              "the shipped sample models (and an older pair) on held-out user 3, "
+              "held-out session 3 and fresh users 7-8, EMG2Pose vs ridge",
+              _m(3, False),
+              _m(5, False), ("sample_model",)),
+    Benchmark("sample_model_conversion.py", "train",
+              "the shipped sample models converted to wave22's current joint "
+              "convention: prediction difference against the old files, window "
+              "and stream",
+              _s(20, False), _s(20, False), ("sample_model_conversion",)),
+    Benchmark("grasp_discrimination.py", "train",
+              "decoded hold-posture distance between grasp categories as a share "
+              "of their planned distance, offline and in the loop",
+              _m(1, False), _m(8, True), ("grasp_discrimination",)),
+    # teleop: the real-time loop
+    Benchmark("teleop_latency.py", "teleop",
+              "per-tick model update (stream and window), sample-to-command "
+              "latency, missed ticks over real-time replay",
+              _m(1, False), _m(10, False), ("teleop_latency",)),
+    Benchmark("teleop_hostile.py", "teleop",
+              "hostile EMG (NaN, saturation, drop-outs): no unsafe command, recovery time",
+              _m(1, False), _m(5, False), ("teleop_hostile",)),
+    Benchmark("teleop_projector.py", "teleop",
+              "the safety projector's QP (daqp against osqp): time and fallbacks",
+              _s(2, True), _s(5, False), ("teleop_projector",)),
+    # sim: the MuJoCo grasp benchmark
+    Benchmark("sim_bench.py", "sim",
+              "simulation speed and the grasp-and-place table: oracle, EMG error "
+              "replay, and EMG in the loop through the real teleop loop (open loop "
+              "and with a reacting operator; one-shot and with retry)",
+              _m(15, False), _m(45, False),
+              ("sim_bench", "sim_packaging", "sim_wiping", "sim_packaging_loop",
+               "sim_wiping_loop"),
+              (("quick", "4 trials per cell"),
+               ("cross_user", "--model sample_data/emg2pose-synthetic-cross-user.pt"),
+               ("cross_user_w200", "the cross-user recipe with a 200-sample window"))),
+    Benchmark("sim_emg_loop_speed.py", "sim",
+              "the EMG closed loop's speed per CPU second against the oracle",
+              _m(1, False), _m(3, False), ("sim_emg_loop_speed",)),
+    Benchmark("sim_glove.py", "sim",
+              "the glove row (the operator's glove retargeted through the teleop "
+              "loop) beside the oracle and the intent replay, with `--model` the "
+              "EMG row, on wave22 and an imported hand, SR with 95 % intervals",
+              _m(2, False), _m(20, False), ("sim_glove",),
+              runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
+    Benchmark("sim_oracle_cells.py", "sim",
+              "oracle success in the hardest cells, per MuJoCo build",
+              _m(1, False), _m(5, False), ("sim_oracle_cells",),
+              (("mujoco3.17", "the same cells under MuJoCo 3.17"),)),
+    # export: interchange formats
+    Benchmark("export_bench.py", "export",
+              "export speed of a 5-minute teleop log as a ROS 2 bag and as a "
+              "LeRobot dataset, × real time (target ≥ 50×)",
+              _m(1, False), _m(3, False), ("export_bench",)),
+    # cli: the command line as a user meets it
+    Benchmark("cli_startup.py", "cli",
+              "wall time, CPU and memory of `dexemg --help`, `info` and `doctor` "
+              "against `python -c \"import typer, rich\"`",
+              _s(20, False), _m(1, False), ("cli_startup",),
+              (("before", "another checkout's src/ (--src OLD/src)"),)),
+    Benchmark("config_load.py", "cli",
+              "start-up cost of the config loader and of each config module "
+              "against `import typer, rich`; validation time per file",
+              _s(11, True), _s(40, False), ("config_load",)),
+    Benchmark("bad_input_matrix.py", "cli",
+              "175 bad invocations over every command and subcommand (wrong "
+              "files, out-of-range and non-numeric options, unknown names, "
+              "conflicting options, existing outputs, missing parents, non-finite "
+              "EMG, a model for another hand): each must exit 2 with one `error:` "
+              "line, leave nothing behind and change no input",
+              _s(30, False), _m(3, True), ("bad_input_matrix",)),
+    Benchmark("output_faults.py", "cli",
+              "every writing command under a small file-size limit and two racing "
+              "writers per output kind: runs that end in one clean line",
+              _m(1, False), _m(9, True), ("output_faults",),
+              (("before", "the code before the output rules (--src OLD/src --label REV)"),)),
+)
+
+# Files in results/ that a `dexemg` command wrote rather than a script: file → command.
+ARTEFACTS: dict[str, str] = {
+    "placement_judge_oracle.json":
+        "dexemg sim bench --trials 4 --conditions trained,unseen,novel",
+    "sim_render_cylinder.png": "dexemg sim render --category cylinder",
+    "sim_render_sphere.png": "dexemg sim render --category sphere",
+    "sim_emg_loop_sphere.gif": "dexemg sim render --loop --category sphere (docs/sim.md)",
+    "sim_emg_loop_sphere_vs_oracle.png": "dexemg sim render --loop --still (docs/sim.md)",
+}
+ARTEFACTS_AREA = "sim"
+
+
+def by_name(name: str) -> Benchmark:
+    for b in BENCHMARKS:
+        if b.name == name:
+            return b
+    raise SystemExit(f"no benchmark {name!r}; `registry.py --list` names them")
+
+
+def markdown() -> str:
+    """The benchmarks table of docs/benchmarks.md."""
+    lines = ["| benchmark | area | measures | quick run | full run | results | variants |",
+             "|---|---|---|---|---|---|---|"]
+    for b in BENCHMARKS:
+        variants = ", ".join(f"`{v}` ({what})" for v, what in b.variants) or "–"
+        results = ", ".join(f"`{r}`" for r in b.results)
+        needs = f" Needs {', '.join(f'`{p}`' for p in b.requires)}." if b.requires else ""
+        lines.append(f"| `benchmarks/{b.script}` | {b.area} | {b.measures}.{needs} | "
+                     f"{b.quick.text()} | {b.full.text()} | {results} | {variants} |")
+    return "\n".join(lines) + "\n"
+
+
+DOCS = common.ROOT / "docs" / "benchmarks.md"
+BEGIN = ("<!-- generated by benchmarks/registry.py --markdown; edit the registry, not this "
+         "table -->\n")
+END = "<!-- end of generated table -->\n"
+
+
+def docs_with_table(text: str) -> str:
+    """docs/benchmarks.md's text with the generated table between its markers replaced."""
+    head, _, rest = text.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    if not rest or not tail and END not in rest:
+        raise SystemExit(f"{common.project_path(DOCS)} lacks the generated-table markers")
+    return head + BEGIN + markdown() + END + tail
+
+
+def commands(b: Benchmark, quick: bool) -> list[list[str]]:
+    """The command lines of a quick or full run of `b`."""
+    return [[sys.executable, str(b.path), *args, *(["--quick"] if quick else [])]
+            for args in b.runs]
+
+
+def run(mode: str, only: list[str] | None) -> int:
+    """Run the benchmarks one after the other; the exit status says whether all passed."""
+    chosen = [by_name(n) for n in only] if only else list(BENCHMARKS)
+    failed, skipped = [], []
+    for b in chosen:
+        missing = [p for p in b.requires if not (common.ROOT / p).exists()]
+        if missing:
+            print(f"== {b.name}: skipped, needs {', '.join(missing)}", flush=True)
+            skipped.append(b.name)
+            continue
+        for cmd in commands(b, mode == "quick"):
+            shown = " ".join(common.project_path(c) if c.startswith("/") else c for c in cmd[1:])
+            print(f"== {shown}", flush=True)
+            t0 = time.perf_counter()
+            rc = subprocess.run(cmd, cwd=common.ROOT).returncode
+            print(f"== {b.name}: exit {rc} in {time.perf_counter() - t0:.0f} s", flush=True)
+            if rc:
+                failed.append(b.name)
+    print(f"== {len(chosen) - len(failed) - len(skipped)} ran, {len(skipped)} skipped"
+          + (f", failed: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--markdown", action="store_true", help="print the docs table")
+    ap.add_argument("--update-docs", action="store_true",
+                    help="rewrite the table in docs/benchmarks.md from this list")
+    ap.add_argument("--list", action="store_true", help="print the benchmarks' names")
+    ap.add_argument("--run", choices=("quick", "full"), help="run the benchmarks")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="with --run: these benchmarks")
+    args = ap.parse_args()
+    if args.markdown:
+        print(markdown(), end="")
+    elif args.update_docs:
+        common.write_text(DOCS, docs_with_table(DOCS.read_text()))
+    elif args.list:
+
+        print("\n".join(b.name for b in BENCHMARKS))
+    elif args.run:
+        sys.exit(run(args.run, args.only))
+    else:
+        ap.print_help()
+
+
+if __name__ == "__main__":
+    main()
