@@ -10,7 +10,7 @@ free; rest excluded); the all-frame MAE is reported beside them, labelled as suc
     .venv/bin/python benchmarks/accuracy.py --budget 600    # another training budget (s)
     .venv/bin/python benchmarks/accuracy.py --quick         # small set, 2 min budget (smoke)
 
-Prints one table and writes benchmarks/results/accuracy.json (or accuracy_quick.json); the
+Prints one table and writes benchmarks/results/accuracy.json (or accuracy.quick.json); the
 eval reports (report.html …) stay in the work folder. Every number is measured in this run.
 """
 

@@ -19,8 +19,8 @@ muscles the operator simulates (co-contraction, passive stiffness, tremor and dr
     .venv/bin/python benchmarks/accuracy_limits.py --preset runs/accuracy
         # the accuracy benchmark's own sessions (9 × 120 s train), with their label floor
 
-Writes benchmarks/results/accuracy_limits.json (accuracy_limits_robot.json with --labels robot,
-accuracy_limits_preset.json with --preset).
+Writes benchmarks/results/accuracy_limits.json (accuracy_limits.robot.json with --labels robot,
+accuracy_limits.preset.json with --preset).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ launcher's fast path, and importing only the libraries any session read needs (t
 within 2x the `import typer, rich` baseline.
 
     .venv/bin/python benchmarks/cli_startup.py               # 15 runs each
-    .venv/bin/python benchmarks/cli_startup.py --runs 5 --src OLD_CHECKOUT/src --tag before
+    .venv/bin/python benchmarks/cli_startup.py --runs 5 --src OLD_CHECKOUT/src --variant before
 """
 
 from __future__ import annotations

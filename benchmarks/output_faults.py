@@ -11,7 +11,7 @@ one `error:` line giving the reason, left nothing behind (a recording: only its 
     .venv/bin/python benchmarks/output_faults.py --src OTHER/src --label COMMIT  # other code
 
 The figures before this rule: `git archive 28431ca src | tar -x -C /tmp/base`, then
-`--src /tmp/base/src --label 28431ca --out benchmarks/results/output_faults_before.json`.
+`--src /tmp/base/src --label 28431ca --variant before`.
 """
 
 from __future__ import annotations

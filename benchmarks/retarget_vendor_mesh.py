@@ -17,7 +17,7 @@ own joint angles'), the keypoint residual, and frames in collision judged on the
 meshes minus the hand's allowed pairs.
 
     nice -n 10 .venv/bin/python benchmarks/retarget_vendor_mesh.py [--duration 120]
-        [--contact-frames 960] [--out benchmarks/results/retarget_vendor_mesh.json]
+        [--contact-frames 960] [--variant NAME]
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@
     .venv/bin/python benchmarks/sim_bench.py --train 300          # train EMG2Pose for 300 s first
     .venv/bin/python benchmarks/sim_bench.py --quick              # 4 trials per cell (smoke)
 
-Prints the tables and writes benchmarks/results/sim_bench.json (sim_bench_quick.json with
+Prints the tables and writes benchmarks/results/sim_bench.json (sim_bench.quick.json with
 --quick) plus sim_bench.md / sim_bench.png beside it. Every number is measured in this run.
 """
 

@@ -8,7 +8,7 @@ strings mean the physics and the trial plans agree trial by trial.
     .venv/bin/python benchmarks/sim_oracle_cells.py --cell unseen:irregular --cell novel:tiny
     # another MuJoCo beside the project's, without touching the venv:
     .venv/bin/pip install --no-deps --target /tmp/mj3 mujoco==3.17.0
-    PYTHONPATH=/tmp/mj3:src .venv/bin/python benchmarks/sim_oracle_cells.py --tag mujoco3
+    PYTHONPATH=/tmp/mj3:src .venv/bin/python benchmarks/sim_oracle_cells.py --variant mujoco3.17
 """
 
 from __future__ import annotations

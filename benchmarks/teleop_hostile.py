@@ -13,7 +13,7 @@ state ok with an accepted pose) and until the commands rejoin a clean run of the
 measured in the same process (every joint within 0.05 rad). Runs twice: with the default
 input limit, and with the input limit opened to float32 max so that the network itself sees
 the garbage and the pose guard must reject what it answers. Writes
-benchmarks/results/teleop_hostile.json (`--quick`: teleop_hostile_quick.json); exits 1 if any
+benchmarks/results/teleop_hostile.json (`--quick`: teleop_hostile.quick.json); exits 1 if any
 command was unsafe.
 """
 
