@@ -44,8 +44,9 @@ class Cost:
 class Benchmark:
     """One benchmark script. `results` are the names (no suffix) it writes in its results
     folder; a variant NAME writes `<name>.NAME.<suffix>` instead. `runs` are the argument sets
-    of a full run (one command each); a quick run adds --quick to each. `requires` are
-    project-relative paths a run needs (made by another benchmark); without them it is skipped."""
+    of a full run (one command each), `quick_runs` those of a quick run (--quick added).
+    `requires` are project-relative paths every run needs (made by another benchmark),
+    `requires_full` those only a full run needs; without them the run is skipped."""
 
     script: str
     area: str
@@ -55,7 +56,9 @@ class Benchmark:
     results: tuple[str, ...]
     variants: tuple[tuple[str, str], ...] = ()
     runs: tuple[tuple[str, ...], ...] = ((),)
+    quick_runs: tuple[tuple[str, ...], ...] = ((),)
     requires: tuple[str, ...] = ()
+    requires_full: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -99,7 +102,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "`kill -9` loss, and `doctor --recover` around one flipped bit per "
               "chunk (`--salvage`): share of intact messages kept",
               _s(2, True), _m(3, False),
-              ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",))),
+              ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",)),
+              quick_runs=((), ("--salvage",))),
     Benchmark("import_bench.py", "session",
               "emg2pose import speed against reading the HDF5 alone", _s(1, True),
               _s(30, False), ("import_emg2pose",)),
@@ -175,7 +179,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "scratch, ridge) and the EMG-only donning adaptation",
               _m(3, False), _m(23, True), ("calibration",),
               runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
-              requires=("runs/model_study/A_default_seed0/best.pt",)),
+              requires_full=("runs/model_study/A_default_seed0/best.pt",)),
     Benchmark("donning_adaptation.py", "train",
               "the EMG-only donning step on the accuracy benchmark's held-out "
               "sessions and user, EMG2Pose and ridge (reads an `accuracy.py "
@@ -286,7 +290,9 @@ def markdown() -> str:
     for b in BENCHMARKS:
         variants = ", ".join(f"`{v}` ({what})" for v, what in b.variants) or "–"
         results = ", ".join(f"`{r}`" for r in b.results)
-        needs = f" Needs {', '.join(f'`{p}`' for p in b.requires)}." if b.requires else ""
+        needs = (f" Needs {', '.join(f'`{p}`' for p in b.requires)}." if b.requires else "") + (
+            f" A full run needs {', '.join(f'`{p}`' for p in b.requires_full)}."
+            if b.requires_full else "")
         lines.append(f"| `benchmarks/{b.script}` | {b.area} | {b.measures}.{needs} | "
                      f"{b.quick.text()} | {b.full.text()} | {results} | {variants} |")
     return "\n".join(lines) + "\n"
@@ -309,8 +315,9 @@ def docs_with_table(text: str) -> str:
 
 def commands(b: Benchmark, quick: bool) -> list[list[str]]:
     """The command lines of a quick or full run of `b`."""
-    return [[sys.executable, str(b.path), *args, *(["--quick"] if quick else [])]
-            for args in b.runs]
+    if quick:
+        return [[sys.executable, str(b.path), "--quick", *args] for args in b.quick_runs]
+    return [[sys.executable, str(b.path), *args] for args in b.runs]
 
 
 def run(mode: str, only: list[str] | None) -> int:
@@ -318,7 +325,8 @@ def run(mode: str, only: list[str] | None) -> int:
     chosen = [by_name(n) for n in only] if only else list(BENCHMARKS)
     failed, skipped = [], []
     for b in chosen:
-        missing = [p for p in b.requires if not (common.ROOT / p).exists()]
+        needs = b.requires + (b.requires_full if mode == "full" else ())
+        missing = [p for p in needs if not (common.ROOT / p).exists()]
         if missing:
             print(f"== {b.name}: skipped, needs {', '.join(missing)}", flush=True)
             skipped.append(b.name)

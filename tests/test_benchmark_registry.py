@@ -67,3 +67,11 @@ def test_costs_say_how_they_were_found() -> None:
         for cost in (b.quick, b.full):
             assert cost.seconds > 0
             assert cost.text().endswith(("(measured)", "(estimated)"))
+
+
+def test_a_quick_run_passes_quick_to_every_command_and_a_full_run_does_not() -> None:
+    for b in registry.BENCHMARKS:
+        quick, full = registry.commands(b, quick=True), registry.commands(b, quick=False)
+        assert quick and all("--quick" in c for c in quick), b.script
+        assert full and not any("--quick" in c for c in full), b.script
+        assert all(Path(c[1]) == b.path for c in quick + full)
