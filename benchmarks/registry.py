@@ -92,7 +92,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "beside v2: amplitude–force exponent, median frequency and its "
               "fatigue drift, grasp-type LDA within and across sessions, "
               "crosstalk",
-              _s(60, False), _s(126, True), ("synth_realism",)),
+              _s(113, True), _s(126, True), ("synth_realism",)),
     # session: the MCAP session file
     Benchmark("session_io.py", "session",
               "write/read throughput of a 1-hour session, `Session.emg()` vs "
@@ -101,7 +101,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("integrity_bench.py", "session",
               "`kill -9` loss, and `doctor --recover` around one flipped bit per "
               "chunk (`--salvage`): share of intact messages kept",
-              _s(2, True), _m(3, False),
+              _s(30, False), _m(3, False),
               ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",)),
               quick_runs=((), ("--salvage",))),
     Benchmark("import_bench.py", "session",
@@ -136,11 +136,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("coupling_bench.py", "retarget",
               "retargeting a hand with mimic joints with its couplings kept vs "
               "freed: ms per frame, residual, largest coupling violation",
-              _s(30, False), _m(2, False), ("coupling_bench",)),
+              _s(8, True), _m(2, False), ("coupling_bench",)),
     Benchmark("import_mesh_memory.py", "retarget",
               "`hand import` peak RSS and time against the triangle count (20 k / "
               "100 k / 500 k; spread over the links or in one sphere-like mesh)",
-              _s(60, False), _m(10, False), ("import_mesh_memory",),
+              _s(8, True), _m(10, False), ("import_mesh_memory",),
               (("before", "another checkout's src/ (--src OLD/src)"),)),
     # train: decoders and their accuracy
     Benchmark("train_bench.py", "train",
@@ -207,7 +207,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(1, False), _m(10, False), ("teleop_latency",)),
     Benchmark("teleop_hostile.py", "teleop",
               "hostile EMG (NaN, saturation, drop-outs): no unsafe command, recovery time",
-              _m(1, False), _m(5, False), ("teleop_hostile",)),
+              _s(62, True), _m(5, False), ("teleop_hostile",)),
     Benchmark("teleop_projector.py", "teleop",
               "the safety projector's QP (daqp against osqp): time and fallbacks",
               _s(2, True), _s(5, False), ("teleop_projector",)),
@@ -233,18 +233,18 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim_oracle_cells.py", "sim",
               "oracle success in the hardest cells, per MuJoCo build",
-              _m(1, False), _m(5, False), ("sim_oracle_cells",),
+              _s(7, True), _m(5, False), ("sim_oracle_cells",),
               (("mujoco3.17", "the same cells under MuJoCo 3.17"),)),
     # export: interchange formats
     Benchmark("export_bench.py", "export",
               "export speed of a 5-minute teleop log as a ROS 2 bag and as a "
               "LeRobot dataset, × real time (target ≥ 50×)",
-              _m(1, False), _m(3, False), ("export_bench",)),
+              _s(20, False), _m(3, False), ("export_bench",)),
     # cli: the command line as a user meets it
     Benchmark("cli_startup.py", "cli",
               "wall time, CPU and memory of `dexemg --help`, `info` and `doctor` "
               "against `python -c \"import typer, rich\"`",
-              _s(20, False), _m(1, False), ("cli_startup",),
+              _s(26, True), _m(1, False), ("cli_startup",),
               (("before", "another checkout's src/ (--src OLD/src)"),)),
     Benchmark("config_load.py", "cli",
               "start-up cost of the config loader and of each config module "
