@@ -24,7 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
 from benchmarks import common  # noqa: E402
 
 # Modules in benchmarks/ that are not benchmarks: shared helpers.
-HELPERS = ("common.py", "registry.py", "vendor_like.py")
+HELPERS = ("common.py", "registry.py", "retarget/vendor_like.py")
+# The areas, in the order of the pipeline: one folder each in benchmarks/ and its results/.
+AREAS = ("record", "session", "retarget", "train", "teleop", "sim", "export", "cli")
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,6 @@ class Benchmark:
     `requires_full` those only a full run needs; without them the run is skipped."""
 
     script: str
-    area: str
     measures: str
     quick: Cost
     full: Cost
@@ -63,6 +64,10 @@ class Benchmark:
     @property
     def name(self) -> str:
         return Path(self.script).stem
+
+    @property
+    def area(self) -> str:
+        return Path(self.script).parent.as_posix()
 
     @property
     def path(self) -> Path:
@@ -83,77 +88,77 @@ def _s(seconds: float, measured: bool) -> Cost:
 
 BENCHMARKS: tuple[Benchmark, ...] = (
     # record: the synthetic operator
-    Benchmark("synth_bench.py", "record",
+    Benchmark("record/synth_bench.py",
               "synthetic generation speed (× real time, one core), EMG physiology "
               "statistics, LSL loopback sample loss at 500 Hz × 8 ch for 60 s",
               _m(1, False), _m(5, False), ("synth_bench",)),
-    Benchmark("synth_realism.py", "record",
+    Benchmark("record/synth_realism.py",
               "the synthetic operator against published physiology, physiology v1 "
               "beside v2: amplitude–force exponent, median frequency and its "
               "fatigue drift, grasp-type LDA within and across sessions, "
               "crosstalk",
               _s(113, True), _s(126, True), ("synth_realism",)),
     # session: the MCAP session file
-    Benchmark("session_io.py", "session",
+    Benchmark("session/session_io.py",
               "write/read throughput of a 1-hour session, `Session.emg()` vs "
               "`np.load`, file size vs raw float32",
               _s(2, True), _m(2, False), ("session_io",)),
-    Benchmark("integrity_bench.py", "session",
+    Benchmark("session/integrity_bench.py",
               "`kill -9` loss, and `doctor --recover` around one flipped bit per "
               "chunk (`--salvage`): share of intact messages kept",
               _s(30, False), _m(3, False),
               ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",)),
               quick_runs=((), ("--salvage",))),
-    Benchmark("import_bench.py", "session",
+    Benchmark("session/import_bench.py",
               "emg2pose import speed against reading the HDF5 alone", _s(1, True),
               _s(30, False), ("import_emg2pose",)),
     # retarget: glove keypoints to robot joints
-    Benchmark("retarget_bench.py", "retarget",
+    Benchmark("retarget/retarget_bench.py",
               "ms per frame, residual and frames in collision against pink and "
               "dex-retargeting on the same targets, and for each installed "
               "qpsolvers back-end against the default OSQP",
               _m(2, False), _m(8, False), ("retarget_bench",),
               (("quick", "600 + 480 frames"),)),
-    Benchmark("retarget_grasp.py", "retarget",
+    Benchmark("retarget/retarget_grasp.py",
               "grasp pair terms and smoothness against the retargeter without "
               "them on a synthetic grasp session: thumb–index gap at pinches, "
               "residuals, per-frame joint steps vs the glove's, ms per frame",
               _s(60, False), _m(5, False), ("retarget_grasp",)),
-    Benchmark("retarget_mesh_bench.py", "retarget",
+    Benchmark("retarget/retarget_mesh_bench.py",
               "the same on a mesh-collision URDF after `hand import` (convex / "
               "capsule / auto proxies): import time, proxy fidelity, collisions "
               "judged on the original meshes",
               _m(2, False), _m(10, False), ("retarget_mesh_bench",),
               (("quick", "600 + 480 frames, 500 ACM samples"),)),
-    Benchmark("retarget_vendor_mesh.py", "retarget",
+    Benchmark("retarget/retarget_vendor_mesh.py",
               "retargeting on a vendor-like mesh hand "
-              "(`benchmarks/vendor_like.py`: 542 k triangles, fingers ~2 mm "
+              "(`benchmarks/retarget/vendor_like.py`: 542 k triangles, fingers ~2 mm "
               "apart): CPU ms per frame, held frames on a contact-rich stream, "
               "largest per-frame step vs the glove's, beside pink and "
               "dex-retargeting",
               _m(2, False), _m(15, False), ("retarget_vendor_mesh",),
               (("before", "the code before the mesh-speed work (--judge-every 6)"),)),
-    Benchmark("coupling_bench.py", "retarget",
+    Benchmark("retarget/coupling_bench.py",
               "retargeting a hand with mimic joints with its couplings kept vs "
               "freed: ms per frame, residual, largest coupling violation",
               _s(8, True), _m(2, False), ("coupling_bench",)),
-    Benchmark("import_mesh_memory.py", "retarget",
+    Benchmark("retarget/import_mesh_memory.py",
               "`hand import` peak RSS and time against the triangle count (20 k / "
               "100 k / 500 k; spread over the links or in one sphere-like mesh)",
               _s(8, True), _m(10, False), ("import_mesh_memory",),
               (("before", "another checkout's src/ (--src OLD/src)"),)),
     # train: decoders and their accuracy
-    Benchmark("train_bench.py", "train",
+    Benchmark("train/train_bench.py",
               "training throughput and batch-1 inference against a plain eager "
               "reference implementation; accuracy after a fixed budget",
               _m(2, False), _m(25, False), ("train_bench",), (("quick", "short speed run"),)),
-    Benchmark("accuracy.py", "train",
+    Benchmark("train/accuracy.py",
               "synth → retarget → train → eval on the held-out session and "
               "held-out user: EMG2Pose window/stream, ridge, mean; the model "
               "targets on active frames; eval speed",
               _m(5, True), _m(8, True), ("accuracy",),
               (("quick", "7 sessions of 60 s, 120 s budget"),)),
-    Benchmark("accuracy_limits.py", "train",
+    Benchmark("train/accuracy_limits.py",
               "what bounds accuracy: ridge and a two-layer perceptron on the "
               "simulated muscles' true activations and on the EMG envelope, the "
               "mean pose, and (`--labels robot`) the label floor a noisy glove "
@@ -163,56 +168,56 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("preset", "--preset WORK: the accuracy benchmark's sessions"),
                ("ridge", "--decoders ridge")),
               runs=((), ("--labels", "robot"))),
-    Benchmark("model_study.py", "train",
+    Benchmark("train/model_study.py",
               "window, width, depth, augmentations, fingertip loss, learning "
               "rate, training time: active-frame MAE vs ridge on held-out session "
               "/ user, fresh users and a second physiology",
               _m(5, False), _m(32, True), ("model_study",),
               (("budget", "a training-time budget instead of --epochs (the default)"),),
               runs=(("--epochs", "40", "--seeds", "3"), ())),
-    Benchmark("user_scaling.py", "train",
+    Benchmark("train/user_scaling.py",
               "held-out-user MAE against the number of training users, with "
               "training time",
               _m(5, False), _m(60, False), ("user_scaling",)),
-    Benchmark("calibration.py", "train",
+    Benchmark("train/calibration.py",
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
               _m(3, False), _m(23, True), ("calibration",),
               runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
               requires_full=("runs/model_study/A_default_seed0/best.pt",)),
-    Benchmark("donning_adaptation.py", "train",
+    Benchmark("train/donning_adaptation.py",
               "the EMG-only donning step on the accuracy benchmark's held-out "
               "sessions and user, EMG2Pose and ridge (reads an `accuracy.py "
               "--work` folder)",
               _m(2, False), _m(5, False), ("donning_adaptation",),
               requires=("runs/accuracy/run_emg2pose/best.pt", "runs/accuracy/run_ridge/best.pt")),
-    Benchmark("sample_model.py", "train",
+    Benchmark("train/sample_model.py",
               "the shipped sample models (and an older pair) on held-out user 3, "
               "held-out session 3 and fresh users 7-8, EMG2Pose vs ridge",
               _m(3, False),
               _m(5, False), ("sample_model",)),
-    Benchmark("sample_model_conversion.py", "train",
+    Benchmark("train/sample_model_conversion.py",
               "the shipped sample models converted to wave22's current joint "
               "convention: prediction difference against the old files, window "
               "and stream",
               _s(20, False), _s(20, False), ("sample_model_conversion",)),
-    Benchmark("grasp_discrimination.py", "train",
+    Benchmark("train/grasp_discrimination.py",
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
               _m(1, False), _m(8, True), ("grasp_discrimination",)),
     # teleop: the real-time loop
-    Benchmark("teleop_latency.py", "teleop",
+    Benchmark("teleop/teleop_latency.py",
               "per-tick model update (stream and window), sample-to-command "
               "latency, missed ticks over real-time replay",
               _m(1, False), _m(10, False), ("teleop_latency",)),
-    Benchmark("teleop_hostile.py", "teleop",
+    Benchmark("teleop/teleop_hostile.py",
               "hostile EMG (NaN, saturation, drop-outs): no unsafe command, recovery time",
               _s(62, True), _m(5, False), ("teleop_hostile",)),
-    Benchmark("teleop_projector.py", "teleop",
+    Benchmark("teleop/teleop_projector.py",
               "the safety projector's QP (daqp against osqp): time and fallbacks",
               _s(2, True), _s(5, False), ("teleop_projector",)),
     # sim: the MuJoCo grasp benchmark
-    Benchmark("sim_bench.py", "sim",
+    Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "
               "replay, and EMG in the loop through the real teleop loop (open loop "
               "and with a reacting operator; one-shot and with retry)",
@@ -222,58 +227,57 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               (("quick", "4 trials per cell"),
                ("cross_user", "--model sample_data/emg2pose-synthetic-cross-user.pt"),
                ("cross_user_w200", "the cross-user recipe with a 200-sample window"))),
-    Benchmark("sim_emg_loop_speed.py", "sim",
+    Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
               _m(1, False), _m(3, False), ("sim_emg_loop_speed",)),
-    Benchmark("sim_glove.py", "sim",
+    Benchmark("sim/sim_glove.py",
               "the glove row (the operator's glove retargeted through the teleop "
               "loop) beside the oracle and the intent replay, with `--model` the "
               "EMG row, on wave22 and an imported hand, SR with 95 % intervals",
               _m(2, False), _m(20, False), ("sim_glove",),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
-    Benchmark("sim_oracle_cells.py", "sim",
+    Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
               (("mujoco3.17", "the same cells under MuJoCo 3.17"),)),
     # export: interchange formats
-    Benchmark("export_bench.py", "export",
+    Benchmark("export/export_bench.py",
               "export speed of a 5-minute teleop log as a ROS 2 bag and as a "
               "LeRobot dataset, × real time (target ≥ 50×)",
               _s(20, False), _m(3, False), ("export_bench",)),
     # cli: the command line as a user meets it
-    Benchmark("cli_startup.py", "cli",
+    Benchmark("cli/cli_startup.py",
               "wall time, CPU and memory of `dexemg --help`, `info` and `doctor` "
               "against `python -c \"import typer, rich\"`",
               _s(26, True), _m(1, False), ("cli_startup",),
               (("before", "another checkout's src/ (--src OLD/src)"),)),
-    Benchmark("config_load.py", "cli",
+    Benchmark("cli/config_load.py",
               "start-up cost of the config loader and of each config module "
               "against `import typer, rich`; validation time per file",
               _s(11, True), _s(40, False), ("config_load",)),
-    Benchmark("bad_input_matrix.py", "cli",
+    Benchmark("cli/bad_input_matrix.py",
               "175 bad invocations over every command and subcommand (wrong "
               "files, out-of-range and non-numeric options, unknown names, "
               "conflicting options, existing outputs, missing parents, non-finite "
               "EMG, a model for another hand): each must exit 2 with one `error:` "
               "line, leave nothing behind and change no input",
               _s(30, False), _m(3, True), ("bad_input_matrix",)),
-    Benchmark("output_faults.py", "cli",
+    Benchmark("cli/output_faults.py",
               "every writing command under a small file-size limit and two racing "
               "writers per output kind: runs that end in one clean line",
               _m(1, False), _m(9, True), ("output_faults",),
               (("before", "the code before the output rules (--src OLD/src --label REV)"),)),
 )
 
-# Files in results/ that a `dexemg` command wrote rather than a script: file → command.
+# Files in results/ that a `dexemg` command wrote rather than a script: path → command.
 ARTEFACTS: dict[str, str] = {
-    "placement_judge_oracle.json":
+    "sim/placement_judge_oracle.json":
         "dexemg sim bench --trials 4 --conditions trained,unseen,novel",
-    "sim_render_cylinder.png": "dexemg sim render --category cylinder",
-    "sim_render_sphere.png": "dexemg sim render --category sphere",
-    "sim_emg_loop_sphere.gif": "dexemg sim render --loop --category sphere (docs/sim.md)",
-    "sim_emg_loop_sphere_vs_oracle.png": "dexemg sim render --loop --still (docs/sim.md)",
+    "sim/sim_render_cylinder.png": "dexemg sim render --category cylinder",
+    "sim/sim_render_sphere.png": "dexemg sim render --category sphere",
+    "sim/sim_emg_loop_sphere.gif": "dexemg sim render --loop --category sphere (docs/sim.md)",
+    "sim/sim_emg_loop_sphere_vs_oracle.png": "dexemg sim render --loop --still (docs/sim.md)",
 }
-ARTEFACTS_AREA = "sim"
 
 
 def by_name(name: str) -> Benchmark:

@@ -19,7 +19,7 @@ model study, the calibration curve and the cross-user scaling), user 3 (the benc
 held-out user, whose EMG the simulator's EMG-in-the-loop rows decode), users 7 and 8 (fresh
 users of the study and the scaling); and it uses sessions 0 and 1 only, never session 3 (the
 preset's held-out session). Sessions are the study's: 60 s of grasp, rotate and free each, so
-`--work runs/model_study` reuses the sessions `benchmarks/model_study.py` wrote.
+`--work runs/model_study` reuses the sessions `benchmarks/train/model_study.py` wrote.
 
 The default sample_data/emg2pose-synthetic.pt (the one `teleop` and `sim` examples use, since
 it grasps best in the simulator's EMG loop) was made with `--data` on the benchmark preset

@@ -1,4 +1,4 @@
-"""Hostile EMG for the teleop safety tests and benchmarks/teleop_hostile.py: a source wrapper
+"""Hostile EMG for the teleop safety tests and benchmarks/teleop/teleop_hostile.py: a source wrapper
 that corrupts a real source's chunks during timed segments (gaps, saturation, NaN/inf bursts,
 noise up to float32 max), timed on the loop's clock."""
 

@@ -1,6 +1,6 @@
 """The bad-input matrix's checker, tested: its verdicts on made-up outcomes, and a subset of
 its cases (one per command family) run for real. The full matrix is
-benchmarks/bad_input_matrix.py."""
+benchmarks/cli/bad_input_matrix.py."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.bad_input_matrix import CASES, judge, make_inputs, run_case
+from benchmarks.cli.bad_input_matrix import CASES, judge, make_inputs, run_case
 
 SUBSET = (
     ("record", "unknown task"), ("retarget", "checkpoint given as a session"),

@@ -16,7 +16,7 @@ SCRIPTS = {p.relative_to(common.BENCHMARKS).as_posix()
 
 
 def _helpers() -> set[str]:
-    return {s for s in SCRIPTS if Path(s).name in registry.HELPERS}
+    return set(registry.HELPERS)
 
 
 def test_every_script_in_benchmarks_is_registered_or_a_helper() -> None:
@@ -31,6 +31,14 @@ def test_every_benchmark_takes_quick_and_variant_through_common() -> None:
         text = b.path.read_text()
         assert "common.parser(" in text and "common.parse(" in text, b.script
         assert "common.write_results(" in text, b.script
+
+
+def test_scripts_and_results_are_in_area_folders() -> None:
+    for b in registry.BENCHMARKS:
+        assert b.area in registry.AREAS, b.script
+    assert {p.name for p in common.BENCHMARKS.iterdir() if p.is_dir()} - {"__pycache__"} == \
+        {*registry.AREAS, "results"}
+    assert {p.name for p in common.RESULTS.iterdir()} == set(registry.AREAS)
 
 
 def test_the_docs_table_is_the_generated_one() -> None:
@@ -51,7 +59,7 @@ def test_every_results_file_belongs_to_a_benchmark_and_a_listed_variant() -> Non
     owners = {r: b for b in registry.BENCHMARKS for r in b.results}
     for path in sorted(p for p in common.RESULTS.rglob("*") if p.is_file()):
         rel = path.relative_to(common.RESULTS)
-        if path.name in registry.ARTEFACTS:
+        if rel.as_posix() in registry.ARTEFACTS:
             continue
         stem, *variant_and_suffix = path.name.split(".")
         assert stem in owners, f"{rel}: no benchmark writes it"

@@ -1,7 +1,7 @@
 """Start-up cost of the CLI: building the app and printing help loads no heavy library.
 
 Each check runs in a fresh interpreter, since this test process has long since imported them.
-Wall-clock figures live in benchmarks/cli_startup.py; here only which modules get loaded.
+Wall-clock figures live in benchmarks/cli/cli_startup.py; here only which modules get loaded.
 """
 
 from __future__ import annotations

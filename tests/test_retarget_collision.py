@@ -18,7 +18,7 @@ from dexemg_cli.retarget.config import load_config
 from dexemg_cli.retarget.kinematics import Kinematics
 from dexemg_cli.retarget.solver import Retargeter
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks" / "retarget"))
 from retarget_bench import DT_S, contact_stream, human_stream  # noqa: E402
 from vendor_like import geometry_statistics, write_vendor_like_package  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Measurements that compare the synthetic EMG with published sEMG figures.
 
-Used by `benchmarks/synth_realism.py` (the realism table in docs/synthetic.md) and by the
+Used by `benchmarks/record/synth_realism.py` (the realism table in docs/synthetic.md) and by the
 physiology tests. Every figure is measured from the generator's output the way a study would
 measure it on people: isometric contractions at set force levels for the amplitude–force
 exponent, the median frequency of held contractions and its drift in a sustained one, and a

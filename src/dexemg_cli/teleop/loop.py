@@ -58,7 +58,7 @@ def choose_threads(requested: int = 0) -> int:
 
     A batch-1 update of this small network gains nothing from a second thread: on 2 cores
     the 2-thread update was slower at the median and stalled for hundreds of ms at p99 whenever
-    the other core was busy (benchmarks/teleop_latency.py). One thread also leaves a core for
+    the other core was busy (benchmarks/teleop/teleop_latency.py). One thread also leaves a core for
     the output, the log and the panel.
     """
     import torch

@@ -45,7 +45,7 @@ class SafetyProjector:
         # argmin ‖Δq + (q − q_target)‖² + w‖s‖² under the box and the clearance rows with
         # slack. DAQP (dual active set, dense) solves this 22 + k variable problem exactly;
         # OSQP through qpsolvers needs a fresh setup per call and sometimes stops at its
-        # iteration limit (benchmarks/teleop_projector.py compares them).
+        # iteration limit (benchmarks/teleop/teleop_projector.py compares them).
         self._qp = QpsolversBackend(solver, free_size(self.robot))
         if self.robot.couplings:  # mimic joints: solve in the free joints, keep them coupled
             self._qp = CoupledBackend(self._qp, self.robot)
