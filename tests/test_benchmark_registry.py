@@ -83,3 +83,15 @@ def test_a_quick_run_passes_quick_to_every_command_and_a_full_run_does_not() -> 
         assert quick and all("--quick" in c for c in quick), b.script
         assert full and not any("--quick" in c for c in full), b.script
         assert all(Path(c[1]) == b.path for c in quick + full)
+
+
+def test_a_benchmark_whose_input_is_missing_is_skipped_not_run(monkeypatch, capsys) -> None:
+    lonely = registry.Benchmark(
+        "cli/config_load.py", "a benchmark that needs a run folder", registry.Cost(1, True),
+        registry.Cost(1, True), ("config_load",), requires=("runs/no-such-run/best.pt",))
+    monkeypatch.setattr(registry, "BENCHMARKS", (lonely,))
+    ran = []
+    monkeypatch.setattr(registry.subprocess, "run", lambda *a, **k: ran.append(a))
+    assert registry.run("quick", None) == 0
+    assert not ran
+    assert "skipped, needs runs/no-such-run/best.pt" in capsys.readouterr().out
