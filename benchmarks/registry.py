@@ -106,7 +106,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("session/integrity_bench.py",
               "`kill -9` loss, and `doctor --recover` around one flipped bit per "
               "chunk (`--salvage`): share of intact messages kept",
-              _s(30, False), _m(3, False),
+              _s(24, True), _m(3, False),
               ("integrity_bench", "integrity_salvage"), runs=((), ("--salvage",)),
               quick_runs=((), ("--salvage",))),
     Benchmark("session/import_bench.py",
@@ -123,7 +123,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "grasp pair terms and smoothness against the retargeter without "
               "them on a synthetic grasp session: thumb–index gap at pinches, "
               "residuals, per-frame joint steps vs the glove's, ms per frame",
-              _s(60, False), _m(5, False), ("retarget_grasp",)),
+              _s(8, True), _m(5, False), ("retarget_grasp",)),
     Benchmark("retarget/retarget_mesh_bench.py",
               "the same on a mesh-collision URDF after `hand import` (convex / "
               "capsule / auto proxies): import time, proxy fidelity, collisions "
@@ -200,7 +200,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "the shipped sample models converted to wave22's current joint "
               "convention: prediction difference against the old files, window "
               "and stream",
-              _s(20, False), _s(20, False), ("sample_model_conversion",)),
+              _s(44, True), _s(44, False), ("sample_model_conversion",)),
     Benchmark("train/grasp_discrimination.py",
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
@@ -244,7 +244,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("export/export_bench.py",
               "export speed of a 5-minute teleop log as a ROS 2 bag and as a "
               "LeRobot dataset, × real time (target ≥ 50×)",
-              _s(20, False), _m(3, False), ("export_bench",)),
+              _s(6, True), _m(3, False), ("export_bench",)),
     # cli: the command line as a user meets it
     Benchmark("cli/cli_startup.py",
               "wall time, CPU and memory of `dexemg --help`, `info` and `doctor` "
@@ -261,7 +261,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "conflicting options, existing outputs, missing parents, non-finite "
               "EMG, a model for another hand): each must exit 2 with one `error:` "
               "line, leave nothing behind and change no input",
-              _s(30, False), _m(3, True), ("bad_input_matrix",)),
+              _s(14, True), _m(3, True), ("bad_input_matrix",)),
     Benchmark("cli/output_faults.py",
               "every writing command under a small file-size limit and two racing "
               "writers per output kind: runs that end in one clean line",
