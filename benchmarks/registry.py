@@ -91,7 +91,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("record/synth_bench.py",
               "synthetic generation speed (× real time, one core), EMG physiology "
               "statistics, LSL loopback sample loss at 500 Hz × 8 ch for 60 s",
-              _m(1, False), _m(5, False), ("synth_bench",)),
+              _s(34, True), _m(5, False), ("synth_bench",)),
     Benchmark("record/synth_realism.py",
               "the synthetic operator against published physiology, physiology v1 "
               "beside v2: amplitude–force exponent, median frequency and its "
@@ -204,12 +204,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("train/grasp_discrimination.py",
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
-              _m(1, False), _m(8, True), ("grasp_discrimination",)),
+              _s(24, True), _m(8, True), ("grasp_discrimination",)),
     # teleop: the real-time loop
     Benchmark("teleop/teleop_latency.py",
               "per-tick model update (stream and window), sample-to-command "
               "latency, missed ticks over real-time replay",
-              _m(1, False), _m(10, False), ("teleop_latency",)),
+              _s(146, True), _m(10, False), ("teleop_latency",)),
     Benchmark("teleop/teleop_hostile.py",
               "hostile EMG (NaN, saturation, drop-outs): no unsafe command, recovery time",
               _s(62, True), _m(5, False), ("teleop_hostile",)),
@@ -229,7 +229,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("cross_user_w200", "the cross-user recipe with a 200-sample window"))),
     Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
-              _m(1, False), _m(3, False), ("sim_emg_loop_speed",)),
+              _s(19, True), _m(3, False), ("sim_emg_loop_speed",)),
     Benchmark("sim/sim_glove.py",
               "the glove row (the operator's glove retargeted through the teleop "
               "loop) beside the oracle and the intent replay, with `--model` the "

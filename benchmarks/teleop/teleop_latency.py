@@ -116,7 +116,7 @@ def realtime_run(model: Path, session: Path, mode: str, seconds: float, tmp: Pat
 
 def main() -> None:
     started = common.start()
-    ap = common.parser(__doc__, "500 ticks, a 10 s replay")
+    ap = common.parser(__doc__, "500 ticks, one thread only, a 10 s replay")
     ap.add_argument("--model", type=Path, help="checkpoint (default: sample_data model, else an "
                     "untrained default-size model)")
     ap.add_argument("--replay-s", type=float,
@@ -142,7 +142,7 @@ def main() -> None:
         log(f"session written; load average {os.getloadavg()[0]:.2f}")
         rows = []
         for mode in ("stream", "window"):
-            for threads in (1, 2):
+            for threads in (1,) if args.quick else (1, 2):
                 # Two threads on two shared cores can stall for seconds: fewer ticks there.
                 n = ticks if threads == 1 else min(ticks, 1000)
                 rows.append(update_times(model, session, mode, threads, n))
