@@ -146,6 +146,9 @@ def provenance(run: Run) -> dict:
             "duration_s": round(time.perf_counter() - run.t0_s, 2)}
 
 
+ABSOLUTE = re.compile(r"^(/(work|tmp|home|root|Users|mnt|var|opt|srv)/|[A-Za-z]:\\)")
+
+
 def absolute_paths(value: object) -> list[str]:
     """Every string in a JSON value that names an absolute path of some machine."""
     if isinstance(value, str):
@@ -155,9 +158,6 @@ def absolute_paths(value: object) -> list[str]:
     if isinstance(value, list):
         return [s for v in value for s in absolute_paths(v)]
     return []
-
-
-ABSOLUTE = re.compile(r"^(/(work|tmp|home|root|Users|mnt|var|opt|srv)/|[A-Za-z]:\\)")
 
 
 def relative_paths(value: object) -> object:
@@ -172,17 +172,18 @@ def relative_paths(value: object) -> object:
     return value
 
 
-def write_results(path: str | Path, doc: dict, run: Run, indent: int = 2) -> Path:
+def write_results(path: str | Path, doc: dict, run: Run, indent: int = 2,
+                  ensure_ascii: bool = True) -> Path:
     """Write `doc` with its provenance block to `path` atomically (a temp file, then a rename).
-    Absolute paths are recorded relative to the project: results travel between machines."""
-    doc = relative_paths(doc)  # type: ignore[assignment]
+    Absolute paths are recorded relative to the project: results travel between machines.
+    `indent` and `ensure_ascii` keep each script's earlier JSON layout."""
     from dexemg_cli.io_utils import write_text_atomic
 
-
+    doc = relative_paths(doc)  # type: ignore[assignment]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps({**doc, "provenance": provenance(run)}, indent=indent,
-                      allow_nan=False, ensure_ascii=False) + "\n"
+                      ensure_ascii=ensure_ascii) + "\n"
     write_text_atomic(path, text, force=True)
     print(f"wrote {project_path(path)}", file=sys.stderr)
     return path

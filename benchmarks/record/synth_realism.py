@@ -105,7 +105,7 @@ def main() -> None:
         "run_s": time.perf_counter() - t0,
     }
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
-                         out, started)
+                         out, started, ensure_ascii=False)
     for key, published in PUBLISHED.items():
         shown = []
         for v in VERSIONS:
