@@ -22,7 +22,7 @@ preset's held-out session). Sessions are 60 s of the benchmark preset's protocol
 objects, rotate, free: the objects block grasps the simulator's trained objects) with the
 default physiology (v2); `--protocol grasp,rotate,free` gives the study's protocol, so
 `--work runs/model_study --protocol grasp,rotate,free` reuses the sessions
-`benchmarks/model_study.py` wrote (a work folder keeps whatever sessions it holds: use a
+`benchmarks/train/model_study.py` wrote (a work folder keeps whatever sessions it holds: use a
 fresh one after changing the protocol or the physiology).
 
 The default sample_data/emg2pose-synthetic.pt (the one `teleop` and `sim` examples use, since

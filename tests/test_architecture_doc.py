@@ -112,8 +112,8 @@ def test_the_contract_table_lists_every_protocol_where_it_lives() -> None:
 @pytest.mark.parametrize("text, expected", [
     ("see `teleop/loop.py` and `sim/bench.py:play`, not `metrics.json`",
      {"teleop/loop.py", "sim/bench.py:play"}),
-    ("`benchmarks/cli_startup.py --runs 15` and `io_utils.py`",
-     {"benchmarks/cli_startup.py", "io_utils.py"}),
+    ("`benchmarks/cli/cli_startup.py --runs 15` and `io_utils.py`",
+     {"benchmarks/cli/cli_startup.py", "io_utils.py"}),
 ])
 def test_named_paths_finds_files_in_code_spans(text: str, expected: set[str]) -> None:
     assert named_paths(text) == expected

@@ -40,7 +40,7 @@ FLEX_COUNT = (3, 2, 2)
 # Fragile objects: crushed above this grip force (N, summed normal force of the hand's
 # contacts, held for `placement.CRUSH_WINDOW_S`): above every normal grip measured on the eggs
 # (the plan's, the retargeted one) and below every grip over-closed by 0.3 rad beyond the
-# plan (`benchmarks/sim_force_objects.py`; docs/sim.md "Fragile and heavy objects").
+# plan (`benchmarks/sim/sim_force_objects.py`; docs/sim.md "Fragile and heavy objects").
 FRAGILE_CRUSH_N = 160.0
 # Heavy objects: the grip of the default retargeted spherical grasp lets a 65 mm ball of this
 # mass slip out during the lift; 0.1 rad more closure holds it (docs/sim.md, measured).
