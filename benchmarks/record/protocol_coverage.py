@@ -13,7 +13,8 @@ their intents are the trained ones; unseen objects must stay far.
 
     .venv/bin/python benchmarks/record/protocol_coverage.py
 
-Writes benchmarks/results/record/protocol_coverage.json (a few seconds: motion programs only, no EMG).
+Writes benchmarks/results/record/protocol_coverage.json (a few seconds: motion programs only,
+no EMG).
 """
 
 from __future__ import annotations

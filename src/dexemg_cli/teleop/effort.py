@@ -24,8 +24,8 @@ How the thumb closes depends on the grasp: opposing a pinch (at most `pinch_fing
 contact, default 2) it closes at every flexion joint, its base bringing the tip onto the
 fingertips; in a grasp of more fingers (a power or spherical grasp, the thumb wrapped around
 the object) only its distal joint closes — sweeping the thumb's base across the palm pushes a
-wrapped object out of the hand (benchmarks/teleop/teleop_effort.py: a 66 mm can, held at every effort
-this way, slipped out at a maximal squeeze with the whole thumb closing, and a 20 mm cube
+wrapped object out of the hand (benchmarks/teleop/teleop_effort.py: a 66 mm can, held at every
+effort this way, slipped out at a maximal squeeze with the whole thumb closing, and a 20 mm cube
 pinched without the thumb's base was never held).
 Flexion joints are a finger's joints with lopsided ranges (flex far, extend little: the
 `*_FE`, `*_PIP`, `*_DIP`, `*_IP` and CMC joints of wave22); ad/abduction joints, with
