@@ -275,8 +275,8 @@ def test_same_config_writes_byte_identical_files(tmp_path):
     cfg = SynthConfig(duration_s=2.0, protocol=("free",))
     paths = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
     for path in paths:
-        with SessionWriter(path, metadata=session_metadata(cfg)) as writer:
-            generate(cfg, writer)
+        with SessionWriter(path, metadata=session_metadata(cfg), flush_interval_s=None) as writer:
+            generate(cfg, writer)  # chunks end by size only: bytes independent of the speed
     assert paths[0].read_bytes() == paths[1].read_bytes()
 
 

@@ -50,7 +50,8 @@ def _record_synthetic(out: Path, user: int, session: int, duration_s: float,
                                physiology=physiology)
     with progress() as bar:
         task = bar.add_task("synthesising", total=100)
-        with SessionWriter(out, metadata=session_metadata(config), force=force) as writer:
+        with SessionWriter(out, metadata=session_metadata(config), force=force,
+                           flush_interval_s=None) as writer:  # bytes depend on the seed alone
             generate(config, writer,
                      progress=lambda frac: bar.update(task, completed=100.0 * frac),
                      cues=_synthetic_cues(cues) if cues else None)

@@ -77,7 +77,7 @@ class SessionWriter:
         metadata: dict[str, Any] | None = None,
         *,
         force: bool = False,
-        flush_interval_s: float = 0.5,
+        flush_interval_s: float | None = 0.5,
         compact: bool = True,
         derived: bool = False,
     ) -> None:
@@ -212,7 +212,8 @@ class SessionWriter:
         self._pending_bytes[channel_id] += len(data)
         if self._pending_bytes[channel_id] >= CHUNK_BYTES:
             self._flush_channel(channel_id)
-        if time.monotonic() - self._last_flush >= self._flush_interval_s:
+        if (self._flush_interval_s is not None
+                and time.monotonic() - self._last_flush >= self._flush_interval_s):
             self.flush()
 
     def _flush_channel(self, channel_id: int) -> None:
@@ -236,7 +237,9 @@ class SessionWriter:
 
         Buffering per topic keeps each chunk to one topic, which bulk reads rely on; a topic
         is also flushed on its own once it fills a chunk. The time bound (flush_interval_s)
-        is what limits data lost in a crash.
+        is what limits data lost in a crash; `flush_interval_s=None` (offline writers, e.g. the
+        synthetic operator) ends chunks by size only, so the file's bytes depend on its data
+        alone, never on how fast it was produced.
         """
         for channel_id in self._pending:
             self._flush_channel(channel_id)

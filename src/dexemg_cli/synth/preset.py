@@ -81,7 +81,8 @@ def _write_one(path: Path, cfg: SynthConfig, force: bool,
     """Generate one preset session into `path`; returns its metadata."""
     from dexemg_cli.session import SessionWriter  # the session layer, only when writing
 
-    with SessionWriter(path, metadata=session_metadata(cfg), force=force) as writer:
+    with SessionWriter(path, metadata=session_metadata(cfg), force=force,
+                       flush_interval_s=None) as writer:  # byte-identical on every machine
         return generate(cfg, writer, progress)
 
 
