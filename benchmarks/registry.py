@@ -98,6 +98,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "fatigue drift, grasp-type LDA within and across sessions, "
               "crosstalk",
               _s(113, True), _s(126, True), ("synth_realism",)),
+    Benchmark("record/protocol_coverage.py",
+              "whether the recording protocol covers the benchmark's trained objects and "
+              "only those: distance from each benchmark object's operator intent to the "
+              "nearest grasp hold of the benchmark preset's training sessions, before and "
+              "with the `objects` block, beside the operator's trial-to-trial spread",
+              _s(5, True), _s(22, True), ("protocol_coverage",)),
     # session: the MCAP session file
     Benchmark("session/session_io.py",
               "write/read throughput of a 1-hour session, `Session.emg()` vs "
@@ -205,6 +211,14 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
               _s(24, True), _m(8, True), ("grasp_discrimination",)),
+    Benchmark("train/effort.py",
+              "grip effort decoded from EMG on a held-out session (effort MAE and "
+              "Pearson r, overall and per task; EMG2Pose's effort head, ridge, mean; "
+              "physiology v1 and v2) and what the effort head costs the teleop model "
+              "update and a predictor push",
+              _m(7, False), _m(16, False), ("effort",),
+              (("quick_budget180",
+                "--quick --budget 180 --physiology v1 --only accuracy: a 180 s budget"),)),
     # teleop: the real-time loop
     Benchmark("teleop/teleop_latency.py",
               "per-tick model update (stream and window), sample-to-command "
@@ -216,6 +230,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("teleop/teleop_projector.py",
               "the safety projector's QP (daqp against osqp): time and fallbacks",
               _s(2, True), _s(5, False), ("teleop_projector",)),
+    Benchmark("teleop/teleop_effort.py",
+              "the grip-effort mapping: the teleop model update with it on and off (the "
+              "shipped sample model, a stand-in effort from the EMG amplitude), the "
+              "mapping alone, and in the sim the extra closure, servo torque share, "
+              "contact force and hold for constant efforts on a trained object per "
+              "category",
+              _s(10, True), _m(1, False), ("teleop_effort",)),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "
@@ -240,6 +261,25 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
               (("mujoco3.17", "the same cells under MuJoCo 3.17"),)),
+    Benchmark("sim/sim_force_objects.py",
+              "the fragile and heavy categories: grip force held over the crush "
+              "window for the plan, the plan over-closed and the retargeted grip, and "
+              "how many the crush judge counts; SR, DR and crush rate with 95 % "
+              "intervals for the oracle, the glove, the error replay and (variant "
+              "`emg`) the EMG loop rows, latched too (the shipped sample model)",
+              _m(2, False), _m(10, True), ("sim_force_objects",),
+              (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),),
+              runs=(("--margin-trials", "6", "--trials", "4", "--model",
+                     "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
+                    ("--no-margins", "--trials", "4", "--model",
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"))),
+    Benchmark("sim/sim_latch.py",
+              "the teleop grasp latch: per-finger commanded flexion during holds "
+              "against free motion (thresholds, spike runs) with EMG in the open loop, "
+              "and the grasp table with EMG in the closed loop latch off vs on (SR "
+              "one-shot and with retry, DR, Fisher's exact test; the shipped sample "
+              "model)",
+              _m(7, False), _m(29, True), ("sim_latch",)),
     # export: interchange formats
     Benchmark("export/export_bench.py",
               "export speed of a 5-minute teleop log as a ROS 2 bag and as a "

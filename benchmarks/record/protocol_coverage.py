@@ -12,22 +12,25 @@ sessions). Novel scenes grasp the trained objects (at random placements among cl
 their intents are the trained ones; unseen objects must stay far.
 
     .venv/bin/python benchmarks/record/protocol_coverage.py
+    .venv/bin/python benchmarks/record/protocol_coverage.py --quick   # the same run, quick variant
 
-Writes benchmarks/results/record/protocol_coverage.json (a few seconds: motion programs only,
-no EMG).
+Writes benchmarks/results/record/protocol_coverage.json (protocol_coverage.quick.json with
+--quick; seconds: motion programs only, no EMG).
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+
 BEFORE = ("grasp", "rotate", "free")
 
 
@@ -76,6 +79,9 @@ def spread(holds: list[tuple[int, str, np.ndarray]]) -> dict[str, float]:
 
 
 def main() -> None:
+    started = common.start()
+    ap = common.parser(__doc__, "the same run (motion programs only, it takes seconds)")
+    args = common.parse(ap)
     from dexemg_cli.sim.objects import OBJECTS
     from dexemg_cli.sim.protocol_grasps import object_intent
     from dexemg_cli.synth import BENCHMARK_PRESET
@@ -108,11 +114,8 @@ def main() -> None:
         "objects": rows,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    from dexemg_cli.io_utils import write_text_atomic
-
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(RESULTS / "protocol_coverage.json", json.dumps(out, indent=2) + "\n",
-                      force=True)
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
     print(json.dumps(out["summary"], indent=2))
     print(json.dumps(out["trial_to_trial_spread_rad"], indent=2))
 

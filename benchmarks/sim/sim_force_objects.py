@@ -9,28 +9,28 @@
    glove (and, with --model, the error replay and the EMG loop rows emg-open and emg-closed,
    with --latch also emg-closed+latch) on the fragile and heavy categories.
 
-    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --trials 4
-    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --trials 4 \
-        --model sample_data/emg2pose-synthetic.pt --latch          # + EMG rows, latched too
+    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --quick   # 2 + 1 trials
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --margin-trials 6 --trials 4 \
-        --model sample_data/emg2pose-synthetic.pt --no-emg-loop    # the run measured here
+        --model sample_data/emg2pose-synthetic.pt --no-emg-loop    # sim_force_objects.json
+    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --no-margins --trials 4 \
+        --model sample_data/emg2pose-synthetic.pt --latch --variant emg   # + EMG rows, latched
 
-Writes benchmarks/results/sim_force_objects.json. Every number is measured in this run.
+Writes benchmarks/results/sim/sim_force_objects.json (sim_force_objects.NAME.json with --variant
+NAME, .quick.json with --quick). Every number is measured in this run.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+
 FRAGILE_VARIANTS = (("oracle (plan)", 0.0, False), ("plan +0.15 rad", 0.15, False),
                     ("plan +0.3 rad", 0.3, False), ("retargeted", 0.0, True),
                     ("retargeted +0.1 rad", 0.1, True))
@@ -159,7 +159,8 @@ def print_rows(table: dict) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    started = common.start()
+    parser = common.parser(__doc__, "2 trials per margin probe, 1 trial per cell")
     parser.add_argument("--trials", type=int, default=4, help="trials per cell (default 4)")
     parser.add_argument("--margin-trials", type=int, default=8,
                         help="trials per condition of each margin probe (default 8)")
@@ -171,14 +172,11 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-margins", action="store_true")
     parser.add_argument("--no-rows", action="store_true")
-    parser.add_argument("--out", type=Path, default=RESULTS / "sim_force_objects.json")
-    args = parser.parse_args()
+    args = common.parse(parser, {"margin_trials": 2, "trials": 1})
     from dexemg_cli.sim.objects import FORCE_CATEGORIES, OBJECTS
 
     t0 = time.perf_counter()
     out: dict = {
-        "command": " ".join(["benchmarks/sim/sim_force_objects.py", *sys.argv[1:]]),
-        "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "objects": {o.name: {"category": o.category, "set": o.object_set,
                              "mass_kg": o.mass_kg, "crush_force_n": o.crush_force_n}
                     for o in OBJECTS if o.category in FORCE_CATEGORIES},
@@ -193,11 +191,9 @@ def main() -> None:
                                  not args.no_emg_loop)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=2, default=str) + "\n")
-    tmp.replace(args.out)
-    log(f"wrote {args.out}")
+    out = json.loads(json.dumps(out, default=str))  # paths and enums as text, as before
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
 
 
 if __name__ == "__main__":

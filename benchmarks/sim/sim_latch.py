@@ -11,23 +11,24 @@
    with 95 % Wilson intervals, DR, and Fisher's exact test latch on vs off per condition.
 
     nice -n 10 .venv/bin/python benchmarks/sim/sim_latch.py --trials 4 --jobs 1
+    nice -n 10 .venv/bin/python benchmarks/sim/sim_latch.py --quick     # 1 trial each
 
-Writes benchmarks/results/sim_latch.json. Every number is measured in this run.
+Writes benchmarks/results/sim/sim_latch.json (sim_latch.quick.json with --quick). Every number
+is measured in this run.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+
 HOLD_PHASES = ("lift", "transport")
 FREE_PHASES = ("reach", "approach", "retreat", "settle")
 CANDIDATES_RAD = (0.4, 0.6, 0.8, 1.0)
@@ -134,24 +135,20 @@ def on_off(model: Path, trials: int, jobs: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=ROOT / "sample_data" /
-                        "emg2pose-synthetic.pt")
+    started = common.start()
+    parser = common.parser(__doc__, "1 open-loop trial per trained category, 1 trial per cell")
+    parser.add_argument("--model", type=Path,
+                        default=common.ROOT / "sample_data" / "emg2pose-synthetic.pt")
     parser.add_argument("--threshold-trials", type=int, default=2,
                         help="open-loop trials per trained category for the thresholds")
     parser.add_argument("--trials", type=int, default=4, help="trials per cell, on/off table")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-thresholds", action="store_true")
     parser.add_argument("--no-table", action="store_true")
-    parser.add_argument("--out", type=Path, default=RESULTS / "sim_latch.json")
-    args = parser.parse_args()
+    args = common.parse(parser, {"threshold_trials": 1, "trials": 1})
     model = args.model.resolve()
-    shown = model.relative_to(ROOT) if model.is_relative_to(ROOT) else model.name
     t0 = time.perf_counter()
-    out: dict = {"command": " ".join(["benchmarks/sim/sim_latch.py", *sys.argv[1:]]),
-                 "model": str(shown),
-                 "machine": {"platform": platform.platform(),
-                             "python": platform.python_version()}}
+    out: dict = {"model": common.project_path(model)}
     if not args.no_thresholds:
         log(f"decoded flexion, {args.threshold_trials} open-loop trials per trained category")
         out["thresholds"] = decoded_flexion(model, args.threshold_trials)
@@ -163,11 +160,9 @@ def main() -> None:
         log(f"latch on/off, closed loop, {args.trials} trials per cell")
         out["on_off"] = on_off(model, args.trials, args.jobs)
     out["wall_s"] = time.perf_counter() - t0
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=2, default=str) + "\n")
-    tmp.replace(args.out)
-    log(f"wrote {args.out}")
+    out = json.loads(json.dumps(out, default=str))  # paths and enums as text, as before
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
 
 
 if __name__ == "__main__":

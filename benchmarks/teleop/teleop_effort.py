@@ -1,6 +1,6 @@
 """Teleop's grip-effort mapping: what it costs per tick, and how much grip it gives in the sim.
 
-    .venv/bin/python benchmarks/teleop/teleop_effort.py [--quick] [--model CKPT]
+    nice -n 10 .venv/bin/python benchmarks/teleop/teleop_effort.py [--quick] [--model CKPT]
 
 1. Tick cost (the benchmarks/teleop/teleop_latency.py method: the real loop on a simulated clock, as
    fast as it goes, model update timed with perf_counter and thread_time): the shipped model
@@ -17,13 +17,11 @@
    Measured over the transport: the flexion servos' torque as a share of their full torque,
    the hand–object normal contact force, and whether the object was still held at the end.
 
-Writes benchmarks/results/teleop/teleop_effort.json (teleop_effort_quick.json with --quick).
+Writes benchmarks/results/teleop/teleop_effort.json (teleop_effort.quick.json with --quick).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 import tempfile
@@ -35,9 +33,6 @@ import mujoco
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from provenance import project_path  # noqa: E402
-
 from dexemg_cli.clock import SimulatedClock  # noqa: E402
 from dexemg_cli.teleop.config import EffortConfig, load_config  # noqa: E402
 from dexemg_cli.teleop.effort import EffortMapper  # noqa: E402
@@ -45,9 +40,12 @@ from dexemg_cli.teleop.outputs import NoneOutput  # noqa: E402
 from dexemg_cli.teleop.projector import SafetyProjector  # noqa: E402
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
-SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.teleop.teleop_latency import write_emg_session  # noqa: E402
+
+SAMPLE_MODEL = common.ROOT / "sample_data" / "emg2pose-synthetic.pt"
+CATEGORIES = "tiny,cylinder,sphere,irregular,deformable"
 EFFORTS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 
 
@@ -193,15 +191,15 @@ def grip_run(category: str, effort: float) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer ticks, two categories")
+    started = common.start()
+    ap = common.parser(__doc__, "500 ticks, one round, two categories (tiny, cylinder)")
     ap.add_argument("--model", type=Path, default=SAMPLE_MODEL)
-    args = ap.parse_args()
+    ap.add_argument("--ticks", type=int, default=3000, help="teleop ticks per tick-cost run")
+    ap.add_argument("--rounds", type=int, default=3, help="mapping off/on rounds")
+    ap.add_argument("--categories", default=CATEGORIES, help="comma-separated, grip runs")
+    args = common.parse(ap, {"ticks": 500, "rounds": 1, "categories": "tiny,cylinder"})
     torch.set_num_threads(1)
-    ticks = 500 if args.quick else 3000
-    rounds = 1 if args.quick else 3
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from teleop_latency import write_emg_session
+    ticks, rounds = args.ticks, args.rounds
 
     with tempfile.TemporaryDirectory() as d:
         session = write_emg_session(Path(d) / "emg.mcap", ticks / 50 + 4)
@@ -221,8 +219,7 @@ def main() -> None:
             for k in ("update_ms_p50", "update_cpu_ms_p99", "tick_ms_p50", "tick_ms_p99")}
     alone = mapping_cost(20000)
     log(f"mapping alone: {alone['us_p50']:.1f} / {alone['us_p99']:.1f} µs p50 / p99")
-    categories = ("tiny", "cylinder") if args.quick else ("tiny", "cylinder", "sphere",
-                                                          "irregular", "deformable")
+    categories = [c.strip() for c in args.categories.split(",") if c.strip()]
     grip = []
     for cat in categories:
         for e in EFFORTS:
@@ -231,7 +228,7 @@ def main() -> None:
             log(f"{cat:10s} effort {e:.1f}: +{g['closure_rad']:.3f} rad, servo torque "
                 f"{g['servo_torque_share']:.0%} of full, contact {g['contact_force_n']:.1f} N, "
                 f"held {g['held']}")
-    out = {"quick": args.quick, "model": project_path(args.model),
+    out = {"quick": args.quick, "model": common.project_path(args.model),
            "cores": len(os.sched_getaffinity(0)), "torch": torch.__version__,
            "config": {k: getattr(EffortConfig(), k) for k in
                       ("gain_rad", "baseline", "contact_closure", "smoothing_s")},
@@ -239,12 +236,8 @@ def main() -> None:
            "mapping_alone": alone, "grip": grip,
            "load_average_1min_at_end": os.getloadavg()[0],
            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / ("teleop_effort_quick.json" if args.quick else "teleop_effort.json")
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    tmp.replace(path)
-    print(f"wrote {project_path(path)}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
 
 
 if __name__ == "__main__":

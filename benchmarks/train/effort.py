@@ -1,5 +1,7 @@
-"""Grip effort decoded from EMG: held-out-session effort MAE and correlation for EMG2Pose (its
-effort head) and the ridge baseline, and what the effort head costs the teleop model update.
+"""Grip effort decoded from EMG: its accuracy on a held-out session, and its teleop cost.
+
+Held-out-session effort MAE and correlation for EMG2Pose (its effort head) and the ridge
+baseline, and what the effort head costs the teleop model update.
 
 synthesise two sessions of one synthetic user (two donnings; the grip-effort label is the
 operator's grip force over the user's maximal grip) → retarget both → train EMG2Pose for a
@@ -10,9 +12,12 @@ model with and without the effort head, stream and window mode, one thread.
 
     nice -n 10 .venv/bin/python benchmarks/train/effort.py --quick     # 90 s + 60 s, 60 s budget
     nice -n 10 .venv/bin/python benchmarks/train/effort.py             # 240 s + 120 s, 240 s budget
-    nice -n 10 .venv/bin/python benchmarks/train/effort.py --quick --budget 180 --physiology v1
+    nice -n 10 .venv/bin/python benchmarks/train/effort.py --quick --budget 180 --physiology v1 \
+        --only accuracy                                             # effort.quick_budget180.json
 
-Writes benchmarks/results/effort.json (effort_quick.json with --quick).
+Writes benchmarks/results/train/effort.json (effort.quick.json with --quick; a --budget S run
+adds `budgetS` to the variant: effort.quick_budget180.json; --variant NAME writes
+effort.NAME.json).
 """
 
 from __future__ import annotations
@@ -30,10 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
-from teleop_latency import update_times, write_emg_session  # noqa: E402
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.teleop.teleop_latency import update_times, write_emg_session  # noqa: E402
 from dexemg_cli.evaluate.runner import evaluate  # noqa: E402
 from dexemg_cli.hands import wave22  # noqa: E402
 from dexemg_cli.model import Checkpoint, ModelConfig, save_checkpoint  # noqa: E402
@@ -44,8 +48,6 @@ from dexemg_cli.session import SessionWriter  # noqa: E402
 from dexemg_cli.synth import generate, load_synth_config, session_metadata  # noqa: E402
 from dexemg_cli.train.config import TrainConfig  # noqa: E402
 from dexemg_cli.train.loop import train  # noqa: E402
-
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 def log(message: str) -> None:
@@ -156,26 +158,36 @@ def update_cost(tmp: Path, ticks: int) -> list[dict]:
     return rows, push_cost(plain, effort, ticks)
 
 
+def variant(args: argparse.Namespace) -> str | None:
+    """The results variant: --variant, else `quick` and/or `budgetS` for a --budget run, so
+    that a run under another budget never overwrites the default one."""
+    if args.variant:
+        return args.variant
+    parts = (["quick"] if args.quick else []) + ([f"budget{args.budget:g}"] if args.budget
+                                                  else [])
+    return "_".join(parts) or None
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short sessions and budget")
+    started = common.start()
+    ap = common.parser(__doc__, "90 s + 60 s sessions, a 60 s budget, 1000 ticks")
     ap.add_argument("--physiology", default="v1,v2", help="comma-separated: v1, v2")
     ap.add_argument("--budget", type=float, help="EMG2Pose training budget in s (default 60 "
-                    "quick, 240 full); results go to effort[_quick]_budgetS.json")
+                    "quick, 240 full); results go to effort.[quick_]budgetS.json")
+    ap.add_argument("--ticks", type=int, default=3000,
+                    help="teleop ticks and predictor pushes of the update cost")
     ap.add_argument("--only", choices=("accuracy", "update"),
                     help="one part; the other is kept from the existing results file")
-    args = ap.parse_args()
+    args = common.parse(ap, {"ticks": 1000})
     torch.set_num_threads(1)
-    out = RESULTS / (("effort_quick" if args.quick else "effort")
-                     + (f"_budget{args.budget:g}" if args.budget else "") + ".json")
+    out = common.results_path(__file__, variant=variant(args))
     old = json.loads(out.read_text()) if args.only and out.is_file() else {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         runs = old.get("accuracy", []) if args.only == "update" else [
             accuracy(tmp, args, p.strip()) for p in args.physiology.split(",") if p.strip()]
         cost, push = ((old.get("teleop_update", []), old.get("predictor_push", []))
-                      if args.only == "accuracy" else update_cost(tmp, 1000 if args.quick
-                                                                  else 3000))
+                      if args.only == "accuracy" else update_cost(tmp, args.ticks))
     print(f"{'physiology':10} {'model':9} {'effort MAE':>10} {'r':>6} {'grasp MAE':>9} "
           f"{'grasp r':>7} {'rotate r':>8} {'free r':>7}")
 
@@ -198,17 +210,15 @@ def main() -> None:
     for r in push:
         print(f"{r['predictor']:18} {r['model']:17} {r['cpu_ms_p50']:>15.3f} "
               f"{r['cpu_ms_p99']:>7.3f}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
-        "quick": args.quick, "command": " ".join(["benchmarks/train/effort.py", *sys.argv[1:]]),
-        "accuracy": runs, "teleop_update": cost, "predictor_push": push,
+    doc = json.loads(json.dumps({
+        "quick": args.quick, "accuracy": runs, "teleop_update": cost, "predictor_push": push,
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "torch": torch.__version__, "load_average_1min_at_end": os.getloadavg()[0],
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "units": "effort: share of the user's maximal grip (0-1); update: ms per teleop tick",
-    }, indent=2, default=lambda v: float(v) if isinstance(v, np.floating) else str(v)) + "\n")
-    print(f"\nwrote {out.relative_to(ROOT)}")
+    }, default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
+    common.write_results(out, doc, started)
 
 
 if __name__ == "__main__":
