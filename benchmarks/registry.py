@@ -216,7 +216,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "Pearson r, overall and per task; EMG2Pose's effort head, ridge, mean; "
               "physiology v1 and v2) and what the effort head costs the teleop model "
               "update and a predictor push",
-              _m(7, False), _m(16, False), ("effort",),
+              _m(4, False), _m(11, False), ("effort",),
               (("quick_budget180",
                 "--quick --budget 180 --physiology v1 --only accuracy: a 180 s budget"),)),
     # teleop: the real-time loop
@@ -267,7 +267,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "how many the crush judge counts; SR, DR and crush rate with 95 % "
               "intervals for the oracle, the glove, the error replay and (variant "
               "`emg`) the EMG loop rows, latched too (the shipped sample model)",
-              _m(2, False), _m(10, True), ("sim_force_objects",),
+              _s(27, True), _m(10, True), ("sim_force_objects",),
               (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
