@@ -329,14 +329,29 @@ def test_effort_checkpoint_round_trip_and_no_effort_is_none(tmp_path) -> None:
         assert predictor.push(_emg(300)).shape[0] == 30 and predictor.effort is None
 
 
-def test_old_sample_checkpoints_load_and_predict_without_effort() -> None:
+def _without_effort(ckpt, tmp_path):
+    """`ckpt` (a ridge) saved as files older than the effort output were: no effort columns."""
+    import dataclasses
+
+    baseline = {k: v for k, v in ckpt.baseline.items() if not k.startswith("effort_")}
+    path = tmp_path / "no-effort.pt"
+    save_checkpoint(dataclasses.replace(ckpt, baseline=baseline), path)
+    return path
+
+
+def test_checkpoints_without_an_effort_output_load_and_predict_without_effort(tmp_path) -> None:
+    """The shipped models decode effort; a checkpoint without it (as every file written
+    before the effort output) still loads and predicts poses, with `effort` None."""
     from pathlib import Path
 
     from dexemg_cli.model import predict_session_effort
 
     paths = sorted((Path(__file__).parents[1] / "sample_data").glob("*.pt"))
-    assert paths
-    for path in paths:
+    assert paths and all(load_checkpoint(p).has_effort for p in paths)
+    ridge = load_checkpoint(next(p for p in paths if p.name.startswith("ridge")))
+    for path in (_without_effort(ridge, tmp_path), tmp_path / "plain.pt"):
+        if not path.exists():
+            save_checkpoint(_ckpt(), path)  # an EMG2Pose without the effort head
         ckpt = load_checkpoint(path)
         assert not ckpt.has_effort
         emg = _emg(600, ckpt.config.channels)

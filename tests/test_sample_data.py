@@ -21,9 +21,6 @@ CHECKPOINT_BUDGET_BYTES = 2_000_000
 TOTAL_BUDGET_BYTES = 8_000_000
 SESSIONS = sorted(SAMPLE.glob("*.mcap"))
 CHECKPOINTS = sorted(SAMPLE.glob("*.pt"))
-# Shipped before training recorded its split and subjects; regenerated with the wave22 joint
-# conversion. Strict: once the file has the fields, this marker must go.
-_INFO_PREDATES = {"emg2pose-synthetic.pt": {"split", "subjects"}}
 
 
 def test_every_shipped_file_is_checked_and_within_budget() -> None:
@@ -175,12 +172,11 @@ def test_checkpoint_loads_with_finite_parameters(path: Path) -> None:
     assert (np.asarray(ckpt.emg_std) > 0).all()
     if ckpt.kind == "ridge":
         assert ckpt.baseline["weights"].shape[1] == len(ckpt.joint_names)
+        if ckpt.has_effort:  # the grip effort's own column
+            assert ckpt.baseline["effort_weights"].shape == ckpt.baseline["weights"].shape[:1]
 
 
-@pytest.mark.parametrize("path", [
-    pytest.param(p, marks=pytest.mark.xfail(strict=True, reason="predates the split and "
-                                            "subjects provenance fields"))
-    if p.name in _INFO_PREDATES else p for p in CHECKPOINTS], ids=[p.name for p in CHECKPOINTS])
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.name for p in CHECKPOINTS])
 def test_checkpoint_has_the_current_info_fields(path: Path, current_info_fields: set) -> None:
     from dexemg_cli.model import load_checkpoint
 

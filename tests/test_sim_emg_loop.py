@@ -225,9 +225,10 @@ def test_packaging_runs_through_the_teleop_loop():
 def test_wiping_runs_through_the_teleop_loop():
     from dexemg_cli.sim.emg_loop import run_loop_wiping
 
-    # trial 1: since squeeze and tighten raise the grip force too, trial 0's stronger EMG is
-    # decoded into a grip that loses the sponge in the transport, before the strokes
-    trial = run_loop_wiping(1, LoopBench(model=SAMPLE_MODEL))
+    # trial 4 of the shipped model (retrained on the benchmark protocol with physiology v2):
+    # the trial in which the sponge is grasped and then lost in the strokes; in trials 0-3
+    # and 5 the decoded grasp never lifts it
+    trial = run_loop_wiping(4, LoopBench(model=SAMPLE_MODEL))
     result, teleop = trial.result, trial.teleop
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0
@@ -448,13 +449,22 @@ def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
 
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
-def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does():
-    """The shipped checkpoint has no effort output: emg-closed+effort's trial is emg-closed's
-    to the bit (same EMG draw, same commands, no effort statistics)."""
+def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does(tmp_path):
+    """With a checkpoint without an effort output (the shipped ridge with its effort columns
+    removed, as files older than the effort output were written), emg-closed+effort's trial is
+    emg-closed's to the bit (same EMG draw, same commands, no effort statistics)."""
+    import dataclasses
+
+    from dexemg_cli.model import load_checkpoint, save_checkpoint
     from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
 
+    ridge = load_checkpoint(SAMPLE_MODEL.with_name("ridge-synthetic.pt"))
+    plain = tmp_path / "ridge-no-effort.pt"
+    save_checkpoint(dataclasses.replace(ridge, baseline={
+        k: v for k, v in ridge.baseline.items() if not k.startswith("effort_")}), plain)
+    assert not load_checkpoint(plain).has_effort
     setup = bench.trial_setup(bench.BenchConfig(), "trained", "sphere", 0)
-    spec = LoopBench(model=SAMPLE_MODEL, effort=True)
+    spec = LoopBench(model=plain, effort=True)
     servo: dict[str, list] = {"emg-closed": [], EFFORT_CONTROL: []}
     runs = {}
     for control in servo:
