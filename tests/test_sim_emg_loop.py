@@ -501,6 +501,7 @@ class _ConstantEffort:
 def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limits(monkeypatch):
     from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
     from dexemg_cli.teleop import runner
+    from dexemg_cli.teleop.config import EffortConfig
 
     real = runner.make_predictor
     monkeypatch.setattr(runner, "make_predictor",
@@ -510,7 +511,9 @@ def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limit
     r = run_loop_trial(setup, control_spec(spec, EFFORT_CONTROL), EFFORT_CONTROL).as_dict()
     effort = r["teleop"]["effort"]
     assert effort["mapped"] and effort["closing_ticks"] > 0
-    assert effort["closure_max_rad"] == pytest.approx(0.1875 * (0.9 - 0.2), abs=1e-3)
+    cfg = EffortConfig()
+    assert effort["closure_max_rad"] == pytest.approx(
+        min(cfg.max_closure_rad, cfg.gain_rad * (0.9 - cfg.baseline)), abs=1e-3)
     assert r["hold_effort"] == pytest.approx(0.9)
     assert r["commands"]["nonfinite"] == 0 and r["commands"]["max_limit_excess_rad"] <= 1e-9
 

@@ -40,6 +40,12 @@ INDEX = {n: i for i, n in enumerate(NAMES)}
 V_MAX, A_MAX, DT = 6.0, 150.0, 0.02
 
 
+def _closure(effort: float) -> float:
+    """The closure the default mapping adds at a steady `effort`."""
+    cfg = EffortConfig()
+    return min(cfg.max_closure_rad, cfg.gain_rad * max(0.0, effort - cfg.baseline))
+
+
 def pose(**angles: float) -> np.ndarray:
     """A wave22 pose (J,) in controller order: joints by unprefixed name, the rest 0."""
     q = np.zeros(len(NAMES))
@@ -91,7 +97,7 @@ def test_no_contact_no_extra_closure_even_at_full_effort():
 
 
 def test_fingers_in_contact_close_along_flexion_by_gain_above_baseline():
-    m = mapper(gain_rad=0.2, baseline=0.25)
+    m = mapper(gain_rad=0.2, baseline=0.25, max_closure_rad=0.5)
     m.update(np.array([0.75, 0.75]))
     out = m.apply(PINCH)
     extra = 0.2 * (0.75 - 0.25)
@@ -107,7 +113,7 @@ def test_a_wrapped_thumb_closes_only_its_distal_joint():
     """More fingers in contact than a pinch has: a power grasp; the thumb's base stays."""
     power = pose(thumb_CMC_FE=0.5, thumb_MCP_FE=0.3, thumb_IP=0.3,
                  **closed_fingers(("index", "middle", "ring")))
-    m = mapper(gain_rad=0.2, baseline=0.0)
+    m = mapper(gain_rad=0.2, baseline=0.0, max_closure_rad=0.5)
     m.update(np.array([1.0]))
     out = m.apply(power)
     assert m.contact_names() == ["thumb", "index", "middle", "ring"]
@@ -115,10 +121,19 @@ def test_a_wrapped_thumb_closes_only_its_distal_joint():
                           ("ring_PIP", True), ("pinky_PIP", False)):
         i = INDEX[f"right_{joint}"]
         assert out[i] - power[i] == pytest.approx(0.2 if closes else 0.0), joint
-    m3 = mapper(gain_rad=0.2, baseline=0.0, pinch_fingers=3)  # a tripod counted as a pinch
+    # a tripod counted as a pinch
+    m3 = mapper(gain_rad=0.2, baseline=0.0, pinch_fingers=3, max_closure_rad=0.5)
     m3.update(np.array([1.0]))
     i = INDEX["right_thumb_CMC_FE"]
     assert m3.apply(power)[i] - power[i] == pytest.approx(0.2)
+
+
+def test_the_closure_stops_at_the_servos_full_effort():
+    m = mapper()  # the defaults
+    for e, want in ((0.0, 0.0), (0.05, 0.03), (0.1, 0.08), (0.5, 0.15), (1.0, 0.15)):
+        m.update(np.array([e]))
+        m.apply(PINCH)
+        assert m.extra_rad == pytest.approx(want), e
 
 
 def test_effort_at_or_below_baseline_adds_nothing():
@@ -143,7 +158,7 @@ def test_smoothing_nonfinite_values_and_reset():
 def test_effort_config_is_validated():
     assert load_config().effort == EffortConfig()
     with pytest.raises(DexemgError, match="gain_rad"):
-        load_config(effort__gain_rad=1.0)
+        load_config(effort__gain_rad=5.0)
     with pytest.raises(DexemgError, match="baseline"):
         load_config(effort__baseline=1.0)
 
@@ -236,7 +251,7 @@ def test_saturated_effort_stays_inside_the_safety_bounds(files, projector, tmp_p
     check_safe(q, np.array([p["collision_projected"] for p in stats]), projector)
     assert summary.effort is not None and summary.effort["max"] == 1.0
     assert summary.effort["closing_ticks"] > 0
-    assert summary.effort["closure_max_rad"] == pytest.approx(0.1875 * 0.8)
+    assert summary.effort["closure_max_rad"] == pytest.approx(_closure(1.0))
     # the loop did close beyond the decoded pose where the limits and the palm allow it
     _, _, plain = run_loop(files, EffortPredictor(grasp), effort__enabled=False)
     flex = [INDEX[f"right_index_{j}"] for j in ("MCP_FE", "PIP", "DIP")]
@@ -256,7 +271,7 @@ def test_effort_topic_in_the_log_is_typed_and_readable(files, tmp_path):
     t_ns, last = records[-1]
     assert last["effort"] == pytest.approx(0.6)
     assert last["fingers"] == ["thumb", "index", "middle"]
-    assert last["closure_rad"] == pytest.approx(0.1875 * (0.6 - 0.2), abs=1e-3)
+    assert last["closure_rad"] == pytest.approx(_closure(0.6), abs=1e-3)
     assert all(0.0 <= r["effort"] <= 1.0 for _, r in records)
     from dexemg_cli.session.schemas import JSON_SCHEMAS
 
@@ -298,7 +313,7 @@ def test_effort_reaches_a_real_lsl_inlet(files):
     effort = np.array(samples)
     assert np.all((effort[:, 0] >= 0) & (effort[:, 0] <= 1))
     assert effort[-1, 0] == pytest.approx(1.0)
-    assert effort[-1, 1] == pytest.approx(0.1875 * 0.8, abs=1e-6)
+    assert effort[-1, 1] == pytest.approx(_closure(1.0), abs=1e-6)
 
 
 @pytest.mark.parametrize("mode", ["stream", "window"])

@@ -115,12 +115,18 @@ class EffortConfig:
     # on when the model has an effort output; false: the effort is logged and sent, never
     # mapped onto the command
     enabled: bool = True
-    # closure added per flexion joint of a finger in contact at effort 1 above the baseline:
-    # with baseline 0.2, a maximal squeeze adds 0.15 rad, the over-command at which the
-    # simulated hand's servos reach full torque (`hands.mjcf.SERVO_FULL_EFFORT_ERROR_RAD`)
-    gain_rad: Annotated[float, Interval(ge=0.0, le=0.5)] = 0.1875
-    # effort below this adds nothing: holding a grasp's shape takes some effort already
-    baseline: Annotated[float, Interval(ge=0.0, lt=1.0)] = 0.2
+    # closure added per flexion joint of a finger in contact per unit of effort above the
+    # baseline. Everyday grasps take a few per cent of the maximal grip (the shipped model's
+    # decoded holds in the simulator's EMG loop: mean 0.037, at most 0.07), so 1 rad per unit
+    # maps a hold onto a few hundredths of a radian and a squeeze (grip force ×1.5–3) onto
+    # 0.05–0.15 rad
+    gain_rad: Annotated[float, Interval(ge=0.0, le=3.0)] = 1.0
+    # effort below this adds nothing (the decoded effort of a relaxed, open hand)
+    baseline: Annotated[float, Interval(ge=0.0, lt=1.0)] = 0.02
+    # the closure never exceeds this: the over-command at which the simulated hand's servos
+    # reach full torque (`hands.mjcf.SERVO_FULL_EFFORT_ERROR_RAD`); more only pushes harder on
+    # the joint limits and the projector
+    max_closure_rad: Annotated[float, Interval(ge=0.0, le=0.5)] = 0.15
     # a finger whose flexion joints sit this far from straight toward their limits (mean,
     # 0 straight … 1 at the limits) is in contact; the thumb when any other finger is
     contact_closure: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.2

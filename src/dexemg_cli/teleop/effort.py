@@ -7,7 +7,7 @@ fingers already touch an object, grip force *is* closure beyond contact. The pos
 cannot express it (glove-trained labels stop where the fingers meet the object), so the
 model's effort output (0 = relaxed, 1 = the user's maximal squeeze) is mapped here:
 
-    extra_rad = gain_rad · max(0, effort_smoothed − baseline)
+    extra_rad = min(max_closure_rad, gain_rad · max(0, effort_smoothed − baseline))
 
 added along the flexion direction of every flexion joint of the fingers the *decoded pose*
 puts in contact. The mapping runs before the safety layer, so the joint limits, the velocity
@@ -177,7 +177,8 @@ class EffortMapper:
         """`target_rad` (J,) plus the effort's closure (a new array owned by the mapper)."""
         out = self._target
         out[:] = target_rad
-        self.extra_rad = self.cfg.gain_rad * max(0.0, self.smoothed - self.cfg.baseline)
+        self.extra_rad = min(self.cfg.max_closure_rad,
+                             self.cfg.gain_rad * max(0.0, self.smoothed - self.cfg.baseline))
         if self.joints.empty:
             self.contact[:] = False
             return out
