@@ -35,8 +35,8 @@ it grasps best in the simulator's EMG loop) is made with `--data` on the benchma
 
 The shipped one was made exactly that way (physiology v2, protocol grasp, objects, rotate,
 free): its train split, users 0, 1 and 2 (7 sessions of 120 s), validation on user 1's sessions
-1 and 2, 43 epochs (early stop), the 400-sample window, a grip-effort head. Each checkpoint records its subjects, sessions, validation split and epochs
-(`load_checkpoint(path).info`).
+1 and 2, 43 epochs (early stop), the 400-sample window, a grip-effort head. Each checkpoint
+records its subjects, sessions, validation split and epochs (`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
