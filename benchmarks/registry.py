@@ -247,7 +247,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                "sim_wiping_loop"),
               (("quick", "4 trials per cell"),
                ("cross_user", "--model sample_data/emg2pose-synthetic-cross-user.pt"),
-               ("cross_user_w200", "the cross-user recipe with a 200-sample window"))),
+               ("cross_user_w200", "the cross-user recipe with a 200-sample window"),
+               ("retrained", "--only grasp --effort --loop-trials 10: the retrained sample "
+                "model, with the emg-closed+effort row"))),
     Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
               _s(19, True), _m(3, False), ("sim_emg_loop_speed",)),
