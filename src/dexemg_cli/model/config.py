@@ -60,6 +60,10 @@ def _default_tds() -> tuple[TdsStageSpec, ...]:
     )
 
 
+def _invalid(msg: str) -> DexemgError:
+    return DexemgError(f"invalid model config: {msg}")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Sizes and rates of one EMG2Pose network (defaults: the 8-channel / 22-joint model).
@@ -110,50 +114,64 @@ class ModelConfig:
     effort_lag_frames: Annotated[int, Interval(ge=1, le=1000)] = 5
 
     def __post_init__(self) -> None:
-        """Rules between fields (each field's own type and range is checked on load)."""
-        def bad(msg: str) -> DexemgError:
-            return DexemgError(f"invalid model config: {msg}")
+        """Rules between fields (each field's own type and range is checked on load), in this
+        order, so the first broken rule is the one reported."""
+        self._check_layers()
+        self._check_windows()
+        self._check_effort_window()
+        self._check_stream_hop()
 
+    def _check_layers(self) -> None:
+        """The sample rates and the encoder's conv and TDS stages."""
         ratio = self.emg_rate_hz / self.pose_rate_hz
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-            raise bad(
+            raise _invalid(
                 f"emg_rate_hz / pose_rate_hz = {ratio:g} must be a whole number of samples"
             )
         if not self.convs or not self.tds:
-            raise bad("need at least one conv block and one TDS stage")
+            raise _invalid("need at least one conv block and one TDS stage")
         for c in self.convs:
             if c.kernel < c.stride or c.stride < 1 or c.out_channels < 1:
-                raise bad(f"conv {c}: need out_channels ≥ 1 and kernel ≥ stride ≥ 1")
+                raise _invalid(f"conv {c}: need out_channels ≥ 1 and kernel ≥ stride ≥ 1")
         for t in self.tds:
             if t.features % t.channels:
-                raise bad(f"TDS stage {t}: features must be a multiple of channels")
+                raise _invalid(f"TDS stage {t}: features must be a multiple of channels")
             if t.conv_kernel < t.conv_stride or t.conv_stride < 1 or t.block_kernel < 1:
-                raise bad(f"TDS stage {t}: need conv_kernel ≥ conv_stride ≥ 1")
+                raise _invalid(f"TDS stage {t}: need conv_kernel ≥ conv_stride ≥ 1")
+
+    def _check_windows(self) -> None:
+        """Feature frames, windows and pose frames fit each other's grids."""
         if self.feature_stride % self.samples_per_frame:
-            raise bad(
+            raise _invalid(
                 f"feature stride {self.feature_stride} samples must be a multiple of the "
                 f"{self.samples_per_frame} samples per pose frame"
             )
         if self.window_samples % self.feature_stride:
-            raise bad(
+            raise _invalid(
                 f"window_samples {self.window_samples} must be a multiple of the feature "
                 f"stride {self.feature_stride}"
             )
         if self.window_frames % self.frames_per_feature:
-            raise bad("window frames must be a multiple of the frames per feature")
+            raise _invalid("window frames must be a multiple of the frames per feature")
+
+    def _check_effort_window(self) -> None:
+        """The effort head's envelope window fits between one frame and a window's context."""
         if self.effort_head and (
                 self.effort_window_samples < self.samples_per_frame
                 or self.effort_window_samples > self.context_samples + self.samples_per_frame):
-            raise bad(
+            raise _invalid(
                 f"effort_window_samples {self.effort_window_samples} must be at least the "
                 f"{self.samples_per_frame} samples per pose frame and at most the "
                 f"{self.context_samples + self.samples_per_frame} samples a window's context "
                 "leaves before its first frame"
             )
+
+    def _check_stream_hop(self) -> None:
+        """A configured stream hop divides the window and is whole feature frames."""
         if self.stream_hop_frames < 0 or (self.stream_hop_frames and (
                 self.window_frames % self.stream_hop_frames
                 or self.stream_hop_frames % self.frames_per_feature)):
-            raise bad(
+            raise _invalid(
                 f"stream_hop_frames {self.stream_hop_frames} must divide the {self.window_frames} "
                 f"window frames and be a multiple of {self.frames_per_feature} (or 0)"
             )

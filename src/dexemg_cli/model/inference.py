@@ -160,32 +160,55 @@ def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: fl
     if m == 0:
         return t_idx, np.zeros((0, cfg.joints)), (np.zeros(0) if has_effort else None)
     if mode == "stream":
-        sp = StreamingPredictor(ckpt)
-        chunk = cfg.feature_stride * 250
-        parts: list[np.ndarray] = []
-        efforts: list[np.ndarray] = []
-        for i in range(0, m * p, chunk):
-            parts.append(sp.push(emg[i: i + chunk]))
-            if sp.effort is not None:
-                efforts.append(sp.effort)
-        return (t_idx, np.concatenate(parts)[:m],
-                np.concatenate(efforts)[:m] if has_effort else None)
+        return (t_idx, *_predict_stream(ckpt, emg, m, has_effort))
+    return (t_idx, *_predict_windows(ckpt, module, x, m, hop_frames, batch_size))
+
+
+def _predict_stream(ckpt: Checkpoint, emg: np.ndarray, m: int, has_effort: bool
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The m frames of one stream from reset over `emg`, pushed in chunks as live."""
+    cfg = ckpt.config
+    sp = StreamingPredictor(ckpt)
+    chunk = cfg.feature_stride * 250
+    parts: list[np.ndarray] = []
+    efforts: list[np.ndarray] = []
+    for i in range(0, m * cfg.samples_per_frame, chunk):
+        parts.append(sp.push(emg[i: i + chunk]))
+        if sp.effort is not None:
+            efforts.append(sp.effort)
+    return np.concatenate(parts)[:m], np.concatenate(efforts)[:m] if has_effort else None
+
+
+class _SessionFrames:
+    """The session's poses `(m, J)` and, with an effort head, efforts `(m,)`, filled window by
+    window with each window's newest frames."""
+
+    def __init__(self, m: int, joints: int, has_effort: bool) -> None:
+        self.poses = np.empty((m, joints))
+        self.effort = np.empty(m) if has_effort else None
+
+    def put(self, lo: int, hi: int, poses: np.ndarray, effort: np.ndarray | None,
+            first: int) -> None:
+        """Frames [lo, hi) from a window's `poses[first:]` (and `effort[first:]`)."""
+        self.poses[lo: hi] = poses[first:]
+        if self.effort is not None and effort is not None:
+            self.effort[lo: hi] = effort[first:]
+
+
+def _predict_windows(ckpt: Checkpoint, module: EMG2Pose, x: np.ndarray, m: int,
+                     hop_frames: int | None, batch_size: int
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The m frames of sliding windows every hop frames, batched by equal context length."""
+    cfg = ckpt.config
     tw, r = cfg.window_frames, cfg.frames_per_feature
     hop = hop_frames or cfg.stream_hop
     if hop % r or hop < 1 or hop > tw:
         raise DexemgError(f"hop_frames must be a multiple of {r} between {r} and {tw}")
-    result = np.empty((m, cfg.joints))
-    effort = np.empty(m) if has_effort else None
-
-    def put(lo: int, hi: int, o: np.ndarray, e: np.ndarray | None, first: int) -> None:
-        result[lo: hi] = o[first:]
-        if effort is not None and e is not None:
-            effort[lo: hi] = e[first:]
-
+    out = _SessionFrames(m, cfg.joints, module.effort_head is not None)
     if m <= tw:
         o, e = _window_batch(module, x, [0], m, context_samples_for(module, 0))
-        put(0, m, o[0], None if e is None else e[0], 0)
-        return t_idx, result, effort
+        out.put(0, m, o[0], None if e is None else e[0], 0)
+        return out.poses, out.effort
     ends = list(range(tw, m + 1, hop))
     by_context: dict[int, list[int]] = {}
     for end in ends:
@@ -197,13 +220,13 @@ def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: fl
                                               ctx)
             for k, end in enumerate(chunk_ends):
                 keep = tw if end == tw else hop
-                put(end - keep, end, poses_b[k], None if effort_b is None else effort_b[k],
-                    tw - keep)
+                out.put(end - keep, end, poses_b[k], None if effort_b is None else effort_b[k],
+                        tw - keep)
     if ends[-1] < m:  # the window that would end at ends[-1] + hop, cut at the array end
         f0 = ends[-1] + hop - tw
         o, e = _window_batch(module, x, [f0], m - f0, context_samples_for(module, f0))
-        put(ends[-1], m, o[0], None if e is None else e[0], ends[-1] - f0)
-    return t_idx, result, effort
+        out.put(ends[-1], m, o[0], None if e is None else e[0], ends[-1] - f0)
+    return out.poses, out.effort
 
 
 class StreamingPredictor:

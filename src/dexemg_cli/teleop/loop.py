@@ -424,85 +424,40 @@ class TeleopLoop:
             self.log.wrist(int(last.t_ns[-1]), value)
 
     def tick(self, now_ns: int) -> WatchdogState:
-        """One control step at host time `now_ns`."""
+        """One control step at host time `now_ns`: read, decode, make safe, send, log."""
         p0 = time.perf_counter_ns()
         n, newest_ns = self._gather_emg(now_ns)
         if n and self._last_state == WatchdogState.REST:
-            # Long stall: the carried state is stale; restart from the pose being commanded.
-            self.predictor.reset(self._current_in_model_order())
-            if self._smoother is not None:
-                self._smoother.reset()
-            self.effort.reset()
-            if self.latch is not None:  # a grasp latched before the stall is not held after it
-                self.latch.reset()
+            self._restart_after_stall()
         new_frame = False
         rejected = False
         update_ns = -1
         effort = None
         if n:
-            c0 = time.thread_time_ns()
-            u0 = time.perf_counter_ns()
-            frames = self.predictor.push(self._emg_buf[:n])
-            update_ns = time.perf_counter_ns() - u0
-            self._update_cpu_series.append(time.thread_time_ns() - c0)
-            self._update_series.append(update_ns)
-            self.samples += n
-            m = len(frames)
+            frames, update_ns = self._update_model(n)
             effort = self.predictor.effort
-            if m and not self.pose_guard.accepts(frames):
-                rejected = True
-                self._reject_prediction()
-            elif m:
-                self.frames += m
-                new_frame = True
-                if self._smoother is not None:
-                    for i in range(m):
-                        smoothed = self._smoother.update(np.asarray(frames[i], np.float64))
-                    self._target[self._robot_idx] = smoothed
+            if len(frames):
+                rejected = not self.pose_guard.accepts(frames)
+                if rejected:
+                    self._reject_prediction()
                 else:
-                    self._target[self._robot_idx] = frames[m - 1]
-                self._have_target = True
-                if effort is not None:
-                    self.effort.update(effort)
-                    self._has_effort = True
+                    self._take_frames(frames, effort)
+                    new_frame = True
             if not rejected:
                 self.safety.watchdog.feed(now_ns)
-        target = self._target if self._have_target else None
-        if target is not None and self.latch is not None:
-            target = self.latch.apply(target, now_ns / 1e9)
-        mapped = target is not None and self._has_effort and self.cfg.effort.enabled
-        if mapped and target is not None:
-            target = self.effort.apply(target)  # beyond the (latched) decoded pose
+        target, mapped = self._decoded_target(now_ns)
         state = self.safety.step(target, now_ns, self._dt_s, rejected=rejected)
         self._last_state = state
         self._states[state.value] += 1
         self._read_wrist()
         command = self.safety.command_rad
-        t_cmd_ns = self.clock.now_ns()
-        self.output.send(t_cmd_ns, self.joint_names, command, self._T_world_hand)
-        closure_rad = self.effort.extra_rad if mapped else 0.0
-        if self._has_effort and self._send_effort is not None:
-            self._send_effort(t_cmd_ns, self.effort.effort, closure_rad)
+        t_cmd_ns, closure_rad = self._publish(command, mapped)
         tick_ns = time.perf_counter_ns() - p0
-        latency_ns = -1
-        if newest_ns >= 0:
-            # Sample arrival → command on the loop's clock, plus the compute this tick took
-            # (a simulated clock does not advance while the tick computes).
-            latency_ns = max(0, t_cmd_ns - newest_ns)
-            if not isinstance(self.clock, SystemClock):
-                latency_ns += tick_ns
-            self._latency_series.append(latency_ns)
+        latency_ns = self._record_latency(t_cmd_ns, newest_ns, tick_ns)
         self._tick_series.append(tick_ns)
         if self.log is not None:
-            self.log.tick(
-                t_cmd_ns, command, self._target if new_frame else None,
-                tick=self.ticks, state=_STATE_CODE[state], samples=n, frames_total=self.frames,
-                latency_ns=latency_ns, update_ns=update_ns, tick_ns=tick_ns,
-                stalled_ns=self.safety.watchdog.stalled_ns(now_ns),
-                collision_projected=self.safety.last_collision_changed,
-                missed_ticks=self.missed_ticks, emg_nonfinite=self._tick_nonfinite,
-                emg_clipped=self._tick_clipped, prediction_rejected=rejected,
-            )
+            self._log_tick(self.log, t_cmd_ns, command, now_ns, state, n, new_frame, rejected,
+                           latency_ns, update_ns, tick_ns)
             if new_frame and effort is not None:
                 self.log.effort(t_cmd_ns, self.effort.effort, self.effort.smoothed, closure_rad,
                                 self.effort.contact if mapped else None)
@@ -511,6 +466,89 @@ class TeleopLoop:
         self._recent_tick_t[self.ticks % self._recent] = now_ns
         self.ticks += 1
         return state
+
+    def _restart_after_stall(self) -> None:
+        """After a long stall the carried state is stale: restart from the commanded pose."""
+        self.predictor.reset(self._current_in_model_order())
+        if self._smoother is not None:
+            self._smoother.reset()
+        self.effort.reset()
+        if self.latch is not None:  # a grasp latched before the stall is not held after it
+            self.latch.reset()
+
+    def _update_model(self, n: int) -> tuple[np.ndarray, int]:
+        """Push this tick's n samples through the model; returns (frames, update wall ns).
+        The timing brackets enclose the model update and nothing else."""
+        c0 = time.thread_time_ns()
+        u0 = time.perf_counter_ns()
+        frames = self.predictor.push(self._emg_buf[:n])
+        update_ns = time.perf_counter_ns() - u0
+        self._update_cpu_series.append(time.thread_time_ns() - c0)
+        self._update_series.append(update_ns)
+        self.samples += n
+        return frames, update_ns
+
+    def _take_frames(self, frames: np.ndarray, effort: np.ndarray | None) -> None:
+        """Accepted frames become the target (smoothed across them if smoothing is on);
+        their effort feeds the effort mapper."""
+        m = len(frames)
+        self.frames += m
+        if self._smoother is not None:
+            for i in range(m):
+                smoothed = self._smoother.update(np.asarray(frames[i], np.float64))
+            self._target[self._robot_idx] = smoothed
+        else:
+            self._target[self._robot_idx] = frames[m - 1]
+        self._have_target = True
+        if effort is not None:
+            self.effort.update(effort)
+            self._has_effort = True
+
+    def _decoded_target(self, now_ns: int) -> tuple[np.ndarray | None, bool]:
+        """The pose given to the safety layer (None: none yet), latched and then closed beyond
+        the decoded pose by the effort mapper; and whether the effort was mapped."""
+        target = self._target if self._have_target else None
+        if target is not None and self.latch is not None:
+            target = self.latch.apply(target, now_ns / 1e9)
+        mapped = target is not None and self._has_effort and self.cfg.effort.enabled
+        if mapped and target is not None:
+            target = self.effort.apply(target)  # beyond the (latched) decoded pose
+        return target, mapped
+
+    def _publish(self, command: np.ndarray, mapped: bool) -> tuple[int, float]:
+        """Send the safe command with the hand base pose (and the effort to outputs that take
+        it); returns (command t_ns, closure added beyond the decoded pose)."""
+        t_cmd_ns = self.clock.now_ns()
+        self.output.send(t_cmd_ns, self.joint_names, command, self._T_world_hand)
+        closure_rad = self.effort.extra_rad if mapped else 0.0
+        if self._has_effort and self._send_effort is not None:
+            self._send_effort(t_cmd_ns, self.effort.effort, closure_rad)
+        return t_cmd_ns, closure_rad
+
+    def _record_latency(self, t_cmd_ns: int, newest_ns: int, tick_ns: int) -> int:
+        """Sample arrival → command on the loop's clock, plus the compute this tick took (a
+        simulated clock does not advance while the tick computes); -1 without new samples."""
+        if newest_ns < 0:
+            return -1
+        latency_ns = max(0, t_cmd_ns - newest_ns)
+        if not isinstance(self.clock, SystemClock):
+            latency_ns += tick_ns
+        self._latency_series.append(latency_ns)
+        return latency_ns
+
+    def _log_tick(self, teleop_log: TeleopLog, t_cmd_ns: int, command: np.ndarray, now_ns: int,
+                  state: WatchdogState, n: int, new_frame: bool, rejected: bool, latency_ns: int,
+                  update_ns: int, tick_ns: int) -> None:
+        """The tick's command, new prediction and stats into the teleop log."""
+        teleop_log.tick(
+            t_cmd_ns, command, self._target if new_frame else None,
+            tick=self.ticks, state=_STATE_CODE[state], samples=n, frames_total=self.frames,
+            latency_ns=latency_ns, update_ns=update_ns, tick_ns=tick_ns,
+            stalled_ns=self.safety.watchdog.stalled_ns(now_ns),
+            collision_projected=self.safety.last_collision_changed,
+            missed_ticks=self.missed_ticks, emg_nonfinite=self._tick_nonfinite,
+            emg_clipped=self._tick_clipped, prediction_rejected=rejected,
+        )
 
     def _reject_prediction(self) -> None:
         """Refuse this tick's frames: hold (via the safety layer) and restart the model's state
