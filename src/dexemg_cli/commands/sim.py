@@ -18,6 +18,10 @@ from dexemg_cli.options import SEED_MAX, check_range
 if TYPE_CHECKING:
     from rich.progress import TaskID
 
+    from dexemg_cli.sim.bench_run import BenchRun
+    from dexemg_cli.sim.controllers import Controller
+    from dexemg_cli.sim.emg_loop import LoopBench
+
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
     no_args_is_help=True,
@@ -98,16 +102,8 @@ def bench_cmd(
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench import BenchConfig
     from dexemg_cli.sim.bench_run import check_bench, run_bench
-    from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
 
-    check_range("--trials", trials, 1, 1000)
-    check_range("--jobs", jobs, 1, 64)
-    check_range("--seed", seed, 0, SEED_MAX)
-    if loop and model is None:
-        raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
-    if latch and (not loop or task != "grasp"):
-        raise DexemgError("--latch needs --loop on the grasp table (the latch acts on decoded "
-                          "EMG; the long-horizon tasks run without it)")
+    _check_bench_options(trials, jobs, seed, loop, model, latch, task)
     if output is not None:
         check_output_dir(output)
     if episodes is not None:
@@ -119,29 +115,15 @@ def bench_cmd(
         seed=seed,
         hand=hand,
     )
-    if hand != "wave22" and task != "grasp":
-        raise DexemgError(f"--task {task} runs on wave22 only; on an imported hand run the "
-                          "grasp table (--task grasp)")
-    if hand != "wave22" and model is not None and not loop:
-        raise DexemgError("--model without --loop replays decoding errors measured on wave22 "
-                          "labels; on an imported hand add --loop (the teleop loop on it)")
+    _check_bench_hand(hand, task, model, loop)
     check_bench(task, output, force)  # fail before minutes of work
     if emg_session is not None and model is None:
         raise DexemgError("--emg-session needs --model")
-    controllers: dict[str, Controller] = {"oracle": Oracle()}
-    if model is not None:
-        with console.status("preparing EMG control") as status:
-            controllers["emg"] = emg_control(model, emg_session,
-                                             progress=lambda msg: status.update(msg))
+    controllers = _bench_controllers(model, emg_session)
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
-        loop_spec = None
-        if loop or (glove and task == "grasp"):
-            from dexemg_cli.sim.emg_loop import LoopBench
-
-            loop_spec = LoopBench(model=model if loop else None, hand=hand,
-                                  episodes=episodes, effort=effort,
-                                  latch=latch)
+        loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
+                               loop or (glove and task == "grasp"))
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
@@ -149,6 +131,60 @@ def bench_cmd(
     if as_json:
         console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return
+    _print_bench(run, task, trials)
+    if episodes is not None:
+        console.print(f"episodes in {episodes} (`dexemg export lerobot {episodes} -o DIR`)")
+
+
+def _check_bench_options(trials: int, jobs: int, seed: int, loop: bool, model: Path | None,
+                         latch: bool, task: str) -> None:
+    """The ranges of the numeric options and the options that need --loop."""
+    check_range("--trials", trials, 1, 1000)
+    check_range("--jobs", jobs, 1, 64)
+    check_range("--seed", seed, 0, SEED_MAX)
+    if loop and model is None:
+        raise DexemgError("--loop needs --model (the checkpoint the teleop loop runs)")
+    if latch and (not loop or task != "grasp"):
+        raise DexemgError("--latch needs --loop on the grasp table (the latch acts on decoded "
+                          "EMG; the long-horizon tasks run without it)")
+
+
+def _check_bench_hand(hand: str, task: str, model: Path | None, loop: bool) -> None:
+    """An imported hand runs the grasp table only, and EMG on it only through the loop."""
+    if hand != "wave22" and task != "grasp":
+        raise DexemgError(f"--task {task} runs on wave22 only; on an imported hand run the "
+                          "grasp table (--task grasp)")
+    if hand != "wave22" and model is not None and not loop:
+        raise DexemgError("--model without --loop replays decoding errors measured on wave22 "
+                          "labels; on an imported hand add --loop (the teleop loop on it)")
+
+
+def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str, Controller]:
+    """The oracle, and with --model the EMG control (its decoded session prepared now)."""
+    from dexemg_cli.sim.controllers import Oracle, emg_control
+
+    controllers: dict[str, Controller] = {"oracle": Oracle()}
+    if model is not None:
+        with console.status("preparing EMG control") as status:
+            controllers["emg"] = emg_control(model, emg_session,
+                                             progress=lambda msg: status.update(msg))
+    return controllers
+
+
+def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
+               wanted: bool) -> LoopBench | None:
+    """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
+    --loop, or the glove row on the grasp table."""
+    if not wanted:
+        return None
+    from dexemg_cli.sim.emg_loop import LoopBench
+
+    return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch)
+
+
+def _print_bench(run: BenchRun, task: str, trials: int) -> None:
+    """The result tables: the grasp table (with the EMG and teleop-loop rows), or a
+    long-horizon task's sub-phase table; then the files written."""
     if run.grasp is not None:
         console.print(_table(run.grasp))
         if "emg" in run.payload:
@@ -163,8 +199,6 @@ def bench_cmd(
         console.print(_task_table(task, trials, run.payload))
     if run.written:
         console.print("wrote " + ", ".join(str(p) for p in run.written))
-    if episodes is not None:
-        console.print(f"episodes in {episodes} (`dexemg export lerobot {episodes} -o DIR`)")
 
 
 def _check_episodes(folder: Path, loop: bool, task: str, force: bool) -> None:
