@@ -223,12 +223,13 @@ def test_packaging_runs_through_the_teleop_loop():
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
 def test_wiping_runs_through_the_teleop_loop():
-    from dexemg_cli.sim.emg_loop import run_loop_wiping
-
     # trial 4 of the shipped model (retrained on the benchmark protocol with physiology v2):
     # the trial in which the sponge is grasped and then lost in the strokes; in trials 0-3
     # and 5 the decoded grasp never lifts it
-    trial = run_loop_wiping(4, LoopBench(model=SAMPLE_MODEL))
+    from dexemg_cli.sim.emg_loop import control_spec, run_loop_wiping
+
+    # emg-closed as the table runs it: the effort mapping off (it is its own row)
+    trial = run_loop_wiping(4, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
     result, teleop = trial.result, trial.teleop
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0

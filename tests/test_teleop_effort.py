@@ -20,10 +20,10 @@ import pytest
 from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import wave22
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.session import Session
 from dexemg_cli.teleop.config import EffortConfig, load_config
 from dexemg_cli.teleop.effort import (
-    DIGITS,
     EffortMapper,
     contact_fingers,
     finger_closure,
@@ -343,7 +343,7 @@ def test_the_none_output_needs_no_effort_method(files):
     """Outputs without `send_effort` (none, any outside one) still run with an effort model."""
     _, summary, _ = run_loop(files, EffortPredictor(PINCH), output=NoneOutput(), ticks=30)
     assert summary.effort is not None and summary.ticks == 30
-    assert len(DIGITS) == 5
+    assert len(FINGERS) == 5
 
 
 def test_the_run_summary_prints_effort_stats_only_when_present(files):

@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.teleop.config import EffortConfig
 
-DIGITS = ("thumb", "index", "middle", "ring", "pinky")
 _TOKENS = {
     "thumb": ("thumb", "th"),
     "index": ("index", "ff"),
@@ -55,7 +55,7 @@ SYMMETRY_TOLERANCE = 0.25  # |upper + lower| / span below this: an ad/abduction 
 def finger_of(joint_name: str) -> str | None:
     """The digit a joint belongs to by its name's `_`-separated tokens (None: none)."""
     tokens = set(joint_name.lower().replace("-", "_").split("_"))
-    for digit in DIGITS:
+    for digit in FINGERS:
         if tokens & set(_TOKENS[digit]):
             return digit
     return None
@@ -64,7 +64,7 @@ def finger_of(joint_name: str) -> str | None:
 @dataclass(frozen=True)
 class FlexionJoints:
     """The flexion joints of a hand, robot order: indices (K,), their digit (K,) as an index
-    into DIGITS, flexion sign (K,) (+1: flexion is toward the upper limit), the straight angle
+    into FINGERS, flexion sign (K,) (+1: flexion is toward the upper limit), the straight angle
     (K,) (0 clipped into the range) and the travel from straight to the flexion limit (K,)."""
 
     index: np.ndarray
@@ -96,7 +96,7 @@ def flexion_joints(joint_names: Sequence[str], lower_rad: np.ndarray,
         limit = upper[i] if sign > 0 else lower[i]
         travel = abs(limit - straight)
         if travel > 1e-6:
-            rows.append((i, DIGITS.index(digit), sign, straight, travel))
+            rows.append((i, FINGERS.index(digit), sign, straight, travel))
     if not rows:
         z = np.zeros(0)
         return FlexionJoints(np.zeros(0, np.intp), np.zeros(0, np.intp), z, z, z)
@@ -106,19 +106,19 @@ def flexion_joints(joint_names: Sequence[str], lower_rad: np.ndarray,
 
 
 def finger_closure(q_rad: np.ndarray, joints: FlexionJoints) -> np.ndarray:
-    """(5,) closure per digit in DIGITS order, 0 straight … 1 at the flexion limits (NaN for
+    """(5,) closure per digit in FINGERS order, 0 straight … 1 at the flexion limits (NaN for
     a digit without flexion joints)."""
     q = np.asarray(q_rad, np.float64)[joints.index]
     frac = np.clip((q - joints.straight_rad) * joints.sign / joints.travel_rad, 0.0, 1.0)
-    total = np.bincount(joints.digit, frac, minlength=len(DIGITS))
-    count = np.bincount(joints.digit, minlength=len(DIGITS)).astype(np.float64)
+    total = np.bincount(joints.digit, frac, minlength=len(FINGERS))
+    count = np.bincount(joints.digit, minlength=len(FINGERS)).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         return total / count
 
 
 def contact_fingers(q_rad: np.ndarray, joints: FlexionJoints,
                     contact_closure: float) -> np.ndarray:
-    """(5,) bool, DIGITS order: the digits the pose `q_rad` puts in contact (module rule)."""
+    """(5,) bool, FINGERS order: the digits the pose `q_rad` puts in contact (module rule)."""
     closed = finger_closure(q_rad, joints) >= contact_closure  # NaN compares False
     closed[0] = bool(closed[1:].any())  # the thumb opposes any closed finger
     return closed
@@ -137,7 +137,7 @@ class EffortMapper:
         self.effort = 0.0  # the newest decoded value (mean of the tick's frames)
         self.smoothed = 0.0
         self.extra_rad = 0.0  # closure added this tick, per flexion joint of a contact finger
-        self.contact = np.zeros(len(DIGITS), bool)
+        self.contact = np.zeros(len(FINGERS), bool)
         self.rejected = 0  # effort values that were not finite (ignored)
         self._target = np.zeros(len(joint_names))
         self._mask = np.zeros(len(self.joints.index), bool)
@@ -193,4 +193,4 @@ class EffortMapper:
         return out
 
     def contact_names(self) -> list[str]:
-        return [d for d, c in zip(DIGITS, self.contact, strict=True) if c]
+        return [d for d, c in zip(FINGERS, self.contact, strict=True) if c]

@@ -21,8 +21,8 @@ import numpy as np
 from dexemg_cli.devices.base import Chunk
 from dexemg_cli.devices.lsl import MOCAP_CHANNELS, pose_to_mocap
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.rotations import matrix_to_quat_xyzw
-from dexemg_cli.teleop.effort import DIGITS
 from dexemg_cli.teleop.robot_output import RobotOutput, check_command
 
 LSL_JOINT_STREAM_TYPE = "JointTargets"
@@ -229,7 +229,7 @@ class TeleopLog:
         self._event_last_ns = -1
         self._effort_t_ns = np.zeros(self._cap, np.int64)
         self._effort = np.zeros((self._cap, 3), np.float64)  # effort, smoothed, closure_rad
-        self._effort_contact = np.zeros((self._cap, len(DIGITS)), np.bool_)
+        self._effort_contact = np.zeros((self._cap, len(FINGERS)), np.bool_)
         self._effort_mapped = np.zeros(self._cap, np.bool_)
         self._n_effort = 0
 
@@ -321,7 +321,7 @@ class TeleopLog:
             e, smoothed, closure = (round(float(v), 6) for v in self._effort[i])
             payload: dict[str, Any] = {"effort": e, "smoothed": smoothed, "closure_rad": closure}
             if self._effort_mapped[i]:
-                payload["fingers"] = [d for d, c in zip(DIGITS, self._effort_contact[i],
+                payload["fingers"] = [d for d, c in zip(FINGERS, self._effort_contact[i],
                                                         strict=True) if c]
             w.write_json("/model/effort", int(self._effort_t_ns[i]), payload)
         self._n = 0
