@@ -249,7 +249,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("cross_user", "--model sample_data/emg2pose-synthetic-cross-user.pt"),
                ("cross_user_w200", "the cross-user recipe with a 200-sample window"),
                ("retrained", "--only grasp --effort --loop-trials 10: the retrained sample "
-                "model, with the emg-closed+effort row"))),
+                "model, with the emg-closed+effort row"),
+               ("retrained.categories", "--categories fragile,heavy --effort --loop-trials 6 "
+                "--trials 10 --variant retrained: the force categories, crush rates"))),
     Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
               _s(19, True), _m(3, False), ("sim_emg_loop_speed",)),
