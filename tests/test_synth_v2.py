@@ -122,26 +122,34 @@ def _clean(physiology: str) -> SynthEngine:
     return R._clean_engine(SynthConfig(user=1, session=0, physiology=physiology), False)
 
 
+def _artefacts_only(physiology: str, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The EMG (n, 8) of a silent forearm whose only input is the wrist acceleration `acc`
+    (n, 3) through 20 µV/(m/s²) motion artefacts, and that gain (8, 3)."""
+    engine = _clean(physiology)
+    emg = engine.emg
+    emg.setup = dataclasses.replace(emg.setup, artefact_uV_per_mps2=np.full((8, 3), 20.0))
+    n = len(acc)
+    quiet = np.zeros((n, len(MUSCLE_NAMES)))
+    if physiology == "v2":
+        grid = emg.gain_grid(0, n)
+        flex = mean_flexion_rad(np.repeat(engine.style.rest_pose_rad[None], len(grid), 0))
+        x = emg.block_v2(0, quiet, acc, np.full(len(grid), 0.15), flex)
+    else:
+        x = emg.block(0, quiet, acc)
+    return x.astype(float), emg.setup.artefact_uV_per_mps2
+
+
 def test_motion_artefacts_enter_before_the_highpass():
     n = 5000
     t = np.arange(n) / FS
     acc = np.zeros((n, 3))
     acc[:, 0] = 8.0 * np.sin(2 * np.pi * 2.0 * t)  # 2 Hz wrist shaking, 8 m/s²
     acc[:, 2] = 5.0 * np.sin(2 * np.pi * 3.0 * t)
-    quiet = np.zeros((n, len(MUSCLE_NAMES)))
 
     def low_band_power(physiology: str) -> tuple[float, float]:
-        engine = R._clean_engine(SynthConfig(user=1, session=0, physiology=physiology), False)
-        emg = engine.emg
-        emg.setup = dataclasses.replace(emg.setup, artefact_uV_per_mps2=np.full((8, 3), 20.0))
-        if physiology == "v2":
-            grid = emg.gain_grid(0, n)
-            flex = mean_flexion_rad(np.repeat(engine.style.rest_pose_rad[None], len(grid), 0))
-            x = emg.block_v2(0, quiet, acc, np.full(len(grid), 0.15), flex)
-        else:
-            x = emg.block(0, quiet, acc)
-        f, p = signal.welch(x.astype(float), fs=FS, nperseg=1024, axis=0)
-        injected = acc @ emg.setup.artefact_uV_per_mps2.T
+        x, gain = _artefacts_only(physiology, acc)
+        f, p = signal.welch(x, fs=FS, nperseg=1024, axis=0)
+        injected = acc @ gain.T
         f, q = signal.welch(injected, fs=FS, nperseg=1024, axis=0)
         band = f < 10.0
         return float(p[band].sum()), float(q[band].sum())
@@ -159,19 +167,9 @@ def test_a_dc_step_at_the_electrode_does_not_survive_the_highpass():
     n = 5000
     acc = np.zeros((n, 3))
     acc[n // 2:, 0] = 5.0  # from 5 s on, 5 m/s² × 20 µV/(m/s²) = 100 µV at the electrodes
-    quiet = np.zeros((n, len(MUSCLE_NAMES)))
 
     def step_uV(physiology: str) -> float:
-        engine = _clean(physiology)
-        emg = engine.emg
-        emg.setup = dataclasses.replace(emg.setup, artefact_uV_per_mps2=np.full((8, 3), 20.0))
-        if physiology == "v2":
-            grid = emg.gain_grid(0, n)
-            flex = mean_flexion_rad(np.repeat(engine.style.rest_pose_rad[None], len(grid), 0))
-            x = emg.block_v2(0, quiet, acc, np.full(len(grid), 0.15), flex)
-        else:
-            x = emg.block(0, quiet, acc)
-        x = x.astype(float)
+        x, _ = _artefacts_only(physiology, acc)
         before = x[n // 2 - 1000:n // 2].mean(axis=0)
         after = x[n // 2 + 250:].mean(axis=0)  # from 0.5 s after the step
         return float(np.abs(after - before).max())
