@@ -135,6 +135,21 @@ def _spawn_one_core(target, args):
     return proc
 
 
+def _synthesis_s(cfg) -> tuple[float, float]:
+    """Wall and CPU seconds to synthesise the whole of `cfg` in generation-sized blocks (the
+    engine alone, no writer)."""
+    from dexemg_cli.synth.engine import SynthEngine
+    from dexemg_cli.synth.generate import BLOCK_S
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    engine = SynthEngine(cfg)
+    block = round(BLOCK_S * cfg.emg_rate_hz)
+    total = round(cfg.duration_s * cfg.emg_rate_hz)
+    while engine.samples_done < total:
+        engine.next_block(min(block, total - engine.samples_done))
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def _speed_v2_worker(seconds: float, queue) -> None:
     """Physiology v1 and v2 synthesis speed in one process, interleaved, so both see the same
     machine load (this shared machine's load varies by minutes)."""
@@ -143,7 +158,6 @@ def _speed_v2_worker(seconds: float, queue) -> None:
 
     from dexemg_cli.synth import SynthConfig
     from dexemg_cli.synth.engine import SynthEngine
-    from dexemg_cli.synth.generate import BLOCK_S
 
     out: dict[str, float] = {}
     for version in ("v1", "v2"):  # warm imports and caches
@@ -152,13 +166,7 @@ def _speed_v2_worker(seconds: float, queue) -> None:
         for version in ("v1", "v2"):
             cfg = SynthConfig(duration_s=seconds, protocol=("grasp", "rotate", "free", "rest"),
                               physiology=version)
-            t0, c0 = time.perf_counter(), time.process_time()
-            engine = SynthEngine(cfg)
-            block = round(BLOCK_S * cfg.emg_rate_hz)
-            total = round(seconds * cfg.emg_rate_hz)
-            while engine.samples_done < total:
-                engine.next_block(min(block, total - engine.samples_done))
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            wall, cpu = _synthesis_s(cfg)
             for key, value in ((f"synth_{version}_speed_x_realtime", seconds / wall),
                                (f"synth_{version}_speed_x_realtime_cpu_time", seconds / cpu)):
                 out[key] = max(out.get(key, 0.0), value)  # the less disturbed of two runs
@@ -181,19 +189,12 @@ def _speed_worker(seconds: float, queue) -> None:
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
     from dexemg_cli.synth.engine import SynthEngine
-    from dexemg_cli.synth.generate import BLOCK_S
 
     cfg = SynthConfig(duration_s=seconds, protocol=("grasp", "rotate", "free", "rest"))
     SynthEngine(SynthConfig(duration_s=2.0)).next_block(1000)  # warm imports and caches
     import os
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    engine = SynthEngine(cfg)
-    block = round(BLOCK_S * cfg.emg_rate_hz)
-    total = round(seconds * cfg.emg_rate_hz)
-    while engine.samples_done < total:
-        engine.next_block(min(block, total - engine.samples_done))
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu = _synthesis_s(cfg)
     # wall-clock speed is what a user waits; CPU-time speed is the one-core throughput when
     # other processes share the core (load average recorded alongside).
     out = {"synth_seconds_generated": seconds, "synth_speed_x_realtime": seconds / wall,
