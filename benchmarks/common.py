@@ -163,6 +163,8 @@ def absolute_paths(value: object) -> list[str]:
 def relative_paths(value: object) -> object:
     """`value` with every absolute path string made project-relative (`project_path`), so that
     an input given as /home/…/model.pt cannot cost a long run its results at the end."""
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
     if isinstance(value, str):
         return project_path(value) if ABSOLUTE.match(value) else value
     if isinstance(value, dict):
@@ -172,10 +174,21 @@ def relative_paths(value: object) -> object:
     return value
 
 
+def _as_json(value: object) -> object:
+    """What JSON cannot hold as it is: a numpy float as a float, anything else (an enum, a
+    numpy integer) as its text."""
+    item = getattr(value, "item", None)  # numpy scalars
+    if item is not None and isinstance(item(), float):
+        return item()
+    return str(value)
+
+
 def write_results(path: str | Path, doc: dict, run: Run, indent: int = 2,
                   ensure_ascii: bool = True) -> Path:
     """Write `doc` with its provenance block to `path` atomically (a temp file, then a rename).
-    Absolute paths are recorded relative to the project: results travel between machines.
+    Absolute paths (strings or path objects) are recorded relative to the project: results
+    travel between machines. Numpy floats are written as numbers, other values JSON has no
+    type for (enums, numpy integers) as their text.
     `indent` and `ensure_ascii` keep each script's earlier JSON layout."""
     from dexemg_cli.io_utils import write_text_atomic
 
@@ -183,7 +196,7 @@ def write_results(path: str | Path, doc: dict, run: Run, indent: int = 2,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps({**doc, "provenance": provenance(run)}, indent=indent,
-                      ensure_ascii=ensure_ascii) + "\n"
+                      ensure_ascii=ensure_ascii, default=_as_json) + "\n"
     write_text_atomic(path, text, force=True)
     print(f"wrote {project_path(path)}", file=sys.stderr)
     return path

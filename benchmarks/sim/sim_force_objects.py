@@ -21,7 +21,6 @@ NAME, .quick.json with --quick). Every number is measured in this run.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -191,7 +190,6 @@ def main() -> None:
                                  not args.no_emg_loop)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
-    out = json.loads(json.dumps(out, default=str))  # paths and enums as text, as before
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
                          out, started)
 

@@ -19,7 +19,6 @@ is measured in this run.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -160,7 +159,6 @@ def main() -> None:
         log(f"latch on/off, closed loop, {args.trials} trials per cell")
         out["on_off"] = on_off(model, args.trials, args.jobs)
     out["wall_s"] = time.perf_counter() - t0
-    out = json.loads(json.dumps(out, default=str))  # paths and enums as text, as before
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
                          out, started)
 

@@ -210,15 +210,15 @@ def main() -> None:
     for r in push:
         print(f"{r['predictor']:18} {r['model']:17} {r['cpu_ms_p50']:>15.3f} "
               f"{r['cpu_ms_p99']:>7.3f}")
-    doc = json.loads(json.dumps({
+    doc = {
         "quick": args.quick, "accuracy": runs, "teleop_update": cost, "predictor_push": push,
         "machine": platform.processor() or platform.machine(),
         "cores": len(os.sched_getaffinity(0)), "python": sys.version.split()[0],
         "torch": torch.__version__, "load_average_1min_at_end": os.getloadavg()[0],
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "units": "effort: share of the user's maximal grip (0-1); update: ms per teleop tick",
-    }, default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
-    common.write_results(out, doc, started)
+    }
+    common.write_results(out, doc, started)  # numpy floats as numbers, the rest as text
 
 
 if __name__ == "__main__":
