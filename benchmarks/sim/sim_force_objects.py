@@ -137,21 +137,12 @@ def print_rows(table: dict) -> None:
 
     print("\n| condition | control | category | SR [95 %] | DR [95 %] | crush rate [95 %] |")
     print("|---|---|---|---:|---:|---:|")
-    for name, conds in table["oracle"].items():
+    for name, conds in (*table["oracle"].items(), *table["loop"].items()):
         for cond, cells in conds.items():
             for cat, c in cells.items():
                 if cat == "overall":
                     continue
                 print(f"| {cond} | {name} | {cat} | "
-                      f"{interval_text(c['successes'], c['trials'])} | "
-                      f"{interval_text(c['drops'], c['grasps'])} | "
-                      f"{interval_text(c['crushes'], c['trials'])} |")
-    for control, conds in table["loop"].items():
-        for cond, cells in conds.items():
-            for cat, c in cells.items():
-                if cat == "overall":
-                    continue
-                print(f"| {cond} | {control} | {cat} | "
                       f"{interval_text(c['successes'], c['trials'])} | "
                       f"{interval_text(c['drops'], c['grasps'])} | "
                       f"{interval_text(c['crushes'], c['trials'])} |")
