@@ -79,6 +79,22 @@ def _failed(n: int, status: str, iterations: int = 0) -> StepSolution:
     return StepSolution(np.zeros(n), False, status, iterations)
 
 
+def _pack_box(lower: np.ndarray, upper: np.ndarray, lo_out: np.ndarray,
+              up_out: np.ndarray) -> None:
+    """The Δq box into the solver's bound vectors, ±inf → ±OSQP_INF (the ufuncs: np.clip costs
+    several times more at this size)."""
+    np.maximum(lower, -OSQP_INF, out=lo_out)
+    np.minimum(upper, OSQP_INF, out=up_out)
+
+
+def _pack_hard(hard: Rows, lo_out: np.ndarray, up_out: np.ndarray) -> bool:
+    """The hard rows' bounds into the solver's bound vectors, clipped to ±OSQP_INF; False when
+    some row has lower > upper or a NaN bound (no solver is then called)."""
+    np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_out)
+    np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_out)
+    return bool(np.all(lo_out <= up_out))
+
+
 def _finite_data(H: np.ndarray, c: np.ndarray) -> bool:
     """Non-finite targets reach the QP as a non-finite c; one dot product says so (a NaN in H
     alone, from a broken term, makes OSQP fail its factorisation, which is reported too)."""
@@ -145,9 +161,7 @@ class _OsqpStructure:
         self.Px[: len(self.p_rows)] = H[self.p_rows, self.p_cols]
         self.Px[len(self.p_rows):] = 2.0 * slack_weight
         self.qv[:n] = c
-        # ±inf → OSQP's ±1e30 (the ufuncs: np.clip costs several times more at this size)
-        np.maximum(lower, -OSQP_INF, out=self.l[:n])
-        np.minimum(upper, OSQP_INF, out=self.u[:n])
+        _pack_box(lower, upper, self.l[:n], self.u[:n])  # ±inf → OSQP's ±1e30
         if m:
             k = 0 if soft is None else soft.count
             block = self._Ax_block[:, 1 : 1 + m]
@@ -167,12 +181,10 @@ class _OsqpStructure:
             block[:, k:] = 0.0
             if hard is not None and k:
                 block[:, :k] = hard.A.T
-                np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_h[:k])
-                np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_h[:k])
                 # OSQP refuses an update with lower > upper and would then re-solve the previous
                 # problem and report its status (the return codes below say so too; this check
                 # keeps its message off stderr). The solver keeps its own boxes consistent.
-                if not np.all(lo_h[:k] <= up_h[:k]):
+                if not _pack_hard(hard, lo_h[:k], up_h[:k]):
                     return _failed(n, "rows with lower > upper or NaN bounds")
         raw = self._raw
         if raw is not None:
@@ -302,15 +314,11 @@ class DaqpBackend:
             A[:k, :n] = soft.A
             np.maximum(soft.lower, -OSQP_INF, out=bl[nx : nx + k])
         f[:n] = c
-        np.maximum(lower, -OSQP_INF, out=bl[:n])
-        np.minimum(upper, OSQP_INF, out=bu[:n])
+        _pack_box(lower, upper, bl[:n], bu[:n])
         if r:
             assert hard is not None  # r > 0
             A[k:, :n] = hard.A
-            lo_h, up_h = bl[nx + k :], bu[nx + k :]
-            np.clip(hard.lower, -OSQP_INF, OSQP_INF, out=lo_h)
-            np.clip(hard.upper, -OSQP_INF, OSQP_INF, out=up_h)
-            if not np.all(lo_h <= up_h):
+            if not _pack_hard(hard, bl[nx + k :], bu[nx + k :]):
                 return _failed(n, "rows with lower > upper or NaN bounds")
         x, _, flag, info = self._solve(P, f, A, bu, bl)
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
