@@ -73,6 +73,11 @@ def _mean_effort(ckpt: Checkpoint, m: int) -> np.ndarray | None:
     return None if value is None else np.full(m, float(value))
 
 
+def _no_effort(ckpt: Checkpoint) -> np.ndarray | None:
+    """A predictor's `effort` for a push that completed no frame (and after a reset)."""
+    return np.zeros(0) if ckpt.has_effort else None
+
+
 def _effort_np(effort: torch.Tensor | None) -> np.ndarray | None:
     return None if effort is None else effort.numpy().astype(np.float64)
 
@@ -247,7 +252,7 @@ class StreamingPredictor:
 
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         ckpt = self.ckpt
-        self.effort = np.zeros(0) if ckpt.has_effort else None
+        self.effort = _no_effort(ckpt)
         self._samples = 0
         self._frames = 0
         if ckpt.kind == "emg2pose":
@@ -282,7 +287,7 @@ class StreamingPredictor:
                 out, self.effort = _ridge_predict(ckpt, buf, ends)
             else:
                 out = np.zeros((0, ckpt.config.joints))
-                self.effort = np.zeros(0) if ckpt.has_effort else None
+                self.effort = _no_effort(ckpt)
             self._hist = buf[-h:]
             return out
         with torch.inference_mode():
@@ -311,7 +316,7 @@ class WindowPredictor:
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         """Start over; windows always begin at the rest pose, so `theta0_rad` is ignored."""
         del theta0_rad
-        self.effort = np.zeros(0) if self.ckpt.has_effort else None
+        self.effort = _no_effort(self.ckpt)
         cfg = self.ckpt.config
         self._fallback = StreamingPredictor(self.ckpt) if self.ckpt.kind != "emg2pose" else None
         self._keep = cfg.context_samples + cfg.window_samples + 2 * cfg.feature_stride
