@@ -195,6 +195,9 @@ class Retargeter:
                                                       cc.activation_m, cc.max_pairs)
         self._H = np.zeros((n, n))
         self._c = np.zeros(n)
+        # The step problems, built once (they share the term and constraint lists)
+        self._problem = StepProblem(self.terms, self.constraints)
+        self._least_motion = StepProblem((_LeastMotion(n),), self.constraints)
         self.scale = config.scale.value
         self._base_R = rpy_to_matrix(*config.wrist_in_base_rpy)
         self._base_t = np.asarray(config.wrist_in_base_xyz_m, float)
@@ -344,10 +347,9 @@ class Retargeter:
         rows.activation_m = max(2.0 * cc.activation_m, _REPAIR_ACTIVATION_M)
         rows.capacity = cc.max_pairs * _REPAIR_PAIRS
         slack_w = cc.slack_weight * 100.0
-        least_motion = StepProblem((_LeastMotion(len(q)),), self.constraints)
         d = self._distance(q)
         for _ in range(_PUSH_OUT_STEPS):
-            step = assemble(least_motion, self.kin, q)
+            step = assemble(self._least_motion, self.kin, q)
             soft = rows.qp_constraint(self.kin, q)
             if soft is None:
                 break
@@ -382,12 +384,11 @@ class Retargeter:
             rows.activation_m = max(2.0 * act, _REPAIR_ACTIVATION_M) if widen else act
             rows.capacity = self.config.collision.max_pairs * (_REPAIR_PAIRS if widen else 1)
         slack_w = self.config.collision.slack_weight * slack_scale
-        problem = StepProblem(self.terms, self.constraints)
         q = q.copy()
         done = 0
         for _ in range(iterations):
             self.kin.update(q)
-            step = assemble(problem, self.kin, q, self._H, self._c)
+            step = assemble(self._problem, self.kin, q, self._H, self._c)
             if rows is not None and self._in_contact:
                 # Sticky working set: while shapes stay within reach of each other, a step
                 # without rows would only be thrown away.
