@@ -435,6 +435,34 @@ def test_a_squeeze_raises_the_grip_force_intent_and_the_emg_not_only_the_posture
     assert rms_squeezed.mean() > 1.1 * rms_plain.mean()
 
 
+def test_control_names_compose_effort_and_latch_suffixes():
+    """`+effort` (emg-closed only) and `+latch` (any EMG row) are suffixes on one mechanism:
+    each sets its teleop option, the base control decides the reactions, and a latched effort
+    row is compared with the latched row without effort."""
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.sim.emg_loop import (
+        control_spec,
+        loop_comparisons,
+        parse_control,
+        run_loop_benchmark,
+    )
+
+    assert parse_control("emg-closed+effort+latch") == ("emg-closed", True, True)
+    assert parse_control("emg-open+latch") == ("emg-open", False, True)
+    assert parse_control("glove") == ("glove", False, False)
+    s = control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed+effort+latch")
+    assert s.reaction.enabled and s.teleop_config.effort.enabled and s.teleop_config.latch.enabled
+    s = control_spec(LoopBench(model=SAMPLE_MODEL), "emg-open+latch")
+    assert not s.reaction.enabled and not s.teleop_config.effort.enabled
+    for bad in ("emg-open+effort", "glove+latch", "emg-closed+latch+effort", "emg-half"):
+        with pytest.raises(DexemgError, match="unknown loop control"):
+            run_loop_benchmark(bench.BenchConfig(), LoopBench(model=SAMPLE_MODEL), (bad,))
+    cell = {"trained": {"overall": {"trials": 10, "successes": 5, "one_shot_successes": 4}}}
+    pairs = {(c["a"], c["b"]) for c in loop_comparisons(
+        {"emg-closed+latch": cell, "emg-closed+effort+latch": cell})}
+    assert ("emg-closed+effort+latch", "emg-closed+latch") in pairs
+
+
 def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
     from dexemg_cli.sim.bench_run import loop_controls
     from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec, emg_controls

@@ -595,9 +595,26 @@ def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
 
 
 CONTROLS = ("emg-open", "emg-closed")
-EFFORT_CONTROL = "emg-closed+effort"  # emg-closed with the decoded effort mapped (`--effort`)
+EFFORT = "+effort"  # emg-closed named with this suffix maps the decoded effort (`--effort`)
+EFFORT_CONTROL = "emg-closed" + EFFORT
 LATCH = "+latch"  # an EMG control named with this suffix runs with the teleop grasp latch on
 GLOVE = "glove"  # the operator's glove through the loop (`sim.glove`): the EMG rows' ceiling
+
+
+def parse_control(control: str) -> tuple[str, bool, bool]:
+    """(base control, effort mapped, latch on) of a loop control name: a base of CONTROLS or
+    GLOVE, then optionally `EFFORT` (emg-closed only), then optionally `LATCH` (EMG only)."""
+    latch = control.endswith(LATCH)
+    name = control.removesuffix(LATCH)
+    effort = name.endswith(EFFORT)
+    return name.removesuffix(EFFORT), effort, latch
+
+
+def _known_control(control: str) -> bool:
+    base, effort, latch = parse_control(control)
+    if base == GLOVE:
+        return not (effort or latch)
+    return base in CONTROLS and (not effort or base == "emg-closed")
 
 
 def check_model(spec: LoopBench) -> None:
@@ -627,8 +644,7 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
     worker processes run trials side by side (each trial is deterministic on its own simulated
     clock, so the results do not depend on it; the loop uses one torch thread per process).
     """
-    unknown = [c for c in controls
-               if c != GLOVE and c.removesuffix(LATCH) not in (*CONTROLS, EFFORT_CONTROL)]
+    unknown = [c for c in controls if not _known_control(c)]
     if unknown:
         raise DexemgError(f"unknown loop control {unknown[0]!r}; use {GLOVE}, "
                           f"{', '.join(CONTROLS)}, {EFFORT_CONTROL} (each EMG one optionally "
@@ -686,12 +702,12 @@ def control_spec(spec: LoopBench, control: str) -> LoopBench:
     control named with `LATCH` runs with the grasp latch on (`teleop.latch`)."""
     from dexemg_cli.teleop.config import TeleopConfig
 
-    base = control.removesuffix(LATCH)
+    base, effort, latch = parse_control(control)
     cfg = spec.teleop_config or TeleopConfig()
-    cfg = replace(cfg, effort=replace(cfg.effort, enabled=base == EFFORT_CONTROL))
-    if control.endswith(LATCH):
+    cfg = replace(cfg, effort=replace(cfg.effort, enabled=effort))
+    if latch:
         cfg = replace(cfg, latch=replace(cfg.latch, enabled=True))
-    reacts = base in ("emg-closed", EFFORT_CONTROL, GLOVE)
+    reacts = base in ("emg-closed", GLOVE)
     return replace(spec, reaction=replace(spec.reaction, enabled=reacts), teleop_config=cfg)
 
 
@@ -1000,13 +1016,17 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
 
 
 def loop_comparisons(table: dict) -> list[dict]:
-    """Each EMG row against the glove (its ceiling), and emg-closed+effort against emg-closed
-    (what the effort mapping changed), per condition and category, one-shot and with retry:
-    Fisher's exact test on SR (`sim.stats`)."""
+    """Each EMG row against the glove (its ceiling), and each row with the effort mapped
+    against the same row without it (what the mapping changed; latched rows against latched
+    ones), per condition and category, one-shot and with retry: Fisher's exact test on SR
+    (`sim.stats`)."""
     out = []
     pairs = reference_pairs(list(table))
-    if EFFORT_CONTROL in table and "emg-closed" in table:
-        pairs.append((EFFORT_CONTROL, "emg-closed"))
+    for control in table:
+        base, effort, latch = parse_control(control)
+        without = base + (LATCH if latch else "")
+        if effort and without in table:
+            pairs.append((control, without))
     for a, b in pairs:
         for cond, cells in table[a].items():
             for cat, ca in cells.items():
