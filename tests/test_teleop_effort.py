@@ -361,3 +361,18 @@ def test_the_run_summary_prints_effort_stats_only_when_present(files):
     assert "grip effort mean / max" in text and "effort closure" in text
     _, plain, _ = run_loop(files, ticks=20)
     assert "grip effort" not in rendered(plain)
+
+
+def test_finger_closure_bitwise_equals_the_per_tick_count_formula():
+    """The per-digit joint count is computed once per hand (`FlexionJoints.count`); closure
+    on a replay of random poses is bitwise what counting on every call gave."""
+    j = flexion_joints(NAMES, LOWER, UPPER)
+    rng = np.random.default_rng(7)
+    for q in rng.uniform(LOWER, UPPER, size=(200, len(NAMES))):
+        frac = np.clip((q[j.index] - j.straight_rad) * j.sign / j.travel_rad, 0.0, 1.0)
+        total = np.bincount(j.digit, frac, minlength=len(FINGERS))
+        count = np.bincount(j.digit, minlength=len(FINGERS)).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            expected = total / count
+        np.testing.assert_array_equal(finger_closure(q, j), expected)
+        assert finger_closure(q, j).tobytes() == expected.tobytes()

@@ -35,7 +35,7 @@ symmetric ranges, never move. The flexion direction is the side of the larger ra
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,6 +72,13 @@ class FlexionJoints:
     sign: np.ndarray
     straight_rad: np.ndarray
     travel_rad: np.ndarray
+    # flexion joints per digit (5,) float64, FINGERS order: fixed per hand, so counted once
+    # here rather than on every tick's `finger_closure`
+    count: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "count", np.bincount(self.digit, minlength=len(FINGERS))
+                           .astype(np.float64))
 
     @property
     def empty(self) -> bool:
@@ -111,9 +118,8 @@ def finger_closure(q_rad: np.ndarray, joints: FlexionJoints) -> np.ndarray:
     q = np.asarray(q_rad, np.float64)[joints.index]
     frac = np.clip((q - joints.straight_rad) * joints.sign / joints.travel_rad, 0.0, 1.0)
     total = np.bincount(joints.digit, frac, minlength=len(FINGERS))
-    count = np.bincount(joints.digit, minlength=len(FINGERS)).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return total / count
+        return total / joints.count
 
 
 def contact_fingers(q_rad: np.ndarray, joints: FlexionJoints,
