@@ -376,3 +376,21 @@ def test_finger_closure_bitwise_equals_the_per_tick_count_formula():
             expected = total / count
         np.testing.assert_array_equal(finger_closure(q, j), expected)
         assert finger_closure(q, j).tobytes() == expected.tobytes()
+
+
+def test_the_viewed_output_passes_the_effort_on_only_to_an_output_that_takes_it():
+    pytest.importorskip("viser")
+    from dexemg_cli.teleop.view import ViewedOutput
+
+    inner = Recorder()
+    viewed = ViewedOutput(inner, NAMES, 50.0, port=0)
+    try:
+        viewed.send_effort(5, 0.4, 0.01)
+        assert inner.efforts == [(5, 0.4, 0.01)]
+    finally:
+        viewed.close()
+    plain = ViewedOutput(NoneOutput(), NAMES, 50.0, port=0)
+    try:
+        plain.send_effort(5, 0.4, 0.01)  # NoneOutput has no send_effort: nothing to call
+    finally:
+        plain.close()

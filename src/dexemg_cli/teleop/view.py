@@ -72,6 +72,8 @@ class ViewedOutput:
         from dexemg_cli.viewer import JointPlot, SceneView, open_server, server_url, stop_server
 
         self.inner = inner
+        # resolved once: a runtime Protocol isinstance check costs microseconds every tick
+        self._inner_effort = inner.send_effort if isinstance(inner, EffortOutput) else None
         self.joint_names = tuple(joint_names)
         self._stop_server = stop_server
         self.server = open_server(port)
@@ -112,8 +114,8 @@ class ViewedOutput:
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
         """Passed on to the wrapped output when it takes the decoded effort."""
-        if isinstance(self.inner, EffortOutput):
-            self.inner.send_effort(t_ns, effort, closure_rad)
+        if self._inner_effort is not None:
+            self._inner_effort(t_ns, effort, closure_rad)
 
     def close(self) -> None:
         try:
