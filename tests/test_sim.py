@@ -323,3 +323,21 @@ def test_error_bank_draws_each_round_with_its_own_donning_and_noise() -> None:
             complete.setdefault(seg.object_category, set()).add(seg.phase)
     phases = {"reach", "grasp", "lift", "transport", "place", "release"}
     assert {c for c, got in complete.items() if got >= phases} == set(PUBLISHED_CATEGORIES)
+
+
+def test_sim_robot_refuses_a_bad_command_with_the_outputs_check_before_applying_it() -> None:
+    """SimRobot.send uses `teleop.robot_output.check_command`, like every other output: a
+    malformed pose or a wrong-length command is refused before any joint target is set."""
+    from dexemg_cli.sim.robot import SimRobot
+
+    robot = SimRobot(scene="empty")
+    before = robot.scene.data.ctrl.copy()
+    bad_T = np.eye(4)
+    bad_T[0, 3] = np.inf
+    with pytest.raises(DexemgError, match="malformed hand base pose"):
+        robot.send(0, ["right_index_PIP"], np.array([0.5]), bad_T)
+    with pytest.raises(DexemgError, match="shape"):
+        robot.send(0, ["right_index_PIP"], np.array([0.5, 0.1]), None)
+    np.testing.assert_array_equal(robot.scene.data.ctrl, before)
+    assert robot.commands == 0
+    robot.close()

@@ -16,6 +16,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.rotations import matrix_to_quat_wxyz
 from dexemg_cli.sim.objects import get_object
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, Placement, Scene, SceneConfig, build_scene
+from dexemg_cli.teleop.robot_output import check_command
 
 SCENES: dict[str, tuple[tuple[str, tuple[float, float]], ...]] = {
     "default": (("can_66mm", (0.0, -0.10)), ("ball_65mm", (0.12, 0.0)),
@@ -75,13 +76,8 @@ class SimRobot:
         T_world_hand: np.ndarray | None,
     ) -> None:
         """Apply one command and advance the physics to its time."""
+        check_command(joint_names, positions_rad, T_world_hand)  # the outputs' one check
         positions = np.asarray(positions_rad, dtype=float)
-        if positions.shape != (len(joint_names),):
-            raise DexemgError(
-                f"command has {positions.shape} positions for {len(joint_names)} joint names"
-            )
-        if not np.all(np.isfinite(positions)):
-            raise DexemgError("command contains NaN or infinite joint positions")
         self.scene.set_joint_targets(tuple(joint_names), positions)
         if T_world_hand is not None:
             self.scene.set_wrist(*self._wrist_pose(np.asarray(T_world_hand, dtype=float)))
@@ -105,8 +101,7 @@ class SimRobot:
 
     @staticmethod
     def _wrist_pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise DexemgError("T_world_hand must be a finite 4x4 transform")
+        """A finite (4, 4) transform (`check_command`) → the simulator's position, quaternion."""
         quat = matrix_to_quat_wxyz(T[:3, :3])
         position = T[:3, 3] + np.array([0.0, 0.0, TABLE_TOP_Z_M])
         return position, quat

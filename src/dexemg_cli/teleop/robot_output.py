@@ -65,7 +65,8 @@ def check_command(joint_names: Sequence[str], positions_rad: np.ndarray,
             f"robot command has shape {q.shape} for {len(joint_names)} joint names")
     if not np.all(np.isfinite(q)):
         bad = [n for n, v in zip(joint_names, q, strict=True) if not np.isfinite(v)]
-        raise DexemgError(f"refusing to send a non-finite robot command ({', '.join(bad[:3])})")
+        raise DexemgError("refusing to send a non-finite robot command (NaN or infinite at "
+                          f"{', '.join(bad[:3])})")
     if T_world_hand is not None:
         T = np.asarray(T_world_hand)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
