@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.hands.anatomy import FINGERS
+from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.teleop.config import LatchConfig
 
 # Joint-name endings of the flexion joints (wave22 and hands named like it): CMC and MCP
