@@ -394,3 +394,27 @@ def test_the_viewed_output_passes_the_effort_on_only_to_an_output_that_takes_it(
         plain.send_effort(5, 0.4, 0.01)  # NoneOutput has no send_effort: nothing to call
     finally:
         plain.close()
+
+
+def test_mapper_apply_bitwise_equals_the_reference_rule_on_a_replay():
+    """`EffortMapper.apply` (per-hand masks computed once) on a replay of random poses and
+    efforts gives bitwise the closure of the module's rule written out directly."""
+    m = mapper()
+    j = m.joints
+    thumb = j.digit == 0
+    thumb_base = thumb & (j.index != j.index[thumb].max())
+    rng = np.random.default_rng(3)
+    for q, e in zip(rng.uniform(LOWER, UPPER, size=(300, len(NAMES))), rng.uniform(0, 1, 300),
+                    strict=True):
+        m.update(np.array([e]))
+        out = m.apply(q).copy()
+        cfg = m.cfg
+        extra = min(cfg.max_closure_rad, cfg.gain_rad * max(0.0, m.smoothed - cfg.baseline))
+        contact = contact_fingers(q, j, cfg.contact_closure)
+        expected = q.copy()
+        if extra > 0.0 and contact.any():
+            mask = contact[j.digit]
+            if int(contact[1:].sum()) > cfg.pinch_fingers:
+                mask = mask & ~thumb_base
+            expected[j.index[mask]] += extra * j.sign[mask]
+        assert out.tobytes() == expected.tobytes()

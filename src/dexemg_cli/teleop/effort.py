@@ -151,6 +151,7 @@ class EffortMapper:
         # the thumb's distal flexion joint: its last one in chain (robot) order
         distal = self.joints.index == (self.joints.index[thumb].max() if thumb.any() else -1)
         self._thumb_base = thumb & ~distal
+        self._not_thumb_base = ~self._thumb_base  # fixed per hand: not inverted every tick
         self._seen = False
 
     @property
@@ -193,7 +194,7 @@ class EffortMapper:
             return out
         np.take(self.contact, self.joints.digit, out=self._mask)
         if int(self.contact[1:].sum()) > self.cfg.pinch_fingers:  # thumb wrapped: tip only
-            self._mask &= ~self._thumb_base
+            self._mask &= self._not_thumb_base
         idx = self.joints.index[self._mask]
         out[idx] += self.extra_rad * self.joints.sign[self._mask]
         return out
