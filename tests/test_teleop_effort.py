@@ -361,3 +361,60 @@ def test_the_run_summary_prints_effort_stats_only_when_present(files):
     assert "grip effort mean / max" in text and "effort closure" in text
     _, plain, _ = run_loop(files, ticks=20)
     assert "grip effort" not in rendered(plain)
+
+
+def test_finger_closure_bitwise_equals_the_per_tick_count_formula():
+    """The per-digit joint count is computed once per hand (`FlexionJoints.count`); closure
+    on a replay of random poses is bitwise what counting on every call gave."""
+    j = flexion_joints(NAMES, LOWER, UPPER)
+    rng = np.random.default_rng(7)
+    for q in rng.uniform(LOWER, UPPER, size=(200, len(NAMES))):
+        frac = np.clip((q[j.index] - j.straight_rad) * j.sign / j.travel_rad, 0.0, 1.0)
+        total = np.bincount(j.digit, frac, minlength=len(FINGERS))
+        count = np.bincount(j.digit, minlength=len(FINGERS)).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            expected = total / count
+        np.testing.assert_array_equal(finger_closure(q, j), expected)
+        assert finger_closure(q, j).tobytes() == expected.tobytes()
+
+
+def test_the_viewed_output_passes_the_effort_on_only_to_an_output_that_takes_it():
+    pytest.importorskip("viser")
+    from dexemg_cli.teleop.view import ViewedOutput
+
+    inner = Recorder()
+    viewed = ViewedOutput(inner, NAMES, 50.0, port=0)
+    try:
+        viewed.send_effort(5, 0.4, 0.01)
+        assert inner.efforts == [(5, 0.4, 0.01)]
+    finally:
+        viewed.close()
+    plain = ViewedOutput(NoneOutput(), NAMES, 50.0, port=0)
+    try:
+        plain.send_effort(5, 0.4, 0.01)  # NoneOutput has no send_effort: nothing to call
+    finally:
+        plain.close()
+
+
+def test_mapper_apply_bitwise_equals_the_reference_rule_on_a_replay():
+    """`EffortMapper.apply` (per-hand masks computed once) on a replay of random poses and
+    efforts gives bitwise the closure of the module's rule written out directly."""
+    m = mapper()
+    j = m.joints
+    thumb = j.digit == 0
+    thumb_base = thumb & (j.index != j.index[thumb].max())
+    rng = np.random.default_rng(3)
+    for q, e in zip(rng.uniform(LOWER, UPPER, size=(300, len(NAMES))), rng.uniform(0, 1, 300),
+                    strict=True):
+        m.update(np.array([e]))
+        out = m.apply(q).copy()
+        cfg = m.cfg
+        extra = min(cfg.max_closure_rad, cfg.gain_rad * max(0.0, m.smoothed - cfg.baseline))
+        contact = contact_fingers(q, j, cfg.contact_closure)
+        expected = q.copy()
+        if extra > 0.0 and contact.any():
+            mask = contact[j.digit]
+            if int(contact[1:].sum()) > cfg.pinch_fingers:
+                mask = mask & ~thumb_base
+            expected[j.index[mask]] += extra * j.sign[mask]
+        assert out.tobytes() == expected.tobytes()

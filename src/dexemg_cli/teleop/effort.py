@@ -35,7 +35,7 @@ symmetric ranges, never move. The flexion direction is the side of the larger ra
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,6 +72,13 @@ class FlexionJoints:
     sign: np.ndarray
     straight_rad: np.ndarray
     travel_rad: np.ndarray
+    # flexion joints per digit (5,) float64, FINGERS order: fixed per hand, so counted once
+    # here rather than on every tick's `finger_closure`
+    count: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "count", np.bincount(self.digit, minlength=len(FINGERS))
+                           .astype(np.float64))
 
     @property
     def empty(self) -> bool:
@@ -111,9 +118,8 @@ def finger_closure(q_rad: np.ndarray, joints: FlexionJoints) -> np.ndarray:
     q = np.asarray(q_rad, np.float64)[joints.index]
     frac = np.clip((q - joints.straight_rad) * joints.sign / joints.travel_rad, 0.0, 1.0)
     total = np.bincount(joints.digit, frac, minlength=len(FINGERS))
-    count = np.bincount(joints.digit, minlength=len(FINGERS)).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return total / count
+        return total / joints.count
 
 
 def contact_fingers(q_rad: np.ndarray, joints: FlexionJoints,
@@ -145,6 +151,7 @@ class EffortMapper:
         # the thumb's distal flexion joint: its last one in chain (robot) order
         distal = self.joints.index == (self.joints.index[thumb].max() if thumb.any() else -1)
         self._thumb_base = thumb & ~distal
+        self._not_thumb_base = ~self._thumb_base  # fixed per hand: not inverted every tick
         self._seen = False
 
     @property
@@ -187,7 +194,7 @@ class EffortMapper:
             return out
         np.take(self.contact, self.joints.digit, out=self._mask)
         if int(self.contact[1:].sum()) > self.cfg.pinch_fingers:  # thumb wrapped: tip only
-            self._mask &= ~self._thumb_base
+            self._mask &= self._not_thumb_base
         idx = self.joints.index[self._mask]
         out[idx] += self.extra_rad * self.joints.sign[self._mask]
         return out
