@@ -418,3 +418,15 @@ def test_mapper_apply_bitwise_equals_the_reference_rule_on_a_replay():
                 mask = mask & ~thumb_base
             expected[j.index[mask]] += extra * j.sign[mask]
         assert out.tobytes() == expected.tobytes()
+
+
+def test_a_hand_without_flexion_joints_adds_and_reports_no_closure():
+    """Only ad/abduction joints (symmetric ranges): the mapper is unusable, the command passes
+    unchanged and no closure is reported for it."""
+    names = ("right_index_MCP_AA", "right_middle_MCP_AA")
+    m = EffortMapper(EffortConfig(smoothing_s=0.0), names, np.array([-0.3, -0.3]),
+                     np.array([0.3, 0.3]), DT)
+    assert not m.usable
+    m.update(np.array([1.0]))
+    q = np.array([0.1, -0.1])
+    assert np.array_equal(m.apply(q), q) and m.extra_rad == 0.0 and not m.contact.any()

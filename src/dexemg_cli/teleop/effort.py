@@ -184,11 +184,12 @@ class EffortMapper:
         """`target_rad` (J,) plus the effort's closure (a new array owned by the mapper)."""
         out = self._target
         out[:] = target_rad
-        self.extra_rad = min(self.cfg.max_closure_rad,
-                             self.cfg.gain_rad * max(0.0, self.smoothed - self.cfg.baseline))
-        if self.joints.empty:
+        if self.joints.empty:  # a hand without flexion joints: nothing is added, or reported
+            self.extra_rad = 0.0
             self.contact[:] = False
             return out
+        self.extra_rad = min(self.cfg.max_closure_rad,
+                             self.cfg.gain_rad * max(0.0, self.smoothed - self.cfg.baseline))
         self.contact[:] = contact_fingers(target_rad, self.joints, self.cfg.contact_closure)
         if self.extra_rad <= 0.0 or not self.contact.any():
             return out
