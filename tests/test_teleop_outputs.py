@@ -206,3 +206,71 @@ def test_hostile_lsl_emg_never_puts_a_nan_on_the_lsl_joint_stream():
     assert np.all(np.isfinite(received))
     c = summary.counters
     assert c.emg_clipped > 0 and c.emg_nonfinite > 0 and c.nonfinite_blocked == 0
+
+
+class _PoseRecorder(NoneOutput):
+    """The none output, keeping every hand base pose it was sent."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[int, np.ndarray]] = []
+
+    def send(self, t_ns, joint_names, positions_rad, T_world_hand) -> None:
+        super().send(t_ns, joint_names, positions_rad, T_world_hand)
+        if T_world_hand is not None:
+            self.sent.append((t_ns, np.array(T_world_hand)))
+
+
+def test_log_records_the_calibrated_hand_base_pose_that_was_sent(tmp_path):
+    """The log's /teleop/hand_pose is the pose the output received (tracker through the offset
+    and the calibration), not the tracker input; the ROS 2 export's /tf follows it."""
+    from dexemg_cli.export.ros2 import export_ros2
+    from dexemg_cli.export.source import load_source
+    from dexemg_cli.rotations import matrix_to_quat_xyzw
+
+    session = write_session(tmp_path / "s.mcap", duration_s=1.0)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    log = tmp_path / "log.mcap"
+    cfg = load_config(safety__collision_check=False,
+                      wrist__tracker_to_hand_xyz_m=[0.02, -0.01, 0.05])
+    opts = TeleopOptions(model=ckpt, emg=f"replay:{session}", wrist=f"replay:{session}",
+                         calibrate_wrist=True, log=log, config=cfg)
+    out = _PoseRecorder()
+    build_loop(opts, clock=SimulatedClock(), output=out).run()
+    assert len(out.sent) > 10
+    with Session(log) as s:
+        hand = s.hand_poses()
+        tracker = s.wrist_poses()
+    assert hand.t_ns.tolist() == [t for t, _ in out.sent]
+    sent_T = np.stack([T for _, T in out.sent])
+    np.testing.assert_allclose(hand.position_m, sent_T[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(hand.orientation_xyzw, matrix_to_quat_xyzw(sent_T[:, :3, :3]),
+                               atol=1e-12)
+    # calibrated: the first pose sent is the configured home, far from the tracker's own pose
+    np.testing.assert_allclose(hand.position_m[0], cfg.wrist.home_xyz_m, atol=1e-9)
+    assert np.min(np.linalg.norm(tracker.position_m[:, None] - hand.position_m[None], axis=2)
+                  ) > 1e-3
+    src = load_source(log)
+    assert src.base_pose is src.hand_base
+    export_ros2(log, tmp_path / "bag.mcap")
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([tmp_path / "bag.mcap"]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/tf"]
+        tfs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
+    assert len(tfs) == len(out.sent)
+    tr = np.array([[m.transforms[0].transform.translation.x,
+                    m.transforms[0].transform.translation.y,
+                    m.transforms[0].transform.translation.z] for m in tfs])
+    np.testing.assert_array_equal(tr, hand.position_m)
+
+
+def test_a_log_without_a_wrist_tracker_has_no_hand_pose(tmp_path):
+    session = write_session(tmp_path / "s.mcap", duration_s=0.5)
+    ckpt = write_checkpoint(tmp_path / "m.pt")
+    log = tmp_path / "log.mcap"
+    opts = TeleopOptions(model=ckpt, emg=f"replay:{session}", log=log,
+                         config=load_config(safety__collision_check=False))
+    build_loop(opts, clock=SimulatedClock(), output=NoneOutput()).run()
+    with Session(log) as s:
+        assert len(s.hand_poses().t_ns) == 0
+        assert not s.has_topic("/teleop/hand_pose")

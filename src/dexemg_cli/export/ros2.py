@@ -162,8 +162,11 @@ def _messages(src: ExportSource, enc: _Encoder) -> dict[str, tuple[np.ndarray, l
         pose = np.ascontiguousarray(np.concatenate([w.position_m, w.orientation_xyzw], 1), "<f8")
         out["/wrist/pose"] = (w.t_ns, _batch(lambda t, v: enc.pose(t, v[:3], v[3:]), w.t_ns,
                                              pose, stamp_at=4))
+    b = src.base_pose
+    if len(b.t_ns):
+        base = np.ascontiguousarray(np.concatenate([b.position_m, b.orientation_xyzw], 1), "<f8")
         child = src.base_frame
-        out["/tf"] = (w.t_ns, _batch(lambda t, v: enc.tf(t, child, v[:3], v[3:]), w.t_ns, pose,
+        out["/tf"] = (b.t_ns, _batch(lambda t, v: enc.tf(t, child, v[:3], v[3:]), b.t_ns, base,
                                      stamp_at=8))
     h = src.emg_headers
     if len(h.t0_ns):

@@ -35,6 +35,9 @@ class ExportSource:
     (n, J) in `joint_names` order. emg_uV: (samples, channels), emg_t_ns per sample;
     emg_headers: one row per EMG packet as recorded. scene_state: a simulated episode's MuJoCo
     qpos after each command, one name per coordinate (what its camera video is rendered from).
+    wrist: /wrist/pose as the file holds it (a teleop log's and a recording's tracker input; a
+    simulated episode's hand base in the scene). hand_base: the hand base pose a teleop log sent
+    with its commands (/teleop/hand_pose, robot world), empty elsewhere.
     """
 
     path: Path
@@ -54,6 +57,15 @@ class ExportSource:
     success: bool | None  # the benchmark judge's verdict, where there is one
     episode: dict[str, Any]
     scene_state: JointPositions | None = None
+    hand_base: WristPoses | None = None
+
+    @property
+    def base_pose(self) -> WristPoses:
+        """Where the hand's base link is: what teleop sent where the log says, else /wrist/pose
+        (an episode's scene wrist; a recording's tracker, or a log older than the topic)."""
+        if self.hand_base is not None and len(self.hand_base.t_ns):
+            return self.hand_base
+        return self.wrist
 
     @property
     def base_frame(self) -> str:
@@ -130,6 +142,7 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         prediction = _joints(session, PREDICTION_TOPIC)
         scene_state = _joints(session, SCENE_STATE_TOPIC) if measured is not None else None
         wrist = session.wrist_poses()
+        hand_base = session.hand_poses()
         headers = session.emg_headers()
         emg_t_ns, emg_uV = session.emg()
         rate = float(session.emg_rate_hz) if len(emg_t_ns) else 0.0
@@ -144,7 +157,7 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         rate_hz=float(teleop["rate_hz"]) if teleop.get("rate_hz") else None,
         task=str(episode.get("task") or ""),
         success=None if success is None else bool(success), episode=dict(episode),
-        scene_state=scene_state,
+        scene_state=scene_state, hand_base=hand_base,
     )
 
 

@@ -115,8 +115,9 @@ class EffortLabels:
 
 @dataclass(frozen=True)
 class WristPoses:
+    # position_m in m: /wrist/pose in the tracker's world, /teleop/hand_pose in the robot's
     t_ns: np.ndarray  # (n,)
-    position_m: np.ndarray  # (n, 3), tracker world frame
+    position_m: np.ndarray  # (n, 3)
     orientation_xyzw: np.ndarray  # (n, 4)
 
 
@@ -495,8 +496,17 @@ class Session:
 
     @_guarded
     def wrist_poses(self, start_ns: int | None = None, end_ns: int | None = None) -> WristPoses:
+        return self._poses("/wrist/pose", start_ns, end_ns)
+
+    @_guarded
+    def hand_poses(self) -> WristPoses:
+        """The hand base poses a teleop log sent (/teleop/hand_pose, robot world frame);
+        empty for other files and for logs written before the topic existed."""
+        return self._poses("/teleop/hand_pose", None, None)
+
+    def _poses(self, topic: str, start_ns: int | None, end_ns: int | None) -> WristPoses:
         t, p, q = [], [], []
-        for t_ns, msg in self._decoded("/wrist/pose", start_ns, end_ns):
+        for t_ns, msg in self._decoded(topic, start_ns, end_ns):
             t.append(t_ns)
             pp, oo = msg.pose.position, msg.pose.orientation
             p.append((pp.x, pp.y, pp.z))

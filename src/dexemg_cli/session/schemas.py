@@ -322,6 +322,8 @@ EMG = TopicSchema("/emg/raw", "dexemg.EmgChunk", "protobuf")
 KEYPOINTS = TopicSchema("/glove/keypoints", "dexemg.GloveKeypoints", "protobuf")
 JOINT_ANGLES = TopicSchema("/glove/joint_angles", "dexemg.JointPositions", "protobuf")
 WRIST_POSE = TopicSchema("/wrist/pose", "foxglove.PoseInFrame", "protobuf")
+# the hand base pose teleop sent with each command, in the robot's world frame
+HAND_POSE = TopicSchema("/teleop/hand_pose", "foxglove.PoseInFrame", "protobuf")
 SEGMENT = TopicSchema("/task/segment", "dexemg.TaskSegment", "protobuf")
 JOINT_TARGETS = TopicSchema("/robot/joint_targets", "dexemg.JointTargets", "protobuf")
 PREDICTION = TopicSchema("/model/prediction", "dexemg.JointPositions", "protobuf")
@@ -329,8 +331,8 @@ TELEOP_COMMAND = TopicSchema("/teleop/command", "dexemg.JointPositions", "protob
 
 KNOWN_TOPICS: dict[str, TopicSchema] = {
     s.topic: s
-    for s in (EMG, KEYPOINTS, JOINT_ANGLES, WRIST_POSE, SEGMENT, JOINT_TARGETS, PREDICTION,
-              TELEOP_COMMAND)
+    for s in (EMG, KEYPOINTS, JOINT_ANGLES, WRIST_POSE, HAND_POSE, SEGMENT, JOINT_TARGETS,
+              PREDICTION, TELEOP_COMMAND)
 }
 KNOWN_SCHEMAS = ({s.schema_name for s in KNOWN_TOPICS.values()} | {GENERIC_JSON[0]}
                  | {name for name, _ in JSON_SCHEMAS.values()})

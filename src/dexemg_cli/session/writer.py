@@ -382,17 +382,28 @@ class SessionWriter:
     def write_wrist_pose_batch(self, t_ns: np.ndarray, position_m: np.ndarray,
                                orientation_xyzw: np.ndarray, frame_id: str = "world") -> None:
         """(n,) times, (n, 3) positions in metres, (n, 4) quaternions xyzw."""
+        self._write_poses(schemas.WRIST_POSE, t_ns, position_m, orientation_xyzw, frame_id)
+
+    def write_hand_pose_batch(self, t_ns: np.ndarray, position_m: np.ndarray,
+                              orientation_xyzw: np.ndarray, frame_id: str = "world") -> None:
+        """The hand base poses teleop sent (robot world frame), on /teleop/hand_pose; the same
+        shapes as `write_wrist_pose_batch`."""
+        self._write_poses(schemas.HAND_POSE, t_ns, position_m, orientation_xyzw, frame_id)
+
+    def _write_poses(self, schema: TopicSchema, t_ns: np.ndarray, position_m: np.ndarray,
+                     orientation_xyzw: np.ndarray, frame_id: str) -> None:
         p = np.asarray(position_m, dtype=np.float64)
         q = np.asarray(orientation_xyzw, dtype=np.float64)
         times = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         n = len(times)
         finite = np.isfinite(p).all() and np.isfinite(q).all()
         if p.shape != (n, 3) or q.shape != (n, 4) or not finite:
-            raise DexemgError("wrist poses need finite positions (n, 3), quaternions xyzw (n, 4)")
-        self._check_times("/wrist/pose", times)
+            raise DexemgError(f"{schema.topic} poses need finite positions (n, 3), quaternions "
+                              "xyzw (n, 4)")
+        self._check_times(schema.topic, times)
         frame_field = encode.length_delimited(0x12, frame_id.encode())
         for t, pi, qi in zip(times.tolist(), p.tolist(), q.tolist(), strict=True):
-            self._add(schemas.WRIST_POSE, t, encode.encode_pose_in_frame(t, frame_field, pi, qi))
+            self._add(schema, t, encode.encode_pose_in_frame(t, frame_field, pi, qi))
 
     def write_segment(self, start_ns: int, end_ns: int, label: str, object_category: str = "",
                       trial: int = 0, phase: str = "") -> None:

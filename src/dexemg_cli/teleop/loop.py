@@ -520,6 +520,8 @@ class TeleopLoop:
         it); returns (command t_ns, closure added beyond the decoded pose)."""
         t_cmd_ns = self.clock.now_ns()
         self.output.send(t_cmd_ns, self.joint_names, command, self._T_world_hand)
+        if self.log is not None and self._T_world_hand is not None:
+            self.log.hand_pose(t_cmd_ns, self._T_world_hand)
         closure_rad = self.effort.extra_rad if mapped else 0.0
         if self._has_effort and self._send_effort is not None:
             self._send_effort(t_cmd_ns, self.effort.effort, closure_rad)

@@ -190,12 +190,14 @@ class TeleopLog:
     """Everything the loop received and sent, in a session MCAP.
 
     Topics: /emg/raw (input, as received), /wrist/pose (tracker input), /model/prediction (the
-    model's pose before safety), /teleop/command (what was sent), /teleop/stats (one JSON per
-    tick: latency, update time, watchdog state, safety interventions), /teleop/events (one-off
-    findings: EMG rate against the declared one, flat or stuck channels), /model/effort (the
-    decoded grip effort and the closure it added, with a model that has an effort output;
-    one JSON per tick with new frames). Commands, stats and effort are
-    buffered in preallocated arrays and written every `flush_ticks` ticks, off the command path.
+    model's pose before safety), /teleop/command (what was sent), /teleop/hand_pose (the hand
+    base pose sent with each command when a wrist tracker is used: the tracker mapped through
+    the tracker-to-hand offset and the calibration, in the robot's world), /teleop/stats (one
+    JSON per tick: latency, update time, watchdog state, safety interventions), /teleop/events
+    (one-off findings: EMG rate against the declared one, flat or stuck channels), /model/effort
+    (the decoded grip effort and the closure it added, with a model that has an effort output;
+    one JSON per tick with new frames). Commands, hand poses, stats and effort are buffered in
+    preallocated arrays and written every `flush_ticks` ticks, off the command path.
     """
 
     def __init__(
@@ -232,6 +234,9 @@ class TeleopLog:
         self._effort_contact = np.zeros((self._cap, len(FINGERS)), np.bool_)
         self._effort_mapped = np.zeros(self._cap, np.bool_)
         self._n_effort = 0
+        self._hand_t_ns = np.zeros(self._cap, np.int64)
+        self._hand_T = np.zeros((self._cap, 4, 4), np.float64)
+        self._n_hand = 0
 
     def emg(self, chunk: Chunk) -> None:
         with self._refused_write():
@@ -298,6 +303,16 @@ class TeleopLog:
             self._effort_contact[i] = contact
         self._n_effort += 1
 
+    def hand_pose(self, t_ns: int, T_world_hand: np.ndarray) -> None:
+        """Record the hand base pose sent with this tick's command (written at flush)."""
+        i = self._n_hand
+        if i == self._cap:  # more poses than ticks cannot happen; never drop one
+            self.flush()
+            i = 0
+        self._hand_t_ns[i] = t_ns
+        self._hand_T[i] = T_world_hand
+        self._n_hand += 1
+
     @property
     def pending(self) -> int:
         return self._n
@@ -315,6 +330,11 @@ class TeleopLog:
             k = self._n_pred
             w.write_joint_positions_batch("/model/prediction", self._pred_t_ns[:k].copy(),
                                           self.joint_names, self._pred[:k].copy())
+        if self._n_hand:
+            k = self._n_hand
+            T = self._hand_T[:k]
+            w.write_hand_pose_batch(self._hand_t_ns[:k].copy(), T[:, :3, 3].copy(),
+                                    matrix_to_quat_xyzw(T[:, :3, :3]))
         for i in range(self._n):
             w.write_json("/teleop/stats", int(self._t_ns[i]), _stats_payload(self._stats[i]))
         for i in range(self._n_effort):
@@ -327,6 +347,7 @@ class TeleopLog:
         self._n = 0
         self._n_pred = 0
         self._n_effort = 0
+        self._n_hand = 0
 
     def close(self, ok: bool = True) -> None:
         """Write what is buffered and finish the file (also after an error, so data survives)."""
