@@ -61,9 +61,11 @@ class ExportSource:
 
     @property
     def base_pose(self) -> WristPoses:
-        """Where the hand's base link is: what teleop sent where the log says, else /wrist/pose
-        (an episode's scene wrist; a recording's tracker, or a log older than the topic)."""
-        if self.hand_base is not None and len(self.hand_base.t_ns):
+        """Where the hand's base link is: what teleop sent, for a teleop log that says; else
+        /wrist/pose (an episode's measured scene wrist; a recording's tracker, or a log older
+        than /teleop/hand_pose)."""
+        if (self.kind == "teleop log" and self.hand_base is not None
+                and len(self.hand_base.t_ns)):
             return self.hand_base
         return self.wrist
 
