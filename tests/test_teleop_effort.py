@@ -285,7 +285,6 @@ def test_effort_reaches_a_real_lsl_inlet(files):
     opts = TeleopOptions(model=files["ckpt"], emg=f"replay:{files['session']}", config=cfg)
     loop = build_loop(opts, clock=SimulatedClock(), output=out)
     loop.predictor = EffortPredictor(PINCH, effort=1.0)
-    loop.run(max_ticks=3)  # the first effort opens the outlet
     found = pylsl.resolve_byprop("source_id", out.source_id + "-effort", 1, 5.0)
     assert found, "the effort outlet was not found on the local network"
     info = found[0]

@@ -4,8 +4,9 @@ everything sent. The contract they follow is `teleop.robot_output.RobotOutput`.
 A robot driver only needs the LSL outlet: one float32 sample per tick, one channel per joint,
 channel labels = joint names (radians), plus a second `MoCap` outlet with the hand base pose
 when a wrist tracker is used (channels `PositionX/Y/Z` m, `OrientationA–D` = w, x, y, z, the
-convention the LSL wrist source reads), and an `Effort` outlet once a model with an effort output
-sends one (channels `effort`, 0–1, and `closure_rad`, the closure it added).
+convention the LSL wrist source reads), and an `Effort` outlet (channels `effort`, 0–1, and
+`closure_rad`, the closure it added), which carries samples only with a model that decodes
+effort.
 """
 
 from __future__ import annotations
@@ -85,26 +86,22 @@ class LslOutput:
         self._offset_s = pylsl.local_clock() - time.time()
         self._sample = np.zeros(len(self.joint_names), np.float32)
         self._pose_sample = np.zeros(len(POSE_CHANNELS), np.float32)
-        self._name = name
-        self._rate_hz = rate_hz
-        # opened on the first effort: a model without one adds no stream
-        self._effort: Any = None
+        # Opened here, not on the first effort: creating an outlet takes ~25 ms, more than a
+        # control tick. A model without an effort output leaves it idle.
+        effort_info = pylsl.StreamInfo(name + "-effort", LSL_EFFORT_STREAM_TYPE,
+                                       len(EFFORT_CHANNELS), rate_hz, "float32",
+                                       self.source_id + "-effort")
+        channels = effort_info.desc().append_child("channels")
+        for label, unit in EFFORT_CHANNELS:
+            ch = channels.append_child("channel")
+            ch.append_child_value("label", label)
+            ch.append_child_value("unit", unit)
+        self._effort: Any = pylsl.StreamOutlet(effort_info)
         self._effort_sample = np.zeros(len(EFFORT_CHANNELS), np.float32)
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
         """The decoded grip effort (0–1) and the closure it added this tick (rad), on the
         `Effort` outlet, stamped like the joint targets."""
-        if self._effort is None:
-            pylsl = self._pylsl
-            info = pylsl.StreamInfo(self._name + "-effort", LSL_EFFORT_STREAM_TYPE,
-                                    len(EFFORT_CHANNELS), self._rate_hz, "float32",
-                                    self.source_id + "-effort")
-            channels = info.desc().append_child("channels")
-            for label, unit in EFFORT_CHANNELS:
-                ch = channels.append_child("channel")
-                ch.append_child_value("label", label)
-                ch.append_child_value("unit", unit)
-            self._effort = pylsl.StreamOutlet(info)
         self._effort_sample[0] = effort
         self._effort_sample[1] = closure_rad
         self._effort.push_sample(self._effort_sample, t_ns / 1e9 + self._offset_s)
