@@ -35,12 +35,17 @@ def _arrays(seconds: float, side: str, seed: int):
 
 
 def write_teleop_log(path: Path, seconds: float = 2.0, side: str = "right", seed: int = 0,
-                     packet: int = 10) -> dict:
-    """A teleop log as `dexemg teleop --log` writes it; returns the arrays it holds."""
+                     packet: int = 10, hand_fingerprint: dict | None = None) -> dict:
+    """A teleop log as `dexemg teleop --log` writes it; returns the arrays it holds.
+    hand_fingerprint: the driven hand's, recorded in the metadata as teleop does (None: a log
+    from before teleop recorded it)."""
     names, t_ns, q, emg, wrist_p, wrist_q = _arrays(seconds, side, seed)
+    teleop = {"rate_hz": RATE_HZ, "robot": "none", "hand": "wave22"}
+    if hand_fingerprint is not None:
+        teleop["hand_fingerprint"] = hand_fingerprint
     meta = {"session_id": path.stem, "hand_side": side, "source": "synthetic",
             "emg_sample_rate_hz": EMG_HZ, "emg_channel_count": CHANNELS, "emg_units": "uV",
-            "teleop": {"rate_hz": RATE_HZ, "robot": "none", "hand": "wave22"}}
+            "teleop": teleop}
     log = TeleopLog(path, meta, names, flush_ticks=25)
     emg_t0 = T0_NS - int(0.2e9)  # EMG starts before the first command (the model's window)
     for k in range(0, len(emg), packet):

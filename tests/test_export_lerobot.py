@@ -143,6 +143,43 @@ def test_mixed_hands_are_refused(tmp_path: Path) -> None:
     assert not (tmp_path / "ds").exists() and not (tmp_path / "ds.partial").exists()
 
 
+def _wave22_fingerprint(flip: str | None = None) -> dict:
+    """wave22's right-hand fingerprint; flip: one joint whose axis turns the other way."""
+    from dexemg_cli.hands.fingerprint import hand_fingerprint, make_fingerprint
+    from dexemg_cli.hands.robot import load_robot
+
+    fp = hand_fingerprint(load_robot("wave22", "right"))
+    if flip is None:
+        return fp
+    joints = {n: dict(j) for n, j in fp["joints"].items()}
+    joints[flip]["axis"] = [-a for a in joints[flip]["axis"]]
+    return make_fingerprint(fp["name"], fp["side"], joints)
+
+
+def test_same_joint_names_on_another_hand_are_refused(tmp_path: Path) -> None:
+    """Joint names alone do not say which hand: a hand whose index abduction turns the other
+    way has the same names and other poses."""
+    write_teleop_log(tmp_path / "a.mcap", hand_fingerprint=_wave22_fingerprint())
+    write_teleop_log(tmp_path / "b.mcap", seed=1,
+                     hand_fingerprint=_wave22_fingerprint(flip="right_index_MCP_AA"))
+    out = _fails([str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap"), "-o",
+                  str(tmp_path / "ds")])
+    assert "different joints" in out and "own dataset" in out
+    assert not (tmp_path / "ds").exists() and not (tmp_path / "ds.partial").exists()
+
+
+def test_the_dataset_names_its_hand_from_the_fingerprint(tmp_path: Path) -> None:
+    fp = _wave22_fingerprint()
+    write_teleop_log(tmp_path / "a.mcap", hand_fingerprint=fp)
+    write_teleop_log(tmp_path / "b.mcap", seed=1, hand_fingerprint=fp)
+    write_teleop_log(tmp_path / "old.mcap", seed=2)  # older log: no fingerprint, same names
+    export_lerobot([tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "old.mcap"],
+                   tmp_path / "ds")
+    info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
+    assert info["robot_type"] == "wave22_right"
+    assert info["dexemg"]["hand_fingerprint"]["digest"] == fp["digest"]
+
+
 def test_existing_output_needs_force(tmp_path: Path) -> None:
     write_teleop_log(tmp_path / "log.mcap")
     args = [str(tmp_path / "log.mcap"), "-o", str(tmp_path / "ds")]

@@ -240,6 +240,11 @@ def test_log_records_the_calibrated_hand_base_pose_that_was_sent(tmp_path):
     with Session(log) as s:
         hand = s.hand_poses()
         tracker = s.wrist_poses()
+        recorded = s.metadata["teleop"]["hand_fingerprint"]
+    from dexemg_cli.hands.fingerprint import hand_fingerprint
+    from dexemg_cli.hands.robot import load_robot
+
+    assert recorded == hand_fingerprint(load_robot("wave22", "right"))  # the driven hand
     assert hand.t_ns.tolist() == [t for t, _ in out.sent]
     sent_T = np.stack([T for _, T in out.sent])
     np.testing.assert_allclose(hand.position_m, sent_T[:, :3, 3], atol=1e-12)

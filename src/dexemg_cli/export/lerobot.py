@@ -164,6 +164,14 @@ class _Stats:
         return out
 
 
+def _robot_type(sources: Sequence[ExportSource]) -> str:
+    """The hand's own name and side from the fingerprint the episodes record (e.g.
+    `wave22_right`); `<side>_hand` for files older than that."""
+    first = sources[0]
+    name = next((str(s.hand["name"]) for s in sources if s.hand and s.hand.get("name")), None)
+    return f"{name}_{first.hand_side}" if name else f"{first.hand_side}_hand"
+
+
 def _check_consistent(sources: Sequence[ExportSource], window: int) -> tuple[bool, bool]:
     """(every episode has a wrist pose, every episode has a judge's verdict); refuses EMG of
     different shapes, and a wrist pose or verdict some episodes have and others lack."""
@@ -346,8 +354,7 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
     hand = sources[0]
     info = {
         "codebase_version": CODEBASE_VERSION,
-        "robot_type": f"wave22_{hand.hand_side}" if len(hand.joint_names) == 22
-        else f"{hand.hand_side}_hand",
+        "robot_type": _robot_type(sources),
         "total_episodes": len(sources), "total_frames": index, "total_tasks": len(tasks),
         "chunks_size": CHUNKS_SIZE, "data_files_size_in_mb": DATA_FILE_MB,
         "video_files_size_in_mb": VIDEO_FILE_MB, "fps": fps,
@@ -355,6 +362,7 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
         "video_path": None if videos is None else VIDEO_PATH,
         "features": features,
         "dexemg": {"repo_id": repo_id, "emg_rate_hz": hand.emg_rate_hz,
+                   "hand_fingerprint": next((s.hand for s in sources if s.hand), None),
                    "emg_units": "uV", "wrist_frame": "world",
                    "state_source": "measured" if hand.measured is not None
                    else "previous command",

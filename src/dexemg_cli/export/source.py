@@ -58,6 +58,9 @@ class ExportSource:
     episode: dict[str, Any]
     scene_state: JointPositions | None = None
     hand_base: WristPoses | None = None
+    # the hand's fingerprint (hands.fingerprint) where the file records it: a teleop log's or
+    # episode's driven hand, a recording's retarget hand; None for files older than that
+    hand: dict[str, Any] | None = None
 
     @property
     def base_pose(self) -> WristPoses:
@@ -151,6 +154,8 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
     episode: dict[str, Any] = e if isinstance(e := meta.get("episode"), dict) else {}
     teleop: dict[str, Any] = t if isinstance(t := meta.get("teleop"), dict) else {}
     success = episode.get("success")
+    retarget: dict[str, Any] = r if isinstance(r := meta.get("retarget"), dict) else {}
+    fingerprint = teleop.get("hand_fingerprint") if kind != "recording" else retarget.get("hand")
     return ExportSource(
         path=path, kind=kind, hand_side=_side(command.names, meta, path),
         joint_names=tuple(command.names), command=command, measured=measured,
@@ -160,6 +165,7 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         task=str(episode.get("task") or ""),
         success=None if success is None else bool(success), episode=dict(episode),
         scene_state=scene_state, hand_base=hand_base,
+        hand=fingerprint if isinstance(fingerprint, dict) else None,
     )
 
 
@@ -180,7 +186,9 @@ def expand_inputs(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
 
 
 def check_same_hand(sources: Sequence[ExportSource]) -> None:
-    """One dataset, one hand: joint names (and so side and order) must agree."""
+    """One dataset, one hand: joint names (and so side and order) must agree, and so must the
+    hands' fingerprints where the files record them (the same names on a hand whose joints turn
+    another way are other poses)."""
     first = sources[0]
     for s in sources[1:]:
         if s.joint_names != first.joint_names:
@@ -188,3 +196,10 @@ def check_same_hand(sources: Sequence[ExportSource]) -> None:
                               f"{len(s.joint_names)} joints) than {first.path} ({first.hand_side}"
                               f" hand, {len(first.joint_names)} joints); export each hand to "
                               "its own dataset")
+    known = [s for s in sources if s.hand is not None]
+    for s in known[1:]:
+        a, b = known[0].hand or {}, s.hand or {}
+        if a.get("digest") != b.get("digest"):
+            raise DexemgError(f"{s.path} drives hand {b.get('name')!r} and {known[0].path} hand "
+                              f"{a.get('name')!r}: same joint names, different joints (axes or "
+                              "limits); export each hand to its own dataset")

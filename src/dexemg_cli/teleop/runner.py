@@ -117,7 +117,8 @@ def build_loop(
     robot = load_robot(opts.hand, side)  # loaded once: limits, joint order and collision model
     # a model for another hand is refused (same numbers, another pose), or converted exactly
     # with --convert where the hands differ only in joints that turn the other way
-    match = match_hand(ckpt, hand_fingerprint(robot), f"checkpoint {opts.model}", opts.convert)
+    robot_fingerprint = hand_fingerprint(robot)
+    match = match_hand(ckpt, robot_fingerprint, f"checkpoint {opts.model}", opts.convert)
     ckpt = match.ckpt
     if match.negated:
         logging.getLogger(__name__).warning("%s", match.note)
@@ -155,6 +156,8 @@ def build_loop(
                 "smoothing": cfg.loop.smoothing,
                 "collision_check": projector is not None,
                 "converted_joints": list(match.negated),
+                # the driven hand (joints, axes, limits): what the commands are angles of
+                "hand_fingerprint": robot_fingerprint,
                 "torchscript_window": exported,
             },
         }
