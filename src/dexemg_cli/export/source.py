@@ -35,6 +35,9 @@ class ExportSource:
     (n, J) in `joint_names` order. emg_uV: (samples, channels), emg_t_ns per sample;
     emg_headers: one row per EMG packet as recorded. scene_state: a simulated episode's MuJoCo
     qpos after each command, one name per coordinate (what its camera video is rendered from).
+    wrist: /wrist/pose as the file holds it (a teleop log's and a recording's tracker input; a
+    simulated episode's hand base in the scene). hand_base: the hand base pose a teleop log sent
+    with its commands (/teleop/hand_pose, robot world), empty elsewhere.
     """
 
     path: Path
@@ -54,6 +57,20 @@ class ExportSource:
     success: bool | None  # the benchmark judge's verdict, where there is one
     episode: dict[str, Any]
     scene_state: JointPositions | None = None
+    hand_base: WristPoses | None = None
+    # the hand's fingerprint (hands.fingerprint) where the file records it: a teleop log's or
+    # episode's driven hand, a recording's retarget hand; None for files older than that
+    hand: dict[str, Any] | None = None
+
+    @property
+    def base_pose(self) -> WristPoses:
+        """Where the hand's base link is: what teleop sent, for a teleop log that says; else
+        /wrist/pose (an episode's measured scene wrist; a recording's tracker, or a log older
+        than /teleop/hand_pose)."""
+        if (self.kind == "teleop log" and self.hand_base is not None
+                and len(self.hand_base.t_ns)):
+            return self.hand_base
+        return self.wrist
 
     @property
     def base_frame(self) -> str:
@@ -130,12 +147,15 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         prediction = _joints(session, PREDICTION_TOPIC)
         scene_state = _joints(session, SCENE_STATE_TOPIC) if measured is not None else None
         wrist = session.wrist_poses()
+        hand_base = session.hand_poses()
         headers = session.emg_headers()
         emg_t_ns, emg_uV = session.emg()
         rate = float(session.emg_rate_hz) if len(emg_t_ns) else 0.0
     episode: dict[str, Any] = e if isinstance(e := meta.get("episode"), dict) else {}
     teleop: dict[str, Any] = t if isinstance(t := meta.get("teleop"), dict) else {}
     success = episode.get("success")
+    retarget: dict[str, Any] = r if isinstance(r := meta.get("retarget"), dict) else {}
+    fingerprint = teleop.get("hand_fingerprint") if kind != "recording" else retarget.get("hand")
     return ExportSource(
         path=path, kind=kind, hand_side=_side(command.names, meta, path),
         joint_names=tuple(command.names), command=command, measured=measured,
@@ -144,7 +164,8 @@ def load_source(path: str | os.PathLike[str]) -> ExportSource:
         rate_hz=float(teleop["rate_hz"]) if teleop.get("rate_hz") else None,
         task=str(episode.get("task") or ""),
         success=None if success is None else bool(success), episode=dict(episode),
-        scene_state=scene_state,
+        scene_state=scene_state, hand_base=hand_base,
+        hand=fingerprint if isinstance(fingerprint, dict) else None,
     )
 
 
@@ -165,7 +186,9 @@ def expand_inputs(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
 
 
 def check_same_hand(sources: Sequence[ExportSource]) -> None:
-    """One dataset, one hand: joint names (and so side and order) must agree."""
+    """One dataset, one hand: joint names (and so side and order) must agree, and so must the
+    hands' fingerprints where the files record them (the same names on a hand whose joints turn
+    another way are other poses)."""
     first = sources[0]
     for s in sources[1:]:
         if s.joint_names != first.joint_names:
@@ -173,3 +196,10 @@ def check_same_hand(sources: Sequence[ExportSource]) -> None:
                               f"{len(s.joint_names)} joints) than {first.path} ({first.hand_side}"
                               f" hand, {len(first.joint_names)} joints); export each hand to "
                               "its own dataset")
+    known = [s for s in sources if s.hand is not None]
+    for s in known[1:]:
+        a, b = known[0].hand or {}, s.hand or {}
+        if a.get("digest") != b.get("digest"):
+            raise DexemgError(f"{s.path} drives hand {b.get('name')!r} and {known[0].path} hand "
+                              f"{a.get('name')!r}: same joint names, different joints (axes or "
+                              "limits); export each hand to its own dataset")

@@ -4,8 +4,9 @@ everything sent. The contract they follow is `teleop.robot_output.RobotOutput`.
 A robot driver only needs the LSL outlet: one float32 sample per tick, one channel per joint,
 channel labels = joint names (radians), plus a second `MoCap` outlet with the hand base pose
 when a wrist tracker is used (channels `PositionX/Y/Z` m, `OrientationA–D` = w, x, y, z, the
-convention the LSL wrist source reads), and an `Effort` outlet once a model with an effort output
-sends one (channels `effort`, 0–1, and `closure_rad`, the closure it added).
+convention the LSL wrist source reads), and an `Effort` outlet (channels `effort`, 0–1, and
+`closure_rad`, the closure it added), which carries samples only with a model that decodes
+effort.
 """
 
 from __future__ import annotations
@@ -85,26 +86,22 @@ class LslOutput:
         self._offset_s = pylsl.local_clock() - time.time()
         self._sample = np.zeros(len(self.joint_names), np.float32)
         self._pose_sample = np.zeros(len(POSE_CHANNELS), np.float32)
-        self._name = name
-        self._rate_hz = rate_hz
-        # opened on the first effort: a model without one adds no stream
-        self._effort: Any = None
+        # Opened here, not on the first effort: creating an outlet takes ~25 ms, more than a
+        # control tick. A model without an effort output leaves it idle.
+        effort_info = pylsl.StreamInfo(name + "-effort", LSL_EFFORT_STREAM_TYPE,
+                                       len(EFFORT_CHANNELS), rate_hz, "float32",
+                                       self.source_id + "-effort")
+        channels = effort_info.desc().append_child("channels")
+        for label, unit in EFFORT_CHANNELS:
+            ch = channels.append_child("channel")
+            ch.append_child_value("label", label)
+            ch.append_child_value("unit", unit)
+        self._effort: Any = pylsl.StreamOutlet(effort_info)
         self._effort_sample = np.zeros(len(EFFORT_CHANNELS), np.float32)
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
         """The decoded grip effort (0–1) and the closure it added this tick (rad), on the
         `Effort` outlet, stamped like the joint targets."""
-        if self._effort is None:
-            pylsl = self._pylsl
-            info = pylsl.StreamInfo(self._name + "-effort", LSL_EFFORT_STREAM_TYPE,
-                                    len(EFFORT_CHANNELS), self._rate_hz, "float32",
-                                    self.source_id + "-effort")
-            channels = info.desc().append_child("channels")
-            for label, unit in EFFORT_CHANNELS:
-                ch = channels.append_child("channel")
-                ch.append_child_value("label", label)
-                ch.append_child_value("unit", unit)
-            self._effort = pylsl.StreamOutlet(info)
         self._effort_sample[0] = effort
         self._effort_sample[1] = closure_rad
         self._effort.push_sample(self._effort_sample, t_ns / 1e9 + self._offset_s)
@@ -190,12 +187,14 @@ class TeleopLog:
     """Everything the loop received and sent, in a session MCAP.
 
     Topics: /emg/raw (input, as received), /wrist/pose (tracker input), /model/prediction (the
-    model's pose before safety), /teleop/command (what was sent), /teleop/stats (one JSON per
-    tick: latency, update time, watchdog state, safety interventions), /teleop/events (one-off
-    findings: EMG rate against the declared one, flat or stuck channels), /model/effort (the
-    decoded grip effort and the closure it added, with a model that has an effort output;
-    one JSON per tick with new frames). Commands, stats and effort are
-    buffered in preallocated arrays and written every `flush_ticks` ticks, off the command path.
+    model's pose before safety), /teleop/command (what was sent), /teleop/hand_pose (the hand
+    base pose sent with each command when a wrist tracker is used: the tracker mapped through
+    the tracker-to-hand offset and the calibration, in the robot's world), /teleop/stats (one
+    JSON per tick: latency, update time, watchdog state, safety interventions), /teleop/events
+    (one-off findings: EMG rate against the declared one, flat or stuck channels), /model/effort
+    (the decoded grip effort and the closure it added, with a model that has an effort output;
+    one JSON per tick with new frames). Commands, hand poses, stats and effort are buffered in
+    preallocated arrays and written every `flush_ticks` ticks, off the command path.
     """
 
     def __init__(
@@ -232,6 +231,9 @@ class TeleopLog:
         self._effort_contact = np.zeros((self._cap, len(FINGERS)), np.bool_)
         self._effort_mapped = np.zeros(self._cap, np.bool_)
         self._n_effort = 0
+        self._hand_t_ns = np.zeros(self._cap, np.int64)
+        self._hand_T = np.zeros((self._cap, 4, 4), np.float64)
+        self._n_hand = 0
 
     def emg(self, chunk: Chunk) -> None:
         with self._refused_write():
@@ -298,6 +300,16 @@ class TeleopLog:
             self._effort_contact[i] = contact
         self._n_effort += 1
 
+    def hand_pose(self, t_ns: int, T_world_hand: np.ndarray) -> None:
+        """Record the hand base pose sent with this tick's command (written at flush)."""
+        i = self._n_hand
+        if i == self._cap:  # more poses than ticks cannot happen; never drop one
+            self.flush()
+            i = 0
+        self._hand_t_ns[i] = t_ns
+        self._hand_T[i] = T_world_hand
+        self._n_hand += 1
+
     @property
     def pending(self) -> int:
         return self._n
@@ -315,6 +327,11 @@ class TeleopLog:
             k = self._n_pred
             w.write_joint_positions_batch("/model/prediction", self._pred_t_ns[:k].copy(),
                                           self.joint_names, self._pred[:k].copy())
+        if self._n_hand:
+            k = self._n_hand
+            T = self._hand_T[:k]
+            w.write_hand_pose_batch(self._hand_t_ns[:k].copy(), T[:, :3, 3].copy(),
+                                    matrix_to_quat_xyzw(T[:, :3, :3]))
         for i in range(self._n):
             w.write_json("/teleop/stats", int(self._t_ns[i]), _stats_payload(self._stats[i]))
         for i in range(self._n_effort):
@@ -327,6 +344,7 @@ class TeleopLog:
         self._n = 0
         self._n_pred = 0
         self._n_effort = 0
+        self._n_hand = 0
 
     def close(self, ok: bool = True) -> None:
         """Write what is buffered and finish the file (also after an error, so data survives)."""
