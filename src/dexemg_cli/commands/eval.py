@@ -3,8 +3,8 @@ of two earlier reports."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.markup import escape
@@ -13,13 +13,16 @@ from rich.table import Table
 from dexemg_cli.console import console
 from dexemg_cli.errors import DexemgError
 
+if TYPE_CHECKING:
+    from dexemg_cli.evaluate.results import EvalResults
 
-def _summary_tables(results: dict) -> list[Table]:
+
+def _summary_tables(results: EvalResults) -> list[Table]:
     from dexemg_cli.evaluate import report
 
-    models = [m["name"] for m in results["models"]]
-    head = Table(title=f"Evaluation ({results['mode']} mode, {len(results['sessions'])} "
-                       f"session(s), labels {results.get('label_topic', '')})",
+    models = [m.name for m in results.models]
+    head = Table(title=f"Evaluation ({results.mode} mode, {len(results.sessions)} "
+                       f"session(s), labels {results.label_topic})",
                  title_justify="left")
     head.add_column("metric")
     head.add_column("unit", style="dim")
@@ -147,17 +150,17 @@ def eval_cmd(
     if write_predictions is not None:
         written = runner.write_predictions(evaluation, write_predictions, force=force)
     if as_json:
-        typer.echo(json.dumps(report.json_safe(evaluation.results), indent=2, allow_nan=False))
+        typer.echo(evaluation.results.to_json(), nl=False)
         return
     for table in _summary_tables(evaluation.results):
         console.print(table)
     if console.quiet:  # --quiet: the headline result only
-        main = evaluation.results["models"][0]
-        tasks = main["metrics"]["per_task"]
-        parts = [f"active-frame MAE {report.fmt(main['metrics']['active']['mae_rad'])} rad"]
+        main = evaluation.results.models[0]
+        tasks = main.metrics["per_task"]
+        parts = [f"active-frame MAE {report.fmt(main.metrics['active']['mae_rad'])} rad"]
         parts += [f"{k} {report.fmt(tasks[k]['mae_rad'])}" for k in ("grasp", "rotate")
                   if k in tasks]
-        typer.echo(f"{main['name']}: " + ", ".join(parts))
+        typer.echo(f"{main.name}: " + ", ".join(parts))
     if output is not None:
         console.print(f"report: [bold]{escape(str(output / 'report.html'))}[/] "
                       f"(and report.md, metrics.json)")

@@ -1,8 +1,9 @@
 """Evaluation reports: metrics.json, report.md, a self-contained report.html, and comparisons.
 
-The results dict (built by `runner.evaluate`) is the single source: every file here renders
-it, and `compare_reports` reads two metrics.json files back, so a report can be diffed
-against any earlier one without re-running a model.
+The typed results (`results.EvalResults`, built by `runner.evaluate`) are the single source:
+every file here renders them, and `compare_reports` reads two metrics.json files back, so a
+report can be diffed against any earlier one without re-running a model. The tables walk a
+model's metric tree by path (`HEADLINE`), over the same plain data metrics.json holds.
 """
 
 from __future__ import annotations
@@ -16,7 +17,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.evaluate.results import (
+    EvalResults,
+    FrameCounts,
+    TrainingProvenance,
+    json_safe,
+)
 from dexemg_cli.model.features import ridge_penalty_note
+
+__all__ = ["REPORT_FORMAT", "json_safe"]  # json_safe re-exported for older callers
 
 REPORT_FORMAT = "dexemg-eval/1"
 
@@ -47,19 +56,6 @@ HEADLINE = (
 )
 
 
-def json_safe(value):
-    """Replace NaN/inf by None (JSON has no NaN) and numpy scalars by Python numbers."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, str):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def lookup(entry: dict, path: Iterable[str]):
     """entry[path[0]][path[1]]…, or None where any key is missing."""
     node = entry
@@ -79,11 +75,17 @@ def fmt(value, digits: int = 4) -> str:
     return f"{value:.{digits}f}"
 
 
-def headline_rows(results: dict) -> list[tuple[str, str, list[str]]]:
+def _entries(results: EvalResults) -> list[dict]:
+    """Each model's results as plain data, for the tables that walk them by path."""
+    return [m.to_dict() for m in results.models]
+
+
+def headline_rows(results: EvalResults) -> list[tuple[str, str, list[str]]]:
     """(metric, unit, one cell per model) for the summary table."""
     rows = []
+    entries = _entries(results)
     for label, path, unit, digits in HEADLINE:
-        cells = [fmt(lookup(m, path), digits) for m in results["models"]]
+        cells = [fmt(lookup(m, path), digits) for m in entries]
         if all(c == "–" for c in cells):
             continue
         rows.append((label, unit, cells))
@@ -96,20 +98,20 @@ TARGETS = (("grasp MAE ≤ 0.09 rad", ("metrics", "per_task", "grasp", "mae_rad"
 BELOW_RIDGE = 0.30
 
 
-def target_rows(results: dict) -> list[tuple[str, str, str]]:
+def target_rows(results: EvalResults) -> list[tuple[str, str, str]]:
     """(target, value, met) of the accuracy targets for the main model.
 
     The "below ridge" rows need a ridge baseline among the models; they compare active-frame,
     grasp, rotation and free-motion MAE (all active frames): 1 − model / ridge ≥ 30 %.
     """
-    main = results["models"][0]
+    main, *others = _entries(results)
     rows = []
     path: tuple[str, ...]
     for label, path, limit in TARGETS:
         v = lookup(main, path)
         if v is not None and math.isfinite(v):
             rows.append((label, fmt(v, 4), "yes" if v <= limit else "no"))
-    ridge = next((m for m in results["models"][1:] if m.get("kind") == "ridge"), None)
+    ridge = next((m for m in others if m["kind"] == "ridge"), None)
     if ridge is not None:
         for label, path in (("active-frame", ("metrics", "active", "mae_rad")),
                             ("grasp", ("metrics", "per_task", "grasp", "mae_rad")),
@@ -124,18 +126,18 @@ def target_rows(results: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
-def breakdown_rows(results: dict, key: str) -> list[tuple[str, list[str]]]:
+def breakdown_rows(results: EvalResults, key: str) -> list[tuple[str, list[str]]]:
     """Rows of one breakdown (per_finger_rad, per_group_rad, per_joint_rad, per_task, …)."""
     names: list[str] = []
-    for m in results["models"]:
-        for name in (m["metrics"].get(key) or {}):
+    for m in results.models:
+        for name in (m.metrics.get(key) or {}):
             if name not in names:
                 names.append(name)
     rows = []
     for name in names:
         cells = []
-        for m in results["models"]:
-            v = (m["metrics"].get(key) or {}).get(name)
+        for m in results.models:
+            v = (m.metrics.get(key) or {}).get(name)
             if isinstance(v, dict):
                 v = v.get("mae_rad")
             cells.append(fmt(v, 4))
@@ -146,8 +148,8 @@ def breakdown_rows(results: dict, key: str) -> list[tuple[str, list[str]]]:
 # ----------------------------------------------------------------------------- writing
 
 
-def write_metrics_json(results: dict, path: Path) -> Path:
-    path.write_text(json.dumps(json_safe(results), indent=2, allow_nan=False) + "\n")
+def write_metrics_json(results: EvalResults, path: Path) -> Path:
+    path.write_text(results.to_json())
     return path
 
 
@@ -157,9 +159,9 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
+def _sections(results: EvalResults) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) of every table, shared by the Markdown and HTML renderers."""
-    models = [m["name"] for m in results["models"]]
+    models = [m.name for m in results.models]
     out = [("Summary", ["metric", "unit", *models],
             [[a, u, *c] for a, u, c in headline_rows(results)])]
     targets = target_rows(results)
@@ -178,24 +180,22 @@ def _sections(results: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     out.append(("Grip effort (share of the maximal grip)", ["metric", *models],
                 effort_rows(results)))
     sess_rows = []
-    for s in results["sessions"]:
-        row = [s.get("session_id") or Path(s["path"]).name, str(s.get("subject_id", "")),
-               fmt(s.get("duration_s"), 1), str(s.get("valid_frames", ""))]
-        for m in results["models"]:
-            per = {p["path"]: p for p in m.get("per_session", [])}
-            row.append(fmt(lookup(per.get(s["path"], {}), ("active_mae_rad",)), 4))
+    for s in results.sessions:
+        row = [s.session_id or Path(s.path).name, str(s.subject_id), fmt(s.duration_s, 1),
+               str(s.valid_frames)]
+        for m in results.models:
+            score = {p.path: p for p in m.per_session}.get(s.path)
+            row.append(fmt(None if score is None else score.active_mae_rad, 4))
         sess_rows.append(row)
     out.append(("Sessions (active-frame MAE, rad)",
                 ["session", "subject", "duration (s)", "valid frames", *models], sess_rows))
     return out
 
 
-def effort_rows(results: dict) -> list[list[str]]:
+def effort_rows(results: EvalResults) -> list[list[str]]:
     """The effort table: MAE and Pearson r overall and per active task for each model, and
     for a model or data without effort, a note saying why instead of numbers."""
-    entries = [m.get("effort") or {"available": False,
-                                   "reason": "report written before effort metrics"}
-               for m in results["models"]]
+    entries = [dict(m.effort) for m in results.models]
     rows = []
     for title, path in (("MAE", ("mae",)), ("Pearson r", ("pearson_r",)),
                         ("frames", ("frames",))):
@@ -212,54 +212,54 @@ def effort_rows(results: dict) -> list[list[str]]:
     return rows
 
 
-def _intro_lines(results: dict) -> list[str]:
+def _intro_lines(results: EvalResults) -> list[str]:
     lines = [
-        f"Mode: **{results['mode']}** · sessions: {len(results['sessions'])} · "
-        f"labels: `{results.get('label_topic', '')}` · frames evaluated at "
-        f"{fmt(results.get('frame_rate_hz'), 1)} Hz",
+        f"Mode: **{results.mode}** · sessions: {len(results.sessions)} · "
+        f"labels: `{results.label_topic}` · frames evaluated at "
+        f"{fmt(results.frame_rate_hz, 1)} Hz",
     ]
-    for m in results["models"]:
-        lines.append(f"- **{m['name']}** ({m['kind']}): `{m['checkpoint']}`"
-                     + training_note(m.get("training")) + scored_note(m.get("frames")))
+    for m in results.models:
+        lines.append(f"- **{m.name}** ({m.kind}): `{m.checkpoint}`"
+                     + training_note(m.training) + scored_note(m.frames))
     lines.append("")
     lines.append("Definitions: docs/metrics.md (pooled L1 over valid samples; distances via the "
                  "robot's forward kinematics).")
     return lines
 
 
-def scored_note(frames: dict | None) -> str:
+def scored_note(frames: FrameCounts | None) -> str:
     """'; scored N of M labelled frames (…)': what the metrics are computed on."""
-    if not frames:
+    if frames is None:
         return ""
-    left = [f"{frames[k]} with {what}" for k, what in
-            (("nonfinite_prediction", "NaN/inf predictions"), ("nonfinite_emg", "NaN/inf EMG"))
-            if frames.get(k)]
-    return (f"; scored {frames['scored']} of {frames['labelled']} labelled frames"
+    left = [f"{n} with {what}" for n, what in
+            ((frames.nonfinite_prediction, "NaN/inf predictions"),
+             (frames.nonfinite_emg, "NaN/inf EMG")) if n]
+    return (f"; scored {frames.scored} of {frames.labelled} labelled frames"
             + (f" (left out: {', '.join(left)})" if left else ""))
 
 
-def training_note(training: dict | None) -> str:
+def training_note(training: TrainingProvenance | None) -> str:
     """' — trained on …' from a model's recorded provenance ('' when it has none)."""
-    if not training or not training.get("split_mode"):
+    if training is None or not training.split_mode:
         return ""
-    sessions = training.get("sessions") or {}
+    sessions = training.sessions or {}
     parts = [f"{len(sessions.get('train') or [])} training session(s)"]
-    if training.get("subjects"):
-        parts.append(f"{len(training['subjects'])} subject(s)")
-    mode = training["split_mode"]
-    parts.append({"time": f"validation: last {fmt(100 * (training.get('val_fraction') or 0), 0)}"
+    if training.subjects:
+        parts.append(f"{len(training.subjects)} subject(s)")
+    mode = training.split_mode
+    parts.append({"time": f"validation: last {fmt(100 * (training.val_fraction or 0), 0)}"
                           " % of every session",
                   "session": f"validation: whole session(s) {', '.join(sessions.get('val') or [])}",
                   "manifest": "validation: manifest split",
                   "none": "no validation split"}.get(mode, f"split {mode}"))
-    if training.get("train_frames"):
-        parts.append(f"{training['train_frames']} labelled training frames")
-    if training.get("ridge_alpha") is not None:
-        parts.append(ridge_penalty_note(training["ridge_alpha"], training.get("ridge_alpha_folds")))
+    if training.train_frames:
+        parts.append(f"{training.train_frames} labelled training frames")
+    if training.ridge is not None and training.ridge.alpha is not None:
+        parts.append(ridge_penalty_note(training.ridge.alpha, training.ridge.folds))
     return " — " + ", ".join(parts)
 
 
-def write_markdown(results: dict, figures: dict[str, Path], path: Path) -> Path:
+def write_markdown(results: EvalResults, figures: dict[str, Path], path: Path) -> Path:
     parts = ["# DexEMG evaluation report", "", *_intro_lines(results), ""]
     for title, header, rows in _sections(results):
         parts += [f"## {title}", "", _md_table(header, rows), ""]
@@ -282,17 +282,17 @@ code{background:#f4f4f4;padding:0 3px}
 """
 
 
-def write_html(results: dict, figures: dict[str, Path], path: Path) -> Path:
+def write_html(results: EvalResults, figures: dict[str, Path], path: Path) -> Path:
     """One HTML file with every figure embedded as base64 PNG (opens anywhere, offline)."""
     esc = html.escape
     body = ["<h1>DexEMG evaluation report</h1>"]
     m0 = _intro_lines(results)
     body.append(f"<p>{esc(m0[0]).replace('**', '')}</p><ul>")
-    for m in results["models"]:
-        body.append(f"<li><b>{esc(m['name'])}</b> ({esc(m['kind'])}): "
-                    f"<code>{esc(str(m['checkpoint']))}</code>"
-                    f"{esc(training_note(m.get('training')))}"
-                    f"{esc(scored_note(m.get('frames')))}</li>")
+    for m in results.models:
+        body.append(f"<li><b>{esc(m.name)}</b> ({esc(m.kind)}): "
+                    f"<code>{esc(str(m.checkpoint))}</code>"
+                    f"{esc(training_note(m.training))}"
+                    f"{esc(scored_note(m.frames))}</li>")
     body.append("</ul><p>Definitions: docs/metrics.md.</p>")
     for title, header, rows in _sections(results):
         body.append(f"<h2>{esc(title)}</h2><table><tr>"

@@ -7,12 +7,14 @@ training uses, with the masking and gap settings recorded in the checkpoint.
 
 from __future__ import annotations
 
+import functools
+import operator
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +22,16 @@ from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate.report import REPORT_FORMAT
+from dexemg_cli.evaluate.results import (
+    EvalResults,
+    FrameCounts,
+    ModelResult,
+    RidgePenalty,
+    SessionScore,
+    SessionSummary,
+    Speed,
+    TrainingProvenance,
+)
 from dexemg_cli.io_utils import atomic_output_folder
 from dexemg_cli.model.finite import (
     check_prediction_share,
@@ -27,6 +39,9 @@ from dexemg_cli.model.finite import (
     zero_nonfinite_emg,
 )
 from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_validity
+
+if TYPE_CHECKING:
+    from dexemg_cli.model.checkpoint import Checkpoint
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
 MODES = ("window", "stream")
@@ -70,7 +85,7 @@ class ModelRun:
     pred_t_ns: tuple[np.ndarray, ...]
     pred_rad: tuple[np.ndarray, ...]
     inference_s: float
-    frame_counts: tuple[dict, ...] = ()  # per session, from `scored_frames`
+    frame_counts: tuple[FrameCounts, ...] = ()  # per session, from `scored_frames`
     has_effort: bool = False  # the checkpoint decodes grip effort
     effort_pred: tuple[np.ndarray | None, ...] = ()  # per session (m,), None without a head
     effort_label: tuple[np.ndarray | None, ...] = ()  # per session (m,), None without a label
@@ -163,35 +178,35 @@ def load_session_data(
         session.close()
 
 
-def label_rules(ckpt) -> tuple[bool, bool, float]:
+def label_rules(ckpt: Checkpoint) -> tuple[bool, bool, float]:
     """(mask_held, mask_in_collision, max_label_gap_s) the checkpoint was trained with.
 
     Evaluation scores exactly the frames training would have used; checkpoints without a
     recorded training configuration get the training defaults.
     """
-    data = ((getattr(ckpt, "info", None) or {}).get("train_config") or {}).get("data") or {}
+    data = ckpt.info.train_data_rules
     return (bool(data.get("mask_held", True)), bool(data.get("mask_in_collision", True)),
             float(data.get("max_label_gap_s", MAX_LABEL_GAP_S)))
 
 
-def training_provenance(ckpt) -> dict:
+def training_provenance(ckpt: Checkpoint) -> TrainingProvenance:
     """What a checkpoint says it was trained on: split mode, sessions and subjects per split."""
-    info = getattr(ckpt, "info", None) or {}
-    split = info.get("split") or {}
-    baseline = getattr(ckpt, "baseline", None) or {}
-    penalty = {} if getattr(ckpt, "kind", None) != "ridge" else {
-        "ridge_alpha": baseline.get("alpha"),
-        "ridge_alpha_folds": (baseline.get("alpha_selection") or {}).get("folds")}
-    return {
-        "split_mode": split.get("mode"),
-        "val_fraction": split.get("val_fraction"),
-        "sessions": info.get("sessions"),
-        "subjects": info.get("subjects"),
-        "train_frames": sum(r.get("labelled_frames", 0) for r in split.get("train", [])) or None,
-        "val_frames": sum(r.get("labelled_frames", 0) for r in split.get("val", [])) or None,
-        "epoch": info.get("epoch"),
-        **penalty,
-    }
+    info, split = ckpt.info, ckpt.info.split
+    ridge = None
+    if ckpt.kind == "ridge":
+        selection = ckpt.baseline.get("alpha_selection")
+        ridge = RidgePenalty(ckpt.baseline.get("alpha"),
+                             selection.get("folds") if isinstance(selection, dict) else None)
+    return TrainingProvenance(
+        split_mode=None if split is None else split.mode,
+        val_fraction=None if split is None else split.val_fraction,
+        sessions=None if info.sessions is None else info.sessions.to_dict(),
+        subjects=None if info.subjects is None else list(info.subjects),
+        train_frames=(split.labelled_frames("train") or None) if split is not None else None,
+        val_frames=(split.labelled_frames("val") or None) if split is not None else None,
+        epoch=info.epoch,
+        ridge=ridge,
+    )
 
 
 def _check_compatible(ckpt, data: SessionData) -> None:
@@ -213,7 +228,7 @@ def run_model(
     sessions: Sequence[SessionData],
     mode: str = "window",
     name: str | None = None,
-    ckpt: Any = None,
+    ckpt: Checkpoint | None = None,
 ) -> ModelRun:
     """Predict every session with one checkpoint and align the labels to its frames.
 
@@ -299,7 +314,7 @@ def run_effort_metrics(run: ModelRun, frames: M.EvalFrames) -> dict:
 
 
 def scored_frames(label_ok: np.ndarray, pred_rad: np.ndarray, emg_ok: np.ndarray,
-                  where: str) -> tuple[np.ndarray, dict]:
+                  where: str) -> tuple[np.ndarray, FrameCounts]:
     """(valid (m,), counts): the frames a report scores, labelled frames whose EMG and
     prediction are finite, and how many of each there were. Refuses where more than a small
     share of labelled frames have a non-finite prediction (a broken model, not bad luck)."""
@@ -310,9 +325,9 @@ def scored_frames(label_ok: np.ndarray, pred_rad: np.ndarray, emg_ok: np.ndarray
     bad_pred = int((label_ok & ~pred_ok).sum())
     check_prediction_share(bad_pred, labelled, where)
     valid = label_ok & pred_ok & emg_ok
-    return valid, {"labelled": labelled, "scored": int(valid.sum()),
-                   "nonfinite_prediction": bad_pred,
-                   "nonfinite_emg": int((label_ok & pred_ok & ~emg_ok).sum())}
+    return valid, FrameCounts(labelled=labelled, scored=int(valid.sum()),
+                              nonfinite_prediction=bad_pred,
+                              nonfinite_emg=int((label_ok & pred_ok & ~emg_ok).sum()))
 
 
 def _model_names(checkpoints: Sequence[Path], kinds: Sequence[str]) -> list[str]:
@@ -347,9 +362,10 @@ def _match_labels_hand(paths: Sequence[Path], ckpts: list, sessions: Sequence[Se
 
 @dataclass
 class Evaluation:
-    """Results (JSON-able) plus the arrays the plots and prediction files need."""
+    """Results (typed; `results.to_json()` is metrics.json) plus the arrays the plots and
+    prediction files need."""
 
-    results: dict
+    results: EvalResults
     runs: list[ModelRun]
     sessions: list[SessionData]
 
@@ -402,53 +418,50 @@ def evaluate(
         fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
         metrics = M.compute_metrics(frames, fk=fk)
         effort = run_effort_metrics(run, frames)
-        per_session = []
-        for data, f in zip(sessions, run.frames, strict=True):
-            e = M.angle_errors(f)
-            active = M.angle_errors(f, M.active_frame_mask(f))
-            tasks = M.task_errors(f)["per_task"]
-            per_session.append({
-                "path": str(data.path), "session_id": data.session_id,
-                "active_mae_rad": active["mae_rad"], "active_frames": active["frames"],
-                "mae_rad": e["mae_rad"], "mae_deg": e["mae_deg"], "frames": e["frames"],
-                "per_task_mae_rad": {k: v["mae_rad"] for k, v in tasks.items()},
-            })
+        per_session = tuple(_session_score(data, f)
+                            for data, f in zip(sessions, run.frames, strict=True))
         eval_s = time.perf_counter() - t0
         runs.append(run)
-        entries.append({
-            "name": name, "checkpoint": str(ckpt_path), "kind": run.kind,
-            "frames": {k: sum(c[k] for c in run.frame_counts) for k in run.frame_counts[0]},
-            "joint_names": list(run.joint_names), "metrics": metrics,
-            "effort": effort,
-            "per_session": per_session,
-            "training": training_provenance(ckpt),
-            "speed": {
-                "inference_s": run.inference_s,
-                "eval_s": eval_s,
-                "data_s": total_s,
-                "x_realtime": total_s / max(eval_s, 1e-9),
-                "inference_x_realtime": total_s / max(run.inference_s, 1e-9),
-            },
-        })
-    results = {
-        "format": REPORT_FORMAT,
-        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "software_version": __version__,
-        "mode": mode,
-        "label_topic": sessions[0].label_topic,
-        "frame_rate_hz": runs[0].frames[0].frame_rate_hz,
-        "load_s": load_s,
-        "sessions": [{
-            "path": str(s.path), "session_id": s.session_id, "subject_id": s.subject_id,
-            "duration_s": s.duration_s, "emg_rate_hz": s.emg_rate_hz,
-            "emg_channels": int(s.emg_uV.shape[1]), "label_topic": s.label_topic,
-            "label_frames": int(len(s.label_t_ns)),
-            "valid_frames": int(f.valid.sum()),
-            "segments": len(s.segments),
-        } for s, f in zip(sessions, runs[0].frames, strict=True)],
-        "models": entries,
-    }
+        entries.append(ModelResult(
+            name=name, checkpoint=str(ckpt_path), kind=run.kind,
+            frames=functools.reduce(operator.add, run.frame_counts),
+            joint_names=run.joint_names, metrics=metrics, effort=effort,
+            per_session=per_session, training=training_provenance(ckpt),
+            speed=Speed(inference_s=run.inference_s, eval_s=eval_s, data_s=total_s),
+        ))
+    results = EvalResults(
+        format=REPORT_FORMAT,
+        created_utc=datetime.now(UTC).isoformat(timespec="seconds"),
+        software_version=__version__,
+        mode=mode,
+        label_topic=sessions[0].label_topic,
+        frame_rate_hz=runs[0].frames[0].frame_rate_hz,
+        load_s=load_s,
+        sessions=tuple(_session_summary(s, f)
+                       for s, f in zip(sessions, runs[0].frames, strict=True)),
+        models=tuple(entries),
+    )
     return Evaluation(results=results, runs=runs, sessions=sessions)
+
+
+def _session_score(data: SessionData, f: M.EvalFrames) -> SessionScore:
+    e = M.angle_errors(f)
+    active = M.angle_errors(f, M.active_frame_mask(f))
+    tasks = M.task_errors(f)["per_task"]
+    return SessionScore(
+        path=str(data.path), session_id=data.session_id,
+        active_mae_rad=active["mae_rad"], active_frames=active["frames"],
+        mae_rad=e["mae_rad"], mae_deg=e["mae_deg"], frames=e["frames"],
+        per_task_mae_rad={k: v["mae_rad"] for k, v in tasks.items()})
+
+
+def _session_summary(s: SessionData, f: M.EvalFrames) -> SessionSummary:
+    return SessionSummary(
+        path=str(s.path), session_id=s.session_id, subject_id=s.subject_id,
+        duration_s=s.duration_s, emg_rate_hz=s.emg_rate_hz,
+        emg_channels=int(s.emg_uV.shape[1]), label_topic=s.label_topic,
+        label_frames=int(len(s.label_t_ns)), valid_frames=int(f.valid.sum()),
+        segments=len(s.segments))
 
 
 def write_predictions(
@@ -482,7 +495,7 @@ def write_predictions(
             try:
                 meta = dict(src.metadata or {})
                 meta["prediction"] = {"checkpoint": str(run.checkpoint), "kind": run.kind,
-                                      "mode": evaluation.results["mode"]}
+                                      "mode": evaluation.results.mode}
                 with SessionWriter(target, metadata=meta, force=force, derived=True) as w:
                     w.copy_from(src, exclude_topics=("/model/prediction",))
                     w.write_joint_positions_batch("/model/prediction", t_ns, run.joint_names,
@@ -511,8 +524,7 @@ def write_report(evaluation: Evaluation, out_dir: str | Path, force: bool = Fals
     out_dir = Path(out_dir)
     with atomic_output_folder(out_dir, force, owned=is_report, what="report") as tmp:
         figures = draw_figures(evaluation, tmp)
-        results = dict(evaluation.results)
-        results["figures"] = {k: v.name for k, v in figures.items()}
+        results = evaluation.results.with_figures({k: v.name for k, v in figures.items()})
         evaluation.results = results
         report.write_metrics_json(results, tmp / "metrics.json")
         report.write_markdown(results, figures, tmp / "report.md")
@@ -570,15 +582,15 @@ def draw_figures(evaluation: Evaluation, out_dir: Path, max_span_s: float = 12.0
         figs[f"emg_{label}"] = plots.plot_emg(
             out_dir / f"emg_{label}.png", session.emg_t_ns[elo:ehi], session.emg_uV[elo:ehi],
             span, f"{title}{cat}: EMG, {session.session_id}")
-    entries = evaluation.results["models"]
+    entries = evaluation.results.models
     figs["per_joint_error"] = plots.plot_per_joint_error(
         out_dir / "per_joint_error.png",
-        {e["name"]: e["metrics"]["per_joint_rad"] for e in entries}, main.joint_names)
+        {e.name: e.metrics["per_joint_rad"] for e in entries}, main.joint_names)
     figs["error_by_task"] = plots.plot_error_by_task(
         out_dir / "error_by_task.png",
-        {e["name"]: {k: v["mae_rad"] for k, v in e["metrics"]["per_task"].items()}
+        {e.name: {k: v["mae_rad"] for k, v in e.metrics["per_task"].items()}
          for e in entries},
-        {e["name"]: {k: v["mae_rad"] for k, v in e["metrics"]["per_category"].items()}
+        {e.name: {k: v["mae_rad"] for k, v in e.metrics["per_category"].items()}
          for e in entries})
     effort = _effort_figure(evaluation, out_dir)
     if effort is not None:

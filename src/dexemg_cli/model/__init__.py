@@ -13,6 +13,7 @@ from dexemg_cli.lazy import lazy_exports
 __all__ = [
     "PRESETS",
     "Checkpoint",
+    "CheckpointInfo",
     "ConvSpec",
     "EMG2Pose",
     "ModelConfig",
@@ -34,12 +35,14 @@ if TYPE_CHECKING:
         predict_session,
         predict_session_effort,
     )
+    from dexemg_cli.model.info import CheckpointInfo
     from dexemg_cli.model.network import EMG2Pose
 
 __getattr__, __dir__ = lazy_exports(__name__, {
     "Checkpoint": "checkpoint",
     "load_checkpoint": "checkpoint",
     "save_checkpoint": "checkpoint",
+    "CheckpointInfo": "info",
     "PRESETS": "config",
     "ConvSpec": "config",
     "ModelConfig": "config",

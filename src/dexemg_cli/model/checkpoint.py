@@ -4,9 +4,11 @@ A checkpoint is a `torch.save` of plain data (tensors, numbers, strings, lists, 
 back with `weights_only=True`, so loading never executes code from the file. It holds the
 kind (`emg2pose`, `ridge`, `mean`), the model configuration, the joint names, the per-channel
 EMG normalisation, the rest pose, the weights and provenance (package version, git commit),
-and the identity of the hand its labels belong to (`info["hand"]`, a fingerprint from
+and the identity of the hand its labels belong to (`info.hand`, a fingerprint from
 `dexemg_cli.hands.fingerprint`: joint names, axes, limits and their hash), so a model is never
-run on another hand by name alone. Checkpoints written before fingerprints have none.
+run on another hand by name alone. Checkpoints written before fingerprints have none. The file
+stores `info` as a plain table; in memory it is a `CheckpointInfo` (`dexemg_cli.model.info`),
+read and checked once on load.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import write_buffered
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.features import RidgeFeatureSpec
+from dexemg_cli.model.info import CheckpointInfo
 from dexemg_cli.model.network import EMG2Pose
 
 FORMAT = "dexemg-checkpoint"
@@ -41,8 +44,8 @@ class Checkpoint:
     baselines (ridge: `weights (D, J)`, `bias (J,)`, `feature_mean (D,)`, `feature_std (D,)`,
     `spec`; mean: `mean_pose_rad (J,)`; with a grip-effort output, ridge adds
     `effort_weights (D,)` and `effort_bias`, mean `mean_effort`). info: provenance and training
-    summary, and the hand's fingerprint under "hand" (absent in checkpoints older than
-    fingerprints).
+    summary, and the hand's fingerprint (`info.hand`, None in checkpoints older than
+    fingerprints); a plain table is accepted too and read with `CheckpointInfo.from_dict`.
     """
 
     kind: str
@@ -53,9 +56,11 @@ class Checkpoint:
     rest_pose_rad: np.ndarray
     module: nn.Module | None = None
     baseline: dict[str, Any] = field(default_factory=dict)
-    info: dict[str, Any] = field(default_factory=dict)
+    info: CheckpointInfo = field(default_factory=CheckpointInfo)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.info, CheckpointInfo):  # a table in the file's format
+            object.__setattr__(self, "info", CheckpointInfo.from_dict(self.info))
         if self.kind not in KINDS:
             raise DexemgError(f"unknown checkpoint kind {self.kind!r}; expected one of {KINDS}")
         if len(self.joint_names) != self.config.joints:
@@ -72,8 +77,7 @@ class Checkpoint:
     @property
     def hand(self) -> dict[str, Any] | None:
         """The fingerprint of the hand the model's labels belong to, or None (older files)."""
-        hand = self.info.get("hand")
-        return hand if isinstance(hand, dict) else None
+        return self.info.hand
 
     @property
     def has_effort(self) -> bool:
@@ -121,7 +125,7 @@ def checkpoint_payload(ckpt: Checkpoint) -> dict[str, Any]:
         "state_dict": ({k: v.detach().cpu().clone() for k, v in ckpt.module.state_dict().items()}
                        if ckpt.module is not None else None),
         "baseline": baseline,
-        "info": ckpt.info,
+        "info": ckpt.info.to_dict(),
     }
 
 
@@ -185,7 +189,8 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         ckpt = Checkpoint(
             kind=data["kind"], config=config, joint_names=tuple(data["joint_names"]),
             emg_mean=data["emg_mean"].numpy(), emg_std=data["emg_std"].numpy(),
-            rest_pose_rad=rest, module=module, baseline=baseline, info=dict(data.get("info", {})),
+            rest_pose_rad=rest, module=module, baseline=baseline,
+            info=CheckpointInfo.from_dict(data.get("info"), str(path)),
         )
         check_finite(ckpt, f"{path} cannot be used")
         return ckpt

@@ -33,6 +33,7 @@ from dexemg_cli.hands.fingerprint import (
     reversed_joints,
 )
 from dexemg_cli.model.checkpoint import Checkpoint
+from dexemg_cli.model.info import Conversion
 
 CONVERT_HINT = "pass --convert to convert it exactly, or write a converted copy with " \
     "`dexemg model convert MODEL -o NEW.pt`"
@@ -123,7 +124,7 @@ def match_hand(ckpt: Checkpoint, target: dict[str, Any], what: str,
 
 
 def _with_hand(ckpt: Checkpoint, hand: dict[str, Any]) -> Checkpoint:
-    return dataclasses.replace(ckpt, info={**ckpt.info, "hand": hand})
+    return dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, hand=hand))
 
 
 def _negate_columns(a: Any, cols: list[int]) -> np.ndarray:
@@ -162,11 +163,10 @@ def negate_joints(ckpt: Checkpoint, joints: tuple[str, ...], hand: dict[str, Any
         baseline["bias"] = _negate_columns(baseline["bias"], cols)
     elif ckpt.kind == "mean":
         baseline["mean_pose_rad"] = _negate_columns(baseline["mean_pose_rad"], cols)
-    record = {"negated_joints": list(joints), "from": note, "to_digest": hand["digest"],
-              "package_version": __version__,
-              "utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds")}
-    info = {**ckpt.info, "hand": hand,
-            "conversions": [*ckpt.info.get("conversions", []), record]}
+    record = Conversion(tuple(joints), note, hand["digest"], __version__,
+                        dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))
+    info = dataclasses.replace(ckpt.info, hand=hand,
+                               conversions=(*ckpt.info.conversions, record))
     return dataclasses.replace(ckpt, rest_pose_rad=rest, module=module, baseline=baseline,
                                info=info)
 

@@ -30,6 +30,7 @@ from dexemg_cli.model.features import (
     highpass_config,
     rms_wl_features,
 )
+from dexemg_cli.model.info import CheckpointInfo
 from dexemg_cli.train.config import RidgeConfig
 from dexemg_cli.train.data import TASKS, Dataset, FrameRange
 
@@ -203,7 +204,7 @@ def ridge_regression(x: np.ndarray, y: np.ndarray, groups: np.ndarray,
 
 def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, config: RidgeConfig,
               emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
-              info: dict) -> Checkpoint:
+              info: CheckpointInfo) -> Checkpoint:
     """The ridge baseline on the valid frames of `ranges`; returns a `ridge` checkpoint."""
     spec = ridge_spec(config, model.emg_rate_hz)
     highpass = (highpass_config(config.highpass_hz, model.emg_rate_hz)
@@ -225,7 +226,7 @@ def fit_ridge(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig, con
 
 def fit_mean(ds: Dataset, ranges: Sequence[FrameRange], model: ModelConfig,
              emg_mean: np.ndarray, emg_std: np.ndarray, rest_pose_rad: np.ndarray,
-             info: dict) -> Checkpoint:
+             info: CheckpointInfo) -> Checkpoint:
     baseline: dict = {"mean_pose_rad": fit_mean_pose(ds, ranges)}
     efforts = [np.asarray(e[r.start: r.stop])[np.asarray(em[r.start: r.stop])]
                for r in ranges if (e := ds.sessions[r.index].effort) is not None

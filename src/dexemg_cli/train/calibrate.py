@@ -28,6 +28,7 @@ import torch
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.checkpoint import Checkpoint, build_module
 from dexemg_cli.model.finite import finite_emg_rows
+from dexemg_cli.model.info import Donning
 
 ROTATION_STEP = 0.1  # electrodes
 
@@ -122,8 +123,8 @@ def adapt_donning(ckpt: Checkpoint, emg_uV: np.ndarray, rotation: bool = True,
                               {k: v.clone() for k, v in module.state_dict().items()})
         rotate_input_channels(module, shift)
     fit = DonningFit(shift, corr, mean, std)
-    info = {**ckpt.info, "donning": {k: v for k, v in fit.to_dict().items()
-                                     if k in ("rotation_channels", "correlation")}}
+    info = dataclasses.replace(ckpt.info, donning=Donning(fit.rotation_channels,
+                                                          fit.correlation))
     return dataclasses.replace(ckpt, emg_mean=mean, emg_std=std, module=module, info=info), fit
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import atomic_output_dir
 from dexemg_cli.model.finite import zero_nonfinite_emg
+from dexemg_cli.model.info import SplitRange, SplitSummary
 from dexemg_cli.session import Session
 from dexemg_cli.session.labels import align_labels, label_validity, pose_frame_times
 from dexemg_cli.train.config import DataConfig
@@ -395,18 +396,18 @@ def _split(sessions: list[SessionArrays], config: DataConfig, seed: int
     return out["train"], out["val"], out["test"], mode
 
 
-def split_summary(ds: Dataset, config: DataConfig) -> dict:
+def split_summary(ds: Dataset, config: DataConfig) -> SplitSummary:
     """The split as recorded in checkpoints and eval reports: mode and frames per session."""
-    def ranges(rs: Sequence[FrameRange]) -> list[dict]:
-        return [{"session_id": ds.sessions[r.index].session_id,
-                 "subject_id": ds.sessions[r.index].subject_id,
-                 "path": ds.sessions[r.index].path.name, "start_frame": r.start,
-                 "stop_frame": r.stop,
-                 "labelled_frames": int(np.asarray(ds.sessions[r.index].mask[r.start:r.stop])
-                                        .sum())} for r in rs]
+    def ranges(rs: Sequence[FrameRange]) -> tuple[SplitRange, ...]:
+        return tuple(SplitRange(
+            session_id=ds.sessions[r.index].session_id,
+            subject_id=ds.sessions[r.index].subject_id,
+            path=ds.sessions[r.index].path.name, start_frame=r.start, stop_frame=r.stop,
+            labelled_frames=int(np.asarray(ds.sessions[r.index].mask[r.start:r.stop]).sum()))
+            for r in rs)
 
-    return {"mode": ds.split_mode, "val_fraction": config.val_fraction,
-            "train": ranges(ds.train), "val": ranges(ds.val), "test": ranges(ds.test)}
+    return SplitSummary(ds.split_mode, config.val_fraction, ranges(ds.train), ranges(ds.val),
+                        ranges(ds.test))
 
 
 def limit_dataset(ds: Dataset, limit_s: float, val_fraction: float, pose_rate_hz: float

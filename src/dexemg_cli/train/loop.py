@@ -43,6 +43,7 @@ from dexemg_cli.io_utils import (
 from dexemg_cli.model.checkpoint import Checkpoint, build_module, save_checkpoint
 from dexemg_cli.model.config import ModelConfig
 from dexemg_cli.model.inference import predict_session_effort
+from dexemg_cli.model.info import CheckpointInfo, InitProvenance, session_splits
 from dexemg_cli.model.network import EMG2Pose
 from dexemg_cli.train import distributed as ddp
 from dexemg_cli.train.baselines import (
@@ -267,18 +268,20 @@ def _load_train_state(path: Path) -> dict[str, Any]:
     return state
 
 
-def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> dict[str, Any]:
-    return {
-        "package_version": __version__, "git_commit": git_commit(), "kind": kind,
-        "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "train_config": config.to_dict(),
-        "sessions": {split: sorted({ds.sessions[r.index].session_id for r in ranges})
-                     for split, ranges in (("train", ds.train), ("val", ds.val),
-                                           ("test", ds.test))},
-        "subjects": sorted({ds.sessions[r.index].subject_id for r in ds.train}),
-        "split": split_summary(ds, config.data),
+def _info(config: TrainConfig, ds: Dataset, kind: str, **extra: Any) -> CheckpointInfo:
+    """Provenance of a checkpoint trained now; `extra`: further CheckpointInfo fields (epoch,
+    limit_s, hand, init)."""
+    return CheckpointInfo(
+        package_version=__version__, git_commit=git_commit(), kind=kind,
+        created_utc=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        train_config=config.to_dict(),
+        sessions=session_splits({split: [ds.sessions[r.index].session_id for r in ranges]
+                                 for split, ranges in (("train", ds.train), ("val", ds.val),
+                                                       ("test", ds.test))}),
+        subjects=tuple(sorted({ds.sessions[r.index].subject_id for r in ds.train})),
+        split=split_summary(ds, config.data),
         **extra,
-    }
+    )
 
 
 def _write_json_lines(path: Path, rows: list[dict]) -> None:
@@ -297,7 +300,7 @@ def train(inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[s
     weights; the normalisation is re-fitted on the new data) instead of starting from random
     weights; it must be for the hand the sessions are labelled for (`convert_init`: convert
     it where a known mapping exists). `limit_s`: use only the first limit_s seconds of the
-    training sessions. Every checkpoint records the labels' hand (`info["hand"]`).
+    training sessions. Every checkpoint records the labels' hand (`info.hand`).
     """
     if kind not in MODEL_KINDS:
         raise DexemgError(f"unknown model {kind!r}; choose from {', '.join(MODEL_KINDS)}")
@@ -370,9 +373,7 @@ def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: Tra
 
             init = match_hand(init, hand, "the checkpoint to fine-tune", convert_init).ckpt
         _check_init(init, ds)
-        extra["init"] = {"subjects": init.info.get("subjects"),
-                         "sessions": init.info.get("sessions"),
-                         "created_utc": init.info.get("created_utc")}
+        extra["init"] = InitProvenance.of(init.info)
     model_cfg = fit_model_config(config, ds)
     if kind == "emg2pose":
         # the effort head is trained only where a label exists; no label, no head
@@ -418,7 +419,8 @@ def _train_baseline(kind: str, ds: Dataset, config: TrainConfig, out: Path, emg_
     record = {"epoch": 1, "train_loss_rad": train_mae, "val_mae_rad": val,
               "train_effort_mae": train_effort, "val_effort_mae": val_effort,
               "time_s": time.perf_counter() - t0}
-    ckpt = dataclasses.replace(ckpt, info={**ckpt.info, "epoch": 1, "val_mae_rad": val})
+    ckpt = dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, epoch=1,
+                                                              val_mae_rad=val))
     if info.main:
         save_checkpoint(ckpt, out / "best.pt", force=True)
         save_checkpoint(ckpt, out / "last.pt", force=True)
@@ -604,7 +606,7 @@ def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, 
                 opt: torch.optim.Optimizer, plateau, prog: _Progress, epoch: int,
                 config: TrainConfig) -> None:
     """last.pt, best.pt when improved, train_state.pt (atomic), metrics.jsonl, the curve."""
-    ckpt = dataclasses.replace(ckpt, info={**ckpt.info, "val_mae_rad": val})
+    ckpt = dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, val_mae_rad=val))
     save_checkpoint(ckpt, out / "last.pt", force=True)
     if improved:
         save_checkpoint(ckpt, out / "best.pt", force=True)
