@@ -144,10 +144,11 @@ def main() -> None:
          f"{len(result.history)} epochs, {result.stop_reason}); best val MAE "
          f"{result.best_val_mae_rad:.4f} rad vs ridge {ridge.best_val_mae_rad:.4f} rad")
     _log(f"wrote {ridge_out}")
-    sessions = ckpt.info.get("sessions") or {}
-    _log(f"subjects {ckpt.info.get('subjects')}; sessions "
+    info = ckpt.info
+    sessions = info.sessions.to_dict() if info.sessions is not None else {}
+    _log(f"subjects {None if info.subjects is None else list(info.subjects)}; sessions "
          f"{ {k: len(v) for k, v in sessions.items()} }, validation on {sessions.get('val')} "
-         f"({(ckpt.info.get('split') or {}).get('mode')} split)")
+         f"({info.split.mode if info.split is not None else None} split)")
 
 
 if __name__ == "__main__":

@@ -81,7 +81,7 @@ def test_adapt_donning_recovers_rotation_and_gain(sessions, tmp_path) -> None:
     assert err_adapted < 0.05 * err_naive
     only_norm, fit0 = adapt_donning(ckpt, donned, rotation=False)
     assert fit0.rotation_channels == 0.0 and only_norm.module is ckpt.module
-    assert adapted.info["donning"]["rotation_channels"] == fit.rotation_channels
+    assert adapted.info.donning.rotation_channels == fit.rotation_channels
 
 
 def test_labelled_calibration_starts_from_the_checkpoint(sessions, tmp_path) -> None:
@@ -92,9 +92,9 @@ def test_labelled_calibration_starts_from_the_checkpoint(sessions, tmp_path) -> 
     tuned = train([sessions / "s1.mcap"], tmp_path / "tuned", cfg.with_overrides(lr=1e-9),
                   device="cpu", init=init, limit_s=10.0)
     ck = load_checkpoint(tuned.best_path)
-    assert ck.info["init"]["sessions"] == init.info["sessions"] and ck.info["limit_s"] == 10.0
-    split = ck.info["split"]
-    frames = sum(r["stop_frame"] - r["start_frame"] for r in split["train"] + split["val"])
+    assert ck.info.init.sessions == init.info.sessions and ck.info.limit_s == 10.0
+    split = ck.info.split
+    frames = sum(r.stop_frame - r.start_frame for r in split.train + split.val)
     assert frames == 500  # 10 s at 50 Hz, of which the last 20 % validates
     # lr ≈ 0: the weights are the checkpoint's, not a fresh initialisation
     for k, v in init.module.state_dict().items():
@@ -118,7 +118,7 @@ def test_cli_calibrate(sessions, tmp_path) -> None:
                             "--limit", "15s", "--epochs", "1", "-o", str(tmp_path / "user"),
                             "--device", "cpu"])
     assert r.exit_code == 0, r.output
-    assert load_checkpoint(tmp_path / "user" / "best.pt").info["limit_s"] == 15.0
+    assert load_checkpoint(tmp_path / "user" / "best.pt").info.limit_s == 15.0
     r = runner.invoke(app, ["calibrate", "-m", str(ridge.best_path), str(sessions / "s1.mcap"),
                             "-o", str(tmp_path / "x")])
     assert r.exit_code == 2 and "ridge checkpoint" in r.output

@@ -33,7 +33,7 @@ runner = CliRunner()
 
 
 def _legacy(kind: str, seed: int = 0) -> Checkpoint:
-    """A checkpoint as written before fingerprints (no info['hand']), random but real."""
+    """A checkpoint as written before fingerprints (no info.hand), random but real."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     cfg = small_config()
@@ -97,9 +97,9 @@ def test_converting_twice_round_trips_and_the_file_records_it(tmp_path: Path) ->
                            tmp_path / "new.pt")
     back = load_checkpoint(path)
     assert back.hand["digest"] == wave22_fingerprint("right")["digest"]
-    (record,) = back.info["conversions"]
-    assert sorted(record["negated_joints"]) == sorted(AA)
-    assert "wave22-legacy" in record["from"]
+    (record,) = back.info.conversions
+    assert sorted(record.negated_joints) == sorted(AA)
+    assert "wave22-legacy" in record.from_hand
     again = match_hand(back, legacy_wave22_fingerprint(back.hand), "new.pt", True).ckpt
     for a, b in zip(again.module.state_dict().values(), old.module.state_dict().values(),
                     strict=True):

@@ -47,7 +47,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     ckpt = write_checkpoint(root / "model.pt")
     current = load_checkpoint(ckpt)  # a checkpoint from before hand fingerprints
     legacy = save_checkpoint(dataclasses.replace(
-        current, info={k: v for k, v in current.info.items() if k != "hand"}),
+        current, info=dataclasses.replace(current.info, hand=None)),
         root / "legacy.pt")
     log = root / "log.mcap"  # a teleop log, what the exports take
     r = CliRunner().invoke(app, ["teleop", "--model", str(ckpt), "--emg", f"replay:{raw}",

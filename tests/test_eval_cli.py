@@ -156,7 +156,7 @@ def test_report_for_a_session_with_baseline(data):
 def test_mean_baseline_mae_matches_a_hand_computation(data):
     mean_pose = (LOWER + UPPER) / 2 + 0.05  # as write_checkpoints stores it
     ev = runner.evaluate([data["mean"]], [data["session"]], distances=False)
-    m = ev.results["models"][0]["metrics"]
+    m = ev.results.models[0].metrics
     t_ns = ev.runs[0].frames[0].t_ns
     t_s = (t_ns - T0_NS) / 1e9
     inside = t_s <= (int(SECONDS * 100) - 1) / 100.0
@@ -216,7 +216,7 @@ def test_held_and_colliding_labels_are_masked(data):
     assert not f.valid[t_s > 6.0].any()
     assert not f.valid[(t_s > 0.99) & (t_s < 2.0)].any()
     assert f.valid[(t_s > 2.01) & (t_s < 5.9)].all() and f.valid[t_s < 0.98].all()
-    assert ev.results["models"][0]["metrics"]["per_task"]["rotate"]["frames"] == 0
+    assert ev.results.models[0].metrics["per_task"]["rotate"]["frames"] == 0
 
 
 @pytest.mark.parametrize(
@@ -265,7 +265,7 @@ def test_ridge_beats_the_mean_pose_when_emg_encodes_the_pose(data):
     """End-to-end alignment check: a decoder fitted on this EMG must beat a constant."""
     ev = runner.evaluate([data["ridge"], data["mean"], data["untrained"]], [data["session"]],
                          distances=False)
-    mae = {m["name"]: m["metrics"]["mae_rad"] for m in ev.results["models"]}
+    mae = {m.name: m.metrics["mae_rad"] for m in ev.results.models}
     assert mae["ridge"] < 0.8 * mae["mean"], mae
 
 
@@ -281,10 +281,10 @@ def test_two_sessions_pool_and_write_predictions_into_a_folder(data, tmp_path):
         s.close()
     ev = runner.evaluate([data["mean"]], [data["session"], second], distances=False)
     one = runner.evaluate([data["mean"]], [data["session"]], distances=False)
-    m2, m1 = ev.results["models"][0], one.results["models"][0]
-    assert m2["metrics"]["frames"] == 2 * m1["metrics"]["frames"]
-    assert m2["metrics"]["mae_rad"] == pytest.approx(m1["metrics"]["mae_rad"])  # same data twice
-    assert len(m2["per_session"]) == 2
+    m2, m1 = ev.results.models[0], one.results.models[0]
+    assert m2.metrics["frames"] == 2 * m1.metrics["frames"]
+    assert m2.metrics["mae_rad"] == pytest.approx(m1.metrics["mae_rad"])  # same data twice
+    assert len(m2.per_session) == 2
     r = cli.invoke(app, ["eval", "-m", str(data["mean"]), str(data["session"]), str(second),
                          "--write-predictions", str(tmp_path / "nope.mcap")])
     assert r.exit_code == 2 and "existing folder" in r.output
@@ -406,3 +406,48 @@ def test_eval_reports_effort_or_says_why_not(data, tmp_path):
     e = json.loads((out2 / "metrics.json").read_text())["models"][0]["effort"]
     assert not e["available"] and "no grip-effort label" in e["reason"]
     assert "effort" not in json.loads((out2 / "metrics.json").read_text())["figures"]
+
+
+# metrics.json's layout, key for key and in order: readers (the report comparison, scripts,
+# benchmarks) depend on it, so a change to it must be deliberate.
+METRICS_JSON_KEYS = ["format", "created_utc", "software_version", "mode", "label_topic",
+                     "frame_rate_hz", "load_s", "sessions", "models", "figures"]
+SESSION_KEYS = ["path", "session_id", "subject_id", "duration_s", "emg_rate_hz",
+                "emg_channels", "label_topic", "label_frames", "valid_frames", "segments"]
+MODEL_KEYS = ["name", "checkpoint", "kind", "frames", "joint_names", "metrics", "effort",
+              "per_session", "training", "speed"]
+FRAMES_KEYS = ["labelled", "scored", "nonfinite_prediction", "nonfinite_emg"]
+PER_SESSION_KEYS = ["path", "session_id", "active_mae_rad", "active_frames", "mae_rad",
+                    "mae_deg", "frames", "per_task_mae_rad"]
+TRAINING_KEYS = ["split_mode", "val_fraction", "sessions", "subjects", "train_frames",
+                 "val_frames", "epoch"]
+SPEED_KEYS = ["inference_s", "eval_s", "data_s", "x_realtime", "inference_x_realtime"]
+
+
+def test_metrics_json_layout_is_pinned_and_written_by_to_json(data, tmp_path):
+    ev = runner.evaluate([data["net"], data["ridge"], data["mean"]], [data["session"]],
+                         distances=False)
+    runner.write_report(ev, tmp_path / "report")
+    text = (tmp_path / "report" / "metrics.json").read_text()
+    assert text == ev.results.to_json()  # the one writer
+    doc = json.loads(text)
+    assert list(doc) == METRICS_JSON_KEYS
+    assert [list(s) for s in doc["sessions"]] == [SESSION_KEYS]
+    net, ridge, mean = doc["models"]
+    for m in (net, ridge, mean):
+        assert list(m) == MODEL_KEYS and list(m["frames"]) == FRAMES_KEYS
+        assert [list(p) for p in m["per_session"]] == [PER_SESSION_KEYS]
+        assert list(m["speed"]) == SPEED_KEYS
+        assert m["speed"]["x_realtime"] == pytest.approx(
+            m["speed"]["data_s"] / m["speed"]["eval_s"])
+    # the ridge baseline adds its penalty; the others have none
+    assert list(net["training"]) == list(mean["training"]) == TRAINING_KEYS
+    assert list(ridge["training"]) == [*TRAINING_KEYS, "ridge_alpha", "ridge_alpha_folds"]
+    assert net["training"]["split_mode"] and net["training"]["epoch"] == 1
+    assert mean["training"]["split_mode"] is None  # written by hand, no provenance
+    # the typed results carry the same numbers
+    typed = ev.results.models[0]
+    assert typed.frames.scored == net["frames"]["scored"]
+    assert typed.per_session[0].active_mae_rad == pytest.approx(
+        net["per_session"][0]["active_mae_rad"])
+    assert ev.results.figures is not None and set(ev.results.figures) == set(doc["figures"])

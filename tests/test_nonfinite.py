@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from dexemg_cli.cli import app
 from dexemg_cli.errors import DexemgError
+from dexemg_cli.evaluate.results import FrameCounts
 from dexemg_cli.evaluate.runner import scored_frames
 from dexemg_cli.hands import wave22
 from dexemg_cli.model import load_checkpoint
@@ -178,8 +179,8 @@ def test_scoring_leaves_out_a_few_nonfinite_predictions_and_refuses_many() -> No
     allowed = int(MAX_NONFINITE_PREDICTION_SHARE * 900)
     pred[100:100 + allowed, 0] = np.nan
     valid, counts = scored_frames(label_ok, pred, emg_ok, "model on session")
-    assert counts == {"labelled": 900, "scored": 900 - allowed,
-                      "nonfinite_prediction": allowed, "nonfinite_emg": 0}
+    assert counts == FrameCounts(labelled=900, scored=900 - allowed,
+                                 nonfinite_prediction=allowed, nonfinite_emg=0)
     assert not valid[:100 + allowed].any() and valid[100 + allowed:].all()
     pred[:, 1] = np.inf  # every frame: the example of a model with NaN normalisation
     with pytest.raises(DexemgError, match="900 of 900 labelled frames have NaN or inf"):

@@ -14,6 +14,15 @@ import pytest
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.evaluate import metrics as M
 from dexemg_cli.evaluate import plots, report
+from dexemg_cli.evaluate.results import (
+    EvalResults,
+    FrameCounts,
+    ModelResult,
+    SessionScore,
+    SessionSummary,
+    Speed,
+    TrainingProvenance,
+)
 from dexemg_cli.session import Segment
 
 NAMES = ("right_thumb_CMC_FE", "right_thumb_IP", "right_index_MCP_FE", "right_index_PIP")
@@ -30,21 +39,33 @@ def _frames(offset: float) -> M.EvalFrames:
                         np.zeros(n, np.int32), NAMES, 50.0, (segs,))
 
 
-def _results(tmp_path: Path) -> tuple[dict, dict[str, Path]]:
+def _model(name: str, kind: str, metrics: dict, mae_rad: float = 0.1) -> ModelResult:
+    """A model's results with the given metric tree; the rest small and fixed."""
+    return ModelResult(
+        name=name, checkpoint=f"{name}.pt", kind=kind, frames=FrameCounts(500, 500, 0, 0),
+        joint_names=NAMES, metrics=metrics, effort={"available": False, "reason": "none"},
+        per_session=(SessionScore("a.mcap", "a", mae_rad, 500, mae_rad, np.degrees(mae_rad),
+                                  500, {}),),
+        training=TrainingProvenance(), speed=Speed(0.01, 0.01, 10.0))
+
+
+def _eval_results(models: list[ModelResult]) -> EvalResults:
+    return EvalResults(
+        format=report.REPORT_FORMAT, created_utc="2026-01-01T00:00:00+00:00",
+        software_version="0", mode="window", label_topic="/robot/x", frame_rate_hz=50.0,
+        load_s=0.0, sessions=(SessionSummary("a.mcap", "a", "u0", 10.0, 500.0, 8, "/robot/x",
+                                             500, 500, 3),),
+        models=tuple(models))
+
+
+def _results(tmp_path: Path) -> tuple[EvalResults, dict[str, Path]]:
     models = []
     figures_input = {}
     for name, offset in (("emg2pose", 0.05), ("mean", 0.2)):
         f = _frames(offset)
-        models.append({"name": name, "kind": name, "checkpoint": f"{name}.pt",
-                       "metrics": M.compute_metrics(f), "per_session": [
-                           {"path": "a.mcap", "mae_rad": offset}],
-                       "speed": {"x_realtime": 1000.0}})
+        models.append(_model(name, name, M.compute_metrics(f), offset))
         figures_input[name] = f
-    results = {"format": report.REPORT_FORMAT, "mode": "window", "label_topic": "/robot/x",
-               "frame_rate_hz": 50.0,
-               "sessions": [{"path": "a.mcap", "session_id": "a", "subject_id": "u0",
-                             "duration_s": 10.0, "valid_frames": 500}],
-               "models": models}
+    results = _eval_results(models)
     f = figures_input["emg2pose"]
     span = plots.task_spans(f.segments[0], "grasp")[0]
     assert span.phases == ((0, 4 * 10**9, "reach"), (4 * 10**9, 6 * 10**9, "lift"))
@@ -55,11 +76,11 @@ def _results(tmp_path: Path) -> tuple[dict, dict[str, Path]]:
         "emg_grasp": plots.plot_emg(tmp_path / "emg.png", f.t_ns,
                                     np.random.default_rng(0).normal(size=(500, 8)), span, "e"),
         "per_joint_error": plots.plot_per_joint_error(
-            tmp_path / "joints.png", {m["name"]: m["metrics"]["per_joint_rad"] for m in models},
+            tmp_path / "joints.png", {m.name: m.metrics["per_joint_rad"] for m in models},
             NAMES),
         "error_by_task": plots.plot_error_by_task(
             tmp_path / "tasks.png",
-            {m["name"]: {k: v["mae_rad"] for k, v in m["metrics"]["per_task"].items()}
+            {m.name: {k: v["mae_rad"] for k, v in m.metrics["per_task"].items()}
              for m in models}, {}),
         "error_over_time": plots.plot_error_over_time(
             tmp_path / "time.png", f.t_ns / 1e9, {"emg2pose": M.error_over_time(f)}),
@@ -107,7 +128,7 @@ def test_markdown_references_existing_figures_and_headline_numbers(tmp_path):
 
 def test_metrics_json_has_no_nan_and_round_trips(tmp_path):
     results, _ = _results(tmp_path)
-    results["models"][0]["metrics"]["distance"] = {"fingertip_mm": float("nan")}
+    results.models[0].metrics["distance"] = {"fingertip_mm": float("nan")}  # type: ignore
     path = report.write_metrics_json(results, tmp_path / "metrics.json")
     text = path.read_text()
     assert "NaN" not in text
@@ -154,12 +175,12 @@ def test_representative_joints_prefers_thumb_cmc_and_index_mcp():
 
 def test_target_rows_against_spec_and_ridge():
     def model(kind, active, grasp, rotate, all_frames):
-        return {"name": kind, "kind": kind, "metrics": {
+        return _model(kind, kind, {
             "mae_rad": all_frames, "active": {"mae_rad": active},
-            "per_task": {"grasp": {"mae_rad": grasp}, "rotate": {"mae_rad": rotate}}}}
+            "per_task": {"grasp": {"mae_rad": grasp}, "rotate": {"mae_rad": rotate}}})
 
-    results = {"models": [model("emg2pose", 0.10, 0.08, 0.16, 0.01),
-                          model("ridge", 0.2, 0.1, 0.2, 0.2)]}
+    models = [model("emg2pose", 0.10, 0.08, 0.16, 0.01), model("ridge", 0.2, 0.1, 0.2, 0.2)]
+    results = _eval_results(models)
     rows = {r[0]: r[1:] for r in report.target_rows(results)}
     assert rows["grasp MAE ≤ 0.09 rad"] == ("0.0800", "yes")
     assert rows["in-hand rotation MAE ≤ 0.15 rad"] == ("0.1600", "no")
@@ -167,4 +188,4 @@ def test_target_rows_against_spec_and_ridge():
     assert rows["active-frame MAE ≥ 30 % below ridge"] == ("50.0 %", "yes")
     assert rows["grasp MAE ≥ 30 % below ridge"] == ("20.0 %", "no")
     assert not any("pooled" in k or "all-frame" in k for k in rows)
-    assert len(report.target_rows({"models": results["models"][:1]})) == 2
+    assert len(report.target_rows(_eval_results(models[:1]))) == 2

@@ -146,7 +146,7 @@ def current_info_fields(tmp_path_factory) -> set[str]:
                 w.write_joint_targets(t, names, rng.uniform(0, 1, 2), 0.0, False)
         paths.append(path)
     result = train(paths, root / "run", TrainConfig(), kind="mean", device="cpu")
-    return set(load_checkpoint(result.best_path).info)
+    return set(load_checkpoint(result.best_path).info.to_dict())
 
 
 def _all_finite(ckpt) -> list[str]:
@@ -180,5 +180,5 @@ def test_checkpoint_loads_with_finite_parameters(path: Path) -> None:
 def test_checkpoint_has_the_current_info_fields(path: Path, current_info_fields: set) -> None:
     from dexemg_cli.model import load_checkpoint
 
-    missing = current_info_fields - set(load_checkpoint(path).info)
+    missing = current_info_fields - set(load_checkpoint(path).info.to_dict())
     assert not missing, f"{path.name} lacks {sorted(missing)}"

@@ -130,7 +130,7 @@ def test_train_writes_a_run_and_resume_continues_the_curve(sessions, tmp_path) -
     assert len(lines) == 3 and json.loads(lines[-1])["val_mae_rad"] > 0
     ckpt = load_checkpoint(full.best_path)
     assert ckpt.kind == "emg2pose" and ckpt.joint_names == JOINTS
-    assert ckpt.info["package_version"] and ckpt.info["sessions"]["val"]
+    assert ckpt.info.package_version and ckpt.info.sessions.val
     assert load_train_config(tmp_path / "full" / "config.toml").model.joints == 22
 
     part = train([sessions], tmp_path / "part", cfg, device="cpu", epochs=1)
@@ -332,22 +332,22 @@ def test_split_is_recorded_and_baselines_train_on_the_same_frames(sessions, tmp_
     cfg = _cfg(epochs=1)
     net = train([sessions], tmp_path / "net", cfg, "emg2pose", device="cpu")
     ridge = train([sessions], tmp_path / "ridge", cfg, "ridge")
-    splits = [load_checkpoint(r.best_path).info["split"] for r in (net, ridge)]
+    splits = [load_checkpoint(r.best_path).info.split for r in (net, ridge)]
     assert splits[0] == splits[1]
-    assert splits[0]["mode"] == "time" and len(splits[0]["train"]) == 3
-    assert {r["session_id"] for r in splits[0]["val"]} == {"s0", "s1", "s2"}
+    assert splits[0].mode == "time" and len(splits[0].train) == 3
+    assert {r.session_id for r in splits[0].val} == {"s0", "s1", "s2"}
     from dexemg_cli.evaluate import runner as eval_runner
     from dexemg_cli.evaluate.report import training_note
 
     ev = eval_runner.evaluate([net.best_path, ridge.best_path], [sessions / "s0.mcap"],
                               distances=False)
-    training = ev.results["models"][0]["training"]
-    assert training["split_mode"] == "time" and training["train_frames"] > 0
+    training = ev.results.models[0].training
+    assert training.split_mode == "time" and training.train_frames > 0
     assert "last 20 % of every session" in training_note(training)
     assert "penalty" not in training_note(training)
-    ridge_training = ev.results["models"][1]["training"]
+    ridge_training = ev.results.models[1].training
     alpha = load_checkpoint(ridge.best_path).baseline["alpha"]
-    assert ridge_training["ridge_alpha"] == alpha
+    assert ridge_training.ridge.alpha == alpha
     assert f"penalty {alpha:g} (cross-validated: leave one session out)" in training_note(
         ridge_training)
 
@@ -408,7 +408,7 @@ def test_effort_head_trains_where_the_label_exists(effort_session, sessions, tmp
     assert losses[-1] < 0.7 * losses[0]
     assert result.history[-1]["val_effort_mae"] is not None
     ckpt = load_checkpoint(result.last_path)
-    assert ckpt.has_effort and ckpt.info["train_config"]["model"]["effort_head"]
+    assert ckpt.has_effort and ckpt.info.train_config["model"]["effort_head"]
     ds = load_dataset([effort_session], cfg, None)
     s = ds.sessions[0]
     _, _, effort = predict_session_effort(ckpt, np.asarray(s.emg_uV), 500.0)

@@ -14,6 +14,7 @@ Writes benchmarks/results/cli/bad_input_matrix.json and prints a summary by comm
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import shutil
@@ -298,10 +299,11 @@ def make_inputs(folder: Path, derived: bool = True) -> dict[str, str]:
     session = write_small_session(folder / "session.mcap", seconds=1.0)
     write_checkpoint(folder / "model.pt")
     ckpt = load_checkpoint(folder / "model.pt")
-    fp = ckpt.info["hand"]  # another hand: same joint names, every axis reversed
+    fp = ckpt.info.hand  # another hand: same joint names, every axis reversed
+    assert fp is not None
     joints = {n: {**j, "axis": [-x for x in j["axis"]]} for n, j in fp["joints"].items()}
     hand = make_fingerprint("otherhand", fp["side"], joints)
-    ckpt.info["hand"] = hand
+    ckpt = dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, hand=hand))
     save_checkpoint(ckpt, folder / "other_model.pt")
     write_emg2pose_file(folder / "rec.hdf5", seconds=0.5, fail=slice(0, 0))
     (folder / "random.bin").write_bytes(np.random.default_rng(0).bytes(4096))

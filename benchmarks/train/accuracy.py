@@ -122,7 +122,7 @@ def _train(entries: list[dict], folder: Path, budget_s: float) -> dict:
     return ckpts
 
 
-def _eval(ckpts: dict, sessions: list[str], mode: str, report_dir: Path) -> dict:
+def _eval(ckpts: dict, sessions: list[str], mode: str, report_dir: Path):
     from dexemg_cli.evaluate import runner
 
     models = [ckpts["emg2pose"]] + ([ckpts["ridge"], ckpts["mean"]] if mode == "window" else [])
@@ -131,12 +131,13 @@ def _eval(ckpts: dict, sessions: list[str], mode: str, report_dir: Path) -> dict
     return ev.results
 
 
-def _row(split: str, entry: dict, mode: str) -> dict:
-    m = entry["metrics"]
+def _row(split: str, entry, mode: str) -> dict:
+    """One table row from a model's results (`evaluate.results.ModelResult`)."""
+    m, speed = entry.metrics, entry.speed
     task = m.get("per_task", {})
     dist = m.get("distance", {})
     return {
-        "split": split, "model": entry["kind"], "mode": mode,
+        "split": split, "model": entry.kind, "mode": mode,
         "active_mae_rad": m.get("active", {}).get("mae_rad"),
         "all_frames_mae_rad": m["mae_rad"], "mae_deg": m["mae_deg"],
         "grasp_mae_rad": task.get("grasp", {}).get("mae_rad"),
@@ -145,10 +146,9 @@ def _row(split: str, entry: dict, mode: str) -> dict:
         "fingertip_mm": dist.get("fingertip_mm"),
         "lag_ms": m["lag"]["lag_ms"],
         "jerk_ratio": m["smoothness"]["jerk_ratio"],
-        "eval_x_realtime": entry["speed"]["x_realtime"],
-        "inference_x_realtime": entry["speed"]["inference_x_realtime"],
-        "metrics_x_realtime": entry["speed"]["data_s"] / max(
-            entry["speed"]["eval_s"] - entry["speed"]["inference_s"], 1e-9),
+        "eval_x_realtime": speed.x_realtime,
+        "inference_x_realtime": speed.inference_x_realtime,
+        "metrics_x_realtime": speed.data_s / max(speed.eval_s - speed.inference_s, 1e-9),
         "frames": m["frames"],
     }
 
@@ -241,7 +241,7 @@ def main() -> None:
             log(f"eval {split} ({len(sessions)} session(s)), {mode} mode")
             res = _eval(ckpts, sessions, mode, rdir)
             reports[f"{split}_{mode}"] = str(rdir / "report.html")
-            for entry in res["models"]:
+            for entry in res.models:
                 rows.append(_row(split, entry, mode))
     table = _table(rows)
     targets = _targets(rows)

@@ -65,15 +65,16 @@ def record(folder: Path, session: int, seconds: float, physiology: str) -> Path:
     return labelled
 
 
-def effort_rows(results: dict) -> dict:
+def effort_rows(results) -> dict:
+    """Effort figures per model of an `EvalResults`."""
     out = {}
-    for m in results["models"]:
-        e = m["effort"]
-        out[m["name"]] = e if not e.get("available") else {
+    for m in results.models:
+        e = dict(m.effort)
+        out[m.name] = e if not e.get("available") else {
             "mae": e["mae"], "pearson_r": e["pearson_r"], "frames": e["frames"],
             "mean_label": e["mean_label"], "mean_pred": e["mean_pred"],
             "per_task": e["per_task"],
-            "active_pose_mae_rad": m["metrics"]["active"]["mae_rad"]}
+            "active_pose_mae_rad": m.metrics["active"]["mae_rad"]}
     return out
 
 

@@ -70,10 +70,10 @@ def main() -> None:
         path = _session(Path(tmp), args.duration)
         models = [ROOT / "sample_data" / m for m in MODELS]
         ev = runner.evaluate(models, [path], distances=False)
-        out["eval"] = {m["name"]: {"kind": m["kind"], "active_mae_rad":
-                                   m["metrics"]["active"]["mae_rad"],
-                                   **_short(m["metrics"]["grasp_discrimination"])}
-                       for m in ev.results["models"]}
+        out["eval"] = {m.name: {"kind": m.kind, "active_mae_rad":
+                                m.metrics["active"]["mae_rad"],
+                                **_short(m.metrics["grasp_discrimination"])}
+                       for m in ev.results.models}
     if args.loop_trials > 0:
         config = bench.BenchConfig(trials=args.loop_trials, conditions=("trained",))
         spec = LoopBench(model=ROOT / "sample_data" / MODELS[0])

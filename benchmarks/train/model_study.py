@@ -121,8 +121,8 @@ def active_row(ckpts: dict[str, Path], sessions: list[str]) -> dict:
     names = list(ckpts)
     ev = runner.evaluate([ckpts[n] for n in names], sessions, distances=False)
     out = {}
-    for name, entry in zip(names, ev.results["models"], strict=True):
-        m = entry["metrics"]
+    for name, entry in zip(names, ev.results.models, strict=True):
+        m = entry.metrics
         tasks = m["per_task"]
         out[name] = {"active": m["active"]["mae_rad"],
                      "grasp": tasks.get("grasp", {}).get("mae_rad"),
@@ -152,7 +152,7 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
 
     row = {"variant": name, "seed": seed, "config": cfg_name, "budget_s": budget,
            "train_s": train_s, "epochs": len(result.history),
-           "best_epoch": load_checkpoint(result.best_path).info.get("epoch"),
+           "best_epoch": load_checkpoint(result.best_path).info.epoch,
            "parameters": result.describe.get("parameters"), "splits": {}}
     for split in ("heldout_session", "heldout_user", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["config"] == cfg_name

@@ -81,8 +81,10 @@ def main() -> None:
     out: dict = {"benchmark": "sample_model", "models": {}, "splits": {}}
     for tag, (emg2pose, _) in pairs.items():
         info = load_checkpoint(emg2pose).info
-        out["models"][tag] = {"subjects": info.get("subjects"), "sessions": info.get("sessions"),
-                              "epoch": info.get("epoch"), "val_mae_rad": info.get("val_mae_rad")}
+        out["models"][tag] = {
+            "subjects": None if info.subjects is None else list(info.subjects),
+            "sessions": None if info.sessions is None else info.sessions.to_dict(),
+            "epoch": info.epoch, "val_mae_rad": info.val_mae_rad}
     for split in ("heldout_user", "heldout_session", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["role"] == split]
         ckpts = {f"{tag}_{kind}": path for tag, pair in pairs.items()

@@ -35,7 +35,7 @@ def converting_commit() -> str:
     for rev in log:
         with tempfile.TemporaryDirectory() as tmp:
             path = _at(rev, "emg2pose-synthetic", Path(tmp))
-            if not load_checkpoint(path).info.get("conversions"):
+            if not load_checkpoint(path).info.conversions:
                 continue
             return rev
     raise SystemExit("no converted sample model in git history")
@@ -67,8 +67,8 @@ def main() -> int:
         for name in MODELS:
             old = load_checkpoint(_at(before, name, Path(tmp)))
             new = load_checkpoint(ROOT / "sample_data" / f"{name}.pt")
-            (record,) = new.info["conversions"]
-            sign = np.array([-1.0 if n in record["negated_joints"] else 1.0
+            (record,) = new.info.conversions
+            sign = np.array([-1.0 if n in record.negated_joints else 1.0
                              for n in new.joint_names])
             for mode in ("window", "stream"):
                 _, p_old = predict_session(old, emg, rate, mode=mode)
