@@ -254,6 +254,15 @@ def test_descriptions_read_as_words():
     assert describe(tuple[str, ...]) == "a list of strings"
     assert describe(Literal["a", "b"]) == 'one of "a", "b"'
     assert describe(bool) == "true or false"
+    # every branch, singular and plural, as written before `describe` was split in two
+    assert describe(Literal["a", "b"], plural=True) == 'values from "a", "b"'
+    assert describe(tuple[float, float, float]) == "a list of 3 numbers"
+    assert describe(tuple[int, str]) == "a list of 2 values (an integer, a string)"
+    assert describe(dict[str, float]) == "a table of name = a number"
+    assert describe(int | None) == "an integer"
+    assert describe(tuple[Annotated[float, Interval(ge=0.0)], ...], plural=True) == (
+        "a list of numbers ≥ 0")
+    assert describe(TrainConfig) == "a table" and describe(TrainConfig, plural=True) == "tables"
 
 
 def test_loading_a_config_imports_no_heavy_library():

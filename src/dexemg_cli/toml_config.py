@@ -194,22 +194,30 @@ def describe(annotation: Any, plural: bool = False) -> str:
         if tp is str and any(isinstance(m, at.MinLen) and m.min_length > 0 for m in metadata):
             noun = "non-empty strings" if plural else "a non-empty string"
         return noun + _range(metadata)
+    generic = _describe_generic(tp, metadata, plural)
+    if generic is not None:
+        return generic
+    if dataclasses.is_dataclass(tp):
+        return "tables" if plural else "a table"
+    return str(tp)
+
+
+def _describe_generic(tp: Any, metadata: tuple[Any, ...], plural: bool) -> str | None:
+    """`describe` of a Literal, tuple or dict annotation; None for any other type."""
     origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
     if origin is typing.Literal:
-        choices = ", ".join(_toml(v) for v in typing.get_args(tp))
+        choices = ", ".join(_toml(v) for v in args)
         return f"values from {choices}" if plural else f"one of {choices}"
     if origin is tuple:
-        args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return _list_of(describe(args[0], plural=True), metadata)
         if len(set(args)) == 1:
             return f"a list of {len(args)} {describe(args[0], plural=True)}"
         return f"a list of {len(args)} values ({', '.join(describe(a) for a in args)})"
     if origin is dict:
-        return f"a table of name = {describe(typing.get_args(tp)[1])}"
-    if dataclasses.is_dataclass(tp):
-        return "tables" if plural else "a table"
-    return str(tp)
+        return f"a table of name = {describe(args[1])}"
+    return None
 
 
 def _number(x: float) -> str:

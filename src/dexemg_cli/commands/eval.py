@@ -116,24 +116,8 @@ def eval_cmd(
         return
     if model is None:
         raise DexemgError("pass --model CHECKPOINT (or --compare REPORT_A REPORT_B)")
-    if not sessions:
-        raise DexemgError("pass at least one SESSION.mcap to evaluate on")
-    if mode not in ("window", "stream"):
-        raise DexemgError(f"unknown --mode {mode!r}; use window or stream")
-    from dexemg_cli.evaluate import report, runner
-
-    if output is not None:
-        from dexemg_cli.evaluate.runner import is_report
-        from dexemg_cli.io_utils import check_output_folder
-
-        # a file, a missing parent, an earlier report or a read-only disk: fail now
-        check_output_folder(output, force, owned=is_report, what="report")
-    if write_predictions is not None and len(sessions) == 1:
-        from dexemg_cli.io_utils import check_output_path
-
-        check_output_path(write_predictions, force)
-        if write_predictions.suffix != ".mcap":
-            raise DexemgError("--write-predictions needs a path ending in .mcap")
+    _check_run(sessions, mode, output, write_predictions, force)
+    from dexemg_cli.evaluate import runner
 
     def note(msg: str) -> None:
         if not as_json:
@@ -146,16 +130,44 @@ def eval_cmd(
     if output is not None:
         note(f"writing the report to {output}")
         runner.write_report(evaluation, output, force=force)
-    written = []
+    written: list[Path] = []
     if write_predictions is not None:
         written = runner.write_predictions(evaluation, write_predictions, force=force)
     if as_json:
         typer.echo(evaluation.results.to_json(), nl=False)
         return
-    for table in _summary_tables(evaluation.results):
+    _print_results(evaluation.results, output, written)
+
+
+def _check_run(sessions: list[Path] | None, mode: str, output: Path | None,
+               write_predictions: Path | None, force: bool) -> None:
+    """Refuse before any model runs: no session, an unknown mode, or an output that could not
+    be written (a file, a missing parent, an earlier report, a read-only disk)."""
+    if not sessions:
+        raise DexemgError("pass at least one SESSION.mcap to evaluate on")
+    if mode not in ("window", "stream"):
+        raise DexemgError(f"unknown --mode {mode!r}; use window or stream")
+    if output is not None:
+        from dexemg_cli.evaluate.runner import is_report
+        from dexemg_cli.io_utils import check_output_folder
+
+        check_output_folder(output, force, owned=is_report, what="report")
+    if write_predictions is not None and len(sessions) == 1:
+        from dexemg_cli.io_utils import check_output_path
+
+        check_output_path(write_predictions, force)
+        if write_predictions.suffix != ".mcap":
+            raise DexemgError("--write-predictions needs a path ending in .mcap")
+
+
+def _print_results(results: EvalResults, output: Path | None, written: list[Path]) -> None:
+    """The summary tables (or with --quiet the headline line) and where the files went."""
+    from dexemg_cli.evaluate import report
+
+    for table in _summary_tables(results):
         console.print(table)
     if console.quiet:  # --quiet: the headline result only
-        main = evaluation.results.models[0]
+        main = results.models[0]
         tasks = main.metrics["per_task"]
         parts = [f"active-frame MAE {report.fmt(main.metrics['active']['mae_rad'])} rad"]
         parts += [f"{k} {report.fmt(tasks[k]['mae_rad'])}" for k in ("grasp", "rotate")

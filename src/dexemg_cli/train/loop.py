@@ -335,45 +335,11 @@ def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: Tra
                 epochs: int | None, reporter: Reporter | None, init: Checkpoint | None,
                 limit_s: float | None, convert_init: bool = False) -> TrainResult:
     """`train`, writing into the folder `out` (the staging folder of a new run)."""
-    state = None
-    if resume:
-        state = _load_train_state(out / "train_state.pt")
-        config = config_from_dict(json.loads(state["config_json"]))
-        kind = state["kind"]
-    ddp.barrier(info)
-    if epochs is not None:
-        config = config.with_overrides(epochs=epochs)
-    if init is not None:
-        if init.kind != "emg2pose" or kind != "emg2pose":
-            raise DexemgError("--init fine-tunes an emg2pose checkpoint into an emg2pose "
-                              f"model (got {init.kind} → {kind})")
-        config = dataclasses.replace(config, model=init.config)
+    config, kind, state = _run_config(out, config, kind, info, resume=resume, epochs=epochs,
+                                      init=init)
     torch.set_num_threads(_threads(config, info.world))
-    cache = out / "cache" if config.data.cache else None
-    if info.main:
-        ds = load_dataset(inputs, config, cache, reporter)
-        if not ds.val:
-            logging.getLogger(__name__).warning(
-                "no validation data: every session is in the training split (one session "
-                "group, val_fraction 0 or a manifest without 'val'); checkpoints are chosen "
-                "on the training loss. Add a 'val' split or set [data] val_mode = \"time\".")
-        ddp.barrier(info)
-    else:
-        ddp.barrier(info)
-        ds = load_dataset(inputs, config, cache, None)
-    if limit_s is not None:
-        ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
-    extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
-    hand = _labels_hand(ds)
-    if hand is not None:
-        extra["hand"] = hand
-    if init is not None:
-        if hand is not None:
-            from dexemg_cli.model.hand import match_hand
-
-            init = match_hand(init, hand, "the checkpoint to fine-tune", convert_init).ckpt
-        _check_init(init, ds)
-        extra["init"] = InitProvenance.of(init.info)
+    ds = _load_run_data(out, inputs, config, info, reporter, limit_s)
+    init, extra = _run_provenance(ds, init, limit_s, convert_init)
     model_cfg = fit_model_config(config, ds)
     if kind == "emg2pose":
         # the effort head is trained only where a label exists; no label, no head
@@ -392,6 +358,66 @@ def _train_into(out: Path, inputs: Sequence[str | os.PathLike[str]], config: Tra
     init_state = None if init_module is None else init_module.state_dict()
     return _train_network(ds, config, out, emg_mean, emg_std, rest, info, dev, state,
                           time_budget_s, reporter, init_state, extra)
+
+
+def _run_config(out: Path, config: TrainConfig, kind: str, info: Any, *, resume: bool,
+                epochs: int | None, init: Checkpoint | None
+                ) -> tuple[TrainConfig, str, dict | None]:
+    """(config, kind, saved state) of the run: a resumed run's own, then --epochs, then an
+    --init checkpoint's model configuration."""
+    state = None
+    if resume:
+        state = _load_train_state(out / "train_state.pt")
+        config = config_from_dict(json.loads(state["config_json"]))
+        kind = state["kind"]
+    ddp.barrier(info)
+    if epochs is not None:
+        config = config.with_overrides(epochs=epochs)
+    if init is not None:
+        if init.kind != "emg2pose" or kind != "emg2pose":
+            raise DexemgError("--init fine-tunes an emg2pose checkpoint into an emg2pose "
+                              f"model (got {init.kind} → {kind})")
+        config = dataclasses.replace(config, model=init.config)
+    return config, kind, state
+
+
+def _load_run_data(out: Path, inputs: Sequence[str | os.PathLike[str]], config: TrainConfig,
+                   info: Any, reporter: Reporter | None, limit_s: float | None) -> Dataset:
+    """The dataset: rank 0 decodes (and caches) it first, the other ranks read the cache;
+    cut to `limit_s` seconds where given."""
+    cache = out / "cache" if config.data.cache else None
+    if info.main:
+        ds = load_dataset(inputs, config, cache, reporter)
+        if not ds.val:
+            logging.getLogger(__name__).warning(
+                "no validation data: every session is in the training split (one session "
+                "group, val_fraction 0 or a manifest without 'val'); checkpoints are chosen "
+                "on the training loss. Add a 'val' split or set [data] val_mode = \"time\".")
+        ddp.barrier(info)
+    else:
+        ddp.barrier(info)
+        ds = load_dataset(inputs, config, cache, None)
+    if limit_s is not None:
+        ds = limit_dataset(ds, limit_s, config.data.val_fraction, config.model.pose_rate_hz)
+    return ds
+
+
+def _run_provenance(ds: Dataset, init: Checkpoint | None, limit_s: float | None,
+                    convert_init: bool) -> tuple[Checkpoint | None, dict[str, Any]]:
+    """The --init checkpoint matched to the labels' hand, and the CheckpointInfo fields every
+    checkpoint of the run records beyond the common ones (limit_s, hand, init)."""
+    extra: dict[str, Any] = {"limit_s": limit_s} if limit_s is not None else {}
+    hand = _labels_hand(ds)
+    if hand is not None:
+        extra["hand"] = hand
+    if init is not None:
+        if hand is not None:
+            from dexemg_cli.model.hand import match_hand
+
+            init = match_hand(init, hand, "the checkpoint to fine-tune", convert_init).ckpt
+        _check_init(init, ds)
+        extra["init"] = InitProvenance.of(init.info)
+    return init, extra
 
 
 def _check_init(init: Checkpoint, ds: Dataset) -> None:
@@ -445,6 +471,23 @@ class _Progress:
     best_epoch: int = 0
     bad_epochs: int = 0
     next_epoch: int = 1
+
+    def score_epoch(self, score: float, epoch: int) -> bool:
+        """Early-stopping bookkeeping of one epoch's score; whether it beat the best so far."""
+        improved = score < self.best_val - 1e-9
+        if improved:
+            self.best_val, self.best_epoch, self.bad_epochs = score, epoch, 0
+        else:
+            self.bad_epochs += 1
+        return improved
+
+    def stop_reason(self, out_of_time: bool, patience: int) -> str | None:
+        """Why training ends after this epoch (time budget, early stop), or None."""
+        if out_of_time:
+            return "time budget"
+        if patience and self.bad_epochs >= patience:
+            return f"early stop (no improvement for {patience} epochs)"
+        return None
 
 
 @dataclass(frozen=True)
@@ -660,11 +703,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
         ckpt, val, val_effort = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev,
                                           {"epoch": epoch, **(extra or {})})
         score = val if val is not None else train_loss
-        improved = score < prog.best_val - 1e-9
-        if improved:
-            prog.best_val, prog.best_epoch, prog.bad_epochs = score, epoch, 0
-        else:
-            prog.bad_epochs += 1
+        improved = prog.score_epoch(score, epoch)
         if plateau is not None:
             plateau.step(score)
         prog.history.append({
@@ -680,11 +719,9 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config)
             if reporter:
                 reporter.epoch_end(prog.history[-1])
-        if out_of_time:
-            stop_reason = "time budget"
-            break
-        if o.patience and prog.bad_epochs >= o.patience:
-            stop_reason = f"early stop (no improvement for {o.patience} epochs)"
+        reason = prog.stop_reason(out_of_time, o.patience)
+        if reason is not None:
+            stop_reason = reason
             break
     ddp.barrier(info)
     best = prog.best_val if ds.val and math.isfinite(prog.best_val) else None
