@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich import box
@@ -18,6 +20,10 @@ from dexemg_cli.durations import parse_duration_s
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.interrupts import finalise_on_signals
 from dexemg_cli.options import SEED_MAX, check_range
+
+if TYPE_CHECKING:
+    from dexemg_cli.devices.quality import EmgQuality
+    from dexemg_cli.devices.recorder import RecorderStatus, StreamStatus
 
 PROTOCOL_TASKS = ("grasp", "objects", "rotate", "free", "rest")
 
@@ -110,13 +116,32 @@ def _keys(on_advance) -> contextlib.AbstractContextManager[bool]:
     return key_presses(lambda key: key in (" ", "\n", "\r") and on_advance())
 
 
-def _panel(status) -> Group:
+def _panel(status: RecorderStatus) -> Group:
     """The live view: streams, EMG quality per channel, the current cue."""
+    streams, quality = _streams_table(status.streams)
+    parts: list = []
+    clock = f"{status.elapsed_s:6.1f} s"
+    if status.duration_s:
+        clock += f" / {status.duration_s:.0f} s"
+    parts.append(Text(f"recording  {clock}   (Ctrl-C to stop)", style="bold"))
+    parts.append(streams)
+    if quality is not None:
+        parts.append(_quality_table(quality))
+    if status.cue_count:
+        parts.append(_cue_part(status))
+    for event in status.events[-3:]:
+        parts.append(Text(event, style="yellow"))
+    return Group(*parts)
+
+
+def _streams_table(stream_states: Sequence[StreamStatus]) -> tuple[Table, EmgQuality | None]:
+    """The streams table (rate, samples, drops, state per stream) and the EMG quality of the
+    last stream that reports one (None when none does)."""
     streams = Table(box=box.SIMPLE_HEAD, pad_edge=False, title="streams", title_justify="left")
     for col in ("stream", "device", "Hz", "nominal", "samples", "dropped", "state"):
         streams.add_column(col, justify="left" if col in ("stream", "device", "state") else "right")
     quality = None
-    for st in status.streams:
+    for st in stream_states:
         if st.failed:
             state = f"[red]failed: {st.failed}[/]"
         elif st.stalled:
@@ -128,40 +153,37 @@ def _panel(status) -> Group:
                         f"{st.samples:,}", dropped, state)
         if st.quality is not None:
             quality = st.quality
-    parts: list = []
-    clock = f"{status.elapsed_s:6.1f} s"
-    if status.duration_s:
-        clock += f" / {status.duration_s:.0f} s"
-    parts.append(Text(f"recording  {clock}   (Ctrl-C to stop)", style="bold"))
-    parts.append(streams)
-    if quality is not None:
-        q = Table(box=box.SIMPLE_HEAD, pad_edge=False, title="EMG quality (last 1 s)",
-                  title_justify="left")
-        q.add_column("")
-        for i in range(len(quality.rms_uV)):
-            q.add_column(f"ch{i + 1}", justify="right")
-        q.add_row("RMS µV", *[f"{v:.1f}" for v in quality.rms_uV])
-        q.add_row("saturated %", *[
-            f"[red]{100 * v:.1f}[/]" if v > 0.01 else f"{100 * v:.1f}" for v in quality.saturation
-        ])
-        mains = quality.mains_hz
-        q.add_row(f"mains {mains:g} Hz %" if mains == mains else "mains %", *[
-            f"[yellow]{100 * v:.0f}[/]" if v > 0.3 else f"{100 * v:.0f}"
-            for v in quality.mains_fraction
-        ])
-        parts.append(q)
-    if status.cue_count:
-        if status.cue is not None:
-            body = Text(status.cue.prompt, style="bold cyan")
-            if status.next_cue is not None:
-                body.append(f"\nnext: {status.next_cue.prompt}", style="dim")
-            title = f"cue {status.cue_index + 1}/{status.cue_count} — Space/Enter for the next"
-            parts.append(Panel(body, title=title, title_align="left"))
-        else:
-            parts.append(Text("protocol finished", style="green"))
-    for event in status.events[-3:]:
-        parts.append(Text(event, style="yellow"))
-    return Group(*parts)
+    return streams, quality
+
+
+def _quality_table(quality: EmgQuality) -> Table:
+    """RMS, saturation and mains share per channel, warnings coloured."""
+    q = Table(box=box.SIMPLE_HEAD, pad_edge=False, title="EMG quality (last 1 s)",
+              title_justify="left")
+    q.add_column("")
+    for i in range(len(quality.rms_uV)):
+        q.add_column(f"ch{i + 1}", justify="right")
+    q.add_row("RMS µV", *[f"{v:.1f}" for v in quality.rms_uV])
+    q.add_row("saturated %", *[
+        f"[red]{100 * v:.1f}[/]" if v > 0.01 else f"{100 * v:.1f}" for v in quality.saturation
+    ])
+    mains = quality.mains_hz
+    q.add_row(f"mains {mains:g} Hz %" if mains == mains else "mains %", *[
+        f"[yellow]{100 * v:.0f}[/]" if v > 0.3 else f"{100 * v:.0f}"
+        for v in quality.mains_fraction
+    ])
+    return q
+
+
+def _cue_part(status: RecorderStatus) -> Panel | Text:
+    """The current cue (and the next one), or that the protocol is finished."""
+    if status.cue is None:
+        return Text("protocol finished", style="green")
+    body = Text(status.cue.prompt, style="bold cyan")
+    if status.next_cue is not None:
+        body.append(f"\nnext: {status.next_cue.prompt}", style="dim")
+    title = f"cue {status.cue_index + 1}/{status.cue_count} — Space/Enter for the next"
+    return Panel(body, title=title, title_align="left")
 
 
 def _record_devices(out: Path, emg: str | None, glove: str | None, wrist: str | None,
@@ -282,18 +304,7 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
     if mode == "synthetic":
         if has_devices:
             raise DexemgError("--emg/--glove/--wrist record live devices; drop --source synthetic")
-        cue_list = None
-        if cues is not None:
-            if protocol != DEFAULT_PROTOCOL:
-                raise DexemgError("--cues and --protocol both choose what the synthetic "
-                                  "operator does; give one")
-            from dexemg_cli.devices.effort_cues import protocol_duration_s
-
-            cue_list = _load_cue_option(cues)
-            _synthetic_cues(cue_list)  # refuse untimed cues before any work
-            synth_s = parse_duration_s(duration) if duration else protocol_duration_s(cue_list)
-        else:
-            synth_s = parse_duration_s(duration or "60s")
+        cue_list, synth_s = _synthetic_plan(cues, protocol, duration)
         _record_synthetic(output, user, session, synth_s, parse_protocol(protocol), seed,
                           hand, force, physiology, cue_list)
     elif mode == "devices":
@@ -304,6 +315,21 @@ def _record(output: Path, source: str, user: int, session: int, duration: str, p
                         subject.strip() or f"user{user:02d}", session, hand, force)
     else:
         raise DexemgError(f"--source must be synthetic or devices, not {mode!r}")
+
+
+def _synthetic_plan(cues: str | None, protocol: str, duration: str) -> tuple[list | None, float]:
+    """(cues, seconds) of a synthetic recording: the cue file's timed protocol (its own length
+    unless --duration is given), else the task protocol for --duration (60 s by default)."""
+    if cues is None:
+        return None, parse_duration_s(duration or "60s")
+    if protocol != DEFAULT_PROTOCOL:
+        raise DexemgError("--cues and --protocol both choose what the synthetic "
+                          "operator does; give one")
+    from dexemg_cli.devices.effort_cues import protocol_duration_s
+
+    cue_list = _load_cue_option(cues)
+    _synthetic_cues(cue_list)  # refuse untimed cues before any work
+    return cue_list, parse_duration_s(duration) if duration else protocol_duration_s(cue_list)
 
 
 def register(app: typer.Typer) -> None:

@@ -278,6 +278,18 @@ class SafetyLayer:
         """
         if not (np.isfinite(dt_s) and dt_s > 0):
             raise DexemgError(f"safety layer: the tick period must be positive, got {dt_s}")
+        state, scale = self._choose_target(model_target_rad, now_ns, rejected)
+        q = self._bounded_step(dt_s, scale)
+        self.last_collision_changed = False
+        if self._projector is not None:
+            self._project(self._projector, q, dt_s)
+        return state
+
+    def _choose_target(self, model_target_rad: np.ndarray | None, now_ns: int,
+                       rejected: bool) -> tuple[WatchdogState, np.ndarray | float]:
+        """The watchdog state of this tick and the target it sets (`_target`): the model's
+        pose, the pose frozen at stall onset, the current command or the rest pose; and the
+        speed scale (the slower return to rest)."""
         state = self.watchdog.state(now_ns)
         if model_target_rad is not None and not np.all(np.isfinite(model_target_rad)):
             self.counters.nonfinite_blocked += 1
@@ -297,6 +309,11 @@ class SafetyLayer:
         else:  # WAITING or REST
             self._target[:] = self.rest_rad
             scale = self._rest_scale
+        return state, scale
+
+    def _bounded_step(self, dt_s: float, scale: np.ndarray | float) -> np.ndarray:
+        """The rate-limited step towards `_target` within the joint limits (couplings held,
+        never a non-finite command), counting clamped and rate-limited ticks."""
         self._couple(self._target)
         lim = self.limiter
         clipped, scratch = self._clipped, self._scratch
@@ -319,28 +336,31 @@ class SafetyLayer:
         np.abs(scratch, out=scratch)
         if scratch.max() > 1e-12:
             self.counters.rate_limited += 1
-        self.last_collision_changed = False
-        if self._projector is not None:
-            self._proposed[:] = q
-            q_safe, changed = self._projector.project(self._proposed, self._prev_rad)
-            if changed and not np.all(np.isfinite(q_safe)):
-                self.counters.nonfinite_blocked += 1
-                q_safe = self._prev_rad  # collision-free: it was the last command
-            if changed:
-                np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
-                self._couple(self._proposed)
-                np.multiply(lim.v_max, PROJECTION_STEP_FACTOR * dt_s, out=self._step_cap)
-                np.subtract(self._proposed, self._prev_rad, out=scratch)
-                if np.any(np.abs(scratch) > self._step_cap):
-                    self._proposed[:] = self._prev_rad  # too far in one tick: keep the pose
-                    self._step_fallbacks += 1
-                lim.override(self._proposed, dt_s)
-                c = self.counters
-                c.collision_fallbacks = self._projector.fallbacks + self._step_fallbacks
-                c.collision_qp_failures = self._projector.qp_failures
-                self.counters.collisions_rejected += 1
-                self.last_collision_changed = True
-        return state
+        return q
+
+    def _project(self, projector: Projector, q: np.ndarray, dt_s: float) -> None:
+        """Project the step `q` out of self-collision; a projected pose more than one tick's
+        step cap away from the last command keeps that command instead."""
+        lim, scratch = self.limiter, self._scratch
+        self._proposed[:] = q
+        q_safe, changed = projector.project(self._proposed, self._prev_rad)
+        if changed and not np.all(np.isfinite(q_safe)):
+            self.counters.nonfinite_blocked += 1
+            q_safe = self._prev_rad  # collision-free: it was the last command
+        if changed:
+            np.clip(q_safe, lim.lower_rad, lim.upper_rad, out=self._proposed)
+            self._couple(self._proposed)
+            np.multiply(lim.v_max, PROJECTION_STEP_FACTOR * dt_s, out=self._step_cap)
+            np.subtract(self._proposed, self._prev_rad, out=scratch)
+            if np.any(np.abs(scratch) > self._step_cap):
+                self._proposed[:] = self._prev_rad  # too far in one tick: keep the pose
+                self._step_fallbacks += 1
+            lim.override(self._proposed, dt_s)
+            c = self.counters
+            c.collision_fallbacks = projector.fallbacks + self._step_fallbacks
+            c.collision_qp_failures = projector.qp_failures
+            self.counters.collisions_rejected += 1
+            self.last_collision_changed = True
 
 
 @dataclass(frozen=True)

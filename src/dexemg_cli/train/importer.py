@@ -225,11 +225,7 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
     if time_source not in TIME_SOURCES:
         raise DexemgError(f"unknown time source {time_source!r}; choose from "
                           f"{', '.join(TIME_SOURCES)}")
-    try:
-        attr_rate = float(attrs.get("sample_rate") or 0.0)
-    except (TypeError, ValueError):
-        attr_rate = 0.0
-    attr_rate = attr_rate if np.isfinite(attr_rate) and attr_rate > 0 else 0.0
+    attr_rate = _attribute_rate_hz(attrs)
     col_rate = _column_rate_hz(time_s)
     label = f"{name}: " if name else ""
     if time_source == "column" or (time_source == "auto" and not attr_rate):
@@ -246,6 +242,22 @@ def resolve_timing(attrs: dict, time_s: np.ndarray, time_source: str = "auto",
     if col_rate is not None and abs(col_rate / attr_rate - 1) <= RATE_TOLERANCE:
         # The column's times (device jitter kept), the attribute's nominal rate.
         return _column_timing(time_s, attr_rate, label)
+    return _disagreeing_timing(time_s, attr_rate, col_rate, label)
+
+
+def _attribute_rate_hz(attrs: dict) -> float:
+    """The `sample_rate` attribute in Hz, 0.0 where it is missing, not a number or not > 0."""
+    try:
+        attr_rate = float(attrs.get("sample_rate") or 0.0)
+    except (TypeError, ValueError):
+        attr_rate = 0.0
+    return attr_rate if np.isfinite(attr_rate) and attr_rate > 0 else 0.0
+
+
+def _disagreeing_timing(time_s: np.ndarray, attr_rate: float, col_rate: float | None,
+                        label: str) -> Timing:
+    """"auto" where the attribute and the column disagree: the plausible one, the column
+    when both are, with a note saying which won; refused when neither is plausible."""
     seen = "does not increase" if col_rate is None else f"implies {col_rate:.4g} Hz"
     if col_rate is not None and _plausible(col_rate):
         odd = "" if _plausible(attr_rate) else ", not a plausible sEMG rate,"
