@@ -42,6 +42,7 @@ from dexemg_cli.session.labels import MAX_LABEL_GAP_S, align_labels, label_valid
 
 if TYPE_CHECKING:
     from dexemg_cli.model.checkpoint import Checkpoint
+    from dexemg_cli.session import Session
 
 LABEL_TOPICS = ("/robot/joint_targets", "/glove/joint_angles")
 MODES = ("window", "stream")
@@ -133,16 +134,7 @@ def load_session_data(
         if not session.has_topic("/emg/raw"):
             raise DexemgError(f"{path} has no /emg/raw; nothing to run the model on")
         topic = _label_topic_for(session, joint_names)
-        if topic == "/robot/joint_targets":
-            tg = session.joint_targets()
-            label_t, names, q = tg.t_ns, tg.names, tg.positions_rad
-            valid = label_validity(q, tg.held if mask_held else None,
-                                   tg.in_collision if mask_in_collision else None)
-        else:
-            jp = session.joint_positions(topic)
-            label_t, names, q = jp.t_ns, jp.names, jp.positions_rad
-            # emg2pose convention: a frame whose angles are all ≈ 0 is an IK failure.
-            valid = label_validity(q) & ~np.all(np.abs(q) < 1e-6, axis=1)
+        label_t, names, q, valid = _read_labels(session, topic, mask_held, mask_in_collision)
         if len(label_t) == 0:
             raise DexemgError(f"{path}: {topic} is empty; no labels to evaluate against")
         segments = tuple(session.segments())
@@ -176,6 +168,20 @@ def load_session_data(
         )
     finally:
         session.close()
+
+
+def _read_labels(session: Session, topic: str, mask_held: bool, mask_in_collision: bool
+                 ) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, np.ndarray]:
+    """(t_ns (m,), joint names, angles_rad (m, J), usable (m,)) of the label topic."""
+    if topic == "/robot/joint_targets":
+        tg = session.joint_targets()
+        valid = label_validity(tg.positions_rad, tg.held if mask_held else None,
+                               tg.in_collision if mask_in_collision else None)
+        return tg.t_ns, tg.names, tg.positions_rad, valid
+    jp = session.joint_positions(topic)
+    q = jp.positions_rad
+    # emg2pose convention: a frame whose angles are all ≈ 0 is an IK failure.
+    return jp.t_ns, jp.names, q, label_validity(q) & ~np.all(np.abs(q) < 1e-6, axis=1)
 
 
 def label_rules(ckpt: Checkpoint) -> tuple[bool, bool, float]:
@@ -247,13 +253,7 @@ def run_model(
     e_valid: list[np.ndarray | None] = []
     inference_s = 0.0
     for data in sessions:
-        _check_compatible(ckpt, data)
-        missing = [j for j in joints if j not in data.label_names]
-        if missing:
-            raise DexemgError(
-                f"{data.path.name}: labels lack the model's joint(s) {', '.join(missing[:3])}"
-            )
-        cols = [data.label_names.index(j) for j in joints]
+        cols = _label_columns(ckpt, data)
         emg_uV, emg_ok = zero_nonfinite_emg(data.emg_uV, ckpt.config.samples_per_frame,
                                             str(data.path))
         t0 = time.perf_counter()
@@ -277,14 +277,9 @@ def run_model(
         pred_ts.append(t_ns)
         preds.append(angles)
         e_pred.append(effort)
-        if data.effort is not None and data.effort_t_ns is not None and len(data.effort):
-            e = align_labels(t_ns, data.effort_t_ns, data.effort[:, None], None,
-                             label_rules(ckpt)[2])
-            e_label.append(e.labels_rad[:, 0])
-            e_valid.append(e.valid & emg_ok)
-        else:
-            e_label.append(None)
-            e_valid.append(None)
+        lab, ok = _effort_label(data, t_ns, emg_ok, label_rules(ckpt)[2])
+        e_label.append(lab)
+        e_valid.append(ok)
     return ModelRun(
         name=name or str(ckpt.kind), checkpoint=Path(checkpoint), kind=str(ckpt.kind),
         joint_names=joints, frames=tuple(frames), pred_t_ns=tuple(pred_ts),
@@ -292,6 +287,29 @@ def run_model(
         has_effort=bool(ckpt.has_effort), effort_pred=tuple(e_pred),
         effort_label=tuple(e_label), effort_valid=tuple(e_valid),
     )
+
+
+def _label_columns(ckpt: Checkpoint, data: SessionData) -> list[int]:
+    """The label columns of the model's joints, in its order; DexemgError where the session
+    does not fit the model (channels, rate, joints)."""
+    _check_compatible(ckpt, data)
+    joints = tuple(ckpt.joint_names)
+    missing = [j for j in joints if j not in data.label_names]
+    if missing:
+        raise DexemgError(
+            f"{data.path.name}: labels lack the model's joint(s) {', '.join(missing[:3])}"
+        )
+    return [data.label_names.index(j) for j in joints]
+
+
+def _effort_label(data: SessionData, t_ns: np.ndarray, emg_ok: np.ndarray, max_gap_s: float
+                  ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The session's grip-effort label on the prediction frames `t_ns` and where it is
+    usable (a label and finite EMG); (None, None) without the label."""
+    if data.effort is None or data.effort_t_ns is None or not len(data.effort):
+        return None, None
+    e = align_labels(t_ns, data.effort_t_ns, data.effort[:, None], None, max_gap_s)
+    return e.labels_rad[:, 0], e.valid & emg_ok
 
 
 def run_effort_metrics(run: ModelRun, frames: M.EvalFrames) -> dict:
@@ -384,7 +402,6 @@ def evaluate(
 
     Every checkpoint must be for the hand the sessions are labelled for (fingerprints);
     `convert` converts one that differs by a known mapping (exact)."""
-    from dexemg_cli.evaluate.kinematics import robot_forward_kinematics
     from dexemg_cli.model import load_checkpoint
 
     if not checkpoints:
@@ -412,23 +429,10 @@ def evaluate(
     for ckpt_path, name, ckpt in zip(ckpts, names, loaded, strict=True):
         if progress:
             progress(f"running {name}")
-        t0 = time.perf_counter()
-        run = run_model(ckpt_path, sessions, mode=mode, name=name, ckpt=ckpt)
-        frames = M.concat(run.frames)
-        fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
-        metrics = M.compute_metrics(frames, fk=fk)
-        effort = run_effort_metrics(run, frames)
-        per_session = tuple(_session_score(data, f)
-                            for data, f in zip(sessions, run.frames, strict=True))
-        eval_s = time.perf_counter() - t0
+        run, entry = _evaluate_model(ckpt_path, name, ckpt, sessions, mode, urdf, distances,
+                                     total_s)
         runs.append(run)
-        entries.append(ModelResult(
-            name=name, checkpoint=str(ckpt_path), kind=run.kind,
-            frames=functools.reduce(operator.add, run.frame_counts),
-            joint_names=run.joint_names, metrics=metrics, effort=effort,
-            per_session=per_session, training=training_provenance(ckpt),
-            speed=Speed(inference_s=run.inference_s, eval_s=eval_s, data_s=total_s),
-        ))
+        entries.append(entry)
     results = EvalResults(
         format=REPORT_FORMAT,
         created_utc=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -442,6 +446,29 @@ def evaluate(
         models=tuple(entries),
     )
     return Evaluation(results=results, runs=runs, sessions=sessions)
+
+
+def _evaluate_model(ckpt_path: Path, name: str, ckpt: Checkpoint,
+                    sessions: Sequence[SessionData], mode: str, urdf: str | Path | None,
+                    distances: bool, data_s: float) -> tuple[ModelRun, ModelResult]:
+    """One checkpoint over every session: its run (the arrays) and its results, timed."""
+    from dexemg_cli.evaluate.kinematics import robot_forward_kinematics
+
+    t0 = time.perf_counter()
+    run = run_model(ckpt_path, sessions, mode=mode, name=name, ckpt=ckpt)
+    frames = M.concat(run.frames)
+    fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
+    metrics = M.compute_metrics(frames, fk=fk)
+    effort = run_effort_metrics(run, frames)
+    per_session = tuple(_session_score(data, f)
+                        for data, f in zip(sessions, run.frames, strict=True))
+    eval_s = time.perf_counter() - t0
+    return run, ModelResult(
+        name=name, checkpoint=str(ckpt_path), kind=run.kind,
+        frames=functools.reduce(operator.add, run.frame_counts),
+        joint_names=run.joint_names, metrics=metrics, effort=effort,
+        per_session=per_session, training=training_provenance(ckpt),
+        speed=Speed(inference_s=run.inference_s, eval_s=eval_s, data_s=data_s))
 
 
 def _session_score(data: SessionData, f: M.EvalFrames) -> SessionScore:
