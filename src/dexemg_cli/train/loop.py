@@ -665,6 +665,18 @@ def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, 
     plot_loss_curve(prog.history, out / "loss_curve.png")
 
 
+def _sampler(ds: Dataset, mcfg: ModelConfig, emg_mean: np.ndarray, emg_std: np.ndarray,
+             rest: np.ndarray) -> WindowSampler:
+    """The training windows; DexemgError when no session is one window long."""
+    sampler = WindowSampler(ds, ds.train, mcfg, emg_mean, emg_std, rest)
+    if sampler.empty:
+        raise DexemgError(
+            f"no training session is at least one window long ({mcfg.window_frames} frames = "
+            f"{mcfg.window_samples / mcfg.emg_rate_hz:g} s)"
+        )
+    return sampler
+
+
 def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.ndarray,
                    emg_std: np.ndarray, rest: np.ndarray, info: ddp.DistInfo,
                    dev: torch.device, state: dict | None, time_budget_s: float | None,
@@ -673,12 +685,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
                    extra: dict[str, Any] | None = None) -> TrainResult:
     """Epochs of training, validation and checkpointing until epochs, time or patience end."""
     o, mcfg = config.optim, config.model
-    sampler = WindowSampler(ds, ds.train, mcfg, emg_mean, emg_std, rest)
-    if sampler.empty:
-        raise DexemgError(
-            f"no training session is at least one window long ({mcfg.window_frames} frames = "
-            f"{mcfg.window_samples / mcfg.emg_rate_hz:g} s)"
-        )
+    sampler = _sampler(ds, mcfg, emg_mean, emg_std, rest)
     net = _new_network(mcfg, rest, o.seed, dev, init_state)
     opt = torch.optim.Adam(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     plateau = _plateau(opt, o)
@@ -712,8 +719,7 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             "best_epoch": prog.best_epoch, "lr": opt.param_groups[0]["lr"], "batches": n_done,
             "windows_per_s": n_done * o.batch_size * info.world / max(train_s, 1e-9),
             "epoch_s": time.perf_counter() - t_epoch,
-            "elapsed_s": time.perf_counter() - t_start,
-        })
+            "elapsed_s": time.perf_counter() - t_start})
         if info.main:
             assert ckpt is not None  # rank 0 made one
             _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config)
