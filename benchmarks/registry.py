@@ -203,9 +203,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(3, False),
               _m(5, False), ("sample_model",)),
     Benchmark("train/sample_model_conversion.py",
-              "the shipped sample models converted to wave22's current joint "
-              "convention: prediction difference against the old files, window "
-              "and stream",
+              "the sample models' conversion to wave22's current joint convention "
+              "(both sides from git history, the models have since been retrained): "
+              "prediction difference against the old files, window and stream",
               _s(44, True), _s(44, False), ("sample_model_conversion",)),
     Benchmark("train/grasp_discrimination.py",
               "decoded hold-posture distance between grasp categories as a share "

@@ -1,11 +1,13 @@
-"""The shipped sample models were converted to wave22's joint convention, not retrained: check
-that each converted model predicts exactly the old one's poses with the six abduction joints
-negated, on the shipped sample session, in window and stream mode.
+"""When wave22's abduction joints were turned the vendor's way, the shipped sample models were
+converted, not retrained: check that each converted model predicts exactly the old one's poses
+with the six abduction joints negated, on the shipped sample session, in window and stream mode.
+The sample models have since been retrained, so both sides come from git history: the converted
+files at the commit that converted them, the old ones at its parent.
 
-    .venv/bin/python benchmarks/train/sample_model_conversion.py [--before REV]
+    .venv/bin/python benchmarks/train/sample_model_conversion.py [--after REV] [--before REV]
 
-REV is the git revision holding the sample models as they were before the conversion (default:
-the parent of the commit that converted them, found from git history). Writes
+--after: the revision holding the converted models (default: the newest commit whose sample
+model carries a conversion record); --before: the unconverted ones (default: its parent). Writes
 benchmarks/results/train/sample_model_conversion.json and prints one line per model and mode.
 """
 
@@ -44,6 +46,7 @@ def converting_commit() -> str:
 def _at(rev: str, name: str, folder: Path) -> Path:
     data = subprocess.run(["git", "show", f"{rev}:sample_data/{name}.pt"], cwd=ROOT,
                           capture_output=True, check=True).stdout
+    folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}.pt"
     path.write_bytes(data)
     return path
@@ -52,21 +55,26 @@ def _at(rev: str, name: str, folder: Path) -> Path:
 def main() -> int:
     started = common.start()
     parser = common.parser(__doc__, "the same comparison (two models on the sample session)")
+    parser.add_argument("--after", help="git revision of the converted sample models")
     parser.add_argument("--before", help="git revision of the unconverted sample models")
     args = common.parse(parser)
     from dexemg_cli.model import load_checkpoint, predict_session
     from dexemg_cli.session import Session
 
-    before = subprocess.run(["git", "rev-parse", args.before or f"{converting_commit()}~1"],
-                            cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    def rev_parse(rev: str) -> str:
+        return subprocess.run(["git", "rev-parse", rev], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+
+    after = rev_parse(args.after or converting_commit())
+    before = rev_parse(args.before or f"{after}~1")
     with Session(ROOT / "sample_data" / "sample_session.mcap") as s:
         _, emg = s.emg()
         rate = float(s.emg_rate_hz)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in MODELS:
-            old = load_checkpoint(_at(before, name, Path(tmp)))
-            new = load_checkpoint(ROOT / "sample_data" / f"{name}.pt")
+            old = load_checkpoint(_at(before, name, Path(tmp) / "before"))
+            new = load_checkpoint(_at(after, name, Path(tmp) / "after"))
             (record,) = new.info.conversions
             sign = np.array([-1.0 if n in record.negated_joints else 1.0
                              for n in new.joint_names])
@@ -75,13 +83,14 @@ def main() -> int:
                 _, p_new = predict_session(new, emg, rate, mode=mode)
                 diff = float(np.abs(p_new - p_old * sign).max())
                 rows.append({"model": name, "mode": mode, "frames": int(len(p_new)),
-                             "negated_joints": sorted(record["negated_joints"]),
+                             "negated_joints": sorted(record.negated_joints),
                              "max_abs_diff_rad": diff,
                              "max_abs_flipped_rad": float(np.abs(p_old[:, sign < 0]).max())})
                 print(f"{name:32s} {mode:6s} {len(p_new)} frames: max |new − D·old| = "
                       f"{diff:.2e} rad")
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
-                         {"before_revision": before, "session": "sample_session.mcap",
+                         {"before_revision": before, "after_revision": after,
+                          "session": "sample_session.mcap",
                           "rows": rows}, started)
 
     return 0 if all(r["max_abs_diff_rad"] < 1e-5 for r in rows) else 1
