@@ -11,8 +11,8 @@ from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD,
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.emg_loop import LoopBench, intent_emg_source, run_loop_trial
 from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_for
-from dexemg_cli.sim.operator import hand_kinematics, plan_trial
 from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
+from dexemg_cli.sim.script import hand_kinematics, plan_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
@@ -110,7 +110,7 @@ def test_operator_tightens_and_regrasps_when_a_held_step_loses_the_object():
     """A step taken with the object in the hand (a wiping stroke) is watched like a transport:
     a creeping object gets a tighten, a lost one (the drop distance) a re-grasp, both seen one
     visuomotor delay late; the re-grasp is a new pick, counted against the retry budget."""
-    from dexemg_cli.sim.operator import TrialScript
+    from dexemg_cli.sim.script import TrialScript
 
     op = _operator(ReactionConfig(visuomotor_delay_s=0.25, retries=1))
     pick = op.attempts[0]

@@ -16,7 +16,7 @@ from dexemg_cli.sim.objects import (
     PUBLISHED_CATEGORIES,
     objects_for,
 )
-from dexemg_cli.sim.operator import grasp_plan
+from dexemg_cli.sim.script import grasp_plan
 
 CONFIG = bench.BenchConfig(trials=1, categories=FORCE_CATEGORIES)
 WAVE22 = sim_hand("wave22", "right")

@@ -17,8 +17,8 @@ from dexemg_cli.sim import bench
 from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, control_spec, run_loop_trial
 from dexemg_cli.sim.glove import CHANNELS, GLOVE_RATE_HZ, GloveSource, RetargetPredictor
 from dexemg_cli.sim.intent import make_retargeter, operator_hand
-from dexemg_cli.sim.operator import hand_kinematics, plan_trial
 from dexemg_cli.sim.reaction import ReactionConfig, ReactiveOperator
+from dexemg_cli.sim.script import hand_kinematics, plan_trial
 
 runner = CliRunner()
 

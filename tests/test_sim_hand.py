@@ -20,8 +20,8 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.bench import BenchConfig, run_trial, script_for, trial_setup
 from dexemg_cli.sim.hand import sim_hand
 from dexemg_cli.sim.intent import human_posture, operator_hand, retarget_posture
-from dexemg_cli.sim.operator import hand_kinematics
 from dexemg_cli.sim.scene import SceneConfig, build_scene
+from dexemg_cli.sim.script import hand_kinematics
 from tests.mesh_support import mesh_hand, mesh_urdf  # noqa: F401
 
 runner = CliRunner()

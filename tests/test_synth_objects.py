@@ -16,9 +16,9 @@ from dexemg_cli.hands.human import HUMAN_JOINT_NAMES
 from dexemg_cli.sim.hand import sim_hand
 from dexemg_cli.sim.intent import operator_hand
 from dexemg_cli.sim.objects import OBJECTS, get_object
-from dexemg_cli.sim.operator import hand_kinematics, plan_trial
 from dexemg_cli.sim.protocol_grasps import object_grasps
 from dexemg_cli.sim.reaction import ReactiveOperator
+from dexemg_cli.sim.script import hand_kinematics, plan_trial
 from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
 from dexemg_cli.synth.benchmark_objects import trained_objects
 from dexemg_cli.synth.engine import SynthEngine

@@ -443,8 +443,8 @@ def view_cmd(
 def show_cmd() -> None:
     """List the object sets, the grasps the operator uses, and the teleop scenes."""
     from dexemg_cli.sim.objects import OBJECTS
-    from dexemg_cli.sim.operator import grasp_plan
     from dexemg_cli.sim.robot import SCENES
+    from dexemg_cli.sim.script import grasp_plan
 
     table = Table(box=box.SIMPLE_HEAD, title="objects")
     for col in ("name", "category", "set", "shape", "mass", "grasp", "description"):

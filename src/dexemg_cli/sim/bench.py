@@ -2,9 +2,9 @@
 
 Protocol (after the published evaluation): per condition (trained objects, unseen objects,
 novel scenes = trained objects at random placements among clutter) and per category, N trials
-of reach → grasp → lift → transport → place. The scripted operator's wrist trajectory drives the
+of reach → grasp → lift → transport → place. The trial script's wrist trajectory drives the
 mocap body; the finger commands come from a `Controller` (`dexemg_cli.sim.controllers`) — the
-oracle (the operator's own grasp posture) or a model's predictions from EMG.
+oracle (the trial script's own grasp posture) or a model's predictions from EMG.
 
 Metrics per trial:
 - grasped: at the end of the lift the object's centre is ≥ `GRASPED_HEIGHT_M` above its rest.
@@ -36,7 +36,6 @@ from dexemg_cli.sim.objects import (
     check_category,
     objects_for,
 )
-from dexemg_cli.sim.operator import TrialScript, hand_kinematics, plan_trial
 from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
 from dexemg_cli.sim.scene import (
     DEFAULT_OBJECT_XY_M,
@@ -46,6 +45,7 @@ from dexemg_cli.sim.scene import (
     SceneConfig,
     build_scene,
 )
+from dexemg_cli.sim.script import TrialScript, hand_kinematics, plan_trial
 from dexemg_cli.sim.stats import Comparison, compare, reference_pairs, wilson_interval
 
 CONDITIONS = ("trained", "unseen", "novel")
@@ -203,7 +203,7 @@ def build_trial_scene(setup: TrialSetup, side: str = "right", hand: str = "wave2
 
 
 def script_for(setup: TrialSetup, scene: Scene) -> TrialScript:
-    """The operator's plan for this trial in this scene."""
+    """The trial script for this trial in this scene."""
     return plan_trial(
         setup.obj,
         setup.object_xy_m,

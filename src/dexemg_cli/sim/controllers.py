@@ -17,7 +17,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from dexemg_cli.sim.emg import EmgErrorBank
-    from dexemg_cli.sim.operator import TrialScript
+    from dexemg_cli.sim.script import TrialScript
 
 FingerSource = Callable[["TrialScript", float], np.ndarray]
 """Finger command (22,) in the scene's joint order at time t_s of a trial."""

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.sim.operator import TrialScript
+from dexemg_cli.sim.script import TrialScript
 
 # Phase mapping: simulated phase → synthetic operator phase it borrows its error from.
 _PHASE_MAP = {

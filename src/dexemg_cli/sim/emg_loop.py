@@ -36,7 +36,6 @@ from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.sim import bench
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
-from dexemg_cli.sim.operator import hand_kinematics, plan_trial
 from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
 from dexemg_cli.sim.reaction import (
     Observation,
@@ -45,6 +44,7 @@ from dexemg_cli.sim.reaction import (
     yaw_of,
 )
 from dexemg_cli.sim.scene import Scene
+from dexemg_cli.sim.script import hand_kinematics, plan_trial
 from dexemg_cli.sim.stats import compare, reference_pairs, wilson_interval
 from dexemg_cli.synth.generate import SyntheticStream
 from dexemg_cli.teleop.robot_output import check_command
@@ -850,7 +850,7 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     sees the sponge lost (one visuomotor delay after it happened), opens, re-grasps it where
     it lies and sweeps the rows again; the open-loop operator stops at the loss."""
     from dexemg_cli.sim import tasks
-    from dexemg_cli.sim.operator import PLACE_CLEARANCE_M
+    from dexemg_cli.sim.script import PLACE_CLEARANCE_M
 
     wall0 = time.perf_counter()
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,

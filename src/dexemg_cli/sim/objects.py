@@ -7,7 +7,7 @@ differs from the trained one in size, mass and aspect ratio. Two force categorie
 force, which the five geometric categories do not, and are run by naming them
 (`--categories fragile,heavy`) so the five-category table stays comparable with the published
 one. Here every object is a small frozen
-record that knows how to write itself as MJCF, so the scene, the scripted operator (which reads
+record that knows how to write itself as MJCF, so the scene, the trial script (which reads
 the grasp height and the horizontal radius) and the docs all draw from one table.
 """
 

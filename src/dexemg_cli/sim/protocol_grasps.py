@@ -2,7 +2,7 @@
 
 The synthetic operator's `objects` block (`synth.motion`) grasps the benchmark's trained
 objects with the very postures a benchmark trial's operator intends for them: the grasp plan
-of the object's category (`sim.operator`), its fingertips aimed at the object's grasp point on
+of the object's category (`sim.script`), its fingertips aimed at the object's grasp point on
 wave22, inverted through the retargeter onto the operator's human hand (`sim.intent`), exactly
 as `sim.reaction.ReactiveOperator` does at the start of every trial. The generator sits below
 the retargeter and the simulator (the layer contract), so it cannot run this itself: it reads
@@ -25,7 +25,7 @@ from dexemg_cli.io_utils import write_text_atomic
 from dexemg_cli.sim.hand import sim_hand
 from dexemg_cli.sim.intent import OPERATOR_USER, human_posture, operator_hand
 from dexemg_cli.sim.objects import OBJECTS, SimObject
-from dexemg_cli.sim.operator import (
+from dexemg_cli.sim.script import (
     closed_posture,
     grasp_plan,
     grasp_point,

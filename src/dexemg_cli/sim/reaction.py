@@ -51,7 +51,7 @@ from dexemg_cli.rotations import quat_xyzw_to_matrix
 from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.intent import human_posture
 from dexemg_cli.sim.objects import SimObject
-from dexemg_cli.sim.operator import TrialScript, grasp_plan
+from dexemg_cli.sim.script import TrialScript, grasp_plan
 from dexemg_cli.synth.numeric import min_jerk
 
 GRAVITY_M_S2 = 9.81

@@ -117,7 +117,7 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: float, suffix: st
 def grasp_instant_s() -> float:
     """Trial time when the object is in hand: the end of the lift (reach + grasp + lift), where
     the benchmark judges "grasped"; the default PNG moment and the side-by-side still's."""
-    from dexemg_cli.sim.operator import PHASES_S
+    from dexemg_cli.sim.script import PHASES_S
 
     return float(sum(d for _, d in PHASES_S[:3]))
 
@@ -327,7 +327,7 @@ def render_loop_trial(
         control_spec,
         run_loop_trial,
     )
-    from dexemg_cli.sim.operator import PHASES_S
+    from dexemg_cli.sim.script import PHASES_S
 
     if control not in CONTROLS:
         raise DexemgError(f"unknown EMG control {control!r}; use {', '.join(CONTROLS)}")

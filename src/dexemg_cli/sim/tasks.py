@@ -30,19 +30,19 @@ from dexemg_cli.sim.bench import (
 )
 from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
 from dexemg_cli.sim.objects import objects_for
-from dexemg_cli.sim.operator import (
-    GRASPS,
-    PLACE_CLEARANCE_M,
-    TrialScript,
-    hand_kinematics,
-    plan_trial,
-)
 from dexemg_cli.sim.scene import (
     TABLE_TOP_Z_M,
     Placement,
     Scene,
     SceneConfig,
     build_scene,
+)
+from dexemg_cli.sim.script import (
+    GRASPS,
+    PLACE_CLEARANCE_M,
+    TrialScript,
+    hand_kinematics,
+    plan_trial,
 )
 
 TASKS = ("packaging", "wiping")

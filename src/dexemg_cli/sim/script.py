@@ -446,7 +446,7 @@ def plan_postures(plan: GraspPlan, point_m: np.ndarray, kinematics: HandKinemati
     """The open and closed finger postures of a trial (TrialScript fields) for the scene hand.
 
     The grasp plans are written in wave22's joints. On wave22 they are the postures. On any
-    other hand the operator plans the same grasp (wave22's fingertips aimed at the same point
+    other hand the script plans the same grasp (wave22's fingertips aimed at the same point
     of the wrist frame, where the object sits against this hand's palm), and the hand gets
     that plan's human intent retargeted onto it by its own retargeter, as a glove would
     deliver it (`sim.intent.retarget_plan`)."""
