@@ -6,7 +6,7 @@ of reach → grasp → lift → transport → place. The trial script's wrist tr
 mocap body; the finger commands come from a `Controller` (`dexemg_cli.sim.controllers`) — the
 oracle (the trial script's own grasp posture) or a model's predictions from EMG.
 
-Metrics per trial:
+Metrics per trial, judged by `sim.judges.GraspPlaceJudge` (the same judge as the loop rows'):
 - grasped: at the end of the lift the object's centre is ≥ `GRASPED_HEIGHT_M` above its rest.
 - dropped: grasped, then before the release began the object moved ≥ `SLIP_DISTANCE_M` away
   from where it sat in the hand at the end of the lift (it slipped out or fell).
@@ -29,6 +29,8 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.controllers import Controller, FingerSource, Oracle, oracle_fingers
+from dexemg_cli.sim.judges import GRASPED_HEIGHT_M as GRASPED_HEIGHT_M  # re-exported
+from dexemg_cli.sim.judges import GraspPlaceJudge, GraspVerdict, in_wrist_frame
 from dexemg_cli.sim.objects import (
     CATEGORIES,
     PUBLISHED_CATEGORIES,
@@ -36,7 +38,6 @@ from dexemg_cli.sim.objects import (
     check_category,
     objects_for,
 )
-from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
 from dexemg_cli.sim.scene import (
     DEFAULT_OBJECT_XY_M,
     DEFAULT_TARGET_XY_M,
@@ -52,8 +53,6 @@ CONDITIONS = ("trained", "unseen", "novel")
 STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fisher's exact test "
                    "(two-sided) on their successes gives p < 0.05")
 CONTROL_PERIOD_S = 0.01  # finger and wrist commands at 100 Hz, physics at 500 Hz
-GRASPED_HEIGHT_M = 0.04
-SLIP_DISTANCE_M = 0.04
 
 # Clutter for novel scenes: distractors that are not benchmark objects.
 _CLUTTER = (
@@ -229,67 +228,42 @@ def run_trial(
     wall_start = time.perf_counter()
     scene = build_trial_scene(setup, side, hand)
     script = script_for(setup, scene)
-    source = fingers or oracle_fingers
     place_hand(scene, script)
-    data = scene.data
-    rest_z = float(scene.object_position()[2])
-    phase_start = dict(zip(script.phase_names, script.phase_starts_s, strict=True))
-    lift_end_s = phase_start["transport"]
-    release_s = phase_start["release"]
-    grasped = dropped = False
-    held_offset: np.ndarray | None = None
-    max_lift = 0.0
-    judge = PlacementJudge(setup.target_xy_m, rest_z)
-    crush = CrushJudge(setup.obj.crush_force_n)
-    for t_s in play(scene, script, source):
+    judge = GraspPlaceJudge(setup.target_xy_m, float(scene.object_position()[2]),
+                            setup.obj.crush_force_n)
+    grasp = judge.attempt(script, rest_z_m=judge.rest_z_m)
+    wrist = scene.data.body("wrist")
+    for t_s in play(scene, script, fingers or oracle_fingers):
         if on_tick is not None:
             on_tick(scene, t_s)
-        crush.observe_scene(t_s + CONTROL_PERIOD_S, scene)
-        obj_pos = scene.object_position()
-        max_lift = max(max_lift, float(obj_pos[2]) - rest_z)
         t_after = t_s + CONTROL_PERIOD_S
-        in_wrist = in_wrist_frame(data.body("wrist"), obj_pos)
-        if held_offset is None and t_after >= lift_end_s:
-            grasped = float(obj_pos[2]) - rest_z >= GRASPED_HEIGHT_M
-            held_offset = in_wrist
-        elif held_offset is not None and grasped and not dropped and t_after < release_s:
-            if np.linalg.norm(in_wrist - held_offset) >= SLIP_DISTANCE_M:
-                dropped = True
-        if t_after >= release_s:
-            judge.observe(t_after, obj_pos, scene.hand_touches_object())
-    final = scene.object_position()
-    distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    success = grasped and not dropped and not crush.crushed and judge.placed()
+        obj_m = scene.object_position()
+        judge.observe(t_after, scene, obj_m, scene.hand_touches_object)
+        grasp.observe(t_after, obj_m, in_wrist_frame(wrist, obj_m))
+    return trial_result(setup, controller, judge.verdict(scene.object_position()),
+                        float(scene.data.time), time.perf_counter() - wall_start)
+
+
+def trial_result(setup: TrialSetup, controller: str, verdict: GraspVerdict, sim_time_s: float,
+                 wall_time_s: float) -> TrialResult:
+    """One trial's row of the table from its verdict (every driver's rows are built here)."""
     return TrialResult(
         controller=controller,
         condition=setup.condition,
         category=setup.category,
         object_name=setup.obj.name,
         trial=setup.trial,
-        grasped=grasped,
-        dropped=dropped,
-        success=success,
-        outcome=trial_outcome(success, grasped, dropped, crush.crushed),
-        final_distance_m=distance,
-        max_lift_m=max_lift,
-        sim_time_s=float(data.time),
-        wall_time_s=time.perf_counter() - wall_start,
-        crushed=crush.crushed,
-        peak_grip_n=crush.peak_n,
+        grasped=verdict.grasped,
+        dropped=verdict.dropped,
+        success=verdict.success,
+        outcome=verdict.outcome,
+        final_distance_m=verdict.final_distance_m,
+        max_lift_m=verdict.max_lift_m,
+        sim_time_s=sim_time_s,
+        wall_time_s=wall_time_s,
+        crushed=verdict.crushed,
+        peak_grip_n=verdict.peak_grip_n,
     )
-
-
-def trial_outcome(success: bool, grasped: bool, dropped: bool, crushed: bool = False) -> str:
-    """success | crushed | drop | miss | misplaced: one naming for every driver's trials."""
-    if success:
-        return "success"
-    if crushed:
-        return "crushed"
-    if dropped:
-        return "drop"
-    if not grasped:
-        return "miss"
-    return "misplaced"
 
 
 def over_closed_fingers(delta_rad: float, retarget_onto=None) -> FingerSource:
@@ -331,12 +305,6 @@ def play(scene: Scene, script: TrialScript, fingers: FingerSource) -> Iterator[f
         scene.set_joint_targets(scene.joint_names, fingers(script, t_s))
         scene.step(steps)
         yield t_s
-
-
-def in_wrist_frame(wrist_body, point_m: np.ndarray) -> np.ndarray:
-    """A world point (m) in the wrist body's frame: a held object stays put there."""
-    rotation = np.asarray(wrist_body.xmat).reshape(3, 3)
-    return rotation.T @ (point_m - wrist_body.xpos)
 
 
 def place_hand(scene: Scene, script: TrialScript) -> None:

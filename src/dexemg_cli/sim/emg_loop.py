@@ -35,8 +35,13 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
-from dexemg_cli.sim.placement import CrushJudge, PlacementJudge
+from dexemg_cli.sim.judges import (
+    GraspJudge,
+    GraspPlaceJudge,
+    GraspVerdict,
+    grasp_judge,
+    in_wrist_frame,
+)
 from dexemg_cli.sim.reaction import (
     Observation,
     ReactionConfig,
@@ -191,8 +196,9 @@ class TrialOutput:
     """The trial's scene as a teleop `RobotOutput`; shows the operator every state it reaches.
 
     Each command sets the servos by name and the wrist mocap from T_world_hand (already in the
-    scene's world), then advances the physics to the command's time. The benchmark's grasped /
-    dropped tests run here on ground truth, per attempt.
+    scene's world), then advances the physics to the command's time. The benchmark's judge
+    (`sim.judges.GraspPlaceJudge`, the oracle's) watches every state on ground truth, one
+    `GraspJudge` per grasp attempt of the operator.
     """
 
     def __init__(self, scene: Scene, operator: ReactiveOperator, lower_rad: np.ndarray,
@@ -207,16 +213,12 @@ class TrialOutput:
         self.start_ns: int | None = None
         self._last_ns: int | None = None
         self.t_s = -LEAD_IN_S
-        self.max_lift_m = 0.0
-        self.attempt_log: list[dict] = []
         self.reactions: list[tuple[float, str]] = []
-        self.rest_z_m = float(scene.object_position()[2])
-        # the grasp benchmark's placement judge (`sim.placement`), fed every tick; None: a
-        # long-horizon task, which judges its own goal
-        self.placement = (None if target_xy_m is None
-                          else PlacementJudge((target_xy_m[0], target_xy_m[1]), self.rest_z_m))
-        self.crush = CrushJudge(operator.obj.crush_force_n)  # the same judge as the oracle's
-        self._state: dict[int, dict] = {}
+        # the grasp benchmark's judge; a long-horizon task (no target) judges its own goal and
+        # uses the grasp judges of its picks (`grasp_judges`)
+        self.judge = GraspPlaceJudge(target_xy_m, float(scene.object_position()[2]),
+                                     operator.obj.crush_force_n)
+        self._grasps: dict[int, GraspJudge] = {}  # operator attempt index → its grasp judge
         self._quat = np.zeros(4)
         self.hold_abs_rad: list[float] = []
         self.hold_closing_rad: list[float] = []
@@ -316,47 +318,37 @@ class TrialOutput:
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
         obj = scene.object_position()
-        in_wrist = bench.in_wrist_frame(scene.data.body("wrist"), obj)
-        if self.t_s >= 0:
-            self.max_lift_m = max(self.max_lift_m, float(obj[2]) - self.rest_z_m)
+        in_wrist = in_wrist_frame(scene.data.body("wrist"), obj)
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
         touching = scene.hand_touches_object()
         op.see(Observation(self.t_s, touching, obj, in_wrist, yaw))
-        if self.placement is not None and self.t_s >= 0:
-            self.placement.observe(self.t_s, obj, touching)
-        self._judge(obj, in_wrist)
-        self.crush.observe_scene(self.t_s, scene)
+        self.judge.observe(self.t_s, scene, obj, lambda: touching)
+        for k, judge in self._grasp_judges().items():
+            a = op.attempts[k]
+            if self.t_s >= a.t0_s:
+                judge.observe(self.t_s, obj, in_wrist, carried=not a.failed)
         kind = op.watch(self.t_s)
         if kind is not None:  # logged at the time it acts (one visuomotor delay after seen)
             self.reactions.append((op.events[-1][0], kind))
 
-    def _judge(self, obj: np.ndarray, in_wrist: np.ndarray) -> None:
-        """The benchmark's grasped / dropped tests, per attempt, on ground truth."""
-        t = self.t_s
+    def _grasp_judges(self) -> dict[int, GraspJudge]:
+        """A grasp judge per grasp attempt of the operator so far (not the packaging push, nor
+        the wiping strokes), made when the attempt first appears."""
         for k, a in enumerate(self.operator.attempts):
-            if "transport" not in a.script.phase_names:
-                continue  # not a grasp (the packaging push)
-            st = self._state.setdefault(k, {"grasped": False, "dropped": False, "offset": None,
-                                            "rest_z": None})
-            if t < a.t0_s:
-                continue
-            if st["rest_z"] is None:
-                st["rest_z"] = float(obj[2])
-            lift_end = a.start_of("transport")
-            release = a.start_of("release") if "release" in a.script.phase_names else a.end_s
-            if st["offset"] is None and t >= lift_end:
-                st["grasped"] = float(obj[2]) - st["rest_z"] >= GRASPED_HEIGHT_M
-                st["offset"] = in_wrist.copy()
-            elif (st["offset"] is not None and st["grasped"] and not st["dropped"]
-                  and t < release and not a.failed):
-                if np.linalg.norm(in_wrist - st["offset"]) >= SLIP_DISTANCE_M:
-                    st["dropped"] = True
+            if k not in self._grasps and "transport" in a.script.phase_names:
+                self._grasps[k] = grasp_judge(a.script, a.t0_s)
+                self.judge.attempts.append(self._grasps[k])
+        return self._grasps
 
-    def attempts(self) -> list[dict]:
-        return [dict(self._state.get(k, {"grasped": False, "dropped": False}))
-                for k, a in enumerate(self.operator.attempts)
-                if "transport" in a.script.phase_names]
+    def grasp_judges(self) -> list[GraspJudge]:
+        """The grasp attempts' judges, in order."""
+        return list(self._grasp_judges().values())
+
+    def verdict(self) -> GraspVerdict:
+        """The grasp-and-place verdict on the scene as it is now (the trial's end)."""
+        self._grasp_judges()  # an attempt begun after the last tick is judged too (a miss)
+        return self.judge.verdict(self.scene.object_position())
 
     def close(self) -> None:
         pass
@@ -445,7 +437,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
     `done(output)`); returns (TeleopSummary, TrialOutput). The hand starts at the first
     attempt's start pose, which is also the wrist calibration's home. glove: the operator's
     glove and the retargeter feed the loop instead of EMG and the checkpoint (`sim.glove`).
-    target_xy_m: a grasp-and-place trial's target, judged by `TrialOutput.placement`."""
+    target_xy_m: a grasp-and-place trial's target, judged by `TrialOutput.judge`."""
     from dexemg_cli.teleop.config import TeleopConfig, WristConfig
     from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 
@@ -504,7 +496,8 @@ def _run(loop, out: TrialOutput, operator: ReactiveOperator,
 def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "emg-closed",
                    on_tick: Any = None,
                    until_s: float | None = None, log: Path | None = None) -> LoopTrialResult:
-    """One trial through the teleop loop; `spec.reaction.enabled` picks closed or open loop.
+    """One trial of the loop control `controller` (its meaning applied to `spec` here, as in the
+    tables: `control_spec`): emg-open never reacts, emg-closed and the glove do.
 
     on_tick(scene, t_s): called after every command's physics (renders, live views).
     until_s: stop at this trial time (a short render); the result then judges an unfinished
@@ -512,6 +505,7 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     log: also write the teleop loop's log of the trial there (`teleop --log`)."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
+    spec = control_spec(spec, controller)
     scene = bench.build_trial_scene(setup, spec.side, spec.hand)
     script = bench.script_for(setup, scene)
     kin = hand_kinematics(scene.hand)
@@ -526,29 +520,14 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
     done = None if until_s is None else (lambda o: o.t_s >= until_s)
     summary, out = drive(scene, operator, spec, synth, on_tick, done, glove=glove, log=log,
                          target_xy_m=setup.target_xy_m)
-    attempts = out.attempts()
-    final = scene.object_position()
-    last = attempts[-1]
-    distance = float(np.linalg.norm(final[:2] - np.asarray(setup.target_xy_m)))
-    crushed = out.crush.crushed
-    success = (last["grasped"] and not last["dropped"] and not crushed
-               and out.placement.placed())
-    result = bench.TrialResult(
-        controller=controller, condition=setup.condition, category=setup.category,
-        object_name=setup.obj.name, trial=setup.trial, grasped=bool(last["grasped"]),
-        dropped=bool(last["dropped"]), success=bool(success),
-        outcome=bench.trial_outcome(bool(success), bool(last["grasped"]),
-                                    bool(last["dropped"]), crushed),
-        final_distance_m=distance, max_lift_m=out.max_lift_m, sim_time_s=float(scene.data.time),
-        wall_time_s=time.perf_counter() - wall0, crushed=crushed, peak_grip_n=out.crush.peak_n,
-    )
-    first = attempts[0]
+    verdict = out.verdict()
     return LoopTrialResult(
-        result=result,
-        attempts_used=len(attempts),
-        one_shot_success=bool(success and len(attempts) == 1),
-        one_shot_grasped=bool(first["grasped"]),
-        one_shot_dropped=bool(first["dropped"]),
+        result=bench.trial_result(setup, controller, verdict, float(scene.data.time),
+                                  time.perf_counter() - wall0),
+        attempts_used=verdict.attempts,
+        one_shot_success=verdict.one_shot_success,
+        one_shot_grasped=verdict.one_shot_grasped,
+        one_shot_dropped=verdict.one_shot_dropped,
         reactions=tuple(out.reactions),
         teleop=summary.as_dict(),
         commands=out.check.as_dict(),
@@ -786,15 +765,17 @@ def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench, task: str,
 
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
                        seed: int = 0) -> LoopTaskResult:
-    """One packaging trial through the teleop loop: pick the object, put it in the box (one
-    re-grasp allowed, as for the oracle's task), then push the box with the open hand.
+    """One packaging trial of the loop control `controller` (`control_spec`): pick the object,
+    put it in the box (one re-grasp allowed, as for the oracle's task), then push the box with
+    the open hand.
 
     The scene, object, placement and approach error are those of `tasks.run_packaging` for the
-    same trial and seed. Tightening and re-grasps come from the operator's watch
-    (`ReactiveOperator.watch`), as in the grasp benchmark."""
+    same trial and seed, and so is the judge (`tasks.PackagingJudge`). Tightening and re-grasps
+    come from the operator's watch (`ReactiveOperator.watch`), as in the grasp benchmark."""
     from dexemg_cli.sim import tasks
 
     wall0 = time.perf_counter()
+    spec = control_spec(spec, controller)
     category = tasks.PACKAGING_CATEGORIES[trial % len(tasks.PACKAGING_CATEGORIES)]
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, category, spec.side,
                                                  tasks.box_mjcf(tasks.BOX_XY_M))
@@ -808,56 +789,178 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
     script = plan(xy, yaw, scene.config.wrist_start_m)
     synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "packaging",
                                               trial, seed)
-    state: dict = {"push": None, "box_x0": 0.0, "over": False}
+    judge = tasks.PackagingJudge()
+    over = [False]  # the pick ended outside the box: nothing more to do
 
     def on_tick(sc, t_s: float) -> None:
+        """When the last pick is over: push the box if the object lies in it, else stop."""
         last = operator.attempts[-1]
-        if state["push"] is not None or t_s < last.end_s or state["over"]:
+        if judge.box_x0_m is not None or t_s < last.end_s or over[0]:
             return
-        if tasks.in_box(sc):
-            box = np.array(sc.data.body("box").xpos[:2])
-            state["box_x0"] = float(box[0])
-            state["push"] = operator.append(tasks.push_script(sc, last.script, box), t_s)
+        if judge.placed(sc):
+            judge.start_push(sc)
+            operator.append(tasks.push_script(sc, last.script,
+                                              np.array(sc.data.body("box").xpos[:2])), t_s)
         else:
-            state["over"] = True  # placed outside the box (or never lifted): task failed
+            over[0] = True  # placed outside the box (or never lifted): task failed
 
     summary, out = drive(scene, operator, spec, synth, on_tick,
-                         done=lambda o: state["over"] and o.t_s >= operator.end_s + SETTLE_S)
-    picks = out.attempts()
-    placed = state["push"] is not None
-    pushed = placed and float(scene.data.body("box").xpos[0]) - state["box_x0"] >= tasks.PUSH_GOAL_M
-    done = bool(placed and pushed and tasks.in_box(scene))
-    result = tasks.TaskResult(
-        task="packaging", controller=controller, trial=trial, object_name=obj.name,
-        grasp=bool(picks[0]["grasped"]), execution=done, one_shot=done and len(picks) == 1,
-        with_retry=done, attempts=len(picks), sim_time_s=float(scene.data.time),
-        wall_time_s=time.perf_counter() - wall0,
-    )
+                         done=lambda o: over[0] and o.t_s >= operator.end_s + SETTLE_S)
+    picks = out.grasp_judges()
+    result = _task_result("packaging", controller, trial, obj.name, picks[0].grasped,
+                          judge.done(scene), len(picks), scene, wall0)
     return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
-                          tuple({"grasped": bool(p["grasped"]), "dropped": bool(p["dropped"])}
+                          tuple({"grasped": bool(p.grasped), "dropped": bool(p.dropped)}
                                 for p in picks), out.phase_errors())
+
+
+def _task_result(task: str, controller: str, trial: int, object_name: str, grasp: bool,
+                 done: bool, attempts: int, scene: Scene, wall0: float, coverage: float = 0.0):
+    """A long-horizon trial's `tasks.TaskResult` from its judged grasp and execution."""
+    from dexemg_cli.sim.tasks import TaskResult
+
+    done = bool(done)
+    return TaskResult(
+        task=task, controller=controller, trial=trial, object_name=object_name,
+        grasp=bool(grasp), execution=done, one_shot=done and attempts == 1, with_retry=done,
+        attempts=attempts, sim_time_s=float(scene.data.time),
+        wall_time_s=time.perf_counter() - wall0, coverage=coverage,
+    )
+
+
+class _LoopWiping:
+    """The loop's side of a wiping trial: what the operator is doing (`stage`: pick, sweep,
+    lost, over), the strokes handed to it one at a time, and the report of each pick. Every
+    verdict comes from the task's judges (a `tasks.SweepJudge` per sweep, the picks' grasp
+    judges).
+
+    The strokes are steps taken with the sponge held, so the operator watches them as a
+    transport (`ReactiveOperator.watch`): it tightens on a creeping sponge and, once it sees the
+    sponge lost (one visuomotor delay after it happened), opens and re-grasps it where it lies;
+    the open-loop operator (`reacts` False) stops at the loss."""
+
+    def __init__(self, operator: ReactiveOperator, reacts: bool, slip_m: float) -> None:
+        self.operator = operator
+        self.reacts = reacts
+        self.slip_m = slip_m  # the operator's tighten threshold: when a creep became visible
+        self.stage = "pick"
+        self.sweeps: list = []  # tasks.SweepJudge, one per sweep begun
+        self.reports: dict[int, dict] = {}  # grasp attempt (1-based) → how its sweep went
+        self.out: TrialOutput | None = None  # set once the loop is built (`done`)
+        self._segments: Any = None
+        self._picked: Any = None  # the attempt whose grasp holds the sponge
+        self._pick_no = 0
+        self._stroke = 0
+        self._creep_s: float | None = None
+        self._prev_t: float | None = None
+
+    def done(self, out: TrialOutput) -> bool:
+        self.out = out
+        return self.stage == "over"
+
+    def on_tick(self, sc: Scene, t_s: float) -> None:
+        dt = 0.0 if self._prev_t is None else t_s - self._prev_t
+        self._prev_t = t_s
+        if self.stage in ("sweep", "lost"):
+            self._watch_operator(sc, t_s)
+            if self.stage != "sweep":
+                return
+            self._sweep_tick(sc, t_s, dt)
+        elif self.stage == "pick":
+            self._pick_tick(sc, t_s)
+
+    def _watch_operator(self, sc: Scene, t_s: float) -> None:
+        """A sweep under way (or lost) ends when the operator gave the sponge up for a new
+        grasp, or failed with no retry left."""
+        last = self.operator.attempts[-1]
+        begun = last.t0_s if last.opening_from_s is None else last.opening_from_s
+        if last is not self._picked and not last.holds and t_s >= begun:  # re-grasp begun
+            if self.stage == "sweep":  # the operator let go before the judge saw a loss
+                sweep = self.sweeps[-1]
+                sweep.release(float(np.linalg.norm(
+                    in_wrist_frame(sc.data.body("wrist"), sc.object_position())
+                    - sweep.held_offset_m)))
+                self._lost(t_s, self.operator.grasps() - 1, self.operator.attempts[-2])
+            self.stage = "pick"
+        elif last.failed:  # seen lost, no retry left
+            self.stage = "over"
+
+    def _pick_tick(self, sc: Scene, t_s: float) -> None:
+        """When a pick is over: begin the sweep if it holds the sponge, else stop."""
+        from dexemg_cli.sim import tasks
+
+        last = self.operator.attempts[-1]
+        if t_s < last.end_s or last.failed:
+            return
+        assert self.out is not None
+        if not self.out.grasp_judges()[-1].grasped:
+            self.stage = "over"
+            return
+        self._picked = last
+        self.sweeps.append(tasks.SweepJudge.start(sc, last.script))
+        self._stroke = 0
+        self._creep_s = None
+        self._pick_no = self.operator.grasps()
+        self.reports[self._pick_no] = {}
+        self._segments = iter(tasks.sweep_segments(sc, last.script,
+                                                   float(sc.object_position()[2])))
+        self.stage = "sweep"
+        self._next_segment(t_s)
+
+    def _sweep_tick(self, sc: Scene, t_s: float, dt: float) -> None:
+        sweep = self.sweeps[-1]
+        sweep.observe(sc, dt)
+        if self._creep_s is None and sweep.drift_m >= self.slip_m:
+            self._creep_s = t_s  # when it had crept a tighten's worth (how fast it went)
+        if sweep.lost:
+            self._lost(t_s, self._pick_no, self.operator._attempt_at(t_s))
+            return
+        if t_s >= self.operator.attempts[-1].end_s:
+            self._next_segment(t_s)
+
+    def _next_segment(self, t_s: float) -> None:
+        plan_segment = next(self._segments, None)
+        if plan_segment is None:  # every stroke done with the sponge held
+            sweep = self.sweeps[-1]
+            sweep.finished = True
+            self.reports[self._pick_no]["coverage"] = sweep.coverage
+            self.stage = "over"
+        else:
+            self.operator.append(plan_segment(), t_s, grip=True)
+            self._stroke += 1
+
+    def _lost(self, t_s: float, pick: int, stroke) -> None:
+        """Report how grasp `pick`'s sweep was lost while `stroke` (an attempt) was under way;
+        the closed-loop operator reacts when it sees it (its watch), the open-loop one never
+        does."""
+        sweep = self.sweeps[-1]
+        self.reports[pick].update(
+            coverage=sweep.coverage, lost_s=round(t_s, 3), lost_how=sweep.lost_how,
+            lost_in=f"stroke {self._stroke} {stroke.phase(t_s)}",
+            drift_mm=round(1e3 * sweep.drift_m, 1),
+            creep_s=None if self._creep_s is None else round(t_s - self._creep_s, 3))
+        self.stage = "lost" if self.reacts else "over"
+
+    def succeeded(self) -> bool:
+        return any(s.succeeded() for s in self.sweeps)
 
 
 def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
                     seed: int = 0) -> LoopTaskResult:
-    """One wiping trial through the teleop loop: grasp the sponge, press it down on the region
-    and sweep the rows (each stroke planned from the sponge's pose when its turn comes, as in
-    `tasks.run_wiping`); one re-grasp after a failed grasp or a lost sponge (closed loop).
-
-    Coverage and "let go" are judged as in `tasks.run_wiping` (the judge ends a held attempt's
-    coverage). The strokes are steps taken with the sponge held, so the operator watches them
-    as a transport (`ReactiveOperator.watch`): it tightens on a creeping sponge and, once it
-    sees the sponge lost (one visuomotor delay after it happened), opens, re-grasps it where
-    it lies and sweeps the rows again; the open-loop operator stops at the loss."""
+    """One wiping trial of the loop control `controller` (`control_spec`): grasp the sponge,
+    press it down on the region and sweep the rows (each stroke planned from the sponge's pose
+    when its turn comes, as in `tasks.run_wiping`); one re-grasp after a failed grasp or a lost
+    sponge (closed loop). Judged by the oracle's judges (`tasks.SweepJudge`); the loop's part
+    is `_LoopWiping`."""
     from dexemg_cli.sim import tasks
     from dexemg_cli.sim.script import PLACE_CLEARANCE_M
 
     wall0 = time.perf_counter()
+    spec = control_spec(spec, controller)
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
                                                  tasks.region_mjcf())
     kin = hand_kinematics(scene.hand)
     error = rng.normal(0.0, 0.002, 3)
-    cells = tasks.region_cells()
     floor = tasks.WIPE_REGION_THICK_M - PLACE_CLEARANCE_M - tasks.WIPE_PRESS_M
 
     def plan(centre_xy, obj_yaw, start_m):
@@ -868,112 +971,15 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     script = plan(xy, yaw, scene.config.wrist_start_m)
     synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "wiping",
                                               trial, seed)
-    st: dict = {"stage": "pick", "segments": None, "pick": None, "covered": None,
-                "free_s": 0.0, "offset": None, "best": 0.0, "done": False, "prev_t": None,
-                "out": None, "picked": None, "stroke": 0, "creep_s": None}
-    sweeps: dict[int, dict] = {}  # grasp attempt (1-based) → how its sweep went
-
-    def wrist_frame(sc) -> np.ndarray:
-        return bench.in_wrist_frame(sc.data.body("wrist"), sc.object_position())
-
-    def next_segment(sc, t_s: float) -> None:
-        plan_segment = next(st["segments"], None)
-        if plan_segment is None:  # every stroke done with the sponge held
-            coverage = float(st["covered"].mean())
-            st["best"] = max(st["best"], coverage)
-            st["done"] = coverage >= tasks.WIPE_COVERAGE_THRESHOLD
-            sweeps[st["pick_no"]]["coverage"] = coverage
-            st["stage"] = "over"
-        else:
-            operator.append(plan_segment(), t_s, grip=True)
-            st["stroke"] += 1
-
-    def lost(t_s: float, how: str, drift_m: float, pick: int, stroke) -> None:
-        """The judge ends grasp `pick`'s coverage while `stroke` (an attempt) is under way;
-        the closed-loop operator reacts when it sees it (its watch), the open-loop one never
-        does."""
-        coverage = float(st["covered"].mean())
-        st["best"] = max(st["best"], coverage)
-        sweeps[pick].update(coverage=coverage, lost_s=round(t_s, 3), lost_how=how,
-                            lost_in=f"stroke {st['stroke']} {stroke.phase(t_s)}",
-                            drift_mm=round(1e3 * drift_m, 1),
-                            creep_s=(None if st["creep_s"] is None
-                                     else round(t_s - st["creep_s"], 3)))
-        st["stage"] = "lost" if spec.reaction.enabled else "over"
-
-    def regrasped(t_s: float) -> bool:
-        """The operator has given up the held sponge and begun a new grasp (a retry is decided
-        when the operator sees the loss and begins one visuomotor delay later)."""
-        last = operator.attempts[-1]
-        begun = last.t0_s if last.opening_from_s is None else last.opening_from_s
-        return last is not st["picked"] and not last.holds and t_s >= begun
-
-    def on_tick(sc, t_s: float) -> None:
-        dt = 0.0 if st["prev_t"] is None else t_s - st["prev_t"]
-        st["prev_t"] = t_s
-        last = operator.attempts[-1]
-        if st["stage"] in ("sweep", "lost"):
-            if regrasped(t_s):
-                if st["stage"] == "sweep":  # the operator let go before the judge saw a loss
-                    lost(t_s, "released", float(np.linalg.norm(wrist_frame(sc) - st["offset"])),
-                         operator.grasps() - 1, operator.attempts[-2])
-                st["stage"] = "pick"
-            elif last.failed:  # seen lost, no retry left
-                st["stage"] = "over"
-            if st["stage"] != "sweep":
-                return
-        if st["stage"] == "pick":
-            if t_s < last.end_s or last.failed:
-                return
-            grasped = st["out"].attempts()[-1]["grasped"]
-            if not grasped:
-                st["stage"] = "over"
-                return
-            st["pick"], st["picked"] = last.script, last
-            st["offset"] = wrist_frame(sc)
-            st["covered"] = np.zeros(len(cells), dtype=bool)
-            st["free_s"] = 0.0
-            st["stroke"] = 0
-            st["creep_s"] = None
-            st["pick_no"] = operator.grasps()
-            sweeps[st["pick_no"]] = {}
-            st["segments"] = iter(tasks.sweep_segments(sc, last.script,
-                                                       float(sc.object_position()[2])))
-            st["stage"] = "sweep"
-            next_segment(sc, t_s)
-        elif st["stage"] == "sweep":
-            touching = (sc.hand_touches_object()
-                        and tasks.hand_closure(sc, st["pick"]) >= tasks.WIPE_MIN_CLOSURE)
-            st["free_s"] = 0.0 if touching else st["free_s"] + dt
-            drift = float(np.linalg.norm(wrist_frame(sc) - st["offset"]))
-            if st["creep_s"] is None and drift >= spec.reaction.slip_m:
-                st["creep_s"] = t_s  # when it had crept a tighten's worth (how fast it went)
-            if drift >= SLIP_DISTANCE_M or st["free_s"] >= tasks.WIPE_LET_GO_S:
-                lost(t_s, "slip" if drift >= SLIP_DISTANCE_M else "let go", drift,
-                     st["pick_no"], operator._attempt_at(t_s))
-                return
-            if touching:
-                st["covered"][tasks.footprint_cells(sc, cells)] = True
-            if t_s >= last.end_s:
-                next_segment(sc, t_s)
-
-    def done(out: TrialOutput) -> bool:
-        st["out"] = out
-        return st["stage"] == "over"
-
+    run = _LoopWiping(operator, spec.reaction.enabled, spec.reaction.slip_m)
     # the output exists once the loop is built; `done` runs before the first tick
-    summary, out = drive(scene, operator, spec, synth, on_tick, done=done)
-    judged = out.attempts()
-    picks = tuple({"grasped": bool(p["grasped"]), **sweeps.get(k + 1, {})}
+    summary, out = drive(scene, operator, spec, synth, run.on_tick, done=run.done)
+    judged = out.grasp_judges()
+    picks = tuple({"grasped": bool(p.grasped), **run.reports.get(k + 1, {})}
                   for k, p in enumerate(judged))
-    first = judged[0]
-    ok = bool(st["done"])
-    result = tasks.TaskResult(
-        task="wiping", controller=controller, trial=trial, object_name=obj.name,
-        grasp=bool(first["grasped"]), execution=ok, one_shot=ok and operator.grasps() == 1,
-        with_retry=ok, attempts=operator.grasps(), sim_time_s=float(scene.data.time),
-        wall_time_s=time.perf_counter() - wall0, coverage=st["best"],
-    )
+    result = _task_result("wiping", controller, trial, obj.name, judged[0].grasped,
+                          run.succeeded(), operator.grasps(), scene, wall0,
+                          tasks.best_coverage(run.sweeps))
     return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
                           picks, out.phase_errors())
 

@@ -17,6 +17,7 @@ count, while a held over-squeeze (hundreds of ms) does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,8 @@ ON_TABLE_TOLERANCE_M = 0.012
 
 @dataclass
 class PlacementJudge:
-    """Feed it every tick after the release has begun (`observe`); ask `placed` at the end.
+    """Feed it every tick of the trial (`observe`); ask `placed` at the end (ticks before the
+    release change nothing: the release, retreat and settle phases outlast the window).
 
     target_xy_m: the target disc's centre (world, m); rest_z_m: the object's centre height
     (world, m) where it lay before the grasp."""
@@ -41,14 +43,20 @@ class PlacementJudge:
     _inside_since_s: float | None = None
     _last_s: float | None = None
 
-    def inside(self, object_m: np.ndarray, touching: bool) -> bool:
-        """Whether the object lies in the target, on the table, free of the hand, now."""
+    def inside(self, object_m: np.ndarray, touching: bool | Callable[[], bool]) -> bool:
+        """Whether the object lies in the target, on the table, free of the hand, now.
+
+        touching: whether the hand touches the object, or a callable that says so, asked only
+        when the object lies in the target (the contact scan is the costly part)."""
         z = float(object_m[2])
         distance = float(np.linalg.norm(np.asarray(object_m[:2]) - np.asarray(self.target_xy_m)))
-        return (distance <= TARGET_RADIUS_M and z - self.rest_z_m < ON_TABLE_TOLERANCE_M
-                and z > TABLE_TOP_Z_M and not touching)
+        if not (distance <= TARGET_RADIUS_M and z - self.rest_z_m < ON_TABLE_TOLERANCE_M
+                and z > TABLE_TOP_Z_M):
+            return False
+        return not (touching() if callable(touching) else touching)
 
-    def observe(self, t_s: float, object_m: np.ndarray, touching: bool) -> None:
+    def observe(self, t_s: float, object_m: np.ndarray,
+                touching: bool | Callable[[], bool]) -> None:
         """One tick at time t_s (s, any clock that increases) of the object's centre (3,)."""
         if self.inside(object_m, touching):
             if self._inside_since_s is None:

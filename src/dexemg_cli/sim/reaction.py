@@ -48,8 +48,8 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD, HumanHand
 from dexemg_cli.rotations import quat_xyzw_to_matrix
-from dexemg_cli.sim.bench import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.intent import human_posture
+from dexemg_cli.sim.judges import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.script import TrialScript, grasp_plan
 from dexemg_cli.synth.numeric import min_jerk

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -20,15 +20,9 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
-from dexemg_cli.sim.bench import (
-    CONTROL_PERIOD_S,
-    GRASPED_HEIGHT_M,
-    SLIP_DISTANCE_M,
-    in_wrist_frame,
-    place_hand,
-    play,
-)
+from dexemg_cli.sim.bench import CONTROL_PERIOD_S, place_hand, play
 from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
+from dexemg_cli.sim.judges import SLIP_DISTANCE_M, grasp_judge, in_wrist_frame
 from dexemg_cli.sim.objects import objects_for
 from dexemg_cli.sim.scene import (
     TABLE_TOP_Z_M,
@@ -164,11 +158,37 @@ def _object_pose(scene: Scene) -> tuple[np.ndarray, float]:
 
 
 def in_box(scene: Scene) -> bool:
+    """Whether the task object's centre lies inside the box (between its walls, above its
+    floor, below a little over its rim)."""
     box = scene.data.body("box")
     rotation = np.asarray(box.xmat).reshape(3, 3)
     local = rotation.T @ (scene.object_position() - box.xpos)
     return bool(abs(local[0]) < BOX_INNER_HALF_M and abs(local[1]) < BOX_INNER_HALF_M
                 and BOX_FLOOR_M - 0.005 < local[2] < BOX_WALL_HEIGHT_M + 0.05)
+
+
+@dataclass
+class PackagingJudge:
+    """Execution of a packaging trial, whichever driver plays it (the oracle's `run_packaging`,
+    the loop's `emg_loop.run_loop_packaging`): a pick ends with the object in the box
+    (`placed`), then the push (`start_push` when it begins) moves the box ≥ `PUSH_GOAL_M`
+    along +x with the object still in it (`done`)."""
+
+    box_x0_m: float | None = None  # the box's x (m) when the push began; None: no push
+
+    def placed(self, scene: Scene) -> bool:
+        """Whether the pick that just ended left the object in the box."""
+        return in_box(scene)
+
+    def start_push(self, scene: Scene) -> None:
+        self.box_x0_m = float(scene.data.body("box").xpos[0])
+
+    def done(self, scene: Scene) -> bool:
+        """The task's execution at its end: placed, pushed to the goal, still in the box."""
+        if self.box_x0_m is None:
+            return False
+        pushed = float(scene.data.body("box").xpos[0]) - self.box_x0_m >= PUSH_GOAL_M
+        return bool(pushed and in_box(scene))
 
 
 def _attempts(scene: Scene, obj, xy: tuple[float, float], yaw: float,
@@ -203,18 +223,17 @@ def _attempts(scene: Scene, obj, xy: tuple[float, float], yaw: float,
     return first_grasp, done, attempts, script
 
 
-def _lift_monitor(scene: Scene, script: TrialScript, rest_z: float, state: dict):
-    """Sets state["grasped"] at the end of the lift: the object rose ≥ GRASPED_HEIGHT_M."""
-    lift_end = script.phase_starts_s[script.phase_names.index("transport")]
-    state["grasped"] = False
-    state["checked"] = False
+def _lift_judge(scene: Scene, script: TrialScript, rest_z: float):
+    """The pick's grasp judge (grasped at the end of the lift; half a tick early, as this
+    driver's float tick times need) and the monitor that feeds it."""
+    judge = grasp_judge(script, 0.0, rest_z, early_s=CONTROL_PERIOD_S / 2)
+    wrist = scene.data.body("wrist")
 
     def monitor(t_after: float) -> None:
-        if not state["checked"] and t_after >= lift_end - CONTROL_PERIOD_S / 2:
-            state["checked"] = True
-            state["grasped"] = scene.object_position()[2] - rest_z >= GRASPED_HEIGHT_M
+        obj_m = scene.object_position()
+        judge.observe(t_after, obj_m, in_wrist_frame(wrist, obj_m))
 
-    return monitor
+    return judge, monitor
 
 
 def task_scene(trial: int, seed: int, category: str, side: str, extra_mjcf: str):
@@ -246,19 +265,19 @@ def run_packaging(trial: int, source_for=None, controller: str = "oracle", seed:
         return plan_trial(obj, centre_xy, obj_yaw, BOX_XY_M, scene.joint_names, side, start,
                           kin, error, BOX_FLOOR_M + BOX_DROP_M)
 
+    judge = PackagingJudge()
+
     def attempt(script: TrialScript, rest_z: float) -> tuple[bool, bool]:
-        state: dict = {}
-        _execute(scene, script, source, _lift_monitor(scene, script, rest_z, state))
-        return state["grasped"], state["grasped"] and in_box(scene)
+        grasp, monitor = _lift_judge(scene, script, rest_z)
+        _execute(scene, script, source, monitor)
+        return grasp.grasped, judge.placed(scene)
 
     first_grasp, placed, attempts, script = _attempts(scene, obj, xy, yaw, rng, plan, attempt)
-    pushed = False
     if placed:
-        box_x0 = float(scene.data.body("box").xpos[0])
+        judge.start_push(scene)
         _execute(scene, push_script(scene, script, np.array(scene.data.body("box").xpos[:2])),
                  source)
-        pushed = float(scene.data.body("box").xpos[0]) - box_x0 >= PUSH_GOAL_M
-    done = placed and pushed and in_box(scene)
+    done = judge.done(scene)
     return TaskResult(
         task="packaging", controller=controller, trial=trial, object_name=obj.name,
         grasp=bool(first_grasp), execution=bool(done), one_shot=bool(done and attempts == 1),
@@ -410,6 +429,76 @@ def footprint_cells(scene: Scene, cells_xy: np.ndarray) -> np.ndarray:
     return covered
 
 
+@dataclass
+class SweepJudge:
+    """One sweep of the region with the sponge held, whichever driver plays it (the oracle's
+    `run_wiping`, the loop's `emg_loop.run_loop_wiping`): feed it every tick (`observe`).
+
+    Held means the hand touches the sponge and is closed on it (`hand_closure` ≥
+    `WIPE_MIN_CLOSURE`). The sweep is lost when the sponge slipped `SLIP_DISTANCE_M` from where
+    it sat in the hand when the sweep began, or was not held for `WIPE_LET_GO_S`; while held,
+    the cells under its contact are wiped. A sweep succeeds when it was finished (every
+    stroke) without a loss and wiped ≥ `WIPE_COVERAGE_THRESHOLD` of the cells."""
+
+    cells_xy_m: np.ndarray  # (n, 2) the region's cell centres (`region_cells`)
+    pick: TrialScript  # the grasp that holds the sponge (its open → closed direction)
+    held_offset_m: np.ndarray  # (3,) the sponge in the wrist frame when the sweep began
+    covered: np.ndarray = field(init=False)  # (n,) bool
+    free_s: float = 0.0
+    drift_m: float = 0.0  # the sponge's distance from `held_offset_m` at the last tick
+    lost_how: str | None = None  # slip | let go | released (the driver's operator let go)
+    finished: bool = False
+
+    def __post_init__(self) -> None:
+        self.covered = np.zeros(len(self.cells_xy_m), dtype=bool)
+
+    @classmethod
+    def start(cls, scene: Scene, pick: TrialScript) -> SweepJudge:
+        """A sweep beginning now, the sponge in the hand as `pick` grasped it."""
+        return cls(region_cells(), pick,
+                   in_wrist_frame(scene.data.body("wrist"), scene.object_position()))
+
+    def observe(self, scene: Scene, dt_s: float) -> None:
+        """One tick, `dt_s` (s) after the previous one."""
+        if self.lost_how is not None:
+            return
+        in_wrist = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
+        touching = (scene.hand_touches_object()
+                    and hand_closure(scene, self.pick) >= WIPE_MIN_CLOSURE)
+        self.free_s = 0.0 if touching else self.free_s + dt_s
+        self.drift_m = float(np.linalg.norm(in_wrist - self.held_offset_m))
+        if self.drift_m >= SLIP_DISTANCE_M or self.free_s >= WIPE_LET_GO_S:
+            # slipped out of the hand or let go: the wipe is over
+            self.lost_how = "slip" if self.drift_m >= SLIP_DISTANCE_M else "let go"
+            return
+        if touching:
+            self.covered[footprint_cells(scene, self.cells_xy_m)] = True
+
+    def release(self, drift_m: float) -> None:
+        """The operator gave the sponge up before the sweep was judged lost."""
+        self.lost_how, self.drift_m = "released", drift_m
+
+    @property
+    def lost(self) -> bool:
+        return self.lost_how is not None
+
+    @property
+    def ended(self) -> bool:
+        return self.finished or self.lost
+
+    @property
+    def coverage(self) -> float:
+        return float(self.covered.mean())
+
+    def succeeded(self) -> bool:
+        return self.finished and not self.lost and self.coverage >= WIPE_COVERAGE_THRESHOLD
+
+
+def best_coverage(sweeps) -> float:
+    """A wiping trial's coverage: the best of its ended sweeps (0 without one)."""
+    return max((s.coverage for s in sweeps if s.ended), default=0.0)
+
+
 def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: int = 0,
                side: str = "right") -> TaskResult:
     """One wiping trial: grasp the sponge, sweep the region; one re-grasp after a failure."""
@@ -417,8 +506,7 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
     obj, rng, xy, yaw, scene = task_scene(trial, seed, WIPING_CATEGORY, side, region_mjcf())
     kin = hand_kinematics(scene.hand)
     source = _source(source_for, WIPING_CATEGORY, trial)
-    cells = region_cells()
-    best = {"coverage": 0.0}
+    sweeps: list[SweepJudge] = []
 
     def plan(centre_xy, obj_yaw, error, start) -> TrialScript:
         floor = WIPE_REGION_THICK_M - PLACE_CLEARANCE_M - WIPE_PRESS_M  # pressed in
@@ -427,43 +515,27 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
         return pick_for_wiping(pick)
 
     def attempt(script: TrialScript, rest_z: float) -> tuple[bool, bool]:
-        state: dict = {}
-        _execute(scene, script, source, _lift_monitor(scene, script, rest_z, state))
-        if not state["grasped"]:
+        grasp, monitor = _lift_judge(scene, script, rest_z)
+        _execute(scene, script, source, monitor)
+        if not grasp.grasped:
             return False, False
-        held_offset = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
-        covered = np.zeros(len(cells), dtype=bool)
-        lost = {"held": False, "free_s": 0.0}
-
-        def monitor(t_after: float) -> None:
-            if lost["held"]:
-                return
-            in_wrist = in_wrist_frame(scene.data.body("wrist"), scene.object_position())
-            touching = (scene.hand_touches_object()
-                        and hand_closure(scene, script) >= WIPE_MIN_CLOSURE)
-            lost["free_s"] = 0.0 if touching else lost["free_s"] + CONTROL_PERIOD_S
-            if (np.linalg.norm(in_wrist - held_offset) >= SLIP_DISTANCE_M
-                    or lost["free_s"] >= WIPE_LET_GO_S):
-                lost["held"] = True  # slipped out of the hand or let go: the wipe is over
-                return
-            if touching:
-                covered[footprint_cells(scene, cells)] = True
-
+        sweep = SweepJudge.start(scene, script)
+        sweeps.append(sweep)
         reference_z = float(scene.object_position()[2])
         for plan_segment in sweep_segments(scene, script, reference_z):
-            _execute(scene, plan_segment(), source, monitor)
-            if lost["held"]:
+            _execute(scene, plan_segment(), source,
+                     lambda _t: sweep.observe(scene, CONTROL_PERIOD_S))
+            if sweep.lost:
                 break
-        coverage = float(covered.mean())
-        best["coverage"] = max(best["coverage"], coverage)
-        return True, not lost["held"] and coverage >= WIPE_COVERAGE_THRESHOLD
+        sweep.finished = not sweep.lost
+        return True, sweep.succeeded()
 
     first_grasp, done, attempts, _ = _attempts(scene, obj, xy, yaw, rng, plan, attempt)
     return TaskResult(
         task="wiping", controller=controller, trial=trial, object_name=obj.name,
         grasp=bool(first_grasp), execution=bool(done), one_shot=bool(done and attempts == 1),
         with_retry=bool(done), attempts=attempts, sim_time_s=float(scene.data.time),
-        wall_time_s=time.perf_counter() - wall0, coverage=best["coverage"],
+        wall_time_s=time.perf_counter() - wall0, coverage=best_coverage(sweeps),
     )
 
 
