@@ -11,10 +11,10 @@ import pytest
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.bench import BenchConfig
 from dexemg_cli.sim.bench_run import check_bench, run_bench
-from dexemg_cli.sim.controllers import Controller, Oracle
+from dexemg_cli.sim.controllers import Controller, Oracle, ScriptedController
 
 
-class OpenHand:
+class OpenHand(ScriptedController):
     """Never closes: the fingers stay at the open posture of each trial's script."""
 
     def __init__(self) -> None:

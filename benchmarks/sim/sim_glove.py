@@ -37,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+from dexemg_cli.sim.controllers import ScriptedController  # noqa: E402
 
 ROOT = common.ROOT
 
@@ -45,7 +46,7 @@ def log(msg: str) -> None:
     print(f"[sim_glove {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-class IntentReplay:
+class IntentReplay(ScriptedController):
     """The operator's human intent retargeted onto the scene hand, replayed on the oracle's
     closure timing (open → closed → open)."""
 

@@ -75,7 +75,7 @@ def bench_cmd(
         "held-out user decoded by the real teleop loop, with an operator who reacts "
         "(slow: about 1.5 CPU s per trial).",
     ),
-    jobs: int = typer.Option(1, "--jobs", help="Worker processes for the --loop trials, 1 to "
+    jobs: int = typer.Option(1, "--jobs", help="Worker processes for the trials, 1 to "
                              "64."),
     episodes: Path | None = typer.Option(
         None, "--episodes", help="With --loop: save every EMG trial in this folder as an "
@@ -120,14 +120,19 @@ def bench_cmd(
     if emg_session is not None and model is None:
         raise DexemgError("--emg-session needs --model")
     controllers = _bench_controllers(model, emg_session)
+    loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
+                           loop or (glove and task == "grasp"))
+    if loop_spec is not None:
+        from dexemg_cli.sim.bench_run import task_loop_controls
+        from dexemg_cli.sim.emg_loop import loop_controllers
+
+        controllers.update(loop_controllers(loop_spec, task_loop_controls(task, loop_spec, glove)))
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
-        loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
-                               loop or (glove and task == "grasp"))
         run = run_bench(task, config, controllers, output, force,
                         progress=lambda done, total: bar.update(bar_id, completed=done,
                                                                 total=total),
-                        loop=loop_spec, jobs=jobs, glove=glove)
+                        jobs=jobs)
     if as_json:
         console.print_json(json.dumps({k: v for k, v in run.payload.items() if k != "trials"}))
         return

@@ -23,12 +23,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, TypeVar
 
 import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.sim.controllers import Controller, FingerSource, Oracle, oracle_fingers
+from dexemg_cli.sim.controllers import (
+    Controller,
+    FingerSource,
+    GraspRun,
+    Oracle,
+    oracle_fingers,
+)
 from dexemg_cli.sim.judges import GRASPED_HEIGHT_M as GRASPED_HEIGHT_M  # re-exported
 from dexemg_cli.sim.judges import GraspPlaceJudge, GraspVerdict, in_wrist_frame
 from dexemg_cli.sim.objects import (
@@ -49,6 +56,10 @@ from dexemg_cli.sim.scene import (
 from dexemg_cli.sim.script import TrialScript, hand_kinematics, plan_trial
 from dexemg_cli.sim.stats import Comparison, compare, reference_pairs, wilson_interval
 
+if TYPE_CHECKING:
+    from dexemg_cli.sim.emg_loop import LoopTrialResult
+
+R = TypeVar("R")
 CONDITIONS = ("trained", "unseen", "novel")
 STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fisher's exact test "
                    "(two-sided) on their successes gives p < 0.05")
@@ -380,6 +391,8 @@ class BenchResult:
 
     config: BenchConfig
     trials: list[TrialResult] = field(default_factory=list)
+    # what the teleop loop did in the loop controls' trials (`emg_loop.LoopTrialResult`)
+    loop_trials: list[LoopTrialResult] = field(default_factory=list)
 
     def controllers(self) -> list[str]:
         return list(dict.fromkeys(r.controller for r in self.trials))
@@ -445,22 +458,55 @@ def run_benchmark(
     config: BenchConfig,
     controllers: Mapping[str, Controller] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    jobs: int = 1,
 ) -> BenchResult:
-    """Run every (controller, condition, category, trial); the oracle when none are given."""
+    """Run every (controller, condition, category, trial); the oracle when none are given.
+
+    jobs: worker processes that run the trials side by side (each trial is deterministic on
+    its own, so the results do not depend on it); the table keeps the trials in order."""
     controllers = controllers or {"oracle": Oracle()}
-    result = BenchResult(config)
-    jobs = [
-        (name, cond, cat, k)
+    if jobs < 1:
+        raise DexemgError("jobs must be at least 1")
+    work = [
+        (controllers[name], name, trial_setup(config, cond, cat, k), config)
         for name in controllers
         for cond in config.conditions
         for cat in config.categories
         for k in range(config.trials)
     ]
-    for done, (name, cond, cat, k) in enumerate(jobs):
-        setup = trial_setup(config, cond, cat, k)
-        fingers = controllers[name].fingers_for(setup.obj.grasp_category, k)
-        result.trials.append(run_trial(setup, fingers, name, config.side, config.hand))
-        if progress is not None:
-            progress(done + 1, len(jobs))
+    result = BenchResult(config)
+    for run in run_jobs(_grasp_job, work, jobs, progress):
+        result.trials.append(run.result)
+        if run.loop is not None:
+            result.loop_trials.append(run.loop)
     return result
 
+
+def _grasp_job(job: tuple) -> GraspRun:
+    controller, name, setup, config = job
+    return controller.grasp_trial(name, setup, config)
+
+
+def run_jobs(work_fn: Callable[[tuple], R], work: Sequence[tuple], jobs: int = 1,
+             progress: Callable[[int, int], None] | None = None) -> list[R]:
+    """`work_fn` of every item of `work`, in order: in this process (jobs 1) or in `jobs`
+    spawned worker processes (the items and results are pickled)."""
+    if jobs == 1:
+        out = []
+        for done, item in enumerate(work):
+            out.append(work_fn(item))
+            if progress is not None:
+                progress(done + 1, len(work))
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    results: list[R | None] = [None] * len(work)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        futures = {pool.submit(work_fn, item): i for i, item in enumerate(work)}
+        for done, future in enumerate(as_completed(futures)):
+            results[futures[future]] = future.result()
+            if progress is not None:
+                progress(done + 1, len(work))
+    return [r for r in results if r is not None]

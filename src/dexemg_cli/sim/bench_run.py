@@ -11,7 +11,7 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import (
@@ -22,7 +22,10 @@ from dexemg_cli.io_utils import (
 )
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
 from dexemg_cli.sim.controllers import Controller
-from dexemg_cli.sim.tasks import TASKS, run_task
+from dexemg_cli.sim.tasks import TASKS, run_task_trials, task_payload
+
+if TYPE_CHECKING:
+    from dexemg_cli.sim.emg_loop import LoopBench
 
 GRASP_TASK = "grasp"
 GRASP_REPORTS = ("bench.json", "bench.md", "bench.png")
@@ -46,15 +49,25 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
     return tuple(output / name for name in names)
 
 
-def loop_controls(loop: Any, glove: bool = True) -> tuple[str, ...]:
-    """The teleop-loop rows a grasp table gets from `loop` (an `emg_loop.LoopBench`): the glove
-    row when `glove`, the EMG rows when it names a checkpoint (`emg_loop.emg_controls`: with
-    `loop.effort` also emg-closed+effort; each latched, `+latch`, when `loop.latch`)."""
+def loop_controls(loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
+    """The teleop-loop rows a grasp table gets from `loop`: the glove row when `glove`, the EMG
+    rows when it names a checkpoint (`emg_loop.emg_controls`: with `loop.effort` also
+    emg-closed+effort; each latched, `+latch`, when `loop.latch`)."""
     from dexemg_cli.sim.emg_loop import GLOVE, emg_controls
 
     if loop is None:
         return ()
     return ((GLOVE,) if glove else ()) + (emg_controls(loop) if loop.model is not None else ())
+
+
+def task_loop_controls(task: str, loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
+    """The teleop-loop rows of `task`: the grasp table's (`loop_controls`); a long-horizon
+    task's EMG rows when `loop` names a checkpoint (no glove row)."""
+    from dexemg_cli.sim.emg_loop import emg_controls
+
+    if task == GRASP_TASK:
+        return loop_controls(loop, glove)
+    return emg_controls(loop) if loop is not None and loop.model is not None else ()
 
 
 def check_bench(task: str, output: Path | None, force: bool) -> None:
@@ -73,55 +86,37 @@ def run_bench(
     output: Path | None = None,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
-    loop: Any = None,
     jobs: int = 1,
-    glove: bool = True,
 ) -> BenchRun:
     """Run `task` for every controller; write the reports into `output` when given.
 
-    loop: an `emg_loop.LoopBench` adds the rows that run through the real teleop loop on the
-    same trials: `glove` (the operator's glove retargeted, no EMG; when `glove`) and, when it
-    names a checkpoint, emg-open and emg-closed (synthetic EMG of a held-out user); `jobs`
-    worker processes run those trials side by side. The glove row runs on the grasp table
-    only."""
+    Scripted controllers and loop controls (`emg_loop.LoopControl`: the glove, emg-open,
+    emg-closed, ...; `loop_controllers`) run side by side on the same trials; the loop rows
+    also get the report's `loop` section. `jobs` worker processes run the grasp table's
+    trials side by side."""
     from dexemg_cli.sim.bench_report import write_reports
+    from dexemg_cli.sim.emg_loop import grasp_loop_report, task_loop_report
 
     check_bench(task, output, force)
     descriptions = {name: c.describe() for name, c in controllers.items()}
     described = {name: d for name, d in descriptions.items() if d}
     if task == GRASP_TASK:
-        result = run_benchmark(config, controllers, progress=progress)
-        controls = loop_controls(loop, glove)
-        if controls:
-            from dexemg_cli.sim.emg_loop import (
-                loop_comparisons,
-                loop_discrimination,
-                loop_summary,
-                loop_table,
-                run_loop_benchmark,
-            )
-
-            rows = run_loop_benchmark(config, loop, controls, progress=progress, jobs=jobs)
-            result.trials.extend(r.result for r in rows)
-            table = loop_table(rows)
-            described["loop"] = {"model": None if loop.model is None else str(loop.model),
-                                 "controls": list(controls), "summary": loop_summary(rows),
-                                 "table": table, "comparisons": loop_comparisons(table),
-                                 "grasp_discrimination": loop_discrimination(rows),
-                                 "trials": [r.as_dict() for r in rows]}
+        result = run_benchmark(config, controllers, progress=progress, jobs=jobs)
+        loop = grasp_loop_report(result, controllers)
+        if loop is not None:
+            described["loop"] = loop
         payload = result.to_json()
         payload.update(described)
         written = () if output is None else tuple(
             write_reports(result, output, force, described).values())
         return BenchRun(task, payload, result, written)
-    payload = run_task(task, config.trials, controllers, config.seed, progress)
+    runs = run_task_trials(task, config.trials, controllers, config.seed, progress)
+    payload = task_payload(task, [r.result for r in runs if r.loop is None])
     payload.update(described)
-    if loop is not None and loop.model is not None:
-        from dexemg_cli.sim.emg_loop import run_loop_task
-
-        loop_run = run_loop_task(task, config.trials, loop, config.seed, progress)
-        payload["table"].update(loop_run["table"])
-        payload["loop"] = loop_run
+    loop = task_loop_report([r.loop for r in runs if r.loop is not None], controllers)
+    if loop is not None:
+        payload["table"].update(loop["table"])
+        payload["loop"] = loop
     written = output_paths(task, output)
     if output is not None:
         with removed_on_failure(output):

@@ -20,10 +20,10 @@ the tracker reports is the intended one delayed by it, as for a real arm.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -35,6 +35,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.sim import bench
+from dexemg_cli.sim.controllers import GraspRun, TaskRun
 from dexemg_cli.sim.judges import (
     GraspJudge,
     GraspPlaceJudge,
@@ -53,6 +54,9 @@ from dexemg_cli.sim.script import hand_kinematics, plan_trial
 from dexemg_cli.sim.stats import compare, reference_pairs, wilson_interval
 from dexemg_cli.synth.generate import SyntheticStream
 from dexemg_cli.teleop.robot_output import check_command
+
+if TYPE_CHECKING:
+    from dexemg_cli.sim.tasks import TaskResult
 
 AHEAD_S = SyntheticStream.AHEAD_S  # physiology generated this far ahead of the clock
 # How far past the clock the physiology may already have used the intent: a block of AHEAD_S
@@ -400,7 +404,7 @@ class LoopTaskResult:
     what happened on the way: the operator's reactions, each pick's fate, decoding error per
     phase, the teleop statistics and the check of every command the simulator received."""
 
-    result: Any  # tasks.TaskResult
+    result: TaskResult
     teleop: dict
     commands: dict
     reactions: tuple[tuple[float, str, str], ...]  # (trial time s, kind, phase it was seen in)
@@ -613,16 +617,7 @@ def check_model(spec: LoopBench) -> None:
                         f"checkpoint {spec.model}")
 
 
-def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
-                       controls: Sequence[str] = CONTROLS,
-                       progress: Any = None, jobs: int = 1) -> list[LoopTrialResult]:
-    """Every (control, condition, category, trial) of `config` through the teleop loop.
-
-    emg-open: the operator executes the plan and never reacts (and so never retries);
-    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's. `jobs`
-    worker processes run trials side by side (each trial is deterministic on its own simulated
-    clock, so the results do not depend on it; the loop uses one torch thread per process).
-    """
+def _check_controls(controls: Sequence[str], spec: LoopBench) -> None:
     unknown = [c for c in controls if not _known_control(c)]
     if unknown:
         raise DexemgError(f"unknown loop control {unknown[0]!r}; use {GLOVE}, "
@@ -631,41 +626,94 @@ def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
     if spec.model is None and any(c != GLOVE for c in controls):
         raise DexemgError("the EMG controls need a checkpoint (--model); without one only the "
                           "glove row runs")
+
+
+@dataclass(frozen=True)
+class LoopControl:
+    """One loop control as a benchmark `Controller` (`sim.controllers`): `control` (the glove,
+    emg-open, emg-closed, with `EFFORT` / `LATCH`; `parse_control`) runs each trial through the
+    real teleop loop on `spec`, with the operator in it, and is judged by the same judges as
+    the scripted controllers. Its row in the tables is named after the control."""
+
+    spec: LoopBench
+    control: str
+
+    def __post_init__(self) -> None:
+        _check_controls((self.control,), self.spec)
+
+    def _row(self, name: str) -> None:
+        if name != self.control:
+            raise DexemgError(f"the loop control {self.control!r} runs as the row "
+                              f"{self.control!r}, not {name!r}")
+
+    def grasp_trial(self, name: str, setup: bench.TrialSetup,
+                    config: bench.BenchConfig) -> GraspRun:
+        self._row(name)
+        if self.spec.episodes is not None and self.control != GLOVE:  # the glove row is no
+            from dexemg_cli.sim.episode import record_trial  # EMG episode
+
+            run = record_trial(setup, control_spec(self.spec, self.control), self.control,
+                               self.spec.episodes)
+        else:
+            run = run_loop_trial(setup, self.spec, self.control)
+        return GraspRun(run.result, run)
+
+    def task_trial(self, name: str, task: str, trial: int, seed: int) -> TaskRun:
+        self._row(name)
+        if task not in LONG_HORIZON:
+            raise DexemgError(f"no EMG loop for task {task!r}; choose {', '.join(LONG_HORIZON)}")
+        if self.control == GLOVE:
+            raise DexemgError("the glove row runs on the grasp table only")
+        run = LONG_HORIZON[task](trial, self.spec, self.control, seed)
+        return TaskRun(run.result, run)
+
+    def describe(self) -> dict[str, Any]:
+        return {}  # the loop rows are reported together (`grasp_loop_report`)
+
+
+def loop_controllers(spec: LoopBench, controls: Sequence[str]) -> dict[str, LoopControl]:
+    """The loop controls `controls` on `spec`, named as their rows."""
+    _check_controls(controls, spec)
+    return {c: LoopControl(spec, c) for c in controls}
+
+
+def run_loop_benchmark(config: bench.BenchConfig, spec: LoopBench,
+                       controls: Sequence[str] = CONTROLS,
+                       progress: Any = None, jobs: int = 1) -> list[LoopTrialResult]:
+    """Every (control, condition, category, trial) of `config` through the teleop loop
+    (`bench.run_benchmark` with the `LoopControl`s): what the loop did in each.
+
+    emg-open: the operator executes the plan and never reacts (and so never retries);
+    emg-closed: the operator of `spec.reaction`. Same trial setups as the oracle's. `jobs`
+    worker processes run trials side by side (each trial is deterministic on its own simulated
+    clock, so the results do not depend on it; the loop uses one torch thread per process).
+    """
     if jobs < 1:
         raise DexemgError("jobs must be at least 1")
-    tasks = [(config, spec, c, cond, cat, k) for c in controls for cond in config.conditions
-             for cat in config.categories for k in range(config.trials)]
-    if jobs == 1:
-        out = []
-        for done, task in enumerate(tasks):
-            out.append(_loop_job(task))
-            if progress is not None:
-                progress(done + 1, len(tasks))
-        return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    results: list[LoopTrialResult | None] = [None] * len(tasks)
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(jobs, mp_context=context) as pool:
-        futures = {pool.submit(_loop_job, task): i for i, task in enumerate(tasks)}
-        from concurrent.futures import as_completed
-
-        for done, future in enumerate(as_completed(futures)):
-            results[futures[future]] = future.result()
-            if progress is not None:
-                progress(done + 1, len(tasks))
-    return [r for r in results if r is not None]
+    controllers = loop_controllers(spec, controls)
+    return bench.run_benchmark(config, controllers, progress, jobs).loop_trials
 
 
-def _loop_job(task: tuple) -> LoopTrialResult:
-    config, spec, control, cond, cat, k = task
-    setup = bench.trial_setup(config, cond, cat, k)
-    if spec.episodes is not None and control != GLOVE:  # the glove row is no EMG episode
-        from dexemg_cli.sim.episode import record_trial
+def _loop_controls(controllers: Mapping[str, Any]) -> dict[str, LoopControl]:
+    return {n: c for n, c in controllers.items() if isinstance(c, LoopControl)}
 
-        return record_trial(setup, control_spec(spec, control), control, spec.episodes)
-    return run_loop_trial(setup, control_spec(spec, control), control)
+
+def grasp_loop_report(result: bench.BenchResult,
+                      controllers: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The grasp report's `loop` section: the loop rows' one-shot and with-retry table, their
+    comparisons, grasp discrimination, safety summary and every trial; None without a loop
+    control among `controllers`."""
+    loops = _loop_controls(controllers)
+    if not loops:
+        return None
+    rows = result.loop_trials
+    model = next(iter(loops.values())).spec.model
+    table = loop_table(rows)
+    return {"model": None if model is None else str(model), "controls": list(loops),
+            "summary": loop_summary(rows), "table": table,
+            "comparisons": loop_comparisons(table),
+            "grasp_discrimination": loop_discrimination(rows),
+            "trials": [r.as_dict() for r in rows]}
 
 
 def emg_controls(spec: LoopBench) -> tuple[str, ...]:
@@ -989,36 +1037,46 @@ LONG_HORIZON = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}
 
 def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
                   progress: Any = None) -> dict:
-    """A long-horizon task through the teleop loop for both EMG controls (emg-open: no
-    reaction; emg-closed: `spec.reaction`), on the oracle's trials: Grasp / Execution /
-    One-shot / With-retry counts per control, every trial with its teleop statistics."""
+    """A long-horizon task through the teleop loop for the EMG controls (emg-open: no
+    reaction; emg-closed: `spec.reaction`; `emg_controls`), on the oracle's trials: the report
+    section of `task_loop_report`."""
+    from dexemg_cli.sim.tasks import run_task_trials
+
     if task not in LONG_HORIZON:
         raise DexemgError(f"no EMG loop for task {task!r}; choose {', '.join(LONG_HORIZON)}")
-    run = LONG_HORIZON[task]
-    rows: list[dict] = []
+    controllers = loop_controllers(spec, emg_controls(spec))
+    runs = run_task_trials(task, trials, controllers, seed, progress)
+    report = task_loop_report([r.loop for r in runs if r.loop is not None], controllers)
+    assert report is not None  # the controllers are loop controls
+    return report
+
+
+def task_loop_report(rows: Sequence[LoopTaskResult],
+                     controllers: Mapping[str, Any]) -> dict[str, Any] | None:
+    """A long-horizon report's `loop` section: Grasp / Execution / One-shot / With-retry counts,
+    attempts and corrections per loop control, every trial with its teleop statistics; None
+    without a loop control among `controllers`."""
+    loops = _loop_controls(controllers)
+    if not loops:
+        return None
     table: dict = {}
-    done = 0
-    controls = emg_controls(spec)
-    for control in controls:
-        spec_c = control_spec(spec, control)
-        counts = {"trials": trials, "grasp": 0, "execution": 0, "one_shot": 0, "with_retry": 0,
-                  "attempts": 0, "corrections": 0}
-        for k in range(trials):
-            trial = run(k, spec_c, control, seed)
-            rows.append(trial.as_dict())
+    for control in loops:
+        mine = [r for r in rows if r.result.controller == control]
+        counts = {"trials": len(mine), "grasp": 0, "execution": 0, "one_shot": 0,
+                  "with_retry": 0, "attempts": 0, "corrections": 0}
+        for trial in mine:
             for key in ("grasp", "execution", "one_shot", "with_retry"):
                 counts[key] += bool(getattr(trial.result, key))
             counts["attempts"] += trial.result.attempts
             counts["corrections"] += sum(kind in ("squeeze", "tighten")
                                          for _, kind, _ in trial.reactions)
-            done += 1
-            if progress is not None:
-                progress(done, trials * len(controls))
         table[control] = counts
-    sim_s = sum(r["sim_time_s"] for r in rows)
-    wall_s = sum(r["wall_time_s"] for r in rows)
-    return {"model": str(spec.model), "table": table,
-            "x_realtime": sim_s / wall_s if wall_s else 0.0, "trials": rows}
+    sim_s = sum(r.result.sim_time_s for r in rows)
+    wall_s = sum(r.result.wall_time_s for r in rows)
+    model = next(iter(loops.values())).spec.model
+    return {"model": str(model), "table": table,
+            "x_realtime": sim_s / wall_s if wall_s else 0.0,
+            "trials": [r.as_dict() for r in rows]}
 
 
 def loop_comparisons(table: dict) -> list[dict]:

@@ -11,7 +11,7 @@ a drop, while the object still lies on the table). Both tasks share the attempt 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 
 import mujoco
@@ -21,7 +21,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
 from dexemg_cli.sim.bench import CONTROL_PERIOD_S, place_hand, play
-from dexemg_cli.sim.controllers import Controller, FingerSource, oracle_fingers
+from dexemg_cli.sim.controllers import Controller, FingerSource, TaskRun, oracle_fingers
 from dexemg_cli.sim.judges import SLIP_DISTANCE_M, grasp_judge, in_wrist_frame
 from dexemg_cli.sim.objects import objects_for
 from dexemg_cli.sim.scene import (
@@ -542,19 +542,34 @@ def run_wiping(trial: int, source_for=None, controller: str = "oracle", seed: in
 _RUNNERS = {"packaging": run_packaging, "wiping": run_wiping}
 
 
-def run_task(task: str, trials: int, controllers: Mapping[str, Controller], seed: int = 0,
-             progress=None) -> dict:
-    """All trials of `task` per controller; returns counts in the published layout."""
+def run_task_trial(task: str, trial: int, source_for=None, controller: str = "oracle",
+                   seed: int = 0) -> TaskResult:
+    """Trial `trial` of `task` played by the script with the fingers of
+    `source_for(category, trial)` (the oracle's when None)."""
     if task not in TASKS:
         raise DexemgError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
-    results = []
-    jobs = [(name, k) for name in controllers for k in range(trials)]
-    for done, (name, k) in enumerate(jobs):
-        results.append(_RUNNERS[task](k, controllers[name].fingers_for, name, seed))
+    return _RUNNERS[task](trial, source_for, controller, seed)
+
+
+def run_task_trials(task: str, trials: int, controllers: Mapping[str, Controller],
+                    seed: int = 0, progress=None) -> list[TaskRun]:
+    """Every trial of `task` per controller, in order (`Controller.task_trial`)."""
+    if task not in TASKS:
+        raise DexemgError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    work = [(name, k) for name in controllers for k in range(trials)]
+    runs = []
+    for done, (name, k) in enumerate(work):
+        runs.append(controllers[name].task_trial(name, task, k, seed))
         if progress:
-            progress(done + 1, len(jobs))
+            progress(done + 1, len(work))
+    return runs
+
+
+def task_payload(task: str, results: Sequence[TaskResult]) -> dict:
+    """The report of scripted trials of `task`: counts per controller in the published layout
+    (and the mean coverage for wiping), the speed, every trial."""
     table = {}
-    for name in controllers:
+    for name in dict.fromkeys(r.controller for r in results):
         rows = [r for r in results if r.controller == name]
         table[name] = {
             key: sum(getattr(r, key) for r in rows)
@@ -567,3 +582,11 @@ def run_task(task: str, trials: int, controllers: Mapping[str, Controller], seed
     wall_s = sum(r.wall_time_s for r in results)
     return {"task": task, "table": table, "speed_x_realtime": sim_s / wall_s if wall_s else 0.0,
             "trials": [asdict(r) for r in results]}
+
+
+def run_task(task: str, trials: int, controllers: Mapping[str, Controller], seed: int = 0,
+             progress=None) -> dict:
+    """All trials of `task` per scripted controller; returns counts in the published layout
+    (`task_payload`)."""
+    runs = run_task_trials(task, trials, controllers, seed, progress)
+    return task_payload(task, [r.result for r in runs])
