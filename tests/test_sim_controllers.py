@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -64,3 +65,73 @@ def test_long_horizon_tasks_take_the_same_controllers(tmp_path: Path) -> None:
     assert run.payload["table"]["open"]["grasp"] == 0
     assert run.written == (tmp_path / "packaging.json",)
     assert json.loads(run.written[0].read_text())["open"] == {"kind": "open hand"}
+
+
+def test_a_loop_control_is_a_controller_and_runs_beside_the_oracle(tmp_path: Path) -> None:
+    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, LoopControl, loop_controllers
+
+    glove = loop_controllers(LoopBench(), (GLOVE,))
+    assert isinstance(glove[GLOVE], Controller) and isinstance(glove[GLOVE], LoopControl)
+    config = BenchConfig(trials=1, conditions=("trained",), categories=("sphere",))
+    run = run_bench("grasp", config, {"oracle": Oracle(), **glove}, tmp_path / "out")
+    assert run.grasp is not None
+    assert [t.controller for t in run.grasp.trials] == ["oracle", GLOVE]
+    loop = run.payload["loop"]
+    assert loop["controls"] == [GLOVE] and loop["model"] is None
+    assert [t["controller"] for t in loop["trials"]] == [GLOVE]
+    assert GLOVE not in run.payload  # the loop rows are reported together, under "loop"
+
+
+def test_a_loop_control_refuses_what_it_cannot_run() -> None:
+    from dexemg_cli.sim.bench import trial_setup
+    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, LoopControl
+
+    with pytest.raises(DexemgError, match="unknown loop control 'emg-sideways'"):
+        LoopControl(LoopBench(), "emg-sideways")
+    with pytest.raises(DexemgError, match="need a checkpoint"):
+        LoopControl(LoopBench(), "emg-closed")
+    glove = LoopControl(LoopBench(), GLOVE)
+    with pytest.raises(DexemgError, match="grasp table only"):
+        glove.task_trial(GLOVE, "packaging", 0, 0)
+    config = BenchConfig(trials=1, conditions=("trained",), categories=("sphere",))
+    with pytest.raises(DexemgError, match="runs as the row 'glove', not 'mine'"):
+        glove.grasp_trial("mine", trial_setup(config, "trained", "sphere", 0), config)
+
+
+SAMPLE_MODEL = Path(__file__).resolve().parents[1] / "sample_data" / "emg2pose-synthetic.pt"
+
+
+@pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
+@pytest.mark.parametrize("control, reacts, effort", [
+    ("emg-open", False, False), ("emg-closed", True, False), ("emg-closed+effort", True, True),
+])
+def test_a_direct_loop_call_means_what_the_tables_mean(monkeypatch, control, reacts, effort):
+    """`run_loop_trial`, `run_loop_packaging`, `run_loop_wiping` called with a raw LoopBench
+    apply the control's meaning themselves (`control_spec`), as the tables do: the loop they
+    drive reacts and maps the effort exactly when the control says so."""
+    from dexemg_cli.sim import emg_loop
+    from dexemg_cli.sim.bench import trial_setup
+    from dexemg_cli.teleop.config import TeleopConfig
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def drive(scene, operator, spec, *args, **kwargs):
+        seen.append((spec.reaction.enabled, spec.teleop_config.effort.enabled,
+                     operator.config.enabled))
+        raise Stop
+
+    monkeypatch.setattr(emg_loop, "drive", drive)
+    base = TeleopConfig()
+    on = replace(base, effort=replace(base.effort, enabled=True))
+    raw = emg_loop.LoopBench(model=SAMPLE_MODEL, teleop_config=on)  # effort mapped
+    config = BenchConfig(trials=1, conditions=("trained",), categories=("sphere",))
+    for call in (lambda: emg_loop.run_loop_trial(trial_setup(config, "trained", "sphere", 0),
+                                                 raw, control),
+                 lambda: emg_loop.run_loop_packaging(0, raw, control),
+                 lambda: emg_loop.run_loop_wiping(0, raw, control)):
+        with pytest.raises(Stop):
+            call()
+    assert seen == [(reacts, effort, reacts)] * 3

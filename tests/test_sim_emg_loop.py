@@ -213,7 +213,7 @@ def test_packaging_runs_through_the_teleop_loop():
     from dexemg_cli.sim.emg_loop import run_loop_packaging
 
     trial = run_loop_packaging(1, LoopBench(model=SAMPLE_MODEL))
-    result, teleop = trial.result, trial.teleop
+    result, teleop = trial.result, trial.teleop.as_dict()
     assert result.task == "packaging" and result.object_name == "can_66mm"
     assert 1 <= result.attempts <= 2
     assert result.one_shot <= result.with_retry == result.execution
@@ -230,7 +230,7 @@ def test_wiping_runs_through_the_teleop_loop():
 
     # emg-closed as the table runs it: the effort mapping off (it is its own row)
     trial = run_loop_wiping(4, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
-    result, teleop = trial.result, trial.teleop
+    result, teleop = trial.result, trial.teleop.as_dict()
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0
     assert result.one_shot <= result.with_retry == result.execution
@@ -238,17 +238,19 @@ def test_wiping_runs_through_the_teleop_loop():
     assert teleop["emg_nonfinite"] == 0 and teleop["predictions_rejected"] == 0
     # the decoded grip loses the sponge on the first stroke: the operator tightens on the
     # creep and re-grasps once it sees it lost, both in the sweep, through EMG only
-    assert trial.picks[0]["grasped"] and trial.picks[0]["lost_how"] == "slip"
+    first = trial.picks[0]
+    assert first.grasped and first.sweep is not None and first.sweep.lost_how == "slip"
+    assert first.sweep.lost_s is not None
     kinds = [(kind, phase) for _, kind, phase in trial.reactions]
     assert ("tighten", "sweep") in kinds and ("retry", "sweep") in kinds
     assert kinds.index(("tighten", "sweep")) < kinds.index(("retry", "sweep"))
     retry_s = next(t for t, kind, _ in trial.reactions if kind == "retry")
-    assert retry_s >= trial.picks[0]["lost_s"]  # seen after it happened, not before
+    assert retry_s >= first.sweep.lost_s  # seen after it happened, not before
     assert result.attempts == 2 and len(trial.picks) == 2
     # every command the simulator received was finite and within the joint limits
-    assert trial.commands["commands"] == teleop["ticks"]
-    assert trial.commands["nonfinite"] == 0
-    assert trial.commands["max_limit_excess_rad"] <= 1e-9
+    assert trial.commands.commands == teleop["ticks"]
+    assert trial.commands.nonfinite == 0
+    assert trial.commands.max_limit_excess_rad <= 1e-9
     assert set(trial.phase_error) >= {"grasp", "lift", "sweep"}
 
 
@@ -504,8 +506,8 @@ def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does(t
     assert b.result.controller == EFFORT_CONTROL
     assert len(servo["emg-closed"]) == len(servo[EFFORT_CONTROL]) > 50
     assert np.array_equal(np.array(servo["emg-closed"]), np.array(servo[EFFORT_CONTROL]))
-    assert a.reactions == b.reactions and "effort" not in b.teleop
-    assert a.teleop["frames"] == b.teleop["frames"] > 0
+    assert a.reactions == b.reactions and b.teleop.effort is None
+    assert a.teleop.frames == b.teleop.frames > 0
 
 
 class _ConstantEffort:

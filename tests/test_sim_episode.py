@@ -39,7 +39,7 @@ def test_episode_holds_the_trial(episode) -> None:
         measured = s.joint_positions("/robot/joint_state")
         wrist = s.wrist_poses()
         t_emg, emg = s.emg()
-    assert len(command.t_ns) == result.teleop["ticks"]
+    assert len(command.t_ns) == result.teleop.ticks
     np.testing.assert_array_equal(measured.t_ns, command.t_ns)
     assert measured.names == command.names
     # MuJoCo's servos track the commands: close, not equal.

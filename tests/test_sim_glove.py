@@ -69,8 +69,8 @@ def test_a_glove_trial_runs_through_the_teleop_loop() -> None:
     setup = bench.trial_setup(bench.BenchConfig(), "trained", "cylinder", 0)
     r = run_loop_trial(setup, control_spec(LoopBench(), GLOVE), GLOVE)
     assert r.result.controller == GLOVE and r.result.success
-    assert r.teleop["ticks"] > 200 and r.teleop["missed_ticks"] == 0
-    assert r.commands["nonfinite"] == 0 and r.commands["max_limit_excess_rad"] <= 1e-9
+    assert r.teleop.ticks > 200 and r.teleop.missed_ticks == 0
+    assert r.commands.nonfinite == 0 and r.commands.max_limit_excess_rad <= 1e-9
     # the retargeted glove is not the plan: the hold error is the glove-level gap
     assert r.hold_error_rad > 0.01
 

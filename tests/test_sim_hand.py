@@ -221,5 +221,5 @@ def test_the_emg_loop_runs_on_an_imported_hand(mesh_hand: Path) -> None:  # noqa
     config = BenchConfig(trials=1, hand=str(mesh_hand))
     setup = trial_setup(config, "trained", "cylinder", 0)
     r = run_loop_trial(setup, LoopBench(model=SAMPLE_MODEL, hand=str(mesh_hand)), until_s=2.0)
-    assert r.teleop["ticks"] > 100 and r.teleop["frames"] > 0
-    assert r.commands["nonfinite"] == 0 and r.commands["max_limit_excess_rad"] <= 1e-9
+    assert r.teleop.ticks > 100 and r.teleop.frames > 0
+    assert r.commands.nonfinite == 0 and r.commands.max_limit_excess_rad <= 1e-9

@@ -57,8 +57,8 @@ def main() -> None:
             "x_realtime_cpu": sim_s / loop.cpu_time_s,
             "oracle_x_realtime_cpu": oracle.sim_time_s / oracle_cpu,
             "oracle_x_realtime_wall": oracle.sim_time_s / oracle_wall,
-            "tick_ms_p50": loop.teleop["tick_ms_p50"],
-            "update_ms_p50": loop.teleop["update_ms_p50"],
+            "tick_ms_p50": loop.teleop.tick_ms_p50,
+            "update_ms_p50": loop.teleop.update_ms_p50,
         }
         r = rows[category]
         print(f"{category:11s} loop {r['x_realtime_cpu']:5.1f}x per CPU s "

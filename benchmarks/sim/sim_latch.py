@@ -125,7 +125,7 @@ def on_off(model: Path, trials: int, jobs: int) -> dict:
         off, on = (table[c][cond]["overall"] for c in controls)
         tests[cond] = {key: fisher_p(on[key], on["trials"], off[key], off["trials"])
                        for key in ("one_shot_successes", "successes")}
-    latch_stats = [r.teleop.get("latch") for r in rows if r.result.controller.endswith(LATCH)]
+    latch_stats = [r.teleop.latch for r in rows if r.result.controller.endswith(LATCH)]
     return {"trials_per_cell": trials, "jobs": jobs, "wall_s": wall_s,
             "latch_config": LatchConfig(enabled=True).__dict__, "table": table,
             "latch_vs_off_fisher_p": tests,

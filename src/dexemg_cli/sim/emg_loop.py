@@ -57,6 +57,7 @@ from dexemg_cli.teleop.robot_output import check_command
 
 if TYPE_CHECKING:
     from dexemg_cli.sim.tasks import TaskResult
+    from dexemg_cli.teleop.loop import TeleopSummary
 
 AHEAD_S = SyntheticStream.AHEAD_S  # physiology generated this far ahead of the clock
 # How far past the clock the physiology may already have used the intent: a block of AHEAD_S
@@ -184,7 +185,7 @@ class OperatorWristSource:
         pass
 
 
-@dataclass
+@dataclass(frozen=True)
 class CommandCheck:
     """Every command the simulator received, checked against the robot's limits."""
 
@@ -192,8 +193,65 @@ class CommandCheck:
     nonfinite: int = 0
     max_limit_excess_rad: float = 0.0  # largest excursion beyond a joint limit (0 = none)
 
-    def as_dict(self) -> dict:
-        return asdict(self)
+    def add(self, finite: bool, excess_rad: float) -> CommandCheck:
+        """The check with one more command (`excess_rad`: its largest excursion)."""
+        return CommandCheck(self.commands + 1, self.nonfinite + (not finite),
+                            max(self.max_limit_excess_rad, excess_rad))
+
+
+@dataclass(frozen=True)
+class EmgDraw:
+    """Whose EMG a loop trial decoded: the user, session, the trial's own seed and the
+    session's armband rotation (deg)."""
+
+    user: int
+    session: int
+    seed: int
+    armband_rotation_deg: float | None
+
+
+@dataclass(frozen=True)
+class PhaseError:
+    """Decoded command vs plan over one phase: mean |error| and mean signed closing error."""
+
+    ticks: int
+    abs_rad: float
+    closing_rad: float
+
+
+@dataclass(frozen=True)
+class SweepReport:
+    """How a wiping pick's sweep ended: its coverage (None: it never ended) and, when the
+    sponge was lost, when (trial time s), how (slip, let go, released), in which stroke and
+    phase, how far it had drifted (mm) and how long after it had crept `slip_m` (s)."""
+
+    coverage: float | None = None
+    lost_s: float | None = None
+    lost_how: str | None = None
+    lost_in: str | None = None
+    drift_mm: float | None = None
+    creep_s: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        lost = ({} if self.lost_how is None else
+                {"lost_s": self.lost_s, "lost_how": self.lost_how, "lost_in": self.lost_in,
+                 "drift_mm": self.drift_mm, "creep_s": self.creep_s})
+        return {**({} if self.coverage is None else {"coverage": self.coverage}), **lost}
+
+
+@dataclass(frozen=True)
+class PickReport:
+    """One grasp attempt of a long-horizon loop trial: grasped, dropped (packaging; None for
+    wiping, whose loss is in `sweep`), and for wiping how its sweep ended (None: no sweep)."""
+
+    grasped: bool
+    dropped: bool | None = None
+    sweep: SweepReport | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"grasped": self.grasped,
+                **({} if self.dropped is None else {"dropped": self.dropped}),
+                **({} if self.sweep is None else self.sweep.as_dict())}
 
 
 class TrialOutput:
@@ -252,12 +310,10 @@ class TrialOutput:
     def send(self, t_ns: int, joint_names: Sequence[str], positions_rad: np.ndarray,
              T_world_hand: np.ndarray | None) -> None:
         q = np.asarray(positions_rad, float)
-        self.check.commands += 1
-        if not np.all(np.isfinite(q)):
-            self.check.nonfinite += 1
+        finite = bool(np.all(np.isfinite(q)))
         check_command(joint_names, q, T_world_hand)
         excess = np.maximum(self.lower - q, q - self.upper).max()
-        self.check.max_limit_excess_rad = max(self.check.max_limit_excess_rad, float(excess))
+        self.check = self.check.add(finite, float(excess))
         scene = self.scene
         scene.set_joint_targets(tuple(joint_names), q)
         if T_world_hand is not None:
@@ -313,11 +369,10 @@ class TrialOutput:
         if moving.any():  # an open-hand step (the push) has no closing direction
             cell[2] += float(np.mean(((q - plan) * np.sign(closing))[moving]))
 
-    def phase_errors(self) -> dict[str, dict[str, float]]:
+    def phase_errors(self) -> dict[str, PhaseError]:
         """phase → mean |command − plan| and mean signed closing error (rad), ticks (the
         closing error is 0 for open-hand steps)."""
-        return {ph: {"ticks": n, "abs_rad": a / n, "closing_rad": c / n}
-                for ph, (n, a, c) in self.phase_error.items()}
+        return {ph: PhaseError(int(n), a / n, c / n) for ph, (n, a, c) in self.phase_error.items()}
 
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
@@ -367,10 +422,10 @@ class LoopTrialResult:
     one_shot_success: bool
     one_shot_grasped: bool
     one_shot_dropped: bool
-    reactions: tuple[tuple[float, str], ...]
-    teleop: dict
-    commands: dict
-    emg_user: dict
+    reactions: tuple[tuple[float, str], ...]  # (trial time s it acts, kind)
+    teleop: TeleopSummary  # what the teleop loop did (ticks, timing, safety counters)
+    commands: CommandCheck
+    emg_user: EmgDraw
     hold_error_rad: float  # mean |command − plan| while the first attempt holds (nan: never)
     hold_closing_error_rad: float  # signed, along the grasp's closing direction
     cpu_time_s: float = float("nan")  # this process's CPU time for the trial (all threads)
@@ -387,8 +442,9 @@ class LoopTrialResult:
                 "one_shot_success": self.one_shot_success,
                 "one_shot_grasped": self.one_shot_grasped,
                 "one_shot_dropped": self.one_shot_dropped,
-                "reactions": [list(r) for r in self.reactions], "teleop": self.teleop,
-                "commands": self.commands, "emg_user": self.emg_user,
+                "reactions": [list(r) for r in self.reactions],
+                "teleop": self.teleop.as_dict(), "commands": asdict(self.commands),
+                "emg_user": asdict(self.emg_user),
                 "hold_error_rad": self.hold_error_rad,
                 "hold_closing_error_rad": self.hold_closing_error_rad,
                 "hold_posture_rad": list(self.hold_posture_rad),
@@ -405,16 +461,18 @@ class LoopTaskResult:
     phase, the teleop statistics and the check of every command the simulator received."""
 
     result: TaskResult
-    teleop: dict
-    commands: dict
+    teleop: TeleopSummary
+    commands: CommandCheck
     reactions: tuple[tuple[float, str, str], ...]  # (trial time s, kind, phase it was seen in)
-    picks: tuple[dict, ...]  # per grasp attempt: grasped, how and where it was lost, coverage
-    phase_error: dict  # phase → {ticks, abs_rad, closing_rad} (decoded command vs plan)
+    picks: tuple[PickReport, ...]  # per grasp attempt
+    phase_error: dict[str, PhaseError]  # per phase (decoded command vs plan)
 
     def as_dict(self) -> dict:
-        return {**asdict(self.result), "teleop": self.teleop, "commands": self.commands,
-                "reactions": [list(r) for r in self.reactions], "picks": list(self.picks),
-                "phase_error": self.phase_error}
+        return {**asdict(self.result), "teleop": self.teleop.as_dict(),
+                "commands": asdict(self.commands),
+                "reactions": [list(r) for r in self.reactions],
+                "picks": [p.as_dict() for p in self.picks],
+                "phase_error": {ph: asdict(e) for ph, e in self.phase_error.items()}}
 
 
 @dataclass
@@ -533,10 +591,10 @@ def run_loop_trial(setup: bench.TrialSetup, spec: LoopBench, controller: str = "
         one_shot_grasped=verdict.one_shot_grasped,
         one_shot_dropped=verdict.one_shot_dropped,
         reactions=tuple(out.reactions),
-        teleop=summary.as_dict(),
-        commands=out.check.as_dict(),
-        emg_user={"user": synth.user, "session": synth.session, "seed": synth.effective_seed,
-                  "armband_rotation_deg": synth.armband_rotation_deg},
+        teleop=summary,
+        commands=out.check,
+        emg_user=EmgDraw(synth.user, synth.session, synth.effective_seed,
+                         synth.armband_rotation_deg),
         hold_error_rad=float(np.mean(out.hold_abs_rad)) if out.hold_abs_rad else float("nan"),
         hold_closing_error_rad=(float(np.mean(out.hold_closing_rad)) if out.hold_closing_rad
                                 else float("nan")),
@@ -857,9 +915,9 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
     picks = out.grasp_judges()
     result = _task_result("packaging", controller, trial, obj.name, picks[0].grasped,
                           judge.done(scene), len(picks), scene, wall0)
-    return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
-                          tuple({"grasped": bool(p.grasped), "dropped": bool(p.dropped)}
-                                for p in picks), out.phase_errors())
+    return LoopTaskResult(result, summary, out.check, tuple(operator.events),
+                          tuple(PickReport(bool(p.grasped), bool(p.dropped)) for p in picks),
+                          out.phase_errors())
 
 
 def _task_result(task: str, controller: str, trial: int, object_name: str, grasp: bool,
@@ -893,7 +951,7 @@ class _LoopWiping:
         self.slip_m = slip_m  # the operator's tighten threshold: when a creep became visible
         self.stage = "pick"
         self.sweeps: list = []  # tasks.SweepJudge, one per sweep begun
-        self.reports: dict[int, dict] = {}  # grasp attempt (1-based) → how its sweep went
+        self.reports: dict[int, SweepReport] = {}  # grasp attempt (1-based) → how its sweep went
         self.out: TrialOutput | None = None  # set once the loop is built (`done`)
         self._segments: Any = None
         self._picked: Any = None  # the attempt whose grasp holds the sponge
@@ -949,7 +1007,7 @@ class _LoopWiping:
         self._stroke = 0
         self._creep_s = None
         self._pick_no = self.operator.grasps()
-        self.reports[self._pick_no] = {}
+        self.reports[self._pick_no] = SweepReport()
         self._segments = iter(tasks.sweep_segments(sc, last.script,
                                                    float(sc.object_position()[2])))
         self.stage = "sweep"
@@ -971,7 +1029,7 @@ class _LoopWiping:
         if plan_segment is None:  # every stroke done with the sponge held
             sweep = self.sweeps[-1]
             sweep.finished = True
-            self.reports[self._pick_no]["coverage"] = sweep.coverage
+            self.reports[self._pick_no] = SweepReport(coverage=sweep.coverage)
             self.stage = "over"
         else:
             self.operator.append(plan_segment(), t_s, grip=True)
@@ -982,7 +1040,7 @@ class _LoopWiping:
         the closed-loop operator reacts when it sees it (its watch), the open-loop one never
         does."""
         sweep = self.sweeps[-1]
-        self.reports[pick].update(
+        self.reports[pick] = SweepReport(
             coverage=sweep.coverage, lost_s=round(t_s, 3), lost_how=sweep.lost_how,
             lost_in=f"stroke {self._stroke} {stroke.phase(t_s)}",
             drift_mm=round(1e3 * sweep.drift_m, 1),
@@ -1023,13 +1081,13 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     # the output exists once the loop is built; `done` runs before the first tick
     summary, out = drive(scene, operator, spec, synth, run.on_tick, done=run.done)
     judged = out.grasp_judges()
-    picks = tuple({"grasped": bool(p.grasped), **run.reports.get(k + 1, {})}
+    picks = tuple(PickReport(bool(p.grasped), sweep=run.reports.get(k + 1))
                   for k, p in enumerate(judged))
     result = _task_result("wiping", controller, trial, obj.name, judged[0].grasped,
                           run.succeeded(), operator.grasps(), scene, wall0,
                           tasks.best_coverage(run.sweeps))
-    return LoopTaskResult(result, summary.as_dict(), out.check.as_dict(), tuple(operator.events),
-                          picks, out.phase_errors())
+    return LoopTaskResult(result, summary, out.check, tuple(operator.events), picks,
+                          out.phase_errors())
 
 
 LONG_HORIZON = {"packaging": run_loop_packaging, "wiping": run_loop_wiping}
@@ -1107,10 +1165,11 @@ def loop_comparisons(table: dict) -> list[dict]:
 def loop_summary(rows: Sequence[LoopTrialResult]) -> str:
     """One line over the loop trials of a grasp table: ticks, safety counters, limits."""
     ticks = [r.teleop for r in rows]
-    return (f"{len(rows)} loop trials, {sum(t['ticks'] for t in ticks)} ticks, "
-            f"{sum(t['missed_ticks'] for t in ticks)} missed, model update p99 max "
-            f"{max(t['update_ms_p99'] for t in ticks):.1f} ms, clamped "
-            f"{sum(t['clamped'] for t in ticks)}, collision-projected "
-            f"{sum(t['collisions_rejected'] for t in ticks)}, non-finite rejected "
-            f"{sum(t['emg_nonfinite'] + t['predictions_rejected'] for t in ticks)}, commands "
-            f"out of limits {sum(r.commands['max_limit_excess_rad'] > 1e-9 for r in rows)}")
+    counters = [t.counters for t in ticks]
+    return (f"{len(rows)} loop trials, {sum(t.ticks for t in ticks)} ticks, "
+            f"{sum(t.missed_ticks for t in ticks)} missed, model update p99 max "
+            f"{max(t.update_ms_p99 for t in ticks):.1f} ms, clamped "
+            f"{sum(c.clamped for c in counters)}, collision-projected "
+            f"{sum(c.collisions_rejected for c in counters)}, non-finite rejected "
+            f"{sum(c.emg_nonfinite + c.predictions_rejected for c in counters)}, commands "
+            f"out of limits {sum(r.commands.max_limit_excess_rad > 1e-9 for r in rows)}")
