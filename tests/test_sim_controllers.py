@@ -135,3 +135,15 @@ def test_a_direct_loop_call_means_what_the_tables_mean(monkeypatch, control, rea
         with pytest.raises(Stop):
             call()
     assert seen == [(reacts, effort, reacts)] * 3
+
+
+def test_worker_processes_run_the_same_trials() -> None:
+    """`jobs` worker processes (spawned) give the table the same trials, in the same order, as
+    one process: every trial is deterministic on its own clock."""
+    from dexemg_cli.sim.bench import run_benchmark
+
+    config = BenchConfig(trials=2, conditions=("trained",), categories=("sphere",))
+    one, two = run_benchmark(config), run_benchmark(config, jobs=2)
+    assert [replace(t, wall_time_s=0.0) for t in one.trials] == [
+        replace(t, wall_time_s=0.0) for t in two.trials]
+    assert [t.trial for t in two.trials] == [0, 1]

@@ -319,14 +319,7 @@ def render_loop_trial(
     seconds simulated so far, per trial.
     """
     from dexemg_cli.io_utils import atomic_output
-    from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial
-    from dexemg_cli.sim.emg_loop import (
-        CONTROLS,
-        SETTLE_S,
-        check_model,
-        control_spec,
-        run_loop_trial,
-    )
+    from dexemg_cli.sim.emg_loop import CONTROLS, SETTLE_S, check_model, control_spec
     from dexemg_cli.sim.script import PHASES_S
 
     if control not in CONTROLS:
@@ -334,16 +327,7 @@ def render_loop_trial(
     suffix = _check_request(output, width, height, until_s)
     png = suffix == ".png"
     grasp_s = grasp_instant_s()
-    if still is not None:
-        _check_output(still, IMAGE_SUFFIXES, "the --still as a .png image")
-        if png:
-            raise DexemgError("--still goes with a video --output (.mp4 or .gif); for one EMG "
-                              "frame alone, -o x.png is it")
-        if still.resolve() == output.resolve():
-            raise DexemgError(f"--still {still} is the --output file; give another name")
-        if until_s is not None and until_s < grasp_s:
-            raise DexemgError(f"--still shows the grasp instant ({grasp_s:g} s into the trial); "
-                              f"--until {until_s:g} s stops before it")
+    _check_still(still, output, png, until_s, grasp_s)
     label = LOOP_LABELS[control]
     spec = control_spec(spec, control)
     with contextlib.ExitStack() as stack:
@@ -359,17 +343,8 @@ def render_loop_trial(
                              until_s=until_s, label=label)
         stack.callback(frames.close)
         total_s = until_s if until_s is not None else sum(d for _, d in PHASES_S) + SETTLE_S
-
-        last_s = [0.0]
-
-        def on_loop_tick(scene, t_s: float) -> None:
-            last_s[0] = t_s
-            frames.on_tick(scene, t_s)
-            if progress is not None and t_s >= 0:
-                progress(label, min(t_s, total_s), max(total_s, t_s))
-
-        loop = run_loop_trial(setup, spec, control, on_tick=on_loop_tick, until_s=until_s)
-        stopped = until_s if until_s is not None and last_s[0] >= until_s else None
+        loop, stopped = _run_loop_frames(setup, spec, control, frames, label, total_s,
+                                         until_s, progress)
         _write(tmp, suffix, frames, fps, at_s)
         oracle = None
         if tmp_still is not None:
@@ -377,14 +352,7 @@ def render_loop_trial(
                 raise DexemgError("the EMG trial ended before the grasp instant")
             oracle_frames = TrialFrames(width, height, camera, still_s=grasp_s)
             stack.callback(oracle_frames.close)
-            oracle_total_s = sum(d for _, d in PHASES_S)
-
-            def on_oracle_tick(scene, t_s: float) -> None:
-                oracle_frames.on_tick(scene, t_s + CONTROL_PERIOD_S)
-                if progress is not None:
-                    progress("oracle", min(t_s, oracle_total_s), oracle_total_s)
-
-            oracle = run_trial(setup, side=spec.side, hand=spec.hand, on_tick=on_oracle_tick)
+            oracle = _run_oracle_frames(setup, spec, oracle_frames, progress)
             # the oracle's scripted trial always reaches the grasp instant; the EMG trial's
             # still was checked above
             assert oracle_frames.still is not None and frames.still is not None
@@ -394,3 +362,53 @@ def render_loop_trial(
             ]))
     return LoopRender(loop=loop, oracle=oracle, frames=1 if png else len(frames.video),
                       path=output, still=still, stopped_at_s=stopped)
+
+
+def _check_still(still: Path | None, output: Path, png: bool, until_s: float | None,
+                 grasp_s: float) -> None:
+    """Refuse a `--still` the render cannot make, before any trial runs."""
+    if still is None:
+        return
+    _check_output(still, IMAGE_SUFFIXES, "the --still as a .png image")
+    if png:
+        raise DexemgError("--still goes with a video --output (.mp4 or .gif); for one EMG "
+                          "frame alone, -o x.png is it")
+    if still.resolve() == output.resolve():
+        raise DexemgError(f"--still {still} is the --output file; give another name")
+    if until_s is not None and until_s < grasp_s:
+        raise DexemgError(f"--still shows the grasp instant ({grasp_s:g} s into the trial); "
+                          f"--until {until_s:g} s stops before it")
+
+
+def _run_loop_frames(setup, spec, control: str, frames: TrialFrames, label: str,
+                     total_s: float, until_s: float | None, progress):
+    """The loop trial with every tick shown to `frames`; returns (its LoopTrialResult, the
+    trial time it was stopped at, or None when it ran to its end)."""
+    from dexemg_cli.sim.emg_loop import run_loop_trial
+
+    last_s = [0.0]
+
+    def on_loop_tick(scene, t_s: float) -> None:
+        last_s[0] = t_s
+        frames.on_tick(scene, t_s)
+        if progress is not None and t_s >= 0:
+            progress(label, min(t_s, total_s), max(total_s, t_s))
+
+    loop = run_loop_trial(setup, spec, control, on_tick=on_loop_tick, until_s=until_s)
+    stopped = until_s if until_s is not None and last_s[0] >= until_s else None
+    return loop, stopped
+
+
+def _run_oracle_frames(setup, spec, frames: TrialFrames, progress):
+    """The oracle's trial of the same setup with every tick shown to `frames`."""
+    from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial
+    from dexemg_cli.sim.script import PHASES_S
+
+    total_s = sum(d for _, d in PHASES_S)
+
+    def on_oracle_tick(scene, t_s: float) -> None:
+        frames.on_tick(scene, t_s + CONTROL_PERIOD_S)
+        if progress is not None:
+            progress("oracle", min(t_s, total_s), total_s)
+
+    return run_trial(setup, side=spec.side, hand=spec.hand, on_tick=on_oracle_tick)
