@@ -15,6 +15,11 @@ The operator's wrist reaches the loop as tracker samples in a tracker world of i
 loop calibrates on the first sample (the hand's start pose is its home), so the wrist mapping
 is exercised too. The hand lags the EMG by the user's electromechanical delay, so the wrist
 the tracker reports is the intended one delayed by it, as for a real arm.
+
+What is the loop's own: the clock, the EMG and tracker sources, the operator's reactions and
+the stages of a long-horizon trial. Every verdict comes from the judges the scripted drivers
+use (`sim.judges`, `tasks.PackagingJudge`, `tasks.SweepJudge`), and each loop row is a
+benchmark `Controller` (`LoopControl`) beside the oracle.
 """
 
 from __future__ import annotations

@@ -6,6 +6,10 @@ Execution (packaging: the object ends in the box and the box is pushed to its go
 the held sponge wiped ≥ `WIPE_COVERAGE_THRESHOLD` of the region's cells), One-shot (on the
 first attempt) and With-retry (success when one re-grasp is allowed after a failed grasp or
 a drop, while the object still lies on the table). Both tasks share the attempt loop.
+
+Each task's goal has one judge here (`PackagingJudge`, `SweepJudge`; the picks are judged by
+`sim.judges.GraspJudge`), used alike by the scripted drivers below and by the teleop loop's
+(`emg_loop.run_loop_packaging`, `run_loop_wiping`).
 """
 
 from __future__ import annotations
