@@ -429,3 +429,19 @@ def test_a_hand_without_flexion_joints_adds_and_reports_no_closure():
     m.update(np.array([1.0]))
     q = np.array([0.1, -0.1])
     assert np.array_equal(m.apply(q), q) and m.extra_rad == 0.0 and not m.contact.any()
+
+
+def test_the_sim_output_keeps_only_the_newest_effort(files):
+    """`teleop --sim` may run for hours: the simulator output keeps the newest effort and a
+    count, not a list per tick (the log has every record)."""
+    from dexemg_cli.sim.robot import SimRobot
+
+    out = SimRobot(scene="empty", realtime=True)
+    try:
+        _, summary, _ = run_loop(files, EffortPredictor(PINCH, effort=0.6), output=out,
+                                 duration_s=0.6)
+    finally:
+        out.close()
+    assert out.effort_count == summary.ticks - 1  # every tick after the first frame
+    assert out.last_effort is not None and out.last_effort[1] == pytest.approx(0.6)
+    assert not any(isinstance(v, list) for v in vars(out).values())

@@ -59,8 +59,10 @@ class SimRobot:
         self._server = None
         self.url: str | None = None
         self.commands = 0
-        # (t_ns, effort, closure_rad) per tick of a model with an effort output
-        self.efforts: list[tuple[int, float, float]] = []
+        # the newest (t_ns, effort, closure_rad) of a model with an effort output, and how many
+        # were sent: kept bounded, a `teleop --sim` run may last hours (the log has them all)
+        self.last_effort: tuple[int, float, float] | None = None
+        self.effort_count = 0
         if view:
             from dexemg_cli.viewer import SceneView, open_server, server_url
 
@@ -96,8 +98,9 @@ class SimRobot:
             self._viewer.update(self.scene.data)
 
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
-        """Record the decoded grip effort (the servos already got its closure in `send`)."""
-        self.efforts.append((int(t_ns), float(effort), float(closure_rad)))
+        """Keep the newest decoded grip effort (the servos already got its closure in `send`)."""
+        self.last_effort = (int(t_ns), float(effort), float(closure_rad))
+        self.effort_count += 1
 
     @staticmethod
     def _wrist_pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
