@@ -261,6 +261,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "EMG row, on wave22 and an imported hand, SR with 95 % intervals",
               _m(2, False), _m(20, False), ("sim_glove",),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
+    Benchmark("sim/sim_glove_grasp.py",
+              "the glove row's grasp against the oracle's, finger by finger, in the "
+              "failing cells: contact force, over-command, closure against the plan, "
+              "slip time, free-space thumb-finger gaps",
+              _m(1, False), _m(3, False), ("sim_glove_grasp",),
+              (("before", "the retargeter before the wrap terms (pinch pairs only)"),)),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
