@@ -31,13 +31,16 @@ def _pose(**deg: float) -> np.ndarray:
     return q
 
 
-def _pinch_stream(gap_m: float = OBJECT_M) -> np.ndarray:
+def _pinch_stream(gap_m: float = OBJECT_M, curl: np.ndarray | None = None) -> np.ndarray:
     """Keypoints (120, 25, 3): rest → a thumb–index pinch whose fingertips are `gap_m` apart
-    (an object of that size between them) over 40 frames, held 80."""
+    (an object of that size between them) over 40 frames, held 80. `curl`: a pose whose change
+    from rest is added (the other fingers' flexion)."""
     hand = HumanHand.for_user(0)
     rest = HUMAN_REST_POSE_RAD
     pinch = _pose(THUMB_CMC_FE=35, THUMB_CMC_AA=45, THUMB_MCP_FE=25, THUMB_IP_FE=20,
                   INDEX_MCP_FE=45, INDEX_PIP_FE=55, INDEX_DIP_FE=25)
+    if curl is not None:
+        pinch = pinch + (curl - rest)
     thumb = SKELETON.indices(["thumb_distal", "thumb_tip"])
     index = SKELETON.index("index_tip")
     out = []
@@ -128,6 +131,73 @@ def test_fingers_both_in_contact_keep_their_spacing(config: RetargetConfig) -> N
     k = next(k for k in range(term.pair_count) if (term.a[k], term.b[k]) == (1, 2))
     assert k in term._active
     assert np.linalg.norm(term._target_v[k]) == pytest.approx(config.grasp.spacing_m)
+
+
+def _wrap_stream(gap_m: float = OBJECT_M) -> np.ndarray:
+    """Keypoints (120, 25, 3): the pinch of `_pinch_stream` with the other fingers half curled
+    (a five-finger grasp whose middle and ring tips stay farther from the thumb than a pinch)."""
+    return _pinch_stream(gap_m, curl=_pose(MIDDLE_MCP_FE=60, MIDDLE_PIP_FE=70, MIDDLE_DIP_FE=30,
+                                            RING_MCP_FE=60, RING_PIP_FE=70, RING_DIP_FE=30,
+                                            PINKY_MCP_FE=60, PINKY_PIP_FE=70, PINKY_DIP_FE=30))
+
+
+def test_a_grasping_hand_closes_its_other_fingers_beyond_the_human(config: RetargetConfig
+                                                                    ) -> None:
+    stream = _wrap_stream()
+    g = config.grasp
+    gaps = {}
+    for name, cfg in (("wrap", config),
+                      ("pinch pairs only", replace(config, grasp=replace(g, wrap_squeeze_m=0.0)))):
+        rt = Retargeter(cfg)
+        rt.calibrate_scale(stream)
+        colliding = _independent_collisions(rt)
+        frames = [rt.step(kp, None, DT_S) for kp in stream]
+        assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
+        assert not any(f.held or f.qp_failed for f in frames[-40:])
+        term = rt.grasp
+        assert term is not None and term.in_contact[0]  # the thumb–index pinch
+        targets = rt.targets_from_keypoints(stream[-1])
+        human = {f: float(np.linalg.norm(targets[term.rows[1 + i]] - targets[term.rows[0]]))
+                 for i, f in enumerate(("index", "middle", "ring", "pinky"))}
+        assert g.project_dist_m < human["middle"] < human["ring"] < g.wrap_dist_m < human["pinky"]
+        gaps[name] = {f: _tip_gap_m(rt, frames[-1].q_rad, f) for f in human}
+        if name == "wrap":
+            assert term.wrapping.tolist() == [False, True, True, False]
+        else:
+            assert not term.wrapping.any()
+    # the middle and ring fingers (within wrap_dist_m of the thumb) close well beyond the
+    # human's (the pinky, farther, has no pair target; it follows the ring only through the
+    # hand's coupled joints); the pinch still closes on the object
+    for f in ("middle", "ring"):
+        assert gaps["wrap"][f] < gaps["pinch pairs only"][f] - 0.01, f
+    assert gaps["wrap"]["index"] < OBJECT_M - 0.005
+
+
+def test_fingers_wrap_only_while_the_hand_grasps(config: RetargetConfig) -> None:
+    rt = Retargeter(config)
+    term = rt.grasp
+    assert term is not None
+    g = config.grasp
+    thumb = term.rows[0]
+    t = rt.robot.frame_positions(rt.robot.neutral(), rt.frames)
+
+    def frame(index_m: float) -> np.ndarray:
+        out = t.copy()
+        for row, distance in zip(term.rows[1:], (index_m, 0.04, 0.06, 0.09), strict=True):
+            out[row] = out[thumb] + np.array([0.0, 0.0, distance])
+        return out
+
+    term.set_targets(frame(g.escape_dist_m + 0.01))  # no pair in contact: nothing wraps
+    assert not term.in_contact.any() and not term.wrapping.any()
+    assert len(term._active) == 0
+    term.set_targets(frame(0.01))  # a pinch: middle (40 mm) and ring (60 mm) wrap
+    assert term.wrapping.tolist() == [False, True, True, False]
+    for i, distance in ((1, 0.04), (2, 0.06)):
+        assert i in term._active
+        assert np.linalg.norm(term._target_v[i]) == pytest.approx(distance - g.wrap_squeeze_m)
+    assert 3 not in term._active  # the pinky, 90 mm from the thumb, is left alone
+    term.reset()
+    assert not term.wrapping.any()
 
 
 def test_grasp_terms_are_on_for_wave22_and_imported_hands(config: RetargetConfig) -> None:

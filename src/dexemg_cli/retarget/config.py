@@ -102,6 +102,12 @@ class GraspConfig:
     finger_pairs: also finger–finger pairs; two fingers both in contact with the thumb keep at
         least spacing_m apart (their human spacing when wider), with spacing_weight.
     track_weight: weight of the human pair vectors outside contact (0: the keypoints alone).
+    wrap_dist_m: while some pair is in contact (the hand grasps), every other finger whose
+        tip is closer than this to the thumb's wraps: its robot pair target is the human
+        distance less wrap_squeeze_m (at least contact_m), with `weight`, so the fingers of a
+        wrap or five-finger grasp press on the object too, not only the pinching pair.
+    wrap_squeeze_m: how much closer than the human's a wrapping finger is sent (0: no wrap,
+        the pinching pairs alone).
     """
 
     enabled: bool = True
@@ -115,6 +121,8 @@ class GraspConfig:
     spacing_m: Annotated[float, Interval(ge=0.0, le=0.2)] = 0.02
     spacing_weight: PairWeight = 1.0
     track_weight: PairWeight = 0.0
+    wrap_dist_m: Distance_m = 0.07
+    wrap_squeeze_m: Annotated[float, Interval(ge=0.0, le=0.1)] = 0.02
 
     def __post_init__(self) -> None:
         if self.thumb in self.fingers or len(set(self.fingers)) != len(self.fingers):

@@ -121,7 +121,8 @@ def _pair_term(config: RetargetConfig, kin: Kinematics, frames: tuple[str, ...]
     return FingertipPairTerm(kin, frames, rows[0], rows[1], project_m=g.project_dist_m,
                              escape_m=g.escape_dist_m, contact_m=g.contact_m, weight=g.weight,
                              spacing_m=g.spacing_m, spacing_weight=g.spacing_weight,
-                             finger_pairs=g.finger_pairs, track_weight=g.track_weight)
+                             finger_pairs=g.finger_pairs, track_weight=g.track_weight,
+                             wrap_m=g.wrap_dist_m, squeeze_m=g.wrap_squeeze_m)
 
 
 class Retargeter:

@@ -127,8 +127,15 @@ class FingertipPairTerm:
     between the fingertips, and self-collision (the constraint's margin) is what stops it when
     nothing does. Two fingers that are both in contact with the thumb keep at least `spacing_m`
     apart (their human spacing when wider), so a tripod does not fold the fingers onto each
-    other. Outside contact the pair vectors equal the keypoints' differences, which the keypoint
-    term already fits; `track_weight` > 0 adds them anyway.
+    other. While some pair is in contact (the hand grasps), every other finger whose human tip
+    is within `wrap_m` of the thumb's *wraps*: its pair target keeps the human direction and is
+    `squeeze_m` shorter than the human distance. Why: in a wrap or five-finger grasp the ring
+    and pinky (and a tripod's middle finger) stay beyond `project_m` of the thumb, so without
+    it they stop where the glove's fingers stopped, on the object's surface, and press on
+    nothing (the sim's glove row dropped soft blocks and rocks with those fingers at 0 N).
+    Wrapping fingers count as in contact for the spacing pairs. Outside contact the pair
+    vectors equal the keypoints' differences, which the keypoint term already fits;
+    `track_weight` > 0 adds them anyway.
 
     Pairs are rows of the keypoint targets (the same scaled human keypoints), given as
     (thumb row, finger rows); the state is per stream: `reset()` releases every pair.
@@ -137,12 +144,15 @@ class FingertipPairTerm:
     def __init__(self, kin: Kinematics, frame_names: tuple[str, ...], thumb: int,
                  fingers: tuple[int, ...], *, project_m: float, escape_m: float,
                  contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
-                 finger_pairs: bool, track_weight: float = 0.0) -> None:
+                 finger_pairs: bool, track_weight: float = 0.0, wrap_m: float = 0.0,
+                 squeeze_m: float = 0.0) -> None:
         rows = (thumb, *fingers)
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
         self.project_m, self.escape_m, self.contact_m = project_m, escape_m, contact_m
         self._project2, self._escape2 = project_m**2, escape_m**2
+        self.wrap_m, self.squeeze_m = wrap_m, squeeze_m
+        self._wrap2 = wrap_m**2 if squeeze_m > 0 else 0.0
         # finger rows as a slice when contiguous (the usual layout): a view, not a gather
         f = np.asarray(fingers)
         contiguous = len(f) > 0 and np.array_equal(f, np.arange(f[0], f[0] + len(f)))
@@ -158,6 +168,7 @@ class FingertipPairTerm:
         self.a, self.b = ab[:, 0], ab[:, 1]
         self.n_thumb = nf
         self.in_contact = np.zeros(nf, bool)  # per thumb–finger pair, carried between frames
+        self.wrapping = np.zeros(nf, bool)  # fingers closing around the grasp (this frame)
         self._target_v = np.zeros((len(ab), 3))
         self._w = np.zeros(len(ab))
         self._none = np.zeros(0, np.int64)
@@ -166,6 +177,7 @@ class FingertipPairTerm:
     def reset(self) -> None:
         """A new stream: every pair released."""
         self.in_contact = np.zeros(self.n_thumb, bool)
+        self.wrapping = np.zeros(self.n_thumb, bool)
         self._active = self._none
 
     @property
@@ -183,6 +195,9 @@ class FingertipPairTerm:
         contact = d2 < self._project2
         contact |= self.in_contact & (d2 <= self._escape2)
         self.in_contact = contact
+        # a grasping hand (some pair in contact) wraps the other fingers within wrap_m of the
+        # thumb: each closes squeeze_m beyond the human's
+        self.wrapping = ~contact & (d2 < self._wrap2) if contact.any() else contact
         if self.track_weight == 0 and not contact.any():
             self._active = self._none  # the common frame: nothing to add, nothing more to do
             return
@@ -195,8 +210,12 @@ class FingertipPairTerm:
         c = np.flatnonzero(self.in_contact)
         w[c] = self.weight
         target[c] = self.contact_m * unit[c]
+        r = np.flatnonzero(self.wrapping)
+        w[r] = self.weight
+        target[r] = np.maximum(d[r] - self.squeeze_m, self.contact_m)[:, None] * unit[r]
         if len(d) > nt:
-            both = self.in_contact[self.a[nt:] - 1] & self.in_contact[self.b[nt:] - 1]
+            member = self.in_contact | self.wrapping
+            both = member[self.a[nt:] - 1] & member[self.b[nt:] - 1]
             ff = np.flatnonzero(both) + nt
             w[ff] = self.spacing_weight
             target[ff] = np.maximum(d[ff], self.spacing_m)[:, None] * unit[ff]
