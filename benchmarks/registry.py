@@ -129,7 +129,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "grasp pair terms and smoothness against the retargeter without "
               "them on a synthetic grasp session: thumb–index gap at pinches, "
               "residuals, per-frame joint steps vs the glove's, ms per frame",
-              _s(8, True), _m(5, False), ("retarget_grasp",)),
+              _s(8, True), _m(5, False), ("retarget_grasp",),
+              (("wrap", "--duration 20 --weights 500: with the grasp terms' wrapping fingers"),
+               ("wrap_before", "the same run on the commit before the wrapping fingers"))),
     Benchmark("retarget/retarget_mesh_bench.py",
               "the same on a mesh-collision URDF after `hand import` (convex / "
               "capsule / auto proxies): import time, proxy fidelity, collisions "
@@ -260,13 +262,17 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "loop) beside the oracle and the intent replay, with `--model` the "
               "EMG row, on wave22 and an imported hand, SR with 95 % intervals",
               _m(2, False), _m(20, False), ("sim_glove",),
+              (("before", "--trials 10 --conditions trained,unseen,novel --imported-trials 0 "
+                "on the commit before the retargeter's wrapping fingers"),
+               ("wrap", "the same with the wrapping fingers")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
               "failing cells: contact force, over-command, closure against the plan, "
               "slip time, free-space thumb-finger gaps",
               _m(1, False), _m(3, False), ("sim_glove_grasp",),
-              (("before", "the retargeter before the wrap terms (pinch pairs only)"),)),
+              (("before", "--trials 5 on the commit before the retargeter's wrapping fingers "
+                "(pinch pairs only)"),)),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
