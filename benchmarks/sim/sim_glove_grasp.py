@@ -11,7 +11,7 @@ averaged over the lift and transport of the first attempt it records, per finger
   effort at 0.15 rad per joint);
 - command closure relative to the plan (rad, same sum: negative = less closed than the plan);
 and per trial the outcome and when the object first slips (its offset in the wrist frame moves
-the benchmark's drop distance, `sim.bench.SLIP_DISTANCE_M`, from where it sat when the
+the benchmark's drop distance, `sim.judges.SLIP_DISTANCE_M`, from where it sat when the
 transport began). A free-space part gives the thumb–finger gaps of the plan's closed posture
 and of the retargeted human intent held closed.
 
@@ -62,7 +62,7 @@ def finger_bodies(scene) -> dict[str, frozenset[int]]:
 
 def finger_joints(scene) -> dict[str, np.ndarray]:
     """finger → indices (into scene.joint_names) of its flexion joints (not ad/abduction)."""
-    from dexemg_cli.sim.operator import FINGER_JOINTS
+    from dexemg_cli.sim.script import FINGER_JOINTS
 
     prefix = f"{scene.config.side}_"
     index = {n.removeprefix(prefix): i for i, n in enumerate(scene.joint_names)}
@@ -94,7 +94,7 @@ class GraspProbe:
     def __call__(self, scene, t_s: float) -> None:
         if t_s < self.lift_s or t_s >= self.release_s:
             return
-        from dexemg_cli.sim.bench import SLIP_DISTANCE_M, in_wrist_frame
+        from dexemg_cli.sim.judges import SLIP_DISTANCE_M, in_wrist_frame
 
         row = self._sample()
         if self.at_lift is None:
@@ -188,7 +188,7 @@ def free_space(setup) -> dict:
     """Thumb–finger gaps (mm) of the plan's closed posture and of the retargeted intent."""
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.intent import human_posture, operator_hand, retarget_posture
-    from dexemg_cli.sim.operator import hand_kinematics
+    from dexemg_cli.sim.script import hand_kinematics
 
     scene = bench.build_trial_scene(setup)
     script = bench.script_for(setup, scene)
