@@ -463,3 +463,32 @@ def test_a_reset_retargeter_solves_as_a_fresh_one() -> None:
         a = used.solve_targets(targets, DT_S)
         b = fresh.solve_targets(targets, DT_S)
         np.testing.assert_array_equal(a.q_rad, b.q_rad)
+
+
+@pytest.mark.parametrize("smoothness", [None, 0.5])  # the shipped λ, and almost none
+def test_a_frame_ends_early_only_when_a_further_step_stays_under_the_tolerance(
+        smoothness: float | None) -> None:
+    """The stop rule's promise, checked by taking the step it skipped: wherever a frame ends
+    before max_iterations, one more step of that frame's QP (same targets, same previous
+    frame) moves no joint by tolerance_rad or more. With little smoothness the damping's
+    shortfall is most of a step, and the rule must keep iterating."""
+    from dexemg_cli.retarget.step import assemble, solve_step
+
+    rt = Retargeter(_plain_config(smoothness), use_cache=False)
+    sc = rt.config.solver
+    early = 0
+    glides = [_glide_targets(rt, 12, seed) for seed in (3, 4, 5)]  # fast: long steps
+    for targets in np.concatenate(glides):
+        q_start = None if rt._q_prev is None else rt._q_prev.copy()
+        r = rt.solve_targets(targets, DT_S)
+        if q_start is None or r.iterations >= sc.max_iterations:
+            continue
+        q_end = rt._q_prev.copy()
+        rt.previous.q_prev = rt.velocity.q_prev = q_start  # that frame's problem again
+        rt.kin.update(q_end)
+        sol, dq = solve_step(assemble(rt._problem, rt.kin, q_end), rt.qp)
+        assert sol.ok
+        assert np.max(np.abs(dq)) < sc.tolerance_rad
+        early += r.iterations == 1 and np.max(np.abs(q_end - q_start)) >= sc.tolerance_rad
+    if smoothness is None:
+        assert early > 0  # some frames ended on a single step longer than the tolerance

@@ -413,9 +413,29 @@ class Retargeter:
                 return np.clip(q, self.lower, self.upper), done + 1, sol.status
             q = q + dq
             done += 1
-            if np.max(np.abs(dq)) < sc.tolerance_rad:
+            if np.max(np.abs(dq)) < sc.tolerance_rad or self._converged(q, dq):
                 break
         return np.clip(q, self.lower, self.upper), done, None
+
+    def _converged(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether a further step from q (just reached by dq) would stay under the tolerances.
+
+        Why: it would correct two things only. The step damping μ held dq short of the
+        linearised optimum; with the previous-frame weight λ making the Hessian ⪰ 2λI, the
+        shortfall is at most μ/(μ+λ)·‖dq‖₂ (the bound compared with `tolerance_rad`). And
+        the linearisation error, which the next step can move the frames by about as much
+        (compared with `linearisation_tolerance_m`). With λ = 1000 and μ = 200 one step a
+        frame usually meets both; a weakly smoothed config (small λ) keeps iterating.
+        """
+        sc = self.config.solver
+        if sc.linearisation_tolerance_m <= 0:
+            return False
+        lam = sc.previous_frame_weight if self._q_prev is not None else 0.0
+        mu = sc.step_damping
+        if mu > 0 and mu / (mu + lam) * float(np.sqrt(dq @ dq)) >= sc.tolerance_rad:
+            return False
+        self.kin.update(q)  # the next step, or the exact check, starts here anyway
+        return self.keypoints.linearisation_error_m(self.kin, dq) < sc.linearisation_tolerance_m
 
     def _distance(self, q: np.ndarray) -> float:
         """Exact minimum distance over every checked pair (inf when all clear 0 by the bound)."""

@@ -57,6 +57,8 @@ class KeypointTerm:
         self.weights = np.asarray(weights, float)
         self._w3x2 = 2.0 * np.repeat(self.weights, 3)
         self.targets_m = np.zeros((len(frame_names), 3))
+        self.linearised: tuple[np.ndarray, np.ndarray] = (np.zeros((len(frame_names), 3)),
+                                                          np.zeros((3 * len(frame_names), kin.nv)))
 
     def set_targets(self, targets_m: np.ndarray) -> None:
         """Targets (K, 3) in the robot base frame, metres."""
@@ -66,8 +68,17 @@ class KeypointTerm:
         p = kin.points(self.joints, self.offsets)
         jac = kin.point_jacobians(self.joints, p).reshape(-1, kin.nv) * MM_PER_M
         err = (p - self.targets_m).reshape(-1) * MM_PER_M
+        self.linearised = (p, jac)
         wj = jac * self._w3x2[:, None]
         return Objective(jac.T @ wj, wj.T @ err)
+
+    def linearisation_error_m(self, kin: Kinematics, dq: np.ndarray) -> float:
+        """Largest distance (m) between where the last step's linearisation put the frames
+        (p + JΔq) and where they are at `kin` (the step's end pose)."""
+        p, jac = self.linearised
+        predicted = p + (jac @ dq).reshape(-1, 3) / MM_PER_M
+        d = kin.points(self.joints, self.offsets) - predicted
+        return float(np.sqrt((d * d).sum(axis=1).max()))
 
     def residuals_m(self, kin: Kinematics) -> np.ndarray:
         """Per-keypoint distance (K,) at the last `kin.update`."""
