@@ -492,3 +492,21 @@ def test_a_frame_ends_early_only_when_a_further_step_stays_under_the_tolerance(
         early += r.iterations == 1 and np.max(np.abs(q_end - q_start)) >= sc.tolerance_rad
     if smoothness is None:
         assert early > 0  # some frames ended on a single step longer than the tolerance
+
+
+def test_a_frame_left_closer_than_half_the_margin_takes_another_step(wave: Retargeter) -> None:
+    """The clearance rows are linearised at a step's start: a frame that ends on one long step
+    must end with its shapes at least half the margin apart (else the next step relinearises
+    them), so the stop rule never trades clearance for speed."""
+    rt = Retargeter(wave.config, wave.side, robot=wave.robot, use_cache=False)
+    sc, margin = rt.config.solver, rt.config.collision.margin_m
+    early = 0
+    q_prev = None
+    for targets in _adversarial_targets(rt, 240, seed=11):
+        r = rt.solve_targets(targets, DT_S)
+        long_step = q_prev is not None and np.max(np.abs(r.q_rad - q_prev)) >= sc.tolerance_rad
+        if r.iterations == 1 and long_step and not (r.held or r.repaired):
+            early += 1
+            assert r.min_distance_m >= 0.5 * margin
+        q_prev = r.q_rad
+    assert early > 0
