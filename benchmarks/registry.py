@@ -144,6 +144,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "dex-retargeting",
               _m(2, False), _m(15, False), ("retarget_vendor_mesh",),
               (("before", "the code before the mesh-speed work (--judge-every 6)"),)),
+    Benchmark("retarget/osqp_settings.py",
+              "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
+              "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
+              "exact optimum",
+              _m(1, False), _m(3, False), ("osqp_settings",)),
     Benchmark("retarget/coupling_bench.py",
               "retargeting a hand with mimic joints with its couplings kept vs "
               "freed: ms per frame, residual, largest coupling violation",

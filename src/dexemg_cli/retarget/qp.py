@@ -108,6 +108,14 @@ class _OsqpStructure:
     soft rows [A_s, I], then the r hard rows [A_h, 0].
     """
 
+    # OSQP 1.x also stops only once the duality gap is within eps; on the repair QPs (up to 36
+    # clearance rows) that kept ADMM running to max_iter, a failed QP, where the primal and dual
+    # residuals (OSQP's classic criteria, still eps) had long converged. Measured on the step
+    # QPs of a glove session (benchmarks/retarget/osqp_settings.py): 0.88x the time per solve,
+    # 23 -> 1 of 5 861 QPs at the iteration limit, joints 1.2e-4 rad (median) from the exact
+    # optimum against 5e-5.
+    check_dualgap = False
+
     def __init__(self, n: int, r: int, m: int, eps: float, max_iter: int,
                  scaling: int = 2) -> None:
         self.n, self.r, self.m = n, r, m
@@ -150,6 +158,7 @@ class _OsqpStructure:
             P, self.qv, A, -np.ones(n_con), np.ones(n_con),
             verbose=False, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
             max_iter=max_iter, check_termination=5, adaptive_rho=True, scaling=scaling,
+            check_dualgap=self.check_dualgap,
         )
         # The wrapper's update()/solve() re-validate and build a result namespace on every
         # call (~25 µs of a ~60 µs solve); use the extension object directly when it exists.

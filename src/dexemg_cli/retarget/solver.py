@@ -71,6 +71,8 @@ _REPAIR_PAIRS = 3
 # step from the last collision-free pose that clears the exact check (a partial step, not a hold).
 _BACKTRACK = (0.5, 0.25, 0.125)
 _PUSH_OUT_STEPS = 3
+# A frame ends on one long step only with every pair at least this fraction of the margin apart
+_STOP_CLEARANCE = 0.5
 
 
 @dataclass(frozen=True)
@@ -443,7 +445,7 @@ class Retargeter:
         if self.keypoints.linearisation_error_m(self.kin, dq) >= sc.linearisation_tolerance_m:
             return False
         return (self.collision is None
-                or self.collision.exact_min_distance(self.kin)[0] >= 0.5 * margin_m)
+                or self.collision.exact_min_distance(self.kin)[0] >= _STOP_CLEARANCE * margin_m)
 
     def _distance(self, q: np.ndarray) -> float:
         """Exact minimum distance over every checked pair (inf when all clear 0 by the bound)."""
