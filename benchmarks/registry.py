@@ -148,7 +148,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
               "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
               "exact optimum",
-              _m(1, False), _m(3, False), ("osqp_settings",)),
+              _s(30, False), _s(62, True), ("osqp_settings",)),
     Benchmark("retarget/coupling_bench.py",
               "retargeting a hand with mimic joints with its couplings kept vs "
               "freed: ms per frame, residual, largest coupling violation",

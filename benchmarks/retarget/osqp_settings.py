@@ -37,10 +37,9 @@ from benchmarks import common  # noqa: E402
 DT_S = 1.0 / 90.0
 # name -> (settings changed after setup, Ruiz scaling passes at setup); the first is shipped
 VARIANTS: dict[str, tuple[dict, int]] = {
-    "shipped (eps 1e-3, check every 5, dual gap on)": ({}, 2),
-    "check_dualgap off": ({"check_dualgap": False}, 2),
-    "eps 3e-3, check_dualgap off": ({"eps_abs": 3e-3, "eps_rel": 3e-3,
-                                     "check_dualgap": False}, 2),
+    "shipped (eps 1e-3, check every 5, no gap stop)": ({}, 2),
+    "check_dualgap on (OSQP 1.x default)": ({"check_dualgap": True}, 2),
+    "eps 3e-3": ({"eps_abs": 3e-3, "eps_rel": 3e-3}, 2),
     "polishing": ({"polishing": True}, 2),
     "polishing, eps 1e-2": ({"polishing": True, "eps_abs": 1e-2, "eps_rel": 1e-2}, 2),
     "check_termination 1": ({"check_termination": 1}, 2),
