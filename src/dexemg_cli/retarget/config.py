@@ -136,12 +136,12 @@ class SolverConfig:
 
     max_iterations: QP solves per frame; a step smaller than tolerance_rad ends the frame (the
         next frame continues from there, so this is a tracking tolerance, not convergence).
-    linearisation_tolerance_m: a longer step also ends the frame when a further one would stay
-        under both tolerances: the step damping's shortfall, at most μ/(μ+λ)·‖Δq‖₂ (λ, μ
-        below), is under tolerance_rad, and the frames lie within this distance of where
-        the step's linearisation put them. With the shipped λ and μ most frames then take one
-        QP instead of two (on the vendor-like glove session: 1.87 → 1.02 solves, residual
-        +0.3 %); 0 turns the rule off.
+    linearisation_tolerance_m: a longer step also ends the frame when a further one would be
+        small: the step damping's shortfall, at most μ/(μ+λ)·‖Δq‖₂ (λ, μ below), is under
+        tolerance_rad, the frames lie within this distance of where the step's linearisation
+        put them, and every collision pair is at least half the margin apart. With the
+        shipped λ and μ most frames then take one QP instead of two (vendor-like glove
+        session: 1.90 → 1.11 solves a frame, residual +0.2 %); 0 turns the rule off.
     first_frame_iterations: solves for the first frame (cold start from the neutral pose).
     max_velocity_rad_s: per-joint speed bound between consecutive frames.
     previous_frame_weight: temporal smoothness, the penalty on each joint's change from the
