@@ -296,6 +296,49 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
 """, tuple(names)
 
 
+def _attach_hand(spec: mujoco.MjSpec, hand: mujoco.MjSpec, hand_path: Path) -> None:
+    """Attach the hand under the scene's `wrist` body, with the world's solver options."""
+    # The world's solver options win; copy them so attaching does not warn about conflicts.
+    for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
+                 "ls_iterations"):
+        setattr(hand.option, attr, getattr(spec.option, attr))
+    root = hand.worldbody.first_body()
+    if root is None:
+        raise DexemgError(f"hand model {hand_path} has no bodies")
+    frame = spec.body("wrist").add_frame()
+    frame.attach_body(root, HAND_PREFIX, "")
+
+
+def _check_servos(spec: mujoco.MjSpec, names: tuple[str, ...], hand_path: Path) -> None:
+    """The hand model brings its servos (hands/mjcf.py: gains from the joint efforts); the
+    scene only checks that every joint has one."""
+    for name in names:
+        if spec.joint(HAND_PREFIX + name) is None:
+            raise DexemgError(f"hand model {hand_path} lacks joint {name}")
+        if spec.actuator(HAND_PREFIX + name) is None:
+            raise DexemgError(f"hand model {hand_path} has no servo for joint {name}")
+
+
+def _set_hand_contacts(spec: mujoco.MjSpec, own_contacts: bool) -> None:
+    """Hand bodies carried by the arm (gravity compensated), hand geoms touching the world but
+    not each other; the project's contact softness unless the hand brings calibrated contacts
+    of its own (a vendor MJCF)."""
+    for body in spec.bodies:
+        if not body.name.startswith(HAND_PREFIX):
+            continue
+        body.gravcomp = 1.0  # the arm carries the hand's weight, as a real arm would
+        for geom in body.geoms:
+            if not (geom.contype or geom.conaffinity):
+                continue  # a visual-only geom stays out of contact
+            # The teleop safety layer already keeps commands collision-free, and
+            # finger-finger contacts only add stiff constraints (and cost) to every step.
+            geom.contype = HAND_CONTYPE
+            geom.conaffinity = HAND_CONAFFINITY
+            if not own_contacts:
+                geom.solref = HAND_SOLREF
+                geom.solimp = HAND_SOLIMP
+
+
 def build_scene(config: SceneConfig) -> Scene:
     """Compile the world with the hand attached (with its per-joint position servos)."""
     hand_info = sim_hand(config.hand if config.hand_mjcf is None
@@ -305,43 +348,10 @@ def build_scene(config: SceneConfig) -> Scene:
         raise DexemgError(f"hand model {hand_path} not found; reinstall the package")
     xml, object_names = _world_mjcf(config)
     spec = mujoco.MjSpec.from_string(xml)
-    hand = hand_model_spec(hand_info)
-    # The world's solver options win; copy them so attaching does not warn about conflicts.
-    for attr in ("timestep", "integrator", "cone", "impratio", "solver", "iterations",
-                 "ls_iterations"):
-        setattr(hand.option, attr, getattr(spec.option, attr))
+    _attach_hand(spec, hand_model_spec(hand_info), hand_path)
     names = hand_info.joint_names
-    root = hand.worldbody.first_body()
-    if root is None:
-        raise DexemgError(f"hand model {hand_path} has no bodies")
-    frame = spec.body("wrist").add_frame()
-    frame.attach_body(root, HAND_PREFIX, "")
-
-    # The hand model brings its servos (hands/mjcf.py: gains from the joint efforts); the
-    # scene only checks that every joint has one.
-    for name in names:
-        if spec.joint(HAND_PREFIX + name) is None:
-            raise DexemgError(f"hand model {hand_path} lacks joint {name}")
-        if spec.actuator(HAND_PREFIX + name) is None:
-            raise DexemgError(f"hand model {hand_path} has no servo for joint {name}")
-    for body in spec.bodies:
-        if body.name.startswith(HAND_PREFIX):
-            body.gravcomp = 1.0  # the arm carries the hand's weight, as a real arm would
-    own_contacts = hand_info.reference_mjcf is not None  # a vendor MJCF's calibrated contacts
-    for body in spec.bodies:
-        if not body.name.startswith(HAND_PREFIX):
-            continue
-        for geom in body.geoms:
-            if not (geom.contype or geom.conaffinity):
-                continue  # a visual-only geom stays out of contact
-            # Hand geoms touch the world but not each other: the teleop safety layer already
-            # keeps commands collision-free, and finger-finger contacts only add stiff
-            # constraints (and cost) to every step.
-            geom.contype = HAND_CONTYPE
-            geom.conaffinity = HAND_CONAFFINITY
-            if not own_contacts:
-                geom.solref = HAND_SOLREF
-                geom.solimp = HAND_SOLIMP
+    _check_servos(spec, names, hand_path)
+    _set_hand_contacts(spec, own_contacts=hand_info.reference_mjcf is not None)
     try:
         model = spec.compile()
     except ValueError as exc:
