@@ -65,6 +65,18 @@ def _without_grasp(cfg: RetargetConfig) -> RetargetConfig:
     return replace(cfg, grasp=replace(cfg.grasp, enabled=False))
 
 
+def _retarget_safely(cfg: RetargetConfig, stream: np.ndarray):
+    """Retarget the stream; every emitted frame out of collision (an independent check) and
+    the settled end of the stream neither held nor failed. Returns (retargeter, frames)."""
+    rt = Retargeter(cfg)
+    rt.calibrate_scale(stream)
+    colliding = _independent_collisions(rt)
+    frames = [rt.step(kp, None, DT_S) for kp in stream]
+    assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
+    assert not any(f.held or f.qp_failed for f in frames[-40:])
+    return rt, frames
+
+
 @pytest.fixture(scope="module")
 def config() -> RetargetConfig:
     return load_config("wave22-manus-25")
@@ -77,12 +89,7 @@ def test_a_human_pinch_closes_the_robot_pinch_on_the_object(config: RetargetConf
     assert human == pytest.approx(OBJECT_M, abs=1e-6)
     gaps = {}
     for name, cfg in (("grasp", config), ("keypoints only", _without_grasp(config))):
-        rt = Retargeter(cfg)
-        rt.calibrate_scale(stream)
-        colliding = _independent_collisions(rt)
-        frames = [rt.step(kp, None, DT_S) for kp in stream]
-        assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
-        assert not any(f.held or f.qp_failed for f in frames[-40:])
+        rt, frames = _retarget_safely(cfg, stream)
         gaps[name] = _tip_gap_m(rt, frames[-1].q_rad)
     # keypoints alone reproduce the (scaled) human gap: the object is touched, not squeezed
     assert gaps["keypoints only"] > OBJECT_M
@@ -148,12 +155,7 @@ def test_a_grasping_hand_closes_its_other_fingers_beyond_the_human(config: Retar
     gaps = {}
     for name, cfg in (("wrap", config),
                       ("pinch pairs only", replace(config, grasp=replace(g, wrap_squeeze_m=0.0)))):
-        rt = Retargeter(cfg)
-        rt.calibrate_scale(stream)
-        colliding = _independent_collisions(rt)
-        frames = [rt.step(kp, None, DT_S) for kp in stream]
-        assert not any(colliding(f.q_rad) for f in frames)  # no emitted frame in collision
-        assert not any(f.held or f.qp_failed for f in frames[-40:])
+        rt, frames = _retarget_safely(cfg, stream)
         term = rt.grasp
         assert term is not None and term.in_contact[0]  # the thumb–index pinch
         targets = rt.targets_from_keypoints(stream[-1])
