@@ -163,7 +163,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "held-out user: EMG2Pose window/stream, ridge, mean; the model "
               "targets on active frames; eval speed",
               _m(5, True), _m(8, True), ("accuracy",),
-              (("quick", "7 sessions of 60 s, 120 s budget"),)),
+              (("quick", "7 sessions of 60 s, 120 s budget"),
+               ("v2", "--budget 300 --work runs/accuracy: physiology v2 (the default world)"))),
     Benchmark("train/accuracy_limits.py",
               "what bounds accuracy: ridge and a two-layer perceptron on the "
               "simulated muscles' true activations and on the EMG envelope, the "
@@ -172,23 +173,32 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(1, False), _s(97, True), ("accuracy_limits",),
               (("robot", "--labels robot: the retargeted joint targets"),
                ("preset", "--preset WORK: the accuracy benchmark's sessions"),
-               ("ridge", "--decoders ridge")),
+               ("ridge", "--decoders ridge"),
+               ("preset.v2", "--preset runs/accuracy after the accuracy benchmark's v2 run"),
+               ("v2", "physiology v2, no option"),
+               ("robot.v2", "--labels robot on physiology v2")),
               runs=((), ("--labels", "robot"))),
     Benchmark("train/model_study.py",
               "window, width, depth, augmentations, fingertip loss, learning "
               "rate, training time: active-frame MAE vs ridge on held-out session "
               "/ user, fresh users and a second physiology",
               _m(5, False), _m(32, True), ("model_study",),
-              (("budget", "a training-time budget instead of --epochs (the default)"),),
+              (("budget", "a training-time budget instead of --epochs (the default)"),
+               ("v2", "--variants default,window_200 --configs A,B --epochs 40 --seeds 1: "
+                      "physiology v2, reduced")),
               runs=(("--epochs", "40", "--seeds", "3"), ())),
     Benchmark("train/user_scaling.py",
               "held-out-user MAE against the number of training users, with "
               "training time",
-              _m(5, False), _m(60, False), ("user_scaling",)),
+              _m(5, False), _m(60, False), ("user_scaling",),
+              (("v2", "--users 1,3,6,12 --seeds 1: physiology v2, one seed"),)),
     Benchmark("train/calibration.py",
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
               _m(3, False), _m(23, True), ("calibration",),
+              (("v2_e10", "--base runs/model_study/A_default_seed0_e40/best.pt (the model "
+                          "study's v2 run) --minutes 0.5,1,5 --epochs 10: physiology v2, "
+                          "reduced"),),
               runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
               requires_full=("runs/model_study/A_default_seed0/best.pt",)),
     Benchmark("train/donning_adaptation.py",
@@ -211,6 +221,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
               _s(24, True), _m(8, True), ("grasp_discrimination",)),
+    Benchmark("train/grasp_trace.py",
+              "where grasp discrimination is lost, physiology v1 beside v2: category "
+              "distances of the hold labels, LDA on hold-window EMG, the protocol's "
+              "trials per category, old and new sample models on both worlds",
+              _m(2, True), _m(4, True), ("grasp_trace",)),
     Benchmark("train/effort.py",
               "grip effort decoded from EMG on a held-out session (effort MAE and "
               "Pearson r, overall and per task; EMG2Pose's effort head, ridge, mean; "

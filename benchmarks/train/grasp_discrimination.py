@@ -45,7 +45,12 @@ def _session(folder: Path, duration_s: float) -> Path:
 
 
 def _short(d: dict) -> dict:
+    """The figures kept: `share` counts any decoded difference, also one in a wrong direction
+    (a noisier decoder scores higher), so the mean aligned share, the part along the
+    intended difference, stands beside it."""
+    aligned = [v["aligned_share"] for v in d["pairs"].values()]
     return {"mean_share": d["mean_share"], "min_share": d["min_share"],
+            "mean_aligned_share": sum(aligned) / len(aligned) if aligned else None,
             "pairs": {k: {kk: round(vv, 4) for kk, vv in v.items()}
                       for k, v in d["pairs"].items()},
             **({"hold_frames": d["hold_frames"]} if "hold_frames" in d else {})}
