@@ -191,7 +191,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "held-out-user MAE against the number of training users, with "
               "training time",
               _m(5, False), _m(60, False), ("user_scaling",),
-              (("v2", "--users 1,3,6,12 --seeds 1: physiology v2, one seed"),)),
+              (("v2", "--users 1,3,6 --seeds 1: physiology v2, reduced"),)),
     Benchmark("train/calibration.py",
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
@@ -225,7 +225,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "where grasp discrimination is lost, physiology v1 beside v2: category "
               "distances of the hold labels, LDA on hold-window EMG, the protocol's "
               "trials per category, old and new sample models on both worlds",
-              _m(2, True), _m(4, True), ("grasp_trace",)),
+              _m(2, True), _m(9, True), ("grasp_trace",),
+              runs=(("--also", "acc emg2pose=runs/accuracy/run_emg2pose/best.pt",
+                     "--also", "acc ridge=runs/accuracy/run_ridge/best.pt"),),
+              requires_full=("runs/accuracy/run_emg2pose/best.pt",
+                             "runs/accuracy/run_ridge/best.pt")),
     Benchmark("train/effort.py",
               "grip effort decoded from EMG on a held-out session (effort MAE and "
               "Pearson r, overall and per task; EMG2Pose's effort head, ridge, mean; "

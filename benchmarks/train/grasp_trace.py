@@ -17,10 +17,14 @@ physiology v1 and v2 (the same people, donnings and motion programs; only the EM
    `objects` block);
 4. model: the old (v1-trained) and the shipped (v2-trained) sample EMG2Pose and ridge, each
    on the v1 and the v2 held-out sessions: the discrimination pooled over the three users and
-   per session, with the active-frame MAE.
+   per session, with the active-frame MAE, and over the `grasp`-block and the `objects`-block
+   trials apart (each category one posture family). `--also NAME=CKPT` adds checkpoints, e.g.
+   the accuracy benchmark's networks trained on the same world.
 
     .venv/bin/python benchmarks/train/grasp_trace.py            # users 0-2, 120 s
     .venv/bin/python benchmarks/train/grasp_trace.py --quick    # user 0 only, 60 s
+    .venv/bin/python benchmarks/train/grasp_trace.py \
+        --also "acc emg2pose=runs/accuracy/run_emg2pose/best.pt"
 
 Writes benchmarks/results/train/grasp_trace.json.
 """
