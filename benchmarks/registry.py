@@ -175,8 +175,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("preset", "--preset WORK: the accuracy benchmark's sessions"),
                ("ridge", "--decoders ridge"),
                ("preset.v2", "--preset runs/accuracy after the accuracy benchmark's v2 run"),
-               ("v2", "physiology v2, no option"),
-               ("robot.v2", "--labels robot on physiology v2")),
+               ("v2", "physiology v2, no option")),
               runs=((), ("--labels", "robot"))),
     Benchmark("train/model_study.py",
               "window, width, depth, augmentations, fingertip loss, learning "
