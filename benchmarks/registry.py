@@ -195,7 +195,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
               _m(3, False), _m(23, True), ("calibration",),
-              (("v2_e10", "--base runs/model_study/A_default_seed0_e40/best.pt (the model "
+              (("v2", "--base runs/model_study/A_default_seed0_e40/best.pt (the model "
+                      "study's v2 run) --epochs 30: physiology v2, the v1 run's options"),
+               ("v2_e10", "--base runs/model_study/A_default_seed0_e40/best.pt (the model "
                           "study's v2 run) --minutes 0.5,1,5 --epochs 10: physiology v2, "
                           "reduced"),),
               runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
