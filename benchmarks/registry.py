@@ -190,7 +190,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "held-out-user MAE against the number of training users, with "
               "training time",
               _m(5, False), _m(60, False), ("user_scaling",),
-              (("v2", "--users 1,3,6 --seeds 1: physiology v2, reduced"),)),
+              (("v2", "--users 1,3,6 --seeds 1, then --users 12 --append: physiology v2, "
+                      "one seed"),)),
     Benchmark("train/calibration.py",
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
