@@ -74,8 +74,20 @@ def log(msg: str) -> None:
     print(f"[study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+def _written_by(path: Path) -> dict | None:
+    """The synthetic config a session file was generated with (None if it names none)."""
+    from dexemg_cli.session import Session
+
+    s = Session(path)
+    try:
+        return ((s.metadata or {}).get("synthetic") or {}).get("config")
+    finally:
+        s.close()
+
+
 def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[dict]:
-    """Synthesise and retarget every planned session (skipping those already there)."""
+    """Synthesise and retarget every planned session, skipping those already there from the
+    same config (physiology included), so a folder from another world is never reused."""
 
     from dexemg_cli.session import SessionWriter
     from dexemg_cli.synth import SynthConfig, generate, session_metadata
@@ -89,10 +101,10 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
         e = {"config": cfg_name, "user": user, "session": session, "role": role,
              "path": str(raw), "labelled": str(labelled)}
         entries.append(e)
-        if labelled.is_file():
-            continue
         cfg = SynthConfig(user=user, session=session, duration_s=seconds,
                           protocol=("grasp", "rotate", "free"), **extra)
+        if labelled.is_file() and _written_by(labelled) == cfg.to_dict():
+            continue
         with SessionWriter(raw, metadata=session_metadata(cfg), force=True) as w:
             generate(cfg, w)
         todo.append(e)
