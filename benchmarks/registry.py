@@ -222,7 +222,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("train/grasp_discrimination.py",
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
-              _s(24, True), _m(8, True), ("grasp_discrimination",)),
+              _s(24, True), _m(8, True), ("grasp_discrimination",),
+              (("v2", "the retrained (v2) sample models, whole held-out session and the loop"),)),
     Benchmark("train/grasp_trace.py",
               "where grasp discrimination is lost, physiology v1 beside v2: category "
               "distances of the hold labels, LDA on hold-window EMG, the protocol's "
