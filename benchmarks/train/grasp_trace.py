@@ -282,11 +282,11 @@ def model_stage(models: dict[str, Path], sessions: dict[str, list[str]],
     labels: dict = {}
     for phys, paths in sessions.items():
         ev = runner.evaluate(list(models.values()), paths, distances=False, convert=True)
-        for name, run, entry in zip(models, ev.runs, ev.results["models"], strict=True):
-            d = entry["metrics"]["grasp_discrimination"]
+        for name, run, entry in zip(models, ev.runs, ev.results.models, strict=True):
+            d = entry.metrics["grasp_discrimination"]
             per_session = [M.grasp_discrimination(f)["mean_share"] for f in run.frames]
             out[f"{name} on {phys}"] = {
-                "active_mae_rad": round(entry["metrics"]["active"]["mae_rad"], 4),
+                "active_mae_rad": round(entry.metrics["active"]["mae_rad"], 4),
                 "mean_share": round(d["mean_share"], 4), "min_share": round(d["min_share"], 4),
                 "mean_aligned_share": _aligned(d),
                 "per_session_mean_share": [round(s, 4) for s in per_session],
