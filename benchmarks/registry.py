@@ -280,7 +280,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("retrained", "--only grasp --effort --loop-trials 10: the retrained sample "
                 "model, with the emg-closed+effort row"),
                ("retrained.categories", "--categories fragile,heavy --effort --loop-trials 6 "
-                "--trials 10 --variant retrained: the force categories, crush rates"))),
+                "--trials 10 --variant retrained: the force categories, crush rates"),
+               ("retrained_wrap", "--only grasp --effort --loop-trials 10 --jobs 1: the sample "
+                "models retrained on labels of the wrapping grasp term"))),
     Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
               _s(19, True), _m(3, False), ("sim_emg_loop_speed",)),
