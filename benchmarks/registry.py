@@ -230,7 +230,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "decoded hold-posture distance between grasp categories as a share "
               "of their planned distance, offline and in the loop",
               _s(24, True), _m(8, True), ("grasp_discrimination",),
-              (("v2", "the retrained (v2) sample models, whole held-out session and the loop"),)),
+              (("v2", "the retrained (v2) sample models, whole held-out session and the loop"),
+               ("wrap", "the sample models retrained on labels of the wrapping grasp term"))),
     Benchmark("train/grasp_trace.py",
               "where grasp discrimination is lost, physiology v1 beside v2: category "
               "distances of the hold labels, LDA on hold-window EMG, the protocol's "
