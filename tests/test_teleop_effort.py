@@ -334,7 +334,7 @@ def test_the_sim_output_records_the_effort():
     loop_names = tuple(robot.scene.joint_names)
     robot.send(0, loop_names, np.zeros(len(loop_names)), None)
     robot.send_effort(0, 0.7, 0.05)
-    assert robot.efforts == [(0, 0.7, 0.05)]
+    assert robot.last_effort == (0, 0.7, 0.05) and robot.effort_count == 1
     robot.close()
 
 
