@@ -147,3 +147,11 @@ def test_worker_processes_run_the_same_trials() -> None:
     assert [replace(t, wall_time_s=0.0) for t in one.trials] == [
         replace(t, wall_time_s=0.0) for t in two.trials]
     assert [t.trial for t in two.trials] == [0, 1]
+
+
+def test_a_scripted_controller_must_say_how_the_fingers_move():
+    class NoFingers(ScriptedController):
+        pass
+
+    with pytest.raises(TypeError, match="fingers_for"):
+        NoFingers()

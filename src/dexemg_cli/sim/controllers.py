@@ -13,6 +13,7 @@ benchmark code does not change.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,13 +66,13 @@ class Controller(Protocol):
         ...
 
 
-class ScriptedController:
+class ScriptedController(ABC):
     """A controller that plays the trial script with its own finger source (`fingers_for`);
     the wrist follows the script. Subclasses say how the fingers move."""
 
+    @abstractmethod
     def fingers_for(self, category: str, trial: int) -> FingerSource:
         """The finger source for trial `trial` of object category `category`."""
-        raise NotImplementedError
 
     def describe(self) -> dict[str, Any]:
         return {}
