@@ -164,12 +164,11 @@ class _Stats:
         return out
 
 
-def _robot_type(sources: Sequence[ExportSource]) -> str:
-    """The hand's own name and side from the fingerprint the episodes record (e.g.
-    `wave22_right`); `<side>_hand` for files older than that."""
-    first = sources[0]
-    name = next((str(s.hand["name"]) for s in sources if s.hand and s.hand.get("name")), None)
-    return f"{name}_{first.hand_side}" if name else f"{first.hand_side}_hand"
+def _robot_type(side: str, fingerprint: dict | None) -> str:
+    """The hand's own name and side from its fingerprint (e.g. `wave22_right`); `<side>_hand`
+    for files older than the fingerprint."""
+    name = fingerprint.get("name") if fingerprint else None
+    return f"{name}_{side}" if name else f"{side}_hand"
 
 
 def _check_consistent(sources: Sequence[ExportSource], window: int) -> tuple[bool, bool]:
@@ -352,9 +351,11 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
         stats_json[videos.options.key] = videos.stats.as_json(index)
     (root / "meta" / "stats.json").write_text(json.dumps(stats_json, indent=2))
     hand = sources[0]
+    # one hand per dataset (`check_same_hand`): the first fingerprint any episode records
+    fingerprint = next((s.hand for s in sources if s.hand), None)
     info = {
         "codebase_version": CODEBASE_VERSION,
-        "robot_type": _robot_type(sources),
+        "robot_type": _robot_type(hand.hand_side, fingerprint),
         "total_episodes": len(sources), "total_frames": index, "total_tasks": len(tasks),
         "chunks_size": CHUNKS_SIZE, "data_files_size_in_mb": DATA_FILE_MB,
         "video_files_size_in_mb": VIDEO_FILE_MB, "fps": fps,
@@ -362,7 +363,7 @@ def _write(pa, pq, pd, root: Path, sources: Sequence[ExportSource], features: di
         "video_path": None if videos is None else VIDEO_PATH,
         "features": features,
         "dexemg": {"repo_id": repo_id, "emg_rate_hz": hand.emg_rate_hz,
-                   "hand_fingerprint": next((s.hand for s in sources if s.hand), None),
+                   "hand_fingerprint": fingerprint,
                    "emg_units": "uV", "wrist_frame": "world",
                    "state_source": "measured" if hand.measured is not None
                    else "previous command",
