@@ -72,10 +72,10 @@ def mapper(**cfg) -> EffortMapper:
     return EffortMapper(EffortConfig(smoothing_s=0.0, **cfg), NAMES, LOWER, UPPER, DT)
 
 
-def test_flexion_joints_are_every_finger_joint_but_ad_abduction():
+def test_flexion_joints_are_every_finger_joint_but_ad_abduction_and_the_palm_arch():
     j = flexion_joints(NAMES, LOWER, UPPER)
     names = {NAMES[i] for i in j.index}
-    assert names == {n for n in NAMES if not n.endswith("_AA")}
+    assert names == {n for n in NAMES if not n.endswith(("_AA", "pinky_CMC"))}
     assert np.all(j.sign == 1.0)  # wave22 flexes toward the upper limits
     assert finger_closure(OPEN, j) == pytest.approx(np.zeros(5))
     assert finger_closure(UPPER, j) == pytest.approx(np.ones(5))
@@ -109,8 +109,10 @@ def test_fingers_in_contact_close_along_flexion_by_gain_above_baseline():
         assert out[i] - PINCH[i] == pytest.approx(extra if closes else 0.0), name
 
 
-def test_a_wrapped_thumb_closes_only_its_distal_joint():
-    """More fingers in contact than a pinch has: a power grasp; the thumb's base stays."""
+def test_a_wrap_closes_only_each_digits_distal_joint():
+    """More fingers in contact than a pinch has: a wrap (power grasp); only the fingertips'
+    joints press (DIP, the thumb's IP), the proximal joints that would lever the object out
+    stay; with `wrap_closes = "all"` every finger joint closes and the thumb's tip."""
     power = pose(thumb_CMC_FE=0.5, thumb_MCP_FE=0.3, thumb_IP=0.3,
                  **closed_fingers(("index", "middle", "ring")))
     m = mapper(gain_rad=0.2, baseline=0.0, max_closure_rad=0.5)
@@ -118,7 +120,15 @@ def test_a_wrapped_thumb_closes_only_its_distal_joint():
     out = m.apply(power)
     assert m.contact_names() == ["thumb", "index", "middle", "ring"]
     for joint, closes in (("thumb_CMC_FE", False), ("thumb_MCP_FE", False), ("thumb_IP", True),
-                          ("ring_PIP", True), ("pinky_PIP", False)):
+                          ("ring_MCP_FE", False), ("ring_PIP", False), ("ring_DIP", True),
+                          ("index_DIP", True), ("pinky_DIP", False)):
+        i = INDEX[f"right_{joint}"]
+        assert out[i] - power[i] == pytest.approx(0.2 if closes else 0.0), joint
+    every = mapper(gain_rad=0.2, baseline=0.0, max_closure_rad=0.5, wrap_closes="all")
+    every.update(np.array([1.0]))
+    out = every.apply(power)
+    for joint, closes in (("thumb_CMC_FE", False), ("thumb_MCP_FE", False), ("thumb_IP", True),
+                          ("ring_MCP_FE", True), ("ring_PIP", True), ("pinky_PIP", False)):
         i = INDEX[f"right_{joint}"]
         assert out[i] - power[i] == pytest.approx(0.2 if closes else 0.0), joint
     # a tripod counted as a pinch
@@ -161,6 +171,9 @@ def test_effort_config_is_validated():
         load_config(effort__gain_rad=5.0)
     with pytest.raises(DexemgError, match="baseline"):
         load_config(effort__baseline=1.0)
+    with pytest.raises(DexemgError, match="wrap_closes"):
+        load_config(effort__wrap_closes="tips")
+    assert load_config(effort__wrap_closes="all").effort.wrap_closes == "all"
 
 
 class EffortPredictor:
@@ -252,11 +265,12 @@ def test_saturated_effort_stays_inside_the_safety_bounds(files, projector, tmp_p
     assert summary.effort is not None and summary.effort["max"] == 1.0
     assert summary.effort["closing_ticks"] > 0
     assert summary.effort["closure_max_rad"] == pytest.approx(_closure(1.0))
-    # the loop did close beyond the decoded pose where the limits and the palm allow it
+    # the loop did close beyond the decoded pose where the limits and the palm allow it (in
+    # the fist, a wrap, only the fingertip's joint closes: 0.05 rad short of its limit)
     _, _, plain = run_loop(files, EffortPredictor(grasp), effort__enabled=False)
     flex = [INDEX[f"right_index_{j}"] for j in ("MCP_FE", "PIP", "DIP")]
     gained = q[-1, flex] - plain.q[-1][flex]
-    assert np.all(gained >= -1e-9) and gained.max() > 0.05
+    assert np.all(gained >= -1e-9) and gained.max() > 0.04
     # the output got every tick's effort, the log one record per tick with new frames
     assert len(out.efforts) == summary.ticks - 1  # none before the first frame
     assert out.efforts[-1][1] == 1.0
@@ -398,25 +412,27 @@ def test_the_viewed_output_passes_the_effort_on_only_to_an_output_that_takes_it(
 def test_mapper_apply_bitwise_equals_the_reference_rule_on_a_replay():
     """`EffortMapper.apply` (per-hand masks computed once) on a replay of random poses and
     efforts gives bitwise the closure of the module's rule written out directly."""
-    m = mapper()
-    j = m.joints
-    thumb = j.digit == 0
-    thumb_base = thumb & (j.index != j.index[thumb].max())
-    rng = np.random.default_rng(3)
-    for q, e in zip(rng.uniform(LOWER, UPPER, size=(300, len(NAMES))), rng.uniform(0, 1, 300),
-                    strict=True):
-        m.update(np.array([e]))
-        out = m.apply(q).copy()
-        cfg = m.cfg
-        extra = min(cfg.max_closure_rad, cfg.gain_rad * max(0.0, m.smoothed - cfg.baseline))
-        contact = contact_fingers(q, j, cfg.contact_closure)
-        expected = q.copy()
-        if extra > 0.0 and contact.any():
-            mask = contact[j.digit]
-            if int(contact[1:].sum()) > cfg.pinch_fingers:
-                mask = mask & ~thumb_base
-            expected[j.index[mask]] += extra * j.sign[mask]
-        assert out.tobytes() == expected.tobytes()
+    for wrap in ("distal", "all"):
+        m = mapper(wrap_closes=wrap)
+        j = m.joints
+        last = np.array([i == j.index[j.digit == d].max() for i, d in zip(j.index, j.digit,
+                                                                          strict=True)])
+        wrap_mask = last if wrap == "distal" else ~((j.digit == 0) & ~last)
+        rng = np.random.default_rng(3)
+        for q, e in zip(rng.uniform(LOWER, UPPER, size=(300, len(NAMES))),
+                        rng.uniform(0, 1, 300), strict=True):
+            m.update(np.array([e]))
+            out = m.apply(q).copy()
+            cfg = m.cfg
+            extra = min(cfg.max_closure_rad, cfg.gain_rad * max(0.0, m.smoothed - cfg.baseline))
+            contact = contact_fingers(q, j, cfg.contact_closure)
+            expected = q.copy()
+            if extra > 0.0 and contact.any():
+                mask = contact[j.digit]
+                if int(contact[1:].sum()) > cfg.pinch_fingers:
+                    mask = mask & wrap_mask
+                expected[j.index[mask]] += extra * j.sign[mask]
+            assert out.tobytes() == expected.tobytes()
 
 
 def test_a_hand_without_flexion_joints_adds_and_reports_no_closure():

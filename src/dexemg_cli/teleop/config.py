@@ -19,6 +19,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.toml_config import load, read_toml
 
 Mode = Literal["stream", "window"]
+WrapCloses = Literal["distal", "all"]
 Position_m = Annotated[float, Interval(ge=-10.0, le=10.0)]
 QuatComponent = Annotated[float, Interval(ge=-1.0, le=1.0)]
 Velocity_rad_s = Annotated[float, Interval(gt=0.0, le=1e6)]
@@ -133,6 +134,13 @@ class EffortConfig:
     # with at most this many fingers in contact the grasp is a pinch and the thumb closes at
     # every flexion joint; with more (power, spherical) only at its distal joint
     pinch_fingers: Annotated[int, Interval(ge=0, le=4)] = 2
+    # which joints close in a wrap (more fingers in contact than a pinch: power, spherical,
+    # the retargeter's wrapped grasps): "distal", each digit's last flexion joint (DIP, the
+    # thumb's IP), pressing the object into the palm; "all", every flexion joint of the
+    # fingers and the thumb's distal one. Proximal closure levers a wrapped object out of the
+    # hand: with "all", the retrained sample model's unseen cylinders fell from 2/6 placed to
+    # 0/6 (benchmarks/sim/sim_effort_cause.py, docs/teleop.md "Grip effort")
+    wrap_closes: WrapCloses = "distal"
     # time constant of the exponential smoothing of the decoded effort; 0 = none
     smoothing_s: Annotated[float, Interval(ge=0.0, le=5.0)] = 0.1
 

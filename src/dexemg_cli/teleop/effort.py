@@ -20,16 +20,22 @@ mean over its flexion joints of how far the joint sits from straight toward its 
 0.02; every grasping finger of the simulated benchmark's planned grasps sits at 0.22–0.50 and
 the idle ring and little fingers of a pinch at 0.15, so 0.2 separates a closed grasp from an
 approach. The thumb opposes every grasp: it counts as in contact when any other finger does.
-How the thumb closes depends on the grasp: opposing a pinch (at most `pinch_fingers` fingers in
-contact, default 2) it closes at every flexion joint, its base bringing the tip onto the
-fingertips; in a grasp of more fingers (a power or spherical grasp, the thumb wrapped around
-the object) only its distal joint closes — sweeping the thumb's base across the palm pushes a
-wrapped object out of the hand (benchmarks/teleop/teleop_effort.py: a 66 mm can, held at every
-effort this way, slipped out at a maximal squeeze with the whole thumb closing, and a 20 mm cube
-pinched without the thumb's base was never held).
-Flexion joints are a finger's joints with lopsided ranges (flex far, extend little: the
-`*_FE`, `*_PIP`, `*_DIP`, `*_IP` and CMC joints of wave22); ad/abduction joints, with
-symmetric ranges, never move. The flexion direction is the side of the larger range.
+Which joints close depends on the grasp. Opposing a pinch (at most `pinch_fingers` fingers in
+contact, default 2) every flexion joint of the fingers in contact closes, the thumb's base
+bringing its tip onto the fingertips (a 20 mm cube pinched without the thumb's base was never
+held, benchmarks/teleop/teleop_effort.py). In a wrap (more fingers: a power or spherical grasp,
+and the retargeter's wrapped grasps) only each digit's distal flexion joint closes
+(`wrap_closes = "distal"`): the fingertips then press the object into the palm, while closing
+the proximal joints of wrapped fingers levers it out of the hand. Measured on the retrained
+sample model (benchmarks/sim/sim_effort_cause.py): with every finger joint closing
+(`wrap_closes = "all"`, and the thumb's tip) the operator's corrective squeeze raised the decoded
+effort to ~0.15 while a cylinder slipped, the mapping added ~0.1 rad to 12 finger joints and
+the unseen cylinders went from 2/6 placed to 0/6, at any gain of 1 rad or more per unit; the
+whole thumb closing had already pushed a 66 mm can out of a power grasp.
+Flexion joints are those of the one rule teleop's grasp layers share, by joint name
+(`teleop.flexion`: the `*_CMC_FE`, `*_MCP_FE`, `*_PIP`, `*_DIP` and `*_IP` joints of wave22 and
+of hands named like it; the grasp latch holds exactly these); ad/abduction and the pinky's palm
+arch never move. The flexion direction is the side of the joint's larger range.
 """
 
 from __future__ import annotations
@@ -41,24 +47,7 @@ import numpy as np
 
 from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.teleop.config import EffortConfig
-
-_TOKENS = {
-    "thumb": ("thumb", "th"),
-    "index": ("index", "ff"),
-    "middle": ("middle", "mf"),
-    "ring": ("ring", "rf"),
-    "pinky": ("pinky", "little", "lf"),
-}
-SYMMETRY_TOLERANCE = 0.25  # |upper + lower| / span below this: an ad/abduction joint
-
-
-def finger_of(joint_name: str) -> str | None:
-    """The digit a joint belongs to by its name's `_`-separated tokens (None: none)."""
-    tokens = set(joint_name.lower().replace("-", "_").split("_"))
-    for digit in FINGERS:
-        if tokens & set(_TOKENS[digit]):
-            return digit
-    return None
+from dexemg_cli.teleop.flexion import finger_of, is_flexion_joint
 
 
 @dataclass(frozen=True)
@@ -87,23 +76,19 @@ class FlexionJoints:
 
 def flexion_joints(joint_names: Sequence[str], lower_rad: np.ndarray,
                    upper_rad: np.ndarray) -> FlexionJoints:
-    """Every joint with a digit in its name and a lopsided range (see the module's rule)."""
+    """The flexion joints by name (`teleop.flexion`), each flexing toward its larger range."""
     lower = np.asarray(lower_rad, np.float64)
     upper = np.asarray(upper_rad, np.float64)
     rows = []
     for i, name in enumerate(joint_names):
-        digit = finger_of(name)
-        span = upper[i] - lower[i]
-        if digit is None or span <= 1e-6:
+        if not is_flexion_joint(name) or upper[i] - lower[i] <= 1e-6:
             continue
-        if abs(upper[i] + lower[i]) / span < SYMMETRY_TOLERANCE:
-            continue  # symmetric range: ad/abduction
         sign = 1.0 if abs(upper[i]) >= abs(lower[i]) else -1.0
         straight = float(np.clip(0.0, lower[i], upper[i]))
         limit = upper[i] if sign > 0 else lower[i]
         travel = abs(limit - straight)
         if travel > 1e-6:
-            rows.append((i, FINGERS.index(digit), sign, straight, travel))
+            rows.append((i, FINGERS.index(str(finger_of(name))), sign, straight, travel))
     if not rows:
         z = np.zeros(0)
         return FlexionJoints(np.zeros(0, np.intp), np.zeros(0, np.intp), z, z, z)
@@ -147,11 +132,14 @@ class EffortMapper:
         self.rejected = 0  # effort values that were not finite (ignored)
         self._target = np.zeros(len(joint_names))
         self._mask = np.zeros(len(self.joints.index), bool)
-        thumb = self.joints.digit == 0
-        # the thumb's distal flexion joint: its last one in chain (robot) order
-        distal = self.joints.index == (self.joints.index[thumb].max() if thumb.any() else -1)
-        self._thumb_base = thumb & ~distal
-        self._not_thumb_base = ~self._thumb_base  # fixed per hand: not inverted every tick
+        # each digit's distal flexion joint: its last one in chain (robot) order
+        j = self.joints
+        distal = np.zeros(len(j.index), bool)
+        for d in np.unique(j.digit):
+            distal |= (j.digit == d) & (j.index == j.index[j.digit == d].max())
+        # what may close in a wrap, fixed per hand: every digit's distal joint ("distal"), or
+        # every flexion joint but the thumb's base ("all")
+        self._wrap_mask = distal if cfg.wrap_closes == "distal" else ~((j.digit == 0) & ~distal)
         self._seen = False
 
     @property
@@ -194,8 +182,8 @@ class EffortMapper:
         if self.extra_rad <= 0.0 or not self.contact.any():
             return out
         np.take(self.contact, self.joints.digit, out=self._mask)
-        if int(self.contact[1:].sum()) > self.cfg.pinch_fingers:  # thumb wrapped: tip only
-            self._mask &= self._not_thumb_base
+        if int(self.contact[1:].sum()) > self.cfg.pinch_fingers:  # a wrap (module rule)
+            self._mask &= self._wrap_mask
         idx = self.joints.index[self._mask]
         out[idx] += self.extra_rad * self.joints.sign[self._mask]
         return out

@@ -2,7 +2,8 @@
 
 A decoder's hold wanders (its hold error is 0.25-0.3 rad on the sample model) and a grasp
 that loosens for a moment drops the object. The latch watches the decoded signal only: when a
-finger's decoded flexion (the mean of its flexion joints) stays above its engage threshold
+finger's decoded flexion (the mean of its flexion joints: `teleop.flexion`, the rule the
+effort mapping uses too) stays above its engage threshold
 (`engage_flexion_rad`, or the finger's entry in `engage_overrides_rad`) for `engage_s`, that
 finger's flexion joints are frozen at their values of that moment, never to open from there
 while latched (a joint decoded further closed is followed: the latch is a ratchet, so a latch
@@ -23,22 +24,7 @@ import numpy as np
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.skeletons import FINGERS
 from dexemg_cli.teleop.config import LatchConfig
-
-# Joint-name endings of the flexion joints (wave22 and hands named like it): CMC and MCP
-# flexion, PIP, DIP and the thumb's IP. Abduction (_AA) and the pinky's palm arch (_CMC) stay
-# free: they do not open or close the grasp.
-FLEXION_SUFFIXES = ("_CMC_FE", "_MCP_FE", "_PIP", "_DIP", "_IP")
-
-
-def flexion_groups(joint_names: Sequence[str]) -> dict[str, np.ndarray]:
-    """finger → indices (into `joint_names`) of its flexion joints, matched by name."""
-    groups: dict[str, list[int]] = {}
-    for i, name in enumerate(joint_names):
-        tokens = name.lower().split("_")
-        finger = next((f for f in FINGERS if f in tokens), None)
-        if finger is not None and name.endswith(FLEXION_SUFFIXES):
-            groups.setdefault(finger, []).append(i)
-    return {f: np.array(idx, np.intp) for f, idx in groups.items()}
+from dexemg_cli.teleop.flexion import FLEXION_SUFFIXES, flexion_groups
 
 
 class GraspLatch:
