@@ -314,11 +314,28 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "intervals for the oracle, the glove, the error replay and (variant "
               "`emg`) the EMG loop rows, latched too (the shipped sample model)",
               _s(27, True), _m(10, True), ("sim_force_objects",),
-              (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),),
+              (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),
+               ("emg_wrap", "--no-margins --latch --effort: the EMG loop rows, latched and "
+                            "with effort, on the sample model retrained on wrapping grasps")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
-                     "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"))),
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"),
+                    ("--no-margins", "--trials", "4", "--model",
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--effort", "--variant",
+                     "emg_wrap"))),
+    Benchmark("sim/sim_effort_cause.py",
+              "why the decoded grip effort adds nothing: the stored grasp tables' "
+              "emg-closed and emg-closed+effort trials paired (sign test), the effort head "
+              "against the operator's effort label on a held-out user, and closed-loop "
+              "trials of chosen cells at several mapping gains and wrap rules, with a "
+              "sub-milliradian gain as the noise floor (the shipped sample model)",
+              _m(2, False), _m(30, True), ("sim_effort_cause",),
+              (("all_cells", "--part loop --cells all --trials 10 --mappings 1/all,1/distal: "
+                             "the effort row, old and new wrap rule, on the 15 cells"),),
+              runs=(("--trials", "6"),
+                    ("--part", "loop", "--cells", "all", "--trials", "10", "--mappings",
+                     "1/all,1/distal", "--variant", "all_cells"))),
     Benchmark("sim/sim_latch.py",
               "the teleop grasp latch: per-finger commanded flexion during holds "
               "against free motion (thresholds, spike runs) with EMG in the open loop, "
