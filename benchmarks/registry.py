@@ -313,7 +313,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "how many the crush judge counts; SR, DR and crush rate with 95 % "
               "intervals for the oracle, the glove, the error replay and (variant "
               "`emg`) the EMG loop rows, latched too (the shipped sample model)",
-              _s(27, True), _m(10, True), ("sim_force_objects",),
+              _s(27, True), _m(16, True), ("sim_force_objects",),
               (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),
                ("emg_wrap", "--no-margins --latch --effort: the EMG loop rows, latched and "
                             "with effort, on the sample model retrained on wrapping grasps")),

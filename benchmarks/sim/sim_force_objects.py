@@ -7,13 +7,16 @@
    objects, the outcome of the retargeted grip, it over-closed by 0.1 rad, and the plan.
 2. rows: SR, DR and crush rate per category with 95 % Wilson intervals for the oracle and the
    glove (and, with --model, the error replay and the EMG loop rows emg-open and emg-closed,
-   with --latch also emg-closed+latch) on the fragile and heavy categories.
+   with --latch also emg-closed+latch, with --effort also emg-closed+effort: the decoded grip
+   effort mapped onto the command) on the fragile and heavy categories.
 
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --quick   # 2 + 1 trials
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --margin-trials 6 --trials 4 \
         --model sample_data/emg2pose-synthetic.pt --no-emg-loop    # sim_force_objects.json
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --no-margins --trials 4 \
         --model sample_data/emg2pose-synthetic.pt --latch --variant emg   # + EMG rows, latched
+    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --no-margins --trials 4 \
+        --model sample_data/emg2pose-synthetic.pt --latch --effort --variant emg_wrap
 
 Writes benchmarks/results/sim/sim_force_objects.json (sim_force_objects.NAME.json with --variant
 NAME, .quick.json with --quick). Every number is measured in this run.
@@ -92,14 +95,16 @@ def probe(category: str, variants, trials: int) -> dict:
 
 
 def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
-               emg_loop: bool = True) -> dict:
-    """Oracle, glove (and EMG loop, optionally latched) rows on the force categories."""
+               emg_loop: bool = True, effort: bool = False) -> dict:
+    """Oracle, glove (and EMG loop, optionally latched, optionally with the decoded effort
+    mapped) rows on the force categories."""
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
     from dexemg_cli.sim.emg_loop import (
         CONTROLS,
+        EFFORT_CONTROL,
         GLOVE,
         LATCH,
         LoopBench,
@@ -119,6 +124,7 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
     controls: tuple[str, ...] = (GLOVE,)
     if model is not None and emg_loop:
         controls += CONTROLS + (("emg-closed" + LATCH,) if latch else ())
+        controls += (EFFORT_CONTROL,) if effort else ()
     t0 = time.perf_counter()
     loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
                               progress=lambda d, n: log(f"  loop trial {d}/{n}")
@@ -157,6 +163,8 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None,
                         help="checkpoint: add the EMG loop rows")
     parser.add_argument("--latch", action="store_true", help="also the emg-closed+latch row")
+    parser.add_argument("--effort", action="store_true",
+                        help="also the emg-closed+effort row (the decoded grip effort mapped)")
     parser.add_argument("--no-emg-loop", action="store_true",
                         help="with --model: the error replay only, no EMG loop rows (quick)")
     parser.add_argument("--jobs", type=int, default=1)
@@ -178,7 +186,7 @@ def main() -> None:
     if not args.no_rows:
         log(f"rows, {args.trials} trials per cell")
         out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs,
-                                 not args.no_emg_loop)
+                                 not args.no_emg_loop, args.effort)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
