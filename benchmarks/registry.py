@@ -284,6 +284,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "--trials 10 --variant retrained: the force categories, crush rates"),
                ("retrained_wrap", "--only grasp --effort --loop-trials 10 --jobs 1: the sample "
                 "models retrained on labels of the wrapping grasp term"))),
+    Benchmark("sim/loop_discrimination.py",
+              "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
+              "postures per category against the plans), read off its per-trial holds",
+              _s(2, True), _s(2, True), ("loop_discrimination",)),
     Benchmark("sim/sim_emg_loop_speed.py",
               "the EMG closed loop's speed per CPU second against the oracle",
               _s(19, True), _m(3, False), ("sim_emg_loop_speed",)),

@@ -33,6 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+from benchmarks.sim.loop_discrimination import markdown as discrimination_markdown  # noqa: E402
 
 ROOT = common.ROOT
 SPEED_TARGET_X = 10.0
@@ -172,6 +173,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
         LoopBench,
         emg_controls,
         loop_comparisons,
+        loop_discrimination,
         loop_summary,
         loop_table,
         run_loop_benchmark,
@@ -204,6 +206,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   f"{interval_text(c['successes'], c['trials'])} | "
                   f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
                   f"{c['corrections'] / c['trials']:.2f} |")
+    discrimination = loop_discrimination(rows)
+    print()
+    print(discrimination_markdown(discrimination))
     sim_s = sum(r.result.sim_time_s for r in rows)
     summary = (f"{loop_summary(rows)}, {sim_s / wall_s:.1f}x real time (wall), "
                f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
@@ -215,6 +220,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
             "x_realtime": sim_s / wall_s,
             "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
             "summary": summary, "table": table, "comparisons": loop_comparisons(table),
+            "grasp_discrimination": discrimination,
             "trials": [r.as_dict() for r in rows]}
 
 
@@ -316,6 +322,10 @@ def main() -> None:
                                  args.latch)
     table = result.table()
     md = markdown(result)
+    if loop is not None:
+        md += ("\n\nGrasp discrimination of the loop rows (commanded hold postures against the "
+               "plans, first attempts):\n\n"
+               + discrimination_markdown(loop["grasp_discrimination"]))
     print()
     print(md)
     trained_oracle = table["oracle"]["trained"]["overall"].success_rate
