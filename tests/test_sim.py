@@ -16,6 +16,7 @@ from dexemg_cli.hands import wave22
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark, run_trial, trial_setup
 from dexemg_cli.sim.objects import CATEGORIES, OBJECTS, get_object, objects_for
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M, Placement, SceneConfig, build_scene
+from dexemg_cli.sim.scripted import Oracle
 
 runner = CliRunner()
 NAMES = wave22.joint_names("right")
@@ -108,7 +109,7 @@ def test_benchmark_table_counts(tmp_path: Path) -> None:
     from dexemg_cli.sim.bench_report import markdown, write_reports
 
     config = BenchConfig(trials=2, conditions=("trained",), categories=("sphere",))
-    result = run_benchmark(config)
+    result = run_benchmark(config, {"oracle": Oracle()})
     cells = result.table()["oracle"]["trained"]
     assert cells["sphere"].trials == 2
     assert cells["overall"].successes == sum(t.success for t in result.trials)

@@ -12,7 +12,8 @@ import pytest
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.bench import BenchConfig
 from dexemg_cli.sim.bench_run import check_bench, run_bench
-from dexemg_cli.sim.controllers import Controller, Oracle, ScriptedController
+from dexemg_cli.sim.controllers import Controller
+from dexemg_cli.sim.scripted import Oracle, ScriptedController
 
 
 class OpenHand(ScriptedController):
@@ -68,7 +69,8 @@ def test_long_horizon_tasks_take_the_same_controllers(tmp_path: Path) -> None:
 
 
 def test_a_loop_control_is_a_controller_and_runs_beside_the_oracle(tmp_path: Path) -> None:
-    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, LoopControl, loop_controllers
+    from dexemg_cli.sim.loop_control import LoopControl, loop_controllers
+    from dexemg_cli.sim.loop_spec import GLOVE, LoopBench
 
     glove = loop_controllers(LoopBench(), (GLOVE,))
     assert isinstance(glove[GLOVE], Controller) and isinstance(glove[GLOVE], LoopControl)
@@ -84,7 +86,8 @@ def test_a_loop_control_is_a_controller_and_runs_beside_the_oracle(tmp_path: Pat
 
 def test_a_loop_control_refuses_what_it_cannot_run() -> None:
     from dexemg_cli.sim.bench import trial_setup
-    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, LoopControl
+    from dexemg_cli.sim.loop_control import LoopControl
+    from dexemg_cli.sim.loop_spec import GLOVE, LoopBench
 
     with pytest.raises(DexemgError, match="unknown loop control 'emg-sideways'"):
         LoopControl(LoopBench(), "emg-sideways")
@@ -109,8 +112,9 @@ def test_a_direct_loop_call_means_what_the_tables_mean(monkeypatch, control, rea
     """`run_loop_trial`, `run_loop_packaging`, `run_loop_wiping` called with a raw LoopBench
     apply the control's meaning themselves (`control_spec`), as the tables do: the loop they
     drive reacts and maps the effort exactly when the control says so."""
-    from dexemg_cli.sim import emg_loop
+    from dexemg_cli.sim import loop_tasks, loop_trial
     from dexemg_cli.sim.bench import trial_setup
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.teleop.config import TeleopConfig
 
     seen = []
@@ -123,15 +127,16 @@ def test_a_direct_loop_call_means_what_the_tables_mean(monkeypatch, control, rea
                      operator.config.enabled))
         raise Stop
 
-    monkeypatch.setattr(emg_loop, "drive", drive)
+    monkeypatch.setattr(loop_trial, "drive", drive)
+    monkeypatch.setattr(loop_tasks, "drive", drive)
     base = TeleopConfig()
     on = replace(base, effort=replace(base.effort, enabled=True))
-    raw = emg_loop.LoopBench(model=SAMPLE_MODEL, teleop_config=on)  # effort mapped
+    raw = LoopBench(model=SAMPLE_MODEL, teleop_config=on)  # effort mapped
     config = BenchConfig(trials=1, conditions=("trained",), categories=("sphere",))
-    for call in (lambda: emg_loop.run_loop_trial(trial_setup(config, "trained", "sphere", 0),
-                                                 raw, control),
-                 lambda: emg_loop.run_loop_packaging(0, raw, control),
-                 lambda: emg_loop.run_loop_wiping(0, raw, control)):
+    for call in (lambda: loop_trial.run_loop_trial(trial_setup(config, "trained", "sphere", 0),
+                                                   raw, control),
+                 lambda: loop_tasks.run_loop_packaging(0, raw, control),
+                 lambda: loop_tasks.run_loop_wiping(0, raw, control)):
         with pytest.raises(Stop):
             call()
     assert seen == [(reacts, effort, reacts)] * 3
@@ -143,7 +148,8 @@ def test_worker_processes_run_the_same_trials() -> None:
     from dexemg_cli.sim.bench import run_benchmark
 
     config = BenchConfig(trials=2, conditions=("trained",), categories=("sphere",))
-    one, two = run_benchmark(config), run_benchmark(config, jobs=2)
+    oracle = {"oracle": Oracle()}
+    one, two = run_benchmark(config, oracle), run_benchmark(config, oracle, jobs=2)
     assert [replace(t, wall_time_s=0.0) for t in one.trials] == [
         replace(t, wall_time_s=0.0) for t in two.trials]
     assert [t.trial for t in two.trials] == [0, 1]

@@ -9,8 +9,9 @@ import pytest
 
 from dexemg_cli.hands.human import HUMAN_JOINT_LOWER_RAD, HUMAN_JOINT_UPPER_RAD, HumanHand
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.emg_loop import LoopBench, intent_emg_source, run_loop_trial
 from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_for
+from dexemg_cli.sim.loop_spec import LoopBench
+from dexemg_cli.sim.loop_trial import intent_emg_source, run_loop_trial
 from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
 from dexemg_cli.sim.script import hand_kinematics, plan_trial
 
@@ -152,7 +153,7 @@ def test_operator_tightens_and_regrasps_when_a_held_step_loses_the_object():
 def test_intent_emg_source_uses_the_record_physiology():
     """Same engine as `record --source synthetic`: the user's donning and delay, 500 Hz."""
     from dexemg_cli.clock import SimulatedClock
-    from dexemg_cli.sim.emg_loop import EmgUser
+    from dexemg_cli.sim.emg_draw import EmgUser
 
     clock = SimulatedClock()
     op = _operator(ReactionConfig())
@@ -192,7 +193,8 @@ def test_closed_loop_trial_runs_through_the_teleop_loop():
 
 
 def test_loop_table_counts_one_shot_and_with_retry():
-    from dexemg_cli.sim.emg_loop import LoopTrialResult, loop_table
+    from dexemg_cli.sim.loop_results import LoopTrialResult
+    from dexemg_cli.sim.loop_tables import loop_table
 
     def row(success, attempts, first_grasped, first_dropped):
         result = bench.TrialResult("emg-closed", "trained", "tiny", "cube", 0, True, False,
@@ -213,7 +215,7 @@ def test_loop_table_counts_one_shot_and_with_retry():
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
 def test_packaging_runs_through_the_teleop_loop():
-    from dexemg_cli.sim.emg_loop import run_loop_packaging
+    from dexemg_cli.sim.loop_tasks import run_loop_packaging
 
     trial = run_loop_packaging(1, LoopBench(model=SAMPLE_MODEL))
     result, teleop = trial.result, trial.teleop.as_dict()
@@ -229,7 +231,8 @@ def test_wiping_runs_through_the_teleop_loop():
     # trial 4 of the shipped model (retrained on the benchmark protocol with physiology v2):
     # the trial in which the sponge is grasped and then lost in the strokes; in trials 0-3
     # and 5 the decoded grasp never lifts it
-    from dexemg_cli.sim.emg_loop import control_spec, run_loop_wiping
+    from dexemg_cli.sim.loop_spec import control_spec
+    from dexemg_cli.sim.loop_tasks import run_loop_wiping
 
     # emg-closed as the table runs it: the effort mapping off (it is its own row)
     trial = run_loop_wiping(4, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
@@ -296,7 +299,8 @@ def _emg_of(config, seconds: float = 1.0) -> np.ndarray:
 def test_each_trial_of_a_cell_draws_its_own_emg_and_the_same_trial_the_same():
     """Trials 0 and 1 of one cell: different donning and noise (the hold error can vary across
     trials); trial 0 twice: the same EMG to the bit. The person and armband rotation stay."""
-    from dexemg_cli.sim.emg_loop import EmgUser, grasp_trial_key
+    from dexemg_cli.sim.emg_draw import EmgUser
+    from dexemg_cli.sim.loop_trial import grasp_trial_key
     from dexemg_cli.synth.engine import SynthEngine
 
     config = bench.BenchConfig()
@@ -322,7 +326,8 @@ def _loop_emg(config: ReactionConfig, ticks: int, physiology: str | None = None)
     import dataclasses
 
     from dexemg_cli.clock import SimulatedClock
-    from dexemg_cli.sim.emg_loop import EMG_LEAD_S, EmgUser
+    from dexemg_cli.sim.emg_draw import EmgUser
+    from dexemg_cli.sim.loop_trial import EMG_LEAD_S
 
     setup, scene, script = _trial("cylinder")
     kin = hand_kinematics(scene.hand)
@@ -382,7 +387,8 @@ def test_seen_to_emg_delay_is_exactly_the_visuomotor_delay(physiology):
 def test_loop_discrimination_compares_commanded_holds_with_the_plans():
     """Per control and condition: the commanded hold postures of two categories half as far
     apart as their plans give a share of 0.5; trials that never held do not count."""
-    from dexemg_cli.sim.emg_loop import LoopTrialResult, loop_discrimination
+    from dexemg_cli.sim.loop_results import LoopTrialResult
+    from dexemg_cli.sim.loop_tables import loop_discrimination
 
     def row(category, posture, plan):
         result = bench.TrialResult("emg-closed", "trained", category, "x", 0, True, False,
@@ -401,7 +407,7 @@ def _hold_emg_rms(op: ReactiveOperator, from_s: float, to_s: float) -> np.ndarra
     """Per-channel EMG RMS (8,) over trial times [from_s, to_s) of `op`'s intent (user 3,
     session 0, one fixed draw)."""
     from dexemg_cli.clock import SimulatedClock
-    from dexemg_cli.sim.emg_loop import EmgUser
+    from dexemg_cli.sim.emg_draw import EmgUser
 
     clock = SimulatedClock()
     src = intent_emg_source(EmgUser(3, 0).synth_config(60.0, trial=(0, 0, 0)), op, clock)
@@ -445,12 +451,9 @@ def test_control_names_compose_effort_and_latch_suffixes():
     each sets its teleop option, the base control decides the reactions, and a latched effort
     row is compared with the latched row without effort."""
     from dexemg_cli.errors import DexemgError
-    from dexemg_cli.sim.emg_loop import (
-        control_spec,
-        loop_comparisons,
-        parse_control,
-        run_loop_benchmark,
-    )
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import control_spec, parse_control
+    from dexemg_cli.sim.loop_tables import loop_comparisons
 
     assert parse_control("emg-closed+effort+latch") == ("emg-closed", True, True)
     assert parse_control("emg-open+latch") == ("emg-open", False, True)
@@ -470,7 +473,7 @@ def test_control_names_compose_effort_and_latch_suffixes():
 
 def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
     from dexemg_cli.sim.bench_run import loop_controls
-    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec, emg_controls
+    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL, control_spec, emg_controls
 
     spec = LoopBench(model=SAMPLE_MODEL)
     assert emg_controls(spec) == ("emg-open", "emg-closed")
@@ -490,7 +493,7 @@ def test_without_an_effort_output_the_effort_row_commands_what_emg_closed_does(t
     import dataclasses
 
     from dexemg_cli.model import load_checkpoint, save_checkpoint
-    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL, control_spec
 
     ridge = load_checkpoint(SAMPLE_MODEL.with_name("ridge-synthetic.pt"))
     plain = tmp_path / "ridge-no-effort.pt"
@@ -533,7 +536,7 @@ class _ConstantEffort:
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
 def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limits(monkeypatch):
-    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, control_spec
+    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL, control_spec
     from dexemg_cli.teleop import runner
     from dexemg_cli.teleop.config import EffortConfig
 
@@ -553,7 +556,8 @@ def test_the_effort_row_closes_the_hand_beyond_the_decoded_pose_within_the_limit
 
 
 def test_the_effort_row_is_compared_with_emg_closed_and_the_glove():
-    from dexemg_cli.sim.emg_loop import EFFORT_CONTROL, loop_comparisons
+    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL
+    from dexemg_cli.sim.loop_tables import loop_comparisons
 
     cell = {"trials": 4, "one_shot_successes": 1, "successes": 2}
     table = {c: {"trained": {"overall": dict(cell)}}
@@ -566,7 +570,8 @@ def test_the_effort_row_is_compared_with_emg_closed_and_the_glove():
 def test_a_latch_control_runs_its_emg_row_with_the_grasp_latch_on():
     from dexemg_cli.errors import DexemgError
     from dexemg_cli.sim.bench_run import loop_controls
-    from dexemg_cli.sim.emg_loop import LATCH, control_spec, run_loop_benchmark
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import LATCH, control_spec
 
     spec = LoopBench(model=SAMPLE_MODEL)
     latched = control_spec(spec, "emg-closed" + LATCH)

@@ -12,8 +12,9 @@ from typer.testing import CliRunner
 from dexemg_cli.cli import app
 from dexemg_cli.session import Session
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.emg_loop import LoopBench, run_loop_benchmark
 from dexemg_cli.sim.episode import episode_name, record_trial, task_text
+from dexemg_cli.sim.loop_control import run_loop_benchmark
+from dexemg_cli.sim.loop_spec import LoopBench
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"

@@ -62,7 +62,8 @@ def test_a_heavy_ball_slips_from_the_default_grip_and_holds_with_more_closure():
 
 def test_the_loop_judges_crush_with_the_oracle_judge():
     """The glove row (the teleop loop) measures the same grip force on the egg."""
-    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, control_spec, run_loop_trial
+    from dexemg_cli.sim.loop_spec import GLOVE, LoopBench, control_spec
+    from dexemg_cli.sim.loop_trial import run_loop_trial
 
     setup = bench.trial_setup(CONFIG, "trained", "fragile", 0)
     spec = control_spec(LoopBench(), GLOVE)

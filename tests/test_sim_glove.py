@@ -14,9 +14,10 @@ from dexemg_cli.cli import app
 from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.hands.human import HumanHand
 from dexemg_cli.sim import bench
-from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, control_spec, run_loop_trial
 from dexemg_cli.sim.glove import CHANNELS, GLOVE_RATE_HZ, GloveSource, RetargetPredictor
 from dexemg_cli.sim.intent import make_retargeter, operator_hand
+from dexemg_cli.sim.loop_spec import GLOVE, LoopBench, control_spec
+from dexemg_cli.sim.loop_trial import run_loop_trial
 from dexemg_cli.sim.reaction import ReactionConfig, ReactiveOperator
 from dexemg_cli.sim.script import hand_kinematics, plan_trial
 

@@ -216,7 +216,8 @@ SAMPLE_MODEL = Path(__file__).resolve().parents[1] / "sample_data" / "emg2pose-s
 def test_the_emg_loop_runs_on_an_imported_hand(mesh_hand: Path) -> None:  # noqa: F811
     """The EMG loop on the imported hand: the teleop loop loads that hand (limits, proxies)
     and drives its scene; the operator's intent is the one it has on wave22."""
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_trial
+    from dexemg_cli.sim.loop_spec import LoopBench
+    from dexemg_cli.sim.loop_trial import run_loop_trial
 
     config = BenchConfig(trials=1, hand=str(mesh_hand))
     setup = trial_setup(config, "trained", "cylinder", 0)

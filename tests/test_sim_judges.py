@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from dexemg_cli.sim import bench, judges, tasks
-from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, run_loop_trial
 from dexemg_cli.sim.judges import GraspJudge, GraspPlaceJudge
+from dexemg_cli.sim.loop_spec import GLOVE, LoopBench
+from dexemg_cli.sim.loop_trial import run_loop_trial
 
 SIM = Path(__file__).resolve().parents[1] / "src" / "dexemg_cli" / "sim"
 # The names a verdict is made of: thresholds, predicates and the judges' own state.
@@ -37,9 +38,19 @@ def _function(path: Path, name: str) -> ast.AST:
     return next(n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == name)
 
 
-def test_the_loop_has_no_judging_code_of_its_own() -> None:
-    used = _names(ast.parse((SIM / "emg_loop.py").read_text())) & JUDGING
-    assert used == set(), f"emg_loop.py judges on its own with {sorted(used)}"
+LOOP_MODULES = ("loop_trial.py", "loop_output.py", "loop_tasks.py", "loop_control.py",
+                "loop_tables.py", "loop_spec.py", "loop_results.py")
+
+
+@pytest.mark.parametrize("path", LOOP_MODULES)
+def test_the_loop_has_no_judging_code_of_its_own(path: str) -> None:
+    used = _names(ast.parse((SIM / path).read_text())) & JUDGING
+    assert used == set(), f"{path} judges on its own with {sorted(used)}"
+
+
+def test_every_loop_module_is_checked() -> None:
+    """A new loop module (`sim/loop_*.py`) joins the check above."""
+    assert {p.name for p in SIM.glob("loop_*.py")} == set(LOOP_MODULES)
 
 
 @pytest.mark.parametrize("path, function", [
@@ -52,7 +63,7 @@ def test_the_scripted_drivers_have_no_judging_code_either(path: str, function: s
 
 def test_judging_code_written_into_the_loop_is_seen() -> None:
     """The structural test above is not vacuous: judging code written into a driver is seen."""
-    source = (SIM / "emg_loop.py").read_text() + "\nX = SLIP_DISTANCE_M\n"
+    source = (SIM / "loop_trial.py").read_text() + "\nX = SLIP_DISTANCE_M\n"
     assert _names(ast.parse(source)) & JUDGING == {"SLIP_DISTANCE_M"}
 
 

@@ -120,8 +120,8 @@ def run(minutes: float, repeats: int) -> dict:
 def run_video(repeats: int) -> dict:
     """A simulated episode exported without and with camera video: seconds and x real time."""
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench
     from dexemg_cli.sim.episode import SCENE_FRAMES, episode_name, record_trial
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.render import rendering_unavailable_reason
 
     reason = rendering_unavailable_reason()

@@ -132,7 +132,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
                         run: common.Run, variant: str | None, effort: bool = False) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
+    from dexemg_cli.sim.loop_control import run_loop_task
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
@@ -166,16 +167,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     `emg-closed+latch`, ...)."""
     from dataclasses import asdict, replace
 
-    from dexemg_cli.sim.emg_loop import (
-        GLOVE,
-        LATCH,
-        LoopBench,
-        emg_controls,
-        loop_comparisons,
-        loop_summary,
-        loop_table,
-        run_loop_benchmark,
-    )
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import GLOVE, LATCH, LoopBench, emg_controls
+    from dexemg_cli.sim.loop_tables import loop_comparisons, loop_summary, loop_table
     from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
@@ -270,7 +264,8 @@ def main() -> None:
         log(f"  {cat:11s} physics {row['physics_x_realtime']:6.1f}x  whole trial "
             f"{row['trial_x_realtime']:6.1f}x  ({row['outcome']})")
 
-    from dexemg_cli.sim.controllers import Controller, EmgControl, Oracle
+    from dexemg_cli.sim.controllers import Controller
+    from dexemg_cli.sim.scripted import EmgControl, Oracle
 
     controllers: dict[str, Controller] = {"oracle": Oracle()}
     emg_info: dict | None = None

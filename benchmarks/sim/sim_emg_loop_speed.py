@@ -35,7 +35,8 @@ def main() -> None:
     args = common.parse(parser)
 
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_trial
+    from dexemg_cli.sim.loop_spec import LoopBench
+    from dexemg_cli.sim.loop_trial import run_loop_trial
     from dexemg_cli.sim.objects import CATEGORIES
 
     spec = LoopBench(model=args.model)

@@ -97,17 +97,12 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.controllers import Controller, Oracle, emg_control
-    from dexemg_cli.sim.emg_loop import (
-        CONTROLS,
-        GLOVE,
-        LATCH,
-        LoopBench,
-        loop_comparisons,
-        loop_table,
-        run_loop_benchmark,
-    )
+    from dexemg_cli.sim.controllers import Controller
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import CONTROLS, GLOVE, LATCH, LoopBench
+    from dexemg_cli.sim.loop_tables import loop_comparisons, loop_table
     from dexemg_cli.sim.objects import FORCE_CATEGORIES
+    from dexemg_cli.sim.scripted import Oracle, emg_control
 
     config = bench.BenchConfig(trials=trials, categories=FORCE_CATEGORIES)
     controllers: dict[str, Controller] = {"oracle": Oracle()}

@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
-from dexemg_cli.sim.controllers import ScriptedController  # noqa: E402
+from dexemg_cli.sim.scripted import ScriptedController  # noqa: E402
 
 ROOT = common.ROOT
 
@@ -82,8 +82,10 @@ def run_table(hand: str, trials: int, conditions: tuple[str, ...], jobs: int,
               model: str | None = None) -> dict:
     from dexemg_cli.sim.bench import BenchConfig, run_benchmark
     from dexemg_cli.sim.bench_report import markdown
-    from dexemg_cli.sim.controllers import Oracle
-    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import GLOVE, LoopBench
+    from dexemg_cli.sim.loop_tables import loop_table
+    from dexemg_cli.sim.scripted import Oracle
 
     config = BenchConfig(trials=trials, conditions=conditions, hand=hand)
     controllers = {"oracle": Oracle()}

@@ -156,7 +156,8 @@ def summarise(probe: GraspProbe) -> dict:
 def run_trial_pair(setup) -> dict:
     """Oracle and glove on one trial setup."""
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import GLOVE, LoopBench, control_spec, run_loop_trial
+    from dexemg_cli.sim.loop_spec import GLOVE, LoopBench, control_spec
+    from dexemg_cli.sim.loop_trial import run_loop_trial
 
     out = {}
     for control in ("oracle", GLOVE):

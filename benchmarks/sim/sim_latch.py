@@ -49,7 +49,8 @@ def longest_run_s(above: np.ndarray, dt_s: float) -> float:
 def decoded_flexion(model: Path, trials: int) -> dict:
     """Per finger: commanded flexion during holds and during free motion (open loop)."""
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench, control_spec, run_loop_trial
+    from dexemg_cli.sim.loop_spec import LoopBench, control_spec
+    from dexemg_cli.sim.loop_trial import run_loop_trial
     from dexemg_cli.teleop.latch import flexion_groups
 
     config = bench.BenchConfig(trials=trials, conditions=("trained",))
@@ -101,7 +102,9 @@ def decoded_flexion(model: Path, trials: int) -> dict:
 def on_off(model: Path, trials: int, jobs: int) -> dict:
     """emg-closed with the latch off and on, on the same grasp-table trials."""
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LATCH, LoopBench, loop_table, run_loop_benchmark
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import LATCH, LoopBench
+    from dexemg_cli.sim.loop_tables import loop_table
     from dexemg_cli.sim.stats import fisher_p, interval_text
     from dexemg_cli.teleop.config import LatchConfig
 

@@ -67,7 +67,9 @@ def main() -> None:
 
     from dexemg_cli.evaluate import runner
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench, loop_discrimination, run_loop_benchmark
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import LoopBench
+    from dexemg_cli.sim.loop_tables import loop_discrimination
 
     t0 = time.perf_counter()
     out: dict = {"held_out_session": {"user": 0, "session": 3, "duration_s": args.duration}}

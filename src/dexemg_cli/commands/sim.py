@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
     from dexemg_cli.sim.bench_run import BenchRun
     from dexemg_cli.sim.controllers import Controller
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -124,7 +124,7 @@ def bench_cmd(
                            loop or (glove and task == "grasp"))
     if loop_spec is not None:
         from dexemg_cli.sim.bench_run import task_loop_controls
-        from dexemg_cli.sim.emg_loop import loop_controllers
+        from dexemg_cli.sim.loop_control import loop_controllers
 
         controllers.update(loop_controllers(loop_spec, task_loop_controls(task, loop_spec, glove)))
     with progress() as bar:
@@ -166,7 +166,7 @@ def _check_bench_hand(hand: str, task: str, model: Path | None, loop: bool) -> N
 
 def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str, Controller]:
     """The oracle, and with --model the EMG control (its decoded session prepared now)."""
-    from dexemg_cli.sim.controllers import Oracle, emg_control
+    from dexemg_cli.sim.scripted import Oracle, emg_control
 
     controllers: dict[str, Controller] = {"oracle": Oracle()}
     if model is not None:
@@ -182,7 +182,7 @@ def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: boo
     --loop, or the glove row on the grasp table."""
     if not wanted:
         return None
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
 
     return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch)
 
@@ -375,7 +375,7 @@ def _render_loop(setup, model: Path, control: str, output: Path, force: bool, wi
                  hand: str = "wave22") -> None:
     """`sim render --loop`: the EMG trial (and the oracle's, for --still) with a progress bar
     in trial seconds, then one line per trial."""
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.render import render_loop_trial
 
     with progress() as bar:

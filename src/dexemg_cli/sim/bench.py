@@ -29,22 +29,11 @@ import mujoco
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.sim.controllers import (
-    Controller,
-    FingerSource,
-    GraspRun,
-    Oracle,
-    oracle_fingers,
-)
+from dexemg_cli.sim.bench_types import CONDITIONS, BenchConfig, TrialResult, TrialSetup
+from dexemg_cli.sim.controllers import Controller, FingerSource, GraspRun, oracle_fingers
 from dexemg_cli.sim.judges import GRASPED_HEIGHT_M as GRASPED_HEIGHT_M  # re-exported
 from dexemg_cli.sim.judges import GraspPlaceJudge, GraspVerdict, in_wrist_frame
-from dexemg_cli.sim.objects import (
-    CATEGORIES,
-    PUBLISHED_CATEGORIES,
-    SimObject,
-    check_category,
-    objects_for,
-)
+from dexemg_cli.sim.objects import CATEGORIES, SimObject, objects_for
 from dexemg_cli.sim.scene import (
     DEFAULT_OBJECT_XY_M,
     DEFAULT_TARGET_XY_M,
@@ -57,10 +46,9 @@ from dexemg_cli.sim.script import TrialScript, hand_kinematics, plan_trial
 from dexemg_cli.sim.stats import Comparison, compare, reference_pairs, wilson_interval
 
 if TYPE_CHECKING:
-    from dexemg_cli.sim.emg_loop import LoopTrialResult
+    from dexemg_cli.sim.loop_results import LoopTrialResult
 
 R = TypeVar("R")
-CONDITIONS = ("trained", "unseen", "novel")
 STATISTICS_NOTE = ("SR with its 95 % Wilson interval; two rows differ when Fisher's exact test "
                    "(two-sided) on their successes gives p < 0.05")
 CONTROL_PERIOD_S = 0.01  # finger and wrist commands at 100 Hz, physics at 500 Hz
@@ -76,75 +64,6 @@ _CLUTTER = (
     SimObject("clutter_ball", "sphere", "clutter", "sphere", (0.03,), 0.1,
               (0.7, 0.2, 0.6, 1), "ball distractor"),
 )
-
-@dataclass(frozen=True)
-class BenchConfig:
-    """What the benchmark runs; defaults follow the published protocol (20 trials)."""
-
-    trials: int = 20
-    conditions: tuple[str, ...] = CONDITIONS
-    # the published five by default (their table stays comparable with the published one);
-    # the force categories (fragile, heavy) run when named
-    categories: tuple[str, ...] = PUBLISHED_CATEGORIES
-    seed: int = 0
-    side: str = "right"
-    hand: str = "wave22"  # wave22 or an imported hand folder (`dexemg hand import`)
-    # Arm-level placement error of the operator (std per axis, m): small in the familiar
-    # layout, larger in novel scenes where placement is randomised and the view is cluttered.
-    approach_error_std_m: float = 0.002
-    novel_approach_error_std_m: float = 0.005
-    clutter_count: int = 4
-
-    def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise DexemgError("--trials must be at least 1")
-        for c in self.conditions:
-            if c not in CONDITIONS:
-                raise DexemgError(f"unknown condition {c!r}; use any of {', '.join(CONDITIONS)}")
-        for c in self.categories:
-            check_category(c)
-        if not self.conditions or not self.categories:
-            raise DexemgError("choose at least one condition and one category")
-        from dexemg_cli.sim.hand import sim_hand
-
-        sim_hand(self.hand, self.side)  # a bad --hand fails before any trial
-
-
-@dataclass(frozen=True)
-class TrialSetup:
-    """One trial's world, fully determined by (seed, condition, category, trial)."""
-
-    condition: str
-    category: str
-    trial: int
-    obj: SimObject
-    object_xy_m: tuple[float, float]
-    object_yaw_rad: float
-    target_xy_m: tuple[float, float]
-    clutter: tuple[Placement, ...]
-    approach_error_m: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class TrialResult:
-    """What happened in one trial."""
-
-    controller: str
-    condition: str
-    category: str
-    object_name: str
-    trial: int
-    grasped: bool
-    dropped: bool
-    success: bool
-    outcome: str  # success | drop | miss | misplaced | crushed
-    final_distance_m: float
-    max_lift_m: float
-    sim_time_s: float
-    wall_time_s: float
-    crushed: bool = False
-    peak_grip_n: float = 0.0  # largest grip force on a fragile object (N); 0 for the others
-
 
 def trial_setup(config: BenchConfig, condition: str, category: str, trial: int) -> TrialSetup:
     """Draw one trial's placement deterministically from the seed and the trial's identity."""
@@ -391,7 +310,7 @@ class BenchResult:
 
     config: BenchConfig
     trials: list[TrialResult] = field(default_factory=list)
-    # what the teleop loop did in the loop controls' trials (`emg_loop.LoopTrialResult`)
+    # what the teleop loop did in the loop controls' trials (`loop_results.LoopTrialResult`)
     loop_trials: list[LoopTrialResult] = field(default_factory=list)
 
     def controllers(self) -> list[str]:
@@ -456,15 +375,15 @@ class BenchResult:
 
 def run_benchmark(
     config: BenchConfig,
-    controllers: Mapping[str, Controller] | None = None,
+    controllers: Mapping[str, Controller],
     progress: Callable[[int, int], None] | None = None,
     jobs: int = 1,
 ) -> BenchResult:
-    """Run every (controller, condition, category, trial); the oracle when none are given.
+    """Run every (controller, condition, category, trial) of `controllers` (the reference row:
+    `sim.scripted.Oracle`).
 
     jobs: worker processes that run the trials side by side (each trial is deterministic on
     its own, so the results do not depend on it); the table keeps the trials in order."""
-    controllers = controllers or {"oracle": Oracle()}
     if jobs < 1:
         raise DexemgError("jobs must be at least 1")
     work = [

@@ -25,7 +25,7 @@ from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task_trials, task_payload
 
 if TYPE_CHECKING:
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
 
 GRASP_TASK = "grasp"
 GRASP_REPORTS = ("bench.json", "bench.md", "bench.png")
@@ -51,9 +51,9 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
 
 def loop_controls(loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
     """The teleop-loop rows a grasp table gets from `loop`: the glove row when `glove`, the EMG
-    rows when it names a checkpoint (`emg_loop.emg_controls`: with `loop.effort` also
+    rows when it names a checkpoint (`loop_spec.emg_controls`: with `loop.effort` also
     emg-closed+effort; each latched, `+latch`, when `loop.latch`)."""
-    from dexemg_cli.sim.emg_loop import GLOVE, emg_controls
+    from dexemg_cli.sim.loop_spec import GLOVE, emg_controls
 
     if loop is None:
         return ()
@@ -63,7 +63,7 @@ def loop_controls(loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]
 def task_loop_controls(task: str, loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
     """The teleop-loop rows of `task`: the grasp table's (`loop_controls`); a long-horizon
     task's EMG rows when `loop` names a checkpoint (no glove row)."""
-    from dexemg_cli.sim.emg_loop import emg_controls
+    from dexemg_cli.sim.loop_spec import emg_controls
 
     if task == GRASP_TASK:
         return loop_controls(loop, glove)
@@ -90,12 +90,12 @@ def run_bench(
 ) -> BenchRun:
     """Run `task` for every controller; write the reports into `output` when given.
 
-    Scripted controllers and loop controls (`emg_loop.LoopControl`: the glove, emg-open,
+    Scripted controllers and loop controls (`loop_control.LoopControl`: the glove, emg-open,
     emg-closed, ...; `loop_controllers`) run side by side on the same trials; the loop rows
     also get the report's `loop` section. `jobs` worker processes run the grasp table's
     trials side by side."""
     from dexemg_cli.sim.bench_report import write_reports
-    from dexemg_cli.sim.emg_loop import grasp_loop_report, task_loop_report
+    from dexemg_cli.sim.loop_control import grasp_loop_report, task_loop_report
 
     check_bench(task, output, force)
     descriptions = {name: c.describe() for name, c in controllers.items()}

@@ -105,7 +105,7 @@ def build_error_bank(
     (by default the held-out session of training user 0, armband rotated as in the benchmark
     preset) and they are retargeted here, so no file is needed. Each of the
     `trials_per_category` rounds (one grasp trial of every category) is its own EMG draw:
-    donning and noise seeded by the round (`emg_loop.trial_seed`), so simulated trial k of a
+    donning and noise seeded by the round (`emg_draw.trial_seed`), so simulated trial k of a
     category replays round k mod `trials_per_category`; the person and the rotation stay.
     """
     from dexemg_cli.model import load_checkpoint
@@ -219,8 +219,8 @@ _BANK_KEY = 201  # the error bank's draws, apart from the loop's trial identitie
 
 def grasp_config(rounds: int, user: int, session: int, draw: int | None = None):
     """The SynthConfig of `_synthetic_grasp_session`: grasp protocol, the preset's rotation for
-    `user` / `session`, and for `draw` its own seed (`emg_loop.trial_seed`)."""
-    from dexemg_cli.sim.emg_loop import trial_seed
+    `user` / `session`, and for `draw` its own seed (`emg_draw.trial_seed`)."""
+    from dexemg_cli.sim.emg_draw import trial_seed
     from dexemg_cli.synth import BENCHMARK_PRESET, SynthConfig
 
     rotation = next(

@@ -183,9 +183,9 @@ class _Recorder:
 
 
 def record_trial(setup: bench.TrialSetup, spec, control: str, folder: Path):
-    """Run one loop trial (`emg_loop.run_loop_trial`) and save it as folder/NAME.mcap;
+    """Run one loop trial (`loop_trial.run_loop_trial`) and save it as folder/NAME.mcap;
     returns the trial's LoopTrialResult. Written beside its final name, then renamed."""
-    from dexemg_cli.sim.emg_loop import run_loop_trial
+    from dexemg_cli.sim.loop_trial import run_loop_trial
 
     path = Path(folder) / episode_name(control, setup)
     log = path.with_name(f".{path.stem}.loop.mcap")

@@ -25,7 +25,7 @@ from dexemg_cli.hands.human import (
 )
 
 RETARGET_CONFIG = "wave22-manus-25"
-# The simulated operator: the benchmark's held-out user (`sim.emg_loop.EmgUser`), whose human
+# The simulated operator: the benchmark's held-out user (`sim.emg_draw.EmgUser`), whose human
 # hand the oracle's plans on other hands, the glove row and the EMG rows share.
 OPERATOR_USER = 3
 

@@ -1,7 +1,7 @@
 """The grasp-and-place judge: grasped, dropped, crushed, placed — one rule each, for every driver.
 
 The scripted drivers (the oracle, error replay: `sim.bench.run_trial`) and the teleop loop
-(`sim.emg_loop`: glove and EMG rows) feed the same judge with what the scene shows at each of
+(`sim.loop_trial`: glove and EMG rows) feed the same judge with what the scene shows at each of
 their ticks; they differ only in their clock (100 Hz scripted ticks, 50 Hz loop ticks after a
 decoder lead-in at negative times) and in how many grasp attempts a trial has (the operator in
 the loop may retry). The long-horizon tasks (`sim.tasks`) use `GraspJudge` for their picks and

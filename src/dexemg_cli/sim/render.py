@@ -284,7 +284,7 @@ def render_trial(
 class LoopRender:
     """A rendered EMG-in-the-loop trial: its result, the oracle's (with a still), the files."""
 
-    loop: Any  # emg_loop.LoopTrialResult
+    loop: Any  # loop_results.LoopTrialResult
     oracle: Any  # bench.TrialResult, or None without a still
     frames: int
     path: Path
@@ -310,7 +310,7 @@ def render_loop_trial(
     control: str = "emg-closed",
     progress: Callable[[str, float, float], None] | None = None,
 ) -> LoopRender:
-    """Run one trial with EMG in the loop (`emg_loop.run_loop_trial`, `spec` a LoopBench) and
+    """Run one trial with EMG in the loop (`loop_trial.run_loop_trial`, `spec` a LoopBench) and
     save a PNG (the frame at `at_s`, default the grasp instant) or a video of it.
 
     still: also run the oracle's trial of the same setup and save a PNG of both at the grasp
@@ -319,7 +319,8 @@ def render_loop_trial(
     seconds simulated so far, per trial.
     """
     from dexemg_cli.io_utils import atomic_output
-    from dexemg_cli.sim.emg_loop import CONTROLS, SETTLE_S, check_model, control_spec
+    from dexemg_cli.sim.loop_spec import CONTROLS, check_model, control_spec
+    from dexemg_cli.sim.loop_trial import SETTLE_S
     from dexemg_cli.sim.script import PHASES_S
 
     if control not in CONTROLS:
@@ -384,7 +385,7 @@ def _run_loop_frames(setup, spec, control: str, frames: TrialFrames, label: str,
                      total_s: float, until_s: float | None, progress):
     """The loop trial with every tick shown to `frames`; returns (its LoopTrialResult, the
     trial time it was stopped at, or None when it ran to its end)."""
-    from dexemg_cli.sim.emg_loop import run_loop_trial
+    from dexemg_cli.sim.loop_trial import run_loop_trial
 
     last_s = [0.0]
 

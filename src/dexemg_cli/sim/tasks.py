@@ -9,7 +9,7 @@ a drop, while the object still lies on the table). Both tasks share the attempt 
 
 Each task's goal has one judge here (`PackagingJudge`, `SweepJudge`; the picks are judged by
 `sim.judges.GraspJudge`), used alike by the scripted drivers below and by the teleop loop's
-(`emg_loop.run_loop_packaging`, `run_loop_wiping`).
+(`loop_tasks.run_loop_packaging`, `run_loop_wiping`).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.rotations import matrix_to_quat_wxyz, matrix_to_rpy
 from dexemg_cli.sim.bench import CONTROL_PERIOD_S, place_hand, play
+from dexemg_cli.sim.bench_types import TaskResult
 from dexemg_cli.sim.controllers import Controller, FingerSource, TaskRun, oracle_fingers
 from dexemg_cli.sim.judges import SLIP_DISTANCE_M, grasp_judge, in_wrist_frame
 from dexemg_cli.sim.objects import objects_for
@@ -76,22 +77,6 @@ WIPE_REGION_THICK_M = 0.001
 WIPE_LET_GO_S = 0.1  # not held this long (no contact, or the hand opened) = let go
 WIPE_MIN_CLOSURE = 0.6  # measured closure (see `hand_closure`) below which the hand is open
 WIPE_CONTACT_RADIUS_M = 0.012  # about half the sponge's node spacing (28 x 40 mm)
-
-
-@dataclass(frozen=True)
-class TaskResult:
-    task: str
-    controller: str
-    trial: int
-    object_name: str
-    grasp: bool
-    execution: bool
-    one_shot: bool
-    with_retry: bool
-    attempts: int
-    sim_time_s: float
-    wall_time_s: float
-    coverage: float = 0.0  # wiping: best fraction of the region's cells wiped in one attempt
 
 
 def box_mjcf(xy_m: tuple[float, float]) -> str:
@@ -174,7 +159,7 @@ def in_box(scene: Scene) -> bool:
 @dataclass
 class PackagingJudge:
     """Execution of a packaging trial, whichever driver plays it (the oracle's `run_packaging`,
-    the loop's `emg_loop.run_loop_packaging`): a pick ends with the object in the box
+    the loop's `loop_tasks.run_loop_packaging`): a pick ends with the object in the box
     (`placed`), then the push (`start_push` when it begins) moves the box ≥ `PUSH_GOAL_M`
     along +x with the object still in it (`done`)."""
 
@@ -436,7 +421,7 @@ def footprint_cells(scene: Scene, cells_xy: np.ndarray) -> np.ndarray:
 @dataclass
 class SweepJudge:
     """One sweep of the region with the sponge held, whichever driver plays it (the oracle's
-    `run_wiping`, the loop's `emg_loop.run_loop_wiping`): feed it every tick (`observe`).
+    `run_wiping`, the loop's `loop_tasks.run_loop_wiping`): feed it every tick (`observe`).
 
     Held means the hand touches the sponge and is closed on it (`hand_closure` ≥
     `WIPE_MIN_CLOSURE`). The sweep is lost when the sponge slipped `SLIP_DISTANCE_M` from where
