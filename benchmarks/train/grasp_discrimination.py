@@ -4,7 +4,7 @@
    ridge checkpoints on the benchmark preset's held-out session of user 0 (session 3, armband
    rotated as in the preset), synthesised and retargeted here;
 2. the EMG loop's commanded hold postures per category against the plans
-   (`sim.emg_loop.loop_discrimination`) in a small closed-loop run on the trained objects.
+   (`sim.loop_tables.loop_discrimination`) in a small closed-loop run on the trained objects.
 
     .venv/bin/python benchmarks/train/grasp_discrimination.py [--duration 120] [--loop-trials 2]
 
