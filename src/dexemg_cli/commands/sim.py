@@ -100,8 +100,8 @@ def bench_cmd(
         "table only)."),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
-    from dexemg_cli.sim.bench import BenchConfig
     from dexemg_cli.sim.bench_run import check_bench, run_bench
+    from dexemg_cli.sim.bench_types import BenchConfig
 
     _check_bench_options(trials, jobs, seed, loop, model, latch, task)
     if output is not None:
@@ -331,7 +331,8 @@ def render_cmd(
     oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
     from dataclasses import replace
 
-    from dexemg_cli.sim.bench import BenchConfig, trial_setup
+    from dexemg_cli.sim.bench import trial_setup
+    from dexemg_cli.sim.bench_types import BenchConfig
     from dexemg_cli.sim.objects import check_category, get_object
 
     check_range("--width", width, 16, 4096)
@@ -418,7 +419,7 @@ def view_cmd(
 ) -> None:
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
-    from dexemg_cli.sim.bench import BenchConfig
+    from dexemg_cli.sim.bench_types import BenchConfig
     from dexemg_cli.sim.trial_view import serve_trials
 
     check_range("--trial", trial, 0, 10**6)

@@ -20,7 +20,8 @@ from dexemg_cli.io_utils import (
     removed_on_failure,
     write_text_atomic,
 )
-from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark
+from dexemg_cli.sim.bench import BenchResult, run_benchmark
+from dexemg_cli.sim.bench_types import BenchConfig
 from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task_trials, task_payload
 

@@ -32,6 +32,7 @@ from dexemg_cli.export.video import FrameSource, VideoOptions
 from dexemg_cli.hands.spec import vec3
 from dexemg_cli.session import Session, SessionWriter
 from dexemg_cli.sim import bench
+from dexemg_cli.sim.bench_types import TrialSetup
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import Placement, Scene
 
@@ -40,11 +41,11 @@ _FREE = ("px", "py", "pz", "qw", "qx", "qy", "qz")
 _BALL = ("qw", "qx", "qy", "qz")
 
 
-def episode_name(control: str, setup: bench.TrialSetup) -> str:
+def episode_name(control: str, setup: TrialSetup) -> str:
     return f"{control}-{setup.condition}-{setup.category}-{setup.trial:03d}.mcap"
 
 
-def task_text(setup: bench.TrialSetup) -> str:
+def task_text(setup: TrialSetup) -> str:
     return (f"grasp the {setup.obj.name.replace('_', ' ')} ({setup.category}) and place it on "
             "the target")
 
@@ -71,7 +72,7 @@ def qpos_names(model) -> tuple[str, ...]:
     return tuple(names)
 
 
-def scene_record(setup: bench.TrialSetup, side: str, hand: str) -> dict:
+def scene_record(setup: TrialSetup, side: str, hand: str) -> dict:
     """The trial's world as metadata: enough for `replay_scene` to build the same scene."""
     return {
         "object": dataclasses.asdict(setup.obj), "object_xy_m": list(setup.object_xy_m),
@@ -93,7 +94,7 @@ def _object(record: dict[str, Any]) -> SimObject:
 def replay_scene(record: dict) -> Scene:
     """The scene `scene_record` describes, built afresh (its qpos at the start state)."""
     try:
-        setup = bench.TrialSetup(
+        setup = TrialSetup(
             condition=str(record["condition"]), category=str(record["category"]),
             trial=int(record["trial"]), obj=_object(record["object"]),
             object_xy_m=(float(record["object_xy_m"][0]), float(record["object_xy_m"][1])),
@@ -182,7 +183,7 @@ class _Recorder:
         self.pose.append(np.array([*body.xpos, x, y, z, w]))
 
 
-def record_trial(setup: bench.TrialSetup, spec, control: str, folder: Path):
+def record_trial(setup: TrialSetup, spec, control: str, folder: Path):
     """Run one loop trial (`loop_trial.run_loop_trial`) and save it as folder/NAME.mcap;
     returns the trial's LoopTrialResult. Written beside its final name, then renamed."""
     from dexemg_cli.sim.loop_trial import run_loop_trial

@@ -285,7 +285,7 @@ class LoopRender:
     """A rendered EMG-in-the-loop trial: its result, the oracle's (with a still), the files."""
 
     loop: Any  # loop_results.LoopTrialResult
-    oracle: Any  # bench.TrialResult, or None without a still
+    oracle: Any  # bench_types.TrialResult, or None without a still
     frames: int
     path: Path
     still: Path | None

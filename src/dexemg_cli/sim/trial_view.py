@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.sim.bench import CONTROL_PERIOD_S, BenchConfig, TrialResult, run_trial, trial_setup
+from dexemg_cli.sim.bench import CONTROL_PERIOD_S, run_trial, trial_setup
+from dexemg_cli.sim.bench_types import BenchConfig, TrialResult
 
 
 def scene_focus(scene) -> tuple[list[int], np.ndarray]:
