@@ -4,7 +4,7 @@
    ridge checkpoints on the benchmark preset's held-out session of user 0 (session 3, armband
    rotated as in the preset), synthesised and retargeted here;
 2. the EMG loop's commanded hold postures per category against the plans
-   (`sim.emg_loop.loop_discrimination`) in a small closed-loop run on the trained objects.
+   (`sim.loop_tables.loop_discrimination`) in a small closed-loop run on the trained objects.
 
     .venv/bin/python benchmarks/train/grasp_discrimination.py [--duration 120] [--loop-trials 2]
 
@@ -67,7 +67,9 @@ def main() -> None:
 
     from dexemg_cli.evaluate import runner
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench, loop_discrimination, run_loop_benchmark
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import LoopBench
+    from dexemg_cli.sim.loop_tables import loop_discrimination
 
     t0 = time.perf_counter()
     out: dict = {"held_out_session": {"user": 0, "session": 3, "duration_s": args.duration}}
