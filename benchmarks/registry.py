@@ -171,7 +171,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "targets on active frames; eval speed",
               _m(5, True), _m(8, True), ("accuracy",),
               (("quick", "7 sessions of 60 s, 120 s budget"),
-               ("v2", "--budget 300 --work runs/accuracy: physiology v2 (the default world)"))),
+               ("v2", "--budget 300 --work runs/accuracy: physiology v2 (the default world)"),
+               ("wrap", "--budget 300 --work runs/accuracy_wrap: v2, labels of the wrapping "
+                        "grasp term"))),
     Benchmark("train/accuracy_limits.py",
               "what bounds accuracy: ridge and a two-layer perceptron on the "
               "simulated muscles' true activations and on the EMG envelope, the "
@@ -182,7 +184,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("preset", "--preset WORK: the accuracy benchmark's sessions"),
                ("ridge", "--decoders ridge"),
                ("preset.v2", "--preset runs/accuracy after the accuracy benchmark's v2 run"),
-               ("v2", "physiology v2, no option")),
+               ("v2", "physiology v2, no option"),
+               ("preset.wrap", "--preset runs/accuracy_wrap after the accuracy benchmark's "
+                               "wrap run")),
               runs=((), ("--labels", "robot"))),
     Benchmark("train/model_study.py",
               "window, width, depth, augmentations, fingertip loss, learning "
@@ -191,14 +195,19 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(5, False), _m(32, True), ("model_study",),
               (("budget", "a training-time budget instead of --epochs (the default)"),
                ("v2", "--variants default,window_200 --configs A,B --epochs 40 --seeds 1: "
-                      "physiology v2, reduced")),
+                      "physiology v2, reduced"),
+               ("wrap", "--epochs 40 --data runs/model_study_wrap, the v1 study's ten A and "
+                        "two B variants, seed 0, then the defaults with seeds 1-2 (--append): "
+                        "v2, labels of the wrapping grasp term")),
               runs=(("--epochs", "40", "--seeds", "3"), ())),
     Benchmark("train/user_scaling.py",
               "held-out-user MAE against the number of training users, with "
               "training time",
               _m(5, False), _m(60, False), ("user_scaling",),
               (("v2", "--users 1,3,6 --seeds 1, then --users 12 --append: physiology v2, "
-                      "one seed"),)),
+                      "one seed"),
+               ("wrap", "--users 1,3,6,12 --seeds 3 --data runs/model_study_wrap: v2, labels "
+                        "of the wrapping grasp term"))),
     Benchmark("train/calibration.py",
               "new-user MAE vs minutes of labelled calibration (fine-tuned, from "
               "scratch, ridge) and the EMG-only donning adaptation",
@@ -207,7 +216,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                       "study's v2 run) --epochs 30: physiology v2, the v1 run's options"),
                ("v2_e10", "--base runs/model_study/A_default_seed0_e40/best.pt (the model "
                           "study's v2 run) --minutes 0.5,1,5 --epochs 10: physiology v2, "
-                          "reduced"),),
+                          "reduced"),
+               ("wrap", "--base runs/model_study_wrap/A_default_seed0_e40/best.pt --epochs 30 "
+                        "--data runs/model_study_wrap: v2, labels of the wrapping grasp "
+                        "term")),
               runs=(("--base", "runs/model_study/A_default_seed0/best.pt"),),
               requires_full=("runs/model_study/A_default_seed0/best.pt",)),
     Benchmark("train/donning_adaptation.py",
