@@ -8,7 +8,10 @@ choice. Configuration B has other physiology (population seed 1: other anatomy a
 crosstalk; electromechanical delay 120 ms instead of 40-90; glove noise 6 mm; armband
 rotated 60°) and is trained and tested the same way.
 
-Every figure is active-frame MAE (grasp, rotate, free; rest excluded), window mode.
+Every figure is active-frame MAE (grasp, rotate, free; rest excluded), window mode. Each run
+keeps the checkpoint of its best validation epoch; the table names that epoch and also scores
+the last epoch, so a variant's figure can be told from the epoch its validation happened to
+keep.
 
     .venv/bin/python benchmarks/train/model_study.py                       # all variants, 1 seed
     .venv/bin/python benchmarks/train/model_study.py --seeds 3 --budget 600
@@ -17,6 +20,8 @@ Every figure is active-frame MAE (grasp, rotate, free; rest excluded), window mo
         --b-variants default --seeds 2 --first-seed 1      # add seeds 1-2 of B's default
     .venv/bin/python benchmarks/train/model_study.py --epochs 40 --refit-ridge
         # the ridge alone, refitted with today's defaults, in every stored row
+    .venv/bin/python benchmarks/train/model_study.py --epochs 40 --last-epoch
+        # each stored run's last-epoch checkpoint scored beside its best-validation one
 
 Writes benchmarks/results/train/model_study.json and prints one table (a Markdown table, as pasted
 into docs/model.md).
@@ -171,6 +176,7 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
                     and e["role"] == split]
         if sessions:
             row["splits"][split] = active_row({"emg2pose": result.best_path,
+                                               "emg2pose_last": result.last_path,
                                                "ridge": ridge}, sessions)
     log(f"{cfg_name} {name} seed {seed}: {row['epochs']} epochs in {train_s:.0f} s; " + ", ".join(
         f"{s} {r['emg2pose']['active']:.3f} (ridge {r['ridge']['active']:.3f})"
@@ -213,6 +219,34 @@ def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path,
     print(f"\nwrote {out}")
 
 
+def run_folder(work: Path, row: dict, epochs: int) -> Path:
+    """Where `run_variant` trained a stored row's network."""
+    suffix = "" if row["budget_s"] is not None else f"_e{epochs}"
+    return work / f"{row['config']}_{row['variant']}_seed{row['seed']}{suffix}"
+
+
+def add_last_epoch(out: Path, entries: list[dict], work: Path, started: common.Run) -> None:
+    """Score each stored row's last-epoch checkpoint beside its best-validation one
+    (`emg2pose_last`): whether a variant's figure comes from the architecture or from the
+    epoch its validation kept. Rows whose run folder is gone are left as they are."""
+    doc = json.loads(out.read_text())
+    for row in doc["rows"]:
+        last = run_folder(work, row, doc.get("epochs") or 0) / "last.pt"
+        if not last.is_file():
+            log(f"{row['config']} {row['variant']} seed {row['seed']}: no {last}, skipped")
+            continue
+        for split, cell in row["splits"].items():
+            sessions = [e["labelled"] for e in entries if e["config"] == row["config"]
+                        and e["role"] == split]
+            cell["emg2pose_last"] = active_row({"emg2pose_last": last}, sessions)["emg2pose_last"]
+        log(f"{row['config']} {row['variant']} seed {row['seed']} (best epoch "
+            f"{row['best_epoch']} of {row['epochs']}), last epoch: " + ", ".join(
+                f"{s} {c['emg2pose_last']['active']:.3f}" for s, c in row["splits"].items()))
+    doc["table"] = markdown(doc["rows"])
+    common.write_results(out, doc, started)
+    print(doc["table"])
+
+
 def merge_rows(rows: list[dict], new: list[dict]) -> list[dict]:
     """Rows with `new` added; a new row replaces an old one of the same configuration, variant
     and seed (so a study can be rerun or extended a few runs at a time)."""
@@ -233,9 +267,9 @@ def markdown(rows: list[dict]) -> str:
     """One table: per variant and configuration, mean over seeds, with the ridge reduction."""
     import numpy as np
 
-    head = ("config", "variant", "seeds", "params", "epochs", "split", "active",
+    head = ("config", "variant", "seeds", "params", "epochs", "best epoch", "split", "active",
             "active, seeds' range", "grasp", "rotate", "free",
-            "below ridge, + = better (active / grasp / rotate)")
+            "below ridge, + = better (active / grasp / rotate)", "last epoch: active")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = sorted({(r["config"], r["variant"]) for r in rows},
                   key=lambda k: (k[0], list(VARIANTS).index(k[1])))
@@ -253,13 +287,16 @@ def markdown(rows: list[dict]) -> str:
             net = {k: mean("emg2pose", k) for k in ("active", "grasp", "rotate", "free")}
             rid = {k: mean("ridge", k) for k in ("active", "grasp", "rotate")}
             act = [c["emg2pose"]["active"] for c in cells]
+            last = [c["emg2pose_last"]["active"] for c in cells if "emg2pose_last" in c]
             lines.append("| " + " | ".join([
                 cfg_name, variant, str(len(group)), f"{group[0]['parameters'] or 0:,}",
-                f"{np.mean([r['epochs'] for r in group]):.0f}", split,
+                f"{np.mean([r['epochs'] for r in group]):.0f}",
+                ", ".join(str(r.get("best_epoch", "–")) for r in group), split,
                 f"{net['active']:.3f}", f"{min(act):.3f}-{max(act):.3f}",
                 *(f"{net[k]:.3f}" if net[k] is not None else "–"
                   for k in ("grasp", "rotate", "free")),
                 " / ".join(_below(net[k], rid[k]) for k in ("active", "grasp", "rotate")),
+                f"{np.mean(last):.3f}" if len(last) == len(cells) else "–",
             ]) + " |")
     return "\n".join(lines)
 
@@ -284,6 +321,9 @@ def main() -> None:
                     help="fit only the ridge baseline again (current defaults) and put its "
                          "figures in every stored row; the earlier ridge figures are kept "
                          "under ridge_before")
+    ap.add_argument("--last-epoch", action="store_true",
+                    help="score the stored rows' last-epoch checkpoints (from their run "
+                         "folders under --data) beside the best-validation ones; no training")
     ap.add_argument("--append", action="store_true",
                     help="merge into the rows already in the results file (a rerun replaces the "
                          "row of the same config, variant and seed)")
@@ -302,6 +342,9 @@ def main() -> None:
         "quick" if args.quick else None if args.epochs else "budget"))
     if args.refit_ridge:
         refit_ridge(out, entries, configs, args.data, started)
+        return
+    if args.last_epoch:
+        add_last_epoch(out, entries, args.data, started)
         return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for cfg_name in configs:
