@@ -33,6 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+from benchmarks.sim.loop_discrimination import markdown as discrimination_markdown  # noqa: E402
 
 ROOT = common.ROOT
 SPEED_TARGET_X = 10.0
@@ -132,7 +133,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
                         run: common.Run, variant: str | None, effort: bool = False) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_task
+    from dexemg_cli.sim.loop_control import run_loop_task
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
@@ -166,15 +168,13 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     `emg-closed+latch`, ...)."""
     from dataclasses import asdict, replace
 
-    from dexemg_cli.sim.emg_loop import (
-        GLOVE,
-        LATCH,
-        LoopBench,
-        emg_controls,
+    from dexemg_cli.sim.loop_control import run_loop_benchmark
+    from dexemg_cli.sim.loop_spec import GLOVE, LATCH, LoopBench, emg_controls
+    from dexemg_cli.sim.loop_tables import (
         loop_comparisons,
+        loop_discrimination,
         loop_summary,
         loop_table,
-        run_loop_benchmark,
     )
     from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
@@ -204,6 +204,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   f"{interval_text(c['successes'], c['trials'])} | "
                   f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
                   f"{c['corrections'] / c['trials']:.2f} |")
+    discrimination = loop_discrimination(rows)
+    print()
+    print(discrimination_markdown(discrimination))
     sim_s = sum(r.result.sim_time_s for r in rows)
     summary = (f"{loop_summary(rows)}, {sim_s / wall_s:.1f}x real time (wall), "
                f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
@@ -215,6 +218,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
             "x_realtime": sim_s / wall_s,
             "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
             "summary": summary, "table": table, "comparisons": loop_comparisons(table),
+            "grasp_discrimination": discrimination,
             "trials": [r.as_dict() for r in rows]}
 
 
@@ -270,7 +274,8 @@ def main() -> None:
         log(f"  {cat:11s} physics {row['physics_x_realtime']:6.1f}x  whole trial "
             f"{row['trial_x_realtime']:6.1f}x  ({row['outcome']})")
 
-    from dexemg_cli.sim.controllers import Controller, EmgControl, Oracle
+    from dexemg_cli.sim.controllers import Controller
+    from dexemg_cli.sim.scripted import EmgControl, Oracle
 
     controllers: dict[str, Controller] = {"oracle": Oracle()}
     emg_info: dict | None = None
@@ -316,6 +321,10 @@ def main() -> None:
                                  args.latch)
     table = result.table()
     md = markdown(result)
+    if loop is not None:
+        md += ("\n\nGrasp discrimination of the loop rows (commanded hold postures against the "
+               "plans, first attempts):\n\n"
+               + discrimination_markdown(loop["grasp_discrimination"]))
     print()
     print(md)
     trained_oracle = table["oracle"]["trained"]["overall"].success_rate

@@ -218,7 +218,8 @@ def parse_mappings(text: str) -> list[tuple[float, str]]:
 def loop_part(model: Path, cells: list[tuple[str, str]], trials: int,
               mappings: list[tuple[float, str]]) -> dict:
     from dexemg_cli.sim import bench
-    from dexemg_cli.sim.emg_loop import LoopBench, run_loop_trial
+    from dexemg_cli.sim.loop_spec import LoopBench
+    from dexemg_cli.sim.loop_trial import run_loop_trial
     from dexemg_cli.teleop.config import TeleopConfig
 
     config = bench.BenchConfig(trials=trials)

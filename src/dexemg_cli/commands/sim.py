@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
     from dexemg_cli.sim.bench_run import BenchRun
     from dexemg_cli.sim.controllers import Controller
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
 
 sim_app = typer.Typer(
     help="The simulated world: grasp-and-place benchmark, renders, objects.",
@@ -100,8 +100,8 @@ def bench_cmd(
         "table only)."),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
-    from dexemg_cli.sim.bench import BenchConfig
     from dexemg_cli.sim.bench_run import check_bench, run_bench
+    from dexemg_cli.sim.bench_types import BenchConfig
 
     _check_bench_options(trials, jobs, seed, loop, model, latch, task)
     if output is not None:
@@ -124,7 +124,7 @@ def bench_cmd(
                            loop or (glove and task == "grasp"))
     if loop_spec is not None:
         from dexemg_cli.sim.bench_run import task_loop_controls
-        from dexemg_cli.sim.emg_loop import loop_controllers
+        from dexemg_cli.sim.loop_control import loop_controllers
 
         controllers.update(loop_controllers(loop_spec, task_loop_controls(task, loop_spec, glove)))
     with progress() as bar:
@@ -166,7 +166,7 @@ def _check_bench_hand(hand: str, task: str, model: Path | None, loop: bool) -> N
 
 def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str, Controller]:
     """The oracle, and with --model the EMG control (its decoded session prepared now)."""
-    from dexemg_cli.sim.controllers import Oracle, emg_control
+    from dexemg_cli.sim.scripted import Oracle, emg_control
 
     controllers: dict[str, Controller] = {"oracle": Oracle()}
     if model is not None:
@@ -182,7 +182,7 @@ def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: boo
     --loop, or the glove row on the grasp table."""
     if not wanted:
         return None
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
 
     return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch)
 
@@ -331,7 +331,8 @@ def render_cmd(
     oracle, or with --loop EMG in the loop, optionally beside the oracle (--still)."""
     from dataclasses import replace
 
-    from dexemg_cli.sim.bench import BenchConfig, trial_setup
+    from dexemg_cli.sim.bench import trial_setup
+    from dexemg_cli.sim.bench_types import BenchConfig
     from dexemg_cli.sim.objects import check_category, get_object
 
     check_range("--width", width, 16, 4096)
@@ -375,7 +376,7 @@ def _render_loop(setup, model: Path, control: str, output: Path, force: bool, wi
                  hand: str = "wave22") -> None:
     """`sim render --loop`: the EMG trial (and the oracle's, for --still) with a progress bar
     in trial seconds, then one line per trial."""
-    from dexemg_cli.sim.emg_loop import LoopBench
+    from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.render import render_loop_trial
 
     with progress() as bar:
@@ -418,7 +419,7 @@ def view_cmd(
 ) -> None:
     """Serve oracle grasp-and-place trials live, in real time, on a viser page (offline)."""
     from dexemg_cli.durations import parse_duration_s
-    from dexemg_cli.sim.bench import BenchConfig
+    from dexemg_cli.sim.bench_types import BenchConfig
     from dexemg_cli.sim.trial_view import serve_trials
 
     check_range("--trial", trial, 0, 10**6)
