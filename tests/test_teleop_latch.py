@@ -10,7 +10,8 @@ from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import wave22
 from dexemg_cli.teleop.config import LatchConfig, load_config
-from dexemg_cli.teleop.latch import GraspLatch, flexion_groups
+from dexemg_cli.teleop.flexion import flexion_groups
+from dexemg_cli.teleop.latch import GraspLatch
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop, options_from_cli
 from tests.teleop_support import write_checkpoint, write_session
 

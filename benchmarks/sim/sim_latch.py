@@ -2,7 +2,7 @@
 
 1. thresholds: EMG in the loop, open loop, latch off, with the model (default the shipped
    sample EMG2Pose) on the grasp table's trained objects: per finger, the commanded flexion
-   (mean of its flexion joints, `teleop.latch.flexion_groups`) while the hand holds the object
+   (mean of its flexion joints, `teleop.flexion.flexion_groups`) while the hand holds the object
    (lift, transport) against free motion (reach, approach, retreat, settle); percentiles of
    each, and how long free motion stays above each candidate threshold (the run a brief
    spike makes, which `engage_s` must outlast).
@@ -51,7 +51,7 @@ def decoded_flexion(model: Path, trials: int) -> dict:
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.loop_spec import LoopBench, control_spec
     from dexemg_cli.sim.loop_trial import run_loop_trial
-    from dexemg_cli.teleop.latch import flexion_groups
+    from dexemg_cli.teleop.flexion import flexion_groups
 
     config = bench.BenchConfig(trials=trials, conditions=("trained",))
     spec = control_spec(LoopBench(model=model), "emg-open")
