@@ -346,7 +346,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "against the operator's effort label on a held-out user, and closed-loop "
               "trials of chosen cells at several mapping gains and wrap rules, with a "
               "sub-milliradian gain as the noise floor (the shipped sample model)",
-              _m(2, False), _m(30, True), ("sim_effort_cause",),
+              _s(95, True), _m(30, True), ("sim_effort_cause",),
               (("all_cells", "--part loop --cells all --trials 10 --mappings 1/all,1/distal: "
                              "the effort row, old and new wrap rule, on the 15 cells"),),
               runs=(("--trials", "6"),
