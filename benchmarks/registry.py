@@ -278,7 +278,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "mapping alone, and in the sim the extra closure, servo torque share, "
               "contact force and hold for constant efforts on a trained object per "
               "category",
-              _s(10, True), _m(1, False), ("teleop_effort",)),
+              _s(10, True), _m(3, True), ("teleop_effort",),
+              (("wrap_distal", "the grip runs with today's retargeter, distal joints closing "
+                               "in a wrap (the default)"),
+               ("wrap_all", "--wrap-closes all: every finger joint closing in a wrap")),
+              runs=((), ("--variant", "wrap_distal"),
+                    ("--wrap-closes", "all", "--variant", "wrap_all"))),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "

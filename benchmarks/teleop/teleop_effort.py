@@ -1,6 +1,7 @@
 """Teleop's grip-effort mapping: what it costs per tick, and how much grip it gives in the sim.
 
-    nice -n 10 .venv/bin/python benchmarks/teleop/teleop_effort.py [--quick] [--model CKPT]
+    nice -n 10 .venv/bin/python benchmarks/teleop/teleop_effort.py [--quick] [--model CKPT] \
+        [--wrap-closes distal|all]
 
 1. Tick cost (the benchmarks/teleop/teleop_latency.py method: the real loop on a simulated clock, as
    fast as it goes, model update timed with perf_counter and thread_time): the shipped model
@@ -16,6 +17,7 @@
    of self-collision by the safety layer's projector.
    Measured over the transport: the flexion servos' torque as a share of their full torque,
    the hand–object normal contact force, and whether the object was still held at the end.
+   `--wrap-closes` picks which joints close in a wrap (`teleop.effort.wrap_closes`).
 
 Writes benchmarks/results/teleop/teleop_effort.json (teleop_effort.quick.json with --quick).
 """
@@ -128,9 +130,10 @@ def _contact_force_n(scene) -> float:
     return total
 
 
-def grip_run(category: str, effort: float) -> dict:
+def grip_run(category: str, effort: float, wrap_closes: str = "distal") -> dict:
     """One trained object of `category`: the retargeted intent's grasp plus the mapping's
-    closure for a constant `effort`, lifted and carried along the oracle's wrist path."""
+    closure for a constant `effort` (`wrap_closes`: which joints close in a wrap), lifted and
+    carried along the oracle's wrist path."""
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.intent import operator_hand, retarget_plan
 
@@ -143,8 +146,8 @@ def grip_run(category: str, effort: float) -> dict:
     open_q, closed_q = open_q[order], closed_q[order]
     lo, hi = scene.model.actuator_ctrlrange[[scene.actuator_ids[n]
                                              for n in scene.joint_names]].T
-    mapper = EffortMapper(replace(EffortConfig(), smoothing_s=0.0), scene.joint_names, lo, hi,
-                          bench.CONTROL_PERIOD_S)
+    mapper = EffortMapper(replace(EffortConfig(), smoothing_s=0.0, wrap_closes=wrap_closes),
+                          scene.joint_names, lo, hi, bench.CONTROL_PERIOD_S)
     projector = SafetyProjector(scene.config.hand, scene.config.side)
     to_robot = [scene.joint_names.index(n) for n in projector.robot.joint_names]
     prev = open_q.copy()
@@ -197,6 +200,8 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=3000, help="teleop ticks per tick-cost run")
     ap.add_argument("--rounds", type=int, default=3, help="mapping off/on rounds")
     ap.add_argument("--categories", default=CATEGORIES, help="comma-separated, grip runs")
+    ap.add_argument("--wrap-closes", choices=("distal", "all"), default="distal",
+                    help="grip runs: which joints the mapping closes in a wrap")
     args = common.parse(ap, {"ticks": 500, "rounds": 1, "categories": "tiny,cylinder"})
     torch.set_num_threads(1)
     ticks, rounds = args.ticks, args.rounds
@@ -223,15 +228,16 @@ def main() -> None:
     grip = []
     for cat in categories:
         for e in EFFORTS:
-            grip.append(grip_run(cat, e))
+            grip.append(grip_run(cat, e, args.wrap_closes))
             g = grip[-1]
             log(f"{cat:10s} effort {e:.1f}: +{g['closure_rad']:.3f} rad, servo torque "
                 f"{g['servo_torque_share']:.0%} of full, contact {g['contact_force_n']:.1f} N, "
                 f"held {g['held']}")
     out = {"quick": args.quick, "model": common.project_path(args.model),
            "cores": len(os.sched_getaffinity(0)), "torch": torch.__version__,
-           "config": {k: getattr(EffortConfig(), k) for k in
-                      ("gain_rad", "baseline", "contact_closure", "smoothing_s")},
+           "config": {**{k: getattr(EffortConfig(), k) for k in
+                         ("gain_rad", "baseline", "contact_closure", "smoothing_s")},
+                      "wrap_closes": args.wrap_closes},
            "tick_cost": cost, "tick_cost_median_of_rounds": summary,
            "mapping_alone": alone, "grip": grip,
            "load_average_1min_at_end": os.getloadavg()[0],
