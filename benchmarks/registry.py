@@ -278,7 +278,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "mapping alone, and in the sim the extra closure, servo torque share, "
               "contact force and hold for constant efforts on a trained object per "
               "category",
-              _s(10, True), _m(1, False), ("teleop_effort",)),
+              _s(10, True), _m(3, True), ("teleop_effort",),
+              (("wrap_distal", "the grip runs with today's retargeter, distal joints closing "
+                               "in a wrap (the default)"),
+               ("wrap_all", "--wrap-closes all: every finger joint closing in a wrap")),
+              runs=((), ("--variant", "wrap_distal"),
+                    ("--wrap-closes", "all", "--variant", "wrap_all"))),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "
@@ -329,12 +334,29 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "how many the crush judge counts; SR, DR and crush rate with 95 % "
               "intervals for the oracle, the glove, the error replay and (variant "
               "`emg`) the EMG loop rows, latched too (the shipped sample model)",
-              _s(27, True), _m(10, True), ("sim_force_objects",),
-              (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),),
+              _s(27, True), _m(16, True), ("sim_force_objects",),
+              (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),
+               ("emg_wrap", "--no-margins --latch --effort: the EMG loop rows, latched and "
+                            "with effort, on the sample model retrained on wrapping grasps")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
-                     "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"))),
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"),
+                    ("--no-margins", "--trials", "4", "--model",
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--effort", "--variant",
+                     "emg_wrap"))),
+    Benchmark("sim/sim_effort_cause.py",
+              "why the decoded grip effort adds nothing: the stored grasp tables' "
+              "emg-closed and emg-closed+effort trials paired (sign test), the effort head "
+              "against the operator's effort label on a held-out user, and closed-loop "
+              "trials of chosen cells at several mapping gains and wrap rules, with a "
+              "sub-milliradian gain as the noise floor (the shipped sample model)",
+              _s(95, True), _m(30, True), ("sim_effort_cause",),
+              (("all_cells", "--part loop --cells all --trials 10 --mappings 1/all,1/distal: "
+                             "the effort row, old and new wrap rule, on the 15 cells"),),
+              runs=(("--trials", "6"),
+                    ("--part", "loop", "--cells", "all", "--trials", "10", "--mappings",
+                     "1/all,1/distal", "--variant", "all_cells"))),
     Benchmark("sim/sim_latch.py",
               "the teleop grasp latch: per-finger commanded flexion during holds "
               "against free motion (thresholds, spike runs) with EMG in the open loop, "
