@@ -310,7 +310,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(2, False), _m(20, False), ("sim_glove",),
               (("before", "--trials 10 --conditions trained,unseen,novel --imported-trials 0 "
                 "on the commit before the retargeter's wrapping fingers"),
-               ("wrap", "the same with the wrapping fingers")),
+               ("wrap", "the same with the wrapping fingers"),
+               ("wrap_ramp_off", "--glove-only --trials 10 --conditions trained,unseen,novel "
+                "--imported-trials 0: the glove row alone on the shipped retarget config"),
+               ("wrap_ramp", "the same with --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.wrap_ramp.toml (the wrap's squeeze "
+                "ramped with the human pair distance, an opt-in)")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
@@ -318,7 +323,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "slip time, free-space thumb-finger gaps",
               _m(1, False), _m(3, False), ("sim_glove_grasp",),
               (("before", "--trials 5 on the commit before the retargeter's wrapping fingers "
-                "(pinch pairs only)"),)),
+                "(pinch pairs only)"),
+               ("failing", "--trials 5 on the glove row's failing objects (jar_76mm, bead_22mm, "
+                "bracket_long, sponge, soft_pouch, novel cube_20mm) and unseen ball_50mm, with the "
+                "closing trace"),
+               ("failing_wrap_ramp", "the same with --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.wrap_ramp.toml, and the retargeter's "
+                "ms per frame on both configs"))),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),

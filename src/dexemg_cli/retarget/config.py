@@ -108,6 +108,11 @@ class GraspConfig:
         wrap or five-finger grasp press on the object too, not only the pinching pair.
     wrap_squeeze_m: how much closer than the human's a wrapping finger is sent (0: no wrap,
         the pinching pairs alone).
+    wrap_squeeze_ramp: off (the default): every wrapping finger closes the full
+        wrap_squeeze_m. On: its squeeze grows with its human pair distance, from 0 at
+        project_dist_m to wrap_squeeze_m at wrap_dist_m, so a finger already near the thumb
+        (a large object's power wrap, where the middle and ring tips come close to the thumb's)
+        is not driven through the object, while the far fingers of a soft block still squeeze.
     """
 
     enabled: bool = True
@@ -123,6 +128,7 @@ class GraspConfig:
     track_weight: PairWeight = 0.0
     wrap_dist_m: Distance_m = 0.07
     wrap_squeeze_m: Annotated[float, Interval(ge=0.0, le=0.1)] = 0.02
+    wrap_squeeze_ramp: bool = False
 
     def __post_init__(self) -> None:
         if self.thumb in self.fingers or len(set(self.fingers)) != len(self.fingers):

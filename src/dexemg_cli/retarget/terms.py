@@ -144,6 +144,11 @@ class FingertipPairTerm:
     and pinky (and a tripod's middle finger) stay beyond `project_m` of the thumb, so without
     it they stop where the glove's fingers stopped, on the object's surface, and press on
     nothing (the sim's glove row dropped soft blocks and rocks with those fingers at 0 N).
+    `squeeze_ramp` (off by default) grows each wrapping finger's squeeze with its human pair
+    distance, from 0 at `project_m` to `squeeze_m` at `wrap_m`: in a large object's power wrap
+    the middle and ring tips come near the thumb's, and a full squeeze there drives them
+    through the object until it squeezes out of the grasp while lifted (the 76 mm jar); the
+    far fingers of a soft block still close the full squeeze.
     Wrapping fingers count as in contact for the spacing pairs. Outside contact the pair
     vectors equal the keypoints' differences, which the keypoint term already fits;
     `track_weight` > 0 adds them anyway.
@@ -156,7 +161,7 @@ class FingertipPairTerm:
                  fingers: tuple[int, ...], *, project_m: float, escape_m: float,
                  contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
                  finger_pairs: bool, track_weight: float = 0.0, wrap_m: float = 0.0,
-                 squeeze_m: float = 0.0) -> None:
+                 squeeze_m: float = 0.0, squeeze_ramp: bool = False) -> None:
         rows = (thumb, *fingers)
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
@@ -184,6 +189,7 @@ class FingertipPairTerm:
         self._w = np.zeros(len(ab))
         self._none = np.zeros(0, np.int64)
         self._active = self._none
+        self.squeeze_ramp = squeeze_ramp
 
     def reset(self) -> None:
         """A new stream: every pair released."""
@@ -223,7 +229,11 @@ class FingertipPairTerm:
         target[c] = self.contact_m * unit[c]
         r = np.flatnonzero(self.wrapping)
         w[r] = self.weight
-        target[r] = np.maximum(d[r] - self.squeeze_m, self.contact_m)[:, None] * unit[r]
+        squeeze = self.squeeze_m
+        if self.squeeze_ramp:  # 0 at project_m, the full squeeze at wrap_m (and beyond)
+            ramp = (d[r] - self.project_m) / max(self.wrap_m - self.project_m, 1e-9)
+            squeeze = self.squeeze_m * np.clip(ramp, 0.0, 1.0)
+        target[r] = np.maximum(d[r] - squeeze, self.contact_m)[:, None] * unit[r]
         if len(d) > nt:
             member = self.in_contact | self.wrapping
             both = member[self.a[nt:] - 1] & member[self.b[nt:] - 1]

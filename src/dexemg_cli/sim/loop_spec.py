@@ -33,6 +33,9 @@ class LoopBench:
     # command (`teleop.effort`); emg-open and emg-closed always run with the mapping off
     effort: bool = False
     latch: bool = False  # the grasp table's EMG rows with the grasp latch (`emg-closed+latch`)
+    # the glove row's retargeter (a shipped config name or a TOML path); None: the scene
+    # hand's own (`SimHand.retarget_config`). The operator's intent is unchanged by it.
+    retarget_config: str | None = None
 
 
 CONTROLS = ("emg-open", "emg-closed")

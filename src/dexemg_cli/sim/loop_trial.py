@@ -177,7 +177,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
         loop = build_glove_loop(spec.hand, spec.side, operator, operator.hand, clock,
                                 lambda names: open_robot(names, cfg.loop.rate_hz),
                                 OperatorWristSource(operator, clock, lambda: 0.0), cfg,
-                                scene.hand.retarget_config)
+                                spec.retarget_config or scene.hand.retarget_config)
         return _run(loop, output_box[0], operator, done)
     assert spec.model is not None  # the EMG rows run a checkpoint
     emg = intent_emg_source(synth, operator, clock)
