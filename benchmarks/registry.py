@@ -315,7 +315,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "--imported-trials 0: the glove row alone on the shipped retarget config"),
                ("wrap_ramp", "the same with --retarget-config "
                 "benchmarks/sim/configs/wave22-manus-25.wrap_ramp.toml (the wrap's squeeze "
-                "ramped with the human pair distance, an opt-in)")),
+                "ramped with the human pair distance, an opt-in)"),
+               ("pinky_squeeze", "the same with --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml (a 40 mm wrap "
+                "squeeze for the pinky, an opt-in)")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
@@ -329,7 +332,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "closing trace"),
                ("failing_wrap_ramp", "the same with --retarget-config "
                 "benchmarks/sim/configs/wave22-manus-25.wrap_ramp.toml, and the retargeter's "
-                "ms per frame on both configs"))),
+                "ms per frame on both configs"),
+               ("failing_pinky_squeeze", "the same with --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml"))),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),

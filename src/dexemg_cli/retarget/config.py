@@ -108,6 +108,12 @@ class GraspConfig:
         wrap or five-finger grasp press on the object too, not only the pinching pair.
     wrap_squeeze_m: how much closer than the human's a wrapping finger is sent (0: no wrap,
         the pinching pairs alone).
+    wrap_squeeze_by_finger_m: per finger tip keypoint (as named in `fingers` or [[pairs]]), that
+        finger's wrap squeeze in place of wrap_squeeze_m; a finger not named keeps
+        wrap_squeeze_m, one given 0 does not wrap. Empty (the default): every finger
+        wrap_squeeze_m. Why per finger: the human fingers are scaled by one factor (the middle
+        finger's chain), and a hand whose pinky is longer than the human's in that proportion
+        (wave22) gets a retargeted pinky that stops short of where the robot's would close.
     wrap_squeeze_ramp: off (the default): every wrapping finger closes the full
         wrap_squeeze_m. On: its squeeze grows with its human pair distance, from 0 at
         project_dist_m to wrap_squeeze_m at wrap_dist_m, so a finger already near the thumb
@@ -128,6 +134,9 @@ class GraspConfig:
     track_weight: PairWeight = 0.0
     wrap_dist_m: Distance_m = 0.07
     wrap_squeeze_m: Annotated[float, Interval(ge=0.0, le=0.1)] = 0.02
+    wrap_squeeze_by_finger_m: dict[Annotated[str, MinLen(1)],
+                                   Annotated[float, Interval(ge=0.0, le=0.1)]] = field(
+        default_factory=dict)
     wrap_squeeze_ramp: bool = False
 
     def __post_init__(self) -> None:
@@ -236,7 +245,19 @@ class RetargetConfig:
                 f"entry (those are: {', '.join(single) or 'none'}); fix thumb/fingers or set "
                 "enabled = false"
             )
+        unknown = [k for k in g.wrap_squeeze_by_finger_m if k not in names]
+        if unknown:
+            raise DexemgError(
+                f"{self.source}: [grasp] wrap_squeeze_by_finger_m names {', '.join(unknown)}, "
+                f"not a finger tip of the pair terms (those are: {', '.join(names)})"
+            )
         return single[g.thumb], tuple(single[k] for k in names)
+
+    def wrap_squeezes_m(self, finger_rows: tuple[int, ...]) -> tuple[float, ...]:
+        """The wrap squeeze of each finger of `finger_rows` ([[pairs]] rows, `grasp_rows`)."""
+        g = self.grasp
+        return tuple(g.wrap_squeeze_by_finger_m.get(self.pairs[r].human[0], g.wrap_squeeze_m)
+                     for r in finger_rows)
 
     def with_robot(self, robot: str) -> RetargetConfig:
         """The same config driving another robot (CLI --robot)."""

@@ -124,7 +124,7 @@ def _pair_term(config: RetargetConfig, kin: Kinematics, frames: tuple[str, ...]
                              escape_m=g.escape_dist_m, contact_m=g.contact_m, weight=g.weight,
                              spacing_m=g.spacing_m, spacing_weight=g.spacing_weight,
                              finger_pairs=g.finger_pairs, track_weight=g.track_weight,
-                             wrap_m=g.wrap_dist_m, squeeze_m=g.wrap_squeeze_m,
+                             wrap_m=g.wrap_dist_m, squeeze_m=config.wrap_squeezes_m(rows[1]),
                              squeeze_ramp=g.wrap_squeeze_ramp)
 
 

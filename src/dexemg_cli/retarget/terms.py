@@ -11,6 +11,7 @@ problem stays well scaled for OSQP.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -149,6 +150,9 @@ class FingertipPairTerm:
     the middle and ring tips come near the thumb's, and a full squeeze there drives them
     through the object until it squeezes out of the grasp while lifted (the 76 mm jar); the
     far fingers of a soft block still close the full squeeze.
+    `squeeze_m` is one value or one per finger (a finger given 0 does not wrap): one scale maps
+    every human finger, and a robot finger longer than the human's in that proportion (wave22's
+    pinky) needs a larger squeeze to close as far.
     Wrapping fingers count as in contact for the spacing pairs. Outside contact the pair
     vectors equal the keypoints' differences, which the keypoint term already fits;
     `track_weight` > 0 adds them anyway.
@@ -161,14 +165,18 @@ class FingertipPairTerm:
                  fingers: tuple[int, ...], *, project_m: float, escape_m: float,
                  contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
                  finger_pairs: bool, track_weight: float = 0.0, wrap_m: float = 0.0,
-                 squeeze_m: float = 0.0, squeeze_ramp: bool = False) -> None:
+                 squeeze_m: float | Sequence[float] = 0.0, squeeze_ramp: bool = False
+                 ) -> None:
         rows = (thumb, *fingers)
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
         self.project_m, self.escape_m, self.contact_m = project_m, escape_m, contact_m
         self._project2, self._escape2 = project_m**2, escape_m**2
-        self.wrap_m, self.squeeze_m = wrap_m, squeeze_m
-        self._wrap2 = wrap_m**2 if squeeze_m > 0 else 0.0
+        # per finger; a finger whose squeeze is 0 does not wrap
+        self.squeeze_m = np.broadcast_to(np.asarray(squeeze_m, float), (len(fingers),)).copy()
+        self.wrap_m = wrap_m
+        self._squeezes = self.squeeze_m > 0
+        self._wrap2 = wrap_m**2 if self._squeezes.any() else 0.0
         # finger rows as a slice when contiguous (the usual layout): a view, not a gather
         f = np.asarray(fingers)
         contiguous = len(f) > 0 and np.array_equal(f, np.arange(f[0], f[0] + len(f)))
@@ -214,7 +222,8 @@ class FingertipPairTerm:
         self.in_contact = contact
         # a grasping hand (some pair in contact) wraps the other fingers within wrap_m of the
         # thumb: each closes squeeze_m beyond the human's
-        self.wrapping = ~contact & (d2 < self._wrap2) if contact.any() else contact
+        self.wrapping = (~contact & (d2 < self._wrap2) & self._squeezes if contact.any()
+                         else contact)
         if self.track_weight == 0 and not contact.any():
             self._active = self._none  # the common frame: nothing to add, nothing more to do
             return
@@ -229,10 +238,10 @@ class FingertipPairTerm:
         target[c] = self.contact_m * unit[c]
         r = np.flatnonzero(self.wrapping)
         w[r] = self.weight
-        squeeze = self.squeeze_m
+        squeeze = self.squeeze_m[r]
         if self.squeeze_ramp:  # 0 at project_m, the full squeeze at wrap_m (and beyond)
             ramp = (d[r] - self.project_m) / max(self.wrap_m - self.project_m, 1e-9)
-            squeeze = self.squeeze_m * np.clip(ramp, 0.0, 1.0)
+            squeeze = squeeze * np.clip(ramp, 0.0, 1.0)
         target[r] = np.maximum(d[r] - squeeze, self.contact_m)[:, None] * unit[r]
         if len(d) > nt:
             member = self.in_contact | self.wrapping
