@@ -114,11 +114,11 @@ class GraspConfig:
         wrap_squeeze_m. Why per finger: the human fingers are scaled by one factor (the middle
         finger's chain), and a hand whose pinky is longer than the human's in that proportion
         (wave22) gets a retargeted pinky that stops short of where the robot's would close.
-    wrap_squeeze_ramp: off (the default): every wrapping finger closes the full
-        wrap_squeeze_m. On: its squeeze grows with its human pair distance, from 0 at
-        project_dist_m to wrap_squeeze_m at wrap_dist_m, so a finger already near the thumb
-        (a large object's power wrap, where the middle and ring tips come close to the thumb's)
-        is not driven through the object, while the far fingers of a soft block still squeeze.
+    wrap_squeeze_ramp: off (the default): every wrapping finger closes its full squeeze. On:
+        the squeeze grows with the finger's human pair distance, from 0 at project_dist_m to
+        the full squeeze at wrap_dist_m, so a finger already near the thumb (a large object's
+        power wrap) is not over-closed while the far fingers of a soft block still squeeze (an
+        experiment: measured in the sim's glove row it loses as many grasps as it wins).
     """
 
     enabled: bool = True

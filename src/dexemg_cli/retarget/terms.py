@@ -146,10 +146,10 @@ class FingertipPairTerm:
     it they stop where the glove's fingers stopped, on the object's surface, and press on
     nothing (the sim's glove row dropped soft blocks and rocks with those fingers at 0 N).
     `squeeze_ramp` (off by default) grows each wrapping finger's squeeze with its human pair
-    distance, from 0 at `project_m` to `squeeze_m` at `wrap_m`: in a large object's power wrap
-    the middle and ring tips come near the thumb's, and a full squeeze there drives them
-    through the object until it squeezes out of the grasp while lifted (the 76 mm jar); the
-    far fingers of a soft block still close the full squeeze.
+    distance, from 0 at `project_m` to `squeeze_m` at `wrap_m`, so that fingers near the
+    thumb (a large object's power wrap) are not over-closed while the far fingers of a soft
+    block still squeeze; measured in the sim's glove row it loses as many grasps as it wins
+    (docs/retargeting.md), so it is an experiment, not a default.
     `squeeze_m` is one value or one per finger (a finger given 0 does not wrap): one scale maps
     every human finger, and a robot finger longer than the human's in that proportion (wave22's
     pinky) needs a larger squeeze to close as far.
