@@ -40,14 +40,17 @@ def test_the_options_are_off_by_default_and_in_every_shipped_config() -> None:
         assert term.squeeze_m.tolist() == [cfg.grasp.wrap_squeeze_m] * len(term.rows[1:])
 
 
-def test_the_pinky_benchmark_config_is_the_shipped_one_with_a_larger_pinky_squeeze(
-        config: RetargetConfig) -> None:
-    pinky = load_config(PINKY_CONFIG)
-    assert pinky.grasp.wrap_squeeze_by_finger_m == {"pinky_tip": 0.04}
+@pytest.mark.parametrize(("path", "squeeze_m"), [
+    (PINKY_CONFIG, 0.04), (CONFIGS / "wave22-manus-25.pinky_squeeze_30mm.toml", 0.03),
+    (CONFIGS / "wave22-manus-25.pinky_squeeze_50mm.toml", 0.05)])
+def test_the_pinky_benchmark_configs_are_the_shipped_one_with_a_larger_pinky_squeeze(
+        config: RetargetConfig, path: Path, squeeze_m: float) -> None:
+    pinky = load_config(path)
+    assert pinky.grasp.wrap_squeeze_by_finger_m == {"pinky_tip": squeeze_m}
     plain = replace(pinky, grasp=replace(pinky.grasp, wrap_squeeze_by_finger_m={}))
     assert replace(plain, source=config.source) == config
     term = Retargeter(pinky).grasp
-    assert term is not None and term.squeeze_m.tolist() == [0.02, 0.02, 0.02, 0.04]
+    assert term is not None and term.squeeze_m.tolist() == [0.02, 0.02, 0.02, squeeze_m]
 
 
 def _with(tmp_path: Path, line: str) -> Path:
