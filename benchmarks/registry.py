@@ -318,7 +318,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "ramped with the human pair distance, an opt-in)"),
                ("pinky_squeeze", "the same with --retarget-config "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml (a 40 mm wrap "
-                "squeeze for the pinky, an opt-in)")),
+                "squeeze for the pinky, an opt-in)"),
+               ("pinky_squeeze_30mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
+                "sensitivity of the pinky squeeze)"),
+               ("pinky_squeeze_50mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_50mm.toml (50 mm)")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
