@@ -11,6 +11,7 @@ problem stays well scaled for OSQP.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -144,6 +145,14 @@ class FingertipPairTerm:
     and pinky (and a tripod's middle finger) stay beyond `project_m` of the thumb, so without
     it they stop where the glove's fingers stopped, on the object's surface, and press on
     nothing (the sim's glove row dropped soft blocks and rocks with those fingers at 0 N).
+    `squeeze_ramp` (off by default) grows each wrapping finger's squeeze with its human pair
+    distance, from 0 at `project_m` to `squeeze_m` at `wrap_m`, so that fingers near the
+    thumb (a large object's power wrap) are not over-closed while the far fingers of a soft
+    block still squeeze; measured in the sim's glove row it loses as many grasps as it wins
+    (docs/retargeting.md), so it is an experiment, not a default.
+    `squeeze_m` is one value or one per finger (a finger given 0 does not wrap): one scale maps
+    every human finger, and a robot finger longer than the human's in that proportion (wave22's
+    pinky) needs a larger squeeze to close as far.
     Wrapping fingers count as in contact for the spacing pairs. Outside contact the pair
     vectors equal the keypoints' differences, which the keypoint term already fits;
     `track_weight` > 0 adds them anyway.
@@ -156,14 +165,18 @@ class FingertipPairTerm:
                  fingers: tuple[int, ...], *, project_m: float, escape_m: float,
                  contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
                  finger_pairs: bool, track_weight: float = 0.0, wrap_m: float = 0.0,
-                 squeeze_m: float = 0.0) -> None:
+                 squeeze_m: float | Sequence[float] = 0.0, squeeze_ramp: bool = False
+                 ) -> None:
         rows = (thumb, *fingers)
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
         self.project_m, self.escape_m, self.contact_m = project_m, escape_m, contact_m
         self._project2, self._escape2 = project_m**2, escape_m**2
-        self.wrap_m, self.squeeze_m = wrap_m, squeeze_m
-        self._wrap2 = wrap_m**2 if squeeze_m > 0 else 0.0
+        # per finger; a finger whose squeeze is 0 does not wrap
+        self.squeeze_m = np.broadcast_to(np.asarray(squeeze_m, float), (len(fingers),)).copy()
+        self.wrap_m = wrap_m
+        self._squeezes = self.squeeze_m > 0
+        self._wrap2 = wrap_m**2 if self._squeezes.any() else 0.0
         # finger rows as a slice when contiguous (the usual layout): a view, not a gather
         f = np.asarray(fingers)
         contiguous = len(f) > 0 and np.array_equal(f, np.arange(f[0], f[0] + len(f)))
@@ -184,6 +197,7 @@ class FingertipPairTerm:
         self._w = np.zeros(len(ab))
         self._none = np.zeros(0, np.int64)
         self._active = self._none
+        self.squeeze_ramp = squeeze_ramp
 
     def reset(self) -> None:
         """A new stream: every pair released."""
@@ -208,7 +222,8 @@ class FingertipPairTerm:
         self.in_contact = contact
         # a grasping hand (some pair in contact) wraps the other fingers within wrap_m of the
         # thumb: each closes squeeze_m beyond the human's
-        self.wrapping = ~contact & (d2 < self._wrap2) if contact.any() else contact
+        self.wrapping = (~contact & (d2 < self._wrap2) & self._squeezes if contact.any()
+                         else contact)
         if self.track_weight == 0 and not contact.any():
             self._active = self._none  # the common frame: nothing to add, nothing more to do
             return
@@ -223,7 +238,11 @@ class FingertipPairTerm:
         target[c] = self.contact_m * unit[c]
         r = np.flatnonzero(self.wrapping)
         w[r] = self.weight
-        target[r] = np.maximum(d[r] - self.squeeze_m, self.contact_m)[:, None] * unit[r]
+        squeeze = self.squeeze_m[r]
+        if self.squeeze_ramp:  # 0 at project_m, the full squeeze at wrap_m (and beyond)
+            ramp = (d[r] - self.project_m) / max(self.wrap_m - self.project_m, 1e-9)
+            squeeze = squeeze * np.clip(ramp, 0.0, 1.0)
+        target[r] = np.maximum(d[r] - squeeze, self.contact_m)[:, None] * unit[r]
         if len(d) > nt:
             member = self.in_contact | self.wrapping
             both = member[self.a[nt:] - 1] & member[self.b[nt:] - 1]
