@@ -173,7 +173,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               (("quick", "7 sessions of 60 s, 120 s budget"),
                ("v2", "--budget 300 --work runs/accuracy: physiology v2 (the default world)"),
                ("wrap", "--budget 300 --work runs/accuracy_wrap: v2, labels of the wrapping "
-                        "grasp term"))),
+                        "grasp term"),
+               ("wrap_no_plateau", "the same with --optim lr_patience=0 (no learning-rate "
+                                   "halving)"))),
     Benchmark("train/accuracy_limits.py",
               "what bounds accuracy: ridge and a two-layer perceptron on the "
               "simulated muscles' true activations and on the EMG envelope, the "

@@ -9,6 +9,7 @@ free; rest excluded); the all-frame MAE is reported beside them, labelled as suc
     .venv/bin/python benchmarks/train/accuracy.py                 # the standard set, 20 min budget
     .venv/bin/python benchmarks/train/accuracy.py --budget 600    # another training budget (s)
     .venv/bin/python benchmarks/train/accuracy.py --quick         # small set, 2 min budget (smoke)
+    .venv/bin/python benchmarks/train/accuracy.py --optim lr_patience=0 --variant NAME  # a setting
 
 Prints one table and writes benchmarks/results/train/accuracy.json (or accuracy.quick.json); the
 eval reports (report.html …) stay in the work folder. Every number is measured in this run.
@@ -99,14 +100,17 @@ def _preset_set(folder: Path) -> list[dict]:
 # ----------------------------------------------------------------------------- train + eval
 
 
-def _train(entries: list[dict], folder: Path, budget_s: float) -> dict:
+def _train(entries: list[dict], folder: Path, budget_s: float,
+           optim: dict | None = None) -> dict:
     """EMG2Pose for the budget, ridge and mean on the train sessions (validation split chosen
-    by the training code among them, never the held-out sessions)."""
+    by the training code among them, never the held-out sessions). `optim`: training settings
+    other than the defaults (`--optim`)."""
     from dexemg_cli.train.config import TrainConfig
     from dexemg_cli.train.loop import train
 
     train_paths = [e["labelled"] for e in entries if e["role"] == "train"]
-    config = TrainConfig().with_overrides(epochs=10_000, patience=0)  # the budget decides
+    config = TrainConfig().with_overrides(**(optim or {}), epochs=10_000,
+                                          patience=0)  # the budget decides
     ckpts: dict = {}
     timings = {}
     for kind in ("mean", "ridge", "emg2pose"):
@@ -202,6 +206,20 @@ def _targets(rows: list[dict]) -> list[dict]:
     return out
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """KEY=VALUE of --optim, the value read as TOML (numbers, booleans, strings)."""
+    import tomllib
+
+    key, eq, value = text.partition("=")
+    if not eq or not key.strip():
+        raise SystemExit(f"--optim {text!r}: expected KEY=VALUE, e.g. lr_patience=0")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return key.strip(), parsed
+
+
 def main() -> None:
     started = common.start()
     ap = common.parser(__doc__, f"small set ({len(QUICK_PLAN)} × {QUICK_SECONDS:.0f} s), "
@@ -209,9 +227,13 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=None,
                     help="EMG2Pose training budget in seconds (default 1200, quick 120)")
     ap.add_argument("--workers", type=int, default=2, help="retargeting processes (default 2)")
+    ap.add_argument("--optim", action="append", default=[], metavar="KEY=VALUE",
+                    help="an EMG2Pose training setting other than the default ([optim] of "
+                         "train.toml, e.g. lr_patience=0: no learning-rate halving); repeatable")
     ap.add_argument("--work", type=Path, default=None,
                     help="work folder (default: a temporary folder, kept and printed)")
     args = common.parse(ap)
+    optim = dict(_setting(kv) for kv in args.optim)
     budget = args.budget if args.budget is not None else (120.0 if args.quick else 1200.0)
     work = args.work or Path(tempfile.mkdtemp(prefix="dexemg_accuracy_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -228,7 +250,7 @@ def main() -> None:
     log(f"{len(entries)} sessions in {synth_s:.0f} s; retargeting")
     retarget_s = common.label_sessions(entries, data_dir, workers=args.workers)
     log(f"retargeted in {retarget_s:.0f} s; training (EMG2Pose budget {budget:.0f} s)")
-    ckpts = _train(entries, work, budget)
+    ckpts = _train(entries, work, budget, optim)
     timings = ckpts.pop("_timings")
 
     rows, reports = [], {}
@@ -257,7 +279,7 @@ def main() -> None:
     for name, path in reports.items():
         print(f"  report {name}: {path}")
     result = {
-        "benchmark": "accuracy", "quick": args.quick, "budget_s": budget,
+        "benchmark": "accuracy", "quick": args.quick, "budget_s": budget, "optim": optim,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "python": platform.python_version()},
         "sessions": [{k: project_path(v) if k == "path" else v for k, v in e.items()
