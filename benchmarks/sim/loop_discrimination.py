@@ -5,7 +5,8 @@ plans are: per loop control and condition, the mean commanded hold posture of ea
 (first-attempt lift and transport) against the mean planned one
 (`evaluate.metrics.posture_discrimination`). `sim_bench.py` writes the same figures into
 every new table (`loop.grasp_discrimination`); this script reads them off the per-trial hold
-postures of a table written before it did, so the trials need not be rerun.
+postures of a table written before it did (`sim.loop_tables.hold_discrimination`, the
+loop report's own grouping), so the trials need not be rerun.
 
     .venv/bin/python benchmarks/sim/loop_discrimination.py      # the retrained_wrap table
     .venv/bin/python benchmarks/sim/loop_discrimination.py --table OTHER.json --variant NAME
@@ -25,26 +26,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
 
 DEFAULT_TABLE = common.RESULTS / "sim" / "sim_bench.retrained_wrap.json"
-
-
-def discrimination_of(trials: list[dict]) -> dict:
-    """control → condition → `posture_discrimination`, grouped exactly as the loop report
-    groups its trials (trials without a hold are left out)."""
-    from dexemg_cli.evaluate.metrics import posture_discrimination
-
-    groups: dict = {}
-    for t in trials:
-        if not t.get("hold_posture_rad"):
-            continue
-        cell = groups.setdefault(t["controller"], {}).setdefault(t["condition"], {}).setdefault(
-            t["category"], ([], []))
-        cell[0].append(t["hold_posture_rad"])
-        cell[1].append(t["hold_plan_rad"])
-    return {control: {cond: posture_discrimination(
-                {c: np.mean(d, axis=0) for c, (d, _) in cats.items()},
-                {c: np.mean(p, axis=0) for c, (_, p) in cats.items()})
-                for cond, cats in conds.items()}
-            for control, conds in groups.items()}
 
 
 def markdown(discrimination: dict) -> str:
@@ -76,7 +57,11 @@ def main() -> None:
     trials = (table.get("loop") or {}).get("trials") or []
     if not any(t.get("hold_posture_rad") for t in trials):
         raise SystemExit(f"{args.table}: no loop trial with a hold posture (rerun sim_bench.py)")
-    discrimination = discrimination_of(trials)
+    from dexemg_cli.sim.loop_tables import hold_discrimination
+
+    discrimination = hold_discrimination(
+        (t["controller"], t["condition"], t["category"], t["hold_posture_rad"],
+         t["hold_plan_rad"]) for t in trials if t.get("hold_posture_rad"))
     print(markdown(discrimination))
     print()
     source = table.get("provenance") or {}

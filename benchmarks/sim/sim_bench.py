@@ -170,12 +170,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
 
     from dexemg_cli.sim.loop_control import run_loop_benchmark
     from dexemg_cli.sim.loop_spec import GLOVE, LATCH, LoopBench, emg_controls
-    from dexemg_cli.sim.loop_tables import (
-        loop_comparisons,
-        loop_discrimination,
-        loop_summary,
-        loop_table,
-    )
+    from dexemg_cli.sim.loop_tables import loop_report
     from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
@@ -191,7 +186,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
         jobs=jobs)
     wall_s = time.perf_counter() - t0
     result.trials.extend(r.result for r in rows)
-    table = loop_table(rows)
+    report = loop_report(rows)
+    table = report["table"]
     print()
     print("| condition | control | one-shot SR | with-retry SR | one-shot DR | DR | attempts "
           "| corrections |")
@@ -204,22 +200,19 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   f"{interval_text(c['successes'], c['trials'])} | "
                   f"{c['one_shot_dr']:.0%} | {c['dr']:.0%} | {c['attempts_mean']:.2f} | "
                   f"{c['corrections'] / c['trials']:.2f} |")
-    discrimination = loop_discrimination(rows)
     print()
-    print(discrimination_markdown(discrimination))
+    print(discrimination_markdown(report["grasp_discrimination"]))
     sim_s = sum(r.result.sim_time_s for r in rows)
-    summary = (f"{loop_summary(rows)}, {sim_s / wall_s:.1f}x real time (wall), "
-               f"{sim_s / sum(r.cpu_time_s for r in rows):.1f}x per CPU second")
+    cpu_s = sum(r.cpu_time_s for r in rows)
+    summary = (f"{report['summary']}, {sim_s / wall_s:.1f}x real time (wall), "
+               f"{sim_s / cpu_s:.1f}x per CPU second")
     print()
     log(summary)
     return {"model": str(model), "emg_user": asdict(spec.user),
             "reaction": asdict(spec.reaction), "trials_per_cell": trials, "jobs": jobs,
             "wall_s": wall_s,
             "x_realtime": sim_s / wall_s,
-            "x_realtime_cpu": sim_s / sum(r.cpu_time_s for r in rows),
-            "summary": summary, "table": table, "comparisons": loop_comparisons(table),
-            "grasp_discrimination": discrimination,
-            "trials": [r.as_dict() for r in rows]}
+            "x_realtime_cpu": sim_s / cpu_s, **report, "summary": summary}
 
 
 def main() -> None:

@@ -24,12 +24,7 @@ from dexemg_cli.sim.loop_spec import (
     control_spec,
     emg_controls,
 )
-from dexemg_cli.sim.loop_tables import (
-    loop_comparisons,
-    loop_discrimination,
-    loop_summary,
-    loop_table,
-)
+from dexemg_cli.sim.loop_tables import loop_report
 from dexemg_cli.sim.loop_tasks import LONG_HORIZON
 from dexemg_cli.sim.loop_trial import run_loop_trial
 from dexemg_cli.sim.tasks import run_task_trials
@@ -127,14 +122,9 @@ def grasp_loop_report(result: bench.BenchResult,
     loops = _loop_controls(controllers)
     if not loops:
         return None
-    rows = result.loop_trials
     model = next(iter(loops.values())).spec.model
-    table = loop_table(rows)
     return {"model": None if model is None else str(model), "controls": list(loops),
-            "summary": loop_summary(rows), "table": table,
-            "comparisons": loop_comparisons(table),
-            "grasp_discrimination": loop_discrimination(rows),
-            "trials": [r.as_dict() for r in rows]}
+            **loop_report(result.loop_trials)}
 
 
 def task_loop_report(rows: Sequence[LoopTaskResult],

@@ -4,7 +4,7 @@ grasp discrimination and the safety summary, from the trials' results alone.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -85,27 +85,43 @@ def loop_comparisons(table: dict) -> list[dict]:
     return out
 
 
-def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
+def hold_discrimination(holds: Iterable[tuple[str, str, str, Sequence[float],
+                                               Sequence[float]]]) -> dict:
     """control → condition → grasp discrimination (`evaluate.metrics.posture_discrimination`)
-    of the commanded hold postures per category (mean over its trials' first-attempt holds)
-    against the planned ones: how much of the plans' difference between two grasps the
-    decoded commands keep."""
+    of holds given as (control, condition, category, commanded hold posture, planned one):
+    per category the mean over its holds, commanded against planned."""
     from dexemg_cli.evaluate.metrics import posture_discrimination
 
     groups: dict = {}
-    for r in results:
-        if not r.hold_posture_rad:
-            continue
-        t = r.result
-        cell = groups.setdefault(t.controller, {}).setdefault(t.condition, {}).setdefault(
-            t.category, ([], []))
-        cell[0].append(r.hold_posture_rad)
-        cell[1].append(r.hold_plan_rad)
+    for control, condition, category, posture, plan in holds:
+        cell = groups.setdefault(control, {}).setdefault(condition, {}).setdefault(
+            category, ([], []))
+        cell[0].append(posture)
+        cell[1].append(plan)
     return {control: {cond: posture_discrimination(
                 {c: np.mean(d, axis=0) for c, (d, _) in cats.items()},
                 {c: np.mean(pl, axis=0) for c, (_, pl) in cats.items()})
                 for cond, cats in conds.items()}
             for control, conds in groups.items()}
+
+
+def loop_discrimination(results: Sequence[LoopTrialResult]) -> dict:
+    """`hold_discrimination` of the trials' first-attempt holds: how much of the plans'
+    difference between two grasps the decoded commands keep (trials without a hold are left
+    out)."""
+    return hold_discrimination((r.result.controller, r.result.condition, r.result.category,
+                                r.hold_posture_rad, r.hold_plan_rad)
+                               for r in results if r.hold_posture_rad)
+
+
+def loop_report(rows: Sequence[LoopTrialResult]) -> dict:
+    """What every report of the loop rows carries: the safety summary, the one-shot and
+    with-retry table, its comparisons, the grasp discrimination and every trial."""
+    table = loop_table(rows)
+    return {"summary": loop_summary(rows), "table": table,
+            "comparisons": loop_comparisons(table),
+            "grasp_discrimination": loop_discrimination(rows),
+            "trials": [r.as_dict() for r in rows]}
 
 
 def loop_summary(rows: Sequence[LoopTrialResult]) -> str:
