@@ -119,6 +119,16 @@ def make_data(folder: Path, seconds: float, workers: int, plans: list) -> list[d
     return entries
 
 
+def sessions_of(entries: list[dict], cfg_name: str, role: str) -> list[str]:
+    """The labelled sessions of one configuration and role (train or a test split)."""
+    return [e["labelled"] for e in entries if e["config"] == cfg_name and e["role"] == role]
+
+
+def run_folder(work: Path, cfg_name: str, variant: str, seed: int, epochs: int) -> Path:
+    """Where one run trains (an epoch-count run is named by its epochs)."""
+    return work / (f"{cfg_name}_{variant}_seed{seed}" + (f"_e{epochs}" if epochs else ""))
+
+
 def train_config(overrides: dict, seed: int, epochs: int = 10_000):
     from dexemg_cli.train.config import config_from_dict
 
@@ -158,10 +168,9 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
     over = VARIANTS[name]
     factor = float(over.get("_budget_factor", 1.0))
     budget = None if epochs else budget_s * factor
-    train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
-                   and e["role"] == "train"]
+    train_paths = sessions_of(entries, cfg_name, "train")
     t0 = time.perf_counter()
-    folder = work / (f"{cfg_name}_{name}_seed{seed}" + (f"_e{epochs}" if epochs else ""))
+    folder = run_folder(work, cfg_name, name, seed, epochs)
     result = train(train_paths, folder, train_config(over, seed, int(epochs * factor) or 10_000),
                    force=True, device="cpu", time_budget_s=budget)
     train_s = time.perf_counter() - t0
@@ -172,8 +181,7 @@ def run_variant(name: str, seed: int, entries: list[dict], cfg_name: str, budget
            "best_epoch": load_checkpoint(result.best_path).info.epoch,
            "parameters": result.describe.get("parameters"), "splits": {}}
     for split in ("heldout_session", "heldout_user", "fresh_user"):
-        sessions = [e["labelled"] for e in entries if e["config"] == cfg_name
-                    and e["role"] == split]
+        sessions = sessions_of(entries, cfg_name, split)
         if sessions:
             row["splits"][split] = active_row({"emg2pose": result.best_path,
                                                "emg2pose_last": result.last_path,
@@ -194,16 +202,14 @@ def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path,
     doc = json.loads(out.read_text())
     fits = doc.setdefault("ridge_fits", {})
     for cfg_name in configs:
-        train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
-                       and e["role"] == "train"]
+        train_paths = sessions_of(entries, cfg_name, "train")
         ridge = train(train_paths, work / f"{cfg_name}_ridge", train_config({}, 0), "ridge",
                       force=True).best_path
         baseline = load_checkpoint(ridge).baseline
         fits[cfg_name] = {"alpha": baseline["alpha"],
                           "folds": baseline.get("alpha_selection", {}).get("folds")}
         for split in ("heldout_session", "heldout_user", "fresh_user"):
-            sessions = [e["labelled"] for e in entries if e["config"] == cfg_name
-                        and e["role"] == split]
+            sessions = sessions_of(entries, cfg_name, split)
             figures = active_row({"ridge": ridge}, sessions)["ridge"]
             log(f"{cfg_name} ridge (alpha {baseline['alpha']:g}) {split}: "
                 f"{figures['active']:.3f}")
@@ -219,25 +225,19 @@ def refit_ridge(out: Path, entries: list[dict], configs: list[str], work: Path,
     print(f"\nwrote {out}")
 
 
-def run_folder(work: Path, row: dict, epochs: int) -> Path:
-    """Where `run_variant` trained a stored row's network."""
-    suffix = "" if row["budget_s"] is not None else f"_e{epochs}"
-    return work / f"{row['config']}_{row['variant']}_seed{row['seed']}{suffix}"
-
-
 def add_last_epoch(out: Path, entries: list[dict], work: Path, started: common.Run) -> None:
     """Score each stored row's last-epoch checkpoint beside its best-validation one
     (`emg2pose_last`): whether a variant's figure comes from the architecture or from the
     epoch its validation kept. Rows whose run folder is gone are left as they are."""
     doc = json.loads(out.read_text())
     for row in doc["rows"]:
-        last = run_folder(work, row, doc.get("epochs") or 0) / "last.pt"
+        epochs = 0 if row["budget_s"] is not None else doc.get("epochs") or 0
+        last = run_folder(work, row["config"], row["variant"], row["seed"], epochs) / "last.pt"
         if not last.is_file():
             log(f"{row['config']} {row['variant']} seed {row['seed']}: no {last}, skipped")
             continue
         for split, cell in row["splits"].items():
-            sessions = [e["labelled"] for e in entries if e["config"] == row["config"]
-                        and e["role"] == split]
+            sessions = sessions_of(entries, row["config"], split)
             cell["emg2pose_last"] = active_row({"emg2pose_last": last}, sessions)["emg2pose_last"]
         log(f"{row['config']} {row['variant']} seed {row['seed']} (best epoch "
             f"{row['best_epoch']} of {row['epochs']}), last epoch: " + ", ".join(
@@ -348,8 +348,7 @@ def main() -> None:
         return
     rows = json.loads(out.read_text())["rows"] if args.append and out.is_file() else []
     for cfg_name in configs:
-        train_paths = [e["labelled"] for e in entries if e["config"] == cfg_name
-                       and e["role"] == "train"]
+        train_paths = sessions_of(entries, cfg_name, "train")
         ridge = train(train_paths, args.data / f"{cfg_name}_ridge", train_config({}, 0),
                       "ridge", force=True).best_path
         names = args.variants.split(",") if cfg_name == "A" else args.b_variants.split(",")
