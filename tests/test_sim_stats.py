@@ -8,7 +8,13 @@ import pytest
 
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, TrialResult
 from dexemg_cli.sim.bench_report import markdown
-from dexemg_cli.sim.stats import fisher_p, interval_text, reference_pairs, wilson_interval
+from dexemg_cli.sim.stats import (
+    fisher_p,
+    interval_text,
+    reference_pairs,
+    sign_test_p,
+    wilson_interval,
+)
 
 
 def test_wilson_interval_known_values() -> None:
@@ -59,3 +65,11 @@ def test_the_table_marks_rows_that_differ() -> None:
     assert payload["table"]["glove"]["trained"]["tiny"]["sr_ci95"] == pytest.approx(
         [0.2188, 0.6134], abs=1e-4)
     assert "Fisher" in payload["statistics"]
+
+
+def test_sign_test_is_the_exact_binomial_on_the_discordant_pairs() -> None:
+    for only_a, only_b in [(8, 16), (19, 11), (0, 5), (1, 7)]:
+        n, k = only_a + only_b, min(only_a, only_b)
+        exact = min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2**n)
+        assert abs(sign_test_p(only_a, only_b) - exact) < 1e-12
+    assert sign_test_p(0, 0) == 1.0 and sign_test_p(3, 3) == 1.0

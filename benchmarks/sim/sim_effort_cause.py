@@ -30,7 +30,6 @@ Writes benchmarks/results/sim/sim_effort_cause.json (.quick.json with --quick). 
 from __future__ import annotations
 
 import json
-import math
 import sys
 import tempfile
 import time
@@ -41,6 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+from dexemg_cli.sim.stats import sign_test_p  # noqa: E402
 
 SAMPLE_MODEL = common.ROOT / "sample_data" / "emg2pose-synthetic.pt"
 TABLES = ("benchmarks/results/sim/sim_bench.retrained.json",
@@ -52,15 +52,6 @@ HOLD_PHASES = ("lift", "transport")
 
 def log(msg: str) -> None:
     print(f"[sim_effort_cause {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
-
-
-def sign_test_p(only_a: int, only_b: int) -> float:
-    """Exact two-sided McNemar p for `only_a` vs `only_b` discordant pairs."""
-    n = only_a + only_b
-    if n == 0:
-        return 1.0
-    k = min(only_a, only_b)
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n)
 
 
 def paired(trials: list[dict], a: str, b: str, key: str = "success") -> dict:
@@ -107,14 +98,15 @@ def table_part(paths: list[str]) -> dict:
 
 
 def _stats(label: np.ndarray, pred: np.ndarray) -> dict:
+    """`evaluate.effort.effort_summary`, with the fit's slope and both 95th percentiles."""
+    from dexemg_cli.evaluate.effort import effort_summary
+
     ok = np.isfinite(label) & np.isfinite(pred)
     x, y = label[ok], pred[ok]
     if len(x) < 3:
         return {"frames": int(len(x))}
-    r = float(np.corrcoef(x, y)[0, 1]) if x.std() > 0 and y.std() > 0 else None
     slope = float(np.polyfit(x, y, 1)[0]) if x.std() > 0 else None
-    return {"frames": int(len(x)), "mae": float(np.abs(x - y).mean()), "pearson_r": r,
-            "slope": slope, "mean_label": float(x.mean()), "mean_pred": float(y.mean()),
+    return {**effort_summary(pred, label, ok), "slope": slope,
             "label_p95": float(np.percentile(x, 95)), "pred_p95": float(np.percentile(y, 95))}
 
 

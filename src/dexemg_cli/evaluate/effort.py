@@ -22,7 +22,9 @@ def unavailable(reason: str) -> dict:
     return {"available": False, "reason": reason}
 
 
-def _summary(pred: np.ndarray, label: np.ndarray, ok: np.ndarray) -> dict:
+def effort_summary(pred: np.ndarray, label: np.ndarray, ok: np.ndarray) -> dict:
+    """MAE, Pearson r (None under `MIN_FRAMES_FOR_R` frames or for a constant series), frame
+    count and both means of effort `pred` against `label` over the `ok` frames."""
     n = int(ok.sum())
     if n == 0:
         return {"mae": None, "pearson_r": None, "frames": 0}
@@ -41,7 +43,8 @@ def effort_metrics(frames: EvalFrames, pred: np.ndarray, label: np.ndarray,
     pred = np.asarray(pred, np.float64)
     label = np.asarray(label, np.float64)
     ok = np.asarray(valid, bool) & np.isfinite(pred) & np.isfinite(label)
-    out = {"available": True, **_summary(pred, label, ok), "per_task": {}}
+    out = {"available": True, **effort_summary(pred, label, ok), "per_task": {}}
     for task in ACTIVE_TASKS:
-        out["per_task"][task] = _summary(pred, label, ok & segment_frame_mask(frames, label=task))
+        task_ok = ok & segment_frame_mask(frames, label=task)
+        out["per_task"][task] = effort_summary(pred, label, task_ok)
     return out

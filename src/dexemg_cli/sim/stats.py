@@ -39,6 +39,15 @@ def fisher_p(successes_a: int, trials_a: int, successes_b: int, trials_b: int) -
     return float(fisher_exact(table, alternative="two-sided").pvalue)
 
 
+def sign_test_p(only_a: int, only_b: int) -> float:
+    """Two-sided exact sign test (McNemar's exact test) on paired trials: `only_a` succeeded
+    under row a alone, `only_b` under row b alone (ties carry no information)."""
+    from scipy.stats import binomtest
+
+    n = only_a + only_b
+    return 1.0 if n == 0 else float(binomtest(min(only_a, only_b), n, 0.5).pvalue)
+
+
 @dataclass(frozen=True)
 class Comparison:
     """Row `a` against row `b` on one cell (condition, category): their SRs and the test."""
