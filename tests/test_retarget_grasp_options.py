@@ -1,5 +1,6 @@
-"""The wrap's opt-in options: a squeeze per finger ([grasp] wrap_squeeze_by_finger_m) and the
-squeeze ramp (wrap_squeeze_ramp); both off by default, so the shipped labels stay as they are."""
+"""The wrap's options: a squeeze per finger ([grasp] wrap_squeeze_by_finger_m: wave22's pinky
+40 mm in the shipped configs, every other finger and imported hands the common 20 mm) and the
+squeeze ramp (wrap_squeeze_ramp, an experiment, off everywhere)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,12 @@ import numpy as np
 import pytest
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.retarget.config import RetargetConfig, builtin_config_names, load_config
+from dexemg_cli.retarget.config import (
+    GraspConfig,
+    RetargetConfig,
+    builtin_config_names,
+    load_config,
+)
 from dexemg_cli.retarget.solver import Retargeter
 from tests.test_retarget_terms import OBJECT_M, _retarget_safely, _tip_gap_m, _wrap_stream
 
@@ -18,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "benchmarks" / "sim" / "configs"
 BENCH_CONFIG = CONFIGS / "wave22-manus-25.wrap_ramp.toml"
 PINKY_CONFIG = CONFIGS / "wave22-manus-25.pinky_squeeze.toml"
-SHIPPED = ROOT / "src/dexemg_cli/retarget/configs/wave22-manus-25.toml"
+UNIFORM_CONFIG = CONFIGS / "wave22-manus-25.uniform_squeeze.toml"
 
 
 @pytest.fixture(scope="module")
@@ -30,32 +36,43 @@ def _ramp(cfg: RetargetConfig, on: bool = True) -> RetargetConfig:
     return replace(cfg, grasp=replace(cfg.grasp, wrap_squeeze_ramp=on))
 
 
-def test_the_options_are_off_by_default_and_in_every_shipped_config() -> None:
+def test_wave22_ships_the_pinky_squeeze_and_no_ramp() -> None:
     for name in builtin_config_names():
         cfg = load_config(name)
         assert cfg.grasp.wrap_squeeze_ramp is False, name
-        assert cfg.grasp.wrap_squeeze_by_finger_m == {}, name
+        assert cfg.grasp.wrap_squeeze_by_finger_m == {"pinky_tip": 0.04}, name
         term = Retargeter(cfg).grasp
         assert term is not None
-        assert term.squeeze_m.tolist() == [cfg.grasp.wrap_squeeze_m] * len(term.rows[1:])
+        assert term.squeeze_m.tolist() == [cfg.grasp.wrap_squeeze_m] * 3 + [0.04]
+
+
+def test_a_config_that_names_no_finger_squeezes_every_finger_alike() -> None:
+    """What an imported hand's config gets unless it names a finger."""
+    g = GraspConfig()
+    assert g.wrap_squeeze_by_finger_m == {} and g.wrap_squeeze_ramp is False
+    term = Retargeter(load_config(UNIFORM_CONFIG)).grasp
+    assert term is not None and term.squeeze_m.tolist() == [0.02] * 4
 
 
 @pytest.mark.parametrize(("path", "squeeze_m"), [
     (PINKY_CONFIG, 0.04), (CONFIGS / "wave22-manus-25.pinky_squeeze_30mm.toml", 0.03),
     (CONFIGS / "wave22-manus-25.pinky_squeeze_50mm.toml", 0.05)])
-def test_the_pinky_benchmark_configs_are_the_shipped_one_with_a_larger_pinky_squeeze(
+def test_the_pinky_benchmark_configs_differ_from_the_uniform_one_in_the_pinky_alone(
         config: RetargetConfig, path: Path, squeeze_m: float) -> None:
     pinky = load_config(path)
+    uniform = load_config(UNIFORM_CONFIG)
     assert pinky.grasp.wrap_squeeze_by_finger_m == {"pinky_tip": squeeze_m}
     plain = replace(pinky, grasp=replace(pinky.grasp, wrap_squeeze_by_finger_m={}))
-    assert replace(plain, source=config.source) == config
+    assert replace(plain, source=uniform.source) == uniform
     term = Retargeter(pinky).grasp
     assert term is not None and term.squeeze_m.tolist() == [0.02, 0.02, 0.02, squeeze_m]
+    if squeeze_m == 0.04:  # the shipped default since the pinky got its own squeeze
+        assert replace(pinky, source=config.source) == config
 
 
 def _with(tmp_path: Path, line: str) -> Path:
     path = tmp_path / "grasp.toml"
-    path.write_text(SHIPPED.read_text().replace("[grasp]\n", f"[grasp]\n{line}\n"))
+    path.write_text(UNIFORM_CONFIG.read_text().replace("[grasp]\n", f"[grasp]\n{line}\n"))
     return path
 
 
@@ -82,11 +99,11 @@ def test_each_finger_wraps_by_its_own_squeeze(config: RetargetConfig) -> None:
     assert float(np.linalg.norm(term._target_v[3])) == pytest.approx(0.08 - 0.04)
 
 
-def test_the_benchmark_config_is_the_shipped_one_with_the_ramp_on(config: RetargetConfig
-                                                                  ) -> None:
+def test_the_ramp_benchmark_config_is_the_uniform_one_with_the_ramp_on() -> None:
     bench = load_config(BENCH_CONFIG)
+    uniform = load_config(UNIFORM_CONFIG)
     assert bench.grasp.wrap_squeeze_ramp is True
-    assert replace(_ramp(bench, False), source=config.source) == config
+    assert replace(_ramp(bench, False), source=uniform.source) == uniform
 
 
 def test_a_config_file_turns_the_ramp_on_and_a_bad_value_is_refused(tmp_path: Path) -> None:

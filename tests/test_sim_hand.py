@@ -26,6 +26,8 @@ from tests.mesh_support import mesh_hand, mesh_urdf  # noqa: F401
 
 runner = CliRunner()
 SIM_SOURCES = Path(__file__).resolve().parents[1] / "src" / "dexemg_cli" / "sim"
+UNIFORM_CONFIG = str(Path(__file__).resolve().parents[1] / "benchmarks" / "sim" / "configs"
+                     / "wave22-manus-25.uniform_squeeze.toml")
 
 
 def test_no_sim_module_names_a_wave22_geometry() -> None:
@@ -94,12 +96,14 @@ def test_plans_on_an_imported_hand_are_the_retargeted_intent(mesh_hand: Path) ->
     assert names == wave.joint_names  # the operator's plan stays in the planning hand's joints
     assert script.closed_rad.shape == (len(scene.joint_names),)
     # the human intent of that plan, retargeted by the real retargeter: under its meshes the
-    # imported hand has wave22's kinematics, so wave22's retargeter gives the same posture
+    # imported hand has wave22's kinematics, so wave22's retargeter gives the same posture at
+    # the same settings (an imported hand's config squeezes every wrapping finger alike)
     human = operator_hand("right")
     open_h = human_posture(plan_open, names, human)
     closed_h = human_posture(plan_closed, names, human, seed_rad=open_h)
     for got, intent in ((script.open_rad, open_h), (script.closed_rad, closed_h)):
-        expected = retarget_posture(intent, scene.joint_names, human)
+        expected = retarget_posture(intent, scene.joint_names, human,
+                                    config=UNIFORM_CONFIG)
         assert np.max(np.abs(got - expected)) < 0.02
     # ... and it is not the plan itself (the glove-level gap the glove row measures)
     index = {n: i for i, n in enumerate(names)}
