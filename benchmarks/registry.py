@@ -146,6 +146,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "dex-retargeting",
               _m(2, False), _m(15, False), ("retarget_vendor_mesh",),
               (("before", "the code before the mesh-speed work (--judge-every 6)"),)),
+    Benchmark("retarget/finger_proportions.py",
+              "each finger's wrist-to-knuckle distance and knuckle-to-tip length on wave22 "
+              "against the human's at the retargeter's one scale (the simulator's operator "
+              "hand and the sample session's glove)",
+              _s(4, True), _s(4, True), ("finger_proportions",)),
     Benchmark("retarget/osqp_settings.py",
               "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
               "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
