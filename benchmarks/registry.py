@@ -151,6 +151,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "against the human's at the retargeter's one scale (the simulator's operator "
               "hand and the sample session's glove)",
               _s(4, True), _s(4, True), ("finger_proportions",)),
+    Benchmark("retarget/label_change.py",
+              "how far a retarget config change moves the training labels: two preset sessions "
+              "retargeted by the config before and after, the share of frames moved, the size, "
+              "the joints, per protocol block",
+              _s(14, True), _s(28, True), ("label_change",)),
     Benchmark("retarget/osqp_settings.py",
               "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
               "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
