@@ -228,14 +228,14 @@ def test_packaging_runs_through_the_teleop_loop():
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
 def test_wiping_runs_through_the_teleop_loop():
-    # trial 4 of the shipped model (retrained on the benchmark protocol with physiology v2):
-    # the trial in which the sponge is grasped and then lost in the strokes; in trials 0-3
-    # and 5 the decoded grasp never lifts it
+    # trial 10 of the shipped model (retrained on the labels with the pinky's wrap squeeze):
+    # a trial in which the sponge is grasped, carried and then lost in the first stroke; in
+    # most others the decoded grasp loses it in the transport, before any stroke
     from dexemg_cli.sim.loop_spec import control_spec
     from dexemg_cli.sim.loop_tasks import run_loop_wiping
 
     # emg-closed as the table runs it: the effort mapping off (it is its own row)
-    trial = run_loop_wiping(4, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
+    trial = run_loop_wiping(10, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
     result, teleop = trial.result, trial.teleop.as_dict()
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0

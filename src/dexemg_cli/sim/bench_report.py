@@ -87,6 +87,13 @@ def markdown(result: BenchResult) -> str:
     return "\n".join(lines) + "\n"
 
 
+# One colour per control, distinct up to eight rows (a colour-blind-safe set): the loop tables
+# have six (oracle, error replay, glove, and three EMG controls), and a repeated colour would
+# make two rows read as one.
+CONTROL_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00",
+                   "#7F7F7F", "#F0E442")
+
+
 def plot(result: BenchResult, path: Path) -> None:
     """Grouped bars per category, one column per condition: SR on top, DR below.
 
@@ -103,7 +110,7 @@ def plot(result: BenchResult, path: Path) -> None:
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, len(conds), sharey=True, sharex=True, squeeze=False)
     width = 0.8 / max(1, len(ctrls))
-    colours = ["#3b6ea5", "#d9822b", "#5a9e4b", "#9d4edd"]
+    colours = CONTROL_COLOURS
     x = np.arange(len(cats))
     for col, cond in enumerate(conds):
         for row, (metric, label) in enumerate((("success_rate", "SR (%)"),
@@ -126,10 +133,16 @@ def plot(result: BenchResult, path: Path) -> None:
             if col == 0:
                 ax.set_ylabel(label)
             ax.set_xticks(x, cats, rotation=30, ha="right")
-    axes[0][0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"Grasp-and-place, {result.config.trials} trials per cell (SR bars: 95 % "
-                 "Wilson interval)", fontsize=10)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=min(len(ctrls), 8),
+               frameon=False)  # below the panels: inside one it hides bars
+    per_cell = {ctrl: table[ctrl][conds[0]][cats[0]].trials for ctrl in ctrls}
+    counts = sorted(set(per_cell.values()), reverse=True)
+    groups = [f"{n} ({', '.join(c for c in ctrls if per_cell[c] == n)})" for n in counts]
+    trials = (f"{counts[0]} trials per cell" if len(counts) == 1
+              else "trials per cell: " + ", ".join(groups))
+    fig.suptitle(f"Grasp-and-place, {trials} (SR bars: 95 % Wilson interval)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=120, format="png")
 
 
