@@ -13,7 +13,7 @@ it, ridge-synthetic-cross-user.pt).
 Two sample models ship. The cross-user one is this script's default run: users 0, 1, 4, 5,
 6, 9-14, sessions 0-1 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session
 0 and user 13 session 1), the other 18 train; default model (400-sample window, grip-effort
-head); 95 epochs (early stop).
+head); 95 epochs (early stop) on today's labels.
 Its training users leave out every user a benchmark holds out: user 2 (held-out user of the
 model study, the calibration curve and the cross-user scaling), user 3 (the benchmark preset's
 held-out user, whose EMG the simulator's EMG-in-the-loop rows decode), users 7 and 8 (fresh
@@ -35,8 +35,9 @@ it grasps best in the simulator's EMG loop) is made with `--data` on the benchma
 
 The shipped one was made exactly that way (physiology v2, protocol grasp, objects, rotate,
 free): its train split, users 0, 1 and 2 (7 sessions of 120 s), validation on user 1's sessions
-1 and 2, 78 epochs (early stop), the 400-sample window, a grip-effort head. Each checkpoint
-records its subjects, sessions, validation split and epochs (`load_checkpoint(path).info`).
+1 and 2, 109 epochs (early stop) on today's labels (the pinky's 40 mm wrap squeeze), the
+400-sample window, a grip-effort head. Each checkpoint records its subjects, sessions,
+validation split and epochs (`load_checkpoint(path).info`).
 """
 
 from __future__ import annotations
