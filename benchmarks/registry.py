@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root
 from benchmarks import common  # noqa: E402
 
 # Modules in benchmarks/ that are not benchmarks: shared helpers.
-HELPERS = ("common.py", "registry.py", "retarget/vendor_like.py")
+HELPERS = ("common.py", "registry.py", "retarget/vendor_like.py", "sim/replot.py")
 # The areas, in the order of the pipeline: one folder each in benchmarks/ and its results/.
 AREAS = ("record", "session", "retarget", "train", "teleop", "sim", "export", "cli")
 
@@ -312,7 +312,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("retrained.categories", "--categories fragile,heavy --effort --loop-trials 6 "
                 "--trials 10 --variant retrained: the force categories, crush rates"),
                ("retrained_wrap", "--only grasp --effort --loop-trials 10 --jobs 1: the sample "
-                "models retrained on labels of the wrapping grasp term"))),
+                "models retrained on labels of the wrapping grasp term"),
+               ("retrained_pinky", "the same on the sample models retrained on labels with the "
+                "pinky's 40 mm wrap squeeze (also --only wiping and --only packaging)"),
+               ("wrap_vs_pinky", "the retrained_wrap and retrained_pinky figures redrawn from "
+                "their stored trials and stacked (benchmarks/sim/replot.py; the PNG only)"))),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
               "postures per category against the plans), read off its per-trial holds",
@@ -335,7 +339,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "ramped with the human pair distance, an opt-in)"),
                ("pinky_squeeze", "the same with --retarget-config "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml (a 40 mm wrap "
-                "squeeze for the pinky, an opt-in)"),
+                "squeeze for the pinky, wave22's default since)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -370,14 +374,19 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _s(27, True), _m(16, True), ("sim_force_objects",),
               (("emg", "--no-margins --latch: the EMG loop rows, latch on too"),
                ("emg_wrap", "--no-margins --latch --effort: the EMG loop rows, latched and "
-                            "with effort, on the sample model retrained on wrapping grasps")),
+                            "with effort, on the sample model retrained on wrapping grasps"),
+               ("emg_pinky", "the same on the sample model retrained on labels with the "
+                             "pinky's 40 mm wrap squeeze")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--latch", "--variant", "emg"),
                     ("--no-margins", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--latch", "--effort", "--variant",
-                     "emg_wrap"))),
+                     "emg_wrap"),
+                    ("--no-margins", "--trials", "4", "--model",
+                     "sample_data/emg2pose-synthetic.pt", "--latch", "--effort", "--variant",
+                     "emg_pinky"))),
     Benchmark("sim/sim_effort_cause.py",
               "why the decoded grip effort adds nothing: the stored grasp tables' "
               "emg-closed and emg-closed+effort trials paired (sign test), the effort head "
