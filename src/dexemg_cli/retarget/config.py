@@ -119,6 +119,12 @@ class GraspConfig:
         the full squeeze at wrap_dist_m, so a finger already near the thumb (a large object's
         power wrap) is not over-closed while the far fingers of a soft block still squeeze (an
         experiment: measured in the sim's glove row it loses as many grasps as it wins).
+    pinch_squeeze_m: 0 (the default): a pair in contact is sent to contact_m, closing through
+        the object as far as the fingers go. > 0: a bounded pinch depth: the pair is sent to
+        its human distance less this (at least contact_m), like a wrapping finger. Why: on a
+        hand whose thumb cannot reach forward the pinch closes on contact_m by pulling the
+        finger past the object (the sim's 22 mm bead: the index 0.46 rad beyond the grasp
+        plan, the bead pushed before the lift and pinched off its centre); an opt-in.
     """
 
     enabled: bool = True
@@ -138,6 +144,7 @@ class GraspConfig:
                                    Annotated[float, Interval(ge=0.0, le=0.1)]] = field(
         default_factory=dict)
     wrap_squeeze_ramp: bool = False
+    pinch_squeeze_m: Annotated[float, Interval(ge=0.0, le=0.1)] = 0.0
 
     def __post_init__(self) -> None:
         if self.thumb in self.fingers or len(set(self.fingers)) != len(self.fingers):

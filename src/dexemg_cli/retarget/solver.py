@@ -125,7 +125,8 @@ def _pair_term(config: RetargetConfig, kin: Kinematics, frames: tuple[str, ...]
                              spacing_m=g.spacing_m, spacing_weight=g.spacing_weight,
                              finger_pairs=g.finger_pairs, track_weight=g.track_weight,
                              wrap_m=g.wrap_dist_m, squeeze_m=config.wrap_squeezes_m(rows[1]),
-                             squeeze_ramp=g.wrap_squeeze_ramp)
+                             squeeze_ramp=g.wrap_squeeze_ramp,
+                             pinch_squeeze_m=g.pinch_squeeze_m)
 
 
 class Retargeter:

@@ -153,6 +153,12 @@ class FingertipPairTerm:
     `squeeze_m` is one value or one per finger (a finger given 0 does not wrap): one scale maps
     every human finger, and a robot finger longer than the human's in that proportion (wave22's
     pinky) needs a larger squeeze to close as far.
+    `pinch_squeeze_m` (0, off, by default) bounds the pinch's depth: a pair in contact is sent
+    to its human distance (this frame's, also inside the hysteresis band) less
+    `pinch_squeeze_m`, never below `contact_m`, instead of to `contact_m`: a pinch then squeezes
+    a set depth beyond the human's fingertips, as a wrapping finger does, rather than closing
+    through the object until the fingers meet. Why: a thumb that cannot reach forward leaves
+    the closure to the finger, which then drags the object and meets it off its centre.
     Wrapping fingers count as in contact for the spacing pairs. Outside contact the pair
     vectors equal the keypoints' differences, which the keypoint term already fits;
     `track_weight` > 0 adds them anyway.
@@ -165,8 +171,8 @@ class FingertipPairTerm:
                  fingers: tuple[int, ...], *, project_m: float, escape_m: float,
                  contact_m: float, weight: float, spacing_m: float, spacing_weight: float,
                  finger_pairs: bool, track_weight: float = 0.0, wrap_m: float = 0.0,
-                 squeeze_m: float | Sequence[float] = 0.0, squeeze_ramp: bool = False
-                 ) -> None:
+                 squeeze_m: float | Sequence[float] = 0.0, squeeze_ramp: bool = False,
+                 pinch_squeeze_m: float = 0.0) -> None:
         rows = (thumb, *fingers)
         self.joints, self.offsets = kin.frame_anchors([frame_names[r] for r in rows])
         self.rows = np.array(rows)
@@ -198,6 +204,7 @@ class FingertipPairTerm:
         self._none = np.zeros(0, np.int64)
         self._active = self._none
         self.squeeze_ramp = squeeze_ramp
+        self.pinch_squeeze_m = pinch_squeeze_m
 
     def reset(self) -> None:
         """A new stream: every pair released."""
@@ -235,7 +242,10 @@ class FingertipPairTerm:
         target = v
         c = np.flatnonzero(self.in_contact)
         w[c] = self.weight
-        target[c] = self.contact_m * unit[c]
+        if self.pinch_squeeze_m > 0:  # a bounded depth beyond the human's, not to contact_m
+            target[c] = np.maximum(d[c] - self.pinch_squeeze_m, self.contact_m)[:, None] * unit[c]
+        else:
+            target[c] = self.contact_m * unit[c]
         r = np.flatnonzero(self.wrapping)
         w[r] = self.weight
         squeeze = self.squeeze_m[r]
