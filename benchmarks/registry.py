@@ -340,7 +340,15 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
                ("pinky_squeeze_50mm", "the same with "
-                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_50mm.toml (50 mm)")),
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_50mm.toml (50 mm)"),
+               ("pinch_5mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.pinch_5mm.toml (a pinch pair sent 5 mm "
+                "beyond the human's distance, not to contact: [grasp] pinch_squeeze_m, an "
+                "opt-in)"),
+               ("pinch_10mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.pinch_10mm.toml (10 mm)"),
+               ("pinch_15mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.pinch_15mm.toml (15 mm)")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
@@ -356,7 +364,25 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "benchmarks/sim/configs/wave22-manus-25.wrap_ramp.toml, and the retargeter's "
                 "ms per frame on both configs"),
                ("failing_pinky_squeeze", "the same with --retarget-config "
-                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml"))),
+                "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml"),
+               ("failing_pinch_off", "--trials 5 --cell unseen:tiny --cell novel:tiny --objects "
+                "bead_22mm,cube_20mm --retarget-config wave22-manus-25: the tiny pinches on the "
+                "shipped config"),
+               ("failing_pinch_5mm", "the same with --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.pinch_5mm.toml (the pinch's depth "
+                "bounded to 5 mm beyond the human's)"),
+               ("failing_pinch_10mm", "the same with wave22-manus-25.pinch_10mm.toml"),
+               ("failing_pinch_15mm", "the same with wave22-manus-25.pinch_15mm.toml"),
+               ("die_pinch_off", "--trials 5 --cell unseen:tiny --objects die_16mm "
+                "--retarget-config wave22-manus-25: the 16 mm die on the shipped config"),
+               ("die_pinch_10mm", "the same with wave22-manus-25.pinch_10mm.toml"))),
+    Benchmark("sim/sim_glove_pinch.py",
+              "the pinch's bounded depth ([grasp] pinch_squeeze_m) from the stored runs: the "
+              "tiny pinches' closing traces per depth, and the glove rows against the shipped "
+              "config's per condition and object, with Fisher's and the paired sign test",
+              _s(2, True), _s(2, True), ("sim_glove_pinch",),
+              requires=("benchmarks/results/sim/sim_glove.pinky_squeeze.json",
+                        "benchmarks/results/sim/sim_glove_grasp.failing_pinch_off.json")),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
