@@ -380,7 +380,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "the pinch's bounded depth ([grasp] pinch_squeeze_m) from the stored runs: the "
               "tiny pinches' closing traces per depth, and the glove rows against the shipped "
               "config's per condition and object, with Fisher's and the paired sign test",
-              _s(2, True), _s(2, True), ("sim_glove_pinch",),
+              _s(4, True), _s(4, True), ("sim_glove_pinch",),
               requires=("benchmarks/results/sim/sim_glove.pinky_squeeze.json",
                         "benchmarks/results/sim/sim_glove_grasp.failing_pinch_off.json")),
     Benchmark("sim/sim_oracle_cells.py",

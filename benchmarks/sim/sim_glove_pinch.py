@@ -10,7 +10,9 @@ Reads, without rerunning any trial:
   start, and the retargeter's time per frame;
 - the glove rows (`sim_glove.py --glove-only --variant pinch_*`) against the shipped config's
   stored row: SR with retry and one-shot per condition, Fisher's exact test over the 150
-  trials, the paired sign test over the same trials, and every object whose count moved.
+  trials, the paired sign test over the same trials, and every object whose count moved;
+- and (computed, a few seconds) the operator's scaled thumb–finger distances at the grasp
+  plan's closed posture on the tiny objects and the 50 mm ball.
 
     .venv/bin/python benchmarks/sim/sim_glove_pinch.py
 
@@ -95,6 +97,37 @@ def trace_summary(doc: dict) -> dict:
             }
         summary[obj] = per
     return summary
+
+
+# (condition, category, trial) of the first trial of each tiny object and the 50 mm ball
+HUMAN_PINCH_TRIALS = (("unseen", "tiny", 0), ("unseen", "tiny", 1), ("novel", "tiny", 0),
+                      ("unseen", "sphere", 1))
+
+
+def human_pinch_mm() -> dict:
+    """The operator's thumb–finger distances (mm, scaled to the robot as the retargeter scales
+    them) at the plan's closed posture, per object: what a pinch depth is subtracted from."""
+    from dexemg_cli.sim import bench
+    from dexemg_cli.sim.intent import human_posture, operator_hand, retargeter_for
+
+    config = bench.BenchConfig()
+    out = {}
+    for condition, category, trial in HUMAN_PINCH_TRIALS:
+        setup = bench.trial_setup(config, condition, category, trial)
+        scene = bench.build_trial_scene(setup)
+        script = bench.script_for(setup, scene)
+        hand = operator_hand(scene.config.side)
+        open_h = human_posture(script.open_rad, scene.joint_names, hand)
+        closed_h = human_posture(script.closed_rad, scene.joint_names, hand, seed_rad=open_h)
+        rt = retargeter_for(hand, scene.hand.retarget_config)
+        targets = rt.targets_from_keypoints(hand.forward_kinematics(closed_h))
+        term = rt.grasp
+        assert term is not None
+        names = ("index", "middle", "ring", "pinky")
+        out[setup.obj.name] = {
+            f: round(1000 * float(np.linalg.norm(targets[r] - targets[term.rows[0]])), 1)
+            for f, r in zip(names, term.rows[1:], strict=True)}
+    return out
 
 
 def _successes(trials: list[dict], key: str = "success") -> int:
@@ -190,7 +223,8 @@ def main() -> None:
         raise SystemExit(f"needs {BASE_ROW} and the sim_glove_grasp failing_pinch_* results")
     rows = {name: row_comparison(base, d) for name, f in ROWS.items() if (d := _read(f))}
     doc = {"base_row": BASE_ROW, "traces_from": TRACES, "rows_from": ROWS, "traces": traces,
-           "retarget_ms_per_frame": timing, "rows": rows}
+           "retarget_ms_per_frame": timing, "rows": rows,
+           "human_pinch_mm": human_pinch_mm()}
     doc["markdown"] = markdown(doc)
     path = common.results_path(__file__, variant=common.default_variant(args))
     common.write_results(path, doc, started)
