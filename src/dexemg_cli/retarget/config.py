@@ -124,7 +124,9 @@ class GraspConfig:
         its human distance less this (at least contact_m), like a wrapping finger. Why: on a
         hand whose thumb cannot reach forward the pinch closes on contact_m by pulling the
         finger past the object (the sim's 22 mm bead: the index 0.46 rad beyond the grasp
-        plan, the bead pushed before the lift and pinched off its centre); an opt-in.
+        plan, and it rolls out). An experiment: measured in the sim's glove row it places the
+        bead and the 20 mm cube but loses the 16 mm die, whose glove pinch reads wider than the
+        bead's (the glove carries no object size).
     """
 
     enabled: bool = True
