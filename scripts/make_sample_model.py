@@ -9,6 +9,8 @@ it, ridge-synthetic-cross-user.pt).
     .venv/bin/python scripts/make_sample_model.py --data bench/ --out runs/mine.pt  # a preset
     .venv/bin/python scripts/make_sample_model.py --work runs/model_study --ridge-only --force
         # refit only the ridge beside the checkpoint (today's ridge defaults)
+    .venv/bin/python scripts/make_sample_model.py --data bench/ --seed 1 \
+        --out runs/seed1/emg2pose-synthetic.pt  # another draw of the default recipe
 
 Two sample models ship. The cross-user one is this script's default run: users 0, 1, 4, 5,
 6, 9-14, sessions 0-1 (22 × 60 s); validation on four whole sessions (users 4, 9, 12 session
@@ -110,6 +112,9 @@ def main() -> None:
                     default=ROOT / "sample_data" / "emg2pose-synthetic-cross-user.pt")
     ap.add_argument("--ridge-only", action="store_true",
                     help="fit only the ridge baseline on the same data (beside --out)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="training seed (default 0, the shipped models'); another seed is "
+                    "another draw of the same recipe")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
@@ -127,8 +132,8 @@ def main() -> None:
         if not args.ridge_only:
             budget = parse_duration_s(args.budget)
             _log(f"training EMG2Pose for up to {budget:.0f} s")
-            result = train(data, work / "run", TrainConfig(), force=True, device="cpu",
-                           time_budget_s=budget, epochs=10_000)
+            result = train(data, work / "run", TrainConfig().with_overrides(seed=args.seed),
+                           force=True, device="cpu", time_budget_s=budget, epochs=10_000)
             ckpt = load_checkpoint(result.best_path)
             size = result.best_path.stat().st_size
             if size > MAX_BYTES:
