@@ -244,7 +244,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "the shipped sample models (and an older pair) on held-out user 3, "
               "held-out session 3 and fresh users 7-8, EMG2Pose vs ridge",
               _m(3, False),
-              _m(5, False), ("sample_model",)),
+              _m(5, False), ("sample_model",),
+              (("seeds", "--also seed1=runs/seed1 seed2=runs/seed2: the default recipe "
+                "trained with seeds 1 and 2 (make_sample_model.py --seed) beside the shipped "
+                "models"),)),
     Benchmark("train/sample_model_conversion.py",
               "the sample models' conversion to wave22's current joint convention "
               "(both sides from git history, the models have since been retrained): "
@@ -316,7 +319,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("retrained_pinky", "the same on the sample models retrained on labels with the "
                 "pinky's 40 mm wrap squeeze (also --only wiping and --only packaging)"),
                ("wrap_vs_pinky", "the retrained_wrap and retrained_pinky figures redrawn from "
-                "their stored trials and stacked (benchmarks/sim/replot.py; the PNG only)"))),
+                "their stored trials and stacked (benchmarks/sim/replot.py; the PNG only)"),
+               ("retrained_pinky_seed1", "--only grasp --loop-trials 10 --jobs 1 --no-glove "
+                "--model runs/seed1/emg2pose-synthetic.pt: the default recipe trained with "
+                "seed 1 (make_sample_model.py --seed 1)"),
+               ("retrained_pinky_seed2", "the same with seed 2"))),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
               "postures per category against the plans), read off its per-trial holds",
