@@ -323,7 +323,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("retrained_pinky_seed1", "--only grasp --loop-trials 10 --jobs 1 --no-glove "
                 "--model runs/seed1/emg2pose-synthetic.pt: the default recipe trained with "
                 "seed 1 (make_sample_model.py --seed 1)"),
-               ("retrained_pinky_seed2", "the same with seed 2"))),
+               ("retrained_pinky_seed2", "the same with seed 2"),
+               ("val_u7_seed0", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
+                "--emg-user 7:0: the shipped model's loop rows on a person the table does not "
+                "test (user 7), to choose between draws without the test user"),
+               ("val_u7_seed1", "the same for seed 1"),
+               ("val_u7_seed2", "the same for seed 2"))),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
               "postures per category against the plans), read off its per-trial holds",

@@ -130,7 +130,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
 
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
-                        run: common.Run, variant: str | None, effort: bool = False) -> None:
+                        run: common.Run, variant: str | None, effort: bool = False,
+                        emg_user: tuple[int, int] | None = None) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dexemg_cli.sim.loop_control import run_loop_task
@@ -140,7 +141,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
-                     effort=effort)
+                     effort=effort, **_user(emg_user))
     out = run_loop_task(task, trials, spec, seed)
     table = out["table"]
     print()
@@ -156,9 +157,16 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     log(f"{task} loop {out['x_realtime']:.1f}x real time")
 
 
+def _user(emg_user: tuple[int, int] | None) -> dict:
+    """LoopBench's `user` argument for --emg-user (none: its default, held-out user 3)."""
+    from dexemg_cli.sim.emg_draw import EmgUser
+
+    return {} if emg_user is None else {"user": EmgUser(user=emg_user[0], session=emg_user[1])}
+
+
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   retries: int, jobs: int = 1, glove: bool = True, effort: bool = False,
-                  latch: bool = False) -> dict:
+                  latch: bool = False, emg_user: tuple[int, int] | None = None) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -175,7 +183,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     from dexemg_cli.sim.stats import interval_text
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
-                                                          retries=retries), effort=effort)
+                                                          retries=retries), effort=effort,
+                     **_user(emg_user))
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
@@ -248,7 +257,22 @@ def main() -> None:
     parser.add_argument("--categories", default="published",
                         help="grasp table categories: published (the five), all (with the "
                         "force categories fragile, heavy: crush rate), or a comma list")
+    parser.add_argument("--emg-user", default=None, metavar="USER:SESSION",
+                        help="whose EMG the loop rows decode (default 3:0, the benchmark "
+                        "preset's held-out user); another person, e.g. 7:0, measures a model on "
+                        "someone the default table does not test (to choose between models "
+                        "without choosing on the test user). The error-replay row keeps its "
+                        "own session")
     args = common.parse(parser)
+    emg_user = None
+    if args.emg_user is not None:
+        try:
+            u, s = (int(v) for v in args.emg_user.split(":"))
+        except ValueError:
+            parser.error(f"--emg-user {args.emg_user!r}: expected USER:SESSION, e.g. 7:0")
+        if u < 0 or s < 0:
+            parser.error("--emg-user: user and session are numbers ≥ 0")
+        emg_user = (u, s)
     extra = (["latch"] if args.latch else []) + (
         [] if args.categories == "published" else ["categories"])  # never over the main table
     variant = ".".join(v for v in [common.default_variant(args), *extra] if v) or None
@@ -295,7 +319,8 @@ def main() -> None:
             if args.only in ("all", task) and not args.no_loop:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
-                                    args.delay, args.seed, started, variant, args.effort)
+                                    args.delay, args.seed, started, variant, args.effort,
+                                    emg_user)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed, categories=categories)
@@ -311,7 +336,7 @@ def main() -> None:
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
                                  args.delay, args.retries, args.jobs, not args.no_glove,
                                  args.effort,
-                                 args.latch)
+                                 args.latch, emg_user)
     table = result.table()
     md = markdown(result)
     if loop is not None:
