@@ -110,7 +110,11 @@ def plot(result: BenchResult, path: Path) -> None:
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, len(conds), sharey=True, sharex=True, squeeze=False)
     width = 0.8 / max(1, len(ctrls))
-    colours = CONTROL_COLOURS
+    colours: list = list(CONTROL_COLOURS)
+    if len(ctrls) > len(colours):  # more rows than the set: twenty distinct colours
+        from matplotlib import colormaps
+
+        colours = [colormaps["tab20"](i) for i in range(20)]
     x = np.arange(len(cats))
     for col, cond in enumerate(conds):
         for row, (metric, label) in enumerate((("success_rate", "SR (%)"),
