@@ -110,10 +110,11 @@ class GraspConfig:
         the pinching pairs alone).
     wrap_squeeze_by_finger_m: per finger tip keypoint (as named in `fingers` or [[pairs]]), that
         finger's wrap squeeze in place of wrap_squeeze_m; a finger not named keeps
-        wrap_squeeze_m, one given 0 does not wrap. Empty (the default): every finger
-        wrap_squeeze_m. Why per finger: the human fingers are scaled by one factor (the middle
-        finger's chain), and a hand whose pinky is longer than the human's in that proportion
-        (wave22) gets a retargeted pinky that stops short of where the robot's would close.
+        wrap_squeeze_m, one given 0 does not wrap. Empty (the default; wave22's shipped
+        configs give the pinky 0.04): every finger wrap_squeeze_m. Why per finger: the human
+        fingers are scaled by one factor (the middle finger's chain), and a finger whose robot
+        proportions differ (wave22's pinky knuckle sits 8 mm further from the wrist than the
+        sim operator's) gets a retargeted posture that stops short of where the robot's closes.
     wrap_squeeze_ramp: off (the default): every wrapping finger closes its full squeeze. On:
         the squeeze grows with the finger's human pair distance, from 0 at project_dist_m to
         the full squeeze at wrap_dist_m, so a finger already near the thumb (a large object's

@@ -151,8 +151,8 @@ class FingertipPairTerm:
     block still squeeze; measured in the sim's glove row it loses as many grasps as it wins
     (docs/retargeting.md), so it is an experiment, not a default.
     `squeeze_m` is one value or one per finger (a finger given 0 does not wrap): one scale maps
-    every human finger, and a robot finger longer than the human's in that proportion (wave22's
-    pinky) needs a larger squeeze to close as far.
+    every human finger, and a robot finger whose proportions differ from the human's (wave22's
+    pinky, its knuckle further from the wrist) needs a larger squeeze to close as far.
     `pinch_squeeze_m` (0, off, by default) bounds the pinch's depth: a pair in contact is sent
     to its human distance (this frame's, also inside the hysteresis band) less
     `pinch_squeeze_m`, never below `contact_m`, instead of to `contact_m`: a pinch then squeezes
