@@ -43,19 +43,19 @@ def _block_of(t_ns: np.ndarray, segments) -> np.ndarray:
 
 
 def _summary(change_rad: np.ndarray, joint_names: list[str]) -> dict:
-    """Largest-joint change statistics of frames (n, J) of |after − before|."""
+    """Largest-joint change statistics of frames (n, J) of |after − before| (zeros where no
+    frame moved)."""
     largest = change_rad.max(axis=1)
     moved = largest > MOVED_RAD
-    joint_median = np.median(change_rad[moved], axis=0) if moved.any() else np.zeros(
-        len(joint_names))
+    shown = change_rad[moved] if moved.any() else np.zeros((1, len(joint_names)))
+    shown_largest = largest[moved] if moved.any() else np.zeros(1)
+    joint_median = np.median(shown, axis=0)
     top = np.argsort(joint_median)[::-1][:5]
     return {
         "frames": int(len(largest)),
         "moved_share": round(float(moved.mean()), 4),
-        "moved_largest_median_rad": round(float(np.median(largest[moved])), 4)
-        if moved.any() else 0.0,
-        "moved_largest_p95_rad": round(float(np.percentile(largest[moved], 95)), 4)
-        if moved.any() else 0.0,
+        "moved_largest_median_rad": round(float(np.median(shown_largest)), 4),
+        "moved_largest_p95_rad": round(float(np.percentile(shown_largest, 95)), 4),
         "most_moved_joints": {joint_names[j]: round(float(joint_median[j]), 4) for j in top},
     }
 
@@ -94,11 +94,11 @@ def main() -> None:
     before, after = load_config(args.before), load_config(args.after)
     configs = {(s.user, s.session): cfg for s, cfg in preset_configs()}
     wanted = [tuple(int(v) for v in item.split(":")) for item in args.sessions.split(",")]
-    doc: dict = {"benchmark": "label_change", "before": common.project_path(before.source)
-                 if Path(before.source).exists() else before.source,
-                 "after": common.project_path(after.source)
-                 if Path(after.source).exists() else after.source,
-                 "moved_rad": MOVED_RAD, "sessions": {}}
+    def named(source: str) -> str:  # a file in the project by its path, a shipped config by name
+        return common.project_path(source) if Path(source).exists() else source
+
+    doc: dict = {"benchmark": "label_change", "before": named(before.source),
+                 "after": named(after.source), "moved_rad": MOVED_RAD, "sessions": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for user, session in wanted:
             path = Path(tmp) / f"u{user}_s{session}.mcap"
