@@ -130,8 +130,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
 
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
-                        run: common.Run, variant: str | None, effort: bool = False,
-                        emg_user: tuple[int, int] | None = None) -> None:
+                        run: common.Run, variant: str | None, effort: bool,
+                        emg_user) -> None:
     """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
     One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
     from dexemg_cli.sim.loop_control import run_loop_task
@@ -141,7 +141,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
-                     effort=effort, **_user(emg_user))
+                     effort=effort, user=emg_user)
     out = run_loop_task(task, trials, spec, seed)
     table = out["table"]
     print()
@@ -157,16 +157,9 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     log(f"{task} loop {out['x_realtime']:.1f}x real time")
 
 
-def _user(emg_user: tuple[int, int] | None) -> dict:
-    """LoopBench's `user` argument for --emg-user (none: its default, held-out user 3)."""
-    from dexemg_cli.sim.emg_draw import EmgUser
-
-    return {} if emg_user is None else {"user": EmgUser(user=emg_user[0], session=emg_user[1])}
-
-
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int, jobs: int = 1, glove: bool = True, effort: bool = False,
-                  latch: bool = False, emg_user: tuple[int, int] | None = None) -> dict:
+                  retries: int, jobs: int, glove: bool, effort: bool, latch: bool,
+                  emg_user) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -184,7 +177,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
                                                           retries=retries), effort=effort,
-                     **_user(emg_user))
+                     user=emg_user)
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
@@ -264,7 +257,9 @@ def main() -> None:
                         "without choosing on the test user). The error-replay row keeps its "
                         "own session")
     args = common.parse(parser)
-    emg_user = None
+    from dexemg_cli.sim.emg_draw import EmgUser
+
+    emg_user = EmgUser()  # the benchmark preset's held-out user 3, session 0
     if args.emg_user is not None:
         try:
             u, s = (int(v) for v in args.emg_user.split(":"))
@@ -272,7 +267,7 @@ def main() -> None:
             parser.error(f"--emg-user {args.emg_user!r}: expected USER:SESSION, e.g. 7:0")
         if u < 0 or s < 0:
             parser.error("--emg-user: user and session are numbers ≥ 0")
-        emg_user = (u, s)
+        emg_user = EmgUser(user=u, session=s)
     extra = (["latch"] if args.latch else []) + (
         [] if args.categories == "published" else ["categories"])  # never over the main table
     variant = ".".join(v for v in [common.default_variant(args), *extra] if v) or None
