@@ -94,8 +94,8 @@ def test_a_loop_control_refuses_what_it_cannot_run() -> None:
     with pytest.raises(DexemgError, match="need a checkpoint"):
         LoopControl(LoopBench(), "emg-closed")
     glove = LoopControl(LoopBench(), GLOVE)
-    with pytest.raises(DexemgError, match="grasp table only"):
-        glove.task_trial(GLOVE, "packaging", 0, 0)
+    with pytest.raises(DexemgError, match="no teleop-loop run of task 'juggling'"):
+        glove.task_trial(GLOVE, "juggling", 0, 0)
     config = BenchConfig(trials=1, conditions=("trained",), categories=("sphere",))
     with pytest.raises(DexemgError, match="runs as the row 'glove', not 'mine'"):
         glove.grasp_trial("mine", trial_setup(config, "trained", "sphere", 0), config)

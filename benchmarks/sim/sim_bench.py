@@ -131,9 +131,10 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
                         run: common.Run, variant: str | None, effort: bool,
-                        emg_user) -> None:
-    """A long-horizon task with EMG in the loop (emg-open, emg-closed): Grasp / Execution /
-    One-shot / With-retry, on the trials (objects, placements) of the oracle's table."""
+                        emg_user, glove: bool) -> None:
+    """A long-horizon task through the teleop loop (the glove row when `glove`, then emg-open
+    and emg-closed): Grasp / Execution / One-shot / With-retry, on the trials (objects,
+    placements) of the oracle's table."""
     from dexemg_cli.sim.loop_control import run_loop_task
     from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.reaction import ReactionConfig
@@ -142,7 +143,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
                      effort=effort, user=emg_user)
-    out = run_loop_task(task, trials, spec, seed)
+    out = run_loop_task(task, trials, spec, seed, glove=glove)
     table = out["table"]
     print()
     print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
@@ -230,7 +231,8 @@ def main() -> None:
     parser.add_argument("--no-loop", action="store_true",
                         help="skip the EMG-in-the-loop rows (emg-open, emg-closed)")
     parser.add_argument("--no-glove", action="store_true",
-                        help="skip the glove row (the operator's glove through the loop)")
+                        help="skip the glove row (the operator's glove through the loop), "
+                        "on the grasp table and the long-horizon tasks")
     parser.add_argument("--loop-trials", type=int, default=None,
                         help="trials per cell for the EMG-in-the-loop rows (default --trials)")
     parser.add_argument("--delay", type=float, default=0.25,
@@ -315,7 +317,7 @@ def main() -> None:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
                                     args.delay, args.seed, started, variant, args.effort,
-                                    emg_user)
+                                    emg_user, not args.no_glove)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed, categories=categories)

@@ -83,9 +83,9 @@ def bench_cmd(
     ),
     glove: bool = typer.Option(
         True, "--glove/--no-glove",
-        help="Grasp table: add the glove row (the operator's glove retargeted and streamed "
-        "through the real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per "
-        "trial).",
+        help="Add the glove row (the operator's glove retargeted and streamed through the "
+        "real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per grasp trial, "
+        "a few per long-horizon trial).",
     ),
     hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
     effort: bool = typer.Option(
@@ -121,12 +121,12 @@ def bench_cmd(
         raise DexemgError("--emg-session needs --model")
     controllers = _bench_controllers(model, emg_session)
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
-                           loop or (glove and task == "grasp"))
+                           loop or glove)
     if loop_spec is not None:
-        from dexemg_cli.sim.bench_run import task_loop_controls
+        from dexemg_cli.sim.bench_run import loop_controls
         from dexemg_cli.sim.loop_control import loop_controllers
 
-        controllers.update(loop_controllers(loop_spec, task_loop_controls(task, loop_spec, glove)))
+        controllers.update(loop_controllers(loop_spec, loop_controls(loop_spec, glove)))
     with progress() as bar:
         bar_id = bar.add_task("trials" if task == "grasp" else task, total=None)
         run = run_bench(task, config, controllers, output, force,
@@ -179,7 +179,7 @@ def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str
 def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
                wanted: bool) -> LoopBench | None:
     """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
-    --loop, or the glove row on the grasp table."""
+    --loop, or the glove row."""
     if not wanted:
         return None
     from dexemg_cli.sim.loop_spec import LoopBench

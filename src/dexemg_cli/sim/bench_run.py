@@ -61,16 +61,6 @@ def loop_controls(loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]
     return ((GLOVE,) if glove else ()) + (emg_controls(loop) if loop.model is not None else ())
 
 
-def task_loop_controls(task: str, loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
-    """The teleop-loop rows of `task`: the grasp table's (`loop_controls`); a long-horizon
-    task's EMG rows when `loop` names a checkpoint (no glove row)."""
-    from dexemg_cli.sim.loop_spec import emg_controls
-
-    if task == GRASP_TASK:
-        return loop_controls(loop, glove)
-    return emg_controls(loop) if loop is not None and loop.model is not None else ()
-
-
 def check_bench(task: str, output: Path | None, force: bool) -> None:
     """Refuse an unknown task or existing reports before minutes of work."""
     if task != GRASP_TASK and task not in TASKS:

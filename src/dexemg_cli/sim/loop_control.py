@@ -63,9 +63,8 @@ class LoopControl:
     def task_trial(self, name: str, task: str, trial: int, seed: int) -> TaskRun:
         self._row(name)
         if task not in LONG_HORIZON:
-            raise DexemgError(f"no EMG loop for task {task!r}; choose {', '.join(LONG_HORIZON)}")
-        if self.control == GLOVE:
-            raise DexemgError("the glove row runs on the grasp table only")
+            raise DexemgError(f"no teleop-loop run of task {task!r}; "
+                              f"choose {', '.join(LONG_HORIZON)}")
         run = LONG_HORIZON[task](trial, self.spec, self.control, seed)
         return TaskRun(run.result, run)
 
@@ -97,13 +96,17 @@ def run_loop_benchmark(config: BenchConfig, spec: LoopBench,
 
 
 def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
-                  progress: Any = None) -> dict:
-    """A long-horizon task through the teleop loop for the EMG controls (emg-open: no
-    reaction; emg-closed: `spec.reaction`; `emg_controls`), on the oracle's trials: the report
-    section of `task_loop_report`."""
+                  progress: Any = None, glove: bool = False) -> dict:
+    """A long-horizon task through the teleop loop, on the oracle's trials: the glove row when
+    `glove` (the operator's glove retargeted, no EMG: the EMG rows' ceiling), then the EMG
+    controls when `spec` names a checkpoint (emg-open: no reaction; emg-closed:
+    `spec.reaction`; `emg_controls`); the report section of `task_loop_report`."""
     if task not in LONG_HORIZON:
-        raise DexemgError(f"no EMG loop for task {task!r}; choose {', '.join(LONG_HORIZON)}")
-    controllers = loop_controllers(spec, emg_controls(spec))
+        raise DexemgError(f"no teleop-loop run of task {task!r}; choose {', '.join(LONG_HORIZON)}")
+    controls = ((GLOVE,) if glove else ()) + (emg_controls(spec) if spec.model else ())
+    if not controls:
+        raise DexemgError("no loop rows to run: add the glove row or give a checkpoint")
+    controllers = loop_controllers(spec, controls)
     runs = run_task_trials(task, trials, controllers, seed, progress)
     report = task_loop_report([r.loop for r in runs if r.loop is not None], controllers)
     assert report is not None  # the controllers are loop controls
@@ -150,6 +153,6 @@ def task_loop_report(rows: Sequence[LoopTaskResult],
     sim_s = sum(r.result.sim_time_s for r in rows)
     wall_s = sum(r.result.wall_time_s for r in rows)
     model = next(iter(loops.values())).spec.model
-    return {"model": str(model), "table": table,
+    return {"model": None if model is None else str(model), "table": table,
             "x_realtime": sim_s / wall_s if wall_s else 0.0,
             "trials": [r.as_dict() for r in rows]}

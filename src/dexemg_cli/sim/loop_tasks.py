@@ -18,8 +18,8 @@ from dexemg_cli.sim.bench_types import TaskResult
 from dexemg_cli.sim.judges import in_wrist_frame
 from dexemg_cli.sim.loop_output import TrialOutput
 from dexemg_cli.sim.loop_results import LoopTaskResult, PickReport, SweepReport
-from dexemg_cli.sim.loop_spec import LoopBench, control_spec
-from dexemg_cli.sim.loop_trial import SETTLE_S, drive, trial_operator
+from dexemg_cli.sim.loop_spec import GLOVE, LoopBench, control_spec
+from dexemg_cli.sim.loop_trial import EMG_LEAD_S, SETTLE_S, drive, trial_operator
 from dexemg_cli.sim.reaction import ReactiveOperator
 from dexemg_cli.sim.scene import Scene
 from dexemg_cli.sim.script import PLACE_CLEARANCE_M, hand_kinematics, plan_trial
@@ -28,12 +28,13 @@ _TASK_KEYS = {"packaging": 101, "wiping": 102}  # trial identities apart from th
 
 
 def _long_horizon_operator(scene, script, obj, plan, spec: LoopBench, task: str, trial: int,
-                           seed: int):
+                           seed: int, glove: bool):
     """A long-horizon task's operator: one retry at most (as the oracle's tasks allow), with
-    the EMG draw of (`task`, `seed`, `trial`)."""
+    the EMG draw of (`task`, `seed`, `trial`); the glove row reads the operator's posture with
+    no EMG lead, as on the grasp table (`loop_trial.run_loop_trial`)."""
     reaction = replace(spec.reaction, retries=min(spec.reaction.retries, 1))
     return trial_operator(scene, script, obj, plan, spec, reaction,
-                     trial=(_TASK_KEYS[task], seed, trial))
+                          0.0 if glove else EMG_LEAD_S, trial=(_TASK_KEYS[task], seed, trial))
 
 
 def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-closed",
@@ -58,8 +59,9 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
                           tuple(start_m), kin, error, tasks.BOX_FLOOR_M + tasks.BOX_DROP_M)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
+    glove = controller == GLOVE
     synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "packaging",
-                                              trial, seed)
+                                              trial, seed, glove)
     judge = tasks.PackagingJudge()
     over = [False]  # the pick ended outside the box: nothing more to do
 
@@ -76,7 +78,8 @@ def run_loop_packaging(trial: int, spec: LoopBench, controller: str = "emg-close
             over[0] = True  # placed outside the box (or never lifted): task failed
 
     summary, out = drive(scene, operator, spec, synth, on_tick,
-                         done=lambda o: over[0] and o.t_s >= operator.end_s + SETTLE_S)
+                         done=lambda o: over[0] and o.t_s >= operator.end_s + SETTLE_S,
+                         glove=glove)
     picks = out.grasp_judges()
     result = _task_result("packaging", controller, trial, obj.name, picks[0].grasped,
                           judge.done(scene), len(picks), scene, wall0)
@@ -218,7 +221,8 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
     press it down on the region and sweep the rows (each stroke planned from the sponge's pose
     when its turn comes, as in `tasks.run_wiping`); one re-grasp after a failed grasp or a lost
     sponge (closed loop). Judged by the oracle's judges (`tasks.SweepJudge`); the loop's part
-    is `_LoopWiping`."""
+    is `_LoopWiping`. The glove row (`GLOVE`) streams the operator's retargeted glove instead
+    of EMG (`sim.glove`)."""
     wall0 = time.perf_counter()
     spec = control_spec(spec, controller)
     obj, rng, xy, yaw, scene = tasks.task_scene(trial, seed, tasks.WIPING_CATEGORY, spec.side,
@@ -233,11 +237,12 @@ def run_loop_wiping(trial: int, spec: LoopBench, controller: str = "emg-closed",
         return tasks.pick_for_wiping(pick)
 
     script = plan(xy, yaw, scene.config.wrist_start_m)
+    glove = controller == GLOVE
     synth, operator = _long_horizon_operator(scene, script, obj, plan, spec, "wiping",
-                                              trial, seed)
+                                              trial, seed, glove)
     run = _LoopWiping(operator, spec.reaction.enabled, spec.reaction.slip_m)
     # the output exists once the loop is built; `done` runs before the first tick
-    summary, out = drive(scene, operator, spec, synth, run.on_tick, done=run.done)
+    summary, out = drive(scene, operator, spec, synth, run.on_tick, done=run.done, glove=glove)
     judged = out.grasp_judges()
     picks = tuple(PickReport(bool(p.grasped), sweep=run.reports.get(k + 1))
                   for k, p in enumerate(judged))
