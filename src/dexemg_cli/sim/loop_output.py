@@ -65,6 +65,10 @@ class TrialOutput:
         self.efforts: list[tuple[float, float, float]] = []
         self._hold_effort: list[tuple[float, float]] = []
 
+    def measured_positions_rad(self, joint_names: Sequence[str]) -> np.ndarray:
+        """Measured angles of `joint_names` (a `JointStateOutput`, for the torque bound)."""
+        return self.scene.joint_positions_of(tuple(joint_names))
+
     def send_effort(self, t_ns: int, effort: float, closure_rad: float) -> None:
         """The decoded grip effort of the tick just sent (its closure is in the command);
         also kept while the first attempt holds the object, as for the hold error."""

@@ -109,6 +109,10 @@ class SimRobot:
         position = T[:3, 3] + np.array([0.0, 0.0, TABLE_TOP_Z_M])
         return position, quat
 
+    def measured_positions_rad(self, joint_names: Sequence[str]) -> np.ndarray:
+        """Measured angles of `joint_names` (a `JointStateOutput`, for the torque bound)."""
+        return self.scene.joint_positions_of(tuple(joint_names))
+
     def joint_positions(self) -> dict[str, float]:
         """Measured joint angles by name."""
         return dict(zip(self.scene.joint_names, self.scene.joint_positions(), strict=True))

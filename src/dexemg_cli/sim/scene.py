@@ -86,6 +86,7 @@ class Scene:
     hand: SimHand | None = None
     _ctrl_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
     _force6: np.ndarray = field(default_factory=lambda: np.zeros(6), repr=False)
+    _qpos_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
 
     # -- driving -------------------------------------------------------------------------------
     def set_wrist(self, position_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
@@ -125,6 +126,19 @@ class Scene:
     def joint_positions(self) -> np.ndarray:
         """Measured hand joint angles (22,) in `joint_names` order."""
         return np.array([self.data.qpos[self.qpos_adr[n]] for n in self.joint_names])
+
+    def joint_positions_of(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
+        """Measured angles (J,) of the named hand joints, in that order (the index is resolved
+        once per distinct name list, as for `set_joint_targets`)."""
+        key = tuple(names)
+        index = self._qpos_index.get(key)
+        if index is None:
+            unknown = [n for n in key if n not in self.qpos_adr]
+            if unknown:
+                raise DexemgError(f"joint {unknown[0]!r} is not a joint of the simulated hand "
+                                  f"({self.config.side} {self.config.hand})")
+            index = self._qpos_index[key] = np.array([self.qpos_adr[n] for n in key], int)
+        return self.data.qpos[index].copy()
 
     def object_position(self, index: int = 0) -> np.ndarray:
         """Centre of object `index` (3,): the body origin, or the vertex mean of a soft body."""

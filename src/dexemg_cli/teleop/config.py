@@ -143,6 +143,25 @@ class EffortConfig:
     wrap_closes: WrapCloses = "distal"
     # time constant of the exponential smoothing of the decoded effort; 0 = none
     smoothing_s: Annotated[float, Interval(ge=0.0, le=5.0)] = 0.1
+    # the grip-torque bound (`teleop.effort`, "The torque bound"): each flexion joint's command
+    # leads the robot's measured angle by at most the share of `full_torque_lead_rad` the
+    # decoded effort asks for, so a position servo presses with at most that share of its
+    # torque. Needs an output that reports measured joints (the simulator); off by default
+    torque_bound: bool = False
+    # the share of the servo torque a relaxed effort still gets (a light object is held)
+    torque_floor: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.2
+    # the decoded effort at which the bound reaches the servo's full torque
+    full_torque_effort: Annotated[float, Interval(gt=0.0, le=1.0)] = 1.0
+    # the command-to-measured lead at which the servos reach full torque (the simulated
+    # hand's: `hands.mjcf.SERVO_FULL_EFFORT_ERROR_RAD`)
+    full_torque_lead_rad: Annotated[float, Interval(gt=0.0, le=1.0)] = 0.15
+    # lead allowed on top of the bound per rad/s of measured closing speed, for the servo's
+    # own damping (the bound holds the torque that presses, not the one that moves the
+    # finger): under the bound alone a free finger would crawl (wave22's PIP at the floor's
+    # 0.03 rad lead: 0.8 rad/s, its DIP 0.46 rad/s, i.e. 0.04 and 0.065 s of lead per rad/s).
+    # Below both, as the measured speed of a finger pressing on an object is contact noise
+    # that more lead turns into grip (benchmarks/teleop/torque_bound.py)
+    damping_lead_s: Annotated[float, Interval(ge=0.0, le=1.0)] = 0.03
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,26 @@ Flexion joints are those of the one rule teleop's grasp layers share, by joint n
 (`teleop.flexion`: the `*_CMC_FE`, `*_MCP_FE`, `*_PIP`, `*_DIP` and `*_IP` joints of wave22 and
 of hands named like it; the grasp latch holds exactly these); ad/abduction and the pinky's palm
 arch never move. The flexion direction is the side of the joint's larger range.
+
+The torque bound (`torque_bound`, off by default). Closure beyond contact presses harder, but
+a decoded pose that already over-closes on an object (the labels wrap and press, and an
+operator who sees an object not rise closes the hand further) presses as hard as the servos
+can, whatever the effort says: an egg is crushed by the same grip that lifts a 2.3 kg ball.
+With the robot's measured joint angles (an output that reports them, `JointStateOutput`) the
+decoded effort can bound the grip itself. A position servo's torque grows with the lead of its
+command over the measured angle and saturates at `full_torque_lead_rad`, so each flexion
+joint's command is held to at most
+
+    measured + sign · full_torque_lead_rad · clip(max(torque_floor, effort / full_torque_effort))
+
+along its flexion direction: the decoded effort sets the share of the servo torque that the
+grip may use (the floor keeps a light object held at a relaxed effort). A servo also needs a
+lead to move against its own damping, so the bound adds `damping_lead_s` times the joint's
+measured closing speed (between ticks): what it holds is the torque that presses, not the one
+that moves the finger. Without that term a freely closing finger would crawl under the bound;
+a finger that an object stops closes at about 0 and gets the bound alone. Opening is never
+bounded. The bound is applied after the closure, before the safety layer, and only when the
+effort is mapped.
 """
 
 from __future__ import annotations
@@ -128,6 +148,9 @@ class EffortMapper:
         self.effort = 0.0  # the newest decoded value (mean of the tick's frames)
         self.smoothed = 0.0
         self.extra_rad = 0.0  # closure added this tick, per flexion joint of a contact finger
+        self.bounded_rad = 0.0  # the largest closure the torque bound took back this tick
+        self._measured_before: np.ndarray | None = None  # the torque bound's last reading
+        self._tick_s = float(tick_s)
         self.contact = np.zeros(len(FINGERS), bool)
         self.rejected = 0  # effort values that were not finite (ignored)
         self._target = np.zeros(len(joint_names))
@@ -149,8 +172,9 @@ class EffortMapper:
 
     def reset(self) -> None:
         """The model restarted: forget the effort (a fresh start is relaxed)."""
-        self.effort = self.smoothed = self.extra_rad = 0.0
+        self.effort = self.smoothed = self.extra_rad = self.bounded_rad = 0.0
         self._seen = False
+        self._measured_before = None
 
     def update(self, effort: np.ndarray) -> None:
         """This tick's decoded effort values (m,) (one per pose frame); non-finite values are
@@ -186,6 +210,33 @@ class EffortMapper:
             self._mask &= self._wrap_mask
         idx = self.joints.index[self._mask]
         out[idx] += self.extra_rad * self.joints.sign[self._mask]
+        return out
+
+    def bound(self, target_rad: np.ndarray, measured_rad: np.ndarray) -> np.ndarray:
+        """`target_rad` (J,) with each flexion joint's closure held to the torque bound's lead
+        over `measured_rad` (J,) (module docstring); writes into the mapper's own array and
+        sets `bounded_rad`, the largest closure it took back this tick."""
+        out = self._target
+        if out is not target_rad:
+            out[:] = target_rad
+        j = self.joints
+        if j.empty:
+            self.bounded_rad = 0.0
+            return out
+        cfg = self.cfg
+        share = min(1.0, max(cfg.torque_floor, self.smoothed / cfg.full_torque_effort))
+        lead_rad = cfg.full_torque_lead_rad * share
+        measured = np.asarray(measured_rad, np.float64)[j.index]
+        previous = self._measured_before
+        self._measured_before = measured
+        # closure beyond the bound, along each joint's flexion direction (≤ 0: within it)
+        excess = (out[j.index] - measured) * j.sign - lead_rad
+        if previous is not None:  # the lead that moves the finger is not bounded (docstring)
+            closing_rad_s = (measured - previous) * j.sign / self._tick_s
+            excess -= cfg.damping_lead_s * np.maximum(closing_rad_s, 0.0)
+        np.maximum(excess, 0.0, out=excess)
+        out[j.index] -= excess * j.sign
+        self.bounded_rad = float(excess.max())
         return out
 
     def contact_names(self) -> list[str]:

@@ -35,7 +35,7 @@ from dexemg_cli.teleop.effort import EffortMapper
 from dexemg_cli.teleop.guards import EmgGuard, PoseGuard
 from dexemg_cli.teleop.latch import GraspLatch
 from dexemg_cli.teleop.outputs import STATE_NAMES, TeleopLog
-from dexemg_cli.teleop.robot_output import EffortOutput, RobotOutput
+from dexemg_cli.teleop.robot_output import EffortOutput, RobotOutput, joint_state_reader
 from dexemg_cli.teleop.safety import (
     ChannelQuality,
     SafetyCounters,
@@ -315,6 +315,12 @@ class TeleopLoop:
         self.effort_stats = EffortStats()
         self._has_effort = False
         self._send_effort = output.send_effort if isinstance(output, EffortOutput) else None
+        # the effort's grip-torque bound reads the robot's measured joints (`teleop.effort`)
+        self._measured = joint_state_reader(output) if cfg.effort.torque_bound else None
+        if cfg.effort.enabled and cfg.effort.torque_bound and self._measured is None:
+            raise DexemgError(
+                "effort.torque_bound needs the robot's measured joint angles and this output "
+                "does not report them; use --robot sim, or set [effort] torque_bound = false")
 
     # -- controls -------------------------------------------------------------------------
     def request_calibration(self) -> None:
@@ -513,6 +519,8 @@ class TeleopLoop:
         mapped = target is not None and self._has_effort and self.cfg.effort.enabled
         if mapped and target is not None:
             target = self.effort.apply(target)  # beyond the (latched) decoded pose
+            if self._measured is not None:  # the grip's torque held to the decoded effort
+                target = self.effort.bound(target, self._measured(self.joint_names))
         return target, mapped
 
     def _publish(self, command: np.ndarray, mapped: bool) -> tuple[int, float]:

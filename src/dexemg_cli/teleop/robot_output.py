@@ -8,6 +8,8 @@ so this is the last line, not the mechanism.
 
 An output may also take the decoded grip effort of a model with an effort output
 (`EffortOutput.send_effort`, once per tick after `send`); the loop calls it where it exists.
+An output that reports the robot's measured joints (`JointStateOutput`) also serves the
+effort's grip-torque bound.
 """
 
 from __future__ import annotations
@@ -50,6 +52,27 @@ class EffortOutput(Protocol):
         squeeze); closure_rad: the closure the loop added for it this tick (0: none), already
         inside the command just sent."""
         ...
+
+
+@runtime_checkable
+class JointStateOutput(Protocol):
+    """An output that reports the robot's measured joint angles (the simulator): what the
+    effort's grip-torque bound (`teleop.effort`) needs."""
+
+    def measured_positions_rad(self, joint_names: Sequence[str]) -> np.ndarray:
+        """The measured angles (J,) in the order of `joint_names`, as of the last command."""
+        ...
+
+
+def joint_state_reader(output: object) -> Callable[[Sequence[str]], np.ndarray] | None:
+    """The measured-joint reader of `output` (`JointStateOutput`), looking through wrappers
+    that forward to an `inner` output (the live view); None when the robot reports none."""
+    seen: object | None = output
+    while seen is not None:
+        if isinstance(seen, JointStateOutput):
+            return seen.measured_positions_rad
+        seen = getattr(seen, "inner", None)
+    return None
 
 
 # (joint_names in command order, control rate in Hz) → an open output.
