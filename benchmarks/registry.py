@@ -299,6 +299,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("wrap_all", "--wrap-closes all: every finger joint closing in a wrap")),
               runs=((), ("--variant", "wrap_distal"),
                     ("--wrap-closes", "all", "--variant", "wrap_all"))),
+    Benchmark("teleop/torque_bound.py",
+              "the effort's grip-torque bound: free closing speed of every flexion joint "
+              "under the floor's lead (the damping lead's source), and the egg over-closed by "
+              "0.3 rad and the heavy ball held by the bound at constant efforts and damping "
+              "leads (outcome, peak grip force, crushes)",
+              _s(30, True), _m(2, False), ("torque_bound",)),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "
@@ -328,7 +334,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "--emg-user 7:0: the shipped model's loop rows on a person the table does not "
                 "test (user 7), to choose between draws without the test user"),
                ("val_u7_seed1", "the same for seed 1"),
-               ("val_u7_seed2", "the same for seed 2"))),
+               ("val_u7_seed2", "the same for seed 2"),
+               ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
+                "with the glove row through the loop beside the EMG rows"))),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
               "postures per category against the plans), read off its per-trial holds",
@@ -414,7 +422,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("emg_wrap", "--no-margins --latch --effort: the EMG loop rows, latched and "
                             "with effort, on the sample model retrained on wrapping grasps"),
                ("emg_pinky", "the same on the sample model retrained on labels with the "
-                             "pinky's 40 mm wrap squeeze")),
+                             "pinky's 40 mm wrap squeeze"),
+               ("bound", "--no-margins --effort --torque-bound: the EMG loop rows with the "
+                         "effort row also run with the grip-torque bound")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",

@@ -131,7 +131,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
 
 def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
                         run: common.Run, variant: str | None, effort: bool,
-                        emg_user, glove: bool) -> None:
+                        emg_user, glove: bool, torque_bound: bool = False,
+                        ensemble: tuple[Path, ...] = ()) -> None:
     """A long-horizon task through the teleop loop (the glove row when `glove`, then emg-open
     and emg-closed): Grasp / Execution / One-shot / With-retry, on the trials (objects,
     placements) of the oracle's table."""
@@ -142,7 +143,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
-                     effort=effort, user=emg_user)
+                     effort=effort, user=emg_user, torque_bound=torque_bound, ensemble=ensemble)
     out = run_loop_task(task, trials, spec, seed, glove=glove)
     table = out["table"]
     print()
@@ -160,7 +161,7 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   retries: int, jobs: int, glove: bool, effort: bool, latch: bool,
-                  emg_user) -> dict:
+                  emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = ()) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -178,7 +179,7 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
                                                           retries=retries), effort=effort,
-                     user=emg_user)
+                     user=emg_user, torque_bound=torque_bound, ensemble=ensemble)
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
@@ -243,6 +244,14 @@ def main() -> None:
     parser.add_argument("--effort", action="store_true",
                         help="also run emg-closed+effort (the decoded grip effort mapped onto "
                         "the command) beside emg-closed, which runs without it")
+    parser.add_argument("--ensemble", type=Path, nargs="+", default=[], metavar="CKPT",
+                        help="more checkpoints decoding beside --model in the loop rows, every "
+                        "frame the mean of all (teleop --ensemble); the error-replay row keeps "
+                        "--model alone")
+    parser.add_argument("--torque-bound", action="store_true",
+                        help="with --effort: also run emg-closed+effort+bound (the effort's "
+                        "grip-torque bound on: the decoded effort sets the share of the servo "
+                        "torque a grip may use)")
     parser.add_argument("--only", choices=("all", "grasp", "packaging", "wiping"),
                         default="all",
                         help="run only the grasp table or only one long-horizon task")
@@ -259,6 +268,8 @@ def main() -> None:
                         "without choosing on the test user). The error-replay row keeps its "
                         "own session")
     args = common.parse(parser)
+    if args.torque_bound and not args.effort:
+        parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
     from dexemg_cli.sim.emg_draw import EmgUser
 
     emg_user = EmgUser()  # the benchmark preset's held-out user 3, session 0
@@ -317,7 +328,8 @@ def main() -> None:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
                                     args.delay, args.seed, started, variant, args.effort,
-                                    emg_user, not args.no_glove)
+                                    emg_user, not args.no_glove, args.torque_bound,
+                                    tuple(args.ensemble))
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed, categories=categories)
@@ -333,7 +345,8 @@ def main() -> None:
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
                                  args.delay, args.retries, args.jobs, not args.no_glove,
                                  args.effort,
-                                 args.latch, emg_user)
+                                 args.latch, emg_user, args.torque_bound,
+                                 tuple(args.ensemble))
     table = result.table()
     md = markdown(result)
     if loop is not None:

@@ -8,7 +8,8 @@
 2. rows: SR, DR and crush rate per category with 95 % Wilson intervals for the oracle and the
    glove (and, with --model, the error replay and the EMG loop rows emg-open and emg-closed,
    with --latch also emg-closed+latch, with --effort also emg-closed+effort: the decoded grip
-   effort mapped onto the command) on the fragile and heavy categories.
+   effort mapped onto the command, and with --torque-bound also emg-closed+effort+bound: the
+   effort's grip-torque bound on) on the fragile and heavy categories.
 
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --quick   # 2 + 1 trials
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --margin-trials 6 --trials 4 \
@@ -17,6 +18,8 @@
         --model sample_data/emg2pose-synthetic.pt --latch --variant emg   # + EMG rows, latched
     nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --no-margins --trials 4 \
         --model sample_data/emg2pose-synthetic.pt --latch --effort --variant emg_wrap
+    nice -n 10 .venv/bin/python benchmarks/sim/sim_force_objects.py --no-margins --trials 4 \
+        --model sample_data/emg2pose-synthetic.pt --effort --torque-bound --variant bound
 
 Writes benchmarks/results/sim/sim_force_objects.json (sim_force_objects.NAME.json with --variant
 NAME, .quick.json with --quick). Every number is measured in this run.
@@ -95,15 +98,22 @@ def probe(category: str, variants, trials: int) -> dict:
 
 
 def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
-               emg_loop: bool = True, effort: bool = False) -> dict:
+               emg_loop: bool = True, effort: bool = False, torque_bound: bool = False) -> dict:
     """Oracle, glove (and EMG loop, optionally latched, optionally with the decoded effort
-    mapped) rows on the force categories."""
+    mapped, and with it optionally its grip-torque bound) rows on the force categories."""
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
     from dexemg_cli.sim.controllers import Controller
     from dexemg_cli.sim.loop_control import run_loop_benchmark
-    from dexemg_cli.sim.loop_spec import CONTROLS, EFFORT_CONTROL, GLOVE, LATCH, LoopBench
+    from dexemg_cli.sim.loop_spec import (
+        BOUND_CONTROL,
+        CONTROLS,
+        EFFORT_CONTROL,
+        GLOVE,
+        LATCH,
+        LoopBench,
+    )
     from dexemg_cli.sim.loop_tables import loop_comparisons, loop_table
     from dexemg_cli.sim.objects import FORCE_CATEGORIES
     from dexemg_cli.sim.scripted import Oracle, emg_control
@@ -119,6 +129,7 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
     if model is not None and emg_loop:
         controls += CONTROLS + (("emg-closed" + LATCH,) if latch else ())
         controls += (EFFORT_CONTROL,) if effort else ()
+        controls += (BOUND_CONTROL,) if effort and torque_bound else ()
     t0 = time.perf_counter()
     loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
                               progress=lambda d, n: log(f"  loop trial {d}/{n}")
@@ -159,12 +170,17 @@ def main() -> None:
     parser.add_argument("--latch", action="store_true", help="also the emg-closed+latch row")
     parser.add_argument("--effort", action="store_true",
                         help="also the emg-closed+effort row (the decoded grip effort mapped)")
+    parser.add_argument("--torque-bound", action="store_true",
+                        help="with --effort: also emg-closed+effort+bound (the effort's "
+                        "grip-torque bound on)")
     parser.add_argument("--no-emg-loop", action="store_true",
                         help="with --model: the error replay only, no EMG loop rows (quick)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-margins", action="store_true")
     parser.add_argument("--no-rows", action="store_true")
     args = common.parse(parser, {"margin_trials": 2, "trials": 1})
+    if args.torque_bound and not args.effort:
+        parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
     from dexemg_cli.sim.objects import FORCE_CATEGORIES, OBJECTS
 
     t0 = time.perf_counter()
@@ -180,7 +196,7 @@ def main() -> None:
     if not args.no_rows:
         log(f"rows, {args.trials} trials per cell")
         out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs,
-                                 not args.no_emg_loop, args.effort)
+                                 not args.no_emg_loop, args.effort, args.torque_bound)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),

@@ -94,6 +94,13 @@ def bench_cmd(
         "decoded grip effort mapped onto the command (emg-open and emg-closed run without it; "
         "a model without an effort output gives the same commands as emg-closed).",
     ),
+    ensemble: list[Path] = typer.Option(
+        None, "--ensemble", help="With --loop: another checkpoint decoding beside --model in "
+        "the loop rows, every frame the mean of all (repeat it; as teleop --ensemble)."),
+    torque_bound: bool = typer.Option(
+        False, "--torque-bound", help="With --loop --effort: also run "
+        "emg-closed+effort+bound, the effort row with the grip-torque bound on (the decoded "
+        "effort sets the share of the servo torque a grip may use)."),
     latch: bool = typer.Option(
         False, "--latch", help="With --loop: the EMG rows with the teleop grasp latch on "
         "(emg-open+latch, emg-closed+latch, and emg-closed+effort+latch with --effort; grasp "
@@ -104,6 +111,11 @@ def bench_cmd(
     from dexemg_cli.sim.bench_types import BenchConfig
 
     _check_bench_options(trials, jobs, seed, loop, model, latch, task)
+    if ensemble and not loop:
+        raise DexemgError("--ensemble needs --loop (the loop rows decode with it)")
+    if torque_bound and not (loop and effort):
+        raise DexemgError("--torque-bound needs --loop --effort (it bounds the effort row's "
+                          "grip)")
     if output is not None:
         check_output_dir(output)
     if episodes is not None:
@@ -121,7 +133,7 @@ def bench_cmd(
         raise DexemgError("--emg-session needs --model")
     controllers = _bench_controllers(model, emg_session)
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
-                           loop or glove)
+                           loop or glove, torque_bound, tuple(ensemble or ()))
     if loop_spec is not None:
         from dexemg_cli.sim.bench_run import loop_controls
         from dexemg_cli.sim.loop_control import loop_controllers
@@ -177,14 +189,16 @@ def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str
 
 
 def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
-               wanted: bool) -> LoopBench | None:
+               wanted: bool, torque_bound: bool = False,
+               ensemble: tuple[Path, ...] = ()) -> LoopBench | None:
     """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
     --loop, or the glove row."""
     if not wanted:
         return None
     from dexemg_cli.sim.loop_spec import LoopBench
 
-    return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch)
+    return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch,
+                     torque_bound=torque_bound, ensemble=ensemble)
 
 
 def _print_bench(run: BenchRun, task: str, trials: int) -> None:

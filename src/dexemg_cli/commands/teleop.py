@@ -103,6 +103,10 @@ def _summary_table(summary) -> Table:
 def teleop_cmd(
     ctx: typer.Context,
     model: Path = typer.Option(None, "--model", help="Checkpoint (.pt) from `dexemg train`."),
+    ensemble: list[Path] = typer.Option(
+        None, "--ensemble", help="Another checkpoint decoding beside --model, every frame the "
+        "mean of all (repeat it: independently trained draws of one recipe; K models cost K "
+        "updates per tick)."),
     emg: str = typer.Option(None, "--emg", help="EMG source: replay:SESSION.mcap, lsl:type=EMG, "
                             "gforce[:ADDRESS], synthetic[:user=U,session=S] (the synthetic "
                             "operator, live)."),
@@ -138,6 +142,10 @@ def teleop_cmd(
     latch: bool = typer.Option(False, "--latch", help="Grasp latch: hold the closed fingers "
                                "after a sustained decoded closure, release on a sustained "
                                "decoded opening (\\[latch] in --config; off by default)."),
+    torque_bound: bool = typer.Option(
+        False, "--torque-bound", help="Grip-torque bound: the decoded effort sets the share of "
+        "the servo torque a grip may use, through each finger's measured angle (needs an "
+        "effort model and --sim; \\[effort] torque_bound in --config; off by default)."),
     view: bool = typer.Option(False, "--view", help="Serve a live 3D hand + joint plots page "
                               "(viser, offline; needs the view extra)."),
     view_port: int = typer.Option(8080, "--view-port", help="Port of the --view page, 0 to "
@@ -171,7 +179,8 @@ def teleop_cmd(
         model, emg, wrist=wrist, robot=robot, hand=hand, log=log, force=force,
         duration_s=parse_duration_s(duration), calibrate_wrist=calibrate_wrist, view=view,
         view_port=view_port, config_path=config, rate_hz=rate, mode=mode, smoothing=smoothing,
-        threads=threads, convert=convert, latch=latch,
+        threads=threads, convert=convert, latch=latch, torque_bound=torque_bound,
+        ensemble=tuple(ensemble or ()),
     )
     show_panel = not no_panel and not console.quiet
     holder: dict = {}

@@ -125,9 +125,9 @@ def grasp_loop_report(result: bench.BenchResult,
     loops = _loop_controls(controllers)
     if not loops:
         return None
-    model = next(iter(loops.values())).spec.model
-    return {"model": None if model is None else str(model), "controls": list(loops),
-            **loop_report(result.loop_trials)}
+    spec = next(iter(loops.values())).spec
+    return {"model": None if spec.model is None else str(spec.model),
+            **_ensemble_of(spec), "controls": list(loops), **loop_report(result.loop_trials)}
 
 
 def task_loop_report(rows: Sequence[LoopTaskResult],
@@ -152,7 +152,13 @@ def task_loop_report(rows: Sequence[LoopTaskResult],
         table[control] = counts
     sim_s = sum(r.result.sim_time_s for r in rows)
     wall_s = sum(r.result.wall_time_s for r in rows)
-    model = next(iter(loops.values())).spec.model
-    return {"model": None if model is None else str(model), "table": table,
+    spec = next(iter(loops.values())).spec
+    return {"model": None if spec.model is None else str(spec.model), **_ensemble_of(spec),
+            "table": table,
             "x_realtime": sim_s / wall_s if wall_s else 0.0,
             "trials": [r.as_dict() for r in rows]}
+
+
+def _ensemble_of(spec: LoopBench) -> dict[str, Any]:
+    """The report's `ensemble` entry (the checkpoints decoding beside `model`), if any."""
+    return {"ensemble": [str(p) for p in spec.ensemble]} if spec.ensemble else {}

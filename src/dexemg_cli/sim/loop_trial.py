@@ -183,7 +183,7 @@ def drive(scene: Scene, operator: ReactiveOperator, spec: LoopBench, synth, on_t
     emg = intent_emg_source(synth, operator, clock)
     wrist = OperatorWristSource(operator, clock, lambda: emg.delay_s)
     opts = TeleopOptions(model=spec.model, emg=emg.name, robot="sim", hand=spec.hand,
-                         calibrate_wrist=True, config=cfg, log=log)
+                         calibrate_wrist=True, config=cfg, log=log, ensemble=spec.ensemble)
     loop = build_loop(opts, clock=clock, open_robot=open_robot, emg_source=emg,
                       wrist_source=wrist)
     return _run(loop, output_box[0], operator, done)

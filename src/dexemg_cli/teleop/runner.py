@@ -48,6 +48,9 @@ class TeleopOptions:
     view_port: int = 8080
     convert: bool = False  # convert a model whose hand differs by a known mapping (exact)
     config: TeleopConfig = field(default_factory=TeleopConfig)
+    # more checkpoints decoding beside `model`, every frame the mean of all
+    # (`model.ensemble`: independently trained draws of one recipe)
+    ensemble: tuple[Path, ...] = ()
 
 
 def robot_side(joint_names: tuple[str, ...], hand: str = "wave22") -> str:
@@ -88,6 +91,13 @@ def make_predictor(ckpt: Any, mode: str) -> Any:
     return StreamingPredictor(ckpt) if mode == "stream" else WindowPredictor(ckpt)
 
 
+def make_ensemble_predictor(ckpts: tuple[Any, ...], mode: str) -> Any:
+    """The mean of each checkpoint's own predictor (`model.ensemble`)."""
+    from dexemg_cli.model.ensemble import EnsemblePredictor
+
+    return EnsemblePredictor([make_predictor(c, mode) for c in ckpts])
+
+
 def build_loop(
     opts: TeleopOptions,
     clock: Clock | None = None,
@@ -122,8 +132,14 @@ def build_loop(
     ckpt = match.ckpt
     if match.negated:
         logging.getLogger(__name__).warning("%s", match.note)
+    members = tuple(_ensemble_member(path, robot_fingerprint, opts.convert)
+                    for path in opts.ensemble)
+    if members:
+        from dexemg_cli.model.ensemble import check_members
+
+        check_members((ckpt, *members), [str(opts.model), *map(str, opts.ensemble)])
     exported = False
-    if cfg.loop.mode == "window" and not match.negated:  # an export is of the file's weights
+    if cfg.loop.mode == "window" and not match.negated and not members:  # of the file's weights
         from dexemg_cli.teleop.export import load_window_export
 
         ckpt, exported = load_window_export(Path(opts.model), ckpt)
@@ -150,7 +166,8 @@ def build_loop(
             "emg_units": "uV",
             "software_version": __version__,
             "teleop": {
-                "model": str(opts.model), "emg": opts.emg, "wrist": opts.wrist,
+                "model": str(opts.model), "ensemble": [str(p) for p in opts.ensemble],
+                "emg": opts.emg, "wrist": opts.wrist,
                 "robot": opts.robot, "hand": opts.hand, "rate_hz": cfg.loop.rate_hz,
                 "mode": cfg.loop.mode,
                 "smoothing": cfg.loop.smoothing,
@@ -165,7 +182,8 @@ def build_loop(
                         flush_ticks=max(1, int(cfg.loop.stats_flush_s * cfg.loop.rate_hz)),
                         force=opts.force)
     return TeleopLoop(
-        predictor=make_predictor(ckpt, cfg.loop.mode),
+        predictor=(make_ensemble_predictor((ckpt, *members), cfg.loop.mode) if members
+                   else make_predictor(ckpt, cfg.loop.mode)),
         model_joint_names=ckpt.joint_names,
         emg_channels=ckpt.config.channels,
         emg_rate_hz=ckpt.config.emg_rate_hz,
@@ -179,6 +197,17 @@ def build_loop(
         on_status=on_status,
         calibrate_wrist=opts.calibrate_wrist,
     )
+
+
+def _ensemble_member(path: Path, robot_fingerprint: dict[str, Any], convert: bool) -> Any:
+    """One more checkpoint of an ensemble, matched to the driven hand as the first one is."""
+    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model.hand import match_hand
+
+    match = match_hand(load_checkpoint(path), robot_fingerprint, f"checkpoint {path}", convert)
+    if match.negated:
+        logging.getLogger(__name__).warning("%s", match.note)
+    return match.ckpt
 
 
 def run_teleop(
@@ -209,5 +238,6 @@ def options_from_cli(model: Path, emg: str, **kwargs: Any) -> TeleopOptions:
         loop__smoothing=kwargs.pop("smoothing", None),
         loop__threads=kwargs.pop("threads", None),
         latch__enabled=True if kwargs.pop("latch", False) else None,  # --latch; else the file's
+        effort__torque_bound=True if kwargs.pop("torque_bound", False) else None,
     )
     return TeleopOptions(model=Path(model), emg=emg, config=cfg, **kwargs)

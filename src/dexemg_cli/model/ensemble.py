@@ -1,0 +1,77 @@
+"""Several trained draws of one recipe decoding together: the mean of their poses and efforts.
+
+Why: two trainings of the same recipe on the same data (another seed) differ in closed-loop
+grasp success by as much as a change of recipe does, in an order that offline accuracy and
+another person's loop do not share, so choosing one draw is a lottery. Averaging K draws is
+the standard remedy (a deep ensemble): each keeps its own input normalisation and streaming
+state, and every frame is the mean of theirs. The cost is K model updates per tick.
+
+Members must decode the same thing at the same times: the same joints in the same order,
+EMG channels, EMG rate and samples per pose frame, and all or none with an effort output
+(`check_members`, one line naming the first difference).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from dexemg_cli.errors import DexemgError
+
+
+class _Member(Protocol):
+    effort: np.ndarray | None
+    pose_rate_hz: float
+
+    def push(self, emg_uV: np.ndarray) -> np.ndarray: ...
+
+    def reset(self, theta0_rad: np.ndarray | None = None) -> None: ...
+
+
+def check_members(ckpts: Sequence[Any], names: Sequence[str]) -> None:
+    """Refuse members that do not decode the same frames as the first (`names`: one label
+    per checkpoint, for the message)."""
+    first = ckpts[0]
+    for ckpt, name in zip(ckpts[1:], names[1:], strict=True):
+        if ckpt.kind != first.kind:
+            why = f"is a {ckpt.kind} model, {names[0]} a {first.kind} one"
+        elif tuple(ckpt.joint_names) != tuple(first.joint_names):
+            why = "predicts other joints (or in another order)"
+        elif ckpt.config.channels != first.config.channels:
+            why = f"takes {ckpt.config.channels} EMG channels, not {first.config.channels}"
+        elif ckpt.config.emg_rate_hz != first.config.emg_rate_hz:
+            why = f"takes EMG at {ckpt.config.emg_rate_hz:g} Hz, not {first.config.emg_rate_hz:g}"
+        elif ckpt.config.samples_per_frame != first.config.samples_per_frame:
+            why = "decodes poses at another rate"
+        elif ckpt.has_effort != first.has_effort:
+            why = "has an effort output where the first has none" if ckpt.has_effort else (
+                "has no effort output where the first has one")
+        else:
+            continue
+        raise DexemgError(f"ensemble member {name} {why}; an ensemble averages draws of one "
+                          "recipe on one hand")
+
+
+class EnsemblePredictor:
+    """Teleop's `Predictor` over K member predictors: each push goes to every member and
+    returns the mean of their (m, J) frames; `effort` is the mean of theirs (None without)."""
+
+    def __init__(self, members: Sequence[_Member]) -> None:
+        if not members:
+            raise DexemgError("an ensemble needs at least one model")
+        self.members = tuple(members)
+        self.pose_rate_hz = self.members[0].pose_rate_hz
+        self.effort: np.ndarray | None = None
+
+    def reset(self, theta0_rad: np.ndarray | None = None) -> None:
+        for member in self.members:
+            member.reset(theta0_rad)
+        self.effort = self.members[0].effort
+
+    def push(self, emg_uV: np.ndarray) -> np.ndarray:
+        frames = [member.push(emg_uV) for member in self.members]
+        efforts = [member.effort for member in self.members if member.effort is not None]
+        self.effort = np.mean(efforts, axis=0) if efforts else None  # all members or none
+        return np.mean(frames, axis=0)
