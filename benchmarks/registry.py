@@ -337,6 +337,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("val_u7_seed2", "the same for seed 2"),
                ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
                 "with the glove row through the loop beside the EMG rows"))),
+    Benchmark("sim/sim_ensemble.py",
+              "three trained draws of the default recipe decoding together (teleop "
+              "--ensemble) against each draw alone: the grasp table's emg-closed row on the "
+              "held-out user and on user 7 (draws 1 and 2 from make_sample_model.py --seed N "
+              "in runs/, not shipped)",
+              _m(2, True), _m(40, False), ("sim_ensemble",),
+              requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "
               "postures per category against the plans), read off its per-trial holds",
