@@ -305,6 +305,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "0.3 rad and the heavy ball held by the bound at constant efforts and damping "
               "leads (outcome, peak grip force, crushes)",
               _s(30, True), _m(2, False), ("torque_bound",)),
+    Benchmark("teleop/ensemble_cost.py",
+              "what teleop --ensemble costs per tick: the model update of the sample model "
+              "alone against it with two more draws beside it, alternating rounds (draws 1 "
+              "and 2 from make_sample_model.py --seed N in runs/, not shipped)",
+              _s(20, True), _m(2, False), ("ensemble_cost",),
+              requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
               "simulation speed and the grasp-and-place table: oracle, EMG error "

@@ -161,7 +161,8 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   retries: int, jobs: int, glove: bool, effort: bool, latch: bool,
-                  emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = ()) -> dict:
+                  emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = (),
+                  only_controls: tuple[str, ...] = ()) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -183,9 +184,16 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
+    controls = (((GLOVE,) if glove else ()) + emg_controls(spec)
+                + (tuple(c + LATCH for c in emg_controls(spec)) if latch else ()))
+    if only_controls:
+        unknown = [c for c in only_controls if c not in controls]
+        if unknown:
+            raise SystemExit(f"--loop-controls: {unknown[0]!r} is not a row of this run "
+                             f"(rows: {', '.join(controls)})")
+        controls = tuple(only_controls)
     rows = run_loop_benchmark(
-        replace(config, trials=trials), spec, ((GLOVE,) if glove else ()) + emg_controls(spec)
-        + (tuple(c + LATCH for c in emg_controls(spec)) if latch else ()),
+        replace(config, trials=trials), spec, controls,
         progress=lambda d, n: log(f"  loop trial {d}/{n}") if d % 10 == 0 or d == n else None,
         jobs=jobs)
     wall_s = time.perf_counter() - t0
@@ -244,6 +252,10 @@ def main() -> None:
     parser.add_argument("--effort", action="store_true",
                         help="also run emg-closed+effort (the decoded grip effort mapped onto "
                         "the command) beside emg-closed, which runs without it")
+    parser.add_argument("--loop-controls", nargs="+", default=[], metavar="ROW",
+                        help="grasp table: run only these loop rows (of those the other "
+                        "options give, e.g. emg-closed+effort+bound): the rest of the table is "
+                        "then in an earlier run's file, trial for trial")
     parser.add_argument("--ensemble", type=Path, nargs="+", default=[], metavar="CKPT",
                         help="more checkpoints decoding beside --model in the loop rows, every "
                         "frame the mean of all (teleop --ensemble); the error-replay row keeps "
@@ -346,7 +358,7 @@ def main() -> None:
                                  args.delay, args.retries, args.jobs, not args.no_glove,
                                  args.effort,
                                  args.latch, emg_user, args.torque_bound,
-                                 tuple(args.ensemble))
+                                 tuple(args.ensemble), tuple(args.loop_controls))
     table = result.table()
     md = markdown(result)
     if loop is not None:

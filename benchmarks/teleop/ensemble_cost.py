@@ -1,0 +1,92 @@
+"""What an ensemble costs teleop per tick: the model update of one checkpoint against the same
+checkpoint with two more beside it (`teleop --ensemble`), in one run.
+
+    nice -n 10 .venv/bin/python benchmarks/teleop/ensemble_cost.py [--quick] \
+        [--models CKPT CKPT CKPT]
+
+The real loop on a simulated clock (as fast as it goes; stream mode, one torch thread, collision
+projection off so the model is what is timed), the model update timed with perf_counter and
+its CPU time with thread_time (the benchmarks/teleop/teleop_latency.py method). One model and
+the ensemble alternate over three rounds; each figure is the median of its rounds, and the
+ratio compares them round by round (the machine's load moves both). Teleop's budget for the
+model update is 2 ms p99 of CPU per tick.
+
+Writes benchmarks/results/teleop/ensemble_cost.json (.quick.json with --quick).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
+from benchmarks import common  # noqa: E402
+from benchmarks.teleop.teleop_latency import write_emg_session  # noqa: E402
+
+DEFAULT_MODELS = ("sample_data/emg2pose-synthetic.pt", "runs/seed1/emg2pose-synthetic.pt",
+                  "runs/seed2/emg2pose-synthetic.pt")
+WARMUP_TICKS = 25
+
+
+def log(message: str) -> None:
+    print(f"[ensemble_cost {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def update_ms(models: list[Path], session: Path, ticks: int) -> dict:
+    """Model-update wall and CPU ms (p50, p99) over `ticks` ticks of the loop with `models`
+    (the first as --model, the rest as --ensemble)."""
+    from dexemg_cli.clock import SimulatedClock
+    from dexemg_cli.teleop.config import load_config
+    from dexemg_cli.teleop.outputs import NoneOutput
+    from dexemg_cli.teleop.runner import TeleopOptions, build_loop
+
+    cfg = load_config(loop__threads=1, safety__collision_check=False)
+    opts = TeleopOptions(model=models[0], emg=f"replay:{session}", config=cfg,
+                         ensemble=tuple(models[1:]))
+    loop = build_loop(opts, clock=SimulatedClock(), output=NoneOutput())
+    summary = loop.run(max_ticks=ticks + WARMUP_TICKS)
+    wall = summary.update_ns[WARMUP_TICKS:] / 1e6
+    cpu = summary.update_cpu_ns[WARMUP_TICKS:] / 1e6
+    return {"ticks": int(len(wall)), "wall_ms_p50": float(np.median(wall)),
+            "wall_ms_p99": float(np.percentile(wall, 99)),
+            "cpu_ms_p50": float(np.median(cpu)), "cpu_ms_p99": float(np.percentile(cpu, 99))}
+
+
+def main() -> None:
+    started = common.start()
+    parser = common.parser(__doc__, "300 ticks per round")
+    parser.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS), metavar="CKPT")
+    parser.add_argument("--ticks", type=int, default=1500, help="ticks per round")
+    args = common.parse(parser, {"ticks": 300})
+    models = [Path(m) if Path(m).is_absolute() else common.ROOT / m for m in args.models]
+    missing = [str(m) for m in models if not m.exists()]
+    if missing:
+        parser.error(f"missing checkpoint {missing[0]}")
+    with tempfile.TemporaryDirectory(prefix="dexemg-ensemble-cost-") as tmp:
+        session = write_emg_session(Path(tmp) / "emg.mcap", args.ticks / 50 + 5)
+        rounds = []
+        for k in range(3):
+            one = update_ms(models[:1], session, args.ticks)
+            many = update_ms(models, session, args.ticks)
+            rounds.append({"one": one, "ensemble": many})
+            log(f"round {k + 1}: one model {one['cpu_ms_p99']:.2f} ms p99 CPU, "
+                f"{len(models)} models {many['cpu_ms_p99']:.2f} ms")
+    keys = ("wall_ms_p50", "wall_ms_p99", "cpu_ms_p50", "cpu_ms_p99")
+    out = {
+        "models": [str(m) for m in models], "ticks_per_round": args.ticks, "rounds": rounds,
+        "one": {k: float(np.median([r["one"][k] for r in rounds])) for k in keys},
+        "ensemble": {k: float(np.median([r["ensemble"][k] for r in rounds])) for k in keys},
+        "ratio": {k: float(np.median([r["ensemble"][k] / r["one"][k] for r in rounds]))
+                  for k in keys},
+    }
+    log(f"median: one {out['one']}, ensemble {out['ensemble']}, ratio {out['ratio']}")
+    common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
+                         out, started)
+
+
+if __name__ == "__main__":
+    main()
