@@ -341,6 +341,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "test (user 7), to choose between draws without the test user"),
                ("val_u7_seed1", "the same for seed 1"),
                ("val_u7_seed2", "the same for seed 2"),
+               ("bound", "--only grasp --effort --torque-bound --loop-trials 10 --no-glove "
+                "--loop-controls emg-closed+effort+bound: the effort row with the grip-torque "
+                "bound (its other rows are retrained_pinky's, trial for trial)"),
                ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
                 "with the glove row through the loop beside the EMG rows"))),
     Benchmark("sim/sim_ensemble.py",

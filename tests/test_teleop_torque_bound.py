@@ -114,37 +114,12 @@ def test_the_bound_reads_the_simulator_through_the_live_view_wrapper(tmp_path):
 
 def _egg_or_ball_trial(category: str, effort: float | None) -> tuple[str, float]:
     """The plan's grasp over-closed by 0.3 rad (egg) or as planned (heavy ball), its servo
-    commands held by the torque bound at `effort` (None: unbounded); (outcome, peak grip N)."""
-    from dexemg_cli.sim import bench
-    from dexemg_cli.sim.bench_types import BenchConfig
+    commands held by the torque bound at `effort` (None: unbounded), the default damping
+    lead: (outcome, peak grip N). The benchmark's own trial (benchmarks/teleop/torque_bound.py)."""
+    from benchmarks.teleop.torque_bound import grip_trial
 
-    config = BenchConfig(trials=1, categories=(category,))
-    setup = bench.trial_setup(config, "trained", category, 0)
-    peak = [0.0]
-    installed: list[EffortMapper] = []
-
-    def on_tick(scene, t_s: float) -> None:
-        peak[0] = max(peak[0], scene.grip_force_n())
-        if effort is None or installed:
-            return
-        names = tuple(scene.joint_names)
-        ranges = np.array([scene.model.jnt_range[scene.model.joint(f"hand/{n}").id]
-                           for n in names])
-        mapper = EffortMapper(EffortConfig(smoothing_s=0.0, torque_bound=True), names,
-                              ranges[:, 0], ranges[:, 1], 0.01)
-        mapper.update(np.array([effort]))
-        installed.append(mapper)
-        send = scene.set_joint_targets
-
-        def bounded_send(joint_names, positions_rad):
-            send(joint_names, mapper.bound(np.asarray(positions_rad, float),
-                                           scene.joint_positions_of(joint_names)).copy())
-
-        scene.set_joint_targets = bounded_send
-
-    delta = 0.3 if category == "fragile" else 0.0
-    result = bench.run_trial(setup, bench.over_closed_fingers(delta), "probe", on_tick=on_tick)
-    return result.outcome, peak[0]
+    row = grip_trial(category, 0, effort, EffortConfig().damping_lead_s)
+    return row["outcome"], row["peak_grip_n"]
 
 
 def test_a_relaxed_effort_places_the_egg_that_the_unbounded_grip_crushes():
