@@ -19,6 +19,7 @@ one that the code no longer has (so the list cannot grow stale and hide a new on
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import tomllib
 from pathlib import Path
@@ -67,9 +68,11 @@ def test_every_top_level_module_has_a_layer() -> None:
     assert present - set(LAYER_OF) == set()
 
 
-def _modules() -> list[tuple[str, ast.Module]]:
-    return [(p.relative_to(SRC).as_posix(), ast.parse(p.read_text(), str(p)))
-            for p in sorted(SRC.rglob("*.py"))]
+@functools.cache
+def _modules() -> tuple[tuple[str, ast.Module], ...]:
+    """Every source file, parsed once for the whole module (the trees are only read)."""
+    return tuple((p.relative_to(SRC).as_posix(), ast.parse(p.read_text(), str(p)))
+            for p in sorted(SRC.rglob("*.py")))
 
 
 def _module_name(rel: str) -> str:
@@ -176,8 +179,10 @@ def dynamic_imports(rel: str, tree: ast.Module) -> set[tuple[str, str]]:
             if _is_dynamic_import(node)}
 
 
-def _all(check) -> set:
-    return set().union(*(check(rel, tree) for rel, tree in _modules()))
+@functools.cache
+def _all(check) -> frozenset:
+    """`check` over every source file (each check is a pure function of the file's tree)."""
+    return frozenset().union(*(check(rel, tree) for rel, tree in _modules()))
 
 
 def test_imports_follow_the_layers() -> None:
@@ -217,8 +222,7 @@ TELEOP_TO_SIM = [
 
 @pytest.mark.parametrize("source", TELEOP_TO_SIM)
 def test_an_injected_teleop_to_sim_import_fails_the_layer_rule(source: str) -> None:
-    injected = ("teleop/injected.py", ast.parse(source))
-    found = set().union(*(layer_violations(rel, tree) for rel, tree in [*_modules(), injected]))
+    found = _all(layer_violations) | layer_violations("teleop/injected.py", ast.parse(source))
     assert found != LAYER_EXCEPTIONS
     assert {f for f, _ in found - LAYER_EXCEPTIONS} == {"teleop/injected.py"}
 
