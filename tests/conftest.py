@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,36 @@ def write_small_session(path: Path, seconds: float = 2.0, seed: int = 0) -> Path
 @pytest.fixture
 def small_session(tmp_path: Path) -> Path:
     return write_small_session(tmp_path / "small.mcap")
+
+
+@pytest.fixture(scope="session")
+def _grasp_session_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    return tmp_path_factory.mktemp("bank_sessions"), {}
+
+
+@pytest.fixture
+def shared_bank_sessions(monkeypatch: pytest.MonkeyPatch,
+                         _grasp_session_store: tuple[Path, dict]) -> None:
+    """`sim bench --model` without --emg-session synthesises and retargets six grasp sessions
+    for its EMG error bank (seconds each): the same six, deterministic per seed, whatever the
+    checkpoint. Each is made for real once per test run and copied to every later caller."""
+    from dexemg_cli.sim import emg
+
+    root, made = _grasp_session_store
+    real = emg._synthetic_grasp_session
+
+    def once(folder: Path, rounds: int, user: int, session: int, progress=None,
+             draw: int | None = None) -> Path:
+        key = (rounds, user, session, draw)
+        if key not in made:
+            first = root / f"draw{len(made)}"
+            first.mkdir()
+            made[key] = real(first, rounds, user, session, progress, draw)
+        copy = folder / made[key].name
+        shutil.copyfile(made[key], copy)
+        return copy
+
+    monkeypatch.setattr(emg, "_synthetic_grasp_session", once)
 
 
 # Property tests run the same examples every time (deterministic CI); explore more locally with

@@ -261,7 +261,8 @@ def test_wiping_runs_through_the_teleop_loop():
 
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
-def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path):
+def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path,
+                                                            shared_bank_sessions):
     """`dexemg sim bench --model CKPT --loop`: the loop rows join the oracle's table and the
     JSON report keeps every loop trial's teleop statistics."""
     import json

@@ -36,7 +36,7 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
 
 
-def test_a_vendor_package_runs_the_whole_chain(tmp_path: Path) -> None:
+def test_a_vendor_package_runs_the_whole_chain(tmp_path: Path, shared_bank_sessions) -> None:
     pkg = write_vendor_package(tmp_path / "vendor", mimic=True, sections=16)
     hand = tmp_path / "hand"
     _ok(["hand", "import", str(pkg.urdf), "-o", str(hand), "--samples", "100"])
