@@ -172,9 +172,12 @@ def test_device_recording_stops_cleanly_with_sigint_ignored(tmp_path, sig: str) 
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
+        # Recording, with EMG on disk: the header and first chunk are ~4 kB, and each 0.5 s
+        # flush adds ~0.9 kB of these (well-compressed) zeros, so past 6 kB more than a
+        # second of samples has been written. (20 kB took 11 s of waiting.)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and proc.poll() is None and (
-                not partial.exists() or partial.stat().st_size < 20_000):
+                not partial.exists() or partial.stat().st_size < 6_000):
             time.sleep(0.05)
         assert proc.poll() is None, proc.communicate()
         second = runner.invoke(app, ["record", "--emg", f"lsl:source_id=sig-{tag}",
