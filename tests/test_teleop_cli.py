@@ -116,15 +116,26 @@ def test_sigterm_ends_a_run_cleanly_without_log(tmp_path):
 
     session = write_session(tmp_path / "long.mcap", duration_s=60.0, wrist=False)
     ckpt = write_checkpoint(tmp_path / "m.pt")
-    # The slow imports first, then a line to say so, then the command itself.
-    child = ("import sys, torch, dexemg_cli.cli as cli; print('ready', flush=True); "
+    # The slow imports first, then a line to say so, then the command itself, which says
+    # (through the on_loop hook the command layer passes) when its loop is built.
+    child = ("import sys, torch, dexemg_cli.cli as cli, dexemg_cli.teleop.runner as runner\n"
+             "real = runner.run_teleop\n"
+             "def run_teleop(*args, on_loop, **kwargs):\n"
+             "    def built(loop):\n"
+             "        on_loop(loop)\n"
+             "        print('loop built', flush=True)\n"
+             "    return real(*args, on_loop=built, **kwargs)\n"
+             "runner.run_teleop = run_teleop\n"
+             "print('ready', flush=True)\n"
              f"sys.argv = ['dexemg', 'teleop', '--model', {str(ckpt)!r}, '--emg', "
-             f"{'replay:' + str(session)!r}, '--no-panel']; cli.main()")
+             f"{'replay:' + str(session)!r}, '--no-panel']\n"
+             "cli.main()\n")
     proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        time.sleep(5.0)  # load the model, build the loop, run some ticks
+        assert proc.stdout.readline().strip() == "loop built", proc.communicate()
+        time.sleep(1.0)  # some ticks of the running loop
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
