@@ -118,11 +118,14 @@ CASES = {
     "teleop export": (["teleop", "export", "{ckpt}", "--ticks", "20", "--keep-slower",
                        "-o", "{out}/m.ts"], set()),
     "import emg2pose": (["import", "emg2pose", "{hdf5}", "-o", "{out}"], set()),
-    "sim bench": (["sim", "bench", "--trials", "1", "--categories", "cylinder",
-                   "-o", "{out}/bench"], set()),
+    # one oracle trial; the glove row (seconds of teleop loop) would only add a row
+    "sim bench": (["sim", "bench", "--trials", "1", "--conditions", "trained",
+                   "--categories", "cylinder", "--no-glove", "-o", "{out}/bench"], set()),
     "doctor --recover": (["doctor", "--recover", "{raw}", "-o", "{out}/rec.mcap"], set()),
     "sim render png": (["sim", "render", "-o", "{out}/r.png"], set()),
-    "sim render gif": (["sim", "render", "-o", "{out}/r.gif"], set()),
+    # small frames (~35 kB of GIF): the writer is what is tested, not 140 frames of 640×480
+    "sim render gif": (["sim", "render", "--width", "64", "--height", "48", "--fps", "4",
+                        "-o", "{out}/r.gif"], set()),
     "export ros2": (["export", "ros2", "{log}", "-o", "{out}/bag.mcap"], set()),
     "export lerobot": (["export", "lerobot", "{log}", "-o", "{out}/dataset"], set()),
     "model convert": (["model", "convert", "{legacy}", "-o", "{out}/new.pt"], set()),
