@@ -21,12 +21,13 @@ TIMEOUT_S = 60.0  # a loaded machine renders WebGL in software slowly
 
 
 def _settled(browser: Browser, timeout_s: float = TIMEOUT_S) -> np.ndarray:
-    """A screenshot once the page has stopped changing: three in a row, a second apart, alike
-    (the page fades in over a second or more when WebGL is slow)."""
+    """A screenshot once the page has stopped changing: three in a row, half a second apart,
+    alike (the page fades in over a second or more when WebGL is slow, so two shots half a
+    second apart differ while it does)."""
     deadline = time.monotonic() + timeout_s
     shots = [browser.screenshot()]
     while time.monotonic() < deadline:
-        time.sleep(1.0)
+        time.sleep(0.5)
         shots = shots[-2:] + [browser.screenshot()]
         if len(shots) == 3 and all(changed_region(shots[0], s)[0] < 0.002 for s in shots[1:]):
             return shots[-1]
