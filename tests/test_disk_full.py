@@ -57,7 +57,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     shutil.copy(Path(__file__).parent / "data" / "quad16.urdf", urdf)
     return {
         "raw": raw,
-        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=6.0,
+        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=3.0,
                                  joint_names=tuple(wave22.joint_names("right"))),
         "ckpt": ckpt,
         "legacy": legacy,

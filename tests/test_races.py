@@ -136,7 +136,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("inputs")
     return {
         "raw": write_small_session(root / "raw.mcap", seconds=1.0),
-        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=6.0,
+        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=3.0,
                                  joint_names=tuple(wave22.joint_names("right"))),
         "ckpt": write_checkpoint(root / "model.pt"),
     }
