@@ -23,6 +23,28 @@ from dexemg_cli.sim.scene import SceneConfig, build_scene
 from tests.vendor_hand_support import write_vendor_package
 
 runner = CliRunner()
+# A narrow EMG2Pose (the chain, not the model, is under test): the bench's EMG row decodes six
+# 38 s sessions with it, seconds less than with the default widths.
+TINY_TRAIN_TOML = """[model]
+lstm_hidden = 32
+lstm_layers = 1
+mlp_hidden = 32
+[[model.convs]]
+out_channels = 16
+kernel = 10
+stride = 5
+[[model.convs]]
+out_channels = 16
+kernel = 4
+stride = 2
+[[model.tds]]
+features = 16
+channels = 4
+conv_kernel = 4
+conv_stride = 2
+blocks = 1
+block_kernel = 3
+"""
 
 
 def _ok(argv: list[str]) -> str:
@@ -65,8 +87,9 @@ def test_a_vendor_package_runs_the_whole_chain(tmp_path: Path, shared_bank_sessi
         np.testing.assert_allclose(q[:, col[c.joint]],
                                    c.multiplier * q[:, col[c.parent]] + c.offset, atol=1e-6)
 
-    run = tmp_path / "run"
-    _ok(["train", str(labelled), "--out", str(run), "--epochs", "1"])
+    run, config = tmp_path / "run", tmp_path / "train.toml"
+    config.write_text(TINY_TRAIN_TOML)
+    _ok(["train", str(labelled), "--out", str(run), "--epochs", "1", "--config", str(config)])
     ckpt = run / "best.pt"
     assert load_checkpoint(ckpt).hand["digest"] == robot_digest(hand)
 
