@@ -143,7 +143,7 @@ def test_hand_pose_round_trips_through_a_real_lsl_outlet_and_the_lsl_wrist_sourc
             out.send(t0 + i * 20_000_000, NAMES, np.zeros(22), T)
         values = []
         deadline = time.time() + 5.0
-        while len(values) < 5 and time.time() < deadline:
+        while sum(len(v) for v in values) < 5 and time.time() < deadline:  # samples, not chunks
             values += [c.values for c in src.read(0.5)]
         got = np.concatenate(values)
     finally:
