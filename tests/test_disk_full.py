@@ -24,7 +24,7 @@ import pytest
 from dexemg_cli.hands import wave22
 from tests._emg_sessions import make_session
 from tests.conftest import write_small_session
-from tests.teleop_support import write_checkpoint
+from tests.teleop_support import small_config, write_checkpoint
 from tests.test_importer import write_emg2pose_file
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -44,7 +44,8 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     root = tmp_path_factory.mktemp("inputs")
     raw = write_small_session(root / "raw.mcap", seconds=1.0)
-    ckpt = write_checkpoint(root / "model.pt")
+    # a 200-sample window: half the recurrence for `teleop export` to trace and time
+    ckpt = write_checkpoint(root / "model.pt", config=small_config(window_samples=200))
     current = load_checkpoint(ckpt)  # a checkpoint from before hand fingerprints
     legacy = save_checkpoint(dataclasses.replace(
         current, info=dataclasses.replace(current.info, hand=None)),

@@ -23,7 +23,7 @@ from dexemg_cli.io_utils import lock_path
 from dexemg_cli.session import Session
 from tests._emg_sessions import make_session
 from tests.conftest import write_small_session
-from tests.teleop_support import write_checkpoint
+from tests.teleop_support import small_config, write_checkpoint
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC), "NO_COLOR": "1", "COLUMNS": "400"}
@@ -138,7 +138,9 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "raw": write_small_session(root / "raw.mcap", seconds=1.0),
         "labelled": make_session(root / "lab.mcap", seed=0, duration_s=3.0,
                                  joint_names=tuple(wave22.joint_names("right"))),
-        "ckpt": write_checkpoint(root / "model.pt"),
+        # a 200-sample window: half the recurrence for `teleop export` to trace and time in
+        # each racer, half the EMG per frame for each `eval`
+        "ckpt": write_checkpoint(root / "model.pt", config=small_config(window_samples=200)),
     }
 
 

@@ -15,7 +15,11 @@ from dexemg_cli.teleop.config import load_config
 from dexemg_cli.teleop.export import export_checkpoint, export_path, load_window_export
 from dexemg_cli.teleop.outputs import NoneOutput
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop
-from tests.teleop_support import write_checkpoint, write_session
+from tests.teleop_support import small_config, write_checkpoint, write_session
+
+# A 200-sample window: the export traces the window's whole recurrence, so half the window
+# is about half the tracing and timing (what export does is the same at any window).
+CONFIG = small_config(window_samples=200)
 
 
 def _window_predictions(ckpt_path, session, log):
@@ -28,7 +32,7 @@ def _window_predictions(ckpt_path, session, log):
 
 
 def test_export_is_used_by_window_mode_and_matches_eager(tmp_path):
-    ckpt = write_checkpoint(tmp_path / "m.pt")
+    ckpt = write_checkpoint(tmp_path / "m.pt", config=CONFIG)
     session = write_session(tmp_path / "s.mcap", duration_s=2.5, wrist=False)
     used, eager = _window_predictions(ckpt, session, tmp_path / "eager.mcap")
     assert not used
@@ -43,13 +47,13 @@ def test_export_is_used_by_window_mode_and_matches_eager(tmp_path):
 
 
 def test_export_cli_reports_timings_and_bad_inputs(tmp_path):
-    ckpt = write_checkpoint(tmp_path / "m.pt")
+    ckpt = write_checkpoint(tmp_path / "m.pt", config=CONFIG)
     runner = CliRunner()
     result = runner.invoke(app, ["teleop", "export", str(ckpt), "--ticks", "20", "--keep-slower"])
     assert result.exit_code == 0, result.output
     assert "TorchScript (window)" in result.output and export_path(ckpt).exists()
     # An export only ever applies to the checkpoint it came from.
-    other = write_checkpoint(tmp_path / "other.pt", seed=5)
+    other = write_checkpoint(tmp_path / "other.pt", seed=5, config=CONFIG)
     export_path(ckpt).rename(export_path(other))
     with pytest.raises(DexemgError, match="different checkpoint"):
         load_window_export(other, load_checkpoint(other))
