@@ -24,7 +24,7 @@ import pytest
 from dexemg_cli.hands import wave22
 from tests._emg_sessions import make_session
 from tests.conftest import write_small_session
-from tests.teleop_support import write_checkpoint
+from tests.teleop_support import small_config, write_checkpoint
 from tests.test_importer import write_emg2pose_file
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -44,7 +44,8 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     root = tmp_path_factory.mktemp("inputs")
     raw = write_small_session(root / "raw.mcap", seconds=1.0)
-    ckpt = write_checkpoint(root / "model.pt")
+    # a 200-sample window: half the recurrence for `teleop export` to trace and time
+    ckpt = write_checkpoint(root / "model.pt", config=small_config(window_samples=200))
     current = load_checkpoint(ckpt)  # a checkpoint from before hand fingerprints
     legacy = save_checkpoint(dataclasses.replace(
         current, info=dataclasses.replace(current.info, hand=None)),
@@ -57,7 +58,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     shutil.copy(Path(__file__).parent / "data" / "quad16.urdf", urdf)
     return {
         "raw": raw,
-        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=6.0,
+        "labelled": make_session(root / "lab.mcap", seed=0, duration_s=3.0,
                                  joint_names=tuple(wave22.joint_names("right"))),
         "ckpt": ckpt,
         "legacy": legacy,
@@ -118,11 +119,14 @@ CASES = {
     "teleop export": (["teleop", "export", "{ckpt}", "--ticks", "20", "--keep-slower",
                        "-o", "{out}/m.ts"], set()),
     "import emg2pose": (["import", "emg2pose", "{hdf5}", "-o", "{out}"], set()),
-    "sim bench": (["sim", "bench", "--trials", "1", "--categories", "cylinder",
-                   "-o", "{out}/bench"], set()),
+    # one oracle trial; the glove row (seconds of teleop loop) would only add a row
+    "sim bench": (["sim", "bench", "--trials", "1", "--conditions", "trained",
+                   "--categories", "cylinder", "--no-glove", "-o", "{out}/bench"], set()),
     "doctor --recover": (["doctor", "--recover", "{raw}", "-o", "{out}/rec.mcap"], set()),
     "sim render png": (["sim", "render", "-o", "{out}/r.png"], set()),
-    "sim render gif": (["sim", "render", "-o", "{out}/r.gif"], set()),
+    # small frames (~35 kB of GIF): the writer is what is tested, not 140 frames of 640×480
+    "sim render gif": (["sim", "render", "--width", "64", "--height", "48", "--fps", "4",
+                        "-o", "{out}/r.gif"], set()),
     "export ros2": (["export", "ros2", "{log}", "-o", "{out}/bag.mcap"], set()),
     "export lerobot": (["export", "lerobot", "{log}", "-o", "{out}/dataset"], set()),
     "model convert": (["model", "convert", "{legacy}", "-o", "{out}/new.pt"], set()),
