@@ -95,8 +95,9 @@ def bench_cmd(
         "a model without an effort output gives the same commands as emg-closed).",
     ),
     ensemble: list[Path] = typer.Option(
-        None, "--ensemble", help="With --loop: another checkpoint decoding beside --model in "
-        "the loop rows, every frame the mean of all (repeat it; as teleop --ensemble)."),
+        None, "--ensemble", metavar="<path>",
+        help="With --loop: another checkpoint decoding beside --model in the loop rows, every "
+        "frame the mean of all (repeat it; as teleop --ensemble)."),
     torque_bound: bool = typer.Option(
         False, "--torque-bound", help="With --loop --effort: also run "
         "emg-closed+effort+bound, the effort row with the grip-torque bound on (the decoded "

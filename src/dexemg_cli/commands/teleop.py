@@ -104,9 +104,9 @@ def teleop_cmd(
     ctx: typer.Context,
     model: Path = typer.Option(None, "--model", help="Checkpoint (.pt) from `dexemg train`."),
     ensemble: list[Path] = typer.Option(
-        None, "--ensemble", help="Another checkpoint decoding beside --model, every frame the "
-        "mean of all (repeat it: independently trained draws of one recipe; K models cost K "
-        "updates per tick)."),
+        None, "--ensemble", metavar="<path>",
+        help="Another checkpoint decoding beside --model, every frame the mean of all (repeat "
+        "it: independently trained draws of one recipe; K models cost K updates per tick)."),
     emg: str = typer.Option(None, "--emg", help="EMG source: replay:SESSION.mcap, lsl:type=EMG, "
                             "gforce[:ADDRESS], synthetic[:user=U,session=S] (the synthetic "
                             "operator, live)."),
