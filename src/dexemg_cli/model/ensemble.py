@@ -14,20 +14,12 @@ EMG channels, EMG rate and samples per pose frame, and all or none with an effor
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-
-
-class _Member(Protocol):
-    effort: np.ndarray | None
-    pose_rate_hz: float
-
-    def push(self, emg_uV: np.ndarray) -> np.ndarray: ...
-
-    def reset(self, theta0_rad: np.ndarray | None = None) -> None: ...
+from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor
 
 
 def check_members(ckpts: Sequence[Any], names: Sequence[str]) -> None:
@@ -58,7 +50,7 @@ class EnsemblePredictor:
     """Teleop's `Predictor` over K member predictors: each push goes to every member and
     returns the mean of their (m, J) frames; `effort` is the mean of theirs (None without)."""
 
-    def __init__(self, members: Sequence[_Member]) -> None:
+    def __init__(self, members: Sequence[StreamingPredictor | WindowPredictor]) -> None:
         if not members:
             raise DexemgError("an ensemble needs at least one model")
         self.members = tuple(members)
