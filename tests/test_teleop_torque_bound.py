@@ -51,6 +51,21 @@ def test_the_bound_holds_a_blocked_flexion_joint_to_the_efforts_share_of_the_lea
     assert m.bounded_rad == pytest.approx(0.3 - 0.5 * FULL_LEAD_RAD)
 
 
+def test_a_joint_read_as_not_finite_is_not_bounded_and_the_command_stays_finite():
+    measured = np.clip(np.full(len(NAMES), 0.4), LOWER, UPPER)
+    target = measured + 0.3 * (UPPER > 0.5)
+    m = bounded(0.0)
+    m.bound(target, measured)  # a reading before, so the closing speed is used too
+    broken = measured.copy()
+    broken[j("index_PIP")] = np.nan
+    broken[j("middle_PIP")] = np.inf
+    out = m.bound(target, broken)
+    assert np.all(np.isfinite(out))
+    assert out[j("index_PIP")] == target[j("index_PIP")]
+    assert out[j("middle_PIP")] == target[j("middle_PIP")]
+    assert out[j("ring_PIP")] == pytest.approx(0.4 + 0.2 * FULL_LEAD_RAD)
+
+
 def test_the_bound_acts_along_each_joints_flexion_direction():
     """A joint that flexes toward its lower limit is bounded from below (its flexion sign)."""
     lower, upper = LOWER.copy(), UPPER.copy()

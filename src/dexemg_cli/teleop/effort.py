@@ -234,6 +234,9 @@ class EffortMapper:
         if previous is not None:  # the lead that moves the finger is not bounded (docstring)
             closing_rad_s = (measured - previous) * j.sign / self._tick_s
             excess -= cfg.damping_lead_s * np.maximum(closing_rad_s, 0.0)
+        # a joint whose reading is not finite (a robot's fault) is not bounded: the command
+        # stays the decoded one and the safety layer bounds it as ever
+        excess[~np.isfinite(excess)] = 0.0
         np.maximum(excess, 0.0, out=excess)
         out[j.index] -= excess * j.sign
         self.bounded_rad = float(excess.max())
