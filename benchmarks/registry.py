@@ -344,6 +344,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("bound", "--only grasp --effort --torque-bound --loop-trials 10 --no-glove "
                 "--loop-controls emg-closed+effort+bound: the effort row with the grip-torque "
                 "bound (its other rows are retrained_pinky's, trial for trial)"),
+               ("ensemble3", "--only packaging --no-glove --ensemble runs/seed1/... "
+                "runs/seed2/...: packaging's EMG loop rows decoded by three draws together"),
                ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
                 "with the glove row through the loop beside the EMG rows"))),
     Benchmark("sim/sim_ensemble.py",
