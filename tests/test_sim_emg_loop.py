@@ -473,8 +473,7 @@ def test_control_names_compose_effort_and_latch_suffixes():
 
 
 def test_effort_switch_adds_the_effort_row_and_only_it_maps_effort():
-    from dexemg_cli.sim.bench_run import loop_controls
-    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL, control_spec, emg_controls
+    from dexemg_cli.sim.loop_spec import EFFORT_CONTROL, control_spec, emg_controls, loop_controls
 
     spec = LoopBench(model=SAMPLE_MODEL)
     assert emg_controls(spec) == ("emg-open", "emg-closed")
@@ -570,9 +569,8 @@ def test_the_effort_row_is_compared_with_emg_closed_and_the_glove():
 
 def test_a_latch_control_runs_its_emg_row_with_the_grasp_latch_on():
     from dexemg_cli.errors import DexemgError
-    from dexemg_cli.sim.bench_run import loop_controls
     from dexemg_cli.sim.loop_control import run_loop_benchmark
-    from dexemg_cli.sim.loop_spec import LATCH, control_spec
+    from dexemg_cli.sim.loop_spec import LATCH, control_spec, loop_controls
 
     spec = LoopBench(model=SAMPLE_MODEL)
     latched = control_spec(spec, "emg-closed" + LATCH)

@@ -6,8 +6,7 @@ from __future__ import annotations
 import pytest
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.sim.bench_run import loop_controls
-from dexemg_cli.sim.loop_spec import GLOVE, LoopBench
+from dexemg_cli.sim.loop_spec import GLOVE, LoopBench, loop_controls
 
 
 def test_packaging_runs_with_the_glove_through_the_teleop_loop():

@@ -25,10 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+from benchmarks.sim.sim_ensemble import DEFAULT_MODELS  # noqa: E402  (the same three draws)
 from benchmarks.teleop.teleop_latency import write_emg_session  # noqa: E402
 
-DEFAULT_MODELS = ("sample_data/emg2pose-synthetic.pt", "runs/seed1/emg2pose-synthetic.pt",
-                  "runs/seed2/emg2pose-synthetic.pt")
 WARMUP_TICKS = 25
 
 

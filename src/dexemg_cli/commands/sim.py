@@ -136,8 +136,8 @@ def bench_cmd(
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
                            loop or glove, torque_bound, tuple(ensemble or ()))
     if loop_spec is not None:
-        from dexemg_cli.sim.bench_run import loop_controls
         from dexemg_cli.sim.loop_control import loop_controllers
+        from dexemg_cli.sim.loop_spec import loop_controls
 
         controllers.update(loop_controllers(loop_spec, loop_controls(loop_spec, glove)))
     with progress() as bar:

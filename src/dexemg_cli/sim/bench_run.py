@@ -11,7 +11,7 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.io_utils import (
@@ -24,9 +24,6 @@ from dexemg_cli.sim.bench import BenchResult, run_benchmark
 from dexemg_cli.sim.bench_types import BenchConfig
 from dexemg_cli.sim.controllers import Controller
 from dexemg_cli.sim.tasks import TASKS, run_task_trials, task_payload
-
-if TYPE_CHECKING:
-    from dexemg_cli.sim.loop_spec import LoopBench
 
 GRASP_TASK = "grasp"
 GRASP_REPORTS = ("bench.json", "bench.md", "bench.png")
@@ -48,17 +45,6 @@ def output_paths(task: str, output: Path | None) -> tuple[Path, ...]:
         return ()
     names = GRASP_REPORTS if task == GRASP_TASK else (f"{task}.json",)
     return tuple(output / name for name in names)
-
-
-def loop_controls(loop: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
-    """The teleop-loop rows a grasp table gets from `loop`: the glove row when `glove`, the EMG
-    rows when it names a checkpoint (`loop_spec.emg_controls`: with `loop.effort` also
-    emg-closed+effort; each latched, `+latch`, when `loop.latch`)."""
-    from dexemg_cli.sim.loop_spec import GLOVE, emg_controls
-
-    if loop is None:
-        return ()
-    return ((GLOVE,) if glove else ()) + (emg_controls(loop) if loop.model is not None else ())
 
 
 def check_bench(task: str, output: Path | None, force: bool) -> None:

@@ -22,7 +22,7 @@ from dexemg_cli.sim.loop_spec import (
     LoopBench,
     check_controls,
     control_spec,
-    emg_controls,
+    loop_controls,
 )
 from dexemg_cli.sim.loop_tables import loop_report
 from dexemg_cli.sim.loop_tasks import LONG_HORIZON
@@ -100,10 +100,10 @@ def run_loop_task(task: str, trials: int, spec: LoopBench, seed: int = 0,
     """A long-horizon task through the teleop loop, on the oracle's trials: the glove row when
     `glove` (the operator's glove retargeted, no EMG: the EMG rows' ceiling), then the EMG
     controls when `spec` names a checkpoint (emg-open: no reaction; emg-closed:
-    `spec.reaction`; `emg_controls`); the report section of `task_loop_report`."""
+    `spec.reaction`; `loop_spec.loop_controls`); the report section of `task_loop_report`."""
     if task not in LONG_HORIZON:
         raise DexemgError(f"no teleop-loop run of task {task!r}; choose {', '.join(LONG_HORIZON)}")
-    controls = ((GLOVE,) if glove else ()) + (emg_controls(spec) if spec.model else ())
+    controls = loop_controls(spec, glove)
     if not controls:
         raise DexemgError("no loop rows to run: add the glove row or give a checkpoint")
     controllers = loop_controllers(spec, controls)

@@ -71,8 +71,8 @@ def known_control(control: str) -> bool:
     base, effort, latch = parse_control(control)
     if base == GLOVE:
         return not (effort or latch) and control == GLOVE
-    bound_ok = not control.removesuffix(LATCH).endswith(BOUND) or is_bounded(control)
-    return base in CONTROLS and (not effort or base == "emg-closed") and bound_ok
+    bound = control.removesuffix(LATCH).endswith(BOUND)  # only after EFFORT
+    return base in CONTROLS and (not effort or base == "emg-closed") and (effort or not bound)
 
 
 def check_controls(controls: Sequence[str], spec: LoopBench) -> None:
@@ -93,6 +93,14 @@ def emg_controls(spec: LoopBench) -> tuple[str, ...]:
     rows = CONTROLS + ((EFFORT_CONTROL,) if spec.effort else ())
     rows += (BOUND_CONTROL,) if spec.effort and spec.torque_bound else ()
     return tuple(c + LATCH for c in rows) if spec.latch else rows
+
+
+def loop_controls(spec: LoopBench | None, glove: bool = True) -> tuple[str, ...]:
+    """The teleop-loop rows a table gets from `spec` (grasp table and long-horizon task alike):
+    the glove row when `glove`, the EMG rows when it names a checkpoint (`emg_controls`)."""
+    if spec is None:
+        return ()
+    return ((GLOVE,) if glove else ()) + (emg_controls(spec) if spec.model is not None else ())
 
 
 def control_spec(spec: LoopBench, control: str) -> LoopBench:

@@ -121,18 +121,13 @@ def build_loop(
     ckpt = load_checkpoint(opts.model)
     from dexemg_cli.hands.fingerprint import hand_fingerprint
     from dexemg_cli.hands.robot import load_robot
-    from dexemg_cli.model.hand import match_hand
 
     side = robot_side(ckpt.joint_names, opts.hand)
     robot = load_robot(opts.hand, side)  # loaded once: limits, joint order and collision model
-    # a model for another hand is refused (same numbers, another pose), or converted exactly
-    # with --convert where the hands differ only in joints that turn the other way
     robot_fingerprint = hand_fingerprint(robot)
-    match = match_hand(ckpt, robot_fingerprint, f"checkpoint {opts.model}", opts.convert)
+    match = _match(ckpt, opts.model, robot_fingerprint, opts.convert)
     ckpt = match.ckpt
-    if match.negated:
-        logging.getLogger(__name__).warning("%s", match.note)
-    members = tuple(_ensemble_member(path, robot_fingerprint, opts.convert)
+    members = tuple(_match(load_checkpoint(path), path, robot_fingerprint, opts.convert).ckpt
                     for path in opts.ensemble)
     if members:
         from dexemg_cli.model.ensemble import check_members
@@ -199,15 +194,16 @@ def build_loop(
     )
 
 
-def _ensemble_member(path: Path, robot_fingerprint: dict[str, Any], convert: bool) -> Any:
-    """One more checkpoint of an ensemble, matched to the driven hand as the first one is."""
-    from dexemg_cli.model import load_checkpoint
+def _match(ckpt: Any, path: Path, robot_fingerprint: dict[str, Any], convert: bool) -> Any:
+    """`ckpt` (read from `path`) matched to the driven hand (`model.hand.match_hand`): a model
+    for another hand is refused (same numbers, another pose), or converted exactly with
+    --convert where the hands differ only in joints that turn the other way (logged)."""
     from dexemg_cli.model.hand import match_hand
 
-    match = match_hand(load_checkpoint(path), robot_fingerprint, f"checkpoint {path}", convert)
+    match = match_hand(ckpt, robot_fingerprint, f"checkpoint {path}", convert)
     if match.negated:
         logging.getLogger(__name__).warning("%s", match.note)
-    return match.ckpt
+    return match
 
 
 def run_teleop(
