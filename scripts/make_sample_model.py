@@ -115,6 +115,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0,
                     help="training seed (default 0, the shipped models'); another seed is "
                     "another draw of the same recipe")
+    ap.add_argument("--ema-epochs", type=float, default=None,
+                    help="train with a weight average of this time constant in epochs "
+                    "([optim] ema_epochs; default: the recipe's)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
@@ -132,8 +135,9 @@ def main() -> None:
         if not args.ridge_only:
             budget = parse_duration_s(args.budget)
             _log(f"training EMG2Pose for up to {budget:.0f} s")
-            result = train(data, work / "run", TrainConfig().with_overrides(seed=args.seed),
-                           force=True, device="cpu", time_budget_s=budget, epochs=10_000)
+            config = TrainConfig().with_overrides(seed=args.seed, ema_epochs=args.ema_epochs)
+            result = train(data, work / "run", config, force=True, device="cpu",
+                           time_budget_s=budget, epochs=10_000)
             ckpt = load_checkpoint(result.best_path)
             size = result.best_path.stat().st_size
             if size > MAX_BYTES:

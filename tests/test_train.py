@@ -443,3 +443,41 @@ def test_baselines_predict_effort(effort_session, tmp_path) -> None:
     train_effort = np.asarray(s.effort[r.start: r.stop])[m[r.start: r.stop]]
     assert np.all(e_mean == pytest.approx(train_effort.mean(), abs=1e-6))
     assert np.abs(e_ridge[m] - truth).mean() < 0.7 * np.abs(e_mean[m] - truth).mean()
+
+
+# ------------------------------------------------------------------------------ weight average
+def test_weight_average_is_an_ema_with_its_time_constant_in_epochs() -> None:
+    import math
+
+    from dexemg_cli.train.averaging import ema_decay, weight_average
+
+    decay = ema_decay(2.0, 5)
+    assert decay ** 10 == pytest.approx(math.exp(-1.0))  # 2 epochs of 5 steps: one e-fold
+    assert weight_average(torch.nn.Linear(2, 1), 0.0, 5) is None
+    net = torch.nn.Linear(2, 1)
+    average = weight_average(net, 2.0, 5)
+    expected = net.weight.detach().clone()  # the first update copies
+    for step in range(6):
+        with torch.no_grad():
+            net.weight.add_(1.0 + step)
+        average.update_parameters(net)
+        expected = net.weight.detach().clone() if step == 0 else \
+            decay * expected + (1 - decay) * net.weight.detach()
+    torch.testing.assert_close(average.module.weight, expected)
+
+
+def test_averaged_run_validates_and_keeps_the_average_and_resumes_exactly(sessions,
+                                                                           tmp_path) -> None:
+    cfg = _cfg(epochs=3, patience=0, ema_epochs=1.0)
+    full = train([sessions], tmp_path / "full", cfg, device="cpu")
+    last = load_checkpoint(full.last_path)
+    kept = last.module.state_dict()
+    raw = full.final_state
+    assert any(not torch.allclose(kept[k], raw[k]) for k in raw if raw[k].is_floating_point())
+    ds = load_dataset([sessions], cfg, None)
+    assert evaluate_ranges(last, ds, ds.val) == pytest.approx(full.history[-1]["val_mae_rad"])
+    train([sessions], tmp_path / "part", cfg, device="cpu", epochs=1)
+    resumed = train([sessions], tmp_path / "part", cfg, device="cpu", resume=True, epochs=3)
+    again = load_checkpoint(resumed.last_path).module.state_dict()
+    for k, v in kept.items():
+        torch.testing.assert_close(again[k], v, rtol=1e-5, atol=1e-6)

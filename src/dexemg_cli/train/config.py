@@ -78,7 +78,10 @@ class OptimConfig:
     with > 0 and any training session labelled, the network gets an effort head; 0 = none),
     seed, threads (torch CPU threads per process; 0 = 1, the fastest on a shared machine),
     amp (mixed precision for the encoder: float16 with gradient scaling on CUDA, bfloat16 on
-    CPU; the decoder recurrence stays float32)."""
+    CPU; the decoder recurrence stays float32),
+    ema_epochs (validate, early-stop and save an exponential moving average of the weights
+    with this time constant in epochs instead of the raw weights; 0 = off; see
+    dexemg_cli.train.averaging)."""
 
     epochs: Annotated[int, Interval(ge=1, le=100_000)] = 30
     batch_size: Annotated[int, Interval(ge=1, le=65_536)] = 32
@@ -95,6 +98,7 @@ class OptimConfig:
     seed: Annotated[int, Interval(ge=0, le=2**32 - 1)] = 0
     threads: Annotated[int, Interval(ge=0, le=256)] = 0
     amp: bool = False
+    ema_epochs: Annotated[float, Interval(ge=0.0, le=10_000.0)] = 0.0
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 import torch
@@ -46,6 +46,7 @@ from dexemg_cli.model.inference import predict_session_effort
 from dexemg_cli.model.info import CheckpointInfo, InitProvenance, session_splits
 from dexemg_cli.model.network import EMG2Pose
 from dexemg_cli.train import distributed as ddp
+from dexemg_cli.train.averaging import averaged_state, restore_average, weight_average
 from dexemg_cli.train.baselines import (
     fit_mean,
     fit_normalisation,
@@ -544,8 +545,9 @@ def _plateau(opt: torch.optim.Optimizer, o: Any):
 
 
 def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plateau,
-             path: Path) -> _Progress:
-    """Weights, optimiser, plateau and progress from a train_state.pt read from `path`."""
+             path: Path, average: Any = None) -> _Progress:
+    """Weights, optimiser, plateau, weight average and progress from a train_state.pt read
+    from `path`."""
     if state is None:
         return _Progress()
     try:
@@ -553,6 +555,10 @@ def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plat
         opt.load_state_dict(state["optimizer"])
         if plateau is not None and isinstance(state.get("plateau"), dict):
             plateau.load_state_dict(state["plateau"])
+        if average is not None:
+            if not isinstance(state.get("average"), dict):
+                raise KeyError("average")  # a run begun without averaging
+            restore_average(average, state["average"])
     except (RuntimeError, ValueError, KeyError) as exc:
         raise DexemgError(f"{path} does not fit this run's network "
                           f"({str(exc).splitlines()[0][:120]}); start anew with --force"
@@ -597,10 +603,11 @@ def _loss(model: torch.nn.Module, batch: Any, plan: _EpochPlan, idx: np.ndarray,
 def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimizer,
                  scaler: torch.amp.GradScaler, sampler: WindowSampler, plan: _EpochPlan,
                  config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device,
-                 info: ddp.DistInfo, deadline: float | None, reporter: Reporter | None
-                 ) -> tuple[float, int, bool, float | None]:
+                 info: ddp.DistInfo, deadline: float | None, reporter: Reporter | None,
+                 average: Any = None) -> tuple[float, int, bool, float | None]:
     """One pass over the epoch's windows: (mean train loss, batches done, out of time, mean
-    effort L1 of this rank or None without an effort head)."""
+    effort L1 of this rank or None without an effort head); `average` (the weight average,
+    or None) follows every optimiser step."""
     o = config.optim
     model.train()
     loss_sum, n_done, out_of_time = 0.0, 0, False
@@ -618,6 +625,8 @@ def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimiz
             torch.nn.utils.clip_grad_norm_(net.parameters(), o.grad_clip)
         scaler.step(opt)
         scaler.update()
+        if average is not None:
+            average.update_parameters(net)
         loss_sum += float(loss.detach())
         n_done += 1
         if reporter and info.main:
@@ -647,7 +656,7 @@ def _validate(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.ndar
 
 def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, net: EMG2Pose,
                 opt: torch.optim.Optimizer, plateau, prog: _Progress, epoch: int,
-                config: TrainConfig) -> None:
+                config: TrainConfig, average: Any = None) -> None:
     """last.pt, best.pt when improved, train_state.pt (atomic), metrics.jsonl, the curve."""
     ckpt = dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, val_mae_rad=val))
     save_checkpoint(ckpt, out / "last.pt", force=True)
@@ -658,6 +667,7 @@ def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, 
             "optimizer": opt.state_dict(), "epoch": epoch, "best_val": prog.best_val,
             "best_epoch": prog.best_epoch, "bad_epochs": prog.bad_epochs, "kind": "emg2pose",
             **({"plateau": plateau.state_dict()} if plateau is not None else {}),
+            **({"average": averaged_state(average)} if average is not None else {}),
             "history_json": json.dumps(prog.history),
             "config_json": json.dumps(config.to_dict()),
         }, f), force=True)
@@ -690,9 +700,12 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
     opt = torch.optim.Adam(net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     plateau = _plateau(opt, o)
     scaler = torch.amp.GradScaler(dev.type, enabled=o.amp and dev.type == "cuda")
-    prog = _restore(state, net, opt, plateau, out / "train_state.pt")
-    model = DistributedDataParallel(net) if info.active else net
     per_epoch = _windows_per_epoch(o, ds, mcfg, info.world)
+    average = weight_average(net, o.ema_epochs, per_epoch // (info.world * o.batch_size))
+    prog = _restore(state, net, opt, plateau, out / "train_state.pt", average)
+    model = DistributedDataParallel(net) if info.active else net
+    # what validation, early stopping and the checkpoints see
+    kept = net if average is None else cast(EMG2Pose, average.module)
     fk = fingertip_fk(ds.joint_names) if o.fingertip_weight > 0 else None
     rest_t = torch.as_tensor(rest, dtype=torch.float32)
     t_start = time.perf_counter()
@@ -705,9 +718,9 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
         t_epoch = time.perf_counter()
         train_loss, n_done, out_of_time, train_effort = _train_epoch(
             model, net, opt, scaler, sampler, plan, config, fk, rest_t, dev, info, deadline,
-            reporter)
+            reporter, average)
         train_s = time.perf_counter() - t_epoch
-        ckpt, val, val_effort = _validate(net, config, ds, emg_mean, emg_std, rest, info, dev,
+        ckpt, val, val_effort = _validate(kept, config, ds, emg_mean, emg_std, rest, info, dev,
                                           {"epoch": epoch, **(extra or {})})
         score = val if val is not None else train_loss
         improved = prog.score_epoch(score, epoch)
@@ -722,7 +735,8 @@ def _train_network(ds: Dataset, config: TrainConfig, out: Path, emg_mean: np.nda
             "elapsed_s": time.perf_counter() - t_start})
         if info.main:
             assert ckpt is not None  # rank 0 made one
-            _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config)
+            _save_epoch(out, ckpt, val, improved, net, opt, plateau, prog, epoch, config,
+                        average)
             if reporter:
                 reporter.epoch_end(prog.history[-1])
         reason = prog.stop_reason(out_of_time, o.patience)
