@@ -247,7 +247,16 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _m(5, False), ("sample_model",),
               (("seeds", "--also seed1=runs/seed1 seed2=runs/seed2: the default recipe "
                 "trained with seeds 1 and 2 (make_sample_model.py --seed) beside the shipped "
-                "models"),)),
+                "models"),
+               ("ema5", "the same with the three draws of the recipe with a weight average "
+                "(make_sample_model.py --ema-epochs 5 --seed N, runs/ema5_seedN) beside "
+                "them"))),
+    Benchmark("train/weight_average.py",
+              "the default recipe against the same with a weight average ([optim] "
+              "ema_epochs), three draws each: kept epoch, offline accuracy and the "
+              "closed-loop grasp table's emg-closed row on users 3 and 7, the spread between "
+              "draws and Fisher's test of the pooled trials (reads stored results)",
+              _s(2, True), _s(2, True), ("weight_average",)),
     Benchmark("train/sample_model_conversion.py",
               "the sample models' conversion to wave22's current joint convention "
               "(both sides from git history, the models have since been retrained): "
@@ -341,6 +350,15 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "test (user 7), to choose between draws without the test user"),
                ("val_u7_seed1", "the same for seed 1"),
                ("val_u7_seed2", "the same for seed 2"),
+               ("ema5_seed0", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
+                "--loop-controls emg-closed --model runs/ema5_seed0/emg2pose-synthetic.pt: the "
+                "recipe with a 5-epoch weight average, seed 0 (make_sample_model.py "
+                "--ema-epochs 5)"),
+               ("ema5_seed1", "the same for seed 1"),
+               ("ema5_seed2", "the same for seed 2"),
+               ("ema5_val_u7_seed0", "the same with --emg-user 7:0 (user 7), seed 0"),
+               ("ema5_val_u7_seed1", "the same for seed 1"),
+               ("ema5_val_u7_seed2", "the same for seed 2"),
                ("bound", "--only grasp --effort --torque-bound --loop-trials 10 --no-glove "
                 "--loop-controls emg-closed+effort+bound: the effort row with the grip-torque "
                 "bound (its other rows are retrained_pinky's, trial for trial)"),

@@ -129,13 +129,15 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
     common.write_results(common.results_path(__file__, f"sim_{task}", variant), result, run)
 
 
-def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, seed: int,
+def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: float, seed: int,
                         run: common.Run, variant: str | None, effort: bool,
                         emg_user, glove: bool, torque_bound: bool = False,
-                        ensemble: tuple[Path, ...] = ()) -> None:
+                        ensemble: tuple[Path, ...] = (),
+                        retarget_config: str | None = None) -> None:
     """A long-horizon task through the teleop loop (the glove row when `glove`, then emg-open
-    and emg-closed): Grasp / Execution / One-shot / With-retry, on the trials (objects,
-    placements) of the oracle's table."""
+    and emg-closed unless `model` is None): Grasp / Execution / One-shot / With-retry, on the
+    trials (objects, placements) of the oracle's table. `retarget_config`: the glove row's
+    retargeter (default: the hand's)."""
     from dexemg_cli.sim.loop_control import run_loop_task
     from dexemg_cli.sim.loop_spec import LoopBench
     from dexemg_cli.sim.reaction import ReactionConfig
@@ -143,8 +145,11 @@ def run_loop_task_table(task: str, trials: int, model: Path, delay_s: float, see
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
-                     effort=effort, user=emg_user, torque_bound=torque_bound, ensemble=ensemble)
+                     effort=effort, user=emg_user, torque_bound=torque_bound, ensemble=ensemble,
+                     retarget_config=retarget_config)
     out = run_loop_task(task, trials, spec, seed, glove=glove)
+    if retarget_config is not None:
+        out["retarget_config"] = common.project_path(retarget_config)
     table = out["table"]
     print()
     print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
@@ -279,7 +284,18 @@ def main() -> None:
                         "someone the default table does not test (to choose between models "
                         "without choosing on the test user). The error-replay row keeps its "
                         "own session")
+    parser.add_argument("--retarget-config", default=None, metavar="NAME|PATH",
+                        help="the glove row's retargeter (a shipped config name or a TOML "
+                        "path; default: the hand's own): a retargeting change measured on the "
+                        "glove row, the EMG rows unchanged")
+    parser.add_argument("--glove-only", action="store_true",
+                        help="long-horizon tasks: of the loop rows, run the glove row only")
     args = common.parse(parser)
+    retarget_config = args.retarget_config
+    if retarget_config is not None and Path(retarget_config).is_file():
+        retarget_config = str(Path(retarget_config).resolve())
+    if args.glove_only and args.no_glove:
+        parser.error("--glove-only and --no-glove leave no loop row")
     if args.torque_bound and not args.effort:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
     from dexemg_cli.sim.emg_draw import EmgUser
@@ -338,10 +354,11 @@ def main() -> None:
         for task in ("packaging", "wiping"):
             if args.only in ("all", task) and not args.no_loop:
                 run_loop_task_table(task, args.loop_trials or trials,
+                                    None if args.glove_only else
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
                                     args.delay, args.seed, started, variant, args.effort,
                                     emg_user, not args.no_glove, args.torque_bound,
-                                    tuple(args.ensemble))
+                                    tuple(args.ensemble), retarget_config)
         if args.only in ("packaging", "wiping"):
             return
         config = BenchConfig(trials=trials, seed=args.seed, categories=categories)
