@@ -155,7 +155,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "how far a retarget config change moves the training labels: two preset sessions "
               "retargeted by the config before and after, the share of frames moved, the size, "
               "the joints, per protocol block",
-              _s(14, True), _s(28, True), ("label_change",)),
+              _s(14, True), _s(28, True), ("label_change",),
+              (("contact_40mm", "--before wave22-manus-25 --after "
+                "benchmarks/sim/configs/wave22-manus-25.contact_40mm.toml: what a 40 mm "
+                "pinch-contact threshold does to the labels"),
+               ("contact_45mm", "the same for 45 mm"))),
     Benchmark("retarget/osqp_settings.py",
               "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
               "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
@@ -365,7 +369,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("ensemble3", "--only packaging --no-glove --ensemble runs/seed1/... "
                 "runs/seed2/...: packaging's EMG loop rows decoded by three draws together"),
                ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
-                "with the glove row through the loop beside the EMG rows"))),
+                "with the glove row through the loop beside the EMG rows"),
+               ("contact_40mm", "--only wiping --glove-only --retarget-config "
+                "benchmarks/sim/configs/wave22-manus-25.contact_40mm.toml: the wiping task's "
+                "glove row with a 40 mm pinch-contact threshold (and its oracle table)"),
+               ("contact_45mm", "the same with the 45 mm config"))),
     Benchmark("sim/sim_ensemble.py",
               "three trained draws of the default recipe decoding together (teleop "
               "--ensemble) against each draw alone: the grasp table's emg-closed row on the "
@@ -408,7 +416,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("pinch_10mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinch_10mm.toml (10 mm)"),
                ("pinch_15mm", "the same with "
-                "benchmarks/sim/configs/wave22-manus-25.pinch_15mm.toml (15 mm)")),
+                "benchmarks/sim/configs/wave22-manus-25.pinch_15mm.toml (15 mm)"),
+               ("contact_40mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.contact_40mm.toml (a thumb-finger pair "
+                "enters contact below 40 mm instead of 30: [grasp] project_dist_m, an opt-in)"),
+               ("contact_45mm", "the same with "
+                "benchmarks/sim/configs/wave22-manus-25.contact_45mm.toml (45 mm)")),
               runs=(("--model", "sample_data/emg2pose-synthetic.pt"),)),
     Benchmark("sim/sim_glove_grasp.py",
               "the glove row's grasp against the oracle's, finger by finger, in the "
@@ -443,6 +456,15 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _s(4, True), _s(4, True), ("sim_glove_pinch",),
               requires=("benchmarks/results/sim/sim_glove.pinky_squeeze.json",
                         "benchmarks/results/sim/sim_glove_grasp.failing_pinch_off.json")),
+    Benchmark("sim/sim_wipe_grasp.py",
+              "why the glove wipes 1 of 20: the operator's sponge hold as the retargeter reads "
+              "it (human thumb-finger distances, contact, wrap, free-space gaps against the "
+              "plan) per contact threshold, the share of the training sessions' frames each "
+              "threshold catches, and the stored glove rows of the wiping task and the grasp "
+              "table on those thresholds",
+              _s(5, True), _s(5, True), ("sim_wipe_grasp",),
+              requires=("benchmarks/results/sim/sim_wiping_loop.glove_tasks.json",
+                        "benchmarks/results/sim/sim_glove.pinky_squeeze.json")),
     Benchmark("sim/sim_oracle_cells.py",
               "oracle success in the hardest cells, per MuJoCo build",
               _s(7, True), _m(5, False), ("sim_oracle_cells",),
