@@ -159,7 +159,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               (("contact_40mm", "--before wave22-manus-25 --after "
                 "benchmarks/sim/configs/wave22-manus-25.contact_40mm.toml: what a 40 mm "
                 "pinch-contact threshold does to the labels"),
-               ("contact_45mm", "the same for 45 mm"))),
+               ("contact_45mm", "the same for 45 mm"),
+               ("contact_45mm_escape50", "the same for 45 mm with the shipped 50 mm escape "
+                "(a 5 mm hysteresis band)"))),
     Benchmark("retarget/osqp_settings.py",
               "OSQP settings for the step QP, replayed on the step QPs of a glove session on "
               "the vendor-like hand: µs per solve, ADMM iterations, distance from DAQP's "
