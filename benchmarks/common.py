@@ -211,6 +211,15 @@ def write_text(path: str | Path, text: str) -> Path:
     return write_text_atomic(path, text, force=True)
 
 
+def write_report(script: str | Path, doc: dict, run: Run, markdown: str) -> Path:
+    """A benchmark's results JSON (default name, `write_results`) and its Markdown table beside
+    it (.md), the table also printed."""
+    out = write_results(results_path(script), doc, run)
+    write_text(out.with_suffix(".md"), markdown)
+    print(markdown)
+    return out
+
+
 def parser(doc: str | None, quick: str) -> argparse.ArgumentParser:
     """An argument parser with the two flags every benchmark takes. `quick` says what --quick
     shrinks (it must finish in a minute or two on two shared cores)."""

@@ -256,13 +256,16 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "models"),
                ("ema5", "the same with the three draws of the recipe with a weight average "
                 "(make_sample_model.py --ema-epochs 5 --seed N, runs/ema5_seedN) beside "
-                "them"))),
-    Benchmark("train/weight_average.py",
-              "the default recipe against the same with a weight average ([optim] "
-              "ema_epochs), three draws each: kept epoch, offline accuracy and the "
-              "closed-loop grasp table's emg-closed row on users 3 and 7, the spread between "
-              "draws and Fisher's test of the pooled trials (reads stored results)",
-              _s(2, True), _s(2, True), ("weight_average",)),
+                "them"),
+               ("users6", "the same with the three draws of the recipe on users 0-2 and 4-6 "
+                "(make_sample_model.py --data runs/users6 --seed N, runs/users6_seedN)"))),
+    Benchmark("train/recipe_draws.py",
+              "a change of the training recipe on three draws of each recipe (a weight "
+              "average, twice the people) against the default's: kept epoch, offline "
+              "accuracy and the closed-loop grasp table's emg-closed row on users 3 and 7, "
+              "the spread between draws and Fisher's test of the pooled trials (reads stored "
+              "results)",
+              _s(2, True), _s(2, True), ("recipe_draws",)),
     Benchmark("train/sample_model_conversion.py",
               "the sample models' conversion to wave22's current joint convention "
               "(both sides from git history, the models have since been retrained): "
@@ -365,6 +368,15 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("ema5_val_u7_seed0", "the same with --emg-user 7:0 (user 7), seed 0"),
                ("ema5_val_u7_seed1", "the same for seed 1"),
                ("ema5_val_u7_seed2", "the same for seed 2"),
+               ("users6_seed0", "--only grasp --loop-trials 10 --trials 4 --jobs 1 "
+                "--no-glove --loop-controls emg-closed --model "
+                "runs/users6_seed0/emg2pose-synthetic.pt: the recipe on twice the people "
+                "(users 0-2 and 4-6), seed 0"),
+               ("users6_seed1", "the same for seed 1"),
+               ("users6_seed2", "the same for seed 2"),
+               ("users6_val_u7_seed0", "the same with --emg-user 7:0 (user 7), seed 0"),
+               ("users6_val_u7_seed1", "the same for seed 1"),
+               ("users6_val_u7_seed2", "the same for seed 2"),
                ("bound", "--only grasp --effort --torque-bound --loop-trials 10 --no-glove "
                 "--loop-controls emg-closed+effort+bound: the effort row with the grip-torque "
                 "bound (its other rows are retrained_pinky's, trial for trial)"),

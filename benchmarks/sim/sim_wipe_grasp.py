@@ -58,8 +58,12 @@ FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 def hold_part() -> dict:
     """Per grasp and config: the human pair distances, contact and wrap, and the gaps."""
     from dexemg_cli.sim import tasks
-    from dexemg_cli.sim.intent import human_posture, operator_hand, retarget_posture
-    from dexemg_cli.sim.intent import retargeter_for
+    from dexemg_cli.sim.intent import (
+        human_posture,
+        operator_hand,
+        retarget_posture,
+        retargeter_for,
+    )
     from dexemg_cli.sim.script import hand_kinematics, plan_trial
 
     obj, _, xy, yaw, scene = tasks.task_scene(0, 0, tasks.WIPING_CATEGORY, "right",
@@ -195,18 +199,14 @@ def main() -> None:
         from dexemg_cli.sim.stats import fisher_p
 
         n_base = sum(base[c]["with_retry"] for c in ("trained", "unseen", "novel"))
-        for label, row in doc["grasp_table_glove"].items():
+        for row in doc["grasp_table_glove"].values():
             n = sum(row[c]["with_retry"] for c in ("trained", "unseen", "novel"))
             row["all"] = n
             row["fisher_p_vs_shipped"] = fisher_p(n, 150, n_base, 150)
             row["objects_moved"] = {k: f"{base['objects'][k][0]} -> {v[0]} of {v[1]}"
                                     for k, v in row["objects"].items()
                                     if k in base["objects"] and v[0] != base["objects"][k][0]}
-    out = common.results_path(__file__)
-    common.write_results(out, doc, started)
-    md = render(doc)
-    common.write_text(out.with_suffix(".md"), md)
-    print(md)
+    common.write_report(__file__, doc, started, render(doc))
 
 
 def render(doc: dict) -> str:
