@@ -123,6 +123,10 @@ def test_pairs_enter_contact_below_project_and_leave_above_escape(config: Retarg
         assert not term.in_contact[1:].any()
     rt.reset()  # a new stream starts released
     assert not term.in_contact.any()
+    # what the thresholds compare: the thumb-to-fingertip distances of the frame's targets
+    distances = term.thumb_distances_m(frame(p - 0.001))
+    assert distances[0] == pytest.approx(p - 0.001)
+    np.testing.assert_allclose(distances[1:], 0.1)
 
 
 def test_fingers_both_in_contact_keep_their_spacing(config: RetargetConfig) -> None:

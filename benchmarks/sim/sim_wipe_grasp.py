@@ -94,11 +94,10 @@ def hold_part() -> dict:
             g = retargeter.grasp
             retargeter.reset()
             g.set_targets(targets)
-            human = targets[g._fingers] - targets[g.rows[0]]  # noqa: SLF001 (the term's own rows)
             glove = retarget_posture(closed_h, names, hand, config=config)
             row[label] = {
                 "human_distance_mm": [round(1000 * float(d), 1)
-                                      for d in np.linalg.norm(human, axis=1)],
+                                      for d in g.thumb_distances_m(targets)],
                 "in_contact": [FINGERS[1 + i] for i in np.flatnonzero(g.in_contact)],
                 "wrapping": [FINGERS[1 + i] for i in np.flatnonzero(g.wrapping)],
                 "glove_gap_mm": gaps(glove)}
@@ -133,8 +132,7 @@ def protocol_part() -> dict | None:
             if not kf.valid[i].all():
                 continue
             targets = retargeter.targets_from_keypoints(kf.positions_m[i].astype(float))
-            pair = targets[g._fingers] - targets[g.rows[0]]  # noqa: SLF001
-            distances[str(label[i])].append(float(np.linalg.norm(pair[:2], axis=1).min()))
+            distances[str(label[i])].append(float(g.thumb_distances_m(targets)[:2].min()))
     thresholds = {"30 mm": 0.030, "40 mm": 0.040, "45 mm": 0.045}
     return {block: {"frames": len(d), **{k: round(float(np.mean(np.asarray(d) < v)), 3)
                                          for k, v in thresholds.items()}}

@@ -216,6 +216,12 @@ class FingertipPairTerm:
     def pair_count(self) -> int:
         return len(self.a)
 
+    def thumb_distances_m(self, targets_m: np.ndarray) -> np.ndarray:
+        """(fingers,) thumb-to-fingertip distances of a frame's keypoint targets (K, 3), in
+        finger order: what the contact and wrap thresholds compare."""
+        vt = targets_m[self._fingers] - targets_m[self.rows[0]]
+        return np.sqrt(np.einsum("ij,ij->i", vt, vt))
+
     def set_targets(self, targets_m: np.ndarray) -> None:
         """The frame's keypoint targets (K, 3), robot frame, metres: updates the contact state
         (once per frame) and each pair's target vector."""
