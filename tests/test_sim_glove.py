@@ -95,3 +95,28 @@ def test_cli_glove_row_is_on_by_default(tmp_path: Path) -> None:
     r = runner.invoke(app, ["sim", "bench", "-n", "1", "--conditions", "trained",
                             "--categories", "cylinder", "--no-glove", "--json"])
     assert r.exit_code == 0 and '"glove"' not in r.output
+
+
+def test_the_glove_row_runs_the_retargeter_it_is_given(tmp_path: Path) -> None:
+    """`LoopBench.retarget_config` (sim bench --glove-config) replaces the glove row's
+    retargeter: the shipped config without its grasp terms holds the pinch differently."""
+    from importlib import resources
+
+    text = (resources.files("dexemg_cli.retarget.configs") / "wave22-manus-25.toml").read_text()
+    assert "[grasp]\nenabled = true" in text
+    no_pairs = tmp_path / "no_pairs.toml"
+    no_pairs.write_text(text.replace("[grasp]\nenabled = true", "[grasp]\nenabled = false"))
+    setup = bench.trial_setup(bench.BenchConfig(), "trained", "tiny", 0)
+    shipped = run_loop_trial(setup, control_spec(LoopBench(), GLOVE), GLOVE)
+    other = run_loop_trial(setup, control_spec(LoopBench(retarget_config=str(no_pairs)), GLOVE),
+                           GLOVE)
+    assert abs(other.hold_error_rad - shipped.hold_error_rad) > 1e-3
+
+
+def test_cli_glove_config_is_checked_before_the_trials(tmp_path: Path) -> None:
+    base = ["sim", "bench", "-n", "1", "--conditions", "trained", "--categories", "cylinder"]
+    r = runner.invoke(app, [*base, "--glove-config", str(tmp_path / "missing.toml")])
+    assert r.exit_code != 0 and "retarget config" in r.output
+    assert "Traceback" not in r.output
+    r = runner.invoke(app, [*base, "--glove-config", "wave22-manus-25", "--no-glove"])
+    assert r.exit_code != 0 and "--glove-config needs the glove row" in r.output

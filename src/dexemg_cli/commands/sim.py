@@ -87,6 +87,11 @@ def bench_cmd(
         "real teleop loop, no EMG: the EMG rows' ceiling; about 1 CPU s per grasp trial, "
         "a few per long-horizon trial).",
     ),
+    glove_config: str | None = typer.Option(
+        None, "--glove-config", metavar="<name|path>",
+        help="The glove row's retargeter: a shipped retarget config name or a TOML file "
+        "(default: the hand's own). Measures a retargeting change on the glove row; the "
+        "oracle and EMG rows are unchanged."),
     hand: str = typer.Option("wave22", "--hand", help=HAND_HELP),
     effort: bool = typer.Option(
         False, "--effort/--no-effort",
@@ -117,6 +122,8 @@ def bench_cmd(
     if torque_bound and not (loop and effort):
         raise DexemgError("--torque-bound needs --loop --effort (it bounds the effort row's "
                           "grip)")
+    if glove_config is not None:
+        glove_config = _check_glove_config(glove_config, glove)
     if output is not None:
         check_output_dir(output)
     if episodes is not None:
@@ -134,7 +141,7 @@ def bench_cmd(
         raise DexemgError("--emg-session needs --model")
     controllers = _bench_controllers(model, emg_session)
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
-                           loop or glove, torque_bound, tuple(ensemble or ()))
+                           loop or glove, torque_bound, tuple(ensemble or ()), glove_config)
     if loop_spec is not None:
         from dexemg_cli.sim.loop_control import loop_controllers
         from dexemg_cli.sim.loop_spec import loop_controls
@@ -189,9 +196,22 @@ def _bench_controllers(model: Path | None, emg_session: Path | None) -> dict[str
     return controllers
 
 
+def _check_glove_config(glove_config: str, glove: bool) -> str:
+    """The glove row's retarget config, loaded once to fail before minutes of work; a file
+    as an absolute path (the trials may run in worker processes)."""
+    from dexemg_cli.retarget.config import load_config
+
+    if not glove:
+        raise DexemgError("--glove-config needs the glove row (drop --no-glove)")
+    load_config(glove_config)  # a one-line error for a missing or bad config
+    path = Path(glove_config)
+    return str(path.resolve()) if path.is_file() else glove_config
+
+
 def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
                wanted: bool, torque_bound: bool = False,
-               ensemble: tuple[Path, ...] = ()) -> LoopBench | None:
+               ensemble: tuple[Path, ...] = (), glove_config: str | None = None
+               ) -> LoopBench | None:
     """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
     --loop, or the glove row."""
     if not wanted:
@@ -199,7 +219,7 @@ def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: boo
     from dexemg_cli.sim.loop_spec import LoopBench
 
     return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch,
-                     torque_bound=torque_bound, ensemble=ensemble)
+                     torque_bound=torque_bound, ensemble=ensemble, retarget_config=glove_config)
 
 
 def _print_bench(run: BenchRun, task: str, trials: int) -> None:
