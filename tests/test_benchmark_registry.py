@@ -30,7 +30,8 @@ def test_every_benchmark_takes_quick_and_variant_through_common() -> None:
     for b in registry.BENCHMARKS:
         text = b.path.read_text()
         assert "common.parser(" in text and "common.parse(" in text, b.script
-        assert "common.write_results(" in text, b.script
+        # write_report is write_results with the Markdown table beside it
+        assert "common.write_results(" in text or "common.write_report(" in text, b.script
 
 
 def test_scripts_and_results_are_in_area_folders() -> None:
