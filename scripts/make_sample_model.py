@@ -1,6 +1,6 @@
 """Train the EMG2Pose checkpoints shipped in sample_data/ (so teleop and sim run untrained).
 
-synthetic operator → retarget → `dexemg train` (default model, fixed wall-clock budget) →
+synthetic operator → retarget → `dexemg train` (default model, until early stopping) →
 sample_data/emg2pose-synthetic-cross-user.pt (and the ridge baseline on the same data beside
 it, ridge-synthetic-cross-user.pt).
 
@@ -97,7 +97,10 @@ def main() -> None:
     from dexemg_cli.train.loop import train
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", default="13m", help="EMG2Pose training budget (default 13m)")
+    ap.add_argument("--budget", default="40m",
+                    help="EMG2Pose wall-clock cap (default 40m). Training ends on early "
+                    "stopping (20 epochs without a validation gain) well before it; a cap "
+                    "that binds makes a draw depend on the machine's load")
     ap.add_argument("--sessions", type=int, default=2, help="sessions 0 … N−1 of each user")
     ap.add_argument("--users", default=DEFAULT_USERS, help="synthetic user ids (comma list)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per session")
