@@ -120,3 +120,8 @@ def test_cli_glove_config_is_checked_before_the_trials(tmp_path: Path) -> None:
     assert "Traceback" not in r.output
     r = runner.invoke(app, [*base, "--glove-config", "wave22-manus-25", "--no-glove"])
     assert r.exit_code != 0 and "--glove-config needs the glove row" in r.output
+    out = tmp_path / "b"
+    r = runner.invoke(app, [*base, "--glove-config", "wave22-manus-25", "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    report = json.loads((out / "bench.json").read_text())
+    assert report["loop"]["glove_retarget_config"] == "wave22-manus-25"  # recorded with the row

@@ -127,7 +127,7 @@ def grasp_loop_report(result: bench.BenchResult,
         return None
     spec = next(iter(loops.values())).spec
     return {"model": None if spec.model is None else str(spec.model),
-            **_ensemble_of(spec), "controls": list(loops), **loop_report(result.loop_trials)}
+            **_spec_entries(spec), "controls": list(loops), **loop_report(result.loop_trials)}
 
 
 def task_loop_report(rows: Sequence[LoopTaskResult],
@@ -153,12 +153,16 @@ def task_loop_report(rows: Sequence[LoopTaskResult],
     sim_s = sum(r.result.sim_time_s for r in rows)
     wall_s = sum(r.result.wall_time_s for r in rows)
     spec = next(iter(loops.values())).spec
-    return {"model": None if spec.model is None else str(spec.model), **_ensemble_of(spec),
+    return {"model": None if spec.model is None else str(spec.model), **_spec_entries(spec),
             "table": table,
             "x_realtime": sim_s / wall_s if wall_s else 0.0,
             "trials": [r.as_dict() for r in rows]}
 
 
-def _ensemble_of(spec: LoopBench) -> dict[str, Any]:
-    """The report's `ensemble` entry (the checkpoints decoding beside `model`), if any."""
-    return {"ensemble": [str(p) for p in spec.ensemble]} if spec.ensemble else {}
+def _spec_entries(spec: LoopBench) -> dict[str, Any]:
+    """The report's `ensemble` entry (the checkpoints decoding beside `model`) and
+    `glove_retarget_config` (the glove row's retargeter when not the hand's own), if any."""
+    out: dict[str, Any] = {"ensemble": [str(p) for p in spec.ensemble]} if spec.ensemble else {}
+    if spec.retarget_config is not None:
+        out["glove_retarget_config"] = str(spec.retarget_config)
+    return out
