@@ -42,21 +42,25 @@ from benchmarks import common  # noqa: E402
 RESULTS = common.RESULTS / "sim"
 CONFIGS = common.BENCHMARKS / "sim" / "configs"
 SHIPPED = "wave22-manus-25"
-VARIANTS = {"shipped (30 mm)": SHIPPED,
-            "contact 40 mm": str(CONFIGS / "wave22-manus-25.contact_40mm.toml"),
-            "contact 45 mm": str(CONFIGS / "wave22-manus-25.contact_45mm.toml")}
-WIPE_ROWS = {"shipped (30 mm)": "sim_wiping_loop.glove_tasks.json",
-             "contact 40 mm": "sim_wiping_loop.contact_40mm.json",
-             "contact 45 mm": "sim_wiping_loop.contact_45mm.json"}
-GLOVE_ROWS = {"shipped (30 mm)": "sim_glove.pinky_squeeze.json",
-              "contact 40 mm": "sim_glove.contact_40mm.json",
-              "contact 45 mm": "sim_glove.contact_45mm.json"}
+# label → (retarget config, its stored wiping glove row, its stored grasp-table glove row)
+VARIANTS = {
+    "shipped (30 mm)": (SHIPPED, "sim_wiping_loop.glove_tasks.json",
+                        "sim_glove.pinky_squeeze.json"),
+    **{f"contact {mm} mm": (str(CONFIGS / f"wave22-manus-25.contact_{mm}mm.toml"),
+                            f"sim_wiping_loop.contact_{mm}mm.json",
+                            f"sim_glove.contact_{mm}mm.json") for mm in (40, 45)}}
 SESSIONS = ("u0_s0", "u1_s1", "u2_s2")
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+
+
+def _stored(name: str) -> dict | None:
+    """A stored results file of this folder, or None when it is not there."""
+    path = RESULTS / name
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def hold_part() -> dict:
     """Per grasp and config: the human pair distances, contact and wrap, and the gaps."""
+    from dexemg_cli.hands.skeletons import FINGERS
     from dexemg_cli.sim import tasks
     from dexemg_cli.sim.intent import (
         human_posture,
@@ -88,7 +92,7 @@ def hold_part() -> dict:
         open_h = human_posture(script.open_rad, names, hand)
         closed_h = human_posture(script.closed_rad, names, hand, seed_rad=open_h)
         row: dict = {"plan_gap_mm": gaps(script.closed_rad)}
-        for label, config in VARIANTS.items():
+        for label, (config, _, _) in VARIANTS.items():
             retargeter = retargeter_for(hand, config)
             targets = retargeter.targets_from_keypoints(hand.forward_kinematics(closed_h))
             g = retargeter.grasp
@@ -141,11 +145,10 @@ def protocol_part() -> dict | None:
 
 def wiping_rows() -> dict:
     out = {}
-    for label, name in WIPE_ROWS.items():
-        path = RESULTS / name
-        if not path.is_file():
+    for label, (_, name, _) in VARIANTS.items():
+        doc = _stored(name)
+        if doc is None:
             continue
-        doc = json.loads(path.read_text())
         trials = [t for t in doc["trials"] if t["controller"] == "glove"]
         row = doc["table"]["glove"]
         losses: dict[str, int] = defaultdict(int)
@@ -165,11 +168,10 @@ def wiping_rows() -> dict:
 
 def glove_rows() -> dict:
     out = {}
-    for label, name in GLOVE_ROWS.items():
-        path = RESULTS / name
-        if not path.is_file():
+    for label, (_, _, name) in VARIANTS.items():
+        doc = _stored(name)
+        if doc is None:
             continue
-        doc = json.loads(path.read_text())
         trials = [t for t in doc["wave22"]["loop_trials"] if t["controller"] == "glove"]
         row: dict = {}
         for cond in ("trained", "unseen", "novel"):

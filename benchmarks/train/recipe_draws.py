@@ -130,19 +130,15 @@ def main() -> None:
         draws = {r: [loop_counts(n) for n in tables_of(r)[user]] for r in recipes}
         doc["loop"][str(user)] = {"draws": draws, "summary": {r: summary(d)
                                                                for r, d in draws.items()}}
+    for recipe in ("default", *args.recipes):  # both people pooled, per recipe
+        parts = [doc["loop"][str(u)]["summary"][recipe] for u in USERS]
+        doc["loop"].setdefault("both", {"summary": {}})["summary"][recipe] = None \
+            if None in parts else {"pooled": sum(p["pooled"] for p in parts),
+                                   "pooled_trials": sum(p["pooled_trials"] for p in parts)}
     for recipe in args.recipes:
-        per = {str(u): compare(doc["loop"][str(u)]["summary"]["default"],
-                               doc["loop"][str(u)]["summary"][recipe]) for u in USERS}
-        both = None
-        if all(per.values()):
-            both = {"default": sum(c["default"] for c in per.values()),
-                    "recipe": sum(c["recipe"] for c in per.values()),
-                    "trials": sum(c["trials"] for c in per.values())}
-            from dexemg_cli.sim.stats import fisher_p
-
-            both["fisher_p"] = fisher_p(both["recipe"], both["trials"], both["default"],
-                                        both["trials"])
-        doc["compare"][recipe] = {**per, "both": both}
+        doc["compare"][recipe] = {who: compare(block["summary"]["default"],
+                                               block["summary"][recipe])
+                                  for who, block in doc["loop"].items()}
     common.write_report(__file__, doc, started, render(doc))
 
 
@@ -150,7 +146,7 @@ def render(doc: dict) -> str:
     lines = ["| person | recipe | draws 0 · 1 · 2: with retry of 150 (trained / unseen / novel) "
              "| mean | spread |", "|---|---|---|---:|---:|"]
     for user, block in doc["loop"].items():
-        for recipe, draws in block["draws"].items():
+        for recipe, draws in block.get("draws", {}).items():
             cells = ["–" if d is None else f"{d['all']['with_retry']} ("
                      + " / ".join(str(d[c]["with_retry"]) for c in CONDITIONS) + ")"
                      for d in draws]

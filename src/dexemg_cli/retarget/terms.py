@@ -216,18 +216,21 @@ class FingertipPairTerm:
     def pair_count(self) -> int:
         return len(self.a)
 
+    def _thumb_d2(self, targets_m: np.ndarray) -> np.ndarray:
+        """(fingers,) squared thumb-to-fingertip distances of keypoint targets (K, 3)."""
+        vt = targets_m[self._fingers] - targets_m[self.rows[0]]
+        return np.einsum("ij,ij->i", vt, vt)
+
     def thumb_distances_m(self, targets_m: np.ndarray) -> np.ndarray:
         """(fingers,) thumb-to-fingertip distances of a frame's keypoint targets (K, 3), in
         finger order: what the contact and wrap thresholds compare."""
-        vt = targets_m[self._fingers] - targets_m[self.rows[0]]
-        return np.sqrt(np.einsum("ij,ij->i", vt, vt))
+        return np.sqrt(self._thumb_d2(targets_m))
 
     def set_targets(self, targets_m: np.ndarray) -> None:
         """The frame's keypoint targets (K, 3), robot frame, metres: updates the contact state
         (once per frame) and each pair's target vector."""
         nt = self.n_thumb
-        vt = targets_m[self._fingers] - targets_m[self.rows[0]]
-        d2 = np.einsum("ij,ij->i", vt, vt)
+        d2 = self._thumb_d2(targets_m)
         # enter below project, stay up to escape; NaN compares False: a missing keypoint
         # releases its pair
         contact = d2 < self._project2

@@ -26,6 +26,7 @@ from typing import Any, Protocol, cast
 import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
+from torch.optim.swa_utils import AveragedModel
 
 from dexemg_cli import __version__
 from dexemg_cli.errors import DexemgError
@@ -545,7 +546,7 @@ def _plateau(opt: torch.optim.Optimizer, o: Any):
 
 
 def _restore(state: dict | None, net: EMG2Pose, opt: torch.optim.Optimizer, plateau,
-             path: Path, average: Any = None) -> _Progress:
+             path: Path, average: AveragedModel | None = None) -> _Progress:
     """Weights, optimiser, plateau, weight average and progress from a train_state.pt read
     from `path`."""
     if state is None:
@@ -604,7 +605,7 @@ def _train_epoch(model: torch.nn.Module, net: EMG2Pose, opt: torch.optim.Optimiz
                  scaler: torch.amp.GradScaler, sampler: WindowSampler, plan: _EpochPlan,
                  config: TrainConfig, fk: Any, rest_t: torch.Tensor, dev: torch.device,
                  info: ddp.DistInfo, deadline: float | None, reporter: Reporter | None,
-                 average: Any = None) -> tuple[float, int, bool, float | None]:
+                 average: AveragedModel | None = None) -> tuple[float, int, bool, float | None]:
     """One pass over the epoch's windows: (mean train loss, batches done, out of time, mean
     effort L1 of this rank or None without an effort head); `average` (the weight average,
     or None) follows every optimiser step."""
@@ -656,7 +657,7 @@ def _validate(net: EMG2Pose, config: TrainConfig, ds: Dataset, emg_mean: np.ndar
 
 def _save_epoch(out: Path, ckpt: Checkpoint, val: float | None, improved: bool, net: EMG2Pose,
                 opt: torch.optim.Optimizer, plateau, prog: _Progress, epoch: int,
-                config: TrainConfig, average: Any = None) -> None:
+                config: TrainConfig, average: AveragedModel | None = None) -> None:
     """last.pt, best.pt when improved, train_state.pt (atomic), metrics.jsonl, the curve."""
     ckpt = dataclasses.replace(ckpt, info=dataclasses.replace(ckpt.info, val_mae_rad=val))
     save_checkpoint(ckpt, out / "last.pt", force=True)
