@@ -167,7 +167,8 @@ def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: flo
 def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
                   retries: int, jobs: int, glove: bool, effort: bool, latch: bool,
                   emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = (),
-                  only_controls: tuple[str, ...] = ()) -> dict:
+                  only_controls: tuple[str, ...] = (),
+                  retarget_config: str | None = None) -> dict:
     """The teleop-loop rows on the same trial setups as the other rows: the glove (the
     operator's glove retargeted, no EMG: the EMG rows' ceiling) and EMG in the loop (emg-open,
     emg-closed). Their final-attempt results join `result`; returns the one-shot / with-retry
@@ -185,7 +186,8 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
 
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
                                                           retries=retries), effort=effort,
-                     user=emg_user, torque_bound=torque_bound, ensemble=ensemble)
+                     user=emg_user, torque_bound=torque_bound, ensemble=ensemble,
+                     retarget_config=retarget_config)
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
         f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
     t0 = time.perf_counter()
@@ -229,7 +231,9 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
             "reaction": asdict(spec.reaction), "trials_per_cell": trials, "jobs": jobs,
             "wall_s": wall_s,
             "x_realtime": sim_s / wall_s,
-            "x_realtime_cpu": sim_s / cpu_s, **report, "summary": summary}
+            "x_realtime_cpu": sim_s / cpu_s, **report, "summary": summary,
+            **({"glove_retarget_config": common.project_path(retarget_config)}
+               if retarget_config is not None else {})}
 
 
 def main() -> None:
@@ -375,7 +379,8 @@ def main() -> None:
                                  args.delay, args.retries, args.jobs, not args.no_glove,
                                  args.effort,
                                  args.latch, emg_user, args.torque_bound,
-                                 tuple(args.ensemble), tuple(args.loop_controls))
+                                 tuple(args.ensemble), tuple(args.loop_controls),
+                                 retarget_config)
     table = result.table()
     md = markdown(result)
     if loop is not None:
