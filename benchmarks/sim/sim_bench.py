@@ -147,9 +147,7 @@ def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: flo
     spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
                      effort=effort, user=emg_user, torque_bound=torque_bound, ensemble=ensemble,
                      retarget_config=retarget_config)
-    out = run_loop_task(task, trials, spec, seed, glove=glove)
-    if retarget_config is not None:
-        out["retarget_config"] = common.project_path(retarget_config)
+    out = run_loop_task(task, trials, spec, seed, glove=glove)  # records glove_retarget_config
     table = out["table"]
     print()
     print("| task | control | Grasp | Execution | One-shot SR | With-retry SR |")
