@@ -325,7 +325,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _s(30, True), _m(2, False), ("torque_bound",)),
     Benchmark("teleop/ensemble_cost.py",
               "what teleop --ensemble costs per tick: the model update of the sample model "
-              "alone against it with two more draws beside it, alternating rounds (draws 1 "
+              "alone against it with two more draws beside it, streamed stacked as teleop "
+              "runs it and one predictor per member as before, alternating rounds (draws 1 "
               "and 2 from make_sample_model.py --seed N in runs/, not shipped)",
               _s(20, True), _m(2, False), ("ensemble_cost",),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),

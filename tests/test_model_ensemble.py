@@ -15,6 +15,7 @@ from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model import StreamingPredictor, WindowPredictor, load_checkpoint
 from dexemg_cli.model.ensemble import EnsemblePredictor, check_members
+from dexemg_cli.model.stacked import StackedStreamingPredictor
 from dexemg_cli.teleop.outputs import NoneOutput
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop
 from tests.teleop_support import emg_signal, small_config, write_checkpoint, write_session
@@ -78,7 +79,7 @@ def test_the_teleop_loop_decodes_with_the_ensemble(ckpts):
     opts = TeleopOptions(model=ckpts["a"], emg=f"replay:{ckpts['session']}",
                          ensemble=(ckpts["b"], ckpts["c"]))
     loop = build_loop(opts, clock=SimulatedClock(), output=NoneOutput())
-    assert isinstance(loop.predictor, EnsemblePredictor) and len(loop.predictor.members) == 3
+    assert isinstance(loop.predictor, StackedStreamingPredictor) and len(loop.predictor.ckpts) == 3
     summary = loop.run(duration_s=1.0).as_dict()
     assert summary["ticks"] > 40 and summary["predictions_rejected"] == 0
     with pytest.raises(DexemgError, match="ensemble member .*w.pt takes 4 EMG channels"):

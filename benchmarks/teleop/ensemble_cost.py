@@ -1,5 +1,7 @@
 """What an ensemble costs teleop per tick: the model update of one checkpoint against the same
-checkpoint with two more beside it (`teleop --ensemble`), in one run.
+checkpoint with two more beside it (`teleop --ensemble`), in one run; the ensemble both as
+teleop streams it (`stacked`: one batched network, `model.stacked`) and as it did before
+(`separate`: one streaming predictor per member, `model.ensemble.EnsemblePredictor`).
 
     nice -n 10 .venv/bin/python benchmarks/teleop/ensemble_cost.py [--quick] \
         [--models CKPT CKPT CKPT]
@@ -7,15 +9,16 @@ checkpoint with two more beside it (`teleop --ensemble`), in one run.
 The real loop on a simulated clock (as fast as it goes; stream mode, one torch thread, collision
 projection off so the model is what is timed), the model update timed with perf_counter and
 its CPU time with thread_time (the benchmarks/teleop/teleop_latency.py method). One model and
-the ensemble alternate over three rounds; each figure is the median of its rounds, and the
-ratio compares them round by round (the machine's load moves both). Teleop's budget for the
-model update is 2 ms p99 of CPU per tick.
+the two ensembles alternate over three rounds; each figure is the median of its rounds, and
+each ratio compares with one model round by round (the machine's load moves all three).
+Teleop's budget for the model update is 2 ms p99 of CPU per tick.
 
 Writes benchmarks/results/teleop/ensemble_cost.json (.quick.json with --quick).
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import tempfile
 import time
@@ -33,6 +36,21 @@ WARMUP_TICKS = 25
 
 def log(message: str) -> None:
     print(f"[ensemble_cost {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def separate_members():
+    """Teleop building its ensembles as one predictor per member (the path before stacking)."""
+    from dexemg_cli.model.ensemble import EnsemblePredictor
+    from dexemg_cli.teleop import runner
+
+    stacked = runner.make_ensemble_predictor
+    runner.make_ensemble_predictor = lambda ckpts, mode: EnsemblePredictor(
+        [runner.make_predictor(c, mode) for c in ckpts])
+    try:
+        yield
+    finally:
+        runner.make_ensemble_predictor = stacked
 
 
 def update_ms(models: list[Path], session: Path, ticks: int) -> dict:
@@ -70,19 +88,22 @@ def main() -> None:
         rounds = []
         for k in range(3):
             one = update_ms(models[:1], session, args.ticks)
-            many = update_ms(models, session, args.ticks)
-            rounds.append({"one": one, "ensemble": many})
+            stacked = update_ms(models, session, args.ticks)
+            with separate_members():
+                separate = update_ms(models, session, args.ticks)
+            rounds.append({"one": one, "stacked": stacked, "separate": separate})
             log(f"round {k + 1}: one model {one['cpu_ms_p99']:.2f} ms p99 CPU, "
-                f"{len(models)} models {many['cpu_ms_p99']:.2f} ms")
+                f"{len(models)} models stacked {stacked['cpu_ms_p99']:.2f} ms, separate "
+                f"{separate['cpu_ms_p99']:.2f} ms")
     keys = ("wall_ms_p50", "wall_ms_p99", "cpu_ms_p50", "cpu_ms_p99")
-    out = {
-        "models": [str(m) for m in models], "ticks_per_round": args.ticks, "rounds": rounds,
-        "one": {k: float(np.median([r["one"][k] for r in rounds])) for k in keys},
-        "ensemble": {k: float(np.median([r["ensemble"][k] for r in rounds])) for k in keys},
-        "ratio": {k: float(np.median([r["ensemble"][k] / r["one"][k] for r in rounds]))
-                  for k in keys},
-    }
-    log(f"median: one {out['one']}, ensemble {out['ensemble']}, ratio {out['ratio']}")
+    rows = ("one", "stacked", "separate")
+    out: dict = {"models": [str(m) for m in models], "ticks_per_round": args.ticks,
+                 "rounds": rounds}
+    for row in rows:
+        out[row] = {k: float(np.median([r[row][k] for r in rounds])) for k in keys}
+    out["ratio"] = {row: {k: float(np.median([r[row][k] / r["one"][k] for r in rounds]))
+                          for k in keys} for row in rows[1:]}
+    log(f"median: {', '.join(f'{row} {out[row]}' for row in rows)}; ratio {out['ratio']}")
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
                          out, started)
 

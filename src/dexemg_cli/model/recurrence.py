@@ -25,9 +25,15 @@ def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Ten
     """pre `(B, T, 4H)` layer-0 input projection of the frames; theta `(B, J)`; h0, c0
     `(L, B, H)`; w_rec[l] `(in_l + H, 4H)` with in_0 = J, in_l = H; biases[l] `(4H,)` for
     l ≥ 1; head = [A1 (H, M), b1, A2 (M, J), b2] or [A2 (H, J), b2] (linear head after a
-    LeakyReLU when M = 0). Returns poses `(B, T, J)`, final (h, c, θ) and saved tensors."""
-    n_layers, hd = h0.shape[0], h0.shape[2]
-    steps = pre.shape[1]
+    LeakyReLU when M = 0). Returns poses `(B, T, J)`, final (h, c, θ) and saved tensors.
+
+    Inference (`save` False) also takes K stacked networks (`model.stacked`): a leading member
+    dimension on every tensor, pre `(K, B, T, 4H)`, theta `(K, B, J)`, h0 / c0 `(L, K, B, H)`,
+    weights `(K, in, out)` and biases `(K, 1, out)`; each step is then one batched matmul per
+    layer for all K, as it is one matmul for one network."""
+    n_layers, hd = h0.shape[0], h0.shape[-1]
+    steps = pre.shape[-2]
+    mm = torch.addmm if pre.dim() == 3 else torch.baddbmm
     hs, cs = list(h0.unbind(0)), list(c0.unbind(0))
     poses = []
     saved: dict[str, Any]  # per-layer lists of step tensors, and the head's
@@ -37,15 +43,15 @@ def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Ten
     for t in range(steps):
         x = theta
         for layer in range(n_layers):
-            inp = torch.cat([x, hs[layer]], dim=1)
-            bias = pre[:, t] if layer == 0 else biases[layer]
+            inp = torch.cat([x, hs[layer]], dim=-1)
+            bias = pre.select(-2, t) if layer == 0 else biases[layer]
             assert bias is not None  # only biases[0] is None, and layer 0 takes pre
-            gates = torch.addmm(bias, inp, w_rec[layer])
+            gates = mm(bias, inp, w_rec[layer])
             act = torch.sigmoid(gates)
-            act[:, 2 * hd: 3 * hd] = torch.tanh(gates[:, 2 * hd: 3 * hd])
-            c = act[:, hd: 2 * hd] * cs[layer] + act[:, :hd] * act[:, 2 * hd: 3 * hd]
+            act[..., 2 * hd: 3 * hd] = torch.tanh(gates[..., 2 * hd: 3 * hd])
+            c = act[..., hd: 2 * hd] * cs[layer] + act[..., :hd] * act[..., 2 * hd: 3 * hd]
             tc = torch.tanh(c)
-            h = act[:, 3 * hd:] * tc
+            h = act[..., 3 * hd:] * tc
             if save:
                 saved["inp"][layer].append(inp)
                 saved["act"][layer].append(act)
@@ -54,20 +60,21 @@ def _forward(pre: Tensor, theta: Tensor, h0: Tensor, c0: Tensor, w_rec: list[Ten
             hs[layer], cs[layer] = h, c
             x = h
         if len(head) == 4:
-            z1 = torch.addmm(head[1], x, head[0])
+            z1 = mm(head[1], x, head[0])
             a1 = F.leaky_relu(z1, LEAKY_SLOPE)
-            v = torch.addmm(head[3], a1, head[2])
+            v = mm(head[3], a1, head[2])
             if save:
                 saved["head_in"].append(x)
                 saved["z1"].append(z1)
         else:
             a1 = F.leaky_relu(x, LEAKY_SLOPE)
-            v = torch.addmm(head[1], a1, head[0])
+            v = mm(head[1], a1, head[0])
             if save:
                 saved["z1"].append(x)
         theta = theta + scale * v
         poses.append(theta)
-    out = torch.stack(poses, dim=1) if poses else pre.new_zeros(pre.shape[0], 0, theta.shape[1])
+    out = torch.stack(poses, dim=-2) if poses else pre.new_zeros(*theta.shape[:-1], 0,
+                                                                   theta.shape[-1])
     return out, torch.stack(hs), torch.stack(cs), theta, saved
 
 

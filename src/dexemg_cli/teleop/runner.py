@@ -92,9 +92,15 @@ def make_predictor(ckpt: Any, mode: str) -> Any:
 
 
 def make_ensemble_predictor(ckpts: tuple[Any, ...], mode: str) -> Any:
-    """The mean of each checkpoint's own predictor (`model.ensemble`)."""
+    """The mean of the checkpoints' poses and efforts (`model.ensemble`): streaming EMG2Pose
+    draws of one configuration run stacked as one batched network (`model.stacked`, the same
+    frames at about 1.5 single-model updates for three draws), anything else as one predictor
+    per checkpoint."""
     from dexemg_cli.model.ensemble import EnsemblePredictor
+    from dexemg_cli.model.stacked import StackedStreamingPredictor, can_stack
 
+    if mode == "stream" and can_stack(ckpts):
+        return StackedStreamingPredictor(ckpts)
     return EnsemblePredictor([make_predictor(c, mode) for c in ckpts])
 
 

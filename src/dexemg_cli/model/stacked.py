@@ -1,0 +1,342 @@
+"""K trained draws of one EMG2Pose architecture streaming as one batched network.
+
+Why: an ensemble (`model.ensemble`) of K draws costs K model updates per tick when each member
+streams on its own, and at this network's size an update is mostly per-operation overhead,
+not arithmetic. Stacked, the K members become the batch dimension of one network whose
+convolutions are grouped (one group a member) and whose matmuls are batched (one matrix a
+member), so a tick runs the operations of one network, each K times wider. The result is the
+same as K separate streams (tested to float32 rounding).
+
+Only the streaming path is stacked (`EMG2Pose.init_stream` / `stream` run unchanged on the
+stacked layers, batch = K, one stream per member); window mode keeps one predictor per member.
+Members must share the whole model configuration; each keeps its own weights, rest pose and
+(in `StackedStreamingPredictor`) its own input normalisation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from dexemg_cli.errors import DexemgError
+from dexemg_cli.model.checkpoint import Checkpoint
+from dexemg_cli.model.inference import _check_input, _no_effort
+from dexemg_cli.model.network import (
+    CausalConv1d,
+    ConvBlock,
+    Decoder,
+    EffortHead,
+    EMG2Pose,
+    TdsBlock,
+    TdsStage,
+)
+from dexemg_cli.model.recurrence import run_recurrence
+
+
+def _stack(tensors: Sequence[Tensor]) -> Tensor:
+    return torch.stack([t.detach() for t in tensors], dim=0)
+
+
+def _bias(conv: nn.Conv1d | nn.Conv2d) -> Tensor:
+    """A convolution's bias (zeros for one built without)."""
+    return conv.bias if conv.bias is not None else conv.weight.new_zeros(conv.out_channels)
+
+
+def _linear(layers: Sequence[nn.Linear]) -> tuple[Tensor, Tensor]:
+    """(K, in, out) weights and (K, 1, out) biases of K members' Linear layers."""
+    return (_stack([m.weight.t() for m in layers]),
+            _stack([m.bias for m in layers]).unsqueeze(1))
+
+
+def _batched_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """Member k's Linear on x[k]: x `(K, n, in)` → `(K, n, out)`."""
+    return torch.baddbmm(bias, x, weight)
+
+
+class StackedConv1d(nn.Module):
+    """K members' CausalConv1d over `(K, C, T)` (batch = member), as unfolded frames times one
+    weight matrix per member: at these sizes that is several times faster on a CPU than a
+    grouped convolution, and than one convolution per member."""
+
+    def __init__(self, convs: Sequence[CausalConv1d]) -> None:
+        super().__init__()
+        first = convs[0]
+        self.kernel, self.stride, self.pad = first.kernel, first.stride, first.pad
+        self.in_channels, self.out_channels = first.conv.in_channels, first.conv.out_channels
+        # member k's (out, in, kernel) weight as an (in·kernel, out) matrix
+        self.weight = _stack([c.conv.weight.reshape(self.out_channels, -1).t() for c in convs])
+        self.bias = _stack([_bias(c.conv) for c in convs]).unsqueeze(1)
+
+    def _conv(self, x: Tensor) -> Tensor:
+        k, c, _ = x.shape
+        frames = x.unfold(2, self.kernel, self.stride)  # (K, C, n, kernel)
+        n = frames.shape[2]
+        y = torch.baddbmm(self.bias, frames.permute(0, 2, 1, 3).reshape(k, n, c * self.kernel),
+                          self.weight)
+        return y.transpose(1, 2)
+
+    def init_state(self, x_like: Tensor) -> Tensor:
+        return x_like.new_zeros(x_like.shape[0], self.in_channels, self.pad)
+
+    def stream(self, x: Tensor, buf: Tensor) -> tuple[Tensor, Tensor]:
+        buf = torch.cat([buf, x], dim=-1)
+        n_out = (buf.shape[-1] - self.kernel) // self.stride + 1 if buf.shape[-1] >= self.kernel \
+            else 0
+        if n_out <= 0:
+            return buf.new_zeros(buf.shape[0], self.out_channels, 0), buf
+        used = (n_out - 1) * self.stride + self.kernel
+        return self._conv(buf[..., :used]), buf[..., n_out * self.stride:]
+
+
+class StackedConvBlock(nn.Module):
+    def __init__(self, blocks: Sequence[ConvBlock]) -> None:
+        super().__init__()
+        self.conv = StackedConv1d([b.conv for b in blocks])
+
+    def init_state(self, x_like: Tensor) -> list[Tensor]:
+        return [self.conv.init_state(x_like)]
+
+    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
+        y, buf = self.conv.stream(x, state[0])
+        return F.leaky_relu(y), [buf]
+
+
+class StackedTdsBlock(nn.Module):
+    """K members' TdsBlock: the (1, kernel) conv grouped by member, LayerNorms and the
+    feed-forward with each member's own affine weights and matrices."""
+
+    def __init__(self, blocks: Sequence[TdsBlock]) -> None:
+        super().__init__()
+        first = blocks[0]
+        self.channels, self.width, self.kernel = first.channels, first.width, first.kernel
+        self.features = first.channels * first.width
+        # member k's (out, in, 1, kernel) weight as an (in·kernel, out) matrix (see StackedConv1d)
+        self.conv_weight = _stack([b.conv.weight.reshape(self.channels, -1).t() for b in blocks])
+        self.conv_bias = _stack([_bias(b.conv) for b in blocks]).unsqueeze(1)
+        self.norm1 = (_stack([b.norm1.weight for b in blocks]).unsqueeze(1),
+                      _stack([b.norm1.bias for b in blocks]).unsqueeze(1))
+        self.norm2 = (_stack([b.norm2.weight for b in blocks]).unsqueeze(1),
+                      _stack([b.norm2.bias for b in blocks]).unsqueeze(1))
+        ff: list[Any] = [b.ff for b in blocks]  # Sequential(Linear, ReLU, Linear)
+        self.ff1 = _linear([f[0] for f in ff])
+        self.ff2 = _linear([f[2] for f in ff])
+        self.eps = (first.norm1.eps, first.norm2.eps)
+
+    def _conv(self, padded: Tensor) -> Tensor:
+        k, f, t = padded.shape
+        ch, width = self.channels, self.width
+        frames = padded.reshape(k, ch, width, t).unfold(3, self.kernel, 1)  # (K, ch, w, n, kernel)
+        n = frames.shape[3]
+        y = torch.baddbmm(self.conv_bias, frames.permute(0, 2, 3, 1, 4).reshape(
+            k, width * n, ch * self.kernel), self.conv_weight)  # (K, w·n, ch)
+        return F.relu(y.reshape(k, width, n, ch).permute(0, 3, 1, 2).reshape(k, f, n))
+
+    def _norm(self, z: Tensor, affine: tuple[Tensor, Tensor], eps: float) -> Tensor:
+        return F.layer_norm(z, (self.features,), eps=eps) * affine[0] + affine[1]
+
+    def _pointwise(self, x: Tensor, conv_out: Tensor) -> Tensor:
+        z = self._norm((x + conv_out).transpose(1, 2), self.norm1, self.eps[0])
+        ff = _batched_linear(F.relu(_batched_linear(z, *self.ff1)), *self.ff2)
+        return self._norm(z + ff, self.norm2, self.eps[1]).transpose(1, 2)
+
+    def init_state(self, x_like: Tensor) -> list[Tensor]:
+        return [x_like.new_zeros(x_like.shape[0], self.features, self.kernel - 1)]
+
+    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
+        if x.shape[-1] == 0:
+            return x, state
+        buf = torch.cat([state[0], x], dim=-1)
+        return self._pointwise(x, self._conv(buf)), [buf[..., buf.shape[-1] - (self.kernel - 1):]]
+
+
+class StackedTdsStage(nn.Module):
+    def __init__(self, stages: Sequence[TdsStage]) -> None:
+        super().__init__()
+        self.down = StackedConvBlock([s.down for s in stages])
+        self.blocks = [StackedTdsBlock(blocks) for blocks in zip(*(s.blocks for s in stages),
+                                                                 strict=True)]
+
+    def init_state(self, x_like: Tensor) -> list[Tensor]:
+        state = self.down.init_state(x_like)
+        probe = x_like.new_zeros(x_like.shape[0], self.down.conv.out_channels, 0)
+        for block in self.blocks:
+            state += block.init_state(probe)
+        return state
+
+    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
+        x, s0 = self.down.stream(x, state[:1])
+        new = list(s0)
+        for i, block in enumerate(self.blocks):
+            x, s = block.stream(x, state[1 + i: 2 + i])
+            new += s
+        return x, new
+
+
+class StackedEncoder(nn.Module):
+    """K members' encoders, streaming `(K, C, n)` → `(K, F, n / S)`."""
+
+    def __init__(self, networks: Sequence[EMG2Pose]) -> None:
+        super().__init__()
+        layers: list[Any] = []
+        for group in zip(*(n.encoder.layers for n in networks), strict=True):
+            layers.append(StackedConvBlock(group) if isinstance(group[0], ConvBlock)
+                          else StackedTdsStage(group))
+        self.layers = layers
+
+    def init_state(self, batch: int, channels: int, like: Tensor) -> list[list[Tensor]]:
+        states, probe = [], like.new_zeros(batch, channels, 0)
+        for layer in self.layers:
+            states.append(layer.init_state(probe))
+            out_ch = (layer.conv.out_channels if isinstance(layer, StackedConvBlock)
+                      else layer.down.conv.out_channels)
+            probe = like.new_zeros(batch, out_ch, 0)
+        return states
+
+    def stream(self, x: Tensor, states: list[list[Tensor]]) -> tuple[Tensor, list[list[Tensor]]]:
+        new = []
+        for layer, state in zip(self.layers, states, strict=True):
+            x, s = layer.stream(x, state)
+            new.append(s)
+        return x, new
+
+
+class StackedDecoder(nn.Module):
+    """K members' decoders. `EMG2Pose.stream` hands the decoder `slots × K` rows, slot-major
+    (each slot's K members together); the recurrence runs them as `(K, slots, …)` so each step
+    is one batched matmul per layer."""
+
+    def __init__(self, decoders: Sequence[Decoder]) -> None:
+        super().__init__()
+        first = decoders[0]
+        self.joints, self.hidden, self.layers = first.joints, first.hidden, first.layers
+        self.in_frame, self.velocity_scale = first.in_frame, first.velocity_scale
+        self.members = len(decoders)
+        lstms: list[Any] = [d.lstm for d in decoders]
+        self.w_in = _stack([lstm.weight_ih_l0[:, : self.in_frame].t() for lstm in lstms])
+        self.b_in = _stack([lstm.bias_ih_l0 + lstm.bias_hh_l0 for lstm in lstms]).unsqueeze(1)
+        self.w_rec = [_stack([torch.cat([lstm.weight_ih_l0[:, self.in_frame:],
+                                         lstm.weight_hh_l0], dim=1).t() for lstm in lstms])]
+        self.biases: list[Tensor | None] = [None]
+        for layer in range(1, self.layers):
+            self.w_rec.append(_stack([torch.cat([getattr(lstm, f"weight_ih_l{layer}"),
+                                                 getattr(lstm, f"weight_hh_l{layer}")],
+                                                dim=1).t() for lstm in lstms]))
+            self.biases.append(_stack([getattr(lstm, f"bias_ih_l{layer}")
+                                       + getattr(lstm, f"bias_hh_l{layer}")
+                                       for lstm in lstms]).unsqueeze(1))
+        heads: list[Any] = [d.head for d in decoders]
+        if len(heads[0]) == 3:
+            self.head = [*_linear([h[0] for h in heads]), *_linear([h[2] for h in heads])]
+        else:
+            self.head = list(_linear([h[1] for h in heads]))
+
+    def init_state(self, theta0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        z = theta0.new_zeros(self.layers, theta0.shape[0], self.hidden)
+        return z, z.clone(), theta0
+
+    def _by_member(self, x: Tensor, dim: int) -> Tensor:
+        """Rows `slots × K` (slot-major) of dimension `dim` → `(…, K, slots, …)`."""
+        shape = x.shape
+        k = self.members
+        x = x.reshape(*shape[:dim], shape[dim] // k, k, *shape[dim + 1:])
+        return x.transpose(dim, dim + 1)
+
+    def _by_slot(self, x: Tensor, dim: int) -> Tensor:
+        """The inverse of `_by_member`."""
+        x = x.transpose(dim, dim + 1)
+        return x.reshape(*x.shape[:dim], -1, *x.shape[dim + 2:])
+
+    def forward(self, frames: Tensor, state: tuple[Tensor, Tensor, Tensor]
+                ) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor]]:
+        h0, c0, theta = state
+        seg = self._by_member(frames, 0)  # (K, slots, T*, F + r)
+        pre = torch.matmul(seg, self.w_in.unsqueeze(1)) + self.b_in.unsqueeze(1)
+        poses, h, c, theta = run_recurrence(pre, self._by_member(theta, 0),
+                                            self._by_member(h0, 1), self._by_member(c0, 1),
+                                            self.w_rec, self.biases, self.head,
+                                            self.velocity_scale)
+        return self._by_slot(poses, 0), (self._by_slot(h, 1), self._by_slot(c, 1),
+                                         self._by_slot(theta, 0))
+
+
+class StackedEffortHead(nn.Module):
+    """K members' effort heads on `(K, T*, …)` inputs (batch = member)."""
+
+    def __init__(self, heads: Sequence[EffortHead]) -> None:
+        super().__init__()
+        nets: list[Any] = [h.net for h in heads]
+        self.layers = [_linear([n[i] for n in nets]) for i in range(0, len(nets[0]), 2)]
+
+    def forward(self, frames: Tensor, envelope: Tensor) -> Tensor:
+        x = torch.cat([frames.float(), envelope.float()], dim=-1)
+        for i, (weight, bias) in enumerate(self.layers):
+            x = _batched_linear(x if i == 0 else F.leaky_relu(x), weight, bias)
+        return torch.sigmoid(x)[..., 0]
+
+
+def stack_networks(networks: Sequence[EMG2Pose]) -> EMG2Pose:
+    """One EMG2Pose that streams all `networks` at once, batch = member (see the module
+    docstring); DexemgError when their configurations differ."""
+    first = networks[0]
+    for net in networks[1:]:
+        if net.config != first.config:
+            raise DexemgError("stacked ensemble members must share the model configuration")
+    with torch.random.fork_rng(devices=[]):  # the shell's own init must not move the seed
+        stacked = EMG2Pose(first.config)
+    stacked.encoder = StackedEncoder(networks)  # type: ignore[assignment]
+    stacked.decoder = StackedDecoder([n.decoder for n in networks])  # type: ignore[assignment]
+    if first.effort_head is not None:
+        heads = [n.effort_head for n in networks if n.effort_head is not None]
+        stacked.effort_head = StackedEffortHead(heads)  # type: ignore[assignment]
+    stacked.rest_pose_rad = _stack([n.rest_pose_rad for n in networks])
+    return stacked.eval()
+
+
+def can_stack(ckpts: Sequence[Checkpoint]) -> bool:
+    """Whether `ckpts` can stream stacked: all EMG2Pose networks of one configuration."""
+    if len(ckpts) < 2 or any(c.kind != "emg2pose" or c.module is None for c in ckpts):
+        return False
+    return all(c.module.config == ckpts[0].module.config for c in ckpts[1:])  # type: ignore
+
+
+class StackedStreamingPredictor:
+    """Teleop's `Predictor` for an ensemble that can stack (`can_stack`): the mean pose and
+    effort of K members, exactly what `EnsemblePredictor` over their `StreamingPredictor`s
+    returns, at about one network's operation count per push."""
+
+    def __init__(self, ckpts: Sequence[Checkpoint]) -> None:
+        if not can_stack(ckpts):
+            raise DexemgError("a stacked ensemble needs two or more EMG2Pose checkpoints of "
+                              "one model configuration")
+        self.ckpts = tuple(ckpts)
+        first = self.ckpts[0]
+        self.pose_rate_hz = first.config.pose_rate_hz
+        self._net = stack_networks([c.module for c in self.ckpts])  # type: ignore[misc]
+        self._mean = np.stack([np.asarray(c.emg_mean, np.float64) for c in self.ckpts])[:, None]
+        self._std = np.stack([np.asarray(c.emg_std, np.float64) for c in self.ckpts])[:, None]
+        self.effort: np.ndarray | None = None
+        self.reset()
+
+    def reset(self, theta0_rad: np.ndarray | None = None) -> None:
+        k = len(self.ckpts)
+        theta0 = None if theta0_rad is None else torch.as_tensor(
+            np.asarray(theta0_rad, dtype=np.float32)).reshape(1, -1).repeat(k, 1)
+        with torch.inference_mode():
+            self._state = self._net.init_stream(k, theta0)
+        self.effort = _no_effort(self.ckpts[0])
+
+    def push(self, emg_uV: np.ndarray) -> np.ndarray:
+        emg = _check_input(self.ckpts[0], emg_uV, None)
+        x = ((np.asarray(emg, np.float64)[None] - self._mean) / self._std).astype(np.float32)
+        with torch.inference_mode():
+            poses, self._state = self._net.stream(
+                torch.from_numpy(np.ascontiguousarray(x.transpose(0, 2, 1))), self._state)
+        effort = self._state.effort
+        self.effort = None if effort is None else \
+            effort.numpy().astype(np.float64).mean(axis=0)
+        return poses.numpy().astype(np.float64).mean(axis=0)
