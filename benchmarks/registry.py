@@ -329,6 +329,7 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "runs it and one predictor per member as before, alternating rounds (draws 1 "
               "and 2 from make_sample_model.py --seed N in runs/, not shipped)",
               _s(20, True), _m(2, False), ("ensemble_cost",),
+              (("draws5", "--models with runs/seed3 and runs/seed4 added: five draws"),),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
@@ -383,6 +384,14 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "bound (its other rows are retrained_pinky's, trial for trial)"),
                ("ensemble3", "--only packaging --no-glove --ensemble runs/seed1/... "
                 "runs/seed2/...: packaging's EMG loop rows decoded by three draws together"),
+               ("ensemble5", "the same with runs/seed3/... and runs/seed4/... too: five "
+                "draws, streamed stacked"),
+               ("draw_seed3", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
+                "--loop-controls emg-closed --model runs/seed3/emg2pose-synthetic.pt: the "
+                "default recipe trained with seed 3"),
+               ("draw_seed3_val_u7", "the same with --emg-user 7:0 (user 7)"),
+               ("draw_seed4", "the same as draw_seed3 for seed 4"),
+               ("draw_seed4_val_u7", "the same with --emg-user 7:0 (user 7)"),
                ("glove_tasks", "--only wiping and --only packaging: the long-horizon tables "
                 "with the glove row through the loop beside the EMG rows"),
                ("contact_40mm", "--only wiping --glove-only --retarget-config "
@@ -392,9 +401,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
     Benchmark("sim/sim_ensemble.py",
               "three trained draws of the default recipe decoding together (teleop "
               "--ensemble) against each draw alone: the grasp table's emg-closed row on the "
-              "held-out user and on user 7 (draws 1 and 2 from make_sample_model.py --seed N "
+              "held-out user and on user 7 (draws 1-4 from make_sample_model.py --seed N "
               "in runs/, not shipped)",
               _m(2, True), _m(40, False), ("sim_ensemble",),
+              (("stacked", "the same once teleop streams the draws stacked (model/stacked.py; "
+                           "frames equal to the separate members' to float32 rounding)"),
+               ("draws5", "--models with runs/seed3/... and runs/seed4/... added: five "
+                          "draws, against each alone (sim_bench.draw_seed{3,4}*)")),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "

@@ -121,6 +121,9 @@ def main() -> None:
     ap.add_argument("--ema-epochs", type=float, default=None,
                     help="train with a weight average of this time constant in epochs "
                     "([optim] ema_epochs; default: the recipe's)")
+    ap.add_argument("--truth-start-prob", type=float, default=None,
+                    help="share of training windows whose decoder starts from the true pose "
+                    "([optim] truth_start_prob; default: the recipe's)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     ridge_out = args.out.with_name(args.out.stem.replace("emg2pose", "ridge") + ".pt")
@@ -138,7 +141,8 @@ def main() -> None:
         if not args.ridge_only:
             budget = parse_duration_s(args.budget)
             _log(f"training EMG2Pose for up to {budget:.0f} s")
-            config = TrainConfig().with_overrides(seed=args.seed, ema_epochs=args.ema_epochs)
+            config = TrainConfig().with_overrides(seed=args.seed, ema_epochs=args.ema_epochs,
+                                                  truth_start_prob=args.truth_start_prob)
             result = train(data, work / "run", config, force=True, device="cpu",
                            time_budget_s=budget, epochs=10_000)
             ckpt = load_checkpoint(result.best_path)

@@ -4,16 +4,16 @@ the table does not test.
 
     nice -n 10 .venv/bin/python benchmarks/sim/sim_ensemble.py [--quick] [--users 3:0,7:0] \
         [--models sample_data/emg2pose-synthetic.pt runs/seed1/emg2pose-synthetic.pt \
-                  runs/seed2/emg2pose-synthetic.pt]
+                  runs/seed2/emg2pose-synthetic.pt [runs/seed3/... runs/seed4/...]]
 
-The draws are `scripts/make_sample_model.py --seed N` (the shipped model is seed 0; seeds 1 and 2
+The draws are `scripts/make_sample_model.py --seed N` (the shipped model is seed 0; seeds 1-4
 are written to runs/seedN/ by that script, not shipped). Each draw alone is read from the stored
-grasp tables that ran it on the same trials (the loop is deterministic per trial:
-`sim_bench.retrained_pinky{,_seed1,_seed2}.json` for user 3, `sim_bench.val_u7_seed{0,1,2}.json`
-for user 7); the ensemble row runs here, through the real teleop loop (emg-closed: the reacting
-operator, two retries), 10 trials per cell on the five published categories. Reported: one-shot
-and with-retry successes per condition, and Fisher's exact test of the 150 with-retry trials
-against each draw.
+grasp table that ran it on the same trials (`STORED`: `sim_bench.retrained_pinky{,_seed1,
+_seed2}.json` and `sim_bench.draw_seed{3,4}.json` for user 3, `sim_bench.val_u7_seed{0,1,2}.json`
+and `sim_bench.draw_seed{3,4}_val_u7.json` for user 7); the ensemble row runs here, through
+the real teleop loop (emg-closed: the reacting operator, two retries), 10 trials per cell on
+the five published categories. Reported: one-shot and with-retry successes per condition, and
+Fisher's exact test of the 150 with-retry trials against each draw with a stored table.
 
 Writes benchmarks/results/sim/sim_ensemble.json (.quick.json with --quick: 1 trial per cell).
 """
@@ -30,11 +30,18 @@ from benchmarks import common  # noqa: E402
 
 DEFAULT_MODELS = ("sample_data/emg2pose-synthetic.pt", "runs/seed1/emg2pose-synthetic.pt",
                   "runs/seed2/emg2pose-synthetic.pt")
-# the stored single-draw tables per user (same trials), in DEFAULT_MODELS order
-STORED = {3: ("sim_bench.retrained_pinky.json", "sim_bench.retrained_pinky_seed1.json",
-              "sim_bench.retrained_pinky_seed2.json"),
-          7: ("sim_bench.val_u7_seed0.json", "sim_bench.val_u7_seed1.json",
-              "sim_bench.val_u7_seed2.json")}
+# each draw's stored single-draw grasp table per user (same trials), by checkpoint
+STORED = {
+    "sample_data/emg2pose-synthetic.pt": {3: "sim_bench.retrained_pinky.json",
+                                          7: "sim_bench.val_u7_seed0.json"},
+    "runs/seed1/emg2pose-synthetic.pt": {3: "sim_bench.retrained_pinky_seed1.json",
+                                         7: "sim_bench.val_u7_seed1.json"},
+    "runs/seed2/emg2pose-synthetic.pt": {3: "sim_bench.retrained_pinky_seed2.json",
+                                         7: "sim_bench.val_u7_seed2.json"},
+    **{f"runs/seed{s}/emg2pose-synthetic.pt": {3: f"sim_bench.draw_seed{s}.json",
+                                               7: f"sim_bench.draw_seed{s}_val_u7.json"}
+       for s in (3, 4)},
+}
 CONTROL = "emg-closed"
 
 
@@ -97,16 +104,15 @@ def main() -> None:
         row = {"ensemble": ensemble, "wall_s": round(time.perf_counter() - t0, 1),
                "x_realtime": sum(r.result.sim_time_s for r in rows)
                / sum(r.result.wall_time_s for r in rows), "draws": {}}
-        names = STORED.get(user, ())
-        if models == [common.ROOT / m for m in DEFAULT_MODELS]:
-            for k, name in enumerate(names):
-                alone = stored_draw(name, args.trials)
-                if alone is None or alone["all"]["trials"] != n:
-                    continue
-                row["draws"][f"seed {k}"] = {
-                    **alone, "stored": name,
-                    "fisher_p_with_retry": fisher_p(ensemble["all"]["with_retry"], n,
-                                                    alone["all"]["with_retry"], n)}
+        for model in args.models:
+            name = STORED.get(str(model), {}).get(user)
+            alone = None if name is None else stored_draw(name, args.trials)
+            if alone is None or alone["all"]["trials"] != n:
+                continue
+            row["draws"][str(model)] = {
+                **alone, "stored": name,
+                "fisher_p_with_retry": fisher_p(ensemble["all"]["with_retry"], n,
+                                                alone["all"]["with_retry"], n)}
         log(f"user {user}: ensemble {ensemble['all']}; alone "
             + ", ".join(f"{k} {v['all']['with_retry']}/{n} (p {v['fisher_p_with_retry']:.3f})"
                         for k, v in row["draws"].items()))
