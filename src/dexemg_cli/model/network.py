@@ -30,11 +30,23 @@ class CausalConv1d(nn.Module):
         self.conv = nn.Conv1d(in_ch, out_ch, kernel, stride=stride)
         self.kernel, self.stride, self.pad = kernel, stride, kernel - stride
 
+    @property
+    def in_channels(self) -> int:
+        return self.conv.in_channels
+
+    @property
+    def out_channels(self) -> int:
+        return self.conv.out_channels
+
     def forward(self, x: Tensor) -> Tensor:
         return self.conv(F.pad(x, (self.pad, 0)))
 
+    def _convolve(self, x: Tensor) -> Tensor:
+        """The unpadded convolution of complete input frames (the stream's step)."""
+        return self.conv(x)
+
     def init_state(self, x_like: Tensor) -> Tensor:
-        return x_like.new_zeros(x_like.shape[0], self.conv.in_channels, self.pad)
+        return x_like.new_zeros(x_like.shape[0], self.in_channels, self.pad)
 
     def stream(self, x: Tensor, buf: Tensor) -> tuple[Tensor, Tensor]:
         """Consume new frames `x (B, C, n)`; returns the outputs that became complete."""
@@ -42,9 +54,9 @@ class CausalConv1d(nn.Module):
         n_out = (buf.shape[-1] - self.kernel) // self.stride + 1 if buf.shape[-1] >= self.kernel \
             else 0
         if n_out <= 0:
-            return buf.new_zeros(buf.shape[0], self.conv.out_channels, 0), buf
+            return buf.new_zeros(buf.shape[0], self.out_channels, 0), buf
         used = (n_out - 1) * self.stride + self.kernel
-        return self.conv(buf[..., :used]), buf[..., n_out * self.stride:]
+        return self._convolve(buf[..., :used]), buf[..., n_out * self.stride:]
 
 
 class ConvBlock(nn.Module):
@@ -127,7 +139,7 @@ class TdsStage(nn.Module):
 
     def init_state(self, x_like: Tensor) -> list[Tensor]:
         state = self.down.init_state(x_like)
-        probe = x_like.new_zeros(x_like.shape[0], self.down.conv.conv.out_channels, 0)
+        probe = x_like.new_zeros(x_like.shape[0], self.down.conv.out_channels, 0)
         for block in self.blocks:
             state += block.init_state(probe)
         return state
@@ -165,8 +177,8 @@ class Encoder(nn.Module):
         states, probe = [], like.new_zeros(batch, channels, 0)
         for layer in self.layers:
             states.append(layer.init_state(probe))
-            out_ch = (layer.conv.conv.out_channels if isinstance(layer, ConvBlock)
-                      else layer.down.conv.conv.out_channels)
+            out_ch = (layer.conv.out_channels if isinstance(layer, ConvBlock)
+                      else layer.down.conv.out_channels)
             probe = like.new_zeros(batch, out_ch, 0)
         return states
 

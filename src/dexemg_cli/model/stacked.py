@@ -16,7 +16,7 @@ Members must share the whole model configuration; each keeps its own weights, re
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -32,6 +32,7 @@ from dexemg_cli.model.network import (
     Decoder,
     EffortHead,
     EMG2Pose,
+    Encoder,
     TdsBlock,
     TdsStage,
 )
@@ -58,21 +59,29 @@ def _batched_linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     return torch.baddbmm(bias, x, weight)
 
 
-class StackedConv1d(nn.Module):
+class StackedConv1d(CausalConv1d):
     """K members' CausalConv1d over `(K, C, T)` (batch = member), as unfolded frames times one
     weight matrix per member: at these sizes that is several times faster on a CPU than a
-    grouped convolution, and than one convolution per member."""
+    grouped convolution, and than one convolution per member. Streams as CausalConv1d does."""
 
     def __init__(self, convs: Sequence[CausalConv1d]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         first = convs[0]
         self.kernel, self.stride, self.pad = first.kernel, first.stride, first.pad
-        self.in_channels, self.out_channels = first.conv.in_channels, first.conv.out_channels
+        self._channels = (first.in_channels, first.out_channels)
         # member k's (out, in, kernel) weight as an (in·kernel, out) matrix
-        self.weight = _stack([c.conv.weight.reshape(self.out_channels, -1).t() for c in convs])
+        self.weight = _stack([c.conv.weight.reshape(first.out_channels, -1).t() for c in convs])
         self.bias = _stack([_bias(c.conv) for c in convs]).unsqueeze(1)
 
-    def _conv(self, x: Tensor) -> Tensor:
+    @property
+    def in_channels(self) -> int:
+        return self._channels[0]
+
+    @property
+    def out_channels(self) -> int:
+        return self._channels[1]
+
+    def _convolve(self, x: Tensor) -> Tensor:
         k, c, _ = x.shape
         frames = x.unfold(2, self.kernel, self.stride)  # (K, C, n, kernel)
         n = frames.shape[2]
@@ -80,52 +89,31 @@ class StackedConv1d(nn.Module):
                           self.weight)
         return y.transpose(1, 2)
 
-    def init_state(self, x_like: Tensor) -> Tensor:
-        return x_like.new_zeros(x_like.shape[0], self.in_channels, self.pad)
 
-    def stream(self, x: Tensor, buf: Tensor) -> tuple[Tensor, Tensor]:
-        buf = torch.cat([buf, x], dim=-1)
-        n_out = (buf.shape[-1] - self.kernel) // self.stride + 1 if buf.shape[-1] >= self.kernel \
-            else 0
-        if n_out <= 0:
-            return buf.new_zeros(buf.shape[0], self.out_channels, 0), buf
-        used = (n_out - 1) * self.stride + self.kernel
-        return self._conv(buf[..., :used]), buf[..., n_out * self.stride:]
-
-
-class StackedConvBlock(nn.Module):
+class StackedConvBlock(ConvBlock):
     def __init__(self, blocks: Sequence[ConvBlock]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         self.conv = StackedConv1d([b.conv for b in blocks])
 
-    def init_state(self, x_like: Tensor) -> list[Tensor]:
-        return [self.conv.init_state(x_like)]
 
-    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
-        y, buf = self.conv.stream(x, state[0])
-        return F.leaky_relu(y), [buf]
-
-
-class StackedTdsBlock(nn.Module):
-    """K members' TdsBlock: the (1, kernel) conv grouped by member, LayerNorms and the
-    feed-forward with each member's own affine weights and matrices."""
+class StackedTdsBlock(TdsBlock):
+    """K members' TdsBlock: the (1, kernel) conv as StackedConv1d's matmuls, the LayerNorms and
+    the feed-forward with each member's own affine weights and matrices."""
 
     def __init__(self, blocks: Sequence[TdsBlock]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         first = blocks[0]
         self.channels, self.width, self.kernel = first.channels, first.width, first.kernel
         self.features = first.channels * first.width
-        # member k's (out, in, 1, kernel) weight as an (in·kernel, out) matrix (see StackedConv1d)
+        # member k's (out, in, 1, kernel) weight as an (in·kernel, out) matrix
         self.conv_weight = _stack([b.conv.weight.reshape(self.channels, -1).t() for b in blocks])
         self.conv_bias = _stack([_bias(b.conv) for b in blocks]).unsqueeze(1)
-        self.norm1 = (_stack([b.norm1.weight for b in blocks]).unsqueeze(1),
-                      _stack([b.norm1.bias for b in blocks]).unsqueeze(1))
-        self.norm2 = (_stack([b.norm2.weight for b in blocks]).unsqueeze(1),
-                      _stack([b.norm2.bias for b in blocks]).unsqueeze(1))
+        self.norms = [(_stack([n.weight for n in norms]).unsqueeze(1),
+                       _stack([n.bias for n in norms]).unsqueeze(1), norms[0].eps)
+                      for norms in ([b.norm1 for b in blocks], [b.norm2 for b in blocks])]
         ff: list[Any] = [b.ff for b in blocks]  # Sequential(Linear, ReLU, Linear)
         self.ff1 = _linear([f[0] for f in ff])
         self.ff2 = _linear([f[2] for f in ff])
-        self.eps = (first.norm1.eps, first.norm2.eps)
 
     def _conv(self, padded: Tensor) -> Tensor:
         k, f, t = padded.shape
@@ -136,82 +124,42 @@ class StackedTdsBlock(nn.Module):
             k, width * n, ch * self.kernel), self.conv_weight)  # (K, w·n, ch)
         return F.relu(y.reshape(k, width, n, ch).permute(0, 3, 1, 2).reshape(k, f, n))
 
-    def _norm(self, z: Tensor, affine: tuple[Tensor, Tensor], eps: float) -> Tensor:
-        return F.layer_norm(z, (self.features,), eps=eps) * affine[0] + affine[1]
+    def _norm(self, z: Tensor, which: int) -> Tensor:
+        weight, bias, eps = self.norms[which]
+        return F.layer_norm(z, (self.features,), eps=eps) * weight + bias
 
     def _pointwise(self, x: Tensor, conv_out: Tensor) -> Tensor:
-        z = self._norm((x + conv_out).transpose(1, 2), self.norm1, self.eps[0])
+        z = self._norm((x + conv_out).transpose(1, 2), 0)
         ff = _batched_linear(F.relu(_batched_linear(z, *self.ff1)), *self.ff2)
-        return self._norm(z + ff, self.norm2, self.eps[1]).transpose(1, 2)
-
-    def init_state(self, x_like: Tensor) -> list[Tensor]:
-        return [x_like.new_zeros(x_like.shape[0], self.features, self.kernel - 1)]
-
-    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
-        if x.shape[-1] == 0:
-            return x, state
-        buf = torch.cat([state[0], x], dim=-1)
-        return self._pointwise(x, self._conv(buf)), [buf[..., buf.shape[-1] - (self.kernel - 1):]]
+        return self._norm(z + ff, 1).transpose(1, 2)
 
 
-class StackedTdsStage(nn.Module):
+class StackedTdsStage(TdsStage):
     def __init__(self, stages: Sequence[TdsStage]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         self.down = StackedConvBlock([s.down for s in stages])
-        self.blocks = [StackedTdsBlock(blocks) for blocks in zip(*(s.blocks for s in stages),
-                                                                 strict=True)]
-
-    def init_state(self, x_like: Tensor) -> list[Tensor]:
-        state = self.down.init_state(x_like)
-        probe = x_like.new_zeros(x_like.shape[0], self.down.conv.out_channels, 0)
-        for block in self.blocks:
-            state += block.init_state(probe)
-        return state
-
-    def stream(self, x: Tensor, state: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
-        x, s0 = self.down.stream(x, state[:1])
-        new = list(s0)
-        for i, block in enumerate(self.blocks):
-            x, s = block.stream(x, state[1 + i: 2 + i])
-            new += s
-        return x, new
+        self.blocks = cast("Sequence[TdsBlock]", nn.ModuleList(
+            StackedTdsBlock(blocks) for blocks in zip(*(s.blocks for s in stages), strict=True)))
 
 
-class StackedEncoder(nn.Module):
+class StackedEncoder(Encoder):
     """K members' encoders, streaming `(K, C, n)` → `(K, F, n / S)`."""
 
     def __init__(self, networks: Sequence[EMG2Pose]) -> None:
-        super().__init__()
-        layers: list[Any] = []
-        for group in zip(*(n.encoder.layers for n in networks), strict=True):
-            layers.append(StackedConvBlock(group) if isinstance(group[0], ConvBlock)
-                          else StackedTdsStage(group))
-        self.layers = layers
-
-    def init_state(self, batch: int, channels: int, like: Tensor) -> list[list[Tensor]]:
-        states, probe = [], like.new_zeros(batch, channels, 0)
-        for layer in self.layers:
-            states.append(layer.init_state(probe))
-            out_ch = (layer.conv.out_channels if isinstance(layer, StackedConvBlock)
-                      else layer.down.conv.out_channels)
-            probe = like.new_zeros(batch, out_ch, 0)
-        return states
-
-    def stream(self, x: Tensor, states: list[list[Tensor]]) -> tuple[Tensor, list[list[Tensor]]]:
-        new = []
-        for layer, state in zip(self.layers, states, strict=True):
-            x, s = layer.stream(x, state)
-            new.append(s)
-        return x, new
+        nn.Module.__init__(self)
+        layers: list[ConvBlock | TdsStage] = [
+            StackedConvBlock(group) if isinstance(group[0], ConvBlock) else StackedTdsStage(group)
+            for group in zip(*(n.encoder.layers for n in networks), strict=True)]
+        self.layers = cast("Sequence[ConvBlock | TdsStage]", nn.ModuleList(layers))
 
 
-class StackedDecoder(nn.Module):
+class StackedDecoder(Decoder):
     """K members' decoders. `EMG2Pose.stream` hands the decoder `slots × K` rows, slot-major
     (each slot's K members together); the recurrence runs them as `(K, slots, …)` so each step
     is one batched matmul per layer."""
 
     def __init__(self, decoders: Sequence[Decoder]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         first = decoders[0]
         self.joints, self.hidden, self.layers = first.joints, first.hidden, first.layers
         self.in_frame, self.velocity_scale = first.in_frame, first.velocity_scale
@@ -231,13 +179,9 @@ class StackedDecoder(nn.Module):
                                        for lstm in lstms]).unsqueeze(1))
         heads: list[Any] = [d.head for d in decoders]
         if len(heads[0]) == 3:
-            self.head = [*_linear([h[0] for h in heads]), *_linear([h[2] for h in heads])]
+            self.head_weights = [*_linear([h[0] for h in heads]), *_linear([h[2] for h in heads])]
         else:
-            self.head = list(_linear([h[1] for h in heads]))
-
-    def init_state(self, theta0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        z = theta0.new_zeros(self.layers, theta0.shape[0], self.hidden)
-        return z, z.clone(), theta0
+            self.head_weights = list(_linear([h[1] for h in heads]))
 
     def _by_member(self, x: Tensor, dim: int) -> Tensor:
         """Rows `slots × K` (slot-major) of dimension `dim` → `(…, K, slots, …)`."""
@@ -258,17 +202,17 @@ class StackedDecoder(nn.Module):
         pre = torch.matmul(seg, self.w_in.unsqueeze(1)) + self.b_in.unsqueeze(1)
         poses, h, c, theta = run_recurrence(pre, self._by_member(theta, 0),
                                             self._by_member(h0, 1), self._by_member(c0, 1),
-                                            self.w_rec, self.biases, self.head,
+                                            self.w_rec, self.biases, self.head_weights,
                                             self.velocity_scale)
         return self._by_slot(poses, 0), (self._by_slot(h, 1), self._by_slot(c, 1),
                                          self._by_slot(theta, 0))
 
 
-class StackedEffortHead(nn.Module):
+class StackedEffortHead(EffortHead):
     """K members' effort heads on `(K, T*, …)` inputs (batch = member)."""
 
     def __init__(self, heads: Sequence[EffortHead]) -> None:
-        super().__init__()
+        nn.Module.__init__(self)
         nets: list[Any] = [h.net for h in heads]
         self.layers = [_linear([n[i] for n in nets]) for i in range(0, len(nets[0]), 2)]
 
@@ -288,11 +232,11 @@ def stack_networks(networks: Sequence[EMG2Pose]) -> EMG2Pose:
             raise DexemgError("stacked ensemble members must share the model configuration")
     with torch.random.fork_rng(devices=[]):  # the shell's own init must not move the seed
         stacked = EMG2Pose(first.config)
-    stacked.encoder = StackedEncoder(networks)  # type: ignore[assignment]
-    stacked.decoder = StackedDecoder([n.decoder for n in networks])  # type: ignore[assignment]
+    stacked.encoder = StackedEncoder(networks)
+    stacked.decoder = StackedDecoder([n.decoder for n in networks])
     if first.effort_head is not None:
-        heads = [n.effort_head for n in networks if n.effort_head is not None]
-        stacked.effort_head = StackedEffortHead(heads)  # type: ignore[assignment]
+        stacked.effort_head = StackedEffortHead(
+            [n.effort_head for n in networks if n.effort_head is not None])
     stacked.rest_pose_rad = _stack([n.rest_pose_rad for n in networks])
     return stacked.eval()
 
