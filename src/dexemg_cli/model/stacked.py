@@ -3,12 +3,13 @@
 Why: an ensemble (`model.ensemble`) of K draws costs K model updates per tick when each member
 streams on its own, and at this network's size an update is mostly per-operation overhead,
 not arithmetic. Stacked, the K members become the batch dimension of one network whose
-convolutions are grouped (one group a member) and whose matmuls are batched (one matrix a
-member), so a tick runs the operations of one network, each K times wider. The result is the
-same as K separate streams (tested to float32 rounding).
+convolutions are unfolded frames times one weight matrix per member and whose matmuls are
+batched (one matrix a member), so a tick runs the operations of one network, each K times
+wider. The result is the same as K separate streams (tested to float32 rounding).
 
-Only the streaming path is stacked (`EMG2Pose.init_stream` / `stream` run unchanged on the
-stacked layers, batch = K, one stream per member); window mode keeps one predictor per member.
+Only the streaming path is stacked: each Stacked* layer is the network's own class with its
+weight-bearing step replaced, so `EMG2Pose.init_stream` / `stream` run unchanged on them
+(batch = K, one stream per member); window mode keeps one predictor per member.
 Members must share the whole model configuration; each keeps its own weights, rest pose and
 (in `StackedStreamingPredictor`) its own input normalisation.
 """
@@ -250,8 +251,8 @@ def can_stack(ckpts: Sequence[Checkpoint]) -> bool:
 
 class StackedStreamingPredictor:
     """Teleop's `Predictor` for an ensemble that can stack (`can_stack`): the mean pose and
-    effort of K members, exactly what `EnsemblePredictor` over their `StreamingPredictor`s
-    returns, at about one network's operation count per push."""
+    effort of K members, what `EnsemblePredictor` over their `StreamingPredictor`s returns
+    (to float32 rounding), at about one network's operation count per push."""
 
     def __init__(self, ckpts: Sequence[Checkpoint]) -> None:
         if not can_stack(ckpts):
