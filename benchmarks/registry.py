@@ -261,7 +261,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "(make_sample_model.py --data runs/users6 --seed N, runs/users6_seedN)"))),
     Benchmark("train/recipe_draws.py",
               "a change of the training recipe on three draws of each recipe (a weight "
-              "average, twice the people) against the default's: kept epoch, offline "
+              "average, twice the people, no windows started from the true pose) against "
+              "the default's: kept epoch, offline "
               "accuracy and the closed-loop grasp table's emg-closed row on users 3 and 7, "
               "the spread between draws and Fisher's test of the pooled trials (reads stored "
               "results)",
@@ -379,6 +380,15 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("users6_val_u7_seed0", "the same with --emg-user 7:0 (user 7), seed 0"),
                ("users6_val_u7_seed1", "the same for seed 1"),
                ("users6_val_u7_seed2", "the same for seed 2"),
+               ("truth0_seed0", "--only grasp --loop-trials 10 --trials 4 --jobs 1 "
+                "--no-glove --loop-controls emg-closed --model "
+                "runs/truth0_seed0/emg2pose-synthetic.pt: the recipe with every training "
+                "window started from rest (make_sample_model.py --truth-start-prob 0), seed 0"),
+               ("truth0_seed1", "the same for seed 1"),
+               ("truth0_seed2", "the same for seed 2"),
+               ("truth0_val_u7_seed0", "the same with --emg-user 7:0 (user 7), seed 0"),
+               ("truth0_val_u7_seed1", "the same for seed 1"),
+               ("truth0_val_u7_seed2", "the same for seed 2"),
                ("bound", "--only grasp --effort --torque-bound --loop-trials 10 --no-glove "
                 "--loop-controls emg-closed+effort+bound: the effort row with the grip-torque "
                 "bound (its other rows are retrained_pinky's, trial for trial)"),
@@ -407,7 +417,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               (("stacked", "the same once teleop streams the draws stacked (model/stacked.py; "
                            "frames equal to the separate members' to float32 rounding)"),
                ("draws5", "--models with runs/seed3/... and runs/seed4/... added: five "
-                          "draws, against each alone (sim_bench.draw_seed{3,4}*)")),
+                          "draws, against each alone (sim_bench.draw_seed{3,4}*)"),
+               ("chosen3", "--models runs/seed3/... sample_data/... runs/seed1/...: the three "
+                           "draws that place the most on the other person's table (the same "
+                           "three for either person)")),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "

@@ -287,8 +287,35 @@ def test_sim_bench_cli_runs_the_loop_rows_beside_the_oracle(tmp_path: Path,
         ("emg-open", "glove"), ("emg-closed", "glove")}
     assert all(t["teleop"]["ticks"] > 0 for t in report["loop"]["trials"])
     assert report["loop"]["table"]["emg-closed"]["trained"]["overall"]["trials"] == 1
+    assert report["loop"]["emg_user"] == {"user": 3, "session": 0}  # the held-out user
     no_model = runner.invoke(app, ["sim", "bench", "--loop", "--trials", "1"])
     assert no_model.exit_code == 2 and "--loop needs --model" in no_model.output
+
+
+def test_cli_emg_user_picks_whose_emg_the_loop_decodes(tmp_path):
+    """`sim bench --loop --emg-user 7:0`: another person's table (to choose between draws
+    without the reported person); a malformed or loop-less --emg-user is refused up front."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dexemg_cli.cli import app
+
+    runner = CliRunner()
+    base = ["sim", "bench", "--model", str(SAMPLE_MODEL), "--trials", "1", "--conditions",
+            "trained", "--categories", "sphere", "--no-glove"]
+    for bad, why in ((["--loop", "--emg-user", "seven"], "expected USER or USER:SESSION"),
+                     (["--loop", "--emg-user", "7:0:1"], "expected USER or USER:SESSION"),
+                     (["--loop", "--emg-user", "-1"], "0 to 10000"),
+                     (["--emg-user", "7"], "--emg-user needs --loop")):
+        r = runner.invoke(app, [*base, *bad])
+        assert r.exit_code == 2 and why in r.output and "Traceback" not in r.output, r.output
+    out = tmp_path / "bench"
+    r = runner.invoke(app, [*base, "--loop", "--emg-user", "7", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    report = json.loads((out / "bench.json").read_text())
+    assert report["loop"]["emg_user"] == {"user": 7, "session": 0}
+    assert {t["emg_user"]["user"] for t in report["loop"]["trials"]} == {7}
 
 
 def _emg_of(config, seconds: float = 1.0) -> np.ndarray:

@@ -9,7 +9,10 @@ on three draws of each, on two people none of them trained on. The recipes:
 - `ema5`: the same with a 5-epoch weight average (`--ema-epochs 5`, runs/ema5_seedN);
 - `users6`: the same recipe on twice the people, the preset's training users 0-2 and users
   4-6 (sessions 0-2 of 120 s each, the preset's protocol; `runs/users6/manifest.json`,
-  runs/users6_seedN).
+  runs/users6_seedN);
+- `truth0`: the same with every training window's decoder starting from the rest pose
+  (`--truth-start-prob 0`, runs/truth0_seedN; the default starts 30 % of them from the true
+  pose, which streaming from rest never does).
 
 Reads, without rerunning anything:
 - each draw's training record (kept epoch, validation MAE) and offline accuracy on people and
@@ -27,7 +30,7 @@ Reported per draw and per recipe: successes (with retry) per condition, the mean
 (max − min) of the draws' 150-trial totals, and Fisher's exact test of each recipe's pooled
 trials against the default's, per person and over both.
 
-    .venv/bin/python benchmarks/train/recipe_draws.py [--recipes ema5 users6]
+    .venv/bin/python benchmarks/train/recipe_draws.py [--recipes ema5 users6 truth0]
 
 Writes benchmarks/results/train/recipe_draws.json (and .md).
 """
@@ -47,7 +50,7 @@ CONTROL = "emg-closed"
 CONDITIONS = ("trained", "unseen", "novel")
 SEEDS = (0, 1, 2)
 USERS = (3, 7)
-RECIPES = ("ema5", "users6")
+RECIPES = ("ema5", "users6", "truth0")
 # the default recipe's stored tables per person, by seed, and its sample_model.py tags
 DEFAULT_TABLES = {3: ("sim_bench.retrained_pinky.json", "sim_bench.retrained_pinky_seed1.json",
                       "sim_bench.retrained_pinky_seed2.json"),

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 
     from dexemg_cli.sim.bench_run import BenchRun
     from dexemg_cli.sim.controllers import Controller
+    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.loop_spec import LoopBench
 
 sim_app = typer.Typer(
@@ -111,6 +112,11 @@ def bench_cmd(
         False, "--latch", help="With --loop: the EMG rows with the teleop grasp latch on "
         "(emg-open+latch, emg-closed+latch, and emg-closed+effort+latch with --effort; grasp "
         "table only)."),
+    emg_user: str | None = typer.Option(
+        None, "--emg-user", metavar="<user:session>",
+        help="With --loop: whose EMG the loop rows decode, a synthetic user and session "
+        "(default 3:0, the benchmark's held-out user). Another person's table chooses between "
+        "trained draws without the person the table is reported on."),
 ) -> None:
     """Grasp-and-place benchmark: SR and DR per category, oracle (and EMG) side by side."""
     from dexemg_cli.sim.bench_run import check_bench, run_bench
@@ -119,6 +125,7 @@ def bench_cmd(
     _check_bench_options(trials, jobs, seed, loop, model, latch, task)
     if ensemble and not loop:
         raise DexemgError("--ensemble needs --loop (the loop rows decode with it)")
+    user = _emg_user(emg_user, loop)
     if torque_bound and not (loop and effort):
         raise DexemgError("--torque-bound needs --loop --effort (it bounds the effort row's "
                           "grip)")
@@ -141,7 +148,8 @@ def bench_cmd(
         raise DexemgError("--emg-session needs --model")
     controllers = _bench_controllers(model, emg_session)
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
-                           loop or glove, torque_bound, tuple(ensemble or ()), glove_config)
+                           loop or glove, torque_bound, tuple(ensemble or ()), glove_config,
+                           user)
     if loop_spec is not None:
         from dexemg_cli.sim.loop_control import loop_controllers
         from dexemg_cli.sim.loop_spec import loop_controls
@@ -208,18 +216,41 @@ def _check_glove_config(glove_config: str, glove: bool) -> str:
     return str(path.resolve()) if path.is_file() else glove_config
 
 
+def _emg_user(text: str | None, loop: bool) -> EmgUser:
+    """--emg-user USER[:SESSION] (session 0 when left out), checked up front."""
+    from dexemg_cli.sim.emg_draw import EmgUser
+
+    if text is None:
+        return EmgUser()
+    if not loop:
+        raise DexemgError("--emg-user needs --loop (it is whose EMG the loop rows decode)")
+    parts = text.split(":")
+    try:
+        if len(parts) > 2:
+            raise ValueError
+        user, session = int(parts[0]), int(parts[1]) if len(parts) == 2 else 0
+    except ValueError:
+        raise DexemgError(f"--emg-user {text!r}: expected USER or USER:SESSION, e.g. 7:0") \
+            from None
+    if not (0 <= user <= 10_000 and 0 <= session <= 10_000):
+        raise DexemgError(f"--emg-user {text!r}: user and session are 0 to 10000")
+    return EmgUser(user=user, session=session)
+
+
 def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
                wanted: bool, torque_bound: bool = False,
-               ensemble: tuple[Path, ...] = (), glove_config: str | None = None
-               ) -> LoopBench | None:
+               ensemble: tuple[Path, ...] = (), glove_config: str | None = None,
+               user: EmgUser | None = None) -> LoopBench | None:
     """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
     --loop, or the glove row."""
     if not wanted:
         return None
+    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.loop_spec import LoopBench
 
     return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch,
-                     torque_bound=torque_bound, ensemble=ensemble, retarget_config=glove_config)
+                     torque_bound=torque_bound, ensemble=ensemble, retarget_config=glove_config,
+                     user=user or EmgUser())
 
 
 def _print_bench(run: BenchRun, task: str, trials: int) -> None:

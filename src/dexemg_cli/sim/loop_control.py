@@ -160,9 +160,13 @@ def task_loop_report(rows: Sequence[LoopTaskResult],
 
 
 def _spec_entries(spec: LoopBench) -> dict[str, Any]:
-    """The report's `ensemble` entry (the checkpoints decoding beside `model`) and
-    `glove_retarget_config` (the glove row's retargeter when not the hand's own), if any."""
-    out: dict[str, Any] = {"ensemble": [str(p) for p in spec.ensemble]} if spec.ensemble else {}
+    """The report's `emg_user` (whose EMG the EMG rows decode), `ensemble` entry (the
+    checkpoints decoding beside `model`) and `glove_retarget_config` (the glove row's
+    retargeter when not the hand's own), each only where it applies."""
+    out: dict[str, Any] = {} if spec.model is None else {
+        "emg_user": {"user": spec.user.user, "session": spec.user.session}}
+    if spec.ensemble:
+        out["ensemble"] = [str(p) for p in spec.ensemble]
     if spec.retarget_config is not None:
         out["glove_retarget_config"] = str(spec.retarget_config)
     return out
