@@ -24,7 +24,7 @@ from dexemg_cli.model.network import EMG2Pose
 _RATE_TOLERANCE = 0.005
 
 
-def _check_input(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | None) -> np.ndarray:
+def check_input(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: float | None) -> np.ndarray:
     emg = np.asarray(emg_uV)
     if emg.ndim != 2:
         raise DexemgError(f"EMG must be (samples, channels), got shape {emg.shape}")
@@ -73,7 +73,7 @@ def _mean_effort(ckpt: Checkpoint, m: int) -> np.ndarray | None:
     return None if value is None else np.full(m, float(value))
 
 
-def _no_effort(ckpt: Checkpoint) -> np.ndarray | None:
+def no_effort(ckpt: Checkpoint) -> np.ndarray | None:
     """A predictor's `effort` for a push that completed no frame (and after a reset)."""
     return np.zeros(0) if ckpt.has_effort else None
 
@@ -144,7 +144,7 @@ def predict_session_effort(ckpt: Checkpoint, emg_uV: np.ndarray, emg_rate_hz: fl
     has no effort output); the poses are exactly `predict_session`'s."""
     if mode not in ("window", "stream"):
         raise DexemgError(f"unknown inference mode {mode!r}; use 'window' or 'stream'")
-    emg = _check_input(ckpt, emg_uV, emg_rate_hz)
+    emg = check_input(ckpt, emg_uV, emg_rate_hz)
     cfg = ckpt.config
     p = cfg.samples_per_frame
     m = emg.shape[0] // p
@@ -252,7 +252,7 @@ class StreamingPredictor:
 
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         ckpt = self.ckpt
-        self.effort = _no_effort(ckpt)
+        self.effort = no_effort(ckpt)
         self._samples = 0
         self._frames = 0
         if ckpt.kind == "emg2pose":
@@ -268,7 +268,7 @@ class StreamingPredictor:
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray:
         ckpt = self.ckpt
-        emg = _check_input(ckpt, emg_uV, None)
+        emg = check_input(ckpt, emg_uV, None)
         x = normalise(ckpt, emg)
         k = x.shape[0]
         total = self._samples + k
@@ -287,7 +287,7 @@ class StreamingPredictor:
                 out, self.effort = _ridge_predict(ckpt, buf, ends)
             else:
                 out = np.zeros((0, ckpt.config.joints))
-                self.effort = _no_effort(ckpt)
+                self.effort = no_effort(ckpt)
             self._hist = buf[-h:]
             return out
         with torch.inference_mode():
@@ -316,7 +316,7 @@ class WindowPredictor:
     def reset(self, theta0_rad: np.ndarray | None = None) -> None:
         """Start over; windows always begin at the rest pose, so `theta0_rad` is ignored."""
         del theta0_rad
-        self.effort = _no_effort(self.ckpt)
+        self.effort = no_effort(self.ckpt)
         cfg = self.ckpt.config
         self._fallback = StreamingPredictor(self.ckpt) if self.ckpt.kind != "emg2pose" else None
         self._keep = cfg.context_samples + cfg.window_samples + 2 * cfg.feature_stride
@@ -332,7 +332,7 @@ class WindowPredictor:
         ckpt = self.ckpt
         module = _module(ckpt)
         cfg = ckpt.config
-        x = normalise(ckpt, _check_input(ckpt, emg_uV, None))
+        x = normalise(ckpt, check_input(ckpt, emg_uV, None))
         self._samples += x.shape[0]
         self._buf = np.concatenate([self._buf, x])
         buf_start = self._samples - self._buf.shape[0]

@@ -26,7 +26,7 @@ from torch import Tensor, nn
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model.checkpoint import Checkpoint
-from dexemg_cli.model.inference import _check_input, _no_effort
+from dexemg_cli.model.inference import check_input, no_effort
 from dexemg_cli.model.network import (
     CausalConv1d,
     ConvBlock,
@@ -273,10 +273,10 @@ class StackedStreamingPredictor:
             np.asarray(theta0_rad, dtype=np.float32)).reshape(1, -1).repeat(k, 1)
         with torch.inference_mode():
             self._state = self._net.init_stream(k, theta0)
-        self.effort = _no_effort(self.ckpts[0])
+        self.effort = no_effort(self.ckpts[0])
 
     def push(self, emg_uV: np.ndarray) -> np.ndarray:
-        emg = _check_input(self.ckpts[0], emg_uV, None)
+        emg = check_input(self.ckpts[0], emg_uV, None)
         x = ((np.asarray(emg, np.float64)[None] - self._mean) / self._std).astype(np.float32)
         with torch.inference_mode():
             poses, self._state = self._net.stream(
