@@ -300,17 +300,15 @@ def main() -> None:
         parser.error("--glove-only and --no-glove leave no loop row")
     if args.torque_bound and not args.effort:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
+    from dexemg_cli.errors import DexemgError
     from dexemg_cli.sim.emg_draw import EmgUser
 
     emg_user = EmgUser()  # the benchmark preset's held-out user 3, session 0
     if args.emg_user is not None:
         try:
-            u, s = (int(v) for v in args.emg_user.split(":"))
-        except ValueError:
-            parser.error(f"--emg-user {args.emg_user!r}: expected USER:SESSION, e.g. 7:0")
-        if u < 0 or s < 0:
-            parser.error("--emg-user: user and session are numbers ≥ 0")
-        emg_user = EmgUser(user=u, session=s)
+            emg_user = EmgUser.parse(args.emg_user)
+        except DexemgError as err:
+            parser.error(str(err))
     extra = (["latch"] if args.latch else []) + (
         [] if args.categories == "published" else ["categories"])  # never over the main table
     variant = ".".join(v for v in [common.default_variant(args), *extra] if v) or None

@@ -57,6 +57,14 @@ def _stored(name: str) -> dict | None:
     path = RESULTS / name
     return json.loads(path.read_text()) if path.is_file() else None
 
+def _stored_rows(column: int):
+    """(label, stored document) of each variant whose results file in VARIANTS' `column` (1:
+    the wiping glove row, 2: the grasp table's) is there."""
+    for label, variant in VARIANTS.items():
+        doc = _stored(variant[column])
+        if doc is not None:
+            yield label, doc
+
 
 def hold_part() -> dict:
     """Per grasp and config: the human pair distances, contact and wrap, and the gaps."""
@@ -145,10 +153,7 @@ def protocol_part() -> dict | None:
 
 def wiping_rows() -> dict:
     out = {}
-    for label, (_, name, _) in VARIANTS.items():
-        doc = _stored(name)
-        if doc is None:
-            continue
+    for label, doc in _stored_rows(1):
         trials = [t for t in doc["trials"] if t["controller"] == "glove"]
         row = doc["table"]["glove"]
         losses: dict[str, int] = defaultdict(int)
@@ -168,10 +173,7 @@ def wiping_rows() -> dict:
 
 def glove_rows() -> dict:
     out = {}
-    for label, (_, _, name) in VARIANTS.items():
-        doc = _stored(name)
-        if doc is None:
-            continue
+    for label, doc in _stored_rows(2):
         trials = [t for t in doc["wave22"]["loop_trials"] if t["controller"] == "glove"]
         row: dict = {}
         for cond in ("trained", "unseen", "novel"):

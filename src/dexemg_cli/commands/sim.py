@@ -149,7 +149,7 @@ def bench_cmd(
     controllers = _bench_controllers(model, emg_session)
     loop_spec = _loop_spec(model if loop else None, hand, episodes, effort, latch,
                            loop or glove, torque_bound, tuple(ensemble or ()), glove_config,
-                           user)
+                           user=user)
     if loop_spec is not None:
         from dexemg_cli.sim.loop_control import loop_controllers
         from dexemg_cli.sim.loop_spec import loop_controls
@@ -217,40 +217,30 @@ def _check_glove_config(glove_config: str, glove: bool) -> str:
 
 
 def _emg_user(text: str | None, loop: bool) -> EmgUser:
-    """--emg-user USER[:SESSION] (session 0 when left out), checked up front."""
+    """--emg-user USER[:SESSION] (`EmgUser.parse`), checked up front; default the held-out
+    user."""
     from dexemg_cli.sim.emg_draw import EmgUser
 
     if text is None:
         return EmgUser()
     if not loop:
         raise DexemgError("--emg-user needs --loop (it is whose EMG the loop rows decode)")
-    parts = text.split(":")
-    try:
-        if len(parts) > 2:
-            raise ValueError
-        user, session = int(parts[0]), int(parts[1]) if len(parts) == 2 else 0
-    except ValueError:
-        raise DexemgError(f"--emg-user {text!r}: expected USER or USER:SESSION, e.g. 7:0") \
-            from None
-    if not (0 <= user <= 10_000 and 0 <= session <= 10_000):
-        raise DexemgError(f"--emg-user {text!r}: user and session are 0 to 10000")
-    return EmgUser(user=user, session=session)
+    return EmgUser.parse(text)
 
 
 def _loop_spec(model: Path | None, hand: str, episodes: Path | None, effort: bool, latch: bool,
                wanted: bool, torque_bound: bool = False,
-               ensemble: tuple[Path, ...] = (), glove_config: str | None = None,
-               user: EmgUser | None = None) -> LoopBench | None:
+               ensemble: tuple[Path, ...] = (), glove_config: str | None = None, *,
+               user: EmgUser) -> LoopBench | None:
     """The teleop-loop rows to run (EMG with `model`, the glove row), or None: `wanted` is
     --loop, or the glove row."""
     if not wanted:
         return None
-    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.loop_spec import LoopBench
 
     return LoopBench(model=model, hand=hand, episodes=episodes, effort=effort, latch=latch,
                      torque_bound=torque_bound, ensemble=ensemble, retarget_config=glove_config,
-                     user=user or EmgUser())
+                     user=user)
 
 
 def _print_bench(run: BenchRun, task: str, trials: int) -> None:

@@ -26,6 +26,24 @@ class EmgUser:
     session: int = 0
     seed: int | None = None
 
+    @classmethod
+    def parse(cls, text: str) -> EmgUser:
+        """`USER` or `USER:SESSION` (session 0 when left out), as `--emg-user` takes it;
+        DexemgError in one line for anything else."""
+        from dexemg_cli.errors import DexemgError
+
+        parts = text.split(":")
+        try:
+            if len(parts) > 2:
+                raise ValueError
+            user, session = int(parts[0]), int(parts[1]) if len(parts) == 2 else 0
+        except ValueError:
+            raise DexemgError(f"--emg-user {text!r}: expected USER or USER:SESSION, e.g. 7:0") \
+                from None
+        if not (0 <= user <= 10_000 and 0 <= session <= 10_000):
+            raise DexemgError(f"--emg-user {text!r}: user and session are 0 to 10000")
+        return cls(user=user, session=session)
+
     def base_seed(self) -> int:
         return 1000 * self.user + self.session if self.seed is None else self.seed
 
