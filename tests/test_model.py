@@ -344,10 +344,10 @@ def test_checkpoints_without_an_effort_output_load_and_predict_without_effort(tm
     before the effort output) still loads and predicts poses, with `effort` None."""
     from pathlib import Path
 
-    from dexemg_cli.model import predict_session_effort
+    from dexemg_cli.model import load_models, predict_session_effort
 
     paths = sorted((Path(__file__).parents[1] / "sample_data").glob("*.pt"))
-    assert paths and all(load_checkpoint(p).has_effort for p in paths)
+    assert paths and all(m.has_effort for p in paths for m in load_models(p))
     ridge = load_checkpoint(next(p for p in paths if p.name.startswith("ridge")))
     for path in (_without_effort(ridge, tmp_path), tmp_path / "plain.pt"):
         if not path.exists():

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.model import load_checkpoint, save_checkpoint
+from dexemg_cli.model import load_checkpoint, load_models, save_checkpoint
 from dexemg_cli.model.info import (
     CheckpointInfo,
     Conversion,
@@ -27,14 +27,19 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 CHECKPOINTS = sorted(SAMPLE.glob("*.pt"))
 
 
-def _raw_info(path: Path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=True)["info"]
+def _raw_infos(path: Path) -> list[dict]:
+    """The info table of each model in the file (an ensemble: of each member)."""
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    return [m["info"] for m in data["members"]] if data["kind"] == "ensemble" else [data["info"]]
 
 
 @pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.name for p in CHECKPOINTS])
 def test_shipped_checkpoints_load_into_the_fields_they_hold(path: Path) -> None:
-    raw = _raw_info(path)
-    info = load_checkpoint(path).info
+    for raw, ckpt in zip(_raw_infos(path), load_models(path), strict=True):
+        _check_info(raw, ckpt.info)
+
+
+def _check_info(raw: dict, info: CheckpointInfo) -> None:
     assert info.to_dict() == raw  # nothing lost, nothing added
     assert info.extra == {}  # every key of a shipped file is a known field
     assert info.package_version == raw["package_version"] and info.kind == raw["kind"]
@@ -66,7 +71,7 @@ def test_every_field_round_trips_through_a_checkpoint_file(tmp_path: Path) -> No
     ckpt = load_checkpoint(SAMPLE / "ridge-synthetic.pt")
     info = _full_info()
     path = save_checkpoint(dataclasses.replace(ckpt, info=info), tmp_path / "m.pt")
-    raw = _raw_info(path)
+    (raw,) = _raw_infos(path)
     assert raw["note"] == "kept as read" and raw["val_mae_rad"] is None  # written with an epoch
     assert raw["conversions"][0]["from"] == "from 'x' (0)"
     back = load_checkpoint(path).info
@@ -138,7 +143,7 @@ def test_training_provenance_reads_the_typed_info() -> None:
     from dexemg_cli.evaluate.runner import label_rules, training_provenance
 
     ckpt = load_checkpoint(SAMPLE / "ridge-synthetic.pt")
-    raw = _raw_info(SAMPLE / "ridge-synthetic.pt")
+    (raw,) = _raw_infos(SAMPLE / "ridge-synthetic.pt")
     t = training_provenance(ckpt)
     assert t.split_mode == raw["split"]["mode"] and t.sessions == raw["sessions"]
     assert t.train_frames == sum(r["labelled_frames"] for r in raw["split"]["train"])

@@ -165,20 +165,22 @@ def _all_finite(ckpt) -> list[str]:
 
 @pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.name for p in CHECKPOINTS])
 def test_checkpoint_loads_with_finite_parameters(path: Path) -> None:
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
-    ckpt = load_checkpoint(path)
-    assert _all_finite(ckpt) == []
-    assert (np.asarray(ckpt.emg_std) > 0).all()
-    if ckpt.kind == "ridge":
-        assert ckpt.baseline["weights"].shape[1] == len(ckpt.joint_names)
-        if ckpt.has_effort:  # the grip effort's own column
-            assert ckpt.baseline["effort_weights"].shape == ckpt.baseline["weights"].shape[:1]
+    for ckpt in load_models(path):  # an ensemble file: every member
+        assert _all_finite(ckpt) == []
+        assert (np.asarray(ckpt.emg_std) > 0).all()
+        if ckpt.kind == "ridge":
+            assert ckpt.baseline["weights"].shape[1] == len(ckpt.joint_names)
+            if ckpt.has_effort:  # the grip effort's own column
+                assert (ckpt.baseline["effort_weights"].shape
+                        == ckpt.baseline["weights"].shape[:1])
 
 
 @pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.name for p in CHECKPOINTS])
 def test_checkpoint_has_the_current_info_fields(path: Path, current_info_fields: set) -> None:
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
-    missing = current_info_fields - set(load_checkpoint(path).info.to_dict())
-    assert not missing, f"{path.name} lacks {sorted(missing)}"
+    for ckpt in load_models(path):  # an ensemble file: every member
+        missing = current_info_fields - set(ckpt.info.to_dict())
+        assert not missing, f"{path.name} lacks {sorted(missing)}"

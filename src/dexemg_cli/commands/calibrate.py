@@ -52,15 +52,24 @@ def calibrate_cmd(
         raise DexemgError("pass the new user's (or donning's) session file(s)")
     if out is None:
         raise DexemgError("--out is required, e.g. --out runs/user7")
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
-    ckpt = load_checkpoint(model)
+    members = load_models(model)  # an ensemble file: its members
+    ckpt = members[0]
     if ckpt.kind != "emg2pose":
         raise DexemgError(f"{model} is a {ckpt.kind} checkpoint; calibrate adapts emg2pose "
                           "checkpoints (train a baseline on the new data instead)")
     if emg_only:
-        _donning(_own_hand(ckpt, model, convert), sessions, out, not no_rotation, force)
+        from dexemg_cli.model.checkpoint import ensemble_info
+
+        half = (ensemble_info(model) or {}).get("weights_dtype") == "float16"
+        _donning(tuple(_own_hand(m, model, convert) for m in members), sessions, out,
+                 not no_rotation, force, half)
         return
+    if len(members) > 1:
+        raise DexemgError(f"{model} is an ensemble of {len(members)} models; fine-tuning "
+                          "adapts one: calibrate each draw it was packed from, then pack the "
+                          "results with `dexemg model ensemble` (--emg-only adapts an ensemble)")
     from dexemg_cli.train.config import load_train_config
     from dexemg_cli.train.loop import train
 
@@ -91,23 +100,35 @@ def _own_hand(ckpt, model: Path, convert: bool):
     return match.ckpt
 
 
-def _donning(ckpt, sessions: list[Path], out: Path, rotation: bool, force: bool) -> None:
+def _donning(members: tuple, sessions: list[Path], out: Path, rotation: bool,
+             force: bool, half: bool = False) -> None:
+    """Adapt every member (one, or an ensemble's) to the new donning; an ensemble stays one
+    file (`half`: stored as it was), each member re-fitted on the same EMG."""
     from dexemg_cli.io_utils import atomic_output_folder, check_output_folder
-    from dexemg_cli.model.checkpoint import save_checkpoint
+    from dexemg_cli.model.checkpoint import save_checkpoint, save_ensemble
     from dexemg_cli.train.calibrate import adapt_donning, read_emg
     from dexemg_cli.train.loop import holds_run
 
     target = out / "best.pt"
     check_output_folder(out, force, owned=holds_run, what="run folder")  # fail before work
     emg, rate = read_emg(sessions)
-    if abs(rate - ckpt.config.emg_rate_hz) > 1e-3 * ckpt.config.emg_rate_hz:
-        raise DexemgError(f"the model expects EMG at {ckpt.config.emg_rate_hz:g} Hz, the "
+    cfg = members[0].config
+    if abs(rate - cfg.emg_rate_hz) > 1e-3 * cfg.emg_rate_hz:
+        raise DexemgError(f"the model expects EMG at {cfg.emg_rate_hz:g} Hz, the "
                           f"sessions are at {rate:g} Hz")
-    adapted, fit = adapt_donning(ckpt, emg, rotation=rotation)
+    fits = [adapt_donning(m, emg, rotation=rotation) for m in members]
+    adapted = tuple(a for a, _ in fits)
     with atomic_output_folder(out, force, owned=holds_run, what="run folder") as tmp:
-        save_checkpoint(adapted, tmp / target.name)
+        if len(adapted) == 1:
+            save_checkpoint(adapted[0], tmp / target.name)
+        else:
+            save_ensemble(adapted, tmp / target.name, note="adapted to a new donning",
+                          half=half)
+    fit = fits[0][1]
     rot = (f"armband rotation {fit.rotation_channels:+.1f} electrodes (profile correlation "
            f"{fit.correlation:.2f}), " if rotation else "")
+    if len(adapted) > 1:
+        rot = f"{len(adapted)} members, {rot}"
     console.print(f"[bold green]adapted[/] to the new donning: {rot}normalisation re-fitted on "
                   f"{emg.shape[0] / rate:.0f} s of EMG → {escape(str(target))}")
 

@@ -81,7 +81,8 @@ def eval_cmd(
     sessions: list[Path] = typer.Argument(None, help="Labelled session files (.mcap), or two "
                                           "report folders with --compare.",
                                           show_default=False),
-    model: Path = typer.Option(None, "--model", "-m", help="Checkpoint to evaluate."),
+    model: Path = typer.Option(None, "--model", "-m", help="Checkpoint to evaluate (an "
+                               "ensemble file: its members together)."),
     output: Path = typer.Option(None, "--output", "-o",
                                 help="Report folder: report.md, report.html, metrics.json, PNGs."),
     mode: str = typer.Option("window", "--mode",

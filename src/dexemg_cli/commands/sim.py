@@ -43,7 +43,8 @@ HAND_HELP = ("The simulated hand: wave22, or a folder from `dexemg hand import` 
 @sim_app.command("bench")
 def bench_cmd(
     model: Path | None = typer.Option(
-        None, "--model", "-m", help="Checkpoint: also run EMG control beside the oracle."
+        None, "--model", "-m", help="Checkpoint (or ensemble file): also run EMG control beside "
+        "the oracle."
     ),
     emg_session: Path | None = typer.Option(
         None, "--emg-session",

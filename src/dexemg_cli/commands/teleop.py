@@ -102,11 +102,14 @@ def _summary_table(summary) -> Table:
 @teleop_app.callback()
 def teleop_cmd(
     ctx: typer.Context,
-    model: Path = typer.Option(None, "--model", help="Checkpoint (.pt) from `dexemg train`."),
+    model: Path = typer.Option(None, "--model", help="Checkpoint (.pt) from `dexemg train`, or an "
+                              "ensemble file from `dexemg model ensemble` (its members decode "
+                              "together)."),
     ensemble: list[Path] = typer.Option(
         None, "--ensemble", metavar="<path>",
         help="Another checkpoint decoding beside --model, every frame the mean of all (repeat "
-        "it: independently trained draws of one recipe; K models cost K updates per tick)."),
+        "it: independently trained draws of one recipe; streamed, draws of one configuration run "
+        "as one batched network)."),
     emg: str = typer.Option(None, "--emg", help="EMG source: replay:SESSION.mcap, lsl:type=EMG, "
                             "gforce[:ADDRESS], synthetic[:user=U,session=S] (the synthetic "
                             "operator, live)."),

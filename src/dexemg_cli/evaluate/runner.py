@@ -11,7 +11,7 @@ import functools
 import operator
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -215,6 +215,22 @@ def training_provenance(ckpt: Checkpoint) -> TrainingProvenance:
     )
 
 
+def members_provenance(members: Sequence[Checkpoint]) -> TrainingProvenance:
+    """An ensemble's training provenance: its first member's, with the sessions any member
+    trained on counted as training (draws split their data by seed, so one member's
+    validation session may be another's training session)."""
+    first = training_provenance(members[0])
+    splits = [m.info.sessions.to_dict() for m in members if m.info.sessions is not None]
+    if len(members) == 1 or len(splits) != len(members):
+        return first
+    train = sorted({s for split in splits for s in split.get("train", [])})
+    sessions = {"train": train}
+    for key in ("val", "test"):
+        common = set.intersection(*(set(split.get(key, [])) for split in splits)) - set(train)
+        sessions[key] = sorted(common)
+    return replace(first, sessions=sessions)
+
+
 def _check_compatible(ckpt, data: SessionData) -> None:
     cfg = ckpt.config
     if int(cfg.channels) != data.emg_uV.shape[1]:
@@ -235,17 +251,21 @@ def run_model(
     mode: str = "window",
     name: str | None = None,
     ckpt: Checkpoint | None = None,
+    members: Sequence[Checkpoint] = (),
 ) -> ModelRun:
-    """Predict every session with one checkpoint and align the labels to its frames.
+    """Predict every session with one model and align the labels to its frames.
 
-    `ckpt`: the checkpoint already loaded (and checked against the labels' hand), else the
-    file `checkpoint` is read."""
-    from dexemg_cli.model import load_checkpoint, predict_session_effort
+    `ckpt`: the checkpoint already loaded (and checked against the labels' hand); `members`:
+    an ensemble's checkpoints so loaded, decoding together (every frame the mean of theirs);
+    neither: the file `checkpoint` is read (an ensemble file as its members)."""
+    from dexemg_cli.model import load_models
+    from dexemg_cli.model.ensemble import predict_members
 
     if mode not in MODES:
         raise DexemgError(f"unknown mode {mode!r}; use one of {', '.join(MODES)}")
-    if ckpt is None:
-        ckpt = load_checkpoint(checkpoint)
+    if not members:
+        members = (ckpt,) if ckpt is not None else load_models(checkpoint)
+    ckpt = members[0]
     joints = tuple(ckpt.joint_names)
     frames, pred_ts, preds, counts_all = [], [], [], []
     e_pred: list[np.ndarray | None] = []
@@ -257,8 +277,7 @@ def run_model(
         emg_uV, emg_ok = zero_nonfinite_emg(data.emg_uV, ckpt.config.samples_per_frame,
                                             str(data.path))
         t0 = time.perf_counter()
-        t_idx, angles, effort = predict_session_effort(ckpt, emg_uV, data.emg_rate_hz,
-                                                       mode=mode)
+        t_idx, angles, effort = predict_members(members, emg_uV, data.emg_rate_hz, mode=mode)
         inference_s += time.perf_counter() - t0
         t_idx = np.asarray(t_idx, np.int64)
         angles = np.asarray(angles, np.float64)
@@ -361,7 +380,8 @@ def _model_names(checkpoints: Sequence[Path], kinds: Sequence[str]) -> list[str]
 
 def _match_labels_hand(paths: Sequence[Path], ckpts: list, sessions: Sequence[SessionData],
                        convert: bool, progress: Callable[[str], None] | None) -> list:
-    """The checkpoints, each checked against (or converted to) the labels' hand."""
+    """The models (each a tuple of its checkpoints: one, or an ensemble's members), every
+    checkpoint checked against (or converted to) the labels' hand."""
     from dexemg_cli.model.hand import check_labels_hand, labels_hand, match_hand
 
     robot_labels = [s for s in sessions if s.label_topic == "/robot/joint_targets"]
@@ -370,11 +390,14 @@ def _match_labels_hand(paths: Sequence[Path], ckpts: list, sessions: Sequence[Se
     if hand is None:
         return ckpts
     out = []
-    for path, ckpt in zip(paths, ckpts, strict=True):
-        match = match_hand(ckpt, hand, f"checkpoint {path}", convert)
-        if match.negated and progress:
-            progress(f"{path.name}: {match.note}")
-        out.append(match.ckpt)
+    for path, members in zip(paths, ckpts, strict=True):
+        matched = []
+        for ckpt in members:
+            match = match_hand(ckpt, hand, f"checkpoint {path}", convert)
+            if match.negated and progress:
+                progress(f"{path.name}: {match.note}")
+            matched.append(match.ckpt)
+        out.append(tuple(matched))
     return out
 
 
@@ -398,11 +421,12 @@ def evaluate(
     progress: Callable[[str], None] | None = None,
     convert: bool = False,
 ) -> Evaluation:
-    """Evaluate the first checkpoint (and any baselines after it) on the sessions.
+    """Evaluate the first checkpoint (and any baselines after it) on the sessions; an
+    ensemble file is one model, its members decoding together.
 
     Every checkpoint must be for the hand the sessions are labelled for (fingerprints);
     `convert` converts one that differs by a known mapping (exact)."""
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
     if not checkpoints:
         raise DexemgError("no model given; pass --model CHECKPOINT")
@@ -410,9 +434,9 @@ def evaluate(
         raise DexemgError("no session given; pass one or more SESSION.mcap files")
     t_start = time.perf_counter()
     ckpts = [Path(c) for c in checkpoints]
-    first = load_checkpoint(ckpts[0])
-    loaded = [first] + [load_checkpoint(c) for c in ckpts[1:]]
-    kinds = [str(c.kind) for c in loaded]
+    loaded = [load_models(c) for c in ckpts]  # an ensemble file: its members together
+    first = loaded[0][0]
+    kinds = [str(m[0].kind) if len(m) == 1 else f"{m[0].kind}-ensemble{len(m)}" for m in loaded]
     names = _model_names(ckpts, kinds)
     mask_held, mask_in_collision, _ = label_rules(first)
     sessions = []
@@ -426,10 +450,10 @@ def evaluate(
     load_s = time.perf_counter() - t_start
     total_s = sum(s.duration_s for s in sessions)
     runs, entries = [], []
-    for ckpt_path, name, ckpt in zip(ckpts, names, loaded, strict=True):
+    for ckpt_path, name, members in zip(ckpts, names, loaded, strict=True):
         if progress:
             progress(f"running {name}")
-        run, entry = _evaluate_model(ckpt_path, name, ckpt, sessions, mode, urdf, distances,
+        run, entry = _evaluate_model(ckpt_path, name, members, sessions, mode, urdf, distances,
                                      total_s)
         runs.append(run)
         entries.append(entry)
@@ -448,14 +472,15 @@ def evaluate(
     return Evaluation(results=results, runs=runs, sessions=sessions)
 
 
-def _evaluate_model(ckpt_path: Path, name: str, ckpt: Checkpoint,
+def _evaluate_model(ckpt_path: Path, name: str, members: tuple[Checkpoint, ...],
                     sessions: Sequence[SessionData], mode: str, urdf: str | Path | None,
                     distances: bool, data_s: float) -> tuple[ModelRun, ModelResult]:
-    """One checkpoint over every session: its run (the arrays) and its results, timed."""
+    """One model (a checkpoint, or an ensemble's members together) over every session: its
+    run (the arrays) and its results, timed."""
     from dexemg_cli.evaluate.kinematics import robot_forward_kinematics
 
     t0 = time.perf_counter()
-    run = run_model(ckpt_path, sessions, mode=mode, name=name, ckpt=ckpt)
+    run = run_model(ckpt_path, sessions, mode=mode, name=name, members=members)
     frames = M.concat(run.frames)
     fk = robot_forward_kinematics(run.joint_names, urdf) if distances else None
     metrics = M.compute_metrics(frames, fk=fk)
@@ -467,7 +492,7 @@ def _evaluate_model(ckpt_path: Path, name: str, ckpt: Checkpoint,
         name=name, checkpoint=str(ckpt_path), kind=run.kind,
         frames=functools.reduce(operator.add, run.frame_counts),
         joint_names=run.joint_names, metrics=metrics, effort=effort,
-        per_session=per_session, training=training_provenance(ckpt),
+        per_session=per_session, training=members_provenance(members),
         speed=Speed(inference_s=run.inference_s, eval_s=eval_s, data_s=data_s))
 
 

@@ -21,13 +21,21 @@ __all__ = [
     "TdsStageSpec",
     "WindowPredictor",
     "load_checkpoint",
+    "load_models",
     "predict_session",
     "predict_session_effort",
     "save_checkpoint",
+    "save_ensemble",
 ]
 
 if TYPE_CHECKING:
-    from dexemg_cli.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+    from dexemg_cli.model.checkpoint import (
+        Checkpoint,
+        load_checkpoint,
+        load_models,
+        save_checkpoint,
+        save_ensemble,
+    )
     from dexemg_cli.model.config import PRESETS, ConvSpec, ModelConfig, TdsStageSpec
     from dexemg_cli.model.inference import (
         StreamingPredictor,
@@ -42,6 +50,8 @@ __getattr__, __dir__ = lazy_exports(__name__, {
     "Checkpoint": "checkpoint",
     "load_checkpoint": "checkpoint",
     "save_checkpoint": "checkpoint",
+    "load_models": "checkpoint",
+    "save_ensemble": "checkpoint",
     "CheckpointInfo": "info",
     "PRESETS": "config",
     "ConvSpec": "config",

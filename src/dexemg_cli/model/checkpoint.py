@@ -9,12 +9,19 @@ and the identity of the hand its labels belong to (`info.hand`, a fingerprint fr
 run on another hand by name alone. Checkpoints written before fingerprints have none. The file
 stores `info` as a plain table; in memory it is a `CheckpointInfo` (`dexemg_cli.model.info`),
 read and checked once on load.
+
+An ensemble file (`kind: "ensemble"`, `save_ensemble`) holds K such checkpoints, draws of one
+recipe that decode together (`model.ensemble`), so one path names the whole decoder.
+`load_models` reads either kind as its members; `load_checkpoint` reads one model and refuses
+an ensemble with one line, so a command that cannot use K models never silently takes the
+first.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +39,7 @@ from dexemg_cli.model.network import EMG2Pose
 FORMAT = "dexemg-checkpoint"
 FORMAT_VERSION = 1
 KINDS = ("emg2pose", "ridge", "mean")
+ENSEMBLE_KIND = "ensemble"
 
 
 @dataclass(frozen=True)
@@ -164,8 +172,81 @@ def build_module(config: ModelConfig, rest_pose_rad: np.ndarray,
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
-    """Read a checkpoint file; DexemgError if it is missing, corrupt or of a newer format."""
+    """Read a checkpoint file; DexemgError if it is missing, corrupt, of a newer format or an
+    ensemble (a command that takes one model cannot use K)."""
     path = Path(path)
+    data = _read_payload(path)
+    if data.get("kind") == ENSEMBLE_KIND:
+        count = len(data.get("members") or ())
+        raise DexemgError(f"{path} is an ensemble of {count} models; this command takes one "
+                          "model: pass one of the checkpoints the ensemble was made from")
+    return _from_payload(data, path, str(path))
+
+
+def load_models(path: str | os.PathLike[str]) -> tuple[Checkpoint, ...]:
+    """The models a file holds: one for a checkpoint, its members for an ensemble."""
+    path = Path(path)
+    data = _read_payload(path)
+    if data.get("kind") != ENSEMBLE_KIND:
+        return (_from_payload(data, path, str(path)),)
+    members = data.get("members")
+    if not isinstance(members, list) or not members:
+        raise DexemgError(f"{path} is a damaged ensemble (it holds no member models)")
+    ckpts = tuple(_from_payload(m, path, f"{path} member {k + 1}")
+                  for k, m in enumerate(members))
+    from dexemg_cli.model.ensemble import check_members
+
+    check_members(ckpts, [f"{path} member {k + 1}" for k in range(len(ckpts))])
+    return ckpts
+
+
+def save_ensemble(members: tuple[Checkpoint, ...], path: str | os.PathLike[str],
+                  force: bool = False, note: str = "", half: bool = False) -> Path:
+    """Write K checkpoints as one ensemble file, atomically; refuses to overwrite without
+    `force`. The members must decode the same frames (`ensemble.check_members`); each keeps
+    its own weights, normalisation, rest pose and provenance. `note`: how they were chosen.
+    `half`: network weights stored as float16 (half the size, for shipping: each weight
+    rounded to 11 significant bits), read back as float32; everything else stays exact."""
+    from dexemg_cli import __version__
+    from dexemg_cli.model.ensemble import check_members
+
+    path = Path(path)
+    if len(members) < 2:
+        raise DexemgError("an ensemble needs at least two models")
+    check_members(members, [f"member {k + 1}" for k in range(len(members))])
+    for ckpt in members:
+        check_finite(ckpt, f"refusing to write {path}")
+    payload = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": ENSEMBLE_KIND,
+        "members": [_halved(checkpoint_payload(c)) if half else checkpoint_payload(c)
+                    for c in members],
+        "info": {"package_version": __version__, "note": note,
+                 "weights_dtype": "float16" if half else "float32",
+                 "created_utc": datetime.now(UTC).isoformat(timespec="seconds")},
+    }
+    return write_buffered(path, lambda f: torch.save(payload, f), force)
+
+
+def _halved(payload: dict[str, Any]) -> dict[str, Any]:
+    """A member's payload with its float32 network weights stored as float16."""
+    state = payload["state_dict"]
+    if state is not None:
+        payload["state_dict"] = {k: v.half() if v.dtype == torch.float32 else v
+                                 for k, v in state.items()}
+    return payload
+
+
+def ensemble_info(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """An ensemble file's own table (package version, creation time, note), None for a
+    single checkpoint."""
+    data = _read_payload(Path(path))
+    if data.get("kind") != ENSEMBLE_KIND:
+        return None
+    info = data.get("info")
+    return dict(info) if isinstance(info, dict) else {}
+
+
+def _read_payload(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise DexemgError(f"checkpoint {path} does not exist")
     try:
@@ -178,7 +259,14 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     if int(data.get("format_version", 0)) > FORMAT_VERSION:
         raise DexemgError(f"{path} was written by a newer dexemg (format "
                           f"{data['format_version']}); upgrade the package")
+    return data
+
+
+def _from_payload(data: Any, path: Path, where: str) -> Checkpoint:
+    """One checkpoint from its plain-data payload (`where` names it in errors)."""
     try:
+        if not isinstance(data, dict):
+            raise TypeError("a member is not a table")
         config = ModelConfig.from_dict(data["config"])
         rest = data["rest_pose_rad"].numpy()
         module = None
@@ -192,10 +280,10 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             rest_pose_rad=rest, module=module, baseline=baseline,
             info=CheckpointInfo.from_dict(data.get("info"), str(path)),
         )
-        check_finite(ckpt, f"{path} cannot be used")
+        check_finite(ckpt, f"{where} cannot be used")
         return ckpt
     except DexemgError:
         raise
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as exc:
-        raise DexemgError(f"{path} is a damaged checkpoint ({exc.__class__.__name__}: "
+        raise DexemgError(f"{where} is a damaged checkpoint ({exc.__class__.__name__}: "
                           f"{str(exc).splitlines()[0][:120]})") from None

@@ -7,8 +7,10 @@ the standard remedy (a deep ensemble): each keeps its own input normalisation an
 state, and every frame is the mean of theirs. The cost is K model updates per tick.
 
 Members must decode the same thing at the same times: the same joints in the same order,
-EMG channels, EMG rate and samples per pose frame, and all or none with an effort output
-(`check_members`, one line naming the first difference).
+EMG channels, EMG rate and samples per pose frame, all or none with an effort output, and
+for the same hand (fingerprint; `check_members`, one line naming the first difference). One
+ensemble file holds them all (`checkpoint.save_ensemble`, `dexemg model ensemble`); offline,
+`predict_members` decodes a session with them as teleop does live.
 """
 
 from __future__ import annotations
@@ -19,7 +21,11 @@ from typing import Any
 import numpy as np
 
 from dexemg_cli.errors import DexemgError
-from dexemg_cli.model.inference import StreamingPredictor, WindowPredictor
+from dexemg_cli.model.inference import (
+    StreamingPredictor,
+    WindowPredictor,
+    predict_session_effort,
+)
 
 
 def check_members(ckpts: Sequence[Any], names: Sequence[str]) -> None:
@@ -28,7 +34,7 @@ def check_members(ckpts: Sequence[Any], names: Sequence[str]) -> None:
     first = ckpts[0]
     for ckpt, name in zip(ckpts[1:], names[1:], strict=True):
         if ckpt.kind != first.kind:
-            why = f"is a {ckpt.kind} model, {names[0]} a {first.kind} one"
+            why = f"is a {ckpt.kind} model, not {first.kind} like {names[0]}"
         elif tuple(ckpt.joint_names) != tuple(first.joint_names):
             why = "predicts other joints (or in another order)"
         elif ckpt.config.channels != first.config.channels:
@@ -40,10 +46,19 @@ def check_members(ckpts: Sequence[Any], names: Sequence[str]) -> None:
         elif ckpt.has_effort != first.has_effort:
             why = "has an effort output where the first has none" if ckpt.has_effort else (
                 "has no effort output where the first has one")
+        elif _hand_digest(ckpt) != _hand_digest(first):
+            why = (f"was trained for another hand ({_hand_digest(ckpt) or 'no fingerprint'}, "
+                   f"not {_hand_digest(first) or 'no fingerprint'}; `dexemg model convert` "
+                   "an older checkpoint first)")
         else:
             continue
         raise DexemgError(f"ensemble member {name} {why}; an ensemble averages draws of one "
                           "recipe on one hand")
+
+
+def _hand_digest(ckpt: Any) -> str | None:
+    hand = ckpt.hand
+    return None if hand is None else str(hand.get("digest"))
 
 
 class EnsemblePredictor:
@@ -67,3 +82,16 @@ class EnsemblePredictor:
         efforts = [member.effort for member in self.members if member.effort is not None]
         self.effort = np.mean(efforts, axis=0) if efforts else None  # all members or none
         return np.mean(frames, axis=0)
+
+
+def predict_members(ckpts: Sequence[Any], emg_uV: np.ndarray, emg_rate_hz: float | None,
+                    mode: str = "window"
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """`predict_session_effort` of K members decoding together: every frame the mean of
+    their poses and efforts, as `EnsemblePredictor` emits live (one member: its own)."""
+    outputs = [predict_session_effort(c, emg_uV, emg_rate_hz, mode=mode) for c in ckpts]
+    t_idx = outputs[0][0]
+    poses = np.mean([o[1] for o in outputs], axis=0) if len(outputs) > 1 else outputs[0][1]
+    efforts = [o[2] for o in outputs if o[2] is not None]
+    effort = (np.mean(efforts, axis=0) if len(efforts) > 1 else efforts[0]) if efforts else None
+    return t_idx, poses, effort

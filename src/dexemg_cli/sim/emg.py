@@ -108,14 +108,16 @@ def build_error_bank(
     donning and noise seeded by the round (`emg_draw.trial_seed`), so simulated trial k of a
     category replays round k mod `trials_per_category`; the person and the rotation stay.
     """
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
     from dexemg_cli.model.hand import match_hand, robot_side, wave22_fingerprint
 
-    ckpt = load_checkpoint(checkpoint_path)
     # this row runs on wave22: a model for another hand, or one in wave22's legacy joint
-    # convention, is refused as teleop refuses it (the loop rows go through teleop itself)
+    # convention, is refused as teleop refuses it (the loop rows go through teleop itself);
+    # an ensemble file's members decode together
     side = robot_side(tuple(joint_names)) or "right"
-    ckpt = match_hand(ckpt, wave22_fingerprint(side), f"checkpoint {checkpoint_path}").ckpt
+    members = tuple(match_hand(m, wave22_fingerprint(side), f"checkpoint {checkpoint_path}").ckpt
+                    for m in load_models(checkpoint_path))
+    ckpt = members[0]
     missing = [n for n in joint_names if n not in ckpt.joint_names]
     if missing:
         raise DexemgError(
@@ -132,13 +134,13 @@ def build_error_bank(
                 folder = Path(tmp) / f"draw{draw}"
                 folder.mkdir()
                 path = _synthetic_grasp_session(folder, 1, user, session, progress, draw)
-                part, error = _session_errors(ckpt, path, joint_names, mode, source, progress)
+                part, error = _session_errors(members, path, joint_names, mode, source, progress)
                 for category, found in part.items():  # the round's own trial (the margin
                     trials.setdefault(category, []).extend(found[:1])  # may hold one more)
                 errors.append(error)
         else:
             source = str(session_path)
-            part, error = _session_errors(ckpt, Path(session_path), joint_names, mode, source,
+            part, error = _session_errors(members, Path(session_path), joint_names, mode, source,
                                           progress)
             trials = {c: list(v) for c, v in part.items()}
             errors.append(error)
@@ -146,18 +148,19 @@ def build_error_bank(
         raise DexemgError(f"{source} has no annotated grasp trials (/task/segment)")
     return EmgErrorBank(
         trials={c: tuple(v) for c, v in trials.items()},
-        model_kind=ckpt.kind,
+        model_kind=ckpt.kind if len(members) == 1 else f"{ckpt.kind} ensemble of {len(members)}",
         emg_source=source,
         mae_rad=float(np.mean(np.abs(np.concatenate(errors)))),
     )
 
 
-def _session_errors(ckpt, path: Path, joint_names: tuple[str, ...], mode: str, source: str,
-                    progress: Callable[[str], None] | None
+def _session_errors(members: tuple, path: Path, joint_names: tuple[str, ...], mode: str,
+                    source: str, progress: Callable[[str], None] | None
                     ) -> tuple[dict[str, tuple[EmgTrial, ...]], np.ndarray]:
-    """The checkpoint's per-trial errors on one retargeted session, and all its errors."""
+    """The model's per-trial errors on one retargeted session, and all its errors
+    (`members`: its checkpoints, several for an ensemble, decoding together)."""
     from dexemg_cli.evaluate.runner import label_rules
-    from dexemg_cli.model import predict_session
+    from dexemg_cli.model.ensemble import predict_members
     from dexemg_cli.session import Session
     from dexemg_cli.session.labels import align_labels, label_validity
 
@@ -172,7 +175,8 @@ def _session_errors(ckpt, path: Path, joint_names: tuple[str, ...], mode: str, s
     segments = recording.segments()
     if progress:
         progress("predicting joints from EMG")
-    t_idx, pred = predict_session(ckpt, emg_uV, recording.emg_rate_hz, mode=mode)
+    t_idx, pred, _ = predict_members(members, emg_uV, recording.emg_rate_hz, mode=mode)
+    ckpt = members[0]
     if len(t_idx) == 0:
         raise DexemgError(f"{source} is too short for the checkpoint's window")
     frame_t_ns = emg_t_ns[t_idx]

@@ -124,20 +124,22 @@ def check_model(spec: LoopBench) -> None:
     """Refuse, before any trial is simulated, a checkpoint the loop cannot run: missing,
     damaged, trained on another hand's joints, or for the other side than `spec.side`."""
     from dexemg_cli.hands.robot import load_robot, require_same_joints
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
     from dexemg_cli.teleop.runner import robot_side
 
     assert spec.model is not None  # the EMG rows run a checkpoint
-    ckpts = []
+    ckpts, names = [], []
     for path in (spec.model, *spec.ensemble):
-        ckpt = load_checkpoint(path)
-        side = robot_side(ckpt.joint_names)
-        if side != spec.side:
-            raise DexemgError(f"checkpoint {path} drives the {side} hand; the simulated "
-                              f"trials use the {spec.side} hand")
-        require_same_joints(ckpt.joint_names, load_robot(spec.hand, side), f"checkpoint {path}")
-        ckpts.append(ckpt)
-    if spec.ensemble:
+        for ckpt in load_models(path):  # an ensemble file: each of its members
+            side = robot_side(ckpt.joint_names)
+            if side != spec.side:
+                raise DexemgError(f"checkpoint {path} drives the {side} hand; the simulated "
+                                  f"trials use the {spec.side} hand")
+            require_same_joints(ckpt.joint_names, load_robot(spec.hand, side),
+                                f"checkpoint {path}")
+            ckpts.append(ckpt)
+            names.append(str(path))
+    if len(ckpts) > 1:
         from dexemg_cli.model.ensemble import check_members
 
-        check_members(ckpts, [str(p) for p in (spec.model, *spec.ensemble)])
+        check_members(ckpts, names)

@@ -120,11 +120,13 @@ def build_loop(
     `opts.robot` (lsl or none) does. emg_source / wrist_source: open sources to use instead
     of the ones `opts.emg` / `opts.wrist` name (the simulator's reacting operator).
     """
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
     cfg = opts.config
     clock = clock or SystemClock()
-    ckpt = load_checkpoint(opts.model)
+    # an ensemble file's members decode together, like --ensemble checkpoints beside it
+    own = load_models(opts.model)
+    ckpt = own[0]
     from dexemg_cli.hands.fingerprint import hand_fingerprint
     from dexemg_cli.hands.robot import load_robot
 
@@ -133,12 +135,13 @@ def build_loop(
     robot_fingerprint = hand_fingerprint(robot)
     match = _match(ckpt, opts.model, robot_fingerprint, opts.convert)
     ckpt = match.ckpt
-    members = tuple(_match(load_checkpoint(path), path, robot_fingerprint, opts.convert).ckpt
-                    for path in opts.ensemble)
+    sources = [(m, opts.model) for m in own[1:]]
+    sources += [(m, path) for path in opts.ensemble for m in load_models(path)]
+    members = tuple(_match(m, path, robot_fingerprint, opts.convert).ckpt for m, path in sources)
     if members:
         from dexemg_cli.model.ensemble import check_members
 
-        check_members((ckpt, *members), [str(opts.model), *map(str, opts.ensemble)])
+        check_members((ckpt, *members), [str(opts.model), *(str(p) for _, p in sources)])
     exported = False
     if cfg.loop.mode == "window" and not match.negated and not members:  # of the file's weights
         from dexemg_cli.teleop.export import load_window_export
@@ -168,6 +171,7 @@ def build_loop(
             "software_version": __version__,
             "teleop": {
                 "model": str(opts.model), "ensemble": [str(p) for p in opts.ensemble],
+                "models_decoding": 1 + len(members),
                 "emg": opts.emg, "wrist": opts.wrist,
                 "robot": opts.robot, "hand": opts.hand, "rate_hz": cfg.loop.rate_hz,
                 "mode": cfg.loop.mode,
