@@ -40,6 +40,18 @@ free): its train split, users 0, 1 and 2 (7 sessions of 120 s), validation on us
 1 and 2, 109 epochs (early stop) on today's labels (the pinky's 40 mm wrap squeeze), the
 400-sample window, a grip-effort head. Each checkpoint records its subjects, sessions,
 validation split and epochs (`load_checkpoint(path).info`).
+
+The shipped ensemble, sample_data/emg2pose-synthetic-ensemble.pt, is draws 3, 0 and 1 of that
+recipe (seed 0 is the default model above), packed with their weights in float16:
+
+    .venv/bin/python scripts/make_sample_model.py --data bench/ --seed 3 \
+        --out runs/seed3/emg2pose-synthetic.pt    # and --seed 1 → runs/seed1/
+    dexemg model ensemble runs/seed3/emg2pose-synthetic.pt sample_data/emg2pose-synthetic.pt \
+        runs/seed1/emg2pose-synthetic.pt --half -o sample_data/emg2pose-synthetic-ensemble.pt
+
+They are the three of five draws (seeds 0-4) that place the most grasps on user 7's closed-loop
+table (`dexemg sim bench --loop --emg-user 7:0`); user 3, whose EMG the tables decode, took no
+part in choosing them (docs/sim.md, "Ensembles in the loop").
 """
 
 from __future__ import annotations
