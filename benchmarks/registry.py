@@ -258,7 +258,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "(make_sample_model.py --ema-epochs 5 --seed N, runs/ema5_seedN) beside "
                 "them"),
                ("users6", "the same with the three draws of the recipe on users 0-2 and 4-6 "
-                "(make_sample_model.py --data runs/users6 --seed N, runs/users6_seedN)"))),
+                "(make_sample_model.py --data runs/users6 --seed N, runs/users6_seedN)"),
+               ("ensemble", "the shipped models and the shipped ensemble "
+                "(emg2pose-synthetic-ensemble.pt: draws 3, 0 and 1 decoding together, scored "
+                "on their mean), on freshly labelled sessions"))),
     Benchmark("train/recipe_draws.py",
               "a change of the training recipe on three draws of each recipe (a weight "
               "average, twice the people, no windows started from the true pose) against "
@@ -330,7 +333,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "runs it and one predictor per member as before, alternating rounds (draws 1 "
               "and 2 from make_sample_model.py --seed N in runs/, not shipped)",
               _s(20, True), _m(2, False), ("ensemble_cost",),
-              (("draws5", "--models with runs/seed3 and runs/seed4 added: five draws"),),
+              (("draws5", "--models with runs/seed3 and runs/seed4 added: five draws"),
+               ("shipped", "--models sample_data/emg2pose-synthetic-ensemble.pt --one "
+                "sample_data/emg2pose-synthetic.pt: the shipped ensemble file against the "
+                "single draw")),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     # sim: the MuJoCo grasp benchmark
     Benchmark("sim/sim_bench.py",
@@ -396,6 +402,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "runs/seed2/...: packaging's EMG loop rows decoded by three draws together"),
                ("ensemble5", "the same with runs/seed3/... and runs/seed4/... too: five "
                 "draws, streamed stacked"),
+               ("shipped_ensemble", "--model sample_data/emg2pose-synthetic-ensemble.pt "
+                "--no-glove --jobs 1: the shipped ensemble file (draws 3, 0 and 1) on the grasp "
+                "table (--only grasp --effort --loop-trials 10 --trials 4) and on packaging "
+                "(--only packaging)"),
                ("draw_seed3", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
                 "--loop-controls emg-closed --model runs/seed3/emg2pose-synthetic.pt: the "
                 "default recipe trained with seed 3"),
@@ -420,7 +430,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                           "draws, against each alone (sim_bench.draw_seed{3,4}*)"),
                ("chosen3", "--models runs/seed3/... sample_data/... runs/seed1/...: the three "
                            "draws that place the most on the other person's table (the same "
-                           "three for either person)")),
+                           "three for either person)"),
+               ("file_float32", "--models ENS.pt, the same three draws packed into one "
+                                "ensemble file with float32 weights (dexemg model ensemble): "
+                                "chosen3 trial for trial"),
+               ("shipped", "--models sample_data/emg2pose-synthetic-ensemble.pt: the shipped "
+                           "ensemble file, the same three draws with float16-stored weights")),
               requires=("runs/seed1/emg2pose-synthetic.pt", "runs/seed2/emg2pose-synthetic.pt")),
     Benchmark("sim/loop_discrimination.py",
               "grasp discrimination of a stored grasp table's EMG loop rows (commanded hold "

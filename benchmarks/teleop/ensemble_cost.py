@@ -4,7 +4,10 @@ teleop streams it (`stacked`: one batched network, `model.stacked`) and as it di
 (`separate`: one streaming predictor per member, `model.ensemble.EnsemblePredictor`).
 
     nice -n 10 .venv/bin/python benchmarks/teleop/ensemble_cost.py [--quick] \
-        [--models CKPT CKPT CKPT]
+        [--models CKPT CKPT CKPT] [--one CKPT]
+
+`--models` may name an ensemble file (`dexemg model ensemble`): its members are the ensemble;
+`--one` is then the single model it is timed against (default: the first of `--models`).
 
 The real loop on a simulated clock (as fast as it goes; stream mode, one torch thread, collision
 projection off so the model is what is timed), the model update timed with perf_counter and
@@ -77,27 +80,31 @@ def main() -> None:
     started = common.start()
     parser = common.parser(__doc__, "300 ticks per round")
     parser.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS), metavar="CKPT")
+    parser.add_argument("--one", default=None, metavar="CKPT",
+                        help="the single model to time against (default: the first of --models)")
     parser.add_argument("--ticks", type=int, default=1500, help="ticks per round")
     args = common.parse(parser, {"ticks": 300})
     models = [Path(m) if Path(m).is_absolute() else common.ROOT / m for m in args.models]
-    missing = [str(m) for m in models if not m.exists()]
+    single = models[:1] if args.one is None else [common.ROOT / args.one]
+    missing = [str(m) for m in (*models, *single) if not m.exists()]
     if missing:
         parser.error(f"missing checkpoint {missing[0]}")
     with tempfile.TemporaryDirectory(prefix="dexemg-ensemble-cost-") as tmp:
         session = write_emg_session(Path(tmp) / "emg.mcap", args.ticks / 50 + 5)
         rounds = []
         for k in range(3):
-            one = update_ms(models[:1], session, args.ticks)
+            one = update_ms(single, session, args.ticks)
             stacked = update_ms(models, session, args.ticks)
             with separate_members():
                 separate = update_ms(models, session, args.ticks)
             rounds.append({"one": one, "stacked": stacked, "separate": separate})
             log(f"round {k + 1}: one model {one['cpu_ms_p99']:.2f} ms p99 CPU, "
-                f"{len(models)} models stacked {stacked['cpu_ms_p99']:.2f} ms, separate "
+                f"the ensemble stacked {stacked['cpu_ms_p99']:.2f} ms, separate "
                 f"{separate['cpu_ms_p99']:.2f} ms")
     keys = ("wall_ms_p50", "wall_ms_p99", "cpu_ms_p50", "cpu_ms_p99")
     rows = ("one", "stacked", "separate")
-    out: dict = {"models": [str(m) for m in models], "ticks_per_round": args.ticks,
+    out: dict = {"models": [str(m) for m in models], "one_model": str(single[0]),
+                 "ticks_per_round": args.ticks,
                  "rounds": rounds}
     for row in rows:
         out[row] = {k: float(np.median([r[row][k] for r in rounds])) for k in keys}

@@ -1,6 +1,8 @@
 """How well the shipped sample models decode people and sessions they were not trained on:
-the default pair (sample_data/emg2pose-synthetic.pt, ridge-synthetic.pt) and the cross-user
-pair (emg2pose-synthetic-cross-user.pt, ridge-synthetic-cross-user.pt), and, when given, others.
+the default pair (sample_data/emg2pose-synthetic.pt, ridge-synthetic.pt), the cross-user
+pair (emg2pose-synthetic-cross-user.pt, ridge-synthetic-cross-user.pt), the shipped ensemble
+(emg2pose-synthetic-ensemble.pt: three draws of the default recipe decoding together, no
+ridge beside it) and, when given, others.
 
 Test sessions, none trained on by the shipped models: the benchmark preset's held-out user 3
 (sessions 0-1, 120 s; the user whose EMG the simulator's EMG-in-the-loop rows decode), the
@@ -25,7 +27,8 @@ from benchmarks import common  # noqa: E402
 
 ROOT = common.ROOT
 SAMPLE = ROOT / "sample_data"
-SHIPPED = {"default": "-synthetic.pt", "cross_user": "-synthetic-cross-user.pt"}
+SHIPPED = {"default": "-synthetic.pt", "cross_user": "-synthetic-cross-user.pt",
+           "ensemble": "-synthetic-ensemble.pt"}
 PRESET_TESTS = ((3, 0, "heldout_user"), (3, 1, "heldout_user"),
                 (0, 3, "heldout_session"), (1, 3, "heldout_session"))
 FRESH = ((7, 0, "fresh_user"), (8, 0, "fresh_user"))
@@ -69,7 +72,7 @@ def main() -> None:
     torch.set_num_threads(1)
     from model_study import active_row, make_data
 
-    from dexemg_cli.model import load_checkpoint
+    from dexemg_cli.model import load_models
 
     entries = preset_sessions(args.data) + make_data(
         args.data, 60.0, 1, [("A", u, s, role) for u, s, role in FRESH])
@@ -80,15 +83,18 @@ def main() -> None:
               for t, d in (a.split("=", 1) for a in args.also)}
     out: dict = {"benchmark": "sample_model", "models": {}, "splits": {}}
     for tag, (emg2pose, _) in pairs.items():
-        info = load_checkpoint(emg2pose).info
-        out["models"][tag] = {
+        infos = [m.info for m in load_models(emg2pose)]  # an ensemble: each member's
+        out["models"][tag] = [{
             "subjects": None if info.subjects is None else list(info.subjects),
             "sessions": None if info.sessions is None else info.sessions.to_dict(),
-            "epoch": info.epoch, "val_mae_rad": info.val_mae_rad}
+            "epoch": info.epoch, "val_mae_rad": info.val_mae_rad} for info in infos]
+        if len(infos) == 1:
+            out["models"][tag] = out["models"][tag][0]
     for split in ("heldout_user", "heldout_session", "fresh_user"):
         sessions = [e["labelled"] for e in entries if e["role"] == split]
         ckpts = {f"{tag}_{kind}": path for tag, pair in pairs.items()
-                 for kind, path in zip(("emg2pose", "ridge"), pair, strict=True)}
+                 for kind, path in zip(("emg2pose", "ridge"), pair, strict=True)
+                 if path.is_file()}  # the ensemble has no ridge beside it
         out["splits"][split] = {"sessions": [Path(s).name for s in sessions],
                                 **active_row(ckpts, sessions)}
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count()}
@@ -99,7 +105,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for tag in pairs:
         for split, r in out["splits"].items():
-            e, rd = r[f"{tag}_emg2pose"], r[f"{tag}_ridge"]
+            e, rd = r[f"{tag}_emg2pose"], r.get(f"{tag}_ridge") or r["default_ridge"]
             print(f"| {tag} | {split} | {e['active']:.3f} | {e['grasp']:.3f} | "
                   f"{e['rotate']:.3f} | {rd['active']:.3f} | "
                   f"{100 * (1 - e['active'] / rd['active']):+.0f} % |")
