@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# Two pytest workers (pytest-xdist): the suite on both cores of the 2-core target machine.
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2
 
 # ruff for style; lint-imports for the layer contract in pyproject.toml (which way imports point);
 # mypy for the types and Protocols of src/ ([tool.mypy] in pyproject.toml).
