@@ -102,6 +102,51 @@ def test_operator_squeezes_when_the_fingers_have_not_closed_and_retries_a_miss()
     assert op.end_s > op.attempts[0].end_s
 
 
+def _see_release(op: ReactiveOperator, let_go_s: float, until_s: float) -> list:
+    """Observations from the release on: the hand touches the object until `let_go_s`."""
+    a = op.attempts[0]
+    kinds = []
+    for t in np.arange(a.start_of("release"), until_s, 0.02):
+        op.see(Observation(float(t), bool(t < let_go_s), np.array([0.0, 0.15, 0.8]),
+                           np.zeros(3), 0.0))
+        kind = op.watch(float(t))
+        if kind:
+            kinds.append(kind)
+    return kinds
+
+
+def test_operator_waits_for_the_hand_to_let_go_before_withdrawing():
+    """Still touched when the withdrawal is due: the wrist stays at the place pose, hand open
+    in intent, until the hand is seen to let go, and withdraws one visuomotor delay later."""
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25))
+    a = op.attempts[0]
+    retreat_s, planned_end_s = a.start_of("retreat"), a.end_s
+    let_go_s = retreat_s + 0.3
+    assert _see_release(op, let_go_s, retreat_s + 1.5) == ["wait", "withdraw"]
+    place_pose, _ = a.script.wrist(a.wait_from_s - a.t0_s)
+    assert retreat_s <= a.wait_from_s <= retreat_s + 0.021  # the first look a delay before it
+    assert a.wait_until_s == pytest.approx(let_go_s + 0.25, abs=0.021)  # seen, then a delay
+    assert op.end_s == pytest.approx(planned_end_s + a.waited_s)
+    for t in (retreat_s + 0.1, let_go_s + 0.2):  # waiting: the wrist still, the hand open
+        np.testing.assert_allclose(op.wrist(t)[0], place_pose, atol=1e-9)
+        intent = op.evaluate(np.array([op.lead_in_s + t]))
+        np.testing.assert_allclose(intent["q"][0], np.clip(a.open_h, -10, 10), atol=1e-9)
+    assert np.linalg.norm(op.wrist(a.wait_until_s + 0.3)[0] - place_pose) > 0.01  # then away
+
+
+def test_operator_waits_at_most_release_wait_s_and_not_when_the_hand_has_let_go():
+    op = _operator(ReactionConfig(release_wait_s=0.6))
+    a = op.attempts[0]
+    retreat_s = a.start_of("retreat")
+    assert _see_release(op, np.inf, retreat_s + 2.0) == ["wait"]  # never seen to let go
+    assert a.waited_s == pytest.approx(0.6)
+    op = _operator(ReactionConfig())
+    assert _see_release(op, op.attempts[0].start_of("release") + 0.2, retreat_s + 1.0) == []
+    assert op.attempts[0].waited_s == 0.0
+    op = _operator(ReactionConfig(release_wait_s=0.0))  # the wait turned off
+    assert _see_release(op, np.inf, retreat_s + 1.0) == []
+
+
 def test_open_loop_operator_never_reacts():
     op = _operator(ReactionConfig(enabled=False))
     lift = op.attempts[0].start_of("lift")

@@ -138,7 +138,7 @@ class TrialOutput:
         if self.t_s < a.t0_s:
             return  # opening before a retry: no plan to compare with
         script = a.script
-        plan = script.oracle_fingers(self.t_s - a.t0_s)
+        plan = script.oracle_fingers(float(a.script_time(self.t_s)))
         closing = script.closed_rad - script.open_rad
         moving = np.abs(closing) > 0.1
         cell = self.phase_error.setdefault(a.phase(self.t_s), [0, 0.0, 0.0])

@@ -13,7 +13,13 @@ after seeing it: a correction is a change of that intent from then on (`action_t
 - retry: the object was dropped while carried (it moved `SLIP_DISTANCE_M` from where it sat
   when the carrying began) or was not up by the end of the lift (as the benchmark judges) →
   open, back off, re-plan the approach to where the object now lies and grasp again, within a
-  retry budget, keeping the tighter grip.
+  retry budget, keeping the tighter grip;
+- wait: the object is set down and the operator has opened their hand, but the robot hand
+  still touches it when the withdrawal is due → the wrist stays where it is (the hand open in
+  intent) until the hand is seen to have let go, then withdraws one visuomotor delay later;
+  at most `release_wait_s`. A person does not pull the hand away while it visibly still holds
+  what it has just set down; with a delayed view of a remote hand, teleoperators move and
+  wait (Sheridan 1993, IEEE Trans. Robot. Autom. 9:592).
 
 Carried means a grasp's transport, and every step of a long-horizon task taken with the object
 in the hand (`Attempt.holds`: the wiping strokes). Such a step takes the slip reference where
@@ -75,6 +81,9 @@ class ReactionConfig:
     slip_m: float = 0.012  # a third of the drop distance: creep visible well before a loss
     retries: int = 2  # attempts after the first (the long-horizon tasks cap it at 1)
     open_s: float = 0.5  # opening and backing off before a re-approach
+    # the longest the wrist waits, still, for the hand to let go of what it set down before
+    # withdrawing (0: never waits)
+    release_wait_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.visuomotor_delay_s <= 2.0:
@@ -83,6 +92,8 @@ class ReactionConfig:
             raise DexemgError("the retry budget cannot be negative")
         if min(self.squeeze_force_gain, self.tighten_force_gain) < 0 or self.max_force_gain < 1:
             raise DexemgError("grip-force gains must be ≥ 0 and max_force_gain ≥ 1")
+        if not 0.0 <= self.release_wait_s <= 10.0:
+            raise DexemgError("release_wait_s must be within 0-10 s")
 
 
 @dataclass(frozen=True)
@@ -111,9 +122,27 @@ class Attempt:
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
     failed: bool = False
     holds: bool = False  # a task step taken with the object in the hand (wiping strokes)
+    # the wait before withdrawing (trial times): the script stands still from `wait_from_s`
+    # until `wait_until_s`, then goes on where it stopped
+    wait_from_s: float | None = None
+    wait_until_s: float | None = None
+
+    def script_time(self, t_s: float | np.ndarray) -> np.ndarray:
+        """Script time at trial time(s) `t_s`: since `t0_s`, less the wait when past it."""
+        t = np.asarray(t_s, np.float64) - self.t0_s
+        if self.wait_from_s is None or self.wait_until_s is None:
+            return t
+        w0, w1 = self.wait_from_s - self.t0_s, self.wait_until_s - self.t0_s
+        return np.where(t < w0, t, np.where(t < w1, w0, t - (w1 - w0)))
+
+    @property
+    def waited_s(self) -> float:
+        if self.wait_from_s is None or self.wait_until_s is None:
+            return 0.0
+        return self.wait_until_s - self.wait_from_s
 
     def phase(self, t_s: float) -> str:
-        i, _ = self.script.phase_at(t_s - self.t0_s)
+        i, _ = self.script.phase_at(float(self.script_time(t_s)))
         return self.script.phase_names[i]
 
     def start_of(self, phase: str) -> float:
@@ -121,7 +150,7 @@ class Attempt:
 
     @property
     def end_s(self) -> float:
-        return self.t0_s + self.script.duration_s
+        return self.t0_s + self.script.duration_s + self.waited_s
 
 
 @dataclass(eq=False)
@@ -214,7 +243,7 @@ class ReactiveOperator:
             q1 = q1 if np.dot(q0, q1) >= 0 else -q1
             quat = (1 - s) * q0 + s * q1
             return (1 - s) * p0 + s * p1, quat / np.linalg.norm(quat)
-        return a.script.wrist(max(0.0, t_s - a.t0_s))
+        return a.script.wrist(max(0.0, float(a.script_time(t_s))))
 
     def _attempt_at(self, t_s: float) -> Attempt:
         for a in reversed(self.attempts):
@@ -240,7 +269,7 @@ class ReactiveOperator:
             m = (t >= starts[k]) & (t < starts[k + 1])
             if not m.any():
                 continue
-            tk = np.maximum(t[m] - a.t0_s, 0.0)
+            tk = np.maximum(a.script_time(t[m]), 0.0)
             c = script_closure(a.script, tk)
             p = script_wrist_m(a.script, tk)
             o_h = np.tile(a.open_h, (len(tk), 1))
@@ -317,6 +346,8 @@ class ReactiveOperator:
             if not obs.touching or risen < 0.5 * self._wrist_risen_m(a, obs.t_s) - 0.005:
                 return self._correct(t_s, "squeeze", self.config.squeeze_gain)
             return None
+        if phase in ("release", "retreat", "settle"):
+            return self._watch_release(t_s, obs, a)
         if phase != "transport":
             return None
         if a.held_offset_m is None:
@@ -325,6 +356,26 @@ class ReactiveOperator:
         if risen < GRASPED_HEIGHT_M:  # not up when the lift is over: a miss, as judged
             return self.retry(t_s, obs)
         return self._watch_carried(t_s, obs, a)
+
+    def _watch_release(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """Set down: seen still touched by the hand when the withdrawal is due (from one delay
+        before it) → wait, the wrist still; seen let go while waiting → withdraw (acting, as
+        every reaction, one delay after seen), at most `release_wait_s` after the wait began."""
+        cfg = self.config
+        if cfg.release_wait_s <= 0 or "retreat" not in a.script.phase_names:
+            return None
+        if a.wait_from_s is None:
+            retreat_s = a.start_of("retreat")
+            if obs.touching and obs.t_s >= retreat_s - cfg.visuomotor_delay_s:
+                a.wait_from_s = max(t_s, retreat_s)
+                a.wait_until_s = a.wait_from_s + cfg.release_wait_s
+                return "wait"
+            return None
+        assert a.wait_until_s is not None
+        if obs.touching or obs.t_s < a.wait_from_s or t_s >= a.wait_until_s:
+            return None
+        a.wait_until_s = t_s  # the intent up to now has been generated as still waiting
+        return "withdraw"
 
     def _watch_held(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
         """A task step with the object in the hand: carried from the previous held step's
