@@ -406,6 +406,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "--no-glove --jobs 1: the shipped ensemble file (draws 3, 0 and 1) on the grasp "
                 "table (--only grasp --effort --loop-trials 10 --trials 4) and on packaging "
                 "(--only packaging)"),
+               ("shipped_ensemble_wait", "the same once the operator waits for the hand to "
+                "let go before withdrawing (--loop-controls emg-closed emg-closed+effort on "
+                "the grasp table; packaging with its glove row)"),
+               ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
+                "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
+                "draw once the operator waits for the hand to let go"),
                ("draw_seed3", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
                 "--loop-controls emg-closed --model runs/seed3/emg2pose-synthetic.pt: the "
                 "default recipe trained with seed 3"),
@@ -460,6 +466,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("pinky_squeeze", "the same with --retarget-config "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze.toml (a 40 mm wrap "
                 "squeeze for the pinky, wave22's default since)"),
+               ("release_wait", "--glove-only --trials 10 --conditions trained,unseen,novel "
+                "--imported-trials 0 once the operator waits for the hand to let go before "
+                "withdrawing (ReactionConfig.release_wait_s)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
