@@ -17,7 +17,7 @@ from dexemg_cli.cli import app
 from dexemg_cli.clock import SimulatedClock
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.model import load_checkpoint, load_models, predict_session, save_ensemble
-from dexemg_cli.model.checkpoint import Checkpoint, build_module, ensemble_info, save_checkpoint
+from dexemg_cli.model.checkpoint import Checkpoint, build_module, read_models, save_checkpoint
 from dexemg_cli.model.stacked import StackedStreamingPredictor
 from dexemg_cli.teleop.outputs import NoneOutput
 from dexemg_cli.teleop.runner import TeleopOptions, build_loop
@@ -58,8 +58,8 @@ def test_the_members_come_back_exactly_and_one_model_commands_refuse_the_file(fi
         np.testing.assert_array_equal(member.emg_std, alone.emg_std)
         for key, value in alone.module.state_dict().items():
             torch.testing.assert_close(member.module.state_dict()[key], value, rtol=0, atol=0)
-    assert ensemble_info(path)["note"] == "draws a, b, c"
-    assert ensemble_info(files["a"]) is None and len(load_models(files["a"])) == 1
+    assert read_models(path).info["note"] == "draws a, b, c"
+    assert read_models(files["a"]).info is None and len(load_models(files["a"])) == 1
     with pytest.raises(DexemgError, match="is an ensemble of 3 models; this command takes one"):
         load_checkpoint(path)
 
@@ -189,7 +189,7 @@ def test_model_convert_converts_every_member_of_a_legacy_ensemble(tmp_path):
     assert r.exit_code == 0, r.output
     new = load_models(tmp_path / "new.pt")
     assert len(new) == 2 and all(m.hand is not None and m.info.conversions for m in new)
-    assert ensemble_info(tmp_path / "new.pt")["note"] == "two legacy draws"
+    assert read_models(tmp_path / "new.pt").info["note"] == "two legacy draws"
 
 
 def test_half_precision_storage_halves_the_weights_and_reads_back_as_float32(files):
@@ -198,7 +198,7 @@ def test_half_precision_storage_halves_the_weights_and_reads_back_as_float32(fil
                             "-o", str(files["dir"] / "half.pt")])
     assert r.exit_code == 0, r.output
     half = files["dir"] / "half.pt"
-    assert ensemble_info(half)["weights_dtype"] == "float16"
+    assert read_models(half).info["weights_dtype"] == "float16"
     params = sum(p.numel() for p in load_checkpoint(files["a"]).module.parameters())
     assert exact.stat().st_size - half.stat().st_size > 2 * params * 0.9  # 2 bytes saved each
     for h, e in zip(load_models(half), load_models(exact), strict=True):

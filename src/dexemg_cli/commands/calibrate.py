@@ -52,19 +52,17 @@ def calibrate_cmd(
         raise DexemgError("pass the new user's (or donning's) session file(s)")
     if out is None:
         raise DexemgError("--out is required, e.g. --out runs/user7")
-    from dexemg_cli.model import load_models
+    from dexemg_cli.model.checkpoint import read_models
 
-    members = load_models(model)  # an ensemble file: its members
+    held = read_models(model)  # an ensemble file: its members
+    members = held.members
     ckpt = members[0]
     if ckpt.kind != "emg2pose":
         raise DexemgError(f"{model} is a {ckpt.kind} checkpoint; calibrate adapts emg2pose "
                           "checkpoints (train a baseline on the new data instead)")
     if emg_only:
-        from dexemg_cli.model.checkpoint import ensemble_info
-
-        half = (ensemble_info(model) or {}).get("weights_dtype") == "float16"
         _donning(tuple(_own_hand(m, model, convert) for m in members), sessions, out,
-                 not no_rotation, force, half)
+                 not no_rotation, force, held.half)
         return
     if len(members) > 1:
         raise DexemgError(f"{model} is an ensemble of {len(members)} models; fine-tuning "

@@ -29,12 +29,7 @@ def convert_cmd(
     from dexemg_cli.hands.fingerprint import hand_fingerprint
     from dexemg_cli.hands.robot import load_robot
     from dexemg_cli.io_utils import check_output_path
-    from dexemg_cli.model.checkpoint import (
-        ensemble_info,
-        load_models,
-        save_checkpoint,
-        save_ensemble,
-    )
+    from dexemg_cli.model.checkpoint import read_models, save_checkpoint, save_ensemble
     from dexemg_cli.model.hand import match_hand, robot_side
 
     if out is None:
@@ -42,7 +37,8 @@ def convert_cmd(
     if out.resolve() == checkpoint.resolve():
         raise DexemgError("--out must be a new file; the original checkpoint is kept as it is")
     check_output_path(out, force)
-    members = load_models(checkpoint)  # an ensemble: every member, into a new ensemble
+    held = read_models(checkpoint)  # an ensemble: every member, into a new ensemble
+    members = held.members
     side = robot_side(tuple(members[0].joint_names))
     if side is None:
         raise DexemgError(f"{checkpoint} predicts no robot hand's joints (e.g. "
@@ -53,12 +49,11 @@ def convert_cmd(
         console.print(f"{escape(str(checkpoint))} is already for {escape(target['name'])} "
                       f"({target['digest']}); nothing to convert")
         return
-    if len(members) == 1:
+    if held.info is None:
         save_checkpoint(matches[0].ckpt, out, force=force)
     else:
-        info = ensemble_info(checkpoint) or {}
-        save_ensemble(tuple(m.ckpt for m in matches), out, force=force,
-                      note=info.get("note", ""), half=info.get("weights_dtype") == "float16")
+        save_ensemble(tuple(m.ckpt for m in matches), out, force=force, note=held.note,
+                      half=held.half)
     note = next(m.note for m in matches if m.negated)
     console.print(f"[bold green]converted[/]: {escape(note)} → {escape(str(out))}")
 
@@ -90,15 +85,13 @@ def ensemble_cmd(
     if any(out.resolve() == c.resolve() for c in checkpoints):
         raise DexemgError("--out must be a new file; the member checkpoints are kept as they are")
     check_output_path(out, force)
-    from dexemg_cli.model.ensemble import check_members
-
     loaded = [(m, path) for path in checkpoints for m in load_models(path)]
     members = tuple(m for m, _ in loaded)
-    check_members(members, [str(path) for _, path in loaded])
-    save_ensemble(members, out, force=force, note=note, half=half)
-    stream = "one batched network when streamed" if _stacks(members) else "one model each"
+    save_ensemble(members, out, force=force, note=note, half=half,
+                  names=[str(path) for _, path in loaded])
     console.print(f"[bold green]packed[/] {len(members)} models ({members[0].kind}, "
-                  f"{len(members[0].joint_names)} joints; {stream}) → {escape(str(out))}")
+                  f"{len(members[0].joint_names)} joints; {_streaming(members)}) → "
+                  f"{escape(str(out))}")
 
 
 @model_app.command("show")
@@ -111,19 +104,17 @@ def show_cmd(
     ensemble file, each member and the file's note."""
     import json
 
-    from dexemg_cli.model.checkpoint import ensemble_info, load_models
-    from dexemg_cli.model.stacked import can_stack
+    from dexemg_cli.model.checkpoint import read_models
 
-    members = load_models(checkpoint)
+    held = read_models(checkpoint)
+    members, ensemble = held.members, held.info
     rows = [_member_facts(m) for m in members]
-    ensemble = ensemble_info(checkpoint)
     if as_json:
         out = {"path": str(checkpoint), "bytes": checkpoint.stat().st_size, "models": rows,
                "ensemble": ensemble}
         console.print_json(json.dumps(out, default=str))
         return
-    head = (f"ensemble of {len(members)} models"
-            f" ({'one batched network when streamed' if can_stack(members) else 'one each'})"
+    head = (f"ensemble of {len(members)} models ({_streaming(members)})"
             if ensemble is not None else f"{members[0].kind} checkpoint")
     console.print(f"[bold]{escape(str(checkpoint))}[/]: {head}, "
                   f"{checkpoint.stat().st_size / 1e6:.2f} MB")
@@ -159,10 +150,11 @@ def _member_facts(ckpt) -> dict:
             "conversions": len(info.conversions)}
 
 
-def _stacks(members) -> bool:
+def _streaming(members) -> str:
+    """How teleop streams these members (`model.stacked.can_stack`)."""
     from dexemg_cli.model.stacked import can_stack
 
-    return bool(can_stack(members))
+    return "one batched network when streamed" if can_stack(members) else "one model each"
 
 
 def register(app: typer.Typer) -> None:

@@ -250,21 +250,19 @@ def run_model(
     sessions: Sequence[SessionData],
     mode: str = "window",
     name: str | None = None,
-    ckpt: Checkpoint | None = None,
     members: Sequence[Checkpoint] = (),
 ) -> ModelRun:
     """Predict every session with one model and align the labels to its frames.
 
-    `ckpt`: the checkpoint already loaded (and checked against the labels' hand); `members`:
-    an ensemble's checkpoints so loaded, decoding together (every frame the mean of theirs);
-    neither: the file `checkpoint` is read (an ensemble file as its members)."""
+    `members`: the model's checkpoints already loaded (and checked against the labels' hand),
+    one, or an ensemble's decoding together (every frame the mean of theirs); none: the file
+    `checkpoint` is read (an ensemble file as its members)."""
     from dexemg_cli.model import load_models
     from dexemg_cli.model.ensemble import predict_members
 
     if mode not in MODES:
         raise DexemgError(f"unknown mode {mode!r}; use one of {', '.join(MODES)}")
-    if not members:
-        members = (ckpt,) if ckpt is not None else load_models(checkpoint)
+    members = tuple(members) or load_models(checkpoint)
     ckpt = members[0]
     joints = tuple(ckpt.joint_names)
     frames, pred_ts, preds, counts_all = [], [], [], []

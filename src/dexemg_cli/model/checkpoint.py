@@ -12,14 +12,15 @@ read and checked once on load.
 
 An ensemble file (`kind: "ensemble"`, `save_ensemble`) holds K such checkpoints, draws of one
 recipe that decode together (`model.ensemble`), so one path names the whole decoder.
-`load_models` reads either kind as its members; `load_checkpoint` reads one model and refuses
-an ensemble with one line, so a command that cannot use K models never silently takes the
-first.
+`read_models` (once, with the ensemble's own table) and `load_models` read either kind as its
+members; `load_checkpoint` reads one model and refuses an ensemble with one line, so a command
+that cannot use K models never silently takes the first.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -183,37 +184,65 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     return _from_payload(data, path, str(path))
 
 
-def load_models(path: str | os.PathLike[str]) -> tuple[Checkpoint, ...]:
-    """The models a file holds: one for a checkpoint, its members for an ensemble."""
+@dataclass(frozen=True)
+class ModelFile:
+    """What one model file holds: its models (one checkpoint, or an ensemble's members) and,
+    for an ensemble, the file's own table (package version, creation time, note, weight type;
+    None for a single checkpoint)."""
+
+    members: tuple[Checkpoint, ...]
+    info: dict[str, Any] | None = None
+
+    @property
+    def note(self) -> str:
+        return str((self.info or {}).get("note", ""))
+
+    @property
+    def half(self) -> bool:
+        """Whether the ensemble stores its network weights as float16 (`save_ensemble`)."""
+        return (self.info or {}).get("weights_dtype") == "float16"
+
+
+def read_models(path: str | os.PathLike[str]) -> ModelFile:
+    """Read a checkpoint or an ensemble file once: its models and the ensemble's table."""
     path = Path(path)
     data = _read_payload(path)
     if data.get("kind") != ENSEMBLE_KIND:
-        return (_from_payload(data, path, str(path)),)
+        return ModelFile((_from_payload(data, path, str(path)),))
     members = data.get("members")
     if not isinstance(members, list) or not members:
         raise DexemgError(f"{path} is a damaged ensemble (it holds no member models)")
-    ckpts = tuple(_from_payload(m, path, f"{path} member {k + 1}")
-                  for k, m in enumerate(members))
+    names = [f"{path} member {k + 1}" for k in range(len(members))]
+    ckpts = tuple(_from_payload(m, path, name) for m, name in zip(members, names, strict=True))
     from dexemg_cli.model.ensemble import check_members
 
-    check_members(ckpts, [f"{path} member {k + 1}" for k in range(len(ckpts))])
-    return ckpts
+    check_members(ckpts, names)
+    info = data.get("info")
+    return ModelFile(ckpts, dict(info) if isinstance(info, dict) else {})
+
+
+def load_models(path: str | os.PathLike[str]) -> tuple[Checkpoint, ...]:
+    """The models a file holds: one for a checkpoint, its members for an ensemble."""
+    return read_models(path).members
 
 
 def save_ensemble(members: tuple[Checkpoint, ...], path: str | os.PathLike[str],
-                  force: bool = False, note: str = "", half: bool = False) -> Path:
+                  force: bool = False, note: str = "", half: bool = False,
+                  names: Sequence[str] | None = None) -> Path:
     """Write K checkpoints as one ensemble file, atomically; refuses to overwrite without
-    `force`. The members must decode the same frames (`ensemble.check_members`); each keeps
-    its own weights, normalisation, rest pose and provenance. `note`: how they were chosen.
-    `half`: network weights stored as float16 (half the size, for shipping: each weight
-    rounded to 11 significant bits), read back as float32; everything else stays exact."""
+    `force`. The members must decode the same frames (`ensemble.check_members`, naming them
+    by `names`, e.g. their files); each keeps its own weights, normalisation, rest pose and
+    provenance. `note`: how they were chosen. `half`: network weights stored as float16 (half
+    the size, for shipping: each weight rounded to 11 significant bits), read back as float32;
+    everything else stays exact."""
     from dexemg_cli import __version__
     from dexemg_cli.model.ensemble import check_members
 
     path = Path(path)
     if len(members) < 2:
         raise DexemgError("an ensemble needs at least two models")
-    check_members(members, [f"member {k + 1}" for k in range(len(members))])
+    check_members(members, list(names) if names is not None
+                  else [f"member {k + 1}" for k in range(len(members))])
     for ckpt in members:
         check_finite(ckpt, f"refusing to write {path}")
     payload = {
@@ -234,16 +263,6 @@ def _halved(payload: dict[str, Any]) -> dict[str, Any]:
         payload["state_dict"] = {k: v.half() if v.dtype == torch.float32 else v
                                  for k, v in state.items()}
     return payload
-
-
-def ensemble_info(path: str | os.PathLike[str]) -> dict[str, Any] | None:
-    """An ensemble file's own table (package version, creation time, note), None for a
-    single checkpoint."""
-    data = _read_payload(Path(path))
-    if data.get("kind") != ENSEMBLE_KIND:
-        return None
-    info = data.get("info")
-    return dict(info) if isinstance(info, dict) else {}
 
 
 def _read_payload(path: Path) -> dict[str, Any]:

@@ -90,8 +90,6 @@ def predict_members(ckpts: Sequence[Any], emg_uV: np.ndarray, emg_rate_hz: float
     """`predict_session_effort` of K members decoding together: every frame the mean of
     their poses and efforts, as `EnsemblePredictor` emits live (one member: its own)."""
     outputs = [predict_session_effort(c, emg_uV, emg_rate_hz, mode=mode) for c in ckpts]
-    t_idx = outputs[0][0]
-    poses = np.mean([o[1] for o in outputs], axis=0) if len(outputs) > 1 else outputs[0][1]
-    efforts = [o[2] for o in outputs if o[2] is not None]
-    effort = (np.mean(efforts, axis=0) if len(efforts) > 1 else efforts[0]) if efforts else None
-    return t_idx, poses, effort
+    efforts = [o[2] for o in outputs if o[2] is not None]  # all members or none
+    return (outputs[0][0], np.mean([o[1] for o in outputs], axis=0),
+            np.mean(efforts, axis=0) if efforts else None)
