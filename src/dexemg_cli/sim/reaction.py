@@ -84,6 +84,11 @@ class ReactionConfig:
     # the longest the wrist waits, still, for the hand to let go of what it set down before
     # withdrawing (0: never waits)
     release_wait_s: float = 1.0
+    # aim the set-down at the object as seen in the hand, not at the plan's hand position:
+    # the place is shifted by where the object has moved in the hand since the grasp (slipped
+    # down, slid aside), seen one delay before the place begins; never lower than planned
+    aim_set_down: bool = True
+    aim_min_m: float = 0.005  # a smaller offset is not seen on the operator's view, nor aimed
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.visuomotor_delay_s <= 2.0:
@@ -94,6 +99,8 @@ class ReactionConfig:
             raise DexemgError("grip-force gains must be ≥ 0 and max_force_gain ≥ 1")
         if not 0.0 <= self.release_wait_s <= 10.0:
             raise DexemgError("release_wait_s must be within 0-10 s")
+        if not 0.0 <= self.aim_min_m <= SLIP_DISTANCE_M:
+            raise DexemgError(f"aim_min_m must be within 0-{SLIP_DISTANCE_M} m")
 
 
 @dataclass(frozen=True)
@@ -118,6 +125,7 @@ class Attempt:
     force_n: np.ndarray  # (5,) intended fingertip forces at closure 1
     opening_from_s: float | None = None  # retries: open the previous grasp from this time
     rest_z_m: float | None = None
+    rest_m: np.ndarray | None = None  # (3,) where the object lay when the attempt began
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
     failed: bool = False
@@ -126,6 +134,25 @@ class Attempt:
     # until `wait_until_s`, then goes on where it stopped
     wait_from_s: float | None = None
     wait_until_s: float | None = None
+    # the aimed set-down: a world shift (3,) of the wrist path, ramped in from `aim_s` over
+    # `aim_ramp_s` (trial times); `aimed` once the aim was decided (a shift or none)
+    aim_m: np.ndarray | None = None
+    aim_s: float = np.inf
+    aim_ramp_s: float = 0.3
+    aimed: bool = False
+
+    def aim_shift_m(self, t_s: float | np.ndarray) -> np.ndarray:
+        """(n, 3) world shift of the wrist at trial times `t_s` (zeros before the aim)."""
+        t = np.atleast_1d(np.asarray(t_s, np.float64))
+        if self.aim_m is None:
+            return np.zeros((len(t), 3))
+        return min_jerk((t - self.aim_s) / self.aim_ramp_s)[:, None] * self.aim_m[None]
+
+    def planned_wrist(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Wrist position (3,) and quaternion wxyz (4,) of this attempt at trial time `t_s`:
+        the script (less any wait) plus the aimed set-down's shift."""
+        position, quat = self.script.wrist(max(0.0, float(self.script_time(t_s))))
+        return position + self.aim_shift_m(t_s)[0], quat
 
     def script_time(self, t_s: float | np.ndarray) -> np.ndarray:
         """Script time at trial time(s) `t_s`: since `t0_s`, less the wait when past it."""
@@ -237,13 +264,13 @@ class ReactiveOperator:
         a = self._attempt_at(t_s)
         if a.opening_from_s is not None and t_s < a.t0_s:
             prev = self.attempts[self.attempts.index(a) - 1]
-            p0, q0 = prev.script.wrist(a.opening_from_s - prev.t0_s)
+            p0, q0 = prev.planned_wrist(a.opening_from_s)
             p1, q1 = a.script.wrist(0.0)
             s = float(min_jerk((t_s - a.opening_from_s) / max(a.t0_s - a.opening_from_s, 1e-9)))
             q1 = q1 if np.dot(q0, q1) >= 0 else -q1
             quat = (1 - s) * q0 + s * q1
             return (1 - s) * p0 + s * p1, quat / np.linalg.norm(quat)
-        return a.script.wrist(max(0.0, float(a.script_time(t_s))))
+        return a.planned_wrist(t_s)
 
     def _attempt_at(self, t_s: float) -> Attempt:
         for a in reversed(self.attempts):
@@ -271,7 +298,7 @@ class ReactiveOperator:
                 continue
             tk = np.maximum(a.script_time(t[m]), 0.0)
             c = script_closure(a.script, tk)
-            p = script_wrist_m(a.script, tk)
+            p = script_wrist_m(a.script, tk) + a.aim_shift_m(t[m])
             o_h = np.tile(a.open_h, (len(tk), 1))
             sp = np.tile(a.closed_h - a.open_h, (len(tk), 1))
             f = np.tile(a.force_n, (len(tk), 1))
@@ -301,6 +328,7 @@ class ReactiveOperator:
         a = self._attempt_at(obs.t_s)
         if a.rest_z_m is None and obs.t_s >= a.t0_s:
             a.rest_z_m = float(obs.object_m[2])
+            a.rest_m = np.array(obs.object_m, np.float64)
 
     def action_time(self, seen_s: float, now_s: float) -> float:
         """When a reaction to what was seen at `seen_s` changes the intent: one visuomotor
@@ -348,6 +376,8 @@ class ReactiveOperator:
             return None
         if phase in ("release", "retreat", "settle"):
             return self._watch_release(t_s, obs, a)
+        if phase in ("transport", "place") and not a.aimed and self._aim_due(obs, a):
+            return self._aim_set_down(t_s, obs, a, risen)
         if phase != "transport":
             return None
         if a.held_offset_m is None:
@@ -356,6 +386,43 @@ class ReactiveOperator:
         if risen < GRASPED_HEIGHT_M:  # not up when the lift is over: a miss, as judged
             return self.retry(t_s, obs)
         return self._watch_carried(t_s, obs, a)
+
+    def _aim_due(self, obs: Observation, a: Attempt) -> bool:
+        """Whether the set-down is to be aimed now: seen one delay before the place begins, on
+        a grasp that sets its object down (a wiping pick presses it instead)."""
+        names = a.script.phase_names
+        if not self.config.aim_set_down or "place" not in names or "release" not in names:
+            return False
+        return obs.t_s >= a.start_of("place") - self.config.visuomotor_delay_s
+
+    def _aim_set_down(self, t_s: float, obs: Observation, a: Attempt,
+                      risen_m: float) -> str | None:
+        """Aim the set-down at the object seen in the hand: where the plan sets the object down
+        is where it lay at the grasp moved by the planned wrist path; where it will be set down
+        is where it is seen moved by what is left of that path. The place (and what follows)
+        is shifted by the difference, never downward (an object seen higher in the hand than
+        planned is let go a little higher, not pushed, fingers first, into the surface).
+
+        A person sets an object down by watching it, not their hand; with a remote hand and no
+        touch, the view is all there is. Without this, an object that slipped down in the hand
+        during the transport is driven into the surface by the rest of the planned descent,
+        with the fingers under it pinned there (a 76 mm jar at 600 N of hand–object force,
+        its pinky held against the jar until the wrist withdrew)."""
+        a.aimed = True
+        if not obs.touching or risen_m < GRASPED_HEIGHT_M or a.rest_m is None:
+            return None  # nothing held to aim with (the transport's watcher decides)
+        grasp_wrist_m = a.script.waypoints_m[a.script.phase_names.index("grasp")]
+        planned_in_hand = a.rest_m - grasp_wrist_m
+        seen_in_hand = np.asarray(obs.object_m) - a.planned_wrist(obs.t_s)[0]
+        shift = planned_in_hand - seen_in_hand
+        shift[2] = max(shift[2], 0.0)
+        size = float(np.linalg.norm(shift))
+        if size < self.config.aim_min_m:
+            return None
+        a.aim_m = shift * min(1.0, SLIP_DISTANCE_M / size)  # farther than that: it is dropped
+        a.aim_s = t_s
+        a.aim_ramp_s = self.config.ramp_s
+        return "aim"
 
     def _watch_release(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
         """Set down: seen still touched by the hand when the withdrawal is due (from one delay
@@ -430,7 +497,7 @@ class ReactiveOperator:
             return "give-up"
         if not np.isfinite(obs.object_m).all() or obs.object_m[2] < 0.0:
             return "give-up"  # off the table: nothing to re-approach
-        start, _ = a.script.wrist(t_s - a.t0_s)
+        start, _ = a.planned_wrist(t_s)
         lifted = np.asarray(start) + np.array([0.0, 0.0, 0.03])  # back off upward while opening
         script = self.replan((float(obs.object_m[0]), float(obs.object_m[1])),
                              obs.object_yaw_rad, lifted)
