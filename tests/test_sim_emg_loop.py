@@ -13,7 +13,7 @@ from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_fo
 from dexemg_cli.sim.loop_spec import LoopBench
 from dexemg_cli.sim.loop_trial import intent_emg_source, run_loop_trial
 from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
-from dexemg_cli.sim.script import hand_kinematics, plan_trial
+from dexemg_cli.sim.script import PLACE_CLEARANCE_M, hand_kinematics, plan_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MODEL = ROOT / "sample_data" / "emg2pose-synthetic.pt"
@@ -152,13 +152,16 @@ def _carry(op: ReactiveOperator, slip_m, until_s: float) -> list:
     where the plan's grasp holds it, moved in the hand by `slip_m(t)` (world, m)."""
     a = op.attempts[0]
     rest = np.array([0.0, -0.1, 0.78])
-    in_hand = rest - a.script.waypoints_m[a.script.phase_names.index("grasp")]
+    in_hand = rest - (a.script.waypoints_m[a.script.phase_names.index("grasp")] - [0, 0.02, 0])
     lift_s = a.start_of("lift")
     kinds = []
     for t in np.arange(0.0, until_s, 0.02):
         held = t >= lift_s
-        obj = op.wrist(float(t))[0] + in_hand + np.asarray(slip_m(t)) if held else rest
-        op.see(Observation(float(t), True, obj, np.zeros(3), 0.0))
+        # the robot's wrist lags the intent by 20 mm along the path (the aim must not read
+        # that as the object moving in the hand)
+        wrist = op.wrist(float(t))[0] - [0.0, 0.02, 0.0]
+        obj = wrist + in_hand + np.asarray(slip_m(t)) if held else rest
+        op.see(Observation(float(t), True, obj, np.zeros(3), 0.0, wrist))
         kind = op.watch(float(t))
         if kind:
             kinds.append(kind)
@@ -166,40 +169,44 @@ def _carry(op: ReactiveOperator, slip_m, until_s: float) -> list:
 
 
 def test_operator_aims_the_set_down_at_the_object_seen_in_the_hand():
-    """An object that slipped 20 mm down in the hand during the transport is set down where the
-    plan sets it: the place (and what follows) is raised by the slip, decided on what was seen
-    one visuomotor delay before the place begins and ramped in from then; the wrist intent the
+    """An object that slid 10 mm along the hand and 20 mm down in it during the transport is
+    set down where the plan sets it, onto the surface: the place (and what follows) moves by
+    the slide and rises by the drop less the plan's clearance, decided on what was seen one
+    visuomotor delay before the place begins and ramped in from then; the wrist intent the
     tracker and the physiology read agree."""
-    op = _operator(ReactionConfig(visuomotor_delay_s=0.25, tighten_force_gain=0.0))
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25))
     a = op.attempts[0]
     place_s, release_s = a.start_of("place"), a.start_of("release")
     slip_from_s = a.start_of("transport") + 0.5
     place_pose = a.script.wrist(release_s - a.t0_s)[0]
 
     def slip(t):
-        return [0.0, 0.0, -0.02 * min(1.0, max(0.0, (t - slip_from_s) / 0.2))]
+        return np.array([0.01, 0.0, -0.02]) * min(1.0, max(0.0, (t - slip_from_s) / 0.2))
 
     kinds = _carry(op, slip, release_s)
     assert "aim" in kinds
     aim_s = next(t for t, kind, _ in op.events if kind == "aim")
     assert aim_s == pytest.approx(place_s, abs=0.021)  # seen a delay before, acts at the place
-    np.testing.assert_allclose(a.aim_m, [0.0, 0.0, 0.02], atol=1e-6)
-    np.testing.assert_allclose(op.wrist(release_s)[0], place_pose + [0.0, 0.0, 0.02], atol=1e-6)
+    expected = np.array([-0.01, 0.0, 0.02 - PLACE_CLEARANCE_M])
+    np.testing.assert_allclose(a.aim_m, expected, atol=1e-6)
+    np.testing.assert_allclose(op.wrist(release_s)[0], place_pose + expected, atol=1e-6)
     np.testing.assert_allclose(op.wrist(aim_s - 0.01)[0], a.script.wrist(aim_s - 0.01)[0])
     intent = op.evaluate(np.array([op.lead_in_s + release_s]))
     np.testing.assert_allclose(intent["wrist_pos_m"][0], op.wrist(release_s)[0], atol=1e-9)
 
 
-@pytest.mark.parametrize("slip_z_m, config", [
-    (0.0, ReactionConfig()),  # where the plan holds it: nothing to aim
-    (+0.015, ReactionConfig()),  # higher in the hand: let go higher, never pushed lower
-    (-0.02, ReactionConfig(aim_set_down=False)),  # turned off
+@pytest.mark.parametrize("slip_m, config", [
+    ((0.0, 0.0, 0.0), ReactionConfig()),  # where the plan holds it: nothing to aim
+    ((0.0, 0.0, +0.015), ReactionConfig()),  # higher in the hand: let go higher, not pushed
+    ((0.0, 0.0, -0.009), ReactionConfig()),  # within the plan's clearance (and the 5 mm)
+    ((0.003, 0.003, 0.0), ReactionConfig()),  # a slide too small to see
+    ((0.0, 0.0, -0.02), ReactionConfig(aim_set_down=False)),  # turned off
 ])
-def test_operator_does_not_aim_a_set_down_that_needs_no_raise(slip_z_m, config):
+def test_operator_does_not_aim_a_set_down_the_plan_already_makes(slip_m, config):
     op = _operator(config)
     a = op.attempts[0]
     release_s = a.start_of("release")
-    kinds = _carry(op, lambda t: [0.0, 0.0, slip_z_m], release_s)
+    kinds = _carry(op, lambda t: slip_m, release_s)
     assert "aim" not in kinds and a.aim_m is None
     np.testing.assert_allclose(op.wrist(release_s)[0], a.script.wrist(release_s - a.t0_s)[0])
 

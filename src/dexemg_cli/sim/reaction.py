@@ -20,6 +20,10 @@ after seeing it: a correction is a change of that intent from then on (`action_t
   at most `release_wait_s`. A person does not pull the hand away while it visibly still holds
   what it has just set down; with a delayed view of a remote hand, teleoperators move and
   wait (Sheridan 1993, IEEE Trans. Robot. Autom. 9:592).
+- aim: one delay before the place begins, the object is seen elsewhere in the hand than the
+  grasp put it (slid aside, slipped down) → the place and what follows shift so that the object,
+  not the hand, is set down where the plan sets it, onto the surface (never downward). A person
+  places an object by watching it; a remote hand gives no touch to feel the surface with.
 
 Carried means a grasp's transport, and every step of a long-horizon task taken with the object
 in the hand (`Attempt.holds`: the wiping strokes). Such a step takes the slip reference where
@@ -57,7 +61,7 @@ from dexemg_cli.rotations import quat_xyzw_to_matrix
 from dexemg_cli.sim.intent import human_posture
 from dexemg_cli.sim.judges import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.objects import SimObject
-from dexemg_cli.sim.script import TrialScript, grasp_plan
+from dexemg_cli.sim.script import PLACE_CLEARANCE_M, TrialScript, grasp_plan
 from dexemg_cli.synth.numeric import min_jerk
 
 GRAVITY_M_S2 = 9.81
@@ -85,8 +89,9 @@ class ReactionConfig:
     # withdrawing (0: never waits)
     release_wait_s: float = 1.0
     # aim the set-down at the object as seen in the hand, not at the plan's hand position:
-    # the place is shifted by where the object has moved in the hand since the grasp (slipped
-    # down, slid aside), seen one delay before the place begins; never lower than planned
+    # seen one delay before the place begins, the place shifts by how far the object has moved
+    # in the hand since the hand closed on it (slid aside, slipped down), so that it is set
+    # down where the plan sets it and onto the surface; never lower than planned
     aim_set_down: bool = True
     aim_min_m: float = 0.005  # a smaller offset is not seen on the operator's view, nor aimed
 
@@ -112,6 +117,7 @@ class Observation:
     object_m: np.ndarray  # (3,) world
     object_in_wrist_m: np.ndarray  # (3,) the object's centre in the wrist frame
     object_yaw_rad: float
+    wrist_m: np.ndarray | None = None  # (3,) world: where the robot's wrist is, as seen
 
 
 @dataclass(eq=False)
@@ -126,6 +132,7 @@ class Attempt:
     opening_from_s: float | None = None  # retries: open the previous grasp from this time
     rest_z_m: float | None = None
     rest_m: np.ndarray | None = None  # (3,) where the object lay when the attempt began
+    grasp_wrist_m: np.ndarray | None = None  # (3,) the robot's wrist seen as the lift began
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
     failed: bool = False
@@ -329,6 +336,9 @@ class ReactiveOperator:
         if a.rest_z_m is None and obs.t_s >= a.t0_s:
             a.rest_z_m = float(obs.object_m[2])
             a.rest_m = np.array(obs.object_m, np.float64)
+        if (a.grasp_wrist_m is None and obs.wrist_m is not None and "lift" in a.script.phase_names
+                and obs.t_s >= a.start_of("lift")):
+            a.grasp_wrist_m = np.array(obs.wrist_m, np.float64)
 
     def action_time(self, seen_s: float, now_s: float) -> float:
         """When a reaction to what was seen at `seen_s` changes the intent: one visuomotor
@@ -397,11 +407,14 @@ class ReactiveOperator:
 
     def _aim_set_down(self, t_s: float, obs: Observation, a: Attempt,
                       risen_m: float) -> str | None:
-        """Aim the set-down at the object seen in the hand: where the plan sets the object down
-        is where it lay at the grasp moved by the planned wrist path; where it will be set down
-        is where it is seen moved by what is left of that path. The place (and what follows)
-        is shifted by the difference, never downward (an object seen higher in the hand than
-        planned is let go a little higher, not pushed, fingers first, into the surface).
+        """Aim the set-down at the object seen in the hand: the plan sets the object down where
+        it lay, moved by the wrist's path from where the hand closed on it; it will be set down
+        where it is seen, moved by what is left of that path. So the place (and what follows)
+        shifts by how far the object has moved in the hand since the hand closed on it (both
+        seen on the robot's wrist). Upward by what the object hangs lower than the plan's
+        clearance above the surface, so that it is set onto the surface, not released above
+        it (a tall bottle let go 6 mm up topples); never downward (an object seen higher in the
+        hand than planned is let go a little higher, not pushed, fingers first, into it).
 
         A person sets an object down by watching it, not their hand; with a remote hand and no
         touch, the view is all there is. Without this, an object that slipped down in the hand
@@ -409,17 +422,21 @@ class ReactiveOperator:
         with the fingers under it pinned there (a 76 mm jar at 600 N of hand–object force,
         its pinky held against the jar until the wrist withdrew)."""
         a.aimed = True
-        if not obs.touching or risen_m < GRASPED_HEIGHT_M or a.rest_m is None:
+        if not obs.touching or risen_m < GRASPED_HEIGHT_M or a.rest_m is None \
+                or a.grasp_wrist_m is None or obs.wrist_m is None:
             return None  # nothing held to aim with (the transport's watcher decides)
-        grasp_wrist_m = a.script.waypoints_m[a.script.phase_names.index("grasp")]
-        planned_in_hand = a.rest_m - grasp_wrist_m
-        seen_in_hand = np.asarray(obs.object_m) - a.planned_wrist(obs.t_s)[0]
+        # both on the robot's wrist as seen, not on the intent, which the arm follows late
+        # (1-3 mm as the transport ends)
+        planned_in_hand = a.rest_m - a.grasp_wrist_m
+        seen_in_hand = np.asarray(obs.object_m) - np.asarray(obs.wrist_m)
+        # the plan lets go PLACE_CLEARANCE_M above the surface: an object hanging lower in the
+        # hand than that is set down onto the surface, no lower
         shift = planned_in_hand - seen_in_hand
-        shift[2] = max(shift[2], 0.0)
+        shift[2] = max(shift[2] - PLACE_CLEARANCE_M, 0.0)
         size = float(np.linalg.norm(shift))
         if size < self.config.aim_min_m:
             return None
-        a.aim_m = shift * min(1.0, SLIP_DISTANCE_M / size)  # farther than that: it is dropped
+        a.aim_m = shift * min(1.0, SLIP_DISTANCE_M / size)
         a.aim_s = t_s
         a.aim_ramp_s = self.config.ramp_s
         return "aim"
