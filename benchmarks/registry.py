@@ -409,9 +409,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("shipped_ensemble_wait", "the same once the operator waits for the hand to "
                 "let go before withdrawing (--loop-controls emg-closed emg-closed+effort on "
                 "the grasp table; packaging with its glove row)"),
+               ("shipped_ensemble_aim", "the same once the operator also aims the set-down at "
+                "the object seen in the hand (ReactionConfig.aim_set_down)"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
+               ("retrained_pinky_aim", "the same once the operator also aims the set-down at the "
+                "object seen in the hand"),
                ("draw_seed3", "--only grasp --loop-trials 10 --trials 4 --jobs 1 --no-glove "
                 "--loop-controls emg-closed --model runs/seed3/emg2pose-synthetic.pt: the "
                 "default recipe trained with seed 3"),
@@ -469,6 +473,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("release_wait", "--glove-only --trials 10 --conditions trained,unseen,novel "
                 "--imported-trials 0 once the operator waits for the hand to let go before "
                 "withdrawing (ReactionConfig.release_wait_s)"),
+               ("aim_set_down", "the same once the operator also aims the set-down at the "
+                "object seen in the hand (ReactionConfig.aim_set_down)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -521,6 +527,24 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               _s(4, True), _s(4, True), ("sim_glove_pinch",),
               requires=("benchmarks/results/sim/sim_glove.pinky_squeeze.json",
                         "benchmarks/results/sim/sim_glove_grasp.failing_pinch_off.json")),
+    Benchmark("sim/sim_paired.py",
+              "two stored loop runs of the same trials compared trial by trial: per row the "
+              "successes per condition, the trials only one run placed with the sign test, the "
+              "outcome transitions, the objects that moved and (fragile rows) the crushes",
+              _s(3, True), _s(3, True), ("sim_paired",),
+              variants=(("aim_set_down", "--pair grasp=... --pair glove=sim_glove.release_wait."
+                         "json:sim_glove.aim_set_down.json --pair fragile_heavy=sim_force_objects."
+                         "shipped_ensemble.json:sim_force_objects.shipped_ensemble_aim.json --pair "
+                         "packaging=sim_packaging_loop.shipped_ensemble_wait.json:"
+                         "sim_packaging_loop.shipped_ensemble_aim.json: the operator aiming the "
+                         "set-down at the object seen in the hand against the stored runs before "
+                         "it, every reacting row"),),
+              runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
+                     "sim_bench.shipped_ensemble_aim.json"),),
+              quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
+                           "sim_bench.shipped_ensemble_aim.json"),),
+              requires=("benchmarks/results/sim/sim_bench.shipped_ensemble_wait.json",
+                        "benchmarks/results/sim/sim_bench.shipped_ensemble_aim.json")),
     Benchmark("sim/sim_wipe_grasp.py",
               "why the glove wipes 1 of 20: the operator's sponge hold as the retargeter reads "
               "it (human thumb-finger distances, contact, wrap, free-space gaps against the "
@@ -547,7 +571,14 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("emg_pinky", "the same on the sample model retrained on labels with the "
                              "pinky's 40 mm wrap squeeze"),
                ("bound", "--no-margins --effort --torque-bound: the EMG loop rows with the "
-                         "effort row also run with the grip-torque bound")),
+                         "effort row also run with the grip-torque bound"),
+               ("shipped_ensemble", "--no-margins --effort --torque-bound --jobs 1 --model "
+                "sample_data/emg2pose-synthetic-ensemble.pt: the shipped ensemble file"),
+               ("shipped_ensemble_aim", "the same once the operator aims the set-down at the "
+                "object seen in the hand (ReactionConfig.aim_set_down)"),
+               ("shipped_ensemble_aim_10", "--no-margins --effort --trials 10 --jobs 1 --model "
+                "sample_data/emg2pose-synthetic-ensemble.pt with the aimed set-down: 30 trials "
+                "per category and row")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
