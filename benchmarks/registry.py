@@ -411,6 +411,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "the grasp table; packaging with its glove row)"),
                ("shipped_ensemble_aim", "the same once the operator also aims the set-down at "
                 "the object seen in the hand (ReactionConfig.aim_set_down)"),
+               ("shipped_ensemble_aim_effort", "--only packaging and --only wiping --effort "
+                "--no-glove --jobs 1 --model sample_data/emg2pose-synthetic-ensemble.pt: the "
+                "long-horizon tasks with teleop's default effort mapping, the set-down aimed"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -536,9 +539,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "json:sim_glove.aim_set_down.json --pair fragile_heavy=sim_force_objects."
                          "shipped_ensemble.json:sim_force_objects.shipped_ensemble_aim.json --pair "
                          "packaging=sim_packaging_loop.shipped_ensemble_wait.json:"
-                         "sim_packaging_loop.shipped_ensemble_aim.json: the operator aiming the "
-                         "set-down at the object seen in the hand against the stored runs before "
-                         "it, every reacting row"),),
+                         "sim_packaging_loop.shipped_ensemble_aim.json --pair single_draw="
+                         "sim_bench.retrained_pinky_wait.json:sim_bench.retrained_pinky_aim.json: "
+                         "the operator aiming the set-down at the object seen in the hand against "
+                         "the stored runs before it, every reacting row"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
