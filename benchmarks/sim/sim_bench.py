@@ -129,7 +129,7 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
     common.write_results(common.results_path(__file__, f"sim_{task}", variant), result, run)
 
 
-def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: float, seed: int,
+def run_loop_task_table(task: str, trials: int, model: Path | None, reaction, seed: int,
                         run: common.Run, variant: str | None, effort: bool,
                         emg_user, glove: bool, torque_bound: bool = False,
                         ensemble: tuple[Path, ...] = (),
@@ -140,11 +140,10 @@ def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: flo
     retargeter (default: the hand's)."""
     from dexemg_cli.sim.loop_control import run_loop_task
     from dexemg_cli.sim.loop_spec import LoopBench
-    from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
     log(f"{task} through the teleop loop, {trials} trials per control, model {model}")
-    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s),
+    spec = LoopBench(model=model, reaction=reaction,
                      effort=effort, user=emg_user, torque_bound=torque_bound, ensemble=ensemble,
                      retarget_config=retarget_config)
     out = run_loop_task(task, trials, spec, seed, glove=glove)  # records glove_retarget_config
@@ -162,8 +161,8 @@ def run_loop_task_table(task: str, trials: int, model: Path | None, delay_s: flo
     log(f"{task} loop {out['x_realtime']:.1f}x real time")
 
 
-def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
-                  retries: int, jobs: int, glove: bool, effort: bool, latch: bool,
+def run_loop_rows(result, config, model: Path, trials: int, reaction,
+                  jobs: int, glove: bool, effort: bool, latch: bool,
                   emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = (),
                   only_controls: tuple[str, ...] = (),
                   retarget_config: str | None = None) -> dict:
@@ -179,15 +178,14 @@ def run_loop_rows(result, config, model: Path, trials: int, delay_s: float,
     from dexemg_cli.sim.loop_control import run_loop_benchmark
     from dexemg_cli.sim.loop_spec import GLOVE, LATCH, LoopBench, emg_controls
     from dexemg_cli.sim.loop_tables import loop_report
-    from dexemg_cli.sim.reaction import ReactionConfig
     from dexemg_cli.sim.stats import interval_text
 
-    spec = LoopBench(model=model, reaction=ReactionConfig(visuomotor_delay_s=delay_s,
-                                                          retries=retries), effort=effort,
+    spec = LoopBench(model=model, reaction=reaction, effort=effort,
                      user=emg_user, torque_bound=torque_bound, ensemble=ensemble,
                      retarget_config=retarget_config)
     log(f"EMG in the loop from {model}: user {spec.user.user} session {spec.user.session}, "
-        f"delay {delay_s:.2f} s, {retries} retries, {trials} trials per cell")
+        f"delay {reaction.visuomotor_delay_s:.2f} s, {reaction.retries} retries, "
+        f"{trials} trials per cell{'' if reaction.aim_set_down else ', set-down not aimed'}")
     t0 = time.perf_counter()
     controls = (((GLOVE,) if glove else ()) + emg_controls(spec)
                 + (tuple(c + LATCH for c in emg_controls(spec)) if latch else ()))
@@ -254,6 +252,9 @@ def main() -> None:
     parser.add_argument("--delay", type=float, default=0.25,
                         help="the closed-loop operator's visuomotor delay (s)")
     parser.add_argument("--retries", type=int, default=2, help="closed-loop retry budget")
+    parser.add_argument("--no-aim", action="store_true",
+                        help="the reacting operator without the aimed set-down "
+                             "(ReactionConfig.aim_set_down off), for a paired comparison")
     parser.add_argument("--jobs", type=int, default=1,
                         help="worker processes for the EMG-in-the-loop trials")
     parser.add_argument("--effort", action="store_true",
@@ -302,6 +303,7 @@ def main() -> None:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
     from dexemg_cli.errors import DexemgError
     from dexemg_cli.sim.emg_draw import EmgUser
+    from dexemg_cli.sim.reaction import ReactionConfig
 
     emg_user = EmgUser()  # the benchmark preset's held-out user 3, session 0
     if args.emg_user is not None:
@@ -309,6 +311,11 @@ def main() -> None:
             emg_user = EmgUser.parse(args.emg_user)
         except DexemgError as err:
             parser.error(str(err))
+    try:
+        reaction = ReactionConfig(visuomotor_delay_s=args.delay, retries=args.retries,
+                                  aim_set_down=not args.no_aim)
+    except DexemgError as err:
+        parser.error(str(err))
     extra = (["latch"] if args.latch else []) + (
         [] if args.categories == "published" else ["categories"])  # never over the main table
     variant = ".".join(v for v in [common.default_variant(args), *extra] if v) or None
@@ -356,7 +363,7 @@ def main() -> None:
                 run_loop_task_table(task, args.loop_trials or trials,
                                     None if args.glove_only else
                                     model or ROOT / "sample_data" / "emg2pose-synthetic.pt",
-                                    args.delay, args.seed, started, variant, args.effort,
+                                    reaction, args.seed, started, variant, args.effort,
                                     emg_user, not args.no_glove, args.torque_bound,
                                     tuple(args.ensemble), retarget_config)
         if args.only in ("packaging", "wiping"):
@@ -372,7 +379,7 @@ def main() -> None:
         if not args.no_loop:
             loop_model = model or ROOT / "sample_data" / "emg2pose-synthetic.pt"
             loop = run_loop_rows(result, config, loop_model, args.loop_trials or trials,
-                                 args.delay, args.retries, args.jobs, not args.no_glove,
+                                 reaction, args.jobs, not args.no_glove,
                                  args.effort,
                                  args.latch, emg_user, args.torque_bound,
                                  tuple(args.ensemble), tuple(args.loop_controls),
