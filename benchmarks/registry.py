@@ -411,6 +411,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "the grasp table; packaging with its glove row)"),
                ("shipped_ensemble_aim", "the same once the operator also aims the set-down at "
                 "the object seen in the hand (ReactionConfig.aim_set_down)"),
+               ("shipped_ensemble_aim_u7", "--only grasp --effort --loop-trials 10 --trials 4 "
+                "--jobs 1 --no-glove --loop-controls emg-closed+effort --emg-user 7:0: the "
+                "shipped ensemble with the aimed set-down on user 7"),
+               ("shipped_ensemble_wait_u7", "the same with --no-aim (the set-down not aimed), "
+                "its paired control"),
                ("shipped_ensemble_aim_effort", "--only packaging and --only wiping --effort "
                 "--no-glove --jobs 1 --model sample_data/emg2pose-synthetic-ensemble.pt: the "
                 "long-horizon tasks with teleop's default effort mapping, the set-down aimed"),
@@ -540,7 +545,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "shipped_ensemble.json:sim_force_objects.shipped_ensemble_aim.json --pair "
                          "packaging=sim_packaging_loop.shipped_ensemble_wait.json:"
                          "sim_packaging_loop.shipped_ensemble_aim.json --pair single_draw="
-                         "sim_bench.retrained_pinky_wait.json:sim_bench.retrained_pinky_aim.json: "
+                         "sim_bench.retrained_pinky_wait.json:sim_bench.retrained_pinky_aim.json "
+                         "--pair user7=sim_bench.shipped_ensemble_wait_u7.json:"
+                         "sim_bench.shipped_ensemble_aim_u7.json: "
                          "the operator aiming the set-down at the object seen in the hand against "
                          "the stored runs before it, every reacting row"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
