@@ -30,10 +30,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
 from benchmarks.sim.loop_discrimination import markdown as discrimination_markdown  # noqa: E402
+
+if TYPE_CHECKING:
+    from dexemg_cli.sim.reaction import ReactionConfig
 
 ROOT = common.ROOT
 SPEED_TARGET_X = 10.0
@@ -129,7 +133,8 @@ def run_task_table(task: str, controllers: dict, trials: int, seed: int, run: co
     common.write_results(common.results_path(__file__, f"sim_{task}", variant), result, run)
 
 
-def run_loop_task_table(task: str, trials: int, model: Path | None, reaction, seed: int,
+def run_loop_task_table(task: str, trials: int, model: Path | None,
+                        reaction: ReactionConfig, seed: int,
                         run: common.Run, variant: str | None, effort: bool,
                         emg_user, glove: bool, torque_bound: bool = False,
                         ensemble: tuple[Path, ...] = (),
@@ -161,7 +166,7 @@ def run_loop_task_table(task: str, trials: int, model: Path | None, reaction, se
     log(f"{task} loop {out['x_realtime']:.1f}x real time")
 
 
-def run_loop_rows(result, config, model: Path, trials: int, reaction,
+def run_loop_rows(result, config, model: Path, trials: int, reaction: ReactionConfig,
                   jobs: int, glove: bool, effort: bool, latch: bool,
                   emg_user, torque_bound: bool = False, ensemble: tuple[Path, ...] = (),
                   only_controls: tuple[str, ...] = (),

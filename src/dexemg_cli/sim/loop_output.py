@@ -155,12 +155,12 @@ class TrialOutput:
     def _observe(self) -> None:
         scene, op = self.scene, self.operator
         obj = scene.object_position()
-        in_wrist = in_wrist_frame(scene.data.body("wrist"), obj)
+        wrist = scene.data.body("wrist")
+        in_wrist = in_wrist_frame(wrist, obj)
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
         touching = scene.hand_touches_object()
-        op.see(Observation(self.t_s, touching, obj, in_wrist, yaw,
-                           scene.data.body("wrist").xpos.copy()))
+        op.see(Observation(self.t_s, touching, obj, in_wrist, yaw, wrist.xpos.copy()))
         self.judge.observe(self.t_s, scene, obj, lambda: touching)
         for k, judge in self._grasp_judges().items():
             a = op.attempts[k]

@@ -130,7 +130,6 @@ class Attempt:
     closed_h: np.ndarray  # (20,) human grasp posture
     force_n: np.ndarray  # (5,) intended fingertip forces at closure 1
     opening_from_s: float | None = None  # retries: open the previous grasp from this time
-    rest_z_m: float | None = None
     rest_m: np.ndarray | None = None  # (3,) where the object lay when the attempt began
     grasp_wrist_m: np.ndarray | None = None  # (3,) the robot's wrist seen as the lift began
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
@@ -141,25 +140,16 @@ class Attempt:
     # until `wait_until_s`, then goes on where it stopped
     wait_from_s: float | None = None
     wait_until_s: float | None = None
-    # the aimed set-down: a world shift (3,) of the wrist path, ramped in from `aim_s` over
-    # `aim_ramp_s` (trial times); `aimed` once the aim was decided (a shift or none)
+    # the aimed set-down: a world shift (3,) of the wrist path, ramped in from trial time
+    # `aim_s` (`ReactiveOperator.aim_shift_m`); `aimed` once the aim was decided (a shift or none)
     aim_m: np.ndarray | None = None
     aim_s: float = np.inf
-    aim_ramp_s: float = 0.3
     aimed: bool = False
 
-    def aim_shift_m(self, t_s: float | np.ndarray) -> np.ndarray:
-        """(n, 3) world shift of the wrist at trial times `t_s` (zeros before the aim)."""
-        t = np.atleast_1d(np.asarray(t_s, np.float64))
-        if self.aim_m is None:
-            return np.zeros((len(t), 3))
-        return min_jerk((t - self.aim_s) / self.aim_ramp_s)[:, None] * self.aim_m[None]
-
-    def planned_wrist(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Wrist position (3,) and quaternion wxyz (4,) of this attempt at trial time `t_s`:
-        the script (less any wait) plus the aimed set-down's shift."""
-        position, quat = self.script.wrist(max(0.0, float(self.script_time(t_s))))
-        return position + self.aim_shift_m(t_s)[0], quat
+    @property
+    def rest_z_m(self) -> float | None:
+        """The object's height where it lay when the attempt began."""
+        return None if self.rest_m is None else float(self.rest_m[2])
 
     def script_time(self, t_s: float | np.ndarray) -> np.ndarray:
         """Script time at trial time(s) `t_s`: since `t0_s`, less the wait when past it."""
@@ -271,13 +261,27 @@ class ReactiveOperator:
         a = self._attempt_at(t_s)
         if a.opening_from_s is not None and t_s < a.t0_s:
             prev = self.attempts[self.attempts.index(a) - 1]
-            p0, q0 = prev.planned_wrist(a.opening_from_s)
+            p0, q0 = self.planned_wrist(prev, a.opening_from_s)
             p1, q1 = a.script.wrist(0.0)
             s = float(min_jerk((t_s - a.opening_from_s) / max(a.t0_s - a.opening_from_s, 1e-9)))
             q1 = q1 if np.dot(q0, q1) >= 0 else -q1
             quat = (1 - s) * q0 + s * q1
             return (1 - s) * p0 + s * p1, quat / np.linalg.norm(quat)
-        return a.planned_wrist(t_s)
+        return self.planned_wrist(a, t_s)
+
+    def planned_wrist(self, a: Attempt, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Wrist position (3,) and quaternion wxyz (4,) of attempt `a` at trial time `t_s`:
+        its script (less any wait) plus the aimed set-down's shift."""
+        position, quat = a.script.wrist(max(0.0, float(a.script_time(t_s))))
+        return position + self.aim_shift_m(a, t_s)[0], quat
+
+    def aim_shift_m(self, a: Attempt, t_s: float | np.ndarray) -> np.ndarray:
+        """(n, 3) world shift of attempt `a`'s wrist at trial times `t_s`: its aim ramped in
+        over `ramp_s` from when it acts (zeros before, and without an aim)."""
+        t = np.atleast_1d(np.asarray(t_s, np.float64))
+        if a.aim_m is None:
+            return np.zeros((len(t), 3))
+        return min_jerk((t - a.aim_s) / self.config.ramp_s)[:, None] * a.aim_m[None]
 
     def _attempt_at(self, t_s: float) -> Attempt:
         for a in reversed(self.attempts):
@@ -305,7 +309,7 @@ class ReactiveOperator:
                 continue
             tk = np.maximum(a.script_time(t[m]), 0.0)
             c = script_closure(a.script, tk)
-            p = script_wrist_m(a.script, tk) + a.aim_shift_m(t[m])
+            p = script_wrist_m(a.script, tk) + self.aim_shift_m(a, t[m])
             o_h = np.tile(a.open_h, (len(tk), 1))
             sp = np.tile(a.closed_h - a.open_h, (len(tk), 1))
             f = np.tile(a.force_n, (len(tk), 1))
@@ -333,8 +337,7 @@ class ReactiveOperator:
         """Record what the scene shows now (the operator acts on it one delay later)."""
         self._history.append(obs)
         a = self._attempt_at(obs.t_s)
-        if a.rest_z_m is None and obs.t_s >= a.t0_s:
-            a.rest_z_m = float(obs.object_m[2])
+        if a.rest_m is None and obs.t_s >= a.t0_s:
             a.rest_m = np.array(obs.object_m, np.float64)
         if (a.grasp_wrist_m is None and obs.wrist_m is not None and "lift" in a.script.phase_names
                 and obs.t_s >= a.start_of("lift")):
@@ -438,7 +441,6 @@ class ReactiveOperator:
             return None
         a.aim_m = shift * min(1.0, SLIP_DISTANCE_M / size)
         a.aim_s = t_s
-        a.aim_ramp_s = self.config.ramp_s
         return "aim"
 
     def _watch_release(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
@@ -514,7 +516,7 @@ class ReactiveOperator:
             return "give-up"
         if not np.isfinite(obs.object_m).all() or obs.object_m[2] < 0.0:
             return "give-up"  # off the table: nothing to re-approach
-        start, _ = a.planned_wrist(t_s)
+        start, _ = self.planned_wrist(a, t_s)
         lifted = np.asarray(start) + np.array([0.0, 0.0, 0.03])  # back off upward while opening
         script = self.replan((float(obs.object_m[0]), float(obs.object_m[1])),
                              obs.object_yaw_rad, lifted)
