@@ -15,7 +15,7 @@ from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import wave22
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark, run_trial, trial_setup
 from dexemg_cli.sim.objects import CATEGORIES, OBJECTS, get_object, objects_for
-from dexemg_cli.sim.scene import TABLE_TOP_Z_M, Placement, SceneConfig, build_scene
+from dexemg_cli.sim.scene import HAND_PREFIX, TABLE_TOP_Z_M, Placement, SceneConfig, build_scene
 from dexemg_cli.sim.scripted import Oracle
 
 runner = CliRunner()
@@ -38,6 +38,40 @@ def test_scene_loads_and_steps() -> None:
     assert not scene.hand_touches_object()
 
 
+def test_hand_lowest_point_is_where_the_hand_meets_a_surface() -> None:
+    """The hand's lowest point (what the operator watches come down at a set-down) equals the
+    height at which MuJoCo's own distance query puts the nearest hand geom above the table, in
+    open and closed postures with the hand tilted."""
+    import mujoco
+
+    from dexemg_cli.rotations import axis_rotation, matrix_to_quat_wxyz
+
+    scene = build_scene(SceneConfig())
+    m, d = scene.model, scene.data
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
+    wrist = m.body("wrist")
+    free_adr = int(m.jnt_qposadr[wrist.jntadr[0]])
+    hand_geoms = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in scene.hand_body_ids
+                  and (m.geom_contype[g] or m.geom_conaffinity[g])]
+    fromto = np.zeros(6)
+    for tilt_rad, closure in ((0.0, 0.0), (0.6, 0.5), (-0.9, 0.9), (np.pi, 0.3)):
+        d.qpos[:] = m.qpos0
+        for name in scene.joint_names:
+            jid = m.joint(HAND_PREFIX + name).id
+            lo, hi = m.jnt_range[jid]
+            d.qpos[m.jnt_qposadr[jid]] = lo + closure * (hi - lo)
+        d.qpos[free_adr:free_adr + 3] = (0.0, 0.0, TABLE_TOP_Z_M + 0.2)
+        d.qpos[free_adr + 3:free_adr + 7] = matrix_to_quat_wxyz(axis_rotation("x", tilt_rad))
+        mujoco.mj_forward(m, d)
+        gaps = [mujoco.mj_geomDistance(m, d, g, table, 1.0, fromto) for g in hand_geoms]
+        low = scene.hand_lowest_points_m()
+        assert low[:, 2].min() == pytest.approx(TABLE_TOP_Z_M + min(gaps), abs=1e-4)
+        for k, g in enumerate(hand_geoms):  # and where on a digit: the point nearest the table
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                mujoco.mj_geomDistance(m, d, g, table, 1.0, fromto)
+                np.testing.assert_allclose(low[k], fromto[:3], atol=1e-3)
+
+
 def test_contact_with_a_soft_object_is_seen() -> None:
     setup = trial_setup(BenchConfig(), "trained", "deformable", 0)
     touching = []
@@ -45,6 +79,23 @@ def test_contact_with_a_soft_object_is_seen() -> None:
     held = [touched for t, touched in touching if 2.0 <= t <= 3.0]  # lifted and carried
     before = [touched for t, touched in touching if t <= 0.5]  # hand far above
     assert all(held) and not any(before)
+
+
+def test_hand_parts_touching_an_object_are_the_ones_in_contact_with_it() -> None:
+    """Part by part, the same contacts as `hand_touches_object`: some part touches exactly when
+    the hand does, and a held cylinder is touched by several digits, not by all of them."""
+    setup = trial_setup(BenchConfig(), "trained", "cylinder", 0)
+    seen = []
+
+    def look(scene, t: float) -> None:
+        parts = scene.hand_parts_touching()
+        assert len(parts) == len(scene.hand_lowest_points_m())
+        seen.append((t, scene.hand_touches_object(), parts.copy()))
+
+    run_trial(setup, on_tick=look)
+    assert all(parts.any() == touched for _, touched, parts in seen)
+    carried = [parts for t, _, parts in seen if 2.0 <= t <= 3.0]
+    assert all(2 <= parts.sum() < len(parts) for parts in carried)
 
 
 def test_every_object_compiles_and_rests_on_the_table() -> None:

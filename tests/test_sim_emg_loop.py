@@ -13,6 +13,7 @@ from dexemg_cli.sim.intent import human_posture, retarget_posture, retargeter_fo
 from dexemg_cli.sim.loop_spec import LoopBench
 from dexemg_cli.sim.loop_trial import intent_emg_source, run_loop_trial
 from dexemg_cli.sim.reaction import Observation, ReactionConfig, ReactiveOperator
+from dexemg_cli.sim.scene import TABLE_TOP_Z_M
 from dexemg_cli.sim.script import PLACE_CLEARANCE_M, hand_kinematics, plan_trial
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -147,9 +148,12 @@ def test_operator_waits_at_most_release_wait_s_and_not_when_the_hand_has_let_go(
     assert _see_release(op, np.inf, retreat_s + 1.0) == []
 
 
-def _carry(op: ReactiveOperator, slip_m, until_s: float) -> list:
+def _carry(op: ReactiveOperator, slip_m, until_s: float, hang_m: float | None = None,
+           holding_hang_m: float = 0.0) -> list:
     """Observations of an object carried in the hand from the attempt's start to `until_s`:
-    where the plan's grasp holds it, moved in the hand by `slip_m(t)` (world, m)."""
+    where the plan's grasp holds it, moved in the hand by `slip_m(t)` (world, m); `hang_m`: a
+    free digit's lowest point that far below the wrist (None: the hand's parts not seen);
+    `holding_hang_m`: the same for a digit touching the object."""
     a = op.attempts[0]
     rest = np.array([0.0, -0.1, 0.78])
     in_hand = rest - (a.script.waypoints_m[a.script.phase_names.index("grasp")] - [0, 0.02, 0])
@@ -161,7 +165,11 @@ def _carry(op: ReactiveOperator, slip_m, until_s: float) -> list:
         # that as the object moving in the hand)
         wrist = op.wrist(float(t))[0] - [0.0, 0.02, 0.0]
         obj = wrist + in_hand + np.asarray(slip_m(t)) if held else rest
-        op.see(Observation(float(t), True, obj, np.zeros(3), 0.0, wrist))
+        low = touching = None
+        if hang_m is not None:
+            low = wrist + np.array([[0.0, 0.0, -hang_m], [0.0, 0.0, -holding_hang_m]])
+            touching = np.array([False, True])
+        op.see(Observation(float(t), True, obj, np.zeros(3), 0.0, wrist, low, touching))
         kind = op.watch(float(t))
         if kind:
             kinds.append(kind)
@@ -193,6 +201,53 @@ def test_operator_aims_the_set_down_at_the_object_seen_in_the_hand():
     np.testing.assert_allclose(op.wrist(aim_s - 0.01)[0], a.script.wrist(aim_s - 0.01)[0])
     intent = op.evaluate(np.array([op.lead_in_s + release_s]))
     np.testing.assert_allclose(intent["wrist_pos_m"][0], op.wrist(release_s)[0], atol=1e-9)
+
+
+def _hang_below_surface(op: ReactiveOperator, below_m: float) -> float:
+    """The hang (lowest point below the wrist) that puts a digit `below_m` under the surface
+    at the plan's set-down: the plan lowers the wrist to its grasp height plus the floor and
+    the clearance, onto a floor as high above the table."""
+    a = op.attempts[0]
+    grasp_z = a.script.waypoints_m[a.script.phase_names.index("lift")][2]
+    return grasp_z + PLACE_CLEARANCE_M - TABLE_TOP_Z_M + below_m
+
+
+@pytest.mark.parametrize("slip_m, below_m, rise_m", [
+    ((0.0, 0.0, 0.0), 0.012, 0.012),  # held as planned, a digit 12 mm under the surface
+    ((0.0, 0.0, -0.02), 0.008, 0.02 - PLACE_CLEARANCE_M),  # the object's own drop is larger
+    ((0.0, 0.0, -0.02), 0.018, 0.018),  # the digit's is larger
+])
+def test_operator_sets_a_free_digit_hanging_below_the_object_onto_the_surface(slip_m, below_m,
+                                                                              rise_m):
+    """A free digit seen hanging below what the hand holds (a decoded thumb curled under an
+    egg, not touching it) would meet the surface first and be pushed up into the object by the
+    rest of the descent: the set-down rises until that digit comes down onto the surface, or as
+    the object's own drop asks, whichever is more. A digit holding the object lower still (a
+    pinching fingertip) slides along it and does not count."""
+    op = _operator(ReactionConfig())
+    a = op.attempts[0]
+    release_s = a.start_of("release")
+    kinds = _carry(op, lambda t: slip_m, release_s, _hang_below_surface(op, below_m),
+                   holding_hang_m=_hang_below_surface(op, below_m + 0.01))
+    assert "aim" in kinds
+    np.testing.assert_allclose(a.aim_m, [0.0, 0.0, rise_m], atol=1e-6)
+    np.testing.assert_allclose(op.wrist(release_s)[0],
+                               a.script.wrist(release_s - a.t0_s)[0] + [0.0, 0.0, rise_m],
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("free_below_m, holding_below_m", [
+    (-0.004, -0.004),  # the whole hand clear of the surface
+    (-0.004, 0.015),  # only a digit holding the object reaches below it
+])
+def test_operator_does_not_raise_a_set_down_for_a_free_hand_clear_of_the_surface(
+        free_below_m, holding_below_m):
+    op = _operator(ReactionConfig())
+    a = op.attempts[0]
+    kinds = _carry(op, lambda t: (0.0, 0.0, 0.0), a.start_of("release"),
+                   _hang_below_surface(op, free_below_m),
+                   holding_hang_m=_hang_below_surface(op, holding_below_m))
+    assert "aim" not in kinds and a.aim_m is None
 
 
 @pytest.mark.parametrize("slip_m, config", [

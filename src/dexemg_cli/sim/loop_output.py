@@ -160,7 +160,9 @@ class TrialOutput:
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
         touching = scene.hand_touches_object()
-        op.see(Observation(self.t_s, touching, obj, in_wrist, yaw, wrist.xpos.copy()))
+        op.see(Observation(self.t_s, touching, obj, in_wrist, yaw, wrist.xpos.copy(),
+                           scene.hand_lowest_points_m(),
+                           scene.hand_parts_touching()))
         self.judge.observe(self.t_s, scene, obj, lambda: touching)
         for k, judge in self._grasp_judges().items():
             a = op.attempts[k]

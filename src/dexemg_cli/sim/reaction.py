@@ -22,8 +22,10 @@ after seeing it: a correction is a change of that intent from then on (`action_t
   wait (Sheridan 1993, IEEE Trans. Robot. Autom. 9:592).
 - aim: one delay before the place begins, the object is seen elsewhere in the hand than the
   grasp put it (slid aside, slipped down) → the place and what follows shift so that the object,
-  not the hand, is set down where the plan sets it, onto the surface (never downward). A person
-  places an object by watching it; a remote hand gives no touch to feel the surface with.
+  not the hand, is set down where the plan sets it, onto the surface (never downward); and
+  higher still if a digit now hangs below it (a thumb curled under an egg), so that the digit,
+  not the wrist's full descent, meets the surface. A person places an object by watching it and
+  the hand around it; a remote hand gives no touch to feel the surface with.
 
 Carried means a grasp's transport, and every step of a long-horizon task taken with the object
 in the hand (`Attempt.holds`: the wiping strokes). Such a step takes the slip reference where
@@ -61,6 +63,7 @@ from dexemg_cli.rotations import quat_xyzw_to_matrix
 from dexemg_cli.sim.intent import human_posture
 from dexemg_cli.sim.judges import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.objects import SimObject
+from dexemg_cli.sim.scene import TABLE_TOP_Z_M
 from dexemg_cli.sim.script import PLACE_CLEARANCE_M, TrialScript, grasp_plan
 from dexemg_cli.synth.numeric import min_jerk
 
@@ -118,6 +121,10 @@ class Observation:
     object_in_wrist_m: np.ndarray  # (3,) the object's centre in the wrist frame
     object_yaw_rad: float
     wrist_m: np.ndarray | None = None  # (3,) world: where the robot's wrist is, as seen
+    # (n, 3) world: the lowest point of each part of the robot hand, as seen, and (n,) which
+    # of those parts touch the object
+    hand_low_points_m: np.ndarray | None = None
+    hand_touching: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -423,7 +430,11 @@ class ReactiveOperator:
         touch, the view is all there is. Without this, an object that slipped down in the hand
         during the transport is driven into the surface by the rest of the planned descent,
         with the fingers under it pinned there (a 76 mm jar at 600 N of hand–object force,
-        its pinky held against the jar until the wrist withdrew)."""
+        its pinky held against the jar until the wrist withdrew). The hand around the object is
+        watched too: a digit seen hanging below the object (a decoded thumb curled under an egg)
+        meets the surface first, and the rest of the descent levers it into the object against
+        the palm (250 N on a 70 g egg, on a wrist this stiff); the set-down is raised until the
+        hand's lowest point comes down onto the surface, no lower."""
         a.aimed = True
         if not obs.touching or risen_m < GRASPED_HEIGHT_M or a.rest_m is None \
                 or a.grasp_wrist_m is None or obs.wrist_m is None:
@@ -435,7 +446,7 @@ class ReactiveOperator:
         # the plan lets go PLACE_CLEARANCE_M above the surface: an object hanging lower in the
         # hand than that is set down onto the surface, no lower
         shift = planned_in_hand - seen_in_hand
-        shift[2] = max(shift[2] - PLACE_CLEARANCE_M, 0.0)
+        shift[2] = max(shift[2] - PLACE_CLEARANCE_M, _free_digit_below_surface_m(obs, a), 0.0)
         size = float(np.linalg.norm(shift))
         if size < self.config.aim_min_m:
             return None
@@ -561,3 +572,24 @@ def yaw_of(quat_wxyz: np.ndarray) -> float:
     w, x, y, z = np.asarray(quat_wxyz, float)
     r = quat_xyzw_to_matrix(np.array([x, y, z, w]))
     return float(np.arctan2(r[1, 0], r[0, 0]))
+
+
+def _free_digit_below_surface_m(obs: Observation, a: Attempt) -> float:
+    """How far the lowest part of the hand that does not touch the object, posed as seen now,
+    would go below the surface at the planned set-down (negative: it stays above; -inf: none
+    seen). A part that holds the object slides along it when the surface pushes it up; a free
+    one, hanging below what the hand holds, is pushed up into it. The plan sets the wrist down
+    at its grasp height plus the place's floor and `PLACE_CLEARANCE_M`, and the floor is under
+    the set-down too, so what counts is the hand as it hangs now below the wrist, put at the
+    planned grasp height plus the clearance, against the table it was grasped from."""
+    if obs.hand_low_points_m is None or obs.hand_touching is None or obs.wrist_m is None \
+            or "lift" not in a.script.phase_names:
+        return -np.inf
+    free = ~np.asarray(obs.hand_touching, bool)
+    if not free.any():
+        return -np.inf
+    low_m = float(np.min(np.asarray(obs.hand_low_points_m)[free, 2]))
+    hang_m = float(obs.wrist_m[2]) - low_m  # below the wrist, now
+    lift_s = a.script.phase_starts_s[a.script.phase_names.index("lift")]
+    grasp_z_m = float(a.script.wrist(lift_s)[0][2])
+    return TABLE_TOP_Z_M - (grasp_z_m + PLACE_CLEARANCE_M - hang_m)

@@ -87,6 +87,7 @@ class Scene:
     _ctrl_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
     _force6: np.ndarray = field(default_factory=lambda: np.zeros(6), repr=False)
     _qpos_index: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict, repr=False)
+    _hand_geoms: np.ndarray | None = field(default=None, repr=False)
 
     # -- driving -------------------------------------------------------------------------------
     def set_wrist(self, position_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
@@ -188,6 +189,55 @@ class Scene:
             if (is_hand(g0) and is_object(g1, f1)) or (is_hand(g1) and is_object(g0, f0)):
                 return True
         return False
+
+    def hand_lowest_points_m(self) -> np.ndarray:
+        """(n, 3) world: the lowest point of each of the hand's colliding geoms, as posed now:
+        what comes down first onto a surface as the hand is lowered (a digit curled beneath
+        what it holds, or one beside it). Exact for capsules and spheres (the simulated hands'
+        digits), the lowest corner of the oriented bounding box for other geoms."""
+        if self._hand_geoms is None:
+            m = self.model
+            self._hand_geoms = np.array([
+                g for g in range(m.ngeom)
+                if int(m.geom_bodyid[g]) in self.hand_body_ids
+                and (m.geom_contype[g] or m.geom_conaffinity[g])
+            ], dtype=np.int64)
+        ids = self._hand_geoms
+        rot = self.data.geom_xmat[ids].reshape(-1, 3, 3)  # geom frame → world
+        centre = self.data.geom_xpos[ids]
+        size = self.model.geom_size[ids]
+        kind = self.model.geom_type[ids]
+        box = self.model.geom_aabb[ids]  # (n, 6): centre and half-sizes, geom frame
+        down = -np.sign(rot[:, 2, :])  # per geom axis: the way that lowers the corner
+        corner_local = box[:, :3] + down * box[:, 3:]
+        low = centre + np.einsum("nij,nj->ni", rot, corner_local)
+        capsule = kind == mujoco.mjtGeom.mjGEOM_CAPSULE
+        sphere = kind == mujoco.mjtGeom.mjGEOM_SPHERE
+        axis = rot[:, :, 2]  # the capsule's axis, world
+        lower_end = centre - np.sign(axis[:, 2:3]) * size[:, 1:2] * axis
+        low[capsule] = (lower_end - size[:, 0:1] * np.array([0.0, 0.0, 1.0]))[capsule]
+        low[sphere] = (centre - size[:, 0:1] * np.array([0.0, 0.0, 1.0]))[sphere]
+        return low
+
+    def hand_parts_touching(self, index: int = 0) -> np.ndarray:
+        """(n,) bool, in `hand_lowest_points_m`'s order: which of the hand's colliding geoms
+        touch object `index` (rigid or soft) now."""
+        if self._hand_geoms is None:
+            self.hand_lowest_points_m()
+        assert self._hand_geoms is not None
+        name = self.object_body_names[index]
+        flex_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
+        object_bodies = self._object_bodies(index)
+        touching: set[int] = set()
+        for i in range(self.data.ncon):
+            contact = self.data.contact[i]
+            for k in (0, 1):
+                other, other_flex = int(contact.geom[1 - k]), int(contact.flex[1 - k])
+                on_object = (int(self.model.geom_bodyid[other]) in object_bodies if other >= 0
+                             else flex_id >= 0 and other_flex == flex_id)
+                if on_object and int(contact.geom[k]) >= 0:
+                    touching.add(int(contact.geom[k]))
+        return np.array([int(g) in touching for g in self._hand_geoms], dtype=bool)
 
     def grip_force_n(self, index: int = 0) -> float:
         """Summed normal force (N) of the hand's contacts on object `index`: the load the grip
