@@ -419,6 +419,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("shipped_ensemble_aim_effort", "--only packaging and --only wiping --effort "
                 "--no-glove --jobs 1 --model sample_data/emg2pose-synthetic-ensemble.pt: the "
                 "long-horizon tasks with teleop's default effort mapping, the set-down aimed"),
+               ("shipped_ensemble_aim_hand", "the grasp table (--loop-controls emg-closed "
+                "emg-closed+effort) and packaging (--only packaging --effort) once the aimed "
+                "set-down also watches the free digits hanging below the object"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -483,6 +486,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "withdrawing (ReactionConfig.release_wait_s)"),
                ("aim_set_down", "the same once the operator also aims the set-down at the "
                 "object seen in the hand (ReactionConfig.aim_set_down)"),
+               ("aim_hand", "the same once the aimed set-down also watches the free digits "
+                "hanging below the object (Observation.hand_low_points_m)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -549,7 +554,14 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "--pair user7=sim_bench.shipped_ensemble_wait_u7.json:"
                          "sim_bench.shipped_ensemble_aim_u7.json: "
                          "the operator aiming the set-down at the object seen in the hand against "
-                         "the stored runs before it, every reacting row"),),
+                         "the stored runs before it, every reacting row"),
+                        ("aim_hand", "--pair fragile_heavy=sim_force_objects.shipped_ensemble_"
+                         "aim_10.json:sim_force_objects.shipped_ensemble_aim_hand_10.json --pair "
+                         "glove=sim_glove.aim_set_down.json:sim_glove.aim_hand.json --pair grasp="
+                         "sim_bench.shipped_ensemble_aim.json:sim_bench.shipped_ensemble_aim_hand."
+                         "json --pair packaging=sim_packaging_loop.shipped_ensemble_aim_effort."
+                         "json:sim_packaging_loop.shipped_ensemble_aim_hand.json: the aimed "
+                         "set-down watching the free digits too, against the object-only aim"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
@@ -589,7 +601,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "object seen in the hand (ReactionConfig.aim_set_down)"),
                ("shipped_ensemble_aim_10", "--no-margins --effort --trials 10 --jobs 1 --model "
                 "sample_data/emg2pose-synthetic-ensemble.pt with the aimed set-down: 30 trials "
-                "per category and row")),
+                "per category and row"),
+               ("shipped_ensemble_aim_hand_10", "the same once the aimed set-down also watches "
+                "the free digits hanging below the object")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
