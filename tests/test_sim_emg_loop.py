@@ -227,8 +227,11 @@ def test_operator_sets_a_free_digit_hanging_below_the_object_onto_the_surface(sl
     op = _operator(ReactionConfig())
     a = op.attempts[0]
     release_s = a.start_of("release")
+    look_s = a.start_of("place") - op.config.visuomotor_delay_s
+    assert not op.looks_at_hand(look_s - 0.02) and op.looks_at_hand(look_s)
     kinds = _carry(op, lambda t: slip_m, release_s, _hang_below_surface(op, below_m),
                    holding_hang_m=_hang_below_surface(op, below_m + 0.01))
+    assert not op.looks_at_hand(look_s)  # looked once: the aim is taken
     assert "aim" in kinds
     np.testing.assert_allclose(a.aim_m, [0.0, 0.0, rise_m], atol=1e-6)
     np.testing.assert_allclose(op.wrist(release_s)[0],

@@ -160,9 +160,10 @@ class TrialOutput:
         body = scene.object_body_names[0]
         yaw = yaw_of(scene.data.body(body).xquat)
         touching = scene.hand_touches_object()
+        hand_seen = op.looks_at_hand(self.t_s)  # the hand's pose, measured only when looked at
         op.see(Observation(self.t_s, touching, obj, in_wrist, yaw, wrist.xpos.copy(),
-                           scene.hand_lowest_points_m(),
-                           scene.hand_parts_touching()))
+                           scene.hand_lowest_points_m() if hand_seen else None,
+                           scene.hand_parts_touching() if hand_seen else None))
         self.judge.observe(self.t_s, scene, obj, lambda: touching)
         for k, judge in self._grasp_judges().items():
             a = op.attempts[k]

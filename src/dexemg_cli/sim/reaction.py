@@ -23,8 +23,8 @@ after seeing it: a correction is a change of that intent from then on (`action_t
 - aim: one delay before the place begins, the object is seen elsewhere in the hand than the
   grasp put it (slid aside, slipped down) → the place and what follows shift so that the object,
   not the hand, is set down where the plan sets it, onto the surface (never downward); and
-  higher still if a digit now hangs below it (a thumb curled under an egg), so that the digit,
-  not the wrist's full descent, meets the surface. A person places an object by watching it and
+  higher still if a digit that does not touch the object hangs below it (a thumb curled under
+  an egg), so that the digit, not the wrist's full descent, meets the surface. A person places an object by watching it and
   the hand around it; a remote hand gives no touch to feel the surface with.
 
 Carried means a grasp's transport, and every step of a long-horizon task taken with the object
@@ -396,7 +396,7 @@ class ReactiveOperator:
             return None
         if phase in ("release", "retreat", "settle"):
             return self._watch_release(t_s, obs, a)
-        if phase in ("transport", "place") and not a.aimed and self._aim_due(obs, a):
+        if phase in ("transport", "place") and not a.aimed and self._aim_due(obs.t_s, a):
             return self._aim_set_down(t_s, obs, a, risen)
         if phase != "transport":
             return None
@@ -407,13 +407,20 @@ class ReactiveOperator:
             return self.retry(t_s, obs)
         return self._watch_carried(t_s, obs, a)
 
-    def _aim_due(self, obs: Observation, a: Attempt) -> bool:
-        """Whether the set-down is to be aimed now: seen one delay before the place begins, on
-        a grasp that sets its object down (a wiping pick presses it instead)."""
+    def _aim_due(self, seen_s: float, a: Attempt) -> bool:
+        """Whether the set-down is to be aimed on what is seen at `seen_s`: one delay before the
+        place begins, on a grasp that sets its object down (a wiping pick presses it instead)."""
         names = a.script.phase_names
         if not self.config.aim_set_down or "place" not in names or "release" not in names:
             return False
-        return obs.t_s >= a.start_of("place") - self.config.visuomotor_delay_s
+        return seen_s >= a.start_of("place") - self.config.visuomotor_delay_s
+
+    def looks_at_hand(self, t_s: float) -> bool:
+        """Whether the look at trial time `t_s` takes in the hand around the object (the
+        set-down is about to be aimed): only then is the hand's pose worth measuring for
+        `Observation.hand_low_points_m` / `hand_touching`."""
+        a = self._attempt_at(t_s)
+        return self.config.enabled and not a.aimed and self._aim_due(t_s, a)
 
     def _aim_set_down(self, t_s: float, obs: Observation, a: Attempt,
                       risen_m: float) -> str | None:
@@ -431,10 +438,10 @@ class ReactiveOperator:
         during the transport is driven into the surface by the rest of the planned descent,
         with the fingers under it pinned there (a 76 mm jar at 600 N of hand–object force,
         its pinky held against the jar until the wrist withdrew). The hand around the object is
-        watched too: a digit seen hanging below the object (a decoded thumb curled under an egg)
-        meets the surface first, and the rest of the descent levers it into the object against
-        the palm (250 N on a 70 g egg, on a wrist this stiff); the set-down is raised until the
-        hand's lowest point comes down onto the surface, no lower."""
+        watched too: a digit that does not touch the object but hangs below it (a decoded thumb
+        curled under an egg) meets the surface first, and the rest of the descent pushes it up
+        into the object against the palm (256 N on a 70 g egg, on a wrist this stiff); the
+        set-down is raised until that digit comes down onto the surface, no lower."""
         a.aimed = True
         if not obs.touching or risen_m < GRASPED_HEIGHT_M or a.rest_m is None \
                 or a.grasp_wrist_m is None or obs.wrist_m is None:
