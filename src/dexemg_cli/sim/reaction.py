@@ -24,8 +24,9 @@ after seeing it: a correction is a change of that intent from then on (`action_t
   grasp put it (slid aside, slipped down) → the place and what follows shift so that the object,
   not the hand, is set down where the plan sets it, onto the surface (never downward); and
   higher still if a digit that does not touch the object hangs below it (a thumb curled under
-  an egg), so that the digit, not the wrist's full descent, meets the surface. A person places an object by watching it and
-  the hand around it; a remote hand gives no touch to feel the surface with.
+  an egg), so that the digit, not the wrist's full descent, meets the surface. A person places
+  an object by watching it and the hand around it; a remote hand gives no touch to feel the
+  surface with.
 
 Carried means a grasp's transport, and every step of a long-horizon task taken with the object
 in the hand (`Attempt.holds`: the wiping strokes). Such a step takes the slip reference where
