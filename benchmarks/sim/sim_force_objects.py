@@ -30,11 +30,15 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
 from benchmarks import common  # noqa: E402
+
+if TYPE_CHECKING:
+    from dexemg_cli.sim.emg_draw import EmgUser
 
 FRAGILE_VARIANTS = (("oracle (plan)", 0.0, False), ("plan +0.15 rad", 0.15, False),
                     ("plan +0.3 rad", 0.3, False), ("retargeted", 0.0, True),
@@ -98,9 +102,11 @@ def probe(category: str, variants, trials: int) -> dict:
 
 
 def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
-               emg_loop: bool = True, effort: bool = False, torque_bound: bool = False) -> dict:
+               emg_loop: bool = True, effort: bool = False, torque_bound: bool = False,
+               emg_user: EmgUser | None = None) -> dict:
     """Oracle, glove (and EMG loop, optionally latched, optionally with the decoded effort
-    mapped, and with it optionally its grip-torque bound) rows on the force categories."""
+    mapped, and with it optionally its grip-torque bound) rows on the force categories;
+    `emg_user`: whose EMG the loop rows decode (None: the held-out user 3, session 0)."""
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
@@ -131,12 +137,16 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
         controls += (EFFORT_CONTROL,) if effort else ()
         controls += (BOUND_CONTROL,) if effort and torque_bound else ()
     t0 = time.perf_counter()
-    loop = run_loop_benchmark(config, LoopBench(model=model), controls, jobs=jobs,
+    from dexemg_cli.sim.emg_draw import EmgUser
+
+    user = EmgUser() if emg_user is None else emg_user
+    loop = run_loop_benchmark(config, LoopBench(model=model, user=user), controls, jobs=jobs,
                               progress=lambda d, n: log(f"  loop trial {d}/{n}")
                               if d % 10 == 0 or d == n else None)
     log(f"  loop rows in {time.perf_counter() - t0:.0f} s")
     table = loop_table(loop)
-    return {"config": {**asdict(config), "model": None if model is None else str(model)},
+    return {"config": {**asdict(config), "model": None if model is None else str(model),
+                       "emg_user": asdict(user)},
             "oracle": oracle.to_json()["table"], "loop": table,
             "comparisons": loop_comparisons(table),
             "oracle_trials": [asdict(t) for t in oracle.trials],
@@ -178,10 +188,19 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--no-margins", action="store_true")
     parser.add_argument("--no-rows", action="store_true")
+    parser.add_argument("--emg-user", default=None, metavar="USER:SESSION",
+                        help="whose EMG the loop rows decode (default 3:0, the held-out user)")
     args = common.parse(parser, {"margin_trials": 2, "trials": 1})
     if args.torque_bound and not args.effort:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.objects import FORCE_CATEGORIES, OBJECTS
+
+    try:
+        emg_user = None if args.emg_user is None else EmgUser.parse(args.emg_user)
+    except DexemgError as err:
+        parser.error(str(err))
 
     t0 = time.perf_counter()
     out: dict = {
@@ -196,7 +215,7 @@ def main() -> None:
     if not args.no_rows:
         log(f"rows, {args.trials} trials per cell")
         out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs,
-                                 not args.no_emg_loop, args.effort, args.torque_bound)
+                                 not args.no_emg_loop, args.effort, args.torque_bound, emg_user)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),
