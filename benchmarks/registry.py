@@ -560,7 +560,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "glove=sim_glove.aim_set_down.json:sim_glove.aim_hand.json --pair grasp="
                          "sim_bench.shipped_ensemble_aim.json:sim_bench.shipped_ensemble_aim_hand."
                          "json --pair packaging=sim_packaging_loop.shipped_ensemble_aim_effort."
-                         "json:sim_packaging_loop.shipped_ensemble_aim_hand.json: the aimed "
+                         "json:sim_packaging_loop.shipped_ensemble_aim_hand.json --pair "
+                         "fragile_heavy_u7=sim_force_objects.shipped_ensemble_aim_10_u7.json:"
+                         "sim_force_objects.shipped_ensemble_aim_hand_10_u7.json: the aimed "
                          "set-down watching the free digits too, against the object-only aim"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
@@ -603,7 +605,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "sample_data/emg2pose-synthetic-ensemble.pt with the aimed set-down: 30 trials "
                 "per category and row"),
                ("shipped_ensemble_aim_hand_10", "the same once the aimed set-down also watches "
-                "the free digits hanging below the object")),
+                "the free digits hanging below the object"),
+               ("shipped_ensemble_aim_10_u7", "--emg-user 7:0 with the object-only aim (run "
+                "on commit 6c32eb1's code): another person's EMG, the paired control"),
+               ("shipped_ensemble_aim_hand_10_u7", "--emg-user 7:0, the free digits watched too")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",
