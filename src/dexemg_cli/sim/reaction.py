@@ -65,7 +65,12 @@ from dexemg_cli.sim.intent import human_posture
 from dexemg_cli.sim.judges import GRASPED_HEIGHT_M, SLIP_DISTANCE_M
 from dexemg_cli.sim.objects import SimObject
 from dexemg_cli.sim.scene import TABLE_TOP_Z_M
-from dexemg_cli.sim.script import PLACE_CLEARANCE_M, TrialScript, grasp_plan
+from dexemg_cli.sim.script import (
+    PLACE_CLEARANCE_M,
+    PUSH_TIP_CLEARANCE_M,
+    TrialScript,
+    grasp_plan,
+)
 from dexemg_cli.synth.numeric import min_jerk
 
 GRAVITY_M_S2 = 9.81
@@ -98,6 +103,9 @@ class ReactionConfig:
     # down where the plan sets it and onto the surface; never lower than planned
     aim_set_down: bool = True
     aim_min_m: float = 0.005  # a smaller offset is not seen on the operator's view, nor aimed
+    # aim a push (packaging's) at the foot of the box's wall: the open hand seen coming down
+    # behind the box with its lowest point higher than the plan's is lowered
+    aim_push: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.visuomotor_delay_s <= 2.0:
@@ -376,8 +384,10 @@ class ReactiveOperator:
             kind = self._watch_held(act_s, obs, a)
         elif "transport" in a.script.phase_names:
             kind = self._watch_grasp(act_s, obs, a)
+        elif "push" in a.script.phase_names:
+            kind = self._aim_push(act_s, obs, a)  # nothing held: only the hand to watch
         else:
-            return None  # a push: nothing held to watch
+            return None
         if kind is not None:
             self.events.append((round(act_s, 3), kind, a.phase(obs.t_s)))
         return kind
@@ -421,7 +431,38 @@ class ReactiveOperator:
         set-down is about to be aimed): only then is the hand's pose worth measuring for
         `Observation.hand_low_points_m` / `hand_touching`."""
         a = self._attempt_at(t_s)
-        return self.config.enabled and not a.aimed and self._aim_due(t_s, a)
+        return self.config.enabled and not a.aimed and (self._aim_due(t_s, a)
+                                                        or self._push_aim_due(t_s, a))
+
+    def _push_aim_due(self, seen_s: float, a: Attempt) -> bool:
+        """Whether a push is to be aimed on what is seen at `seen_s`: as the hand comes down
+        behind the box, so that the aim (one delay later, ramped in over `ramp_s`) is in full
+        when the push begins."""
+        if not self.config.aim_push or "push" not in a.script.phase_names:
+            return False
+        cfg = self.config
+        return seen_s >= a.start_of("push") - cfg.visuomotor_delay_s - cfg.ramp_s
+
+    def _aim_push(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """Aim the push at the foot of the box's wall: the plan puts the open hand's lowest
+        point (its straight fingertips) `PUSH_TIP_CLEARANCE_M` above the table. Decoded fingers
+        that curl hold it higher, and the push rides over the wall into what lies in the box (a
+        can pushed over inside an unmoved box). Seen as the hand comes down, the push and what
+        follows are lowered by how much higher than planned the hand's lowest point would be;
+        never raised (the plan's straight fingers reach lowest), at most by the drop distance."""
+        if a.aimed or not self._push_aim_due(obs.t_s, a):
+            return None
+        a.aimed = True
+        if obs.hand_low_points_m is None or obs.wrist_m is None:
+            return None
+        hang_m = float(obs.wrist_m[2]) - float(np.min(np.asarray(obs.hand_low_points_m)[:, 2]))
+        push_z_m = float(a.script.wrist(a.start_of("push") - a.t0_s)[0][2])
+        high_m = push_z_m - hang_m - (TABLE_TOP_Z_M + PUSH_TIP_CLEARANCE_M)
+        if high_m < self.config.aim_min_m:
+            return None
+        a.aim_m = np.array([0.0, 0.0, -min(high_m, SLIP_DISTANCE_M)])
+        a.aim_s = t_s
+        return "aim"
 
     def _aim_set_down(self, t_s: float, obs: Observation, a: Attempt,
                       risen_m: float) -> str | None:

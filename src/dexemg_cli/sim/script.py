@@ -40,6 +40,9 @@ PHASES_S: tuple[tuple[str, float], ...] = (
 )
 LIFT_HEIGHT_M = 0.10
 PLACE_CLEARANCE_M = 0.006
+# the pushing hand's lowest point (its straight fingertips) this far above the table: a box is
+# pushed at the foot of its wall, as low as the hand clears the table (a set-down's clearance)
+PUSH_TIP_CLEARANCE_M = PLACE_CLEARANCE_M
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from dexemg_cli.sim.scene import (
 from dexemg_cli.sim.script import (
     GRASPS,
     PLACE_CLEARANCE_M,
+    PUSH_TIP_CLEARANCE_M,
     TrialScript,
     hand_kinematics,
     plan_trial,
@@ -117,7 +118,7 @@ def push_script(scene: Scene, pick: TrialScript, box_xy: np.ndarray) -> TrialScr
     kin = hand_kinematics(scene.hand)
     reach_m = float(kin.tip("middle", {})[2])  # wrist to the straight middle fingertip
     ho = BOX_INNER_HALF_M + BOX_WALL_M
-    z = TABLE_TOP_Z_M + 0.015 + reach_m
+    z = TABLE_TOP_Z_M + PUSH_TIP_CLEARANCE_M + reach_m
     start = np.asarray(scene.data.mocap_pos[scene.mocap_id]).copy()
     behind = np.array([box_xy[0] - ho - 0.035, box_xy[1], z])
     above = behind + np.array([-0.04, 0.0, 0.12])
