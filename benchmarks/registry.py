@@ -422,6 +422,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("shipped_ensemble_aim_hand", "the grasp table (--loop-controls emg-closed "
                 "emg-closed+effort) and packaging (--only packaging --effort) once the aimed "
                 "set-down also watches the free digits hanging below the object"),
+               ("shipped_ensemble_aim_push", "--only packaging --effort --jobs 2 with its glove "
+                "row, once the push is planned at the foot of the box's wall and aimed at it "
+                "(ReactionConfig.aim_push)"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -563,7 +566,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "json:sim_packaging_loop.shipped_ensemble_aim_hand.json --pair "
                          "fragile_heavy_u7=sim_force_objects.shipped_ensemble_aim_10_u7.json:"
                          "sim_force_objects.shipped_ensemble_aim_hand_10_u7.json: the aimed "
-                         "set-down watching the free digits too, against the object-only aim"),),
+                         "set-down watching the free digits too, against the object-only aim"),
+                        ("aim_push", "--pair packaging=sim_packaging_loop.shipped_ensemble_aim_"
+                         "hand.json:sim_packaging_loop.shipped_ensemble_aim_push.json --pair "
+                         "packaging_glove=sim_packaging_loop.shipped_ensemble_aim.json:"
+                         "sim_packaging_loop.shipped_ensemble_aim_push.json: the push planned at "
+                         "the foot of the wall and aimed at it"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"

@@ -253,6 +253,56 @@ def test_operator_does_not_raise_a_set_down_for_a_free_hand_clear_of_the_surface
     assert "aim" not in kinds and a.aim_m is None
 
 
+def _push_with_hang(config: ReactionConfig, higher_m: float) -> tuple[ReactiveOperator, list]:
+    """An operator whose grasp is followed by packaging's push, watched with the open hand's
+    lowest point `higher_m` above where the plan puts it (curled fingers: positive)."""
+    from dexemg_cli.sim import tasks
+    from dexemg_cli.sim.script import PUSH_TIP_CLEARANCE_M
+
+    setup, scene, script = _trial()
+    op = _operator(config)
+    push = op.append(tasks.push_script(scene, script, np.array([0.0, 0.16])),
+                     op.attempts[0].end_s)
+    push_z = push.script.wrist(push.script.phase_starts_s[push.script.phase_names.index("push")])
+    hang = push_z[0][2] - (TABLE_TOP_Z_M + PUSH_TIP_CLEARANCE_M) - higher_m
+    kinds = []
+    for t in np.arange(push.t0_s, push.end_s, 0.02):
+        wrist = op.wrist(float(t))[0]
+        low = wrist + np.array([[0.0, 0.0, -hang]])
+        op.see(Observation(float(t), False, np.array([0.0, 0.16, 0.8]), np.zeros(3), 0.0,
+                           wrist, low if op.looks_at_hand(float(t)) else None,
+                           np.array([False])))
+        kind = op.watch(float(t))
+        if kind:
+            kinds.append(kind)
+    return op, kinds
+
+
+def test_operator_lowers_a_push_its_curled_fingers_would_ride_over_the_wall():
+    """Decoded fingers that curl hold the pushing hand's lowest point higher than the plan's
+    straight fingertips: seen as the hand comes down behind the box, the push (and what
+    follows) is lowered by that much, in full when the push begins."""
+    op, kinds = _push_with_hang(ReactionConfig(), 0.010)
+    push = op.attempts[-1]
+    assert kinds == ["aim"]
+    np.testing.assert_allclose(push.aim_m, [0.0, 0.0, -0.010], atol=1e-6)
+    push_s = push.start_of("push")
+    assert push.aim_s + op.config.ramp_s == pytest.approx(push_s, abs=0.021)
+    np.testing.assert_allclose(op.wrist(push_s + 0.5)[0],
+                               push.script.wrist(push_s + 0.5 - push.t0_s)[0] + push.aim_m,
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("higher_m, config", [
+    (-0.01, ReactionConfig()),  # lower than planned: never raised
+    (0.003, ReactionConfig()),  # too small to see
+    (0.010, ReactionConfig(aim_push=False)),  # turned off
+])
+def test_operator_does_not_aim_a_push_the_plan_already_makes(higher_m, config):
+    op, kinds = _push_with_hang(config, higher_m)
+    assert kinds == [] and op.attempts[-1].aim_m is None
+
+
 @pytest.mark.parametrize("slip_m, config", [
     ((0.0, 0.0, 0.0), ReactionConfig()),  # where the plan holds it: nothing to aim
     ((0.0, 0.0, +0.015), ReactionConfig()),  # higher in the hand: let go higher, not pushed
