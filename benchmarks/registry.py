@@ -422,6 +422,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("shipped_ensemble_aim_hand", "the grasp table (--loop-controls emg-closed "
                 "emg-closed+effort) and packaging (--only packaging --effort) once the aimed "
                 "set-down also watches the free digits hanging below the object"),
+               ("shipped_ensemble_aim_hand_u7", "--only grasp --effort --loop-trials 10 --trials "
+                "4 --jobs 2 --no-glove --loop-controls emg-closed+effort --emg-user 7:0: the "
+                "free-digit set-down on user 7, against shipped_ensemble_aim_u7"),
                ("shipped_ensemble_aim_push", "--only packaging --effort --jobs 2 with its glove "
                 "row, once the push is planned at the foot of the box's wall and aimed at it "
                 "(ReactionConfig.aim_push)"),
@@ -565,7 +568,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "json --pair packaging=sim_packaging_loop.shipped_ensemble_aim_effort."
                          "json:sim_packaging_loop.shipped_ensemble_aim_hand.json --pair "
                          "fragile_heavy_u7=sim_force_objects.shipped_ensemble_aim_10_u7.json:"
-                         "sim_force_objects.shipped_ensemble_aim_hand_10_u7.json: the aimed "
+                         "sim_force_objects.shipped_ensemble_aim_hand_10_u7.json --pair "
+                         "grasp_u7=sim_bench.shipped_ensemble_aim_u7.json:sim_bench.shipped_"
+                         "ensemble_aim_hand_u7.json: the aimed "
                          "set-down watching the free digits too, against the object-only aim"),
                         ("aim_push", "--pair packaging=sim_packaging_loop.shipped_ensemble_aim_"
                          "hand.json:sim_packaging_loop.shipped_ensemble_aim_push.json --pair "
