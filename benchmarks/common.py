@@ -23,6 +23,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dexemg_cli.sim.emg_draw import EmgUser
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
@@ -239,6 +243,18 @@ def parse(ap: argparse.ArgumentParser, quick: dict | None = None,
             if getattr(args, key) == ap.get_default(key):
                 setattr(args, key, value)
     return args
+
+
+def emg_user(ap: argparse.ArgumentParser, text: str | None) -> EmgUser:
+    """An --emg-user USER[:SESSION] value as the loop rows' `EmgUser` (None: the benchmark
+    preset's held-out user 3, session 0); a bad value is the parser's one-line error."""
+    from dexemg_cli.errors import DexemgError
+    from dexemg_cli.sim.emg_draw import EmgUser
+
+    try:
+        return EmgUser() if text is None else EmgUser.parse(text)
+    except DexemgError as err:
+        ap.error(str(err))
 
 
 def default_variant(args: argparse.Namespace) -> str | None:

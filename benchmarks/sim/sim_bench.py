@@ -307,15 +307,9 @@ def main() -> None:
     if args.torque_bound and not args.effort:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
     from dexemg_cli.errors import DexemgError
-    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.reaction import ReactionConfig
 
-    emg_user = EmgUser()  # the benchmark preset's held-out user 3, session 0
-    if args.emg_user is not None:
-        try:
-            emg_user = EmgUser.parse(args.emg_user)
-        except DexemgError as err:
-            parser.error(str(err))
+    emg_user = common.emg_user(parser, args.emg_user)
     try:
         reaction = ReactionConfig(visuomotor_delay_s=args.delay, retries=args.retries,
                                   aim_set_down=not args.no_aim)

@@ -193,14 +193,9 @@ def main() -> None:
     args = common.parse(parser, {"margin_trials": 2, "trials": 1})
     if args.torque_bound and not args.effort:
         parser.error("--torque-bound needs --effort (it bounds the effort row's grip)")
-    from dexemg_cli.errors import DexemgError
-    from dexemg_cli.sim.emg_draw import EmgUser
     from dexemg_cli.sim.objects import FORCE_CATEGORIES, OBJECTS
 
-    try:
-        emg_user = None if args.emg_user is None else EmgUser.parse(args.emg_user)
-    except DexemgError as err:
-        parser.error(str(err))
+    emg_user = common.emg_user(parser, args.emg_user)
 
     t0 = time.perf_counter()
     out: dict = {

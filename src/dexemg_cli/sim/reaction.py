@@ -185,6 +185,10 @@ class Attempt:
         i, _ = self.script.phase_at(float(self.script_time(t_s)))
         return self.script.phase_names[i]
 
+    def wrist_at_start_of(self, phase: str) -> np.ndarray:
+        """(3,) the script's wrist where `phase` begins (its waypoint; no aim, no wait)."""
+        return self.script.waypoints_m[self.script.phase_names.index(phase)]
+
     def start_of(self, phase: str) -> float:
         return self.t0_s + self.script.phase_starts_s[self.script.phase_names.index(phase)]
 
@@ -455,9 +459,8 @@ class ReactiveOperator:
         a.aimed = True
         if obs.hand_low_points_m is None or obs.wrist_m is None:
             return None
-        hang_m = float(obs.wrist_m[2]) - float(np.min(np.asarray(obs.hand_low_points_m)[:, 2]))
-        push_z_m = float(a.script.wrist(a.start_of("push") - a.t0_s)[0][2])
-        high_m = push_z_m - hang_m - (TABLE_TOP_Z_M + PUSH_TIP_CLEARANCE_M)
+        push_z_m = float(a.wrist_at_start_of("push")[2])
+        high_m = push_z_m - _hang_below_wrist_m(obs) - (TABLE_TOP_Z_M + PUSH_TIP_CLEARANCE_M)
         if high_m < self.config.aim_min_m:
             return None
         a.aim_m = np.array([0.0, 0.0, -min(high_m, SLIP_DISTANCE_M)])
@@ -637,8 +640,13 @@ def _free_digit_below_surface_m(obs: Observation, a: Attempt) -> float:
     free = ~np.asarray(obs.hand_touching, bool)
     if not free.any():
         return -np.inf
-    low_m = float(np.min(np.asarray(obs.hand_low_points_m)[free, 2]))
-    hang_m = float(obs.wrist_m[2]) - low_m  # below the wrist, now
-    lift_s = a.script.phase_starts_s[a.script.phase_names.index("lift")]
-    grasp_z_m = float(a.script.wrist(lift_s)[0][2])
-    return TABLE_TOP_Z_M - (grasp_z_m + PLACE_CLEARANCE_M - hang_m)
+    grasp_z_m = float(a.wrist_at_start_of("lift")[2])
+    return TABLE_TOP_Z_M - (grasp_z_m + PLACE_CLEARANCE_M - _hang_below_wrist_m(obs, free))
+
+
+def _hang_below_wrist_m(obs: Observation, parts: np.ndarray | None = None) -> float:
+    """How far the lowest of the hand's parts (all, or those `parts` selects) is seen below
+    the wrist."""
+    assert obs.hand_low_points_m is not None and obs.wrist_m is not None
+    low_z = np.asarray(obs.hand_low_points_m)[:, 2]
+    return float(obs.wrist_m[2]) - float(np.min(low_z if parts is None else low_z[parts]))

@@ -14,6 +14,7 @@ Newton solver.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -170,39 +171,14 @@ class Scene:
 
     def hand_touches_object(self, index: int = 0) -> bool:
         """Whether any hand geom is in contact with object `index` (rigid or soft)."""
-        name = self.object_body_names[index]
-        flex_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
-        object_bodies = self._object_bodies(index)
-
-        def is_hand(geom: int) -> bool:
-            return geom >= 0 and int(self.model.geom_bodyid[geom]) in self.hand_body_ids
-
-        def is_object(geom: int, flex: int) -> bool:
-            if geom >= 0:
-                return int(self.model.geom_bodyid[geom]) in object_bodies
-            return flex_id >= 0 and flex == flex_id
-
-        for i in range(self.data.ncon):
-            contact = self.data.contact[i]
-            g0, g1 = int(contact.geom[0]), int(contact.geom[1])
-            f0, f1 = int(contact.flex[0]), int(contact.flex[1])
-            if (is_hand(g0) and is_object(g1, f1)) or (is_hand(g1) and is_object(g0, f0)):
-                return True
-        return False
+        return next(self._hand_contacts(index), None) is not None
 
     def hand_lowest_points_m(self) -> np.ndarray:
         """(n, 3) world: the lowest point of each of the hand's colliding geoms, as posed now:
         what comes down first onto a surface as the hand is lowered (a digit curled beneath
         what it holds, or one beside it). Exact for capsules and spheres (the simulated hands'
         digits), the lowest corner of the oriented bounding box for other geoms."""
-        if self._hand_geoms is None:
-            m = self.model
-            self._hand_geoms = np.array([
-                g for g in range(m.ngeom)
-                if int(m.geom_bodyid[g]) in self.hand_body_ids
-                and (m.geom_contype[g] or m.geom_conaffinity[g])
-            ], dtype=np.int64)
-        ids = self._hand_geoms
+        ids = self._hand_geom_ids()
         rot = self.data.geom_xmat[ids].reshape(-1, 3, 3)  # geom frame → world
         centre = self.data.geom_xpos[ids]
         size = self.model.geom_size[ids]
@@ -222,42 +198,49 @@ class Scene:
     def hand_parts_touching(self, index: int = 0) -> np.ndarray:
         """(n,) bool, in `hand_lowest_points_m`'s order: which of the hand's colliding geoms
         touch object `index` (rigid or soft) now."""
-        if self._hand_geoms is None:
-            self.hand_lowest_points_m()
-        assert self._hand_geoms is not None
-        name = self.object_body_names[index]
-        flex_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
-        object_bodies = self._object_bodies(index)
-        touching: set[int] = set()
-        for i in range(self.data.ncon):
-            contact = self.data.contact[i]
-            for k in (0, 1):
-                other, other_flex = int(contact.geom[1 - k]), int(contact.flex[1 - k])
-                on_object = (int(self.model.geom_bodyid[other]) in object_bodies if other >= 0
-                             else flex_id >= 0 and other_flex == flex_id)
-                if on_object and int(contact.geom[k]) >= 0:
-                    touching.add(int(contact.geom[k]))
-        return np.array([int(g) in touching for g in self._hand_geoms], dtype=bool)
+        touching = {g for _, g in self._hand_contacts(index)}
+        return np.array([int(g) in touching for g in self._hand_geom_ids()], dtype=bool)
 
     def grip_force_n(self, index: int = 0) -> float:
         """Summed normal force (N) of the hand's contacts on object `index`: the load the grip
         puts on it (`mj_contactForce` per contact). The table's support is left out: it is the
         object's weight, or the arm pressing down, not the grip the operator controls."""
+        force = self._force6
+        total_n = 0.0
+        for i, _ in self._hand_contacts(index):
+            mujoco.mj_contactForce(self.model, self.data, i, force)
+            total_n += float(force[0])
+        return total_n
+
+    def _hand_contacts(self, index: int = 0) -> Iterator[tuple[int, int]]:
+        """(contact index, hand geom) of each contact between the hand and object `index` (rigid
+        or soft), in MuJoCo's order: the one reading of the contact list that the touch, the
+        touching parts and the grip force share."""
         name = self.object_body_names[index]
         flex_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
         object_bodies = self._object_bodies(index)
-        force = self._force6
-        total_n = 0.0
+        body_of = self.model.geom_bodyid
         for i in range(self.data.ncon):
             contact = self.data.contact[i]
-            bodies = [int(self.model.geom_bodyid[g]) if g >= 0 else -1 for g in contact.geom]
-            on_object = [b in object_bodies or (flex_id >= 0 and f == flex_id)
-                         for b, f in zip(bodies, contact.flex, strict=True)]
-            on_hand = [b in self.hand_body_ids for b in bodies]
-            if (on_object[0] and on_hand[1]) or (on_object[1] and on_hand[0]):
-                mujoco.mj_contactForce(self.model, self.data, i, force)
-                total_n += float(force[0])
-        return total_n
+            for k in (0, 1):
+                geom, other = int(contact.geom[k]), int(contact.geom[1 - k])
+                if geom < 0 or int(body_of[geom]) not in self.hand_body_ids:
+                    continue
+                if (int(body_of[other]) in object_bodies if other >= 0
+                        else flex_id >= 0 and int(contact.flex[1 - k]) == flex_id):
+                    yield i, geom
+                    break
+
+    def _hand_geom_ids(self) -> np.ndarray:
+        """The hand's colliding geoms (ids, model order), found once."""
+        if self._hand_geoms is None:
+            m = self.model
+            self._hand_geoms = np.array([
+                g for g in range(m.ngeom)
+                if int(m.geom_bodyid[g]) in self.hand_body_ids
+                and (m.geom_contype[g] or m.geom_conaffinity[g])
+            ], dtype=np.int64)
+        return self._hand_geoms
 
     def palm_position(self) -> np.ndarray:
         """World position of the hand's palm-centre frame (3,)."""
