@@ -427,7 +427,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "free-digit set-down on user 7, against shipped_ensemble_aim_u7"),
                ("shipped_ensemble_aim_push", "--only packaging --effort --jobs 2 with its glove "
                 "row, once the push is planned at the foot of the box's wall and aimed at it "
-                "(ReactionConfig.aim_push)"),
+                "(ReactionConfig.aim_push); --only wiping --effort --no-glove --jobs 1 on the "
+                "same code (run at fd0ae6d, the paired control of fall_watch)"),
+               ("fall_watch", "the grasp table (--only grasp --effort --loop-trials 10 --trials 4 "
+                "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort), packaging "
+                "(--only packaging --effort --jobs 1, with its glove row) and wiping (--only "
+                "wiping --effort --no-glove --jobs 1) once the operator watches the set-down for "
+                "an object falling out of the hand and picks it up again"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -494,6 +500,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "object seen in the hand (ReactionConfig.aim_set_down)"),
                ("aim_hand", "the same once the aimed set-down also watches the free digits "
                 "hanging below the object (Observation.hand_low_points_m)"),
+               ("fall_watch", "the same once the operator also watches the set-down for an "
+                "object falling out of the hand (a drop, picked up again)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -576,7 +584,13 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "hand.json:sim_packaging_loop.shipped_ensemble_aim_push.json --pair "
                          "packaging_glove=sim_packaging_loop.shipped_ensemble_aim.json:"
                          "sim_packaging_loop.shipped_ensemble_aim_push.json: the push planned at "
-                         "the foot of the wall and aimed at it"),),
+                         "the foot of the wall and aimed at it"),
+                        ("fall_watch", "--pair grasp=sim_bench.shipped_ensemble_aim_hand.json:"
+                         "sim_bench.fall_watch.json --pair glove=sim_glove.aim_hand.json:"
+                         "sim_glove.fall_watch.json --pair packaging=sim_packaging_loop.shipped_"
+                         "ensemble_aim_push.json:sim_packaging_loop.fall_watch.json --pair wiping="
+                         "sim_wiping_loop.shipped_ensemble_aim_push.json:sim_wiping_loop.fall_"
+                         "watch.json: the set-down watched for a fall"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
@@ -621,7 +635,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "the free digits hanging below the object"),
                ("shipped_ensemble_aim_10_u7", "--emg-user 7:0 with the object-only aim (run "
                 "on commit 6c32eb1's code): another person's EMG, the paired control"),
-               ("shipped_ensemble_aim_hand_10_u7", "--emg-user 7:0, the free digits watched too")),
+               ("shipped_ensemble_aim_hand_10_u7", "--emg-user 7:0, the free digits watched too"),
+               ("fall_watch_10", "--no-margins --effort --trials 10 --jobs 1 --model "
+                "sample_data/emg2pose-synthetic-ensemble.pt once the operator also watches the "
+                "set-down for a fall")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",

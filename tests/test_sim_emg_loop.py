@@ -203,6 +203,33 @@ def test_operator_aims_the_set_down_at_the_object_seen_in_the_hand():
     np.testing.assert_allclose(intent["wrist_pos_m"][0], op.wrist(release_s)[0], atol=1e-9)
 
 
+@pytest.mark.parametrize("moved_z_m, regrasped", [
+    (-0.06, True),  # falls out of the hand on the way down: a drop, picked up again
+    (-0.03, False),  # sags less than the drop distance: still in the hand
+    (0.06, False),  # pushed up into the hand (a sponge pressed on the surface): not a drop
+])
+def test_operator_regrasps_an_object_that_falls_out_of_the_hand_during_the_place(moved_z_m,
+                                                                                 regrasped):
+    """The place is watched up to the release, as the judge has it: an object that falls
+    `SLIP_DISTANCE_M` below where it hung under the wrist is seen (one delay later) and picked
+    up again where it lies; one set onto the surface or pressed up into the hand only rises in
+    it and is left alone."""
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25, aim_set_down=False))
+    a = op.attempts[0]
+    fall_s = a.start_of("place") + 0.1
+
+    def fall(t):
+        return np.array([0.0, 0.0, moved_z_m]) * min(1.0, max(0.0, (t - fall_s) / 0.1))
+
+    kinds = _carry(op, fall, a.start_of("release"))
+    assert (kinds == ["retry"]) is regrasped, kinds
+    if regrasped:
+        t_retry, _, phase = op.events[-1]
+        assert phase == "place"
+        assert t_retry >= fall_s + 0.25  # seen a visuomotor delay after it fell
+        assert op.grasps() == 2 and a.failed
+
+
 def _hang_below_surface(op: ReactiveOperator, below_m: float) -> float:
     """The hang (lowest point below the wrist) that puts a digit `below_m` under the surface
     at the plan's set-down: the plan lowers the wrist to its grasp height plus the floor and
@@ -445,14 +472,21 @@ def test_packaging_runs_through_the_teleop_loop():
 
 @pytest.mark.skipif(not SAMPLE_MODEL.exists(), reason="sample model not shipped")
 def test_wiping_runs_through_the_teleop_loop():
-    # trial 10 of the shipped model (retrained on the labels with the pinky's wrap squeeze):
+    # trial 13 of the shipped model (retrained on the labels with the pinky's wrap squeeze):
     # a trial in which the sponge is grasped, carried and then lost in the first stroke; in
     # most others the decoded grasp loses it in the transport, before any stroke
     from dexemg_cli.sim.loop_spec import control_spec
     from dexemg_cli.sim.loop_tasks import run_loop_wiping
 
     # emg-closed as the table runs it: the effort mapping off (it is its own row)
-    trial = run_loop_wiping(10, control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed"))
+    spec = control_spec(LoopBench(model=SAMPLE_MODEL), "emg-closed")
+    # trial 10: the sponge falls out of the hand on the way down to the press, 80 mm up; the
+    # operator sees it fall and picks it up again (no sweep begins on the hand that lost it)
+    fell = run_loop_wiping(10, spec)
+    assert fell.picks[0].grasped and fell.picks[0].sweep is None
+    assert ("retry", "place") in [(kind, phase) for _, kind, phase in fell.reactions]
+    assert fell.result.attempts == 2
+    trial = run_loop_wiping(13, spec)
     result, teleop = trial.result, trial.teleop.as_dict()
     assert result.task == "wiping" and result.object_name == "sponge"
     assert 1 <= result.attempts <= 2 and 0.0 <= result.coverage <= 1.0

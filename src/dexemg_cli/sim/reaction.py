@@ -150,6 +150,7 @@ class Attempt:
     grasp_wrist_m: np.ndarray | None = None  # (3,) the robot's wrist seen as the lift began
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
+    held_below_wrist_m: float | None = None  # how far below the wrist it hung, then (world z)
     failed: bool = False
     holds: bool = False  # a task step taken with the object in the hand (wiping strokes)
     # the wait before withdrawing (trial times): the script stands still from `wait_from_s`
@@ -413,14 +414,30 @@ class ReactiveOperator:
             return self._watch_release(t_s, obs, a)
         if phase in ("transport", "place") and not a.aimed and self._aim_due(obs.t_s, a):
             return self._aim_set_down(t_s, obs, a, risen)
+        if phase == "place":
+            return self._watch_set_down(t_s, obs, a)
         if phase != "transport":
             return None
         if a.held_offset_m is None:
             a.held_offset_m = obs.object_in_wrist_m.copy()  # where it sits in the hand, lifted
             a.lift_offset_m = a.held_offset_m.copy()
+            a.held_below_wrist_m = _below_wrist_m(obs)
         if risen < GRASPED_HEIGHT_M:  # not up when the lift is over: a miss, as judged
             return self.retry(t_s, obs)
         return self._watch_carried(t_s, obs, a)
+
+    def _watch_set_down(self, t_s: float, obs: Observation, a: Attempt) -> str | None:
+        """The place, until the release begins: an object that falls out of the hand on the
+        way down is a drop (as the judge has it), and a person who sees it fall picks it up
+        again where it lies. Fallen means it hangs `SLIP_DISTANCE_M` lower under the wrist than
+        when it was carried: an object set onto the surface, or a sponge pressed up into the
+        hand, only rises in the hand and is never taken for one."""
+        below_m = _below_wrist_m(obs)
+        if a.held_below_wrist_m is None or below_m is None:
+            return None
+        if below_m - a.held_below_wrist_m >= SLIP_DISTANCE_M:
+            return self.retry(t_s, obs)
+        return None
 
     def _aim_due(self, seen_s: float, a: Attempt) -> bool:
         """Whether the set-down is to be aimed on what is seen at `seen_s`: one delay before the
@@ -588,6 +605,12 @@ class ReactiveOperator:
         self.attempts.append(retry)
         self._last_correction_s = t_s
         return "retry"
+
+
+def _below_wrist_m(obs: Observation) -> float | None:
+    """How far below the robot's wrist the object is seen (world vertical, m); None when the
+    view has no wrist."""
+    return None if obs.wrist_m is None else float(obs.wrist_m[2] - obs.object_m[2])
 
 
 def _phase_index(script: TrialScript, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
