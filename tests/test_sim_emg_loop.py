@@ -149,11 +149,14 @@ def test_operator_waits_at_most_release_wait_s_and_not_when_the_hand_has_let_go(
 
 
 def _carry(op: ReactiveOperator, slip_m, until_s: float, hang_m: float | None = None,
-           holding_hang_m: float = 0.0) -> list:
+           holding_hang_m: float = 0.0, touching=lambda t: True,
+           seen_in_wrist: bool = False) -> list:
     """Observations of an object carried in the hand from the attempt's start to `until_s`:
     where the plan's grasp holds it, moved in the hand by `slip_m(t)` (world, m); `hang_m`: a
     free digit's lowest point that far below the wrist (None: the hand's parts not seen);
-    `holding_hang_m`: the same for a digit touching the object."""
+    `holding_hang_m`: the same for a digit touching the object; `touching(t)`: whether the
+    hand touches it; `seen_in_wrist`: the object's place in the hand is seen too (else zero,
+    so the transport's slip and drop watch sees nothing)."""
     a = op.attempts[0]
     rest = np.array([0.0, -0.1, 0.78])
     in_hand = rest - (a.script.waypoints_m[a.script.phase_names.index("grasp")] - [0, 0.02, 0])
@@ -165,11 +168,13 @@ def _carry(op: ReactiveOperator, slip_m, until_s: float, hang_m: float | None = 
         # that as the object moving in the hand)
         wrist = op.wrist(float(t))[0] - [0.0, 0.02, 0.0]
         obj = wrist + in_hand + np.asarray(slip_m(t)) if held else rest
-        low = touching = None
+        low = hand_touching = None
         if hang_m is not None:
             low = wrist + np.array([[0.0, 0.0, -hang_m], [0.0, 0.0, -holding_hang_m]])
-            touching = np.array([False, True])
-        op.see(Observation(float(t), True, obj, np.zeros(3), 0.0, wrist, low, touching))
+            hand_touching = np.array([False, True])
+        in_wrist = obj - wrist if seen_in_wrist else np.zeros(3)  # the wrist held level
+        op.see(Observation(float(t), touching(t), obj, in_wrist, 0.0, wrist, low,
+                           hand_touching))
         kind = op.watch(float(t))
         if kind:
             kinds.append(kind)
@@ -228,6 +233,23 @@ def test_operator_regrasps_an_object_that_falls_out_of_the_hand_during_the_place
         assert phase == "place"
         assert t_retry >= fall_s + 0.25  # seen a visuomotor delay after it fell
         assert op.grasps() == 2 and a.failed
+
+
+def test_operator_sees_a_drop_on_the_tick_it_looks_to_aim():
+    """The look that aims the set-down is a look like any other: an object that fell out of
+    the hand just before it (nothing to aim) is seen dropped then, not a tick later."""
+    op = _operator(ReactionConfig(visuomotor_delay_s=0.25))
+    a = op.attempts[0]
+    ticks = np.arange(0.0, a.start_of("place"), 0.02)  # _carry's looks
+    look_s = float(ticks[ticks >= a.start_of("place") - 0.25][0])  # the aim's look
+    fell_s = look_s - 0.005  # after the last look before it
+
+    kinds = _carry(op, lambda t: np.array([0.0, 0.0, -0.06]) * (t >= fell_s),
+                   look_s + 0.1, touching=lambda t: t < fell_s, seen_in_wrist=True)
+    assert kinds == ["retry"]
+    t_retry, _, _ = op.events[-1]
+    assert t_retry == pytest.approx(look_s + 0.25, abs=1e-6)  # the aim's look saw it
+    assert a.aimed and a.aim_m is None
 
 
 def _hang_below_surface(op: ReactiveOperator, below_m: float) -> float:

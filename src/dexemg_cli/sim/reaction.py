@@ -413,7 +413,9 @@ class ReactiveOperator:
         if phase in ("release", "retreat", "settle"):
             return self._watch_release(t_s, obs, a)
         if phase in ("transport", "place") and not a.aimed and self._aim_due(obs.t_s, a):
-            return self._aim_set_down(t_s, obs, a, risen)
+            aimed = self._aim_set_down(t_s, obs, a, risen)
+            if aimed is not None:
+                return aimed  # else this tick is watched as any other: a drop is still seen
         if phase == "place":
             return self._watch_set_down(t_s, obs, a)
         if phase != "transport":
