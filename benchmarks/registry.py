@@ -434,6 +434,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "(--only packaging --effort --jobs 1, with its glove row) and wiping (--only "
                 "wiping --effort --no-glove --jobs 1) once the operator watches the set-down for "
                 "an object falling out of the hand and picks it up again"),
+               ("fall_watch_u7", "--only grasp --effort --loop-trials 10 --trials 4 --jobs 2 "
+                "--no-glove --loop-controls emg-closed+effort --emg-user 7:0: the set-down "
+                "watched for a fall on user 7, against shipped_ensemble_aim_hand_u7"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -590,7 +593,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "sim_glove.fall_watch.json --pair packaging=sim_packaging_loop.shipped_"
                          "ensemble_aim_push.json:sim_packaging_loop.fall_watch.json --pair wiping="
                          "sim_wiping_loop.shipped_ensemble_aim_push.json:sim_wiping_loop.fall_"
-                         "watch.json: the set-down watched for a fall"),),
+                         "watch.json --pair grasp_u7=sim_bench.shipped_ensemble_aim_hand_u7.json:"
+                         "sim_bench.fall_watch_u7.json: the set-down watched for a fall"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
