@@ -51,8 +51,7 @@ def test_hand_lowest_point_is_where_the_hand_meets_a_surface() -> None:
     table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
     wrist = m.body("wrist")
     free_adr = int(m.jnt_qposadr[wrist.jntadr[0]])
-    hand_geoms = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in scene.hand_body_ids
-                  and (m.geom_contype[g] or m.geom_conaffinity[g])]
+    hand_geoms = scene._hand_geom_ids()  # the order of hand_lowest_points_m
     fromto = np.zeros(6)
     for tilt_rad, closure in ((0.0, 0.0), (0.6, 0.5), (-0.9, 0.9), (np.pi, 0.3)):
         d.qpos[:] = m.qpos0

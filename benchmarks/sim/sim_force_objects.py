@@ -103,10 +103,10 @@ def probe(category: str, variants, trials: int) -> dict:
 
 def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
                emg_loop: bool = True, effort: bool = False, torque_bound: bool = False,
-               emg_user: EmgUser | None = None) -> dict:
+               *, emg_user: EmgUser) -> dict:
     """Oracle, glove (and EMG loop, optionally latched, optionally with the decoded effort
     mapped, and with it optionally its grip-torque bound) rows on the force categories;
-    `emg_user`: whose EMG the loop rows decode (None: the held-out user 3, session 0)."""
+    `emg_user`: whose EMG the loop rows decode (`common.emg_user`)."""
     from dataclasses import asdict
 
     from dexemg_cli.sim import bench
@@ -137,16 +137,13 @@ def rows_table(trials: int, model: Path | None, latch: bool, jobs: int,
         controls += (EFFORT_CONTROL,) if effort else ()
         controls += (BOUND_CONTROL,) if effort and torque_bound else ()
     t0 = time.perf_counter()
-    from dexemg_cli.sim.emg_draw import EmgUser
-
-    user = EmgUser() if emg_user is None else emg_user
-    loop = run_loop_benchmark(config, LoopBench(model=model, user=user), controls, jobs=jobs,
+    loop = run_loop_benchmark(config, LoopBench(model=model, user=emg_user), controls, jobs=jobs,
                               progress=lambda d, n: log(f"  loop trial {d}/{n}")
                               if d % 10 == 0 or d == n else None)
     log(f"  loop rows in {time.perf_counter() - t0:.0f} s")
     table = loop_table(loop)
     return {"config": {**asdict(config), "model": None if model is None else str(model),
-                       "emg_user": asdict(user)},
+                       "emg_user": asdict(emg_user)},
             "oracle": oracle.to_json()["table"], "loop": table,
             "comparisons": loop_comparisons(table),
             "oracle_trials": [asdict(t) for t in oracle.trials],
@@ -210,7 +207,8 @@ def main() -> None:
     if not args.no_rows:
         log(f"rows, {args.trials} trials per cell")
         out["rows"] = rows_table(args.trials, args.model, args.latch, args.jobs,
-                                 not args.no_emg_loop, args.effort, args.torque_bound, emg_user)
+                                 not args.no_emg_loop, args.effort, args.torque_bound,
+                                 emg_user=emg_user)
         print_rows(out["rows"])
     out["wall_s"] = time.perf_counter() - t0
     common.write_results(common.results_path(__file__, variant=common.default_variant(args)),

@@ -150,7 +150,7 @@ class Attempt:
     grasp_wrist_m: np.ndarray | None = None  # (3,) the robot's wrist seen as the lift began
     held_offset_m: np.ndarray | None = None  # object in wrist frame when the lift ended
     lift_offset_m: np.ndarray | None = None  # the same, reset after each tighten (slip ref.)
-    held_below_wrist_m: float | None = None  # how far below the wrist it hung, then (world z)
+    held_in_hand_m: np.ndarray | None = None  # (3,) world: object less wrist as seen, then
     failed: bool = False
     holds: bool = False  # a task step taken with the object in the hand (wiping strokes)
     # the wait before withdrawing (trial times): the script stands still from `wait_from_s`
@@ -423,7 +423,7 @@ class ReactiveOperator:
         if a.held_offset_m is None:
             a.held_offset_m = obs.object_in_wrist_m.copy()  # where it sits in the hand, lifted
             a.lift_offset_m = a.held_offset_m.copy()
-            a.held_below_wrist_m = _below_wrist_m(obs)
+            a.held_in_hand_m = _seen_in_hand_m(obs)
         if risen < GRASPED_HEIGHT_M:  # not up when the lift is over: a miss, as judged
             return self.retry(t_s, obs)
         return self._watch_carried(t_s, obs, a)
@@ -434,10 +434,10 @@ class ReactiveOperator:
         again where it lies. Fallen means it hangs `SLIP_DISTANCE_M` lower under the wrist than
         when it was carried: an object set onto the surface, or a sponge pressed up into the
         hand, only rises in the hand and is never taken for one."""
-        below_m = _below_wrist_m(obs)
-        if a.held_below_wrist_m is None or below_m is None:
+        seen_m = _seen_in_hand_m(obs)
+        if a.held_in_hand_m is None or seen_m is None:
             return None
-        if below_m - a.held_below_wrist_m >= SLIP_DISTANCE_M:
+        if a.held_in_hand_m[2] - seen_m[2] >= SLIP_DISTANCE_M:
             return self.retry(t_s, obs)
         return None
 
@@ -513,7 +513,8 @@ class ReactiveOperator:
         # both on the robot's wrist as seen, not on the intent, which the arm follows late
         # (1-3 mm as the transport ends)
         planned_in_hand = a.rest_m - a.grasp_wrist_m
-        seen_in_hand = np.asarray(obs.object_m) - np.asarray(obs.wrist_m)
+        seen_in_hand = _seen_in_hand_m(obs)
+        assert seen_in_hand is not None  # the wrist is seen (checked above)
         # the plan lets go PLACE_CLEARANCE_M above the surface: an object hanging lower in the
         # hand than that is set down onto the surface, no lower
         shift = planned_in_hand - seen_in_hand
@@ -609,10 +610,12 @@ class ReactiveOperator:
         return "retry"
 
 
-def _below_wrist_m(obs: Observation) -> float | None:
-    """How far below the robot's wrist the object is seen (world vertical, m); None when the
-    view has no wrist."""
-    return None if obs.wrist_m is None else float(obs.wrist_m[2] - obs.object_m[2])
+def _seen_in_hand_m(obs: Observation) -> np.ndarray | None:
+    """(3,) world: where the object is seen relative to the robot's wrist (its position less
+    the wrist's, not turned into the wrist frame); None when the view has no wrist."""
+    if obs.wrist_m is None:
+        return None
+    return np.asarray(obs.object_m, np.float64) - np.asarray(obs.wrist_m, np.float64)
 
 
 def _phase_index(script: TrialScript, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
