@@ -437,6 +437,17 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("fall_watch_u7", "--only grasp --effort --loop-trials 10 --trials 4 --jobs 2 "
                 "--no-glove --loop-controls emg-closed+effort --emg-user 7:0: the set-down "
                 "watched for a fall on user 7, against shipped_ensemble_aim_hand_u7"),
+               ("rolling", "the grasp table (--only grasp --effort --loop-trials 10 --trials 4 "
+                "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort), packaging "
+                "(--only packaging --effort --jobs 1, its oracle, error-replay and glove rows "
+                "too) and wiping (--only wiping --effort --no-glove --jobs 1) once objects that "
+                "roll meet the table and the tray with rolling resistance"),
+               ("rolling_u7", "--only grasp --effort --loop-trials 10 --trials 4 --jobs 1 "
+                "--no-glove --loop-controls emg-closed+effort --emg-user 7:0 with rolling "
+                "resistance, against fall_watch_u7"),
+               ("oracle_before_rolling", "--only grasp --no-loop --no-glove --trials 20: the "
+                "oracle rows, 20 trials per cell, on the world without rolling resistance"),
+               ("rolling_oracle", "the same with rolling resistance"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -505,6 +516,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "hanging below the object (Observation.hand_low_points_m)"),
                ("fall_watch", "the same once the operator also watches the set-down for an "
                 "object falling out of the hand (a drop, picked up again)"),
+               ("rolling", "the same once objects that roll meet the table and the tray "
+                "with rolling resistance (SceneConfig.rolling_resistance)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -594,13 +607,26 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "ensemble_aim_push.json:sim_packaging_loop.fall_watch.json --pair wiping="
                          "sim_wiping_loop.shipped_ensemble_aim_push.json:sim_wiping_loop.fall_"
                          "watch.json --pair grasp_u7=sim_bench.shipped_ensemble_aim_hand_u7.json:"
-                         "sim_bench.fall_watch_u7.json: the set-down watched for a fall"),),
+                         "sim_bench.fall_watch_u7.json: the set-down watched for a fall"),
+                        ("rolling", "--pair grasp=sim_bench.fall_watch.json:sim_bench.rolling.json "
+                         "--pair glove=sim_glove.fall_watch.json:sim_glove.rolling.json --pair "
+                         "force=sim_force_objects.fall_watch_10.json:sim_force_objects.rolling_10"
+                         ".json --pair packaging=sim_packaging_loop.fall_watch.json:sim_packaging_"
+                         "loop.rolling.json --pair wiping=sim_wiping_loop.fall_watch.json:sim_"
+                         "wiping_loop.rolling.json --pair grasp_u7=sim_bench.fall_watch_u7.json:"
+                         "sim_bench.rolling_u7.json: rolling resistance between objects that roll "
+                         "and the table, every row"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                            "sim_bench.shipped_ensemble_aim.json"),),
               requires=("benchmarks/results/sim/sim_bench.shipped_ensemble_wait.json",
                         "benchmarks/results/sim/sim_bench.shipped_ensemble_aim.json")),
+    Benchmark("sim/sim_rolling.py",
+              "how far each object that rolls goes on the table when pushed at 10 cm/s or "
+              "dropped 85 mm, without and with rolling resistance, against the stopping "
+              "distance the rolling coefficient predicts",
+              _s(15, True), _s(35, True), ("sim_rolling",)),
     Benchmark("sim/sim_wipe_grasp.py",
               "why the glove wipes 1 of 20: the operator's sponge hold as the retargeter reads "
               "it (human thumb-finger distances, contact, wrap, free-space gaps against the "
@@ -642,7 +668,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("shipped_ensemble_aim_hand_10_u7", "--emg-user 7:0, the free digits watched too"),
                ("fall_watch_10", "--no-margins --effort --trials 10 --jobs 1 --model "
                 "sample_data/emg2pose-synthetic-ensemble.pt once the operator also watches the "
-                "set-down for a fall")),
+                "set-down for a fall"),
+               ("rolling_10", "the same with rolling resistance between the eggs and balls and "
+                "the table")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",

@@ -14,8 +14,15 @@ from dexemg_cli.cli import app
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.hands import wave22
 from dexemg_cli.sim.bench import BenchConfig, BenchResult, run_benchmark, run_trial, trial_setup
-from dexemg_cli.sim.objects import CATEGORIES, OBJECTS, get_object, objects_for
-from dexemg_cli.sim.scene import HAND_PREFIX, TABLE_TOP_Z_M, Placement, SceneConfig, build_scene
+from dexemg_cli.sim.objects import CATEGORIES, OBJECTS, SURFACE_ROLLING_M, get_object, objects_for
+from dexemg_cli.sim.scene import (
+    DEFAULT_TARGET_XY_M,
+    HAND_PREFIX,
+    TABLE_TOP_Z_M,
+    Placement,
+    SceneConfig,
+    build_scene,
+)
 from dexemg_cli.sim.scripted import Oracle
 
 runner = CliRunner()
@@ -107,6 +114,72 @@ def test_every_object_compiles_and_rests_on_the_table() -> None:
     for i, obj in enumerate(OBJECTS):
         z = scene.object_position(i)[2]
         assert abs(z - (TABLE_TOP_Z_M + obj.half_height_m)) < 0.01, obj.name
+
+
+def _pushed_rolling(obj_name: str, xy_m: tuple[float, float], speed_m_s: float,
+                    seconds: float) -> tuple[float, float]:
+    """(distance travelled in mm, speed left in mm/s) of a resting object set rolling along +x
+    at `speed_m_s` (a sphere with the matching spin), after `seconds`."""
+    obj = get_object(obj_name)
+    scene = build_scene(SceneConfig(objects=(Placement(obj, xy_m),)))
+    scene.step(300)  # settle
+    start = scene.object_position().copy()
+    dof = scene.model.jnt_dofadr[scene.model.body_jntadr[scene.model.body(
+        scene.object_body_names[0]).id]]
+    scene.data.qvel[dof] = speed_m_s
+    scene.data.qvel[dof + 4] = speed_m_s / obj.size_m[0]
+    scene.step(int(round(seconds / scene.model.opt.timestep)))
+    travelled = float(np.linalg.norm((scene.object_position() - start)[:2]))
+    speed = float(np.linalg.norm(scene.data.qvel[dof:dof + 2]))
+    return 1e3 * travelled, 1e3 * speed
+
+
+@pytest.mark.parametrize(("name", "xy_m"), [("bead_22mm", (0.0, -0.1)),
+                                            ("ball_65mm", (0.0, -0.1)),
+                                            ("bead_22mm", DEFAULT_TARGET_XY_M)])
+def test_a_sphere_set_rolling_on_the_table_or_tray_comes_to_rest(name, xy_m) -> None:
+    """Rolling resistance where objects rest: a sphere pushed at 10 cm/s stops about where a
+    rolling coefficient of 0.5 mm puts it (v^2 / (2 * 5/7 g mu / R): 16 mm for the 22 mm bead,
+    46 mm for the 65 mm ball), where without it it rolled 300 mm in 3 s and went on."""
+    radius_m = get_object(name).size_m[0]
+    expected_mm = 1e3 * 0.1**2 / (2 * 5 / 7 * 9.81 * SURFACE_ROLLING_M / radius_m)
+    travelled_mm, speed_mm_s = _pushed_rolling(name, xy_m, 0.1, 3.0)
+    assert speed_mm_s < 1.0
+    assert 0.7 * expected_mm < travelled_mm < 1.3 * expected_mm
+
+
+def test_rolling_resistance_changes_only_the_object_surface_contacts() -> None:
+    """The pair contacts keep MuJoCo's own mix of the two geoms (sliding friction, solver
+    softness) and add rolling; a flat-faced object and a hand touching an object keep their
+    contacts (condim 3 and 4)."""
+    obj = get_object("ball_65mm")
+    scene = build_scene(SceneConfig(objects=(Placement(obj, (0.0, -0.1)),)))
+    scene.step(100)
+    names = [(scene.model.geom(c.geom1).name, scene.model.geom(c.geom2).name)
+             for c in scene.data.contact]
+    table = [c for c, n in zip(scene.data.contact, names, strict=True) if "table" in n]
+    assert table, names
+    for contact in table:
+        assert contact.dim == 6
+        np.testing.assert_allclose(contact.friction[[0, 1, 3, 4]],
+                                   [1.0, 1.0, SURFACE_ROLLING_M, SURFACE_ROLLING_M])
+        assert contact.friction[2] <= 1e-5
+        np.testing.assert_allclose(contact.solref, [0.012, 1.0])
+        np.testing.assert_allclose(contact.solimp[:3], [0.925, 0.97, 0.001])
+    cube = build_scene(SceneConfig(objects=(Placement(get_object("die_16mm"), (0.0, -0.1)),)))
+    cube.step(100)
+    assert {int(c.dim) for c in cube.data.contact} == {3}  # flat faces do not roll
+    setup = trial_setup(BenchConfig(), "trained", "sphere", 0)
+    hand_dims = set()
+
+    def look(scene, t: float) -> None:
+        for c in scene.data.contact:
+            bodies = {int(scene.model.geom_bodyid[c.geom1]), int(scene.model.geom_bodyid[c.geom2])}
+            if bodies & scene.hand_body_ids and not bodies <= scene.hand_body_ids:
+                hand_dims.add(int(c.dim))
+
+    run_trial(setup, on_tick=look)
+    assert hand_dims == {4}
 
 
 def test_each_category_has_trained_and_unseen_objects() -> None:

@@ -36,6 +36,18 @@ OBJECT_FRICTION = (1.0, 0.02, 0.0005)
 OBJECT_CONDIM = 3
 OBJECT_SOLREF = (0.004, 1.0)
 OBJECT_SOLIMP = (0.95, 0.99, 0.001)
+# Where an object that rolls (`SimObject.rolls`) rests on a surface (the table, the tray's
+# floor), the contact also resists rolling: condim 6 with the objects' own rolling
+# coefficient (OBJECT_FRICTION[2], a length: the resisting torque is it times the normal
+# force, so a ball of radius R decelerates at about 5/7 g coefficient / R: a 22 mm bead
+# pushed at 10 cm/s stops within 16 mm, a 65 mm ball within about 50 mm). Without it a
+# sphere on the table rolled on at its speed for the rest of a trial. Torsional friction
+# there stays negligible (see above); `scene._surface_pairs_mjcf` writes these contacts as
+# explicit pairs, so hand–object and hand–table contacts are unchanged.
+SURFACE_CONDIM = 6
+ROLLING_SHAPES = ("sphere", "ellipsoid", "cylinder")
+SURFACE_TORSION = 1e-5  # MuJoCo's smallest friction coefficient (mjMINMU)
+SURFACE_ROLLING_M = OBJECT_FRICTION[2]
 FLEX_COUNT = (3, 2, 2)
 # Fragile objects: crushed above this grip force (N, summed normal force of the hand's
 # contacts, held for `placement.CRUSH_WINDOW_S`): above every normal grip measured on the eggs
@@ -101,6 +113,23 @@ class SimObject:
         long_m, half_w_m, _ = self.size_m
         return (0.35 * (long_m - half_w_m), 0.0)
 
+    @property
+    def rolls(self) -> bool:
+        """Whether it has a curved face to roll on (a sphere, an egg, a can on its side).
+        Flat-faced objects (boxes, brackets, the rock's facets) get no rolling resistance:
+        on a face or an edge MuJoCo's rolling term only resists tipping, which a rigid edge
+        does not do (a die pinched against the table was held back from turning into the
+        pinch)."""
+        return self.shape in ROLLING_SHAPES
+
+    def geom_names(self, body_name: str) -> tuple[str, ...]:
+        """The names `mjcf` gives this object's rigid geoms in body `body_name` (none for a
+        soft block: its contacts are its flex's)."""
+        if self.shape == "flex":
+            return ()
+        count = 2 if self.shape == "compound" else 1
+        return tuple(f"{body_name}_geom{k}" for k in range(count))
+
     def mjcf(self, body_name: str, pos_m: np.ndarray, yaw_rad: float) -> tuple[str, str]:
         """(asset XML, worldbody XML) for this object resting at `pos_m` turned by `yaw_rad`."""
         pos = " ".join(f"{v:.5f}" for v in pos_m)
@@ -113,31 +142,29 @@ class SimObject:
         if self.shape == "flex":
             return "", self._flex_mjcf(body_name, pos, euler, rgba)
         asset = ""
+        name0, name1 = self.geom_names(body_name)[0], f"{body_name}_geom1"
         if self.shape == "box":
-            geoms = f'<geom type="box" size="{_fmt(self.size_m)}" mass="{self.mass_kg}" {contact}/>'
+            geoms = (f'<geom name="{name0}" type="box" size="{_fmt(self.size_m)}" '
+                     f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "sphere":
-            geoms = (
-                f'<geom type="sphere" size="{self.size_m[0]}" mass="{self.mass_kg}" {contact}/>'
-            )
+            geoms = (f'<geom name="{name0}" type="sphere" size="{self.size_m[0]}" '
+                     f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "ellipsoid":
-            geoms = (
-                f'<geom type="ellipsoid" size="{_fmt(self.size_m)}" mass="{self.mass_kg}" '
-                f"{contact}/>"
-            )
+            geoms = (f'<geom name="{name0}" type="ellipsoid" size="{_fmt(self.size_m)}" '
+                     f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "cylinder":
-            geoms = (
-                f'<geom type="cylinder" size="{_fmt(self.size_m)}" mass="{self.mass_kg}" '
-                f"{contact}/>"
-            )
+            geoms = (f'<geom name="{name0}" type="cylinder" size="{_fmt(self.size_m)}" '
+                     f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "compound":
             long_m, half_w_m, half_h_m = self.size_m
             leg_m = 0.6 * long_m
             # An L: a long bar plus a shorter leg at one end, centred so the COM is near the
             # bar's middle (the operator grasps the bar).
             geoms = (
-                f'<geom type="box" size="{long_m:.4f} {half_w_m:.4f} {half_h_m:.4f}" '
+                f'<geom name="{name0}" type="box" '
+                f'size="{long_m:.4f} {half_w_m:.4f} {half_h_m:.4f}" '
                 f'mass="{0.65 * self.mass_kg:.4f}" {contact}/>'
-                f'<geom type="box" size="{half_w_m:.4f} {leg_m:.4f} {half_h_m:.4f}" '
+                f'<geom name="{name1}" type="box" size="{half_w_m:.4f} {leg_m:.4f} {half_h_m:.4f}" '
                 f'pos="{long_m - half_w_m:.4f} {leg_m + half_w_m:.4f} 0" '
                 f'mass="{0.35 * self.mass_kg:.4f}" {contact}/>'
             )
@@ -146,7 +173,8 @@ class SimObject:
             vertices = hull_vertices(self.size_m[0], self.size_m[1], self.seed)
             vert = " ".join(f"{v:.5f}" for v in vertices.ravel())
             asset = f'<mesh name="{mesh_name}" vertex="{vert}"/>'
-            geoms = f'<geom type="mesh" mesh="{mesh_name}" mass="{self.mass_kg}" {contact}/>'
+            geoms = (f'<geom name="{name0}" type="mesh" mesh="{mesh_name}" '
+                     f'mass="{self.mass_kg}" {contact}/>')
         else:
             raise DexemgError(f"object {self.name}: unknown shape {self.shape!r}")
         body = (

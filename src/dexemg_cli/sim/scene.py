@@ -23,7 +23,15 @@ import numpy as np
 
 from dexemg_cli.errors import DexemgError
 from dexemg_cli.sim.hand import SimHand, hand_model_spec, sim_hand
-from dexemg_cli.sim.objects import OBJECT_FRICTION, SimObject
+from dexemg_cli.sim.objects import (
+    OBJECT_FRICTION,
+    OBJECT_SOLIMP,
+    OBJECT_SOLREF,
+    SURFACE_CONDIM,
+    SURFACE_ROLLING_M,
+    SURFACE_TORSION,
+    SimObject,
+)
 
 TABLE_TOP_Z_M = 0.75
 TABLE_HALF_SIZE_M = (0.45, 0.40)
@@ -42,6 +50,11 @@ HAND_CONTYPE = 2
 HAND_SOLREF = (0.01, 1.0)
 HAND_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 HAND_CONAFFINITY = 1
+# The surfaces objects rest and roll on, with their contact softness written out (MuJoCo's
+# defaults): `_surface_pairs_mjcf` mixes them with the objects' as MuJoCo mixes a geom pair.
+SURFACE_GEOMS = ("table", "target_floor")
+SURFACE_SOLREF = (0.02, 1.0)
+SURFACE_SOLIMP = (0.9, 0.95, 0.001)
 
 
 @dataclass(frozen=True)
@@ -66,6 +79,9 @@ class SceneConfig:
     hand_mjcf: Path | None = None  # older form: an imported folder's hand.xml (its folder wins)
     wrist_start_m: tuple[float, float, float] = (-0.25, 0.0, TABLE_TOP_Z_M + 0.30)
     extra_bodies_mjcf: str = ""  # worldbody XML for task props (the packaging box)
+    # objects that roll meet the table and the tray with rolling resistance
+    # (`_surface_pairs_mjcf`); False: the world before it, for a paired comparison
+    rolling_resistance: bool = True
 
 
 @dataclass
@@ -279,11 +295,40 @@ def _tray_rim_mjcf(segments: int = 16) -> str:
     return "".join(geoms)
 
 
+def _fmt(values: tuple[float, ...]) -> str:
+    return " ".join(f"{v:g}" for v in values)
+
+
+def _surface_pairs_mjcf(object_geoms: list[str]) -> str:
+    """Each geom of an object that rolls (`SimObject.rolls`) against each surface it rests on,
+    as an explicit contact pair that resists rolling (`objects.SURFACE_CONDIM`,
+    `SURFACE_ROLLING_M`).
+
+    Why pairs: a geom's condim and friction apply to every contact it takes part in, so
+    raising the table's or the objects' would also change how the hand touches them; an
+    explicit pair replaces MuJoCo's own contact for just that geom pair. Everything else is
+    what MuJoCo's mix of the two geoms gives (the larger sliding friction, the mean of the
+    solver softness): only rolling is added.
+    """
+    if not object_geoms:
+        return ""
+    slide = OBJECT_FRICTION[0]
+    friction = _fmt((slide, slide, SURFACE_TORSION, SURFACE_ROLLING_M, SURFACE_ROLLING_M))
+    solref = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLREF, SURFACE_SOLREF, strict=True)))
+    solimp = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLIMP, SURFACE_SOLIMP, strict=True)))
+    pairs = "".join(
+        f'<pair geom1="{surface}" geom2="{geom}" condim="{SURFACE_CONDIM}" '
+        f'friction="{friction}" solref="{solref}" solimp="{solimp}"/>'
+        for geom in object_geoms for surface in SURFACE_GEOMS)
+    return f"<contact>{pairs}</contact>"
+
+
 def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     """The scene file minus the hand: table, target, cameras, objects, clutter, mocap."""
     assets: list[str] = []
     bodies: list[str] = []
     names: list[str] = []
+    rolling_geoms: list[str] = []
     for prefix, placements in (("object", config.objects), ("clutter", config.clutter)):
         for i, placement in enumerate(placements):
             name = f"{prefix}{i}_{placement.obj.name}"
@@ -292,6 +337,8 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
                  + 0.0005]
             )
             asset, body = placement.obj.mjcf(name, pos, placement.yaw_rad)
+            if placement.obj.rolls and config.rolling_resistance:
+                rolling_geoms.extend(placement.obj.geom_names(name))
             assets.append(asset)
             bodies.append(body)
             names.append(name)
@@ -299,6 +346,7 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     hx, hy = TABLE_HALF_SIZE_M
     wx, wy, wz = config.wrist_start_m
     friction = " ".join(f"{v:g}" for v in OBJECT_FRICTION)
+    surface = (f'solref="{_fmt(SURFACE_SOLREF)}" solimp="{_fmt(SURFACE_SOLIMP)}"')
     return f"""
 <mujoco model="dexemg_sim">
   <compiler angle="radian"/>
@@ -316,13 +364,13 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     <light pos="-0.6 0.6 2.0" dir="0.4 -0.3 -1" diffuse="0.35 0.35 0.35" castshadow="false"/>
     <geom name="floor" type="plane" size="2 2 0.1" rgba="0.3 0.32 0.35 1"/>
     <geom name="table" type="box" size="{hx} {hy} 0.02" pos="0 0 {TABLE_TOP_Z_M - 0.02}"
-          material="table" friction="{friction}" condim="3"/>
+          material="table" friction="{friction}" condim="3" {surface}/>
     <geom name="table_leg" type="box" size="0.05 0.05 {(TABLE_TOP_Z_M - 0.04) / 2}"
           pos="0 0 {(TABLE_TOP_Z_M - 0.04) / 2}" rgba="0.4 0.35 0.3 1"/>
     <body name="target" pos="{tx} {ty} {TABLE_TOP_Z_M}">
       <geom name="target_floor" type="cylinder"
             size="{TARGET_RADIUS_M + TRAY_WALL_M} {TRAY_FLOOR_M / 2}" pos="0 0 {TRAY_FLOOR_M / 2}"
-            rgba="0.1 0.7 0.2 1" friction="{friction}"/>
+            rgba="0.1 0.7 0.2 1" friction="{friction}" {surface}/>
       {_tray_rim_mjcf()}
     </body>
     <camera name="overview" pos="-0.42 -0.55 1.15" xyaxes="0.810 -0.587 0.000 0.233 0.322 0.918"/>
@@ -335,6 +383,7 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     {"".join(bodies)}
     {config.extra_bodies_mjcf}
   </worldbody>
+  {_surface_pairs_mjcf(rolling_geoms)}
   <equality>
     <weld name="wrist_weld" body1="wrist_target" body2="wrist" solref="0.01 1"
           solimp="0.95 0.99 0.001"/>
