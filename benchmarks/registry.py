@@ -448,6 +448,11 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("oracle_before_rolling", "--only grasp --no-loop --no-glove --trials 20: the "
                 "oracle rows, 20 trials per cell, on the world without rolling resistance"),
                ("rolling_oracle", "the same with rolling resistance"),
+               ("reaim", "the grasp table as in rolling (--loop-controls emg-closed "
+                "emg-closed+effort) with a re-grasp re-aimed at where the object lies as the "
+                "hand comes over it (measured, not landed)"),
+               ("reaim2", "the same re-aimed by the point the plan grasps (measured, not "
+                "landed)"),
                ("retrained_pinky_wait", "--only grasp --effort --loop-trials 10 --trials 4 "
                 "--jobs 1 --no-glove --loop-controls emg-closed emg-closed+effort: the single "
                 "draw once the operator waits for the hand to let go"),
@@ -518,6 +523,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "object falling out of the hand (a drop, picked up again)"),
                ("rolling", "the same once objects that roll meet the table and the tray "
                 "with rolling resistance (SceneConfig.rolling_resistance)"),
+               ("reaim", "the same with a re-grasp re-aimed at where the object lies as the "
+                "hand comes over it (measured, not landed)"),
                ("pinky_squeeze_30mm", "the same with "
                 "benchmarks/sim/configs/wave22-manus-25.pinky_squeeze_30mm.toml (30 mm: the "
                 "sensitivity of the pinky squeeze)"),
@@ -615,7 +622,12 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                          "loop.rolling.json --pair wiping=sim_wiping_loop.fall_watch.json:sim_"
                          "wiping_loop.rolling.json --pair grasp_u7=sim_bench.fall_watch_u7.json:"
                          "sim_bench.rolling_u7.json: rolling resistance between objects that roll "
-                         "and the table, every row"),),
+                         "and the table, every row"),
+                        ("reaim", "--pair grasp=sim_bench.rolling.json:sim_bench.reaim.json --pair "
+                         "grasp_point=sim_bench.rolling.json:sim_bench.reaim2.json --pair glove="
+                         "sim_glove.rolling.json:sim_glove.reaim.json --pair force=sim_force_"
+                         "objects.rolling_10.json:sim_force_objects.reaim_10.json: the re-grasp "
+                         "re-aimed, measured and not landed"),),
               runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
                      "sim_bench.shipped_ensemble_aim.json"),),
               quick_runs=(("--pair", "grasp=sim_bench.shipped_ensemble_wait.json:"
@@ -670,7 +682,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                 "sample_data/emg2pose-synthetic-ensemble.pt once the operator also watches the "
                 "set-down for a fall"),
                ("rolling_10", "the same with rolling resistance between the eggs and balls and "
-                "the table")),
+                "the table"),
+               ("reaim_10", "the same with a re-grasp re-aimed at where the object lies "
+                "(measured, not landed)")),
               runs=(("--margin-trials", "6", "--trials", "4", "--model",
                      "sample_data/emg2pose-synthetic.pt", "--no-emg-loop"),
                     ("--no-margins", "--trials", "4", "--model",

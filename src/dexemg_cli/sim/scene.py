@@ -312,7 +312,7 @@ def _surface_pairs_mjcf(object_geoms: list[str]) -> str:
     """
     if not object_geoms:
         return ""
-    slide = OBJECT_FRICTION[0]
+    slide = OBJECT_FRICTION[0]  # the table's is the objects' (the larger of the two in a mix)
     friction = _fmt((slide, slide, SURFACE_TORSION, SURFACE_ROLLING_M, SURFACE_ROLLING_M))
     solref = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLREF, SURFACE_SOLREF, strict=True)))
     solimp = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLIMP, SURFACE_SOLIMP, strict=True)))
@@ -345,8 +345,8 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     tx, ty = config.target_xy_m
     hx, hy = TABLE_HALF_SIZE_M
     wx, wy, wz = config.wrist_start_m
-    friction = " ".join(f"{v:g}" for v in OBJECT_FRICTION)
-    surface = (f'solref="{_fmt(SURFACE_SOLREF)}" solimp="{_fmt(SURFACE_SOLIMP)}"')
+    friction = _fmt(OBJECT_FRICTION)
+    surface = f'solref="{_fmt(SURFACE_SOLREF)}" solimp="{_fmt(SURFACE_SOLIMP)}"'
     return f"""
 <mujoco model="dexemg_sim">
   <compiler angle="radian"/>
