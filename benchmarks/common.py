@@ -215,6 +215,18 @@ def write_text(path: str | Path, text: str) -> Path:
     return write_text_atomic(path, text, force=True)
 
 
+def write_png(path: str | Path, fig, dpi: int = 120) -> Path:
+    """A matplotlib figure as a PNG beside the results, written atomically (a temp file in
+    the same folder, then a rename)."""
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".png", delete=False) as tmp:
+        fig.savefig(tmp.name, dpi=dpi, format="png")
+    return Path(tmp.name).replace(path)
+
+
 def write_report(script: str | Path, doc: dict, run: Run, markdown: str) -> Path:
     """A benchmark's results JSON (default name, `write_results`) and its Markdown table beside
     it (.md), the table also printed."""

@@ -448,6 +448,9 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("oracle_before_rolling", "--only grasp --no-loop --no-glove --trials 20: the "
                 "oracle rows, 20 trials per cell, on the world without rolling resistance"),
                ("rolling_oracle", "the same with rolling resistance"),
+               ("fall_watch_vs_rolling", "the fall_watch and rolling grasp tables redrawn "
+                "from their stored trials and stacked, the world before above the world with "
+                "rolling resistance (benchmarks/sim/replot.py; the PNG only)"),
                ("reaim", "the grasp table as in rolling (--loop-controls emg-closed "
                 "emg-closed+effort) with a re-grasp re-aimed at where the object lies as the "
                 "hand comes over it (measured, not landed)"),

@@ -17,7 +17,6 @@ import argparse
 import dataclasses
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project root
@@ -57,10 +56,7 @@ def stack(images: list[Path], titles: list[str], out: Path) -> None:
         ax.set_title(title, fontsize=9)
         ax.axis("off")
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=out.parent, suffix=".png", delete=False) as tmp:
-        fig.savefig(tmp.name, dpi=120, format="png")
-    Path(tmp.name).replace(out)
+    common.write_png(out, fig)
 
 
 def main() -> None:

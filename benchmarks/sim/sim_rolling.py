@@ -22,7 +22,6 @@ before beside the world now), in about half a minute.
 from __future__ import annotations
 
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -118,10 +117,7 @@ def plot(results: dict, path: Path) -> None:
                  f"{DROP_HEIGHT_M * 1e3:.0f} mm with {DROP_SPEED_M_S * 100:.0f} cm/s sideways",
                  fontsize=11)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".png", delete=False) as tmp:
-        fig.savefig(tmp.name, dpi=110, format="png")
-    Path(tmp.name).replace(path)
+    common.write_png(path, fig, dpi=110)
 
 
 def main() -> None:
