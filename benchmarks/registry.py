@@ -448,6 +448,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
                ("oracle_before_rolling", "--only grasp --no-loop --no-glove --trials 20: the "
                 "oracle rows, 20 trials per cell, on the world without rolling resistance"),
                ("rolling_oracle", "the same with rolling resistance"),
+               ("rolling_single_draw", "--only grasp --model sample_data/emg2pose-synthetic.pt "
+                "--effort --loop-trials 10 --trials 4 --jobs 1 --no-glove --loop-controls "
+                "emg-closed+effort: the single draw with today's operator and rolling "
+                "resistance, beside the shipped ensemble's rolling run"),
                ("fall_watch_vs_rolling", "the fall_watch and rolling grasp tables redrawn "
                 "from their stored trials and stacked, the world before above the world with "
                 "rolling resistance (benchmarks/sim/replot.py; the PNG only)"),
