@@ -124,8 +124,7 @@ def _pushed_rolling(obj_name: str, xy_m: tuple[float, float], speed_m_s: float,
     scene = build_scene(SceneConfig(objects=(Placement(obj, xy_m),)))
     scene.step(300)  # settle
     start = scene.object_position().copy()
-    dof = scene.model.jnt_dofadr[scene.model.body_jntadr[scene.model.body(
-        scene.object_body_names[0]).id]]
+    dof = scene.model.joint(f"{scene.object_body_names[0]}_free").dofadr[0]
     scene.data.qvel[dof] = speed_m_s
     scene.data.qvel[dof + 4] = speed_m_s / obj.size_m[0]
     scene.step(int(round(seconds / scene.model.opt.timestep)))

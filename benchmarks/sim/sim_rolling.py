@@ -37,31 +37,25 @@ SAMPLE_S = 0.02
 WORLDS = {"before (no rolling resistance)": False, "now (rolling resistance)": True}
 
 
-def _free_dof(scene) -> int:
-    body = scene.model.body(scene.object_body_names[0]).id
-    return int(scene.model.jnt_dofadr[scene.model.body_jntadr[body]])
-
-
 def roll(obj, situation: str, rolling: bool, duration_s: float = DURATION_S) -> dict:
     """One object in one situation in one world: travel against time (mm) and the end."""
+    import mujoco
+
     from dexemg_cli.sim.scene import TABLE_TOP_Z_M, Placement, SceneConfig, build_scene
 
     scene = build_scene(SceneConfig(objects=(Placement(obj, (0.0, -0.1)),),
                                     rolling_resistance=rolling))
-    dof = _free_dof(scene)
+    free = scene.model.joint(f"{scene.object_body_names[0]}_free")
+    qadr, dof = int(free.qposadr[0]), int(free.dofadr[0])
     scene.step(300)  # settle on the table
     radius_m = obj.half_height_m
     if situation == "pushed":
         scene.data.qvel[dof] = PUSH_SPEED_M_S
         scene.data.qvel[dof + 4] = PUSH_SPEED_M_S / radius_m if obj.shape == "sphere" else 0.0
     else:
-        qadr = int(scene.model.jnt_qposadr[scene.model.body_jntadr[
-            scene.model.body(scene.object_body_names[0]).id]])
         scene.data.qpos[qadr + 2] = TABLE_TOP_Z_M + radius_m + DROP_HEIGHT_M
         scene.data.qvel[dof:dof + 6] = 0.0
         scene.data.qvel[dof] = DROP_SPEED_M_S
-        import mujoco
-
         mujoco.mj_forward(scene.model, scene.data)
         while scene.object_position()[2] > TABLE_TOP_Z_M + radius_m + 0.002:
             scene.step(1)  # fall to the table: travel counts from the landing

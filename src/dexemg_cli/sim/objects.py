@@ -128,7 +128,7 @@ class SimObject:
         if self.shape == "flex":
             return ()
         count = 2 if self.shape == "compound" else 1
-        return tuple(f"{body_name}_geom{k}" for k in range(count))
+        return tuple(_geom_name(body_name, k) for k in range(count))
 
     def mjcf(self, body_name: str, pos_m: np.ndarray, yaw_rad: float) -> tuple[str, str]:
         """(asset XML, worldbody XML) for this object resting at `pos_m` turned by `yaw_rad`."""
@@ -136,24 +136,25 @@ class SimObject:
         euler = f"0 0 {yaw_rad:.5f}"
         rgba = " ".join(f"{v:.3f}" for v in self.rgba)
         contact = (
-            f'friction="{_fmt(OBJECT_FRICTION)}" condim="{OBJECT_CONDIM}" '
-            f'solref="{_fmt(OBJECT_SOLREF)}" solimp="{_fmt(OBJECT_SOLIMP)}" rgba="{rgba}"'
+            f'friction="{mjcf_numbers(OBJECT_FRICTION)}" condim="{OBJECT_CONDIM}" '
+            f'solref="{mjcf_numbers(OBJECT_SOLREF)}" solimp="{mjcf_numbers(OBJECT_SOLIMP)}" '
+            f'rgba="{rgba}"'
         )
         if self.shape == "flex":
             return "", self._flex_mjcf(body_name, pos, euler, rgba)
         asset = ""
-        name0, name1 = self.geom_names(body_name)[0], f"{body_name}_geom1"
+        name0, name1 = _geom_name(body_name, 0), _geom_name(body_name, 1)
         if self.shape == "box":
-            geoms = (f'<geom name="{name0}" type="box" size="{_fmt(self.size_m)}" '
+            geoms = (f'<geom name="{name0}" type="box" size="{mjcf_numbers(self.size_m)}" '
                      f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "sphere":
             geoms = (f'<geom name="{name0}" type="sphere" size="{self.size_m[0]}" '
                      f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "ellipsoid":
-            geoms = (f'<geom name="{name0}" type="ellipsoid" size="{_fmt(self.size_m)}" '
+            geoms = (f'<geom name="{name0}" type="ellipsoid" size="{mjcf_numbers(self.size_m)}" '
                      f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "cylinder":
-            geoms = (f'<geom name="{name0}" type="cylinder" size="{_fmt(self.size_m)}" '
+            geoms = (f'<geom name="{name0}" type="cylinder" size="{mjcf_numbers(self.size_m)}" '
                      f'mass="{self.mass_kg}" {contact}/>')
         elif self.shape == "compound":
             long_m, half_w_m, half_h_m = self.size_m
@@ -201,8 +202,9 @@ class SimObject:
             f'<flexcomp name="{body_name}" type="grid" count="{count}" spacing="{spacing}" '
             f'dim="3" radius="0.003" mass="{self.mass_kg}" rgba="{rgba}">'
             f'<edge equality="true" solref="{self.edge_timeconst_s:.4f} 1"/>'
-            f'<contact condim="{OBJECT_CONDIM}" friction="{_fmt(OBJECT_FRICTION)}" '
-            f'solref="{_fmt(OBJECT_SOLREF)}" solimp="{_fmt(OBJECT_SOLIMP)}" selfcollide="none"/>'
+            f'<contact condim="{OBJECT_CONDIM}" friction="{mjcf_numbers(OBJECT_FRICTION)}" '
+            f'solref="{mjcf_numbers(OBJECT_SOLREF)}" solimp="{mjcf_numbers(OBJECT_SOLIMP)}" '
+            f'selfcollide="none"/>'
             f"</flexcomp></body>"
         )
 
@@ -233,7 +235,12 @@ def hull_vertices(radius_m: float, half_height_m: float, seed: int) -> np.ndarra
     return vertices
 
 
-def _fmt(values: tuple[float, ...]) -> str:
+def _geom_name(body_name: str, k: int) -> str:
+    return f"{body_name}_geom{k}"
+
+
+def mjcf_numbers(values: tuple[float, ...]) -> str:
+    """Numbers as an MJCF attribute value (space-separated, shortest form)."""
     return " ".join(f"{v:g}" for v in values)
 
 

@@ -31,6 +31,7 @@ from dexemg_cli.sim.objects import (
     SURFACE_ROLLING_M,
     SURFACE_TORSION,
     SimObject,
+    mjcf_numbers,
 )
 
 TABLE_TOP_Z_M = 0.75
@@ -295,8 +296,8 @@ def _tray_rim_mjcf(segments: int = 16) -> str:
     return "".join(geoms)
 
 
-def _fmt(values: tuple[float, ...]) -> str:
-    return " ".join(f"{v:g}" for v in values)
+def _mean(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple((x + y) / 2 for x, y in zip(a, b, strict=True))
 
 
 def _surface_pairs_mjcf(object_geoms: list[str]) -> str:
@@ -313,9 +314,10 @@ def _surface_pairs_mjcf(object_geoms: list[str]) -> str:
     if not object_geoms:
         return ""
     slide = OBJECT_FRICTION[0]  # the table's is the objects' (the larger of the two in a mix)
-    friction = _fmt((slide, slide, SURFACE_TORSION, SURFACE_ROLLING_M, SURFACE_ROLLING_M))
-    solref = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLREF, SURFACE_SOLREF, strict=True)))
-    solimp = _fmt(tuple((a + b) / 2 for a, b in zip(OBJECT_SOLIMP, SURFACE_SOLIMP, strict=True)))
+    friction = mjcf_numbers((slide, slide, SURFACE_TORSION, SURFACE_ROLLING_M,
+                             SURFACE_ROLLING_M))
+    solref = mjcf_numbers(_mean(OBJECT_SOLREF, SURFACE_SOLREF))
+    solimp = mjcf_numbers(_mean(OBJECT_SOLIMP, SURFACE_SOLIMP))
     pairs = "".join(
         f'<pair geom1="{surface}" geom2="{geom}" condim="{SURFACE_CONDIM}" '
         f'friction="{friction}" solref="{solref}" solimp="{solimp}"/>'
@@ -345,8 +347,8 @@ def _world_mjcf(config: SceneConfig) -> tuple[str, tuple[str, ...]]:
     tx, ty = config.target_xy_m
     hx, hy = TABLE_HALF_SIZE_M
     wx, wy, wz = config.wrist_start_m
-    friction = _fmt(OBJECT_FRICTION)
-    surface = f'solref="{_fmt(SURFACE_SOLREF)}" solimp="{_fmt(SURFACE_SOLIMP)}"'
+    friction = mjcf_numbers(OBJECT_FRICTION)
+    surface = f'solref="{mjcf_numbers(SURFACE_SOLREF)}" solimp="{mjcf_numbers(SURFACE_SOLIMP)}"'
     return f"""
 <mujoco model="dexemg_sim">
   <compiler angle="radian"/>
